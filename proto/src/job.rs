@@ -1,0 +1,352 @@
+//! The job format: a network, the stimulus of its spike sources, and run settings.
+//!
+//! The same types serialise to JSON (files, HTTP) and postcard (zenoh, the board path). Every
+//! optional field has a default, so hand-written JSON stays short. Weights and delays are read as
+//! wide integers so that an out-of-range value is reported by [`crate::validate`] with its path
+//! instead of failing inside the parser.
+
+use crate::per_neuron::PerNeuron;
+use serde::{Deserialize, Serialize};
+
+/// Version of the job format this crate reads and writes.
+pub const FORMAT_VERSION: u32 = 1;
+
+/// A complete, self-contained job.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Job {
+    /// Must equal [`FORMAT_VERSION`].
+    pub format: u32,
+    #[serde(default)]
+    pub name: String,
+    pub network: Network,
+    #[serde(default)]
+    pub stimulus: Vec<SourceStimulus>,
+    pub run: RunSettings,
+}
+
+/// Populations and the projections between them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct Network {
+    pub populations: Vec<Population>,
+    #[serde(default)]
+    pub projections: Vec<Projection>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Population {
+    pub name: String,
+    pub size: u32,
+    pub model: Model,
+    /// Neuron parameters; ignored for `spike_source`.
+    #[serde(default)]
+    pub params: Params,
+    #[serde(default)]
+    pub record: Record,
+}
+
+/// Neuron models. See `proto/MODEL.md` for the arithmetic of each.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Model {
+    /// S = S_exc − S_inh.
+    Lif,
+    /// S = S_exc · S_gain (the paper's multiplicative synapse).
+    LifGain,
+    /// S = S_exc · S_gain − S_inh (gated excitation with plain inhibition).
+    LifGated,
+    /// No state; fires when its stimulus says so.
+    SpikeSource,
+}
+
+impl Model {
+    /// Receptor channels a projection may target on this model.
+    pub fn receptors(self) -> &'static [Receptor] {
+        match self {
+            Model::Lif => &[Receptor::Exc, Receptor::Inh],
+            Model::LifGain => &[Receptor::Exc, Receptor::Gain],
+            Model::LifGated => &[Receptor::Exc, Receptor::Inh, Receptor::Gain],
+            Model::SpikeSource => &[],
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Model::Lif => "lif",
+            Model::LifGain => "lif_gain",
+            Model::LifGated => "lif_gated",
+            Model::SpikeSource => "spike_source",
+        }
+    }
+}
+
+/// Synaptic channel of a neuron. Each has its own exponentially decaying trace.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Receptor {
+    Exc,
+    Inh,
+    Gain,
+}
+
+impl Receptor {
+    pub const ALL: [Receptor; 3] = [Receptor::Exc, Receptor::Inh, Receptor::Gain];
+
+    /// Index of this channel in per-channel arrays.
+    pub fn index(self) -> usize {
+        self as usize
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Receptor::Exc => "exc",
+            Receptor::Inh => "inh",
+            Receptor::Gain => "gain",
+        }
+    }
+}
+
+/// Neuron parameters, each a scalar or a per-neuron array.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Params {
+    /// Firing threshold, > 0.
+    pub theta: PerNeuron<f32>,
+    /// Membrane decay, in [0, 1).
+    pub beta: PerNeuron<f32>,
+    /// Constant bias added every non-refractory step.
+    pub bias: PerNeuron<f32>,
+    /// Steps the membrane is held after a spike.
+    pub refractory: PerNeuron<u32>,
+    /// Decay of the excitatory trace, in [0, 1).
+    pub alpha_exc: PerNeuron<f32>,
+    /// Decay of the inhibitory trace, in [0, 1).
+    pub alpha_inh: PerNeuron<f32>,
+    /// Decay of the gain trace, in [0, 1).
+    pub alpha_gain: PerNeuron<f32>,
+    /// Membrane value after a spike.
+    pub v_reset: PerNeuron<f32>,
+    /// Membrane value before step 0.
+    pub v_init: PerNeuron<f32>,
+}
+
+impl Default for Params {
+    fn default() -> Self {
+        Params {
+            theta: 1.0.into(),
+            beta: 0.0.into(),
+            bias: 0.0.into(),
+            refractory: 0.into(),
+            alpha_exc: 0.0.into(),
+            alpha_inh: 0.0.into(),
+            alpha_gain: 0.0.into(),
+            v_reset: 0.0.into(),
+            v_init: 0.0.into(),
+        }
+    }
+}
+
+impl Params {
+    /// The trace decay of one channel.
+    pub fn alpha(&self, receptor: Receptor) -> &PerNeuron<f32> {
+        match receptor {
+            Receptor::Exc => &self.alpha_exc,
+            Receptor::Inh => &self.alpha_inh,
+            Receptor::Gain => &self.alpha_gain,
+        }
+    }
+}
+
+/// What to record of a population.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Record {
+    pub spikes: bool,
+    pub voltages: VoltageRecord,
+}
+
+impl Default for Record {
+    fn default() -> Self {
+        Record { spikes: true, voltages: VoltageRecord::None }
+    }
+}
+
+/// Which membrane voltages to record: `"none"`, `"all"` or `{"neurons": [0, 3]}`.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum VoltageRecord {
+    #[default]
+    None,
+    All,
+    Neurons(Vec<u32>),
+}
+
+impl VoltageRecord {
+    /// The recorded neuron indices of a population of `size`, in recording order.
+    pub fn indices(&self, size: u32) -> Vec<u32> {
+        match self {
+            VoltageRecord::None => Vec::new(),
+            VoltageRecord::All => (0..size).collect(),
+            VoltageRecord::Neurons(list) => list.clone(),
+        }
+    }
+}
+
+/// A directed, homogeneous set of synapses from one population onto a channel of another.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Projection {
+    pub pre: String,
+    pub post: String,
+    pub receptor: Receptor,
+    pub connector: Connector,
+}
+
+/// How pre neurons connect to post neurons. Structured connectors stay structured in every engine.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Connector {
+    /// Pre i → post i; both populations have the same size.
+    OneToOne(Weighted),
+    /// Every pre → every post; with `allow_self: false`, pre i does not reach post i.
+    AllToAll(AllToAll),
+    /// Pre i → post (i + offset) mod n; both populations have the same size n.
+    RingShift(RingShift),
+    /// An explicit synapse list.
+    List(Vec<Synapse>),
+}
+
+/// Weight and delay shared by all synapses of a structured connector.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Weighted {
+    /// Signed 8-bit on the chip; read wide so that the range check can name the field.
+    pub weight: i64,
+    /// Arrives `delay + 1` steps after the spike; 0..=7.
+    #[serde(default)]
+    pub delay: u32,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AllToAll {
+    pub weight: i64,
+    #[serde(default)]
+    pub delay: u32,
+    #[serde(default)]
+    pub allow_self: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RingShift {
+    pub offset: i64,
+    pub weight: i64,
+    #[serde(default)]
+    pub delay: u32,
+}
+
+/// One synapse of an explicit list.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Synapse {
+    pub pre: u32,
+    pub post: u32,
+    pub weight: i64,
+    #[serde(default)]
+    pub delay: u32,
+}
+
+/// The stimulus of one `spike_source` population: the union of its generators.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SourceStimulus {
+    pub population: String,
+    pub generators: Vec<Generator>,
+}
+
+/// A spike generator. A source neuron fires at a step if any of its generators fires there.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Generator {
+    /// Explicit spike steps per neuron.
+    Times(Vec<NeuronTimes>),
+    /// Regular firing over a step range with a per-neuron ISI and phase.
+    Periodic(Periodic),
+    /// Consecutive segments, each with its own per-neuron ISI and phase.
+    Schedule(Vec<Segment>),
+    /// Independent per-step firing with a per-neuron probability, from the counter-based PRNG.
+    Poisson(Poisson),
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NeuronTimes {
+    pub neuron: u32,
+    pub steps: Vec<u32>,
+}
+
+/// Fires at `start + phase + k·isi` for k = 0, 1, … while the step is below `stop`.
+/// An ISI of 0 silences that neuron.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Periodic {
+    pub isi: PerNeuron<u32>,
+    #[serde(default = "zero_phase")]
+    pub phase: PerNeuron<u32>,
+    #[serde(default)]
+    pub start: u32,
+    /// Exclusive end; absent means the end of the run.
+    #[serde(default)]
+    pub stop: Option<u32>,
+}
+
+/// Periodic firing over the step range `[from, to)`; the schedule's segments must not overlap.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Segment {
+    pub from: u32,
+    pub to: u32,
+    pub isi: PerNeuron<u32>,
+    #[serde(default = "zero_phase")]
+    pub phase: PerNeuron<u32>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Poisson {
+    /// Probability of a spike per step, in [0, 1].
+    pub p: PerNeuron<f64>,
+    pub seed: u64,
+    #[serde(default)]
+    pub start: u32,
+    #[serde(default)]
+    pub stop: Option<u32>,
+}
+
+fn zero_phase() -> PerNeuron<u32> {
+    PerNeuron::Scalar(0)
+}
+
+/// How long to run and how to cut results into batches.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunSettings {
+    pub steps: u32,
+    /// Steps per spike batch in streamed results.
+    #[serde(default = "default_batch_steps")]
+    pub batch_steps: u32,
+}
+
+fn default_batch_steps() -> u32 {
+    100
+}
+
+impl Job {
+    /// Index of the population called `name`.
+    pub fn population_index(&self, name: &str) -> Option<usize> {
+        self.network.populations.iter().position(|p| p.name == name)
+    }
+}

@@ -1,0 +1,17 @@
+//! `s2-proto`: the s2gate job format, its validation and codecs, and the neuron arithmetic that
+//! every engine shares. Light on purpose (serde, postcard, serde_json, thiserror): robots and
+//! other clients depend on it.
+//!
+//! The model's exact semantics are specified in `proto/MODEL.md`.
+
+pub mod codec;
+pub mod job;
+pub mod model;
+pub mod per_neuron;
+pub mod results;
+pub mod validate;
+
+pub use job::*;
+pub use per_neuron::PerNeuron;
+pub use results::*;
+pub use validate::{validate, validate_parts, Limits, Problem, SpecError, SpecErrors};

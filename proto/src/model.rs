@@ -1,0 +1,175 @@
+//! The neuron arithmetic of `proto/MODEL.md`, written once. Every engine (reference, fast, batch,
+//! the board emulator) calls these functions; none re-derives the formulas.
+//!
+//! Rust never contracts `a * b + c` into a fused multiply-add and uses IEEE-754 binary32 with
+//! round-to-nearest-even on every target we build for, so these expressions have one result.
+
+use crate::job::Model;
+
+/// Number of slots of the delay ring: a delay `d` in `0..DELAY_SLOTS` arrives `d + 1` steps later.
+pub const DELAY_SLOTS: usize = 8;
+/// Largest delay a projection may have.
+pub const MAX_DELAY: u32 = DELAY_SLOTS as u32 - 1;
+
+/// Slot of the delay ring that a spike emitted at `step` with `delay` lands in.
+#[inline(always)]
+pub fn arrival_slot(step: u32, delay: u32) -> usize {
+    (step.wrapping_add(1).wrapping_add(delay) as usize) % DELAY_SLOTS
+}
+
+/// Slot of the delay ring consumed at `step`.
+#[inline(always)]
+pub fn current_slot(step: u32) -> usize {
+    step as usize % DELAY_SLOTS
+}
+
+/// Step 2 of MODEL.md: decay a synaptic trace, then add this step's exact integer input.
+#[inline(always)]
+pub fn decay_and_add(alpha: f32, trace: f32, input: i32) -> f32 {
+    alpha * trace + input as f32
+}
+
+/// Step 3 of MODEL.md: the synaptic drive S from the three traces (unused channels are ignored).
+#[inline(always)]
+pub fn combine(model: Model, exc: f32, inh: f32, gain: f32) -> f32 {
+    match model {
+        Model::Lif => exc - inh,
+        Model::LifGain => exc * gain,
+        Model::LifGated => exc * gain - inh,
+        Model::SpikeSource => 0.0,
+    }
+}
+
+/// Constant parameters of one neuron's membrane.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Membrane {
+    pub theta: f32,
+    pub beta: f32,
+    pub bias: f32,
+    pub v_reset: f32,
+    pub refractory: u32,
+}
+
+/// Steps 4–6 of MODEL.md: refractory hold, membrane update `(beta·V + S) + B`, threshold test
+/// `V >= theta`, reset and refractory counter. Returns whether the neuron spiked.
+///
+/// Written without early returns so that engines can call it inside loops the compiler vectorises.
+#[inline(always)]
+pub fn membrane_step(m: &Membrane, v: &mut f32, refractory_left: &mut u32, drive: f32) -> bool {
+    let held = *refractory_left > 0;
+    let updated = (m.beta * *v + drive) + m.bias;
+    let candidate = if held { *v } else { updated };
+    let spiked = !held & (candidate >= m.theta);
+    *v = if spiked { m.v_reset } else { candidate };
+    *refractory_left = if spiked {
+        m.refractory
+    } else if held {
+        *refractory_left - 1
+    } else {
+        0
+    };
+    spiked
+}
+
+/// Whether a periodic generator over `[start, stop)` fires at `step` for a neuron with `isi` and
+/// `phase`. An ISI of 0 never fires.
+#[inline]
+pub fn periodic_fires(step: u32, start: u32, stop: u32, isi: u32, phase: u32) -> bool {
+    let first = start as u64 + phase as u64;
+    isi != 0 && step < stop && step as u64 >= first && (step as u64 - first).is_multiple_of(isi as u64)
+}
+
+/// The 64-bit finaliser of SplitMix64 (Steele, Lea, Flood 2014), all arithmetic wrapping.
+#[inline(always)]
+pub fn mix64(mut z: u64) -> u64 {
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+const GOLDEN_GAMMA: u64 = 0x9E37_79B9_7F4A_7C15;
+
+/// The counter-based draw for Poisson sources: 32 uniform bits for (`seed`, `neuron`, `step`).
+#[inline(always)]
+pub fn poisson_draw(seed: u64, neuron: u32, step: u32) -> u32 {
+    let per_neuron = mix64(seed.wrapping_add(GOLDEN_GAMMA.wrapping_mul(neuron as u64 + 1)));
+    (mix64(per_neuron.wrapping_add(GOLDEN_GAMMA.wrapping_mul(step as u64 + 1))) >> 32) as u32
+}
+
+/// The integer threshold a draw is compared against for spike probability `p` in [0, 1]:
+/// `floor(p · 2^32)` evaluated in binary64, so p = 1 always fires and p = 0 never does.
+#[inline]
+pub fn poisson_threshold(p: f64) -> u64 {
+    (p * 4_294_967_296.0).floor() as u64
+}
+
+/// Whether a Poisson source with threshold `threshold` fires.
+#[inline(always)]
+pub fn poisson_fires(seed: u64, neuron: u32, step: u32, threshold: u64) -> bool {
+    (poisson_draw(seed, neuron, step) as u64) < threshold
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn lif(theta: f32, refractory: u32) -> Membrane {
+        Membrane { theta, beta: 0.5, bias: 0.0, v_reset: 0.0, refractory }
+    }
+
+    #[test]
+    fn threshold_is_inclusive_and_resets() {
+        let m = lif(1.0, 0);
+        let (mut v, mut r) = (0.0, 0);
+        assert!(membrane_step(&m, &mut v, &mut r, 1.0));
+        assert_eq!(v, 0.0);
+        assert!(!membrane_step(&m, &mut v, &mut r, 0.5));
+        assert_eq!(v, 0.5);
+    }
+
+    #[test]
+    fn refractory_holds_membrane_for_exactly_the_counter() {
+        let m = lif(1.0, 2);
+        let (mut v, mut r) = (0.0, 0);
+        assert!(membrane_step(&m, &mut v, &mut r, 5.0));
+        assert_eq!(r, 2);
+        assert!(!membrane_step(&m, &mut v, &mut r, 5.0));
+        assert!(!membrane_step(&m, &mut v, &mut r, 5.0));
+        assert_eq!((v, r), (0.0, 0));
+        assert!(membrane_step(&m, &mut v, &mut r, 5.0));
+    }
+
+    #[test]
+    fn combine_matches_each_model() {
+        assert_eq!(combine(Model::Lif, 3.0, 1.0, 9.0), 2.0);
+        assert_eq!(combine(Model::LifGain, 3.0, 9.0, 2.0), 6.0);
+        assert_eq!(combine(Model::LifGated, 3.0, 1.0, 2.0), 5.0);
+    }
+
+    #[test]
+    fn delay_ring_slots() {
+        assert_eq!(arrival_slot(0, 0), 1);
+        assert_eq!(arrival_slot(0, 7), 0);
+        assert_eq!(arrival_slot(9, 7), current_slot(9));
+    }
+
+    #[test]
+    fn periodic_rule() {
+        let fired: Vec<u32> = (0..20).filter(|&t| periodic_fires(t, 2, 15, 4, 1)).collect();
+        assert_eq!(fired, vec![3, 7, 11]);
+        assert!(!(0..20).any(|t| periodic_fires(t, 0, 20, 0, 0)));
+    }
+
+    /// Test vectors published in MODEL.md; a re-implementation must reproduce them.
+    #[test]
+    fn prng_test_vectors() {
+        assert_eq!(mix64(0), 0);
+        assert_eq!(poisson_draw(0, 0, 0), 0xA706_DD2F);
+        assert_eq!(poisson_draw(42, 3, 1000), 0xBF70_60EF);
+        assert_eq!(poisson_draw(7, 0, 5), 0x2EAA_3ED3);
+        assert_eq!(poisson_threshold(1.0), 1 << 32);
+        assert_eq!(poisson_threshold(0.5), 1 << 31);
+        assert!(!poisson_fires(1, 2, 3, 0));
+        assert!(poisson_fires(1, 2, 3, 1 << 32));
+    }
+}

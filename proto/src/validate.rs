@@ -1,0 +1,454 @@
+//! Validation of a [`Job`]: every problem is reported with the path of the offending field.
+
+use crate::job::*;
+use crate::model::MAX_DELAY;
+use crate::per_neuron::PerNeuron;
+use std::collections::HashMap;
+use std::fmt;
+
+/// Configurable caps on the size of a job. A service sets these from its config.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Limits {
+    pub max_neurons: u64,
+    /// Synapses that are stored one by one: list entries plus one per one-to-one/ring-shift pair.
+    /// All-to-all connectors cost no stored synapses.
+    pub max_synapses: u64,
+    pub max_steps: u32,
+    /// Spikes listed explicitly in `times` generators.
+    pub max_stimulus_spikes: u64,
+    /// Recorded voltage samples: recorded neurons × steps.
+    pub max_voltage_samples: u64,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Limits {
+            max_neurons: 1 << 22,
+            max_synapses: 1 << 25,
+            max_steps: 10_000_000,
+            max_stimulus_spikes: 1 << 25,
+            max_voltage_samples: 1 << 27,
+        }
+    }
+}
+
+/// One problem of a job spec, located by the path of the field, e.g.
+/// `network.projections[2].connector.list[17].weight`.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{path}: {problem}")]
+pub struct SpecError {
+    pub path: String,
+    pub problem: Problem,
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Problem {
+    #[error("format {got} is not supported (this build reads format {expected})")]
+    UnsupportedFormat { got: u32, expected: u32 },
+    #[error("{value} is outside int8 (-128..=127)")]
+    OutsideInt8 { value: i64 },
+    #[error("delay {value} is larger than {max} (the chip has 8 delay slots)")]
+    DelayTooLarge { value: u32, max: u32 },
+    #[error("no population is called {name:?}")]
+    UnknownPopulation { name: String },
+    #[error("population name {name:?} is used twice")]
+    DuplicatePopulation { name: String },
+    #[error("population name must not be empty")]
+    EmptyName,
+    #[error("population size must be at least 1")]
+    EmptyPopulation,
+    #[error("must be at least 1")]
+    Zero,
+    #[error("index {index} is out of range for population {population:?} of size {size}")]
+    IndexOutOfRange { index: u64, population: String, size: u32 },
+    #[error("theta must be > 0, got {value}")]
+    ThetaNotPositive { value: f32 },
+    #[error("decay must be in [0, 1), got {value}")]
+    DecayOutOfRange { value: f32 },
+    #[error("must be finite, got {value}")]
+    NotFinite { value: f64 },
+    #[error("probability must be in [0, 1], got {value}")]
+    ProbabilityOutOfRange { value: f64 },
+    #[error("array has {got} entries but the population has {expected} neurons")]
+    LengthMismatch { expected: u32, got: usize },
+    #[error("{connector} needs equal sizes, but pre has {pre} neurons and post has {post}")]
+    SizeMismatch { connector: &'static str, pre: u32, post: u32 },
+    #[error("model {model} has no {receptor} channel (it has: {available})")]
+    ReceptorNotOnModel { receptor: &'static str, model: &'static str, available: String },
+    #[error("a spike_source has no synapses; use it as pre only")]
+    ProjectionOntoSource,
+    #[error("population {name:?} is a {model}, not a spike_source")]
+    NotASpikeSource { name: String, model: &'static str },
+    #[error("a spike_source has no membrane voltage to record")]
+    VoltageOfSource,
+    #[error("range is empty or reversed: from {from} to {to}")]
+    BadRange { from: u32, to: u32 },
+    #[error("segment starts at {from}, before the previous segment ends at {previous_end}")]
+    OverlappingSegments { from: u32, previous_end: u32 },
+    #[error("{what} is {value}, over the limit of {limit}")]
+    LimitExceeded { what: &'static str, value: u64, limit: u64 },
+    #[error("up to {value} weighted inputs can reach one neuron's channel in a step; the exact integer sum allows at most {limit}")]
+    FanInTooLarge { value: u64, limit: u64 },
+}
+
+/// All problems found in a job, in document order.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub struct SpecErrors(pub Vec<SpecError>);
+
+impl fmt::Display for SpecErrors {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        for (i, e) in self.0.iter().enumerate() {
+            if i > 0 {
+                writeln!(f)?;
+            }
+            write!(f, "{e}")?;
+        }
+        Ok(())
+    }
+}
+
+/// Largest |sum| of int8 inputs per channel per step that stays exact in the i32 delay ring.
+const MAX_FAN_IN: u64 = (i32::MAX as u64) / 128;
+
+struct Checker<'a> {
+    network: &'a Network,
+    stimulus: &'a [SourceStimulus],
+    run: &'a RunSettings,
+    limits: &'a Limits,
+    errors: Vec<SpecError>,
+    by_name: HashMap<&'a str, usize>,
+}
+
+impl<'a> Checker<'a> {
+    fn fail(&mut self, path: impl Into<String>, problem: Problem) {
+        self.errors.push(SpecError { path: path.into(), problem });
+    }
+
+    fn limit(&mut self, path: &str, what: &'static str, value: u64, limit: u64) {
+        if value > limit {
+            self.fail(path, Problem::LimitExceeded { what, value, limit });
+        }
+    }
+
+    fn population(&mut self, path: String, name: &str) -> Option<&'a Population> {
+        match self.by_name.get(name) {
+            Some(&i) => Some(&self.network.populations[i]),
+            None => {
+                self.fail(path, Problem::UnknownPopulation { name: name.to_string() });
+                None
+            }
+        }
+    }
+
+    fn array_len<T: Copy>(&mut self, path: &str, value: &PerNeuron<T>, size: u32) -> bool {
+        match value.array_len() {
+            Some(len) if len != size as usize => {
+                self.fail(path, Problem::LengthMismatch { expected: size, got: len });
+                false
+            }
+            _ => true,
+        }
+    }
+
+    /// Check each value of a per-neuron parameter; `path` names the parameter.
+    fn each_f32(&mut self, path: &str, value: &PerNeuron<f32>, size: u32, check: impl Fn(f32) -> Option<Problem>) {
+        if !self.array_len(path, value, size) {
+            return;
+        }
+        let scalar = value.array_len().is_none();
+        for (i, v) in value.values().enumerate() {
+            let problem = if v.is_finite() { check(v) } else { Some(Problem::NotFinite { value: v as f64 }) };
+            if let Some(problem) = problem {
+                let at = if scalar { path.to_string() } else { format!("{path}[{i}]") };
+                self.fail(at, problem);
+            }
+        }
+    }
+
+    fn int8(&mut self, path: String, weight: i64) {
+        if !(-128..=127).contains(&weight) {
+            self.fail(path, Problem::OutsideInt8 { value: weight });
+        }
+    }
+
+    fn delay(&mut self, path: String, delay: u32) {
+        if delay > MAX_DELAY {
+            self.fail(path, Problem::DelayTooLarge { value: delay, max: MAX_DELAY });
+        }
+    }
+
+    fn index(&mut self, path: String, index: u32, population: &Population) -> bool {
+        if index >= population.size {
+            self.fail(
+                path,
+                Problem::IndexOutOfRange {
+                    index: index as u64,
+                    population: population.name.clone(),
+                    size: population.size,
+                },
+            );
+            return false;
+        }
+        true
+    }
+
+    fn check(mut self) -> Result<(), SpecErrors> {
+        let run = self.run;
+        self.limit("run.steps", "steps", run.steps as u64, self.limits.max_steps as u64);
+        if run.batch_steps == 0 {
+            self.fail("run.batch_steps", Problem::Zero);
+        }
+        self.populations();
+        self.projections();
+        self.stimulus();
+        if self.errors.is_empty() {
+            Ok(())
+        } else {
+            Err(SpecErrors(self.errors))
+        }
+    }
+
+    fn populations(&mut self) {
+        let (network, steps) = (self.network, self.run.steps);
+        let mut neurons = 0u64;
+        let mut voltage_samples = 0u64;
+        for (i, pop) in network.populations.iter().enumerate() {
+            let path = format!("network.populations[{i}]");
+            if pop.name.is_empty() {
+                self.fail(format!("{path}.name"), Problem::EmptyName);
+            } else if self.by_name.insert(&pop.name, i).is_some() {
+                self.fail(format!("{path}.name"), Problem::DuplicatePopulation { name: pop.name.clone() });
+            }
+            if pop.size == 0 {
+                self.fail(format!("{path}.size"), Problem::EmptyPopulation);
+            }
+            neurons += pop.size as u64;
+            if pop.model != Model::SpikeSource {
+                self.params(&path, pop);
+            }
+            let recorded = match &pop.record.voltages {
+                VoltageRecord::None => 0,
+                VoltageRecord::All => pop.size as u64,
+                VoltageRecord::Neurons(list) => {
+                    for (k, &n) in list.iter().enumerate() {
+                        self.index(format!("{path}.record.voltages.neurons[{k}]"), n, pop);
+                    }
+                    list.len() as u64
+                }
+            };
+            if recorded > 0 && pop.model == Model::SpikeSource {
+                self.fail(format!("{path}.record.voltages"), Problem::VoltageOfSource);
+            }
+            voltage_samples += recorded * steps as u64;
+        }
+        self.limit("network.populations", "total neurons", neurons, self.limits.max_neurons);
+        self.limit(
+            "network.populations",
+            "recorded voltage samples (neurons × steps)",
+            voltage_samples,
+            self.limits.max_voltage_samples,
+        );
+    }
+
+    fn params(&mut self, path: &str, pop: &Population) {
+        let p = &pop.params;
+        let size = pop.size;
+        let decay = |v: f32| (!(0.0..1.0).contains(&v)).then_some(Problem::DecayOutOfRange { value: v });
+        let any = |_: f32| None;
+        self.each_f32(&format!("{path}.params.theta"), &p.theta, size, |v| {
+            (v <= 0.0).then_some(Problem::ThetaNotPositive { value: v })
+        });
+        self.each_f32(&format!("{path}.params.beta"), &p.beta, size, decay);
+        self.each_f32(&format!("{path}.params.alpha_exc"), &p.alpha_exc, size, decay);
+        self.each_f32(&format!("{path}.params.alpha_inh"), &p.alpha_inh, size, decay);
+        self.each_f32(&format!("{path}.params.alpha_gain"), &p.alpha_gain, size, decay);
+        self.each_f32(&format!("{path}.params.bias"), &p.bias, size, any);
+        self.each_f32(&format!("{path}.params.v_reset"), &p.v_reset, size, any);
+        self.each_f32(&format!("{path}.params.v_init"), &p.v_init, size, any);
+        self.array_len(&format!("{path}.params.refractory"), &p.refractory, size);
+    }
+
+    fn projections(&mut self) {
+        let network = self.network;
+        let mut stored_synapses = 0u64;
+        // Worst-case inputs per (post population, channel) per step, for the exact-sum bound.
+        let mut fan_in: HashMap<(usize, Receptor), u64> = HashMap::new();
+        for (i, proj) in network.projections.iter().enumerate() {
+            let path = format!("network.projections[{i}]");
+            let pre = self.population(format!("{path}.pre"), &proj.pre);
+            let post = self.population(format!("{path}.post"), &proj.post);
+            if let Some(post) = post {
+                if post.model == Model::SpikeSource {
+                    self.fail(format!("{path}.post"), Problem::ProjectionOntoSource);
+                } else if !post.model.receptors().contains(&proj.receptor) {
+                    let available = post.model.receptors().iter().map(|r| r.name()).collect::<Vec<_>>().join(", ");
+                    self.fail(
+                        format!("{path}.receptor"),
+                        Problem::ReceptorNotOnModel {
+                            receptor: proj.receptor.name(),
+                            model: post.model.name(),
+                            available,
+                        },
+                    );
+                }
+            }
+            let cpath = format!("{path}.connector");
+            let (Some(pre), Some(post)) = (pre, post) else {
+                continue;
+            };
+            let same_size = |checker: &mut Self, connector: &'static str| {
+                if pre.size != post.size {
+                    checker.fail(cpath.clone(), Problem::SizeMismatch { connector, pre: pre.size, post: post.size });
+                }
+            };
+            let inputs = match &proj.connector {
+                Connector::OneToOne(w) => {
+                    same_size(self, "one_to_one");
+                    self.int8(format!("{cpath}.one_to_one.weight"), w.weight);
+                    self.delay(format!("{cpath}.one_to_one.delay"), w.delay);
+                    stored_synapses += pre.size as u64;
+                    1
+                }
+                Connector::RingShift(r) => {
+                    same_size(self, "ring_shift");
+                    self.int8(format!("{cpath}.ring_shift.weight"), r.weight);
+                    self.delay(format!("{cpath}.ring_shift.delay"), r.delay);
+                    stored_synapses += pre.size as u64;
+                    1
+                }
+                Connector::AllToAll(a) => {
+                    self.int8(format!("{cpath}.all_to_all.weight"), a.weight);
+                    self.delay(format!("{cpath}.all_to_all.delay"), a.delay);
+                    pre.size as u64
+                }
+                Connector::List(list) => {
+                    let mut per_post: HashMap<u32, u64> = HashMap::new();
+                    for (k, s) in list.iter().enumerate() {
+                        let spath = format!("{cpath}.list[{k}]");
+                        self.index(format!("{spath}.pre"), s.pre, pre);
+                        self.index(format!("{spath}.post"), s.post, post);
+                        self.int8(format!("{spath}.weight"), s.weight);
+                        self.delay(format!("{spath}.delay"), s.delay);
+                        *per_post.entry(s.post).or_default() += 1;
+                    }
+                    stored_synapses += list.len() as u64;
+                    per_post.values().copied().max().unwrap_or(0)
+                }
+            };
+            if let Some(&post_index) = self.by_name.get(proj.post.as_str()) {
+                let total = fan_in.entry((post_index, proj.receptor)).or_default();
+                *total += inputs;
+                if *total > MAX_FAN_IN {
+                    let value = *total;
+                    self.fail(path, Problem::FanInTooLarge { value, limit: MAX_FAN_IN });
+                }
+            }
+        }
+        self.limit("network.projections", "stored synapses", stored_synapses, self.limits.max_synapses);
+    }
+
+    fn stimulus(&mut self) {
+        let mut listed_spikes = 0u64;
+        for (i, stim) in self.stimulus.iter().enumerate() {
+            let path = format!("stimulus[{i}]");
+            let Some(pop) = self.population(format!("{path}.population"), &stim.population) else {
+                continue;
+            };
+            if pop.model != Model::SpikeSource {
+                self.fail(
+                    format!("{path}.population"),
+                    Problem::NotASpikeSource { name: pop.name.clone(), model: pop.model.name() },
+                );
+                continue;
+            }
+            for (g, generator) in stim.generators.iter().enumerate() {
+                let gpath = format!("{path}.generators[{g}]");
+                match generator {
+                    Generator::Times(list) => {
+                        for (k, nt) in list.iter().enumerate() {
+                            self.index(format!("{gpath}.times[{k}].neuron"), nt.neuron, pop);
+                            listed_spikes += nt.steps.len() as u64;
+                        }
+                    }
+                    Generator::Periodic(p) => {
+                        self.array_len(&format!("{gpath}.periodic.isi"), &p.isi, pop.size);
+                        self.array_len(&format!("{gpath}.periodic.phase"), &p.phase, pop.size);
+                        if let Some(stop) = p.stop {
+                            if stop < p.start {
+                                self.fail(
+                                    format!("{gpath}.periodic.stop"),
+                                    Problem::BadRange { from: p.start, to: stop },
+                                );
+                            }
+                        }
+                    }
+                    Generator::Schedule(segments) => {
+                        let mut previous_end = 0;
+                        for (k, s) in segments.iter().enumerate() {
+                            let spath = format!("{gpath}.schedule[{k}]");
+                            if s.to <= s.from {
+                                self.fail(format!("{spath}.to"), Problem::BadRange { from: s.from, to: s.to });
+                            }
+                            if s.from < previous_end {
+                                self.fail(
+                                    format!("{spath}.from"),
+                                    Problem::OverlappingSegments { from: s.from, previous_end },
+                                );
+                            }
+                            previous_end = previous_end.max(s.to);
+                            self.array_len(&format!("{spath}.isi"), &s.isi, pop.size);
+                            self.array_len(&format!("{spath}.phase"), &s.phase, pop.size);
+                        }
+                    }
+                    Generator::Poisson(p) => {
+                        let ppath = format!("{gpath}.poisson.p");
+                        if self.array_len(&ppath, &p.p, pop.size) {
+                            let scalar = p.p.array_len().is_none();
+                            for (k, v) in p.p.values().enumerate() {
+                                if !(0.0..=1.0).contains(&v) {
+                                    let at = if scalar { ppath.clone() } else { format!("{ppath}[{k}]") };
+                                    self.fail(at, Problem::ProbabilityOutOfRange { value: v });
+                                }
+                            }
+                        }
+                        if let Some(stop) = p.stop {
+                            if stop < p.start {
+                                self.fail(
+                                    format!("{gpath}.poisson.stop"),
+                                    Problem::BadRange { from: p.start, to: stop },
+                                );
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        self.limit("stimulus", "listed stimulus spikes", listed_spikes, self.limits.max_stimulus_spikes);
+    }
+}
+
+/// Check a job against the format's rules and `limits`. Returns every problem found.
+pub fn validate(job: &Job, limits: &Limits) -> Result<(), SpecErrors> {
+    let format = (job.format != FORMAT_VERSION).then(|| SpecError {
+        path: "format".into(),
+        problem: Problem::UnsupportedFormat { got: job.format, expected: FORMAT_VERSION },
+    });
+    match (format, validate_parts(&job.network, &job.stimulus, &job.run, limits)) {
+        (None, result) => result,
+        (Some(e), Ok(())) => Err(SpecErrors(vec![e])),
+        (Some(e), Err(SpecErrors(mut rest))) => {
+            rest.insert(0, e);
+            Err(SpecErrors(rest))
+        }
+    }
+}
+
+/// Check the parts of a job; used where one network is run with many stimuli (batch runs).
+pub fn validate_parts(
+    network: &Network,
+    stimulus: &[SourceStimulus],
+    run: &RunSettings,
+    limits: &Limits,
+) -> Result<(), SpecErrors> {
+    Checker { network, stimulus, run, limits, errors: Vec::new(), by_name: HashMap::new() }.check()
+}

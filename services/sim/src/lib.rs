@@ -1,0 +1,84 @@
+//! `s2-sim`: CPU engines for s2gate jobs.
+//!
+//! - [`ReferenceEngine`]: the plainest reading of `proto/MODEL.md`; the oracle in tests.
+//! - [`FastEngine`]: event-driven, structure-of-arrays, structured connectors kept structured.
+//! - [`BatchEngine`]: many copies of one network with different stimuli, sharing connectivity.
+//!
+//! All engines step through the same [`Engine`] trait and are recorded by the same driver,
+//! [`run`], so their results are comparable spike for spike and bit for bit.
+
+mod batch;
+#[cfg(test)]
+mod equivalence_tests;
+mod fast;
+mod record;
+mod reference;
+mod sources;
+#[cfg(any(test, feature = "testgen"))]
+pub mod testgen;
+
+pub use batch::BatchEngine;
+pub use fast::FastEngine;
+pub use record::{run, run_with, Observer};
+pub use reference::ReferenceEngine;
+
+use s2_proto::{Job, Network};
+
+/// Where each population's neurons sit in the engine-wide numbering ("global ids").
+#[derive(Debug, Clone, PartialEq)]
+pub struct Layout {
+    pub names: Vec<String>,
+    /// `offsets[p]` is the global id of neuron 0 of population `p`; one extra entry at the end.
+    pub offsets: Vec<u32>,
+}
+
+impl Layout {
+    pub fn of(network: &Network) -> Layout {
+        let mut offsets = vec![0u32];
+        for pop in &network.populations {
+            offsets.push(offsets.last().unwrap() + pop.size);
+        }
+        Layout { names: network.populations.iter().map(|p| p.name.clone()).collect(), offsets }
+    }
+
+    pub fn total(&self) -> u32 {
+        *self.offsets.last().unwrap()
+    }
+
+    pub fn size(&self, population: usize) -> u32 {
+        self.offsets[population + 1] - self.offsets[population]
+    }
+}
+
+/// One simulation, stepped one step at a time.
+pub trait Engine: Send {
+    fn name(&self) -> &'static str;
+    /// Advance by one step.
+    fn step(&mut self);
+    /// Global ids of the neurons that fired in the last step, ascending.
+    fn fired(&self) -> &[u32];
+    /// Membrane voltage of a neuron after the last step.
+    fn voltage(&self, population: usize, neuron: u32) -> f32;
+}
+
+/// Why an engine could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum EngineError {
+    #[error("invalid job:\n{0}")]
+    Invalid(#[from] s2_proto::SpecErrors),
+}
+
+/// Which engine to run a job on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EngineKind {
+    Reference,
+    Fast,
+}
+
+/// Build the engine of `kind` for `job` (validated against `limits`).
+pub fn build(kind: EngineKind, job: &Job, limits: &s2_proto::Limits) -> Result<Box<dyn Engine>, EngineError> {
+    Ok(match kind {
+        EngineKind::Reference => Box::new(ReferenceEngine::new(job, limits)?),
+        EngineKind::Fast => Box::new(FastEngine::new(job, limits)?),
+    })
+}

@@ -1,0 +1,94 @@
+//! The run driver: steps an [`Engine`] and records what the job asks for, the same way for every
+//! engine, so results are comparable field by field.
+
+use crate::{Engine, Layout};
+use s2_proto::{Job, PopulationCount, RunResult, RunSummary, SpikeBatch, SpikeEvent, VoltageTrace, FORMAT_VERSION};
+use std::time::Instant;
+
+/// Receives results while a run is in progress.
+pub trait Observer {
+    /// A batch of spikes is complete (it is also kept in the final result).
+    fn on_batch(&mut self, _batch: &SpikeBatch) {}
+    /// Called after each batch with the number of steps done.
+    fn on_progress(&mut self, _steps_done: u32, _steps_total: u32) {}
+}
+
+impl Observer for () {}
+
+/// Run `job` for its own step count.
+pub fn run(engine: &mut dyn Engine, job: &Job) -> RunResult {
+    run_with(engine, job, job.run.steps, &mut ())
+}
+
+/// Run `job` for `steps` steps, reporting batches and progress to `observer`.
+pub fn run_with(engine: &mut dyn Engine, job: &Job, steps: u32, observer: &mut dyn Observer) -> RunResult {
+    let layout = Layout::of(&job.network);
+    let pops = &job.network.populations;
+    let record_spikes: Vec<bool> = pops.iter().map(|p| p.record.spikes).collect();
+    let mut targets = Vec::new();
+    let mut voltages = Vec::new();
+    for (p, pop) in pops.iter().enumerate() {
+        for neuron in pop.record.voltages.indices(pop.size) {
+            targets.push((p, neuron));
+            voltages.push(VoltageTrace {
+                population: pop.name.clone(),
+                neuron,
+                values: Vec::with_capacity(steps as usize),
+            });
+        }
+    }
+    let mut counts = vec![0u64; pops.len()];
+    let batch_steps = job.run.batch_steps.max(1);
+    let mut batches = Vec::new();
+    let mut batch = SpikeBatch { seq: 0, step_start: 0, step_end: 0, spikes: Vec::new() };
+
+    let started = Instant::now();
+    for step in 0..steps {
+        engine.step();
+        let mut p = 0;
+        for &global in engine.fired() {
+            while global >= layout.offsets[p + 1] {
+                p += 1;
+            }
+            counts[p] += 1;
+            if record_spikes[p] {
+                batch.spikes.push(SpikeEvent { step, population: p as u32, neuron: global - layout.offsets[p] });
+            }
+        }
+        for (trace, &(p, neuron)) in voltages.iter_mut().zip(&targets) {
+            trace.values.push(engine.voltage(p, neuron));
+        }
+        if (step + 1) % batch_steps == 0 || step + 1 == steps {
+            batch.step_end = step + 1;
+            let next = SpikeBatch { seq: batch.seq + 1, step_start: step + 1, step_end: step + 1, spikes: Vec::new() };
+            let done = std::mem::replace(&mut batch, next);
+            observer.on_batch(&done);
+            batches.push(done);
+            observer.on_progress(step + 1, steps);
+        }
+    }
+    let engine_wall_s = started.elapsed().as_secs_f64();
+
+    let total_spikes = counts.iter().sum();
+    let per_step = if steps == 0 { 0.0 } else { engine_wall_s / steps as f64 };
+    RunResult {
+        format: FORMAT_VERSION,
+        job_name: job.name.clone(),
+        populations: layout.names.clone(),
+        batches,
+        voltages,
+        summary: RunSummary {
+            engine: engine.name().to_string(),
+            steps,
+            spike_counts: pops
+                .iter()
+                .zip(&counts)
+                .map(|(pop, &spikes)| PopulationCount { population: pop.name.clone(), spikes })
+                .collect(),
+            total_spikes,
+            engine_wall_s,
+            us_per_step: per_step * 1e6,
+            steps_per_s: if per_step > 0.0 { 1.0 / per_step } else { 0.0 },
+        },
+    }
+}

@@ -1,0 +1,176 @@
+//! The reference engine: the plainest possible reading of `proto/MODEL.md`.
+//!
+//! Connectors are expanded into one synapse each, every neuron is visited every step, and every
+//! generator rule is evaluated literally. It is the oracle the other engines are tested against,
+//! so clarity beats speed everywhere here.
+
+use crate::{Engine, EngineError, Layout};
+use s2_proto::model::{self, Membrane, DELAY_SLOTS};
+use s2_proto::{validate, Connector, Generator, Job, Limits, Model, Receptor, SourceStimulus};
+
+struct Neuron {
+    model: Model,
+    membrane: Membrane,
+    alpha: [f32; 3],
+    v: f32,
+    traces: [f32; 3],
+    refractory_left: u32,
+    /// Pending integer input per channel and delay slot.
+    ring: [[i64; DELAY_SLOTS]; 3],
+}
+
+struct Synapse {
+    post: usize,
+    channel: usize,
+    weight: i64,
+    delay: u32,
+}
+
+pub struct ReferenceEngine {
+    layout: Layout,
+    neurons: Vec<Neuron>,
+    /// Outgoing synapses of each neuron, by global id.
+    outgoing: Vec<Vec<Synapse>>,
+    /// Stimulus of each population (empty for non-sources).
+    stimulus: Vec<Vec<Generator>>,
+    step: u32,
+    fired: Vec<u32>,
+}
+
+impl ReferenceEngine {
+    pub fn new(job: &Job, limits: &Limits) -> Result<Self, EngineError> {
+        validate(job, limits)?;
+        Ok(Self::from_valid(job))
+    }
+
+    fn from_valid(job: &Job) -> Self {
+        let network = &job.network;
+        let layout = Layout::of(network);
+        let mut neurons = Vec::new();
+        for pop in &network.populations {
+            let p = &pop.params;
+            for i in 0..pop.size as usize {
+                neurons.push(Neuron {
+                    model: pop.model,
+                    membrane: Membrane {
+                        theta: p.theta.get(i),
+                        beta: p.beta.get(i),
+                        bias: p.bias.get(i),
+                        v_reset: p.v_reset.get(i),
+                        refractory: p.refractory.get(i),
+                    },
+                    alpha: Receptor::ALL.map(|r| p.alpha(r).get(i)),
+                    v: p.v_init.get(i),
+                    traces: [0.0; 3],
+                    refractory_left: 0,
+                    ring: [[0; DELAY_SLOTS]; 3],
+                });
+            }
+        }
+        let mut outgoing: Vec<Vec<Synapse>> = (0..neurons.len()).map(|_| Vec::new()).collect();
+        for proj in &network.projections {
+            let pre = job.population_index(&proj.pre).unwrap();
+            let post = job.population_index(&proj.post).unwrap();
+            let (pre_base, post_base) = (layout.offsets[pre] as usize, layout.offsets[post] as usize);
+            let (n_pre, n_post) = (layout.size(pre) as i64, layout.size(post) as i64);
+            let mut connect = |i: i64, j: i64, weight: i64, delay: u32| {
+                outgoing[pre_base + i as usize].push(Synapse {
+                    post: post_base + j as usize,
+                    channel: proj.receptor.index(),
+                    weight,
+                    delay,
+                });
+            };
+            match &proj.connector {
+                Connector::OneToOne(w) => (0..n_pre).for_each(|i| connect(i, i, w.weight, w.delay)),
+                Connector::RingShift(r) => {
+                    (0..n_pre).for_each(|i| connect(i, (i + r.offset).rem_euclid(n_post), r.weight, r.delay))
+                }
+                Connector::AllToAll(a) => {
+                    for i in 0..n_pre {
+                        for j in 0..n_post {
+                            if a.allow_self || i != j {
+                                connect(i, j, a.weight, a.delay);
+                            }
+                        }
+                    }
+                }
+                Connector::List(list) => {
+                    for s in list {
+                        connect(s.pre as i64, s.post as i64, s.weight, s.delay);
+                    }
+                }
+            }
+        }
+        let mut stimulus: Vec<Vec<Generator>> = vec![Vec::new(); network.populations.len()];
+        for SourceStimulus { population, generators } in &job.stimulus {
+            stimulus[job.population_index(population).unwrap()].extend(generators.iter().cloned());
+        }
+        ReferenceEngine { layout, neurons, outgoing, stimulus, step: 0, fired: Vec::new() }
+    }
+}
+
+/// Whether source neuron `i` fires at `step` under `generator`, by the rules of MODEL.md.
+fn generator_fires(generator: &Generator, i: usize, step: u32) -> bool {
+    match generator {
+        Generator::Times(list) => list.iter().any(|nt| nt.neuron as usize == i && nt.steps.contains(&step)),
+        Generator::Periodic(p) => {
+            model::periodic_fires(step, p.start, p.stop.unwrap_or(u32::MAX), p.isi.get(i), p.phase.get(i))
+        }
+        Generator::Schedule(segments) => {
+            segments.iter().any(|s| model::periodic_fires(step, s.from, s.to, s.isi.get(i), s.phase.get(i)))
+        }
+        Generator::Poisson(p) => {
+            step >= p.start
+                && step < p.stop.unwrap_or(u32::MAX)
+                && model::poisson_fires(p.seed, i as u32, step, model::poisson_threshold(p.p.get(i)))
+        }
+    }
+}
+
+impl Engine for ReferenceEngine {
+    fn name(&self) -> &'static str {
+        "reference"
+    }
+
+    fn step(&mut self) {
+        let step = self.step;
+        let slot = model::current_slot(step);
+        self.fired.clear();
+        for pop in 0..self.layout.names.len() {
+            let base = self.layout.offsets[pop] as usize;
+            for i in 0..self.layout.size(pop) as usize {
+                let neuron = &mut self.neurons[base + i];
+                let spiked = if neuron.model == Model::SpikeSource {
+                    self.stimulus[pop].iter().any(|g| generator_fires(g, i, step))
+                } else {
+                    for channel in 0..3 {
+                        let input = std::mem::take(&mut neuron.ring[channel][slot]);
+                        neuron.traces[channel] =
+                            model::decay_and_add(neuron.alpha[channel], neuron.traces[channel], input as i32);
+                    }
+                    let [exc, inh, gain] = neuron.traces;
+                    let drive = model::combine(neuron.model, exc, inh, gain);
+                    model::membrane_step(&neuron.membrane, &mut neuron.v, &mut neuron.refractory_left, drive)
+                };
+                if spiked {
+                    self.fired.push((base + i) as u32);
+                }
+            }
+        }
+        for &pre in &self.fired {
+            for s in &self.outgoing[pre as usize] {
+                self.neurons[s.post].ring[s.channel][model::arrival_slot(step, s.delay)] += s.weight;
+            }
+        }
+        self.step += 1;
+    }
+
+    fn fired(&self) -> &[u32] {
+        &self.fired
+    }
+
+    fn voltage(&self, population: usize, neuron: u32) -> f32 {
+        self.neurons[(self.layout.offsets[population] + neuron) as usize].v
+    }
+}

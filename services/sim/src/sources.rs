@@ -1,0 +1,245 @@
+//! Event-driven spike sources for the fast engine. Each generator does work proportional to the
+//! spikes it emits (Poisson sources, being independent per step, draw once per neuron per step).
+//! The firing rules themselves are those of MODEL.md, shared with the reference engine.
+
+use s2_proto::model::{self, poisson_fires};
+use s2_proto::{Generator, Segment};
+
+/// All generators of one spike-source population.
+pub(crate) struct SourcePopulation {
+    generators: Vec<Compiled>,
+    /// Step each neuron last fired, to merge generators into at most one spike per step.
+    last_fired: Vec<u32>,
+}
+
+enum Compiled {
+    /// (step, neuron) pairs, sorted, without duplicates; `cursor` is the next one due.
+    Times {
+        events: Vec<(u32, u32)>,
+        cursor: usize,
+    },
+    Schedule(ScheduleWheel),
+    Poisson {
+        seed: u64,
+        thresholds: Vec<u64>,
+        start: u32,
+        stop: u32,
+    },
+}
+
+impl SourcePopulation {
+    pub fn new(size: u32, generators: &[Generator]) -> Self {
+        let generators = generators
+            .iter()
+            .map(|g| match g {
+                Generator::Times(list) => {
+                    let mut events: Vec<(u32, u32)> =
+                        list.iter().flat_map(|nt| nt.steps.iter().map(move |&s| (s, nt.neuron))).collect();
+                    events.sort_unstable();
+                    events.dedup();
+                    Compiled::Times { events, cursor: 0 }
+                }
+                Generator::Periodic(p) => Compiled::Schedule(ScheduleWheel::new(
+                    size,
+                    vec![Segment {
+                        from: p.start,
+                        to: p.stop.unwrap_or(u32::MAX),
+                        isi: p.isi.clone(),
+                        phase: p.phase.clone(),
+                    }],
+                )),
+                Generator::Schedule(segments) => Compiled::Schedule(ScheduleWheel::new(size, segments.clone())),
+                Generator::Poisson(p) => Compiled::Poisson {
+                    seed: p.seed,
+                    thresholds: p.p.expand(size as usize).into_iter().map(model::poisson_threshold).collect(),
+                    start: p.start,
+                    stop: p.stop.unwrap_or(u32::MAX),
+                },
+            })
+            .collect();
+        SourcePopulation { generators, last_fired: vec![u32::MAX; size as usize] }
+    }
+
+    /// Append the neurons (local indices) that fire at `step` to `out`, ascending and distinct.
+    /// Must be called for every step in order, starting at 0.
+    pub fn fire(&mut self, step: u32, out: &mut Vec<u32>) {
+        let start = out.len();
+        let merge = self.generators.len() > 1;
+        for generator in &mut self.generators {
+            let before = out.len();
+            generator.fire(step, out);
+            if merge {
+                // Keep only the first spike of each neuron in this step.
+                let mut kept = before;
+                for k in before..out.len() {
+                    let n = out[k] as usize;
+                    if self.last_fired[n] != step {
+                        self.last_fired[n] = step;
+                        out[kept] = out[k];
+                        kept += 1;
+                    }
+                }
+                out.truncate(kept);
+            }
+        }
+        out[start..].sort_unstable();
+    }
+}
+
+impl Compiled {
+    fn fire(&mut self, step: u32, out: &mut Vec<u32>) {
+        match self {
+            Compiled::Times { events, cursor } => {
+                while let Some(&(s, neuron)) = events.get(*cursor) {
+                    if s > step {
+                        break;
+                    }
+                    if s == step {
+                        out.push(neuron);
+                    }
+                    *cursor += 1;
+                }
+            }
+            Compiled::Schedule(wheel) => wheel.fire(step, out),
+            Compiled::Poisson { seed, thresholds, start, stop } => {
+                if step >= *start && step < *stop {
+                    for (neuron, &threshold) in thresholds.iter().enumerate() {
+                        if poisson_fires(*seed, neuron as u32, step, threshold) {
+                            out.push(neuron as u32);
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Largest timing wheel; longer ISIs wrap around and are re-checked once per revolution.
+const MAX_WHEEL: usize = 4096;
+
+/// Periodic segments driven by a hashed timing wheel: a neuron sits in the bucket of its next
+/// spike step, so a step touches only the neurons due then.
+struct ScheduleWheel {
+    segments: Vec<Segment>,
+    next_segment: usize,
+    /// Index into `segments` of the running segment.
+    active: Option<usize>,
+    next_fire: Vec<u64>,
+    buckets: Vec<Vec<u32>>,
+    mask: usize,
+    spare: Vec<u32>,
+}
+
+impl ScheduleWheel {
+    fn new(size: u32, segments: Vec<Segment>) -> Self {
+        let longest = segments.iter().flat_map(|s| s.isi.values()).max().unwrap_or(1).max(1) as usize;
+        let wheel = longest.next_power_of_two().min(MAX_WHEEL);
+        ScheduleWheel {
+            segments,
+            next_segment: 0,
+            active: None,
+            next_fire: vec![u64::MAX; size as usize],
+            buckets: vec![Vec::new(); wheel],
+            mask: wheel - 1,
+            spare: Vec::new(),
+        }
+    }
+
+    fn clear(&mut self) {
+        self.buckets.iter_mut().for_each(Vec::clear);
+        self.active = None;
+    }
+
+    /// Start segment `index` at `step`: schedule each neuron's first spike at or after `step`.
+    fn activate(&mut self, index: usize, step: u32) {
+        self.clear();
+        let segment = &self.segments[index];
+        for neuron in 0..self.next_fire.len() {
+            let isi = segment.isi.get(neuron) as u64;
+            self.next_fire[neuron] = u64::MAX;
+            if isi == 0 {
+                continue;
+            }
+            let mut first = segment.from as u64 + segment.phase.get(neuron) as u64;
+            if first < step as u64 {
+                first += (step as u64 - first).div_ceil(isi) * isi;
+            }
+            if first < segment.to as u64 {
+                self.next_fire[neuron] = first;
+                self.buckets[first as usize & self.mask].push(neuron as u32);
+            }
+        }
+        self.active = Some(index);
+    }
+
+    fn fire(&mut self, step: u32, out: &mut Vec<u32>) {
+        if self.active.is_some_and(|a| step >= self.segments[a].to) {
+            self.clear();
+        }
+        while self.next_segment < self.segments.len() && self.segments[self.next_segment].from <= step {
+            let index = self.next_segment;
+            self.next_segment += 1;
+            if self.segments[index].to > step {
+                self.activate(index, step);
+            }
+        }
+        let Some(active) = self.active else { return };
+        let segment: &Segment = &self.segments[active];
+        let bucket = step as usize & self.mask;
+        std::mem::swap(&mut self.buckets[bucket], &mut self.spare);
+        for &neuron in &self.spare {
+            let n = neuron as usize;
+            if self.next_fire[n] == step as u64 {
+                out.push(neuron);
+                let next = step as u64 + segment.isi.get(n) as u64;
+                if next < segment.to as u64 {
+                    self.next_fire[n] = next;
+                    self.buckets[next as usize & self.mask].push(neuron);
+                } else {
+                    self.next_fire[n] = u64::MAX;
+                }
+            } else {
+                self.buckets[bucket].push(neuron);
+            }
+        }
+        self.spare.clear();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use s2_proto::{NeuronTimes, PerNeuron, Periodic};
+
+    fn spikes(pop: &mut SourcePopulation, steps: u32) -> Vec<(u32, u32)> {
+        let mut all = Vec::new();
+        let mut out = Vec::new();
+        for step in 0..steps {
+            out.clear();
+            pop.fire(step, &mut out);
+            all.extend(out.iter().map(|&n| (step, n)));
+        }
+        all
+    }
+
+    #[test]
+    fn long_isi_wraps_the_wheel() {
+        let periodic =
+            Generator::Periodic(Periodic { isi: PerNeuron::Scalar(5000), phase: 3.into(), start: 0, stop: None });
+        let mut pop = SourcePopulation::new(1, &[periodic]);
+        assert_eq!(spikes(&mut pop, 12_000), vec![(3, 0), (5003, 0), (10003, 0)]);
+    }
+
+    #[test]
+    fn generators_merge_into_one_spike_per_step() {
+        let times = Generator::Times(vec![NeuronTimes { neuron: 1, steps: vec![4, 4, 2] }]);
+        let periodic = Generator::Periodic(Periodic {
+            isi: PerNeuron::Each(vec![0, 2]),
+            phase: 0.into(),
+            start: 0,
+            stop: Some(6),
+        });
+        let mut pop = SourcePopulation::new(2, &[times, periodic]);
+        assert_eq!(spikes(&mut pop, 8), vec![(0, 1), (2, 1), (4, 1)]);
+    }
+}

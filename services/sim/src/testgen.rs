@@ -1,0 +1,237 @@
+//! Random valid jobs for property tests, here and in other crates (feature `testgen`).
+//!
+//! A job is a pure function of a `u64` seed and a [`Shape`], so a failing case is reproduced
+//! from the seed proptest prints. Every model, connector, generator and recording choice occurs.
+
+use proptest::prelude::*;
+use s2_proto::model::{mix64, MAX_DELAY};
+use s2_proto::*;
+
+/// Bounds on the size of generated jobs.
+#[derive(Debug, Clone, Copy)]
+pub struct Shape {
+    pub max_populations: usize,
+    pub max_size: u32,
+    pub max_projections: usize,
+    pub max_steps: u32,
+}
+
+impl Default for Shape {
+    fn default() -> Self {
+        Shape { max_populations: 5, max_size: 12, max_projections: 7, max_steps: 80 }
+    }
+}
+
+/// Proptest strategy: random valid jobs of `shape`.
+pub fn jobs(shape: Shape) -> impl Strategy<Value = Job> {
+    any::<u64>().prop_map(move |seed| random_job(seed, shape))
+}
+
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        mix64(self.0)
+    }
+    fn below(&mut self, n: u64) -> u64 {
+        self.next() % n.max(1)
+    }
+    fn range(&mut self, lo: i64, hi: i64) -> i64 {
+        lo + self.below((hi - lo + 1) as u64) as i64
+    }
+    fn chance(&mut self, percent: u64) -> bool {
+        self.below(100) < percent
+    }
+    fn float(&mut self, lo: f32, hi: f32) -> f32 {
+        let unit = (self.next() >> 40) as f32 / (1u64 << 24) as f32;
+        lo + (hi - lo) * unit
+    }
+    fn per_neuron_f32(&mut self, size: u32, lo: f32, hi: f32) -> PerNeuron<f32> {
+        if self.chance(50) {
+            PerNeuron::Scalar(self.float(lo, hi))
+        } else {
+            PerNeuron::Each((0..size).map(|_| self.float(lo, hi)).collect())
+        }
+    }
+    fn per_neuron_u32(&mut self, size: u32, hi: u32) -> PerNeuron<u32> {
+        if self.chance(50) {
+            PerNeuron::Scalar(self.below(hi as u64 + 1) as u32)
+        } else {
+            PerNeuron::Each((0..size).map(|_| self.below(hi as u64 + 1) as u32).collect())
+        }
+    }
+    fn weight(&mut self) -> i64 {
+        if self.chance(15) {
+            self.range(-128, 127)
+        } else {
+            self.range(-6, 8)
+        }
+    }
+    fn delay(&mut self) -> u32 {
+        self.below(MAX_DELAY as u64 + 1) as u32
+    }
+}
+
+/// The job of `seed`.
+pub fn random_job(seed: u64, shape: Shape) -> Job {
+    let mut rng = Rng(seed);
+    let steps = 1 + rng.below(shape.max_steps as u64) as u32;
+    let count = 1 + rng.below(shape.max_populations as u64) as usize;
+    let models = [Model::Lif, Model::LifGain, Model::LifGated, Model::SpikeSource];
+    let mut populations: Vec<Population> = (0..count)
+        .map(|i| {
+            let size = 1 + rng.below(shape.max_size as u64) as u32;
+            let model = models[rng.below(4) as usize];
+            let params = Params {
+                theta: rng.per_neuron_f32(size, 0.05, 3.0),
+                beta: rng.per_neuron_f32(size, 0.0, 0.99),
+                bias: rng.per_neuron_f32(size, -0.3, 0.6),
+                refractory: rng.per_neuron_u32(size, 4),
+                alpha_exc: rng.per_neuron_f32(size, 0.0, 0.99),
+                alpha_inh: rng.per_neuron_f32(size, 0.0, 0.99),
+                alpha_gain: rng.per_neuron_f32(size, 0.0, 0.99),
+                v_reset: rng.per_neuron_f32(size, -0.5, 0.3),
+                v_init: rng.per_neuron_f32(size, -1.0, 1.0),
+            };
+            let voltages = match (model, rng.below(3)) {
+                (Model::SpikeSource, _) | (_, 0) => VoltageRecord::None,
+                (_, 1) => VoltageRecord::All,
+                _ => VoltageRecord::Neurons((0..size).filter(|_| rng.chance(40)).collect()),
+            };
+            Population {
+                name: format!("p{i}"),
+                size,
+                model,
+                params,
+                record: Record { spikes: rng.chance(85), voltages },
+            }
+        })
+        .collect();
+    // At least one neuron population, so that there is something to integrate.
+    if populations.iter().all(|p| p.model == Model::SpikeSource) {
+        populations[0].model = Model::Lif;
+    }
+    let targets: Vec<usize> = (0..count).filter(|&i| populations[i].model != Model::SpikeSource).collect();
+
+    let mut projections = Vec::new();
+    for _ in 0..rng.below(shape.max_projections as u64 + 1) {
+        let pre = rng.below(count as u64) as usize;
+        let post = targets[rng.below(targets.len() as u64) as usize];
+        let receptors = populations[post].model.receptors();
+        let receptor = receptors[rng.below(receptors.len() as u64) as usize];
+        let (n_pre, n_post) = (populations[pre].size, populations[post].size);
+        let connector = match rng.below(4) {
+            0 if n_pre == n_post => Connector::OneToOne(Weighted { weight: rng.weight(), delay: rng.delay() }),
+            1 if n_pre == n_post => {
+                Connector::RingShift(RingShift { offset: rng.range(-20, 20), weight: rng.weight(), delay: rng.delay() })
+            }
+            0..=2 => Connector::AllToAll(AllToAll {
+                weight: rng.range(-3, 3),
+                delay: rng.delay(),
+                allow_self: rng.chance(50),
+            }),
+            _ => Connector::List(
+                (0..rng.below(3 * n_pre as u64 + 1))
+                    .map(|_| Synapse {
+                        pre: rng.below(n_pre as u64) as u32,
+                        post: rng.below(n_post as u64) as u32,
+                        weight: rng.weight(),
+                        delay: rng.delay(),
+                    })
+                    .collect(),
+            ),
+        };
+        projections.push(Projection {
+            pre: populations[pre].name.clone(),
+            post: populations[post].name.clone(),
+            receptor,
+            connector,
+        });
+    }
+
+    let network = Network { populations, projections };
+    let stimulus = stimulus_with(&mut rng, &network, steps);
+    Job {
+        format: FORMAT_VERSION,
+        name: format!("random-{seed:016x}"),
+        network,
+        stimulus,
+        run: RunSettings { steps, batch_steps: 1 + rng.below(20) as u32 },
+    }
+}
+
+/// A random stimulus for the spike sources of `network`, as a pure function of `seed`.
+pub fn random_stimulus(seed: u64, network: &Network, steps: u32) -> Vec<SourceStimulus> {
+    stimulus_with(&mut Rng(seed), network, steps)
+}
+
+fn stimulus_with(rng: &mut Rng, network: &Network, steps: u32) -> Vec<SourceStimulus> {
+    let mut stimulus = Vec::new();
+    for pop in network.populations.iter().filter(|p| p.model == Model::SpikeSource) {
+        let size = pop.size;
+        let generators = (0..1 + rng.below(3))
+            .map(|_| match rng.below(4) {
+                0 => Generator::Times(
+                    (0..rng.below(size as u64 + 2))
+                        .map(|_| NeuronTimes {
+                            neuron: rng.below(size as u64) as u32,
+                            steps: (0..rng.below(5)).map(|_| rng.below(steps as u64 + 3) as u32).collect(),
+                        })
+                        .collect(),
+                ),
+                1 => Generator::Periodic(Periodic {
+                    isi: rng.per_neuron_u32(size, 12),
+                    phase: rng.per_neuron_u32(size, 6),
+                    start: rng.below(10) as u32,
+                    stop: rng.chance(50).then(|| 10 + rng.below(steps as u64) as u32),
+                }),
+                2 => {
+                    let mut from = rng.below(5) as u32;
+                    Generator::Schedule(
+                        (0..1 + rng.below(3))
+                            .map(|_| {
+                                let to = from + 1 + rng.below(steps as u64 / 2 + 2) as u32;
+                                let segment = Segment {
+                                    from,
+                                    to,
+                                    isi: rng.per_neuron_u32(size, 9),
+                                    phase: rng.per_neuron_u32(size, 4),
+                                };
+                                from = to + rng.below(3) as u32;
+                                segment
+                            })
+                            .collect(),
+                    )
+                }
+                _ => Generator::Poisson(Poisson {
+                    p: if rng.chance(50) {
+                        PerNeuron::Scalar(rng.float(0.0, 0.5) as f64)
+                    } else {
+                        PerNeuron::Each((0..size).map(|_| rng.float(0.0, 0.5) as f64).collect())
+                    },
+                    seed: rng.next(),
+                    start: rng.below(5) as u32,
+                    stop: rng.chance(50).then(|| 5 + rng.below(steps as u64) as u32),
+                }),
+            })
+            .collect();
+        stimulus.push(SourceStimulus { population: pop.name.clone(), generators });
+    }
+    stimulus
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn generated_jobs_are_valid() {
+        for seed in 0..2000 {
+            let job = random_job(seed, Shape::default());
+            if let Err(e) = validate(&job, &Limits::default()) {
+                panic!("seed {seed}: {e}");
+            }
+        }
+    }
+}
