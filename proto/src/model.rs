@@ -23,21 +23,33 @@ pub fn current_slot(step: u32) -> usize {
     step as usize % DELAY_SLOTS
 }
 
+/// Replace a subnormal (or zero) result by +0.0. Decaying traces and membranes would otherwise
+/// spend hundreds of steps in the subnormal range, where x86 arithmetic is ~100× slower, for
+/// values far below any threshold. NaN is kept (it compares false, so it never fires).
+#[inline(always)]
+pub fn flush_subnormal(x: f32) -> f32 {
+    if x.abs() < f32::MIN_POSITIVE {
+        0.0
+    } else {
+        x
+    }
+}
+
 /// Step 2 of MODEL.md: decay a synaptic trace, then add this step's exact integer input.
 #[inline(always)]
 pub fn decay_and_add(alpha: f32, trace: f32, input: i32) -> f32 {
-    alpha * trace + input as f32
+    flush_subnormal(alpha * trace + input as f32)
 }
 
 /// Step 3 of MODEL.md: the synaptic drive S from the three traces (unused channels are ignored).
 #[inline(always)]
 pub fn combine(model: Model, exc: f32, inh: f32, gain: f32) -> f32 {
-    match model {
+    flush_subnormal(match model {
         Model::Lif => exc - inh,
         Model::LifGain => exc * gain,
         Model::LifGated => exc * gain - inh,
         Model::SpikeSource => 0.0,
-    }
+    })
 }
 
 /// Constant parameters of one neuron's membrane.
@@ -57,7 +69,7 @@ pub struct Membrane {
 #[inline(always)]
 pub fn membrane_step(m: &Membrane, v: &mut f32, refractory_left: &mut u32, drive: f32) -> bool {
     let held = *refractory_left > 0;
-    let updated = (m.beta * *v + drive) + m.bias;
+    let updated = flush_subnormal((m.beta * *v + drive) + m.bias);
     let candidate = if held { *v } else { updated };
     let spiked = !held & (candidate >= m.theta);
     *v = if spiked { m.v_reset } else { candidate };
@@ -144,6 +156,15 @@ mod tests {
         assert_eq!(combine(Model::Lif, 3.0, 1.0, 9.0), 2.0);
         assert_eq!(combine(Model::LifGain, 3.0, 9.0, 2.0), 6.0);
         assert_eq!(combine(Model::LifGated, 3.0, 1.0, 2.0), 5.0);
+    }
+
+    #[test]
+    fn subnormal_results_flush_to_positive_zero() {
+        assert_eq!(decay_and_add(0.5, f32::MIN_POSITIVE, 0).to_bits(), 0);
+        assert_eq!(decay_and_add(0.5, -f32::MIN_POSITIVE, 0).to_bits(), 0);
+        assert_eq!(decay_and_add(0.5, 4.0 * f32::MIN_POSITIVE, 0), 2.0 * f32::MIN_POSITIVE);
+        assert_eq!(combine(Model::LifGain, f32::MIN_POSITIVE, 0.0, 0.5).to_bits(), 0);
+        assert!(flush_subnormal(f32::NAN).is_nan());
     }
 
     #[test]

@@ -1,1 +1,99 @@
-fn main() {}
+//! Time per step of the paper's sequence generator, as the paper measured it: for each N, 50
+//! warm-up steps, then 150 timed steps; we print the median over all timed steps of several
+//! trials. The reference engine runs the same job in the same process as the baseline.
+//!
+//! `cargo bench -p s2-sim --bench step` (add `-- --quick` for fewer trials).
+
+use s2_proto::Limits;
+use s2_sim::seqgen::{design, SeqGenParams};
+use s2_sim::{BatchEngine, Engine, FastEngine, ReferenceEngine};
+use std::time::Instant;
+
+const WARMUP: u32 = 50;
+const TIMED: u32 = 150;
+
+fn params(nodes: u32, steps: u32) -> SeqGenParams {
+    SeqGenParams { nodes, steps, ..SeqGenParams::default() }
+}
+
+/// Median and mean per-step time in µs over `trials` fresh runs.
+fn per_step(trials: usize, mut make: impl FnMut() -> Box<dyn Engine>) -> (f64, f64) {
+    let mut samples = Vec::with_capacity(trials * TIMED as usize);
+    for _ in 0..trials {
+        let mut engine = make();
+        for _ in 0..WARMUP {
+            engine.step();
+        }
+        for _ in 0..TIMED {
+            let started = Instant::now();
+            engine.step();
+            std::hint::black_box(engine.fired());
+            samples.push(started.elapsed().as_secs_f64() * 1e6);
+        }
+    }
+    let mean = samples.iter().sum::<f64>() / samples.len() as f64;
+    samples.sort_by(f64::total_cmp);
+    (samples[samples.len() / 2], mean)
+}
+
+fn resident_bytes() -> Option<u64> {
+    let statm = std::fs::read_to_string("/proc/self/statm").ok()?;
+    Some(statm.split_whitespace().nth(1)?.parse::<u64>().ok()? * 4096)
+}
+
+fn main() {
+    let quick = std::env::args().any(|a| a == "--quick");
+    let trials = if quick { 5 } else { 40 };
+    let limits = Limits::default();
+    println!("sequence generator, time per step (median of {trials}×{TIMED} steps after {WARMUP} warm-up)");
+    println!("{:>7} {:>9} {:>12} {:>12} {:>12} {:>9}", "N", "neurons", "fast µs", "fast mean", "ref µs", "ref/fast");
+    let mut n = 4;
+    while n <= 512 {
+        let job = design(&params(n, WARMUP + TIMED)).expect("paper-sized designs are valid").job;
+        let (fast, fast_mean) = per_step(trials, || Box::new(FastEngine::new(&job, &limits).unwrap()));
+        let (reference, _) = per_step(trials.min(10), || Box::new(ReferenceEngine::new(&job, &limits).unwrap()));
+        println!("{n:>7} {:>9} {fast:>12.3} {fast_mean:>12.3} {reference:>12.3} {:>9.1}", 8 * n, reference / fast);
+        n *= 2;
+    }
+
+    let big = 65_536;
+    let before = resident_bytes();
+    let job = design(&params(big, WARMUP + TIMED)).unwrap().job;
+    let (fast, fast_mean) = per_step(if quick { 1 } else { 3 }, || Box::new(FastEngine::new(&job, &limits).unwrap()));
+    let grown = resident_bytes().zip(before).map(|(a, b)| a.saturating_sub(b));
+    println!(
+        "{big:>7} {:>9} {fast:>12.3} {fast_mean:>12.3} {:>12} {:>9}   (resident growth {} MiB, {} B/neuron)",
+        8 * big,
+        "-",
+        "-",
+        grown.map_or("?".into(), |g| format!("{:.1}", g as f64 / (1 << 20) as f64)),
+        grown.map_or("?".into(), |g| format!("{:.0}", g as f64 / (8 * big) as f64)),
+    );
+
+    // Batch throughput: M = 45 copies of N = 32 with 45 different readout ISIs (the fit's batch).
+    let steps = 2000;
+    let base = params(32, steps);
+    let stimuli: Vec<_> = (5..50)
+        .map(|isi| {
+            let mut p = base.clone();
+            p.control.radius_isi = isi.into();
+            p.control.stimulus(steps)
+        })
+        .collect();
+    let network = design(&base).unwrap().job.network;
+    let run = design(&base).unwrap().job.run;
+    for threads in [1, 2] {
+        let batch = BatchEngine::new(&network, &stimuli, &run, &limits).unwrap();
+        let copies = batch.copies();
+        let started = Instant::now();
+        let results = batch.run(threads);
+        let wall = started.elapsed().as_secs_f64();
+        let updates = copies as f64 * (4 * 32) as f64 * steps as f64;
+        let spikes: u64 = results.iter().map(|r| r.summary.total_spikes).sum();
+        println!(
+            "batch M={copies} N=32 steps={steps} threads={threads}: {:.3} s, {:.1} M neuron-updates/s, {spikes} spikes",
+            wall,
+            updates / wall / 1e6
+        );
+    }
+}

@@ -25,6 +25,9 @@ proptest! {
         let reference = run(&mut ReferenceEngine::new(&job, &Limits::default()).unwrap(), &job);
         let fast = run_fast(&job);
         prop_assert_eq!(observable(&fast), observable(&reference));
+        let mut portable = FastEngine::new(&job, &Limits::default()).unwrap();
+        portable.use_baseline_simd();
+        prop_assert_eq!(observable(&run(&mut portable, &job)), observable(&reference));
     }
 
     #[test]

@@ -16,14 +16,46 @@ pub(crate) struct Topology {
     outgoing: Vec<Vec<Fanout>>,
 }
 
+/// Which build of the neuron loop runs. The wider builds do the same IEEE operations in the same
+/// order in wider registers (no FMA is enabled), so every build gives identical bits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Simd {
+    Baseline,
+    #[cfg(target_arch = "x86_64")]
+    Avx2,
+    #[cfg(target_arch = "x86_64")]
+    Avx512,
+}
+
+impl Simd {
+    fn detect() -> Simd {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx512f")
+                && std::is_x86_feature_detected!("avx512bw")
+                && std::is_x86_feature_detected!("avx512vl")
+            {
+                return Simd::Avx512;
+            }
+            if std::is_x86_feature_detected!("avx2") {
+                return Simd::Avx2;
+            }
+        }
+        Simd::Baseline
+    }
+}
+
 enum PopulationTopology {
     Neurons(Box<NeuronParams>),
     Sources { size: u32 },
 }
 
+/// Per-neuron parameter arrays; when every neuron of the population shares every value
+/// (`uniform`), each array holds one entry, which the loop keeps in a register.
 struct NeuronParams {
     model: Model,
     size: usize,
+    uniform: bool,
     theta: Vec<f32>,
     beta: Vec<f32>,
     bias: Vec<f32>,
@@ -31,8 +63,43 @@ struct NeuronParams {
     v_init: Vec<f32>,
     refractory: Vec<u32>,
     alpha: [Vec<f32>; 3],
-    /// Channels some projection targets; the others keep a zero trace and no ring.
-    used: [bool; 3],
+}
+
+impl NeuronParams {
+    fn new(model: Model, size: usize, p: &s2_proto::Params) -> Self {
+        let mut params = NeuronParams {
+            model,
+            size,
+            uniform: false,
+            theta: p.theta.expand(size),
+            beta: p.beta.expand(size),
+            bias: p.bias.expand(size),
+            v_reset: p.v_reset.expand(size),
+            v_init: p.v_init.expand(size),
+            refractory: p.refractory.expand(size),
+            alpha: Receptor::ALL.map(|r| p.alpha(r).expand(size)),
+        };
+        // Padding neurons of a non-uniform population never reach their threshold.
+        let full = padded(size);
+        params.theta.resize(full, f32::INFINITY);
+        for v in [&mut params.beta, &mut params.bias, &mut params.v_reset, &mut params.v_init] {
+            v.resize(full, 0.0);
+        }
+        params.alpha.iter_mut().for_each(|v| v.resize(full, 0.0));
+        params.refractory.resize(full, 0);
+        let same = |values: &[f32]| values[..size].windows(2).all(|w| w[0].to_bits() == w[1].to_bits());
+        let floats = [&params.theta, &params.beta, &params.bias, &params.v_reset];
+        params.uniform = floats.iter().chain(&params.alpha.each_ref()).all(|v| same(v))
+            && params.refractory[..size].windows(2).all(|w| w[0] == w[1]);
+        if params.uniform {
+            for v in [&mut params.theta, &mut params.beta, &mut params.bias, &mut params.v_reset] {
+                v.truncate(1);
+            }
+            params.alpha.iter_mut().for_each(|v| v.truncate(1));
+            params.refractory.truncate(1);
+        }
+        params
+    }
 }
 
 /// One projection seen from its pre population.
@@ -80,7 +147,7 @@ impl Topology {
     pub fn compile(network: &Network) -> Topology {
         let layout = Layout::of(network);
         let index = |name: &str| layout.names.iter().position(|n| n == name).unwrap();
-        let mut populations: Vec<PopulationTopology> = network
+        let populations: Vec<PopulationTopology> = network
             .populations
             .iter()
             .map(|pop| {
@@ -88,18 +155,7 @@ impl Topology {
                 let p = &pop.params;
                 match pop.model {
                     Model::SpikeSource => PopulationTopology::Sources { size: pop.size },
-                    model => PopulationTopology::Neurons(Box::new(NeuronParams {
-                        model,
-                        size,
-                        theta: p.theta.expand(size),
-                        beta: p.beta.expand(size),
-                        bias: p.bias.expand(size),
-                        v_reset: p.v_reset.expand(size),
-                        v_init: p.v_init.expand(size),
-                        refractory: p.refractory.expand(size),
-                        alpha: Receptor::ALL.map(|r| p.alpha(r).expand(size)),
-                        used: [false; 3],
-                    })),
+                    model => PopulationTopology::Neurons(Box::new(NeuronParams::new(model, size, p))),
                 }
             })
             .collect();
@@ -107,9 +163,6 @@ impl Topology {
         for proj in &network.projections {
             let (pre, post) = (index(&proj.pre), index(&proj.post));
             let channel = proj.receptor.index();
-            if let PopulationTopology::Neurons(params) = &mut populations[post] {
-                params.used[channel] = true;
-            }
             let (n_pre, n_post) = (layout.size(pre), layout.size(post));
             let fanout = match &proj.connector {
                 Connector::OneToOne(w) => Fanout::OneToOne { post, channel, weight: w.weight as i32, delay: w.delay },
@@ -166,6 +219,7 @@ struct NeuronState {
     v: Vec<f32>,
     refractory_left: Vec<u32>,
     traces: [Vec<f32>; 3],
+    /// A ring for each channel of the model; `None` for channels the model lacks.
     rings: [Option<Ring>; 3],
     spiked: Vec<u8>,
 }
@@ -177,6 +231,7 @@ enum PopulationState {
 
 pub struct FastEngine {
     topology: Arc<Topology>,
+    simd: Simd,
     populations: Vec<PopulationState>,
     step: u32,
     fired: Vec<u32>,
@@ -200,13 +255,15 @@ impl FastEngine {
             .map(|(p, pop)| match pop {
                 PopulationTopology::Neurons(params) => PopulationState::Neurons(Box::new(NeuronState {
                     v: params.v_init.clone(),
-                    refractory_left: vec![0; params.size],
-                    traces: std::array::from_fn(|_| vec![0.0; params.size]),
-                    rings: std::array::from_fn(|c| {
-                        params.used[c]
-                            .then(|| Ring { pending: vec![0; params.size * DELAY_SLOTS], broadcast: [0; DELAY_SLOTS] })
+                    refractory_left: vec![0; padded(params.size)],
+                    traces: std::array::from_fn(|_| vec![0.0; padded(params.size)]),
+                    rings: Receptor::ALL.map(|r| {
+                        params.model.receptors().contains(&r).then(|| Ring {
+                            pending: vec![0; padded(params.size) * DELAY_SLOTS],
+                            broadcast: [0; DELAY_SLOTS],
+                        })
                     }),
-                    spiked: vec![0; params.size],
+                    spiked: vec![0; padded(params.size)],
                 })),
                 PopulationTopology::Sources { size } => {
                     let name = &topology.layout.names[p];
@@ -222,6 +279,7 @@ impl FastEngine {
         let count = topology.populations.len();
         FastEngine {
             topology,
+            simd: Simd::detect(),
             populations,
             step: 0,
             fired: Vec::new(),
@@ -231,55 +289,126 @@ impl FastEngine {
     }
 }
 
-/// Deliver this step's slot of every channel and decay the traces (steps 1–2 of MODEL.md).
-fn deliver(params: &NeuronParams, state: &mut NeuronState, slot: usize) {
-    let n = params.size;
-    for channel in 0..3 {
-        let Some(ring) = &mut state.rings[channel] else { continue };
-        let broadcast = std::mem::take(&mut ring.broadcast[slot]);
-        let pending = &mut ring.pending[slot * n..(slot + 1) * n];
-        let trace = &mut state.traces[channel][..n];
-        let alpha = &params.alpha[channel][..n];
-        for ((input, s), &a) in pending.iter_mut().zip(trace.iter_mut()).zip(alpha) {
-            *s = model::decay_and_add(a, *s, *input + broadcast);
-            *input = 0;
-        }
-    }
+/// Per-neuron arrays are padded to a multiple of this (one AVX-512 register of f32), so that
+/// the vector loop needs no scalar remainder.
+const LANES: usize = 16;
+
+fn padded(size: usize) -> usize {
+    size.div_ceil(LANES) * LANES
 }
 
-/// Combine channels and update membranes (steps 3–6 of MODEL.md); marks spikes in `spiked`.
-#[inline(always)]
-fn integrate(params: &NeuronParams, state: &mut NeuronState, combine: impl Fn(f32, f32, f32) -> f32) {
-    let n = params.size;
-    let (theta, beta, bias, v_reset, refractory) =
-        (&params.theta[..n], &params.beta[..n], &params.bias[..n], &params.v_reset[..n], &params.refractory[..n]);
-    let [exc, inh, gain] = &state.traces;
-    let (exc, inh, gain) = (&exc[..n], &inh[..n], &gain[..n]);
-    let (v, left, spiked) = (&mut state.v[..n], &mut state.refractory_left[..n], &mut state.spiked[..n]);
-    for i in 0..n {
-        let membrane =
-            Membrane { theta: theta[i], beta: beta[i], bias: bias[i], v_reset: v_reset[i], refractory: refractory[i] };
-        spiked[i] = model::membrane_step(&membrane, &mut v[i], &mut left[i], combine(exc[i], inh[i], gain[i])) as u8;
-    }
+/// The slices of one channel for the current step.
+struct Channel<'a> {
+    pending: &'a mut [i32],
+    broadcast: i32,
+    trace: &'a mut [f32],
+    alpha: &'a [f32],
 }
 
-fn update(params: &NeuronParams, state: &mut NeuronState, slot: usize, base: u32, fired: &mut Vec<u32>) {
-    deliver(params, state, slot);
-    match params.model {
-        Model::Lif => integrate(params, state, |e, i, g| model::combine(Model::Lif, e, i, g)),
-        Model::LifGain => integrate(params, state, |e, i, g| model::combine(Model::LifGain, e, i, g)),
-        Model::LifGated => integrate(params, state, |e, i, g| model::combine(Model::LifGated, e, i, g)),
-        Model::SpikeSource => unreachable!("sources have no membrane"),
-    }
-    // Spikes are rare: skip 16 neurons at a time while none fired.
-    for (c, chunk) in state.spiked.chunks(16).enumerate() {
-        if chunk.iter().fold(0u8, |acc, &s| acc | s) != 0 {
-            for (k, &s) in chunk.iter().enumerate() {
-                if s != 0 {
-                    fired.push(base + (c * 16 + k) as u32);
-                }
+fn channel<'a>(trace: &'a mut [f32], ring: &'a mut Option<Ring>, alpha: &'a [f32], slot: usize) -> Channel<'a> {
+    match ring {
+        Some(ring) => {
+            let n = trace.len();
+            Channel {
+                pending: &mut ring.pending[slot * n..(slot + 1) * n],
+                broadcast: std::mem::take(&mut ring.broadcast[slot]),
+                trace,
+                alpha,
             }
         }
+        None => Channel { pending: &mut [], broadcast: 0, trace: &mut [], alpha: &[] },
+    }
+}
+
+impl Channel<'_> {
+    /// Steps 1–2 of MODEL.md for neuron `i`: take the slot's exact input, decay, add.
+    #[inline(always)]
+    fn deliver<const UNIFORM: bool>(&mut self, i: usize) -> f32 {
+        let input = self.pending[i] + self.broadcast;
+        self.pending[i] = 0;
+        let alpha = if UNIFORM { self.alpha[0] } else { self.alpha[i] };
+        self.trace[i] = model::decay_and_add(alpha, self.trace[i], input);
+        self.trace[i]
+    }
+}
+
+/// One step of a neuron population, all of MODEL.md's steps 1–6 in one pass over the neurons
+/// (padding included, so the vector loop needs no remainder). `EXC`, `INH`, `GAIN` say which
+/// channels the model has; the loop is compiled once per model and per uniform/per-neuron
+/// parameters. Returns whether any neuron spiked.
+#[inline(always)]
+fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: bool>(
+    model: Model,
+    params: &NeuronParams,
+    state: &mut NeuronState,
+    slot: usize,
+) -> bool {
+    let NeuronState { v, refractory_left, traces, rings, spiked } = state;
+    let n = v.len();
+    let k = if UNIFORM { 1 } else { n };
+    let [t_exc, t_inh, t_gain] = traces;
+    let [r_exc, r_inh, r_gain] = rings;
+    let [a_exc, a_inh, a_gain] = &params.alpha;
+    let mut exc = channel(t_exc, r_exc, a_exc, slot);
+    let mut inh = channel(t_inh, r_inh, a_inh, slot);
+    let mut gain = channel(t_gain, r_gain, a_gain, slot);
+    let (theta, beta, bias) = (&params.theta[..k], &params.beta[..k], &params.bias[..k]);
+    let (v_reset, refractory) = (&params.v_reset[..k], &params.refractory[..k]);
+    let (v, left, spiked) = (&mut v[..n], &mut refractory_left[..n], &mut spiked[..n]);
+    let mut any = 0u8;
+    for i in 0..n {
+        let e = if EXC { exc.deliver::<UNIFORM>(i) } else { 0.0 };
+        let h = if INH { inh.deliver::<UNIFORM>(i) } else { 0.0 };
+        let g = if GAIN { gain.deliver::<UNIFORM>(i) } else { 0.0 };
+        let j = if UNIFORM { 0 } else { i };
+        let membrane =
+            Membrane { theta: theta[j], beta: beta[j], bias: bias[j], v_reset: v_reset[j], refractory: refractory[j] };
+        let fired = model::membrane_step(&membrane, &mut v[i], &mut left[i], model::combine(model, e, h, g)) as u8;
+        spiked[i] = fired;
+        any |= fired;
+    }
+    any != 0
+}
+
+/// Dispatch on the model so that each gets its own loop.
+#[inline(always)]
+fn integrate_model(params: &NeuronParams, state: &mut NeuronState, slot: usize) -> bool {
+    match (params.model, params.uniform) {
+        (Model::Lif, false) => integrate::<true, true, false, false>(Model::Lif, params, state, slot),
+        (Model::Lif, true) => integrate::<true, true, false, true>(Model::Lif, params, state, slot),
+        (Model::LifGain, false) => integrate::<true, false, true, false>(Model::LifGain, params, state, slot),
+        (Model::LifGain, true) => integrate::<true, false, true, true>(Model::LifGain, params, state, slot),
+        (Model::LifGated, false) => integrate::<true, true, true, false>(Model::LifGated, params, state, slot),
+        (Model::LifGated, true) => integrate::<true, true, true, true>(Model::LifGated, params, state, slot),
+        (Model::SpikeSource, _) => unreachable!("sources have no membrane"),
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn integrate_avx2(params: &NeuronParams, state: &mut NeuronState, slot: usize) -> bool {
+    integrate_model(params, state, slot)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+fn integrate_avx512(params: &NeuronParams, state: &mut NeuronState, slot: usize) -> bool {
+    integrate_model(params, state, slot)
+}
+
+fn update(params: &NeuronParams, state: &mut NeuronState, slot: usize, simd: Simd, base: u32, fired: &mut Vec<u32>) {
+    let any = match simd {
+        Simd::Baseline => integrate_model(params, state, slot),
+        // SAFETY: `Simd::detect` chose these only where the CPU reported the features.
+        #[cfg(target_arch = "x86_64")]
+        Simd::Avx2 => unsafe { integrate_avx2(params, state, slot) },
+        #[cfg(target_arch = "x86_64")]
+        Simd::Avx512 => unsafe { integrate_avx512(params, state, slot) },
+    };
+    if any {
+        // Padding neurons of a uniform population may spike; they are not part of the network.
+        let spiked = &state.spiked[..params.size];
+        fired.extend(spiked.iter().enumerate().filter(|(_, &s)| s != 0).map(|(i, _)| base + i as u32));
     }
 }
 
@@ -290,6 +419,14 @@ fn ring_of(populations: &mut [PopulationState], post: usize, channel: usize) -> 
             (state.rings[channel].as_mut().expect("targeted channels have a ring"), size)
         }
         PopulationState::Sources(_) => unreachable!("validation forbids projections onto sources"),
+    }
+}
+
+#[cfg(test)]
+impl FastEngine {
+    /// Run the portable build of the neuron loop, to check it against the wider builds.
+    pub(crate) fn use_baseline_simd(&mut self) {
+        self.simd = Simd::Baseline;
     }
 }
 
@@ -344,7 +481,7 @@ impl Engine for FastEngine {
             let base = topology.layout.offsets[p];
             match (pop, state) {
                 (PopulationTopology::Neurons(params), PopulationState::Neurons(state)) => {
-                    update(params, state, slot, base, &mut self.fired)
+                    update(params, state, slot, self.simd, base, &mut self.fired)
                 }
                 (PopulationTopology::Sources { .. }, PopulationState::Sources(sources)) => {
                     self.scratch.clear();

@@ -13,6 +13,7 @@ mod equivalence_tests;
 mod fast;
 mod record;
 mod reference;
+pub mod seqgen;
 mod sources;
 #[cfg(any(test, feature = "testgen"))]
 pub mod testgen;

@@ -1,0 +1,130 @@
+//! The spiking sequence generator of Nourse & Quinn: a winner-take-all (WTA) ring of LIF neurons
+//! with ascending and descending rotation populations and a readout population of gain neurons.
+//!
+//! [`design`] derives every weight and decay from a few free parameters by the paper's tuning
+//! rules ([`Tuning`]); [`Control`] turns kick, direction, speed and radius into a procedural
+//! stimulus. The output is an ordinary [`Job`] with structured connectors, so it scales to large N.
+//!
+//! Choices the paper leaves open (it omits its connectivity figure), each made so that the
+//! behaviours its figures show hold, and each checked by the tests of this module:
+//! - WTA neurons have no membrane memory (`beta = 0`) and no bias: V is the synaptic drive, so the
+//!   tuning rules, written for the traces, hold exactly for V.
+//! - The inhibitory trace decays with the same `alpha_ex` as the excitatory one; the global
+//!   inhibition bound of the paper is derived under that assumption.
+//! - `alpha_ex` is the paper's lower bound plus `alpha_margin` of the gap from the bound to 1,
+//!   so that it clears the strict inequality for every T_ISI.
+//! - Accessory→WTA weight (and the kick weight) is `ceil(theta + w_inh / (1 − alpha_ex^T_ISI) + eps)`:
+//!   the peak steady-state inhibitory trace of a silent WTA neuron plus the threshold, so one
+//!   accessory spike always makes the next node fire.
+//! - Rotation and readout neurons take WTA excitation with weight 1 and `alpha_ex`, modulatory
+//!   spikes on their gain channel with weight `w_mod`, and have no refractory period. With
+//!   unity gain they would just reach `theta_rot`; the modulatory rate sets the gain above one and
+//!   so the time to threshold (dwell per node) or the firing rate (radius).
+
+mod tuning;
+
+pub use tuning::{design, Design, SeqGenError, SeqGenParams, Tuning};
+
+use s2_proto::{Generator, NeuronTimes, PerNeuron, Periodic, Segment, SourceStimulus};
+
+/// Names of the populations of a designed network.
+pub mod names {
+    pub const WTA: &str = "wta";
+    pub const ASCENDING: &str = "ascending";
+    pub const DESCENDING: &str = "descending";
+    pub const READOUT: &str = "readout";
+    pub const KICK: &str = "kick";
+    pub const ASCENDING_DRIVE: &str = "ascending_drive";
+    pub const DESCENDING_DRIVE: &str = "descending_drive";
+    pub const READOUT_DRIVE: &str = "readout_drive";
+}
+
+/// Direction of rotation: which rotation population is driven.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Direction {
+    /// Active node index increases.
+    Ascending,
+    /// Active node index decreases.
+    Descending,
+    /// Neither rotation population is driven: the active node holds.
+    Hold,
+}
+
+/// The run-time control of a sequence generator, turned into procedural stimulus.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Control {
+    /// WTA node that the kick starts, and the step of the kick.
+    pub kick_node: u32,
+    pub kick_step: u32,
+    /// Direction from step 0, then changes at the given steps (ascending step order).
+    pub direction: Direction,
+    pub direction_changes: Vec<(u32, Direction)>,
+    /// Modulatory ISI of the rotation populations per node (speed): smaller is faster.
+    pub speed_isi: PerNeuron<u32>,
+    /// Modulatory ISI of the readout population per node (radius): smaller is larger.
+    pub radius_isi: PerNeuron<u32>,
+}
+
+impl Default for Control {
+    fn default() -> Self {
+        Control {
+            kick_node: 0,
+            kick_step: 0,
+            direction: Direction::Ascending,
+            direction_changes: Vec::new(),
+            speed_isi: PerNeuron::Scalar(10),
+            radius_isi: PerNeuron::Scalar(10),
+        }
+    }
+}
+
+impl Control {
+    /// The stimulus of the four source populations for a run of `steps`.
+    pub fn stimulus(&self, steps: u32) -> Vec<SourceStimulus> {
+        let mut spans: Vec<(u32, u32, Direction)> = Vec::new();
+        let mut from = 0;
+        let mut current = self.direction;
+        for &(at, next) in &self.direction_changes {
+            let at = at.min(steps);
+            if at > from {
+                spans.push((from, at, current));
+            }
+            from = from.max(at);
+            current = next;
+        }
+        if steps > from {
+            spans.push((from, steps, current));
+        }
+        let drive = |wanted: Direction| {
+            let segments: Vec<Segment> = spans
+                .iter()
+                .filter(|&&(_, _, d)| d == wanted)
+                .map(|&(from, to, _)| Segment { from, to, isi: self.speed_isi.clone(), phase: PerNeuron::Scalar(0) })
+                .collect();
+            Generator::Schedule(segments)
+        };
+        vec![
+            SourceStimulus {
+                population: names::KICK.into(),
+                generators: vec![Generator::Times(vec![NeuronTimes {
+                    neuron: self.kick_node,
+                    steps: vec![self.kick_step],
+                }])],
+            },
+            SourceStimulus { population: names::ASCENDING_DRIVE.into(), generators: vec![drive(Direction::Ascending)] },
+            SourceStimulus {
+                population: names::DESCENDING_DRIVE.into(),
+                generators: vec![drive(Direction::Descending)],
+            },
+            SourceStimulus {
+                population: names::READOUT_DRIVE.into(),
+                generators: vec![Generator::Periodic(Periodic {
+                    isi: self.radius_isi.clone(),
+                    phase: PerNeuron::Scalar(0),
+                    start: 0,
+                    stop: None,
+                })],
+            },
+        ]
+    }
+}

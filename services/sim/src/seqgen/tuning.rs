@@ -1,0 +1,253 @@
+//! The paper's tuning rules: from (N, T_ISI, theta, eps, …) to every weight and decay.
+
+use super::{names, Control};
+use s2_proto::model::{self, Membrane};
+use s2_proto::*;
+
+/// The free parameters of a sequence generator, with the paper's defaults.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SeqGenParams {
+    /// Number of WTA nodes.
+    pub nodes: u32,
+    /// Inter-spike interval of the active WTA neuron, in steps (≥ 2).
+    pub t_isi: u32,
+    /// WTA firing threshold.
+    pub theta: f32,
+    /// The small constant of the tuning rules.
+    pub eps: f32,
+    /// Share of the gap between alpha_ex's lower bound and 1 added to the bound.
+    pub alpha_margin: f32,
+    /// Decay of the rotation and readout gain traces (the paper: 0.99).
+    pub alpha_gain: f32,
+    /// Membrane decay of rotation and readout neurons (the paper: 0.99).
+    pub beta_rot: f32,
+    /// Weight of a modulatory spike on the gain channel.
+    pub w_mod: i64,
+    /// Steps to run and the control that makes the stimulus.
+    pub steps: u32,
+    pub control: Control,
+    /// Record membrane voltages of the WTA.
+    pub record_voltages: bool,
+}
+
+impl Default for SeqGenParams {
+    fn default() -> Self {
+        SeqGenParams {
+            nodes: 5,
+            t_isi: 10,
+            theta: 1.0,
+            eps: 0.01,
+            alpha_margin: 0.1,
+            alpha_gain: 0.99,
+            beta_rot: 0.99,
+            w_mod: 1,
+            steps: 500,
+            control: Control::default(),
+            record_voltages: false,
+        }
+    }
+}
+
+/// Every value the tuning rules derive.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tuning {
+    /// T_ref = T_ISI − 1.
+    pub t_ref: u32,
+    /// w_ii = ceil(theta + eps).
+    pub w_self: i64,
+    /// alpha_ex > (theta / w_ii)^(1 / (T_ISI − 1)).
+    pub alpha_ex: f32,
+    /// w_(i≠j) > w_ii·alpha^T / (1 − alpha^T) + w_ii.
+    pub w_inh: i64,
+    /// Accessory→WTA and kick weight: beats the peak inhibition of a silent node.
+    pub w_accessory: i64,
+    /// Rotation/readout threshold: steady-state voltage with unity gain, minus eps.
+    pub theta_rot: f32,
+}
+
+/// A designed network: the job and the values that made it.
+#[derive(Debug, Clone)]
+pub struct Design {
+    pub job: Job,
+    pub tuning: Tuning,
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SeqGenError {
+    #[error("{field}: {message}")]
+    Parameter { field: &'static str, message: String },
+    #[error("rule {rule} needs weight {value}, outside int8 (-128..=127); lower theta or T_ISI")]
+    Int8 { rule: &'static str, value: f64 },
+    #[error("the designed job is invalid: {0}")]
+    Invalid(#[from] SpecErrors),
+}
+
+fn parameter(field: &'static str, message: impl Into<String>) -> SeqGenError {
+    SeqGenError::Parameter { field, message: message.into() }
+}
+
+fn int8(rule: &'static str, value: f64) -> Result<i64, SeqGenError> {
+    if value.is_finite() && (-128.0..=127.0).contains(&value) {
+        Ok(value as i64)
+    } else {
+        Err(SeqGenError::Int8 { rule, value })
+    }
+}
+
+impl SeqGenParams {
+    fn check(&self) -> Result<(), SeqGenError> {
+        if self.nodes < 2 {
+            return Err(parameter("nodes", format!("a ring needs at least 2 nodes, got {}", self.nodes)));
+        }
+        if self.t_isi < 2 {
+            return Err(parameter("t_isi", format!("must be at least 2, got {}", self.t_isi)));
+        }
+        if !(self.theta > 0.0 && self.theta.is_finite()) {
+            return Err(parameter("theta", format!("must be > 0, got {}", self.theta)));
+        }
+        if !(self.eps > 0.0 && self.eps < 1.0) {
+            return Err(parameter("eps", format!("must be in (0, 1), got {}", self.eps)));
+        }
+        if !(0.0..1.0).contains(&self.alpha_margin) {
+            return Err(parameter("alpha_margin", format!("must be in [0, 1), got {}", self.alpha_margin)));
+        }
+        for (field, v) in [("alpha_gain", self.alpha_gain), ("beta_rot", self.beta_rot)] {
+            if !(0.0..1.0).contains(&v) {
+                return Err(parameter(field, format!("must be in [0, 1), got {v}")));
+            }
+        }
+        if !(1..=127).contains(&self.w_mod) {
+            return Err(parameter("w_mod", format!("must be in 1..=127, got {}", self.w_mod)));
+        }
+        if self.control.kick_node >= self.nodes {
+            return Err(parameter("kick", format!("node {} is not below N = {}", self.control.kick_node, self.nodes)));
+        }
+        for (field, isi) in [("speed_isi", &self.control.speed_isi), ("radius_isi", &self.control.radius_isi)] {
+            if let Some(len) = isi.array_len() {
+                if len != self.nodes as usize {
+                    return Err(parameter(field, format!("has {len} entries for N = {} nodes", self.nodes)));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Derive every value by the tuning rules; fails naming the rule that int8 cannot meet.
+    pub fn tune(&self) -> Result<Tuning, SeqGenError> {
+        self.check()?;
+        let (theta, eps, t) = (self.theta as f64, self.eps as f64, self.t_isi as f64);
+        let w_self = int8("w_ii = ceil(theta + eps)", (theta + eps).ceil())?;
+        let bound = (theta / w_self as f64).powf(1.0 / (t - 1.0));
+        let alpha_ex = (bound + (1.0 - bound) * self.alpha_margin as f64) as f32;
+        if alpha_ex as f64 <= bound || alpha_ex >= 1.0 {
+            return Err(parameter("alpha_margin", format!("alpha_ex {alpha_ex} does not clear its bound {bound}")));
+        }
+        let a_t = (alpha_ex as f64).powf(t);
+        let w_inh = int8(
+            "w_inh > w_ii·alpha^T/(1 − alpha^T) + w_ii",
+            (w_self as f64 * a_t / (1.0 - a_t) + w_self as f64 + eps).ceil(),
+        )?;
+        let w_accessory =
+            int8("w_acc > theta + w_inh/(1 − alpha^T)", (theta + w_inh as f64 / (1.0 - a_t) + eps).ceil())?;
+        let theta_rot = unity_gain_steady_state(alpha_ex, self.beta_rot, self.t_isi) - self.eps;
+        Ok(Tuning { t_ref: self.t_isi - 1, w_self, alpha_ex, w_inh, w_accessory, theta_rot })
+    }
+}
+
+/// The peak membrane voltage a rotation neuron settles to when its gain trace is held at 1 and
+/// it receives one unit of excitation every `t_isi` steps, found by running the model arithmetic
+/// (no threshold) until the per-period peak stops changing.
+fn unity_gain_steady_state(alpha_exc: f32, beta: f32, t_isi: u32) -> f32 {
+    let never = Membrane { theta: f32::INFINITY, beta, bias: 0.0, v_reset: 0.0, refractory: 0 };
+    let (mut exc, mut v, mut left) = (0.0f32, 0.0f32, 0u32);
+    let mut previous_peak = f32::NAN;
+    for period in 0..100_000u32 {
+        let mut peak = f32::MIN;
+        for k in 0..t_isi {
+            exc = model::decay_and_add(alpha_exc, exc, (k == 0) as i32);
+            model::membrane_step(&never, &mut v, &mut left, model::combine(Model::LifGain, exc, 0.0, 1.0));
+            peak = peak.max(v);
+        }
+        if peak == previous_peak && period > 10 {
+            return peak;
+        }
+        previous_peak = peak;
+    }
+    previous_peak
+}
+
+/// Build the sequence-generator job for `params`.
+pub fn design(params: &SeqGenParams) -> Result<Design, SeqGenError> {
+    let tuning = params.tune()?;
+    let n = params.nodes;
+    let lif = |theta: f32, beta: f32, refractory: u32, alpha_exc: f32, alpha_other: f32| Params {
+        theta: theta.into(),
+        beta: beta.into(),
+        refractory: refractory.into(),
+        alpha_exc: alpha_exc.into(),
+        alpha_inh: alpha_other.into(),
+        alpha_gain: alpha_other.into(),
+        ..Params::default()
+    };
+    let wta_params = lif(params.theta, 0.0, tuning.t_ref, tuning.alpha_ex, tuning.alpha_ex);
+    let gain_params = lif(tuning.theta_rot, params.beta_rot, 0, tuning.alpha_ex, params.alpha_gain);
+    let neurons = |name: &str, model: Model, params: &Params, voltages: bool| Population {
+        name: name.into(),
+        size: n,
+        model,
+        params: params.clone(),
+        record: Record { spikes: true, voltages: if voltages { VoltageRecord::All } else { VoltageRecord::None } },
+    };
+    let source = |name: &str| Population {
+        name: name.into(),
+        size: n,
+        model: Model::SpikeSource,
+        params: Params::default(),
+        record: Record { spikes: false, voltages: VoltageRecord::None },
+    };
+    let populations = vec![
+        neurons(names::WTA, Model::Lif, &wta_params, params.record_voltages),
+        neurons(names::ASCENDING, Model::LifGain, &gain_params, false),
+        neurons(names::DESCENDING, Model::LifGain, &gain_params, false),
+        neurons(names::READOUT, Model::LifGain, &gain_params, false),
+        source(names::KICK),
+        source(names::ASCENDING_DRIVE),
+        source(names::DESCENDING_DRIVE),
+        source(names::READOUT_DRIVE),
+    ];
+    let project = |pre: &str, post: &str, receptor: Receptor, connector: Connector| Projection {
+        pre: pre.into(),
+        post: post.into(),
+        receptor,
+        connector,
+    };
+    let one_to_one = |weight: i64| Connector::OneToOne(Weighted { weight, delay: 0 });
+    let shift = |offset: i64| Connector::RingShift(RingShift { offset, weight: tuning.w_accessory, delay: 0 });
+    let projections = vec![
+        project(names::WTA, names::WTA, Receptor::Exc, one_to_one(tuning.w_self)),
+        project(
+            names::WTA,
+            names::WTA,
+            Receptor::Inh,
+            Connector::AllToAll(AllToAll { weight: tuning.w_inh, delay: 0, allow_self: false }),
+        ),
+        project(names::KICK, names::WTA, Receptor::Exc, one_to_one(tuning.w_accessory)),
+        project(names::WTA, names::ASCENDING, Receptor::Exc, one_to_one(1)),
+        project(names::WTA, names::DESCENDING, Receptor::Exc, one_to_one(1)),
+        project(names::WTA, names::READOUT, Receptor::Exc, one_to_one(1)),
+        project(names::ASCENDING_DRIVE, names::ASCENDING, Receptor::Gain, one_to_one(params.w_mod)),
+        project(names::DESCENDING_DRIVE, names::DESCENDING, Receptor::Gain, one_to_one(params.w_mod)),
+        project(names::READOUT_DRIVE, names::READOUT, Receptor::Gain, one_to_one(params.w_mod)),
+        project(names::ASCENDING, names::WTA, Receptor::Exc, shift(1)),
+        project(names::DESCENDING, names::WTA, Receptor::Exc, shift(-1)),
+    ];
+    let job = Job {
+        format: FORMAT_VERSION,
+        name: format!("seqgen-n{n}-isi{}", params.t_isi),
+        network: Network { populations, projections },
+        stimulus: params.control.stimulus(params.steps),
+        run: RunSettings { steps: params.steps, batch_steps: 100 },
+    };
+    validate(&job, &Limits::default())?;
+    Ok(Design { job, tuning })
+}
