@@ -62,6 +62,8 @@ pub struct RunResult {
     pub job_name: String,
     /// Population names in network order; spike events refer to them by index.
     pub populations: Vec<String>,
+    /// Neurons per population, in the same order.
+    pub sizes: Vec<u32>,
     pub batches: Vec<SpikeBatch>,
     pub voltages: Vec<VoltageTrace>,
     pub summary: RunSummary,
@@ -71,5 +73,32 @@ impl RunResult {
     /// All spikes in order, across batches.
     pub fn spikes(&self) -> impl Iterator<Item = &SpikeEvent> {
         self.batches.iter().flat_map(|b| b.spikes.iter())
+    }
+}
+
+/// One line of a newline-delimited JSON result stream (`s2 run --format ndjson`, HTTP streams):
+/// a header, the spike batches in order, the voltage traces, then the summary. JSON only.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum StreamRecord {
+    Header { format: u32, job_name: String, populations: Vec<String>, sizes: Vec<u32> },
+    Batch(SpikeBatch),
+    Voltage(VoltageTrace),
+    Summary(RunSummary),
+}
+
+impl RunResult {
+    /// The result as a stream of records, in stream order.
+    pub fn records(&self) -> impl Iterator<Item = StreamRecord> + '_ {
+        let header = StreamRecord::Header {
+            format: self.format,
+            job_name: self.job_name.clone(),
+            populations: self.populations.clone(),
+            sizes: self.sizes.clone(),
+        };
+        std::iter::once(header)
+            .chain(self.batches.iter().cloned().map(StreamRecord::Batch))
+            .chain(self.voltages.iter().cloned().map(StreamRecord::Voltage))
+            .chain(std::iter::once(StreamRecord::Summary(self.summary.clone())))
     }
 }

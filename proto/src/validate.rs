@@ -452,3 +452,199 @@ pub fn validate_parts(
 ) -> Result<(), SpecErrors> {
     Checker { network, stimulus, run, limits, errors: Vec::new(), by_name: HashMap::new() }.check()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::codec::job_from_json;
+
+    /// A small valid job; each test breaks one field of it.
+    fn base() -> serde_json::Value {
+        serde_json::json!({
+            "format": 1,
+            "network": {
+                "populations": [
+                    {"name": "wta", "size": 4, "model": "lif", "params": {"theta": 1.0, "alpha_exc": 0.9}},
+                    {"name": "rot", "size": 4, "model": "lif_gain"},
+                    {"name": "src", "size": 4, "model": "spike_source"}
+                ],
+                "projections": [
+                    {"pre": "wta", "post": "wta", "receptor": "inh",
+                     "connector": {"all_to_all": {"weight": 5}}},
+                    {"pre": "src", "post": "rot", "receptor": "gain",
+                     "connector": {"list": [{"pre": 0, "post": 1, "weight": 3, "delay": 2}]}}
+                ]
+            },
+            "stimulus": [{"population": "src", "generators": [{"periodic": {"isi": 5}}]}],
+            "run": {"steps": 100}
+        })
+    }
+
+    fn errors(value: serde_json::Value) -> Vec<String> {
+        let job = job_from_json(&value.to_string()).expect("parses");
+        match validate(&job, &Limits::default()) {
+            Ok(()) => Vec::new(),
+            Err(e) => e.0.iter().map(|e| e.to_string()).collect(),
+        }
+    }
+
+    fn with(edit: impl FnOnce(&mut serde_json::Value)) -> Vec<String> {
+        let mut value = base();
+        edit(&mut value);
+        errors(value)
+    }
+
+    #[test]
+    fn base_job_is_valid() {
+        assert_eq!(errors(base()), Vec::<String>::new());
+    }
+
+    #[test]
+    fn weight_outside_int8_names_the_list_entry() {
+        let e = with(|j| j["network"]["projections"][1]["connector"]["list"][0]["weight"] = 300.into());
+        assert_eq!(e, ["network.projections[1].connector.list[0].weight: 300 is outside int8 (-128..=127)"]);
+    }
+
+    #[test]
+    fn structured_weight_and_delay() {
+        let e = with(|j| {
+            j["network"]["projections"][0]["connector"]["all_to_all"]["weight"] = (-129).into();
+            j["network"]["projections"][0]["connector"]["all_to_all"]["delay"] = 8.into();
+        });
+        assert_eq!(
+            e,
+            [
+                "network.projections[0].connector.all_to_all.weight: -129 is outside int8 (-128..=127)",
+                "network.projections[0].connector.all_to_all.delay: delay 8 is larger than 7 (the chip has 8 delay slots)"
+            ]
+        );
+    }
+
+    #[test]
+    fn unknown_population() {
+        let e = with(|j| j["network"]["projections"][0]["pre"] = "nope".into());
+        assert_eq!(e, ["network.projections[0].pre: no population is called \"nope\""]);
+        let e = with(|j| j["stimulus"][0]["population"] = "ghost".into());
+        assert_eq!(e, ["stimulus[0].population: no population is called \"ghost\""]);
+    }
+
+    #[test]
+    fn index_out_of_range() {
+        let e = with(|j| j["network"]["projections"][1]["connector"]["list"][0]["post"] = 4.into());
+        assert_eq!(
+            e,
+            ["network.projections[1].connector.list[0].post: index 4 is out of range for population \"rot\" of size 4"]
+        );
+    }
+
+    #[test]
+    fn theta_and_decays() {
+        let e = with(|j| {
+            j["network"]["populations"][0]["params"]["theta"] = 0.0.into();
+            j["network"]["populations"][0]["params"]["alpha_exc"] = serde_json::json!([0.5, 1.0, 0.2, -0.1]);
+        });
+        assert_eq!(
+            e,
+            [
+                "network.populations[0].params.theta: theta must be > 0, got 0",
+                "network.populations[0].params.alpha_exc[1]: decay must be in [0, 1), got 1",
+                "network.populations[0].params.alpha_exc[3]: decay must be in [0, 1), got -0.1"
+            ]
+        );
+    }
+
+    #[test]
+    fn per_neuron_array_length() {
+        let e = with(|j| j["network"]["populations"][0]["params"]["beta"] = serde_json::json!([0.1, 0.2]));
+        assert_eq!(e, ["network.populations[0].params.beta: array has 2 entries but the population has 4 neurons"]);
+    }
+
+    #[test]
+    fn receptor_must_exist_on_the_model() {
+        let e = with(|j| j["network"]["projections"][1]["receptor"] = "inh".into());
+        assert_eq!(e, ["network.projections[1].receptor: model lif_gain has no inh channel (it has: exc, gain)"]);
+    }
+
+    #[test]
+    fn connector_sizes_and_sources() {
+        let e = with(|j| {
+            j["network"]["populations"][1]["size"] = 3.into();
+            j["network"]["projections"][1]["connector"] = serde_json::json!({"one_to_one": {"weight": 1}});
+            j["network"]["projections"][0]["post"] = "src".into();
+            j["network"]["projections"][0]["receptor"] = "exc".into();
+        });
+        assert_eq!(
+            e,
+            [
+                "network.projections[0].post: a spike_source has no synapses; use it as pre only",
+                "network.projections[1].connector: one_to_one needs equal sizes, but pre has 4 neurons and post has 3"
+            ]
+        );
+    }
+
+    #[test]
+    fn stimulus_problems() {
+        let e = with(|j| {
+            j["stimulus"][0]["generators"] = serde_json::json!([
+                {"schedule": [{"from": 10, "to": 20, "isi": 3}, {"from": 15, "to": 12, "isi": [1, 2]}]},
+                {"poisson": {"p": 1.5, "seed": 1}},
+                {"times": [{"neuron": 9, "steps": [1]}]}
+            ]);
+        });
+        assert_eq!(
+            e,
+            [
+                "stimulus[0].generators[0].schedule[1].to: range is empty or reversed: from 15 to 12",
+                "stimulus[0].generators[0].schedule[1].from: segment starts at 15, before the previous segment ends at 20",
+                "stimulus[0].generators[0].schedule[1].isi: array has 2 entries but the population has 4 neurons",
+                "stimulus[0].generators[1].poisson.p: probability must be in [0, 1], got 1.5",
+                "stimulus[0].generators[2].times[0].neuron: index 9 is out of range for population \"src\" of size 4"
+            ]
+        );
+        let e = with(|j| j["stimulus"][0]["population"] = "wta".into());
+        assert_eq!(e, ["stimulus[0].population: population \"wta\" is a lif, not a spike_source"]);
+    }
+
+    #[test]
+    fn size_limits() {
+        let job = job_from_json(&base().to_string()).unwrap();
+        let tight = Limits { max_neurons: 10, max_steps: 50, max_synapses: 0, ..Limits::default() };
+        let e: Vec<String> = validate(&job, &tight).unwrap_err().0.iter().map(|e| e.to_string()).collect();
+        assert_eq!(
+            e,
+            [
+                "run.steps: steps is 100, over the limit of 50",
+                "network.populations: total neurons is 12, over the limit of 10",
+                "network.projections: stored synapses is 1, over the limit of 0"
+            ]
+        );
+    }
+
+    #[test]
+    fn names_and_format() {
+        let e = with(|j| j["network"]["populations"][1]["name"] = "wta".into());
+        assert_eq!(e[0], "network.populations[1].name: population name \"wta\" is used twice");
+        let mut newer = base();
+        newer["format"] = 2.into();
+        let parse_error = job_from_json(&newer.to_string()).unwrap_err().to_string();
+        assert_eq!(parse_error, "format: 2 is not supported (this build reads format 1)");
+        let mut job = job_from_json(&base().to_string()).unwrap();
+        job.format = 2;
+        let e = validate(&job, &Limits::default()).unwrap_err().to_string();
+        assert_eq!(e, "format: format 2 is not supported (this build reads format 1)");
+    }
+
+    #[test]
+    fn parse_errors_name_the_place() {
+        let mut typo = base();
+        typo["network"]["populations"][0]["modle"] = "lif".into();
+        let e = job_from_json(&typo.to_string()).unwrap_err().to_string();
+        assert!(e.contains("unknown field `modle`"), "{e}");
+    }
+
+    #[test]
+    fn voltages_of_sources_cannot_be_recorded() {
+        let e = with(|j| j["network"]["populations"][2]["record"] = serde_json::json!({"voltages": "all"}));
+        assert_eq!(e, ["network.populations[2].record.voltages: a spike_source has no membrane voltage to record"]);
+    }
+}

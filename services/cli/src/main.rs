@@ -1,1 +1,38 @@
-fn main() {}
+//! `s2`: the s2gate command line.
+
+mod plot;
+mod run;
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(name = "s2", version, about = "s2gate: SpiNNaker2 jobs on the board or its bit-exact CPU twin")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a job locally on the CPU and write its results.
+    Run(run::RunArgs),
+    /// Check a job and print every problem with the path of the offending field.
+    Validate(run::ValidateArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let outcome: Result<ExitCode> = match cli.command {
+        Command::Run(args) => run::run(args).map(|()| ExitCode::SUCCESS),
+        Command::Validate(args) => run::validate(args),
+    };
+    match outcome {
+        Ok(code) => code,
+        Err(error) => {
+            eprintln!("error: {error:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -9,6 +9,8 @@
 
 mod batch;
 #[cfg(test)]
+mod codec_properties;
+#[cfg(test)]
 mod equivalence_tests;
 mod fast;
 mod record;

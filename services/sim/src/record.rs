@@ -75,6 +75,7 @@ pub fn run_with(engine: &mut dyn Engine, job: &Job, steps: u32, observer: &mut d
         format: FORMAT_VERSION,
         job_name: job.name.clone(),
         populations: layout.names.clone(),
+        sizes: pops.iter().map(|p| p.size).collect(),
         batches,
         voltages,
         summary: RunSummary {

@@ -1,0 +1,172 @@
+//! `s2 run` and `s2 validate`.
+
+use crate::plot;
+use anyhow::{Context, Result};
+use clap::{Args, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+use s2_proto::{codec, Job, Limits, RunResult};
+use s2_sim::{EngineKind, Observer};
+use std::io::{IsTerminal, Read, Write};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+#[derive(Args)]
+pub struct RunArgs {
+    /// Job file (JSON), or `-` for standard input.
+    job: PathBuf,
+    /// Run this many steps instead of the job's `run.steps`.
+    #[arg(long)]
+    steps: Option<u32>,
+    /// Write the results here (format from --format).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Format of --out: one JSON document, or newline-delimited records.
+    #[arg(long, value_enum, default_value_t = Format::Json)]
+    format: Format,
+    /// Draw a spike raster (SVG).
+    #[arg(long)]
+    plot: Option<PathBuf>,
+    /// Print the run summary as one JSON line on stdout.
+    #[arg(long)]
+    summary_json: bool,
+    /// Which CPU engine to use.
+    #[arg(long, value_enum, default_value_t = EngineChoice::Fast)]
+    engine: EngineChoice,
+}
+
+#[derive(Args)]
+pub struct ValidateArgs {
+    /// Job file (JSON), or `-` for standard input.
+    job: PathBuf,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum Format {
+    Json,
+    Ndjson,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum EngineChoice {
+    Fast,
+    Reference,
+}
+
+/// Read a job file or standard input.
+pub fn read_job(path: &Path) -> Result<Job> {
+    let text = if path.as_os_str() == "-" {
+        let mut text = String::new();
+        std::io::stdin().read_to_string(&mut text).context("reading the job from standard input")?;
+        text
+    } else {
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?
+    };
+    codec::job_from_json(&text).with_context(|| format!("parsing {}", path.display()))
+}
+
+/// Shows progress on stderr when it is a terminal.
+struct Progress(Option<ProgressBar>);
+
+impl Progress {
+    fn new(steps: u32) -> Progress {
+        let visible = std::io::stderr().is_terminal() && steps >= 10_000;
+        Progress(visible.then(|| {
+            let bar = ProgressBar::new(steps as u64);
+            bar.set_style(
+                ProgressStyle::with_template("{bar:40} {pos}/{len} steps  {per_sec}  eta {eta}")
+                    .expect("static template"),
+            );
+            bar
+        }))
+    }
+}
+
+impl Observer for Progress {
+    fn on_progress(&mut self, done: u32, _total: u32) {
+        if let Some(bar) = &self.0 {
+            bar.set_position(done as u64);
+        }
+    }
+}
+
+pub fn run(args: RunArgs) -> Result<()> {
+    let mut job = read_job(&args.job)?;
+    if let Some(steps) = args.steps {
+        job.run.steps = steps;
+    }
+    let kind = match args.engine {
+        EngineChoice::Fast => EngineKind::Fast,
+        EngineChoice::Reference => EngineKind::Reference,
+    };
+    let mut engine = s2_sim::build(kind, &job, &Limits::default())?;
+    let mut progress = Progress::new(job.run.steps);
+    let result = s2_sim::run_with(engine.as_mut(), &job, job.run.steps, &mut progress);
+    if let Some(bar) = progress.0 {
+        bar.finish_and_clear();
+    }
+    if let Some(path) = &args.out {
+        write_result(&result, path, args.format)?;
+    }
+    if let Some(path) = &args.plot {
+        plot::write(path, &plot::raster(&result))?;
+    }
+    if args.summary_json {
+        println!("{}", codec::to_json(&result.summary));
+    } else {
+        eprintln!("{}", describe(&result));
+    }
+    Ok(())
+}
+
+fn write_result(result: &RunResult, path: &Path, format: Format) -> Result<()> {
+    let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    let mut out = std::io::BufWriter::new(file);
+    match format {
+        Format::Json => serde_json::to_writer(&mut out, result)?,
+        Format::Ndjson => {
+            for record in result.records() {
+                serde_json::to_writer(&mut out, &record)?;
+                out.write_all(b"\n")?;
+            }
+        }
+    }
+    out.flush().with_context(|| format!("writing {}", path.display()))
+}
+
+fn describe(result: &RunResult) -> String {
+    let s = &result.summary;
+    let counts: Vec<String> = s.spike_counts.iter().map(|c| format!("{} {}", c.population, c.spikes)).collect();
+    format!(
+        "{} steps on the {} engine in {:.3} ms ({:.3} µs/step); spikes: {}",
+        s.steps,
+        s.engine,
+        s.engine_wall_s * 1e3,
+        s.us_per_step,
+        counts.join(", ")
+    )
+}
+
+pub fn validate(args: ValidateArgs) -> Result<ExitCode> {
+    let job = read_job(&args.job)?;
+    match s2_proto::validate(&job, &Limits::default()) {
+        Ok(()) => {
+            let neurons: u64 = job.network.populations.iter().map(|p| p.size as u64).sum();
+            println!(
+                "{}: valid ({} populations, {} neurons, {} projections, {} steps)",
+                args.job.display(),
+                job.network.populations.len(),
+                neurons,
+                job.network.projections.len(),
+                job.run.steps
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Err(errors) => {
+            for error in &errors.0 {
+                println!("{error}");
+            }
+            eprintln!("{}: {} problem(s)", args.job.display(), errors.0.len());
+            Ok(ExitCode::from(2))
+        }
+    }
+}

@@ -1,0 +1,120 @@
+//! `s2 run` and `s2 validate`, started as real processes.
+
+use s2_e2e::{binary, root, run, run_with_input, scratch};
+use s2_proto::{codec, RunResult, RunSummary, StreamRecord};
+use std::process::Command;
+use std::time::Duration;
+
+fn s2() -> Command {
+    let mut command = Command::new(binary("s2"));
+    command.current_dir(root());
+    command
+}
+
+fn spike_steps(result: &RunResult, population: u32) -> Vec<u32> {
+    result.spikes().filter(|s| s.population == population).map(|s| s.step).collect()
+}
+
+#[test]
+fn self_exciting_example_fires_every_t_isi() {
+    let dir = scratch("self_exciting");
+    let out = dir.join("result.json");
+    let output = run(s2().args(["run", "examples/self_exciting.json", "--out"]).arg(&out));
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let result: RunResult = codec::from_json(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert_eq!(spike_steps(&result, 0), vec![1, 11, 21, 31, 41, 51]);
+    assert_eq!(result.voltages.len(), 1);
+}
+
+#[test]
+fn steps_override_ndjson_and_summary_json() {
+    let dir = scratch("ndjson");
+    let out = dir.join("result.ndjson");
+    let plot = dir.join("raster.svg");
+    let output = run(s2()
+        .args(["run", "examples/wta5.json", "--steps", "120", "--format", "ndjson", "--summary-json", "--out"])
+        .arg(&out)
+        .arg("--plot")
+        .arg(&plot));
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let summary: RunSummary = serde_json::from_slice(&output.stdout).expect("one JSON line on stdout");
+    assert_eq!(summary.steps, 120);
+    let records: Vec<StreamRecord> =
+        std::fs::read_to_string(&out).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert!(matches!(records.first(), Some(StreamRecord::Header { .. })));
+    assert!(matches!(records.last(), Some(StreamRecord::Summary(s)) if s.steps == 120));
+    let batches: Vec<_> = records
+        .iter()
+        .filter_map(|r| match r {
+            StreamRecord::Batch(b) => Some(b),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(batches.iter().map(|b| b.seq).collect::<Vec<_>>(), vec![0, 1, 2]);
+    assert_eq!(batches.last().unwrap().step_end, 120);
+    let svg = std::fs::read_to_string(&plot).unwrap();
+    assert!(svg.starts_with("<svg") && svg.contains("wta"));
+}
+
+#[test]
+fn reference_and_fast_engines_agree_through_the_cli() {
+    let dir = scratch("engines");
+    let mut results = Vec::new();
+    for engine in ["fast", "reference"] {
+        let out = dir.join(format!("{engine}.json"));
+        let output = run(s2().args(["run", "examples/wta5.json", "--engine", engine, "--out"]).arg(&out));
+        assert!(output.status.success());
+        let result: RunResult = codec::from_json(&std::fs::read_to_string(&out).unwrap()).unwrap();
+        results.push(result);
+    }
+    assert_eq!(results[0].batches, results[1].batches);
+    let bits = |r: &RunResult| r.voltages.iter().map(|t| t.bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&results[0]), bits(&results[1]));
+}
+
+#[test]
+fn validate_reports_field_paths_and_fails() {
+    let mut job: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(root().join("examples/wta5.json")).unwrap()).unwrap();
+    job["network"]["projections"][1]["connector"]["all_to_all"]["weight"] = 300.into();
+    job["network"]["populations"][0]["params"]["theta"] = (-1.0).into();
+    let output =
+        run_with_input(s2().args(["validate", "-"]), Some(job.to_string().as_bytes()), Duration::from_secs(30));
+    assert_eq!(output.status.code(), Some(2));
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(stdout.contains("network.projections[1].connector.all_to_all.weight: 300 is outside int8"), "{stdout}");
+    assert!(stdout.contains("network.populations[0].params.theta: theta must be > 0, got -1"), "{stdout}");
+
+    // `run` refuses the same job with the same messages and writes no result.
+    let dir = scratch("invalid");
+    let out = dir.join("never.json");
+    let output = run_with_input(
+        s2().args(["run", "-", "--out"]).arg(&out),
+        Some(job.to_string().as_bytes()),
+        Duration::from_secs(30),
+    );
+    assert!(!output.status.success());
+    assert!(String::from_utf8_lossy(&output.stderr).contains("outside int8"));
+    assert!(!out.exists());
+}
+
+#[test]
+fn malformed_json_is_an_error_not_a_panic() {
+    let output =
+        run_with_input(s2().args(["run", "-"]), Some(b"{\"format\": 1, \"network\": ["), Duration::from_secs(30));
+    assert_eq!(output.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.starts_with("error: parsing -"), "{stderr}");
+    assert!(!stderr.contains("panicked"));
+}
+
+#[test]
+fn every_example_is_valid() {
+    for entry in std::fs::read_dir(root().join("examples")).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "json") {
+            let output = run(s2().arg("validate").arg(&path));
+            assert!(output.status.success(), "{}: {}", path.display(), String::from_utf8_lossy(&output.stdout));
+        }
+    }
+}

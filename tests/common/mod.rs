@@ -1,0 +1,62 @@
+//! Helpers for end-to-end tests: find the workspace's binaries and run them with a time limit.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+/// The workspace root.
+pub fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("tests/ sits in the workspace").to_path_buf()
+}
+
+/// Path of a workspace binary built in the same profile as this test.
+pub fn binary(name: &str) -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    let profile_dir = exe.parent().and_then(Path::parent).expect("target/<profile>/deps/<test>");
+    let path = profile_dir.join(name);
+    assert!(
+        path.exists(),
+        "{} is missing: build the binaries first with the same profile (see the README's test command)",
+        path.display()
+    );
+    path
+}
+
+/// A fresh scratch directory under the target directory, removed and recreated.
+pub fn scratch(test: &str) -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    let dir = exe.parent().unwrap().join("e2e-scratch").join(test);
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("create scratch dir");
+    dir
+}
+
+/// Run a command to completion with stdin from `input`, killing it after `limit`.
+pub fn run_with_input(command: &mut Command, input: Option<&[u8]>, limit: Duration) -> Output {
+    use std::io::Write;
+    let mut child = command
+        .stdin(if input.is_some() { Stdio::piped() } else { Stdio::null() })
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start binary");
+    if let Some(input) = input {
+        child.stdin.take().unwrap().write_all(input).expect("write stdin");
+    }
+    let started = Instant::now();
+    loop {
+        if child.try_wait().expect("poll child").is_some() {
+            return child.wait_with_output().expect("collect output");
+        }
+        if started.elapsed() > limit {
+            let _ = child.kill();
+            let output = child.wait_with_output().expect("collect output");
+            panic!("{command:?} ran over {limit:?}; stderr: {}", String::from_utf8_lossy(&output.stderr));
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+pub fn run(command: &mut Command) -> Output {
+    run_with_input(command, None, Duration::from_secs(60))
+}
