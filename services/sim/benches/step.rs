@@ -56,19 +56,34 @@ fn main() {
         n *= 2;
     }
 
+    // Large N: one engine, its resident memory measured while it is alive.
     let big = 65_536;
-    let before = resident_bytes();
     let job = design(&params(big, WARMUP + TIMED)).unwrap().job;
-    let (fast, fast_mean) = per_step(if quick { 1 } else { 3 }, || Box::new(FastEngine::new(&job, &limits).unwrap()));
-    let grown = resident_bytes().zip(before).map(|(a, b)| a.saturating_sub(b));
+    let before = resident_bytes();
+    let mut engine = FastEngine::new(&job, &limits).unwrap();
+    for _ in 0..WARMUP {
+        engine.step();
+    }
+    let grown = resident_bytes().zip(before).map(|(after, before)| after.saturating_sub(before));
+    let mut samples: Vec<f64> = (0..TIMED)
+        .map(|_| {
+            let started = Instant::now();
+            engine.step();
+            started.elapsed().as_secs_f64() * 1e6
+        })
+        .collect();
+    let mean = samples.iter().sum::<f64>() / samples.len() as f64;
+    samples.sort_by(f64::total_cmp);
     println!(
-        "{big:>7} {:>9} {fast:>12.3} {fast_mean:>12.3} {:>12} {:>9}   (resident growth {} MiB, {} B/neuron)",
+        "{big:>7} {:>9} {:>12.3} {mean:>12.3} {:>12} {:>9}   engine memory {} MiB ({} bytes per neuron)",
         8 * big,
+        samples[samples.len() / 2],
         "-",
         "-",
         grown.map_or("?".into(), |g| format!("{:.1}", g as f64 / (1 << 20) as f64)),
         grown.map_or("?".into(), |g| format!("{:.0}", g as f64 / (8 * big) as f64)),
     );
+    drop(engine);
 
     // Batch throughput: M = 45 copies of N = 32 with 45 different readout ISIs (the fit's batch).
     let steps = 2000;

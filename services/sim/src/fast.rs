@@ -63,6 +63,8 @@ struct NeuronParams {
     v_init: Vec<f32>,
     refractory: Vec<u32>,
     alpha: [Vec<f32>; 3],
+    /// Largest delay of the projections onto each channel.
+    max_delay: [u32; 3],
 }
 
 impl NeuronParams {
@@ -78,6 +80,7 @@ impl NeuronParams {
             v_init: p.v_init.expand(size),
             refractory: p.refractory.expand(size),
             alpha: Receptor::ALL.map(|r| p.alpha(r).expand(size)),
+            max_delay: [0; 3],
         };
         // Padding neurons of a non-uniform population never reach their threshold.
         let full = padded(size);
@@ -147,7 +150,7 @@ impl Topology {
     pub fn compile(network: &Network) -> Topology {
         let layout = Layout::of(network);
         let index = |name: &str| layout.names.iter().position(|n| n == name).unwrap();
-        let populations: Vec<PopulationTopology> = network
+        let mut populations: Vec<PopulationTopology> = network
             .populations
             .iter()
             .map(|pop| {
@@ -163,6 +166,15 @@ impl Topology {
         for proj in &network.projections {
             let (pre, post) = (index(&proj.pre), index(&proj.post));
             let channel = proj.receptor.index();
+            if let PopulationTopology::Neurons(params) = &mut populations[post] {
+                let delays = match &proj.connector {
+                    Connector::OneToOne(w) => w.delay,
+                    Connector::RingShift(r) => r.delay,
+                    Connector::AllToAll(a) => a.delay,
+                    Connector::List(list) => list.iter().map(|s| s.delay).max().unwrap_or(0),
+                };
+                params.max_delay[channel] = params.max_delay[channel].max(delays);
+            }
             let (n_pre, n_post) = (layout.size(pre), layout.size(post));
             let fanout = match &proj.connector {
                 Connector::OneToOne(w) => Fanout::OneToOne { post, channel, weight: w.weight as i32, delay: w.delay },
@@ -209,10 +221,33 @@ impl Topology {
 
 /// Pending input of one channel of a population: an exact integer per neuron and slot, plus a
 /// population-wide integer per slot for all-to-all connectors.
+///
+/// MODEL.md's ring has 8 slots; a channel whose projections have delays of at most `d` needs only
+/// the next power of two ≥ d + 1 of them (step t's slot is emptied before step t's spikes land,
+/// so a 0-delay channel needs one). Fewer slots keep the ring in L1 cache.
 struct Ring {
     /// Slot-major: slot `s` of neuron `i` is `pending[s * size + i]`.
     pending: Vec<i32>,
     broadcast: [i32; DELAY_SLOTS],
+    /// Number of slots minus one.
+    mask: usize,
+}
+
+impl Ring {
+    fn new(size: usize, max_delay: u32) -> Ring {
+        let slots = (max_delay as usize + 1).next_power_of_two();
+        Ring { pending: vec![0; size * slots], broadcast: [0; DELAY_SLOTS], mask: slots - 1 }
+    }
+
+    /// Slot consumed at `step` (MODEL.md's `t mod 8`, folded onto this ring).
+    fn current(&self, step: u32) -> usize {
+        model::current_slot(step) & self.mask
+    }
+
+    /// Slot a spike of `step` with `delay` lands in.
+    fn arrival(&self, step: u32, delay: u32) -> usize {
+        model::arrival_slot(step, delay) & self.mask
+    }
 }
 
 struct NeuronState {
@@ -258,10 +293,11 @@ impl FastEngine {
                     refractory_left: vec![0; padded(params.size)],
                     traces: std::array::from_fn(|_| vec![0.0; padded(params.size)]),
                     rings: Receptor::ALL.map(|r| {
-                        params.model.receptors().contains(&r).then(|| Ring {
-                            pending: vec![0; padded(params.size) * DELAY_SLOTS],
-                            broadcast: [0; DELAY_SLOTS],
-                        })
+                        params
+                            .model
+                            .receptors()
+                            .contains(&r)
+                            .then(|| Ring::new(padded(params.size), params.max_delay[r.index()]))
                     }),
                     spiked: vec![0; padded(params.size)],
                 })),
@@ -305,12 +341,13 @@ struct Channel<'a> {
     alpha: &'a [f32],
 }
 
-fn channel<'a>(trace: &'a mut [f32], ring: &'a mut Option<Ring>, alpha: &'a [f32], slot: usize) -> Channel<'a> {
+fn channel<'a>(trace: &'a mut [f32], ring: &'a mut Option<Ring>, alpha: &'a [f32], step: u32) -> Channel<'a> {
     match ring {
         Some(ring) => {
             let n = trace.len();
+            let slot = ring.current(step);
             Channel {
-                pending: &mut ring.pending[slot * n..(slot + 1) * n],
+                pending: &mut ring.pending[slot * n..][..n],
                 broadcast: std::mem::take(&mut ring.broadcast[slot]),
                 trace,
                 alpha,
@@ -341,7 +378,7 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
     model: Model,
     params: &NeuronParams,
     state: &mut NeuronState,
-    slot: usize,
+    step: u32,
 ) -> bool {
     let NeuronState { v, refractory_left, traces, rings, spiked } = state;
     let n = v.len();
@@ -349,9 +386,9 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
     let [t_exc, t_inh, t_gain] = traces;
     let [r_exc, r_inh, r_gain] = rings;
     let [a_exc, a_inh, a_gain] = &params.alpha;
-    let mut exc = channel(t_exc, r_exc, a_exc, slot);
-    let mut inh = channel(t_inh, r_inh, a_inh, slot);
-    let mut gain = channel(t_gain, r_gain, a_gain, slot);
+    let mut exc = channel(t_exc, r_exc, a_exc, step);
+    let mut inh = channel(t_inh, r_inh, a_inh, step);
+    let mut gain = channel(t_gain, r_gain, a_gain, step);
     let (theta, beta, bias) = (&params.theta[..k], &params.beta[..k], &params.bias[..k]);
     let (v_reset, refractory) = (&params.v_reset[..k], &params.refractory[..k]);
     let (v, left, spiked) = (&mut v[..n], &mut refractory_left[..n], &mut spiked[..n]);
@@ -372,38 +409,38 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
 
 /// Dispatch on the model so that each gets its own loop.
 #[inline(always)]
-fn integrate_model(params: &NeuronParams, state: &mut NeuronState, slot: usize) -> bool {
+fn integrate_model(params: &NeuronParams, state: &mut NeuronState, step: u32) -> bool {
     match (params.model, params.uniform) {
-        (Model::Lif, false) => integrate::<true, true, false, false>(Model::Lif, params, state, slot),
-        (Model::Lif, true) => integrate::<true, true, false, true>(Model::Lif, params, state, slot),
-        (Model::LifGain, false) => integrate::<true, false, true, false>(Model::LifGain, params, state, slot),
-        (Model::LifGain, true) => integrate::<true, false, true, true>(Model::LifGain, params, state, slot),
-        (Model::LifGated, false) => integrate::<true, true, true, false>(Model::LifGated, params, state, slot),
-        (Model::LifGated, true) => integrate::<true, true, true, true>(Model::LifGated, params, state, slot),
+        (Model::Lif, false) => integrate::<true, true, false, false>(Model::Lif, params, state, step),
+        (Model::Lif, true) => integrate::<true, true, false, true>(Model::Lif, params, state, step),
+        (Model::LifGain, false) => integrate::<true, false, true, false>(Model::LifGain, params, state, step),
+        (Model::LifGain, true) => integrate::<true, false, true, true>(Model::LifGain, params, state, step),
+        (Model::LifGated, false) => integrate::<true, true, true, false>(Model::LifGated, params, state, step),
+        (Model::LifGated, true) => integrate::<true, true, true, true>(Model::LifGated, params, state, step),
         (Model::SpikeSource, _) => unreachable!("sources have no membrane"),
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn integrate_avx2(params: &NeuronParams, state: &mut NeuronState, slot: usize) -> bool {
-    integrate_model(params, state, slot)
+fn integrate_avx2(params: &NeuronParams, state: &mut NeuronState, step: u32) -> bool {
+    integrate_model(params, state, step)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
-fn integrate_avx512(params: &NeuronParams, state: &mut NeuronState, slot: usize) -> bool {
-    integrate_model(params, state, slot)
+fn integrate_avx512(params: &NeuronParams, state: &mut NeuronState, step: u32) -> bool {
+    integrate_model(params, state, step)
 }
 
-fn update(params: &NeuronParams, state: &mut NeuronState, slot: usize, simd: Simd, base: u32, fired: &mut Vec<u32>) {
+fn update(params: &NeuronParams, state: &mut NeuronState, step: u32, simd: Simd, base: u32, fired: &mut Vec<u32>) {
     let any = match simd {
-        Simd::Baseline => integrate_model(params, state, slot),
+        Simd::Baseline => integrate_model(params, state, step),
         // SAFETY: `Simd::detect` chose these only where the CPU reported the features.
         #[cfg(target_arch = "x86_64")]
-        Simd::Avx2 => unsafe { integrate_avx2(params, state, slot) },
+        Simd::Avx2 => unsafe { integrate_avx2(params, state, step) },
         #[cfg(target_arch = "x86_64")]
-        Simd::Avx512 => unsafe { integrate_avx512(params, state, slot) },
+        Simd::Avx512 => unsafe { integrate_avx512(params, state, step) },
     };
     if any {
         // Padding neurons of a uniform population may spike; they are not part of the network.
@@ -435,12 +472,14 @@ fn fan_out(fanout: &Fanout, spikes: impl Iterator<Item = u32> + Clone, step: u32
     match *fanout {
         Fanout::OneToOne { post, channel, weight, delay } => {
             let (ring, n) = ring_of(populations, post, channel);
-            let row = &mut ring.pending[model::arrival_slot(step, delay) * n..][..n];
+            let slot = ring.arrival(step, delay);
+            let row = &mut ring.pending[slot * n..][..n];
             spikes.for_each(|i| row[i as usize] += weight);
         }
         Fanout::RingShift { post, channel, shift, size, weight, delay } => {
             let (ring, n) = ring_of(populations, post, channel);
-            let row = &mut ring.pending[model::arrival_slot(step, delay) * n..][..n];
+            let slot = ring.arrival(step, delay);
+            let row = &mut ring.pending[slot * n..][..n];
             spikes.for_each(|i| {
                 let j = i + shift;
                 row[(if j >= size { j - size } else { j }) as usize] += weight;
@@ -448,7 +487,7 @@ fn fan_out(fanout: &Fanout, spikes: impl Iterator<Item = u32> + Clone, step: u32
         }
         Fanout::AllToAll { post, channel, weight, delay, exclude_self, post_size } => {
             let (ring, n) = ring_of(populations, post, channel);
-            let slot = model::arrival_slot(step, delay);
+            let slot = ring.arrival(step, delay);
             ring.broadcast[slot] += weight * spikes.clone().count() as i32;
             if exclude_self {
                 let row = &mut ring.pending[slot * n..][..n];
@@ -459,7 +498,8 @@ fn fan_out(fanout: &Fanout, spikes: impl Iterator<Item = u32> + Clone, step: u32
             let (ring, n) = ring_of(populations, post, channel);
             for i in spikes {
                 for s in &synapses[rows[i as usize] as usize..rows[i as usize + 1] as usize] {
-                    ring.pending[model::arrival_slot(step, s.delay as u32) * n + s.post as usize] += s.weight as i32;
+                    let slot = ring.arrival(step, s.delay as u32);
+                    ring.pending[slot * n + s.post as usize] += s.weight as i32;
                 }
             }
         }
@@ -473,7 +513,6 @@ impl Engine for FastEngine {
 
     fn step(&mut self) {
         let step = self.step;
-        let slot = model::current_slot(step);
         let topology = &*self.topology;
         self.fired.clear();
         for (p, (pop, state)) in topology.populations.iter().zip(&mut self.populations).enumerate() {
@@ -481,7 +520,7 @@ impl Engine for FastEngine {
             let base = topology.layout.offsets[p];
             match (pop, state) {
                 (PopulationTopology::Neurons(params), PopulationState::Neurons(state)) => {
-                    update(params, state, slot, self.simd, base, &mut self.fired)
+                    update(params, state, step, self.simd, base, &mut self.fired)
                 }
                 (PopulationTopology::Sources { .. }, PopulationState::Sources(sources)) => {
                     self.scratch.clear();
