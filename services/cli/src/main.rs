@@ -2,6 +2,7 @@
 
 mod plot;
 mod run;
+mod seqgen;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -20,6 +21,9 @@ enum Command {
     Run(run::RunArgs),
     /// Check a job and print every problem with the path of the offending field.
     Validate(run::ValidateArgs),
+    /// The paper's spiking sequence generator: design, decode, tune, fit.
+    #[command(subcommand)]
+    Seqgen(seqgen::SeqGenCommand),
 }
 
 fn main() -> ExitCode {
@@ -27,6 +31,7 @@ fn main() -> ExitCode {
     let outcome: Result<ExitCode> = match cli.command {
         Command::Run(args) => run::run(args).map(|()| ExitCode::SUCCESS),
         Command::Validate(args) => run::validate(args),
+        Command::Seqgen(command) => seqgen::run(command).map(|()| ExitCode::SUCCESS),
     };
     match outcome {
         Ok(code) => code,

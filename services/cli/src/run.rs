@@ -64,6 +64,12 @@ pub fn read_job(path: &Path) -> Result<Job> {
     codec::job_from_json(&text).with_context(|| format!("parsing {}", path.display()))
 }
 
+/// Read a result written by `s2 run --out` (JSON).
+pub fn read_result(path: &Path) -> Result<RunResult> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    codec::from_json(&text).with_context(|| format!("parsing {} as a run result (s2 run --out)", path.display()))
+}
+
 /// Shows progress on stderr when it is a terminal.
 struct Progress(Option<ProgressBar>);
 

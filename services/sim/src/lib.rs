@@ -65,7 +65,7 @@ pub trait Engine: Send {
 }
 
 /// Why an engine could not be built.
-#[derive(Debug, thiserror::Error)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum EngineError {
     #[error("invalid job:\n{0}")]
     Invalid(#[from] s2_proto::SpecErrors),

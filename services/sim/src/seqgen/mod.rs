@@ -21,8 +21,12 @@
 //!   unity gain they would just reach `theta_rot`; the modulatory rate sets the gain above one and
 //!   so the time to threshold (dwell per node) or the firing rate (radius).
 
+mod decode;
+mod tune;
 mod tuning;
 
+pub use decode::{decode, dwells, DecodeError, Dwell, PolarPoint, Rotation, Trajectory};
+pub use tune::{fit, tuning_curves, warmup_steps, CurvePoint, Fit, Shape, ISI_GRID};
 pub use tuning::{design, Design, SeqGenError, SeqGenParams, Tuning};
 
 use s2_proto::{Generator, NeuronTimes, PerNeuron, Periodic, Segment, SourceStimulus};
@@ -72,7 +76,7 @@ impl Default for Control {
             kick_step: 0,
             direction: Direction::Ascending,
             direction_changes: Vec::new(),
-            speed_isi: PerNeuron::Scalar(10),
+            speed_isi: PerNeuron::Scalar(20),
             radius_isi: PerNeuron::Scalar(10),
         }
     }

@@ -23,6 +23,9 @@ pub struct SeqGenParams {
     pub beta_rot: f32,
     /// Weight of a modulatory spike on the gain channel.
     pub w_mod: i64,
+    /// Readout threshold as a share of its unity-gain steady state: below 1 the readout fires
+    /// several times per dwell, so its rate resolves the radius finely.
+    pub readout_threshold_share: f32,
     /// Steps to run and the control that makes the stimulus.
     pub steps: u32,
     pub control: Control,
@@ -41,6 +44,7 @@ impl Default for SeqGenParams {
             alpha_gain: 0.99,
             beta_rot: 0.99,
             w_mod: 1,
+            readout_threshold_share: 0.125,
             steps: 500,
             control: Control::default(),
             record_voltages: false,
@@ -61,8 +65,11 @@ pub struct Tuning {
     pub w_inh: i64,
     /// Accessory→WTA and kick weight: beats the peak inhibition of a silent node.
     pub w_accessory: i64,
-    /// Rotation/readout threshold: steady-state voltage with unity gain, minus eps.
+    /// Rotation threshold: steady-state voltage with unity gain, minus eps.
     pub theta_rot: f32,
+    /// Readout threshold: its own unity-gain steady state (with `alpha_ex`) times
+    /// `readout_threshold_share`.
+    pub theta_readout: f32,
 }
 
 /// A designed network: the job and the values that made it.
@@ -80,6 +87,10 @@ pub enum SeqGenError {
     Int8 { rule: &'static str, value: f64 },
     #[error("the designed job is invalid: {0}")]
     Invalid(#[from] SpecErrors),
+    #[error("the batch could not be built: {0}")]
+    Engine(#[from] crate::EngineError),
+    #[error(transparent)]
+    Decode(#[from] super::DecodeError),
 }
 
 fn parameter(field: &'static str, message: impl Into<String>) -> SeqGenError {
@@ -116,6 +127,12 @@ impl SeqGenParams {
                 return Err(parameter(field, format!("must be in [0, 1), got {v}")));
             }
         }
+        if !(self.readout_threshold_share > 0.0 && self.readout_threshold_share <= 1.0) {
+            return Err(parameter(
+                "readout_threshold_share",
+                format!("must be in (0, 1], got {}", self.readout_threshold_share),
+            ));
+        }
         if !(1..=127).contains(&self.w_mod) {
             return Err(parameter("w_mod", format!("must be in 1..=127, got {}", self.w_mod)));
         }
@@ -149,10 +166,20 @@ impl SeqGenParams {
         )?;
         let w_accessory =
             int8("w_acc > theta + w_inh/(1 − alpha^T)", (theta + w_inh as f64 / (1.0 - a_t) + eps).ceil())?;
-        let theta_rot = unity_gain_steady_state(alpha_ex, self.beta_rot, self.t_isi) - self.eps;
-        Ok(Tuning { t_ref: self.t_isi - 1, w_self, alpha_ex, w_inh, w_accessory, theta_rot })
+        let theta_rot = unity_gain_steady_state(ROTATION_ALPHA_EXC, self.beta_rot, self.t_isi) - self.eps;
+        let theta_readout =
+            (unity_gain_steady_state(alpha_ex, self.beta_rot, self.t_isi) - self.eps) * self.readout_threshold_share;
+        Ok(Tuning { t_ref: self.t_isi - 1, w_self, alpha_ex, w_inh, w_accessory, theta_rot, theta_readout })
     }
 }
+
+/// Rotation neurons are refractory for this many T_ISI after they fire: long enough for their
+/// node to be silenced and its excitation to fade, so that they do not fire again and re-kick
+/// the node they handed over to.
+const ROTATION_REFRACTORY: u32 = 3;
+
+/// Rotation neurons integrate their node's excitation through a trace with this decay.
+const ROTATION_ALPHA_EXC: f32 = 0.9332873;
 
 /// The peak membrane voltage a rotation neuron settles to when its gain trace is held at 1 and
 /// it receives one unit of excitation every `t_isi` steps, found by running the model arithmetic
@@ -190,7 +217,14 @@ pub fn design(params: &SeqGenParams) -> Result<Design, SeqGenError> {
         ..Params::default()
     };
     let wta_params = lif(params.theta, 0.0, tuning.t_ref, tuning.alpha_ex, tuning.alpha_ex);
-    let gain_params = lif(tuning.theta_rot, params.beta_rot, 0, tuning.alpha_ex, params.alpha_gain);
+    let rotation_params = lif(
+        tuning.theta_rot,
+        params.beta_rot,
+        ROTATION_REFRACTORY * params.t_isi,
+        ROTATION_ALPHA_EXC,
+        params.alpha_gain,
+    );
+    let readout_params = lif(tuning.theta_readout, params.beta_rot, 0, tuning.alpha_ex, params.alpha_gain);
     let neurons = |name: &str, model: Model, params: &Params, voltages: bool| Population {
         name: name.into(),
         size: n,
@@ -207,9 +241,9 @@ pub fn design(params: &SeqGenParams) -> Result<Design, SeqGenError> {
     };
     let populations = vec![
         neurons(names::WTA, Model::Lif, &wta_params, params.record_voltages),
-        neurons(names::ASCENDING, Model::LifGain, &gain_params, false),
-        neurons(names::DESCENDING, Model::LifGain, &gain_params, false),
-        neurons(names::READOUT, Model::LifGain, &gain_params, false),
+        neurons(names::ASCENDING, Model::LifGain, &rotation_params, false),
+        neurons(names::DESCENDING, Model::LifGain, &rotation_params, false),
+        neurons(names::READOUT, Model::LifGain, &readout_params, false),
         source(names::KICK),
         source(names::ASCENDING_DRIVE),
         source(names::DESCENDING_DRIVE),

@@ -1,0 +1,290 @@
+//! `s2 seqgen`: design, decode, tune and fit the paper's sequence generator.
+
+use crate::plot;
+use crate::run::read_result;
+use anyhow::{Context, Result};
+use clap::{Args, Subcommand};
+use s2_proto::{codec, PerNeuron};
+use s2_sim::seqgen::{self, Direction, SeqGenParams, Shape};
+use std::path::{Path, PathBuf};
+
+#[derive(Subcommand)]
+pub enum SeqGenCommand {
+    /// Build a sequence-generator job by the paper's tuning rules and print it (JSON).
+    Design(DesignArgs),
+    /// Decode a run's spikes into a polar trajectory.
+    Decode(DecodeArgs),
+    /// Tuning curves: modulatory ISI → dwell time and → readout rate, by one batch run each.
+    Tune(TuneArgs),
+    /// Fit per-node readout ISIs to a target shape in one batched grid search.
+    Fit(FitArgs),
+}
+
+/// The free parameters and the control, shared by every subcommand.
+#[derive(Args, Clone)]
+pub struct DesignArgs {
+    /// Number of WTA nodes.
+    #[arg(long, short = 'n', default_value_t = 16)]
+    nodes: u32,
+    /// Inter-spike interval of the active node, in steps.
+    #[arg(long, default_value_t = 10)]
+    t_isi: u32,
+    /// WTA threshold.
+    #[arg(long, default_value_t = 1.0)]
+    theta: f32,
+    /// The tuning rules' small constant.
+    #[arg(long, default_value_t = 0.01)]
+    eps: f32,
+    /// Steps to run.
+    #[arg(long, default_value_t = 2000)]
+    steps: u32,
+    /// WTA node the kick starts.
+    #[arg(long, default_value_t = 0)]
+    kick: u32,
+    /// Direction from step 0: ascending, descending or hold.
+    #[arg(long, default_value = "ascending", value_parser = parse_direction)]
+    direction: Direction,
+    /// Direction changes, e.g. `--switch 1000:descending` (repeatable).
+    #[arg(long = "switch", value_parser = parse_switch)]
+    switches: Vec<(u32, Direction)>,
+    /// Rotation modulatory ISI: one value, or one per node separated by commas (speed).
+    #[arg(long, default_value = "20", value_parser = parse_isis)]
+    speed_isi: PerNeuron<u32>,
+    /// Readout modulatory ISI: one value, or one per node separated by commas (radius).
+    #[arg(long, default_value = "10", value_parser = parse_isis)]
+    radius_isi: PerNeuron<u32>,
+    /// Record WTA membrane voltages.
+    #[arg(long)]
+    record_voltages: bool,
+    /// Write the job here instead of standard output.
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+#[derive(Args)]
+pub struct DecodeArgs {
+    /// Result file of `s2 run --out` (JSON).
+    result: PathBuf,
+    /// Number of WTA nodes (default: the size of the result's wta population).
+    #[arg(long, short = 'n')]
+    nodes: Option<u32>,
+    /// Write the trajectory as CSV.
+    #[arg(long)]
+    csv: Option<PathBuf>,
+    /// Write the trajectory as JSON.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Draw the polar trajectory (SVG).
+    #[arg(long)]
+    plot: Option<PathBuf>,
+}
+
+#[derive(Args)]
+pub struct TuneArgs {
+    #[command(flatten)]
+    design: DesignArgs,
+    /// Print the curve as JSON instead of a table.
+    #[arg(long)]
+    json: bool,
+    /// Draw both curves (SVG).
+    #[arg(long)]
+    plot: Option<PathBuf>,
+}
+
+#[derive(Args)]
+pub struct FitArgs {
+    /// Target: circle, rose:PETALS, harmonic:K,A, or a CSV file with one radius per node
+    /// (column `r`, or the last column).
+    #[arg(long)]
+    shape: String,
+    #[command(flatten)]
+    design: DesignArgs,
+    /// Draw target (dashed) and achieved (solid) trajectories (SVG).
+    #[arg(long)]
+    plot: Option<PathBuf>,
+}
+
+fn parse_direction(text: &str) -> Result<Direction, String> {
+    match text {
+        "ascending" | "asc" => Ok(Direction::Ascending),
+        "descending" | "desc" => Ok(Direction::Descending),
+        "hold" => Ok(Direction::Hold),
+        _ => Err(format!("{text:?} is not a direction (ascending, descending, hold)")),
+    }
+}
+
+fn parse_switch(text: &str) -> Result<(u32, Direction), String> {
+    let (step, direction) = text.split_once(':').ok_or("expected STEP:DIRECTION, e.g. 1000:descending")?;
+    Ok((step.parse().map_err(|_| format!("{step:?} is not a step number"))?, parse_direction(direction)?))
+}
+
+fn parse_isis(text: &str) -> Result<PerNeuron<u32>, String> {
+    let values: Result<Vec<u32>, _> = text.split(',').map(|v| v.trim().parse::<u32>()).collect();
+    match values.map_err(|_| format!("{text:?}: expected a whole number or a comma-separated list"))? {
+        one if one.len() == 1 => Ok(PerNeuron::Scalar(one[0])),
+        many => Ok(PerNeuron::Each(many)),
+    }
+}
+
+impl DesignArgs {
+    fn params(&self) -> SeqGenParams {
+        let mut params = SeqGenParams {
+            nodes: self.nodes,
+            t_isi: self.t_isi,
+            theta: self.theta,
+            eps: self.eps,
+            steps: self.steps,
+            record_voltages: self.record_voltages,
+            ..SeqGenParams::default()
+        };
+        params.control.kick_node = self.kick;
+        params.control.direction = self.direction;
+        params.control.direction_changes = self.switches.clone();
+        params.control.speed_isi = self.speed_isi.clone();
+        params.control.radius_isi = self.radius_isi.clone();
+        params
+    }
+}
+
+pub fn run(command: SeqGenCommand) -> Result<()> {
+    match command {
+        SeqGenCommand::Design(args) => design(&args),
+        SeqGenCommand::Decode(args) => decode(&args),
+        SeqGenCommand::Tune(args) => tune(&args),
+        SeqGenCommand::Fit(args) => fit(&args),
+    }
+}
+
+fn write_or_print(out: Option<&Path>, text: &str) -> Result<()> {
+    match out {
+        Some(path) => std::fs::write(path, text).with_context(|| format!("writing {}", path.display())),
+        None => {
+            println!("{text}");
+            Ok(())
+        }
+    }
+}
+
+fn design(args: &DesignArgs) -> Result<()> {
+    let design = seqgen::design(&args.params())?;
+    let t = &design.tuning;
+    eprintln!(
+        "designed N={} T_ISI={}: T_ref={} w_ii={} alpha_ex={} w_inh={} w_acc={} theta_rot={} theta_readout={}",
+        args.nodes, args.t_isi, t.t_ref, t.w_self, t.alpha_ex, t.w_inh, t.w_accessory, t.theta_rot, t.theta_readout
+    );
+    write_or_print(args.out.as_deref(), &codec::to_json_pretty(&design.job))
+}
+
+fn decode(args: &DecodeArgs) -> Result<()> {
+    let result = read_result(&args.result)?;
+    let nodes = match args.nodes {
+        Some(n) => n,
+        None => result
+            .populations
+            .iter()
+            .position(|p| p == seqgen::names::WTA)
+            .map(|i| result.sizes[i])
+            .context("the result has no wta population; is it a sequence-generator run?")?,
+    };
+    let trajectory = seqgen::decode(&result, nodes, None)?;
+    let dwell: Vec<f64> = trajectory.dwell_per_node.iter().flatten().copied().collect();
+    println!(
+        "{} dwells, rotation {:?}, mean dwell {}, rotation period {}, max readout rate {:.4}/step",
+        trajectory.dwells.len(),
+        trajectory.rotation,
+        if dwell.is_empty() {
+            "-".to_string()
+        } else {
+            format!("{:.2} steps", dwell.iter().sum::<f64>() / dwell.len() as f64)
+        },
+        trajectory.rotation_period.map_or("-".into(), |p| format!("{p:.1} steps")),
+        trajectory.max_rate
+    );
+    if let Some(path) = &args.csv {
+        std::fs::write(path, trajectory.to_csv()).with_context(|| format!("writing {}", path.display()))?;
+    }
+    if let Some(path) = &args.json {
+        std::fs::write(path, codec::to_json_pretty(&trajectory))
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    if let Some(path) = &args.plot {
+        let achieved: Vec<(f64, f64)> =
+            trajectory.points.iter().filter(|p| p.step_end > p.step_start).map(|p| (p.phi, p.r)).collect();
+        plot::write(path, &plot::polar(&result.job_name, None, &achieved))?;
+    }
+    Ok(())
+}
+
+fn tune(args: &TuneArgs) -> Result<()> {
+    let curve = seqgen::tuning_curves(&args.design.params())?;
+    if args.json {
+        println!("{}", codec::to_json(&curve));
+    } else {
+        println!("{:>4} {:>10} {:>13} {:>8}", "isi", "dwell", "readout/step", "clean");
+        for p in &curve {
+            let dwell = p.dwell.map_or("-".into(), |d| format!("{d:.1}"));
+            let rate = p.readout_rate.map_or("-".into(), |r| format!("{r:.4}"));
+            println!("{:>4} {dwell:>10} {rate:>13} {:>8}", p.isi, if p.clean_rotation { "yes" } else { "no" });
+        }
+    }
+    if let Some(path) = &args.plot {
+        plot::write(path, &plot::tuning_curves(&curve))?;
+    }
+    Ok(())
+}
+
+/// Radii per node from a CSV file: the column `r`, or the last column; a header line is optional.
+fn radii_from_csv(path: &Path) -> Result<Vec<f64>> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut lines = text.lines().filter(|l| !l.trim().is_empty()).peekable();
+    let mut column = None;
+    if let Some(header) = lines.peek() {
+        if header.split(',').any(|c| c.trim().parse::<f64>().is_err()) {
+            column = header.split(',').position(|c| c.trim() == "r");
+            lines.next();
+        }
+    }
+    lines
+        .enumerate()
+        .map(|(i, line)| {
+            let cells: Vec<&str> = line.split(',').collect();
+            let cell = column.map_or(cells.last(), |c| cells.get(c)).copied().unwrap_or("");
+            cell.trim()
+                .parse::<f64>()
+                .with_context(|| format!("{}: row {}: {cell:?} is not a number", path.display(), i + 1))
+        })
+        .collect()
+}
+
+fn fit(args: &FitArgs) -> Result<()> {
+    let params = args.design.params();
+    let shape = if Path::new(&args.shape).is_file() {
+        Shape::PerNode(radii_from_csv(Path::new(&args.shape))?)
+    } else {
+        Shape::parse(&args.shape).map_err(anyhow::Error::msg)?
+    };
+    let targets = shape.targets(params.nodes).map_err(anyhow::Error::msg)?;
+    let started = std::time::Instant::now();
+    let fit = seqgen::fit(&params, &targets)?;
+    let elapsed = started.elapsed();
+    println!(
+        "shape {}: MSE {:.5} over {} nodes (batch of 45 copies, {:.0} ms)",
+        args.shape,
+        fit.mse,
+        params.nodes,
+        elapsed.as_secs_f64() * 1e3
+    );
+    println!("readout ISI per node: {:?}", fit.isis);
+    let mut fitted = params.clone();
+    fitted.control.radius_isi = PerNeuron::Each(fit.isis.clone());
+    let design = seqgen::design(&fitted)?;
+    write_or_print(args.design.out.as_deref(), &codec::to_json_pretty(&design.job))?;
+    if let Some(path) = &args.plot {
+        let phi = |i: usize| std::f64::consts::TAU * i as f64 / params.nodes as f64;
+        let target: Vec<(f64, f64)> = fit.targets.iter().enumerate().map(|(i, &r)| (phi(i), r)).collect();
+        let achieved: Vec<(f64, f64)> = fit.achieved.iter().enumerate().map(|(i, &r)| (phi(i), r)).collect();
+        let title = format!("fit {} — N={}, MSE {:.4}", args.shape, params.nodes, fit.mse);
+        plot::write(path, &plot::polar(&title, Some(&target), &achieved))?;
+    }
+    Ok(())
+}
