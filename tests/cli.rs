@@ -118,3 +118,45 @@ fn every_example_is_valid() {
         }
     }
 }
+
+#[test]
+fn seqgen_design_pipes_into_run_and_decodes_to_a_rotation() {
+    let design = run(s2().args(["seqgen", "design", "--nodes", "8", "--steps", "2000"]));
+    assert!(design.status.success(), "{}", String::from_utf8_lossy(&design.stderr));
+    let dir = scratch("seqgen_pipe");
+    let out = dir.join("result.json");
+    let ran = run_with_input(s2().args(["run", "-", "--out"]).arg(&out), Some(&design.stdout), Duration::from_secs(60));
+    assert!(ran.status.success(), "{}", String::from_utf8_lossy(&ran.stderr));
+    let csv = dir.join("trajectory.csv");
+    let plot = dir.join("polar.svg");
+    let decoded = run(s2().args(["seqgen", "decode"]).arg(&out).arg("--csv").arg(&csv).arg("--plot").arg(&plot));
+    assert!(decoded.status.success(), "{}", String::from_utf8_lossy(&decoded.stderr));
+    assert!(String::from_utf8_lossy(&decoded.stdout).contains("rotation Ascending"));
+    let rows = std::fs::read_to_string(&csv).unwrap();
+    assert!(rows.starts_with("step_start,step_end,node,phi,rate,r,x,y\n") && rows.lines().count() > 20);
+    assert!(std::fs::read_to_string(&plot).unwrap().contains("<path"));
+}
+
+#[test]
+fn seqgen_fit_writes_a_fitted_job_and_reports_the_mse() {
+    let dir = scratch("seqgen_fit");
+    let (job, plot) = (dir.join("fitted.json"), dir.join("fit.svg"));
+    let output = run(s2()
+        .args(["seqgen", "fit", "--shape", "rose:5", "--nodes", "16", "--steps", "2400", "--out"])
+        .arg(&job)
+        .arg("--plot")
+        .arg(&plot));
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    let mse: f64 = stdout.split("MSE ").nth(1).and_then(|s| s.split_whitespace().next()).unwrap().parse().unwrap();
+    assert!(mse < 0.01, "{stdout}");
+    let fitted = codec::job_from_json(&std::fs::read_to_string(&job).unwrap()).unwrap();
+    let readout_drive = fitted.stimulus.iter().find(|s| s.population == "readout_drive").unwrap();
+    assert!(matches!(&readout_drive.generators[0], s2_proto::Generator::Periodic(p) if p.isi.array_len() == Some(16)));
+    let svg = std::fs::read_to_string(&plot).unwrap();
+    assert!(svg.contains("stroke-dasharray"), "the target is drawn dashed");
+
+    let bad = run(s2().args(["seqgen", "fit", "--shape", "star:3"]));
+    assert_eq!(bad.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("expected circle, rose:PETALS, harmonic:K,A"));
+}

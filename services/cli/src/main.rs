@@ -1,5 +1,20 @@
 //! `s2`: the s2gate command line.
 
+/// Print a line on stdout. A closed pipe (`s2 … | head`) ends the program quietly, as Unix
+/// tools do, instead of panicking.
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write;
+        if let Err(error) = writeln!(std::io::stdout(), $($arg)*) {
+            if error.kind() == std::io::ErrorKind::BrokenPipe {
+                std::process::exit(0);
+            }
+            eprintln!("error: writing to stdout: {error}");
+            std::process::exit(1);
+        }
+    }};
+}
+
 mod plot;
 mod run;
 mod seqgen;

@@ -117,7 +117,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         plot::write(path, &plot::raster(&result))?;
     }
     if args.summary_json {
-        println!("{}", codec::to_json(&result.summary));
+        say!("{}", codec::to_json(&result.summary));
     } else {
         eprintln!("{}", describe(&result));
     }
@@ -157,7 +157,7 @@ pub fn validate(args: ValidateArgs) -> Result<ExitCode> {
     match s2_proto::validate(&job, &Limits::default()) {
         Ok(()) => {
             let neurons: u64 = job.network.populations.iter().map(|p| p.size as u64).sum();
-            println!(
+            say!(
                 "{}: valid ({} populations, {} neurons, {} projections, {} steps)",
                 args.job.display(),
                 job.network.populations.len(),
@@ -169,7 +169,7 @@ pub fn validate(args: ValidateArgs) -> Result<ExitCode> {
         }
         Err(errors) => {
             for error in &errors.0 {
-                println!("{error}");
+                say!("{error}");
             }
             eprintln!("{}: {} problem(s)", args.job.display(), errors.0.len());
             Ok(ExitCode::from(2))

@@ -38,9 +38,12 @@ pub struct DesignArgs {
     /// Steps to run.
     #[arg(long, default_value_t = 2000)]
     steps: u32,
-    /// WTA node the kick starts.
+    /// WTA node kicked at step 0.
     #[arg(long, default_value_t = 0)]
     kick: u32,
+    /// Further kicks, e.g. `--kick-at 500:3` kicks node 3 at step 500 (repeatable).
+    #[arg(long = "kick-at", value_parser = parse_kick)]
+    kicks: Vec<(u32, u32)>,
     /// Direction from step 0: ascending, descending or hold.
     #[arg(long, default_value = "ascending", value_parser = parse_direction)]
     direction: Direction,
@@ -118,6 +121,12 @@ fn parse_switch(text: &str) -> Result<(u32, Direction), String> {
     Ok((step.parse().map_err(|_| format!("{step:?} is not a step number"))?, parse_direction(direction)?))
 }
 
+fn parse_kick(text: &str) -> Result<(u32, u32), String> {
+    let (step, node) = text.split_once(':').ok_or("expected STEP:NODE, e.g. 500:3")?;
+    let number = |t: &str| t.trim().parse::<u32>().map_err(|_| format!("{t:?} is not a whole number"));
+    Ok((number(step)?, number(node)?))
+}
+
 fn parse_isis(text: &str) -> Result<PerNeuron<u32>, String> {
     let values: Result<Vec<u32>, _> = text.split(',').map(|v| v.trim().parse::<u32>()).collect();
     match values.map_err(|_| format!("{text:?}: expected a whole number or a comma-separated list"))? {
@@ -137,7 +146,7 @@ impl DesignArgs {
             record_voltages: self.record_voltages,
             ..SeqGenParams::default()
         };
-        params.control.kick_node = self.kick;
+        params.control.kicks = std::iter::once((0, self.kick)).chain(self.kicks.iter().copied()).collect();
         params.control.direction = self.direction;
         params.control.direction_changes = self.switches.clone();
         params.control.speed_isi = self.speed_isi.clone();
@@ -159,7 +168,7 @@ fn write_or_print(out: Option<&Path>, text: &str) -> Result<()> {
     match out {
         Some(path) => std::fs::write(path, text).with_context(|| format!("writing {}", path.display())),
         None => {
-            println!("{text}");
+            say!("{text}");
             Ok(())
         }
     }
@@ -188,7 +197,7 @@ fn decode(args: &DecodeArgs) -> Result<()> {
     };
     let trajectory = seqgen::decode(&result, nodes, None)?;
     let dwell: Vec<f64> = trajectory.dwell_per_node.iter().flatten().copied().collect();
-    println!(
+    say!(
         "{} dwells, rotation {:?}, mean dwell {}, rotation period {}, max readout rate {:.4}/step",
         trajectory.dwells.len(),
         trajectory.rotation,
@@ -218,13 +227,13 @@ fn decode(args: &DecodeArgs) -> Result<()> {
 fn tune(args: &TuneArgs) -> Result<()> {
     let curve = seqgen::tuning_curves(&args.design.params())?;
     if args.json {
-        println!("{}", codec::to_json(&curve));
+        say!("{}", codec::to_json(&curve));
     } else {
-        println!("{:>4} {:>10} {:>13} {:>8}", "isi", "dwell", "readout/step", "clean");
+        say!("{:>4} {:>10} {:>13} {:>8}", "isi", "dwell", "readout/step", "clean");
         for p in &curve {
             let dwell = p.dwell.map_or("-".into(), |d| format!("{d:.1}"));
             let rate = p.readout_rate.map_or("-".into(), |r| format!("{r:.4}"));
-            println!("{:>4} {dwell:>10} {rate:>13} {:>8}", p.isi, if p.clean_rotation { "yes" } else { "no" });
+            say!("{:>4} {dwell:>10} {rate:>13} {:>8}", p.isi, if p.clean_rotation { "yes" } else { "no" });
         }
     }
     if let Some(path) = &args.plot {
@@ -267,14 +276,14 @@ fn fit(args: &FitArgs) -> Result<()> {
     let started = std::time::Instant::now();
     let fit = seqgen::fit(&params, &targets)?;
     let elapsed = started.elapsed();
-    println!(
+    say!(
         "shape {}: MSE {:.5} over {} nodes (batch of 45 copies, {:.0} ms)",
         args.shape,
         fit.mse,
         params.nodes,
         elapsed.as_secs_f64() * 1e3
     );
-    println!("readout ISI per node: {:?}", fit.isis);
+    say!("readout ISI per node: {:?}", fit.isis);
     let mut fitted = params.clone();
     fitted.control.radius_isi = PerNeuron::Each(fit.isis.clone());
     let design = seqgen::design(&fitted)?;

@@ -14,16 +14,30 @@
 //! - `alpha_ex` is the paper's lower bound plus `alpha_margin` of the gap from the bound to 1,
 //!   so that it clears the strict inequality for every T_ISI.
 //! - Accessory→WTA weight (and the kick weight) is `ceil(theta + w_inh / (1 − alpha_ex^T_ISI) + eps)`:
-//!   the peak steady-state inhibitory trace of a silent WTA neuron plus the threshold, so one
-//!   accessory spike always makes the next node fire.
-//! - Rotation and readout neurons take WTA excitation with weight 1 and `alpha_ex`, modulatory
-//!   spikes on their gain channel with weight `w_mod`, and have no refractory period. With
-//!   unity gain they would just reach `theta_rot`; the modulatory rate sets the gain above one and
-//!   so the time to threshold (dwell per node) or the firing rate (radius).
+//!   the peak steady-state inhibitory trace of a silent WTA node plus the threshold, so one
+//!   accessory spike makes the next node fire.
+//! - Rotation neurons take WTA excitation with weight 1 through a trace decaying with
+//!   `alpha_ex`, and modulatory spikes on their gain channel with weight `w_mod`. Their threshold
+//!   is the paper's: the unity-gain steady state minus eps. They are refractory for 3·T_ISI
+//!   after firing: without that, charge left on a 0.99 membrane makes a rotation neuron fire
+//!   again after its node was silenced, re-kick the node it handed over to, and two nodes end up
+//!   active.
+//! - Readout neurons are like rotation neurons without the refractory period, with the threshold
+//!   scaled by `readout_threshold_share` (1/8): they fire several times per dwell, so the rate
+//!   resolves the radius finely. Only the active node's readout counts towards the radius.
+//!
+//! Limits measured with `s2 seqgen tune` and pinned by the tests: rotation is clean while a dwell
+//! lasts at least about two T_ISI (rotation ISI ≥ 8, 12, 32 for T_ISI = 5, 10, 20); faster drive
+//! makes handovers fail. When the drive switches direction, the waiting node's two rotation
+//! neurons can both fire near the turn: the reversal may make one extra handover before it runs
+//! cleanly the other way.
 
 mod decode;
 mod tune;
 mod tuning;
+
+#[cfg(test)]
+mod tests;
 
 pub use decode::{decode, dwells, DecodeError, Dwell, PolarPoint, Rotation, Trajectory};
 pub use tune::{fit, tuning_curves, warmup_steps, CurvePoint, Fit, Shape, ISI_GRID};
@@ -57,9 +71,8 @@ pub enum Direction {
 /// The run-time control of a sequence generator, turned into procedural stimulus.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Control {
-    /// WTA node that the kick starts, and the step of the kick.
-    pub kick_node: u32,
-    pub kick_step: u32,
+    /// Kicks as (step, WTA node): each makes that node fire and take over the activity.
+    pub kicks: Vec<(u32, u32)>,
     /// Direction from step 0, then changes at the given steps (ascending step order).
     pub direction: Direction,
     pub direction_changes: Vec<(u32, Direction)>,
@@ -72,8 +85,7 @@ pub struct Control {
 impl Default for Control {
     fn default() -> Self {
         Control {
-            kick_node: 0,
-            kick_step: 0,
+            kicks: vec![(0, 0)],
             direction: Direction::Ascending,
             direction_changes: Vec::new(),
             speed_isi: PerNeuron::Scalar(20),
@@ -110,10 +122,9 @@ impl Control {
         vec![
             SourceStimulus {
                 population: names::KICK.into(),
-                generators: vec![Generator::Times(vec![NeuronTimes {
-                    neuron: self.kick_node,
-                    steps: vec![self.kick_step],
-                }])],
+                generators: vec![Generator::Times(
+                    self.kicks.iter().map(|&(step, node)| NeuronTimes { neuron: node, steps: vec![step] }).collect(),
+                )],
             },
             SourceStimulus { population: names::ASCENDING_DRIVE.into(), generators: vec![drive(Direction::Ascending)] },
             SourceStimulus {

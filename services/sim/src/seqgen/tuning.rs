@@ -136,8 +136,11 @@ impl SeqGenParams {
         if !(1..=127).contains(&self.w_mod) {
             return Err(parameter("w_mod", format!("must be in 1..=127, got {}", self.w_mod)));
         }
-        if self.control.kick_node >= self.nodes {
-            return Err(parameter("kick", format!("node {} is not below N = {}", self.control.kick_node, self.nodes)));
+        if let Some(&(step, node)) = self.control.kicks.iter().find(|&&(_, node)| node >= self.nodes) {
+            return Err(parameter(
+                "kicks",
+                format!("node {node} (kick at step {step}) is not below N = {}", self.nodes),
+            ));
         }
         for (field, isi) in [("speed_isi", &self.control.speed_isi), ("radius_isi", &self.control.radius_isi)] {
             if let Some(len) = isi.array_len() {

@@ -1,0 +1,261 @@
+//! The paper's claims about the sequence generator, each as a test that can fail, for several N
+//! and T_ISI.
+
+use super::*;
+use crate::{run, FastEngine};
+use s2_proto::{Limits, RunResult};
+
+const SIZES: [u32; 3] = [5, 16, 64];
+const T_ISIS: [u32; 3] = [5, 10, 20];
+
+/// Rotation drive ISIs over which rotation is clean for each T_ISI (measured with `s2 seqgen
+/// tune`: below these the dwell gets shorter than about two T_ISI and handovers fail).
+fn clean_speed_isis(t_isi: u32) -> std::ops::Range<u32> {
+    match t_isi {
+        5 => 8..50,
+        10 => 12..50,
+        20 => 32..50,
+        _ => unreachable!("tests use 5, 10, 20"),
+    }
+}
+
+fn params(nodes: u32, t_isi: u32, steps: u32) -> SeqGenParams {
+    let mut params = SeqGenParams { nodes, t_isi, steps, ..SeqGenParams::default() };
+    params.control.speed_isi = clean_speed_isis(t_isi).start.max(20).into();
+    params
+}
+
+fn simulate(params: &SeqGenParams) -> RunResult {
+    let job = design(params).expect("valid parameters").job;
+    run(&mut FastEngine::new(&job, &Limits::default()).unwrap(), &job)
+}
+
+fn wta_spikes(result: &RunResult) -> Vec<(u32, u32)> {
+    result.spikes().filter(|s| s.population == 0).map(|s| (s.step, s.neuron)).collect()
+}
+
+/// Node transitions (+1, −1 mod N, or other) of the complete dwells after `from`.
+fn transitions(trajectory: &Trajectory, from: u32) -> Vec<i64> {
+    let n = trajectory.nodes as i64;
+    trajectory
+        .dwells
+        .windows(2)
+        .filter(|w| w[0].start >= from)
+        .map(|w| {
+            let delta = (w[1].node as i64 - w[0].node as i64).rem_euclid(n);
+            if delta == n - 1 {
+                -1
+            } else {
+                delta
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn self_excitation_fires_forever_at_exactly_t_isi() {
+    for t_isi in T_ISIS {
+        for nodes in SIZES {
+            let mut p = params(nodes, t_isi, 3000);
+            p.control.direction = Direction::Hold;
+            p.control.kicks = vec![(0, nodes / 2)];
+            let spikes = wta_spikes(&simulate(&p));
+            let expected: Vec<(u32, u32)> = (1..3000).step_by(t_isi as usize).map(|s| (s, nodes / 2)).collect();
+            assert_eq!(spikes, expected, "N={nodes} T_ISI={t_isi}");
+        }
+    }
+}
+
+#[test]
+fn winner_take_all_keeps_one_node_and_hands_over_on_a_kick() {
+    for t_isi in T_ISIS {
+        for nodes in SIZES {
+            let (first, second, switch) = (1, nodes - 2, 700);
+            let mut p = params(nodes, t_isi, 1500);
+            p.control.direction = Direction::Hold;
+            p.control.kicks = vec![(0, first), (switch, second)];
+            let spikes = wta_spikes(&simulate(&p));
+            // Every window of T_ISI steps holds spikes of one node only, except around the kick.
+            for start in 0..1500 - t_isi {
+                if (switch.saturating_sub(t_isi)..=switch + 1).contains(&start) {
+                    continue;
+                }
+                let mut active: Vec<u32> =
+                    spikes.iter().filter(|(s, _)| (start..start + t_isi).contains(s)).map(|&(_, n)| n).collect();
+                active.dedup();
+                assert!(active.len() <= 1, "N={nodes} T_ISI={t_isi} window at {start}: {active:?}");
+            }
+            let before: Vec<u32> = spikes.iter().filter(|(s, _)| *s < switch).map(|&(_, n)| n).collect();
+            let after: Vec<u32> = spikes.iter().filter(|(s, _)| *s > switch + 1).map(|&(_, n)| n).collect();
+            assert!(before.iter().all(|&n| n == first) && before.len() > 10, "N={nodes} T_ISI={t_isi}");
+            assert!(after.iter().all(|&n| n == second) && after.len() > 10, "N={nodes} T_ISI={t_isi}");
+        }
+    }
+}
+
+#[test]
+fn constant_drive_rotates_one_node_per_dwell_in_its_direction() {
+    for t_isi in T_ISIS {
+        for nodes in SIZES {
+            for (direction, step) in [(Direction::Ascending, 1), (Direction::Descending, -1)] {
+                let mut p = params(nodes, t_isi, 5000);
+                p.control.direction = direction;
+                let trajectory = decode(&simulate(&p), nodes, None).unwrap();
+                let moves = transitions(&trajectory, 0);
+                assert!(moves.len() > 20, "N={nodes} T_ISI={t_isi}: only {} handovers", moves.len());
+                assert!(moves.iter().all(|&m| m == step), "N={nodes} T_ISI={t_isi} {direction:?}: {moves:?}");
+            }
+        }
+    }
+}
+
+#[test]
+fn switching_the_drive_stops_then_reverses_the_rotation() {
+    for t_isi in T_ISIS {
+        for nodes in SIZES {
+            let switch = 3000;
+            let mut p = params(nodes, t_isi, 6000);
+            p.control.direction_changes = vec![(switch, Direction::Descending)];
+            let trajectory = decode(&simulate(&p), nodes, None).unwrap();
+            let moves = transitions(&trajectory, 0);
+            let reversal = moves.iter().position(|&m| m == -1).expect("the rotation reverses");
+            assert!(moves[..reversal].iter().all(|&m| m == 1), "N={nodes} T_ISI={t_isi}: {moves:?}");
+            // At the turn both rotation neurons of the waiting node may fire close together
+            // (both gains are moderate then): at most one extra handover, then a clean reversal.
+            let settled = reversal + 2;
+            assert!(
+                moves[reversal..settled].iter().filter(|&&m| m != -1).count() <= 1,
+                "N={nodes} T_ISI={t_isi}: {moves:?}"
+            );
+            assert!(moves[settled..].iter().all(|&m| m == -1), "N={nodes} T_ISI={t_isi}: {moves:?}");
+            assert!(moves.len() - reversal > 10, "N={nodes} T_ISI={t_isi}: too few handovers after the switch");
+            // The drives' gains change slowly (alpha 0.99): the node in charge when the reversal
+            // comes holds for longer than any dwell before the switch (the rotation stops), and
+            // the reversal comes after the switch, not before.
+            let turning = &trajectory.dwells[reversal];
+            assert!(turning.end > switch, "N={nodes} T_ISI={t_isi}: reversed before the switch");
+            let longest_before =
+                trajectory.dwells[1..reversal].iter().filter(|d| d.end <= switch).map(Dwell::len).max();
+            assert!(turning.len() > longest_before.unwrap(), "N={nodes} T_ISI={t_isi}: no stop at the switch");
+        }
+    }
+}
+
+fn mean_dwell(trajectory: &Trajectory) -> f64 {
+    let dwells: Vec<f64> = trajectory.dwell_per_node.iter().flatten().copied().collect();
+    dwells.iter().sum::<f64>() / dwells.len() as f64
+}
+
+#[test]
+fn dwell_time_grows_with_the_modulatory_isi() {
+    for t_isi in T_ISIS {
+        let mut p = params(16, t_isi, 3000);
+        let curve: Vec<(u32, f64)> = clean_speed_isis(t_isi)
+            .step_by(3)
+            .map(|isi| {
+                p.control.speed_isi = isi.into();
+                (isi, mean_dwell(&decode(&simulate(&p), 16, None).unwrap()))
+            })
+            .collect();
+        for pair in curve.windows(2) {
+            assert!(pair[1].1 >= pair[0].1, "T_ISI={t_isi}: dwell not monotonic: {curve:?}");
+        }
+        assert!(curve.last().unwrap().1 > 1.5 * curve[0].1, "T_ISI={t_isi}: speed barely changes: {curve:?}");
+    }
+}
+
+#[test]
+fn per_node_speed_gives_per_node_dwell() {
+    for t_isi in T_ISIS {
+        for nodes in [16, 64] {
+            let clean = clean_speed_isis(t_isi);
+            let (fast, slow) = (clean.start, 49);
+            let mut p = params(nodes, t_isi, 12_000);
+            p.control.speed_isi =
+                PerNeuron::Each((0..nodes).map(|i| if i < nodes / 2 { fast } else { slow }).collect());
+            let trajectory = decode(&simulate(&p), nodes, None).unwrap();
+            let dwell = |range: std::ops::Range<u32>| {
+                let values: Vec<f64> = range.filter_map(|i| trajectory.dwell_per_node[i as usize]).collect();
+                assert!(!values.is_empty(), "N={nodes} T_ISI={t_isi}: no complete dwell");
+                values.iter().sum::<f64>() / values.len() as f64
+            };
+            // Node i's dwell is set by rotation neuron i: the first half is fast, the second slow.
+            let (fast_dwell, slow_dwell) = (dwell(0..nodes / 2), dwell(nodes / 2..nodes));
+            assert!(slow_dwell > 1.5 * fast_dwell, "N={nodes} T_ISI={t_isi}: {fast_dwell} vs {slow_dwell}");
+            assert!(transitions(&trajectory, 0).iter().all(|&m| m == 1), "N={nodes} T_ISI={t_isi}");
+        }
+    }
+}
+
+#[test]
+fn readout_rate_falls_with_its_isi_and_leaves_the_wta_untouched() {
+    for t_isi in T_ISIS {
+        for nodes in SIZES {
+            let mut p = params(nodes, t_isi, 4000);
+            let mut rates = Vec::new();
+            let mut reference_wta = None;
+            for isi in [5, 10, 20, 40] {
+                p.control.radius_isi = isi.into();
+                let result = simulate(&p);
+                let wta = wta_spikes(&result);
+                // Decoupling: the WTA spike train is bit-identical whatever the readout does.
+                assert_eq!(reference_wta.get_or_insert_with(|| wta.clone()), &wta, "N={nodes} T_ISI={t_isi}");
+                let trajectory = decode(&result, nodes, None).unwrap();
+                let per_node: Vec<f64> = trajectory.rate_per_node().into_iter().flatten().collect();
+                rates.push(per_node.iter().sum::<f64>() / per_node.len() as f64);
+            }
+            for pair in rates.windows(2) {
+                assert!(pair[1] < pair[0], "N={nodes} T_ISI={t_isi}: readout rate not falling: {rates:?}");
+            }
+        }
+    }
+}
+
+/// MSE bound of the one-shot fit, stated from measurement: at N = 32, T_ISI = 10 the fit reaches
+/// 0.0013 for rose:5 and 0.0005 for harmonic:3,0.5; other sizes stay below 0.005.
+const FIT_MSE_BOUND: f64 = 0.005;
+
+#[test]
+fn one_shot_fit_reaches_the_target_shapes() {
+    for nodes in [16, 32, 64] {
+        // Warm-up plus two revolutions at the default speed (dwell ≈ 33 steps).
+        let p = SeqGenParams { nodes, steps: 800 + 2 * 40 * nodes, ..SeqGenParams::default() };
+        for shape in [Shape::Rose { petals: 5 }, Shape::Harmonic { k: 3, a: 0.5 }] {
+            let targets = shape.targets(nodes).unwrap();
+            let fitted = fit(&p, &targets).unwrap();
+            assert!(fitted.mse < FIT_MSE_BOUND, "N={nodes} {shape:?}: MSE {}", fitted.mse);
+            // The fitted job reproduces the radii the batch predicted (the readout is decoupled).
+            let mut job_params = p.clone();
+            job_params.control.radius_isi = PerNeuron::Each(fitted.isis.clone());
+            let trajectory = tune_decode(&job_params, fitted.max_rate);
+            for (node, (&predicted, achieved)) in fitted.achieved.iter().zip(trajectory).enumerate() {
+                let achieved = achieved.expect("every node dwells after warm-up");
+                assert!((predicted - achieved).abs() < 1e-12, "N={nodes} node {node}: {predicted} vs {achieved}");
+            }
+        }
+    }
+}
+
+/// Per-node radius of one run, normalised by `max_rate`, dwells after warm-up only.
+fn tune_decode(params: &SeqGenParams, max_rate: f64) -> Vec<Option<f64>> {
+    let mut trajectory = decode(&simulate(params), params.nodes, Some(max_rate)).unwrap();
+    let warmup = warmup_steps(params);
+    trajectory.dwells.iter_mut().for_each(|d| d.complete &= d.start >= warmup);
+    trajectory.rate_per_node().into_iter().map(|r| r.map(|r| r / max_rate)).collect()
+}
+
+#[test]
+fn tuning_rules_fail_clearly_outside_int8() {
+    let p = SeqGenParams { theta: 200.0, ..SeqGenParams::default() };
+    let error = design(&p).unwrap_err().to_string();
+    assert!(error.contains("w_ii = ceil(theta + eps)") && error.contains("int8"), "{error}");
+    let p = SeqGenParams { t_isi: 1, ..SeqGenParams::default() };
+    assert!(design(&p).unwrap_err().to_string().starts_with("t_isi:"));
+}
+
+#[test]
+fn designed_jobs_keep_structured_connectors_at_large_n() {
+    let job = design(&SeqGenParams { nodes: 65_536, steps: 10, ..SeqGenParams::default() }).unwrap().job;
+    assert!(job.network.projections.iter().all(|p| !matches!(p.connector, s2_proto::Connector::List(_))));
+    assert!(s2_proto::codec::to_postcard(&job).len() < 4096, "the job stays small however large N is");
+}
