@@ -325,12 +325,22 @@ impl FastEngine {
     }
 }
 
-/// Per-neuron arrays are padded to a multiple of this (one AVX-512 register of f32), so that
-/// the vector loop needs no scalar remainder.
-const LANES: usize = 16;
+/// Per-neuron arrays hold a whole number of these blocks plus one neuron. The compiler's vector
+/// loop takes up to 64 neurons per iteration and always leaves a scalar remainder of 1 to 64
+/// neurons; with this length the remainder is the single padding neuron at the end, which
+/// makes the loop two to three times faster for mid-sized populations (measured).
+const LANES: usize = 64;
+
+/// Populations up to this size are cheaper as a short scalar loop than as one 64-neuron pass,
+/// so they get no padding.
+const SMALL: usize = 16;
 
 fn padded(size: usize) -> usize {
-    size.div_ceil(LANES) * LANES
+    if size <= SMALL {
+        size
+    } else {
+        size.div_ceil(LANES) * LANES + 1
+    }
 }
 
 /// The slices of one channel for the current step.
@@ -444,9 +454,23 @@ fn update(params: &NeuronParams, state: &mut NeuronState, step: u32, simd: Simd,
     };
     if any {
         // Padding neurons of a uniform population may spike; they are not part of the network.
-        let spiked = &state.spiked[..params.size];
-        fired.extend(spiked.iter().enumerate().filter(|(_, &s)| s != 0).map(|(i, _)| base + i as u32));
+        collect_spikes(&state.spiked[..params.size], base, fired);
     }
+}
+
+/// Append `base + i` for every `spiked[i] != 0`, in order. Spikes are rare, so 16 flags are tested
+/// at a time as one integer.
+fn collect_spikes(spiked: &[u8], base: u32, fired: &mut Vec<u32>) {
+    let mut chunks = spiked.chunks_exact(16);
+    let mut at = 0u32;
+    for chunk in &mut chunks {
+        if u128::from_ne_bytes(chunk.try_into().expect("16 bytes")) != 0 {
+            fired.extend(chunk.iter().enumerate().filter(|(_, &s)| s != 0).map(|(i, _)| base + at + i as u32));
+        }
+        at += 16;
+    }
+    let rest = chunks.remainder();
+    fired.extend(rest.iter().enumerate().filter(|(_, &s)| s != 0).map(|(i, _)| base + at + i as u32));
 }
 
 fn ring_of(populations: &mut [PopulationState], post: usize, channel: usize) -> (&mut Ring, usize) {
