@@ -280,7 +280,7 @@ pub fn design(params: &SeqGenParams) -> Result<Design, SeqGenError> {
     ];
     let job = Job {
         format: FORMAT_VERSION,
-        name: format!("seqgen-n{n}-isi{}", params.t_isi),
+        name: format!("seqgen-n{n}-tisi{}", params.t_isi),
         network: Network { populations, projections },
         stimulus: params.control.stimulus(params.steps),
         run: RunSettings { steps: params.steps, batch_steps: 100 },
