@@ -1,0 +1,176 @@
+#!/usr/bin/env python3
+"""An independent implementation of proto/MODEL.md, written from that file alone.
+
+Usage: model.py JOB.json > OUT.json
+Prints {"spikes": [[step, population, neuron], ...], "voltages": [[population, neuron, [bits...]], ...]}
+with voltages as binary32 bit patterns. The end-to-end test `tests/model_conformance.rs` runs it
+on random jobs and compares with `s2 run`, spike for spike and bit for bit.
+"""
+import json
+import math
+import struct
+import sys
+
+M64 = (1 << 64) - 1
+MIN_NORMAL = 2.0 ** -126
+
+
+def f32(x):
+    """Round a binary64 value to binary32 (nearest, ties to even)."""
+    try:
+        return struct.unpack("<f", struct.pack("<f", x))[0]
+    except OverflowError:
+        return math.copysign(math.inf, x)
+
+
+def bits(x):
+    return struct.unpack("<I", struct.pack("<f", x))[0]
+
+
+def flush(x):
+    return 0.0 if abs(x) < MIN_NORMAL else x
+
+
+def mul(a, b):
+    return f32(a * b)
+
+
+def add(a, b):
+    return f32(a + b)
+
+
+def sub(a, b):
+    return f32(a - b)
+
+
+def mix(z):
+    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & M64
+    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & M64
+    return z ^ (z >> 31)
+
+
+G = 0x9E3779B97F4A7C15
+
+
+def draw(seed, i, t):
+    return mix((mix((seed + G * (i + 1)) & M64) + G * (t + 1)) & M64) >> 32
+
+
+def per(value, i):
+    return value[i] if isinstance(value, list) else value
+
+
+def periodic_fires(t, start, stop, isi, phase):
+    return isi > 0 and start <= t < stop and t >= start + phase and (t - start - phase) % isi == 0
+
+
+def fires(gen, i, t):
+    (kind, g), = gen.items()
+    if kind == "times":
+        return any(e["neuron"] == i and t in e["steps"] for e in g)
+    if kind == "periodic":
+        stop = g.get("stop")
+        return periodic_fires(t, g.get("start", 0), math.inf if stop is None else stop,
+                              per(g["isi"], i), per(g.get("phase", 0), i))
+    if kind == "schedule":
+        return any(periodic_fires(t, s["from"], s["to"], per(s["isi"], i), per(s.get("phase", 0), i)) for s in g)
+    if kind == "poisson":
+        stop = g.get("stop")
+        stop = math.inf if stop is None else stop
+        threshold = math.floor(per(g["p"], i) * 4294967296.0)
+        return g.get("start", 0) <= t < stop and draw(g["seed"], i, t) < threshold
+    raise ValueError(kind)
+
+
+CHANNELS = ["exc", "inh", "gain"]
+DEFAULTS = {"theta": 1.0, "beta": 0.0, "bias": 0.0, "refractory": 0, "alpha_exc": 0.0,
+            "alpha_inh": 0.0, "alpha_gain": 0.0, "v_reset": 0.0, "v_init": 0.0}
+
+
+def main():
+    job = json.load(open(sys.argv[1]))
+    pops = job["network"]["populations"]
+    index = {p["name"]: k for k, p in enumerate(pops)}
+    neurons = []  # (pop, i)
+    base = []
+    for k, p in enumerate(pops):
+        base.append(len(neurons))
+        for i in range(p["size"]):
+            neurons.append((k, i))
+    state = []
+    for k, i in neurons:
+        p = pops[k]
+        params = dict(DEFAULTS)
+        params.update(p.get("params", {}))
+        q = {name: (per(v, i) if name == "refractory" else f32(per(v, i))) for name, v in params.items()}
+        state.append({"q": q, "v": q["v_init"], "s": [0.0, 0.0, 0.0], "r": 0, "ring": [[0] * 8 for _ in CHANNELS]})
+    synapses = [[] for _ in neurons]
+    for proj in job["network"].get("projections", []):
+        pre, post = index[proj["pre"]], index[proj["post"]]
+        c = CHANNELS.index(proj["receptor"])
+        n_pre, n_post = pops[pre]["size"], pops[post]["size"]
+        (kind, con), = proj["connector"].items()
+        pairs = []
+        if kind == "one_to_one":
+            pairs = [(i, i, con["weight"], con.get("delay", 0)) for i in range(n_pre)]
+        elif kind == "ring_shift":
+            pairs = [(i, (i + con["offset"]) % n_post, con["weight"], con.get("delay", 0)) for i in range(n_pre)]
+        elif kind == "all_to_all":
+            pairs = [(i, j, con["weight"], con.get("delay", 0)) for i in range(n_pre) for j in range(n_post)
+                     if con.get("allow_self", False) or i != j]
+        elif kind == "list":
+            pairs = [(s["pre"], s["post"], s["weight"], s.get("delay", 0)) for s in con]
+        for i, j, w, d in pairs:
+            synapses[base[pre] + i].append((base[post] + j, c, w, d))
+    stimulus = {}
+    for s in job.get("stimulus", []):
+        stimulus.setdefault(index[s["population"]], []).extend(s["generators"])
+
+    recorded = []
+    for k, p in enumerate(pops):
+        rec = p.get("record", {}).get("voltages", "none")
+        chosen = [] if rec == "none" else list(range(p["size"])) if rec == "all" else rec["neurons"]
+        recorded.extend((k, i) for i in chosen)
+    traces = {key: [] for key in recorded}
+    spikes = []
+    for t in range(job["run"]["steps"]):
+        fired = []
+        for g, (k, i) in enumerate(neurons):
+            model = pops[k]["model"]
+            if model == "spike_source":
+                spiked = any(fires(gen, i, t) for gen in stimulus.get(k, []))
+            else:
+                st, q = state[g], state[g]["q"]
+                for c, name in enumerate(CHANNELS):
+                    inp = st["ring"][c][t % 8]
+                    st["ring"][c][t % 8] = 0
+                    st["s"][c] = flush(add(mul(q["alpha_" + name], st["s"][c]), f32(float(inp))))
+                e, h, gn = st["s"]
+                drive = {"lif": lambda: sub(e, h), "lif_gain": lambda: mul(e, gn),
+                         "lif_gated": lambda: sub(mul(e, gn), h)}[model]()
+                drive = flush(drive)
+                spiked = False
+                if st["r"] > 0:
+                    st["r"] -= 1
+                else:
+                    v = flush(add(add(mul(q["beta"], st["v"]), drive), q["bias"]))
+                    if v >= q["theta"]:
+                        spiked = True
+                        st["v"] = q["v_reset"]
+                        st["r"] = q["refractory"]
+                    else:
+                        st["v"] = v
+            if spiked:
+                fired.append(g)
+                if pops[k].get("record", {}).get("spikes", True):
+                    spikes.append([t, k, i])
+        for g in fired:
+            for post, c, w, d in synapses[g]:
+                state[post]["ring"][c][(t + 1 + d) % 8] += w
+        for k, i in recorded:
+            traces[(k, i)].append(bits(state[base[k] + i]["v"]))
+    print(json.dumps({"spikes": spikes, "voltages": [[pops[k]["name"], i, traces[(k, i)]] for k, i in recorded]}))
+
+
+if __name__ == "__main__":
+    main()
