@@ -1,0 +1,204 @@
+//! The host's board path: map → load (write images, read back and compare a checksum per
+//! region) → run (start, poll) → read (DRAM recordings → result batches, in step order).
+//! It talks to the board only through the [`Transceiver`].
+
+use crate::image::{self, Recording};
+use crate::mapper::{map, MapError, MapOptions, Mapping};
+use crate::protocol::{crc32, RunState};
+use crate::transceiver::{BoardError, Transceiver, TransferStats};
+use s2_proto::{Job, PopulationCount, RunResult, RunSummary, SpikeBatch, SpikeEvent, VoltageTrace, FORMAT_VERSION};
+use std::time::{Duration, Instant};
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum HostError {
+    #[error("mapping: {0}")]
+    Map(#[from] MapError),
+    #[error("board: {0}")]
+    Board(#[from] BoardError),
+    #[error(
+        "PE {pe}: the {region} region read back differs from what was written (CRC {wrote:#010x} vs {read:#010x})"
+    )]
+    Verify { pe: u16, region: &'static str, wrote: u32, read: u32 },
+    #[error("the board failed the run: {0}")]
+    RunFailed(String),
+    #[error("the board stopped at tick {ticks} of {steps}")]
+    Incomplete { ticks: u32, steps: u32 },
+}
+
+/// Wall time of each phase, as the paper reports interfacing separately from running.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PhaseTimes {
+    pub map: Duration,
+    pub load: Duration,
+    pub run: Duration,
+    pub read: Duration,
+}
+
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct BoardRun {
+    pub times: PhaseTimes,
+    pub pes: usize,
+    pub bytes_loaded: u64,
+    pub deadline_misses: u32,
+    pub transfer: TransferStats,
+}
+
+/// Write every image and check each region by reading it back.
+pub fn load(board: &mut Transceiver, mapping: &Mapping) -> Result<u64, HostError> {
+    board.reset()?;
+    let mut bytes = 0;
+    for image in &mapping.images {
+        let encoded = image::encode(image);
+        board.write_sram(image.pe, 0, &encoded)?;
+        let back = board.read_sram(image.pe, 0, encoded.len())?;
+        for &(region, offset, len) in &image::layout(image).regions {
+            if region == image::Region::State {
+                continue;
+            }
+            let (wrote, read) = (crc32(&encoded[offset..offset + len]), crc32(&back[offset..offset + len]));
+            if wrote != read {
+                return Err(HostError::Verify { pe: image.pe, region: region.name(), wrote, read });
+            }
+        }
+        bytes += encoded.len() as u64;
+    }
+    board.set_active(&mapping.pes())?;
+    Ok(bytes)
+}
+
+/// Start the loaded job and wait until the board reports it done.
+pub fn execute(board: &mut Transceiver, mapping: &Mapping, tick_period: Option<Duration>) -> Result<u32, HostError> {
+    board.start(tick_period)?;
+    loop {
+        let status = board.status()?;
+        match status.state {
+            RunState::Done if status.ticks == mapping.steps => return Ok(status.deadline_misses),
+            RunState::Done | RunState::Idle => {
+                return Err(HostError::Incomplete { ticks: status.ticks, steps: mapping.steps })
+            }
+            RunState::Failed => return Err(HostError::RunFailed(status.error)),
+            RunState::Running => std::thread::sleep(Duration::from_micros(300)),
+        }
+    }
+}
+
+/// Decode the recordings into a result, handing each batch to `on_batch` as it is complete.
+pub fn read(
+    board: &mut Transceiver,
+    job: &Job,
+    mapping: &Mapping,
+    on_batch: &mut dyn FnMut(&SpikeBatch),
+) -> Result<RunResult, HostError> {
+    let steps = mapping.steps;
+    let pops = &job.network.populations;
+    // Spike bitfields of every recording PE, in (population, start) order = canonical order.
+    let mut order: Vec<usize> = (0..mapping.slices.len()).collect();
+    order.sort_by_key(|&k| (mapping.slices[k].population, mapping.slices[k].start));
+    let mut fields: Vec<(usize, Vec<u8>)> = Vec::new();
+    for &k in &order {
+        let image = &mapping.images[k];
+        if image.recording.spikes {
+            let per_tick = Recording::spike_bytes_per_tick(image.neurons as usize);
+            fields.push((k, board.read_dram(image.recording.spike_address, per_tick * steps as u64)?));
+        }
+    }
+    let mut counts = vec![0u64; pops.len()];
+    let mut batches = Vec::new();
+    let batch_steps = job.run.batch_steps.max(1);
+    let mut start = 0;
+    while start < steps {
+        let end = (start + batch_steps).min(steps);
+        let mut spikes = Vec::new();
+        for step in start..end {
+            for (k, bytes) in &fields {
+                let slice = &mapping.slices[*k];
+                let per_tick = Recording::spike_bytes_per_tick(slice.len() as usize) as usize;
+                let tick = &bytes[step as usize * per_tick..][..per_tick];
+                for (w, word) in tick.chunks_exact(4).enumerate() {
+                    let mut bits = u32::from_le_bytes(word.try_into().unwrap());
+                    while bits != 0 {
+                        let b = bits.trailing_zeros();
+                        bits &= bits - 1;
+                        let neuron = slice.start + w as u32 * 32 + b;
+                        counts[slice.population] += 1;
+                        spikes.push(SpikeEvent { step, population: slice.population as u32, neuron });
+                    }
+                }
+            }
+        }
+        let batch = SpikeBatch { seq: batches.len() as u64, step_start: start, step_end: end, spikes };
+        on_batch(&batch);
+        batches.push(batch);
+        start = end;
+    }
+    // Voltages in the job's recording order.
+    let mut voltages = Vec::new();
+    for (p, pop) in pops.iter().enumerate() {
+        for neuron in pop.record.voltages.indices(pop.size) {
+            let k = (0..mapping.slices.len())
+                .find(|&k| {
+                    mapping.slices[k].population == p
+                        && (mapping.slices[k].start..mapping.slices[k].end).contains(&neuron)
+                })
+                .expect("every neuron is placed");
+            let image = &mapping.images[k];
+            let local = (neuron - mapping.slices[k].start) as u8;
+            let column = image.recording.voltages.iter().position(|&v| v == local).expect("recorded neuron");
+            let width = image.recording.voltages.len() as u64 * 4;
+            let all = board.read_dram(image.recording.voltage_address, width * steps as u64)?;
+            let values = (0..steps as usize)
+                .map(|t| f32::from_le_bytes(all[t * width as usize + column * 4..][..4].try_into().unwrap()))
+                .collect();
+            voltages.push(VoltageTrace { population: pop.name.clone(), neuron, values });
+        }
+    }
+    // Spikes of populations that are not recorded are not counted on the board (nothing stores them).
+    Ok(RunResult {
+        format: FORMAT_VERSION,
+        job_name: job.name.clone(),
+        populations: pops.iter().map(|p| p.name.clone()).collect(),
+        sizes: pops.iter().map(|p| p.size).collect(),
+        batches,
+        voltages,
+        summary: RunSummary {
+            engine: "board".into(),
+            steps,
+            spike_counts: pops
+                .iter()
+                .zip(&counts)
+                .map(|(p, &spikes)| PopulationCount { population: p.name.clone(), spikes })
+                .collect(),
+            total_spikes: counts.iter().sum(),
+            engine_wall_s: 0.0,
+            us_per_step: 0.0,
+            steps_per_s: 0.0,
+        },
+    })
+}
+
+/// Map, load, run and read `job` on the board behind `board`.
+pub fn run_job(
+    board: &mut Transceiver,
+    job: &Job,
+    options: &MapOptions,
+    tick_period: Option<Duration>,
+    on_batch: &mut dyn FnMut(&SpikeBatch),
+) -> Result<(RunResult, BoardRun), HostError> {
+    let started = Instant::now();
+    let mapping = map(job, options)?;
+    let mapped = Instant::now();
+    let bytes_loaded = load(board, &mapping)?;
+    let loaded = Instant::now();
+    let deadline_misses = execute(board, &mapping, tick_period)?;
+    let ran = Instant::now();
+    let mut result = read(board, job, &mapping, on_batch)?;
+    let read_done = Instant::now();
+    let run = ran - loaded;
+    result.summary.engine_wall_s = run.as_secs_f64();
+    if mapping.steps > 0 {
+        result.summary.us_per_step = run.as_secs_f64() * 1e6 / mapping.steps as f64;
+        result.summary.steps_per_s = mapping.steps as f64 / run.as_secs_f64().max(1e-9);
+    }
+    let times = PhaseTimes { map: mapped - started, load: loaded - mapped, run, read: read_done - ran };
+    Ok((result, BoardRun { times, pes: mapping.images.len(), bytes_loaded, deadline_misses, transfer: board.stats }))
+}

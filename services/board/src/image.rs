@@ -1,0 +1,685 @@
+//! The memory image of one PE: what the loader writes into the PE's SRAM and what the emulator
+//! (like the chip's runtime) interprets. `LAYOUT.md` documents every byte; this file is the one
+//! place that computes the layout, so the mapper's memory estimate is the loader's byte count.
+
+use crate::chip::SRAM_BYTES_PER_PE;
+use s2_proto::Model;
+
+pub const IMAGE_MAGIC: u32 = 0x4550_3253; // "S2PE" little-endian
+pub const IMAGE_VERSION: u16 = 1;
+
+/// The regions of an image, in SRAM order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Region {
+    Header,
+    Timer,
+    Routing,
+    Params,
+    PopulationTable,
+    SynapseRows,
+    Stimulus,
+    Recording,
+    /// Runtime state (membranes, traces, counters, delay rings): reserved, not written.
+    State,
+}
+
+impl Region {
+    pub const ALL: [Region; 9] = [
+        Region::Header,
+        Region::Timer,
+        Region::Routing,
+        Region::Params,
+        Region::PopulationTable,
+        Region::SynapseRows,
+        Region::Stimulus,
+        Region::Recording,
+        Region::State,
+    ];
+    pub fn name(self) -> &'static str {
+        match self {
+            Region::Header => "header",
+            Region::Timer => "timer",
+            Region::Routing => "routing table",
+            Region::Params => "neuron parameters",
+            Region::PopulationTable => "population table",
+            Region::SynapseRows => "synapse rows",
+            Region::Stimulus => "stimulus",
+            Region::Recording => "recording",
+            Region::State => "state",
+        }
+    }
+}
+
+/// Bytes of the header: magic, version, PE, kind, model, neurons, and (offset, length) per region.
+pub const HEADER_BYTES: usize = 4 + 2 + 2 + 1 + 1 + 2 + 8 * 9;
+/// Runtime state per neuron: V, three traces, refractory counter (4 bytes each), three 8-slot
+/// integer rings (96 bytes), spike flag (4 bytes, word-aligned).
+pub const STATE_BYTES_PER_NEURON: usize = 4 + 12 + 4 + 96 + 4;
+
+/// Parameters of one neuron, in image order.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NeuronRecord {
+    pub theta: f32,
+    pub beta: f32,
+    pub bias: f32,
+    pub v_reset: f32,
+    pub v_init: f32,
+    pub refractory: u32,
+    pub alpha: [f32; 3],
+}
+
+/// How the synapses of one source slice reach this PE's neurons.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Row {
+    /// Source neuron j → local neuron j + offset, when that is in range.
+    OneToOne { offset: i32 },
+    /// Source neuron j (global `src_start + j`) → global `(src_start + j + shift) mod pop_size`,
+    /// local = global − post_start when in range.
+    RingShift { src_start: u32, post_start: u32, pop_size: u32, shift: u32 },
+    /// Every local neuron (a population-wide counter), minus neuron j + self_offset when
+    /// `allow_self` is false.
+    AllToAll { self_offset: i32, allow_self: bool },
+    /// Explicit synapses per source neuron: (local target, weight, delay).
+    List(Vec<Vec<(u8, i8, u8)>>),
+}
+
+/// One population-table entry: spikes whose key matches `key` under `mask`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TableEntry {
+    pub key: u32,
+    pub mask: u32,
+    pub channel: u8,
+    /// Weight and delay of structured rows (lists carry their own).
+    pub weight: i8,
+    pub delay: u8,
+    pub row: Row,
+}
+
+/// A neuron's values, or one value for every neuron.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Values<T> {
+    Uniform(T),
+    Each(Vec<T>),
+}
+
+impl<T: Copy> Values<T> {
+    pub fn get(&self, i: usize) -> T {
+        match self {
+            Values::Uniform(v) => *v,
+            Values::Each(v) => v[i],
+        }
+    }
+}
+
+/// A source program, run by a source PE each tick.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Program {
+    /// Stored spikes, sorted: `step << 8 | neuron`. Costs 4 bytes per spike.
+    Stored(Vec<u32>),
+    /// Periodic segments `[from, to)` with per-neuron ISI and phase (MODEL.md's schedule rule).
+    Periodic(Vec<(u32, u32, Values<u32>, Values<u32>)>),
+    /// Counter-based Poisson with per-neuron thresholds; neuron i of this PE is neuron
+    /// `first + i` of its population, which is what the PRNG draws for.
+    Poisson { seed: u64, start: u32, stop: u32, first: u32, thresholds: Values<u64> },
+}
+
+/// Where the PE records and what.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Recording {
+    pub spikes: bool,
+    /// Local indices of neurons whose voltage is recorded.
+    pub voltages: Vec<u8>,
+    /// DRAM address of the spike bitfields: per tick, ceil(n/32) words.
+    pub spike_address: u64,
+    /// DRAM address of the voltages: per tick, one f32 per recorded neuron.
+    pub voltage_address: u64,
+}
+
+impl Recording {
+    pub fn spike_bytes_per_tick(n: usize) -> u64 {
+        n.div_ceil(32) as u64 * 4
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum Body {
+    Neurons { model: Model, params: Values<NeuronRecord>, table: Vec<TableEntry> },
+    Sources { programs: Vec<Program> },
+}
+
+/// Everything one PE needs to run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PeImage {
+    pub pe: u16,
+    pub neurons: u16,
+    pub steps: u32,
+    /// Keys of this PE's spikes are `routing_key | neuron`.
+    pub routing_key: u32,
+    /// PEs that receive this PE's spikes, as a 152-bit map.
+    pub destinations: [u32; 5],
+    pub body: Body,
+    pub recording: Recording,
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ImageError {
+    #[error("image ends inside the {region} region (at byte {offset})")]
+    Truncated { region: &'static str, offset: usize },
+    #[error("not a PE image (magic {0:#010x})")]
+    BadMagic(u32),
+    #[error("image version {0} is not supported")]
+    BadVersion(u16),
+    #[error("unknown {what} code {code}")]
+    BadCode { what: &'static str, code: u8 },
+}
+
+/// Offsets and lengths of every region of an image.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Layout {
+    pub regions: Vec<(Region, usize, usize)>,
+}
+
+impl Layout {
+    /// Bytes the PE's SRAM must hold, state included.
+    pub fn total(&self) -> usize {
+        self.regions.last().map_or(0, |&(_, offset, len)| offset + len)
+    }
+    /// Bytes the loader writes (everything but the state).
+    pub fn written(&self) -> usize {
+        self.regions.iter().filter(|r| r.0 != Region::State).map(|r| r.1 + r.2).max().unwrap_or(0)
+    }
+    pub fn largest(&self) -> (Region, usize) {
+        self.regions.iter().filter(|r| r.0 != Region::Header).map(|&(r, _, l)| (r, l)).max_by_key(|r| r.1).unwrap()
+    }
+    pub fn over_budget(&self) -> Option<usize> {
+        self.total().checked_sub(SRAM_BYTES_PER_PE).filter(|&over| over > 0)
+    }
+}
+
+struct Writer(Vec<u8>);
+
+impl Writer {
+    fn u8(&mut self, v: u8) {
+        self.0.push(v);
+    }
+    fn u16(&mut self, v: u16) {
+        self.0.extend_from_slice(&v.to_le_bytes());
+    }
+    fn u32(&mut self, v: u32) {
+        self.0.extend_from_slice(&v.to_le_bytes());
+    }
+    fn i32(&mut self, v: i32) {
+        self.0.extend_from_slice(&v.to_le_bytes());
+    }
+    fn u64(&mut self, v: u64) {
+        self.0.extend_from_slice(&v.to_le_bytes());
+    }
+    fn f32(&mut self, v: f32) {
+        self.u32(v.to_bits());
+    }
+    fn values<T: Copy>(&mut self, values: &Values<T>, put: impl Fn(&mut Self, T)) {
+        match values {
+            Values::Uniform(v) => {
+                self.u8(1);
+                self.u32(1);
+                put(self, *v);
+            }
+            Values::Each(list) => {
+                self.u8(0);
+                self.u32(list.len() as u32);
+                list.iter().for_each(|&v| put(self, v));
+            }
+        }
+    }
+}
+
+struct Reader<'a> {
+    bytes: &'a [u8],
+    at: usize,
+    region: &'static str,
+}
+
+impl<'a> Reader<'a> {
+    fn take(&mut self, n: usize) -> Result<&'a [u8], ImageError> {
+        let slice = self
+            .bytes
+            .get(self.at..self.at + n)
+            .ok_or(ImageError::Truncated { region: self.region, offset: self.at })?;
+        self.at += n;
+        Ok(slice)
+    }
+    fn u8(&mut self) -> Result<u8, ImageError> {
+        Ok(self.take(1)?[0])
+    }
+    fn u16(&mut self) -> Result<u16, ImageError> {
+        Ok(u16::from_le_bytes(self.take(2)?.try_into().unwrap()))
+    }
+    fn u32(&mut self) -> Result<u32, ImageError> {
+        Ok(u32::from_le_bytes(self.take(4)?.try_into().unwrap()))
+    }
+    fn i32(&mut self) -> Result<i32, ImageError> {
+        Ok(i32::from_le_bytes(self.take(4)?.try_into().unwrap()))
+    }
+    fn u64(&mut self) -> Result<u64, ImageError> {
+        Ok(u64::from_le_bytes(self.take(8)?.try_into().unwrap()))
+    }
+    fn f32(&mut self) -> Result<f32, ImageError> {
+        Ok(f32::from_bits(self.u32()?))
+    }
+    fn values<T>(&mut self, get: impl Fn(&mut Self) -> Result<T, ImageError>) -> Result<Values<T>, ImageError> {
+        let uniform = self.u8()? == 1;
+        let count = self.u32()? as usize;
+        if uniform {
+            return Ok(Values::Uniform(get(self)?));
+        }
+        // Each entry is at least one byte: a count larger than what is left is a truncation.
+        if count > self.bytes.len().saturating_sub(self.at) {
+            return Err(ImageError::Truncated { region: self.region, offset: self.at });
+        }
+        Ok(Values::Each((0..count).map(|_| get(self)).collect::<Result<_, _>>()?))
+    }
+}
+
+fn model_code(model: Model) -> u8 {
+    match model {
+        Model::Lif => 0,
+        Model::LifGain => 1,
+        Model::LifGated => 2,
+        Model::SpikeSource => 3,
+    }
+}
+
+fn model_of(code: u8) -> Result<Model, ImageError> {
+    Ok(match code {
+        0 => Model::Lif,
+        1 => Model::LifGain,
+        2 => Model::LifGated,
+        3 => Model::SpikeSource,
+        _ => return Err(ImageError::BadCode { what: "model", code }),
+    })
+}
+
+fn put_neuron(w: &mut Writer, r: NeuronRecord) {
+    for v in [r.theta, r.beta, r.bias, r.v_reset, r.v_init] {
+        w.f32(v);
+    }
+    w.u32(r.refractory);
+    r.alpha.iter().for_each(|&a| w.f32(a));
+}
+
+fn get_neuron(r: &mut Reader) -> Result<NeuronRecord, ImageError> {
+    Ok(NeuronRecord {
+        theta: r.f32()?,
+        beta: r.f32()?,
+        bias: r.f32()?,
+        v_reset: r.f32()?,
+        v_init: r.f32()?,
+        refractory: r.u32()?,
+        alpha: [r.f32()?, r.f32()?, r.f32()?],
+    })
+}
+
+/// The bytes of each region except header and state.
+fn regions(image: &PeImage) -> [Vec<u8>; 7] {
+    let mut timer = Writer(Vec::new());
+    timer.u32(image.steps);
+    let mut routing = Writer(Vec::new());
+    routing.u32(image.routing_key);
+    image.destinations.iter().for_each(|&d| routing.u32(d));
+    let (mut params, mut table, mut rows, mut stimulus) =
+        (Writer(Vec::new()), Writer(Vec::new()), Writer(Vec::new()), Writer(Vec::new()));
+    match &image.body {
+        Body::Neurons { params: p, table: entries, .. } => {
+            params.values(p, put_neuron);
+            table.u32(entries.len() as u32);
+            for e in entries {
+                table.u32(e.key);
+                table.u32(e.mask);
+                table.u8(e.channel);
+                table.u8(e.weight as u8);
+                table.u8(e.delay);
+                match &e.row {
+                    Row::OneToOne { offset } => {
+                        table.u8(0);
+                        table.i32(*offset);
+                        (0..3).for_each(|_| table.u32(0));
+                    }
+                    Row::RingShift { src_start, post_start, pop_size, shift } => {
+                        table.u8(1);
+                        table.i32(*src_start as i32);
+                        table.u32(*post_start);
+                        table.u32(*pop_size);
+                        table.u32(*shift);
+                    }
+                    Row::AllToAll { self_offset, allow_self } => {
+                        table.u8(2);
+                        table.i32(*self_offset);
+                        table.u32(*allow_self as u32);
+                        (0..2).for_each(|_| table.u32(0));
+                    }
+                    Row::List(per_source) => {
+                        table.u8(3);
+                        table.i32(rows.0.len() as i32);
+                        table.u32(per_source.len() as u32);
+                        (0..2).for_each(|_| table.u32(0));
+                        for synapses in per_source {
+                            rows.u16(synapses.len() as u16);
+                            for &(target, weight, delay) in synapses {
+                                rows.u8(target);
+                                rows.u8(weight as u8);
+                                rows.u8(delay);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        Body::Sources { programs } => {
+            stimulus.u32(programs.len() as u32);
+            for program in programs {
+                match program {
+                    Program::Stored(spikes) => {
+                        stimulus.u8(0);
+                        stimulus.u32(spikes.len() as u32);
+                        spikes.iter().for_each(|&s| stimulus.u32(s));
+                    }
+                    Program::Periodic(segments) => {
+                        stimulus.u8(1);
+                        stimulus.u32(segments.len() as u32);
+                        for (from, to, isi, phase) in segments {
+                            stimulus.u32(*from);
+                            stimulus.u32(*to);
+                            stimulus.values(isi, Writer::u32);
+                            stimulus.values(phase, Writer::u32);
+                        }
+                    }
+                    Program::Poisson { seed, start, stop, first, thresholds } => {
+                        stimulus.u8(2);
+                        stimulus.u64(*seed);
+                        stimulus.u32(*start);
+                        stimulus.u32(*stop);
+                        stimulus.u32(*first);
+                        stimulus.values(thresholds, Writer::u64);
+                    }
+                }
+            }
+        }
+    }
+    let mut recording = Writer(Vec::new());
+    let r = &image.recording;
+    recording.u8(r.spikes as u8);
+    recording.u64(r.spike_address);
+    recording.u64(r.voltage_address);
+    recording.u16(r.voltages.len() as u16);
+    r.voltages.iter().for_each(|&v| recording.u8(v));
+    [timer.0, routing.0, params.0, table.0, rows.0, stimulus.0, recording.0]
+}
+
+/// The layout of `image`: where each region lies in SRAM and how long it is.
+pub fn layout(image: &PeImage) -> Layout {
+    let mut regions_out = vec![(Region::Header, 0, HEADER_BYTES)];
+    let mut at = HEADER_BYTES;
+    for (region, bytes) in Region::ALL[1..8].iter().zip(regions(image)) {
+        regions_out.push((*region, at, bytes.len()));
+        at += bytes.len().next_multiple_of(4);
+    }
+    let state = match image.body {
+        Body::Neurons { .. } => image.neurons as usize * STATE_BYTES_PER_NEURON,
+        Body::Sources { .. } => image.neurons as usize * 4,
+    };
+    regions_out.push((Region::State, at, state));
+    Layout { regions: regions_out }
+}
+
+/// The bytes the loader writes at SRAM offset 0.
+pub fn encode(image: &PeImage) -> Vec<u8> {
+    let layout = layout(image);
+    let mut out = Writer(Vec::with_capacity(layout.written()));
+    out.u32(IMAGE_MAGIC);
+    out.u16(IMAGE_VERSION);
+    out.u16(image.pe);
+    let (kind, model) = match &image.body {
+        Body::Neurons { model, .. } => (0, model_code(*model)),
+        Body::Sources { .. } => (1, model_code(Model::SpikeSource)),
+    };
+    out.u8(kind);
+    out.u8(model);
+    out.u16(image.neurons);
+    for &(_, offset, len) in &layout.regions {
+        out.u32(offset as u32);
+        out.u32(len as u32);
+    }
+    for ((_, offset, _), bytes) in layout.regions[1..8].iter().zip(regions(image)) {
+        out.0.resize(*offset, 0);
+        out.0.extend_from_slice(&bytes);
+    }
+    out.0
+}
+
+/// Interpret an image read from SRAM (the emulator's view of a PE's memory).
+pub fn decode(sram: &[u8]) -> Result<PeImage, ImageError> {
+    let mut header = Reader { bytes: sram, at: 0, region: "header" };
+    let magic = header.u32()?;
+    if magic != IMAGE_MAGIC {
+        return Err(ImageError::BadMagic(magic));
+    }
+    let version = header.u16()?;
+    if version != IMAGE_VERSION {
+        return Err(ImageError::BadVersion(version));
+    }
+    let pe = header.u16()?;
+    let kind = header.u8()?;
+    let model = model_of(header.u8()?)?;
+    let neurons = header.u16()?;
+    let mut spans = Vec::new();
+    for _ in 0..9 {
+        spans.push((header.u32()? as usize, header.u32()? as usize));
+    }
+    let region = |k: usize| -> Result<Reader<'_>, ImageError> {
+        let (offset, len) = spans[k];
+        let name = Region::ALL[k].name();
+        let bytes = sram.get(offset..offset + len).ok_or(ImageError::Truncated { region: name, offset })?;
+        Ok(Reader { bytes, at: 0, region: name })
+    };
+    let steps = region(1)?.u32()?;
+    let mut routing = region(2)?;
+    let routing_key = routing.u32()?;
+    let mut destinations = [0u32; 5];
+    for d in &mut destinations {
+        *d = routing.u32()?;
+    }
+    let body = match kind {
+        0 => {
+            let params = region(3)?.values(get_neuron)?;
+            let mut t = region(4)?;
+            let rows = region(5)?;
+            let mut table = Vec::new();
+            for _ in 0..t.u32()? {
+                let (key, mask, channel) = (t.u32()?, t.u32()?, t.u8()?);
+                let (weight, delay, code) = (t.u8()? as i8, t.u8()?, t.u8()?);
+                let (a, b, c, d) = (t.i32()?, t.u32()?, t.u32()?, t.u32()?);
+                let row = match code {
+                    0 => Row::OneToOne { offset: a },
+                    1 => Row::RingShift { src_start: a as u32, post_start: b, pop_size: c, shift: d },
+                    2 => Row::AllToAll { self_offset: a, allow_self: b != 0 },
+                    3 => {
+                        let mut r = Reader { bytes: rows.bytes, at: a as usize, region: "synapse rows" };
+                        let mut per_source = Vec::new();
+                        for _ in 0..b {
+                            let count = r.u16()?;
+                            per_source.push(
+                                (0..count).map(|_| Ok((r.u8()?, r.u8()? as i8, r.u8()?))).collect::<Result<_, _>>()?,
+                            );
+                        }
+                        Row::List(per_source)
+                    }
+                    _ => return Err(ImageError::BadCode { what: "row", code }),
+                };
+                table.push(TableEntry { key, mask, channel, weight, delay, row });
+            }
+            Body::Neurons { model, params, table }
+        }
+        1 => {
+            let mut s = region(6)?;
+            let mut programs = Vec::new();
+            for _ in 0..s.u32()? {
+                programs.push(match s.u8()? {
+                    0 => {
+                        let count = s.u32()?;
+                        Program::Stored((0..count).map(|_| s.u32()).collect::<Result<_, _>>()?)
+                    }
+                    1 => {
+                        let count = s.u32()?;
+                        let mut segments = Vec::new();
+                        for _ in 0..count {
+                            let (from, to) = (s.u32()?, s.u32()?);
+                            segments.push((from, to, s.values(Reader::u32)?, s.values(Reader::u32)?));
+                        }
+                        Program::Periodic(segments)
+                    }
+                    2 => Program::Poisson {
+                        seed: s.u64()?,
+                        start: s.u32()?,
+                        stop: s.u32()?,
+                        first: s.u32()?,
+                        thresholds: s.values(Reader::u64)?,
+                    },
+                    code => return Err(ImageError::BadCode { what: "program", code }),
+                });
+            }
+            Body::Sources { programs }
+        }
+        code => return Err(ImageError::BadCode { what: "PE kind", code }),
+    };
+    let mut r = region(7)?;
+    let spikes = r.u8()? != 0;
+    let (spike_address, voltage_address) = (r.u64()?, r.u64()?);
+    let count = r.u16()?;
+    let voltages = (0..count).map(|_| r.u8()).collect::<Result<_, _>>()?;
+    Ok(PeImage {
+        pe,
+        neurons,
+        steps,
+        routing_key,
+        destinations,
+        body,
+        recording: Recording { spikes, voltages, spike_address, voltage_address },
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn neuron_image() -> PeImage {
+        let record = NeuronRecord {
+            theta: 1.0,
+            beta: 0.5,
+            bias: -0.25,
+            v_reset: 0.0,
+            v_init: 0.1,
+            refractory: 9,
+            alpha: [0.9, 0.8, 0.99],
+        };
+        PeImage {
+            pe: 17,
+            neurons: 3,
+            steps: 150,
+            routing_key: 17 << 8,
+            destinations: [1, 0, 0, 0, 1 << 23],
+            body: Body::Neurons {
+                model: Model::LifGated,
+                params: Values::Each(vec![record; 3]),
+                table: vec![
+                    TableEntry {
+                        key: 4 << 8,
+                        mask: !0xFF,
+                        channel: 1,
+                        weight: -5,
+                        delay: 0,
+                        row: Row::AllToAll { self_offset: -250, allow_self: false },
+                    },
+                    TableEntry {
+                        key: 5 << 8,
+                        mask: !0xFF,
+                        channel: 0,
+                        weight: 12,
+                        delay: 3,
+                        row: Row::RingShift { src_start: 250, post_start: 0, pop_size: 500, shift: 1 },
+                    },
+                    TableEntry {
+                        key: 6 << 8,
+                        mask: !0xFF,
+                        channel: 2,
+                        weight: 0,
+                        delay: 0,
+                        row: Row::List(vec![vec![(0, 3, 1), (2, -128, 7)], vec![], vec![(1, 127, 0)]]),
+                    },
+                    TableEntry {
+                        key: 7 << 8,
+                        mask: !0xFF,
+                        channel: 2,
+                        weight: 1,
+                        delay: 0,
+                        row: Row::OneToOne { offset: -2 },
+                    },
+                ],
+            },
+            recording: Recording { spikes: true, voltages: vec![0, 2], spike_address: 4096, voltage_address: 1 << 20 },
+        }
+    }
+
+    fn source_image() -> PeImage {
+        PeImage {
+            pe: 3,
+            neurons: 4,
+            steps: 5000,
+            routing_key: 3 << 8,
+            destinations: [0b1010, 0, 0, 0, 0],
+            body: Body::Sources {
+                programs: vec![
+                    Program::Stored(vec![1 << 8, (7 << 8) | 3]),
+                    Program::Periodic(vec![
+                        (0, 100, Values::Uniform(10), Values::Each(vec![0, 1, 2, 3])),
+                        (100, 5000, Values::Each(vec![5, 6, 7, 8]), Values::Uniform(0)),
+                    ]),
+                    Program::Poisson {
+                        seed: 42,
+                        start: 0,
+                        stop: u32::MAX,
+                        first: 250,
+                        thresholds: Values::Each(vec![0, 1 << 31, 1 << 32, 7]),
+                    },
+                ],
+            },
+            recording: Recording::default(),
+        }
+    }
+
+    #[test]
+    fn every_region_round_trips() {
+        for image in [neuron_image(), source_image()] {
+            let bytes = encode(&image);
+            assert_eq!(bytes.len(), layout(&image).written());
+            assert_eq!(decode(&bytes).unwrap(), image);
+        }
+    }
+
+    #[test]
+    fn layout_counts_the_state_the_loader_does_not_write() {
+        let image = neuron_image();
+        let layout = layout(&image);
+        assert_eq!(
+            layout.regions.last().unwrap(),
+            &(Region::State, layout.written().next_multiple_of(4), 3 * STATE_BYTES_PER_NEURON)
+        );
+        assert!(layout.over_budget().is_none());
+    }
+
+    #[test]
+    fn truncated_and_foreign_images_are_errors() {
+        let bytes = encode(&neuron_image());
+        assert!(matches!(decode(&bytes[..bytes.len() - 3]), Err(ImageError::Truncated { .. })));
+        assert_eq!(decode(&[0; 64]), Err(ImageError::BadMagic(0)));
+    }
+}

@@ -1,0 +1,11 @@
+//! `s2-board`: the board path. The chip model and the PE memory image layout are shared by the
+//! host side (mapper, loader, readout, transceiver) and the board side (the emulator).
+
+pub mod chip;
+pub mod emulator;
+pub mod host;
+pub mod image;
+pub mod mapper;
+pub mod protocol;
+pub mod server;
+pub mod transceiver;

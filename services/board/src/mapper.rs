@@ -1,0 +1,436 @@
+//! Map a job onto the chip: split populations into PE slices, place them, and compile each PE's
+//! memory image (routing, parameters, population table, synapse rows, stimulus, recording).
+//! The memory estimate is `image::layout` of the very images the loader writes.
+
+use crate::chip::{spike_key, KEY_PE_MASK, MAX_NEURONS_PER_PE, PES_TOTAL, PES_USER, SRAM_BYTES_PER_PE};
+use crate::image::{self, Body, NeuronRecord, PeImage, Program, Recording, Row, TableEntry, Values};
+use s2_proto::model::{periodic_fires, poisson_fires, poisson_threshold};
+use s2_proto::{validate, Connector, Generator, Job, Limits, Model, Receptor, SpecErrors, VoltageRecord};
+
+/// How spike sources reach the chip.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StimulusMode {
+    /// Periodic, schedule and Poisson generators run on their PE from a few parameters; only
+    /// `times` lists are stored.
+    Procedural,
+    /// Every source spike is precomputed and stored in SRAM (4 bytes each), as the paper did.
+    Stored,
+}
+
+#[derive(Debug, Clone, Copy)]
+pub struct MapOptions {
+    pub stimulus: StimulusMode,
+    pub max_neurons_per_pe: u32,
+}
+
+impl Default for MapOptions {
+    fn default() -> Self {
+        MapOptions { stimulus: StimulusMode::Procedural, max_neurons_per_pe: MAX_NEURONS_PER_PE }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum MapError {
+    #[error("invalid job:\n{0}")]
+    Invalid(#[from] SpecErrors),
+    #[error("PE {pe} ({population}[{start}..{end}]): {region} region is {region_bytes} bytes; the image needs {total} bytes, {over} over the {budget}-byte SRAM budget, and the population cannot be split further")]
+    OverBudget {
+        pe: u16,
+        population: String,
+        start: u32,
+        end: u32,
+        region: &'static str,
+        region_bytes: usize,
+        total: usize,
+        over: usize,
+        budget: usize,
+    },
+    #[error("the job needs {needed} PEs; the chip has {PES_USER} for users")]
+    TooManyPes { needed: usize },
+    #[error("population {population}: {steps} steps do not fit the 24-bit step field of stored spikes")]
+    TooManySteps { population: String, steps: u32 },
+}
+
+/// A contiguous range of one population's neurons on one PE.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Slice {
+    pub population: usize,
+    pub start: u32,
+    pub end: u32,
+    pub pe: u16,
+}
+
+impl Slice {
+    pub fn len(&self) -> u32 {
+        self.end - self.start
+    }
+    pub fn is_empty(&self) -> bool {
+        self.end == self.start
+    }
+}
+
+/// A job compiled for the chip.
+#[derive(Debug, Clone)]
+pub struct Mapping {
+    pub slices: Vec<Slice>,
+    pub images: Vec<PeImage>,
+    pub steps: u32,
+    /// Bytes of SRAM each image needs (state included), in image order.
+    pub sram_bytes: Vec<usize>,
+}
+
+impl Mapping {
+    pub fn pes(&self) -> Vec<u16> {
+        self.images.iter().map(|i| i.pe).collect()
+    }
+}
+
+/// Compile `job` for the chip, splitting populations further until every PE fits its SRAM.
+pub fn map(job: &Job, options: &MapOptions) -> Result<Mapping, MapError> {
+    validate(job, &Limits::default())?;
+    let pops = &job.network.populations;
+    let cap = options.max_neurons_per_pe.clamp(1, crate::chip::MAX_NEURONS_PER_PE_HARD);
+    let mut pieces: Vec<u32> = pops.iter().map(|p| p.size.div_ceil(cap)).collect();
+    // The paper spreads the WTA over as many PEs as possible; we give spare PEs to populations
+    // with all-to-all inputs, which shortens their per-PE work, as long as the others fit.
+    let all_to_all_targets: Vec<usize> = (0..pops.len())
+        .filter(|&p| {
+            job.network.projections.iter().any(|proj| {
+                matches!(proj.connector, Connector::AllToAll(_)) && job.population_index(&proj.post) == Some(p)
+            })
+        })
+        .collect();
+    let mut spread = pieces.clone();
+    let spare = PES_USER.saturating_sub(pieces.iter().map(|&n| n as usize).sum());
+    for k in 0..spare {
+        if all_to_all_targets.is_empty() {
+            break;
+        }
+        let p = all_to_all_targets[k % all_to_all_targets.len()];
+        if spread[p] < pops[p].size {
+            spread[p] += 1;
+        }
+    }
+    // First try the spread placement; if a PE overflows, fall back to the dense one and split
+    // whatever overflows.
+    if let Ok(mapping) = build(job, &spread, options) {
+        return Ok(mapping);
+    }
+    loop {
+        match build(job, &pieces, options) {
+            Ok(mapping) => return Ok(mapping),
+            Err(BuildError::Map(e)) => return Err(e),
+            Err(BuildError::Over { population, error }) => {
+                let needed: usize = pieces.iter().map(|&n| n as usize).sum::<usize>() + 1;
+                if pieces[population] >= pops[population].size {
+                    return Err(error);
+                }
+                if needed > PES_USER {
+                    return Err(MapError::TooManyPes { needed });
+                }
+                pieces[population] += 1;
+            }
+        }
+    }
+}
+
+enum BuildError {
+    Map(MapError),
+    /// A PE of `population` overflows; splitting it further may help.
+    Over {
+        population: usize,
+        error: MapError,
+    },
+}
+
+fn slices_of(job: &Job, pieces: &[u32]) -> Vec<Slice> {
+    let mut slices = Vec::new();
+    let mut pe = 0u16;
+    for (p, pop) in job.network.populations.iter().enumerate() {
+        let per = pop.size.div_ceil(pieces[p]);
+        let mut start = 0;
+        while start < pop.size {
+            let end = (start + per).min(pop.size);
+            slices.push(Slice { population: p, start, end, pe });
+            pe += 1;
+            start = end;
+        }
+    }
+    slices
+}
+
+fn build(job: &Job, pieces: &[u32], options: &MapOptions) -> Result<Mapping, BuildError> {
+    let slices = slices_of(job, pieces);
+    if slices.len() > PES_USER {
+        return Err(BuildError::Map(MapError::TooManyPes { needed: slices.len() }));
+    }
+    let steps = job.run.steps;
+    let mut dram = 0u64;
+    let mut images = Vec::new();
+    let mut sram_bytes = Vec::new();
+    for slice in &slices {
+        let image = compile(job, &slices, slice, options, &mut dram).map_err(BuildError::Map)?;
+        let layout = image::layout(&image);
+        if let Some(over) = layout.over_budget() {
+            let (region, region_bytes) = layout.largest();
+            return Err(BuildError::Over {
+                population: slice.population,
+                error: MapError::OverBudget {
+                    pe: slice.pe,
+                    population: job.network.populations[slice.population].name.clone(),
+                    start: slice.start,
+                    end: slice.end,
+                    region: region.name(),
+                    region_bytes,
+                    total: layout.total(),
+                    over,
+                    budget: SRAM_BYTES_PER_PE,
+                },
+            });
+        }
+        sram_bytes.push(layout.total());
+        images.push(image);
+    }
+    Ok(Mapping { slices, images, steps, sram_bytes })
+}
+
+fn neuron_bits(r: &NeuronRecord) -> [u32; 9] {
+    [
+        r.theta.to_bits(),
+        r.beta.to_bits(),
+        r.bias.to_bits(),
+        r.v_reset.to_bits(),
+        r.v_init.to_bits(),
+        r.refractory,
+        r.alpha[0].to_bits(),
+        r.alpha[1].to_bits(),
+        r.alpha[2].to_bits(),
+    ]
+}
+
+/// One value for all when every entry is the same (compared bit for bit), else one each.
+fn compact<T: Copy, K: PartialEq>(values: Vec<T>, key: impl Fn(&T) -> K) -> Values<T> {
+    if !values.is_empty() && values.iter().all(|v| key(v) == key(&values[0])) {
+        Values::Uniform(values[0])
+    } else {
+        Values::Each(values)
+    }
+}
+
+fn compile(
+    job: &Job,
+    slices: &[Slice],
+    slice: &Slice,
+    options: &MapOptions,
+    dram: &mut u64,
+) -> Result<PeImage, MapError> {
+    let pops = &job.network.populations;
+    let pop = &pops[slice.population];
+    let n = slice.len() as usize;
+    let steps = job.run.steps;
+    let range = slice.start as usize..slice.end as usize;
+    let on = |p: usize| slices.iter().filter(move |s| s.population == p);
+
+    let mut destinations = [0u32; PES_TOTAL.div_ceil(32)];
+    for proj in job.network.projections.iter().filter(|p| p.pre == pop.name) {
+        for target in on(job.population_index(&proj.post).unwrap()) {
+            destinations[target.pe as usize / 32] |= 1 << (target.pe % 32);
+        }
+    }
+
+    let body = if pop.model == Model::SpikeSource {
+        Body::Sources { programs: programs(job, slice, options)? }
+    } else {
+        let p = &pop.params;
+        let records: Vec<NeuronRecord> = range
+            .clone()
+            .map(|i| NeuronRecord {
+                theta: p.theta.get(i),
+                beta: p.beta.get(i),
+                bias: p.bias.get(i),
+                v_reset: p.v_reset.get(i),
+                v_init: p.v_init.get(i),
+                refractory: p.refractory.get(i),
+                alpha: Receptor::ALL.map(|r| p.alpha(r).get(i)),
+            })
+            .collect();
+        let mut table = Vec::new();
+        for proj in job.network.projections.iter().filter(|p| p.post == pop.name) {
+            let pre = job.population_index(&proj.pre).unwrap();
+            let pre_size = pops[pre].size;
+            for source in on(pre) {
+                let key = spike_key(source.pe, 0);
+                let entry = |weight: i64, delay: u32, row: Row| TableEntry {
+                    key,
+                    mask: KEY_PE_MASK,
+                    channel: proj.receptor.index() as u8,
+                    weight: weight as i8,
+                    delay: delay as u8,
+                    row,
+                };
+                let overlaps = source.start < slice.end && slice.start < source.end;
+                match &proj.connector {
+                    Connector::OneToOne(w) if overlaps => table.push(entry(
+                        w.weight,
+                        w.delay,
+                        Row::OneToOne { offset: source.start as i32 - slice.start as i32 },
+                    )),
+                    Connector::OneToOne(_) => {}
+                    Connector::RingShift(r) => {
+                        let shift = r.offset.rem_euclid(pre_size as i64) as u32;
+                        let reaches = (source.start..source.end)
+                            .map(|j| (j + shift) % pre_size)
+                            .any(|g| (slice.start..slice.end).contains(&g));
+                        if reaches {
+                            table.push(entry(
+                                r.weight,
+                                r.delay,
+                                Row::RingShift {
+                                    src_start: source.start,
+                                    post_start: slice.start,
+                                    pop_size: pre_size,
+                                    shift,
+                                },
+                            ));
+                        }
+                    }
+                    Connector::AllToAll(a) => table.push(entry(
+                        a.weight,
+                        a.delay,
+                        Row::AllToAll {
+                            self_offset: source.start as i32 - slice.start as i32,
+                            allow_self: a.allow_self,
+                        },
+                    )),
+                    Connector::List(list) => {
+                        let mut rows: Vec<Vec<(u8, i8, u8)>> = vec![Vec::new(); source.len() as usize];
+                        for s in list.iter().filter(|s| {
+                            (source.start..source.end).contains(&s.pre) && (slice.start..slice.end).contains(&s.post)
+                        }) {
+                            rows[(s.pre - source.start) as usize].push((
+                                (s.post - slice.start) as u8,
+                                s.weight as i8,
+                                s.delay as u8,
+                            ));
+                        }
+                        if rows.iter().any(|r| !r.is_empty()) {
+                            table.push(entry(0, 0, Row::List(rows)));
+                        }
+                    }
+                }
+            }
+        }
+        Body::Neurons { model: pop.model, params: compact(records, neuron_bits), table }
+    };
+
+    let voltages: Vec<u8> = match &pop.record.voltages {
+        VoltageRecord::None => Vec::new(),
+        VoltageRecord::All => (0..n as u8).collect(),
+        VoltageRecord::Neurons(list) => {
+            list.iter().filter(|&&i| range.contains(&(i as usize))).map(|&i| (i - slice.start) as u8).collect()
+        }
+    };
+    let mut recording = Recording { spikes: pop.record.spikes, voltages, spike_address: 0, voltage_address: 0 };
+    if recording.spikes {
+        recording.spike_address = *dram;
+        *dram += Recording::spike_bytes_per_tick(n) * steps as u64;
+    }
+    if !recording.voltages.is_empty() {
+        recording.voltage_address = *dram;
+        *dram += 4 * recording.voltages.len() as u64 * steps as u64;
+    }
+    Ok(PeImage {
+        pe: slice.pe,
+        neurons: n as u16,
+        steps,
+        routing_key: spike_key(slice.pe, 0),
+        destinations,
+        body,
+        recording,
+    })
+}
+
+/// The source programs of one source slice.
+fn programs(job: &Job, slice: &Slice, options: &MapOptions) -> Result<Vec<Program>, MapError> {
+    let pop = &job.network.populations[slice.population];
+    let steps = job.run.steps;
+    let range = slice.start..slice.end;
+    let local = |i: u32| (i - slice.start) as usize;
+    let mut stored: Vec<u32> = Vec::new();
+    let mut programs = Vec::new();
+    let store = |stored: &mut Vec<u32>, step: u32, neuron: u32| stored.push(step << 8 | (neuron - slice.start));
+    if steps >= 1 << 24 {
+        return Err(MapError::TooManySteps { population: pop.name.clone(), steps });
+    }
+    let generators = job.stimulus.iter().filter(|s| s.population == pop.name).flat_map(|s| &s.generators);
+    for generator in generators {
+        let procedural = options.stimulus == StimulusMode::Procedural;
+        match generator {
+            Generator::Times(list) => {
+                for nt in list.iter().filter(|nt| range.contains(&nt.neuron)) {
+                    nt.steps.iter().filter(|&&s| s < steps).for_each(|&s| store(&mut stored, s, nt.neuron));
+                }
+            }
+            Generator::Periodic(_) | Generator::Schedule(_) => {
+                let segments: Vec<(u32, u32, &s2_proto::PerNeuron<u32>, &s2_proto::PerNeuron<u32>)> = match generator {
+                    Generator::Periodic(p) => vec![(p.start, p.stop.unwrap_or(u32::MAX), &p.isi, &p.phase)],
+                    Generator::Schedule(segments) => {
+                        segments.iter().map(|s| (s.from, s.to, &s.isi, &s.phase)).collect()
+                    }
+                    _ => unreachable!(),
+                };
+                if procedural {
+                    programs.push(Program::Periodic(
+                        segments
+                            .iter()
+                            .map(|&(from, to, isi, phase)| {
+                                let each = |v: &s2_proto::PerNeuron<u32>| {
+                                    compact(range.clone().map(|i| v.get(i as usize)).collect(), |x| *x)
+                                };
+                                (from, to, each(isi), each(phase))
+                            })
+                            .collect(),
+                    ));
+                } else {
+                    for step in 0..steps {
+                        for i in range.clone() {
+                            let fires = segments.iter().any(|&(from, to, isi, phase)| {
+                                periodic_fires(step, from, to, isi.get(i as usize), phase.get(i as usize))
+                            });
+                            if fires {
+                                store(&mut stored, step, i);
+                            }
+                        }
+                    }
+                }
+            }
+            Generator::Poisson(p) => {
+                let stop = p.stop.unwrap_or(u32::MAX);
+                let thresholds: Vec<u64> = range.clone().map(|i| poisson_threshold(p.p.get(i as usize))).collect();
+                if procedural {
+                    programs.push(Program::Poisson {
+                        seed: p.seed,
+                        start: p.start,
+                        stop,
+                        first: slice.start,
+                        thresholds: compact(thresholds, |x| *x),
+                    });
+                } else {
+                    for step in p.start..stop.min(steps) {
+                        for i in range.clone() {
+                            if poisson_fires(p.seed, i, step, thresholds[local(i)]) {
+                                store(&mut stored, step, i);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+    stored.sort_unstable();
+    stored.dedup();
+    if !stored.is_empty() {
+        programs.insert(0, Program::Stored(stored));
+    }
+    Ok(programs)
+}

@@ -1,0 +1,244 @@
+//! The transceiver protocol: request/response datagrams over UDP, in the spirit of SpiNNaker's
+//! SCP. Documented byte for byte in `services/board/PROTOCOL.md`.
+
+/// "S2" on the wire.
+pub const MAGIC: u16 = 0x3253;
+pub const VERSION: u8 = 1;
+pub const HEADER_BYTES: usize = 16;
+/// Largest payload in one datagram: below a 1500-byte Ethernet MTU with IP/UDP headers.
+pub const MAX_PAYLOAD: usize = 1400;
+/// Largest data chunk of one read or write request (the rest of the payload is addressing).
+pub const MAX_CHUNK: usize = 1024;
+const FLAG_RESPONSE: u16 = 1;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum Opcode {
+    ChipInfo = 1,
+    WriteSram = 2,
+    ReadSram = 3,
+    WriteDram = 4,
+    ReadDram = 5,
+    SetActive = 6,
+    Start = 7,
+    Status = 8,
+    Stop = 9,
+    Reset = 10,
+}
+
+impl Opcode {
+    fn from(code: u8) -> Option<Opcode> {
+        use Opcode::*;
+        [ChipInfo, WriteSram, ReadSram, WriteDram, ReadDram, SetActive, Start, Status, Stop, Reset]
+            .into_iter()
+            .find(|o| *o as u8 == code)
+    }
+}
+
+/// Result codes of a response's first payload byte.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum Code {
+    Ok = 0,
+    /// The request was valid but the chip refused it (message follows).
+    Refused = 1,
+    /// The chip is running and cannot serve memory requests now.
+    Busy = 2,
+    Malformed = 3,
+}
+
+/// One datagram, request or response.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Datagram {
+    pub opcode: Opcode,
+    pub seq: u32,
+    pub response: bool,
+    pub payload: Vec<u8>,
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum WireError {
+    #[error("datagram of {0} bytes is shorter than a header")]
+    Short(usize),
+    #[error("bad magic {0:#06x}")]
+    Magic(u16),
+    #[error("protocol version {0} is not supported")]
+    Version(u8),
+    #[error("unknown opcode {0}")]
+    Opcode(u8),
+    #[error("length field says {said} bytes, datagram carries {got}")]
+    Length { said: usize, got: usize },
+    #[error("CRC mismatch")]
+    Crc,
+}
+
+/// CRC-32 (IEEE 802.3, reflected, init and final XOR 0xFFFFFFFF), as zlib computes it.
+pub fn crc32(bytes: &[u8]) -> u32 {
+    const TABLE: [u32; 256] = {
+        let mut table = [0u32; 256];
+        let mut i = 0;
+        while i < 256 {
+            let mut c = i as u32;
+            let mut k = 0;
+            while k < 8 {
+                c = if c & 1 != 0 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
+                k += 1;
+            }
+            table[i] = c;
+            i += 1;
+        }
+        table
+    };
+    !bytes.iter().fold(!0u32, |c, &b| TABLE[((c ^ b as u32) & 0xFF) as usize] ^ (c >> 8))
+}
+
+impl Datagram {
+    pub fn encode(&self) -> Vec<u8> {
+        let mut out = Vec::with_capacity(HEADER_BYTES + self.payload.len());
+        out.extend_from_slice(&MAGIC.to_le_bytes());
+        out.push(VERSION);
+        out.push(self.opcode as u8);
+        out.extend_from_slice(&self.seq.to_le_bytes());
+        out.extend_from_slice(&(self.payload.len() as u16).to_le_bytes());
+        out.extend_from_slice(&(if self.response { FLAG_RESPONSE } else { 0 }).to_le_bytes());
+        out.extend_from_slice(&[0; 4]);
+        out.extend_from_slice(&self.payload);
+        let crc = crc32(&out);
+        out[12..16].copy_from_slice(&crc.to_le_bytes());
+        out
+    }
+
+    pub fn decode(bytes: &[u8]) -> Result<Datagram, WireError> {
+        if bytes.len() < HEADER_BYTES {
+            return Err(WireError::Short(bytes.len()));
+        }
+        let u16_at = |i: usize| u16::from_le_bytes([bytes[i], bytes[i + 1]]);
+        let magic = u16_at(0);
+        if magic != MAGIC {
+            return Err(WireError::Magic(magic));
+        }
+        if bytes[2] != VERSION {
+            return Err(WireError::Version(bytes[2]));
+        }
+        let said = u16_at(8) as usize;
+        if said != bytes.len() - HEADER_BYTES {
+            return Err(WireError::Length { said, got: bytes.len() - HEADER_BYTES });
+        }
+        let crc = u32::from_le_bytes(bytes[12..16].try_into().unwrap());
+        let mut zeroed = bytes.to_vec();
+        zeroed[12..16].fill(0);
+        if crc32(&zeroed) != crc {
+            return Err(WireError::Crc);
+        }
+        Ok(Datagram {
+            opcode: Opcode::from(bytes[3]).ok_or(WireError::Opcode(bytes[3]))?,
+            seq: u32::from_le_bytes(bytes[4..8].try_into().unwrap()),
+            response: u16_at(10) & FLAG_RESPONSE != 0,
+            payload: bytes[HEADER_BYTES..].to_vec(),
+        })
+    }
+}
+
+/// Little-endian field reader for payloads.
+pub struct Fields<'a>(pub &'a [u8]);
+
+impl Fields<'_> {
+    fn take<const N: usize>(&mut self) -> Option<[u8; N]> {
+        let (head, rest) = (self.0.get(..N)?, self.0.get(N..)?);
+        self.0 = rest;
+        head.try_into().ok()
+    }
+    pub fn u8(&mut self) -> Option<u8> {
+        self.take::<1>().map(|b| b[0])
+    }
+    pub fn u16(&mut self) -> Option<u16> {
+        self.take().map(u16::from_le_bytes)
+    }
+    pub fn u32(&mut self) -> Option<u32> {
+        self.take().map(u32::from_le_bytes)
+    }
+    pub fn u64(&mut self) -> Option<u64> {
+        self.take().map(u64::from_le_bytes)
+    }
+    pub fn rest(&mut self) -> &[u8] {
+        std::mem::take(&mut self.0)
+    }
+}
+
+/// What the chip reports about itself.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ChipInfo {
+    pub pes_total: u16,
+    pub pes_user: u16,
+    pub sram_bytes_per_pe: u32,
+    pub dram_bytes: u64,
+}
+
+/// Run state of the chip.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum RunState {
+    Idle = 0,
+    Running = 1,
+    Done = 2,
+    Failed = 3,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Status {
+    pub state: RunState,
+    pub ticks: u32,
+    pub deadline_misses: u32,
+    /// Why the run failed, when it did.
+    pub error: String,
+}
+
+impl Status {
+    pub fn encode(&self) -> Vec<u8> {
+        let mut out = vec![self.state as u8];
+        out.extend_from_slice(&self.ticks.to_le_bytes());
+        out.extend_from_slice(&self.deadline_misses.to_le_bytes());
+        out.extend_from_slice(self.error.as_bytes());
+        out
+    }
+
+    pub fn decode(payload: &[u8]) -> Option<Status> {
+        let mut f = Fields(payload);
+        let state = match f.u8()? {
+            0 => RunState::Idle,
+            1 => RunState::Running,
+            2 => RunState::Done,
+            3 => RunState::Failed,
+            _ => return None,
+        };
+        Some(Status {
+            state,
+            ticks: f.u32()?,
+            deadline_misses: f.u32()?,
+            error: String::from_utf8_lossy(f.rest()).into_owned(),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn crc32_matches_zlib() {
+        assert_eq!(crc32(b"123456789"), 0xCBF4_3926);
+        assert_eq!(crc32(b""), 0);
+    }
+
+    #[test]
+    fn datagram_round_trip_and_corruption() {
+        let d = Datagram { opcode: Opcode::WriteSram, seq: 77, response: false, payload: vec![1, 2, 3, 250] };
+        let mut bytes = d.encode();
+        assert_eq!(Datagram::decode(&bytes).unwrap(), d);
+        bytes[17] ^= 0x40;
+        assert_eq!(Datagram::decode(&bytes), Err(WireError::Crc));
+        assert_eq!(Datagram::decode(&bytes[..10]), Err(WireError::Short(10)));
+        let status = Status { state: RunState::Failed, ticks: 9, deadline_misses: 2, error: "PE 3: bad image".into() };
+        assert_eq!(Status::decode(&status.encode()), Some(status));
+    }
+}

@@ -1,0 +1,361 @@
+//! The emulated board on the network: serves the transceiver protocol on UDP, runs the chip in
+//! a thread of its own, and can misbehave on purpose (drop, duplicate, delay, reorder and corrupt
+//! datagrams; stop answering; reboot and lose its memory) so that tests can prove the host copes.
+
+use crate::chip::{DRAM_BYTES, PES_TOTAL, PES_USER, SRAM_BYTES_PER_PE};
+use crate::emulator::{Chip, Progress};
+use crate::protocol::{Code, Datagram, Fields, Opcode, RunState, Status};
+use s2_proto::model::mix64;
+use std::collections::{HashMap, VecDeque};
+use std::net::{SocketAddr, UdpSocket};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// Probabilities (0..=1) of each fault, applied to requests and to responses alike.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Faults {
+    pub drop: f64,
+    pub duplicate: f64,
+    pub delay: f64,
+    pub delay_for: Duration,
+    pub reorder: f64,
+    pub corrupt: f64,
+    pub seed: u64,
+}
+
+struct Control {
+    faults: Mutex<Faults>,
+    mute: AtomicBool,
+    reboot: AtomicBool,
+    shutdown: AtomicBool,
+}
+
+/// A running emulated board. Dropping the handle shuts it down.
+pub struct EmulatorHandle {
+    addr: SocketAddr,
+    control: Arc<Control>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl EmulatorHandle {
+    pub fn addr(&self) -> SocketAddr {
+        self.addr
+    }
+    pub fn set_faults(&self, faults: Faults) {
+        *self.control.faults.lock().unwrap() = faults;
+    }
+    /// Stop answering (true) or answer again (false).
+    pub fn mute(&self, mute: bool) {
+        self.control.mute.store(mute, Ordering::SeqCst);
+    }
+    /// Lose all memory and state, as after a power cycle.
+    pub fn reboot(&self) {
+        self.control.reboot.store(true, Ordering::SeqCst);
+    }
+}
+
+impl Drop for EmulatorHandle {
+    fn drop(&mut self) {
+        self.control.shutdown.store(true, Ordering::SeqCst);
+        if let Some(thread) = self.thread.take() {
+            let _ = thread.join();
+        }
+    }
+}
+
+/// Start an emulated board listening on `bind` (use port 0 for a free port).
+pub fn spawn(bind: SocketAddr, faults: Faults) -> std::io::Result<EmulatorHandle> {
+    let socket = UdpSocket::bind(bind)?;
+    socket.set_read_timeout(Some(Duration::from_millis(2)))?;
+    let addr = socket.local_addr()?;
+    let control = Arc::new(Control {
+        faults: Mutex::new(faults),
+        mute: AtomicBool::new(false),
+        reboot: AtomicBool::new(false),
+        shutdown: AtomicBool::new(false),
+    });
+    let server_control = control.clone();
+    let thread = std::thread::Builder::new()
+        .name("s2-board-emu".into())
+        .spawn(move || Server::new(socket, server_control).serve())?;
+    Ok(EmulatorHandle { addr, control, thread: Some(thread) })
+}
+
+/// The chip, its run thread and what the host can see of it.
+struct Board {
+    chip: Arc<Mutex<Chip>>,
+    progress: Arc<Progress>,
+    status: Arc<Mutex<Status>>,
+    run: Option<JoinHandle<()>>,
+}
+
+impl Board {
+    fn new() -> Board {
+        Board {
+            chip: Arc::new(Mutex::new(Chip::default())),
+            progress: Arc::new(Progress::default()),
+            status: Arc::new(Mutex::new(Status {
+                state: RunState::Idle,
+                ticks: 0,
+                deadline_misses: 0,
+                error: String::new(),
+            })),
+            run: None,
+        }
+    }
+
+    fn running(&self) -> bool {
+        self.status.lock().unwrap().state == RunState::Running
+    }
+
+    fn halt(&mut self) {
+        self.progress.stop.store(true, Ordering::SeqCst);
+        if let Some(run) = self.run.take() {
+            let _ = run.join();
+        }
+    }
+}
+
+struct Server {
+    socket: UdpSocket,
+    control: Arc<Control>,
+    board: Board,
+    /// Responses already sent, by (client, seq): a repeated request gets the same answer and
+    /// is not executed twice.
+    answered: HashMap<(SocketAddr, u32), Vec<u8>>,
+    answered_order: VecDeque<(SocketAddr, u32)>,
+    /// Datagrams held back by delay or reorder faults: (due, inbound?, bytes, peer).
+    held: Vec<(Instant, bool, Vec<u8>, SocketAddr)>,
+    rng: u64,
+}
+
+const ANSWER_CACHE: usize = 8192;
+
+impl Server {
+    fn new(socket: UdpSocket, control: Arc<Control>) -> Server {
+        let seed = control.faults.lock().unwrap().seed;
+        Server {
+            socket,
+            control,
+            board: Board::new(),
+            answered: HashMap::new(),
+            answered_order: VecDeque::new(),
+            held: Vec::new(),
+            rng: seed,
+        }
+    }
+
+    fn chance(&mut self, p: f64) -> bool {
+        self.rng = self.rng.wrapping_add(1);
+        p > 0.0 && ((mix64(self.rng) >> 11) as f64 / (1u64 << 53) as f64) < p
+    }
+
+    fn serve(mut self) {
+        let mut buffer = vec![0u8; 65536];
+        while !self.control.shutdown.load(Ordering::SeqCst) {
+            if self.control.reboot.swap(false, Ordering::SeqCst) {
+                self.board.halt();
+                self.board = Board::new();
+                self.answered.clear();
+                self.answered_order.clear();
+                self.held.clear();
+            }
+            self.release_held();
+            match self.socket.recv_from(&mut buffer) {
+                Ok((n, peer)) => {
+                    if !self.control.mute.load(Ordering::SeqCst) {
+                        self.inbound(buffer[..n].to_vec(), peer);
+                    }
+                }
+                Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => {}
+                Err(_) => {}
+            }
+        }
+        self.board.halt();
+    }
+
+    fn release_held(&mut self) {
+        let now = Instant::now();
+        let (due, later): (Vec<_>, Vec<_>) = std::mem::take(&mut self.held).into_iter().partition(|h| h.0 <= now);
+        self.held = later;
+        for (_, inbound, bytes, peer) in due {
+            if inbound {
+                self.handle(&bytes, peer);
+            } else {
+                let _ = self.socket.send_to(&bytes, peer);
+            }
+        }
+    }
+
+    /// Apply faults to a datagram travelling `inbound` (request) or out (response).
+    fn faulty(&mut self, mut bytes: Vec<u8>, peer: SocketAddr, inbound: bool) -> Vec<Vec<u8>> {
+        let faults = *self.control.faults.lock().unwrap();
+        if self.chance(faults.drop) {
+            return Vec::new();
+        }
+        if self.chance(faults.corrupt) && !bytes.is_empty() {
+            let at = (mix64(self.rng) as usize) % bytes.len();
+            bytes[at] ^= 0x20;
+        }
+        let delay = if self.chance(faults.delay) { Some(faults.delay_for) } else { None };
+        let reorder = self.chance(faults.reorder);
+        if delay.is_some() || reorder {
+            // A reordered datagram is held a little, so that the next one overtakes it.
+            let wait = delay.unwrap_or(Duration::from_millis(3));
+            self.held.push((Instant::now() + wait, inbound, bytes, peer));
+            return Vec::new();
+        }
+        if self.chance(faults.duplicate) {
+            return vec![bytes.clone(), bytes];
+        }
+        vec![bytes]
+    }
+
+    fn inbound(&mut self, bytes: Vec<u8>, peer: SocketAddr) {
+        for copy in self.faulty(bytes, peer, true) {
+            self.handle(&copy, peer);
+        }
+    }
+
+    fn handle(&mut self, bytes: &[u8], peer: SocketAddr) {
+        // Corrupted or foreign datagrams are ignored; the host retries.
+        let Ok(request) = Datagram::decode(bytes) else { return };
+        if request.response {
+            return;
+        }
+        let key = (peer, request.seq);
+        let response = match self.answered.get(&key) {
+            Some(cached) => cached.clone(),
+            None => {
+                let (code, payload) = self.execute(&request);
+                let mut body = vec![code as u8];
+                body.extend_from_slice(&payload);
+                let response =
+                    Datagram { opcode: request.opcode, seq: request.seq, response: true, payload: body }.encode();
+                self.answered.insert(key, response.clone());
+                self.answered_order.push_back(key);
+                if self.answered_order.len() > ANSWER_CACHE {
+                    let old = self.answered_order.pop_front().unwrap();
+                    self.answered.remove(&old);
+                }
+                response
+            }
+        };
+        for copy in self.faulty(response, peer, false) {
+            let _ = self.socket.send_to(&copy, peer);
+        }
+    }
+
+    fn execute(&mut self, request: &Datagram) -> (Code, Vec<u8>) {
+        let mut f = Fields(&request.payload);
+        let malformed = || (Code::Malformed, b"payload too short".to_vec());
+        let refused = |e: &dyn std::fmt::Display| (Code::Refused, e.to_string().into_bytes());
+        let memory_op = matches!(
+            request.opcode,
+            Opcode::WriteSram | Opcode::ReadSram | Opcode::WriteDram | Opcode::ReadDram | Opcode::SetActive
+        );
+        if memory_op && self.board.running() {
+            return (Code::Busy, b"the chip is running".to_vec());
+        }
+        match request.opcode {
+            Opcode::ChipInfo => {
+                let mut out = Vec::new();
+                out.extend_from_slice(&(PES_TOTAL as u16).to_le_bytes());
+                out.extend_from_slice(&(PES_USER as u16).to_le_bytes());
+                out.extend_from_slice(&(SRAM_BYTES_PER_PE as u32).to_le_bytes());
+                out.extend_from_slice(&DRAM_BYTES.to_le_bytes());
+                (Code::Ok, out)
+            }
+            Opcode::WriteSram => {
+                let (Some(pe), Some(offset)) = (f.u16(), f.u32()) else { return malformed() };
+                match self.board.chip.lock().unwrap().write_sram(pe, offset, f.rest()) {
+                    Ok(()) => (Code::Ok, Vec::new()),
+                    Err(e) => refused(&e),
+                }
+            }
+            Opcode::ReadSram => {
+                let (Some(pe), Some(offset), Some(len)) = (f.u16(), f.u32(), f.u16()) else { return malformed() };
+                match self.board.chip.lock().unwrap().read_sram(pe, offset, len as usize) {
+                    Ok(data) => (Code::Ok, data),
+                    Err(e) => refused(&e),
+                }
+            }
+            Opcode::WriteDram => {
+                let Some(address) = f.u64() else { return malformed() };
+                match self.board.chip.lock().unwrap().write_dram(address, f.rest()) {
+                    Ok(()) => (Code::Ok, Vec::new()),
+                    Err(e) => refused(&e),
+                }
+            }
+            Opcode::ReadDram => {
+                let (Some(address), Some(len)) = (f.u64(), f.u16()) else { return malformed() };
+                match self.board.chip.lock().unwrap().read_dram(address, len as usize) {
+                    Ok(data) => (Code::Ok, data),
+                    Err(e) => refused(&e),
+                }
+            }
+            Opcode::SetActive => {
+                let mut words = [0u32; 5];
+                for w in &mut words {
+                    let Some(v) = f.u32() else { return malformed() };
+                    *w = v;
+                }
+                let mut chip = self.board.chip.lock().unwrap();
+                for pe in 0..PES_TOTAL {
+                    chip.active[pe] = words[pe / 32] >> (pe % 32) & 1 == 1;
+                }
+                if let Some(pe) = (PES_USER..PES_TOTAL).find(|&pe| chip.active[pe]) {
+                    chip.active.fill(false);
+                    return refused(&format!("PE {pe} is reserved for the chip's own services"));
+                }
+                (Code::Ok, Vec::new())
+            }
+            Opcode::Start => {
+                let Some(period_us) = f.u32() else { return malformed() };
+                if self.board.running() {
+                    return (Code::Busy, b"already running".to_vec());
+                }
+                self.board.halt();
+                self.board.progress = Arc::new(Progress::default());
+                *self.board.status.lock().unwrap() =
+                    Status { state: RunState::Running, ticks: 0, deadline_misses: 0, error: String::new() };
+                let (chip, progress, status) =
+                    (self.board.chip.clone(), self.board.progress.clone(), self.board.status.clone());
+                let period = (period_us > 0).then(|| Duration::from_micros(period_us as u64));
+                self.board.run = Some(std::thread::spawn(move || {
+                    let outcome = chip.lock().unwrap().run(period, &progress);
+                    let mut s = status.lock().unwrap();
+                    s.ticks = progress.ticks.load(Ordering::SeqCst);
+                    s.deadline_misses = progress.deadline_misses.load(Ordering::SeqCst);
+                    match outcome {
+                        Ok(()) => s.state = RunState::Done,
+                        Err(e) => {
+                            s.state = RunState::Failed;
+                            s.error = e.to_string();
+                        }
+                    }
+                }));
+                (Code::Ok, Vec::new())
+            }
+            Opcode::Status => {
+                let mut status = self.board.status.lock().unwrap().clone();
+                if status.state == RunState::Running {
+                    status.ticks = self.board.progress.ticks.load(Ordering::SeqCst);
+                    status.deadline_misses = self.board.progress.deadline_misses.load(Ordering::SeqCst);
+                }
+                (Code::Ok, status.encode())
+            }
+            Opcode::Stop => {
+                self.board.progress.stop.store(true, Ordering::SeqCst);
+                (Code::Ok, Vec::new())
+            }
+            Opcode::Reset => {
+                self.board.halt();
+                self.board = Board::new();
+                (Code::Ok, Vec::new())
+            }
+        }
+    }
+}

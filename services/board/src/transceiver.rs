@@ -1,0 +1,276 @@
+//! The host's side of the protocol: windowed, retrying request/response transfers over UDP.
+//! It speaks to whatever answers at the address — the emulator or, one day, a board.
+
+use crate::chip::PES_TOTAL;
+use crate::protocol::{ChipInfo, Code, Datagram, Fields, Opcode, Status, MAX_CHUNK};
+use std::collections::HashMap;
+use std::net::{SocketAddr, UdpSocket};
+use std::time::{Duration, Instant};
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum BoardError {
+    #[error("no answer to {opcode:?} after {attempts} attempts: is the board at {addr} up?")]
+    Timeout { opcode: Opcode, attempts: u32, addr: SocketAddr },
+    #[error("the board refused {opcode:?}: {message}")]
+    Refused { opcode: Opcode, message: String },
+    #[error("the board is busy running and cannot serve {opcode:?}")]
+    Busy { opcode: Opcode },
+    #[error("network: {0}")]
+    Io(String),
+    #[error("malformed answer to {opcode:?}")]
+    Malformed { opcode: Opcode },
+}
+
+impl From<std::io::Error> for BoardError {
+    fn from(e: std::io::Error) -> Self {
+        BoardError::Io(e.to_string())
+    }
+}
+
+/// Transfer counters since the transceiver was opened.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct TransferStats {
+    pub requests: u64,
+    pub retransmissions: u64,
+    pub payload_bytes_sent: u64,
+    pub payload_bytes_received: u64,
+    pub busy_time: Duration,
+}
+
+impl TransferStats {
+    /// Payload throughput in both directions while transfers were in progress, MB/s.
+    pub fn megabytes_per_second(&self) -> f64 {
+        let bytes = (self.payload_bytes_sent + self.payload_bytes_received) as f64;
+        bytes / self.busy_time.as_secs_f64().max(1e-9) / 1e6
+    }
+}
+
+/// Tuning of the retry loop.
+#[derive(Debug, Clone, Copy)]
+pub struct Retry {
+    /// Requests in flight at once.
+    pub window: usize,
+    /// First timeout; it grows by half on each retry of the same request, up to `max_timeout`.
+    pub timeout: Duration,
+    pub max_timeout: Duration,
+    pub attempts: u32,
+}
+
+impl Default for Retry {
+    fn default() -> Self {
+        Retry { window: 32, timeout: Duration::from_millis(15), max_timeout: Duration::from_millis(400), attempts: 12 }
+    }
+}
+
+pub struct Transceiver {
+    socket: UdpSocket,
+    addr: SocketAddr,
+    next_seq: u32,
+    pub retry: Retry,
+    pub stats: TransferStats,
+}
+
+struct InFlight {
+    index: usize,
+    opcode: Opcode,
+    bytes: Vec<u8>,
+    deadline: Instant,
+    timeout: Duration,
+    attempts: u32,
+}
+
+impl Transceiver {
+    /// Open a transceiver to the board at `addr`, from an ephemeral port (on loopback when the
+    /// board is on loopback).
+    pub fn open(addr: SocketAddr) -> Result<Transceiver, BoardError> {
+        let local: std::net::IpAddr = match (addr.is_ipv4(), addr.ip().is_loopback()) {
+            (true, true) => std::net::Ipv4Addr::LOCALHOST.into(),
+            (true, false) => std::net::Ipv4Addr::UNSPECIFIED.into(),
+            (false, true) => std::net::Ipv6Addr::LOCALHOST.into(),
+            (false, false) => std::net::Ipv6Addr::UNSPECIFIED.into(),
+        };
+        let socket = UdpSocket::bind(SocketAddr::new(local, 0))?;
+        socket.connect(addr)?;
+        Ok(Transceiver { socket, addr, next_seq: 1, retry: Retry::default(), stats: TransferStats::default() })
+    }
+
+    /// Send every request, several in flight, retrying lost ones; answers in request order.
+    fn transact(&mut self, requests: Vec<(Opcode, Vec<u8>)>) -> Result<Vec<Vec<u8>>, BoardError> {
+        let started = Instant::now();
+        let count = requests.len();
+        let mut answers: Vec<Option<Vec<u8>>> = vec![None; count];
+        let mut pending = requests.into_iter().enumerate();
+        let mut in_flight: HashMap<u32, InFlight> = HashMap::new();
+        let mut done = 0;
+        let mut buffer = vec![0u8; 65536];
+        let result = loop {
+            if done == count {
+                break Ok(());
+            }
+            while in_flight.len() < self.retry.window {
+                let Some((index, (opcode, payload))) = pending.next() else { break };
+                let seq = self.next_seq;
+                self.next_seq = self.next_seq.wrapping_add(1);
+                self.stats.requests += 1;
+                self.stats.payload_bytes_sent += payload.len() as u64;
+                let bytes = Datagram { opcode, seq, response: false, payload }.encode();
+                self.socket.send(&bytes)?;
+                let timeout = self.retry.timeout;
+                in_flight.insert(
+                    seq,
+                    InFlight { index, opcode, bytes, deadline: Instant::now() + timeout, timeout, attempts: 1 },
+                );
+            }
+            let next_deadline = in_flight.values().map(|f| f.deadline).min().unwrap();
+            let wait = next_deadline.saturating_duration_since(Instant::now()).max(Duration::from_micros(200));
+            self.socket.set_read_timeout(Some(wait))?;
+            match self.socket.recv(&mut buffer) {
+                Ok(n) => {
+                    let Ok(answer) = Datagram::decode(&buffer[..n]) else { continue };
+                    let Some(flight) = in_flight.get(&answer.seq) else { continue };
+                    if !answer.response || answer.opcode != flight.opcode {
+                        continue;
+                    }
+                    let flight = in_flight.remove(&answer.seq).unwrap();
+                    let Some((&code, body)) = answer.payload.split_first() else {
+                        break Err(BoardError::Malformed { opcode: flight.opcode });
+                    };
+                    match code {
+                        c if c == Code::Ok as u8 => {
+                            self.stats.payload_bytes_received += body.len() as u64;
+                            answers[flight.index] = Some(body.to_vec());
+                            done += 1;
+                        }
+                        c if c == Code::Busy as u8 => break Err(BoardError::Busy { opcode: flight.opcode }),
+                        _ => {
+                            break Err(BoardError::Refused {
+                                opcode: flight.opcode,
+                                message: String::from_utf8_lossy(body).into_owned(),
+                            })
+                        }
+                    }
+                }
+                Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => {}
+                // A connected UDP socket reports an unreachable port as an error; treat it as loss.
+                Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => {}
+                Err(e) => break Err(e.into()),
+            }
+            let now = Instant::now();
+            let mut expired = None;
+            for flight in in_flight.values_mut().filter(|f| f.deadline <= now) {
+                if flight.attempts >= self.retry.attempts {
+                    expired = Some((flight.opcode, flight.attempts));
+                    break;
+                }
+                flight.attempts += 1;
+                flight.timeout = (flight.timeout * 3 / 2).min(self.retry.max_timeout);
+                flight.deadline = now + flight.timeout;
+                self.stats.retransmissions += 1;
+                let _ = self.socket.send(&flight.bytes);
+            }
+            if let Some((opcode, attempts)) = expired {
+                break Err(BoardError::Timeout { opcode, attempts, addr: self.addr });
+            }
+        };
+        self.stats.busy_time += started.elapsed();
+        result?;
+        Ok(answers.into_iter().map(|a| a.expect("every request answered")).collect())
+    }
+
+    fn one(&mut self, opcode: Opcode, payload: Vec<u8>) -> Result<Vec<u8>, BoardError> {
+        Ok(self.transact(vec![(opcode, payload)])?.remove(0))
+    }
+
+    pub fn chip_info(&mut self) -> Result<ChipInfo, BoardError> {
+        let body = self.one(Opcode::ChipInfo, Vec::new())?;
+        let mut f = Fields(&body);
+        (|| {
+            Some(ChipInfo {
+                pes_total: f.u16()?,
+                pes_user: f.u16()?,
+                sram_bytes_per_pe: f.u32()?,
+                dram_bytes: f.u64()?,
+            })
+        })()
+        .ok_or(BoardError::Malformed { opcode: Opcode::ChipInfo })
+    }
+
+    /// Write `data` to PE `pe`'s SRAM at `offset`, in chunks, several in flight.
+    pub fn write_sram(&mut self, pe: u16, offset: u32, data: &[u8]) -> Result<(), BoardError> {
+        let requests = data
+            .chunks(MAX_CHUNK)
+            .enumerate()
+            .map(|(k, chunk)| {
+                let mut p = pe.to_le_bytes().to_vec();
+                p.extend_from_slice(&(offset + (k * MAX_CHUNK) as u32).to_le_bytes());
+                p.extend_from_slice(chunk);
+                (Opcode::WriteSram, p)
+            })
+            .collect();
+        self.transact(requests).map(drop)
+    }
+
+    pub fn read_sram(&mut self, pe: u16, offset: u32, len: usize) -> Result<Vec<u8>, BoardError> {
+        let requests = (0..len)
+            .step_by(MAX_CHUNK)
+            .map(|at| {
+                let mut p = pe.to_le_bytes().to_vec();
+                p.extend_from_slice(&(offset + at as u32).to_le_bytes());
+                p.extend_from_slice(&(MAX_CHUNK.min(len - at) as u16).to_le_bytes());
+                (Opcode::ReadSram, p)
+            })
+            .collect();
+        Ok(self.transact(requests)?.concat())
+    }
+
+    pub fn read_dram(&mut self, address: u64, len: u64) -> Result<Vec<u8>, BoardError> {
+        let requests = (0..len)
+            .step_by(MAX_CHUNK)
+            .map(|at| {
+                let mut p = (address + at).to_le_bytes().to_vec();
+                p.extend_from_slice(&(MAX_CHUNK.min((len - at) as usize) as u16).to_le_bytes());
+                (Opcode::ReadDram, p)
+            })
+            .collect();
+        Ok(self.transact(requests)?.concat())
+    }
+
+    pub fn write_dram(&mut self, address: u64, data: &[u8]) -> Result<(), BoardError> {
+        let requests = data
+            .chunks(MAX_CHUNK)
+            .enumerate()
+            .map(|(k, chunk)| {
+                let mut p = (address + (k * MAX_CHUNK) as u64).to_le_bytes().to_vec();
+                p.extend_from_slice(chunk);
+                (Opcode::WriteDram, p)
+            })
+            .collect();
+        self.transact(requests).map(drop)
+    }
+
+    pub fn set_active(&mut self, pes: &[u16]) -> Result<(), BoardError> {
+        let mut words = [0u32; PES_TOTAL.div_ceil(32)];
+        pes.iter().for_each(|&pe| words[pe as usize / 32] |= 1 << (pe % 32));
+        self.one(Opcode::SetActive, words.iter().flat_map(|w| w.to_le_bytes()).collect()).map(drop)
+    }
+
+    /// Start the loaded application; `tick_period` None runs free.
+    pub fn start(&mut self, tick_period: Option<Duration>) -> Result<(), BoardError> {
+        let us = tick_period.map_or(0, |p| p.as_micros().clamp(1, u32::MAX as u128) as u32);
+        self.one(Opcode::Start, us.to_le_bytes().to_vec()).map(drop)
+    }
+
+    pub fn status(&mut self) -> Result<Status, BoardError> {
+        let body = self.one(Opcode::Status, Vec::new())?;
+        Status::decode(&body).ok_or(BoardError::Malformed { opcode: Opcode::Status })
+    }
+
+    pub fn stop(&mut self) -> Result<(), BoardError> {
+        self.one(Opcode::Stop, Vec::new()).map(drop)
+    }
+
+    /// Clear the chip's memory and state.
+    pub fn reset(&mut self) -> Result<(), BoardError> {
+        self.one(Opcode::Reset, Vec::new()).map(drop)
+    }
+}

@@ -1,0 +1,159 @@
+//! The board path end to end: map → load over UDP → the emulator runs from its memory → read
+//! back, compared with the fast CPU engine spike for spike and voltage bit for bit.
+
+use proptest::prelude::*;
+use s2_board::host::{run_job, HostError};
+use s2_board::mapper::{map, MapError, MapOptions, StimulusMode};
+use s2_board::server::{spawn, EmulatorHandle, Faults};
+use s2_board::transceiver::{BoardError, Transceiver};
+use s2_proto::{Job, Limits, RunResult};
+use s2_sim::seqgen::{design, SeqGenParams};
+use s2_sim::testgen::{jobs, Shape};
+use s2_sim::{run, FastEngine};
+use std::time::Duration;
+
+fn emulator(faults: Faults) -> EmulatorHandle {
+    spawn("127.0.0.1:0".parse().unwrap(), faults).expect("bind loopback")
+}
+
+fn observable(result: &RunResult) -> impl PartialEq + std::fmt::Debug {
+    let voltages: Vec<_> = result.voltages.iter().map(|t| (t.population.clone(), t.neuron, t.bits())).collect();
+    (result.batches.clone(), voltages)
+}
+
+fn on_board(board: &EmulatorHandle, job: &Job, stimulus: StimulusMode) -> Result<RunResult, HostError> {
+    let mut transceiver = Transceiver::open(board.addr()).unwrap();
+    let options = MapOptions { stimulus, ..MapOptions::default() };
+    run_job(&mut transceiver, job, &options, None, &mut |_| {}).map(|(result, _)| result)
+}
+
+fn on_cpu(job: &Job) -> RunResult {
+    run(&mut FastEngine::new(job, &Limits::default()).unwrap(), job)
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
+
+    #[test]
+    fn random_jobs_run_on_the_board_as_on_the_cpu(job in jobs(Shape { max_populations: 5, max_size: 40, max_projections: 7, max_steps: 60 })) {
+        let board = emulator(Faults::default());
+        for mode in [StimulusMode::Procedural, StimulusMode::Stored] {
+            let result = on_board(&board, &job, mode).unwrap();
+            prop_assert_eq!(observable(&result), observable(&on_cpu(&job)));
+        }
+    }
+}
+
+fn seqgen(nodes: u32, steps: u32) -> Job {
+    design(&SeqGenParams { nodes, steps, ..SeqGenParams::default() }).unwrap().job
+}
+
+#[test]
+fn the_sequence_generator_is_bit_exact_on_the_board() {
+    let board = emulator(Faults::default());
+    for nodes in [5, 64, 300] {
+        let mut job = seqgen(nodes, 600);
+        job.network.populations[0].record.voltages = s2_proto::VoltageRecord::All;
+        let result = on_board(&board, &job, StimulusMode::Procedural).unwrap();
+        assert!(result.spikes().count() > 100, "N={nodes}");
+        assert_eq!(observable(&result), observable(&on_cpu(&job)), "N={nodes}");
+    }
+}
+
+#[test]
+fn lossy_reordering_duplicating_network_still_gives_identical_results() {
+    let faults = Faults {
+        drop: 0.10,
+        duplicate: 0.05,
+        reorder: 0.05,
+        delay: 0.02,
+        delay_for: Duration::from_millis(5),
+        corrupt: 0.02,
+        seed: 7,
+    };
+    let board = emulator(faults);
+    let job = seqgen(64, 400);
+    let mut transceiver = Transceiver::open(board.addr()).unwrap();
+    let (result, run) = run_job(&mut transceiver, &job, &MapOptions::default(), None, &mut |_| {}).unwrap();
+    assert_eq!(observable(&result), observable(&on_cpu(&job)));
+    assert!(run.transfer.retransmissions > 10, "faults were injected: {:?}", run.transfer);
+}
+
+#[test]
+fn a_board_that_stops_answering_is_a_clear_error() {
+    let board = emulator(Faults::default());
+    board.mute(true);
+    let mut transceiver = Transceiver::open(board.addr()).unwrap();
+    transceiver.retry.attempts = 4;
+    let error = transceiver.chip_info().unwrap_err();
+    assert!(matches!(error, BoardError::Timeout { attempts: 4, .. }), "{error}");
+}
+
+#[test]
+fn a_reboot_loses_memory_and_the_next_load_recovers() {
+    let board = emulator(Faults::default());
+    let job = seqgen(16, 300);
+    let first = on_board(&board, &job, StimulusMode::Procedural).unwrap();
+    board.reboot();
+    std::thread::sleep(Duration::from_millis(20));
+    let mut transceiver = Transceiver::open(board.addr()).unwrap();
+    assert_eq!(transceiver.read_sram(0, 0, 4).unwrap(), vec![0; 4], "memory is gone after a reboot");
+    assert_eq!(observable(&on_board(&board, &job, StimulusMode::Procedural).unwrap()), observable(&first));
+}
+
+#[test]
+fn jobs_that_do_not_fit_fail_before_loading() {
+    // 5000 steps of stored stimulus for a 4000-node generator cannot fit 148 PEs.
+    let job = seqgen(4000, 5000);
+    let error = map(&job, &MapOptions { stimulus: StimulusMode::Stored, ..MapOptions::default() }).unwrap_err();
+    assert!(matches!(error, MapError::TooManyPes { .. } | MapError::OverBudget { .. }), "{error}");
+    // One population larger than 148 PEs × 250 neurons.
+    let mut huge = seqgen(5, 10);
+    huge.network.populations.truncate(1);
+    huge.network.populations[0].size = 148 * 250 + 1;
+    huge.network.projections.clear();
+    huge.stimulus.clear();
+    let error = map(&huge, &MapOptions::default()).unwrap_err();
+    assert!(matches!(error, MapError::TooManyPes { .. }), "{error}");
+    // Weights the chip lacks are refused with the field path.
+    let mut bad = seqgen(5, 10);
+    if let s2_proto::Connector::OneToOne(w) = &mut bad.network.projections[0].connector {
+        w.weight = 200;
+    }
+    let error = map(&bad, &MapOptions::default()).unwrap_err().to_string();
+    assert!(error.contains("network.projections[0].connector.one_to_one.weight: 200 is outside int8"), "{error}");
+}
+
+#[test]
+fn an_overflowing_pe_names_the_pe_the_region_and_the_bytes() {
+    // One neuron with 140 × 250 list synapses: its rows alone exceed a PE's SRAM, and a
+    // population of one neuron cannot be split.
+    let mut job = seqgen(5, 10);
+    job.network.populations.truncate(1);
+    job.network.populations[0].size = 1;
+    job.network.populations.push(s2_proto::Population {
+        name: "src".into(),
+        size: 250,
+        model: s2_proto::Model::SpikeSource,
+        params: Default::default(),
+        record: Default::default(),
+    });
+    let list: Vec<s2_proto::Synapse> =
+        (0..250).map(|pre| s2_proto::Synapse { pre, post: 0, weight: 1, delay: 0 }).collect();
+    job.network.projections = (0..140)
+        .map(|_| s2_proto::Projection {
+            pre: "src".into(),
+            post: "wta".into(),
+            receptor: s2_proto::Receptor::Exc,
+            connector: s2_proto::Connector::List(list.clone()),
+        })
+        .collect();
+    job.stimulus.clear();
+    let error = map(&job, &MapOptions::default()).unwrap_err();
+    let text = error.to_string();
+    assert!(matches!(error, MapError::OverBudget { .. }), "{text}");
+    assert!(
+        text.starts_with("PE 0 (wta[0..1]): synapse rows region") && text.contains("over the 94208-byte SRAM budget"),
+        "{text}"
+    );
+}
