@@ -60,3 +60,31 @@ pub fn run_with_input(command: &mut Command, input: Option<&[u8]>, limit: Durati
 pub fn run(command: &mut Command) -> Output {
     run_with_input(command, None, Duration::from_secs(60))
 }
+
+/// A child process that is killed when dropped, so a failing test leaves nothing running.
+pub struct Running(pub std::process::Child);
+
+impl Drop for Running {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Start the emulated board on a free loopback port; returns it and its address.
+pub fn start_board_emulator(extra: &[&str]) -> (Running, String) {
+    use std::io::BufRead;
+    let mut child = Command::new(binary("s2-board-emu"))
+        .args(["--listen", "127.0.0.1:0"])
+        .args(extra)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("start s2-board-emu");
+    let stdout = child.stdout.take().unwrap();
+    let running = Running(child);
+    let mut line = String::new();
+    std::io::BufReader::new(stdout).read_line(&mut line).expect("read the listen address");
+    let addr = line.trim().rsplit("udp/").next().expect("address line").to_string();
+    (running, addr)
+}

@@ -15,6 +15,7 @@ macro_rules! say {
     }};
 }
 
+mod board;
 mod plot;
 mod run;
 mod seqgen;
@@ -39,6 +40,9 @@ enum Command {
     /// The paper's spiking sequence generator: design, decode, tune, fit.
     #[command(subcommand)]
     Seqgen(seqgen::SeqGenCommand),
+    /// The board path: run on an (emulated) SpiNNaker2 board, size networks for the chip.
+    #[command(subcommand)]
+    Board(board::BoardCommand),
 }
 
 fn main() -> ExitCode {
@@ -47,6 +51,7 @@ fn main() -> ExitCode {
         Command::Run(args) => run::run(args).map(|()| ExitCode::SUCCESS),
         Command::Validate(args) => run::validate(args),
         Command::Seqgen(command) => seqgen::run(command).map(|()| ExitCode::SUCCESS),
+        Command::Board(command) => board::run(command).map(|()| ExitCode::SUCCESS),
     };
     match outcome {
         Ok(code) => code,

@@ -13,10 +13,20 @@ use std::process::ExitCode;
 #[derive(Args)]
 pub struct RunArgs {
     /// Job file (JSON), or `-` for standard input.
-    job: PathBuf,
+    pub job: PathBuf,
     /// Run this many steps instead of the job's `run.steps`.
     #[arg(long)]
-    steps: Option<u32>,
+    pub steps: Option<u32>,
+    #[command(flatten)]
+    pub output: OutputArgs,
+    /// Which CPU engine to use.
+    #[arg(long, value_enum, default_value_t = EngineChoice::Fast)]
+    engine: EngineChoice,
+}
+
+/// Where and how to write a run's results.
+#[derive(Args)]
+pub struct OutputArgs {
     /// Write the results here (format from --format).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -29,9 +39,24 @@ pub struct RunArgs {
     /// Print the run summary as one JSON line on stdout.
     #[arg(long)]
     summary_json: bool,
-    /// Which CPU engine to use.
-    #[arg(long, value_enum, default_value_t = EngineChoice::Fast)]
-    engine: EngineChoice,
+}
+
+impl OutputArgs {
+    /// Write the result where asked, and the summary to stdout (JSON) or stderr (text).
+    pub fn emit(&self, result: &RunResult) -> Result<()> {
+        if let Some(path) = &self.out {
+            write_result(result, path, self.format)?;
+        }
+        if let Some(path) = &self.plot {
+            plot::write(path, &plot::raster(result))?;
+        }
+        if self.summary_json {
+            say!("{}", codec::to_json(&result.summary));
+        } else {
+            eprintln!("{}", describe(result));
+        }
+        Ok(())
+    }
 }
 
 #[derive(Args)]
@@ -110,18 +135,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     if let Some(bar) = progress.0 {
         bar.finish_and_clear();
     }
-    if let Some(path) = &args.out {
-        write_result(&result, path, args.format)?;
-    }
-    if let Some(path) = &args.plot {
-        plot::write(path, &plot::raster(&result))?;
-    }
-    if args.summary_json {
-        say!("{}", codec::to_json(&result.summary));
-    } else {
-        eprintln!("{}", describe(&result));
-    }
-    Ok(())
+    args.output.emit(&result)
 }
 
 fn write_result(result: &RunResult, path: &Path, format: Format) -> Result<()> {

@@ -1,0 +1,51 @@
+//! The real `s2-board-emu` process behind `s2 board run`, against `s2 run` on the CPU.
+
+use s2_e2e::{binary, root, run, scratch, start_board_emulator};
+use s2_proto::{codec, RunResult};
+use std::process::Command;
+
+fn s2() -> Command {
+    let mut command = Command::new(binary("s2"));
+    command.current_dir(root());
+    command
+}
+
+fn observable(result: &RunResult) -> impl PartialEq + std::fmt::Debug {
+    let voltages: Vec<_> = result.voltages.iter().map(|t| (t.population.clone(), t.neuron, t.bits())).collect();
+    (result.batches.clone(), voltages)
+}
+
+fn load(path: &std::path::Path) -> RunResult {
+    codec::from_json(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+#[test]
+fn board_emulator_process_matches_the_cpu_twin_even_over_a_lossy_link() {
+    let (_board, addr) =
+        start_board_emulator(&["--drop", "0.1", "--reorder", "0.05", "--duplicate", "0.05", "--seed", "3"]);
+    let dir = scratch("board_process");
+    for example in ["examples/wta5.json", "examples/self_exciting.json"] {
+        let (on_board, on_cpu) = (dir.join("board.json"), dir.join("cpu.json"));
+        let output = run(s2().args(["board", "run", example, "--board", &addr, "--out"]).arg(&on_board));
+        assert!(output.status.success(), "{example}: {}", String::from_utf8_lossy(&output.stderr));
+        assert!(String::from_utf8_lossy(&output.stderr).contains("map "), "per-phase times are reported");
+        let output = run(s2().args(["run", example, "--out"]).arg(&on_cpu));
+        assert!(output.status.success());
+        assert_eq!(observable(&load(&on_board)), observable(&load(&on_cpu)), "{example}");
+    }
+}
+
+#[test]
+fn max_size_prints_the_curve_as_json() {
+    let output = run(s2().args(["board", "max-size", "--steps", "150,5000", "--json"]));
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let rows: Vec<serde_json::Value> = serde_json::from_slice(&output.stdout).unwrap();
+    let max = |steps: u64, stimulus: &str| {
+        rows.iter().find(|r| r["steps"] == steps && r["stimulus"] == stimulus).unwrap()["max_nodes"].as_u64().unwrap()
+    };
+    // The paper's compiler reached 524 nodes at 150 steps and 35 at 5000 with stored stimulus.
+    assert!(max(150, "stored") >= 524);
+    assert!(max(5000, "stored") >= 35);
+    assert!(max(5000, "procedural") >= 512);
+    assert!(max(5000, "stored") < max(150, "stored"), "stored spikes cost memory: {rows:?}");
+}
