@@ -131,7 +131,8 @@ pub fn read(
         batches.push(batch);
         start = end;
     }
-    // Voltages in the job's recording order.
+    // Voltages in the job's recording order; each PE's region is read once.
+    let mut regions: std::collections::HashMap<usize, Vec<u8>> = std::collections::HashMap::new();
     let mut voltages = Vec::new();
     for (p, pop) in pops.iter().enumerate() {
         for neuron in pop.record.voltages.indices(pop.size) {
@@ -145,7 +146,12 @@ pub fn read(
             let local = (neuron - mapping.slices[k].start) as u8;
             let column = image.recording.voltages.iter().position(|&v| v == local).expect("recorded neuron");
             let width = image.recording.voltages.len() as u64 * 4;
-            let all = board.read_dram(image.recording.voltage_address, width * steps as u64)?;
+            let all = match regions.entry(k) {
+                std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
+                std::collections::hash_map::Entry::Vacant(e) => {
+                    e.insert(board.read_dram(image.recording.voltage_address, width * steps as u64)?)
+                }
+            };
             let values = (0..steps as usize)
                 .map(|t| f32::from_le_bytes(all[t * width as usize + column * 4..][..4].try_into().unwrap()))
                 .collect();
