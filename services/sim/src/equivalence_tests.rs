@@ -30,6 +30,15 @@ proptest! {
         prop_assert_eq!(observable(&run(&mut portable, &job)), observable(&reference));
     }
 
+    /// Populations of hundreds of neurons: blocks at rest, partial blocks and padding.
+    #[test]
+    fn fast_engine_equals_reference_on_large_populations(
+        job in jobs(Shape { max_populations: 3, max_size: 300, max_projections: 4, max_steps: 250 })
+    ) {
+        let reference = run(&mut ReferenceEngine::new(&job, &Limits::default()).unwrap(), &job);
+        prop_assert_eq!(observable(&run_fast(&job)), observable(&reference));
+    }
+
     #[test]
     fn batch_equals_single_runs(job in jobs(Shape::default()), seeds in proptest::collection::vec(any::<u64>(), 1..6)) {
         let stimuli: Vec<_> = seeds.iter().map(|&s| random_stimulus(s, &job.network, job.run.steps)).collect();
@@ -40,5 +49,20 @@ proptest! {
             let single = Job { stimulus: stimulus.clone(), ..job.clone() };
             prop_assert_eq!(observable(batched), observable(&run_fast(&single)));
         }
+    }
+}
+
+/// The sequence generator wakes resting blocks of its rotation and readout populations as the
+/// activity travels: the case the fast engine's resting-block shortcut must get exactly right.
+#[test]
+fn fast_engine_equals_reference_on_the_sequence_generator() {
+    use crate::seqgen::{design, SeqGenParams};
+    for nodes in [130, 300] {
+        let mut job = design(&SeqGenParams { nodes, steps: 1500, ..SeqGenParams::default() }).unwrap().job;
+        for pop in &mut job.network.populations[..4] {
+            pop.record.voltages = s2_proto::VoltageRecord::All;
+        }
+        let reference = run(&mut ReferenceEngine::new(&job, &Limits::default()).unwrap(), &job);
+        assert_eq!(observable(&run_fast(&job)), observable(&reference), "N={nodes}");
     }
 }

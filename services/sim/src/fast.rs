@@ -65,6 +65,8 @@ struct NeuronParams {
     alpha: [Vec<f32>; 3],
     /// Largest delay of the projections onto each channel.
     max_delay: [u32; 3],
+    /// Per block: every neuron has bias 0, so a neuron at rest with no input stays at rest.
+    can_rest: Vec<bool>,
 }
 
 impl NeuronParams {
@@ -81,6 +83,7 @@ impl NeuronParams {
             refractory: p.refractory.expand(size),
             alpha: Receptor::ALL.map(|r| p.alpha(r).expand(size)),
             max_delay: [0; 3],
+            can_rest: Vec::new(),
         };
         // Padding neurons of a non-uniform population never reach their threshold.
         let full = padded(size);
@@ -90,6 +93,7 @@ impl NeuronParams {
         }
         params.alpha.iter_mut().for_each(|v| v.resize(full, 0.0));
         params.refractory.resize(full, 0);
+        params.can_rest = params.bias.chunks(LANES).map(|block| block.iter().all(|&b| b == 0.0)).collect();
         let same = |values: &[f32]| values[..size].windows(2).all(|w| w[0].to_bits() == w[1].to_bits());
         let floats = [&params.theta, &params.beta, &params.bias, &params.v_reset];
         params.uniform = floats.iter().chain(&params.alpha.each_ref()).all(|v| same(v))
@@ -257,6 +261,15 @@ struct NeuronState {
     /// A ring for each channel of the model; `None` for channels the model lacks.
     rings: [Option<Ring>; 3],
     spiked: Vec<u8>,
+    /// Per neuron: not at rest after the last full update (V, exc, inh, counter or spike non-zero).
+    stirred: Vec<u8>,
+    /// Per block of `LANES` neurons: every neuron was at rest after its last update (V, the
+    /// excitatory and inhibitory traces and the refractory counter all exactly 0, no spike).
+    at_rest: Vec<bool>,
+    /// Per block: the last step at which excitatory or inhibitory input is due.
+    input_until: Vec<u32>,
+    /// The last step at which population-wide (all-to-all) excitatory or inhibitory input is due.
+    broadcast_until: u32,
 }
 
 enum PopulationState {
@@ -300,6 +313,10 @@ impl FastEngine {
                             .then(|| Ring::new(padded(params.size), params.max_delay[r.index()]))
                     }),
                     spiked: vec![0; padded(params.size)],
+                    stirred: vec![0; padded(params.size)],
+                    at_rest: vec![false; blocks(params.size)],
+                    input_until: vec![0; blocks(params.size)],
+                    broadcast_until: 0,
                 })),
                 PopulationTopology::Sources { size } => {
                     let name = &topology.layout.names[p];
@@ -335,6 +352,11 @@ const LANES: usize = 64;
 /// so they get no padding.
 const SMALL: usize = 16;
 
+/// Blocks of `LANES` neurons (the last one possibly partial) of a population of `size`.
+fn blocks(size: usize) -> usize {
+    padded(size).div_ceil(LANES)
+}
+
 fn padded(size: usize) -> usize {
     if size <= SMALL {
         size
@@ -368,6 +390,20 @@ fn channel<'a>(trace: &'a mut [f32], ring: &'a mut Option<Ring>, alpha: &'a [f32
 }
 
 impl Channel<'_> {
+    /// The neurons `range` of this channel (parameters: all of them, or the one uniform value).
+    #[inline(always)]
+    fn part<const USED: bool, const UNIFORM: bool>(&mut self, range: std::ops::Range<usize>) -> Channel<'_> {
+        if !USED {
+            return Channel { pending: &mut [], broadcast: 0, trace: &mut [], alpha: &[] };
+        }
+        Channel {
+            pending: &mut self.pending[range.clone()],
+            broadcast: self.broadcast,
+            trace: &mut self.trace[range.clone()],
+            alpha: if UNIFORM { &self.alpha[..1] } else { &self.alpha[range] },
+        }
+    }
+
     /// Steps 1–2 of MODEL.md for neuron `i`: take the slot's exact input, decay, add.
     #[inline(always)]
     fn deliver<const UNIFORM: bool>(&mut self, i: usize) -> f32 {
@@ -379,29 +415,33 @@ impl Channel<'_> {
     }
 }
 
-/// One step of a neuron population, all of MODEL.md's steps 1–6 in one pass over the neurons
-/// (padding included, so the vector loop needs no remainder). `EXC`, `INH`, `GAIN` say which
+/// MODEL.md's steps 1–6 for the neurons `range`, in one pass. `EXC`, `INH`, `GAIN` say which
 /// channels the model has; the loop is compiled once per model and per uniform/per-neuron
 /// parameters. Returns whether any neuron spiked.
+#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: bool>(
+fn integrate_range<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: bool>(
     model: Model,
     params: &NeuronParams,
-    state: &mut NeuronState,
-    step: u32,
+    channels: &mut [Channel; 3],
+    v: &mut [f32],
+    left: &mut [u32],
+    spiked: &mut [u8],
+    stirred: &mut [u8],
+    range: std::ops::Range<usize>,
 ) -> bool {
-    let NeuronState { v, refractory_left, traces, rings, spiked } = state;
-    let n = v.len();
-    let k = if UNIFORM { 1 } else { n };
-    let [t_exc, t_inh, t_gain] = traces;
-    let [r_exc, r_inh, r_gain] = rings;
-    let [a_exc, a_inh, a_gain] = &params.alpha;
-    let mut exc = channel(t_exc, r_exc, a_exc, step);
-    let mut inh = channel(t_inh, r_inh, a_inh, step);
-    let mut gain = channel(t_gain, r_gain, a_gain, step);
-    let (theta, beta, bias) = (&params.theta[..k], &params.beta[..k], &params.bias[..k]);
-    let (v_reset, refractory) = (&params.v_reset[..k], &params.refractory[..k]);
-    let (v, left, spiked) = (&mut v[..n], &mut refractory_left[..n], &mut spiked[..n]);
+    let [exc, inh, gain] = channels;
+    let (mut exc, mut inh, mut gain) = (
+        exc.part::<EXC, UNIFORM>(range.clone()),
+        inh.part::<INH, UNIFORM>(range.clone()),
+        gain.part::<GAIN, UNIFORM>(range.clone()),
+    );
+    let n = range.len();
+    let part = if UNIFORM { 0..1 } else { range.clone() };
+    let (theta, beta, bias) = (&params.theta[part.clone()], &params.beta[part.clone()], &params.bias[part.clone()]);
+    let (v_reset, refractory) = (&params.v_reset[part.clone()], &params.refractory[part]);
+    let (v, left, spiked) = (&mut v[range.clone()], &mut left[range.clone()], &mut spiked[range.clone()]);
+    let stirred = &mut stirred[range];
     let mut any = 0u8;
     for i in 0..n {
         let e = if EXC { exc.deliver::<UNIFORM>(i) } else { 0.0 };
@@ -412,9 +452,99 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
             Membrane { theta: theta[j], beta: beta[j], bias: bias[j], v_reset: v_reset[j], refractory: refractory[j] };
         let fired = model::membrane_step(&membrane, &mut v[i], &mut left[i], model::combine(model, e, h, g)) as u8;
         spiked[i] = fired;
+        stirred[i] = ((v[i].to_bits() | e.to_bits() | h.to_bits() | left[i] | fired as u32) != 0) as u8;
         any |= fired;
     }
     any != 0
+}
+
+/// One step of a neuron population. Blocks whose neurons are all at rest, with no excitatory or
+/// inhibitory input due, keep V, the traces and the counter exactly as they are (MODEL.md gives
+/// 0 again: 0·alpha + 0, drive 0·gain − 0, (beta·0 + 0) + 0 with bias 0), so only their gain
+/// traces, which modulatory input keeps moving, are updated. Everything else gets the full step.
+#[inline(always)]
+fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: bool>(
+    model: Model,
+    params: &NeuronParams,
+    state: &mut NeuronState,
+    step: u32,
+) -> bool {
+    let NeuronState { v, refractory_left, traces, rings, spiked, stirred, at_rest, input_until, broadcast_until } =
+        state;
+    let n = v.len();
+    let [t_exc, t_inh, t_gain] = traces;
+    let [r_exc, r_inh, r_gain] = rings;
+    let [a_exc, a_inh, a_gain] = &params.alpha;
+    let mut channels =
+        [channel(t_exc, r_exc, a_exc, step), channel(t_inh, r_inh, a_inh, step), channel(t_gain, r_gain, a_gain, step)];
+    let count = at_rest.len();
+    if count <= 2 {
+        // One block (and the padding neuron): the bookkeeping would cost more than it saves.
+        return integrate_range::<EXC, INH, GAIN, UNIFORM>(
+            model,
+            params,
+            &mut channels,
+            v,
+            refractory_left,
+            spiked,
+            stirred,
+            0..n,
+        );
+    }
+    let quiet_input = step > *broadcast_until;
+    let resting = |at_rest: &[bool], b: usize| at_rest[b] && params.can_rest[b] && step > input_until[b] && quiet_input;
+    let mut any = false;
+    let mut b = 0;
+    // Neurons at the start of a resting run that the previous busy run already updated.
+    let mut taken = 0;
+    while b < count {
+        let rest = resting(at_rest, b);
+        let mut e = b + 1;
+        while e < count && resting(at_rest, e) == rest {
+            e += 1;
+        }
+        let (lo, hi) = (b * LANES + taken, (e * LANES).min(n));
+        if rest {
+            if GAIN {
+                let gain = channels[2].part::<true, UNIFORM>(lo..hi);
+                let (pending, trace, broadcast) = (gain.pending, gain.trace, gain.broadcast);
+                if UNIFORM {
+                    let alpha = gain.alpha[0];
+                    for (input, s) in pending.iter_mut().zip(trace.iter_mut()) {
+                        *s = model::decay_and_add(alpha, *s, *input + broadcast);
+                        *input = 0;
+                    }
+                } else {
+                    for ((input, s), &alpha) in pending.iter_mut().zip(trace.iter_mut()).zip(gain.alpha) {
+                        *s = model::decay_and_add(alpha, *s, *input + broadcast);
+                        *input = 0;
+                    }
+                }
+            }
+            taken = 0;
+        } else {
+            // One neuron more than a whole number of blocks: the compiler's vector loop then
+            // leaves only that neuron to its scalar remainder. The extra neuron is at rest and
+            // gets the full step, which is always exact.
+            let end = (hi + 1).min(n);
+            any |= integrate_range::<EXC, INH, GAIN, UNIFORM>(
+                model,
+                params,
+                &mut channels,
+                v,
+                refractory_left,
+                spiked,
+                stirred,
+                lo..end,
+            );
+            taken = end - hi;
+            for (block, rest) in at_rest.iter_mut().enumerate().take(e).skip(b) {
+                *rest = none_set(&stirred[block * LANES..((block + 1) * LANES).min(n)]);
+            }
+        }
+        b = e;
+    }
+    any
 }
 
 /// Dispatch on the model so that each gets its own loop.
@@ -458,6 +588,13 @@ fn update(params: &NeuronParams, state: &mut NeuronState, step: u32, simd: Simd,
     }
 }
 
+/// Whether every flag is zero, 16 at a time.
+fn none_set(flags: &[u8]) -> bool {
+    let mut chunks = flags.chunks_exact(16);
+    chunks.by_ref().all(|c| u128::from_ne_bytes(c.try_into().expect("16 bytes")) == 0)
+        && chunks.remainder().iter().all(|&f| f == 0)
+}
+
 /// Append `base + i` for every `spiked[i] != 0`, in order. Spikes are rare, so 16 flags are tested
 /// at a time as one integer.
 fn collect_spikes(spiked: &[u8], base: u32, fired: &mut Vec<u32>) {
@@ -473,13 +610,30 @@ fn collect_spikes(spiked: &[u8], base: u32, fired: &mut Vec<u32>) {
     fired.extend(rest.iter().enumerate().filter(|(_, &s)| s != 0).map(|(i, _)| base + at + i as u32));
 }
 
-fn ring_of(populations: &mut [PopulationState], post: usize, channel: usize) -> (&mut Ring, usize) {
+/// The ring of one channel of a population, its padded size, and (for the excitatory and
+/// inhibitory channels, which wake resting blocks) the population's input marks.
+fn ring_of(populations: &mut [PopulationState], post: usize, channel: usize) -> (&mut Ring, usize, Option<Marks<'_>>) {
     match &mut populations[post] {
         PopulationState::Neurons(state) => {
             let size = state.v.len();
-            (state.rings[channel].as_mut().expect("targeted channels have a ring"), size)
+            let NeuronState { rings, input_until, broadcast_until, .. } = &mut **state;
+            let marks = (channel != Receptor::Gain.index()).then_some(Marks { input_until, broadcast_until });
+            (rings[channel].as_mut().expect("targeted channels have a ring"), size, marks)
         }
         PopulationState::Sources(_) => unreachable!("validation forbids projections onto sources"),
+    }
+}
+
+/// Where fan-out records that excitatory or inhibitory input is due.
+struct Marks<'a> {
+    input_until: &'a mut [u32],
+    broadcast_until: &'a mut u32,
+}
+
+impl Marks<'_> {
+    fn neuron(&mut self, neuron: usize, due: u32) {
+        let block = &mut self.input_until[neuron / LANES];
+        *block = (*block).max(due);
     }
 }
 
@@ -493,37 +647,53 @@ impl FastEngine {
 
 /// Send the spikes of one pre population (local indices) through one projection.
 fn fan_out(fanout: &Fanout, spikes: impl Iterator<Item = u32> + Clone, step: u32, populations: &mut [PopulationState]) {
+    let due = |delay: u32| step + 1 + delay;
     match *fanout {
         Fanout::OneToOne { post, channel, weight, delay } => {
-            let (ring, n) = ring_of(populations, post, channel);
+            let (ring, n, mut marks) = ring_of(populations, post, channel);
             let slot = ring.arrival(step, delay);
             let row = &mut ring.pending[slot * n..][..n];
-            spikes.for_each(|i| row[i as usize] += weight);
+            spikes.for_each(|i| {
+                row[i as usize] += weight;
+                if let Some(m) = &mut marks {
+                    m.neuron(i as usize, due(delay));
+                }
+            });
         }
         Fanout::RingShift { post, channel, shift, size, weight, delay } => {
-            let (ring, n) = ring_of(populations, post, channel);
+            let (ring, n, mut marks) = ring_of(populations, post, channel);
             let slot = ring.arrival(step, delay);
             let row = &mut ring.pending[slot * n..][..n];
             spikes.for_each(|i| {
                 let j = i + shift;
-                row[(if j >= size { j - size } else { j }) as usize] += weight;
+                let target = (if j >= size { j - size } else { j }) as usize;
+                row[target] += weight;
+                if let Some(m) = &mut marks {
+                    m.neuron(target, due(delay));
+                }
             });
         }
         Fanout::AllToAll { post, channel, weight, delay, exclude_self, post_size } => {
-            let (ring, n) = ring_of(populations, post, channel);
+            let (ring, n, marks) = ring_of(populations, post, channel);
             let slot = ring.arrival(step, delay);
             ring.broadcast[slot] += weight * spikes.clone().count() as i32;
+            if let Some(m) = marks {
+                *m.broadcast_until = (*m.broadcast_until).max(due(delay));
+            }
             if exclude_self {
                 let row = &mut ring.pending[slot * n..][..n];
                 spikes.filter(|&i| i < post_size).for_each(|i| row[i as usize] -= weight);
             }
         }
         Fanout::List { post, channel, ref rows, ref synapses } => {
-            let (ring, n) = ring_of(populations, post, channel);
+            let (ring, n, mut marks) = ring_of(populations, post, channel);
             for i in spikes {
                 for s in &synapses[rows[i as usize] as usize..rows[i as usize + 1] as usize] {
                     let slot = ring.arrival(step, s.delay as u32);
                     ring.pending[slot * n + s.post as usize] += s.weight as i32;
+                    if let Some(m) = &mut marks {
+                        m.neuron(s.post as usize, due(s.delay as u32));
+                    }
                 }
             }
         }

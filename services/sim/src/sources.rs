@@ -3,7 +3,7 @@
 //! The firing rules themselves are those of MODEL.md, shared with the reference engine.
 
 use s2_proto::model::{self, poisson_fires};
-use s2_proto::{Generator, Segment};
+use s2_proto::{Generator, PerNeuron, Segment};
 
 /// All generators of one spike-source population.
 pub(crate) struct SourcePopulation {
@@ -17,6 +17,12 @@ enum Compiled {
     Times {
         events: Vec<(u32, u32)>,
         cursor: usize,
+    },
+    /// Segments whose ISI and phase are the same for every neuron: the whole population fires
+    /// together, so no per-neuron bookkeeping is needed.
+    Together {
+        size: u32,
+        segments: Vec<(u32, u32, u32, u32)>,
     },
     Schedule(ScheduleWheel),
     Poisson {
@@ -39,7 +45,7 @@ impl SourcePopulation {
                     events.dedup();
                     Compiled::Times { events, cursor: 0 }
                 }
-                Generator::Periodic(p) => Compiled::Schedule(ScheduleWheel::new(
+                Generator::Periodic(p) => schedule(
                     size,
                     vec![Segment {
                         from: p.start,
@@ -47,8 +53,8 @@ impl SourcePopulation {
                         isi: p.isi.clone(),
                         phase: p.phase.clone(),
                     }],
-                )),
-                Generator::Schedule(segments) => Compiled::Schedule(ScheduleWheel::new(size, segments.clone())),
+                ),
+                Generator::Schedule(segments) => schedule(size, segments.clone()),
                 Generator::Poisson(p) => Compiled::Poisson {
                     seed: p.seed,
                     thresholds: p.p.expand(size as usize).into_iter().map(model::poisson_threshold).collect(),
@@ -86,9 +92,29 @@ impl SourcePopulation {
     }
 }
 
+/// A wheel, or the together-form when no segment varies by neuron.
+fn schedule(size: u32, segments: Vec<Segment>) -> Compiled {
+    let uniform: Option<Vec<(u32, u32, u32, u32)>> = segments
+        .iter()
+        .map(|s| match (&s.isi, &s.phase) {
+            (PerNeuron::Scalar(isi), PerNeuron::Scalar(phase)) => Some((s.from, s.to, *isi, *phase)),
+            _ => None,
+        })
+        .collect();
+    match uniform {
+        Some(segments) => Compiled::Together { size, segments },
+        None => Compiled::Schedule(ScheduleWheel::new(size, segments)),
+    }
+}
+
 impl Compiled {
     fn fire(&mut self, step: u32, out: &mut Vec<u32>) {
         match self {
+            Compiled::Together { size, segments } => {
+                if segments.iter().any(|&(from, to, isi, phase)| model::periodic_fires(step, from, to, isi, phase)) {
+                    out.extend(0..*size);
+                }
+            }
             Compiled::Times { events, cursor } => {
                 while let Some(&(s, neuron)) = events.get(*cursor) {
                     if s > step {
@@ -209,7 +235,7 @@ impl ScheduleWheel {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use s2_proto::{NeuronTimes, PerNeuron, Periodic};
+    use s2_proto::{NeuronTimes, Periodic};
 
     fn spikes(pop: &mut SourcePopulation, steps: u32) -> Vec<(u32, u32)> {
         let mut all = Vec::new();

@@ -83,17 +83,35 @@ pub fn random_job(seed: u64, shape: Shape) -> Job {
         .map(|i| {
             let size = 1 + rng.below(shape.max_size as u64) as u32;
             let model = models[rng.below(4) as usize];
-            let params = Params {
+            // Half the populations share every parameter (engines have a separate path for that).
+            let uniform = rng.chance(50);
+            let mut params = Params {
                 theta: rng.per_neuron_f32(size, 0.05, 3.0),
                 beta: rng.per_neuron_f32(size, 0.0, 0.99),
-                bias: rng.per_neuron_f32(size, -0.3, 0.6),
+                // Bias and initial V are often exactly 0: neurons then come to rest, a state the
+                // fast engine treats specially.
+                bias: if rng.chance(40) { PerNeuron::Scalar(0.0) } else { rng.per_neuron_f32(size, -0.3, 0.6) },
                 refractory: rng.per_neuron_u32(size, 4),
                 alpha_exc: rng.per_neuron_f32(size, 0.0, 0.99),
                 alpha_inh: rng.per_neuron_f32(size, 0.0, 0.99),
                 alpha_gain: rng.per_neuron_f32(size, 0.0, 0.99),
                 v_reset: rng.per_neuron_f32(size, -0.5, 0.3),
-                v_init: rng.per_neuron_f32(size, -1.0, 1.0),
+                v_init: if rng.chance(40) { PerNeuron::Scalar(0.0) } else { rng.per_neuron_f32(size, -1.0, 1.0) },
             };
+            if uniform {
+                let first = |v: &PerNeuron<f32>| PerNeuron::Scalar(v.get(0));
+                params = Params {
+                    theta: first(&params.theta),
+                    beta: first(&params.beta),
+                    bias: first(&params.bias),
+                    refractory: PerNeuron::Scalar(params.refractory.get(0)),
+                    alpha_exc: first(&params.alpha_exc),
+                    alpha_inh: first(&params.alpha_inh),
+                    alpha_gain: first(&params.alpha_gain),
+                    v_reset: first(&params.v_reset),
+                    v_init: first(&params.v_init),
+                };
+            }
             let voltages = match (model, rng.below(3)) {
                 (Model::SpikeSource, _) | (_, 0) => VoltageRecord::None,
                 (_, 1) => VoltageRecord::All,
@@ -180,12 +198,15 @@ fn stimulus_with(rng: &mut Rng, network: &Network, steps: u32) -> Vec<SourceStim
                         })
                         .collect(),
                 ),
-                1 => Generator::Periodic(Periodic {
-                    isi: rng.per_neuron_u32(size, 12),
-                    phase: rng.per_neuron_u32(size, 6),
-                    start: rng.below(10) as u32,
-                    stop: rng.chance(50).then(|| 10 + rng.below(steps as u64) as u32),
-                }),
+                1 => {
+                    let start = rng.below(steps as u64 / 2 + 1) as u32;
+                    Generator::Periodic(Periodic {
+                        isi: rng.per_neuron_u32(size, 12),
+                        phase: rng.per_neuron_u32(size, 6),
+                        start,
+                        stop: rng.chance(50).then(|| start + 1 + rng.below(steps as u64) as u32),
+                    })
+                }
                 2 => {
                     let mut from = rng.below(5) as u32;
                     Generator::Schedule(
