@@ -9,6 +9,7 @@ pub mod job;
 pub mod model;
 pub mod per_neuron;
 pub mod results;
+pub mod service;
 pub mod validate;
 
 pub use job::*;

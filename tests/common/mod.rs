@@ -88,3 +88,25 @@ pub fn start_board_emulator(extra: &[&str]) -> (Running, String) {
     let addr = line.trim().rsplit("udp/").next().expect("address line").to_string();
     (running, addr)
 }
+
+/// Start a service binary (`s2-gateway` or `s2-sim`) on a free loopback port with its job store
+/// in `data`; returns it and its URL once it listens.
+pub fn start_service(binary_name: &str, data: &Path, extra: &[&str]) -> (Running, String) {
+    use std::io::BufRead;
+    let mut child = Command::new(binary(binary_name))
+        .args(["--listen", "127.0.0.1:0", "--data"])
+        .arg(data)
+        .args(extra)
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("start the service");
+    let stdout = child.stdout.take().unwrap();
+    let running = Running(child);
+    let mut line = String::new();
+    std::io::BufReader::new(stdout).read_line(&mut line).expect("read the listen line");
+    let url = line.trim().rsplit("listening on ").next().expect("listen line").to_string();
+    assert!(url.starts_with("http://"), "unexpected first line {line:?}");
+    (running, url)
+}

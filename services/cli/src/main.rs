@@ -16,6 +16,8 @@ macro_rules! say {
 }
 
 mod board;
+mod client;
+mod demo;
 mod plot;
 mod run;
 mod seqgen;
@@ -43,6 +45,20 @@ enum Command {
     /// The board path: run on an (emulated) SpiNNaker2 board, size networks for the chip.
     #[command(subcommand)]
     Board(board::BoardCommand),
+    /// Start the local stack, run the sequence generator on the board and the sim, compare.
+    Demo(demo::DemoArgs),
+    /// Submit a job to a service (the gateway or the simulation service).
+    Submit(client::SubmitArgs),
+    /// A job's state and history.
+    Status(client::IdArgs),
+    /// Cancel a queued or running job.
+    Cancel(client::IdArgs),
+    /// The jobs a service knows.
+    Queue(client::QueueArgs),
+    /// Stream a job's spike batches (NDJSON), live and replayed.
+    Spikes(client::SpikesArgs),
+    /// A completed job's result.
+    Result(client::ResultArgs),
 }
 
 fn main() -> ExitCode {
@@ -52,6 +68,13 @@ fn main() -> ExitCode {
         Command::Validate(args) => run::validate(args),
         Command::Seqgen(command) => seqgen::run(command).map(|()| ExitCode::SUCCESS),
         Command::Board(command) => board::run(command).map(|()| ExitCode::SUCCESS),
+        Command::Demo(args) => demo::run(&args).map(|()| ExitCode::SUCCESS),
+        Command::Submit(args) => client::submit(&args).map(|()| ExitCode::SUCCESS),
+        Command::Status(args) => client::status(&args).map(|()| ExitCode::SUCCESS),
+        Command::Cancel(args) => client::cancel(&args).map(|()| ExitCode::SUCCESS),
+        Command::Queue(args) => client::queue(&args).map(|()| ExitCode::SUCCESS),
+        Command::Spikes(args) => client::spikes(&args).map(|()| ExitCode::SUCCESS),
+        Command::Result(args) => client::result(&args).map(|()| ExitCode::SUCCESS),
     };
     match outcome {
         Ok(code) => code,

@@ -11,6 +11,10 @@ pub trait Observer {
     fn on_batch(&mut self, _batch: &SpikeBatch) {}
     /// Called after each batch with the number of steps done.
     fn on_progress(&mut self, _steps_done: u32, _steps_total: u32) {}
+    /// Asked after each batch; returning false ends the run there (e.g. on cancellation).
+    fn keep_going(&mut self) -> bool {
+        true
+    }
 }
 
 impl Observer for () {}
@@ -43,6 +47,7 @@ pub fn run_with(engine: &mut dyn Engine, job: &Job, steps: u32, observer: &mut d
     let mut batch = SpikeBatch { seq: 0, step_start: 0, step_end: 0, spikes: Vec::new() };
 
     let started = Instant::now();
+    let mut done = 0;
     for step in 0..steps {
         engine.step();
         let mut p = 0;
@@ -61,14 +66,20 @@ pub fn run_with(engine: &mut dyn Engine, job: &Job, steps: u32, observer: &mut d
         if (step + 1) % batch_steps == 0 || step + 1 == steps {
             batch.step_end = step + 1;
             let next = SpikeBatch { seq: batch.seq + 1, step_start: step + 1, step_end: step + 1, spikes: Vec::new() };
-            let done = std::mem::replace(&mut batch, next);
-            observer.on_batch(&done);
-            batches.push(done);
+            let finished = std::mem::replace(&mut batch, next);
+            observer.on_batch(&finished);
+            batches.push(finished);
             observer.on_progress(step + 1, steps);
+            if !observer.keep_going() {
+                done = step + 1;
+                break;
+            }
         }
+        done = step + 1;
     }
     let engine_wall_s = started.elapsed().as_secs_f64();
 
+    let steps = done;
     let total_spikes = counts.iter().sum();
     let per_step = if steps == 0 { 0.0 } else { engine_wall_s / steps as f64 };
     RunResult {

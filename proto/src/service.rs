@@ -1,0 +1,131 @@
+//! Types of the job services (gateway and simulation service): what clients submit and what they
+//! get back, shared by the HTTP API, the command line and client libraries.
+
+use crate::job::Job;
+use serde::{Deserialize, Serialize};
+
+/// Where a job should run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Target {
+    /// The SpiNNaker2 board behind the gateway (emulated or real).
+    Board,
+    /// The bit-exact CPU twin.
+    Sim,
+    /// Whichever is available.
+    Any,
+}
+
+impl Target {
+    pub fn name(self) -> &'static str {
+        match self {
+            Target::Board => "board",
+            Target::Sim => "sim",
+            Target::Any => "any",
+        }
+    }
+}
+
+/// A job submission.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Submission {
+    #[serde(default = "any_target")]
+    pub target: Target,
+    /// Who submits; services with authentication fill it from the credentials.
+    #[serde(default)]
+    pub owner: String,
+    pub job: Job,
+}
+
+fn any_target() -> Target {
+    Target::Any
+}
+
+/// Lifecycle of a job. Terminal states: completed, failed, cancelled.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum JobState {
+    Submitted,
+    Queued,
+    Mapping,
+    Loading,
+    Running,
+    Reading,
+    Completed,
+    Failed,
+    Cancelled,
+}
+
+impl JobState {
+    pub const ALL: [JobState; 9] = [
+        JobState::Submitted,
+        JobState::Queued,
+        JobState::Mapping,
+        JobState::Loading,
+        JobState::Running,
+        JobState::Reading,
+        JobState::Completed,
+        JobState::Failed,
+        JobState::Cancelled,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            JobState::Submitted => "submitted",
+            JobState::Queued => "queued",
+            JobState::Mapping => "mapping",
+            JobState::Loading => "loading",
+            JobState::Running => "running",
+            JobState::Reading => "reading",
+            JobState::Completed => "completed",
+            JobState::Failed => "failed",
+            JobState::Cancelled => "cancelled",
+        }
+    }
+
+    pub fn parse(text: &str) -> Option<JobState> {
+        JobState::ALL.into_iter().find(|s| s.name() == text)
+    }
+
+    pub fn is_terminal(self) -> bool {
+        matches!(self, JobState::Completed | JobState::Failed | JobState::Cancelled)
+    }
+}
+
+/// When a job entered a state.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Transition {
+    pub state: JobState,
+    /// Milliseconds since the Unix epoch.
+    pub at_ms: u64,
+}
+
+/// What a service says about one job.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct JobStatus {
+    pub id: String,
+    pub owner: String,
+    pub name: String,
+    /// Requested target, and where it runs or ran.
+    pub target: Target,
+    pub runs_on: Option<Target>,
+    pub state: JobState,
+    /// Machine-readable reason of a failure or cancellation, e.g. `invalid_job`, `board_fault`.
+    pub reason: Option<String>,
+    pub message: Option<String>,
+    pub attempts: u32,
+    pub steps: u32,
+    /// Spike batches stored so far.
+    pub batches: u64,
+    pub history: Vec<Transition>,
+}
+
+/// An error of the service API: a code, a message and, for a bad spec, the field path.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ApiError {
+    pub code: String,
+    pub message: String,
+    #[serde(default)]
+    pub field: Option<String>,
+}

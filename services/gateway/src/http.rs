@@ -1,0 +1,219 @@
+//! The HTTP API, versioned under `/v1`. Errors are JSON `{code, message, field}`.
+
+use crate::service::{CancelError, Service, SubmitError};
+use axum::body::{Body, Bytes};
+use axum::extract::{DefaultBodyLimit, Path, Query, State};
+use axum::http::{header, HeaderMap, StatusCode};
+use axum::response::{IntoResponse, Response};
+use axum::routing::get;
+use axum::{Json, Router};
+use s2_proto::service::{ApiError, JobState, Submission};
+use s2_proto::{codec, StreamRecord};
+use serde::Deserialize;
+use std::sync::Arc;
+
+/// Largest accepted request body.
+pub const MAX_BODY: usize = 16 << 20;
+
+pub fn router(service: Arc<Service>) -> Router {
+    Router::new()
+        .route("/healthz", get(|| async { "ok\n" }))
+        .route("/metrics", get(metrics))
+        .route("/v1/board", get(board))
+        .route("/v1/jobs", get(list).post(submit))
+        .route("/v1/jobs/{id}", get(status).delete(cancel))
+        .route("/v1/jobs/{id}/spikes", get(spikes))
+        .route("/v1/jobs/{id}/result", get(result))
+        .layer(DefaultBodyLimit::max(MAX_BODY))
+        .with_state(service)
+}
+
+fn error(status: StatusCode, code: &str, message: impl Into<String>, field: Option<String>) -> Response {
+    (status, Json(ApiError { code: code.into(), message: message.into(), field })).into_response()
+}
+
+fn internal(e: impl std::fmt::Display) -> Response {
+    error(StatusCode::INTERNAL_SERVER_ERROR, "internal", e.to_string(), None)
+}
+
+fn not_found(id: &str) -> Response {
+    error(StatusCode::NOT_FOUND, "not_found", format!("no job {id}"), None)
+}
+
+async fn submit(State(service): State<Arc<Service>>, headers: HeaderMap, body: Bytes) -> Response {
+    let postcard = headers
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| v.starts_with("application/x-postcard") || v.starts_with("application/postcard"));
+    let submission: Submission = if postcard {
+        match codec::from_postcard(&body) {
+            Ok(s) => s,
+            Err(e) => return error(StatusCode::BAD_REQUEST, "bad_request", e.to_string(), None),
+        }
+    } else {
+        let text = String::from_utf8_lossy(&body);
+        match codec::from_json::<Submission>(&text) {
+            Ok(s) => s,
+            Err(e) => return error(StatusCode::BAD_REQUEST, "bad_request", e.to_string(), None),
+        }
+    };
+    let (owner, target) = (submission.owner.clone(), submission.target);
+    let outcome =
+        tokio::task::spawn_blocking(move || service.submit(&owner, target, &submission.job).map(|id| (service, id)))
+            .await;
+    match outcome {
+        Ok(Ok((service, id))) => match service.store.status(&id) {
+            Ok(Some(status)) => (StatusCode::CREATED, Json(status)).into_response(),
+            Ok(None) => not_found(&id),
+            Err(e) => internal(e),
+        },
+        Ok(Err(SubmitError::Invalid(errors))) => {
+            let field = errors.0.first().map(|e| format!("job.{}", e.path));
+            error(StatusCode::BAD_REQUEST, "invalid_job", errors.to_string(), field)
+        }
+        Ok(Err(SubmitError::WrongTarget(target))) => error(
+            StatusCode::BAD_REQUEST,
+            "wrong_target",
+            format!("this service does not run {target} jobs"),
+            Some("target".into()),
+        ),
+        Ok(Err(e)) => internal(e),
+        Err(e) => internal(e),
+    }
+}
+
+async fn status(State(service): State<Arc<Service>>, Path(id): Path<String>) -> Response {
+    match service.store.status(&id) {
+        Ok(Some(status)) => Json(status).into_response(),
+        Ok(None) => not_found(&id),
+        Err(e) => internal(e),
+    }
+}
+
+#[derive(Deserialize)]
+struct ListQuery {
+    owner: Option<String>,
+    state: Option<String>,
+}
+
+async fn list(State(service): State<Arc<Service>>, Query(q): Query<ListQuery>) -> Response {
+    let state = match q.state.as_deref().map(|s| JobState::parse(s).ok_or(s)) {
+        Some(Err(s)) => {
+            return error(StatusCode::BAD_REQUEST, "bad_request", format!("unknown state {s:?}"), Some("state".into()))
+        }
+        Some(Ok(state)) => Some(state),
+        None => None,
+    };
+    match service.store.list(None, q.owner.as_deref(), state) {
+        Ok(jobs) => Json(jobs).into_response(),
+        Err(e) => internal(e),
+    }
+}
+
+async fn cancel(State(service): State<Arc<Service>>, Path(id): Path<String>) -> Response {
+    match service.cancel(&id) {
+        Ok(status) => Json(status).into_response(),
+        Err(CancelError::NotFound(_)) => not_found(&id),
+        Err(e @ CancelError::Ended { .. }) => error(StatusCode::CONFLICT, "already_ended", e.to_string(), None),
+        Err(e) => internal(e),
+    }
+}
+
+async fn result(State(service): State<Arc<Service>>, Path(id): Path<String>) -> Response {
+    match (service.store.state(&id), service.store.result(&id)) {
+        (Ok(None), _) => not_found(&id),
+        (Ok(Some(_)), Ok(Some(result))) => Json(result).into_response(),
+        (Ok(Some(state)), Ok(None)) => error(
+            StatusCode::CONFLICT,
+            "not_completed",
+            format!("job {id} is {}; its result exists once it has completed", state.name()),
+            None,
+        ),
+        (Err(e), _) | (_, Err(e)) => internal(e),
+    }
+}
+
+#[derive(Deserialize)]
+struct SpikesQuery {
+    from_seq: Option<u64>,
+}
+
+/// Stored batches from `from_seq`, then new ones as the job produces them, until it ends.
+/// NDJSON by default (`StreamRecord::Batch` lines); `Accept: text/event-stream` gives SSE.
+async fn spikes(
+    State(service): State<Arc<Service>>,
+    Path(id): Path<String>,
+    Query(q): Query<SpikesQuery>,
+    headers: HeaderMap,
+) -> Response {
+    match service.store.state(&id) {
+        Ok(Some(_)) => {}
+        Ok(None) => return not_found(&id),
+        Err(e) => return internal(e),
+    }
+    let sse =
+        headers.get(header::ACCEPT).and_then(|v| v.to_str().ok()).is_some_and(|v| v.contains("text/event-stream"));
+    let (tx, rx) = tokio::sync::mpsc::channel::<Result<String, std::io::Error>>(64);
+    let mut changes = service.changes.subscribe();
+    tokio::spawn(async move {
+        let mut next = q.from_seq.unwrap_or(0);
+        loop {
+            // Read the state first: batches stored before a terminal state are then all seen.
+            let state = service.store.state(&id);
+            let batches = service.store.batches_from(&id, next);
+            let (state, batches) = match (state, batches) {
+                (Ok(Some(state)), Ok(batches)) => (state, batches),
+                _ => break,
+            };
+            for batch in batches {
+                next = batch.seq + 1;
+                let line = codec::to_json(&StreamRecord::Batch(batch));
+                let chunk = if sse { format!("event: batch\ndata: {line}\n\n") } else { format!("{line}\n") };
+                if tx.send(Ok(chunk)).await.is_err() {
+                    return;
+                }
+            }
+            if state.is_terminal() {
+                break;
+            }
+            if changes.changed().await.is_err() {
+                break;
+            }
+        }
+    });
+    let stream = futures_util::stream::unfold(rx, |mut rx| async move { rx.recv().await.map(|item| (item, rx)) });
+    let content_type = if sse { "text/event-stream" } else { "application/x-ndjson" };
+    Response::builder()
+        .header(header::CONTENT_TYPE, content_type)
+        .body(Body::from_stream(stream))
+        .unwrap_or_else(internal)
+}
+
+async fn board(State(service): State<Arc<Service>>) -> Response {
+    let count = |state| service.store.list(None, None, Some(state)).map(|v| v.len()).unwrap_or(0);
+    let running: usize =
+        [JobState::Mapping, JobState::Loading, JobState::Running, JobState::Reading].into_iter().map(count).sum();
+    use s2_proto::service::Target;
+    let targets: Vec<&str> = [Target::Board, Target::Sim, Target::Any]
+        .into_iter()
+        .filter(|&t| service.serves(t))
+        .map(Target::name)
+        .collect();
+    Json(serde_json::json!({
+        "service": service.name,
+        "targets": targets,
+        "chip": {"pes": s2_board::chip::PES_TOTAL, "user_pes": s2_board::chip::PES_USER, "sram_bytes_per_pe": s2_board::chip::SRAM_BYTES_PER_PE},
+        "queued": count(JobState::Queued),
+        "running": running,
+    }))
+    .into_response()
+}
+
+async fn metrics(State(service): State<Arc<Service>>) -> Response {
+    let mut text = String::from("# HELP s2_jobs Jobs by state.\n# TYPE s2_jobs gauge\n");
+    for state in JobState::ALL {
+        let n = service.store.list(None, None, Some(state)).map(|v| v.len()).unwrap_or(0);
+        text.push_str(&format!("s2_jobs{{service=\"{}\",state=\"{}\"}} {n}\n", service.name, state.name()));
+    }
+    ([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], text).into_response()
+}

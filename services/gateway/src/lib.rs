@@ -1,0 +1,49 @@
+//! `s2-gateway`: the job services. One core — a durable SQLite job store, worker threads, the
+//! HTTP API — serves two binaries: `s2-gateway`, which owns the board (through its transceiver,
+//! emulated in-process by default) and also runs CPU jobs, and `s2-sim`, the simulation service.
+
+pub mod http;
+pub mod runner;
+pub mod service;
+pub mod store;
+
+use std::net::SocketAddr;
+use std::sync::Arc;
+
+/// Serve `service` over HTTP on `listen` until Ctrl-C or SIGTERM; prints the bound address first
+/// (so port 0 can be used) as `NAME listening on http://ADDR`.
+pub async fn serve(service: Arc<service::Service>, listen: SocketAddr) -> anyhow::Result<()> {
+    let listener =
+        tokio::net::TcpListener::bind(listen).await.map_err(|e| anyhow::anyhow!("cannot listen on {listen}: {e}"))?;
+    println!("{} listening on http://{}", service.name, listener.local_addr()?);
+    serve_on(service, listener, async {
+        let ctrl_c = tokio::signal::ctrl_c();
+        let mut term =
+            tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).expect("signal handler");
+        tokio::select! { _ = ctrl_c => {}, _ = term.recv() => {} }
+    })
+    .await
+}
+
+/// Serve `service` on a bound listener until `shutdown` completes.
+pub async fn serve_on(
+    service: Arc<service::Service>,
+    listener: tokio::net::TcpListener,
+    shutdown: impl std::future::Future<Output = ()> + Send + 'static,
+) -> anyhow::Result<()> {
+    axum::serve(listener, http::router(service.clone())).with_graceful_shutdown(shutdown).await?;
+    service.stop();
+    Ok(())
+}
+
+/// Log to stderr, filtered by `RUST_LOG` (default `info`), coloured only on a terminal.
+pub fn init_logging() {
+    use std::io::IsTerminal;
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
+        .init();
+}

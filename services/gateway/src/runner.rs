@@ -1,0 +1,124 @@
+//! Where jobs run: the board through its transceiver, or the CPU twin.
+
+use s2_board::host::{load, read};
+use s2_board::mapper::{map, MapOptions};
+use s2_board::protocol::RunState;
+use s2_board::transceiver::Transceiver;
+use s2_proto::service::{JobState, Target};
+use s2_proto::{Job, Limits, RunResult, SpikeBatch};
+use s2_sim::{FastEngine, Observer};
+use std::net::SocketAddr;
+use std::time::Duration;
+
+/// Why a run did not complete.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunError {
+    /// Machine-readable: `invalid_job`, `does_not_fit`, `board_fault`, `cancelled`.
+    pub reason: &'static str,
+    pub message: String,
+    /// Whether another attempt may succeed.
+    pub retryable: bool,
+}
+
+/// What a runner reports while it works.
+pub trait Progress {
+    fn phase(&mut self, state: JobState);
+    fn batch(&mut self, batch: &SpikeBatch);
+    fn cancelled(&self) -> bool;
+}
+
+pub trait Runner: Send + Sync {
+    fn target(&self) -> Target;
+    fn run(&self, job: &Job, progress: &mut dyn Progress) -> Result<RunResult, RunError>;
+}
+
+fn cancelled() -> RunError {
+    RunError { reason: "cancelled", message: "cancelled by request".into(), retryable: false }
+}
+
+/// The bit-exact CPU twin.
+pub struct SimRunner;
+
+struct Forward<'a>(&'a mut dyn Progress);
+
+impl Observer for Forward<'_> {
+    fn on_batch(&mut self, batch: &SpikeBatch) {
+        self.0.batch(batch);
+    }
+    fn keep_going(&mut self) -> bool {
+        !self.0.cancelled()
+    }
+}
+
+impl Runner for SimRunner {
+    fn target(&self) -> Target {
+        Target::Sim
+    }
+
+    fn run(&self, job: &Job, progress: &mut dyn Progress) -> Result<RunResult, RunError> {
+        let mut engine = FastEngine::new(job, &Limits::default()).map_err(|e| RunError {
+            reason: "invalid_job",
+            message: e.to_string(),
+            retryable: false,
+        })?;
+        progress.phase(JobState::Running);
+        let result = s2_sim::run_with(&mut engine, job, job.run.steps, &mut Forward(progress));
+        if progress.cancelled() {
+            return Err(cancelled());
+        }
+        Ok(result)
+    }
+}
+
+/// The board behind a transceiver address (the emulator or hardware; the runner cannot tell).
+pub struct BoardRunner {
+    pub addr: SocketAddr,
+    pub options: MapOptions,
+    pub tick_period: Option<Duration>,
+}
+
+impl Runner for BoardRunner {
+    fn target(&self) -> Target {
+        Target::Board
+    }
+
+    fn run(&self, job: &Job, progress: &mut dyn Progress) -> Result<RunResult, RunError> {
+        let fault =
+            |e: &dyn std::fmt::Display| RunError { reason: "board_fault", message: e.to_string(), retryable: true };
+        progress.phase(JobState::Mapping);
+        let mapping = map(job, &self.options).map_err(|e| match e {
+            s2_board::mapper::MapError::Invalid(errors) => {
+                RunError { reason: "invalid_job", message: errors.to_string(), retryable: false }
+            }
+            other => RunError { reason: "does_not_fit", message: other.to_string(), retryable: false },
+        })?;
+        let mut board = Transceiver::open(self.addr).map_err(|e| fault(&e))?;
+        progress.phase(JobState::Loading);
+        load(&mut board, &mapping).map_err(|e| fault(&e))?;
+        if progress.cancelled() {
+            return Err(cancelled());
+        }
+        progress.phase(JobState::Running);
+        board.start(self.tick_period).map_err(|e| fault(&e))?;
+        loop {
+            let status = board.status().map_err(|e| fault(&e))?;
+            match status.state {
+                RunState::Done if status.ticks == mapping.steps => break,
+                RunState::Running => {}
+                RunState::Failed => return Err(fault(&status.error)),
+                _ => return Err(fault(&format!("the board stopped at tick {} of {}", status.ticks, mapping.steps))),
+            }
+            if progress.cancelled() {
+                let _ = board.stop();
+                return Err(cancelled());
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        progress.phase(JobState::Reading);
+        let result = read(&mut board, job, &mapping, &mut |batch| progress.batch(batch)).map_err(|e| fault(&e))?;
+        Ok(result)
+    }
+}
+
+/// Stop asking after this many attempts at a retryable failure.
+pub const MAX_ATTEMPTS: u32 = 3;

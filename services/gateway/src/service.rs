@@ -1,0 +1,202 @@
+//! The job service: accepts jobs into the durable store, runs them on worker threads, one board
+//! run at a time (FIFO behind the `claim` query), streams batches into the store as they come.
+
+use crate::runner::{Progress, RunError, Runner, MAX_ATTEMPTS};
+use crate::store::{Store, StoreError};
+use s2_proto::service::{JobState, JobStatus, Target};
+use s2_proto::{validate, Job, Limits, SpecErrors, SpikeBatch};
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Condvar, Mutex};
+use std::time::Duration;
+
+#[derive(Debug, thiserror::Error)]
+pub enum SubmitError {
+    #[error("invalid job:\n{0}")]
+    Invalid(SpecErrors),
+    #[error("this service does not run {0} jobs")]
+    WrongTarget(&'static str),
+    #[error(transparent)]
+    Store(#[from] StoreError),
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum CancelError {
+    #[error("no job {0}")]
+    NotFound(String),
+    #[error("job {id} has already ended ({state})")]
+    Ended { id: String, state: &'static str },
+    #[error(transparent)]
+    Store(#[from] StoreError),
+}
+
+pub struct Service {
+    pub name: String,
+    pub store: Store,
+    runners: Vec<(Arc<dyn Runner>, Vec<Target>)>,
+    limits: Limits,
+    cancels: Mutex<HashMap<String, Arc<AtomicBool>>>,
+    /// Wakes idle workers on a new job.
+    work: (Mutex<u64>, Condvar),
+    /// Bumped whenever a batch or a state is stored; streams wait on it.
+    pub changes: tokio::sync::watch::Sender<u64>,
+    next_id: AtomicU64,
+    shutdown: AtomicBool,
+}
+
+impl Service {
+    /// `runners` pairs each runner with the submission targets it takes.
+    pub fn new(name: &str, store: Store, runners: Vec<(Arc<dyn Runner>, Vec<Target>)>) -> Arc<Service> {
+        Arc::new(Service {
+            name: name.into(),
+            store,
+            runners,
+            limits: Limits::default(),
+            cancels: Mutex::new(HashMap::new()),
+            work: (Mutex::new(0), Condvar::new()),
+            changes: tokio::sync::watch::channel(0).0,
+            next_id: AtomicU64::new(0),
+            shutdown: AtomicBool::new(false),
+        })
+    }
+
+    pub fn serves(&self, target: Target) -> bool {
+        self.runners.iter().any(|(_, targets)| targets.contains(&target))
+    }
+
+    fn changed(&self) {
+        self.changes.send_modify(|n| *n += 1);
+    }
+
+    /// Validate and store a job; it is durable when this returns.
+    pub fn submit(&self, owner: &str, target: Target, job: &Job) -> Result<String, SubmitError> {
+        if !self.serves(target) {
+            return Err(SubmitError::WrongTarget(target.name()));
+        }
+        validate(job, &self.limits).map_err(SubmitError::Invalid)?;
+        let id = format!("{:x}-{:04x}", crate::store::now_ms(), self.next_id.fetch_add(1, Ordering::SeqCst) & 0xFFFF);
+        self.store.submit(&id, owner, target, job)?;
+        let (lock, condvar) = &self.work;
+        *lock.lock().unwrap() += 1;
+        condvar.notify_all();
+        self.changed();
+        Ok(id)
+    }
+
+    pub fn cancel(&self, id: &str) -> Result<JobStatus, CancelError> {
+        let state = self.store.state(id)?.ok_or_else(|| CancelError::NotFound(id.into()))?;
+        if state.is_terminal() {
+            return Err(CancelError::Ended { id: id.into(), state: state.name() });
+        }
+        if state == JobState::Queued {
+            self.store.transition(id, JobState::Cancelled, Some("cancelled"), Some("cancelled before it ran"))?;
+        } else if let Some(flag) = self.cancels.lock().unwrap().get(id) {
+            flag.store(true, Ordering::SeqCst);
+        }
+        self.changed();
+        self.store.status(id)?.ok_or_else(|| CancelError::NotFound(id.into()))
+    }
+
+    /// Requeue what a crash interrupted, then start one worker thread per runner.
+    pub fn start(self: &Arc<Self>) -> Result<Vec<String>, StoreError> {
+        let requeued = self.store.requeue_interrupted()?;
+        for (index, _) in self.runners.iter().enumerate() {
+            let service = self.clone();
+            std::thread::Builder::new()
+                .name(format!("{}-worker-{index}", self.name))
+                .spawn(move || service.work_loop(index))
+                .expect("spawn worker");
+        }
+        Ok(requeued)
+    }
+
+    pub fn stop(&self) {
+        self.shutdown.store(true, Ordering::SeqCst);
+        self.work.1.notify_all();
+    }
+
+    fn work_loop(&self, index: usize) {
+        let (runner, targets) = &self.runners[index];
+        let first = if runner.target() == Target::Board { JobState::Mapping } else { JobState::Running };
+        while !self.shutdown.load(Ordering::SeqCst) {
+            match self.store.claim(targets, first) {
+                Ok(Some(claimed)) => self.execute(runner.as_ref(), claimed),
+                Ok(None) => {
+                    let (lock, condvar) = &self.work;
+                    let guard = lock.lock().unwrap();
+                    let _ = condvar.wait_timeout(guard, Duration::from_millis(200));
+                }
+                Err(error) => {
+                    tracing::error!(%error, "claiming a job");
+                    std::thread::sleep(Duration::from_millis(500));
+                }
+            }
+        }
+    }
+
+    fn execute(&self, runner: &dyn Runner, claimed: crate::store::Claimed) {
+        let id = claimed.id;
+        let flag = Arc::new(AtomicBool::new(false));
+        self.cancels.lock().unwrap().insert(id.clone(), flag.clone());
+        let _ = self.store.set_runs_on(&id, runner.target());
+        let span = tracing::info_span!("job", id = %id, target = runner.target().name(), attempt = claimed.attempts);
+        let _entered = span.enter();
+        tracing::info!("started");
+        let mut progress = Report { service: self, id: &id, cancel: &flag, first: true };
+        let outcome = runner.run(&claimed.job, &mut progress);
+        self.cancels.lock().unwrap().remove(&id);
+        let stored = match outcome {
+            Ok(result) => self.store.complete(&id, &result).map(|hash| tracing::info!(%hash, "completed")),
+            Err(RunError { reason: "cancelled", message, .. }) => {
+                self.store.transition(&id, JobState::Cancelled, Some("cancelled"), Some(&message))
+            }
+            Err(RunError { retryable: true, message, reason }) if claimed.attempts < MAX_ATTEMPTS => {
+                tracing::warn!(reason, %message, "attempt failed; requeued");
+                let (lock, condvar) = &self.work;
+                *lock.lock().unwrap() += 1;
+                condvar.notify_all();
+                self.store.transition(&id, JobState::Queued, Some(reason), Some(&message))
+            }
+            Err(RunError { reason, message, .. }) => {
+                tracing::warn!(reason, %message, "failed");
+                let message = format!("{message} (after {} attempt(s))", claimed.attempts);
+                self.store.transition(&id, JobState::Failed, Some(reason), Some(&message))
+            }
+        };
+        if let Err(error) = stored {
+            tracing::error!(%error, "recording the outcome");
+        }
+        self.changed();
+    }
+}
+
+struct Report<'a> {
+    service: &'a Service,
+    id: &'a str,
+    cancel: &'a AtomicBool,
+    first: bool,
+}
+
+impl Progress for Report<'_> {
+    fn phase(&mut self, state: JobState) {
+        // The claim already recorded the first phase.
+        if std::mem::take(&mut self.first) && matches!(state, JobState::Mapping | JobState::Running) {
+            return;
+        }
+        if let Err(error) = self.service.store.transition(self.id, state, None, None) {
+            tracing::error!(%error, "recording a phase");
+        }
+        self.service.changed();
+    }
+
+    fn batch(&mut self, batch: &SpikeBatch) {
+        if let Err(error) = self.service.store.put_batch(self.id, batch) {
+            tracing::error!(%error, "storing a batch");
+        }
+        self.service.changed();
+    }
+
+    fn cancelled(&self) -> bool {
+        self.cancel.load(Ordering::SeqCst)
+    }
+}

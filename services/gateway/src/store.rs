@@ -1,0 +1,290 @@
+//! The durable job store: SQLite in WAL mode with full synchronisation, so a job is on disk
+//! before its submission is answered, and every stored spike batch survives a crash.
+
+use rusqlite::{params, Connection, OptionalExtension};
+use s2_proto::service::{JobState, JobStatus, Target, Transition};
+use s2_proto::{codec, Job, RunResult, SpikeBatch};
+use std::path::Path;
+use std::sync::Mutex;
+use std::time::{SystemTime, UNIX_EPOCH};
+
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    #[error("job store: {0}")]
+    Sql(#[from] rusqlite::Error),
+    #[error("job store: cannot create {path}: {error}")]
+    Create { path: String, error: std::io::Error },
+    #[error("job store holds an undecodable record: {0}")]
+    Corrupt(String),
+}
+
+pub fn now_ms() -> u64 {
+    SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_millis() as u64)
+}
+
+pub struct Store {
+    db: Mutex<Connection>,
+}
+
+/// A job as the worker needs it.
+pub struct Claimed {
+    pub id: String,
+    pub job: Job,
+    pub target: Target,
+    pub attempts: u32,
+}
+
+impl Store {
+    /// Open (or create) the store at `path`; `:memory:` keeps it in memory.
+    pub fn open(path: &Path) -> Result<Store, StoreError> {
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir)
+                .map_err(|error| StoreError::Create { path: dir.display().to_string(), error })?;
+        }
+        let db = Connection::open(path)?;
+        db.execute_batch(
+            "PRAGMA journal_mode = WAL;
+             PRAGMA synchronous = FULL;
+             CREATE TABLE IF NOT EXISTS jobs (
+                 seq INTEGER PRIMARY KEY AUTOINCREMENT,
+                 id TEXT UNIQUE NOT NULL,
+                 owner TEXT NOT NULL,
+                 name TEXT NOT NULL,
+                 target TEXT NOT NULL,
+                 runs_on TEXT,
+                 state TEXT NOT NULL,
+                 reason TEXT,
+                 message TEXT,
+                 attempts INTEGER NOT NULL DEFAULT 0,
+                 steps INTEGER NOT NULL,
+                 spec BLOB NOT NULL,
+                 result_hash TEXT
+             );
+             CREATE TABLE IF NOT EXISTS transitions (job TEXT NOT NULL, state TEXT NOT NULL, at_ms INTEGER NOT NULL);
+             CREATE TABLE IF NOT EXISTS batches (job TEXT NOT NULL, seq INTEGER NOT NULL, data BLOB NOT NULL, PRIMARY KEY (job, seq));
+             CREATE TABLE IF NOT EXISTS results (hash TEXT PRIMARY KEY, data BLOB NOT NULL);",
+        )?;
+        Ok(Store { db: Mutex::new(db) })
+    }
+
+    fn db(&self) -> std::sync::MutexGuard<'_, Connection> {
+        self.db.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+    }
+
+    /// Record a new job as queued; returns only once it is durable.
+    pub fn submit(&self, id: &str, owner: &str, target: Target, job: &Job) -> Result<(), StoreError> {
+        let mut db = self.db();
+        let tx = db.transaction()?;
+        tx.execute(
+            "INSERT INTO jobs (id, owner, name, target, state, steps, spec) VALUES (?1, ?2, ?3, ?4, 'queued', ?5, ?6)",
+            params![id, owner, job.name, target.name(), job.run.steps, codec::to_postcard(job)],
+        )?;
+        let at = now_ms() as i64;
+        tx.execute("INSERT INTO transitions VALUES (?1, 'submitted', ?2)", params![id, at])?;
+        tx.execute("INSERT INTO transitions VALUES (?1, 'queued', ?2)", params![id, at])?;
+        tx.commit()?;
+        Ok(())
+    }
+
+    /// Move a job to `state` (with a reason for failures and cancellations).
+    pub fn transition(
+        &self,
+        id: &str,
+        state: JobState,
+        reason: Option<&str>,
+        message: Option<&str>,
+    ) -> Result<(), StoreError> {
+        let mut db = self.db();
+        let tx = db.transaction()?;
+        tx.execute(
+            "UPDATE jobs SET state = ?2, reason = COALESCE(?3, reason), message = COALESCE(?4, message) WHERE id = ?1",
+            params![id, state.name(), reason, message],
+        )?;
+        tx.execute("INSERT INTO transitions VALUES (?1, ?2, ?3)", params![id, state.name(), now_ms() as i64])?;
+        tx.commit()?;
+        Ok(())
+    }
+
+    /// Take the oldest queued job whose target this worker serves, marking it as started.
+    pub fn claim(&self, serves: &[Target], first_state: JobState) -> Result<Option<Claimed>, StoreError> {
+        let mut db = self.db();
+        let tx = db.transaction()?;
+        // Target names are fixed identifiers, not user text.
+        let targets: Vec<String> = serves.iter().map(|t| format!("'{}'", t.name())).collect();
+        let row: Option<(String, Vec<u8>, String, u32)> = tx
+            .query_row(
+                &format!(
+                    "SELECT id, spec, target, attempts FROM jobs WHERE state = 'queued' AND target IN ({}) ORDER BY seq LIMIT 1",
+                    targets.join(", ")
+                ),
+                [],
+                |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?)),
+            )
+            .optional()?;
+        let Some((id, spec, target, attempts)) = row else { return Ok(None) };
+        tx.execute(
+            "UPDATE jobs SET state = ?2, attempts = attempts + 1 WHERE id = ?1",
+            params![id, first_state.name()],
+        )?;
+        tx.execute("INSERT INTO transitions VALUES (?1, ?2, ?3)", params![id, first_state.name(), now_ms() as i64])?;
+        tx.commit()?;
+        let job = codec::from_postcard(&spec).map_err(|e| StoreError::Corrupt(format!("job {id}: {e}")))?;
+        let target = parse_target(&target)?;
+        Ok(Some(Claimed { id, job, target, attempts: attempts + 1 }))
+    }
+
+    pub fn set_runs_on(&self, id: &str, target: Target) -> Result<(), StoreError> {
+        self.db().execute("UPDATE jobs SET runs_on = ?2 WHERE id = ?1", params![id, target.name()])?;
+        Ok(())
+    }
+
+    /// Jobs interrupted by a crash go back to the queue; their partial batches are dropped so the
+    /// rerun writes the same sequence from 0.
+    pub fn requeue_interrupted(&self) -> Result<Vec<String>, StoreError> {
+        let mut db = self.db();
+        let tx = db.transaction()?;
+        let ids: Vec<String> = {
+            let mut q = tx.prepare(
+                "SELECT id FROM jobs WHERE state IN ('submitted', 'mapping', 'loading', 'running', 'reading') ORDER BY seq",
+            )?;
+            let rows = q.query_map([], |r| r.get(0))?;
+            rows.collect::<Result<_, _>>()?
+        };
+        for id in &ids {
+            tx.execute("DELETE FROM batches WHERE job = ?1", params![id])?;
+            tx.execute("UPDATE jobs SET state = 'queued' WHERE id = ?1", params![id])?;
+            tx.execute("INSERT INTO transitions VALUES (?1, 'queued', ?2)", params![id, now_ms() as i64])?;
+        }
+        tx.commit()?;
+        Ok(ids)
+    }
+
+    pub fn put_batch(&self, id: &str, batch: &SpikeBatch) -> Result<(), StoreError> {
+        self.db().execute(
+            "INSERT OR REPLACE INTO batches VALUES (?1, ?2, ?3)",
+            params![id, batch.seq as i64, codec::to_postcard(batch)],
+        )?;
+        Ok(())
+    }
+
+    pub fn batches_from(&self, id: &str, from_seq: u64) -> Result<Vec<SpikeBatch>, StoreError> {
+        let db = self.db();
+        let mut q = db.prepare("SELECT data FROM batches WHERE job = ?1 AND seq >= ?2 ORDER BY seq")?;
+        let rows = q.query_map(params![id, from_seq as i64], |r| r.get::<_, Vec<u8>>(0))?;
+        rows.map(|r| {
+            let bytes = r?;
+            codec::from_postcard(&bytes).map_err(|e| StoreError::Corrupt(format!("batch of {id}: {e}")))
+        })
+        .collect()
+    }
+
+    /// Store a finished job's result under its content hash and mark the job completed.
+    pub fn complete(&self, id: &str, result: &RunResult) -> Result<String, StoreError> {
+        let bytes = codec::to_postcard(result);
+        let hash = format!("{:016x}", content_hash(&bytes));
+        let mut db = self.db();
+        let tx = db.transaction()?;
+        tx.execute("INSERT OR IGNORE INTO results VALUES (?1, ?2)", params![hash, bytes])?;
+        tx.execute("UPDATE jobs SET state = 'completed', result_hash = ?2 WHERE id = ?1", params![id, hash])?;
+        tx.execute("INSERT INTO transitions VALUES (?1, 'completed', ?2)", params![id, now_ms() as i64])?;
+        tx.commit()?;
+        Ok(hash)
+    }
+
+    pub fn result(&self, id: &str) -> Result<Option<RunResult>, StoreError> {
+        let db = self.db();
+        let bytes: Option<Vec<u8>> = db
+            .query_row(
+                "SELECT r.data FROM jobs j JOIN results r ON r.hash = j.result_hash WHERE j.id = ?1",
+                params![id],
+                |r| r.get(0),
+            )
+            .optional()?;
+        bytes
+            .map(|b| codec::from_postcard(&b).map_err(|e| StoreError::Corrupt(format!("result of {id}: {e}"))))
+            .transpose()
+    }
+
+    pub fn state(&self, id: &str) -> Result<Option<JobState>, StoreError> {
+        let state: Option<String> =
+            self.db().query_row("SELECT state FROM jobs WHERE id = ?1", params![id], |r| r.get(0)).optional()?;
+        state.map(|s| JobState::parse(&s).ok_or_else(|| StoreError::Corrupt(format!("state {s:?}")))).transpose()
+    }
+
+    pub fn status(&self, id: &str) -> Result<Option<JobStatus>, StoreError> {
+        Ok(self.list(Some(id), None, None)?.pop())
+    }
+
+    /// Jobs, oldest first, optionally filtered by id, owner and state.
+    pub fn list(
+        &self,
+        id: Option<&str>,
+        owner: Option<&str>,
+        state: Option<JobState>,
+    ) -> Result<Vec<JobStatus>, StoreError> {
+        let db = self.db();
+        let mut q = db.prepare(
+            "SELECT id, owner, name, target, runs_on, state, reason, message, attempts, steps,
+                    (SELECT COUNT(*) FROM batches b WHERE b.job = jobs.id)
+             FROM jobs WHERE (?1 IS NULL OR id = ?1) AND (?2 IS NULL OR owner = ?2) AND (?3 IS NULL OR state = ?3)
+             ORDER BY seq",
+        )?;
+        let rows = q.query_map(params![id, owner, state.map(|s| s.name())], |r| {
+            Ok((
+                r.get::<_, String>(0)?,
+                r.get::<_, String>(1)?,
+                r.get::<_, String>(2)?,
+                r.get::<_, String>(3)?,
+                r.get::<_, Option<String>>(4)?,
+                r.get::<_, String>(5)?,
+                r.get::<_, Option<String>>(6)?,
+                r.get::<_, Option<String>>(7)?,
+                r.get::<_, u32>(8)?,
+                r.get::<_, u32>(9)?,
+                r.get::<_, u64>(10)?,
+            ))
+        })?;
+        let mut out = Vec::new();
+        for row in rows {
+            let (id, owner, name, target, runs_on, state, reason, message, attempts, steps, batches) = row?;
+            let mut t = db.prepare("SELECT state, at_ms FROM transitions WHERE job = ?1 ORDER BY rowid")?;
+            let history = t
+                .query_map(params![id], |r| Ok((r.get::<_, String>(0)?, r.get::<_, u64>(1)?)))?
+                .map(|r| {
+                    let (s, at_ms) = r?;
+                    let state = JobState::parse(&s).ok_or_else(|| StoreError::Corrupt(format!("state {s:?}")))?;
+                    Ok(Transition { state, at_ms })
+                })
+                .collect::<Result<Vec<_>, StoreError>>()?;
+            out.push(JobStatus {
+                id,
+                owner,
+                name,
+                target: parse_target(&target)?,
+                runs_on: runs_on.as_deref().map(parse_target).transpose()?,
+                state: JobState::parse(&state).ok_or_else(|| StoreError::Corrupt(format!("state {state:?}")))?,
+                reason,
+                message,
+                attempts,
+                steps,
+                batches,
+                history,
+            });
+        }
+        Ok(out)
+    }
+}
+
+fn parse_target(text: &str) -> Result<Target, StoreError> {
+    match text {
+        "board" => Ok(Target::Board),
+        "sim" => Ok(Target::Sim),
+        "any" => Ok(Target::Any),
+        _ => Err(StoreError::Corrupt(format!("target {text:?}"))),
+    }
+}
+
+/// FNV-1a over the postcard bytes: results are addressed by content.
+fn content_hash(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3))
+}

@@ -1,0 +1,188 @@
+//! The services as processes: `s2-gateway` (emulated board in-process) and `s2-sim`, driven over
+//! HTTP by `s2` and by raw requests.
+
+use s2_e2e::{binary, root, run, scratch, start_service};
+use s2_proto::service::{ApiError, JobState, JobStatus, Submission, Target};
+use s2_proto::{codec, Job, RunResult};
+use s2_sim::seqgen::{design, SeqGenParams};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+fn s2() -> Command {
+    let mut command = Command::new(binary("s2"));
+    command.current_dir(root());
+    command
+}
+
+fn post(url: &str, submission: &Submission) -> Result<JobStatus, (u16, ApiError)> {
+    match ureq::post(&format!("{url}/v1/jobs")).send_string(&codec::to_json(submission)) {
+        Ok(r) => Ok(codec::from_json(&r.into_string().unwrap()).unwrap()),
+        Err(ureq::Error::Status(code, r)) => Err((code, codec::from_json(&r.into_string().unwrap()).unwrap())),
+        Err(e) => panic!("{e}"),
+    }
+}
+
+fn get<T: serde::de::DeserializeOwned>(url: &str) -> T {
+    let mut text = String::new();
+    std::io::Read::read_to_string(&mut ureq::get(url).call().unwrap().into_reader(), &mut text).unwrap();
+    codec::from_json(&text).unwrap()
+}
+
+fn wait_for(url: &str, id: &str, done: impl Fn(&JobStatus) -> bool) -> JobStatus {
+    let started = Instant::now();
+    loop {
+        let status: JobStatus = get(&format!("{url}/v1/jobs/{id}"));
+        if done(&status) {
+            return status;
+        }
+        assert!(started.elapsed() < Duration::from_secs(60), "job {id} stuck in {:?}", status.state);
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn seqgen(nodes: u32, steps: u32) -> Job {
+    design(&SeqGenParams { nodes, steps, ..SeqGenParams::default() }).unwrap().job
+}
+
+fn with_voltages(mut job: Job) -> Job {
+    job.network.populations[0].record.voltages = s2_proto::VoltageRecord::All;
+    job
+}
+
+fn observable(result: &RunResult) -> impl PartialEq + std::fmt::Debug {
+    let voltages: Vec<_> = result.voltages.iter().map(|t| t.bits()).collect();
+    (result.batches.clone(), voltages)
+}
+
+#[test]
+fn board_and_sim_services_agree_bit_for_bit_and_stream_with_resume() {
+    let dir = scratch("services_agree");
+    let (_gateway, gateway) = start_service("s2-gateway", &dir.join("gw"), &[]);
+    let (_sim, sim) = start_service("s2-sim", &dir.join("sim"), &[]);
+    let job = with_voltages(seqgen(32, 1500));
+    let on_board =
+        post(&gateway, &Submission { target: Target::Board, owner: "ana".into(), job: job.clone() }).unwrap();
+    let on_sim = post(&sim, &Submission { target: Target::Sim, owner: "ana".into(), job }).unwrap();
+    let board_status = wait_for(&gateway, &on_board.id, |s| s.state.is_terminal());
+    assert_eq!(board_status.state, JobState::Completed, "{board_status:?}");
+    let phases: Vec<JobState> = board_status.history.iter().map(|t| t.state).collect();
+    assert_eq!(
+        phases,
+        [
+            JobState::Submitted,
+            JobState::Queued,
+            JobState::Mapping,
+            JobState::Loading,
+            JobState::Running,
+            JobState::Reading,
+            JobState::Completed
+        ]
+    );
+    wait_for(&sim, &on_sim.id, |s| s.state == JobState::Completed);
+    let a: RunResult = get(&format!("{gateway}/v1/jobs/{}/result", on_board.id));
+    let b: RunResult = get(&format!("{sim}/v1/jobs/{}/result", on_sim.id));
+    assert_eq!(observable(&a), observable(&b));
+
+    // The stream replays stored batches; `--from-seq` resumes part way.
+    let out = run(s2().args(["spikes", &on_board.id, "--url", &gateway]));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(String::from_utf8_lossy(&out.stdout).lines().count(), a.batches.len());
+    let out = run(s2().args(["spikes", &on_board.id, "--from-seq", "10", "--url", &gateway]));
+    let first: s2_proto::StreamRecord =
+        serde_json::from_str(String::from_utf8_lossy(&out.stdout).lines().next().unwrap()).unwrap();
+    assert!(matches!(first, s2_proto::StreamRecord::Batch(b) if b.seq == 10));
+    let listed: Vec<JobStatus> = get(&format!("{gateway}/v1/jobs?owner=ana&state=completed"));
+    assert_eq!(listed.len(), 1);
+}
+
+#[test]
+fn submit_follow_through_the_cli() {
+    let dir = scratch("services_cli");
+    let (_sim, sim) = start_service("s2-sim", &dir.join("sim"), &[]);
+    let out_file = dir.join("result.json");
+    let out = run(s2()
+        .args(["submit", "examples/wta5.json", "--target", "sim", "--follow", "--url", &sim, "--out"])
+        .arg(&out_file));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let result: RunResult = codec::from_json(&std::fs::read_to_string(&out_file).unwrap()).unwrap();
+    assert_eq!(result.spikes().filter(|s| s.population == 0).count(), 21);
+}
+
+#[test]
+fn bad_specs_wrong_targets_and_unknown_ids_are_json_errors() {
+    let dir = scratch("services_errors");
+    let (_sim, sim) = start_service("s2-sim", &dir.join("sim"), &[]);
+    let mut job = seqgen(5, 10);
+    if let s2_proto::Connector::OneToOne(w) = &mut job.network.projections[0].connector {
+        w.weight = 300;
+    }
+    let (code, error) =
+        post(&sim, &Submission { target: Target::Sim, owner: String::new(), job: job.clone() }).unwrap_err();
+    assert_eq!((code, error.code.as_str()), (400, "invalid_job"));
+    assert_eq!(error.field.as_deref(), Some("job.network.projections[0].connector.one_to_one.weight"));
+    let (code, error) =
+        post(&sim, &Submission { target: Target::Board, owner: String::new(), job: seqgen(5, 10) }).unwrap_err();
+    assert_eq!((code, error.code.as_str()), (400, "wrong_target"));
+    match ureq::get(&format!("{sim}/v1/jobs/nope")).call() {
+        Err(ureq::Error::Status(404, _)) => {}
+        other => panic!("expected 404, got {other:?}"),
+    }
+    match ureq::post(&format!("{sim}/v1/jobs")).send_string("{not json") {
+        Err(ureq::Error::Status(400, _)) => {}
+        other => panic!("expected 400, got {other:?}"),
+    }
+}
+
+#[test]
+fn cancel_queued_and_running_jobs() {
+    let dir = scratch("services_cancel");
+    let (_sim, sim) = start_service("s2-sim", &dir.join("sim"), &["--workers", "1"]);
+    let long = seqgen(512, 3_000_000);
+    let running = post(&sim, &Submission { target: Target::Sim, owner: String::new(), job: long.clone() }).unwrap();
+    let queued = post(&sim, &Submission { target: Target::Sim, owner: String::new(), job: long }).unwrap();
+    wait_for(&sim, &running.id, |s| s.state == JobState::Running);
+    let out = run(s2().args(["cancel", &queued.id, "--url", &sim]));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let status = wait_for(&sim, &queued.id, |s| s.state.is_terminal());
+    assert_eq!((status.state, status.reason.as_deref()), (JobState::Cancelled, Some("cancelled")));
+    ureq::delete(&format!("{sim}/v1/jobs/{}", running.id)).call().unwrap();
+    let status = wait_for(&sim, &running.id, |s| s.state.is_terminal());
+    assert_eq!(status.state, JobState::Cancelled);
+    match ureq::delete(&format!("{sim}/v1/jobs/{}", running.id)).call() {
+        Err(ureq::Error::Status(409, _)) => {}
+        other => panic!("cancelling an ended job: expected 409, got {other:?}"),
+    }
+}
+
+#[test]
+fn a_gateway_killed_mid_run_finishes_the_job_after_restart_with_identical_results() {
+    let dir = scratch("services_crash");
+    let data = dir.join("gw");
+    let job = seqgen(256, 20_000);
+    let (gateway_process, gateway) = start_service("s2-gateway", &data, &[]);
+    let submitted =
+        post(&gateway, &Submission { target: Target::Board, owner: String::new(), job: job.clone() }).unwrap();
+    wait_for(&gateway, &submitted.id, |s| matches!(s.state, JobState::Running | JobState::Reading));
+    // SIGKILL: no chance to clean up.
+    let mut gateway_process = gateway_process;
+    gateway_process.0.kill().unwrap();
+    gateway_process.0.wait().unwrap();
+    let (_restarted, gateway) = start_service("s2-gateway", &data, &[]);
+    let status = wait_for(&gateway, &submitted.id, |s| s.state.is_terminal());
+    assert_eq!(status.state, JobState::Completed, "{status:?}");
+    assert_eq!(status.attempts, 2, "the interrupted attempt and the rerun");
+    let result: RunResult = get(&format!("{gateway}/v1/jobs/{}/result", submitted.id));
+    let reference = s2_sim::run(&mut s2_sim::FastEngine::new(&job, &s2_proto::Limits::default()).unwrap(), &job);
+    assert_eq!(observable(&result), observable(&reference));
+}
+
+#[test]
+fn demo_runs_the_stack_and_reports_agreement() {
+    let dir = scratch("demo");
+    let out = run(s2().args(["demo", "--nodes", "16", "--steps", "1500", "--out-dir"]).arg(&dir));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("board and sim agree bit for bit"), "{stdout}");
+    assert!(stdout.contains("board phases:"), "{stdout}");
+    assert!(dir.join("polar.svg").exists() && dir.join("raster.svg").exists());
+}
