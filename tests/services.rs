@@ -186,3 +186,23 @@ fn demo_runs_the_stack_and_reports_agreement() {
     assert!(stdout.contains("board phases:"), "{stdout}");
     assert!(dir.join("polar.svg").exists() && dir.join("raster.svg").exists());
 }
+
+#[test]
+fn a_board_that_loses_every_datagram_fails_the_job_after_retries_with_the_reason() {
+    let dir = scratch("services_board_fault");
+    let (_board, board) = s2_e2e::start_board_emulator(&["--drop", "1.0"]);
+    let (_gateway, gateway) = start_service("s2-gateway", &dir.join("gw"), &["--board", &board]);
+    let submitted =
+        post(&gateway, &Submission { target: Target::Board, owner: String::new(), job: seqgen(5, 50) }).unwrap();
+    let status = wait_for(&gateway, &submitted.id, |s| s.state.is_terminal());
+    assert_eq!((status.state, status.reason.as_deref()), (JobState::Failed, Some("board_fault")), "{status:?}");
+    assert_eq!(status.attempts, 3);
+    let message = status.message.unwrap();
+    assert!(message.contains("no answer") && message.contains("after 3 attempt"), "{message}");
+    // A job the chip cannot hold fails at once, without retries.
+    let huge = seqgen(4000, 5000);
+    let (_gateway2, gateway2) = start_service("s2-gateway", &dir.join("gw2"), &["--stored-stimulus"]);
+    let submitted = post(&gateway2, &Submission { target: Target::Board, owner: String::new(), job: huge }).unwrap();
+    let status = wait_for(&gateway2, &submitted.id, |s| s.state.is_terminal());
+    assert_eq!((status.state, status.reason.as_deref(), status.attempts), (JobState::Failed, Some("does_not_fit"), 1));
+}

@@ -2,6 +2,7 @@
 //! HTTP API — serves two binaries: `s2-gateway`, which owns the board (through its transceiver,
 //! emulated in-process by default) and also runs CPU jobs, and `s2-sim`, the simulation service.
 
+pub mod config;
 pub mod http;
 pub mod runner;
 pub mod service;
@@ -46,4 +47,15 @@ pub fn init_logging() {
         .with_writer(std::io::stderr)
         .with_ansi(std::io::stderr().is_terminal())
         .init();
+}
+
+/// Report a binary's outcome: errors with their context chain on stderr, exit status 1.
+pub fn exit_code(outcome: anyhow::Result<()>) -> std::process::ExitCode {
+    match outcome {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(error) => {
+            eprintln!("error: {error:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
 }

@@ -4,6 +4,7 @@ use anyhow::Context;
 use clap::Parser;
 use s2_board::mapper::{MapOptions, StimulusMode};
 use s2_board::server::{spawn, Faults};
+use s2_gateway::config::Config;
 use s2_gateway::runner::{BoardRunner, Runner, SimRunner};
 use s2_gateway::service::Service;
 use s2_gateway::store::Store;
@@ -16,12 +17,15 @@ use std::time::Duration;
 #[derive(Parser)]
 #[command(name = "s2-gateway", version, about = "s2gate gateway: the lab's board as an HTTP job service")]
 struct Args {
-    /// HTTP address (loopback by default; port 0 picks a free port).
-    #[arg(long, default_value = "127.0.0.1:8080")]
-    listen: SocketAddr,
-    /// Directory of the job store.
-    #[arg(long, default_value = "data")]
-    data: PathBuf,
+    /// Configuration file (TOML, see deploy/gateway.toml); flags override it.
+    #[arg(long, env = "S2_GATEWAY_CONFIG")]
+    config: Option<PathBuf>,
+    /// HTTP address [default: 127.0.0.1:8080; port 0 picks a free port].
+    #[arg(long)]
+    listen: Option<SocketAddr>,
+    /// Directory of the job store [default: data].
+    #[arg(long)]
+    data: Option<PathBuf>,
     /// The board's transceiver address. Without it an emulated board runs in-process.
     #[arg(long)]
     board: Option<SocketAddr>,
@@ -33,11 +37,26 @@ struct Args {
     tick_us: Option<u64>,
 }
 
-#[tokio::main(flavor = "multi_thread")]
-async fn main() -> anyhow::Result<()> {
+fn main() -> std::process::ExitCode {
     s2_gateway::init_logging();
+    s2_gateway::exit_code(tokio::runtime::Runtime::new().map_err(anyhow::Error::from).and_then(|rt| rt.block_on(run())))
+}
+
+async fn run() -> anyhow::Result<()> {
     let args = Args::parse();
-    let (addr, _emulator) = match args.board {
+    let file = match &args.config {
+        Some(path) => Config::load(path)?,
+        None => Config::default(),
+    };
+    let config = file.overridden_by(Config {
+        listen: args.listen,
+        data: args.data,
+        board: args.board,
+        stored_stimulus: args.stored_stimulus.then_some(true),
+        tick_us: args.tick_us,
+        workers: None,
+    });
+    let (addr, _emulator) = match config.board {
         Some(addr) => (addr, None),
         None => {
             let emulator =
@@ -46,14 +65,19 @@ async fn main() -> anyhow::Result<()> {
             (emulator.addr(), Some(emulator))
         }
     };
-    let store = Store::open(&args.data.join("gateway.sqlite")).context("opening the job store")?;
+    let data = config.data.unwrap_or_else(|| PathBuf::from("data"));
+    let store = Store::open(&data.join("gateway.sqlite")).context("opening the job store")?;
     let board: Arc<dyn Runner> = Arc::new(BoardRunner {
         addr,
         options: MapOptions {
-            stimulus: if args.stored_stimulus { StimulusMode::Stored } else { StimulusMode::Procedural },
+            stimulus: if config.stored_stimulus == Some(true) {
+                StimulusMode::Stored
+            } else {
+                StimulusMode::Procedural
+            },
             ..MapOptions::default()
         },
-        tick_period: args.tick_us.map(Duration::from_micros),
+        tick_period: config.tick_us.map(Duration::from_micros),
     });
     let sim: Arc<dyn Runner> = Arc::new(SimRunner);
     let service =
@@ -62,5 +86,5 @@ async fn main() -> anyhow::Result<()> {
     if !requeued.is_empty() {
         tracing::info!(jobs = ?requeued, "requeued jobs interrupted by the last shutdown");
     }
-    s2_gateway::serve(service, args.listen).await
+    s2_gateway::serve(service, config.listen.unwrap_or_else(|| "127.0.0.1:8080".parse().unwrap())).await
 }

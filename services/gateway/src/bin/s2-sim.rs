@@ -2,6 +2,7 @@
 
 use anyhow::Context;
 use clap::Parser;
+use s2_gateway::config::Config;
 use s2_gateway::runner::{Runner, SimRunner};
 use s2_gateway::service::Service;
 use s2_gateway::store::Store;
@@ -17,23 +18,36 @@ use std::sync::Arc;
     about = "s2gate simulation service: the board's bit-exact CPU twin as an HTTP job service"
 )]
 struct Args {
-    /// HTTP address (loopback by default; port 0 picks a free port).
-    #[arg(long, default_value = "127.0.0.1:8081")]
-    listen: SocketAddr,
-    /// Directory of the job store.
-    #[arg(long, default_value = "data")]
-    data: PathBuf,
+    /// Configuration file (TOML, see deploy/sim.toml); flags override it.
+    #[arg(long, env = "S2_SIM_CONFIG")]
+    config: Option<PathBuf>,
+    /// HTTP address [default: 127.0.0.1:8081; port 0 picks a free port].
+    #[arg(long)]
+    listen: Option<SocketAddr>,
+    /// Directory of the job store [default: data].
+    #[arg(long)]
+    data: Option<PathBuf>,
     /// Jobs run at once (default: the number of cores).
     #[arg(long)]
     workers: Option<usize>,
 }
 
-#[tokio::main(flavor = "multi_thread")]
-async fn main() -> anyhow::Result<()> {
+fn main() -> std::process::ExitCode {
     s2_gateway::init_logging();
+    s2_gateway::exit_code(tokio::runtime::Runtime::new().map_err(anyhow::Error::from).and_then(|rt| rt.block_on(run())))
+}
+
+async fn run() -> anyhow::Result<()> {
     let args = Args::parse();
-    let store = Store::open(&args.data.join("sim.sqlite")).context("opening the job store")?;
-    let workers = args.workers.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
+    let file = match &args.config {
+        Some(path) => Config::load(path)?,
+        None => Config::default(),
+    };
+    let config =
+        file.overridden_by(Config { listen: args.listen, data: args.data, workers: args.workers, ..Config::default() });
+    let data = config.data.unwrap_or_else(|| PathBuf::from("data"));
+    let store = Store::open(&data.join("sim.sqlite")).context("opening the job store")?;
+    let workers = config.workers.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
     let runners: Vec<(Arc<dyn Runner>, Vec<Target>)> =
         (0..workers).map(|_| (Arc::new(SimRunner) as Arc<dyn Runner>, vec![Target::Sim, Target::Any])).collect();
     let service = Service::new("s2-sim", store, runners);
@@ -41,5 +55,5 @@ async fn main() -> anyhow::Result<()> {
     if !requeued.is_empty() {
         tracing::info!(jobs = ?requeued, "requeued jobs interrupted by the last shutdown");
     }
-    s2_gateway::serve(service, args.listen).await
+    s2_gateway::serve(service, config.listen.unwrap_or_else(|| "127.0.0.1:8081".parse().unwrap())).await
 }

@@ -1,0 +1,70 @@
+//! Service configuration: a TOML file (examples in `deploy/`), overridden by command-line flags.
+//! Every field is optional; what neither gives takes the built-in default, which works with no
+//! configuration at all.
+
+use serde::Deserialize;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, Clone, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// HTTP address.
+    pub listen: Option<SocketAddr>,
+    /// Directory of the job store.
+    pub data: Option<PathBuf>,
+    /// Gateway: the board's transceiver address; absent means an emulated board in-process.
+    pub board: Option<SocketAddr>,
+    /// Gateway: store all source spikes on the chip.
+    pub stored_stimulus: Option<bool>,
+    /// Gateway: tick period in microseconds; absent means free-running.
+    pub tick_us: Option<u64>,
+    /// Simulation service: jobs run at once.
+    pub workers: Option<usize>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("reading {path}: {error}")]
+    Read { path: String, error: std::io::Error },
+    #[error("{path}: {error}")]
+    Parse { path: String, error: toml::de::Error },
+}
+
+impl Config {
+    pub fn load(path: &Path) -> Result<Config, ConfigError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|error| ConfigError::Read { path: path.display().to_string(), error })?;
+        toml::from_str(&text).map_err(|error| ConfigError::Parse { path: path.display().to_string(), error })
+    }
+
+    /// `self` with every field that `flags` sets replaced.
+    pub fn overridden_by(self, flags: Config) -> Config {
+        Config {
+            listen: flags.listen.or(self.listen),
+            data: flags.data.or(self.data),
+            board: flags.board.or(self.board),
+            stored_stimulus: flags.stored_stimulus.or(self.stored_stimulus),
+            tick_us: flags.tick_us.or(self.tick_us),
+            workers: flags.workers.or(self.workers),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn flags_override_the_file_and_unknown_keys_are_refused() {
+        let file: Config =
+            toml::from_str("listen = \"127.0.0.1:9000\"\ndata = \"/var/lib/s2\"\ntick_us = 1000\n").unwrap();
+        let flags = Config { listen: Some("127.0.0.1:9100".parse().unwrap()), ..Config::default() };
+        let merged = file.overridden_by(flags);
+        assert_eq!(merged.listen, Some("127.0.0.1:9100".parse().unwrap()));
+        assert_eq!(merged.data.as_deref(), Some(Path::new("/var/lib/s2")));
+        assert_eq!(merged.tick_us, Some(1000));
+        let error = toml::from_str::<Config>("lisen = \"x\"").unwrap_err().to_string();
+        assert!(error.contains("unknown field `lisen`"), "{error}");
+    }
+}
