@@ -1,0 +1,112 @@
+//! Service figures over loopback HTTP, with the simulation service in-process:
+//! submit → first spike latency for a small job, spike streaming rate to one HTTP client (live and
+//! replayed), and queue throughput with 1,000 small jobs.
+//!
+//! `cargo bench -p s2-gateway --bench http`
+
+use s2_gateway::runner::{Runner, SimRunner};
+use s2_gateway::service::Service;
+use s2_gateway::store::Store;
+use s2_proto::service::{JobState, JobStatus, Submission, Target};
+use s2_proto::{codec, Job, StreamRecord};
+use s2_sim::seqgen::{design, SeqGenParams};
+use std::io::BufRead;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+fn submit(url: &str, job: &Job) -> JobStatus {
+    let submission = Submission { target: Target::Sim, owner: "bench".into(), job: job.clone() };
+    let text =
+        ureq::post(&format!("{url}/v1/jobs")).send_string(&codec::to_json(&submission)).unwrap().into_string().unwrap();
+    codec::from_json(&text).unwrap()
+}
+
+/// Stream a job's batches; returns (time to the first batch, spikes, time to the end).
+fn stream(url: &str, id: &str, started: Instant) -> (Duration, usize, Duration) {
+    let response = ureq::get(&format!("{url}/v1/jobs/{id}/spikes")).call().unwrap();
+    let mut first = None;
+    let mut spikes = 0;
+    for line in std::io::BufReader::new(response.into_reader()).lines() {
+        let line = line.unwrap();
+        if let StreamRecord::Batch(batch) = codec::from_json::<StreamRecord>(&line).unwrap() {
+            first.get_or_insert_with(|| started.elapsed());
+            spikes += batch.spikes.len();
+        }
+    }
+    (first.unwrap_or_default(), spikes, started.elapsed())
+}
+
+fn percentile(mut values: Vec<f64>, p: f64) -> f64 {
+    values.sort_by(f64::total_cmp);
+    values[((values.len() - 1) as f64 * p).round() as usize]
+}
+
+fn main() {
+    let data = std::env::temp_dir().join(format!("s2-bench-http-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&data);
+    let runtime = tokio::runtime::Runtime::new().unwrap();
+    let workers = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let runners: Vec<(Arc<dyn Runner>, Vec<Target>)> =
+        (0..workers).map(|_| (Arc::new(SimRunner) as Arc<dyn Runner>, vec![Target::Sim])).collect();
+    let service = Service::new("bench", Store::open(&data.join("bench.sqlite")).unwrap(), runners);
+    service.start().unwrap();
+    let listener = runtime.block_on(tokio::net::TcpListener::bind("127.0.0.1:0")).unwrap();
+    let url = format!("http://{}", listener.local_addr().unwrap());
+    runtime.spawn(s2_gateway::serve_on(service, listener, std::future::pending()));
+
+    let small: Job = codec::job_from_json(include_str!("../../../examples/wta5.json")).unwrap();
+    let latencies: Vec<f64> = (0..50)
+        .map(|_| {
+            let started = Instant::now();
+            let status = submit(&url, &small);
+            stream(&url, &status.id, started).0.as_secs_f64() * 1e3
+        })
+        .collect();
+    println!(
+        "submit → first spike batch (5-node WTA, 200 steps, 50 jobs): median {:.2} ms, p90 {:.2} ms",
+        percentile(latencies.clone(), 0.5),
+        percentile(latencies, 0.9)
+    );
+
+    let mut big = design(&SeqGenParams { nodes: 512, steps: 100_000, ..SeqGenParams::default() }).unwrap().job;
+    big.run.batch_steps = 1000;
+    let started = Instant::now();
+    let status = submit(&url, &big);
+    let (_, spikes, live) = stream(&url, &status.id, started);
+    println!(
+        "live stream (N = 512, 100,000 steps, batches of 1000 steps): {spikes} spikes in {:.2} s = {:.2} M spikes/s (simulation included)",
+        live.as_secs_f64(),
+        spikes as f64 / live.as_secs_f64() / 1e6
+    );
+    let started = Instant::now();
+    let (_, replayed, replay) = stream(&url, &status.id, started);
+    println!(
+        "replayed stream of the same job: {replayed} spikes in {:.3} s = {:.2} M spikes/s",
+        replay.as_secs_f64(),
+        replayed as f64 / replay.as_secs_f64() / 1e6
+    );
+
+    let tiny: Job = codec::job_from_json(include_str!("../../../examples/self_exciting.json")).unwrap();
+    let started = Instant::now();
+    let ids: Vec<String> = (0..1000).map(|_| submit(&url, &tiny).id).collect();
+    let submitted = started.elapsed();
+    for id in &ids {
+        loop {
+            let text = ureq::get(&format!("{url}/v1/jobs/{id}")).call().unwrap().into_string().unwrap();
+            let status: JobStatus = codec::from_json(&text).unwrap();
+            if status.state == JobState::Completed {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+    let total = started.elapsed();
+    println!(
+        "queue: 1000 small jobs submitted in {:.2} s ({:.0} submits/s), all completed after {:.2} s ({:.0} jobs/s)",
+        submitted.as_secs_f64(),
+        1000.0 / submitted.as_secs_f64(),
+        total.as_secs_f64(),
+        1000.0 / total.as_secs_f64()
+    );
+    let _ = std::fs::remove_dir_all(&data);
+}
