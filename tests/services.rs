@@ -206,3 +206,49 @@ fn a_board_that_loses_every_datagram_fails_the_job_after_retries_with_the_reason
     let status = wait_for(&gateway2, &submitted.id, |s| s.state.is_terminal());
     assert_eq!((status.state, status.reason.as_deref(), status.attempts), (JobState::Failed, Some("does_not_fit"), 1));
 }
+
+#[test]
+fn submit_and_follow_over_zenoh_match_http() {
+    let dir = scratch("services_zenoh");
+    let (gw_port, sim_port) = (s2_e2e::free_port(), s2_e2e::free_port());
+    let gw_endpoint = format!("tcp/127.0.0.1:{gw_port}");
+    let sim_endpoint = format!("tcp/127.0.0.1:{sim_port}");
+    let (_gateway, gateway) = start_service("s2-gateway", &dir.join("gw"), &["--zenoh-listen", &gw_endpoint]);
+    let (_sim, sim) = start_service("s2-sim", &dir.join("sim"), &["--zenoh-listen", &sim_endpoint]);
+    let job = seqgen(16, 1200);
+
+    let board = s2_client::ZenohClient::connect(std::slice::from_ref(&gw_endpoint), "s2/gateway").unwrap();
+    let submitted = board.submit(&Submission { target: Target::Board, owner: "zoe".into(), job: job.clone() }).unwrap();
+    let mut streamed = Vec::new();
+    board.follow(&submitted.id, &mut |batch| streamed.push(batch)).unwrap();
+    assert_eq!(board.status(&submitted.id).unwrap().state, JobState::Completed);
+    assert_eq!(streamed.iter().map(|b| b.seq).collect::<Vec<_>>(), (0..streamed.len() as u64).collect::<Vec<_>>());
+
+    let cpu = s2_client::ZenohClient::connect(&[sim_endpoint], "s2/sim").unwrap();
+    let on_sim = cpu.submit(&Submission { target: Target::Sim, owner: "zoe".into(), job: job.clone() }).unwrap();
+    let mut from_sim = Vec::new();
+    cpu.follow(&on_sim.id, &mut |batch| from_sim.push(batch)).unwrap();
+    assert_eq!(streamed, from_sim, "board and sim spike streams over zenoh are identical");
+
+    // The same job over HTTP gives the same batches.
+    let over_http: RunResult = get(&format!("{gateway}/v1/jobs/{}/result", submitted.id));
+    assert_eq!(over_http.batches, streamed);
+    assert!(board.list().unwrap().iter().any(|s| s.id == submitted.id));
+    let error = board.submit(&Submission { target: Target::Sim, owner: String::new(), job: Job { format: 2, ..job } });
+    assert!(matches!(error, Err(s2_client::ClientError::Api(e)) if e.code == "invalid_job"));
+    let _ = sim;
+
+    // The command line over zenoh.
+    let out = run(s2().args([
+        "submit",
+        "examples/wta5.json",
+        "--target",
+        "board",
+        "--via",
+        "zenoh",
+        "--zenoh",
+        &gw_endpoint,
+        "--follow",
+    ]));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+}

@@ -11,6 +11,7 @@ pub mod per_neuron;
 pub mod results;
 pub mod service;
 pub mod validate;
+pub mod zenoh_api;
 
 pub use job::*;
 pub use per_neuron::PerNeuron;

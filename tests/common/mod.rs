@@ -93,9 +93,12 @@ pub fn start_board_emulator(extra: &[&str]) -> (Running, String) {
 /// in `data`; returns it and its URL once it listens.
 pub fn start_service(binary_name: &str, data: &Path, extra: &[&str]) -> (Running, String) {
     use std::io::BufRead;
+    // Tests that do not ask for zenoh get none, so that parallel services never share a port.
+    let zenoh: &[&str] = if extra.contains(&"--zenoh-listen") { &[] } else { &["--no-zenoh"] };
     let mut child = Command::new(binary(binary_name))
         .args(["--listen", "127.0.0.1:0", "--data"])
         .arg(data)
+        .args(zenoh)
         .args(extra)
         .env("RUST_LOG", "warn")
         .stdout(Stdio::piped())
@@ -109,4 +112,9 @@ pub fn start_service(binary_name: &str, data: &Path, extra: &[&str]) -> (Running
     let url = line.trim().rsplit("listening on ").next().expect("listen line").to_string();
     assert!(url.starts_with("http://"), "unexpected first line {line:?}");
     (running, url)
+}
+
+/// A loopback TCP port that was free a moment ago (for services that cannot bind port 0).
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
 }

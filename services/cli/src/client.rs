@@ -5,95 +5,66 @@ use crate::plot;
 use crate::run::read_job;
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
-use s2_proto::service::{ApiError, JobStatus, Submission, Target};
+use s2_client::{HttpClient, ZenohClient};
+use s2_proto::service::{JobStatus, Submission, Target};
 use s2_proto::{codec, RunResult, SpikeBatch, StreamRecord};
-use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
 
-/// A client of one service's HTTP API.
-pub struct Client {
-    pub base: String,
-}
-
-fn api_error(error: ureq::Error) -> anyhow::Error {
-    match error {
-        ureq::Error::Status(code, response) => {
-            let text = response.into_string().unwrap_or_default();
-            match serde_json::from_str::<ApiError>(&text) {
-                Ok(e) => match e.field {
-                    Some(field) => anyhow::anyhow!("{} ({code}, {}, field {field}): {}", e.code, code, e.message),
-                    None => anyhow::anyhow!("{} ({code}): {}", e.code, e.message),
-                },
-                Err(_) => anyhow::anyhow!("HTTP {code}: {text}"),
-            }
-        }
-        other => anyhow::anyhow!("{other}"),
-    }
+/// One service, over HTTP or zenoh.
+pub enum Client {
+    Http(HttpClient),
+    Zenoh(ZenohClient),
 }
 
 impl Client {
-    pub fn new(base: &str) -> Client {
-        Client { base: base.trim_end_matches('/').to_string() }
+    fn submit(&self, s: &Submission) -> Result<JobStatus> {
+        Ok(match self {
+            Client::Http(c) => c.submit(s)?,
+            Client::Zenoh(c) => c.submit(s)?,
+        })
     }
-
-    fn get_json<T: serde::de::DeserializeOwned>(&self, path: &str) -> Result<T> {
-        let response = ureq::get(&format!("{}{path}", self.base)).call().map_err(api_error)?;
-        // Results can be large: read the whole body rather than `into_string`'s 10 MB.
-        let mut text = String::new();
-        std::io::Read::read_to_string(&mut response.into_reader(), &mut text)
-            .with_context(|| format!("reading the answer to GET {path}"))?;
-        codec::from_json(&text).with_context(|| format!("decoding the answer to GET {path}"))
+    fn status(&self, id: &str) -> Result<JobStatus> {
+        Ok(match self {
+            Client::Http(c) => c.status(id)?,
+            Client::Zenoh(c) => c.status(id)?,
+        })
     }
-
-    pub fn submit(&self, submission: &Submission) -> Result<JobStatus> {
-        let text = ureq::post(&format!("{}/v1/jobs", self.base))
-            .set("content-type", "application/json")
-            .send_string(&codec::to_json(submission))
-            .map_err(api_error)?
-            .into_string()?;
-        Ok(codec::from_json(&text)?)
+    fn cancel(&self, id: &str) -> Result<JobStatus> {
+        Ok(match self {
+            Client::Http(c) => c.cancel(id)?,
+            Client::Zenoh(c) => c.cancel(id)?,
+        })
     }
-
-    pub fn status(&self, id: &str) -> Result<JobStatus> {
-        self.get_json(&format!("/v1/jobs/{id}"))
+    fn list(&self) -> Result<Vec<JobStatus>> {
+        Ok(match self {
+            Client::Http(c) => c.list()?,
+            Client::Zenoh(c) => c.list()?,
+        })
     }
-
-    pub fn list(&self) -> Result<Vec<JobStatus>> {
-        self.get_json("/v1/jobs")
-    }
-
-    pub fn cancel(&self, id: &str) -> Result<JobStatus> {
-        let text = ureq::delete(&format!("{}/v1/jobs/{id}", self.base)).call().map_err(api_error)?.into_string()?;
-        Ok(codec::from_json(&text)?)
-    }
-
-    pub fn result(&self, id: &str) -> Result<RunResult> {
-        self.get_json(&format!("/v1/jobs/{id}/result"))
-    }
-
-    /// Stream the job's spike batches from `from_seq` until it ends, calling `on_batch` for each.
-    pub fn follow(&self, id: &str, from_seq: u64, on_batch: &mut dyn FnMut(SpikeBatch) -> Result<()>) -> Result<()> {
-        let response =
-            ureq::get(&format!("{}/v1/jobs/{id}/spikes?from_seq={from_seq}", self.base)).call().map_err(api_error)?;
-        let mut expected = from_seq;
-        for line in BufReader::new(response.into_reader()).lines() {
-            let line = line.context("reading the spike stream")?;
-            if line.is_empty() {
-                continue;
-            }
-            match codec::from_json::<StreamRecord>(&line)? {
-                StreamRecord::Batch(batch) => {
-                    if batch.seq != expected {
-                        bail!("spike stream skipped from batch {expected} to {}", batch.seq);
-                    }
-                    expected += 1;
-                    on_batch(batch)?;
+    fn follow(&self, id: &str, from_seq: u64, on_batch: &mut dyn FnMut(SpikeBatch)) -> Result<()> {
+        match self {
+            Client::Http(c) => c.follow(id, from_seq, on_batch)?,
+            Client::Zenoh(c) => c.follow(id, &mut |batch| {
+                if batch.seq >= from_seq {
+                    on_batch(batch)
                 }
-                other => bail!("unexpected record in the spike stream: {other:?}"),
-            }
+            })?,
         }
         Ok(())
     }
+    /// Results travel over HTTP; over zenoh the batches are the result's spikes.
+    fn result(&self, id: &str) -> Result<RunResult> {
+        match self {
+            Client::Http(c) => Ok(c.result(id)?),
+            Client::Zenoh(_) => bail!("results are fetched over HTTP: pass --via http (or --url)"),
+        }
+    }
+}
+
+#[derive(Clone, Copy, ValueEnum, PartialEq, Eq)]
+pub enum Via {
+    Http,
+    Zenoh,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -113,23 +84,38 @@ impl From<TargetArg> for Target {
     }
 }
 
-/// Which service to talk to.
+/// Which service to talk to, and how.
 #[derive(Args, Clone)]
 pub struct ServiceArgs {
     /// Service URL (default: $S2_URL, else the gateway at http://127.0.0.1:8080, or the simulation
     /// service at http://127.0.0.1:8081 for `--target sim`).
     #[arg(long)]
     url: Option<String>,
+    /// Talk HTTP or zenoh.
+    #[arg(long, value_enum, default_value_t = Via::Http)]
+    via: Via,
+    /// zenoh endpoint of the service (default tcp/127.0.0.1:7447, or :7448 for `--target sim`).
+    #[arg(long)]
+    zenoh: Option<String>,
+    /// zenoh key prefix of the service (default s2/gateway, or s2/sim for `--target sim`).
+    #[arg(long)]
+    zenoh_prefix: Option<String>,
 }
 
 impl ServiceArgs {
-    fn client(&self, target: Option<Target>) -> Client {
-        let default = match target {
-            Some(Target::Sim) => "http://127.0.0.1:8081",
-            _ => "http://127.0.0.1:8080",
-        };
+    fn client(&self, target: Option<Target>) -> Result<Client> {
+        let sim = target == Some(Target::Sim);
+        if self.via == Via::Zenoh {
+            let endpoint = self
+                .zenoh
+                .clone()
+                .unwrap_or_else(|| if sim { "tcp/127.0.0.1:7448" } else { "tcp/127.0.0.1:7447" }.into());
+            let prefix = self.zenoh_prefix.clone().unwrap_or_else(|| if sim { "s2/sim" } else { "s2/gateway" }.into());
+            return Ok(Client::Zenoh(ZenohClient::connect(&[endpoint], &prefix)?));
+        }
+        let default = if sim { "http://127.0.0.1:8081" } else { "http://127.0.0.1:8080" };
         let url = self.url.clone().or_else(|| std::env::var("S2_URL").ok()).unwrap_or_else(|| default.into());
-        Client::new(&url)
+        Ok(Client::Http(HttpClient::new(&url)))
     }
 }
 
@@ -204,7 +190,7 @@ fn describe(s: &JobStatus) -> String {
 pub fn submit(args: &SubmitArgs) -> Result<()> {
     let job = read_job(&args.job)?;
     let target: Target = args.target.into();
-    let client = args.service.client(Some(target));
+    let client = args.service.client(Some(target))?;
     let status = client.submit(&Submission { target, owner: args.owner.clone(), job })?;
     say!("{}", status.id);
     if !args.follow {
@@ -215,7 +201,6 @@ pub fn submit(args: &SubmitArgs) -> Result<()> {
     client.follow(&status.id, 0, &mut |batch| {
         spikes += batch.spikes.len();
         eprint!("\r{} of {steps} steps, {spikes} spikes   ", batch.step_end);
-        Ok(())
     })?;
     eprintln!();
     let end = client.status(&status.id)?;
@@ -231,7 +216,7 @@ pub fn submit(args: &SubmitArgs) -> Result<()> {
 }
 
 pub fn status(args: &IdArgs) -> Result<()> {
-    let s = args.service.client(None).status(&args.id)?;
+    let s = args.service.client(None)?.status(&args.id)?;
     say!("{}", describe(&s));
     for t in &s.history {
         say!("  {:<9} at {} ms", t.state.name(), t.at_ms);
@@ -240,26 +225,25 @@ pub fn status(args: &IdArgs) -> Result<()> {
 }
 
 pub fn cancel(args: &IdArgs) -> Result<()> {
-    say!("{}", describe(&args.service.client(None).cancel(&args.id)?));
+    say!("{}", describe(&args.service.client(None)?.cancel(&args.id)?));
     Ok(())
 }
 
 pub fn queue(args: &QueueArgs) -> Result<()> {
-    for s in args.service.client(None).list()? {
+    for s in args.service.client(None)?.list()? {
         say!("{}", describe(&s));
     }
     Ok(())
 }
 
 pub fn spikes(args: &SpikesArgs) -> Result<()> {
-    args.service.client(None).follow(&args.id, args.from_seq, &mut |batch| {
+    args.service.client(None)?.follow(&args.id, args.from_seq, &mut |batch| {
         say!("{}", codec::to_json(&StreamRecord::Batch(batch)));
-        Ok(())
     })
 }
 
 pub fn result(args: &ResultArgs) -> Result<()> {
-    let result = args.service.client(None).result(&args.id)?;
+    let result = args.service.client(None)?.result(&args.id)?;
     match &args.out {
         Some(path) => {
             std::fs::write(path, codec::to_json(&result)).with_context(|| format!("writing {}", path.display()))?

@@ -3,12 +3,12 @@
 //! spikes streamed back, a polar plot written, per-phase times printed, and the verdict on
 //! whether board and CPU twin agree bit for bit.
 
-use crate::client::Client;
 use crate::plot;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use s2_board::mapper::MapOptions;
 use s2_board::server::{spawn, Faults};
+use s2_client::HttpClient as Client;
 use s2_gateway::runner::{BoardRunner, Runner, SimRunner};
 use s2_gateway::service::Service;
 use s2_gateway::store::Store;
@@ -58,10 +58,7 @@ fn phase_times(status: &JobStatus) -> String {
 fn follow(client: &Client, submission: &Submission, label: &str) -> Result<(JobStatus, RunResult)> {
     let status = client.submit(submission)?;
     let mut spikes = 0;
-    client.follow(&status.id, 0, &mut |batch| {
-        spikes += batch.spikes.len();
-        Ok(())
-    })?;
+    client.follow(&status.id, 0, &mut |batch| spikes += batch.spikes.len())?;
     let end = client.status(&status.id)?;
     if end.state != JobState::Completed {
         bail!("{label} job {} ended {}: {}", end.id, end.state.name(), end.message.unwrap_or_default());

@@ -21,6 +21,12 @@ pub struct Config {
     pub tick_us: Option<u64>,
     /// Simulation service: jobs run at once.
     pub workers: Option<usize>,
+    /// zenoh endpoints to listen on, e.g. `["tcp/127.0.0.1:7447"]`; `[]` turns zenoh off.
+    pub zenoh_listen: Option<Vec<String>>,
+    /// zenoh endpoints to connect to (a router, other peers).
+    pub zenoh_connect: Option<Vec<String>>,
+    /// Prefix of the service's zenoh key expressions, e.g. `s2/gateway`.
+    pub zenoh_prefix: Option<String>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -47,6 +53,9 @@ impl Config {
             stored_stimulus: flags.stored_stimulus.or(self.stored_stimulus),
             tick_us: flags.tick_us.or(self.tick_us),
             workers: flags.workers.or(self.workers),
+            zenoh_listen: flags.zenoh_listen.or(self.zenoh_listen),
+            zenoh_connect: flags.zenoh_connect.or(self.zenoh_connect),
+            zenoh_prefix: flags.zenoh_prefix.or(self.zenoh_prefix),
         }
     }
 }

@@ -7,6 +7,7 @@ pub mod http;
 pub mod runner;
 pub mod service;
 pub mod store;
+pub mod zenoh_api;
 
 use std::net::SocketAddr;
 use std::sync::Arc;
@@ -58,4 +59,62 @@ pub fn exit_code(outcome: anyhow::Result<()>) -> std::process::ExitCode {
             std::process::ExitCode::FAILURE
         }
     }
+}
+
+/// Command-line flags of the zenoh API, shared by both services.
+#[derive(clap::Args, Debug, Clone)]
+pub struct ZenohFlags {
+    /// zenoh endpoint to listen on (repeatable) [default: tcp/127.0.0.1 on the service's port].
+    #[arg(long)]
+    pub zenoh_listen: Vec<String>,
+    /// zenoh endpoint to connect to (repeatable), e.g. a router.
+    #[arg(long)]
+    pub zenoh_connect: Vec<String>,
+    /// Prefix of the service's key expressions.
+    #[arg(long)]
+    pub zenoh_prefix: Option<String>,
+    /// Serve no zenoh API.
+    #[arg(long)]
+    pub no_zenoh: bool,
+}
+
+impl ZenohFlags {
+    /// The flags as configuration overrides.
+    pub fn overrides(&self) -> config::Config {
+        config::Config {
+            zenoh_listen: if self.no_zenoh {
+                Some(Vec::new())
+            } else {
+                (!self.zenoh_listen.is_empty()).then(|| self.zenoh_listen.clone())
+            },
+            zenoh_connect: (!self.zenoh_connect.is_empty()).then(|| self.zenoh_connect.clone()),
+            zenoh_prefix: self.zenoh_prefix.clone(),
+            ..config::Config::default()
+        }
+    }
+}
+
+/// Open the zenoh session of `config` and serve the zenoh API on it in the background; nothing
+/// when the configuration listens and connects nowhere.
+pub async fn start_zenoh(
+    service: Arc<service::Service>,
+    config: &config::Config,
+    default_listen: &str,
+    default_prefix: &str,
+) -> anyhow::Result<()> {
+    let listen = config.zenoh_listen.clone().unwrap_or_else(|| vec![default_listen.to_string()]);
+    let connect = config.zenoh_connect.clone().unwrap_or_default();
+    if listen.is_empty() && connect.is_empty() {
+        return Ok(());
+    }
+    let prefix = config.zenoh_prefix.clone().unwrap_or_else(|| default_prefix.to_string());
+    let session =
+        zenoh::open(zenoh_api::config(&listen, &connect)?).await.map_err(|e| anyhow::anyhow!("opening zenoh: {e}"))?;
+    tracing::info!(?listen, ?connect, %prefix, "zenoh session open");
+    tokio::spawn(async move {
+        if let Err(error) = zenoh_api::serve(service, session, prefix).await {
+            tracing::error!(%error, "zenoh API stopped");
+        }
+    });
+    Ok(())
 }

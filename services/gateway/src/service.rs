@@ -30,6 +30,14 @@ pub enum CancelError {
     Store(#[from] StoreError),
 }
 
+/// What the service tells its observers (the zenoh API publishes these).
+pub enum Event<'a> {
+    Batch(&'a str, &'a SpikeBatch),
+    State(&'a JobStatus),
+}
+
+type Tap = Box<dyn Fn(Event) + Send + Sync>;
+
 pub struct Service {
     pub name: String,
     pub store: Store,
@@ -42,6 +50,7 @@ pub struct Service {
     pub changes: tokio::sync::watch::Sender<u64>,
     next_id: AtomicU64,
     shutdown: AtomicBool,
+    tap: std::sync::OnceLock<Tap>,
 }
 
 impl Service {
@@ -57,6 +66,7 @@ impl Service {
             changes: tokio::sync::watch::channel(0).0,
             next_id: AtomicU64::new(0),
             shutdown: AtomicBool::new(false),
+            tap: std::sync::OnceLock::new(),
         })
     }
 
@@ -66,6 +76,21 @@ impl Service {
 
     fn changed(&self) {
         self.changes.send_modify(|n| *n += 1);
+    }
+
+    /// Observe batches and state changes (set once).
+    pub fn set_tap(&self, tap: Tap) {
+        let _ = self.tap.set(tap);
+    }
+
+    /// A job's state changed: wake streams and tell the observer.
+    fn job_changed(&self, id: &str) {
+        self.changed();
+        if let Some(tap) = self.tap.get() {
+            if let Ok(Some(status)) = self.store.status(id) {
+                tap(Event::State(&status));
+            }
+        }
     }
 
     /// Validate and store a job; it is durable when this returns.
@@ -79,7 +104,7 @@ impl Service {
         let (lock, condvar) = &self.work;
         *lock.lock().unwrap() += 1;
         condvar.notify_all();
-        self.changed();
+        self.job_changed(&id);
         Ok(id)
     }
 
@@ -93,7 +118,7 @@ impl Service {
         } else if let Some(flag) = self.cancels.lock().unwrap().get(id) {
             flag.store(true, Ordering::SeqCst);
         }
-        self.changed();
+        self.job_changed(id);
         self.store.status(id)?.ok_or_else(|| CancelError::NotFound(id.into()))
     }
 
@@ -166,7 +191,7 @@ impl Service {
         if let Err(error) = stored {
             tracing::error!(%error, "recording the outcome");
         }
-        self.changed();
+        self.job_changed(&id);
     }
 }
 
@@ -186,7 +211,7 @@ impl Progress for Report<'_> {
         if let Err(error) = self.service.store.transition(self.id, state, None, None) {
             tracing::error!(%error, "recording a phase");
         }
-        self.service.changed();
+        self.service.job_changed(self.id);
     }
 
     fn batch(&mut self, batch: &SpikeBatch) {
@@ -194,6 +219,9 @@ impl Progress for Report<'_> {
             tracing::error!(%error, "storing a batch");
         }
         self.service.changed();
+        if let Some(tap) = self.service.tap.get() {
+            tap(Event::Batch(self.id, batch));
+        }
     }
 
     fn cancelled(&self) -> bool {

@@ -35,6 +35,8 @@ struct Args {
     /// Pace board ticks to this many microseconds (default: free-running).
     #[arg(long)]
     tick_us: Option<u64>,
+    #[command(flatten)]
+    zenoh: s2_gateway::ZenohFlags,
 }
 
 fn main() -> std::process::ExitCode {
@@ -54,7 +56,7 @@ async fn run() -> anyhow::Result<()> {
         board: args.board,
         stored_stimulus: args.stored_stimulus.then_some(true),
         tick_us: args.tick_us,
-        workers: None,
+        ..args.zenoh.overrides()
     });
     let (addr, _emulator) = match config.board {
         Some(addr) => (addr, None),
@@ -65,7 +67,7 @@ async fn run() -> anyhow::Result<()> {
             (emulator.addr(), Some(emulator))
         }
     };
-    let data = config.data.unwrap_or_else(|| PathBuf::from("data"));
+    let data = config.data.clone().unwrap_or_else(|| PathBuf::from("data"));
     let store = Store::open(&data.join("gateway.sqlite")).context("opening the job store")?;
     let board: Arc<dyn Runner> = Arc::new(BoardRunner {
         addr,
@@ -86,5 +88,6 @@ async fn run() -> anyhow::Result<()> {
     if !requeued.is_empty() {
         tracing::info!(jobs = ?requeued, "requeued jobs interrupted by the last shutdown");
     }
+    s2_gateway::start_zenoh(service.clone(), &config, "tcp/127.0.0.1:7447", "s2/gateway").await?;
     s2_gateway::serve(service, config.listen.unwrap_or_else(|| "127.0.0.1:8080".parse().unwrap())).await
 }

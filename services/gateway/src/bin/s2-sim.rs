@@ -30,6 +30,8 @@ struct Args {
     /// Jobs run at once (default: the number of cores).
     #[arg(long)]
     workers: Option<usize>,
+    #[command(flatten)]
+    zenoh: s2_gateway::ZenohFlags,
 }
 
 fn main() -> std::process::ExitCode {
@@ -43,9 +45,13 @@ async fn run() -> anyhow::Result<()> {
         Some(path) => Config::load(path)?,
         None => Config::default(),
     };
-    let config =
-        file.overridden_by(Config { listen: args.listen, data: args.data, workers: args.workers, ..Config::default() });
-    let data = config.data.unwrap_or_else(|| PathBuf::from("data"));
+    let config = file.overridden_by(Config {
+        listen: args.listen,
+        data: args.data,
+        workers: args.workers,
+        ..args.zenoh.overrides()
+    });
+    let data = config.data.clone().unwrap_or_else(|| PathBuf::from("data"));
     let store = Store::open(&data.join("sim.sqlite")).context("opening the job store")?;
     let workers = config.workers.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
     let runners: Vec<(Arc<dyn Runner>, Vec<Target>)> =
@@ -55,5 +61,6 @@ async fn run() -> anyhow::Result<()> {
     if !requeued.is_empty() {
         tracing::info!(jobs = ?requeued, "requeued jobs interrupted by the last shutdown");
     }
+    s2_gateway::start_zenoh(service.clone(), &config, "tcp/127.0.0.1:7448", "s2/sim").await?;
     s2_gateway::serve(service, config.listen.unwrap_or_else(|| "127.0.0.1:8081".parse().unwrap())).await
 }

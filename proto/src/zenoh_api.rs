@@ -1,0 +1,13 @@
+//! Payloads of the services' zenoh API (postcard-encoded); the key expressions are listed in
+//! `services/gateway/ZENOH_API.md`. Only types live here, so robots need no zenoh to decode them.
+
+use crate::service::{ApiError, JobStatus};
+use serde::{Deserialize, Serialize};
+
+/// The reply to a zenoh query of a service.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum Answer {
+    Job(JobStatus),
+    Jobs(Vec<JobStatus>),
+    Error(ApiError),
+}

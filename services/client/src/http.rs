@@ -1,0 +1,93 @@
+//! The HTTP API client.
+
+use crate::ClientError;
+use s2_proto::service::{ApiError, JobStatus, Submission};
+use s2_proto::{codec, RunResult, SpikeBatch, StreamRecord};
+use std::io::{BufRead, BufReader, Read};
+
+/// A client of one service's HTTP API, e.g. `HttpClient::new("http://127.0.0.1:8080")`.
+pub struct HttpClient {
+    pub base: String,
+}
+
+fn failure(error: ureq::Error) -> ClientError {
+    match error {
+        ureq::Error::Status(code, response) => {
+            let text = response.into_string().unwrap_or_default();
+            match serde_json::from_str::<ApiError>(&text) {
+                Ok(e) => ClientError::Api(e),
+                Err(_) => ClientError::Transport(format!("HTTP {code}: {text}")),
+            }
+        }
+        other => ClientError::Transport(other.to_string()),
+    }
+}
+
+fn body(response: ureq::Response) -> Result<String, ClientError> {
+    // Results can be large: read the whole body rather than `into_string`'s 10 MB.
+    let mut text = String::new();
+    response.into_reader().read_to_string(&mut text).map_err(|e| ClientError::Transport(e.to_string()))?;
+    Ok(text)
+}
+
+fn decode<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, ClientError> {
+    codec::from_json(text).map_err(|e| ClientError::Decode(e.to_string()))
+}
+
+impl HttpClient {
+    pub fn new(base: &str) -> HttpClient {
+        HttpClient { base: base.trim_end_matches('/').to_string() }
+    }
+
+    fn get<T: serde::de::DeserializeOwned>(&self, path: &str) -> Result<T, ClientError> {
+        decode(&body(ureq::get(&format!("{}{path}", self.base)).call().map_err(failure)?)?)
+    }
+
+    pub fn submit(&self, submission: &Submission) -> Result<JobStatus, ClientError> {
+        let response = ureq::post(&format!("{}/v1/jobs", self.base))
+            .set("content-type", "application/json")
+            .send_string(&codec::to_json(submission))
+            .map_err(failure)?;
+        decode(&body(response)?)
+    }
+
+    pub fn status(&self, id: &str) -> Result<JobStatus, ClientError> {
+        self.get(&format!("/v1/jobs/{id}"))
+    }
+
+    pub fn list(&self) -> Result<Vec<JobStatus>, ClientError> {
+        self.get("/v1/jobs")
+    }
+
+    pub fn cancel(&self, id: &str) -> Result<JobStatus, ClientError> {
+        decode(&body(ureq::delete(&format!("{}/v1/jobs/{id}", self.base)).call().map_err(failure)?)?)
+    }
+
+    pub fn result(&self, id: &str) -> Result<RunResult, ClientError> {
+        self.get(&format!("/v1/jobs/{id}/result"))
+    }
+
+    /// Stream the job's spike batches from `from_seq` until it ends, checking the sequence.
+    pub fn follow(&self, id: &str, from_seq: u64, on_batch: &mut dyn FnMut(SpikeBatch)) -> Result<(), ClientError> {
+        let response =
+            ureq::get(&format!("{}/v1/jobs/{id}/spikes?from_seq={from_seq}", self.base)).call().map_err(failure)?;
+        let mut expected = from_seq;
+        for line in BufReader::new(response.into_reader()).lines() {
+            let line = line.map_err(|e| ClientError::Transport(e.to_string()))?;
+            if line.is_empty() {
+                continue;
+            }
+            match decode::<StreamRecord>(&line)? {
+                StreamRecord::Batch(batch) => {
+                    if batch.seq != expected {
+                        return Err(ClientError::Gap { expected, got: batch.seq });
+                    }
+                    expected += 1;
+                    on_batch(batch);
+                }
+                other => return Err(ClientError::Decode(format!("unexpected record {other:?}"))),
+            }
+        }
+        Ok(())
+    }
+}

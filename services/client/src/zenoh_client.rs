@@ -1,0 +1,147 @@
+//! The zenoh API client (key expressions in `services/gateway/ZENOH_API.md`).
+
+use crate::ClientError;
+use s2_proto::service::{JobStatus, Submission};
+use s2_proto::zenoh_api::Answer;
+use s2_proto::{codec, SpikeBatch};
+use std::time::{Duration, Instant};
+use zenoh::Wait;
+
+/// A client of one service's zenoh API, e.g. prefix `s2/gateway`.
+pub struct ZenohClient {
+    session: zenoh::Session,
+    prefix: String,
+    pub timeout: Duration,
+}
+
+fn transport(e: impl std::fmt::Display) -> ClientError {
+    ClientError::Transport(e.to_string())
+}
+
+impl ZenohClient {
+    /// Open a peer session that connects to `endpoints` only (multicast scouting off) and wait
+    /// until the service's liveliness token is visible.
+    pub fn connect(endpoints: &[String], prefix: &str) -> Result<ZenohClient, ClientError> {
+        let mut c = zenoh::Config::default();
+        let list = serde_json::to_string(endpoints).expect("strings serialise");
+        c.insert_json5("mode", r#""peer""#).map_err(transport)?;
+        c.insert_json5("scouting/multicast/enabled", "false").map_err(transport)?;
+        c.insert_json5("listen/endpoints", "[]").map_err(transport)?;
+        c.insert_json5("connect/endpoints", &list).map_err(transport)?;
+        let session = zenoh::open(c).wait().map_err(transport)?;
+        let client =
+            ZenohClient { session, prefix: prefix.trim_end_matches('/').to_string(), timeout: Duration::from_secs(10) };
+        let deadline = Instant::now() + client.timeout;
+        loop {
+            let replies =
+                client.session.liveliness().get(format!("{}/alive", client.prefix)).wait().map_err(transport)?;
+            if replies.recv().is_ok() {
+                return Ok(client);
+            }
+            if Instant::now() > deadline {
+                return Err(ClientError::Transport(format!(
+                    "no service alive at {}/alive via {endpoints:?}",
+                    client.prefix
+                )));
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    fn ask(&self, key: String, payload: Vec<u8>) -> Result<Vec<Vec<u8>>, ClientError> {
+        let replies = self
+            .session
+            .get(key)
+            .payload(payload)
+            .consolidation(zenoh::query::ConsolidationMode::None)
+            .timeout(self.timeout)
+            .wait()
+            .map_err(transport)?;
+        let mut out = Vec::new();
+        while let Ok(reply) = replies.recv() {
+            match reply.result() {
+                Ok(sample) => out.push(sample.payload().to_bytes().into_owned()),
+                Err(e) => return Err(ClientError::Transport(format!("{:?}", e.payload().try_to_string()))),
+            }
+        }
+        Ok(out)
+    }
+
+    fn answer(&self, key: String, payload: Vec<u8>) -> Result<Answer, ClientError> {
+        let replies = self.ask(key.clone(), payload)?;
+        let first = replies.first().ok_or_else(|| ClientError::Transport(format!("no answer from {key}")))?;
+        match codec::from_postcard::<Answer>(first).map_err(|e| ClientError::Decode(e.to_string()))? {
+            Answer::Error(e) => Err(ClientError::Api(e)),
+            other => Ok(other),
+        }
+    }
+
+    fn job(&self, key: String, payload: Vec<u8>) -> Result<JobStatus, ClientError> {
+        match self.answer(key, payload)? {
+            Answer::Job(status) => Ok(status),
+            other => Err(ClientError::Decode(format!("expected a job, got {other:?}"))),
+        }
+    }
+
+    pub fn submit(&self, submission: &Submission) -> Result<JobStatus, ClientError> {
+        self.job(format!("{}/submit", self.prefix), codec::to_postcard(submission))
+    }
+
+    pub fn status(&self, id: &str) -> Result<JobStatus, ClientError> {
+        self.job(format!("{}/jobs/{id}/status", self.prefix), Vec::new())
+    }
+
+    pub fn cancel(&self, id: &str) -> Result<JobStatus, ClientError> {
+        self.job(format!("{}/jobs/{id}/cancel", self.prefix), Vec::new())
+    }
+
+    pub fn list(&self) -> Result<Vec<JobStatus>, ClientError> {
+        match self.answer(format!("{}/jobs", self.prefix), Vec::new())? {
+            Answer::Jobs(list) => Ok(list),
+            other => Err(ClientError::Decode(format!("expected a job list, got {other:?}"))),
+        }
+    }
+
+    /// Stored batches from `from_seq`, by query.
+    pub fn batches(&self, id: &str, from_seq: u64) -> Result<Vec<SpikeBatch>, ClientError> {
+        self.ask(format!("{}/jobs/{id}/batches", self.prefix), codec::to_postcard(&from_seq))?
+            .iter()
+            .map(|bytes| codec::from_postcard(bytes).map_err(|e| ClientError::Decode(e.to_string())))
+            .collect()
+    }
+
+    /// Every spike batch of the job, in order, until it ends: live publications, with anything
+    /// published before the subscription or lost on the way fetched by query (gaps are detected
+    /// by sequence number).
+    pub fn follow(&self, id: &str, on_batch: &mut dyn FnMut(SpikeBatch)) -> Result<(), ClientError> {
+        let spikes =
+            self.session.declare_subscriber(format!("{}/jobs/{id}/spikes", self.prefix)).wait().map_err(transport)?;
+        let mut next = 0u64;
+        let mut deliver = |batch: SpikeBatch, next: &mut u64| {
+            if batch.seq == *next {
+                *next += 1;
+                on_batch(batch);
+            }
+        };
+        loop {
+            for batch in self.batches(id, next)? {
+                deliver(batch, &mut next);
+            }
+            if self.status(id)?.state.is_terminal() {
+                for batch in self.batches(id, next)? {
+                    deliver(batch, &mut next);
+                }
+                return Ok(());
+            }
+            // Live batches until one is out of order or a pause suggests the job may have ended.
+            while let Ok(Some(sample)) = spikes.recv_timeout(Duration::from_millis(200)) {
+                let batch: SpikeBatch = codec::from_postcard(&sample.payload().to_bytes())
+                    .map_err(|e| ClientError::Decode(e.to_string()))?;
+                if batch.seq != next {
+                    break;
+                }
+                deliver(batch, &mut next);
+            }
+        }
+    }
+}
