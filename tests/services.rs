@@ -252,3 +252,47 @@ fn submit_and_follow_over_zenoh_match_http() {
     ]));
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
 }
+
+#[test]
+fn every_documented_route_is_served_and_sse_and_size_limits_work() {
+    let dir = scratch("services_routes");
+    let (_sim, sim) = start_service("s2-sim", &dir.join("sim"), &[]);
+    let job = post(&sim, &Submission { target: Target::Sim, owner: String::new(), job: seqgen(5, 300) }).unwrap();
+    wait_for(&sim, &job.id, |s| s.state == JobState::Completed);
+    let doc: serde_json::Value = get(&format!("{sim}/v1/openapi.json"));
+    let paths = doc["paths"].as_object().unwrap();
+    assert!(paths.len() >= 8);
+    for (path, methods) in paths {
+        for method in methods.as_object().unwrap().keys() {
+            let url = format!("{sim}{}", path.replace("{id}", &job.id));
+            let answer = match method.as_str() {
+                "get" => ureq::get(&url).call(),
+                "delete" => ureq::delete(&url).call(),
+                "post" => ureq::post(&url).send_string("{}"),
+                other => panic!("unexpected method {other}"),
+            };
+            // Any answer but an unknown route: handled errors carry a JSON body.
+            match answer {
+                Ok(_) => {}
+                Err(ureq::Error::Status(code, response)) => {
+                    let body = response.into_string().unwrap();
+                    assert!(code != 405 && body.contains("\"code\""), "{method} {path}: {code} {body}");
+                }
+                Err(e) => panic!("{method} {path}: {e}"),
+            }
+        }
+    }
+    // Server-sent events on request.
+    let response =
+        ureq::get(&format!("{sim}/v1/jobs/{}/spikes", job.id)).set("accept", "text/event-stream").call().unwrap();
+    assert_eq!(response.content_type(), "text/event-stream");
+    let text = response.into_string().unwrap();
+    assert!(text.starts_with("event: batch\ndata: {\"type\":\"batch\",\"seq\":0"), "{}", &text[..80.min(text.len())]);
+    assert_eq!(text.matches("event: batch").count(), 3);
+    // Oversized bodies are refused with a JSON error.
+    let huge = "x".repeat(17 << 20);
+    match ureq::post(&format!("{sim}/v1/jobs")).send_string(&huge) {
+        Err(ureq::Error::Status(413, r)) => assert!(r.into_string().unwrap().contains("too_large")),
+        other => panic!("expected 413, got {:?}", other.map(|r| r.status())),
+    }
+}

@@ -198,9 +198,17 @@ pub fn submit(args: &SubmitArgs) -> Result<()> {
     }
     let steps = status.steps;
     let mut spikes = 0usize;
+    let (mut phase, mut asked) = (status.state, std::time::Instant::now());
     client.follow(&status.id, 0, &mut |batch| {
         spikes += batch.spikes.len();
-        eprint!("\r{} of {steps} steps, {spikes} spikes   ", batch.step_end);
+        // The phase comes from the status, asked at most five times a second.
+        if asked.elapsed() > std::time::Duration::from_millis(200) {
+            asked = std::time::Instant::now();
+            if let Ok(s) = client.status(&status.id) {
+                phase = s.state;
+            }
+        }
+        eprint!("\r{:<8} {} of {steps} steps, {spikes} spikes   ", phase.name(), batch.step_end);
     })?;
     eprintln!();
     let end = client.status(&status.id)?;

@@ -133,8 +133,8 @@ impl ZenohClient {
                 }
                 return Ok(());
             }
-            // Live batches until one is out of order or a pause suggests the job may have ended.
-            while let Ok(Some(sample)) = spikes.recv_timeout(Duration::from_millis(200)) {
+            // Live batches until one is out of order or a short pause; then check by query.
+            while let Ok(Some(sample)) = spikes.recv_timeout(Duration::from_millis(25)) {
                 let batch: SpikeBatch = codec::from_postcard(&sample.payload().to_bytes())
                     .map_err(|e| ClientError::Decode(e.to_string()))?;
                 if batch.seq != next {

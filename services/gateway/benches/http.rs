@@ -52,6 +52,10 @@ fn main() {
     service.start().unwrap();
     let listener = runtime.block_on(tokio::net::TcpListener::bind("127.0.0.1:0")).unwrap();
     let url = format!("http://{}", listener.local_addr().unwrap());
+    let zenoh_port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let endpoint = format!("tcp/127.0.0.1:{zenoh_port}");
+    let config = s2_gateway::config::Config { zenoh_listen: Some(vec![endpoint.clone()]), ..Default::default() };
+    runtime.block_on(s2_gateway::start_zenoh(service.clone(), &config, &endpoint, "s2/bench")).unwrap();
     runtime.spawn(s2_gateway::serve_on(service, listener, std::future::pending()));
 
     let small: Job = codec::job_from_json(include_str!("../../../examples/wta5.json")).unwrap();
@@ -82,6 +86,26 @@ fn main() {
     let (_, replayed, replay) = stream(&url, &status.id, started);
     println!(
         "replayed stream of the same job: {replayed} spikes in {:.3} s = {:.2} M spikes/s",
+        replay.as_secs_f64(),
+        replayed as f64 / replay.as_secs_f64() / 1e6
+    );
+
+    let zenoh = s2_client::ZenohClient::connect(&[endpoint], "s2/bench").unwrap();
+    let started = Instant::now();
+    let status = zenoh.submit(&Submission { target: Target::Sim, owner: "bench".into(), job: big.clone() }).unwrap();
+    let mut live_spikes = 0;
+    zenoh.follow(&status.id, &mut |batch| live_spikes += batch.spikes.len()).unwrap();
+    let live = started.elapsed();
+    println!(
+        "zenoh subscriber, live (same job): {live_spikes} spikes in {:.2} s = {:.2} M spikes/s (simulation included)",
+        live.as_secs_f64(),
+        live_spikes as f64 / live.as_secs_f64() / 1e6
+    );
+    let started = Instant::now();
+    let replayed: usize = zenoh.batches(&status.id, 0).unwrap().iter().map(|b| b.spikes.len()).sum();
+    let replay = started.elapsed();
+    println!(
+        "zenoh, stored batches by query: {replayed} spikes in {:.3} s = {:.2} M spikes/s",
         replay.as_secs_f64(),
         replayed as f64 / replay.as_secs_f64() / 1e6
     );

@@ -15,17 +15,72 @@ use std::sync::Arc;
 /// Largest accepted request body.
 pub const MAX_BODY: usize = 16 << 20;
 
+/// Requests other than spike streams get this long.
+pub const REQUEST_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(30);
+
+/// Method, path, summary, and the answers (status, description) a route can give.
+pub type Route = (&'static str, &'static str, &'static str, &'static [(u16, &'static str)]);
+
+/// Every route: method, path, summary, and the answers it can give. The OpenAPI document is
+/// generated from this table, and a test checks that the router serves each entry.
+pub const API: &[Route] = &[
+    ("get", "/healthz", "Liveness probe", &[(200, "ok")]),
+    ("get", "/metrics", "Prometheus metrics: jobs by state", &[(200, "text exposition format")]),
+    ("get", "/v1/openapi.json", "This document", &[(200, "OpenAPI 3.1")]),
+    ("get", "/v1/board", "The service: targets it runs, chip limits, queue", &[(200, "service description")]),
+    ("post", "/v1/jobs", "Submit a job: a Submission as JSON, or postcard with content-type application/x-postcard", &[(201, "JobStatus, durable"), (400, "ApiError: invalid_job (with field), wrong_target, bad_request"), (413, "ApiError: too_large")]),
+    ("get", "/v1/jobs", "Jobs, oldest first; filters ?owner= and ?state=", &[(200, "JobStatus[]"), (400, "ApiError: unknown state")]),
+    ("get", "/v1/jobs/{id}", "A job's state, reason, attempts and history", &[(200, "JobStatus"), (404, "ApiError: not_found")]),
+    ("delete", "/v1/jobs/{id}", "Cancel a queued or running job", &[(200, "JobStatus"), (404, "ApiError: not_found"), (409, "ApiError: already_ended")]),
+    ("get", "/v1/jobs/{id}/spikes", "Spike batches from ?from_seq=, stored then live, until the job ends: NDJSON StreamRecord::Batch lines, or SSE with Accept: text/event-stream", &[(200, "stream"), (404, "ApiError: not_found")]),
+    ("get", "/v1/jobs/{id}/result", "A completed job's RunResult", &[(200, "RunResult"), (404, "ApiError: not_found"), (409, "ApiError: not_completed")]),
+];
+
+/// The OpenAPI document of [`API`].
+pub fn openapi() -> serde_json::Value {
+    let mut paths = serde_json::Map::new();
+    for (method, path, summary, answers) in API {
+        let responses: serde_json::Map<String, serde_json::Value> =
+            answers.iter().map(|(code, what)| (code.to_string(), serde_json::json!({ "description": what }))).collect();
+        let parameters: Vec<serde_json::Value> = path
+            .contains("{id}")
+            .then(|| serde_json::json!({"name": "id", "in": "path", "required": true, "schema": {"type": "string"}}))
+            .into_iter()
+            .collect();
+        let entry = paths.entry(path.to_string()).or_insert_with(|| serde_json::json!({}));
+        entry[*method] = serde_json::json!({ "summary": summary, "parameters": parameters, "responses": responses });
+    }
+    serde_json::json!({
+        "openapi": "3.1.0",
+        "info": { "title": "s2gate job service", "version": env!("CARGO_PKG_VERSION") },
+        "paths": paths,
+    })
+}
+
 pub fn router(service: Arc<Service>) -> Router {
     Router::new()
         .route("/healthz", get(|| async { "ok\n" }))
         .route("/metrics", get(metrics))
+        .route("/v1/openapi.json", get(|| async { Json(openapi()) }))
         .route("/v1/board", get(board))
         .route("/v1/jobs", get(list).post(submit))
         .route("/v1/jobs/{id}", get(status).delete(cancel))
         .route("/v1/jobs/{id}/spikes", get(spikes))
         .route("/v1/jobs/{id}/result", get(result))
-        .layer(DefaultBodyLimit::max(MAX_BODY))
+        .layer(axum::middleware::from_fn(time_limit))
+        .layer(DefaultBodyLimit::disable())
         .with_state(service)
+}
+
+/// Bound every request but the spike streams, which last as long as their job.
+async fn time_limit(request: axum::extract::Request, next: axum::middleware::Next) -> Response {
+    if request.uri().path().ends_with("/spikes") {
+        return next.run(request).await;
+    }
+    match tokio::time::timeout(REQUEST_TIMEOUT, next.run(request)).await {
+        Ok(response) => response,
+        Err(_) => error(StatusCode::REQUEST_TIMEOUT, "timeout", format!("no answer within {REQUEST_TIMEOUT:?}"), None),
+    }
 }
 
 fn error(status: StatusCode, code: &str, message: impl Into<String>, field: Option<String>) -> Response {
@@ -40,7 +95,18 @@ fn not_found(id: &str) -> Response {
     error(StatusCode::NOT_FOUND, "not_found", format!("no job {id}"), None)
 }
 
-async fn submit(State(service): State<Arc<Service>>, headers: HeaderMap, body: Bytes) -> Response {
+async fn submit(State(service): State<Arc<Service>>, headers: HeaderMap, body: Body) -> Response {
+    let body: Bytes = match axum::body::to_bytes(body, MAX_BODY).await {
+        Ok(bytes) => bytes,
+        Err(_) => {
+            return error(
+                StatusCode::PAYLOAD_TOO_LARGE,
+                "too_large",
+                format!("the request body is larger than {MAX_BODY} bytes"),
+                None,
+            )
+        }
+    };
     let postcard = headers
         .get(header::CONTENT_TYPE)
         .and_then(|v| v.to_str().ok())
@@ -216,4 +282,17 @@ async fn metrics(State(service): State<Arc<Service>>) -> Response {
         text.push_str(&format!("s2_jobs{{service=\"{}\",state=\"{}\"}} {n}\n", service.name, state.name()));
     }
     ([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], text).into_response()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn openapi_lists_every_route_of_the_table() {
+        let doc = openapi();
+        for (method, path, _, _) in API {
+            assert!(doc["paths"][*path][*method].is_object(), "{method} {path}");
+        }
+    }
 }

@@ -46,7 +46,10 @@ pub async fn serve(service: Arc<Service>, session: zenoh::Session, prefix: Strin
             Event::Batch(id, batch) => (format!("{publish_prefix}/jobs/{id}/spikes"), codec::to_postcard(batch)),
             Event::State(status) => (format!("{publish_prefix}/jobs/{}/events", status.id), codec::to_postcard(status)),
         };
-        if let Err(error) = publisher_session.put(key, bytes).wait() {
+        // Express: send at once rather than wait to fill a batch; Block: never drop a spike batch.
+        let put =
+            publisher_session.put(key, bytes).express(true).congestion_control(zenoh::qos::CongestionControl::Block);
+        if let Err(error) = put.wait() {
             tracing::warn!(%error, "zenoh publication");
         }
     }));
@@ -102,7 +105,8 @@ pub async fn serve(service: Arc<Service>, session: zenoh::Session, prefix: Strin
                         .unwrap_or(0);
                     if let Ok(batches) = service.store.batches_from(&id, from) {
                         for batch in batches {
-                            let _ = query.reply(query.key_expr().clone(), codec::to_postcard(&batch)).await;
+                            let reply = query.reply(query.key_expr().clone(), codec::to_postcard(&batch)).express(true);
+                            let _ = reply.await;
                         }
                     }
                     continue;
