@@ -93,6 +93,10 @@ fn board_and_sim_services_agree_bit_for_bit_and_stream_with_resume() {
     assert!(matches!(first, s2_proto::StreamRecord::Batch(b) if b.seq == 10));
     let listed: Vec<JobStatus> = get(&format!("{gateway}/v1/jobs?owner=ana&state=completed"));
     assert_eq!(listed.len(), 1);
+    let board: serde_json::Value = get(&format!("{gateway}/v1/board"));
+    assert_eq!(board["runners"][0]["status"]["state"], "idle", "{board}");
+    assert_eq!(board["runners"][0]["status"]["pes_in_use"], 0);
+    assert_eq!(board["chip"]["user_pes"], 148);
 }
 
 #[test]

@@ -72,8 +72,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     let _ = std::fs::remove_dir_all(&data);
     let runtime = tokio::runtime::Runtime::new()?;
     let emulator = spawn("127.0.0.1:0".parse().unwrap(), Faults::default()).context("starting the emulated board")?;
-    let board: Arc<dyn Runner> =
-        Arc::new(BoardRunner { addr: emulator.addr(), options: MapOptions::default(), tick_period: None });
+    let board: Arc<dyn Runner> = Arc::new(BoardRunner::new(emulator.addr(), MapOptions::default(), None));
     let gateway = Service::new(
         "s2-gateway",
         Store::open(&data.join("gateway.sqlite"))?,

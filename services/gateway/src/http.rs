@@ -271,6 +271,7 @@ async fn board(State(service): State<Arc<Service>>) -> Response {
         "chip": {"pes": s2_board::chip::PES_TOTAL, "user_pes": s2_board::chip::PES_USER, "sram_bytes_per_pe": s2_board::chip::SRAM_BYTES_PER_PE},
         "queued": count(JobState::Queued),
         "running": running,
+        "runners": service.runners(),
     }))
     .into_response()
 }

@@ -8,6 +8,7 @@ use s2_proto::service::{JobState, Target};
 use s2_proto::{Job, Limits, RunResult, SpikeBatch};
 use s2_sim::{FastEngine, Observer};
 use std::net::SocketAddr;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Duration;
 
 /// Why a run did not complete.
@@ -30,6 +31,10 @@ pub trait Progress {
 pub trait Runner: Send + Sync {
     fn target(&self) -> Target;
     fn run(&self, job: &Job, progress: &mut dyn Progress) -> Result<RunResult, RunError>;
+    /// What the runner is doing, for `/v1/board`.
+    fn status(&self) -> serde_json::Value {
+        serde_json::Value::Null
+    }
 }
 
 fn cancelled() -> RunError {
@@ -75,11 +80,37 @@ pub struct BoardRunner {
     pub addr: SocketAddr,
     pub options: MapOptions,
     pub tick_period: Option<Duration>,
+    /// PEs the running job occupies (0 when idle).
+    pub pes_in_use: AtomicUsize,
+}
+
+impl BoardRunner {
+    pub fn new(addr: SocketAddr, options: MapOptions, tick_period: Option<Duration>) -> BoardRunner {
+        BoardRunner { addr, options, tick_period, pes_in_use: AtomicUsize::new(0) }
+    }
+}
+
+/// Marks the board idle again however a run ends.
+struct Occupied<'a>(&'a AtomicUsize);
+
+impl Drop for Occupied<'_> {
+    fn drop(&mut self) {
+        self.0.store(0, Ordering::SeqCst);
+    }
 }
 
 impl Runner for BoardRunner {
     fn target(&self) -> Target {
         Target::Board
+    }
+
+    fn status(&self) -> serde_json::Value {
+        let pes = self.pes_in_use.load(Ordering::SeqCst);
+        serde_json::json!({
+            "board": self.addr.to_string(),
+            "state": if pes > 0 { "running" } else { "idle" },
+            "pes_in_use": pes,
+        })
     }
 
     fn run(&self, job: &Job, progress: &mut dyn Progress) -> Result<RunResult, RunError> {
@@ -92,6 +123,8 @@ impl Runner for BoardRunner {
             }
             other => RunError { reason: "does_not_fit", message: other.to_string(), retryable: false },
         })?;
+        self.pes_in_use.store(mapping.images.len(), Ordering::SeqCst);
+        let _occupied = Occupied(&self.pes_in_use);
         let mut board = Transceiver::open(self.addr).map_err(|e| fault(&e))?;
         progress.phase(JobState::Loading);
         load(&mut board, &mapping).map_err(|e| fault(&e))?;

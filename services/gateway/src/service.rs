@@ -2,7 +2,7 @@
 //! run at a time (FIFO behind the `claim` query), streams batches into the store as they come.
 
 use crate::runner::{Progress, RunError, Runner, MAX_ATTEMPTS};
-use crate::store::{Store, StoreError};
+use crate::store::{Claimed, Store, StoreError};
 use s2_proto::service::{JobState, JobStatus, Target};
 use s2_proto::{validate, Job, Limits, SpecErrors, SpikeBatch};
 use std::collections::HashMap;
@@ -30,6 +30,21 @@ pub enum CancelError {
     Store(#[from] StoreError),
 }
 
+/// Which queued job a worker runs next. The shared-lab scheduler (priorities, fair share,
+/// quotas) implements this; the default takes the oldest job first.
+pub trait Scheduler: Send + Sync {
+    fn next(&self, store: &Store, serves: &[Target], first: JobState) -> Result<Option<Claimed>, StoreError>;
+}
+
+/// First in, first out.
+pub struct Fifo;
+
+impl Scheduler for Fifo {
+    fn next(&self, store: &Store, serves: &[Target], first: JobState) -> Result<Option<Claimed>, StoreError> {
+        store.claim(serves, first)
+    }
+}
+
 /// What the service tells its observers (the zenoh API publishes these).
 pub enum Event<'a> {
     Batch(&'a str, &'a SpikeBatch),
@@ -42,6 +57,7 @@ pub struct Service {
     pub name: String,
     pub store: Store,
     runners: Vec<(Arc<dyn Runner>, Vec<Target>)>,
+    scheduler: Box<dyn Scheduler>,
     limits: Limits,
     cancels: Mutex<HashMap<String, Arc<AtomicBool>>>,
     /// Wakes idle workers on a new job.
@@ -60,6 +76,7 @@ impl Service {
             name: name.into(),
             store,
             runners,
+            scheduler: Box::new(Fifo),
             limits: Limits::default(),
             cancels: Mutex::new(HashMap::new()),
             work: (Mutex::new(0), Condvar::new()),
@@ -68,6 +85,20 @@ impl Service {
             shutdown: AtomicBool::new(false),
             tap: std::sync::OnceLock::new(),
         })
+    }
+
+    /// What each runner reports about itself (for `/v1/board`).
+    pub fn runners(&self) -> Vec<serde_json::Value> {
+        self.runners
+            .iter()
+            .map(|(runner, targets)| {
+                serde_json::json!({
+                    "runs": runner.target().name(),
+                    "takes": targets.iter().map(|t| t.name()).collect::<Vec<_>>(),
+                    "status": runner.status(),
+                })
+            })
+            .collect()
     }
 
     pub fn serves(&self, target: Target) -> bool {
@@ -144,7 +175,7 @@ impl Service {
         let (runner, targets) = &self.runners[index];
         let first = if runner.target() == Target::Board { JobState::Mapping } else { JobState::Running };
         while !self.shutdown.load(Ordering::SeqCst) {
-            match self.store.claim(targets, first) {
+            match self.scheduler.next(&self.store, targets, first) {
                 Ok(Some(claimed)) => self.execute(runner.as_ref(), claimed),
                 Ok(None) => {
                     let (lock, condvar) = &self.work;
@@ -159,7 +190,7 @@ impl Service {
         }
     }
 
-    fn execute(&self, runner: &dyn Runner, claimed: crate::store::Claimed) {
+    fn execute(&self, runner: &dyn Runner, claimed: Claimed) {
         let id = claimed.id;
         let flag = Arc::new(AtomicBool::new(false));
         self.cancels.lock().unwrap().insert(id.clone(), flag.clone());

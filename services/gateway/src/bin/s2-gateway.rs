@@ -69,18 +69,11 @@ async fn run() -> anyhow::Result<()> {
     };
     let data = config.data.clone().unwrap_or_else(|| PathBuf::from("data"));
     let store = Store::open(&data.join("gateway.sqlite")).context("opening the job store")?;
-    let board: Arc<dyn Runner> = Arc::new(BoardRunner {
-        addr,
-        options: MapOptions {
-            stimulus: if config.stored_stimulus == Some(true) {
-                StimulusMode::Stored
-            } else {
-                StimulusMode::Procedural
-            },
-            ..MapOptions::default()
-        },
-        tick_period: config.tick_us.map(Duration::from_micros),
-    });
+    let options = MapOptions {
+        stimulus: if config.stored_stimulus == Some(true) { StimulusMode::Stored } else { StimulusMode::Procedural },
+        ..MapOptions::default()
+    };
+    let board: Arc<dyn Runner> = Arc::new(BoardRunner::new(addr, options, config.tick_us.map(Duration::from_micros)));
     let sim: Arc<dyn Runner> = Arc::new(SimRunner);
     let service =
         Service::new("s2-gateway", store, vec![(board, vec![Target::Board, Target::Any]), (sim, vec![Target::Sim])]);
