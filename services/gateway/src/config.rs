@@ -44,6 +44,15 @@ impl Config {
         toml::from_str(&text).map_err(|error| ConfigError::Parse { path: path.display().to_string(), error })
     }
 
+    /// The file at `path` (if any) with the fields that `flags` sets replaced.
+    pub fn resolve(path: Option<&Path>, flags: Config) -> Result<Config, ConfigError> {
+        let file = match path {
+            Some(path) => Config::load(path)?,
+            None => Config::default(),
+        };
+        Ok(file.overridden_by(flags))
+    }
+
     /// `self` with every field that `flags` sets replaced.
     pub fn overridden_by(self, flags: Config) -> Config {
         Config {

@@ -50,8 +50,11 @@ pub fn init_logging() {
         .init();
 }
 
-/// Report a binary's outcome: errors with their context chain on stderr, exit status 1.
-pub fn exit_code(outcome: anyhow::Result<()>) -> std::process::ExitCode {
+/// The `main` of a service binary: logging, a multi-threaded runtime, `run`, and its outcome
+/// reported with the error's context chain (exit status 1) rather than a panic or a debug dump.
+pub fn main_with(run: impl std::future::Future<Output = anyhow::Result<()>>) -> std::process::ExitCode {
+    init_logging();
+    let outcome = tokio::runtime::Runtime::new().map_err(anyhow::Error::from).and_then(|rt| rt.block_on(run));
     match outcome {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(error) => {
@@ -117,4 +120,25 @@ pub async fn start_zenoh(
         }
     });
     Ok(())
+}
+
+/// Where a service listens unless configured otherwise.
+pub struct Defaults {
+    pub http: &'static str,
+    pub zenoh: &'static str,
+    pub prefix: &'static str,
+}
+
+/// Start `service`'s workers (requeueing what a crash interrupted), its zenoh API and its HTTP API.
+pub async fn run_service(
+    service: Arc<service::Service>,
+    config: &config::Config,
+    defaults: Defaults,
+) -> anyhow::Result<()> {
+    let requeued = service.start()?;
+    if !requeued.is_empty() {
+        tracing::info!(jobs = ?requeued, "requeued jobs interrupted by the last shutdown");
+    }
+    start_zenoh(service.clone(), config, defaults.zenoh, defaults.prefix).await?;
+    serve(service, config.listen.unwrap_or_else(|| defaults.http.parse().expect("default address"))).await
 }

@@ -40,24 +40,22 @@ struct Args {
 }
 
 fn main() -> std::process::ExitCode {
-    s2_gateway::init_logging();
-    s2_gateway::exit_code(tokio::runtime::Runtime::new().map_err(anyhow::Error::from).and_then(|rt| rt.block_on(run())))
+    s2_gateway::main_with(run())
 }
 
 async fn run() -> anyhow::Result<()> {
     let args = Args::parse();
-    let file = match &args.config {
-        Some(path) => Config::load(path)?,
-        None => Config::default(),
-    };
-    let config = file.overridden_by(Config {
-        listen: args.listen,
-        data: args.data,
-        board: args.board,
-        stored_stimulus: args.stored_stimulus.then_some(true),
-        tick_us: args.tick_us,
-        ..args.zenoh.overrides()
-    });
+    let config = Config::resolve(
+        args.config.as_deref(),
+        Config {
+            listen: args.listen,
+            data: args.data,
+            board: args.board,
+            stored_stimulus: args.stored_stimulus.then_some(true),
+            tick_us: args.tick_us,
+            ..args.zenoh.overrides()
+        },
+    )?;
     let (addr, _emulator) = match config.board {
         Some(addr) => (addr, None),
         None => {
@@ -77,10 +75,6 @@ async fn run() -> anyhow::Result<()> {
     let sim: Arc<dyn Runner> = Arc::new(SimRunner);
     let service =
         Service::new("s2-gateway", store, vec![(board, vec![Target::Board, Target::Any]), (sim, vec![Target::Sim])]);
-    let requeued = service.start()?;
-    if !requeued.is_empty() {
-        tracing::info!(jobs = ?requeued, "requeued jobs interrupted by the last shutdown");
-    }
-    s2_gateway::start_zenoh(service.clone(), &config, "tcp/127.0.0.1:7447", "s2/gateway").await?;
-    s2_gateway::serve(service, config.listen.unwrap_or_else(|| "127.0.0.1:8080".parse().unwrap())).await
+    let defaults = s2_gateway::Defaults { http: "127.0.0.1:8080", zenoh: "tcp/127.0.0.1:7447", prefix: "s2/gateway" };
+    s2_gateway::run_service(service, &config, defaults).await
 }

@@ -35,32 +35,21 @@ struct Args {
 }
 
 fn main() -> std::process::ExitCode {
-    s2_gateway::init_logging();
-    s2_gateway::exit_code(tokio::runtime::Runtime::new().map_err(anyhow::Error::from).and_then(|rt| rt.block_on(run())))
+    s2_gateway::main_with(run())
 }
 
 async fn run() -> anyhow::Result<()> {
     let args = Args::parse();
-    let file = match &args.config {
-        Some(path) => Config::load(path)?,
-        None => Config::default(),
-    };
-    let config = file.overridden_by(Config {
-        listen: args.listen,
-        data: args.data,
-        workers: args.workers,
-        ..args.zenoh.overrides()
-    });
+    let config = Config::resolve(
+        args.config.as_deref(),
+        Config { listen: args.listen, data: args.data, workers: args.workers, ..args.zenoh.overrides() },
+    )?;
     let data = config.data.clone().unwrap_or_else(|| PathBuf::from("data"));
     let store = Store::open(&data.join("sim.sqlite")).context("opening the job store")?;
     let workers = config.workers.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
     let runners: Vec<(Arc<dyn Runner>, Vec<Target>)> =
         (0..workers).map(|_| (Arc::new(SimRunner) as Arc<dyn Runner>, vec![Target::Sim, Target::Any])).collect();
     let service = Service::new("s2-sim", store, runners);
-    let requeued = service.start()?;
-    if !requeued.is_empty() {
-        tracing::info!(jobs = ?requeued, "requeued jobs interrupted by the last shutdown");
-    }
-    s2_gateway::start_zenoh(service.clone(), &config, "tcp/127.0.0.1:7448", "s2/sim").await?;
-    s2_gateway::serve(service, config.listen.unwrap_or_else(|| "127.0.0.1:8081".parse().unwrap())).await
+    let defaults = s2_gateway::Defaults { http: "127.0.0.1:8081", zenoh: "tcp/127.0.0.1:7448", prefix: "s2/sim" };
+    s2_gateway::run_service(service, &config, defaults).await
 }
