@@ -35,6 +35,9 @@ pub struct Submission {
     /// Who submits; services with authentication fill it from the credentials.
     #[serde(default)]
     pub owner: String,
+    /// Higher runs first; among equal priorities the owner with the least recent board time.
+    #[serde(default)]
+    pub priority: i32,
     pub job: Job,
 }
 
@@ -111,6 +114,7 @@ pub struct JobStatus {
     pub target: Target,
     pub runs_on: Option<Target>,
     pub state: JobState,
+    pub priority: i32,
     /// Machine-readable reason of a failure or cancellation, e.g. `invalid_job`, `board_fault`.
     pub reason: Option<String>,
     pub message: Option<String>,

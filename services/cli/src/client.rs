@@ -127,6 +127,9 @@ pub struct SubmitArgs {
     target: TargetArg,
     #[arg(long, default_value = "")]
     owner: String,
+    /// Higher runs first on a shared board.
+    #[arg(long, default_value_t = 0)]
+    priority: i32,
     /// Stream the spikes as they come, then fetch the result.
     #[arg(long)]
     follow: bool,
@@ -191,7 +194,7 @@ pub fn submit(args: &SubmitArgs) -> Result<()> {
     let job = read_job(&args.job)?;
     let target: Target = args.target.into();
     let client = args.service.client(Some(target))?;
-    let status = client.submit(&Submission { target, owner: args.owner.clone(), job })?;
+    let status = client.submit(&Submission { target, owner: args.owner.clone(), priority: args.priority, job })?;
     say!("{}", status.id);
     if !args.follow {
         return Ok(());

@@ -15,7 +15,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 fn submit(url: &str, job: &Job) -> JobStatus {
-    let submission = Submission { target: Target::Sim, owner: "bench".into(), job: job.clone() };
+    let submission = Submission { target: Target::Sim, owner: "bench".into(), priority: 0, job: job.clone() };
     let text =
         ureq::post(&format!("{url}/v1/jobs")).send_string(&codec::to_json(&submission)).unwrap().into_string().unwrap();
     codec::from_json(&text).unwrap()
@@ -92,7 +92,9 @@ fn main() {
 
     let zenoh = s2_client::ZenohClient::connect(&[endpoint], "s2/bench").unwrap();
     let started = Instant::now();
-    let status = zenoh.submit(&Submission { target: Target::Sim, owner: "bench".into(), job: big.clone() }).unwrap();
+    let status = zenoh
+        .submit(&Submission { target: Target::Sim, owner: "bench".into(), priority: 0, job: big.clone() })
+        .unwrap();
     let mut live_spikes = 0;
     zenoh.follow(&status.id, &mut |batch| live_spikes += batch.spikes.len()).unwrap();
     let live = started.elapsed();

@@ -21,6 +21,8 @@ pub struct Config {
     pub tick_us: Option<u64>,
     /// Simulation service: jobs run at once.
     pub workers: Option<usize>,
+    /// Gateway: how far back board time counts for fair share, in seconds (default 3600).
+    pub fair_share_window_s: Option<u64>,
     /// zenoh endpoints to listen on, e.g. `["tcp/127.0.0.1:7447"]`; `[]` turns zenoh off.
     pub zenoh_listen: Option<Vec<String>>,
     /// zenoh endpoints to connect to (a router, other peers).
@@ -62,6 +64,7 @@ impl Config {
             stored_stimulus: flags.stored_stimulus.or(self.stored_stimulus),
             tick_us: flags.tick_us.or(self.tick_us),
             workers: flags.workers.or(self.workers),
+            fair_share_window_s: flags.fair_share_window_s.or(self.fair_share_window_s),
             zenoh_listen: flags.zenoh_listen.or(self.zenoh_listen),
             zenoh_connect: flags.zenoh_connect.or(self.zenoh_connect),
             zenoh_prefix: flags.zenoh_prefix.or(self.zenoh_prefix),

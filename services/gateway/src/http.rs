@@ -123,10 +123,11 @@ async fn submit(State(service): State<Arc<Service>>, headers: HeaderMap, body: B
             Err(e) => return error(StatusCode::BAD_REQUEST, "bad_request", e.to_string(), None),
         }
     };
-    let (owner, target) = (submission.owner.clone(), submission.target);
-    let outcome =
-        tokio::task::spawn_blocking(move || service.submit(&owner, target, &submission.job).map(|id| (service, id)))
-            .await;
+    let (owner, target, priority) = (submission.owner.clone(), submission.target, submission.priority);
+    let outcome = tokio::task::spawn_blocking(move || {
+        service.submit(&owner, target, priority, &submission.job).map(|id| (service, id))
+    })
+    .await;
     match outcome {
         Ok(Ok((service, id))) => match service.store.status(&id) {
             Ok(Some(status)) => (StatusCode::CREATED, Json(status)).into_response(),

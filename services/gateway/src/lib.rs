@@ -3,6 +3,7 @@
 //! emulated in-process by default) and also runs CPU jobs, and `s2-sim`, the simulation service.
 
 pub mod config;
+pub mod fair;
 pub mod http;
 pub mod runner;
 pub mod service;

@@ -72,11 +72,20 @@ pub struct Service {
 impl Service {
     /// `runners` pairs each runner with the submission targets it takes.
     pub fn new(name: &str, store: Store, runners: Vec<(Arc<dyn Runner>, Vec<Target>)>) -> Arc<Service> {
+        Service::with_scheduler(name, store, runners, Box::new(Fifo))
+    }
+
+    pub fn with_scheduler(
+        name: &str,
+        store: Store,
+        runners: Vec<(Arc<dyn Runner>, Vec<Target>)>,
+        scheduler: Box<dyn Scheduler>,
+    ) -> Arc<Service> {
         Arc::new(Service {
             name: name.into(),
             store,
             runners,
-            scheduler: Box::new(Fifo),
+            scheduler,
             limits: Limits::default(),
             cancels: Mutex::new(HashMap::new()),
             work: (Mutex::new(0), Condvar::new()),
@@ -125,13 +134,13 @@ impl Service {
     }
 
     /// Validate and store a job; it is durable when this returns.
-    pub fn submit(&self, owner: &str, target: Target, job: &Job) -> Result<String, SubmitError> {
+    pub fn submit(&self, owner: &str, target: Target, priority: i32, job: &Job) -> Result<String, SubmitError> {
         if !self.serves(target) {
             return Err(SubmitError::WrongTarget(target.name()));
         }
         validate(job, &self.limits).map_err(SubmitError::Invalid)?;
         let id = format!("{:x}-{:04x}", crate::store::now_ms(), self.next_id.fetch_add(1, Ordering::SeqCst) & 0xFFFF);
-        self.store.submit(&id, owner, target, job)?;
+        self.store.submit(&id, owner, target, priority, job)?;
         let (lock, condvar) = &self.work;
         *lock.lock().unwrap() += 1;
         condvar.notify_all();

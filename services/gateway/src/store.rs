@@ -26,6 +26,15 @@ pub struct Store {
     db: Mutex<Connection>,
 }
 
+/// A queued job as a scheduler sees it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Queued {
+    pub seq: i64,
+    pub id: String,
+    pub owner: String,
+    pub priority: i32,
+}
+
 /// A job as the worker needs it.
 pub struct Claimed {
     pub id: String,
@@ -58,12 +67,19 @@ impl Store {
                  attempts INTEGER NOT NULL DEFAULT 0,
                  steps INTEGER NOT NULL,
                  spec BLOB NOT NULL,
-                 result_hash TEXT
+                 result_hash TEXT,
+                 priority INTEGER NOT NULL DEFAULT 0
              );
+             CREATE INDEX IF NOT EXISTS jobs_by_state ON jobs (state);
              CREATE TABLE IF NOT EXISTS transitions (job TEXT NOT NULL, state TEXT NOT NULL, at_ms INTEGER NOT NULL);
              CREATE TABLE IF NOT EXISTS batches (job TEXT NOT NULL, seq INTEGER NOT NULL, data BLOB NOT NULL, PRIMARY KEY (job, seq));
              CREATE TABLE IF NOT EXISTS results (hash TEXT PRIMARY KEY, data BLOB NOT NULL);",
         )?;
+        // Stores made before priorities existed gain the column.
+        let has_priority = db.prepare("SELECT priority FROM jobs LIMIT 0").is_ok();
+        if !has_priority {
+            db.execute_batch("ALTER TABLE jobs ADD COLUMN priority INTEGER NOT NULL DEFAULT 0")?;
+        }
         Ok(Store { db: Mutex::new(db) })
     }
 
@@ -72,12 +88,13 @@ impl Store {
     }
 
     /// Record a new job as queued; returns only once it is durable.
-    pub fn submit(&self, id: &str, owner: &str, target: Target, job: &Job) -> Result<(), StoreError> {
+    pub fn submit(&self, id: &str, owner: &str, target: Target, priority: i32, job: &Job) -> Result<(), StoreError> {
         let mut db = self.db();
         let tx = db.transaction()?;
         tx.execute(
-            "INSERT INTO jobs (id, owner, name, target, state, steps, spec) VALUES (?1, ?2, ?3, ?4, 'queued', ?5, ?6)",
-            params![id, owner, job.name, target.name(), job.run.steps, codec::to_postcard(job)],
+            "INSERT INTO jobs (id, owner, name, target, state, steps, spec, priority)
+             VALUES (?1, ?2, ?3, ?4, 'queued', ?5, ?6, ?7)",
+            params![id, owner, job.name, target.name(), job.run.steps, codec::to_postcard(job), priority],
         )?;
         let at = now_ms() as i64;
         tx.execute("INSERT INTO transitions VALUES (?1, 'submitted', ?2)", params![id, at])?;
@@ -105,23 +122,38 @@ impl Store {
         Ok(())
     }
 
-    /// Take the oldest queued job whose target this worker serves, marking it as started.
-    pub fn claim(&self, serves: &[Target], first_state: JobState) -> Result<Option<Claimed>, StoreError> {
-        let mut db = self.db();
-        let tx = db.transaction()?;
+    /// Queued jobs whose target a worker serving `serves` may take, oldest first.
+    pub fn queued(&self, serves: &[Target]) -> Result<Vec<Queued>, StoreError> {
+        let db = self.db();
         // Target names are fixed identifiers, not user text.
         let targets: Vec<String> = serves.iter().map(|t| format!("'{}'", t.name())).collect();
-        let row: Option<(String, Vec<u8>, String, u32)> = tx
-            .query_row(
-                &format!(
-                    "SELECT id, spec, target, attempts FROM jobs WHERE state = 'queued' AND target IN ({}) ORDER BY seq LIMIT 1",
-                    targets.join(", ")
-                ),
-                [],
-                |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?)),
-            )
+        let mut q = db.prepare(&format!(
+            "SELECT seq, id, owner, priority FROM jobs WHERE state = 'queued' AND target IN ({}) ORDER BY seq",
+            targets.join(", ")
+        ))?;
+        let rows =
+            q.query_map([], |r| Ok(Queued { seq: r.get(0)?, id: r.get(1)?, owner: r.get(2)?, priority: r.get(3)? }))?;
+        Ok(rows.collect::<Result<_, _>>()?)
+    }
+
+    /// Take the oldest queued job whose target this worker serves, marking it as started.
+    pub fn claim(&self, serves: &[Target], first_state: JobState) -> Result<Option<Claimed>, StoreError> {
+        match self.queued(serves)?.first() {
+            Some(job) => self.claim_id(&job.id, first_state),
+            None => Ok(None),
+        }
+    }
+
+    /// Take queued job `id`, marking it as started; `None` if it is no longer queued.
+    pub fn claim_id(&self, id: &str, first_state: JobState) -> Result<Option<Claimed>, StoreError> {
+        let mut db = self.db();
+        let tx = db.transaction()?;
+        let row: Option<(Vec<u8>, String, u32)> = tx
+            .query_row("SELECT spec, target, attempts FROM jobs WHERE id = ?1 AND state = 'queued'", params![id], |r| {
+                Ok((r.get(0)?, r.get(1)?, r.get(2)?))
+            })
             .optional()?;
-        let Some((id, spec, target, attempts)) = row else { return Ok(None) };
+        let Some((spec, target, attempts)) = row else { return Ok(None) };
         tx.execute(
             "UPDATE jobs SET state = ?2, attempts = attempts + 1 WHERE id = ?1",
             params![id, first_state.name()],
@@ -129,8 +161,47 @@ impl Store {
         tx.execute("INSERT INTO transitions VALUES (?1, ?2, ?3)", params![id, first_state.name(), now_ms() as i64])?;
         tx.commit()?;
         let job = codec::from_postcard(&spec).map_err(|e| StoreError::Corrupt(format!("job {id}: {e}")))?;
-        let target = parse_target(&target)?;
-        Ok(Some(Claimed { id, job, target, attempts: attempts + 1 }))
+        Ok(Some(Claimed { id: id.to_string(), job, target: parse_target(&target)?, attempts: attempts + 1 }))
+    }
+
+    /// Board milliseconds per owner since `since_ms`: from each board attempt's start (its
+    /// `mapping` transition) to the next transition that ended it, or now for a running one.
+    pub fn usage_since(&self, since_ms: u64) -> Result<std::collections::HashMap<String, u64>, StoreError> {
+        let db = self.db();
+        let mut q = db.prepare(
+            "SELECT j.owner, t.state, t.at_ms FROM transitions t JOIN jobs j ON j.id = t.job
+             WHERE j.runs_on = 'board' ORDER BY t.job, t.rowid",
+        )?;
+        let rows = q.query_map([], |r| Ok((r.get::<_, String>(0)?, r.get::<_, String>(1)?, r.get::<_, u64>(2)?)))?;
+        let mut usage = std::collections::HashMap::new();
+        let mut open: Option<(String, u64)> = None;
+        let now = now_ms();
+        let mut add = |owner: String, start: u64, end: u64| {
+            if end >= since_ms {
+                *usage.entry(owner).or_insert(0) += end - start.max(since_ms).min(end);
+            }
+        };
+        for row in rows {
+            let (owner, state, at) = row?;
+            match state.as_str() {
+                "mapping" => {
+                    if let Some((o, start)) = open.take() {
+                        add(o, start, at);
+                    }
+                    open = Some((owner, at));
+                }
+                "queued" | "completed" | "failed" | "cancelled" => {
+                    if let Some((o, start)) = open.take() {
+                        add(o, start, at);
+                    }
+                }
+                _ => {}
+            }
+        }
+        if let Some((o, start)) = open {
+            add(o, start, now);
+        }
+        Ok(usage)
     }
 
     pub fn set_runs_on(&self, id: &str, target: Target) -> Result<(), StoreError> {
@@ -225,7 +296,7 @@ impl Store {
         let db = self.db();
         let mut q = db.prepare(
             "SELECT id, owner, name, target, runs_on, state, reason, message, attempts, steps,
-                    (SELECT COUNT(*) FROM batches b WHERE b.job = jobs.id)
+                    (SELECT COUNT(*) FROM batches b WHERE b.job = jobs.id), priority
              FROM jobs WHERE (?1 IS NULL OR id = ?1) AND (?2 IS NULL OR owner = ?2) AND (?3 IS NULL OR state = ?3)
              ORDER BY seq",
         )?;
@@ -242,11 +313,12 @@ impl Store {
                 r.get::<_, u32>(8)?,
                 r.get::<_, u32>(9)?,
                 r.get::<_, u64>(10)?,
+                r.get::<_, i32>(11)?,
             ))
         })?;
         let mut out = Vec::new();
         for row in rows {
-            let (id, owner, name, target, runs_on, state, reason, message, attempts, steps, batches) = row?;
+            let (id, owner, name, target, runs_on, state, reason, message, attempts, steps, batches, priority) = row?;
             let mut t = db.prepare("SELECT state, at_ms FROM transitions WHERE job = ?1 ORDER BY rowid")?;
             let history = t
                 .query_map(params![id], |r| Ok((r.get::<_, String>(0)?, r.get::<_, u64>(1)?)))?
@@ -263,6 +335,7 @@ impl Store {
                 target: parse_target(&target)?,
                 runs_on: runs_on.as_deref().map(parse_target).transpose()?,
                 state: JobState::parse(&state).ok_or_else(|| StoreError::Corrupt(format!("state {state:?}")))?,
+                priority,
                 reason,
                 message,
                 attempts,

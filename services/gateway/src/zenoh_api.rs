@@ -66,7 +66,7 @@ pub async fn serve(service: Arc<Service>, session: zenoh::Session, prefix: Strin
                 let payload = query.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
                 let answer = tokio::task::spawn_blocking(move || match codec::from_postcard::<Submission>(&payload) {
                     Err(e) => error("bad_request", e.to_string(), None),
-                    Ok(s) => match service.submit(&s.owner, s.target, &s.job) {
+                    Ok(s) => match service.submit(&s.owner, s.target, s.priority, &s.job) {
                         Ok(id) => match service.store.status(&id) {
                             Ok(Some(status)) => Answer::Job(status),
                             Ok(None) => error("not_found", format!("no job {id}"), None),

@@ -73,8 +73,13 @@ async fn run() -> anyhow::Result<()> {
     };
     let board: Arc<dyn Runner> = Arc::new(BoardRunner::new(addr, options, config.tick_us.map(Duration::from_micros)));
     let sim: Arc<dyn Runner> = Arc::new(SimRunner);
-    let service =
-        Service::new("s2-gateway", store, vec![(board, vec![Target::Board, Target::Any]), (sim, vec![Target::Sim])]);
+    let window = std::time::Duration::from_secs(config.fair_share_window_s.unwrap_or(3600));
+    let service = Service::with_scheduler(
+        "s2-gateway",
+        store,
+        vec![(board, vec![Target::Board, Target::Any]), (sim, vec![Target::Sim])],
+        Box::new(s2_gateway::fair::FairShare { window }),
+    );
     let defaults = s2_gateway::Defaults { http: "127.0.0.1:8080", zenoh: "tcp/127.0.0.1:7447", prefix: "s2/gateway" };
     s2_gateway::run_service(service, &config, defaults).await
 }

@@ -1,0 +1,109 @@
+//! The shared lab's order: priority first, then fair share — the owner who used the least
+//! board time over a sliding window goes first — then submit time.
+
+use crate::service::Scheduler;
+use crate::store::{Claimed, Store, StoreError};
+use s2_proto::service::{JobState, Target};
+use std::time::Duration;
+
+/// Priority, then least recent usage, then age.
+pub struct FairShare {
+    /// How far back usage counts.
+    pub window: Duration,
+}
+
+impl Default for FairShare {
+    fn default() -> Self {
+        FairShare { window: Duration::from_secs(3600) }
+    }
+}
+
+impl Scheduler for FairShare {
+    fn next(&self, store: &Store, serves: &[Target], first: JobState) -> Result<Option<Claimed>, StoreError> {
+        let usage = store.usage_since(crate::store::now_ms().saturating_sub(self.window.as_millis() as u64))?;
+        let queued = store.queued(serves)?;
+        let best = queued.iter().min_by(|a, b| {
+            let used = |owner: &str| usage.get(owner).copied().unwrap_or(0);
+            b.priority.cmp(&a.priority).then(used(&a.owner).cmp(&used(&b.owner))).then(a.seq.cmp(&b.seq))
+        });
+        match best {
+            Some(job) => store.claim_id(&job.id, first),
+            None => Ok(None),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use s2_proto::codec;
+
+    fn job() -> s2_proto::Job {
+        codec::job_from_json(include_str!("../../../examples/self_exciting.json")).unwrap()
+    }
+
+    fn store() -> Store {
+        Store::open(std::path::Path::new(":memory:")).unwrap()
+    }
+
+    /// Run the next job for `ms` milliseconds of board time; returns its owner.
+    fn run_next(store: &Store, scheduler: &FairShare, ms: u64) -> Option<String> {
+        let claimed = scheduler.next(store, &[Target::Board, Target::Any], JobState::Mapping).unwrap()?;
+        store.set_runs_on(&claimed.id, Target::Board).unwrap();
+        std::thread::sleep(Duration::from_millis(ms));
+        store.transition(&claimed.id, JobState::Completed, None, None).unwrap();
+        Some(store.status(&claimed.id).unwrap().unwrap().owner)
+    }
+
+    #[test]
+    fn a_user_who_floods_the_queue_does_not_starve_another() {
+        let (store, scheduler) = (store(), FairShare::default());
+        for k in 0..6 {
+            store.submit(&format!("a{k}"), "ada", Target::Board, 0, &job()).unwrap();
+        }
+        store.submit("b0", "bob", Target::Board, 0, &job()).unwrap();
+        store.submit("b1", "bob", Target::Board, 0, &job()).unwrap();
+        let order: Vec<String> = std::iter::from_fn(|| run_next(&store, &scheduler, 15)).collect();
+        // Ada was first in line; then Bob has used less; after one job each they are even
+        // (whoever's clock ran a millisecond longer waits), so Bob's second job comes third or
+        // fourth — not behind all of Ada's six.
+        let bob: Vec<usize> = order.iter().enumerate().filter(|(_, o)| *o == "bob").map(|(i, _)| i).collect();
+        assert_eq!(order.len(), 8);
+        assert_eq!(order[0], "ada");
+        assert_eq!(bob[0], 1, "{order:?}");
+        assert!(bob[1] <= 3, "{order:?}");
+    }
+
+    #[test]
+    fn priority_comes_before_fair_share_and_age_breaks_ties() {
+        let (store, scheduler) = (store(), FairShare::default());
+        store.submit("c0", "cy", Target::Board, 0, &job()).unwrap();
+        store.submit("a0", "ada", Target::Board, 0, &job()).unwrap();
+        store.submit("b0", "bob", Target::Board, 0, &job()).unwrap();
+        assert_eq!(run_next(&store, &scheduler, 30).as_deref(), Some("cy"));
+        store.submit("c1", "cy", Target::Board, 5, &job()).unwrap();
+        store.submit("a1", "ada", Target::Board, 1, &job()).unwrap();
+        // c1 (priority 5), a1 (priority 1), then the priority-0 jobs: ada and bob have no usage,
+        // ada's job is older; then bob.
+        let order: Vec<String> = std::iter::from_fn(|| run_next(&store, &scheduler, 5)).collect();
+        assert_eq!(order, ["cy", "ada", "bob", "ada"]);
+    }
+
+    #[test]
+    fn usage_outside_the_window_is_forgotten() {
+        let (store, scheduler) = (store(), FairShare { window: Duration::from_millis(40) });
+        store.submit("a0", "ada", Target::Board, 0, &job()).unwrap();
+        assert_eq!(run_next(&store, &scheduler, 20).as_deref(), Some("ada"));
+        store.submit("a1", "ada", Target::Board, 0, &job()).unwrap();
+        store.submit("b0", "bob", Target::Board, 0, &job()).unwrap();
+        assert_eq!(
+            scheduler.next(&store, &[Target::Board], JobState::Mapping).unwrap().map(|c| c.id).as_deref(),
+            Some("b0")
+        );
+        store.transition("b0", JobState::Queued, None, None).unwrap();
+        std::thread::sleep(Duration::from_millis(60));
+        // Ada's 20 ms have left the 40 ms window: her older job goes first again.
+        assert_eq!(run_next(&store, &scheduler, 1).as_deref(), Some("ada"));
+        assert!(store.usage_since(0).unwrap()["ada"] >= 20);
+    }
+}
