@@ -316,3 +316,17 @@ fn every_documented_route_is_served_and_sse_and_size_limits_work() {
         other => panic!("expected 413, got {:?}", other.map(|r| r.status())),
     }
 }
+
+#[test]
+fn quotas_from_the_config_file_refuse_with_429_naming_the_quota() {
+    let dir = scratch("services_quota");
+    let config = dir.join("sim.toml");
+    std::fs::write(&config, "max_steps_per_job = 1000\nmax_queued_per_user = 50\n").unwrap();
+    let (_sim, sim) = start_service("s2-sim", &dir.join("sim"), &["--config", config.to_str().unwrap()]);
+    let (code, error) =
+        post(&sim, &Submission { target: Target::Sim, owner: "ada".into(), priority: 0, job: seqgen(5, 5000) })
+            .unwrap_err();
+    assert_eq!((code, error.code.as_str(), error.field.as_deref()), (429, "quota_exceeded", Some("max_steps_per_job")));
+    assert!(error.message.contains("5000 steps"), "{}", error.message);
+    post(&sim, &Submission { target: Target::Sim, owner: "ada".into(), priority: 0, job: seqgen(5, 500) }).unwrap();
+}

@@ -23,6 +23,10 @@ pub struct Config {
     pub workers: Option<usize>,
     /// Gateway: how far back board time counts for fair share, in seconds (default 3600).
     pub fair_share_window_s: Option<u64>,
+    /// Per-owner quotas (absent: unlimited).
+    pub max_queued_per_user: Option<u32>,
+    pub max_steps_per_job: Option<u32>,
+    pub board_seconds_per_day: Option<u64>,
     /// zenoh endpoints to listen on, e.g. `["tcp/127.0.0.1:7447"]`; `[]` turns zenoh off.
     pub zenoh_listen: Option<Vec<String>>,
     /// zenoh endpoints to connect to (a router, other peers).
@@ -40,6 +44,15 @@ pub enum ConfigError {
 }
 
 impl Config {
+    /// The quotas this configuration sets.
+    pub fn quotas(&self) -> crate::service::Quotas {
+        crate::service::Quotas {
+            max_queued_per_user: self.max_queued_per_user,
+            max_steps_per_job: self.max_steps_per_job,
+            board_seconds_per_day: self.board_seconds_per_day,
+        }
+    }
+
     pub fn load(path: &Path) -> Result<Config, ConfigError> {
         let text = std::fs::read_to_string(path)
             .map_err(|error| ConfigError::Read { path: path.display().to_string(), error })?;
@@ -65,6 +78,9 @@ impl Config {
             tick_us: flags.tick_us.or(self.tick_us),
             workers: flags.workers.or(self.workers),
             fair_share_window_s: flags.fair_share_window_s.or(self.fair_share_window_s),
+            max_queued_per_user: flags.max_queued_per_user.or(self.max_queued_per_user),
+            max_steps_per_job: flags.max_steps_per_job.or(self.max_steps_per_job),
+            board_seconds_per_day: flags.board_seconds_per_day.or(self.board_seconds_per_day),
             zenoh_listen: flags.zenoh_listen.or(self.zenoh_listen),
             zenoh_connect: flags.zenoh_connect.or(self.zenoh_connect),
             zenoh_prefix: flags.zenoh_prefix.or(self.zenoh_prefix),

@@ -28,7 +28,7 @@ pub const API: &[Route] = &[
     ("get", "/metrics", "Prometheus metrics: jobs by state", &[(200, "text exposition format")]),
     ("get", "/v1/openapi.json", "This document", &[(200, "OpenAPI 3.1")]),
     ("get", "/v1/board", "The service: targets it runs, chip limits, queue", &[(200, "service description")]),
-    ("post", "/v1/jobs", "Submit a job: a Submission as JSON, or postcard with content-type application/x-postcard", &[(201, "JobStatus, durable"), (400, "ApiError: invalid_job (with field), wrong_target, bad_request"), (413, "ApiError: too_large")]),
+    ("post", "/v1/jobs", "Submit a job: a Submission as JSON, or postcard with content-type application/x-postcard", &[(201, "JobStatus, durable"), (400, "ApiError: invalid_job (with field), wrong_target, bad_request"), (413, "ApiError: too_large"), (429, "ApiError: quota_exceeded (field: the quota)")]),
     ("get", "/v1/jobs", "Jobs, oldest first; filters ?owner= and ?state=", &[(200, "JobStatus[]"), (400, "ApiError: unknown state")]),
     ("get", "/v1/jobs/{id}", "A job's state, reason, attempts and history", &[(200, "JobStatus"), (404, "ApiError: not_found")]),
     ("delete", "/v1/jobs/{id}", "Cancel a queued or running job", &[(200, "JobStatus"), (404, "ApiError: not_found"), (409, "ApiError: already_ended")]),
@@ -137,6 +137,9 @@ async fn submit(State(service): State<Arc<Service>>, headers: HeaderMap, body: B
         Ok(Err(SubmitError::Invalid(errors))) => {
             let field = errors.0.first().map(|e| format!("job.{}", e.path));
             error(StatusCode::BAD_REQUEST, "invalid_job", errors.to_string(), field)
+        }
+        Ok(Err(SubmitError::Quota { quota, message })) => {
+            error(StatusCode::TOO_MANY_REQUESTS, "quota_exceeded", message, Some(quota.into()))
         }
         Ok(Err(SubmitError::WrongTarget(target))) => error(
             StatusCode::BAD_REQUEST,

@@ -10,10 +10,21 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::Duration;
 
+/// Per-owner limits of a shared service; `None` is unlimited.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Quotas {
+    pub max_queued_per_user: Option<u32>,
+    pub max_steps_per_job: Option<u32>,
+    /// Board time per owner over the last 24 hours.
+    pub board_seconds_per_day: Option<u64>,
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum SubmitError {
     #[error("invalid job:\n{0}")]
     Invalid(SpecErrors),
+    #[error("{quota} exceeded: {message}")]
+    Quota { quota: &'static str, message: String },
     #[error("this service does not run {0} jobs")]
     WrongTarget(&'static str),
     #[error(transparent)]
@@ -58,6 +69,7 @@ pub struct Service {
     pub store: Store,
     runners: Vec<(Arc<dyn Runner>, Vec<Target>)>,
     scheduler: Box<dyn Scheduler>,
+    quotas: Quotas,
     limits: Limits,
     cancels: Mutex<HashMap<String, Arc<AtomicBool>>>,
     /// Wakes idle workers on a new job.
@@ -72,7 +84,7 @@ pub struct Service {
 impl Service {
     /// `runners` pairs each runner with the submission targets it takes.
     pub fn new(name: &str, store: Store, runners: Vec<(Arc<dyn Runner>, Vec<Target>)>) -> Arc<Service> {
-        Service::with_scheduler(name, store, runners, Box::new(Fifo))
+        Service::with_scheduler(name, store, runners, Box::new(Fifo), Quotas::default())
     }
 
     pub fn with_scheduler(
@@ -80,12 +92,14 @@ impl Service {
         store: Store,
         runners: Vec<(Arc<dyn Runner>, Vec<Target>)>,
         scheduler: Box<dyn Scheduler>,
+        quotas: Quotas,
     ) -> Arc<Service> {
         Arc::new(Service {
             name: name.into(),
             store,
             runners,
             scheduler,
+            quotas,
             limits: Limits::default(),
             cancels: Mutex::new(HashMap::new()),
             work: (Mutex::new(0), Condvar::new()),
@@ -139,6 +153,7 @@ impl Service {
             return Err(SubmitError::WrongTarget(target.name()));
         }
         validate(job, &self.limits).map_err(SubmitError::Invalid)?;
+        self.check_quotas(owner, target, job)?;
         let id = format!("{:x}-{:04x}", crate::store::now_ms(), self.next_id.fetch_add(1, Ordering::SeqCst) & 0xFFFF);
         self.store.submit(&id, owner, target, priority, job)?;
         let (lock, condvar) = &self.work;
@@ -146,6 +161,41 @@ impl Service {
         condvar.notify_all();
         self.job_changed(&id);
         Ok(id)
+    }
+
+    /// Refuse a submission that would break one of the owner's quotas, saying when it refills.
+    fn check_quotas(&self, owner: &str, target: Target, job: &Job) -> Result<(), SubmitError> {
+        let q = &self.quotas;
+        if let Some(max) = q.max_steps_per_job.filter(|&max| job.run.steps > max) {
+            return Err(SubmitError::Quota {
+                quota: "max_steps_per_job",
+                message: format!("the job has {} steps; at most {max} are allowed per job", job.run.steps),
+            });
+        }
+        if let Some(max) = q.max_queued_per_user {
+            let queued = self.store.list(None, Some(owner), Some(JobState::Queued))?.len() as u32;
+            if queued >= max {
+                return Err(SubmitError::Quota {
+                    quota: "max_queued_per_user",
+                    message: format!("{owner:?} has {queued} queued jobs (at most {max}); it refills as they start"),
+                });
+            }
+        }
+        if let Some(seconds) = q.board_seconds_per_day.filter(|_| target != Target::Sim) {
+            const DAY_MS: u64 = 24 * 3600 * 1000;
+            let used = self.store.usage_since(crate::store::now_ms().saturating_sub(DAY_MS))?;
+            let used_ms = used.get(owner).copied().unwrap_or(0);
+            if used_ms >= seconds * 1000 {
+                return Err(SubmitError::Quota {
+                    quota: "board_seconds_per_day",
+                    message: format!(
+                        "{owner:?} used {:.1} board-seconds in the last 24 h (at most {seconds}); it refills as that time leaves the 24-hour window",
+                        used_ms as f64 / 1000.0
+                    ),
+                });
+            }
+        }
+        Ok(())
     }
 
     pub fn cancel(&self, id: &str) -> Result<JobStatus, CancelError> {
@@ -266,5 +316,31 @@ impl Progress for Report<'_> {
 
     fn cancelled(&self) -> bool {
         self.cancel.load(Ordering::SeqCst)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::runner::SimRunner;
+    use s2_proto::codec;
+
+    #[test]
+    fn quotas_refuse_with_the_quota_named() {
+        let store = Store::open(std::path::Path::new(":memory:")).unwrap();
+        let runner: Arc<dyn Runner> = Arc::new(SimRunner);
+        let quotas = Quotas { max_queued_per_user: Some(2), max_steps_per_job: Some(100), board_seconds_per_day: None };
+        // Not started: submitted jobs stay queued.
+        let service = Service::with_scheduler("test", store, vec![(runner, vec![Target::Sim])], Box::new(Fifo), quotas);
+        let job: Job = codec::job_from_json(include_str!("../../../examples/self_exciting.json")).unwrap();
+        service.submit("ada", Target::Sim, 0, &job).unwrap();
+        service.submit("ada", Target::Sim, 0, &job).unwrap();
+        let error = service.submit("ada", Target::Sim, 0, &job).unwrap_err();
+        assert!(matches!(error, SubmitError::Quota { quota: "max_queued_per_user", .. }), "{error}");
+        service.submit("bob", Target::Sim, 0, &job).unwrap();
+        let mut long = job.clone();
+        long.run.steps = 101;
+        let error = service.submit("bob", Target::Sim, 0, &long).unwrap_err().to_string();
+        assert!(error.starts_with("max_steps_per_job exceeded: the job has 101 steps"), "{error}");
     }
 }

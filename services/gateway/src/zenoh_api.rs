@@ -75,6 +75,9 @@ pub async fn serve(service: Arc<Service>, session: zenoh::Session, prefix: Strin
                         Err(SubmitError::Invalid(errors)) => {
                             error("invalid_job", errors.to_string(), errors.0.first().map(|e| format!("job.{}", e.path)))
                         }
+                        Err(SubmitError::Quota { quota, message }) => {
+                            error("quota_exceeded", message, Some(quota.into()))
+                        }
                         Err(SubmitError::WrongTarget(t)) => {
                             error("wrong_target", format!("this service does not run {t} jobs"), Some("target".into()))
                         }

@@ -79,6 +79,7 @@ async fn run() -> anyhow::Result<()> {
         store,
         vec![(board, vec![Target::Board, Target::Any]), (sim, vec![Target::Sim])],
         Box::new(s2_gateway::fair::FairShare { window }),
+        config.quotas(),
     );
     let defaults = s2_gateway::Defaults { http: "127.0.0.1:8080", zenoh: "tcp/127.0.0.1:7447", prefix: "s2/gateway" };
     s2_gateway::run_service(service, &config, defaults).await

@@ -49,7 +49,8 @@ async fn run() -> anyhow::Result<()> {
     let workers = config.workers.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
     let runners: Vec<(Arc<dyn Runner>, Vec<Target>)> =
         (0..workers).map(|_| (Arc::new(SimRunner) as Arc<dyn Runner>, vec![Target::Sim, Target::Any])).collect();
-    let service = Service::new("s2-sim", store, runners);
+    let service =
+        Service::with_scheduler("s2-sim", store, runners, Box::new(s2_gateway::service::Fifo), config.quotas());
     let defaults = s2_gateway::Defaults { http: "127.0.0.1:8081", zenoh: "tcp/127.0.0.1:7448", prefix: "s2/sim" };
     s2_gateway::run_service(service, &config, defaults).await
 }
