@@ -330,3 +330,38 @@ fn quotas_from_the_config_file_refuse_with_429_naming_the_quota() {
     assert!(error.message.contains("5000 steps"), "{}", error.message);
     post(&sim, &Submission { target: Target::Sim, owner: "ada".into(), priority: 0, job: seqgen(5, 500) }).unwrap();
 }
+
+#[test]
+fn queued_jobs_show_their_place_and_an_eta() {
+    let dir = scratch("services_queue_place");
+    let (_sim, sim) = start_service("s2-sim", &dir.join("sim"), &["--workers", "1"]);
+    let quick =
+        post(&sim, &Submission { target: Target::Sim, owner: String::new(), priority: 0, job: seqgen(64, 20_000) })
+            .unwrap();
+    wait_for(&sim, &quick.id, |s| s.state == JobState::Completed);
+    let long = seqgen(512, 3_000_000);
+    let running =
+        post(&sim, &Submission { target: Target::Sim, owner: String::new(), priority: 0, job: long.clone() }).unwrap();
+    wait_for(&sim, &running.id, |s| s.state == JobState::Running);
+    let queued: Vec<JobStatus> = (0..3)
+        .map(|_| {
+            post(&sim, &Submission { target: Target::Sim, owner: String::new(), priority: 0, job: long.clone() })
+                .unwrap()
+        })
+        .collect();
+    let places: Vec<(Option<u32>, Option<u64>)> = queued
+        .iter()
+        .map(|q| {
+            let s: JobStatus = get(&format!("{sim}/v1/jobs/{}", q.id));
+            (s.queue_position, s.eta_ms)
+        })
+        .collect();
+    assert_eq!(places.iter().map(|p| p.0).collect::<Vec<_>>(), [Some(1), Some(2), Some(3)]);
+    let etas: Vec<u64> = places.iter().map(|p| p.1.expect("an ETA once a job has completed")).collect();
+    assert!(etas[0] <= etas[1] && etas[1] <= etas[2], "{etas:?}");
+    let running_status: JobStatus = get(&format!("{sim}/v1/jobs/{}", running.id));
+    assert_eq!(running_status.queue_position, None);
+    for job in queued.iter().chain([&running]) {
+        ureq::delete(&format!("{sim}/v1/jobs/{}", job.id)).call().unwrap();
+    }
+}

@@ -122,6 +122,12 @@ pub struct JobStatus {
     pub steps: u32,
     /// Spike batches stored so far.
     pub batches: u64,
+    /// For a queued job: its place in the queue (1 = next) and the estimated wait before it starts,
+    /// from the measured run times of recent jobs on the same runner.
+    #[serde(default)]
+    pub queue_position: Option<u32>,
+    #[serde(default)]
+    pub eta_ms: Option<u64>,
     pub history: Vec<Transition>,
 }
 

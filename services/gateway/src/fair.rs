@@ -2,8 +2,8 @@
 //! board time over a sliding window goes first — then submit time.
 
 use crate::service::Scheduler;
-use crate::store::{Claimed, Store, StoreError};
-use s2_proto::service::{JobState, Target};
+use crate::store::{Queued, Store, StoreError};
+use s2_proto::service::Target;
 use std::time::Duration;
 
 /// Priority, then least recent usage, then age.
@@ -19,17 +19,14 @@ impl Default for FairShare {
 }
 
 impl Scheduler for FairShare {
-    fn next(&self, store: &Store, serves: &[Target], first: JobState) -> Result<Option<Claimed>, StoreError> {
+    fn order(&self, store: &Store, serves: &[Target]) -> Result<Vec<Queued>, StoreError> {
         let usage = store.usage_since(crate::store::now_ms().saturating_sub(self.window.as_millis() as u64))?;
-        let queued = store.queued(serves)?;
-        let best = queued.iter().min_by(|a, b| {
-            let used = |owner: &str| usage.get(owner).copied().unwrap_or(0);
+        let mut queued = store.queued(serves)?;
+        let used = |owner: &str| usage.get(owner).copied().unwrap_or(0);
+        queued.sort_by(|a, b| {
             b.priority.cmp(&a.priority).then(used(&a.owner).cmp(&used(&b.owner))).then(a.seq.cmp(&b.seq))
         });
-        match best {
-            Some(job) => store.claim_id(&job.id, first),
-            None => Ok(None),
-        }
+        Ok(queued)
     }
 }
 
@@ -37,6 +34,7 @@ impl Scheduler for FairShare {
 mod tests {
     use super::*;
     use s2_proto::codec;
+    use s2_proto::service::JobState;
 
     fn job() -> s2_proto::Job {
         codec::job_from_json(include_str!("../../../examples/self_exciting.json")).unwrap()

@@ -129,7 +129,7 @@ async fn submit(State(service): State<Arc<Service>>, headers: HeaderMap, body: B
     })
     .await;
     match outcome {
-        Ok(Ok((service, id))) => match service.store.status(&id) {
+        Ok(Ok((service, id))) => match service.status(&id) {
             Ok(Some(status)) => (StatusCode::CREATED, Json(status)).into_response(),
             Ok(None) => not_found(&id),
             Err(e) => internal(e),
@@ -153,7 +153,7 @@ async fn submit(State(service): State<Arc<Service>>, headers: HeaderMap, body: B
 }
 
 async fn status(State(service): State<Arc<Service>>, Path(id): Path<String>) -> Response {
-    match service.store.status(&id) {
+    match service.status(&id) {
         Ok(Some(status)) => Json(status).into_response(),
         Ok(None) => not_found(&id),
         Err(e) => internal(e),
@@ -174,7 +174,7 @@ async fn list(State(service): State<Arc<Service>>, Query(q): Query<ListQuery>) -
         Some(Ok(state)) => Some(state),
         None => None,
     };
-    match service.store.list(None, q.owner.as_deref(), state) {
+    match service.list(q.owner.as_deref(), state) {
         Ok(jobs) => Json(jobs).into_response(),
         Err(e) => internal(e),
     }

@@ -2,7 +2,7 @@
 //! run at a time (FIFO behind the `claim` query), streams batches into the store as they come.
 
 use crate::runner::{Progress, RunError, Runner, MAX_ATTEMPTS};
-use crate::store::{Claimed, Store, StoreError};
+use crate::store::{Claimed, Queued, Store, StoreError};
 use s2_proto::service::{JobState, JobStatus, Target};
 use s2_proto::{validate, Job, Limits, SpecErrors, SpikeBatch};
 use std::collections::HashMap;
@@ -44,15 +44,24 @@ pub enum CancelError {
 /// Which queued job a worker runs next. The shared-lab scheduler (priorities, fair share,
 /// quotas) implements this; the default takes the oldest job first.
 pub trait Scheduler: Send + Sync {
-    fn next(&self, store: &Store, serves: &[Target], first: JobState) -> Result<Option<Claimed>, StoreError>;
+    /// The queued jobs a worker serving `serves` may take, in the order it would take them.
+    fn order(&self, store: &Store, serves: &[Target]) -> Result<Vec<Queued>, StoreError>;
+
+    /// Claim the first job of [`Scheduler::order`].
+    fn next(&self, store: &Store, serves: &[Target], first: JobState) -> Result<Option<Claimed>, StoreError> {
+        match self.order(store, serves)?.first() {
+            Some(job) => store.claim_id(&job.id, first),
+            None => Ok(None),
+        }
+    }
 }
 
 /// First in, first out.
 pub struct Fifo;
 
 impl Scheduler for Fifo {
-    fn next(&self, store: &Store, serves: &[Target], first: JobState) -> Result<Option<Claimed>, StoreError> {
-        store.claim(serves, first)
+    fn order(&self, store: &Store, serves: &[Target]) -> Result<Vec<Queued>, StoreError> {
+        store.queued(serves)
     }
 }
 
@@ -110,6 +119,37 @@ impl Service {
         })
     }
 
+    /// A job's status with, while it is queued, its place in its runner's queue and an ETA.
+    pub fn status(&self, id: &str) -> Result<Option<JobStatus>, StoreError> {
+        let Some(mut status) = self.store.status(id)? else { return Ok(None) };
+        self.place(std::slice::from_mut(&mut status))?;
+        Ok(Some(status))
+    }
+
+    /// Jobs (as [`Store::list`]) with queue places filled in.
+    pub fn list(&self, owner: Option<&str>, state: Option<JobState>) -> Result<Vec<JobStatus>, StoreError> {
+        let mut list = self.store.list(None, owner, state)?;
+        self.place(&mut list)?;
+        Ok(list)
+    }
+
+    fn place(&self, jobs: &mut [JobStatus]) -> Result<(), StoreError> {
+        if !jobs.iter().any(|j| j.state == JobState::Queued) {
+            return Ok(());
+        }
+        for (runner, targets) in &self.runners {
+            let order = self.scheduler.order(&self.store, targets)?;
+            let (mean, running_for) = self.store.run_times(runner.target())?;
+            for job in jobs.iter_mut().filter(|j| j.state == JobState::Queued && targets.contains(&j.target)) {
+                if let Some(k) = order.iter().position(|q| q.id == job.id) {
+                    job.queue_position = Some(k as u32 + 1);
+                    job.eta_ms = mean.map(|m| m * k as u64 + running_for.map_or(0, |r| m.saturating_sub(r)));
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// What each runner reports about itself (for `/v1/board`).
     pub fn runners(&self) -> Vec<serde_json::Value> {
         self.runners
@@ -141,7 +181,7 @@ impl Service {
     fn job_changed(&self, id: &str) {
         self.changed();
         if let Some(tap) = self.tap.get() {
-            if let Ok(Some(status)) = self.store.status(id) {
+            if let Ok(Some(status)) = self.status(id) {
                 tap(Event::State(&status));
             }
         }
@@ -209,7 +249,7 @@ impl Service {
             flag.store(true, Ordering::SeqCst);
         }
         self.job_changed(id);
-        self.store.status(id)?.ok_or_else(|| CancelError::NotFound(id.into()))
+        self.status(id)?.ok_or_else(|| CancelError::NotFound(id.into()))
     }
 
     /// Requeue what a crash interrupted, then start one worker thread per runner.

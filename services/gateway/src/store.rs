@@ -204,6 +204,31 @@ impl Store {
         Ok(usage)
     }
 
+    /// Mean milliseconds from start (`mapping` or `running`) to completion of the last 20
+    /// completed jobs that ran on `target`, and how long the job now running there has run.
+    pub fn run_times(&self, target: Target) -> Result<(Option<u64>, Option<u64>), StoreError> {
+        let db = self.db();
+        let mean: Option<f64> = db.query_row(
+            "SELECT AVG(d) FROM (
+                 SELECT (SELECT MAX(at_ms) FROM transitions t WHERE t.job = j.id AND t.state = 'completed')
+                      - (SELECT MAX(at_ms) FROM transitions t WHERE t.job = j.id AND t.state IN ('mapping', 'running')) AS d
+                 FROM jobs j WHERE j.state = 'completed' AND j.runs_on = ?1 ORDER BY j.seq DESC LIMIT 20)",
+            params![target.name()],
+            |r| r.get(0),
+        )?;
+        let started: Option<u64> = db
+            .query_row(
+                "SELECT MAX(t.at_ms) FROM jobs j JOIN transitions t ON t.job = j.id
+                 WHERE j.runs_on = ?1 AND j.state IN ('mapping', 'loading', 'running', 'reading')
+                   AND t.state IN ('mapping', 'running')",
+                params![target.name()],
+                |r| r.get(0),
+            )
+            .optional()?
+            .flatten();
+        Ok((mean.map(|m| m.max(0.0) as u64), started.map(|s| now_ms().saturating_sub(s))))
+    }
+
     pub fn set_runs_on(&self, id: &str, target: Target) -> Result<(), StoreError> {
         self.db().execute("UPDATE jobs SET runs_on = ?2 WHERE id = ?1", params![id, target.name()])?;
         Ok(())
@@ -341,6 +366,8 @@ impl Store {
                 attempts,
                 steps,
                 batches,
+                queue_position: None,
+                eta_ms: None,
                 history,
             });
         }

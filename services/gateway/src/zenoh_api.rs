@@ -67,7 +67,7 @@ pub async fn serve(service: Arc<Service>, session: zenoh::Session, prefix: Strin
                 let answer = tokio::task::spawn_blocking(move || match codec::from_postcard::<Submission>(&payload) {
                     Err(e) => error("bad_request", e.to_string(), None),
                     Ok(s) => match service.submit(&s.owner, s.target, s.priority, &s.job) {
-                        Ok(id) => match service.store.status(&id) {
+                        Ok(id) => match service.status(&id) {
                             Ok(Some(status)) => Answer::Job(status),
                             Ok(None) => error("not_found", format!("no job {id}"), None),
                             Err(e) => error("internal", e.to_string(), None),
@@ -90,7 +90,7 @@ pub async fn serve(service: Arc<Service>, session: zenoh::Session, prefix: Strin
             }
             query = jobs.recv_async() => {
                 let Ok(query) = query else { break };
-                let answer = match service.store.list(None, None, None) {
+                let answer = match service.list(None, None) {
                     Ok(list) => Answer::Jobs(list),
                     Err(e) => error("internal", e.to_string(), None),
                 };
@@ -115,7 +115,7 @@ pub async fn serve(service: Arc<Service>, session: zenoh::Session, prefix: Strin
                     continue;
                 }
                 let answer = match verb {
-                    "status" => match service.store.status(&id) {
+                    "status" => match service.status(&id) {
                         Ok(Some(status)) => Answer::Job(status),
                         Ok(None) => error("not_found", format!("no job {id}"), None),
                         Err(e) => error("internal", e.to_string(), None),
