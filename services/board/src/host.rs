@@ -23,6 +23,8 @@ pub enum HostError {
     RunFailed(String),
     #[error("the board stopped at tick {ticks} of {steps}")]
     Incomplete { ticks: u32, steps: u32 },
+    #[error("the run was cancelled")]
+    Cancelled,
 }
 
 /// Wall time of each phase, as the paper reports interfacing separately from running.
@@ -66,8 +68,14 @@ pub fn load(board: &mut Transceiver, mapping: &Mapping) -> Result<u64, HostError
     Ok(bytes)
 }
 
-/// Start the loaded job and wait until the board reports it done.
-pub fn execute(board: &mut Transceiver, mapping: &Mapping, tick_period: Option<Duration>) -> Result<u32, HostError> {
+/// Start the loaded job and wait until the board reports it done; returns the deadline misses.
+/// When `cancelled` says so, the board is stopped and the run ends with [`HostError::Cancelled`].
+pub fn execute(
+    board: &mut Transceiver,
+    mapping: &Mapping,
+    tick_period: Option<Duration>,
+    cancelled: &dyn Fn() -> bool,
+) -> Result<u32, HostError> {
     board.start(tick_period)?;
     loop {
         let status = board.status()?;
@@ -77,8 +85,13 @@ pub fn execute(board: &mut Transceiver, mapping: &Mapping, tick_period: Option<D
                 return Err(HostError::Incomplete { ticks: status.ticks, steps: mapping.steps })
             }
             RunState::Failed => return Err(HostError::RunFailed(status.error)),
-            RunState::Running => std::thread::sleep(Duration::from_micros(300)),
+            RunState::Running => {}
         }
+        if cancelled() {
+            let _ = board.stop();
+            return Err(HostError::Cancelled);
+        }
+        std::thread::sleep(Duration::from_micros(300));
     }
 }
 
@@ -195,7 +208,7 @@ pub fn run_job(
     let mapped = Instant::now();
     let bytes_loaded = load(board, &mapping)?;
     let loaded = Instant::now();
-    let deadline_misses = execute(board, &mapping, tick_period)?;
+    let deadline_misses = execute(board, &mapping, tick_period, &|| false)?;
     let ran = Instant::now();
     let mut result = read(board, job, &mapping, on_batch)?;
     let read_done = Instant::now();

@@ -260,7 +260,8 @@ async fn spikes(
 }
 
 async fn board(State(service): State<Arc<Service>>) -> Response {
-    let count = |state| service.store.list(None, None, Some(state)).map(|v| v.len()).unwrap_or(0);
+    let counts = service.store.counts(None).unwrap_or_default();
+    let count = |state| counts.get(&state).copied().unwrap_or(0);
     let running: usize =
         [JobState::Mapping, JobState::Loading, JobState::Running, JobState::Reading].into_iter().map(count).sum();
     use s2_proto::service::Target;
@@ -282,8 +283,12 @@ async fn board(State(service): State<Arc<Service>>) -> Response {
 
 async fn metrics(State(service): State<Arc<Service>>) -> Response {
     let mut text = String::from("# HELP s2_jobs Jobs by state.\n# TYPE s2_jobs gauge\n");
+    let counts = match service.store.counts(None) {
+        Ok(counts) => counts,
+        Err(e) => return internal(e),
+    };
     for state in JobState::ALL {
-        let n = service.store.list(None, None, Some(state)).map(|v| v.len()).unwrap_or(0);
+        let n = counts.get(&state).copied().unwrap_or(0);
         text.push_str(&format!("s2_jobs{{service=\"{}\",state=\"{}\"}} {n}\n", service.name, state.name()));
     }
     ([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], text).into_response()

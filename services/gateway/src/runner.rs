@@ -1,8 +1,7 @@
 //! Where jobs run: the board through its transceiver, or the CPU twin.
 
-use s2_board::host::{load, read};
+use s2_board::host::{execute, load, read, HostError};
 use s2_board::mapper::{map, MapOptions};
-use s2_board::protocol::RunState;
 use s2_board::transceiver::Transceiver;
 use s2_proto::service::{JobState, Target};
 use s2_proto::{Job, Limits, RunResult, SpikeBatch};
@@ -132,20 +131,10 @@ impl Runner for BoardRunner {
             return Err(cancelled());
         }
         progress.phase(JobState::Running);
-        board.start(self.tick_period).map_err(|e| fault(&e))?;
-        loop {
-            let status = board.status().map_err(|e| fault(&e))?;
-            match status.state {
-                RunState::Done if status.ticks == mapping.steps => break,
-                RunState::Running => {}
-                RunState::Failed => return Err(fault(&status.error)),
-                _ => return Err(fault(&format!("the board stopped at tick {} of {}", status.ticks, mapping.steps))),
-            }
-            if progress.cancelled() {
-                let _ = board.stop();
-                return Err(cancelled());
-            }
-            std::thread::sleep(Duration::from_millis(1));
+        match execute(&mut board, &mapping, self.tick_period, &|| progress.cancelled()) {
+            Ok(_) => {}
+            Err(HostError::Cancelled) => return Err(cancelled()),
+            Err(e) => return Err(fault(&e)),
         }
         progress.phase(JobState::Reading);
         let result = read(&mut board, job, &mapping, &mut |batch| progress.batch(batch)).map_err(|e| fault(&e))?;

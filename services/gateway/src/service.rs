@@ -213,7 +213,7 @@ impl Service {
             });
         }
         if let Some(max) = q.max_queued_per_user {
-            let queued = self.store.list(None, Some(owner), Some(JobState::Queued))?.len() as u32;
+            let queued = self.store.counts(Some(owner))?.get(&JobState::Queued).copied().unwrap_or(0) as u32;
             if queued >= max {
                 return Err(SubmitError::Quota {
                     quota: "max_queued_per_user",

@@ -136,14 +136,6 @@ impl Store {
         Ok(rows.collect::<Result<_, _>>()?)
     }
 
-    /// Take the oldest queued job whose target this worker serves, marking it as started.
-    pub fn claim(&self, serves: &[Target], first_state: JobState) -> Result<Option<Claimed>, StoreError> {
-        match self.queued(serves)?.first() {
-            Some(job) => self.claim_id(&job.id, first_state),
-            None => Ok(None),
-        }
-    }
-
     /// Take queued job `id`, marking it as started; `None` if it is no longer queued.
     pub fn claim_id(&self, id: &str, first_state: JobState) -> Result<Option<Claimed>, StoreError> {
         let mut db = self.db();
@@ -305,6 +297,19 @@ impl Store {
         let state: Option<String> =
             self.db().query_row("SELECT state FROM jobs WHERE id = ?1", params![id], |r| r.get(0)).optional()?;
         state.map(|s| JobState::parse(&s).ok_or_else(|| StoreError::Corrupt(format!("state {s:?}")))).transpose()
+    }
+
+    /// How many jobs are in each state (owner-filtered when given), in one query.
+    pub fn counts(&self, owner: Option<&str>) -> Result<std::collections::HashMap<JobState, usize>, StoreError> {
+        let db = self.db();
+        let mut q = db.prepare("SELECT state, COUNT(*) FROM jobs WHERE (?1 IS NULL OR owner = ?1) GROUP BY state")?;
+        let rows = q.query_map(params![owner], |r| Ok((r.get::<_, String>(0)?, r.get::<_, usize>(1)?)))?;
+        let mut counts = std::collections::HashMap::new();
+        for row in rows {
+            let (state, n) = row?;
+            counts.insert(JobState::parse(&state).ok_or_else(|| StoreError::Corrupt(format!("state {state:?}")))?, n);
+        }
+        Ok(counts)
     }
 
     pub fn status(&self, id: &str) -> Result<Option<JobStatus>, StoreError> {
