@@ -1,37 +1,39 @@
 //! The services as processes: `s2-gateway` (emulated board in-process) and `s2-sim`, driven over
 //! HTTP by `s2` and by raw requests.
 
-use s2_e2e::{binary, root, run, scratch, start_service};
+use s2_client::JobService;
+use s2_e2e::{binary, root, run, scratch, start_service, Endpoint};
 use s2_proto::service::{ApiError, JobState, JobStatus, Submission, Target};
 use s2_proto::{codec, Job, RunResult};
 use s2_sim::seqgen::{design, SeqGenParams};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-fn s2() -> Command {
+/// `s2` with the service's token in `S2_TOKEN`.
+fn s2(service: &Endpoint) -> Command {
     let mut command = Command::new(binary("s2"));
-    command.current_dir(root());
+    command.current_dir(root()).env("S2_TOKEN", &service.token);
     command
 }
 
-fn post(url: &str, submission: &Submission) -> Result<JobStatus, (u16, ApiError)> {
-    match ureq::post(&format!("{url}/v1/jobs")).send_string(&codec::to_json(submission)) {
+fn post(api: &Endpoint, submission: &Submission) -> Result<JobStatus, (u16, ApiError)> {
+    match api.request("POST", "/v1/jobs").send_string(&codec::to_json(submission)) {
         Ok(r) => Ok(codec::from_json(&r.into_string().unwrap()).unwrap()),
         Err(ureq::Error::Status(code, r)) => Err((code, codec::from_json(&r.into_string().unwrap()).unwrap())),
         Err(e) => panic!("{e}"),
     }
 }
 
-fn get<T: serde::de::DeserializeOwned>(url: &str) -> T {
+fn get<T: serde::de::DeserializeOwned>(api: &Endpoint, path: &str) -> T {
     let mut text = String::new();
-    std::io::Read::read_to_string(&mut ureq::get(url).call().unwrap().into_reader(), &mut text).unwrap();
+    std::io::Read::read_to_string(&mut api.request("GET", path).call().unwrap().into_reader(), &mut text).unwrap();
     codec::from_json(&text).unwrap()
 }
 
-fn wait_for(url: &str, id: &str, done: impl Fn(&JobStatus) -> bool) -> JobStatus {
+fn wait_for(api: &Endpoint, id: &str, done: impl Fn(&JobStatus) -> bool) -> JobStatus {
     let started = Instant::now();
     loop {
-        let status: JobStatus = get(&format!("{url}/v1/jobs/{id}"));
+        let status: JobStatus = get(api, &format!("/v1/jobs/{id}"));
         if done(&status) {
             return status;
         }
@@ -80,21 +82,21 @@ fn board_and_sim_services_agree_bit_for_bit_and_stream_with_resume() {
         ]
     );
     wait_for(&sim, &on_sim.id, |s| s.state == JobState::Completed);
-    let a: RunResult = get(&format!("{gateway}/v1/jobs/{}/result", on_board.id));
-    let b: RunResult = get(&format!("{sim}/v1/jobs/{}/result", on_sim.id));
+    let a: RunResult = get(&gateway, &format!("/v1/jobs/{}/result", on_board.id));
+    let b: RunResult = get(&sim, &format!("/v1/jobs/{}/result", on_sim.id));
     assert_eq!(observable(&a), observable(&b));
 
     // The stream replays stored batches; `--from-seq` resumes part way.
-    let out = run(s2().args(["spikes", &on_board.id, "--url", &gateway]));
+    let out = run(s2(&gateway).args(["spikes", &on_board.id, "--url", &gateway.url]));
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert_eq!(String::from_utf8_lossy(&out.stdout).lines().count(), a.batches.len());
-    let out = run(s2().args(["spikes", &on_board.id, "--from-seq", "10", "--url", &gateway]));
+    let out = run(s2(&gateway).args(["spikes", &on_board.id, "--from-seq", "10", "--url", &gateway.url]));
     let first: s2_proto::StreamRecord =
         serde_json::from_str(String::from_utf8_lossy(&out.stdout).lines().next().unwrap()).unwrap();
     assert!(matches!(first, s2_proto::StreamRecord::Batch(b) if b.seq == 10));
-    let listed: Vec<JobStatus> = get(&format!("{gateway}/v1/jobs?owner=ana&state=completed"));
+    let listed: Vec<JobStatus> = get(&gateway, "/v1/jobs?owner=ana&state=completed");
     assert_eq!(listed.len(), 1);
-    let board: serde_json::Value = get(&format!("{gateway}/v1/board"));
+    let board: serde_json::Value = get(&gateway, "/v1/board");
     assert_eq!(board["runners"][0]["status"]["state"], "idle", "{board}");
     assert_eq!(board["runners"][0]["status"]["pes_in_use"], 0);
     assert_eq!(board["chip"]["user_pes"], 148);
@@ -105,8 +107,8 @@ fn submit_follow_through_the_cli() {
     let dir = scratch("services_cli");
     let (_sim, sim) = start_service("s2-sim", &dir.join("sim"), &[]);
     let out_file = dir.join("result.json");
-    let out = run(s2()
-        .args(["submit", "examples/wta5.json", "--target", "sim", "--follow", "--url", &sim, "--out"])
+    let out = run(s2(&sim)
+        .args(["submit", "examples/wta5.json", "--target", "sim", "--follow", "--url", &sim.url, "--out"])
         .arg(&out_file));
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let result: RunResult = codec::from_json(&std::fs::read_to_string(&out_file).unwrap()).unwrap();
@@ -130,11 +132,11 @@ fn bad_specs_wrong_targets_and_unknown_ids_are_json_errors() {
         post(&sim, &Submission { target: Target::Board, owner: String::new(), priority: 0, job: seqgen(5, 10) })
             .unwrap_err();
     assert_eq!((code, error.code.as_str()), (400, "wrong_target"));
-    match ureq::get(&format!("{sim}/v1/jobs/nope")).call() {
+    match sim.request("GET", "/v1/jobs/nope").call() {
         Err(ureq::Error::Status(404, _)) => {}
         other => panic!("expected 404, got {other:?}"),
     }
-    match ureq::post(&format!("{sim}/v1/jobs")).send_string("{not json") {
+    match sim.request("POST", "/v1/jobs").send_string("{not json") {
         Err(ureq::Error::Status(400, _)) => {}
         other => panic!("expected 400, got {other:?}"),
     }
@@ -149,14 +151,14 @@ fn cancel_queued_and_running_jobs() {
         post(&sim, &Submission { target: Target::Sim, owner: String::new(), priority: 0, job: long.clone() }).unwrap();
     let queued = post(&sim, &Submission { target: Target::Sim, owner: String::new(), priority: 0, job: long }).unwrap();
     wait_for(&sim, &running.id, |s| s.state == JobState::Running);
-    let out = run(s2().args(["cancel", &queued.id, "--url", &sim]));
+    let out = run(s2(&sim).args(["cancel", &queued.id, "--url", &sim.url]));
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let status = wait_for(&sim, &queued.id, |s| s.state.is_terminal());
     assert_eq!((status.state, status.reason.as_deref()), (JobState::Cancelled, Some("cancelled")));
-    ureq::delete(&format!("{sim}/v1/jobs/{}", running.id)).call().unwrap();
+    sim.request("DELETE", &format!("/v1/jobs/{}", running.id)).call().unwrap();
     let status = wait_for(&sim, &running.id, |s| s.state.is_terminal());
     assert_eq!(status.state, JobState::Cancelled);
-    match ureq::delete(&format!("{sim}/v1/jobs/{}", running.id)).call() {
+    match sim.request("DELETE", &format!("/v1/jobs/{}", running.id)).call() {
         Err(ureq::Error::Status(409, _)) => {}
         other => panic!("cancelling an ended job: expected 409, got {other:?}"),
     }
@@ -180,7 +182,7 @@ fn a_gateway_killed_mid_run_finishes_the_job_after_restart_with_identical_result
     let status = wait_for(&gateway, &submitted.id, |s| s.state.is_terminal());
     assert_eq!(status.state, JobState::Completed, "{status:?}");
     assert_eq!(status.attempts, 2, "the interrupted attempt and the rerun");
-    let result: RunResult = get(&format!("{gateway}/v1/jobs/{}/result", submitted.id));
+    let result: RunResult = get(&gateway, &format!("/v1/jobs/{}/result", submitted.id));
     let reference = s2_sim::run(&mut s2_sim::FastEngine::new(&job, &s2_proto::Limits::default()).unwrap(), &job);
     assert_eq!(observable(&result), observable(&reference));
 }
@@ -188,7 +190,7 @@ fn a_gateway_killed_mid_run_finishes_the_job_after_restart_with_identical_result
 #[test]
 fn demo_runs_the_stack_and_reports_agreement() {
     let dir = scratch("demo");
-    let out = run(s2().args(["demo", "--nodes", "16", "--steps", "1500", "--out-dir"]).arg(&dir));
+    let out = run(Command::new(binary("s2")).args(["demo", "--nodes", "16", "--steps", "1500", "--out-dir"]).arg(&dir));
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("board and sim agree bit for bit"), "{stdout}");
@@ -228,24 +230,25 @@ fn submit_and_follow_over_zenoh_match_http() {
     let (_sim, sim) = start_service("s2-sim", &dir.join("sim"), &["--zenoh-listen", &sim_endpoint]);
     let job = seqgen(16, 1200);
 
-    let board = s2_client::ZenohClient::connect(std::slice::from_ref(&gw_endpoint), "s2/gateway").unwrap();
+    let board =
+        s2_client::ZenohClient::connect(std::slice::from_ref(&gw_endpoint), "s2/gateway", &gateway.token).unwrap();
     let submitted = board
         .submit(&Submission { target: Target::Board, owner: "zoe".into(), priority: 0, job: job.clone() })
         .unwrap();
     let mut streamed = Vec::new();
-    board.follow(&submitted.id, &mut |batch| streamed.push(batch)).unwrap();
+    board.follow(&submitted.id, 0, &mut |batch| streamed.push(batch)).unwrap();
     assert_eq!(board.status(&submitted.id).unwrap().state, JobState::Completed);
     assert_eq!(streamed.iter().map(|b| b.seq).collect::<Vec<_>>(), (0..streamed.len() as u64).collect::<Vec<_>>());
 
-    let cpu = s2_client::ZenohClient::connect(&[sim_endpoint], "s2/sim").unwrap();
+    let cpu = s2_client::ZenohClient::connect(&[sim_endpoint], "s2/sim", &sim.token).unwrap();
     let on_sim =
         cpu.submit(&Submission { target: Target::Sim, owner: "zoe".into(), priority: 0, job: job.clone() }).unwrap();
     let mut from_sim = Vec::new();
-    cpu.follow(&on_sim.id, &mut |batch| from_sim.push(batch)).unwrap();
+    cpu.follow(&on_sim.id, 0, &mut |batch| from_sim.push(batch)).unwrap();
     assert_eq!(streamed, from_sim, "board and sim spike streams over zenoh are identical");
 
     // The same job over HTTP gives the same batches.
-    let over_http: RunResult = get(&format!("{gateway}/v1/jobs/{}/result", submitted.id));
+    let over_http: RunResult = get(&gateway, &format!("/v1/jobs/{}/result", submitted.id));
     assert_eq!(over_http.batches, streamed);
     assert!(board.list().unwrap().iter().any(|s| s.id == submitted.id));
     let error = board.submit(&Submission {
@@ -258,7 +261,7 @@ fn submit_and_follow_over_zenoh_match_http() {
     let _ = sim;
 
     // The command line over zenoh.
-    let out = run(s2().args([
+    let out = run(s2(&gateway).args([
         "submit",
         "examples/wta5.json",
         "--target",
@@ -279,18 +282,13 @@ fn every_documented_route_is_served_and_sse_and_size_limits_work() {
     let job = post(&sim, &Submission { target: Target::Sim, owner: String::new(), priority: 0, job: seqgen(5, 300) })
         .unwrap();
     wait_for(&sim, &job.id, |s| s.state == JobState::Completed);
-    let doc: serde_json::Value = get(&format!("{sim}/v1/openapi.json"));
+    let doc: serde_json::Value = get(&sim, "/v1/openapi.json");
     let paths = doc["paths"].as_object().unwrap();
     assert!(paths.len() >= 8);
     for (path, methods) in paths {
         for method in methods.as_object().unwrap().keys() {
-            let url = format!("{sim}{}", path.replace("{id}", &job.id));
-            let answer = match method.as_str() {
-                "get" => ureq::get(&url).call(),
-                "delete" => ureq::delete(&url).call(),
-                "post" => ureq::post(&url).send_string("{}"),
-                other => panic!("unexpected method {other}"),
-            };
+            let request = sim.request(&method.to_uppercase(), &path.replace("{id}", &job.id));
+            let answer = if method == "post" { request.send_string("{}") } else { request.call() };
             // Any answer but an unknown route: handled errors carry a JSON body.
             match answer {
                 Ok(_) => {}
@@ -304,14 +302,14 @@ fn every_documented_route_is_served_and_sse_and_size_limits_work() {
     }
     // Server-sent events on request.
     let response =
-        ureq::get(&format!("{sim}/v1/jobs/{}/spikes", job.id)).set("accept", "text/event-stream").call().unwrap();
+        sim.request("GET", &format!("/v1/jobs/{}/spikes", job.id)).set("accept", "text/event-stream").call().unwrap();
     assert_eq!(response.content_type(), "text/event-stream");
     let text = response.into_string().unwrap();
     assert!(text.starts_with("event: batch\ndata: {\"type\":\"batch\",\"seq\":0"), "{}", &text[..80.min(text.len())]);
     assert_eq!(text.matches("event: batch").count(), 3);
     // Oversized bodies are refused with a JSON error.
     let huge = "x".repeat(17 << 20);
-    match ureq::post(&format!("{sim}/v1/jobs")).send_string(&huge) {
+    match sim.request("POST", "/v1/jobs").send_string(&huge) {
         Err(ureq::Error::Status(413, r)) => assert!(r.into_string().unwrap().contains("too_large")),
         other => panic!("expected 413, got {:?}", other.map(|r| r.status())),
     }
@@ -352,16 +350,16 @@ fn queued_jobs_show_their_place_and_an_eta() {
     let places: Vec<(Option<u32>, Option<u64>)> = queued
         .iter()
         .map(|q| {
-            let s: JobStatus = get(&format!("{sim}/v1/jobs/{}", q.id));
+            let s: JobStatus = get(&sim, &format!("/v1/jobs/{}", q.id));
             (s.queue_position, s.eta_ms)
         })
         .collect();
     assert_eq!(places.iter().map(|p| p.0).collect::<Vec<_>>(), [Some(1), Some(2), Some(3)]);
     let etas: Vec<u64> = places.iter().map(|p| p.1.expect("an ETA once a job has completed")).collect();
     assert!(etas[0] <= etas[1] && etas[1] <= etas[2], "{etas:?}");
-    let running_status: JobStatus = get(&format!("{sim}/v1/jobs/{}", running.id));
+    let running_status: JobStatus = get(&sim, &format!("/v1/jobs/{}", running.id));
     assert_eq!(running_status.queue_position, None);
     for job in queued.iter().chain([&running]) {
-        ureq::delete(&format!("{sim}/v1/jobs/{}", job.id)).call().unwrap();
+        sim.request("DELETE", &format!("/v1/jobs/{}", job.id)).call().unwrap();
     }
 }

@@ -139,3 +139,22 @@ pub struct ApiError {
     #[serde(default)]
     pub field: Option<String>,
 }
+
+/// The operator's view of a service: whether its queue runs, takes submissions, and whether the
+/// board is quarantined after repeated faults.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AdminState {
+    /// Workers take no new jobs; running jobs finish.
+    pub paused: bool,
+    /// New submissions are refused (`draining`); queued and running jobs go on.
+    pub draining: bool,
+    /// The board takes no jobs; `target: any` jobs go to the CPU twin.
+    pub quarantined: bool,
+    /// Board faults in a row (reset by a good board run or a release).
+    pub consecutive_faults: u32,
+    /// Faults in a row that quarantine the board.
+    pub quarantine_after: u32,
+    /// Why the board was quarantined.
+    #[serde(default)]
+    pub quarantine_reason: Option<String>,
+}

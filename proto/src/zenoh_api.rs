@@ -1,7 +1,7 @@
 //! Payloads of the services' zenoh API (postcard-encoded); the key expressions are listed in
 //! `services/gateway/ZENOH_API.md`. Only types live here, so robots need no zenoh to decode them.
 
-use crate::service::{ApiError, JobStatus};
+use crate::service::{AdminState, ApiError, JobStatus};
 use serde::{Deserialize, Serialize};
 
 /// The reply to a zenoh query of a service.
@@ -9,5 +9,6 @@ use serde::{Deserialize, Serialize};
 pub enum Answer {
     Job(JobStatus),
     Jobs(Vec<JobStatus>),
+    Admin(AdminState),
     Error(ApiError),
 }

@@ -89,9 +89,36 @@ pub fn start_board_emulator(extra: &[&str]) -> (Running, String) {
     (running, addr)
 }
 
+/// A running service's URL and the token to reach it with (the local admin token it made, or
+/// the one a test hands out).
+#[derive(Clone)]
+pub struct Endpoint {
+    pub url: String,
+    pub token: String,
+}
+
+impl std::fmt::Display for Endpoint {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str(&self.url)
+    }
+}
+
+impl Endpoint {
+    /// The same service reached with another token.
+    pub fn as_token(&self, token: &str) -> Endpoint {
+        Endpoint { url: self.url.clone(), token: token.into() }
+    }
+
+    /// A request to `path` with this endpoint's bearer token.
+    pub fn request(&self, method: &str, path: &str) -> ureq::Request {
+        ureq::request(method, &format!("{}{path}", self.url)).set("authorization", &format!("Bearer {}", self.token))
+    }
+}
+
 /// Start a service binary (`s2-gateway` or `s2-sim`) on a free loopback port with its job store
-/// in `data`; returns it and its URL once it listens.
-pub fn start_service(binary_name: &str, data: &Path, extra: &[&str]) -> (Running, String) {
+/// in `data`; returns it and its endpoint once it listens. Without `--tokens` the token is the
+/// local admin token the service keeps in `data/local-token`.
+pub fn start_service(binary_name: &str, data: &Path, extra: &[&str]) -> (Running, Endpoint) {
     use std::io::BufRead;
     // Tests that do not ask for zenoh get none, so that parallel services never share a port.
     let zenoh: &[&str] = if extra.contains(&"--zenoh-listen") { &[] } else { &["--no-zenoh"] };
@@ -111,7 +138,8 @@ pub fn start_service(binary_name: &str, data: &Path, extra: &[&str]) -> (Running
     std::io::BufReader::new(stdout).read_line(&mut line).expect("read the listen line");
     let url = line.trim().rsplit("listening on ").next().expect("listen line").to_string();
     assert!(url.starts_with("http://"), "unexpected first line {line:?}");
-    (running, url)
+    let token = std::fs::read_to_string(data.join("local-token")).unwrap_or_default().trim().to_string();
+    (running, Endpoint { url, token })
 }
 
 /// A loopback TCP port that was free a moment ago (for services that cannot bind port 0).

@@ -5,61 +5,13 @@ use crate::plot;
 use crate::run::read_job;
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
-use s2_client::{HttpClient, ZenohClient};
+use s2_client::{HttpClient, JobService, ZenohClient};
 use s2_proto::service::{JobStatus, Submission, Target};
-use s2_proto::{codec, RunResult, SpikeBatch, StreamRecord};
+use s2_proto::{codec, StreamRecord};
 use std::path::PathBuf;
 
 /// One service, over HTTP or zenoh.
-pub enum Client {
-    Http(HttpClient),
-    Zenoh(ZenohClient),
-}
-
-impl Client {
-    fn submit(&self, s: &Submission) -> Result<JobStatus> {
-        Ok(match self {
-            Client::Http(c) => c.submit(s)?,
-            Client::Zenoh(c) => c.submit(s)?,
-        })
-    }
-    fn status(&self, id: &str) -> Result<JobStatus> {
-        Ok(match self {
-            Client::Http(c) => c.status(id)?,
-            Client::Zenoh(c) => c.status(id)?,
-        })
-    }
-    fn cancel(&self, id: &str) -> Result<JobStatus> {
-        Ok(match self {
-            Client::Http(c) => c.cancel(id)?,
-            Client::Zenoh(c) => c.cancel(id)?,
-        })
-    }
-    fn list(&self) -> Result<Vec<JobStatus>> {
-        Ok(match self {
-            Client::Http(c) => c.list()?,
-            Client::Zenoh(c) => c.list()?,
-        })
-    }
-    fn follow(&self, id: &str, from_seq: u64, on_batch: &mut dyn FnMut(SpikeBatch)) -> Result<()> {
-        match self {
-            Client::Http(c) => c.follow(id, from_seq, on_batch)?,
-            Client::Zenoh(c) => c.follow(id, &mut |batch| {
-                if batch.seq >= from_seq {
-                    on_batch(batch)
-                }
-            })?,
-        }
-        Ok(())
-    }
-    /// Results travel over HTTP; over zenoh the batches are the result's spikes.
-    fn result(&self, id: &str) -> Result<RunResult> {
-        match self {
-            Client::Http(c) => Ok(c.result(id)?),
-            Client::Zenoh(_) => bail!("results are fetched over HTTP: pass --via http (or --url)"),
-        }
-    }
-}
+type Client = Box<dyn JobService>;
 
 #[derive(Clone, Copy, ValueEnum, PartialEq, Eq)]
 pub enum Via {
@@ -100,22 +52,29 @@ pub struct ServiceArgs {
     /// zenoh key prefix of the service (default s2/gateway, or s2/sim for `--target sim`).
     #[arg(long)]
     zenoh_prefix: Option<String>,
+    /// Bearer token: from the tokens file's admin, or the local token a service prints at
+    /// start-up.
+    #[arg(long, env = "S2_TOKEN", hide_env_values = true)]
+    token: Option<String>,
 }
 
 impl ServiceArgs {
     fn client(&self, target: Option<Target>) -> Result<Client> {
         let sim = target == Some(Target::Sim);
+        let Some(token) = self.token.as_deref() else {
+            bail!("no token: pass --token or set S2_TOKEN (a service without a tokens file prints its local token at start-up and keeps it in DATA/local-token)")
+        };
         if self.via == Via::Zenoh {
             let endpoint = self
                 .zenoh
                 .clone()
                 .unwrap_or_else(|| if sim { "tcp/127.0.0.1:7448" } else { "tcp/127.0.0.1:7447" }.into());
             let prefix = self.zenoh_prefix.clone().unwrap_or_else(|| if sim { "s2/sim" } else { "s2/gateway" }.into());
-            return Ok(Client::Zenoh(ZenohClient::connect(&[endpoint], &prefix)?));
+            return Ok(Box::new(ZenohClient::connect(&[endpoint], &prefix, token)?));
         }
         let default = if sim { "http://127.0.0.1:8081" } else { "http://127.0.0.1:8080" };
         let url = self.url.clone().or_else(|| std::env::var("S2_URL").ok()).unwrap_or_else(|| default.into());
-        Ok(Client::Http(HttpClient::new(&url)))
+        Ok(Box::new(HttpClient::new(&url).with_token(token)))
     }
 }
 
@@ -165,6 +124,30 @@ pub struct ResultArgs {
     /// Draw a spike raster (SVG).
     #[arg(long)]
     plot: Option<PathBuf>,
+    #[command(flatten)]
+    service: ServiceArgs,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+pub enum AdminVerb {
+    /// Whether the queue is paused or draining and the board quarantined.
+    State,
+    /// Workers take no new jobs; running jobs finish.
+    Pause,
+    /// Undo pause and drain.
+    Resume,
+    /// Refuse new submissions; queued jobs still run.
+    Drain,
+    /// Take the board out of service (target any goes to the CPU twin).
+    Quarantine,
+    /// Put the board back in service.
+    Release,
+}
+
+#[derive(Args)]
+pub struct AdminArgs {
+    #[arg(value_enum)]
+    action: AdminVerb,
     #[command(flatten)]
     service: ServiceArgs,
 }
@@ -250,7 +233,8 @@ pub fn queue(args: &QueueArgs) -> Result<()> {
 pub fn spikes(args: &SpikesArgs) -> Result<()> {
     args.service.client(None)?.follow(&args.id, args.from_seq, &mut |batch| {
         say!("{}", codec::to_json(&StreamRecord::Batch(batch)));
-    })
+    })?;
+    Ok(())
 }
 
 pub fn result(args: &ResultArgs) -> Result<()> {
@@ -264,5 +248,45 @@ pub fn result(args: &ResultArgs) -> Result<()> {
     if let Some(path) = &args.plot {
         plot::write(path, &plot::raster(&result))?;
     }
+    Ok(())
+}
+
+pub fn admin(args: &AdminArgs) -> Result<()> {
+    let action = args.action.to_possible_value().expect("no skipped variants");
+    let state = args.service.client(None)?.admin(action.get_name())?;
+    say!(
+        "paused {}, draining {}, board quarantined {}{} ({} of {} faults in a row)",
+        state.paused,
+        state.draining,
+        state.quarantined,
+        state.quarantine_reason.map(|r| format!(": {r}")).unwrap_or_default(),
+        state.consecutive_faults,
+        state.quarantine_after
+    );
+    Ok(())
+}
+
+#[derive(Args)]
+pub struct TokenArgs {
+    /// Who the token is for.
+    #[arg(long)]
+    user: String,
+    #[arg(long)]
+    group: Option<String>,
+    #[arg(long)]
+    admin: bool,
+}
+
+/// A new token and the tokens-file entry that accepts it (only the hash is stored there).
+pub fn token(args: &TokenArgs) -> Result<()> {
+    let token = s2_gateway::auth::new_token();
+    eprintln!("token for {} (give it to them; it is not stored): {token}", args.user);
+    say!("[[token]]");
+    say!("user = {:?}", args.user);
+    if let Some(group) = &args.group {
+        say!("group = {group:?}");
+    }
+    say!("role = {:?}", if args.admin { "admin" } else { "user" });
+    say!("sha256 = {:?}", s2_gateway::auth::hash(&token));
     Ok(())
 }

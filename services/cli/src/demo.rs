@@ -8,7 +8,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use s2_board::mapper::MapOptions;
 use s2_board::server::{spawn, Faults};
-use s2_client::HttpClient as Client;
+use s2_client::{HttpClient as Client, JobService};
 use s2_gateway::runner::{BoardRunner, Runner, SimRunner};
 use s2_gateway::service::Service;
 use s2_gateway::store::Store;
@@ -30,13 +30,15 @@ pub struct DemoArgs {
     out_dir: PathBuf,
 }
 
-/// Start a service on a free loopback port inside `runtime`; returns its URL.
-fn start(runtime: &tokio::runtime::Runtime, service: Arc<Service>) -> Result<String> {
+/// Start a service on a free loopback port inside `runtime`; returns its URL and a client that
+/// holds the service's token.
+fn start(runtime: &tokio::runtime::Runtime, service: Arc<Service>) -> Result<(String, Client)> {
     service.start()?;
     let listener = runtime.block_on(tokio::net::TcpListener::bind("127.0.0.1:0"))?;
     let url = format!("http://{}", listener.local_addr()?);
+    let client = Client::new(&url).with_token(service.auth.local_token().expect("an in-process service's token"));
     runtime.spawn(s2_gateway::serve_on(service, listener, std::future::pending()));
-    Ok(url)
+    Ok((url, client))
 }
 
 fn phase_times(status: &JobStatus) -> String {
@@ -83,22 +85,18 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         Store::open(&data.join("sim.sqlite"))?,
         vec![(Arc::new(SimRunner) as Arc<dyn Runner>, vec![Target::Sim, Target::Any])],
     );
-    let (gateway_url, sim_url) = (start(&runtime, gateway)?, start(&runtime, sim)?);
+    let ((gateway_url, gateway), (sim_url, sim)) = (start(&runtime, gateway)?, start(&runtime, sim)?);
     eprintln!("gateway (emulated board at udp/{}) on {gateway_url}; simulation service on {sim_url}", emulator.addr());
 
     let mut design = seqgen::design(&SeqGenParams { nodes: args.nodes, steps: args.steps, ..SeqGenParams::default() })?;
     design.job.network.populations[0].record.voltages = VoltageRecord::All;
     let job = design.job;
     let (board_status, on_board) = follow(
-        &Client::new(&gateway_url),
+        &gateway,
         &Submission { target: Target::Board, owner: "demo".into(), priority: 0, job: job.clone() },
         "board",
     )?;
-    let (_, on_sim) = follow(
-        &Client::new(&sim_url),
-        &Submission { target: Target::Sim, owner: "demo".into(), priority: 0, job },
-        "sim",
-    )?;
+    let (_, on_sim) = follow(&sim, &Submission { target: Target::Sim, owner: "demo".into(), priority: 0, job }, "sim")?;
     say!("board phases: {}", phase_times(&board_status));
 
     std::fs::create_dir_all(&args.out_dir).with_context(|| format!("creating {}", args.out_dir.display()))?;

@@ -59,6 +59,10 @@ enum Command {
     Spikes(client::SpikesArgs),
     /// A completed job's result.
     Result(client::ResultArgs),
+    /// Admin: pause, resume or drain the queue; quarantine or release the board.
+    Admin(client::AdminArgs),
+    /// Make a new bearer token and print its tokens-file entry.
+    Token(client::TokenArgs),
 }
 
 fn main() -> ExitCode {
@@ -75,6 +79,8 @@ fn main() -> ExitCode {
         Command::Queue(args) => client::queue(&args).map(|()| ExitCode::SUCCESS),
         Command::Spikes(args) => client::spikes(&args).map(|()| ExitCode::SUCCESS),
         Command::Result(args) => client::result(&args).map(|()| ExitCode::SUCCESS),
+        Command::Admin(args) => client::admin(&args).map(|()| ExitCode::SUCCESS),
+        Command::Token(args) => client::token(&args).map(|()| ExitCode::SUCCESS),
     };
     match outcome {
         Ok(code) => code,

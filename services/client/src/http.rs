@@ -1,13 +1,15 @@
 //! The HTTP API client.
 
-use crate::ClientError;
-use s2_proto::service::{ApiError, JobStatus, Submission};
+use crate::{ClientError, JobService};
+use s2_proto::service::{AdminState, ApiError, JobStatus, Submission};
 use s2_proto::{codec, RunResult, SpikeBatch, StreamRecord};
 use std::io::{BufRead, BufReader, Read};
 
-/// A client of one service's HTTP API, e.g. `HttpClient::new("http://127.0.0.1:8080")`.
+/// A client of one service's HTTP API, e.g.
+/// `HttpClient::new("http://127.0.0.1:8080").with_token(token)`.
 pub struct HttpClient {
     pub base: String,
+    token: Option<String>,
 }
 
 fn failure(error: ureq::Error) -> ClientError {
@@ -36,41 +38,65 @@ fn decode<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, ClientError> 
 
 impl HttpClient {
     pub fn new(base: &str) -> HttpClient {
-        HttpClient { base: base.trim_end_matches('/').to_string() }
+        HttpClient { base: base.trim_end_matches('/').to_string(), token: None }
     }
 
-    fn get<T: serde::de::DeserializeOwned>(&self, path: &str) -> Result<T, ClientError> {
-        decode(&body(ureq::get(&format!("{}{path}", self.base)).call().map_err(failure)?)?)
+    /// Send `token` as `Authorization: Bearer`.
+    pub fn with_token(mut self, token: &str) -> HttpClient {
+        self.token = Some(token.trim().to_string());
+        self
     }
 
-    pub fn submit(&self, submission: &Submission) -> Result<JobStatus, ClientError> {
-        let response = ureq::post(&format!("{}/v1/jobs", self.base))
+    fn request(&self, method: &str, path: &str) -> ureq::Request {
+        let request = ureq::request(method, &format!("{}{path}", self.base));
+        match &self.token {
+            Some(token) => request.set("authorization", &format!("Bearer {token}")),
+            None => request,
+        }
+    }
+
+    fn call<T: serde::de::DeserializeOwned>(&self, method: &str, path: &str) -> Result<T, ClientError> {
+        decode(&body(self.request(method, path).call().map_err(failure)?)?)
+    }
+}
+
+impl JobService for HttpClient {
+    fn submit(&self, submission: &Submission) -> Result<JobStatus, ClientError> {
+        let response = self
+            .request("POST", "/v1/jobs")
             .set("content-type", "application/json")
             .send_string(&codec::to_json(submission))
             .map_err(failure)?;
         decode(&body(response)?)
     }
 
-    pub fn status(&self, id: &str) -> Result<JobStatus, ClientError> {
-        self.get(&format!("/v1/jobs/{id}"))
+    fn status(&self, id: &str) -> Result<JobStatus, ClientError> {
+        self.call("GET", &format!("/v1/jobs/{id}"))
     }
 
-    pub fn list(&self) -> Result<Vec<JobStatus>, ClientError> {
-        self.get("/v1/jobs")
+    fn list(&self) -> Result<Vec<JobStatus>, ClientError> {
+        self.call("GET", "/v1/jobs")
     }
 
-    pub fn cancel(&self, id: &str) -> Result<JobStatus, ClientError> {
-        decode(&body(ureq::delete(&format!("{}/v1/jobs/{id}", self.base)).call().map_err(failure)?)?)
+    fn cancel(&self, id: &str) -> Result<JobStatus, ClientError> {
+        self.call("DELETE", &format!("/v1/jobs/{id}"))
     }
 
-    pub fn result(&self, id: &str) -> Result<RunResult, ClientError> {
-        self.get(&format!("/v1/jobs/{id}/result"))
+    fn result(&self, id: &str) -> Result<RunResult, ClientError> {
+        self.call("GET", &format!("/v1/jobs/{id}/result"))
+    }
+
+    fn admin(&self, action: &str) -> Result<AdminState, ClientError> {
+        match action {
+            "state" => self.call("GET", "/v1/admin"),
+            action => self.call("POST", &format!("/v1/admin/{action}")),
+        }
     }
 
     /// Stream the job's spike batches from `from_seq` until it ends, checking the sequence.
-    pub fn follow(&self, id: &str, from_seq: u64, on_batch: &mut dyn FnMut(SpikeBatch)) -> Result<(), ClientError> {
+    fn follow(&self, id: &str, from_seq: u64, on_batch: &mut dyn FnMut(SpikeBatch)) -> Result<(), ClientError> {
         let response =
-            ureq::get(&format!("{}/v1/jobs/{id}/spikes?from_seq={from_seq}", self.base)).call().map_err(failure)?;
+            self.request("GET", &format!("/v1/jobs/{id}/spikes?from_seq={from_seq}")).call().map_err(failure)?;
         let mut expected = from_seq;
         for line in BufReader::new(response.into_reader()).lines() {
             let line = line.map_err(|e| ClientError::Transport(e.to_string()))?;

@@ -7,7 +7,24 @@ mod zenoh_client;
 pub use http::HttpClient;
 pub use zenoh_client::ZenohClient;
 
-use s2_proto::service::ApiError;
+use s2_proto::service::{AdminState, ApiError, JobStatus, Submission};
+use s2_proto::{RunResult, SpikeBatch};
+
+/// One service's job API, whichever way it is reached. Every call carries the client's token.
+pub trait JobService {
+    /// Submit a job; it is durable when this returns.
+    fn submit(&self, submission: &Submission) -> Result<JobStatus, ClientError>;
+    fn status(&self, id: &str) -> Result<JobStatus, ClientError>;
+    fn cancel(&self, id: &str) -> Result<JobStatus, ClientError>;
+    /// The caller's jobs (an admin's: everyone's).
+    fn list(&self) -> Result<Vec<JobStatus>, ClientError>;
+    /// A completed job's result.
+    fn result(&self, id: &str) -> Result<RunResult, ClientError>;
+    /// An admin action: `state`, `pause`, `resume`, `drain`, `quarantine` or `release`.
+    fn admin(&self, action: &str) -> Result<AdminState, ClientError>;
+    /// Every spike batch of the job from `from_seq`, in order, until the job ends.
+    fn follow(&self, id: &str, from_seq: u64, on_batch: &mut dyn FnMut(SpikeBatch)) -> Result<(), ClientError>;
+}
 
 #[derive(Debug, thiserror::Error)]
 pub enum ClientError {
@@ -20,4 +37,6 @@ pub enum ClientError {
     Decode(String),
     #[error("spike stream skipped from batch {expected} to {got}")]
     Gap { expected: u64, got: u64 },
+    #[error("{0}")]
+    Unsupported(&'static str),
 }

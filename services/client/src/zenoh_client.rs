@@ -1,7 +1,7 @@
 //! The zenoh API client (key expressions in `services/gateway/ZENOH_API.md`).
 
-use crate::ClientError;
-use s2_proto::service::{JobStatus, Submission};
+use crate::{ClientError, JobService};
+use s2_proto::service::{AdminState, JobStatus, Submission};
 use s2_proto::zenoh_api::Answer;
 use s2_proto::{codec, SpikeBatch};
 use std::time::{Duration, Instant};
@@ -11,6 +11,7 @@ use zenoh::Wait;
 pub struct ZenohClient {
     session: zenoh::Session,
     prefix: String,
+    token: Vec<u8>,
     pub timeout: Duration,
 }
 
@@ -20,8 +21,8 @@ fn transport(e: impl std::fmt::Display) -> ClientError {
 
 impl ZenohClient {
     /// Open a peer session that connects to `endpoints` only (multicast scouting off) and wait
-    /// until the service's liveliness token is visible.
-    pub fn connect(endpoints: &[String], prefix: &str) -> Result<ZenohClient, ClientError> {
+    /// until the service's liveliness token is visible. `token` goes with every query.
+    pub fn connect(endpoints: &[String], prefix: &str, token: &str) -> Result<ZenohClient, ClientError> {
         let mut c = zenoh::Config::default();
         let list = serde_json::to_string(endpoints).expect("strings serialise");
         c.insert_json5("mode", r#""peer""#).map_err(transport)?;
@@ -29,8 +30,12 @@ impl ZenohClient {
         c.insert_json5("listen/endpoints", "[]").map_err(transport)?;
         c.insert_json5("connect/endpoints", &list).map_err(transport)?;
         let session = zenoh::open(c).wait().map_err(transport)?;
-        let client =
-            ZenohClient { session, prefix: prefix.trim_end_matches('/').to_string(), timeout: Duration::from_secs(10) };
+        let client = ZenohClient {
+            session,
+            prefix: prefix.trim_end_matches('/').to_string(),
+            token: token.trim().as_bytes().to_vec(),
+            timeout: Duration::from_secs(10),
+        };
         let deadline = Instant::now() + client.timeout;
         loop {
             let replies =
@@ -53,6 +58,7 @@ impl ZenohClient {
             .session
             .get(key)
             .payload(payload)
+            .attachment(self.token.clone())
             .consolidation(zenoh::query::ConsolidationMode::None)
             .timeout(self.timeout)
             .wait()
@@ -61,7 +67,13 @@ impl ZenohClient {
         while let Ok(reply) = replies.recv() {
             match reply.result() {
                 Ok(sample) => out.push(sample.payload().to_bytes().into_owned()),
-                Err(e) => return Err(ClientError::Transport(format!("{:?}", e.payload().try_to_string()))),
+                Err(e) => {
+                    let bytes = e.payload().to_bytes();
+                    return Err(match codec::from_postcard::<Answer>(&bytes) {
+                        Ok(Answer::Error(api)) => ClientError::Api(api),
+                        _ => ClientError::Transport(String::from_utf8_lossy(&bytes).into_owned()),
+                    });
+                }
             }
         }
         Ok(out)
@@ -83,25 +95,6 @@ impl ZenohClient {
         }
     }
 
-    pub fn submit(&self, submission: &Submission) -> Result<JobStatus, ClientError> {
-        self.job(format!("{}/submit", self.prefix), codec::to_postcard(submission))
-    }
-
-    pub fn status(&self, id: &str) -> Result<JobStatus, ClientError> {
-        self.job(format!("{}/jobs/{id}/status", self.prefix), Vec::new())
-    }
-
-    pub fn cancel(&self, id: &str) -> Result<JobStatus, ClientError> {
-        self.job(format!("{}/jobs/{id}/cancel", self.prefix), Vec::new())
-    }
-
-    pub fn list(&self) -> Result<Vec<JobStatus>, ClientError> {
-        match self.answer(format!("{}/jobs", self.prefix), Vec::new())? {
-            Answer::Jobs(list) => Ok(list),
-            other => Err(ClientError::Decode(format!("expected a job list, got {other:?}"))),
-        }
-    }
-
     /// Stored batches from `from_seq`, by query.
     pub fn batches(&self, id: &str, from_seq: u64) -> Result<Vec<SpikeBatch>, ClientError> {
         self.ask(format!("{}/jobs/{id}/batches", self.prefix), codec::to_postcard(&from_seq))?
@@ -109,14 +102,47 @@ impl ZenohClient {
             .map(|bytes| codec::from_postcard(bytes).map_err(|e| ClientError::Decode(e.to_string())))
             .collect()
     }
+}
 
-    /// Every spike batch of the job, in order, until it ends: live publications, with anything
-    /// published before the subscription or lost on the way fetched by query (gaps are detected
-    /// by sequence number).
-    pub fn follow(&self, id: &str, on_batch: &mut dyn FnMut(SpikeBatch)) -> Result<(), ClientError> {
+impl JobService for ZenohClient {
+    fn submit(&self, submission: &Submission) -> Result<JobStatus, ClientError> {
+        self.job(format!("{}/submit", self.prefix), codec::to_postcard(submission))
+    }
+
+    fn status(&self, id: &str) -> Result<JobStatus, ClientError> {
+        self.job(format!("{}/jobs/{id}/status", self.prefix), Vec::new())
+    }
+
+    fn cancel(&self, id: &str) -> Result<JobStatus, ClientError> {
+        self.job(format!("{}/jobs/{id}/cancel", self.prefix), Vec::new())
+    }
+
+    fn list(&self) -> Result<Vec<JobStatus>, ClientError> {
+        match self.answer(format!("{}/jobs", self.prefix), Vec::new())? {
+            Answer::Jobs(list) => Ok(list),
+            other => Err(ClientError::Decode(format!("expected a job list, got {other:?}"))),
+        }
+    }
+
+    fn admin(&self, action: &str) -> Result<AdminState, ClientError> {
+        match self.answer(format!("{}/admin/{action}", self.prefix), Vec::new())? {
+            Answer::Admin(state) => Ok(state),
+            other => Err(ClientError::Decode(format!("expected the admin state, got {other:?}"))),
+        }
+    }
+
+    /// Results travel over HTTP; over zenoh the batches are the result's spikes.
+    fn result(&self, _id: &str) -> Result<s2_proto::RunResult, ClientError> {
+        Err(ClientError::Unsupported("results are fetched over HTTP"))
+    }
+
+    /// Every spike batch of the job from `from_seq`, in order, until it ends: live
+    /// publications, with anything published before the subscription or lost on the way
+    /// fetched by query (gaps are detected by sequence number).
+    fn follow(&self, id: &str, from_seq: u64, on_batch: &mut dyn FnMut(SpikeBatch)) -> Result<(), ClientError> {
         let spikes =
             self.session.declare_subscriber(format!("{}/jobs/{id}/spikes", self.prefix)).wait().map_err(transport)?;
-        let mut next = 0u64;
+        let mut next = from_seq;
         let mut deliver = |batch: SpikeBatch, next: &mut u64| {
             if batch.seq == *next {
                 *next += 1;

@@ -4,6 +4,7 @@
 //!
 //! `cargo bench -p s2-gateway --bench http`
 
+use s2_client::JobService;
 use s2_gateway::runner::{Runner, SimRunner};
 use s2_gateway::service::Service;
 use s2_gateway::store::Store;
@@ -14,16 +15,28 @@ use std::io::BufRead;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-fn submit(url: &str, job: &Job) -> JobStatus {
+/// The service's URL and its bearer header.
+struct Api {
+    url: String,
+    bearer: String,
+}
+
+impl Api {
+    fn request(&self, method: &str, path: &str) -> ureq::Request {
+        ureq::request(method, &format!("{}{path}", self.url)).set("authorization", &self.bearer)
+    }
+}
+
+fn submit(api: &Api, job: &Job) -> JobStatus {
     let submission = Submission { target: Target::Sim, owner: "bench".into(), priority: 0, job: job.clone() };
     let text =
-        ureq::post(&format!("{url}/v1/jobs")).send_string(&codec::to_json(&submission)).unwrap().into_string().unwrap();
+        api.request("POST", "/v1/jobs").send_string(&codec::to_json(&submission)).unwrap().into_string().unwrap();
     codec::from_json(&text).unwrap()
 }
 
 /// Stream a job's batches; returns (time to the first batch, spikes, time to the end).
-fn stream(url: &str, id: &str, started: Instant) -> (Duration, usize, Duration) {
-    let response = ureq::get(&format!("{url}/v1/jobs/{id}/spikes")).call().unwrap();
+fn stream(api: &Api, id: &str, started: Instant) -> (Duration, usize, Duration) {
+    let response = api.request("GET", &format!("/v1/jobs/{id}/spikes")).call().unwrap();
     let mut first = None;
     let mut spikes = 0;
     for line in std::io::BufReader::new(response.into_reader()).lines() {
@@ -50,8 +63,9 @@ fn main() {
         (0..workers).map(|_| (Arc::new(SimRunner) as Arc<dyn Runner>, vec![Target::Sim])).collect();
     let service = Service::new("bench", Store::open(&data.join("bench.sqlite")).unwrap(), runners);
     service.start().unwrap();
+    let token = service.auth.local_token().unwrap().to_string();
     let listener = runtime.block_on(tokio::net::TcpListener::bind("127.0.0.1:0")).unwrap();
-    let url = format!("http://{}", listener.local_addr().unwrap());
+    let api = Api { url: format!("http://{}", listener.local_addr().unwrap()), bearer: format!("Bearer {token}") };
     let zenoh_port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let endpoint = format!("tcp/127.0.0.1:{zenoh_port}");
     let config = s2_gateway::config::Config { zenoh_listen: Some(vec![endpoint.clone()]), ..Default::default() };
@@ -62,8 +76,8 @@ fn main() {
     let latencies: Vec<f64> = (0..50)
         .map(|_| {
             let started = Instant::now();
-            let status = submit(&url, &small);
-            stream(&url, &status.id, started).0.as_secs_f64() * 1e3
+            let status = submit(&api, &small);
+            stream(&api, &status.id, started).0.as_secs_f64() * 1e3
         })
         .collect();
     println!(
@@ -75,28 +89,28 @@ fn main() {
     let mut big = design(&SeqGenParams { nodes: 512, steps: 100_000, ..SeqGenParams::default() }).unwrap().job;
     big.run.batch_steps = 1000;
     let started = Instant::now();
-    let status = submit(&url, &big);
-    let (_, spikes, live) = stream(&url, &status.id, started);
+    let status = submit(&api, &big);
+    let (_, spikes, live) = stream(&api, &status.id, started);
     println!(
         "live stream (N = 512, 100,000 steps, batches of 1000 steps): {spikes} spikes in {:.2} s = {:.2} M spikes/s (simulation included)",
         live.as_secs_f64(),
         spikes as f64 / live.as_secs_f64() / 1e6
     );
     let started = Instant::now();
-    let (_, replayed, replay) = stream(&url, &status.id, started);
+    let (_, replayed, replay) = stream(&api, &status.id, started);
     println!(
         "replayed stream of the same job: {replayed} spikes in {:.3} s = {:.2} M spikes/s",
         replay.as_secs_f64(),
         replayed as f64 / replay.as_secs_f64() / 1e6
     );
 
-    let zenoh = s2_client::ZenohClient::connect(&[endpoint], "s2/bench").unwrap();
+    let zenoh = s2_client::ZenohClient::connect(&[endpoint], "s2/bench", &token).unwrap();
     let started = Instant::now();
     let status = zenoh
         .submit(&Submission { target: Target::Sim, owner: "bench".into(), priority: 0, job: big.clone() })
         .unwrap();
     let mut live_spikes = 0;
-    zenoh.follow(&status.id, &mut |batch| live_spikes += batch.spikes.len()).unwrap();
+    zenoh.follow(&status.id, 0, &mut |batch| live_spikes += batch.spikes.len()).unwrap();
     let live = started.elapsed();
     println!(
         "zenoh subscriber, live (same job): {live_spikes} spikes in {:.2} s = {:.2} M spikes/s (simulation included)",
@@ -114,11 +128,11 @@ fn main() {
 
     let tiny: Job = codec::job_from_json(include_str!("../../../examples/self_exciting.json")).unwrap();
     let started = Instant::now();
-    let ids: Vec<String> = (0..1000).map(|_| submit(&url, &tiny).id).collect();
+    let ids: Vec<String> = (0..1000).map(|_| submit(&api, &tiny).id).collect();
     let submitted = started.elapsed();
     for id in &ids {
         loop {
-            let text = ureq::get(&format!("{url}/v1/jobs/{id}")).call().unwrap().into_string().unwrap();
+            let text = api.request("GET", &format!("/v1/jobs/{id}")).call().unwrap().into_string().unwrap();
             let status: JobStatus = codec::from_json(&text).unwrap();
             if status.state == JobState::Completed {
                 break;

@@ -27,6 +27,11 @@ pub struct Config {
     pub max_queued_per_user: Option<u32>,
     pub max_steps_per_job: Option<u32>,
     pub board_seconds_per_day: Option<u64>,
+    /// Tokens file (see `deploy/tokens.example.toml`); without one the service makes a local
+    /// admin token and listens on loopback only.
+    pub tokens: Option<PathBuf>,
+    /// Gateway: board faults in a row that quarantine the board (default 3).
+    pub quarantine_after: Option<u32>,
     /// zenoh endpoints to listen on, e.g. `["tcp/127.0.0.1:7447"]`; `[]` turns zenoh off.
     pub zenoh_listen: Option<Vec<String>>,
     /// zenoh endpoints to connect to (a router, other peers).
@@ -81,6 +86,8 @@ impl Config {
             max_queued_per_user: flags.max_queued_per_user.or(self.max_queued_per_user),
             max_steps_per_job: flags.max_steps_per_job.or(self.max_steps_per_job),
             board_seconds_per_day: flags.board_seconds_per_day.or(self.board_seconds_per_day),
+            tokens: flags.tokens.or(self.tokens),
+            quarantine_after: flags.quarantine_after.or(self.quarantine_after),
             zenoh_listen: flags.zenoh_listen.or(self.zenoh_listen),
             zenoh_connect: flags.zenoh_connect.or(self.zenoh_connect),
             zenoh_prefix: flags.zenoh_prefix.or(self.zenoh_prefix),

@@ -1,12 +1,14 @@
-//! The HTTP API, versioned under `/v1`. Errors are JSON `{code, message, field}`.
+//! The HTTP API, versioned under `/v1`. Errors are JSON `{code, message, field}`. Every `/v1`
+//! route but the OpenAPI document needs `Authorization: Bearer TOKEN`.
 
-use crate::service::{CancelError, Service, SubmitError};
+use crate::auth::Identity;
+use crate::service::{AdminAction, Service, ServiceError};
 use axum::body::{Body, Bytes};
 use axum::extract::{DefaultBodyLimit, Path, Query, State};
 use axum::http::{header, HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
-use axum::routing::get;
-use axum::{Json, Router};
+use axum::routing::{get, post};
+use axum::{Extension, Json, Router};
 use s2_proto::service::{ApiError, JobState, Submission};
 use s2_proto::{codec, StreamRecord};
 use serde::Deserialize;
@@ -25,15 +27,21 @@ pub type Route = (&'static str, &'static str, &'static str, &'static [(u16, &'st
 /// generated from this table, and a test checks that the router serves each entry.
 pub const API: &[Route] = &[
     ("get", "/healthz", "Liveness probe", &[(200, "ok")]),
-    ("get", "/metrics", "Prometheus metrics: jobs by state", &[(200, "text exposition format")]),
+    ("get", "/metrics", "Prometheus metrics: jobs by state, queued jobs per owner, board utilisation and faults, per-phase time histograms", &[(200, "text exposition format")]),
     ("get", "/v1/openapi.json", "This document", &[(200, "OpenAPI 3.1")]),
-    ("get", "/v1/board", "The service: targets it runs, chip limits, queue", &[(200, "service description")]),
-    ("post", "/v1/jobs", "Submit a job: a Submission as JSON, or postcard with content-type application/x-postcard", &[(201, "JobStatus, durable"), (400, "ApiError: invalid_job (with field), wrong_target, bad_request"), (413, "ApiError: too_large"), (429, "ApiError: quota_exceeded (field: the quota)")]),
-    ("get", "/v1/jobs", "Jobs, oldest first; filters ?owner= and ?state=", &[(200, "JobStatus[]"), (400, "ApiError: unknown state")]),
-    ("get", "/v1/jobs/{id}", "A job's state, reason, attempts and history", &[(200, "JobStatus"), (404, "ApiError: not_found")]),
-    ("delete", "/v1/jobs/{id}", "Cancel a queued or running job", &[(200, "JobStatus"), (404, "ApiError: not_found"), (409, "ApiError: already_ended")]),
-    ("get", "/v1/jobs/{id}/spikes", "Spike batches from ?from_seq=, stored then live, until the job ends: NDJSON StreamRecord::Batch lines, or SSE with Accept: text/event-stream", &[(200, "stream"), (404, "ApiError: not_found")]),
-    ("get", "/v1/jobs/{id}/result", "A completed job's RunResult", &[(200, "RunResult"), (404, "ApiError: not_found"), (409, "ApiError: not_completed")]),
+    ("get", "/v1/board", "The service: targets it runs, chip limits, queue, admin state", &[(200, "service description"), (401, "ApiError: unauthorized")]),
+    ("post", "/v1/jobs", "Submit a job: a Submission as JSON, or postcard with content-type application/x-postcard; the owner is the token's user (admins may name another)", &[(201, "JobStatus, durable"), (400, "ApiError: invalid_job (with field), wrong_target, bad_request"), (401, "ApiError: unauthorized"), (413, "ApiError: too_large"), (429, "ApiError: quota_exceeded (field: the quota)"), (503, "ApiError: draining")]),
+    ("get", "/v1/jobs", "The caller's jobs (an admin's: everyone's), oldest first; filters ?owner= (admins) and ?state=", &[(200, "JobStatus[]"), (400, "ApiError: unknown state"), (401, "ApiError: unauthorized")]),
+    ("get", "/v1/jobs/{id}", "A job's state, reason, attempts and history", &[(200, "JobStatus"), (401, "ApiError: unauthorized"), (404, "ApiError: not_found (also for another user's job)")]),
+    ("delete", "/v1/jobs/{id}", "Cancel a queued or running job", &[(200, "JobStatus"), (401, "ApiError: unauthorized"), (404, "ApiError: not_found"), (409, "ApiError: already_ended")]),
+    ("get", "/v1/jobs/{id}/spikes", "Spike batches from ?from_seq=, stored then live, until the job ends: NDJSON StreamRecord::Batch lines, or SSE with Accept: text/event-stream", &[(200, "stream"), (401, "ApiError: unauthorized"), (404, "ApiError: not_found")]),
+    ("get", "/v1/jobs/{id}/result", "A completed job's RunResult", &[(200, "RunResult"), (401, "ApiError: unauthorized"), (404, "ApiError: not_found"), (409, "ApiError: not_completed")]),
+    ("get", "/v1/admin", "Admin: whether the queue is paused or draining and the board quarantined", &[(200, "AdminState"), (401, "ApiError: unauthorized"), (403, "ApiError: forbidden")]),
+    ("post", "/v1/admin/pause", "Admin: workers take no new jobs", &[(200, "AdminState"), (401, "ApiError: unauthorized"), (403, "ApiError: forbidden")]),
+    ("post", "/v1/admin/resume", "Admin: undo pause and drain", &[(200, "AdminState"), (401, "ApiError: unauthorized"), (403, "ApiError: forbidden")]),
+    ("post", "/v1/admin/drain", "Admin: refuse new submissions (503 draining); queued jobs still run", &[(200, "AdminState"), (401, "ApiError: unauthorized"), (403, "ApiError: forbidden")]),
+    ("post", "/v1/admin/quarantine", "Admin: take the board out of service; target any goes to the CPU twin", &[(200, "AdminState"), (401, "ApiError: unauthorized"), (403, "ApiError: forbidden")]),
+    ("post", "/v1/admin/release", "Admin: put a quarantined board back in service", &[(200, "AdminState"), (401, "ApiError: unauthorized"), (403, "ApiError: forbidden")]),
 ];
 
 /// The OpenAPI document of [`API`].
@@ -54,6 +62,8 @@ pub fn openapi() -> serde_json::Value {
         "openapi": "3.1.0",
         "info": { "title": "s2gate job service", "version": env!("CARGO_PKG_VERSION") },
         "paths": paths,
+        "components": {"securitySchemes": {"bearer": {"type": "http", "scheme": "bearer"}}},
+        "security": [{"bearer": []}],
     })
 }
 
@@ -67,6 +77,9 @@ pub fn router(service: Arc<Service>) -> Router {
         .route("/v1/jobs/{id}", get(status).delete(cancel))
         .route("/v1/jobs/{id}/spikes", get(spikes))
         .route("/v1/jobs/{id}/result", get(result))
+        .route("/v1/admin", get(admin_state))
+        .route("/v1/admin/{action}", post(admin))
+        .layer(axum::middleware::from_fn_with_state(service.clone(), authenticate))
         .layer(axum::middleware::from_fn(time_limit))
         .layer(DefaultBodyLimit::disable())
         .with_state(service)
@@ -83,6 +96,60 @@ async fn time_limit(request: axum::extract::Request, next: axum::middleware::Nex
     }
 }
 
+/// Put the caller's [`Identity`] into the request, or answer 401. The probe, the metrics and
+/// the OpenAPI document are open.
+async fn authenticate(
+    State(service): State<Arc<Service>>,
+    mut request: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> Response {
+    let path = request.uri().path();
+    if !path.starts_with("/v1/") || path == "/v1/openapi.json" {
+        return next.run(request).await;
+    }
+    let token = request
+        .headers()
+        .get(header::AUTHORIZATION)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.strip_prefix("Bearer ").or_else(|| v.strip_prefix("bearer ")));
+    let Some(token) = token else {
+        return error(StatusCode::UNAUTHORIZED, "unauthorized", "missing `Authorization: Bearer TOKEN`", None);
+    };
+    match service.auth.identify(token) {
+        Some(who) => {
+            request.extensions_mut().insert(who);
+            next.run(request).await
+        }
+        None => error(StatusCode::UNAUTHORIZED, "unauthorized", "unknown token", None),
+    }
+}
+
+/// The HTTP status of an API error code.
+fn status_of(code: &str) -> StatusCode {
+    match code {
+        "invalid_job" | "wrong_target" | "bad_request" => StatusCode::BAD_REQUEST,
+        "unauthorized" => StatusCode::UNAUTHORIZED,
+        "forbidden" => StatusCode::FORBIDDEN,
+        "not_found" => StatusCode::NOT_FOUND,
+        "already_ended" | "not_completed" => StatusCode::CONFLICT,
+        "quota_exceeded" => StatusCode::TOO_MANY_REQUESTS,
+        "draining" => StatusCode::SERVICE_UNAVAILABLE,
+        _ => StatusCode::INTERNAL_SERVER_ERROR,
+    }
+}
+
+fn refused(e: ServiceError) -> Response {
+    let api = e.api();
+    (status_of(&api.code), Json(api)).into_response()
+}
+
+fn answer<T: serde::Serialize>(outcome: Result<T, ServiceError>) -> Response {
+    match outcome {
+        Ok(value) => Json(value).into_response(),
+        Err(e) => refused(e),
+    }
+}
+
 fn error(status: StatusCode, code: &str, message: impl Into<String>, field: Option<String>) -> Response {
     (status, Json(ApiError { code: code.into(), message: message.into(), field })).into_response()
 }
@@ -91,11 +158,12 @@ fn internal(e: impl std::fmt::Display) -> Response {
     error(StatusCode::INTERNAL_SERVER_ERROR, "internal", e.to_string(), None)
 }
 
-fn not_found(id: &str) -> Response {
-    error(StatusCode::NOT_FOUND, "not_found", format!("no job {id}"), None)
-}
-
-async fn submit(State(service): State<Arc<Service>>, headers: HeaderMap, body: Body) -> Response {
+async fn submit(
+    State(service): State<Arc<Service>>,
+    Extension(who): Extension<Identity>,
+    headers: HeaderMap,
+    body: Body,
+) -> Response {
     let body: Bytes = match axum::body::to_bytes(body, MAX_BODY).await {
         Ok(bytes) => bytes,
         Err(_) => {
@@ -123,41 +191,19 @@ async fn submit(State(service): State<Arc<Service>>, headers: HeaderMap, body: B
             Err(e) => return error(StatusCode::BAD_REQUEST, "bad_request", e.to_string(), None),
         }
     };
-    let (owner, target, priority) = (submission.owner.clone(), submission.target, submission.priority);
-    let outcome = tokio::task::spawn_blocking(move || {
-        service.submit(&owner, target, priority, &submission.job).map(|id| (service, id))
-    })
-    .await;
-    match outcome {
-        Ok(Ok((service, id))) => match service.status(&id) {
-            Ok(Some(status)) => (StatusCode::CREATED, Json(status)).into_response(),
-            Ok(None) => not_found(&id),
-            Err(e) => internal(e),
-        },
-        Ok(Err(SubmitError::Invalid(errors))) => {
-            let field = errors.0.first().map(|e| format!("job.{}", e.path));
-            error(StatusCode::BAD_REQUEST, "invalid_job", errors.to_string(), field)
-        }
-        Ok(Err(SubmitError::Quota { quota, message })) => {
-            error(StatusCode::TOO_MANY_REQUESTS, "quota_exceeded", message, Some(quota.into()))
-        }
-        Ok(Err(SubmitError::WrongTarget(target))) => error(
-            StatusCode::BAD_REQUEST,
-            "wrong_target",
-            format!("this service does not run {target} jobs"),
-            Some("target".into()),
-        ),
-        Ok(Err(e)) => internal(e),
+    match tokio::task::spawn_blocking(move || service.submit(&who, &submission)).await {
+        Ok(Ok(status)) => (StatusCode::CREATED, Json(status)).into_response(),
+        Ok(Err(e)) => refused(e),
         Err(e) => internal(e),
     }
 }
 
-async fn status(State(service): State<Arc<Service>>, Path(id): Path<String>) -> Response {
-    match service.status(&id) {
-        Ok(Some(status)) => Json(status).into_response(),
-        Ok(None) => not_found(&id),
-        Err(e) => internal(e),
-    }
+async fn status(
+    State(service): State<Arc<Service>>,
+    Extension(who): Extension<Identity>,
+    Path(id): Path<String>,
+) -> Response {
+    answer(service.status(&who, &id))
 }
 
 #[derive(Deserialize)]
@@ -166,7 +212,11 @@ struct ListQuery {
     state: Option<String>,
 }
 
-async fn list(State(service): State<Arc<Service>>, Query(q): Query<ListQuery>) -> Response {
+async fn list(
+    State(service): State<Arc<Service>>,
+    Extension(who): Extension<Identity>,
+    Query(q): Query<ListQuery>,
+) -> Response {
     let state = match q.state.as_deref().map(|s| JobState::parse(s).ok_or(s)) {
         Some(Err(s)) => {
             return error(StatusCode::BAD_REQUEST, "bad_request", format!("unknown state {s:?}"), Some("state".into()))
@@ -174,32 +224,40 @@ async fn list(State(service): State<Arc<Service>>, Query(q): Query<ListQuery>) -
         Some(Ok(state)) => Some(state),
         None => None,
     };
-    match service.list(q.owner.as_deref(), state) {
+    match service.list(&who, q.owner.as_deref(), state) {
         Ok(jobs) => Json(jobs).into_response(),
         Err(e) => internal(e),
     }
 }
 
-async fn cancel(State(service): State<Arc<Service>>, Path(id): Path<String>) -> Response {
-    match service.cancel(&id) {
-        Ok(status) => Json(status).into_response(),
-        Err(CancelError::NotFound(_)) => not_found(&id),
-        Err(e @ CancelError::Ended { .. }) => error(StatusCode::CONFLICT, "already_ended", e.to_string(), None),
-        Err(e) => internal(e),
-    }
+async fn cancel(
+    State(service): State<Arc<Service>>,
+    Extension(who): Extension<Identity>,
+    Path(id): Path<String>,
+) -> Response {
+    answer(service.cancel(&who, &id))
 }
 
-async fn result(State(service): State<Arc<Service>>, Path(id): Path<String>) -> Response {
-    match (service.store.state(&id), service.store.result(&id)) {
-        (Ok(None), _) => not_found(&id),
-        (Ok(Some(_)), Ok(Some(result))) => Json(result).into_response(),
-        (Ok(Some(state)), Ok(None)) => error(
-            StatusCode::CONFLICT,
-            "not_completed",
-            format!("job {id} is {}; its result exists once it has completed", state.name()),
-            None,
-        ),
-        (Err(e), _) | (_, Err(e)) => internal(e),
+async fn result(
+    State(service): State<Arc<Service>>,
+    Extension(who): Extension<Identity>,
+    Path(id): Path<String>,
+) -> Response {
+    answer(service.result(&who, &id))
+}
+
+async fn admin_state(State(service): State<Arc<Service>>, Extension(who): Extension<Identity>) -> Response {
+    answer(service.admin(&who, AdminAction::State))
+}
+
+async fn admin(
+    State(service): State<Arc<Service>>,
+    Extension(who): Extension<Identity>,
+    Path(action): Path<String>,
+) -> Response {
+    match AdminAction::parse(&action).filter(|&a| a != AdminAction::State) {
+        Some(action) => answer(service.admin(&who, action)),
+        None => error(StatusCode::NOT_FOUND, "not_found", format!("no admin action {action:?}"), None),
     }
 }
 
@@ -212,14 +270,13 @@ struct SpikesQuery {
 /// NDJSON by default (`StreamRecord::Batch` lines); `Accept: text/event-stream` gives SSE.
 async fn spikes(
     State(service): State<Arc<Service>>,
+    Extension(who): Extension<Identity>,
     Path(id): Path<String>,
     Query(q): Query<SpikesQuery>,
     headers: HeaderMap,
 ) -> Response {
-    match service.store.state(&id) {
-        Ok(Some(_)) => {}
-        Ok(None) => return not_found(&id),
-        Err(e) => return internal(e),
+    if let Err(e) = service.status(&who, &id) {
+        return refused(e);
     }
     let sse =
         headers.get(header::ACCEPT).and_then(|v| v.to_str().ok()).is_some_and(|v| v.contains("text/event-stream"));
@@ -259,7 +316,7 @@ async fn spikes(
         .unwrap_or_else(internal)
 }
 
-async fn board(State(service): State<Arc<Service>>) -> Response {
+async fn board(State(service): State<Arc<Service>>, Extension(_): Extension<Identity>) -> Response {
     let counts = service.store.counts(None).unwrap_or_default();
     let count = |state| counts.get(&state).copied().unwrap_or(0);
     let running: usize =
@@ -277,21 +334,16 @@ async fn board(State(service): State<Arc<Service>>) -> Response {
         "queued": count(JobState::Queued),
         "running": running,
         "runners": service.runners(),
+        "admin": service.admin_state(),
     }))
     .into_response()
 }
 
 async fn metrics(State(service): State<Arc<Service>>) -> Response {
-    let mut text = String::from("# HELP s2_jobs Jobs by state.\n# TYPE s2_jobs gauge\n");
-    let counts = match service.store.counts(None) {
-        Ok(counts) => counts,
-        Err(e) => return internal(e),
-    };
-    for state in JobState::ALL {
-        let n = counts.get(&state).copied().unwrap_or(0);
-        text.push_str(&format!("s2_jobs{{service=\"{}\",state=\"{}\"}} {n}\n", service.name, state.name()));
+    match crate::metrics::render(&service) {
+        Ok(text) => ([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], text).into_response(),
+        Err(e) => internal(e),
     }
-    ([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], text).into_response()
 }
 
 #[cfg(test)]

@@ -2,9 +2,11 @@
 //! HTTP API — serves two binaries: `s2-gateway`, which owns the board (through its transceiver,
 //! emulated in-process by default) and also runs CPU jobs, and `s2-sim`, the simulation service.
 
+pub mod auth;
 pub mod config;
 pub mod fair;
 pub mod http;
+pub mod metrics;
 pub mod runner;
 pub mod service;
 pub mod store;
@@ -19,6 +21,10 @@ pub async fn serve(service: Arc<service::Service>, listen: SocketAddr) -> anyhow
     let listener =
         tokio::net::TcpListener::bind(listen).await.map_err(|e| anyhow::anyhow!("cannot listen on {listen}: {e}"))?;
     println!("{} listening on http://{}", service.name, listener.local_addr()?);
+    if let Some(token) = service.auth.local_token() {
+        let kept = service.auth.local_token_file().map(|p| format!(", kept in {}", p.display())).unwrap_or_default();
+        println!("local admin token: {token} (export S2_TOKEN={token}{kept})");
+    }
     serve_on(service, listener, async {
         let ctrl_c = tokio::signal::ctrl_c();
         let mut term =
@@ -61,6 +67,37 @@ pub fn main_with(run: impl std::future::Future<Output = anyhow::Result<()>>) -> 
         Err(error) => {
             eprintln!("error: {error:#}");
             std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+/// Command-line flags both services take (besides `--config`, whose environment variable
+/// differs).
+#[derive(clap::Args, Debug, Clone)]
+pub struct ServiceFlags {
+    /// HTTP address [default: 127.0.0.1:8080 for the gateway, :8081 for the simulation service;
+    /// port 0 picks a free port].
+    #[arg(long)]
+    pub listen: Option<SocketAddr>,
+    /// Directory of the job store [default: data].
+    #[arg(long)]
+    pub data: Option<std::path::PathBuf>,
+    /// Tokens file (see deploy/tokens.example.toml). Without one the service makes a local admin
+    /// token, prints it, and serves on loopback only.
+    #[arg(long)]
+    pub tokens: Option<std::path::PathBuf>,
+    #[command(flatten)]
+    pub zenoh: ZenohFlags,
+}
+
+impl ServiceFlags {
+    /// The flags as configuration overrides.
+    pub fn overrides(&self) -> config::Config {
+        config::Config {
+            listen: self.listen,
+            data: self.data.clone(),
+            tokens: self.tokens.clone(),
+            ..self.zenoh.overrides()
         }
     }
 }
@@ -123,6 +160,39 @@ pub async fn start_zenoh(
     Ok(())
 }
 
+/// The credentials `config` asks for: its tokens file, or else a local admin token in `data`
+/// — which is refused when the service would be reachable beyond this machine.
+pub fn authentication(
+    config: &config::Config,
+    data: &std::path::Path,
+    defaults: &Defaults,
+) -> anyhow::Result<auth::Auth> {
+    if let Some(path) = &config.tokens {
+        let auth = auth::Auth::from_file(path)?;
+        tracing::info!(tokens = %path.display(), "bearer tokens from the tokens file (SIGHUP re-reads it)");
+        return Ok(auth);
+    }
+    let http = config.listen.unwrap_or_else(|| defaults.http.parse().expect("default address"));
+    let mut exposed: Vec<String> = Vec::new();
+    if !auth::is_loopback(&http) {
+        exposed.push(format!("HTTP {http}"));
+    }
+    let zenoh_listen = config.zenoh_listen.clone().unwrap_or_else(|| vec![defaults.zenoh.to_string()]);
+    for endpoint in zenoh_listen.iter().chain(config.zenoh_connect.iter().flatten()) {
+        if !auth::is_loopback_endpoint(endpoint) {
+            exposed.push(format!("zenoh {endpoint}"));
+        }
+    }
+    if !exposed.is_empty() {
+        anyhow::bail!(
+            "refusing to serve beyond loopback ({}) without a tokens file: set `tokens` in the config (see deploy/tokens.example.toml) or listen on 127.0.0.1",
+            exposed.join(", ")
+        );
+    }
+    let user = std::env::var("USER").ok().filter(|u| !u.is_empty()).unwrap_or_else(|| "local".into());
+    Ok(auth::Auth::local(data, &user)?)
+}
+
 /// Where a service listens unless configured otherwise.
 pub struct Defaults {
     pub http: &'static str,
@@ -136,6 +206,16 @@ pub async fn run_service(
     config: &config::Config,
     defaults: Defaults,
 ) -> anyhow::Result<()> {
+    let reloader = service.clone();
+    let mut hangup = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::hangup())?;
+    tokio::spawn(async move {
+        while hangup.recv().await.is_some() {
+            match reloader.auth.reload() {
+                Ok(tokens) => tracing::info!(tokens, "tokens re-read"),
+                Err(error) => tracing::error!(%error, "re-reading the tokens file; the tokens in force stay"),
+            }
+        }
+    });
     let requeued = service.start()?;
     if !requeued.is_empty() {
         tracing::info!(jobs = ?requeued, "requeued jobs interrupted by the last shutdown");

@@ -1,14 +1,18 @@
 //! The job service: accepts jobs into the durable store, runs them on worker threads, one board
-//! run at a time (FIFO behind the `claim` query), streams batches into the store as they come.
+//! run at a time in the order of its [`Scheduler`], streams batches into the store as they come.
+//! Every request names who asks ([`Identity`]): users reach only their own jobs, admins all
+//! jobs and the admin actions (pause, drain, board quarantine).
 
+use crate::auth::{Auth, Identity};
+use crate::metrics::Metrics;
 use crate::runner::{Progress, RunError, Runner, MAX_ATTEMPTS};
 use crate::store::{Claimed, Queued, Store, StoreError};
-use s2_proto::service::{JobState, JobStatus, Target};
+use s2_proto::service::{AdminState, ApiError, JobState, JobStatus, Submission, Target};
 use s2_proto::{validate, Job, Limits, SpecErrors, SpikeBatch};
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 /// Per-owner limits of a shared service; `None` is unlimited.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -19,26 +23,122 @@ pub struct Quotas {
     pub board_seconds_per_day: Option<u64>,
 }
 
+/// Why a request of the service API was refused. [`ServiceError::api`] gives its wire form,
+/// the same over HTTP and zenoh.
 #[derive(Debug, thiserror::Error)]
-pub enum SubmitError {
+pub enum ServiceError {
     #[error("invalid job:\n{0}")]
     Invalid(SpecErrors),
     #[error("{quota} exceeded: {message}")]
     Quota { quota: &'static str, message: String },
     #[error("this service does not run {0} jobs")]
     WrongTarget(&'static str),
-    #[error(transparent)]
-    Store(#[from] StoreError),
-}
-
-#[derive(Debug, thiserror::Error)]
-pub enum CancelError {
+    #[error("the service is draining: it takes no new jobs until an admin resumes it")]
+    Draining,
+    /// Also the answer for another user's job, so that job ids do not leak.
     #[error("no job {0}")]
     NotFound(String),
     #[error("job {id} has already ended ({state})")]
     Ended { id: String, state: &'static str },
+    #[error("job {id} is {state}; its result exists once it has completed")]
+    NotCompleted { id: String, state: &'static str },
+    #[error("{0} needs the admin role")]
+    Forbidden(String),
     #[error(transparent)]
     Store(#[from] StoreError),
+}
+
+impl ServiceError {
+    /// The error as the APIs send it: a code, the message, and the field it concerns.
+    pub fn api(&self) -> ApiError {
+        let (code, field) = match self {
+            ServiceError::Invalid(errors) => ("invalid_job", errors.0.first().map(|e| format!("job.{}", e.path))),
+            ServiceError::Quota { quota, .. } => ("quota_exceeded", Some(quota.to_string())),
+            ServiceError::WrongTarget(_) => ("wrong_target", Some("target".into())),
+            ServiceError::Draining => ("draining", None),
+            ServiceError::NotFound(_) => ("not_found", None),
+            ServiceError::Ended { .. } => ("already_ended", None),
+            ServiceError::NotCompleted { .. } => ("not_completed", None),
+            ServiceError::Forbidden(_) => ("forbidden", None),
+            ServiceError::Store(_) => ("internal", None),
+        };
+        let message = match self {
+            ServiceError::Quota { message, .. } => message.clone(),
+            other => other.to_string(),
+        };
+        ApiError { code: code.into(), message, field }
+    }
+}
+
+/// What an admin can do to a service.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AdminAction {
+    /// Just look.
+    State,
+    /// Workers take no new jobs.
+    Pause,
+    /// Undo pause and drain.
+    Resume,
+    /// Refuse new submissions; what is queued still runs.
+    Drain,
+    /// Take the board out of service by hand.
+    Quarantine,
+    /// Put a quarantined board back in service.
+    Release,
+}
+
+impl AdminAction {
+    pub const ALL: [AdminAction; 6] = [
+        AdminAction::State,
+        AdminAction::Pause,
+        AdminAction::Resume,
+        AdminAction::Drain,
+        AdminAction::Quarantine,
+        AdminAction::Release,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            AdminAction::State => "state",
+            AdminAction::Pause => "pause",
+            AdminAction::Resume => "resume",
+            AdminAction::Drain => "drain",
+            AdminAction::Quarantine => "quarantine",
+            AdminAction::Release => "release",
+        }
+    }
+
+    pub fn parse(text: &str) -> Option<AdminAction> {
+        AdminAction::ALL.into_iter().find(|a| a.name() == text)
+    }
+}
+
+/// How a service is set up beyond its runners.
+pub struct Settings {
+    pub scheduler: Box<dyn Scheduler>,
+    /// The service's quotas, under the tokens file's group and user quotas.
+    pub quotas: Quotas,
+    pub auth: Auth,
+    /// Board faults in a row that quarantine the board.
+    pub quarantine_after: u32,
+}
+
+impl Default for Settings {
+    /// FIFO, no quotas, one random admin token (see [`Auth::local_token`]), quarantine after 3.
+    fn default() -> Self {
+        Settings {
+            scheduler: Box::new(Fifo),
+            quotas: Quotas::default(),
+            auth: Auth::single(crate::auth::new_token(), Identity::admin("local")),
+            quarantine_after: 3,
+        }
+    }
+}
+
+#[derive(Debug, Default)]
+struct Health {
+    consecutive_faults: u32,
+    quarantine_reason: Option<String>,
 }
 
 /// Which queued job a worker runs next. The shared-lab scheduler (priorities, fair share,
@@ -76,71 +176,110 @@ type Tap = Box<dyn Fn(Event) + Send + Sync>;
 pub struct Service {
     pub name: String,
     pub store: Store,
+    pub auth: Auth,
     runners: Vec<(Arc<dyn Runner>, Vec<Target>)>,
     scheduler: Box<dyn Scheduler>,
     quotas: Quotas,
     limits: Limits,
     cancels: Mutex<HashMap<String, Arc<AtomicBool>>>,
-    /// Wakes idle workers on a new job.
+    /// Wakes idle workers on a new job or an admin action.
     work: (Mutex<u64>, Condvar),
     /// Bumped whenever a batch or a state is stored; streams wait on it.
     pub changes: tokio::sync::watch::Sender<u64>,
     next_id: AtomicU64,
     shutdown: AtomicBool,
+    paused: AtomicBool,
+    draining: AtomicBool,
+    health: Mutex<Health>,
+    quarantine_after: u32,
+    pub metrics: Metrics,
     tap: std::sync::OnceLock<Tap>,
 }
 
 impl Service {
     /// `runners` pairs each runner with the submission targets it takes.
     pub fn new(name: &str, store: Store, runners: Vec<(Arc<dyn Runner>, Vec<Target>)>) -> Arc<Service> {
-        Service::with_scheduler(name, store, runners, Box::new(Fifo), Quotas::default())
+        Service::with(name, store, runners, Settings::default())
     }
 
-    pub fn with_scheduler(
+    pub fn with(
         name: &str,
         store: Store,
         runners: Vec<(Arc<dyn Runner>, Vec<Target>)>,
-        scheduler: Box<dyn Scheduler>,
-        quotas: Quotas,
+        settings: Settings,
     ) -> Arc<Service> {
         Arc::new(Service {
             name: name.into(),
             store,
+            auth: settings.auth,
             runners,
-            scheduler,
-            quotas,
+            scheduler: settings.scheduler,
+            quotas: settings.quotas,
             limits: Limits::default(),
             cancels: Mutex::new(HashMap::new()),
             work: (Mutex::new(0), Condvar::new()),
             changes: tokio::sync::watch::channel(0).0,
             next_id: AtomicU64::new(0),
             shutdown: AtomicBool::new(false),
+            paused: AtomicBool::new(false),
+            draining: AtomicBool::new(false),
+            health: Mutex::new(Health::default()),
+            quarantine_after: settings.quarantine_after.max(1),
+            metrics: Metrics::default(),
             tap: std::sync::OnceLock::new(),
         })
     }
 
-    /// A job's status with, while it is queued, its place in its runner's queue and an ETA.
-    pub fn status(&self, id: &str) -> Result<Option<JobStatus>, StoreError> {
+    /// A job's status as `who` may see it: with, while queued, its place in its runner's queue
+    /// and an ETA. Another user's job is not found.
+    pub fn status(&self, who: &Identity, id: &str) -> Result<JobStatus, ServiceError> {
+        match self.status_of(id)? {
+            Some(status) if who.may_see(&status.owner) => Ok(status),
+            _ => Err(ServiceError::NotFound(id.into())),
+        }
+    }
+
+    fn status_of(&self, id: &str) -> Result<Option<JobStatus>, StoreError> {
         let Some(mut status) = self.store.status(id)? else { return Ok(None) };
         self.place(std::slice::from_mut(&mut status))?;
         Ok(Some(status))
     }
 
-    /// Jobs (as [`Store::list`]) with queue places filled in.
-    pub fn list(&self, owner: Option<&str>, state: Option<JobState>) -> Result<Vec<JobStatus>, StoreError> {
+    /// Jobs (as [`Store::list`]) with queue places filled in: a user's own, or for an admin
+    /// everyone's (or `owner`'s).
+    pub fn list(
+        &self,
+        who: &Identity,
+        owner: Option<&str>,
+        state: Option<JobState>,
+    ) -> Result<Vec<JobStatus>, StoreError> {
+        let owner = if who.is_admin() { owner } else { Some(who.user.as_str()) };
         let mut list = self.store.list(None, owner, state)?;
         self.place(&mut list)?;
         Ok(list)
+    }
+
+    /// Stored batches of a job `who` may see, from `from_seq`.
+    pub fn batches(&self, who: &Identity, id: &str, from_seq: u64) -> Result<Vec<SpikeBatch>, ServiceError> {
+        self.status(who, id)?;
+        Ok(self.store.batches_from(id, from_seq)?)
+    }
+
+    /// A completed job's result.
+    pub fn result(&self, who: &Identity, id: &str) -> Result<s2_proto::RunResult, ServiceError> {
+        let status = self.status(who, id)?;
+        self.store.result(id)?.ok_or_else(|| ServiceError::NotCompleted { id: id.into(), state: status.state.name() })
     }
 
     fn place(&self, jobs: &mut [JobStatus]) -> Result<(), StoreError> {
         if !jobs.iter().any(|j| j.state == JobState::Queued) {
             return Ok(());
         }
-        for (runner, targets) in &self.runners {
-            let order = self.scheduler.order(&self.store, targets)?;
+        for (index, (runner, _)) in self.runners.iter().enumerate() {
+            let takes = self.takes(index);
+            let order = self.scheduler.order(&self.store, &takes)?;
             let (mean, running_for) = self.store.run_times(runner.target())?;
-            for job in jobs.iter_mut().filter(|j| j.state == JobState::Queued && targets.contains(&j.target)) {
+            for job in jobs.iter_mut().filter(|j| j.state == JobState::Queued && takes.contains(&j.target)) {
                 if let Some(k) = order.iter().position(|q| q.id == job.id) {
                     job.queue_position = Some(k as u32 + 1);
                     job.eta_ms = mean.map(|m| m * k as u64 + running_for.map_or(0, |r| m.saturating_sub(r)));
@@ -150,14 +289,35 @@ impl Service {
         Ok(())
     }
 
+    /// The targets runner `index` takes now: a quarantined board takes none, and the CPU twin
+    /// then also takes `target: any`.
+    fn takes(&self, index: usize) -> Vec<Target> {
+        let (runner, targets) = &self.runners[index];
+        if !self.quarantined() {
+            return targets.clone();
+        }
+        match runner.target() {
+            Target::Board => Vec::new(),
+            _ if self.serves(Target::Board) && !targets.contains(&Target::Any) => {
+                targets.iter().copied().chain([Target::Any]).collect()
+            }
+            _ => targets.clone(),
+        }
+    }
+
+    fn quarantined(&self) -> bool {
+        self.health.lock().unwrap().quarantine_reason.is_some()
+    }
+
     /// What each runner reports about itself (for `/v1/board`).
     pub fn runners(&self) -> Vec<serde_json::Value> {
         self.runners
             .iter()
-            .map(|(runner, targets)| {
+            .enumerate()
+            .map(|(index, (runner, _))| {
                 serde_json::json!({
                     "runs": runner.target().name(),
-                    "takes": targets.iter().map(|t| t.name()).collect::<Vec<_>>(),
+                    "takes": self.takes(index).iter().map(|t| t.name()).collect::<Vec<_>>(),
                     "status": runner.status(),
                 })
             })
@@ -172,6 +332,12 @@ impl Service {
         self.changes.send_modify(|n| *n += 1);
     }
 
+    fn wake_workers(&self) {
+        let (lock, condvar) = &self.work;
+        *lock.lock().unwrap() += 1;
+        condvar.notify_all();
+    }
+
     /// Observe batches and state changes (set once).
     pub fn set_tap(&self, tap: Tap) {
         let _ = self.tap.set(tap);
@@ -181,33 +347,37 @@ impl Service {
     fn job_changed(&self, id: &str) {
         self.changed();
         if let Some(tap) = self.tap.get() {
-            if let Ok(Some(status)) = self.status(id) {
+            if let Ok(Some(status)) = self.status_of(id) {
                 tap(Event::State(&status));
             }
         }
     }
 
-    /// Validate and store a job; it is durable when this returns.
-    pub fn submit(&self, owner: &str, target: Target, priority: i32, job: &Job) -> Result<String, SubmitError> {
-        if !self.serves(target) {
-            return Err(SubmitError::WrongTarget(target.name()));
+    /// Validate and store a job of `who` (an admin may submit for another owner); it is durable
+    /// when this returns.
+    pub fn submit(&self, who: &Identity, submission: &Submission) -> Result<JobStatus, ServiceError> {
+        let Submission { target, priority, job, .. } = submission;
+        let owner = if who.is_admin() && !submission.owner.is_empty() { &submission.owner } else { &who.user };
+        if !self.serves(*target) {
+            return Err(ServiceError::WrongTarget(target.name()));
         }
-        validate(job, &self.limits).map_err(SubmitError::Invalid)?;
-        self.check_quotas(owner, target, job)?;
+        if self.draining.load(Ordering::SeqCst) {
+            return Err(ServiceError::Draining);
+        }
+        validate(job, &self.limits).map_err(ServiceError::Invalid)?;
+        let owner_identity = Identity { user: owner.clone(), ..who.clone() };
+        self.check_quotas(&self.auth.quotas(&owner_identity, &self.quotas), owner, *target, job)?;
         let id = format!("{:x}-{:04x}", crate::store::now_ms(), self.next_id.fetch_add(1, Ordering::SeqCst) & 0xFFFF);
-        self.store.submit(&id, owner, target, priority, job)?;
-        let (lock, condvar) = &self.work;
-        *lock.lock().unwrap() += 1;
-        condvar.notify_all();
+        self.store.submit(&id, owner, *target, *priority, job)?;
+        self.wake_workers();
         self.job_changed(&id);
-        Ok(id)
+        self.status_of(&id)?.ok_or(ServiceError::NotFound(id))
     }
 
     /// Refuse a submission that would break one of the owner's quotas, saying when it refills.
-    fn check_quotas(&self, owner: &str, target: Target, job: &Job) -> Result<(), SubmitError> {
-        let q = &self.quotas;
+    fn check_quotas(&self, q: &Quotas, owner: &str, target: Target, job: &Job) -> Result<(), ServiceError> {
         if let Some(max) = q.max_steps_per_job.filter(|&max| job.run.steps > max) {
-            return Err(SubmitError::Quota {
+            return Err(ServiceError::Quota {
                 quota: "max_steps_per_job",
                 message: format!("the job has {} steps; at most {max} are allowed per job", job.run.steps),
             });
@@ -215,7 +385,7 @@ impl Service {
         if let Some(max) = q.max_queued_per_user {
             let queued = self.store.counts(Some(owner))?.get(&JobState::Queued).copied().unwrap_or(0) as u32;
             if queued >= max {
-                return Err(SubmitError::Quota {
+                return Err(ServiceError::Quota {
                     quota: "max_queued_per_user",
                     message: format!("{owner:?} has {queued} queued jobs (at most {max}); it refills as they start"),
                 });
@@ -226,7 +396,7 @@ impl Service {
             let used = self.store.usage_since(crate::store::now_ms().saturating_sub(DAY_MS))?;
             let used_ms = used.get(owner).copied().unwrap_or(0);
             if used_ms >= seconds * 1000 {
-                return Err(SubmitError::Quota {
+                return Err(ServiceError::Quota {
                     quota: "board_seconds_per_day",
                     message: format!(
                         "{owner:?} used {:.1} board-seconds in the last 24 h (at most {seconds}); it refills as that time leaves the 24-hour window",
@@ -238,10 +408,11 @@ impl Service {
         Ok(())
     }
 
-    pub fn cancel(&self, id: &str) -> Result<JobStatus, CancelError> {
-        let state = self.store.state(id)?.ok_or_else(|| CancelError::NotFound(id.into()))?;
+    /// Cancel a queued or running job of `who`.
+    pub fn cancel(&self, who: &Identity, id: &str) -> Result<JobStatus, ServiceError> {
+        let state = self.status(who, id)?.state;
         if state.is_terminal() {
-            return Err(CancelError::Ended { id: id.into(), state: state.name() });
+            return Err(ServiceError::Ended { id: id.into(), state: state.name() });
         }
         if state == JobState::Queued {
             self.store.transition(id, JobState::Cancelled, Some("cancelled"), Some("cancelled before it ran"))?;
@@ -249,7 +420,60 @@ impl Service {
             flag.store(true, Ordering::SeqCst);
         }
         self.job_changed(id);
-        self.status(id)?.ok_or_else(|| CancelError::NotFound(id.into()))
+        self.status(who, id)
+    }
+
+    /// Carry out an admin action (admins only) and return the resulting state.
+    pub fn admin(&self, who: &Identity, action: AdminAction) -> Result<AdminState, ServiceError> {
+        if !who.is_admin() {
+            return Err(ServiceError::Forbidden(format!("admin action {}", action.name())));
+        }
+        match action {
+            AdminAction::State => {}
+            AdminAction::Pause => self.paused.store(true, Ordering::SeqCst),
+            AdminAction::Resume => {
+                self.paused.store(false, Ordering::SeqCst);
+                self.draining.store(false, Ordering::SeqCst);
+            }
+            AdminAction::Drain => self.draining.store(true, Ordering::SeqCst),
+            AdminAction::Quarantine => {
+                self.health.lock().unwrap().quarantine_reason = Some(format!("quarantined by {}", who.user))
+            }
+            AdminAction::Release => *self.health.lock().unwrap() = Health::default(),
+        }
+        if action != AdminAction::State {
+            tracing::warn!(by = %who.user, action = action.name(), "admin action");
+            self.wake_workers();
+        }
+        Ok(self.admin_state())
+    }
+
+    pub fn admin_state(&self) -> AdminState {
+        let health = self.health.lock().unwrap();
+        AdminState {
+            paused: self.paused.load(Ordering::SeqCst),
+            draining: self.draining.load(Ordering::SeqCst),
+            quarantined: health.quarantine_reason.is_some(),
+            consecutive_faults: health.consecutive_faults,
+            quarantine_after: self.quarantine_after,
+            quarantine_reason: health.quarantine_reason.clone(),
+        }
+    }
+
+    /// A board run ended: count faults in a row and quarantine the board at the limit.
+    fn board_outcome(&self, fault: Option<&str>) {
+        let mut health = self.health.lock().unwrap();
+        let Some(message) = fault else {
+            health.consecutive_faults = 0;
+            return;
+        };
+        self.metrics.board_faults.fetch_add(1, Ordering::Relaxed);
+        health.consecutive_faults += 1;
+        if health.consecutive_faults >= self.quarantine_after && health.quarantine_reason.is_none() {
+            tracing::error!(faults = health.consecutive_faults, %message, "board quarantined");
+            health.quarantine_reason =
+                Some(format!("{} board faults in a row; the last: {message}", health.consecutive_faults));
+        }
     }
 
     /// Requeue what a crash interrupted, then start one worker thread per runner.
@@ -271,10 +495,16 @@ impl Service {
     }
 
     fn work_loop(&self, index: usize) {
-        let (runner, targets) = &self.runners[index];
+        let runner = &self.runners[index].0;
         let first = if runner.target() == Target::Board { JobState::Mapping } else { JobState::Running };
         while !self.shutdown.load(Ordering::SeqCst) {
-            match self.scheduler.next(&self.store, targets, first) {
+            let takes = self.takes(index);
+            let next = if self.paused.load(Ordering::SeqCst) || takes.is_empty() {
+                Ok(None)
+            } else {
+                self.scheduler.next(&self.store, &takes, first)
+            };
+            match next {
                 Ok(Some(claimed)) => self.execute(runner.as_ref(), claimed),
                 Ok(None) => {
                     let (lock, condvar) = &self.work;
@@ -297,9 +527,18 @@ impl Service {
         let span = tracing::info_span!("job", id = %id, target = runner.target().name(), attempt = claimed.attempts);
         let _entered = span.enter();
         tracing::info!("started");
-        let mut progress = Report { service: self, id: &id, cancel: &flag, first: true };
+        let first = if runner.target() == Target::Board { JobState::Mapping } else { JobState::Running };
+        let mut progress = Report { service: self, id: &id, cancel: &flag, phase: first, since: Instant::now() };
         let outcome = runner.run(&claimed.job, &mut progress);
+        progress.end();
         self.cancels.lock().unwrap().remove(&id);
+        if runner.target() == Target::Board {
+            match &outcome {
+                Ok(_) => self.board_outcome(None),
+                Err(RunError { reason: "board_fault", message, .. }) => self.board_outcome(Some(message)),
+                Err(_) => {}
+            }
+        }
         let stored = match outcome {
             Ok(result) => self.store.complete(&id, &result).map(|hash| tracing::info!(%hash, "completed")),
             Err(RunError { reason: "cancelled", message, .. }) => {
@@ -307,9 +546,7 @@ impl Service {
             }
             Err(RunError { retryable: true, message, reason }) if claimed.attempts < MAX_ATTEMPTS => {
                 tracing::warn!(reason, %message, "attempt failed; requeued");
-                let (lock, condvar) = &self.work;
-                *lock.lock().unwrap() += 1;
-                condvar.notify_all();
+                self.wake_workers();
                 self.store.transition(&id, JobState::Queued, Some(reason), Some(&message))
             }
             Err(RunError { reason, message, .. }) => {
@@ -329,15 +566,28 @@ struct Report<'a> {
     service: &'a Service,
     id: &'a str,
     cancel: &'a AtomicBool,
-    first: bool,
+    /// The phase the job is in and since when (for the per-phase histograms).
+    phase: JobState,
+    since: Instant,
+}
+
+impl Report<'_> {
+    /// The current phase ended.
+    fn end(&mut self) {
+        self.service.metrics.observe_phase(self.phase, self.since.elapsed());
+        self.since = Instant::now();
+    }
 }
 
 impl Progress for Report<'_> {
     fn phase(&mut self, state: JobState) {
         // The claim already recorded the first phase.
-        if std::mem::take(&mut self.first) && matches!(state, JobState::Mapping | JobState::Running) {
+        if state == self.phase {
             return;
         }
+        self.end();
+        self.phase = state;
+        tracing::info!(phase = state.name(), "phase");
         if let Err(error) = self.service.store.transition(self.id, state, None, None) {
             tracing::error!(%error, "recording a phase");
         }
@@ -365,22 +615,135 @@ mod tests {
     use crate::runner::SimRunner;
     use s2_proto::codec;
 
-    #[test]
-    fn quotas_refuse_with_the_quota_named() {
+    fn job() -> Job {
+        codec::job_from_json(include_str!("../../../examples/self_exciting.json")).unwrap()
+    }
+
+    fn submission(target: Target, job: Job) -> Submission {
+        Submission { target, owner: String::new(), priority: 0, job }
+    }
+
+    fn sim_service(quotas: Quotas) -> Arc<Service> {
         let store = Store::open(std::path::Path::new(":memory:")).unwrap();
         let runner: Arc<dyn Runner> = Arc::new(SimRunner);
+        Service::with("test", store, vec![(runner, vec![Target::Sim])], Settings { quotas, ..Settings::default() })
+    }
+
+    #[test]
+    fn quotas_refuse_with_the_quota_named() {
         let quotas = Quotas { max_queued_per_user: Some(2), max_steps_per_job: Some(100), board_seconds_per_day: None };
         // Not started: submitted jobs stay queued.
-        let service = Service::with_scheduler("test", store, vec![(runner, vec![Target::Sim])], Box::new(Fifo), quotas);
-        let job: Job = codec::job_from_json(include_str!("../../../examples/self_exciting.json")).unwrap();
-        service.submit("ada", Target::Sim, 0, &job).unwrap();
-        service.submit("ada", Target::Sim, 0, &job).unwrap();
-        let error = service.submit("ada", Target::Sim, 0, &job).unwrap_err();
-        assert!(matches!(error, SubmitError::Quota { quota: "max_queued_per_user", .. }), "{error}");
-        service.submit("bob", Target::Sim, 0, &job).unwrap();
-        let mut long = job.clone();
+        let service = sim_service(quotas);
+        let (ada, bob) = (Identity::user("ada"), Identity::user("bob"));
+        service.submit(&ada, &submission(Target::Sim, job())).unwrap();
+        service.submit(&ada, &submission(Target::Sim, job())).unwrap();
+        let error = service.submit(&ada, &submission(Target::Sim, job())).unwrap_err();
+        assert!(matches!(error, ServiceError::Quota { quota: "max_queued_per_user", .. }), "{error}");
+        assert_eq!(error.api().field.as_deref(), Some("max_queued_per_user"));
+        service.submit(&bob, &submission(Target::Sim, job())).unwrap();
+        let mut long = job();
         long.run.steps = 101;
-        let error = service.submit("bob", Target::Sim, 0, &long).unwrap_err().to_string();
+        let error = service.submit(&bob, &submission(Target::Sim, long)).unwrap_err().to_string();
         assert!(error.starts_with("max_steps_per_job exceeded: the job has 101 steps"), "{error}");
+    }
+
+    #[test]
+    fn users_reach_only_their_own_jobs_and_admins_all() {
+        let service = sim_service(Quotas::default());
+        let (ada, bob, root) = (Identity::user("ada"), Identity::user("bob"), Identity::admin("root"));
+        let mut claimed = submission(Target::Sim, job());
+        claimed.owner = "bob".into();
+        // A user cannot submit in someone else's name; an admin can.
+        let id = service.submit(&ada, &claimed).unwrap().id;
+        assert_eq!(service.status(&ada, &id).unwrap().owner, "ada");
+        assert_eq!(service.submit(&root, &claimed).unwrap().owner, "bob");
+        for refused in [
+            service.status(&bob, &id).unwrap_err(),
+            service.cancel(&bob, &id).unwrap_err(),
+            service.batches(&bob, &id, 0).unwrap_err(),
+            service.result(&bob, &id).unwrap_err(),
+        ] {
+            assert_eq!(refused.api().code, "not_found", "{refused}");
+            assert_eq!(refused.to_string(), format!("no job {id}"));
+        }
+        assert_eq!(
+            service.list(&bob, Some("ada"), None).unwrap().iter().map(|j| &j.owner).collect::<Vec<_>>(),
+            ["bob"]
+        );
+        assert_eq!(service.list(&root, None, None).unwrap().len(), 2);
+        assert_eq!(service.list(&root, Some("ada"), None).unwrap().len(), 1);
+        assert_eq!(service.cancel(&root, &id).unwrap().state, JobState::Cancelled);
+        let error = service.admin(&ada, AdminAction::Pause).unwrap_err();
+        assert_eq!(
+            (error.api().code.as_str(), error.to_string().as_str()),
+            ("forbidden", "admin action pause needs the admin role")
+        );
+    }
+
+    #[test]
+    fn drain_refuses_submissions_and_pause_holds_the_queue() {
+        let service = sim_service(Quotas::default());
+        let (ada, root) = (Identity::user("ada"), Identity::admin("root"));
+        service.start().unwrap();
+        assert!(service.admin(&root, AdminAction::Pause).unwrap().paused);
+        let id = service.submit(&ada, &submission(Target::Sim, job())).unwrap().id;
+        std::thread::sleep(Duration::from_millis(300));
+        assert_eq!(service.status(&ada, &id).unwrap().state, JobState::Queued);
+        assert!(service.admin(&root, AdminAction::Drain).unwrap().draining);
+        assert_eq!(service.submit(&ada, &submission(Target::Sim, job())).unwrap_err().api().code, "draining");
+        let state = service.admin(&root, AdminAction::Resume).unwrap();
+        assert!(!state.paused && !state.draining);
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while service.status(&ada, &id).unwrap().state != JobState::Completed {
+            assert!(Instant::now() < deadline, "the resumed queue did not run the job");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        service.stop();
+    }
+
+    /// A board whose every run faults.
+    struct FaultyBoard;
+
+    impl Runner for FaultyBoard {
+        fn target(&self) -> Target {
+            Target::Board
+        }
+        fn run(&self, _: &Job, _: &mut dyn Progress) -> Result<s2_proto::RunResult, RunError> {
+            Err(RunError { reason: "board_fault", message: "no answer from the board".into(), retryable: true })
+        }
+    }
+
+    #[test]
+    fn faults_in_a_row_quarantine_the_board_and_any_jobs_go_to_the_cpu_twin() {
+        let store = Store::open(std::path::Path::new(":memory:")).unwrap();
+        let board: Arc<dyn Runner> = Arc::new(FaultyBoard);
+        let sim: Arc<dyn Runner> = Arc::new(SimRunner);
+        let runners = vec![(board, vec![Target::Board, Target::Any]), (sim, vec![Target::Sim])];
+        let service = Service::with("test", store, runners, Settings { quarantine_after: 2, ..Settings::default() });
+        let (ada, root) = (Identity::user("ada"), Identity::admin("root"));
+        service.start().unwrap();
+        let any = service.submit(&ada, &submission(Target::Any, job())).unwrap().id;
+        let deadline = Instant::now() + Duration::from_secs(10);
+        let done = loop {
+            let status = service.status(&ada, &any).unwrap();
+            if status.state.is_terminal() {
+                break status;
+            }
+            assert!(Instant::now() < deadline, "the job did not end: {status:?}");
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        // Two faulty board attempts, then the CPU twin ran it.
+        assert_eq!((done.state, done.runs_on, done.attempts), (JobState::Completed, Some(Target::Sim), 3), "{done:?}");
+        let state = service.admin(&root, AdminAction::State).unwrap();
+        assert!(state.quarantined && state.consecutive_faults == 2, "{state:?}");
+        assert!(state.quarantine_reason.unwrap().contains("no answer from the board"));
+        // A job for the board itself waits for the release.
+        let board_job = service.submit(&ada, &submission(Target::Board, job())).unwrap().id;
+        std::thread::sleep(Duration::from_millis(300));
+        assert_eq!(service.status(&ada, &board_job).unwrap().state, JobState::Queued);
+        assert_eq!(service.runners()[0]["takes"], serde_json::json!([]));
+        assert!(!service.admin(&root, AdminAction::Release).unwrap().quarantined);
+        assert_eq!(service.runners()[0]["takes"], serde_json::json!(["board", "any"]));
+        service.stop();
     }
 }

@@ -10,9 +10,14 @@
 //! | `PREFIX/jobs/ID/batches` | queryable | `u64` from_seq → one `SpikeBatch` reply per stored batch |
 //! | `PREFIX/jobs/ID/events` | publication | `JobStatus` at every state change |
 //! | `PREFIX/jobs/ID/spikes` | publication | `SpikeBatch`, sequence numbers from 0 |
+//! | `PREFIX/admin/ACTION` | queryable | → `Answer::Admin(AdminState)`; ACTION: state, pause, resume, drain, quarantine, release |
 //! | `PREFIX/alive` | liveliness token | – |
+//!
+//! Every query carries the caller's bearer token as its attachment (UTF-8); without a known
+//! token the answer is `Answer::Error` with code `unauthorized`.
 
-use crate::service::{CancelError, Event, Service, SubmitError};
+use crate::auth::Identity;
+use crate::service::{AdminAction, Event, Service, ServiceError};
 use s2_proto::codec;
 use s2_proto::service::{ApiError, Submission};
 use s2_proto::zenoh_api::Answer;
@@ -31,8 +36,56 @@ pub fn config(listen: &[String], connect: &[String]) -> anyhow::Result<zenoh::Co
     Ok(c)
 }
 
-fn error(code: &str, message: impl Into<String>, field: Option<String>) -> Answer {
-    Answer::Error(ApiError { code: code.into(), message: message.into(), field })
+fn api_error(code: &str, message: impl Into<String>) -> ApiError {
+    ApiError { code: code.into(), message: message.into(), field: None }
+}
+
+fn error(code: &str, message: impl Into<String>) -> Answer {
+    Answer::Error(api_error(code, message))
+}
+
+fn answer<T>(outcome: Result<T, ServiceError>, wrap: impl FnOnce(T) -> Answer) -> Answer {
+    outcome.map(wrap).unwrap_or_else(|e| Answer::Error(e.api()))
+}
+
+/// The caller of a query: the bearer token is the query's attachment.
+fn caller(service: &Service, query: &zenoh::query::Query) -> Result<Identity, ApiError> {
+    let token = query.attachment().map(|a| a.to_bytes().into_owned()).unwrap_or_default();
+    if token.is_empty() {
+        return Err(api_error("unauthorized", "missing token: attach it to the query"));
+    }
+    service.auth.identify(&String::from_utf8_lossy(&token)).ok_or_else(|| api_error("unauthorized", "unknown token"))
+}
+
+/// Answer one query of `who` on `PREFIX/VERB` or `PREFIX/jobs/ID/VERB`: most give one
+/// `Answer`; `batches` gives one `SpikeBatch` per stored batch, or an error reply holding an
+/// `Answer::Error`.
+fn handle(service: &Service, who: &Identity, path: &[&str], payload: &[u8]) -> Result<Vec<Vec<u8>>, ApiError> {
+    let one = |answer: Answer| Ok(vec![codec::to_postcard(&answer)]);
+    match path {
+        ["submit"] => one(match codec::from_postcard::<Submission>(payload) {
+            Err(e) => error("bad_request", e.to_string()),
+            Ok(submission) => answer(service.submit(who, &submission), Answer::Job),
+        }),
+        ["jobs"] => one(match service.list(who, None, None) {
+            Ok(list) => Answer::Jobs(list),
+            Err(e) => error("internal", e.to_string()),
+        }),
+        ["jobs", id, "batches"] => {
+            let from = codec::from_postcard::<u64>(payload).unwrap_or(0);
+            match service.batches(who, id, from) {
+                Ok(batches) => Ok(batches.iter().map(codec::to_postcard).collect()),
+                Err(e) => Err(e.api()),
+            }
+        }
+        ["jobs", id, "status"] => one(answer(service.status(who, id), Answer::Job)),
+        ["jobs", id, "cancel"] => one(answer(service.cancel(who, id), Answer::Job)),
+        ["admin", action] => one(match AdminAction::parse(action) {
+            Some(action) => answer(service.admin(who, action), Answer::Admin),
+            None => error("not_found", format!("no admin action {action:?}")),
+        }),
+        other => one(error("bad_request", format!("unknown request {}", other.join("/")))),
+    }
 }
 
 /// Serve `service` on `session` under `prefix` until the session closes.
@@ -53,84 +106,35 @@ pub async fn serve(service: Arc<Service>, session: zenoh::Session, prefix: Strin
             tracing::warn!(%error, "zenoh publication");
         }
     }));
-    let submit = session.declare_queryable(format!("{prefix}/submit")).await.map_err(zerr)?;
-    let jobs = session.declare_queryable(format!("{prefix}/jobs")).await.map_err(zerr)?;
-    let per_job = session.declare_queryable(format!("{prefix}/jobs/*/*")).await.map_err(zerr)?;
+    let requests = session.declare_queryable(format!("{prefix}/**")).await.map_err(zerr)?;
     let _alive = session.liveliness().declare_token(format!("{prefix}/alive")).await.map_err(zerr)?;
     tracing::info!(%prefix, "zenoh API ready");
-    loop {
-        tokio::select! {
-            query = submit.recv_async() => {
-                let Ok(query) = query else { break };
-                let service = service.clone();
-                let payload = query.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
-                let answer = tokio::task::spawn_blocking(move || match codec::from_postcard::<Submission>(&payload) {
-                    Err(e) => error("bad_request", e.to_string(), None),
-                    Ok(s) => match service.submit(&s.owner, s.target, s.priority, &s.job) {
-                        Ok(id) => match service.status(&id) {
-                            Ok(Some(status)) => Answer::Job(status),
-                            Ok(None) => error("not_found", format!("no job {id}"), None),
-                            Err(e) => error("internal", e.to_string(), None),
-                        },
-                        Err(SubmitError::Invalid(errors)) => {
-                            error("invalid_job", errors.to_string(), errors.0.first().map(|e| format!("job.{}", e.path)))
-                        }
-                        Err(SubmitError::Quota { quota, message }) => {
-                            error("quota_exceeded", message, Some(quota.into()))
-                        }
-                        Err(SubmitError::WrongTarget(t)) => {
-                            error("wrong_target", format!("this service does not run {t} jobs"), Some("target".into()))
-                        }
-                        Err(e) => error("internal", e.to_string(), None),
-                    },
-                })
-                .await
-                .unwrap_or_else(|e| error("internal", e.to_string(), None));
-                let _ = query.reply(query.key_expr().clone(), codec::to_postcard(&answer)).await;
-            }
-            query = jobs.recv_async() => {
-                let Ok(query) = query else { break };
-                let answer = match service.list(None, None) {
-                    Ok(list) => Answer::Jobs(list),
-                    Err(e) => error("internal", e.to_string(), None),
-                };
-                let _ = query.reply(query.key_expr().clone(), codec::to_postcard(&answer)).await;
-            }
-            query = per_job.recv_async() => {
-                let Ok(query) = query else { break };
-                let key = query.key_expr().as_str().to_string();
-                let mut parts = key.rsplit('/');
-                let (verb, id) = (parts.next().unwrap_or(""), parts.next().unwrap_or("").to_string());
-                if verb == "batches" {
-                    let from = query
-                        .payload()
-                        .and_then(|p| codec::from_postcard::<u64>(&p.to_bytes()).ok())
-                        .unwrap_or(0);
-                    if let Ok(batches) = service.store.batches_from(&id, from) {
-                        for batch in batches {
-                            let reply = query.reply(query.key_expr().clone(), codec::to_postcard(&batch)).express(true);
-                            let _ = reply.await;
-                        }
+    while let Ok(query) = requests.recv_async().await {
+        let service = service.clone();
+        let key = query.key_expr().as_str().to_string();
+        let path: Vec<String> =
+            key.strip_prefix(&prefix).unwrap_or(&key).trim_start_matches('/').split('/').map(String::from).collect();
+        let payload = query.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
+        let who = caller(&service, &query);
+        // Store work blocks: off the runtime's threads, one task per query.
+        tokio::spawn(async move {
+            let replies = tokio::task::spawn_blocking(move || match who {
+                Ok(who) => handle(&service, &who, &path.iter().map(String::as_str).collect::<Vec<_>>(), &payload),
+                Err(refusal) => Ok(vec![codec::to_postcard(&Answer::Error(refusal))]),
+            })
+            .await
+            .unwrap_or_else(|e| Err(api_error("internal", e.to_string())));
+            match replies {
+                Ok(replies) => {
+                    for reply in replies {
+                        let _ = query.reply(query.key_expr().clone(), reply).express(true).await;
                     }
-                    continue;
                 }
-                let answer = match verb {
-                    "status" => match service.status(&id) {
-                        Ok(Some(status)) => Answer::Job(status),
-                        Ok(None) => error("not_found", format!("no job {id}"), None),
-                        Err(e) => error("internal", e.to_string(), None),
-                    },
-                    "cancel" => match service.cancel(&id) {
-                        Ok(status) => Answer::Job(status),
-                        Err(CancelError::NotFound(_)) => error("not_found", format!("no job {id}"), None),
-                        Err(e @ CancelError::Ended { .. }) => error("already_ended", e.to_string(), None),
-                        Err(e) => error("internal", e.to_string(), None),
-                    },
-                    other => error("bad_request", format!("unknown request {other:?}"), None),
-                };
-                let _ = query.reply(query.key_expr().clone(), codec::to_postcard(&answer)).await;
+                Err(refusal) => {
+                    let _ = query.reply_err(codec::to_postcard(&Answer::Error(refusal))).await;
+                }
             }
-        }
+        });
     }
     Ok(())
 }

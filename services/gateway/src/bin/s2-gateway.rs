@@ -6,7 +6,7 @@ use s2_board::mapper::{MapOptions, StimulusMode};
 use s2_board::server::{spawn, Faults};
 use s2_gateway::config::Config;
 use s2_gateway::runner::{BoardRunner, Runner, SimRunner};
-use s2_gateway::service::Service;
+use s2_gateway::service::{Service, Settings};
 use s2_gateway::store::Store;
 use s2_proto::service::Target;
 use std::net::SocketAddr;
@@ -20,12 +20,6 @@ struct Args {
     /// Configuration file (TOML, see deploy/gateway.toml); flags override it.
     #[arg(long, env = "S2_GATEWAY_CONFIG")]
     config: Option<PathBuf>,
-    /// HTTP address [default: 127.0.0.1:8080; port 0 picks a free port].
-    #[arg(long)]
-    listen: Option<SocketAddr>,
-    /// Directory of the job store [default: data].
-    #[arg(long)]
-    data: Option<PathBuf>,
     /// The board's transceiver address. Without it an emulated board runs in-process.
     #[arg(long)]
     board: Option<SocketAddr>,
@@ -35,8 +29,11 @@ struct Args {
     /// Pace board ticks to this many microseconds (default: free-running).
     #[arg(long)]
     tick_us: Option<u64>,
+    /// Board faults in a row that quarantine the board [default: 3].
+    #[arg(long)]
+    quarantine_after: Option<u32>,
     #[command(flatten)]
-    zenoh: s2_gateway::ZenohFlags,
+    service: s2_gateway::ServiceFlags,
 }
 
 fn main() -> std::process::ExitCode {
@@ -48,12 +45,11 @@ async fn run() -> anyhow::Result<()> {
     let config = Config::resolve(
         args.config.as_deref(),
         Config {
-            listen: args.listen,
-            data: args.data,
             board: args.board,
             stored_stimulus: args.stored_stimulus.then_some(true),
             tick_us: args.tick_us,
-            ..args.zenoh.overrides()
+            quarantine_after: args.quarantine_after,
+            ..args.service.overrides()
         },
     )?;
     let (addr, _emulator) = match config.board {
@@ -65,7 +61,9 @@ async fn run() -> anyhow::Result<()> {
             (emulator.addr(), Some(emulator))
         }
     };
+    let defaults = s2_gateway::Defaults { http: "127.0.0.1:8080", zenoh: "tcp/127.0.0.1:7447", prefix: "s2/gateway" };
     let data = config.data.clone().unwrap_or_else(|| PathBuf::from("data"));
+    let auth = s2_gateway::authentication(&config, &data, &defaults)?;
     let store = Store::open(&data.join("gateway.sqlite")).context("opening the job store")?;
     let options = MapOptions {
         stimulus: if config.stored_stimulus == Some(true) { StimulusMode::Stored } else { StimulusMode::Procedural },
@@ -74,13 +72,13 @@ async fn run() -> anyhow::Result<()> {
     let board: Arc<dyn Runner> = Arc::new(BoardRunner::new(addr, options, config.tick_us.map(Duration::from_micros)));
     let sim: Arc<dyn Runner> = Arc::new(SimRunner);
     let window = std::time::Duration::from_secs(config.fair_share_window_s.unwrap_or(3600));
-    let service = Service::with_scheduler(
-        "s2-gateway",
-        store,
-        vec![(board, vec![Target::Board, Target::Any]), (sim, vec![Target::Sim])],
-        Box::new(s2_gateway::fair::FairShare { window }),
-        config.quotas(),
-    );
-    let defaults = s2_gateway::Defaults { http: "127.0.0.1:8080", zenoh: "tcp/127.0.0.1:7447", prefix: "s2/gateway" };
+    let settings = Settings {
+        scheduler: Box::new(s2_gateway::fair::FairShare { window }),
+        quotas: config.quotas(),
+        auth,
+        quarantine_after: config.quarantine_after.unwrap_or(3),
+    };
+    let runners = vec![(board, vec![Target::Board, Target::Any]), (sim, vec![Target::Sim])];
+    let service = Service::with("s2-gateway", store, runners, settings);
     s2_gateway::run_service(service, &config, defaults).await
 }

@@ -4,10 +4,9 @@ use anyhow::Context;
 use clap::Parser;
 use s2_gateway::config::Config;
 use s2_gateway::runner::{Runner, SimRunner};
-use s2_gateway::service::Service;
+use s2_gateway::service::{Service, Settings};
 use s2_gateway::store::Store;
 use s2_proto::service::Target;
-use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::Arc;
 
@@ -21,17 +20,11 @@ struct Args {
     /// Configuration file (TOML, see deploy/sim.toml); flags override it.
     #[arg(long, env = "S2_SIM_CONFIG")]
     config: Option<PathBuf>,
-    /// HTTP address [default: 127.0.0.1:8081; port 0 picks a free port].
-    #[arg(long)]
-    listen: Option<SocketAddr>,
-    /// Directory of the job store [default: data].
-    #[arg(long)]
-    data: Option<PathBuf>,
     /// Jobs run at once (default: the number of cores).
     #[arg(long)]
     workers: Option<usize>,
     #[command(flatten)]
-    zenoh: s2_gateway::ZenohFlags,
+    service: s2_gateway::ServiceFlags,
 }
 
 fn main() -> std::process::ExitCode {
@@ -40,17 +33,15 @@ fn main() -> std::process::ExitCode {
 
 async fn run() -> anyhow::Result<()> {
     let args = Args::parse();
-    let config = Config::resolve(
-        args.config.as_deref(),
-        Config { listen: args.listen, data: args.data, workers: args.workers, ..args.zenoh.overrides() },
-    )?;
+    let config = Config::resolve(args.config.as_deref(), Config { workers: args.workers, ..args.service.overrides() })?;
+    let defaults = s2_gateway::Defaults { http: "127.0.0.1:8081", zenoh: "tcp/127.0.0.1:7448", prefix: "s2/sim" };
     let data = config.data.clone().unwrap_or_else(|| PathBuf::from("data"));
+    let auth = s2_gateway::authentication(&config, &data, &defaults)?;
     let store = Store::open(&data.join("sim.sqlite")).context("opening the job store")?;
     let workers = config.workers.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
     let runners: Vec<(Arc<dyn Runner>, Vec<Target>)> =
         (0..workers).map(|_| (Arc::new(SimRunner) as Arc<dyn Runner>, vec![Target::Sim, Target::Any])).collect();
-    let service =
-        Service::with_scheduler("s2-sim", store, runners, Box::new(s2_gateway::service::Fifo), config.quotas());
-    let defaults = s2_gateway::Defaults { http: "127.0.0.1:8081", zenoh: "tcp/127.0.0.1:7448", prefix: "s2/sim" };
+    let settings = Settings { quotas: config.quotas(), auth, ..Settings::default() };
+    let service = Service::with("s2-sim", store, runners, settings);
     s2_gateway::run_service(service, &config, defaults).await
 }

@@ -1,0 +1,210 @@
+//! The shared lab: bearer tokens and owner isolation over HTTP and zenoh, tokens re-read on
+//! SIGHUP, refusing to serve beyond loopback without tokens, admin actions, board quarantine,
+//! metrics, and services joined only through a zenoh router.
+
+use s2_client::{ClientError, JobService, ZenohClient};
+use s2_e2e::{binary, run, scratch, start_service, Endpoint};
+use s2_proto::service::{AdminState, ApiError, JobState, JobStatus, Submission, Target};
+use s2_proto::{codec, Job};
+use std::path::Path;
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+fn job(steps: u32) -> Job {
+    let mut job: Job = codec::job_from_json(include_str!("../examples/wta5.json")).unwrap();
+    job.run.steps = steps;
+    job
+}
+
+fn submission(target: Target, job: Job) -> Submission {
+    Submission { target, owner: String::new(), priority: 0, job }
+}
+
+/// The answer of a request: its HTTP status and body.
+fn call(request: ureq::Request, body: Option<&str>) -> (u16, String) {
+    let answer = match body {
+        Some(body) => request.send_string(body),
+        None => request.call(),
+    };
+    match answer {
+        Ok(r) => (r.status(), r.into_string().unwrap()),
+        Err(ureq::Error::Status(code, r)) => (code, r.into_string().unwrap()),
+        Err(e) => panic!("{e}"),
+    }
+}
+
+fn refusal(request: ureq::Request, body: Option<&str>) -> (u16, String) {
+    let (code, text) = call(request, body);
+    let error: ApiError = codec::from_json(&text).unwrap_or_else(|e| panic!("{code} {text}: {e}"));
+    (code, error.code)
+}
+
+fn submit(api: &Endpoint, submission: &Submission) -> JobStatus {
+    let (code, text) = call(api.request("POST", "/v1/jobs"), Some(&codec::to_json(submission)));
+    assert_eq!(code, 201, "{text}");
+    codec::from_json(&text).unwrap()
+}
+
+fn wait_for(client: &dyn JobService, id: &str, done: impl Fn(&JobStatus) -> bool) -> JobStatus {
+    let started = Instant::now();
+    loop {
+        let status = client.status(id).unwrap();
+        if done(&status) {
+            return status;
+        }
+        assert!(started.elapsed() < Duration::from_secs(60), "job {id} stuck in {:?}", status.state);
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// SHA-256 hex, computed by `sha256sum` so that the test does not share the service's code.
+fn hash(token: &str) -> String {
+    use std::io::Write;
+    let mut child = Command::new("sha256sum")
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .expect("sha256sum");
+    child.stdin.take().unwrap().write_all(token.as_bytes()).unwrap();
+    let out = child.wait_with_output().unwrap();
+    String::from_utf8(out.stdout).unwrap().split_whitespace().next().unwrap().to_string()
+}
+
+/// A tokens file: ada and bob are users of group `lab` (at most 400 steps per job), bob may
+/// queue one job, root is an admin.
+fn write_tokens(path: &Path, extra: &str) {
+    let mut text = String::from("[group.lab]\nmax_steps_per_job = 400\n\n[user.bob]\nmax_queued_per_user = 1\n\n");
+    for (user, role, group) in [("ada", "user", "\"lab\""), ("bob", "user", "\"lab\""), ("root", "admin", "\"lab\"")] {
+        let token = format!("{user}-token");
+        text.push_str(&format!(
+            "[[token]]\nuser = \"{user}\"\ngroup = {group}\nrole = \"{role}\"\nsha256 = \"{}\"\n\n",
+            hash(&token)
+        ));
+    }
+    text.push_str(extra);
+    std::fs::write(path, text).unwrap();
+}
+
+#[test]
+fn tokens_isolate_users_over_http_and_zenoh_and_sighup_rereads_them() {
+    let dir = scratch("lab_tokens");
+    let tokens = dir.join("tokens.toml");
+    write_tokens(&tokens, "");
+    let endpoint = format!("tcp/127.0.0.1:{}", s2_e2e::free_port());
+    let (sim_process, sim) = start_service(
+        "s2-sim",
+        &dir.join("sim"),
+        &["--tokens", tokens.to_str().unwrap(), "--zenoh-listen", &endpoint, "--workers", "1"],
+    );
+    assert!(!dir.join("sim/local-token").exists(), "no local token beside a tokens file");
+    let (ada, bob, root) = (sim.as_token("ada-token"), sim.as_token("bob-token"), sim.as_token("root-token"));
+
+    // No token, an unknown token.
+    assert_eq!(refusal(ureq::get(&format!("{sim}/v1/jobs")), None), (401, "unauthorized".into()));
+    assert_eq!(refusal(sim.as_token("guess").request("GET", "/v1/jobs"), None), (401, "unauthorized".into()));
+    let body = codec::to_json(&submission(Target::Sim, job(100)));
+    assert_eq!(refusal(ureq::post(&format!("{sim}/v1/jobs")), Some(&body)), (401, "unauthorized".into()));
+
+    // The owner is the token's user, whatever the submission says.
+    let mut claimed = submission(Target::Sim, job(300));
+    claimed.owner = "bob".into();
+    let adas = submit(&ada, &claimed);
+    assert_eq!(adas.owner, "ada");
+    // Another user's job is not found, as an unknown one is: its id does not leak.
+    for (method, path) in [
+        ("GET", format!("/v1/jobs/{}", adas.id)),
+        ("DELETE", format!("/v1/jobs/{}", adas.id)),
+        ("GET", format!("/v1/jobs/{}/spikes", adas.id)),
+        ("GET", format!("/v1/jobs/{}/result", adas.id)),
+    ] {
+        assert_eq!(refusal(bob.request(method, &path), None), (404, "not_found".into()), "{method} {path}");
+    }
+    let (_, text) = call(bob.request("GET", "/v1/jobs?owner=ada"), None);
+    assert_eq!(codec::from_json::<Vec<JobStatus>>(&text).unwrap(), []);
+    let (_, text) = call(root.request("GET", "/v1/jobs"), None);
+    assert_eq!(codec::from_json::<Vec<JobStatus>>(&text).unwrap().len(), 1);
+    // Group and user quotas from the tokens file.
+    let (code, text) = call(bob.request("POST", "/v1/jobs"), Some(&codec::to_json(&submission(Target::Sim, job(500)))));
+    assert_eq!(code, 429);
+    assert_eq!(codec::from_json::<ApiError>(&text).unwrap().field.as_deref(), Some("max_steps_per_job"));
+    // Admin actions are for admins.
+    assert_eq!(refusal(bob.request("GET", "/v1/admin"), None), (403, "forbidden".into()));
+    assert_eq!(refusal(bob.request("POST", "/v1/admin/pause"), Some("")), (403, "forbidden".into()));
+    let (code, text) = call(root.request("GET", "/v1/admin"), None);
+    assert_eq!(code, 200, "{text}");
+    assert!(!codec::from_json::<AdminState>(&text).unwrap().paused);
+
+    // The same over zenoh: the token is the queries' attachment.
+    let api = |error: ClientError| match error {
+        ClientError::Api(e) => e.code,
+        other => panic!("expected an API error, got {other}"),
+    };
+    let nobody = ZenohClient::connect(std::slice::from_ref(&endpoint), "s2/sim", "").unwrap();
+    assert_eq!(api(nobody.list().unwrap_err()), "unauthorized");
+    let bob_z = ZenohClient::connect(std::slice::from_ref(&endpoint), "s2/sim", "bob-token").unwrap();
+    assert_eq!(api(bob_z.status(&adas.id).unwrap_err()), "not_found");
+    assert_eq!(api(bob_z.cancel(&adas.id).unwrap_err()), "not_found");
+    assert_eq!(api(bob_z.batches(&adas.id, 0).unwrap_err()), "not_found");
+    assert_eq!(api(bob_z.admin("drain").unwrap_err()), "forbidden");
+    assert!(bob_z.list().unwrap().is_empty());
+    let ada_z = ZenohClient::connect(std::slice::from_ref(&endpoint), "s2/sim", "ada-token").unwrap();
+    assert_eq!(wait_for(&ada_z, &adas.id, |s| s.state.is_terminal()).state, JobState::Completed);
+    let root_z = ZenohClient::connect(&[endpoint], "s2/sim", "root-token").unwrap();
+    assert!(root_z.admin("drain").unwrap().draining);
+    assert_eq!(api(ada_z.submit(&submission(Target::Sim, job(100))).unwrap_err()), "draining");
+    assert!(!root_z.admin("resume").unwrap().draining);
+
+    // A token made by `s2 token`, added to the file, is accepted after SIGHUP.
+    let out = run(Command::new(binary("s2")).args(["token", "--user", "cy", "--group", "lab"]));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let cy_token = stderr.trim().rsplit(' ').next().unwrap().to_string();
+    let cy = sim.as_token(&cy_token);
+    assert_eq!(refusal(cy.request("GET", "/v1/jobs"), None), (401, "unauthorized".into()));
+    write_tokens(&tokens, &String::from_utf8_lossy(&out.stdout));
+    let hup = Command::new("kill").args(["-HUP", &sim_process.0.id().to_string()]).status().unwrap();
+    assert!(hup.success());
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while call(cy.request("GET", "/v1/jobs"), None).0 != 200 {
+        assert!(Instant::now() < deadline, "the new token was not accepted after SIGHUP");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert_eq!(submit(&cy, &submission(Target::Sim, job(100))).owner, "cy");
+}
+
+#[test]
+fn without_tokens_a_service_refuses_to_serve_beyond_loopback_and_prints_a_local_token() {
+    let dir = scratch("lab_exposed");
+    let out =
+        run(Command::new(binary("s2-sim")).args(["--listen", "0.0.0.0:0", "--no-zenoh", "--data"]).arg(dir.join("a")));
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("refusing to serve beyond loopback (HTTP 0.0.0.0:0) without a tokens file"), "{stderr}");
+    let out = run(Command::new(binary("s2-gateway"))
+        .args(["--listen", "127.0.0.1:0", "--zenoh-listen", "tcp/0.0.0.0:0", "--data"])
+        .arg(dir.join("b")));
+    assert!(!out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("zenoh tcp/0.0.0.0:0"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+
+    // On loopback it makes a local admin token, prints it, and keeps it for its restarts.
+    use std::io::BufRead;
+    let data = dir.join("c");
+    let mut child = Command::new(binary("s2-sim"))
+        .args(["--listen", "127.0.0.1:0", "--no-zenoh", "--data"])
+        .arg(&data)
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = std::io::BufReader::new(child.stdout.take().unwrap()).lines();
+    let _service = s2_e2e::Running(child);
+    let url = lines.next().unwrap().unwrap().rsplit("listening on ").next().unwrap().to_string();
+    let printed = lines.next().unwrap().unwrap();
+    let kept = std::fs::read_to_string(data.join("local-token")).unwrap();
+    assert!(printed.starts_with(&format!("local admin token: {}", kept.trim())), "{printed}");
+    let local = Endpoint { url, token: kept.trim().into() };
+    assert_eq!(call(local.request("GET", "/v1/admin"), None).0, 200);
+}
