@@ -12,6 +12,7 @@ pub mod service;
 pub mod store;
 pub mod zenoh_api;
 
+use std::io::Write;
 use std::net::SocketAddr;
 use std::sync::Arc;
 
@@ -20,11 +21,14 @@ use std::sync::Arc;
 pub async fn serve(service: Arc<service::Service>, listen: SocketAddr) -> anyhow::Result<()> {
     let listener =
         tokio::net::TcpListener::bind(listen).await.map_err(|e| anyhow::anyhow!("cannot listen on {listen}: {e}"))?;
-    println!("{} listening on http://{}", service.name, listener.local_addr()?);
+    // Whoever started the service may have stopped reading its output: never die of that.
+    let mut out = std::io::stdout();
+    let _ = writeln!(out, "{} listening on http://{}", service.name, listener.local_addr()?);
     if let Some(token) = service.auth.local_token() {
         let kept = service.auth.local_token_file().map(|p| format!(", kept in {}", p.display())).unwrap_or_default();
-        println!("local admin token: {token} (export S2_TOKEN={token}{kept})");
+        let _ = writeln!(out, "local admin token: {token} (export S2_TOKEN={token}{kept})");
     }
+    let _ = out.flush();
     serve_on(service, listener, async {
         let ctrl_c = tokio::signal::ctrl_c();
         let mut term =
