@@ -208,3 +208,43 @@ fn without_tokens_a_service_refuses_to_serve_beyond_loopback_and_prints_a_local_
     let local = Endpoint { url, token: kept.trim().into() };
     assert_eq!(call(local.request("GET", "/v1/admin"), None).0, 200);
 }
+
+#[test]
+fn a_faulty_board_is_quarantined_any_jobs_run_on_the_cpu_twin_and_an_admin_releases_it() {
+    let dir = scratch("lab_quarantine");
+    let (_board, board) = s2_e2e::start_board_emulator(&["--drop", "1.0"]);
+    let (_gateway, gateway) =
+        start_service("s2-gateway", &dir.join("gw"), &["--board", &board, "--quarantine-after", "2"]);
+    let client = s2_client::HttpClient::new(&gateway.url).with_token(&gateway.token);
+    let any = client.submit(&submission(Target::Any, job(200))).unwrap();
+    let done = wait_for(&client, &any.id, |s| s.state.is_terminal());
+    assert_eq!((done.state, done.runs_on, done.attempts), (JobState::Completed, Some(Target::Sim), 3), "{done:?}");
+    let state = client.admin("state").unwrap();
+    assert!(state.quarantined && state.consecutive_faults == 2, "{state:?}");
+    assert!(state.quarantine_reason.as_deref().unwrap_or("").contains("2 board faults in a row"), "{state:?}");
+    // A job for the board itself waits while the board is out of service.
+    let waiting = client.submit(&submission(Target::Board, job(200))).unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+    assert_eq!(client.status(&waiting.id).unwrap().state, JobState::Queued);
+
+    let metrics = ureq::get(&format!("{gateway}/metrics")).call().unwrap().into_string().unwrap();
+    for line in [
+        "s2_board_faults_total{service=\"s2-gateway\"} 2",
+        "s2_board_quarantined{service=\"s2-gateway\"} 1",
+        "s2_queued_jobs{service=\"s2-gateway\",owner=\"",
+        "s2_phase_seconds_count{service=\"s2-gateway\",phase=\"mapping\"} 2",
+        "s2_phase_seconds_bucket{service=\"s2-gateway\",phase=\"running\",le=\"+Inf\"} 1",
+        "s2_board_utilisation{service=\"s2-gateway\"} ",
+    ] {
+        assert!(metrics.contains(line), "{line} missing from\n{metrics}");
+    }
+
+    let out = run(Command::new(binary("s2"))
+        .args(["admin", "release", "--url", &gateway.url])
+        .env("S2_TOKEN", &gateway.token));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("board quarantined false"));
+    // Back in service, the (still faulty) board takes the waiting job again.
+    let status = wait_for(&client, &waiting.id, |s| s.state != JobState::Queued);
+    assert_ne!(status.state, JobState::Queued);
+}

@@ -635,11 +635,14 @@ mod tests {
         // Not started: submitted jobs stay queued.
         let service = sim_service(quotas);
         let (ada, bob) = (Identity::user("ada"), Identity::user("bob"));
-        service.submit(&ada, &submission(Target::Sim, job())).unwrap();
+        let first = service.submit(&ada, &submission(Target::Sim, job())).unwrap();
         service.submit(&ada, &submission(Target::Sim, job())).unwrap();
         let error = service.submit(&ada, &submission(Target::Sim, job())).unwrap_err();
         assert!(matches!(error, ServiceError::Quota { quota: "max_queued_per_user", .. }), "{error}");
         assert_eq!(error.api().field.as_deref(), Some("max_queued_per_user"));
+        // The quota refills as queued jobs leave the queue.
+        service.cancel(&ada, &first.id).unwrap();
+        service.submit(&ada, &submission(Target::Sim, job())).unwrap();
         service.submit(&bob, &submission(Target::Sim, job())).unwrap();
         let mut long = job();
         long.run.steps = 101;
