@@ -248,3 +248,47 @@ fn a_faulty_board_is_quarantined_any_jobs_run_on_the_cpu_twin_and_an_admin_relea
     let status = wait_for(&client, &waiting.id, |s| s.state != JobState::Queued);
     assert_ne!(status.state, JobState::Queued);
 }
+
+/// A zenoh router on a free loopback port, configured by `deploy/zenoh-router.json5`.
+fn start_router() -> (zenoh::Session, String) {
+    use zenoh::Wait;
+    let mut config = zenoh::Config::from_file(s2_e2e::root().join("deploy/zenoh-router.json5")).unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{}", s2_e2e::free_port());
+    config.insert_json5("listen/endpoints", &format!("[\"{endpoint}\"]")).unwrap();
+    (zenoh::open(config).wait().unwrap(), endpoint)
+}
+
+#[test]
+fn services_joined_only_through_the_router_serve_a_client_identically() {
+    // The other router examples are valid zenoh configurations too.
+    for example in ["deploy/zenoh-router-acl.json5", "deploy/zenoh-router-tls.json5"] {
+        zenoh::Config::from_file(s2_e2e::root().join(example)).unwrap_or_else(|e| panic!("{example}: {e}"));
+    }
+    let dir = scratch("lab_router");
+    let (_router, router) = start_router();
+    // Neither service listens: each connects to the router only.
+    let (_gateway, gateway) = start_service("s2-gateway", &dir.join("gw"), &["--zenoh-connect", &router]);
+    let (_sim, sim) = start_service("s2-sim", &dir.join("sim"), &["--zenoh-connect", &router]);
+    // The client is a third process, `s2`, that knows only the router.
+    let s2 = |service: &Endpoint, args: &[&str]| {
+        let out = run(Command::new(binary("s2"))
+            .current_dir(s2_e2e::root())
+            .args(args)
+            .args(["--via", "zenoh", "--zenoh", &router])
+            .env("S2_TOKEN", &service.token));
+        assert!(out.status.success(), "s2 {args:?}: {}", String::from_utf8_lossy(&out.stderr));
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    let on_board = s2(&gateway, &["submit", "examples/wta5.json", "--target", "board", "--follow"]);
+    let on_sim = s2(&sim, &["submit", "examples/wta5.json", "--target", "sim", "--follow"]);
+    let board_spikes = s2(&gateway, &["spikes", on_board.trim(), "--zenoh-prefix", "s2/gateway"]);
+    let sim_spikes = s2(&sim, &["spikes", on_sim.trim(), "--zenoh-prefix", "s2/sim"]);
+    assert!(board_spikes.lines().count() > 0);
+    assert_eq!(board_spikes, sim_spikes, "board and CPU twin through the router");
+    // Each service's token is its own: the gateway's token means nothing to the sim.
+    let out = run(Command::new(binary("s2"))
+        .args(["queue", "--via", "zenoh", "--zenoh", &router, "--zenoh-prefix", "s2/sim"])
+        .env("S2_TOKEN", &gateway.token));
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("unauthorized"), "{}", String::from_utf8_lossy(&out.stderr));
+}

@@ -121,7 +121,8 @@ impl Endpoint {
 pub fn start_service(binary_name: &str, data: &Path, extra: &[&str]) -> (Running, Endpoint) {
     use std::io::BufRead;
     // Tests that do not ask for zenoh get none, so that parallel services never share a port.
-    let zenoh: &[&str] = if extra.contains(&"--zenoh-listen") { &[] } else { &["--no-zenoh"] };
+    let asks_for_zenoh = extra.iter().any(|a| a.starts_with("--zenoh-"));
+    let zenoh: &[&str] = if asks_for_zenoh { &[] } else { &["--no-zenoh"] };
     let mut child = Command::new(binary(binary_name))
         .args(["--listen", "127.0.0.1:0", "--data"])
         .arg(data)

@@ -20,12 +20,13 @@ fn transport(e: impl std::fmt::Display) -> ClientError {
 }
 
 impl ZenohClient {
-    /// Open a peer session that connects to `endpoints` only (multicast scouting off) and wait
-    /// until the service's liveliness token is visible. `token` goes with every query.
+    /// Open a client session that connects to `endpoints` only — the service itself or the
+    /// lab's router; multicast scouting off — and wait until the service's liveliness token is
+    /// visible. `token` goes with every query.
     pub fn connect(endpoints: &[String], prefix: &str, token: &str) -> Result<ZenohClient, ClientError> {
         let mut c = zenoh::Config::default();
         let list = serde_json::to_string(endpoints).expect("strings serialise");
-        c.insert_json5("mode", r#""peer""#).map_err(transport)?;
+        c.insert_json5("mode", r#""client""#).map_err(transport)?;
         c.insert_json5("scouting/multicast/enabled", "false").map_err(transport)?;
         c.insert_json5("listen/endpoints", "[]").map_err(transport)?;
         c.insert_json5("connect/endpoints", &list).map_err(transport)?;

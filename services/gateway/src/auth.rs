@@ -305,6 +305,16 @@ mod tests {
     }
 
     #[test]
+    fn the_example_tokens_file_is_valid() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../deploy/tokens.example.toml");
+        let auth = Auth::from_file(&path).unwrap();
+        let ada = auth.identify("ada-example-token").unwrap();
+        assert_eq!(auth.quotas(&ada, &Quotas::default()).board_seconds_per_day, Some(10800));
+        assert_eq!(auth.identify("arm-example-token").unwrap().group.as_deref(), Some("robots"));
+        assert!(auth.identify("admin-example-token").unwrap().is_admin());
+    }
+
+    #[test]
     fn unknown_groups_and_keys_are_refused_with_their_place() {
         let dir = scratch("bad");
         let path = dir.join("tokens.toml");

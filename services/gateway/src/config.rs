@@ -58,6 +58,20 @@ impl Config {
         }
     }
 
+    /// Where the zenoh session listens and connects. Unless told, a service listens on
+    /// `default_listen` — but not when it connects somewhere (a router): then it listens nowhere.
+    pub fn zenoh_endpoints(&self, default_listen: &str) -> (Vec<String>, Vec<String>) {
+        let connect = self.zenoh_connect.clone().unwrap_or_default();
+        let listen = self.zenoh_listen.clone().unwrap_or_else(|| {
+            if connect.is_empty() {
+                vec![default_listen.to_string()]
+            } else {
+                Vec::new()
+            }
+        });
+        (listen, connect)
+    }
+
     pub fn load(path: &Path) -> Result<Config, ConfigError> {
         let text = std::fs::read_to_string(path)
             .map_err(|error| ConfigError::Read { path: path.display().to_string(), error })?;
@@ -110,5 +124,16 @@ mod tests {
         assert_eq!(merged.tick_us, Some(1000));
         let error = toml::from_str::<Config>("lisen = \"x\"").unwrap_err().to_string();
         assert!(error.contains("unknown field `lisen`"), "{error}");
+    }
+
+    #[test]
+    fn the_deploy_examples_parse_and_a_router_connection_listens_nowhere() {
+        let gateway: Config = toml::from_str(include_str!("../../../deploy/gateway.toml")).unwrap();
+        assert_eq!(gateway.quarantine_after, Some(3));
+        let sim: Config = toml::from_str(include_str!("../../../deploy/sim.toml")).unwrap();
+        assert_eq!(sim.zenoh_prefix.as_deref(), Some("s2/sim"));
+        let via_router = Config { zenoh_connect: Some(vec!["tcp/127.0.0.1:7447".into()]), ..Config::default() };
+        assert_eq!(via_router.zenoh_endpoints("tcp/127.0.0.1:7448").0, Vec::<String>::new());
+        assert_eq!(Config::default().zenoh_endpoints("tcp/127.0.0.1:7448").0, ["tcp/127.0.0.1:7448"]);
     }
 }

@@ -109,10 +109,11 @@ impl ServiceFlags {
 /// Command-line flags of the zenoh API, shared by both services.
 #[derive(clap::Args, Debug, Clone)]
 pub struct ZenohFlags {
-    /// zenoh endpoint to listen on (repeatable) [default: tcp/127.0.0.1 on the service's port].
+    /// zenoh endpoint to listen on (repeatable) [default: tcp/127.0.0.1 on the service's port,
+    /// or nowhere with --zenoh-connect].
     #[arg(long)]
     pub zenoh_listen: Vec<String>,
-    /// zenoh endpoint to connect to (repeatable), e.g. a router.
+    /// zenoh endpoint to connect to (repeatable), e.g. the lab's router.
     #[arg(long)]
     pub zenoh_connect: Vec<String>,
     /// Prefix of the service's key expressions.
@@ -147,8 +148,7 @@ pub async fn start_zenoh(
     default_listen: &str,
     default_prefix: &str,
 ) -> anyhow::Result<()> {
-    let listen = config.zenoh_listen.clone().unwrap_or_else(|| vec![default_listen.to_string()]);
-    let connect = config.zenoh_connect.clone().unwrap_or_default();
+    let (listen, connect) = config.zenoh_endpoints(default_listen);
     if listen.is_empty() && connect.is_empty() {
         return Ok(());
     }
@@ -181,8 +181,8 @@ pub fn authentication(
     if !auth::is_loopback(&http) {
         exposed.push(format!("HTTP {http}"));
     }
-    let zenoh_listen = config.zenoh_listen.clone().unwrap_or_else(|| vec![defaults.zenoh.to_string()]);
-    for endpoint in zenoh_listen.iter().chain(config.zenoh_connect.iter().flatten()) {
+    let (listen, connect) = config.zenoh_endpoints(defaults.zenoh);
+    for endpoint in listen.iter().chain(&connect) {
         if !auth::is_loopback_endpoint(endpoint) {
             exposed.push(format!("zenoh {endpoint}"));
         }
