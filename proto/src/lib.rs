@@ -6,6 +6,7 @@
 
 pub mod codec;
 pub mod job;
+pub mod live;
 pub mod model;
 pub mod per_neuron;
 pub mod results;
@@ -16,4 +17,4 @@ pub mod zenoh_api;
 pub use job::*;
 pub use per_neuron::PerNeuron;
 pub use results::*;
-pub use validate::{validate, validate_parts, Limits, Problem, SpecError, SpecErrors};
+pub use validate::{validate, validate_parts, validate_stimulus, Limits, Problem, SpecError, SpecErrors};

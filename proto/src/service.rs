@@ -39,6 +39,9 @@ pub struct Submission {
     #[serde(default)]
     pub priority: i32,
     pub job: Job,
+    /// Run as a live job: steered while it runs, paced, held by a lease.
+    #[serde(default)]
+    pub live: Option<crate::live::Live>,
 }
 
 fn any_target() -> Target {
@@ -128,6 +131,9 @@ pub struct JobStatus {
     pub queue_position: Option<u32>,
     #[serde(default)]
     pub eta_ms: Option<u64>,
+    /// A live job's counters while it runs and after.
+    #[serde(default)]
+    pub live: Option<crate::live::LiveCounters>,
     pub history: Vec<Transition>,
 }
 

@@ -85,6 +85,10 @@ pub enum Problem {
     BadRange { from: u32, to: u32 },
     #[error("segment starts at {from}, before the previous segment ends at {previous_end}")]
     OverlappingSegments { from: u32, previous_end: u32 },
+    #[error(
+        "a live update at step {step} may not bring spikes from step {first}: its generators start at or after it"
+    )]
+    BeforeUpdate { first: u32, step: u32 },
     #[error("{what} is {value}, over the limit of {limit}")]
     LimitExceeded { what: &'static str, value: u64, limit: u64 },
     #[error("up to {value} weighted inputs can reach one neuron's channel in a step; the exact integer sum allows at most {limit}")]
@@ -451,6 +455,19 @@ pub fn validate_parts(
     limits: &Limits,
 ) -> Result<(), SpecErrors> {
     Checker { network, stimulus, run, limits, errors: Vec::new(), by_name: HashMap::new() }.check()
+}
+
+/// Check stimulus for an already validated network (live inputs); paths start at `stimulus`.
+pub fn validate_stimulus(network: &Network, stimulus: &[SourceStimulus], limits: &Limits) -> Result<(), SpecErrors> {
+    let run = RunSettings { steps: 0, batch_steps: 1 };
+    let mut checker = Checker { network, stimulus, run: &run, limits, errors: Vec::new(), by_name: HashMap::new() };
+    checker.by_name = network.populations.iter().enumerate().map(|(i, p)| (p.name.as_str(), i)).collect();
+    checker.stimulus();
+    if checker.errors.is_empty() {
+        Ok(())
+    } else {
+        Err(SpecErrors(checker.errors))
+    }
 }
 
 #[cfg(test)]

@@ -177,7 +177,8 @@ pub fn submit(args: &SubmitArgs) -> Result<()> {
     let job = read_job(&args.job)?;
     let target: Target = args.target.into();
     let client = args.service.client(Some(target))?;
-    let status = client.submit(&Submission { target, owner: args.owner.clone(), priority: args.priority, job })?;
+    let submission = Submission { target, owner: args.owner.clone(), priority: args.priority, job, live: None };
+    let status = client.submit(&submission)?;
     say!("{}", status.id);
     if !args.follow {
         return Ok(());

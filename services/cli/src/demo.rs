@@ -93,10 +93,11 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     let job = design.job;
     let (board_status, on_board) = follow(
         &gateway,
-        &Submission { target: Target::Board, owner: "demo".into(), priority: 0, job: job.clone() },
+        &Submission { live: None, target: Target::Board, owner: "demo".into(), priority: 0, job: job.clone() },
         "board",
     )?;
-    let (_, on_sim) = follow(&sim, &Submission { target: Target::Sim, owner: "demo".into(), priority: 0, job }, "sim")?;
+    let (_, on_sim) =
+        follow(&sim, &Submission { live: None, target: Target::Sim, owner: "demo".into(), priority: 0, job }, "sim")?;
     say!("board phases: {}", phase_times(&board_status));
 
     std::fs::create_dir_all(&args.out_dir).with_context(|| format!("creating {}", args.out_dir.display()))?;

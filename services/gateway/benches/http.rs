@@ -28,7 +28,8 @@ impl Api {
 }
 
 fn submit(api: &Api, job: &Job) -> JobStatus {
-    let submission = Submission { target: Target::Sim, owner: "bench".into(), priority: 0, job: job.clone() };
+    let submission =
+        Submission { live: None, target: Target::Sim, owner: "bench".into(), priority: 0, job: job.clone() };
     let text =
         api.request("POST", "/v1/jobs").send_string(&codec::to_json(&submission)).unwrap().into_string().unwrap();
     codec::from_json(&text).unwrap()
@@ -107,7 +108,7 @@ fn main() {
     let zenoh = s2_client::ZenohClient::connect(&[endpoint], "s2/bench", &token).unwrap();
     let started = Instant::now();
     let status = zenoh
-        .submit(&Submission { target: Target::Sim, owner: "bench".into(), priority: 0, job: big.clone() })
+        .submit(&Submission { live: None, target: Target::Sim, owner: "bench".into(), priority: 0, job: big.clone() })
         .unwrap();
     let mut live_spikes = 0;
     zenoh.follow(&status.id, 0, &mut |batch| live_spikes += batch.spikes.len()).unwrap();

@@ -620,7 +620,7 @@ mod tests {
     }
 
     fn submission(target: Target, job: Job) -> Submission {
-        Submission { target, owner: String::new(), priority: 0, job }
+        Submission { target, owner: String::new(), priority: 0, job, live: None }
     }
 
     fn sim_service(quotas: Quotas) -> Arc<Service> {

@@ -359,6 +359,7 @@ impl Store {
                 })
                 .collect::<Result<Vec<_>, StoreError>>()?;
             out.push(JobStatus {
+                live: None,
                 id,
                 owner,
                 name,

@@ -1,0 +1,317 @@
+//! Live jobs: a job that runs while a robot steers it. Inputs arrive during the run, each for a
+//! stated step; outputs (spike batches, the decoded polar state, counters) leave as the run
+//! makes them. The semantics (MODEL.md, "Live inputs") make a live run reproducible: the run
+//! equals the batch run of [`fold`]`(job, applied inputs)` spike for spike, on every engine.
+
+use crate::job::{Generator, Job, Model, Network, SourceStimulus};
+use crate::validate::{validate_stimulus, Limits, SpecError, SpecErrors};
+use crate::{NeuronTimes, PerNeuron};
+use serde::{Deserialize, Serialize};
+
+/// How a live job runs (the `live` field of a submission).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Live {
+    /// Tick period in microseconds (1000 is SpiNNaker2's default); absent: free-running.
+    #[serde(default)]
+    pub tick_us: Option<u32>,
+    /// The job stops with `lease_expired` when its owner shows no sign of life (the lease's
+    /// liveliness token gone, or no keep-alive) for this long.
+    #[serde(default = "default_lease_ms")]
+    pub lease_ms: u32,
+    /// The design of a sequence-generator job, for high-level [`SeqGenControl`] messages.
+    #[serde(default)]
+    pub seqgen: Option<SeqGenSpec>,
+}
+
+fn default_lease_ms() -> u32 {
+    3000
+}
+
+impl Default for Live {
+    fn default() -> Self {
+        Live { tick_us: None, lease_ms: default_lease_ms(), seqgen: None }
+    }
+}
+
+/// The free parameters a sequence generator was designed with (see `s2_sim::seqgen`); the
+/// service derives its tuning curves from them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SeqGenSpec {
+    pub nodes: u32,
+    pub t_isi: u32,
+    pub theta: f32,
+    pub eps: f32,
+    pub alpha_margin: f32,
+    pub alpha_gain: f32,
+    pub beta_rot: f32,
+    pub w_mod: i64,
+    pub readout_threshold_share: f32,
+}
+
+/// One message from the robot to a live job.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LiveMessage {
+    /// The sender's sequence number, from 0: gaps are counted.
+    pub seq: u64,
+    /// The step at which the input takes effect; absent: the next step the job runs.
+    #[serde(default)]
+    pub step: Option<u32>,
+    pub input: LiveInput,
+}
+
+/// What a live input does.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LiveInput {
+    /// These neurons of a spike-source population fire at the step.
+    Inject { population: String, neurons: Vec<u32> },
+    /// From the step on, a spike-source population's generators are these (the earlier ones
+    /// stop before the step). Step fields stay absolute and may not be earlier than the step.
+    SetGenerators { population: String, generators: Vec<Generator> },
+    /// Sequence generator: direction, speed and radius; the service turns it into generator
+    /// updates through the design's tuning curves.
+    SeqGen(SeqGenControl),
+    /// Only says the owner is alive (renews the lease).
+    KeepAlive,
+}
+
+/// High-level control of a sequence generator; what is absent stays as it is.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SeqGenControl {
+    #[serde(default)]
+    pub direction: Option<SeqGenDirection>,
+    #[serde(default)]
+    pub speed: Option<Speed>,
+    #[serde(default)]
+    pub radius: Option<Radius>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SeqGenDirection {
+    Ascending,
+    Descending,
+    Hold,
+}
+
+/// How fast the activity rotates.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Speed {
+    /// Modulatory ISI of the rotation drive, in steps.
+    Isi(u32),
+    /// Wanted dwell time per node, in steps.
+    DwellSteps(f64),
+}
+
+/// How far from the centre the trajectory runs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Radius {
+    /// Modulatory ISI of the readout drive, per node or for all.
+    Isi(PerNeuron<u32>),
+    /// Wanted radius in [0, 1] (1: the largest the design reaches), per node or for all.
+    Relative(PerNeuron<f64>),
+}
+
+/// A live input at its step, as an engine applies it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Applied {
+    pub step: u32,
+    pub input: EngineInput,
+}
+
+/// The inputs an engine understands (high-level ones are turned into these first).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EngineInput {
+    Inject { population: String, neurons: Vec<u32> },
+    SetGenerators { population: String, generators: Vec<Generator> },
+}
+
+impl EngineInput {
+    pub fn population(&self) -> &str {
+        match self {
+            EngineInput::Inject { population, .. } | EngineInput::SetGenerators { population, .. } => population,
+        }
+    }
+}
+
+/// What a live job counts, published with its status.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct LiveCounters {
+    /// Steps run so far.
+    pub step: u32,
+    pub inputs_applied: u64,
+    /// Inputs for a step that had already run, or invalid ones: not applied.
+    pub inputs_dropped: u64,
+    /// Messages missing by sequence number.
+    pub input_gaps: u64,
+    /// Ticks that started after their deadline.
+    pub late_ticks: u64,
+    /// Output publications that could not be sent.
+    pub outputs_dropped: u64,
+}
+
+/// The decoded state of a sequence generator at a step, published on its own key.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PolarState {
+    pub seq: u64,
+    pub step: u32,
+    /// The active WTA node.
+    pub node: u32,
+    /// Its angle, 2π·node/N.
+    pub phi: f64,
+    /// Its radius in [0, 1]: the active node's readout rate over the design's largest.
+    pub r: f64,
+}
+
+/// Check an engine input against the network and its step.
+pub fn check(network: &Network, applied: &Applied, limits: &Limits) -> Result<(), SpecErrors> {
+    let (population, generators) = match &applied.input {
+        EngineInput::Inject { population, neurons } => (
+            population,
+            vec![Generator::Times(
+                neurons.iter().map(|&neuron| NeuronTimes { neuron, steps: vec![applied.step] }).collect(),
+            )],
+        ),
+        EngineInput::SetGenerators { population, generators } => (population, generators.clone()),
+    };
+    validate_stimulus(
+        network,
+        &[SourceStimulus { population: population.clone(), generators: generators.clone() }],
+        limits,
+    )
+    .map_err(|SpecErrors(errors)| {
+        SpecErrors(
+            errors
+                .into_iter()
+                .map(|e| SpecError { path: e.path.replacen("stimulus[0]", "input", 1), problem: e.problem })
+                .collect(),
+        )
+    })?;
+    let early: Vec<SpecError> = generators
+        .iter()
+        .enumerate()
+        .filter(|(_, g)| first_step(g).is_some_and(|first| first < applied.step))
+        .map(|(k, g)| SpecError {
+            path: format!("input.generators[{k}]"),
+            problem: crate::Problem::BeforeUpdate { first: first_step(g).unwrap_or(0), step: applied.step },
+        })
+        .collect();
+    if early.is_empty() {
+        Ok(())
+    } else {
+        Err(SpecErrors(early))
+    }
+}
+
+/// The earliest step a generator may fire at.
+fn first_step(generator: &Generator) -> Option<u32> {
+    match generator {
+        Generator::Times(list) => list.iter().flat_map(|nt| nt.steps.iter().copied()).min(),
+        Generator::Periodic(p) => Some(p.start),
+        Generator::Schedule(segments) => segments.iter().map(|s| s.from).min(),
+        Generator::Poisson(p) => Some(p.start),
+    }
+}
+
+/// `generator` restricted to steps before `until`; `None` when nothing is left.
+fn cut(generator: &Generator, until: u32) -> Option<Generator> {
+    let stop = |stop: Option<u32>| Some(stop.map_or(until, |s| s.min(until)));
+    match generator {
+        Generator::Times(list) => {
+            let kept: Vec<NeuronTimes> = list
+                .iter()
+                .map(|nt| NeuronTimes {
+                    neuron: nt.neuron,
+                    steps: nt.steps.iter().copied().filter(|&s| s < until).collect(),
+                })
+                .filter(|nt| !nt.steps.is_empty())
+                .collect();
+            (!kept.is_empty()).then_some(Generator::Times(kept))
+        }
+        Generator::Periodic(p) if p.start < until => {
+            Some(Generator::Periodic(crate::Periodic { stop: stop(p.stop), ..p.clone() }))
+        }
+        Generator::Schedule(segments) => {
+            let kept: Vec<crate::Segment> = segments
+                .iter()
+                .filter(|s| s.from < until)
+                .map(|s| crate::Segment { to: s.to.min(until), ..s.clone() })
+                .collect();
+            (!kept.is_empty()).then_some(Generator::Schedule(kept))
+        }
+        Generator::Poisson(p) if p.start < until => {
+            Some(Generator::Poisson(crate::Poisson { stop: stop(p.stop), ..p.clone() }))
+        }
+        Generator::Periodic(_) | Generator::Poisson(_) => None,
+    }
+}
+
+/// The batch job whose run equals a live run of `job` with `applied` inputs (in the order they
+/// were applied): generator updates cut the population's earlier generators at their step and
+/// add the new ones; injections become `times` generators that no update cuts.
+pub fn fold(job: &Job, applied: &[Applied]) -> Job {
+    let mut folded = job.clone();
+    let mut injected: Vec<SourceStimulus> = Vec::new();
+    for Applied { step, input } in applied {
+        match input {
+            EngineInput::SetGenerators { population, generators } => {
+                for stimulus in folded.stimulus.iter_mut().filter(|s| &s.population == population) {
+                    stimulus.generators = stimulus.generators.iter().filter_map(|g| cut(g, *step)).collect();
+                }
+                folded.stimulus.push(SourceStimulus { population: population.clone(), generators: generators.clone() });
+            }
+            EngineInput::Inject { population, neurons } => injected.push(SourceStimulus {
+                population: population.clone(),
+                generators: vec![Generator::Times(
+                    neurons.iter().map(|&neuron| NeuronTimes { neuron, steps: vec![*step] }).collect(),
+                )],
+            }),
+        }
+    }
+    folded.stimulus.retain(|s| !s.generators.is_empty());
+    folded.stimulus.extend(injected);
+    folded
+}
+
+/// Whether `name` is a spike-source population of `network` (the only kind inputs may drive).
+pub fn is_source(network: &Network, name: &str) -> bool {
+    network.populations.iter().any(|p| p.name == name && p.model == Model::SpikeSource)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Periodic, Poisson, Segment};
+
+    #[test]
+    fn cutting_keeps_only_earlier_spikes_and_drops_what_would_start_later() {
+        let periodic = Generator::Periodic(Periodic { isi: 5.into(), phase: 0.into(), start: 10, stop: None });
+        assert_eq!(
+            cut(&periodic, 30),
+            Some(Generator::Periodic(Periodic { isi: 5.into(), phase: 0.into(), start: 10, stop: Some(30) }))
+        );
+        assert_eq!(cut(&periodic, 10), None);
+        let schedule = Generator::Schedule(vec![
+            Segment { from: 0, to: 20, isi: 2.into(), phase: 0.into() },
+            Segment { from: 20, to: 40, isi: 3.into(), phase: 0.into() },
+        ]);
+        assert_eq!(
+            cut(&schedule, 25),
+            Some(Generator::Schedule(vec![
+                Segment { from: 0, to: 20, isi: 2.into(), phase: 0.into() },
+                Segment { from: 20, to: 25, isi: 3.into(), phase: 0.into() },
+            ]))
+        );
+        let times = Generator::Times(vec![NeuronTimes { neuron: 0, steps: vec![3, 9] }]);
+        assert_eq!(cut(&times, 5), Some(Generator::Times(vec![NeuronTimes { neuron: 0, steps: vec![3] }])));
+        let poisson = Generator::Poisson(Poisson { p: 0.5.into(), seed: 1, start: 0, stop: Some(100) });
+        assert!(matches!(cut(&poisson, 50), Some(Generator::Poisson(Poisson { stop: Some(50), .. }))));
+    }
+}
