@@ -66,3 +66,56 @@ fn fast_engine_equals_reference_on_the_sequence_generator() {
         assert_eq!(observable(&run_fast(&job)), observable(&reference), "N={nodes}");
     }
 }
+
+/// Every step's spikes and the recorded voltages' bit patterns of a run that applies `inputs`
+/// (arrival step, input) just before the arrival step runs.
+fn stepped(job: &Job, inputs: &[(u32, s2_proto::live::Applied)]) -> Vec<(Vec<u32>, Vec<u32>)> {
+    use crate::Engine;
+    let mut engine = FastEngine::new(job, &Limits::default()).unwrap();
+    let mut pending = inputs.iter().peekable();
+    (0..job.run.steps)
+        .map(|step| {
+            while let Some((_, input)) = pending.next_if(|(arrival, _)| *arrival <= step) {
+                engine.apply(input).unwrap();
+            }
+            engine.step();
+            let voltages = (0..job.network.populations.len()).map(|p| engine.voltage(p, 0).to_bits()).collect();
+            (engine.fired().to_vec(), voltages)
+        })
+        .collect()
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 256, ..ProptestConfig::default() })]
+
+    /// MODEL.md's live-input law: a live run equals the batch run of its fold.
+    #[test]
+    fn a_live_run_equals_the_batch_run_of_its_fold(job in jobs(Shape::default()), seed in any::<u64>()) {
+        let inputs = crate::testgen::random_live_inputs(seed, &job.network, job.run.steps);
+        for (_, applied) in &inputs {
+            prop_assert!(s2_proto::live::check(&job.network, applied, &Limits::default()).is_ok(), "{applied:?}");
+        }
+        let applied: Vec<_> = inputs.iter().map(|(_, a)| a.clone()).collect();
+        let folded = s2_proto::live::fold(&job, &applied);
+        prop_assert!(s2_proto::validate(&folded, &Limits::default()).is_ok());
+        prop_assert_eq!(stepped(&job, &inputs), stepped(&folded, &[]));
+        let reference = run(&mut ReferenceEngine::new(&folded, &Limits::default()).unwrap(), &folded);
+        prop_assert_eq!(observable(&run_fast(&folded)), observable(&reference));
+    }
+}
+
+#[test]
+fn a_late_input_is_refused_with_the_steps() {
+    use crate::Engine;
+    let job = crate::testgen::random_job(7, Shape::default());
+    let mut engine = FastEngine::new(&job, &Limits::default()).unwrap();
+    engine.step();
+    engine.step();
+    let late = s2_proto::live::Applied {
+        step: 1,
+        input: s2_proto::live::EngineInput::Inject { population: "nowhere".into(), neurons: vec![0] },
+    };
+    assert_eq!(engine.apply(&late).unwrap_err().to_string(), "input for step 1 arrived when step 2 was next: too late");
+    let unknown = s2_proto::live::Applied { step: 5, ..late };
+    assert_eq!(engine.apply(&unknown).unwrap_err(), crate::LiveError::NotASource("nowhere".into()));
+}

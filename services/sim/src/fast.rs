@@ -700,6 +700,41 @@ fn fan_out(fanout: &Fanout, spikes: impl Iterator<Item = u32> + Clone, step: u32
     }
 }
 
+/// Why a live input was not applied.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum LiveError {
+    #[error("input for step {step} arrived when step {next} was next: too late")]
+    Late { step: u32, next: u32 },
+    #[error("population {0:?} is not a spike source of this network")]
+    NotASource(String),
+}
+
+impl FastEngine {
+    /// The step the next [`Engine::step`] runs.
+    pub fn next_step(&self) -> u32 {
+        self.step
+    }
+
+    /// Apply a live input (MODEL.md, "Live inputs") for a step that has not run yet. The input
+    /// must be valid for the network (`s2_proto::live::check`).
+    pub fn apply(&mut self, applied: &s2_proto::live::Applied) -> Result<(), LiveError> {
+        use s2_proto::live::EngineInput;
+        if applied.step < self.step {
+            return Err(LiveError::Late { step: applied.step, next: self.step });
+        }
+        let name = applied.input.population();
+        let index = self.topology.layout.names.iter().position(|n| n == name);
+        let Some(PopulationState::Sources(sources)) = index.map(|p| &mut self.populations[p]) else {
+            return Err(LiveError::NotASource(name.to_string()));
+        };
+        match &applied.input {
+            EngineInput::Inject { neurons, .. } => sources.inject(applied.step, neurons),
+            EngineInput::SetGenerators { generators, .. } => sources.set_generators(applied.step, generators),
+        }
+        Ok(())
+    }
+}
+
 impl Engine for FastEngine {
     fn name(&self) -> &'static str {
         "fast"

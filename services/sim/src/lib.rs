@@ -21,7 +21,7 @@ mod sources;
 pub mod testgen;
 
 pub use batch::BatchEngine;
-pub use fast::FastEngine;
+pub use fast::{FastEngine, LiveError};
 pub use record::{run, run_with, Observer};
 pub use reference::ReferenceEngine;
 

@@ -7,7 +7,12 @@ use s2_proto::{Generator, PerNeuron, Segment};
 
 /// All generators of one spike-source population.
 pub(crate) struct SourcePopulation {
-    generators: Vec<Compiled>,
+    size: u32,
+    /// Each generator with the step from which it is silenced (`u32::MAX`: never), set when a
+    /// live update replaces it.
+    generators: Vec<(Compiled, u32)>,
+    /// Live injections not yet due: (step, neuron), sorted when taken.
+    injected: Vec<(u32, u32)>,
     /// Step each neuron last fired, to merge generators into at most one spike per step.
     last_fired: Vec<u32>,
 }
@@ -35,9 +40,20 @@ enum Compiled {
 
 impl SourcePopulation {
     pub fn new(size: u32, generators: &[Generator]) -> Self {
-        let generators = generators
-            .iter()
-            .map(|g| match g {
+        let mut population = SourcePopulation {
+            size,
+            generators: Vec::new(),
+            injected: Vec::new(),
+            last_fired: vec![u32::MAX; size as usize],
+        };
+        population.add(generators);
+        population
+    }
+
+    fn add(&mut self, generators: &[Generator]) {
+        let size = self.size;
+        let compiled = generators.iter().map(|g| {
+            let compiled = match g {
                 Generator::Times(list) => {
                     let mut events: Vec<(u32, u32)> =
                         list.iter().flat_map(|nt| nt.steps.iter().map(move |&s| (s, nt.neuron))).collect();
@@ -61,17 +77,46 @@ impl SourcePopulation {
                     start: p.start,
                     stop: p.stop.unwrap_or(u32::MAX),
                 },
-            })
-            .collect();
-        SourcePopulation { generators, last_fired: vec![u32::MAX; size as usize] }
+            };
+            (compiled, u32::MAX)
+        });
+        self.generators.extend(compiled);
+    }
+
+    /// Live input: `neurons` fire at `step` (which has not run yet).
+    pub fn inject(&mut self, step: u32, neurons: &[u32]) {
+        self.injected.extend(neurons.iter().map(|&n| (step, n)));
+    }
+
+    /// Live input: from `step` (which has not run yet) the generators are `generators`.
+    pub fn set_generators(&mut self, step: u32, generators: &[Generator]) {
+        for (_, until) in &mut self.generators {
+            *until = (*until).min(step);
+        }
+        self.add(generators);
     }
 
     /// Append the neurons (local indices) that fire at `step` to `out`, ascending and distinct.
     /// Must be called for every step in order, starting at 0.
     pub fn fire(&mut self, step: u32, out: &mut Vec<u32>) {
         let start = out.len();
-        let merge = self.generators.len() > 1;
-        for generator in &mut self.generators {
+        let mut k = 0;
+        while k < self.injected.len() {
+            if self.injected[k].0 == step {
+                let (_, n) = self.injected.swap_remove(k);
+                if self.last_fired[n as usize] != step {
+                    self.last_fired[n as usize] = step;
+                    out.push(n);
+                }
+            } else {
+                k += 1;
+            }
+        }
+        let merge = self.generators.len() > 1 || out.len() > start;
+        for (generator, until) in &mut self.generators {
+            if step >= *until {
+                continue;
+            }
             let before = out.len();
             generator.fire(step, out);
             if merge {

@@ -4,6 +4,7 @@
 //! from the seed proptest prints. Every model, connector, generator and recording choice occurs.
 
 use proptest::prelude::*;
+use s2_proto::live::{Applied, EngineInput};
 use s2_proto::model::{mix64, MAX_DELAY};
 use s2_proto::*;
 
@@ -182,6 +183,58 @@ pub fn random_job(seed: u64, shape: Shape) -> Job {
 /// A random stimulus for the spike sources of `network`, as a pure function of `seed`.
 pub fn random_stimulus(seed: u64, network: &Network, steps: u32) -> Vec<SourceStimulus> {
     stimulus_with(&mut Rng(seed), network, steps)
+}
+
+/// Random valid live inputs for a run of `steps`: (arrival step, input), in arrival order. Each
+/// arrives at or a few steps before the step it is for; generator updates bring generators that
+/// start at or after their step.
+pub fn random_live_inputs(seed: u64, network: &Network, steps: u32) -> Vec<(u32, Applied)> {
+    let rng = &mut Rng(seed ^ 0x11fe);
+    let sources: Vec<&Population> = network.populations.iter().filter(|p| p.model == Model::SpikeSource).collect();
+    if sources.is_empty() || steps == 0 {
+        return Vec::new();
+    }
+    let mut inputs: Vec<(u32, Applied)> = (0..rng.below(6))
+        .map(|_| {
+            let step = rng.below(steps as u64) as u32;
+            let arrival = step.saturating_sub(rng.below(4) as u32);
+            let pop = sources[rng.below(sources.len() as u64) as usize];
+            let input = if rng.chance(50) {
+                let neurons = (0..1 + rng.below(4)).map(|_| rng.below(pop.size as u64) as u32).collect();
+                EngineInput::Inject { population: pop.name.clone(), neurons }
+            } else {
+                let stimulus = stimulus_with(rng, network, steps);
+                let generators = stimulus
+                    .into_iter()
+                    .filter(|s| s.population == pop.name)
+                    .flat_map(|s| s.generators)
+                    .map(|g| delayed(g, step))
+                    .collect();
+                EngineInput::SetGenerators { population: pop.name.clone(), generators }
+            };
+            (arrival, Applied { step, input })
+        })
+        .collect();
+    inputs.sort_by_key(|(arrival, _)| *arrival);
+    inputs
+}
+
+/// `generator` moved `by` steps later.
+fn delayed(generator: Generator, by: u32) -> Generator {
+    match generator {
+        Generator::Times(list) => Generator::Times(
+            list.into_iter()
+                .map(|nt| NeuronTimes { neuron: nt.neuron, steps: nt.steps.into_iter().map(|s| s + by).collect() })
+                .collect(),
+        ),
+        Generator::Periodic(p) => {
+            Generator::Periodic(Periodic { start: p.start + by, stop: p.stop.map(|s| s + by), ..p })
+        }
+        Generator::Schedule(segments) => Generator::Schedule(
+            segments.into_iter().map(|s| Segment { from: s.from + by, to: s.to + by, ..s }).collect(),
+        ),
+        Generator::Poisson(p) => Generator::Poisson(Poisson { start: p.start + by, stop: p.stop.map(|s| s + by), ..p }),
+    }
 }
 
 fn stimulus_with(rng: &mut Rng, network: &Network, steps: u32) -> Vec<SourceStimulus> {
