@@ -1,6 +1,7 @@
 //! The zenoh API client (key expressions in `services/gateway/ZENOH_API.md`).
 
 use crate::{ClientError, JobService};
+use s2_proto::live::{LiveInput, LiveMessage, PolarState};
 use s2_proto::service::{AdminState, JobStatus, Submission};
 use s2_proto::zenoh_api::Answer;
 use s2_proto::{codec, SpikeBatch};
@@ -170,5 +171,72 @@ impl JobService for ZenohClient {
                 deliver(batch, &mut next);
             }
         }
+    }
+}
+
+/// A live job seen from its owner: the lease it holds, the inputs it sends (numbered), and the
+/// spike batches and polar states it receives. Dropping it releases the lease, which ends the
+/// job with `lease_expired`.
+pub struct LiveJob<'a> {
+    client: &'a ZenohClient,
+    pub id: String,
+    next_seq: u64,
+    _lease: zenoh::liveliness::LivelinessToken,
+    spikes: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    polar: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+}
+
+impl ZenohClient {
+    /// Submit a live job (`submission.live` set) and hold its lease.
+    pub fn start_live(&self, submission: &Submission) -> Result<LiveJob<'_>, ClientError> {
+        let status = self.submit(submission)?;
+        let key = |what: &str| format!("{}/jobs/{}/{what}", self.prefix, status.id);
+        let lease = self.session.liveliness().declare_token(key("lease")).wait().map_err(transport)?;
+        let spikes = self.session.declare_subscriber(key("spikes")).wait().map_err(transport)?;
+        let polar = self.session.declare_subscriber(key("polar")).wait().map_err(transport)?;
+        Ok(LiveJob { client: self, id: status.id, next_seq: 0, _lease: lease, spikes, polar })
+    }
+}
+
+impl LiveJob<'_> {
+    /// Send an input for `step` (`None`: the next step the job runs); returns its sequence number.
+    pub fn send(&mut self, step: Option<u32>, input: LiveInput) -> Result<u64, ClientError> {
+        let message = LiveMessage { seq: self.next_seq, step, input };
+        self.client
+            .session
+            .put(format!("{}/jobs/{}/input", self.client.prefix, self.id), codec::to_postcard(&message))
+            .attachment(self.client.token.clone())
+            .express(true)
+            .congestion_control(zenoh::qos::CongestionControl::Block)
+            .wait()
+            .map_err(transport)?;
+        self.next_seq += 1;
+        Ok(message.seq)
+    }
+
+    /// The next spike batch published, waiting at most `timeout`.
+    pub fn next_batch(&self, timeout: Duration) -> Result<Option<SpikeBatch>, ClientError> {
+        match self.spikes.recv_timeout(timeout) {
+            Ok(Some(sample)) => codec::from_postcard(&sample.payload().to_bytes())
+                .map(Some)
+                .map_err(|e| ClientError::Decode(e.to_string())),
+            Ok(None) => Ok(None),
+            Err(e) => Err(transport(e)),
+        }
+    }
+
+    /// The next polar state published (a sequence-generator job), waiting at most `timeout`.
+    pub fn next_polar(&self, timeout: Duration) -> Result<Option<PolarState>, ClientError> {
+        match self.polar.recv_timeout(timeout) {
+            Ok(Some(sample)) => codec::from_postcard(&sample.payload().to_bytes())
+                .map(Some)
+                .map_err(|e| ClientError::Decode(e.to_string())),
+            Ok(None) => Ok(None),
+            Err(e) => Err(transport(e)),
+        }
+    }
+
+    pub fn status(&self) -> Result<JobStatus, ClientError> {
+        self.client.status(&self.id)
     }
 }

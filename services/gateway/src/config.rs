@@ -32,6 +32,8 @@ pub struct Config {
     pub tokens: Option<PathBuf>,
     /// Gateway: board faults in a row that quarantine the board (default 3).
     pub quarantine_after: Option<u32>,
+    /// Longest wall time of a live job, in seconds (absent: no limit but its step count).
+    pub max_live_s: Option<u64>,
     /// zenoh endpoints to listen on, e.g. `["tcp/127.0.0.1:7447"]`; `[]` turns zenoh off.
     pub zenoh_listen: Option<Vec<String>>,
     /// zenoh endpoints to connect to (a router, other peers).
@@ -72,6 +74,11 @@ impl Config {
         (listen, connect)
     }
 
+    /// The longest a live job may run.
+    pub fn max_live(&self) -> Option<std::time::Duration> {
+        self.max_live_s.map(std::time::Duration::from_secs)
+    }
+
     pub fn load(path: &Path) -> Result<Config, ConfigError> {
         let text = std::fs::read_to_string(path)
             .map_err(|error| ConfigError::Read { path: path.display().to_string(), error })?;
@@ -102,6 +109,7 @@ impl Config {
             board_seconds_per_day: flags.board_seconds_per_day.or(self.board_seconds_per_day),
             tokens: flags.tokens.or(self.tokens),
             quarantine_after: flags.quarantine_after.or(self.quarantine_after),
+            max_live_s: flags.max_live_s.or(self.max_live_s),
             zenoh_listen: flags.zenoh_listen.or(self.zenoh_listen),
             zenoh_connect: flags.zenoh_connect.or(self.zenoh_connect),
             zenoh_prefix: flags.zenoh_prefix.or(self.zenoh_prefix),

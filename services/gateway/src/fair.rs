@@ -1,5 +1,5 @@
-//! The shared lab's order: priority first, then fair share — the owner who used the least
-//! board time over a sliding window goes first — then submit time.
+//! The shared lab's order: live jobs first (a robot is waiting), then priority, then fair share
+//! — the owner who used the least board time over a sliding window goes first — then submit time.
 
 use crate::service::Scheduler;
 use crate::store::{Queued, Store, StoreError};
@@ -24,7 +24,11 @@ impl Scheduler for FairShare {
         let mut queued = store.queued(serves)?;
         let used = |owner: &str| usage.get(owner).copied().unwrap_or(0);
         queued.sort_by(|a, b| {
-            b.priority.cmp(&a.priority).then(used(&a.owner).cmp(&used(&b.owner))).then(a.seq.cmp(&b.seq))
+            b.live
+                .cmp(&a.live)
+                .then(b.priority.cmp(&a.priority))
+                .then(used(&a.owner).cmp(&used(&b.owner)))
+                .then(a.seq.cmp(&b.seq))
         });
         Ok(queued)
     }

@@ -36,6 +36,7 @@ pub const API: &[Route] = &[
     ("delete", "/v1/jobs/{id}", "Cancel a queued or running job", &[(200, "JobStatus"), (401, "ApiError: unauthorized"), (404, "ApiError: not_found"), (409, "ApiError: already_ended")]),
     ("get", "/v1/jobs/{id}/spikes", "Spike batches from ?from_seq=, stored then live, until the job ends: NDJSON StreamRecord::Batch lines, or SSE with Accept: text/event-stream", &[(200, "stream"), (401, "ApiError: unauthorized"), (404, "ApiError: not_found")]),
     ("get", "/v1/jobs/{id}/result", "A completed job's RunResult", &[(200, "RunResult"), (401, "ApiError: unauthorized"), (404, "ApiError: not_found"), (409, "ApiError: not_completed")]),
+    ("post", "/v1/jobs/{id}/input", "Send a LiveMessage (JSON) to a running live job; it also renews the lease", &[(202, "accepted"), (400, "ApiError: bad_request"), (401, "ApiError: unauthorized"), (404, "ApiError: not_found"), (409, "ApiError: not_live")]),
     ("get", "/v1/admin", "Admin: whether the queue is paused or draining and the board quarantined", &[(200, "AdminState"), (401, "ApiError: unauthorized"), (403, "ApiError: forbidden")]),
     ("post", "/v1/admin/pause", "Admin: workers take no new jobs", &[(200, "AdminState"), (401, "ApiError: unauthorized"), (403, "ApiError: forbidden")]),
     ("post", "/v1/admin/resume", "Admin: undo pause and drain", &[(200, "AdminState"), (401, "ApiError: unauthorized"), (403, "ApiError: forbidden")]),
@@ -77,6 +78,7 @@ pub fn router(service: Arc<Service>) -> Router {
         .route("/v1/jobs/{id}", get(status).delete(cancel))
         .route("/v1/jobs/{id}/spikes", get(spikes))
         .route("/v1/jobs/{id}/result", get(result))
+        .route("/v1/jobs/{id}/input", post(input))
         .route("/v1/admin", get(admin_state))
         .route("/v1/admin/{action}", post(admin))
         .layer(axum::middleware::from_fn_with_state(service.clone(), authenticate))
@@ -131,7 +133,7 @@ fn status_of(code: &str) -> StatusCode {
         "unauthorized" => StatusCode::UNAUTHORIZED,
         "forbidden" => StatusCode::FORBIDDEN,
         "not_found" => StatusCode::NOT_FOUND,
-        "already_ended" | "not_completed" => StatusCode::CONFLICT,
+        "already_ended" | "not_completed" | "not_live" => StatusCode::CONFLICT,
         "quota_exceeded" => StatusCode::TOO_MANY_REQUESTS,
         "draining" => StatusCode::SERVICE_UNAVAILABLE,
         _ => StatusCode::INTERNAL_SERVER_ERROR,
@@ -244,6 +246,22 @@ async fn result(
     Path(id): Path<String>,
 ) -> Response {
     answer(service.result(&who, &id))
+}
+
+async fn input(
+    State(service): State<Arc<Service>>,
+    Extension(who): Extension<Identity>,
+    Path(id): Path<String>,
+    body: Bytes,
+) -> Response {
+    let message = match codec::from_json::<s2_proto::live::LiveMessage>(&String::from_utf8_lossy(&body)) {
+        Ok(message) => message,
+        Err(e) => return error(StatusCode::BAD_REQUEST, "bad_request", e.to_string(), None),
+    };
+    match service.live_input(&who, &id, message) {
+        Ok(()) => StatusCode::ACCEPTED.into_response(),
+        Err(e) => refused(e),
+    }
 }
 
 async fn admin_state(State(service): State<Arc<Service>>, Extension(who): Extension<Identity>) -> Response {

@@ -6,6 +6,7 @@ pub mod auth;
 pub mod config;
 pub mod fair;
 pub mod http;
+pub mod live;
 pub mod metrics;
 pub mod runner;
 pub mod service;

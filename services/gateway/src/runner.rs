@@ -1,10 +1,13 @@
 //! Where jobs run: the board through its transceiver, or the CPU twin.
 
+use crate::live::{LiveLink, LiveRun, Stop};
 use s2_board::host::{execute, load, read, HostError};
 use s2_board::mapper::{map, MapOptions};
 use s2_board::transceiver::Transceiver;
+use s2_proto::live::{Live, PolarState};
 use s2_proto::service::{JobState, Target};
 use s2_proto::{Job, Limits, RunResult, SpikeBatch};
+use s2_sim::seqgen::LiveControl;
 use s2_sim::{FastEngine, Observer};
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -24,12 +27,33 @@ pub struct RunError {
 pub trait Progress {
     fn phase(&mut self, state: JobState);
     fn batch(&mut self, batch: &SpikeBatch);
+    /// A live sequence generator's decoded state.
+    fn polar(&mut self, _state: &PolarState) {}
     fn cancelled(&self) -> bool;
 }
+
+/// How a live run ended when it was not cut short by an error: its result, and why it stopped
+/// before its step cap (`lease_expired`, `time_cap`) if it did.
+pub type LiveOutcome = (RunResult, Option<(&'static str, String)>);
 
 pub trait Runner: Send + Sync {
     fn target(&self) -> Target;
     fn run(&self, job: &Job, progress: &mut dyn Progress) -> Result<RunResult, RunError>;
+    /// Run a live job: inputs through `link`, stopped by its lease or the admin's `cap`.
+    fn run_live(
+        &self,
+        _job: &Job,
+        _live: &Live,
+        _link: &LiveLink,
+        _cap: Option<Duration>,
+        _progress: &mut dyn Progress,
+    ) -> Result<LiveOutcome, RunError> {
+        Err(RunError {
+            reason: "unsupported",
+            message: format!("the {} runner takes no live jobs", self.target().name()),
+            retryable: false,
+        })
+    }
     /// What the runner is doing, for `/v1/board`.
     fn status(&self) -> serde_json::Value {
         serde_json::Value::Null
@@ -71,6 +95,36 @@ impl Runner for SimRunner {
             return Err(cancelled());
         }
         Ok(result)
+    }
+
+    fn run_live(
+        &self,
+        job: &Job,
+        live: &Live,
+        link: &LiveLink,
+        cap: Option<Duration>,
+        progress: &mut dyn Progress,
+    ) -> Result<LiveOutcome, RunError> {
+        let invalid = |message: String| RunError { reason: "invalid_job", message, retryable: false };
+        let mut engine = FastEngine::new(job, &Limits::default()).map_err(|e| invalid(e.to_string()))?;
+        let control = match &live.seqgen {
+            Some(spec) => Some(LiveControl::new(spec, job).map_err(|e| invalid(format!("live.seqgen: {e}")))?),
+            None => None,
+        };
+        progress.phase(JobState::Running);
+        let mut run = LiveRun::new(job, live, link, progress, control, cap);
+        let result = s2_sim::run_with(&mut engine, job, job.run.steps, &mut run);
+        match run.stop {
+            None => Ok((result, None)),
+            Some(Stop::Cancelled) => Err(cancelled()),
+            Some(Stop::LeaseExpired(silent)) => Ok((
+                result,
+                Some(("lease_expired", format!("no sign of life from the owner for {} ms", silent.as_millis()))),
+            )),
+            Some(Stop::TimeCap(cap)) => {
+                Ok((result, Some(("time_cap", format!("live jobs run at most {} s here", cap.as_secs())))))
+            }
+        }
     }
 }
 

@@ -4,9 +4,11 @@
 //! jobs and the admin actions (pause, drain, board quarantine).
 
 use crate::auth::{Auth, Identity};
+use crate::live::LiveLink;
 use crate::metrics::Metrics;
 use crate::runner::{Progress, RunError, Runner, MAX_ATTEMPTS};
 use crate::store::{Claimed, Queued, Store, StoreError};
+use s2_proto::live::{Live, LiveMessage, PolarState};
 use s2_proto::service::{AdminState, ApiError, JobState, JobStatus, Submission, Target};
 use s2_proto::{validate, Job, Limits, SpecErrors, SpikeBatch};
 use std::collections::HashMap;
@@ -44,6 +46,10 @@ pub enum ServiceError {
     NotCompleted { id: String, state: &'static str },
     #[error("{0} needs the admin role")]
     Forbidden(String),
+    #[error("job {0} is not a running live job")]
+    NotLive(String),
+    #[error("invalid live settings: {0}")]
+    InvalidLive(String),
     #[error(transparent)]
     Store(#[from] StoreError),
 }
@@ -60,6 +66,8 @@ impl ServiceError {
             ServiceError::Ended { .. } => ("already_ended", None),
             ServiceError::NotCompleted { .. } => ("not_completed", None),
             ServiceError::Forbidden(_) => ("forbidden", None),
+            ServiceError::NotLive(_) => ("not_live", None),
+            ServiceError::InvalidLive(_) => ("invalid_job", Some("live".into())),
             ServiceError::Store(_) => ("internal", None),
         };
         let message = match self {
@@ -121,6 +129,8 @@ pub struct Settings {
     pub auth: Auth,
     /// Board faults in a row that quarantine the board.
     pub quarantine_after: u32,
+    /// Longest wall time of a live job.
+    pub max_live: Option<Duration>,
 }
 
 impl Default for Settings {
@@ -131,6 +141,7 @@ impl Default for Settings {
             quotas: Quotas::default(),
             auth: Auth::single(crate::auth::new_token(), Identity::admin("local")),
             quarantine_after: 3,
+            max_live: None,
         }
     }
 }
@@ -169,9 +180,11 @@ impl Scheduler for Fifo {
 pub enum Event<'a> {
     Batch(&'a str, &'a SpikeBatch),
     State(&'a JobStatus),
+    Polar(&'a str, &'a PolarState),
 }
 
-type Tap = Box<dyn Fn(Event) + Send + Sync>;
+/// Observes events; returns whether it could pass the event on.
+type Tap = Box<dyn Fn(Event) -> bool + Send + Sync>;
 
 pub struct Service {
     pub name: String,
@@ -192,6 +205,9 @@ pub struct Service {
     draining: AtomicBool,
     health: Mutex<Health>,
     quarantine_after: u32,
+    max_live: Option<Duration>,
+    /// Live jobs run since the service started (their counters outlive the run).
+    lives: Mutex<HashMap<String, Arc<LiveLink>>>,
     pub metrics: Metrics,
     tap: std::sync::OnceLock<Tap>,
 }
@@ -225,6 +241,8 @@ impl Service {
             draining: AtomicBool::new(false),
             health: Mutex::new(Health::default()),
             quarantine_after: settings.quarantine_after.max(1),
+            max_live: settings.max_live,
+            lives: Mutex::new(HashMap::new()),
             metrics: Metrics::default(),
             tap: std::sync::OnceLock::new(),
         })
@@ -242,7 +260,32 @@ impl Service {
     fn status_of(&self, id: &str) -> Result<Option<JobStatus>, StoreError> {
         let Some(mut status) = self.store.status(id)? else { return Ok(None) };
         self.place(std::slice::from_mut(&mut status))?;
+        status.live = self.lives.lock().unwrap().get(id).map(|link| link.counters());
         Ok(Some(status))
+    }
+
+    /// A message from `who` to their running live job.
+    pub fn live_input(&self, who: &Identity, id: &str, message: LiveMessage) -> Result<(), ServiceError> {
+        let link = self.lives.lock().unwrap().get(id).cloned();
+        let running = || self.store.state(id).ok().flatten().is_some_and(|s| !s.is_terminal());
+        match link {
+            Some(link) if who.may_see(&link.owner) && running() => {
+                link.push(message);
+                Ok(())
+            }
+            Some(link) if !who.may_see(&link.owner) => Err(ServiceError::NotFound(id.into())),
+            _ => {
+                self.status(who, id)?;
+                Err(ServiceError::NotLive(id.into()))
+            }
+        }
+    }
+
+    /// The lease token of live job `id` appeared or went away.
+    pub fn lease_token(&self, id: &str, present: bool) {
+        if let Some(link) = self.lives.lock().unwrap().get(id) {
+            link.token(present);
+        }
     }
 
     /// Jobs (as [`Store::list`]) with queue places filled in: a user's own, or for an admin
@@ -365,10 +408,13 @@ impl Service {
             return Err(ServiceError::Draining);
         }
         validate(job, &self.limits).map_err(ServiceError::Invalid)?;
+        if let Some(live) = &submission.live {
+            check_live(job, live)?;
+        }
         let owner_identity = Identity { user: owner.clone(), ..who.clone() };
         self.check_quotas(&self.auth.quotas(&owner_identity, &self.quotas), owner, *target, job)?;
         let id = format!("{:x}-{:04x}", crate::store::now_ms(), self.next_id.fetch_add(1, Ordering::SeqCst) & 0xFFFF);
-        self.store.submit(&id, owner, *target, *priority, job)?;
+        self.store.submit_live(&id, owner, *target, *priority, job, submission.live.as_ref())?;
         self.wake_workers();
         self.job_changed(&id);
         self.status_of(&id)?.ok_or(ServiceError::NotFound(id))
@@ -528,8 +574,27 @@ impl Service {
         let _entered = span.enter();
         tracing::info!("started");
         let first = if runner.target() == Target::Board { JobState::Mapping } else { JobState::Running };
-        let mut progress = Report { service: self, id: &id, cancel: &flag, phase: first, since: Instant::now() };
-        let outcome = runner.run(&claimed.job, &mut progress);
+        let link = claimed.live.as_ref().map(|live| {
+            let owner = self.store.status(&id).ok().flatten().map(|s| s.owner).unwrap_or_default();
+            let link = Arc::new(LiveLink::new(&owner, live));
+            self.lives.lock().unwrap().insert(id.clone(), link.clone());
+            link
+        });
+        let mut progress = Report {
+            service: self,
+            id: &id,
+            cancel: &flag,
+            phase: first,
+            since: Instant::now(),
+            link: link.as_deref(),
+        };
+        let (outcome, ended) = match (&claimed.live, &link) {
+            (Some(live), Some(link)) => match runner.run_live(&claimed.job, live, link, self.max_live, &mut progress) {
+                Ok((result, ended)) => (Ok(result), ended),
+                Err(e) => (Err(e), None),
+            },
+            _ => (runner.run(&claimed.job, &mut progress), None),
+        };
         progress.end();
         self.cancels.lock().unwrap().remove(&id);
         if runner.target() == Target::Board {
@@ -540,7 +605,13 @@ impl Service {
             }
         }
         let stored = match outcome {
-            Ok(result) => self.store.complete(&id, &result).map(|hash| tracing::info!(%hash, "completed")),
+            Ok(result) => self.store.complete(&id, &result).and_then(|hash| {
+                tracing::info!(%hash, "completed");
+                match &ended {
+                    Some((reason, message)) => self.store.set_reason(&id, reason, message),
+                    None => Ok(()),
+                }
+            }),
             Err(RunError { reason: "cancelled", message, .. }) => {
                 self.store.transition(&id, JobState::Cancelled, Some("cancelled"), Some(&message))
             }
@@ -562,16 +633,52 @@ impl Service {
     }
 }
 
+/// Refuse live settings the job cannot honour, naming the field.
+fn check_live(job: &Job, live: &Live) -> Result<(), ServiceError> {
+    if live.tick_us == Some(0) {
+        return Err(ServiceError::InvalidLive("live.tick_us: must be at least 1 µs (leave it out to run free)".into()));
+    }
+    if let Some(spec) = &live.seqgen {
+        use s2_sim::seqgen::names;
+        for name in [names::WTA, names::READOUT, names::ASCENDING_DRIVE, names::DESCENDING_DRIVE, names::READOUT_DRIVE]
+        {
+            match job.network.populations.iter().find(|p| p.name == name) {
+                Some(p) if p.size == spec.nodes => {}
+                Some(p) => {
+                    return Err(ServiceError::InvalidLive(format!(
+                        "live.seqgen.nodes: {} nodes, but population {name:?} has {} neurons",
+                        spec.nodes, p.size
+                    )))
+                }
+                None => {
+                    return Err(ServiceError::InvalidLive(format!(
+                        "live.seqgen: the job has no population {name:?}: is it a designed sequence generator?"
+                    )))
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
 struct Report<'a> {
     service: &'a Service,
     id: &'a str,
     cancel: &'a AtomicBool,
+    /// A live job's link, whose counters count dropped outputs.
+    link: Option<&'a LiveLink>,
     /// The phase the job is in and since when (for the per-phase histograms).
     phase: JobState,
     since: Instant,
 }
 
 impl Report<'_> {
+    fn output_dropped(&self) {
+        if let Some(link) = self.link {
+            link.count(|c| c.outputs_dropped += 1);
+        }
+    }
+
     /// The current phase ended.
     fn end(&mut self) {
         self.service.metrics.observe_phase(self.phase, self.since.elapsed());
@@ -600,7 +707,17 @@ impl Progress for Report<'_> {
         }
         self.service.changed();
         if let Some(tap) = self.service.tap.get() {
-            tap(Event::Batch(self.id, batch));
+            if !tap(Event::Batch(self.id, batch)) {
+                self.output_dropped();
+            }
+        }
+    }
+
+    fn polar(&mut self, state: &PolarState) {
+        if let Some(tap) = self.service.tap.get() {
+            if !tap(Event::Polar(self.id, state)) {
+                self.output_dropped();
+            }
         }
     }
 

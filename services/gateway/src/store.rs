@@ -33,6 +33,8 @@ pub struct Queued {
     pub id: String,
     pub owner: String,
     pub priority: i32,
+    /// Live jobs go before batch jobs.
+    pub live: bool,
 }
 
 /// A job as the worker needs it.
@@ -41,6 +43,8 @@ pub struct Claimed {
     pub job: Job,
     pub target: Target,
     pub attempts: u32,
+    /// How a live job runs; `None` for a batch job.
+    pub live: Option<s2_proto::live::Live>,
 }
 
 impl Store {
@@ -80,6 +84,10 @@ impl Store {
         if !has_priority {
             db.execute_batch("ALTER TABLE jobs ADD COLUMN priority INTEGER NOT NULL DEFAULT 0")?;
         }
+        // And before live jobs.
+        if db.prepare("SELECT live FROM jobs LIMIT 0").is_err() {
+            db.execute_batch("ALTER TABLE jobs ADD COLUMN live BLOB")?;
+        }
         Ok(Store { db: Mutex::new(db) })
     }
 
@@ -89,12 +97,34 @@ impl Store {
 
     /// Record a new job as queued; returns only once it is durable.
     pub fn submit(&self, id: &str, owner: &str, target: Target, priority: i32, job: &Job) -> Result<(), StoreError> {
+        self.submit_live(id, owner, target, priority, job, None)
+    }
+
+    /// [`Store::submit`], for a live job when `live` is given.
+    pub fn submit_live(
+        &self,
+        id: &str,
+        owner: &str,
+        target: Target,
+        priority: i32,
+        job: &Job,
+        live: Option<&s2_proto::live::Live>,
+    ) -> Result<(), StoreError> {
         let mut db = self.db();
         let tx = db.transaction()?;
         tx.execute(
-            "INSERT INTO jobs (id, owner, name, target, state, steps, spec, priority)
-             VALUES (?1, ?2, ?3, ?4, 'queued', ?5, ?6, ?7)",
-            params![id, owner, job.name, target.name(), job.run.steps, codec::to_postcard(job), priority],
+            "INSERT INTO jobs (id, owner, name, target, state, steps, spec, priority, live)
+             VALUES (?1, ?2, ?3, ?4, 'queued', ?5, ?6, ?7, ?8)",
+            params![
+                id,
+                owner,
+                job.name,
+                target.name(),
+                job.run.steps,
+                codec::to_postcard(job),
+                priority,
+                live.map(codec::to_postcard)
+            ],
         )?;
         let at = now_ms() as i64;
         tx.execute("INSERT INTO transitions VALUES (?1, 'submitted', ?2)", params![id, at])?;
@@ -122,17 +152,19 @@ impl Store {
         Ok(())
     }
 
-    /// Queued jobs whose target a worker serving `serves` may take, oldest first.
+    /// Queued jobs whose target a worker serving `serves` may take: live jobs first, then by age.
     pub fn queued(&self, serves: &[Target]) -> Result<Vec<Queued>, StoreError> {
         let db = self.db();
         // Target names are fixed identifiers, not user text.
         let targets: Vec<String> = serves.iter().map(|t| format!("'{}'", t.name())).collect();
         let mut q = db.prepare(&format!(
-            "SELECT seq, id, owner, priority FROM jobs WHERE state = 'queued' AND target IN ({}) ORDER BY seq",
+            "SELECT seq, id, owner, priority, live IS NOT NULL FROM jobs WHERE state = 'queued' AND target IN ({})
+             ORDER BY live IS NULL, seq",
             targets.join(", ")
         ))?;
-        let rows =
-            q.query_map([], |r| Ok(Queued { seq: r.get(0)?, id: r.get(1)?, owner: r.get(2)?, priority: r.get(3)? }))?;
+        let rows = q.query_map([], |r| {
+            Ok(Queued { seq: r.get(0)?, id: r.get(1)?, owner: r.get(2)?, priority: r.get(3)?, live: r.get(4)? })
+        })?;
         Ok(rows.collect::<Result<_, _>>()?)
     }
 
@@ -140,12 +172,14 @@ impl Store {
     pub fn claim_id(&self, id: &str, first_state: JobState) -> Result<Option<Claimed>, StoreError> {
         let mut db = self.db();
         let tx = db.transaction()?;
-        let row: Option<(Vec<u8>, String, u32)> = tx
-            .query_row("SELECT spec, target, attempts FROM jobs WHERE id = ?1 AND state = 'queued'", params![id], |r| {
-                Ok((r.get(0)?, r.get(1)?, r.get(2)?))
-            })
+        let row: Option<(Vec<u8>, String, u32, Option<Vec<u8>>)> = tx
+            .query_row(
+                "SELECT spec, target, attempts, live FROM jobs WHERE id = ?1 AND state = 'queued'",
+                params![id],
+                |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?)),
+            )
             .optional()?;
-        let Some((spec, target, attempts)) = row else { return Ok(None) };
+        let Some((spec, target, attempts, live)) = row else { return Ok(None) };
         tx.execute(
             "UPDATE jobs SET state = ?2, attempts = attempts + 1 WHERE id = ?1",
             params![id, first_state.name()],
@@ -153,7 +187,11 @@ impl Store {
         tx.execute("INSERT INTO transitions VALUES (?1, ?2, ?3)", params![id, first_state.name(), now_ms() as i64])?;
         tx.commit()?;
         let job = codec::from_postcard(&spec).map_err(|e| StoreError::Corrupt(format!("job {id}: {e}")))?;
-        Ok(Some(Claimed { id: id.to_string(), job, target: parse_target(&target)?, attempts: attempts + 1 }))
+        let live = live
+            .map(|bytes| codec::from_postcard(&bytes))
+            .transpose()
+            .map_err(|e| StoreError::Corrupt(format!("job {id}'s live settings: {e}")))?;
+        Ok(Some(Claimed { id: id.to_string(), job, target: parse_target(&target)?, attempts: attempts + 1, live }))
     }
 
     /// Board milliseconds per owner since `since_ms`: from each board attempt's start (its
@@ -227,14 +265,26 @@ impl Store {
     }
 
     /// Jobs interrupted by a crash go back to the queue; their partial batches are dropped so the
-    /// rerun writes the same sequence from 0.
+    /// rerun writes the same sequence from 0. A live job cannot be rerun (its robot steered it in
+    /// real time): it fails with `interrupted`, its batches kept.
     pub fn requeue_interrupted(&self) -> Result<Vec<String>, StoreError> {
         let mut db = self.db();
         let tx = db.transaction()?;
-        let ids: Vec<String> = {
-            let mut q = tx.prepare(
-                "SELECT id FROM jobs WHERE state IN ('submitted', 'mapping', 'loading', 'running', 'reading') ORDER BY seq",
+        const INTERRUPTED: &str = "state IN ('submitted', 'mapping', 'loading', 'running', 'reading')";
+        let live: Vec<String> = {
+            let mut q = tx.prepare(&format!("SELECT id FROM jobs WHERE {INTERRUPTED} AND live IS NOT NULL"))?;
+            let rows = q.query_map([], |r| r.get(0))?;
+            rows.collect::<Result<_, _>>()?
+        };
+        for id in &live {
+            tx.execute(
+                "UPDATE jobs SET state = 'failed', reason = 'interrupted', message = 'the service stopped during the live run' WHERE id = ?1",
+                params![id],
             )?;
+            tx.execute("INSERT INTO transitions VALUES (?1, 'failed', ?2)", params![id, now_ms() as i64])?;
+        }
+        let ids: Vec<String> = {
+            let mut q = tx.prepare(&format!("SELECT id FROM jobs WHERE {INTERRUPTED} ORDER BY seq"))?;
             let rows = q.query_map([], |r| r.get(0))?;
             rows.collect::<Result<_, _>>()?
         };
@@ -245,6 +295,12 @@ impl Store {
         }
         tx.commit()?;
         Ok(ids)
+    }
+
+    /// Say why a job ended as it did (e.g. a completed live job whose lease expired).
+    pub fn set_reason(&self, id: &str, reason: &str, message: &str) -> Result<(), StoreError> {
+        self.db().execute("UPDATE jobs SET reason = ?2, message = ?3 WHERE id = ?1", params![id, reason, message])?;
+        Ok(())
     }
 
     pub fn put_batch(&self, id: &str, batch: &SpikeBatch) -> Result<(), StoreError> {

@@ -10,6 +10,9 @@
 //! | `PREFIX/jobs/ID/batches` | queryable | `u64` from_seq → one `SpikeBatch` reply per stored batch |
 //! | `PREFIX/jobs/ID/events` | publication | `JobStatus` at every state change |
 //! | `PREFIX/jobs/ID/spikes` | publication | `SpikeBatch`, sequence numbers from 0 |
+//! | `PREFIX/jobs/ID/polar` | publication | `PolarState` of a live sequence generator, per batch |
+//! | `PREFIX/jobs/ID/input` | subscription | `LiveMessage` to a live job (token attached) |
+//! | `PREFIX/jobs/ID/lease` | liveliness (owner's) | holds a live job's lease while present |
 //! | `PREFIX/admin/ACTION` | queryable | → `Answer::Admin(AdminState)`; ACTION: state, pause, resume, drain, quarantine, release |
 //! | `PREFIX/alive` | liveliness token | – |
 //!
@@ -19,6 +22,7 @@
 use crate::auth::Identity;
 use crate::service::{AdminAction, Event, Service, ServiceError};
 use s2_proto::codec;
+use s2_proto::live::LiveMessage;
 use s2_proto::service::{ApiError, Submission};
 use s2_proto::zenoh_api::Answer;
 use std::sync::Arc;
@@ -101,14 +105,57 @@ pub async fn serve(service: Arc<Service>, session: zenoh::Session, prefix: Strin
         let (key, bytes) = match event {
             Event::Batch(id, batch) => (format!("{publish_prefix}/jobs/{id}/spikes"), codec::to_postcard(batch)),
             Event::State(status) => (format!("{publish_prefix}/jobs/{}/events", status.id), codec::to_postcard(status)),
+            Event::Polar(id, state) => (format!("{publish_prefix}/jobs/{id}/polar"), codec::to_postcard(state)),
         };
         // Express: send at once rather than wait to fill a batch; Block: never drop a spike batch.
         let put =
             publisher_session.put(key, bytes).express(true).congestion_control(zenoh::qos::CongestionControl::Block);
-        if let Err(error) = put.wait() {
-            tracing::warn!(%error, "zenoh publication");
+        match put.wait() {
+            Ok(()) => true,
+            Err(error) => {
+                tracing::warn!(%error, "zenoh publication");
+                false
+            }
         }
     }));
+    // Live inputs: postcard `LiveMessage`s with the owner's token attached.
+    let input_service = service.clone();
+    let input_prefix = prefix.clone();
+    let _inputs = session
+        .declare_subscriber(format!("{prefix}/jobs/*/input"))
+        .callback(move |sample| {
+            let key = sample.key_expr().as_str();
+            let id = key.strip_prefix(&input_prefix).unwrap_or(key).split('/').nth(2).unwrap_or("").to_string();
+            let token = sample.attachment().map(|a| a.to_bytes().into_owned()).unwrap_or_default();
+            let Some(who) = input_service.auth.identify(&String::from_utf8_lossy(&token)) else {
+                tracing::warn!(job = %id, "live input without a known token: ignored");
+                return;
+            };
+            match codec::from_postcard::<LiveMessage>(&sample.payload().to_bytes()) {
+                Ok(message) => {
+                    if let Err(error) = input_service.live_input(&who, &id, message) {
+                        tracing::warn!(job = %id, %error, "live input refused");
+                    }
+                }
+                Err(error) => tracing::warn!(job = %id, %error, "undecodable live input"),
+            }
+        })
+        .await
+        .map_err(zerr)?;
+    // Leases: the owner's liveliness token `PREFIX/jobs/ID/lease`.
+    let lease_service = service.clone();
+    let lease_prefix = prefix.clone();
+    let _leases = session
+        .liveliness()
+        .declare_subscriber(format!("{prefix}/jobs/*/lease"))
+        .history(true)
+        .callback(move |sample| {
+            let key = sample.key_expr().as_str();
+            let id = key.strip_prefix(&lease_prefix).unwrap_or(key).split('/').nth(2).unwrap_or("");
+            lease_service.lease_token(id, sample.kind() == zenoh::sample::SampleKind::Put);
+        })
+        .await
+        .map_err(zerr)?;
     let requests = session.declare_queryable(format!("{prefix}/**")).await.map_err(zerr)?;
     let _alive = session.liveliness().declare_token(format!("{prefix}/alive")).await.map_err(zerr)?;
     tracing::info!(%prefix, "zenoh API ready");

@@ -707,6 +707,8 @@ pub enum LiveError {
     Late { step: u32, next: u32 },
     #[error("population {0:?} is not a spike source of this network")]
     NotASource(String),
+    #[error("the {0} engine takes no live inputs")]
+    Unsupported(&'static str),
 }
 
 impl FastEngine {
@@ -717,7 +719,7 @@ impl FastEngine {
 
     /// Apply a live input (MODEL.md, "Live inputs") for a step that has not run yet. The input
     /// must be valid for the network (`s2_proto::live::check`).
-    pub fn apply(&mut self, applied: &s2_proto::live::Applied) -> Result<(), LiveError> {
+    fn apply_input(&mut self, applied: &s2_proto::live::Applied) -> Result<(), LiveError> {
         use s2_proto::live::EngineInput;
         if applied.step < self.step {
             return Err(LiveError::Late { step: applied.step, next: self.step });
@@ -783,5 +785,9 @@ impl Engine for FastEngine {
             PopulationState::Neurons(state) => state.v[neuron as usize],
             PopulationState::Sources(_) => f32::NAN,
         }
+    }
+
+    fn apply(&mut self, input: &s2_proto::live::Applied) -> Result<(), LiveError> {
+        self.apply_input(input)
     }
 }

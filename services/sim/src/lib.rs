@@ -62,6 +62,10 @@ pub trait Engine: Send {
     fn fired(&self) -> &[u32];
     /// Membrane voltage of a neuron after the last step.
     fn voltage(&self, population: usize, neuron: u32) -> f32;
+    /// Apply a live input for a step that has not run yet (MODEL.md, "Live inputs").
+    fn apply(&mut self, _input: &s2_proto::live::Applied) -> Result<(), LiveError> {
+        Err(LiveError::Unsupported(self.name()))
+    }
 }
 
 /// Why an engine could not be built.

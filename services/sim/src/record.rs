@@ -7,6 +7,8 @@ use std::time::Instant;
 
 /// Receives results while a run is in progress.
 pub trait Observer {
+    /// Called before each step runs, with the engine (live jobs apply their inputs here).
+    fn before_step(&mut self, _step: u32, _engine: &mut dyn Engine) {}
     /// A batch of spikes is complete (it is also kept in the final result).
     fn on_batch(&mut self, _batch: &SpikeBatch) {}
     /// Called after each batch with the number of steps done.
@@ -49,6 +51,7 @@ pub fn run_with(engine: &mut dyn Engine, job: &Job, steps: u32, observer: &mut d
     let started = Instant::now();
     let mut done = 0;
     for step in 0..steps {
+        observer.before_step(step, engine);
         engine.step();
         let mut p = 0;
         for &global in engine.fired() {

@@ -33,6 +33,7 @@
 //! cleanly the other way.
 
 mod decode;
+mod live;
 mod tune;
 mod tuning;
 
@@ -40,6 +41,7 @@ mod tuning;
 mod tests;
 
 pub use decode::{decode, dwells, DecodeError, Dwell, PolarPoint, Rotation, Trajectory};
+pub use live::{LiveControl, PolarDecoder};
 pub use tune::{fit, tuning_curves, warmup_steps, CurvePoint, Fit, Shape, ISI_GRID};
 pub use tuning::{design, Design, SeqGenError, SeqGenParams, Tuning};
 

@@ -259,3 +259,77 @@ fn designed_jobs_keep_structured_connectors_at_large_n() {
     assert!(job.network.projections.iter().all(|p| !matches!(p.connector, s2_proto::Connector::List(_))));
     assert!(s2_proto::codec::to_postcard(&job).len() < 4096, "the job stays small however large N is");
 }
+
+/// Applies timed live inputs as a live job would, just before their step.
+struct Timed(Vec<s2_proto::live::Applied>);
+
+impl crate::Observer for Timed {
+    fn before_step(&mut self, step: u32, engine: &mut dyn crate::Engine) {
+        for applied in self.0.iter().filter(|a| a.step == step) {
+            engine.apply(applied).unwrap();
+        }
+    }
+}
+
+/// Run `params`' design live, sending `control` at `at` through the tuning curves.
+fn live_run(params: &SeqGenParams, at: u32, control: s2_proto::live::SeqGenControl) -> RunResult {
+    let job = design(params).unwrap().job;
+    let mut live = LiveControl::new(&params.spec(), &job).unwrap();
+    let inputs = live.translate(at, &control).into_iter().map(|input| s2_proto::live::Applied { step: at, input });
+    let mut timed = Timed(inputs.collect());
+    crate::run_with(&mut FastEngine::new(&job, &Limits::default()).unwrap(), &job, job.run.steps, &mut timed)
+}
+
+#[test]
+fn a_live_direction_message_reverses_the_rotation_within_a_few_dwells() {
+    use s2_proto::live::{SeqGenControl, SeqGenDirection};
+    for nodes in [5, 16] {
+        let (switch, p) = (3000, params(nodes, 10, 6000));
+        let control = SeqGenControl { direction: Some(SeqGenDirection::Descending), ..SeqGenControl::default() };
+        let trajectory = decode(&live_run(&p, switch, control), nodes, None).unwrap();
+        let moves = transitions(&trajectory, 0);
+        let reversal = moves.iter().position(|&m| m == -1).expect("the rotation reverses");
+        assert!(moves[..reversal].iter().all(|&m| m == 1), "N={nodes}: {moves:?}");
+        assert!(moves[reversal + 2..].iter().all(|&m| m == -1), "N={nodes}: {moves:?}");
+        // Bounded: the turn comes within four dwells' time of the message.
+        let dwell = mean_dwell(&trajectory);
+        let turned = trajectory.dwells[reversal + 1].start;
+        assert!(turned > switch && ((turned - switch) as f64) < 4.0 * dwell + 200.0, "N={nodes}: turned at {turned}");
+    }
+}
+
+#[test]
+fn a_live_speed_message_changes_the_dwell_time_through_the_tuning_curve() {
+    use s2_proto::live::{SeqGenControl, Speed};
+    let (change, p) = (3000, params(16, 10, 7000));
+    let slow = SeqGenControl { speed: Some(Speed::DwellSteps(70.0)), ..SeqGenControl::default() };
+    let trajectory = decode(&live_run(&p, change, slow), 16, None).unwrap();
+    let mean = |from: u32, to: u32| {
+        let d: Vec<f64> = trajectory
+            .dwells
+            .iter()
+            .filter(|d| d.complete && d.start >= from && d.end <= to)
+            .map(|d| d.len() as f64)
+            .collect();
+        d.iter().sum::<f64>() / d.len() as f64
+    };
+    let (before, after) = (mean(1000, change), mean(change + 1500, 7000));
+    assert!(after > 1.3 * before, "dwell {before:.1} → {after:.1}");
+    assert!((after - 70.0).abs() < 0.2 * 70.0, "asked for 70 steps per dwell, got {after:.1}");
+}
+
+#[test]
+fn the_polar_decoder_follows_the_active_node() {
+    let p = params(16, 10, 2000);
+    let job = design(&p).unwrap().job;
+    let live = LiveControl::new(&p.spec(), &job).unwrap();
+    let mut decoder = live.decoder(&job);
+    let result = simulate(&p);
+    let trajectory = decode(&result, 16, None).unwrap();
+    let states: Vec<_> = result.batches.iter().filter_map(|b| decoder.observe(b)).collect();
+    let last = states.last().unwrap();
+    assert_eq!(last.node, trajectory.dwells.last().unwrap().node);
+    assert!((last.phi - std::f64::consts::TAU * last.node as f64 / 16.0).abs() < 1e-12);
+    assert!(states.iter().all(|s| (0.0..=1.0).contains(&s.r)));
+    assert!(states.iter().any(|s| s.r > 0.2), "the readout gives a radius");
+}

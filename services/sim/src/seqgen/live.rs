@@ -1,0 +1,210 @@
+//! Live control of a sequence generator: high-level messages (direction, speed, radius) turned
+//! into generator updates of its drive populations through the design's tuning curves, and the
+//! running decode of its spikes into the polar state (active node, phi, r).
+
+use super::{names, tuning_curves, CurvePoint, SeqGenError, SeqGenParams};
+use s2_proto::live::{EngineInput, PolarState, Radius, SeqGenControl, SeqGenDirection, SeqGenSpec, Speed};
+use s2_proto::{Generator, Job, PerNeuron, Periodic, SpikeBatch};
+
+/// Steps the tuning curves are measured over when a live job starts.
+const CURVE_STEPS: u32 = 3000;
+
+impl SeqGenParams {
+    /// The design parameters of `spec` with the default control, for `steps`.
+    pub fn from_spec(spec: &SeqGenSpec, steps: u32) -> SeqGenParams {
+        SeqGenParams {
+            nodes: spec.nodes,
+            t_isi: spec.t_isi,
+            theta: spec.theta,
+            eps: spec.eps,
+            alpha_margin: spec.alpha_margin,
+            alpha_gain: spec.alpha_gain,
+            beta_rot: spec.beta_rot,
+            w_mod: spec.w_mod,
+            readout_threshold_share: spec.readout_threshold_share,
+            steps,
+            ..SeqGenParams::default()
+        }
+    }
+
+    /// The design parameters, as a live job states them.
+    pub fn spec(&self) -> SeqGenSpec {
+        SeqGenSpec {
+            nodes: self.nodes,
+            t_isi: self.t_isi,
+            theta: self.theta,
+            eps: self.eps,
+            alpha_margin: self.alpha_margin,
+            alpha_gain: self.alpha_gain,
+            beta_rot: self.beta_rot,
+            w_mod: self.w_mod,
+            readout_threshold_share: self.readout_threshold_share,
+        }
+    }
+}
+
+/// What the drives of a live sequence generator are doing, and the curves to retarget them.
+#[derive(Debug, Clone)]
+pub struct LiveControl {
+    nodes: u32,
+    direction: SeqGenDirection,
+    speed_isi: u32,
+    radius_isi: PerNeuron<u32>,
+    curves: Vec<CurvePoint>,
+}
+
+/// The ISI of the first periodic generator of `population` in `job`, if any.
+fn drive_isi(job: &Job, population: &str) -> Option<PerNeuron<u32>> {
+    job.stimulus.iter().filter(|s| s.population == population).flat_map(|s| &s.generators).find_map(|g| match g {
+        Generator::Periodic(p) => Some(p.isi.clone()),
+        Generator::Schedule(segments) => segments.first().map(|s| s.isi.clone()),
+        _ => None,
+    })
+}
+
+impl LiveControl {
+    /// Measure the tuning curves of `spec` and read the drives' starting state from `job`.
+    pub fn new(spec: &SeqGenSpec, job: &Job) -> Result<LiveControl, SeqGenError> {
+        let curves = tuning_curves(&SeqGenParams::from_spec(spec, CURVE_STEPS))?;
+        let ascending = drive_isi(job, names::ASCENDING_DRIVE);
+        let descending = drive_isi(job, names::DESCENDING_DRIVE);
+        let first = |isi: &PerNeuron<u32>| isi.values().next().unwrap_or(20);
+        let (direction, speed_isi) = match (&ascending, &descending) {
+            (Some(isi), _) => (SeqGenDirection::Ascending, first(isi)),
+            (None, Some(isi)) => (SeqGenDirection::Descending, first(isi)),
+            (None, None) => (SeqGenDirection::Hold, 20),
+        };
+        Ok(LiveControl {
+            nodes: spec.nodes,
+            direction,
+            speed_isi,
+            radius_isi: drive_isi(job, names::READOUT_DRIVE).unwrap_or(PerNeuron::Scalar(10)),
+            curves,
+        })
+    }
+
+    /// The rotation-drive ISI whose measured dwell is nearest to `dwell` steps (clean rotations only).
+    fn isi_for_dwell(&self, dwell: f64) -> u32 {
+        self.curves
+            .iter()
+            .filter(|c| c.clean_rotation)
+            .filter_map(|c| c.dwell.map(|d| (c.isi, (d - dwell).abs())))
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map_or(self.speed_isi, |(isi, _)| isi)
+    }
+
+    /// The largest readout rate the design reaches.
+    fn max_rate(&self) -> f64 {
+        self.curves.iter().filter_map(|c| c.readout_rate).fold(0.0, f64::max)
+    }
+
+    /// The readout-drive ISI whose rate relative to the largest is nearest to `r`.
+    fn isi_for_radius(&self, r: f64) -> u32 {
+        let max = self.max_rate();
+        self.curves
+            .iter()
+            .filter_map(|c| c.readout_rate.map(|rate| (c.isi, (rate / max - r).abs())))
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map_or(10, |(isi, _)| isi)
+    }
+
+    /// The generator updates that make `control` true from `step` on.
+    pub fn translate(&mut self, step: u32, control: &SeqGenControl) -> Vec<EngineInput> {
+        let periodic =
+            |isi: PerNeuron<u32>| Generator::Periodic(Periodic { isi, phase: 0.into(), start: step, stop: None });
+        let mut inputs = Vec::new();
+        let drive_changed = control.direction.is_some() || control.speed.is_some();
+        if let Some(direction) = control.direction {
+            self.direction = direction;
+        }
+        match control.speed {
+            Some(Speed::Isi(isi)) => self.speed_isi = isi.max(1),
+            Some(Speed::DwellSteps(dwell)) => self.speed_isi = self.isi_for_dwell(dwell),
+            None => {}
+        }
+        if drive_changed {
+            let drive = |wanted: SeqGenDirection| {
+                if self.direction == wanted {
+                    vec![periodic(PerNeuron::Scalar(self.speed_isi))]
+                } else {
+                    Vec::new()
+                }
+            };
+            inputs.push(EngineInput::SetGenerators {
+                population: names::ASCENDING_DRIVE.into(),
+                generators: drive(SeqGenDirection::Ascending),
+            });
+            inputs.push(EngineInput::SetGenerators {
+                population: names::DESCENDING_DRIVE.into(),
+                generators: drive(SeqGenDirection::Descending),
+            });
+        }
+        if let Some(radius) = &control.radius {
+            self.radius_isi = match radius {
+                Radius::Isi(isi) => isi.clone(),
+                Radius::Relative(PerNeuron::Scalar(r)) => PerNeuron::Scalar(self.isi_for_radius(*r)),
+                Radius::Relative(PerNeuron::Each(rs)) => PerNeuron::Each(
+                    (0..self.nodes as usize).map(|k| self.isi_for_radius(rs.get(k).copied().unwrap_or(1.0))).collect(),
+                ),
+            };
+            inputs.push(EngineInput::SetGenerators {
+                population: names::READOUT_DRIVE.into(),
+                generators: vec![periodic(self.radius_isi.clone())],
+            });
+        }
+        inputs
+    }
+
+    /// A decoder of this design's spikes into polar states.
+    pub fn decoder(&self, job: &Job) -> PolarDecoder {
+        PolarDecoder {
+            wta: job.population_index(names::WTA).map(|p| p as u32),
+            readout: job.population_index(names::READOUT).map(|p| p as u32),
+            nodes: self.nodes,
+            max_rate: self.max_rate().max(f64::MIN_POSITIVE),
+            active: None,
+            dwell_start: 0,
+            readout_spikes: 0,
+            seq: 0,
+        }
+    }
+}
+
+/// Follows the active node and its readout rate through the spike batches of a run.
+#[derive(Debug, Clone)]
+pub struct PolarDecoder {
+    wta: Option<u32>,
+    readout: Option<u32>,
+    nodes: u32,
+    max_rate: f64,
+    active: Option<u32>,
+    dwell_start: u32,
+    readout_spikes: u64,
+    seq: u64,
+}
+
+impl PolarDecoder {
+    /// The polar state at the end of `batch`, once some WTA node has fired.
+    pub fn observe(&mut self, batch: &SpikeBatch) -> Option<PolarState> {
+        for spike in &batch.spikes {
+            if Some(spike.population) == self.wta && self.active != Some(spike.neuron) {
+                self.active = Some(spike.neuron);
+                self.dwell_start = spike.step;
+                self.readout_spikes = 0;
+            } else if Some(spike.population) == self.readout && self.active == Some(spike.neuron) {
+                self.readout_spikes += 1;
+            }
+        }
+        let node = self.active?;
+        let dwell = batch.step_end.saturating_sub(self.dwell_start).max(1);
+        let state = PolarState {
+            seq: self.seq,
+            step: batch.step_end,
+            node,
+            phi: std::f64::consts::TAU * node as f64 / self.nodes as f64,
+            r: (self.readout_spikes as f64 / dwell as f64 / self.max_rate).min(1.0),
+        };
+        self.seq += 1;
+        Some(state)
+    }
+}
