@@ -172,7 +172,9 @@ impl Store {
     pub fn claim_id(&self, id: &str, first_state: JobState) -> Result<Option<Claimed>, StoreError> {
         let mut db = self.db();
         let tx = db.transaction()?;
-        let row: Option<(Vec<u8>, String, u32, Option<Vec<u8>>)> = tx
+        // The job's spec, target, attempts so far and live settings.
+        type ClaimRow = (Vec<u8>, String, u32, Option<Vec<u8>>);
+        let row: Option<ClaimRow> = tx
             .query_row(
                 "SELECT spec, target, attempts, live FROM jobs WHERE id = ?1 AND state = 'queued'",
                 params![id],
