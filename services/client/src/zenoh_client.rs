@@ -180,11 +180,17 @@ impl JobService for ZenohClient {
 pub struct LiveJob<'a> {
     client: &'a ZenohClient,
     pub id: String,
-    next_seq: u64,
+    /// The sequence number of the next input sent.
+    pub next_seq: u64,
     _lease: zenoh::liveliness::LivelinessToken,
-    spikes: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
-    polar: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    spikes: zenoh::pubsub::Subscriber<zenoh::handlers::RingChannelHandler<zenoh::sample::Sample>>,
+    polar: zenoh::pubsub::Subscriber<zenoh::handlers::RingChannelHandler<zenoh::sample::Sample>>,
 }
+
+/// Publications a [`LiveJob`] keeps for its owner to read. A ring: an owner that reads slowly
+/// (or not at all) loses the oldest ones — sequence numbers show the gap — and never stalls the
+/// session, which would hold up its queries and the service's other publications.
+const LIVE_BACKLOG: usize = 4096;
 
 impl ZenohClient {
     /// Submit a live job (`submission.live` set) and hold its lease.
@@ -192,8 +198,9 @@ impl ZenohClient {
         let status = self.submit(submission)?;
         let key = |what: &str| format!("{}/jobs/{}/{what}", self.prefix, status.id);
         let lease = self.session.liveliness().declare_token(key("lease")).wait().map_err(transport)?;
-        let spikes = self.session.declare_subscriber(key("spikes")).wait().map_err(transport)?;
-        let polar = self.session.declare_subscriber(key("polar")).wait().map_err(transport)?;
+        let ring = || zenoh::handlers::RingChannel::new(LIVE_BACKLOG);
+        let spikes = self.session.declare_subscriber(key("spikes")).with(ring()).wait().map_err(transport)?;
+        let polar = self.session.declare_subscriber(key("polar")).with(ring()).wait().map_err(transport)?;
         Ok(LiveJob { client: self, id: status.id, next_seq: 0, _lease: lease, spikes, polar })
     }
 }
@@ -220,8 +227,8 @@ impl LiveJob<'_> {
             Ok(Some(sample)) => codec::from_postcard(&sample.payload().to_bytes())
                 .map(Some)
                 .map_err(|e| ClientError::Decode(e.to_string())),
-            Ok(None) => Ok(None),
-            Err(e) => Err(transport(e)),
+            // Nothing within the timeout.
+            Ok(None) | Err(_) => Ok(None),
         }
     }
 
@@ -231,8 +238,7 @@ impl LiveJob<'_> {
             Ok(Some(sample)) => codec::from_postcard(&sample.payload().to_bytes())
                 .map(Some)
                 .map_err(|e| ClientError::Decode(e.to_string())),
-            Ok(None) => Ok(None),
-            Err(e) => Err(transport(e)),
+            Ok(None) | Err(_) => Ok(None),
         }
     }
 

@@ -299,6 +299,10 @@ impl Service {
         let owner = if who.is_admin() { owner } else { Some(who.user.as_str()) };
         let mut list = self.store.list(None, owner, state)?;
         self.place(&mut list)?;
+        let lives = self.lives.lock().unwrap();
+        for job in &mut list {
+            job.live = lives.get(&job.id).map(|link| link.counters());
+        }
         Ok(list)
     }
 
@@ -506,6 +510,17 @@ impl Service {
         }
     }
 
+    /// Store a live job's batches as they come, all that are waiting in one transaction.
+    fn write_batches(&self, id: &str, batches: std::sync::mpsc::Receiver<SpikeBatch>) {
+        while let Ok(first) = batches.recv() {
+            let group: Vec<SpikeBatch> = std::iter::once(first).chain(batches.try_iter()).collect();
+            if let Err(error) = self.store.put_batches(id, &group) {
+                tracing::error!(%error, batches = group.len(), "storing live batches");
+            }
+            self.changed();
+        }
+    }
+
     /// A board run ended: count faults in a row and quarantine the board at the limit.
     fn board_outcome(&self, fault: Option<&str>) {
         let mut health = self.health.lock().unwrap();
@@ -587,12 +602,22 @@ impl Service {
             phase: first,
             since: Instant::now(),
             link: link.as_deref(),
+            writer: None,
         };
         let (outcome, ended) = match (&claimed.live, &link) {
-            (Some(live), Some(link)) => match runner.run_live(&claimed.job, live, link, self.max_live, &mut progress) {
-                Ok((result, ended)) => (Ok(result), ended),
-                Err(e) => (Err(e), None),
-            },
+            // A live job's batches go out at once and reach the disk from another thread, in
+            // groups, so that disk syncs never hold up a tick; all are stored before it ends.
+            (Some(live), Some(link)) => std::thread::scope(|scope| {
+                let (writer, batches) = std::sync::mpsc::channel();
+                scope.spawn(|| self.write_batches(&id, batches));
+                progress.writer = Some(writer);
+                let outcome = runner.run_live(&claimed.job, live, link, self.max_live, &mut progress);
+                progress.writer = None;
+                match outcome {
+                    Ok((result, ended)) => (Ok(result), ended),
+                    Err(e) => (Err(e), None),
+                }
+            }),
             _ => (runner.run(&claimed.job, &mut progress), None),
         };
         progress.end();
@@ -667,6 +692,8 @@ struct Report<'a> {
     cancel: &'a AtomicBool,
     /// A live job's link, whose counters count dropped outputs.
     link: Option<&'a LiveLink>,
+    /// A live job's batch writer (see [`Service::write_batches`]).
+    writer: Option<std::sync::mpsc::Sender<SpikeBatch>>,
     /// The phase the job is in and since when (for the per-phase histograms).
     phase: JobState,
     since: Instant,
@@ -702,14 +729,22 @@ impl Progress for Report<'_> {
     }
 
     fn batch(&mut self, batch: &SpikeBatch) {
+        let tap = self.service.tap.get();
+        if let Some(writer) = &self.writer {
+            if tap.is_some_and(|tap| !tap(Event::Batch(self.id, batch))) {
+                self.output_dropped();
+            }
+            if writer.send(batch.clone()).is_err() {
+                tracing::error!("the live batch writer stopped");
+            }
+            return;
+        }
         if let Err(error) = self.service.store.put_batch(self.id, batch) {
             tracing::error!(%error, "storing a batch");
         }
         self.service.changed();
-        if let Some(tap) = self.service.tap.get() {
-            if !tap(Event::Batch(self.id, batch)) {
-                self.output_dropped();
-            }
+        if tap.is_some_and(|tap| !tap(Event::Batch(self.id, batch))) {
+            self.output_dropped();
         }
     }
 

@@ -306,10 +306,20 @@ impl Store {
     }
 
     pub fn put_batch(&self, id: &str, batch: &SpikeBatch) -> Result<(), StoreError> {
-        self.db().execute(
-            "INSERT OR REPLACE INTO batches VALUES (?1, ?2, ?3)",
-            params![id, batch.seq as i64, codec::to_postcard(batch)],
-        )?;
+        self.put_batches(id, std::slice::from_ref(batch))
+    }
+
+    /// Store several batches of a job in one transaction (one disk sync).
+    pub fn put_batches(&self, id: &str, batches: &[SpikeBatch]) -> Result<(), StoreError> {
+        let mut db = self.db();
+        let tx = db.transaction()?;
+        for batch in batches {
+            tx.execute(
+                "INSERT OR REPLACE INTO batches VALUES (?1, ?2, ?3)",
+                params![id, batch.seq as i64, codec::to_postcard(batch)],
+            )?;
+        }
+        tx.commit()?;
         Ok(())
     }
 

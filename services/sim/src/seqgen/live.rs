@@ -165,6 +165,7 @@ impl LiveControl {
             active: None,
             dwell_start: 0,
             readout_spikes: 0,
+            previous_r: 0.0,
             seq: 0,
         }
     }
@@ -180,14 +181,22 @@ pub struct PolarDecoder {
     active: Option<u32>,
     dwell_start: u32,
     readout_spikes: u64,
+    /// The radius over the last complete dwell, reported while a new dwell is too young.
+    previous_r: f64,
     seq: u64,
 }
+
+/// Steps a dwell must last before its own readout rate stands for the radius.
+const MIN_DWELL_FOR_RATE: u32 = 20;
 
 impl PolarDecoder {
     /// The polar state at the end of `batch`, once some WTA node has fired.
     pub fn observe(&mut self, batch: &SpikeBatch) -> Option<PolarState> {
         for spike in &batch.spikes {
             if Some(spike.population) == self.wta && self.active != Some(spike.neuron) {
+                if self.active.is_some() {
+                    self.previous_r = self.rate(spike.step);
+                }
                 self.active = Some(spike.neuron);
                 self.dwell_start = spike.step;
                 self.readout_spikes = 0;
@@ -196,15 +205,21 @@ impl PolarDecoder {
             }
         }
         let node = self.active?;
-        let dwell = batch.step_end.saturating_sub(self.dwell_start).max(1);
+        let young = batch.step_end.saturating_sub(self.dwell_start) < MIN_DWELL_FOR_RATE;
         let state = PolarState {
             seq: self.seq,
             step: batch.step_end,
             node,
             phi: std::f64::consts::TAU * node as f64 / self.nodes as f64,
-            r: (self.readout_spikes as f64 / dwell as f64 / self.max_rate).min(1.0),
+            r: if young { self.previous_r } else { self.rate(batch.step_end) },
         };
         self.seq += 1;
         Some(state)
+    }
+
+    /// The active node's readout rate from its dwell's start to `until`, over the largest.
+    fn rate(&self, until: u32) -> f64 {
+        let dwell = until.saturating_sub(self.dwell_start).max(1);
+        (self.readout_spikes as f64 / dwell as f64 / self.max_rate).min(1.0)
     }
 }

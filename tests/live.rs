@@ -1,0 +1,98 @@
+//! Live jobs over zenoh against the real services: the example robot end to end, leases, the
+//! queue behind a live job, counters, sequence gaps and late inputs.
+
+use s2_client::{JobService, ZenohClient};
+use s2_e2e::{binary, run, scratch, start_service};
+use s2_proto::live::{Live, LiveInput};
+use s2_proto::service::{JobState, JobStatus, Submission, Target};
+use s2_proto::{codec, Job};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+fn wait_for(client: &dyn JobService, id: &str, done: impl Fn(&JobStatus) -> bool) -> JobStatus {
+    let started = Instant::now();
+    loop {
+        let status = client.status(id).unwrap();
+        if done(&status) {
+            return status;
+        }
+        assert!(started.elapsed() < Duration::from_secs(60), "job {id} stuck in {:?}", status.state);
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn wta5(steps: u32) -> Job {
+    let mut job: Job = codec::job_from_json(include_str!("../examples/wta5.json")).unwrap();
+    job.run.steps = steps;
+    job.run.batch_steps = 1;
+    job
+}
+
+#[test]
+fn the_example_robot_steers_the_sequence_generator_and_its_arm_follows() {
+    let dir = scratch("live_robot");
+    let endpoint = format!("tcp/127.0.0.1:{}", s2_e2e::free_port());
+    let (_sim, sim) = start_service("s2-sim", &dir.join("sim"), &["--zenoh-listen", &endpoint]);
+    let out = run(Command::new(binary("s2-arm"))
+        .args(["--zenoh", &endpoint, "--prefix", "s2/sim", "--ticks", "3000", "--csv"])
+        .arg(dir.join("arm.csv"))
+        .env("S2_TOKEN", &sim.token));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.contains("reverse (at 30 % of the run)") && stdout.contains("faster"), "{stdout}");
+    // Both directions happened: the live message reversed the rotation.
+    let handovers = stdout.lines().find(|l| l.starts_with("done:")).unwrap();
+    let count = |word: &str| -> u32 {
+        handovers.split(", ").find_map(|part| part.strip_prefix("handovers ")).map_or(0, |part| {
+            let (up, down) = part.split_once(" / ").unwrap();
+            if word == "ascending" {
+                up.trim_end_matches(" ascending").parse().unwrap()
+            } else {
+                down.split(' ').next().unwrap().parse().unwrap()
+            }
+        })
+    };
+    assert!(count("ascending") >= 5 && count("descending") >= 5, "{handovers}");
+    assert!(stdout.contains("3 inputs applied") || stdout.contains("5 inputs applied"), "{stdout}");
+    let csv = std::fs::read_to_string(dir.join("arm.csv")).unwrap();
+    assert!(csv.lines().count() > 2500, "a control step per tick");
+}
+
+#[test]
+fn a_lost_lease_ends_the_live_job_and_the_queued_job_starts() {
+    let dir = scratch("live_lease");
+    let endpoint = format!("tcp/127.0.0.1:{}", s2_e2e::free_port());
+    let (_sim, sim) = start_service("s2-sim", &dir.join("sim"), &["--zenoh-listen", &endpoint, "--workers", "1"]);
+    let client = ZenohClient::connect(std::slice::from_ref(&endpoint), "s2/sim", &sim.token).unwrap();
+    let live = Live { tick_us: Some(1000), lease_ms: 300, seqgen: None };
+    let submission =
+        Submission { target: Target::Sim, owner: String::new(), priority: 0, job: wta5(1_000_000), live: Some(live) };
+    let mut job = client.start_live(&submission).unwrap();
+    wait_for(&client, &job.id, |s| s.state == JobState::Running);
+    let batch = Submission { target: Target::Sim, owner: String::new(), priority: 0, job: wta5(200), live: None };
+    let queued = client.submit(&batch).unwrap();
+
+    // Inputs: one for a step long past (dropped), then a gap of three sequence numbers.
+    job.send(Some(0), LiveInput::Inject { population: "kick".into(), neurons: vec![0] }).unwrap();
+    job.next_seq += 3;
+    job.send(None, LiveInput::KeepAlive).unwrap();
+    job.send(None, LiveInput::Inject { population: "kick".into(), neurons: vec![0] }).unwrap();
+    let counters = wait_for(&client, &job.id, |s| s.live.as_ref().is_some_and(|c| c.inputs_applied >= 1)).live.unwrap();
+    assert_eq!((counters.inputs_dropped, counters.input_gaps), (1, 3), "{counters:?}");
+    assert!(job.next_batch(Duration::from_secs(2)).unwrap().is_some(), "live batches arrive");
+    assert_eq!(client.status(&queued.id).unwrap().state, JobState::Queued, "batch jobs wait behind the live job");
+
+    let id = job.id.clone();
+    let dropped = Instant::now();
+    drop(job);
+    let ended = wait_for(&client, &id, |s| s.state.is_terminal());
+    assert_eq!((ended.state, ended.reason.as_deref()), (JobState::Completed, Some("lease_expired")), "{ended:?}");
+    assert!(dropped.elapsed() < Duration::from_secs(5), "the lease ran out in {:?}", dropped.elapsed());
+    assert!(ended.live.as_ref().unwrap().step > 0);
+    assert_eq!(wait_for(&client, &queued.id, |s| s.state.is_terminal()).state, JobState::Completed);
+    // The live job's batches are all stored.
+    let stored = client.batches(&id, 0).unwrap();
+    assert_eq!(stored.len() as u64, client.status(&id).unwrap().batches);
+    assert!(stored.iter().enumerate().all(|(k, b)| b.seq == k as u64));
+    assert_eq!(stored.last().unwrap().step_end, ended.live.as_ref().map_or(0, |c| c.step));
+}
