@@ -39,6 +39,11 @@ pub type LiveOutcome = (RunResult, Option<(&'static str, String)>);
 pub trait Runner: Send + Sync {
     fn target(&self) -> Target;
     fn run(&self, job: &Job, progress: &mut dyn Progress) -> Result<RunResult, RunError>;
+    /// Whether [`Runner::run_live`] runs live jobs.
+    fn runs_live(&self) -> bool {
+        false
+    }
+
     /// Run a live job: inputs through `link`, stopped by its lease or the admin's `cap`.
     fn run_live(
         &self,
@@ -95,6 +100,10 @@ impl Runner for SimRunner {
             return Err(cancelled());
         }
         Ok(result)
+    }
+
+    fn runs_live(&self) -> bool {
+        true
     }
 
     fn run_live(

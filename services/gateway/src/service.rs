@@ -50,6 +50,8 @@ pub enum ServiceError {
     NotLive(String),
     #[error("invalid live settings: {0}")]
     InvalidLive(String),
+    #[error("live jobs do not run on target {0} here (the board's live path is not built yet): submit them with target sim or any")]
+    LiveUnsupported(&'static str),
     #[error(transparent)]
     Store(#[from] StoreError),
 }
@@ -68,6 +70,7 @@ impl ServiceError {
             ServiceError::Forbidden(_) => ("forbidden", None),
             ServiceError::NotLive(_) => ("not_live", None),
             ServiceError::InvalidLive(_) => ("invalid_job", Some("live".into())),
+            ServiceError::LiveUnsupported(_) => ("wrong_target", Some("target".into())),
             ServiceError::Store(_) => ("internal", None),
         };
         let message = match self {
@@ -403,7 +406,8 @@ impl Service {
     /// Validate and store a job of `who` (an admin may submit for another owner); it is durable
     /// when this returns.
     pub fn submit(&self, who: &Identity, submission: &Submission) -> Result<JobStatus, ServiceError> {
-        let Submission { target, priority, job, .. } = submission;
+        let Submission { priority, job, .. } = submission;
+        let target = &self.target_of(submission)?;
         let owner = if who.is_admin() && !submission.owner.is_empty() { &submission.owner } else { &who.user };
         if !self.serves(*target) {
             return Err(ServiceError::WrongTarget(target.name()));
@@ -422,6 +426,27 @@ impl Service {
         self.wake_workers();
         self.job_changed(&id);
         self.status_of(&id)?.ok_or(ServiceError::NotFound(id))
+    }
+
+    /// Where a submission runs: its target, except that a live `any` job goes to a runner that
+    /// runs live jobs (the CPU twin), and a live job for a runner that cannot is refused.
+    fn target_of(&self, submission: &Submission) -> Result<Target, ServiceError> {
+        if submission.live.is_none() {
+            return Ok(submission.target);
+        }
+        let live_targets: Vec<Target> =
+            self.runners.iter().filter(|(runner, _)| runner.runs_live()).flat_map(|(_, t)| t.clone()).collect();
+        match submission.target {
+            Target::Any if !live_targets.contains(&Target::Any) => live_targets
+                .iter()
+                .copied()
+                .find(|&t| t != Target::Any)
+                .ok_or(ServiceError::LiveUnsupported(Target::Any.name())),
+            target if self.serves(target) && !live_targets.contains(&target) => {
+                Err(ServiceError::LiveUnsupported(target.name()))
+            }
+            target => Ok(target),
+        }
     }
 
     /// Refuse a submission that would break one of the owner's quotas, saying when it refills.
@@ -900,5 +925,23 @@ mod tests {
         assert!(!service.admin(&root, AdminAction::Release).unwrap().quarantined);
         assert_eq!(service.runners()[0]["takes"], serde_json::json!(["board", "any"]));
         service.stop();
+    }
+
+    #[test]
+    fn live_jobs_go_to_the_runner_that_runs_them() {
+        let store = Store::open(std::path::Path::new(":memory:")).unwrap();
+        let board: Arc<dyn Runner> = Arc::new(FaultyBoard);
+        let sim: Arc<dyn Runner> = Arc::new(SimRunner);
+        let runners = vec![(board, vec![Target::Board, Target::Any]), (sim, vec![Target::Sim])];
+        let service = Service::with("test", store, runners, Settings::default());
+        let ada = Identity::user("ada");
+        let live = |target| Submission { live: Some(Live::default()), ..submission(target, job()) };
+        assert_eq!(service.submit(&ada, &live(Target::Any)).unwrap().target, Target::Sim);
+        assert_eq!(service.submit(&ada, &live(Target::Sim)).unwrap().target, Target::Sim);
+        let error = service.submit(&ada, &live(Target::Board)).unwrap_err().api();
+        assert_eq!((error.code.as_str(), error.field.as_deref()), ("wrong_target", Some("target")));
+        assert!(error.message.contains("target sim or any"), "{}", error.message);
+        // Batch jobs are untouched.
+        assert_eq!(service.submit(&ada, &submission(Target::Any, job())).unwrap().target, Target::Any);
     }
 }

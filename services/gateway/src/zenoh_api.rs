@@ -98,8 +98,22 @@ fn handle(service: &Service, who: &Identity, path: &[&str], payload: &[u8]) -> R
 /// Serve `service` on `session` under `prefix` until the session closes.
 pub async fn serve(service: Arc<Service>, session: zenoh::Session, prefix: String) -> anyhow::Result<()> {
     let zerr = |e: zenoh::Error| anyhow::anyhow!("zenoh: {e}");
-    // Publications come from worker threads: the blocking `wait()` API suits them.
+    // Publications leave from a thread of their own, so that a slow network or subscriber never
+    // holds up a worker (a live job's ticks); the queue between is deep and blocks only when full.
+    let (outbox, publications) = std::sync::mpsc::sync_channel::<(String, Vec<u8>)>(1 << 16);
     let publisher_session = session.clone();
+    std::thread::Builder::new().name("zenoh-publisher".into()).spawn(move || {
+        for (key, bytes) in publications {
+            // Express: send at once rather than wait to fill a batch; Block: never drop a spike batch.
+            let put = publisher_session
+                .put(key, bytes)
+                .express(true)
+                .congestion_control(zenoh::qos::CongestionControl::Block);
+            if let Err(error) = put.wait() {
+                tracing::warn!(%error, "zenoh publication");
+            }
+        }
+    })?;
     let publish_prefix = prefix.clone();
     service.set_tap(Box::new(move |event| {
         let (key, bytes) = match event {
@@ -107,16 +121,7 @@ pub async fn serve(service: Arc<Service>, session: zenoh::Session, prefix: Strin
             Event::State(status) => (format!("{publish_prefix}/jobs/{}/events", status.id), codec::to_postcard(status)),
             Event::Polar(id, state) => (format!("{publish_prefix}/jobs/{id}/polar"), codec::to_postcard(state)),
         };
-        // Express: send at once rather than wait to fill a batch; Block: never drop a spike batch.
-        let put =
-            publisher_session.put(key, bytes).express(true).congestion_control(zenoh::qos::CongestionControl::Block);
-        match put.wait() {
-            Ok(()) => true,
-            Err(error) => {
-                tracing::warn!(%error, "zenoh publication");
-                false
-            }
-        }
+        outbox.send((key, bytes)).is_ok()
     }));
     // Live inputs: postcard `LiveMessage`s with the owner's token attached.
     let input_service = service.clone();

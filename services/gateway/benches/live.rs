@@ -1,0 +1,131 @@
+//! Live-job figures over zenoh on loopback, the simulation service in-process:
+//! - round trip at 1 ms pacing: the robot publishes an injection for the next step and waits for
+//!   the first spike batch that depends on it (a relay neuron that fires one step after the
+//!   injected spike), median and p99, with the late ticks of the run;
+//! - free-running throughput (ticks/s) of the N = 64 and N = 512 sequence generator with a spike
+//!   batch and a polar state published every tick and read by the robot.
+//!
+//! `cargo bench -p s2-gateway --bench live` (S2_BENCH_LIVE_S sets the paced run's length, default 60 s).
+
+use s2_client::ZenohClient;
+use s2_gateway::runner::{Runner, SimRunner};
+use s2_gateway::service::Service;
+use s2_gateway::store::Store;
+use s2_proto::live::{Live, LiveInput};
+use s2_proto::service::{Submission, Target};
+use s2_proto::{codec, Job};
+use s2_sim::seqgen::{design, SeqGenParams};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// A spike source `input` and a `relay` neuron that fires the step after each input spike.
+fn relay_job(steps: u32) -> Job {
+    codec::job_from_json(&format!(
+        r#"{{"format": 1, "name": "relay",
+            "network": {{
+              "populations": [
+                {{"name": "input", "size": 1, "model": "spike_source", "record": {{"spikes": false}}}},
+                {{"name": "relay", "size": 1, "model": "lif", "params": {{"theta": 1.0, "beta": 0.0, "alpha_exc": 0.0}}, "record": {{"spikes": true}}}}
+              ],
+              "projections": [{{"pre": "input", "post": "relay", "receptor": "exc", "connector": {{"one_to_one": {{"weight": 2}}}}}}]
+            }},
+            "stimulus": [],
+            "run": {{"steps": {steps}, "batch_steps": 1}}}}"#
+    ))
+    .expect("the relay job")
+}
+
+fn percentile(mut values: Vec<f64>, p: f64) -> f64 {
+    values.sort_by(f64::total_cmp);
+    values[((values.len() - 1) as f64 * p).round() as usize]
+}
+
+fn main() {
+    let data = std::env::temp_dir().join(format!("s2-bench-live-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&data);
+    let runtime = tokio::runtime::Runtime::new().unwrap();
+    let runners: Vec<(Arc<dyn Runner>, Vec<Target>)> = vec![(Arc::new(SimRunner), vec![Target::Sim])];
+    let service = Service::new("bench", Store::open(&data.join("live.sqlite")).unwrap(), runners);
+    service.start().unwrap();
+    let token = service.auth.local_token().unwrap().to_string();
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let config = s2_gateway::config::Config { zenoh_listen: Some(vec![endpoint.clone()]), ..Default::default() };
+    runtime.block_on(s2_gateway::start_zenoh(service.clone(), &config, &endpoint, "s2/bench")).unwrap();
+    let client = ZenohClient::connect(std::slice::from_ref(&endpoint), "s2/bench", &token).unwrap();
+
+    let seconds: u64 = std::env::var("S2_BENCH_LIVE_S").ok().and_then(|s| s.parse().ok()).unwrap_or(60);
+    let live = Live { tick_us: Some(1000), lease_ms: 2000, seqgen: None };
+    let ticks = seconds as u32 * 1000;
+    let submission =
+        Submission { target: Target::Sim, owner: String::new(), priority: 0, job: relay_job(ticks), live: Some(live) };
+    let mut job = client.start_live(&submission).unwrap();
+    let started = Instant::now();
+    let mut round_trips = Vec::new();
+    'trials: while started.elapsed() < Duration::from_secs(seconds.saturating_sub(1).max(1)) {
+        // Let the previous trial's batches go by, then send and time.
+        while job.next_batch(Duration::from_millis(0)).unwrap().is_some() {}
+        let sent = Instant::now();
+        job.send(None, LiveInput::Inject { population: "input".into(), neurons: vec![0] }).unwrap();
+        loop {
+            match job.next_batch(Duration::from_millis(500)).unwrap() {
+                Some(batch) if !batch.spikes.is_empty() => {
+                    round_trips.push(sent.elapsed().as_secs_f64() * 1e3);
+                    break;
+                }
+                Some(_) => {}
+                None => break 'trials,
+            }
+        }
+        std::thread::sleep(Duration::from_millis(7));
+    }
+    let status = job.status().unwrap();
+    let counters = status.live.clone().unwrap_or_default();
+    println!(
+        "round trip at 1 ms pacing (input published → first batch that depends on it), {} trials over {:.0} s: median {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+        round_trips.len(),
+        started.elapsed().as_secs_f64(),
+        percentile(round_trips.clone(), 0.5),
+        percentile(round_trips.clone(), 0.99),
+        percentile(round_trips, 1.0)
+    );
+    println!(
+        "  the paced run: {} ticks, {} late ticks, {} inputs applied, {} dropped, {} outputs dropped",
+        counters.step, counters.late_ticks, counters.inputs_applied, counters.inputs_dropped, counters.outputs_dropped
+    );
+    drop(job);
+
+    for nodes in [64, 512] {
+        let steps = 20_000;
+        let mut params = SeqGenParams { nodes, steps, ..SeqGenParams::default() };
+        params.control.speed_isi = 20.into();
+        let mut seqgen = design(&params).unwrap().job;
+        seqgen.run.batch_steps = 1;
+        let live = Live { tick_us: None, lease_ms: 5000, seqgen: Some(params.spec()) };
+        let submission =
+            Submission { target: Target::Sim, owner: String::new(), priority: 0, job: seqgen, live: Some(live) };
+        let job = client.start_live(&submission).unwrap();
+        let (mut batches, mut polar, mut first) = (0u64, 0u64, None);
+        let mut last_step = 0;
+        while last_step < steps {
+            if let Some(batch) = job.next_batch(Duration::from_secs(10)).unwrap() {
+                first.get_or_insert_with(Instant::now);
+                batches += 1;
+                last_step = batch.step_end;
+            } else {
+                break;
+            }
+            while job.next_polar(Duration::from_millis(0)).unwrap().is_some() {
+                polar += 1;
+            }
+        }
+        let elapsed = first.map_or(Duration::ZERO, |f| f.elapsed()).as_secs_f64();
+        println!(
+            "free-running N = {nodes} sequence generator, live output every tick: {:.0} ticks/s ({batches} batches and {polar} polar states received, {:.1} µs per tick)",
+            last_step as f64 / elapsed,
+            elapsed * 1e6 / last_step as f64
+        );
+    }
+    service.stop();
+    let _ = std::fs::remove_dir_all(&data);
+}
