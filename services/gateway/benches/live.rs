@@ -2,6 +2,8 @@
 //! - round trip at 1 ms pacing: the robot publishes an injection for the next step and waits for
 //!   the first spike batch that depends on it (a relay neuron that fires one step after the
 //!   injected spike), median and p99, with the late ticks of the run;
+//! - the baseline: a bare loop sleeping to 1 ms deadlines on the same machine, whose late ticks
+//!   are the scheduler's, not the service's;
 //! - free-running throughput (ticks/s) of the N = 64 and N = 512 sequence generator with a spike
 //!   batch and a polar state published every tick and read by the robot.
 //!
@@ -35,7 +37,29 @@ fn relay_job(steps: u32) -> Job {
     .expect("the relay job")
 }
 
+/// The machine's own pacing, the baseline of the live run's: a bare loop that sleeps to 1 ms
+/// deadlines for `ticks`; returns the ticks that started over a tick late and the worst delay.
+fn bare_pacing(ticks: u32) -> (u32, Duration) {
+    let tick = Duration::from_millis(1);
+    let start = Instant::now();
+    let (mut late, mut worst) = (0, Duration::ZERO);
+    for step in 0..ticks {
+        let due = start + tick * step;
+        let now = Instant::now();
+        if now < due {
+            std::thread::sleep(due - now);
+        } else if now - due > tick {
+            late += 1;
+            worst = worst.max(now - due);
+        }
+    }
+    (late, worst)
+}
+
 fn percentile(mut values: Vec<f64>, p: f64) -> f64 {
+    if values.is_empty() {
+        return f64::NAN;
+    }
     values.sort_by(f64::total_cmp);
     values[((values.len() - 1) as f64 * p).round() as usize]
 }
@@ -55,11 +79,18 @@ fn main() {
     let client = ZenohClient::connect(std::slice::from_ref(&endpoint), "s2/bench", &token).unwrap();
 
     let seconds: u64 = std::env::var("S2_BENCH_LIVE_S").ok().and_then(|s| s.parse().ok()).unwrap_or(60);
+    let (bare_late, bare_worst) = bare_pacing(seconds as u32 * 1000);
+    println!(
+        "baseline: a bare 1 ms sleep loop on this machine, {seconds} s: {bare_late} ticks over a tick late, worst {:.1} ms",
+        bare_worst.as_secs_f64() * 1e3
+    );
     let live = Live { tick_us: Some(1000), lease_ms: 2000, seqgen: None };
     let ticks = seconds as u32 * 1000;
     let submission =
         Submission { target: Target::Sim, owner: String::new(), priority: 0, job: relay_job(ticks), live: Some(live) };
     let mut job = client.start_live(&submission).unwrap();
+    // The job has started when its first batch arrives.
+    job.next_batch(Duration::from_secs(10)).unwrap().expect("the live job starts");
     let started = Instant::now();
     let mut round_trips = Vec::new();
     'trials: while started.elapsed() < Duration::from_secs(seconds.saturating_sub(1).max(1)) {
