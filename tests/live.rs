@@ -2,24 +2,12 @@
 //! queue behind a live job, counters, sequence gaps and late inputs.
 
 use s2_client::{JobService, ZenohClient};
-use s2_e2e::{binary, run, scratch, start_service};
+use s2_e2e::{binary, run, scratch, start_service, wait_for};
 use s2_proto::live::{Live, LiveInput};
-use s2_proto::service::{JobState, JobStatus, Submission, Target};
+use s2_proto::service::{JobState, Submission, Target};
 use s2_proto::{codec, Job};
 use std::process::Command;
 use std::time::{Duration, Instant};
-
-fn wait_for(client: &dyn JobService, id: &str, done: impl Fn(&JobStatus) -> bool) -> JobStatus {
-    let started = Instant::now();
-    loop {
-        let status = client.status(id).unwrap();
-        if done(&status) {
-            return status;
-        }
-        assert!(started.elapsed() < Duration::from_secs(60), "job {id} stuck in {:?}", status.state);
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
 
 fn wta5(steps: u32) -> Job {
     let mut job: Job = codec::job_from_json(include_str!("../examples/wta5.json")).unwrap();

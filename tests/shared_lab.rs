@@ -3,7 +3,7 @@
 //! metrics, and services joined only through a zenoh router.
 
 use s2_client::{ClientError, JobService, ZenohClient};
-use s2_e2e::{binary, run, scratch, start_service, Endpoint};
+use s2_e2e::{binary, run, scratch, start_service, wait_for, Endpoint};
 use s2_proto::service::{AdminState, ApiError, JobState, JobStatus, Submission, Target};
 use s2_proto::{codec, Job};
 use std::path::Path;
@@ -43,18 +43,6 @@ fn submit(api: &Endpoint, submission: &Submission) -> JobStatus {
     let (code, text) = call(api.request("POST", "/v1/jobs"), Some(&codec::to_json(submission)));
     assert_eq!(code, 201, "{text}");
     codec::from_json(&text).unwrap()
-}
-
-fn wait_for(client: &dyn JobService, id: &str, done: impl Fn(&JobStatus) -> bool) -> JobStatus {
-    let started = Instant::now();
-    loop {
-        let status = client.status(id).unwrap();
-        if done(&status) {
-            return status;
-        }
-        assert!(started.elapsed() < Duration::from_secs(60), "job {id} stuck in {:?}", status.state);
-        std::thread::sleep(Duration::from_millis(20));
-    }
 }
 
 /// SHA-256 hex, computed by `sha256sum` so that the test does not share the service's code.

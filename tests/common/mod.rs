@@ -147,3 +147,20 @@ pub fn start_service(binary_name: &str, data: &Path, extra: &[&str]) -> (Running
 pub fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
 }
+
+/// Poll a job's status until `done` holds (at most a minute).
+pub fn wait_for(
+    client: &dyn s2_client::JobService,
+    id: &str,
+    done: impl Fn(&s2_proto::service::JobStatus) -> bool,
+) -> s2_proto::service::JobStatus {
+    let started = std::time::Instant::now();
+    loop {
+        let status = client.status(id).unwrap();
+        if done(&status) {
+            return status;
+        }
+        assert!(started.elapsed() < Duration::from_secs(60), "job {id} stuck in {:?}", status.state);
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}

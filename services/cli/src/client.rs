@@ -6,6 +6,7 @@ use crate::run::read_job;
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
 use s2_client::{HttpClient, JobService, ZenohClient};
+use s2_gateway::service::AdminAction;
 use s2_proto::service::{JobStatus, Submission, Target};
 use s2_proto::{codec, StreamRecord};
 use std::path::PathBuf;
@@ -128,26 +129,12 @@ pub struct ResultArgs {
     service: ServiceArgs,
 }
 
-#[derive(Clone, Copy, ValueEnum)]
-pub enum AdminVerb {
-    /// Whether the queue is paused or draining and the board quarantined.
-    State,
-    /// Workers take no new jobs; running jobs finish.
-    Pause,
-    /// Undo pause and drain.
-    Resume,
-    /// Refuse new submissions; queued jobs still run.
-    Drain,
-    /// Take the board out of service (target any goes to the CPU twin).
-    Quarantine,
-    /// Put the board back in service.
-    Release,
-}
-
 #[derive(Args)]
 pub struct AdminArgs {
-    #[arg(value_enum)]
-    action: AdminVerb,
+    /// state, pause (workers take no new jobs), resume (undo pause and drain), drain (refuse new
+    /// submissions), quarantine or release the board.
+    #[arg(value_parser = clap::builder::PossibleValuesParser::new(AdminAction::ALL.map(AdminAction::name)))]
+    action: String,
     #[command(flatten)]
     service: ServiceArgs,
 }
@@ -253,8 +240,7 @@ pub fn result(args: &ResultArgs) -> Result<()> {
 }
 
 pub fn admin(args: &AdminArgs) -> Result<()> {
-    let action = args.action.to_possible_value().expect("no skipped variants");
-    let state = args.service.client(None)?.admin(action.get_name())?;
+    let state = args.service.client(None)?.admin(&args.action)?;
     say!(
         "paused {}, draining {}, board quarantined {}{} ({} of {} faults in a row)",
         state.paused,

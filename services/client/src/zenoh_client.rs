@@ -183,8 +183,8 @@ pub struct LiveJob<'a> {
     /// The sequence number of the next input sent.
     pub next_seq: u64,
     _lease: zenoh::liveliness::LivelinessToken,
-    spikes: zenoh::pubsub::Subscriber<zenoh::handlers::RingChannelHandler<zenoh::sample::Sample>>,
-    polar: zenoh::pubsub::Subscriber<zenoh::handlers::RingChannelHandler<zenoh::sample::Sample>>,
+    spikes: Ring,
+    polar: Ring,
 }
 
 /// Publications a [`LiveJob`] keeps for its owner to read. A ring: an owner that reads slowly
@@ -202,6 +202,18 @@ impl ZenohClient {
         let spikes = self.session.declare_subscriber(key("spikes")).with(ring()).wait().map_err(transport)?;
         let polar = self.session.declare_subscriber(key("polar")).with(ring()).wait().map_err(transport)?;
         Ok(LiveJob { client: self, id: status.id, next_seq: 0, _lease: lease, spikes, polar })
+    }
+}
+
+type Ring = zenoh::pubsub::Subscriber<zenoh::handlers::RingChannelHandler<zenoh::sample::Sample>>;
+
+/// The next publication of `ring` decoded, or `None` when nothing came within `timeout`.
+fn next<T: serde::de::DeserializeOwned>(ring: &Ring, timeout: Duration) -> Result<Option<T>, ClientError> {
+    match ring.recv_timeout(timeout) {
+        Ok(Some(sample)) => {
+            codec::from_postcard(&sample.payload().to_bytes()).map(Some).map_err(|e| ClientError::Decode(e.to_string()))
+        }
+        Ok(None) | Err(_) => Ok(None),
     }
 }
 
@@ -223,23 +235,12 @@ impl LiveJob<'_> {
 
     /// The next spike batch published, waiting at most `timeout`.
     pub fn next_batch(&self, timeout: Duration) -> Result<Option<SpikeBatch>, ClientError> {
-        match self.spikes.recv_timeout(timeout) {
-            Ok(Some(sample)) => codec::from_postcard(&sample.payload().to_bytes())
-                .map(Some)
-                .map_err(|e| ClientError::Decode(e.to_string())),
-            // Nothing within the timeout.
-            Ok(None) | Err(_) => Ok(None),
-        }
+        next(&self.spikes, timeout)
     }
 
     /// The next polar state published (a sequence-generator job), waiting at most `timeout`.
     pub fn next_polar(&self, timeout: Duration) -> Result<Option<PolarState>, ClientError> {
-        match self.polar.recv_timeout(timeout) {
-            Ok(Some(sample)) => codec::from_postcard(&sample.payload().to_bytes())
-                .map(Some)
-                .map_err(|e| ClientError::Decode(e.to_string())),
-            Ok(None) | Err(_) => Ok(None),
-        }
+        next(&self.polar, timeout)
     }
 
     pub fn status(&self) -> Result<JobStatus, ClientError> {

@@ -211,6 +211,8 @@ pub struct Service {
     max_live: Option<Duration>,
     /// Live jobs run since the service started (their counters outlive the run).
     lives: Mutex<HashMap<String, Arc<LiveLink>>>,
+    /// Jobs whose owner's lease token is present — also before the job starts running.
+    lease_tokens: Mutex<std::collections::HashSet<String>>,
     pub metrics: Metrics,
     tap: std::sync::OnceLock<Tap>,
 }
@@ -246,6 +248,7 @@ impl Service {
             quarantine_after: settings.quarantine_after.max(1),
             max_live: settings.max_live,
             lives: Mutex::new(HashMap::new()),
+            lease_tokens: Mutex::new(std::collections::HashSet::new()),
             metrics: Metrics::default(),
             tap: std::sync::OnceLock::new(),
         })
@@ -286,6 +289,12 @@ impl Service {
 
     /// The lease token of live job `id` appeared or went away.
     pub fn lease_token(&self, id: &str, present: bool) {
+        let mut tokens = self.lease_tokens.lock().unwrap();
+        if present {
+            tokens.insert(id.to_string());
+        } else {
+            tokens.remove(id);
+        }
         if let Some(link) = self.lives.lock().unwrap().get(id) {
             link.token(present);
         }
@@ -617,6 +626,8 @@ impl Service {
         let link = claimed.live.as_ref().map(|live| {
             let owner = self.store.status(&id).ok().flatten().map(|s| s.owner).unwrap_or_default();
             let link = Arc::new(LiveLink::new(&owner, live));
+            let tokens = self.lease_tokens.lock().unwrap();
+            link.token(tokens.contains(&id));
             self.lives.lock().unwrap().insert(id.clone(), link.clone());
             link
         });
