@@ -784,6 +784,10 @@ impl Progress for Report<'_> {
         }
     }
 
+    fn live_status(&mut self) {
+        self.service.job_changed(self.id);
+    }
+
     fn polar(&mut self, state: &PolarState) {
         if let Some(tap) = self.service.tap.get() {
             if !tap(Event::Polar(self.id, state)) {
