@@ -148,8 +148,18 @@ pub struct QueueArgs {
 fn describe(s: &JobStatus) -> String {
     let reason =
         s.reason.as_deref().map(|r| format!(" ({r}: {})", s.message.as_deref().unwrap_or(""))).unwrap_or_default();
+    let live = s
+        .live
+        .as_ref()
+        .map(|c| {
+            format!(
+                "  [live: step {}, {} inputs applied, {} dropped, {} gaps, {} late ticks, {} outputs dropped]",
+                c.step, c.inputs_applied, c.inputs_dropped, c.input_gaps, c.late_ticks, c.outputs_dropped
+            )
+        })
+        .unwrap_or_default();
     format!(
-        "{}  {:<9} {:<5} {} steps, {} batches, attempt {}  {}{reason}",
+        "{}  {:<9} {:<5} {} steps, {} batches, attempt {}  {}{reason}{live}",
         s.id,
         s.state.name(),
         s.target.name(),
