@@ -8,6 +8,7 @@ use crate::image::{self, Body, ImageError, NeuronRecord, PeImage, Program, Recor
 use s2_proto::model::{self, Membrane, DELAY_SLOTS};
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
+use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 const DRAM_PAGE: u64 = 1 << 16;
@@ -51,6 +52,26 @@ pub struct Progress {
     pub ticks: AtomicU32,
     pub deadline_misses: AtomicU32,
     pub stop: AtomicBool,
+}
+
+/// What the host asks of a live run (kept by the board across runs until a reset).
+#[derive(Debug, Default)]
+pub struct Live {
+    /// Spikes to inject: (tick, routing key of a source PE, neuron of that PE).
+    pub injections: Vec<(u32, u32, u8)>,
+    /// Source PEs whose programs stop: (from tick, routing key).
+    pub silenced: Vec<(u32, u32)>,
+    /// Where each tick's spikes of recording PEs go.
+    pub output: Option<std::net::SocketAddr>,
+    /// The tick whose injections the run has taken (None before the first).
+    pub current: Option<u32>,
+}
+
+impl Live {
+    /// Whether an input for `tick` still reaches the run.
+    pub fn in_time(&self, tick: u32) -> bool {
+        self.current.map_or(true, |current| tick > current)
+    }
 }
 
 impl Chip {
@@ -116,7 +137,12 @@ impl Chip {
 
     /// Start every active PE from its SRAM image and run the ticks its timer region asks for.
     /// `tick_period` paces ticks to wall-clock time (None: free-running).
-    pub fn run(&mut self, tick_period: Option<Duration>, progress: &Progress) -> Result<(), ChipError> {
+    pub fn run(
+        &mut self,
+        tick_period: Option<Duration>,
+        progress: &Progress,
+        live: &Mutex<Live>,
+    ) -> Result<(), ChipError> {
         let mut pes: Vec<PeRuntime> = Vec::new();
         let mut index_of = vec![usize::MAX; PES_TOTAL];
         for pe in (0..PES_USER).filter(|&p| self.active[p]) {
@@ -135,18 +161,59 @@ impl Chip {
                 }
             }
         }
+        let by_key: std::collections::HashMap<u32, usize> =
+            pes.iter().enumerate().map(|(k, p)| (p.image.routing_key, k)).collect();
+        // Live output leaves from a socket of its own, never the protocol's.
+        let output = std::net::UdpSocket::bind("0.0.0.0:0").ok();
         let started = Instant::now();
         let mut fired: Vec<Vec<u8>> = vec![Vec::new(); pes.len()];
         for step in 0..steps.unwrap_or(0) {
             if progress.stop.load(Ordering::Relaxed) {
                 break;
             }
+            let send_to = {
+                let mut live = live.lock().unwrap();
+                for &(from, key) in &live.silenced {
+                    if let Some(&k) = by_key.get(&key) {
+                        pes[k].silenced_from = pes[k].silenced_from.min(from);
+                    }
+                }
+                live.silenced.clear();
+                live.current = Some(step);
+                live.injections.retain(|&(tick, key, neuron)| {
+                    if tick == step {
+                        if let Some(&k) = by_key.get(&key) {
+                            pes[k].injected.push(neuron);
+                        }
+                    }
+                    tick > step
+                });
+                live.output
+            };
             for (pe, out) in pes.iter_mut().zip(&mut fired) {
                 out.clear();
                 pe.tick(step, out);
             }
             for (pe, out) in pes.iter().zip(&fired) {
                 pe.record(step, out, self)?;
+            }
+            if let (Some(addr), Some(socket)) = (send_to, &output) {
+                let recorded: Vec<(u32, Vec<u8>)> = pes
+                    .iter()
+                    .zip(&fired)
+                    .filter(|(pe, _)| pe.image.recording.spikes)
+                    .map(|(pe, out)| (pe.image.routing_key, out.clone()))
+                    .collect();
+                for payload in crate::protocol::live_spikes_payloads(&recorded) {
+                    let datagram = crate::protocol::Datagram {
+                        opcode: crate::protocol::Opcode::LiveSpikes,
+                        seq: step,
+                        response: false,
+                        payload,
+                    };
+                    // Lost live output is the host's to notice (tick numbers); DRAM keeps the truth.
+                    let _ = socket.send_to(&datagram.encode(), addr);
+                }
             }
             for (source, out) in fired.iter().enumerate() {
                 if out.is_empty() {
@@ -184,6 +251,10 @@ struct PeRuntime {
     /// Next stored spike of each stored program.
     cursors: Vec<usize>,
     seen: Vec<u32>,
+    /// Live runs: a source PE's programs are silent from this tick on.
+    silenced_from: u32,
+    /// Live runs: neurons injected for the coming tick.
+    injected: Vec<u8>,
 }
 
 impl PeRuntime {
@@ -206,6 +277,8 @@ impl PeRuntime {
             broadcast: [[0; DELAY_SLOTS]; 3],
             cursors: vec![0; programs],
             seen: vec![u32::MAX; n],
+            silenced_from: u32::MAX,
+            injected: Vec::new(),
         }
     }
 
@@ -236,7 +309,13 @@ impl PeRuntime {
                 self.broadcast.iter_mut().for_each(|b| b[slot] = 0);
             }
             Body::Sources { programs } => {
-                for (program, cursor) in programs.iter().zip(&mut self.cursors) {
+                for neuron in std::mem::take(&mut self.injected) {
+                    if (neuron as usize) < n {
+                        fire(&mut self.seen, out, neuron, step);
+                    }
+                }
+                let silent = step >= self.silenced_from;
+                for (program, cursor) in programs.iter().zip(&mut self.cursors).filter(|_| !silent) {
                     match program {
                         Program::Stored(spikes) => {
                             while let Some(&packed) = spikes.get(*cursor) {

@@ -4,9 +4,10 @@
 
 use crate::image::{self, Recording};
 use crate::mapper::{map, MapError, MapOptions, Mapping};
-use crate::protocol::{crc32, RunState};
+use crate::protocol::{crc32, parse_live_spikes, Datagram, Opcode, RunState};
 use crate::transceiver::{BoardError, Transceiver, TransferStats};
 use s2_proto::{Job, PopulationCount, RunResult, RunSummary, SpikeBatch, SpikeEvent, VoltageTrace, FORMAT_VERSION};
+use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -220,4 +221,56 @@ pub fn run_job(
     }
     let times = PhaseTimes { map: mapped - started, load: loaded - mapped, run, read: read_done - ran };
     Ok((result, BoardRun { times, pes: mapping.images.len(), bytes_loaded, deadline_misses, transfer: board.stats }))
+}
+
+/// The host's end of a live run's output: each tick's spikes as the board sends them (like
+/// SpiNNaker's live packet gatherer). UDP: a lost datagram loses (part of) a tick, which shows
+/// as a tick never completed; DRAM still records everything.
+pub struct LiveReceiver {
+    socket: std::net::UdpSocket,
+    /// Parts of ticks not yet closed by their last datagram.
+    partial: BTreeMap<u32, Vec<(u32, Vec<u8>)>>,
+}
+
+impl LiveReceiver {
+    /// Bind a socket beside the transceiver's and register it with the board.
+    pub fn register(board: &mut Transceiver) -> Result<LiveReceiver, HostError> {
+        let ip = board.local_ip().unwrap_or(std::net::IpAddr::V4(std::net::Ipv4Addr::LOCALHOST));
+        let socket = std::net::UdpSocket::bind((ip, 0)).map_err(BoardError::from)?;
+        board.live_output(socket.local_addr().map_err(BoardError::from)?.port())?;
+        Ok(LiveReceiver { socket, partial: BTreeMap::new() })
+    }
+
+    /// The next complete tick: (tick, spikes as (routing key, neurons)), or `None` when nothing
+    /// completes within `timeout`.
+    pub fn next_tick(&mut self, timeout: Duration) -> Result<Option<(u32, Vec<(u32, Vec<u8>)>)>, HostError> {
+        let deadline = std::time::Instant::now() + timeout;
+        let mut buffer = [0u8; 2048];
+        loop {
+            let left = deadline.saturating_duration_since(std::time::Instant::now());
+            if left.is_zero() {
+                return Ok(None);
+            }
+            self.socket.set_read_timeout(Some(left)).map_err(BoardError::from)?;
+            let n = match self.socket.recv(&mut buffer) {
+                Ok(n) => n,
+                Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => {
+                    return Ok(None)
+                }
+                Err(e) => return Err(BoardError::from(e).into()),
+            };
+            let Ok(datagram) = Datagram::decode(&buffer[..n]) else { continue };
+            let Some((last, entries)) =
+                (datagram.opcode == Opcode::LiveSpikes).then(|| parse_live_spikes(&datagram.payload)).flatten()
+            else {
+                continue;
+            };
+            let tick = datagram.seq;
+            self.partial.entry(tick).or_default().extend(entries);
+            if last {
+                let spikes = self.partial.remove(&tick).unwrap_or_default();
+                return Ok(Some((tick, spikes)));
+            }
+        }
+    }
 }

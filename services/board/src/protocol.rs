@@ -24,14 +24,25 @@ pub enum Opcode {
     Status = 8,
     Stop = 9,
     Reset = 10,
+    /// Live runs: send each tick's spikes of recording PEs to the sender's address, this port.
+    LiveOutput = 11,
+    /// Live runs: source neurons of one PE fire at a future tick.
+    Inject = 12,
+    /// Live runs: a source PE's programs stop from a future tick on.
+    Silence = 13,
+    /// Board → host, unrequested: one tick's spikes (several datagrams for a busy tick).
+    LiveSpikes = 14,
 }
 
 impl Opcode {
     fn from(code: u8) -> Option<Opcode> {
         use Opcode::*;
-        [ChipInfo, WriteSram, ReadSram, WriteDram, ReadDram, SetActive, Start, Status, Stop, Reset]
-            .into_iter()
-            .find(|o| *o as u8 == code)
+        [
+            ChipInfo, WriteSram, ReadSram, WriteDram, ReadDram, SetActive, Start, Status, Stop, Reset, LiveOutput,
+            Inject, Silence, LiveSpikes,
+        ]
+        .into_iter()
+        .find(|o| *o as u8 == code)
     }
 }
 
@@ -163,6 +174,43 @@ impl Fields<'_> {
     pub fn rest(&mut self) -> &[u8] {
         std::mem::take(&mut self.0)
     }
+}
+
+/// Flag of the last `LiveSpikes` datagram of a tick.
+pub const LAST_OF_TICK: u8 = 1;
+
+/// One tick's spikes as `LiveSpikes` payloads: a flags byte, then (routing key u32, count u16,
+/// neurons u8 × count) per PE that fired, split to fit [`MAX_PAYLOAD`].
+pub fn live_spikes_payloads(spikes: &[(u32, Vec<u8>)]) -> Vec<Vec<u8>> {
+    let mut payloads = vec![vec![0u8]];
+    for (key, neurons) in spikes.iter().filter(|(_, n)| !n.is_empty()) {
+        for chunk in neurons.chunks(MAX_PAYLOAD - 8) {
+            if payloads.last().unwrap().len() + 6 + chunk.len() > MAX_PAYLOAD {
+                payloads.push(vec![0u8]);
+            }
+            let payload = payloads.last_mut().unwrap();
+            payload.extend_from_slice(&key.to_le_bytes());
+            payload.extend_from_slice(&(chunk.len() as u16).to_le_bytes());
+            payload.extend_from_slice(chunk);
+        }
+    }
+    payloads.last_mut().unwrap()[0] = LAST_OF_TICK;
+    payloads
+}
+
+/// The entries of a `LiveSpikes` payload, and whether it closes its tick.
+pub fn parse_live_spikes(payload: &[u8]) -> Option<(bool, Vec<(u32, Vec<u8>)>)> {
+    let mut f = Fields(payload);
+    let last = f.u8()? & LAST_OF_TICK != 0;
+    let mut entries = Vec::new();
+    while !f.0.is_empty() {
+        let key = f.u32()?;
+        let count = f.u16()? as usize;
+        let neurons = f.0.get(..count)?.to_vec();
+        f.0 = &f.0[count..];
+        entries.push((key, neurons));
+    }
+    Some((last, entries))
 }
 
 /// What the chip reports about itself.

@@ -3,7 +3,7 @@
 //! datagrams; stop answering; reboot and lose its memory) so that tests can prove the host copes.
 
 use crate::chip::{DRAM_BYTES, PES_TOTAL, PES_USER, SRAM_BYTES_PER_PE};
-use crate::emulator::{Chip, Progress};
+use crate::emulator::{Chip, Live, Progress};
 use crate::protocol::{Code, Datagram, Fields, Opcode, RunState, Status};
 use s2_proto::model::mix64;
 use std::collections::{HashMap, VecDeque};
@@ -87,6 +87,7 @@ pub fn spawn(bind: SocketAddr, faults: Faults) -> std::io::Result<EmulatorHandle
 struct Board {
     chip: Arc<Mutex<Chip>>,
     progress: Arc<Progress>,
+    live: Arc<Mutex<Live>>,
     status: Arc<Mutex<Status>>,
     run: Option<JoinHandle<()>>,
 }
@@ -96,6 +97,7 @@ impl Board {
         Board {
             chip: Arc::new(Mutex::new(Chip::default())),
             progress: Arc::new(Progress::default()),
+            live: Arc::new(Mutex::new(Live::default())),
             status: Arc::new(Mutex::new(Status {
                 state: RunState::Idle,
                 ticks: 0,
@@ -229,7 +231,7 @@ impl Server {
         let response = match self.answered.get(&key) {
             Some(cached) => cached.clone(),
             None => {
-                let (code, payload) = self.execute(&request);
+                let (code, payload) = self.execute(&request, peer);
                 let mut body = vec![code as u8];
                 body.extend_from_slice(&payload);
                 let response =
@@ -248,7 +250,7 @@ impl Server {
         }
     }
 
-    fn execute(&mut self, request: &Datagram) -> (Code, Vec<u8>) {
+    fn execute(&mut self, request: &Datagram, peer: SocketAddr) -> (Code, Vec<u8>) {
         let mut f = Fields(&request.payload);
         let malformed = || (Code::Malformed, b"payload too short".to_vec());
         let refused = |e: &dyn std::fmt::Display| (Code::Refused, e.to_string().into_bytes());
@@ -321,11 +323,16 @@ impl Server {
                 self.board.progress = Arc::new(Progress::default());
                 *self.board.status.lock().unwrap() =
                     Status { state: RunState::Running, ticks: 0, deadline_misses: 0, error: String::new() };
-                let (chip, progress, status) =
-                    (self.board.chip.clone(), self.board.progress.clone(), self.board.status.clone());
+                self.board.live.lock().unwrap().current = None;
+                let (chip, progress, status, live) = (
+                    self.board.chip.clone(),
+                    self.board.progress.clone(),
+                    self.board.status.clone(),
+                    self.board.live.clone(),
+                );
                 let period = (period_us > 0).then(|| Duration::from_micros(period_us as u64));
                 self.board.run = Some(std::thread::spawn(move || {
-                    let outcome = chip.lock().unwrap().run(period, &progress);
+                    let outcome = chip.lock().unwrap().run(period, &progress, &live);
                     let mut s = status.lock().unwrap();
                     s.ticks = progress.ticks.load(Ordering::SeqCst);
                     s.deadline_misses = progress.deadline_misses.load(Ordering::SeqCst);
@@ -356,6 +363,30 @@ impl Server {
                 self.board = Board::new();
                 (Code::Ok, Vec::new())
             }
+            Opcode::LiveOutput => {
+                let Some(port) = f.u16() else { return malformed() };
+                self.board.live.lock().unwrap().output = (port != 0).then(|| SocketAddr::new(peer.ip(), port));
+                (Code::Ok, Vec::new())
+            }
+            Opcode::Inject | Opcode::Silence => {
+                let (Some(tick), Some(key)) = (f.u32(), f.u32()) else { return malformed() };
+                let mut live = self.board.live.lock().unwrap();
+                if !live.in_time(tick) {
+                    return refused(&format!("late: tick {tick} has already started"));
+                }
+                if request.opcode == Opcode::Silence {
+                    live.silenced.push((tick, key));
+                } else {
+                    let Some(count) = f.u16() else { return malformed() };
+                    let neurons = f.rest();
+                    if neurons.len() != count as usize {
+                        return malformed();
+                    }
+                    live.injections.extend(neurons.iter().map(|&n| (tick, key, n)));
+                }
+                (Code::Ok, Vec::new())
+            }
+            Opcode::LiveSpikes => malformed(),
         }
     }
 }

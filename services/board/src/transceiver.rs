@@ -269,6 +269,33 @@ impl Transceiver {
         self.one(Opcode::Stop, Vec::new()).map(drop)
     }
 
+    /// Live runs: have each tick's spikes sent to this host's `port` (0: stop).
+    pub fn live_output(&mut self, port: u16) -> Result<(), BoardError> {
+        self.one(Opcode::LiveOutput, port.to_le_bytes().to_vec()).map(drop)
+    }
+
+    /// Live runs: `neurons` of the source PE with routing key `key` fire at `tick`, which must
+    /// not have started (else `Refused`).
+    pub fn inject(&mut self, tick: u32, key: u32, neurons: &[u8]) -> Result<(), BoardError> {
+        let mut payload = Vec::with_capacity(10 + neurons.len());
+        payload.extend_from_slice(&tick.to_le_bytes());
+        payload.extend_from_slice(&key.to_le_bytes());
+        payload.extend_from_slice(&(neurons.len() as u16).to_le_bytes());
+        payload.extend_from_slice(neurons);
+        self.one(Opcode::Inject, payload).map(drop)
+    }
+
+    /// Live runs: the source PE with routing key `key` runs its programs only before `tick`.
+    pub fn silence(&mut self, tick: u32, key: u32) -> Result<(), BoardError> {
+        let payload = [tick.to_le_bytes(), key.to_le_bytes()].concat();
+        self.one(Opcode::Silence, payload).map(drop)
+    }
+
+    /// The local address of the protocol socket (its IP is where the board sends live output).
+    pub fn local_ip(&self) -> Option<std::net::IpAddr> {
+        self.socket.local_addr().ok().map(|a| a.ip())
+    }
+
     /// Clear the chip's memory and state.
     pub fn reset(&mut self) -> Result<(), BoardError> {
         self.one(Opcode::Reset, Vec::new()).map(drop)
