@@ -70,7 +70,7 @@ pub struct Live {
 impl Live {
     /// Whether an input for `tick` still reaches the run.
     pub fn in_time(&self, tick: u32) -> bool {
-        self.current.map_or(true, |current| tick > current)
+        !matches!(self.current, Some(current) if tick <= current)
     }
 }
 

@@ -229,8 +229,11 @@ pub fn run_job(
 pub struct LiveReceiver {
     socket: std::net::UdpSocket,
     /// Parts of ticks not yet closed by their last datagram.
-    partial: BTreeMap<u32, Vec<(u32, Vec<u8>)>>,
+    partial: BTreeMap<u32, PeSpikes>,
 }
+
+/// One tick's spikes: (routing key of a PE, its neurons that fired).
+pub type PeSpikes = Vec<(u32, Vec<u8>)>;
 
 impl LiveReceiver {
     /// Bind a socket beside the transceiver's and register it with the board.
@@ -243,7 +246,7 @@ impl LiveReceiver {
 
     /// The next complete tick: (tick, spikes as (routing key, neurons)), or `None` when nothing
     /// completes within `timeout`.
-    pub fn next_tick(&mut self, timeout: Duration) -> Result<Option<(u32, Vec<(u32, Vec<u8>)>)>, HostError> {
+    pub fn next_tick(&mut self, timeout: Duration) -> Result<Option<(u32, PeSpikes)>, HostError> {
         let deadline = std::time::Instant::now() + timeout;
         let mut buffer = [0u8; 2048];
         loop {
