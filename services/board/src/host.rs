@@ -4,7 +4,7 @@
 
 use crate::image::{self, Recording};
 use crate::mapper::{map, MapError, MapOptions, Mapping};
-use crate::protocol::{crc32, parse_live_spikes, Datagram, Opcode, RunState};
+use crate::protocol::{crc32, parse_live_spikes, Datagram, Opcode, PeSpikes, RunState};
 use crate::transceiver::{BoardError, Transceiver, TransferStats};
 use s2_proto::{Job, PopulationCount, RunResult, RunSummary, SpikeBatch, SpikeEvent, VoltageTrace, FORMAT_VERSION};
 use std::collections::BTreeMap;
@@ -231,9 +231,6 @@ pub struct LiveReceiver {
     /// Parts of ticks not yet closed by their last datagram.
     partial: BTreeMap<u32, PeSpikes>,
 }
-
-/// One tick's spikes: (routing key of a PE, its neurons that fired).
-pub type PeSpikes = Vec<(u32, Vec<u8>)>;
 
 impl LiveReceiver {
     /// Bind a socket beside the transceiver's and register it with the board.

@@ -176,6 +176,9 @@ impl Fields<'_> {
     }
 }
 
+/// One tick's spikes: (routing key of a PE, its neurons that fired).
+pub type PeSpikes = Vec<(u32, Vec<u8>)>;
+
 /// Flag of the last `LiveSpikes` datagram of a tick.
 pub const LAST_OF_TICK: u8 = 1;
 
@@ -199,7 +202,7 @@ pub fn live_spikes_payloads(spikes: &[(u32, Vec<u8>)]) -> Vec<Vec<u8>> {
 }
 
 /// The entries of a `LiveSpikes` payload, and whether it closes its tick.
-pub fn parse_live_spikes(payload: &[u8]) -> Option<(bool, Vec<(u32, Vec<u8>)>)> {
+pub fn parse_live_spikes(payload: &[u8]) -> Option<(bool, PeSpikes)> {
     let mut f = Fields(payload);
     let last = f.u8()? & LAST_OF_TICK != 0;
     let mut entries = Vec::new();
