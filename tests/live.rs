@@ -84,3 +84,41 @@ fn a_lost_lease_ends_the_live_job_and_the_queued_job_starts() {
     assert!(stored.iter().enumerate().all(|(k, b)| b.seq == k as u64));
     assert_eq!(stored.last().unwrap().step_end, ended.live.as_ref().map_or(0, |c| c.step));
 }
+
+#[test]
+fn board_and_sim_live_runs_given_the_same_timed_inputs_produce_identical_spikes() {
+    use s2_proto::live::{SeqGenControl, SeqGenDirection};
+    use s2_sim::seqgen::{design, names, SeqGenParams};
+    let dir = scratch("live_board_sim");
+    let (gw_port, sim_port) = (s2_e2e::free_port(), s2_e2e::free_port());
+    let (gw_endpoint, sim_endpoint) = (format!("tcp/127.0.0.1:{gw_port}"), format!("tcp/127.0.0.1:{sim_port}"));
+    let (_gateway, gateway) = start_service("s2-gateway", &dir.join("gw"), &["--zenoh-listen", &gw_endpoint]);
+    let (_sim, sim) = start_service("s2-sim", &dir.join("sim"), &["--zenoh-listen", &sim_endpoint]);
+    let params = SeqGenParams { nodes: 16, steps: 2500, ..SeqGenParams::default() };
+    let mut job = design(&params).unwrap().job;
+    job.run.batch_steps = 10;
+    let live = Live { tick_us: Some(1000), lease_ms: 3000, seqgen: Some(params.spec()) };
+    let run_on = |endpoint: &str, prefix: &str, token: &str, target: Target| {
+        let client = ZenohClient::connect(&[endpoint.to_string()], prefix, token).unwrap();
+        let submission =
+            Submission { target, owner: String::new(), priority: 0, job: job.clone(), live: Some(live.clone()) };
+        let mut run = client.start_live(&submission).unwrap();
+        assert!(run.next_batch(Duration::from_secs(20)).unwrap().is_some(), "{prefix}: the live job runs");
+        // The same timed inputs, well ahead of their steps.
+        let reverse = SeqGenControl { direction: Some(SeqGenDirection::Descending), ..SeqGenControl::default() };
+        run.send(Some(1200), LiveInput::SeqGen(reverse)).unwrap();
+        run.send(Some(1900), LiveInput::Inject { population: names::KICK.into(), neurons: vec![7] }).unwrap();
+        let ended = wait_for(&client, &run.id, |s| s.state.is_terminal());
+        assert_eq!(ended.state, JobState::Completed, "{prefix}: {ended:?}");
+        let counters = ended.live.clone().unwrap();
+        assert_eq!((counters.inputs_applied, counters.inputs_dropped), (3, 0), "{prefix}: {counters:?}");
+        assert_eq!(counters.outputs_dropped, 0, "{prefix}: {counters:?}");
+        client.batches(&run.id, 0).unwrap()
+    };
+    let on_board = run_on(&gw_endpoint, "s2/gateway", &gateway.token, Target::Board);
+    let on_sim = run_on(&sim_endpoint, "s2/sim", &sim.token, Target::Sim);
+    assert_eq!((on_board.len(), on_sim.len()), (250, 250));
+    if let Some(k) = (0..250).find(|&k| on_board[k] != on_sim[k]) {
+        panic!("board and CPU twin differ from batch {k}:\nboard {:?}\nsim   {:?}", on_board[k], on_sim[k]);
+    }
+}

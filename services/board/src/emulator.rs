@@ -65,6 +65,9 @@ pub struct Live {
     pub output: Option<std::net::SocketAddr>,
     /// The tick whose injections the run has taken (None before the first).
     pub current: Option<u32>,
+    /// The last tick the host lets the chip run (None: no limit). A host that injects spikes
+    /// it makes itself grants ticks only as far as it has sent them, so none arrives late.
+    pub granted: Option<u32>,
 }
 
 impl Live {
@@ -170,6 +173,18 @@ impl Chip {
         for step in 0..steps.unwrap_or(0) {
             if progress.stop.load(Ordering::Relaxed) {
                 break;
+            }
+            // Wait for the host's grant (counted as a deadline miss when it holds up a tick).
+            let mut held = false;
+            while live.lock().unwrap().granted.is_some_and(|g| step > g) {
+                if progress.stop.load(Ordering::Relaxed) {
+                    return Ok(());
+                }
+                held = true;
+                std::thread::sleep(Duration::from_micros(50));
+            }
+            if held && tick_period.is_some() {
+                progress.deadline_misses.fetch_add(1, Ordering::Relaxed);
             }
             let send_to = {
                 let mut live = live.lock().unwrap();

@@ -32,6 +32,8 @@ pub enum Opcode {
     Silence = 13,
     /// Board → host, unrequested: one tick's spikes (several datagrams for a busy tick).
     LiveSpikes = 14,
+    /// Live runs: the chip may run ticks up to this one, and waits there for more.
+    Grant = 15,
 }
 
 impl Opcode {
@@ -39,7 +41,7 @@ impl Opcode {
         use Opcode::*;
         [
             ChipInfo, WriteSram, ReadSram, WriteDram, ReadDram, SetActive, Start, Status, Stop, Reset, LiveOutput,
-            Inject, Silence, LiveSpikes,
+            Inject, Silence, LiveSpikes, Grant,
         ]
         .into_iter()
         .find(|o| *o as u8 == code)
@@ -291,5 +293,31 @@ mod tests {
         assert_eq!(Datagram::decode(&bytes[..10]), Err(WireError::Short(10)));
         let status = Status { state: RunState::Failed, ticks: 9, deadline_misses: 2, error: "PE 3: bad image".into() };
         assert_eq!(Status::decode(&status.encode()), Some(status));
+    }
+
+    #[test]
+    fn every_opcode_decodes_to_itself() {
+        for code in 1..=15u8 {
+            assert_eq!(Opcode::from(code).map(|o| o as u8), Some(code), "opcode {code}");
+        }
+        assert_eq!(Opcode::from(16), None);
+    }
+
+    #[test]
+    fn live_spikes_round_trip_and_split_busy_ticks() {
+        // Six PEs of 250 neurons that all fire: more than one datagram holds.
+        let mut spikes: PeSpikes = (1..=6u32).map(|k| (k << 8, (0..250).collect())).collect();
+        spikes.insert(1, (0x7700, vec![]));
+        let one = live_spikes_payloads(&spikes);
+        assert!(one.len() > 1);
+        let mut seen = Vec::new();
+        for (k, payload) in one.iter().enumerate() {
+            assert!(payload.len() <= MAX_PAYLOAD);
+            let (last, entries) = parse_live_spikes(payload).unwrap();
+            assert_eq!(last, k + 1 == one.len());
+            seen.extend(entries);
+        }
+        spikes.remove(1);
+        assert_eq!(seen, spikes, "every PE that fired, none that did not");
     }
 }

@@ -323,6 +323,7 @@ impl Server {
                 self.board.progress = Arc::new(Progress::default());
                 *self.board.status.lock().unwrap() =
                     Status { state: RunState::Running, ticks: 0, deadline_misses: 0, error: String::new() };
+                // A grant made before the start holds from the first tick (a reset clears it).
                 self.board.live.lock().unwrap().current = None;
                 let (chip, progress, status, live) = (
                     self.board.chip.clone(),
@@ -384,6 +385,12 @@ impl Server {
                     }
                     live.injections.extend(neurons.iter().map(|&n| (tick, key, n)));
                 }
+                (Code::Ok, Vec::new())
+            }
+            Opcode::Grant => {
+                let Some(tick) = f.u32() else { return malformed() };
+                let mut live = self.board.live.lock().unwrap();
+                live.granted = Some(live.granted.map_or(tick, |g| g.max(tick)));
                 (Code::Ok, Vec::new())
             }
             Opcode::LiveSpikes => malformed(),

@@ -291,6 +291,11 @@ impl Transceiver {
         self.one(Opcode::Silence, payload).map(drop)
     }
 
+    /// Live runs: let the chip run up to `tick` (and no further until the next grant).
+    pub fn grant(&mut self, tick: u32) -> Result<(), BoardError> {
+        self.one(Opcode::Grant, tick.to_le_bytes().to_vec()).map(drop)
+    }
+
     /// The local address of the protocol socket (its IP is where the board sends live output).
     pub fn local_ip(&self) -> Option<std::net::IpAddr> {
         self.socket.local_addr().ok().map(|a| a.ip())

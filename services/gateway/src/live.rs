@@ -3,6 +3,7 @@
 //! and decodes the sequence generator's polar state after each batch.
 
 use crate::runner::Progress;
+use s2_board::transceiver::{BoardError, Transceiver};
 use s2_proto::live::{check, Applied, EngineInput, Live, LiveCounters, LiveInput, LiveMessage};
 use s2_proto::{Job, Limits, SpikeBatch};
 use s2_sim::seqgen::{LiveControl, PolarDecoder};
@@ -210,13 +211,218 @@ impl Observer for LiveRun<'_> {
     }
 
     fn keep_going(&mut self) -> bool {
-        self.stop = if self.progress.cancelled() {
-            Some(Stop::Cancelled)
-        } else if let Some(silent) = self.link.silent_for() {
-            Some(Stop::LeaseExpired(silent))
-        } else {
-            self.cap.filter(|cap| self.started.elapsed() > *cap).map(Stop::TimeCap)
-        };
+        self.stop = stop_reason(self.progress, self.link, self.started, self.cap);
         self.stop.is_none()
+    }
+}
+
+/// Whether a live run started at `started` must stop now, and why.
+pub fn stop_reason(progress: &dyn Progress, link: &LiveLink, started: Instant, cap: Option<Duration>) -> Option<Stop> {
+    if progress.cancelled() {
+        Some(Stop::Cancelled)
+    } else if let Some(silent) = link.silent_for() {
+        Some(Stop::LeaseExpired(silent))
+    } else {
+        cap.filter(|cap| started.elapsed() > *cap).map(Stop::TimeCap)
+    }
+}
+
+/// Ticks beyond the last streamed one that the host grants the chip, having sent everything due
+/// up to there (the spikes of replaced generators): the chip waits at the grant rather than run
+/// ahead of its inputs. An input "for the next step" lands just beyond the grant.
+const GRANT_LEAD: u32 = 10;
+
+/// A live run on the board: the chip runs paced; inputs become injections and silences sent
+/// ahead of its ticks; each tick's spikes stream back into batches and polar states. The result
+/// is read from DRAM afterwards, so a lost live datagram costs a late batch, not a wrong result.
+pub struct BoardLive<'a> {
+    pub job: &'a Job,
+    pub mapping: &'a s2_board::mapper::Mapping,
+    pub link: &'a LiveLink,
+    pub control: Option<LiveControl>,
+    pub cap: Option<Duration>,
+}
+
+/// A replaced source population: the host's own generator for it and the next step it produces.
+struct HostSource {
+    generator: s2_sim::SourceGenerator,
+    next: u32,
+}
+
+impl BoardLive<'_> {
+    /// The (routing key, first neuron, end) of each PE of population `p`.
+    fn slices(&self, p: usize) -> Vec<(u32, u32, u32)> {
+        self.mapping
+            .slices
+            .iter()
+            .zip(&self.mapping.images)
+            .filter(|(s, _)| s.population == p)
+            .map(|(s, image)| (image.routing_key, s.start, s.end))
+            .collect()
+    }
+
+    /// Inject `neurons` of population `p` at `tick`, split by PE; false if the board refused.
+    fn inject(&self, board: &mut Transceiver, p: usize, tick: u32, neurons: &[u32]) -> Result<bool, BoardError> {
+        for (key, start, end) in self.slices(p) {
+            let local: Vec<u8> =
+                neurons.iter().filter(|n| (start..end).contains(n)).map(|n| (n - start) as u8).collect();
+            if local.is_empty() {
+                continue;
+            }
+            match board.inject(tick, key, &local) {
+                Ok(()) => {}
+                Err(BoardError::Refused { .. }) => return Ok(false),
+                Err(e) => return Err(e),
+            }
+        }
+        Ok(true)
+    }
+
+    /// Run until the last tick, a stop, or a fault. `stop` is asked between ticks.
+    pub fn run(
+        &mut self,
+        board: &mut Transceiver,
+        tick: Duration,
+        progress: &mut dyn Progress,
+        stop: &mut dyn FnMut(&mut dyn Progress) -> Option<Stop>,
+    ) -> Result<Option<Stop>, s2_board::host::HostError> {
+        let job = self.job;
+        let steps = self.mapping.steps;
+        let mut receiver = s2_board::host::LiveReceiver::register(board)?;
+        let mut decoder = self.control.as_ref().map(|c| c.decoder(job));
+        let mut sources: std::collections::HashMap<usize, HostSource> = std::collections::HashMap::new();
+        let batch_steps = job.run.batch_steps.max(1);
+        let recorded: Vec<bool> = job.network.populations.iter().map(|p| p.record.spikes).collect();
+        let owner_of: std::collections::HashMap<u32, (u32, u32)> = self
+            .mapping
+            .slices
+            .iter()
+            .zip(&self.mapping.images)
+            .map(|(s, image)| (image.routing_key, (s.population as u32, s.start)))
+            .collect();
+        let mut batch = SpikeBatch { seq: 0, step_start: 0, step_end: 0, spikes: Vec::new() };
+        let (mut next_tick, mut last_status) = (0u32, Instant::now());
+        let mut granted = GRANT_LEAD;
+        board.grant(granted)?;
+        board.start(Some(tick))?;
+        loop {
+            // Outputs: each streamed tick into the batch; a tick never seen is an output lost.
+            // For at most a tick's time, so that inputs and generation keep up with a stream
+            // that arrives in bursts.
+            let turn = Instant::now() + tick.min(Duration::from_millis(1));
+            while let Some((at, spikes)) = receiver.next_tick(turn.saturating_duration_since(Instant::now()))? {
+                if at < next_tick {
+                    continue;
+                }
+                if at > next_tick {
+                    self.link.count(|c| c.outputs_dropped += (at - next_tick) as u64);
+                }
+                let mut events: Vec<s2_proto::SpikeEvent> = spikes
+                    .iter()
+                    .filter_map(|(key, neurons)| owner_of.get(key).map(|&(p, start)| (p, start, neurons)))
+                    .filter(|(p, ..)| recorded[*p as usize])
+                    .flat_map(|(p, start, neurons)| {
+                        neurons.iter().map(move |&n| s2_proto::SpikeEvent {
+                            step: at,
+                            population: p,
+                            neuron: start + n as u32,
+                        })
+                    })
+                    .collect();
+                events.sort_by_key(|e| (e.population, e.neuron));
+                batch.spikes.extend(events);
+                next_tick = at + 1;
+                if next_tick % batch_steps == 0 || next_tick == steps {
+                    batch.step_end = next_tick;
+                    let next = SpikeBatch {
+                        seq: batch.seq + 1,
+                        step_start: next_tick,
+                        step_end: next_tick,
+                        spikes: Vec::new(),
+                    };
+                    let done = std::mem::replace(&mut batch, next);
+                    progress.batch(&done);
+                    if let Some(state) = decoder.as_mut().and_then(|d| d.observe(&done)) {
+                        progress.polar(&state);
+                    }
+                    self.link.count(|c| c.step = next_tick);
+                }
+            }
+            // Inputs: each for its step, or the first tick not yet granted.
+            for message in self.link.take() {
+                let at = message.step.unwrap_or(granted + 1);
+                let inputs = match message.input {
+                    LiveInput::Inject { population, neurons } => vec![EngineInput::Inject { population, neurons }],
+                    LiveInput::SetGenerators { population, generators } => {
+                        vec![EngineInput::SetGenerators { population, generators }]
+                    }
+                    LiveInput::SeqGen(control) => match self.control.as_mut() {
+                        Some(c) => c.translate(at, &control),
+                        None => {
+                            self.link.count(|c| c.inputs_dropped += 1);
+                            continue;
+                        }
+                    },
+                    LiveInput::KeepAlive => Vec::new(),
+                };
+                for input in inputs {
+                    let applied = Applied { step: at, input };
+                    let valid = check(&job.network, &applied, &Limits::default()).is_ok();
+                    let p = job.population_index(applied.input.population());
+                    let taken = match (valid, p, &applied.input) {
+                        (true, Some(p), EngineInput::Inject { neurons, .. }) => self.inject(board, p, at, neurons)?,
+                        (true, Some(p), EngineInput::SetGenerators { generators, .. }) => {
+                            let source = sources.entry(p).or_insert_with(|| HostSource {
+                                generator: s2_sim::SourceGenerator::new(job.network.populations[p].size),
+                                next: at,
+                            });
+                            // Spikes already sent for steps at or after `at` cannot be taken back.
+                            if at < source.next || at <= next_tick {
+                                false
+                            } else {
+                                for (key, ..) in self.slices(p) {
+                                    board.silence(at, key)?;
+                                }
+                                source.generator.set_generators(at, generators);
+                                true
+                            }
+                        }
+                        _ => false,
+                    };
+                    self.link.count(|c| if taken { c.inputs_applied += 1 } else { c.inputs_dropped += 1 });
+                }
+            }
+            // The replaced generators' spikes up to the next grant, then the grant.
+            let grant = (next_tick + GRANT_LEAD).min(steps);
+            for (&p, source) in &mut sources {
+                while source.next <= grant && source.next < steps {
+                    let neurons = source.generator.fire(source.next);
+                    if !neurons.is_empty() && !self.inject(board, p, source.next, &neurons)? {
+                        self.link.count(|c| c.outputs_dropped += 1);
+                    }
+                    source.next += 1;
+                }
+            }
+            if grant > granted {
+                granted = grant;
+                board.grant(granted)?;
+            }
+            if let Some(stopped) = stop(progress) {
+                board.stop()?;
+                return Ok(Some(stopped));
+            }
+            if next_tick >= steps || last_status.elapsed() > Duration::from_millis(100) {
+                last_status = Instant::now();
+                let status = board.status()?;
+                match status.state {
+                    s2_board::protocol::RunState::Running => {}
+                    s2_board::protocol::RunState::Done if status.ticks == steps => return Ok(None),
+                    s2_board::protocol::RunState::Failed => {
+                        return Err(s2_board::host::HostError::RunFailed(status.error))
+                    }
+                    _ => return Err(s2_board::host::HostError::Incomplete { ticks: status.ticks, steps }),
+                }
+            }
+        }
     }
 }

@@ -1,8 +1,8 @@
 //! Where jobs run: the board through its transceiver, or the CPU twin.
 
-use crate::live::{LiveLink, LiveRun, Stop};
+use crate::live::{stop_reason, BoardLive, LiveLink, LiveRun, Stop};
 use s2_board::host::{execute, load, read, HostError};
-use s2_board::mapper::{map, MapOptions};
+use s2_board::mapper::{map, MapOptions, Mapping};
 use s2_board::transceiver::Transceiver;
 use s2_proto::live::{Live, PolarState};
 use s2_proto::service::{JobState, Target};
@@ -11,7 +11,7 @@ use s2_sim::seqgen::LiveControl;
 use s2_sim::{FastEngine, Observer};
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 /// Why a run did not complete.
 #[derive(Debug, Clone, PartialEq)]
@@ -116,25 +116,14 @@ impl Runner for SimRunner {
         cap: Option<Duration>,
         progress: &mut dyn Progress,
     ) -> Result<LiveOutcome, RunError> {
-        let invalid = |message: String| RunError { reason: "invalid_job", message, retryable: false };
         let mut engine = FastEngine::new(job, &Limits::default()).map_err(|e| invalid(e.to_string()))?;
-        let control = match &live.seqgen {
-            Some(spec) => Some(LiveControl::new(spec, job).map_err(|e| invalid(format!("live.seqgen: {e}")))?),
-            None => None,
-        };
+        let control = live_control(live, job)?;
         progress.phase(JobState::Running);
         let mut run = LiveRun::new(job, live, link, progress, control, cap);
         let result = s2_sim::run_with(&mut engine, job, job.run.steps, &mut run);
         match run.stop {
-            None => Ok((result, None)),
             Some(Stop::Cancelled) => Err(cancelled()),
-            Some(Stop::LeaseExpired(silent)) => Ok((
-                result,
-                Some(("lease_expired", format!("no sign of life from the owner for {} ms", silent.as_millis()))),
-            )),
-            Some(Stop::TimeCap(cap)) => {
-                Ok((result, Some(("time_cap", format!("live jobs run at most {} s here", cap.as_secs())))))
-            }
+            stopped => Ok((result, ended_early(stopped))),
         }
     }
 }
@@ -178,23 +167,7 @@ impl Runner for BoardRunner {
     }
 
     fn run(&self, job: &Job, progress: &mut dyn Progress) -> Result<RunResult, RunError> {
-        let fault =
-            |e: &dyn std::fmt::Display| RunError { reason: "board_fault", message: e.to_string(), retryable: true };
-        progress.phase(JobState::Mapping);
-        let mapping = map(job, &self.options).map_err(|e| match e {
-            s2_board::mapper::MapError::Invalid(errors) => {
-                RunError { reason: "invalid_job", message: errors.to_string(), retryable: false }
-            }
-            other => RunError { reason: "does_not_fit", message: other.to_string(), retryable: false },
-        })?;
-        self.pes_in_use.store(mapping.images.len(), Ordering::SeqCst);
-        let _occupied = Occupied(&self.pes_in_use);
-        let mut board = Transceiver::open(self.addr).map_err(|e| fault(&e))?;
-        progress.phase(JobState::Loading);
-        load(&mut board, &mapping).map_err(|e| fault(&e))?;
-        if progress.cancelled() {
-            return Err(cancelled());
-        }
+        let (mut board, mapping, _occupied) = self.prepare(job, progress)?;
         progress.phase(JobState::Running);
         match execute(&mut board, &mapping, self.tick_period, &|| progress.cancelled()) {
             Ok(_) => {}
@@ -204,6 +177,98 @@ impl Runner for BoardRunner {
         progress.phase(JobState::Reading);
         let result = read(&mut board, job, &mapping, &mut |batch| progress.batch(batch)).map_err(|e| fault(&e))?;
         Ok(result)
+    }
+
+    fn runs_live(&self) -> bool {
+        true
+    }
+
+    fn run_live(
+        &self,
+        job: &Job,
+        live: &Live,
+        link: &LiveLink,
+        cap: Option<Duration>,
+        progress: &mut dyn Progress,
+    ) -> Result<LiveOutcome, RunError> {
+        let tick = live.tick_us.map(|us| Duration::from_micros(us as u64)).ok_or_else(|| {
+            invalid(
+                "live.tick_us: a live job on the board needs a tick period (inputs must reach it before their tick)",
+            )
+        })?;
+        let control = live_control(live, job)?;
+        let (mut board, mapping, _occupied) = self.prepare(job, progress)?;
+        progress.phase(JobState::Running);
+        let started = Instant::now();
+        let mut run = BoardLive { job, mapping: &mapping, link, control, cap };
+        let stopped =
+            run.run(&mut board, tick, progress, &mut |p| stop_reason(p, link, started, cap)).map_err(|e| fault(&e))?;
+        if stopped == Some(Stop::Cancelled) {
+            return Err(cancelled());
+        }
+        progress.phase(JobState::Reading);
+        // DRAM holds every tick that ran: the result, and the batches any lost datagram left short.
+        let ticks = board.status().map_err(|e| fault(&e))?.ticks;
+        let ran = Mapping { steps: ticks, ..mapping.clone() };
+        let lost = link.counters().outputs_dropped > 0;
+        let result = read(&mut board, job, &ran, &mut |batch| {
+            if lost {
+                progress.batch(batch)
+            }
+        })
+        .map_err(|e| fault(&e))?;
+        Ok((result, ended_early(stopped)))
+    }
+}
+
+impl BoardRunner {
+    /// Map and load `job`; the guard marks the board idle again when dropped.
+    fn prepare(
+        &self,
+        job: &Job,
+        progress: &mut dyn Progress,
+    ) -> Result<(Transceiver, Mapping, Occupied<'_>), RunError> {
+        progress.phase(JobState::Mapping);
+        let mapping = map(job, &self.options).map_err(|e| match e {
+            s2_board::mapper::MapError::Invalid(errors) => invalid(errors.to_string()),
+            other => RunError { reason: "does_not_fit", message: other.to_string(), retryable: false },
+        })?;
+        self.pes_in_use.store(mapping.images.len(), Ordering::SeqCst);
+        let occupied = Occupied(&self.pes_in_use);
+        let mut board = Transceiver::open(self.addr).map_err(|e| fault(&e))?;
+        progress.phase(JobState::Loading);
+        load(&mut board, &mapping).map_err(|e| fault(&e))?;
+        if progress.cancelled() {
+            return Err(cancelled());
+        }
+        Ok((board, mapping, occupied))
+    }
+}
+
+fn fault(e: &dyn std::fmt::Display) -> RunError {
+    RunError { reason: "board_fault", message: e.to_string(), retryable: true }
+}
+
+fn invalid(message: impl Into<String>) -> RunError {
+    RunError { reason: "invalid_job", message: message.into(), retryable: false }
+}
+
+/// The sequence generator's live control, when the live settings state its design.
+fn live_control(live: &Live, job: &Job) -> Result<Option<LiveControl>, RunError> {
+    live.seqgen
+        .as_ref()
+        .map(|spec| LiveControl::new(spec, job).map_err(|e| invalid(format!("live.seqgen: {e}"))))
+        .transpose()
+}
+
+/// Why a live run that was not cancelled ended before its last step, as a reason and message.
+fn ended_early(stopped: Option<Stop>) -> Option<(&'static str, String)> {
+    match stopped? {
+        Stop::Cancelled => None,
+        Stop::LeaseExpired(silent) => {
+            Some(("lease_expired", format!("no sign of life from the owner for {} ms", silent.as_millis())))
+        }
+        Stop::TimeCap(cap) => Some(("time_cap", format!("live jobs run at most {} s here", cap.as_secs()))),
     }
 }
 

@@ -50,7 +50,7 @@ pub enum ServiceError {
     NotLive(String),
     #[error("invalid live settings: {0}")]
     InvalidLive(String),
-    #[error("live jobs do not run on target {0} here (the board's live path is not built yet): submit them with target sim or any")]
+    #[error("live jobs do not run on target {0} here: submit them with target sim or any")]
     LiveUnsupported(&'static str),
     #[error(transparent)]
     Store(#[from] StoreError),

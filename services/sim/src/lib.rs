@@ -24,6 +24,7 @@ pub use batch::BatchEngine;
 pub use fast::{FastEngine, LiveError};
 pub use record::{run, run_with, Observer};
 pub use reference::ReferenceEngine;
+pub use sources::SourceGenerator;
 
 use s2_proto::{Job, Network};
 

@@ -277,6 +277,30 @@ impl ScheduleWheel {
     }
 }
 
+/// A spike-source population's generators outside an engine: how the board's host produces, for
+/// a live run, the spikes of generators that replaced the chip's own (and injects them).
+pub struct SourceGenerator(SourcePopulation);
+
+impl SourceGenerator {
+    /// A population of `size` with no generators yet.
+    pub fn new(size: u32) -> SourceGenerator {
+        SourceGenerator(SourcePopulation::new(size, &[]))
+    }
+
+    /// From `step` on, the generators are `generators` (MODEL.md, "Live inputs").
+    pub fn set_generators(&mut self, step: u32, generators: &[Generator]) {
+        self.0.set_generators(step, generators);
+    }
+
+    /// The neurons that fire at `step`, ascending; steps must be asked in increasing order, from
+    /// the first update's step on.
+    pub fn fire(&mut self, step: u32) -> Vec<u32> {
+        let mut out = Vec::new();
+        self.0.fire(step, &mut out);
+        out
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
