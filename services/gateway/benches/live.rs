@@ -1,5 +1,5 @@
 //! Live-job figures over zenoh on loopback, the simulation service in-process:
-//! - round trip at 1 ms pacing: the robot publishes an injection for the next step and waits for
+//! - round trip at 1 ms pacing, on the CPU twin and on the emulated board: the robot publishes an injection for the next step and waits for
 //!   the first spike batch that depends on it (a relay neuron that fires one step after the
 //!   injected spike), median and p99, with the late ticks of the run;
 //! - the baseline: a bare loop sleeping to 1 ms deadlines on the same machine, whose late ticks
@@ -10,7 +10,7 @@
 //! `cargo bench -p s2-gateway --bench live` (S2_BENCH_LIVE_S sets the paced run's length, default 60 s).
 
 use s2_client::ZenohClient;
-use s2_gateway::runner::{Runner, SimRunner};
+use s2_gateway::runner::{BoardRunner, Runner, SimRunner};
 use s2_gateway::service::Service;
 use s2_gateway::store::Store;
 use s2_proto::live::{Live, LiveInput};
@@ -64,30 +64,11 @@ fn percentile(mut values: Vec<f64>, p: f64) -> f64 {
     values[((values.len() - 1) as f64 * p).round() as usize]
 }
 
-fn main() {
-    let data = std::env::temp_dir().join(format!("s2-bench-live-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&data);
-    let runtime = tokio::runtime::Runtime::new().unwrap();
-    let runners: Vec<(Arc<dyn Runner>, Vec<Target>)> = vec![(Arc::new(SimRunner), vec![Target::Sim])];
-    let service = Service::new("bench", Store::open(&data.join("live.sqlite")).unwrap(), runners);
-    service.start().unwrap();
-    let token = service.auth.local_token().unwrap().to_string();
-    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-    let endpoint = format!("tcp/127.0.0.1:{port}");
-    let config = s2_gateway::config::Config { zenoh_listen: Some(vec![endpoint.clone()]), ..Default::default() };
-    runtime.block_on(s2_gateway::start_zenoh(service.clone(), &config, &endpoint, "s2/bench")).unwrap();
-    let client = ZenohClient::connect(std::slice::from_ref(&endpoint), "s2/bench", &token).unwrap();
-
-    let seconds: u64 = std::env::var("S2_BENCH_LIVE_S").ok().and_then(|s| s.parse().ok()).unwrap_or(60);
-    let (bare_late, bare_worst) = bare_pacing(seconds as u32 * 1000);
-    println!(
-        "baseline: a bare 1 ms sleep loop on this machine, {seconds} s: {bare_late} ticks over a tick late, worst {:.1} ms",
-        bare_worst.as_secs_f64() * 1e3
-    );
+/// Paced live run of the relay job on `target` for `seconds`: round trips and late ticks.
+fn paced_round_trips(client: &ZenohClient, target: Target, seconds: u64) {
     let live = Live { tick_us: Some(1000), lease_ms: 2000, seqgen: None };
     let ticks = seconds as u32 * 1000;
-    let submission =
-        Submission { target: Target::Sim, owner: String::new(), priority: 0, job: relay_job(ticks), live: Some(live) };
+    let submission = Submission { target, owner: String::new(), priority: 0, job: relay_job(ticks), live: Some(live) };
     let mut job = client.start_live(&submission).unwrap();
     // The job has started when its first batch arrives.
     job.next_batch(Duration::from_secs(10)).unwrap().expect("the live job starts");
@@ -113,7 +94,8 @@ fn main() {
     let status = job.status().unwrap();
     let counters = status.live.clone().unwrap_or_default();
     println!(
-        "round trip at 1 ms pacing (input published → first batch that depends on it), {} trials over {:.0} s: median {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+        "{}: round trip at 1 ms pacing (input published → first batch that depends on it), {} trials over {:.0} s: median {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+        target.name(),
         round_trips.len(),
         started.elapsed().as_secs_f64(),
         percentile(round_trips.clone(), 0.5),
@@ -124,7 +106,34 @@ fn main() {
         "  the paced run: {} ticks, {} late ticks, {} inputs applied, {} dropped, {} outputs dropped",
         counters.step, counters.late_ticks, counters.inputs_applied, counters.inputs_dropped, counters.outputs_dropped
     );
-    drop(job);
+}
+
+fn main() {
+    let data = std::env::temp_dir().join(format!("s2-bench-live-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&data);
+    let runtime = tokio::runtime::Runtime::new().unwrap();
+    let emulator = s2_board::server::spawn("127.0.0.1:0".parse().unwrap(), Default::default()).unwrap();
+    let board = BoardRunner::new(emulator.addr(), s2_board::mapper::MapOptions::default(), None);
+    let runners: Vec<(Arc<dyn Runner>, Vec<Target>)> =
+        vec![(Arc::new(SimRunner), vec![Target::Sim]), (Arc::new(board), vec![Target::Board])];
+    let service = Service::new("bench", Store::open(&data.join("live.sqlite")).unwrap(), runners);
+    service.start().unwrap();
+    let token = service.auth.local_token().unwrap().to_string();
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let config = s2_gateway::config::Config { zenoh_listen: Some(vec![endpoint.clone()]), ..Default::default() };
+    runtime.block_on(s2_gateway::start_zenoh(service.clone(), &config, &endpoint, "s2/bench")).unwrap();
+    let client = ZenohClient::connect(std::slice::from_ref(&endpoint), "s2/bench", &token).unwrap();
+
+    let seconds: u64 = std::env::var("S2_BENCH_LIVE_S").ok().and_then(|s| s.parse().ok()).unwrap_or(60);
+    let (bare_late, bare_worst) = bare_pacing(seconds as u32 * 1000);
+    println!(
+        "baseline: a bare 1 ms sleep loop on this machine, {seconds} s: {bare_late} ticks over a tick late, worst {:.1} ms",
+        bare_worst.as_secs_f64() * 1e3
+    );
+    for (target, share) in [(Target::Sim, 1.0), (Target::Board, 0.5)] {
+        paced_round_trips(&client, target, (seconds as f64 * share).max(2.0) as u64);
+    }
 
     for nodes in [64, 512] {
         let steps = 20_000;

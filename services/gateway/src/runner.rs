@@ -208,7 +208,10 @@ impl Runner for BoardRunner {
         }
         progress.phase(JobState::Reading);
         // DRAM holds every tick that ran: the result, and the batches any lost datagram left short.
-        let ticks = board.status().map_err(|e| fault(&e))?.ticks;
+        let status = board.status().map_err(|e| fault(&e))?;
+        // Ticks the chip ran late, held at its grant or behind its clock, count as late ticks.
+        link.count(|c| c.late_ticks = status.deadline_misses as u64);
+        let ticks = status.ticks;
         let ran = Mapping { steps: ticks, ..mapping.clone() };
         let lost = link.counters().outputs_dropped > 0;
         let result = read(&mut board, job, &ran, &mut |batch| {
