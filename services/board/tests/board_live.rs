@@ -77,7 +77,8 @@ fn live_injections_and_silenced_sources_on_the_board_match_the_cpu_twins_fold() 
                     neuron: start + n as u32,
                 }));
             }
-            // While it runs: a kick of node 11 and the ascending drive silenced, a little ahead.
+            // While it runs (held at its grant): a kick of node 11 and the ascending drive
+            // silenced, a little ahead; then the rest of the run is granted.
             if tick >= 600 && !sent_live {
                 sent_live = true;
                 let (key, neuron) = node(11);
@@ -100,6 +101,7 @@ fn live_injections_and_silenced_sources_on_the_board_match_the_cpu_twins_fold() 
                     Err(BoardError::Refused { message, .. }) => assert!(message.contains("late"), "{message}"),
                     other => panic!("a late injection: {other:?}"),
                 }
+                board.grant(u32::MAX).unwrap();
             }
         }
         let status = board.status().unwrap();
