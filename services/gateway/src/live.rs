@@ -148,18 +148,6 @@ impl<'a> LiveRun<'a> {
         }
     }
 
-    /// The engine inputs of a message for `step`; `None` for one the job cannot take.
-    fn resolve(&mut self, step: u32, input: LiveInput) -> Option<Vec<EngineInput>> {
-        match input {
-            LiveInput::Inject { population, neurons } => Some(vec![EngineInput::Inject { population, neurons }]),
-            LiveInput::SetGenerators { population, generators } => {
-                Some(vec![EngineInput::SetGenerators { population, generators }])
-            }
-            LiveInput::SeqGen(control) => self.control.as_mut().map(|c| c.translate(step, &control)),
-            LiveInput::KeepAlive => Some(Vec::new()),
-        }
-    }
-
     /// Wait for this step's tick; count it late when it starts more than a tick after its time.
     fn pace(&mut self, step: u32) {
         let Some(tick) = self.tick else { return };
@@ -178,7 +166,7 @@ impl Observer for LiveRun<'_> {
         self.pace(step);
         for message in self.link.take() {
             let at = message.step.unwrap_or(step);
-            let Some(inputs) = self.resolve(at, message.input) else {
+            let Some(inputs) = engine_inputs(self.control.as_mut(), at, message.input) else {
                 self.link.count(|c| c.inputs_dropped += 1);
                 continue;
             };
@@ -216,6 +204,19 @@ impl Observer for LiveRun<'_> {
     }
 }
 
+/// The engine inputs of a message's input for `step` (sequence-generator control through
+/// `control`'s tuning curves); `None` for control of a job that states no design.
+fn engine_inputs(control: Option<&mut LiveControl>, step: u32, input: LiveInput) -> Option<Vec<EngineInput>> {
+    match input {
+        LiveInput::Inject { population, neurons } => Some(vec![EngineInput::Inject { population, neurons }]),
+        LiveInput::SetGenerators { population, generators } => {
+            Some(vec![EngineInput::SetGenerators { population, generators }])
+        }
+        LiveInput::SeqGen(seqgen) => control.map(|c| c.translate(step, &seqgen)),
+        LiveInput::KeepAlive => Some(Vec::new()),
+    }
+}
+
 /// Whether a live run started at `started` must stop now, and why.
 pub fn stop_reason(progress: &dyn Progress, link: &LiveLink, started: Instant, cap: Option<Duration>) -> Option<Stop> {
     if progress.cancelled() {
@@ -249,35 +250,26 @@ struct HostSource {
     next: u32,
 }
 
-impl BoardLive<'_> {
-    /// The (routing key, first neuron, end) of each PE of population `p`.
-    fn slices(&self, p: usize) -> Vec<(u32, u32, u32)> {
-        self.mapping
-            .slices
-            .iter()
-            .zip(&self.mapping.images)
-            .filter(|(s, _)| s.population == p)
-            .map(|(s, image)| (image.routing_key, s.start, s.end))
-            .collect()
-    }
+/// The PEs of one population: (routing key, first neuron, end).
+type PopulationPes = Vec<(u32, u32, u32)>;
 
-    /// Inject `neurons` of population `p` at `tick`, split by PE; false if the board refused.
-    fn inject(&self, board: &mut Transceiver, p: usize, tick: u32, neurons: &[u32]) -> Result<bool, BoardError> {
-        for (key, start, end) in self.slices(p) {
-            let local: Vec<u8> =
-                neurons.iter().filter(|n| (start..end).contains(n)).map(|n| (n - start) as u8).collect();
-            if local.is_empty() {
-                continue;
-            }
-            match board.inject(tick, key, &local) {
-                Ok(()) => {}
-                Err(BoardError::Refused { .. }) => return Ok(false),
-                Err(e) => return Err(e),
-            }
+/// Inject `neurons` of a population at `tick`, split over its PEs; false if the board refused.
+fn inject(board: &mut Transceiver, pes: &PopulationPes, tick: u32, neurons: &[u32]) -> Result<bool, BoardError> {
+    for &(key, start, end) in pes {
+        let local: Vec<u8> = neurons.iter().filter(|n| (start..end).contains(n)).map(|n| (n - start) as u8).collect();
+        if local.is_empty() {
+            continue;
         }
-        Ok(true)
+        match board.inject(tick, key, &local) {
+            Ok(()) => {}
+            Err(BoardError::Refused { .. }) => return Ok(false),
+            Err(e) => return Err(e),
+        }
     }
+    Ok(true)
+}
 
+impl BoardLive<'_> {
     /// Run until the last tick, a stop, or a fault. `stop` is asked between ticks.
     pub fn run(
         &mut self,
@@ -300,6 +292,10 @@ impl BoardLive<'_> {
             .zip(&self.mapping.images)
             .map(|(s, image)| (image.routing_key, (s.population as u32, s.start)))
             .collect();
+        let mut pes: Vec<PopulationPes> = vec![Vec::new(); job.network.populations.len()];
+        for (s, image) in self.mapping.slices.iter().zip(&self.mapping.images) {
+            pes[s.population].push((image.routing_key, s.start, s.end));
+        }
         let mut batch = SpikeBatch { seq: 0, step_start: 0, step_end: 0, spikes: Vec::new() };
         let (mut next_tick, mut last_status) = (0u32, Instant::now());
         let mut granted = GRANT_LEAD;
@@ -351,26 +347,16 @@ impl BoardLive<'_> {
             // Inputs: each for its step, or the first tick not yet granted.
             for message in self.link.take() {
                 let at = message.step.unwrap_or(granted + 1);
-                let inputs = match message.input {
-                    LiveInput::Inject { population, neurons } => vec![EngineInput::Inject { population, neurons }],
-                    LiveInput::SetGenerators { population, generators } => {
-                        vec![EngineInput::SetGenerators { population, generators }]
-                    }
-                    LiveInput::SeqGen(control) => match self.control.as_mut() {
-                        Some(c) => c.translate(at, &control),
-                        None => {
-                            self.link.count(|c| c.inputs_dropped += 1);
-                            continue;
-                        }
-                    },
-                    LiveInput::KeepAlive => Vec::new(),
+                let Some(inputs) = engine_inputs(self.control.as_mut(), at, message.input) else {
+                    self.link.count(|c| c.inputs_dropped += 1);
+                    continue;
                 };
                 for input in inputs {
                     let applied = Applied { step: at, input };
                     let valid = check(&job.network, &applied, &Limits::default()).is_ok();
                     let p = job.population_index(applied.input.population());
                     let taken = match (valid, p, &applied.input) {
-                        (true, Some(p), EngineInput::Inject { neurons, .. }) => self.inject(board, p, at, neurons)?,
+                        (true, Some(p), EngineInput::Inject { neurons, .. }) => inject(board, &pes[p], at, neurons)?,
                         (true, Some(p), EngineInput::SetGenerators { generators, .. }) => {
                             let source = sources.entry(p).or_insert_with(|| HostSource {
                                 generator: s2_sim::SourceGenerator::new(job.network.populations[p].size),
@@ -380,7 +366,7 @@ impl BoardLive<'_> {
                             if at < source.next || at <= next_tick {
                                 false
                             } else {
-                                for (key, ..) in self.slices(p) {
+                                for &(key, ..) in &pes[p] {
                                     board.silence(at, key)?;
                                 }
                                 source.generator.set_generators(at, generators);
@@ -397,7 +383,7 @@ impl BoardLive<'_> {
             for (&p, source) in &mut sources {
                 while source.next <= grant && source.next < steps {
                     let neurons = source.generator.fire(source.next);
-                    if !neurons.is_empty() && !self.inject(board, p, source.next, &neurons)? {
+                    if !neurons.is_empty() && !inject(board, &pes[p], source.next, &neurons)? {
                         self.link.count(|c| c.outputs_dropped += 1);
                     }
                     source.next += 1;

@@ -265,9 +265,18 @@ impl Service {
 
     fn status_of(&self, id: &str) -> Result<Option<JobStatus>, StoreError> {
         let Some(mut status) = self.store.status(id)? else { return Ok(None) };
-        self.place(std::slice::from_mut(&mut status))?;
-        status.live = self.lives.lock().unwrap().get(id).map(|link| link.counters());
+        self.annotate(std::slice::from_mut(&mut status))?;
         Ok(Some(status))
+    }
+
+    /// What the store does not know: queued jobs' places and ETAs, live jobs' counters.
+    fn annotate(&self, jobs: &mut [JobStatus]) -> Result<(), StoreError> {
+        self.place(jobs)?;
+        let lives = self.lives.lock().unwrap();
+        for job in jobs {
+            job.live = lives.get(&job.id).map(|link| link.counters());
+        }
+        Ok(())
     }
 
     /// A message from `who` to their running live job.
@@ -300,7 +309,7 @@ impl Service {
         }
     }
 
-    /// Jobs (as [`Store::list`]) with queue places filled in: a user's own, or for an admin
+    /// Jobs (as [`Store::list`]) with places and counters filled in: a user's own, or for an admin
     /// everyone's (or `owner`'s).
     pub fn list(
         &self,
@@ -310,11 +319,7 @@ impl Service {
     ) -> Result<Vec<JobStatus>, StoreError> {
         let owner = if who.is_admin() { owner } else { Some(who.user.as_str()) };
         let mut list = self.store.list(None, owner, state)?;
-        self.place(&mut list)?;
-        let lives = self.lives.lock().unwrap();
-        for job in &mut list {
-            job.live = lives.get(&job.id).map(|link| link.counters());
-        }
+        self.annotate(&mut list)?;
         Ok(list)
     }
 
