@@ -166,8 +166,9 @@ impl Chip {
         }
         let by_key: std::collections::HashMap<u32, usize> =
             pes.iter().enumerate().map(|(k, p)| (p.image.routing_key, k)).collect();
-        // Live output leaves from a socket of its own, never the protocol's.
-        let output = std::net::UdpSocket::bind("0.0.0.0:0").ok();
+        // Live output leaves from a socket of its own, never the protocol's, made only when a
+        // host has registered for it (on loopback when the host is local).
+        let mut output: Option<std::net::UdpSocket> = None;
         let started = Instant::now();
         let mut fired: Vec<Vec<u8>> = vec![Vec::new(); pes.len()];
         for step in 0..steps.unwrap_or(0) {
@@ -211,6 +212,16 @@ impl Chip {
             }
             for (pe, out) in pes.iter().zip(&fired) {
                 pe.record(step, out, self)?;
+            }
+            if output.is_none() {
+                output = send_to.and_then(|addr| {
+                    let ip: std::net::IpAddr = match addr.ip() {
+                        ip if ip.is_loopback() => ip,
+                        std::net::IpAddr::V4(_) => std::net::Ipv4Addr::UNSPECIFIED.into(),
+                        std::net::IpAddr::V6(_) => std::net::Ipv6Addr::UNSPECIFIED.into(),
+                    };
+                    std::net::UdpSocket::bind((ip, 0)).ok()
+                });
             }
             if let (Some(addr), Some(socket)) = (send_to, &output) {
                 let recorded: Vec<(u32, Vec<u8>)> = pes
