@@ -629,8 +629,7 @@ impl Service {
         tracing::info!("started");
         let first = if runner.target() == Target::Board { JobState::Mapping } else { JobState::Running };
         let link = claimed.live.as_ref().map(|live| {
-            let owner = self.store.status(&id).ok().flatten().map(|s| s.owner).unwrap_or_default();
-            let link = Arc::new(LiveLink::new(&owner, live));
+            let link = Arc::new(LiveLink::new(&claimed.owner, live));
             let tokens = self.lease_tokens.lock().unwrap();
             link.token(tokens.contains(&id));
             self.lives.lock().unwrap().insert(id.clone(), link.clone());

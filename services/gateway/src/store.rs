@@ -45,6 +45,7 @@ pub struct Claimed {
     pub attempts: u32,
     /// How a live job runs; `None` for a batch job.
     pub live: Option<s2_proto::live::Live>,
+    pub owner: String,
 }
 
 impl Store {
@@ -172,16 +173,16 @@ impl Store {
     pub fn claim_id(&self, id: &str, first_state: JobState) -> Result<Option<Claimed>, StoreError> {
         let mut db = self.db();
         let tx = db.transaction()?;
-        // The job's spec, target, attempts so far and live settings.
-        type ClaimRow = (Vec<u8>, String, u32, Option<Vec<u8>>);
+        // The job's spec, target, attempts so far, live settings and owner.
+        type ClaimRow = (Vec<u8>, String, u32, Option<Vec<u8>>, String);
         let row: Option<ClaimRow> = tx
             .query_row(
-                "SELECT spec, target, attempts, live FROM jobs WHERE id = ?1 AND state = 'queued'",
+                "SELECT spec, target, attempts, live, owner FROM jobs WHERE id = ?1 AND state = 'queued'",
                 params![id],
-                |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?)),
+                |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?, r.get(4)?)),
             )
             .optional()?;
-        let Some((spec, target, attempts, live)) = row else { return Ok(None) };
+        let Some((spec, target, attempts, live, owner)) = row else { return Ok(None) };
         tx.execute(
             "UPDATE jobs SET state = ?2, attempts = attempts + 1 WHERE id = ?1",
             params![id, first_state.name()],
@@ -193,7 +194,8 @@ impl Store {
             .map(|bytes| codec::from_postcard(&bytes))
             .transpose()
             .map_err(|e| StoreError::Corrupt(format!("job {id}'s live settings: {e}")))?;
-        Ok(Some(Claimed { id: id.to_string(), job, target: parse_target(&target)?, attempts: attempts + 1, live }))
+        let target = parse_target(&target)?;
+        Ok(Some(Claimed { id: id.to_string(), job, target, attempts: attempts + 1, live, owner }))
     }
 
     /// Board milliseconds per owner since `since_ms`: from each board attempt's start (its
