@@ -20,18 +20,28 @@ fn transport(e: impl std::fmt::Display) -> ClientError {
     ClientError::Transport(e.to_string())
 }
 
+/// A zenoh session configuration that stays where it is told: multicast scouting off, listening
+/// on `listen` and connecting to `connect` only. A session that listens is a peer; one that only
+/// connects (to a service, or the lab's router) is a client — peers route only to peers they
+/// reach directly, so two peers that do not listen would never find each other through a router.
+/// The services open theirs with it too.
+pub fn session_config(listen: &[String], connect: &[String]) -> Result<zenoh::Config, ClientError> {
+    let mut c = zenoh::Config::default();
+    let list = |endpoints: &[String]| serde_json::to_string(endpoints).expect("strings serialise");
+    let mode = if listen.is_empty() && !connect.is_empty() { r#""client""# } else { r#""peer""# };
+    c.insert_json5("mode", mode).map_err(transport)?;
+    c.insert_json5("scouting/multicast/enabled", "false").map_err(transport)?;
+    c.insert_json5("listen/endpoints", &list(listen)).map_err(transport)?;
+    c.insert_json5("connect/endpoints", &list(connect)).map_err(transport)?;
+    Ok(c)
+}
+
 impl ZenohClient {
     /// Open a client session that connects to `endpoints` only — the service itself or the
     /// lab's router; multicast scouting off — and wait until the service's liveliness token is
     /// visible. `token` goes with every query.
     pub fn connect(endpoints: &[String], prefix: &str, token: &str) -> Result<ZenohClient, ClientError> {
-        let mut c = zenoh::Config::default();
-        let list = serde_json::to_string(endpoints).expect("strings serialise");
-        c.insert_json5("mode", r#""client""#).map_err(transport)?;
-        c.insert_json5("scouting/multicast/enabled", "false").map_err(transport)?;
-        c.insert_json5("listen/endpoints", "[]").map_err(transport)?;
-        c.insert_json5("connect/endpoints", &list).map_err(transport)?;
-        let session = zenoh::open(c).wait().map_err(transport)?;
+        let session = zenoh::open(session_config(&[], endpoints)?).wait().map_err(transport)?;
         let client = ZenohClient {
             session,
             prefix: prefix.trim_end_matches('/').to_string(),

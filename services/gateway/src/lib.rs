@@ -155,7 +155,9 @@ pub async fn start_zenoh(
     }
     let prefix = config.zenoh_prefix.clone().unwrap_or_else(|| default_prefix.to_string());
     let session =
-        zenoh::open(zenoh_api::config(&listen, &connect)?).await.map_err(|e| anyhow::anyhow!("opening zenoh: {e}"))?;
+        zenoh::open(s2_client::session_config(&listen, &connect).map_err(|e| anyhow::anyhow!("zenoh config: {e}"))?)
+            .await
+            .map_err(|e| anyhow::anyhow!("opening zenoh: {e}"))?;
     tracing::info!(?listen, ?connect, %prefix, "zenoh session open");
     tokio::spawn(async move {
         if let Err(error) = zenoh_api::serve(service, session, prefix).await {

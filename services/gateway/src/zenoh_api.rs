@@ -28,21 +28,6 @@ use s2_proto::zenoh_api::Answer;
 use std::sync::Arc;
 use zenoh::Wait;
 
-/// A zenoh session with multicast scouting off that listens and connects only where told: a
-/// peer when it listens, a client of the router it connects to when it listens nowhere (peers
-/// reach each other directly, so peers that do not listen would not reach each other through a
-/// router).
-pub fn config(listen: &[String], connect: &[String]) -> anyhow::Result<zenoh::Config> {
-    let mut c = zenoh::Config::default();
-    let list = |endpoints: &[String]| serde_json::to_string(endpoints).expect("strings serialise");
-    let mode = if listen.is_empty() && !connect.is_empty() { r#""client""# } else { r#""peer""# };
-    c.insert_json5("mode", mode).map_err(|e| anyhow::anyhow!("zenoh config: {e}"))?;
-    c.insert_json5("scouting/multicast/enabled", "false").map_err(|e| anyhow::anyhow!("zenoh config: {e}"))?;
-    c.insert_json5("listen/endpoints", &list(listen)).map_err(|e| anyhow::anyhow!("zenoh listen: {e}"))?;
-    c.insert_json5("connect/endpoints", &list(connect)).map_err(|e| anyhow::anyhow!("zenoh connect: {e}"))?;
-    Ok(c)
-}
-
 fn api_error(code: &str, message: impl Into<String>) -> ApiError {
     ApiError { code: code.into(), message: message.into(), field: None }
 }
