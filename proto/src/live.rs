@@ -151,7 +151,8 @@ pub struct LiveCounters {
     pub inputs_dropped: u64,
     /// Messages missing by sequence number.
     pub input_gaps: u64,
-    /// Ticks that started after their deadline.
+    /// Ticks of a paced run that started only after their slot had passed (more than a tick
+    /// period after their time).
     pub late_ticks: u64,
     /// Output publications that could not be sent.
     pub outputs_dropped: u64,

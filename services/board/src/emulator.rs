@@ -71,9 +71,9 @@ pub struct Live {
 }
 
 impl Live {
-    /// Whether an input for `tick` still reaches the run.
-    pub fn in_time(&self, tick: u32) -> bool {
-        !matches!(self.current, Some(current) if tick <= current)
+    /// The first tick that has not started: the earliest an input still reaches.
+    pub fn next_tick(&self) -> u32 {
+        self.current.map_or(0, |current| current + 1)
     }
 }
 
@@ -175,16 +175,16 @@ impl Chip {
             if progress.stop.load(Ordering::Relaxed) {
                 break;
             }
-            // Wait for the host's grant (counted as a deadline miss when it holds up a tick).
-            let mut held = false;
+            // Wait for the host's grant.
             while live.lock().unwrap().granted.is_some_and(|g| step > g) {
                 if progress.stop.load(Ordering::Relaxed) {
                     return Ok(());
                 }
-                held = true;
                 std::thread::sleep(Duration::from_micros(50));
             }
-            if held && tick_period.is_some() {
+            // A tick that starts only after its slot has passed — held at the grant or behind
+            // the clock — misses its deadline (the CPU twin counts late ticks alike).
+            if tick_period.is_some_and(|period| started.elapsed() > period * (step + 1)) {
                 progress.deadline_misses.fetch_add(1, Ordering::Relaxed);
             }
             let send_to = {
@@ -251,14 +251,10 @@ impl Chip {
                 }
             }
             progress.ticks.store(step + 1, Ordering::Relaxed);
-            if let Some(period) = tick_period {
-                let deadline = started + period * (step + 1);
-                match deadline.checked_duration_since(Instant::now()) {
-                    Some(wait) => std::thread::sleep(wait),
-                    None => {
-                        progress.deadline_misses.fetch_add(1, Ordering::Relaxed);
-                    }
-                }
+            if let Some(wait) =
+                tick_period.and_then(|p| (started + p * (step + 1)).checked_duration_since(Instant::now()))
+            {
+                std::thread::sleep(wait);
             }
         }
         Ok(())

@@ -232,6 +232,30 @@ pub struct LiveReceiver {
     partial: BTreeMap<u32, PeSpikes>,
 }
 
+/// What [`LiveReceiver::next`] saw.
+#[derive(Debug, PartialEq)]
+pub enum LiveEvent {
+    /// A complete tick: its number and its spikes as (routing key, neurons).
+    Tick(u32, PeSpikes),
+    /// A [`LiveWaker`] woke the receiver.
+    Woken,
+    /// Nothing within the timeout.
+    Quiet,
+}
+
+/// Wakes a thread waiting in [`LiveReceiver::next`], from any thread: a host loop that waits
+/// for the chip's ticks also serves inputs the moment they arrive.
+#[derive(Debug)]
+pub struct LiveWaker(std::net::UdpSocket);
+
+impl LiveWaker {
+    pub fn wake(&self) {
+        // An empty datagram: never a board's, which always has a header. If it is lost, the
+        // input waits for the next tick's output instead.
+        let _ = self.0.send(&[]);
+    }
+}
+
 impl LiveReceiver {
     /// Bind a socket beside the transceiver's and register it with the board.
     pub fn register(board: &mut Transceiver) -> Result<LiveReceiver, HostError> {
@@ -241,21 +265,29 @@ impl LiveReceiver {
         Ok(LiveReceiver { socket, partial: BTreeMap::new() })
     }
 
-    /// The next complete tick: (tick, spikes as (routing key, neurons)), or `None` when nothing
-    /// completes within `timeout`.
-    pub fn next_tick(&mut self, timeout: Duration) -> Result<Option<(u32, PeSpikes)>, HostError> {
+    /// A waker for this receiver.
+    pub fn waker(&self) -> Result<LiveWaker, HostError> {
+        let address = self.socket.local_addr().map_err(BoardError::from)?;
+        let socket = std::net::UdpSocket::bind((address.ip(), 0)).map_err(BoardError::from)?;
+        socket.connect(address).map_err(BoardError::from)?;
+        Ok(LiveWaker(socket))
+    }
+
+    /// The next complete tick or wake-up within `timeout`.
+    pub fn next(&mut self, timeout: Duration) -> Result<LiveEvent, HostError> {
         let deadline = std::time::Instant::now() + timeout;
         let mut buffer = [0u8; 2048];
         loop {
             let left = deadline.saturating_duration_since(std::time::Instant::now());
             if left.is_zero() {
-                return Ok(None);
+                return Ok(LiveEvent::Quiet);
             }
             self.socket.set_read_timeout(Some(left)).map_err(BoardError::from)?;
             let n = match self.socket.recv(&mut buffer) {
+                Ok(0) => return Ok(LiveEvent::Woken),
                 Ok(n) => n,
                 Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => {
-                    return Ok(None)
+                    return Ok(LiveEvent::Quiet)
                 }
                 Err(e) => return Err(BoardError::from(e).into()),
             };
@@ -269,7 +301,7 @@ impl LiveReceiver {
             self.partial.entry(tick).or_default().extend(entries);
             if last {
                 let spikes = self.partial.remove(&tick).unwrap_or_default();
-                return Ok(Some((tick, spikes)));
+                return Ok(LiveEvent::Tick(tick, spikes));
             }
         }
     }

@@ -184,14 +184,17 @@ pub type PeSpikes = Vec<(u32, Vec<u8>)>;
 /// Flag of the last `LiveSpikes` datagram of a tick.
 pub const LAST_OF_TICK: u8 = 1;
 
-/// One tick's spikes as `LiveSpikes` payloads: a flags byte, then (routing key u32, count u16,
-/// neurons u8 × count) per PE that fired, split to fit [`MAX_PAYLOAD`].
-pub fn live_spikes_payloads(spikes: &[(u32, Vec<u8>)]) -> Vec<Vec<u8>> {
-    let mut payloads = vec![vec![0u8]];
+/// `Inject`'s tick for "the first tick that has not started".
+pub const NEXT_TICK: u32 = u32::MAX;
+
+/// Spikes as (routing key u32, count u16, neurons u8 × count) per PE that fired, in payloads of
+/// at most [`MAX_PAYLOAD`] bytes that each start with `header` zero bytes for the caller.
+fn pe_spikes_payloads(spikes: &[(u32, Vec<u8>)], header: usize) -> Vec<Vec<u8>> {
+    let mut payloads = vec![vec![0u8; header]];
     for (key, neurons) in spikes.iter().filter(|(_, n)| !n.is_empty()) {
-        for chunk in neurons.chunks(MAX_PAYLOAD - 8) {
+        for chunk in neurons.chunks(MAX_PAYLOAD - header - 6) {
             if payloads.last().unwrap().len() + 6 + chunk.len() > MAX_PAYLOAD {
-                payloads.push(vec![0u8]);
+                payloads.push(vec![0u8; header]);
             }
             let payload = payloads.last_mut().unwrap();
             payload.extend_from_slice(&key.to_le_bytes());
@@ -199,14 +202,11 @@ pub fn live_spikes_payloads(spikes: &[(u32, Vec<u8>)]) -> Vec<Vec<u8>> {
             payload.extend_from_slice(chunk);
         }
     }
-    payloads.last_mut().unwrap()[0] = LAST_OF_TICK;
     payloads
 }
 
-/// The entries of a `LiveSpikes` payload, and whether it closes its tick.
-pub fn parse_live_spikes(payload: &[u8]) -> Option<(bool, PeSpikes)> {
-    let mut f = Fields(payload);
-    let last = f.u8()? & LAST_OF_TICK != 0;
+/// The (routing key, neurons) entries that fill the rest of `f`.
+pub fn parse_pe_spikes(f: &mut Fields) -> Option<PeSpikes> {
     let mut entries = Vec::new();
     while !f.0.is_empty() {
         let key = f.u32()?;
@@ -215,7 +215,30 @@ pub fn parse_live_spikes(payload: &[u8]) -> Option<(bool, PeSpikes)> {
         f.0 = &f.0[count..];
         entries.push((key, neurons));
     }
-    Some((last, entries))
+    Some(entries)
+}
+
+/// One tick's spikes as `LiveSpikes` payloads: a flags byte, then the PEs that fired, split to
+/// fit [`MAX_PAYLOAD`].
+pub fn live_spikes_payloads(spikes: &[(u32, Vec<u8>)]) -> Vec<Vec<u8>> {
+    let mut payloads = pe_spikes_payloads(spikes, 1);
+    payloads.last_mut().unwrap()[0] = LAST_OF_TICK;
+    payloads
+}
+
+/// The entries of a `LiveSpikes` payload, and whether it closes its tick.
+pub fn parse_live_spikes(payload: &[u8]) -> Option<(bool, PeSpikes)> {
+    let mut f = Fields(payload);
+    let last = f.u8()? & LAST_OF_TICK != 0;
+    Some((last, parse_pe_spikes(&mut f)?))
+}
+
+/// `Inject` payloads for spikes at `tick` ([`NEXT_TICK`]: the first one not started), split to
+/// fit [`MAX_PAYLOAD`]; the board takes each payload whole or refuses it.
+pub fn inject_payloads(tick: u32, spikes: &[(u32, Vec<u8>)]) -> Vec<Vec<u8>> {
+    let mut payloads = pe_spikes_payloads(spikes, 4);
+    payloads.iter_mut().for_each(|p| p[..4].copy_from_slice(&tick.to_le_bytes()));
+    payloads
 }
 
 /// What the chip reports about itself.
@@ -319,5 +342,26 @@ mod tests {
         }
         spikes.remove(1);
         assert_eq!(seen, spikes, "every PE that fired, none that did not");
+    }
+
+    #[test]
+    fn inject_payloads_carry_their_tick_and_every_spike() {
+        let small: PeSpikes = vec![(0x100, vec![3, 7]), (0x200, vec![1])];
+        let one = inject_payloads(NEXT_TICK, &small);
+        assert_eq!(one.len(), 1);
+        let mut f = Fields(&one[0]);
+        assert_eq!(f.u32(), Some(NEXT_TICK));
+        assert_eq!(parse_pe_spikes(&mut f), Some(small));
+        let big: PeSpikes = (1..=8u32).map(|k| (k << 8, (0..200).collect())).collect();
+        let parts = inject_payloads(42, &big);
+        assert!(parts.len() > 1);
+        let mut seen = Vec::new();
+        for part in &parts {
+            assert!(part.len() <= MAX_PAYLOAD);
+            let mut f = Fields(part);
+            assert_eq!(f.u32(), Some(42));
+            seen.extend(parse_pe_spikes(&mut f).unwrap());
+        }
+        assert_eq!(seen, big);
     }
 }

@@ -369,22 +369,31 @@ impl Server {
                 self.board.live.lock().unwrap().output = (port != 0).then(|| SocketAddr::new(peer.ip(), port));
                 (Code::Ok, Vec::new())
             }
-            Opcode::Inject | Opcode::Silence => {
-                let (Some(tick), Some(key)) = (f.u32(), f.u32()) else { return malformed() };
+            Opcode::Inject => {
+                let Some(tick) = f.u32() else { return malformed() };
+                let Some(spikes) = crate::protocol::parse_pe_spikes(&mut f) else { return malformed() };
                 let mut live = self.board.live.lock().unwrap();
-                if !live.in_time(tick) {
+                let tick = if tick == crate::protocol::NEXT_TICK { live.next_tick() } else { tick };
+                if tick < live.next_tick() {
                     return refused(&format!("late: tick {tick} has already started"));
                 }
-                if request.opcode == Opcode::Silence {
-                    live.silenced.push((tick, key));
-                } else {
-                    let Some(count) = f.u16() else { return malformed() };
-                    let neurons = f.rest();
-                    if neurons.len() != count as usize {
-                        return malformed();
-                    }
-                    live.injections.extend(neurons.iter().map(|&n| (tick, key, n)));
+                for (key, neurons) in spikes {
+                    live.injections.extend(neurons.into_iter().map(|n| (tick, key, n)));
                 }
+                (Code::Ok, tick.to_le_bytes().to_vec())
+            }
+            Opcode::Silence => {
+                let Some(tick) = f.u32() else { return malformed() };
+                let mut keys = Vec::new();
+                while !f.0.is_empty() {
+                    let Some(key) = f.u32() else { return malformed() };
+                    keys.push(key);
+                }
+                let mut live = self.board.live.lock().unwrap();
+                if tick < live.next_tick() {
+                    return refused(&format!("late: tick {tick} has already started"));
+                }
+                live.silenced.extend(keys.into_iter().map(|key| (tick, key)));
                 (Code::Ok, Vec::new())
             }
             Opcode::Grant => {

@@ -2,7 +2,7 @@
 //! It speaks to whatever answers at the address — the emulator or, one day, a board.
 
 use crate::chip::PES_TOTAL;
-use crate::protocol::{ChipInfo, Code, Datagram, Fields, Opcode, Status, MAX_CHUNK};
+use crate::protocol::{inject_payloads, ChipInfo, Code, Datagram, Fields, Opcode, Status, MAX_CHUNK, NEXT_TICK};
 use std::collections::HashMap;
 use std::net::{SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
@@ -274,20 +274,39 @@ impl Transceiver {
         self.one(Opcode::LiveOutput, port.to_le_bytes().to_vec()).map(drop)
     }
 
-    /// Live runs: `neurons` of the source PE with routing key `key` fire at `tick`, which must
-    /// not have started (else `Refused`).
-    pub fn inject(&mut self, tick: u32, key: u32, neurons: &[u8]) -> Result<(), BoardError> {
-        let mut payload = Vec::with_capacity(10 + neurons.len());
-        payload.extend_from_slice(&tick.to_le_bytes());
-        payload.extend_from_slice(&key.to_le_bytes());
-        payload.extend_from_slice(&(neurons.len() as u16).to_le_bytes());
-        payload.extend_from_slice(neurons);
-        self.one(Opcode::Inject, payload).map(drop)
+    /// Live runs: each source PE's neurons, `(routing key, neurons)`, fire at `tick`, or with
+    /// `None` at the first tick the chip has not started; returns the tick. An injection that
+    /// fits one datagram ([`Transceiver::fits_one_datagram`]) lands whole or is refused whole as
+    /// late; a larger one is sent in parts at the first part's tick, so that all of it lands
+    /// only when the chip cannot reach that tick meanwhile (one it has not been granted).
+    pub fn inject(&mut self, tick: Option<u32>, spikes: &[(u32, Vec<u8>)]) -> Result<u32, BoardError> {
+        let mut payloads = inject_payloads(tick.unwrap_or(NEXT_TICK), spikes).into_iter();
+        let first = self.one(Opcode::Inject, payloads.next().unwrap_or_default())?;
+        let at = first
+            .get(..4)
+            .map(|b| u32::from_le_bytes(b.try_into().unwrap()))
+            .ok_or(BoardError::Malformed { opcode: Opcode::Inject })?;
+        let rest: Vec<_> = payloads
+            .map(|mut p| {
+                p[..4].copy_from_slice(&at.to_le_bytes());
+                (Opcode::Inject, p)
+            })
+            .collect();
+        if !rest.is_empty() {
+            self.transact(rest)?;
+        }
+        Ok(at)
     }
 
-    /// Live runs: the source PE with routing key `key` runs its programs only before `tick`.
-    pub fn silence(&mut self, tick: u32, key: u32) -> Result<(), BoardError> {
-        let payload = [tick.to_le_bytes(), key.to_le_bytes()].concat();
+    /// Whether an injection of `spikes` takes one datagram.
+    pub fn fits_one_datagram(spikes: &[(u32, Vec<u8>)]) -> bool {
+        inject_payloads(NEXT_TICK, spikes).len() == 1
+    }
+
+    /// Live runs: the source PEs with these routing keys run their programs only before `tick`
+    /// (refused whole as late once the tick has started).
+    pub fn silence(&mut self, tick: u32, keys: &[u32]) -> Result<(), BoardError> {
+        let payload: Vec<u8> = std::iter::once(tick).chain(keys.iter().copied()).flat_map(u32::to_le_bytes).collect();
         self.one(Opcode::Silence, payload).map(drop)
     }
 

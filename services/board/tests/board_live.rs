@@ -2,7 +2,7 @@
 //! tick on while the emulated chip runs paced, each tick's spikes streamed to the host — the same
 //! run as the CPU twin's batch run of the folded job, spike for spike and voltage bit for bit.
 
-use s2_board::host::{load, read, LiveReceiver};
+use s2_board::host::{load, read, LiveEvent, LiveReceiver};
 use s2_board::mapper::{map, MapOptions, Mapping};
 use s2_board::protocol::RunState;
 use s2_board::server::{spawn, Faults};
@@ -54,9 +54,12 @@ fn live_injections_and_silenced_sources_on_the_board_match_the_cpu_twins_fold() 
 
     // Before the start: a kick of node 5 at tick 300.
     let (key, neuron) = node(5);
-    board.inject(300, key, &[neuron]).unwrap();
+    assert_eq!(board.inject(Some(300), &[(key, vec![neuron])]).unwrap(), 300);
     applied
         .push(Applied { step: 300, input: EngineInput::Inject { population: names::KICK.into(), neurons: vec![5] } });
+    // The chip runs ticks up to the grant, then waits for the host.
+    const GRANT: u32 = 620;
+    board.grant(GRANT).unwrap();
     board.start(Some(Duration::from_micros(300))).unwrap();
 
     let mut streamed: Vec<SpikeEvent> = Vec::new();
@@ -68,7 +71,7 @@ fn live_injections_and_silenced_sources_on_the_board_match_the_cpu_twins_fold() 
         .map(|(s, image)| (image.routing_key, s.population, s.start))
         .collect();
     loop {
-        if let Some((tick, spikes)) = live.next_tick(Duration::from_millis(50)).unwrap() {
+        if let LiveEvent::Tick(tick, spikes) = live.next(Duration::from_millis(50)).unwrap() {
             for (key, neurons) in spikes {
                 let &(_, population, start) = key_of.iter().find(|(k, ..)| *k == key).unwrap();
                 streamed.extend(neurons.iter().map(|&n| SpikeEvent {
@@ -77,27 +80,28 @@ fn live_injections_and_silenced_sources_on_the_board_match_the_cpu_twins_fold() 
                     neuron: start + n as u32,
                 }));
             }
-            // While it runs (held at its grant): a kick of node 11 and the ascending drive
-            // silenced, a little ahead; then the rest of the run is granted.
-            if tick >= 600 && !sent_live {
+            // Held at its grant: a kick of node 11 for the first tick not started — the one
+            // the chip waits at — and the ascending drive silenced a little ahead; then the
+            // rest of the run is granted.
+            if tick >= GRANT && !sent_live {
                 sent_live = true;
                 let (key, neuron) = node(11);
-                board.inject(tick + 40, key, &[neuron]).unwrap();
+                let at = board.inject(None, &[(key, vec![neuron])]).unwrap();
+                assert_eq!(at, GRANT + 1, "an injection without a tick lands on the first tick not started");
                 applied.push(Applied {
-                    step: tick + 40,
+                    step: at,
                     input: EngineInput::Inject { population: names::KICK.into(), neurons: vec![11] },
                 });
                 // On a tick where the drive (ISI 20 from 0) fires, so that one tick off would show.
                 let silence_at = (tick + 80).div_ceil(20) * 20;
-                for &(key, ..) in &ascending {
-                    board.silence(silence_at, key).unwrap();
-                }
+                let keys: Vec<u32> = ascending.iter().map(|&(key, ..)| key).collect();
+                board.silence(silence_at, &keys).unwrap();
                 applied.push(Applied {
                     step: silence_at,
                     input: EngineInput::SetGenerators { population: names::ASCENDING_DRIVE.into(), generators: vec![] },
                 });
                 // A tick that has run is refused.
-                match board.inject(tick, key, &[neuron]) {
+                match board.inject(Some(tick), &[(key, vec![neuron])]) {
                     Err(BoardError::Refused { message, .. }) => assert!(message.contains("late"), "{message}"),
                     other => panic!("a late injection: {other:?}"),
                 }
@@ -105,7 +109,7 @@ fn live_injections_and_silenced_sources_on_the_board_match_the_cpu_twins_fold() 
             }
         }
         let status = board.status().unwrap();
-        if status.state != RunState::Running && live.next_tick(Duration::from_millis(20)).unwrap().is_none() {
+        if status.state != RunState::Running && live.next(Duration::from_millis(20)).unwrap() == LiveEvent::Quiet {
             assert_eq!(status.state, RunState::Done, "{status:?}");
             break;
         }
@@ -124,4 +128,21 @@ fn live_injections_and_silenced_sources_on_the_board_match_the_cpu_twins_fold() 
     let mut recorded: Vec<SpikeEvent> = result.spikes().copied().collect();
     recorded.sort_by_key(|s| (s.step, s.population, s.neuron));
     assert_eq!(streamed, recorded);
+}
+
+#[test]
+fn a_waker_wakes_a_receiver_waiting_for_ticks() {
+    let emulator = spawn("127.0.0.1:0".parse().unwrap(), Faults::default()).unwrap();
+    let mut board = Transceiver::open(emulator.addr()).unwrap();
+    let mut live = LiveReceiver::register(&mut board).unwrap();
+    assert_eq!(live.next(Duration::from_millis(20)).unwrap(), LiveEvent::Quiet);
+    let waker = live.waker().unwrap();
+    let started = Instant::now();
+    let waking = std::thread::spawn(move || {
+        std::thread::sleep(Duration::from_millis(30));
+        waker.wake();
+    });
+    assert_eq!(live.next(Duration::from_secs(20)).unwrap(), LiveEvent::Woken);
+    assert!(started.elapsed() < Duration::from_secs(10), "woken, not timed out");
+    waking.join().unwrap();
 }

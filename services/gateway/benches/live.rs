@@ -1,9 +1,11 @@
 //! Live-job figures over zenoh on loopback, the simulation service in-process:
-//! - round trip at 1 ms pacing, on the CPU twin and on the emulated board: the robot publishes an injection for the next step and waits for
-//!   the first spike batch that depends on it (a relay neuron that fires one step after the
-//!   injected spike), median and p99, with the late ticks of the run;
-//! - the baseline: a bare loop sleeping to 1 ms deadlines on the same machine, whose late ticks
-//!   are the scheduler's, not the service's;
+//! - round trip at 1 ms pacing, on the CPU twin and on the emulated board: the robot publishes
+//!   an injection for the next step and waits for the first spike batch that depends on it (a
+//!   relay neuron that fires one step after the injected spike), median and p99, with the late
+//!   ticks of the run;
+//! - the baseline, beside each paced run: a bare loop sleeping to 1 ms deadlines at real-time
+//!   priority (where allowed), whose late ticks are the machine's stalls, not the service's; the
+//!   round trips are also reported without the trials a stall overlapped;
 //! - free-running throughput (ticks/s) of the N = 64 and N = 512 sequence generator with a spike
 //!   batch and a polar state published every tick and read by the robot.
 //!
@@ -17,6 +19,7 @@ use s2_proto::live::{Live, LiveInput};
 use s2_proto::service::{Submission, Target};
 use s2_proto::{codec, Job};
 use s2_sim::seqgen::{design, SeqGenParams};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -37,23 +40,87 @@ fn relay_job(steps: u32) -> Job {
     .expect("the relay job")
 }
 
-/// The machine's own pacing, the baseline of the live run's: a bare loop that sleeps to 1 ms
-/// deadlines for `ticks`; returns the ticks that started over a tick late and the worst delay.
-fn bare_pacing(ticks: u32) -> (u32, Duration) {
-    let tick = Duration::from_millis(1);
-    let start = Instant::now();
-    let (mut late, mut worst) = (0, Duration::ZERO);
-    for step in 0..ticks {
-        let due = start + tick * step;
-        let now = Instant::now();
-        if now < due {
-            std::thread::sleep(due - now);
-        } else if now - due > tick {
-            late += 1;
-            worst = worst.max(now - due);
+/// The machine's own stalls, the baseline of the live runs': on each CPU a thread that sleeps
+/// to 1 ms deadlines beside them — at real-time priority where the system allows, so that this
+/// process's own threads cannot hold it up, only the machine (a virtual machine's host may
+/// stop one virtual CPU and not the other) — and notes each stretch in which it woke over a
+/// tick late.
+struct StallMonitor {
+    stop: Arc<AtomicBool>,
+    threads: Vec<std::thread::JoinHandle<Stalls>>,
+}
+
+#[derive(Default)]
+struct Stalls {
+    /// Ticks the monitor woke over a tick late, as a live run counts its late ticks.
+    late: u32,
+    ticks: u32,
+    /// Each stall: from the deadline missed to the late wake-up.
+    spans: Vec<(Instant, Instant)>,
+    realtime: bool,
+}
+
+impl Stalls {
+    fn during(&self, from: Instant, to: Instant) -> bool {
+        self.spans.iter().any(|&(a, b)| a < to && b > from)
+    }
+}
+
+/// The calling thread on CPU `cpu` only, at real-time (FIFO) priority; false where the system
+/// refuses either.
+fn pin_realtime(cpu: usize) -> bool {
+    let param = libc::sched_param { sched_priority: 10 };
+    // SAFETY: `set` and `param` are valid for the calls, and pid 0 is the calling thread.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu, &mut set);
+        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0
+            && libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) == 0
+    }
+}
+
+impl StallMonitor {
+    fn start() -> StallMonitor {
+        let stop = Arc::new(AtomicBool::new(false));
+        let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let threads = (0..cpus).map(|cpu| Self::watch(cpu, stop.clone())).collect();
+        StallMonitor { stop, threads }
+    }
+
+    fn watch(cpu: usize, stopping: Arc<AtomicBool>) -> std::thread::JoinHandle<Stalls> {
+        std::thread::spawn(move || {
+            let mut stalls = Stalls { realtime: pin_realtime(cpu), ..Stalls::default() };
+            let tick = Duration::from_millis(1);
+            let start = Instant::now();
+            while !stopping.load(Ordering::Relaxed) {
+                let due = start + tick * stalls.ticks;
+                let now = Instant::now();
+                if now < due {
+                    std::thread::sleep(due - now);
+                } else if now - due > tick {
+                    stalls.late += 1;
+                    match stalls.spans.last_mut() {
+                        Some(span) if span.1 >= due => span.1 = now,
+                        _ => stalls.spans.push((due, now)),
+                    }
+                }
+                stalls.ticks += 1;
+            }
+            stalls
+        })
+    }
+
+    /// Every CPU's stalls: late ticks summed, spans of all.
+    fn finish(self) -> Stalls {
+        self.stop.store(true, Ordering::Relaxed);
+        let each: Vec<Stalls> = self.threads.into_iter().map(|t| t.join().unwrap()).collect();
+        Stalls {
+            late: each.iter().map(|s| s.late).sum(),
+            ticks: each.iter().map(|s| s.ticks).sum(),
+            realtime: each.iter().all(|s| s.realtime),
+            spans: each.into_iter().flat_map(|s| s.spans).collect(),
         }
     }
-    (late, worst)
 }
 
 fn percentile(mut values: Vec<f64>, p: f64) -> f64 {
@@ -64,7 +131,8 @@ fn percentile(mut values: Vec<f64>, p: f64) -> f64 {
     values[((values.len() - 1) as f64 * p).round() as usize]
 }
 
-/// Paced live run of the relay job on `target` for `seconds`: round trips and late ticks.
+/// Paced live run of the relay job on `target` for `seconds`: round trips and late ticks, beside
+/// the machine's own stalls.
 fn paced_round_trips(client: &ZenohClient, target: Target, seconds: u64) {
     let live = Live { tick_us: Some(1000), lease_ms: 2000, seqgen: None };
     let ticks = seconds as u32 * 1000;
@@ -72,8 +140,9 @@ fn paced_round_trips(client: &ZenohClient, target: Target, seconds: u64) {
     let mut job = client.start_live(&submission).unwrap();
     // The job has started when its first batch arrives.
     job.next_batch(Duration::from_secs(10)).unwrap().expect("the live job starts");
+    let monitor = StallMonitor::start();
     let started = Instant::now();
-    let mut round_trips = Vec::new();
+    let mut trials: Vec<(Instant, Instant)> = Vec::new();
     'trials: while started.elapsed() < Duration::from_secs(seconds.saturating_sub(1).max(1)) {
         // Let the previous trial's batches go by, then send and time.
         while job.next_batch(Duration::from_millis(0)).unwrap().is_some() {}
@@ -82,7 +151,7 @@ fn paced_round_trips(client: &ZenohClient, target: Target, seconds: u64) {
         loop {
             match job.next_batch(Duration::from_millis(500)).unwrap() {
                 Some(batch) if !batch.spikes.is_empty() => {
-                    round_trips.push(sent.elapsed().as_secs_f64() * 1e3);
+                    trials.push((sent, Instant::now()));
                     break;
                 }
                 Some(_) => {}
@@ -91,20 +160,38 @@ fn paced_round_trips(client: &ZenohClient, target: Target, seconds: u64) {
         }
         std::thread::sleep(Duration::from_millis(7));
     }
-    let status = job.status().unwrap();
-    let counters = status.live.clone().unwrap_or_default();
+    let counters = job.status().unwrap().live.clone().unwrap_or_default();
+    let stalls = monitor.finish();
+    let ms = |(sent, got): &(Instant, Instant)| (*got - *sent).as_secs_f64() * 1e3;
+    let all: Vec<f64> = trials.iter().map(ms).collect();
+    let clear: Vec<f64> = trials.iter().filter(|(a, b)| !stalls.during(*a, *b)).map(ms).collect();
     println!(
         "{}: round trip at 1 ms pacing (input published → first batch that depends on it), {} trials over {:.0} s: median {:.2} ms, p99 {:.2} ms, max {:.2} ms",
         target.name(),
-        round_trips.len(),
+        all.len(),
         started.elapsed().as_secs_f64(),
-        percentile(round_trips.clone(), 0.5),
-        percentile(round_trips.clone(), 0.99),
-        percentile(round_trips, 1.0)
+        percentile(all.clone(), 0.5),
+        percentile(all.clone(), 0.99),
+        percentile(all.clone(), 1.0)
+    );
+    println!(
+        "  the {} trials the machine did not stall during: median {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+        clear.len(),
+        percentile(clear.clone(), 0.5),
+        percentile(clear.clone(), 0.99),
+        percentile(clear, 1.0)
     );
     println!(
         "  the paced run: {} ticks, {} late ticks, {} inputs applied, {} dropped, {} outputs dropped",
         counters.step, counters.late_ticks, counters.inputs_applied, counters.inputs_dropped, counters.outputs_dropped
+    );
+    println!(
+        "  the machine meanwhile (a bare 1 ms sleep loop on each CPU{}): {} of {} ticks over a tick late, in {} stalls, worst {:.1} ms",
+        if stalls.realtime { ", pinned, at real-time priority" } else { ", normal priority" },
+        stalls.late,
+        stalls.ticks,
+        stalls.spans.len(),
+        stalls.spans.iter().map(|(a, b)| (*b - *a).as_secs_f64() * 1e3).fold(0.0, f64::max)
     );
 }
 
@@ -126,11 +213,6 @@ fn main() {
     let client = ZenohClient::connect(std::slice::from_ref(&endpoint), "s2/bench", &token).unwrap();
 
     let seconds: u64 = std::env::var("S2_BENCH_LIVE_S").ok().and_then(|s| s.parse().ok()).unwrap_or(60);
-    let (bare_late, bare_worst) = bare_pacing(seconds as u32 * 1000);
-    println!(
-        "baseline: a bare 1 ms sleep loop on this machine, {seconds} s: {bare_late} ticks over a tick late, worst {:.1} ms",
-        bare_worst.as_secs_f64() * 1e3
-    );
     for (target, share) in [(Target::Sim, 1.0), (Target::Board, 0.5)] {
         paced_round_trips(&client, target, (seconds as f64 * share).max(2.0) as u64);
     }

@@ -3,6 +3,8 @@
 //! and decodes the sequence generator's polar state after each batch.
 
 use crate::runner::Progress;
+use s2_board::host::{HostError, LiveEvent, LiveReceiver, LiveWaker};
+use s2_board::protocol::PeSpikes;
 use s2_board::transceiver::{BoardError, Transceiver};
 use s2_proto::live::{check, Applied, EngineInput, Live, LiveCounters, LiveInput, LiveMessage};
 use s2_proto::{Job, Limits, SpikeBatch};
@@ -22,6 +24,8 @@ pub struct LiveLink {
     pub owner: String,
     lease: Duration,
     state: Mutex<LinkState>,
+    /// Told of each input (the board's host loop, which waits on the chip's output otherwise).
+    waker: Mutex<Option<LiveWaker>>,
 }
 
 #[derive(Debug)]
@@ -55,6 +59,7 @@ impl LiveLink {
                 token: false,
                 last_sign: Instant::now(),
             }),
+            waker: Mutex::new(None),
         }
     }
 
@@ -71,9 +76,18 @@ impl LiveLink {
         }
         if state.pending.len() >= MAX_PENDING {
             state.counters.inputs_dropped += 1;
-        } else {
-            state.pending.push_back(message);
+            return;
         }
+        state.pending.push_back(message);
+        drop(state);
+        if let Some(waker) = &*self.waker.lock().unwrap() {
+            waker.wake();
+        }
+    }
+
+    /// Who is told of each input from now on (`None`: nobody).
+    pub fn set_waker(&self, waker: Option<LiveWaker>) {
+        *self.waker.lock().unwrap() = waker;
     }
 
     /// The owner's lease token appeared or went away.
@@ -230,8 +244,11 @@ pub fn stop_reason(progress: &dyn Progress, link: &LiveLink, started: Instant, c
 
 /// Ticks beyond the last streamed one that the host grants the chip, having sent everything due
 /// up to there (the spikes of replaced generators): the chip waits at the grant rather than run
-/// ahead of its inputs. An input "for the next step" lands just beyond the grant.
-const GRANT_LEAD: u32 = 10;
+/// ahead of its inputs. A generator update "for the next step" lands just beyond the grant.
+const GRANT_LEAD: u32 = 3;
+
+/// How long the board's host loop waits for a tick or an input before it looks for a stop.
+const QUIET: Duration = Duration::from_millis(10);
 
 /// A live run on the board: the chip runs paced; inputs become injections and silences sent
 /// ahead of its ticks; each tick's spikes stream back into batches and polar states. The result
@@ -253,20 +270,38 @@ struct HostSource {
 /// The PEs of one population: (routing key, first neuron, end).
 type PopulationPes = Vec<(u32, u32, u32)>;
 
-/// Inject `neurons` of a population at `tick`, split over its PEs; false if the board refused.
-fn inject(board: &mut Transceiver, pes: &PopulationPes, tick: u32, neurons: &[u32]) -> Result<bool, BoardError> {
-    for &(key, start, end) in pes {
-        let local: Vec<u8> = neurons.iter().filter(|n| (start..end).contains(n)).map(|n| (n - start) as u8).collect();
-        if local.is_empty() {
-            continue;
-        }
-        match board.inject(tick, key, &local) {
-            Ok(()) => {}
-            Err(BoardError::Refused { .. }) => return Ok(false),
-            Err(e) => return Err(e),
-        }
+/// Inject `neurons` of a population, split over its PEs, at `tick`, or with `None` at the first
+/// tick the chip has not started — at `ungranted`, a tick the chip cannot reach before it all
+/// arrives, when it takes more than one datagram and so could not land whole. False if the board
+/// refused it as late.
+fn inject(
+    board: &mut Transceiver,
+    pes: &PopulationPes,
+    tick: Option<u32>,
+    ungranted: u32,
+    neurons: &[u32],
+) -> Result<bool, BoardError> {
+    let spikes: PeSpikes = pes
+        .iter()
+        .map(|&(key, start, end)| {
+            (key, neurons.iter().filter(|n| (start..end).contains(n)).map(|n| (n - start) as u8).collect::<Vec<u8>>())
+        })
+        .filter(|(_, local)| !local.is_empty())
+        .collect();
+    if spikes.is_empty() {
+        return Ok(true);
     }
-    Ok(true)
+    let tick = tick.or((!Transceiver::fits_one_datagram(&spikes)).then_some(ungranted));
+    landed(board.inject(tick, &spikes))
+}
+
+/// Whether a live input reached the board in time: false if it refused it as late.
+fn landed<T>(outcome: Result<T, BoardError>) -> Result<bool, BoardError> {
+    match outcome {
+        Ok(_) => Ok(true),
+        Err(BoardError::Refused { .. }) => Ok(false),
+        Err(e) => Err(e),
+    }
 }
 
 impl BoardLive<'_> {
@@ -277,10 +312,26 @@ impl BoardLive<'_> {
         tick: Duration,
         progress: &mut dyn Progress,
         stop: &mut dyn FnMut(&mut dyn Progress) -> Option<Stop>,
-    ) -> Result<Option<Stop>, s2_board::host::HostError> {
+    ) -> Result<Option<Stop>, HostError> {
+        let mut receiver = LiveReceiver::register(board)?;
+        // Each input wakes the loop at once: one for the next tick must reach the chip before
+        // that tick starts, not after the chip's next output.
+        self.link.set_waker(Some(receiver.waker()?));
+        let outcome = self.serve(board, &mut receiver, tick, progress, stop);
+        self.link.set_waker(None);
+        outcome
+    }
+
+    fn serve(
+        &mut self,
+        board: &mut Transceiver,
+        receiver: &mut LiveReceiver,
+        tick: Duration,
+        progress: &mut dyn Progress,
+        stop: &mut dyn FnMut(&mut dyn Progress) -> Option<Stop>,
+    ) -> Result<Option<Stop>, HostError> {
         let job = self.job;
         let steps = self.mapping.steps;
-        let mut receiver = s2_board::host::LiveReceiver::register(board)?;
         let mut decoder = self.control.as_ref().map(|c| c.decoder(job));
         let mut sources: std::collections::HashMap<usize, HostSource> = std::collections::HashMap::new();
         let batch_steps = job.run.batch_steps.max(1);
@@ -302,50 +353,49 @@ impl BoardLive<'_> {
         board.grant(granted)?;
         board.start(Some(tick))?;
         loop {
-            // Outputs: each streamed tick into the batch; a tick never seen is an output lost.
-            // For at most a tick's time, so that inputs and generation keep up with a stream
-            // that arrives in bursts.
-            let turn = Instant::now() + tick.min(Duration::from_millis(1));
-            while let Some((at, spikes)) = receiver.next_tick(turn.saturating_duration_since(Instant::now()))? {
-                if at < next_tick {
-                    continue;
-                }
-                if at > next_tick {
-                    self.link.count(|c| c.outputs_dropped += (at - next_tick) as u64);
-                }
-                let mut events: Vec<s2_proto::SpikeEvent> = spikes
-                    .iter()
-                    .filter_map(|(key, neurons)| owner_of.get(key).map(|&(p, start)| (p, start, neurons)))
-                    .filter(|(p, ..)| recorded[*p as usize])
-                    .flat_map(|(p, start, neurons)| {
-                        neurons.iter().map(move |&n| s2_proto::SpikeEvent {
-                            step: at,
-                            population: p,
-                            neuron: start + n as u32,
-                        })
-                    })
-                    .collect();
-                events.sort_by_key(|e| (e.population, e.neuron));
-                batch.spikes.extend(events);
-                next_tick = at + 1;
-                if next_tick % batch_steps == 0 || next_tick == steps {
-                    batch.step_end = next_tick;
-                    let next = SpikeBatch {
-                        seq: batch.seq + 1,
-                        step_start: next_tick,
-                        step_end: next_tick,
-                        spikes: Vec::new(),
-                    };
-                    let done = std::mem::replace(&mut batch, next);
-                    progress.batch(&done);
-                    if let Some(state) = decoder.as_mut().and_then(|d| d.observe(&done)) {
-                        progress.polar(&state);
+            // Outputs: a streamed tick into the batch; a tick never seen is an output lost.
+            if let LiveEvent::Tick(at, spikes) = receiver.next(QUIET)? {
+                if at >= next_tick {
+                    if at > next_tick {
+                        self.link.count(|c| c.outputs_dropped += (at - next_tick) as u64);
                     }
-                    self.link.count(|c| c.step = next_tick);
+                    let mut events: Vec<s2_proto::SpikeEvent> = spikes
+                        .iter()
+                        .filter_map(|(key, neurons)| owner_of.get(key).map(|&(p, start)| (p, start, neurons)))
+                        .filter(|(p, ..)| recorded[*p as usize])
+                        .flat_map(|(p, start, neurons)| {
+                            neurons.iter().map(move |&n| s2_proto::SpikeEvent {
+                                step: at,
+                                population: p,
+                                neuron: start + n as u32,
+                            })
+                        })
+                        .collect();
+                    events.sort_by_key(|e| (e.population, e.neuron));
+                    batch.spikes.extend(events);
+                    next_tick = at + 1;
+                    if next_tick % batch_steps == 0 || next_tick == steps {
+                        batch.step_end = next_tick;
+                        let next = SpikeBatch {
+                            seq: batch.seq + 1,
+                            step_start: next_tick,
+                            step_end: next_tick,
+                            spikes: Vec::new(),
+                        };
+                        let done = std::mem::replace(&mut batch, next);
+                        progress.batch(&done);
+                        if let Some(state) = decoder.as_mut().and_then(|d| d.observe(&done)) {
+                            progress.polar(&state);
+                        }
+                        self.link.count(|c| c.step = next_tick);
+                    }
                 }
             }
-            // Inputs: each for its step, or the first tick not yet granted.
+            // Inputs, each for its step or, without one, as soon as it can land: an injection
+            // on the first tick the chip has not started, a generator update on the first tick
+            // not granted (the spikes of the generators it replaces are sent up to the grant).
             for message in self.link.take() {
+                let asap = message.step.is_none();
                 let at = message.step.unwrap_or(granted + 1);
                 let Some(inputs) = engine_inputs(self.control.as_mut(), at, message.input) else {
                     self.link.count(|c| c.inputs_dropped += 1);
@@ -356,22 +406,23 @@ impl BoardLive<'_> {
                     let valid = check(&job.network, &applied, &Limits::default()).is_ok();
                     let p = job.population_index(applied.input.population());
                     let taken = match (valid, p, &applied.input) {
-                        (true, Some(p), EngineInput::Inject { neurons, .. }) => inject(board, &pes[p], at, neurons)?,
+                        (true, Some(p), EngineInput::Inject { neurons, .. }) => {
+                            inject(board, &pes[p], (!asap).then_some(at), granted + 1, neurons)?
+                        }
                         (true, Some(p), EngineInput::SetGenerators { generators, .. }) => {
-                            let source = sources.entry(p).or_insert_with(|| HostSource {
-                                generator: s2_sim::SourceGenerator::new(job.network.populations[p].size),
-                                next: at,
-                            });
                             // Spikes already sent for steps at or after `at` cannot be taken back.
-                            if at < source.next || at <= next_tick {
-                                false
-                            } else {
-                                for &(key, ..) in &pes[p] {
-                                    board.silence(at, key)?;
-                                }
+                            let sent_up_to = sources.get(&p).map_or(0, |source| source.next);
+                            let keys: Vec<u32> = pes[p].iter().map(|&(key, ..)| key).collect();
+                            let silenced = at >= sent_up_to && at > next_tick && landed(board.silence(at, &keys))?;
+                            if silenced {
+                                let size = job.network.populations[p].size;
+                                let source = sources.entry(p).or_insert_with(|| HostSource {
+                                    generator: s2_sim::SourceGenerator::new(size),
+                                    next: at,
+                                });
                                 source.generator.set_generators(at, generators);
-                                true
                             }
+                            silenced
                         }
                         _ => false,
                     };
@@ -383,7 +434,7 @@ impl BoardLive<'_> {
             for (&p, source) in &mut sources {
                 while source.next <= grant && source.next < steps {
                     let neurons = source.generator.fire(source.next);
-                    if !neurons.is_empty() && !inject(board, &pes[p], source.next, &neurons)? {
+                    if !neurons.is_empty() && !inject(board, &pes[p], Some(source.next), granted + 1, &neurons)? {
                         self.link.count(|c| c.outputs_dropped += 1);
                     }
                     source.next += 1;
@@ -400,13 +451,12 @@ impl BoardLive<'_> {
             if next_tick >= steps || last_status.elapsed() > Duration::from_millis(100) {
                 last_status = Instant::now();
                 let status = board.status()?;
+                self.link.count(|c| c.late_ticks = status.deadline_misses as u64);
                 match status.state {
                     s2_board::protocol::RunState::Running => {}
                     s2_board::protocol::RunState::Done if status.ticks == steps => return Ok(None),
-                    s2_board::protocol::RunState::Failed => {
-                        return Err(s2_board::host::HostError::RunFailed(status.error))
-                    }
-                    _ => return Err(s2_board::host::HostError::Incomplete { ticks: status.ticks, steps }),
+                    s2_board::protocol::RunState::Failed => return Err(HostError::RunFailed(status.error)),
+                    _ => return Err(HostError::Incomplete { ticks: status.ticks, steps }),
                 }
             }
         }
