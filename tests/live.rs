@@ -122,3 +122,73 @@ fn board_and_sim_live_runs_given_the_same_timed_inputs_produce_identical_spikes(
         panic!("board and CPU twin differ from batch {k}:\nboard {:?}\nsim   {:?}", on_board[k], on_sim[k]);
     }
 }
+
+/// `s2 live` against a paused service: the input lines it sends while the job waits in the queue
+/// are kept for the job's start, a line naming an unknown population is refused with its field
+/// and not sent, and the spikes stream out as JSON lines.
+#[test]
+fn s2_live_sends_input_lines_kept_while_the_job_is_queued_and_streams_its_spikes() {
+    let dir = scratch("live_cli");
+    let endpoint = format!("tcp/127.0.0.1:{}", s2_e2e::free_port());
+    let (_sim, sim) = start_service("s2-sim", &dir.join("sim"), &["--zenoh-listen", &endpoint]);
+    let http = s2_client::HttpClient::new(&sim.url).with_token(&sim.token);
+    let relay = r#"{"format": 1, "name": "relay",
+        "network": {
+          "populations": [
+            {"name": "input", "size": 1, "model": "spike_source", "record": {"spikes": false}},
+            {"name": "relay", "size": 1, "model": "lif", "params": {"theta": 1.0, "beta": 0.0, "alpha_exc": 0.0}, "record": {"spikes": true}}
+          ],
+          "projections": [{"pre": "input", "post": "relay", "receptor": "exc", "connector": {"one_to_one": {"weight": 2}}}]
+        },
+        "stimulus": [],
+        "run": {"steps": 400, "batch_steps": 20}}"#;
+    std::fs::write(dir.join("relay.json"), relay).unwrap();
+    let inputs = [
+        r#"{"step": 100, "input": {"inject": {"population": "input", "neurons": [0]}}}"#,
+        r#"{"input": {"inject": {"population": "input", "neurons": [0]}}}"#,
+        r#"{"step": 5, "input": {"inject": {"population": "nope", "neurons": [0]}}}"#,
+    ];
+    std::fs::write(dir.join("inputs.ndjson"), inputs.join("\n")).unwrap();
+    http.admin("pause").unwrap();
+    let mut command = Command::new(binary("s2"));
+    command
+        .args(["live", "relay.json", "--target", "sim", "--zenoh", &endpoint, "--url", &sim.url])
+        .args(["--inputs", "inputs.ndjson", "--out", "result.json"])
+        .current_dir(&dir)
+        .env("S2_TOKEN", &sim.token);
+    let live = std::thread::spawn(move || s2_e2e::run_with_input(&mut command, None, Duration::from_secs(60)));
+    let queued = wait_for_job(&http);
+    assert_eq!(queued.state, JobState::Queued);
+    // Time for the inputs to arrive while the job waits.
+    std::thread::sleep(Duration::from_secs(1));
+    http.admin("resume").unwrap();
+    let out = live.join().unwrap();
+    let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(!out.status.success(), "a refused line fails the command: {stderr}");
+    assert!(stderr.contains(r#"inputs line 3 not sent: input.population: no population is called "nope""#), "{stderr}");
+    assert!(stderr.contains("2 inputs applied"), "{stderr}");
+    let mut relay_steps = Vec::new();
+    for line in stdout.lines() {
+        if let Ok(s2_proto::StreamRecord::Batch(batch)) = serde_json::from_str(line) {
+            relay_steps.extend(batch.spikes.iter().map(|s| s.step));
+        }
+    }
+    // The input without a step landed on the first step, the other on its own; the relay fires
+    // one step after each.
+    assert_eq!(relay_steps, [1, 101], "{stdout}");
+    let result: s2_proto::RunResult =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("result.json")).unwrap()).unwrap();
+    assert_eq!(result.spikes().map(|s| s.step).collect::<Vec<_>>(), [1, 101]);
+}
+
+/// The one job a service knows, once it knows one.
+fn wait_for_job(client: &dyn JobService) -> s2_proto::service::JobStatus {
+    let started = Instant::now();
+    loop {
+        if let Some(job) = client.list().unwrap().into_iter().next() {
+            return job;
+        }
+        assert!(started.elapsed() < Duration::from_secs(30), "no job submitted");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}

@@ -12,7 +12,7 @@ use s2_proto::{codec, StreamRecord};
 use std::path::PathBuf;
 
 /// One service, over HTTP or zenoh.
-type Client = Box<dyn JobService>;
+pub type Client = Box<dyn JobService>;
 
 #[derive(Clone, Copy, ValueEnum, PartialEq, Eq)]
 pub enum Via {
@@ -60,22 +60,29 @@ pub struct ServiceArgs {
 }
 
 impl ServiceArgs {
-    fn client(&self, target: Option<Target>) -> Result<Client> {
-        let sim = target == Some(Target::Sim);
-        let Some(token) = self.token.as_deref() else {
-            bail!("no token: pass --token or set S2_TOKEN (a service without a tokens file prints its local token at start-up and keeps it in DATA/local-token)")
-        };
+    pub fn client(&self, target: Option<Target>) -> Result<Client> {
         if self.via == Via::Zenoh {
-            let endpoint = self
-                .zenoh
-                .clone()
-                .unwrap_or_else(|| if sim { "tcp/127.0.0.1:7448" } else { "tcp/127.0.0.1:7447" }.into());
-            let prefix = self.zenoh_prefix.clone().unwrap_or_else(|| if sim { "s2/sim" } else { "s2/gateway" }.into());
-            return Ok(Box::new(ZenohClient::connect(&[endpoint], &prefix, token)?));
+            return Ok(Box::new(self.zenoh_client(target)?));
         }
-        let default = if sim { "http://127.0.0.1:8081" } else { "http://127.0.0.1:8080" };
+        let default = if target == Some(Target::Sim) { "http://127.0.0.1:8081" } else { "http://127.0.0.1:8080" };
         let url = self.url.clone().or_else(|| std::env::var("S2_URL").ok()).unwrap_or_else(|| default.into());
-        Ok(Box::new(HttpClient::new(&url).with_token(token)))
+        Ok(Box::new(HttpClient::new(&url).with_token(self.token()?)))
+    }
+
+    /// The service over zenoh, whatever `--via` says (live jobs need it).
+    pub fn zenoh_client(&self, target: Option<Target>) -> Result<ZenohClient> {
+        let sim = target == Some(Target::Sim);
+        let endpoint =
+            self.zenoh.clone().unwrap_or_else(|| if sim { "tcp/127.0.0.1:7448" } else { "tcp/127.0.0.1:7447" }.into());
+        let prefix = self.zenoh_prefix.clone().unwrap_or_else(|| if sim { "s2/sim" } else { "s2/gateway" }.into());
+        ZenohClient::connect(std::slice::from_ref(&endpoint), &prefix, self.token()?)
+            .with_context(|| format!("connecting to {prefix} via {endpoint}"))
+    }
+
+    fn token(&self) -> Result<&str> {
+        self.token.as_deref().context(
+            "no token: pass --token or set S2_TOKEN (a service without a tokens file prints its local token at start-up and keeps it in DATA/local-token)",
+        )
     }
 }
 
@@ -145,7 +152,7 @@ pub struct QueueArgs {
     service: ServiceArgs,
 }
 
-fn describe(s: &JobStatus) -> String {
+pub fn describe(s: &JobStatus) -> String {
     let reason =
         s.reason.as_deref().map(|r| format!(" ({r}: {})", s.message.as_deref().unwrap_or(""))).unwrap_or_default();
     let live = s

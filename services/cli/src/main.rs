@@ -18,6 +18,7 @@ macro_rules! say {
 mod board;
 mod client;
 mod demo;
+mod live;
 mod plot;
 mod run;
 mod seqgen;
@@ -55,6 +56,9 @@ enum Command {
     Cancel(client::IdArgs),
     /// The jobs a service knows.
     Queue(client::QueueArgs),
+    /// Run a live job over zenoh: inputs from JSON lines as they come, spikes and polar states
+    /// out as JSON lines.
+    Live(live::LiveArgs),
     /// Stream a job's spike batches (NDJSON), live and replayed.
     Spikes(client::SpikesArgs),
     /// A completed job's result.
@@ -77,6 +81,7 @@ fn main() -> ExitCode {
         Command::Status(args) => client::status(&args).map(|()| ExitCode::SUCCESS),
         Command::Cancel(args) => client::cancel(&args).map(|()| ExitCode::SUCCESS),
         Command::Queue(args) => client::queue(&args).map(|()| ExitCode::SUCCESS),
+        Command::Live(args) => live::live(&args).map(|()| ExitCode::SUCCESS),
         Command::Spikes(args) => client::spikes(&args).map(|()| ExitCode::SUCCESS),
         Command::Result(args) => client::result(&args).map(|()| ExitCode::SUCCESS),
         Command::Admin(args) => client::admin(&args).map(|()| ExitCode::SUCCESS),

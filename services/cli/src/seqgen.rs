@@ -62,6 +62,9 @@ pub struct DesignArgs {
     /// Write the job here instead of standard output.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Also write the design (JSON) here: what `s2 live --seqgen` needs for control inputs.
+    #[arg(long)]
+    spec: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -181,7 +184,16 @@ fn design(args: &DesignArgs) -> Result<()> {
         "designed N={} T_ISI={}: T_ref={} w_ii={} alpha_ex={} w_inh={} w_acc={} theta_rot={} theta_readout={}",
         args.nodes, args.t_isi, t.t_ref, t.w_self, t.alpha_ex, t.w_inh, t.w_accessory, t.theta_rot, t.theta_readout
     );
-    write_or_print(args.out.as_deref(), &codec::to_json_pretty(&design.job))
+    write_design(args, &design.job)
+}
+
+/// The designed job to `--out` (or standard output), and its design to `--spec` if asked.
+fn write_design(args: &DesignArgs, job: &s2_proto::Job) -> Result<()> {
+    if let Some(path) = &args.spec {
+        let spec = serde_json::to_string_pretty(&args.params().spec())?;
+        std::fs::write(path, spec).with_context(|| format!("writing {}", path.display()))?;
+    }
+    write_or_print(args.out.as_deref(), &codec::to_json_pretty(job))
 }
 
 fn decode(args: &DecodeArgs) -> Result<()> {
@@ -287,7 +299,7 @@ fn fit(args: &FitArgs) -> Result<()> {
     let mut fitted = params.clone();
     fitted.control.radius_isi = PerNeuron::Each(fit.isis.clone());
     let design = seqgen::design(&fitted)?;
-    write_or_print(args.design.out.as_deref(), &codec::to_json_pretty(&design.job))?;
+    write_design(&args.design, &design.job)?;
     if let Some(path) = &args.plot {
         let phi = |i: usize| std::f64::consts::TAU * i as f64 / params.nodes as f64;
         let target: Vec<(f64, f64)> = fit.targets.iter().enumerate().map(|(i, &r)| (phi(i), r)).collect();

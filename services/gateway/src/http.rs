@@ -36,7 +36,7 @@ pub const API: &[Route] = &[
     ("delete", "/v1/jobs/{id}", "Cancel a queued or running job", &[(200, "JobStatus"), (401, "ApiError: unauthorized"), (404, "ApiError: not_found"), (409, "ApiError: already_ended")]),
     ("get", "/v1/jobs/{id}/spikes", "Spike batches from ?from_seq=, stored then live, until the job ends: NDJSON StreamRecord::Batch lines, or SSE with Accept: text/event-stream", &[(200, "stream"), (401, "ApiError: unauthorized"), (404, "ApiError: not_found")]),
     ("get", "/v1/jobs/{id}/result", "A completed job's RunResult", &[(200, "RunResult"), (401, "ApiError: unauthorized"), (404, "ApiError: not_found"), (409, "ApiError: not_completed")]),
-    ("post", "/v1/jobs/{id}/input", "Send a LiveMessage (JSON) to a running live job; it also renews the lease", &[(202, "accepted"), (400, "ApiError: bad_request"), (401, "ApiError: unauthorized"), (404, "ApiError: not_found"), (409, "ApiError: not_live")]),
+    ("post", "/v1/jobs/{id}/input", "Send a LiveMessage (JSON) to a queued or running live job (kept for its start while it waits); it also renews the lease", &[(202, "accepted"), (400, "ApiError: bad_request"), (401, "ApiError: unauthorized"), (404, "ApiError: not_found"), (409, "ApiError: not_live")]),
     ("get", "/v1/admin", "Admin: whether the queue is paused or draining and the board quarantined", &[(200, "AdminState"), (401, "ApiError: unauthorized"), (403, "ApiError: forbidden")]),
     ("post", "/v1/admin/pause", "Admin: workers take no new jobs", &[(200, "AdminState"), (401, "ApiError: unauthorized"), (403, "ApiError: forbidden")]),
     ("post", "/v1/admin/resume", "Admin: undo pause and drain", &[(200, "AdminState"), (401, "ApiError: unauthorized"), (403, "ApiError: forbidden")]),

@@ -46,7 +46,7 @@ pub enum ServiceError {
     NotCompleted { id: String, state: &'static str },
     #[error("{0} needs the admin role")]
     Forbidden(String),
-    #[error("job {0} is not a running live job")]
+    #[error("job {0} is not a live job that is queued or running")]
     NotLive(String),
     #[error("invalid live settings: {0}")]
     InvalidLive(String),
@@ -279,7 +279,14 @@ impl Service {
         Ok(())
     }
 
-    /// A message from `who` to their running live job.
+    /// Live job `id`'s link: made at submission, so that inputs sent while the job waits in the
+    /// queue are kept for its start (or at the start, for a job queued before a restart).
+    fn live_link(&self, id: &str, owner: &str, live: &Live) -> Arc<LiveLink> {
+        let mut lives = self.lives.lock().unwrap();
+        lives.entry(id.to_string()).or_insert_with(|| Arc::new(LiveLink::new(owner, live))).clone()
+    }
+
+    /// A message from `who` to their live job, queued or running.
     pub fn live_input(&self, who: &Identity, id: &str, message: LiveMessage) -> Result<(), ServiceError> {
         let link = self.lives.lock().unwrap().get(id).cloned();
         let running = || self.store.state(id).ok().flatten().is_some_and(|s| !s.is_terminal());
@@ -437,6 +444,9 @@ impl Service {
         self.check_quotas(&self.auth.quotas(&owner_identity, &self.quotas), owner, *target, job)?;
         let id = format!("{:x}-{:04x}", crate::store::now_ms(), self.next_id.fetch_add(1, Ordering::SeqCst) & 0xFFFF);
         self.store.submit_live(&id, owner, *target, *priority, job, submission.live.as_ref())?;
+        if let Some(live) = &submission.live {
+            self.live_link(&id, owner, live);
+        }
         self.wake_workers();
         self.job_changed(&id);
         self.status_of(&id)?.ok_or(ServiceError::NotFound(id))
@@ -629,10 +639,9 @@ impl Service {
         tracing::info!("started");
         let first = if runner.target() == Target::Board { JobState::Mapping } else { JobState::Running };
         let link = claimed.live.as_ref().map(|live| {
-            let link = Arc::new(LiveLink::new(&claimed.owner, live));
-            let tokens = self.lease_tokens.lock().unwrap();
-            link.token(tokens.contains(&id));
-            self.lives.lock().unwrap().insert(id.clone(), link.clone());
+            let link = self.live_link(&id, &claimed.owner, live);
+            // The lease is counted from the start.
+            link.token(self.lease_tokens.lock().unwrap().contains(&id));
             link
         });
         let mut progress = Report {
