@@ -78,6 +78,20 @@ pub enum LiveInput {
     KeepAlive,
 }
 
+impl LiveInput {
+    /// The engine input this is as it stands: `None` for sequence-generator control, which
+    /// needs the design's tuning curves first, and for keep-alives.
+    pub fn into_engine_input(self) -> Option<EngineInput> {
+        match self {
+            LiveInput::Inject { population, neurons } => Some(EngineInput::Inject { population, neurons }),
+            LiveInput::SetGenerators { population, generators } => {
+                Some(EngineInput::SetGenerators { population, generators })
+            }
+            LiveInput::SeqGen(_) | LiveInput::KeepAlive => None,
+        }
+    }
+}
+
 /// High-level control of a sequence generator; what is absent stays as it is.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

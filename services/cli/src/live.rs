@@ -6,7 +6,7 @@ use crate::client::{describe, ServiceArgs, TargetArg};
 use crate::run::read_job;
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use s2_proto::live::{check, Applied, EngineInput, Live, LiveInput, SeqGenSpec};
+use s2_proto::live::{check, Applied, Live, LiveInput, SeqGenSpec};
 use s2_proto::service::{JobState, Submission, Target};
 use s2_proto::{codec, Job, Limits, StreamRecord};
 use serde::Deserialize;
@@ -55,16 +55,7 @@ struct InputLine {
 /// service's tuning curves, so that a mistake is named here with its field.
 fn parse_line(job: &Job, line: &str) -> Result<(Option<u32>, LiveInput)> {
     let InputLine { step, input } = serde_json::from_str(line)?;
-    let engine_input = match &input {
-        LiveInput::Inject { population, neurons } => {
-            Some(EngineInput::Inject { population: population.clone(), neurons: neurons.clone() })
-        }
-        LiveInput::SetGenerators { population, generators } => {
-            Some(EngineInput::SetGenerators { population: population.clone(), generators: generators.clone() })
-        }
-        LiveInput::SeqGen(_) | LiveInput::KeepAlive => None,
-    };
-    if let Some(input) = engine_input {
+    if let Some(input) = input.clone().into_engine_input() {
         let applied = Applied { step: step.unwrap_or(0), input };
         check(&job.network, &applied, &Limits::default()).map_err(|errors| anyhow::anyhow!("{errors}"))?;
     }

@@ -222,12 +222,8 @@ impl Observer for LiveRun<'_> {
 /// `control`'s tuning curves); `None` for control of a job that states no design.
 fn engine_inputs(control: Option<&mut LiveControl>, step: u32, input: LiveInput) -> Option<Vec<EngineInput>> {
     match input {
-        LiveInput::Inject { population, neurons } => Some(vec![EngineInput::Inject { population, neurons }]),
-        LiveInput::SetGenerators { population, generators } => {
-            Some(vec![EngineInput::SetGenerators { population, generators }])
-        }
         LiveInput::SeqGen(seqgen) => control.map(|c| c.translate(step, &seqgen)),
-        LiveInput::KeepAlive => Some(Vec::new()),
+        raw => Some(raw.into_engine_input().into_iter().collect()),
     }
 }
 
