@@ -301,6 +301,8 @@ impl LiveReceiver {
             self.partial.entry(tick).or_default().extend(entries);
             if last {
                 let spikes = self.partial.remove(&tick).unwrap_or_default();
+                // Earlier ticks still open lost a datagram and never close: the host sees the gap.
+                self.partial = self.partial.split_off(&tick);
                 return Ok(LiveEvent::Tick(tick, spikes));
             }
         }
