@@ -92,6 +92,30 @@ mod tests {
     }
 
     #[test]
+    fn usage_counts_only_board_time_inside_the_window() {
+        let store = store();
+        for (id, owner) in [("old", "ada"), ("long", "bob"), ("new", "cy")] {
+            store.submit(id, owner, Target::Board, 0, &job()).unwrap();
+            store.set_runs_on(id, Target::Board).unwrap();
+        }
+        store.transition("old", JobState::Mapping, None, None).unwrap();
+        store.transition("long", JobState::Mapping, None, None).unwrap();
+        std::thread::sleep(Duration::from_millis(30));
+        store.transition("old", JobState::Failed, None, None).unwrap();
+        std::thread::sleep(Duration::from_millis(30));
+        let since = crate::store::now_ms();
+        store.transition("new", JobState::Mapping, None, None).unwrap();
+        std::thread::sleep(Duration::from_millis(20));
+        store.transition("new", JobState::Completed, None, None).unwrap();
+        let (usage, total) = (store.usage_since(since).unwrap(), crate::store::now_ms() - since);
+        // Ada's attempt ended before the window; Bob's, still running, counts from its start.
+        assert!(!usage.contains_key("ada"), "{usage:?}");
+        assert!((20..=total).contains(&usage["bob"]), "{usage:?} over {total} ms");
+        assert!((20..=total).contains(&usage["cy"]), "{usage:?} over {total} ms");
+        assert!(store.usage_since(0).unwrap()["ada"] >= 30);
+    }
+
+    #[test]
     fn usage_outside_the_window_is_forgotten() {
         let (store, scheduler) = (store(), FairShare { window: Duration::from_millis(40) });
         store.submit("a0", "ada", Target::Board, 0, &job()).unwrap();

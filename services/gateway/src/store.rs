@@ -77,6 +77,8 @@ impl Store {
              );
              CREATE INDEX IF NOT EXISTS jobs_by_state ON jobs (state);
              CREATE TABLE IF NOT EXISTS transitions (job TEXT NOT NULL, state TEXT NOT NULL, at_ms INTEGER NOT NULL);
+             CREATE INDEX IF NOT EXISTS transitions_by_job ON transitions (job);
+             CREATE INDEX IF NOT EXISTS transitions_by_time ON transitions (at_ms);
              CREATE TABLE IF NOT EXISTS batches (job TEXT NOT NULL, seq INTEGER NOT NULL, data BLOB NOT NULL, PRIMARY KEY (job, seq));
              CREATE TABLE IF NOT EXISTS results (hash TEXT PRIMARY KEY, data BLOB NOT NULL);",
         )?;
@@ -202,37 +204,43 @@ impl Store {
     /// `mapping` transition) to the next transition that ended it, or now for a running one.
     pub fn usage_since(&self, since_ms: u64) -> Result<std::collections::HashMap<String, u64>, StoreError> {
         let db = self.db();
+        // Only jobs whose attempts can reach into the window: one that changed state since, or
+        // one not yet ended; not the store's whole history.
         let mut q = db.prepare(
-            "SELECT j.owner, t.state, t.at_ms FROM transitions t JOIN jobs j ON j.id = t.job
-             WHERE j.runs_on = 'board' ORDER BY t.job, t.rowid",
+            "SELECT t.job, j.owner, t.state, t.at_ms FROM transitions t JOIN jobs j ON j.id = t.job
+             WHERE j.runs_on = 'board'
+               AND (j.state NOT IN ('completed', 'failed', 'cancelled')
+                    OR j.id IN (SELECT job FROM transitions WHERE at_ms >= ?1))
+             ORDER BY t.job, t.rowid",
         )?;
-        let rows = q.query_map([], |r| Ok((r.get::<_, String>(0)?, r.get::<_, String>(1)?, r.get::<_, u64>(2)?)))?;
+        let rows = q.query_map([since_ms as i64], |r| {
+            Ok((r.get::<_, String>(0)?, r.get::<_, String>(1)?, r.get::<_, String>(2)?, r.get::<_, u64>(3)?))
+        })?;
         let mut usage = std::collections::HashMap::new();
-        let mut open: Option<(String, u64)> = None;
         let now = now_ms();
         let mut add = |owner: String, start: u64, end: u64| {
             if end >= since_ms {
                 *usage.entry(owner).or_insert(0) += end - start.max(since_ms).min(end);
             }
         };
+        // The attempt begun by a job's last `mapping` and not yet ended: (job, owner, start).
+        let mut open: Option<(String, String, u64)> = None;
         for row in rows {
-            let (owner, state, at) = row?;
-            match state.as_str() {
-                "mapping" => {
-                    if let Some((o, start)) = open.take() {
-                        add(o, start, at);
-                    }
-                    open = Some((owner, at));
+            let (job, owner, state, at) = row?;
+            // A job whose rows end with an attempt open is on the board still.
+            if let Some((_, o, start)) = open.take_if(|(j, ..)| *j != job) {
+                add(o, start, now);
+            }
+            if matches!(state.as_str(), "mapping" | "queued" | "completed" | "failed" | "cancelled") {
+                if let Some((_, o, start)) = open.take() {
+                    add(o, start, at);
                 }
-                "queued" | "completed" | "failed" | "cancelled" => {
-                    if let Some((o, start)) = open.take() {
-                        add(o, start, at);
-                    }
-                }
-                _ => {}
+            }
+            if state == "mapping" {
+                open = Some((job, owner, at));
             }
         }
-        if let Some((o, start)) = open {
+        if let Some((_, o, start)) = open {
             add(o, start, now);
         }
         Ok(usage)
