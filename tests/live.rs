@@ -179,6 +179,43 @@ fn s2_live_sends_input_lines_kept_while_the_job_is_queued_and_streams_its_spikes
     let result: s2_proto::RunResult =
         serde_json::from_str(&std::fs::read_to_string(dir.join("result.json")).unwrap()).unwrap();
     assert_eq!(result.spikes().map(|s| s.step).collect::<Vec<_>>(), [1, 101]);
+
+    // Free-running, the 400 steps take well under a millisecond: the job starts only once the
+    // command is there, so every batch reaches it, from the first.
+    let out = run(Command::new(binary("s2"))
+        .args(["live", "relay.json", "--target", "sim", "--tick-us", "0", "--zenoh", &endpoint])
+        .current_dir(&dir)
+        .env("S2_TOKEN", &sim.token));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let seqs: Vec<u64> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .filter_map(|line| match serde_json::from_str(line) {
+            Ok(s2_proto::StreamRecord::Batch(batch)) => Some(batch.seq),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(seqs, (0..20).collect::<Vec<u64>>());
+}
+
+/// A live job whose owner never shows up (no lease token, no message) does not run: it ends
+/// cancelled with reason `lease_expired` once the lease has passed, and the queue goes on.
+#[test]
+fn a_live_job_whose_owner_never_comes_ends_without_running() {
+    let dir = scratch("live_unattended");
+    let (_sim, sim) = start_service("s2-sim", &dir.join("sim"), &[]);
+    let http = s2_client::HttpClient::new(&sim.url).with_token(&sim.token);
+    let live = Live { tick_us: Some(1000), lease_ms: 300, seqgen: None };
+    let submission =
+        Submission { target: Target::Sim, owner: String::new(), priority: 0, job: wta5(100_000), live: Some(live) };
+    let started = Instant::now();
+    let unattended = http.submit(&submission).unwrap();
+    let batch = http.submit(&Submission { live: None, job: wta5(200), ..submission }).unwrap();
+    let ended = wait_for(&http, &unattended.id, |s| s.state.is_terminal());
+    assert_eq!(ended.state, JobState::Cancelled, "{ended:?}");
+    assert_eq!(ended.reason.as_deref(), Some("lease_expired"));
+    assert_eq!(ended.batches, 0, "it never ran");
+    assert!(started.elapsed() >= Duration::from_millis(300), "it waited out the lease");
+    assert_eq!(wait_for(&http, &batch.id, |s| s.state.is_terminal()).state, JobState::Completed);
 }
 
 /// The one job a service knows, once it knows one.

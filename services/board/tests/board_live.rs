@@ -107,11 +107,13 @@ fn live_injections_and_silenced_sources_on_the_board_match_the_cpu_twins_fold() 
                 }
                 board.grant(u32::MAX).unwrap();
             }
-        }
-        let status = board.status().unwrap();
-        if status.state != RunState::Running && live.next(Duration::from_millis(20)).unwrap() == LiveEvent::Quiet {
-            assert_eq!(status.state, RunState::Done, "{status:?}");
-            break;
+        } else {
+            // Quiet for a while: the run has ended, or the chip waits at its grant.
+            let status = board.status().unwrap();
+            if status.state != RunState::Running {
+                assert_eq!(status.state, RunState::Done, "{status:?}");
+                break;
+            }
         }
         assert!(started.elapsed() < Duration::from_secs(30), "the live run did not end");
     }

@@ -207,10 +207,12 @@ impl ZenohClient {
     pub fn start_live(&self, submission: &Submission) -> Result<LiveJob<'_>, ClientError> {
         let status = self.submit(submission)?;
         let key = |what: &str| format!("{}/jobs/{}/{what}", self.prefix, status.id);
-        let lease = self.session.liveliness().declare_token(key("lease")).wait().map_err(transport)?;
+        // Subscribers before the lease token: the service starts the job once it sees the token,
+        // and the declarations reach it in order, so the first batch finds them there.
         let ring = || zenoh::handlers::RingChannel::new(LIVE_BACKLOG);
         let spikes = self.session.declare_subscriber(key("spikes")).with(ring()).wait().map_err(transport)?;
         let polar = self.session.declare_subscriber(key("polar")).with(ring()).wait().map_err(transport)?;
+        let lease = self.session.liveliness().declare_token(key("lease")).wait().map_err(transport)?;
         Ok(LiveJob { client: self, id: status.id, next_seq: 0, _lease: lease, spikes, polar })
     }
 }

@@ -36,6 +36,8 @@ struct LinkState {
     next_seq: u64,
     /// Whether the owner's lease liveliness token is present.
     token: bool,
+    /// Whether the owner has sent anything yet.
+    heard: bool,
     last_sign: Instant,
 }
 
@@ -57,6 +59,7 @@ impl LiveLink {
                 counters: LiveCounters::default(),
                 next_seq: 0,
                 token: false,
+                heard: false,
                 last_sign: Instant::now(),
             }),
             waker: Mutex::new(None),
@@ -67,6 +70,7 @@ impl LiveLink {
     pub fn push(&self, message: LiveMessage) {
         let mut state = self.state.lock().unwrap();
         state.last_sign = Instant::now();
+        state.heard = true;
         if message.seq > state.next_seq {
             state.counters.input_gaps += message.seq - state.next_seq;
         }
@@ -95,6 +99,24 @@ impl LiveLink {
         let mut state = self.state.lock().unwrap();
         state.token = present;
         state.last_sign = Instant::now();
+    }
+
+    /// Wait, at most the lease, for the owner to be there — its lease token, or a message — so
+    /// that a live run starts with its robot listening rather than publish to nobody; false if
+    /// it never came.
+    pub fn await_owner(&self) -> bool {
+        let deadline = Instant::now() + self.lease;
+        loop {
+            let state = self.state.lock().unwrap();
+            if state.token || state.heard {
+                return true;
+            }
+            drop(state);
+            if Instant::now() >= deadline {
+                return false;
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
     }
 
     /// `None` while the owner holds the lease (its token is present, or it showed a sign of
@@ -246,6 +268,9 @@ const GRANT_LEAD: u32 = 3;
 /// How long the board's host loop waits for a tick or an input before it looks for a stop.
 const QUIET: Duration = Duration::from_millis(10);
 
+/// How long the host waits, once the chip is done, for the output of its last ticks.
+const LAST_OUTPUT: Duration = Duration::from_millis(100);
+
 /// A live run on the board: the chip runs paced; inputs become injections and silences sent
 /// ahead of its ticks; each tick's spikes stream back into batches and polar states. The result
 /// is read from DRAM afterwards, so a lost live datagram costs a late batch, not a wrong result.
@@ -344,7 +369,7 @@ impl BoardLive<'_> {
             pes[s.population].push((image.routing_key, s.start, s.end));
         }
         let mut batch = SpikeBatch { seq: 0, step_start: 0, step_end: 0, spikes: Vec::new() };
-        let (mut next_tick, mut last_status) = (0u32, Instant::now());
+        let (mut next_tick, mut last_status, mut finished) = (0u32, Instant::now(), None);
         let mut granted = GRANT_LEAD;
         board.grant(granted)?;
         board.start(Some(tick))?;
@@ -444,13 +469,23 @@ impl BoardLive<'_> {
                 board.stop()?;
                 return Ok(Some(stopped));
             }
-            if next_tick >= steps || last_status.elapsed() > Duration::from_millis(100) {
+            if next_tick >= steps || finished.is_some() || last_status.elapsed() > Duration::from_millis(100) {
                 last_status = Instant::now();
                 let status = board.status()?;
                 self.link.count(|c| c.late_ticks = status.deadline_misses as u64);
                 match status.state {
                     s2_board::protocol::RunState::Running => {}
-                    s2_board::protocol::RunState::Done if status.ticks == steps => return Ok(None),
+                    s2_board::protocol::RunState::Done if status.ticks == steps => {
+                        // The chip is done; the output of its last ticks may still be on its way.
+                        let since = *finished.get_or_insert_with(Instant::now);
+                        if next_tick >= steps {
+                            return Ok(None);
+                        }
+                        if since.elapsed() > LAST_OUTPUT {
+                            self.link.count(|c| c.outputs_dropped += (steps - next_tick) as u64);
+                            return Ok(None);
+                        }
+                    }
                     s2_board::protocol::RunState::Failed => return Err(HostError::RunFailed(status.error)),
                     _ => return Err(HostError::Incomplete { ticks: status.ticks, steps }),
                 }

@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 /// Why a run did not complete.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunError {
-    /// Machine-readable: `invalid_job`, `does_not_fit`, `board_fault`, `cancelled`.
+    /// Machine-readable: `invalid_job`, `does_not_fit`, `board_fault`, `cancelled`, `lease_expired`.
     pub reason: &'static str,
     pub message: String,
     /// Whether another attempt may succeed.

@@ -654,6 +654,10 @@ impl Service {
             writer: None,
         };
         let (outcome, ended) = match (&claimed.live, &link) {
+            (Some(live), Some(link)) if !link.await_owner() => {
+                let message = format!("its owner was not there within the lease ({} ms) to start it", live.lease_ms);
+                (Err(RunError { reason: "lease_expired", message, retryable: false }), None)
+            }
             // A live job's batches go out at once and reach the disk from another thread, in
             // groups, so that disk syncs never hold up a tick; all are stored before it ends.
             (Some(live), Some(link)) => std::thread::scope(|scope| {
@@ -686,8 +690,8 @@ impl Service {
                     None => Ok(()),
                 }
             }),
-            Err(RunError { reason: "cancelled", message, .. }) => {
-                self.store.transition(&id, JobState::Cancelled, Some("cancelled"), Some(&message))
+            Err(RunError { reason: reason @ ("cancelled" | "lease_expired"), message, .. }) => {
+                self.store.transition(&id, JobState::Cancelled, Some(reason), Some(&message))
             }
             Err(RunError { retryable: true, message, reason }) if claimed.attempts < MAX_ATTEMPTS => {
                 tracing::warn!(reason, %message, "attempt failed; requeued");
