@@ -132,17 +132,9 @@ fn s2_live_sends_input_lines_kept_while_the_job_is_queued_and_streams_its_spikes
     let endpoint = format!("tcp/127.0.0.1:{}", s2_e2e::free_port());
     let (_sim, sim) = start_service("s2-sim", &dir.join("sim"), &["--zenoh-listen", &endpoint]);
     let http = s2_client::HttpClient::new(&sim.url).with_token(&sim.token);
-    let relay = r#"{"format": 1, "name": "relay",
-        "network": {
-          "populations": [
-            {"name": "input", "size": 1, "model": "spike_source", "record": {"spikes": false}},
-            {"name": "relay", "size": 1, "model": "lif", "params": {"theta": 1.0, "beta": 0.0, "alpha_exc": 0.0}, "record": {"spikes": true}}
-          ],
-          "projections": [{"pre": "input", "post": "relay", "receptor": "exc", "connector": {"one_to_one": {"weight": 2}}}]
-        },
-        "stimulus": [],
-        "run": {"steps": 400, "batch_steps": 20}}"#;
-    std::fs::write(dir.join("relay.json"), relay).unwrap();
+    // A spike source and a relay neuron that fires the step after each input spike.
+    let relay = s2_e2e::root().join("examples/relay.json");
+    let relay = relay.to_str().unwrap();
     let inputs = [
         r#"{"step": 100, "input": {"inject": {"population": "input", "neurons": [0]}}}"#,
         r#"{"input": {"inject": {"population": "input", "neurons": [0]}}}"#,
@@ -152,7 +144,7 @@ fn s2_live_sends_input_lines_kept_while_the_job_is_queued_and_streams_its_spikes
     http.admin("pause").unwrap();
     let mut command = Command::new(binary("s2"));
     command
-        .args(["live", "relay.json", "--target", "sim", "--zenoh", &endpoint, "--url", &sim.url])
+        .args(["live", relay, "--target", "sim", "--zenoh", &endpoint, "--url", &sim.url])
         .args(["--inputs", "inputs.ndjson", "--out", "result.json"])
         .current_dir(&dir)
         .env("S2_TOKEN", &sim.token);
@@ -183,7 +175,7 @@ fn s2_live_sends_input_lines_kept_while_the_job_is_queued_and_streams_its_spikes
     // Free-running, the 400 steps take well under a millisecond: the job starts only once the
     // command is there, so every batch reaches it, from the first.
     let out = run(Command::new(binary("s2"))
-        .args(["live", "relay.json", "--target", "sim", "--tick-us", "0", "--zenoh", &endpoint])
+        .args(["live", relay, "--target", "sim", "--tick-us", "0", "--zenoh", &endpoint])
         .current_dir(&dir)
         .env("S2_TOKEN", &sim.token));
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));

@@ -273,6 +273,34 @@ fn services_joined_only_through_the_router_serve_a_client_identically() {
     let sim_spikes = s2(&sim, &["spikes", on_sim.trim(), "--zenoh-prefix", "s2/sim"]);
     assert!(board_spikes.lines().count() > 0);
     assert_eq!(board_spikes, sim_spikes, "board and CPU twin through the router");
+    // A robot's path through the router: `s2 live` holds the lease with its liveliness token
+    // (the job starts only once the service sees it), its input lines reach the service, and the
+    // board's and the CPU twin's live runs give the same spikes.
+    let steer = dir.join("steer.ndjson");
+    std::fs::write(
+        &steer,
+        "{\"step\": 100, \"input\": {\"inject\": {\"population\": \"input\", \"neurons\": [0]}}}\n\
+         {\"step\": 250, \"input\": {\"inject\": {\"population\": \"input\", \"neurons\": [0]}}}\n",
+    )
+    .unwrap();
+    let relay_steps = |service: &Endpoint, target: &str, prefix: &str| -> Vec<u32> {
+        let steer = steer.to_str().unwrap();
+        let out = s2(
+            service,
+            &["live", "examples/relay.json", "--target", target, "--zenoh-prefix", prefix, "--inputs", steer],
+        );
+        out.lines()
+            .filter_map(|line| match serde_json::from_str(line) {
+                Ok(s2_proto::StreamRecord::Batch(batch)) => {
+                    Some(batch.spikes.iter().map(|s| s.step).collect::<Vec<_>>())
+                }
+                _ => None,
+            })
+            .flatten()
+            .collect()
+    };
+    assert_eq!(relay_steps(&gateway, "board", "s2/gateway"), [101, 251], "live on the board through the router");
+    assert_eq!(relay_steps(&sim, "sim", "s2/sim"), [101, 251], "live on the CPU twin through the router");
     // Each service's token is its own: the gateway's token means nothing to the sim.
     let out = run(Command::new(binary("s2"))
         .args(["queue", "--via", "zenoh", "--zenoh", &router, "--zenoh-prefix", "s2/sim"])

@@ -23,21 +23,13 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-/// A spike source `input` and a `relay` neuron that fires the step after each input spike.
+/// `examples/relay.json` for `steps`, a batch per step: a spike source `input` and a `relay`
+/// neuron that fires the step after each input spike.
 fn relay_job(steps: u32) -> Job {
-    codec::job_from_json(&format!(
-        r#"{{"format": 1, "name": "relay",
-            "network": {{
-              "populations": [
-                {{"name": "input", "size": 1, "model": "spike_source", "record": {{"spikes": false}}}},
-                {{"name": "relay", "size": 1, "model": "lif", "params": {{"theta": 1.0, "beta": 0.0, "alpha_exc": 0.0}}, "record": {{"spikes": true}}}}
-              ],
-              "projections": [{{"pre": "input", "post": "relay", "receptor": "exc", "connector": {{"one_to_one": {{"weight": 2}}}}}}]
-            }},
-            "stimulus": [],
-            "run": {{"steps": {steps}, "batch_steps": 1}}}}"#
-    ))
-    .expect("the relay job")
+    let mut job = codec::job_from_json(include_str!("../../../examples/relay.json")).expect("the relay job");
+    job.run.steps = steps;
+    job.run.batch_steps = 1;
+    job
 }
 
 /// The machine's own stalls, the baseline of the live runs': on each CPU a thread that sleeps
