@@ -372,46 +372,8 @@ impl BoardLive<'_> {
         let (mut next_tick, mut last_status, mut finished) = (0u32, Instant::now(), None);
         let mut granted = GRANT_LEAD;
         board.grant(granted)?;
-        board.start(Some(tick))?;
+        let mut running = false;
         loop {
-            // Outputs: a streamed tick into the batch; a tick never seen is an output lost.
-            if let LiveEvent::Tick(at, spikes) = receiver.next(QUIET)? {
-                if at >= next_tick {
-                    if at > next_tick {
-                        self.link.count(|c| c.outputs_dropped += (at - next_tick) as u64);
-                    }
-                    let mut events: Vec<s2_proto::SpikeEvent> = spikes
-                        .iter()
-                        .filter_map(|(key, neurons)| owner_of.get(key).map(|&(p, start)| (p, start, neurons)))
-                        .filter(|(p, ..)| recorded[*p as usize])
-                        .flat_map(|(p, start, neurons)| {
-                            neurons.iter().map(move |&n| s2_proto::SpikeEvent {
-                                step: at,
-                                population: p,
-                                neuron: start + n as u32,
-                            })
-                        })
-                        .collect();
-                    events.sort_by_key(|e| (e.population, e.neuron));
-                    batch.spikes.extend(events);
-                    next_tick = at + 1;
-                    if next_tick % batch_steps == 0 || next_tick == steps {
-                        batch.step_end = next_tick;
-                        let next = SpikeBatch {
-                            seq: batch.seq + 1,
-                            step_start: next_tick,
-                            step_end: next_tick,
-                            spikes: Vec::new(),
-                        };
-                        let done = std::mem::replace(&mut batch, next);
-                        progress.batch(&done);
-                        if let Some(state) = decoder.as_mut().and_then(|d| d.observe(&done)) {
-                            progress.polar(&state);
-                        }
-                        self.link.count(|c| c.step = next_tick);
-                    }
-                }
-            }
             // Inputs, each for its step or, without one, as soon as it can land: an injection
             // on the first tick the chip has not started, a generator update on the first tick
             // not granted (the spikes of the generators it replaces are sent up to the grant).
@@ -465,6 +427,11 @@ impl BoardLive<'_> {
                 granted = grant;
                 board.grant(granted)?;
             }
+            // The chip starts once the inputs sent before it (while the job was queued) are in.
+            if !running {
+                board.start(Some(tick))?;
+                running = true;
+            }
             if let Some(stopped) = stop(progress) {
                 board.stop()?;
                 return Ok(Some(stopped));
@@ -488,6 +455,44 @@ impl BoardLive<'_> {
                     }
                     s2_board::protocol::RunState::Failed => return Err(HostError::RunFailed(status.error)),
                     _ => return Err(HostError::Incomplete { ticks: status.ticks, steps }),
+                }
+            }
+            // Outputs: a streamed tick into the batch; a tick never seen is an output lost.
+            if let LiveEvent::Tick(at, spikes) = receiver.next(QUIET)? {
+                if at >= next_tick {
+                    if at > next_tick {
+                        self.link.count(|c| c.outputs_dropped += (at - next_tick) as u64);
+                    }
+                    let mut events: Vec<s2_proto::SpikeEvent> = spikes
+                        .iter()
+                        .filter_map(|(key, neurons)| owner_of.get(key).map(|&(p, start)| (p, start, neurons)))
+                        .filter(|(p, ..)| recorded[*p as usize])
+                        .flat_map(|(p, start, neurons)| {
+                            neurons.iter().map(move |&n| s2_proto::SpikeEvent {
+                                step: at,
+                                population: p,
+                                neuron: start + n as u32,
+                            })
+                        })
+                        .collect();
+                    events.sort_by_key(|e| (e.population, e.neuron));
+                    batch.spikes.extend(events);
+                    next_tick = at + 1;
+                    if next_tick % batch_steps == 0 || next_tick == steps {
+                        batch.step_end = next_tick;
+                        let next = SpikeBatch {
+                            seq: batch.seq + 1,
+                            step_start: next_tick,
+                            step_end: next_tick,
+                            spikes: Vec::new(),
+                        };
+                        let done = std::mem::replace(&mut batch, next);
+                        progress.batch(&done);
+                        if let Some(state) = decoder.as_mut().and_then(|d| d.observe(&done)) {
+                            progress.polar(&state);
+                        }
+                        self.link.count(|c| c.step = next_tick);
+                    }
                 }
             }
         }
