@@ -99,7 +99,12 @@ fn board_and_sim_live_runs_given_the_same_timed_inputs_produce_identical_spikes(
     job.run.batch_steps = 10;
     let live = Live { tick_us: Some(1000), lease_ms: 3000, seqgen: Some(params.spec()) };
     let run_on = |endpoint: &str, prefix: &str, token: &str, target: Target| {
+        use zenoh::Wait;
         let client = ZenohClient::connect(&[endpoint.to_string()], prefix, token).unwrap();
+        // A watcher of the job's events: each second of the run, its status with the counters.
+        let config = s2_client::session_config(&[], &[endpoint.to_string()]).unwrap();
+        let watcher = zenoh::open(config).wait().unwrap();
+        let events = watcher.declare_subscriber(format!("{prefix}/jobs/*/events")).wait().unwrap();
         let submission =
             Submission { target, owner: String::new(), priority: 0, job: job.clone(), live: Some(live.clone()) };
         let mut run = client.start_live(&submission).unwrap();
@@ -113,6 +118,14 @@ fn board_and_sim_live_runs_given_the_same_timed_inputs_produce_identical_spikes(
         let counters = ended.live.clone().unwrap();
         assert_eq!((counters.inputs_applied, counters.inputs_dropped), (3, 0), "{prefix}: {counters:?}");
         assert_eq!(counters.outputs_dropped, 0, "{prefix}: {counters:?}");
+        let live_events = events
+            .drain()
+            .filter_map(|sample| {
+                codec::from_postcard::<s2_proto::service::JobStatus>(&sample.payload().to_bytes()).ok()
+            })
+            .filter(|status| status.state == JobState::Running && status.live.as_ref().is_some_and(|c| c.step > 0))
+            .count();
+        assert!(live_events >= 1, "{prefix}: the running job's counters published each second");
         client.batches(&run.id, 0).unwrap()
     };
     let on_board = run_on(&gw_endpoint, "s2/gateway", &gateway.token, Target::Board);

@@ -150,13 +150,8 @@ pub struct LiveRun<'a> {
     tick: Option<Duration>,
     started: Instant,
     cap: Option<Duration>,
-    /// When the status (with the counters) was last published.
-    told: Instant,
     pub stop: Option<Stop>,
 }
-
-/// How often a live job publishes its status with the counters.
-const STATUS_EVERY: Duration = Duration::from_secs(1);
 
 impl<'a> LiveRun<'a> {
     /// `control`: the sequence generator's, when the job states its design; `cap`: the admin's
@@ -179,7 +174,6 @@ impl<'a> LiveRun<'a> {
             tick: live.tick_us.map(|us| Duration::from_micros(us as u64)),
             started: Instant::now(),
             cap,
-            told: Instant::now(),
             stop: None,
         }
     }
@@ -228,10 +222,6 @@ impl Observer for LiveRun<'_> {
             self.progress.polar(&state);
         }
         self.link.count(|c| c.step = batch.step_end);
-        if self.told.elapsed() > STATUS_EVERY {
-            self.told = Instant::now();
-            self.progress.live_status();
-        }
     }
 
     fn keep_going(&mut self) -> bool {

@@ -29,8 +29,6 @@ pub trait Progress {
     fn batch(&mut self, batch: &SpikeBatch);
     /// A live sequence generator's decoded state.
     fn polar(&mut self, _state: &PolarState) {}
-    /// A live job's counters changed: tell the job's observers (its status, now and then).
-    fn live_status(&mut self) {}
     fn cancelled(&self) -> bool;
 }
 

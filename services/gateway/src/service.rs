@@ -16,6 +16,9 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
+/// How often a running live job publishes its status with the counters.
+const LIVE_STATUS_EVERY: Duration = Duration::from_secs(1);
+
 /// Per-owner limits of a shared service; `None` is unlimited.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Quotas {
@@ -560,13 +563,26 @@ impl Service {
     }
 
     /// Store a live job's batches as they come, all that are waiting in one transaction.
+    /// Also publishes the job's status with its counters each second: like the store's writes,
+    /// its store read must not hold up a tick.
     fn write_batches(&self, id: &str, batches: std::sync::mpsc::Receiver<SpikeBatch>) {
-        while let Ok(first) = batches.recv() {
-            let group: Vec<SpikeBatch> = std::iter::once(first).chain(batches.try_iter()).collect();
-            if let Err(error) = self.store.put_batches(id, &group) {
-                tracing::error!(%error, batches = group.len(), "storing live batches");
+        let mut told = Instant::now();
+        loop {
+            match batches.recv_timeout(LIVE_STATUS_EVERY) {
+                Ok(first) => {
+                    let group: Vec<SpikeBatch> = std::iter::once(first).chain(batches.try_iter()).collect();
+                    if let Err(error) = self.store.put_batches(id, &group) {
+                        tracing::error!(%error, batches = group.len(), "storing live batches");
+                    }
+                    self.changed();
+                }
+                Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {}
+                Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => return,
             }
-            self.changed();
+            if told.elapsed() >= LIVE_STATUS_EVERY {
+                told = Instant::now();
+                self.job_changed(id);
+            }
         }
     }
 
@@ -799,10 +815,6 @@ impl Progress for Report<'_> {
         if tap.is_some_and(|tap| !tap(Event::Batch(self.id, batch))) {
             self.output_dropped();
         }
-    }
-
-    fn live_status(&mut self) {
-        self.service.job_changed(self.id);
     }
 
     fn polar(&mut self, state: &PolarState) {
