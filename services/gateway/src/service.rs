@@ -282,8 +282,9 @@ impl Service {
         Ok(())
     }
 
-    /// Live job `id`'s link: made at submission, so that inputs sent while the job waits in the
-    /// queue are kept for its start (or at the start, for a job queued before a restart).
+    /// Live job `id`'s link: made at submission (or when the service starts, for a job queued
+    /// before a restart), so that inputs sent while the job waits in the queue are kept for its
+    /// start.
     fn live_link(&self, id: &str, owner: &str, live: &Live) -> Arc<LiveLink> {
         let mut lives = self.lives.lock().unwrap();
         lives.entry(id.to_string()).or_insert_with(|| Arc::new(LiveLink::new(owner, live))).clone()
@@ -605,6 +606,10 @@ impl Service {
     /// Requeue what a crash interrupted, then start one worker thread per runner.
     pub fn start(self: &Arc<Self>) -> Result<Vec<String>, StoreError> {
         let requeued = self.store.requeue_interrupted()?;
+        // Live jobs queued before a restart take inputs again while they wait.
+        for (id, owner, live) in self.store.queued_live()? {
+            self.live_link(&id, &owner, &live);
+        }
         for (index, _) in self.runners.iter().enumerate() {
             let service = self.clone();
             std::thread::Builder::new()
@@ -969,6 +974,26 @@ mod tests {
         assert!(!service.admin(&root, AdminAction::Release).unwrap().quarantined);
         assert_eq!(service.runners()[0]["takes"], serde_json::json!(["board", "any"]));
         service.stop();
+    }
+
+    #[test]
+    fn a_live_job_queued_before_a_restart_takes_inputs_while_it_waits() {
+        let path = std::env::temp_dir().join(format!("s2-restart-live-{}.sqlite", std::process::id()));
+        let _ = std::fs::remove_file(&path);
+        let (ada, root) = (Identity::user("ada"), Identity::admin("root"));
+        let runners = || -> Vec<(Arc<dyn Runner>, Vec<Target>)> { vec![(Arc::new(SimRunner), vec![Target::Sim])] };
+        let live = Submission { live: Some(Live::default()), ..submission(Target::Sim, job()) };
+        let id = {
+            let before = Service::new("test", Store::open(&path).unwrap(), runners());
+            before.submit(&ada, &live).unwrap().id
+        };
+        let after = Service::new("test", Store::open(&path).unwrap(), runners());
+        after.admin(&root, AdminAction::Pause).unwrap();
+        after.start().unwrap();
+        let message = LiveMessage { seq: 0, step: None, input: s2_proto::live::LiveInput::KeepAlive };
+        after.live_input(&ada, &id, message).unwrap();
+        after.stop();
+        let _ = std::fs::remove_file(&path);
     }
 
     #[test]

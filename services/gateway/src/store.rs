@@ -171,6 +171,21 @@ impl Store {
         Ok(rows.collect::<Result<_, _>>()?)
     }
 
+    /// The queued live jobs: (id, owner, live settings).
+    pub fn queued_live(&self) -> Result<Vec<(String, String, s2_proto::live::Live)>, StoreError> {
+        let db = self.db();
+        let mut q = db.prepare("SELECT id, owner, live FROM jobs WHERE state = 'queued' AND live IS NOT NULL")?;
+        let rows =
+            q.query_map([], |r| Ok((r.get::<_, String>(0)?, r.get::<_, String>(1)?, r.get::<_, Vec<u8>>(2)?)))?;
+        rows.map(|row| {
+            let (id, owner, live) = row?;
+            let live = codec::from_postcard(&live)
+                .map_err(|e| StoreError::Corrupt(format!("job {id}'s live settings: {e}")))?;
+            Ok((id, owner, live))
+        })
+        .collect()
+    }
+
     /// Take queued job `id`, marking it as started; `None` if it is no longer queued.
     pub fn claim_id(&self, id: &str, first_state: JobState) -> Result<Option<Claimed>, StoreError> {
         let mut db = self.db();
