@@ -94,10 +94,10 @@ fn board_and_sim_live_runs_given_the_same_timed_inputs_produce_identical_spikes(
     let (gw_endpoint, sim_endpoint) = (format!("tcp/127.0.0.1:{gw_port}"), format!("tcp/127.0.0.1:{sim_port}"));
     let (_gateway, gateway) = start_service("s2-gateway", &dir.join("gw"), &["--zenoh-listen", &gw_endpoint]);
     let (_sim, sim) = start_service("s2-sim", &dir.join("sim"), &["--zenoh-listen", &sim_endpoint]);
-    let params = SeqGenParams { nodes: 16, steps: 2500, ..SeqGenParams::default() };
+    let params = SeqGenParams::sized(16, 2500);
     let mut job = design(&params).unwrap().job;
     job.run.batch_steps = 10;
-    let live = Live { tick_us: Some(1000), lease_ms: 3000, seqgen: Some(params.spec()) };
+    let live = Live { tick_us: Some(1000), lease_ms: 3000, seqgen: Some(params.design.clone()) };
     let run_on = |endpoint: &str, prefix: &str, token: &str, target: Target| {
         use zenoh::Wait;
         let client = ZenohClient::connect(&[endpoint.to_string()], prefix, token).unwrap();

@@ -43,7 +43,7 @@ fn wait_for(api: &Endpoint, id: &str, done: impl Fn(&JobStatus) -> bool) -> JobS
 }
 
 fn seqgen(nodes: u32, steps: u32) -> Job {
-    design(&SeqGenParams { nodes, steps, ..SeqGenParams::default() }).unwrap().job
+    design(&SeqGenParams::sized(nodes, steps)).unwrap().job
 }
 
 fn with_voltages(mut job: Job) -> Job {

@@ -34,19 +34,29 @@ impl Default for Live {
     }
 }
 
-/// The free parameters a sequence generator was designed with (see `s2_sim::seqgen`); the
-/// service derives its tuning curves from them.
+/// The free parameters a sequence generator is designed with (`s2_sim::seqgen` derives every
+/// weight and decay from them; a live job's service, its tuning curves).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SeqGenSpec {
+    /// Number of WTA nodes.
     pub nodes: u32,
+    /// Inter-spike interval of the active WTA neuron, in steps (≥ 2).
     pub t_isi: u32,
+    /// WTA firing threshold.
     pub theta: f32,
+    /// The small constant of the tuning rules.
     pub eps: f32,
+    /// Share of the gap between alpha_ex's lower bound and 1 added to the bound.
     pub alpha_margin: f32,
+    /// Decay of the rotation and readout gain traces (the paper: 0.99).
     pub alpha_gain: f32,
+    /// Membrane decay of rotation and readout neurons (the paper: 0.99).
     pub beta_rot: f32,
+    /// Weight of a modulatory spike on the gain channel.
     pub w_mod: i64,
+    /// Readout threshold as a share of its unity-gain steady state: below 1 the readout fires
+    /// several times per dwell, so its rate resolves the radius finely.
     pub readout_threshold_share: f32,
 }
 

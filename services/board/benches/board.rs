@@ -26,7 +26,7 @@ fn main() {
         "stimulus", "PEs", "bytes", "map ms", "load ms", "run ms", "read ms", "load MB/s", "cpu ms"
     );
     for (name, stimulus) in [("procedural", StimulusMode::Procedural), ("stored", StimulusMode::Stored)] {
-        let job = design(&SeqGenParams { nodes: 512, steps: 150, ..SeqGenParams::default() }).unwrap().job;
+        let job = design(&SeqGenParams::sized(512, 150)).unwrap().job;
         let board = spawn("127.0.0.1:0".parse().unwrap(), Faults::default()).unwrap();
         let mut phases = [Vec::new(), Vec::new(), Vec::new(), Vec::new()];
         let (mut throughput, mut cpu) = (Vec::new(), Vec::new());

@@ -32,7 +32,7 @@ fn observable(result: &RunResult) -> impl PartialEq + std::fmt::Debug {
 
 #[test]
 fn live_injections_and_silenced_sources_on_the_board_match_the_cpu_twins_fold() {
-    let mut job = design(&SeqGenParams { nodes: 16, steps: 1500, ..SeqGenParams::default() }).unwrap().job;
+    let mut job = design(&SeqGenParams::sized(16, 1500)).unwrap().job;
     // Every membrane recorded: one modulatory spike more or less shows in the gain neurons.
     for p in job.network.populations.iter_mut().filter(|p| p.model != s2_proto::Model::SpikeSource) {
         p.record.voltages = s2_proto::VoltageRecord::All;

@@ -45,7 +45,7 @@ proptest! {
 }
 
 fn seqgen(nodes: u32, steps: u32) -> Job {
-    design(&SeqGenParams { nodes, steps, ..SeqGenParams::default() }).unwrap().job
+    design(&SeqGenParams::sized(nodes, steps)).unwrap().job
 }
 
 #[test]

@@ -103,7 +103,7 @@ fn board_run(args: &BoardRunArgs) -> Result<()> {
 
 /// Whether the sequence generator with `nodes` maps for `steps`.
 fn fits(nodes: u32, steps: u32, stimulus: StimulusMode) -> Result<bool> {
-    let job = design(&SeqGenParams { nodes, steps, ..SeqGenParams::default() })?.job;
+    let job = design(&SeqGenParams::sized(nodes, steps))?.job;
     match map(&job, &MapOptions { stimulus, ..MapOptions::default() }) {
         Ok(_) => Ok(true),
         Err(MapError::OverBudget { .. } | MapError::TooManyPes { .. }) => Ok(false),

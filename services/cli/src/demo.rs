@@ -88,7 +88,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     let ((gateway_url, gateway), (sim_url, sim)) = (start(&runtime, gateway)?, start(&runtime, sim)?);
     eprintln!("gateway (emulated board at udp/{}) on {gateway_url}; simulation service on {sim_url}", emulator.addr());
 
-    let mut design = seqgen::design(&SeqGenParams { nodes: args.nodes, steps: args.steps, ..SeqGenParams::default() })?;
+    let mut design = seqgen::design(&SeqGenParams::sized(args.nodes, args.steps))?;
     design.job.network.populations[0].record.voltages = VoltageRecord::All;
     let job = design.job;
     let (board_status, on_board) = follow(

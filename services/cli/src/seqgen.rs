@@ -140,15 +140,12 @@ fn parse_isis(text: &str) -> Result<PerNeuron<u32>, String> {
 
 impl DesignArgs {
     fn params(&self) -> SeqGenParams {
-        let mut params = SeqGenParams {
-            nodes: self.nodes,
-            t_isi: self.t_isi,
-            theta: self.theta,
-            eps: self.eps,
-            steps: self.steps,
-            record_voltages: self.record_voltages,
-            ..SeqGenParams::default()
-        };
+        let mut params =
+            SeqGenParams { steps: self.steps, record_voltages: self.record_voltages, ..SeqGenParams::default() };
+        params.design.nodes = self.nodes;
+        params.design.t_isi = self.t_isi;
+        params.design.theta = self.theta;
+        params.design.eps = self.eps;
         params.control.kicks = std::iter::once((0, self.kick)).chain(self.kicks.iter().copied()).collect();
         params.control.direction = self.direction;
         params.control.direction_changes = self.switches.clone();
@@ -190,7 +187,7 @@ fn design(args: &DesignArgs) -> Result<()> {
 /// The designed job to `--out` (or standard output), and its design to `--spec` if asked.
 fn write_design(args: &DesignArgs, job: &s2_proto::Job) -> Result<()> {
     if let Some(path) = &args.spec {
-        let spec = serde_json::to_string_pretty(&args.params().spec())?;
+        let spec = serde_json::to_string_pretty(&args.params().design)?;
         std::fs::write(path, spec).with_context(|| format!("writing {}", path.display()))?;
     }
     write_or_print(args.out.as_deref(), &codec::to_json_pretty(job))
@@ -284,7 +281,7 @@ fn fit(args: &FitArgs) -> Result<()> {
     } else {
         Shape::parse(&args.shape).map_err(anyhow::Error::msg)?
     };
-    let targets = shape.targets(params.nodes).map_err(anyhow::Error::msg)?;
+    let targets = shape.targets(params.design.nodes).map_err(anyhow::Error::msg)?;
     let started = std::time::Instant::now();
     let fit = seqgen::fit(&params, &targets)?;
     let elapsed = started.elapsed();
@@ -292,7 +289,7 @@ fn fit(args: &FitArgs) -> Result<()> {
         "shape {}: MSE {:.5} over {} nodes (batch of 45 copies, {:.0} ms)",
         args.shape,
         fit.mse,
-        params.nodes,
+        params.design.nodes,
         elapsed.as_secs_f64() * 1e3
     );
     say!("readout ISI per node: {:?}", fit.isis);
@@ -301,10 +298,10 @@ fn fit(args: &FitArgs) -> Result<()> {
     let design = seqgen::design(&fitted)?;
     write_design(&args.design, &design.job)?;
     if let Some(path) = &args.plot {
-        let phi = |i: usize| std::f64::consts::TAU * i as f64 / params.nodes as f64;
+        let phi = |i: usize| std::f64::consts::TAU * i as f64 / params.design.nodes as f64;
         let target: Vec<(f64, f64)> = fit.targets.iter().enumerate().map(|(i, &r)| (phi(i), r)).collect();
         let achieved: Vec<(f64, f64)> = fit.achieved.iter().enumerate().map(|(i, &r)| (phi(i), r)).collect();
-        let title = format!("fit {} — N={}, MSE {:.4}", args.shape, params.nodes, fit.mse);
+        let title = format!("fit {} — N={}, MSE {:.4}", args.shape, params.design.nodes, fit.mse);
         plot::write(path, &plot::polar(&title, Some(&target), &achieved))?;
     }
     Ok(())

@@ -87,7 +87,7 @@ fn main() {
         percentile(latencies, 0.9)
     );
 
-    let mut big = design(&SeqGenParams { nodes: 512, steps: 100_000, ..SeqGenParams::default() }).unwrap().job;
+    let mut big = design(&SeqGenParams::sized(512, 100_000)).unwrap().job;
     big.run.batch_steps = 1000;
     let started = Instant::now();
     let status = submit(&api, &big);

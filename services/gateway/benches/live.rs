@@ -211,11 +211,11 @@ fn main() {
 
     for nodes in [64, 512] {
         let steps = 20_000;
-        let mut params = SeqGenParams { nodes, steps, ..SeqGenParams::default() };
+        let mut params = SeqGenParams::sized(nodes, steps);
         params.control.speed_isi = 20.into();
         let mut seqgen = design(&params).unwrap().job;
         seqgen.run.batch_steps = 1;
-        let live = Live { tick_us: None, lease_ms: 5000, seqgen: Some(params.spec()) };
+        let live = Live { tick_us: None, lease_ms: 5000, seqgen: Some(params.design.clone()) };
         let submission =
             Submission { target: Target::Sim, owner: String::new(), priority: 0, job: seqgen, live: Some(live) };
         let job = client.start_live(&submission).unwrap();

@@ -67,7 +67,7 @@ fn main() -> std::process::ExitCode {
 }
 
 fn run(args: Args) -> Result<()> {
-    let mut params = SeqGenParams { nodes: args.nodes, steps: args.ticks, ..SeqGenParams::default() };
+    let mut params = SeqGenParams::sized(args.nodes, args.ticks);
     params.control.speed_isi = 20.into();
     let mut job = design(&params)?.job;
     // A batch (and a polar state) every tick: the arm follows the network step by step.
@@ -77,8 +77,11 @@ fn run(args: Args) -> Result<()> {
         "any" => Target::Any,
         _ => Target::Sim,
     };
-    let live =
-        Live { tick_us: (args.tick_us > 0).then_some(args.tick_us), lease_ms: 1000, seqgen: Some(params.spec()) };
+    let live = Live {
+        tick_us: (args.tick_us > 0).then_some(args.tick_us),
+        lease_ms: 1000,
+        seqgen: Some(params.design.clone()),
+    };
     let client = ZenohClient::connect(std::slice::from_ref(&args.zenoh), &args.prefix, &args.token)
         .with_context(|| format!("connecting to {} via {}", args.prefix, args.zenoh))?;
     let submission = Submission { target, owner: String::new(), priority: 0, job, live: Some(live) };

@@ -13,7 +13,7 @@ const WARMUP: u32 = 50;
 const TIMED: u32 = 150;
 
 fn params(nodes: u32, steps: u32) -> SeqGenParams {
-    SeqGenParams { nodes, steps, ..SeqGenParams::default() }
+    SeqGenParams::sized(nodes, steps)
 }
 
 /// Median and mean per-step time in µs over `trials` fresh runs.

@@ -58,7 +58,7 @@ proptest! {
 fn fast_engine_equals_reference_on_the_sequence_generator() {
     use crate::seqgen::{design, SeqGenParams};
     for nodes in [130, 300] {
-        let mut job = design(&SeqGenParams { nodes, steps: 1500, ..SeqGenParams::default() }).unwrap().job;
+        let mut job = design(&SeqGenParams::sized(nodes, 1500)).unwrap().job;
         for pop in &mut job.network.populations[..4] {
             pop.record.voltages = s2_proto::VoltageRecord::All;
         }

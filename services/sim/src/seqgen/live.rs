@@ -9,40 +9,6 @@ use s2_proto::{Generator, Job, PerNeuron, Periodic, SpikeBatch};
 /// Steps the tuning curves are measured over when a live job starts.
 const CURVE_STEPS: u32 = 3000;
 
-impl SeqGenParams {
-    /// The design parameters of `spec` with the default control, for `steps`.
-    pub fn from_spec(spec: &SeqGenSpec, steps: u32) -> SeqGenParams {
-        SeqGenParams {
-            nodes: spec.nodes,
-            t_isi: spec.t_isi,
-            theta: spec.theta,
-            eps: spec.eps,
-            alpha_margin: spec.alpha_margin,
-            alpha_gain: spec.alpha_gain,
-            beta_rot: spec.beta_rot,
-            w_mod: spec.w_mod,
-            readout_threshold_share: spec.readout_threshold_share,
-            steps,
-            ..SeqGenParams::default()
-        }
-    }
-
-    /// The design parameters, as a live job states them.
-    pub fn spec(&self) -> SeqGenSpec {
-        SeqGenSpec {
-            nodes: self.nodes,
-            t_isi: self.t_isi,
-            theta: self.theta,
-            eps: self.eps,
-            alpha_margin: self.alpha_margin,
-            alpha_gain: self.alpha_gain,
-            beta_rot: self.beta_rot,
-            w_mod: self.w_mod,
-            readout_threshold_share: self.readout_threshold_share,
-        }
-    }
-}
-
 /// What the drives of a live sequence generator are doing, and the curves to retarget them.
 #[derive(Debug, Clone)]
 pub struct LiveControl {
@@ -65,7 +31,8 @@ fn drive_isi(job: &Job, population: &str) -> Option<PerNeuron<u32>> {
 impl LiveControl {
     /// Measure the tuning curves of `spec` and read the drives' starting state from `job`.
     pub fn new(spec: &SeqGenSpec, job: &Job) -> Result<LiveControl, SeqGenError> {
-        let curves = tuning_curves(&SeqGenParams::from_spec(spec, CURVE_STEPS))?;
+        let params = SeqGenParams { design: spec.clone(), steps: CURVE_STEPS, ..SeqGenParams::default() };
+        let curves = tuning_curves(&params)?;
         let ascending = drive_isi(job, names::ASCENDING_DRIVE);
         let descending = drive_isi(job, names::DESCENDING_DRIVE);
         let first = |isi: &PerNeuron<u32>| isi.values().next().unwrap_or(20);

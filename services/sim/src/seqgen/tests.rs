@@ -20,7 +20,8 @@ fn clean_speed_isis(t_isi: u32) -> std::ops::Range<u32> {
 }
 
 fn params(nodes: u32, t_isi: u32, steps: u32) -> SeqGenParams {
-    let mut params = SeqGenParams { nodes, t_isi, steps, ..SeqGenParams::default() };
+    let mut params = SeqGenParams::sized(nodes, steps);
+    params.design.t_isi = t_isi;
     params.control.speed_isi = clean_speed_isis(t_isi).start.max(20).into();
     params
 }
@@ -219,7 +220,7 @@ const FIT_MSE_BOUND: f64 = 0.005;
 fn one_shot_fit_reaches_the_target_shapes() {
     for nodes in [16, 32, 64] {
         // Warm-up plus two revolutions at the default speed (dwell ≈ 33 steps).
-        let p = SeqGenParams { nodes, steps: 800 + 2 * 40 * nodes, ..SeqGenParams::default() };
+        let p = SeqGenParams::sized(nodes, 800 + 2 * 40 * nodes);
         for shape in [Shape::Rose { petals: 5 }, Shape::Harmonic { k: 3, a: 0.5 }] {
             let targets = shape.targets(nodes).unwrap();
             let fitted = fit(&p, &targets).unwrap();
@@ -238,7 +239,7 @@ fn one_shot_fit_reaches_the_target_shapes() {
 
 /// Per-node radius of one run, normalised by `max_rate`, dwells after warm-up only.
 fn tune_decode(params: &SeqGenParams, max_rate: f64) -> Vec<Option<f64>> {
-    let mut trajectory = decode(&simulate(params), params.nodes, Some(max_rate)).unwrap();
+    let mut trajectory = decode(&simulate(params), params.design.nodes, Some(max_rate)).unwrap();
     let warmup = warmup_steps(params);
     trajectory.dwells.iter_mut().for_each(|d| d.complete &= d.start >= warmup);
     trajectory.rate_per_node().into_iter().map(|r| r.map(|r| r / max_rate)).collect()
@@ -246,16 +247,18 @@ fn tune_decode(params: &SeqGenParams, max_rate: f64) -> Vec<Option<f64>> {
 
 #[test]
 fn tuning_rules_fail_clearly_outside_int8() {
-    let p = SeqGenParams { theta: 200.0, ..SeqGenParams::default() };
+    let mut p = SeqGenParams::default();
+    p.design.theta = 200.0;
     let error = design(&p).unwrap_err().to_string();
     assert!(error.contains("w_ii = ceil(theta + eps)") && error.contains("int8"), "{error}");
-    let p = SeqGenParams { t_isi: 1, ..SeqGenParams::default() };
+    p.design = SeqGenParams::default().design;
+    p.design.t_isi = 1;
     assert!(design(&p).unwrap_err().to_string().starts_with("t_isi:"));
 }
 
 #[test]
 fn designed_jobs_keep_structured_connectors_at_large_n() {
-    let job = design(&SeqGenParams { nodes: 65_536, steps: 10, ..SeqGenParams::default() }).unwrap().job;
+    let job = design(&SeqGenParams::sized(65_536, 10)).unwrap().job;
     assert!(job.network.projections.iter().all(|p| !matches!(p.connector, s2_proto::Connector::List(_))));
     assert!(s2_proto::codec::to_postcard(&job).len() < 4096, "the job stays small however large N is");
 }
@@ -274,7 +277,7 @@ impl crate::Observer for Timed {
 /// Run `params`' design live, sending `control` at `at` through the tuning curves.
 fn live_run(params: &SeqGenParams, at: u32, control: s2_proto::live::SeqGenControl) -> RunResult {
     let job = design(params).unwrap().job;
-    let mut live = LiveControl::new(&params.spec(), &job).unwrap();
+    let mut live = LiveControl::new(&params.design, &job).unwrap();
     let inputs = live.translate(at, &control).into_iter().map(|input| s2_proto::live::Applied { step: at, input });
     let mut timed = Timed(inputs.collect());
     crate::run_with(&mut FastEngine::new(&job, &Limits::default()).unwrap(), &job, job.run.steps, &mut timed)
@@ -322,7 +325,7 @@ fn a_live_speed_message_changes_the_dwell_time_through_the_tuning_curve() {
 fn the_polar_decoder_follows_the_active_node() {
     let p = params(16, 10, 2000);
     let job = design(&p).unwrap().job;
-    let live = LiveControl::new(&p.spec(), &job).unwrap();
+    let live = LiveControl::new(&p.design, &job).unwrap();
     let mut decoder = live.decoder(&job);
     let result = simulate(&p);
     let trajectory = decode(&result, 16, None).unwrap();

@@ -49,7 +49,11 @@ fn batch(
     let engine = BatchEngine::new(&base.job.network, &stimuli, &base.job.run, &Limits::default())?;
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     let warmup = warmup_steps(params);
-    engine.run(threads).iter().map(|result| Ok(after_warmup(decode(result, params.nodes, None)?, warmup))).collect()
+    engine
+        .run(threads)
+        .iter()
+        .map(|result| Ok(after_warmup(decode(result, params.design.nodes, None)?, warmup)))
+        .collect()
 }
 
 fn mean(values: impl Iterator<Item = Option<f64>>) -> Option<f64> {
@@ -154,10 +158,10 @@ pub struct Fit {
 /// copy k driving every readout neuron at ISI 5 + k; each node takes the ISI of least squared
 /// error. Rotation is untouched (the readout does not feed back).
 pub fn fit(params: &SeqGenParams, targets: &[f64]) -> Result<Fit, SeqGenError> {
-    if targets.len() != params.nodes as usize {
+    if targets.len() != params.design.nodes as usize {
         return Err(SeqGenError::Parameter {
             field: "targets",
-            message: format!("{} targets for {} nodes", targets.len(), params.nodes),
+            message: format!("{} targets for {} nodes", targets.len(), params.design.nodes),
         });
     }
     let isis: Vec<u32> = ISI_GRID.collect();

@@ -1,31 +1,15 @@
 //! The paper's tuning rules: from (N, T_ISI, theta, eps, …) to every weight and decay.
 
 use super::{names, Control};
+use s2_proto::live::SeqGenSpec;
 use s2_proto::model::{self, Membrane};
 use s2_proto::*;
 
-/// The free parameters of a sequence generator, with the paper's defaults.
+/// A sequence generator to build: its design (the free parameters of the tuning rules) and the
+/// run — steps, the control that makes its stimulus, what to record — with the paper's defaults.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SeqGenParams {
-    /// Number of WTA nodes.
-    pub nodes: u32,
-    /// Inter-spike interval of the active WTA neuron, in steps (≥ 2).
-    pub t_isi: u32,
-    /// WTA firing threshold.
-    pub theta: f32,
-    /// The small constant of the tuning rules.
-    pub eps: f32,
-    /// Share of the gap between alpha_ex's lower bound and 1 added to the bound.
-    pub alpha_margin: f32,
-    /// Decay of the rotation and readout gain traces (the paper: 0.99).
-    pub alpha_gain: f32,
-    /// Membrane decay of rotation and readout neurons (the paper: 0.99).
-    pub beta_rot: f32,
-    /// Weight of a modulatory spike on the gain channel.
-    pub w_mod: i64,
-    /// Readout threshold as a share of its unity-gain steady state: below 1 the readout fires
-    /// several times per dwell, so its rate resolves the radius finely.
-    pub readout_threshold_share: f32,
+    pub design: SeqGenSpec,
     /// Steps to run and the control that makes the stimulus.
     pub steps: u32,
     pub control: Control,
@@ -36,19 +20,30 @@ pub struct SeqGenParams {
 impl Default for SeqGenParams {
     fn default() -> Self {
         SeqGenParams {
-            nodes: 5,
-            t_isi: 10,
-            theta: 1.0,
-            eps: 0.01,
-            alpha_margin: 0.1,
-            alpha_gain: 0.99,
-            beta_rot: 0.99,
-            w_mod: 1,
-            readout_threshold_share: 0.125,
+            design: SeqGenSpec {
+                nodes: 5,
+                t_isi: 10,
+                theta: 1.0,
+                eps: 0.01,
+                alpha_margin: 0.1,
+                alpha_gain: 0.99,
+                beta_rot: 0.99,
+                w_mod: 1,
+                readout_threshold_share: 0.125,
+            },
             steps: 500,
             control: Control::default(),
             record_voltages: false,
         }
+    }
+}
+
+impl SeqGenParams {
+    /// The paper's design with `nodes` WTA nodes, run for `steps`.
+    pub fn sized(nodes: u32, steps: u32) -> SeqGenParams {
+        let mut params = SeqGenParams { steps, ..SeqGenParams::default() };
+        params.design.nodes = nodes;
+        params
     }
 }
 
@@ -107,45 +102,45 @@ fn int8(rule: &'static str, value: f64) -> Result<i64, SeqGenError> {
 
 impl SeqGenParams {
     fn check(&self) -> Result<(), SeqGenError> {
-        if self.nodes < 2 {
-            return Err(parameter("nodes", format!("a ring needs at least 2 nodes, got {}", self.nodes)));
+        if self.design.nodes < 2 {
+            return Err(parameter("nodes", format!("a ring needs at least 2 nodes, got {}", self.design.nodes)));
         }
-        if self.t_isi < 2 {
-            return Err(parameter("t_isi", format!("must be at least 2, got {}", self.t_isi)));
+        if self.design.t_isi < 2 {
+            return Err(parameter("t_isi", format!("must be at least 2, got {}", self.design.t_isi)));
         }
-        if !(self.theta > 0.0 && self.theta.is_finite()) {
-            return Err(parameter("theta", format!("must be > 0, got {}", self.theta)));
+        if !(self.design.theta > 0.0 && self.design.theta.is_finite()) {
+            return Err(parameter("theta", format!("must be > 0, got {}", self.design.theta)));
         }
-        if !(self.eps > 0.0 && self.eps < 1.0) {
-            return Err(parameter("eps", format!("must be in (0, 1), got {}", self.eps)));
+        if !(self.design.eps > 0.0 && self.design.eps < 1.0) {
+            return Err(parameter("eps", format!("must be in (0, 1), got {}", self.design.eps)));
         }
-        if !(0.0..1.0).contains(&self.alpha_margin) {
-            return Err(parameter("alpha_margin", format!("must be in [0, 1), got {}", self.alpha_margin)));
+        if !(0.0..1.0).contains(&self.design.alpha_margin) {
+            return Err(parameter("alpha_margin", format!("must be in [0, 1), got {}", self.design.alpha_margin)));
         }
-        for (field, v) in [("alpha_gain", self.alpha_gain), ("beta_rot", self.beta_rot)] {
+        for (field, v) in [("alpha_gain", self.design.alpha_gain), ("beta_rot", self.design.beta_rot)] {
             if !(0.0..1.0).contains(&v) {
                 return Err(parameter(field, format!("must be in [0, 1), got {v}")));
             }
         }
-        if !(self.readout_threshold_share > 0.0 && self.readout_threshold_share <= 1.0) {
+        if !(self.design.readout_threshold_share > 0.0 && self.design.readout_threshold_share <= 1.0) {
             return Err(parameter(
                 "readout_threshold_share",
-                format!("must be in (0, 1], got {}", self.readout_threshold_share),
+                format!("must be in (0, 1], got {}", self.design.readout_threshold_share),
             ));
         }
-        if !(1..=127).contains(&self.w_mod) {
-            return Err(parameter("w_mod", format!("must be in 1..=127, got {}", self.w_mod)));
+        if !(1..=127).contains(&self.design.w_mod) {
+            return Err(parameter("w_mod", format!("must be in 1..=127, got {}", self.design.w_mod)));
         }
-        if let Some(&(step, node)) = self.control.kicks.iter().find(|&&(_, node)| node >= self.nodes) {
+        if let Some(&(step, node)) = self.control.kicks.iter().find(|&&(_, node)| node >= self.design.nodes) {
             return Err(parameter(
                 "kicks",
-                format!("node {node} (kick at step {step}) is not below N = {}", self.nodes),
+                format!("node {node} (kick at step {step}) is not below N = {}", self.design.nodes),
             ));
         }
         for (field, isi) in [("speed_isi", &self.control.speed_isi), ("radius_isi", &self.control.radius_isi)] {
             if let Some(len) = isi.array_len() {
-                if len != self.nodes as usize {
-                    return Err(parameter(field, format!("has {len} entries for N = {} nodes", self.nodes)));
+                if len != self.design.nodes as usize {
+                    return Err(parameter(field, format!("has {len} entries for N = {} nodes", self.design.nodes)));
                 }
             }
         }
@@ -155,10 +150,10 @@ impl SeqGenParams {
     /// Derive every value by the tuning rules; fails naming the rule that int8 cannot meet.
     pub fn tune(&self) -> Result<Tuning, SeqGenError> {
         self.check()?;
-        let (theta, eps, t) = (self.theta as f64, self.eps as f64, self.t_isi as f64);
+        let (theta, eps, t) = (self.design.theta as f64, self.design.eps as f64, self.design.t_isi as f64);
         let w_self = int8("w_ii = ceil(theta + eps)", (theta + eps).ceil())?;
         let bound = (theta / w_self as f64).powf(1.0 / (t - 1.0));
-        let alpha_ex = (bound + (1.0 - bound) * self.alpha_margin as f64) as f32;
+        let alpha_ex = (bound + (1.0 - bound) * self.design.alpha_margin as f64) as f32;
         if alpha_ex as f64 <= bound || alpha_ex >= 1.0 {
             return Err(parameter("alpha_margin", format!("alpha_ex {alpha_ex} does not clear its bound {bound}")));
         }
@@ -169,10 +164,12 @@ impl SeqGenParams {
         )?;
         let w_accessory =
             int8("w_acc > theta + w_inh/(1 − alpha^T)", (theta + w_inh as f64 / (1.0 - a_t) + eps).ceil())?;
-        let theta_rot = unity_gain_steady_state(ROTATION_ALPHA_EXC, self.beta_rot, self.t_isi) - self.eps;
-        let theta_readout =
-            (unity_gain_steady_state(alpha_ex, self.beta_rot, self.t_isi) - self.eps) * self.readout_threshold_share;
-        Ok(Tuning { t_ref: self.t_isi - 1, w_self, alpha_ex, w_inh, w_accessory, theta_rot, theta_readout })
+        let theta_rot =
+            unity_gain_steady_state(ROTATION_ALPHA_EXC, self.design.beta_rot, self.design.t_isi) - self.design.eps;
+        let theta_readout = (unity_gain_steady_state(alpha_ex, self.design.beta_rot, self.design.t_isi)
+            - self.design.eps)
+            * self.design.readout_threshold_share;
+        Ok(Tuning { t_ref: self.design.t_isi - 1, w_self, alpha_ex, w_inh, w_accessory, theta_rot, theta_readout })
     }
 }
 
@@ -209,7 +206,7 @@ fn unity_gain_steady_state(alpha_exc: f32, beta: f32, t_isi: u32) -> f32 {
 /// Build the sequence-generator job for `params`.
 pub fn design(params: &SeqGenParams) -> Result<Design, SeqGenError> {
     let tuning = params.tune()?;
-    let n = params.nodes;
+    let n = params.design.nodes;
     let lif = |theta: f32, beta: f32, refractory: u32, alpha_exc: f32, alpha_other: f32| Params {
         theta: theta.into(),
         beta: beta.into(),
@@ -219,15 +216,16 @@ pub fn design(params: &SeqGenParams) -> Result<Design, SeqGenError> {
         alpha_gain: alpha_other.into(),
         ..Params::default()
     };
-    let wta_params = lif(params.theta, 0.0, tuning.t_ref, tuning.alpha_ex, tuning.alpha_ex);
+    let wta_params = lif(params.design.theta, 0.0, tuning.t_ref, tuning.alpha_ex, tuning.alpha_ex);
     let rotation_params = lif(
         tuning.theta_rot,
-        params.beta_rot,
-        ROTATION_REFRACTORY * params.t_isi,
+        params.design.beta_rot,
+        ROTATION_REFRACTORY * params.design.t_isi,
         ROTATION_ALPHA_EXC,
-        params.alpha_gain,
+        params.design.alpha_gain,
     );
-    let readout_params = lif(tuning.theta_readout, params.beta_rot, 0, tuning.alpha_ex, params.alpha_gain);
+    let readout_params =
+        lif(tuning.theta_readout, params.design.beta_rot, 0, tuning.alpha_ex, params.design.alpha_gain);
     let neurons = |name: &str, model: Model, params: &Params, voltages: bool| Population {
         name: name.into(),
         size: n,
@@ -272,15 +270,15 @@ pub fn design(params: &SeqGenParams) -> Result<Design, SeqGenError> {
         project(names::WTA, names::ASCENDING, Receptor::Exc, one_to_one(1)),
         project(names::WTA, names::DESCENDING, Receptor::Exc, one_to_one(1)),
         project(names::WTA, names::READOUT, Receptor::Exc, one_to_one(1)),
-        project(names::ASCENDING_DRIVE, names::ASCENDING, Receptor::Gain, one_to_one(params.w_mod)),
-        project(names::DESCENDING_DRIVE, names::DESCENDING, Receptor::Gain, one_to_one(params.w_mod)),
-        project(names::READOUT_DRIVE, names::READOUT, Receptor::Gain, one_to_one(params.w_mod)),
+        project(names::ASCENDING_DRIVE, names::ASCENDING, Receptor::Gain, one_to_one(params.design.w_mod)),
+        project(names::DESCENDING_DRIVE, names::DESCENDING, Receptor::Gain, one_to_one(params.design.w_mod)),
+        project(names::READOUT_DRIVE, names::READOUT, Receptor::Gain, one_to_one(params.design.w_mod)),
         project(names::ASCENDING, names::WTA, Receptor::Exc, shift(1)),
         project(names::DESCENDING, names::WTA, Receptor::Exc, shift(-1)),
     ];
     let job = Job {
         format: FORMAT_VERSION,
-        name: format!("seqgen-n{n}-tisi{}", params.t_isi),
+        name: format!("seqgen-n{n}-tisi{}", params.design.t_isi),
         network: Network { populations, projections },
         stimulus: params.control.stimulus(params.steps),
         run: RunSettings { steps: params.steps, batch_steps: 100 },
