@@ -6,6 +6,7 @@ use crate::client::{describe, ServiceArgs, TargetArg};
 use crate::run::read_job;
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use s2_client::LiveJob;
 use s2_proto::live::{check, Applied, Live, LiveInput, SeqGenSpec};
 use s2_proto::service::{JobState, Submission, Target};
 use s2_proto::{codec, Job, Limits, StreamRecord};
@@ -82,6 +83,25 @@ fn read_inputs(path: &PathBuf) -> Result<std::sync::mpsc::Receiver<(usize, std::
     Ok(received)
 }
 
+/// Write the batches and polar states `run` has received as JSON lines, waiting at most `wait`
+/// for the first batch; whether any batch came.
+fn forward(run: &LiveJob, wait: Duration, out: &mut impl Write) -> Result<bool> {
+    let mut print = |line: String| match writeln!(out, "{line}") {
+        // A reader that went away (`| head`) ends the command quietly.
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => std::process::exit(0),
+        other => other.context("writing to standard output"),
+    };
+    let mut came = false;
+    while let Some(batch) = run.next_batch(if came { Duration::ZERO } else { wait })? {
+        came = true;
+        print(codec::to_json(&StreamRecord::Batch(batch)))?;
+    }
+    while let Some(state) = run.next_polar(Duration::ZERO)? {
+        print(serde_json::json!({ "polar": state }).to_string())?;
+    }
+    Ok(came)
+}
+
 pub fn live(args: &LiveArgs) -> Result<()> {
     let job = read_job(&args.job)?;
     let seqgen: Option<SeqGenSpec> = match &args.seqgen {
@@ -103,10 +123,6 @@ pub fn live(args: &LiveArgs) -> Result<()> {
     let inputs = args.inputs.as_ref().map(read_inputs).transpose()?;
     let (mut refused, mut told) = (0usize, Instant::now());
     let mut out = std::io::stdout().lock();
-    let mut print = |line: String| match writeln!(out, "{line}") {
-        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => std::process::exit(0),
-        other => other.context("writing to standard output"),
-    };
     let end = loop {
         // Inputs first: one for the next step must not wait behind the output.
         for (n, line) in inputs.iter().flat_map(|lines| lines.try_iter()) {
@@ -124,14 +140,7 @@ pub fn live(args: &LiveArgs) -> Result<()> {
                 }
             }
         }
-        let mut quiet = true;
-        while let Some(batch) = run.next_batch(Duration::from_millis(if quiet { 20 } else { 0 }))? {
-            quiet = false;
-            print(codec::to_json(&StreamRecord::Batch(batch)))?;
-        }
-        while let Some(state) = run.next_polar(Duration::ZERO)? {
-            print(serde_json::json!({ "polar": state }).to_string())?;
-        }
+        let quiet = !forward(&run, Duration::from_millis(20), &mut out)?;
         if quiet || told.elapsed() > Duration::from_secs(1) {
             let status = run.status()?;
             if told.elapsed() > Duration::from_secs(1) {
@@ -144,12 +153,7 @@ pub fn live(args: &LiveArgs) -> Result<()> {
         }
     };
     // What was published before the end and has not been read yet.
-    while let Some(batch) = run.next_batch(Duration::from_millis(200))? {
-        print(codec::to_json(&StreamRecord::Batch(batch)))?;
-    }
-    while let Some(state) = run.next_polar(Duration::ZERO)? {
-        print(serde_json::json!({ "polar": state }).to_string())?;
-    }
+    while forward(&run, Duration::from_millis(200), &mut out)? {}
     eprintln!("{}", describe(&end));
     if let (Some(path), JobState::Completed) = (&args.out, end.state) {
         // Results come over HTTP (`--url`).
