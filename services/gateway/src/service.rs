@@ -942,13 +942,18 @@ mod tests {
         }
     }
 
-    #[test]
-    fn faults_in_a_row_quarantine_the_board_and_any_jobs_go_to_the_cpu_twin() {
+    /// A service with a board that never answers (board and any jobs) and the CPU twin (sim).
+    fn faulty_board_and_sim(settings: Settings) -> Arc<Service> {
         let store = Store::open(std::path::Path::new(":memory:")).unwrap();
         let board: Arc<dyn Runner> = Arc::new(FaultyBoard);
         let sim: Arc<dyn Runner> = Arc::new(SimRunner);
         let runners = vec![(board, vec![Target::Board, Target::Any]), (sim, vec![Target::Sim])];
-        let service = Service::with("test", store, runners, Settings { quarantine_after: 2, ..Settings::default() });
+        Service::with("test", store, runners, settings)
+    }
+
+    #[test]
+    fn faults_in_a_row_quarantine_the_board_and_any_jobs_go_to_the_cpu_twin() {
+        let service = faulty_board_and_sim(Settings { quarantine_after: 2, ..Settings::default() });
         let (ada, root) = (Identity::user("ada"), Identity::admin("root"));
         service.start().unwrap();
         let any = service.submit(&ada, &submission(Target::Any, job())).unwrap().id;
@@ -998,11 +1003,7 @@ mod tests {
 
     #[test]
     fn live_jobs_go_to_the_runner_that_runs_them() {
-        let store = Store::open(std::path::Path::new(":memory:")).unwrap();
-        let board: Arc<dyn Runner> = Arc::new(FaultyBoard);
-        let sim: Arc<dyn Runner> = Arc::new(SimRunner);
-        let runners = vec![(board, vec![Target::Board, Target::Any]), (sim, vec![Target::Sim])];
-        let service = Service::with("test", store, runners, Settings::default());
+        let service = faulty_board_and_sim(Settings::default());
         let ada = Identity::user("ada");
         let live = |target| Submission { live: Some(Live::default()), ..submission(target, job()) };
         assert_eq!(service.submit(&ada, &live(Target::Any)).unwrap().target, Target::Sim);
