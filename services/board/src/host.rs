@@ -232,6 +232,9 @@ pub struct LiveReceiver {
     partial: BTreeMap<u32, PeSpikes>,
 }
 
+/// The live receiver's socket buffer asked of the system.
+const LIVE_BUFFER_BYTES: usize = 4 << 20;
+
 /// What [`LiveReceiver::next`] saw.
 #[derive(Debug, PartialEq)]
 pub enum LiveEvent {
@@ -261,6 +264,9 @@ impl LiveReceiver {
     pub fn register(board: &mut Transceiver) -> Result<LiveReceiver, HostError> {
         let ip = board.local_ip().unwrap_or(std::net::IpAddr::V4(std::net::Ipv4Addr::LOCALHOST));
         let socket = std::net::UdpSocket::bind((ip, 0)).map_err(BoardError::from)?;
+        // Room for a few seconds of ticks, so that a host stalled for a while (a busy or virtual
+        // machine) reads them late rather than loses them; the system may grant less.
+        let _ = socket2::SockRef::from(&socket).set_recv_buffer_size(LIVE_BUFFER_BYTES);
         board.live_output(socket.local_addr().map_err(BoardError::from)?.port())?;
         Ok(LiveReceiver { socket, partial: BTreeMap::new() })
     }

@@ -129,7 +129,9 @@ fn live_injections_and_silenced_sources_on_the_board_match_the_cpu_twins_fold() 
     streamed.sort_by_key(|s| (s.step, s.population, s.neuron));
     let mut recorded: Vec<SpikeEvent> = result.spikes().copied().collect();
     recorded.sort_by_key(|s| (s.step, s.population, s.neuron));
-    assert_eq!(streamed, recorded);
+    let missing: Vec<_> = recorded.iter().filter(|s| !streamed.contains(s)).map(|s| s.step).collect();
+    let extra: Vec<_> = streamed.iter().filter(|s| !recorded.contains(s)).map(|s| s.step).collect();
+    assert_eq!(streamed, recorded, "missing {missing:?} extra {extra:?}");
 }
 
 #[test]
@@ -147,4 +149,28 @@ fn a_waker_wakes_a_receiver_waiting_for_ticks() {
     assert_eq!(live.next(Duration::from_secs(20)).unwrap(), LiveEvent::Woken);
     assert!(started.elapsed() < Duration::from_secs(10), "woken, not timed out");
     waking.join().unwrap();
+}
+
+/// A host that stalls (a busy or virtual machine) reads the chip's live output late but loses
+/// none of it: the whole run streams while the host sleeps, and every tick is there after.
+#[test]
+fn a_stalled_host_reads_every_tick_of_the_live_output_late() {
+    // More ticks than a socket's default buffer holds, fewer than the receiver asks room for
+    // even where the system grants it only twice its default.
+    const TICKS: u32 = 300;
+    let job = design(&SeqGenParams::sized(16, TICKS)).unwrap().job;
+    let mapping = map(&job, &MapOptions::default()).unwrap();
+    let emulator = spawn("127.0.0.1:0".parse().unwrap(), Faults::default()).unwrap();
+    let mut board = Transceiver::open(emulator.addr()).unwrap();
+    load(&mut board, &mapping).unwrap();
+    let mut live = LiveReceiver::register(&mut board).unwrap();
+    board.start(Some(Duration::from_micros(100))).unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    let mut ticks = Vec::new();
+    while let LiveEvent::Tick(tick, _) = live.next(Duration::from_millis(200)).unwrap() {
+        ticks.push(tick);
+    }
+    assert_eq!(board.status().unwrap().state, RunState::Done);
+    assert_eq!(ticks.len(), TICKS as usize, "ticks lost while the host stalled");
+    assert_eq!(ticks, (0..TICKS).collect::<Vec<u32>>());
 }
