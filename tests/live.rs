@@ -88,7 +88,7 @@ fn a_lost_lease_ends_the_live_job_and_the_queued_job_starts() {
 #[test]
 fn board_and_sim_live_runs_given_the_same_timed_inputs_produce_identical_spikes() {
     use s2_proto::live::{SeqGenControl, SeqGenDirection};
-    use s2_sim::seqgen::{design, names, SeqGenParams};
+    use s2_engine::seqgen::{design, names, SeqGenParams};
     let dir = scratch("live_board_sim");
     let (gw_port, sim_port) = (s2_e2e::free_port(), s2_e2e::free_port());
     let (gw_endpoint, sim_endpoint) = (format!("tcp/127.0.0.1:{gw_port}"), format!("tcp/127.0.0.1:{sim_port}"));

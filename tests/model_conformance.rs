@@ -3,7 +3,7 @@
 
 use s2_e2e::{binary, root, run, scratch};
 use s2_proto::{codec, RunResult};
-use s2_sim::testgen::{random_job, Shape};
+use s2_engine::testgen::{random_job, Shape};
 use std::process::Command;
 
 #[test]

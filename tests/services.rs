@@ -5,7 +5,7 @@ use s2_client::JobService;
 use s2_e2e::{binary, root, run, scratch, start_service, Endpoint};
 use s2_proto::service::{ApiError, JobState, JobStatus, Submission, Target};
 use s2_proto::{codec, Job, RunResult};
-use s2_sim::seqgen::{design, SeqGenParams};
+use s2_engine::seqgen::{design, SeqGenParams};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
@@ -197,7 +197,7 @@ fn a_gateway_killed_mid_run_finishes_the_job_after_restart_with_identical_result
     assert_eq!(status.state, JobState::Completed, "{status:?}");
     assert_eq!(status.attempts, 2, "the interrupted attempt and the rerun");
     let result: RunResult = get(&gateway, &format!("/v1/jobs/{}/result", submitted.id));
-    let reference = s2_sim::run(&mut s2_sim::FastEngine::new(&job, &s2_proto::Limits::default()).unwrap(), &job);
+    let reference = s2_engine::run(&mut s2_engine::FastEngine::new(&job, &s2_proto::Limits::default()).unwrap(), &job);
     assert_eq!(observable(&result), observable(&reference));
 }
 

@@ -34,7 +34,7 @@ impl Default for Live {
     }
 }
 
-/// The free parameters a sequence generator is designed with (`s2_sim::seqgen` derives every
+/// The free parameters a sequence generator is designed with (`s2_engine::seqgen` derives every
 /// weight and decay from them; a live job's service, its tuning curves).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -9,8 +9,8 @@ use s2_board::server::{spawn, Faults};
 use s2_board::transceiver::{BoardError, Transceiver};
 use s2_proto::live::{fold, Applied, EngineInput};
 use s2_proto::{Job, Limits, RunResult, SpikeEvent};
-use s2_sim::seqgen::{design, names, SeqGenParams};
-use s2_sim::{run, FastEngine};
+use s2_engine::seqgen::{design, names, SeqGenParams};
+use s2_engine::{run, FastEngine};
 use std::time::{Duration, Instant};
 
 /// The routing keys of the PEs of population `name`, with their first neuron.

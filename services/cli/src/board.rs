@@ -7,7 +7,7 @@ use s2_board::host::run_job;
 use s2_board::mapper::{map, MapError, MapOptions, StimulusMode};
 use s2_board::server::{spawn, EmulatorHandle, Faults};
 use s2_board::transceiver::Transceiver;
-use s2_sim::seqgen::{design, SeqGenParams};
+use s2_engine::seqgen::{design, SeqGenParams};
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::time::Duration;

@@ -6,7 +6,7 @@ use crate::run::read_job;
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
 use s2_client::{HttpClient, JobService, ZenohClient};
-use s2_gateway::service::AdminAction;
+use s2_core::service::AdminAction;
 use s2_proto::service::{JobStatus, Submission, Target};
 use s2_proto::{codec, StreamRecord};
 use std::path::PathBuf;
@@ -283,7 +283,7 @@ pub struct TokenArgs {
 
 /// A new token and the tokens-file entry that accepts it (only the hash is stored there).
 pub fn token(args: &TokenArgs) -> Result<()> {
-    let token = s2_gateway::auth::new_token();
+    let token = s2_core::auth::new_token();
     eprintln!("token for {} (give it to them; it is not stored): {token}", args.user);
     say!("[[token]]");
     say!("user = {:?}", args.user);
@@ -291,6 +291,6 @@ pub fn token(args: &TokenArgs) -> Result<()> {
         say!("group = {group:?}");
     }
     say!("role = {:?}", if args.admin { "admin" } else { "user" });
-    say!("sha256 = {:?}", s2_gateway::auth::hash(&token));
+    say!("sha256 = {:?}", s2_core::auth::hash(&token));
     Ok(())
 }

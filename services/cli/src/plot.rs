@@ -2,7 +2,7 @@
 
 use anyhow::{Context, Result};
 use s2_proto::RunResult;
-use s2_sim::seqgen::CurvePoint;
+use s2_engine::seqgen::CurvePoint;
 use std::fmt::Write;
 use std::path::Path;
 

@@ -5,7 +5,7 @@ use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use s2_proto::{codec, Job, Limits, RunResult};
-use s2_sim::{EngineKind, Observer};
+use s2_engine::{EngineKind, Observer};
 use std::io::{IsTerminal, Read, Write};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -129,9 +129,9 @@ pub fn run(args: RunArgs) -> Result<()> {
         EngineChoice::Fast => EngineKind::Fast,
         EngineChoice::Reference => EngineKind::Reference,
     };
-    let mut engine = s2_sim::build(kind, &job, &Limits::default())?;
+    let mut engine = s2_engine::build(kind, &job, &Limits::default())?;
     let mut progress = Progress::new(job.run.steps);
-    let result = s2_sim::run_with(engine.as_mut(), &job, job.run.steps, &mut progress);
+    let result = s2_engine::run_with(engine.as_mut(), &job, job.run.steps, &mut progress);
     if let Some(bar) = progress.0 {
         bar.finish_and_clear();
     }

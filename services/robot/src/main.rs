@@ -11,7 +11,7 @@ use clap::Parser;
 use s2_client::{JobService, ZenohClient};
 use s2_proto::live::{Live, LiveInput, Radius, SeqGenControl, SeqGenDirection, Speed};
 use s2_proto::service::{JobState, Submission, Target};
-use s2_sim::seqgen::{design, SeqGenParams};
+use s2_engine::seqgen::{design, SeqGenParams};
 use std::io::Write;
 use std::time::{Duration, Instant};
 

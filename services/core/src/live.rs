@@ -8,8 +8,8 @@ use s2_board::protocol::PeSpikes;
 use s2_board::transceiver::{BoardError, Transceiver};
 use s2_proto::live::{check, Applied, EngineInput, Live, LiveCounters, LiveInput, LiveMessage};
 use s2_proto::{Job, Limits, SpikeBatch};
-use s2_sim::seqgen::{LiveControl, PolarDecoder};
-use s2_sim::{Engine, Observer};
+use s2_engine::seqgen::{LiveControl, PolarDecoder};
+use s2_engine::{Engine, Observer};
 use std::collections::VecDeque;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
@@ -140,7 +140,7 @@ impl LiveLink {
     }
 }
 
-/// Drives a live run: an [`Observer`] of `s2_sim::run_with`.
+/// Drives a live run: an [`Observer`] of `s2_engine::run_with`.
 pub struct LiveRun<'a> {
     job: &'a Job,
     link: &'a LiveLink,
@@ -274,7 +274,7 @@ pub struct BoardLive<'a> {
 
 /// A replaced source population: the host's own generator for it and the next step it produces.
 struct HostSource {
-    generator: s2_sim::SourceGenerator,
+    generator: s2_engine::SourceGenerator,
     next: u32,
 }
 
@@ -390,7 +390,7 @@ impl BoardLive<'_> {
                             if silenced {
                                 let size = job.network.populations[p].size;
                                 let source = sources.entry(p).or_insert_with(|| HostSource {
-                                    generator: s2_sim::SourceGenerator::new(size),
+                                    generator: s2_engine::SourceGenerator::new(size),
                                     next: at,
                                 });
                                 source.generator.set_generators(at, generators);

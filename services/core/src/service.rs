@@ -738,7 +738,7 @@ fn check_live(job: &Job, live: &Live) -> Result<(), ServiceError> {
         return Err(ServiceError::InvalidLive("live.tick_us: must be at least 1 µs (leave it out to run free)".into()));
     }
     if let Some(spec) = &live.seqgen {
-        use s2_sim::seqgen::names;
+        use s2_engine::seqgen::names;
         for name in [names::WTA, names::READOUT, names::ASCENDING_DRIVE, names::DESCENDING_DRIVE, names::READOUT_DRIVE]
         {
             match job.network.populations.iter().find(|p| p.name == name) {

@@ -2,11 +2,11 @@
 //! warm-up steps, then 150 timed steps; we print the median over all timed steps of several
 //! trials. The reference engine runs the same job in the same process as the baseline.
 //!
-//! `cargo bench -p s2-sim --bench step` (add `-- --quick` for fewer trials).
+//! `cargo bench -p s2-engine --bench step` (add `-- --quick` for fewer trials).
 
 use s2_proto::Limits;
-use s2_sim::seqgen::{design, SeqGenParams};
-use s2_sim::{BatchEngine, Engine, FastEngine, ReferenceEngine};
+use s2_engine::seqgen::{design, SeqGenParams};
+use s2_engine::{BatchEngine, Engine, FastEngine, ReferenceEngine};
 use std::time::Instant;
 
 const WARMUP: u32 = 50;

@@ -7,8 +7,8 @@ use s2_board::transceiver::Transceiver;
 use s2_proto::live::{Live, PolarState};
 use s2_proto::service::{JobState, Target};
 use s2_proto::{Job, Limits, RunResult, SpikeBatch};
-use s2_sim::seqgen::LiveControl;
-use s2_sim::{FastEngine, Observer};
+use s2_engine::seqgen::LiveControl;
+use s2_engine::{FastEngine, Observer};
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
@@ -95,7 +95,7 @@ impl Runner for SimRunner {
             retryable: false,
         })?;
         progress.phase(JobState::Running);
-        let result = s2_sim::run_with(&mut engine, job, job.run.steps, &mut Forward(progress));
+        let result = s2_engine::run_with(&mut engine, job, job.run.steps, &mut Forward(progress));
         if progress.cancelled() {
             return Err(cancelled());
         }
@@ -118,7 +118,7 @@ impl Runner for SimRunner {
         let control = live_control(live, job)?;
         progress.phase(JobState::Running);
         let mut run = LiveRun::new(job, live, link, progress, control, cap);
-        let result = s2_sim::run_with(&mut engine, job, job.run.steps, &mut run);
+        let result = s2_engine::run_with(&mut engine, job, job.run.steps, &mut run);
         match run.stop {
             Some(Stop::Cancelled) => Err(cancelled()),
             stopped => Ok((result, ended_early(stopped))),

@@ -2,15 +2,15 @@
 //! submit → first spike latency for a small job, spike streaming rate to one HTTP client (live and
 //! replayed), and queue throughput with 1,000 small jobs.
 //!
-//! `cargo bench -p s2-gateway --bench http`
+//! `cargo bench -p s2-core --bench http`
 
 use s2_client::JobService;
-use s2_gateway::runner::{Runner, SimRunner};
-use s2_gateway::service::Service;
-use s2_gateway::store::Store;
+use s2_core::runner::{Runner, SimRunner};
+use s2_core::service::Service;
+use s2_core::store::Store;
 use s2_proto::service::{JobState, JobStatus, Submission, Target};
 use s2_proto::{codec, Job, StreamRecord};
-use s2_sim::seqgen::{design, SeqGenParams};
+use s2_engine::seqgen::{design, SeqGenParams};
 use std::io::BufRead;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -69,9 +69,9 @@ fn main() {
     let api = Api { url: format!("http://{}", listener.local_addr().unwrap()), bearer: format!("Bearer {token}") };
     let zenoh_port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let endpoint = format!("tcp/127.0.0.1:{zenoh_port}");
-    let config = s2_gateway::config::Config { zenoh_listen: Some(vec![endpoint.clone()]), ..Default::default() };
-    runtime.block_on(s2_gateway::start_zenoh(service.clone(), &config, &endpoint, "s2/bench")).unwrap();
-    runtime.spawn(s2_gateway::serve_on(service, listener, std::future::pending()));
+    let config = s2_core::config::Config { zenoh_listen: Some(vec![endpoint.clone()]), ..Default::default() };
+    runtime.block_on(s2_core::start_zenoh(service.clone(), &config, &endpoint, "s2/bench")).unwrap();
+    runtime.spawn(s2_core::serve_on(service, listener, std::future::pending()));
 
     let small: Job = codec::job_from_json(include_str!("../../../examples/wta5.json")).unwrap();
     let latencies: Vec<f64> = (0..50)

@@ -1,4 +1,4 @@
-//! `s2-sim`: CPU engines for s2gate jobs.
+//! `s2-engine`: CPU engines for s2gate jobs.
 //!
 //! - [`ReferenceEngine`]: the plainest reading of `proto/MODEL.md`; the oracle in tests.
 //! - [`FastEngine`]: event-driven, structure-of-arrays, structured connectors kept structured.

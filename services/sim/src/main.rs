@@ -2,10 +2,10 @@
 
 use anyhow::Context;
 use clap::Parser;
-use s2_gateway::config::Config;
-use s2_gateway::runner::{Runner, SimRunner};
-use s2_gateway::service::{Service, Settings};
-use s2_gateway::store::Store;
+use s2_core::config::Config;
+use s2_core::runner::{Runner, SimRunner};
+use s2_core::service::{Service, Settings};
+use s2_core::store::Store;
 use s2_proto::service::Target;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -24,24 +24,24 @@ struct Args {
     #[arg(long)]
     workers: Option<usize>,
     #[command(flatten)]
-    service: s2_gateway::ServiceFlags,
+    service: s2_core::ServiceFlags,
 }
 
 fn main() -> std::process::ExitCode {
-    s2_gateway::main_with(run())
+    s2_core::main_with(run())
 }
 
 async fn run() -> anyhow::Result<()> {
     let args = Args::parse();
     let config = Config::resolve(args.config.as_deref(), Config { workers: args.workers, ..args.service.overrides() })?;
-    let defaults = s2_gateway::Defaults { http: "127.0.0.1:8081", zenoh: "tcp/127.0.0.1:7448", prefix: "s2/sim" };
+    let defaults = s2_core::Defaults { http: "127.0.0.1:8081", zenoh: "tcp/127.0.0.1:7448", prefix: "s2/sim" };
     let data = config.data.clone().unwrap_or_else(|| PathBuf::from("data"));
-    let auth = s2_gateway::authentication(&config, &data, &defaults)?;
+    let auth = s2_core::authentication(&config, &data, &defaults)?;
     let store = Store::open(&data.join("sim.sqlite")).context("opening the job store")?;
     let workers = config.workers.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
     let runners: Vec<(Arc<dyn Runner>, Vec<Target>)> =
         (0..workers).map(|_| (Arc::new(SimRunner) as Arc<dyn Runner>, vec![Target::Sim, Target::Any])).collect();
     let settings = Settings { quotas: config.quotas(), auth, max_live: config.max_live(), ..Settings::default() };
     let service = Service::with("s2-sim", store, runners, settings);
-    s2_gateway::run_service(service, &config, defaults).await
+    s2_core::run_service(service, &config, defaults).await
 }

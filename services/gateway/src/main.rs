@@ -4,10 +4,10 @@ use anyhow::Context;
 use clap::Parser;
 use s2_board::mapper::{MapOptions, StimulusMode};
 use s2_board::server::{spawn, Faults};
-use s2_gateway::config::Config;
-use s2_gateway::runner::{BoardRunner, Runner, SimRunner};
-use s2_gateway::service::{Service, Settings};
-use s2_gateway::store::Store;
+use s2_core::config::Config;
+use s2_core::runner::{BoardRunner, Runner, SimRunner};
+use s2_core::service::{Service, Settings};
+use s2_core::store::Store;
 use s2_proto::service::Target;
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -33,11 +33,11 @@ struct Args {
     #[arg(long)]
     quarantine_after: Option<u32>,
     #[command(flatten)]
-    service: s2_gateway::ServiceFlags,
+    service: s2_core::ServiceFlags,
 }
 
 fn main() -> std::process::ExitCode {
-    s2_gateway::main_with(run())
+    s2_core::main_with(run())
 }
 
 async fn run() -> anyhow::Result<()> {
@@ -61,9 +61,9 @@ async fn run() -> anyhow::Result<()> {
             (emulator.addr(), Some(emulator))
         }
     };
-    let defaults = s2_gateway::Defaults { http: "127.0.0.1:8080", zenoh: "tcp/127.0.0.1:7447", prefix: "s2/gateway" };
+    let defaults = s2_core::Defaults { http: "127.0.0.1:8080", zenoh: "tcp/127.0.0.1:7447", prefix: "s2/gateway" };
     let data = config.data.clone().unwrap_or_else(|| PathBuf::from("data"));
-    let auth = s2_gateway::authentication(&config, &data, &defaults)?;
+    let auth = s2_core::authentication(&config, &data, &defaults)?;
     let store = Store::open(&data.join("gateway.sqlite")).context("opening the job store")?;
     let options = MapOptions {
         stimulus: if config.stored_stimulus == Some(true) { StimulusMode::Stored } else { StimulusMode::Procedural },
@@ -73,7 +73,7 @@ async fn run() -> anyhow::Result<()> {
     let sim: Arc<dyn Runner> = Arc::new(SimRunner);
     let window = std::time::Duration::from_secs(config.fair_share_window_s.unwrap_or(3600));
     let settings = Settings {
-        scheduler: Box::new(s2_gateway::fair::FairShare { window }),
+        scheduler: Box::new(s2_core::fair::FairShare { window }),
         quotas: config.quotas(),
         auth,
         quarantine_after: config.quarantine_after.unwrap_or(3),
@@ -81,5 +81,5 @@ async fn run() -> anyhow::Result<()> {
     };
     let runners = vec![(board, vec![Target::Board, Target::Any]), (sim, vec![Target::Sim])];
     let service = Service::with("s2-gateway", store, runners, settings);
-    s2_gateway::run_service(service, &config, defaults).await
+    s2_core::run_service(service, &config, defaults).await
 }
