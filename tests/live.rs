@@ -4,7 +4,7 @@
 use s2_client::{JobService, ZenohClient};
 use s2_e2e::{binary, run, scratch, start_service, wait_for};
 use s2_proto::live::{Live, LiveInput};
-use s2_proto::service::{JobState, Submission, Target};
+use s2_proto::service::{JobState, Reason, Submission, Target};
 use s2_proto::{codec, Job};
 use std::process::Command;
 use std::time::{Duration, Instant};
@@ -74,7 +74,11 @@ fn a_lost_lease_ends_the_live_job_and_the_queued_job_starts() {
     let dropped = Instant::now();
     drop(job);
     let ended = wait_for(&client, &id, |s| s.state.is_terminal());
-    assert_eq!((ended.state, ended.reason.as_deref()), (JobState::Completed, Some("lease_expired")), "{ended:?}");
+    assert_eq!(
+        (ended.state, ended.reason.map(Reason::as_str)),
+        (JobState::Completed, Some("lease_expired")),
+        "{ended:?}"
+    );
     assert!(dropped.elapsed() < Duration::from_secs(5), "the lease ran out in {:?}", dropped.elapsed());
     assert!(ended.live.as_ref().unwrap().step > 0);
     assert_eq!(wait_for(&client, &queued.id, |s| s.state.is_terminal()).state, JobState::Completed);
@@ -87,8 +91,8 @@ fn a_lost_lease_ends_the_live_job_and_the_queued_job_starts() {
 
 #[test]
 fn board_and_sim_live_runs_given_the_same_timed_inputs_produce_identical_spikes() {
-    use s2_proto::live::{SeqGenControl, SeqGenDirection};
     use s2_engine::seqgen::{design, names, SeqGenParams};
+    use s2_proto::live::{SeqGenControl, SeqGenDirection};
     let dir = scratch("live_board_sim");
     let (gw_port, sim_port) = (s2_e2e::free_port(), s2_e2e::free_port());
     let (gw_endpoint, sim_endpoint) = (format!("tcp/127.0.0.1:{gw_port}"), format!("tcp/127.0.0.1:{sim_port}"));
@@ -217,7 +221,7 @@ fn a_live_job_whose_owner_never_comes_ends_without_running() {
     let batch = http.submit(&Submission { live: None, job: wta5(200), ..submission }).unwrap();
     let ended = wait_for(&http, &unattended.id, |s| s.state.is_terminal());
     assert_eq!(ended.state, JobState::Cancelled, "{ended:?}");
-    assert_eq!(ended.reason.as_deref(), Some("lease_expired"));
+    assert_eq!(ended.reason.map(Reason::as_str), Some("lease_expired"));
     assert_eq!(ended.batches, 0, "it never ran");
     assert!(started.elapsed() >= Duration::from_millis(300), "it waited out the lease");
     assert_eq!(wait_for(&http, &batch.id, |s| s.state.is_terminal()).state, JobState::Completed);

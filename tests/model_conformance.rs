@@ -2,8 +2,8 @@
 //! file alone, matches `s2 run` spike for spike and voltage bit for bit on random jobs.
 
 use s2_e2e::{binary, root, run, scratch};
-use s2_proto::{codec, RunResult};
 use s2_engine::testgen::{random_job, Shape};
+use s2_proto::{codec, RunResult};
 use std::process::Command;
 
 #[test]

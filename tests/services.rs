@@ -3,9 +3,9 @@
 
 use s2_client::JobService;
 use s2_e2e::{binary, root, run, scratch, start_service, Endpoint};
-use s2_proto::service::{ApiError, JobState, JobStatus, Submission, Target};
-use s2_proto::{codec, Job, RunResult};
 use s2_engine::seqgen::{design, SeqGenParams};
+use s2_proto::service::{ApiError, JobState, JobStatus, Reason, Submission, Target};
+use s2_proto::{codec, Job, RunResult};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
@@ -166,7 +166,7 @@ fn cancel_queued_and_running_jobs() {
     let out = run(s2(&sim).args(["cancel", &queued.id, "--url", &sim.url]));
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let status = wait_for(&sim, &queued.id, |s| s.state.is_terminal());
-    assert_eq!((status.state, status.reason.as_deref()), (JobState::Cancelled, Some("cancelled")));
+    assert_eq!((status.state, status.reason.map(Reason::as_str)), (JobState::Cancelled, Some("cancelled")));
     sim.request("DELETE", &format!("/v1/jobs/{}", running.id)).call().unwrap();
     let status = wait_for(&sim, &running.id, |s| s.state.is_terminal());
     assert_eq!(status.state, JobState::Cancelled);
@@ -223,7 +223,11 @@ fn a_board_that_loses_every_datagram_fails_the_job_after_retries_with_the_reason
     )
     .unwrap();
     let status = wait_for(&gateway, &submitted.id, |s| s.state.is_terminal());
-    assert_eq!((status.state, status.reason.as_deref()), (JobState::Failed, Some("board_fault")), "{status:?}");
+    assert_eq!(
+        (status.state, status.reason.map(Reason::as_str)),
+        (JobState::Failed, Some("board_fault")),
+        "{status:?}"
+    );
     assert_eq!(status.attempts, 3);
     let message = status.message.unwrap();
     assert!(message.contains("no answer") && message.contains("after 3 attempt"), "{message}");
@@ -236,7 +240,10 @@ fn a_board_that_loses_every_datagram_fails_the_job_after_retries_with_the_reason
     )
     .unwrap();
     let status = wait_for(&gateway2, &submitted.id, |s| s.state.is_terminal());
-    assert_eq!((status.state, status.reason.as_deref(), status.attempts), (JobState::Failed, Some("does_not_fit"), 1));
+    assert_eq!(
+        (status.state, status.reason.map(Reason::as_str), status.attempts),
+        (JobState::Failed, Some("does_not_fit"), 1)
+    );
 }
 
 #[test]

@@ -36,7 +36,7 @@ fn call(request: ureq::Request, body: Option<&str>) -> (u16, String) {
 fn refusal(request: ureq::Request, body: Option<&str>) -> (u16, String) {
     let (code, text) = call(request, body);
     let error: ApiError = codec::from_json(&text).unwrap_or_else(|e| panic!("{code} {text}: {e}"));
-    (code, error.code)
+    (code, error.code.as_str().to_string())
 }
 
 fn submit(api: &Endpoint, submission: &Submission) -> JobStatus {
@@ -124,7 +124,7 @@ fn tokens_isolate_users_over_http_and_zenoh_and_sighup_rereads_them() {
 
     // The same over zenoh: the token is the queries' attachment.
     let api = |error: ClientError| match error {
-        ClientError::Api(e) => e.code,
+        ClientError::Api(e) => e.code.as_str().to_string(),
         other => panic!("expected an API error, got {other}"),
     };
     let nobody = ZenohClient::connect(std::slice::from_ref(&endpoint), "s2/sim", "").unwrap();

@@ -21,6 +21,43 @@ pub struct SpikeBatch {
     pub spikes: Vec<SpikeEvent>,
 }
 
+/// Cuts a run's spikes into [`SpikeBatch`]es of `batch_steps` steps (the last one may be
+/// shorter), numbered from 0: the one batching rule of the engines, the board's readout and its
+/// live output.
+#[derive(Debug, Clone)]
+pub struct Batcher {
+    batch_steps: u32,
+    steps: u32,
+    current: SpikeBatch,
+}
+
+impl Batcher {
+    /// Batches of `batch_steps` steps (at least 1) over a run of `steps` steps.
+    pub fn new(batch_steps: u32, steps: u32) -> Batcher {
+        Batcher {
+            batch_steps: batch_steps.max(1),
+            steps,
+            current: SpikeBatch { seq: 0, step_start: 0, step_end: 0, spikes: Vec::new() },
+        }
+    }
+
+    /// The spikes of the step under way, to push onto in (population, neuron) order.
+    pub fn spikes(&mut self) -> &mut Vec<SpikeEvent> {
+        &mut self.current.spikes
+    }
+
+    /// Step `step` is done: the batch it completes, if it completes one.
+    pub fn end_step(&mut self, step: u32) -> Option<SpikeBatch> {
+        let end = step + 1;
+        if !end.is_multiple_of(self.batch_steps) && end != self.steps {
+            return None;
+        }
+        self.current.step_end = end;
+        let next = SpikeBatch { seq: self.current.seq + 1, step_start: end, step_end: end, spikes: Vec::new() };
+        Some(std::mem::replace(&mut self.current, next))
+    }
+}
+
 /// Membrane voltage of one neuron after each step's update (and reset).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct VoltageTrace {
@@ -100,5 +137,23 @@ impl RunResult {
             .chain(self.batches.iter().cloned().map(StreamRecord::Batch))
             .chain(self.voltages.iter().cloned().map(StreamRecord::Voltage))
             .chain(std::iter::once(StreamRecord::Summary(self.summary.clone())))
+    }
+}
+
+#[cfg(test)]
+mod batcher_tests {
+    use super::*;
+
+    #[test]
+    fn batches_cover_the_run_in_order_and_the_last_one_may_be_short() {
+        let mut batcher = Batcher::new(4, 10);
+        let mut batches = Vec::new();
+        for step in 0..10 {
+            batcher.spikes().push(SpikeEvent { step, population: 0, neuron: step });
+            batches.extend(batcher.end_step(step));
+        }
+        let spans: Vec<(u64, u32, u32, usize)> =
+            batches.iter().map(|b| (b.seq, b.step_start, b.step_end, b.spikes.len())).collect();
+        assert_eq!(spans, [(0, 0, 4, 4), (1, 4, 8, 4), (2, 8, 10, 2)]);
     }
 }

@@ -118,8 +118,8 @@ pub struct JobStatus {
     pub runs_on: Option<Target>,
     pub state: JobState,
     pub priority: i32,
-    /// Machine-readable reason of a failure or cancellation, e.g. `invalid_job`, `board_fault`.
-    pub reason: Option<String>,
+    /// Why a job failed or was cancelled, or why a live job ended before its last step.
+    pub reason: Option<Reason>,
     pub message: Option<String>,
     pub attempts: u32,
     pub steps: u32,
@@ -137,13 +137,218 @@ pub struct JobStatus {
     pub history: Vec<Transition>,
 }
 
+/// Why a job failed, was cancelled, or (a live job) ended before its last step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Reason {
+    /// The job cannot run as specified (e.g. a live job on the board without a tick period).
+    InvalidJob,
+    /// The job does not fit on the chip.
+    DoesNotFit,
+    /// The board did not do what it was asked (retried up to the attempt limit).
+    BoardFault,
+    /// Cancelled by its owner or an admin.
+    Cancelled,
+    /// A live job's owner was gone for longer than its lease.
+    LeaseExpired,
+    /// A live job reached the service's longest wall time.
+    TimeCap,
+    /// The runner does not run this kind of job.
+    Unsupported,
+    /// The service stopped during a live run, which cannot be rerun.
+    Interrupted,
+}
+
+impl Reason {
+    /// Every reason, for parsing.
+    pub const ALL: [Reason; 8] = [
+        Reason::InvalidJob,
+        Reason::DoesNotFit,
+        Reason::BoardFault,
+        Reason::Cancelled,
+        Reason::LeaseExpired,
+        Reason::TimeCap,
+        Reason::Unsupported,
+        Reason::Interrupted,
+    ];
+
+    /// The reason as it is written on the wire and in the store.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Reason::InvalidJob => "invalid_job",
+            Reason::DoesNotFit => "does_not_fit",
+            Reason::BoardFault => "board_fault",
+            Reason::Cancelled => "cancelled",
+            Reason::LeaseExpired => "lease_expired",
+            Reason::TimeCap => "time_cap",
+            Reason::Unsupported => "unsupported",
+            Reason::Interrupted => "interrupted",
+        }
+    }
+
+    /// The reason written as [`Reason::as_str`] writes it.
+    pub fn parse(text: &str) -> Option<Reason> {
+        Reason::ALL.into_iter().find(|r| r.as_str() == text)
+    }
+}
+
+impl std::fmt::Display for Reason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// What kind of refusal an [`ApiError`] is; HTTP answers map each to one status code.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ErrorCode {
+    /// The job spec (or its live settings) is invalid; `field` names the first bad field.
+    InvalidJob,
+    /// The service does not run the requested target.
+    WrongTarget,
+    /// The request could not be read (undecodable body, unknown query value or request).
+    BadRequest,
+    /// No token, or an unknown one.
+    Unauthorized,
+    /// The caller's role does not allow the request.
+    Forbidden,
+    /// No such job (also for another user's job) or admin action.
+    NotFound,
+    /// The job has already ended.
+    AlreadyEnded,
+    /// The job has not completed, so it has no result.
+    NotCompleted,
+    /// The job is not a live job that is queued or running.
+    NotLive,
+    /// A quota of the owner would be exceeded; `field` names the quota.
+    QuotaExceeded,
+    /// The request body is too large.
+    TooLarge,
+    /// The service takes no new jobs until an admin resumes it.
+    Draining,
+    /// The request took too long.
+    Timeout,
+    /// The service failed to do what it should have.
+    Internal,
+}
+
+impl ErrorCode {
+    /// The code as it is written on the wire.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ErrorCode::InvalidJob => "invalid_job",
+            ErrorCode::WrongTarget => "wrong_target",
+            ErrorCode::BadRequest => "bad_request",
+            ErrorCode::Unauthorized => "unauthorized",
+            ErrorCode::Forbidden => "forbidden",
+            ErrorCode::NotFound => "not_found",
+            ErrorCode::AlreadyEnded => "already_ended",
+            ErrorCode::NotCompleted => "not_completed",
+            ErrorCode::NotLive => "not_live",
+            ErrorCode::QuotaExceeded => "quota_exceeded",
+            ErrorCode::TooLarge => "too_large",
+            ErrorCode::Draining => "draining",
+            ErrorCode::Timeout => "timeout",
+            ErrorCode::Internal => "internal",
+        }
+    }
+
+    /// The HTTP status code of a refusal with this code.
+    pub fn http_status(self) -> u16 {
+        match self {
+            ErrorCode::InvalidJob | ErrorCode::WrongTarget | ErrorCode::BadRequest => 400,
+            ErrorCode::Unauthorized => 401,
+            ErrorCode::Forbidden => 403,
+            ErrorCode::NotFound => 404,
+            ErrorCode::Timeout => 408,
+            ErrorCode::AlreadyEnded | ErrorCode::NotCompleted | ErrorCode::NotLive => 409,
+            ErrorCode::TooLarge => 413,
+            ErrorCode::QuotaExceeded => 429,
+            ErrorCode::Internal => 500,
+            ErrorCode::Draining => 503,
+        }
+    }
+}
+
+impl std::fmt::Display for ErrorCode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl PartialEq<str> for ErrorCode {
+    fn eq(&self, other: &str) -> bool {
+        self.as_str() == other
+    }
+}
+
+impl PartialEq<&str> for ErrorCode {
+    fn eq(&self, other: &&str) -> bool {
+        self.as_str() == *other
+    }
+}
+
 /// An error of the service API: a code, a message and, for a bad spec, the field path.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ApiError {
-    pub code: String,
+    pub code: ErrorCode,
     pub message: String,
     #[serde(default)]
     pub field: Option<String>,
+}
+
+impl ApiError {
+    /// A refusal that concerns no particular field.
+    pub fn new(code: ErrorCode, message: impl Into<String>) -> ApiError {
+        ApiError { code, message: message.into(), field: None }
+    }
+}
+
+/// What an admin can do to a service.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AdminAction {
+    /// Just look.
+    State,
+    /// Workers take no new jobs.
+    Pause,
+    /// Undo pause and drain.
+    Resume,
+    /// Refuse new submissions; what is queued still runs.
+    Drain,
+    /// Take the board out of service by hand.
+    Quarantine,
+    /// Put a quarantined board back in service.
+    Release,
+}
+
+impl AdminAction {
+    /// Every action, in the order the CLI lists them.
+    pub const ALL: [AdminAction; 6] = [
+        AdminAction::State,
+        AdminAction::Pause,
+        AdminAction::Resume,
+        AdminAction::Drain,
+        AdminAction::Quarantine,
+        AdminAction::Release,
+    ];
+
+    /// The action's name in URLs and zenoh keys.
+    pub fn name(self) -> &'static str {
+        match self {
+            AdminAction::State => "state",
+            AdminAction::Pause => "pause",
+            AdminAction::Resume => "resume",
+            AdminAction::Drain => "drain",
+            AdminAction::Quarantine => "quarantine",
+            AdminAction::Release => "release",
+        }
+    }
+
+    /// The action named `text`, if any.
+    pub fn parse(text: &str) -> Option<AdminAction> {
+        AdminAction::ALL.into_iter().find(|a| a.name() == text)
+    }
 }
 
 /// The operator's view of a service: whether its queue runs, takes submissions, and whether the

@@ -1,5 +1,5 @@
 //! Payloads of the services' zenoh API (postcard-encoded); the key expressions are listed in
-//! `services/gateway/ZENOH_API.md`. Only types live here, so robots need no zenoh to decode them.
+//! `services/core/ZENOH_API.md`. Only types live here, so robots need no zenoh to decode them.
 
 use crate::service::{AdminState, ApiError, JobStatus};
 use serde::{Deserialize, Serialize};

@@ -8,9 +8,9 @@ use s2_board::host::run_job;
 use s2_board::mapper::{MapOptions, StimulusMode};
 use s2_board::server::{spawn, Faults};
 use s2_board::transceiver::Transceiver;
-use s2_proto::Limits;
 use s2_engine::seqgen::{design, SeqGenParams};
 use s2_engine::{run, FastEngine};
+use s2_proto::Limits;
 use std::time::Instant;
 
 fn median(mut values: Vec<f64>) -> f64 {

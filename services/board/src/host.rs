@@ -6,7 +6,9 @@ use crate::image::{self, Recording};
 use crate::mapper::{map, MapError, MapOptions, Mapping};
 use crate::protocol::{crc32, parse_live_spikes, Datagram, Opcode, PeSpikes, RunState};
 use crate::transceiver::{BoardError, Transceiver, TransferStats};
-use s2_proto::{Job, PopulationCount, RunResult, RunSummary, SpikeBatch, SpikeEvent, VoltageTrace, FORMAT_VERSION};
+use s2_proto::{
+    Batcher, Job, PopulationCount, RunResult, RunSummary, SpikeBatch, SpikeEvent, VoltageTrace, FORMAT_VERSION,
+};
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
@@ -118,32 +120,27 @@ pub fn read(
     }
     let mut counts = vec![0u64; pops.len()];
     let mut batches = Vec::new();
-    let batch_steps = job.run.batch_steps.max(1);
-    let mut start = 0;
-    while start < steps {
-        let end = (start + batch_steps).min(steps);
-        let mut spikes = Vec::new();
-        for step in start..end {
-            for (k, bytes) in &fields {
-                let slice = &mapping.slices[*k];
-                let per_tick = Recording::spike_bytes_per_tick(slice.len() as usize) as usize;
-                let tick = &bytes[step as usize * per_tick..][..per_tick];
-                for (w, word) in tick.chunks_exact(4).enumerate() {
-                    let mut bits = u32::from_le_bytes(word.try_into().unwrap());
-                    while bits != 0 {
-                        let b = bits.trailing_zeros();
-                        bits &= bits - 1;
-                        let neuron = slice.start + w as u32 * 32 + b;
-                        counts[slice.population] += 1;
-                        spikes.push(SpikeEvent { step, population: slice.population as u32, neuron });
-                    }
+    let mut batcher = Batcher::new(job.run.batch_steps, steps);
+    for step in 0..steps {
+        for (k, bytes) in &fields {
+            let slice = &mapping.slices[*k];
+            let per_tick = Recording::spike_bytes_per_tick(slice.len() as usize) as usize;
+            let tick = &bytes[step as usize * per_tick..][..per_tick];
+            for (w, word) in tick.chunks_exact(4).enumerate() {
+                let mut bits = u32::from_le_bytes(word.try_into().unwrap());
+                while bits != 0 {
+                    let b = bits.trailing_zeros();
+                    bits &= bits - 1;
+                    let neuron = slice.start + w as u32 * 32 + b;
+                    counts[slice.population] += 1;
+                    batcher.spikes().push(SpikeEvent { step, population: slice.population as u32, neuron });
                 }
             }
         }
-        let batch = SpikeBatch { seq: batches.len() as u64, step_start: start, step_end: end, spikes };
-        on_batch(&batch);
-        batches.push(batch);
-        start = end;
+        if let Some(batch) = batcher.end_step(step) {
+            on_batch(&batch);
+            batches.push(batch);
+        }
     }
     // Voltages in the job's recording order; each PE's region is read once.
     let mut regions: std::collections::HashMap<usize, Vec<u8>> = std::collections::HashMap::new();

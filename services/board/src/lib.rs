@@ -5,6 +5,7 @@ pub mod chip;
 pub mod emulator;
 pub mod host;
 pub mod image;
+pub mod live;
 pub mod mapper;
 pub mod protocol;
 pub mod server;

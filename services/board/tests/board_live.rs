@@ -7,10 +7,10 @@ use s2_board::mapper::{map, MapOptions, Mapping};
 use s2_board::protocol::RunState;
 use s2_board::server::{spawn, Faults};
 use s2_board::transceiver::{BoardError, Transceiver};
-use s2_proto::live::{fold, Applied, EngineInput};
-use s2_proto::{Job, Limits, RunResult, SpikeEvent};
 use s2_engine::seqgen::{design, names, SeqGenParams};
 use s2_engine::{run, FastEngine};
+use s2_proto::live::{fold, Applied, EngineInput};
+use s2_proto::{Job, Limits, RunResult, SpikeEvent};
 use std::time::{Duration, Instant};
 
 /// The routing keys of the PEs of population `name`, with their first neuron.

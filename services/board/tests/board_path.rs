@@ -6,10 +6,10 @@ use s2_board::host::{run_job, HostError};
 use s2_board::mapper::{map, MapError, MapOptions, StimulusMode};
 use s2_board::server::{spawn, EmulatorHandle, Faults};
 use s2_board::transceiver::{BoardError, Transceiver};
-use s2_proto::{Job, Limits, RunResult};
 use s2_engine::seqgen::{design, SeqGenParams};
 use s2_engine::testgen::{jobs, Shape};
 use s2_engine::{run, FastEngine};
+use s2_proto::{Job, Limits, RunResult};
 use std::time::Duration;
 
 fn emulator(faults: Faults) -> EmulatorHandle {

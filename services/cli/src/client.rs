@@ -6,7 +6,7 @@ use crate::run::read_job;
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
 use s2_client::{HttpClient, JobService, ZenohClient};
-use s2_core::service::AdminAction;
+use s2_proto::service::AdminAction;
 use s2_proto::service::{JobStatus, Submission, Target};
 use s2_proto::{codec, StreamRecord};
 use std::path::PathBuf;
@@ -153,8 +153,7 @@ pub struct QueueArgs {
 }
 
 pub fn describe(s: &JobStatus) -> String {
-    let reason =
-        s.reason.as_deref().map(|r| format!(" ({r}: {})", s.message.as_deref().unwrap_or(""))).unwrap_or_default();
+    let reason = s.reason.map(|r| format!(" ({r}: {})", s.message.as_deref().unwrap_or(""))).unwrap_or_default();
     let live = s
         .live
         .as_ref()

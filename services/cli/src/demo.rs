@@ -12,9 +12,9 @@ use s2_client::{HttpClient as Client, JobService};
 use s2_core::runner::{BoardRunner, Runner, SimRunner};
 use s2_core::service::Service;
 use s2_core::store::Store;
+use s2_engine::seqgen::{self, SeqGenParams};
 use s2_proto::service::{JobState, JobStatus, Submission, Target};
 use s2_proto::{RunResult, VoltageRecord};
-use s2_engine::seqgen::{self, SeqGenParams};
 use std::path::PathBuf;
 use std::sync::Arc;
 
@@ -37,7 +37,7 @@ fn start(runtime: &tokio::runtime::Runtime, service: Arc<Service>) -> Result<(St
     let listener = runtime.block_on(tokio::net::TcpListener::bind("127.0.0.1:0"))?;
     let url = format!("http://{}", listener.local_addr()?);
     let client = Client::new(&url).with_token(service.auth.local_token().expect("an in-process service's token"));
-    runtime.spawn(s2_core::serve_on(service, listener, std::future::pending()));
+    runtime.spawn(s2_core::program::serve_on(service, listener, std::future::pending()));
     Ok((url, client))
 }
 

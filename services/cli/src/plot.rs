@@ -1,8 +1,8 @@
 //! SVG plots, written by hand to keep the command line free of a plotting stack.
 
 use anyhow::{Context, Result};
-use s2_proto::RunResult;
 use s2_engine::seqgen::CurvePoint;
+use s2_proto::RunResult;
 use std::fmt::Write;
 use std::path::Path;
 

@@ -4,8 +4,8 @@ use crate::plot;
 use crate::run::read_result;
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
-use s2_proto::{codec, PerNeuron};
 use s2_engine::seqgen::{self, Direction, SeqGenParams, Shape};
+use s2_proto::{codec, PerNeuron};
 use std::path::{Path, PathBuf};
 
 #[derive(Subcommand)]

@@ -8,9 +8,9 @@ use s2_client::JobService;
 use s2_core::runner::{Runner, SimRunner};
 use s2_core::service::Service;
 use s2_core::store::Store;
+use s2_engine::seqgen::{design, SeqGenParams};
 use s2_proto::service::{JobState, JobStatus, Submission, Target};
 use s2_proto::{codec, Job, StreamRecord};
-use s2_engine::seqgen::{design, SeqGenParams};
 use std::io::BufRead;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -70,8 +70,8 @@ fn main() {
     let zenoh_port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let endpoint = format!("tcp/127.0.0.1:{zenoh_port}");
     let config = s2_core::config::Config { zenoh_listen: Some(vec![endpoint.clone()]), ..Default::default() };
-    runtime.block_on(s2_core::start_zenoh(service.clone(), &config, &endpoint, "s2/bench")).unwrap();
-    runtime.spawn(s2_core::serve_on(service, listener, std::future::pending()));
+    runtime.block_on(s2_core::program::start_zenoh(service.clone(), &config, &endpoint, "s2/bench")).unwrap();
+    runtime.spawn(s2_core::program::serve_on(service, listener, std::future::pending()));
 
     let small: Job = codec::job_from_json(include_str!("../../../examples/wta5.json")).unwrap();
     let latencies: Vec<f64> = (0..50)

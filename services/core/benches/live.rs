@@ -15,10 +15,10 @@ use s2_client::ZenohClient;
 use s2_core::runner::{BoardRunner, Runner, SimRunner};
 use s2_core::service::Service;
 use s2_core::store::Store;
+use s2_engine::seqgen::{design, SeqGenParams};
 use s2_proto::live::{Live, LiveInput};
 use s2_proto::service::{Submission, Target};
 use s2_proto::{codec, Job};
-use s2_engine::seqgen::{design, SeqGenParams};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -201,7 +201,7 @@ fn main() {
     let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let config = s2_core::config::Config { zenoh_listen: Some(vec![endpoint.clone()]), ..Default::default() };
-    runtime.block_on(s2_core::start_zenoh(service.clone(), &config, &endpoint, "s2/bench")).unwrap();
+    runtime.block_on(s2_core::program::start_zenoh(service.clone(), &config, &endpoint, "s2/bench")).unwrap();
     let client = ZenohClient::connect(std::slice::from_ref(&endpoint), "s2/bench", &token).unwrap();
 
     let seconds: u64 = std::env::var("S2_BENCH_LIVE_S").ok().and_then(|s| s.parse().ok()).unwrap_or(60);

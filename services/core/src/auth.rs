@@ -3,7 +3,7 @@
 //! re-read on SIGHUP. Without a tokens file a service makes one local admin token, keeps it in
 //! `DATA/local-token` and only listens on loopback.
 
-use crate::service::Quotas;
+use crate::quota::Quotas;
 use serde::Deserialize;
 use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;
@@ -44,23 +44,6 @@ impl Identity {
     }
 }
 
-/// Quota values of a group or a user; what is left out falls through to the next level.
-#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct QuotaOverrides {
-    pub max_queued_per_user: Option<u32>,
-    pub max_steps_per_job: Option<u32>,
-    pub board_seconds_per_day: Option<u64>,
-}
-
-impl QuotaOverrides {
-    fn apply(&self, quotas: &mut Quotas) {
-        quotas.max_queued_per_user = self.max_queued_per_user.or(quotas.max_queued_per_user);
-        quotas.max_steps_per_job = self.max_steps_per_job.or(quotas.max_steps_per_job);
-        quotas.board_seconds_per_day = self.board_seconds_per_day.or(quotas.board_seconds_per_day);
-    }
-}
-
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct TokenEntry {
@@ -85,10 +68,10 @@ struct TokensFile {
     token: Vec<TokenEntry>,
     /// Quotas for every member of a group (over the service's own).
     #[serde(default)]
-    group: BTreeMap<String, QuotaOverrides>,
+    group: BTreeMap<String, Quotas>,
     /// Quotas of one user (over the group's).
     #[serde(default)]
-    user: BTreeMap<String, QuotaOverrides>,
+    user: BTreeMap<String, Quotas>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -109,8 +92,8 @@ pub enum AuthError {
 #[derive(Debug, Default)]
 struct Table {
     identities: BTreeMap<String, Identity>,
-    groups: BTreeMap<String, QuotaOverrides>,
-    users: BTreeMap<String, QuotaOverrides>,
+    groups: BTreeMap<String, Quotas>,
+    users: BTreeMap<String, Quotas>,
 }
 
 /// Where the tokens come from.
@@ -231,10 +214,10 @@ impl Auth {
         let table = self.table.read().unwrap();
         let mut quotas = base.clone();
         if let Some(group) = who.group.as_ref().and_then(|g| table.groups.get(g)) {
-            group.apply(&mut quotas);
+            quotas = group.over(&quotas);
         }
         if let Some(user) = table.users.get(&who.user) {
-            user.apply(&mut quotas);
+            quotas = user.over(&quotas);
         }
         quotas
     }

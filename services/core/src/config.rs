@@ -2,6 +2,7 @@
 //! Every field is optional; what neither gives takes the built-in default, which works with no
 //! configuration at all.
 
+use crate::quota::Quotas;
 use serde::Deserialize;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
@@ -23,10 +24,9 @@ pub struct Config {
     pub workers: Option<usize>,
     /// Gateway: how far back board time counts for fair share, in seconds (default 3600).
     pub fair_share_window_s: Option<u64>,
-    /// Per-owner quotas (absent: unlimited).
-    pub max_queued_per_user: Option<u32>,
-    pub max_steps_per_job: Option<u32>,
-    pub board_seconds_per_day: Option<u64>,
+    /// Per-owner quotas (absent: unlimited), at the top level of the file.
+    #[serde(flatten)]
+    pub quotas: Quotas,
     /// Tokens file (see `deploy/tokens.example.toml`); without one the service makes a local
     /// admin token and listens on loopback only.
     pub tokens: Option<PathBuf>,
@@ -51,15 +51,6 @@ pub enum ConfigError {
 }
 
 impl Config {
-    /// The quotas this configuration sets.
-    pub fn quotas(&self) -> crate::service::Quotas {
-        crate::service::Quotas {
-            max_queued_per_user: self.max_queued_per_user,
-            max_steps_per_job: self.max_steps_per_job,
-            board_seconds_per_day: self.board_seconds_per_day,
-        }
-    }
-
     /// Where the zenoh session listens and connects. Unless told, a service listens on
     /// `default_listen` — but not when it connects somewhere (a router): then it listens nowhere.
     pub fn zenoh_endpoints(&self, default_listen: &str) -> (Vec<String>, Vec<String>) {
@@ -104,9 +95,7 @@ impl Config {
             tick_us: flags.tick_us.or(self.tick_us),
             workers: flags.workers.or(self.workers),
             fair_share_window_s: flags.fair_share_window_s.or(self.fair_share_window_s),
-            max_queued_per_user: flags.max_queued_per_user.or(self.max_queued_per_user),
-            max_steps_per_job: flags.max_steps_per_job.or(self.max_steps_per_job),
-            board_seconds_per_day: flags.board_seconds_per_day.or(self.board_seconds_per_day),
+            quotas: flags.quotas.over(&self.quotas),
             tokens: flags.tokens.or(self.tokens),
             quarantine_after: flags.quarantine_after.or(self.quarantine_after),
             max_live_s: flags.max_live_s.or(self.max_live_s),

@@ -2,14 +2,16 @@
 //! route but the OpenAPI document needs `Authorization: Bearer TOKEN`.
 
 use crate::auth::Identity;
-use crate::service::{AdminAction, Service, ServiceError};
+use crate::error::ServiceError;
+use crate::events::JobEvent;
+use crate::service::Service;
 use axum::body::{Body, Bytes};
 use axum::extract::{DefaultBodyLimit, Path, Query, State};
 use axum::http::{header, HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use axum::{Extension, Json, Router};
-use s2_proto::service::{ApiError, JobState, Submission};
+use s2_proto::service::{AdminAction, ApiError, ErrorCode, JobState, Submission};
 use s2_proto::{codec, StreamRecord};
 use serde::Deserialize;
 use std::sync::Arc;
@@ -94,7 +96,7 @@ async fn time_limit(request: axum::extract::Request, next: axum::middleware::Nex
     }
     match tokio::time::timeout(REQUEST_TIMEOUT, next.run(request)).await {
         Ok(response) => response,
-        Err(_) => error(StatusCode::REQUEST_TIMEOUT, "timeout", format!("no answer within {REQUEST_TIMEOUT:?}"), None),
+        Err(_) => error(ErrorCode::Timeout, format!("no answer within {REQUEST_TIMEOUT:?}"), None),
     }
 }
 
@@ -115,49 +117,64 @@ async fn authenticate(
         .and_then(|v| v.to_str().ok())
         .and_then(|v| v.strip_prefix("Bearer ").or_else(|| v.strip_prefix("bearer ")));
     let Some(token) = token else {
-        return error(StatusCode::UNAUTHORIZED, "unauthorized", "missing `Authorization: Bearer TOKEN`", None);
+        return error(ErrorCode::Unauthorized, "missing `Authorization: Bearer TOKEN`", None);
     };
     match service.auth.identify(token) {
         Some(who) => {
             request.extensions_mut().insert(who);
             next.run(request).await
         }
-        None => error(StatusCode::UNAUTHORIZED, "unauthorized", "unknown token", None),
+        None => error(ErrorCode::Unauthorized, "unknown token", None),
     }
 }
 
-/// The HTTP status of an API error code.
-fn status_of(code: &str) -> StatusCode {
-    match code {
-        "invalid_job" | "wrong_target" | "bad_request" => StatusCode::BAD_REQUEST,
-        "unauthorized" => StatusCode::UNAUTHORIZED,
-        "forbidden" => StatusCode::FORBIDDEN,
-        "not_found" => StatusCode::NOT_FOUND,
-        "already_ended" | "not_completed" | "not_live" => StatusCode::CONFLICT,
-        "quota_exceeded" => StatusCode::TOO_MANY_REQUESTS,
-        "draining" => StatusCode::SERVICE_UNAVAILABLE,
-        _ => StatusCode::INTERNAL_SERVER_ERROR,
+impl IntoResponse for ServiceError {
+    fn into_response(self) -> Response {
+        if let ServiceError::Store(error) = &self {
+            tracing::error!(%error, "answering a request");
+        }
+        self.api().into_response_with_status()
     }
 }
 
-fn refused(e: ServiceError) -> Response {
-    let api = e.api();
-    (status_of(&api.code), Json(api)).into_response()
+/// An [`ApiError`] answered with the HTTP status of its code.
+trait WithStatus {
+    fn into_response_with_status(self) -> Response;
 }
 
-fn answer<T: serde::Serialize>(outcome: Result<T, ServiceError>) -> Response {
-    match outcome {
-        Ok(value) => Json(value).into_response(),
-        Err(e) => refused(e),
+impl WithStatus for ApiError {
+    fn into_response_with_status(self) -> Response {
+        let status = StatusCode::from_u16(self.code.http_status()).unwrap_or(StatusCode::INTERNAL_SERVER_ERROR);
+        (status, Json(self)).into_response()
     }
 }
 
-fn error(status: StatusCode, code: &str, message: impl Into<String>, field: Option<String>) -> Response {
-    (status, Json(ApiError { code: code.into(), message: message.into(), field })).into_response()
+fn error(code: ErrorCode, message: impl Into<String>, field: Option<String>) -> Response {
+    ApiError { code, message: message.into(), field }.into_response_with_status()
 }
 
 fn internal(e: impl std::fmt::Display) -> Response {
-    error(StatusCode::INTERNAL_SERVER_ERROR, "internal", e.to_string(), None)
+    error(ErrorCode::Internal, e.to_string(), None)
+}
+
+/// Run a request of the service (which reads or writes the store) off the runtime's threads.
+async fn blocking<T: Send + 'static>(
+    service: &Arc<Service>,
+    request: impl FnOnce(&Service) -> Result<T, ServiceError> + Send + 'static,
+) -> Result<T, Response> {
+    let service = service.clone();
+    match tokio::task::spawn_blocking(move || request(&service)).await {
+        Ok(outcome) => outcome.map_err(IntoResponse::into_response),
+        Err(e) => Err(internal(e)),
+    }
+}
+
+/// A request's answer as JSON with `status`, or its refusal.
+fn answer<T: serde::Serialize>(status: StatusCode, outcome: Result<T, Response>) -> Response {
+    match outcome {
+        Ok(value) => (status, Json(value)).into_response(),
+        Err(refusal) => refusal,
+    }
 }
 
 async fn submit(
@@ -168,14 +185,7 @@ async fn submit(
 ) -> Response {
     let body: Bytes = match axum::body::to_bytes(body, MAX_BODY).await {
         Ok(bytes) => bytes,
-        Err(_) => {
-            return error(
-                StatusCode::PAYLOAD_TOO_LARGE,
-                "too_large",
-                format!("the request body is larger than {MAX_BODY} bytes"),
-                None,
-            )
-        }
+        Err(_) => return error(ErrorCode::TooLarge, format!("the request body is larger than {MAX_BODY} bytes"), None),
     };
     let postcard = headers
         .get(header::CONTENT_TYPE)
@@ -184,20 +194,16 @@ async fn submit(
     let submission: Submission = if postcard {
         match codec::from_postcard(&body) {
             Ok(s) => s,
-            Err(e) => return error(StatusCode::BAD_REQUEST, "bad_request", e.to_string(), None),
+            Err(e) => return error(ErrorCode::BadRequest, e.to_string(), None),
         }
     } else {
         let text = String::from_utf8_lossy(&body);
         match codec::from_json::<Submission>(&text) {
             Ok(s) => s,
-            Err(e) => return error(StatusCode::BAD_REQUEST, "bad_request", e.to_string(), None),
+            Err(e) => return error(ErrorCode::BadRequest, e.to_string(), None),
         }
     };
-    match tokio::task::spawn_blocking(move || service.submit(&who, &submission)).await {
-        Ok(Ok(status)) => (StatusCode::CREATED, Json(status)).into_response(),
-        Ok(Err(e)) => refused(e),
-        Err(e) => internal(e),
-    }
+    answer(StatusCode::CREATED, blocking(&service, move |s| s.submit(&who, &submission)).await)
 }
 
 async fn status(
@@ -205,7 +211,7 @@ async fn status(
     Extension(who): Extension<Identity>,
     Path(id): Path<String>,
 ) -> Response {
-    answer(service.status(&who, &id))
+    answer(StatusCode::OK, blocking(&service, move |s| s.status(&who, &id)).await)
 }
 
 #[derive(Deserialize)]
@@ -220,16 +226,11 @@ async fn list(
     Query(q): Query<ListQuery>,
 ) -> Response {
     let state = match q.state.as_deref().map(|s| JobState::parse(s).ok_or(s)) {
-        Some(Err(s)) => {
-            return error(StatusCode::BAD_REQUEST, "bad_request", format!("unknown state {s:?}"), Some("state".into()))
-        }
+        Some(Err(s)) => return error(ErrorCode::BadRequest, format!("unknown state {s:?}"), Some("state".into())),
         Some(Ok(state)) => Some(state),
         None => None,
     };
-    match service.list(&who, q.owner.as_deref(), state) {
-        Ok(jobs) => Json(jobs).into_response(),
-        Err(e) => internal(e),
-    }
+    answer(StatusCode::OK, blocking(&service, move |s| s.list(&who, q.owner.as_deref(), state)).await)
 }
 
 async fn cancel(
@@ -237,7 +238,7 @@ async fn cancel(
     Extension(who): Extension<Identity>,
     Path(id): Path<String>,
 ) -> Response {
-    answer(service.cancel(&who, &id))
+    answer(StatusCode::OK, blocking(&service, move |s| s.cancel(&who, &id)).await)
 }
 
 async fn result(
@@ -245,7 +246,7 @@ async fn result(
     Extension(who): Extension<Identity>,
     Path(id): Path<String>,
 ) -> Response {
-    answer(service.result(&who, &id))
+    answer(StatusCode::OK, blocking(&service, move |s| s.result(&who, &id)).await)
 }
 
 async fn input(
@@ -256,16 +257,16 @@ async fn input(
 ) -> Response {
     let message = match codec::from_json::<s2_proto::live::LiveMessage>(&String::from_utf8_lossy(&body)) {
         Ok(message) => message,
-        Err(e) => return error(StatusCode::BAD_REQUEST, "bad_request", e.to_string(), None),
+        Err(e) => return error(ErrorCode::BadRequest, e.to_string(), None),
     };
-    match service.live_input(&who, &id, message) {
+    match blocking(&service, move |s| s.live_input(&who, &id, message)).await {
         Ok(()) => StatusCode::ACCEPTED.into_response(),
-        Err(e) => refused(e),
+        Err(refusal) => refusal,
     }
 }
 
 async fn admin_state(State(service): State<Arc<Service>>, Extension(who): Extension<Identity>) -> Response {
-    answer(service.admin(&who, AdminAction::State))
+    answer(StatusCode::OK, blocking(&service, move |s| s.admin(&who, AdminAction::State)).await)
 }
 
 async fn admin(
@@ -274,8 +275,8 @@ async fn admin(
     Path(action): Path<String>,
 ) -> Response {
     match AdminAction::parse(&action).filter(|&a| a != AdminAction::State) {
-        Some(action) => answer(service.admin(&who, action)),
-        None => error(StatusCode::NOT_FOUND, "not_found", format!("no admin action {action:?}"), None),
+        Some(action) => answer(StatusCode::OK, blocking(&service, move |s| s.admin(&who, action)).await),
+        None => ServiceError::NoSuchAction(action).into_response(),
     }
 }
 
@@ -283,6 +284,10 @@ async fn admin(
 struct SpikesQuery {
     from_seq: Option<u64>,
 }
+
+/// How long a follower that missed a batch waits for the store to catch up before it looks
+/// again (a live job's batches reach the store from a writer thread, just after they are sent).
+const CATCH_UP: std::time::Duration = std::time::Duration::from_millis(10);
 
 /// Stored batches from `from_seq`, then new ones as the job produces them, until it ends.
 /// NDJSON by default (`StreamRecord::Batch` lines); `Accept: text/event-stream` gives SSE.
@@ -293,39 +298,14 @@ async fn spikes(
     Query(q): Query<SpikesQuery>,
     headers: HeaderMap,
 ) -> Response {
-    if let Err(e) = service.status(&who, &id) {
-        return refused(e);
+    let (check_who, check_id) = (who.clone(), id.clone());
+    if let Err(refusal) = blocking(&service, move |s| s.status(&check_who, &check_id)).await {
+        return refusal;
     }
     let sse =
         headers.get(header::ACCEPT).and_then(|v| v.to_str().ok()).is_some_and(|v| v.contains("text/event-stream"));
     let (tx, rx) = tokio::sync::mpsc::channel::<Result<String, std::io::Error>>(64);
-    let mut changes = service.changes.subscribe();
-    tokio::spawn(async move {
-        let mut next = q.from_seq.unwrap_or(0);
-        loop {
-            // Read the state first: batches stored before a terminal state are then all seen.
-            let state = service.store.state(&id);
-            let batches = service.store.batches_from(&id, next);
-            let (state, batches) = match (state, batches) {
-                (Ok(Some(state)), Ok(batches)) => (state, batches),
-                _ => break,
-            };
-            for batch in batches {
-                next = batch.seq + 1;
-                let line = codec::to_json(&StreamRecord::Batch(batch));
-                let chunk = if sse { format!("event: batch\ndata: {line}\n\n") } else { format!("{line}\n") };
-                if tx.send(Ok(chunk)).await.is_err() {
-                    return;
-                }
-            }
-            if state.is_terminal() {
-                break;
-            }
-            if changes.changed().await.is_err() {
-                break;
-            }
-        }
-    });
+    tokio::spawn(follow(service, id, q.from_seq.unwrap_or(0), sse, tx));
     let stream = futures_util::stream::unfold(rx, |mut rx| async move { rx.recv().await.map(|item| (item, rx)) });
     let content_type = if sse { "text/event-stream" } else { "application/x-ndjson" };
     Response::builder()
@@ -334,33 +314,103 @@ async fn spikes(
         .unwrap_or_else(internal)
 }
 
+/// Send job `id`'s batches from `next` to `tx` until the job ends or the client goes: those in
+/// the store first, then each from the job's events — reading the store again for any it
+/// missed (it came late, or fell behind).
+async fn follow(
+    service: Arc<Service>,
+    id: String,
+    mut next: u64,
+    sse: bool,
+    tx: tokio::sync::mpsc::Sender<Result<String, std::io::Error>>,
+) {
+    let send = |batch: &s2_proto::SpikeBatch| {
+        let line = codec::to_json(&StreamRecord::Batch(batch.clone()));
+        if sse {
+            format!("event: batch\ndata: {line}\n\n")
+        } else {
+            format!("{line}\n")
+        }
+    };
+    // Subscribed before the first read of the store: no batch falls between the two.
+    let mut subscription = service.events.subscribe(&id);
+    loop {
+        // Read the state first: batches stored before a terminal state are then all seen.
+        let (reader, job) = (service.clone(), id.clone());
+        let stored = tokio::task::spawn_blocking(move || {
+            let state = reader.store.state(&job)?;
+            Ok::<_, crate::store::StoreError>((state, reader.store.batches_from(&job, next)?))
+        })
+        .await;
+        let (state, batches) = match stored {
+            Ok(Ok((Some(state), batches))) => (state, batches),
+            _ => return,
+        };
+        for batch in batches {
+            if batch.seq < next {
+                continue;
+            }
+            next = batch.seq + 1;
+            if tx.send(Ok(send(&batch))).await.is_err() {
+                return;
+            }
+        }
+        if state.is_terminal() {
+            return;
+        }
+        // New batches as they come; anything out of order sends the follower back to the store.
+        loop {
+            match subscription.receiver.recv().await {
+                Ok(JobEvent::Batch(batch)) if batch.seq < next => {}
+                Ok(JobEvent::Batch(batch)) if batch.seq == next => {
+                    next += 1;
+                    if tx.send(Ok(send(&batch))).await.is_err() {
+                        return;
+                    }
+                }
+                Ok(JobEvent::Batch(_)) => {
+                    tokio::time::sleep(CATCH_UP).await;
+                    break;
+                }
+                Ok(JobEvent::Status(status)) if status.state.is_terminal() => break,
+                Ok(_) => {}
+                Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => break,
+                Err(tokio::sync::broadcast::error::RecvError::Closed) => break,
+            }
+        }
+    }
+}
+
 async fn board(State(service): State<Arc<Service>>, Extension(_): Extension<Identity>) -> Response {
-    let counts = service.store.counts(None).unwrap_or_default();
-    let count = |state| counts.get(&state).copied().unwrap_or(0);
-    let running: usize =
-        [JobState::Mapping, JobState::Loading, JobState::Running, JobState::Reading].into_iter().map(count).sum();
-    use s2_proto::service::Target;
-    let targets: Vec<&str> = [Target::Board, Target::Sim, Target::Any]
-        .into_iter()
-        .filter(|&t| service.serves(t))
-        .map(Target::name)
-        .collect();
-    Json(serde_json::json!({
-        "service": service.name,
-        "targets": targets,
-        "chip": {"pes": s2_board::chip::PES_TOTAL, "user_pes": s2_board::chip::PES_USER, "sram_bytes_per_pe": s2_board::chip::SRAM_BYTES_PER_PE},
-        "queued": count(JobState::Queued),
-        "running": running,
-        "runners": service.runners(),
-        "admin": service.admin_state(),
-    }))
-    .into_response()
+    let described = blocking(&service, |service| {
+        let counts = service.store.counts(None)?;
+        let count = |state| counts.get(&state).copied().unwrap_or(0);
+        let running: usize =
+            [JobState::Mapping, JobState::Loading, JobState::Running, JobState::Reading].into_iter().map(count).sum();
+        use s2_proto::service::Target;
+        let targets: Vec<&str> = [Target::Board, Target::Sim, Target::Any]
+            .into_iter()
+            .filter(|&t| service.serves(t))
+            .map(Target::name)
+            .collect();
+        Ok(serde_json::json!({
+            "service": service.name,
+            "targets": targets,
+            "chip": {"pes": s2_board::chip::PES_TOTAL, "user_pes": s2_board::chip::PES_USER, "sram_bytes_per_pe": s2_board::chip::SRAM_BYTES_PER_PE},
+            "queued": count(JobState::Queued),
+            "running": running,
+            "runners": service.runners(),
+            "admin": service.admin_state(),
+        }))
+    })
+    .await;
+    answer(StatusCode::OK, described)
 }
 
 async fn metrics(State(service): State<Arc<Service>>) -> Response {
-    match crate::metrics::render(&service) {
+    match blocking(&service, |s| s.metrics_text().map_err(ServiceError::from)).await {
         Ok(text) => ([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], text).into_response(),
-        Err(e) => internal(e),
+        Err(refusal) => refusal,
     }
 }
 

@@ -1,15 +1,14 @@
-//! Live jobs inside a service: the link between a running live job and its owner (inputs in,
-//! lease, counters), and the observer that applies inputs before each step, paces the ticks,
-//! and decodes the sequence generator's polar state after each batch.
+//! Live jobs inside a service: the link between a live job and its owner (inputs in, lease,
+//! counters), and the CPU twin's observer that applies inputs before each step, paces the
+//! ticks, and decodes the sequence generator's polar state after each batch. (The board's
+//! host loop is `s2_board::live`; `runner/board.rs` adapts the link to it.)
 
-use crate::runner::Progress;
-use s2_board::host::{HostError, LiveEvent, LiveReceiver, LiveWaker};
-use s2_board::protocol::PeSpikes;
-use s2_board::transceiver::{BoardError, Transceiver};
-use s2_proto::live::{check, Applied, EngineInput, Live, LiveCounters, LiveInput, LiveMessage};
-use s2_proto::{Job, Limits, SpikeBatch};
+use crate::progress::Progress;
+use s2_board::host::LiveWaker;
 use s2_engine::seqgen::{LiveControl, PolarDecoder};
 use s2_engine::{Engine, Observer};
+use s2_proto::live::{check, Applied, EngineInput, Live, LiveCounters, LiveInput, LiveMessage};
+use s2_proto::{Job, Limits, SpikeBatch};
 use std::collections::VecDeque;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
@@ -131,7 +130,8 @@ impl LiveLink {
         self.state.lock().unwrap().counters.clone()
     }
 
-    fn take(&self) -> VecDeque<LiveMessage> {
+    /// The inputs queued since the last call.
+    pub(crate) fn take(&self) -> VecDeque<LiveMessage> {
         std::mem::take(&mut self.state.lock().unwrap().pending)
     }
 
@@ -232,7 +232,11 @@ impl Observer for LiveRun<'_> {
 
 /// The engine inputs of a message's input for `step` (sequence-generator control through
 /// `control`'s tuning curves); `None` for control of a job that states no design.
-fn engine_inputs(control: Option<&mut LiveControl>, step: u32, input: LiveInput) -> Option<Vec<EngineInput>> {
+pub(crate) fn engine_inputs(
+    control: Option<&mut LiveControl>,
+    step: u32,
+    input: LiveInput,
+) -> Option<Vec<EngineInput>> {
     match input {
         LiveInput::SeqGen(seqgen) => control.map(|c| c.translate(step, &seqgen)),
         raw => Some(raw.into_engine_input().into_iter().collect()),
@@ -247,244 +251,5 @@ pub fn stop_reason(progress: &dyn Progress, link: &LiveLink, started: Instant, c
         Some(Stop::LeaseExpired(silent))
     } else {
         cap.filter(|cap| started.elapsed() > *cap).map(Stop::TimeCap)
-    }
-}
-
-/// Ticks beyond the last streamed one that the host grants the chip, having sent everything due
-/// up to there (the spikes of replaced generators): the chip waits at the grant rather than run
-/// ahead of its inputs. A generator update "for the next step" lands just beyond the grant.
-const GRANT_LEAD: u32 = 3;
-
-/// How long the board's host loop waits for a tick or an input before it looks for a stop.
-const QUIET: Duration = Duration::from_millis(10);
-
-/// How long the host waits, once the chip is done, for the output of its last ticks.
-const LAST_OUTPUT: Duration = Duration::from_millis(100);
-
-/// A live run on the board: the chip runs paced; inputs become injections and silences sent
-/// ahead of its ticks; each tick's spikes stream back into batches and polar states. The result
-/// is read from DRAM afterwards, so a lost live datagram costs a late batch, not a wrong result.
-pub struct BoardLive<'a> {
-    pub job: &'a Job,
-    pub mapping: &'a s2_board::mapper::Mapping,
-    pub link: &'a LiveLink,
-    pub control: Option<LiveControl>,
-    pub cap: Option<Duration>,
-}
-
-/// A replaced source population: the host's own generator for it and the next step it produces.
-struct HostSource {
-    generator: s2_engine::SourceGenerator,
-    next: u32,
-}
-
-/// The PEs of one population: (routing key, first neuron, end).
-type PopulationPes = Vec<(u32, u32, u32)>;
-
-/// Inject `neurons` of a population, split over its PEs, at `tick`, or with `None` at the first
-/// tick the chip has not started — at `ungranted`, a tick the chip cannot reach before it all
-/// arrives, when it takes more than one datagram and so could not land whole. False if the board
-/// refused it as late.
-fn inject(
-    board: &mut Transceiver,
-    pes: &PopulationPes,
-    tick: Option<u32>,
-    ungranted: u32,
-    neurons: &[u32],
-) -> Result<bool, BoardError> {
-    let spikes: PeSpikes = pes
-        .iter()
-        .map(|&(key, start, end)| {
-            (key, neurons.iter().filter(|n| (start..end).contains(n)).map(|n| (n - start) as u8).collect::<Vec<u8>>())
-        })
-        .filter(|(_, local)| !local.is_empty())
-        .collect();
-    if spikes.is_empty() {
-        return Ok(true);
-    }
-    let tick = tick.or((!Transceiver::fits_one_datagram(&spikes)).then_some(ungranted));
-    landed(board.inject(tick, &spikes))
-}
-
-/// Whether a live input reached the board in time: false if it refused it as late.
-fn landed<T>(outcome: Result<T, BoardError>) -> Result<bool, BoardError> {
-    match outcome {
-        Ok(_) => Ok(true),
-        Err(BoardError::Refused { .. }) => Ok(false),
-        Err(e) => Err(e),
-    }
-}
-
-impl BoardLive<'_> {
-    /// Run until the last tick, a stop, or a fault. `stop` is asked between ticks.
-    pub fn run(
-        &mut self,
-        board: &mut Transceiver,
-        tick: Duration,
-        progress: &mut dyn Progress,
-        stop: &mut dyn FnMut(&mut dyn Progress) -> Option<Stop>,
-    ) -> Result<Option<Stop>, HostError> {
-        let mut receiver = LiveReceiver::register(board)?;
-        // Each input wakes the loop at once: one for the next tick must reach the chip before
-        // that tick starts, not after the chip's next output.
-        self.link.set_waker(Some(receiver.waker()?));
-        let outcome = self.serve(board, &mut receiver, tick, progress, stop);
-        self.link.set_waker(None);
-        outcome
-    }
-
-    fn serve(
-        &mut self,
-        board: &mut Transceiver,
-        receiver: &mut LiveReceiver,
-        tick: Duration,
-        progress: &mut dyn Progress,
-        stop: &mut dyn FnMut(&mut dyn Progress) -> Option<Stop>,
-    ) -> Result<Option<Stop>, HostError> {
-        let job = self.job;
-        let steps = self.mapping.steps;
-        let mut decoder = self.control.as_ref().map(|c| c.decoder(job));
-        let mut sources: std::collections::HashMap<usize, HostSource> = std::collections::HashMap::new();
-        let batch_steps = job.run.batch_steps.max(1);
-        let recorded: Vec<bool> = job.network.populations.iter().map(|p| p.record.spikes).collect();
-        let owner_of: std::collections::HashMap<u32, (u32, u32)> = self
-            .mapping
-            .slices
-            .iter()
-            .zip(&self.mapping.images)
-            .map(|(s, image)| (image.routing_key, (s.population as u32, s.start)))
-            .collect();
-        let mut pes: Vec<PopulationPes> = vec![Vec::new(); job.network.populations.len()];
-        for (s, image) in self.mapping.slices.iter().zip(&self.mapping.images) {
-            pes[s.population].push((image.routing_key, s.start, s.end));
-        }
-        let mut batch = SpikeBatch { seq: 0, step_start: 0, step_end: 0, spikes: Vec::new() };
-        let (mut next_tick, mut last_status, mut finished) = (0u32, Instant::now(), None);
-        let mut granted = GRANT_LEAD;
-        board.grant(granted)?;
-        let mut running = false;
-        loop {
-            // Inputs, each for its step or, without one, as soon as it can land: an injection
-            // on the first tick the chip has not started, a generator update on the first tick
-            // not granted (the spikes of the generators it replaces are sent up to the grant).
-            for message in self.link.take() {
-                let asap = message.step.is_none();
-                let at = message.step.unwrap_or(granted + 1);
-                let Some(inputs) = engine_inputs(self.control.as_mut(), at, message.input) else {
-                    self.link.count(|c| c.inputs_dropped += 1);
-                    continue;
-                };
-                for input in inputs {
-                    let applied = Applied { step: at, input };
-                    let valid = check(&job.network, &applied, &Limits::default()).is_ok();
-                    let p = job.population_index(applied.input.population());
-                    let taken = match (valid, p, &applied.input) {
-                        (true, Some(p), EngineInput::Inject { neurons, .. }) => {
-                            inject(board, &pes[p], (!asap).then_some(at), granted + 1, neurons)?
-                        }
-                        (true, Some(p), EngineInput::SetGenerators { generators, .. }) => {
-                            // Spikes already sent for steps at or after `at` cannot be taken back.
-                            let sent_up_to = sources.get(&p).map_or(0, |source| source.next);
-                            let keys: Vec<u32> = pes[p].iter().map(|&(key, ..)| key).collect();
-                            let silenced = at >= sent_up_to && at > next_tick && landed(board.silence(at, &keys))?;
-                            if silenced {
-                                let size = job.network.populations[p].size;
-                                let source = sources.entry(p).or_insert_with(|| HostSource {
-                                    generator: s2_engine::SourceGenerator::new(size),
-                                    next: at,
-                                });
-                                source.generator.set_generators(at, generators);
-                            }
-                            silenced
-                        }
-                        _ => false,
-                    };
-                    self.link.count(|c| if taken { c.inputs_applied += 1 } else { c.inputs_dropped += 1 });
-                }
-            }
-            // The replaced generators' spikes up to the next grant, then the grant.
-            let grant = (next_tick + GRANT_LEAD).min(steps);
-            for (&p, source) in &mut sources {
-                while source.next <= grant && source.next < steps {
-                    let neurons = source.generator.fire(source.next);
-                    if !neurons.is_empty() && !inject(board, &pes[p], Some(source.next), granted + 1, &neurons)? {
-                        self.link.count(|c| c.outputs_dropped += 1);
-                    }
-                    source.next += 1;
-                }
-            }
-            if grant > granted {
-                granted = grant;
-                board.grant(granted)?;
-            }
-            // The chip starts once the inputs sent before it (while the job was queued) are in.
-            if !running {
-                board.start(Some(tick))?;
-                running = true;
-            }
-            if let Some(stopped) = stop(progress) {
-                board.stop()?;
-                return Ok(Some(stopped));
-            }
-            if next_tick >= steps || finished.is_some() || last_status.elapsed() > Duration::from_millis(100) {
-                last_status = Instant::now();
-                let status = board.status()?;
-                self.link.count(|c| c.late_ticks = status.deadline_misses as u64);
-                match status.state {
-                    s2_board::protocol::RunState::Running => {}
-                    s2_board::protocol::RunState::Done if status.ticks == steps => {
-                        // The chip is done; the output of its last ticks may still be on its way.
-                        let since = *finished.get_or_insert_with(Instant::now);
-                        if next_tick >= steps {
-                            return Ok(None);
-                        }
-                        if since.elapsed() > LAST_OUTPUT {
-                            self.link.count(|c| c.outputs_dropped += (steps - next_tick) as u64);
-                            return Ok(None);
-                        }
-                    }
-                    s2_board::protocol::RunState::Failed => return Err(HostError::RunFailed(status.error)),
-                    _ => return Err(HostError::Incomplete { ticks: status.ticks, steps }),
-                }
-            }
-            // Outputs: a streamed tick into the batch; a tick never seen is an output lost.
-            if let LiveEvent::Tick(at, spikes) = receiver.next(QUIET)? {
-                if at >= next_tick {
-                    if at > next_tick {
-                        self.link.count(|c| c.outputs_dropped += (at - next_tick) as u64);
-                    }
-                    let mut events: Vec<s2_proto::SpikeEvent> = spikes
-                        .iter()
-                        .filter_map(|(key, neurons)| owner_of.get(key).map(|&(p, start)| (p, start, neurons)))
-                        .filter(|(p, ..)| recorded[*p as usize])
-                        .flat_map(|(p, start, neurons)| {
-                            neurons.iter().map(move |&n| s2_proto::SpikeEvent {
-                                step: at,
-                                population: p,
-                                neuron: start + n as u32,
-                            })
-                        })
-                        .collect();
-                    events.sort_by_key(|e| (e.population, e.neuron));
-                    batch.spikes.extend(events);
-                    next_tick = at + 1;
-                    if next_tick % batch_steps == 0 || next_tick == steps {
-                        batch.step_end = next_tick;
-                        let next = SpikeBatch {
-                            seq: batch.seq + 1,
-                            step_start: next_tick,
-                            step_end: next_tick,
-                            spikes: Vec::new(),
-                        };
-                        let done = std::mem::replace(&mut batch, next);
-                        progress.batch(&done);
-                        if let Some(state) = decoder.as_mut().and_then(|d| d.observe(&done)) {
-                            progress.polar(&state);
-                        }
-                        self.link.count(|c| c.step = next_tick);
-                    }
-                }
-            }
-        }
     }
 }

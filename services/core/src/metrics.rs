@@ -1,9 +1,8 @@
 //! `/metrics` in the Prometheus text format: jobs by state, queued jobs per owner, board
 //! utilisation and faults, and histograms of the time jobs spend in each phase.
 
-use crate::service::Service;
-use s2_proto::service::{JobState, Target};
-use std::collections::BTreeMap;
+use s2_proto::service::JobState;
+use std::collections::{BTreeMap, HashMap};
 use std::fmt::Write;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Mutex;
@@ -36,65 +35,75 @@ impl Histogram {
 /// What the service counts as it runs (since it started).
 #[derive(Debug, Default)]
 pub struct Metrics {
-    pub board_faults: AtomicU64,
+    board_faults: AtomicU64,
     phases: Mutex<BTreeMap<&'static str, Histogram>>,
 }
 
+/// How far back board utilisation is measured.
+pub const UTILISATION_WINDOW: Duration = Duration::from_secs(3600);
+
+/// What the store says of a service at a scrape.
+pub struct ServiceView<'a> {
+    /// The service's name (a label of every series).
+    pub name: &'a str,
+    /// Jobs by state.
+    pub counts: &'a HashMap<JobState, usize>,
+    /// Queued jobs per owner.
+    pub queued: &'a BTreeMap<String, usize>,
+    /// For a service with a board: its utilisation over [`UTILISATION_WINDOW`] and whether it
+    /// is quarantined.
+    pub board: Option<(f64, bool)>,
+}
+
 impl Metrics {
+    /// A board run ended in a fault.
+    pub fn board_fault(&self) {
+        self.board_faults.fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// A job spent `took` in `phase`.
     pub fn observe_phase(&self, phase: JobState, took: Duration) {
         self.phases.lock().unwrap().entry(phase.name()).or_default().observe(took.as_secs_f64());
     }
-}
 
-/// How far back board utilisation is measured.
-const UTILISATION_WINDOW: Duration = Duration::from_secs(3600);
-
-/// The exposition text of `service`'s metrics.
-pub fn render(service: &Service) -> Result<String, crate::store::StoreError> {
-    let name = &service.name;
-    let mut text = String::new();
-    let counts = service.store.counts(None)?;
-    text.push_str("# HELP s2_jobs Jobs by state.\n# TYPE s2_jobs gauge\n");
-    for state in JobState::ALL {
-        let n = counts.get(&state).copied().unwrap_or(0);
-        let _ = writeln!(text, "s2_jobs{{service=\"{name}\",state=\"{}\"}} {n}", state.name());
-    }
-    let mut queued: BTreeMap<String, usize> = BTreeMap::new();
-    for job in service.store.queued(&[Target::Board, Target::Sim, Target::Any])? {
-        *queued.entry(job.owner).or_default() += 1;
-    }
-    text.push_str("# HELP s2_queued_jobs Queued jobs per owner.\n# TYPE s2_queued_jobs gauge\n");
-    for (owner, n) in &queued {
-        let _ = writeln!(text, "s2_queued_jobs{{service=\"{name}\",owner=\"{}\"}} {n}", escape(owner));
-    }
-    if service.serves(Target::Board) {
-        let since = crate::store::now_ms().saturating_sub(UTILISATION_WINDOW.as_millis() as u64);
-        let busy_ms: u64 = service.store.usage_since(since)?.values().sum();
-        let admin = service.admin_state();
-        let _ = write!(
-            text,
-            "# HELP s2_board_utilisation Fraction of the last hour the board ran jobs.\n# TYPE s2_board_utilisation gauge\n\
-             s2_board_utilisation{{service=\"{name}\"}} {:.4}\n\
-             # HELP s2_board_faults_total Board runs that ended in a fault.\n# TYPE s2_board_faults_total counter\n\
-             s2_board_faults_total{{service=\"{name}\"}} {}\n\
-             # HELP s2_board_quarantined Whether the board is quarantined.\n# TYPE s2_board_quarantined gauge\n\
-             s2_board_quarantined{{service=\"{name}\"}} {}\n",
-            (busy_ms as f64 / UTILISATION_WINDOW.as_millis() as f64).min(1.0),
-            service.metrics.board_faults.load(Ordering::Relaxed),
-            u8::from(admin.quarantined),
-        );
-    }
-    text.push_str("# HELP s2_phase_seconds Time jobs spent in each phase.\n# TYPE s2_phase_seconds histogram\n");
-    for (phase, histogram) in service.metrics.phases.lock().unwrap().iter() {
-        let labels = format!("service=\"{name}\",phase=\"{phase}\"");
-        for (bound, n) in BUCKETS_S.iter().zip(&histogram.at_or_under) {
-            let _ = writeln!(text, "s2_phase_seconds_bucket{{{labels},le=\"{bound}\"}} {n}");
+    /// The exposition text of the counters with `view`.
+    pub fn render(&self, view: &ServiceView) -> String {
+        let name = view.name;
+        let mut text = String::new();
+        text.push_str("# HELP s2_jobs Jobs by state.\n# TYPE s2_jobs gauge\n");
+        for state in JobState::ALL {
+            let n = view.counts.get(&state).copied().unwrap_or(0);
+            let _ = writeln!(text, "s2_jobs{{service=\"{name}\",state=\"{}\"}} {n}", state.name());
         }
-        let _ = writeln!(text, "s2_phase_seconds_bucket{{{labels},le=\"+Inf\"}} {}", histogram.count);
-        let _ = writeln!(text, "s2_phase_seconds_sum{{{labels}}} {}", histogram.sum_s);
-        let _ = writeln!(text, "s2_phase_seconds_count{{{labels}}} {}", histogram.count);
+        text.push_str("# HELP s2_queued_jobs Queued jobs per owner.\n# TYPE s2_queued_jobs gauge\n");
+        for (owner, n) in view.queued {
+            let _ = writeln!(text, "s2_queued_jobs{{service=\"{name}\",owner=\"{}\"}} {n}", escape(owner));
+        }
+        if let Some((utilisation, quarantined)) = view.board {
+            let _ = write!(
+                text,
+                "# HELP s2_board_utilisation Fraction of the last hour the board ran jobs.\n# TYPE s2_board_utilisation gauge\n\
+                 s2_board_utilisation{{service=\"{name}\"}} {utilisation:.4}\n\
+                 # HELP s2_board_faults_total Board runs that ended in a fault.\n# TYPE s2_board_faults_total counter\n\
+                 s2_board_faults_total{{service=\"{name}\"}} {}\n\
+                 # HELP s2_board_quarantined Whether the board is quarantined.\n# TYPE s2_board_quarantined gauge\n\
+                 s2_board_quarantined{{service=\"{name}\"}} {}\n",
+                self.board_faults.load(Ordering::Relaxed),
+                u8::from(quarantined),
+            );
+        }
+        text.push_str("# HELP s2_phase_seconds Time jobs spent in each phase.\n# TYPE s2_phase_seconds histogram\n");
+        for (phase, histogram) in self.phases.lock().unwrap().iter() {
+            let labels = format!("service=\"{name}\",phase=\"{phase}\"");
+            for (bound, n) in BUCKETS_S.iter().zip(&histogram.at_or_under) {
+                let _ = writeln!(text, "s2_phase_seconds_bucket{{{labels},le=\"{bound}\"}} {n}");
+            }
+            let _ = writeln!(text, "s2_phase_seconds_bucket{{{labels},le=\"+Inf\"}} {}", histogram.count);
+            let _ = writeln!(text, "s2_phase_seconds_sum{{{labels}}} {}", histogram.sum_s);
+            let _ = writeln!(text, "s2_phase_seconds_count{{{labels}}} {}", histogram.count);
+        }
+        text
     }
-    Ok(text)
 }
 
 /// A label value with `\`, `"` and newlines escaped.

@@ -2,7 +2,7 @@
 //! before its submission is answered, and every stored spike batch survives a crash.
 
 use rusqlite::{params, Connection, OptionalExtension};
-use s2_proto::service::{JobState, JobStatus, Target, Transition};
+use s2_proto::service::{JobState, JobStatus, Reason, Target, Transition};
 use s2_proto::{codec, Job, RunResult, SpikeBatch};
 use std::path::Path;
 use std::sync::Mutex;
@@ -141,14 +141,14 @@ impl Store {
         &self,
         id: &str,
         state: JobState,
-        reason: Option<&str>,
+        reason: Option<Reason>,
         message: Option<&str>,
     ) -> Result<(), StoreError> {
         let mut db = self.db();
         let tx = db.transaction()?;
         tx.execute(
             "UPDATE jobs SET state = ?2, reason = COALESCE(?3, reason), message = COALESCE(?4, message) WHERE id = ?1",
-            params![id, state.name(), reason, message],
+            params![id, state.name(), reason.map(Reason::as_str), message],
         )?;
         tx.execute("INSERT INTO transitions VALUES (?1, ?2, ?3)", params![id, state.name(), now_ms() as i64])?;
         tx.commit()?;
@@ -325,17 +325,24 @@ impl Store {
     }
 
     /// Say why a job ended as it did (e.g. a completed live job whose lease expired).
-    pub fn set_reason(&self, id: &str, reason: &str, message: &str) -> Result<(), StoreError> {
-        self.db().execute("UPDATE jobs SET reason = ?2, message = ?3 WHERE id = ?1", params![id, reason, message])?;
+    pub fn set_reason(&self, id: &str, reason: Reason, message: &str) -> Result<(), StoreError> {
+        self.db().execute(
+            "UPDATE jobs SET reason = ?2, message = ?3 WHERE id = ?1",
+            params![id, reason.as_str(), message],
+        )?;
         Ok(())
     }
 
     pub fn put_batch(&self, id: &str, batch: &SpikeBatch) -> Result<(), StoreError> {
-        self.put_batches(id, std::slice::from_ref(batch))
+        self.put_batches(id, [batch])
     }
 
     /// Store several batches of a job in one transaction (one disk sync).
-    pub fn put_batches(&self, id: &str, batches: &[SpikeBatch]) -> Result<(), StoreError> {
+    pub fn put_batches<'a>(
+        &self,
+        id: &str,
+        batches: impl IntoIterator<Item = &'a SpikeBatch>,
+    ) -> Result<(), StoreError> {
         let mut db = self.db();
         let tx = db.transaction()?;
         for batch in batches {
@@ -460,7 +467,9 @@ impl Store {
                 runs_on: runs_on.as_deref().map(parse_target).transpose()?,
                 state: JobState::parse(&state).ok_or_else(|| StoreError::Corrupt(format!("state {state:?}")))?,
                 priority,
-                reason,
+                reason: reason
+                    .map(|r| Reason::parse(&r).ok_or_else(|| StoreError::Corrupt(format!("reason {r:?}"))))
+                    .transpose()?,
                 message,
                 attempts,
                 steps,

@@ -1,5 +1,5 @@
 //! The zenoh API of a service, under a prefix such as `s2/gateway` (documented in
-//! `services/gateway/ZENOH_API.md`; payloads are postcard-encoded `s2_proto` types):
+//! `services/core/ZENOH_API.md`; payloads are postcard-encoded `s2_proto` types):
 //!
 //! | key | kind | payload |
 //! |---|---|---|
@@ -20,20 +20,18 @@
 //! token the answer is `Answer::Error` with code `unauthorized`.
 
 use crate::auth::Identity;
-use crate::service::{AdminAction, Event, Service, ServiceError};
+use crate::error::ServiceError;
+use crate::events::JobEvent;
+use crate::service::Service;
 use s2_proto::codec;
 use s2_proto::live::LiveMessage;
-use s2_proto::service::{ApiError, Submission};
+use s2_proto::service::{AdminAction, ApiError, ErrorCode, Submission};
 use s2_proto::zenoh_api::Answer;
 use std::sync::Arc;
 use zenoh::Wait;
 
-fn api_error(code: &str, message: impl Into<String>) -> ApiError {
-    ApiError { code: code.into(), message: message.into(), field: None }
-}
-
-fn error(code: &str, message: impl Into<String>) -> Answer {
-    Answer::Error(api_error(code, message))
+fn error(code: ErrorCode, message: impl Into<String>) -> Answer {
+    Answer::Error(ApiError::new(code, message))
 }
 
 fn answer<T>(outcome: Result<T, ServiceError>, wrap: impl FnOnce(T) -> Answer) -> Answer {
@@ -44,9 +42,12 @@ fn answer<T>(outcome: Result<T, ServiceError>, wrap: impl FnOnce(T) -> Answer) -
 fn caller(service: &Service, query: &zenoh::query::Query) -> Result<Identity, ApiError> {
     let token = query.attachment().map(|a| a.to_bytes().into_owned()).unwrap_or_default();
     if token.is_empty() {
-        return Err(api_error("unauthorized", "missing token: attach it to the query"));
+        return Err(ApiError::new(ErrorCode::Unauthorized, "missing token: attach it to the query"));
     }
-    service.auth.identify(&String::from_utf8_lossy(&token)).ok_or_else(|| api_error("unauthorized", "unknown token"))
+    service
+        .auth
+        .identify(&String::from_utf8_lossy(&token))
+        .ok_or_else(|| ApiError::new(ErrorCode::Unauthorized, "unknown token"))
 }
 
 /// Answer one query of `who` on `PREFIX/VERB` or `PREFIX/jobs/ID/VERB`: most give one
@@ -56,13 +57,10 @@ fn handle(service: &Service, who: &Identity, path: &[&str], payload: &[u8]) -> R
     let one = |answer: Answer| Ok(vec![codec::to_postcard(&answer)]);
     match path {
         ["submit"] => one(match codec::from_postcard::<Submission>(payload) {
-            Err(e) => error("bad_request", e.to_string()),
+            Err(e) => error(ErrorCode::BadRequest, e.to_string()),
             Ok(submission) => answer(service.submit(who, &submission), Answer::Job),
         }),
-        ["jobs"] => one(match service.list(who, None, None) {
-            Ok(list) => Answer::Jobs(list),
-            Err(e) => error("internal", e.to_string()),
-        }),
+        ["jobs"] => one(answer(service.list(who, None, None), Answer::Jobs)),
         ["jobs", id, "batches"] => {
             let from = codec::from_postcard::<u64>(payload).unwrap_or(0);
             match service.batches(who, id, from) {
@@ -74,9 +72,9 @@ fn handle(service: &Service, who: &Identity, path: &[&str], payload: &[u8]) -> R
         ["jobs", id, "cancel"] => one(answer(service.cancel(who, id), Answer::Job)),
         ["admin", action] => one(match AdminAction::parse(action) {
             Some(action) => answer(service.admin(who, action), Answer::Admin),
-            None => error("not_found", format!("no admin action {action:?}")),
+            None => Answer::Error(ServiceError::NoSuchAction(action.to_string()).api()),
         }),
-        other => one(error("bad_request", format!("unknown request {}", other.join("/")))),
+        other => one(error(ErrorCode::BadRequest, format!("unknown request {}", other.join("/")))),
     }
 }
 
@@ -100,11 +98,11 @@ pub async fn serve(service: Arc<Service>, session: zenoh::Session, prefix: Strin
         }
     })?;
     let publish_prefix = prefix.clone();
-    service.set_tap(Box::new(move |event| {
+    service.events.set_publisher(Box::new(move |id, event| {
         let (key, bytes) = match event {
-            Event::Batch(id, batch) => (format!("{publish_prefix}/jobs/{id}/spikes"), codec::to_postcard(batch)),
-            Event::State(status) => (format!("{publish_prefix}/jobs/{}/events", status.id), codec::to_postcard(status)),
-            Event::Polar(id, state) => (format!("{publish_prefix}/jobs/{id}/polar"), codec::to_postcard(state)),
+            JobEvent::Batch(batch) => (format!("{publish_prefix}/jobs/{id}/spikes"), codec::to_postcard(&**batch)),
+            JobEvent::Status(status) => (format!("{publish_prefix}/jobs/{id}/events"), codec::to_postcard(&**status)),
+            JobEvent::Polar(state) => (format!("{publish_prefix}/jobs/{id}/polar"), codec::to_postcard(state)),
         };
         outbox.send((key, bytes)).is_ok()
     }));
@@ -163,7 +161,7 @@ pub async fn serve(service: Arc<Service>, session: zenoh::Session, prefix: Strin
                 Err(refusal) => Ok(vec![codec::to_postcard(&Answer::Error(refusal))]),
             })
             .await
-            .unwrap_or_else(|e| Err(api_error("internal", e.to_string())));
+            .unwrap_or_else(|e| Err(ApiError::new(ErrorCode::Internal, e.to_string())));
             match replies {
                 Ok(replies) => {
                     for reply in replies {

@@ -4,9 +4,9 @@
 //!
 //! `cargo bench -p s2-engine --bench step` (add `-- --quick` for fewer trials).
 
-use s2_proto::Limits;
 use s2_engine::seqgen::{design, SeqGenParams};
 use s2_engine::{BatchEngine, Engine, FastEngine, ReferenceEngine};
+use s2_proto::Limits;
 use std::time::Instant;
 
 const WARMUP: u32 = 50;

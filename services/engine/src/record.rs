@@ -2,7 +2,9 @@
 //! engine, so results are comparable field by field.
 
 use crate::{Engine, Layout};
-use s2_proto::{Job, PopulationCount, RunResult, RunSummary, SpikeBatch, SpikeEvent, VoltageTrace, FORMAT_VERSION};
+use s2_proto::{
+    Batcher, Job, PopulationCount, RunResult, RunSummary, SpikeBatch, SpikeEvent, VoltageTrace, FORMAT_VERSION,
+};
 use std::time::Instant;
 
 /// Receives results while a run is in progress.
@@ -44,9 +46,8 @@ pub fn run_with(engine: &mut dyn Engine, job: &Job, steps: u32, observer: &mut d
         }
     }
     let mut counts = vec![0u64; pops.len()];
-    let batch_steps = job.run.batch_steps.max(1);
+    let mut batcher = Batcher::new(job.run.batch_steps, steps);
     let mut batches = Vec::new();
-    let mut batch = SpikeBatch { seq: 0, step_start: 0, step_end: 0, spikes: Vec::new() };
 
     let started = Instant::now();
     let mut done = 0;
@@ -60,16 +61,13 @@ pub fn run_with(engine: &mut dyn Engine, job: &Job, steps: u32, observer: &mut d
             }
             counts[p] += 1;
             if record_spikes[p] {
-                batch.spikes.push(SpikeEvent { step, population: p as u32, neuron: global - layout.offsets[p] });
+                batcher.spikes().push(SpikeEvent { step, population: p as u32, neuron: global - layout.offsets[p] });
             }
         }
         for (trace, &(p, neuron)) in voltages.iter_mut().zip(&targets) {
             trace.values.push(engine.voltage(p, neuron));
         }
-        if (step + 1) % batch_steps == 0 || step + 1 == steps {
-            batch.step_end = step + 1;
-            let next = SpikeBatch { seq: batch.seq + 1, step_start: step + 1, step_end: step + 1, spikes: Vec::new() };
-            let finished = std::mem::replace(&mut batch, next);
+        if let Some(finished) = batcher.end_step(step) {
             observer.on_batch(&finished);
             batches.push(finished);
             observer.on_progress(step + 1, steps);

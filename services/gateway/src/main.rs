@@ -63,7 +63,7 @@ async fn run() -> anyhow::Result<()> {
     };
     let defaults = s2_core::Defaults { http: "127.0.0.1:8080", zenoh: "tcp/127.0.0.1:7447", prefix: "s2/gateway" };
     let data = config.data.clone().unwrap_or_else(|| PathBuf::from("data"));
-    let auth = s2_core::authentication(&config, &data, &defaults)?;
+    let auth = s2_core::program::authentication(&config, &data, &defaults)?;
     let store = Store::open(&data.join("gateway.sqlite")).context("opening the job store")?;
     let options = MapOptions {
         stimulus: if config.stored_stimulus == Some(true) { StimulusMode::Stored } else { StimulusMode::Procedural },
@@ -73,8 +73,8 @@ async fn run() -> anyhow::Result<()> {
     let sim: Arc<dyn Runner> = Arc::new(SimRunner);
     let window = std::time::Duration::from_secs(config.fair_share_window_s.unwrap_or(3600));
     let settings = Settings {
-        scheduler: Box::new(s2_core::fair::FairShare { window }),
-        quotas: config.quotas(),
+        scheduler: Box::new(s2_core::scheduler::FairShare { window }),
+        quotas: config.quotas.clone(),
         auth,
         quarantine_after: config.quarantine_after.unwrap_or(3),
         max_live: config.max_live(),

@@ -9,9 +9,9 @@ use anyhow::{bail, Context, Result};
 use arm::Arm;
 use clap::Parser;
 use s2_client::{JobService, ZenohClient};
+use s2_engine::seqgen::{design, SeqGenParams};
 use s2_proto::live::{Live, LiveInput, Radius, SeqGenControl, SeqGenDirection, Speed};
 use s2_proto::service::{JobState, Submission, Target};
-use s2_engine::seqgen::{design, SeqGenParams};
 use std::io::Write;
 use std::time::{Duration, Instant};
 
@@ -163,7 +163,7 @@ fn run(args: Args) -> Result<()> {
     println!(
         "done: {} ({}), {states} polar states, handovers {forward} ascending / {backward} descending, mean tracking error {:.3}",
         status.state.name(),
-        status.reason.as_deref().unwrap_or("steps done"),
+        status.reason.map_or("steps done", |r| r.as_str()),
         error_sum / states.max(1) as f64
     );
     println!(

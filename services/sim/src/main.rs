@@ -36,12 +36,12 @@ async fn run() -> anyhow::Result<()> {
     let config = Config::resolve(args.config.as_deref(), Config { workers: args.workers, ..args.service.overrides() })?;
     let defaults = s2_core::Defaults { http: "127.0.0.1:8081", zenoh: "tcp/127.0.0.1:7448", prefix: "s2/sim" };
     let data = config.data.clone().unwrap_or_else(|| PathBuf::from("data"));
-    let auth = s2_core::authentication(&config, &data, &defaults)?;
+    let auth = s2_core::program::authentication(&config, &data, &defaults)?;
     let store = Store::open(&data.join("sim.sqlite")).context("opening the job store")?;
     let workers = config.workers.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
     let runners: Vec<(Arc<dyn Runner>, Vec<Target>)> =
         (0..workers).map(|_| (Arc::new(SimRunner) as Arc<dyn Runner>, vec![Target::Sim, Target::Any])).collect();
-    let settings = Settings { quotas: config.quotas(), auth, max_live: config.max_live(), ..Settings::default() };
+    let settings = Settings { quotas: config.quotas.clone(), auth, max_live: config.max_live(), ..Settings::default() };
     let service = Service::with("s2-sim", store, runners, settings);
     s2_core::run_service(service, &config, defaults).await
 }

@@ -1,12 +1,35 @@
-//! The shared lab's order: live jobs first (a robot is waiting), then priority, then fair share
-//! — the owner who used the least board time over a sliding window goes first — then submit time.
+//! Which queued job a worker runs next, behind one [`Scheduler`] trait: [`Fifo`] (the
+//! simulation service) and [`FairShare`] (the shared lab's board: live jobs first, then
+//! priority, then the owner who used the least board time over a sliding window, then age).
 
-use crate::service::Scheduler;
-use crate::store::{Queued, Store, StoreError};
-use s2_proto::service::Target;
+use crate::store::{now_ms, Claimed, Queued, Store, StoreError};
+use s2_proto::service::{JobState, Target};
 use std::time::Duration;
 
-/// Priority, then least recent usage, then age.
+/// Which queued job a worker runs next.
+pub trait Scheduler: Send + Sync {
+    /// The queued jobs a worker serving `serves` may take, in the order it would take them.
+    fn order(&self, store: &Store, serves: &[Target]) -> Result<Vec<Queued>, StoreError>;
+
+    /// Claim the first job of [`Scheduler::order`].
+    fn next(&self, store: &Store, serves: &[Target], first: JobState) -> Result<Option<Claimed>, StoreError> {
+        match self.order(store, serves)?.first() {
+            Some(job) => store.claim_id(&job.id, first),
+            None => Ok(None),
+        }
+    }
+}
+
+/// First in, first out (live jobs first: a robot is waiting).
+pub struct Fifo;
+
+impl Scheduler for Fifo {
+    fn order(&self, store: &Store, serves: &[Target]) -> Result<Vec<Queued>, StoreError> {
+        store.queued(serves)
+    }
+}
+
+/// Live jobs first, then priority, then least recent board usage, then age.
 pub struct FairShare {
     /// How far back usage counts.
     pub window: Duration,
@@ -20,7 +43,7 @@ impl Default for FairShare {
 
 impl Scheduler for FairShare {
     fn order(&self, store: &Store, serves: &[Target]) -> Result<Vec<Queued>, StoreError> {
-        let usage = store.usage_since(crate::store::now_ms().saturating_sub(self.window.as_millis() as u64))?;
+        let usage = store.usage_since(now_ms().saturating_sub(self.window.as_millis() as u64))?;
         let mut queued = store.queued(serves)?;
         let used = |owner: &str| usage.get(owner).copied().unwrap_or(0);
         queued.sort_by(|a, b| {
@@ -38,7 +61,6 @@ impl Scheduler for FairShare {
 mod tests {
     use super::*;
     use s2_proto::codec;
-    use s2_proto::service::JobState;
 
     fn job() -> s2_proto::Job {
         codec::job_from_json(include_str!("../../../examples/self_exciting.json")).unwrap()
@@ -103,11 +125,11 @@ mod tests {
         std::thread::sleep(Duration::from_millis(30));
         store.transition("old", JobState::Failed, None, None).unwrap();
         std::thread::sleep(Duration::from_millis(30));
-        let since = crate::store::now_ms();
+        let since = now_ms();
         store.transition("new", JobState::Mapping, None, None).unwrap();
         std::thread::sleep(Duration::from_millis(20));
         store.transition("new", JobState::Completed, None, None).unwrap();
-        let (usage, total) = (store.usage_since(since).unwrap(), crate::store::now_ms() - since);
+        let (usage, total) = (store.usage_since(since).unwrap(), now_ms() - since);
         // Ada's attempt ended before the window; Bob's, still running, counts from its start.
         assert!(!usage.contains_key("ada"), "{usage:?}");
         assert!((20..=total).contains(&usage["bob"]), "{usage:?} over {total} ms");

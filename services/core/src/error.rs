@@ -1,0 +1,99 @@
+//! Why a request of the service API was refused, and its wire form ([`ApiError`]), the same
+//! over HTTP and zenoh.
+
+use crate::store::StoreError;
+use s2_proto::service::{ApiError, ErrorCode, JobState};
+use s2_proto::SpecErrors;
+
+/// Why a request of the service API was refused. [`ServiceError::api`] gives its wire form.
+#[derive(Debug, thiserror::Error)]
+pub enum ServiceError {
+    /// The job spec is invalid.
+    #[error("invalid job:\n{0}")]
+    Invalid(SpecErrors),
+    /// A quota of the owner (named) would be exceeded.
+    #[error("{quota} exceeded: {message}")]
+    Quota {
+        /// The quota's name, as the config files write it.
+        quota: &'static str,
+        /// What was used and when it refills.
+        message: String,
+    },
+    /// The service runs no jobs of this target.
+    #[error("this service does not run {0} jobs")]
+    WrongTarget(&'static str),
+    /// New submissions are refused until an admin resumes the service.
+    #[error("the service is draining: it takes no new jobs until an admin resumes it")]
+    Draining,
+    /// No such job; also the answer for another user's job, so that job ids do not leak.
+    #[error("no job {0}")]
+    NotFound(String),
+    /// No such admin action.
+    #[error("no admin action {0:?}")]
+    NoSuchAction(String),
+    /// The job has already ended.
+    #[error("job {id} has already ended ({})", state.name())]
+    Ended {
+        /// The job.
+        id: String,
+        /// Its terminal state.
+        state: JobState,
+    },
+    /// The job has no result (yet).
+    #[error("job {id} is {}; its result exists once it has completed", state.name())]
+    NotCompleted {
+        /// The job.
+        id: String,
+        /// Its state now.
+        state: JobState,
+    },
+    /// The request needs the admin role.
+    #[error("{0} needs the admin role")]
+    Forbidden(String),
+    /// Live input for a job that is not a queued or running live job.
+    #[error("job {0} is not a live job that is queued or running")]
+    NotLive(String),
+    /// Live settings the job cannot honour (the message names the field).
+    #[error("invalid live settings: {0}")]
+    InvalidLive(String),
+    /// No runner here runs live jobs of this target.
+    #[error("live jobs do not run on target {0} here: submit them with target sim or any")]
+    LiveUnsupported(&'static str),
+    /// The job store failed.
+    #[error(transparent)]
+    Store(#[from] StoreError),
+}
+
+impl ServiceError {
+    /// The refusal's code.
+    pub fn code(&self) -> ErrorCode {
+        match self {
+            ServiceError::Invalid(_) | ServiceError::InvalidLive(_) => ErrorCode::InvalidJob,
+            ServiceError::Quota { .. } => ErrorCode::QuotaExceeded,
+            ServiceError::WrongTarget(_) | ServiceError::LiveUnsupported(_) => ErrorCode::WrongTarget,
+            ServiceError::Draining => ErrorCode::Draining,
+            ServiceError::NotFound(_) | ServiceError::NoSuchAction(_) => ErrorCode::NotFound,
+            ServiceError::Ended { .. } => ErrorCode::AlreadyEnded,
+            ServiceError::NotCompleted { .. } => ErrorCode::NotCompleted,
+            ServiceError::Forbidden(_) => ErrorCode::Forbidden,
+            ServiceError::NotLive(_) => ErrorCode::NotLive,
+            ServiceError::Store(_) => ErrorCode::Internal,
+        }
+    }
+
+    /// The error as the APIs send it: a code, the message, and the field it concerns.
+    pub fn api(&self) -> ApiError {
+        let field = match self {
+            ServiceError::Invalid(errors) => errors.0.first().map(|e| format!("job.{}", e.path)),
+            ServiceError::Quota { quota, .. } => Some(quota.to_string()),
+            ServiceError::WrongTarget(_) | ServiceError::LiveUnsupported(_) => Some("target".into()),
+            ServiceError::InvalidLive(_) => Some("live".into()),
+            _ => None,
+        };
+        let message = match self {
+            ServiceError::Quota { message, .. } => message.clone(),
+            other => other.to_string(),
+        };
+        ApiError { code: self.code(), message, field }
+    }
+}

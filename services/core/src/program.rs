@@ -1,0 +1,210 @@
+//! What the two service programs share: their command-line flags, logging, start-up (the
+//! credentials, the zenoh session, the workers) and serving until a signal.
+
+use crate::auth::{is_loopback, is_loopback_endpoint, Auth};
+use crate::config::Config;
+use crate::service::Service;
+use std::io::Write;
+use std::net::SocketAddr;
+use std::sync::Arc;
+
+/// Serve `service` over HTTP on `listen` until Ctrl-C or SIGTERM; prints the bound address first
+/// (so port 0 can be used) as `NAME listening on http://ADDR`.
+pub async fn serve(service: Arc<Service>, listen: SocketAddr) -> anyhow::Result<()> {
+    let listener =
+        tokio::net::TcpListener::bind(listen).await.map_err(|e| anyhow::anyhow!("cannot listen on {listen}: {e}"))?;
+    // Whoever started the service may have stopped reading its output: never die of that.
+    let mut out = std::io::stdout();
+    let _ = writeln!(out, "{} listening on http://{}", service.name, listener.local_addr()?);
+    if let Some(token) = service.auth.local_token() {
+        let kept = service.auth.local_token_file().map(|p| format!(", kept in {}", p.display())).unwrap_or_default();
+        let _ = writeln!(out, "local admin token: {token} (export S2_TOKEN={token}{kept})");
+    }
+    let _ = out.flush();
+    serve_on(service, listener, async {
+        let ctrl_c = tokio::signal::ctrl_c();
+        let mut term =
+            tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).expect("signal handler");
+        tokio::select! { _ = ctrl_c => {}, _ = term.recv() => {} }
+    })
+    .await
+}
+
+/// Serve `service` on a bound listener until `shutdown` completes.
+pub async fn serve_on(
+    service: Arc<Service>,
+    listener: tokio::net::TcpListener,
+    shutdown: impl std::future::Future<Output = ()> + Send + 'static,
+) -> anyhow::Result<()> {
+    axum::serve(listener, crate::http::router(service.clone())).with_graceful_shutdown(shutdown).await?;
+    service.stop();
+    Ok(())
+}
+
+/// Log to stderr, filtered by `RUST_LOG` (default `info`), coloured only on a terminal.
+pub fn init_logging() {
+    use std::io::IsTerminal;
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
+        .init();
+}
+
+/// The `main` of a service binary: logging, a multi-threaded runtime, `run`, and its outcome
+/// reported with the error's context chain (exit status 1) rather than a panic or a debug dump.
+pub fn main_with(run: impl std::future::Future<Output = anyhow::Result<()>>) -> std::process::ExitCode {
+    init_logging();
+    let outcome = tokio::runtime::Runtime::new().map_err(anyhow::Error::from).and_then(|rt| rt.block_on(run));
+    match outcome {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(error) => {
+            eprintln!("error: {error:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+/// Command-line flags both services take (besides `--config`, whose environment variable
+/// differs).
+#[derive(clap::Args, Debug, Clone)]
+pub struct ServiceFlags {
+    /// HTTP address [default: 127.0.0.1:8080 for the gateway, :8081 for the simulation service;
+    /// port 0 picks a free port].
+    #[arg(long)]
+    pub listen: Option<SocketAddr>,
+    /// Directory of the job store [default: data].
+    #[arg(long)]
+    pub data: Option<std::path::PathBuf>,
+    /// Tokens file (see deploy/tokens.example.toml). Without one the service makes a local admin
+    /// token, prints it, and serves on loopback only.
+    #[arg(long)]
+    pub tokens: Option<std::path::PathBuf>,
+    #[command(flatten)]
+    pub zenoh: ZenohFlags,
+}
+
+impl ServiceFlags {
+    /// The flags as configuration overrides.
+    pub fn overrides(&self) -> Config {
+        Config { listen: self.listen, data: self.data.clone(), tokens: self.tokens.clone(), ..self.zenoh.overrides() }
+    }
+}
+
+/// Command-line flags of the zenoh API, shared by both services.
+#[derive(clap::Args, Debug, Clone)]
+pub struct ZenohFlags {
+    /// zenoh endpoint to listen on (repeatable) [default: tcp/127.0.0.1 on the service's port,
+    /// or nowhere with --zenoh-connect].
+    #[arg(long)]
+    pub zenoh_listen: Vec<String>,
+    /// zenoh endpoint to connect to (repeatable), e.g. the lab's router.
+    #[arg(long)]
+    pub zenoh_connect: Vec<String>,
+    /// Prefix of the service's key expressions.
+    #[arg(long)]
+    pub zenoh_prefix: Option<String>,
+    /// Serve no zenoh API.
+    #[arg(long)]
+    pub no_zenoh: bool,
+}
+
+impl ZenohFlags {
+    /// The flags as configuration overrides.
+    pub fn overrides(&self) -> Config {
+        Config {
+            zenoh_listen: if self.no_zenoh {
+                Some(Vec::new())
+            } else {
+                (!self.zenoh_listen.is_empty()).then(|| self.zenoh_listen.clone())
+            },
+            zenoh_connect: (!self.zenoh_connect.is_empty()).then(|| self.zenoh_connect.clone()),
+            zenoh_prefix: self.zenoh_prefix.clone(),
+            ..Config::default()
+        }
+    }
+}
+
+/// Open the zenoh session of `config` and serve the zenoh API on it in the background; nothing
+/// when the configuration listens and connects nowhere.
+pub async fn start_zenoh(
+    service: Arc<Service>,
+    config: &Config,
+    default_listen: &str,
+    default_prefix: &str,
+) -> anyhow::Result<()> {
+    let (listen, connect) = config.zenoh_endpoints(default_listen);
+    if listen.is_empty() && connect.is_empty() {
+        return Ok(());
+    }
+    let prefix = config.zenoh_prefix.clone().unwrap_or_else(|| default_prefix.to_string());
+    let session =
+        zenoh::open(s2_client::session_config(&listen, &connect).map_err(|e| anyhow::anyhow!("zenoh config: {e}"))?)
+            .await
+            .map_err(|e| anyhow::anyhow!("opening zenoh: {e}"))?;
+    tracing::info!(?listen, ?connect, %prefix, "zenoh session open");
+    tokio::spawn(async move {
+        if let Err(error) = crate::zenoh_api::serve(service, session, prefix).await {
+            tracing::error!(%error, "zenoh API stopped");
+        }
+    });
+    Ok(())
+}
+
+/// The credentials `config` asks for: its tokens file, or else a local admin token in `data`
+/// — which is refused when the service would be reachable beyond this machine.
+pub fn authentication(config: &Config, data: &std::path::Path, defaults: &Defaults) -> anyhow::Result<Auth> {
+    if let Some(path) = &config.tokens {
+        let auth = Auth::from_file(path)?;
+        tracing::info!(tokens = %path.display(), "bearer tokens from the tokens file (SIGHUP re-reads it)");
+        return Ok(auth);
+    }
+    let http = config.listen.unwrap_or_else(|| defaults.http.parse().expect("default address"));
+    let mut exposed: Vec<String> = Vec::new();
+    if !is_loopback(&http) {
+        exposed.push(format!("HTTP {http}"));
+    }
+    let (listen, connect) = config.zenoh_endpoints(defaults.zenoh);
+    for endpoint in listen.iter().chain(&connect) {
+        if !is_loopback_endpoint(endpoint) {
+            exposed.push(format!("zenoh {endpoint}"));
+        }
+    }
+    if !exposed.is_empty() {
+        anyhow::bail!(
+            "refusing to serve beyond loopback ({}) without a tokens file: set `tokens` in the config (see deploy/tokens.example.toml) or listen on 127.0.0.1",
+            exposed.join(", ")
+        );
+    }
+    let user = std::env::var("USER").ok().filter(|u| !u.is_empty()).unwrap_or_else(|| "local".into());
+    Ok(Auth::local(data, &user)?)
+}
+
+/// Where a service listens unless configured otherwise.
+pub struct Defaults {
+    pub http: &'static str,
+    pub zenoh: &'static str,
+    pub prefix: &'static str,
+}
+
+/// Start `service`'s workers (requeueing what a crash interrupted), its zenoh API and its HTTP API.
+pub async fn run_service(service: Arc<Service>, config: &Config, defaults: Defaults) -> anyhow::Result<()> {
+    let reloader = service.clone();
+    let mut hangup = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::hangup())?;
+    tokio::spawn(async move {
+        while hangup.recv().await.is_some() {
+            match reloader.auth.reload() {
+                Ok(tokens) => tracing::info!(tokens, "tokens re-read"),
+                Err(error) => tracing::error!(%error, "re-reading the tokens file; the tokens in force stay"),
+            }
+        }
+    });
+    let requeued = service.start()?;
+    if !requeued.is_empty() {
+        tracing::info!(jobs = ?requeued, "requeued jobs interrupted by the last shutdown");
+    }
+    start_zenoh(service.clone(), config, defaults.zenoh, defaults.prefix).await?;
+    serve(service, config.listen.unwrap_or_else(|| defaults.http.parse().expect("default address"))).await
+}

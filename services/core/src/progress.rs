@@ -1,0 +1,18 @@
+//! What a runner reports while it works: phases, spike batches, a live sequence generator's
+//! polar states, and whether the job was cancelled.
+
+use s2_proto::live::PolarState;
+use s2_proto::service::JobState;
+use s2_proto::SpikeBatch;
+
+/// What a runner reports while it works.
+pub trait Progress {
+    /// The job entered `state` (mapping, loading, running, reading).
+    fn phase(&mut self, state: JobState);
+    /// A spike batch is complete.
+    fn batch(&mut self, batch: &SpikeBatch);
+    /// A live sequence generator's decoded state.
+    fn polar(&mut self, _state: &PolarState) {}
+    /// Whether the job was cancelled (the runner stops at the next batch).
+    fn cancelled(&self) -> bool;
+}

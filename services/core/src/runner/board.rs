@@ -1,0 +1,198 @@
+//! The board behind a transceiver address (the emulator or hardware; the runner cannot tell):
+//! map, load, run, read back; for live jobs the chip side of the loop is `s2_board::live`, and
+//! this file only adapts the job's [`LiveLink`] to it.
+
+use super::{ended_early, live_control, LiveOutcome, RunFailure, Runner};
+use crate::live::{engine_inputs, stop_reason, LiveLink, Stop};
+use crate::progress::Progress;
+use s2_board::host::{execute, load, read, HostError};
+use s2_board::live::{run_live, LiveCount, LiveEnd, LiveSteering, TimedInput};
+use s2_board::mapper::{map, MapOptions, Mapping};
+use s2_board::transceiver::Transceiver;
+use s2_engine::seqgen::{LiveControl, PolarDecoder};
+use s2_proto::live::{Applied, Live};
+use s2_proto::service::{JobState, Target};
+use s2_proto::{Job, RunResult, SpikeBatch};
+use std::net::SocketAddr;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
+
+/// The board behind a transceiver address.
+pub struct BoardRunner {
+    /// The board's transceiver address.
+    pub addr: SocketAddr,
+    /// How jobs are mapped onto the chip.
+    pub options: MapOptions,
+    /// The tick period of batch runs (`None`: free-running).
+    pub tick_period: Option<Duration>,
+    /// PEs the running job occupies (0 when idle).
+    pub pes_in_use: AtomicUsize,
+}
+
+impl BoardRunner {
+    /// A runner for the board at `addr`.
+    pub fn new(addr: SocketAddr, options: MapOptions, tick_period: Option<Duration>) -> BoardRunner {
+        BoardRunner { addr, options, tick_period, pes_in_use: AtomicUsize::new(0) }
+    }
+
+    /// Map and load `job`; the guard marks the board idle again when dropped.
+    fn prepare(
+        &self,
+        job: &Job,
+        progress: &mut dyn Progress,
+    ) -> Result<(Transceiver, Mapping, Occupied<'_>), RunFailure> {
+        progress.phase(JobState::Mapping);
+        let mapping = map(job, &self.options).map_err(|e| match e {
+            s2_board::mapper::MapError::Invalid(errors) => RunFailure::InvalidJob(errors.to_string()),
+            other => RunFailure::DoesNotFit(other.to_string()),
+        })?;
+        self.pes_in_use.store(mapping.images.len(), Ordering::SeqCst);
+        let occupied = Occupied(&self.pes_in_use);
+        let mut board = Transceiver::open(self.addr).map_err(fault)?;
+        progress.phase(JobState::Loading);
+        load(&mut board, &mapping).map_err(fault)?;
+        if progress.cancelled() {
+            return Err(RunFailure::Cancelled);
+        }
+        Ok((board, mapping, occupied))
+    }
+}
+
+/// Marks the board idle again however a run ends.
+struct Occupied<'a>(&'a AtomicUsize);
+
+impl Drop for Occupied<'_> {
+    fn drop(&mut self) {
+        self.0.store(0, Ordering::SeqCst);
+    }
+}
+
+fn fault(e: impl std::fmt::Display) -> RunFailure {
+    RunFailure::BoardFault(e.to_string())
+}
+
+impl Runner for BoardRunner {
+    fn target(&self) -> Target {
+        Target::Board
+    }
+
+    fn status(&self) -> serde_json::Value {
+        let pes = self.pes_in_use.load(Ordering::SeqCst);
+        serde_json::json!({
+            "board": self.addr.to_string(),
+            "state": if pes > 0 { "running" } else { "idle" },
+            "pes_in_use": pes,
+        })
+    }
+
+    fn run(&self, job: &Job, progress: &mut dyn Progress) -> Result<RunResult, RunFailure> {
+        let (mut board, mapping, _occupied) = self.prepare(job, progress)?;
+        progress.phase(JobState::Running);
+        match execute(&mut board, &mapping, self.tick_period, &|| progress.cancelled()) {
+            Ok(_) => {}
+            Err(HostError::Cancelled) => return Err(RunFailure::Cancelled),
+            Err(e) => return Err(fault(e)),
+        }
+        progress.phase(JobState::Reading);
+        read(&mut board, job, &mapping, &mut |batch| progress.batch(batch)).map_err(fault)
+    }
+
+    fn runs_live(&self) -> bool {
+        true
+    }
+
+    fn run_live(
+        &self,
+        job: &Job,
+        live: &Live,
+        link: &LiveLink,
+        cap: Option<Duration>,
+        progress: &mut dyn Progress,
+    ) -> Result<LiveOutcome, RunFailure> {
+        let tick = live.tick_us.map(|us| Duration::from_micros(us as u64)).ok_or_else(|| {
+            RunFailure::InvalidJob(
+                "live.tick_us: a live job on the board needs a tick period (inputs must reach it before their tick)"
+                    .into(),
+            )
+        })?;
+        let control = live_control(live, job)?;
+        let (mut board, mapping, _occupied) = self.prepare(job, progress)?;
+        progress.phase(JobState::Running);
+        let decoder = control.as_ref().map(|c| c.decoder(job));
+        let mut steering = Steering { link, control, decoder, progress, started: Instant::now(), cap, stopped: None };
+        let ended = run_live(&mut board, job, &mapping, tick, &mut steering, &mut |waker| link.set_waker(waker))
+            .map_err(fault)?;
+        let stopped = match ended {
+            LiveEnd::Finished => None,
+            LiveEnd::Stopped => steering.stopped,
+        };
+        if stopped == Some(Stop::Cancelled) {
+            return Err(RunFailure::Cancelled);
+        }
+        progress.phase(JobState::Reading);
+        // DRAM holds every tick that ran: the result, and the batches any lost datagram left short.
+        let status = board.status().map_err(fault)?;
+        // Ticks the chip ran late, held at its grant or behind its clock, count as late ticks.
+        link.count(|c| c.late_ticks = status.deadline_misses as u64);
+        let ran = Mapping { steps: status.ticks, ..mapping.clone() };
+        let lost = link.counters().outputs_dropped > 0;
+        let result = read(&mut board, job, &ran, &mut |batch| {
+            if lost {
+                progress.batch(batch)
+            }
+        })
+        .map_err(fault)?;
+        Ok((result, ended_early(stopped)))
+    }
+}
+
+/// A live job's link as the chip's host loop sees it: inputs translated to engine inputs,
+/// counts into the link's counters, batches (and decoded polar states) to the progress.
+struct Steering<'a> {
+    link: &'a LiveLink,
+    control: Option<LiveControl>,
+    decoder: Option<PolarDecoder>,
+    progress: &'a mut dyn Progress,
+    started: Instant,
+    cap: Option<Duration>,
+    stopped: Option<Stop>,
+}
+
+impl LiveSteering for Steering<'_> {
+    fn inputs(&mut self, next_free: u32) -> Vec<TimedInput> {
+        let mut inputs = Vec::new();
+        for message in self.link.take() {
+            let asap = message.step.is_none();
+            let step = message.step.unwrap_or(next_free);
+            match engine_inputs(self.control.as_mut(), step, message.input) {
+                Some(engine) => {
+                    inputs.extend(engine.into_iter().map(|input| TimedInput { applied: Applied { step, input }, asap }))
+                }
+                None => self.link.count(|c| c.inputs_dropped += 1),
+            }
+        }
+        inputs
+    }
+
+    fn count(&mut self, what: LiveCount) {
+        self.link.count(|c| match what {
+            LiveCount::Applied => c.inputs_applied += 1,
+            LiveCount::Dropped => c.inputs_dropped += 1,
+            LiveCount::OutputsDropped(n) => c.outputs_dropped += n,
+            LiveCount::LateTicks(n) => c.late_ticks = n,
+        });
+    }
+
+    fn batch(&mut self, batch: &SpikeBatch) {
+        self.progress.batch(batch);
+        if let Some(state) = self.decoder.as_mut().and_then(|d| d.observe(batch)) {
+            self.progress.polar(&state);
+        }
+        self.link.count(|c| c.step = batch.step_end);
+    }
+
+    fn should_stop(&mut self) -> bool {
+        self.stopped = stop_reason(self.progress, self.link, self.started, self.cap);
+        self.stopped.is_some()
+    }
+}

@@ -1,0 +1,141 @@
+//! Where jobs run, behind one [`Runner`] trait: the board through its transceiver
+//! ([`BoardRunner`]) or the bit-exact CPU twin ([`SimRunner`]).
+
+mod board;
+mod sim;
+
+pub use board::BoardRunner;
+pub use sim::SimRunner;
+
+use crate::live::{LiveLink, Stop};
+use crate::progress::Progress;
+use s2_engine::seqgen::LiveControl;
+use s2_proto::live::Live;
+use s2_proto::service::{Reason, Target};
+use s2_proto::{Job, RunResult};
+use std::time::Duration;
+
+/// Stop asking after this many attempts at a retryable failure.
+pub const MAX_ATTEMPTS: u32 = 3;
+
+/// Why a run did not complete.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RunFailure {
+    /// The job cannot run as specified here.
+    #[error("{0}")]
+    InvalidJob(String),
+    /// The job does not fit on the chip.
+    #[error("{0}")]
+    DoesNotFit(String),
+    /// The board did not do what it was asked.
+    #[error("{0}")]
+    BoardFault(String),
+    /// Cancelled by request.
+    #[error("cancelled by request")]
+    Cancelled,
+    /// A live job's owner never came.
+    #[error("{0}")]
+    LeaseExpired(String),
+    /// The runner does not run this kind of job.
+    #[error("{0}")]
+    Unsupported(String),
+}
+
+impl RunFailure {
+    /// The reason recorded with the job.
+    pub fn reason(&self) -> Reason {
+        match self {
+            RunFailure::InvalidJob(_) => Reason::InvalidJob,
+            RunFailure::DoesNotFit(_) => Reason::DoesNotFit,
+            RunFailure::BoardFault(_) => Reason::BoardFault,
+            RunFailure::Cancelled => Reason::Cancelled,
+            RunFailure::LeaseExpired(_) => Reason::LeaseExpired,
+            RunFailure::Unsupported(_) => Reason::Unsupported,
+        }
+    }
+
+    /// Whether another attempt may succeed.
+    pub fn retryable(&self) -> bool {
+        matches!(self, RunFailure::BoardFault(_))
+    }
+
+    /// Whether the job ends cancelled rather than failed.
+    pub fn cancels(&self) -> bool {
+        matches!(self, RunFailure::Cancelled | RunFailure::LeaseExpired(_))
+    }
+}
+
+/// Why a live run ended before its last step although it completed: the reason and a message.
+pub type EarlyEnd = (Reason, String);
+
+/// How a live run ended when it was not cut short by a failure: its result, and why it stopped
+/// before its step cap (`lease_expired`, `time_cap`) if it did.
+pub type LiveOutcome = (RunResult, Option<EarlyEnd>);
+
+/// Where jobs run.
+pub trait Runner: Send + Sync {
+    /// The target this runner is.
+    fn target(&self) -> Target;
+    /// Run a batch job.
+    fn run(&self, job: &Job, progress: &mut dyn Progress) -> Result<RunResult, RunFailure>;
+    /// Whether [`Runner::run_live`] runs live jobs.
+    fn runs_live(&self) -> bool {
+        false
+    }
+
+    /// Run a live job: inputs through `link`, stopped by its lease or the admin's `cap`.
+    fn run_live(
+        &self,
+        _job: &Job,
+        _live: &Live,
+        _link: &LiveLink,
+        _cap: Option<Duration>,
+        _progress: &mut dyn Progress,
+    ) -> Result<LiveOutcome, RunFailure> {
+        Err(RunFailure::Unsupported(format!("the {} runner takes no live jobs", self.target().name())))
+    }
+
+    /// What the runner is doing, for `/v1/board`.
+    fn status(&self) -> serde_json::Value {
+        serde_json::Value::Null
+    }
+}
+
+/// The sequence generator's live control, when the live settings state its design.
+fn live_control(live: &Live, job: &Job) -> Result<Option<LiveControl>, RunFailure> {
+    live.seqgen
+        .as_ref()
+        .map(|spec| LiveControl::new(spec, job).map_err(|e| RunFailure::InvalidJob(format!("live.seqgen: {e}"))))
+        .transpose()
+}
+
+/// Why a live run that was not cancelled ended before its last step.
+fn ended_early(stopped: Option<Stop>) -> Option<EarlyEnd> {
+    match stopped? {
+        Stop::Cancelled => None,
+        Stop::LeaseExpired(silent) => {
+            Some((Reason::LeaseExpired, format!("no sign of life from the owner for {} ms", silent.as_millis())))
+        }
+        Stop::TimeCap(cap) => Some((Reason::TimeCap, format!("live jobs run at most {} s here", cap.as_secs()))),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_board_faults_are_retried_and_only_cancellations_and_lost_owners_cancel() {
+        let cases = [
+            (RunFailure::BoardFault("x".into()), Reason::BoardFault, true, false),
+            (RunFailure::InvalidJob("x".into()), Reason::InvalidJob, false, false),
+            (RunFailure::DoesNotFit("x".into()), Reason::DoesNotFit, false, false),
+            (RunFailure::Cancelled, Reason::Cancelled, false, true),
+            (RunFailure::LeaseExpired("x".into()), Reason::LeaseExpired, false, true),
+            (RunFailure::Unsupported("x".into()), Reason::Unsupported, false, false),
+        ];
+        for (failure, reason, retryable, cancels) in cases {
+            assert_eq!((failure.reason(), failure.retryable(), failure.cancels()), (reason, retryable, cancels));
+        }
+    }
+}

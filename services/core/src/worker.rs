@@ -1,0 +1,272 @@
+//! The workers: one thread per runner claims the next job its runner takes (in the scheduler's
+//! order), runs it, and records the outcome — completed, cancelled, requeued for another attempt,
+//! or failed. Every batch goes to the job's events and to the store as it is made: a batch job's
+//! from the worker itself, a live job's from a writer thread, so that disk syncs never hold up
+//! a tick.
+
+use crate::events::JobEvent;
+use crate::live::LiveLink;
+use crate::progress::Progress;
+use crate::runner::{EarlyEnd, RunFailure, Runner, MAX_ATTEMPTS};
+use crate::service::Service;
+use crate::store::{Claimed, StoreError};
+use s2_proto::live::PolarState;
+use s2_proto::service::{JobState, Target};
+use s2_proto::{RunResult, SpikeBatch};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// How often a running live job publishes its status with the counters.
+const LIVE_STATUS_EVERY: Duration = Duration::from_secs(1);
+
+impl Service {
+    /// Requeue what a crash interrupted, then start one worker thread per runner; returns the
+    /// requeued jobs.
+    pub fn start(self: &Arc<Self>) -> Result<Vec<String>, StoreError> {
+        let requeued = self.store.requeue_interrupted()?;
+        // Live jobs queued before a restart take inputs again while they wait.
+        for (id, owner, live) in self.store.queued_live()? {
+            self.live_link(&id, &owner, &live);
+        }
+        for index in 0..self.routing.len() {
+            let service = self.clone();
+            std::thread::Builder::new()
+                .name(format!("{}-worker-{index}", self.name))
+                .spawn(move || service.work_loop(index))
+                .expect("spawn worker");
+        }
+        Ok(requeued)
+    }
+
+    /// Stop the workers once their running jobs end.
+    pub fn stop(&self) {
+        self.shutdown.store(true, Ordering::SeqCst);
+        self.work.1.notify_all();
+    }
+
+    fn work_loop(&self, index: usize) {
+        let runner = self.routing.runner(index).clone();
+        while !self.shutdown.load(Ordering::SeqCst) {
+            let takes = self.routing.takes(index);
+            let next = if self.paused.load(Ordering::SeqCst) || takes.is_empty() {
+                Ok(None)
+            } else {
+                self.scheduler.next(&self.store, &takes, first_phase(runner.as_ref()))
+            };
+            match next {
+                Ok(Some(claimed)) => self.execute(runner.as_ref(), claimed),
+                Ok(None) => {
+                    let (lock, condvar) = &self.work;
+                    let guard = lock.lock().unwrap();
+                    let _ = condvar.wait_timeout(guard, Duration::from_millis(200));
+                }
+                Err(error) => {
+                    tracing::error!(%error, "claiming a job");
+                    std::thread::sleep(Duration::from_millis(500));
+                }
+            }
+        }
+    }
+
+    fn execute(&self, runner: &dyn Runner, claimed: Claimed) {
+        let id = claimed.id.clone();
+        let flag = Arc::new(AtomicBool::new(false));
+        self.cancels.lock().unwrap().insert(id.clone(), flag.clone());
+        let _ = self.store.set_runs_on(&id, runner.target());
+        let span = tracing::info_span!("job", id = %id, target = runner.target().name(), attempt = claimed.attempts);
+        let _entered = span.enter();
+        tracing::info!("started");
+        let link = claimed.live.as_ref().map(|live| {
+            let link = self.live_link(&id, &claimed.owner, live);
+            // The lease is counted from the start.
+            link.token(self.lease_held(&id));
+            link
+        });
+        let mut report = Report {
+            service: self,
+            id: &id,
+            cancel: &flag,
+            phase: first_phase(runner),
+            since: Instant::now(),
+            link: link.as_deref(),
+            writer: None,
+        };
+        let (outcome, ended) = match (&claimed.live, &link) {
+            (Some(live), Some(link)) if !link.await_owner() => {
+                let message = format!("its owner was not there within the lease ({} ms) to start it", live.lease_ms);
+                (Err(RunFailure::LeaseExpired(message)), None)
+            }
+            // A live job's batches reach the disk from another thread, in groups, so that disk
+            // syncs never hold up a tick; all are stored before it ends.
+            (Some(live), Some(link)) => std::thread::scope(|scope| {
+                let (writer, batches) = mpsc::channel();
+                scope.spawn(|| self.write_batches(&id, batches));
+                report.writer = Some(writer);
+                let outcome = runner.run_live(&claimed.job, live, link, self.max_live, &mut report);
+                report.writer = None;
+                match outcome {
+                    Ok((result, ended)) => (Ok(result), ended),
+                    Err(e) => (Err(e), None),
+                }
+            }),
+            _ => (runner.run(&claimed.job, &mut report), None),
+        };
+        report.end();
+        self.cancels.lock().unwrap().remove(&id);
+        if runner.target() == Target::Board {
+            let fault = match &outcome {
+                Err(RunFailure::BoardFault(message)) => Some(message.as_str()),
+                _ => None,
+            };
+            if fault.is_some() {
+                self.metrics.board_fault();
+            }
+            self.routing.board_outcome(fault);
+        }
+        if let Err(error) = self.record(&claimed, outcome, ended) {
+            tracing::error!(%error, "recording the outcome");
+        }
+        self.job_changed(&id);
+    }
+
+    /// Store how a run ended.
+    fn record(
+        &self,
+        claimed: &Claimed,
+        outcome: Result<RunResult, RunFailure>,
+        ended: Option<EarlyEnd>,
+    ) -> Result<(), StoreError> {
+        let id = &claimed.id;
+        match outcome {
+            Ok(result) => {
+                let hash = self.store.complete(id, &result)?;
+                tracing::info!(%hash, "completed");
+                match ended {
+                    Some((reason, message)) => self.store.set_reason(id, reason, &message),
+                    None => Ok(()),
+                }
+            }
+            Err(failure) => {
+                let (reason, message) = (failure.reason(), failure.to_string());
+                if failure.cancels() {
+                    self.store.transition(id, JobState::Cancelled, Some(reason), Some(&message))
+                } else if failure.retryable() && claimed.attempts < MAX_ATTEMPTS {
+                    tracing::warn!(%reason, %message, "attempt failed; requeued");
+                    self.wake_workers();
+                    self.store.transition(id, JobState::Queued, Some(reason), Some(&message))
+                } else {
+                    tracing::warn!(%reason, %message, "failed");
+                    let message = format!("{message} (after {} attempt(s))", claimed.attempts);
+                    self.store.transition(id, JobState::Failed, Some(reason), Some(&message))
+                }
+            }
+        }
+    }
+
+    /// Store a live job's batches as they come, all that are waiting in one transaction.
+    /// Also publishes the job's status with its counters each second: like the store's writes,
+    /// its store read must not hold up a tick.
+    fn write_batches(&self, id: &str, batches: mpsc::Receiver<Arc<SpikeBatch>>) {
+        let mut told = Instant::now();
+        loop {
+            match batches.recv_timeout(LIVE_STATUS_EVERY) {
+                Ok(first) => {
+                    let group: Vec<Arc<SpikeBatch>> = std::iter::once(first).chain(batches.try_iter()).collect();
+                    if let Err(error) = self.store.put_batches(id, group.iter().map(|b| b.as_ref())) {
+                        tracing::error!(%error, batches = group.len(), "storing live batches");
+                    }
+                }
+                Err(mpsc::RecvTimeoutError::Timeout) => {}
+                Err(mpsc::RecvTimeoutError::Disconnected) => return,
+            }
+            if told.elapsed() >= LIVE_STATUS_EVERY {
+                told = Instant::now();
+                self.job_changed(id);
+            }
+        }
+    }
+}
+
+/// The phase a job is in once claimed.
+fn first_phase(runner: &dyn Runner) -> JobState {
+    if runner.target() == Target::Board {
+        JobState::Mapping
+    } else {
+        JobState::Running
+    }
+}
+
+/// A running job's [`Progress`]: phases into the store and the metrics, outputs into the job's
+/// events and the store.
+struct Report<'a> {
+    service: &'a Service,
+    id: &'a str,
+    cancel: &'a AtomicBool,
+    /// A live job's link, whose counters count dropped outputs.
+    link: Option<&'a LiveLink>,
+    /// A live job's batch writer (see [`Service::write_batches`]).
+    writer: Option<mpsc::Sender<Arc<SpikeBatch>>>,
+    /// The phase the job is in and since when (for the per-phase histograms).
+    phase: JobState,
+    since: Instant,
+}
+
+impl Report<'_> {
+    /// Tell the job's followers; a publication the publisher could not take is an output lost.
+    fn publish(&self, event: JobEvent) {
+        if !self.service.events.publish(self.id, event) {
+            if let Some(link) = self.link {
+                link.count(|c| c.outputs_dropped += 1);
+            }
+        }
+    }
+
+    /// The current phase ended.
+    fn end(&mut self) {
+        self.service.metrics.observe_phase(self.phase, self.since.elapsed());
+        self.since = Instant::now();
+    }
+}
+
+impl Progress for Report<'_> {
+    fn phase(&mut self, state: JobState) {
+        // The claim already recorded the first phase.
+        if state == self.phase {
+            return;
+        }
+        self.end();
+        self.phase = state;
+        tracing::info!(phase = state.name(), "phase");
+        if let Err(error) = self.service.store.transition(self.id, state, None, None) {
+            tracing::error!(%error, "recording a phase");
+        }
+        self.service.job_changed(self.id);
+    }
+
+    fn batch(&mut self, batch: &SpikeBatch) {
+        let batch = Arc::new(batch.clone());
+        self.publish(JobEvent::Batch(batch.clone()));
+        match &self.writer {
+            Some(writer) => {
+                if writer.send(batch).is_err() {
+                    tracing::error!("the live batch writer stopped");
+                }
+            }
+            None => {
+                if let Err(error) = self.service.store.put_batch(self.id, &batch) {
+                    tracing::error!(%error, "storing a batch");
+                }
+            }
+        }
+    }
+
+    fn polar(&mut self, state: &PolarState) {
+        self.publish(JobEvent::Polar(*state));
+    }
+
+    fn cancelled(&self) -> bool {
+        self.cancel.load(Ordering::SeqCst)
+    }
+}
