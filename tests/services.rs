@@ -197,7 +197,10 @@ fn a_gateway_killed_mid_run_finishes_the_job_after_restart_with_identical_result
     assert_eq!(status.state, JobState::Completed, "{status:?}");
     assert_eq!(status.attempts, 2, "the interrupted attempt and the rerun");
     let result: RunResult = get(&gateway, &format!("/v1/jobs/{}/result", submitted.id));
-    let reference = s2_engine::run(&mut s2_engine::FastEngine::new(&job, &s2_proto::Limits::default()).unwrap(), &job);
+    let reference = s2_engine::run(
+        &mut s2_engine::FastEngine::new(&s2_proto::validate(&job, &s2_proto::Limits::default()).unwrap()),
+        &job,
+    );
     assert_eq!(observable(&result), observable(&reference));
 }
 

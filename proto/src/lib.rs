@@ -17,4 +17,6 @@ pub mod zenoh_api;
 pub use job::*;
 pub use per_neuron::PerNeuron;
 pub use results::*;
-pub use validate::{validate, validate_parts, validate_stimulus, Limits, Problem, SpecError, SpecErrors};
+pub use validate::{
+    validate, validate_owned, validate_parts, validate_stimulus, Limits, Problem, SpecError, SpecErrors, ValidJob,
+};

@@ -431,8 +431,43 @@ impl<'a> Checker<'a> {
     }
 }
 
-/// Check a job against the format's rules and `limits`. Returns every problem found.
-pub fn validate(job: &Job, limits: &Limits) -> Result<(), SpecErrors> {
+/// A job that passed [`validate`]. Engines, the mapper and the runners take this type, so they
+/// may assume validity instead of checking again.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ValidJob(Job);
+
+impl ValidJob {
+    /// The job.
+    pub fn job(&self) -> &Job {
+        &self.0
+    }
+
+    /// The job, given back.
+    pub fn into_job(self) -> Job {
+        self.0
+    }
+}
+
+impl std::ops::Deref for ValidJob {
+    type Target = Job;
+
+    fn deref(&self) -> &Job {
+        &self.0
+    }
+}
+
+/// Check a job against the format's rules and `limits`: the job as a [`ValidJob`], or every
+/// problem found.
+pub fn validate(job: &Job, limits: &Limits) -> Result<ValidJob, SpecErrors> {
+    check(job, limits).map(|()| ValidJob(job.clone()))
+}
+
+/// [`validate`] for a job that is not needed afterwards: no copy is made.
+pub fn validate_owned(job: Job, limits: &Limits) -> Result<ValidJob, SpecErrors> {
+    check(&job, limits).map(|()| ValidJob(job))
+}
+
+fn check(job: &Job, limits: &Limits) -> Result<(), SpecErrors> {
     let format = (job.format != FORMAT_VERSION).then(|| SpecError {
         path: "format".into(),
         problem: Problem::UnsupportedFormat { got: job.format, expected: FORMAT_VERSION },
@@ -500,7 +535,7 @@ mod tests {
     fn errors(value: serde_json::Value) -> Vec<String> {
         let job = job_from_json(&value.to_string()).expect("parses");
         match validate(&job, &Limits::default()) {
-            Ok(()) => Vec::new(),
+            Ok(_) => Vec::new(),
             Err(e) => e.0.iter().map(|e| e.to_string()).collect(),
         }
     }

@@ -10,7 +10,7 @@ use s2_board::server::{spawn, Faults};
 use s2_board::transceiver::Transceiver;
 use s2_engine::seqgen::{design, SeqGenParams};
 use s2_engine::{run, FastEngine};
-use s2_proto::Limits;
+use s2_proto::{validate, Limits};
 use std::time::Instant;
 
 fn median(mut values: Vec<f64>) -> f64 {
@@ -26,7 +26,7 @@ fn main() {
         "stimulus", "PEs", "bytes", "map ms", "load ms", "run ms", "read ms", "load MB/s", "cpu ms"
     );
     for (name, stimulus) in [("procedural", StimulusMode::Procedural), ("stored", StimulusMode::Stored)] {
-        let job = design(&SeqGenParams::sized(512, 150)).unwrap().job;
+        let job = validate(&design(&SeqGenParams::sized(512, 150)).unwrap().job, &Limits::default()).unwrap();
         let board = spawn("127.0.0.1:0".parse().unwrap(), Faults::default()).unwrap();
         let mut phases = [Vec::new(), Vec::new(), Vec::new(), Vec::new()];
         let (mut throughput, mut cpu) = (Vec::new(), Vec::new());
@@ -43,7 +43,7 @@ fn main() {
             throughput.push(2.0 * report.bytes_loaded as f64 / t.load.as_secs_f64() / 1e6);
             (pes, bytes) = (report.pes, report.bytes_loaded);
             let started = Instant::now();
-            run(&mut FastEngine::new(&job, &Limits::default()).unwrap(), &job);
+            run(&mut FastEngine::new(&job), &job);
             cpu.push(started.elapsed().as_secs_f64() * 1e3);
         }
         let [map, load, run_ms, read] = phases.map(median);

@@ -7,7 +7,8 @@ use crate::mapper::{map, MapError, MapOptions, Mapping};
 use crate::protocol::{crc32, parse_live_spikes, Datagram, Opcode, PeSpikes, RunState};
 use crate::transceiver::{BoardError, Transceiver, TransferStats};
 use s2_proto::{
-    Batcher, Job, PopulationCount, RunResult, RunSummary, SpikeBatch, SpikeEvent, VoltageTrace, FORMAT_VERSION,
+    Batcher, Job, PopulationCount, RunResult, RunSummary, SpikeBatch, SpikeEvent, ValidJob, VoltageTrace,
+    FORMAT_VERSION,
 };
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
@@ -196,7 +197,7 @@ pub fn read(
 /// Map, load, run and read `job` on the board behind `board`.
 pub fn run_job(
     board: &mut Transceiver,
-    job: &Job,
+    job: &ValidJob,
     options: &MapOptions,
     tick_period: Option<Duration>,
     on_batch: &mut dyn FnMut(&SpikeBatch),

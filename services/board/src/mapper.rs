@@ -5,7 +5,7 @@
 use crate::chip::{spike_key, KEY_PE_MASK, MAX_NEURONS_PER_PE, PES_TOTAL, PES_USER, SRAM_BYTES_PER_PE};
 use crate::image::{self, Body, NeuronRecord, PeImage, Program, Recording, Row, TableEntry, Values};
 use s2_proto::model::{periodic_fires, poisson_fires, poisson_threshold};
-use s2_proto::{validate, Connector, Generator, Job, Limits, Model, Receptor, SpecErrors, VoltageRecord};
+use s2_proto::{Connector, Generator, Job, Model, Receptor, ValidJob, VoltageRecord};
 
 /// How spike sources reach the chip.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -31,8 +31,6 @@ impl Default for MapOptions {
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum MapError {
-    #[error("invalid job:\n{0}")]
-    Invalid(#[from] SpecErrors),
     #[error("PE {pe} ({population}[{start}..{end}]): {region} region is {region_bytes} bytes; the image needs {total} bytes, {over} over the {budget}-byte SRAM budget, and the population cannot be split further")]
     OverBudget {
         pe: u16,
@@ -86,8 +84,7 @@ impl Mapping {
 }
 
 /// Compile `job` for the chip, splitting populations further until every PE fits its SRAM.
-pub fn map(job: &Job, options: &MapOptions) -> Result<Mapping, MapError> {
-    validate(job, &Limits::default())?;
+pub fn map(job: &ValidJob, options: &MapOptions) -> Result<Mapping, MapError> {
     let pops = &job.network.populations;
     let cap = options.max_neurons_per_pe.clamp(1, crate::chip::MAX_NEURONS_PER_PE_HARD);
     let mut pieces: Vec<u32> = pops.iter().map(|p| p.size.div_ceil(cap)).collect();

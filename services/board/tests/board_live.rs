@@ -37,7 +37,7 @@ fn live_injections_and_silenced_sources_on_the_board_match_the_cpu_twins_fold() 
     for p in job.network.populations.iter_mut().filter(|p| p.model != s2_proto::Model::SpikeSource) {
         p.record.voltages = s2_proto::VoltageRecord::All;
     }
-    let mapping = map(&job, &MapOptions::default()).unwrap();
+    let mapping = map(&s2_proto::validate(&job, &Limits::default()).unwrap(), &MapOptions::default()).unwrap();
     let emulator = spawn("127.0.0.1:0".parse().unwrap(), Faults::default()).unwrap();
     let mut board = Transceiver::open(emulator.addr()).unwrap();
     load(&mut board, &mapping).unwrap();
@@ -120,10 +120,10 @@ fn live_injections_and_silenced_sources_on_the_board_match_the_cpu_twins_fold() 
     assert!(sent_live, "the run streamed its ticks");
     let result = read(&mut board, &job, &mapping, &mut |_| {}).unwrap();
     let folded = fold(&job, &applied);
-    let twin = run(&mut FastEngine::new(&folded, &Limits::default()).unwrap(), &folded);
+    let twin = run(&mut FastEngine::new(&s2_proto::validate(&folded, &Limits::default()).unwrap()), &folded);
     assert_eq!(observable(&result), observable(&twin));
     // The live inputs changed the run: it differs from the job's own.
-    let unsteered = run(&mut FastEngine::new(&job, &Limits::default()).unwrap(), &job);
+    let unsteered = run(&mut FastEngine::new(&s2_proto::validate(&job, &Limits::default()).unwrap()), &job);
     assert_ne!(result.batches, unsteered.batches);
     // What streamed live is what DRAM recorded.
     streamed.sort_by_key(|s| (s.step, s.population, s.neuron));
@@ -159,7 +159,7 @@ fn a_stalled_host_reads_every_tick_of_the_live_output_late() {
     // even where the system grants it only twice its default.
     const TICKS: u32 = 300;
     let job = design(&SeqGenParams::sized(16, TICKS)).unwrap().job;
-    let mapping = map(&job, &MapOptions::default()).unwrap();
+    let mapping = map(&s2_proto::validate(&job, &Limits::default()).unwrap(), &MapOptions::default()).unwrap();
     let emulator = spawn("127.0.0.1:0".parse().unwrap(), Faults::default()).unwrap();
     let mut board = Transceiver::open(emulator.addr()).unwrap();
     load(&mut board, &mapping).unwrap();

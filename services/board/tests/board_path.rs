@@ -9,11 +9,15 @@ use s2_board::transceiver::{BoardError, Transceiver};
 use s2_engine::seqgen::{design, SeqGenParams};
 use s2_engine::testgen::{jobs, Shape};
 use s2_engine::{run, FastEngine};
-use s2_proto::{Job, Limits, RunResult};
+use s2_proto::{Job, Limits, RunResult, ValidJob};
 use std::time::Duration;
 
 fn emulator(faults: Faults) -> EmulatorHandle {
     spawn("127.0.0.1:0".parse().unwrap(), faults).expect("bind loopback")
+}
+
+fn valid(job: &Job) -> ValidJob {
+    s2_proto::validate(job, &Limits::default()).unwrap()
 }
 
 fn observable(result: &RunResult) -> impl PartialEq + std::fmt::Debug {
@@ -24,11 +28,11 @@ fn observable(result: &RunResult) -> impl PartialEq + std::fmt::Debug {
 fn on_board(board: &EmulatorHandle, job: &Job, stimulus: StimulusMode) -> Result<RunResult, HostError> {
     let mut transceiver = Transceiver::open(board.addr()).unwrap();
     let options = MapOptions { stimulus, ..MapOptions::default() };
-    run_job(&mut transceiver, job, &options, None, &mut |_| {}).map(|(result, _)| result)
+    run_job(&mut transceiver, &valid(job), &options, None, &mut |_| {}).map(|(result, _)| result)
 }
 
 fn on_cpu(job: &Job) -> RunResult {
-    run(&mut FastEngine::new(job, &Limits::default()).unwrap(), job)
+    run(&mut FastEngine::new(&s2_proto::validate(job, &Limits::default()).unwrap()), job)
 }
 
 proptest! {
@@ -74,7 +78,7 @@ fn lossy_reordering_duplicating_network_still_gives_identical_results() {
     let board = emulator(faults);
     let job = seqgen(64, 400);
     let mut transceiver = Transceiver::open(board.addr()).unwrap();
-    let (result, run) = run_job(&mut transceiver, &job, &MapOptions::default(), None, &mut |_| {}).unwrap();
+    let (result, run) = run_job(&mut transceiver, &valid(&job), &MapOptions::default(), None, &mut |_| {}).unwrap();
     assert_eq!(observable(&result), observable(&on_cpu(&job)));
     assert!(run.transfer.retransmissions > 10, "faults were injected: {:?}", run.transfer);
 }
@@ -105,7 +109,7 @@ fn a_reboot_loses_memory_and_the_next_load_recovers() {
 fn jobs_that_do_not_fit_fail_before_loading() {
     // 5000 steps of stored stimulus for a 4000-node generator cannot fit 148 PEs.
     let job = seqgen(4000, 5000);
-    let error = map(&job, &MapOptions { stimulus: StimulusMode::Stored, ..MapOptions::default() }).unwrap_err();
+    let error = map(&valid(&job), &MapOptions { stimulus: StimulusMode::Stored, ..MapOptions::default() }).unwrap_err();
     assert!(matches!(error, MapError::TooManyPes { .. } | MapError::OverBudget { .. }), "{error}");
     // One population larger than 148 PEs × 250 neurons.
     let mut huge = seqgen(5, 10);
@@ -113,14 +117,15 @@ fn jobs_that_do_not_fit_fail_before_loading() {
     huge.network.populations[0].size = 148 * 250 + 1;
     huge.network.projections.clear();
     huge.stimulus.clear();
-    let error = map(&huge, &MapOptions::default()).unwrap_err();
+    let error = map(&valid(&huge), &MapOptions::default()).unwrap_err();
     assert!(matches!(error, MapError::TooManyPes { .. }), "{error}");
     // Weights the chip lacks are refused with the field path.
     let mut bad = seqgen(5, 10);
     if let s2_proto::Connector::OneToOne(w) = &mut bad.network.projections[0].connector {
         w.weight = 200;
     }
-    let error = map(&bad, &MapOptions::default()).unwrap_err().to_string();
+    // (The mapper takes only validated jobs: validation is where they are refused.)
+    let error = s2_proto::validate(&bad, &Limits::default()).unwrap_err().to_string();
     assert!(error.contains("network.projections[0].connector.one_to_one.weight: 200 is outside int8"), "{error}");
 }
 
@@ -149,7 +154,7 @@ fn an_overflowing_pe_names_the_pe_the_region_and_the_bytes() {
         })
         .collect();
     job.stimulus.clear();
-    let error = map(&job, &MapOptions::default()).unwrap_err();
+    let error = map(&valid(&job), &MapOptions::default()).unwrap_err();
     let text = error.to_string();
     assert!(matches!(error, MapError::OverBudget { .. }), "{text}");
     assert!(

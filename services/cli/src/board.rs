@@ -84,7 +84,7 @@ fn board_run(args: &BoardRunArgs) -> Result<()> {
         ..MapOptions::default()
     };
     let period = args.tick_us.map(Duration::from_micros);
-    let (result, run) = run_job(&mut transceiver, &job, &options, period, &mut |_| {})?;
+    let (result, run) = run_job(&mut transceiver, &crate::run::valid(job)?, &options, period, &mut |_| {})?;
     let t = run.times;
     eprintln!(
         "board: {} PEs, {} bytes loaded; map {:.1} ms, load {:.1} ms, run {:.1} ms, read {:.1} ms; {:.1} MB/s over the transceiver, {} retransmissions, {} deadline misses",
@@ -104,7 +104,7 @@ fn board_run(args: &BoardRunArgs) -> Result<()> {
 /// Whether the sequence generator with `nodes` maps for `steps`.
 fn fits(nodes: u32, steps: u32, stimulus: StimulusMode) -> Result<bool> {
     let job = design(&SeqGenParams::sized(nodes, steps))?.job;
-    match map(&job, &MapOptions { stimulus, ..MapOptions::default() }) {
+    match map(&crate::run::valid(job)?, &MapOptions { stimulus, ..MapOptions::default() }) {
         Ok(_) => Ok(true),
         Err(MapError::OverBudget { .. } | MapError::TooManyPes { .. }) => Ok(false),
         Err(other) => Err(other.into()),

@@ -120,6 +120,11 @@ impl Observer for Progress {
     }
 }
 
+/// `job`, validated, or every problem with its field path.
+pub fn valid(job: s2_proto::Job) -> Result<s2_proto::ValidJob> {
+    s2_proto::validate_owned(job, &Limits::default()).map_err(|errors| anyhow::anyhow!("invalid job:\n{errors}"))
+}
+
 pub fn run(args: RunArgs) -> Result<()> {
     let mut job = read_job(&args.job)?;
     if let Some(steps) = args.steps {
@@ -129,7 +134,8 @@ pub fn run(args: RunArgs) -> Result<()> {
         EngineChoice::Fast => EngineKind::Fast,
         EngineChoice::Reference => EngineKind::Reference,
     };
-    let mut engine = s2_engine::build(kind, &job, &Limits::default())?;
+    let job = valid(job)?;
+    let mut engine = s2_engine::build(kind, &job);
     let mut progress = Progress::new(job.run.steps);
     let result = s2_engine::run_with(engine.as_mut(), &job, job.run.steps, &mut progress);
     if let Some(bar) = progress.0 {
@@ -169,7 +175,7 @@ fn describe(result: &RunResult) -> String {
 pub fn validate(args: ValidateArgs) -> Result<ExitCode> {
     let job = read_job(&args.job)?;
     match s2_proto::validate(&job, &Limits::default()) {
-        Ok(()) => {
+        Ok(_) => {
             let neurons: u64 = job.network.populations.iter().map(|p| p.size as u64).sum();
             say!(
                 "{}: valid ({} populations, {} neurons, {} projections, {} steps)",

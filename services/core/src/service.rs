@@ -476,7 +476,7 @@ mod tests {
         fn target(&self) -> Target {
             Target::Board
         }
-        fn run(&self, _: &Job, _: &mut dyn Progress) -> Result<s2_proto::RunResult, RunFailure> {
+        fn run(&self, _: &s2_proto::ValidJob, _: &mut dyn Progress) -> Result<s2_proto::RunResult, RunFailure> {
             Err(RunFailure::BoardFault("no answer from the board".into()))
         }
     }

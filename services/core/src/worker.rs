@@ -12,7 +12,7 @@ use crate::service::Service;
 use crate::store::{Claimed, StoreError};
 use s2_proto::live::PolarState;
 use s2_proto::service::{JobState, Target};
-use s2_proto::{RunResult, SpikeBatch};
+use s2_proto::{Limits, RunResult, SpikeBatch};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 use std::sync::Arc;
@@ -93,25 +93,29 @@ impl Service {
             link: link.as_deref(),
             writer: None,
         };
-        let (outcome, ended) = match (&claimed.live, &link) {
-            (Some(live), Some(link)) if !link.await_owner() => {
+        // Validated at submission; checked again as it comes back from the disk.
+        let job = s2_proto::validate(&claimed.job, &Limits::default())
+            .map_err(|errors| RunFailure::InvalidJob(format!("the stored job is invalid:\n{errors}")));
+        let (outcome, ended) = match (&claimed.live, &link, job) {
+            (_, _, Err(failure)) => (Err(failure), None),
+            (Some(live), Some(link), Ok(_)) if !link.await_owner() => {
                 let message = format!("its owner was not there within the lease ({} ms) to start it", live.lease_ms);
                 (Err(RunFailure::LeaseExpired(message)), None)
             }
             // A live job's batches reach the disk from another thread, in groups, so that disk
             // syncs never hold up a tick; all are stored before it ends.
-            (Some(live), Some(link)) => std::thread::scope(|scope| {
+            (Some(live), Some(link), Ok(job)) => std::thread::scope(|scope| {
                 let (writer, batches) = mpsc::channel();
                 scope.spawn(|| self.write_batches(&id, batches));
                 report.writer = Some(writer);
-                let outcome = runner.run_live(&claimed.job, live, link, self.max_live, &mut report);
+                let outcome = runner.run_live(&job, live, link, self.max_live, &mut report);
                 report.writer = None;
                 match outcome {
                     Ok((result, ended)) => (Ok(result), ended),
                     Err(e) => (Err(e), None),
                 }
             }),
-            _ => (runner.run(&claimed.job, &mut report), None),
+            (_, _, Ok(job)) => (runner.run(&job, &mut report), None),
         };
         report.end();
         self.cancels.lock().unwrap().remove(&id);

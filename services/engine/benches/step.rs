@@ -6,7 +6,7 @@
 
 use s2_engine::seqgen::{design, SeqGenParams};
 use s2_engine::{BatchEngine, Engine, FastEngine, ReferenceEngine};
-use s2_proto::Limits;
+use s2_proto::{validate, Limits};
 use std::time::Instant;
 
 const WARMUP: u32 = 50;
@@ -50,17 +50,18 @@ fn main() {
     let mut n = 4;
     while n <= 512 {
         let job = design(&params(n, WARMUP + TIMED)).expect("paper-sized designs are valid").job;
-        let (fast, fast_mean) = per_step(trials, || Box::new(FastEngine::new(&job, &limits).unwrap()));
-        let (reference, _) = per_step(trials.min(10), || Box::new(ReferenceEngine::new(&job, &limits).unwrap()));
+        let job = validate(&job, &limits).expect("designs are valid");
+        let (fast, fast_mean) = per_step(trials, || Box::new(FastEngine::new(&job)));
+        let (reference, _) = per_step(trials.min(10), || Box::new(ReferenceEngine::new(&job)));
         println!("{n:>7} {:>9} {fast:>12.3} {fast_mean:>12.3} {reference:>12.3} {:>9.1}", 8 * n, reference / fast);
         n *= 2;
     }
 
     // Large N: one engine, its resident memory measured while it is alive.
     let big = 65_536;
-    let job = design(&params(big, WARMUP + TIMED)).unwrap().job;
+    let job = validate(&design(&params(big, WARMUP + TIMED)).unwrap().job, &limits).unwrap();
     let before = resident_bytes();
-    let mut engine = FastEngine::new(&job, &limits).unwrap();
+    let mut engine = FastEngine::new(&job);
     for _ in 0..WARMUP {
         engine.step();
     }

@@ -18,7 +18,7 @@ proptest! {
 
     #[test]
     fn results_round_trip(job in jobs(Shape::default())) {
-        let result = run(&mut FastEngine::new(&job, &Limits::default()).unwrap(), &job);
+        let result = run(&mut FastEngine::new(&s2_proto::validate(&job, &Limits::default()).unwrap()), &job);
         let bits = |r: &RunResult| r.voltages.iter().map(|t| t.bits()).collect::<Vec<_>>();
         let from_json: RunResult = codec::from_json(&codec::to_json(&result)).unwrap();
         prop_assert_eq!(&from_json.batches, &result.batches);

@@ -14,7 +14,7 @@ fn observable(result: &RunResult) -> impl PartialEq + std::fmt::Debug {
 }
 
 fn run_fast(job: &Job) -> RunResult {
-    run(&mut FastEngine::new(job, &Limits::default()).unwrap(), job)
+    run(&mut FastEngine::new(&s2_proto::validate(job, &Limits::default()).unwrap()), job)
 }
 
 proptest! {
@@ -22,10 +22,10 @@ proptest! {
 
     #[test]
     fn fast_engine_equals_reference(job in jobs(Shape::default())) {
-        let reference = run(&mut ReferenceEngine::new(&job, &Limits::default()).unwrap(), &job);
+        let reference = run(&mut ReferenceEngine::new(&s2_proto::validate(&job, &Limits::default()).unwrap()), &job);
         let fast = run_fast(&job);
         prop_assert_eq!(observable(&fast), observable(&reference));
-        let mut portable = FastEngine::new(&job, &Limits::default()).unwrap();
+        let mut portable = FastEngine::new(&s2_proto::validate(&job, &Limits::default()).unwrap());
         portable.use_baseline_simd();
         prop_assert_eq!(observable(&run(&mut portable, &job)), observable(&reference));
     }
@@ -35,7 +35,7 @@ proptest! {
     fn fast_engine_equals_reference_on_large_populations(
         job in jobs(Shape { max_populations: 3, max_size: 300, max_projections: 4, max_steps: 250 })
     ) {
-        let reference = run(&mut ReferenceEngine::new(&job, &Limits::default()).unwrap(), &job);
+        let reference = run(&mut ReferenceEngine::new(&s2_proto::validate(&job, &Limits::default()).unwrap()), &job);
         prop_assert_eq!(observable(&run_fast(&job)), observable(&reference));
     }
 
@@ -62,7 +62,7 @@ fn fast_engine_equals_reference_on_the_sequence_generator() {
         for pop in &mut job.network.populations[..4] {
             pop.record.voltages = s2_proto::VoltageRecord::All;
         }
-        let reference = run(&mut ReferenceEngine::new(&job, &Limits::default()).unwrap(), &job);
+        let reference = run(&mut ReferenceEngine::new(&s2_proto::validate(&job, &Limits::default()).unwrap()), &job);
         assert_eq!(observable(&run_fast(&job)), observable(&reference), "N={nodes}");
     }
 }
@@ -71,7 +71,7 @@ fn fast_engine_equals_reference_on_the_sequence_generator() {
 /// (arrival step, input) just before the arrival step runs.
 fn stepped(job: &Job, inputs: &[(u32, s2_proto::live::Applied)]) -> Vec<(Vec<u32>, Vec<u32>)> {
     use crate::Engine;
-    let mut engine = FastEngine::new(job, &Limits::default()).unwrap();
+    let mut engine = FastEngine::new(&s2_proto::validate(job, &Limits::default()).unwrap());
     let mut pending = inputs.iter().peekable();
     (0..job.run.steps)
         .map(|step| {
@@ -99,7 +99,7 @@ proptest! {
         let folded = s2_proto::live::fold(&job, &applied);
         prop_assert!(s2_proto::validate(&folded, &Limits::default()).is_ok());
         prop_assert_eq!(stepped(&job, &inputs), stepped(&folded, &[]));
-        let reference = run(&mut ReferenceEngine::new(&folded, &Limits::default()).unwrap(), &folded);
+        let reference = run(&mut ReferenceEngine::new(&s2_proto::validate(&folded, &Limits::default()).unwrap()), &folded);
         prop_assert_eq!(observable(&run_fast(&folded)), observable(&reference));
     }
 }
@@ -108,7 +108,7 @@ proptest! {
 fn a_late_input_is_refused_with_the_steps() {
     use crate::Engine;
     let job = crate::testgen::random_job(7, Shape::default());
-    let mut engine = FastEngine::new(&job, &Limits::default()).unwrap();
+    let mut engine = FastEngine::new(&s2_proto::validate(&job, &Limits::default()).unwrap());
     engine.step();
     engine.step();
     let late = s2_proto::live::Applied {

@@ -3,9 +3,9 @@
 //! warm, and per-population loops the compiler vectorises. The arithmetic is `s2_proto::model`'s.
 
 use crate::sources::SourcePopulation;
-use crate::{Engine, EngineError, Layout};
+use crate::{Engine, Layout};
 use s2_proto::model::{self, Membrane, DELAY_SLOTS};
-use s2_proto::{validate, Connector, Job, Limits, Model, Network, Receptor, SourceStimulus};
+use s2_proto::{Connector, Model, Network, Receptor, SourceStimulus, ValidJob};
 use std::sync::Arc;
 
 /// Connectivity and parameters of a network: immutable, shared by every copy in a batch.
@@ -289,9 +289,9 @@ pub struct FastEngine {
 }
 
 impl FastEngine {
-    pub fn new(job: &Job, limits: &Limits) -> Result<Self, EngineError> {
-        validate(job, limits)?;
-        Ok(Self::with_topology(Arc::new(Topology::compile(&job.network)), &job.stimulus))
+    /// A fresh simulation of `job`.
+    pub fn new(job: &ValidJob) -> Self {
+        Self::with_topology(Arc::new(Topology::compile(&job.network)), &job.stimulus)
     }
 
     /// A fresh simulation of an already compiled (and validated) network with its own stimulus.

@@ -26,7 +26,7 @@ pub use record::{run, run_with, Observer};
 pub use reference::ReferenceEngine;
 pub use sources::SourceGenerator;
 
-use s2_proto::{Job, Network};
+use s2_proto::Network;
 
 /// Where each population's neurons sit in the engine-wide numbering ("global ids").
 #[derive(Debug, Clone, PartialEq)]
@@ -83,10 +83,10 @@ pub enum EngineKind {
     Fast,
 }
 
-/// Build the engine of `kind` for `job` (validated against `limits`).
-pub fn build(kind: EngineKind, job: &Job, limits: &s2_proto::Limits) -> Result<Box<dyn Engine>, EngineError> {
-    Ok(match kind {
-        EngineKind::Reference => Box::new(ReferenceEngine::new(job, limits)?),
-        EngineKind::Fast => Box::new(FastEngine::new(job, limits)?),
-    })
+/// Build the engine of `kind` for `job`.
+pub fn build(kind: EngineKind, job: &s2_proto::ValidJob) -> Box<dyn Engine> {
+    match kind {
+        EngineKind::Reference => Box::new(ReferenceEngine::new(job)),
+        EngineKind::Fast => Box::new(FastEngine::new(job)),
+    }
 }

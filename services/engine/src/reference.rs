@@ -4,9 +4,9 @@
 //! generator rule is evaluated literally. It is the oracle the other engines are tested against,
 //! so clarity beats speed everywhere here.
 
-use crate::{Engine, EngineError, Layout};
+use crate::{Engine, Layout};
 use s2_proto::model::{self, Membrane, DELAY_SLOTS};
-use s2_proto::{validate, Connector, Generator, Job, Limits, Model, Receptor, SourceStimulus};
+use s2_proto::{Connector, Generator, Model, Receptor, SourceStimulus, ValidJob};
 
 struct Neuron {
     model: Model,
@@ -38,12 +38,8 @@ pub struct ReferenceEngine {
 }
 
 impl ReferenceEngine {
-    pub fn new(job: &Job, limits: &Limits) -> Result<Self, EngineError> {
-        validate(job, limits)?;
-        Ok(Self::from_valid(job))
-    }
-
-    fn from_valid(job: &Job) -> Self {
+    /// A fresh simulation of `job`.
+    pub fn new(job: &ValidJob) -> Self {
         let network = &job.network;
         let layout = Layout::of(network);
         let mut neurons = Vec::new();

@@ -12,7 +12,7 @@ use s2_board::transceiver::Transceiver;
 use s2_engine::seqgen::{LiveControl, PolarDecoder};
 use s2_proto::live::{Applied, Live};
 use s2_proto::service::{JobState, Target};
-use s2_proto::{Job, RunResult, SpikeBatch};
+use s2_proto::{RunResult, SpikeBatch, ValidJob};
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
@@ -38,14 +38,11 @@ impl BoardRunner {
     /// Map and load `job`; the guard marks the board idle again when dropped.
     fn prepare(
         &self,
-        job: &Job,
+        job: &ValidJob,
         progress: &mut dyn Progress,
     ) -> Result<(Transceiver, Mapping, Occupied<'_>), RunFailure> {
         progress.phase(JobState::Mapping);
-        let mapping = map(job, &self.options).map_err(|e| match e {
-            s2_board::mapper::MapError::Invalid(errors) => RunFailure::InvalidJob(errors.to_string()),
-            other => RunFailure::DoesNotFit(other.to_string()),
-        })?;
+        let mapping = map(job, &self.options).map_err(|e| RunFailure::DoesNotFit(e.to_string()))?;
         self.pes_in_use.store(mapping.images.len(), Ordering::SeqCst);
         let occupied = Occupied(&self.pes_in_use);
         let mut board = Transceiver::open(self.addr).map_err(fault)?;
@@ -85,7 +82,7 @@ impl Runner for BoardRunner {
         })
     }
 
-    fn run(&self, job: &Job, progress: &mut dyn Progress) -> Result<RunResult, RunFailure> {
+    fn run(&self, job: &ValidJob, progress: &mut dyn Progress) -> Result<RunResult, RunFailure> {
         let (mut board, mapping, _occupied) = self.prepare(job, progress)?;
         progress.phase(JobState::Running);
         match execute(&mut board, &mapping, self.tick_period, &|| progress.cancelled()) {
@@ -103,7 +100,7 @@ impl Runner for BoardRunner {
 
     fn run_live(
         &self,
-        job: &Job,
+        job: &ValidJob,
         live: &Live,
         link: &LiveLink,
         cap: Option<Duration>,

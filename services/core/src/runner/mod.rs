@@ -12,7 +12,7 @@ use crate::progress::Progress;
 use s2_engine::seqgen::LiveControl;
 use s2_proto::live::Live;
 use s2_proto::service::{Reason, Target};
-use s2_proto::{Job, RunResult};
+use s2_proto::{Job, RunResult, ValidJob};
 use std::time::Duration;
 
 /// Stop asking after this many attempts at a retryable failure.
@@ -77,7 +77,7 @@ pub trait Runner: Send + Sync {
     /// The target this runner is.
     fn target(&self) -> Target;
     /// Run a batch job.
-    fn run(&self, job: &Job, progress: &mut dyn Progress) -> Result<RunResult, RunFailure>;
+    fn run(&self, job: &ValidJob, progress: &mut dyn Progress) -> Result<RunResult, RunFailure>;
     /// Whether [`Runner::run_live`] runs live jobs.
     fn runs_live(&self) -> bool {
         false
@@ -86,7 +86,7 @@ pub trait Runner: Send + Sync {
     /// Run a live job: inputs through `link`, stopped by its lease or the admin's `cap`.
     fn run_live(
         &self,
-        _job: &Job,
+        _job: &ValidJob,
         _live: &Live,
         _link: &LiveLink,
         _cap: Option<Duration>,

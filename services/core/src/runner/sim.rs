@@ -6,7 +6,7 @@ use crate::progress::Progress;
 use s2_engine::{FastEngine, Observer};
 use s2_proto::live::Live;
 use s2_proto::service::{JobState, Target};
-use s2_proto::{Job, Limits, RunResult, SpikeBatch};
+use s2_proto::{RunResult, SpikeBatch, ValidJob};
 use std::time::Duration;
 
 /// The bit-exact CPU twin.
@@ -24,17 +24,13 @@ impl Observer for Forward<'_> {
     }
 }
 
-fn engine(job: &Job) -> Result<FastEngine, RunFailure> {
-    FastEngine::new(job, &Limits::default()).map_err(|e| RunFailure::InvalidJob(e.to_string()))
-}
-
 impl Runner for SimRunner {
     fn target(&self) -> Target {
         Target::Sim
     }
 
-    fn run(&self, job: &Job, progress: &mut dyn Progress) -> Result<RunResult, RunFailure> {
-        let mut engine = engine(job)?;
+    fn run(&self, job: &ValidJob, progress: &mut dyn Progress) -> Result<RunResult, RunFailure> {
+        let mut engine = FastEngine::new(job);
         progress.phase(JobState::Running);
         let result = s2_engine::run_with(&mut engine, job, job.run.steps, &mut Forward(progress));
         if progress.cancelled() {
@@ -49,13 +45,13 @@ impl Runner for SimRunner {
 
     fn run_live(
         &self,
-        job: &Job,
+        job: &ValidJob,
         live: &Live,
         link: &LiveLink,
         cap: Option<Duration>,
         progress: &mut dyn Progress,
     ) -> Result<LiveOutcome, RunFailure> {
-        let mut engine = engine(job)?;
+        let mut engine = FastEngine::new(job);
         let control = live_control(live, job)?;
         progress.phase(JobState::Running);
         let mut run = LiveRun::new(job, live, link, progress, control, cap);

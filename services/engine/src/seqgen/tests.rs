@@ -28,7 +28,7 @@ fn params(nodes: u32, t_isi: u32, steps: u32) -> SeqGenParams {
 
 fn simulate(params: &SeqGenParams) -> RunResult {
     let job = design(params).expect("valid parameters").job;
-    run(&mut FastEngine::new(&job, &Limits::default()).unwrap(), &job)
+    run(&mut FastEngine::new(&s2_proto::validate(&job, &Limits::default()).unwrap()), &job)
 }
 
 fn wta_spikes(result: &RunResult) -> Vec<(u32, u32)> {
@@ -280,7 +280,12 @@ fn live_run(params: &SeqGenParams, at: u32, control: s2_proto::live::SeqGenContr
     let mut live = LiveControl::new(&params.design, &job).unwrap();
     let inputs = live.translate(at, &control).into_iter().map(|input| s2_proto::live::Applied { step: at, input });
     let mut timed = Timed(inputs.collect());
-    crate::run_with(&mut FastEngine::new(&job, &Limits::default()).unwrap(), &job, job.run.steps, &mut timed)
+    crate::run_with(
+        &mut FastEngine::new(&s2_proto::validate(&job, &Limits::default()).unwrap()),
+        &job,
+        job.run.steps,
+        &mut timed,
+    )
 }
 
 #[test]
