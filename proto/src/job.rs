@@ -2,7 +2,7 @@
 //!
 //! The same types serialise to JSON (files, HTTP) and postcard (zenoh, the board path). Every
 //! optional field has a default, so hand-written JSON stays short. Weights and delays are read as
-//! wide integers so that an out-of-range value is reported by [`crate::validate`] with its path
+//! wide integers so that an out-of-range value is reported by [`crate::validate()`] with its path
 //! instead of failing inside the parser.
 
 use crate::per_neuron::PerNeuron;

@@ -1,4 +1,4 @@
-//! The zenoh API client (key expressions in `services/gateway/ZENOH_API.md`).
+//! The zenoh API client (key expressions in `services/core/ZENOH_API.md`).
 
 use crate::{ClientError, JobService};
 use s2_proto::live::{LiveInput, LiveMessage, PolarState};

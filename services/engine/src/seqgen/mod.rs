@@ -3,7 +3,7 @@
 //!
 //! [`design`] derives every weight and decay from a few free parameters by the paper's tuning
 //! rules ([`Tuning`]); [`Control`] turns kick, direction, speed and radius into a procedural
-//! stimulus. The output is an ordinary [`Job`] with structured connectors, so it scales to large N.
+//! stimulus. The output is an ordinary [`Job`](s2_proto::Job) with structured connectors, so it scales to large N.
 //!
 //! Choices the paper leaves open (it omits its connectivity figure), each made so that the
 //! behaviours its figures show hold, and each checked by the tests of this module:
