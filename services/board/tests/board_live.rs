@@ -10,8 +10,13 @@ use s2_board::transceiver::{BoardError, Transceiver};
 use s2_engine::seqgen::{design, names, SeqGenParams};
 use s2_engine::{run, FastEngine};
 use s2_proto::live::{fold, Applied, EngineInput};
-use s2_proto::{Job, Limits, RunResult, SpikeEvent};
+use s2_proto::{Job, Limits, RunResult, SpikeEvent, ValidJob};
 use std::time::{Duration, Instant};
+
+/// `job`, which the test made valid.
+fn valid(job: &Job) -> ValidJob {
+    s2_proto::validate(job, &Limits::default()).unwrap()
+}
 
 /// The routing keys of the PEs of population `name`, with their first neuron.
 fn slices(job: &Job, mapping: &Mapping, name: &str) -> Vec<(u32, u32, u32)> {
@@ -37,7 +42,7 @@ fn live_injections_and_silenced_sources_on_the_board_match_the_cpu_twins_fold() 
     for p in job.network.populations.iter_mut().filter(|p| p.model != s2_proto::Model::SpikeSource) {
         p.record.voltages = s2_proto::VoltageRecord::All;
     }
-    let mapping = map(&s2_proto::validate(&job, &Limits::default()).unwrap(), &MapOptions::default()).unwrap();
+    let mapping = map(&valid(&job), &MapOptions::default()).unwrap();
     let emulator = spawn("127.0.0.1:0".parse().unwrap(), Faults::default()).unwrap();
     let mut board = Transceiver::open(emulator.addr()).unwrap();
     load(&mut board, &mapping).unwrap();
@@ -120,10 +125,10 @@ fn live_injections_and_silenced_sources_on_the_board_match_the_cpu_twins_fold() 
     assert!(sent_live, "the run streamed its ticks");
     let result = read(&mut board, &job, &mapping, &mut |_| {}).unwrap();
     let folded = fold(&job, &applied);
-    let twin = run(&mut FastEngine::new(&s2_proto::validate(&folded, &Limits::default()).unwrap()), &folded);
+    let twin = run(&mut FastEngine::new(&valid(&folded)), &folded);
     assert_eq!(observable(&result), observable(&twin));
     // The live inputs changed the run: it differs from the job's own.
-    let unsteered = run(&mut FastEngine::new(&s2_proto::validate(&job, &Limits::default()).unwrap()), &job);
+    let unsteered = run(&mut FastEngine::new(&valid(&job)), &job);
     assert_ne!(result.batches, unsteered.batches);
     // What streamed live is what DRAM recorded.
     streamed.sort_by_key(|s| (s.step, s.population, s.neuron));
@@ -159,7 +164,7 @@ fn a_stalled_host_reads_every_tick_of_the_live_output_late() {
     // even where the system grants it only twice its default.
     const TICKS: u32 = 300;
     let job = design(&SeqGenParams::sized(16, TICKS)).unwrap().job;
-    let mapping = map(&s2_proto::validate(&job, &Limits::default()).unwrap(), &MapOptions::default()).unwrap();
+    let mapping = map(&valid(&job), &MapOptions::default()).unwrap();
     let emulator = spawn("127.0.0.1:0".parse().unwrap(), Faults::default()).unwrap();
     let mut board = Transceiver::open(emulator.addr()).unwrap();
     load(&mut board, &mapping).unwrap();

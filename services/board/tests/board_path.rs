@@ -32,7 +32,7 @@ fn on_board(board: &EmulatorHandle, job: &Job, stimulus: StimulusMode) -> Result
 }
 
 fn on_cpu(job: &Job) -> RunResult {
-    run(&mut FastEngine::new(&s2_proto::validate(job, &Limits::default()).unwrap()), job)
+    run(&mut FastEngine::new(&valid(job)), job)
 }
 
 proptest! {

@@ -51,16 +51,16 @@ impl Events {
         passed
     }
 
+    /// Whether anyone would hear of job `id`'s events: the publisher, or a follower.
+    pub fn heard(&self, id: &str) -> bool {
+        self.publisher.get().is_some() || self.channels.lock().unwrap().contains_key(id)
+    }
+
     /// Follow job `id` from now on.
     pub fn subscribe(self: &Arc<Self>, id: &str) -> Subscription {
         let mut channels = self.channels.lock().unwrap();
         let channel = channels.entry(id.to_string()).or_insert_with(|| broadcast::channel(CHANNEL_DEPTH).0);
         Subscription { receiver: channel.subscribe(), events: self.clone(), id: id.to_string() }
-    }
-
-    /// Jobs someone follows now.
-    pub fn followed(&self) -> usize {
-        self.channels.lock().unwrap().len()
     }
 }
 
@@ -93,7 +93,9 @@ mod tests {
     #[test]
     fn followers_get_their_job_only_and_the_channel_goes_with_the_last() {
         let events = Arc::new(Events::default());
+        assert!(!events.heard("a"));
         let mut a = events.subscribe("a");
+        assert!(events.heard("a") && !events.heard("c"));
         let b = events.subscribe("b");
         let mut a2 = events.subscribe("a");
         assert!(events.publish("a", batch(0)));
@@ -102,19 +104,21 @@ mod tests {
             assert!(matches!(follower.receiver.try_recv(), Ok(JobEvent::Batch(b)) if b.seq == 0));
             assert!(follower.receiver.try_recv().is_err());
         }
-        assert_eq!(events.followed(), 2);
+        assert_eq!(events.channels.lock().unwrap().len(), 2);
         drop(b);
         drop(a);
-        assert_eq!(events.followed(), 1);
+        assert_eq!(events.channels.lock().unwrap().len(), 1);
         drop(a2);
-        assert_eq!(events.followed(), 0);
+        assert_eq!(events.channels.lock().unwrap().len(), 0);
     }
 
     #[test]
     fn the_publisher_sees_every_job_and_says_when_it_drops() {
         let events = Events::default();
+        assert!(!events.heard("a"));
         events.set_publisher(Box::new(|id, _| id != "full"));
         assert!(events.publish("a", batch(0)));
         assert!(!events.publish("full", batch(0)));
+        assert!(events.heard("a"));
     }
 }

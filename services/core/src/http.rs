@@ -133,24 +133,18 @@ impl IntoResponse for ServiceError {
         if let ServiceError::Store(error) = &self {
             tracing::error!(%error, "answering a request");
         }
-        self.api().into_response_with_status()
+        refusal(self.api())
     }
 }
 
-/// An [`ApiError`] answered with the HTTP status of its code.
-trait WithStatus {
-    fn into_response_with_status(self) -> Response;
-}
-
-impl WithStatus for ApiError {
-    fn into_response_with_status(self) -> Response {
-        let status = StatusCode::from_u16(self.code.http_status()).unwrap_or(StatusCode::INTERNAL_SERVER_ERROR);
-        (status, Json(self)).into_response()
-    }
+/// `error` answered with the HTTP status of its code.
+fn refusal(error: ApiError) -> Response {
+    let status = StatusCode::from_u16(error.code.http_status()).unwrap_or(StatusCode::INTERNAL_SERVER_ERROR);
+    (status, Json(error)).into_response()
 }
 
 fn error(code: ErrorCode, message: impl Into<String>, field: Option<String>) -> Response {
-    ApiError { code, message: message.into(), field }.into_response_with_status()
+    refusal(ApiError { code, message: message.into(), field })
 }
 
 fn internal(e: impl std::fmt::Display) -> Response {

@@ -5,6 +5,7 @@
 
 use crate::progress::Progress;
 use s2_board::host::LiveWaker;
+use s2_board::live::TimedInput;
 use s2_engine::seqgen::{LiveControl, PolarDecoder};
 use s2_engine::{Engine, Observer};
 use s2_proto::live::{check, Applied, EngineInput, Live, LiveCounters, LiveInput, LiveMessage};
@@ -140,42 +141,81 @@ impl LiveLink {
     }
 }
 
-/// Drives a live run: an [`Observer`] of `s2_engine::run_with`.
-pub struct LiveRun<'a> {
-    job: &'a Job,
-    link: &'a LiveLink,
-    progress: &'a mut dyn Progress,
+/// What both runners' live loops keep for the owner: the link, the sequence generator's control
+/// and decoder, the progress, and when and why the run must stop.
+pub struct LiveSession<'a> {
+    /// The job's link to its owner.
+    pub link: &'a LiveLink,
+    /// Where batches and polar states go.
+    pub progress: &'a mut dyn Progress,
     control: Option<LiveControl>,
     decoder: Option<PolarDecoder>,
-    tick: Option<Duration>,
     started: Instant,
     cap: Option<Duration>,
+    /// Why the run stopped early, once it has.
     pub stop: Option<Stop>,
 }
 
-impl<'a> LiveRun<'a> {
+impl<'a> LiveSession<'a> {
     /// `control`: the sequence generator's, when the job states its design; `cap`: the admin's
-    /// limit on a live job's wall time.
+    /// limit on a live job's wall time, counted from now.
     pub fn new(
-        job: &'a Job,
-        live: &Live,
+        job: &Job,
         link: &'a LiveLink,
         progress: &'a mut dyn Progress,
         control: Option<LiveControl>,
         cap: Option<Duration>,
-    ) -> LiveRun<'a> {
+    ) -> LiveSession<'a> {
         let decoder = control.as_ref().map(|c| c.decoder(job));
-        LiveRun {
-            job,
-            link,
-            progress,
-            control,
-            decoder,
-            tick: live.tick_us.map(|us| Duration::from_micros(us as u64)),
-            started: Instant::now(),
-            cap,
-            stop: None,
+        LiveSession { link, progress, control, decoder, started: Instant::now(), cap, stop: None }
+    }
+
+    /// The owner's inputs since the last call as engine inputs, each for its step or, without
+    /// one, for `default_step`; control of a job that states no design is counted dropped.
+    pub fn inputs(&mut self, default_step: u32) -> Vec<TimedInput> {
+        let mut inputs = Vec::new();
+        for message in self.link.take() {
+            let asap = message.step.is_none();
+            let step = message.step.unwrap_or(default_step);
+            match engine_inputs(self.control.as_mut(), step, message.input) {
+                Some(engine) => {
+                    inputs.extend(engine.into_iter().map(|input| TimedInput { applied: Applied { step, input }, asap }))
+                }
+                None => self.link.count(|c| c.inputs_dropped += 1),
+            }
         }
+        inputs
+    }
+
+    /// A batch is complete: to the progress, with the polar state it completes.
+    pub fn output(&mut self, batch: &SpikeBatch) {
+        self.progress.batch(batch);
+        if let Some(state) = self.decoder.as_mut().and_then(|d| d.observe(batch)) {
+            self.progress.polar(&state);
+        }
+        self.link.count(|c| c.step = batch.step_end);
+    }
+
+    /// Whether the run must stop now (cancelled, lease gone, time cap), noting why.
+    pub fn should_stop(&mut self) -> bool {
+        self.stop = stop_reason(self.progress, self.link, self.started, self.cap);
+        self.stop.is_some()
+    }
+}
+
+/// Drives a live run on the CPU twin: an [`Observer`] of `s2_engine::run_with`.
+pub struct LiveRun<'a> {
+    job: &'a Job,
+    /// The owner's side of the run.
+    pub session: LiveSession<'a>,
+    tick: Option<Duration>,
+    started: Instant,
+}
+
+impl<'a> LiveRun<'a> {
+    /// A run of `job` paced at `live`'s tick.
+    pub fn new(job: &'a Job, live: &Live, session: LiveSession<'a>) -> LiveRun<'a> {
+        LiveRun { job, session, tick: live.tick_us.map(|us| Duration::from_micros(us as u64)), started: Instant::now() }
     }
 
     /// Wait for this step's tick; count it late when it starts more than a tick after its time.
@@ -186,7 +226,7 @@ impl<'a> LiveRun<'a> {
         if now < due {
             std::thread::sleep(due - now);
         } else if now - due > tick {
-            self.link.count(|c| c.late_ticks += 1);
+            self.session.link.count(|c| c.late_ticks += 1);
         }
     }
 }
@@ -194,49 +234,33 @@ impl<'a> LiveRun<'a> {
 impl Observer for LiveRun<'_> {
     fn before_step(&mut self, step: u32, engine: &mut dyn Engine) {
         self.pace(step);
-        for message in self.link.take() {
-            let at = message.step.unwrap_or(step);
-            let Some(inputs) = engine_inputs(self.control.as_mut(), at, message.input) else {
-                self.link.count(|c| c.inputs_dropped += 1);
-                continue;
-            };
-            for input in inputs {
-                let applied = Applied { step: at, input };
-                let outcome = check(&self.job.network, &applied, &Limits::default())
-                    .map_err(|e| e.to_string())
-                    .and_then(|()| engine.apply(&applied).map_err(|e| e.to_string()));
-                match outcome {
-                    Ok(()) => self.link.count(|c| c.inputs_applied += 1),
-                    Err(error) => {
-                        tracing::debug!(%error, "live input dropped");
-                        self.link.count(|c| c.inputs_dropped += 1);
-                    }
+        let link = self.session.link;
+        for TimedInput { applied, .. } in self.session.inputs(step) {
+            let outcome = check(&self.job.network, &applied, &Limits::default())
+                .map_err(|e| e.to_string())
+                .and_then(|()| engine.apply(&applied).map_err(|e| e.to_string()));
+            match outcome {
+                Ok(()) => link.count(|c| c.inputs_applied += 1),
+                Err(error) => {
+                    tracing::debug!(%error, "live input dropped");
+                    link.count(|c| c.inputs_dropped += 1);
                 }
             }
         }
     }
 
     fn on_batch(&mut self, batch: &SpikeBatch) {
-        self.progress.batch(batch);
-        if let Some(state) = self.decoder.as_mut().and_then(|d| d.observe(batch)) {
-            self.progress.polar(&state);
-        }
-        self.link.count(|c| c.step = batch.step_end);
+        self.session.output(batch);
     }
 
     fn keep_going(&mut self) -> bool {
-        self.stop = stop_reason(self.progress, self.link, self.started, self.cap);
-        self.stop.is_none()
+        !self.session.should_stop()
     }
 }
 
 /// The engine inputs of a message's input for `step` (sequence-generator control through
 /// `control`'s tuning curves); `None` for control of a job that states no design.
-pub(crate) fn engine_inputs(
-    control: Option<&mut LiveControl>,
-    step: u32,
-    input: LiveInput,
-) -> Option<Vec<EngineInput>> {
+fn engine_inputs(control: Option<&mut LiveControl>, step: u32, input: LiveInput) -> Option<Vec<EngineInput>> {
     match input {
         LiveInput::SeqGen(seqgen) => control.map(|c| c.translate(step, &seqgen)),
         raw => Some(raw.into_engine_input().into_iter().collect()),
@@ -244,7 +268,7 @@ pub(crate) fn engine_inputs(
 }
 
 /// Whether a live run started at `started` must stop now, and why.
-pub fn stop_reason(progress: &dyn Progress, link: &LiveLink, started: Instant, cap: Option<Duration>) -> Option<Stop> {
+fn stop_reason(progress: &dyn Progress, link: &LiveLink, started: Instant, cap: Option<Duration>) -> Option<Stop> {
     if progress.cancelled() {
         Some(Stop::Cancelled)
     } else if let Some(silent) = link.silent_for() {

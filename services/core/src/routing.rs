@@ -141,20 +141,18 @@ impl Routing {
     }
 
     /// A board run ended (with `fault`'s message if it faulted): count faults in a row and
-    /// quarantine the board at the limit. True if this fault quarantined it.
-    pub fn board_outcome(&self, fault: Option<&str>) -> bool {
+    /// quarantine the board at the limit.
+    pub fn board_outcome(&self, fault: Option<&str>) {
         let mut health = self.health.lock().unwrap();
         let Some(message) = fault else {
             health.consecutive_faults = 0;
-            return false;
+            return;
         };
         health.consecutive_faults += 1;
         if health.consecutive_faults >= self.quarantine_after && health.quarantine_reason.is_none() {
             tracing::error!(faults = health.consecutive_faults, %message, "board quarantined");
             health.quarantine_reason =
                 Some(format!("{} board faults in a row; the last: {message}", health.consecutive_faults));
-            return true;
         }
-        false
     }
 }

@@ -238,6 +238,10 @@ impl Service {
 
     /// A job's state changed: tell its followers and the publisher its status.
     pub(crate) fn job_changed(&self, id: &str) {
+        // A status costs store reads (and, while queued, the scheduler's order): only for listeners.
+        if !self.events.heard(id) {
+            return;
+        }
         match self.status_of(id) {
             Ok(Some(status)) => {
                 self.events.publish(id, JobEvent::Status(Arc::new(status)));

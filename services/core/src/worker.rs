@@ -71,15 +71,15 @@ impl Service {
     }
 
     fn execute(&self, runner: &dyn Runner, claimed: Claimed) {
-        let id = claimed.id.clone();
+        let Claimed { id, job, attempts, live, owner, .. } = claimed;
         let flag = Arc::new(AtomicBool::new(false));
         self.cancels.lock().unwrap().insert(id.clone(), flag.clone());
         let _ = self.store.set_runs_on(&id, runner.target());
-        let span = tracing::info_span!("job", id = %id, target = runner.target().name(), attempt = claimed.attempts);
+        let span = tracing::info_span!("job", id = %id, target = runner.target().name(), attempt = attempts);
         let _entered = span.enter();
         tracing::info!("started");
-        let link = claimed.live.as_ref().map(|live| {
-            let link = self.live_link(&id, &claimed.owner, live);
+        let link = live.as_ref().map(|live| {
+            let link = self.live_link(&id, &owner, live);
             // The lease is counted from the start.
             link.token(self.lease_held(&id));
             link
@@ -94,9 +94,9 @@ impl Service {
             writer: None,
         };
         // Validated at submission; checked again as it comes back from the disk.
-        let job = s2_proto::validate(&claimed.job, &Limits::default())
+        let job = s2_proto::validate_owned(job, &Limits::default())
             .map_err(|errors| RunFailure::InvalidJob(format!("the stored job is invalid:\n{errors}")));
-        let (outcome, ended) = match (&claimed.live, &link, job) {
+        let (outcome, ended) = match (&live, &link, job) {
             (_, _, Err(failure)) => (Err(failure), None),
             (Some(live), Some(link), Ok(_)) if !link.await_owner() => {
                 let message = format!("its owner was not there within the lease ({} ms) to start it", live.lease_ms);
@@ -129,20 +129,20 @@ impl Service {
             }
             self.routing.board_outcome(fault);
         }
-        if let Err(error) = self.record(&claimed, outcome, ended) {
+        if let Err(error) = self.record(&id, attempts, outcome, ended) {
             tracing::error!(%error, "recording the outcome");
         }
         self.job_changed(&id);
     }
 
-    /// Store how a run ended.
+    /// Store how job `id`'s attempt `attempts` ended.
     fn record(
         &self,
-        claimed: &Claimed,
+        id: &str,
+        attempts: u32,
         outcome: Result<RunResult, RunFailure>,
         ended: Option<EarlyEnd>,
     ) -> Result<(), StoreError> {
-        let id = &claimed.id;
         match outcome {
             Ok(result) => {
                 let hash = self.store.complete(id, &result)?;
@@ -156,13 +156,13 @@ impl Service {
                 let (reason, message) = (failure.reason(), failure.to_string());
                 if failure.cancels() {
                     self.store.transition(id, JobState::Cancelled, Some(reason), Some(&message))
-                } else if failure.retryable() && claimed.attempts < MAX_ATTEMPTS {
+                } else if failure.retryable() && attempts < MAX_ATTEMPTS {
                     tracing::warn!(%reason, %message, "attempt failed; requeued");
                     self.wake_workers();
                     self.store.transition(id, JobState::Queued, Some(reason), Some(&message))
                 } else {
                     tracing::warn!(%reason, %message, "failed");
-                    let message = format!("{message} (after {} attempt(s))", claimed.attempts);
+                    let message = format!("{message} (after {attempts} attempt(s))");
                     self.store.transition(id, JobState::Failed, Some(reason), Some(&message))
                 }
             }

@@ -4,7 +4,12 @@
 use crate::testgen::{jobs, random_stimulus, Shape};
 use crate::{run, BatchEngine, FastEngine, ReferenceEngine};
 use proptest::prelude::*;
-use s2_proto::{Job, Limits, RunResult};
+use s2_proto::{Job, Limits, RunResult, ValidJob};
+
+/// `job`, which the test made valid.
+fn valid(job: &Job) -> ValidJob {
+    s2_proto::validate(job, &Limits::default()).unwrap()
+}
 
 /// Everything but the timings, with voltages as bit patterns.
 fn observable(result: &RunResult) -> impl PartialEq + std::fmt::Debug {
@@ -14,7 +19,7 @@ fn observable(result: &RunResult) -> impl PartialEq + std::fmt::Debug {
 }
 
 fn run_fast(job: &Job) -> RunResult {
-    run(&mut FastEngine::new(&s2_proto::validate(job, &Limits::default()).unwrap()), job)
+    run(&mut FastEngine::new(&valid(job)), job)
 }
 
 proptest! {
@@ -22,10 +27,10 @@ proptest! {
 
     #[test]
     fn fast_engine_equals_reference(job in jobs(Shape::default())) {
-        let reference = run(&mut ReferenceEngine::new(&s2_proto::validate(&job, &Limits::default()).unwrap()), &job);
+        let reference = run(&mut ReferenceEngine::new(&valid(&job)), &job);
         let fast = run_fast(&job);
         prop_assert_eq!(observable(&fast), observable(&reference));
-        let mut portable = FastEngine::new(&s2_proto::validate(&job, &Limits::default()).unwrap());
+        let mut portable = FastEngine::new(&valid(&job));
         portable.use_baseline_simd();
         prop_assert_eq!(observable(&run(&mut portable, &job)), observable(&reference));
     }
@@ -35,7 +40,7 @@ proptest! {
     fn fast_engine_equals_reference_on_large_populations(
         job in jobs(Shape { max_populations: 3, max_size: 300, max_projections: 4, max_steps: 250 })
     ) {
-        let reference = run(&mut ReferenceEngine::new(&s2_proto::validate(&job, &Limits::default()).unwrap()), &job);
+        let reference = run(&mut ReferenceEngine::new(&valid(&job)), &job);
         prop_assert_eq!(observable(&run_fast(&job)), observable(&reference));
     }
 
@@ -62,7 +67,7 @@ fn fast_engine_equals_reference_on_the_sequence_generator() {
         for pop in &mut job.network.populations[..4] {
             pop.record.voltages = s2_proto::VoltageRecord::All;
         }
-        let reference = run(&mut ReferenceEngine::new(&s2_proto::validate(&job, &Limits::default()).unwrap()), &job);
+        let reference = run(&mut ReferenceEngine::new(&valid(&job)), &job);
         assert_eq!(observable(&run_fast(&job)), observable(&reference), "N={nodes}");
     }
 }
@@ -71,7 +76,7 @@ fn fast_engine_equals_reference_on_the_sequence_generator() {
 /// (arrival step, input) just before the arrival step runs.
 fn stepped(job: &Job, inputs: &[(u32, s2_proto::live::Applied)]) -> Vec<(Vec<u32>, Vec<u32>)> {
     use crate::Engine;
-    let mut engine = FastEngine::new(&s2_proto::validate(job, &Limits::default()).unwrap());
+    let mut engine = FastEngine::new(&valid(job));
     let mut pending = inputs.iter().peekable();
     (0..job.run.steps)
         .map(|step| {
@@ -99,7 +104,7 @@ proptest! {
         let folded = s2_proto::live::fold(&job, &applied);
         prop_assert!(s2_proto::validate(&folded, &Limits::default()).is_ok());
         prop_assert_eq!(stepped(&job, &inputs), stepped(&folded, &[]));
-        let reference = run(&mut ReferenceEngine::new(&s2_proto::validate(&folded, &Limits::default()).unwrap()), &folded);
+        let reference = run(&mut ReferenceEngine::new(&valid(&folded)), &folded);
         prop_assert_eq!(observable(&run_fast(&folded)), observable(&reference));
     }
 }
@@ -108,7 +113,7 @@ proptest! {
 fn a_late_input_is_refused_with_the_steps() {
     use crate::Engine;
     let job = crate::testgen::random_job(7, Shape::default());
-    let mut engine = FastEngine::new(&s2_proto::validate(&job, &Limits::default()).unwrap());
+    let mut engine = FastEngine::new(&valid(&job));
     engine.step();
     engine.step();
     let late = s2_proto::live::Applied {

@@ -3,19 +3,18 @@
 //! this file only adapts the job's [`LiveLink`] to it.
 
 use super::{ended_early, live_control, LiveOutcome, RunFailure, Runner};
-use crate::live::{engine_inputs, stop_reason, LiveLink, Stop};
+use crate::live::{LiveLink, LiveSession, Stop};
 use crate::progress::Progress;
 use s2_board::host::{execute, load, read, HostError};
 use s2_board::live::{run_live, LiveCount, LiveEnd, LiveSteering, TimedInput};
 use s2_board::mapper::{map, MapOptions, Mapping};
 use s2_board::transceiver::Transceiver;
-use s2_engine::seqgen::{LiveControl, PolarDecoder};
-use s2_proto::live::{Applied, Live};
+use s2_proto::live::Live;
 use s2_proto::service::{JobState, Target};
 use s2_proto::{RunResult, SpikeBatch, ValidJob};
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// The board behind a transceiver address.
 pub struct BoardRunner {
@@ -115,13 +114,12 @@ impl Runner for BoardRunner {
         let control = live_control(live, job)?;
         let (mut board, mapping, _occupied) = self.prepare(job, progress)?;
         progress.phase(JobState::Running);
-        let decoder = control.as_ref().map(|c| c.decoder(job));
-        let mut steering = Steering { link, control, decoder, progress, started: Instant::now(), cap, stopped: None };
-        let ended = run_live(&mut board, job, &mapping, tick, &mut steering, &mut |waker| link.set_waker(waker))
+        let mut session = LiveSession::new(job, link, progress, control, cap);
+        let ended = run_live(&mut board, job, &mapping, tick, &mut session, &mut |waker| link.set_waker(waker))
             .map_err(fault)?;
         let stopped = match ended {
             LiveEnd::Finished => None,
-            LiveEnd::Stopped => steering.stopped,
+            LiveEnd::Stopped => session.stop,
         };
         if stopped == Some(Stop::Cancelled) {
             return Err(RunFailure::Cancelled);
@@ -143,32 +141,10 @@ impl Runner for BoardRunner {
     }
 }
 
-/// A live job's link as the chip's host loop sees it: inputs translated to engine inputs,
-/// counts into the link's counters, batches (and decoded polar states) to the progress.
-struct Steering<'a> {
-    link: &'a LiveLink,
-    control: Option<LiveControl>,
-    decoder: Option<PolarDecoder>,
-    progress: &'a mut dyn Progress,
-    started: Instant,
-    cap: Option<Duration>,
-    stopped: Option<Stop>,
-}
-
-impl LiveSteering for Steering<'_> {
+/// A live job's session as the chip's host loop sees it.
+impl LiveSteering for LiveSession<'_> {
     fn inputs(&mut self, next_free: u32) -> Vec<TimedInput> {
-        let mut inputs = Vec::new();
-        for message in self.link.take() {
-            let asap = message.step.is_none();
-            let step = message.step.unwrap_or(next_free);
-            match engine_inputs(self.control.as_mut(), step, message.input) {
-                Some(engine) => {
-                    inputs.extend(engine.into_iter().map(|input| TimedInput { applied: Applied { step, input }, asap }))
-                }
-                None => self.link.count(|c| c.inputs_dropped += 1),
-            }
-        }
-        inputs
+        LiveSession::inputs(self, next_free)
     }
 
     fn count(&mut self, what: LiveCount) {
@@ -181,15 +157,10 @@ impl LiveSteering for Steering<'_> {
     }
 
     fn batch(&mut self, batch: &SpikeBatch) {
-        self.progress.batch(batch);
-        if let Some(state) = self.decoder.as_mut().and_then(|d| d.observe(batch)) {
-            self.progress.polar(&state);
-        }
-        self.link.count(|c| c.step = batch.step_end);
+        self.output(batch);
     }
 
     fn should_stop(&mut self) -> bool {
-        self.stopped = stop_reason(self.progress, self.link, self.started, self.cap);
-        self.stopped.is_some()
+        LiveSession::should_stop(self)
     }
 }

@@ -1,7 +1,7 @@
 //! The bit-exact CPU twin: the fast engine, batch and live.
 
 use super::{ended_early, live_control, LiveOutcome, RunFailure, Runner};
-use crate::live::{LiveLink, LiveRun, Stop};
+use crate::live::{LiveLink, LiveRun, LiveSession, Stop};
 use crate::progress::Progress;
 use s2_engine::{FastEngine, Observer};
 use s2_proto::live::Live;
@@ -54,9 +54,9 @@ impl Runner for SimRunner {
         let mut engine = FastEngine::new(job);
         let control = live_control(live, job)?;
         progress.phase(JobState::Running);
-        let mut run = LiveRun::new(job, live, link, progress, control, cap);
+        let mut run = LiveRun::new(job, live, LiveSession::new(job, link, progress, control, cap));
         let result = s2_engine::run_with(&mut engine, job, job.run.steps, &mut run);
-        match run.stop {
+        match run.session.stop {
             Some(Stop::Cancelled) => Err(RunFailure::Cancelled),
             stopped => Ok((result, ended_early(stopped))),
         }
