@@ -216,15 +216,16 @@ fn a_faulty_board_is_quarantined_any_jobs_run_on_the_cpu_twin_and_an_admin_relea
     assert_eq!(client.status(&waiting.id).unwrap().state, JobState::Queued);
 
     let metrics = ureq::get(&format!("{gateway}/metrics")).call().unwrap().into_string().unwrap();
-    for line in [
-        "s2_board_faults_total{service=\"s2-gateway\"} 2",
-        "s2_board_quarantined{service=\"s2-gateway\"} 1",
-        "s2_queued_jobs{service=\"s2-gateway\",owner=\"",
-        "s2_phase_seconds_count{service=\"s2-gateway\",phase=\"mapping\"} 2",
-        "s2_phase_seconds_bucket{service=\"s2-gateway\",phase=\"running\",le=\"+Inf\"} 1",
-        "s2_board_utilisation{service=\"s2-gateway\"} ",
+    let service = ("service", "s2-gateway");
+    for (name, labels, value) in [
+        ("s2_board_faults_total", &[service][..], "2"),
+        ("s2_board_quarantined", &[service], "1"),
+        ("s2_queued_jobs", &[service, ("owner", "*")], "*"),
+        ("s2_phase_seconds_count", &[service, ("phase", "mapping")], "2"),
+        ("s2_phase_seconds_bucket", &[service, ("phase", "running"), ("le", "+Inf")], "1"),
+        ("s2_board_utilisation", &[service], "*"),
     ] {
-        assert!(metrics.contains(line), "{line} missing from\n{metrics}");
+        assert!(has_series(&metrics, name, labels, value), "{name} {labels:?} {value} missing from\n{metrics}");
     }
 
     let out = run(Command::new(binary("s2"))
@@ -238,6 +239,26 @@ fn a_faulty_board_is_quarantined_any_jobs_run_on_the_cpu_twin_and_an_admin_relea
 }
 
 /// A zenoh router on a free loopback port, configured by `deploy/zenoh-router.json5`.
+/// Whether the exposition `text` has the series `name` with exactly `labels` (in any order: the
+/// format does not order them) and `value`; `*` stands for any label value or any value.
+fn has_series(text: &str, name: &str, labels: &[(&str, &str)], value: &str) -> bool {
+    text.lines().any(|line| {
+        let Some((series, found)) = line.rsplit_once(' ') else { return false };
+        let (found_name, found_labels) = series.split_once('{').unwrap_or((series, "}"));
+        let found_labels: Vec<(&str, &str)> = found_labels
+            .trim_end_matches('}')
+            .split("\",")
+            .filter(|pair| !pair.is_empty())
+            .filter_map(|pair| pair.split_once("=\""))
+            .map(|(key, val)| (key, val.trim_end_matches('"')))
+            .collect();
+        found_name == name
+            && (value == "*" || found == value)
+            && found_labels.len() == labels.len()
+            && labels.iter().all(|(key, val)| found_labels.iter().any(|(k, v)| k == key && (*val == "*" || v == val)))
+    })
+}
+
 fn start_router() -> (zenoh::Session, String) {
     use zenoh::Wait;
     let mut config = zenoh::Config::from_file(s2_e2e::root().join("deploy/zenoh-router.json5")).unwrap();

@@ -17,11 +17,15 @@ pub const FORMAT_VERSION: u32 = 1;
 pub struct Job {
     /// Must equal [`FORMAT_VERSION`].
     pub format: u32,
+    /// Free-form name, copied into the job's status and results; may be empty.
     #[serde(default)]
     pub name: String,
+    /// The populations and projections to simulate.
     pub network: Network,
+    /// Generators of the `spike_source` populations; a source with no entry stays silent.
     #[serde(default)]
     pub stimulus: Vec<SourceStimulus>,
+    /// Number of steps and the batching of results.
     pub run: RunSettings,
 }
 
@@ -29,20 +33,27 @@ pub struct Job {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields)]
 pub struct Network {
+    /// The populations in network order; spike events and results refer to them by this index.
     pub populations: Vec<Population>,
+    /// The synapses between populations, one connector each.
     #[serde(default)]
     pub projections: Vec<Projection>,
 }
 
+/// A group of neurons with one model; parameters are shared or given per neuron.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Population {
+    /// Unique, non-empty name that projections and stimuli refer to.
     pub name: String,
+    /// Number of neurons, at least 1; neurons are indexed `0..size`.
     pub size: u32,
+    /// The neuron model of every neuron of the population.
     pub model: Model,
     /// Neuron parameters; ignored for `spike_source`.
     #[serde(default)]
     pub params: Params,
+    /// What to record: spikes, and which membrane voltages.
     #[serde(default)]
     pub record: Record,
 }
@@ -72,6 +83,7 @@ impl Model {
         }
     }
 
+    /// The model's name as written in JSON, e.g. `lif_gain`.
     pub fn name(self) -> &'static str {
         match self {
             Model::Lif => "lif",
@@ -86,12 +98,16 @@ impl Model {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Receptor {
+    /// Excitatory channel: the trace `S_exc`, decaying with `alpha_exc`.
     Exc,
+    /// Inhibitory channel: the trace `S_inh`, decaying with `alpha_inh` and subtracted from the drive.
     Inh,
+    /// Gain channel: the trace `S_gain`, decaying with `alpha_gain` and multiplying `S_exc`.
     Gain,
 }
 
 impl Receptor {
+    /// Every channel, in index order.
     pub const ALL: [Receptor; 3] = [Receptor::Exc, Receptor::Inh, Receptor::Gain];
 
     /// Index of this channel in per-channel arrays.
@@ -99,6 +115,7 @@ impl Receptor {
         self as usize
     }
 
+    /// The channel's name as written in JSON: `exc`, `inh` or `gain`.
     pub fn name(self) -> &'static str {
         match self {
             Receptor::Exc => "exc",
@@ -163,7 +180,9 @@ impl Params {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Record {
+    /// Whether the population's spikes are recorded (default true).
     pub spikes: bool,
+    /// Which neurons' membrane voltages are recorded (default none; a `spike_source` has none).
     pub voltages: VoltageRecord,
 }
 
@@ -177,9 +196,12 @@ impl Default for Record {
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum VoltageRecord {
+    /// No voltages (the default).
     #[default]
     None,
+    /// Every neuron of the population, in index order.
     All,
+    /// The listed neuron indices, in this order.
     Neurons(Vec<u32>),
 }
 
@@ -198,9 +220,13 @@ impl VoltageRecord {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Projection {
+    /// Name of the population whose spikes the synapses carry.
     pub pre: String,
+    /// Name of the receiving population; it may not be a `spike_source`.
     pub post: String,
+    /// Channel of the post neurons that the synapses feed; the post model must have it.
     pub receptor: Receptor,
+    /// Which pre neurons reach which post neurons, with what weight and delay.
     pub connector: Connector,
 }
 
@@ -229,21 +255,29 @@ pub struct Weighted {
     pub delay: u32,
 }
 
+/// Every pre neuron to every post neuron, all synapses with one weight and delay.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct AllToAll {
+    /// Weight of every synapse, -128..=127 (signed 8-bit on the chip).
     pub weight: i64,
+    /// Arrives `delay + 1` steps after the spike; 0..=7.
     #[serde(default)]
     pub delay: u32,
+    /// Whether pre neuron i also reaches post neuron i (by index, even between two populations); default false.
     #[serde(default)]
     pub allow_self: bool,
 }
 
+/// Pre neuron i to post neuron `(i + offset) mod n`, all synapses with one weight and delay.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RingShift {
+    /// Index shift from pre to post neuron; negative offsets wrap (mathematical modulo).
     pub offset: i64,
+    /// Weight of every synapse, -128..=127 (signed 8-bit on the chip).
     pub weight: i64,
+    /// Arrives `delay + 1` steps after the spike; 0..=7.
     #[serde(default)]
     pub delay: u32,
 }
@@ -252,9 +286,13 @@ pub struct RingShift {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Synapse {
+    /// Index of the neuron in the projection's pre population.
     pub pre: u32,
+    /// Index of the neuron in the projection's post population.
     pub post: u32,
+    /// Weight, -128..=127; duplicate synapses are separate and add up.
     pub weight: i64,
+    /// Arrives `delay + 1` steps after the spike; 0..=7.
     #[serde(default)]
     pub delay: u32,
 }
@@ -263,7 +301,9 @@ pub struct Synapse {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SourceStimulus {
+    /// Name of the `spike_source` population that the generators drive.
     pub population: String,
+    /// The generators; several firing at one step still make one spike.
     pub generators: Vec<Generator>,
 }
 
@@ -281,10 +321,13 @@ pub enum Generator {
     Poisson(Poisson),
 }
 
+/// The listed spike steps of one source neuron.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct NeuronTimes {
+    /// Index of the neuron in the source population.
     pub neuron: u32,
+    /// Steps at which it fires; duplicates make one spike, and steps at or past the end of the run never happen.
     pub steps: Vec<u32>,
 }
 
@@ -293,9 +336,12 @@ pub struct NeuronTimes {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Periodic {
+    /// Inter-spike interval in steps, per neuron; 0 silences the neuron.
     pub isi: PerNeuron<u32>,
+    /// Steps from `start` to each neuron's first spike (default 0).
     #[serde(default = "zero_phase")]
     pub phase: PerNeuron<u32>,
+    /// First step of the range (default 0).
     #[serde(default)]
     pub start: u32,
     /// Exclusive end; absent means the end of the run.
@@ -307,21 +353,30 @@ pub struct Periodic {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Segment {
+    /// First step of the segment.
     pub from: u32,
+    /// Exclusive end step; must be greater than `from`.
     pub to: u32,
+    /// Inter-spike interval in steps, per neuron; 0 silences the neuron.
     pub isi: PerNeuron<u32>,
+    /// Steps from `from` to each neuron's first spike (default 0).
     #[serde(default = "zero_phase")]
     pub phase: PerNeuron<u32>,
 }
 
+/// Independent firing at each step of `[start, stop)` with probability `p`, by the counter-based
+/// draw of MODEL.md.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Poisson {
     /// Probability of a spike per step, in [0, 1].
     pub p: PerNeuron<f64>,
+    /// Seed of the draw; with the neuron index and the step it fixes every spike, on every engine.
     pub seed: u64,
+    /// First step of the range (default 0).
     #[serde(default)]
     pub start: u32,
+    /// Exclusive end; absent means the end of the run.
     #[serde(default)]
     pub stop: Option<u32>,
 }
@@ -334,6 +389,7 @@ fn zero_phase() -> PerNeuron<u32> {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RunSettings {
+    /// Number of steps to run, numbered `0..steps`.
     pub steps: u32,
     /// Steps per spike batch in streamed results.
     #[serde(default = "default_batch_steps")]

@@ -69,6 +69,7 @@ pub struct LiveMessage {
     /// The step at which the input takes effect; absent: the next step the job runs.
     #[serde(default)]
     pub step: Option<u32>,
+    /// The input to apply at that step.
     pub input: LiveInput,
 }
 
@@ -77,10 +78,20 @@ pub struct LiveMessage {
 #[serde(rename_all = "snake_case")]
 pub enum LiveInput {
     /// These neurons of a spike-source population fire at the step.
-    Inject { population: String, neurons: Vec<u32> },
+    Inject {
+        /// Name of the spike-source population.
+        population: String,
+        /// Indices of the neurons that fire, within the population.
+        neurons: Vec<u32>,
+    },
     /// From the step on, a spike-source population's generators are these (the earlier ones
     /// stop before the step). Step fields stay absolute and may not be earlier than the step.
-    SetGenerators { population: String, generators: Vec<Generator> },
+    SetGenerators {
+        /// Name of the spike-source population.
+        population: String,
+        /// The population's new generators; an empty list only stops the earlier ones.
+        generators: Vec<Generator>,
+    },
     /// Sequence generator: direction, speed and radius; the service turns it into generator
     /// updates through the design's tuning curves.
     SeqGen(SeqGenControl),
@@ -106,19 +117,26 @@ impl LiveInput {
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SeqGenControl {
+    /// Which way the activity moves around the WTA ring.
     #[serde(default)]
     pub direction: Option<SeqGenDirection>,
+    /// How fast it moves, through the ISI of the rotation drive.
     #[serde(default)]
     pub speed: Option<Speed>,
+    /// Radius of the trajectory, through the ISI of the readout drive.
     #[serde(default)]
     pub radius: Option<Radius>,
 }
 
+/// Direction in which a sequence generator's activity moves from node to node.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum SeqGenDirection {
+    /// The active node hands over to the next higher index, modulo the node count (the ascending drive fires).
     Ascending,
+    /// The active node hands over to the next lower index, modulo the node count (the descending drive fires).
     Descending,
+    /// Neither rotation drive fires, so the active node stays where it is.
     Hold,
 }
 
@@ -145,7 +163,9 @@ pub enum Radius {
 /// A live input at its step, as an engine applies it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Applied {
+    /// The step at which the input takes effect.
     pub step: u32,
+    /// The input applied at that step.
     pub input: EngineInput,
 }
 
@@ -153,11 +173,25 @@ pub struct Applied {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum EngineInput {
-    Inject { population: String, neurons: Vec<u32> },
-    SetGenerators { population: String, generators: Vec<Generator> },
+    /// These neurons of a spike-source population fire at the step.
+    Inject {
+        /// Name of the spike-source population.
+        population: String,
+        /// Indices of the neurons that fire, within the population.
+        neurons: Vec<u32>,
+    },
+    /// From the step on, a spike-source population's generators are these; the earlier ones stop
+    /// before the step.
+    SetGenerators {
+        /// Name of the spike-source population.
+        population: String,
+        /// The population's new generators; an empty list only stops the earlier ones.
+        generators: Vec<Generator>,
+    },
 }
 
 impl EngineInput {
+    /// Name of the spike-source population that the input drives.
     pub fn population(&self) -> &str {
         match self {
             EngineInput::Inject { population, .. } | EngineInput::SetGenerators { population, .. } => population,
@@ -170,6 +204,7 @@ impl EngineInput {
 pub struct LiveCounters {
     /// Steps run so far.
     pub step: u32,
+    /// Inputs applied at their step.
     pub inputs_applied: u64,
     /// Inputs for a step that had already run, or invalid ones: not applied.
     pub inputs_dropped: u64,
@@ -185,7 +220,9 @@ pub struct LiveCounters {
 /// The decoded state of a sequence generator at a step, published on its own key.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PolarState {
+    /// Sequence number of the publication, from 0, so that a subscriber detects loss.
     pub seq: u64,
+    /// End (exclusive) of the spike batch the state was decoded from, in steps.
     pub step: u32,
     /// The active WTA node.
     pub node: u32,

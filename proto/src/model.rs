@@ -55,10 +55,15 @@ pub fn combine(model: Model, exc: f32, inh: f32, gain: f32) -> f32 {
 /// Constant parameters of one neuron's membrane.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Membrane {
+    /// Firing threshold: the neuron spikes when the updated membrane is `>= theta`.
     pub theta: f32,
+    /// Membrane decay factor per step, in [0, 1).
     pub beta: f32,
+    /// Constant added to the membrane on every non-refractory step.
     pub bias: f32,
+    /// Membrane value after a spike.
     pub v_reset: f32,
+    /// Steps the membrane is held after a spike.
     pub refractory: u32,
 }
 

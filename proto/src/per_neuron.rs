@@ -8,7 +8,9 @@ use serde::{Deserialize, Deserializer, Serialize, Serializer};
 /// postcard are not self-describing, so there it is a tagged enum.
 #[derive(Debug, Clone, PartialEq)]
 pub enum PerNeuron<T> {
+    /// One value for every neuron of the population.
     Scalar(T),
+    /// One value per neuron, by neuron index; validation requires one entry per neuron.
     Each(Vec<T>),
 }
 

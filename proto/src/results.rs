@@ -6,8 +6,11 @@ use serde::{Deserialize, Serialize};
 /// [`RunResult::populations`]) fired at `step`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 pub struct SpikeEvent {
+    /// Step at which the neuron fired.
     pub step: u32,
+    /// Index of the population in network order.
     pub population: u32,
+    /// Index of the neuron within its population.
     pub neuron: u32,
 }
 
@@ -15,9 +18,13 @@ pub struct SpikeEvent {
 /// Batches carry consecutive sequence numbers from 0 so that a subscriber can detect loss.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct SpikeBatch {
+    /// Sequence number of the batch: 0, 1, 2, … without gaps.
     pub seq: u64,
+    /// First step covered (inclusive).
     pub step_start: u32,
+    /// End of the steps covered (exclusive): `run.batch_steps` after `step_start`, or the end of the run.
     pub step_end: u32,
+    /// The spikes of those steps, ordered by (step, population, neuron).
     pub spikes: Vec<SpikeEvent>,
 }
 
@@ -61,8 +68,11 @@ impl Batcher {
 /// Membrane voltage of one neuron after each step's update (and reset).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct VoltageTrace {
+    /// Name of the neuron's population.
     pub population: String,
+    /// Index of the neuron within its population.
     pub neuron: u32,
+    /// `V` at the end of each step, one value per step from step 0.
     pub values: Vec<f32>,
 }
 
@@ -73,36 +83,50 @@ impl VoltageTrace {
     }
 }
 
+/// How many spikes one population fired during a run.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct PopulationCount {
+    /// Name of the population.
     pub population: String,
+    /// Spikes over the whole run (the board counts only populations whose spikes are recorded).
     pub spikes: u64,
 }
 
 /// What a run did and how long it took.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunSummary {
+    /// Name of the engine that ran the job, e.g. `reference`, `fast` or `board`.
     pub engine: String,
+    /// Steps run.
     pub steps: u32,
+    /// Spikes per population, in network order.
     pub spike_counts: Vec<PopulationCount>,
+    /// Spikes of all populations together.
     pub total_spikes: u64,
     /// Wall time of the engine's stepping alone, without building or writing results.
     pub engine_wall_s: f64,
+    /// Engine wall time per step, in µs (0 where it was not measured).
     pub us_per_step: f64,
+    /// Steps per second of engine wall time (0 where it was not measured).
     pub steps_per_s: f64,
 }
 
 /// Everything a run produced.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunResult {
+    /// Version of the format, `FORMAT_VERSION`.
     pub format: u32,
+    /// The job's `name`.
     pub job_name: String,
     /// Population names in network order; spike events refer to them by index.
     pub populations: Vec<String>,
     /// Neurons per population, in the same order.
     pub sizes: Vec<u32>,
+    /// The spike batches, in sequence order.
     pub batches: Vec<SpikeBatch>,
+    /// The recorded membrane voltages, one trace per recorded neuron.
     pub voltages: Vec<VoltageTrace>,
+    /// What the run did and how long it took.
     pub summary: RunSummary,
 }
 
@@ -118,9 +142,22 @@ impl RunResult {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum StreamRecord {
-    Header { format: u32, job_name: String, populations: Vec<String>, sizes: Vec<u32> },
+    /// The first line: the result's format, job name and populations.
+    Header {
+        /// Version of the format, `FORMAT_VERSION`.
+        format: u32,
+        /// The job's `name`.
+        job_name: String,
+        /// Population names in network order; spike events refer to them by index.
+        populations: Vec<String>,
+        /// Neurons per population, in the same order.
+        sizes: Vec<u32>,
+    },
+    /// One spike batch; batches follow in sequence order.
     Batch(SpikeBatch),
+    /// One recorded voltage trace.
     Voltage(VoltageTrace),
+    /// The last line: the run summary.
     Summary(RunSummary),
 }
 

@@ -17,6 +17,7 @@ pub enum Target {
 }
 
 impl Target {
+    /// The target as written on the wire: `board`, `sim` or `any`.
     pub fn name(self) -> &'static str {
         match self {
             Target::Board => "board",
@@ -30,6 +31,7 @@ impl Target {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Submission {
+    /// Where the job should run (default `any`).
     #[serde(default = "any_target")]
     pub target: Target,
     /// Who submits; services with authentication fill it from the credentials.
@@ -38,6 +40,7 @@ pub struct Submission {
     /// Higher runs first; among equal priorities the owner with the least recent board time.
     #[serde(default)]
     pub priority: i32,
+    /// The job to run; it is validated at submission.
     pub job: Job,
     /// Run as a live job: steered while it runs, paced, held by a lease.
     #[serde(default)]
@@ -52,18 +55,28 @@ fn any_target() -> Target {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum JobState {
+    /// Accepted by the service; recorded once, at submission.
     Submitted,
+    /// Waiting for a worker.
     Queued,
+    /// Being placed onto the board's processing elements (board runs only).
     Mapping,
+    /// Being loaded onto the board (board runs only).
     Loading,
+    /// Being stepped by an engine or the board.
     Running,
+    /// Results being read back from the board (board runs only).
     Reading,
+    /// Ended with a result; a live job that stopped early says why in `reason`.
     Completed,
+    /// Ended without a result; `reason` and `message` say why.
     Failed,
+    /// Cancelled by its owner or an admin before it completed.
     Cancelled,
 }
 
 impl JobState {
+    /// Every state, in lifecycle order.
     pub const ALL: [JobState; 9] = [
         JobState::Submitted,
         JobState::Queued,
@@ -76,6 +89,7 @@ impl JobState {
         JobState::Cancelled,
     ];
 
+    /// The state as written on the wire and in queries, e.g. `queued`.
     pub fn name(self) -> &'static str {
         match self {
             JobState::Submitted => "submitted",
@@ -90,10 +104,12 @@ impl JobState {
         }
     }
 
+    /// The state named `text` (as `name` writes it), if any.
     pub fn parse(text: &str) -> Option<JobState> {
         JobState::ALL.into_iter().find(|s| s.name() == text)
     }
 
+    /// Whether the state is final: completed, failed or cancelled.
     pub fn is_terminal(self) -> bool {
         matches!(self, JobState::Completed | JobState::Failed | JobState::Cancelled)
     }
@@ -102,6 +118,7 @@ impl JobState {
 /// When a job entered a state.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Transition {
+    /// The state the job entered.
     pub state: JobState,
     /// Milliseconds since the Unix epoch.
     pub at_ms: u64,
@@ -110,18 +127,27 @@ pub struct Transition {
 /// What a service says about one job.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct JobStatus {
+    /// Job id the service assigned at submission (the time in hex milliseconds, a dash, a 4-hex-digit counter).
     pub id: String,
+    /// User who owns the job.
     pub owner: String,
+    /// The job's `name`.
     pub name: String,
     /// Requested target, and where it runs or ran.
     pub target: Target,
+    /// Where the job runs or ran, `board` or `sim`; absent until a worker takes it.
     pub runs_on: Option<Target>,
+    /// The job's current state.
     pub state: JobState,
+    /// Priority given at submission; higher runs first.
     pub priority: i32,
     /// Why a job failed or was cancelled, or why a live job ended before its last step.
     pub reason: Option<Reason>,
+    /// Human-readable detail of the reason, e.g. the board's error.
     pub message: Option<String>,
+    /// Times a worker has started the job (board faults are retried).
     pub attempts: u32,
+    /// Steps the job runs: its `run.steps`.
     pub steps: u32,
     /// Spike batches stored so far.
     pub batches: u64,
@@ -129,11 +155,13 @@ pub struct JobStatus {
     /// from the measured run times of recent jobs on the same runner.
     #[serde(default)]
     pub queue_position: Option<u32>,
+    /// Estimated wait in milliseconds before a queued job starts.
     #[serde(default)]
     pub eta_ms: Option<u64>,
     /// A live job's counters while it runs and after.
     #[serde(default)]
     pub live: Option<crate::live::LiveCounters>,
+    /// Every state the job entered, oldest first, with its time.
     pub history: Vec<Transition>,
 }
 
@@ -291,8 +319,12 @@ impl PartialEq<&str> for ErrorCode {
 /// An error of the service API: a code, a message and, for a bad spec, the field path.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ApiError {
+    /// What kind of refusal this is.
     pub code: ErrorCode,
+    /// Human-readable explanation.
     pub message: String,
+    /// For `invalid_job`, the path of the bad field (e.g. `network.populations[2].size`); for
+    /// `quota_exceeded`, the quota.
     #[serde(default)]
     pub field: Option<String>,
 }

@@ -9,10 +9,12 @@ use std::fmt;
 /// Configurable caps on the size of a job. A service sets these from its config.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Limits {
+    /// Most neurons in all populations together.
     pub max_neurons: u64,
     /// Synapses that are stored one by one: list entries plus one per one-to-one/ring-shift pair.
     /// All-to-all connectors cost no stored synapses.
     pub max_synapses: u64,
+    /// Most steps a run may have (`run.steps`).
     pub max_steps: u32,
     /// Spikes listed explicitly in `times` generators.
     pub max_stimulus_spikes: u64,
@@ -37,62 +39,178 @@ impl Default for Limits {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("{path}: {problem}")]
 pub struct SpecError {
+    /// Path of the offending field in the job, e.g. `network.populations[2].size`.
     pub path: String,
+    /// What is wrong with that field.
     pub problem: Problem,
 }
 
+/// What is wrong with one field of a job.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum Problem {
+    /// The job's `format` is not the version this build reads.
     #[error("format {got} is not supported (this build reads format {expected})")]
-    UnsupportedFormat { got: u32, expected: u32 },
+    UnsupportedFormat {
+        /// The `format` the job declares.
+        got: u32,
+        /// The format this build reads, `FORMAT_VERSION`.
+        expected: u32,
+    },
+    /// A weight does not fit the chip's signed 8-bit weights.
     #[error("{value} is outside int8 (-128..=127)")]
-    OutsideInt8 { value: i64 },
+    OutsideInt8 {
+        /// The weight given.
+        value: i64,
+    },
+    /// A delay is longer than the delay ring allows.
     #[error("delay {value} is larger than {max} (the chip has 8 delay slots)")]
-    DelayTooLarge { value: u32, max: u32 },
+    DelayTooLarge {
+        /// The delay given, in steps.
+        value: u32,
+        /// The largest delay, `MAX_DELAY` (7 steps).
+        max: u32,
+    },
+    /// A population name matches no population of the network.
     #[error("no population is called {name:?}")]
-    UnknownPopulation { name: String },
+    UnknownPopulation {
+        /// The name given.
+        name: String,
+    },
+    /// Two populations have the same name.
     #[error("population name {name:?} is used twice")]
-    DuplicatePopulation { name: String },
+    DuplicatePopulation {
+        /// The repeated name.
+        name: String,
+    },
+    /// A population's `name` is empty.
     #[error("population name must not be empty")]
     EmptyName,
+    /// A population's `size` is 0.
     #[error("population size must be at least 1")]
     EmptyPopulation,
+    /// A count that must be at least 1 is 0 (`run.batch_steps`).
     #[error("must be at least 1")]
     Zero,
+    /// A neuron index is not below the size of its population.
     #[error("index {index} is out of range for population {population:?} of size {size}")]
-    IndexOutOfRange { index: u64, population: String, size: u32 },
+    IndexOutOfRange {
+        /// The index given.
+        index: u64,
+        /// Name of the population it indexes.
+        population: String,
+        /// Number of neurons of that population.
+        size: u32,
+    },
+    /// A threshold `theta` is not greater than 0.
     #[error("theta must be > 0, got {value}")]
-    ThetaNotPositive { value: f32 },
+    ThetaNotPositive {
+        /// The threshold given.
+        value: f32,
+    },
+    /// A decay (`beta` or an `alpha_*`) is outside [0, 1).
     #[error("decay must be in [0, 1), got {value}")]
-    DecayOutOfRange { value: f32 },
+    DecayOutOfRange {
+        /// The decay given.
+        value: f32,
+    },
+    /// A neuron parameter is NaN or infinite.
     #[error("must be finite, got {value}")]
-    NotFinite { value: f64 },
+    NotFinite {
+        /// The value given, widened to f64.
+        value: f64,
+    },
+    /// A Poisson probability `p` is outside [0, 1] (or NaN).
     #[error("probability must be in [0, 1], got {value}")]
-    ProbabilityOutOfRange { value: f64 },
+    ProbabilityOutOfRange {
+        /// The probability given.
+        value: f64,
+    },
+    /// A per-neuron array does not have one entry per neuron.
     #[error("array has {got} entries but the population has {expected} neurons")]
-    LengthMismatch { expected: u32, got: usize },
+    LengthMismatch {
+        /// Number of neurons of the population.
+        expected: u32,
+        /// Number of entries of the array.
+        got: usize,
+    },
+    /// A `one_to_one` or `ring_shift` connector joins populations of different sizes.
     #[error("{connector} needs equal sizes, but pre has {pre} neurons and post has {post}")]
-    SizeMismatch { connector: &'static str, pre: u32, post: u32 },
+    SizeMismatch {
+        /// The connector, `one_to_one` or `ring_shift`.
+        connector: &'static str,
+        /// Number of neurons of the pre population.
+        pre: u32,
+        /// Number of neurons of the post population.
+        post: u32,
+    },
+    /// A projection targets a channel that the post population's model lacks.
     #[error("model {model} has no {receptor} channel (it has: {available})")]
-    ReceptorNotOnModel { receptor: &'static str, model: &'static str, available: String },
+    ReceptorNotOnModel {
+        /// The channel targeted, e.g. `inh`.
+        receptor: &'static str,
+        /// The post population's model, e.g. `lif_gain`.
+        model: &'static str,
+        /// The model's channels, comma-separated.
+        available: String,
+    },
+    /// A projection's post population is a `spike_source`, which has no synapses.
     #[error("a spike_source has no synapses; use it as pre only")]
     ProjectionOntoSource,
+    /// A stimulus or live input names a population that is not a `spike_source`.
     #[error("population {name:?} is a {model}, not a spike_source")]
-    NotASpikeSource { name: String, model: &'static str },
+    NotASpikeSource {
+        /// Name of the population.
+        name: String,
+        /// Its model, e.g. `lif`.
+        model: &'static str,
+    },
+    /// Voltages are to be recorded of a `spike_source`, which has no membrane.
     #[error("a spike_source has no membrane voltage to record")]
     VoltageOfSource,
+    /// A step range ends before it starts: a segment's `to` not after its `from`, or a `stop` before its `start`.
     #[error("range is empty or reversed: from {from} to {to}")]
-    BadRange { from: u32, to: u32 },
+    BadRange {
+        /// First step of the range.
+        from: u32,
+        /// Exclusive end step of the range.
+        to: u32,
+    },
+    /// A schedule segment starts before an earlier segment ends.
     #[error("segment starts at {from}, before the previous segment ends at {previous_end}")]
-    OverlappingSegments { from: u32, previous_end: u32 },
+    OverlappingSegments {
+        /// First step of the segment.
+        from: u32,
+        /// Latest exclusive end step of the segments before it.
+        previous_end: u32,
+    },
+    /// A live generator update brings generators that would fire before the update's step.
     #[error(
         "a live update at step {step} may not bring spikes from step {first}: its generators start at or after it"
     )]
-    BeforeUpdate { first: u32, step: u32 },
+    BeforeUpdate {
+        /// The earliest step at which the generator may fire.
+        first: u32,
+        /// The step of the update.
+        step: u32,
+    },
+    /// A size of the job is over one of the service's `Limits`.
     #[error("{what} is {value}, over the limit of {limit}")]
-    LimitExceeded { what: &'static str, value: u64, limit: u64 },
+    LimitExceeded {
+        /// What is counted, e.g. `total neurons`.
+        what: &'static str,
+        /// The job's count.
+        value: u64,
+        /// The limit.
+        limit: u64,
+    },
+    /// More inputs could reach one neuron's channel in a step than the exact i32 sum of int8 weights allows.
     #[error("up to {value} weighted inputs can reach one neuron's channel in a step; the exact integer sum allows at most {limit}")]
-    FanInTooLarge { value: u64, limit: u64 },
+    FanInTooLarge {
+        /// Worst-case inputs per step to one channel of one post neuron, over the projections so far.
+        value: u64,
+        /// The largest allowed, `i32::MAX / 128`.
+        limit: u64,
+    },
 }
 
 /// All problems found in a job, in document order.

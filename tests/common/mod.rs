@@ -57,6 +57,7 @@ pub fn run_with_input(command: &mut Command, input: Option<&[u8]>, limit: Durati
     }
 }
 
+/// Run a command to completion with no stdin, killing it after a minute.
 pub fn run(command: &mut Command) -> Output {
     run_with_input(command, None, Duration::from_secs(60))
 }
@@ -93,7 +94,9 @@ pub fn start_board_emulator(extra: &[&str]) -> (Running, String) {
 /// the one a test hands out).
 #[derive(Clone)]
 pub struct Endpoint {
+    /// Base URL of the service, e.g. `http://127.0.0.1:PORT`.
     pub url: String,
+    /// Bearer token the requests carry.
     pub token: String,
 }
 

@@ -3,6 +3,7 @@
 
 /// Processing elements on one chip: 38 quad-PEs (QPEs) of 4.
 pub const PES_TOTAL: usize = 152;
+/// PEs in one quad-PE (QPE).
 pub const PES_PER_QPE: usize = 4;
 /// PEs the host API lets applications use (the rest run the chip's own services).
 pub const PES_USER: usize = 148;
@@ -25,4 +26,5 @@ pub const fn spike_key(pe: u16, neuron: u8) -> u32 {
     ((pe as u32) << 8) | neuron as u32
 }
 
+/// Routing-table mask that matches a multicast key's PE part (every bit above the low 8 neuron bits).
 pub const KEY_PE_MASK: u32 = !0xFF;

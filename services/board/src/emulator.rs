@@ -13,26 +13,64 @@ use std::time::{Duration, Instant};
 
 const DRAM_PAGE: u64 = 1 << 16;
 
+/// Why the emulated chip refused a memory access or could not run its images.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ChipError {
+    /// A request named a PE outside the user PEs.
     #[error("PE {pe} is not a user PE (0..{PES_USER})")]
-    NoSuchPe { pe: u16 },
+    NoSuchPe {
+        /// The PE index the request named.
+        pe: u16,
+    },
+    /// An SRAM access (read or write) would end past the PE's `SRAM_BYTES_PER_PE` bytes.
     #[error("SRAM write of {len} bytes at {offset} runs past PE {pe}'s {SRAM_BYTES_PER_PE} bytes")]
-    SramOverflow { pe: u16, offset: u32, len: usize },
+    SramOverflow {
+        /// The PE whose SRAM was addressed.
+        pe: u16,
+        /// Byte offset of the access in that PE's SRAM.
+        offset: u32,
+        /// Length of the access in bytes.
+        len: usize,
+    },
+    /// A DRAM access would end past the board's `DRAM_BYTES` bytes.
     #[error("DRAM access of {len} bytes at {address:#x} runs past the {DRAM_BYTES}-byte DRAM")]
-    DramOverflow { address: u64, len: usize },
+    DramOverflow {
+        /// Byte address where the access starts.
+        address: u64,
+        /// Length of the access in bytes.
+        len: usize,
+    },
+    /// An active PE's SRAM does not hold a valid image.
     #[error("PE {pe}: {error}")]
-    Image { pe: u16, error: ImageError },
+    Image {
+        /// The active PE whose image failed to decode.
+        pe: u16,
+        /// What the image decoder found wrong.
+        error: ImageError,
+    },
+    /// A PE's routing table sends spikes to a PE that is not active.
     #[error("PE {pe} routes to PE {target}, which is not active")]
-    BadRoute { pe: u16, target: usize },
+    BadRoute {
+        /// The PE whose routing table names the target.
+        pe: u16,
+        /// Index of the inactive destination PE (0..152).
+        target: usize,
+    },
+    /// Two active PEs' timer regions ask for different numbers of ticks.
     #[error("active PEs disagree on the step count ({a} and {b})")]
-    StepsDisagree { a: u32, b: u32 },
+    StepsDisagree {
+        /// Step count of the PEs decoded before the mismatch.
+        a: u32,
+        /// The different step count of the next PE.
+        b: u32,
+    },
 }
 
 /// Memory of the chip and board.
 pub struct Chip {
     sram: Vec<Vec<u8>>,
     dram: BTreeMap<u64, Box<[u8]>>,
+    /// Which PEs run at the next `Chip::run`, indexed by PE (0..152); set by the `SetActive` request.
     pub active: Vec<bool>,
 }
 
@@ -49,8 +87,11 @@ impl Default for Chip {
 /// Counters the host can poll while a run goes on.
 #[derive(Default)]
 pub struct Progress {
+    /// Ticks completed so far in the current run.
     pub ticks: AtomicU32,
+    /// Paced ticks that started only after their slot had passed.
     pub deadline_misses: AtomicU32,
+    /// Set by the host's `Stop` request: the run ends before its next tick.
     pub stop: AtomicBool,
 }
 
@@ -82,6 +123,7 @@ impl Chip {
         ((pe as usize) < PES_USER).then_some(pe as usize).ok_or(ChipError::NoSuchPe { pe })
     }
 
+    /// Write `data` at byte `offset` of PE `pe`'s SRAM; refused for a non-user PE or past the SRAM's end.
     pub fn write_sram(&mut self, pe: u16, offset: u32, data: &[u8]) -> Result<(), ChipError> {
         let index = self.pe(pe)?;
         let end = offset as usize + data.len();
@@ -92,6 +134,7 @@ impl Chip {
         Ok(())
     }
 
+    /// Read `len` bytes at byte `offset` of PE `pe`'s SRAM; refused for a non-user PE or past the SRAM's end.
     pub fn read_sram(&self, pe: u16, offset: u32, len: usize) -> Result<Vec<u8>, ChipError> {
         let index = self.pe(pe)?;
         let end = offset as usize + len;
@@ -108,6 +151,7 @@ impl Chip {
         }
     }
 
+    /// Write `data` at byte `address` of the board's DRAM; 64 KiB pages are allocated on first write.
     pub fn write_dram(&mut self, address: u64, data: &[u8]) -> Result<(), ChipError> {
         Self::dram_range(address, data.len())?;
         let mut at = 0;
@@ -122,6 +166,7 @@ impl Chip {
         Ok(())
     }
 
+    /// Read `len` bytes at byte `address` of the board's DRAM; bytes never written read as zero.
     pub fn read_dram(&self, address: u64, len: usize) -> Result<Vec<u8>, ChipError> {
         Self::dram_range(address, len)?;
         let mut out = vec![0; len];

@@ -13,20 +13,41 @@ use s2_proto::{
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
+/// Why the host's board path failed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum HostError {
+    /// The job could not be mapped onto the chip.
     #[error("mapping: {0}")]
     Map(#[from] MapError),
+    /// A transfer with the board failed.
     #[error("board: {0}")]
     Board(#[from] BoardError),
+    /// A region read back after loading has a different CRC-32 from the one written.
     #[error(
         "PE {pe}: the {region} region read back differs from what was written (CRC {wrote:#010x} vs {read:#010x})"
     )]
-    Verify { pe: u16, region: &'static str, wrote: u32, read: u32 },
+    Verify {
+        /// The PE whose image was read back.
+        pe: u16,
+        /// Name of the region that differs.
+        region: &'static str,
+        /// CRC-32 of the bytes written.
+        wrote: u32,
+        /// CRC-32 of the bytes read back.
+        read: u32,
+    },
+    /// The board reported that the run failed; holds its error text.
     #[error("the board failed the run: {0}")]
     RunFailed(String),
+    /// The run ended before all its ticks ran.
     #[error("the board stopped at tick {ticks} of {steps}")]
-    Incomplete { ticks: u32, steps: u32 },
+    Incomplete {
+        /// Ticks the board completed.
+        ticks: u32,
+        /// Ticks the job asked for.
+        steps: u32,
+    },
+    /// The caller cancelled the run and the board was stopped.
     #[error("the run was cancelled")]
     Cancelled,
 }
@@ -34,18 +55,28 @@ pub enum HostError {
 /// Wall time of each phase, as the paper reports interfacing separately from running.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct PhaseTimes {
+    /// Wall time of mapping the job and building its images.
     pub map: Duration,
+    /// Wall time of writing the images to SRAM and verifying them.
     pub load: Duration,
+    /// Wall time of the run on the board, from the start until it reports done.
     pub run: Duration,
+    /// Wall time of reading the recordings from DRAM and decoding them.
     pub read: Duration,
 }
 
+/// What a board run reports besides its result: phase times, PEs, bytes loaded and transfer counters.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct BoardRun {
+    /// Wall time of each phase.
     pub times: PhaseTimes,
+    /// PEs the job occupied (one image each).
     pub pes: usize,
+    /// Image bytes written to SRAM (state excluded).
     pub bytes_loaded: u64,
+    /// Paced ticks that started only after their slot had passed.
     pub deadline_misses: u32,
+    /// Transceiver counters at the end of the run (cumulative since it was opened).
     pub transfer: TransferStats,
 }
 
@@ -250,6 +281,7 @@ pub enum LiveEvent {
 pub struct LiveWaker(std::net::UdpSocket);
 
 impl LiveWaker {
+    /// Make the receiver's current or next `next` call return `LiveEvent::Woken`.
     pub fn wake(&self) {
         // An empty datagram: never a board's, which always has a header. If it is lost, the
         // input waits for the next tick's output instead.

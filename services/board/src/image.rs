@@ -5,25 +5,36 @@
 use crate::chip::SRAM_BYTES_PER_PE;
 use s2_proto::Model;
 
+/// Magic number at header byte 0 that marks a PE image: "S2PE" read as a little-endian u32.
 pub const IMAGE_MAGIC: u32 = 0x4550_3253; // "S2PE" little-endian
+/// Image format version at header byte 4; `decode` rejects any other.
 pub const IMAGE_VERSION: u16 = 1;
 
 /// The regions of an image, in SRAM order.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Region {
+    /// Magic, version, PE, kind, model, neuron count and the region table (`HEADER_BYTES` bytes at offset 0).
     Header,
+    /// The number of ticks to run (one u32).
     Timer,
+    /// This PE's routing key and the 152-bit map of the PEs that receive its spikes.
     Routing,
+    /// Neuron parameter records, 36 bytes each, or one record for all (neuron PEs only).
     Params,
+    /// Entries of 28 bytes that match incoming spike keys to rows of synapses (neuron PEs only).
     PopulationTable,
+    /// Explicit per-source-neuron synapse lists, into which `list` population-table entries point.
     SynapseRows,
+    /// Source programs (stored, periodic, Poisson) of a spike-source PE.
     Stimulus,
+    /// Whether spikes are recorded, which neurons' voltages, and the DRAM addresses they go to.
     Recording,
     /// Runtime state (membranes, traces, counters, delay rings): reserved, not written.
     State,
 }
 
 impl Region {
+    /// Every region, in SRAM order (the order of the header's region table).
     pub const ALL: [Region; 9] = [
         Region::Header,
         Region::Timer,
@@ -35,6 +46,7 @@ impl Region {
         Region::Recording,
         Region::State,
     ];
+    /// The region's name as error messages write it.
     pub fn name(self) -> &'static str {
         match self {
             Region::Header => "header",
@@ -59,12 +71,19 @@ pub const STATE_BYTES_PER_NEURON: usize = 4 + 12 + 4 + 96 + 4;
 /// Parameters of one neuron, in image order.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NeuronRecord {
+    /// Firing threshold: the neuron spikes when its membrane reaches it (MODEL.md `theta`).
     pub theta: f32,
+    /// Membrane decay factor per tick, in [0, 1).
     pub beta: f32,
+    /// Constant input added to the membrane each tick (MODEL.md `B`).
     pub bias: f32,
+    /// Membrane value after a spike.
     pub v_reset: f32,
+    /// Membrane value before tick 0.
     pub v_init: f32,
+    /// Ticks the membrane is held after a spike.
     pub refractory: u32,
+    /// Trace decay factors per tick of the exc, inh and gain channels, in that order, each in [0, 1).
     pub alpha: [f32; 3],
 }
 
@@ -72,13 +91,30 @@ pub struct NeuronRecord {
 #[derive(Debug, Clone, PartialEq)]
 pub enum Row {
     /// Source neuron j → local neuron j + offset, when that is in range.
-    OneToOne { offset: i32 },
+    OneToOne {
+        /// Source slice start minus this PE's slice start, in population indices.
+        offset: i32,
+    },
     /// Source neuron j (global `src_start + j`) → global `(src_start + j + shift) mod pop_size`,
     /// local = global − post_start when in range.
-    RingShift { src_start: u32, post_start: u32, pop_size: u32, shift: u32 },
+    RingShift {
+        /// Population index of the source slice's first neuron.
+        src_start: u32,
+        /// Population index of this PE's first neuron.
+        post_start: u32,
+        /// Size of the population, the modulus of the shift.
+        pop_size: u32,
+        /// Shift added to the source index, already reduced to 0..pop_size.
+        shift: u32,
+    },
     /// Every local neuron (a population-wide counter), minus neuron j + self_offset when
     /// `allow_self` is false.
-    AllToAll { self_offset: i32, allow_self: bool },
+    AllToAll {
+        /// Source slice start minus this PE's slice start: source neuron j is local neuron j + self_offset.
+        self_offset: i32,
+        /// Whether a neuron also reaches the neuron of the same index (the connector's `allow_self`).
+        allow_self: bool,
+    },
     /// Explicit synapses per source neuron: (local target, weight, delay).
     List(Vec<Vec<(u8, i8, u8)>>),
 }
@@ -86,23 +122,31 @@ pub enum Row {
 /// One population-table entry: spikes whose key matches `key` under `mask`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TableEntry {
+    /// Routing key of the source PE (its PE index << 8, neuron bits zero).
     pub key: u32,
+    /// Bits of an incoming key that must equal `key`; `KEY_PE_MASK` selects the source PE.
     pub mask: u32,
+    /// Synaptic channel the weights feed: 0 exc, 1 inh, 2 gain.
     pub channel: u8,
     /// Weight and delay of structured rows (lists carry their own).
     pub weight: i8,
+    /// Delay in ticks (0..=7) of structured rows: a spike at tick t arrives at tick t + 1 + delay.
     pub delay: u8,
+    /// Which local neurons each source neuron reaches.
     pub row: Row,
 }
 
 /// A neuron's values, or one value for every neuron.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Values<T> {
+    /// One value for every neuron, stored once.
     Uniform(T),
+    /// One value per neuron, indexed by local neuron.
     Each(Vec<T>),
 }
 
 impl<T: Copy> Values<T> {
+    /// The value of local neuron `i`.
     pub fn get(&self, i: usize) -> T {
         match self {
             Values::Uniform(v) => *v,
@@ -120,12 +164,24 @@ pub enum Program {
     Periodic(Vec<(u32, u32, Values<u32>, Values<u32>)>),
     /// Counter-based Poisson with per-neuron thresholds; neuron i of this PE is neuron
     /// `first + i` of its population, which is what the PRNG draws for.
-    Poisson { seed: u64, start: u32, stop: u32, first: u32, thresholds: Values<u64> },
+    Poisson {
+        /// Seed of the job's Poisson generator (MODEL.md `draw`).
+        seed: u64,
+        /// First tick at which the generator may fire.
+        start: u32,
+        /// Tick at which it stops firing (exclusive; `u32::MAX` when the generator has no stop).
+        stop: u32,
+        /// Population index of this PE's local neuron 0, the `i` the PRNG draws for.
+        first: u32,
+        /// Per-neuron firing thresholds, `floor(p * 2^32)` (MODEL.md `threshold`).
+        thresholds: Values<u64>,
+    },
 }
 
 /// Where the PE records and what.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Recording {
+    /// Whether the PE writes a spike bitfield to DRAM each tick.
     pub spikes: bool,
     /// Local indices of neurons whose voltage is recorded.
     pub voltages: Vec<u8>,
@@ -136,46 +192,81 @@ pub struct Recording {
 }
 
 impl Recording {
+    /// Bytes of one tick's spike bitfield for `n` neurons: ceil(n/32) u32 words.
     pub fn spike_bytes_per_tick(n: usize) -> u64 {
         n.div_ceil(32) as u64 * 4
     }
 }
 
+/// What a PE runs: neurons with their parameters and population table, or spike-source programs.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Body {
-    Neurons { model: Model, params: Values<NeuronRecord>, table: Vec<TableEntry> },
-    Sources { programs: Vec<Program> },
+    /// A neuron PE.
+    Neurons {
+        /// Neuron model of every neuron on the PE.
+        model: Model,
+        /// Parameter records of the PE's neurons (parameters region).
+        params: Values<NeuronRecord>,
+        /// Population-table entries that route incoming spikes to these neurons.
+        table: Vec<TableEntry>,
+    },
+    /// A spike-source PE.
+    Sources {
+        /// Source programs (stimulus region); a neuron fires at a tick if any program fires it.
+        programs: Vec<Program>,
+    },
 }
 
 /// Everything one PE needs to run.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PeImage {
+    /// Index of the PE on the chip (a user PE, 0..148).
     pub pe: u16,
+    /// Neurons on this PE (at most 256).
     pub neurons: u16,
+    /// Ticks to run (timer region).
     pub steps: u32,
     /// Keys of this PE's spikes are `routing_key | neuron`.
     pub routing_key: u32,
     /// PEs that receive this PE's spikes, as a 152-bit map.
     pub destinations: [u32; 5],
+    /// The neuron or source part of the image.
     pub body: Body,
+    /// What the PE records to DRAM (recording region).
     pub recording: Recording,
 }
 
+/// Why bytes read from SRAM are not a valid PE image.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ImageError {
+    /// The image, or one of its regions, ends before the decoder has read what it needs.
     #[error("image ends inside the {region} region (at byte {offset})")]
-    Truncated { region: &'static str, offset: usize },
+    Truncated {
+        /// Name of the region being read.
+        region: &'static str,
+        /// Byte offset where bytes ran out: within the region, or the region's SRAM offset if it lies past the image.
+        offset: usize,
+    },
+    /// The first u32 is not `IMAGE_MAGIC`; holds the value found.
     #[error("not a PE image (magic {0:#010x})")]
     BadMagic(u32),
+    /// The header's version is not `IMAGE_VERSION`; holds the version found.
     #[error("image version {0} is not supported")]
     BadVersion(u16),
+    /// A code byte (PE kind, model, row kind or program kind) has no meaning.
     #[error("unknown {what} code {code}")]
-    BadCode { what: &'static str, code: u8 },
+    BadCode {
+        /// Which kind of code: "PE kind", "model", "row" or "program".
+        what: &'static str,
+        /// The unknown code byte.
+        code: u8,
+    },
 }
 
 /// Offsets and lengths of every region of an image.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Layout {
+    /// Every region as (region, byte offset in SRAM, length in bytes), in SRAM order, state last.
     pub regions: Vec<(Region, usize, usize)>,
 }
 
@@ -188,9 +279,11 @@ impl Layout {
     pub fn written(&self) -> usize {
         self.regions.iter().filter(|r| r.0 != Region::State).map(|r| r.1 + r.2).max().unwrap_or(0)
     }
+    /// The longest region other than the header, with its length in bytes (named when an image is over budget).
     pub fn largest(&self) -> (Region, usize) {
         self.regions.iter().filter(|r| r.0 != Region::Header).map(|&(r, _, l)| (r, l)).max_by_key(|r| r.1).unwrap()
     }
+    /// Bytes by which the image, state included, exceeds `SRAM_BYTES_PER_PE`; None when it fits.
     pub fn over_budget(&self) -> Option<usize> {
         self.total().checked_sub(SRAM_BYTES_PER_PE).filter(|&over| over > 0)
     }

@@ -17,9 +17,12 @@ pub enum StimulusMode {
     Stored,
 }
 
+/// Choices the mapper makes that the job does not fix.
 #[derive(Debug, Clone, Copy)]
 pub struct MapOptions {
+    /// How spike sources reach the chip.
     pub stimulus: StimulusMode,
+    /// Most neurons placed on one PE (clamped to 1..=256; default 250).
     pub max_neurons_per_pe: u32,
 }
 
@@ -29,39 +32,66 @@ impl Default for MapOptions {
     }
 }
 
+/// Why a job cannot be mapped onto the chip.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum MapError {
+    /// A PE's image does not fit its SRAM and its population cannot be split further.
     #[error("PE {pe} ({population}[{start}..{end}]): {region} region is {region_bytes} bytes; the image needs {total} bytes, {over} over the {budget}-byte SRAM budget, and the population cannot be split further")]
     OverBudget {
+        /// The PE whose image is too large.
         pe: u16,
+        /// Name of the population placed on it.
         population: String,
+        /// First neuron of the slice (population index).
         start: u32,
+        /// End of the slice (exclusive, population index).
         end: u32,
+        /// Name of the image's largest region.
         region: &'static str,
+        /// Length of that region in bytes.
         region_bytes: usize,
+        /// Bytes the whole image needs, state included.
         total: usize,
+        /// Bytes by which `total` exceeds `budget`.
         over: usize,
+        /// SRAM bytes per PE available to an application (`SRAM_BYTES_PER_PE`).
         budget: usize,
     },
+    /// The job needs more PEs than the chip has for users.
     #[error("the job needs {needed} PEs; the chip has {PES_USER} for users")]
-    TooManyPes { needed: usize },
+    TooManyPes {
+        /// PEs the job needs.
+        needed: usize,
+    },
+    /// The run is too long for stored spikes, whose step field is 24 bits.
     #[error("population {population}: {steps} steps do not fit the 24-bit step field of stored spikes")]
-    TooManySteps { population: String, steps: u32 },
+    TooManySteps {
+        /// Name of the spike-source population.
+        population: String,
+        /// The run's step count (at least 2^24).
+        steps: u32,
+    },
 }
 
 /// A contiguous range of one population's neurons on one PE.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Slice {
+    /// Index of the population in the network's order.
     pub population: usize,
+    /// First neuron of the slice (population index).
     pub start: u32,
+    /// End of the slice (exclusive, population index).
     pub end: u32,
+    /// The PE the slice is placed on.
     pub pe: u16,
 }
 
 impl Slice {
+    /// Neurons in the slice.
     pub fn len(&self) -> u32 {
         self.end - self.start
     }
+    /// Whether the slice holds no neurons.
     pub fn is_empty(&self) -> bool {
         self.end == self.start
     }
@@ -70,14 +100,18 @@ impl Slice {
 /// A job compiled for the chip.
 #[derive(Debug, Clone)]
 pub struct Mapping {
+    /// Every slice, one per PE, in PE order.
     pub slices: Vec<Slice>,
+    /// The image of each slice's PE, in slice order.
     pub images: Vec<PeImage>,
+    /// Ticks the job runs.
     pub steps: u32,
     /// Bytes of SRAM each image needs (state included), in image order.
     pub sram_bytes: Vec<usize>,
 }
 
 impl Mapping {
+    /// The PEs the mapping uses, in image order.
     pub fn pes(&self) -> Vec<u16> {
         self.images.iter().map(|i| i.pe).collect()
     }

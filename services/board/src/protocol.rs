@@ -3,7 +3,9 @@
 
 /// "S2" on the wire.
 pub const MAGIC: u16 = 0x3253;
+/// Protocol version carried in header byte 2; datagrams of other versions are rejected.
 pub const VERSION: u8 = 1;
+/// Bytes of a datagram header: magic, version, opcode, sequence number, payload length, flags, CRC-32.
 pub const HEADER_BYTES: usize = 16;
 /// Largest payload in one datagram: below a 1500-byte Ethernet MTU with IP/UDP headers.
 pub const MAX_PAYLOAD: usize = 1400;
@@ -11,18 +13,29 @@ pub const MAX_PAYLOAD: usize = 1400;
 pub const MAX_CHUNK: usize = 1024;
 const FLAG_RESPONSE: u16 = 1;
 
+/// The operation a datagram requests (header byte 3); a response repeats its request's.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u8)]
 pub enum Opcode {
+    /// Ask for the chip's PE counts and memory sizes (answered with a `ChipInfo`).
     ChipInfo = 1,
+    /// Write data into one PE's SRAM: `u16 PE, u32 offset, data`.
     WriteSram = 2,
+    /// Read from one PE's SRAM: `u16 PE, u32 offset, u16 length`.
     ReadSram = 3,
+    /// Write data into DRAM: `u64 address, data`.
     WriteDram = 4,
+    /// Read from DRAM: `u64 address, u16 length`.
     ReadDram = 5,
+    /// Choose the PEs that run: a 152-bit map as `5 × u32`.
     SetActive = 6,
+    /// Start the loaded application: `u32 tick period µs` (0 = free-running).
     Start = 7,
+    /// Ask for the run state, ticks done and deadline misses (answered with a `Status`).
     Status = 8,
+    /// Stop a run before its next tick.
     Stop = 9,
+    /// Clear the chip's memory and run state.
     Reset = 10,
     /// Live runs: send each tick's spikes of recording PEs to the sender's address, this port.
     LiveOutput = 11,
@@ -52,35 +65,53 @@ impl Opcode {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u8)]
 pub enum Code {
+    /// The request was executed; its response data follows.
     Ok = 0,
     /// The request was valid but the chip refused it (message follows).
     Refused = 1,
     /// The chip is running and cannot serve memory requests now.
     Busy = 2,
+    /// The request's payload could not be parsed (too short, or an opcode the board does not accept).
     Malformed = 3,
 }
 
 /// One datagram, request or response.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Datagram {
+    /// The operation requested or answered.
     pub opcode: Opcode,
+    /// Sequence number chosen by the host, one per request, repeated by its response (for `LiveSpikes`, the tick).
     pub seq: u32,
+    /// Whether this is a response (header flag bit 0).
     pub response: bool,
+    /// The bytes after the header; in a response they begin with its result `Code`.
     pub payload: Vec<u8>,
 }
 
+/// Why received bytes are not a valid datagram.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum WireError {
+    /// Fewer bytes than a header; holds the datagram's length in bytes.
     #[error("datagram of {0} bytes is shorter than a header")]
     Short(usize),
+    /// The first u16 is not `MAGIC`; holds the value found.
     #[error("bad magic {0:#06x}")]
     Magic(u16),
+    /// Unsupported protocol version; holds the version byte found.
     #[error("protocol version {0} is not supported")]
     Version(u8),
+    /// The opcode byte names no `Opcode`; holds the byte.
     #[error("unknown opcode {0}")]
     Opcode(u8),
+    /// The header's payload length disagrees with the bytes that follow the header.
     #[error("length field says {said} bytes, datagram carries {got}")]
-    Length { said: usize, got: usize },
+    Length {
+        /// Payload length in bytes the header states.
+        said: usize,
+        /// Payload bytes the datagram actually carries.
+        got: usize,
+    },
+    /// The CRC-32 field does not match the datagram's bytes.
     #[error("CRC mismatch")]
     Crc,
 }
@@ -91,6 +122,7 @@ pub fn crc32(bytes: &[u8]) -> u32 {
 }
 
 impl Datagram {
+    /// The datagram's bytes on the wire: the 16-byte header with its CRC-32 filled in, then the payload.
     pub fn encode(&self) -> Vec<u8> {
         let mut out = Vec::with_capacity(HEADER_BYTES + self.payload.len());
         out.extend_from_slice(&MAGIC.to_le_bytes());
@@ -106,6 +138,7 @@ impl Datagram {
         out
     }
 
+    /// Parse received bytes, checking magic, version, length and CRC-32.
     pub fn decode(bytes: &[u8]) -> Result<Datagram, WireError> {
         if bytes.len() < HEADER_BYTES {
             return Err(WireError::Short(bytes.len()));
@@ -146,18 +179,23 @@ impl Fields<'_> {
         self.0 = rest;
         head.try_into().ok()
     }
+    /// The next byte, or None when none is left.
     pub fn u8(&mut self) -> Option<u8> {
         self.take::<1>().map(|b| b[0])
     }
+    /// The next little-endian u16, or None when fewer than 2 bytes are left.
     pub fn u16(&mut self) -> Option<u16> {
         self.take().map(u16::from_le_bytes)
     }
+    /// The next little-endian u32, or None when fewer than 4 bytes are left.
     pub fn u32(&mut self) -> Option<u32> {
         self.take().map(u32::from_le_bytes)
     }
+    /// The next little-endian u64, or None when fewer than 8 bytes are left.
     pub fn u64(&mut self) -> Option<u64> {
         self.take().map(u64::from_le_bytes)
     }
+    /// All bytes not yet read, leaving the reader empty.
     pub fn rest(&mut self) -> &[u8] {
         std::mem::take(&mut self.0)
     }
@@ -229,9 +267,13 @@ pub fn inject_payloads(tick: u32, spikes: &[(u32, Vec<u8>)]) -> Vec<Vec<u8>> {
 /// What the chip reports about itself.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ChipInfo {
+    /// Processing elements on the chip (152).
     pub pes_total: u16,
+    /// PEs available to applications (148).
     pub pes_user: u16,
+    /// SRAM bytes per PE available to an application's data.
     pub sram_bytes_per_pe: u32,
+    /// DRAM on the board, in bytes.
     pub dram_bytes: u64,
 }
 
@@ -239,22 +281,31 @@ pub struct ChipInfo {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u8)]
 pub enum RunState {
+    /// No run has started since the last reset.
     Idle = 0,
+    /// A run is in progress.
     Running = 1,
+    /// The last run ended: all its ticks ran, or it was stopped.
     Done = 2,
+    /// The last run ended with an error (see `Status::error`).
     Failed = 3,
 }
 
+/// The chip's answer to a `Status` request.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Status {
+    /// Where the chip's run stands.
     pub state: RunState,
+    /// Ticks completed by the current or last run.
     pub ticks: u32,
+    /// Paced ticks that started only after their slot had passed.
     pub deadline_misses: u32,
     /// Why the run failed, when it did.
     pub error: String,
 }
 
 impl Status {
+    /// The payload of a `Status` answer: `u8 state, u32 ticks, u32 deadline misses`, then the error text.
     pub fn encode(&self) -> Vec<u8> {
         let mut out = vec![self.state as u8];
         out.extend_from_slice(&self.ticks.to_le_bytes());
@@ -263,6 +314,7 @@ impl Status {
         out
     }
 
+    /// Parse a `Status` answer's payload; None if it is too short or its state byte is unknown.
     pub fn decode(payload: &[u8]) -> Option<Status> {
         let mut f = Fields(payload);
         let state = match f.u8()? {

@@ -16,12 +16,19 @@ use std::time::{Duration, Instant};
 /// Probabilities (0..=1) of each fault, applied to requests and to responses alike.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Faults {
+    /// Probability that a datagram is lost.
     pub drop: f64,
+    /// Probability that a datagram is delivered twice.
     pub duplicate: f64,
+    /// Probability that a datagram is held back for `delay_for`.
     pub delay: f64,
+    /// How long a delayed datagram is held back.
     pub delay_for: Duration,
+    /// Probability that a datagram is held back about 3 ms, so that the next one overtakes it.
     pub reorder: f64,
+    /// Probability that one byte of a datagram is altered (bit 5 flipped), which its CRC-32 then rejects.
     pub corrupt: f64,
+    /// Seed of the fault draws, so that a sequence of faults can be repeated.
     pub seed: u64,
 }
 
@@ -40,9 +47,11 @@ pub struct EmulatorHandle {
 }
 
 impl EmulatorHandle {
+    /// The UDP address the board listens on.
     pub fn addr(&self) -> SocketAddr {
         self.addr
     }
+    /// Replace the fault probabilities from now on.
     pub fn set_faults(&self, faults: Faults) {
         *self.control.faults.lock().unwrap() = faults;
     }

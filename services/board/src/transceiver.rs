@@ -7,18 +7,42 @@ use std::collections::HashMap;
 use std::net::{SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
 
+/// Why a transfer with the board failed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum BoardError {
+    /// A request went unanswered after every attempt.
     #[error("no answer to {opcode:?} after {attempts} attempts: is the board at {addr} up?")]
-    Timeout { opcode: Opcode, attempts: u32, addr: SocketAddr },
+    Timeout {
+        /// Opcode of the unanswered request.
+        opcode: Opcode,
+        /// Times the request was sent.
+        attempts: u32,
+        /// Address of the board.
+        addr: SocketAddr,
+    },
+    /// The board answered with a result code other than ok or busy.
     #[error("the board refused {opcode:?}: {message}")]
-    Refused { opcode: Opcode, message: String },
+    Refused {
+        /// Opcode of the refused request.
+        opcode: Opcode,
+        /// The board's reason, as it sent it.
+        message: String,
+    },
+    /// The board refused the request because the chip is running.
     #[error("the board is busy running and cannot serve {opcode:?}")]
-    Busy { opcode: Opcode },
+    Busy {
+        /// Opcode of the refused request.
+        opcode: Opcode,
+    },
+    /// A socket error; holds its message.
     #[error("network: {0}")]
     Io(String),
+    /// The board's answer could not be parsed.
     #[error("malformed answer to {opcode:?}")]
-    Malformed { opcode: Opcode },
+    Malformed {
+        /// Opcode of the request whose answer was malformed.
+        opcode: Opcode,
+    },
 }
 
 impl From<std::io::Error> for BoardError {
@@ -30,10 +54,15 @@ impl From<std::io::Error> for BoardError {
 /// Transfer counters since the transceiver was opened.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct TransferStats {
+    /// Requests sent, retransmissions not counted.
     pub requests: u64,
+    /// Requests sent again after their timeout passed.
     pub retransmissions: u64,
+    /// Payload bytes of the requests, each counted once.
     pub payload_bytes_sent: u64,
+    /// Payload bytes of ok answers, result code excluded.
     pub payload_bytes_received: u64,
+    /// Wall time spent inside transfers.
     pub busy_time: Duration,
 }
 
@@ -52,7 +81,9 @@ pub struct Retry {
     pub window: usize,
     /// First timeout; it grows by half on each retry of the same request, up to `max_timeout`.
     pub timeout: Duration,
+    /// Longest timeout a retried request waits.
     pub max_timeout: Duration,
+    /// Sends of one request, the first included, before the board counts as unreachable.
     pub attempts: u32,
 }
 
@@ -62,11 +93,14 @@ impl Default for Retry {
     }
 }
 
+/// The host's connection to one board: a UDP socket, the sequence counter, retry settings and transfer counters.
 pub struct Transceiver {
     socket: UdpSocket,
     addr: SocketAddr,
     next_seq: u32,
+    /// Window, timeouts and attempts of the retry loop.
     pub retry: Retry,
+    /// Counters of every transfer since `open`.
     pub stats: TransferStats,
 }
 
@@ -181,6 +215,7 @@ impl Transceiver {
         Ok(self.transact(vec![(opcode, payload)])?.remove(0))
     }
 
+    /// Ask the board for its PE counts and memory sizes.
     pub fn chip_info(&mut self) -> Result<ChipInfo, BoardError> {
         let body = self.one(Opcode::ChipInfo, Vec::new())?;
         let mut f = Fields(&body);
@@ -210,6 +245,7 @@ impl Transceiver {
         self.transact(requests).map(drop)
     }
 
+    /// Read `len` bytes at `offset` of PE `pe`'s SRAM, in chunks, several in flight.
     pub fn read_sram(&mut self, pe: u16, offset: u32, len: usize) -> Result<Vec<u8>, BoardError> {
         let requests = (0..len)
             .step_by(MAX_CHUNK)
@@ -223,6 +259,7 @@ impl Transceiver {
         Ok(self.transact(requests)?.concat())
     }
 
+    /// Read `len` bytes of DRAM at byte `address`, in chunks, several in flight.
     pub fn read_dram(&mut self, address: u64, len: u64) -> Result<Vec<u8>, BoardError> {
         let requests = (0..len)
             .step_by(MAX_CHUNK)
@@ -235,6 +272,7 @@ impl Transceiver {
         Ok(self.transact(requests)?.concat())
     }
 
+    /// Write `data` to DRAM at byte `address`, in chunks, several in flight.
     pub fn write_dram(&mut self, address: u64, data: &[u8]) -> Result<(), BoardError> {
         let requests = data
             .chunks(MAX_CHUNK)
@@ -248,6 +286,7 @@ impl Transceiver {
         self.transact(requests).map(drop)
     }
 
+    /// Make exactly `pes` the PEs that run at the next start.
     pub fn set_active(&mut self, pes: &[u16]) -> Result<(), BoardError> {
         let mut words = [0u32; PES_TOTAL.div_ceil(32)];
         pes.iter().for_each(|&pe| words[pe as usize / 32] |= 1 << (pe % 32));
@@ -260,11 +299,13 @@ impl Transceiver {
         self.one(Opcode::Start, us.to_le_bytes().to_vec()).map(drop)
     }
 
+    /// The chip's run state, ticks done and deadline misses.
     pub fn status(&mut self) -> Result<Status, BoardError> {
         let body = self.one(Opcode::Status, Vec::new())?;
         Status::decode(&body).ok_or(BoardError::Malformed { opcode: Opcode::Status })
     }
 
+    /// Stop the running application before its next tick.
     pub fn stop(&mut self) -> Result<(), BoardError> {
         self.one(Opcode::Stop, Vec::new()).map(drop)
     }

@@ -13,7 +13,7 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 #[derive(Subcommand)]
-pub enum BoardCommand {
+pub(crate) enum BoardCommand {
     /// Map, load, run and read back a job on a board.
     Run(BoardRunArgs),
     /// Largest sequence generator (WTA nodes) that maps on one chip, per step count.
@@ -23,7 +23,7 @@ pub enum BoardCommand {
 }
 
 #[derive(Args)]
-pub struct BoardRunArgs {
+pub(crate) struct BoardRunArgs {
     /// Job file (JSON), or `-` for standard input.
     job: PathBuf,
     /// The board's transceiver address; without it an emulated board is started in-process.
@@ -40,7 +40,7 @@ pub struct BoardRunArgs {
 }
 
 #[derive(Args)]
-pub struct MaxSizeArgs {
+pub(crate) struct MaxSizeArgs {
     /// Step counts to size for.
     #[arg(long, value_delimiter = ',', default_value = "150,500,1000,5000")]
     steps: Vec<u32>,
@@ -50,12 +50,12 @@ pub struct MaxSizeArgs {
 }
 
 #[derive(Args)]
-pub struct InfoArgs {
+pub(crate) struct InfoArgs {
     #[arg(long)]
     board: Option<SocketAddr>,
 }
 
-pub fn run(command: BoardCommand) -> Result<()> {
+pub(crate) fn run(command: BoardCommand) -> Result<()> {
     match command {
         BoardCommand::Run(args) => board_run(&args),
         BoardCommand::MaxSize(args) => max_size(&args),

@@ -12,10 +12,10 @@ use s2_proto::{codec, StreamRecord};
 use std::path::PathBuf;
 
 /// One service, over HTTP or zenoh.
-pub type Client = Box<dyn JobService>;
+pub(crate) type Client = Box<dyn JobService>;
 
 #[derive(Clone, Copy, ValueEnum, PartialEq, Eq)]
-pub enum Via {
+pub(crate) enum Via {
     Http,
     Zenoh,
 }
@@ -39,7 +39,7 @@ impl From<TargetArg> for Target {
 
 /// Which service to talk to, and how.
 #[derive(Args, Clone)]
-pub struct ServiceArgs {
+pub(crate) struct ServiceArgs {
     /// Service URL (default: $S2_URL, else the gateway at http://127.0.0.1:8080, or the simulation
     /// service at http://127.0.0.1:8081 for `--target sim`).
     #[arg(long)]
@@ -60,7 +60,7 @@ pub struct ServiceArgs {
 }
 
 impl ServiceArgs {
-    pub fn client(&self, target: Option<Target>) -> Result<Client> {
+    pub(crate) fn client(&self, target: Option<Target>) -> Result<Client> {
         if self.via == Via::Zenoh {
             return Ok(Box::new(self.zenoh_client(target)?));
         }
@@ -70,7 +70,7 @@ impl ServiceArgs {
     }
 
     /// The service over zenoh, whatever `--via` says (live jobs need it).
-    pub fn zenoh_client(&self, target: Option<Target>) -> Result<ZenohClient> {
+    pub(crate) fn zenoh_client(&self, target: Option<Target>) -> Result<ZenohClient> {
         let sim = target == Some(Target::Sim);
         let endpoint =
             self.zenoh.clone().unwrap_or_else(|| if sim { "tcp/127.0.0.1:7448" } else { "tcp/127.0.0.1:7447" }.into());
@@ -87,7 +87,7 @@ impl ServiceArgs {
 }
 
 #[derive(Args)]
-pub struct SubmitArgs {
+pub(crate) struct SubmitArgs {
     /// Job file (JSON), or `-` for standard input.
     job: PathBuf,
     #[arg(long, value_enum, default_value_t = TargetArg::Any)]
@@ -108,14 +108,14 @@ pub struct SubmitArgs {
 }
 
 #[derive(Args)]
-pub struct IdArgs {
+pub(crate) struct IdArgs {
     id: String,
     #[command(flatten)]
     service: ServiceArgs,
 }
 
 #[derive(Args)]
-pub struct SpikesArgs {
+pub(crate) struct SpikesArgs {
     id: String,
     /// Start at this batch sequence number (resume a stream).
     #[arg(long, default_value_t = 0)]
@@ -125,7 +125,7 @@ pub struct SpikesArgs {
 }
 
 #[derive(Args)]
-pub struct ResultArgs {
+pub(crate) struct ResultArgs {
     id: String,
     #[arg(long)]
     out: Option<PathBuf>,
@@ -137,7 +137,7 @@ pub struct ResultArgs {
 }
 
 #[derive(Args)]
-pub struct AdminArgs {
+pub(crate) struct AdminArgs {
     /// state, pause (workers take no new jobs), resume (undo pause and drain), drain (refuse new
     /// submissions), quarantine or release the board.
     #[arg(value_parser = clap::builder::PossibleValuesParser::new(AdminAction::ALL.map(AdminAction::name)))]
@@ -147,12 +147,12 @@ pub struct AdminArgs {
 }
 
 #[derive(Args)]
-pub struct QueueArgs {
+pub(crate) struct QueueArgs {
     #[command(flatten)]
     service: ServiceArgs,
 }
 
-pub fn describe(s: &JobStatus) -> String {
+pub(crate) fn describe(s: &JobStatus) -> String {
     let reason = s.reason.map(|r| format!(" ({r}: {})", s.message.as_deref().unwrap_or(""))).unwrap_or_default();
     let live = s
         .live
@@ -176,7 +176,7 @@ pub fn describe(s: &JobStatus) -> String {
     )
 }
 
-pub fn submit(args: &SubmitArgs) -> Result<()> {
+pub(crate) fn submit(args: &SubmitArgs) -> Result<()> {
     let job = read_job(&args.job)?;
     let target: Target = args.target.into();
     let client = args.service.client(Some(target))?;
@@ -213,7 +213,7 @@ pub fn submit(args: &SubmitArgs) -> Result<()> {
     Ok(())
 }
 
-pub fn status(args: &IdArgs) -> Result<()> {
+pub(crate) fn status(args: &IdArgs) -> Result<()> {
     let s = args.service.client(None)?.status(&args.id)?;
     say!("{}", describe(&s));
     for t in &s.history {
@@ -222,26 +222,26 @@ pub fn status(args: &IdArgs) -> Result<()> {
     Ok(())
 }
 
-pub fn cancel(args: &IdArgs) -> Result<()> {
+pub(crate) fn cancel(args: &IdArgs) -> Result<()> {
     say!("{}", describe(&args.service.client(None)?.cancel(&args.id)?));
     Ok(())
 }
 
-pub fn queue(args: &QueueArgs) -> Result<()> {
+pub(crate) fn queue(args: &QueueArgs) -> Result<()> {
     for s in args.service.client(None)?.list()? {
         say!("{}", describe(&s));
     }
     Ok(())
 }
 
-pub fn spikes(args: &SpikesArgs) -> Result<()> {
+pub(crate) fn spikes(args: &SpikesArgs) -> Result<()> {
     args.service.client(None)?.follow(&args.id, args.from_seq, &mut |batch| {
         say!("{}", codec::to_json(&StreamRecord::Batch(batch)));
     })?;
     Ok(())
 }
 
-pub fn result(args: &ResultArgs) -> Result<()> {
+pub(crate) fn result(args: &ResultArgs) -> Result<()> {
     let result = args.service.client(None)?.result(&args.id)?;
     match &args.out {
         Some(path) => {
@@ -255,7 +255,7 @@ pub fn result(args: &ResultArgs) -> Result<()> {
     Ok(())
 }
 
-pub fn admin(args: &AdminArgs) -> Result<()> {
+pub(crate) fn admin(args: &AdminArgs) -> Result<()> {
     let state = args.service.client(None)?.admin(&args.action)?;
     say!(
         "paused {}, draining {}, board quarantined {}{} ({} of {} faults in a row)",
@@ -270,7 +270,7 @@ pub fn admin(args: &AdminArgs) -> Result<()> {
 }
 
 #[derive(Args)]
-pub struct TokenArgs {
+pub(crate) struct TokenArgs {
     /// Who the token is for.
     #[arg(long)]
     user: String,
@@ -281,7 +281,7 @@ pub struct TokenArgs {
 }
 
 /// A new token and the tokens-file entry that accepts it (only the hash is stored there).
-pub fn token(args: &TokenArgs) -> Result<()> {
+pub(crate) fn token(args: &TokenArgs) -> Result<()> {
     let token = s2_core::auth::new_token();
     eprintln!("token for {} (give it to them; it is not stored): {token}", args.user);
     say!("[[token]]");

@@ -19,7 +19,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 #[derive(Args)]
-pub struct DemoArgs {
+pub(crate) struct DemoArgs {
     /// WTA nodes of the sequence generator.
     #[arg(long, default_value_t = 64)]
     nodes: u32,
@@ -69,7 +69,7 @@ fn follow(client: &Client, submission: &Submission, label: &str) -> Result<(JobS
     Ok((end, client.result(&status.id)?))
 }
 
-pub fn run(args: &DemoArgs) -> Result<()> {
+pub(crate) fn run(args: &DemoArgs) -> Result<()> {
     let data = std::env::temp_dir().join(format!("s2-demo-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&data);
     let runtime = tokio::runtime::Runtime::new()?;

@@ -16,7 +16,7 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 #[derive(Args)]
-pub struct LiveArgs {
+pub(crate) struct LiveArgs {
     /// Job file (JSON).
     job: PathBuf,
     #[arg(long, value_enum, default_value_t = TargetArg::Sim)]
@@ -102,7 +102,7 @@ fn forward(run: &LiveJob, wait: Duration, out: &mut impl Write) -> Result<bool> 
     Ok(came)
 }
 
-pub fn live(args: &LiveArgs) -> Result<()> {
+pub(crate) fn live(args: &LiveArgs) -> Result<()> {
     let job = read_job(&args.job)?;
     let seqgen: Option<SeqGenSpec> = match &args.seqgen {
         Some(path) => {

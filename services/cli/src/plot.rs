@@ -11,12 +11,12 @@ const MAX_DRAWN_SPIKES: usize = 200_000;
 
 const PALETTE: [&str; 8] = ["#1f77b4", "#d62728", "#9467bd", "#2ca02c", "#ff7f0e", "#8c564b", "#e377c2", "#17becf"];
 
-pub fn write(path: &Path, svg: &str) -> Result<()> {
+pub(crate) fn write(path: &Path, svg: &str) -> Result<()> {
     std::fs::write(path, svg).with_context(|| format!("writing {}", path.display()))
 }
 
 /// A spike raster: one band per population with spikes, neurons bottom to top, steps left to right.
-pub fn raster(result: &RunResult) -> String {
+pub(crate) fn raster(result: &RunResult) -> String {
     let shown: Vec<usize> =
         (0..result.populations.len()).filter(|&p| result.spikes().any(|s| s.population as usize == p)).collect();
     let sizes = &result.sizes;
@@ -61,13 +61,13 @@ pub fn raster(result: &RunResult) -> String {
     svg
 }
 
-pub fn header(width: f64, height: f64) -> String {
+pub(crate) fn header(width: f64, height: f64) -> String {
     format!(
         r#"<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" viewBox="0 0 {width} {height}" font-family="sans-serif"><rect width="100%" height="100%" fill="white"/>"#
     )
 }
 
-pub fn text(svg: &mut String, x: f64, y: f64, anchor: &str, size: u32, content: &str) {
+pub(crate) fn text(svg: &mut String, x: f64, y: f64, anchor: &str, size: u32, content: &str) {
     let escaped = content.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;");
     let _ = write!(
         svg,
@@ -90,7 +90,7 @@ fn polyline(points: &[(f64, f64)], cx: f64, cy: f64, scale: f64, closed: bool) -
 
 /// A polar trajectory: `achieved` solid, `target` dashed; points are (phi, r) with r = 1 the
 /// largest radius.
-pub fn polar(title: &str, target: Option<&[(f64, f64)]>, achieved: &[(f64, f64)]) -> String {
+pub(crate) fn polar(title: &str, target: Option<&[(f64, f64)]>, achieved: &[(f64, f64)]) -> String {
     let (width, height) = (560.0, 600.0);
     let (cx, cy, scale) = (280.0, 320.0, 230.0);
     let mut svg = header(width, height);
@@ -127,7 +127,7 @@ pub fn polar(title: &str, target: Option<&[(f64, f64)]>, achieved: &[(f64, f64)]
 }
 
 /// Both tuning curves against the modulatory ISI, each on its own axis.
-pub fn tuning_curves(curve: &[CurvePoint]) -> String {
+pub(crate) fn tuning_curves(curve: &[CurvePoint]) -> String {
     let (width, height) = (900.0, 420.0);
     let mut svg = header(width, height);
     text(&mut svg, width / 2.0, 22.0, "middle", 15, "sequence generator tuning curves");

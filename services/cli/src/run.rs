@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 #[derive(Args)]
-pub struct RunArgs {
+pub(crate) struct RunArgs {
     /// Job file (JSON), or `-` for standard input.
     pub job: PathBuf,
     /// Run this many steps instead of the job's `run.steps`.
@@ -26,7 +26,7 @@ pub struct RunArgs {
 
 /// Where and how to write a run's results.
 #[derive(Args)]
-pub struct OutputArgs {
+pub(crate) struct OutputArgs {
     /// Write the results here (format from --format).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -43,7 +43,7 @@ pub struct OutputArgs {
 
 impl OutputArgs {
     /// Write the result where asked, and the summary to stdout (JSON) or stderr (text).
-    pub fn emit(&self, result: &RunResult) -> Result<()> {
+    pub(crate) fn emit(&self, result: &RunResult) -> Result<()> {
         if let Some(path) = &self.out {
             write_result(result, path, self.format)?;
         }
@@ -60,7 +60,7 @@ impl OutputArgs {
 }
 
 #[derive(Args)]
-pub struct ValidateArgs {
+pub(crate) struct ValidateArgs {
     /// Job file (JSON), or `-` for standard input.
     job: PathBuf,
 }
@@ -78,7 +78,7 @@ enum EngineChoice {
 }
 
 /// Read a job file or standard input.
-pub fn read_job(path: &Path) -> Result<Job> {
+pub(crate) fn read_job(path: &Path) -> Result<Job> {
     let text = if path.as_os_str() == "-" {
         let mut text = String::new();
         std::io::stdin().read_to_string(&mut text).context("reading the job from standard input")?;
@@ -90,7 +90,7 @@ pub fn read_job(path: &Path) -> Result<Job> {
 }
 
 /// Read a result written by `s2 run --out` (JSON).
-pub fn read_result(path: &Path) -> Result<RunResult> {
+pub(crate) fn read_result(path: &Path) -> Result<RunResult> {
     let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     codec::from_json(&text).with_context(|| format!("parsing {} as a run result (s2 run --out)", path.display()))
 }
@@ -121,11 +121,11 @@ impl Observer for Progress {
 }
 
 /// `job`, validated, or every problem with its field path.
-pub fn valid(job: s2_proto::Job) -> Result<s2_proto::ValidJob> {
+pub(crate) fn valid(job: s2_proto::Job) -> Result<s2_proto::ValidJob> {
     s2_proto::validate_owned(job, &Limits::default()).map_err(|errors| anyhow::anyhow!("invalid job:\n{errors}"))
 }
 
-pub fn run(args: RunArgs) -> Result<()> {
+pub(crate) fn run(args: RunArgs) -> Result<()> {
     let mut job = read_job(&args.job)?;
     if let Some(steps) = args.steps {
         job.run.steps = steps;
@@ -172,7 +172,7 @@ fn describe(result: &RunResult) -> String {
     )
 }
 
-pub fn validate(args: ValidateArgs) -> Result<ExitCode> {
+pub(crate) fn validate(args: ValidateArgs) -> Result<ExitCode> {
     let job = read_job(&args.job)?;
     match s2_proto::validate(&job, &Limits::default()) {
         Ok(_) => {

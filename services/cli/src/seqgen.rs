@@ -9,7 +9,7 @@ use s2_proto::{codec, PerNeuron};
 use std::path::{Path, PathBuf};
 
 #[derive(Subcommand)]
-pub enum SeqGenCommand {
+pub(crate) enum SeqGenCommand {
     /// Build a sequence-generator job by the paper's tuning rules and print it (JSON).
     Design(DesignArgs),
     /// Decode a run's spikes into a polar trajectory.
@@ -22,7 +22,7 @@ pub enum SeqGenCommand {
 
 /// The free parameters and the control, shared by every subcommand.
 #[derive(Args, Clone)]
-pub struct DesignArgs {
+pub(crate) struct DesignArgs {
     /// Number of WTA nodes.
     #[arg(long, short = 'n', default_value_t = 16)]
     nodes: u32,
@@ -68,7 +68,7 @@ pub struct DesignArgs {
 }
 
 #[derive(Args)]
-pub struct DecodeArgs {
+pub(crate) struct DecodeArgs {
     /// Result file of `s2 run --out` (JSON).
     result: PathBuf,
     /// Number of WTA nodes (default: the size of the result's wta population).
@@ -86,7 +86,7 @@ pub struct DecodeArgs {
 }
 
 #[derive(Args)]
-pub struct TuneArgs {
+pub(crate) struct TuneArgs {
     #[command(flatten)]
     design: DesignArgs,
     /// Print the curve as JSON instead of a table.
@@ -98,7 +98,7 @@ pub struct TuneArgs {
 }
 
 #[derive(Args)]
-pub struct FitArgs {
+pub(crate) struct FitArgs {
     /// Target: circle, rose:PETALS, harmonic:K,A, or a CSV file with one radius per node
     /// (column `r`, or the last column).
     #[arg(long)]
@@ -155,7 +155,7 @@ impl DesignArgs {
     }
 }
 
-pub fn run(command: SeqGenCommand) -> Result<()> {
+pub(crate) fn run(command: SeqGenCommand) -> Result<()> {
     match command {
         SeqGenCommand::Design(args) => design(&args),
         SeqGenCommand::Decode(args) => decode(&args),

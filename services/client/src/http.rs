@@ -8,6 +8,7 @@ use std::io::{BufRead, BufReader, Read};
 /// A client of one service's HTTP API, e.g.
 /// `HttpClient::new("http://127.0.0.1:8080").with_token(token)`.
 pub struct HttpClient {
+    /// Base URL of the service without a trailing `/`, e.g. `http://127.0.0.1:8080`.
     pub base: String,
     token: Option<String>,
 }
@@ -37,6 +38,7 @@ fn decode<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, ClientError> 
 }
 
 impl HttpClient {
+    /// A client of the service at `base` (a trailing `/` is dropped), sending no token.
     pub fn new(base: &str) -> HttpClient {
         HttpClient { base: base.trim_end_matches('/').to_string(), token: None }
     }

@@ -14,7 +14,9 @@ use s2_proto::{RunResult, SpikeBatch};
 pub trait JobService {
     /// Submit a job; it is durable when this returns.
     fn submit(&self, submission: &Submission) -> Result<JobStatus, ClientError>;
+    /// The job's current status.
     fn status(&self, id: &str) -> Result<JobStatus, ClientError>;
+    /// Cancel a queued or running job; returns its status after the request.
     fn cancel(&self, id: &str) -> Result<JobStatus, ClientError>;
     /// The caller's jobs (an admin's: everyone's).
     fn list(&self) -> Result<Vec<JobStatus>, ClientError>;
@@ -26,17 +28,28 @@ pub trait JobService {
     fn follow(&self, id: &str, from_seq: u64, on_batch: &mut dyn FnMut(SpikeBatch)) -> Result<(), ClientError>;
 }
 
+/// Why a call of the job API failed.
 #[derive(Debug, thiserror::Error)]
 pub enum ClientError {
     /// The service answered with an error.
     #[error("{}{} {}", .0.code, .0.field.as_ref().map(|f| format!(" ({f})")).unwrap_or_default(), .0.message)]
     Api(ApiError),
+    /// The request or its answer did not get through (connection, zenoh, or an HTTP
+    /// error without an API error body); holds the message.
     #[error("{0}")]
     Transport(String),
+    /// The answer could not be decoded, or was not what the call expects; holds the message.
     #[error("cannot decode the answer: {0}")]
     Decode(String),
+    /// A spike stream skipped batches.
     #[error("spike stream skipped from batch {expected} to {got}")]
-    Gap { expected: u64, got: u64 },
+    Gap {
+        /// Sequence number of the batch expected next.
+        expected: u64,
+        /// Sequence number of the batch that came instead.
+        got: u64,
+    },
+    /// The call is not offered over this transport; holds the reason.
     #[error("{0}")]
     Unsupported(&'static str),
 }

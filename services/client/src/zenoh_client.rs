@@ -13,6 +13,7 @@ pub struct ZenohClient {
     session: zenoh::Session,
     prefix: String,
     token: Vec<u8>,
+    /// How long a query waits for its answers, and `connect` for the service (10 s by default).
     pub timeout: Duration,
 }
 
@@ -189,6 +190,7 @@ impl JobService for ZenohClient {
 /// job with `lease_expired`.
 pub struct LiveJob<'a> {
     client: &'a ZenohClient,
+    /// The job's id.
     pub id: String,
     /// The sequence number of the next input sent.
     pub next_seq: u64,
@@ -255,6 +257,7 @@ impl LiveJob<'_> {
         next(&self.polar, timeout)
     }
 
+    /// The job's current status, by query.
     pub fn status(&self) -> Result<JobStatus, ClientError> {
         self.client.status(&self.id)
     }

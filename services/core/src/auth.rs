@@ -10,30 +10,40 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::RwLock;
 
+/// What a caller may do, as the tokens file names it (`user` or `admin`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Role {
+    /// Sees, submits and cancels its own jobs only.
     User,
+    /// Sees and cancels every job, may submit for another owner, and may use the admin actions.
     Admin,
 }
 
 /// An authenticated caller.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Identity {
+    /// User name; the jobs the caller submits are owned by it.
     pub user: String,
+    /// Group whose quotas apply over the service's own (a `[group.NAME]` section of the
+    /// tokens file); `None` for no group.
     pub group: Option<String>,
+    /// What the caller may do.
     pub role: Role,
 }
 
 impl Identity {
+    /// A caller `name` with the user role, in no group.
     pub fn user(name: &str) -> Identity {
         Identity { user: name.into(), group: None, role: Role::User }
     }
 
+    /// A caller `name` with the admin role, in no group.
     pub fn admin(name: &str) -> Identity {
         Identity { user: name.into(), group: None, role: Role::Admin }
     }
 
+    /// Whether the caller has the admin role.
     pub fn is_admin(&self) -> bool {
         self.role == Role::Admin
     }
@@ -74,18 +84,55 @@ struct TokensFile {
     user: BTreeMap<String, Quotas>,
 }
 
+/// Why the tokens could not be loaded, or the local token could not be kept.
 #[derive(Debug, thiserror::Error)]
 pub enum AuthError {
+    /// The tokens file could not be read.
     #[error("reading {path}: {error}")]
-    Read { path: String, error: std::io::Error },
+    Read {
+        /// The tokens file, as given.
+        path: String,
+        /// The I/O error.
+        error: std::io::Error,
+    },
+    /// The tokens file is not valid TOML or has keys it does not know.
     #[error("{path}: {error}")]
-    Parse { path: String, error: toml::de::Error },
+    Parse {
+        /// The tokens file, as given.
+        path: String,
+        /// The TOML error, with its line and column.
+        error: toml::de::Error,
+    },
+    /// A token's `sha256` is not 64 hex digits.
     #[error("{path}: token {index} (user {user:?}): sha256 must be 64 hex digits")]
-    BadHash { path: String, index: usize, user: String },
+    BadHash {
+        /// The tokens file, as given.
+        path: String,
+        /// Position of the `[[token]]` entry in the file, counting from 0.
+        index: usize,
+        /// The entry's user.
+        user: String,
+    },
+    /// A token names a group that has no `[group.NAME]` section.
     #[error("{path}: token {index} (user {user:?}) names group {group:?}, which has no [group.{group}] section")]
-    UnknownGroup { path: String, index: usize, user: String, group: String },
+    UnknownGroup {
+        /// The tokens file, as given.
+        path: String,
+        /// Position of the `[[token]]` entry in the file, counting from 0.
+        index: usize,
+        /// The entry's user.
+        user: String,
+        /// The group it names.
+        group: String,
+    },
+    /// The local token could not be written.
     #[error("writing the local token {path}: {error}")]
-    Write { path: String, error: std::io::Error },
+    Write {
+        /// The local token file, `DATA/local-token`.
+        path: String,
+        /// The I/O error.
+        error: std::io::Error,
+    },
 }
 
 /// Hashed tokens → identities.

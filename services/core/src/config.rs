@@ -7,6 +7,8 @@ use serde::Deserialize;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
+/// A service's configuration, from its TOML file and flags; what neither sets takes the built-in
+/// default.
 #[derive(Debug, Clone, Default, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct Config {
@@ -42,12 +44,25 @@ pub struct Config {
     pub zenoh_prefix: Option<String>,
 }
 
+/// Why a configuration file could not be loaded.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
+    /// The file could not be read.
     #[error("reading {path}: {error}")]
-    Read { path: String, error: std::io::Error },
+    Read {
+        /// The configuration file, as given.
+        path: String,
+        /// The I/O error.
+        error: std::io::Error,
+    },
+    /// The file is not valid TOML or has keys the configuration does not know.
     #[error("{path}: {error}")]
-    Parse { path: String, error: toml::de::Error },
+    Parse {
+        /// The configuration file, as given.
+        path: String,
+        /// The TOML error, with its line and column.
+        error: toml::de::Error,
+    },
 }
 
 impl Config {
@@ -70,6 +85,7 @@ impl Config {
         self.max_live_s.map(std::time::Duration::from_secs)
     }
 
+    /// Read the configuration file at `path`, with no flags applied.
     pub fn load(path: &Path) -> Result<Config, ConfigError> {
         let text = std::fs::read_to_string(path)
             .map_err(|error| ConfigError::Read { path: path.display().to_string(), error })?;

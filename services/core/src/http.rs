@@ -29,7 +29,7 @@ pub type Route = (&'static str, &'static str, &'static str, &'static [(u16, &'st
 /// generated from this table, and a test checks that the router serves each entry.
 pub const API: &[Route] = &[
     ("get", "/healthz", "Liveness probe", &[(200, "ok")]),
-    ("get", "/metrics", "Prometheus metrics: jobs by state, queued jobs per owner, board utilisation and faults, per-phase time histograms", &[(200, "text exposition format")]),
+    ("get", "/metrics", "Prometheus metrics: jobs by state, queued jobs per owner, board utilisation and faults, per-phase time histograms", &[(200, "OpenMetrics text exposition")]),
     ("get", "/v1/openapi.json", "This document", &[(200, "OpenAPI 3.1")]),
     ("get", "/v1/board", "The service: targets it runs, chip limits, queue, admin state", &[(200, "service description"), (401, "ApiError: unauthorized")]),
     ("post", "/v1/jobs", "Submit a job: a Submission as JSON, or postcard with content-type application/x-postcard; the owner is the token's user (admins may name another)", &[(201, "JobStatus, durable"), (400, "ApiError: invalid_job (with field), wrong_target, bad_request"), (401, "ApiError: unauthorized"), (413, "ApiError: too_large"), (429, "ApiError: quota_exceeded (field: the quota)"), (503, "ApiError: draining")]),
@@ -70,6 +70,7 @@ pub fn openapi() -> serde_json::Value {
     })
 }
 
+/// The HTTP API of `service`, with authentication, the request time limit and body limits.
 pub fn router(service: Arc<Service>) -> Router {
     Router::new()
         .route("/healthz", get(|| async { "ok\n" }))
@@ -403,7 +404,7 @@ async fn board(State(service): State<Arc<Service>>, Extension(_): Extension<Iden
 
 async fn metrics(State(service): State<Arc<Service>>) -> Response {
     match blocking(&service, |s| s.metrics_text().map_err(ServiceError::from)).await {
-        Ok(text) => ([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], text).into_response(),
+        Ok(text) => ([(header::CONTENT_TYPE, crate::metrics::CONTENT_TYPE)], text).into_response(),
         Err(refusal) => refusal,
     }
 }

@@ -21,6 +21,7 @@ const MAX_PENDING: usize = 4096;
 /// What a running live job shares with the APIs that feed it.
 #[derive(Debug)]
 pub struct LiveLink {
+    /// User who owns the live job.
     pub owner: String,
     lease: Duration,
     state: Mutex<LinkState>,
@@ -44,12 +45,16 @@ struct LinkState {
 /// Why a live run stopped before its step cap.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Stop {
+    /// The job was cancelled.
     Cancelled,
+    /// The owner showed no sign of life for longer than the lease; holds how long it had been silent.
     LeaseExpired(Duration),
+    /// The run passed the service's cap on a live job's wall time; holds the cap.
     TimeCap(Duration),
 }
 
 impl LiveLink {
+    /// A link for `owner`'s live job with `live`'s lease (at least 1 ms) and no inputs yet.
     pub fn new(owner: &str, live: &Live) -> LiveLink {
         LiveLink {
             owner: owner.into(),
@@ -127,6 +132,7 @@ impl LiveLink {
         (!state.token && silent > self.lease).then_some(silent)
     }
 
+    /// A copy of the job's live counters now.
     pub fn counters(&self) -> LiveCounters {
         self.state.lock().unwrap().counters.clone()
     }
@@ -136,6 +142,7 @@ impl LiveLink {
         std::mem::take(&mut self.state.lock().unwrap().pending)
     }
 
+    /// Update the job's live counters with `update`.
     pub fn count(&self, update: impl FnOnce(&mut LiveCounters)) {
         update(&mut self.state.lock().unwrap().counters);
     }

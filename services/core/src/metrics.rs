@@ -1,51 +1,68 @@
-//! `/metrics` in the Prometheus text format: jobs by state, queued jobs per owner, board
-//! utilisation and faults, and histograms of the time jobs spend in each phase.
+//! `/metrics` in the OpenMetrics text format (which Prometheus reads): jobs by state, queued jobs
+//! per owner, board utilisation and faults, and histograms of the time jobs spend in each phase.
+//! Encoding is `prometheus-client`'s; this room only says what is counted.
 
+use prometheus_client::encoding::{text, EncodeLabelSet};
+use prometheus_client::metrics::counter::Counter;
+use prometheus_client::metrics::family::Family;
+use prometheus_client::metrics::gauge::Gauge;
+use prometheus_client::metrics::histogram::Histogram;
+use prometheus_client::registry::Registry;
 use s2_proto::service::JobState;
 use std::collections::{BTreeMap, HashMap};
-use std::fmt::Write;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::AtomicU64;
 use std::sync::Mutex;
 use std::time::Duration;
 
-/// Upper bounds of the phase-time buckets, in seconds.
+/// Upper bounds of the phase-time buckets, in seconds (`+Inf` is added by the histogram).
 const BUCKETS_S: [f64; 12] = [0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.5, 1.0, 10.0, 60.0];
-
-/// A cumulative histogram as Prometheus reads it.
-#[derive(Debug, Clone, Default)]
-struct Histogram {
-    /// Observations at or under each bound of [`BUCKETS_S`].
-    at_or_under: [u64; BUCKETS_S.len()],
-    count: u64,
-    sum_s: f64,
-}
-
-impl Histogram {
-    fn observe(&mut self, seconds: f64) {
-        for (bound, n) in BUCKETS_S.iter().zip(&mut self.at_or_under) {
-            if seconds <= *bound {
-                *n += 1;
-            }
-        }
-        self.count += 1;
-        self.sum_s += seconds;
-    }
-}
-
-/// What the service counts as it runs (since it started).
-#[derive(Debug, Default)]
-pub struct Metrics {
-    board_faults: AtomicU64,
-    phases: Mutex<BTreeMap<&'static str, Histogram>>,
-}
 
 /// How far back board utilisation is measured.
 pub const UTILISATION_WINDOW: Duration = Duration::from_secs(3600);
 
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+struct StateLabel {
+    state: &'static str,
+}
+
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+struct PhaseLabel {
+    phase: &'static str,
+}
+
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+struct OwnerLabel {
+    /// Escaped already: the encoder writes label values as they are, and an owner's name must not
+    /// end its label (or start a series of its own).
+    owner: String,
+}
+
+fn phase_histogram() -> Histogram {
+    Histogram::new(BUCKETS_S)
+}
+
+/// The board's series; a service without a board has none.
+#[derive(Default)]
+struct BoardSeries {
+    faults: Counter,
+    utilisation: Gauge<f64, AtomicU64>,
+    quarantined: Gauge,
+}
+
+/// What the service counts as it runs (since it started), and the gauges read from the store
+/// at each scrape.
+pub struct Metrics {
+    registry: Registry,
+    jobs: Family<StateLabel, Gauge>,
+    queued: Family<OwnerLabel, Gauge>,
+    phases: Family<PhaseLabel, Histogram, fn() -> Histogram>,
+    board: Option<BoardSeries>,
+    /// A scrape sets the gauges and encodes them in one step, so two scrapes do not mix.
+    scrape: Mutex<()>,
+}
+
 /// What the store says of a service at a scrape.
 pub struct ServiceView<'a> {
-    /// The service's name (a label of every series).
-    pub name: &'a str,
     /// Jobs by state.
     pub counts: &'a HashMap<JobState, usize>,
     /// Queued jobs per owner.
@@ -56,74 +73,114 @@ pub struct ServiceView<'a> {
 }
 
 impl Metrics {
+    /// The metrics of the service `name` (a label of every series); `with_board` adds the
+    /// board's series.
+    pub fn new(name: &str, with_board: bool) -> Metrics {
+        let mut registry = Registry::with_labels([("service".into(), name.to_owned().into())].into_iter());
+        let jobs = Family::<StateLabel, Gauge>::default();
+        registry.register("s2_jobs", "Jobs by state", jobs.clone());
+        let queued = Family::<OwnerLabel, Gauge>::default();
+        registry.register("s2_queued_jobs", "Queued jobs per owner", queued.clone());
+        let phases = Family::<PhaseLabel, Histogram, fn() -> Histogram>::new_with_constructor(phase_histogram);
+        registry.register("s2_phase_seconds", "Time jobs spent in each phase", phases.clone());
+        let board = with_board.then(|| {
+            let board = BoardSeries::default();
+            registry.register(
+                "s2_board_utilisation",
+                "Fraction of the last hour the board ran jobs",
+                board.utilisation.clone(),
+            );
+            registry.register("s2_board_faults", "Board runs that ended in a fault", board.faults.clone());
+            registry.register("s2_board_quarantined", "Whether the board is quarantined", board.quarantined.clone());
+            board
+        });
+        Metrics { registry, jobs, queued, phases, board, scrape: Mutex::new(()) }
+    }
+
     /// A board run ended in a fault.
     pub fn board_fault(&self) {
-        self.board_faults.fetch_add(1, Ordering::Relaxed);
+        if let Some(board) = &self.board {
+            board.faults.inc();
+        }
     }
 
     /// A job spent `took` in `phase`.
     pub fn observe_phase(&self, phase: JobState, took: Duration) {
-        self.phases.lock().unwrap().entry(phase.name()).or_default().observe(took.as_secs_f64());
+        self.phases.get_or_create(&PhaseLabel { phase: phase.name() }).observe(took.as_secs_f64());
     }
 
     /// The exposition text of the counters with `view`.
     pub fn render(&self, view: &ServiceView) -> String {
-        let name = view.name;
-        let mut text = String::new();
-        text.push_str("# HELP s2_jobs Jobs by state.\n# TYPE s2_jobs gauge\n");
+        let _one_scrape = self.scrape.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
         for state in JobState::ALL {
             let n = view.counts.get(&state).copied().unwrap_or(0);
-            let _ = writeln!(text, "s2_jobs{{service=\"{name}\",state=\"{}\"}} {n}", state.name());
+            self.jobs.get_or_create(&StateLabel { state: state.name() }).set(n as i64);
         }
-        text.push_str("# HELP s2_queued_jobs Queued jobs per owner.\n# TYPE s2_queued_jobs gauge\n");
+        // Owners with nothing queued any more leave the series.
+        self.queued.clear();
         for (owner, n) in view.queued {
-            let _ = writeln!(text, "s2_queued_jobs{{service=\"{name}\",owner=\"{}\"}} {n}", escape(owner));
+            self.queued.get_or_create(&OwnerLabel { owner: escape(owner) }).set(*n as i64);
         }
-        if let Some((utilisation, quarantined)) = view.board {
-            let _ = write!(
-                text,
-                "# HELP s2_board_utilisation Fraction of the last hour the board ran jobs.\n# TYPE s2_board_utilisation gauge\n\
-                 s2_board_utilisation{{service=\"{name}\"}} {utilisation:.4}\n\
-                 # HELP s2_board_faults_total Board runs that ended in a fault.\n# TYPE s2_board_faults_total counter\n\
-                 s2_board_faults_total{{service=\"{name}\"}} {}\n\
-                 # HELP s2_board_quarantined Whether the board is quarantined.\n# TYPE s2_board_quarantined gauge\n\
-                 s2_board_quarantined{{service=\"{name}\"}} {}\n",
-                self.board_faults.load(Ordering::Relaxed),
-                u8::from(quarantined),
-            );
+        if let (Some(board), Some((utilisation, quarantined))) = (&self.board, view.board) {
+            board.utilisation.set(utilisation);
+            board.quarantined.set(i64::from(quarantined));
         }
-        text.push_str("# HELP s2_phase_seconds Time jobs spent in each phase.\n# TYPE s2_phase_seconds histogram\n");
-        for (phase, histogram) in self.phases.lock().unwrap().iter() {
-            let labels = format!("service=\"{name}\",phase=\"{phase}\"");
-            for (bound, n) in BUCKETS_S.iter().zip(&histogram.at_or_under) {
-                let _ = writeln!(text, "s2_phase_seconds_bucket{{{labels},le=\"{bound}\"}} {n}");
-            }
-            let _ = writeln!(text, "s2_phase_seconds_bucket{{{labels},le=\"+Inf\"}} {}", histogram.count);
-            let _ = writeln!(text, "s2_phase_seconds_sum{{{labels}}} {}", histogram.sum_s);
-            let _ = writeln!(text, "s2_phase_seconds_count{{{labels}}} {}", histogram.count);
-        }
-        text
+        let mut out = String::new();
+        text::encode(&mut out, &self.registry).expect("writing to a String cannot fail");
+        out
     }
 }
 
-/// A label value with `\`, `"` and newlines escaped.
+/// A label value with `\`, `"` and newlines escaped, as the text format wants.
 fn escape(value: &str) -> String {
     value.replace('\\', "\\\\").replace('"', "\\\"").replace('\n', "\\n")
 }
+
+/// The media type of [`Metrics::render`]'s text.
+pub const CONTENT_TYPE: &str = "application/openmetrics-text; version=1.0.0; charset=utf-8";
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
-    fn histogram_buckets_are_cumulative() {
-        let mut h = Histogram::default();
+    fn series_carry_the_service_label_and_escape_owners() {
+        let metrics = Metrics::new("s2-gateway", true);
         for s in [0.0001, 0.003, 0.003, 2.0, 100.0] {
-            h.observe(s);
+            metrics.observe_phase(JobState::Running, Duration::from_secs_f64(s));
         }
-        assert_eq!(h.at_or_under, [1, 1, 1, 3, 3, 3, 3, 3, 3, 3, 4, 4]);
-        assert_eq!(h.count, 5);
-        assert!((h.sum_s - 102.0061).abs() < 1e-9);
-        assert_eq!(escape("a\"b\\c"), "a\\\"b\\\\c");
+        metrics.board_fault();
+        let counts = HashMap::from([(JobState::Queued, 3)]);
+        let queued = BTreeMap::from([("a\"b\\c\nd".to_string(), 3)]);
+        let text = metrics.render(&ServiceView { counts: &counts, queued: &queued, board: Some((0.25, true)) });
+        for line in [
+            "s2_jobs{service=\"s2-gateway\",state=\"queued\"} 3",
+            "s2_jobs{service=\"s2-gateway\",state=\"completed\"} 0",
+            "s2_queued_jobs{service=\"s2-gateway\",owner=\"a\\\"b\\\\c\\nd\"} 3",
+            "s2_board_faults_total{service=\"s2-gateway\"} 1",
+            "s2_board_quarantined{service=\"s2-gateway\"} 1",
+            "s2_board_utilisation{service=\"s2-gateway\"} 0.25",
+            "s2_phase_seconds_bucket{service=\"s2-gateway\",le=\"0.001\",phase=\"running\"} 1",
+            "s2_phase_seconds_bucket{service=\"s2-gateway\",le=\"0.005\",phase=\"running\"} 3",
+            "s2_phase_seconds_bucket{service=\"s2-gateway\",le=\"10.0\",phase=\"running\"} 4",
+            "s2_phase_seconds_bucket{service=\"s2-gateway\",le=\"+Inf\",phase=\"running\"} 5",
+            "s2_phase_seconds_count{service=\"s2-gateway\",phase=\"running\"} 5",
+        ] {
+            assert!(text.contains(line), "{line} missing from\n{text}");
+        }
+        assert!(text.ends_with("# EOF\n"));
+        // An owner whose queue emptied leaves the series.
+        let text = metrics.render(&ServiceView { counts: &counts, queued: &BTreeMap::new(), board: None });
+        assert!(!text.contains("owner="), "{text}");
+    }
+
+    #[test]
+    fn a_service_without_a_board_has_no_board_series() {
+        let text = Metrics::new("s2-sim", false).render(&ServiceView {
+            counts: &HashMap::new(),
+            queued: &BTreeMap::new(),
+            board: None,
+        });
+        assert!(!text.contains("s2_board"), "{text}");
     }
 }

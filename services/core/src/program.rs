@@ -82,6 +82,7 @@ pub struct ServiceFlags {
     /// token, prints it, and serves on loopback only.
     #[arg(long)]
     pub tokens: Option<std::path::PathBuf>,
+    /// Flags of the zenoh API.
     #[command(flatten)]
     pub zenoh: ZenohFlags,
 }
@@ -184,8 +185,12 @@ pub fn authentication(config: &Config, data: &std::path::Path, defaults: &Defaul
 
 /// Where a service listens unless configured otherwise.
 pub struct Defaults {
+    /// HTTP address, e.g. `127.0.0.1:8080`.
     pub http: &'static str,
+    /// zenoh endpoint to listen on when the service connects nowhere, e.g.
+    /// `tcp/127.0.0.1:7447`.
     pub zenoh: &'static str,
+    /// Prefix of the zenoh key expressions, e.g. `s2/gateway`.
     pub prefix: &'static str,
 }
 

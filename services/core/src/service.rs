@@ -86,13 +86,14 @@ impl Service {
 
     /// A service with `settings`.
     pub fn with(name: &str, store: Store, runners: Vec<RunnerTargets>, settings: Settings) -> Arc<Service> {
+        let routing = Routing::new(runners, settings.quarantine_after);
         Arc::new(Service {
+            metrics: Metrics::new(name, routing.serves(Target::Board)),
             name: name.into(),
             store,
             auth: settings.auth,
             events: Arc::new(Events::default()),
-            metrics: Metrics::default(),
-            routing: Routing::new(runners, settings.quarantine_after),
+            routing,
             scheduler: settings.scheduler,
             quotas: settings.quotas,
             limits: Limits::default(),
@@ -344,7 +345,7 @@ impl Service {
         } else {
             None
         };
-        Ok(self.metrics.render(&ServiceView { name: &self.name, counts: &counts, queued: &queued, board }))
+        Ok(self.metrics.render(&ServiceView { counts: &counts, queued: &queued, board }))
     }
 }
 

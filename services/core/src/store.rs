@@ -2,64 +2,41 @@
 //! before its submission is answered, and every stored spike batch survives a crash.
 
 use rusqlite::{params, Connection, OptionalExtension};
+use rusqlite_migration::{Migrations, M};
 use s2_proto::service::{JobState, JobStatus, Reason, Target, Transition};
 use s2_proto::{codec, Job, RunResult, SpikeBatch};
 use std::path::Path;
 use std::sync::Mutex;
 use std::time::{SystemTime, UNIX_EPOCH};
 
+/// Why the store could not answer.
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
+    /// SQLite refused a statement.
     #[error("job store: {0}")]
     Sql(#[from] rusqlite::Error),
+    /// The store's schema could not be brought to this release's version (or is newer).
+    #[error("job store schema: {0}")]
+    Schema(#[from] rusqlite_migration::Error),
+    /// The store's folder could not be made.
     #[error("job store: cannot create {path}: {error}")]
-    Create { path: String, error: std::io::Error },
+    Create {
+        /// The folder.
+        path: String,
+        /// What the file system said.
+        error: std::io::Error,
+    },
+    /// A stored record does not decode (the text says which).
     #[error("job store holds an undecodable record: {0}")]
     Corrupt(String),
 }
 
-pub fn now_ms() -> u64 {
-    SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_millis() as u64)
-}
-
-pub struct Store {
-    db: Mutex<Connection>,
-}
-
-/// A queued job as a scheduler sees it.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Queued {
-    pub seq: i64,
-    pub id: String,
-    pub owner: String,
-    pub priority: i32,
-    /// Live jobs go before batch jobs.
-    pub live: bool,
-}
-
-/// A job as the worker needs it.
-pub struct Claimed {
-    pub id: String,
-    pub job: Job,
-    pub target: Target,
-    pub attempts: u32,
-    /// How a live job runs; `None` for a batch job.
-    pub live: Option<s2_proto::live::Live>,
-    pub owner: String,
-}
-
-impl Store {
-    /// Open (or create) the store at `path`; `:memory:` keeps it in memory.
-    pub fn open(path: &Path) -> Result<Store, StoreError> {
-        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir)
-                .map_err(|error| StoreError::Create { path: dir.display().to_string(), error })?;
-        }
-        let db = Connection::open(path)?;
-        db.execute_batch(
-            "PRAGMA journal_mode = WAL;
-             PRAGMA synchronous = FULL;
-             CREATE TABLE IF NOT EXISTS jobs (
+/// The schema, one migration per change; a store's `PRAGMA user_version` counts those applied.
+/// Append only: a released migration never changes.
+fn migrations() -> Migrations<'static> {
+    Migrations::new(vec![
+        M::up(
+            "CREATE TABLE jobs (
                  seq INTEGER PRIMARY KEY AUTOINCREMENT,
                  id TEXT UNIQUE NOT NULL,
                  owner TEXT NOT NULL,
@@ -72,25 +49,90 @@ impl Store {
                  attempts INTEGER NOT NULL DEFAULT 0,
                  steps INTEGER NOT NULL,
                  spec BLOB NOT NULL,
-                 result_hash TEXT,
-                 priority INTEGER NOT NULL DEFAULT 0
+                 result_hash TEXT
              );
-             CREATE INDEX IF NOT EXISTS jobs_by_state ON jobs (state);
-             CREATE TABLE IF NOT EXISTS transitions (job TEXT NOT NULL, state TEXT NOT NULL, at_ms INTEGER NOT NULL);
-             CREATE INDEX IF NOT EXISTS transitions_by_job ON transitions (job);
-             CREATE INDEX IF NOT EXISTS transitions_by_time ON transitions (at_ms);
-             CREATE TABLE IF NOT EXISTS batches (job TEXT NOT NULL, seq INTEGER NOT NULL, data BLOB NOT NULL, PRIMARY KEY (job, seq));
-             CREATE TABLE IF NOT EXISTS results (hash TEXT PRIMARY KEY, data BLOB NOT NULL);",
-        )?;
-        // Stores made before priorities existed gain the column.
-        let has_priority = db.prepare("SELECT priority FROM jobs LIMIT 0").is_ok();
-        if !has_priority {
-            db.execute_batch("ALTER TABLE jobs ADD COLUMN priority INTEGER NOT NULL DEFAULT 0")?;
+             CREATE INDEX jobs_by_state ON jobs (state);
+             CREATE TABLE transitions (job TEXT NOT NULL, state TEXT NOT NULL, at_ms INTEGER NOT NULL);
+             CREATE INDEX transitions_by_job ON transitions (job);
+             CREATE INDEX transitions_by_time ON transitions (at_ms);
+             CREATE TABLE batches (job TEXT NOT NULL, seq INTEGER NOT NULL, data BLOB NOT NULL, PRIMARY KEY (job, seq));
+             CREATE TABLE results (hash TEXT PRIMARY KEY, data BLOB NOT NULL);",
+        )
+        .comment("jobs, their transitions, spike batches and results"),
+        M::up("ALTER TABLE jobs ADD COLUMN priority INTEGER NOT NULL DEFAULT 0;").comment("job priorities"),
+        M::up("ALTER TABLE jobs ADD COLUMN live BLOB;").comment("live jobs"),
+    ])
+}
+
+/// Stores made before the schema was versioned have `user_version` 0 and some of the first
+/// three migrations' changes: give them the version their columns show, once.
+fn adopt_unversioned(db: &Connection) -> Result<(), StoreError> {
+    let version: i64 = db.query_row("PRAGMA user_version", [], |row| row.get(0))?;
+    if version != 0 || db.prepare("SELECT 1 FROM jobs LIMIT 0").is_err() {
+        return Ok(());
+    }
+    let has = |column: &str| db.prepare(&format!("SELECT {column} FROM jobs LIMIT 0")).is_ok();
+    let adopted = match (has("priority"), has("live")) {
+        (true, true) => 3,
+        (true, false) => 2,
+        _ => 1,
+    };
+    db.pragma_update(None, "user_version", adopted)?;
+    Ok(())
+}
+
+/// Milliseconds since the Unix epoch, as the store records times.
+pub fn now_ms() -> u64 {
+    SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_millis() as u64)
+}
+
+/// The job store; one connection, shared by the service's threads.
+pub struct Store {
+    db: Mutex<Connection>,
+}
+
+/// A queued job as a scheduler sees it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Queued {
+    /// Submission order (SQLite's row id; earlier is smaller).
+    pub seq: i64,
+    /// The job's id.
+    pub id: String,
+    /// Who submitted it.
+    pub owner: String,
+    /// Its priority within the owner's jobs (higher goes first).
+    pub priority: i32,
+    /// Live jobs go before batch jobs.
+    pub live: bool,
+}
+
+/// A job as the worker needs it.
+pub struct Claimed {
+    /// The job's id.
+    pub id: String,
+    /// The job as submitted.
+    pub job: Job,
+    /// Where it was submitted to run.
+    pub target: Target,
+    /// Runs started so far, this one included.
+    pub attempts: u32,
+    /// How a live job runs; `None` for a batch job.
+    pub live: Option<s2_proto::live::Live>,
+    /// Who submitted it.
+    pub owner: String,
+}
+
+impl Store {
+    /// Open (or create) the store at `path`; `:memory:` keeps it in memory.
+    pub fn open(path: &Path) -> Result<Store, StoreError> {
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir)
+                .map_err(|error| StoreError::Create { path: dir.display().to_string(), error })?;
         }
-        // And before live jobs.
-        if db.prepare("SELECT live FROM jobs LIMIT 0").is_err() {
-            db.execute_batch("ALTER TABLE jobs ADD COLUMN live BLOB")?;
-        }
+        let mut db = Connection::open(path)?;
+        db.execute_batch("PRAGMA journal_mode = WAL; PRAGMA synchronous = FULL;")?;
+        adopt_unversioned(&db)?;
+        migrations().to_latest(&mut db)?;
         Ok(Store { db: Mutex::new(db) })
     }
 
@@ -286,6 +328,7 @@ impl Store {
         Ok((mean.map(|m| m.max(0.0) as u64), started.map(|s| now_ms().saturating_sub(s))))
     }
 
+    /// Record where a job runs (an `any` job learns its runner).
     pub fn set_runs_on(&self, id: &str, target: Target) -> Result<(), StoreError> {
         self.db().execute("UPDATE jobs SET runs_on = ?2 WHERE id = ?1", params![id, target.name()])?;
         Ok(())
@@ -333,6 +376,7 @@ impl Store {
         Ok(())
     }
 
+    /// Keep one spike batch of a job.
     pub fn put_batch(&self, id: &str, batch: &SpikeBatch) -> Result<(), StoreError> {
         self.put_batches(id, [batch])
     }
@@ -355,6 +399,7 @@ impl Store {
         Ok(())
     }
 
+    /// A job's stored batches from sequence number `from_seq` on, in order.
     pub fn batches_from(&self, id: &str, from_seq: u64) -> Result<Vec<SpikeBatch>, StoreError> {
         let db = self.db();
         let mut q = db.prepare("SELECT data FROM batches WHERE job = ?1 AND seq >= ?2 ORDER BY seq")?;
@@ -379,6 +424,7 @@ impl Store {
         Ok(hash)
     }
 
+    /// A completed job's result.
     pub fn result(&self, id: &str) -> Result<Option<RunResult>, StoreError> {
         let db = self.db();
         let bytes: Option<Vec<u8>> = db
@@ -393,6 +439,7 @@ impl Store {
             .transpose()
     }
 
+    /// A job's state, or `None` for an unknown id.
     pub fn state(&self, id: &str) -> Result<Option<JobState>, StoreError> {
         let state: Option<String> =
             self.db().query_row("SELECT state FROM jobs WHERE id = ?1", params![id], |r| r.get(0)).optional()?;
@@ -412,6 +459,7 @@ impl Store {
         Ok(counts)
     }
 
+    /// A job's status, or `None` for an unknown id.
     pub fn status(&self, id: &str) -> Result<Option<JobStatus>, StoreError> {
         Ok(self.list(Some(id), None, None)?.pop())
     }
@@ -495,4 +543,66 @@ fn parse_target(text: &str) -> Result<Target, StoreError> {
 /// FNV-1a over the postcard bytes: results are addressed by content.
 fn content_hash(bytes: &[u8]) -> u64 {
     bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A fresh store file of this test process.
+    fn scratch(name: &str) -> std::path::PathBuf {
+        let path = std::env::temp_dir().join(format!("s2-store-{}-{name}.sqlite", std::process::id()));
+        for suffix in ["", "-wal", "-shm"] {
+            let _ = std::fs::remove_file(format!("{}{suffix}", path.display()));
+        }
+        path
+    }
+
+    fn version(path: &Path) -> i64 {
+        Connection::open(path).unwrap().query_row("PRAGMA user_version", [], |row| row.get(0)).unwrap()
+    }
+
+    #[test]
+    fn the_migrations_are_well_formed_and_a_new_store_is_at_the_latest_version() {
+        migrations().validate().unwrap();
+        let path = scratch("new");
+        Store::open(&path).unwrap();
+        assert_eq!(version(&path), 3);
+        // Opening again changes nothing.
+        Store::open(&path).unwrap();
+        assert_eq!(version(&path), 3);
+    }
+
+    #[test]
+    fn a_store_of_the_first_release_is_adopted_and_migrated_with_its_jobs() {
+        let path = scratch("first_release");
+        {
+            let db = Connection::open(&path).unwrap();
+            db.execute_batch(&format!(
+                "{}; INSERT INTO jobs (id, owner, name, target, state, steps, spec) VALUES ('old', 'ann', 'n', 'sim', 'completed', 5, x'00');",
+                // The first release's schema is the first migration, made without a version.
+                "CREATE TABLE jobs (seq INTEGER PRIMARY KEY AUTOINCREMENT, id TEXT UNIQUE NOT NULL, owner TEXT NOT NULL, name TEXT NOT NULL, target TEXT NOT NULL, runs_on TEXT, state TEXT NOT NULL, reason TEXT, message TEXT, attempts INTEGER NOT NULL DEFAULT 0, steps INTEGER NOT NULL, spec BLOB NOT NULL, result_hash TEXT);
+                 CREATE TABLE transitions (job TEXT NOT NULL, state TEXT NOT NULL, at_ms INTEGER NOT NULL);
+                 CREATE TABLE batches (job TEXT NOT NULL, seq INTEGER NOT NULL, data BLOB NOT NULL, PRIMARY KEY (job, seq));
+                 CREATE TABLE results (hash TEXT PRIMARY KEY, data BLOB NOT NULL)"
+            ))
+            .unwrap();
+        }
+        let store = Store::open(&path).unwrap();
+        assert_eq!(version(&path), 3);
+        assert_eq!(store.state("old").unwrap(), Some(JobState::Completed));
+        let job = s2_proto::codec::job_from_json(include_str!("../../../examples/self_exciting.json")).unwrap();
+        store.submit_live("new", "ann", Target::Sim, 7, &job, None).unwrap();
+        assert_eq!(store.queued(&[Target::Sim]).unwrap()[0].priority, 7);
+    }
+
+    #[test]
+    fn a_store_of_a_newer_release_is_refused_untouched() {
+        let path = scratch("newer");
+        Store::open(&path).unwrap();
+        Connection::open(&path).unwrap().pragma_update(None, "user_version", 99).unwrap();
+        let refusal = Store::open(&path).err().expect("a newer schema is refused");
+        assert!(matches!(refusal, StoreError::Schema(_)), "{refusal}");
+        assert_eq!(version(&path), 99);
+    }
 }

@@ -6,6 +6,8 @@ use crate::{record, EngineError};
 use s2_proto::{validate_parts, Job, Limits, Network, RunResult, RunSettings, SourceStimulus, FORMAT_VERSION};
 use std::sync::Arc;
 
+/// Independent copies of one network, each with its own stimulus, sharing one compiled
+/// topology and run in parallel.
 pub struct BatchEngine {
     /// The network and run settings, with no stimulus: what the recorder reads.
     template: Job,
@@ -35,6 +37,7 @@ impl BatchEngine {
         Ok(BatchEngine { template, copies })
     }
 
+    /// Number of copies: one per stimulus given to `new`.
     pub fn copies(&self) -> usize {
         self.copies.len()
     }

@@ -151,7 +151,7 @@ struct ListSynapse {
 }
 
 impl Topology {
-    pub fn compile(network: &Network) -> Topology {
+    pub(crate) fn compile(network: &Network) -> Topology {
         let layout = Layout::of(network);
         let index = |name: &str| layout.names.iter().position(|n| n == name).unwrap();
         let mut populations: Vec<PopulationTopology> = network
@@ -277,6 +277,8 @@ enum PopulationState {
     Sources(SourcePopulation),
 }
 
+/// The fast engine: event-driven and structure-of-arrays, with structured connectors kept
+/// structured; bit-exact with the reference engine.
 pub struct FastEngine {
     topology: Arc<Topology>,
     simd: Simd,
@@ -703,10 +705,18 @@ fn fan_out(fanout: &Fanout, spikes: impl Iterator<Item = u32> + Clone, step: u32
 /// Why a live input was not applied.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum LiveError {
+    /// The input is for a step that has already run.
     #[error("input for step {step} arrived when step {next} was next: too late")]
-    Late { step: u32, next: u32 },
+    Late {
+        /// The step the input was for.
+        step: u32,
+        /// The step the engine runs next.
+        next: u32,
+    },
+    /// The named population does not exist or is not a spike source.
     #[error("population {0:?} is not a spike source of this network")]
     NotASource(String),
+    /// The named engine does not take live inputs.
     #[error("the {0} engine takes no live inputs")]
     Unsupported(&'static str),
 }

@@ -31,12 +31,14 @@ use s2_proto::Network;
 /// Where each population's neurons sit in the engine-wide numbering ("global ids").
 #[derive(Debug, Clone, PartialEq)]
 pub struct Layout {
+    /// Population names, in the network's order.
     pub names: Vec<String>,
     /// `offsets[p]` is the global id of neuron 0 of population `p`; one extra entry at the end.
     pub offsets: Vec<u32>,
 }
 
 impl Layout {
+    /// The layout of `network`: its populations numbered one after another, in order.
     pub fn of(network: &Network) -> Layout {
         let mut offsets = vec![0u32];
         for pop in &network.populations {
@@ -45,10 +47,12 @@ impl Layout {
         Layout { names: network.populations.iter().map(|p| p.name.clone()).collect(), offsets }
     }
 
+    /// Number of neurons in all populations together.
     pub fn total(&self) -> u32 {
         *self.offsets.last().unwrap()
     }
 
+    /// Number of neurons of the population with index `population`.
     pub fn size(&self, population: usize) -> u32 {
         self.offsets[population + 1] - self.offsets[population]
     }
@@ -56,6 +60,7 @@ impl Layout {
 
 /// One simulation, stepped one step at a time.
 pub trait Engine: Send {
+    /// Short name of the engine (`reference`, `fast`), as messages show it.
     fn name(&self) -> &'static str;
     /// Advance by one step.
     fn step(&mut self);
@@ -72,6 +77,7 @@ pub trait Engine: Send {
 /// Why an engine could not be built.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum EngineError {
+    /// The job failed validation; holds every error found.
     #[error("invalid job:\n{0}")]
     Invalid(#[from] s2_proto::SpecErrors),
 }
@@ -79,7 +85,9 @@ pub enum EngineError {
 /// Which engine to run a job on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum EngineKind {
+    /// The reference engine (`ReferenceEngine`): plain and slow, the oracle in tests.
     Reference,
+    /// The fast engine (`FastEngine`): event-driven; the simulation service's and the CLI's default.
     Fast,
 }
 

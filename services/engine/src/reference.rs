@@ -26,6 +26,8 @@ struct Synapse {
     delay: u32,
 }
 
+/// The reference engine: every synapse expanded and every neuron visited each step;
+/// the oracle the other engines are tested against.
 pub struct ReferenceEngine {
     layout: Layout,
     neurons: Vec<Neuron>,

@@ -39,7 +39,7 @@ enum Compiled {
 }
 
 impl SourcePopulation {
-    pub fn new(size: u32, generators: &[Generator]) -> Self {
+    pub(crate) fn new(size: u32, generators: &[Generator]) -> Self {
         let mut population = SourcePopulation {
             size,
             generators: Vec::new(),
@@ -84,12 +84,12 @@ impl SourcePopulation {
     }
 
     /// Live input: `neurons` fire at `step` (which has not run yet).
-    pub fn inject(&mut self, step: u32, neurons: &[u32]) {
+    pub(crate) fn inject(&mut self, step: u32, neurons: &[u32]) {
         self.injected.extend(neurons.iter().map(|&n| (step, n)));
     }
 
     /// Live input: from `step` (which has not run yet) the generators are `generators`.
-    pub fn set_generators(&mut self, step: u32, generators: &[Generator]) {
+    pub(crate) fn set_generators(&mut self, step: u32, generators: &[Generator]) {
         for (_, until) in &mut self.generators {
             *until = (*until).min(step);
         }
@@ -98,7 +98,7 @@ impl SourcePopulation {
 
     /// Append the neurons (local indices) that fire at `step` to `out`, ascending and distinct.
     /// Must be called for every step in order, starting at 0.
-    pub fn fire(&mut self, step: u32, out: &mut Vec<u32>) {
+    pub(crate) fn fire(&mut self, step: u32, out: &mut Vec<u32>) {
         let start = out.len();
         let mut k = 0;
         while k < self.injected.len() {

@@ -11,9 +11,13 @@ use s2_proto::*;
 /// Bounds on the size of generated jobs.
 #[derive(Debug, Clone, Copy)]
 pub struct Shape {
+    /// A job has 1 to this many populations.
     pub max_populations: usize,
+    /// A population has 1 to this many neurons.
     pub max_size: u32,
+    /// A job has 0 to this many projections.
     pub max_projections: usize,
+    /// A run has 1 to this many steps.
     pub max_steps: u32,
 }
 

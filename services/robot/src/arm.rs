@@ -8,13 +8,13 @@ const L2: f64 = 0.5;
 const MAX_TURN: f64 = 0.012;
 
 /// The hand's goal for a polar state: radius r ∈ [0, 1] maps into the reachable ring [0.1, 0.9].
-pub fn target(phi: f64, r: f64) -> (f64, f64) {
+pub(crate) fn target(phi: f64, r: f64) -> (f64, f64) {
     let rho = 0.1 + 0.8 * r.clamp(0.0, 1.0);
     (rho * phi.cos(), rho * phi.sin())
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Arm {
+pub(crate) struct Arm {
     /// Shoulder and elbow angles, radians.
     pub q: (f64, f64),
 }
@@ -26,7 +26,7 @@ impl Default for Arm {
 }
 
 /// Joint angles that put the hand at `(x, y)` (elbow up), clamped to the reachable ring.
-pub fn inverse(x: f64, y: f64) -> (f64, f64) {
+pub(crate) fn inverse(x: f64, y: f64) -> (f64, f64) {
     let d2 = (x * x + y * y).clamp(((L1 - L2) * (L1 - L2)).max(1e-9), (L1 + L2) * (L1 + L2));
     let q2 = ((d2 - L1 * L1 - L2 * L2) / (2.0 * L1 * L2)).clamp(-1.0, 1.0).acos();
     let q1 = y.atan2(x) - (L2 * q2.sin()).atan2(L1 + L2 * q2.cos());
@@ -34,7 +34,7 @@ pub fn inverse(x: f64, y: f64) -> (f64, f64) {
 }
 
 /// Where the hand is for joint angles `q`.
-pub fn forward(q: (f64, f64)) -> (f64, f64) {
+pub(crate) fn forward(q: (f64, f64)) -> (f64, f64) {
     (L1 * q.0.cos() + L2 * (q.0 + q.1).cos(), L1 * q.0.sin() + L2 * (q.0 + q.1).sin())
 }
 
@@ -45,7 +45,7 @@ fn turn(a: f64, b: f64) -> f64 {
 
 impl Arm {
     /// Turn the joints towards the goal by at most [`MAX_TURN`]; returns the hand's position.
-    pub fn follow(&mut self, goal: (f64, f64)) -> (f64, f64) {
+    pub(crate) fn follow(&mut self, goal: (f64, f64)) -> (f64, f64) {
         let wanted = inverse(goal.0, goal.1);
         let wrap = |q: f64| turn(0.0, q);
         self.q.0 = wrap(self.q.0 + turn(self.q.0, wanted.0).clamp(-MAX_TURN, MAX_TURN));

@@ -9,7 +9,9 @@ use std::f64::consts::TAU;
 /// One stretch of steps during which one WTA node was the active (most recently fired) one.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Dwell {
+    /// Index of the active WTA node, 0..N.
     pub node: u32,
+    /// First step of the dwell.
     pub start: u32,
     /// Exclusive.
     pub end: u32,
@@ -20,10 +22,12 @@ pub struct Dwell {
 }
 
 impl Dwell {
+    /// Length of the dwell in steps.
     pub fn len(&self) -> u32 {
         self.end - self.start
     }
 
+    /// Whether the dwell lasts no steps.
     pub fn is_empty(&self) -> bool {
         self.end == self.start
     }
@@ -42,7 +46,9 @@ impl Dwell {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Rotation {
+    /// Every handover goes to the next node (i to i + 1, modulo N).
     Ascending,
+    /// Every handover goes to the previous node (i to i − 1, modulo N).
     Descending,
     /// No handover between nodes.
     Still,
@@ -53,24 +59,36 @@ pub enum Rotation {
 /// One point of the trajectory: the dwell's node angle and its normalised readout rate.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct PolarPoint {
+    /// First step of the dwell.
     pub step_start: u32,
+    /// End of the dwell, exclusive.
     pub step_end: u32,
+    /// Index of the active WTA node.
     pub node: u32,
+    /// The node's angle 2πi/N, in radians.
     pub phi: f64,
+    /// Readout spikes per step during the dwell.
     pub rate: f64,
+    /// Radius: `rate` divided by the trajectory's `max_rate` (0 when that is 0).
     pub r: f64,
+    /// Cartesian x: r·cos(phi).
     pub x: f64,
+    /// Cartesian y: r·sin(phi).
     pub y: f64,
 }
 
 /// The decoded run.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Trajectory {
+    /// Number of WTA nodes, N.
     pub nodes: u32,
+    /// The dwells, in order of time.
     pub dwells: Vec<Dwell>,
     /// The rate that maps to r = 1: the largest complete-dwell rate, unless given.
     pub max_rate: f64,
+    /// One point per dwell, in the same order.
     pub points: Vec<PolarPoint>,
+    /// Direction of rotation the handovers show.
     pub rotation: Rotation,
     /// Mean steps per complete dwell, per node (`None` for nodes never seen completely).
     pub dwell_per_node: Vec<Option<f64>>,
@@ -78,8 +96,10 @@ pub struct Trajectory {
     pub rotation_period: Option<f64>,
 }
 
+/// Why a run result could not be decoded as a sequence generator's.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum DecodeError {
+    /// The result lacks the named population.
     #[error("the result has no population {0:?}: was it made by the sequence generator?")]
     MissingPopulation(&'static str),
 }

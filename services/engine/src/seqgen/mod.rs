@@ -49,13 +49,24 @@ use s2_proto::{Generator, NeuronTimes, PerNeuron, Periodic, Segment, SourceStimu
 
 /// Names of the populations of a designed network.
 pub mod names {
+    /// The winner-take-all ring: N LIF neurons, one per node, with self-excitation and
+    /// mutual inhibition.
     pub const WTA: &str = "wta";
+    /// Rotation neurons, one per node, that hand the activity from node i to node i + 1
+    /// while their gain drive fires.
     pub const ASCENDING: &str = "ascending";
+    /// Rotation neurons, one per node, that hand the activity from node i to node i − 1
+    /// while their gain drive fires.
     pub const DESCENDING: &str = "descending";
+    /// Gain neurons, one per node, whose rate during their node's dwell gives the radius.
     pub const READOUT: &str = "readout";
+    /// Spike source, one neuron per node, whose spike makes that WTA node fire and take over.
     pub const KICK: &str = "kick";
+    /// Spike source of the ascending neurons' gain input; its ISI sets the speed.
     pub const ASCENDING_DRIVE: &str = "ascending_drive";
+    /// Spike source of the descending neurons' gain input; its ISI sets the speed.
     pub const DESCENDING_DRIVE: &str = "descending_drive";
+    /// Spike source of the readout neurons' gain input; its ISI sets the radius.
     pub const READOUT_DRIVE: &str = "readout_drive";
 }
 
@@ -77,6 +88,7 @@ pub struct Control {
     pub kicks: Vec<(u32, u32)>,
     /// Direction from step 0, then changes at the given steps (ascending step order).
     pub direction: Direction,
+    /// Changes of direction as (step, new direction), in ascending step order.
     pub direction_changes: Vec<(u32, Direction)>,
     /// Modulatory ISI of the rotation populations per node (speed): smaller is faster.
     pub speed_isi: PerNeuron<u32>,

@@ -11,6 +11,7 @@ pub const ISI_GRID: std::ops::Range<u32> = 5..50;
 /// One point of the tuning curves.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct CurvePoint {
+    /// The modulatory ISI of this point, in steps (from `ISI_GRID`).
     pub isi: u32,
     /// Mean steps per complete dwell when the rotation drive has this ISI.
     pub dwell: Option<f64>,
@@ -85,9 +86,17 @@ pub enum Shape {
     /// r = 1.
     Circle,
     /// A rose with `petals` petals: r = |cos(petals·phi/2)|.
-    Rose { petals: u32 },
+    Rose {
+        /// Number of petals.
+        petals: u32,
+    },
     /// A harmonically modulated circle: r = (1 + a·cos(k·phi)) / (1 + |a|).
-    Harmonic { k: u32, a: f64 },
+    Harmonic {
+        /// Number of modulation periods per turn.
+        k: u32,
+        /// Modulation depth, relative to the mean radius.
+        a: f64,
+    },
     /// Radii per node, from a file.
     PerNode(Vec<f64>),
 }
@@ -144,11 +153,13 @@ impl Shape {
 /// The result of a fit.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Fit {
+    /// Target radius per node, as given (largest 1).
     pub targets: Vec<f64>,
     /// Chosen readout ISI per node.
     pub isis: Vec<u32>,
     /// Radius the chosen ISI gives each node, in the batch's normalisation.
     pub achieved: Vec<f64>,
+    /// Mean squared error between the targets and the achieved radii.
     pub mse: f64,
     /// Readout rate that maps to r = 1: the largest per-node rate in the batch.
     pub max_rate: f64,

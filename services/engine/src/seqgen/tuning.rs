@@ -9,9 +9,11 @@ use s2_proto::*;
 /// run — steps, the control that makes its stimulus, what to record — with the paper's defaults.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SeqGenParams {
+    /// The free parameters of the tuning rules (N, T_ISI, theta, eps, …).
     pub design: SeqGenSpec,
     /// Steps to run and the control that makes the stimulus.
     pub steps: u32,
+    /// Kicks, direction and drive ISIs, from which the stimulus is made.
     pub control: Control,
     /// Record membrane voltages of the WTA.
     pub record_voltages: bool,
@@ -70,20 +72,38 @@ pub struct Tuning {
 /// A designed network: the job and the values that made it.
 #[derive(Debug, Clone)]
 pub struct Design {
+    /// The sequence-generator job, stimulus included.
     pub job: Job,
+    /// The values the tuning rules derived for it.
     pub tuning: Tuning,
 }
 
+/// Why a sequence generator could not be designed, run or decoded.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SeqGenError {
+    /// A parameter or control value is out of its range.
     #[error("{field}: {message}")]
-    Parameter { field: &'static str, message: String },
+    Parameter {
+        /// Name of the parameter, e.g. `t_isi`.
+        field: &'static str,
+        /// What is wrong with its value.
+        message: String,
+    },
+    /// A tuning rule needs a weight outside int8.
     #[error("rule {rule} needs weight {value}, outside int8 (-128..=127); lower theta or T_ISI")]
-    Int8 { rule: &'static str, value: f64 },
+    Int8 {
+        /// The rule, as a formula.
+        rule: &'static str,
+        /// The weight it needs.
+        value: f64,
+    },
+    /// The designed job failed validation.
     #[error("the designed job is invalid: {0}")]
     Invalid(#[from] SpecErrors),
+    /// The batch engine of a tuning-curve or fit run could not be built.
     #[error("the batch could not be built: {0}")]
     Engine(#[from] crate::EngineError),
+    /// A run's spikes could not be decoded.
     #[error(transparent)]
     Decode(#[from] super::DecodeError),
 }
