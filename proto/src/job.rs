@@ -13,6 +13,7 @@ pub const FORMAT_VERSION: u32 = 1;
 
 /// A complete, self-contained job.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct Job {
     /// Must equal [`FORMAT_VERSION`].
@@ -31,6 +32,7 @@ pub struct Job {
 
 /// Populations and the projections between them.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct Network {
     /// The populations in network order; spike events and results refer to them by this index.
@@ -42,6 +44,7 @@ pub struct Network {
 
 /// A group of neurons with one model; parameters are shared or given per neuron.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct Population {
     /// Unique, non-empty name that projections and stimuli refer to.
@@ -60,6 +63,7 @@ pub struct Population {
 
 /// Neuron models. See `proto/MODEL.md` for the arithmetic of each.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum Model {
     /// S = S_exc − S_inh.
@@ -96,6 +100,7 @@ impl Model {
 
 /// Synaptic channel of a neuron. Each has its own exponentially decaying trace.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum Receptor {
     /// Excitatory channel: the trace `S_exc`, decaying with `alpha_exc`.
@@ -127,6 +132,7 @@ impl Receptor {
 
 /// Neuron parameters, each a scalar or a per-neuron array.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct Params {
     /// Firing threshold, > 0.
@@ -178,6 +184,7 @@ impl Params {
 
 /// What to record of a population.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct Record {
     /// Whether the population's spikes are recorded (default true).
@@ -194,6 +201,7 @@ impl Default for Record {
 
 /// Which membrane voltages to record: `"none"`, `"all"` or `{"neurons": [0, 3]}`.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum VoltageRecord {
     /// No voltages (the default).
@@ -218,6 +226,7 @@ impl VoltageRecord {
 
 /// A directed, homogeneous set of synapses from one population onto a channel of another.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct Projection {
     /// Name of the population whose spikes the synapses carry.
@@ -232,6 +241,7 @@ pub struct Projection {
 
 /// How pre neurons connect to post neurons. Structured connectors stay structured in every engine.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum Connector {
     /// Pre i → post i; both populations have the same size.
@@ -246,6 +256,7 @@ pub enum Connector {
 
 /// Weight and delay shared by all synapses of a structured connector.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct Weighted {
     /// Signed 8-bit on the chip; read wide so that the range check can name the field.
@@ -257,6 +268,7 @@ pub struct Weighted {
 
 /// Every pre neuron to every post neuron, all synapses with one weight and delay.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct AllToAll {
     /// Weight of every synapse, -128..=127 (signed 8-bit on the chip).
@@ -271,6 +283,7 @@ pub struct AllToAll {
 
 /// Pre neuron i to post neuron `(i + offset) mod n`, all synapses with one weight and delay.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct RingShift {
     /// Index shift from pre to post neuron; negative offsets wrap (mathematical modulo).
@@ -284,6 +297,7 @@ pub struct RingShift {
 
 /// One synapse of an explicit list.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct Synapse {
     /// Index of the neuron in the projection's pre population.
@@ -299,6 +313,7 @@ pub struct Synapse {
 
 /// The stimulus of one `spike_source` population: the union of its generators.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct SourceStimulus {
     /// Name of the `spike_source` population that the generators drive.
@@ -309,6 +324,7 @@ pub struct SourceStimulus {
 
 /// A spike generator. A source neuron fires at a step if any of its generators fires there.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum Generator {
     /// Explicit spike steps per neuron.
@@ -323,6 +339,7 @@ pub enum Generator {
 
 /// The listed spike steps of one source neuron.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct NeuronTimes {
     /// Index of the neuron in the source population.
@@ -334,6 +351,7 @@ pub struct NeuronTimes {
 /// Fires at `start + phase + k·isi` for k = 0, 1, … while the step is below `stop`.
 /// An ISI of 0 silences that neuron.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct Periodic {
     /// Inter-spike interval in steps, per neuron; 0 silences the neuron.
@@ -351,6 +369,7 @@ pub struct Periodic {
 
 /// Periodic firing over the step range `[from, to)`; the schedule's segments must not overlap.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct Segment {
     /// First step of the segment.
@@ -367,6 +386,7 @@ pub struct Segment {
 /// Independent firing at each step of `[start, stop)` with probability `p`, by the counter-based
 /// draw of MODEL.md.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct Poisson {
     /// Probability of a spike per step, in [0, 1].
@@ -387,6 +407,7 @@ fn zero_phase() -> PerNeuron<u32> {
 
 /// How long to run and how to cut results into batches.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct RunSettings {
     /// Number of steps to run, numbered `0..steps`.

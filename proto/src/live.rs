@@ -10,6 +10,7 @@ use serde::{Deserialize, Serialize};
 
 /// How a live job runs (the `live` field of a submission).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct Live {
     /// Tick period in microseconds (1000 is SpiNNaker2's default); absent: free-running.
@@ -37,6 +38,7 @@ impl Default for Live {
 /// The free parameters a sequence generator is designed with (`s2_engine::seqgen` derives every
 /// weight and decay from them; a live job's service, its tuning curves).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct SeqGenSpec {
     /// Number of WTA nodes.
@@ -62,6 +64,7 @@ pub struct SeqGenSpec {
 
 /// One message from the robot to a live job.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct LiveMessage {
     /// The sender's sequence number, from 0: gaps are counted.
@@ -75,6 +78,7 @@ pub struct LiveMessage {
 
 /// What a live input does.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum LiveInput {
     /// These neurons of a spike-source population fire at the step.
@@ -115,6 +119,7 @@ impl LiveInput {
 
 /// High-level control of a sequence generator; what is absent stays as it is.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct SeqGenControl {
     /// Which way the activity moves around the WTA ring.
@@ -130,6 +135,7 @@ pub struct SeqGenControl {
 
 /// Direction in which a sequence generator's activity moves from node to node.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum SeqGenDirection {
     /// The active node hands over to the next higher index, modulo the node count (the ascending drive fires).
@@ -142,6 +148,7 @@ pub enum SeqGenDirection {
 
 /// How fast the activity rotates.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum Speed {
     /// Modulatory ISI of the rotation drive, in steps.
@@ -152,6 +159,7 @@ pub enum Speed {
 
 /// How far from the centre the trajectory runs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum Radius {
     /// Modulatory ISI of the readout drive, per node or for all.
@@ -201,6 +209,7 @@ impl EngineInput {
 
 /// What a live job counts, published with its status.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct LiveCounters {
     /// Steps run so far.
     pub step: u32,

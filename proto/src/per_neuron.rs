@@ -99,6 +99,32 @@ impl<'de, T: Deserialize<'de>> Deserialize<'de> for PerNeuron<T> {
     }
 }
 
+/// In JSON: one value (`T`) or an array of them.
+#[cfg(feature = "openapi")]
+fn one_or_each(
+    value: utoipa::openapi::RefOr<utoipa::openapi::schema::Schema>,
+) -> utoipa::openapi::RefOr<utoipa::openapi::schema::Schema> {
+    use utoipa::openapi::schema::{ArrayBuilder, OneOfBuilder};
+    OneOfBuilder::new()
+        .item(value.clone())
+        .item(ArrayBuilder::new().items(value))
+        .description(Some("one value for every neuron, or an array with one value per neuron"))
+        .into()
+}
+
+#[cfg(feature = "openapi")]
+impl<T: utoipa::ToSchema> utoipa::ToSchema for PerNeuron<T> {}
+
+/// The hook utoipa's derive calls for a generic field's schema (with `T`'s schema).
+#[cfg(feature = "openapi")]
+impl<T> utoipa::__dev::ComposeSchema for PerNeuron<T> {
+    fn compose(
+        generics: Vec<utoipa::openapi::RefOr<utoipa::openapi::schema::Schema>>,
+    ) -> utoipa::openapi::RefOr<utoipa::openapi::schema::Schema> {
+        one_or_each(generics.into_iter().next().unwrap_or_default())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

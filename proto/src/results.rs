@@ -5,6 +5,7 @@ use serde::{Deserialize, Serialize};
 /// One spike: neuron `neuron` of population number `population` (index into
 /// [`RunResult::populations`]) fired at `step`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct SpikeEvent {
     /// Step at which the neuron fired.
     pub step: u32,
@@ -17,6 +18,7 @@ pub struct SpikeEvent {
 /// The spikes of the steps `[step_start, step_end)`, ordered by (step, population, neuron).
 /// Batches carry consecutive sequence numbers from 0 so that a subscriber can detect loss.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct SpikeBatch {
     /// Sequence number of the batch: 0, 1, 2, … without gaps.
     pub seq: u64,
@@ -67,6 +69,7 @@ impl Batcher {
 
 /// Membrane voltage of one neuron after each step's update (and reset).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct VoltageTrace {
     /// Name of the neuron's population.
     pub population: String,
@@ -85,6 +88,7 @@ impl VoltageTrace {
 
 /// How many spikes one population fired during a run.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct PopulationCount {
     /// Name of the population.
     pub population: String,
@@ -94,6 +98,7 @@ pub struct PopulationCount {
 
 /// What a run did and how long it took.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct RunSummary {
     /// Name of the engine that ran the job, e.g. `reference`, `fast` or `board`.
     pub engine: String,
@@ -113,6 +118,7 @@ pub struct RunSummary {
 
 /// Everything a run produced.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct RunResult {
     /// Version of the format, `FORMAT_VERSION`.
     pub format: u32,
@@ -140,6 +146,7 @@ impl RunResult {
 /// One line of a newline-delimited JSON result stream (`s2 run --format ndjson`, HTTP streams):
 /// a header, the spike batches in order, the voltage traces, then the summary. JSON only.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum StreamRecord {
     /// The first line: the result's format, job name and populations.

@@ -6,6 +6,7 @@ use serde::{Deserialize, Serialize};
 
 /// Where a job should run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum Target {
     /// The SpiNNaker2 board behind the gateway (emulated or real).
@@ -29,6 +30,7 @@ impl Target {
 
 /// A job submission.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct Submission {
     /// Where the job should run (default `any`).
@@ -53,6 +55,7 @@ fn any_target() -> Target {
 
 /// Lifecycle of a job. Terminal states: completed, failed, cancelled.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum JobState {
     /// Accepted by the service; recorded once, at submission.
@@ -117,6 +120,7 @@ impl JobState {
 
 /// When a job entered a state.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Transition {
     /// The state the job entered.
     pub state: JobState,
@@ -126,6 +130,7 @@ pub struct Transition {
 
 /// What a service says about one job.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct JobStatus {
     /// Job id the service assigned at submission (the time in hex milliseconds, a dash, a 4-hex-digit counter).
     pub id: String,
@@ -167,6 +172,7 @@ pub struct JobStatus {
 
 /// Why a job failed, was cancelled, or (a live job) ended before its last step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum Reason {
     /// The job cannot run as specified (e.g. a live job on the board without a tick period).
@@ -228,6 +234,7 @@ impl std::fmt::Display for Reason {
 
 /// What kind of refusal an [`ApiError`] is; HTTP answers map each to one status code.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum ErrorCode {
     /// The job spec (or its live settings) is invalid; `field` names the first bad field.
@@ -318,6 +325,7 @@ impl PartialEq<&str> for ErrorCode {
 
 /// An error of the service API: a code, a message and, for a bad spec, the field path.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ApiError {
     /// What kind of refusal this is.
     pub code: ErrorCode,
@@ -386,6 +394,7 @@ impl AdminAction {
 /// The operator's view of a service: whether its queue runs, takes submissions, and whether the
 /// board is quarantined after repeated faults.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct AdminState {
     /// Workers take no new jobs; running jobs finish.
     pub paused: bool,
@@ -400,4 +409,72 @@ pub struct AdminState {
     /// Why the board was quarantined.
     #[serde(default)]
     pub quarantine_reason: Option<String>,
+}
+
+/// What `GET /v1/board` says of a service: what it runs, its chip's limits, its queue and its
+/// admin state.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct ServiceDescription {
+    /// The service's name, e.g. `s2-gateway`.
+    pub service: String,
+    /// The submission targets it accepts.
+    pub targets: Vec<Target>,
+    /// The SpiNNaker2 chip a board job is mapped onto.
+    pub chip: ChipLimits,
+    /// Jobs waiting for a worker.
+    pub queued: usize,
+    /// Jobs being mapped, loaded, run or read back.
+    pub running: usize,
+    /// Each worker's runner.
+    pub runners: Vec<RunnerDescription>,
+    /// Whether the queue runs, takes submissions, and whether the board is quarantined.
+    pub admin: AdminState,
+}
+
+/// The chip's resources that bound a mapped network.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct ChipLimits {
+    /// Processing elements on the chip.
+    pub pes: u32,
+    /// Processing elements a job may use (the rest serve the chip).
+    pub user_pes: u32,
+    /// SRAM of one processing element, in bytes.
+    pub sram_bytes_per_pe: u32,
+}
+
+/// One worker's runner.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct RunnerDescription {
+    /// Where it runs jobs: `board` or `sim`.
+    pub runs: Target,
+    /// The submission targets it takes.
+    pub takes: Vec<Target>,
+    /// A board runner's board; `null` for the CPU twin.
+    pub status: Option<BoardStatus>,
+}
+
+/// A board runner's board.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct BoardStatus {
+    /// The board's transceiver address, e.g. `127.0.0.1:17893`.
+    pub board: String,
+    /// Whether a job is on the board.
+    pub state: BoardActivity,
+    /// Processing elements the job on the board holds.
+    pub pes_in_use: u32,
+}
+
+/// Whether a job is on a board.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(rename_all = "snake_case")]
+pub enum BoardActivity {
+    /// No job holds the board.
+    Idle,
+    /// A job is on the board.
+    Running,
 }

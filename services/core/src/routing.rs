@@ -4,7 +4,7 @@
 
 use crate::error::ServiceError;
 use crate::runner::Runner;
-use s2_proto::service::{Submission, Target};
+use s2_proto::service::{RunnerDescription, Submission, Target};
 use std::sync::{Arc, Mutex};
 
 /// A runner and the submission targets it takes.
@@ -101,16 +101,14 @@ impl Routing {
     }
 
     /// What each runner reports about itself (for `/v1/board`).
-    pub fn describe(&self) -> Vec<serde_json::Value> {
+    pub fn describe(&self) -> Vec<RunnerDescription> {
         self.runners
             .iter()
             .enumerate()
-            .map(|(index, (runner, _))| {
-                serde_json::json!({
-                    "runs": runner.target().name(),
-                    "takes": self.takes(index).iter().map(|t| t.name()).collect::<Vec<_>>(),
-                    "status": runner.status(),
-                })
+            .map(|(index, (runner, _))| RunnerDescription {
+                runs: runner.target(),
+                takes: self.takes(index),
+                status: runner.status(),
             })
             .collect()
     }

@@ -12,7 +12,9 @@ use crate::routing::{Routing, RunnerTargets};
 use crate::scheduler::{Fifo, Scheduler};
 use crate::store::{now_ms, Store, StoreError};
 use s2_proto::live::{Live, LiveMessage};
-use s2_proto::service::{AdminAction, AdminState, JobState, JobStatus, Reason, Submission, Target};
+use s2_proto::service::{
+    AdminAction, AdminState, ChipLimits, JobState, JobStatus, Reason, ServiceDescription, Submission, Target,
+};
 use s2_proto::{validate, Job, Limits, SpikeBatch};
 use std::collections::{HashMap, HashSet};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -221,9 +223,24 @@ impl Service {
         self.store.result(id)?.ok_or_else(|| ServiceError::NotCompleted { id: id.into(), state: status.state })
     }
 
-    /// What each runner reports about itself (for `/v1/board`).
-    pub fn runners(&self) -> Vec<serde_json::Value> {
-        self.routing.describe()
+    /// What the service runs, its chip's limits, its queue and admin state (`/v1/board`).
+    pub fn describe(&self) -> Result<ServiceDescription, StoreError> {
+        let counts = self.store.counts(None)?;
+        let count = |state| counts.get(&state).copied().unwrap_or(0);
+        let running = [JobState::Mapping, JobState::Loading, JobState::Running, JobState::Reading];
+        Ok(ServiceDescription {
+            service: self.name.clone(),
+            targets: [Target::Board, Target::Sim, Target::Any].into_iter().filter(|&t| self.serves(t)).collect(),
+            chip: ChipLimits {
+                pes: s2_board::chip::PES_TOTAL as u32,
+                user_pes: s2_board::chip::PES_USER as u32,
+                sram_bytes_per_pe: s2_board::chip::SRAM_BYTES_PER_PE as u32,
+            },
+            queued: count(JobState::Queued),
+            running: running.into_iter().map(count).sum(),
+            runners: self.routing.describe(),
+            admin: self.admin_state(),
+        })
     }
 
     /// Whether some runner takes `target`.
@@ -519,9 +536,9 @@ mod tests {
         let board_job = service.submit(&ada, &submission(Target::Board, job())).unwrap().id;
         std::thread::sleep(Duration::from_millis(300));
         assert_eq!(service.status(&ada, &board_job).unwrap().state, JobState::Queued);
-        assert_eq!(service.runners()[0]["takes"], serde_json::json!([]));
+        assert_eq!(service.describe().unwrap().runners[0].takes, []);
         assert!(!service.admin(&root, AdminAction::Release).unwrap().quarantined);
-        assert_eq!(service.runners()[0]["takes"], serde_json::json!(["board", "any"]));
+        assert_eq!(service.describe().unwrap().runners[0].takes, [Target::Board, Target::Any]);
         service.stop();
     }
 

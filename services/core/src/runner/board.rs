@@ -10,7 +10,7 @@ use s2_board::live::{run_live, LiveCount, LiveEnd, LiveSteering, TimedInput};
 use s2_board::mapper::{map, MapOptions, Mapping};
 use s2_board::transceiver::Transceiver;
 use s2_proto::live::Live;
-use s2_proto::service::{JobState, Target};
+use s2_proto::service::{BoardActivity, BoardStatus, JobState, Target};
 use s2_proto::{RunResult, SpikeBatch, ValidJob};
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -72,12 +72,12 @@ impl Runner for BoardRunner {
         Target::Board
     }
 
-    fn status(&self) -> serde_json::Value {
+    fn status(&self) -> Option<BoardStatus> {
         let pes = self.pes_in_use.load(Ordering::SeqCst);
-        serde_json::json!({
-            "board": self.addr.to_string(),
-            "state": if pes > 0 { "running" } else { "idle" },
-            "pes_in_use": pes,
+        Some(BoardStatus {
+            board: self.addr.to_string(),
+            state: if pes > 0 { BoardActivity::Running } else { BoardActivity::Idle },
+            pes_in_use: pes as u32,
         })
     }
 

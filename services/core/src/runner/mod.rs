@@ -95,9 +95,9 @@ pub trait Runner: Send + Sync {
         Err(RunFailure::Unsupported(format!("the {} runner takes no live jobs", self.target().name())))
     }
 
-    /// What the runner is doing, for `/v1/board`.
-    fn status(&self) -> serde_json::Value {
-        serde_json::Value::Null
+    /// The board the runner drives, for `/v1/board`; `None` for the CPU twin.
+    fn status(&self) -> Option<s2_proto::service::BoardStatus> {
+        None
     }
 }
 

@@ -1,0 +1,161 @@
+//! Jobs: submission, listing, status, cancellation, results and live input.
+
+use super::{answer, blocking, error, read_body, Caller, MAX_BODY, MAX_INPUT_BODY};
+use crate::service::Service;
+use axum::body::Body;
+use axum::extract::{Path, Query, State};
+use axum::http::{header, HeaderMap, StatusCode};
+use axum::response::{IntoResponse, Response};
+use axum::Extension;
+use s2_proto::live::LiveMessage;
+use s2_proto::service::{ApiError, ErrorCode, JobState, JobStatus, Submission};
+use s2_proto::{codec, RunResult};
+use serde::Deserialize;
+use std::sync::Arc;
+
+/// Submit a job.
+///
+/// A `Submission` as JSON, or as postcard with `Content-Type: application/x-postcard`. The owner
+/// is the token's user (admins may name another). The answer comes once the job is on disk.
+#[utoipa::path(post, path = "/v1/jobs", tag = "jobs",
+    request_body(content(
+        (Submission = "application/json"),
+        (Submission = "application/x-postcard"),
+    )),
+    responses(
+        (status = 201, description = "The job, queued and durable", body = JobStatus),
+        (status = 400, description = "invalid_job (`field` names the first bad field), wrong_target or bad_request", body = ApiError),
+        (status = 413, description = "too_large: the body is over 16 MiB", body = ApiError),
+        (status = 429, description = "quota_exceeded (`field` names the quota)", body = ApiError),
+        (status = 503, description = "draining: the service takes no new jobs", body = ApiError),
+    ))]
+pub(super) async fn submit(
+    State(service): State<Arc<Service>>,
+    Extension(who): Caller,
+    headers: HeaderMap,
+    body: Body,
+) -> Response {
+    let body = match read_body(body, MAX_BODY).await {
+        Ok(bytes) => bytes,
+        Err(refusal) => return refusal,
+    };
+    let postcard = headers
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| v.starts_with("application/x-postcard") || v.starts_with("application/postcard"));
+    let submission: Submission = if postcard {
+        match codec::from_postcard(&body) {
+            Ok(s) => s,
+            Err(e) => return error(ErrorCode::BadRequest, e.to_string(), None),
+        }
+    } else {
+        let text = String::from_utf8_lossy(&body);
+        match codec::from_json::<Submission>(&text) {
+            Ok(s) => s,
+            Err(e) => return error(ErrorCode::BadRequest, e.to_string(), None),
+        }
+    };
+    answer(StatusCode::CREATED, blocking(&service, move |s| s.submit(&who, &submission)).await)
+}
+
+/// The filters of a job listing.
+#[derive(Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
+pub(super) struct ListQuery {
+    /// Only this owner's jobs (admins; others see only their own).
+    owner: Option<String>,
+    /// Only jobs in this state, e.g. `queued`.
+    state: Option<String>,
+}
+
+/// The caller's jobs (an admin's: everyone's), oldest first.
+#[utoipa::path(get, path = "/v1/jobs", tag = "jobs", params(ListQuery),
+    responses(
+        (status = 200, description = "The jobs", body = [JobStatus]),
+        (status = 400, description = "bad_request: an unknown state", body = ApiError),
+    ))]
+pub(super) async fn list(
+    State(service): State<Arc<Service>>,
+    Extension(who): Caller,
+    Query(q): Query<ListQuery>,
+) -> Response {
+    let state = match q.state.as_deref().map(|s| JobState::parse(s).ok_or(s)) {
+        Some(Err(s)) => return error(ErrorCode::BadRequest, format!("unknown state {s:?}"), Some("state".into())),
+        Some(Ok(state)) => Some(state),
+        None => None,
+    };
+    answer(StatusCode::OK, blocking(&service, move |s| s.list(&who, q.owner.as_deref(), state)).await)
+}
+
+/// A job's state, reason, attempts and history.
+#[utoipa::path(get, path = "/v1/jobs/{id}", tag = "jobs", params(("id" = String, Path, description = "The job's id")),
+    responses(
+        (status = 200, description = "The job", body = JobStatus),
+    ))]
+pub(super) async fn status(
+    State(service): State<Arc<Service>>,
+    Extension(who): Caller,
+    Path(id): Path<String>,
+) -> Response {
+    answer(StatusCode::OK, blocking(&service, move |s| s.status(&who, &id)).await)
+}
+
+/// Cancel a queued or running job.
+#[utoipa::path(delete, path = "/v1/jobs/{id}", tag = "jobs", params(("id" = String, Path, description = "The job's id")),
+    responses(
+        (status = 200, description = "The job, cancelled", body = JobStatus),
+        (status = 409, description = "already_ended: the job has ended", body = ApiError),
+    ))]
+pub(super) async fn cancel(
+    State(service): State<Arc<Service>>,
+    Extension(who): Caller,
+    Path(id): Path<String>,
+) -> Response {
+    answer(StatusCode::OK, blocking(&service, move |s| s.cancel(&who, &id)).await)
+}
+
+/// A completed job's result: its spikes, voltage traces and counts.
+#[utoipa::path(get, path = "/v1/jobs/{id}/result", tag = "jobs", params(("id" = String, Path, description = "The job's id")),
+    responses(
+        (status = 200, description = "The result", body = RunResult),
+        (status = 409, description = "not_completed: the job has no result (yet)", body = ApiError),
+    ))]
+pub(super) async fn result(
+    State(service): State<Arc<Service>>,
+    Extension(who): Caller,
+    Path(id): Path<String>,
+) -> Response {
+    answer(StatusCode::OK, blocking(&service, move |s| s.result(&who, &id)).await)
+}
+
+/// Steer a live job.
+///
+/// A `LiveMessage` for a queued or running live job (kept for its start while it waits); it
+/// also renews the job's lease.
+#[utoipa::path(post, path = "/v1/jobs/{id}/input", tag = "jobs", params(("id" = String, Path, description = "The job's id")),
+    request_body = LiveMessage,
+    responses(
+        (status = 202, description = "Accepted"),
+        (status = 400, description = "bad_request: not a LiveMessage", body = ApiError),
+        (status = 409, description = "not_live: not a queued or running live job", body = ApiError),
+        (status = 413, description = "too_large: the body is over 1 MiB", body = ApiError),
+    ))]
+pub(super) async fn input(
+    State(service): State<Arc<Service>>,
+    Extension(who): Caller,
+    Path(id): Path<String>,
+    body: Body,
+) -> Response {
+    let body = match read_body(body, MAX_INPUT_BODY).await {
+        Ok(bytes) => bytes,
+        Err(refusal) => return refusal,
+    };
+    let message = match codec::from_json::<LiveMessage>(&String::from_utf8_lossy(&body)) {
+        Ok(message) => message,
+        Err(e) => return error(ErrorCode::BadRequest, e.to_string(), None),
+    };
+    match blocking(&service, move |s| s.live_input(&who, &id, message)).await {
+        Ok(()) => StatusCode::ACCEPTED.into_response(),
+        Err(refusal) => refusal,
+    }
+}

@@ -1,0 +1,246 @@
+//! The HTTP API, versioned under `/v1`. Each route is registered together with its
+//! `#[utoipa::path]` annotation, so the router and the OpenAPI document served at
+//! `/v1/openapi.json` name the same routes, and the document's schemas come from the wire types
+//! themselves. Errors are JSON `ApiError`s. Every `/v1` route but the OpenAPI document needs
+//! `Authorization: Bearer TOKEN`.
+
+mod admin;
+mod jobs;
+mod spikes;
+
+use crate::auth::Identity;
+use crate::error::ServiceError;
+use crate::service::Service;
+use axum::extract::{DefaultBodyLimit, State};
+use axum::http::{header, StatusCode};
+use axum::response::{IntoResponse, Response};
+use axum::{Json, Router};
+use s2_proto::service::{ApiError, ErrorCode};
+use std::sync::{Arc, OnceLock};
+use utoipa::openapi::security::{Http, HttpAuthScheme, SecurityScheme};
+use utoipa::openapi::{ContentBuilder, OpenApi, Ref, ResponseBuilder};
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
+
+/// Largest accepted job submission.
+pub const MAX_BODY: usize = 16 << 20;
+
+/// Largest accepted live input message.
+pub const MAX_INPUT_BODY: usize = 1 << 20;
+
+/// Requests other than spike streams get this long.
+pub const REQUEST_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(30);
+
+#[derive(utoipa::OpenApi)]
+#[openapi(
+    info(title = "s2gate job service", description = "Submit spiking network jobs to a SpiNNaker2 board or its bit-exact CPU twin, follow their spikes, steer live jobs."),
+    security(("bearer" = [])),
+    tags(
+        (name = "jobs", description = "Submission, status, results and spikes of jobs"),
+        (name = "admin", description = "The operator's controls"),
+        (name = "service", description = "Probes, metrics and this document"),
+    )
+)]
+struct ApiDoc;
+
+/// What operations share: the bearer scheme; 401 wherever a token is needed (operations that do
+/// not say `security(())`); 404 wherever a job is named; 408 when a request outlasts
+/// [`REQUEST_TIMEOUT`] (all but the spike streams); and 500 when the service fails.
+struct Common;
+
+impl utoipa::Modify for Common {
+    fn modify(&self, openapi: &mut OpenApi) {
+        let components = openapi.components.get_or_insert_with(Default::default);
+        components.add_security_scheme("bearer", SecurityScheme::Http(Http::new(HttpAuthScheme::Bearer)));
+        let refusal = |description: &str| {
+            ResponseBuilder::new()
+                .description(description)
+                .content(
+                    "application/json",
+                    ContentBuilder::new().schema(Some(Ref::from_schema_name("ApiError"))).build(),
+                )
+                .build()
+        };
+        for (path, item) in openapi.paths.paths.iter_mut() {
+            for operation in [&mut item.get, &mut item.post, &mut item.delete].into_iter().flatten() {
+                let answers = &mut operation.responses.responses;
+                if operation.security.is_none() {
+                    answers.insert("401".into(), refusal("unauthorized: no token or an unknown one").into());
+                }
+                if path.starts_with("/v1/jobs/{id}") {
+                    let unknown = "not_found: no such job (also for another user's job)";
+                    answers.insert("404".into(), refusal(unknown).into());
+                }
+                if !path.ends_with("/spikes") {
+                    let timeout = format!("timeout: no answer within {} s", REQUEST_TIMEOUT.as_secs());
+                    answers.insert("408".into(), refusal(&timeout).into());
+                }
+                answers.insert("500".into(), refusal("internal: the service failed").into());
+            }
+        }
+    }
+}
+
+/// The routes with their documentation.
+fn api() -> OpenApiRouter<Arc<Service>> {
+    OpenApiRouter::with_openapi(<ApiDoc as utoipa::OpenApi>::openapi())
+        .routes(routes!(admin::healthz))
+        .routes(routes!(admin::metrics))
+        .routes(routes!(openapi_json))
+        .routes(routes!(admin::board))
+        .routes(routes!(jobs::submit, jobs::list))
+        .routes(routes!(jobs::status, jobs::cancel))
+        .routes(routes!(spikes::spikes))
+        .routes(routes!(jobs::result))
+        .routes(routes!(jobs::input))
+        .routes(routes!(admin::admin_state))
+        .routes(routes!(admin::admin))
+}
+
+/// The OpenAPI document of the HTTP API.
+pub fn openapi() -> &'static OpenApi {
+    static DOCUMENT: OnceLock<OpenApi> = OnceLock::new();
+    DOCUMENT.get_or_init(|| {
+        let mut document = api().into_openapi();
+        utoipa::Modify::modify(&Common, &mut document);
+        document
+    })
+}
+
+/// This document: the routes, their parameters and answers, and the schema of every type they
+/// take or give.
+#[utoipa::path(get, path = "/v1/openapi.json", tag = "service", security(()),
+    responses((status = 200, description = "OpenAPI 3.1", body = Object)))]
+async fn openapi_json() -> Json<&'static OpenApi> {
+    Json(openapi())
+}
+
+/// The HTTP API of `service`, with authentication, the request time limit and body limits.
+pub fn router(service: Arc<Service>) -> Router {
+    let (routes, _) = api().split_for_parts();
+    routes
+        .layer(axum::middleware::from_fn_with_state(service.clone(), authenticate))
+        .layer(axum::middleware::from_fn(time_limit))
+        // Each handler bounds its body itself, answering an ApiError.
+        .layer(DefaultBodyLimit::disable())
+        .with_state(service)
+}
+
+/// Bound every request but the spike streams, which last as long as their job.
+async fn time_limit(request: axum::extract::Request, next: axum::middleware::Next) -> Response {
+    if request.uri().path().ends_with("/spikes") {
+        return next.run(request).await;
+    }
+    match tokio::time::timeout(REQUEST_TIMEOUT, next.run(request)).await {
+        Ok(response) => response,
+        Err(_) => error(ErrorCode::Timeout, format!("no answer within {REQUEST_TIMEOUT:?}"), None),
+    }
+}
+
+/// Put the caller's [`Identity`] into the request, or answer 401. The probe, the metrics and
+/// the OpenAPI document are open.
+async fn authenticate(
+    State(service): State<Arc<Service>>,
+    mut request: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> Response {
+    let path = request.uri().path();
+    if !path.starts_with("/v1/") || path == "/v1/openapi.json" {
+        return next.run(request).await;
+    }
+    let token = request
+        .headers()
+        .get(header::AUTHORIZATION)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.strip_prefix("Bearer ").or_else(|| v.strip_prefix("bearer ")));
+    let Some(token) = token else {
+        return error(ErrorCode::Unauthorized, "missing `Authorization: Bearer TOKEN`", None);
+    };
+    match service.auth.identify(token) {
+        Some(who) => {
+            request.extensions_mut().insert(who);
+            next.run(request).await
+        }
+        None => error(ErrorCode::Unauthorized, "unknown token", None),
+    }
+}
+
+impl IntoResponse for ServiceError {
+    fn into_response(self) -> Response {
+        if let ServiceError::Store(error) = &self {
+            tracing::error!(%error, "answering a request");
+        }
+        refusal(self.api())
+    }
+}
+
+/// `error` answered with the HTTP status of its code.
+fn refusal(error: ApiError) -> Response {
+    let status = StatusCode::from_u16(error.code.http_status()).unwrap_or(StatusCode::INTERNAL_SERVER_ERROR);
+    (status, Json(error)).into_response()
+}
+
+fn error(code: ErrorCode, message: impl Into<String>, field: Option<String>) -> Response {
+    refusal(ApiError { code, message: message.into(), field })
+}
+
+fn internal(e: impl std::fmt::Display) -> Response {
+    error(ErrorCode::Internal, e.to_string(), None)
+}
+
+/// Run a request of the service (which reads or writes the store) off the runtime's threads.
+async fn blocking<T: Send + 'static>(
+    service: &Arc<Service>,
+    request: impl FnOnce(&Service) -> Result<T, ServiceError> + Send + 'static,
+) -> Result<T, Response> {
+    let service = service.clone();
+    match tokio::task::spawn_blocking(move || request(&service)).await {
+        Ok(outcome) => outcome.map_err(IntoResponse::into_response),
+        Err(e) => Err(internal(e)),
+    }
+}
+
+/// The request's body, or `too_large` once it passes `limit` bytes (nothing more is read).
+async fn read_body(body: axum::body::Body, limit: usize) -> Result<axum::body::Bytes, Response> {
+    axum::body::to_bytes(body, limit)
+        .await
+        .map_err(|_| error(ErrorCode::TooLarge, format!("the request body is larger than {limit} bytes"), None))
+}
+
+/// A request's answer as JSON with `status`, or its refusal.
+fn answer<T: serde::Serialize>(status: StatusCode, outcome: Result<T, Response>) -> Response {
+    match outcome {
+        Ok(value) => (status, Json(value)).into_response(),
+        Err(refusal) => refusal,
+    }
+}
+
+/// The caller, as [`authenticate`] found it.
+type Caller = axum::Extension<Identity>;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_document_has_a_schema_for_every_type_it_names() {
+        let document = serde_json::to_value(openapi()).unwrap();
+        let text = document.to_string();
+        let schemas = &document["components"]["schemas"];
+        for (at, _) in text.match_indices("#/components/schemas/") {
+            let name: String = text[at + 21..].chars().take_while(|c| *c != '"').collect();
+            assert!(schemas[&name].is_object(), "{name} is named but has no schema");
+        }
+        for name in ["Submission", "Job", "JobStatus", "ApiError", "RunResult", "StreamRecord", "LiveMessage"] {
+            assert!(schemas[name].is_object(), "{name} missing");
+        }
+        for (path, item) in document["paths"].as_object().unwrap() {
+            for (method, operation) in item.as_object().unwrap() {
+                let answers = &operation["responses"];
+                assert!(answers["500"].is_object(), "{method} {path}");
+                assert_eq!(answers["408"].is_object(), !path.ends_with("/spikes"), "{method} {path}");
+                assert_eq!(answers["401"].is_object(), path.starts_with("/v1/") && !path.ends_with("openapi.json"));
+            }
+        }
+    }
+}

@@ -1,0 +1,285 @@
+//! The OpenAPI document against the service it describes: requests that provoke every answer of
+//! every route, over loopback HTTP to an in-process service. Each answer's status must be
+//! documented for its route and its body must validate against the documented schema; each
+//! documented answer must be met (but 408 and 500, which no correct request provokes on purpose).
+
+use s2_core::auth::{hash, Auth};
+use s2_core::quota::Quotas;
+use s2_core::runner::{Runner, SimRunner};
+use s2_core::service::{Service, Settings};
+use s2_core::store::Store;
+use s2_proto::codec;
+use s2_proto::service::Target;
+use serde_json::{json, Value};
+use std::collections::BTreeSet;
+use std::sync::Arc;
+
+/// One request: method, the documented path it exercises, the concrete path, token, body and
+/// `Accept` header.
+struct Call<'a> {
+    method: &'a str,
+    route: &'a str,
+    path: String,
+    token: Option<&'a str>,
+    body: Option<(&'a str, Vec<u8>)>,
+    accept: Option<&'a str>,
+}
+
+fn call<'a>(method: &'a str, route: &'a str, path: impl Into<String>, token: Option<&'a str>) -> Call<'a> {
+    Call { method, route, path: path.into(), token, body: None, accept: None }
+}
+
+impl<'a> Call<'a> {
+    fn json(mut self, body: &Value) -> Self {
+        self.body = Some(("application/json", body.to_string().into_bytes()));
+        self
+    }
+    fn bytes(mut self, content_type: &'a str, body: Vec<u8>) -> Self {
+        self.body = Some((content_type, body));
+        self
+    }
+    fn accept(mut self, accept: &'a str) -> Self {
+        self.accept = Some(accept);
+        self
+    }
+}
+
+/// The service under test and what the checks have met.
+struct Harness {
+    url: String,
+    document: Value,
+    /// (method, route, status) answers seen.
+    met: BTreeSet<(String, String, u16)>,
+}
+
+impl Harness {
+    /// Send `call`, check its answer against the document, and return (status, body).
+    fn send(&mut self, call: Call) -> (u16, String) {
+        let mut request = ureq::request(call.method, &format!("{}{}", self.url, call.path));
+        if let Some(token) = call.token {
+            request = request.set("authorization", &format!("Bearer {token}"));
+        }
+        if let Some(accept) = call.accept {
+            request = request.set("accept", accept);
+        }
+        let outcome = match call.body {
+            Some((content_type, body)) => request.set("content-type", content_type).send_bytes(&body),
+            None => request.call(),
+        };
+        let response = match outcome {
+            Ok(response) | Err(ureq::Error::Status(_, response)) => response,
+            Err(e) => panic!("{} {}: {e}", call.method, call.path),
+        };
+        let status = response.status();
+        let content_type = response.content_type().to_string();
+        let body = response.into_string().unwrap();
+        let what = format!("{} {} → {status}", call.method, call.path);
+        let documented =
+            &self.document["paths"][call.route][call.method.to_lowercase()]["responses"][status.to_string()];
+        assert!(documented.is_object(), "{what} is not documented for {}: {body}", call.route);
+        match documented.get("content") {
+            None => assert!(body.is_empty(), "{what} documents no body but gave {body}"),
+            Some(content) => {
+                // Media types compare without their parameters.
+                let media = |key: &str| key.split(';').next().unwrap_or_default().trim().to_string();
+                let schema = content
+                    .as_object()
+                    .unwrap()
+                    .iter()
+                    .find(|(key, _)| media(key) == content_type)
+                    .map(|(_, entry)| entry["schema"].clone())
+                    .unwrap_or_else(|| panic!("{what}: {content_type} is not documented in {content}"));
+                let values: Vec<Value> = match content_type.as_str() {
+                    "application/json" => vec![serde_json::from_str(&body).unwrap()],
+                    "application/x-ndjson" => body.lines().map(|line| serde_json::from_str(line).unwrap()).collect(),
+                    _ => vec![Value::String(body.clone())],
+                };
+                self.validate(&what, schema, &values);
+            }
+        }
+        self.met.insert((call.method.to_lowercase(), call.route.to_string(), status));
+        (status, body)
+    }
+
+    /// Every value validates against `schema`, whose references point into the document.
+    fn validate(&self, what: &str, schema: Value, values: &[Value]) {
+        let mut root = schema;
+        root["components"] = self.document["components"].clone();
+        let validator = jsonschema::validator_for(&root).unwrap_or_else(|e| panic!("{what}: the schema: {e}"));
+        for value in values {
+            let problems: Vec<String> =
+                validator.iter_errors(value).map(|e| format!("{e} at {}", e.instance_path())).collect();
+            assert!(problems.is_empty(), "{what}: the answer does not match its schema: {problems:?}\n{value}");
+        }
+    }
+
+    /// The documented answers no request met.
+    fn unmet(&self) -> Vec<String> {
+        let mut unmet = Vec::new();
+        for (route, item) in self.document["paths"].as_object().unwrap() {
+            for (method, operation) in item.as_object().unwrap() {
+                for status in operation["responses"].as_object().unwrap().keys() {
+                    let status: u16 = status.parse().unwrap();
+                    if ![408, 500].contains(&status) && !self.met.contains(&(method.clone(), route.clone(), status)) {
+                        unmet.push(format!("{method} {route} {status}"));
+                    }
+                }
+            }
+        }
+        unmet
+    }
+}
+
+fn start(data: &std::path::Path) -> (tokio::runtime::Runtime, Arc<Service>, String) {
+    std::fs::create_dir_all(data).unwrap();
+    let tokens = data.join("tokens.toml");
+    let mut text = String::new();
+    for (user, role) in [("ana", "user"), ("root", "admin")] {
+        text.push_str(&format!("[[token]]\nuser = \"{user}\"\nrole = \"{role}\"\nsha256 = \"{}\"\n\n", hash(user)));
+    }
+    std::fs::write(&tokens, text).unwrap();
+    let settings = Settings {
+        auth: Auth::from_file(&tokens).unwrap(),
+        quotas: Quotas { max_steps_per_job: Some(1000), ..Quotas::default() },
+        ..Settings::default()
+    };
+    let runners: Vec<(Arc<dyn Runner>, Vec<Target>)> = vec![(Arc::new(SimRunner), vec![Target::Sim])];
+    let service = Service::with("s2-sim", Store::open(&data.join("jobs.sqlite")).unwrap(), runners, settings);
+    service.start().unwrap();
+    let runtime = tokio::runtime::Runtime::new().unwrap();
+    let listener = runtime.block_on(tokio::net::TcpListener::bind("127.0.0.1:0")).unwrap();
+    let url = format!("http://{}", listener.local_addr().unwrap());
+    runtime.spawn(s2_core::program::serve_on(service.clone(), listener, std::future::pending()));
+    (runtime, service, url)
+}
+
+fn wait_until_completed(harness: &mut Harness, id: &str) {
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
+    loop {
+        let (_, body) = harness.send(call("GET", "/v1/jobs/{id}", format!("/v1/jobs/{id}"), Some("ana")));
+        let status: Value = serde_json::from_str(&body).unwrap();
+        if status["state"] == "completed" {
+            return;
+        }
+        assert!(std::time::Instant::now() < deadline, "{status}");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn every_answer_is_documented_and_matches_its_schema_and_every_documented_answer_happens() {
+    let data = std::env::temp_dir().join(format!("s2-openapi-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&data);
+    let (_runtime, service, url) = start(&data);
+    let document = serde_json::to_value(s2_core::http::openapi()).unwrap();
+    let mut h = Harness { url, document, met: BTreeSet::new() };
+    let (ana, root) = (Some("ana"), Some("root"));
+    let job: Value = serde_json::from_str(include_str!("../../../examples/wta5.json")).unwrap();
+    let submission = |target: &str| json!({"target": target, "job": job});
+
+    // The open routes.
+    h.send(call("GET", "/healthz", "/healthz", None));
+    h.send(call("GET", "/metrics", "/metrics", None));
+    let (_, text) = h.send(call("GET", "/v1/openapi.json", "/v1/openapi.json", None));
+    assert_eq!(serde_json::from_str::<Value>(&text).unwrap(), h.document);
+
+    // Without a token, every other /v1 route refuses.
+    let anonymous = [
+        ("GET", "/v1/board", "/v1/board"),
+        ("GET", "/v1/jobs", "/v1/jobs"),
+        ("POST", "/v1/jobs", "/v1/jobs"),
+        ("GET", "/v1/jobs/{id}", "/v1/jobs/x"),
+        ("DELETE", "/v1/jobs/{id}", "/v1/jobs/x"),
+        ("GET", "/v1/jobs/{id}/spikes", "/v1/jobs/x/spikes"),
+        ("GET", "/v1/jobs/{id}/result", "/v1/jobs/x/result"),
+        ("POST", "/v1/jobs/{id}/input", "/v1/jobs/x/input"),
+        ("GET", "/v1/admin", "/v1/admin"),
+        ("POST", "/v1/admin/{action}", "/v1/admin/pause"),
+    ];
+    for (method, route, path) in anonymous {
+        assert_eq!(h.send(call(method, route, path, None)).0, 401);
+    }
+
+    // A job runs to completion; its status, listing, spikes (NDJSON and SSE) and result.
+    let (status, body) = h.send(call("POST", "/v1/jobs", "/v1/jobs", ana).json(&submission("sim")));
+    assert_eq!(status, 201, "{body}");
+    let id = serde_json::from_str::<Value>(&body).unwrap()["id"].as_str().unwrap().to_string();
+    wait_until_completed(&mut h, &id);
+    h.send(call("GET", "/v1/jobs", "/v1/jobs?state=completed", ana));
+    assert_eq!(h.send(call("GET", "/v1/jobs", "/v1/jobs?state=bogus", ana)).0, 400);
+    let (_, spikes) = h.send(call("GET", "/v1/jobs/{id}/spikes", format!("/v1/jobs/{id}/spikes"), ana));
+    assert!(spikes.lines().count() > 0);
+    let sse = call("GET", "/v1/jobs/{id}/spikes", format!("/v1/jobs/{id}/spikes?from_seq=1"), ana);
+    assert!(h.send(sse.accept("text/event-stream")).1.starts_with("event: batch"));
+    h.send(call("GET", "/v1/jobs/{id}/result", format!("/v1/jobs/{id}/result"), ana));
+    assert_eq!(h.send(call("DELETE", "/v1/jobs/{id}", format!("/v1/jobs/{id}"), ana)).0, 409);
+    assert_eq!(
+        h.send(
+            call("POST", "/v1/jobs/{id}/input", format!("/v1/jobs/{id}/input"), ana)
+                .json(&json!({"seq": 0, "input": "keep_alive"}))
+        )
+        .0,
+        409
+    );
+    let postcard: s2_proto::service::Submission = codec::from_json(&submission("sim").to_string()).unwrap();
+    let postcard =
+        call("POST", "/v1/jobs", "/v1/jobs", ana).bytes("application/x-postcard", codec::to_postcard(&postcard));
+    assert_eq!(h.send(postcard).0, 201);
+
+    // Unknown jobs, for every route that names one.
+    for (method, route) in [
+        ("GET", "/v1/jobs/{id}"),
+        ("DELETE", "/v1/jobs/{id}"),
+        ("GET", "/v1/jobs/{id}/spikes"),
+        ("GET", "/v1/jobs/{id}/result"),
+    ] {
+        assert_eq!(h.send(call(method, route, route.replace("{id}", "nope"), ana)).0, 404);
+    }
+    let keep_alive = json!({"seq": 0, "input": "keep_alive"});
+    assert_eq!(h.send(call("POST", "/v1/jobs/{id}/input", "/v1/jobs/nope/input", ana).json(&keep_alive)).0, 404);
+
+    // Refused submissions: a bad spec, a target the service lacks, an undecodable body, a quota,
+    // a body too large.
+    let mut bad = submission("sim");
+    bad["job"]["network"]["populations"][0]["size"] = json!(0);
+    let (status, body) = h.send(call("POST", "/v1/jobs", "/v1/jobs", ana).json(&bad));
+    assert_eq!((status, serde_json::from_str::<Value>(&body).unwrap()["code"].clone()), (400, json!("invalid_job")));
+    assert_eq!(h.send(call("POST", "/v1/jobs", "/v1/jobs", ana).json(&submission("board"))).0, 400);
+    assert_eq!(h.send(call("POST", "/v1/jobs", "/v1/jobs", ana).bytes("application/json", b"{".to_vec())).0, 400);
+    let mut long = submission("sim");
+    long["job"]["run"]["steps"] = json!(5000);
+    assert_eq!(h.send(call("POST", "/v1/jobs", "/v1/jobs", ana).json(&long)).0, 429);
+    let huge = vec![b' '; s2_core::http::MAX_BODY + 1];
+    assert_eq!(h.send(call("POST", "/v1/jobs", "/v1/jobs", ana).bytes("application/json", huge)).0, 413);
+
+    // The operator's controls; a user may not use them.
+    h.send(call("GET", "/v1/board", "/v1/board", ana));
+    h.send(call("GET", "/v1/admin", "/v1/admin", root));
+    assert_eq!(h.send(call("GET", "/v1/admin", "/v1/admin", ana)).0, 403);
+    assert_eq!(h.send(call("POST", "/v1/admin/{action}", "/v1/admin/drain", ana)).0, 403);
+    assert_eq!(h.send(call("POST", "/v1/admin/{action}", "/v1/admin/bogus", root)).0, 404);
+    h.send(call("POST", "/v1/admin/{action}", "/v1/admin/drain", root));
+    assert_eq!(h.send(call("POST", "/v1/jobs", "/v1/jobs", ana).json(&submission("sim"))).0, 503);
+    h.send(call("POST", "/v1/admin/{action}", "/v1/admin/resume", root));
+
+    // While the queue is paused: a queued job has no result, takes live input, and is cancelled.
+    h.send(call("POST", "/v1/admin/{action}", "/v1/admin/pause", root));
+    let mut live = submission("sim");
+    live["live"] = json!({});
+    let (_, body) = h.send(call("POST", "/v1/jobs", "/v1/jobs", ana).json(&live));
+    let queued = serde_json::from_str::<Value>(&body).unwrap()["id"].as_str().unwrap().to_string();
+    assert_eq!(h.send(call("GET", "/v1/jobs/{id}/result", format!("/v1/jobs/{queued}/result"), ana)).0, 409);
+    let input = format!("/v1/jobs/{queued}/input");
+    assert_eq!(h.send(call("POST", "/v1/jobs/{id}/input", input.clone(), ana).json(&keep_alive)).0, 202);
+    let not_a_message = call("POST", "/v1/jobs/{id}/input", input.clone(), ana).json(&json!({"seq": "x"}));
+    assert_eq!(h.send(not_a_message).0, 400);
+    let huge = vec![b' '; s2_core::http::MAX_INPUT_BODY + 1];
+    assert_eq!(h.send(call("POST", "/v1/jobs/{id}/input", input, ana).bytes("application/json", huge)).0, 413);
+    assert_eq!(h.send(call("DELETE", "/v1/jobs/{id}", format!("/v1/jobs/{queued}"), ana)).0, 200);
+    h.send(call("POST", "/v1/admin/{action}", "/v1/admin/resume", root));
+
+    let unmet = h.unmet();
+    assert!(unmet.is_empty(), "documented answers no request met: {unmet:?}");
+    service.stop();
+    let _ = std::fs::remove_dir_all(&data);
+}
