@@ -2,12 +2,13 @@
 //! before its submission is answered, and every stored spike batch survives a crash.
 
 use rusqlite::{params, Connection, OptionalExtension};
-use rusqlite_migration::{Migrations, M};
 use s2_proto::service::{JobState, JobStatus, Reason, Target, Transition};
 use s2_proto::{codec, Job, RunResult, SpikeBatch};
 use std::path::Path;
 use std::sync::Mutex;
 use std::time::{SystemTime, UNIX_EPOCH};
+
+mod schema;
 
 /// Why the store could not answer.
 #[derive(Debug, thiserror::Error)]
@@ -29,56 +30,6 @@ pub enum StoreError {
     /// A stored record does not decode (the text says which).
     #[error("job store holds an undecodable record: {0}")]
     Corrupt(String),
-}
-
-/// The schema, one migration per change; a store's `PRAGMA user_version` counts those applied.
-/// Append only: a released migration never changes.
-fn migrations() -> Migrations<'static> {
-    Migrations::new(vec![
-        M::up(
-            "CREATE TABLE jobs (
-                 seq INTEGER PRIMARY KEY AUTOINCREMENT,
-                 id TEXT UNIQUE NOT NULL,
-                 owner TEXT NOT NULL,
-                 name TEXT NOT NULL,
-                 target TEXT NOT NULL,
-                 runs_on TEXT,
-                 state TEXT NOT NULL,
-                 reason TEXT,
-                 message TEXT,
-                 attempts INTEGER NOT NULL DEFAULT 0,
-                 steps INTEGER NOT NULL,
-                 spec BLOB NOT NULL,
-                 result_hash TEXT
-             );
-             CREATE INDEX jobs_by_state ON jobs (state);
-             CREATE TABLE transitions (job TEXT NOT NULL, state TEXT NOT NULL, at_ms INTEGER NOT NULL);
-             CREATE INDEX transitions_by_job ON transitions (job);
-             CREATE INDEX transitions_by_time ON transitions (at_ms);
-             CREATE TABLE batches (job TEXT NOT NULL, seq INTEGER NOT NULL, data BLOB NOT NULL, PRIMARY KEY (job, seq));
-             CREATE TABLE results (hash TEXT PRIMARY KEY, data BLOB NOT NULL);",
-        )
-        .comment("jobs, their transitions, spike batches and results"),
-        M::up("ALTER TABLE jobs ADD COLUMN priority INTEGER NOT NULL DEFAULT 0;").comment("job priorities"),
-        M::up("ALTER TABLE jobs ADD COLUMN live BLOB;").comment("live jobs"),
-    ])
-}
-
-/// Stores made before the schema was versioned have `user_version` 0 and some of the first
-/// three migrations' changes: give them the version their columns show, once.
-fn adopt_unversioned(db: &Connection) -> Result<(), StoreError> {
-    let version: i64 = db.query_row("PRAGMA user_version", [], |row| row.get(0))?;
-    if version != 0 || db.prepare("SELECT 1 FROM jobs LIMIT 0").is_err() {
-        return Ok(());
-    }
-    let has = |column: &str| db.prepare(&format!("SELECT {column} FROM jobs LIMIT 0")).is_ok();
-    let adopted = match (has("priority"), has("live")) {
-        (true, true) => 3,
-        (true, false) => 2,
-        _ => 1,
-    };
-    db.pragma_update(None, "user_version", adopted)?;
-    Ok(())
 }
 
 /// Milliseconds since the Unix epoch, as the store records times.
@@ -131,8 +82,8 @@ impl Store {
         }
         let mut db = Connection::open(path)?;
         db.execute_batch("PRAGMA journal_mode = WAL; PRAGMA synchronous = FULL;")?;
-        adopt_unversioned(&db)?;
-        migrations().to_latest(&mut db)?;
+        schema::adopt_unversioned(&db)?;
+        schema::migrations().to_latest(&mut db)?;
         Ok(Store { db: Mutex::new(db) })
     }
 
@@ -543,66 +494,4 @@ fn parse_target(text: &str) -> Result<Target, StoreError> {
 /// FNV-1a over the postcard bytes: results are addressed by content.
 fn content_hash(bytes: &[u8]) -> u64 {
     bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// A fresh store file of this test process.
-    fn scratch(name: &str) -> std::path::PathBuf {
-        let path = std::env::temp_dir().join(format!("s2-store-{}-{name}.sqlite", std::process::id()));
-        for suffix in ["", "-wal", "-shm"] {
-            let _ = std::fs::remove_file(format!("{}{suffix}", path.display()));
-        }
-        path
-    }
-
-    fn version(path: &Path) -> i64 {
-        Connection::open(path).unwrap().query_row("PRAGMA user_version", [], |row| row.get(0)).unwrap()
-    }
-
-    #[test]
-    fn the_migrations_are_well_formed_and_a_new_store_is_at_the_latest_version() {
-        migrations().validate().unwrap();
-        let path = scratch("new");
-        Store::open(&path).unwrap();
-        assert_eq!(version(&path), 3);
-        // Opening again changes nothing.
-        Store::open(&path).unwrap();
-        assert_eq!(version(&path), 3);
-    }
-
-    #[test]
-    fn a_store_of_the_first_release_is_adopted_and_migrated_with_its_jobs() {
-        let path = scratch("first_release");
-        {
-            let db = Connection::open(&path).unwrap();
-            db.execute_batch(&format!(
-                "{}; INSERT INTO jobs (id, owner, name, target, state, steps, spec) VALUES ('old', 'ann', 'n', 'sim', 'completed', 5, x'00');",
-                // The first release's schema is the first migration, made without a version.
-                "CREATE TABLE jobs (seq INTEGER PRIMARY KEY AUTOINCREMENT, id TEXT UNIQUE NOT NULL, owner TEXT NOT NULL, name TEXT NOT NULL, target TEXT NOT NULL, runs_on TEXT, state TEXT NOT NULL, reason TEXT, message TEXT, attempts INTEGER NOT NULL DEFAULT 0, steps INTEGER NOT NULL, spec BLOB NOT NULL, result_hash TEXT);
-                 CREATE TABLE transitions (job TEXT NOT NULL, state TEXT NOT NULL, at_ms INTEGER NOT NULL);
-                 CREATE TABLE batches (job TEXT NOT NULL, seq INTEGER NOT NULL, data BLOB NOT NULL, PRIMARY KEY (job, seq));
-                 CREATE TABLE results (hash TEXT PRIMARY KEY, data BLOB NOT NULL)"
-            ))
-            .unwrap();
-        }
-        let store = Store::open(&path).unwrap();
-        assert_eq!(version(&path), 3);
-        assert_eq!(store.state("old").unwrap(), Some(JobState::Completed));
-        let job = s2_proto::codec::job_from_json(include_str!("../../../examples/self_exciting.json")).unwrap();
-        store.submit_live("new", "ann", Target::Sim, 7, &job, None).unwrap();
-        assert_eq!(store.queued(&[Target::Sim]).unwrap()[0].priority, 7);
-    }
-
-    #[test]
-    fn a_store_of_a_newer_release_is_refused_untouched() {
-        let path = scratch("newer");
-        Store::open(&path).unwrap();
-        Connection::open(&path).unwrap().pragma_update(None, "user_version", 99).unwrap();
-        let refusal = Store::open(&path).err().expect("a newer schema is refused");
-        assert!(matches!(refusal, StoreError::Schema(_)), "{refusal}");
-        assert_eq!(version(&path), 99);
-    }
 }

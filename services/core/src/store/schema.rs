@@ -1,0 +1,118 @@
+//! The store's schema: one migration per change, counted by `PRAGMA user_version`.
+
+use super::StoreError;
+use rusqlite::Connection;
+use rusqlite_migration::{Migrations, M};
+
+/// The schema, one migration per change; a store's `PRAGMA user_version` counts those applied.
+/// Append only: a released migration never changes.
+pub(super) fn migrations() -> Migrations<'static> {
+    Migrations::new(vec![
+        M::up(
+            "CREATE TABLE jobs (
+                 seq INTEGER PRIMARY KEY AUTOINCREMENT,
+                 id TEXT UNIQUE NOT NULL,
+                 owner TEXT NOT NULL,
+                 name TEXT NOT NULL,
+                 target TEXT NOT NULL,
+                 runs_on TEXT,
+                 state TEXT NOT NULL,
+                 reason TEXT,
+                 message TEXT,
+                 attempts INTEGER NOT NULL DEFAULT 0,
+                 steps INTEGER NOT NULL,
+                 spec BLOB NOT NULL,
+                 result_hash TEXT
+             );
+             CREATE INDEX jobs_by_state ON jobs (state);
+             CREATE TABLE transitions (job TEXT NOT NULL, state TEXT NOT NULL, at_ms INTEGER NOT NULL);
+             CREATE INDEX transitions_by_job ON transitions (job);
+             CREATE INDEX transitions_by_time ON transitions (at_ms);
+             CREATE TABLE batches (job TEXT NOT NULL, seq INTEGER NOT NULL, data BLOB NOT NULL, PRIMARY KEY (job, seq));
+             CREATE TABLE results (hash TEXT PRIMARY KEY, data BLOB NOT NULL);",
+        )
+        .comment("jobs, their transitions, spike batches and results"),
+        M::up("ALTER TABLE jobs ADD COLUMN priority INTEGER NOT NULL DEFAULT 0;").comment("job priorities"),
+        M::up("ALTER TABLE jobs ADD COLUMN live BLOB;").comment("live jobs"),
+    ])
+}
+
+/// Stores made before the schema was versioned have `user_version` 0 and some of the first
+/// three migrations' changes: give them the version their columns show, once.
+pub(super) fn adopt_unversioned(db: &Connection) -> Result<(), StoreError> {
+    let version: i64 = db.query_row("PRAGMA user_version", [], |row| row.get(0))?;
+    if version != 0 || db.prepare("SELECT 1 FROM jobs LIMIT 0").is_err() {
+        return Ok(());
+    }
+    let has = |column: &str| db.prepare(&format!("SELECT {column} FROM jobs LIMIT 0")).is_ok();
+    let adopted = match (has("priority"), has("live")) {
+        (true, true) => 3,
+        (true, false) => 2,
+        _ => 1,
+    };
+    db.pragma_update(None, "user_version", adopted)?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::*;
+    use super::*;
+
+    /// A fresh store file of this test process.
+    fn scratch(name: &str) -> std::path::PathBuf {
+        let path = std::env::temp_dir().join(format!("s2-store-{}-{name}.sqlite", std::process::id()));
+        for suffix in ["", "-wal", "-shm"] {
+            let _ = std::fs::remove_file(format!("{}{suffix}", path.display()));
+        }
+        path
+    }
+
+    fn version(path: &Path) -> i64 {
+        Connection::open(path).unwrap().query_row("PRAGMA user_version", [], |row| row.get(0)).unwrap()
+    }
+
+    #[test]
+    fn the_migrations_are_well_formed_and_a_new_store_is_at_the_latest_version() {
+        migrations().validate().unwrap();
+        let path = scratch("new");
+        Store::open(&path).unwrap();
+        assert_eq!(version(&path), 3);
+        // Opening again changes nothing.
+        Store::open(&path).unwrap();
+        assert_eq!(version(&path), 3);
+    }
+
+    #[test]
+    fn a_store_of_the_first_release_is_adopted_and_migrated_with_its_jobs() {
+        let path = scratch("first_release");
+        {
+            let db = Connection::open(&path).unwrap();
+            db.execute_batch(&format!(
+                "{}; INSERT INTO jobs (id, owner, name, target, state, steps, spec) VALUES ('old', 'ann', 'n', 'sim', 'completed', 5, x'00');",
+                // The first release's schema is the first migration, made without a version.
+                "CREATE TABLE jobs (seq INTEGER PRIMARY KEY AUTOINCREMENT, id TEXT UNIQUE NOT NULL, owner TEXT NOT NULL, name TEXT NOT NULL, target TEXT NOT NULL, runs_on TEXT, state TEXT NOT NULL, reason TEXT, message TEXT, attempts INTEGER NOT NULL DEFAULT 0, steps INTEGER NOT NULL, spec BLOB NOT NULL, result_hash TEXT);
+                 CREATE TABLE transitions (job TEXT NOT NULL, state TEXT NOT NULL, at_ms INTEGER NOT NULL);
+                 CREATE TABLE batches (job TEXT NOT NULL, seq INTEGER NOT NULL, data BLOB NOT NULL, PRIMARY KEY (job, seq));
+                 CREATE TABLE results (hash TEXT PRIMARY KEY, data BLOB NOT NULL)"
+            ))
+            .unwrap();
+        }
+        let store = Store::open(&path).unwrap();
+        assert_eq!(version(&path), 3);
+        assert_eq!(store.state("old").unwrap(), Some(JobState::Completed));
+        let job = s2_proto::codec::job_from_json(include_str!("../../../../examples/self_exciting.json")).unwrap();
+        store.submit_live("new", "ann", Target::Sim, 7, &job, None).unwrap();
+        assert_eq!(store.queued(&[Target::Sim]).unwrap()[0].priority, 7);
+    }
+
+    #[test]
+    fn a_store_of_a_newer_release_is_refused_untouched() {
+        let path = scratch("newer");
+        Store::open(&path).unwrap();
+        Connection::open(&path).unwrap().pragma_update(None, "user_version", 99).unwrap();
+        let refusal = Store::open(&path).err().expect("a newer schema is refused");
+        assert!(matches!(refusal, StoreError::Schema(_)), "{refusal}");
+        assert_eq!(version(&path), 99);
+    }
+}
