@@ -42,6 +42,22 @@ pub struct Network {
     pub projections: Vec<Projection>,
 }
 
+impl Network {
+    /// Membrane voltage samples a run of `steps` records: recorded neurons × steps.
+    pub fn voltage_samples(&self, steps: u32) -> u64 {
+        let recorded: u64 = self
+            .populations
+            .iter()
+            .map(|pop| match &pop.record.voltages {
+                VoltageRecord::None => 0,
+                VoltageRecord::All => pop.size as u64,
+                VoltageRecord::Neurons(list) => list.len() as u64,
+            })
+            .sum();
+        recorded * steps as u64
+    }
+}
+
 /// A group of neurons with one model; parameters are shared or given per neuron.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
@@ -425,5 +441,10 @@ impl Job {
     /// Index of the population called `name`.
     pub fn population_index(&self, name: &str) -> Option<usize> {
         self.network.populations.iter().position(|p| p.name == name)
+    }
+
+    /// Membrane voltage samples the job records: recorded neurons × steps.
+    pub fn voltage_samples(&self) -> u64 {
+        self.network.voltage_samples(self.run.steps)
     }
 }

@@ -191,11 +191,17 @@ pub enum Reason {
     Unsupported,
     /// The service stopped during a live run, which cannot be rerun.
     Interrupted,
+    /// The job passed one of its output limits; the message names it (e.g.
+    /// `max_spikes_per_job`). Its batches up to the limit are kept.
+    LimitExceeded,
+    /// The service stopped (crashed or was killed) each time the job ran, up to the limit: the
+    /// job is taken as the cause and not run again.
+    CrashedService,
 }
 
 impl Reason {
     /// Every reason, for parsing.
-    pub const ALL: [Reason; 8] = [
+    pub const ALL: [Reason; 10] = [
         Reason::InvalidJob,
         Reason::DoesNotFit,
         Reason::BoardFault,
@@ -204,6 +210,8 @@ impl Reason {
         Reason::TimeCap,
         Reason::Unsupported,
         Reason::Interrupted,
+        Reason::LimitExceeded,
+        Reason::CrashedService,
     ];
 
     /// The reason as it is written on the wire and in the store.
@@ -217,6 +225,8 @@ impl Reason {
             Reason::TimeCap => "time_cap",
             Reason::Unsupported => "unsupported",
             Reason::Interrupted => "interrupted",
+            Reason::LimitExceeded => "limit_exceeded",
+            Reason::CrashedService => "crashed_service",
         }
     }
 

@@ -331,9 +331,8 @@ impl<'a> Checker<'a> {
     }
 
     fn populations(&mut self) {
-        let (network, steps) = (self.network, self.run.steps);
+        let network = self.network;
         let mut neurons = 0u64;
-        let mut voltage_samples = 0u64;
         for (i, pop) in network.populations.iter().enumerate() {
             let path = format!("network.populations[{i}]");
             if pop.name.is_empty() {
@@ -348,26 +347,20 @@ impl<'a> Checker<'a> {
             if pop.model != Model::SpikeSource {
                 self.params(&path, pop);
             }
-            let recorded = match &pop.record.voltages {
-                VoltageRecord::None => 0,
-                VoltageRecord::All => pop.size as u64,
-                VoltageRecord::Neurons(list) => {
-                    for (k, &n) in list.iter().enumerate() {
-                        self.index(format!("{path}.record.voltages.neurons[{k}]"), n, pop);
-                    }
-                    list.len() as u64
+            if let VoltageRecord::Neurons(list) = &pop.record.voltages {
+                for (k, &n) in list.iter().enumerate() {
+                    self.index(format!("{path}.record.voltages.neurons[{k}]"), n, pop);
                 }
-            };
-            if recorded > 0 && pop.model == Model::SpikeSource {
+            }
+            if pop.record.voltages != VoltageRecord::None && pop.model == Model::SpikeSource {
                 self.fail(format!("{path}.record.voltages"), Problem::VoltageOfSource);
             }
-            voltage_samples += recorded * steps as u64;
         }
         self.limit("network.populations", "total neurons", neurons, self.limits.max_neurons);
         self.limit(
             "network.populations",
             "recorded voltage samples (neurons × steps)",
-            voltage_samples,
+            network.voltage_samples(self.run.steps),
             self.limits.max_voltage_samples,
         );
     }

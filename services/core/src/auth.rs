@@ -316,7 +316,7 @@ mod tests {
         assert_eq!((ada.user.as_str(), ada.group.as_deref(), ada.role), ("ada", Some("neuro"), Role::User));
         assert!(auth.identify("root-secret").unwrap().is_admin());
         assert_eq!(auth.identify("guess"), None);
-        let base = Quotas { max_queued_per_user: Some(20), max_steps_per_job: Some(1000), board_seconds_per_day: None };
+        let base = Quotas { max_queued_per_user: Some(20), max_steps_per_job: Some(1000), ..Quotas::default() };
         let quotas = auth.quotas(&ada, &base);
         assert_eq!(quotas.max_queued_per_user, Some(5));
         assert_eq!(quotas.max_steps_per_job, Some(1000));

@@ -19,6 +19,14 @@ pub enum ServiceError {
         /// What was used and when it refills.
         message: String,
     },
+    /// A user asked for a priority beyond what users may give.
+    #[error("priority {priority} is beyond what users may give (-{max} to {max}); admins may give any")]
+    Priority {
+        /// The priority asked for.
+        priority: i32,
+        /// `max_user_priority`.
+        max: i32,
+    },
     /// The service runs no jobs of this target.
     #[error("this service does not run {0} jobs")]
     WrongTarget(&'static str),
@@ -75,7 +83,7 @@ impl ServiceError {
             ServiceError::NotFound(_) | ServiceError::NoSuchAction(_) => ErrorCode::NotFound,
             ServiceError::Ended { .. } => ErrorCode::AlreadyEnded,
             ServiceError::NotCompleted { .. } => ErrorCode::NotCompleted,
-            ServiceError::Forbidden(_) => ErrorCode::Forbidden,
+            ServiceError::Forbidden(_) | ServiceError::Priority { .. } => ErrorCode::Forbidden,
             ServiceError::NotLive(_) => ErrorCode::NotLive,
             ServiceError::Store(_) => ErrorCode::Internal,
         }
@@ -88,6 +96,7 @@ impl ServiceError {
             ServiceError::Quota { quota, .. } => Some(quota.to_string()),
             ServiceError::WrongTarget(_) | ServiceError::LiveUnsupported(_) => Some("target".into()),
             ServiceError::InvalidLive(_) => Some("live".into()),
+            ServiceError::Priority { .. } => Some("priority".into()),
             _ => None,
         };
         let message = match self {

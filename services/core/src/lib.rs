@@ -8,6 +8,7 @@ pub mod config;
 pub mod error;
 pub mod events;
 pub mod http;
+pub mod limits;
 pub mod live;
 pub mod metrics;
 pub mod program;

@@ -260,6 +260,18 @@ impl Observer for LiveRun<'_> {
         self.session.output(batch);
     }
 
+    fn keeps_batches(&self) -> bool {
+        false
+    }
+
+    fn spike_budget(&self) -> u64 {
+        self.session.progress.spike_budget()
+    }
+
+    fn over_budget(&mut self) {
+        self.session.progress.over_budget();
+    }
+
     fn keep_going(&mut self) -> bool {
         !self.session.should_stop()
     }

@@ -206,9 +206,12 @@ pub async fn run_service(service: Arc<Service>, config: &Config, defaults: Defau
             }
         }
     });
-    let requeued = service.start()?;
-    if !requeued.is_empty() {
-        tracing::info!(jobs = ?requeued, "requeued jobs interrupted by the last shutdown");
+    let interrupted = service.start()?;
+    if !interrupted.requeued.is_empty() {
+        tracing::info!(jobs = ?interrupted.requeued, "requeued jobs interrupted by the last shutdown");
+    }
+    if !interrupted.failed.is_empty() {
+        tracing::warn!(jobs = ?interrupted.failed, "failed jobs interrupted by the last shutdown (live, or running through repeated crashes)");
     }
     start_zenoh(service.clone(), config, defaults.zenoh, defaults.prefix).await?;
     serve(service, config.listen.unwrap_or_else(|| defaults.http.parse().expect("default address"))).await

@@ -13,6 +13,12 @@ pub trait Progress {
     fn batch(&mut self, batch: &SpikeBatch);
     /// A live sequence generator's decoded state.
     fn polar(&mut self, _state: &PolarState) {}
-    /// Whether the job was cancelled (the runner stops at the next batch).
+    /// Whether the job was cancelled or passed a limit (the runner stops at the next batch).
     fn cancelled(&self) -> bool;
+    /// Recorded spikes the job may still make (an engine run stops past it).
+    fn spike_budget(&self) -> u64 {
+        u64::MAX
+    }
+    /// The run passed its [`Progress::spike_budget`] and stopped.
+    fn over_budget(&mut self) {}
 }

@@ -1,7 +1,9 @@
 //! Per-owner quotas: one set of optional limits, layered service → group → user (the config
-//! files and the tokens file both write it), and the check a submission must pass.
+//! files and the tokens file both write it), the check a submission must pass, and the output
+//! limits a job carries from its submission into its run ([`JobLimits`]).
 
 use crate::error::ServiceError;
+use crate::limits::JobLimits;
 use crate::store::{now_ms, Store};
 use s2_proto::service::{JobState, Target};
 use s2_proto::Job;
@@ -18,15 +20,57 @@ pub struct Quotas {
     pub max_steps_per_job: Option<u32>,
     /// Board time per owner over the last 24 hours.
     pub board_seconds_per_day: Option<u64>,
+    /// Recorded spikes one job may make (default [`Quotas::DEFAULT_OUTPUT`]); a job past it fails
+    /// with `limit_exceeded`, its batches up to the limit kept.
+    pub max_spikes_per_job: Option<u64>,
+    /// Recorded voltage samples (neurons × steps) one job may ask for; checked at submission.
+    pub max_voltage_samples_per_job: Option<u64>,
+    /// Recorded spikes per second of a job's run, over its first second and after.
+    pub max_spikes_per_s: Option<u64>,
+    /// Bytes of one job's result: its stored spike batches and voltage traces.
+    pub max_result_bytes: Option<u64>,
+    /// Bytes of spike batches and results one owner may keep in the store.
+    pub max_store_bytes_per_user: Option<u64>,
+    /// Highest priority a user may give a job (admins give any); lowest is its negative.
+    pub max_user_priority: Option<i32>,
 }
 
 impl Quotas {
+    /// What a service allows when its configuration is silent: no job may write without bound.
+    pub const DEFAULT_OUTPUT: Quotas = Quotas {
+        max_queued_per_user: None,
+        max_steps_per_job: None,
+        board_seconds_per_day: None,
+        max_spikes_per_job: Some(JobLimits::DEFAULT.spikes),
+        max_voltage_samples_per_job: Some(10_000_000),
+        max_spikes_per_s: JobLimits::DEFAULT.spikes_per_s,
+        max_result_bytes: Some(JobLimits::DEFAULT.result_bytes),
+        max_store_bytes_per_user: Some(JobLimits::DEFAULT.store_bytes_per_user),
+        max_user_priority: Some(10),
+    };
+
     /// `self`'s limits where it sets them, `base`'s elsewhere.
     pub fn over(&self, base: &Quotas) -> Quotas {
         Quotas {
             max_queued_per_user: self.max_queued_per_user.or(base.max_queued_per_user),
             max_steps_per_job: self.max_steps_per_job.or(base.max_steps_per_job),
             board_seconds_per_day: self.board_seconds_per_day.or(base.board_seconds_per_day),
+            max_spikes_per_job: self.max_spikes_per_job.or(base.max_spikes_per_job),
+            max_voltage_samples_per_job: self.max_voltage_samples_per_job.or(base.max_voltage_samples_per_job),
+            max_spikes_per_s: self.max_spikes_per_s.or(base.max_spikes_per_s),
+            max_result_bytes: self.max_result_bytes.or(base.max_result_bytes),
+            max_store_bytes_per_user: self.max_store_bytes_per_user.or(base.max_store_bytes_per_user),
+            max_user_priority: self.max_user_priority.or(base.max_user_priority),
+        }
+    }
+
+    /// The output limits a job of these quotas runs under.
+    pub fn job_limits(&self) -> JobLimits {
+        JobLimits {
+            spikes: self.max_spikes_per_job.unwrap_or(u64::MAX),
+            spikes_per_s: self.max_spikes_per_s,
+            result_bytes: self.max_result_bytes.unwrap_or(u64::MAX),
+            store_bytes_per_user: self.max_store_bytes_per_user.unwrap_or(u64::MAX),
         }
     }
 
@@ -38,6 +82,34 @@ impl Quotas {
                 quota: "max_steps_per_job",
                 message: format!("the job has {} steps; at most {max} are allowed per job", job.run.steps),
             });
+        }
+        let samples = job.voltage_samples();
+        if let Some(max) = self.max_voltage_samples_per_job.filter(|&max| samples > max) {
+            return Err(ServiceError::Quota {
+                quota: "max_voltage_samples_per_job",
+                message: format!(
+                    "the job records {samples} voltage samples (neurons × steps); at most {max} are allowed"
+                ),
+            });
+        }
+        // Voltages alone are a lower bound of the result's size.
+        let voltage_bytes = samples * 4;
+        if let Some(max) = self.max_result_bytes.filter(|&max| voltage_bytes > max) {
+            return Err(ServiceError::Quota {
+                quota: "max_result_bytes",
+                message: format!("the job's voltage traces alone take {voltage_bytes} bytes; results may take {max}"),
+            });
+        }
+        if let Some(max) = self.max_store_bytes_per_user {
+            let used = store.bytes_of(owner)?;
+            if used >= max {
+                return Err(ServiceError::Quota {
+                    quota: "max_store_bytes_per_user",
+                    message: format!(
+                        "{owner:?} keeps {used} bytes of results in the store (at most {max}); it refills as results expire"
+                    ),
+                });
+            }
         }
         if let Some(max) = self.max_queued_per_user {
             let queued = store.counts(Some(owner))?.get(&JobState::Queued).copied().unwrap_or(0) as u32;

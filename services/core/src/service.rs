@@ -97,7 +97,8 @@ impl Service {
             events: Arc::new(Events::default()),
             routing,
             scheduler: settings.scheduler,
-            quotas: settings.quotas,
+            // No job writes without bound, whatever the configuration leaves out.
+            quotas: settings.quotas.over(&Quotas::DEFAULT_OUTPUT),
             limits: Limits::default(),
             max_live: settings.max_live,
             cancels: Mutex::new(HashMap::new()),
@@ -286,9 +287,16 @@ impl Service {
             check_live(job, live)?;
         }
         let owner_identity = Identity { user: owner.clone(), ..who.clone() };
-        self.auth.quotas(&owner_identity, &self.quotas).check(&self.store, owner, target, job)?;
+        let quotas = self.auth.quotas(&owner_identity, &self.quotas);
+        if let Some(max) =
+            quotas.max_user_priority.filter(|&max| !who.is_admin() && priority.unsigned_abs() > max.unsigned_abs())
+        {
+            return Err(ServiceError::Priority { priority: *priority, max });
+        }
+        quotas.check(&self.store, owner, target, job)?;
         let id = format!("{:x}-{:04x}", now_ms(), self.next_id.fetch_add(1, Ordering::SeqCst) & 0xFFFF);
-        self.store.submit_live(&id, owner, target, *priority, job, submission.live.as_ref())?;
+        let limits = quotas.job_limits();
+        self.store.submit_live(&id, owner, target, *priority, job, submission.live.as_ref(), &limits)?;
         if let Some(live) = &submission.live {
             self.live_link(&id, owner, live);
         }
@@ -418,7 +426,7 @@ mod tests {
 
     #[test]
     fn quotas_refuse_with_the_quota_named() {
-        let quotas = Quotas { max_queued_per_user: Some(2), max_steps_per_job: Some(100), board_seconds_per_day: None };
+        let quotas = Quotas { max_queued_per_user: Some(2), max_steps_per_job: Some(100), ..Quotas::default() };
         // Not started: submitted jobs stay queued.
         let service = sim_service(quotas);
         let (ada, bob) = (Identity::user("ada"), Identity::user("bob"));

@@ -5,14 +5,15 @@
 //! a tick.
 
 use crate::events::JobEvent;
+use crate::limits::{Exceeded, Reckoning};
 use crate::live::LiveLink;
 use crate::progress::Progress;
-use crate::runner::{EarlyEnd, RunFailure, Runner, MAX_ATTEMPTS};
+use crate::runner::{EarlyEnd, RunFailure, Runner, MAX_ATTEMPTS, MAX_CRASHES};
 use crate::service::Service;
-use crate::store::{Claimed, StoreError};
+use crate::store::{Claimed, Interrupted, StoreError};
 use s2_proto::live::PolarState;
 use s2_proto::service::{JobState, Target};
-use s2_proto::{Limits, RunResult, SpikeBatch};
+use s2_proto::{codec, Limits, RunResult, SpikeBatch};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 use std::sync::Arc;
@@ -22,10 +23,10 @@ use std::time::{Duration, Instant};
 const LIVE_STATUS_EVERY: Duration = Duration::from_secs(1);
 
 impl Service {
-    /// Requeue what a crash interrupted, then start one worker thread per runner; returns the
-    /// requeued jobs.
-    pub fn start(self: &Arc<Self>) -> Result<Vec<String>, StoreError> {
-        let requeued = self.store.requeue_interrupted()?;
+    /// Requeue what a crash interrupted (or fail it, see [`MAX_CRASHES`]), then start one
+    /// worker thread per runner; returns what became of the interrupted jobs.
+    pub fn start(self: &Arc<Self>) -> Result<Interrupted, StoreError> {
+        let interrupted = self.store.requeue_interrupted(MAX_CRASHES)?;
         // Live jobs queued before a restart take inputs again while they wait.
         for (id, owner, live) in self.store.queued_live()? {
             self.live_link(&id, &owner, &live);
@@ -37,7 +38,7 @@ impl Service {
                 .spawn(move || service.work_loop(index))
                 .expect("spawn worker");
         }
-        Ok(requeued)
+        Ok(interrupted)
     }
 
     /// Stop the workers once their running jobs end.
@@ -71,7 +72,7 @@ impl Service {
     }
 
     fn execute(&self, runner: &dyn Runner, claimed: Claimed) {
-        let Claimed { id, job, attempts, live, owner, .. } = claimed;
+        let Claimed { id, job, attempts, live, owner, limits, .. } = claimed;
         let flag = Arc::new(AtomicBool::new(false));
         self.cancels.lock().unwrap().insert(id.clone(), flag.clone());
         let _ = self.store.set_runs_on(&id, runner.target());
@@ -84,6 +85,10 @@ impl Service {
             link.token(self.lease_held(&id));
             link
         });
+        let owner_bytes = self.store.bytes_of(&owner).unwrap_or_else(|error| {
+            tracing::error!(%error, "reading the owner's store use");
+            0
+        });
         let mut report = Report {
             service: self,
             id: &id,
@@ -92,6 +97,8 @@ impl Service {
             since: Instant::now(),
             link: link.as_deref(),
             writer: None,
+            reckoning: Reckoning::new(limits, job.voltage_samples() * 4, owner_bytes),
+            exceeded: None,
         };
         // Validated at submission; checked again as it comes back from the disk.
         let job = s2_proto::validate_owned(job, &Limits::default())
@@ -118,6 +125,11 @@ impl Service {
             (_, _, Ok(job)) => (runner.run(&job, &mut report), None),
         };
         report.end();
+        // A job stopped at a limit fails, whatever its runner made of the stop.
+        let outcome = match report.exceeded.take() {
+            Some(exceeded) => Err(RunFailure::LimitExceeded(exceeded)),
+            None => outcome,
+        };
         self.cancels.lock().unwrap().remove(&id);
         if runner.target() == Target::Board {
             let fault = match &outcome {
@@ -145,7 +157,7 @@ impl Service {
     ) -> Result<(), StoreError> {
         match outcome {
             Ok(result) => {
-                let hash = self.store.complete(id, &result)?;
+                let hash = self.store.complete(id, result)?;
                 tracing::info!(%hash, "completed");
                 match ended {
                     Some((reason, message)) => self.store.set_reason(id, reason, &message),
@@ -215,6 +227,10 @@ struct Report<'a> {
     /// The phase the job is in and since when (for the per-phase histograms).
     phase: JobState,
     since: Instant,
+    /// The job's output so far against its limits.
+    reckoning: Reckoning,
+    /// The limit the job passed; it stops, keeping the batches before.
+    exceeded: Option<Exceeded>,
 }
 
 impl Report<'_> {
@@ -250,6 +266,15 @@ impl Progress for Report<'_> {
     }
 
     fn batch(&mut self, batch: &SpikeBatch) {
+        if self.exceeded.is_some() {
+            return;
+        }
+        let bytes = codec::to_postcard(batch).len() as u64;
+        if let Err(exceeded) = self.reckoning.add_batch(batch.spikes.len() as u64, bytes) {
+            tracing::warn!(limit = exceeded.limit, "the job passed a limit");
+            self.exceeded = Some(exceeded);
+            return;
+        }
         let batch = Arc::new(batch.clone());
         self.publish(JobEvent::Batch(batch.clone()));
         match &self.writer {
@@ -271,6 +296,14 @@ impl Progress for Report<'_> {
     }
 
     fn cancelled(&self) -> bool {
-        self.cancel.load(Ordering::SeqCst)
+        self.cancel.load(Ordering::SeqCst) || self.exceeded.is_some()
+    }
+
+    fn spike_budget(&self) -> u64 {
+        self.reckoning.spikes_left()
+    }
+
+    fn over_budget(&mut self) {
+        self.exceeded = Some(self.reckoning.spikes_exceeded());
     }
 }

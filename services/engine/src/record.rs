@@ -11,8 +11,22 @@ use std::time::Instant;
 pub trait Observer {
     /// Called before each step runs, with the engine (live jobs apply their inputs here).
     fn before_step(&mut self, _step: u32, _engine: &mut dyn Engine) {}
-    /// A batch of spikes is complete (it is also kept in the final result).
+    /// A batch of spikes is complete (it is also kept in the final result, unless
+    /// [`Observer::keeps_batches`] says otherwise).
     fn on_batch(&mut self, _batch: &SpikeBatch) {}
+    /// Whether the final result keeps the batches; an observer that stores them as they come
+    /// says no, so that a run never holds all its spikes in memory.
+    fn keeps_batches(&self) -> bool {
+        true
+    }
+    /// Recorded spikes the run may make; asked once, before the first step. A run that makes
+    /// more stops at that step (its unfinished batch is dropped) and calls
+    /// [`Observer::over_budget`].
+    fn spike_budget(&self) -> u64 {
+        u64::MAX
+    }
+    /// The run passed its [`Observer::spike_budget`] and stopped.
+    fn over_budget(&mut self) {}
     /// Called after each batch with the number of steps done.
     fn on_progress(&mut self, _steps_done: u32, _steps_total: u32) {}
     /// Asked after each batch; returning false ends the run there (e.g. on cancellation).
@@ -48,6 +62,8 @@ pub fn run_with(engine: &mut dyn Engine, job: &Job, steps: u32, observer: &mut d
     let mut counts = vec![0u64; pops.len()];
     let mut batcher = Batcher::new(job.run.batch_steps, steps);
     let mut batches = Vec::new();
+    let (keep_batches, budget) = (observer.keeps_batches(), observer.spike_budget());
+    let mut recorded = 0u64;
 
     let started = Instant::now();
     let mut done = 0;
@@ -62,14 +78,22 @@ pub fn run_with(engine: &mut dyn Engine, job: &Job, steps: u32, observer: &mut d
             counts[p] += 1;
             if record_spikes[p] {
                 batcher.spikes().push(SpikeEvent { step, population: p as u32, neuron: global - layout.offsets[p] });
+                recorded += 1;
             }
+        }
+        if recorded > budget {
+            observer.over_budget();
+            done = step + 1;
+            break;
         }
         for (trace, &(p, neuron)) in voltages.iter_mut().zip(&targets) {
             trace.values.push(engine.voltage(p, neuron));
         }
         if let Some(finished) = batcher.end_step(step) {
             observer.on_batch(&finished);
-            batches.push(finished);
+            if keep_batches {
+                batches.push(finished);
+            }
             observer.on_progress(step + 1, steps);
             if !observer.keep_going() {
                 done = step + 1;
@@ -103,5 +127,52 @@ pub fn run_with(engine: &mut dyn Engine, job: &Job, steps: u32, observer: &mut d
             us_per_step: per_step * 1e6,
             steps_per_s: if per_step > 0.0 { 1.0 / per_step } else { 0.0 },
         },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::FastEngine;
+
+    /// Counts what it is given; keeps no batches and allows `budget` spikes.
+    struct Budgeted {
+        budget: u64,
+        delivered: u64,
+        over: bool,
+    }
+
+    impl Observer for Budgeted {
+        fn on_batch(&mut self, batch: &SpikeBatch) {
+            self.delivered += batch.spikes.len() as u64;
+        }
+        fn keeps_batches(&self) -> bool {
+            false
+        }
+        fn spike_budget(&self) -> u64 {
+            self.budget
+        }
+        fn over_budget(&mut self) {
+            self.over = true;
+        }
+    }
+
+    #[test]
+    fn a_run_past_its_spike_budget_stops_and_keeps_no_batches_for_an_observer_that_stores_them() {
+        let job = s2_proto::codec::job_from_json(include_str!("../../../examples/wta5.json")).unwrap();
+        let valid = s2_proto::validate(&job, &s2_proto::Limits::default()).unwrap();
+        let full = run(&mut FastEngine::new(&valid), &job);
+        let total: u64 = full.spikes().count() as u64;
+        assert!(total > 10, "the example fires");
+
+        let mut unlimited = Budgeted { budget: u64::MAX, delivered: 0, over: false };
+        let kept = run_with(&mut FastEngine::new(&valid), &job, job.run.steps, &mut unlimited);
+        assert!(kept.batches.is_empty() && !unlimited.over);
+        assert_eq!((unlimited.delivered, kept.summary.steps), (total, job.run.steps));
+
+        let mut limited = Budgeted { budget: total / 2, delivered: 0, over: false };
+        let cut = run_with(&mut FastEngine::new(&valid), &job, job.run.steps, &mut limited);
+        assert!(limited.over && limited.delivered <= total / 2, "{} of {}", limited.delivered, total / 2);
+        assert!(cut.summary.steps < job.run.steps);
     }
 }

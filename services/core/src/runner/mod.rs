@@ -18,6 +18,9 @@ use std::time::Duration;
 /// Stop asking after this many attempts at a retryable failure.
 pub const MAX_ATTEMPTS: u32 = 3;
 
+/// A job that was running through this many crashes of the service is taken as their cause.
+pub const MAX_CRASHES: u32 = 2;
+
 /// Why a run did not complete.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum RunFailure {
@@ -39,6 +42,9 @@ pub enum RunFailure {
     /// The runner does not run this kind of job.
     #[error("{0}")]
     Unsupported(String),
+    /// The job passed one of its output limits (named in the message).
+    #[error("{} exceeded: {}", .0.limit, .0.message)]
+    LimitExceeded(crate::limits::Exceeded),
 }
 
 impl RunFailure {
@@ -51,6 +57,7 @@ impl RunFailure {
             RunFailure::Cancelled => Reason::Cancelled,
             RunFailure::LeaseExpired(_) => Reason::LeaseExpired,
             RunFailure::Unsupported(_) => Reason::Unsupported,
+            RunFailure::LimitExceeded(_) => Reason::LimitExceeded,
         }
     }
 

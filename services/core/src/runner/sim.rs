@@ -19,6 +19,15 @@ impl Observer for Forward<'_> {
     fn on_batch(&mut self, batch: &SpikeBatch) {
         self.0.batch(batch);
     }
+    fn keeps_batches(&self) -> bool {
+        false
+    }
+    fn spike_budget(&self) -> u64 {
+        self.0.spike_budget()
+    }
+    fn over_budget(&mut self) {
+        self.0.over_budget();
+    }
     fn keep_going(&mut self) -> bool {
         !self.0.cancelled()
     }

@@ -1,6 +1,7 @@
 //! The durable job store: SQLite in WAL mode with full synchronisation, so a job is on disk
 //! before its submission is answered, and every stored spike batch survives a crash.
 
+use crate::limits::JobLimits;
 use rusqlite::{params, Connection, OptionalExtension};
 use s2_proto::service::{JobState, JobStatus, Reason, Target, Transition};
 use s2_proto::{codec, Job, RunResult, SpikeBatch};
@@ -71,6 +72,17 @@ pub struct Claimed {
     pub live: Option<s2_proto::live::Live>,
     /// Who submitted it.
     pub owner: String,
+    /// The output limits it was submitted under.
+    pub limits: JobLimits,
+}
+
+/// What a restart did with the jobs a crash of the service interrupted.
+#[derive(Debug, Default, PartialEq)]
+pub struct Interrupted {
+    /// Jobs back in the queue, to run again from the start.
+    pub requeued: Vec<String>,
+    /// Jobs failed: live jobs (which cannot be rerun) and jobs running through too many crashes.
+    pub failed: Vec<String>,
 }
 
 impl Store {
@@ -91,12 +103,14 @@ impl Store {
         self.db.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
     }
 
-    /// Record a new job as queued; returns only once it is durable.
+    /// Record a new job as queued, under the default output limits; returns only once it is
+    /// durable.
     pub fn submit(&self, id: &str, owner: &str, target: Target, priority: i32, job: &Job) -> Result<(), StoreError> {
-        self.submit_live(id, owner, target, priority, job, None)
+        self.submit_live(id, owner, target, priority, job, None, &JobLimits::DEFAULT)
     }
 
-    /// [`Store::submit`], for a live job when `live` is given.
+    /// [`Store::submit`], for a live job when `live` is given, under `limits`.
+    #[allow(clippy::too_many_arguments)]
     pub fn submit_live(
         &self,
         id: &str,
@@ -105,12 +119,13 @@ impl Store {
         priority: i32,
         job: &Job,
         live: Option<&s2_proto::live::Live>,
+        limits: &JobLimits,
     ) -> Result<(), StoreError> {
         let mut db = self.db();
         let tx = db.transaction()?;
         tx.execute(
-            "INSERT INTO jobs (id, owner, name, target, state, steps, spec, priority, live)
-             VALUES (?1, ?2, ?3, ?4, 'queued', ?5, ?6, ?7, ?8)",
+            "INSERT INTO jobs (id, owner, name, target, state, steps, spec, priority, live, limits)
+             VALUES (?1, ?2, ?3, ?4, 'queued', ?5, ?6, ?7, ?8, ?9)",
             params![
                 id,
                 owner,
@@ -119,7 +134,8 @@ impl Store {
                 job.run.steps,
                 codec::to_postcard(job),
                 priority,
-                live.map(codec::to_postcard)
+                live.map(codec::to_postcard),
+                codec::to_postcard(limits)
             ],
         )?;
         let at = now_ms() as i64;
@@ -183,16 +199,16 @@ impl Store {
     pub fn claim_id(&self, id: &str, first_state: JobState) -> Result<Option<Claimed>, StoreError> {
         let mut db = self.db();
         let tx = db.transaction()?;
-        // The job's spec, target, attempts so far, live settings and owner.
-        type ClaimRow = (Vec<u8>, String, u32, Option<Vec<u8>>, String);
+        // The job's spec, target, attempts so far, live settings, owner and limits.
+        type ClaimRow = (Vec<u8>, String, u32, Option<Vec<u8>>, String, Option<Vec<u8>>);
         let row: Option<ClaimRow> = tx
             .query_row(
-                "SELECT spec, target, attempts, live, owner FROM jobs WHERE id = ?1 AND state = 'queued'",
+                "SELECT spec, target, attempts, live, owner, limits FROM jobs WHERE id = ?1 AND state = 'queued'",
                 params![id],
-                |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?, r.get(4)?)),
+                |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?, r.get(4)?, r.get(5)?)),
             )
             .optional()?;
-        let Some((spec, target, attempts, live, owner)) = row else { return Ok(None) };
+        let Some((spec, target, attempts, live, owner, limits)) = row else { return Ok(None) };
         tx.execute(
             "UPDATE jobs SET state = ?2, attempts = attempts + 1 WHERE id = ?1",
             params![id, first_state.name()],
@@ -204,8 +220,15 @@ impl Store {
             .map(|bytes| codec::from_postcard(&bytes))
             .transpose()
             .map_err(|e| StoreError::Corrupt(format!("job {id}'s live settings: {e}")))?;
+        // Jobs submitted before limits existed run under the defaults.
+        let limits = match limits {
+            Some(bytes) => {
+                codec::from_postcard(&bytes).map_err(|e| StoreError::Corrupt(format!("job {id}'s limits: {e}")))?
+            }
+            None => JobLimits::DEFAULT,
+        };
         let target = parse_target(&target)?;
-        Ok(Some(Claimed { id: id.to_string(), job, target, attempts: attempts + 1, live, owner }))
+        Ok(Some(Claimed { id: id.to_string(), job, target, attempts: attempts + 1, live, owner, limits }))
     }
 
     /// Board milliseconds per owner since `since_ms`: from each board attempt's start (its
@@ -287,8 +310,10 @@ impl Store {
 
     /// Jobs interrupted by a crash go back to the queue; their partial batches are dropped so the
     /// rerun writes the same sequence from 0. A live job cannot be rerun (its robot steered it in
-    /// real time): it fails with `interrupted`, its batches kept.
-    pub fn requeue_interrupted(&self) -> Result<Vec<String>, StoreError> {
+    /// real time): it fails with `interrupted`, its batches kept. A job that was running through
+    /// `max_crashes` crashes is taken as their cause: it fails with `crashed_service`, so that
+    /// it cannot take the service down again at every start.
+    pub fn requeue_interrupted(&self, max_crashes: u32) -> Result<Interrupted, StoreError> {
         let mut db = self.db();
         let tx = db.transaction()?;
         const INTERRUPTED: &str = "state IN ('submitted', 'mapping', 'loading', 'running', 'reading')";
@@ -297,25 +322,40 @@ impl Store {
             let rows = q.query_map([], |r| r.get(0))?;
             rows.collect::<Result<_, _>>()?
         };
+        let at = now_ms() as i64;
         for id in &live {
             tx.execute(
                 "UPDATE jobs SET state = 'failed', reason = 'interrupted', message = 'the service stopped during the live run' WHERE id = ?1",
                 params![id],
             )?;
-            tx.execute("INSERT INTO transitions VALUES (?1, 'failed', ?2)", params![id, now_ms() as i64])?;
+            tx.execute("INSERT INTO transitions VALUES (?1, 'failed', ?2)", params![id, at])?;
         }
-        let ids: Vec<String> = {
-            let mut q = tx.prepare(&format!("SELECT id FROM jobs WHERE {INTERRUPTED} ORDER BY seq"))?;
-            let rows = q.query_map([], |r| r.get(0))?;
+        tx.execute(&format!("UPDATE jobs SET crashes = crashes + 1 WHERE {INTERRUPTED}"), [])?;
+        let crashed: Vec<(String, u32)> = {
+            let mut q = tx.prepare(&format!("SELECT id, crashes FROM jobs WHERE {INTERRUPTED} ORDER BY seq"))?;
+            let rows = q.query_map([], |r| Ok((r.get(0)?, r.get(1)?)))?;
             rows.collect::<Result<_, _>>()?
         };
-        for id in &ids {
-            tx.execute("DELETE FROM batches WHERE job = ?1", params![id])?;
-            tx.execute("UPDATE jobs SET state = 'queued' WHERE id = ?1", params![id])?;
-            tx.execute("INSERT INTO transitions VALUES (?1, 'queued', ?2)", params![id, now_ms() as i64])?;
+        let mut outcome = Interrupted { failed: live, ..Interrupted::default() };
+        for (id, crashes) in crashed {
+            if crashes >= max_crashes {
+                let message =
+                    format!("the service stopped {crashes} times while the job ran; it is taken as the cause");
+                tx.execute(
+                    "UPDATE jobs SET state = 'failed', reason = 'crashed_service', message = ?2 WHERE id = ?1",
+                    params![id, message],
+                )?;
+                tx.execute("INSERT INTO transitions VALUES (?1, 'failed', ?2)", params![id, at])?;
+                outcome.failed.push(id);
+            } else {
+                tx.execute("DELETE FROM batches WHERE job = ?1", params![id])?;
+                tx.execute("UPDATE jobs SET state = 'queued' WHERE id = ?1", params![id])?;
+                tx.execute("INSERT INTO transitions VALUES (?1, 'queued', ?2)", params![id, at])?;
+                outcome.requeued.push(id);
+            }
         }
         tx.commit()?;
-        Ok(ids)
+        Ok(outcome)
     }
 
     /// Say why a job ended as it did (e.g. a completed live job whose lease expired).
@@ -352,9 +392,17 @@ impl Store {
 
     /// A job's stored batches from sequence number `from_seq` on, in order.
     pub fn batches_from(&self, id: &str, from_seq: u64) -> Result<Vec<SpikeBatch>, StoreError> {
+        self.batches_page(id, from_seq, u32::MAX)
+    }
+
+    /// At most `count` of a job's stored batches from sequence number `from_seq` on, in order
+    /// (a follower's cursor: it holds one page, not the run).
+    pub fn batches_page(&self, id: &str, from_seq: u64, count: u32) -> Result<Vec<SpikeBatch>, StoreError> {
+        // Past i64::MAX there is no batch (sequence numbers count batches from 0).
+        let Ok(from_seq) = i64::try_from(from_seq) else { return Ok(Vec::new()) };
         let db = self.db();
-        let mut q = db.prepare("SELECT data FROM batches WHERE job = ?1 AND seq >= ?2 ORDER BY seq")?;
-        let rows = q.query_map(params![id, from_seq as i64], |r| r.get::<_, Vec<u8>>(0))?;
+        let mut q = db.prepare("SELECT data FROM batches WHERE job = ?1 AND seq >= ?2 ORDER BY seq LIMIT ?3")?;
+        let rows = q.query_map(params![id, from_seq, count], |r| r.get::<_, Vec<u8>>(0))?;
         rows.map(|r| {
             let bytes = r?;
             codec::from_postcard(&bytes).map_err(|e| StoreError::Corrupt(format!("batch of {id}: {e}")))
@@ -362,9 +410,23 @@ impl Store {
         .collect()
     }
 
-    /// Store a finished job's result under its content hash and mark the job completed.
-    pub fn complete(&self, id: &str, result: &RunResult) -> Result<String, StoreError> {
-        let bytes = codec::to_postcard(result);
+    /// Bytes of spike batches and results the jobs of `owner` keep in the store.
+    pub fn bytes_of(&self, owner: &str) -> Result<u64, StoreError> {
+        let bytes: i64 = self.db().query_row(
+            "SELECT COALESCE((SELECT SUM(LENGTH(b.data)) FROM batches b JOIN jobs j ON j.id = b.job WHERE j.owner = ?1), 0)
+                  + COALESCE((SELECT SUM(LENGTH(r.data)) FROM results r
+                              WHERE r.hash IN (SELECT result_hash FROM jobs WHERE owner = ?1)), 0)",
+            params![owner],
+            |r| r.get(0),
+        )?;
+        Ok(bytes as u64)
+    }
+
+    /// Mark the job completed with `result`. Its spikes are stored once, as the job's batches
+    /// (they came as it ran); the results table keeps the rest under its content hash.
+    pub fn complete(&self, id: &str, mut result: RunResult) -> Result<String, StoreError> {
+        result.batches.clear();
+        let bytes = codec::to_postcard(&result);
         let hash = format!("{:016x}", content_hash(&bytes));
         let mut db = self.db();
         let tx = db.transaction()?;
@@ -385,9 +447,15 @@ impl Store {
                 |r| r.get(0),
             )
             .optional()?;
-        bytes
-            .map(|b| codec::from_postcard(&b).map_err(|e| StoreError::Corrupt(format!("result of {id}: {e}"))))
-            .transpose()
+        drop(db);
+        let Some(bytes) = bytes else { return Ok(None) };
+        let mut result: RunResult =
+            codec::from_postcard(&bytes).map_err(|e| StoreError::Corrupt(format!("result of {id}: {e}")))?;
+        // Results stored before spikes were kept once hold their batches themselves.
+        if result.batches.is_empty() {
+            result.batches = self.batches_from(id, 0)?;
+        }
+        Ok(Some(result))
     }
 
     /// A job's state, or `None` for an unknown id.

@@ -34,6 +34,10 @@ pub(super) fn migrations() -> Migrations<'static> {
         .comment("jobs, their transitions, spike batches and results"),
         M::up("ALTER TABLE jobs ADD COLUMN priority INTEGER NOT NULL DEFAULT 0;").comment("job priorities"),
         M::up("ALTER TABLE jobs ADD COLUMN live BLOB;").comment("live jobs"),
+        M::up(
+            "ALTER TABLE jobs ADD COLUMN limits BLOB; ALTER TABLE jobs ADD COLUMN crashes INTEGER NOT NULL DEFAULT 0;",
+        )
+        .comment("output limits, and the crashes a job was running through"),
     ])
 }
 
@@ -77,10 +81,10 @@ mod tests {
         migrations().validate().unwrap();
         let path = scratch("new");
         Store::open(&path).unwrap();
-        assert_eq!(version(&path), 3);
+        assert_eq!(version(&path), 4);
         // Opening again changes nothing.
         Store::open(&path).unwrap();
-        assert_eq!(version(&path), 3);
+        assert_eq!(version(&path), 4);
     }
 
     #[test]
@@ -99,10 +103,10 @@ mod tests {
             .unwrap();
         }
         let store = Store::open(&path).unwrap();
-        assert_eq!(version(&path), 3);
+        assert_eq!(version(&path), 4);
         assert_eq!(store.state("old").unwrap(), Some(JobState::Completed));
         let job = s2_proto::codec::job_from_json(include_str!("../../../../examples/self_exciting.json")).unwrap();
-        store.submit_live("new", "ann", Target::Sim, 7, &job, None).unwrap();
+        store.submit("new", "ann", Target::Sim, 7, &job).unwrap();
         assert_eq!(store.queued(&[Target::Sim]).unwrap()[0].priority, 7);
     }
 
