@@ -112,6 +112,11 @@ impl Endpoint {
         Endpoint { url: self.url.clone(), token: token.into() }
     }
 
+    /// An HTTP client of the service with this endpoint's token.
+    pub fn client(&self) -> s2_client::HttpClient {
+        s2_client::HttpClient::new(&self.url).with_token(&self.token)
+    }
+
     /// A request to `path` with this endpoint's bearer token.
     pub fn request(&self, method: &str, path: &str) -> ureq::Request {
         ureq::request(method, &format!("{}{path}", self.url)).set("authorization", &format!("Bearer {}", self.token))

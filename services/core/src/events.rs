@@ -11,8 +11,9 @@ use std::collections::HashMap;
 use std::sync::{Arc, Mutex, OnceLock};
 use tokio::sync::broadcast;
 
-/// Events a follower may fall behind by before it reads the store instead.
-const CHANNEL_DEPTH: usize = 256;
+/// Events a follower may fall behind by before it reads the store instead (the channel holds
+/// them, batches included, until every follower has them).
+const CHANNEL_DEPTH: usize = 64;
 
 /// What a job tells its followers.
 #[derive(Debug, Clone)]

@@ -246,6 +246,10 @@ fn every_answer_is_documented_and_matches_its_schema_and_every_documented_answer
     assert_eq!((status, serde_json::from_str::<Value>(&body).unwrap()["code"].clone()), (400, json!("invalid_job")));
     assert_eq!(h.send(call("POST", "/v1/jobs", "/v1/jobs", ana).json(&submission("board"))).0, 400);
     assert_eq!(h.send(call("POST", "/v1/jobs", "/v1/jobs", ana).bytes("application/json", b"{".to_vec())).0, 400);
+    let mut urgent = submission("sim");
+    urgent["priority"] = json!(1000);
+    let (status, body) = h.send(call("POST", "/v1/jobs", "/v1/jobs", ana).json(&urgent));
+    assert_eq!((status, serde_json::from_str::<Value>(&body).unwrap()["field"].clone()), (403, json!("priority")));
     let mut long = submission("sim");
     long["job"]["run"]["steps"] = json!(5000);
     assert_eq!(h.send(call("POST", "/v1/jobs", "/v1/jobs", ana).json(&long)).0, 429);

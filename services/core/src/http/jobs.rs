@@ -25,6 +25,7 @@ use std::sync::Arc;
     responses(
         (status = 201, description = "The job, queued and durable", body = JobStatus),
         (status = 400, description = "invalid_job (`field` names the first bad field), wrong_target or bad_request", body = ApiError),
+        (status = 403, description = "forbidden: a priority beyond what users may give (`field`: priority)", body = ApiError),
         (status = 413, description = "too_large: the body is over 16 MiB", body = ApiError),
         (status = 429, description = "quota_exceeded (`field` names the quota)", body = ApiError),
         (status = 503, description = "draining: the service takes no new jobs", body = ApiError),

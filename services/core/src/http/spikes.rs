@@ -20,6 +20,13 @@ pub(super) struct SpikesQuery {
     from_seq: Option<u64>,
 }
 
+/// Batches a follower reads from the store at a time, at most, and the stored bytes after which
+/// a page ends (a page always has one batch, however large).
+const PAGE: (u32, u64) = (64, 1 << 20);
+
+/// Lines waiting for a slow client (each a whole batch).
+const BACKLOG: usize = 2;
+
 /// How long a follower that missed a batch waits for the store to catch up before it looks
 /// again (a live job's batches reach the store from a writer thread, just after they are sent).
 const CATCH_UP: std::time::Duration = std::time::Duration::from_millis(10);
@@ -49,7 +56,7 @@ pub(super) async fn spikes(
     }
     let sse =
         headers.get(header::ACCEPT).and_then(|v| v.to_str().ok()).is_some_and(|v| v.contains("text/event-stream"));
-    let (tx, rx) = tokio::sync::mpsc::channel::<Result<String, std::io::Error>>(64);
+    let (tx, rx) = tokio::sync::mpsc::channel::<Result<String, std::io::Error>>(BACKLOG);
     tokio::spawn(follow(service, id, q.from_seq.unwrap_or(0), sse, tx));
     let stream = futures_util::stream::unfold(rx, |mut rx| async move { rx.recv().await.map(|item| (item, rx)) });
     let content_type = if sse { "text/event-stream" } else { "application/x-ndjson" };
@@ -81,23 +88,23 @@ async fn follow(
     let mut subscription = service.events.subscribe(&id);
     loop {
         // Read the state first: batches stored before a terminal state are then all seen.
-        let (reader, job) = (service.clone(), id.clone());
-        let stored = tokio::task::spawn_blocking(move || {
-            let state = reader.store.state(&job)?;
-            Ok::<_, crate::store::StoreError>((state, reader.store.batches_from(&job, next)?))
-        })
-        .await;
-        let (state, batches) = match stored {
-            Ok(Ok((Some(state), batches))) => (state, batches),
-            _ => return,
-        };
-        for batch in batches {
-            if batch.seq < next {
-                continue;
+        let Some(state) = read(&service, &id, |store, id| store.state(id)).await.flatten() else { return };
+        // The store from `next` on, a page at a time: a follower holds a page, never the run.
+        loop {
+            let from = next;
+            let page = read(&service, &id, move |store, id| store.batches_page(id, from, PAGE.0, PAGE.1));
+            let Some(page) = page.await else { return };
+            if page.is_empty() {
+                break;
             }
-            next = batch.seq + 1;
-            if tx.send(Ok(send(&batch))).await.is_err() {
-                return;
+            for batch in page {
+                if batch.seq < next {
+                    continue;
+                }
+                next = batch.seq + 1;
+                if tx.send(Ok(send(&batch))).await.is_err() {
+                    return;
+                }
             }
         }
         if state.is_terminal() {
@@ -105,7 +112,12 @@ async fn follow(
         }
         // New batches as they come; anything out of order sends the follower back to the store.
         loop {
-            match subscription.receiver.recv().await {
+            let event = tokio::select! {
+                event = subscription.receiver.recv() => event,
+                // A client that goes while the job waits or runs quietly frees its stream now.
+                () = tx.closed() => return,
+            };
+            match event {
                 Ok(JobEvent::Batch(batch)) if batch.seq < next => {}
                 Ok(JobEvent::Batch(batch)) if batch.seq == next => {
                     next += 1;
@@ -123,5 +135,22 @@ async fn follow(
                 Err(tokio::sync::broadcast::error::RecvError::Closed) => break,
             }
         }
+    }
+}
+
+/// `query` of the store for job `id`, off the runtime's threads; `None` if the store failed.
+async fn read<T: Send + 'static>(
+    service: &Arc<Service>,
+    id: &str,
+    query: impl FnOnce(&crate::store::Store, &str) -> Result<T, crate::store::StoreError> + Send + 'static,
+) -> Option<T> {
+    let (service, id) = (service.clone(), id.to_string());
+    match tokio::task::spawn_blocking(move || query(&service.store, &id)).await {
+        Ok(Ok(value)) => Some(value),
+        Ok(Err(error)) => {
+            tracing::error!(%error, "reading batches for a stream");
+            None
+        }
+        Err(_) => None,
     }
 }
