@@ -7,8 +7,14 @@ use serde::{de::DeserializeOwned, Serialize};
 #[derive(Debug, thiserror::Error)]
 pub enum CodecError {
     /// The text is not valid JSON for the expected type (syntax, unknown or missing field).
-    #[error("invalid JSON: {0}")]
-    Json(#[from] serde_json::Error),
+    #[error("invalid JSON{}: {error}", path.as_deref().map(|p| format!(" at {p}")).unwrap_or_default())]
+    Json {
+        /// Where in the document it went wrong, e.g. `job.network.populations[0].size`; `None` at
+        /// the top level.
+        path: Option<String>,
+        /// What serde_json said.
+        error: serde_json::Error,
+    },
     /// The bytes are not a valid postcard encoding of the expected type.
     #[error("invalid postcard: {0}")]
     Postcard(#[from] postcard::Error),
@@ -34,7 +40,7 @@ pub fn job_from_json(text: &str) -> Result<Job, CodecError> {
             return Err(CodecError::UnsupportedFormat { got, expected: FORMAT_VERSION });
         }
     }
-    Ok(serde_json::from_str(text)?)
+    from_json(text)
 }
 
 /// Encode a value as compact, single-line JSON.
@@ -47,9 +53,26 @@ pub fn to_json_pretty<T: Serialize>(value: &T) -> String {
     serde_json::to_string_pretty(value).expect("job types serialise to JSON")
 }
 
-/// Decode a value from JSON; unlike `job_from_json`, no format version is checked first.
+/// Decode a value from JSON; unlike `job_from_json`, no format version is checked first. An
+/// error names the path of the field where it happened.
 pub fn from_json<T: DeserializeOwned>(text: &str) -> Result<T, CodecError> {
-    Ok(serde_json::from_str(text)?)
+    let mut deserializer = serde_json::Deserializer::from_str(text);
+    let value = serde_path_to_error::deserialize(&mut deserializer).map_err(|error| {
+        let path = error.path().to_string();
+        CodecError::Json { path: (path != ".").then_some(path), error: error.into_inner() }
+    })?;
+    deserializer.end().map_err(|error| CodecError::Json { path: None, error })?;
+    Ok(value)
+}
+
+impl CodecError {
+    /// The path of the field a JSON error happened at, if it is known.
+    pub fn path(&self) -> Option<&str> {
+        match self {
+            CodecError::Json { path, .. } => path.as_deref(),
+            _ => None,
+        }
+    }
 }
 
 /// Encode a value as postcard bytes, the compact binary form used on zenoh and the board path.

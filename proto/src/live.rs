@@ -257,27 +257,26 @@ pub fn check(network: &Network, applied: &Applied, limits: &Limits) -> Result<()
         &[SourceStimulus { population: population.clone(), generators: generators.clone() }],
         limits,
     )
-    .map_err(|SpecErrors(errors)| {
-        SpecErrors(
-            errors
-                .into_iter()
-                .map(|e| SpecError { path: e.path.replacen("stimulus[0]", "input", 1), problem: e.problem })
-                .collect(),
-        )
+    .map_err(|SpecErrors { errors, more }| SpecErrors {
+        errors: errors
+            .into_iter()
+            .map(|e| SpecError { path: e.path.replacen("stimulus[0]", "input", 1), problem: e.problem })
+            .collect(),
+        more,
     })?;
-    let early: Vec<SpecError> = generators
-        .iter()
-        .enumerate()
-        .filter(|(_, g)| first_step(g).is_some_and(|first| first < applied.step))
-        .map(|(k, g)| SpecError {
-            path: format!("input.generators[{k}]"),
-            problem: crate::Problem::BeforeUpdate { first: first_step(g).unwrap_or(0), step: applied.step },
-        })
-        .collect();
+    let mut early = SpecErrors::default();
+    let too_early =
+        generators.iter().enumerate().filter(|(_, g)| first_step(g).is_some_and(|first| first < applied.step)).map(
+            |(k, g)| SpecError {
+                path: format!("input.generators[{k}]"),
+                problem: crate::Problem::BeforeUpdate { first: first_step(g).unwrap_or(0), step: applied.step },
+            },
+        );
+    too_early.for_each(|e| early.push(e));
     if early.is_empty() {
         Ok(())
     } else {
-        Err(SpecErrors(early))
+        Err(early)
     }
 }
 

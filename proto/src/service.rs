@@ -257,8 +257,10 @@ pub enum ErrorCode {
     Unauthorized,
     /// The caller's role does not allow the request.
     Forbidden,
-    /// No such job (also for another user's job) or admin action.
+    /// No such job (also for another user's job), admin action or route.
     NotFound,
+    /// The route does not take the request's method.
+    MethodNotAllowed,
     /// The job has already ended.
     AlreadyEnded,
     /// The job has not completed, so it has no result.
@@ -287,6 +289,7 @@ impl ErrorCode {
             ErrorCode::Unauthorized => "unauthorized",
             ErrorCode::Forbidden => "forbidden",
             ErrorCode::NotFound => "not_found",
+            ErrorCode::MethodNotAllowed => "method_not_allowed",
             ErrorCode::AlreadyEnded => "already_ended",
             ErrorCode::NotCompleted => "not_completed",
             ErrorCode::NotLive => "not_live",
@@ -305,6 +308,7 @@ impl ErrorCode {
             ErrorCode::Unauthorized => 401,
             ErrorCode::Forbidden => 403,
             ErrorCode::NotFound => 404,
+            ErrorCode::MethodNotAllowed => 405,
             ErrorCode::Timeout => 408,
             ErrorCode::AlreadyEnded | ErrorCode::NotCompleted | ErrorCode::NotLive => 409,
             ErrorCode::TooLarge => 413,

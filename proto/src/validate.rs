@@ -213,17 +213,56 @@ pub enum Problem {
     },
 }
 
-/// All problems found in a job, in document order.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub struct SpecErrors(pub Vec<SpecError>);
+/// Problems of a job kept one by one; past this many only their number is kept, so that a
+/// refusal stays small however bad the job.
+pub const MAX_PROBLEMS: usize = 100;
+
+/// The problems found in a job, in document order: the first [`MAX_PROBLEMS`] of them, and the
+/// number of the rest.
+#[derive(Debug, Clone, Default, PartialEq, thiserror::Error)]
+pub struct SpecErrors {
+    /// The first problems, in document order.
+    pub errors: Vec<SpecError>,
+    /// How many more problems were found.
+    pub more: u64,
+}
+
+impl SpecErrors {
+    /// One problem of `error` alone.
+    pub fn one(error: SpecError) -> SpecErrors {
+        SpecErrors { errors: vec![error], more: 0 }
+    }
+
+    /// Add a problem (or count it, once [`MAX_PROBLEMS`] are kept).
+    pub fn push(&mut self, error: SpecError) {
+        if self.errors.len() < MAX_PROBLEMS {
+            self.errors.push(error);
+        } else {
+            self.more += 1;
+        }
+    }
+
+    /// Whether no problem was found.
+    pub fn is_empty(&self) -> bool {
+        self.errors.is_empty()
+    }
+
+    /// All problems found, kept or counted.
+    pub fn count(&self) -> u64 {
+        self.errors.len() as u64 + self.more
+    }
+}
 
 impl fmt::Display for SpecErrors {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        for (i, e) in self.0.iter().enumerate() {
+        for (i, e) in self.errors.iter().enumerate() {
             if i > 0 {
                 writeln!(f)?;
             }
             write!(f, "{e}")?;
+        }
+        if self.more > 0 {
+            write!(f, "\n… and {} more problem(s)", self.more)?;
         }
         Ok(())
     }
@@ -237,7 +276,7 @@ struct Checker<'a> {
     stimulus: &'a [SourceStimulus],
     run: &'a RunSettings,
     limits: &'a Limits,
-    errors: Vec<SpecError>,
+    errors: SpecErrors,
     by_name: HashMap<&'a str, usize>,
 }
 
@@ -326,7 +365,7 @@ impl<'a> Checker<'a> {
         if self.errors.is_empty() {
             Ok(())
         } else {
-            Err(SpecErrors(self.errors))
+            Err(self.errors)
         }
     }
 
@@ -585,10 +624,14 @@ fn check(job: &Job, limits: &Limits) -> Result<(), SpecErrors> {
     });
     match (format, validate_parts(&job.network, &job.stimulus, &job.run, limits)) {
         (None, result) => result,
-        (Some(e), Ok(())) => Err(SpecErrors(vec![e])),
-        (Some(e), Err(SpecErrors(mut rest))) => {
-            rest.insert(0, e);
-            Err(SpecErrors(rest))
+        (Some(e), Ok(())) => Err(SpecErrors::one(e)),
+        (Some(e), Err(rest)) => {
+            let mut errors = SpecErrors::one(e);
+            errors.more = rest.more;
+            for error in rest.errors {
+                errors.push(error);
+            }
+            Err(errors)
         }
     }
 }
@@ -600,19 +643,20 @@ pub fn validate_parts(
     run: &RunSettings,
     limits: &Limits,
 ) -> Result<(), SpecErrors> {
-    Checker { network, stimulus, run, limits, errors: Vec::new(), by_name: HashMap::new() }.check()
+    Checker { network, stimulus, run, limits, errors: SpecErrors::default(), by_name: HashMap::new() }.check()
 }
 
 /// Check stimulus for an already validated network (live inputs); paths start at `stimulus`.
 pub fn validate_stimulus(network: &Network, stimulus: &[SourceStimulus], limits: &Limits) -> Result<(), SpecErrors> {
     let run = RunSettings { steps: 0, batch_steps: 1 };
-    let mut checker = Checker { network, stimulus, run: &run, limits, errors: Vec::new(), by_name: HashMap::new() };
+    let mut checker =
+        Checker { network, stimulus, run: &run, limits, errors: SpecErrors::default(), by_name: HashMap::new() };
     checker.by_name = network.populations.iter().enumerate().map(|(i, p)| (p.name.as_str(), i)).collect();
     checker.stimulus();
     if checker.errors.is_empty() {
         Ok(())
     } else {
-        Err(SpecErrors(checker.errors))
+        Err(checker.errors)
     }
 }
 
@@ -647,7 +691,7 @@ mod tests {
         let job = job_from_json(&value.to_string()).expect("parses");
         match validate(&job, &Limits::default()) {
             Ok(_) => Vec::new(),
-            Err(e) => e.0.iter().map(|e| e.to_string()).collect(),
+            Err(e) => e.errors.iter().map(|e| e.to_string()).collect(),
         }
     }
 
@@ -769,10 +813,25 @@ mod tests {
     }
 
     #[test]
+    fn a_job_with_thousands_of_problems_keeps_the_first_hundred_and_counts_the_rest() {
+        let mut value = base();
+        let list: Vec<serde_json::Value> = (0..5000)
+            .map(|i| serde_json::json!({"pre": 0, "post": 999_999, "weight": 1, "delay": 1 + i % 3}))
+            .collect();
+        value["network"]["projections"][1]["connector"] = serde_json::json!({"list": list});
+        let job = job_from_json(&value.to_string()).unwrap();
+        let errors = validate(&job, &Limits::default()).unwrap_err();
+        assert_eq!(errors.errors.len(), MAX_PROBLEMS);
+        assert_eq!(errors.count(), 5000, "{errors}");
+        assert!(errors.to_string().ends_with("… and 4900 more problem(s)"));
+        assert!(errors.to_string().len() < 20_000);
+    }
+
+    #[test]
     fn size_limits() {
         let job = job_from_json(&base().to_string()).unwrap();
         let tight = Limits { max_neurons: 10, max_steps: 50, max_synapses: 0, ..Limits::default() };
-        let e: Vec<String> = validate(&job, &tight).unwrap_err().0.iter().map(|e| e.to_string()).collect();
+        let e: Vec<String> = validate(&job, &tight).unwrap_err().errors.iter().map(|e| e.to_string()).collect();
         assert_eq!(
             e,
             [

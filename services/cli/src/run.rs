@@ -188,10 +188,8 @@ pub(crate) fn validate(args: ValidateArgs) -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Err(errors) => {
-            for error in &errors.0 {
-                say!("{error}");
-            }
-            eprintln!("{}: {} problem(s)", args.job.display(), errors.0.len());
+            say!("{errors}");
+            eprintln!("{}: {} problem(s)", args.job.display(), errors.count());
             Ok(ExitCode::from(2))
         }
     }

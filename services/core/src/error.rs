@@ -92,7 +92,7 @@ impl ServiceError {
     /// The error as the APIs send it: a code, the message, and the field it concerns.
     pub fn api(&self) -> ApiError {
         let field = match self {
-            ServiceError::Invalid(errors) => errors.0.first().map(|e| format!("job.{}", e.path)),
+            ServiceError::Invalid(errors) => errors.errors.first().map(|e| format!("job.{}", e.path)),
             ServiceError::Quota { quota, .. } => Some(quota.to_string()),
             ServiceError::WrongTarget(_) | ServiceError::LiveUnsupported(_) => Some("target".into()),
             ServiceError::InvalidLive(_) => Some("live".into()),

@@ -213,9 +213,22 @@ impl Service {
     }
 
     /// Stored batches of a job `who` may see, from `from_seq`.
-    pub fn batches(&self, who: &Identity, id: &str, from_seq: u64) -> Result<Vec<SpikeBatch>, ServiceError> {
+    pub fn batches(
+        &self,
+        who: &Identity,
+        id: &str,
+        from_seq: u64,
+        mut each: impl FnMut(&SpikeBatch),
+    ) -> Result<(), ServiceError> {
         self.status(who, id)?;
-        Ok(self.store.batches_from(id, from_seq)?)
+        // A page at a time: a reader holds a page, never the run.
+        let mut next = from_seq;
+        loop {
+            let page = self.store.batches_page(id, next, 64, 1 << 20)?;
+            let Some(last) = page.last() else { return Ok(()) };
+            next = last.seq + 1;
+            page.iter().for_each(&mut each);
+        }
     }
 
     /// A completed job's result.
@@ -458,7 +471,7 @@ mod tests {
         for refused in [
             service.status(&bob, &id).unwrap_err(),
             service.cancel(&bob, &id).unwrap_err(),
-            service.batches(&bob, &id, 0).unwrap_err(),
+            service.batches(&bob, &id, 0, |_| {}).unwrap_err(),
             service.result(&bob, &id).unwrap_err(),
         ] {
             assert_eq!(refused.api().code, "not_found", "{refused}");

@@ -17,11 +17,14 @@
 //! | `PREFIX/alive` | liveliness token | – |
 //!
 //! Every query carries the caller's bearer token as its attachment (UTF-8); without a known
-//! token the answer is `Answer::Error` with code `unauthorized`.
+//! token the answer is `Answer::Error` with code `unauthorized`. Tokens and payloads are bounded
+//! ([`MAX_TOKEN`], the HTTP API's body limits), and checked — token first — before anything is
+//! copied or decoded.
 
 use crate::auth::Identity;
 use crate::error::ServiceError;
 use crate::events::JobEvent;
+use crate::http::{MAX_BODY, MAX_INPUT_BODY};
 use crate::service::Service;
 use s2_proto::codec;
 use s2_proto::live::LiveMessage;
@@ -38,23 +41,38 @@ fn answer<T>(outcome: Result<T, ServiceError>, wrap: impl FnOnce(T) -> Answer) -
     outcome.map(wrap).unwrap_or_else(|e| Answer::Error(e.api()))
 }
 
-/// The caller of a query: the bearer token is the query's attachment.
-fn caller(service: &Service, query: &zenoh::query::Query) -> Result<Identity, ApiError> {
-    let token = query.attachment().map(|a| a.to_bytes().into_owned()).unwrap_or_default();
-    if token.is_empty() {
-        return Err(ApiError::new(ErrorCode::Unauthorized, "missing token: attach it to the query"));
-    }
+/// Longest bearer token taken from an attachment, in bytes (tokens are 32 hex digits).
+pub const MAX_TOKEN: usize = 1024;
+
+/// Whose `token` (an attachment) this is; nothing is copied from a token too long to be one.
+fn identify(service: &Service, token: Option<&zenoh::bytes::ZBytes>) -> Result<Identity, ApiError> {
+    let token = match token {
+        None => return Err(ApiError::new(ErrorCode::Unauthorized, "missing token: attach it to the query")),
+        Some(token) if token.len() > MAX_TOKEN => {
+            return Err(ApiError::new(ErrorCode::Unauthorized, format!("the token is over {MAX_TOKEN} bytes")))
+        }
+        Some(token) => token.to_bytes(),
+    };
     service
         .auth
         .identify(&String::from_utf8_lossy(&token))
         .ok_or_else(|| ApiError::new(ErrorCode::Unauthorized, "unknown token"))
 }
 
-/// Answer one query of `who` on `PREFIX/VERB` or `PREFIX/jobs/ID/VERB`: most give one
-/// `Answer`; `batches` gives one `SpikeBatch` per stored batch, or an error reply holding an
-/// `Answer::Error`.
-fn handle(service: &Service, who: &Identity, path: &[&str], payload: &[u8]) -> Result<Vec<Vec<u8>>, ApiError> {
-    let one = |answer: Answer| Ok(vec![codec::to_postcard(&answer)]);
+/// Answer one query of `who` on `PREFIX/VERB` or `PREFIX/jobs/ID/VERB` through `reply`: most
+/// give one `Answer`; `batches` gives one `SpikeBatch` per stored batch, or an error reply
+/// holding an `Answer::Error`.
+fn handle(
+    service: &Service,
+    who: &Identity,
+    path: &[&str],
+    payload: &[u8],
+    reply: &mut dyn FnMut(Vec<u8>),
+) -> Result<(), ApiError> {
+    let mut one = |answer: Answer| {
+        reply(codec::to_postcard(&answer));
+        Ok(())
+    };
     match path {
         ["submit"] => one(match codec::from_postcard::<Submission>(payload) {
             Err(e) => error(ErrorCode::BadRequest, e.to_string()),
@@ -62,11 +80,12 @@ fn handle(service: &Service, who: &Identity, path: &[&str], payload: &[u8]) -> R
         }),
         ["jobs"] => one(answer(service.list(who, None, None), Answer::Jobs)),
         ["jobs", id, "batches"] => {
-            let from = codec::from_postcard::<u64>(payload).unwrap_or(0);
-            match service.batches(who, id, from) {
-                Ok(batches) => Ok(batches.iter().map(codec::to_postcard).collect()),
-                Err(e) => Err(e.api()),
-            }
+            let from = match payload {
+                [] => 0,
+                bytes => codec::from_postcard::<u64>(bytes)
+                    .map_err(|e| ApiError::new(ErrorCode::BadRequest, format!("from_seq: {e}")))?,
+            };
+            service.batches(who, id, from, |batch| reply(codec::to_postcard(batch))).map_err(|e| e.api())
         }
         ["jobs", id, "status"] => one(answer(service.status(who, id), Answer::Job)),
         ["jobs", id, "cancel"] => one(answer(service.cancel(who, id), Answer::Job)),
@@ -114,11 +133,17 @@ pub async fn serve(service: Arc<Service>, session: zenoh::Session, prefix: Strin
         .callback(move |sample| {
             let key = sample.key_expr().as_str();
             let id = key.strip_prefix(&input_prefix).unwrap_or(key).split('/').nth(2).unwrap_or("").to_string();
-            let token = sample.attachment().map(|a| a.to_bytes().into_owned()).unwrap_or_default();
-            let Some(who) = input_service.auth.identify(&String::from_utf8_lossy(&token)) else {
-                tracing::warn!(job = %id, "live input without a known token: ignored");
-                return;
+            let who = match identify(&input_service, sample.attachment()) {
+                Ok(who) => who,
+                Err(refusal) => {
+                    tracing::warn!(job = %id, message = refusal.message, "live input ignored");
+                    return;
+                }
             };
+            if sample.payload().len() > MAX_INPUT_BODY {
+                tracing::warn!(job = %id, bytes = sample.payload().len(), "live input over the size limit: ignored");
+                return;
+            }
             match codec::from_postcard::<LiveMessage>(&sample.payload().to_bytes()) {
                 Ok(message) => {
                     if let Err(error) = input_service.live_input(&who, &id, message) {
@@ -152,25 +177,35 @@ pub async fn serve(service: Arc<Service>, session: zenoh::Session, prefix: Strin
         let key = query.key_expr().as_str().to_string();
         let path: Vec<String> =
             key.strip_prefix(&prefix).unwrap_or(&key).trim_start_matches('/').split('/').map(String::from).collect();
-        let payload = query.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
-        let who = caller(&service, &query);
-        // Store work blocks: off the runtime's threads, one task per query.
-        tokio::spawn(async move {
-            let replies = tokio::task::spawn_blocking(move || match who {
-                Ok(who) => handle(&service, &who, &path.iter().map(String::as_str).collect::<Vec<_>>(), &payload),
-                Err(refusal) => Ok(vec![codec::to_postcard(&Answer::Error(refusal))]),
-            })
-            .await
-            .unwrap_or_else(|e| Err(ApiError::new(ErrorCode::Internal, e.to_string())));
-            match replies {
-                Ok(replies) => {
-                    for reply in replies {
-                        let _ = query.reply(query.key_expr().clone(), reply).express(true).await;
-                    }
+        // The token first, then the payload's size: nothing is copied for a stranger or a flood.
+        let size = query.payload().map_or(0, |p| p.len());
+        let who = identify(&service, query.attachment()).and_then(|who| match size {
+            size if size > MAX_BODY => {
+                Err(ApiError::new(ErrorCode::TooLarge, format!("the payload is over {MAX_BODY} bytes")))
+            }
+            _ => Ok(who),
+        });
+        let payload = match &who {
+            Ok(_) => query.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default(),
+            Err(_) => Vec::new(),
+        };
+        // Store work blocks: off the runtime's threads, one task per query; replies leave as
+        // they are made (a stream of batches is never held whole).
+        tokio::task::spawn_blocking(move || {
+            let mut reply = |bytes: Vec<u8>| {
+                let _ = query.reply(query.key_expr().clone(), bytes).express(true).wait();
+            };
+            let outcome = match who {
+                Ok(who) => {
+                    handle(&service, &who, &path.iter().map(String::as_str).collect::<Vec<_>>(), &payload, &mut reply)
                 }
                 Err(refusal) => {
-                    let _ = query.reply_err(codec::to_postcard(&Answer::Error(refusal))).await;
+                    reply(codec::to_postcard(&Answer::Error(refusal)));
+                    Ok(())
                 }
+            };
+            if let Err(refusal) = outcome {
+                let _ = query.reply_err(codec::to_postcard(&Answer::Error(refusal))).wait();
             }
         });
     }

@@ -1,8 +1,9 @@
 //! Jobs: submission, listing, status, cancellation, results and live input.
 
-use super::{answer, blocking, error, read_body, Caller, MAX_BODY, MAX_INPUT_BODY};
+use super::{answer, bad_query, blocking, error, read_body, undecodable, Caller, MAX_BODY, MAX_INPUT_BODY};
 use crate::service::Service;
 use axum::body::Body;
+use axum::extract::rejection::QueryRejection;
 use axum::extract::{Path, Query, State};
 use axum::http::{header, HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
@@ -44,17 +45,14 @@ pub(super) async fn submit(
         .get(header::CONTENT_TYPE)
         .and_then(|v| v.to_str().ok())
         .is_some_and(|v| v.starts_with("application/x-postcard") || v.starts_with("application/postcard"));
-    let submission: Submission = if postcard {
-        match codec::from_postcard(&body) {
-            Ok(s) => s,
-            Err(e) => return error(ErrorCode::BadRequest, e.to_string(), None),
-        }
+    let decoded = if postcard {
+        codec::from_postcard::<Submission>(&body)
     } else {
-        let text = String::from_utf8_lossy(&body);
-        match codec::from_json::<Submission>(&text) {
-            Ok(s) => s,
-            Err(e) => return error(ErrorCode::BadRequest, e.to_string(), None),
-        }
+        codec::from_json::<Submission>(&String::from_utf8_lossy(&body))
+    };
+    let submission = match decoded {
+        Ok(submission) => submission,
+        Err(e) => return undecodable(&e),
     };
     answer(StatusCode::CREATED, blocking(&service, move |s| s.submit(&who, &submission)).await)
 }
@@ -78,8 +76,12 @@ pub(super) struct ListQuery {
 pub(super) async fn list(
     State(service): State<Arc<Service>>,
     Extension(who): Caller,
-    Query(q): Query<ListQuery>,
+    q: Result<Query<ListQuery>, QueryRejection>,
 ) -> Response {
+    let Query(q) = match q {
+        Ok(q) => q,
+        Err(rejection) => return bad_query(rejection),
+    };
     let state = match q.state.as_deref().map(|s| JobState::parse(s).ok_or(s)) {
         Some(Err(s)) => return error(ErrorCode::BadRequest, format!("unknown state {s:?}"), Some("state".into())),
         Some(Ok(state)) => Some(state),
@@ -153,7 +155,7 @@ pub(super) async fn input(
     };
     let message = match codec::from_json::<LiveMessage>(&String::from_utf8_lossy(&body)) {
         Ok(message) => message,
-        Err(e) => return error(ErrorCode::BadRequest, e.to_string(), None),
+        Err(e) => return undecodable(&e),
     };
     match blocking(&service, move |s| s.live_input(&who, &id, message)).await {
         Ok(()) => StatusCode::ACCEPTED.into_response(),

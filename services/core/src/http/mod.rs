@@ -119,6 +119,10 @@ async fn openapi_json() -> Json<&'static OpenApi> {
 pub fn router(service: Arc<Service>) -> Router {
     let (routes, _) = api().split_for_parts();
     routes
+        .fallback(|| async { error(ErrorCode::NotFound, "no such route: see /v1/openapi.json", None) })
+        .method_not_allowed_fallback(|| async {
+            error(ErrorCode::MethodNotAllowed, "the route does not take this method: see /v1/openapi.json", None)
+        })
         .layer(axum::middleware::from_fn_with_state(service.clone(), authenticate))
         .layer(axum::middleware::from_fn(time_limit))
         // Each handler bounds its body itself, answering an ApiError.
@@ -186,6 +190,16 @@ fn error(code: ErrorCode, message: impl Into<String>, field: Option<String>) -> 
 
 fn internal(e: impl std::fmt::Display) -> Response {
     error(ErrorCode::Internal, e.to_string(), None)
+}
+
+/// A body that does not decode, with the path of the field where decoding failed.
+fn undecodable(e: &s2_proto::codec::CodecError) -> Response {
+    error(ErrorCode::BadRequest, e.to_string(), e.path().map(String::from))
+}
+
+/// A query string that does not decode.
+fn bad_query(rejection: axum::extract::rejection::QueryRejection) -> Response {
+    error(ErrorCode::BadRequest, rejection.body_text(), None)
 }
 
 /// Run a request of the service (which reads or writes the store) off the runtime's threads.

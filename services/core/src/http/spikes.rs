@@ -1,9 +1,10 @@
 //! Spike streams: a job's stored batches, then its live ones, over NDJSON or SSE.
 
-use super::{blocking, internal, Caller};
+use super::{bad_query, blocking, internal, Caller};
 use crate::events::JobEvent;
 use crate::service::Service;
 use axum::body::Body;
+use axum::extract::rejection::QueryRejection;
 use axum::extract::{Path, Query, State};
 use axum::http::{header, HeaderMap};
 use axum::response::Response;
@@ -47,9 +48,13 @@ pub(super) async fn spikes(
     State(service): State<Arc<Service>>,
     Extension(who): Caller,
     Path(id): Path<String>,
-    Query(q): Query<SpikesQuery>,
+    q: Result<Query<SpikesQuery>, QueryRejection>,
     headers: HeaderMap,
 ) -> Response {
+    let Query(q) = match q {
+        Ok(q) => q,
+        Err(rejection) => return bad_query(rejection),
+    };
     let (check_who, check_id) = (who.clone(), id.clone());
     if let Err(refusal) = blocking(&service, move |s| s.status(&check_who, &check_id)).await {
         return refusal;
