@@ -112,3 +112,26 @@ fn a_job_running_through_two_crashes_of_the_service_fails_at_the_third_start_and
     assert_eq!(wait_for(&sim.client(), &other.id, |s| s.state.is_terminal()).state, JobState::Completed);
     drop(process);
 }
+
+#[test]
+fn the_systemd_units_keep_what_the_services_write_private_and_sandbox_them() {
+    for unit in ["s2-gateway", "s2-sim", "s2-zenoh-router"] {
+        let path = s2_e2e::root().join(format!("deploy/systemd/{unit}.service"));
+        let text = std::fs::read_to_string(&path).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        for setting in [
+            "UMask=0077",
+            "NoNewPrivileges=true",
+            "ProtectSystem=strict",
+            "ProtectHome=true",
+            "PrivateTmp=true",
+            "PrivateDevices=true",
+            "CapabilityBoundingSet=",
+        ] {
+            assert!(lines.contains(&setting), "{unit}: {setting} missing");
+        }
+        if text.contains("StateDirectory=") {
+            assert!(lines.contains(&"StateDirectoryMode=0700"), "{unit}: StateDirectoryMode=0700 missing");
+        }
+    }
+}

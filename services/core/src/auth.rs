@@ -174,6 +174,13 @@ pub fn new_token() -> String {
 fn read_table(path: &Path) -> Result<Table, AuthError> {
     let shown = path.display().to_string();
     let text = std::fs::read_to_string(path).map_err(|error| AuthError::Read { path: shown.clone(), error })?;
+    if let Ok(meta) = std::fs::metadata(path) {
+        use std::os::unix::fs::PermissionsExt;
+        let mode = meta.permissions().mode() & 0o777;
+        if mode & 0o077 != 0 {
+            tracing::warn!(tokens = %shown, mode = format!("{mode:o}"), "the tokens file is open to other users; 0600 keeps its hashes and quotas private");
+        }
+    }
     let file: TokensFile = toml::from_str(&text).map_err(|error| AuthError::Parse { path: shown.clone(), error })?;
     let mut identities = BTreeMap::new();
     for (index, entry) in file.token.into_iter().enumerate() {

@@ -33,6 +33,25 @@ pub enum StoreError {
     Corrupt(String),
 }
 
+/// Make `path`'s folder (0700, when it is made) and the file itself (0600) the service's alone.
+fn private(path: &Path) -> Result<(), StoreError> {
+    use std::os::unix::fs::{DirBuilderExt, OpenOptionsExt, PermissionsExt};
+    let failed = |at: &Path| {
+        let at = at.display().to_string();
+        move |error| StoreError::Create { path: at, error }
+    };
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::DirBuilder::new().recursive(true).mode(0o700).create(dir).map_err(failed(dir))?;
+        let mode = std::fs::metadata(dir).map_err(failed(dir))?.permissions().mode();
+        if mode & 0o077 != 0 {
+            tracing::warn!(dir = %dir.display(), mode = format!("{:o}", mode & 0o777), "the job store's folder is open to other users; 0700 keeps their jobs private");
+        }
+    }
+    std::fs::OpenOptions::new().create(true).append(true).mode(0o600).open(path).map_err(failed(path))?;
+    std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o600)).map_err(failed(path))?;
+    Ok(())
+}
+
 /// Milliseconds since the Unix epoch, as the store records times.
 pub fn now_ms() -> u64 {
     SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_millis() as u64)
@@ -87,10 +106,12 @@ pub struct Interrupted {
 
 impl Store {
     /// Open (or create) the store at `path`; `:memory:` keeps it in memory.
+    /// The store holds every user's jobs and results: its folder is made 0700 (an existing one
+    /// open to others is reported, not changed: it may be shared) and its file 0600, which
+    /// SQLite's WAL and shared-memory files then take as well.
     pub fn open(path: &Path) -> Result<Store, StoreError> {
-        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir)
-                .map_err(|error| StoreError::Create { path: dir.display().to_string(), error })?;
+        if path != Path::new(":memory:") {
+            private(path)?;
         }
         let mut db = Connection::open(path)?;
         db.execute_batch("PRAGMA journal_mode = WAL; PRAGMA synchronous = FULL;")?;

@@ -111,6 +111,29 @@ mod tests {
     }
 
     #[test]
+    fn the_store_and_its_folder_are_the_services_alone() {
+        use std::os::unix::fs::PermissionsExt;
+        let top = std::env::temp_dir().join(format!("s2-store-{}-modes", std::process::id()));
+        let _ = std::fs::remove_dir_all(&top);
+        let dir = top.join("data");
+        let path = dir.join("jobs.sqlite");
+        let store = Store::open(&path).unwrap();
+        let job = s2_proto::codec::job_from_json(include_str!("../../../../examples/self_exciting.json")).unwrap();
+        store.submit("a", "ann", Target::Sim, 0, &job).unwrap();
+        let mode = |p: &Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode(&dir), 0o700);
+        for file in ["jobs.sqlite", "jobs.sqlite-wal", "jobs.sqlite-shm"] {
+            assert_eq!(mode(&dir.join(file)), 0o600, "{file}");
+        }
+        // An existing store file open to others is narrowed.
+        drop(store);
+        std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o644)).unwrap();
+        Store::open(&path).unwrap();
+        assert_eq!(mode(&path), 0o600);
+        let _ = std::fs::remove_dir_all(&top);
+    }
+
+    #[test]
     fn a_store_of_a_newer_release_is_refused_untouched() {
         let path = scratch("newer");
         Store::open(&path).unwrap();
