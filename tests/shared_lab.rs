@@ -215,7 +215,7 @@ fn a_faulty_board_is_quarantined_any_jobs_run_on_the_cpu_twin_and_an_admin_relea
     std::thread::sleep(Duration::from_millis(500));
     assert_eq!(client.status(&waiting.id).unwrap().state, JobState::Queued);
 
-    let metrics = ureq::get(&format!("{gateway}/metrics")).call().unwrap().into_string().unwrap();
+    let metrics = gateway.request("GET", "/metrics").call().unwrap().into_string().unwrap();
     let service = ("service", "s2-gateway");
     for (name, labels, value) in [
         ("s2_board_faults_total", &[service][..], "2"),

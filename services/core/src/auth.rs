@@ -18,6 +18,8 @@ pub enum Role {
     User,
     /// Sees and cancels every job, may submit for another owner, and may use the admin actions.
     Admin,
+    /// Reads `/metrics` (without owner names) and nothing else: a monitoring system's token.
+    Metrics,
 }
 
 /// An authenticated caller.

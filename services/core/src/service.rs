@@ -369,12 +369,15 @@ impl Service {
         }
     }
 
-    /// The Prometheus exposition of the service's metrics.
-    pub fn metrics_text(&self) -> Result<String, StoreError> {
+    /// The Prometheus exposition of the service's metrics; queued jobs per owner only with
+    /// `owners` (for admins: owner names are not for every monitoring system).
+    pub fn metrics_text(&self, owners: bool) -> Result<String, StoreError> {
         let counts = self.store.counts(None)?;
         let mut queued: std::collections::BTreeMap<String, usize> = Default::default();
-        for job in self.store.queued(&[Target::Board, Target::Sim, Target::Any])? {
-            *queued.entry(job.owner).or_default() += 1;
+        if owners {
+            for job in self.store.queued(&[Target::Board, Target::Sim, Target::Any])? {
+                *queued.entry(job.owner).or_default() += 1;
+            }
         }
         let board = if self.routing.serves(Target::Board) {
             let window = crate::metrics::UTILISATION_WINDOW.as_millis() as u64;

@@ -134,7 +134,7 @@ fn start(data: &std::path::Path) -> (tokio::runtime::Runtime, Arc<Service>, Stri
     std::fs::create_dir_all(data).unwrap();
     let tokens = data.join("tokens.toml");
     let mut text = String::new();
-    for (user, role) in [("ana", "user"), ("root", "admin")] {
+    for (user, role) in [("ana", "user"), ("root", "admin"), ("mon", "metrics")] {
         text.push_str(&format!("[[token]]\nuser = \"{user}\"\nrole = \"{role}\"\nsha256 = \"{}\"\n\n", hash(user)));
     }
     std::fs::write(&tokens, text).unwrap();
@@ -177,9 +177,12 @@ fn every_answer_is_documented_and_matches_its_schema_and_every_documented_answer
     let job: Value = serde_json::from_str(include_str!("../../../examples/wta5.json")).unwrap();
     let submission = |target: &str| json!({"target": target, "job": job});
 
-    // The open routes.
+    // The open routes; metrics for admins (with owners) and metrics tokens (without).
     h.send(call("GET", "/healthz", "/healthz", None));
-    h.send(call("GET", "/metrics", "/metrics", None));
+    h.send(call("GET", "/metrics", "/metrics", root));
+    let (_, text) = h.send(call("GET", "/metrics", "/metrics", Some("mon")));
+    assert!(text.contains("s2_jobs{") && !text.contains("owner="), "{text}");
+    assert_eq!(h.send(call("GET", "/metrics", "/metrics", ana)).0, 403);
     let (_, text) = h.send(call("GET", "/v1/openapi.json", "/v1/openapi.json", None));
     assert_eq!(serde_json::from_str::<Value>(&text).unwrap(), h.document);
 
@@ -198,7 +201,10 @@ fn every_answer_is_documented_and_matches_its_schema_and_every_documented_answer
     ];
     for (method, route, path) in anonymous {
         assert_eq!(h.send(call(method, route, path, None)).0, 401);
+        // A metrics token opens nothing else.
+        assert_eq!(h.send(call(method, route, path, Some("mon"))).0, 403);
     }
+    assert_eq!(h.send(call("GET", "/metrics", "/metrics", None)).0, 401);
 
     // A job runs to completion; its status, listing, spikes (NDJSON and SSE) and result.
     let (status, body) = h.send(call("POST", "/v1/jobs", "/v1/jobs", ana).json(&submission("sim")));

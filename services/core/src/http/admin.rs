@@ -1,6 +1,7 @@
 //! The service itself: the probe, metrics, its description, and the operator's controls.
 
 use super::{answer, blocking, Caller};
+use crate::auth::Role;
 use crate::error::ServiceError;
 use crate::service::Service;
 use axum::extract::{Path, State};
@@ -17,13 +18,22 @@ pub(super) async fn healthz() -> &'static str {
     "ok\n"
 }
 
-/// Prometheus metrics: jobs by state, queued jobs per owner, board utilisation and faults,
-/// per-phase time histograms.
-#[utoipa::path(get, path = "/metrics", tag = "service", security(()),
-    responses((status = 200, description = "OpenMetrics text exposition", body = String,
-        content_type = crate::metrics::CONTENT_TYPE)))]
-pub(super) async fn metrics(State(service): State<Arc<Service>>) -> Response {
-    match blocking(&service, |s| s.metrics_text().map_err(ServiceError::from)).await {
+/// Prometheus metrics: jobs by state, queued jobs per owner (admins only), board utilisation
+/// and faults, per-phase time histograms.
+///
+/// For an admin token or a token of the `metrics` role (which reads this and nothing else).
+#[utoipa::path(get, path = "/metrics", tag = "service",
+    responses(
+        (status = 200, description = "OpenMetrics text exposition", body = String, content_type = crate::metrics::CONTENT_TYPE),
+        (status = 403, description = "forbidden: neither an admin nor a metrics token", body = ApiError),
+    ))]
+pub(super) async fn metrics(State(service): State<Arc<Service>>, Extension(who): Caller) -> Response {
+    let owners = match who.role {
+        Role::Admin => true,
+        Role::Metrics => false,
+        Role::User => return ServiceError::Forbidden("metrics: an admin or metrics token".into()).into_response(),
+    };
+    match blocking(&service, move |s| s.metrics_text(owners).map_err(ServiceError::from)).await {
         Ok(text) => ([(header::CONTENT_TYPE, crate::metrics::CONTENT_TYPE)], text).into_response(),
         Err(refusal) => refusal,
     }

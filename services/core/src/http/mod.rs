@@ -8,7 +8,7 @@ mod admin;
 mod jobs;
 mod spikes;
 
-use crate::auth::Identity;
+use crate::auth::{Identity, Role};
 use crate::error::ServiceError;
 use crate::service::Service;
 use axum::extract::{DefaultBodyLimit, State};
@@ -44,7 +44,7 @@ pub const REQUEST_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(
 struct ApiDoc;
 
 /// What operations share: the bearer scheme; 401 wherever a token is needed (operations that do
-/// not say `security(())`); 404 wherever a job is named; 408 when a request outlasts
+/// not say `security(())`), and 403 on `/v1` for a metrics token; 404 wherever a job is named; 408 when a request outlasts
 /// [`REQUEST_TIMEOUT`] (all but the spike streams); and 500 when the service fails.
 struct Common;
 
@@ -66,6 +66,9 @@ impl utoipa::Modify for Common {
                 let answers = &mut operation.responses.responses;
                 if operation.security.is_none() {
                     answers.insert("401".into(), refusal("unauthorized: no token or an unknown one").into());
+                    if path.starts_with("/v1/") && !answers.contains_key("403") {
+                        answers.insert("403".into(), refusal("forbidden: a metrics token reads /metrics only").into());
+                    }
                 }
                 if path.starts_with("/v1/jobs/{id}") {
                     let unknown = "not_found: no such job (also for another user's job)";
@@ -141,15 +144,16 @@ async fn time_limit(request: axum::extract::Request, next: axum::middleware::Nex
     }
 }
 
-/// Put the caller's [`Identity`] into the request, or answer 401. The probe, the metrics and
-/// the OpenAPI document are open.
+/// Put the caller's [`Identity`] into the request, or answer 401; a metrics token is good for
+/// `/metrics` alone (403 elsewhere). The probe and the OpenAPI document are open.
 async fn authenticate(
     State(service): State<Arc<Service>>,
     mut request: axum::extract::Request,
     next: axum::middleware::Next,
 ) -> Response {
     let path = request.uri().path();
-    if !path.starts_with("/v1/") || path == "/v1/openapi.json" {
+    let metrics = path == "/metrics";
+    if !(path.starts_with("/v1/") || metrics) || path == "/v1/openapi.json" {
         return next.run(request).await;
     }
     let token = request
@@ -161,6 +165,9 @@ async fn authenticate(
         return error(ErrorCode::Unauthorized, "missing `Authorization: Bearer TOKEN`", None);
     };
     match service.auth.identify(token) {
+        Some(who) if who.role == Role::Metrics && !metrics => {
+            error(ErrorCode::Forbidden, "a metrics token reads /metrics only", None)
+        }
         Some(who) => {
             request.extensions_mut().insert(who);
             next.run(request).await
@@ -253,7 +260,9 @@ mod tests {
                 let answers = &operation["responses"];
                 assert!(answers["500"].is_object(), "{method} {path}");
                 assert_eq!(answers["408"].is_object(), !path.ends_with("/spikes"), "{method} {path}");
-                assert_eq!(answers["401"].is_object(), path.starts_with("/v1/") && !path.ends_with("openapi.json"));
+                let authenticated = (path.starts_with("/v1/") || path == "/metrics") && !path.ends_with("openapi.json");
+                assert_eq!(answers["401"].is_object(), authenticated, "{method} {path}");
+                assert_eq!(answers["403"].is_object(), authenticated, "{method} {path}");
             }
         }
     }
