@@ -135,3 +135,40 @@ fn the_systemd_units_keep_what_the_services_write_private_and_sandbox_them() {
         }
     }
 }
+
+#[test]
+fn half_open_connections_are_closed_at_the_header_timeout_and_past_the_cap_at_once() {
+    use std::io::Read;
+    let dir = scratch("hardening_half_open");
+    let config = dir.join("sim.toml");
+    std::fs::write(&config, "http_header_timeout_ms = 500\nhttp_max_connections = 100\n").unwrap();
+    let (_sim, sim) = start_service("s2-sim", &dir.join("sim"), &["--config", config.to_str().unwrap()]);
+    let address = sim.url.trim_start_matches("http://").to_string();
+    // 150 connections that never send a byte: 100 are held until the header timeout, the rest
+    // closed at once (which ones depends on the order the kernel hands them over).
+    let closing: Vec<_> = (0..150)
+        .map(|_| {
+            let address = address.clone();
+            std::thread::spawn(move || {
+                let mut stream = std::net::TcpStream::connect(&address).unwrap();
+                let connected = std::time::Instant::now();
+                stream.set_read_timeout(Some(std::time::Duration::from_secs(10))).unwrap();
+                let mut byte = [0u8; 1];
+                // EOF or a reset: the server closed it; a timeout or a byte is a failure.
+                let closed = match stream.read(&mut byte) {
+                    Ok(n) => n == 0,
+                    Err(e) => !matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut),
+                };
+                closed.then(|| connected.elapsed())
+            })
+        })
+        .collect();
+    let after: Vec<std::time::Duration> =
+        closing.into_iter().map(|t| t.join().unwrap().expect("a silent connection stayed open")).collect();
+    let at_once = after.iter().filter(|t| t.as_millis() < 400).count();
+    let at_timeout = after.iter().filter(|t| t.as_millis() >= 450).count();
+    assert!(at_once >= 40 && at_timeout >= 90 && at_once + at_timeout == 150, "closed at {after:?}");
+    // With the silent ones gone the service answers.
+    let answer = ureq::get(&format!("{}/healthz", sim.url)).call().unwrap().into_string().unwrap();
+    assert_eq!(answer, "ok\n");
+}

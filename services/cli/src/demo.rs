@@ -37,7 +37,7 @@ fn start(runtime: &tokio::runtime::Runtime, service: Arc<Service>) -> Result<(St
     let listener = runtime.block_on(tokio::net::TcpListener::bind("127.0.0.1:0"))?;
     let url = format!("http://{}", listener.local_addr()?);
     let client = Client::new(&url).with_token(service.auth.local_token().expect("an in-process service's token"));
-    runtime.spawn(s2_core::program::serve_on(service, listener, std::future::pending()));
+    runtime.spawn(s2_core::program::serve_on(service, listener, Default::default(), std::future::pending()));
     Ok((url, client))
 }
 

@@ -71,7 +71,7 @@ fn main() {
     let endpoint = format!("tcp/127.0.0.1:{zenoh_port}");
     let config = s2_core::config::Config { zenoh_listen: Some(vec![endpoint.clone()]), ..Default::default() };
     runtime.block_on(s2_core::program::start_zenoh(service.clone(), &config, &endpoint, "s2/bench")).unwrap();
-    runtime.spawn(s2_core::program::serve_on(service, listener, std::future::pending()));
+    runtime.spawn(s2_core::program::serve_on(service, listener, Default::default(), std::future::pending()));
 
     let small: Job = codec::job_from_json(include_str!("../../../examples/wta5.json")).unwrap();
     let latencies: Vec<f64> = (0..50)

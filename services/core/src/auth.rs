@@ -213,7 +213,9 @@ impl Auth {
             Ok(text) if !text.trim().is_empty() => text.trim().to_string(),
             _ => {
                 let token = new_token();
-                std::fs::create_dir_all(data).map_err(write_error)?;
+                std::os::unix::fs::DirBuilderExt::mode(std::fs::DirBuilder::new().recursive(true), 0o700)
+                    .create(data)
+                    .map_err(write_error)?;
                 let mut options = std::fs::OpenOptions::new();
                 options.write(true).create(true).truncate(true);
                 #[cfg(unix)]

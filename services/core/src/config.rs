@@ -42,6 +42,10 @@ pub struct Config {
     pub zenoh_connect: Option<Vec<String>>,
     /// Prefix of the service's zenoh key expressions, e.g. `s2/gateway`.
     pub zenoh_prefix: Option<String>,
+    /// Longest wait for an HTTP request's head, in milliseconds (default 10000).
+    pub http_header_timeout_ms: Option<u64>,
+    /// HTTP connections served at once (default 1024).
+    pub http_max_connections: Option<usize>,
 }
 
 /// Why a configuration file could not be loaded.
@@ -118,6 +122,8 @@ impl Config {
             zenoh_listen: flags.zenoh_listen.or(self.zenoh_listen),
             zenoh_connect: flags.zenoh_connect.or(self.zenoh_connect),
             zenoh_prefix: flags.zenoh_prefix.or(self.zenoh_prefix),
+            http_header_timeout_ms: flags.http_header_timeout_ms.or(self.http_header_timeout_ms),
+            http_max_connections: flags.http_max_connections.or(self.http_max_connections),
         }
     }
 }

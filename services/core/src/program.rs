@@ -3,6 +3,7 @@
 
 use crate::auth::{is_loopback, is_loopback_endpoint, Auth};
 use crate::config::Config;
+use crate::http::server::HttpLimits;
 use crate::service::Service;
 use std::io::Write;
 use std::net::SocketAddr;
@@ -10,7 +11,7 @@ use std::sync::Arc;
 
 /// Serve `service` over HTTP on `listen` until Ctrl-C or SIGTERM; prints the bound address first
 /// (so port 0 can be used) as `NAME listening on http://ADDR`.
-pub async fn serve(service: Arc<Service>, listen: SocketAddr) -> anyhow::Result<()> {
+pub async fn serve(service: Arc<Service>, listen: SocketAddr, limits: HttpLimits) -> anyhow::Result<()> {
     let listener =
         tokio::net::TcpListener::bind(listen).await.map_err(|e| anyhow::anyhow!("cannot listen on {listen}: {e}"))?;
     // Whoever started the service may have stopped reading its output: never die of that.
@@ -21,7 +22,7 @@ pub async fn serve(service: Arc<Service>, listen: SocketAddr) -> anyhow::Result<
         let _ = writeln!(out, "local admin token: {token} (export S2_TOKEN={token}{kept})");
     }
     let _ = out.flush();
-    serve_on(service, listener, async {
+    serve_on(service, listener, limits, async {
         let ctrl_c = tokio::signal::ctrl_c();
         let mut term =
             tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).expect("signal handler");
@@ -30,13 +31,14 @@ pub async fn serve(service: Arc<Service>, listen: SocketAddr) -> anyhow::Result<
     .await
 }
 
-/// Serve `service` on a bound listener until `shutdown` completes.
+/// Serve `service` on a bound listener under `limits` until `shutdown` completes.
 pub async fn serve_on(
     service: Arc<Service>,
     listener: tokio::net::TcpListener,
+    limits: HttpLimits,
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> anyhow::Result<()> {
-    axum::serve(listener, crate::http::router(service.clone())).with_graceful_shutdown(shutdown).await?;
+    crate::http::server::serve(crate::http::router(service.clone()), listener, limits, shutdown).await;
     service.stop();
     Ok(())
 }
@@ -214,5 +216,15 @@ pub async fn run_service(service: Arc<Service>, config: &Config, defaults: Defau
         tracing::warn!(jobs = ?interrupted.failed, "failed jobs interrupted by the last shutdown (live, or running through repeated crashes)");
     }
     start_zenoh(service.clone(), config, defaults.zenoh, defaults.prefix).await?;
-    serve(service, config.listen.unwrap_or_else(|| defaults.http.parse().expect("default address"))).await
+    let listen = config.listen.unwrap_or_else(|| defaults.http.parse().expect("default address"));
+    serve(service, listen, http_limits(config)).await
+}
+
+/// The HTTP server's limits: the configuration's, defaults elsewhere.
+pub fn http_limits(config: &Config) -> HttpLimits {
+    let default = HttpLimits::default();
+    HttpLimits {
+        header_timeout: config.http_header_timeout_ms.map_or(default.header_timeout, std::time::Duration::from_millis),
+        max_connections: config.http_max_connections.unwrap_or(default.max_connections),
+    }
 }

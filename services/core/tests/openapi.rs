@@ -149,7 +149,7 @@ fn start(data: &std::path::Path) -> (tokio::runtime::Runtime, Arc<Service>, Stri
     let runtime = tokio::runtime::Runtime::new().unwrap();
     let listener = runtime.block_on(tokio::net::TcpListener::bind("127.0.0.1:0")).unwrap();
     let url = format!("http://{}", listener.local_addr().unwrap());
-    runtime.spawn(s2_core::program::serve_on(service.clone(), listener, std::future::pending()));
+    runtime.spawn(s2_core::program::serve_on(service.clone(), listener, Default::default(), std::future::pending()));
     (runtime, service, url)
 }
 

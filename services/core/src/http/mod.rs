@@ -6,6 +6,7 @@
 
 mod admin;
 mod jobs;
+pub mod server;
 mod spikes;
 
 use crate::auth::{Identity, Role};
