@@ -238,3 +238,41 @@ fn wait_for_job(client: &dyn JobService) -> s2_proto::service::JobStatus {
         std::thread::sleep(Duration::from_millis(20));
     }
 }
+
+/// A lease is held only with the key its owner was given: a stranger's liveliness token on the
+/// job's lease key — with no key, or a guessed one — does not start or hold the job; the owner's
+/// does.
+#[test]
+fn only_the_owners_lease_key_holds_a_live_job() {
+    use zenoh::Wait;
+    let dir = scratch("live_lease_key");
+    let endpoint = format!("tcp/127.0.0.1:{}", s2_e2e::free_port());
+    let (_sim, sim) = start_service("s2-sim", &dir.join("sim"), &["--zenoh-listen", &endpoint, "--workers", "1"]);
+    let http = s2_client::HttpClient::new(&sim.url).with_token(&sim.token);
+    let stranger =
+        zenoh::open(s2_client::session_config(&[], std::slice::from_ref(&endpoint)).unwrap()).wait().unwrap();
+    let live = Live { tick_us: Some(1000), lease_ms: 500, seqgen: None };
+    let submission =
+        Submission { target: Target::Sim, owner: String::new(), priority: 0, job: wta5(100_000), live: Some(live) };
+
+    let held_by_strangers = http.submit(&submission).unwrap();
+    let lease = format!("s2/sim/jobs/{}/lease", held_by_strangers.id);
+    let _no_key = stranger.liveliness().declare_token(&lease).wait().unwrap();
+    let _guessed = stranger.liveliness().declare_token(format!("{lease}/0123456789abcdef")).wait().unwrap();
+    let ended = wait_for(&http, &held_by_strangers.id, |s| s.state.is_terminal());
+    assert_eq!((ended.state, ended.reason), (JobState::Cancelled, Some(Reason::LeaseExpired)), "{ended:?}");
+    assert_eq!(ended.batches, 0, "it never ran");
+
+    // The key is the owner's: in the answer to the submission and in the job's status.
+    let owned = http.submit(&submission).unwrap();
+    let key = owned.lease.clone().expect("a live job's owner gets its lease key");
+    assert_eq!(http.status(&owned.id).unwrap().lease.as_deref(), Some(key.as_str()));
+    let token = stranger.liveliness().declare_token(format!("s2/sim/jobs/{}/lease/{key}", owned.id)).wait().unwrap();
+    let running = wait_for(&http, &owned.id, |s| s.state == JobState::Running || s.state.is_terminal());
+    assert_eq!(running.state, JobState::Running, "{running:?}");
+    std::thread::sleep(Duration::from_millis(800));
+    assert_eq!(http.status(&owned.id).unwrap().state, JobState::Running, "the lease holds past lease_ms");
+    drop(token);
+    let ended = wait_for(&http, &owned.id, |s| s.state.is_terminal());
+    assert_eq!(ended.reason, Some(Reason::LeaseExpired), "{ended:?}");
+}

@@ -166,6 +166,10 @@ pub struct JobStatus {
     /// A live job's counters while it runs and after.
     #[serde(default)]
     pub live: Option<crate::live::LiveCounters>,
+    /// A live job's lease key, for its owner alone: the owner holds the lease with a zenoh
+    /// liveliness token on `PREFIX/jobs/ID/lease/KEY`.
+    #[serde(default)]
+    pub lease: Option<String>,
     /// Every state the job entered, oldest first, with its time.
     pub history: Vec<Transition>,
 }

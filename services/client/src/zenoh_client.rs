@@ -214,7 +214,9 @@ impl ZenohClient {
         let ring = || zenoh::handlers::RingChannel::new(LIVE_BACKLOG);
         let spikes = self.session.declare_subscriber(key("spikes")).with(ring()).wait().map_err(transport)?;
         let polar = self.session.declare_subscriber(key("polar")).with(ring()).wait().map_err(transport)?;
-        let lease = self.session.liveliness().declare_token(key("lease")).wait().map_err(transport)?;
+        let lease_key = status.lease.clone().unwrap_or_default();
+        let lease =
+            self.session.liveliness().declare_token(key(&format!("lease/{lease_key}"))).wait().map_err(transport)?;
         Ok(LiveJob { client: self, id: status.id, next_seq: 0, _lease: lease, spikes, polar })
     }
 }

@@ -24,6 +24,8 @@ pub struct LiveLink {
     /// User who owns the live job.
     pub owner: String,
     lease: Duration,
+    /// The key the owner's lease token carries: only the owner was told it.
+    lease_key: String,
     state: Mutex<LinkState>,
     /// Told of each input (the board's host loop, which waits on the chip's output otherwise).
     waker: Mutex<Option<LiveWaker>>,
@@ -55,10 +57,11 @@ pub enum Stop {
 
 impl LiveLink {
     /// A link for `owner`'s live job with `live`'s lease (at least 1 ms) and no inputs yet.
-    pub fn new(owner: &str, live: &Live) -> LiveLink {
+    pub fn new(owner: &str, live: &Live, lease_key: &str) -> LiveLink {
         LiveLink {
             owner: owner.into(),
             lease: Duration::from_millis(live.lease_ms.max(1) as u64),
+            lease_key: lease_key.into(),
             state: Mutex::new(LinkState {
                 pending: VecDeque::new(),
                 counters: LiveCounters::default(),
@@ -69,6 +72,13 @@ impl LiveLink {
             }),
             waker: Mutex::new(None),
         }
+    }
+
+    /// Whether `key` is the job's lease key (compared in constant time: a wrong key says
+    /// nothing of the right one).
+    pub fn lease_key_is(&self, key: &str) -> bool {
+        let (a, b) = (self.lease_key.as_bytes(), key.as_bytes());
+        a.len() == b.len() && a.iter().zip(b).fold(0u8, |diff, (x, y)| diff | (x ^ y)) == 0
     }
 
     /// A message from the owner: queued for the next step, and a sign of life.

@@ -158,9 +158,9 @@ impl Service {
     /// Live job `id`'s link: made at submission (or when the service starts, for a job queued
     /// before a restart), so that inputs sent while the job waits in the queue are kept for its
     /// start.
-    pub(crate) fn live_link(&self, id: &str, owner: &str, live: &Live) -> Arc<LiveLink> {
+    pub(crate) fn live_link(&self, id: &str, owner: &str, live: &Live, lease_key: &str) -> Arc<LiveLink> {
         let mut lives = self.lives.lock().unwrap();
-        lives.entry(id.to_string()).or_insert_with(|| Arc::new(LiveLink::new(owner, live))).clone()
+        lives.entry(id.to_string()).or_insert_with(|| Arc::new(LiveLink::new(owner, live, lease_key))).clone()
     }
 
     /// Whether the owner's lease token of job `id` is present now.
@@ -185,17 +185,21 @@ impl Service {
         }
     }
 
-    /// The lease token of live job `id` appeared or went away.
-    pub fn lease_token(&self, id: &str, present: bool) {
+    /// A lease token of live job `id` with `key` appeared or went away; one whose key is not
+    /// the job's (a stranger's) is ignored.
+    pub fn lease_token(&self, id: &str, key: &str, present: bool) {
+        let Some(link) = self.lives.lock().unwrap().get(id).cloned() else { return };
+        if !link.lease_key_is(key) {
+            tracing::warn!(job = %id, "a lease token with the wrong key: ignored");
+            return;
+        }
         let mut tokens = self.lease_tokens.lock().unwrap();
         if present {
             tokens.insert(id.to_string());
         } else {
             tokens.remove(id);
         }
-        if let Some(link) = self.lives.lock().unwrap().get(id) {
-            link.token(present);
-        }
+        link.token(present);
     }
 
     /// Jobs (as [`Store::list`]) with places and counters filled in: a user's own, or for an admin
@@ -276,6 +280,8 @@ impl Service {
         }
         match self.status_of(id) {
             Ok(Some(status)) => {
+                // Events travel further than their job's owner: never with the lease key.
+                let status = JobStatus { lease: None, ..status };
                 self.events.publish(id, JobEvent::Status(Arc::new(status)));
             }
             Ok(None) => {}
@@ -309,9 +315,12 @@ impl Service {
         quotas.check(&self.store, owner, target, job)?;
         let id = format!("{:x}-{:04x}", now_ms(), self.next_id.fetch_add(1, Ordering::SeqCst) & 0xFFFF);
         let limits = quotas.job_limits();
-        self.store.submit_live(&id, owner, target, *priority, job, submission.live.as_ref(), &limits)?;
+        // Only the owner learns the lease key (in the answer and in its job's status).
+        let lease = crate::auth::new_token();
+        let live = submission.live.as_ref().map(|live| (live, lease.as_str()));
+        self.store.submit_live(&id, owner, target, *priority, job, live, &limits)?;
         if let Some(live) = &submission.live {
-            self.live_link(&id, owner, live);
+            self.live_link(&id, owner, live, &lease);
         }
         self.wake_workers();
         self.job_changed(&id);

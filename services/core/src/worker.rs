@@ -28,8 +28,8 @@ impl Service {
     pub fn start(self: &Arc<Self>) -> Result<Interrupted, StoreError> {
         let interrupted = self.store.requeue_interrupted(MAX_CRASHES)?;
         // Live jobs queued before a restart take inputs again while they wait.
-        for (id, owner, live) in self.store.queued_live()? {
-            self.live_link(&id, &owner, &live);
+        for (id, owner, (live, lease_key)) in self.store.queued_live()? {
+            self.live_link(&id, &owner, &live, &lease_key);
         }
         for index in 0..self.routing.len() {
             let service = self.clone();
@@ -79,8 +79,9 @@ impl Service {
         let span = tracing::info_span!("job", id = %id, target = runner.target().name(), attempt = attempts);
         let _entered = span.enter();
         tracing::info!("started");
-        let link = live.as_ref().map(|live| {
-            let link = self.live_link(&id, &owner, live);
+        let (live, lease_key) = live.unzip();
+        let link = live.as_ref().zip(lease_key.as_deref()).map(|(live, lease_key)| {
+            let link = self.live_link(&id, &owner, live, lease_key);
             // The lease is counted from the start.
             link.token(self.lease_held(&id));
             link

@@ -12,7 +12,7 @@
 //! | `PREFIX/jobs/ID/spikes` | publication | `SpikeBatch`, sequence numbers from 0 |
 //! | `PREFIX/jobs/ID/polar` | publication | `PolarState` of a live sequence generator, per batch |
 //! | `PREFIX/jobs/ID/input` | subscription | `LiveMessage` to a live job (token attached) |
-//! | `PREFIX/jobs/ID/lease` | liveliness (owner's) | holds a live job's lease while present |
+//! | `PREFIX/jobs/ID/lease/KEY` | liveliness (owner's) | holds a live job's lease while present; KEY is the job status's `lease` |
 //! | `PREFIX/admin/ACTION` | queryable | → `Answer::Admin(AdminState)`; ACTION: state, pause, resume, drain, quarantine, release |
 //! | `PREFIX/alive` | liveliness token | – |
 //!
@@ -155,17 +155,20 @@ pub async fn serve(service: Arc<Service>, session: zenoh::Session, prefix: Strin
         })
         .await
         .map_err(zerr)?;
-    // Leases: the owner's liveliness token `PREFIX/jobs/ID/lease`.
+    // Leases: the owner's liveliness token `PREFIX/jobs/ID/lease/KEY`, with the key only the
+    // owner was given.
     let lease_service = service.clone();
     let lease_prefix = prefix.clone();
     let _leases = session
         .liveliness()
-        .declare_subscriber(format!("{prefix}/jobs/*/lease"))
+        .declare_subscriber(format!("{prefix}/jobs/*/lease/*"))
         .history(true)
         .callback(move |sample| {
             let key = sample.key_expr().as_str();
-            let id = key.strip_prefix(&lease_prefix).unwrap_or(key).split('/').nth(2).unwrap_or("");
-            lease_service.lease_token(id, sample.kind() == zenoh::sample::SampleKind::Put);
+            let parts: Vec<&str> = key.strip_prefix(&lease_prefix).unwrap_or(key).split('/').collect();
+            if let ["", "jobs", id, "lease", lease_key] = parts.as_slice() {
+                lease_service.lease_token(id, lease_key, sample.kind() == zenoh::sample::SampleKind::Put);
+            }
         })
         .await
         .map_err(zerr)?;

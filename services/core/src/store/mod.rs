@@ -33,6 +33,14 @@ pub enum StoreError {
     Corrupt(String),
 }
 
+/// A live job's settings as stored, and its lease key (a job stored before lease keys has its
+/// id for one).
+fn live_settings(id: &str, bytes: &[u8], lease: Option<String>) -> Result<(s2_proto::live::Live, String), StoreError> {
+    let live =
+        codec::from_postcard(bytes).map_err(|e| StoreError::Corrupt(format!("job {id}'s live settings: {e}")))?;
+    Ok((live, lease.unwrap_or_else(|| id.to_string())))
+}
+
 /// Make `path`'s folder (0700, when it is made) and the file itself (0600) the service's alone.
 fn private(path: &Path) -> Result<(), StoreError> {
     use std::os::unix::fs::{DirBuilderExt, OpenOptionsExt, PermissionsExt};
@@ -87,8 +95,8 @@ pub struct Claimed {
     pub target: Target,
     /// Runs started so far, this one included.
     pub attempts: u32,
-    /// How a live job runs; `None` for a batch job.
-    pub live: Option<s2_proto::live::Live>,
+    /// How a live job runs and the key of its lease; `None` for a batch job.
+    pub live: Option<(s2_proto::live::Live, String)>,
     /// Who submitted it.
     pub owner: String,
     /// The output limits it was submitted under.
@@ -130,7 +138,8 @@ impl Store {
         self.submit_live(id, owner, target, priority, job, None, &JobLimits::DEFAULT)
     }
 
-    /// [`Store::submit`], for a live job when `live` is given, under `limits`.
+    /// [`Store::submit`], for a live job when `live` (its settings and lease key) is given,
+    /// under `limits`.
     #[allow(clippy::too_many_arguments)]
     pub fn submit_live(
         &self,
@@ -139,14 +148,14 @@ impl Store {
         target: Target,
         priority: i32,
         job: &Job,
-        live: Option<&s2_proto::live::Live>,
+        live: Option<(&s2_proto::live::Live, &str)>,
         limits: &JobLimits,
     ) -> Result<(), StoreError> {
         let mut db = self.db();
         let tx = db.transaction()?;
         tx.execute(
-            "INSERT INTO jobs (id, owner, name, target, state, steps, spec, priority, live, limits)
-             VALUES (?1, ?2, ?3, ?4, 'queued', ?5, ?6, ?7, ?8, ?9)",
+            "INSERT INTO jobs (id, owner, name, target, state, steps, spec, priority, live, limits, lease)
+             VALUES (?1, ?2, ?3, ?4, 'queued', ?5, ?6, ?7, ?8, ?9, ?10)",
             params![
                 id,
                 owner,
@@ -155,8 +164,9 @@ impl Store {
                 job.run.steps,
                 codec::to_postcard(job),
                 priority,
-                live.map(codec::to_postcard),
-                codec::to_postcard(limits)
+                live.map(|(live, _)| codec::to_postcard(live)),
+                codec::to_postcard(limits),
+                live.map(|(_, lease)| lease)
             ],
         )?;
         let at = now_ms() as i64;
@@ -201,16 +211,23 @@ impl Store {
         Ok(rows.collect::<Result<_, _>>()?)
     }
 
-    /// The queued live jobs: (id, owner, live settings).
-    pub fn queued_live(&self) -> Result<Vec<(String, String, s2_proto::live::Live)>, StoreError> {
+    /// The queued live jobs: (id, owner, live settings and lease key).
+    #[allow(clippy::type_complexity)]
+    pub fn queued_live(&self) -> Result<Vec<(String, String, (s2_proto::live::Live, String))>, StoreError> {
         let db = self.db();
-        let mut q = db.prepare("SELECT id, owner, live FROM jobs WHERE state = 'queued' AND live IS NOT NULL")?;
-        let rows =
-            q.query_map([], |r| Ok((r.get::<_, String>(0)?, r.get::<_, String>(1)?, r.get::<_, Vec<u8>>(2)?)))?;
+        let mut q =
+            db.prepare("SELECT id, owner, live, lease FROM jobs WHERE state = 'queued' AND live IS NOT NULL")?;
+        let rows = q.query_map([], |r| {
+            Ok((
+                r.get::<_, String>(0)?,
+                r.get::<_, String>(1)?,
+                r.get::<_, Vec<u8>>(2)?,
+                r.get::<_, Option<String>>(3)?,
+            ))
+        })?;
         rows.map(|row| {
-            let (id, owner, live) = row?;
-            let live = codec::from_postcard(&live)
-                .map_err(|e| StoreError::Corrupt(format!("job {id}'s live settings: {e}")))?;
+            let (id, owner, live, lease) = row?;
+            let live = live_settings(&id, &live, lease)?;
             Ok((id, owner, live))
         })
         .collect()
@@ -220,16 +237,16 @@ impl Store {
     pub fn claim_id(&self, id: &str, first_state: JobState) -> Result<Option<Claimed>, StoreError> {
         let mut db = self.db();
         let tx = db.transaction()?;
-        // The job's spec, target, attempts so far, live settings, owner and limits.
-        type ClaimRow = (Vec<u8>, String, u32, Option<Vec<u8>>, String, Option<Vec<u8>>);
+        // The job's spec, target, attempts so far, live settings, owner, limits and lease key.
+        type ClaimRow = (Vec<u8>, String, u32, Option<Vec<u8>>, String, Option<Vec<u8>>, Option<String>);
         let row: Option<ClaimRow> = tx
             .query_row(
-                "SELECT spec, target, attempts, live, owner, limits FROM jobs WHERE id = ?1 AND state = 'queued'",
+                "SELECT spec, target, attempts, live, owner, limits, lease FROM jobs WHERE id = ?1 AND state = 'queued'",
                 params![id],
-                |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?, r.get(4)?, r.get(5)?)),
+                |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?, r.get(4)?, r.get(5)?, r.get(6)?)),
             )
             .optional()?;
-        let Some((spec, target, attempts, live, owner, limits)) = row else { return Ok(None) };
+        let Some((spec, target, attempts, live, owner, limits, lease)) = row else { return Ok(None) };
         tx.execute(
             "UPDATE jobs SET state = ?2, attempts = attempts + 1 WHERE id = ?1",
             params![id, first_state.name()],
@@ -237,10 +254,7 @@ impl Store {
         tx.execute("INSERT INTO transitions VALUES (?1, ?2, ?3)", params![id, first_state.name(), now_ms() as i64])?;
         tx.commit()?;
         let job = codec::from_postcard(&spec).map_err(|e| StoreError::Corrupt(format!("job {id}: {e}")))?;
-        let live = live
-            .map(|bytes| codec::from_postcard(&bytes))
-            .transpose()
-            .map_err(|e| StoreError::Corrupt(format!("job {id}'s live settings: {e}")))?;
+        let live = live.map(|bytes| live_settings(id, &bytes, lease)).transpose()?;
         // Jobs submitted before limits existed run under the defaults.
         let limits = match limits {
             Some(bytes) => {
@@ -519,7 +533,7 @@ impl Store {
         let db = self.db();
         let mut q = db.prepare(
             "SELECT id, owner, name, target, runs_on, state, reason, message, attempts, steps,
-                    (SELECT COUNT(*) FROM batches b WHERE b.job = jobs.id), priority
+                    (SELECT COUNT(*) FROM batches b WHERE b.job = jobs.id), priority, lease
              FROM jobs WHERE (?1 IS NULL OR id = ?1) AND (?2 IS NULL OR owner = ?2) AND (?3 IS NULL OR state = ?3)
              ORDER BY seq",
         )?;
@@ -537,11 +551,13 @@ impl Store {
                 r.get::<_, u32>(9)?,
                 r.get::<_, u64>(10)?,
                 r.get::<_, i32>(11)?,
+                r.get::<_, Option<String>>(12)?,
             ))
         })?;
         let mut out = Vec::new();
         for row in rows {
-            let (id, owner, name, target, runs_on, state, reason, message, attempts, steps, batches, priority) = row?;
+            let (id, owner, name, target, runs_on, state, reason, message, attempts, steps, batches, priority, lease) =
+                row?;
             let mut t = db.prepare("SELECT state, at_ms FROM transitions WHERE job = ?1 ORDER BY rowid")?;
             let history = t
                 .query_map(params![id], |r| Ok((r.get::<_, String>(0)?, r.get::<_, u64>(1)?)))?
@@ -569,6 +585,7 @@ impl Store {
                 batches,
                 queue_position: None,
                 eta_ms: None,
+                lease,
                 history,
             });
         }

@@ -35,9 +35,11 @@ pub(super) fn migrations() -> Migrations<'static> {
         M::up("ALTER TABLE jobs ADD COLUMN priority INTEGER NOT NULL DEFAULT 0;").comment("job priorities"),
         M::up("ALTER TABLE jobs ADD COLUMN live BLOB;").comment("live jobs"),
         M::up(
-            "ALTER TABLE jobs ADD COLUMN limits BLOB; ALTER TABLE jobs ADD COLUMN crashes INTEGER NOT NULL DEFAULT 0;",
+            "ALTER TABLE jobs ADD COLUMN limits BLOB;
+             ALTER TABLE jobs ADD COLUMN crashes INTEGER NOT NULL DEFAULT 0;
+             ALTER TABLE jobs ADD COLUMN lease TEXT;",
         )
-        .comment("output limits, and the crashes a job was running through"),
+        .comment("output limits, the crashes a job was running through, live jobs' lease keys"),
     ])
 }
 
