@@ -170,6 +170,9 @@ pub struct JobStatus {
     /// liveliness token on `PREFIX/jobs/ID/lease/KEY`.
     #[serde(default)]
     pub lease: Option<String>,
+    /// Whether the owner pinned the job: it is kept past the service's retention.
+    #[serde(default)]
+    pub pinned: bool,
     /// Every state the job entered, oldest first, with its time.
     pub history: Vec<Transition>,
 }

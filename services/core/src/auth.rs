@@ -267,6 +267,11 @@ impl Auth {
         self.table.read().unwrap().identities.get(&hash(token.trim())).cloned()
     }
 
+    /// The identity of a user of the tokens file (its first token's), for their quotas.
+    pub fn identity_of(&self, user: &str) -> Option<Identity> {
+        self.table.read().unwrap().identities.values().find(|who| who.user == user).cloned()
+    }
+
     /// `base` with the caller's group's quotas over it, then the caller's own.
     pub fn quotas(&self, who: &Identity, base: &Quotas) -> Quotas {
         let table = self.table.read().unwrap();

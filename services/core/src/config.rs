@@ -46,6 +46,9 @@ pub struct Config {
     pub http_header_timeout_ms: Option<u64>,
     /// HTTP connections served at once (default 1024).
     pub http_max_connections: Option<usize>,
+    /// Days an ended job (its result and spikes) is kept unless pinned (default 7; 0: until its
+    /// owner's `max_store_bytes_per_user` needs the room).
+    pub retention_days: Option<u64>,
 }
 
 /// Why a configuration file could not be loaded.
@@ -89,6 +92,15 @@ impl Config {
         self.max_live_s.map(std::time::Duration::from_secs)
     }
 
+    /// How long ended jobs are kept.
+    pub fn retention(&self) -> Option<std::time::Duration> {
+        match self.retention_days {
+            None => Some(crate::service::DEFAULT_RETENTION),
+            Some(0) => None,
+            Some(days) => Some(std::time::Duration::from_secs(days * 24 * 3600)),
+        }
+    }
+
     /// Read the configuration file at `path`, with no flags applied.
     pub fn load(path: &Path) -> Result<Config, ConfigError> {
         let text = std::fs::read_to_string(path)
@@ -124,6 +136,7 @@ impl Config {
             zenoh_prefix: flags.zenoh_prefix.or(self.zenoh_prefix),
             http_header_timeout_ms: flags.http_header_timeout_ms.or(self.http_header_timeout_ms),
             http_max_connections: flags.http_max_connections.or(self.http_max_connections),
+            retention_days: flags.retention_days.or(self.retention_days),
         }
     }
 }

@@ -21,6 +21,9 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::Duration;
 
+/// How long ended jobs are kept when the configuration does not say.
+pub const DEFAULT_RETENTION: Duration = Duration::from_secs(7 * 24 * 3600);
+
 /// How a service is set up beyond its runners.
 pub struct Settings {
     /// The order in which workers take queued jobs.
@@ -33,6 +36,9 @@ pub struct Settings {
     pub quarantine_after: u32,
     /// Longest wall time of a live job.
     pub max_live: Option<Duration>,
+    /// How long ended jobs are kept (unless pinned); `None` keeps them until their owner's
+    /// store use passes its quota.
+    pub retention: Option<Duration>,
 }
 
 impl Default for Settings {
@@ -44,6 +50,7 @@ impl Default for Settings {
             auth: Auth::single(crate::auth::new_token(), Identity::admin("local")),
             quarantine_after: 3,
             max_live: None,
+            retention: Some(DEFAULT_RETENTION),
         }
     }
 }
@@ -65,6 +72,7 @@ pub struct Service {
     quotas: Quotas,
     limits: Limits,
     pub(crate) max_live: Option<Duration>,
+    pub(crate) retention: Option<Duration>,
     /// Cancellation flags of the running jobs.
     pub(crate) cancels: Mutex<HashMap<String, Arc<AtomicBool>>>,
     /// Wakes idle workers on a new job or an admin action.
@@ -101,6 +109,7 @@ impl Service {
             quotas: settings.quotas.over(&Quotas::DEFAULT_OUTPUT),
             limits: Limits::default(),
             max_live: settings.max_live,
+            retention: settings.retention,
             cancels: Mutex::new(HashMap::new()),
             work: (Mutex::new(0), Condvar::new()),
             next_id: AtomicU64::new(0),
@@ -232,6 +241,36 @@ impl Service {
             let Some(last) = page.last() else { return Ok(()) };
             next = last.seq + 1;
             page.iter().for_each(&mut each);
+        }
+    }
+
+    /// Pin (or unpin) a job of `who`: a pinned job outlives the retention.
+    pub fn pin(&self, who: &Identity, id: &str, pinned: bool) -> Result<JobStatus, ServiceError> {
+        self.status(who, id)?;
+        self.store.pin(id, pinned)?;
+        self.status(who, id)
+    }
+
+    /// Delete what the retention no longer keeps: ended, unpinned jobs older than the retention,
+    /// and each owner's oldest beyond their store quota. A few at a time, each in its own small
+    /// transactions, so that running jobs never wait long on the store. Returns how many went.
+    pub fn compact(&self) -> Result<usize, StoreError> {
+        const AT_ONCE: usize = 64;
+        let cutoff = self.retention.map_or(0, |keep| now_ms().saturating_sub(keep.as_millis() as u64));
+        let max_bytes = |owner: &str| {
+            let who = self.auth.identity_of(owner).unwrap_or_else(|| Identity::user(owner));
+            self.auth.quotas(&who, &self.quotas).max_store_bytes_per_user.unwrap_or(u64::MAX)
+        };
+        let mut deleted = 0;
+        loop {
+            let doomed = self.store.expired(cutoff, max_bytes, AT_ONCE)?;
+            for id in &doomed {
+                self.store.delete(id)?;
+            }
+            deleted += doomed.len();
+            if doomed.len() < AT_ONCE {
+                return Ok(deleted);
+            }
         }
     }
 
@@ -521,6 +560,51 @@ mod tests {
             assert!(Instant::now() < deadline, "the resumed queue did not run the job");
             std::thread::sleep(Duration::from_millis(20));
         }
+        service.stop();
+    }
+
+    #[test]
+    fn the_retention_deletes_ended_unpinned_jobs_by_age_and_by_their_owners_store_quota() {
+        let ada = Identity::user("ada");
+        let ended = |quotas: Quotas, retention: Option<Duration>| {
+            let store = Store::open(std::path::Path::new(":memory:")).unwrap();
+            let runner: Arc<dyn Runner> = Arc::new(SimRunner);
+            let settings = Settings { quotas, retention, ..Settings::default() };
+            let service = Service::with("test", store, vec![(runner, vec![Target::Sim])], settings);
+            service.start().unwrap();
+            let ids: Vec<String> =
+                (0..3).map(|_| service.submit(&ada, &submission(Target::Sim, job())).unwrap().id).collect();
+            let deadline = Instant::now() + Duration::from_secs(10);
+            while !ids.iter().all(|id| service.status(&ada, id).unwrap().state == JobState::Completed) {
+                let states: Vec<_> = ids.iter().map(|id| service.status(&ada, id).unwrap()).collect();
+                assert!(Instant::now() < deadline, "the jobs did not run: {states:?}");
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            service.pin(&ada, &ids[0], true).unwrap();
+            (service, ids)
+        };
+        let gone = |service: &Service, id: &str| service.status(&ada, id).is_err();
+
+        // By age: everything ended is past a retention of nothing, but the pinned job.
+        let (service, ids) = ended(Quotas::default(), Some(Duration::ZERO));
+        assert_eq!(service.compact().unwrap(), 2);
+        assert!(!gone(&service, &ids[0]) && gone(&service, &ids[1]) && gone(&service, &ids[2]));
+        assert!(service.result(&ada, &ids[0]).is_ok(), "the pinned job keeps its result");
+        service.stop();
+
+        // By store use: kept for ever, but room for one job only; the newest unpinned stays.
+        let (service, ids) = ended(Quotas::default(), None);
+        let newest = service.store.expired(0, |_| u64::MAX, 64).unwrap();
+        assert!(newest.is_empty(), "nothing is past a retention of for ever: {newest:?}");
+        let one_job = service.store.bytes_of("ada").unwrap() / 3;
+        let doomed = service.store.expired(0, |_| one_job + one_job / 2, 64).unwrap();
+        assert_eq!(doomed, [ids[1].clone()], "the oldest unpinned goes first; the pinned one stays");
+        for id in &doomed {
+            service.store.delete(id).unwrap();
+        }
+        assert!(!gone(&service, &ids[0]) && gone(&service, &ids[1]) && !gone(&service, &ids[2]));
+        // Nothing is left to delete.
+        assert_eq!(service.compact().unwrap(), 0);
         service.stop();
     }
 

@@ -19,6 +19,9 @@ use std::sync::mpsc;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+/// How often the retention is applied.
+const COMPACT_EVERY: Duration = Duration::from_secs(60);
+
 /// How often a running live job publishes its status with the counters.
 const LIVE_STATUS_EVERY: Duration = Duration::from_secs(1);
 
@@ -31,6 +34,11 @@ impl Service {
         for (id, owner, (live, lease_key)) in self.store.queued_live()? {
             self.live_link(&id, &owner, &live, &lease_key);
         }
+        let compactor = self.clone();
+        std::thread::Builder::new()
+            .name(format!("{}-retention", self.name))
+            .spawn(move || compactor.retention_loop())
+            .expect("spawn the retention thread");
         for index in 0..self.routing.len() {
             let service = self.clone();
             std::thread::Builder::new()
@@ -39,6 +47,22 @@ impl Service {
                 .expect("spawn worker");
         }
         Ok(interrupted)
+    }
+
+    /// Apply the retention now and every [`COMPACT_EVERY`] until the service stops.
+    fn retention_loop(&self) {
+        while !self.shutdown.load(Ordering::SeqCst) {
+            match self.compact() {
+                Ok(0) => {}
+                Ok(deleted) => tracing::info!(deleted, "ended jobs past their retention deleted"),
+                Err(error) => tracing::error!(%error, "applying the retention"),
+            }
+            // Not woken by the workers' news: the retention has its own pace.
+            let next = Instant::now() + COMPACT_EVERY;
+            while Instant::now() < next && !self.shutdown.load(Ordering::SeqCst) {
+                std::thread::sleep(Duration::from_millis(250));
+            }
+        }
     }
 
     /// Stop the workers once their running jobs end.

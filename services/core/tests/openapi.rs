@@ -196,6 +196,8 @@ fn every_answer_is_documented_and_matches_its_schema_and_every_documented_answer
         ("GET", "/v1/jobs/{id}/spikes", "/v1/jobs/x/spikes"),
         ("GET", "/v1/jobs/{id}/result", "/v1/jobs/x/result"),
         ("POST", "/v1/jobs/{id}/input", "/v1/jobs/x/input"),
+        ("PUT", "/v1/jobs/{id}/pin", "/v1/jobs/x/pin"),
+        ("DELETE", "/v1/jobs/{id}/pin", "/v1/jobs/x/pin"),
         ("GET", "/v1/admin", "/v1/admin"),
         ("POST", "/v1/admin/{action}", "/v1/admin/pause"),
     ];
@@ -218,6 +220,9 @@ fn every_answer_is_documented_and_matches_its_schema_and_every_documented_answer
     let sse = call("GET", "/v1/jobs/{id}/spikes", format!("/v1/jobs/{id}/spikes?from_seq=1"), ana);
     assert!(h.send(sse.accept("text/event-stream")).1.starts_with("event: batch"));
     h.send(call("GET", "/v1/jobs/{id}/result", format!("/v1/jobs/{id}/result"), ana));
+    let (_, pinned) = h.send(call("PUT", "/v1/jobs/{id}/pin", format!("/v1/jobs/{id}/pin"), ana));
+    assert_eq!(serde_json::from_str::<Value>(&pinned).unwrap()["pinned"], json!(true));
+    h.send(call("DELETE", "/v1/jobs/{id}/pin", format!("/v1/jobs/{id}/pin"), ana));
     assert_eq!(h.send(call("DELETE", "/v1/jobs/{id}", format!("/v1/jobs/{id}"), ana)).0, 409);
     assert_eq!(
         h.send(
@@ -238,6 +243,8 @@ fn every_answer_is_documented_and_matches_its_schema_and_every_documented_answer
         ("DELETE", "/v1/jobs/{id}"),
         ("GET", "/v1/jobs/{id}/spikes"),
         ("GET", "/v1/jobs/{id}/result"),
+        ("PUT", "/v1/jobs/{id}/pin"),
+        ("DELETE", "/v1/jobs/{id}/pin"),
     ] {
         assert_eq!(h.send(call(method, route, route.replace("{id}", "nope"), ana)).0, 404);
     }

@@ -41,7 +41,13 @@ async fn run() -> anyhow::Result<()> {
     let workers = config.workers.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
     let runners: Vec<(Arc<dyn Runner>, Vec<Target>)> =
         (0..workers).map(|_| (Arc::new(SimRunner) as Arc<dyn Runner>, vec![Target::Sim, Target::Any])).collect();
-    let settings = Settings { quotas: config.quotas.clone(), auth, max_live: config.max_live(), ..Settings::default() };
+    let settings = Settings {
+        quotas: config.quotas.clone(),
+        auth,
+        max_live: config.max_live(),
+        retention: config.retention(),
+        ..Settings::default()
+    };
     let service = Service::with("s2-sim", store, runners, settings);
     s2_core::run_service(service, &config, defaults).await
 }

@@ -162,3 +162,26 @@ pub(super) async fn input(
         Err(refusal) => refusal,
     }
 }
+
+/// Pin a job: it is kept past the service's retention (and its owner's store quota's
+/// compaction) until unpinned.
+#[utoipa::path(put, path = "/v1/jobs/{id}/pin", tag = "jobs", params(("id" = String, Path, description = "The job's id")),
+    responses((status = 200, description = "The job, pinned", body = JobStatus)))]
+pub(super) async fn pin(
+    State(service): State<Arc<Service>>,
+    Extension(who): Caller,
+    Path(id): Path<String>,
+) -> Response {
+    answer(StatusCode::OK, blocking(&service, move |s| s.pin(&who, &id, true)).await)
+}
+
+/// Unpin a job: the retention applies to it again.
+#[utoipa::path(delete, path = "/v1/jobs/{id}/pin", tag = "jobs", params(("id" = String, Path, description = "The job's id")),
+    responses((status = 200, description = "The job, unpinned", body = JobStatus)))]
+pub(super) async fn unpin(
+    State(service): State<Arc<Service>>,
+    Extension(who): Caller,
+    Path(id): Path<String>,
+) -> Response {
+    answer(StatusCode::OK, blocking(&service, move |s| s.pin(&who, &id, false)).await)
+}

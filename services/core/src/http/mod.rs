@@ -63,7 +63,7 @@ impl utoipa::Modify for Common {
                 .build()
         };
         for (path, item) in openapi.paths.paths.iter_mut() {
-            for operation in [&mut item.get, &mut item.post, &mut item.delete].into_iter().flatten() {
+            for operation in [&mut item.get, &mut item.put, &mut item.post, &mut item.delete].into_iter().flatten() {
                 let answers = &mut operation.responses.responses;
                 if operation.security.is_none() {
                     answers.insert("401".into(), refusal("unauthorized: no token or an unknown one").into());
@@ -97,6 +97,7 @@ fn api() -> OpenApiRouter<Arc<Service>> {
         .routes(routes!(spikes::spikes))
         .routes(routes!(jobs::result))
         .routes(routes!(jobs::input))
+        .routes(routes!(jobs::pin, jobs::unpin))
         .routes(routes!(admin::admin_state))
         .routes(routes!(admin::admin))
 }

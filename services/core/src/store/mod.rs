@@ -186,9 +186,11 @@ impl Store {
     ) -> Result<(), StoreError> {
         let mut db = self.db();
         let tx = db.transaction()?;
+        let ended = state.is_terminal().then(|| now_ms() as i64);
         tx.execute(
-            "UPDATE jobs SET state = ?2, reason = COALESCE(?3, reason), message = COALESCE(?4, message) WHERE id = ?1",
-            params![id, state.name(), reason.map(Reason::as_str), message],
+            "UPDATE jobs SET state = ?2, reason = COALESCE(?3, reason), message = COALESCE(?4, message),
+                             ended_ms = COALESCE(?5, ended_ms) WHERE id = ?1",
+            params![id, state.name(), reason.map(Reason::as_str), message, ended],
         )?;
         tx.execute("INSERT INTO transitions VALUES (?1, ?2, ?3)", params![id, state.name(), now_ms() as i64])?;
         tx.commit()?;
@@ -360,8 +362,8 @@ impl Store {
         let at = now_ms() as i64;
         for id in &live {
             tx.execute(
-                "UPDATE jobs SET state = 'failed', reason = 'interrupted', message = 'the service stopped during the live run' WHERE id = ?1",
-                params![id],
+                "UPDATE jobs SET state = 'failed', reason = 'interrupted', message = 'the service stopped during the live run', ended_ms = ?2 WHERE id = ?1",
+                params![id, at],
             )?;
             tx.execute("INSERT INTO transitions VALUES (?1, 'failed', ?2)", params![id, at])?;
         }
@@ -377,8 +379,8 @@ impl Store {
                 let message =
                     format!("the service stopped {crashes} times while the job ran; it is taken as the cause");
                 tx.execute(
-                    "UPDATE jobs SET state = 'failed', reason = 'crashed_service', message = ?2 WHERE id = ?1",
-                    params![id, message],
+                    "UPDATE jobs SET state = 'failed', reason = 'crashed_service', message = ?2, ended_ms = ?3 WHERE id = ?1",
+                    params![id, message, at],
                 )?;
                 tx.execute("INSERT INTO transitions VALUES (?1, 'failed', ?2)", params![id, at])?;
                 outcome.failed.push(id);
@@ -450,6 +452,82 @@ impl Store {
         Ok(page)
     }
 
+    /// Pin (or unpin) job `id`'s result: a pinned job is never deleted for its age or its owner's
+    /// store use.
+    pub fn pin(&self, id: &str, pinned: bool) -> Result<(), StoreError> {
+        self.db().execute("UPDATE jobs SET pinned = ?2 WHERE id = ?1", params![id, pinned])?;
+        Ok(())
+    }
+
+    /// The ended, unpinned jobs to delete: those that ended before `ended_before_ms`, then, per
+    /// owner over their `max_bytes(owner)`, their oldest until the rest fits; at most `count`.
+    pub fn expired(
+        &self,
+        ended_before_ms: u64,
+        max_bytes: impl Fn(&str) -> u64,
+        count: usize,
+    ) -> Result<Vec<String>, StoreError> {
+        let db = self.db();
+        let mut doomed: Vec<String> = {
+            let mut q = db.prepare(
+                "SELECT id FROM jobs WHERE ended_ms IS NOT NULL AND ended_ms < ?1 AND pinned = 0 ORDER BY ended_ms LIMIT ?2",
+            )?;
+            let rows = q.query_map(params![ended_before_ms as i64, count as i64], |r| r.get(0))?;
+            rows.collect::<Result<_, _>>()?
+        };
+        // Each owner's ended jobs, newest first, with the bytes they keep.
+        let mut q = db.prepare(
+            "SELECT j.owner, j.id, j.pinned,
+                    COALESCE((SELECT SUM(LENGTH(b.data)) FROM batches b WHERE b.job = j.id), 0)
+                  + COALESCE((SELECT LENGTH(r.data) FROM results r WHERE r.hash = j.result_hash), 0)
+             FROM jobs j WHERE j.ended_ms IS NOT NULL ORDER BY j.owner, j.ended_ms DESC",
+        )?;
+        let rows = q.query_map([], |r| {
+            Ok((r.get::<_, String>(0)?, r.get::<_, String>(1)?, r.get::<_, bool>(2)?, r.get::<_, i64>(3)?))
+        })?;
+        let (mut owner, mut kept, mut limit) = (String::new(), 0u64, u64::MAX);
+        for row in rows {
+            let (job_owner, id, pinned, bytes) = row?;
+            if job_owner != owner {
+                limit = max_bytes(&job_owner);
+                (owner, kept) = (job_owner, 0);
+            }
+            kept += bytes as u64;
+            if kept > limit && !pinned && doomed.len() < count && !doomed.contains(&id) {
+                doomed.push(id);
+            }
+        }
+        Ok(doomed)
+    }
+
+    /// Delete job `id` with its transitions, batches and (if no other job shares it) result, a
+    /// few batches per transaction so that running jobs' writes never wait long.
+    pub fn delete(&self, id: &str) -> Result<(), StoreError> {
+        loop {
+            let deleted = self.db().execute(
+                "DELETE FROM batches WHERE rowid IN (SELECT rowid FROM batches WHERE job = ?1 LIMIT 256)",
+                params![id],
+            )?;
+            if deleted == 0 {
+                break;
+            }
+        }
+        let mut db = self.db();
+        let tx = db.transaction()?;
+        let hash: Option<Option<String>> =
+            tx.query_row("SELECT result_hash FROM jobs WHERE id = ?1", params![id], |r| r.get(0)).optional()?;
+        tx.execute("DELETE FROM transitions WHERE job = ?1", params![id])?;
+        tx.execute("DELETE FROM jobs WHERE id = ?1", params![id])?;
+        if let Some(Some(hash)) = hash {
+            tx.execute(
+                "DELETE FROM results WHERE hash = ?1 AND NOT EXISTS (SELECT 1 FROM jobs WHERE result_hash = ?1)",
+                params![hash],
+            )?;
+        }
+        tx.commit()?;
+        Ok(())
+    }
+
     /// Bytes of spike batches and results the jobs of `owner` keep in the store.
     pub fn bytes_of(&self, owner: &str) -> Result<u64, StoreError> {
         let bytes: i64 = self.db().query_row(
@@ -471,7 +549,10 @@ impl Store {
         let mut db = self.db();
         let tx = db.transaction()?;
         tx.execute("INSERT OR IGNORE INTO results VALUES (?1, ?2)", params![hash, bytes])?;
-        tx.execute("UPDATE jobs SET state = 'completed', result_hash = ?2 WHERE id = ?1", params![id, hash])?;
+        tx.execute(
+            "UPDATE jobs SET state = 'completed', result_hash = ?2, ended_ms = ?3 WHERE id = ?1",
+            params![id, hash, now_ms() as i64],
+        )?;
         tx.execute("INSERT INTO transitions VALUES (?1, 'completed', ?2)", params![id, now_ms() as i64])?;
         tx.commit()?;
         Ok(hash)
@@ -533,7 +614,7 @@ impl Store {
         let db = self.db();
         let mut q = db.prepare(
             "SELECT id, owner, name, target, runs_on, state, reason, message, attempts, steps,
-                    (SELECT COUNT(*) FROM batches b WHERE b.job = jobs.id), priority, lease
+                    (SELECT COUNT(*) FROM batches b WHERE b.job = jobs.id), priority, lease, pinned
              FROM jobs WHERE (?1 IS NULL OR id = ?1) AND (?2 IS NULL OR owner = ?2) AND (?3 IS NULL OR state = ?3)
              ORDER BY seq",
         )?;
@@ -552,12 +633,27 @@ impl Store {
                 r.get::<_, u64>(10)?,
                 r.get::<_, i32>(11)?,
                 r.get::<_, Option<String>>(12)?,
+                r.get::<_, bool>(13)?,
             ))
         })?;
         let mut out = Vec::new();
         for row in rows {
-            let (id, owner, name, target, runs_on, state, reason, message, attempts, steps, batches, priority, lease) =
-                row?;
+            let (
+                id,
+                owner,
+                name,
+                target,
+                runs_on,
+                state,
+                reason,
+                message,
+                attempts,
+                steps,
+                batches,
+                priority,
+                lease,
+                pinned,
+            ) = row?;
             let mut t = db.prepare("SELECT state, at_ms FROM transitions WHERE job = ?1 ORDER BY rowid")?;
             let history = t
                 .query_map(params![id], |r| Ok((r.get::<_, String>(0)?, r.get::<_, u64>(1)?)))?
@@ -586,6 +682,7 @@ impl Store {
                 queue_position: None,
                 eta_ms: None,
                 lease,
+                pinned,
                 history,
             });
         }

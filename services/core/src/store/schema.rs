@@ -37,9 +37,14 @@ pub(super) fn migrations() -> Migrations<'static> {
         M::up(
             "ALTER TABLE jobs ADD COLUMN limits BLOB;
              ALTER TABLE jobs ADD COLUMN crashes INTEGER NOT NULL DEFAULT 0;
-             ALTER TABLE jobs ADD COLUMN lease TEXT;",
+             ALTER TABLE jobs ADD COLUMN lease TEXT;
+             ALTER TABLE jobs ADD COLUMN pinned INTEGER NOT NULL DEFAULT 0;
+             ALTER TABLE jobs ADD COLUMN ended_ms INTEGER;
+             UPDATE jobs SET ended_ms = (SELECT MAX(at_ms) FROM transitions WHERE job = jobs.id)
+                 WHERE state IN ('completed', 'failed', 'cancelled');
+             CREATE INDEX jobs_by_end ON jobs (ended_ms) WHERE ended_ms IS NOT NULL;",
         )
-        .comment("output limits, the crashes a job was running through, live jobs' lease keys"),
+        .comment("output limits, crashes a job ran through, lease keys, pins and end times for retention"),
     ])
 }
 
