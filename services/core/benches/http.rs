@@ -4,36 +4,15 @@
 //!
 //! `cargo bench -p s2-core --bench http`
 
+mod common;
+
+use common::Api;
 use s2_client::JobService;
-use s2_core::runner::{Runner, SimRunner};
-use s2_core::service::Service;
-use s2_core::store::Store;
 use s2_engine::seqgen::{design, SeqGenParams};
 use s2_proto::service::{JobState, JobStatus, Submission, Target};
 use s2_proto::{codec, Job, StreamRecord};
 use std::io::BufRead;
-use std::sync::Arc;
 use std::time::{Duration, Instant};
-
-/// The service's URL and its bearer header.
-struct Api {
-    url: String,
-    bearer: String,
-}
-
-impl Api {
-    fn request(&self, method: &str, path: &str) -> ureq::Request {
-        ureq::request(method, &format!("{}{path}", self.url)).set("authorization", &self.bearer)
-    }
-}
-
-fn submit(api: &Api, job: &Job) -> JobStatus {
-    let submission =
-        Submission { live: None, target: Target::Sim, owner: "bench".into(), priority: 0, job: job.clone() };
-    let text =
-        api.request("POST", "/v1/jobs").send_string(&codec::to_json(&submission)).unwrap().into_string().unwrap();
-    codec::from_json(&text).unwrap()
-}
 
 /// Stream a job's batches; returns (time to the first batch, spikes, time to the end).
 fn stream(api: &Api, id: &str, started: Instant) -> (Duration, usize, Duration) {
@@ -56,29 +35,21 @@ fn percentile(mut values: Vec<f64>, p: f64) -> f64 {
 }
 
 fn main() {
-    let data = std::env::temp_dir().join(format!("s2-bench-http-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&data);
-    let runtime = tokio::runtime::Runtime::new().unwrap();
     let workers = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let runners: Vec<(Arc<dyn Runner>, Vec<Target>)> =
-        (0..workers).map(|_| (Arc::new(SimRunner) as Arc<dyn Runner>, vec![Target::Sim])).collect();
-    let service = Service::new("bench", Store::open(&data.join("bench.sqlite")).unwrap(), runners);
-    service.start().unwrap();
+    let bench = common::start("http", workers, Default::default());
+    let (api, service) = (&bench.api, bench.service.clone());
     let token = service.auth.local_token().unwrap().to_string();
-    let listener = runtime.block_on(tokio::net::TcpListener::bind("127.0.0.1:0")).unwrap();
-    let api = Api { url: format!("http://{}", listener.local_addr().unwrap()), bearer: format!("Bearer {token}") };
     let zenoh_port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let endpoint = format!("tcp/127.0.0.1:{zenoh_port}");
     let config = s2_core::config::Config { zenoh_listen: Some(vec![endpoint.clone()]), ..Default::default() };
-    runtime.block_on(s2_core::program::start_zenoh(service.clone(), &config, &endpoint, "s2/bench")).unwrap();
-    runtime.spawn(s2_core::program::serve_on(service, listener, Default::default(), std::future::pending()));
+    bench.runtime.block_on(s2_core::program::start_zenoh(service, &config, &endpoint, "s2/bench")).unwrap();
 
     let small: Job = codec::job_from_json(include_str!("../../../examples/wta5.json")).unwrap();
     let latencies: Vec<f64> = (0..50)
         .map(|_| {
             let started = Instant::now();
-            let status = submit(&api, &small);
-            stream(&api, &status.id, started).0.as_secs_f64() * 1e3
+            let status = api.submit(&small);
+            stream(api, &status.id, started).0.as_secs_f64() * 1e3
         })
         .collect();
     println!(
@@ -90,15 +61,15 @@ fn main() {
     let mut big = design(&SeqGenParams::sized(512, 100_000)).unwrap().job;
     big.run.batch_steps = 1000;
     let started = Instant::now();
-    let status = submit(&api, &big);
-    let (_, spikes, live) = stream(&api, &status.id, started);
+    let status = api.submit(&big);
+    let (_, spikes, live) = stream(api, &status.id, started);
     println!(
         "live stream (N = 512, 100,000 steps, batches of 1000 steps): {spikes} spikes in {:.2} s = {:.2} M spikes/s (simulation included)",
         live.as_secs_f64(),
         spikes as f64 / live.as_secs_f64() / 1e6
     );
     let started = Instant::now();
-    let (_, replayed, replay) = stream(&api, &status.id, started);
+    let (_, replayed, replay) = stream(api, &status.id, started);
     println!(
         "replayed stream of the same job: {replayed} spikes in {:.3} s = {:.2} M spikes/s",
         replay.as_secs_f64(),
@@ -129,7 +100,7 @@ fn main() {
 
     let tiny: Job = codec::job_from_json(include_str!("../../../examples/self_exciting.json")).unwrap();
     let started = Instant::now();
-    let ids: Vec<String> = (0..1000).map(|_| submit(&api, &tiny).id).collect();
+    let ids: Vec<String> = (0..1000).map(|_| api.submit(&tiny).id).collect();
     let submitted = started.elapsed();
     for id in &ids {
         loop {
@@ -149,5 +120,4 @@ fn main() {
         total.as_secs_f64(),
         1000.0 / total.as_secs_f64()
     );
-    let _ = std::fs::remove_dir_all(&data);
 }

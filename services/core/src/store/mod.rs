@@ -612,12 +612,16 @@ impl Store {
         state: Option<JobState>,
     ) -> Result<Vec<JobStatus>, StoreError> {
         let db = self.db();
-        let mut q = db.prepare(
+        // One job by its id through the id's index; `?1 IS NULL OR id = ?1` would scan them all.
+        let filter = match id {
+            Some(_) => "id = ?1 AND (?2 IS NULL OR owner = ?2) AND (?3 IS NULL OR state = ?3)",
+            None => "?1 IS NULL AND (?2 IS NULL OR owner = ?2) AND (?3 IS NULL OR state = ?3)",
+        };
+        let mut q = db.prepare_cached(&format!(
             "SELECT id, owner, name, target, runs_on, state, reason, message, attempts, steps,
                     (SELECT COUNT(*) FROM batches b WHERE b.job = jobs.id), priority, lease, pinned
-             FROM jobs WHERE (?1 IS NULL OR id = ?1) AND (?2 IS NULL OR owner = ?2) AND (?3 IS NULL OR state = ?3)
-             ORDER BY seq",
-        )?;
+             FROM jobs WHERE {filter} ORDER BY seq"
+        ))?;
         let rows = q.query_map(params![id, owner, state.map(|s| s.name())], |r| {
             Ok((
                 r.get::<_, String>(0)?,
@@ -654,7 +658,7 @@ impl Store {
                 lease,
                 pinned,
             ) = row?;
-            let mut t = db.prepare("SELECT state, at_ms FROM transitions WHERE job = ?1 ORDER BY rowid")?;
+            let mut t = db.prepare_cached("SELECT state, at_ms FROM transitions WHERE job = ?1 ORDER BY rowid")?;
             let history = t
                 .query_map(params![id], |r| Ok((r.get::<_, String>(0)?, r.get::<_, u64>(1)?)))?
                 .map(|r| {
