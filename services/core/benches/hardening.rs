@@ -50,37 +50,49 @@ fn main() {
     }
     drop(bench);
 
-    // Idle streams: 500 followers of a job that runs long and records nothing, while small jobs
-    // run on the other worker; the same small jobs without followers first, with the long job
-    // running as well.
+    // Idle streams: 500 followers of a job that makes nothing (it waits for its owner), while
+    // small jobs run on the other worker, against the same small jobs without the followers.
     let bench = common::start("idle", 2, Settings::default());
-    let quiet = bench.api.submit(&always_firing(4096, 10_000_000, 1000, false)).id;
+    // A live job whose owner never comes holds its worker, silent, for its lease.
+    let waiting = s2_proto::service::Submission {
+        live: Some(s2_proto::live::Live { lease_ms: 120_000, ..Default::default() }),
+        target: s2_proto::service::Target::Sim,
+        owner: "bench".into(),
+        priority: 0,
+        job: always_firing(16, 1_000_000, 1000, true),
+    };
+    let text = bench.api.request("POST", "/v1/jobs").send_string(&codec::to_json(&waiting)).unwrap().into_string().unwrap();
+    let quiet = codec::from_json::<s2_proto::service::JobStatus>(&text).unwrap().id;
     small_jobs(&bench.api, 20);
-    let baseline = small_jobs(&bench.api, 200);
-    let streams: Vec<std::net::TcpStream> = (0..500)
-        .map(|_| {
-            let mut stream = std::net::TcpStream::connect(bench.listener_addr).unwrap();
-            let bearer = &bench.api.bearer;
-            let request = format!("GET /v1/jobs/{quiet}/spikes HTTP/1.1\r\nHost: bench\r\nAuthorization: {bearer}\r\n\r\n");
-            std::io::Write::write_all(&mut stream, request.as_bytes()).unwrap();
-            stream
-        })
-        .collect();
-    std::thread::sleep(Duration::from_millis(500));
-    let rss_with_streams = common::rss_mb();
-    let with_streams = small_jobs(&bench.api, 200);
+    let open_streams = || -> Vec<std::net::TcpStream> {
+        let streams = (0..500)
+            .map(|_| {
+                let mut stream = std::net::TcpStream::connect(bench.listener_addr).unwrap();
+                let bearer = &bench.api.bearer;
+                let request =
+                    format!("GET /v1/jobs/{quiet}/spikes HTTP/1.1\r\nHost: bench\r\nAuthorization: {bearer}\r\n\r\n");
+                std::io::Write::write_all(&mut stream, request.as_bytes()).unwrap();
+                stream
+            })
+            .collect();
+        std::thread::sleep(Duration::from_millis(300));
+        streams
+    };
+    // Alternating, so that drift (the store growing) falls on both sides alike.
+    let (mut alone, mut beside) = (Vec::new(), Vec::new());
+    let mut rss_with_streams = 0;
+    for _ in 0..3 {
+        alone.push(small_jobs(&bench.api, 100));
+        let streams = open_streams();
+        rss_with_streams = rss_with_streams.max(common::rss_mb());
+        beside.push(small_jobs(&bench.api, 100));
+        drop(streams);
+        std::thread::sleep(Duration::from_millis(300));
+    }
+    let (alone_s, beside_s): (f64, f64) = (alone.iter().sum(), beside.iter().sum());
     println!(
-        "200 small jobs beside a long one: {:.2} s alone, {:.2} s with 500 idle streams open (ratio {:.2}); RSS with the streams {rss_with_streams} MB",
-        baseline,
-        with_streams,
-        with_streams / baseline
-    );
-    drop(streams);
-    std::thread::sleep(Duration::from_millis(500));
-    let after = small_jobs(&bench.api, 200);
-    println!(
-        "the same 200 small jobs once the streams closed: {after:.2} s; with the streams against the mean without: {:.2}",
-        with_streams / ((baseline + after) / 2.0)
+        "3 × 100 small jobs: {alone_s:.2} s without followers, {beside_s:.2} s with 500 idle streams of a waiting job open (ratio {:.2}; rounds {alone:.2?} / {beside:.2?}); RSS with the streams {rss_with_streams} MB",
+        beside_s / alone_s
     );
     let mut cancel = bench.api.request("DELETE", &format!("/v1/jobs/{quiet}")).call().unwrap().into_reader();
     let _ = cancel.read_to_end(&mut Vec::new());
