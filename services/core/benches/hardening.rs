@@ -61,7 +61,8 @@ fn main() {
         priority: 0,
         job: always_firing(16, 1_000_000, 1000, true),
     };
-    let text = bench.api.request("POST", "/v1/jobs").send_string(&codec::to_json(&waiting)).unwrap().into_string().unwrap();
+    let text =
+        bench.api.request("POST", "/v1/jobs").send_string(&codec::to_json(&waiting)).unwrap().into_string().unwrap();
     let quiet = codec::from_json::<s2_proto::service::JobStatus>(&text).unwrap().id;
     small_jobs(&bench.api, 20);
     let open_streams = || -> Vec<std::net::TcpStream> {

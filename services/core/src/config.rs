@@ -7,6 +7,9 @@ use serde::Deserialize;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
+/// How long ended jobs are kept when the configuration does not say.
+pub const DEFAULT_RETENTION: std::time::Duration = std::time::Duration::from_secs(7 * 24 * 3600);
+
 /// A service's configuration, from its TOML file and flags; what neither sets takes the built-in
 /// default.
 #[derive(Debug, Clone, Default, Deserialize, PartialEq)]
@@ -95,7 +98,7 @@ impl Config {
     /// How long ended jobs are kept.
     pub fn retention(&self) -> Option<std::time::Duration> {
         match self.retention_days {
-            None => Some(crate::service::DEFAULT_RETENTION),
+            None => Some(DEFAULT_RETENTION),
             Some(0) => None,
             Some(days) => Some(std::time::Duration::from_secs(days * 24 * 3600)),
         }
@@ -162,6 +165,18 @@ mod tests {
     fn the_deploy_examples_parse_and_a_router_connection_listens_nowhere() {
         let gateway: Config = toml::from_str(include_str!("../../../deploy/gateway.toml")).unwrap();
         assert_eq!(gateway.quarantine_after, Some(3));
+        // The commented keys are real keys: uncommented, the file still parses.
+        let uncommented: String = include_str!("../../../deploy/gateway.toml")
+            .lines()
+            .map(|line| match line.strip_prefix("# ") {
+                Some(setting) if setting.split_once(" = ").is_some_and(|(key, _)| !key.contains(' ')) => setting,
+                _ => line,
+            })
+            .map(|line| format!("{line}\n"))
+            .collect();
+        let all: Config = toml::from_str(&uncommented).unwrap_or_else(|e| panic!("{e}\n{uncommented}"));
+        assert_eq!((all.retention_days, all.http_max_connections), (Some(7), Some(1024)));
+        assert_eq!(all.quotas.max_spikes_per_job, Some(5_000_000));
         let sim: Config = toml::from_str(include_str!("../../../deploy/sim.toml")).unwrap();
         assert_eq!(sim.zenoh_prefix.as_deref(), Some("s2/sim"));
         let via_router = Config { zenoh_connect: Some(vec!["tcp/127.0.0.1:7447".into()]), ..Config::default() };

@@ -21,9 +21,6 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::Duration;
 
-/// How long ended jobs are kept when the configuration does not say.
-pub const DEFAULT_RETENTION: Duration = Duration::from_secs(7 * 24 * 3600);
-
 /// How a service is set up beyond its runners.
 pub struct Settings {
     /// The order in which workers take queued jobs.
@@ -50,7 +47,7 @@ impl Default for Settings {
             auth: Auth::single(crate::auth::new_token(), Identity::admin("local")),
             quarantine_after: 3,
             max_live: None,
-            retention: Some(DEFAULT_RETENTION),
+            retention: Some(crate::config::DEFAULT_RETENTION),
         }
     }
 }
