@@ -279,20 +279,11 @@ fn a_random_corpus_of_malformed_submissions_and_inputs_gets_small_refusals_and_l
         }
         let (path, body) =
             if case % 2 == 0 { ("/v1/jobs".to_string(), text) } else { (format!("/v1/jobs/{live_id}/input"), text) };
-        let answer = sim.request("POST", &path).set("content-type", "application/json").send_bytes(&body);
-        let (status, bytes) = match answer {
-            Ok(response) | Err(ureq::Error::Status(_, response)) => {
-                let status = response.status();
-                let mut bytes = Vec::new();
-                std::io::Read::read_to_end(&mut response.into_reader(), &mut bytes).unwrap();
-                (status, bytes)
-            }
-            Err(e) => panic!("case {case}: {e}"),
-        };
+        let (status, text) = answer(sim.request("POST", &path), Some(&body));
         if path.ends_with("/input") && status == 202 {
             continue;
         }
-        check(status, &bytes, &format!("case {case} {path}"));
+        check(status, text.as_bytes(), &format!("case {case} {path}"));
     }
     // Postcard and garbage over zenoh, with the token.
     let valid_postcard = codec::to_postcard(&codec::from_json::<Submission>(&valid.to_string()).unwrap());

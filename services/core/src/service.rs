@@ -394,11 +394,13 @@ impl Service {
             AdminAction::Quarantine => self.routing.quarantine(&who.user),
             AdminAction::Release => self.routing.release(),
         }
+        // The state the action made, before the workers it wakes change it again.
+        let state = self.admin_state();
         if action != AdminAction::State {
             tracing::warn!(by = %who.user, action = action.name(), "admin action");
             self.wake_workers();
         }
-        Ok(self.admin_state())
+        Ok(state)
     }
 
     /// Whether the queue runs and takes submissions, and the board's health.
@@ -652,7 +654,12 @@ mod tests {
         assert_eq!(service.status(&ada, &board_job).unwrap().state, JobState::Queued);
         assert_eq!(service.describe().unwrap().runners[0].takes, []);
         assert!(!service.admin(&root, AdminAction::Release).unwrap().quarantined);
-        assert_eq!(service.describe().unwrap().runners[0].takes, [Target::Board, Target::Any]);
+        // Released, the (still faulty) board takes the waiting job again.
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while service.status(&ada, &board_job).unwrap().attempts == 0 {
+            assert!(Instant::now() < deadline, "the released board took no job");
+            std::thread::sleep(Duration::from_millis(10));
+        }
         service.stop();
     }
 

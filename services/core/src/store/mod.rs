@@ -470,7 +470,7 @@ impl Store {
         let db = self.db();
         let mut doomed: Vec<String> = {
             let mut q = db.prepare(
-                "SELECT id FROM jobs WHERE ended_ms IS NOT NULL AND ended_ms < ?1 AND pinned = 0 ORDER BY ended_ms LIMIT ?2",
+                "SELECT id FROM jobs WHERE ended_ms IS NOT NULL AND ended_ms < ?1 AND pinned = 0 ORDER BY ended_ms, seq LIMIT ?2",
             )?;
             let rows = q.query_map(params![ended_before_ms as i64, count as i64], |r| r.get(0))?;
             rows.collect::<Result<_, _>>()?
@@ -480,7 +480,7 @@ impl Store {
             "SELECT j.owner, j.id, j.pinned,
                     COALESCE((SELECT SUM(LENGTH(b.data)) FROM batches b WHERE b.job = j.id), 0)
                   + COALESCE((SELECT LENGTH(r.data) FROM results r WHERE r.hash = j.result_hash), 0)
-             FROM jobs j WHERE j.ended_ms IS NOT NULL ORDER BY j.owner, j.ended_ms DESC",
+             FROM jobs j WHERE j.ended_ms IS NOT NULL ORDER BY j.owner, j.ended_ms DESC, j.seq DESC",
         )?;
         let rows = q.query_map([], |r| {
             Ok((r.get::<_, String>(0)?, r.get::<_, String>(1)?, r.get::<_, bool>(2)?, r.get::<_, i64>(3)?))
