@@ -400,3 +400,25 @@ fn refusals_are_small_json_and_name_the_field_and_from_seq_past_the_end_gives_no
         }
     }
 }
+
+#[test]
+fn a_metrics_token_made_by_s2_token_reads_the_metrics_and_nothing_else() {
+    let dir = scratch("hardening_metrics_token");
+    let made =
+        s2_e2e::run(std::process::Command::new(s2_e2e::binary("s2")).args(["token", "--user", "prom", "--metrics"]));
+    assert!(made.status.success(), "{}", String::from_utf8_lossy(&made.stderr));
+    let entry = String::from_utf8(made.stdout).unwrap();
+    assert!(entry.contains("role = \"metrics\""), "{entry}");
+    let stderr = String::from_utf8(made.stderr).unwrap();
+    let token = stderr.trim().rsplit(' ').next().unwrap().to_string();
+    let tokens = dir.join("tokens.toml");
+    std::fs::write(&tokens, &entry).unwrap();
+    let (_sim, sim) = start_service("s2-sim", &dir.join("sim"), &["--tokens", tokens.to_str().unwrap()]);
+    let prometheus = sim.as_token(&token);
+    let (status, text) = answer(prometheus.request("GET", "/metrics"), None);
+    assert_eq!(status, 200, "{text}");
+    assert!(text.contains("s2_jobs{") && !text.contains("owner="), "{text}");
+    assert_eq!(answer(prometheus.request("GET", "/v1/board"), None).0, 403);
+    assert_eq!(answer(prometheus.request("GET", "/v1/jobs"), None).0, 403);
+    assert_eq!(answer(sim.as_token("guess").request("GET", "/metrics"), None).0, 401);
+}

@@ -276,8 +276,12 @@ pub(crate) struct TokenArgs {
     user: String,
     #[arg(long)]
     group: Option<String>,
+    /// Every job, and the admin actions.
     #[arg(long)]
     admin: bool,
+    /// `GET /metrics` only, without owner names (for Prometheus).
+    #[arg(long, conflicts_with = "admin")]
+    metrics: bool,
 }
 
 /// A new token and the tokens-file entry that accepts it (only the hash is stored there).
@@ -289,7 +293,12 @@ pub(crate) fn token(args: &TokenArgs) -> Result<()> {
     if let Some(group) = &args.group {
         say!("group = {group:?}");
     }
-    say!("role = {:?}", if args.admin { "admin" } else { "user" });
+    let role = match (args.admin, args.metrics) {
+        (true, _) => "admin",
+        (_, true) => "metrics",
+        _ => "user",
+    };
+    say!("role = {role:?}");
     say!("sha256 = {:?}", s2_core::auth::hash(&token));
     Ok(())
 }
