@@ -242,7 +242,8 @@ fn a_random_corpus_of_malformed_submissions_and_inputs_gets_small_refusals_and_l
     let dir = scratch("hardening_corpus");
     let endpoint = format!("tcp/127.0.0.1:{}", s2_e2e::free_port());
     let (process, sim) = start_service("s2-sim", &dir.join("sim"), &["--zenoh-listen", &endpoint]);
-    let session = zenoh::open(s2_client::session_config(&[], std::slice::from_ref(&endpoint)).unwrap()).wait().unwrap();
+    let session =
+        zenoh::open(s2_client::session_config(None, &[], std::slice::from_ref(&endpoint)).unwrap()).wait().unwrap();
     let valid: serde_json::Value =
         serde_json::from_str(&format!(r#"{{"target": "sim", "job": {}}}"#, include_str!("../examples/wta5.json")))
             .unwrap();
@@ -421,4 +422,103 @@ fn a_metrics_token_made_by_s2_token_reads_the_metrics_and_nothing_else() {
     assert_eq!(answer(prometheus.request("GET", "/v1/board"), None).0, 403);
     assert_eq!(answer(prometheus.request("GET", "/v1/jobs"), None).0, 403);
     assert_eq!(answer(sim.as_token("guess").request("GET", "/metrics"), None).0, 401);
+}
+
+/// Run `openssl` with `args` in `dir`; the test needs it to make its certificates.
+fn openssl(dir: &std::path::Path, args: &[&str]) {
+    let out = std::process::Command::new("openssl")
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .expect("openssl is needed to make this test's certificates (Debian: apt-get install openssl)");
+    assert!(out.status.success(), "openssl {args:?}: {}", String::from_utf8_lossy(&out.stderr));
+}
+
+/// A certificate for `name` (and the IP 127.0.0.1) signed by the test's CA: `NAME.pem`, `NAME.key`.
+fn certificate(dir: &std::path::Path, name: &str) {
+    let subject = format!("/CN={name}");
+    let (key, csr, pem) = (format!("{name}.key"), format!("{name}.csr"), format!("{name}.pem"));
+    openssl(dir, &["req", "-newkey", "rsa:2048", "-nodes", "-keyout", &key, "-out", &csr, "-subj", &subject]);
+    std::fs::write(dir.join("san.ext"), "subjectAltName=IP:127.0.0.1\n").unwrap();
+    let sign = ["x509", "-req", "-in", &csr, "-CA", "ca.pem", "-CAkey", "ca.key", "-CAcreateserial", "-days", "2"];
+    openssl(dir, &[&sign[..], &["-out", &pem, "-extfile", "san.ext"]].concat());
+}
+
+#[test]
+fn zenoh_over_tls_with_mutual_certificates_serves_a_client_with_one_and_refuses_a_client_without() {
+    use s2_client::JobService;
+    let dir = scratch("hardening_zenoh_tls");
+    openssl(
+        &dir,
+        &[
+            "req",
+            "-x509",
+            "-newkey",
+            "rsa:2048",
+            "-nodes",
+            "-keyout",
+            "ca.key",
+            "-out",
+            "ca.pem",
+            "-days",
+            "2",
+            "-subj",
+            "/CN=s2-test-ca",
+        ],
+    );
+    certificate(&dir, "service");
+    certificate(&dir, "user");
+    let at = |file: &str| dir.join(file).display().to_string();
+    let endpoint = format!("tls/127.0.0.1:{}", s2_e2e::free_port());
+    let service_config = dir.join("service.json5");
+    std::fs::write(
+        &service_config,
+        json!({
+            "mode": "peer",
+            "listen": {"endpoints": [endpoint]},
+            "transport": {"link": {"tls": {
+                "root_ca_certificate": at("ca.pem"),
+                "listen_private_key": at("service.key"),
+                "listen_certificate": at("service.pem"),
+                "enable_mtls": true,
+            }}},
+        })
+        .to_string(),
+    )
+    .unwrap();
+    let client_config = |name: &str, certificate: bool| {
+        let mut tls = json!({"root_ca_certificate": at("ca.pem")});
+        if certificate {
+            tls["enable_mtls"] = json!(true);
+            tls["connect_private_key"] = json!(at("user.key"));
+            tls["connect_certificate"] = json!(at("user.pem"));
+        }
+        let path = dir.join(name);
+        let config =
+            json!({"mode": "client", "connect": {"endpoints": [endpoint]}, "transport": {"link": {"tls": tls}}});
+        std::fs::write(&path, config.to_string()).unwrap();
+        path
+    };
+    // A zenoh configuration file needs a tokens file.
+    let made = s2_e2e::run(std::process::Command::new(s2_e2e::binary("s2")).args(["token", "--user", "ana"]));
+    let token = String::from_utf8(made.stderr).unwrap().trim().rsplit(' ').next().unwrap().to_string();
+    let tokens = dir.join("tokens.toml");
+    std::fs::write(&tokens, made.stdout).unwrap();
+    let (_sim, _) = start_service(
+        "s2-sim",
+        &dir.join("sim"),
+        &["--tokens", tokens.to_str().unwrap(), "--zenoh-config", service_config.to_str().unwrap()],
+    );
+
+    let with = client_config("user.json5", true);
+    let client = s2_client::ZenohClient::connect_with(Some(&with), &[], "s2/sim", &token).expect("mTLS connects");
+    let job: Job = codec::job_from_json(include_str!("../examples/wta5.json")).unwrap();
+    let submitted =
+        client.submit(&Submission { target: Target::Sim, owner: String::new(), priority: 0, job, live: None }).unwrap();
+    assert_eq!(wait_for(&client, &submitted.id, |s| s.state.is_terminal()).state, JobState::Completed);
+    assert!(!client.batches(&submitted.id, 0).unwrap().is_empty());
+
+    let without = client_config("anonymous.json5", false);
+    let refused = s2_client::ZenohClient::connect_with(Some(&without), &[], "s2/sim", &token);
+    assert!(refused.is_err(), "a client without a certificate reached the service");
 }

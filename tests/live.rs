@@ -106,7 +106,7 @@ fn board_and_sim_live_runs_given_the_same_timed_inputs_produce_identical_spikes(
         use zenoh::Wait;
         let client = ZenohClient::connect(&[endpoint.to_string()], prefix, token).unwrap();
         // A watcher of the job's events: each second of the run, its status with the counters.
-        let config = s2_client::session_config(&[], &[endpoint.to_string()]).unwrap();
+        let config = s2_client::session_config(None, &[], &[endpoint.to_string()]).unwrap();
         let watcher = zenoh::open(config).wait().unwrap();
         let events = watcher.declare_subscriber(format!("{prefix}/jobs/*/events")).wait().unwrap();
         let submission =
@@ -250,7 +250,7 @@ fn only_the_owners_lease_key_holds_a_live_job() {
     let (_sim, sim) = start_service("s2-sim", &dir.join("sim"), &["--zenoh-listen", &endpoint, "--workers", "1"]);
     let http = s2_client::HttpClient::new(&sim.url).with_token(&sim.token);
     let stranger =
-        zenoh::open(s2_client::session_config(&[], std::slice::from_ref(&endpoint)).unwrap()).wait().unwrap();
+        zenoh::open(s2_client::session_config(None, &[], std::slice::from_ref(&endpoint)).unwrap()).wait().unwrap();
     let live = Live { tick_us: Some(1000), lease_ms: 500, seqgen: None };
     let submission =
         Submission { target: Target::Sim, owner: String::new(), priority: 0, job: wta5(100_000), live: Some(live) };

@@ -53,6 +53,9 @@ pub(crate) struct ServiceArgs {
     /// zenoh key prefix of the service (default s2/gateway, or s2/sim for `--target sim`).
     #[arg(long)]
     zenoh_prefix: Option<String>,
+    /// zenoh json5 configuration the session starts from (TLS and mTLS certificates).
+    #[arg(long)]
+    zenoh_config: Option<PathBuf>,
     /// Bearer token: from the tokens file's admin, or the local token a service prints at
     /// start-up.
     #[arg(long, env = "S2_TOKEN", hide_env_values = true)]
@@ -75,7 +78,7 @@ impl ServiceArgs {
         let endpoint =
             self.zenoh.clone().unwrap_or_else(|| if sim { "tcp/127.0.0.1:7448" } else { "tcp/127.0.0.1:7447" }.into());
         let prefix = self.zenoh_prefix.clone().unwrap_or_else(|| if sim { "s2/sim" } else { "s2/gateway" }.into());
-        ZenohClient::connect(std::slice::from_ref(&endpoint), &prefix, self.token()?)
+        ZenohClient::connect_with(self.zenoh_config.as_deref(), std::slice::from_ref(&endpoint), &prefix, self.token()?)
             .with_context(|| format!("connecting to {prefix} via {endpoint}"))
     }
 

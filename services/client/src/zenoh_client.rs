@@ -26,8 +26,24 @@ fn transport(e: impl std::fmt::Display) -> ClientError {
 /// connects (to a service, or the lab's router) is a client — peers route only to peers they
 /// reach directly, so two peers that do not listen would never find each other through a router.
 /// The services open theirs with it too.
-pub fn session_config(listen: &[String], connect: &[String]) -> Result<zenoh::Config, ClientError> {
-    let mut c = zenoh::Config::default();
+///
+/// With `file` (a zenoh json5 configuration: TLS and mTLS certificates, access control, …) the
+/// session starts from it; the endpoints given here, if any, replace the file's, and multicast
+/// scouting stays off whatever the file says.
+pub fn session_config(
+    file: Option<&std::path::Path>,
+    listen: &[String],
+    connect: &[String],
+) -> Result<zenoh::Config, ClientError> {
+    let mut c = match file {
+        Some(path) => zenoh::Config::from_file(path)
+            .map_err(|e| ClientError::Transport(format!("zenoh configuration {}: {e}", path.display())))?,
+        None => zenoh::Config::default(),
+    };
+    if file.is_some() && listen.is_empty() && connect.is_empty() {
+        c.insert_json5("scouting/multicast/enabled", "false").map_err(transport)?;
+        return Ok(c);
+    }
     let list = |endpoints: &[String]| serde_json::to_string(endpoints).expect("strings serialise");
     let mode = if listen.is_empty() && !connect.is_empty() { r#""client""# } else { r#""peer""# };
     c.insert_json5("mode", mode).map_err(transport)?;
@@ -42,7 +58,18 @@ impl ZenohClient {
     /// lab's router; multicast scouting off — and wait until the service's liveliness token is
     /// visible. `token` goes with every query.
     pub fn connect(endpoints: &[String], prefix: &str, token: &str) -> Result<ZenohClient, ClientError> {
-        let session = zenoh::open(session_config(&[], endpoints)?).wait().map_err(transport)?;
+        ZenohClient::connect_with(None, endpoints, prefix, token)
+    }
+
+    /// [`ZenohClient::connect`] with a zenoh configuration `file` (for TLS, see
+    /// [`session_config`]).
+    pub fn connect_with(
+        file: Option<&std::path::Path>,
+        endpoints: &[String],
+        prefix: &str,
+        token: &str,
+    ) -> Result<ZenohClient, ClientError> {
+        let session = zenoh::open(session_config(file, &[], endpoints)?).wait().map_err(transport)?;
         let client = ZenohClient {
             session,
             prefix: prefix.trim_end_matches('/').to_string(),

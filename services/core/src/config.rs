@@ -45,6 +45,9 @@ pub struct Config {
     pub zenoh_connect: Option<Vec<String>>,
     /// Prefix of the service's zenoh key expressions, e.g. `s2/gateway`.
     pub zenoh_prefix: Option<String>,
+    /// A zenoh json5 configuration (TLS and mTLS certificates, access control) the session
+    /// starts from; `zenoh_listen`/`zenoh_connect` replace its endpoints when set.
+    pub zenoh_config: Option<PathBuf>,
     /// Longest wait for an HTTP request's head, in milliseconds (default 10000).
     pub http_header_timeout_ms: Option<u64>,
     /// HTTP connections served at once (default 1024).
@@ -137,6 +140,7 @@ impl Config {
             zenoh_listen: flags.zenoh_listen.or(self.zenoh_listen),
             zenoh_connect: flags.zenoh_connect.or(self.zenoh_connect),
             zenoh_prefix: flags.zenoh_prefix.or(self.zenoh_prefix),
+            zenoh_config: flags.zenoh_config.or(self.zenoh_config),
             http_header_timeout_ms: flags.http_header_timeout_ms.or(self.http_header_timeout_ms),
             http_max_connections: flags.http_max_connections.or(self.http_max_connections),
             retention_days: flags.retention_days.or(self.retention_days),

@@ -112,6 +112,9 @@ pub struct ZenohFlags {
     /// Serve no zenoh API.
     #[arg(long)]
     pub no_zenoh: bool,
+    /// zenoh json5 configuration the session starts from (TLS, mTLS, access control).
+    #[arg(long)]
+    pub zenoh_config: Option<std::path::PathBuf>,
 }
 
 impl ZenohFlags {
@@ -125,6 +128,7 @@ impl ZenohFlags {
             },
             zenoh_connect: (!self.zenoh_connect.is_empty()).then(|| self.zenoh_connect.clone()),
             zenoh_prefix: self.zenoh_prefix.clone(),
+            zenoh_config: self.zenoh_config.clone(),
             ..Config::default()
         }
     }
@@ -138,15 +142,19 @@ pub async fn start_zenoh(
     default_listen: &str,
     default_prefix: &str,
 ) -> anyhow::Result<()> {
-    let (listen, connect) = config.zenoh_endpoints(default_listen);
-    if listen.is_empty() && connect.is_empty() {
+    let (listen, connect) = match (&config.zenoh_config, &config.zenoh_listen, &config.zenoh_connect) {
+        // A configuration file alone brings its own endpoints.
+        (Some(_), None, None) => (Vec::new(), Vec::new()),
+        _ => config.zenoh_endpoints(default_listen),
+    };
+    let file_alone = config.zenoh_config.is_some() && config.zenoh_listen.is_none();
+    if listen.is_empty() && connect.is_empty() && !file_alone {
         return Ok(());
     }
     let prefix = config.zenoh_prefix.clone().unwrap_or_else(|| default_prefix.to_string());
-    let session =
-        zenoh::open(s2_client::session_config(&listen, &connect).map_err(|e| anyhow::anyhow!("zenoh config: {e}"))?)
-            .await
-            .map_err(|e| anyhow::anyhow!("opening zenoh: {e}"))?;
+    let file = config.zenoh_config.as_deref();
+    let session_config = s2_client::session_config(file, &listen, &connect).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let session = zenoh::open(session_config).await.map_err(|e| anyhow::anyhow!("opening zenoh: {e}"))?;
     tracing::info!(?listen, ?connect, %prefix, "zenoh session open");
     tokio::spawn(async move {
         if let Err(error) = crate::zenoh_api::serve(service, session, prefix).await {
@@ -174,6 +182,10 @@ pub fn authentication(config: &Config, data: &std::path::Path, defaults: &Defaul
         if !is_loopback_endpoint(endpoint) {
             exposed.push(format!("zenoh {endpoint}"));
         }
+    }
+    // Its endpoints are its own business: a zenoh configuration file needs a tokens file.
+    if let Some(file) = &config.zenoh_config {
+        exposed.push(format!("the zenoh configuration {}", file.display()));
     }
     if !exposed.is_empty() {
         anyhow::bail!(

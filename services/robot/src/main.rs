@@ -21,6 +21,9 @@ struct Args {
     /// zenoh endpoint of the service or the lab's router.
     #[arg(long, default_value = "tcp/127.0.0.1:7448")]
     zenoh: String,
+    /// zenoh json5 configuration the session starts from (TLS and mTLS certificates).
+    #[arg(long)]
+    zenoh_config: Option<std::path::PathBuf>,
     /// Key prefix of the service.
     #[arg(long, default_value = "s2/sim")]
     prefix: String,
@@ -82,8 +85,13 @@ fn run(args: Args) -> Result<()> {
         lease_ms: 1000,
         seqgen: Some(params.design.clone()),
     };
-    let client = ZenohClient::connect(std::slice::from_ref(&args.zenoh), &args.prefix, &args.token)
-        .with_context(|| format!("connecting to {} via {}", args.prefix, args.zenoh))?;
+    let client = ZenohClient::connect_with(
+        args.zenoh_config.as_deref(),
+        std::slice::from_ref(&args.zenoh),
+        &args.prefix,
+        &args.token,
+    )
+    .with_context(|| format!("connecting to {} via {}", args.prefix, args.zenoh))?;
     let submission = Submission { target, owner: String::new(), priority: 0, job, live: Some(live) };
     let mut job = client.start_live(&submission)?;
     println!("live job {} started: N = {}, {} ticks", job.id, args.nodes, args.ticks);
