@@ -522,3 +522,106 @@ fn zenoh_over_tls_with_mutual_certificates_serves_a_client_with_one_and_refuses_
     let refused = s2_client::ZenohClient::connect_with(Some(&without), &[], "s2/sim", &token);
     assert!(refused.is_err(), "a client without a certificate reached the service");
 }
+
+#[test]
+fn through_a_router_with_access_control_a_users_certificate_cannot_serve_or_forge_the_service() {
+    use s2_client::JobService;
+    use zenoh::Wait;
+    let dir = scratch("hardening_zenoh_acl");
+    openssl(
+        &dir,
+        &[
+            "req",
+            "-x509",
+            "-newkey",
+            "rsa:2048",
+            "-nodes",
+            "-keyout",
+            "ca.key",
+            "-out",
+            "ca.pem",
+            "-days",
+            "2",
+            "-subj",
+            "/CN=s2-test-ca",
+        ],
+    );
+    for name in ["router", "service", "user"] {
+        certificate(&dir, name);
+    }
+    let at = |file: &str| dir.join(file).display().to_string();
+    let endpoint = format!("tls/127.0.0.1:{}", s2_e2e::free_port());
+    // The lab's router: TLS with mutual certificates, and the access control of deploy/.
+    let mut router_config: serde_json::Value =
+        json5_value(&std::fs::read_to_string(s2_e2e::root().join("deploy/zenoh-router-acl.json5")).unwrap());
+    router_config["mode"] = json!("router");
+    router_config["scouting"] = json!({"multicast": {"enabled": false}});
+    router_config["listen"] = json!({"endpoints": [endpoint]});
+    router_config["transport"] = json!({"link": {"tls": {
+        "root_ca_certificate": at("ca.pem"),
+        "listen_private_key": at("router.key"),
+        "listen_certificate": at("router.pem"),
+        "enable_mtls": true,
+    }}});
+    router_config["access_control"]["subjects"] =
+        json!([{"id": "services", "cert_common_names": ["service"]}, {"id": "clients", "cert_common_names": ["user"]}]);
+    let mut config = zenoh::Config::default();
+    for (key, value) in router_config.as_object().unwrap() {
+        config.insert_json5(key, &value.to_string()).unwrap();
+    }
+    let _router = zenoh::open(config).wait().unwrap();
+    let session_file = |name: &str| {
+        let path = dir.join(format!("{name}.json5"));
+        let config = json!({"mode": "client", "connect": {"endpoints": [endpoint]}, "transport": {"link": {"tls": {
+            "root_ca_certificate": at("ca.pem"),
+            "enable_mtls": true,
+            "connect_private_key": at(&format!("{name}.key")),
+            "connect_certificate": at(&format!("{name}.pem")),
+        }}}});
+        std::fs::write(&path, config.to_string()).unwrap();
+        path
+    };
+    let made = s2_e2e::run(std::process::Command::new(s2_e2e::binary("s2")).args(["token", "--user", "ana"]));
+    let token = String::from_utf8(made.stderr).unwrap().trim().rsplit(' ').next().unwrap().to_string();
+    let tokens = dir.join("tokens.toml");
+    std::fs::write(&tokens, made.stdout).unwrap();
+    let service_file = session_file("service");
+    let (_sim, _) = start_service(
+        "s2-sim",
+        &dir.join("sim"),
+        &["--tokens", tokens.to_str().unwrap(), "--zenoh-config", service_file.to_str().unwrap()],
+    );
+
+    // A user's session tries to serve the service's keys and to fake its presence.
+    let user_file = session_file("user");
+    let intruder = zenoh::open(zenoh::Config::from_file(&user_file).unwrap()).wait().unwrap();
+    let heard = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
+    let counter = heard.clone();
+    let _forged = intruder
+        .declare_queryable("s2/sim/**")
+        .callback(move |query| {
+            counter.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+            let _ = query.reply(query.key_expr().clone(), b"forged".to_vec()).wait();
+        })
+        .wait()
+        .unwrap();
+    let _fake_alive = intruder.liveliness().declare_token("s2/sim/alive").wait().unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(300));
+
+    // The user's own client reaches the service alone: every answer decodes as the service's.
+    let client = s2_client::ZenohClient::connect_with(Some(&user_file), &[], "s2/sim", &token).unwrap();
+    let job: Job = codec::job_from_json(include_str!("../examples/wta5.json")).unwrap();
+    for _ in 0..3 {
+        let submission =
+            Submission { target: Target::Sim, owner: String::new(), priority: 0, job: job.clone(), live: None };
+        let submitted = client.submit(&submission).unwrap();
+        assert_eq!(wait_for(&client, &submitted.id, |s| s.state.is_terminal()).state, JobState::Completed);
+    }
+    assert_eq!(heard.load(std::sync::atomic::Ordering::SeqCst), 0, "the intruder's queryable got the user's queries");
+}
+
+/// A json5 document as JSON (the deploy files have comments and unquoted keys).
+fn json5_value(text: &str) -> serde_json::Value {
+    let config = zenoh::Config::from_json5(text).unwrap();
+    serde_json::from_str(&format!("{{\"access_control\": {}}}", config.get_json("access_control").unwrap())).unwrap()
+}
