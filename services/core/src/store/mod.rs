@@ -4,12 +4,15 @@
 use crate::limits::JobLimits;
 use rusqlite::{params, Connection, OptionalExtension};
 use s2_proto::service::{JobState, JobStatus, Reason, Target, Transition};
-use s2_proto::{codec, Job, RunResult, SpikeBatch};
+use s2_proto::{codec, Job, RunResult};
 use std::path::Path;
 use std::sync::Mutex;
 use std::time::{SystemTime, UNIX_EPOCH};
 
+mod batches;
+mod retention;
 mod schema;
+mod usage;
 
 /// Why the store could not answer.
 #[derive(Debug, thiserror::Error)]
@@ -268,77 +271,6 @@ impl Store {
         Ok(Some(Claimed { id: id.to_string(), job, target, attempts: attempts + 1, live, owner, limits }))
     }
 
-    /// Board milliseconds per owner since `since_ms`: from each board attempt's start (its
-    /// `mapping` transition) to the next transition that ended it, or now for a running one.
-    pub fn usage_since(&self, since_ms: u64) -> Result<std::collections::HashMap<String, u64>, StoreError> {
-        let db = self.db();
-        // Only jobs whose attempts can reach into the window: one that changed state since, or
-        // one not yet ended; not the store's whole history.
-        let mut q = db.prepare(
-            "SELECT t.job, j.owner, t.state, t.at_ms FROM transitions t JOIN jobs j ON j.id = t.job
-             WHERE j.runs_on = 'board'
-               AND (j.state NOT IN ('completed', 'failed', 'cancelled')
-                    OR j.id IN (SELECT job FROM transitions WHERE at_ms >= ?1))
-             ORDER BY t.job, t.rowid",
-        )?;
-        let rows = q.query_map([since_ms as i64], |r| {
-            Ok((r.get::<_, String>(0)?, r.get::<_, String>(1)?, r.get::<_, String>(2)?, r.get::<_, u64>(3)?))
-        })?;
-        let mut usage = std::collections::HashMap::new();
-        let now = now_ms();
-        let mut add = |owner: String, start: u64, end: u64| {
-            if end >= since_ms {
-                *usage.entry(owner).or_insert(0) += end - start.max(since_ms).min(end);
-            }
-        };
-        // The attempt begun by a job's last `mapping` and not yet ended: (job, owner, start).
-        let mut open: Option<(String, String, u64)> = None;
-        for row in rows {
-            let (job, owner, state, at) = row?;
-            // A job whose rows end with an attempt open is on the board still.
-            if let Some((_, o, start)) = open.take_if(|(j, ..)| *j != job) {
-                add(o, start, now);
-            }
-            if matches!(state.as_str(), "mapping" | "queued" | "completed" | "failed" | "cancelled") {
-                if let Some((_, o, start)) = open.take() {
-                    add(o, start, at);
-                }
-            }
-            if state == "mapping" {
-                open = Some((job, owner, at));
-            }
-        }
-        if let Some((_, o, start)) = open {
-            add(o, start, now);
-        }
-        Ok(usage)
-    }
-
-    /// Mean milliseconds from start (`mapping` or `running`) to completion of the last 20
-    /// completed jobs that ran on `target`, and how long the job now running there has run.
-    pub fn run_times(&self, target: Target) -> Result<(Option<u64>, Option<u64>), StoreError> {
-        let db = self.db();
-        let mean: Option<f64> = db.query_row(
-            "SELECT AVG(d) FROM (
-                 SELECT (SELECT MAX(at_ms) FROM transitions t WHERE t.job = j.id AND t.state = 'completed')
-                      - (SELECT MAX(at_ms) FROM transitions t WHERE t.job = j.id AND t.state IN ('mapping', 'running')) AS d
-                 FROM jobs j WHERE j.state = 'completed' AND j.runs_on = ?1 ORDER BY j.seq DESC LIMIT 20)",
-            params![target.name()],
-            |r| r.get(0),
-        )?;
-        let started: Option<u64> = db
-            .query_row(
-                "SELECT MAX(t.at_ms) FROM jobs j JOIN transitions t ON t.job = j.id
-                 WHERE j.runs_on = ?1 AND j.state IN ('mapping', 'loading', 'running', 'reading')
-                   AND t.state IN ('mapping', 'running')",
-                params![target.name()],
-                |r| r.get(0),
-            )
-            .optional()?
-            .flatten();
-        Ok((mean.map(|m| m.max(0.0) as u64), started.map(|s| now_ms().saturating_sub(s))))
-    }
-
     /// Record where a job runs (an `any` job learns its runner).
     pub fn set_runs_on(&self, id: &str, target: Target) -> Result<(), StoreError> {
         self.db().execute("UPDATE jobs SET runs_on = ?2 WHERE id = ?1", params![id, target.name()])?;
@@ -402,142 +334,6 @@ impl Store {
             params![id, reason.as_str(), message],
         )?;
         Ok(())
-    }
-
-    /// Keep one spike batch of a job.
-    pub fn put_batch(&self, id: &str, batch: &SpikeBatch) -> Result<(), StoreError> {
-        self.put_batches(id, [batch])
-    }
-
-    /// Store several batches of a job in one transaction (one disk sync).
-    pub fn put_batches<'a>(
-        &self,
-        id: &str,
-        batches: impl IntoIterator<Item = &'a SpikeBatch>,
-    ) -> Result<(), StoreError> {
-        let mut db = self.db();
-        let tx = db.transaction()?;
-        for batch in batches {
-            tx.execute(
-                "INSERT OR REPLACE INTO batches VALUES (?1, ?2, ?3)",
-                params![id, batch.seq as i64, codec::to_postcard(batch)],
-            )?;
-        }
-        tx.commit()?;
-        Ok(())
-    }
-
-    /// A job's stored batches from sequence number `from_seq` on, in order.
-    pub fn batches_from(&self, id: &str, from_seq: u64) -> Result<Vec<SpikeBatch>, StoreError> {
-        self.batches_page(id, from_seq, u32::MAX, u64::MAX)
-    }
-
-    /// A job's stored batches from sequence number `from_seq` on, in order: at most `count`,
-    /// and none after the one that brings the page to `bytes` stored bytes (a follower's
-    /// cursor holds a page, never the run).
-    pub fn batches_page(&self, id: &str, from_seq: u64, count: u32, bytes: u64) -> Result<Vec<SpikeBatch>, StoreError> {
-        // Past i64::MAX there is no batch (sequence numbers count batches from 0).
-        let Ok(from_seq) = i64::try_from(from_seq) else { return Ok(Vec::new()) };
-        let db = self.db();
-        let mut q = db.prepare("SELECT data FROM batches WHERE job = ?1 AND seq >= ?2 ORDER BY seq LIMIT ?3")?;
-        let mut rows = q.query(params![id, from_seq, count])?;
-        let (mut page, mut taken) = (Vec::new(), 0u64);
-        // Rows are read one by one: stopping early reads no more of them.
-        while taken < bytes {
-            let Some(row) = rows.next()? else { break };
-            let data = row.get_ref(0)?.as_blob().map_err(rusqlite::Error::from)?;
-            taken += data.len() as u64;
-            page.push(codec::from_postcard(data).map_err(|e| StoreError::Corrupt(format!("batch of {id}: {e}")))?);
-        }
-        Ok(page)
-    }
-
-    /// Pin (or unpin) job `id`'s result: a pinned job is never deleted for its age or its owner's
-    /// store use.
-    pub fn pin(&self, id: &str, pinned: bool) -> Result<(), StoreError> {
-        self.db().execute("UPDATE jobs SET pinned = ?2 WHERE id = ?1", params![id, pinned])?;
-        Ok(())
-    }
-
-    /// The ended, unpinned jobs to delete: those that ended before `ended_before_ms`, then, per
-    /// owner over their `max_bytes(owner)`, their oldest until the rest fits; at most `count`.
-    pub fn expired(
-        &self,
-        ended_before_ms: u64,
-        max_bytes: impl Fn(&str) -> u64,
-        count: usize,
-    ) -> Result<Vec<String>, StoreError> {
-        let db = self.db();
-        let mut doomed: Vec<String> = {
-            let mut q = db.prepare(
-                "SELECT id FROM jobs WHERE ended_ms IS NOT NULL AND ended_ms < ?1 AND pinned = 0 ORDER BY ended_ms, seq LIMIT ?2",
-            )?;
-            let rows = q.query_map(params![ended_before_ms as i64, count as i64], |r| r.get(0))?;
-            rows.collect::<Result<_, _>>()?
-        };
-        // Each owner's ended jobs, newest first, with the bytes they keep.
-        let mut q = db.prepare(
-            "SELECT j.owner, j.id, j.pinned,
-                    COALESCE((SELECT SUM(LENGTH(b.data)) FROM batches b WHERE b.job = j.id), 0)
-                  + COALESCE((SELECT LENGTH(r.data) FROM results r WHERE r.hash = j.result_hash), 0)
-             FROM jobs j WHERE j.ended_ms IS NOT NULL ORDER BY j.owner, j.ended_ms DESC, j.seq DESC",
-        )?;
-        let rows = q.query_map([], |r| {
-            Ok((r.get::<_, String>(0)?, r.get::<_, String>(1)?, r.get::<_, bool>(2)?, r.get::<_, i64>(3)?))
-        })?;
-        let (mut owner, mut kept, mut limit) = (String::new(), 0u64, u64::MAX);
-        for row in rows {
-            let (job_owner, id, pinned, bytes) = row?;
-            if job_owner != owner {
-                limit = max_bytes(&job_owner);
-                (owner, kept) = (job_owner, 0);
-            }
-            kept += bytes as u64;
-            if kept > limit && !pinned && doomed.len() < count && !doomed.contains(&id) {
-                doomed.push(id);
-            }
-        }
-        Ok(doomed)
-    }
-
-    /// Delete job `id` with its transitions, batches and (if no other job shares it) result, a
-    /// few batches per transaction so that running jobs' writes never wait long.
-    pub fn delete(&self, id: &str) -> Result<(), StoreError> {
-        loop {
-            let deleted = self.db().execute(
-                "DELETE FROM batches WHERE rowid IN (SELECT rowid FROM batches WHERE job = ?1 LIMIT 256)",
-                params![id],
-            )?;
-            if deleted == 0 {
-                break;
-            }
-        }
-        let mut db = self.db();
-        let tx = db.transaction()?;
-        let hash: Option<Option<String>> =
-            tx.query_row("SELECT result_hash FROM jobs WHERE id = ?1", params![id], |r| r.get(0)).optional()?;
-        tx.execute("DELETE FROM transitions WHERE job = ?1", params![id])?;
-        tx.execute("DELETE FROM jobs WHERE id = ?1", params![id])?;
-        if let Some(Some(hash)) = hash {
-            tx.execute(
-                "DELETE FROM results WHERE hash = ?1 AND NOT EXISTS (SELECT 1 FROM jobs WHERE result_hash = ?1)",
-                params![hash],
-            )?;
-        }
-        tx.commit()?;
-        Ok(())
-    }
-
-    /// Bytes of spike batches and results the jobs of `owner` keep in the store.
-    pub fn bytes_of(&self, owner: &str) -> Result<u64, StoreError> {
-        let bytes: i64 = self.db().query_row(
-            "SELECT COALESCE((SELECT SUM(LENGTH(b.data)) FROM batches b JOIN jobs j ON j.id = b.job WHERE j.owner = ?1), 0)
-                  + COALESCE((SELECT SUM(LENGTH(r.data)) FROM results r
-                              WHERE r.hash IN (SELECT result_hash FROM jobs WHERE owner = ?1)), 0)",
-            params![owner],
-            |r| r.get(0),
-        )?;
-        Ok(bytes as u64)
     }
 
     /// Mark the job completed with `result`. Its spikes are stored once, as the job's batches

@@ -1,0 +1,78 @@
+//! Board time per owner (for quotas and fair share) and recent run times (for ETAs).
+
+use super::{now_ms, Store, StoreError};
+use rusqlite::{params, OptionalExtension};
+use s2_proto::service::Target;
+
+impl Store {
+    /// Board milliseconds per owner since `since_ms`: from each board attempt's start (its
+    /// `mapping` transition) to the next transition that ended it, or now for a running one.
+    pub fn usage_since(&self, since_ms: u64) -> Result<std::collections::HashMap<String, u64>, StoreError> {
+        let db = self.db();
+        // Only jobs whose attempts can reach into the window: one that changed state since, or
+        // one not yet ended; not the store's whole history.
+        let mut q = db.prepare(
+            "SELECT t.job, j.owner, t.state, t.at_ms FROM transitions t JOIN jobs j ON j.id = t.job
+             WHERE j.runs_on = 'board'
+               AND (j.state NOT IN ('completed', 'failed', 'cancelled')
+                    OR j.id IN (SELECT job FROM transitions WHERE at_ms >= ?1))
+             ORDER BY t.job, t.rowid",
+        )?;
+        let rows = q.query_map([since_ms as i64], |r| {
+            Ok((r.get::<_, String>(0)?, r.get::<_, String>(1)?, r.get::<_, String>(2)?, r.get::<_, u64>(3)?))
+        })?;
+        let mut usage = std::collections::HashMap::new();
+        let now = now_ms();
+        let mut add = |owner: String, start: u64, end: u64| {
+            if end >= since_ms {
+                *usage.entry(owner).or_insert(0) += end - start.max(since_ms).min(end);
+            }
+        };
+        // The attempt begun by a job's last `mapping` and not yet ended: (job, owner, start).
+        let mut open: Option<(String, String, u64)> = None;
+        for row in rows {
+            let (job, owner, state, at) = row?;
+            // A job whose rows end with an attempt open is on the board still.
+            if let Some((_, o, start)) = open.take_if(|(j, ..)| *j != job) {
+                add(o, start, now);
+            }
+            if matches!(state.as_str(), "mapping" | "queued" | "completed" | "failed" | "cancelled") {
+                if let Some((_, o, start)) = open.take() {
+                    add(o, start, at);
+                }
+            }
+            if state == "mapping" {
+                open = Some((job, owner, at));
+            }
+        }
+        if let Some((_, o, start)) = open {
+            add(o, start, now);
+        }
+        Ok(usage)
+    }
+
+    /// Mean milliseconds from start (`mapping` or `running`) to completion of the last 20
+    /// completed jobs that ran on `target`, and how long the job now running there has run.
+    pub fn run_times(&self, target: Target) -> Result<(Option<u64>, Option<u64>), StoreError> {
+        let db = self.db();
+        let mean: Option<f64> = db.query_row(
+            "SELECT AVG(d) FROM (
+                 SELECT (SELECT MAX(at_ms) FROM transitions t WHERE t.job = j.id AND t.state = 'completed')
+                      - (SELECT MAX(at_ms) FROM transitions t WHERE t.job = j.id AND t.state IN ('mapping', 'running')) AS d
+                 FROM jobs j WHERE j.state = 'completed' AND j.runs_on = ?1 ORDER BY j.seq DESC LIMIT 20)",
+            params![target.name()],
+            |r| r.get(0),
+        )?;
+        let started: Option<u64> = db
+            .query_row(
+                "SELECT MAX(t.at_ms) FROM jobs j JOIN transitions t ON t.job = j.id
+                 WHERE j.runs_on = ?1 AND j.state IN ('mapping', 'loading', 'running', 'reading')
+                   AND t.state IN ('mapping', 'running')",
+                params![target.name()],
+                |r| r.get(0),
+            )
+            .optional()?
+            .flatten();
+        Ok((mean.map(|m| m.max(0.0) as u64), started.map(|s| now_ms().saturating_sub(s))))
+    }
+}
