@@ -381,7 +381,9 @@ fn refusals_are_small_json_and_name_the_field_and_from_seq_past_the_end_gives_no
     live["live"] = json!({"lease_ms": 60000});
     let (_, text) = answer(sim.request("POST", "/v1/jobs"), Some(live.to_string().as_bytes()));
     let live_id = serde_json::from_str::<serde_json::Value>(&text).unwrap()["id"].as_str().unwrap().to_string();
-    let flood = vec![b' '; 2 << 20];
+    // Just over the limit: the service reads it all before it answers, so the answer is not lost to
+    // a connection reset while the client is still sending.
+    let flood = vec![b' '; (1 << 20) + 1];
     let (status, error, _) = refusal(answer(sim.request("POST", &format!("/v1/jobs/{live_id}/input")), Some(&flood)));
     assert_eq!((status, error.code.as_str()), (413, "too_large"));
 
