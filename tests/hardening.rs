@@ -627,3 +627,41 @@ fn json5_value(text: &str) -> serde_json::Value {
     let config = zenoh::Config::from_json5(text).unwrap();
     serde_json::from_str(&format!("{{\"access_control\": {}}}", config.get_json("access_control").unwrap())).unwrap()
 }
+
+#[test]
+fn idle_streams_of_a_finished_thousand_batch_job_hold_little_memory_and_go_with_their_clients() {
+    let dir = scratch("hardening_idle_streams");
+    let (process, sim) = start_service("s2-sim", &dir.join("sim"), &[]);
+    // 1000 batches of 40 neurons × 100 steps: about 4 M spikes (48 MB of batches) in the store.
+    let job = always_firing(40, 100_000, 100, true);
+    let id = submit(&sim, &job).id;
+    let done = wait_for(&sim.client(), &id, |s| s.state.is_terminal());
+    assert_eq!((done.state, done.batches), (JobState::Completed, 1000), "{done:?}");
+    let rss = |process: &Running| {
+        let status = std::fs::read_to_string(format!("/proc/{}/status", process.0.id())).unwrap();
+        let line = status.lines().find(|l| l.starts_with("VmRSS:")).unwrap().to_string();
+        line.split_whitespace().nth(1).unwrap().parse::<u64>().unwrap() * 1024
+    };
+    let before = rss(&process);
+    // 20 clients ask for the whole stream and read nothing.
+    let address = sim.url.trim_start_matches("http://").to_string();
+    let idle: Vec<std::net::TcpStream> = (0..20)
+        .map(|_| {
+            let mut stream = std::net::TcpStream::connect(&address).unwrap();
+            let request =
+                format!("GET /v1/jobs/{id}/spikes HTTP/1.1\r\nHost: s2\r\nAuthorization: Bearer {}\r\n\r\n", sim.token);
+            std::io::Write::write_all(&mut stream, request.as_bytes()).unwrap();
+            stream
+        })
+        .collect();
+    std::thread::sleep(std::time::Duration::from_secs(1));
+    let held = rss(&process).saturating_sub(before);
+    println!("20 idle streams of a finished 1000-batch job hold {} MB", held >> 20);
+    // Before, each held its job's every batch (about 58 MB).
+    assert!(held < 100 << 20, "20 idle streams hold {} MB", held >> 20);
+    drop(idle);
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    // The service serves on, and a reading client gets every batch.
+    let text = sim.request("GET", &format!("/v1/jobs/{id}/spikes?from_seq=990")).call().unwrap().into_string().unwrap();
+    assert_eq!(text.lines().count(), 10);
+}

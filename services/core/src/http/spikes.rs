@@ -23,7 +23,7 @@ pub(super) struct SpikesQuery {
 
 /// Batches a follower reads from the store at a time, at most, and the stored bytes after which
 /// a page ends (a page always has one batch, however large).
-const PAGE: (u32, u64) = (64, 1 << 20);
+const PAGE: (u32, u64) = (64, 256 << 10);
 
 /// Lines waiting for a slow client (each a whole batch).
 const BACKLOG: usize = 2;
