@@ -10,7 +10,7 @@ use crate::live::LiveLink;
 use crate::progress::Progress;
 use crate::runner::{EarlyEnd, RunFailure, Runner, MAX_ATTEMPTS, MAX_CRASHES};
 use crate::service::Service;
-use crate::store::{Claimed, Interrupted, StoreError};
+use crate::store::{Claimed, EncodedBatch, Interrupted, StoreError};
 use s2_proto::live::PolarState;
 use s2_proto::service::{JobState, Target};
 use s2_proto::{codec, Limits, RunResult, SpikeBatch};
@@ -209,13 +209,13 @@ impl Service {
     /// Store a live job's batches as they come, all that are waiting in one transaction.
     /// Also publishes the job's status with its counters each second: like the store's writes,
     /// its store read must not hold up a tick.
-    fn write_batches(&self, id: &str, batches: mpsc::Receiver<Arc<SpikeBatch>>) {
+    fn write_batches(&self, id: &str, batches: mpsc::Receiver<EncodedBatch>) {
         let mut told = Instant::now();
         loop {
             match batches.recv_timeout(LIVE_STATUS_EVERY) {
                 Ok(first) => {
-                    let group: Vec<Arc<SpikeBatch>> = std::iter::once(first).chain(batches.try_iter()).collect();
-                    if let Err(error) = self.store.put_batches(id, group.iter().map(|b| b.as_ref())) {
+                    let group: Vec<EncodedBatch> = std::iter::once(first).chain(batches.try_iter()).collect();
+                    if let Err(error) = self.store.put_batches(id, &group) {
                         tracing::error!(%error, batches = group.len(), "storing live batches");
                     }
                 }
@@ -248,7 +248,7 @@ struct Report<'a> {
     /// A live job's link, whose counters count dropped outputs.
     link: Option<&'a LiveLink>,
     /// A live job's batch writer (see [`Service::write_batches`]).
-    writer: Option<mpsc::Sender<Arc<SpikeBatch>>>,
+    writer: Option<mpsc::Sender<EncodedBatch>>,
     /// The phase the job is in and since when (for the per-phase histograms).
     phase: JobState,
     since: Instant,
@@ -294,22 +294,22 @@ impl Progress for Report<'_> {
         if self.exceeded.is_some() {
             return;
         }
-        let bytes = codec::to_postcard(batch).len() as u64;
-        if let Err(exceeded) = self.reckoning.add_batch(batch.spikes.len() as u64, bytes) {
+        // Encoded once: its size counts against the limits, its bytes go to the store.
+        let encoded: EncodedBatch = (batch.seq, codec::to_postcard(batch));
+        if let Err(exceeded) = self.reckoning.add_batch(batch.spikes.len() as u64, encoded.1.len() as u64) {
             tracing::warn!(limit = exceeded.limit, "the job passed a limit");
             self.exceeded = Some(exceeded);
             return;
         }
-        let batch = Arc::new(batch.clone());
-        self.publish(JobEvent::Batch(batch.clone()));
+        self.publish(JobEvent::Batch(Arc::new(batch.clone())));
         match &self.writer {
             Some(writer) => {
-                if writer.send(batch).is_err() {
+                if writer.send(encoded).is_err() {
                     tracing::error!("the live batch writer stopped");
                 }
             }
             None => {
-                if let Err(error) = self.service.store.put_batch(self.id, &batch) {
+                if let Err(error) = self.service.store.put_batches(self.id, [&encoded]) {
                     tracing::error!(%error, "storing a batch");
                 }
             }

@@ -4,25 +4,21 @@ use super::{Store, StoreError};
 use rusqlite::params;
 use s2_proto::{codec, SpikeBatch};
 
-impl Store {
-    /// Keep one spike batch of a job.
-    pub fn put_batch(&self, id: &str, batch: &SpikeBatch) -> Result<(), StoreError> {
-        self.put_batches(id, [batch])
-    }
+/// A spike batch as the store keeps it: its sequence number and its postcard bytes (encoded
+/// once, by whoever also needs its size).
+pub type EncodedBatch = (u64, Vec<u8>);
 
-    /// Store several batches of a job in one transaction (one disk sync).
+impl Store {
+    /// Store batches of a job in one transaction (one disk sync).
     pub fn put_batches<'a>(
         &self,
         id: &str,
-        batches: impl IntoIterator<Item = &'a SpikeBatch>,
+        batches: impl IntoIterator<Item = &'a EncodedBatch>,
     ) -> Result<(), StoreError> {
         let mut db = self.db();
         let tx = db.transaction()?;
-        for batch in batches {
-            tx.execute(
-                "INSERT OR REPLACE INTO batches VALUES (?1, ?2, ?3)",
-                params![id, batch.seq as i64, codec::to_postcard(batch)],
-            )?;
+        for (seq, bytes) in batches {
+            tx.execute("INSERT OR REPLACE INTO batches VALUES (?1, ?2, ?3)", params![id, *seq as i64, bytes])?;
         }
         tx.commit()?;
         Ok(())

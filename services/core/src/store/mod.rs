@@ -10,6 +10,7 @@ use std::sync::Mutex;
 use std::time::{SystemTime, UNIX_EPOCH};
 
 mod batches;
+pub use batches::EncodedBatch;
 mod retention;
 mod schema;
 mod usage;
