@@ -407,15 +407,8 @@ fn refusals_are_small_json_and_name_the_field_and_from_seq_past_the_end_gives_no
 #[test]
 fn a_metrics_token_made_by_s2_token_reads_the_metrics_and_nothing_else() {
     let dir = scratch("hardening_metrics_token");
-    let made =
-        s2_e2e::run(std::process::Command::new(s2_e2e::binary("s2")).args(["token", "--user", "prom", "--metrics"]));
-    assert!(made.status.success(), "{}", String::from_utf8_lossy(&made.stderr));
-    let entry = String::from_utf8(made.stdout).unwrap();
+    let (token, tokens, entry) = token_file(&dir, &["--user", "prom", "--metrics"]);
     assert!(entry.contains("role = \"metrics\""), "{entry}");
-    let stderr = String::from_utf8(made.stderr).unwrap();
-    let token = stderr.trim().rsplit(' ').next().unwrap().to_string();
-    let tokens = dir.join("tokens.toml");
-    std::fs::write(&tokens, &entry).unwrap();
     let (_sim, sim) = start_service("s2-sim", &dir.join("sim"), &["--tokens", tokens.to_str().unwrap()]);
     let prometheus = sim.as_token(&token);
     let (status, text) = answer(prometheus.request("GET", "/metrics"), None);
@@ -426,6 +419,17 @@ fn a_metrics_token_made_by_s2_token_reads_the_metrics_and_nothing_else() {
     assert_eq!(answer(sim.as_token("guess").request("GET", "/metrics"), None).0, 401);
 }
 
+/// A new token made by `s2 token ARGS`, and its tokens file written to `DIR/tokens.toml`.
+fn token_file(dir: &std::path::Path, args: &[&str]) -> (String, std::path::PathBuf, String) {
+    let made = s2_e2e::run(std::process::Command::new(s2_e2e::binary("s2")).arg("token").args(args));
+    assert!(made.status.success(), "{}", String::from_utf8_lossy(&made.stderr));
+    let token = String::from_utf8(made.stderr).unwrap().trim().rsplit(' ').next().unwrap().to_string();
+    let entry = String::from_utf8(made.stdout).unwrap();
+    let tokens = dir.join("tokens.toml");
+    std::fs::write(&tokens, &entry).unwrap();
+    (token, tokens, entry)
+}
+
 /// Run `openssl` with `args` in `dir`; the test needs it to make its certificates.
 fn openssl(dir: &std::path::Path, args: &[&str]) {
     let out = std::process::Command::new("openssl")
@@ -434,6 +438,15 @@ fn openssl(dir: &std::path::Path, args: &[&str]) {
         .output()
         .expect("openssl is needed to make this test's certificates (Debian: apt-get install openssl)");
     assert!(out.status.success(), "openssl {args:?}: {}", String::from_utf8_lossy(&out.stderr));
+}
+
+/// A test CA (`ca.pem`, `ca.key`) and, signed by it, a certificate for each of `names`.
+fn certificates(dir: &std::path::Path, names: &[&str]) {
+    let ca = ["req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "ca.key", "-out", "ca.pem", "-days", "2"];
+    openssl(dir, &[&ca[..], &["-subj", "/CN=s2-test-ca"]].concat());
+    for name in names {
+        certificate(dir, name);
+    }
 }
 
 /// A certificate for `name` (and the IP 127.0.0.1) signed by the test's CA: `NAME.pem`, `NAME.key`.
@@ -450,26 +463,7 @@ fn certificate(dir: &std::path::Path, name: &str) {
 fn zenoh_over_tls_with_mutual_certificates_serves_a_client_with_one_and_refuses_a_client_without() {
     use s2_client::JobService;
     let dir = scratch("hardening_zenoh_tls");
-    openssl(
-        &dir,
-        &[
-            "req",
-            "-x509",
-            "-newkey",
-            "rsa:2048",
-            "-nodes",
-            "-keyout",
-            "ca.key",
-            "-out",
-            "ca.pem",
-            "-days",
-            "2",
-            "-subj",
-            "/CN=s2-test-ca",
-        ],
-    );
-    certificate(&dir, "service");
-    certificate(&dir, "user");
+    certificates(&dir, &["service", "user"]);
     let at = |file: &str| dir.join(file).display().to_string();
     let endpoint = format!("tls/127.0.0.1:{}", s2_e2e::free_port());
     let service_config = dir.join("service.json5");
@@ -502,10 +496,7 @@ fn zenoh_over_tls_with_mutual_certificates_serves_a_client_with_one_and_refuses_
         path
     };
     // A zenoh configuration file needs a tokens file.
-    let made = s2_e2e::run(std::process::Command::new(s2_e2e::binary("s2")).args(["token", "--user", "ana"]));
-    let token = String::from_utf8(made.stderr).unwrap().trim().rsplit(' ').next().unwrap().to_string();
-    let tokens = dir.join("tokens.toml");
-    std::fs::write(&tokens, made.stdout).unwrap();
+    let (token, tokens, _) = token_file(&dir, &["--user", "ana"]);
     let (_sim, _) = start_service(
         "s2-sim",
         &dir.join("sim"),
@@ -530,27 +521,7 @@ fn through_a_router_with_access_control_a_users_certificate_cannot_serve_or_forg
     use s2_client::JobService;
     use zenoh::Wait;
     let dir = scratch("hardening_zenoh_acl");
-    openssl(
-        &dir,
-        &[
-            "req",
-            "-x509",
-            "-newkey",
-            "rsa:2048",
-            "-nodes",
-            "-keyout",
-            "ca.key",
-            "-out",
-            "ca.pem",
-            "-days",
-            "2",
-            "-subj",
-            "/CN=s2-test-ca",
-        ],
-    );
-    for name in ["router", "service", "user"] {
-        certificate(&dir, name);
-    }
+    certificates(&dir, &["router", "service", "user"]);
     let at = |file: &str| dir.join(file).display().to_string();
     let endpoint = format!("tls/127.0.0.1:{}", s2_e2e::free_port());
     // The lab's router: TLS with mutual certificates, and the access control of deploy/.
@@ -583,10 +554,7 @@ fn through_a_router_with_access_control_a_users_certificate_cannot_serve_or_forg
         std::fs::write(&path, config.to_string()).unwrap();
         path
     };
-    let made = s2_e2e::run(std::process::Command::new(s2_e2e::binary("s2")).args(["token", "--user", "ana"]));
-    let token = String::from_utf8(made.stderr).unwrap().trim().rsplit(' ').next().unwrap().to_string();
-    let tokens = dir.join("tokens.toml");
-    std::fs::write(&tokens, made.stdout).unwrap();
+    let (token, tokens, _) = token_file(&dir, &["--user", "ana"]);
     let service_file = session_file("service");
     let (_sim, _) = start_service(
         "s2-sim",
