@@ -3,28 +3,10 @@
 //! small and precise. The release binaries, over loopback.
 
 use s2_e2e::{scratch, start_service, wait_for, Endpoint, Running};
+use s2_engine::testgen::always_firing;
 use s2_proto::service::{JobState, JobStatus, Reason, Submission, Target};
 use s2_proto::{codec, Job, StreamRecord};
 use serde_json::json;
-
-/// `size` lif neurons that fire at every step (bias over threshold, no refractory time), for
-/// `steps` steps in batches of `batch_steps`; spikes recorded when `record`.
-fn always_firing(size: u32, steps: u32, batch_steps: u32, record: bool) -> Job {
-    codec::job_from_json(
-        &json!({
-            "format": 1,
-            "name": "runaway",
-            "network": {"populations": [{
-                "name": "p", "size": size, "model": "lif",
-                "params": {"theta": 1.0, "beta": 0.0, "bias": 2.0, "refractory": 0},
-                "record": {"spikes": record},
-            }]},
-            "run": {"steps": steps, "batch_steps": batch_steps},
-        })
-        .to_string(),
-    )
-    .unwrap()
-}
 
 fn submit(service: &Endpoint, job: &Job) -> JobStatus {
     let submission =

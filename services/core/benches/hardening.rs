@@ -7,19 +7,10 @@
 mod common;
 
 use s2_core::service::Settings;
+use s2_engine::testgen::always_firing;
 use s2_proto::{codec, Job};
 use std::io::Read;
 use std::time::{Duration, Instant};
-
-/// `size` always-firing lif neurons for `steps` steps in batches of `batch_steps`.
-fn always_firing(size: u32, steps: u32, batch_steps: u32, record: bool) -> Job {
-    let text = format!(
-        r#"{{"format":1,"name":"runaway","network":{{"populations":[{{"name":"p","size":{size},"model":"lif",
-        "params":{{"theta":1.0,"beta":0.0,"bias":2.0,"refractory":0}},"record":{{"spikes":{record}}}}}]}},
-        "run":{{"steps":{steps},"batch_steps":{batch_steps}}}}}"#
-    );
-    codec::job_from_json(&text).unwrap()
-}
 
 /// Seconds to run `jobs` small jobs one after another.
 fn small_jobs(api: &common::Api, jobs: usize) -> f64 {

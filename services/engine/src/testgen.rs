@@ -8,6 +8,18 @@ use s2_proto::live::{Applied, EngineInput};
 use s2_proto::model::{mix64, MAX_DELAY};
 use s2_proto::*;
 
+/// `size` lif neurons that fire at every step (bias over threshold, no refractory time) for
+/// `steps` steps in batches of `batch_steps`, their spikes recorded when `record`: a runaway job,
+/// which only its service's limits stop.
+pub fn always_firing(size: u32, steps: u32, batch_steps: u32, record: bool) -> Job {
+    let text = format!(
+        r#"{{"format":1,"name":"runaway","network":{{"populations":[{{"name":"p","size":{size},"model":"lif",
+        "params":{{"theta":1.0,"beta":0.0,"bias":2.0,"refractory":0}},"record":{{"spikes":{record}}}}}]}},
+        "run":{{"steps":{steps},"batch_steps":{batch_steps}}}}}"#
+    );
+    codec::job_from_json(&text).expect("the runaway job is valid JSON")
+}
+
 /// Bounds on the size of generated jobs.
 #[derive(Debug, Clone, Copy)]
 pub struct Shape {
