@@ -182,12 +182,10 @@ impl Service {
     ) -> Result<(), StoreError> {
         match outcome {
             Ok(result) => {
-                let hash = self.store.complete(id, result)?;
+                let why = ended.as_ref().map(|(reason, message)| (*reason, message.as_str()));
+                let hash = self.store.complete(id, result, why)?;
                 tracing::info!(%hash, "completed");
-                match ended {
-                    Some((reason, message)) => self.store.set_reason(id, reason, &message),
-                    None => Ok(()),
-                }
+                Ok(())
             }
             Err(failure) => {
                 let (reason, message) = (failure.reason(), failure.to_string());

@@ -328,27 +328,24 @@ impl Store {
         Ok(outcome)
     }
 
-    /// Say why a job ended as it did (e.g. a completed live job whose lease expired).
-    pub fn set_reason(&self, id: &str, reason: Reason, message: &str) -> Result<(), StoreError> {
-        self.db().execute(
-            "UPDATE jobs SET reason = ?2, message = ?3 WHERE id = ?1",
-            params![id, reason.as_str(), message],
-        )?;
-        Ok(())
-    }
-
-    /// Mark the job completed with `result`. Its spikes are stored once, as the job's batches
-    /// (they came as it ran); the results table keeps the rest under its content hash.
-    pub fn complete(&self, id: &str, mut result: RunResult) -> Result<String, StoreError> {
+    /// Mark the job completed with `result`, and `why` when it ended before its last step (a
+    /// live job whose lease expired): one transaction, so that no reader sees it completed
+    /// without its reason. Without `why`, the reason of an earlier attempt stays. Its spikes
+    /// are stored once, as the job's batches (they came as it ran); the results table keeps
+    /// the rest under its content hash.
+    pub fn complete(&self, id: &str, mut result: RunResult, why: Option<(Reason, &str)>) -> Result<String, StoreError> {
         result.batches.clear();
         let bytes = codec::to_postcard(&result);
         let hash = format!("{:016x}", content_hash(&bytes));
+        let (reason, message) = why.map(|(reason, message)| (reason.as_str(), message)).unzip();
         let mut db = self.db();
         let tx = db.transaction()?;
         tx.execute("INSERT OR IGNORE INTO results VALUES (?1, ?2)", params![hash, bytes])?;
         tx.execute(
-            "UPDATE jobs SET state = 'completed', result_hash = ?2, ended_ms = ?3 WHERE id = ?1",
-            params![id, hash, now_ms() as i64],
+            "UPDATE jobs SET state = 'completed', result_hash = ?2, ended_ms = ?3, \
+             reason = COALESCE(?4, reason), message = COALESCE(?5, message) \
+             WHERE id = ?1",
+            params![id, hash, now_ms() as i64, reason, message],
         )?;
         tx.execute("INSERT INTO transitions VALUES (?1, 'completed', ?2)", params![id, now_ms() as i64])?;
         tx.commit()?;
@@ -503,4 +500,28 @@ fn parse_target(text: &str) -> Result<Target, StoreError> {
 /// FNV-1a over the postcard bytes: results are addressed by content.
 fn content_hash(bytes: &[u8]) -> u64 {
     bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_job_ends_completed_with_its_reason_in_one_write_and_keeps_an_earlier_attempts_without_one() {
+        let store = Store::open(&schema::tests::scratch("complete")).unwrap();
+        let job = codec::job_from_json(include_str!("../../../../examples/self_exciting.json")).unwrap();
+        let valid = s2_proto::validate_owned(job.clone(), &s2_proto::Limits::default()).unwrap();
+        let result = s2_engine::run(&mut s2_engine::FastEngine::new(&valid), &job);
+        let reason_of = |id: &str| {
+            let status = store.status(id).unwrap().unwrap();
+            (status.state, status.reason, status.message)
+        };
+        store.submit("live", "ann", Target::Sim, 0, &job).unwrap();
+        store.complete("live", result.clone(), Some((Reason::LeaseExpired, "silent"))).unwrap();
+        assert_eq!(reason_of("live"), (JobState::Completed, Some(Reason::LeaseExpired), Some("silent".into())));
+        store.submit("retried", "ann", Target::Sim, 0, &job).unwrap();
+        store.transition("retried", JobState::Queued, Some(Reason::BoardFault), Some("no answer")).unwrap();
+        store.complete("retried", result, None).unwrap();
+        assert_eq!(reason_of("retried"), (JobState::Completed, Some(Reason::BoardFault), Some("no answer".into())));
+    }
 }

@@ -66,12 +66,12 @@ pub(super) fn adopt_unversioned(db: &Connection) -> Result<(), StoreError> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::super::*;
     use super::*;
 
     /// A fresh store file of this test process.
-    fn scratch(name: &str) -> std::path::PathBuf {
+    pub(in crate::store) fn scratch(name: &str) -> std::path::PathBuf {
         let path = std::env::temp_dir().join(format!("s2-store-{}-{name}.sqlite", std::process::id()));
         for suffix in ["", "-wal", "-shm"] {
             let _ = std::fs::remove_file(format!("{}{suffix}", path.display()));
