@@ -357,8 +357,14 @@ fn refusals_are_small_json_and_name_the_field_and_from_seq_past_the_end_gives_no
     let (status, error, _) = refusal(answer(sim.request("PATCH", "/v1/jobs"), None));
     assert_eq!((status, error.code.as_str()), (405, "method_not_allowed"));
 
-    // A live job's input is bounded like any body.
+    // An owner's name is a chunk of zenoh keys: an admin cannot submit for `ada/*`.
     let small = format!(r#"{{"target":"sim","job":{}}}"#, include_str!("../examples/wta5.json"));
+    let mut foreign: serde_json::Value = serde_json::from_str(&small).unwrap();
+    foreign["owner"] = json!("ada/*");
+    let (status, error, _) = refusal(answer(sim.request("POST", "/v1/jobs"), Some(foreign.to_string().as_bytes())));
+    assert_eq!((status, error.code.as_str(), error.field.as_deref()), (400, "bad_request", Some("owner")), "{error:?}");
+
+    // A live job's input is bounded like any body.
     let mut live: serde_json::Value = serde_json::from_str(&small).unwrap();
     live["live"] = json!({"lease_ms": 60000});
     let (_, text) = answer(sim.request("POST", "/v1/jobs"), Some(live.to_string().as_bytes()));
@@ -498,15 +504,45 @@ fn zenoh_over_tls_with_mutual_certificates_serves_a_client_with_one_and_refuses_
     assert!(refused.is_err(), "a client without a certificate reached the service");
 }
 
+/// Counts, by owner, the job publications a session hears under `s2/**`.
+struct Listener {
+    _subscriber: zenoh::pubsub::Subscriber<()>,
+    heard: std::sync::Arc<std::sync::Mutex<std::collections::BTreeMap<String, usize>>>,
+}
+
+impl Listener {
+    fn on(session: &zenoh::Session) -> Listener {
+        use zenoh::Wait;
+        let heard = std::sync::Arc::new(std::sync::Mutex::new(std::collections::BTreeMap::new()));
+        let counts = heard.clone();
+        let subscriber = session
+            .declare_subscriber("s2/**")
+            .callback(move |sample| {
+                let key = sample.key_expr().as_str();
+                let owner = key.split('/').skip_while(|chunk| *chunk != "owners").nth(1).unwrap_or("?");
+                *counts.lock().unwrap().entry(owner.to_string()).or_insert(0) += 1;
+            })
+            .wait()
+            .unwrap();
+        Listener { _subscriber: subscriber, heard }
+    }
+
+    fn heard(&self) -> std::collections::BTreeMap<String, usize> {
+        self.heard.lock().unwrap().clone()
+    }
+}
+
 #[test]
-fn through_a_router_with_access_control_a_users_certificate_cannot_serve_or_forge_the_service() {
+fn through_a_router_with_access_control_users_cannot_serve_the_service_and_hear_only_their_own_jobs() {
     use s2_client::JobService;
     use zenoh::Wait;
     let dir = scratch("hardening_zenoh_acl");
-    certificates(&dir, &["router", "service", "user"]);
+    certificates(&dir, &["router", "service", "ada", "arm-robot"]);
     let at = |file: &str| dir.join(file).display().to_string();
     let endpoint = format!("tls/127.0.0.1:{}", s2_e2e::free_port());
-    // The lab's router: TLS with mutual certificates, and the access control of deploy/.
+    // The lab's router: TLS with mutual certificates, and the access control of deploy/ with
+    // its rules and policies as written (users ada and arm-robot); only the certificates'
+    // common names are the test's.
     let mut router_config: serde_json::Value =
         json5_value(&std::fs::read_to_string(s2_e2e::root().join("deploy/zenoh-router-acl.json5")).unwrap());
     router_config["mode"] = json!("router");
@@ -518,8 +554,12 @@ fn through_a_router_with_access_control_a_users_certificate_cannot_serve_or_forg
         "listen_certificate": at("router.pem"),
         "enable_mtls": true,
     }}});
-    router_config["access_control"]["subjects"] =
-        json!([{"id": "services", "cert_common_names": ["service"]}, {"id": "clients", "cert_common_names": ["user"]}]);
+    router_config["access_control"]["subjects"] = json!([
+        {"id": "services", "cert_common_names": ["service"]},
+        {"id": "clients", "cert_common_names": ["ada", "arm-robot"]},
+        {"id": "ada", "cert_common_names": ["ada"]},
+        {"id": "arm-robot", "cert_common_names": ["arm-robot"]},
+    ]);
     let mut config = zenoh::Config::default();
     for (key, value) in router_config.as_object().unwrap() {
         config.insert_json5(key, &value.to_string()).unwrap();
@@ -536,7 +576,9 @@ fn through_a_router_with_access_control_a_users_certificate_cannot_serve_or_forg
         std::fs::write(&path, config.to_string()).unwrap();
         path
     };
-    let (token, tokens, _) = token_file(&dir, &["--user", "ana"]);
+    let (ada_token, _, ada_entry) = token_file(&dir, &["--user", "ada"]);
+    let (robot_token, tokens, robot_entry) = token_file(&dir, &["--user", "arm-robot"]);
+    std::fs::write(&tokens, format!("{ada_entry}{robot_entry}")).unwrap();
     let service_file = session_file("service");
     let (_sim, _) = start_service(
         "s2-sim",
@@ -544,11 +586,12 @@ fn through_a_router_with_access_control_a_users_certificate_cannot_serve_or_forg
         &["--tokens", tokens.to_str().unwrap(), "--zenoh-config", service_file.to_str().unwrap()],
     );
 
-    // A user's session tries to serve the service's keys and to fake its presence.
-    let user_file = session_file("user");
-    let intruder = zenoh::open(zenoh::Config::from_file(&user_file).unwrap()).wait().unwrap();
-    let heard = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
-    let counter = heard.clone();
+    // Another user's session tries to serve the service's keys, to fake its presence and to
+    // hear every job.
+    let (ada_file, robot_file) = (session_file("ada"), session_file("arm-robot"));
+    let intruder = zenoh::open(zenoh::Config::from_file(&robot_file).unwrap()).wait().unwrap();
+    let queried = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
+    let counter = queried.clone();
     let _forged = intruder
         .declare_queryable("s2/sim/**")
         .callback(move |query| {
@@ -558,18 +601,33 @@ fn through_a_router_with_access_control_a_users_certificate_cannot_serve_or_forg
         .wait()
         .unwrap();
     let _fake_alive = intruder.liveliness().declare_token("s2/sim/alive").wait().unwrap();
+    let robot_hears = Listener::on(&intruder);
+    let ada_session = zenoh::open(zenoh::Config::from_file(&ada_file).unwrap()).wait().unwrap();
+    let ada_hears = Listener::on(&ada_session);
     std::thread::sleep(std::time::Duration::from_millis(300));
 
-    // The user's own client reaches the service alone: every answer decodes as the service's.
-    let client = s2_client::ZenohClient::connect_with(Some(&user_file), &[], "s2/sim", &token).unwrap();
+    // Each user's client reaches the service alone: every answer decodes as the service's.
     let job: Job = codec::job_from_json(include_str!("../examples/wta5.json")).unwrap();
-    for _ in 0..3 {
-        let submission =
-            Submission { target: Target::Sim, owner: String::new(), priority: 0, job: job.clone(), live: None };
-        let submitted = client.submit(&submission).unwrap();
-        assert_eq!(wait_for(&client, &submitted.id, |s| s.state.is_terminal()).state, JobState::Completed);
-    }
-    assert_eq!(heard.load(std::sync::atomic::Ordering::SeqCst), 0, "the intruder's queryable got the user's queries");
+    let run_jobs = |file: &std::path::Path, token: &str, count: usize| {
+        let client = s2_client::ZenohClient::connect_with(Some(file), &[], "s2/sim", token).unwrap();
+        for _ in 0..count {
+            let submission =
+                Submission { target: Target::Sim, owner: String::new(), priority: 0, job: job.clone(), live: None };
+            let submitted = client.submit(&submission).unwrap();
+            assert_eq!(wait_for(&client, &submitted.id, |s| s.state.is_terminal()).state, JobState::Completed);
+            let mut followed = 0;
+            client.follow(&submitted.id, 0, &mut |_| followed += 1).unwrap();
+            assert!(followed > 0);
+        }
+    };
+    run_jobs(&ada_file, &ada_token, 3);
+    run_jobs(&robot_file, &robot_token, 1);
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    assert_eq!(queried.load(std::sync::atomic::Ordering::SeqCst), 0, "the intruder's queryable got queries");
+    // Each hears the events and spikes of their own jobs, and nothing of the other's.
+    let (ada_heard, robot_heard) = (ada_hears.heard(), robot_hears.heard());
+    assert!(ada_heard.keys().eq(["ada"]) && ada_heard["ada"] >= 3, "ada heard {ada_heard:?}");
+    assert!(robot_heard.keys().eq(["arm-robot"]) && robot_heard["arm-robot"] >= 1, "arm-robot heard {robot_heard:?}");
 }
 
 /// A json5 document as JSON (the deploy files have comments and unquoted keys).
@@ -614,4 +672,38 @@ fn idle_streams_of_a_finished_thousand_batch_job_hold_little_memory_and_go_with_
     // The service serves on, and a reading client gets every batch.
     let text = sim.request("GET", &format!("/v1/jobs/{id}/spikes?from_seq=990")).call().unwrap().into_string().unwrap();
     assert_eq!(text.lines().count(), 10);
+}
+
+#[test]
+fn a_512_mb_zenoh_query_is_dropped_as_it_arrives_and_the_service_stays_small_and_serving() {
+    use s2_client::JobService;
+    use zenoh::Wait;
+    let dir = scratch("hardening_zenoh_huge");
+    let endpoint = format!("tcp/127.0.0.1:{}", s2_e2e::free_port());
+    let (process, sim) = start_service("s2-sim", &dir.join("sim"), &["--zenoh-listen", &endpoint]);
+    let client = s2_client::ZenohClient::connect(std::slice::from_ref(&endpoint), "s2/sim", &sim.token).unwrap();
+    let session = zenoh::open(s2_client::session_config(None, &[], &[endpoint]).unwrap()).wait().unwrap();
+    // A submission of 512 MB with a valid token: zenoh drops it while reassembling it.
+    let started = std::time::Instant::now();
+    let replies = session
+        .get("s2/sim/submit")
+        .payload(vec![0u8; 512 << 20])
+        .attachment(sim.token.clone())
+        .timeout(std::time::Duration::from_secs(5))
+        .wait()
+        .unwrap();
+    // zenoh ends a query that times out with an error reply of its own.
+    let answers = replies.iter().filter(|reply| reply.result().is_ok()).count();
+    println!(
+        "512 MB query: {answers} answers after {:?}, service peak RSS {} MB",
+        started.elapsed(),
+        peak_rss(&process) >> 20
+    );
+    assert_eq!(answers, 0, "the service took a 512 MB message");
+    assert!(peak_rss(&process) < RSS_BOUND, "peak RSS {} MB", peak_rss(&process) >> 20);
+    // It serves as before.
+    let job: Job = codec::job_from_json(include_str!("../examples/wta5.json")).unwrap();
+    let submitted =
+        client.submit(&Submission { target: Target::Sim, owner: String::new(), priority: 0, job, live: None }).unwrap();
+    assert_eq!(wait_for(&client, &submitted.id, |s| s.state.is_terminal()).state, JobState::Completed);
 }

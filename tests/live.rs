@@ -108,7 +108,7 @@ fn board_and_sim_live_runs_given_the_same_timed_inputs_produce_identical_spikes(
         // A watcher of the job's events: each second of the run, its status with the counters.
         let config = s2_client::session_config(None, &[], &[endpoint.to_string()]).unwrap();
         let watcher = zenoh::open(config).wait().unwrap();
-        let events = watcher.declare_subscriber(format!("{prefix}/jobs/*/events")).wait().unwrap();
+        let events = watcher.declare_subscriber(format!("{prefix}/owners/*/jobs/*/events")).wait().unwrap();
         let submission =
             Submission { target, owner: String::new(), priority: 0, job: job.clone(), live: Some(live.clone()) };
         let mut run = client.start_live(&submission).unwrap();

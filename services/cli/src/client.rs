@@ -289,6 +289,7 @@ pub(crate) struct TokenArgs {
 
 /// A new token and the tokens-file entry that accepts it (only the hash is stored there).
 pub(crate) fn token(args: &TokenArgs) -> Result<()> {
+    s2_proto::zenoh_api::check_user_name(&args.user).with_context(|| format!("--user {:?}", args.user))?;
     let token = s2_core::auth::new_token();
     eprintln!("token for {} (give it to them; it is not stored): {token}", args.user);
     say!("[[token]]");

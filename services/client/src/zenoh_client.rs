@@ -3,7 +3,7 @@
 use crate::{ClientError, JobService};
 use s2_proto::live::{LiveInput, LiveMessage, PolarState};
 use s2_proto::service::{AdminState, JobStatus, Submission};
-use s2_proto::zenoh_api::Answer;
+use s2_proto::zenoh_api::{publication_key, Answer, Publication};
 use s2_proto::{codec, SpikeBatch};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
@@ -180,8 +180,10 @@ impl JobService for ZenohClient {
     /// publications, with anything published before the subscription or lost on the way
     /// fetched by query (gaps are detected by sequence number).
     fn follow(&self, id: &str, from_seq: u64, on_batch: &mut dyn FnMut(SpikeBatch)) -> Result<(), ClientError> {
-        let spikes =
-            self.session.declare_subscriber(format!("{}/jobs/{id}/spikes", self.prefix)).wait().map_err(transport)?;
+        // Publications are keyed by the job's owner, which its status names.
+        let owner = self.status(id)?.owner;
+        let key = publication_key(&self.prefix, &owner, id, Publication::Spikes);
+        let spikes = self.session.declare_subscriber(key).wait().map_err(transport)?;
         let mut next = from_seq;
         let mut deliver = |batch: SpikeBatch, next: &mut u64| {
             if batch.seq == *next {
@@ -235,15 +237,16 @@ impl ZenohClient {
     /// Submit a live job (`submission.live` set) and hold its lease.
     pub fn start_live(&self, submission: &Submission) -> Result<LiveJob<'_>, ClientError> {
         let status = self.submit(submission)?;
-        let key = |what: &str| format!("{}/jobs/{}/{what}", self.prefix, status.id);
         // Subscribers before the lease token: the service starts the job once it sees the token,
         // and the declarations reach it in order, so the first batch finds them there.
-        let ring = || zenoh::handlers::RingChannel::new(LIVE_BACKLOG);
-        let spikes = self.session.declare_subscriber(key("spikes")).with(ring()).wait().map_err(transport)?;
-        let polar = self.session.declare_subscriber(key("polar")).with(ring()).wait().map_err(transport)?;
-        let lease_key = status.lease.clone().unwrap_or_default();
-        let lease =
-            self.session.liveliness().declare_token(key(&format!("lease/{lease_key}"))).wait().map_err(transport)?;
+        let subscribe = |what| {
+            let ring = zenoh::handlers::RingChannel::new(LIVE_BACKLOG);
+            let key = publication_key(&self.prefix, &status.owner, &status.id, what);
+            self.session.declare_subscriber(key).with(ring).wait().map_err(transport)
+        };
+        let (spikes, polar) = (subscribe(Publication::Spikes)?, subscribe(Publication::Polar)?);
+        let lease_key = format!("{}/jobs/{}/lease/{}", self.prefix, status.id, status.lease.as_deref().unwrap_or(""));
+        let lease = self.session.liveliness().declare_token(lease_key).wait().map_err(transport)?;
         Ok(LiveJob { client: self, id: status.id, next_seq: 0, _lease: lease, spikes, polar })
     }
 }

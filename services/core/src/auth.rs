@@ -115,6 +115,18 @@ pub enum AuthError {
         /// The entry's user.
         user: String,
     },
+    /// A token's user name cannot be one (it is a chunk of zenoh keys).
+    #[error("{path}: token {index} (user {user:?}): {error}")]
+    BadUser {
+        /// The tokens file, as given.
+        path: String,
+        /// Position of the `[[token]]` entry in the file, counting from 0.
+        index: usize,
+        /// The entry's user.
+        user: String,
+        /// What is wrong with the name.
+        error: s2_proto::zenoh_api::UserNameError,
+    },
     /// A token names a group that has no `[group.NAME]` section.
     #[error("{path}: token {index} (user {user:?}) names group {group:?}, which has no [group.{group}] section")]
     UnknownGroup {
@@ -189,6 +201,9 @@ fn read_table(path: &Path) -> Result<Table, AuthError> {
         let digest = entry.sha256.to_ascii_lowercase();
         if digest.len() != 64 || !digest.bytes().all(|b| b.is_ascii_hexdigit()) {
             return Err(AuthError::BadHash { path: shown, index, user: entry.user });
+        }
+        if let Err(error) = s2_proto::zenoh_api::check_user_name(&entry.user) {
+            return Err(AuthError::BadUser { path: shown, index, user: entry.user, error });
         }
         if let Some(group) = entry.group.as_ref().filter(|g| !file.group.contains_key(*g)) {
             return Err(AuthError::UnknownGroup { path: shown, index, user: entry.user, group: group.clone() });
@@ -371,6 +386,9 @@ mod tests {
         std::fs::write(&path, "[[token]]\nuser = \"ada\"\nsha265 = \"00\"\n").unwrap();
         let error = Auth::from_file(&path).unwrap_err().to_string();
         assert!(error.contains("unknown field `sha265`"), "{error}");
+        std::fs::write(&path, format!("[[token]]\nuser = \"ada/*\"\nsha256 = \"{}\"\n", hash("t"))).unwrap();
+        let error = Auth::from_file(&path).unwrap_err().to_string();
+        assert!(error.contains("token 0 (user \"ada/*\"): a user name holds only ASCII letters"), "{error}");
     }
 
     #[test]

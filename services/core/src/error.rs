@@ -55,6 +55,14 @@ pub enum ServiceError {
         /// Its state now.
         state: JobState,
     },
+    /// An admin submitted for an owner whose name cannot be a user's.
+    #[error("owner {owner:?}: {error}")]
+    BadOwner {
+        /// The owner asked for.
+        owner: String,
+        /// What is wrong with the name.
+        error: s2_proto::zenoh_api::UserNameError,
+    },
     /// The request needs the admin role.
     #[error("{0} needs the admin role")]
     Forbidden(String),
@@ -80,6 +88,7 @@ impl ServiceError {
             ServiceError::Quota { .. } => ErrorCode::QuotaExceeded,
             ServiceError::WrongTarget(_) | ServiceError::LiveUnsupported(_) => ErrorCode::WrongTarget,
             ServiceError::Draining => ErrorCode::Draining,
+            ServiceError::BadOwner { .. } => ErrorCode::BadRequest,
             ServiceError::NotFound(_) | ServiceError::NoSuchAction(_) => ErrorCode::NotFound,
             ServiceError::Ended { .. } => ErrorCode::AlreadyEnded,
             ServiceError::NotCompleted { .. } => ErrorCode::NotCompleted,
@@ -97,6 +106,7 @@ impl ServiceError {
             ServiceError::WrongTarget(_) | ServiceError::LiveUnsupported(_) => Some("target".into()),
             ServiceError::InvalidLive(_) => Some("live".into()),
             ServiceError::Priority { .. } => Some("priority".into()),
+            ServiceError::BadOwner { .. } => Some("owner".into()),
             _ => None,
         };
         let message = match self {

@@ -26,8 +26,17 @@ pub enum JobEvent {
     Status(Arc<JobStatus>),
 }
 
+/// Which job an event is of: its owner (publications are keyed by owner) and id.
+#[derive(Debug, Clone, Copy)]
+pub struct JobRef<'a> {
+    /// The job's owner.
+    pub owner: &'a str,
+    /// The job's id.
+    pub id: &'a str,
+}
+
 /// Passes a job's events on to another transport; false if it could not take one.
-pub type Publisher = Box<dyn Fn(&str, &JobEvent) -> bool + Send + Sync>;
+pub type Publisher = Box<dyn Fn(JobRef<'_>, &JobEvent) -> bool + Send + Sync>;
 
 /// The events of every job.
 #[derive(Default)]
@@ -42,10 +51,10 @@ impl Events {
         let _ = self.publisher.set(publisher);
     }
 
-    /// Tell job `id`'s followers and the publisher; false if the publisher could not take it.
-    pub fn publish(&self, id: &str, event: JobEvent) -> bool {
-        let passed = self.publisher.get().is_none_or(|publish| publish(id, &event));
-        if let Some(channel) = self.channels.lock().unwrap().get(id) {
+    /// Tell `job`'s followers and the publisher; false if the publisher could not take it.
+    pub fn publish(&self, job: JobRef<'_>, event: JobEvent) -> bool {
+        let passed = self.publisher.get().is_none_or(|publish| publish(job, &event));
+        if let Some(channel) = self.channels.lock().unwrap().get(job.id) {
             // No receiver left is no error: the last follower is just going.
             let _ = channel.send(event);
         }
@@ -87,6 +96,10 @@ impl Drop for Subscription {
 mod tests {
     use super::*;
 
+    fn job(id: &str) -> JobRef<'_> {
+        JobRef { owner: "ada", id }
+    }
+
     fn batch(seq: u64) -> JobEvent {
         JobEvent::Batch(Arc::new(SpikeBatch { seq, step_start: 0, step_end: 1, spikes: Vec::new() }))
     }
@@ -99,8 +112,8 @@ mod tests {
         assert!(events.heard("a") && !events.heard("c"));
         let b = events.subscribe("b");
         let mut a2 = events.subscribe("a");
-        assert!(events.publish("a", batch(0)));
-        assert!(events.publish("c", batch(7)));
+        assert!(events.publish(job("a"), batch(0)));
+        assert!(events.publish(job("c"), batch(7)));
         for follower in [&mut a, &mut a2] {
             assert!(matches!(follower.receiver.try_recv(), Ok(JobEvent::Batch(b)) if b.seq == 0));
             assert!(follower.receiver.try_recv().is_err());
@@ -117,9 +130,9 @@ mod tests {
     fn the_publisher_sees_every_job_and_says_when_it_drops() {
         let events = Events::default();
         assert!(!events.heard("a"));
-        events.set_publisher(Box::new(|id, _| id != "full"));
-        assert!(events.publish("a", batch(0)));
-        assert!(!events.publish("full", batch(0)));
+        events.set_publisher(Box::new(|job, _| job.owner == "ada" && job.id != "full"));
+        assert!(events.publish(job("a"), batch(0)));
+        assert!(!events.publish(job("full"), batch(0)));
         assert!(events.heard("a"));
     }
 }

@@ -153,7 +153,8 @@ pub async fn start_zenoh(
     }
     let prefix = config.zenoh_prefix.clone().unwrap_or_else(|| default_prefix.to_string());
     let file = config.zenoh_config.as_deref();
-    let session_config = s2_client::session_config(file, &listen, &connect).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut session_config = s2_client::session_config(file, &listen, &connect).map_err(|e| anyhow::anyhow!("{e}"))?;
+    crate::zenoh_api::bound_messages(&mut session_config)?;
     let session = zenoh::open(session_config).await.map_err(|e| anyhow::anyhow!("opening zenoh: {e}"))?;
     tracing::info!(?listen, ?connect, %prefix, "zenoh session open");
     tokio::spawn(async move {
@@ -193,7 +194,11 @@ pub fn authentication(config: &Config, data: &std::path::Path, defaults: &Defaul
             exposed.join(", ")
         );
     }
-    let user = std::env::var("USER").ok().filter(|u| !u.is_empty()).unwrap_or_else(|| "local".into());
+    // The login name, where it can be a user name (it is a chunk of zenoh keys).
+    let user = std::env::var("USER")
+        .ok()
+        .filter(|u| s2_proto::zenoh_api::check_user_name(u).is_ok())
+        .unwrap_or_else(|| "local".into());
     Ok(Auth::local(data, &user)?)
 }
 

@@ -4,7 +4,7 @@
 
 use crate::auth::{Auth, Identity};
 use crate::error::ServiceError;
-use crate::events::{Events, JobEvent};
+use crate::events::{Events, JobEvent, JobRef};
 use crate::live::LiveLink;
 use crate::metrics::{Metrics, ServiceView};
 use crate::quota::Quotas;
@@ -318,7 +318,8 @@ impl Service {
             Ok(Some(status)) => {
                 // Events travel further than their job's owner: never with the lease key.
                 let status = JobStatus { lease: None, ..status };
-                self.events.publish(id, JobEvent::Status(Arc::new(status)));
+                let owner = status.owner.clone();
+                self.events.publish(JobRef { owner: &owner, id }, JobEvent::Status(Arc::new(status)));
             }
             Ok(None) => {}
             Err(error) => tracing::error!(%error, "reading a status to publish"),
@@ -331,6 +332,8 @@ impl Service {
         let Submission { priority, job, .. } = submission;
         let target = self.routing.target_of(submission)?;
         let owner = if who.is_admin() && !submission.owner.is_empty() { &submission.owner } else { &who.user };
+        s2_proto::zenoh_api::check_user_name(owner)
+            .map_err(|error| ServiceError::BadOwner { owner: owner.clone(), error })?;
         if !self.routing.serves(target) {
             return Err(ServiceError::WrongTarget(target.name()));
         }

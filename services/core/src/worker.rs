@@ -4,7 +4,7 @@
 //! from the worker itself, a live job's from a writer thread, so that disk syncs never hold up
 //! a tick.
 
-use crate::events::JobEvent;
+use crate::events::{JobEvent, JobRef};
 use crate::limits::{Exceeded, Reckoning};
 use crate::live::LiveLink;
 use crate::progress::Progress;
@@ -117,6 +117,7 @@ impl Service {
         let mut report = Report {
             service: self,
             id: &id,
+            owner: &owner,
             cancel: &flag,
             phase: first_phase(runner),
             since: Instant::now(),
@@ -242,6 +243,7 @@ fn first_phase(runner: &dyn Runner) -> JobState {
 struct Report<'a> {
     service: &'a Service,
     id: &'a str,
+    owner: &'a str,
     cancel: &'a AtomicBool,
     /// A live job's link, whose counters count dropped outputs.
     link: Option<&'a LiveLink>,
@@ -259,7 +261,7 @@ struct Report<'a> {
 impl Report<'_> {
     /// Tell the job's followers; a publication the publisher could not take is an output lost.
     fn publish(&self, event: JobEvent) {
-        if !self.service.events.publish(self.id, event) {
+        if !self.service.events.publish(JobRef { owner: self.owner, id: self.id }, event) {
             if let Some(link) = self.link {
                 link.count(|c| c.outputs_dropped += 1);
             }

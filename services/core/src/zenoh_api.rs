@@ -8,9 +8,9 @@
 //! | `PREFIX/jobs/ID/status` | queryable | → `Answer::Job` |
 //! | `PREFIX/jobs/ID/cancel` | queryable | → `Answer::Job` |
 //! | `PREFIX/jobs/ID/batches` | queryable | `u64` from_seq → one `SpikeBatch` reply per stored batch |
-//! | `PREFIX/jobs/ID/events` | publication | `JobStatus` at every state change |
-//! | `PREFIX/jobs/ID/spikes` | publication | `SpikeBatch`, sequence numbers from 0 |
-//! | `PREFIX/jobs/ID/polar` | publication | `PolarState` of a live sequence generator, per batch |
+//! | `PREFIX/owners/OWNER/jobs/ID/events` | publication | `JobStatus` at every state change |
+//! | `PREFIX/owners/OWNER/jobs/ID/spikes` | publication | `SpikeBatch`, sequence numbers from 0 |
+//! | `PREFIX/owners/OWNER/jobs/ID/polar` | publication | `PolarState` of a live sequence generator, per batch |
 //! | `PREFIX/jobs/ID/input` | subscription | `LiveMessage` to a live job (token attached) |
 //! | `PREFIX/jobs/ID/lease/KEY` | liveliness (owner's) | holds a live job's lease while present; KEY is the job status's `lease` |
 //! | `PREFIX/admin/ACTION` | queryable | → `Answer::Admin(AdminState)`; ACTION: state, pause, resume, drain, quarantine, release |
@@ -19,7 +19,7 @@
 //! Every query carries the caller's bearer token as its attachment (UTF-8); without a known
 //! token the answer is `Answer::Error` with code `unauthorized`. Tokens and payloads are bounded
 //! ([`MAX_TOKEN`], the HTTP API's body limits), and checked — token first — before anything is
-//! copied or decoded.
+//! copied or decoded; zenoh itself drops any message over [`MAX_MESSAGE`] as it arrives.
 
 use crate::auth::Identity;
 use crate::error::ServiceError;
@@ -29,7 +29,7 @@ use crate::service::Service;
 use s2_proto::codec;
 use s2_proto::live::LiveMessage;
 use s2_proto::service::{AdminAction, ApiError, ErrorCode, Submission};
-use s2_proto::zenoh_api::Answer;
+use s2_proto::zenoh_api::{publication_key, Answer, Publication};
 use std::sync::Arc;
 use zenoh::Wait;
 
@@ -43,6 +43,21 @@ fn answer<T>(outcome: Result<T, ServiceError>, wrap: impl FnOnce(T) -> Answer) -
 
 /// Longest bearer token taken from an attachment, in bytes (tokens are 32 hex digits).
 pub const MAX_TOKEN: usize = 1024;
+
+/// Largest zenoh message a service takes, in bytes: the largest body of its API and room for
+/// the message's key and attachment. zenoh reassembles a fragmented message before anyone sees
+/// it, so a bound on payloads alone would come after a huge one is in memory; past this one it
+/// drops the message while it arrives.
+pub const MAX_MESSAGE: usize = MAX_BODY + (1 << 20);
+
+/// Keep `config`'s largest reassembled message at [`MAX_MESSAGE`], or below where it says less.
+pub fn bound_messages(config: &mut zenoh::Config) -> anyhow::Result<()> {
+    const KEY: &str = "transport/link/rx/max_message_size";
+    let configured = config.get_json(KEY).ok().and_then(|json| json.parse::<usize>().ok()).unwrap_or(usize::MAX);
+    config
+        .insert_json5(KEY, &configured.min(MAX_MESSAGE).to_string())
+        .map_err(|e| anyhow::anyhow!("zenoh configuration {KEY}: {e}"))
+}
 
 /// Whose `token` (an attachment) this is; nothing is copied from a token too long to be one.
 fn identify(service: &Service, token: Option<&zenoh::bytes::ZBytes>) -> Result<Identity, ApiError> {
@@ -117,13 +132,13 @@ pub async fn serve(service: Arc<Service>, session: zenoh::Session, prefix: Strin
         }
     })?;
     let publish_prefix = prefix.clone();
-    service.events.set_publisher(Box::new(move |id, event| {
-        let (key, bytes) = match event {
-            JobEvent::Batch(batch) => (format!("{publish_prefix}/jobs/{id}/spikes"), codec::to_postcard(&**batch)),
-            JobEvent::Status(status) => (format!("{publish_prefix}/jobs/{id}/events"), codec::to_postcard(&**status)),
-            JobEvent::Polar(state) => (format!("{publish_prefix}/jobs/{id}/polar"), codec::to_postcard(state)),
+    service.events.set_publisher(Box::new(move |job, event| {
+        let (what, bytes) = match event {
+            JobEvent::Batch(batch) => (Publication::Spikes, codec::to_postcard(&**batch)),
+            JobEvent::Status(status) => (Publication::Events, codec::to_postcard(&**status)),
+            JobEvent::Polar(state) => (Publication::Polar, codec::to_postcard(state)),
         };
-        outbox.send((key, bytes)).is_ok()
+        outbox.send((publication_key(&publish_prefix, job.owner, job.id, what), bytes)).is_ok()
     }));
     // Live inputs: postcard `LiveMessage`s with the owner's token attached.
     let input_service = service.clone();
@@ -213,4 +228,20 @@ pub async fn serve(service: Arc<Service>, session: zenoh::Session, prefix: Strin
         });
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_services_zenoh_messages_are_bounded_by_its_largest_body_or_less_where_configured() {
+        let size = |config: &zenoh::Config| config.get_json("transport/link/rx/max_message_size").unwrap();
+        let mut config = zenoh::Config::default();
+        bound_messages(&mut config).unwrap();
+        assert_eq!(size(&config), MAX_MESSAGE.to_string());
+        config.insert_json5("transport/link/rx/max_message_size", "65536").unwrap();
+        bound_messages(&mut config).unwrap();
+        assert_eq!(size(&config), "65536");
+    }
 }
