@@ -60,6 +60,15 @@ pub struct SeqGenSpec {
     /// Readout threshold as a share of its unity-gain steady state: below 1 the readout fires
     /// several times per dwell, so its rate resolves the radius finely.
     pub readout_threshold_share: f32,
+    /// An extension of the paper's network: each rotation neuron also inhibits its own WTA node
+    /// as it hands the activity on, so the old node is silenced whatever the phase of the
+    /// handover (without it, dwells shorter than about two T_ISI hand over unreliably).
+    #[serde(default = "handover_inhibition_default")]
+    pub handover_inhibition: bool,
+}
+
+fn handover_inhibition_default() -> bool {
+    true
 }
 
 /// One message from the robot to a live job.

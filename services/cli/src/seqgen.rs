@@ -59,6 +59,11 @@ pub(crate) struct DesignArgs {
     /// Record WTA membrane voltages.
     #[arg(long)]
     record_voltages: bool,
+    /// The paper's network as it is, without the handover inhibition (each rotation neuron
+    /// inhibiting its own WTA node as it hands over): dwells shorter than about two T_ISI then
+    /// hand over unreliably.
+    #[arg(long)]
+    no_handover_inhibition: bool,
     /// Write the job here instead of standard output.
     #[arg(long)]
     out: Option<PathBuf>,
@@ -146,6 +151,7 @@ impl DesignArgs {
         params.design.t_isi = self.t_isi;
         params.design.theta = self.theta;
         params.design.eps = self.eps;
+        params.design.handover_inhibition = !self.no_handover_inhibition;
         params.control.kicks = std::iter::once((0, self.kick)).chain(self.kicks.iter().copied()).collect();
         params.control.direction = self.direction;
         params.control.direction_changes = self.switches.clone();
@@ -178,8 +184,20 @@ fn design(args: &DesignArgs) -> Result<()> {
     let design = seqgen::design(&args.params())?;
     let t = &design.tuning;
     eprintln!(
-        "designed N={} T_ISI={}: T_ref={} w_ii={} alpha_ex={} w_inh={} w_acc={} theta_rot={} theta_readout={}",
-        args.nodes, args.t_isi, t.t_ref, t.w_self, t.alpha_ex, t.w_inh, t.w_accessory, t.theta_rot, t.theta_readout
+        "designed N={} T_ISI={}: T_ref={} w_ii={} alpha_ex={} w_inh={} w_acc={} w_handover={} theta_rot={} \
+         rotation_refractory={} theta_readout={} (weights made for dwells down to {} steps)",
+        args.nodes,
+        args.t_isi,
+        t.t_ref,
+        t.w_self,
+        t.alpha_ex,
+        t.w_inh,
+        t.w_accessory,
+        t.w_handover,
+        t.theta_rot,
+        t.rotation_refractory,
+        t.theta_readout,
+        t.shortest_dwell
     );
     write_design(args, &design.job)
 }
@@ -243,6 +261,20 @@ fn tune(args: &TuneArgs) -> Result<()> {
             let dwell = p.dwell.map_or("-".into(), |d| format!("{d:.1}"));
             let rate = p.readout_rate.map_or("-".into(), |r| format!("{r:.4}"));
             say!("{:>4} {dwell:>10} {rate:>13} {:>8}", p.isi, if p.clean_rotation { "yes" } else { "no" });
+        }
+        if let Some(shape) = seqgen::dwell_shape(&curve) {
+            eprintln!(
+                "dwell ≈ {:.2} + {:.3}·e^({:.4}·isi), RMS residual {:.1} %; a pure exponential e^({:.4}·isi) leaves {:.1} %",
+                shape.offset,
+                shape.scale,
+                shape.rate,
+                100.0 * shape.residual,
+                shape.pure_rate,
+                100.0 * shape.pure_residual
+            );
+        }
+        if let Some(p) = curve.iter().find(|p| !p.clean_rotation) {
+            eprintln!("warning: the rotation is not clean at ISI {} (and maybe others): see the clean column", p.isi);
         }
     }
     if let Some(path) = &args.plot {

@@ -57,6 +57,32 @@ proptest! {
     }
 }
 
+proptest! {
+    /// `ring_shift` is `(i + offset) mod n` for every offset, those whose sum with `i` would
+    /// leave i64 included: every engine sends neuron i to the same neuron.
+    #[test]
+    fn ring_shift_is_the_mathematical_modulo_for_extreme_offsets(
+        offset in prop_oneof![any::<i64>(), Just(i64::MAX), Just(i64::MIN), Just(i64::MAX - 1), Just(i64::MIN + 1)],
+        size in 2u32..9,
+    ) {
+        let text = format!(
+            r#"{{"format":1,"network":{{"populations":[
+                {{"name":"src","size":{size},"model":"spike_source"}},
+                {{"name":"dst","size":{size},"model":"lif","record":{{"spikes":true}}}}],
+              "projections":[{{"pre":"src","post":"dst","receptor":"exc",
+                "connector":{{"ring_shift":{{"offset":{offset},"weight":2,"delay":0}}}}}}]}},
+              "stimulus":[{{"population":"src","generators":[{{"times":[{{"neuron":1,"steps":[0]}}]}}]}}],
+              "run":{{"steps":3}}}}"#
+        );
+        let job = s2_proto::codec::job_from_json(&text).unwrap();
+        let reference = run(&mut ReferenceEngine::new(&valid(&job)), &job);
+        prop_assert_eq!(observable(&run_fast(&job)), observable(&reference));
+        let expected = (1 + offset as i128).rem_euclid(size as i128) as u32;
+        let fired: Vec<u32> = reference.spikes().filter(|s| s.population == 1).map(|s| s.neuron).collect();
+        prop_assert_eq!(fired, vec![expected]);
+    }
+}
+
 /// The sequence generator wakes resting blocks of its rotation and readout populations as the
 /// activity travels: the case the fast engine's resting-block shortcut must get exactly right.
 #[test]

@@ -82,7 +82,9 @@ impl ReferenceEngine {
             match &proj.connector {
                 Connector::OneToOne(w) => (0..n_pre).for_each(|i| connect(i, i, w.weight, w.delay)),
                 Connector::RingShift(r) => {
-                    (0..n_pre).for_each(|i| connect(i, (i + r.offset).rem_euclid(n_post), r.weight, r.delay))
+                    // Reduced first: `i + offset` overflows for offsets near the ends of i64.
+                    let shift = r.offset.rem_euclid(n_post);
+                    (0..n_pre).for_each(|i| connect(i, (i + shift) % n_post, r.weight, r.delay))
                 }
                 Connector::AllToAll(a) => {
                     for i in 0..n_pre {

@@ -13,22 +13,39 @@
 //!   inhibition bound of the paper is derived under that assumption.
 //! - `alpha_ex` is the paper's lower bound plus `alpha_margin` of the gap from the bound to 1,
 //!   so that it clears the strict inequality for every T_ISI.
-//! - Accessory→WTA weight (and the kick weight) is `ceil(theta + w_inh / (1 − alpha_ex^T_ISI) + eps)`:
-//!   the peak steady-state inhibitory trace of a silent WTA node plus the threshold, so one
-//!   accessory spike makes the next node fire.
+//! - Accessory→WTA weight (and the kick weight) `w_acc` is the paper's rule — it "overcomes the
+//!   inhibition experienced by the target neuron" — computed for the inhibition a silent node
+//!   really sees: not only the steady train of one active node (`w_inh / (1 − alpha_ex^T_ISI)`,
+//!   too little: a kick landing just after a handover failed, and the dwell alternated between
+//!   one and two rotation refractory periods) but the trains of the last nodes while the
+//!   activity moves at its fastest dwell, the old node's rhythm meeting the handover included.
+//!   The fastest dwell is that of the fastest drive of the tuning grid (ISI 5) from rest, less
+//!   two steps.
+//! - **Handover inhibition** (`handover_inhibition`, on by default; an extension of the paper's
+//!   network): each rotation neuron also inhibits its own WTA node with `w_handover`, enough to
+//!   silence it with its kick's residue, whatever the phase of the handover. Without it, dwells
+//!   shorter than about two T_ISI hand over unreliably (the old node fires once more, or both
+//!   die when their spikes meet): at T_ISI 20 the drives of ISI 6 to 45 are not clean. With it
+//!   every drive of the grid 5..49 is clean at T_ISI 5, 10 and 20 and the dwell is strictly
+//!   monotonic in the ISI; the paper's other behaviours (one active node, direction by drive,
+//!   per-node speed, stop then reverse, readout independence) are unchanged and tested.
 //! - Rotation neurons take WTA excitation with weight 1 through a trace decaying with
 //!   `alpha_ex`, and modulatory spikes on their gain channel with weight `w_mod`. Their threshold
 //!   is the paper's: the unity-gain steady state minus eps. They are refractory for 3·T_ISI
-//!   after firing: without that, charge left on a 0.99 membrane makes a rotation neuron fire
-//!   again after its node was silenced, re-kick the node it handed over to, and two nodes end up
-//!   active.
+//!   after firing (but at most N − 1 fastest dwells, so that they are ready when their node
+//!   comes round again): without that, charge left on a 0.99 membrane makes a rotation neuron
+//!   fire again after its node was silenced, re-kick the node it handed over to, and two nodes
+//!   end up active.
 //! - Readout neurons are like rotation neurons without the refractory period, with the threshold
 //!   scaled by `readout_threshold_share` (1/8): they fire several times per dwell, so the rate
 //!   resolves the radius finely. Only the active node's readout counts towards the radius.
 //!
-//! Limits measured with `s2 seqgen tune` and pinned by the tests: rotation is clean while a dwell
-//! lasts at least about two T_ISI (rotation ISI ≥ 8, 12, 32 for T_ISI = 5, 10, 20); faster drive
-//! makes handovers fail. When the drive switches direction, the waiting node's two rotation
+//! Measured with `s2 seqgen tune` and pinned by the tests: over the paper's grid of drive ISIs
+//! 5..49 the rotation is clean and the dwell strictly monotonic at T_ISI 5, 10 and 20 (N = 5, 16;
+//! 64 at T_ISI 10), from 12, 11 and 6 steps to 82, 80 and 74 (N = 16). The curve is closer to a
+//! line than to the paper's "roughly exponential": `offset + scale·e^(rate·isi)` fits within
+//! 1.9 %, 1.5 % and 5.0 % RMS with rates of 0.001–0.004 per ISI step, a pure exponential leaves
+//! 12–23 % ([`dwell_shape`]). When the drive switches direction, the waiting node's two rotation
 //! neurons can both fire near the turn: the reversal may make one extra handover before it runs
 //! cleanly the other way.
 
@@ -42,7 +59,7 @@ mod tests;
 
 pub use decode::{decode, dwells, DecodeError, Dwell, PolarPoint, Rotation, Trajectory};
 pub use live::{LiveControl, PolarDecoder};
-pub use tune::{fit, tuning_curves, warmup_steps, CurvePoint, Fit, Shape, ISI_GRID};
+pub use tune::{dwell_shape, fit, tuning_curves, warmup_steps, CurvePoint, DwellShape, Fit, Shape, ISI_GRID};
 pub use tuning::{design, Design, SeqGenError, SeqGenParams, Tuning};
 
 use s2_proto::{Generator, NeuronTimes, PerNeuron, Periodic, Segment, SourceStimulus};
@@ -109,6 +126,11 @@ impl Default for Control {
 }
 
 impl Control {
+    /// The direction in force at `step`.
+    pub fn direction_at(&self, step: u32) -> Direction {
+        self.direction_changes.iter().take_while(|&&(at, _)| at <= step).last().map_or(self.direction, |&(_, d)| d)
+    }
+
     /// The stimulus of the four source populations for a run of `steps`.
     pub fn stimulus(&self, steps: u32) -> Vec<SourceStimulus> {
         let mut spans: Vec<(u32, u32, Direction)> = Vec::new();

@@ -8,21 +8,11 @@ use s2_proto::{Limits, RunResult};
 const SIZES: [u32; 3] = [5, 16, 64];
 const T_ISIS: [u32; 3] = [5, 10, 20];
 
-/// Rotation drive ISIs over which rotation is clean for each T_ISI (measured with `s2 seqgen
-/// tune`: below these the dwell gets shorter than about two T_ISI and handovers fail).
-fn clean_speed_isis(t_isi: u32) -> std::ops::Range<u32> {
-    match t_isi {
-        5 => 8..50,
-        10 => 12..50,
-        20 => 32..50,
-        _ => unreachable!("tests use 5, 10, 20"),
-    }
-}
-
 fn params(nodes: u32, t_isi: u32, steps: u32) -> SeqGenParams {
     let mut params = SeqGenParams::sized(nodes, steps);
     params.design.t_isi = t_isi;
-    params.control.speed_isi = clean_speed_isis(t_isi).start.max(20).into();
+    // Dwells of a few T_ISI, as in the paper's figures.
+    params.control.speed_isi = (t_isi * 8 / 5).max(20).into();
     params
 }
 
@@ -147,30 +137,83 @@ fn mean_dwell(trajectory: &Trajectory) -> f64 {
     dwells.iter().sum::<f64>() / dwells.len() as f64
 }
 
+/// The tuning curves of the paper's grid at `t_isi` with `nodes` nodes, the handover
+/// inhibition as `handover`.
+fn curve(nodes: u32, t_isi: u32, handover: bool) -> Vec<CurvePoint> {
+    let mut p = params(nodes, t_isi, 2000);
+    p.design.handover_inhibition = handover;
+    tuning_curves(&p).unwrap()
+}
+
 #[test]
-fn dwell_time_grows_with_the_modulatory_isi() {
-    for t_isi in T_ISIS {
-        let mut p = params(16, t_isi, 3000);
-        let curve: Vec<(u32, f64)> = clean_speed_isis(t_isi)
-            .step_by(3)
-            .map(|isi| {
-                p.control.speed_isi = isi.into();
-                (isi, mean_dwell(&decode(&simulate(&p), 16, None).unwrap()))
-            })
-            .collect();
+fn the_dwell_is_strictly_monotonic_in_the_rotation_isi_and_clean_over_the_whole_grid() {
+    for (nodes, t_isi) in [(16, 5), (16, 10), (16, 20), (5, 5), (5, 10), (5, 20), (64, 10)] {
+        let curve = curve(nodes, t_isi, true);
+        let shown: Vec<String> =
+            curve.iter().map(|p| format!("{}:{:?}{}", p.isi, p.dwell, ["!", ""][p.clean_rotation as usize])).collect();
+        assert!(curve.iter().all(|p| p.clean_rotation && p.dwell.is_some()), "N={nodes} T_ISI={t_isi}: {shown:?}");
         for pair in curve.windows(2) {
-            assert!(pair[1].1 >= pair[0].1, "T_ISI={t_isi}: dwell not monotonic: {curve:?}");
+            assert!(pair[1].dwell > pair[0].dwell, "N={nodes} T_ISI={t_isi}: dwell not strictly monotonic: {shown:?}");
         }
-        assert!(curve.last().unwrap().1 > 1.5 * curve[0].1, "T_ISI={t_isi}: speed barely changes: {curve:?}");
+        let (fastest, slowest) = (curve[0].dwell.unwrap(), curve.last().unwrap().dwell.unwrap());
+        assert!(slowest > 4.0 * fastest, "N={nodes} T_ISI={t_isi}: speed barely changes: {shown:?}");
     }
+}
+
+#[test]
+fn the_dwell_curve_grows_like_an_offset_exponential_close_to_a_line() {
+    // The paper calls the ISI relation roughly exponential. Our dwells grow by nearly the same
+    // steps per ISI: an offset exponential fits within a few per cent with a small rate, a pure
+    // exponential leaves more than twice that.
+    for t_isi in T_ISIS {
+        let shape = dwell_shape(&curve(16, t_isi, true)).unwrap();
+        assert!(shape.residual < 0.06 && shape.rate > 0.0 && shape.scale > 0.0, "T_ISI={t_isi}: {shape:?}");
+        assert!(shape.pure_residual > 2.0 * shape.residual, "T_ISI={t_isi}: {shape:?}");
+    }
+}
+
+#[test]
+fn the_clean_flag_tells_failed_handovers_without_the_handover_inhibition() {
+    // The paper's network alone at T_ISI 20: the fast drives make dwells shorter than T_ISI,
+    // where the old node may fire once more after the handover.
+    let curve = curve(16, 20, false);
+    let unclean: Vec<u32> = curve.iter().filter(|p| !p.clean_rotation).map(|p| p.isi).collect();
+    assert!((8..=12).all(|isi| unclean.contains(&isi)), "unclean at {unclean:?}");
+}
+
+#[test]
+fn a_run_is_clean_only_with_every_handover_forward_no_stall_and_a_live_wta_at_the_end() {
+    let dwell = |node, start, end| Dwell { node, start, end, readout_spikes: 0, complete: true };
+    let trajectory = |dwells: Vec<Dwell>| {
+        let mut dwells = dwells;
+        dwells.last_mut().unwrap().complete = false;
+        Trajectory {
+            nodes: 4,
+            dwells,
+            max_rate: 0.0,
+            points: Vec::new(),
+            rotation: Rotation::Ascending,
+            dwell_per_node: Vec::new(),
+            rotation_period: None,
+        }
+    };
+    let control = Control::default();
+    let forward = trajectory(vec![dwell(0, 0, 20), dwell(1, 20, 40), dwell(2, 40, 60), dwell(3, 60, 70)]);
+    assert!(tune::clean(&forward, &control, 10, 70, Some(65)));
+    // The WTA died 30 steps before the end.
+    assert!(!tune::clean(&forward, &control, 10, 100, Some(65)));
+    // A backward handover, and a node that held for the rest of the run.
+    let backward = trajectory(vec![dwell(0, 0, 20), dwell(1, 20, 40), dwell(0, 40, 60), dwell(1, 60, 70)]);
+    assert!(!tune::clean(&backward, &control, 10, 70, Some(65)));
+    let stalled = trajectory(vec![dwell(0, 0, 20), dwell(1, 20, 40), dwell(2, 40, 60), dwell(3, 60, 200)]);
+    assert!(!tune::clean(&stalled, &control, 10, 200, Some(195)));
 }
 
 #[test]
 fn per_node_speed_gives_per_node_dwell() {
     for t_isi in T_ISIS {
         for nodes in [16, 64] {
-            let clean = clean_speed_isis(t_isi);
-            let (fast, slow) = (clean.start, 49);
+            let (fast, slow) = (ISI_GRID.start, ISI_GRID.end - 1);
             let mut p = params(nodes, t_isi, 12_000);
             p.control.speed_isi =
                 PerNeuron::Each((0..nodes).map(|i| if i < nodes / 2 { fast } else { slow }).collect());

@@ -17,7 +17,9 @@ pub struct CurvePoint {
     pub dwell: Option<f64>,
     /// Mean readout spikes per step (during its node's dwells) when the readout drive has this ISI.
     pub readout_rate: Option<f64>,
-    /// Whether every handover of the rotation run went to the next node.
+    /// Whether the rotation run was clean after warm-up: every dwell ended with one handover to
+    /// the next node in the direction in force, none lasted much longer than the others (no
+    /// stall) and the WTA was still firing at the end.
     pub clean_rotation: bool,
 }
 
@@ -33,27 +35,70 @@ fn after_warmup(mut trajectory: Trajectory, warmup: u32) -> Trajectory {
     trajectory
 }
 
+/// One copy of a batch: its trajectory (dwells before the warm-up marked incomplete) and
+/// whether its rotation was clean.
+struct Copy {
+    trajectory: Trajectory,
+    clean: bool,
+}
+
+/// Whether a run of `control` was clean from `warmup` on: at least two complete dwells, each
+/// dwell that ended handed over to the next node in the direction in force, the last (cut by
+/// the run's end) no longer than the longest complete one and a T_ISI, and the WTA firing in the
+/// last T_ISI steps (`last_spike`).
+pub(super) fn clean(
+    trajectory: &Trajectory,
+    control: &super::Control,
+    t_isi: u32,
+    steps: u32,
+    last_spike: Option<u32>,
+) -> bool {
+    use super::Direction;
+    let nodes = trajectory.nodes;
+    let complete: Vec<_> = trajectory.dwells.iter().filter(|d| d.complete).collect();
+    let handovers_clean = trajectory.dwells.windows(2).filter(|w| w[0].complete).all(|w| {
+        let step = (w[1].node + nodes - w[0].node) % nodes;
+        match control.direction_at(w[1].start) {
+            Direction::Ascending => step == 1,
+            Direction::Descending => step == nodes - 1,
+            Direction::Hold => false,
+        }
+    });
+    let longest = complete.iter().map(|d| d.len()).max().unwrap_or(0);
+    let no_stall = trajectory.dwells.last().is_some_and(|last| last.len() <= longest + t_isi);
+    let alive = last_spike.is_some_and(|step| step + t_isi >= steps);
+    complete.len() >= 2 && handovers_clean && no_stall && alive
+}
+
 /// Run one batch of copies of `params`, copy k with control `vary(k, &mut control)`.
 fn batch(
     params: &SeqGenParams,
     copies: usize,
     vary: impl Fn(usize, &mut super::Control),
-) -> Result<Vec<Trajectory>, SeqGenError> {
+) -> Result<Vec<Copy>, SeqGenError> {
     let base = design(params)?;
-    let stimuli: Vec<_> = (0..copies)
+    let controls: Vec<_> = (0..copies)
         .map(|k| {
             let mut control = params.control.clone();
             vary(k, &mut control);
-            control.stimulus(params.steps)
+            control
         })
         .collect();
+    let stimuli: Vec<_> = controls.iter().map(|control| control.stimulus(params.steps)).collect();
     let engine = BatchEngine::new(&base.job.network, &stimuli, &base.job.run, &Limits::default())?;
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     let warmup = warmup_steps(params);
     engine
         .run(threads)
         .iter()
-        .map(|result| Ok(after_warmup(decode(result, params.design.nodes, None)?, warmup)))
+        .zip(&controls)
+        .map(|(result, control)| {
+            let trajectory = after_warmup(decode(result, params.design.nodes, None)?, warmup);
+            let wta = result.populations.iter().position(|p| p == super::names::WTA).map(|i| i as u32);
+            let last_spike = result.spikes().filter(|s| Some(s.population) == wta).map(|s| s.step).max();
+            let clean = clean(&trajectory, control, params.design.t_isi, params.steps, last_spike);
+            Ok(Copy { trajectory, clean })
+        })
         .collect()
 }
 
@@ -73,9 +118,9 @@ pub fn tuning_curves(params: &SeqGenParams) -> Result<Vec<CurvePoint>, SeqGenErr
         .zip(rotation.iter().zip(&readout))
         .map(|(&isi, (rot, out))| CurvePoint {
             isi,
-            dwell: mean(rot.dwell_per_node.iter().copied()),
-            readout_rate: mean(out.rate_per_node().into_iter()),
-            clean_rotation: rot.rotation == super::Rotation::Ascending || rot.rotation == super::Rotation::Descending,
+            dwell: mean(rot.trajectory.dwell_per_node.iter().copied()),
+            readout_rate: mean(out.trajectory.rate_per_node().into_iter()),
+            clean_rotation: rot.clean,
         })
         .collect())
 }
@@ -177,7 +222,7 @@ pub fn fit(params: &SeqGenParams, targets: &[f64]) -> Result<Fit, SeqGenError> {
     }
     let isis: Vec<u32> = ISI_GRID.collect();
     let runs = batch(params, isis.len(), |k, c| c.radius_isi = PerNeuron::Scalar(isis[k]))?;
-    let rates: Vec<Vec<Option<f64>>> = runs.iter().map(|t| t.rate_per_node()).collect();
+    let rates: Vec<Vec<Option<f64>>> = runs.iter().map(|copy| copy.trajectory.rate_per_node()).collect();
     let max_rate = rates.iter().flatten().flatten().copied().fold(0.0, f64::max);
     if max_rate <= 0.0 {
         return Err(SeqGenError::Parameter {
@@ -202,4 +247,57 @@ pub fn fit(params: &SeqGenParams, targets: &[f64]) -> Result<Fit, SeqGenError> {
     }
     let mse = targets.iter().zip(&achieved).map(|(t, a)| (t - a).powi(2)).sum::<f64>() / targets.len() as f64;
     Ok(Fit { targets: targets.to_vec(), isis: chosen, achieved, mse, max_rate })
+}
+
+/// The dwell curve's shape: the least-squares fit of `dwell ≈ offset + scale·e^(rate·isi)` (the
+/// paper calls the ISI relation roughly exponential) beside a pure exponential
+/// `dwell ≈ e^(log_scale + pure_rate·isi)`, each with its RMS residual relative to the dwell.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct DwellShape {
+    /// `offset` of the offset exponential.
+    pub offset: f64,
+    /// `scale` of the offset exponential.
+    pub scale: f64,
+    /// `rate` of the offset exponential, per ISI step (searched over 0.0001..=0.2).
+    pub rate: f64,
+    /// RMS of (fit − dwell) / dwell for the offset exponential.
+    pub residual: f64,
+    /// Growth rate of the pure exponential (fitted to the logarithm of the dwell).
+    pub pure_rate: f64,
+    /// RMS of (fit − dwell) / dwell for the pure exponential.
+    pub pure_residual: f64,
+}
+
+/// The shape of the dwell curve of `points` (those with a dwell); `None` with fewer than three.
+pub fn dwell_shape(points: &[CurvePoint]) -> Option<DwellShape> {
+    let (xs, ys): (Vec<f64>, Vec<f64>) = points.iter().filter_map(|p| Some((p.isi as f64, p.dwell?))).unzip();
+    let n = xs.len() as f64;
+    if xs.len() < 3 {
+        return None;
+    }
+    let relative_rms = |fit: &dyn Fn(f64) -> f64| {
+        (xs.iter().zip(&ys).map(|(&x, &y)| ((fit(x) - y) / y).powi(2)).sum::<f64>() / n).sqrt()
+    };
+    // For a given rate the offset and scale are a linear least-squares problem.
+    let linear = |rate: f64| {
+        let e: Vec<f64> = xs.iter().map(|x| (rate * x).exp()).collect();
+        let (se, sy) = (e.iter().sum::<f64>(), ys.iter().sum::<f64>());
+        let see = e.iter().map(|v| v * v).sum::<f64>();
+        let sey = e.iter().zip(&ys).map(|(v, y)| v * y).sum::<f64>();
+        let scale = (n * sey - se * sy) / (n * see - se * se);
+        ((sy - scale * se) / n, scale)
+    };
+    let (offset, scale, rate, residual) = (1..=2000)
+        .map(|k| {
+            let rate = k as f64 * 1e-4;
+            let (offset, scale) = linear(rate);
+            (offset, scale, rate, relative_rms(&|x| offset + scale * (rate * x).exp()))
+        })
+        .min_by(|a, b| a.3.total_cmp(&b.3))?;
+    let (mx, ml) = (xs.iter().sum::<f64>() / n, ys.iter().map(|y| y.ln()).sum::<f64>() / n);
+    let pure_rate = xs.iter().zip(&ys).map(|(x, y)| (x - mx) * (y.ln() - ml)).sum::<f64>()
+        / xs.iter().map(|x| (x - mx).powi(2)).sum::<f64>();
+    let log_scale = ml - pure_rate * mx;
+    let pure_residual = relative_rms(&|x| (log_scale + pure_rate * x).exp());
+    Some(DwellShape { offset, scale, rate, residual, pure_rate, pure_residual })
 }

@@ -32,6 +32,7 @@ impl Default for SeqGenParams {
                 beta_rot: 0.99,
                 w_mod: 1,
                 readout_threshold_share: 0.125,
+                handover_inhibition: true,
             },
             steps: 500,
             control: Control::default(),
@@ -60,8 +61,17 @@ pub struct Tuning {
     pub alpha_ex: f32,
     /// w_(i≠j) > w_ii·alpha^T / (1 − alpha^T) + w_ii.
     pub w_inh: i64,
-    /// Accessory→WTA and kick weight: beats the peak inhibition of a silent node.
+    /// Accessory→WTA and kick weight: beats the peak inhibition of a silent node while the
+    /// activity moves at its fastest (see [`Tuning::shortest_dwell`]).
     pub w_accessory: i64,
+    /// Rotation→own WTA node inhibitory weight (the `handover_inhibition` extension; 0 without
+    /// it): silences the old node whatever its own excitation, kick residue included.
+    pub w_handover: i64,
+    /// The shortest dwell the weights are made for, in steps: that of the fastest rotation drive
+    /// of the tuning grid ([`ISI_GRID`](super::ISI_GRID)), less a margin.
+    pub shortest_dwell: u32,
+    /// Refractory period of the rotation neurons, in steps.
+    pub rotation_refractory: u32,
     /// Rotation threshold: steady-state voltage with unity gain, minus eps.
     pub theta_rot: f32,
     /// Readout threshold: its own unity-gain steady state (with `alpha_ex`) times
@@ -182,20 +192,118 @@ impl SeqGenParams {
             "w_inh > w_ii·alpha^T/(1 − alpha^T) + w_ii",
             (w_self as f64 * a_t / (1.0 - a_t) + w_self as f64 + eps).ceil(),
         )?;
-        let w_accessory =
-            int8("w_acc > theta + w_inh/(1 − alpha^T)", (theta + w_inh as f64 / (1.0 - a_t) + eps).ceil())?;
         let theta_rot =
             unity_gain_steady_state(ROTATION_ALPHA_EXC, self.design.beta_rot, self.design.t_isi) - self.design.eps;
         let theta_readout = (unity_gain_steady_state(alpha_ex, self.design.beta_rot, self.design.t_isi)
             - self.design.eps)
             * self.design.readout_threshold_share;
-        Ok(Tuning { t_ref: self.design.t_isi - 1, w_self, alpha_ex, w_inh, w_accessory, theta_rot, theta_readout })
+        let shortest_dwell = fastest_dwell(&self.design, theta_rot).saturating_sub(DWELL_MARGIN).max(1);
+        let inhibition = peak_inhibition(w_inh as f64, alpha_ex as f64, self.design.t_isi, shortest_dwell);
+        let (w_accessory, w_handover) =
+            self.handover_weights(inhibition, w_self as f64, w_inh as f64, alpha_ex as f64, shortest_dwell)?;
+        let rotation_refractory =
+            (ROTATION_REFRACTORY * self.design.t_isi).min((self.design.nodes - 1) * shortest_dwell).max(1);
+        Ok(Tuning {
+            t_ref: self.design.t_isi - 1,
+            w_self,
+            alpha_ex,
+            w_inh,
+            w_accessory,
+            w_handover,
+            shortest_dwell,
+            rotation_refractory,
+            theta_rot,
+            theta_readout,
+        })
+    }
+
+    /// The accessory (kick) weight and, with `handover_inhibition`, the handover weight. The
+    /// kick beats `inhibition` and, on a small ring, what is left of the handover inhibition
+    /// its target got when it was last silenced, (N − 1) shortest dwells before; the handover
+    /// weight, with the new node's inhibition, brings the old node below threshold even with
+    /// the residue of its own kick one shortest dwell before. Each depends on the other: iterated
+    /// to their fixed point (or until one leaves int8).
+    fn handover_weights(
+        &self,
+        inhibition: f64,
+        w_self: f64,
+        w_inh: f64,
+        alpha_ex: f64,
+        shortest: u32,
+    ) -> Result<(i64, i64), SeqGenError> {
+        let (theta, eps, t) = (self.design.theta as f64, self.design.eps as f64, self.design.t_isi as f64);
+        let since_silenced = alpha_ex.powf(((self.design.nodes - 1) * shortest) as f64);
+        let own_excitation = w_self / (1.0 - alpha_ex.powf(t));
+        let (mut w_accessory, mut w_handover) = (0, 0);
+        for _ in 0..100 {
+            let kick = theta + inhibition + w_handover as f64 * since_silenced + eps;
+            let accessory = int8("w_acc > theta + peak inhibition of the kicked node", kick.ceil())?;
+            let handover = if self.design.handover_inhibition {
+                let needed = accessory as f64 * alpha_ex.powf(shortest as f64) + own_excitation - theta - w_inh;
+                int8("w_handover > old node's excitation − theta − w_inh", (needed.max(0.0) + eps).ceil())?
+            } else {
+                0
+            };
+            if (accessory, handover) == (w_accessory, w_handover) {
+                break;
+            }
+            (w_accessory, w_handover) = (accessory, handover);
+        }
+        Ok((w_accessory, w_handover))
     }
 }
 
-/// Rotation neurons are refractory for this many T_ISI after they fire: long enough for their
+/// Steps taken off the fastest dwell for the weights' worst case (the rotation neuron's charge
+/// left from its node's last visit makes a dwell a step or two shorter than from rest).
+const DWELL_MARGIN: u32 = 2;
+
+/// The dwell, in steps, of a node whose rotation neuron starts at rest under the fastest drive
+/// of the tuning grid: from the node's first spike to its successor's.
+fn fastest_dwell(design: &SeqGenSpec, theta_rot: f32) -> u32 {
+    let fastest = super::ISI_GRID.start;
+    // The gain trace's peak, just after a drive spike, once it has settled.
+    let mut gain = 0.0f32;
+    let mut peak = 0.0f32;
+    for step in 0..100_000u32 {
+        let spike = step % fastest == 0;
+        gain = model::decay_and_add(design.alpha_gain, gain, if spike { design.w_mod as i32 } else { 0 });
+        if spike && gain <= peak {
+            break;
+        }
+        peak = peak.max(gain);
+    }
+    let membrane = Membrane { theta: theta_rot, beta: design.beta_rot, bias: 0.0, v_reset: 0.0, refractory: 0 };
+    let (mut exc, mut v, mut left) = (0.0f32, 0.0f32, 0u32);
+    // The node fires at step 0 and every T_ISI; its spike reaches the rotation neuron a step
+    // later, and the rotation neuron's spike makes the next node fire a step after it fires.
+    for step in 1..100_000u32 {
+        exc = model::decay_and_add(ROTATION_ALPHA_EXC, exc, ((step - 1) % design.t_isi == 0) as i32);
+        if model::membrane_step(&membrane, &mut v, &mut left, model::combine(Model::LifGain, exc, 0.0, peak)) {
+            return step + 1;
+        }
+    }
+    u32::MAX
+}
+
+/// The peak inhibition (trace of a silent WTA node) while the activity moves at dwells of
+/// `shortest` to `shortest + 2·T_ISI` steps: each node fires at its start and every T_ISI until
+/// its successor starts, that step included (the old node's rhythm may meet the handover).
+fn peak_inhibition(w_inh: f64, alpha_ex: f64, t_isi: u32, shortest: u32) -> f64 {
+    const NODES: u32 = 60;
+    (shortest..=shortest + 2 * t_isi)
+        .map(|dwell| {
+            let now = NODES * dwell;
+            let spikes = (0..NODES).flat_map(|node| (node * dwell..=(node + 1) * dwell).step_by(t_isi as usize));
+            // A spike at step s is integrated at s + 1 and decays from there.
+            w_inh * spikes.filter(|&s| s < now).map(|s| alpha_ex.powi((now - 1 - s) as i32)).sum::<f64>()
+        })
+        .fold(0.0, f64::max)
+}
+
+/// Rotation neurons are refractory for this many T_ISI after they fire — long enough for their
 /// node to be silenced and its excitation to fade, so that they do not fire again and re-kick
-/// the node they handed over to.
+/// the node they handed over to — but never longer than the shortest time until their node
+/// is active again, N − 1 shortest dwells.
 const ROTATION_REFRACTORY: u32 = 3;
 
 /// Rotation neurons integrate their node's excitation through a trace with this decay.
@@ -240,7 +348,7 @@ pub fn design(params: &SeqGenParams) -> Result<Design, SeqGenError> {
     let rotation_params = lif(
         tuning.theta_rot,
         params.design.beta_rot,
-        ROTATION_REFRACTORY * params.design.t_isi,
+        tuning.rotation_refractory,
         ROTATION_ALPHA_EXC,
         params.design.alpha_gain,
     );
@@ -278,7 +386,7 @@ pub fn design(params: &SeqGenParams) -> Result<Design, SeqGenError> {
     };
     let one_to_one = |weight: i64| Connector::OneToOne(Weighted { weight, delay: 0 });
     let shift = |offset: i64| Connector::RingShift(RingShift { offset, weight: tuning.w_accessory, delay: 0 });
-    let projections = vec![
+    let mut projections = vec![
         project(names::WTA, names::WTA, Receptor::Exc, one_to_one(tuning.w_self)),
         project(
             names::WTA,
@@ -296,6 +404,11 @@ pub fn design(params: &SeqGenParams) -> Result<Design, SeqGenError> {
         project(names::ASCENDING, names::WTA, Receptor::Exc, shift(1)),
         project(names::DESCENDING, names::WTA, Receptor::Exc, shift(-1)),
     ];
+    if params.design.handover_inhibition {
+        for rotation in [names::ASCENDING, names::DESCENDING] {
+            projections.push(project(rotation, names::WTA, Receptor::Inh, one_to_one(tuning.w_handover)));
+        }
+    }
     let job = Job {
         format: FORMAT_VERSION,
         name: format!("seqgen-n{n}-tisi{}", params.design.t_isi),
