@@ -135,6 +135,23 @@ fn seqgen_design_pipes_into_run_and_decodes_to_a_rotation() {
     let rows = std::fs::read_to_string(&csv).unwrap();
     assert!(rows.starts_with("step_start,step_end,node,phi,rate,r,x,y\n") && rows.lines().count() > 20);
     assert!(std::fs::read_to_string(&plot).unwrap().contains("<path"));
+    // The NDJSON records of the same run decode to the same trajectory.
+    let records = dir.join("result.ndjson");
+    let ran = run_with_input(
+        s2().args(["run", "-", "--format", "ndjson", "--out"]).arg(&records),
+        Some(&design.stdout),
+        Duration::from_secs(60),
+    );
+    assert!(ran.status.success(), "{}", String::from_utf8_lossy(&ran.stderr));
+    let from_records = run(s2().args(["seqgen", "decode"]).arg(&records));
+    assert!(from_records.status.success(), "{}", String::from_utf8_lossy(&from_records.stderr));
+    assert_eq!(from_records.stdout, decoded.stdout);
+    // Run past its designed length, the job's drives stop: the command says so.
+    let longer =
+        run_with_input(s2().args(["run", "-", "--steps", "2500"]), Some(&design.stdout), Duration::from_secs(60));
+    assert!(longer.status.success());
+    let warning = String::from_utf8_lossy(&longer.stderr);
+    assert!(warning.contains("warning: --steps 2500 runs past the job's 2000 steps"), "{warning}");
 }
 
 #[test]
@@ -147,14 +164,19 @@ fn seqgen_fit_writes_a_fitted_job_and_reports_the_mse() {
         .arg("--plot")
         .arg(&plot));
     assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
-    let stdout = String::from_utf8_lossy(&output.stdout);
-    let mse: f64 = stdout.split("MSE ").nth(1).and_then(|s| s.split_whitespace().next()).unwrap().parse().unwrap();
-    assert!(mse < 0.01, "{stdout}");
+    let notes = String::from_utf8_lossy(&output.stderr);
+    let mse: f64 = notes.split("MSE ").nth(1).and_then(|s| s.split_whitespace().next()).unwrap().parse().unwrap();
+    assert!(mse < 0.01, "{notes}");
     let fitted = codec::job_from_json(&std::fs::read_to_string(&job).unwrap()).unwrap();
     let readout_drive = fitted.stimulus.iter().find(|s| s.population == "readout_drive").unwrap();
     assert!(matches!(&readout_drive.generators[0], s2_proto::Generator::Periodic(p) if p.isi.array_len() == Some(16)));
     let svg = std::fs::read_to_string(&plot).unwrap();
     assert!(svg.contains("stroke-dasharray"), "the target is drawn dashed");
+
+    // Without --out the job alone goes to standard output, so it can be piped into `s2 run -`.
+    let piped = run(s2().args(["seqgen", "fit", "--shape", "circle", "--nodes", "8", "--steps", "1200"]));
+    assert!(piped.status.success(), "{}", String::from_utf8_lossy(&piped.stderr));
+    codec::job_from_json(&String::from_utf8_lossy(&piped.stdout)).expect("standard output is the job alone");
 
     let bad = run(s2().args(["seqgen", "fit", "--shape", "star:3"]));
     assert_eq!(bad.status.code(), Some(1));

@@ -5,6 +5,7 @@
 //! The model's exact semantics are specified in `proto/MODEL.md`.
 
 pub mod codec;
+pub mod exact_f32;
 pub mod job;
 pub mod live;
 pub mod model;

@@ -75,7 +75,9 @@ pub struct VoltageTrace {
     pub population: String,
     /// Index of the neuron within its population.
     pub neuron: u32,
-    /// `V` at the end of each step, one value per step from step 0.
+    /// `V` at the end of each step, one value per step from step 0. In JSON, non-finite values
+    /// are strings of their bit pattern (`"0x7f800000"` for +∞; see [`crate::exact_f32`]).
+    #[serde(with = "crate::exact_f32")]
     pub values: Vec<f32>,
 }
 
@@ -182,11 +184,76 @@ impl RunResult {
             .chain(self.voltages.iter().cloned().map(StreamRecord::Voltage))
             .chain(std::iter::once(StreamRecord::Summary(self.summary.clone())))
     }
+
+    /// The result a stream of records holds (the inverse of [`RunResult::records`]): a header
+    /// first, a summary last, batches and voltages between.
+    pub fn from_records(records: impl IntoIterator<Item = StreamRecord>) -> Result<RunResult, RecordsError> {
+        let mut records = records.into_iter();
+        let Some(StreamRecord::Header { format, job_name, populations, sizes }) = records.next() else {
+            return Err(RecordsError::NoHeader);
+        };
+        let (mut batches, mut voltages) = (Vec::new(), Vec::new());
+        for record in records {
+            match record {
+                StreamRecord::Header { .. } => return Err(RecordsError::SecondHeader),
+                StreamRecord::Batch(batch) => batches.push(batch),
+                StreamRecord::Voltage(trace) => voltages.push(trace),
+                StreamRecord::Summary(summary) => {
+                    return Ok(RunResult { format, job_name, populations, sizes, batches, voltages, summary })
+                }
+            }
+        }
+        Err(RecordsError::NoSummary)
+    }
+}
+
+/// Why a stream of records is not a whole result.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum RecordsError {
+    /// The first record is not the header.
+    #[error("the stream does not start with its header record")]
+    NoHeader,
+    /// A header came after the first record.
+    #[error("a second header record")]
+    SecondHeader,
+    /// The stream ended before its summary record (cut short?).
+    #[error("the stream ends without its summary record")]
+    NoSummary,
 }
 
 #[cfg(test)]
 mod batcher_tests {
     use super::*;
+
+    #[test]
+    fn a_result_comes_back_whole_from_its_records_and_a_cut_stream_is_an_error() {
+        let result = RunResult {
+            format: crate::FORMAT_VERSION,
+            job_name: "j".into(),
+            populations: vec!["p".into()],
+            sizes: vec![3],
+            batches: vec![SpikeBatch {
+                seq: 0,
+                step_start: 0,
+                step_end: 2,
+                spikes: vec![SpikeEvent { step: 1, population: 0, neuron: 2 }],
+            }],
+            voltages: vec![VoltageTrace { population: "p".into(), neuron: 1, values: vec![0.5, -0.0] }],
+            summary: RunSummary {
+                engine: "fast".into(),
+                steps: 2,
+                spike_counts: vec![PopulationCount { population: "p".into(), spikes: 1 }],
+                total_spikes: 1,
+                engine_wall_s: 0.0,
+                us_per_step: 0.0,
+                steps_per_s: 0.0,
+            },
+        };
+        let records: Vec<StreamRecord> = result.records().collect();
+        assert_eq!(RunResult::from_records(records.clone()), Ok(result));
+        assert_eq!(RunResult::from_records(records[..records.len() - 1].to_vec()), Err(RecordsError::NoSummary));
+        assert_eq!(RunResult::from_records(records[1..].to_vec()), Err(RecordsError::NoHeader));
+    }
 
     #[test]
     fn batches_cover_the_run_in_order_and_the_last_one_may_be_short() {

@@ -376,8 +376,12 @@ impl<'a> Checker<'a> {
             let path = format!("network.populations[{i}]");
             if pop.name.is_empty() {
                 self.fail(format!("{path}.name"), Problem::EmptyName);
-            } else if self.by_name.insert(&pop.name, i).is_some() {
+            } else if self.by_name.contains_key(pop.name.as_str()) {
+                // Reported once: references keep resolving to the first of that name, as the
+                // engines resolve them, so they add no errors of their own.
                 self.fail(format!("{path}.name"), Problem::DuplicatePopulation { name: pop.name.clone() });
+            } else {
+                self.by_name.insert(&pop.name, i);
             }
             if pop.size == 0 {
                 self.fail(format!("{path}.size"), Problem::EmptyPopulation);
@@ -725,6 +729,15 @@ mod tests {
                 "network.projections[0].connector.all_to_all.delay: delay 8 is larger than 7 (the chip has 8 delay slots)"
             ]
         );
+    }
+
+    #[test]
+    fn a_name_used_twice_is_one_problem_and_references_keep_the_first() {
+        let e = with(|j| {
+            let second = serde_json::json!({"name": "wta", "size": 2, "model": "spike_source"});
+            j["network"]["populations"].as_array_mut().unwrap().push(second);
+        });
+        assert_eq!(e, ["network.populations[3].name: population name \"wta\" is used twice"]);
     }
 
     #[test]

@@ -111,19 +111,24 @@ fn fits(nodes: u32, steps: u32, stimulus: StimulusMode) -> Result<bool> {
     }
 }
 
-/// Grow N exponentially until mapping fails, then binary-search the boundary, as the paper did.
-fn largest(steps: u32, stimulus: StimulusMode) -> Result<u32> {
-    if !fits(2, steps, stimulus)? {
+/// Grow N exponentially until mapping fails, then binary-search the boundary, as the paper did;
+/// `trying` hears of each size tried.
+fn largest(steps: u32, stimulus: StimulusMode, trying: &dyn Fn(u32)) -> Result<u32> {
+    let fits = |nodes| {
+        trying(nodes);
+        fits(nodes, steps, stimulus)
+    };
+    if !fits(2)? {
         return Ok(0);
     }
     let (mut good, mut bad) = (2u32, 4u32);
-    while fits(bad, steps, stimulus)? {
+    while fits(bad)? {
         good = bad;
         bad *= 2;
     }
     while bad - good > 1 {
         let mid = good + (bad - good) / 2;
-        if fits(mid, steps, stimulus)? {
+        if fits(mid)? {
             good = mid;
         } else {
             bad = mid;
@@ -133,15 +138,31 @@ fn largest(steps: u32, stimulus: StimulusMode) -> Result<u32> {
 }
 
 fn max_size(args: &MaxSizeArgs) -> Result<()> {
+    use std::io::IsTerminal;
+    // Each size is designed and mapped: a search takes seconds, so say where it is.
+    let progress = std::io::stderr().is_terminal().then(indicatif::ProgressBar::new_spinner);
     let mut rows = Vec::new();
     for &steps in &args.steps {
         for (name, mode) in [("stored", StimulusMode::Stored), ("procedural", StimulusMode::Procedural)] {
-            let nodes = largest(steps, mode)?;
+            let trying = |nodes: u32| {
+                if let Some(bar) = &progress {
+                    bar.set_message(format!("{steps} steps, {name} stimulus: mapping {nodes} WTA nodes"));
+                    bar.tick();
+                }
+            };
+            let nodes = largest(steps, mode, &trying)?;
             if !args.json {
-                say!("{steps:>6} steps  {name:<10}  max {nodes} WTA nodes");
+                let line = format!("{steps:>6} steps  {name:<10}  max {nodes} WTA nodes");
+                match &progress {
+                    Some(bar) => bar.suspend(|| say!("{line}")),
+                    None => say!("{line}"),
+                }
             }
             rows.push(serde_json::json!({"steps": steps, "stimulus": name, "max_nodes": nodes}));
         }
+    }
+    if let Some(bar) = progress {
+        bar.finish_and_clear();
     }
     if args.json {
         say!("{}", serde_json::Value::Array(rows));
@@ -150,10 +171,17 @@ fn max_size(args: &MaxSizeArgs) -> Result<()> {
 }
 
 fn info(args: &InfoArgs) -> Result<()> {
-    let (mut transceiver, _emulator) = connect(args.board)?;
+    let (mut transceiver, emulator) = connect(args.board)?;
     let info = transceiver.chip_info()?;
+    let board = match (&emulator, args.board) {
+        (Some(emulator), _) => format!("an emulated board started here (s2-board-emu, {})", emulator.addr()),
+        (None, addr) => format!(
+            "the board at {} (hardware or s2-board-emu: the protocol is the same)",
+            addr.map_or(String::new(), |a| a.to_string())
+        ),
+    };
     say!(
-        "{} PEs ({} for users), {} bytes of SRAM per PE, {} bytes of DRAM",
+        "{board}: {} PEs ({} for users), {} bytes of SRAM per PE, {} bytes of DRAM",
         info.pes_total,
         info.pes_user,
         info.sram_bytes_per_pe,

@@ -40,17 +40,20 @@ impl From<TargetArg> for Target {
 /// Which service to talk to, and how.
 #[derive(Args, Clone)]
 pub(crate) struct ServiceArgs {
-    /// Service URL (default: $S2_URL, else the gateway at http://127.0.0.1:8080, or the simulation
-    /// service at http://127.0.0.1:8081 for `--target sim`).
+    /// Service URL (default: $S2_URL, else the gateway at http://127.0.0.1:8080; `s2 submit
+    /// --target sim` and `s2 live --target sim` default to the simulation service at
+    /// http://127.0.0.1:8081).
     #[arg(long)]
     url: Option<String>,
     /// Talk HTTP or zenoh.
     #[arg(long, value_enum, default_value_t = Via::Http)]
     via: Via,
-    /// zenoh endpoint of the service (default tcp/127.0.0.1:7447, or :7448 for `--target sim`).
+    /// zenoh endpoint of the service (default tcp/127.0.0.1:7447; :7448 for `s2 submit --target sim`
+    /// and `s2 live --target sim`).
     #[arg(long)]
     zenoh: Option<String>,
-    /// zenoh key prefix of the service (default s2/gateway, or s2/sim for `--target sim`).
+    /// zenoh key prefix of the service (default s2/gateway; s2/sim for `s2 submit --target sim` and
+    /// `s2 live --target sim`).
     #[arg(long)]
     zenoh_prefix: Option<String>,
     /// zenoh json5 configuration the session starts from (TLS and mTLS certificates).
@@ -167,16 +170,31 @@ pub(crate) fn describe(s: &JobStatus) -> String {
             )
         })
         .unwrap_or_default();
+    let runs_on = s.runs_on.filter(|&on| on != s.target).map(|on| format!(" (on {})", on.name())).unwrap_or_default();
+    let queue = match (s.queue_position, s.eta_ms) {
+        (Some(position), Some(eta)) => {
+            format!(", queue position {position}, starts in about {:.1} s", eta as f64 / 1e3)
+        }
+        (Some(position), None) => format!(", queue position {position}"),
+        _ => String::new(),
+    };
     format!(
-        "{}  {:<9} {:<5} {} steps, {} batches, attempt {}  {}{reason}{live}",
+        "{}  {:<9} {:<5}{runs_on} {} steps, {} batches, attempt {}{queue}  {} (owner {}){reason}{live}",
         s.id,
         s.state.name(),
         s.target.name(),
         s.steps,
         s.batches,
         s.attempts,
-        s.name
+        s.name,
+        s.owner
     )
+}
+
+/// An epoch time in milliseconds as UTC, e.g. `2026-12-16T18:40:02.123Z`.
+fn utc(at_ms: u64) -> String {
+    let at = std::time::UNIX_EPOCH + std::time::Duration::from_millis(at_ms);
+    humantime::format_rfc3339_millis(at).to_string()
 }
 
 pub(crate) fn submit(args: &SubmitArgs) -> Result<()> {
@@ -219,8 +237,10 @@ pub(crate) fn submit(args: &SubmitArgs) -> Result<()> {
 pub(crate) fn status(args: &IdArgs) -> Result<()> {
     let s = args.service.client(None)?.status(&args.id)?;
     say!("{}", describe(&s));
+    let submitted = s.history.first().map_or(0, |t| t.at_ms);
     for t in &s.history {
-        say!("  {:<9} at {} ms", t.state.name(), t.at_ms);
+        let after = t.at_ms.saturating_sub(submitted) as f64 / 1e3;
+        say!("  {:<9} {} (+{after:.3} s)", t.state.name(), utc(t.at_ms));
     }
     Ok(())
 }

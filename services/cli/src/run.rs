@@ -90,9 +90,21 @@ pub(crate) fn read_job(path: &Path) -> Result<Job> {
 }
 
 /// Read a result written by `s2 run --out` (JSON).
+/// A run result written by `s2 run --out`, in either format: one JSON document, or NDJSON records.
 pub(crate) fn read_result(path: &Path) -> Result<RunResult> {
     let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    codec::from_json(&text).with_context(|| format!("parsing {} as a run result (s2 run --out)", path.display()))
+    let context = || format!("parsing {} as a run result (s2 run --out, --format json or ndjson)", path.display());
+    let mut lines = text.lines().filter(|line| !line.trim().is_empty());
+    let first = lines.next().unwrap_or("");
+    match codec::from_json::<s2_proto::StreamRecord>(first) {
+        // A header line: the NDJSON records of `--format ndjson`.
+        Ok(header @ s2_proto::StreamRecord::Header { .. }) => {
+            let records = std::iter::once(Ok(header)).chain(lines.map(codec::from_json::<s2_proto::StreamRecord>));
+            let records: Vec<_> = records.collect::<Result<_, _>>().with_context(context)?;
+            RunResult::from_records(records).with_context(context)
+        }
+        _ => codec::from_json(&text).with_context(context),
+    }
 }
 
 /// Shows progress on stderr when it is a terminal.
@@ -125,9 +137,30 @@ pub(crate) fn valid(job: s2_proto::Job) -> Result<s2_proto::ValidJob> {
     s2_proto::validate_owned(job, &Limits::default()).map_err(|errors| anyhow::anyhow!("invalid job:\n{errors}"))
 }
 
+/// The last step before which some stimulus generator of `job` stops, if one stops at all.
+fn stimulus_end(job: &s2_proto::Job) -> Option<u32> {
+    use s2_proto::Generator;
+    let ends = job.stimulus.iter().flat_map(|s| &s.generators).filter_map(|generator| match generator {
+        Generator::Periodic(p) => p.stop,
+        Generator::Poisson(p) => p.stop,
+        Generator::Schedule(segments) => segments.iter().map(|s| s.to).max(),
+        Generator::Times(_) => None,
+    });
+    ends.max()
+}
+
 pub(crate) fn run(args: RunArgs) -> Result<()> {
     let mut job = read_job(&args.job)?;
     if let Some(steps) = args.steps {
+        // Drives written for the job's own length stop there: the run goes on without them.
+        if let Some(end) = stimulus_end(&job).filter(|&end| steps > job.run.steps && end <= job.run.steps) {
+            eprintln!(
+                "warning: --steps {steps} runs past the job's {} steps, but its stimulus ends at step {end} \
+                 (a designed job's drives end with the length it was designed for: redesign it with \
+                 `s2 seqgen design --steps {steps}` to keep them going)",
+                job.run.steps
+            );
+        }
         job.run.steps = steps;
     }
     let kind = match args.engine {

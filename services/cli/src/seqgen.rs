@@ -317,14 +317,15 @@ fn fit(args: &FitArgs) -> Result<()> {
     let started = std::time::Instant::now();
     let fit = seqgen::fit(&params, &targets)?;
     let elapsed = started.elapsed();
-    say!(
+    // Notes to standard error: standard output may be the job (`s2 seqgen fit … | s2 run -`).
+    eprintln!(
         "shape {}: MSE {:.5} over {} nodes (batch of 45 copies, {:.0} ms)",
         args.shape,
         fit.mse,
         params.design.nodes,
         elapsed.as_secs_f64() * 1e3
     );
-    say!("readout ISI per node: {:?}", fit.isis);
+    eprintln!("readout ISI per node: {:?}", fit.isis);
     let mut fitted = params.clone();
     fitted.control.radius_isi = PerNeuron::Each(fit.isis.clone());
     let design = seqgen::design(&fitted)?;

@@ -18,7 +18,30 @@ pub struct ZenohClient {
 }
 
 fn transport(e: impl std::fmt::Display) -> ClientError {
-    ClientError::Transport(e.to_string())
+    ClientError::Transport(without_source_locations(&e.to_string()))
+}
+
+/// `message` without the ` at FILE.rs:LINE.` that zenoh's errors add to each cause: the places
+/// in zenoh's own sources tell a user nothing.
+fn without_source_locations(message: &str) -> String {
+    let is_location = |token: &str| {
+        token.trim_end_matches('.').rsplit_once(':').is_some_and(|(file, line)| {
+            file.ends_with(".rs") && !line.is_empty() && line.bytes().all(|b| b.is_ascii_digit())
+        })
+    };
+    let (mut plain, mut rest) = (String::new(), message);
+    while let Some(at) = rest.find(" at ") {
+        let tail = &rest[at + 4..];
+        let end = tail.find(char::is_whitespace).unwrap_or(tail.len());
+        if is_location(&tail[..end]) {
+            plain.push_str(&rest[..at]);
+        } else {
+            plain.push_str(&rest[..at + 4 + end]);
+        }
+        rest = &tail[end..];
+    }
+    plain.push_str(rest);
+    plain
 }
 
 /// A zenoh session configuration that stays where it is told: multicast scouting off, listening
@@ -292,5 +315,20 @@ impl LiveJob<'_> {
     /// The job's current status, by query.
     pub fn status(&self) -> Result<JobStatus, ClientError> {
         self.client.status(&self.id)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn zenoh_errors_lose_their_source_locations_and_keep_their_words() {
+        let message = "Unable to connect to any of [tcp/127.0.0.1:9]! at /home/u/.cargo/registry/src/x/zenoh-1.10.2/src/net/runtime/orchestrator.rs:342. - Caused by refused at src/a.rs:7.";
+        assert_eq!(
+            without_source_locations(message),
+            "Unable to connect to any of [tcp/127.0.0.1:9]! - Caused by refused"
+        );
+        assert_eq!(without_source_locations("meet at noon: 12:30"), "meet at noon: 12:30");
     }
 }
