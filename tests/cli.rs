@@ -155,6 +155,27 @@ fn seqgen_design_pipes_into_run_and_decodes_to_a_rotation() {
 }
 
 #[test]
+fn seqgen_design_meets_a_wanted_dwell_and_refuses_one_out_of_reach() {
+    let design = run(s2().args(["seqgen", "design", "--nodes", "16", "--steps", "5000", "--dwell", "13.4"]));
+    assert!(design.status.success(), "{}", String::from_utf8_lossy(&design.stderr));
+    let dir = scratch("seqgen_dwell");
+    let out = dir.join("result.json");
+    let ran = run_with_input(s2().args(["run", "-", "--out"]).arg(&out), Some(&design.stdout), Duration::from_secs(60));
+    assert!(ran.status.success(), "{}", String::from_utf8_lossy(&ran.stderr));
+    let result: RunResult = codec::from_json(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let trajectory = s2_engine::seqgen::decode(&result, 16, None).unwrap();
+    let dwells: Vec<f64> =
+        trajectory.dwells.iter().filter(|d| d.complete && d.start >= 1250).map(|d| d.len() as f64).collect();
+    let mean = dwells.iter().sum::<f64>() / dwells.len() as f64;
+    assert!((mean - 13.4).abs() <= 0.05 * 13.4, "wanted 13.4 steps per dwell, got {mean:.2}");
+
+    let refused = run(s2().args(["seqgen", "design", "--nodes", "16", "--dwell", "3"]));
+    assert_eq!(refused.status.code(), Some(1));
+    let message = String::from_utf8_lossy(&refused.stderr);
+    assert!(message.contains("dwell: 3 steps is outside the reachable dwells"), "{message}");
+}
+
+#[test]
 fn seqgen_fit_writes_a_fitted_job_and_reports_the_mse() {
     let dir = scratch("seqgen_fit");
     let (job, plot) = (dir.join("fitted.json"), dir.join("fit.svg"));

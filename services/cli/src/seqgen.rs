@@ -50,9 +50,15 @@ pub(crate) struct DesignArgs {
     /// Direction changes, e.g. `--switch 1000:descending` (repeatable).
     #[arg(long = "switch", value_parser = parse_switch)]
     switches: Vec<(u32, Direction)>,
-    /// Rotation modulatory ISI: one value, or one per node separated by commas (speed).
-    #[arg(long, default_value = "20", value_parser = parse_isis)]
-    speed_isi: PerNeuron<u32>,
+    /// Rotation modulatory ISI in steps, to a quarter step (e.g. 6.5): one value, or one per
+    /// node separated by commas (speed).
+    #[arg(long, default_value = "20", value_parser = parse_speeds)]
+    speed_isi: PerNeuron<f64>,
+    /// Wanted dwell per node in steps instead of `--speed-isi`: one value, or one per node
+    /// separated by commas. Met through the design's tuning curve (within 5 %); a dwell outside
+    /// the curve's range is refused with the range.
+    #[arg(long, value_parser = parse_speeds, conflicts_with = "speed_isi")]
+    dwell: Option<PerNeuron<f64>>,
     /// Readout modulatory ISI: one value, or one per node separated by commas (radius).
     #[arg(long, default_value = "10", value_parser = parse_isis)]
     radius_isi: PerNeuron<u32>,
@@ -135,6 +141,14 @@ fn parse_kick(text: &str) -> Result<(u32, u32), String> {
     Ok((number(step)?, number(node)?))
 }
 
+fn parse_speeds(text: &str) -> Result<PerNeuron<f64>, String> {
+    let values: Result<Vec<f64>, _> = text.split(',').map(|v| v.trim().parse::<f64>()).collect();
+    match values.map_err(|_| format!("{text:?}: expected a number or a comma-separated list"))? {
+        one if one.len() == 1 => Ok(PerNeuron::Scalar(one[0])),
+        many => Ok(PerNeuron::Each(many)),
+    }
+}
+
 fn parse_isis(text: &str) -> Result<PerNeuron<u32>, String> {
     let values: Result<Vec<u32>, _> = text.split(',').map(|v| v.trim().parse::<u32>()).collect();
     match values.map_err(|_| format!("{text:?}: expected a whole number or a comma-separated list"))? {
@@ -159,6 +173,21 @@ impl DesignArgs {
         params.control.radius_isi = self.radius_isi.clone();
         params
     }
+
+    /// [`DesignArgs::params`] with `--dwell` turned into rotation ISIs through the design's
+    /// tuning curve (one batch run).
+    fn params_for_speed(&self) -> Result<SeqGenParams> {
+        let mut params = self.params();
+        if let Some(dwell) = &self.dwell {
+            let curve = seqgen::tuning_curves(&params)?;
+            params.control.speed_isi = match dwell {
+                PerNeuron::Scalar(d) => PerNeuron::Scalar(seqgen::speed_for_dwell(&curve, *d)?),
+                PerNeuron::Each(ds) => PerNeuron::Each(seqgen::speeds_for_dwells(&params, &curve, ds)?),
+            };
+            eprintln!("rotation ISI per node for the wanted dwells: {:?}", params.control.speed_isi);
+        }
+        Ok(params)
+    }
 }
 
 pub(crate) fn run(command: SeqGenCommand) -> Result<()> {
@@ -181,7 +210,7 @@ fn write_or_print(out: Option<&Path>, text: &str) -> Result<()> {
 }
 
 fn design(args: &DesignArgs) -> Result<()> {
-    let design = seqgen::design(&args.params())?;
+    let design = seqgen::design(&args.params_for_speed()?)?;
     let t = &design.tuning;
     eprintln!(
         "designed N={} T_ISI={}: T_ref={} w_ii={} alpha_ex={} w_inh={} w_acc={} w_handover={} theta_rot={} \
@@ -307,7 +336,7 @@ fn radii_from_csv(path: &Path) -> Result<Vec<f64>> {
 }
 
 fn fit(args: &FitArgs) -> Result<()> {
-    let params = args.design.params();
+    let params = args.design.params_for_speed()?;
     let shape = if Path::new(&args.shape).is_file() {
         Shape::PerNode(radii_from_csv(Path::new(&args.shape))?)
     } else {

@@ -212,7 +212,7 @@ fn main() {
     for nodes in [64, 512] {
         let steps = 20_000;
         let mut params = SeqGenParams::sized(nodes, steps);
-        params.control.speed_isi = 20.into();
+        params.control.speed_isi = 20.0.into();
         let mut seqgen = design(&params).unwrap().job;
         seqgen.run.batch_steps = 1;
         let live = Live { tick_us: None, lease_ms: 5000, seqgen: Some(params.design.clone()) };

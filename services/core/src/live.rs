@@ -288,10 +288,14 @@ impl Observer for LiveRun<'_> {
 }
 
 /// The engine inputs of a message's input for `step` (sequence-generator control through
-/// `control`'s tuning curves); `None` for control of a job that states no design.
+/// `control`'s tuning curves); `None` for control of a job that states no design, or for a speed
+/// its design cannot reach (counted dropped).
 fn engine_inputs(control: Option<&mut LiveControl>, step: u32, input: LiveInput) -> Option<Vec<EngineInput>> {
     match input {
-        LiveInput::SeqGen(seqgen) => control.map(|c| c.translate(step, &seqgen)),
+        LiveInput::SeqGen(seqgen) => control?
+            .translate(step, &seqgen)
+            .map_err(|error| tracing::debug!(%error, "sequence-generator control refused"))
+            .ok(),
         raw => Some(raw.into_engine_input().into_iter().collect()),
     }
 }

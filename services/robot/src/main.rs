@@ -71,7 +71,7 @@ fn main() -> std::process::ExitCode {
 
 fn run(args: Args) -> Result<()> {
     let mut params = SeqGenParams::sized(args.nodes, args.ticks);
-    params.control.speed_isi = 20.into();
+    params.control.speed_isi = 20.0.into();
     let mut job = design(&params)?.job;
     // A batch (and a polar state) every tick: the arm follows the network step by step.
     job.run.batch_steps = 1;

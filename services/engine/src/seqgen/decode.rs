@@ -175,12 +175,7 @@ pub fn decode(result: &RunResult, nodes: u32, max_rate: Option<f64>) -> Result<T
         (_, true) => Rotation::Descending,
         _ => Rotation::Mixed,
     };
-    let dwell_per_node = (0..nodes)
-        .map(|node| {
-            let lengths: Vec<f64> = complete().filter(|d| d.node == node).map(|d| d.len() as f64).collect();
-            (!lengths.is_empty()).then(|| lengths.iter().sum::<f64>() / lengths.len() as f64)
-        })
-        .collect();
+    let dwell_per_node = dwell_per_node(&dwells, nodes);
     let mut periods = Vec::new();
     for node in 0..nodes {
         let starts: Vec<u32> = dwells.iter().filter(|d| d.node == node).map(|d| d.start).collect();
@@ -188,6 +183,17 @@ pub fn decode(result: &RunResult, nodes: u32, max_rate: Option<f64>) -> Result<T
     }
     let rotation_period = (!periods.is_empty()).then(|| periods.iter().sum::<f64>() / periods.len() as f64);
     Ok(Trajectory { nodes, dwells, max_rate, points, rotation, dwell_per_node, rotation_period })
+}
+
+/// Mean steps per complete dwell of each of `nodes` nodes (`None` for nodes never seen completely).
+pub(super) fn dwell_per_node(dwells: &[Dwell], nodes: u32) -> Vec<Option<f64>> {
+    (0..nodes)
+        .map(|node| {
+            let lengths: Vec<f64> =
+                dwells.iter().filter(|d| d.complete && d.node == node).map(|d| d.len() as f64).collect();
+            (!lengths.is_empty()).then(|| lengths.iter().sum::<f64>() / lengths.len() as f64)
+        })
+        .collect()
 }
 
 impl Trajectory {

@@ -2,7 +2,7 @@
 //! into generator updates of its drive populations through the design's tuning curves, and the
 //! running decode of its spikes into the polar state (active node, phi, r).
 
-use super::{names, tuning_curves, CurvePoint, SeqGenError, SeqGenParams};
+use super::{drive_trains, names, speed_for_dwell, tuning_curves, CurvePoint, SeqGenError, SeqGenParams, ISI_GRID};
 use s2_proto::live::{EngineInput, PolarState, Radius, SeqGenControl, SeqGenDirection, SeqGenSpec, Speed};
 use s2_proto::{Generator, Job, PerNeuron, Periodic, SpikeBatch};
 
@@ -14,18 +14,29 @@ const CURVE_STEPS: u32 = 3000;
 pub struct LiveControl {
     nodes: u32,
     direction: SeqGenDirection,
-    speed_isi: u32,
+    speed_isi: f64,
     radius_isi: PerNeuron<u32>,
     curves: Vec<CurvePoint>,
 }
 
 /// The ISI of the first periodic generator of `population` in `job`, if any.
 fn drive_isi(job: &Job, population: &str) -> Option<PerNeuron<u32>> {
-    job.stimulus.iter().filter(|s| s.population == population).flat_map(|s| &s.generators).find_map(|g| match g {
+    drive_generators(job, population).find_map(|g| match g {
         Generator::Periodic(p) => Some(p.isi.clone()),
         Generator::Schedule(segments) => segments.first().map(|s| s.isi.clone()),
         _ => None,
     })
+}
+
+fn drive_generators<'a>(job: &'a Job, population: &'a str) -> impl Iterator<Item = &'a Generator> {
+    job.stimulus.iter().filter(move |s| s.population == population).flat_map(|s| &s.generators)
+}
+
+/// The mean ISI of a rotation drive of `job` (of its first node): the trains of a fractional
+/// ISI ([`drive_trains`]) have a period of four ISIs.
+fn rotation_speed(job: &Job, population: &str) -> Option<f64> {
+    let trains = drive_generators(job, population).count().max(1) as f64;
+    drive_isi(job, population).map(|isi| isi.values().next().unwrap_or(20) as f64 / trains)
 }
 
 impl LiveControl {
@@ -33,13 +44,12 @@ impl LiveControl {
     pub fn new(spec: &SeqGenSpec, job: &Job) -> Result<LiveControl, SeqGenError> {
         let params = SeqGenParams { design: spec.clone(), steps: CURVE_STEPS, ..SeqGenParams::default() };
         let curves = tuning_curves(&params)?;
-        let ascending = drive_isi(job, names::ASCENDING_DRIVE);
-        let descending = drive_isi(job, names::DESCENDING_DRIVE);
-        let first = |isi: &PerNeuron<u32>| isi.values().next().unwrap_or(20);
-        let (direction, speed_isi) = match (&ascending, &descending) {
-            (Some(isi), _) => (SeqGenDirection::Ascending, first(isi)),
-            (None, Some(isi)) => (SeqGenDirection::Descending, first(isi)),
-            (None, None) => (SeqGenDirection::Hold, 20),
+        let ascending = rotation_speed(job, names::ASCENDING_DRIVE);
+        let descending = rotation_speed(job, names::DESCENDING_DRIVE);
+        let (direction, speed_isi) = match (ascending, descending) {
+            (Some(isi), _) => (SeqGenDirection::Ascending, isi),
+            (None, Some(isi)) => (SeqGenDirection::Descending, isi),
+            (None, None) => (SeqGenDirection::Hold, 20.0),
         };
         Ok(LiveControl {
             nodes: spec.nodes,
@@ -48,16 +58,6 @@ impl LiveControl {
             radius_isi: drive_isi(job, names::READOUT_DRIVE).unwrap_or(PerNeuron::Scalar(10)),
             curves,
         })
-    }
-
-    /// The rotation-drive ISI whose measured dwell is nearest to `dwell` steps (clean rotations only).
-    fn isi_for_dwell(&self, dwell: f64) -> u32 {
-        self.curves
-            .iter()
-            .filter(|c| c.clean_rotation)
-            .filter_map(|c| c.dwell.map(|d| (c.isi, (d - dwell).abs())))
-            .min_by(|a, b| a.1.total_cmp(&b.1))
-            .map_or(self.speed_isi, |(isi, _)| isi)
     }
 
     /// The largest readout rate the design reaches.
@@ -75,24 +75,38 @@ impl LiveControl {
             .map_or(10, |(isi, _)| isi)
     }
 
-    /// The generator updates that make `control` true from `step` on.
-    pub fn translate(&mut self, step: u32, control: &SeqGenControl) -> Vec<EngineInput> {
-        let periodic =
-            |isi: PerNeuron<u32>| Generator::Periodic(Periodic { isi, phase: 0.into(), start: step, stop: None });
+    /// The generator updates that make `control` true from `step` on; a speed the design cannot
+    /// reach (a dwell outside its tuning curve, an ISI faster than its weights are made for) is
+    /// refused, and the control changes nothing.
+    pub fn translate(&mut self, step: u32, control: &SeqGenControl) -> Result<Vec<EngineInput>, SeqGenError> {
+        let periodic = |isi: PerNeuron<u32>, phase: PerNeuron<u32>| {
+            Generator::Periodic(Periodic { isi, phase, start: step, stop: None })
+        };
+        let speed_isi = match control.speed {
+            Some(Speed::Isi(isi)) if isi < ISI_GRID.start => {
+                return Err(SeqGenError::Parameter {
+                    field: "speed",
+                    message: format!(
+                        "ISI {isi} is faster than the fastest the design is made for ({})",
+                        ISI_GRID.start
+                    ),
+                })
+            }
+            Some(Speed::Isi(isi)) => isi as f64,
+            Some(Speed::DwellSteps(dwell)) => speed_for_dwell(&self.curves, dwell)?,
+            None => self.speed_isi,
+        };
         let mut inputs = Vec::new();
         let drive_changed = control.direction.is_some() || control.speed.is_some();
         if let Some(direction) = control.direction {
             self.direction = direction;
         }
-        match control.speed {
-            Some(Speed::Isi(isi)) => self.speed_isi = isi.max(1),
-            Some(Speed::DwellSteps(dwell)) => self.speed_isi = self.isi_for_dwell(dwell),
-            None => {}
-        }
+        self.speed_isi = speed_isi;
         if drive_changed {
             let drive = |wanted: SeqGenDirection| {
                 if self.direction == wanted {
-                    vec![periodic(PerNeuron::Scalar(self.speed_isi))]
+                    let trains = drive_trains(&PerNeuron::Scalar(self.speed_isi));
+                    trains.into_iter().map(|(isi, phase)| periodic(isi, phase)).collect()
                 } else {
                     Vec::new()
                 }
@@ -116,10 +130,10 @@ impl LiveControl {
             };
             inputs.push(EngineInput::SetGenerators {
                 population: names::READOUT_DRIVE.into(),
-                generators: vec![periodic(self.radius_isi.clone())],
+                generators: vec![periodic(self.radius_isi.clone(), PerNeuron::Scalar(0))],
             });
         }
-        inputs
+        Ok(inputs)
     }
 
     /// A decoder of this design's spikes into polar states.

@@ -42,12 +42,19 @@
 //!
 //! Measured with `s2 seqgen tune` and pinned by the tests: over the paper's grid of drive ISIs
 //! 5..49 the rotation is clean and the dwell strictly monotonic at T_ISI 5, 10 and 20 (N = 5, 16;
-//! 64 at T_ISI 10), from 12, 11 and 6 steps to 82, 80 and 74 (N = 16). The curve is closer to a
-//! line than to the paper's "roughly exponential": `offset + scale·e^(rate·isi)` fits within
-//! 1.9 %, 1.5 % and 5.0 % RMS with rates of 0.001–0.004 per ISI step, a pure exponential leaves
-//! 12–23 % ([`dwell_shape`]). When the drive switches direction, the waiting node's two rotation
-//! neurons can both fire near the turn: the reversal may make one extra handover before it runs
-//! cleanly the other way.
+//! 64 at T_ISI 10), from 12, 11 and 6 steps to 82, 79 and 73 (N = 16, after the gain traces'
+//! warm-up). The curve is closer to a line than to the paper's "roughly exponential":
+//! `offset + scale·e^(rate·isi)` fits within 2.0 %, 1.6 % and 5.3 % RMS with rates of
+//! 0.002–0.004 per ISI step, a pure exponential leaves 12–24 % ([`dwell_shape`]).
+//!
+//! Speed to a wanted dwell: [`speed_for_dwell`] interpolates the curve to a quarter step of ISI,
+//! and a fractional ISI is driven as four trains whose intervals alternate ([`drive_trains`]);
+//! [`speeds_for_dwells`] corrects per-node ISIs by runs of the design, since a node's dwell
+//! moves with its neighbours' speeds. Wanted dwells are met within 5 % (tested per node over the
+//! range at T_ISI 5, 10, 20, and live), or refused with what is reachable.
+//!
+//! When the drive switches direction, the waiting node's two rotation neurons can both fire near
+//! the turn: the reversal may make one extra handover before it runs cleanly the other way.
 
 mod decode;
 mod live;
@@ -59,7 +66,10 @@ mod tests;
 
 pub use decode::{decode, dwells, DecodeError, Dwell, PolarPoint, Rotation, Trajectory};
 pub use live::{LiveControl, PolarDecoder};
-pub use tune::{dwell_shape, fit, tuning_curves, warmup_steps, CurvePoint, DwellShape, Fit, Shape, ISI_GRID};
+pub use tune::{
+    dwell_shape, fit, speed_for_dwell, speeds_for_dwells, tuning_curves, warmup_steps, CurvePoint, DwellShape, Fit,
+    Shape, ISI_GRID,
+};
 pub use tuning::{design, Design, SeqGenError, SeqGenParams, Tuning};
 
 use s2_proto::{Generator, NeuronTimes, PerNeuron, Periodic, Segment, SourceStimulus};
@@ -107,8 +117,9 @@ pub struct Control {
     pub direction: Direction,
     /// Changes of direction as (step, new direction), in ascending step order.
     pub direction_changes: Vec<(u32, Direction)>,
-    /// Modulatory ISI of the rotation populations per node (speed): smaller is faster.
-    pub speed_isi: PerNeuron<u32>,
+    /// Modulatory ISI of the rotation populations per node (speed), in steps, to a quarter
+    /// step ([`drive_trains`]): smaller is faster.
+    pub speed_isi: PerNeuron<f64>,
     /// Modulatory ISI of the readout population per node (radius): smaller is larger.
     pub radius_isi: PerNeuron<u32>,
 }
@@ -119,7 +130,7 @@ impl Default for Control {
             kicks: vec![(0, 0)],
             direction: Direction::Ascending,
             direction_changes: Vec::new(),
-            speed_isi: PerNeuron::Scalar(20),
+            speed_isi: PerNeuron::Scalar(20.0),
             radius_isi: PerNeuron::Scalar(10),
         }
     }
@@ -147,13 +158,21 @@ impl Control {
         if steps > from {
             spans.push((from, steps, current));
         }
-        let drive = |wanted: Direction| {
-            let segments: Vec<Segment> = spans
+        let trains = drive_trains(&self.speed_isi);
+        let drive = |wanted: Direction| -> Vec<Generator> {
+            let spans: Vec<_> = spans.iter().filter(|&&(_, _, d)| d == wanted).collect();
+            trains
                 .iter()
-                .filter(|&&(_, _, d)| d == wanted)
-                .map(|&(from, to, _)| Segment { from, to, isi: self.speed_isi.clone(), phase: PerNeuron::Scalar(0) })
-                .collect();
-            Generator::Schedule(segments)
+                .map(|(isi, phase)| {
+                    let segment = |&&(from, to, _): &&(u32, u32, Direction)| Segment {
+                        from,
+                        to,
+                        isi: isi.clone(),
+                        phase: phase.clone(),
+                    };
+                    Generator::Schedule(spans.iter().map(segment).collect())
+                })
+                .collect()
         };
         vec![
             SourceStimulus {
@@ -162,11 +181,8 @@ impl Control {
                     self.kicks.iter().map(|&(step, node)| NeuronTimes { neuron: node, steps: vec![step] }).collect(),
                 )],
             },
-            SourceStimulus { population: names::ASCENDING_DRIVE.into(), generators: vec![drive(Direction::Ascending)] },
-            SourceStimulus {
-                population: names::DESCENDING_DRIVE.into(),
-                generators: vec![drive(Direction::Descending)],
-            },
+            SourceStimulus { population: names::ASCENDING_DRIVE.into(), generators: drive(Direction::Ascending) },
+            SourceStimulus { population: names::DESCENDING_DRIVE.into(), generators: drive(Direction::Descending) },
             SourceStimulus {
                 population: names::READOUT_DRIVE.into(),
                 generators: vec![Generator::Periodic(Periodic {
@@ -178,4 +194,21 @@ impl Control {
             },
         ]
     }
+}
+
+/// The spike trains (ISI, phase per node) whose union has the mean interval `isi` of each node,
+/// to a quarter step: one train where every ISI is whole; otherwise four of period 4·isi offset
+/// by a quarter period each, so that the intervals alternate (6, 7, 6, 7 for 6.5) — the gain
+/// trace (alpha 0.99) averages them into a gain between its whole neighbours'. ISIs are at
+/// least one step.
+pub fn drive_trains(isi: &PerNeuron<f64>) -> Vec<(PerNeuron<u32>, PerNeuron<u32>)> {
+    let quarters = |x: f64| (x * 4.0).round().max(4.0) as u32;
+    let each = |f: &dyn Fn(u32) -> u32| match isi {
+        PerNeuron::Scalar(x) => PerNeuron::Scalar(f(quarters(*x))),
+        PerNeuron::Each(xs) => PerNeuron::Each(xs.iter().map(|&x| f(quarters(x))).collect()),
+    };
+    if isi.values().all(|x| quarters(x) % 4 == 0) {
+        return vec![(each(&|q| q / 4), PerNeuron::Scalar(0))];
+    }
+    (0..4).map(|k| (each(&|q| q), each(&|q| k * q / 4))).collect()
 }

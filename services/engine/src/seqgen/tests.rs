@@ -12,7 +12,7 @@ fn params(nodes: u32, t_isi: u32, steps: u32) -> SeqGenParams {
     let mut params = SeqGenParams::sized(nodes, steps);
     params.design.t_isi = t_isi;
     // Dwells of a few T_ISI, as in the paper's figures.
-    params.control.speed_isi = (t_isi * 8 / 5).max(20).into();
+    params.control.speed_isi = ((t_isi * 8 / 5).max(20) as f64).into();
     params
 }
 
@@ -213,7 +213,7 @@ fn a_run_is_clean_only_with_every_handover_forward_no_stall_and_a_live_wta_at_th
 fn per_node_speed_gives_per_node_dwell() {
     for t_isi in T_ISIS {
         for nodes in [16, 64] {
-            let (fast, slow) = (ISI_GRID.start, ISI_GRID.end - 1);
+            let (fast, slow) = (ISI_GRID.start as f64, (ISI_GRID.end - 1) as f64);
             let mut p = params(nodes, t_isi, 12_000);
             p.control.speed_isi =
                 PerNeuron::Each((0..nodes).map(|i| if i < nodes / 2 { fast } else { slow }).collect());
@@ -321,7 +321,8 @@ impl crate::Observer for Timed {
 fn live_run(params: &SeqGenParams, at: u32, control: s2_proto::live::SeqGenControl) -> RunResult {
     let job = design(params).unwrap().job;
     let mut live = LiveControl::new(&params.design, &job).unwrap();
-    let inputs = live.translate(at, &control).into_iter().map(|input| s2_proto::live::Applied { step: at, input });
+    let inputs =
+        live.translate(at, &control).unwrap().into_iter().map(|input| s2_proto::live::Applied { step: at, input });
     let mut timed = Timed(inputs.collect());
     crate::run_with(
         &mut FastEngine::new(&s2_proto::validate(&job, &Limits::default()).unwrap()),
@@ -366,7 +367,66 @@ fn a_live_speed_message_changes_the_dwell_time_through_the_tuning_curve() {
     };
     let (before, after) = (mean(1000, change), mean(change + 1500, 7000));
     assert!(after > 1.3 * before, "dwell {before:.1} → {after:.1}");
-    assert!((after - 70.0).abs() < 0.2 * 70.0, "asked for 70 steps per dwell, got {after:.1}");
+    assert!((after - 70.0).abs() < 0.05 * 70.0, "asked for 70 steps per dwell, got {after:.1}");
+    // Between two whole ISIs' dwells, live too.
+    let (change, p) = (2000, params(16, 10, 5000));
+    let between = SeqGenControl { speed: Some(Speed::DwellSteps(13.4)), ..SeqGenControl::default() };
+    let trajectory = decode(&live_run(&p, change, between), 16, None).unwrap();
+    let after: Vec<f64> =
+        trajectory.dwells.iter().filter(|d| d.complete && d.start >= change + 1000).map(|d| d.len() as f64).collect();
+    let after = after.iter().sum::<f64>() / after.len() as f64;
+    assert!((after - 13.4).abs() < 0.05 * 13.4, "asked for 13.4 steps per dwell, got {after:.2}");
+}
+
+#[test]
+fn a_speed_the_design_cannot_reach_is_refused_with_the_reachable_range() {
+    use s2_proto::live::{SeqGenControl, Speed};
+    let p = params(16, 10, 2000);
+    let mut live = LiveControl::new(&p.design, &design(&p).unwrap().job).unwrap();
+    for speed in [Speed::DwellSteps(3.0), Speed::DwellSteps(500.0), Speed::Isi(2)] {
+        let control = SeqGenControl { speed: Some(speed), ..SeqGenControl::default() };
+        let error = live.translate(100, &control).unwrap_err().to_string();
+        assert!(error.contains("reachable dwells") || error.contains("faster than"), "{error}");
+    }
+    let error = speed_for_dwell(&curve(16, 10, true), 500.0).unwrap_err().to_string();
+    assert!(
+        error.starts_with("dwell: 500 steps is outside the reachable dwells, 11.") && error.ends_with(" steps"),
+        "{error}"
+    );
+}
+
+#[test]
+fn a_wanted_dwell_within_the_curve_is_met_within_five_per_cent_per_node() {
+    for t_isi in T_ISIS {
+        let p = params(16, t_isi, 6000);
+        let curve = curve(16, t_isi, true);
+        let (shortest, longest) = (curve[0].dwell.unwrap(), curve.last().unwrap().dwell.unwrap());
+        // Per node: wanted dwells spread over the range, whole ISIs' dwells and between. At its
+        // very ends a node's reach depends on its neighbours' speeds (asked for below).
+        let (low, high) = (shortest + 0.05 * (longest - shortest), longest - 0.05 * (longest - shortest));
+        let wanted: Vec<f64> = (0..16).map(|i| low + (high - low) * i as f64 / 15.0).collect();
+        let mut run = p.clone();
+        run.control.speed_isi = PerNeuron::Each(speeds_for_dwells(&p, &curve, &wanted).unwrap());
+        let trajectory = decode(&simulate(&run), 16, None).unwrap();
+        let warmup = warmup_steps(&p);
+        for (node, &want) in wanted.iter().enumerate() {
+            let lengths: Vec<f64> = trajectory
+                .dwells
+                .iter()
+                .filter(|d| d.complete && d.node == node as u32 && d.start >= warmup)
+                .map(|d| d.len() as f64)
+                .collect();
+            let got = lengths.iter().sum::<f64>() / lengths.len() as f64;
+            assert!((got - want).abs() <= 0.05 * want, "T_ISI={t_isi} node {node}: wanted {want:.1}, got {got:.1}");
+        }
+        // The curve's own shortest dwell beside a node at the longest: met, or refused naming
+        // what the node reaches — never silently off.
+        let mut edge = vec![longest * 0.95; 16];
+        edge[0] = shortest;
+        if let Err(error) = speeds_for_dwells(&p, &curve, &edge) {
+            assert!(error.to_string().contains("node 0: wanted"), "{error}");
+        }
+    }
 }
 
 #[test]

@@ -32,6 +32,7 @@ fn after_warmup(mut trajectory: Trajectory, warmup: u32) -> Trajectory {
     for dwell in &mut trajectory.dwells {
         dwell.complete &= dwell.start >= warmup;
     }
+    trajectory.dwell_per_node = super::decode::dwell_per_node(&trajectory.dwells, trajectory.nodes);
     trajectory
 }
 
@@ -111,7 +112,7 @@ fn mean(values: impl Iterator<Item = Option<f64>>) -> Option<f64> {
 /// varies the rotation drive, one the readout drive, each with every other input as in `params`.
 pub fn tuning_curves(params: &SeqGenParams) -> Result<Vec<CurvePoint>, SeqGenError> {
     let isis: Vec<u32> = ISI_GRID.collect();
-    let rotation = batch(params, isis.len(), |k, c| c.speed_isi = PerNeuron::Scalar(isis[k]))?;
+    let rotation = batch(params, isis.len(), |k, c| c.speed_isi = PerNeuron::Scalar(isis[k] as f64))?;
     let readout = batch(params, isis.len(), |k, c| c.radius_isi = PerNeuron::Scalar(isis[k]))?;
     Ok(isis
         .iter()
@@ -123,6 +124,89 @@ pub fn tuning_curves(params: &SeqGenParams) -> Result<Vec<CurvePoint>, SeqGenErr
             clean_rotation: rot.clean,
         })
         .collect())
+}
+
+/// The rotation-drive ISI, to a quarter step, at which `curve` puts a dwell of `dwell` steps:
+/// its clean points interpolated linearly (the dwell is strictly monotonic in the ISI), so that
+/// the wanted dwell falls between two whole ISIs' dwells rather than on the nearer one. A dwell
+/// outside the clean points' range is refused naming that range, never clamped.
+pub fn speed_for_dwell(curve: &[CurvePoint], dwell: f64) -> Result<f64, SeqGenError> {
+    let points: Vec<(f64, f64)> =
+        curve.iter().filter(|p| p.clean_rotation).filter_map(|p| Some((p.isi as f64, p.dwell?))).collect();
+    let refused = |message: String| SeqGenError::Parameter { field: "dwell", message };
+    let (Some(&(first_isi, shortest)), Some(&(_, longest))) = (points.first(), points.last()) else {
+        return Err(refused("the tuning curve has no clean point".into()));
+    };
+    if !(shortest..=longest).contains(&dwell) {
+        return Err(refused(format!(
+            "{dwell} steps is outside the reachable dwells, {shortest:.1} to {longest:.1} steps"
+        )));
+    }
+    let isi = points
+        .windows(2)
+        .find(|w| w[0].1 <= dwell && dwell <= w[1].1)
+        .map_or(first_isi, |w| w[0].0 + (w[1].0 - w[0].0) * (dwell - w[0].1) / (w[1].1 - w[0].1));
+    Ok((isi * 4.0).round() / 4.0)
+}
+
+/// Rotation-drive ISIs, one per node, that meet `wanted` dwells (one per node) in `params`'
+/// design: read off `curve` first ([`speed_for_dwell`]), then corrected by runs of the design —
+/// with its neighbours at other speeds, a node's dwell moves off the curve, which was measured
+/// with every node alike — each node's ISI moved by half its miss over the curve's local slope,
+/// until every node is within 2 % (or after twelve runs: the best of them). Refused when a node
+/// stays more than 5 % off (its neighbours' speeds put the wanted dwell out of its reach).
+pub fn speeds_for_dwells(params: &SeqGenParams, curve: &[CurvePoint], wanted: &[f64]) -> Result<Vec<f64>, SeqGenError> {
+    if wanted.len() != params.design.nodes as usize {
+        return Err(SeqGenError::Parameter {
+            field: "dwell",
+            message: format!("{} dwells for {} nodes", wanted.len(), params.design.nodes),
+        });
+    }
+    let mut isis: Vec<f64> = wanted.iter().map(|&d| speed_for_dwell(curve, d)).collect::<Result<_, _>>()?;
+    let slope = |isi: f64| {
+        let points: Vec<(f64, f64)> = curve.iter().filter_map(|p| Some((p.isi as f64, p.dwell?))).collect();
+        points
+            .windows(2)
+            .find(|w| isi <= w[1].0)
+            .or(points.windows(2).last())
+            .map_or(1.0, |w| ((w[1].1 - w[0].1) / (w[1].0 - w[0].0)).max(0.1))
+    };
+    let (fastest, slowest) = (ISI_GRID.start as f64, (ISI_GRID.end - 1) as f64);
+    // A node's dwell is a staircase of whole steps in its ISI and moves with its neighbours'
+    // speeds: half corrections, and the round whose worst miss was least.
+    let mut best = (isis.clone(), f64::INFINITY);
+    for _ in 0..12 {
+        let speeds = isis.clone();
+        let run = batch(params, 1, |_, c| c.speed_isi = PerNeuron::Each(speeds.clone()))?;
+        let got = &run[0].trajectory.dwell_per_node;
+        let misses: Vec<f64> =
+            (0..isis.len()).map(|node| got[node].map_or(f64::INFINITY, |g| wanted[node] - g)).collect();
+        let worst = misses.iter().zip(wanted).map(|(miss, want)| miss.abs() / want).fold(0.0, f64::max);
+        if worst < best.1 {
+            best = (isis.clone(), worst);
+        }
+        if worst <= 0.02 {
+            break;
+        }
+        for (isi, miss) in isis.iter_mut().zip(&misses).filter(|(_, miss)| miss.is_finite()) {
+            *isi = ((*isi + 0.5 * miss / slope(*isi)).clamp(fastest, slowest) * 4.0).round() / 4.0;
+        }
+    }
+    // Within 5 %, or refused: never a speed silently off.
+    let run = batch(params, 1, |_, c| c.speed_isi = PerNeuron::Each(best.0.clone()))?;
+    for (node, got) in run[0].trajectory.dwell_per_node.iter().enumerate() {
+        let got = got.unwrap_or(f64::NAN);
+        if got.is_nan() || (got - wanted[node]).abs() > 0.05 * wanted[node] {
+            return Err(SeqGenError::Parameter {
+                field: "dwell",
+                message: format!(
+                    "node {node}: wanted {:.1} steps, the nearest it reaches beside the other nodes' speeds is {got:.1}",
+                    wanted[node]
+                ),
+            });
+        }
+    }
+    Ok(best.0)
 }
 
 /// A target radius as a function of the angle phi ∈ [0, 2π).

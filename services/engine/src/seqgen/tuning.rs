@@ -167,12 +167,19 @@ impl SeqGenParams {
                 format!("node {node} (kick at step {step}) is not below N = {}", self.design.nodes),
             ));
         }
-        for (field, isi) in [("speed_isi", &self.control.speed_isi), ("radius_isi", &self.control.radius_isi)] {
-            if let Some(len) = isi.array_len() {
-                if len != self.design.nodes as usize {
-                    return Err(parameter(field, format!("has {len} entries for N = {} nodes", self.design.nodes)));
-                }
+        let lengths =
+            [("speed_isi", self.control.speed_isi.array_len()), ("radius_isi", self.control.radius_isi.array_len())];
+        for (field, len) in lengths {
+            if let Some(len) = len.filter(|&len| len != self.design.nodes as usize) {
+                return Err(parameter(field, format!("has {len} entries for N = {} nodes", self.design.nodes)));
             }
+        }
+        let fastest = super::ISI_GRID.start as f64;
+        if let Some(isi) = self.control.speed_isi.values().find(|isi| !(isi.is_finite() && *isi >= fastest)) {
+            return Err(parameter(
+                "speed_isi",
+                format!("{isi} is faster than the fastest drive the weights are made for (ISI {fastest})"),
+            ));
         }
         Ok(())
     }
