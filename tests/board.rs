@@ -37,7 +37,8 @@ fn board_emulator_process_matches_the_cpu_twin_even_over_a_lossy_link() {
 
 #[test]
 fn max_size_prints_the_curve_as_json() {
-    let output = run(s2().args(["board", "max-size", "--steps", "150,5000", "--json"]));
+    let plot = s2_e2e::scratch("board_max_size").join("max-size.svg");
+    let output = run(s2().args(["board", "max-size", "--steps", "150,5000", "--json", "--plot"]).arg(&plot));
     assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
     let rows: Vec<serde_json::Value> = serde_json::from_slice(&output.stdout).unwrap();
     let max = |steps: u64, stimulus: &str| {
@@ -48,4 +49,6 @@ fn max_size_prints_the_curve_as_json() {
     assert!(max(5000, "stored") >= 35);
     assert!(max(5000, "procedural") >= 512);
     assert!(max(5000, "stored") < max(150, "stored"), "stored spikes cost memory: {rows:?}");
+    let svg = std::fs::read_to_string(&plot).unwrap();
+    assert!(svg.contains("paper: 524 at 150") && svg.contains("paper: 35 at 5000"), "{svg}");
 }

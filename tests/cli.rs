@@ -134,7 +134,20 @@ fn seqgen_design_pipes_into_run_and_decodes_to_a_rotation() {
     assert!(String::from_utf8_lossy(&decoded.stdout).contains("rotation Ascending"));
     let rows = std::fs::read_to_string(&csv).unwrap();
     assert!(rows.starts_with("step_start,step_end,node,phi,rate,r,x,y\n") && rows.lines().count() > 20);
-    assert!(std::fs::read_to_string(&plot).unwrap().contains("<path"));
+    let polar = std::fs::read_to_string(&plot).unwrap();
+    assert!(polar.contains("coloured by time") && polar.contains("r 0.5") && polar.contains("90°"), "{polar}");
+    // Figures as PNG too, voltages with their own plot.
+    let (png, voltages) = (dir.join("raster.png"), dir.join("voltages.svg"));
+    let recorded = run(s2().args(["seqgen", "design", "--nodes", "5", "--steps", "300", "--record-voltages"]));
+    let ran = run_with_input(
+        s2().args(["run", "-", "--plot"]).arg(&png).arg("--plot-voltages").arg(&voltages),
+        Some(&recorded.stdout),
+        Duration::from_secs(60),
+    );
+    assert!(ran.status.success(), "{}", String::from_utf8_lossy(&ran.stderr));
+    assert!(std::fs::read(&png).unwrap().starts_with(b"\x89PNG\r\n\x1a\n"), "a PNG");
+    let voltages = std::fs::read_to_string(&voltages).unwrap();
+    assert!(voltages.contains("wta[4]") && voltages.contains(">step<"), "{voltages}");
     // The NDJSON records of the same run decode to the same trajectory.
     let records = dir.join("result.ndjson");
     let ran = run_with_input(

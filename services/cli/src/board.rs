@@ -1,5 +1,6 @@
 //! `s2 board`: run jobs on a board (the emulator by default) and size networks for the chip.
 
+use crate::plot;
 use crate::run::{read_job, OutputArgs};
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
@@ -47,7 +48,13 @@ pub(crate) struct MaxSizeArgs {
     /// Print `[{"steps", "stimulus", "max_nodes"}]` as JSON.
     #[arg(long)]
     json: bool,
+    /// Draw the largest size against the steps beside the paper's points (SVG).
+    #[arg(long)]
+    plot: Option<PathBuf>,
 }
+
+/// The paper's largest networks on one chip, (steps, WTA nodes), stimulus stored.
+const PAPER_MAX_SIZE: [(u32, u32); 2] = [(150, 524), (5000, 35)];
 
 #[derive(Args)]
 pub(crate) struct InfoArgs {
@@ -141,7 +148,7 @@ fn max_size(args: &MaxSizeArgs) -> Result<()> {
     use std::io::IsTerminal;
     // Each size is designed and mapped: a search takes seconds, so say where it is.
     let progress = std::io::stderr().is_terminal().then(indicatif::ProgressBar::new_spinner);
-    let mut rows = Vec::new();
+    let (mut rows, mut sizes) = (Vec::new(), Vec::new());
     for &steps in &args.steps {
         for (name, mode) in [("stored", StimulusMode::Stored), ("procedural", StimulusMode::Procedural)] {
             let trying = |nodes: u32| {
@@ -159,10 +166,14 @@ fn max_size(args: &MaxSizeArgs) -> Result<()> {
                 }
             }
             rows.push(serde_json::json!({"steps": steps, "stimulus": name, "max_nodes": nodes}));
+            sizes.push((steps, name, nodes));
         }
     }
     if let Some(bar) = progress {
         bar.finish_and_clear();
+    }
+    if let Some(path) = &args.plot {
+        plot::write(path, &plot::max_size(&sizes, &PAPER_MAX_SIZE))?;
     }
     if args.json {
         say!("{}", serde_json::Value::Array(rows));

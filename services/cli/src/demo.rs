@@ -102,10 +102,14 @@ pub(crate) fn run(args: &DemoArgs) -> Result<()> {
 
     std::fs::create_dir_all(&args.out_dir).with_context(|| format!("creating {}", args.out_dir.display()))?;
     let trajectory = seqgen::decode(&on_board, args.nodes, None)?;
-    let points: Vec<(f64, f64)> = trajectory.points.iter().map(|p| (p.phi, p.r)).collect();
+    // Complete dwells only: the first and last are cut by the run, their radius too young.
+    let shown: Vec<_> =
+        trajectory.points.iter().zip(&trajectory.dwells).filter(|(_, d)| d.complete).map(|(p, _)| p).collect();
+    let points: Vec<(f64, f64)> = shown.iter().map(|p| (p.phi, p.r)).collect();
+    let steps: Vec<u32> = shown.iter().map(|p| p.step_start).collect();
     let title = format!("sequence generator N={} on the emulated board", args.nodes);
     let (polar, raster) = (args.out_dir.join("polar.svg"), args.out_dir.join("raster.svg"));
-    plot::write(&polar, &plot::polar(&title, None, &points))?;
+    plot::write(&polar, &plot::polar(&title, None, &points, Some(&steps)))?;
     plot::write(&raster, &plot::raster(&on_board))?;
     say!(
         "trajectory: {} dwells, rotation {:?}; plots: {} and {}",

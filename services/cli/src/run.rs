@@ -36,6 +36,9 @@ pub(crate) struct OutputArgs {
     /// Draw a spike raster (SVG).
     #[arg(long)]
     plot: Option<PathBuf>,
+    /// Draw the recorded membrane voltages (SVG; the job's `record.voltages`).
+    #[arg(long)]
+    plot_voltages: Option<PathBuf>,
     /// Print the run summary as one JSON line on stdout.
     #[arg(long)]
     summary_json: bool,
@@ -49,6 +52,9 @@ impl OutputArgs {
         }
         if let Some(path) = &self.plot {
             plot::write(path, &plot::raster(result))?;
+        }
+        if let Some(path) = &self.plot_voltages {
+            plot::write(path, &plot::voltages(result))?;
         }
         if self.summary_json {
             say!("{}", codec::to_json(&result.summary));

@@ -273,9 +273,12 @@ fn decode(args: &DecodeArgs) -> Result<()> {
             .with_context(|| format!("writing {}", path.display()))?;
     }
     if let Some(path) = &args.plot {
-        let achieved: Vec<(f64, f64)> =
-            trajectory.points.iter().filter(|p| p.step_end > p.step_start).map(|p| (p.phi, p.r)).collect();
-        plot::write(path, &plot::polar(&result.job_name, None, &achieved))?;
+        // Complete dwells only: the first and last are cut by the run, their radius too young.
+        let shown: Vec<_> =
+            trajectory.points.iter().zip(&trajectory.dwells).filter(|(_, d)| d.complete).map(|(p, _)| p).collect();
+        let achieved: Vec<(f64, f64)> = shown.iter().map(|p| (p.phi, p.r)).collect();
+        let steps: Vec<u32> = shown.iter().map(|p| p.step_start).collect();
+        plot::write(path, &plot::polar(&result.job_name, None, &achieved, Some(&steps)))?;
     }
     Ok(())
 }
@@ -364,7 +367,7 @@ fn fit(args: &FitArgs) -> Result<()> {
         let target: Vec<(f64, f64)> = fit.targets.iter().enumerate().map(|(i, &r)| (phi(i), r)).collect();
         let achieved: Vec<(f64, f64)> = fit.achieved.iter().enumerate().map(|(i, &r)| (phi(i), r)).collect();
         let title = format!("fit {} — N={}, MSE {:.4}", args.shape, params.design.nodes, fit.mse);
-        plot::write(path, &plot::polar(&title, Some(&target), &achieved))?;
+        plot::write(path, &plot::polar(&title, Some(&target), &achieved, None))?;
     }
     Ok(())
 }
