@@ -189,6 +189,20 @@ fn seqgen_design_meets_a_wanted_dwell_and_refuses_one_out_of_reach() {
 }
 
 #[test]
+fn s2_live_refuses_http_and_says_when_its_url_goes_unused() {
+    let out = run(s2().args(["live", "examples/wta5.json", "--token", "t", "--via", "http"]));
+    assert_eq!(out.status.code(), Some(1));
+    let message = String::from_utf8_lossy(&out.stderr);
+    assert!(message.contains("s2 live streams over zenoh"), "{message}");
+    // A URL without --out is said to go unused (the command then fails to reach zenoh here).
+    let out = run(s2()
+        .args(["live", "examples/wta5.json", "--token", "t", "--zenoh", "tcp/127.0.0.1:9"])
+        .env("S2_URL", "http://127.0.0.1:9"));
+    let message = String::from_utf8_lossy(&out.stderr);
+    assert!(message.contains("S2_URL is used only to fetch an --out result"), "{message}");
+}
+
+#[test]
 fn seqgen_fit_writes_a_fitted_job_and_reports_the_mse() {
     let dir = scratch("seqgen_fit");
     let (job, plot) = (dir.join("fitted.json"), dir.join("fit.svg"));

@@ -94,7 +94,7 @@ impl VoltageTrace {
 pub struct PopulationCount {
     /// Name of the population.
     pub population: String,
-    /// Spikes over the whole run (the board counts only populations whose spikes are recorded).
+    /// Spikes over the whole run, recorded or not.
     pub spikes: u64,
 }
 

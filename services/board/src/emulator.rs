@@ -255,7 +255,7 @@ impl Chip {
                 out.clear();
                 pe.tick(step, out);
             }
-            for (pe, out) in pes.iter().zip(&fired) {
+            for (pe, out) in pes.iter_mut().zip(&fired) {
                 pe.record(step, out, self)?;
             }
             if output.is_none() {
@@ -322,6 +322,8 @@ struct PeRuntime {
     silenced_from: u32,
     /// Live runs: neurons injected for the coming tick.
     injected: Vec<u8>,
+    /// Spikes of the PE's neurons so far.
+    fired: u64,
 }
 
 impl PeRuntime {
@@ -346,6 +348,7 @@ impl PeRuntime {
             seen: vec![u32::MAX; n],
             silenced_from: u32::MAX,
             injected: Vec::new(),
+            fired: 0,
         }
     }
 
@@ -462,10 +465,15 @@ impl PeRuntime {
         }
     }
 
-    /// Write this tick's spike bitfield and recorded voltages to DRAM.
-    fn record(&self, step: u32, fired: &[u8], chip: &mut Chip) -> Result<(), ChipError> {
+    /// Write this tick's spike bitfield (or, unrecorded, the spike count) and recorded voltages
+    /// to DRAM.
+    fn record(&mut self, step: u32, fired: &[u8], chip: &mut Chip) -> Result<(), ChipError> {
+        self.fired += fired.len() as u64;
         let r: &Recording = &self.image.recording;
         let n = self.image.neurons as usize;
+        if !r.spikes {
+            chip.write_dram(r.count_address, &self.fired.to_le_bytes())?;
+        }
         if r.spikes {
             let mut words = vec![0u32; n.div_ceil(32)];
             fired.iter().for_each(|&i| words[i as usize / 32] |= 1 << (i % 32));

@@ -201,7 +201,12 @@ pub fn read(
             voltages.push(VoltageTrace { population: pop.name.clone(), neuron, values });
         }
     }
-    // Spikes of populations that are not recorded are not counted on the board (nothing stores them).
+    // Spikes of populations that are not recorded: each PE keeps its count where nothing
+    // stores the spikes themselves.
+    for (slice, image) in mapping.slices.iter().zip(&mapping.images).filter(|(_, image)| !image.recording.spikes) {
+        let bytes = board.read_dram(image.recording.count_address, 8)?;
+        counts[slice.population] += u64::from_le_bytes(bytes[..8].try_into().expect("8 bytes read"));
+    }
     Ok(RunResult {
         format: FORMAT_VERSION,
         job_name: job.name.clone(),

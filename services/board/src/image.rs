@@ -8,7 +8,7 @@ use s2_proto::Model;
 /// Magic number at header byte 0 that marks a PE image: "S2PE" read as a little-endian u32.
 pub const IMAGE_MAGIC: u32 = 0x4550_3253; // "S2PE" little-endian
 /// Image format version at header byte 4; `decode` rejects any other.
-pub const IMAGE_VERSION: u16 = 1;
+pub const IMAGE_VERSION: u16 = 2;
 
 /// The regions of an image, in SRAM order.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -189,6 +189,9 @@ pub struct Recording {
     pub spike_address: u64,
     /// DRAM address of the voltages: per tick, one f32 per recorded neuron.
     pub voltage_address: u64,
+    /// DRAM address of the PE's spike count so far (a u64, all its neurons), kept up to date
+    /// each tick where the spikes are not recorded: the chip counts what it does not store.
+    pub count_address: u64,
 }
 
 impl Recording {
@@ -503,6 +506,7 @@ fn regions(image: &PeImage) -> [Vec<u8>; 7] {
     recording.u8(r.spikes as u8);
     recording.u64(r.spike_address);
     recording.u64(r.voltage_address);
+    recording.u64(r.count_address);
     recording.u16(r.voltages.len() as u16);
     r.voltages.iter().for_each(|&v| recording.u8(v));
     [timer.0, routing.0, params.0, table.0, rows.0, stimulus.0, recording.0]
@@ -646,7 +650,7 @@ pub fn decode(sram: &[u8]) -> Result<PeImage, ImageError> {
     };
     let mut r = region(7)?;
     let spikes = r.u8()? != 0;
-    let (spike_address, voltage_address) = (r.u64()?, r.u64()?);
+    let (spike_address, voltage_address, count_address) = (r.u64()?, r.u64()?, r.u64()?);
     let count = r.u16()?;
     let voltages = (0..count).map(|_| r.u8()).collect::<Result<_, _>>()?;
     Ok(PeImage {
@@ -656,7 +660,7 @@ pub fn decode(sram: &[u8]) -> Result<PeImage, ImageError> {
         routing_key,
         destinations,
         body,
-        recording: Recording { spikes, voltages, spike_address, voltage_address },
+        recording: Recording { spikes, voltages, spike_address, voltage_address, count_address },
     })
 }
 
@@ -718,7 +722,13 @@ mod tests {
                     },
                 ],
             },
-            recording: Recording { spikes: true, voltages: vec![0, 2], spike_address: 4096, voltage_address: 1 << 20 },
+            recording: Recording {
+                spikes: true,
+                voltages: vec![0, 2],
+                spike_address: 4096,
+                voltage_address: 1 << 20,
+                count_address: 1 << 21,
+            },
         }
     }
 

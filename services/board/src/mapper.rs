@@ -361,7 +361,10 @@ fn compile(
             list.iter().filter(|&&i| range.contains(&(i as usize))).map(|&i| (i - slice.start) as u8).collect()
         }
     };
-    let mut recording = Recording { spikes: pop.record.spikes, voltages, spike_address: 0, voltage_address: 0 };
+    let mut recording =
+        Recording { spikes: pop.record.spikes, voltages, spike_address: 0, voltage_address: 0, count_address: 0 };
+    recording.count_address = *dram;
+    *dram += 8;
     if recording.spikes {
         recording.spike_address = *dram;
         *dram += Recording::spike_bytes_per_tick(n) * steps as u64;

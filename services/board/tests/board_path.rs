@@ -20,9 +20,10 @@ fn valid(job: &Job) -> ValidJob {
     s2_proto::validate(job, &Limits::default()).unwrap()
 }
 
+/// Spikes, voltage bit patterns, and the summary's counts (of unrecorded populations too).
 fn observable(result: &RunResult) -> impl PartialEq + std::fmt::Debug {
     let voltages: Vec<_> = result.voltages.iter().map(|t| (t.population.clone(), t.neuron, t.bits())).collect();
-    (result.batches.clone(), voltages)
+    (result.batches.clone(), voltages, result.summary.spike_counts.clone())
 }
 
 fn on_board(board: &EmulatorHandle, job: &Job, stimulus: StimulusMode) -> Result<RunResult, HostError> {

@@ -45,9 +45,9 @@ pub(crate) struct ServiceArgs {
     /// http://127.0.0.1:8081).
     #[arg(long)]
     url: Option<String>,
-    /// Talk HTTP or zenoh.
-    #[arg(long, value_enum, default_value_t = Via::Http)]
-    via: Via,
+    /// Talk HTTP or zenoh (default HTTP; `s2 live` streams over zenoh and fetches its result over HTTP).
+    #[arg(long, value_enum)]
+    via: Option<Via>,
     /// zenoh endpoint of the service (default tcp/127.0.0.1:7447; :7448 for `s2 submit --target sim`
     /// and `s2 live --target sim`).
     #[arg(long)]
@@ -67,15 +67,36 @@ pub(crate) struct ServiceArgs {
 
 impl ServiceArgs {
     pub(crate) fn client(&self, target: Option<Target>) -> Result<Client> {
-        if self.via == Via::Zenoh {
+        if self.via == Some(Via::Zenoh) {
             return Ok(Box::new(self.zenoh_client(target)?));
         }
-        let default = if target == Some(Target::Sim) { "http://127.0.0.1:8081" } else { "http://127.0.0.1:8080" };
-        let url = self.url.clone().or_else(|| std::env::var("S2_URL").ok()).unwrap_or_else(|| default.into());
-        Ok(Box::new(HttpClient::new(&url).with_token(self.token()?)))
+        Ok(Box::new(self.http_client(target)?))
     }
 
-    /// The service over zenoh, whatever `--via` says (live jobs need it).
+    /// The service over HTTP, whatever `--via` says (results travel over HTTP).
+    pub(crate) fn http_client(&self, target: Option<Target>) -> Result<HttpClient> {
+        let default = if target == Some(Target::Sim) { "http://127.0.0.1:8081" } else { "http://127.0.0.1:8080" };
+        let url = self.url.clone().or_else(|| std::env::var("S2_URL").ok()).unwrap_or_else(|| default.into());
+        Ok(HttpClient::new(&url).with_token(self.token()?))
+    }
+
+    /// For commands whose stream is zenoh's (`s2 live`: inputs, lease, spikes): refuse `--via
+    /// http`, and say when `--url` or `S2_URL` goes unused (they only fetch an `--out` result),
+    /// rather than leave them silently unheeded.
+    pub(crate) fn zenoh_stream(&self, command: &str, fetches_result: bool) -> Result<()> {
+        if self.via == Some(Via::Http) {
+            bail!(
+                "{command} streams over zenoh (its inputs, lease and spikes): drop --via http and set --zenoh ENDPOINT \
+                 (--url or S2_URL is where an --out result is fetched)"
+            );
+        }
+        let url = self.url.as_ref().map(|_| "--url").or(std::env::var_os("S2_URL").map(|_| "S2_URL"));
+        if let (Some(url), false) = (url, fetches_result) {
+            eprintln!("note: {command} streams over zenoh; {url} is used only to fetch an --out result");
+        }
+        Ok(())
+    }
+
     pub(crate) fn zenoh_client(&self, target: Option<Target>) -> Result<ZenohClient> {
         let sim = target == Some(Target::Sim);
         let endpoint =

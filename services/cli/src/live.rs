@@ -6,7 +6,7 @@ use crate::client::{describe, ServiceArgs, TargetArg};
 use crate::run::read_job;
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use s2_client::LiveJob;
+use s2_client::{JobService, LiveJob};
 use s2_proto::live::{check, Applied, Live, LiveInput, SeqGenSpec};
 use s2_proto::service::{JobState, Submission, Target};
 use s2_proto::{codec, Job, Limits, StreamRecord};
@@ -112,6 +112,7 @@ pub(crate) fn live(args: &LiveArgs) -> Result<()> {
         None => None,
     };
     let target: Target = args.target.into();
+    args.service.zenoh_stream("s2 live", args.out.is_some())?;
     let client = args.service.zenoh_client(Some(target))?;
     let live = Live { tick_us: (args.tick_us > 0).then_some(args.tick_us), lease_ms: args.lease_ms, seqgen };
     let submission = Submission { target, owner: String::new(), priority: 0, job: job.clone(), live: Some(live) };
@@ -157,7 +158,7 @@ pub(crate) fn live(args: &LiveArgs) -> Result<()> {
     eprintln!("{}", describe(&end));
     if let (Some(path), JobState::Completed) = (&args.out, end.state) {
         // Results come over HTTP (`--url`).
-        let result = args.service.client(Some(target))?.result(&end.id)?;
+        let result = args.service.http_client(Some(target))?.result(&end.id)?;
         std::fs::write(path, codec::to_json(&result)).with_context(|| format!("writing {}", path.display()))?;
     }
     if end.state != JobState::Completed {
