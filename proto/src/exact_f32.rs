@@ -6,6 +6,18 @@
 use serde::ser::SerializeSeq;
 use serde::{Deserialize, Deserializer, Serializer};
 
+/// One value as JSON has it, for the services' API document: a number, or for ±∞ and NaN the
+/// string of its bit pattern.
+#[cfg(feature = "openapi")]
+#[derive(serde::Serialize, utoipa::ToSchema)]
+#[serde(untagged)]
+pub enum JsonF32 {
+    /// A finite value.
+    Number(f32),
+    /// A non-finite value's bit pattern, e.g. `"0x7f800000"`.
+    Bits(String),
+}
+
 /// One value as JSON has it: a number, or a bit-pattern string.
 struct Exact(f32);
 

@@ -78,6 +78,7 @@ pub struct VoltageTrace {
     /// `V` at the end of each step, one value per step from step 0. In JSON, non-finite values
     /// are strings of their bit pattern (`"0x7f800000"` for +∞; see [`crate::exact_f32`]).
     #[serde(with = "crate::exact_f32")]
+    #[cfg_attr(feature = "openapi", schema(value_type = Vec<crate::exact_f32::JsonF32>))]
     pub values: Vec<f32>,
 }
 
