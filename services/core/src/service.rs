@@ -441,12 +441,23 @@ impl Service {
 }
 
 /// Refuse live settings the job cannot honour, naming the field.
+/// Largest sequence generator a live job may steer by its design (`live.seqgen`).
+const MAX_LIVE_SEQGEN_NODES: u32 = 1024;
+
 fn check_live(job: &Job, live: &Live) -> Result<(), ServiceError> {
     if live.tick_us == Some(0) {
         return Err(ServiceError::InvalidLive("live.tick_us: must be at least 1 µs (leave it out to run free)".into()));
     }
     if let Some(spec) = &live.seqgen {
         use s2_engine::seqgen::names;
+        // The live control measures the design's tuning curves as the job starts: a batch of
+        // one copy per ISI of the grid, whose cost grows with the nodes.
+        if spec.nodes > MAX_LIVE_SEQGEN_NODES {
+            return Err(ServiceError::InvalidLive(format!(
+                "live.seqgen.nodes: {} nodes; live control measures its tuning curves at the start, for at most {MAX_LIVE_SEQGEN_NODES} nodes",
+                spec.nodes
+            )));
+        }
         for name in [names::WTA, names::READOUT, names::ASCENDING_DRIVE, names::DESCENDING_DRIVE, names::READOUT_DRIVE]
         {
             match job.network.populations.iter().find(|p| p.name == name) {
@@ -488,6 +499,16 @@ mod tests {
         let store = Store::open(std::path::Path::new(":memory:")).unwrap();
         let runner: Arc<dyn Runner> = Arc::new(SimRunner);
         Service::with("test", store, vec![(runner, vec![Target::Sim])], Settings { quotas, ..Settings::default() })
+    }
+
+    #[test]
+    fn a_live_sequence_generator_too_large_to_tune_at_its_start_is_refused() {
+        let job = s2_proto::codec::job_from_json(include_str!("../../../examples/wta5.json")).unwrap();
+        let mut spec = s2_engine::seqgen::SeqGenParams::default().design;
+        spec.nodes = MAX_LIVE_SEQGEN_NODES + 1;
+        let live = Live { tick_us: Some(1000), lease_ms: 1000, seqgen: Some(spec) };
+        let error = check_live(&job, &live).unwrap_err();
+        assert!(error.to_string().contains("live.seqgen.nodes: 1025 nodes"), "{error}");
     }
 
     #[test]

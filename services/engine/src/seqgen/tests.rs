@@ -289,6 +289,14 @@ fn tune_decode(params: &SeqGenParams, max_rate: f64) -> Vec<Option<f64>> {
 }
 
 #[test]
+fn a_design_whose_rotation_neurons_never_fire_is_refused_naming_the_parameter() {
+    let mut p = SeqGenParams::sized(5, 100);
+    (p.design.beta_rot, p.design.alpha_gain) = (0.999_999, 0.0);
+    let error = design(&p).unwrap_err().to_string();
+    assert!(error.starts_with("beta_rot: 0.999999: even the fastest drive"), "{error}");
+}
+
+#[test]
 fn tuning_rules_fail_clearly_outside_int8() {
     let mut p = SeqGenParams::default();
     p.design.theta = 200.0;

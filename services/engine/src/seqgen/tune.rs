@@ -38,7 +38,7 @@ fn after_warmup(mut trajectory: Trajectory, warmup: u32) -> Trajectory {
 
 /// One copy of a batch: its trajectory (dwells before the warm-up marked incomplete) and
 /// whether its rotation was clean.
-struct Copy {
+struct CopyRun {
     trajectory: Trajectory,
     clean: bool,
 }
@@ -76,7 +76,7 @@ fn batch(
     params: &SeqGenParams,
     copies: usize,
     vary: impl Fn(usize, &mut super::Control),
-) -> Result<Vec<Copy>, SeqGenError> {
+) -> Result<Vec<CopyRun>, SeqGenError> {
     let base = design(params)?;
     let controls: Vec<_> = (0..copies)
         .map(|k| {
@@ -98,7 +98,7 @@ fn batch(
             let wta = result.populations.iter().position(|p| p == super::names::WTA).map(|i| i as u32);
             let last_spike = result.spikes().filter(|s| Some(s.population) == wta).map(|s| s.step).max();
             let clean = clean(&trajectory, control, params.design.t_isi, params.steps, last_spike);
-            Ok(Copy { trajectory, clean })
+            Ok(CopyRun { trajectory, clean })
         })
         .collect()
 }

@@ -204,7 +204,19 @@ impl SeqGenParams {
         let theta_readout = (unity_gain_steady_state(alpha_ex, self.design.beta_rot, self.design.t_isi)
             - self.design.eps)
             * self.design.readout_threshold_share;
-        let shortest_dwell = fastest_dwell(&self.design, theta_rot).saturating_sub(DWELL_MARGIN).max(1);
+        // A membrane that integrates this slowly nears its threshold (its unity-gain steady
+        // state) only after more than the search's 100,000 steps.
+        let fastest = fastest_dwell(&self.design, theta_rot).ok_or_else(|| {
+            parameter(
+                "beta_rot",
+                format!(
+                    "{}: even the fastest drive (ISI {}) makes no rotation neuron fire within 100000 steps",
+                    self.design.beta_rot,
+                    super::ISI_GRID.start
+                ),
+            )
+        })?;
+        let shortest_dwell = fastest.saturating_sub(DWELL_MARGIN).max(1);
         let inhibition = peak_inhibition(w_inh as f64, alpha_ex as f64, self.design.t_isi, shortest_dwell);
         let (w_accessory, w_handover) =
             self.handover_weights(inhibition, w_self as f64, w_inh as f64, alpha_ex as f64, shortest_dwell)?;
@@ -265,8 +277,9 @@ impl SeqGenParams {
 const DWELL_MARGIN: u32 = 2;
 
 /// The dwell, in steps, of a node whose rotation neuron starts at rest under the fastest drive
-/// of the tuning grid: from the node's first spike to its successor's.
-fn fastest_dwell(design: &SeqGenSpec, theta_rot: f32) -> u32 {
+/// of the tuning grid: from the node's first spike to its successor's; `None` if the rotation
+/// neuron never fires.
+fn fastest_dwell(design: &SeqGenSpec, theta_rot: f32) -> Option<u32> {
     let fastest = super::ISI_GRID.start;
     // The gain trace's peak, just after a drive spike, once it has settled.
     let mut gain = 0.0f32;
@@ -286,10 +299,10 @@ fn fastest_dwell(design: &SeqGenSpec, theta_rot: f32) -> u32 {
     for step in 1..100_000u32 {
         exc = model::decay_and_add(ROTATION_ALPHA_EXC, exc, ((step - 1) % design.t_isi == 0) as i32);
         if model::membrane_step(&membrane, &mut v, &mut left, model::combine(Model::LifGain, exc, 0.0, peak)) {
-            return step + 1;
+            return Some(step + 1);
         }
     }
-    u32::MAX
+    None
 }
 
 /// The peak inhibition (trace of a silent WTA node) while the activity moves at dwells of
