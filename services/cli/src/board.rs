@@ -148,7 +148,7 @@ fn max_size(args: &MaxSizeArgs) -> Result<()> {
     use std::io::IsTerminal;
     // Each size is designed and mapped: a search takes seconds, so say where it is.
     let progress = std::io::stderr().is_terminal().then(indicatif::ProgressBar::new_spinner);
-    let (mut rows, mut sizes) = (Vec::new(), Vec::new());
+    let mut sizes = Vec::new();
     for &steps in &args.steps {
         for (name, mode) in [("stored", StimulusMode::Stored), ("procedural", StimulusMode::Procedural)] {
             let trying = |nodes: u32| {
@@ -165,7 +165,6 @@ fn max_size(args: &MaxSizeArgs) -> Result<()> {
                     None => say!("{line}"),
                 }
             }
-            rows.push(serde_json::json!({"steps": steps, "stimulus": name, "max_nodes": nodes}));
             sizes.push((steps, name, nodes));
         }
     }
@@ -176,7 +175,10 @@ fn max_size(args: &MaxSizeArgs) -> Result<()> {
         plot::write(path, &plot::max_size(&sizes, &PAPER_MAX_SIZE))?;
     }
     if args.json {
-        say!("{}", serde_json::Value::Array(rows));
+        let rows = sizes
+            .iter()
+            .map(|(steps, name, nodes)| serde_json::json!({"steps": steps, "stimulus": name, "max_nodes": nodes}));
+        say!("{}", serde_json::Value::Array(rows.collect()));
     }
     Ok(())
 }

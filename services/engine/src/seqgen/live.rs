@@ -2,7 +2,7 @@
 //! into generator updates of its drive populations through the design's tuning curves, and the
 //! running decode of its spikes into the polar state (active node, phi, r).
 
-use super::{drive_trains, names, speed_for_dwell, tuning_curves, CurvePoint, SeqGenError, SeqGenParams, ISI_GRID};
+use super::{check_speed, drive_trains, names, speed_for_dwell, tuning_curves, CurvePoint, SeqGenError, SeqGenParams};
 use s2_proto::live::{EngineInput, PolarState, Radius, SeqGenControl, SeqGenDirection, SeqGenSpec, Speed};
 use s2_proto::{Generator, Job, PerNeuron, Periodic, SpikeBatch};
 
@@ -83,16 +83,10 @@ impl LiveControl {
             Generator::Periodic(Periodic { isi, phase, start: step, stop: None })
         };
         let speed_isi = match control.speed {
-            Some(Speed::Isi(isi)) if isi < ISI_GRID.start => {
-                return Err(SeqGenError::Parameter {
-                    field: "speed",
-                    message: format!(
-                        "ISI {isi} is faster than the fastest the design is made for ({})",
-                        ISI_GRID.start
-                    ),
-                })
+            Some(Speed::Isi(isi)) => {
+                check_speed("speed", isi as f64)?;
+                isi as f64
             }
-            Some(Speed::Isi(isi)) => isi as f64,
             Some(Speed::DwellSteps(dwell)) => speed_for_dwell(&self.curves, dwell)?,
             None => self.speed_isi,
         };

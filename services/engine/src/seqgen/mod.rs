@@ -202,7 +202,7 @@ impl Control {
 /// trace (alpha 0.99) averages them into a gain between its whole neighbours'. ISIs are at
 /// least one step.
 pub fn drive_trains(isi: &PerNeuron<f64>) -> Vec<(PerNeuron<u32>, PerNeuron<u32>)> {
-    let quarters = |x: f64| (x * 4.0).round().max(4.0) as u32;
+    let quarters = |x: f64| (quarter_step(x) * 4.0).max(4.0) as u32;
     let each = |f: &dyn Fn(u32) -> u32| match isi {
         PerNeuron::Scalar(x) => PerNeuron::Scalar(f(quarters(*x))),
         PerNeuron::Each(xs) => PerNeuron::Each(xs.iter().map(|&x| f(quarters(x))).collect()),
@@ -211,4 +211,22 @@ pub fn drive_trains(isi: &PerNeuron<f64>) -> Vec<(PerNeuron<u32>, PerNeuron<u32>
         return vec![(each(&|q| q / 4), PerNeuron::Scalar(0))];
     }
     (0..4).map(|k| (each(&|q| q), each(&|q| k * q / 4))).collect()
+}
+
+/// `isi` to the nearest quarter step, the resolution of [`drive_trains`].
+pub(crate) fn quarter_step(isi: f64) -> f64 {
+    (isi * 4.0).round() / 4.0
+}
+
+/// Refuses a rotation-drive ISI faster than the fastest of the tuning grid, which the weights
+/// are made for (`field` names where it came from).
+pub(crate) fn check_speed(field: &'static str, isi: f64) -> Result<(), SeqGenError> {
+    let fastest = ISI_GRID.start as f64;
+    if isi.is_finite() && isi >= fastest {
+        return Ok(());
+    }
+    Err(SeqGenError::Parameter {
+        field,
+        message: format!("ISI {isi} is faster than the fastest drive the weights are made for (ISI {fastest})"),
+    })
 }

@@ -146,7 +146,7 @@ pub fn speed_for_dwell(curve: &[CurvePoint], dwell: f64) -> Result<f64, SeqGenEr
         .windows(2)
         .find(|w| w[0].1 <= dwell && dwell <= w[1].1)
         .map_or(first_isi, |w| w[0].0 + (w[1].0 - w[0].0) * (dwell - w[0].1) / (w[1].1 - w[0].1));
-    Ok((isi * 4.0).round() / 4.0)
+    Ok(super::quarter_step(isi))
 }
 
 /// Rotation-drive ISIs, one per node, that meet `wanted` dwells (one per node) in `params`'
@@ -163,8 +163,8 @@ pub fn speeds_for_dwells(params: &SeqGenParams, curve: &[CurvePoint], wanted: &[
         });
     }
     let mut isis: Vec<f64> = wanted.iter().map(|&d| speed_for_dwell(curve, d)).collect::<Result<_, _>>()?;
+    let points: Vec<(f64, f64)> = curve.iter().filter_map(|p| Some((p.isi as f64, p.dwell?))).collect();
     let slope = |isi: f64| {
-        let points: Vec<(f64, f64)> = curve.iter().filter_map(|p| Some((p.isi as f64, p.dwell?))).collect();
         points
             .windows(2)
             .find(|w| isi <= w[1].0)
@@ -173,40 +173,43 @@ pub fn speeds_for_dwells(params: &SeqGenParams, curve: &[CurvePoint], wanted: &[
     };
     let (fastest, slowest) = (ISI_GRID.start as f64, (ISI_GRID.end - 1) as f64);
     // A node's dwell is a staircase of whole steps in its ISI and moves with its neighbours'
-    // speeds: half corrections, and the round whose worst miss was least.
-    let mut best = (isis.clone(), f64::INFINITY);
+    // speeds: half corrections, and the round whose worst miss was least, with its dwells.
+    let mut best: Option<(Vec<f64>, f64, Vec<Option<f64>>)> = None;
     for _ in 0..12 {
         let speeds = isis.clone();
         let run = batch(params, 1, |_, c| c.speed_isi = PerNeuron::Each(speeds.clone()))?;
-        let got = &run[0].trajectory.dwell_per_node;
-        let misses: Vec<f64> =
-            (0..isis.len()).map(|node| got[node].map_or(f64::INFINITY, |g| wanted[node] - g)).collect();
+        let got = run.into_iter().next().map(|copy| copy.trajectory.dwell_per_node).unwrap_or_default();
+        let misses: Vec<f64> = wanted
+            .iter()
+            .enumerate()
+            .map(|(node, want)| got.get(node).copied().flatten().map_or(f64::INFINITY, |g| want - g))
+            .collect();
         let worst = misses.iter().zip(wanted).map(|(miss, want)| miss.abs() / want).fold(0.0, f64::max);
-        if worst < best.1 {
-            best = (isis.clone(), worst);
+        let met = worst <= 0.02;
+        if best.as_ref().is_none_or(|b| worst < b.1) {
+            best = Some((isis.clone(), worst, got));
         }
-        if worst <= 0.02 {
+        if met {
             break;
         }
         for (isi, miss) in isis.iter_mut().zip(&misses).filter(|(_, miss)| miss.is_finite()) {
-            *isi = ((*isi + 0.5 * miss / slope(*isi)).clamp(fastest, slowest) * 4.0).round() / 4.0;
+            *isi = super::quarter_step((*isi + 0.5 * miss / slope(*isi)).clamp(fastest, slowest));
         }
     }
+    let (isis, _, got) = best.expect("at least one round ran");
     // Within 5 %, or refused: never a speed silently off.
-    let run = batch(params, 1, |_, c| c.speed_isi = PerNeuron::Each(best.0.clone()))?;
-    for (node, got) in run[0].trajectory.dwell_per_node.iter().enumerate() {
-        let got = got.unwrap_or(f64::NAN);
-        if got.is_nan() || (got - wanted[node]).abs() > 0.05 * wanted[node] {
+    for (node, want) in wanted.iter().enumerate() {
+        let got = got.get(node).copied().flatten().unwrap_or(f64::NAN);
+        if got.is_nan() || (got - want).abs() > 0.05 * want {
             return Err(SeqGenError::Parameter {
                 field: "dwell",
                 message: format!(
-                    "node {node}: wanted {:.1} steps, the nearest it reaches beside the other nodes' speeds is {got:.1}",
-                    wanted[node]
+                    "node {node}: wanted {want:.1} steps, the nearest it reaches beside the other nodes' speeds is {got:.1}"
                 ),
             });
         }
     }
-    Ok(best.0)
+    Ok(isis)
 }
 
 /// A target radius as a function of the angle phi ∈ [0, 2π).

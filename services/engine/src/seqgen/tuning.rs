@@ -174,12 +174,8 @@ impl SeqGenParams {
                 return Err(parameter(field, format!("has {len} entries for N = {} nodes", self.design.nodes)));
             }
         }
-        let fastest = super::ISI_GRID.start as f64;
-        if let Some(isi) = self.control.speed_isi.values().find(|isi| !(isi.is_finite() && *isi >= fastest)) {
-            return Err(parameter(
-                "speed_isi",
-                format!("{isi} is faster than the fastest drive the weights are made for (ISI {fastest})"),
-            ));
+        for isi in self.control.speed_isi.values() {
+            super::check_speed("speed_isi", isi)?;
         }
         Ok(())
     }
