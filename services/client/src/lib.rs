@@ -38,6 +38,13 @@ pub enum ClientError {
     /// error without an API error body); holds the message.
     #[error("{0}")]
     Transport(String),
+    /// No service answered a zenoh query at all (not even with a refusal or a timeout): no
+    /// queryable could be reached for `key` at that moment.
+    #[error("no answer from {key}")]
+    NoAnswer {
+        /// The key expression asked.
+        key: String,
+    },
     /// The answer could not be decoded, or was not what the call expects; holds the message.
     #[error("cannot decode the answer: {0}")]
     Decode(String),

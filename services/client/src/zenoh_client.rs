@@ -17,6 +17,17 @@ pub struct ZenohClient {
     pub timeout: Duration,
 }
 
+/// The job an answer holds.
+fn job_of(answer: Answer) -> Result<JobStatus, ClientError> {
+    match answer {
+        Answer::Job(status) => Ok(status),
+        other => Err(ClientError::Decode(format!("expected a job, got {other:?}"))),
+    }
+}
+
+/// Tries of a reading query that nobody answered ([`ZenohClient`]'s `read`).
+const READ_TRIES: u32 = 3;
+
 fn transport(e: impl std::fmt::Display) -> ClientError {
     ClientError::Transport(without_source_locations(&e.to_string()))
 }
@@ -144,18 +155,29 @@ impl ZenohClient {
 
     fn answer(&self, key: String, payload: Vec<u8>) -> Result<Answer, ClientError> {
         let replies = self.ask(key.clone(), payload)?;
-        let first = replies.first().ok_or_else(|| ClientError::Transport(format!("no answer from {key}")))?;
+        let first = replies.first().ok_or(ClientError::NoAnswer { key })?;
         match codec::from_postcard::<Answer>(first).map_err(|e| ClientError::Decode(e.to_string()))? {
             Answer::Error(e) => Err(ClientError::Api(e)),
             other => Ok(other),
         }
     }
 
-    fn job(&self, key: String, payload: Vec<u8>) -> Result<JobStatus, ClientError> {
-        match self.answer(key, payload)? {
-            Answer::Job(status) => Ok(status),
-            other => Err(ClientError::Decode(format!("expected a job, got {other:?}"))),
+    /// [`ZenohClient::answer`] for a query that only reads (a status, the job list), asked
+    /// again — up to three times, 50 ms apart — when nobody answered at all: declarations reach
+    /// a router asynchronously, so the service's queryable can be out of reach for a moment.
+    /// Submissions and cancellations are never repeated.
+    fn read(&self, key: String) -> Result<Answer, ClientError> {
+        for _ in 1..READ_TRIES {
+            match self.answer(key.clone(), Vec::new()) {
+                Err(ClientError::NoAnswer { .. }) => std::thread::sleep(Duration::from_millis(50)),
+                other => return other,
+            }
         }
+        self.answer(key, Vec::new())
+    }
+
+    fn job(&self, key: String, payload: Vec<u8>) -> Result<JobStatus, ClientError> {
+        job_of(self.answer(key, payload)?)
     }
 
     /// Stored batches from `from_seq`, by query.
@@ -173,7 +195,7 @@ impl JobService for ZenohClient {
     }
 
     fn status(&self, id: &str) -> Result<JobStatus, ClientError> {
-        self.job(format!("{}/jobs/{id}/status", self.prefix), Vec::new())
+        job_of(self.read(format!("{}/jobs/{id}/status", self.prefix))?)
     }
 
     fn cancel(&self, id: &str) -> Result<JobStatus, ClientError> {
@@ -181,7 +203,7 @@ impl JobService for ZenohClient {
     }
 
     fn list(&self) -> Result<Vec<JobStatus>, ClientError> {
-        match self.answer(format!("{}/jobs", self.prefix), Vec::new())? {
+        match self.read(format!("{}/jobs", self.prefix))? {
             Answer::Jobs(list) => Ok(list),
             other => Err(ClientError::Decode(format!("expected a job list, got {other:?}"))),
         }
