@@ -9,8 +9,7 @@ use s2_proto::{codec, Job, StreamRecord};
 use serde_json::json;
 
 fn submit(service: &Endpoint, job: &Job) -> JobStatus {
-    let submission =
-        Submission { target: Target::Sim, owner: String::new(), priority: 0, job: job.clone(), live: None };
+    let submission = Submission::new(Target::Sim, job.clone());
     let text = service.request("POST", "/v1/jobs").send_string(&codec::to_json(&submission)).unwrap();
     codec::from_json(&text.into_string().unwrap()).unwrap()
 }
@@ -494,8 +493,7 @@ fn zenoh_over_tls_with_mutual_certificates_serves_a_client_with_one_and_refuses_
     let with = client_config("user.json5", true);
     let client = s2_client::ZenohClient::connect_with(Some(&with), &[], "s2/sim", &token).expect("mTLS connects");
     let job: Job = codec::job_from_json(include_str!("../examples/wta5.json")).unwrap();
-    let submitted =
-        client.submit(&Submission { target: Target::Sim, owner: String::new(), priority: 0, job, live: None }).unwrap();
+    let submitted = client.submit(&Submission::new(Target::Sim, job)).unwrap();
     assert_eq!(wait_for(&client, &submitted.id, |s| s.state.is_terminal()).state, JobState::Completed);
     assert!(!client.batches(&submitted.id, 0).unwrap().is_empty());
 
@@ -611,8 +609,7 @@ fn through_a_router_with_access_control_users_cannot_serve_the_service_and_hear_
     let run_jobs = |file: &std::path::Path, token: &str, count: usize| {
         let client = s2_client::ZenohClient::connect_with(Some(file), &[], "s2/sim", token).unwrap();
         for _ in 0..count {
-            let submission =
-                Submission { target: Target::Sim, owner: String::new(), priority: 0, job: job.clone(), live: None };
+            let submission = Submission::new(Target::Sim, job.clone());
             let submitted = client.submit(&submission).unwrap();
             assert_eq!(wait_for(&client, &submitted.id, |s| s.state.is_terminal()).state, JobState::Completed);
             let mut followed = 0;
@@ -703,7 +700,6 @@ fn a_512_mb_zenoh_query_is_dropped_as_it_arrives_and_the_service_stays_small_and
     assert!(peak_rss(&process) < RSS_BOUND, "peak RSS {} MB", peak_rss(&process) >> 20);
     // It serves as before.
     let job: Job = codec::job_from_json(include_str!("../examples/wta5.json")).unwrap();
-    let submitted =
-        client.submit(&Submission { target: Target::Sim, owner: String::new(), priority: 0, job, live: None }).unwrap();
+    let submitted = client.submit(&Submission::new(Target::Sim, job)).unwrap();
     assert_eq!(wait_for(&client, &submitted.id, |s| s.state.is_terminal()).state, JobState::Completed);
 }

@@ -53,11 +53,10 @@ fn a_lost_lease_ends_the_live_job_and_the_queued_job_starts() {
     let (_sim, sim) = start_service("s2-sim", &dir.join("sim"), &["--zenoh-listen", &endpoint, "--workers", "1"]);
     let client = ZenohClient::connect(std::slice::from_ref(&endpoint), "s2/sim", &sim.token).unwrap();
     let live = Live { tick_us: Some(1000), lease_ms: 300, seqgen: None };
-    let submission =
-        Submission { target: Target::Sim, owner: String::new(), priority: 0, job: wta5(1_000_000), live: Some(live) };
+    let submission = Submission { live: Some(live), ..Submission::new(Target::Sim, wta5(1_000_000)) };
     let mut job = client.start_live(&submission).unwrap();
     wait_for(&client, &job.id, |s| s.state == JobState::Running);
-    let batch = Submission { target: Target::Sim, owner: String::new(), priority: 0, job: wta5(200), live: None };
+    let batch = Submission::new(Target::Sim, wta5(200));
     let queued = client.submit(&batch).unwrap();
 
     // Inputs: one for a step long past (dropped), then a gap of three sequence numbers.
@@ -109,8 +108,7 @@ fn board_and_sim_live_runs_given_the_same_timed_inputs_produce_identical_spikes(
         let config = s2_client::session_config(None, &[], &[endpoint.to_string()]).unwrap();
         let watcher = zenoh::open(config).wait().unwrap();
         let events = watcher.declare_subscriber(format!("{prefix}/owners/*/jobs/*/events")).wait().unwrap();
-        let submission =
-            Submission { target, owner: String::new(), priority: 0, job: job.clone(), live: Some(live.clone()) };
+        let submission = Submission { live: Some(live.clone()), ..Submission::new(target, job.clone()) };
         let mut run = client.start_live(&submission).unwrap();
         assert!(run.next_batch(Duration::from_secs(20)).unwrap().is_some(), "{prefix}: the live job runs");
         // The same timed inputs, well ahead of their steps.
@@ -214,8 +212,7 @@ fn a_live_job_whose_owner_never_comes_ends_without_running() {
     let (_sim, sim) = start_service("s2-sim", &dir.join("sim"), &[]);
     let http = s2_client::HttpClient::new(&sim.url).with_token(&sim.token);
     let live = Live { tick_us: Some(1000), lease_ms: 300, seqgen: None };
-    let submission =
-        Submission { target: Target::Sim, owner: String::new(), priority: 0, job: wta5(100_000), live: Some(live) };
+    let submission = Submission { live: Some(live), ..Submission::new(Target::Sim, wta5(100_000)) };
     let started = Instant::now();
     let unattended = http.submit(&submission).unwrap();
     let batch = http.submit(&Submission { live: None, job: wta5(200), ..submission }).unwrap();
@@ -252,8 +249,7 @@ fn only_the_owners_lease_key_holds_a_live_job() {
     let stranger =
         zenoh::open(s2_client::session_config(None, &[], std::slice::from_ref(&endpoint)).unwrap()).wait().unwrap();
     let live = Live { tick_us: Some(1000), lease_ms: 500, seqgen: None };
-    let submission =
-        Submission { target: Target::Sim, owner: String::new(), priority: 0, job: wta5(100_000), live: Some(live) };
+    let submission = Submission { live: Some(live), ..Submission::new(Target::Sim, wta5(100_000)) };
 
     let held_by_strangers = http.submit(&submission).unwrap();
     let lease = format!("s2/sim/jobs/{}/lease", held_by_strangers.id);
@@ -275,4 +271,104 @@ fn only_the_owners_lease_key_holds_a_live_job() {
     drop(token);
     let ended = wait_for(&http, &owned.id, |s| s.state.is_terminal());
     assert_eq!(ended.reason, Some(Reason::LeaseExpired), "{ended:?}");
+}
+
+/// A client that speaks JSON alone (a Python or ROS 2 robot) over zenoh: its JSON queries are
+/// answered in JSON, the live job it submitted publishes in JSON, its JSON inputs steer the job,
+/// and a bad field is named in a JSON refusal; a postcard client of the same service still gets
+/// postcard.
+#[test]
+fn a_json_speaking_client_submits_steers_and_hears_a_live_job_over_zenoh() {
+    use zenoh::bytes::Encoding;
+    use zenoh::Wait;
+    let dir = scratch("live_json");
+    let endpoint = format!("tcp/127.0.0.1:{}", s2_e2e::free_port());
+    let (_sim, sim) = start_service("s2-sim", &dir.join("sim"), &["--zenoh-listen", &endpoint]);
+    // The postcard client first: it also waits for the service to be alive.
+    let postcard = ZenohClient::connect(std::slice::from_ref(&endpoint), "s2/sim", &sim.token).unwrap();
+    let session =
+        zenoh::open(s2_client::session_config(None, &[], std::slice::from_ref(&endpoint)).unwrap()).wait().unwrap();
+    // One JSON query: every reply must be JSON-encoded; their payloads as JSON values.
+    let ask = |key: &str, payload: Option<String>| -> Vec<serde_json::Value> {
+        let get = session.get(key).attachment(sim.token.as_str()).encoding(Encoding::APPLICATION_JSON);
+        let replies = match payload {
+            Some(payload) => get.payload(payload),
+            None => get,
+        }
+        .consolidation(zenoh::query::ConsolidationMode::None)
+        .timeout(Duration::from_secs(10))
+        .wait()
+        .unwrap();
+        let mut values = Vec::new();
+        while let Ok(reply) = replies.recv() {
+            let (encoding, bytes) = match reply.result() {
+                Ok(sample) => (sample.encoding().clone(), sample.payload().to_bytes().into_owned()),
+                Err(error) => (error.encoding().clone(), error.payload().to_bytes().into_owned()),
+            };
+            assert_eq!(encoding, Encoding::APPLICATION_JSON, "{key}");
+            values.push(serde_json::from_slice(&bytes).unwrap());
+        }
+        values
+    };
+    let mut job = serde_json::to_value(wta5(1_000_000)).unwrap();
+    let refused =
+        ask("s2/sim/submit", Some(format!(r#"{{"target": "sim", "job": {job}, "live": {{"tick_us": "fast"}}}}"#)));
+    assert_eq!(refused[0]["error"]["code"], "bad_request", "{refused:?}");
+    assert_eq!(refused[0]["error"]["field"], "live.tick_us", "{refused:?}");
+    job["network"]["populations"][0]["size"] = 0.into();
+    let refused = ask("s2/sim/submit", Some(format!(r#"{{"target": "sim", "job": {job}}}"#)));
+    assert_eq!(refused[0]["error"]["code"], "invalid_job", "{refused:?}");
+    assert_eq!(refused[0]["error"]["field"], "job.network.populations[0].size", "{refused:?}");
+    job["network"]["populations"][0]["size"] = 5.into();
+
+    let submitted = ask(
+        "s2/sim/submit",
+        Some(format!(r#"{{"target": "sim", "job": {job}, "live": {{"tick_us": 1000, "lease_ms": 500}}}}"#)),
+    );
+    let status = &submitted[0]["job"];
+    assert_eq!(status["publication_encoding"], "json", "{submitted:?}");
+    let (id, owner, lease) =
+        (status["id"].as_str().unwrap(), status["owner"].as_str().unwrap(), status["lease"].as_str().unwrap());
+    // Ring channels: a full FIFO channel would hold up the session's every subscriber.
+    let ring = || zenoh::handlers::RingChannel::new(64);
+    let spikes =
+        session.declare_subscriber(format!("s2/sim/owners/{owner}/jobs/{id}/spikes")).with(ring()).wait().unwrap();
+    let events =
+        session.declare_subscriber(format!("s2/sim/owners/{owner}/jobs/{id}/events")).with(ring()).wait().unwrap();
+    let token = session.liveliness().declare_token(format!("s2/sim/jobs/{id}/lease/{lease}")).wait().unwrap();
+    let kick = r#"{"seq": 0, "input": {"inject": {"population": "kick", "neurons": [0]}}}"#;
+    session
+        .put(format!("s2/sim/jobs/{id}/input"), kick)
+        .encoding(Encoding::APPLICATION_JSON)
+        .attachment(sim.token.as_str())
+        .wait()
+        .unwrap();
+    let sample = spikes.recv_timeout(Duration::from_secs(10)).unwrap().expect("a spike batch is published");
+    assert_eq!(*sample.encoding(), Encoding::APPLICATION_JSON);
+    let batch: s2_proto::SpikeBatch = serde_json::from_slice(&sample.payload().to_bytes()).unwrap();
+    assert_eq!(batch.step_end, batch.step_start + 1);
+    // A query without a payload but with the JSON encoding is answered in JSON.
+    let applied = Instant::now();
+    loop {
+        let status = ask(&format!("s2/sim/jobs/{id}/status"), None);
+        if status[0]["job"]["live"]["inputs_applied"] == 1 {
+            break;
+        }
+        assert!(applied.elapsed() < Duration::from_secs(10), "the JSON input was not applied: {status:?}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    drop(token);
+    let ended = wait_for(&postcard, id, |s| s.state.is_terminal());
+    assert_eq!(ended.reason, Some(Reason::LeaseExpired), "{ended:?}");
+    let event = events.recv_timeout(Duration::from_secs(5)).unwrap().expect("its events are published");
+    assert_eq!(*event.encoding(), Encoding::APPLICATION_JSON);
+    // The stored batches in JSON, from a sequence number given as JSON; the postcard client
+    // reads the same ones in postcard.
+    let stored = ask(&format!("s2/sim/jobs/{id}/batches"), Some("2".into()));
+    let over_postcard = postcard.batches(id, 2).unwrap();
+    assert_eq!(stored.len(), over_postcard.len());
+    assert_eq!(serde_json::from_value::<s2_proto::SpikeBatch>(stored[0].clone()).unwrap(), over_postcard[0]);
+    let refused = ask(&format!("s2/sim/jobs/{id}/batches"), Some(r#""two""#.into()));
+    assert_eq!(refused[0]["error"]["field"], "from_seq", "{refused:?}");
+    assert_eq!(postcard.status(id).unwrap().publication_encoding, s2_proto::zenoh_api::PayloadEncoding::Json);
 }

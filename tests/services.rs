@@ -62,13 +62,9 @@ fn board_and_sim_services_agree_bit_for_bit_and_stream_with_resume() {
     let (_gateway, gateway) = start_service("s2-gateway", &dir.join("gw"), &[]);
     let (_sim, sim) = start_service("s2-sim", &dir.join("sim"), &[]);
     let job = with_voltages(seqgen(32, 1500));
-    let on_board = post(
-        &gateway,
-        &Submission { live: None, target: Target::Board, owner: "ana".into(), priority: 0, job: job.clone() },
-    )
-    .unwrap();
-    let on_sim =
-        post(&sim, &Submission { live: None, target: Target::Sim, owner: "ana".into(), priority: 0, job }).unwrap();
+    let on_board =
+        post(&gateway, &Submission { owner: "ana".into(), ..Submission::new(Target::Board, job.clone()) }).unwrap();
+    let on_sim = post(&sim, &Submission { owner: "ana".into(), ..Submission::new(Target::Sim, job) }).unwrap();
     let board_status = wait_for(&gateway, &on_board.id, |s| s.state.is_terminal());
     assert_eq!(board_status.state, JobState::Completed, "{board_status:?}");
     let phases: Vec<JobState> = board_status.history.iter().map(|t| t.state).collect();
@@ -126,18 +122,10 @@ fn bad_specs_wrong_targets_and_unknown_ids_are_json_errors() {
     if let s2_proto::Connector::OneToOne(w) = &mut job.network.projections[0].connector {
         w.weight = 300;
     }
-    let (code, error) = post(
-        &sim,
-        &Submission { live: None, target: Target::Sim, owner: String::new(), priority: 0, job: job.clone() },
-    )
-    .unwrap_err();
+    let (code, error) = post(&sim, &Submission::new(Target::Sim, job.clone())).unwrap_err();
     assert_eq!((code, error.code.as_str()), (400, "invalid_job"));
     assert_eq!(error.field.as_deref(), Some("job.network.projections[0].connector.one_to_one.weight"));
-    let (code, error) = post(
-        &sim,
-        &Submission { live: None, target: Target::Board, owner: String::new(), priority: 0, job: seqgen(5, 10) },
-    )
-    .unwrap_err();
+    let (code, error) = post(&sim, &Submission::new(Target::Board, seqgen(5, 10))).unwrap_err();
     assert_eq!((code, error.code.as_str()), (400, "wrong_target"));
     match sim.request("GET", "/v1/jobs/nope").call() {
         Err(ureq::Error::Status(404, _)) => {}
@@ -154,14 +142,8 @@ fn cancel_queued_and_running_jobs() {
     let dir = scratch("services_cancel");
     let (_sim, sim) = start_service("s2-sim", &dir.join("sim"), &["--workers", "1"]);
     let long = seqgen(512, 3_000_000);
-    let running = post(
-        &sim,
-        &Submission { live: None, target: Target::Sim, owner: String::new(), priority: 0, job: long.clone() },
-    )
-    .unwrap();
-    let queued =
-        post(&sim, &Submission { live: None, target: Target::Sim, owner: String::new(), priority: 0, job: long })
-            .unwrap();
+    let running = post(&sim, &Submission::new(Target::Sim, long.clone())).unwrap();
+    let queued = post(&sim, &Submission::new(Target::Sim, long)).unwrap();
     wait_for(&sim, &running.id, |s| s.state == JobState::Running);
     let out = run(s2(&sim).args(["cancel", &queued.id, "--url", &sim.url]));
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
@@ -182,11 +164,7 @@ fn a_gateway_killed_mid_run_finishes_the_job_after_restart_with_identical_result
     let data = dir.join("gw");
     let job = seqgen(256, 20_000);
     let (gateway_process, gateway) = start_service("s2-gateway", &data, &[]);
-    let submitted = post(
-        &gateway,
-        &Submission { live: None, target: Target::Board, owner: String::new(), priority: 0, job: job.clone() },
-    )
-    .unwrap();
+    let submitted = post(&gateway, &Submission::new(Target::Board, job.clone())).unwrap();
     wait_for(&gateway, &submitted.id, |s| matches!(s.state, JobState::Running | JobState::Reading));
     // SIGKILL: no chance to clean up.
     let mut gateway_process = gateway_process;
@@ -220,11 +198,7 @@ fn a_board_that_loses_every_datagram_fails_the_job_after_retries_with_the_reason
     let dir = scratch("services_board_fault");
     let (_board, board) = s2_e2e::start_board_emulator(&["--drop", "1.0"]);
     let (_gateway, gateway) = start_service("s2-gateway", &dir.join("gw"), &["--board", &board]);
-    let submitted = post(
-        &gateway,
-        &Submission { live: None, target: Target::Board, owner: String::new(), priority: 0, job: seqgen(5, 50) },
-    )
-    .unwrap();
+    let submitted = post(&gateway, &Submission::new(Target::Board, seqgen(5, 50))).unwrap();
     let status = wait_for(&gateway, &submitted.id, |s| s.state.is_terminal());
     assert_eq!(
         (status.state, status.reason.map(Reason::as_str)),
@@ -237,11 +211,7 @@ fn a_board_that_loses_every_datagram_fails_the_job_after_retries_with_the_reason
     // A job the chip cannot hold fails at once, without retries.
     let huge = seqgen(4000, 5000);
     let (_gateway2, gateway2) = start_service("s2-gateway", &dir.join("gw2"), &["--stored-stimulus"]);
-    let submitted = post(
-        &gateway2,
-        &Submission { live: None, target: Target::Board, owner: String::new(), priority: 0, job: huge },
-    )
-    .unwrap();
+    let submitted = post(&gateway2, &Submission::new(Target::Board, huge)).unwrap();
     let status = wait_for(&gateway2, &submitted.id, |s| s.state.is_terminal());
     assert_eq!(
         (status.state, status.reason.map(Reason::as_str), status.attempts),
@@ -261,18 +231,15 @@ fn submit_and_follow_over_zenoh_match_http() {
 
     let board =
         s2_client::ZenohClient::connect(std::slice::from_ref(&gw_endpoint), "s2/gateway", &gateway.token).unwrap();
-    let submitted = board
-        .submit(&Submission { live: None, target: Target::Board, owner: "zoe".into(), priority: 0, job: job.clone() })
-        .unwrap();
+    let submitted =
+        board.submit(&Submission { owner: "zoe".into(), ..Submission::new(Target::Board, job.clone()) }).unwrap();
     let mut streamed = Vec::new();
     board.follow(&submitted.id, 0, &mut |batch| streamed.push(batch)).unwrap();
     assert_eq!(board.status(&submitted.id).unwrap().state, JobState::Completed);
     assert_eq!(streamed.iter().map(|b| b.seq).collect::<Vec<_>>(), (0..streamed.len() as u64).collect::<Vec<_>>());
 
     let cpu = s2_client::ZenohClient::connect(&[sim_endpoint], "s2/sim", &sim.token).unwrap();
-    let on_sim = cpu
-        .submit(&Submission { live: None, target: Target::Sim, owner: "zoe".into(), priority: 0, job: job.clone() })
-        .unwrap();
+    let on_sim = cpu.submit(&Submission { owner: "zoe".into(), ..Submission::new(Target::Sim, job.clone()) }).unwrap();
     let mut from_sim = Vec::new();
     cpu.follow(&on_sim.id, 0, &mut |batch| from_sim.push(batch)).unwrap();
     assert_eq!(streamed, from_sim, "board and sim spike streams over zenoh are identical");
@@ -281,13 +248,7 @@ fn submit_and_follow_over_zenoh_match_http() {
     let over_http: RunResult = get(&gateway, &format!("/v1/jobs/{}/result", submitted.id));
     assert_eq!(over_http.batches, streamed);
     assert!(board.list().unwrap().iter().any(|s| s.id == submitted.id));
-    let error = board.submit(&Submission {
-        live: None,
-        target: Target::Sim,
-        owner: String::new(),
-        priority: 0,
-        job: Job { format: 2, ..job },
-    });
+    let error = board.submit(&Submission::new(Target::Sim, Job { format: 2, ..job }));
     assert!(matches!(error, Err(s2_client::ClientError::Api(e)) if e.code == "invalid_job"));
     let _ = sim;
 
@@ -310,11 +271,7 @@ fn submit_and_follow_over_zenoh_match_http() {
 fn every_documented_route_is_served_and_sse_and_size_limits_work() {
     let dir = scratch("services_routes");
     let (_sim, sim) = start_service("s2-sim", &dir.join("sim"), &[]);
-    let job = post(
-        &sim,
-        &Submission { live: None, target: Target::Sim, owner: String::new(), priority: 0, job: seqgen(5, 300) },
-    )
-    .unwrap();
+    let job = post(&sim, &Submission::new(Target::Sim, seqgen(5, 300))).unwrap();
     wait_for(&sim, &job.id, |s| s.state == JobState::Completed);
     let doc: serde_json::Value = get(&sim, "/v1/openapi.json");
     let paths = doc["paths"].as_object().unwrap();
@@ -355,43 +312,24 @@ fn quotas_from_the_config_file_refuse_with_429_naming_the_quota() {
     let config = dir.join("sim.toml");
     std::fs::write(&config, "max_steps_per_job = 1000\nmax_queued_per_user = 50\n").unwrap();
     let (_sim, sim) = start_service("s2-sim", &dir.join("sim"), &["--config", config.to_str().unwrap()]);
-    let (code, error) = post(
-        &sim,
-        &Submission { live: None, target: Target::Sim, owner: "ada".into(), priority: 0, job: seqgen(5, 5000) },
-    )
-    .unwrap_err();
+    let (code, error) =
+        post(&sim, &Submission { owner: "ada".into(), ..Submission::new(Target::Sim, seqgen(5, 5000)) }).unwrap_err();
     assert_eq!((code, error.code.as_str(), error.field.as_deref()), (429, "quota_exceeded", Some("max_steps_per_job")));
     assert!(error.message.contains("5000 steps"), "{}", error.message);
-    post(&sim, &Submission { live: None, target: Target::Sim, owner: "ada".into(), priority: 0, job: seqgen(5, 500) })
-        .unwrap();
+    post(&sim, &Submission { owner: "ada".into(), ..Submission::new(Target::Sim, seqgen(5, 500)) }).unwrap();
 }
 
 #[test]
 fn queued_jobs_show_their_place_and_an_eta() {
     let dir = scratch("services_queue_place");
     let (_sim, sim) = start_service("s2-sim", &dir.join("sim"), &["--workers", "1"]);
-    let quick = post(
-        &sim,
-        &Submission { live: None, target: Target::Sim, owner: String::new(), priority: 0, job: seqgen(64, 20_000) },
-    )
-    .unwrap();
+    let quick = post(&sim, &Submission::new(Target::Sim, seqgen(64, 20_000))).unwrap();
     wait_for(&sim, &quick.id, |s| s.state == JobState::Completed);
     let long = seqgen(512, 3_000_000);
-    let running = post(
-        &sim,
-        &Submission { live: None, target: Target::Sim, owner: String::new(), priority: 0, job: long.clone() },
-    )
-    .unwrap();
+    let running = post(&sim, &Submission::new(Target::Sim, long.clone())).unwrap();
     wait_for(&sim, &running.id, |s| s.state == JobState::Running);
-    let queued: Vec<JobStatus> = (0..3)
-        .map(|_| {
-            post(
-                &sim,
-                &Submission { live: None, target: Target::Sim, owner: String::new(), priority: 0, job: long.clone() },
-            )
-            .unwrap()
-        })
-        .collect();
+    let queued: Vec<JobStatus> =
+        (0..3).map(|_| post(&sim, &Submission::new(Target::Sim, long.clone())).unwrap()).collect();
     let places: Vec<(Option<u32>, Option<u64>)> = queued
         .iter()
         .map(|q| {

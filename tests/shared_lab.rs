@@ -17,7 +17,7 @@ fn job(steps: u32) -> Job {
 }
 
 fn submission(target: Target, job: Job) -> Submission {
-    Submission { target, owner: String::new(), priority: 0, job, live: None }
+    Submission::new(target, job)
 }
 
 /// The answer of a request: its HTTP status and body.

@@ -47,6 +47,17 @@ pub struct Submission {
     /// Run as a live job: steered while it runs, paced, held by a lease.
     #[serde(default)]
     pub live: Option<crate::live::Live>,
+    /// How the job's zenoh publications (events, spikes, polar states) are encoded. Default:
+    /// `json` for a submission that came as a JSON zenoh query, `postcard` otherwise.
+    #[serde(default)]
+    pub publication_encoding: Option<crate::zenoh_api::PayloadEncoding>,
+}
+
+impl Submission {
+    /// `job` for `target`: of the caller, at priority 0, a batch job, publishing by default.
+    pub fn new(target: Target, job: Job) -> Submission {
+        Submission { target, owner: String::new(), priority: 0, job, live: None, publication_encoding: None }
+    }
 }
 
 fn any_target() -> Target {
@@ -173,6 +184,9 @@ pub struct JobStatus {
     /// Whether the owner pinned the job: it is kept past the service's retention.
     #[serde(default)]
     pub pinned: bool,
+    /// How the job's zenoh publications are encoded (the submission's choice).
+    #[serde(default)]
+    pub publication_encoding: crate::zenoh_api::PayloadEncoding,
     /// Every state the job entered, oldest first, with its time.
     pub history: Vec<Transition>,
 }
@@ -362,6 +376,12 @@ impl ApiError {
     /// A refusal that concerns no particular field.
     pub fn new(code: ErrorCode, message: impl Into<String>) -> ApiError {
         ApiError { code, message: message.into(), field: None }
+    }
+
+    /// A request body that does not decode: `bad_request`, with the path of the field where
+    /// decoding failed.
+    pub fn undecodable(error: &crate::codec::CodecError) -> ApiError {
+        ApiError { code: ErrorCode::BadRequest, message: error.to_string(), field: error.path().map(String::from) }
     }
 }
 

@@ -222,7 +222,7 @@ pub(crate) fn submit(args: &SubmitArgs) -> Result<()> {
     let job = read_job(&args.job)?;
     let target: Target = args.target.into();
     let client = args.service.client(Some(target))?;
-    let submission = Submission { target, owner: args.owner.clone(), priority: args.priority, job, live: None };
+    let submission = Submission { owner: args.owner.clone(), priority: args.priority, ..Submission::new(target, job) };
     let status = client.submit(&submission)?;
     say!("{}", status.id);
     if !args.follow {

@@ -91,13 +91,9 @@ pub(crate) fn run(args: &DemoArgs) -> Result<()> {
     let mut design = seqgen::design(&SeqGenParams::sized(args.nodes, args.steps))?;
     design.job.network.populations[0].record.voltages = VoltageRecord::All;
     let job = design.job;
-    let (board_status, on_board) = follow(
-        &gateway,
-        &Submission { live: None, target: Target::Board, owner: "demo".into(), priority: 0, job: job.clone() },
-        "board",
-    )?;
-    let (_, on_sim) =
-        follow(&sim, &Submission { live: None, target: Target::Sim, owner: "demo".into(), priority: 0, job }, "sim")?;
+    let (board_status, on_board) =
+        follow(&gateway, &Submission { owner: "demo".into(), ..Submission::new(Target::Board, job.clone()) }, "board")?;
+    let (_, on_sim) = follow(&sim, &Submission { owner: "demo".into(), ..Submission::new(Target::Sim, job) }, "sim")?;
     say!("board phases: {}", phase_times(&board_status));
 
     std::fs::create_dir_all(&args.out_dir).with_context(|| format!("creating {}", args.out_dir.display()))?;

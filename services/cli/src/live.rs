@@ -115,7 +115,7 @@ pub(crate) fn live(args: &LiveArgs) -> Result<()> {
     args.service.zenoh_stream("s2 live", args.out.is_some())?;
     let client = args.service.zenoh_client(Some(target))?;
     let live = Live { tick_us: (args.tick_us > 0).then_some(args.tick_us), lease_ms: args.lease_ms, seqgen };
-    let submission = Submission { target, owner: String::new(), priority: 0, job: job.clone(), live: Some(live) };
+    let submission = Submission { live: Some(live), ..Submission::new(target, job.clone()) };
     let mut run = client.start_live(&submission)?;
     eprintln!(
         "live job {} submitted; it ends when its steps are done, or with lease_expired once this command is gone",

@@ -47,10 +47,8 @@ fn main() {
     // A live job whose owner never comes holds its worker, silent, for its lease.
     let waiting = s2_proto::service::Submission {
         live: Some(s2_proto::live::Live { lease_ms: 120_000, ..Default::default() }),
-        target: s2_proto::service::Target::Sim,
         owner: "bench".into(),
-        priority: 0,
-        job: always_firing(16, 1_000_000, 1000, true),
+        ..s2_proto::service::Submission::new(s2_proto::service::Target::Sim, always_firing(16, 1_000_000, 1000, true))
     };
     let text =
         bench.api.request("POST", "/v1/jobs").send_string(&codec::to_json(&waiting)).unwrap().into_string().unwrap();

@@ -78,9 +78,8 @@ fn main() {
 
     let zenoh = s2_client::ZenohClient::connect(&[endpoint], "s2/bench", &token).unwrap();
     let started = Instant::now();
-    let status = zenoh
-        .submit(&Submission { live: None, target: Target::Sim, owner: "bench".into(), priority: 0, job: big.clone() })
-        .unwrap();
+    let status =
+        zenoh.submit(&Submission { owner: "bench".into(), ..Submission::new(Target::Sim, big.clone()) }).unwrap();
     let mut live_spikes = 0;
     zenoh.follow(&status.id, 0, &mut |batch| live_spikes += batch.spikes.len()).unwrap();
     let live = started.elapsed();

@@ -128,7 +128,7 @@ fn percentile(mut values: Vec<f64>, p: f64) -> f64 {
 fn paced_round_trips(client: &ZenohClient, target: Target, seconds: u64) {
     let live = Live { tick_us: Some(1000), lease_ms: 2000, seqgen: None };
     let ticks = seconds as u32 * 1000;
-    let submission = Submission { target, owner: String::new(), priority: 0, job: relay_job(ticks), live: Some(live) };
+    let submission = Submission { live: Some(live), ..Submission::new(target, relay_job(ticks)) };
     let mut job = client.start_live(&submission).unwrap();
     // The job has started when its first batch arrives.
     job.next_batch(Duration::from_secs(10)).unwrap().expect("the live job starts");
@@ -216,8 +216,7 @@ fn main() {
         let mut seqgen = design(&params).unwrap().job;
         seqgen.run.batch_steps = 1;
         let live = Live { tick_us: None, lease_ms: 5000, seqgen: Some(params.design.clone()) };
-        let submission =
-            Submission { target: Target::Sim, owner: String::new(), priority: 0, job: seqgen, live: Some(live) };
+        let submission = Submission { live: Some(live), ..Submission::new(Target::Sim, seqgen) };
         let job = client.start_live(&submission).unwrap();
         let (mut batches, mut polar, mut first) = (0u64, 0u64, None);
         let mut last_step = 0;

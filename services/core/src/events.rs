@@ -26,13 +26,16 @@ pub enum JobEvent {
     Status(Arc<JobStatus>),
 }
 
-/// Which job an event is of: its owner (publications are keyed by owner) and id.
+/// Which job an event is of: its owner (publications are keyed by owner), id, and the encoding
+/// its publications take.
 #[derive(Debug, Clone, Copy)]
 pub struct JobRef<'a> {
     /// The job's owner.
     pub owner: &'a str,
     /// The job's id.
     pub id: &'a str,
+    /// How the publisher encodes the job's events.
+    pub encoding: s2_proto::zenoh_api::PayloadEncoding,
 }
 
 /// Passes a job's events on to another transport; false if it could not take one.
@@ -97,7 +100,7 @@ mod tests {
     use super::*;
 
     fn job(id: &str) -> JobRef<'_> {
-        JobRef { owner: "ada", id }
+        JobRef { owner: "ada", id, encoding: Default::default() }
     }
 
     fn batch(seq: u64) -> JobEvent {

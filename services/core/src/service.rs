@@ -319,7 +319,8 @@ impl Service {
                 // Events travel further than their job's owner: never with the lease key.
                 let status = JobStatus { lease: None, ..status };
                 let owner = status.owner.clone();
-                self.events.publish(JobRef { owner: &owner, id }, JobEvent::Status(Arc::new(status)));
+                let encoding = status.publication_encoding;
+                self.events.publish(JobRef { owner: &owner, id, encoding }, JobEvent::Status(Arc::new(status)));
             }
             Ok(None) => {}
             Err(error) => tracing::error!(%error, "reading a status to publish"),
@@ -357,7 +358,16 @@ impl Service {
         // Only the owner learns the lease key (in the answer and in its job's status).
         let lease = crate::auth::new_token();
         let live = submission.live.as_ref().map(|live| (live, lease.as_str()));
-        self.store.submit_live(&id, owner, target, *priority, job, live, &limits)?;
+        self.store.submit_new(&crate::store::NewJob {
+            id: &id,
+            owner,
+            target,
+            priority: *priority,
+            job,
+            live,
+            limits: &limits,
+            publication_encoding: submission.publication_encoding.unwrap_or_default(),
+        })?;
         if let Some(live) = &submission.live {
             self.live_link(&id, owner, live, &lease);
         }
@@ -492,7 +502,7 @@ mod tests {
     }
 
     fn submission(target: Target, job: Job) -> Submission {
-        Submission { target, owner: String::new(), priority: 0, job, live: None }
+        Submission::new(target, job)
     }
 
     fn sim_service(quotas: Quotas) -> Arc<Service> {

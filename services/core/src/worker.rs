@@ -96,7 +96,7 @@ impl Service {
     }
 
     fn execute(&self, runner: &dyn Runner, claimed: Claimed) {
-        let Claimed { id, job, attempts, live, owner, limits, .. } = claimed;
+        let Claimed { id, job, attempts, live, owner, limits, publication_encoding, .. } = claimed;
         let flag = Arc::new(AtomicBool::new(false));
         self.cancels.lock().unwrap().insert(id.clone(), flag.clone());
         let _ = self.store.set_runs_on(&id, runner.target());
@@ -118,6 +118,7 @@ impl Service {
             service: self,
             id: &id,
             owner: &owner,
+            publication_encoding,
             cancel: &flag,
             phase: first_phase(runner),
             since: Instant::now(),
@@ -244,6 +245,7 @@ struct Report<'a> {
     service: &'a Service,
     id: &'a str,
     owner: &'a str,
+    publication_encoding: s2_proto::zenoh_api::PayloadEncoding,
     cancel: &'a AtomicBool,
     /// A live job's link, whose counters count dropped outputs.
     link: Option<&'a LiveLink>,
@@ -261,7 +263,11 @@ struct Report<'a> {
 impl Report<'_> {
     /// Tell the job's followers; a publication the publisher could not take is an output lost.
     fn publish(&self, event: JobEvent) {
-        if !self.service.events.publish(JobRef { owner: self.owner, id: self.id }, event) {
+        if !self
+            .service
+            .events
+            .publish(JobRef { owner: self.owner, id: self.id, encoding: self.publication_encoding }, event)
+        {
             if let Some(link) = self.link {
                 link.count(|c| c.outputs_dropped += 1);
             }

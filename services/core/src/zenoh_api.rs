@@ -1,5 +1,7 @@
 //! The zenoh API of a service, under a prefix such as `s2/gateway` (documented in
-//! `services/core/ZENOH_API.md`; payloads are postcard-encoded `s2_proto` types):
+//! `services/core/ZENOH_API.md`; payloads are `s2_proto` types in postcard or JSON,
+//! [`PayloadEncoding`]: a query is answered in its payload's encoding, a job publishes in its
+//! submission's):
 //!
 //! | key | kind | payload |
 //! |---|---|---|
@@ -26,11 +28,11 @@ use crate::error::ServiceError;
 use crate::events::JobEvent;
 use crate::http::{MAX_BODY, MAX_INPUT_BODY};
 use crate::service::Service;
-use s2_proto::codec;
 use s2_proto::live::LiveMessage;
 use s2_proto::service::{AdminAction, ApiError, ErrorCode, Submission};
-use s2_proto::zenoh_api::{publication_key, Answer, Publication};
+use s2_proto::zenoh_api::{publication_key, Answer, PayloadEncoding, Publication};
 use std::sync::Arc;
+use zenoh::bytes::Encoding;
 use zenoh::Wait;
 
 fn error(code: ErrorCode, message: impl Into<String>) -> Answer {
@@ -59,6 +61,16 @@ pub fn bound_messages(config: &mut zenoh::Config) -> anyhow::Result<()> {
         .map_err(|e| anyhow::anyhow!("zenoh configuration {KEY}: {e}"))
 }
 
+/// The encoding a payload's zenoh `Encoding` stands for (none: postcard).
+fn payload_encoding(encoding: Option<&Encoding>) -> PayloadEncoding {
+    encoding.map_or(PayloadEncoding::Postcard, |e| PayloadEncoding::from_mime(&e.to_string()))
+}
+
+/// The zenoh `Encoding` a payload in `encoding` travels with.
+fn zenoh_encoding(encoding: PayloadEncoding) -> Encoding {
+    encoding.mime().map_or(Encoding::ZENOH_BYTES, Encoding::from)
+}
+
 /// Whose `token` (an attachment) this is; nothing is copied from a token too long to be one.
 fn identify(service: &Service, token: Option<&zenoh::bytes::ZBytes>) -> Result<Identity, ApiError> {
     let token = match token {
@@ -74,33 +86,41 @@ fn identify(service: &Service, token: Option<&zenoh::bytes::ZBytes>) -> Result<I
         .ok_or_else(|| ApiError::new(ErrorCode::Unauthorized, "unknown token"))
 }
 
-/// Answer one query of `who` on `PREFIX/VERB` or `PREFIX/jobs/ID/VERB` through `reply`: most
-/// give one `Answer`; `batches` gives one `SpikeBatch` per stored batch, or an error reply
-/// holding an `Answer::Error`.
+/// Answer one query of `who` on `PREFIX/VERB` or `PREFIX/jobs/ID/VERB` through `reply`, its
+/// payload and answers in `encoding`: most give one `Answer`; `batches` gives one `SpikeBatch`
+/// per stored batch, or an error reply holding an `Answer::Error`.
 fn handle(
     service: &Service,
     who: &Identity,
     path: &[&str],
     payload: &[u8],
+    encoding: PayloadEncoding,
     reply: &mut dyn FnMut(Vec<u8>),
 ) -> Result<(), ApiError> {
     let mut one = |answer: Answer| {
-        reply(codec::to_postcard(&answer));
+        reply(encoding.encode(&answer));
         Ok(())
     };
     match path {
-        ["submit"] => one(match codec::from_postcard::<Submission>(payload) {
-            Err(e) => error(ErrorCode::BadRequest, e.to_string()),
-            Ok(submission) => answer(service.submit(who, &submission), Answer::Job),
+        ["submit"] => one(match encoding.decode::<Submission>(payload) {
+            Err(e) => Answer::Error(ApiError::undecodable(&e)),
+            Ok(mut submission) => {
+                // A job submitted in JSON publishes in JSON unless it says otherwise.
+                submission.publication_encoding.get_or_insert(encoding);
+                answer(service.submit(who, &submission), Answer::Job)
+            }
         }),
         ["jobs"] => one(answer(service.list(who, None, None), Answer::Jobs)),
         ["jobs", id, "batches"] => {
+            // No payload, or JSON's `null`: from the first batch.
             let from = match payload {
-                [] => 0,
-                bytes => codec::from_postcard::<u64>(bytes)
-                    .map_err(|e| ApiError::new(ErrorCode::BadRequest, format!("from_seq: {e}")))?,
+                [] | b"null" => 0,
+                bytes => encoding.decode::<u64>(bytes).map_err(|e| ApiError {
+                    field: Some("from_seq".into()),
+                    ..ApiError::new(ErrorCode::BadRequest, format!("from_seq: {e}"))
+                })?,
             };
-            service.batches(who, id, from, |batch| reply(codec::to_postcard(batch))).map_err(|e| e.api())
+            service.batches(who, id, from, |batch| reply(encoding.encode(batch))).map_err(|e| e.api())
         }
         ["jobs", id, "status"] => one(answer(service.status(who, id), Answer::Job)),
         ["jobs", id, "cancel"] => one(answer(service.cancel(who, id), Answer::Job)),
@@ -117,13 +137,14 @@ pub async fn serve(service: Arc<Service>, session: zenoh::Session, prefix: Strin
     let zerr = |e: zenoh::Error| anyhow::anyhow!("zenoh: {e}");
     // Publications leave from a thread of their own, so that a slow network or subscriber never
     // holds up a worker (a live job's ticks); the queue between is deep and blocks only when full.
-    let (outbox, publications) = std::sync::mpsc::sync_channel::<(String, Vec<u8>)>(1 << 16);
+    let (outbox, publications) = std::sync::mpsc::sync_channel::<(String, Vec<u8>, PayloadEncoding)>(1 << 16);
     let publisher_session = session.clone();
     std::thread::Builder::new().name("zenoh-publisher".into()).spawn(move || {
-        for (key, bytes) in publications {
+        for (key, bytes, encoding) in publications {
             // Express: send at once rather than wait to fill a batch; Block: never drop a spike batch.
             let put = publisher_session
                 .put(key, bytes)
+                .encoding(zenoh_encoding(encoding))
                 .express(true)
                 .congestion_control(zenoh::qos::CongestionControl::Block);
             if let Err(error) = put.wait() {
@@ -133,14 +154,15 @@ pub async fn serve(service: Arc<Service>, session: zenoh::Session, prefix: Strin
     })?;
     let publish_prefix = prefix.clone();
     service.events.set_publisher(Box::new(move |job, event| {
+        let encoding = job.encoding;
         let (what, bytes) = match event {
-            JobEvent::Batch(batch) => (Publication::Spikes, codec::to_postcard(&**batch)),
-            JobEvent::Status(status) => (Publication::Events, codec::to_postcard(&**status)),
-            JobEvent::Polar(state) => (Publication::Polar, codec::to_postcard(state)),
+            JobEvent::Batch(batch) => (Publication::Spikes, encoding.encode(&**batch)),
+            JobEvent::Status(status) => (Publication::Events, encoding.encode(&**status)),
+            JobEvent::Polar(state) => (Publication::Polar, encoding.encode(state)),
         };
-        outbox.send((publication_key(&publish_prefix, job.owner, job.id, what), bytes)).is_ok()
+        outbox.send((publication_key(&publish_prefix, job.owner, job.id, what), bytes, encoding)).is_ok()
     }));
-    // Live inputs: postcard `LiveMessage`s with the owner's token attached.
+    // Live inputs: `LiveMessage`s (postcard or JSON, by their encoding) with the owner's token attached.
     let input_service = service.clone();
     let input_prefix = prefix.clone();
     let _inputs = session
@@ -159,7 +181,8 @@ pub async fn serve(service: Arc<Service>, session: zenoh::Session, prefix: Strin
                 tracing::warn!(job = %id, bytes = sample.payload().len(), "live input over the size limit: ignored");
                 return;
             }
-            match codec::from_postcard::<LiveMessage>(&sample.payload().to_bytes()) {
+            let encoding = payload_encoding(Some(sample.encoding()));
+            match encoding.decode::<LiveMessage>(&sample.payload().to_bytes()) {
                 Ok(message) => {
                     if let Err(error) = input_service.live_input(&who, &id, message) {
                         tracing::warn!(job = %id, %error, "live input refused");
@@ -207,23 +230,28 @@ pub async fn serve(service: Arc<Service>, session: zenoh::Session, prefix: Strin
             Ok(_) => query.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default(),
             Err(_) => Vec::new(),
         };
+        let encoding = payload_encoding(query.encoding());
         // Store work blocks: off the runtime's threads, one task per query; replies leave as
         // they are made (a stream of batches is never held whole).
         tokio::task::spawn_blocking(move || {
             let mut reply = |bytes: Vec<u8>| {
-                let _ = query.reply(query.key_expr().clone(), bytes).express(true).wait();
+                let _ = query
+                    .reply(query.key_expr().clone(), bytes)
+                    .encoding(zenoh_encoding(encoding))
+                    .express(true)
+                    .wait();
             };
+            let path: Vec<&str> = path.iter().map(String::as_str).collect();
             let outcome = match who {
-                Ok(who) => {
-                    handle(&service, &who, &path.iter().map(String::as_str).collect::<Vec<_>>(), &payload, &mut reply)
-                }
+                Ok(who) => handle(&service, &who, &path, &payload, encoding, &mut reply),
                 Err(refusal) => {
-                    reply(codec::to_postcard(&Answer::Error(refusal)));
+                    reply(encoding.encode(&Answer::Error(refusal)));
                     Ok(())
                 }
             };
             if let Err(refusal) = outcome {
-                let _ = query.reply_err(codec::to_postcard(&Answer::Error(refusal))).wait();
+                let _ =
+                    query.reply_err(encoding.encode(&Answer::Error(refusal))).encoding(zenoh_encoding(encoding)).wait();
             }
         });
     }

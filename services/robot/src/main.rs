@@ -92,7 +92,7 @@ fn run(args: Args) -> Result<()> {
         &args.token,
     )
     .with_context(|| format!("connecting to {} via {}", args.prefix, args.zenoh))?;
-    let submission = Submission { target, owner: String::new(), priority: 0, job, live: Some(live) };
+    let submission = Submission { live: Some(live), ..Submission::new(target, job) };
     let mut job = client.start_live(&submission)?;
     println!("live job {} started: N = {}, {} ticks", job.id, args.nodes, args.ticks);
 

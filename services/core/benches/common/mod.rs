@@ -23,8 +23,7 @@ impl Api {
     }
 
     pub(crate) fn submit(&self, job: &Job) -> JobStatus {
-        let submission =
-            Submission { live: None, target: Target::Sim, owner: "bench".into(), priority: 0, job: job.clone() };
+        let submission = Submission { owner: "bench".into(), ..Submission::new(Target::Sim, job.clone()) };
         let text =
             self.request("POST", "/v1/jobs").send_string(&codec::to_json(&submission)).unwrap().into_string().unwrap();
         codec::from_json(&text).unwrap()

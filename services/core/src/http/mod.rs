@@ -203,7 +203,7 @@ fn internal(e: impl std::fmt::Display) -> Response {
 
 /// A body that does not decode, with the path of the field where decoding failed.
 fn undecodable(e: &s2_proto::codec::CodecError) -> Response {
-    error(ErrorCode::BadRequest, e.to_string(), e.path().map(String::from))
+    refusal(ApiError::undecodable(e))
 }
 
 /// A query string that does not decode.

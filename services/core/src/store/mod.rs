@@ -4,6 +4,7 @@
 use crate::limits::JobLimits;
 use rusqlite::{params, Connection, OptionalExtension};
 use s2_proto::service::{JobState, JobStatus, Reason, Target, Transition};
+use s2_proto::zenoh_api::PayloadEncoding;
 use s2_proto::{codec, Job, RunResult};
 use std::path::Path;
 use std::sync::Mutex;
@@ -105,6 +106,29 @@ pub struct Claimed {
     pub owner: String,
     /// The output limits it was submitted under.
     pub limits: JobLimits,
+    /// How its zenoh publications are encoded.
+    pub publication_encoding: PayloadEncoding,
+}
+
+/// A job as a service submits it.
+#[derive(Debug, Clone, Copy)]
+pub struct NewJob<'a> {
+    /// The job's id.
+    pub id: &'a str,
+    /// Who submits it.
+    pub owner: &'a str,
+    /// Where it should run.
+    pub target: Target,
+    /// Its priority.
+    pub priority: i32,
+    /// The validated job.
+    pub job: &'a Job,
+    /// A live job's settings and the key of its lease.
+    pub live: Option<(&'a s2_proto::live::Live, &'a str)>,
+    /// The output limits it runs under.
+    pub limits: &'a JobLimits,
+    /// How its zenoh publications are encoded.
+    pub publication_encoding: PayloadEncoding,
 }
 
 /// What a restart did with the jobs a crash of the service interrupted.
@@ -139,27 +163,27 @@ impl Store {
     /// Record a new job as queued, under the default output limits; returns only once it is
     /// durable.
     pub fn submit(&self, id: &str, owner: &str, target: Target, priority: i32, job: &Job) -> Result<(), StoreError> {
-        self.submit_live(id, owner, target, priority, job, None, &JobLimits::DEFAULT)
+        self.submit_new(&NewJob {
+            id,
+            owner,
+            target,
+            priority,
+            job,
+            live: None,
+            limits: &JobLimits::DEFAULT,
+            publication_encoding: PayloadEncoding::Postcard,
+        })
     }
 
-    /// [`Store::submit`], for a live job when `live` (its settings and lease key) is given,
-    /// under `limits`.
-    #[allow(clippy::too_many_arguments)]
-    pub fn submit_live(
-        &self,
-        id: &str,
-        owner: &str,
-        target: Target,
-        priority: i32,
-        job: &Job,
-        live: Option<(&s2_proto::live::Live, &str)>,
-        limits: &JobLimits,
-    ) -> Result<(), StoreError> {
+    /// [`Store::submit`] with everything a service's submission says: a live job's settings
+    /// and lease key, limits, the encoding of its publications.
+    pub fn submit_new(&self, new: &NewJob<'_>) -> Result<(), StoreError> {
+        let NewJob { id, owner, target, priority, job, live, limits, publication_encoding } = *new;
         let mut db = self.db();
         let tx = db.transaction()?;
         tx.execute(
-            "INSERT INTO jobs (id, owner, name, target, state, steps, spec, priority, live, limits, lease)
-             VALUES (?1, ?2, ?3, ?4, 'queued', ?5, ?6, ?7, ?8, ?9, ?10)",
+            "INSERT INTO jobs (id, owner, name, target, state, steps, spec, priority, live, limits, lease, encoding)
+             VALUES (?1, ?2, ?3, ?4, 'queued', ?5, ?6, ?7, ?8, ?9, ?10, ?11)",
             params![
                 id,
                 owner,
@@ -170,7 +194,8 @@ impl Store {
                 priority,
                 live.map(|(live, _)| codec::to_postcard(live)),
                 codec::to_postcard(limits),
-                live.map(|(_, lease)| lease)
+                live.map(|(_, lease)| lease),
+                publication_encoding.name()
             ],
         )?;
         let at = now_ms() as i64;
@@ -244,15 +269,16 @@ impl Store {
         let mut db = self.db();
         let tx = db.transaction()?;
         // The job's spec, target, attempts so far, live settings, owner, limits and lease key.
-        type ClaimRow = (Vec<u8>, String, u32, Option<Vec<u8>>, String, Option<Vec<u8>>, Option<String>);
+        type ClaimRow = (Vec<u8>, String, u32, Option<Vec<u8>>, String, Option<Vec<u8>>, Option<String>, String);
         let row: Option<ClaimRow> = tx
             .query_row(
-                "SELECT spec, target, attempts, live, owner, limits, lease FROM jobs WHERE id = ?1 AND state = 'queued'",
+                "SELECT spec, target, attempts, live, owner, limits, lease, encoding FROM jobs
+                 WHERE id = ?1 AND state = 'queued'",
                 params![id],
-                |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?, r.get(4)?, r.get(5)?, r.get(6)?)),
+                |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?, r.get(4)?, r.get(5)?, r.get(6)?, r.get(7)?)),
             )
             .optional()?;
-        let Some((spec, target, attempts, live, owner, limits, lease)) = row else { return Ok(None) };
+        let Some((spec, target, attempts, live, owner, limits, lease, encoding)) = row else { return Ok(None) };
         tx.execute(
             "UPDATE jobs SET state = ?2, attempts = attempts + 1 WHERE id = ?1",
             params![id, first_state.name()],
@@ -269,7 +295,17 @@ impl Store {
             None => JobLimits::DEFAULT,
         };
         let target = parse_target(&target)?;
-        Ok(Some(Claimed { id: id.to_string(), job, target, attempts: attempts + 1, live, owner, limits }))
+        let publication_encoding = parse_encoding(&encoding)?;
+        Ok(Some(Claimed {
+            id: id.to_string(),
+            job,
+            target,
+            attempts: attempts + 1,
+            live,
+            owner,
+            limits,
+            publication_encoding,
+        }))
     }
 
     /// Record where a job runs (an `any` job learns its runner).
@@ -413,7 +449,7 @@ impl Store {
         };
         let mut q = db.prepare_cached(&format!(
             "SELECT id, owner, name, target, runs_on, state, reason, message, attempts, steps,
-                    (SELECT COUNT(*) FROM batches b WHERE b.job = jobs.id), priority, lease, pinned
+                    (SELECT COUNT(*) FROM batches b WHERE b.job = jobs.id), priority, lease, pinned, encoding
              FROM jobs WHERE {filter} ORDER BY seq"
         ))?;
         let rows = q.query_map(params![id, owner, state.map(|s| s.name())], |r| {
@@ -432,6 +468,7 @@ impl Store {
                 r.get::<_, i32>(11)?,
                 r.get::<_, Option<String>>(12)?,
                 r.get::<_, bool>(13)?,
+                r.get::<_, String>(14)?,
             ))
         })?;
         let mut out = Vec::new();
@@ -451,6 +488,7 @@ impl Store {
                 priority,
                 lease,
                 pinned,
+                encoding,
             ) = row?;
             let mut t = db.prepare_cached("SELECT state, at_ms FROM transitions WHERE job = ?1 ORDER BY rowid")?;
             let history = t
@@ -481,11 +519,16 @@ impl Store {
                 eta_ms: None,
                 lease,
                 pinned,
+                publication_encoding: parse_encoding(&encoding)?,
                 history,
             });
         }
         Ok(out)
     }
+}
+
+fn parse_encoding(text: &str) -> Result<PayloadEncoding, StoreError> {
+    PayloadEncoding::parse(text).ok_or_else(|| StoreError::Corrupt(format!("publication encoding {text:?}")))
 }
 
 fn parse_target(text: &str) -> Result<Target, StoreError> {

@@ -45,6 +45,8 @@ pub(super) fn migrations() -> Migrations<'static> {
              CREATE INDEX jobs_by_end ON jobs (ended_ms) WHERE ended_ms IS NOT NULL;",
         )
         .comment("output limits, crashes a job ran through, lease keys, pins and end times for retention"),
+        M::up("ALTER TABLE jobs ADD COLUMN encoding TEXT NOT NULL DEFAULT 'postcard';")
+            .comment("the encoding of each job's zenoh publications"),
     ])
 }
 
@@ -88,10 +90,10 @@ pub(super) mod tests {
         migrations().validate().unwrap();
         let path = scratch("new");
         Store::open(&path).unwrap();
-        assert_eq!(version(&path), 4);
+        assert_eq!(version(&path), 5);
         // Opening again changes nothing.
         Store::open(&path).unwrap();
-        assert_eq!(version(&path), 4);
+        assert_eq!(version(&path), 5);
     }
 
     #[test]
@@ -110,8 +112,11 @@ pub(super) mod tests {
             .unwrap();
         }
         let store = Store::open(&path).unwrap();
-        assert_eq!(version(&path), 4);
+        assert_eq!(version(&path), 5);
         assert_eq!(store.state("old").unwrap(), Some(JobState::Completed));
+        // A job of before publication encodings publishes postcard, as it did.
+        let old = store.status("old").unwrap().unwrap();
+        assert_eq!(old.publication_encoding, s2_proto::zenoh_api::PayloadEncoding::Postcard);
         let job = s2_proto::codec::job_from_json(include_str!("../../../../examples/self_exciting.json")).unwrap();
         store.submit("new", "ann", Target::Sim, 7, &job).unwrap();
         assert_eq!(store.queued(&[Target::Sim]).unwrap()[0].priority, 7);
