@@ -179,11 +179,7 @@ impl DesignArgs {
     fn params_for_speed(&self) -> Result<SeqGenParams> {
         let mut params = self.params();
         if let Some(dwell) = &self.dwell {
-            let curve = seqgen::tuning_curves(&params)?;
-            params.control.speed_isi = match dwell {
-                PerNeuron::Scalar(d) => PerNeuron::Scalar(seqgen::speed_for_dwell(&curve, *d)?),
-                PerNeuron::Each(ds) => PerNeuron::Each(seqgen::speeds_for_dwells(&params, &curve, ds)?),
-            };
+            params.control.speed_isi = seqgen::speed_isi_for_dwells(&params, dwell)?;
             eprintln!("rotation ISI per node for the wanted dwells: {:?}", params.control.speed_isi);
         }
         Ok(params)

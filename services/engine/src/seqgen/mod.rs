@@ -67,8 +67,8 @@ mod tests;
 pub use decode::{decode, dwells, DecodeError, Dwell, PolarPoint, Rotation, Trajectory};
 pub use live::{LiveControl, PolarDecoder};
 pub use tune::{
-    dwell_shape, fit, speed_for_dwell, speeds_for_dwells, tuning_curves, warmup_steps, CurvePoint, DwellShape, Fit,
-    Shape, ISI_GRID,
+    dwell_shape, fit, speed_for_dwell, speed_isi_for_dwells, speeds_for_dwells, tuning_curves, warmup_steps,
+    CurvePoint, DwellShape, Fit, Shape, ISI_GRID,
 };
 pub use tuning::{design, Design, SeqGenError, SeqGenParams, Tuning};
 

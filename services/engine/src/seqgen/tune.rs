@@ -212,6 +212,17 @@ pub fn speeds_for_dwells(params: &SeqGenParams, curve: &[CurvePoint], wanted: &[
     Ok(isis)
 }
 
+/// Rotation-drive ISIs that meet `dwell` (one for every node, or one per node) in `params`'
+/// design, through its tuning curve (one batch run, and for per-node dwells the correcting runs
+/// of [`speeds_for_dwells`]): what `s2 seqgen … --dwell` and the Python package's `dwell=` do.
+pub fn speed_isi_for_dwells(params: &SeqGenParams, dwell: &PerNeuron<f64>) -> Result<PerNeuron<f64>, SeqGenError> {
+    let curve = tuning_curves(params)?;
+    Ok(match dwell {
+        PerNeuron::Scalar(d) => PerNeuron::Scalar(speed_for_dwell(&curve, *d)?),
+        PerNeuron::Each(ds) => PerNeuron::Each(speeds_for_dwells(params, &curve, ds)?),
+    })
+}
+
 /// A target radius as a function of the angle phi ∈ [0, 2π).
 #[derive(Debug, Clone, PartialEq)]
 pub enum Shape {

@@ -51,7 +51,7 @@ impl SeqGenParams {
 }
 
 /// Every value the tuning rules derive.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Tuning {
     /// T_ref = T_ISI − 1.
     pub t_ref: u32,

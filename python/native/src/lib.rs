@@ -1,0 +1,380 @@
+//! `s2gate._native`: the Python package's bridge to the workspace's own crates. Jobs go in as
+//! JSON text (what the Python side serialises, the same bytes the CLI reads); results come out
+//! as a [`NativeResult`] whose spikes and voltages cross as raw little-endian arrays, so numpy
+//! takes them without a copy per spike. The arithmetic is the engines' own: a run here is the
+//! run of `s2 run`, bit for bit. Errors raise the classes of `s2gate.errors`, with the field's
+//! path where one is known.
+
+use pyo3::prelude::*;
+use pyo3::types::PyBytes;
+use s2_engine::seqgen::{self, Direction, SeqGenParams, Shape};
+use s2_engine::{EngineKind, Observer};
+use s2_proto::live::SeqGenDirection;
+use s2_proto::codec::{self, CodecError};
+use s2_proto::{Limits, PerNeuron, RunResult, SpecErrors, StreamRecord};
+use serde::Deserialize;
+use std::time::{Duration, Instant};
+
+pyo3::import_exception!(s2gate.errors, InvalidJob);
+pyo3::import_exception!(s2gate.errors, SeqGenError);
+
+/// `InvalidJob(message, field, problems)`: `problems` lists every `(field, message)` found.
+fn invalid_job(message: String, problems: Vec<(String, String)>) -> PyErr {
+    let field = problems.first().map(|(field, _)| field.clone());
+    InvalidJob::new_err((message, field, problems))
+}
+
+fn undecodable_job(error: CodecError) -> PyErr {
+    let field = error.path().map(String::from);
+    let problems = field.iter().map(|f| (f.clone(), error.to_string())).collect();
+    invalid_job(error.to_string(), problems)
+}
+
+fn spec_errors(errors: SpecErrors) -> PyErr {
+    let problems = errors.errors.iter().map(|e| (e.path.clone(), e.problem.to_string())).collect();
+    invalid_job(format!("invalid job:\n{errors}"), problems)
+}
+
+fn seqgen_error(error: seqgen::SeqGenError) -> PyErr {
+    let field = match &error {
+        seqgen::SeqGenError::Parameter { field, .. } => Some(field.to_string()),
+        _ => None,
+    };
+    SeqGenError::new_err((error.to_string(), field))
+}
+
+fn parameter_error(field: &str, message: impl std::fmt::Display) -> PyErr {
+    SeqGenError::new_err((format!("{field}: {message}"), Some(field.to_string())))
+}
+
+/// A job from its JSON text, validated against the CLI's limits.
+fn valid_job(job_json: &str) -> PyResult<s2_proto::ValidJob> {
+    let job = codec::job_from_json(job_json).map_err(undecodable_job)?;
+    s2_proto::validate_owned(job, &Limits::default()).map_err(spec_errors)
+}
+
+/// Check a job (its JSON text) as `s2 validate` does; raises `InvalidJob` naming every field.
+#[pyfunction]
+fn validate(job_json: &str) -> PyResult<()> {
+    valid_job(job_json).map(drop)
+}
+
+/// A run's result, kept in Rust; Python reads it as arrays and JSON.
+#[pyclass(frozen, module = "s2gate._native")]
+struct NativeResult(RunResult);
+
+#[pymethods]
+impl NativeResult {
+    /// Everything but the spikes and voltage values, as JSON: format, job_name, populations,
+    /// sizes, summary, batches as `[seq, step_start, step_end, spikes]` and voltage traces as
+    /// `[population, neuron, samples]`.
+    fn meta_json(&self) -> String {
+        let r = &self.0;
+        let batches: Vec<(u64, u32, u32, usize)> =
+            r.batches.iter().map(|b| (b.seq, b.step_start, b.step_end, b.spikes.len())).collect();
+        let traces: Vec<(&str, u32, usize)> =
+            r.voltages.iter().map(|v| (v.population.as_str(), v.neuron, v.values.len())).collect();
+        serde_json::json!({
+            "format": r.format,
+            "job_name": r.job_name,
+            "populations": r.populations,
+            "sizes": r.sizes,
+            "summary": r.summary,
+            "batches": batches,
+            "voltages": traces,
+        })
+        .to_string()
+    }
+
+    /// Every spike as little-endian `u32` triples (step, population, neuron), in the result's
+    /// order: by batch, then step, population and neuron.
+    fn spikes(&self, py: Python<'_>) -> PyResult<Py<PyBytes>> {
+        let all: Vec<&s2_proto::SpikeEvent> = self.0.spikes().collect();
+        spike_bytes(py, all.into_iter())
+    }
+
+    /// Voltage trace `index` (in `meta_json`'s order) as little-endian `f32`s, bit for bit.
+    fn voltage<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyBytes>> {
+        let trace = self
+            .0
+            .voltages
+            .get(index)
+            .ok_or_else(|| pyo3::exceptions::PyIndexError::new_err(format!("no voltage trace {index}")))?;
+        PyBytes::new_with(py, trace.values.len() * 4, |buffer| {
+            for (chunk, value) in buffer.chunks_exact_mut(4).zip(&trace.values) {
+                chunk.copy_from_slice(&value.to_le_bytes());
+            }
+            Ok(())
+        })
+    }
+
+    /// The result as `s2 run --out` writes it (one JSON document).
+    fn to_json(&self) -> String {
+        codec::to_json(&self.0)
+    }
+
+    /// A result from `s2 run --out` text (one JSON document, or NDJSON records) or from a
+    /// service's `/v1/jobs/ID/result`.
+    #[staticmethod]
+    fn from_json(text: &str) -> PyResult<NativeResult> {
+        let bad = |e: &dyn std::fmt::Display| pyo3::exceptions::PyValueError::new_err(format!("not a run result: {e}"));
+        let mut lines = text.lines().filter(|line| !line.trim().is_empty());
+        match codec::from_json::<StreamRecord>(lines.next().unwrap_or("")) {
+            Ok(header @ StreamRecord::Header { .. }) => {
+                let records = std::iter::once(Ok(header)).chain(lines.map(codec::from_json::<StreamRecord>));
+                let records: Vec<StreamRecord> = records.collect::<Result<_, _>>().map_err(|e| bad(&e))?;
+                RunResult::from_records(records).map(NativeResult).map_err(|e| bad(&e))
+            }
+            _ => codec::from_json(text).map(NativeResult).map_err(|e| bad(&e)),
+        }
+    }
+}
+
+/// Little-endian `u32` triples (step, population, neuron) of `spikes`.
+fn spike_bytes<'a>(py: Python<'_>, spikes: impl ExactSizeIterator<Item = &'a s2_proto::SpikeEvent>) -> PyResult<Py<PyBytes>> {
+    let count = spikes.len();
+    let bytes = PyBytes::new_with(py, count * 12, |buffer| {
+        for (chunk, spike) in buffer.chunks_exact_mut(12).zip(spikes) {
+            chunk[0..4].copy_from_slice(&spike.step.to_le_bytes());
+            chunk[4..8].copy_from_slice(&spike.population.to_le_bytes());
+            chunk[8..12].copy_from_slice(&spike.neuron.to_le_bytes());
+        }
+        Ok(())
+    })?;
+    Ok(bytes.unbind())
+}
+
+/// One spike batch from its JSON (a zenoh publication, a `batches` reply, or an NDJSON stream
+/// line of type `batch`): `(seq, step_start, step_end, spikes)`, the spikes as in
+/// [`NativeResult::spikes`].
+#[pyfunction]
+fn batch_from_json(py: Python<'_>, text: &[u8]) -> PyResult<(u64, u32, u32, Py<PyBytes>)> {
+    let batch: s2_proto::SpikeBatch = codec::from_json(&String::from_utf8_lossy(text))
+        .map_err(|e| pyo3::exceptions::PyValueError::new_err(format!("not a spike batch: {e}")))?;
+    Ok((batch.seq, batch.step_start, batch.step_end, spike_bytes(py, batch.spikes.iter())?))
+}
+
+/// Tells Python of a run's progress at most every 100 ms, and ends the run at Ctrl-C (or any
+/// exception its callback raises), which it keeps to raise once the engine has stopped.
+struct PythonObserver {
+    callback: Option<Py<PyAny>>,
+    last: Instant,
+    raised: Option<PyErr>,
+}
+
+impl PythonObserver {
+    const EVERY: Duration = Duration::from_millis(100);
+}
+
+impl Observer for PythonObserver {
+    fn on_progress(&mut self, done: u32, total: u32) {
+        if self.raised.is_some() || (done < total && self.last.elapsed() < Self::EVERY) {
+            return;
+        }
+        self.last = Instant::now();
+        self.raised = Python::attach(|py| {
+            py.check_signals().err().or_else(|| self.callback.as_ref()?.call1(py, (done, total)).err())
+        });
+    }
+
+    fn keep_going(&mut self) -> bool {
+        self.raised.is_none()
+    }
+}
+
+/// Run a job (its JSON text) on a CPU engine, as `s2 run` does: `steps` instead of the job's
+/// own, `engine` `fast` (default) or `reference`; `progress(done, total)` is called as it goes.
+/// The GIL is released while the engine runs.
+#[pyfunction]
+#[pyo3(signature = (job_json, steps=None, engine="fast", progress=None))]
+fn run(
+    py: Python<'_>,
+    job_json: &str,
+    steps: Option<u32>,
+    engine: &str,
+    progress: Option<Py<PyAny>>,
+) -> PyResult<NativeResult> {
+    let kind = match engine {
+        "fast" => EngineKind::Fast,
+        "reference" => EngineKind::Reference,
+        other => {
+            return Err(pyo3::exceptions::PyValueError::new_err(format!(
+                "engine {other:?}: expected \"fast\" or \"reference\""
+            )))
+        }
+    };
+    let mut job = codec::job_from_json(job_json).map_err(undecodable_job)?;
+    if let Some(steps) = steps {
+        job.run.steps = steps;
+    }
+    let job = s2_proto::validate_owned(job, &Limits::default()).map_err(spec_errors)?;
+    let mut observer = PythonObserver { callback: progress, last: Instant::now(), raised: None };
+    let result = py.detach(|| {
+        let mut engine = s2_engine::build(kind, &job);
+        s2_engine::run_with(engine.as_mut(), &job, job.run.steps, &mut observer)
+    });
+    match observer.raised {
+        Some(error) => Err(error),
+        None => Ok(NativeResult(result)),
+    }
+}
+
+/// `s2 seqgen`'s free parameters and control, as the Python side sends them (its keyword
+/// arguments, as JSON); the defaults are the CLI's.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields, default)]
+struct DesignRequest {
+    nodes: u32,
+    t_isi: u32,
+    theta: f32,
+    eps: f32,
+    steps: u32,
+    kick: u32,
+    kicks: Vec<(u32, u32)>,
+    direction: SeqGenDirection,
+    switches: Vec<(u32, SeqGenDirection)>,
+    speed_isi: Option<PerNeuron<f64>>,
+    dwell: Option<PerNeuron<f64>>,
+    radius_isi: PerNeuron<u32>,
+    record_voltages: bool,
+    handover_inhibition: bool,
+}
+
+impl Default for DesignRequest {
+    fn default() -> Self {
+        DesignRequest {
+            nodes: 16,
+            t_isi: 10,
+            theta: 1.0,
+            eps: 0.01,
+            steps: 2000,
+            kick: 0,
+            kicks: Vec::new(),
+            direction: SeqGenDirection::Ascending,
+            switches: Vec::new(),
+            speed_isi: None,
+            dwell: None,
+            radius_isi: PerNeuron::Scalar(10),
+            record_voltages: false,
+            handover_inhibition: true,
+        }
+    }
+}
+
+fn direction(direction: SeqGenDirection) -> Direction {
+    match direction {
+        SeqGenDirection::Ascending => Direction::Ascending,
+        SeqGenDirection::Descending => Direction::Descending,
+        SeqGenDirection::Hold => Direction::Hold,
+    }
+}
+
+/// The parameters of a request (JSON), with a wanted `dwell` turned into rotation ISIs.
+fn params(request_json: &str) -> PyResult<SeqGenParams> {
+    let request: DesignRequest = codec::from_json(request_json)
+        .map_err(|e| SeqGenError::new_err((e.to_string(), e.path().map(String::from))))?;
+    let mut params = SeqGenParams { steps: request.steps, record_voltages: request.record_voltages, ..Default::default() };
+    params.design.nodes = request.nodes;
+    params.design.t_isi = request.t_isi;
+    params.design.theta = request.theta;
+    params.design.eps = request.eps;
+    params.design.handover_inhibition = request.handover_inhibition;
+    params.control.kicks = std::iter::once((0, request.kick)).chain(request.kicks).collect();
+    params.control.direction = direction(request.direction);
+    params.control.direction_changes = request.switches.into_iter().map(|(step, d)| (step, direction(d))).collect();
+    params.control.radius_isi = request.radius_isi;
+    params.control.speed_isi = match (request.speed_isi, request.dwell) {
+        (Some(_), Some(_)) => return Err(parameter_error("dwell", "give speed_isi or dwell, not both")),
+        (Some(speed), None) => speed,
+        (None, Some(dwell)) => seqgen::speed_isi_for_dwells(&params, &dwell).map_err(seqgen_error)?,
+        (None, None) => PerNeuron::Scalar(20.0),
+    };
+    Ok(params)
+}
+
+/// A design as JSON: `job`, `spec` (what a live job's `seqgen` needs), `tuning` (the values the
+/// rules derived) and `speed_isi` (the rotation drive, from `dwell` where one was wanted).
+fn design_json(params: &SeqGenParams) -> PyResult<String> {
+    let design = seqgen::design(params).map_err(seqgen_error)?;
+    Ok(serde_json::json!({
+        "job": design.job,
+        "spec": params.design,
+        "tuning": design.tuning,
+        "speed_isi": params.control.speed_isi,
+    })
+    .to_string())
+}
+
+/// Design the paper's sequence generator (`s2 seqgen design`); `request_json` holds its
+/// keyword arguments.
+#[pyfunction]
+fn seqgen_design(py: Python<'_>, request_json: &str) -> PyResult<String> {
+    py.detach(|| design_json(&params(request_json)?))
+}
+
+/// The tuning curves (`s2 seqgen tune`): `{"curve": [...], "shape": {...} or null}`.
+#[pyfunction]
+fn seqgen_tune(py: Python<'_>, request_json: &str) -> PyResult<String> {
+    py.detach(|| {
+        let curve = seqgen::tuning_curves(&params(request_json)?).map_err(seqgen_error)?;
+        Ok(serde_json::json!({ "curve": curve, "shape": seqgen::dwell_shape(&curve) }).to_string())
+    })
+}
+
+/// Fit per-node readout ISIs to a shape (`s2 seqgen fit`): `shape` is `circle`, `rose:P`,
+/// `harmonic:K,A`, or `radii` one per node. Returns `{"fit": {...}, "design": {...}}`, the design
+/// with the fitted readout ISIs.
+#[pyfunction]
+#[pyo3(signature = (request_json, shape=None, radii=None))]
+fn seqgen_fit(py: Python<'_>, request_json: &str, shape: Option<String>, radii: Option<Vec<f64>>) -> PyResult<String> {
+    py.detach(|| {
+        let mut params = params(request_json)?;
+        let shape = match (shape, radii) {
+            (Some(text), None) => Shape::parse(&text).map_err(|e| parameter_error("shape", e))?,
+            (None, Some(radii)) => Shape::PerNode(radii),
+            _ => return Err(parameter_error("shape", "give a shape or radii, one of them")),
+        };
+        let targets = shape.targets(params.design.nodes).map_err(|e| parameter_error("shape", e))?;
+        let started = Instant::now();
+        let fit = seqgen::fit(&params, &targets).map_err(seqgen_error)?;
+        let fit_ms = started.elapsed().as_secs_f64() * 1e3;
+        params.control.radius_isi = PerNeuron::Each(fit.isis.clone());
+        let design: serde_json::Value = serde_json::from_str(&design_json(&params)?).expect("our own JSON");
+        Ok(serde_json::json!({ "fit": fit, "fit_ms": fit_ms, "design": design }).to_string())
+    })
+}
+
+/// Decode a sequence generator's run into its polar trajectory (`s2 seqgen decode`); `nodes`
+/// defaults to the size of the result's `wta` population.
+#[pyfunction]
+#[pyo3(signature = (result, nodes=None))]
+fn seqgen_decode(result: &NativeResult, nodes: Option<u32>) -> PyResult<String> {
+    let result = &result.0;
+    let nodes = match nodes {
+        Some(n) => n,
+        None => result
+            .populations
+            .iter()
+            .position(|p| p == seqgen::names::WTA)
+            .map(|i| result.sizes[i])
+            .ok_or_else(|| parameter_error("nodes", "the result has no wta population; is it a sequence-generator run?"))?,
+    };
+    let trajectory = seqgen::decode(result, nodes, None).map_err(|e| parameter_error("result", e))?;
+    Ok(codec::to_json(&trajectory))
+}
+
+/// The module.
+#[pymodule(name = "_native")]
+fn native(module: &Bound<'_, PyModule>) -> PyResult<()> {
+    module.add_function(wrap_pyfunction!(validate, module)?)?;
+    module.add_function(wrap_pyfunction!(run, module)?)?;
+    module.add_function(wrap_pyfunction!(batch_from_json, module)?)?;
+    module.add_function(wrap_pyfunction!(seqgen_design, module)?)?;
+    module.add_function(wrap_pyfunction!(seqgen_tune, module)?)?;
+    module.add_function(wrap_pyfunction!(seqgen_fit, module)?)?;
+    module.add_function(wrap_pyfunction!(seqgen_decode, module)?)?;
+    module.add_class::<NativeResult>()?;
+    module.add("FORMAT_VERSION", s2_proto::FORMAT_VERSION)?;
+    module.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}

@@ -1,0 +1,234 @@
+"""A client of the lab's services over HTTP: submit, follow, stream, fetch, cancel.
+
+The URL defaults to ``$S2_URL``, else the gateway at ``http://127.0.0.1:8080``; the token to
+``$S2_TOKEN``, as the CLI has them. Refusals raise the :mod:`s2gate.errors` class of their code.
+"""
+
+from __future__ import annotations
+
+import http.client
+import json
+import os
+import socket
+import time
+import urllib.error
+import urllib.parse
+import urllib.request
+from typing import Iterator, List, Optional, Sequence
+
+from . import errors
+from .result import Batch, Result
+from .spec import job_dict
+
+#: Where a lab's gateway listens by default (the CLI's default).
+DEFAULT_URL = "http://127.0.0.1:8080"
+
+#: Times a spike stream reconnects after losing its connection before it gives up.
+RECONNECTS = 20
+
+_NETWORK_ERRORS = (urllib.error.URLError, http.client.HTTPException, ConnectionError, socket.timeout, OSError)
+
+
+class Lab:
+    """The lab's service at ``url`` (a gateway or a simulation service), as the user of ``token``.
+
+    ``zenoh`` lists the service's zenoh endpoints (e.g. ``["tcp/127.0.0.1:7447"]``) and
+    ``prefix`` its zenoh prefix (``s2/gateway``, ``s2/sim``) for :meth:`live`; ``zenoh_config``
+    names a zenoh json5 file (the lab's TLS settings)."""
+
+    def __init__(
+        self,
+        url: Optional[str] = None,
+        token: Optional[str] = None,
+        *,
+        zenoh: Optional[Sequence[str]] = None,
+        prefix: Optional[str] = None,
+        zenoh_config: Optional[str] = None,
+        timeout: float = 30.0,
+    ):
+        self.url = (url or os.environ.get("S2_URL") or DEFAULT_URL).rstrip("/")
+        self.token = token or os.environ.get("S2_TOKEN")
+        if not self.token:
+            raise errors.Unauthorized(
+                "no token: pass token= or set S2_TOKEN (a service without a tokens file prints its local "
+                "token at start-up and keeps it in DATA/local-token)"
+            )
+        self.zenoh = list(zenoh) if zenoh else None
+        self.prefix = prefix
+        self.zenoh_config = zenoh_config
+        self.timeout = timeout
+
+    def _request(self, method: str, path: str, body: Optional[dict] = None, stream: bool = False, timeout: Optional[float] = None):
+        data = None if body is None else json.dumps(body).encode()
+        request = urllib.request.Request(self.url + path, data=data, method=method)
+        request.add_header("Authorization", f"Bearer {self.token}")
+        request.add_header("Accept", "application/x-ndjson" if stream else "application/json")
+        if data is not None:
+            request.add_header("Content-Type", "application/json")
+        try:
+            response = urllib.request.urlopen(request, timeout=timeout or self.timeout)
+        except urllib.error.HTTPError as refusal:
+            text = refusal.read().decode("utf-8", "replace")
+            try:
+                raise errors.from_api(json.loads(text)) from None
+            except (ValueError, AttributeError):
+                raise errors.S2Error(f"HTTP {refusal.code} from {self.url}{path}: {text[:200]}") from None
+        except _NETWORK_ERRORS as error:
+            raise errors.ConnectionLost(f"{method} {self.url}{path}: {error}") from error
+        if stream:
+            return response
+        with response:
+            return json.loads(response.read())
+
+    def submit(self, job, target: str = "any", priority: int = 0, owner: Optional[str] = None) -> "Job":
+        """Submit ``job`` to run on ``target``: ``"board"``, ``"sim"`` or ``"any"``; higher
+        ``priority`` runs first (within the owner's quota). Admins may submit for an ``owner``."""
+        spec = job_dict(job)
+        submission = {"target": target, "priority": int(priority), "job": spec}
+        if owner:
+            submission["owner"] = owner
+        return Job(self, self._request("POST", "/v1/jobs", submission), spec["run"].get("batch_steps", 100))
+
+    def job(self, id: str) -> "Job":
+        """A job submitted earlier, by its id."""
+        return Job(self, self._request("GET", f"/v1/jobs/{urllib.parse.quote(id)}"))
+
+    def queue(self, state: Optional[str] = None) -> List[dict]:
+        """The caller's jobs (an admin's: everyone's), oldest first; ``state`` filters (``"queued"``)."""
+        query = f"?state={urllib.parse.quote(state)}" if state else ""
+        return self._request("GET", f"/v1/jobs{query}")
+
+    def board(self) -> dict:
+        """The service: its targets, chip, queue, runners and admin state."""
+        return self._request("GET", "/v1/board")
+
+    def live(self, job, target: str = "sim", **settings):
+        """A live job over zenoh, held while the ``with`` block runs (see :class:`s2gate.live.LiveJob`)."""
+        from .live import LiveJob
+
+        return LiveJob(self, job, target=target, **settings)
+
+
+class Job:
+    """A submitted job: its ``id``, its last known ``status`` (a dict, the services' JobStatus)."""
+
+    def __init__(self, lab: Lab, status: dict, batch_steps: Optional[int] = None):
+        self.lab = lab
+        self.id: str = status["id"]
+        self.last_status = status
+        self._batch_steps = batch_steps
+
+    def _path(self, tail: str = "") -> str:
+        return f"/v1/jobs/{urllib.parse.quote(self.id)}{tail}"
+
+    @property
+    def state(self) -> str:
+        """The state of the last status read."""
+        return self.last_status["state"]
+
+    def status(self) -> dict:
+        """The job's status now."""
+        self.last_status = self.lab._request("GET", self._path())
+        return self.last_status
+
+    def wait(self, progress: bool = False, timeout: Optional[float] = None, poll: float = 0.1) -> "Job":
+        """Wait until the job ends; raises :class:`~s2gate.errors.JobFailed` if it failed or was
+        cancelled, :class:`~s2gate.errors.Timeout` after ``timeout`` seconds. ``progress=True``
+        shows its state and steps done (tqdm)."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        bar = _StatusBar(self._batch_steps) if progress else None
+        try:
+            while True:
+                status = self.status()
+                if bar:
+                    bar.show(status)
+                if status["state"] in ("completed", "failed", "cancelled"):
+                    break
+                if deadline is not None and time.monotonic() > deadline:
+                    raise errors.Timeout(f"job {self.id} still {status['state']} after {timeout} s")
+                time.sleep(poll)
+        finally:
+            if bar:
+                bar.close()
+        if status["state"] != "completed":
+            why = status.get("reason") or status["state"]
+            raise errors.JobFailed(f"job {self.id} {status['state']} ({why}): {status.get('message') or ''}".rstrip(": "), status)
+        return self
+
+    def spikes(self, from_seq: int = 0, timeout: Optional[float] = None) -> Iterator[Batch]:
+        """The job's spike batches from ``from_seq``, stored then live, until the job ends. A lost
+        connection is taken up again after the last batch received (up to ``RECONNECTS`` times)."""
+        next_seq = from_seq
+        failures = 0
+        while True:
+            try:
+                response = self.lab._request("GET", self._path(f"/spikes?from_seq={next_seq}"), stream=True, timeout=timeout)
+                with response:
+                    for line in response:
+                        if not line.strip():
+                            continue
+                        batch = Batch.from_json(line)
+                        if batch.seq < next_seq:
+                            continue
+                        next_seq = batch.seq + 1
+                        failures = 0
+                        yield batch
+            except (errors.ConnectionLost, *_NETWORK_ERRORS) as error:
+                failures += 1
+                if failures > RECONNECTS:
+                    raise errors.ConnectionLost(f"the spike stream of job {self.id} broke {failures} times: {error}") from error
+                time.sleep(min(0.05 * 2**failures, 2.0))
+                continue
+            # A stream ends when the job has: unless it broke off cleanly with batches left.
+            try:
+                status = self.status()
+            except errors.ConnectionLost:
+                failures += 1
+                if failures > RECONNECTS:
+                    raise
+                time.sleep(min(0.05 * 2**failures, 2.0))
+                continue
+            if status["state"] in ("completed", "failed", "cancelled") and next_seq >= status["batches"]:
+                return
+
+    def result(self) -> Result:
+        """The completed job's result (the same type as a local :func:`s2gate.run`)."""
+        response = self.lab._request("GET", self._path("/result"), stream=True)
+        with response:
+            return Result.from_json(response.read().decode())
+
+    def cancel(self) -> dict:
+        """Cancel the job; its status after."""
+        self.last_status = self.lab._request("DELETE", self._path())
+        return self.last_status
+
+    def __repr__(self) -> str:
+        return f"<Job {self.id} {self.state}>"
+
+
+class _StatusBar:
+    """A job's state and progress in steps, with tqdm."""
+
+    def __init__(self, batch_steps: Optional[int]):
+        try:
+            from tqdm.auto import tqdm
+        except ImportError as error:  # pragma: no cover - only without the extra
+            raise ImportError("progress=True needs tqdm: pip install 's2gate[progress]'") from error
+        self._tqdm = tqdm
+        self._bar = None
+        self._batch_steps = batch_steps
+
+    def show(self, status: dict) -> None:
+        if self._bar is None:
+            self._bar = self._tqdm(total=status["steps"], unit="step", unit_scale=True)
+        # Steps done: a live job counts them; a batch job's stored batches tell them.
+        done = (status.get("live") or {}).get("step", 0) or status["batches"] * (self._batch_steps or 0)
+        if status["state"] == "completed":
+            done = status["steps"]
+        done = min(done, status["steps"])
+        self._bar.set_description(status["state"])
+        self._bar.update(max(done - self._bar.n, 0))
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()

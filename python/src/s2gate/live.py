@@ -1,0 +1,342 @@
+"""Live jobs over zenoh, in JSON (``pip install s2gate[live]``): submit, hold the lease, steer,
+and hear spike batches and polar states as they come.
+
+::
+
+    lab = s2gate.Lab(url, token, zenoh=["tcp/127.0.0.1:7448"], prefix="s2/sim")
+    with lab.live(design.job, target="sim", seqgen=design.spec, tick_us=1000) as live:
+        live.seq_gen(direction="descending", step=1500)
+        for event in live.events():
+            ...  # Batch, PolarState or a status dict
+
+The context holds the job's lease (a zenoh liveliness token) while it runs; leaving it early
+cancels the job. Everything travels as JSON (``services/core/ZENOH_API.md``).
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any, Iterator, List, Optional, Sequence, Union
+
+from . import errors
+from .result import Batch, Result
+from .spec import Stimulus, _per_neuron, job_dict
+
+#: Events kept for a reader that falls behind; past this the oldest stay and new ones are
+#: counted in ``LiveJob.dropped`` (the service's store still has every batch).
+BACKLOG = 65536
+
+_TERMINAL = ("completed", "failed", "cancelled")
+
+
+@dataclass(frozen=True)
+class PolarState:
+    """A live sequence generator's decoded state after batch ``seq``: its active ``node``,
+    angle ``phi`` and radius ``r`` at ``step``."""
+
+    seq: int
+    step: int
+    node: int
+    phi: float
+    r: float
+
+
+def _zenoh():
+    try:
+        import zenoh
+    except ImportError as error:  # pragma: no cover - only without the extra
+        raise ImportError("live jobs need zenoh: pip install 's2gate[live]'") from error
+    return zenoh
+
+
+def _default_prefix(target: str) -> str:
+    return "s2/gateway" if target == "board" else "s2/sim"
+
+
+class LiveJob:
+    """A live job of ``lab`` on ``target``; ``seqgen`` is a sequence generator's ``spec``
+    (:attr:`s2gate.seqgen.Design.spec`) for :meth:`seq_gen`, ``tick_us`` the pace (µs per step;
+    ``None``: free-running), ``lease_ms`` how long the service waits for a lost owner."""
+
+    def __init__(
+        self,
+        lab,
+        job,
+        target: str = "sim",
+        seqgen: Optional[dict] = None,
+        tick_us: Optional[int] = 1000,
+        lease_ms: int = 2000,
+        timeout: float = 10.0,
+    ):
+        if not lab.zenoh:
+            raise errors.BadRequest("a live job needs the service's zenoh endpoints: Lab(..., zenoh=['tcp/HOST:PORT'])")
+        self.lab = lab
+        self.prefix = lab.prefix or _default_prefix(target)
+        self.timeout = timeout
+        live: dict = {"lease_ms": int(lease_ms)}
+        if tick_us is not None:
+            live["tick_us"] = int(tick_us)
+        if seqgen is not None:
+            live["seqgen"] = seqgen
+        self._submission = {"target": target, "job": job_dict(job), "live": live}
+        self.id: Optional[str] = None
+        self.owner: Optional[str] = None
+        self.next_seq = 0
+        #: The sequence number of the next spike batch :meth:`events` yields.
+        self.next_batch = 0
+        #: Events that did not fit the backlog.
+        self.dropped = 0
+        self.last_status: Optional[dict] = None
+        self._events: "queue.Queue[Any]" = queue.Queue(BACKLOG)
+        self._session = None
+        self._lease = None
+        self._subscriber = None
+        self._lock = threading.Lock()
+        self._ended = False
+
+    # The session -------------------------------------------------------------------------
+
+    def _config(self):
+        zenoh = _zenoh()
+        if self.lab.zenoh_config:
+            config = zenoh.Config.from_file(self.lab.zenoh_config)
+        else:
+            config = zenoh.Config.from_json5(json.dumps({"mode": "client", "scouting": {"multicast": {"enabled": False}}}))
+        config.insert_json5("mode", '"client"')
+        config.insert_json5("scouting/multicast/enabled", "false")
+        config.insert_json5("connect/endpoints", json.dumps(self.lab.zenoh))
+        return config
+
+    def _ask(self, key: str, payload: Any = None) -> List[Any]:
+        """A JSON query of the service: every reply's JSON value; an error reply raises."""
+        zenoh = _zenoh()
+        body = json.dumps(payload).encode()
+        replies = self._session.get(
+            f"{self.prefix}/{key}",
+            payload=body,
+            encoding=zenoh.Encoding.APPLICATION_JSON,
+            attachment=self.lab.token.encode(),
+            timeout=self.timeout,
+        )
+        values = []
+        for reply in replies:
+            if reply.ok is not None:
+                values.append(json.loads(reply.ok.payload.to_bytes()))
+            else:
+                text = reply.err.payload.to_bytes()
+                try:
+                    answer = json.loads(text)
+                except ValueError:
+                    raise errors.Timeout(f"{self.prefix}/{key}: {text.decode('utf-8', 'replace')}") from None
+                raise errors.from_api(answer.get("error", {}))
+        if not values:
+            raise errors.Timeout(f"{self.prefix}/{key}: no answer within {self.timeout} s")
+        return values
+
+    def _one(self, key: str, payload: Any = None) -> dict:
+        answer = self._ask(key, payload)[0]
+        if "error" in answer:
+            raise errors.from_api(answer["error"])
+        return answer
+
+    def _wait_alive(self) -> None:
+        deadline = time.monotonic() + self.timeout
+        while time.monotonic() < deadline:
+            if any(r.ok is not None for r in self._session.liveliness().get(f"{self.prefix}/alive", timeout=1.0)):
+                return
+            time.sleep(0.05)
+        raise errors.ConnectionLost(f"no service alive at {self.prefix}/alive via {self.lab.zenoh}")
+
+    def start(self) -> "LiveJob":
+        """Open the session, submit the job, subscribe, and take the lease: the job starts."""
+        zenoh = _zenoh()
+        self._session = zenoh.open(self._config())
+        try:
+            self._wait_alive()
+            status = self._one("submit", self._submission)["job"]
+            self.id, self.owner, self.last_status = status["id"], status["owner"], status
+            # One subscriber for all three publications: one callback thread keeps their order.
+            self._subscriber = self._session.declare_subscriber(
+                f"{self.prefix}/owners/{self.owner}/jobs/{self.id}/*", self._on_sample
+            )
+            self._lease = self._session.liveliness().declare_token(f"{self.prefix}/jobs/{self.id}/lease/{status['lease']}")
+        except BaseException:
+            self._session.close()
+            self._session = None
+            raise
+        return self
+
+    def _on_sample(self, sample) -> None:
+        leaf = str(sample.key_expr).rsplit("/", 1)[-1]
+        payload = sample.payload.to_bytes()
+        if leaf == "spikes":
+            event: Any = Batch.from_json(payload)
+        elif leaf == "polar":
+            event = PolarState(**json.loads(payload))
+        elif leaf == "events":
+            event = json.loads(payload)
+        else:
+            return
+        try:
+            self._events.put_nowait(event)
+        except queue.Full:
+            self.dropped += 1
+
+    def close(self) -> None:
+        """Cancel the job if it still runs, give the lease back and close the session."""
+        if self._session is None:
+            return
+        try:
+            if not self._ended and self.id is not None:
+                try:
+                    self.cancel()
+                except errors.S2Error:
+                    pass  # it ended meanwhile
+            if self._lease is not None:
+                self._lease.undeclare()
+        finally:
+            self._session.close()
+            self._session = None
+
+    def __enter__(self) -> "LiveJob":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # Steering ----------------------------------------------------------------------------
+
+    def send(self, input: Union[str, dict], step: Optional[int] = None) -> int:
+        """Send one live input (a ``LiveInput`` as JSON: ``{"inject": {...}}``, ``"keep_alive"``, …)
+        for ``step`` (``None``: as soon as it arrives); returns its sequence number."""
+        zenoh = _zenoh()
+        with self._lock:
+            seq = self.next_seq
+            self.next_seq += 1
+        message: dict = {"seq": seq, "input": input}
+        if step is not None:
+            message["step"] = int(step)
+        self._session.put(
+            f"{self.prefix}/jobs/{self.id}/input",
+            json.dumps(message).encode(),
+            encoding=zenoh.Encoding.APPLICATION_JSON,
+            attachment=self.lab.token.encode(),
+        )
+        return seq
+
+    def inject(self, population: str, neurons: Sequence[int], step: Optional[int] = None) -> int:
+        """These neurons of a spike-source population fire at ``step``."""
+        return self.send({"inject": {"population": population, "neurons": [int(n) for n in neurons]}}, step)
+
+    def set_generators(self, population: str, generators: Sequence[Union[Stimulus, dict]], step: Optional[int] = None) -> int:
+        """From ``step`` on, a spike-source population's generators are these (builders of
+        :mod:`s2gate.spec` or their dicts); an empty list stops it."""
+        body: List[dict] = []
+        for generator in generators:
+            body.extend(generator.generators if isinstance(generator, Stimulus) else [generator])
+        return self.send({"set_generators": {"population": population, "generators": body}}, step)
+
+    def seq_gen(
+        self,
+        direction: Optional[str] = None,
+        speed: Optional[float] = None,
+        radius: Any = None,
+        *,
+        speed_isi: Optional[int] = None,
+        radius_isi: Any = None,
+        step: Optional[int] = None,
+    ) -> int:
+        """Steer a sequence generator: ``direction`` (``ascending``, ``descending``, ``hold``),
+        ``speed`` as the wanted dwell per node in steps (or ``speed_isi``, the rotation drive's
+        ISI), ``radius`` relative in [0, 1], one or one per node (or ``radius_isi``). What is
+        left out stays as it is."""
+        control: dict = {}
+        if direction is not None:
+            control["direction"] = direction
+        if speed is not None and speed_isi is not None:
+            raise ValueError("give speed or speed_isi, not both")
+        if speed is not None:
+            control["speed"] = {"dwell_steps": float(speed)}
+        if speed_isi is not None:
+            control["speed"] = {"isi": int(speed_isi)}
+        if radius is not None and radius_isi is not None:
+            raise ValueError("give radius or radius_isi, not both")
+        if radius is not None:
+            control["radius"] = {"relative": _per_neuron(radius)}
+        if radius_isi is not None:
+            control["radius"] = {"isi": _per_neuron(radius_isi)}
+        return self.send({"seq_gen": control}, step)
+
+    def keep_alive(self) -> int:
+        """Only say the owner is here (the lease token already does)."""
+        return self.send("keep_alive")
+
+    # Hearing -----------------------------------------------------------------------------
+
+    def events(self, timeout: Optional[float] = None) -> Iterator[Any]:
+        """Batches (:class:`~s2gate.Batch`), polar states (:class:`PolarState`) and status changes
+        (dicts) as they arrive, until the job ends; ``timeout`` bounds the wait for each (raises
+        :class:`~s2gate.errors.Timeout`). A batch the subscription missed is fetched from the
+        service, so batches come whole and in order."""
+        while not self._ended:
+            try:
+                event = self._events.get(timeout=timeout if timeout is not None else 3600)
+            except queue.Empty:
+                raise errors.Timeout(f"live job {self.id}: nothing heard for {timeout} s") from None
+            if isinstance(event, Batch):
+                if event.seq < self.next_batch:
+                    continue
+                if event.seq > self.next_batch:
+                    yield from self._missed(event.seq)
+                self.next_batch = event.seq + 1
+                yield event
+            elif isinstance(event, dict):
+                self.last_status = event
+                if event["state"] in _TERMINAL:
+                    self._ended = True
+                    yield from self._missed(event["batches"])
+                yield event
+            else:
+                yield event
+
+    def _missed(self, before: int) -> Iterator[Batch]:
+        """Stored batches from the next wanted one up to ``before`` (exclusive)."""
+        if before <= self.next_batch:
+            return
+        for value in self._ask(f"jobs/{self.id}/batches", self.next_batch):
+            if "error" in value:
+                raise errors.from_api(value["error"])
+            batch = Batch.from_json(json.dumps(value).encode())
+            if self.next_batch <= batch.seq < before:
+                self.next_batch = batch.seq + 1
+                yield batch
+
+    def batches(self, timeout: Optional[float] = None) -> Iterator[Batch]:
+        """The spike batches alone, in order, until the job ends."""
+        return (e for e in self.events(timeout) if isinstance(e, Batch))
+
+    def status(self) -> dict:
+        """The job's status now (a JSON query), with the live counters."""
+        self.last_status = self._one(f"jobs/{self.id}/status")["job"]
+        return self.last_status
+
+    def wait(self, timeout: Optional[float] = None) -> dict:
+        """Wait for the job to end (reading its events); its last status."""
+        for _ in self.events(timeout):
+            pass
+        return self.last_status
+
+    def cancel(self) -> dict:
+        """Stop the job now."""
+        self.last_status = self._one(f"jobs/{self.id}/cancel")["job"]
+        return self.last_status
+
+    def result(self) -> Result:
+        """The ended job's result, over the lab's HTTP API."""
+        from .lab import Job
+
+        return Job(self.lab, self.last_status or {"id": self.id}).result()

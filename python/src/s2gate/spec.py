@@ -1,0 +1,268 @@
+"""Jobs as Python objects: typed builders that serialise to the job JSON of ``proto/src/job.rs``.
+
+A job may also be a plain ``dict`` in that JSON's shape, its JSON text, or the path of a JSON
+file: every function of s2gate that takes a job takes any of these (:func:`job_json`).
+
+>>> net = Network()
+>>> src = net.add(Population.spike_source("input", 1))
+>>> out = net.add(Population.lif("relay", 1, theta=1.0, beta=0.0, alpha_exc=0.0))
+>>> net.connect(src, out, one_to_one(weight=2))
+>>> job = JobSpec(net, steps=400, stimulus=[times("input", {0: [10, 20]})])
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Union
+
+import numpy as np
+
+#: The job format this package writes (``FORMAT_VERSION``).
+FORMAT = 1
+
+Number = Union[int, float]
+PerNeuron = Union[Number, Sequence[Number], np.ndarray]
+
+
+def _per_neuron(value: PerNeuron) -> Any:
+    """A scalar, or one value per neuron (a list or a numpy array) as a JSON list."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (list, tuple)):
+        return [v.item() if isinstance(v, np.generic) else v for v in value]
+    return value.item() if isinstance(value, np.generic) else value
+
+
+@dataclass
+class Population:
+    """A population of ``size`` neurons of one ``model``: ``lif``, ``lif_gain``, ``lif_gated``
+    or ``spike_source``. ``params`` holds the neuron parameters of ``proto/MODEL.md`` (``theta``,
+    ``beta``, ``bias``, ``refractory``, ``alpha_exc``, ``alpha_inh``, ``alpha_gain``,
+    ``v_reset``, ``v_init``), each a scalar or one value per neuron. ``record_voltages`` is
+    ``None``, ``"all"`` or a list of neuron indices."""
+
+    name: str
+    size: int
+    model: str = "lif"
+    params: Dict[str, PerNeuron] = field(default_factory=dict)
+    record_spikes: bool = True
+    record_voltages: Union[None, str, Sequence[int]] = None
+
+    @classmethod
+    def lif(cls, name: str, size: int, **params: PerNeuron) -> "Population":
+        """Leaky integrate-and-fire neurons."""
+        return cls(name, size, "lif", params)
+
+    @classmethod
+    def lif_gain(cls, name: str, size: int, **params: PerNeuron) -> "Population":
+        """LIF neurons whose excitatory input is multiplied by a gain trace (the paper's gain synapses)."""
+        return cls(name, size, "lif_gain", params)
+
+    @classmethod
+    def lif_gated(cls, name: str, size: int, **params: PerNeuron) -> "Population":
+        """LIF neurons gated by their gain input."""
+        return cls(name, size, "lif_gated", params)
+
+    @classmethod
+    def spike_source(cls, name: str, size: int, record_spikes: bool = False) -> "Population":
+        """Neurons that fire when their stimulus says."""
+        return cls(name, size, "spike_source", record_spikes=record_spikes)
+
+    def to_dict(self) -> dict:
+        """The population's JSON object."""
+        record: Dict[str, Any] = {"spikes": self.record_spikes}
+        if self.record_voltages == "all":
+            record["voltages"] = "all"
+        elif self.record_voltages is not None:
+            record["voltages"] = {"neurons": [int(n) for n in self.record_voltages]}
+        out: Dict[str, Any] = {"name": self.name, "size": int(self.size), "model": self.model, "record": record}
+        if self.params:
+            out["params"] = {key: _per_neuron(value) for key, value in self.params.items()}
+        return out
+
+
+@dataclass
+class Connector:
+    """How a projection's neurons connect; made by :func:`one_to_one`, :func:`all_to_all`,
+    :func:`ring_shift` or :func:`synapses`."""
+
+    kind: str
+    body: Any
+
+    def to_dict(self) -> dict:
+        """The connector's JSON object."""
+        return {self.kind: self.body}
+
+
+def one_to_one(weight: int, delay: int = 0) -> Connector:
+    """Neuron i to neuron i, with an int8 ``weight`` and a ``delay`` of 0–7 steps."""
+    return Connector("one_to_one", {"weight": int(weight), "delay": int(delay)})
+
+
+def all_to_all(weight: int, delay: int = 0, allow_self: bool = False) -> Connector:
+    """Every neuron to every neuron (but itself, unless ``allow_self``)."""
+    return Connector("all_to_all", {"weight": int(weight), "delay": int(delay), "allow_self": bool(allow_self)})
+
+
+def ring_shift(offset: int, weight: int, delay: int = 0) -> Connector:
+    """Neuron i to neuron (i + offset) mod size."""
+    return Connector("ring_shift", {"offset": int(offset), "weight": int(weight), "delay": int(delay)})
+
+
+def synapses(pre: Iterable[int], post: Iterable[int], weight: Iterable[int], delay: Optional[Iterable[int]] = None) -> Connector:
+    """An explicit list of synapses, given as parallel sequences (or numpy arrays)."""
+    pre, post, weight = (np.asarray(a, dtype=np.int64).ravel() for a in (pre, post, weight))
+    delays = np.zeros_like(pre) if delay is None else np.asarray(delay, dtype=np.int64).ravel()
+    if not (len(pre) == len(post) == len(weight) == len(delays)):
+        raise ValueError("synapses: pre, post, weight and delay need the same length")
+    body = [{"pre": int(a), "post": int(b), "weight": int(w), "delay": int(d)} for a, b, w, d in zip(pre, post, weight, delays)]
+    return Connector("list", body)
+
+
+@dataclass
+class Projection:
+    """Synapses from population ``pre`` to ``post`` onto a ``receptor``: ``exc``, ``inh`` or ``gain``."""
+
+    pre: str
+    post: str
+    connector: Connector
+    receptor: str = "exc"
+
+    def to_dict(self) -> dict:
+        """The projection's JSON object."""
+        return {"pre": self.pre, "post": self.post, "receptor": self.receptor, "connector": self.connector.to_dict()}
+
+
+@dataclass
+class Network:
+    """Populations and the projections between them."""
+
+    populations: List[Population] = field(default_factory=list)
+    projections: List[Projection] = field(default_factory=list)
+
+    def add(self, population: Population) -> Population:
+        """Add a population; returns it, for :meth:`connect`."""
+        self.populations.append(population)
+        return population
+
+    def connect(
+        self,
+        pre: Union[Population, str],
+        post: Union[Population, str],
+        connector: Connector,
+        receptor: str = "exc",
+    ) -> Projection:
+        """Project ``pre`` onto ``post``'s ``receptor`` through ``connector``."""
+        name = lambda p: p.name if isinstance(p, Population) else str(p)  # noqa: E731
+        projection = Projection(name(pre), name(post), connector, receptor)
+        self.projections.append(projection)
+        return projection
+
+    def to_dict(self) -> dict:
+        """The network's JSON object."""
+        return {
+            "populations": [p.to_dict() for p in self.populations],
+            "projections": [p.to_dict() for p in self.projections],
+        }
+
+
+@dataclass
+class Stimulus:
+    """Generators of one spike-source population: made by :func:`times`, :func:`periodic`,
+    :func:`schedule` or :func:`poisson`; several for one population merge."""
+
+    population: str
+    generators: List[dict]
+
+    def to_dict(self) -> dict:
+        """The stimulus' JSON object."""
+        return {"population": self.population, "generators": self.generators}
+
+
+def times(population: str, steps: Mapping[int, Iterable[int]]) -> Stimulus:
+    """Neuron ``n`` fires at each step of ``steps[n]``."""
+    body = [{"neuron": int(n), "steps": [int(s) for s in when]} for n, when in steps.items()]
+    return Stimulus(population, [{"times": body}])
+
+
+def periodic(population: str, isi: PerNeuron, phase: PerNeuron = 0, start: int = 0, stop: Optional[int] = None) -> Stimulus:
+    """Every neuron fires each ``isi`` steps (per neuron or for all) from ``start`` (+ ``phase``) to ``stop``."""
+    body = {"isi": _per_neuron(isi), "phase": _per_neuron(phase), "start": int(start), "stop": stop}
+    return Stimulus(population, [{"periodic": body}])
+
+
+def schedule(population: str, segments: Iterable[Sequence[Any]]) -> Stimulus:
+    """Periodic firing in segments ``(from, to, isi[, phase])``."""
+    body = []
+    for segment in segments:
+        start, end, isi, *rest = segment
+        body.append({"from": int(start), "to": int(end), "isi": _per_neuron(isi), "phase": _per_neuron(rest[0] if rest else 0)})
+    return Stimulus(population, [{"schedule": body}])
+
+
+def poisson(population: str, p: PerNeuron, seed: int, start: int = 0, stop: Optional[int] = None) -> Stimulus:
+    """Each neuron fires with probability ``p`` per step, from a seeded generator (bit-exact on
+    every engine)."""
+    body = {"p": _per_neuron(p), "seed": int(seed), "start": int(start), "stop": stop}
+    return Stimulus(population, [{"poisson": body}])
+
+
+@dataclass
+class JobSpec:
+    """A whole job: a network, its stimulus, and how long to run (``steps``; spikes come in
+    batches of ``batch_steps``)."""
+
+    network: Network
+    steps: int
+    stimulus: List[Stimulus] = field(default_factory=list)
+    batch_steps: int = 100
+    name: str = ""
+
+    def to_dict(self) -> dict:
+        """The job's JSON object."""
+        merged: Dict[str, List[dict]] = {}
+        for stimulus in self.stimulus:
+            merged.setdefault(stimulus.population, []).extend(stimulus.generators)
+        return {
+            "format": FORMAT,
+            "name": self.name,
+            "network": self.network.to_dict(),
+            "stimulus": [{"population": p, "generators": g} for p, g in merged.items()],
+            "run": {"steps": int(self.steps), "batch_steps": int(self.batch_steps)},
+        }
+
+    def to_json(self) -> str:
+        """The job's JSON text."""
+        return json.dumps(self.to_dict())
+
+
+JobLike = Union[JobSpec, dict, str, "os.PathLike[str]"]
+
+
+def job_dict(job: JobLike) -> dict:
+    """``job`` as a JSON object (a dict)."""
+    return json.loads(job_json(job))
+
+
+def job_json(job: JobLike) -> str:
+    """``job`` as JSON text: a :class:`JobSpec`, a dict, JSON text, or a JSON file's path."""
+    if isinstance(job, JobSpec):
+        return job.to_json()
+    if isinstance(job, dict):
+        return json.dumps(job, default=_numpy_default)
+    if isinstance(job, os.PathLike) or (isinstance(job, str) and not job.lstrip().startswith("{")):
+        with open(job, encoding="utf-8") as file:
+            return file.read()
+    if isinstance(job, str):
+        return job
+    raise TypeError(f"a job is a JobSpec, a dict, JSON text or a file path, not {type(job).__name__}")
+
+
+def _numpy_default(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")

@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# The Python package's tests: build s2gate into a virtual environment (numpy, zenoh, matplotlib,
+# tqdm, pytest from PyPI), then run pytest against the workspace's binaries
+# (target/test-release, built by the README's test command before this runs).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+root=$PWD
+python=${PYTHON:-python3}
+if ! command -v "$python" >/dev/null; then
+    echo "python/test.sh: no $python: install Python 3.9 or later (Debian: apt-get install python3 python3-venv)" >&2
+    exit 1
+fi
+venv=$root/target/python-venv
+if ! [ -x "$venv/bin/python" ]; then
+    "$python" -m venv "$venv" || {
+        echo "python/test.sh: $python cannot make a virtual environment (Debian: apt-get install python3-venv)" >&2
+        exit 1
+    }
+fi
+export PATH=$venv/bin:$PATH
+# maturin from PyPI builds the native module (release profile, the workspace's target folder).
+pip install --quiet --disable-pip-version-check "maturin>=1.9.4,<2"
+pip install --quiet --disable-pip-version-check --no-build-isolation "$root/python[test]"
+export S2_BIN_DIR=${S2_BIN_DIR:-$root/target/test-release}
+export MPLBACKEND=Agg
+cd "$root/python"
+exec python -m pytest -q "$@"
