@@ -292,24 +292,33 @@ fn params(request_json: &str) -> PyResult<SeqGenParams> {
     Ok(params)
 }
 
-/// A design as JSON: `job`, `spec` (what a live job's `seqgen` needs), `tuning` (the values the
-/// rules derived) and `speed_isi` (the rotation drive, from `dwell` where one was wanted).
-fn design_json(params: &SeqGenParams) -> PyResult<String> {
+/// A design as the Python side reads it: `job`, `spec` (what a live job's `seqgen` needs),
+/// `tuning` (the values the rules derived) and `speed_isi` (the rotation drive, from `dwell` where
+/// one was wanted). Serialised by the codec, so that f32 values are written as the CLI writes
+/// them (shortest round-trip form).
+#[derive(serde::Serialize)]
+struct DesignOut {
+    job: s2_proto::Job,
+    spec: s2_proto::live::SeqGenSpec,
+    tuning: seqgen::Tuning,
+    speed_isi: PerNeuron<f64>,
+}
+
+fn design_out(params: &SeqGenParams) -> PyResult<DesignOut> {
     let design = seqgen::design(params).map_err(seqgen_error)?;
-    Ok(serde_json::json!({
-        "job": design.job,
-        "spec": params.design,
-        "tuning": design.tuning,
-        "speed_isi": params.control.speed_isi,
+    Ok(DesignOut {
+        job: design.job,
+        spec: params.design.clone(),
+        tuning: design.tuning,
+        speed_isi: params.control.speed_isi.clone(),
     })
-    .to_string())
 }
 
 /// Design the paper's sequence generator (`s2 seqgen design`); `request_json` holds its
 /// keyword arguments.
 #[pyfunction]
 fn seqgen_design(py: Python<'_>, request_json: &str) -> PyResult<String> {
-    py.detach(|| design_json(&params(request_json)?))
+    py.detach(|| Ok(codec::to_json(&design_out(&params(request_json)?)?)))
 }
 
 /// The tuning curves (`s2 seqgen tune`): `{"curve": [...], "shape": {...} or null}`.
@@ -339,8 +348,13 @@ fn seqgen_fit(py: Python<'_>, request_json: &str, shape: Option<String>, radii: 
         let fit = seqgen::fit(&params, &targets).map_err(seqgen_error)?;
         let fit_ms = started.elapsed().as_secs_f64() * 1e3;
         params.control.radius_isi = PerNeuron::Each(fit.isis.clone());
-        let design: serde_json::Value = serde_json::from_str(&design_json(&params)?).expect("our own JSON");
-        Ok(serde_json::json!({ "fit": fit, "fit_ms": fit_ms, "design": design }).to_string())
+        #[derive(serde::Serialize)]
+        struct FitOut {
+            fit: seqgen::Fit,
+            fit_ms: f64,
+            design: DesignOut,
+        }
+        Ok(codec::to_json(&FitOut { fit, fit_ms, design: design_out(&params)? }))
     })
 }
 

@@ -1,0 +1,220 @@
+"""The native module against the command line, bit for bit, and the local API's corners."""
+
+from __future__ import annotations
+
+import json
+import random
+
+import numpy as np
+import pytest
+
+import s2gate
+from s2gate import seqgen
+
+from conftest import ROOT
+
+
+#: Each model's synapse channels (proto/src/job.rs, `Model::receptors`).
+RECEPTORS = {"lif": ["exc", "inh"], "lif_gain": ["exc", "gain"], "lif_gated": ["exc", "inh", "gain"]}
+
+
+def random_job(seed: int) -> dict:
+    """A random valid job: LIF, gain and gated populations, random connectors and weights, every
+    kind of stimulus, some voltages recorded."""
+    rng = random.Random(seed)
+    populations = [{"name": "src", "size": rng.randint(1, 6), "model": "spike_source", "record": {"spikes": True}}]
+    for k in range(rng.randint(1, 4)):
+        model = rng.choice(["lif", "lif_gain", "lif_gated"])
+        size = rng.randint(1, 12)
+        params = {
+            "theta": rng.choice([0.5, 1.0, 2.5, [rng.uniform(0.3, 3) for _ in range(size)]]),
+            "beta": rng.choice([0.0, 0.5, 0.9, 0.99]),
+            "alpha_exc": rng.choice([0.0, 0.5, 0.9]),
+            "alpha_inh": rng.choice([0.0, 0.7]),
+            "refractory": rng.randint(0, 4),
+            "bias": rng.choice([0.0, 0.05, -0.02]),
+        }
+        if model != "lif":
+            params["alpha_gain"] = rng.choice([0.9, 0.99])
+        voltages = rng.choice(["none", "all", {"neurons": [0]}])
+        populations.append({"name": f"p{k}", "size": size, "model": model, "params": params,
+                            "record": {"spikes": True, "voltages": voltages}})
+    projections = []
+    for _ in range(rng.randint(1, 8)):
+        pre = rng.choice(populations)
+        post = rng.choice(populations[1:])
+        receptor = rng.choice(RECEPTORS[post["model"]])
+        weight, delay = rng.randint(-128, 127), rng.randint(0, 7)
+        same = pre["size"] == post["size"]
+        kind = rng.choice(["all_to_all", "list"] + (["one_to_one", "ring_shift"] if same else []))
+        if kind == "one_to_one":
+            connector = {"one_to_one": {"weight": weight, "delay": delay}}
+        elif kind == "all_to_all":
+            connector = {"all_to_all": {"weight": weight, "delay": delay, "allow_self": rng.random() < 0.5}}
+        elif kind == "ring_shift":
+            connector = {"ring_shift": {"offset": rng.randint(-3, 3), "weight": weight, "delay": delay}}
+        else:
+            connector = {"list": [{"pre": rng.randrange(pre["size"]), "post": rng.randrange(post["size"]),
+                                   "weight": rng.randint(-128, 127), "delay": rng.randint(0, 7)}
+                                  for _ in range(rng.randint(1, 10))]}
+        projections.append({"pre": pre["name"], "post": post["name"], "receptor": receptor, "connector": connector})
+    steps = rng.randint(50, 400)
+    size = populations[0]["size"]
+    generators = [
+        {"periodic": {"isi": rng.randint(2, 20), "phase": rng.randint(0, 5), "start": 0, "stop": None}},
+        {"poisson": {"p": rng.uniform(0.01, 0.3), "seed": rng.randint(0, 2**32), "start": 0, "stop": steps // 2}},
+        {"times": [{"neuron": rng.randrange(size), "steps": sorted(rng.sample(range(steps), 5))}]},
+        {"schedule": [{"from": 10, "to": steps // 3, "isi": rng.randint(2, 9), "phase": 0}]},
+    ]
+    stimulus = [{"population": "src", "generators": rng.sample(generators, rng.randint(1, 4))}]
+    return {"format": 1, "name": f"random-{seed}", "network": {"populations": populations, "projections": projections},
+            "stimulus": stimulus, "run": {"steps": steps, "batch_steps": rng.choice([1, 7, 50, 100])}}
+
+
+def cli_result(s2, tmp_path, job, *extra) -> s2gate.Result:
+    (tmp_path / "job.json").write_text(json.dumps(job))
+    s2("run", str(tmp_path / "job.json"), "--out", str(tmp_path / "r.json"), *extra)
+    return s2gate.Result.load(str(tmp_path / "r.json"))
+
+
+def assert_identical(a: s2gate.Result, b: s2gate.Result) -> None:
+    assert a.populations == b.populations and a.sizes == b.sizes
+    assert a.batches == b.batches
+    assert np.array_equal(a.all_spikes, b.all_spikes)
+    assert a.voltages.keys() == b.voltages.keys()
+    for population, traces in a.voltages.items():
+        for neuron, values in traces.items():
+            assert np.array_equal(values.view("<u4"), b.voltages[population][neuron].view("<u4")), (population, neuron)
+    assert a.summary["spike_counts"] == b.summary["spike_counts"]
+
+
+@pytest.mark.parametrize("seed", range(24))
+def test_a_run_in_python_is_the_command_lines_bit_for_bit(s2, tmp_path, seed):
+    job = random_job(seed)
+    s2gate.validate(job)
+    local = s2gate.run(job)
+    assert_identical(local, cli_result(s2, tmp_path, job))
+    # The reference engine, the oracle, agrees too.
+    assert_identical(s2gate.run(job, engine="reference"), local)
+
+
+def test_the_sequence_generator_mirrors_s2_seqgen(s2, tmp_path):
+    args = dict(nodes=16, steps=3000, speed_isi=12, radius_isi=[8 + k % 5 for k in range(16)], switches=[(1500, "descending")])
+    design = seqgen.design(**args)
+    radius = ",".join(str(r) for r in args["radius_isi"])
+    cli = s2("seqgen", "design", "--nodes", "16", "--steps", "3000", "--speed-isi", "12", "--radius-isi", radius,
+             "--switch", "1500:descending", "--spec", str(tmp_path / "spec.json"))
+    assert design.job == json.loads(cli.stdout)
+    assert design.spec == json.loads((tmp_path / "spec.json").read_text())
+    assert design.tuning["t_ref"] == 9
+
+    result = s2gate.run(design.job)
+    assert_identical(result, cli_result(s2, tmp_path, design.job))
+    result.save(str(tmp_path / "mine.json"))
+    decoded = s2("seqgen", "decode", str(tmp_path / "mine.json"), "--json", str(tmp_path / "t.json"))
+    assert "rotation" in decoded.stdout
+    trajectory = result.decode()
+    assert trajectory.data == json.loads((tmp_path / "t.json").read_text())
+    assert trajectory.rotation == "mixed" or len(trajectory) > 10
+
+    fit = seqgen.fit("rose:5", nodes=32, steps=3400)
+    cli = s2("seqgen", "fit", "--shape", "rose:5", "--nodes", "32", "--steps", "3400")
+    assert f"readout ISI per node: {fit.isis}".replace("'", "") in cli.stderr.replace("'", "")
+    assert fit.design.job == json.loads(cli.stdout)
+    assert fit.mse < 0.01
+
+    tuning = seqgen.tune(nodes=16, t_isi=10)
+    cli = s2("seqgen", "tune", "--nodes", "16", "--t-isi", "10", "--json")
+    assert tuning.curve == json.loads(cli.stdout)
+    assert tuning.clean.any() and np.nanmax(tuning.dwell) > np.nanmin(tuning.dwell)
+
+
+def test_a_wanted_dwell_is_met_as_the_command_line_meets_it(s2):
+    design = seqgen.design(nodes=16, steps=5000, dwell=30)
+    cli = s2("seqgen", "design", "--nodes", "16", "--steps", "5000", "--dwell", "30")
+    assert design.job == json.loads(cli.stdout)
+    assert isinstance(design.speed_isi, float)
+
+
+def test_builders_make_the_examples_job():
+    net = s2gate.Network()
+    src = net.add(s2gate.Population.spike_source("input", 1))
+    relay = net.add(s2gate.Population.lif("relay", 1, theta=1.0, beta=0.0, alpha_exc=0.0))
+    net.connect(src, relay, s2gate.one_to_one(weight=2))
+    job = s2gate.JobSpec(net, steps=400, batch_steps=20, name="relay")
+    example = json.loads((ROOT / "examples" / "relay.json").read_text())
+    assert_identical(s2gate.run(job), s2gate.run(example))
+    # A file's path and JSON text are jobs too.
+    assert_identical(s2gate.run(str(ROOT / "examples" / "relay.json")), s2gate.run(job.to_json()))
+    # With an input, the relay fires one step after each.
+    job.stimulus = [s2gate.times("input", {0: [10, 20]})]
+    assert s2gate.run(job).spikes["relay"].times.tolist() == [11, 21]
+
+
+def test_bad_jobs_and_parameters_raise_naming_the_field():
+    job = json.loads((ROOT / "examples" / "wta5.json").read_text())
+    job["network"]["populations"][0]["size"] = 0
+    job["network"]["projections"][0]["connector"] = {"all_to_all": {"weight": 300}}
+    with pytest.raises(s2gate.InvalidJob) as raised:
+        s2gate.validate(job)
+    fields = [field for field, _ in raised.value.problems]
+    assert fields[0] == "network.populations[0].size"
+    assert "network.projections[0].connector.all_to_all.weight" in fields
+    assert raised.value.code == "invalid_job"
+    job = json.loads((ROOT / "examples" / "wta5.json").read_text())
+    job["run"]["steps"] = "many"
+    with pytest.raises(s2gate.InvalidJob) as raised:
+        s2gate.run(job)
+    assert raised.value.field == "run.steps"
+    with pytest.raises(s2gate.SeqGenError) as raised:
+        seqgen.design(nodes=16, t_isi=1)
+    assert raised.value.field == "t_isi"
+    with pytest.raises(s2gate.SeqGenError) as raised:
+        seqgen.design(nodes=16, speed_isi=12, dwell=30)
+    assert raised.value.field == "dwell"
+    with pytest.raises(s2gate.SeqGenError) as raised:
+        seqgen.design(nodes=16, direction="sideways")
+    assert raised.value.field == "direction"
+    with pytest.raises(ValueError):
+        s2gate.run(job, engine="quantum")
+
+
+def test_progress_is_reported_and_results_round_trip(tmp_path):
+    design = seqgen.design(nodes=16, steps=20000)
+    seen = []
+    result = s2gate.run(design.job, progress=lambda done, total: seen.append((done, total)))
+    assert seen and seen[-1] == (20000, 20000)
+    again = s2gate.Result.from_json(result.to_json())
+    assert_identical(again, result)
+    with pytest.raises(ValueError, match="not a run result"):
+        s2gate.Result.from_json('{"format": 1}')
+
+
+def test_a_raising_progress_callback_stops_the_run():
+    design = seqgen.design(nodes=16, steps=200000)
+
+    def stop(done, total):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        s2gate.run(design.job, progress=stop)
+
+
+def test_the_plots_draw(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    design = seqgen.design(nodes=16, steps=4000, record_voltages=True)
+    result = s2gate.run(design.job)
+    for name, draw in [("raster", result.plot_raster), ("polar", result.plot_polar), ("voltages", result.plot_voltages)]:
+        ax = draw()
+        ax.figure.savefig(tmp_path / f"{name}.png")
+        plt.close(ax.figure)
+        assert (tmp_path / f"{name}.png").stat().st_size > 5000, name
+    ax = seqgen.plot_tuning(seqgen.tune(nodes=8))
+    ax.figure.savefig(tmp_path / "tuning.png")
+    assert (tmp_path / "tuning.png").stat().st_size > 5000
+    ax = seqgen.fit("rose:5", nodes=32, steps=3400).plot()
+    assert len(ax.lines) >= 2
