@@ -187,13 +187,18 @@ class LiveJob:
             self.dropped += 1
 
     def close(self) -> None:
-        """Cancel the job if it still runs, give the lease back and close the session."""
+        """Cancel the job if it still runs (and wait for it to stop), give the lease back and
+        close the session."""
         if self._session is None:
             return
         try:
             if not self._ended and self.id is not None:
                 try:
                     self.cancel()
+                    # A running job stops at its next batch: wait, so that it has ended on return.
+                    deadline = time.monotonic() + self.timeout
+                    while self.status()["state"] not in _TERMINAL and time.monotonic() < deadline:
+                        time.sleep(0.02)
                 except errors.S2Error:
                     pass  # it ended meanwhile
             if self._lease is not None:

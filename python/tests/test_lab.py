@@ -1,0 +1,214 @@
+"""The client against the real s2-gateway and s2-sim: submit, wait, stream with resume, result,
+cancel, owner isolation, every error class, and a live job over zenoh in JSON."""
+
+from __future__ import annotations
+
+import json
+import socket
+import threading
+
+import numpy as np
+import pytest
+
+import s2gate
+from s2gate import errors, seqgen
+
+from conftest import ROOT, free_port
+from test_native import assert_identical
+
+
+def wta5(steps: int = 200) -> dict:
+    job = json.loads((ROOT / "examples" / "wta5.json").read_text())
+    job["run"]["steps"] = steps
+    return job
+
+
+def test_a_job_on_the_board_and_on_the_twin_gives_the_local_result_bit_for_bit(services):
+    design = seqgen.design(nodes=16, steps=2000)
+    local = s2gate.run(design.job)
+    for name, target in [("gateway", "board"), ("sim", "sim")]:
+        lab = services[name].lab()
+        job = lab.submit(design.job, target=target)
+        assert job.state in ("queued", "running", "mapping", "loading", "completed")
+        result = job.wait(progress=True, timeout=60).result()
+        assert_identical(result, local)
+        streamed = list(job.spikes())
+        assert [b.seq for b in streamed] == list(range(len(local.batches)))
+        assert np.array_equal(np.concatenate([b.spikes for b in streamed]), local.all_spikes)
+        resumed = list(job.spikes(from_seq=3))
+        assert [b.seq for b in resumed] == list(range(3, len(local.batches)))
+        assert any(j["id"] == job.id for j in lab.queue())
+    assert "board" in services["gateway"].lab().board()["targets"]
+
+
+class CuttingProxy:
+    """A loopback TCP proxy to ``port`` that cuts each of its first ``cuts`` connections after
+    ``after`` bytes from the server: a spike stream that loses its connection mid-way."""
+
+    def __init__(self, port: int, cuts: int, after: int):
+        self.port, self.cuts, self.after = port, cuts, after
+        self.listener = socket.create_server(("127.0.0.1", 0))
+        self.url = f"http://127.0.0.1:{self.listener.getsockname()[1]}"
+        self.connections = 0
+        threading.Thread(target=self._serve, daemon=True).start()
+
+    def _serve(self):
+        while True:
+            try:
+                client, _ = self.listener.accept()
+            except OSError:
+                return
+            self.connections += 1
+            cut = self.connections <= self.cuts
+            threading.Thread(target=self._pipe, args=(client, cut), daemon=True).start()
+
+    def _pipe(self, client, cut):
+        server = socket.create_connection(("127.0.0.1", self.port))
+
+        def upstream():
+            try:
+                while data := client.recv(65536):
+                    server.sendall(data)
+            except OSError:
+                pass
+
+        threading.Thread(target=upstream, daemon=True).start()
+        sent = 0
+        try:
+            while data := server.recv(4096):
+                if cut and sent + len(data) > self.after:
+                    client.sendall(data[: self.after - sent])
+                    break
+                client.sendall(data)
+                sent += len(data)
+        except OSError:
+            pass
+        for s in (client, server):
+            try:
+                s.shutdown(socket.SHUT_RDWR)
+            except OSError:
+                pass
+            s.close()
+
+    def close(self):
+        self.listener.close()
+
+
+def test_a_spike_stream_that_loses_its_connection_takes_up_after_its_last_batch(services):
+    sim = services["sim"]
+    job = wta5(5000)
+    job["run"]["batch_steps"] = 10
+    submitted = sim.lab().submit(job, target="sim").wait(timeout=60)
+    expected = submitted.result()
+    port = int(sim.url.rsplit(":", 1)[1])
+    # Each cut connection delivers a few batches' worth of bytes, ending inside a line.
+    proxy = CuttingProxy(port, cuts=3, after=6000)
+    try:
+        through = s2gate.Lab(proxy.url, "ada-token").job(submitted.id)
+        # The status request above was the first connection: it was cut too, after its reply.
+        batches = list(through.spikes())
+    finally:
+        proxy.close()
+    assert proxy.connections >= 4, "the stream was cut and taken up again"
+    assert [b.seq for b in batches] == list(range(len(expected.batches)))
+    assert np.array_equal(np.concatenate([b.spikes for b in batches]), expected.all_spikes)
+
+
+def test_cancel_owners_and_every_error_class(services):
+    sim, gateway = services["sim"], services["gateway"]
+    ada, bob, root = sim.lab("ada"), sim.lab("bob"), sim.lab("root")
+    long = ada.submit(wta5(100000), target="sim")
+    # Another user's job is not found, as an unknown one is.
+    with pytest.raises(errors.NotFound):
+        bob.job(long.id)
+    with pytest.raises(errors.NotFound):
+        ada.job("no-such-job")
+    assert root.job(long.id).id == long.id
+    with pytest.raises(errors.NotCompleted):
+        long.result()
+    assert long.cancel()["state"] in ("cancelled", "running", "queued")
+    with pytest.raises(errors.JobFailed) as failed:
+        long.wait(timeout=30)
+    assert failed.value.status["state"] == "cancelled"
+    with pytest.raises(errors.AlreadyEnded):
+        long.cancel()
+
+    bad = wta5()
+    bad["network"]["populations"][0]["size"] = 0
+    with pytest.raises(errors.InvalidJob) as raised:
+        ada.submit(bad, target="sim")
+    assert raised.value.field == "job.network.populations[0].size"
+    with pytest.raises(errors.WrongTarget):
+        ada.submit(wta5(), target="board")
+    with pytest.raises(errors.QuotaExceeded) as raised:
+        ada.submit(wta5(200000), target="sim")
+    assert raised.value.field
+    with pytest.raises(errors.BadRequest):
+        ada.queue(state="sideways")
+    with pytest.raises(errors.Unauthorized):
+        s2gate.Lab(sim.url, "nobody-token").queue()
+    with pytest.raises(errors.Forbidden):
+        ada._request("POST", "/v1/admin/pause")
+    root._request("POST", "/v1/admin/drain")
+    try:
+        with pytest.raises(errors.Draining):
+            ada.submit(wta5(), target="sim")
+    finally:
+        root._request("POST", "/v1/admin/resume")
+    with pytest.raises(errors.ConnectionLost):
+        s2gate.Lab(f"http://127.0.0.1:{free_port()}", "ada-token").queue()
+    with pytest.raises(errors.Unauthorized):
+        s2gate.Lab(gateway.url, token="")
+    # Every error is an S2Error with its code.
+    with pytest.raises(errors.S2Error) as raised:
+        ada.job("no-such-job")
+    assert raised.value.code == "not_found"
+
+
+def test_a_live_sequence_generator_over_zenoh_in_json(services):
+    sim = services["sim"]
+    design = seqgen.design(nodes=16, steps=3000)
+    lab = sim.lab("ada")
+    batches, polar, statuses = [], [], []
+    with lab.live(design.job, target="sim", seqgen=design.spec, tick_us=200, lease_ms=2000) as live:
+        live.seq_gen(direction="descending", step=1500)
+        live.inject("kick", [7], step=2500)
+        for event in live.events(timeout=30):
+            if isinstance(event, s2gate.Batch):
+                batches.append(event)
+            elif isinstance(event, s2gate.live.PolarState):
+                polar.append(event)
+            else:
+                statuses.append(event)
+        status = live.status()
+    assert status["state"] == "completed", status
+    assert status["publication_encoding"] == "json"
+    # The reversal is two generator updates (one drive stops, the other starts), then the kick.
+    assert status["live"]["inputs_applied"] == 3
+    assert [b.seq for b in batches] == list(range(status["batches"]))
+    assert statuses[-1]["state"] == "completed"
+    assert polar, "polar states were published"
+    # The rotation turned at step 1500: descending handovers after it.
+    before = [p.node for p in polar if p.step < 1400]
+    after = [p.node for p in polar if p.step > 1700]
+    # Signed moves around the ring between batches: positive while ascending.
+    moved = lambda nodes: sum((b - a + 8) % 16 - 8 for a, b in zip(nodes, nodes[1:]))  # noqa: E731
+    assert moved(before) > 10 and moved(after) < -10, (before, after)
+    # What was heard is what the service stored.
+    stored = s2gate.Job(lab, status).result()
+    assert np.array_equal(np.concatenate([b.spikes for b in batches]), stored.all_spikes)
+
+
+def test_leaving_a_live_job_early_cancels_it(services):
+    lab = services["sim"].lab("bob")
+    with lab.live(wta5(100_000), target="sim", tick_us=1000) as live:
+        first = next(iter(live.batches(timeout=30)))
+        assert first.seq == 0
+        job_id = live.id
+    assert lab.job(job_id).state == "cancelled"
+    bad = wta5()
+    bad["network"]["projections"][0]["receptor"] = "gain"
+    with pytest.raises(errors.InvalidJob) as raised:
+        with lab.live(bad, target="sim"):
+            pass
+    assert raised.value.field == "job.network.projections[0].receptor"
