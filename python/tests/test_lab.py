@@ -37,6 +37,9 @@ def test_a_job_on_the_board_and_on_the_twin_gives_the_local_result_bit_for_bit(s
         assert np.array_equal(np.concatenate([b.spikes for b in streamed]), local.all_spikes)
         resumed = list(job.spikes(from_seq=3))
         assert [b.seq for b in resumed] == list(range(3, len(local.batches)))
+        over_zenoh = list(job.spikes(via="zenoh"))
+        assert [b.seq for b in over_zenoh] == [b.seq for b in streamed]
+        assert np.array_equal(np.concatenate([b.spikes for b in over_zenoh]), local.all_spikes)
         assert any(j["id"] == job.id for j in lab.queue())
     assert "board" in services["gateway"].lab().board()["targets"]
 

@@ -155,9 +155,16 @@ class Job:
             raise errors.JobFailed(f"job {self.id} {status['state']} ({why}): {status.get('message') or ''}".rstrip(": "), status)
         return self
 
-    def spikes(self, from_seq: int = 0, timeout: Optional[float] = None) -> Iterator[Batch]:
+    def spikes(self, from_seq: int = 0, timeout: Optional[float] = None, via: str = "http") -> Iterator[Batch]:
         """The job's spike batches from ``from_seq``, stored then live, until the job ends. A lost
-        connection is taken up again after the last batch received (up to ``RECONNECTS`` times)."""
+        connection is taken up again after the last batch received (up to ``RECONNECTS`` times).
+        ``via="zenoh"`` reads the batches stored so far through the lab's zenoh endpoints, in
+        JSON, instead."""
+        if via == "zenoh":
+            yield from self._stored_over_zenoh(from_seq)
+            return
+        if via != "http":
+            raise ValueError(f"via {via!r}: expected 'http' or 'zenoh'")
         next_seq = from_seq
         failures = 0
         while True:
@@ -190,6 +197,13 @@ class Job:
                 continue
             if status["state"] in ("completed", "failed", "cancelled") and next_seq >= status["batches"]:
                 return
+
+    def _stored_over_zenoh(self, from_seq: int) -> Iterator[Batch]:
+        from .live import ZenohLink, _default_prefix
+
+        prefix = self.lab.prefix or _default_prefix(self.last_status.get("runs_on") or self.last_status["target"])
+        with ZenohLink(self.lab, prefix, self.lab.timeout) as link:
+            yield from link.batches(self.id, from_seq)
 
     def result(self) -> Result:
         """The completed job's result (the same type as a local :func:`s2gate.run`)."""

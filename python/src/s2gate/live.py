@@ -57,6 +57,95 @@ def _default_prefix(target: str) -> str:
     return "s2/gateway" if target == "board" else "s2/sim"
 
 
+class ZenohLink:
+    """A zenoh session to one service, speaking JSON: what :class:`LiveJob` and
+    ``Job.spikes(via="zenoh")`` talk through. Close it (or use ``with``)."""
+
+    def __init__(self, lab, prefix: str, timeout: float = 10.0):
+        if not lab.zenoh:
+            raise errors.BadRequest("zenoh needs the service's endpoints: Lab(..., zenoh=['tcp/HOST:PORT'])")
+        self.lab, self.prefix, self.timeout = lab, prefix, timeout
+        self.session = _zenoh().open(self._config())
+        try:
+            self._wait_alive()
+        except BaseException:
+            self.session.close()
+            raise
+
+    def _config(self):
+        zenoh = _zenoh()
+        if self.lab.zenoh_config:
+            config = zenoh.Config.from_file(self.lab.zenoh_config)
+        else:
+            config = zenoh.Config()
+        # A client of the service (or the lab's router), never a scouting peer.
+        config.insert_json5("mode", '"client"')
+        config.insert_json5("scouting/multicast/enabled", "false")
+        config.insert_json5("connect/endpoints", json.dumps(self.lab.zenoh))
+        return config
+
+    def _wait_alive(self) -> None:
+        deadline = time.monotonic() + self.timeout
+        while time.monotonic() < deadline:
+            if any(r.ok is not None for r in self.session.liveliness().get(f"{self.prefix}/alive", timeout=1.0)):
+                return
+            time.sleep(0.05)
+        raise errors.ConnectionLost(f"no service alive at {self.prefix}/alive via {self.lab.zenoh}")
+
+    def replies(self, key: str, payload: Any = None) -> List[bytes]:
+        """A JSON query of the service: every reply's JSON text; an error reply raises."""
+        zenoh = _zenoh()
+        replies = self.session.get(
+            f"{self.prefix}/{key}",
+            payload=json.dumps(payload).encode(),
+            encoding=zenoh.Encoding.APPLICATION_JSON,
+            attachment=self.lab.token.encode(),
+            timeout=self.timeout,
+            # A `batches` query has one reply per batch, all on the same key: keep every one.
+            consolidation=zenoh.ConsolidationMode.NONE,
+        )
+        texts = []
+        for reply in replies:
+            if reply.ok is not None:
+                texts.append(reply.ok.payload.to_bytes())
+            else:
+                text = reply.err.payload.to_bytes()
+                try:
+                    answer = json.loads(text)
+                except ValueError:
+                    raise errors.Timeout(f"{self.prefix}/{key}: {text.decode('utf-8', 'replace')}") from None
+                raise errors.from_api(answer.get("error", {}))
+        if not texts:
+            raise errors.Timeout(f"{self.prefix}/{key}: no answer within {self.timeout} s")
+        return texts
+
+    def ask(self, key: str, payload: Any = None) -> List[Any]:
+        """A JSON query of the service: every reply's JSON value."""
+        return [json.loads(text) for text in self.replies(key, payload)]
+
+    def one(self, key: str, payload: Any = None) -> dict:
+        """A query with one answer; a refusal raises."""
+        answer = self.ask(key, payload)[0]
+        if "error" in answer:
+            raise errors.from_api(answer["error"])
+        return answer
+
+    def batches(self, job_id: str, from_seq: int = 0) -> Iterator[Batch]:
+        """A job's stored batches from ``from_seq``."""
+        for text in self.replies(f"jobs/{job_id}/batches", from_seq):
+            yield Batch.from_json(text)
+
+    def close(self) -> None:
+        """Close the session (its callbacks' threads end with it)."""
+        self.session.close()
+
+    def __enter__(self) -> "ZenohLink":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
 class LiveJob:
     """A live job of ``lab`` on ``target``; ``seqgen`` is a sequence generator's ``spec``
     (:attr:`s2gate.seqgen.Design.spec`) for :meth:`seq_gen`, ``tick_us`` the pace (µs per step;
@@ -72,8 +161,6 @@ class LiveJob:
         lease_ms: int = 2000,
         timeout: float = 10.0,
     ):
-        if not lab.zenoh:
-            raise errors.BadRequest("a live job needs the service's zenoh endpoints: Lab(..., zenoh=['tcp/HOST:PORT'])")
         self.lab = lab
         self.prefix = lab.prefix or _default_prefix(target)
         self.timeout = timeout
@@ -92,81 +179,27 @@ class LiveJob:
         self.dropped = 0
         self.last_status: Optional[dict] = None
         self._events: "queue.Queue[Any]" = queue.Queue(BACKLOG)
-        self._session = None
+        self._link: Optional[ZenohLink] = None
         self._lease = None
         self._subscriber = None
         self._lock = threading.Lock()
         self._ended = False
 
-    # The session -------------------------------------------------------------------------
-
-    def _config(self):
-        zenoh = _zenoh()
-        if self.lab.zenoh_config:
-            config = zenoh.Config.from_file(self.lab.zenoh_config)
-        else:
-            config = zenoh.Config.from_json5(json.dumps({"mode": "client", "scouting": {"multicast": {"enabled": False}}}))
-        config.insert_json5("mode", '"client"')
-        config.insert_json5("scouting/multicast/enabled", "false")
-        config.insert_json5("connect/endpoints", json.dumps(self.lab.zenoh))
-        return config
-
-    def _ask(self, key: str, payload: Any = None) -> List[Any]:
-        """A JSON query of the service: every reply's JSON value; an error reply raises."""
-        zenoh = _zenoh()
-        body = json.dumps(payload).encode()
-        replies = self._session.get(
-            f"{self.prefix}/{key}",
-            payload=body,
-            encoding=zenoh.Encoding.APPLICATION_JSON,
-            attachment=self.lab.token.encode(),
-            timeout=self.timeout,
-        )
-        values = []
-        for reply in replies:
-            if reply.ok is not None:
-                values.append(json.loads(reply.ok.payload.to_bytes()))
-            else:
-                text = reply.err.payload.to_bytes()
-                try:
-                    answer = json.loads(text)
-                except ValueError:
-                    raise errors.Timeout(f"{self.prefix}/{key}: {text.decode('utf-8', 'replace')}") from None
-                raise errors.from_api(answer.get("error", {}))
-        if not values:
-            raise errors.Timeout(f"{self.prefix}/{key}: no answer within {self.timeout} s")
-        return values
-
-    def _one(self, key: str, payload: Any = None) -> dict:
-        answer = self._ask(key, payload)[0]
-        if "error" in answer:
-            raise errors.from_api(answer["error"])
-        return answer
-
-    def _wait_alive(self) -> None:
-        deadline = time.monotonic() + self.timeout
-        while time.monotonic() < deadline:
-            if any(r.ok is not None for r in self._session.liveliness().get(f"{self.prefix}/alive", timeout=1.0)):
-                return
-            time.sleep(0.05)
-        raise errors.ConnectionLost(f"no service alive at {self.prefix}/alive via {self.lab.zenoh}")
-
     def start(self) -> "LiveJob":
         """Open the session, submit the job, subscribe, and take the lease: the job starts."""
-        zenoh = _zenoh()
-        self._session = zenoh.open(self._config())
+        self._link = ZenohLink(self.lab, self.prefix, self.timeout)
         try:
-            self._wait_alive()
-            status = self._one("submit", self._submission)["job"]
+            status = self._link.one("submit", self._submission)["job"]
             self.id, self.owner, self.last_status = status["id"], status["owner"], status
+            session = self._link.session
             # One subscriber for all three publications: one callback thread keeps their order.
-            self._subscriber = self._session.declare_subscriber(
+            self._subscriber = session.declare_subscriber(
                 f"{self.prefix}/owners/{self.owner}/jobs/{self.id}/*", self._on_sample
             )
-            self._lease = self._session.liveliness().declare_token(f"{self.prefix}/jobs/{self.id}/lease/{status['lease']}")
+            self._lease = session.liveliness().declare_token(f"{self.prefix}/jobs/{self.id}/lease/{status['lease']}")
         except BaseException:
-            self._session.close()
-            self._session = None
+            self._link.close()
+            self._link = None
             raise
         return self
 
@@ -189,7 +222,7 @@ class LiveJob:
     def close(self) -> None:
         """Cancel the job if it still runs (and wait for it to stop), give the lease back and
         close the session."""
-        if self._session is None:
+        if self._link is None:
             return
         try:
             if not self._ended and self.id is not None:
@@ -204,8 +237,8 @@ class LiveJob:
             if self._lease is not None:
                 self._lease.undeclare()
         finally:
-            self._session.close()
-            self._session = None
+            self._link.close()
+            self._link = None
 
     def __enter__(self) -> "LiveJob":
         return self.start()
@@ -225,7 +258,7 @@ class LiveJob:
         message: dict = {"seq": seq, "input": input}
         if step is not None:
             message["step"] = int(step)
-        self._session.put(
+        self._link.session.put(
             f"{self.prefix}/jobs/{self.id}/input",
             json.dumps(message).encode(),
             encoding=zenoh.Encoding.APPLICATION_JSON,
@@ -312,10 +345,7 @@ class LiveJob:
         """Stored batches from the next wanted one up to ``before`` (exclusive)."""
         if before <= self.next_batch:
             return
-        for value in self._ask(f"jobs/{self.id}/batches", self.next_batch):
-            if "error" in value:
-                raise errors.from_api(value["error"])
-            batch = Batch.from_json(json.dumps(value).encode())
+        for batch in self._link.batches(self.id, self.next_batch):
             if self.next_batch <= batch.seq < before:
                 self.next_batch = batch.seq + 1
                 yield batch
@@ -326,7 +356,7 @@ class LiveJob:
 
     def status(self) -> dict:
         """The job's status now (a JSON query), with the live counters."""
-        self.last_status = self._one(f"jobs/{self.id}/status")["job"]
+        self.last_status = self._link.one(f"jobs/{self.id}/status")["job"]
         return self.last_status
 
     def wait(self, timeout: Optional[float] = None) -> dict:
@@ -337,7 +367,7 @@ class LiveJob:
 
     def cancel(self) -> dict:
         """Stop the job now."""
-        self.last_status = self._one(f"jobs/{self.id}/cancel")["job"]
+        self.last_status = self._link.one(f"jobs/{self.id}/cancel")["job"]
         return self.last_status
 
     def result(self) -> Result:
