@@ -1,6 +1,6 @@
 //! `s2gate._native`: the Python package's bridge to the workspace's own crates. Jobs go in as
 //! JSON text (what the Python side serialises, the same bytes the CLI reads); results come out
-//! as a [`NativeResult`] whose spikes and voltages cross as raw little-endian arrays, so numpy
+//! as a `NativeResult` whose spikes and voltages cross as raw little-endian arrays, so numpy
 //! takes them without a copy per spike. The arithmetic is the engines' own: a run here is the
 //! run of `s2 run`, bit for bit. Errors raise the classes of `s2gate.errors`, with the field's
 //! path where one is known.
@@ -9,8 +9,8 @@ use pyo3::prelude::*;
 use pyo3::types::PyBytes;
 use s2_engine::seqgen::{self, Direction, SeqGenParams, Shape};
 use s2_engine::{EngineKind, Observer};
-use s2_proto::live::SeqGenDirection;
 use s2_proto::codec::{self, CodecError};
+use s2_proto::live::SeqGenDirection;
 use s2_proto::{Limits, PerNeuron, RunResult, SpecErrors, StreamRecord};
 use serde::Deserialize;
 use std::time::{Duration, Instant};
@@ -131,7 +131,10 @@ impl NativeResult {
 }
 
 /// Little-endian `u32` triples (step, population, neuron) of `spikes`.
-fn spike_bytes<'a>(py: Python<'_>, spikes: impl ExactSizeIterator<Item = &'a s2_proto::SpikeEvent>) -> PyResult<Py<PyBytes>> {
+fn spike_bytes<'a>(
+    py: Python<'_>,
+    spikes: impl ExactSizeIterator<Item = &'a s2_proto::SpikeEvent>,
+) -> PyResult<Py<PyBytes>> {
     let count = spikes.len();
     let bytes = PyBytes::new_with(py, count * 12, |buffer| {
         for (chunk, spike) in buffer.chunks_exact_mut(12).zip(spikes) {
@@ -146,7 +149,7 @@ fn spike_bytes<'a>(py: Python<'_>, spikes: impl ExactSizeIterator<Item = &'a s2_
 
 /// One spike batch from its JSON (a zenoh publication, a `batches` reply, or an NDJSON stream
 /// line of type `batch`): `(seq, step_start, step_end, spikes)`, the spikes as in
-/// [`NativeResult::spikes`].
+/// `NativeResult::spikes`.
 #[pyfunction]
 fn batch_from_json(py: Python<'_>, text: &[u8]) -> PyResult<(u64, u32, u32, Py<PyBytes>)> {
     let batch: s2_proto::SpikeBatch = codec::from_json(&String::from_utf8_lossy(text))
@@ -273,7 +276,8 @@ fn direction(direction: SeqGenDirection) -> Direction {
 fn params(request_json: &str) -> PyResult<SeqGenParams> {
     let request: DesignRequest = codec::from_json(request_json)
         .map_err(|e| SeqGenError::new_err((e.to_string(), e.path().map(String::from))))?;
-    let mut params = SeqGenParams { steps: request.steps, record_voltages: request.record_voltages, ..Default::default() };
+    let mut params =
+        SeqGenParams { steps: request.steps, record_voltages: request.record_voltages, ..Default::default() };
     params.design.nodes = request.nodes;
     params.design.t_isi = request.t_isi;
     params.design.theta = request.theta;
@@ -366,12 +370,9 @@ fn seqgen_decode(result: &NativeResult, nodes: Option<u32>) -> PyResult<String> 
     let result = &result.0;
     let nodes = match nodes {
         Some(n) => n,
-        None => result
-            .populations
-            .iter()
-            .position(|p| p == seqgen::names::WTA)
-            .map(|i| result.sizes[i])
-            .ok_or_else(|| parameter_error("nodes", "the result has no wta population; is it a sequence-generator run?"))?,
+        None => result.populations.iter().position(|p| p == seqgen::names::WTA).map(|i| result.sizes[i]).ok_or_else(
+            || parameter_error("nodes", "the result has no wta population; is it a sequence-generator run?"),
+        )?,
     };
     let trajectory = seqgen::decode(result, nodes, None).map_err(|e| parameter_error("result", e))?;
     Ok(codec::to_json(&trajectory))
