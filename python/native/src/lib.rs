@@ -7,12 +7,10 @@
 
 use pyo3::prelude::*;
 use pyo3::types::PyBytes;
-use s2_engine::seqgen::{self, Direction, SeqGenParams, Shape};
+use s2_engine::seqgen::{self, SeqGenParams, SeqGenRequest, Shape};
 use s2_engine::{EngineKind, Observer};
 use s2_proto::codec::{self, CodecError};
-use s2_proto::live::SeqGenDirection;
 use s2_proto::{Limits, PerNeuron, RunResult, SpecErrors, StreamRecord};
-use serde::Deserialize;
 use std::time::{Duration, Instant};
 
 pyo3::import_exception!(s2gate.errors, InvalidJob);
@@ -222,78 +220,12 @@ fn run(
     }
 }
 
-/// `s2 seqgen`'s free parameters and control, as the Python side sends them (its keyword
-/// arguments, as JSON); the defaults are the CLI's.
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields, default)]
-struct DesignRequest {
-    nodes: u32,
-    t_isi: u32,
-    theta: f32,
-    eps: f32,
-    steps: u32,
-    kick: u32,
-    kicks: Vec<(u32, u32)>,
-    direction: SeqGenDirection,
-    switches: Vec<(u32, SeqGenDirection)>,
-    speed_isi: Option<PerNeuron<f64>>,
-    dwell: Option<PerNeuron<f64>>,
-    radius_isi: PerNeuron<u32>,
-    record_voltages: bool,
-    handover_inhibition: bool,
-}
-
-impl Default for DesignRequest {
-    fn default() -> Self {
-        DesignRequest {
-            nodes: 16,
-            t_isi: 10,
-            theta: 1.0,
-            eps: 0.01,
-            steps: 2000,
-            kick: 0,
-            kicks: Vec::new(),
-            direction: SeqGenDirection::Ascending,
-            switches: Vec::new(),
-            speed_isi: None,
-            dwell: None,
-            radius_isi: PerNeuron::Scalar(10),
-            record_voltages: false,
-            handover_inhibition: true,
-        }
-    }
-}
-
-fn direction(direction: SeqGenDirection) -> Direction {
-    match direction {
-        SeqGenDirection::Ascending => Direction::Ascending,
-        SeqGenDirection::Descending => Direction::Descending,
-        SeqGenDirection::Hold => Direction::Hold,
-    }
-}
-
-/// The parameters of a request (JSON), with a wanted `dwell` turned into rotation ISIs.
+/// The parameters of a request (its JSON: `s2 seqgen`'s parameters, as keyword arguments), with
+/// a wanted `dwell` turned into rotation ISIs.
 fn params(request_json: &str) -> PyResult<SeqGenParams> {
-    let request: DesignRequest = codec::from_json(request_json)
+    let request: SeqGenRequest = codec::from_json(request_json)
         .map_err(|e| SeqGenError::new_err((e.to_string(), e.path().map(String::from))))?;
-    let mut params =
-        SeqGenParams { steps: request.steps, record_voltages: request.record_voltages, ..Default::default() };
-    params.design.nodes = request.nodes;
-    params.design.t_isi = request.t_isi;
-    params.design.theta = request.theta;
-    params.design.eps = request.eps;
-    params.design.handover_inhibition = request.handover_inhibition;
-    params.control.kicks = std::iter::once((0, request.kick)).chain(request.kicks).collect();
-    params.control.direction = direction(request.direction);
-    params.control.direction_changes = request.switches.into_iter().map(|(step, d)| (step, direction(d))).collect();
-    params.control.radius_isi = request.radius_isi;
-    params.control.speed_isi = match (request.speed_isi, request.dwell) {
-        (Some(_), Some(_)) => return Err(parameter_error("dwell", "give speed_isi or dwell, not both")),
-        (Some(speed), None) => speed,
-        (None, Some(dwell)) => seqgen::speed_isi_for_dwells(&params, &dwell).map_err(seqgen_error)?,
-        (None, None) => PerNeuron::Scalar(20.0),
-    };
-    Ok(params)
+    request.params().map_err(seqgen_error)
 }
 
 /// A design as the Python side reads it: `job`, `spec` (what a live job's `seqgen` needs),

@@ -4,7 +4,7 @@ use crate::plot;
 use crate::run::read_result;
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
-use s2_engine::seqgen::{self, Direction, SeqGenParams, Shape};
+use s2_engine::seqgen::{self, Direction, SeqGenParams, SeqGenRequest, Shape};
 use s2_proto::{codec, PerNeuron};
 use std::path::{Path, PathBuf};
 
@@ -158,28 +158,35 @@ fn parse_isis(text: &str) -> Result<PerNeuron<u32>, String> {
 }
 
 impl DesignArgs {
+    /// The flags as the engine's request.
+    fn request(&self) -> SeqGenRequest {
+        SeqGenRequest {
+            nodes: self.nodes,
+            t_isi: self.t_isi,
+            theta: self.theta,
+            eps: self.eps,
+            steps: self.steps,
+            kick: self.kick,
+            kicks: self.kicks.clone(),
+            direction: self.direction,
+            switches: self.switches.clone(),
+            speed_isi: Some(self.speed_isi.clone()).filter(|_| self.dwell.is_none()),
+            dwell: self.dwell.clone(),
+            radius_isi: self.radius_isi.clone(),
+            record_voltages: self.record_voltages,
+            handover_inhibition: !self.no_handover_inhibition,
+        }
+    }
+
     fn params(&self) -> SeqGenParams {
-        let mut params =
-            SeqGenParams { steps: self.steps, record_voltages: self.record_voltages, ..SeqGenParams::default() };
-        params.design.nodes = self.nodes;
-        params.design.t_isi = self.t_isi;
-        params.design.theta = self.theta;
-        params.design.eps = self.eps;
-        params.design.handover_inhibition = !self.no_handover_inhibition;
-        params.control.kicks = std::iter::once((0, self.kick)).chain(self.kicks.iter().copied()).collect();
-        params.control.direction = self.direction;
-        params.control.direction_changes = self.switches.clone();
-        params.control.speed_isi = self.speed_isi.clone();
-        params.control.radius_isi = self.radius_isi.clone();
-        params
+        self.request().base_params()
     }
 
     /// [`DesignArgs::params`] with `--dwell` turned into rotation ISIs through the design's
     /// tuning curve (one batch run).
     fn params_for_speed(&self) -> Result<SeqGenParams> {
-        let mut params = self.params();
-        if let Some(dwell) = &self.dwell {
-            params.control.speed_isi = seqgen::speed_isi_for_dwells(&params, dwell)?;
+        let params = self.request().params()?;
+        if self.dwell.is_some() {
             eprintln!("rotation ISI per node for the wanted dwells: {:?}", params.control.speed_isi);
         }
         Ok(params)
@@ -366,4 +373,26 @@ fn fit(args: &FitArgs) -> Result<()> {
         plot::write(path, &plot::polar(&title, Some(&target), &achieved, None))?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Flags {
+        #[command(flatten)]
+        design: DesignArgs,
+    }
+
+    #[test]
+    fn the_flags_defaults_are_the_engines() {
+        let flags = Flags::parse_from(["s2"]);
+        assert_eq!(flags.design.params(), SeqGenRequest::default().base_params());
+        let flags = Flags::parse_from(["s2", "--dwell", "30", "--switch", "500:hold"]);
+        let request = flags.design.request();
+        assert_eq!((request.speed_isi, request.dwell), (None, Some(PerNeuron::Scalar(30.0))));
+        assert_eq!(request.switches, [(500, Direction::Hold)]);
+    }
 }

@@ -70,7 +70,7 @@ pub use tune::{
     dwell_shape, fit, speed_for_dwell, speed_isi_for_dwells, speeds_for_dwells, tuning_curves, warmup_steps,
     CurvePoint, DwellShape, Fit, Shape, ISI_GRID,
 };
-pub use tuning::{design, Design, SeqGenError, SeqGenParams, Tuning};
+pub use tuning::{design, Design, SeqGenError, SeqGenParams, SeqGenRequest, Tuning};
 
 use s2_proto::{Generator, NeuronTimes, PerNeuron, Periodic, Segment, SourceStimulus};
 
@@ -98,7 +98,8 @@ pub mod names {
 }
 
 /// Direction of rotation: which rotation population is driven.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Direction {
     /// Active node index increases.
     Ascending,

@@ -1,6 +1,6 @@
 //! The paper's tuning rules: from (N, T_ISI, theta, eps, …) to every weight and decay.
 
-use super::{names, Control};
+use super::{names, Control, Direction};
 use s2_proto::live::SeqGenSpec;
 use s2_proto::model::{self, Membrane};
 use s2_proto::*;
@@ -37,6 +37,100 @@ impl Default for SeqGenParams {
             steps: 500,
             control: Control::default(),
             record_voltages: false,
+        }
+    }
+}
+
+/// The free parameters and control as a user gives them — `s2 seqgen`'s flags, the Python
+/// package's keyword arguments — with their defaults; [`SeqGenRequest::params`] makes the
+/// [`SeqGenParams`].
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SeqGenRequest {
+    /// WTA nodes (16).
+    pub nodes: u32,
+    /// Inter-spike interval of the active node, in steps (10).
+    pub t_isi: u32,
+    /// WTA threshold (1.0).
+    pub theta: f32,
+    /// The tuning rules' small constant (0.01).
+    pub eps: f32,
+    /// Steps to run (2000).
+    pub steps: u32,
+    /// WTA node kicked at step 0 (0).
+    pub kick: u32,
+    /// Further kicks as (step, node).
+    pub kicks: Vec<(u32, u32)>,
+    /// Direction from step 0 (ascending).
+    pub direction: Direction,
+    /// Direction changes as (step, direction), in step order.
+    pub switches: Vec<(u32, Direction)>,
+    /// Rotation modulatory ISI, one or per node (20).
+    pub speed_isi: Option<PerNeuron<f64>>,
+    /// Wanted dwell per node in steps instead of `speed_isi`, met through the tuning curve.
+    pub dwell: Option<PerNeuron<f64>>,
+    /// Readout modulatory ISI, one or per node (10).
+    pub radius_isi: PerNeuron<u32>,
+    /// Record WTA membrane voltages.
+    pub record_voltages: bool,
+    /// The handover inhibition extension (on).
+    pub handover_inhibition: bool,
+}
+
+impl Default for SeqGenRequest {
+    fn default() -> Self {
+        SeqGenRequest {
+            nodes: 16,
+            t_isi: 10,
+            theta: 1.0,
+            eps: 0.01,
+            steps: 2000,
+            kick: 0,
+            kicks: Vec::new(),
+            direction: Direction::Ascending,
+            switches: Vec::new(),
+            speed_isi: None,
+            dwell: None,
+            radius_isi: PerNeuron::Scalar(10),
+            record_voltages: false,
+            handover_inhibition: true,
+        }
+    }
+}
+
+impl SeqGenRequest {
+    /// The parameters, the rotation drive at `speed_isi` (20 when neither it nor `dwell` is
+    /// given); a wanted `dwell` is not yet met (see [`SeqGenRequest::params`]).
+    pub fn base_params(&self) -> SeqGenParams {
+        let mut params =
+            SeqGenParams { steps: self.steps, record_voltages: self.record_voltages, ..Default::default() };
+        params.design.nodes = self.nodes;
+        params.design.t_isi = self.t_isi;
+        params.design.theta = self.theta;
+        params.design.eps = self.eps;
+        params.design.handover_inhibition = self.handover_inhibition;
+        params.control.kicks = std::iter::once((0, self.kick)).chain(self.kicks.iter().copied()).collect();
+        params.control.direction = self.direction;
+        params.control.direction_changes = self.switches.clone();
+        params.control.radius_isi = self.radius_isi.clone();
+        params.control.speed_isi = self.speed_isi.clone().unwrap_or(PerNeuron::Scalar(20.0));
+        params
+    }
+
+    /// The parameters, a wanted `dwell` turned into rotation ISIs through the design's tuning
+    /// curve ([`super::speed_isi_for_dwells`]: one batch run, more for per-node dwells).
+    pub fn params(&self) -> Result<SeqGenParams, SeqGenError> {
+        let mut params = self.base_params();
+        match (&self.speed_isi, &self.dwell) {
+            (Some(_), Some(_)) => Err(SeqGenError::Parameter {
+                field: "dwell",
+                message: "give a rotation ISI or a wanted dwell, not both".into(),
+            }),
+            (_, Some(dwell)) => {
+                params.control.speed_isi = super::speed_isi_for_dwells(&params, dwell)?;
+                Ok(params)
+            }
+            _ => Ok(params),
         }
     }
 }
