@@ -162,6 +162,19 @@ def test_cancel_owners_and_every_error_class(services):
         s2gate.Lab(f"http://127.0.0.1:{free_port()}", "ada-token").queue()
     with pytest.raises(errors.Unauthorized):
         s2gate.Lab(gateway.url, token="")
+    with pytest.raises(errors.NotLive):
+        ada._request("POST", f"/v1/jobs/{long.id}/input", {"seq": 0, "input": "keep_alive"})
+    with pytest.raises(errors.MethodNotAllowed):
+        ada._request("PUT", "/v1/jobs")
+    # A body over the service's 16 MiB limit is refused before it is read whole.
+    huge = wta5()
+    huge["network"]["projections"][0]["connector"] = {"list": [{"pre": 0, "post": 1, "weight": 1}] * 500_000}
+    with pytest.raises(errors.TooLarge):
+        ada.submit(huge, target="sim")
+    slow = ada.submit(wta5(100000), target="sim")
+    with pytest.raises(errors.Timeout):
+        slow.wait(timeout=0.01)
+    slow.cancel()
     # Every error is an S2Error with its code.
     with pytest.raises(errors.S2Error) as raised:
         ada.job("no-such-job")
