@@ -19,6 +19,7 @@ mod board;
 mod client;
 mod demo;
 mod live;
+mod nir;
 mod plot;
 mod run;
 mod seqgen;
@@ -67,6 +68,8 @@ enum Command {
     Admin(client::AdminArgs),
     /// Make a new bearer token and print its tokens-file entry.
     Token(client::TokenArgs),
+    /// NIR graphs to and from jobs (through the Python package `s2gate`, `$S2_PYTHON`).
+    Nir(nir::NirArgs),
 }
 
 fn main() -> ExitCode {
@@ -86,6 +89,7 @@ fn main() -> ExitCode {
         Command::Result(args) => client::result(&args).map(|()| ExitCode::SUCCESS),
         Command::Admin(args) => client::admin(&args).map(|()| ExitCode::SUCCESS),
         Command::Token(args) => client::token(&args).map(|()| ExitCode::SUCCESS),
+        Command::Nir(args) => nir::run(&args),
     };
     match outcome {
         Ok(code) => code,

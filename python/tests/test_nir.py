@@ -1,0 +1,215 @@
+"""NIR graphs imported and run (here and on the board service) against a plain numpy simulation
+of the discretised continuous model (docs/NIR.md), round trips, refusals and `s2 nir`."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import nir
+import numpy as np
+import pytest
+
+import s2gate
+from s2gate import nir as s2nir
+
+from conftest import binary
+from test_native import RECEPTORS, assert_identical, random_job
+
+DT = 1e-3
+
+
+def reference(nodes, order, edges, inputs, steps):
+    """The discretised model of docs/NIR.md in float64: per neuron node (in ``order``),
+    ``I ← α·I + (1 − α)·w_in·x`` (LIF: I = x), ``v ← β·v + (1 − β)·(v_leak + r·I)``, a spike
+    where v ≥ v_threshold, then v = v_reset; ``x`` is W·(the pre spikes of one step earlier, and
+    ``delay`` steps more). ``edges``: (pre, post, W, delay steps). Returns spikes per node as
+    (step, neuron) pairs."""
+    state = {}
+    for name in order:
+        node = nodes[name]
+        size = len(node.v_threshold)
+        state[name] = {"v": np.zeros(size), "i": np.zeros(size)}
+    history = {name: np.zeros((steps, len(v))) for name, v in inputs.items()}
+    for name in order:
+        history[name] = np.zeros((steps, len(nodes[name].v_threshold)))
+    for t in range(steps):
+        for name in order:
+            node = nodes[name]
+            x = np.zeros(len(node.v_threshold))
+            for pre, post, w, delay in edges:
+                if post == name and t - 1 - delay >= 0:
+                    x += w @ history[pre][t - 1 - delay]
+            s = state[name]
+            if isinstance(node, nir.CubaLIF):
+                alpha, beta = np.exp(-DT / node.tau_syn), np.exp(-DT / node.tau_mem)
+                s["i"] = alpha * s["i"] + (1 - alpha) * node.w_in * x
+            else:
+                beta = np.exp(-DT / node.tau)
+                s["i"] = x
+            s["v"] = beta * s["v"] + (1 - beta) * (node.v_leak + node.r * s["i"])
+            fired = s["v"] >= node.v_threshold
+            s["v"] = np.where(fired, node.v_reset, s["v"])
+            history[name][t] = fired
+        for name, spikes in inputs.items():
+            history[name][t] = [t in spikes.get(k, ()) for k in range(len(history[name][t]))]
+    return {name: sorted(zip(*np.nonzero(h))) for name, h in history.items()}
+
+
+def spikes_of(result, population):
+    s = result.spikes[population]
+    return sorted(zip(s.times.tolist(), s.ids.tolist()))
+
+
+def as_pairs(found):
+    return [(int(t), int(n)) for t, n in found]
+
+
+def input_node(size):
+    return nir.Input(input_type={"input": np.array([size])})
+
+
+def test_a_two_layer_lif_network_runs_as_its_discretised_model(services):
+    rng = np.random.default_rng(1)
+    tau = 0.02
+    beta = np.exp(-DT / tau)
+    # r = 1/(1 − β): a weight of w adds w to the membrane, so integer weights quantise exactly.
+    w1 = rng.integers(-3, 6, size=(8, 4)).astype(float)
+    w2 = rng.integers(-2, 5, size=(3, 8)).astype(float)
+    layer = lambda n, th: nir.LIF(tau=np.full(n, tau), r=np.full(n, 1 / (1 - beta)), v_leak=np.zeros(n), v_threshold=np.full(n, th))  # noqa: E731
+    nodes = {"in": input_node(4), "fc1": nir.Linear(weight=w1), "lif1": layer(8, 4.5), "fc2": nir.Linear(weight=w2),
+             "lif2": layer(3, 3.5), "out": nir.Output(output_type={"output": np.array([3])})}
+    graph = nir.NIRGraph(nodes=nodes, edges=[("in", "fc1"), ("fc1", "lif1"), ("lif1", "fc2"), ("fc2", "lif2"), ("lif2", "out")])
+    stimulus = {k: sorted(rng.choice(200, size=40, replace=False).tolist()) for k in range(4)}
+    imported = s2nir.from_nir(graph, DT, steps=200, stimulus={"in": stimulus})
+    assert all(q.exact for q in imported.quantisation.values()), imported.quantisation
+    result = s2gate.run(imported.job)
+    expected = reference(nodes, ["lif1", "lif2"], [("in", "lif1", w1, 0), ("lif1", "lif2", w2, 0)], {"in": stimulus}, 200)
+    assert len(expected["lif2"]) > 10
+    for layer_name in ("lif1", "lif2"):
+        assert spikes_of(result, layer_name) == as_pairs(expected[layer_name]), layer_name
+    # The board runs it too, bit for bit.
+    on_board = services["gateway"].lab().submit(imported.job, target="board").wait(timeout=60).result()
+    assert_identical(on_board, result)
+
+
+def test_a_recurrent_cuba_layer_with_real_weights_quantises_within_its_reported_error():
+    rng = np.random.default_rng(2)
+    n = 6
+    w_in = rng.uniform(0.5, 2.0, size=(n, 2))
+    w_rec = rng.uniform(-0.6, 0.6, size=(n, n))
+    np.fill_diagonal(w_rec, 0)
+    cuba = nir.CubaLIF(tau_syn=np.full(n, 0.005), tau_mem=np.full(n, 0.02), r=np.full(n, 40.0), v_leak=np.zeros(n),
+                       v_threshold=np.full(n, 1.0), w_in=np.full(n, 2.0))
+    nodes = {"in": input_node(2), "fc": nir.Linear(weight=w_in), "rec": nir.Linear(weight=w_rec), "cuba": cuba,
+             "out": nir.Output(output_type={"output": np.array([n])})}
+    edges = [("in", "fc"), ("fc", "cuba"), ("cuba", "rec"), ("rec", "cuba"), ("cuba", "out")]
+    graph = nir.NIRGraph(nodes=nodes, edges=edges)
+    stimulus = {0: list(range(5, 300, 7)), 1: list(range(9, 300, 11))}
+    imported = s2nir.from_nir(graph, DT, steps=300, stimulus={"in": stimulus})
+    q = imported.quantisation["cuba"]
+    assert not q.exact and 0 < q.worst_error <= 0.5 / 127 + 1e-12, q
+    print(f"recurrent CubaLIF: weight scale {q.scale:.4g}, worst weight error {100 * q.worst_error:.3f} % of the largest")
+    result = s2gate.run(imported.job)
+    expected = as_pairs(reference(nodes, ["cuba"], [("in", "cuba", w_in, 0), ("cuba", "cuba", w_rec, 0)], {"in": stimulus}, 300)["cuba"])
+    got = spikes_of(result, "cuba")
+    assert len(expected) > 20
+    # Quantisation moves a few spikes by a step at most: counts agree within 5 %, times within one step.
+    assert abs(len(got) - len(expected)) <= 0.05 * len(expected), (len(got), len(expected))
+    matched = sum(any(abs(t - u) <= 1 and n == m for u, m in expected) for t, n in got)
+    assert matched >= 0.95 * len(got), (matched, len(got))
+
+
+def test_a_delay_line_delays_each_hop_by_its_steps_plus_one():
+    tau = 0.01
+    beta = np.exp(-DT / tau)
+    cell = lambda: nir.LIF(tau=np.array([tau]), r=np.array([1 / (1 - beta)]), v_leak=np.zeros(1), v_threshold=np.array([0.5]))  # noqa: E731
+    nodes = {"in": input_node(1), "w0": nir.Linear(weight=np.ones((1, 1))), "d0": nir.Delay(delay=np.array([3 * DT])),
+             "a": cell(), "w1": nir.Linear(weight=np.ones((1, 1))), "d1": nir.Delay(delay=np.array([5 * DT])), "b": cell(),
+             "out": nir.Output(output_type={"output": np.array([1])})}
+    edges = [("in", "w0"), ("w0", "d0"), ("d0", "a"), ("a", "w1"), ("w1", "d1"), ("d1", "b"), ("b", "out")]
+    # A nested graph is flattened: the same line inside a subgraph gives the same job.
+    imported = s2nir.from_nir(nir.NIRGraph(nodes=nodes, edges=edges), DT, steps=100, stimulus={"in": {0: [10, 50]}})
+    result = s2gate.run(imported.job)
+    assert spikes_of(result, "a") == [(14, 0), (54, 0)]
+    assert spikes_of(result, "b") == [(20, 0), (60, 0)]
+    inner = nir.NIRGraph(nodes={"i": input_node(1), "w": nir.Linear(weight=np.ones((1, 1))), "d": nir.Delay(delay=np.array([3 * DT])),
+                                "a": cell(), "o": nir.Output(output_type={"output": np.array([1])})},
+                         edges=[("i", "w"), ("w", "d"), ("d", "a"), ("a", "o")])
+    outer = nir.NIRGraph(nodes={"in": input_node(1), "sub": inner, "out": nir.Output(output_type={"output": np.array([1])})},
+                         edges=[("in", "sub"), ("sub", "out")])
+    nested = s2gate.run(s2nir.from_nir(outer, DT, steps=100, stimulus={"in": {0: [10, 50]}}).job)
+    assert spikes_of(nested, "sub.a") == [(14, 0), (54, 0)]
+    with pytest.raises(s2nir.NirError, match="not whole steps"):
+        s2nir.from_nir(nir.NIRGraph(nodes={**nodes, "d0": nir.Delay(delay=np.array([2.5 * DT]))}, edges=edges), DT)
+    with pytest.raises(s2nir.NirError, match="at most 7"):
+        s2nir.from_nir(nir.NIRGraph(nodes={**nodes, "d0": nir.Delay(delay=np.array([9 * DT]))}, edges=edges), DT)
+
+
+def lif_only_job(seed):
+    """A random job of lif populations (equal trace decays), as NIR can carry them."""
+    job = random_job(seed)
+    for p in job["network"]["populations"]:
+        if p["model"] != "spike_source":
+            p["model"] = "lif"
+            p["params"].pop("alpha_gain", None)
+            p["params"]["alpha_inh"] = p["params"]["alpha_exc"]
+            p["params"]["beta"] = max(p["params"]["beta"], 0.5)
+    for projection in job["network"]["projections"]:
+        if projection["receptor"] not in RECEPTORS["lif"]:
+            projection["receptor"] = "exc"
+        kind, body = next(iter(projection["connector"].items()))
+        if kind == "list":  # one delay per projection, as NIR's Delay has
+            for synapse in body:
+                synapse["delay"] = body[0]["delay"]
+    return job
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_to_nir_then_from_nir_gives_back_the_job_bit_for_bit(tmp_path, seed):
+    job = lif_only_job(seed)
+    graph = s2nir.to_nir(job, dt=DT)
+    nir.write(tmp_path / "job.nir", graph)
+    back = s2nir.from_nir(nir.read(tmp_path / "job.nir", type_check=False), DT).job
+    assert_identical(s2gate.run(back), s2gate.run(job))
+    params = {p["name"]: p.get("params", {}) for p in back["network"]["populations"]}
+    for p in job["network"]["populations"]:
+        for key, value in p.get("params", {}).items():
+            mine = np.float32(np.asarray(value, dtype=np.float64))
+            theirs = np.float32(np.asarray(params[p["name"]].get(key, value), dtype=np.float64))
+            assert np.array_equal(np.broadcast_to(mine, theirs.shape).view(np.uint32), np.broadcast_to(theirs, mine.shape).view(np.uint32)), (p["name"], key)
+    assert back["run"] == job["run"] and back["stimulus"] == job["stimulus"]
+
+
+def test_what_nir_cannot_carry_is_refused_naming_it():
+    seq = s2gate.seqgen.design(nodes=8, steps=100)
+    with pytest.raises(s2nir.NirError, match="multiplicative") as raised:
+        s2nir.to_nir(seq.job)
+    assert raised.value.field == "rotation_asc" or raised.value.field
+    conv = nir.NIRGraph(nodes={"in": input_node(4), "conv": nir.Conv1d(input_shape=4, weight=np.ones((1, 1, 2)), stride=1, padding=0, dilation=1, groups=1, bias=np.zeros(1)),
+                               "out": nir.Output(output_type={"output": np.array([3])})}, edges=[("in", "conv"), ("conv", "out")], type_check=False)
+    conv.nodes["lif"] = nir.LIF(tau=np.ones(3), r=np.ones(3), v_leak=np.zeros(3), v_threshold=np.ones(3))
+    conv.edges.append(("conv", "lif"))
+    with pytest.raises(s2nir.NirError, match="'conv' is a Conv1d") as raised:
+        s2nir.from_nir(conv, DT)
+    assert raised.value.field == "conv"
+    with pytest.raises(s2nir.NirError, match="dt must be"):
+        s2nir.from_nir(conv, 0.0)
+
+
+def test_s2_nir_imports_a_file_through_the_python_package(tmp_path):
+    job = lif_only_job(3)
+    nir.write(tmp_path / "net.nir", s2nir.to_nir(job, dt=DT))
+    env = {**os.environ, "S2_PYTHON": sys.executable}
+    out = subprocess.run([str(binary("s2")), "nir", "import", str(tmp_path / "net.nir"), "--dt", str(DT), "--out", str(tmp_path / "job.json")],
+                         env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "weight scale" in out.stderr
+    assert_identical(s2gate.run(json.loads((tmp_path / "job.json").read_text())), s2gate.run(job))
+    bad = subprocess.run([str(binary("s2")), "nir", "import", str(tmp_path / "net.nir"), "--dt", "0"], env=env, capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "dt must be" in bad.stderr
+    missing = subprocess.run([str(binary("s2")), "nir", "import", "x.nir", "--dt", "1e-3"], env={**os.environ, "S2_PYTHON": "/nonexistent/python"},
+                             capture_output=True, text=True, timeout=60)
+    assert missing.returncode != 0 and "S2_PYTHON" in missing.stderr
