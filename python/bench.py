@@ -4,8 +4,9 @@
    binding's overhead: parsing, validation, the run, and the result made into numpy arrays,
    against the CLI's parsing, validation, run and summary);
 2. the fit of rose:5 at N = 32, in Python and by ``s2 seqgen fit``;
-3. spikes per second replayed to a Python client from a service, over HTTP (NDJSON) and over
-   zenoh (JSON), against the Rust client (``s2 spikes``, over HTTP and zenoh/postcard).
+3. spikes per second of a completed job's stored batches replayed to a Python client, over HTTP
+   (NDJSON) and over zenoh (the JSON ``batches`` query), against the Rust client (``s2 spikes``
+   to /dev/null, over HTTP and zenoh/postcard; its process start included).
 
     python python/bench.py [--bin-dir target/release] [--repeats 5]
 
@@ -87,8 +88,10 @@ def main() -> None:
         job = lab.submit(big.job, target="sim").wait(timeout=600)
         spikes = len(job.result().all_spikes)
         env = {**os.environ, "S2_TOKEN": token}
-        rust_http = timed(lambda: subprocess.run([str(s2), "spikes", job.id, "--url", service.url], env=env, capture_output=True, check=True), args.repeats)[0]
-        rust_zenoh = timed(lambda: subprocess.run([str(s2), "spikes", job.id, "--via", "zenoh", "--zenoh", service.endpoint, "--zenoh-prefix", service.prefix], env=env, capture_output=True, check=True), args.repeats)[0]
+        # The Rust client's lines go nowhere: its figure is the stream, not a terminal.
+        quiet = dict(env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True)
+        rust_http = timed(lambda: subprocess.run([str(s2), "spikes", job.id, "--url", service.url], **quiet), args.repeats)[0]
+        rust_zenoh = timed(lambda: subprocess.run([str(s2), "spikes", job.id, "--via", "zenoh", "--zenoh", service.endpoint, "--zenoh-prefix", service.prefix], **quiet), args.repeats)[0]
         py_http = timed(lambda: sum(len(b.spikes) for b in job.spikes()), args.repeats)[0]
         py_zenoh = timed(lambda: sum(len(b.spikes) for b in job.spikes(via="zenoh")), args.repeats)[0]
         for name, rust, python in [("HTTP ", rust_http, py_http), ("zenoh", rust_zenoh, py_zenoh)]:

@@ -56,7 +56,12 @@ pub fn to_json_pretty<T: Serialize>(value: &T) -> String {
 /// Decode a value from JSON; unlike `job_from_json`, no format version is checked first. An
 /// error names the path of the field where it happened.
 pub fn from_json<T: DeserializeOwned>(text: &str) -> Result<T, CodecError> {
-    let mut deserializer = serde_json::Deserializer::from_str(text);
+    from_json_bytes(text.as_bytes())
+}
+
+/// [`from_json`] of bytes: text that is not UTF-8 is an error, never patched.
+pub fn from_json_bytes<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, CodecError> {
+    let mut deserializer = serde_json::Deserializer::from_slice(bytes);
     let value = serde_path_to_error::deserialize(&mut deserializer).map_err(|error| {
         let path = error.path().to_string();
         CodecError::Json { path: (path != ".").then_some(path), error: error.into_inner() }

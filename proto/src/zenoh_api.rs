@@ -66,7 +66,7 @@ impl PayloadEncoding {
     pub fn decode<T: DeserializeOwned>(self, bytes: &[u8]) -> Result<T, CodecError> {
         match self {
             PayloadEncoding::Postcard => codec::from_postcard(bytes),
-            PayloadEncoding::Json => codec::from_json(&String::from_utf8_lossy(bytes)),
+            PayloadEncoding::Json => codec::from_json_bytes(bytes),
         }
     }
 }
@@ -167,6 +167,7 @@ mod tests {
         assert_eq!(PayloadEncoding::from_mime("application/x-postcard"), PayloadEncoding::Postcard);
         let error = PayloadEncoding::Json.decode::<u64>(b"\"seven\"").unwrap_err();
         assert!(error.to_string().contains("expected u64"), "{error}");
+        assert!(PayloadEncoding::Json.decode::<String>(b"\"\xff\"").is_err(), "not UTF-8: refused, not patched");
     }
 
     #[test]

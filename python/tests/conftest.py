@@ -107,13 +107,14 @@ def start_service(name: str, data: pathlib.Path, extra: Optional[List[str]] = No
 def services(tmp_path_factory) -> Dict[str, Service]:
     """A gateway (with its emulated board) and a simulation service, with the test tokens."""
     base = tmp_path_factory.mktemp("lab")
-    running = {
-        "gateway": start_service("s2-gateway", base / "gateway"),
-        "sim": start_service("s2-sim", base / "sim"),
-    }
-    yield running
-    for service in running.values():
-        service.stop()
+    running: Dict[str, Service] = {}
+    try:
+        running["gateway"] = start_service("s2-gateway", base / "gateway")
+        running["sim"] = start_service("s2-sim", base / "sim")
+        yield running
+    finally:
+        for service in running.values():
+            service.stop()
 
 
 @pytest.fixture(scope="session")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import random
+import time
 
 import numpy as np
 import pytest
@@ -172,6 +173,8 @@ def test_bad_jobs_and_parameters_raise_naming_the_field():
     with pytest.raises(s2gate.SeqGenError) as raised:
         seqgen.design(nodes=16, speed_isi=12, dwell=30)
     assert raised.value.field == "dwell"
+    # The CLI's short directions too.
+    assert seqgen.design(nodes=8, direction="desc").job == seqgen.design(nodes=8, direction="descending").job
     with pytest.raises(s2gate.SeqGenError) as raised:
         seqgen.design(nodes=16, direction="sideways")
     assert raised.value.field == "direction"
@@ -180,10 +183,11 @@ def test_bad_jobs_and_parameters_raise_naming_the_field():
 
 
 def test_progress_is_reported_and_results_round_trip(tmp_path):
-    design = seqgen.design(nodes=16, steps=20000)
+    design = seqgen.design(nodes=512, steps=200000)
     seen = []
     result = s2gate.run(design.job, progress=lambda done, total: seen.append((done, total)))
-    assert seen and seen[-1] == (20000, 20000)
+    assert seen[-1] == (200000, 200000)
+    assert any(done < total for done, total in seen), "reported on the way, not only at the end"
     again = s2gate.Result.from_json(result.to_json())
     assert_identical(again, result)
     with pytest.raises(ValueError, match="not a run result"):
@@ -191,13 +195,18 @@ def test_progress_is_reported_and_results_round_trip(tmp_path):
 
 
 def test_a_raising_progress_callback_stops_the_run():
-    design = seqgen.design(nodes=16, steps=200000)
+    design = seqgen.design(nodes=512, steps=2_000_000)
+    calls = []
 
     def stop(done, total):
+        calls.append(done)
         raise KeyboardInterrupt
 
+    started = time.monotonic()
     with pytest.raises(KeyboardInterrupt):
         s2gate.run(design.job, progress=stop)
+    # It stopped at the first report, long before the 2 million steps' several seconds.
+    assert len(calls) == 1 and calls[0] < 2_000_000 and time.monotonic() - started < 2.0
 
 
 def test_the_plots_draw(tmp_path):
@@ -214,6 +223,7 @@ def test_the_plots_draw(tmp_path):
         plt.close(ax.figure)
         assert (tmp_path / f"{name}.png").stat().st_size > 5000, name
     ax = seqgen.plot_tuning(seqgen.tune(nodes=8))
+    assert len(ax.lines) == 2
     ax.figure.savefig(tmp_path / "tuning.png")
     assert (tmp_path / "tuning.png").stat().st_size > 5000
     ax = seqgen.fit("rose:5", nodes=32, steps=3400).plot()

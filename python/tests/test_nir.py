@@ -197,6 +197,12 @@ def test_what_nir_cannot_carry_is_refused_naming_it():
     assert raised.value.field == "conv"
     with pytest.raises(s2nir.NirError, match="dt must be"):
         s2nir.from_nir(conv, 0.0)
+    # A hostile size is refused before any matrix is made.
+    huge = nir.NIRGraph(nodes={"in": input_node(10**7), "lif": nir.LIF(tau=np.ones(3), r=np.ones(3), v_leak=np.zeros(3), v_threshold=np.ones(3))},
+                        edges=[("in", "lif")], type_check=False)
+    with pytest.raises(s2nir.NirError, match="over the 4096") as raised:
+        s2nir.from_nir(huge, DT)
+    assert raised.value.field == "in"
 
 
 def test_s2_nir_imports_a_file_through_the_python_package(tmp_path):

@@ -150,7 +150,7 @@ fn spike_bytes<'a>(
 /// `NativeResult::spikes`.
 #[pyfunction]
 fn batch_from_json(py: Python<'_>, text: &[u8]) -> PyResult<(u64, u32, u32, Py<PyBytes>)> {
-    let batch: s2_proto::SpikeBatch = codec::from_json(&String::from_utf8_lossy(text))
+    let batch: s2_proto::SpikeBatch = codec::from_json_bytes(text)
         .map_err(|e| pyo3::exceptions::PyValueError::new_err(format!("not a spike batch: {e}")))?;
     Ok((batch.seq, batch.step_start, batch.step_end, spike_bytes(py, batch.spikes.iter())?))
 }
@@ -273,7 +273,7 @@ fn seqgen_tune(py: Python<'_>, request_json: &str) -> PyResult<String> {
 #[pyo3(signature = (request_json, shape=None, radii=None))]
 fn seqgen_fit(py: Python<'_>, request_json: &str, shape: Option<String>, radii: Option<Vec<f64>>) -> PyResult<String> {
     py.detach(|| {
-        let mut params = params(request_json)?;
+        let params = params(request_json)?;
         let shape = match (shape, radii) {
             (Some(text), None) => Shape::parse(&text).map_err(|e| parameter_error("shape", e))?,
             (None, Some(radii)) => Shape::PerNode(radii),
@@ -283,14 +283,14 @@ fn seqgen_fit(py: Python<'_>, request_json: &str, shape: Option<String>, radii: 
         let started = Instant::now();
         let fit = seqgen::fit(&params, &targets).map_err(seqgen_error)?;
         let fit_ms = started.elapsed().as_secs_f64() * 1e3;
-        params.control.radius_isi = PerNeuron::Each(fit.isis.clone());
+        let fitted = fit.apply(&params);
         #[derive(serde::Serialize)]
         struct FitOut {
             fit: seqgen::Fit,
             fit_ms: f64,
             design: DesignOut,
         }
-        Ok(codec::to_json(&FitOut { fit, fit_ms, design: design_out(&params)? }))
+        Ok(codec::to_json(&FitOut { design: design_out(&fitted)?, fit, fit_ms }))
     })
 }
 
@@ -300,11 +300,11 @@ fn seqgen_fit(py: Python<'_>, request_json: &str, shape: Option<String>, radii: 
 #[pyo3(signature = (result, nodes=None))]
 fn seqgen_decode(result: &NativeResult, nodes: Option<u32>) -> PyResult<String> {
     let result = &result.0;
-    let nodes = match nodes {
+    let nodes = match nodes.or_else(|| seqgen::wta_nodes(result)) {
         Some(n) => n,
-        None => result.populations.iter().position(|p| p == seqgen::names::WTA).map(|i| result.sizes[i]).ok_or_else(
-            || parameter_error("nodes", "the result has no wta population; is it a sequence-generator run?"),
-        )?,
+        None => {
+            return Err(parameter_error("nodes", "the result has no wta population; is it a sequence-generator run?"))
+        }
     };
     let trajectory = seqgen::decode(result, nodes, None).map_err(|e| parameter_error("result", e))?;
     Ok(codec::to_json(&trajectory))

@@ -101,30 +101,11 @@ def run(
             callback.close()
 
 
-class _Bar:
-    """A tqdm bar fed with ``(done, total)``."""
-
-    def __init__(self):
-        try:
-            from tqdm.auto import tqdm
-        except ImportError as error:  # pragma: no cover - only without the extra
-            raise ImportError("progress=True needs tqdm: pip install 's2gate[progress]'") from error
-        self._tqdm = tqdm
-        self._bar = None
-
-    def __call__(self, done: int, total: int) -> None:
-        if self._bar is None:
-            self._bar = self._tqdm(total=total, unit="step", unit_scale=True)
-        self._bar.update(done - self._bar.n)
-
-    def close(self) -> None:
-        if self._bar is not None:
-            self._bar.close()
-
-
 def _progress_bar(progress):
     if progress is True:
-        return _Bar()
+        from ._progress import StepBar
+
+        return StepBar()
     if callable(progress):
         return progress
     return None

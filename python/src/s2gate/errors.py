@@ -140,7 +140,12 @@ class JobFailed(S2Error):
         self.status = status or {}
 
 
-_BY_CODE = {cls.code: cls for cls in S2Error.__subclasses__()}
+#: The classes of the services' error codes (the others are this client's own).
+_BY_CODE = {
+    cls.code: cls
+    for cls in (InvalidJob, WrongTarget, BadRequest, Unauthorized, Forbidden, NotFound, MethodNotAllowed, AlreadyEnded,
+                NotCompleted, NotLive, QuotaExceeded, TooLarge, Draining, Timeout, Internal)
+}
 
 
 def from_api(error: dict) -> S2Error:

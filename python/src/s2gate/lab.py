@@ -14,9 +14,10 @@ import time
 import urllib.error
 import urllib.parse
 import urllib.request
-from typing import Iterator, List, Optional, Sequence
+from typing import Any, Iterator, List, Optional, Sequence
 
 from . import errors
+from ._progress import StepBar
 from .result import Batch, Result
 from .spec import job_dict
 
@@ -28,13 +29,20 @@ RECONNECTS = 20
 
 _NETWORK_ERRORS = (urllib.error.URLError, http.client.HTTPException, ConnectionError, socket.timeout, OSError)
 
+#: The zenoh endpoint of each service's prefix where the Lab is not told (the CLI's defaults).
+DEFAULT_ZENOH = {"s2/gateway": "tcp/127.0.0.1:7447", "s2/sim": "tcp/127.0.0.1:7448"}
+
+_DEFAULT = object()
+
 
 class Lab:
     """The lab's service at ``url`` (a gateway or a simulation service), as the user of ``token``.
 
-    ``zenoh`` lists the service's zenoh endpoints (e.g. ``["tcp/127.0.0.1:7447"]``) and
-    ``prefix`` its zenoh prefix (``s2/gateway``, ``s2/sim``) for :meth:`live`; ``zenoh_config``
-    names a zenoh json5 file (the lab's TLS settings)."""
+    ``zenoh`` lists the service's zenoh endpoints and ``prefix`` its zenoh prefix, for
+    :meth:`live` and ``Job.spikes(via="zenoh")``: by default the prefix is the service's own
+    (``s2/gateway`` or ``s2/sim``, asked of it) and the endpoint the CLI's for that prefix
+    (``tcp/127.0.0.1:7447``, ``:7448``); ``zenoh_config`` names a zenoh json5 file (the lab's TLS
+    settings)."""
 
     def __init__(
         self,
@@ -58,7 +66,23 @@ class Lab:
         self.zenoh_config = zenoh_config
         self.timeout = timeout
 
-    def _request(self, method: str, path: str, body: Optional[dict] = None, stream: bool = False, timeout: Optional[float] = None):
+    def zenoh_prefix(self) -> str:
+        """The zenoh prefix of the service at ``url``: as given, else from its description."""
+        if self.prefix is None:
+            service = self.board()["service"]
+            self.prefix = {"s2-gateway": "s2/gateway", "s2-sim": "s2/sim"}.get(service, f"s2/{service}")
+        return self.prefix
+
+    def zenoh_endpoints(self) -> List[str]:
+        """The service's zenoh endpoints: as given, else the CLI's default for its prefix."""
+        if self.zenoh:
+            return self.zenoh
+        prefix = self.zenoh_prefix()
+        if prefix not in DEFAULT_ZENOH:
+            raise ValueError(f"no default zenoh endpoint for {prefix}: Lab(..., zenoh=['tcp/HOST:PORT'])")
+        return [DEFAULT_ZENOH[prefix]]
+
+    def _request(self, method: str, path: str, body: Optional[dict] = None, stream: bool = False, timeout: Any = _DEFAULT):
         data = None if body is None else json.dumps(body).encode()
         request = urllib.request.Request(self.url + path, data=data, method=method)
         request.add_header("Authorization", f"Bearer {self.token}")
@@ -66,7 +90,7 @@ class Lab:
         if data is not None:
             request.add_header("Content-Type", "application/json")
         try:
-            response = urllib.request.urlopen(request, timeout=timeout or self.timeout)
+            response = urllib.request.urlopen(request, timeout=self.timeout if timeout is _DEFAULT else timeout)
         except urllib.error.HTTPError as refusal:
             text = refusal.read().decode("utf-8", "replace")
             try:
@@ -136,12 +160,14 @@ class Job:
         cancelled, :class:`~s2gate.errors.Timeout` after ``timeout`` seconds. ``progress=True``
         shows its state and steps done (tqdm)."""
         deadline = None if timeout is None else time.monotonic() + timeout
-        bar = _StatusBar(self._batch_steps) if progress else None
+        bar = StepBar() if progress else None
         try:
             while True:
                 status = self.status()
                 if bar:
-                    bar.show(status)
+                    # Steps done: a live job counts them; a batch job's stored batches tell them.
+                    done = (status.get("live") or {}).get("step", 0) or status["batches"] * (self._batch_steps or 0)
+                    bar.show(status["steps"] if status["state"] == "completed" else done, status["steps"], status["state"])
                 if status["state"] in ("completed", "failed", "cancelled"):
                     break
                 if deadline is not None and time.monotonic() > deadline:
@@ -157,9 +183,10 @@ class Job:
 
     def spikes(self, from_seq: int = 0, timeout: Optional[float] = None, via: str = "http") -> Iterator[Batch]:
         """The job's spike batches from ``from_seq``, stored then live, until the job ends. A lost
-        connection is taken up again after the last batch received (up to ``RECONNECTS`` times).
-        ``via="zenoh"`` reads the batches stored so far through the lab's zenoh endpoints, in
-        JSON, instead."""
+        connection is taken up again after the last batch received (``RECONNECTS`` times in a
+        row at most). ``timeout`` bounds each wait for data (default: none, a queued job sends
+        nothing for a while). ``via="zenoh"`` reads the batches stored so far through the
+        service's zenoh API, in JSON, instead."""
         if via == "zenoh":
             yield from self._stored_over_zenoh(from_seq)
             return
@@ -167,6 +194,14 @@ class Job:
             raise ValueError(f"via {via!r}: expected 'http' or 'zenoh'")
         next_seq = from_seq
         failures = 0
+
+        def again(error: Optional[BaseException]) -> None:
+            nonlocal failures
+            failures += 1
+            if failures > RECONNECTS:
+                raise errors.ConnectionLost(f"the spike stream of job {self.id} broke {failures} times: {error}") from error
+            time.sleep(min(0.05 * 2**failures, 2.0))
+
         while True:
             try:
                 response = self.lab._request("GET", self._path(f"/spikes?from_seq={next_seq}"), stream=True, timeout=timeout)
@@ -181,28 +216,22 @@ class Job:
                         failures = 0
                         yield batch
             except (errors.ConnectionLost, *_NETWORK_ERRORS) as error:
-                failures += 1
-                if failures > RECONNECTS:
-                    raise errors.ConnectionLost(f"the spike stream of job {self.id} broke {failures} times: {error}") from error
-                time.sleep(min(0.05 * 2**failures, 2.0))
+                again(error)
                 continue
             # A stream ends when the job has: unless it broke off cleanly with batches left.
             try:
                 status = self.status()
-            except errors.ConnectionLost:
-                failures += 1
-                if failures > RECONNECTS:
-                    raise
-                time.sleep(min(0.05 * 2**failures, 2.0))
+            except errors.ConnectionLost as error:
+                again(error)
                 continue
             if status["state"] in ("completed", "failed", "cancelled") and next_seq >= status["batches"]:
                 return
+            again(None)
 
     def _stored_over_zenoh(self, from_seq: int) -> Iterator[Batch]:
-        from .live import ZenohLink, _default_prefix
+        from .live import ZenohLink
 
-        prefix = self.lab.prefix or _default_prefix(self.last_status.get("runs_on") or self.last_status["target"])
-        with ZenohLink(self.lab, prefix, self.lab.timeout) as link:
+        with ZenohLink(self.lab, self.lab.zenoh_prefix(), self.lab.timeout) as link:
             yield from link.batches(self.id, from_seq)
 
     def result(self) -> Result:
@@ -218,31 +247,3 @@ class Job:
 
     def __repr__(self) -> str:
         return f"<Job {self.id} {self.state}>"
-
-
-class _StatusBar:
-    """A job's state and progress in steps, with tqdm."""
-
-    def __init__(self, batch_steps: Optional[int]):
-        try:
-            from tqdm.auto import tqdm
-        except ImportError as error:  # pragma: no cover - only without the extra
-            raise ImportError("progress=True needs tqdm: pip install 's2gate[progress]'") from error
-        self._tqdm = tqdm
-        self._bar = None
-        self._batch_steps = batch_steps
-
-    def show(self, status: dict) -> None:
-        if self._bar is None:
-            self._bar = self._tqdm(total=status["steps"], unit="step", unit_scale=True)
-        # Steps done: a live job counts them; a batch job's stored batches tell them.
-        done = (status.get("live") or {}).get("step", 0) or status["batches"] * (self._batch_steps or 0)
-        if status["state"] == "completed":
-            done = status["steps"]
-        done = min(done, status["steps"])
-        self._bar.set_description(status["state"])
-        self._bar.update(max(done - self._bar.n, 0))
-
-    def close(self) -> None:
-        if self._bar is not None:
-            self._bar.close()

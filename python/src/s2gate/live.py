@@ -32,6 +32,9 @@ BACKLOG = 65536
 
 _TERMINAL = ("completed", "failed", "cancelled")
 
+#: Seconds without an event after which :meth:`LiveJob.events` asks for the job's status.
+IDLE_CHECK = 5.0
+
 
 @dataclass(frozen=True)
 class PolarState:
@@ -53,18 +56,13 @@ def _zenoh():
     return zenoh
 
 
-def _default_prefix(target: str) -> str:
-    return "s2/gateway" if target == "board" else "s2/sim"
-
-
 class ZenohLink:
     """A zenoh session to one service, speaking JSON: what :class:`LiveJob` and
     ``Job.spikes(via="zenoh")`` talk through. Close it (or use ``with``)."""
 
     def __init__(self, lab, prefix: str, timeout: float = 10.0):
-        if not lab.zenoh:
-            raise errors.BadRequest("zenoh needs the service's endpoints: Lab(..., zenoh=['tcp/HOST:PORT'])")
         self.lab, self.prefix, self.timeout = lab, prefix, timeout
+        self.endpoints = lab.zenoh_endpoints()
         self.session = _zenoh().open(self._config())
         try:
             self._wait_alive()
@@ -81,7 +79,7 @@ class ZenohLink:
         # A client of the service (or the lab's router), never a scouting peer.
         config.insert_json5("mode", '"client"')
         config.insert_json5("scouting/multicast/enabled", "false")
-        config.insert_json5("connect/endpoints", json.dumps(self.lab.zenoh))
+        config.insert_json5("connect/endpoints", json.dumps(self.endpoints))
         return config
 
     def _wait_alive(self) -> None:
@@ -90,10 +88,12 @@ class ZenohLink:
             if any(r.ok is not None for r in self.session.liveliness().get(f"{self.prefix}/alive", timeout=1.0)):
                 return
             time.sleep(0.05)
-        raise errors.ConnectionLost(f"no service alive at {self.prefix}/alive via {self.lab.zenoh}")
+        raise errors.ConnectionLost(f"no service alive at {self.prefix}/alive via {self.endpoints}")
 
-    def replies(self, key: str, payload: Any = None) -> List[bytes]:
-        """A JSON query of the service: every reply's JSON text; an error reply raises."""
+    def replies(self, key: str, payload: Any = None, may_be_empty: bool = False) -> Iterator[bytes]:
+        """A JSON query of the service: each reply's JSON text as it comes; an error reply
+        raises, and so does a query that no one answered within the timeout (unless
+        ``may_be_empty``: a ``batches`` query of a job with none stored has no reply)."""
         zenoh = _zenoh()
         replies = self.session.get(
             f"{self.prefix}/{key}",
@@ -104,10 +104,11 @@ class ZenohLink:
             # A `batches` query has one reply per batch, all on the same key: keep every one.
             consolidation=zenoh.ConsolidationMode.NONE,
         )
-        texts = []
+        answered = False
         for reply in replies:
             if reply.ok is not None:
-                texts.append(reply.ok.payload.to_bytes())
+                answered = True
+                yield reply.ok.payload.to_bytes()
             else:
                 text = reply.err.payload.to_bytes()
                 try:
@@ -115,9 +116,8 @@ class ZenohLink:
                 except ValueError:
                     raise errors.Timeout(f"{self.prefix}/{key}: {text.decode('utf-8', 'replace')}") from None
                 raise errors.from_api(answer.get("error", {}))
-        if not texts:
+        if not answered and not may_be_empty:
             raise errors.Timeout(f"{self.prefix}/{key}: no answer within {self.timeout} s")
-        return texts
 
     def ask(self, key: str, payload: Any = None) -> List[Any]:
         """A JSON query of the service: every reply's JSON value."""
@@ -132,7 +132,10 @@ class ZenohLink:
 
     def batches(self, job_id: str, from_seq: int = 0) -> Iterator[Batch]:
         """A job's stored batches from ``from_seq``."""
-        for text in self.replies(f"jobs/{job_id}/batches", from_seq):
+        for text in self.replies(f"jobs/{job_id}/batches", from_seq, may_be_empty=True):
+            if text.startswith(b'{"error"'):
+                # A refusal before any batch (the token, the payload's size) is one answer.
+                raise errors.from_api(json.loads(text)["error"])
             yield Batch.from_json(text)
 
     def close(self) -> None:
@@ -149,7 +152,8 @@ class ZenohLink:
 class LiveJob:
     """A live job of ``lab`` on ``target``; ``seqgen`` is a sequence generator's ``spec``
     (:attr:`s2gate.seqgen.Design.spec`) for :meth:`seq_gen`, ``tick_us`` the pace (µs per step;
-    ``None``: free-running), ``lease_ms`` how long the service waits for a lost owner."""
+    ``None``: free-running), ``lease_ms`` how long the service waits for a lost owner (``None``:
+    the service's default, 3 s). The service is the lab's (its zenoh prefix and endpoints)."""
 
     def __init__(
         self,
@@ -158,13 +162,15 @@ class LiveJob:
         target: str = "sim",
         seqgen: Optional[dict] = None,
         tick_us: Optional[int] = 1000,
-        lease_ms: int = 2000,
+        lease_ms: Optional[int] = None,
         timeout: float = 10.0,
     ):
         self.lab = lab
-        self.prefix = lab.prefix or _default_prefix(target)
+        self.prefix = lab.zenoh_prefix()
         self.timeout = timeout
-        live: dict = {"lease_ms": int(lease_ms)}
+        live: dict = {}
+        if lease_ms is not None:
+            live["lease_ms"] = int(lease_ms)
         if tick_us is not None:
             live["tick_us"] = int(tick_us)
         if seqgen is not None:
@@ -184,6 +190,8 @@ class LiveJob:
         self._subscriber = None
         self._lock = threading.Lock()
         self._ended = False
+        #: The latest status that found the backlog full.
+        self._overflow_status: Optional[dict] = None
 
     def start(self) -> "LiveJob":
         """Open the session, submit the job, subscribe, and take the lease: the job starts."""
@@ -217,7 +225,11 @@ class LiveJob:
         try:
             self._events.put_nowait(event)
         except queue.Full:
-            self.dropped += 1
+            if isinstance(event, dict):
+                # A status is never dropped: the end of the job is in one.
+                self._overflow_status = event
+            else:
+                self.dropped += 1
 
     def close(self) -> None:
         """Cancel the job if it still runs (and wait for it to stop), give the lease back and
@@ -320,11 +332,20 @@ class LiveJob:
         (dicts) as they arrive, until the job ends; ``timeout`` bounds the wait for each (raises
         :class:`~s2gate.errors.Timeout`). A batch the subscription missed is fetched from the
         service, so batches come whole and in order."""
+        waited = 0.0
         while not self._ended:
+            wait = IDLE_CHECK if timeout is None else min(IDLE_CHECK, timeout - waited)
             try:
-                event = self._events.get(timeout=timeout if timeout is not None else 3600)
+                event = self._events.get(timeout=wait)
+                waited = 0.0
             except queue.Empty:
-                raise errors.Timeout(f"live job {self.id}: nothing heard for {timeout} s") from None
+                waited += wait
+                if timeout is not None and waited >= timeout:
+                    raise errors.Timeout(f"live job {self.id}: nothing heard for {timeout} s") from None
+                # Quiet: a status that found the backlog full, or one asked for, says whether it ended.
+                event, self._overflow_status = self._overflow_status or self.status(), None
+                if event["state"] not in _TERMINAL:
+                    continue
             if isinstance(event, Batch):
                 if event.seq < self.next_batch:
                     continue
@@ -342,13 +363,20 @@ class LiveJob:
                 yield event
 
     def _missed(self, before: int) -> Iterator[Batch]:
-        """Stored batches from the next wanted one up to ``before`` (exclusive)."""
-        if before <= self.next_batch:
-            return
-        for batch in self._link.batches(self.id, self.next_batch):
-            if self.next_batch <= batch.seq < before:
+        """Stored batches from the next wanted one up to ``before`` (exclusive). A live job's
+        batches reach the store from a writer thread just after they are published: ask again
+        until they are all there, or raise."""
+        deadline = time.monotonic() + self.timeout
+        while self.next_batch < before:
+            for batch in self._link.batches(self.id, self.next_batch):
+                if batch.seq != self.next_batch or batch.seq >= before:
+                    break
                 self.next_batch = batch.seq + 1
                 yield batch
+            if self.next_batch < before:
+                if time.monotonic() > deadline:
+                    raise errors.ConnectionLost(f"live job {self.id}: batches {self.next_batch} to {before - 1} never reached the store")
+                time.sleep(0.02)
 
     def batches(self, timeout: Optional[float] = None) -> Iterator[Batch]:
         """The spike batches alone, in order, until the job ends."""

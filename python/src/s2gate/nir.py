@@ -26,6 +26,10 @@ from .spec import FORMAT, JobLike, job_dict
 #: any matrix is expanded into synapses.
 MAX_SYNAPSES = 10_000_000
 
+#: The largest node an import takes: the folding works on dense matrices (4096² float64 is
+#: 128 MiB), checked before any is made.
+MAX_NODE_SIZE = 4096
+
 #: Delays a synapse can take on the chip, in steps beyond the one-step latency of every edge.
 MAX_DELAY = 7
 
@@ -205,6 +209,10 @@ def _paths(nodes: Dict[str, Any], edges: List[Tuple[str, str]], is_population, d
             else:
                 raise NirError(f"node {target!r} is a {type(node).__name__}, which s2gate cannot run", field=target)
 
+    for name, node in nodes.items():
+        size = _size(name, node) if is_population(name) or isinstance(node, (nir.Input, nir.Output)) else 0
+        if size > MAX_NODE_SIZE:
+            raise NirError(f"node {name!r} has {size} neurons, over the {MAX_NODE_SIZE} an import takes", field=name)
     for name in nodes:
         if is_population(name):
             size = _size(name, nodes[name])

@@ -9,6 +9,7 @@ import numpy as np
 
 if TYPE_CHECKING:  # pragma: no cover
     from .result import Result, Trajectory
+    from .seqgen import Tuning
 
 #: The CLI's colours by population index, so a population keeps its colour in every plot.
 PALETTE = ["#1f77b4", "#d62728", "#9467bd", "#2ca02c", "#ff7f0e", "#8c564b", "#e377c2", "#17becf"]
@@ -103,19 +104,16 @@ def polar_trajectory(trajectory: "Trajectory", title: str = "", ax=None):
     return polar(trajectory.phi[keep], trajectory.r[keep], title=title, steps=trajectory.step_start[keep], ax=ax)
 
 
-def tuning(curve: Sequence[dict], ax=None):
+def tuning(curves: "Tuning", ax=None):
     """Both tuning curves (``s2 seqgen tune --plot``): modulatory ISI → dwell, and → readout rate."""
     ax = _axes(ax)
-    isi = np.array([p["isi"] for p in curve], dtype=float)
-    dwell = np.array([np.nan if p["dwell"] is None else p["dwell"] for p in curve], dtype=float)
-    rate = np.array([np.nan if p["readout_rate"] is None else p["readout_rate"] for p in curve], dtype=float)
-    clean = np.array([p["clean_rotation"] for p in curve], dtype=bool)
+    isi, dwell, clean = curves.isi, curves.dwell, curves.clean
     ax.plot(isi, dwell, "-", color=PALETTE[0], label="dwell (steps)")
     ax.plot(isi[~clean], dwell[~clean], "x", color=PALETTE[1], label="rotation not clean")
     ax.set_xlabel("modulatory ISI (steps)")
     ax.set_ylabel("dwell per node (steps)", color=PALETTE[0])
     other = ax.twinx()
-    other.plot(isi, rate, "-", color=PALETTE[3], label="readout rate")
+    other.plot(isi, curves.readout_rate, "-", color=PALETTE[3], label="readout rate")
     other.set_ylabel("readout spikes per step", color=PALETTE[3])
     ax.set_title("tuning curves")
     ax.legend(loc="upper left", fontsize="small")

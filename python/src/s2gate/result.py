@@ -62,10 +62,14 @@ class Result:
         self.batches: List[tuple] = [tuple(b) for b in meta["batches"]]
         #: Every spike as an (n, 3) array of (step, population index, neuron), in the result's order.
         self.all_spikes: np.ndarray = _spike_array(native.spikes())
-        self.spikes: Dict[str, Spikes] = {}
-        for index, name in enumerate(self.populations):
-            mine = self.all_spikes[self.all_spikes[:, 1] == index]
-            self.spikes[name] = Spikes(mine[:, 0].copy(), mine[:, 2].copy())
+        # One stable sort by population keeps each population's spikes in step order.
+        order = np.argsort(self.all_spikes[:, 1], kind="stable")
+        grouped = self.all_spikes[order]
+        bounds = np.searchsorted(grouped[:, 1], np.arange(len(self.populations) + 1))
+        self.spikes: Dict[str, Spikes] = {
+            name: Spikes(grouped[bounds[k] : bounds[k + 1], 0], grouped[bounds[k] : bounds[k + 1], 2])
+            for k, name in enumerate(self.populations)
+        }
         self.voltages: Dict[str, Dict[int, np.ndarray]] = {}
         for index, (population, neuron, _) in enumerate(meta["voltages"]):
             values = np.frombuffer(native.voltage(index), dtype="<f4")

@@ -94,7 +94,7 @@ def plot_tuning(tuning: Tuning, ax=None):
     """Both tuning curves (``s2 seqgen tune --plot``); returns the axes."""
     from .plots import tuning as draw
 
-    return draw(tuning.curve, ax=ax)
+    return draw(tuning, ax=ax)
 
 
 @dataclass(frozen=True)

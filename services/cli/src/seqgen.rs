@@ -247,12 +247,9 @@ fn decode(args: &DecodeArgs) -> Result<()> {
     let result = read_result(&args.result)?;
     let nodes = match args.nodes {
         Some(n) => n,
-        None => result
-            .populations
-            .iter()
-            .position(|p| p == seqgen::names::WTA)
-            .map(|i| result.sizes[i])
-            .context("the result has no wta population; is it a sequence-generator run?")?,
+        None => {
+            seqgen::wta_nodes(&result).context("the result has no wta population; is it a sequence-generator run?")?
+        }
     };
     let trajectory = seqgen::decode(&result, nodes, None)?;
     let dwell: Vec<f64> = trajectory.dwell_per_node.iter().flatten().copied().collect();
@@ -361,9 +358,7 @@ fn fit(args: &FitArgs) -> Result<()> {
         elapsed.as_secs_f64() * 1e3
     );
     eprintln!("readout ISI per node: {:?}", fit.isis);
-    let mut fitted = params.clone();
-    fitted.control.radius_isi = PerNeuron::Each(fit.isis.clone());
-    let design = seqgen::design(&fitted)?;
+    let design = seqgen::design(&fit.apply(&params))?;
     write_design(&args.design, &design.job)?;
     if let Some(path) = &args.plot {
         let phi = |i: usize| std::f64::consts::TAU * i as f64 / params.design.nodes as f64;

@@ -248,8 +248,7 @@ impl JobService for ZenohClient {
             }
             // Live batches until one is out of order or a short pause; then check by query.
             while let Ok(Some(sample)) = spikes.recv_timeout(Duration::from_millis(25)) {
-                let batch: SpikeBatch = codec::from_postcard(&sample.payload().to_bytes())
-                    .map_err(|e| ClientError::Decode(e.to_string()))?;
+                let batch: SpikeBatch = decode_publication(&sample)?;
                 if batch.seq != next {
                     break;
                 }
@@ -298,12 +297,17 @@ impl ZenohClient {
 
 type Ring = zenoh::pubsub::Subscriber<zenoh::handlers::RingChannelHandler<zenoh::sample::Sample>>;
 
+/// A publication in its own encoding: a job submitted from another language publishes JSON.
+fn decode_publication<T: serde::de::DeserializeOwned>(sample: &zenoh::sample::Sample) -> Result<T, ClientError> {
+    s2_proto::zenoh_api::PayloadEncoding::from_mime(&sample.encoding().to_string())
+        .decode(&sample.payload().to_bytes())
+        .map_err(|e| ClientError::Decode(e.to_string()))
+}
+
 /// The next publication of `ring` decoded, or `None` when nothing came within `timeout`.
 fn next<T: serde::de::DeserializeOwned>(ring: &Ring, timeout: Duration) -> Result<Option<T>, ClientError> {
     match ring.recv_timeout(timeout) {
-        Ok(Some(sample)) => {
-            codec::from_postcard(&sample.payload().to_bytes()).map(Some).map_err(|e| ClientError::Decode(e.to_string()))
-        }
+        Ok(Some(sample)) => decode_publication(&sample).map(Some),
         Ok(None) | Err(_) => Ok(None),
     }
 }

@@ -144,6 +144,11 @@ pub fn dwells(result: &RunResult) -> Result<Vec<Dwell>, DecodeError> {
     Ok(dwells)
 }
 
+/// The node count of a sequence generator's run: the size of its `wta` population, if it has one.
+pub fn wta_nodes(result: &RunResult) -> Option<u32> {
+    result.populations.iter().position(|p| p == super::names::WTA).map(|i| result.sizes[i])
+}
+
 /// Decode a run of an N-node sequence generator. `max_rate` fixes the rate of r = 1 (useful to
 /// compare runs); by default it is the largest rate of a complete dwell in this run.
 pub fn decode(result: &RunResult, nodes: u32, max_rate: Option<f64>) -> Result<Trajectory, DecodeError> {

@@ -64,7 +64,7 @@ mod tuning;
 #[cfg(test)]
 mod tests;
 
-pub use decode::{decode, dwells, DecodeError, Dwell, PolarPoint, Rotation, Trajectory};
+pub use decode::{decode, dwells, wta_nodes, DecodeError, Dwell, PolarPoint, Rotation, Trajectory};
 pub use live::{LiveControl, PolarDecoder};
 pub use tune::{
     dwell_shape, fit, speed_for_dwell, speed_isi_for_dwells, speeds_for_dwells, tuning_curves, warmup_steps,
@@ -102,8 +102,10 @@ pub mod names {
 #[serde(rename_all = "snake_case")]
 pub enum Direction {
     /// Active node index increases.
+    #[serde(alias = "asc")]
     Ascending,
     /// Active node index decreases.
+    #[serde(alias = "desc")]
     Descending,
     /// Neither rotation population is driven: the active node holds.
     Hold,

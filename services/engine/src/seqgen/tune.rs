@@ -308,6 +308,15 @@ pub struct Fit {
     pub max_rate: f64,
 }
 
+impl Fit {
+    /// `params` with the fitted readout ISIs: the design to run.
+    pub fn apply(&self, params: &SeqGenParams) -> SeqGenParams {
+        let mut fitted = params.clone();
+        fitted.control.radius_isi = PerNeuron::Each(self.isis.clone());
+        fitted
+    }
+}
+
 /// Fit per-node readout ISIs to `targets` (one per node, max 1) by one batch of M = 45 copies,
 /// copy k driving every readout neuron at ISI 5 + k; each node takes the ISI of least squared
 /// error. Rotation is untouched (the readout does not feed back).
