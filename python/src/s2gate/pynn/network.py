@@ -1,0 +1,177 @@
+"""PyNN's network as one s2gate job: the mapping of docs/PYNN.md."""
+
+from __future__ import annotations
+
+from typing import Any, Dict, List, Tuple
+
+import numpy as np
+from pyNN.connectors import AllToAllConnector, OneToOneConnector
+
+from ..spec import FORMAT
+from .simulator import Unsupported, delay_steps, population_name
+from .standardmodels import IF_curr_delta, IF_curr_exp, SpikeSourceArray, SpikeSourcePoisson, _Native
+
+RECEPTORS = {"excitatory": "exc", "inhibitory": "inh", "gain": "gain"}
+
+
+def _values(population, name: str) -> np.ndarray:
+    value = population._parameters[name]
+    if hasattr(value, "evaluate"):
+        value = value.evaluate(simplify=False)
+    return np.broadcast_to(np.asarray(value, dtype=float), (population.size,)).astype(float)
+
+
+def _param(values: np.ndarray) -> Any:
+    as_f32 = np.asarray(values, dtype=np.float32).astype(float)
+    return float(as_f32[0]) if np.all(as_f32 == as_f32[0]) else as_f32.tolist()
+
+
+def _membrane(population, dt: float) -> Dict[str, np.ndarray]:
+    """An IF cell's decays and input gain: β = e^(−dt/τ_m), α = e^(−dt/τ_syn), and the
+    membrane's mV per nA of current held over a step, (1 − β)·τ_m/c_m."""
+    tau_m, cm = _values(population, "tau_m"), _values(population, "cm")
+    beta = np.exp(-dt / tau_m)
+    out = {"beta": beta, "gain": (1 - beta) * tau_m / cm}
+    if isinstance(population.celltype, IF_curr_exp):
+        out["alpha_exc"] = np.exp(-dt / _values(population, "tau_syn_E"))
+        out["alpha_inh"] = np.exp(-dt / _values(population, "tau_syn_I"))
+    return out
+
+
+def _synapses(projection):
+    """The projection's synapses grouped by the real populations they join (a view or an
+    assembly is parts of populations): ``{(pre, post): (pre, post, weight, delay)}`` with
+    indices in those populations."""
+    c = projection.connections
+    pre_ids = projection.pre.all_cells[np.array([x.presynaptic_index for x in c], dtype=int)] if c else []
+    post_ids = projection.post.all_cells[np.array([x.postsynaptic_index for x in c], dtype=int)] if c else []
+    groups: Dict[Tuple[int, int], Any] = {}
+    for connection, pre, post in zip(c, pre_ids, post_ids):
+        key = (id(pre.parent), id(post.parent))
+        entry = groups.setdefault(key, (pre.parent, post.parent, [], [], [], []))
+        entry[2].append(pre.parent.id_to_index(int(pre)))
+        entry[3].append(post.parent.id_to_index(int(post)))
+        entry[4].append(connection.weight)
+        entry[5].append(connection.delay)
+    return [(pre, post, np.array(i, dtype=int), np.array(j, dtype=int), np.array(w, dtype=float), np.array(d, dtype=float))
+            for pre, post, i, j, w, d in groups.values()]
+
+
+def build_job(state, steps: int):
+    """The job of everything built so far, for ``steps`` steps; the membrane scale of each IF
+    population (for its voltages) and the quantisation of each projection."""
+    dt = state.dt
+    populations: List[dict] = []
+    stimulus: List[dict] = []
+    scales: Dict[int, Tuple[float, float]] = {}
+    membranes = {id(p): _membrane(p, dt) for p in state.populations if isinstance(p.celltype, (IF_curr_exp, IF_curr_delta))}
+    # The value each synapse adds to its post membrane, in mV (IF cells) or the model's units.
+    added: Dict[int, List[np.ndarray]] = {}
+    synapse_sets = []
+    for projection in state.projections:
+        receptor = RECEPTORS.get(projection.receptor_type)
+        if receptor is None:
+            raise Unsupported(f"receptor type {projection.receptor_type!r}")
+        for pre_pop, post_pop, pre, post, weight, delay in _synapses(projection):
+            magnitude = np.abs(weight) if receptor == "inh" else weight
+            if id(post_pop) in membranes:
+                m = membranes[id(post_pop)]
+                value = magnitude * (m["gain"][post] if isinstance(post_pop.celltype, IF_curr_exp) else 1.0)
+            else:
+                value = magnitude
+                if np.any(value != np.rint(value)) or np.any(np.abs(value) > 127):
+                    raise Unsupported(f"{projection.label}: weights onto s2gate's own cells are the model's int8 weights (whole numbers, -128..127)")
+            added.setdefault(id(post_pop), []).append(value)
+            synapse_sets.append((projection, pre_pop, post_pop, receptor, pre, post, value, delay_steps(delay) - 1))
+
+    for k, p in enumerate(state.populations):
+        name = population_name(p)
+        record = {"spikes": bool(p.recorder.recorded.get(_variable(p, "spikes")))}
+        voltage_ids = p.recorder.recorded.get(_variable(p, "v"), set())
+        if voltage_ids:
+            record["voltages"] = {"neurons": sorted(int(p.id_to_index(i)) for i in voltage_ids)}
+        cell = p.celltype
+        if isinstance(cell, SpikeSourceArray):
+            populations.append({"name": name, "size": p.size, "model": "spike_source", "record": record})
+            trains = p._parameters["spike_times"]
+            trains = trains.evaluate(simplify=False) if hasattr(trains, "evaluate") else trains
+            trains = np.broadcast_to(np.asarray(trains, dtype=object), (p.size,))
+            times = [{"neuron": i, "steps": sorted({int(round(t / dt)) for t in np.asarray(train.value if hasattr(train, "value") else train, dtype=float)})}
+                     for i, train in enumerate(trains)]
+            stimulus.append({"population": name, "generators": [{"times": [t for t in times if t["steps"]]}]})
+        elif isinstance(cell, SpikeSourcePoisson):
+            populations.append({"name": name, "size": p.size, "model": "spike_source", "record": record})
+            start, duration = _values(p, "start"), _values(p, "duration")
+            if np.any(start != start[0]) or np.any(duration != duration[0]):
+                raise Unsupported(f"{name}: a SpikeSourcePoisson's start and duration must be the same for every neuron")
+            stop = start[0] + duration[0]
+            generator = {"p": _param(_values(p, "rate") * dt / 1000.0), "seed": int(state.seed) + k, "start": int(round(start[0] / dt)),
+                         "stop": int(round(stop / dt)) if np.isfinite(stop) else None}
+            stimulus.append({"population": name, "generators": [{"poisson": generator}]})
+        elif isinstance(cell, (IF_curr_exp, IF_curr_delta)):
+            m = membranes[id(p)]
+            largest = max((float(np.max(np.abs(v))) for v in added.get(id(p), []) if v.size), default=0.0)
+            scale = 127.0 / largest if largest > 0 else 1.0
+            v_rest = _values(p, "v_rest")
+            scales[id(p)] = (scale, v_rest)
+            v_init = np.broadcast_to(np.asarray(p._initial_v, dtype=float), (p.size,))
+            params = {
+                "theta": _param(scale * (_values(p, "v_thresh") - v_rest)),
+                "beta": _param(m["beta"]),
+                "bias": _param(scale * m["gain"] * _values(p, "i_offset")),
+                "refractory": int(round(float(np.max(_values(p, "tau_refrac"))) / dt)),
+                "v_reset": _param(scale * (_values(p, "v_reset") - v_rest)),
+                "v_init": _param(scale * (v_init - v_rest)),
+                "alpha_exc": _param(m.get("alpha_exc", np.zeros(p.size))),
+                "alpha_inh": _param(m.get("alpha_inh", np.zeros(p.size))),
+            }
+            populations.append({"name": name, "size": p.size, "model": "lif", "params": params, "record": record})
+        elif isinstance(cell, _Native):
+            params = {key: _param(_values(p, key)) for key in cell.default_parameters}
+            params["refractory"] = int(params["refractory"])
+            params["v_init"] = _param(np.broadcast_to(np.asarray(p._initial_v, dtype=float), (p.size,)))
+            populations.append({"name": name, "size": p.size, "model": cell.model, "params": params, "record": record})
+        else:
+            raise Unsupported(f"{name}: cell type {type(cell).__name__}")
+
+    projections, quantisation = [], {}
+    for projection, pre_pop, post_pop, receptor, pre, post, value, delays in synapse_sets:
+        scale = scales.get(id(post_pop), (1.0, None))[0]
+        quantised = np.rint(value * scale)
+        if np.any(np.abs(quantised) > 127):
+            raise Unsupported(f"{projection.label}: a weight past int8 after scaling")
+        worst = float(np.max(np.abs(quantised - value * scale)) / 127.0) if value.size else 0.0
+        previous = quantisation.get(projection.label, {"worst_error": 0.0})
+        # Integer weight per unit of PyNN weight (nA; mV onto IF_curr_delta): the membrane's
+        # scale times the cell's input gain.
+        per_unit = scale * float(np.mean(membranes[id(post_pop)]["gain"])) if isinstance(post_pop.celltype, IF_curr_exp) else scale
+        quantisation[projection.label] = {"weight_scale": per_unit, "membrane_scale": scale,
+                                          "worst_error": max(worst, previous["worst_error"])}
+        if receptor == "inh":
+            quantised = np.abs(quantised)
+        projections.append({"pre": population_name(pre_pop), "post": population_name(post_pop), "receptor": receptor,
+                            "connector": _connector(projection, pre, post, quantised, delays)})
+    job = {"format": FORMAT, "name": "pynn", "network": {"populations": populations, "projections": projections},
+           "stimulus": stimulus, "run": {"steps": int(steps), "batch_steps": 100}}
+    return job, scales, quantisation
+
+
+def _connector(projection, pre, post, weights, delays) -> dict:
+    """Our structured connector where PyNN's is one of ours with one weight and delay; else the list."""
+    whole = type(projection.pre).__name__ == "Population" and type(projection.post).__name__ == "Population"
+    uniform = whole and weights.size and np.all(weights == weights[0]) and np.all(delays == delays[0])
+    if uniform and isinstance(projection._connector, OneToOneConnector):
+        return {"one_to_one": {"weight": int(weights[0]), "delay": int(delays[0])}}
+    if uniform and isinstance(projection._connector, AllToAllConnector) and weights.size == projection.pre.size * projection.post.size - (
+            0 if projection.pre is not projection.post or projection._connector.allow_self_connections else projection.pre.size):
+        same = projection.pre is projection.post
+        return {"all_to_all": {"weight": int(weights[0]), "delay": int(delays[0]),
+                               "allow_self": bool(not same or projection._connector.allow_self_connections)}}
+    return {"list": [{"pre": int(i), "post": int(j), "weight": int(w), "delay": int(d)} for i, j, w, d in zip(pre, post, weights, delays)]}
+
+
+def _variable(population, name: str):
+    for variable in population.recorder.recorded:
+        if variable.name == name:
+            return variable
+    return None

@@ -1,0 +1,62 @@
+"""Projections: PyNN's connectors expanded into connections, which the job takes as they are."""
+
+from __future__ import annotations
+
+from itertools import repeat
+
+import numpy as np
+from pyNN import common
+from pyNN.core import ezip
+from pyNN.space import Space
+
+from . import simulator
+from .simulator import Unsupported
+from .standardmodels import StaticSynapse
+
+
+class Connection(common.Connection):
+    """One synapse: its pre and post indices, weight (nA, or mV for IF_curr_delta) and delay (ms)."""
+
+    def __init__(self, pre, post, **attributes):
+        self.presynaptic_index = pre
+        self.postsynaptic_index = post
+        for name, value in attributes.items():
+            setattr(self, name, value)
+
+    def as_tuple(self, *attribute_names):
+        return tuple(getattr(self, name) for name in attribute_names)
+
+
+class Projection(common.Projection):
+    __doc__ = common.Projection.__doc__
+    _simulator = simulator
+    _static_synapse_class = StaticSynapse
+
+    def __init__(self, presynaptic_population, postsynaptic_population, connector, synapse_type=None, source=None,
+                 receptor_type=None, space=Space(), label=None):
+        common.Projection.__init__(self, presynaptic_population, postsynaptic_population, connector, synapse_type, source,
+                                   receptor_type, space, label)
+        if type(self.synapse_type).__name__ != "StaticSynapse":
+            raise Unsupported(f"{type(self.synapse_type).__name__}: only static synapses are supported by s2gate")
+        self.connections = []
+        connector.connect(self)
+        simulator.state.projections.append(self)
+
+    def __len__(self):
+        return len(self.connections)
+
+    def _convergent_connect(self, presynaptic_indices, postsynaptic_index, location_selector=None, **connection_parameters):
+        if location_selector is not None:
+            raise Unsupported("multi-compartment cells (a location selector) are not supported by s2gate")
+        for name, value in connection_parameters.items():
+            if isinstance(value, float):
+                connection_parameters[name] = repeat(value)
+        for pre, values in ezip(presynaptic_indices, *connection_parameters.values()):
+            self.connections.append(Connection(pre, postsynaptic_index, **dict(zip(connection_parameters, values))))
+
+    def _set_attributes(self, parameter_space):
+        parameter_space.evaluate(simplify=False)
+        for name, value in parameter_space.items():
+            matrix = np.broadcast_to(np.asarray(value, dtype=float), (self.pre.size, self.post.size))
+            for c in self.connections:
+                setattr(c, name, float(matrix[c.presynaptic_index, c.postsynaptic_index]))

@@ -1,0 +1,61 @@
+"""Recording: what the last run gave, in PyNN's units (ms, mV), for neo."""
+
+from __future__ import annotations
+
+import numpy as np
+from pyNN import recording
+
+from . import simulator
+
+
+class Recorder(recording.Recorder):
+    _simulator = simulator
+
+    def _record(self, variable, new_ids, sampling_interval=None):
+        pass  # read when the next run builds its job
+
+    def _result_spikes(self):
+        result = simulator.state.result
+        if result is None:
+            return None
+        return result.spikes[simulator.population_name(self.population)]
+
+    def _get_spiketimes(self, ids, clear=False):
+        spikes = self._result_spikes()
+        out = {}
+        for i in ids:
+            index = self.population.id_to_index(int(i))
+            steps = spikes.times[spikes.ids == index] if spikes is not None else np.array([])
+            out[int(i)] = steps.astype(float) * simulator.state.dt
+        return out
+
+    def _get_all_signals(self, variable, ids, clear=False):
+        result = simulator.state.result
+        name = simulator.population_name(self.population)
+        scale, v_rest = simulator.state.scales.get(id(self.population), (1.0, None))
+        columns = []
+        for i in ids:
+            index = self.population.id_to_index(int(i))
+            values = result.voltages[name][index].astype(float) if result is not None else np.array([])
+            initial = np.broadcast_to(np.asarray(self.population._initial_v, dtype=float), (self.population.size,))[index]
+            if v_rest is not None:
+                # The membrane in the model's units is c·(V − v_rest): back to mV.
+                values = values / scale + np.broadcast_to(v_rest, (self.population.size,))[index]
+            columns.append(np.concatenate([[initial], values]))
+        if not columns:
+            return np.zeros((0, 0)), None
+        return np.vstack(columns).T, None
+
+    def _local_count(self, variable, filter_ids=None):
+        spikes = self._result_spikes()
+        counts = {}
+        for i in self.filter_recorded(variable, filter_ids):
+            index = self.population.id_to_index(int(i))
+            counts[int(i)] = int(np.count_nonzero(spikes.ids == index)) if spikes is not None else 0
+        return counts
+
+    def _clear_simulator(self):
+        pass
+
+    def _reset(self):
+        pass

@@ -1,0 +1,114 @@
+"""The backend's state: the network PyNN builds, made into one s2gate job at each run, and the
+result of the last run (``docs/PYNN.md`` has every mapping and its formula)."""
+
+from __future__ import annotations
+
+from typing import Any, Dict, List
+
+import numpy as np
+from pyNN import common
+
+from ..errors import S2Error
+
+name = "s2gate"
+
+
+class Unsupported(S2Error):
+    """A PyNN feature that s2gate cannot run; the message names it."""
+
+    code = "unsupported"
+
+
+class ID(int, common.IDMixin):
+    """A neuron of a population, by its global id."""
+
+    def __init__(self, n):
+        int.__init__(n)
+        common.IDMixin.__init__(self)
+
+
+#: Delays a synapse can have, in steps: our 0..7 plus the one step every spike takes.
+MIN_DELAY_STEPS, MAX_DELAY_STEPS = 1, 8
+
+
+class State(common.control.BaseState):
+    """The network, where it runs, and the last result."""
+
+    def __init__(self):
+        common.control.BaseState.__init__(self)
+        self.mpi_rank = 0
+        self.num_processes = 1
+        self.dt = 0.1
+        self.target = None  # None: the in-process twin; else "sim", "board" or "any" on self.lab
+        self.lab = None
+        self.engine = "fast"
+        self.seed = 0
+        self.clear()
+
+    def clear(self):
+        self.populations: List[Any] = []
+        self.projections: List[Any] = []
+        self.recorders = set()
+        self.id_counter = 0
+        self.segment_counter = -1
+        self.write_on_end: List[Any] = []
+        self.reset()
+
+    def reset(self):
+        """Back to t = 0; the next run starts again from the initial state."""
+        self.running = False
+        self.t = 0.0
+        self.t_start = 0.0
+        self.segment_counter += 1
+        self.result = None
+        self.scales: Dict[int, float] = {}
+        self.quantisation: Dict[str, dict] = {}
+
+    def steps(self, time_ms: float) -> int:
+        """Whole steps of ``time_ms``."""
+        return int(round(time_ms / self.dt))
+
+    def run_until(self, tstop: float) -> None:
+        # The model is deterministic and its stimulus known in advance: a longer run is the same
+        # job run again from step 0 for the whole time, which repeats the earlier steps exactly.
+        self.t = tstop
+        self.running = True
+        steps = self.steps(tstop)
+        from .network import build_job
+
+        job, self.scales, self.quantisation = build_job(self, steps)
+        if self.target is None:
+            import s2gate
+
+            self.result = s2gate.run(job, engine=self.engine)
+        else:
+            self.result = self.lab.submit(job, target=self.target).wait().result()
+        self.job = job
+
+    def run(self, simtime: float) -> None:
+        self.run_until(self.t + simtime)
+
+
+state = State()
+
+
+def population_name(population) -> str:
+    """The job's name of a population: its label when that is unique and key-safe, else
+    ``population<k>``."""
+    index = state.populations.index(population)
+    label = population.label or ""
+    safe = label and all(c.isalnum() or c in "._-" for c in label)
+    taken = [p.label for p in state.populations]
+    return label if safe and taken.count(label) == 1 else f"population{index}"
+
+
+def delay_steps(delay_ms: np.ndarray) -> np.ndarray:
+    """Delays in steps (1..8), refused outside or off the step grid."""
+    steps = np.asarray(delay_ms, dtype=float) / state.dt
+    whole = np.rint(steps)
+    if np.any(np.abs(steps - whole) > 1e-6):
+        raise Unsupported(f"delays must be whole steps of {state.dt} ms (got {sorted(set(np.asarray(delay_ms).ravel().tolist()))[:5]})")
+    if np.any(whole < MIN_DELAY_STEPS) or np.any(whole > MAX_DELAY_STEPS):
+        raise Unsupported(f"delays must be {MIN_DELAY_STEPS}..{MAX_DELAY_STEPS} steps ({state.dt}..{MAX_DELAY_STEPS * state.dt} ms); "
+                          f"got {whole.min():.0f}..{whole.max():.0f}")
+    return whole.astype(int)

@@ -1,0 +1,217 @@
+"""The PyNN backend: scenarios in the style of PyNN's system tests, run on the twin and on the
+board service, against the same networks written directly as s2gate jobs; the API's shape
+against pyNN.mock; refusals."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import s2gate
+import s2gate.pynn as sim
+from s2gate import spec
+
+
+def spikes_of(population):
+    """(time in ms, neuron) of every spike PyNN gives for ``population``."""
+    block = population.get_data("spikes")
+    return sorted((float(t), int(train.annotations["source_index"])) for train in block.segments[-1].spiketrains for t in train.magnitude)
+
+
+def job_spikes(result, name, dt):
+    s = result.spikes[name]
+    return sorted((float(t) * dt, int(n)) for t, n in zip(s.times, s.ids))
+
+
+def ring(n=8, weight=20.0, target=None, services=None):
+    """A ring of IF_curr_delta cells, each exciting the next: one kick goes round."""
+    kwargs = {} if target is None else {"target": target, "url": services["gateway"].url, "token": "ada-token"}
+    sim.setup(timestep=1.0, **kwargs)
+    kick = sim.Population(1, sim.SpikeSourceArray(spike_times=[5.0]), label="kick")
+    cells = sim.Population(n, sim.IF_curr_delta(tau_m=10.0, v_thresh=-55.0, tau_refrac=2.0), label="ring")
+    sim.Projection(kick, cells[0:1], sim.AllToAllConnector(), sim.StaticSynapse(weight=weight, delay=1.0))
+    sim.Projection(cells, cells, sim.FromListConnector([(i, (i + 1) % n) for i in range(n)]), sim.StaticSynapse(weight=weight, delay=2.0))
+    cells.record("spikes")
+    sim.run(60.0)
+    return cells
+
+
+def test_a_ring_of_delta_cells_is_the_job_written_directly_here_and_on_the_board(services):
+    on_board = spikes_of(ring(target="board", services=services))
+    cells = ring()
+    got = spikes_of(cells)
+    sim.end()
+    assert on_board == got
+    # The same network as a job, by docs/PYNN.md's mapping: the membrane relative to v_rest,
+    # scaled so that the largest weight (20 mV) is 127.
+    c = 127 / 20.0
+    beta = math.exp(-1.0 / 10.0)
+    net = spec.Network()
+    kick = net.add(spec.Population.spike_source("kick", 1))
+    ring_pop = net.add(spec.Population.lif("ring", 8, theta=c * 10.0, beta=beta, refractory=2, v_reset=0.0, v_init=0.0))
+    net.connect(kick, ring_pop, spec.synapses([0], [0], [127], [0]))
+    net.connect(ring_pop, ring_pop, spec.synapses(range(8), [(i + 1) % 8 for i in range(8)], [127] * 8, [1] * 8))
+    direct = s2gate.run(spec.JobSpec(net, steps=60, stimulus=[spec.times("kick", {0: [5]})]))
+    assert got == job_spikes(direct, "ring", 1.0)
+    # Round and round: a spike at t fires its target at t + delay, so neuron k fires at
+    # 5 + 1 + 2k, and again after 8 hops of 2 ms.
+    assert [t for t, n in got if n == 0][:2] == [6.0, 22.0]
+    assert [t for t, n in got if n == 3][:1] == [12.0]
+
+
+def feed_forward(target=None, services=None, steps=200.0):
+    kwargs = {} if target is None else {"target": target, "url": services["gateway"].url, "token": "ada-token"}
+    sim.setup(timestep=0.5, seed=3, **kwargs)
+    source = sim.Population(10, sim.SpikeSourcePoisson(rate=80.0, start=0.0, duration=150.0), label="poisson")
+    layers = [sim.Population(6, sim.IF_curr_exp(tau_m=15.0, tau_syn_E=3.0, tau_syn_I=6.0, v_thresh=-58.0, i_offset=0.1), label=f"layer{k}")
+              for k in range(3)]
+    rng = sim.NumpyRNG(seed=11)
+    sim.Projection(source, layers[0], sim.FixedProbabilityConnector(0.5, rng=rng), sim.StaticSynapse(weight=1.2, delay=1.0))
+    for pre, post in zip(layers, layers[1:]):
+        sim.Projection(pre, post, sim.FixedNumberPreConnector(3, rng=rng), sim.StaticSynapse(weight=1.5, delay=1.5))
+        sim.Projection(post, pre, sim.OneToOneConnector(), sim.StaticSynapse(weight=-0.8, delay=0.5), receptor_type="inhibitory")
+    for layer in layers:
+        layer.record(["spikes", "v"])
+    source.record("spikes")
+    sim.run(steps)
+    return source, layers
+
+
+def test_a_poisson_driven_chain_runs_as_its_job_on_the_twin_and_on_the_board(services):
+    source, layers = feed_forward()
+    here = [spikes_of(layer) for layer in layers]
+    job = sim.last_job()
+    assert sum(len(s) for s in here) > 20, "the chain carries activity"
+    block = layers[0].get_data()
+    v = block.segments[0].analogsignals[0]
+    assert str(v.units) == "1.0 mV" and v.shape == (401, 6) and float(v.sampling_period) == 0.5
+    assert abs(float(v[0, 0]) + 65.0) < 1e-9, "starts at its initial value"
+    # The mapping of docs/PYNN.md, written out: layer0's inputs are 1.2 nA (excitatory) and
+    # 0.8 nA (inhibitory); the larger folded weight sets the scale c.
+    dt, tau_m, cm = 0.5, 15.0, 1.0
+    beta = math.exp(-dt / tau_m)
+    gain = (1 - beta) * tau_m / cm  # mV per nA held over a step
+    c = 127 / (gain * 1.2)
+    params = job["network"]["populations"][1]["params"]
+    assert params["beta"] == float(np.float32(beta))
+    assert params["alpha_exc"] == float(np.float32(math.exp(-dt / 3.0))) and params["alpha_inh"] == float(np.float32(math.exp(-dt / 6.0)))
+    assert params["theta"] == float(np.float32(c * (-58.0 + 65.0)))
+    assert params["bias"] == float(np.float32(c * gain * 0.1))
+    assert params["refractory"] == 0  # tau_refrac 0.1 ms is under one step
+    # Spike times in ms on the 0.5 ms grid; the job's own run gives the same spikes.
+    direct = s2gate.run(job)
+    for k, layer in enumerate(layers):
+        assert here[k] == job_spikes(direct, f"layer{k}", 0.5)
+    quantisation = sim.quantisation()
+    assert all(q["worst_error"] <= 0.5 / 127 + 1e-12 for q in quantisation.values()), quantisation
+    sim.end()
+    # Through the lab's gateway, on the board: the same spikes.
+    _, layers_board = feed_forward(target="board", services=services)
+    assert [spikes_of(layer) for layer in layers_board] == here
+    sim.end()
+
+
+def synfire(target=None, services=None):
+    kwargs = {} if target is None else {"target": target, "url": services["gateway"].url, "token": "ada-token"}
+    sim.setup(timestep=0.1, **kwargs)
+    groups = [sim.Population(20, sim.IF_curr_exp(tau_m=10.0, tau_syn_E=0.5, v_thresh=-60.0, tau_refrac=2.0), label=f"group{k}") for k in range(4)]
+    start = sim.Population(20, sim.SpikeSourceArray(spike_times=[1.0]), label="start")
+    sim.Projection(start, groups[0], sim.AllToAllConnector(), sim.StaticSynapse(weight=0.6, delay=0.5))
+    for pre, post in zip(groups, groups[1:]):
+        sim.Projection(pre, post, sim.AllToAllConnector(), sim.StaticSynapse(weight=0.6, delay=0.5))
+    for g in groups:
+        g.record("spikes")
+    sim.run(20.0)
+    volleys = [spikes_of(g) for g in groups]
+    sim.end()
+    return volleys
+
+
+def test_a_synfire_chain_of_groups_keeps_its_volley_here_and_on_the_board(services):
+    volleys = synfire()
+    assert all(len(v) == 20 for v in volleys), [len(v) for v in volleys]
+    firsts = [min(t for t, _ in v) for v in volleys]
+    assert firsts == sorted(firsts) and firsts[-1] - firsts[0] < 10.0
+    assert synfire(target="board", services=services) == volleys
+
+
+def test_runs_continue_reset_starts_again_and_the_api_has_pynns_shape(tmp_path):
+    cells = ring()
+    first = spikes_of(cells)
+    sim.run(40.0)  # run(60); run(40) is run(100)
+    assert sim.get_current_time() == 100.0
+    longer = spikes_of(cells)
+    assert [s for s in longer if s[0] < 60.0] == first
+    sim.reset()
+    assert sim.get_current_time() == 0.0
+    sim.run(60.0)
+    assert spikes_of(cells) == first
+    # Views, assemblies, projections' get and set, as PyNN has them.
+    view = cells[2:5]
+    assert isinstance(view, sim.PopulationView) and view.size == 3
+    assert isinstance(cells + view, sim.Assembly)
+    projection = sim.simulator.state.projections[-1]
+    weights = projection.get("weight", format="array")
+    assert np.nanmax(weights) == 20.0
+    projection.set(weight=10.0)
+    assert np.nanmax(projection.get("weight", format="array")) == 10.0
+    cells.set(v_thresh=-50.0)
+    assert cells.get("v_thresh") == -50.0
+    cells.write_data(str(tmp_path / "ring.pkl"))
+    assert (tmp_path / "ring.pkl").stat().st_size > 0
+    import pyNN.mock as mock
+
+    for name in ["setup", "run", "run_until", "reset", "end", "get_current_time", "get_time_step", "Population", "PopulationView",
+                 "Assembly", "Projection", "StaticSynapse", "AllToAllConnector", "OneToOneConnector", "FromListConnector",
+                 "FixedProbabilityConnector", "FixedNumberPreConnector", "SpikeSourceArray", "SpikeSourcePoisson", "IF_curr_exp",
+                 "create", "connect", "record", "initialize", "NumpyRNG"]:
+        assert hasattr(sim, name) and hasattr(mock, name), name
+    sim.end()
+
+
+def test_the_papers_gain_neurons_are_written_in_pynn():
+    sim.setup(timestep=1.0)
+    drive = sim.Population(1, sim.SpikeSourceArray(spike_times=list(np.arange(0.0, 100.0, 2.0))), label="drive")
+    gate = sim.Population(1, sim.SpikeSourceArray(spike_times=list(np.arange(0.0, 100.0, 10.0))), label="gate")
+    cell = sim.Population(1, sim.LifGain(theta=3.0, beta=0.5, alpha_exc=0.5, alpha_gain=0.9), label="gained")
+    # (PyNN's OneToOneConnector fails on one-neuron populations; AllToAll is the same here.)
+    sim.Projection(drive, cell, sim.AllToAllConnector(), sim.StaticSynapse(weight=2, delay=1.0), receptor_type="excitatory")
+    sim.Projection(gate, cell, sim.AllToAllConnector(), sim.StaticSynapse(weight=1, delay=1.0), receptor_type="gain")
+    cell.record("spikes")
+    sim.run(100.0)
+    got = spikes_of(cell)
+    job = sim.last_job()
+    sim.end()
+    net = spec.Network()
+    d = net.add(spec.Population.spike_source("drive", 1))
+    g = net.add(spec.Population.spike_source("gate", 1))
+    c = net.add(spec.Population.lif_gain("gained", 1, theta=3.0, beta=0.5, alpha_exc=0.5, alpha_gain=0.9))
+    net.connect(d, c, spec.one_to_one(2))
+    net.connect(g, c, spec.one_to_one(1), receptor="gain")
+    direct = s2gate.run(spec.JobSpec(net, steps=100, stimulus=[spec.times("drive", {0: range(0, 100, 2)}), spec.times("gate", {0: range(0, 100, 10)})]))
+    assert got == job_spikes(direct, "gained", 1.0) and got
+    assert job["network"]["populations"][2]["model"] == "lif_gain"
+
+
+def test_what_s2gate_cannot_do_is_refused_naming_it():
+    sim.setup(timestep=0.1)
+    with pytest.raises(sim.Unsupported, match="conductance-based"):
+        sim.IF_cond_exp()
+    with pytest.raises(sim.Unsupported, match="STDP"):
+        sim.STDPMechanism()
+    with pytest.raises(sim.Unsupported, match="current sources"):
+        sim.DCSource(amplitude=1.0)
+    a = sim.Population(2, sim.IF_curr_exp())
+    b = sim.Population(2, sim.IF_curr_exp())
+    sim.Projection(a, b, sim.OneToOneConnector(), sim.StaticSynapse(weight=1.0, delay=2.0))
+    with pytest.raises(sim.Unsupported, match="1..8 steps"):
+        sim.run(10.0)
+    sim.setup(timestep=0.1)
+    a = sim.Population(2, sim.IF_curr_exp())
+    sim.Projection(a, a, sim.OneToOneConnector(), sim.StaticSynapse(weight=1.0, delay=0.25))
+    with pytest.raises(sim.Unsupported, match="whole steps"):
+        sim.run(10.0)
+    with pytest.raises(sim.Unsupported, match="MPI"):
+        sim.setup(timestep=0.1, num_processes=2)
