@@ -297,6 +297,14 @@ fn a_design_whose_rotation_neurons_never_fire_is_refused_naming_the_parameter() 
 }
 
 #[test]
+fn a_design_past_the_job_formats_limits_is_refused_before_it_is_made() {
+    let error = design(&SeqGenParams::sized(1 << 30, 100)).unwrap_err().to_string();
+    assert!(error.starts_with("nodes: at most 524288 nodes"), "{error}");
+    let error = design(&SeqGenParams::sized(16, u32::MAX)).unwrap_err().to_string();
+    assert!(error.starts_with("steps: at most 10000000 steps"), "{error}");
+}
+
+#[test]
 fn tuning_rules_fail_clearly_outside_int8() {
     let mut p = SeqGenParams::default();
     p.design.theta = 200.0;

@@ -229,6 +229,19 @@ impl SeqGenParams {
         if self.design.nodes < 2 {
             return Err(parameter("nodes", format!("a ring needs at least 2 nodes, got {}", self.design.nodes)));
         }
+        // Bounded before anything of N is made: the job's eight populations of N neurons (and its
+        // steps) must fit the job format's limits anyway.
+        let limits = Limits::default();
+        if u64::from(self.design.nodes) * 8 > limits.max_neurons {
+            let most = limits.max_neurons / 8;
+            return Err(parameter(
+                "nodes",
+                format!("at most {most} nodes (the job's {} neurons), got {}", limits.max_neurons, self.design.nodes),
+            ));
+        }
+        if self.steps > limits.max_steps {
+            return Err(parameter("steps", format!("at most {} steps, got {}", limits.max_steps, self.steps)));
+        }
         if self.design.t_isi < 2 {
             return Err(parameter("t_isi", format!("must be at least 2, got {}", self.design.t_isi)));
         }
