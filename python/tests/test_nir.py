@@ -21,7 +21,7 @@ from test_native import RECEPTORS, assert_identical, random_job
 DT = 1e-3
 
 
-def reference(nodes, order, edges, inputs, steps):
+def reference(nodes, order, edges, inputs, steps, bias=None):
     """The discretised model of docs/NIR.md in float64: per neuron node (in ``order``),
     ``I ← α·I + (1 − α)·w_in·x`` (LIF: I = x), ``v ← β·v + (1 − β)·(v_leak + r·I)``, a spike
     where v ≥ v_threshold, then v = v_reset; ``x`` is W·(the pre spikes of one step earlier, and
@@ -42,7 +42,14 @@ def reference(nodes, order, edges, inputs, steps):
             for pre, post, w, delay in edges:
                 if post == name and t - 1 - delay >= 0:
                     x += w @ history[pre][t - 1 - delay]
+            x = x + (bias or {}).get(name, 0.0)
             s = state[name]
+            if isinstance(node, nir.IF):
+                s["v"] = s["v"] + DT * node.r * x
+                fired = s["v"] >= node.v_threshold
+                s["v"] = np.where(fired, node.v_reset, s["v"])
+                history[name][t] = fired
+                continue
             if isinstance(node, nir.CubaLIF):
                 alpha, beta = np.exp(-DT / node.tau_syn), np.exp(-DT / node.tau_mem)
                 s["i"] = alpha * s["i"] + (1 - alpha) * node.w_in * x
@@ -187,7 +194,8 @@ def test_what_nir_cannot_carry_is_refused_naming_it():
     seq = s2gate.seqgen.design(nodes=8, steps=100)
     with pytest.raises(s2nir.NirError, match="multiplicative") as raised:
         s2nir.to_nir(seq.job)
-    assert raised.value.field == "rotation_asc" or raised.value.field
+    first_gain = next(p["name"] for p in seq.job["network"]["populations"] if p["model"] in ("lif_gain", "lif_gated"))
+    assert raised.value.field == first_gain
     conv = nir.NIRGraph(nodes={"in": input_node(4), "conv": nir.Conv1d(input_shape=4, weight=np.ones((1, 1, 2)), stride=1, padding=0, dilation=1, groups=1, bias=np.zeros(1)),
                                "out": nir.Output(output_type={"output": np.array([3])})}, edges=[("in", "conv"), ("conv", "out")], type_check=False)
     conv.nodes["lif"] = nir.LIF(tau=np.ones(3), r=np.ones(3), v_leak=np.zeros(3), v_threshold=np.ones(3))
@@ -219,3 +227,49 @@ def test_s2_nir_imports_a_file_through_the_python_package(tmp_path):
     missing = subprocess.run([str(binary("s2")), "nir", "import", "x.nir", "--dt", "1e-3"], env={**os.environ, "S2_PYTHON": "/nonexistent/python"},
                              capture_output=True, text=True, timeout=60)
     assert missing.returncode != 0 and "S2_PYTHON" in missing.stderr
+
+
+def test_affine_bias_scale_and_if_nodes_follow_their_formulas():
+    tau = 0.02
+    beta = np.exp(-DT / tau)
+    w = np.array([[2.0, 0.0], [0.0, 3.0], [1.0, 1.0]])
+    b = np.array([0.5, 0.0, 0.2])
+    s = np.array([1.0, 2.0, 2.0])
+    lif = nir.LIF(tau=np.full(3, tau), r=np.full(3, 1 / (1 - beta)), v_leak=np.zeros(3), v_threshold=np.full(3, 4.5))
+    integrate = nir.IF(r=np.full(2, 1 / DT), v_threshold=np.full(2, 2.5))
+    nodes = {"in": input_node(2), "affine": nir.Affine(weight=w, bias=b), "scale": nir.Scale(scale=s), "lif": lif,
+             "fc": nir.Linear(weight=np.array([[1.0, 0.0], [0.0, 2.0]])), "if": integrate,
+             "out": nir.Output(output_type={"output": np.array([3])})}
+    edges = [("in", "affine"), ("affine", "scale"), ("scale", "lif"), ("in", "fc"), ("fc", "if"), ("lif", "out")]
+    stimulus = {0: list(range(3, 150, 4)), 1: list(range(5, 150, 9))}
+    imported = s2nir.from_nir(nir.NIRGraph(nodes=nodes, edges=edges, type_check=False), DT, steps=150, stimulus={"in": stimulus})
+    assert all(q.exact for q in imported.quantisation.values()), imported.quantisation
+    result = s2gate.run(imported.job)
+    expected = reference({"lif": lif, "if": integrate}, ["lif", "if"],
+                         [("in", "lif", s[:, None] * w, 0), ("in", "if", np.array([[1.0, 0.0], [0.0, 2.0]]), 0)],
+                         {"in": stimulus}, 150, bias={"lif": s * b})
+    for name in ("lif", "if"):
+        assert len(expected[name]) > 5
+        assert spikes_of(result, name) == as_pairs(expected[name]), name
+
+
+def test_per_element_delays_cross_a_matrix_when_each_synapse_has_one_route():
+    cell = nir.LIF(tau=np.full(2, 0.01), r=np.full(2, 1.0), v_leak=np.zeros(2), v_threshold=np.full(2, 0.01))
+    nodes = {"in": input_node(2), "delay": nir.Delay(delay=np.array([1 * DT, 3 * DT])), "fc": nir.Linear(weight=np.eye(2)), "lif": cell}
+    imported = s2nir.from_nir(nir.NIRGraph(nodes=nodes, edges=[("in", "delay"), ("delay", "fc"), ("fc", "lif")], type_check=False), DT)
+    synapses = imported.job["network"]["projections"][0]["connector"]["list"]
+    assert sorted((x["pre"], x["delay"]) for x in synapses) == [(0, 1), (1, 3)]
+    # Each pre element reaches each post element by one route through a full matrix too.
+    full = {**nodes, "fc": nir.Linear(weight=np.ones((2, 2)))}
+    crossed = s2nir.from_nir(nir.NIRGraph(nodes=full, edges=[("in", "delay"), ("delay", "fc"), ("fc", "lif")], type_check=False), DT)
+    assert sorted({(x["pre"], x["delay"]) for x in crossed.job["network"]["projections"][0]["connector"]["list"]}) == [(0, 1), (1, 3)]
+    # One input fanned out, delayed by 1 and 3, and summed again: its synapse would need both.
+    one = nir.LIF(tau=np.full(1, 0.01), r=np.ones(1), v_leak=np.zeros(1), v_threshold=np.ones(1))
+    forked = {"in": input_node(1), "fan": nir.Linear(weight=np.ones((2, 1))), "delay": nir.Delay(delay=np.array([1 * DT, 3 * DT])),
+              "sum": nir.Linear(weight=np.ones((1, 2))), "lif": one}
+    with pytest.raises(s2nir.NirError, match="several delays") as raised:
+        s2nir.from_nir(nir.NIRGraph(nodes=forked, edges=[("in", "fan"), ("fan", "delay"), ("delay", "sum"), ("sum", "lif")], type_check=False), DT)
+    assert raised.value.field == "sum"
+    bad = {**nodes, "lif": nir.LIF(tau=np.full(2, -1.0), r=np.ones(2), v_leak=np.zeros(2), v_threshold=np.ones(2))}
+    with pytest.raises(s2nir.NirError, match="tau must be finite and ≥ 0"):
+        s2nir.from_nir(nir.NIRGraph(nodes=bad, edges=[("in", "delay"), ("delay", "fc"), ("fc", "lif")], type_check=False), DT)

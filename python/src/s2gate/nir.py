@@ -29,6 +29,10 @@ MAX_SYNAPSES = 10_000_000
 #: 128 MiB), checked before any is made.
 MAX_NODE_SIZE = 4096
 
+#: Most steps through the graph's synaptic nodes an import takes (a graph of many parallel
+#: routes multiplies them).
+MAX_ROUTES = 100_000
+
 #: Delays a synapse can take on the chip, in steps beyond the one-step latency of every edge.
 MAX_DELAY = 7
 
@@ -87,6 +91,7 @@ class _Neurons:
     beta: np.ndarray  # membrane decay per step
     alpha: np.ndarray  # synaptic decay per step (0: no synaptic trace)
     gain: np.ndarray  # what one unit of input adds to the membrane, per post neuron
+    bias_gain: np.ndarray  # what a constant input of one adds to the membrane per step, at steady state
     threshold: np.ndarray
     v_leak_drive: np.ndarray  # (1 - beta)·v_leak: a constant drive
     v_reset: np.ndarray
@@ -96,32 +101,44 @@ class _Neurons:
 def _neurons(name: str, node: Any, dt: float) -> _Neurons:
     nir = _nir()
 
-    def exp_decay(tau: Any) -> np.ndarray:
+    def exp_decay(field_name: str) -> np.ndarray:
         # exp(−dt/τ), and 0 for τ = 0 (no memory: what to_nir writes for a decay of 0).
-        tau = _array(tau)
+        tau = _array(getattr(node, field_name))
+        if not np.all(np.isfinite(tau)) or np.any(tau < 0):
+            raise NirError(f"node {name!r}: {field_name} must be finite and ≥ 0", field=name)
         return np.where(tau > 0, np.exp(-dt / np.where(tau > 0, tau, 1.0)), 0.0)
 
+    def finite(field_name: str) -> np.ndarray:
+        values = _array(getattr(node, field_name))
+        if not np.all(np.isfinite(values)):
+            raise NirError(f"node {name!r}: {field_name} must be finite", field=name)
+        return values
+
     if isinstance(node, (nir.CubaLIF, nir.CubaLI)):
-        beta, alpha = exp_decay(node.tau_mem), exp_decay(node.tau_syn)
-        # Exponential Euler: the synaptic trace takes (1 − alpha)·w_in of each input, the
-        # membrane (1 − beta)·r of the trace.
-        gain = (1 - beta) * _array(node.r) * (1 - alpha) * _array(node.w_in)
+        beta, alpha = exp_decay("tau_mem"), exp_decay("tau_syn")
+        r, w_in = finite("r"), finite("w_in")
         spiking = isinstance(node, nir.CubaLIF)
-        threshold = _array(node.v_threshold) if spiking else np.full_like(beta, np.nan)
-        v_reset = _array(node.v_reset) if spiking else np.zeros_like(beta)
-        return _Neurons(name, beta.size, beta, alpha, gain, threshold, (1 - beta) * _array(node.v_leak), v_reset, spiking)
-    if isinstance(node, (nir.LIF, nir.LI)):
-        beta = exp_decay(node.tau)
+        # Exponential Euler: the synaptic trace takes (1 − α)·w_in of each input, the membrane
+        # (1 − β)·r of the trace; a constant input b holds the trace at w_in·b.
+        gain = (1 - beta) * r * (1 - alpha) * w_in
+        bias_gain = (1 - beta) * r * w_in
+    elif isinstance(node, (nir.LIF, nir.LI)):
+        beta, alpha = exp_decay("tau"), None
+        r = finite("r")
         spiking = isinstance(node, nir.LIF)
-        threshold = _array(node.v_threshold) if spiking else np.full_like(beta, np.nan)
-        v_reset = _array(node.v_reset) if spiking else np.zeros_like(beta)
-        return _Neurons(name, beta.size, beta, np.zeros_like(beta), (1 - beta) * _array(node.r), threshold,
-                        (1 - beta) * _array(node.v_leak), v_reset, spiking)
-    if isinstance(node, nir.IF):
-        r = _array(node.r)
-        beta = np.full_like(r, IF_BETA)
-        return _Neurons(name, r.size, beta, np.zeros_like(r), r, _array(node.v_threshold), np.zeros_like(r), _array(node.v_reset))
-    raise NirError(f"node {name!r} is a {type(node).__name__}, which s2gate cannot run", field=name)
+        gain = bias_gain = (1 - beta) * r
+    elif isinstance(node, nir.IF):
+        r = finite("r")
+        beta, alpha, spiking = np.full_like(r, IF_BETA), None, True
+        # dv/dt = r·I with I held over the step: dt·r per unit of input.
+        gain = bias_gain = dt * r
+    else:
+        raise NirError(f"node {name!r} is a {type(node).__name__}, which s2gate cannot run", field=name)
+    alpha = np.zeros_like(beta) if alpha is None else alpha
+    threshold = finite("v_threshold") if spiking else np.full_like(beta, NEVER)
+    v_reset = finite("v_reset") if spiking else np.zeros_like(beta)
+    v_leak = np.zeros_like(beta) if isinstance(node, nir.IF) else finite("v_leak")
+    return _Neurons(name, beta.size, beta, alpha, gain, bias_gain, threshold, (1 - beta) * v_leak, v_reset, spiking)
 
 
 def _flatten(graph: Any, prefix: str = "") -> Tuple[Dict[str, Any], List[Tuple[str, str]]]:
@@ -175,43 +192,54 @@ def _paths(nodes: Dict[str, Any], edges: List[Tuple[str, str]], is_population, d
     for source, target in edges:
         successors.setdefault(source, []).append(target)
     found: List[Tuple[str, str, _Path]] = []
+    visits = [0]
 
     def walk(origin: str, at: str, path: _Path, depth: int) -> None:
         if depth > len(nodes):
             raise NirError(f"a loop of synaptic nodes without a neuron, through {at!r}", field=at)
         for target in successors.get(at, []):
             node = nodes[target]
+            visits[0] += 1
+            if visits[0] > MAX_ROUTES:
+                raise NirError(f"the graph has over {MAX_ROUTES} routes between its populations", field=target)
             if is_population(target):
+                if path.weight.shape[0] != _size(target, node):
+                    raise NirError(f"node {target!r}: {_size(target, node)} neurons fed a signal of {path.weight.shape[0]}", field=target)
                 found.append((origin, target, path))
                 continue
-            n_out = path.weight.shape[0]
-            if isinstance(node, (nir.Linear, nir.Affine)):
-                w = np.atleast_2d(np.asarray(node.weight, dtype=np.float64))
-                if w.shape[1] != n_out:
-                    raise NirError(f"node {target!r}: a {w.shape} weight after a signal of {n_out}", field=target)
-                bias = w @ path.bias + (_array(node.bias) if isinstance(node, nir.Affine) else 0.0)
-                weight = w @ path.weight
-                delay = _mix_delays(w, path.delay, target)
-                receptor = (node.metadata or {}).get("s2gate_receptor") if path.receptor is None else None
-                walk(origin, target, _Path(weight, delay, np.broadcast_to(bias, (w.shape[0],)).copy(), receptor), depth + 1)
-            elif isinstance(node, nir.Scale):
-                s = np.broadcast_to(_array(node.scale), (n_out,))
-                walk(origin, target, _Path(path.weight * s[:, None], path.delay, path.bias * s, path.receptor), depth + 1)
-            elif isinstance(node, nir.Delay):
-                steps = np.broadcast_to(_array(node.delay), (n_out,)) / dt
-                whole = np.rint(steps)
-                if np.any(np.abs(steps - whole) > 1e-6) or np.any(whole < 0):
-                    raise NirError(f"node {target!r}: delays {node.delay} are not whole steps of dt={dt}", field=target)
-                walk(origin, target, _Path(path.weight, path.delay + whole[:, None], path.bias, path.receptor), depth + 1)
-            elif isinstance(node, nir.Output):
-                continue
-            else:
-                raise NirError(f"node {target!r} is a {type(node).__name__}, which s2gate cannot run", field=target)
+            try:
+                step(origin, target, node, path, depth)
+            except ValueError as error:  # a shape numpy cannot broadcast, a bad array
+                raise NirError(f"node {target!r}: {error}", field=target) from None
+
+    def step(origin: str, target: str, node: Any, path: _Path, depth: int) -> None:
+        """Fold one synaptic node into the path and walk on."""
+        n_out = path.weight.shape[0]
+        if isinstance(node, (nir.Linear, nir.Affine)):
+            w = np.atleast_2d(np.asarray(node.weight, dtype=np.float64))
+            if w.shape[1] != n_out:
+                raise NirError(f"node {target!r}: a {w.shape} weight after a signal of {n_out}", field=target)
+            bias = w @ path.bias + (_array(node.bias) if isinstance(node, nir.Affine) else 0.0)
+            weight = w @ path.weight
+            delay = _mix_delays(w, path, target)
+            receptor = (node.metadata or {}).get("s2gate_receptor") if path.receptor is None else None
+            walk(origin, target, _Path(weight, delay, np.broadcast_to(bias, (w.shape[0],)).copy(), receptor), depth + 1)
+        elif isinstance(node, nir.Scale):
+            s = np.broadcast_to(_array(node.scale), (n_out,))
+            walk(origin, target, _Path(path.weight * s[:, None], path.delay, path.bias * s, path.receptor), depth + 1)
+        elif isinstance(node, nir.Delay):
+            steps = np.broadcast_to(_array(node.delay), (n_out,)) / dt
+            whole = np.rint(steps)
+            if np.any(np.abs(steps - whole) > 1e-6) or np.any(whole < 0):
+                raise NirError(f"node {target!r}: delays {node.delay} are not whole steps of dt={dt}", field=target)
+            walk(origin, target, _Path(path.weight, path.delay + whole[:, None], path.bias, path.receptor), depth + 1)
+        elif isinstance(node, nir.Output):
+            return
+        else:
+            raise NirError(f"node {target!r} is a {type(node).__name__}, which s2gate cannot run", field=target)
 
     for name, node in nodes.items():
-        size = _size(name, node) if is_population(name) or isinstance(node, (nir.Input, nir.Output)) else 0
-        if size > MAX_NODE_SIZE:
-            raise NirError(f"node {name!r} has {size} neurons, over the {MAX_NODE_SIZE} an import takes", field=name)
+        _check_node(name, node, is_population(name))
     for name in nodes:
         if is_population(name):
             size = _size(name, nodes[name])
@@ -219,18 +247,43 @@ def _paths(nodes: Dict[str, Any], edges: List[Tuple[str, str]], is_population, d
     return found
 
 
-def _mix_delays(w: np.ndarray, delay: np.ndarray, node: str) -> np.ndarray:
-    """Delays through a matrix: each post element's synapse from pre element i keeps the delay of
-    the route it came by, which must be one."""
-    out = np.zeros((w.shape[0], delay.shape[1]))
-    for i in range(delay.shape[1]):
-        routes = delay[:, i]
-        # Through the matrix, pre element i reaches post j along each intermediate k with w[j, k] ≠ 0.
-        for j in range(w.shape[0]):
-            used = np.unique(routes[(w[j] != 0)]) if np.any(w[j] != 0) else np.array([0.0])
-            if used.size > 1:
-                raise NirError(f"node {node!r}: one synapse would need several delays {used.tolist()}", field=node)
-            out[j, i] = used[0]
+def _check_node(name: str, node: Any, population: bool) -> None:
+    """Every width at most MAX_NODE_SIZE, every array finite: before any matrix is made."""
+    nir = _nir()
+    arrays = {
+        nir.Linear: ("weight",), nir.Affine: ("weight", "bias"), nir.Scale: ("scale",), nir.Delay: ("delay",),
+    }
+    widths = [_size(name, node)] if population or isinstance(node, (nir.Input, nir.Output)) else []
+    for kind, fields in arrays.items():
+        if isinstance(node, kind):
+            for field_name in fields:
+                values = np.asarray(getattr(node, field_name), dtype=np.float64)
+                widths.extend(values.shape)
+                if not np.all(np.isfinite(values)):
+                    raise NirError(f"node {name!r}: {field_name} must be finite", field=name)
+    if any(w > MAX_NODE_SIZE for w in widths):
+        raise NirError(f"node {name!r} is {max(widths)} wide, over the {MAX_NODE_SIZE} an import takes", field=name)
+
+
+def _mix_delays(w: np.ndarray, path: "_Path", node: str) -> np.ndarray:
+    """Delays through a matrix: the synapse from pre element i to post element j keeps the delay
+    of the routes by which i reaches j (through the elements k with w[j, k] ≠ 0 and a route
+    i → k), which must be one."""
+    out = np.zeros((w.shape[0], path.delay.shape[1]))
+    if not np.any(path.delay):
+        return out
+    nonzero = w != 0
+    for i in range(path.delay.shape[1]):
+        used = nonzero & (path.weight[:, i] != 0)[None, :]
+        routes = np.broadcast_to(path.delay[:, i], used.shape)
+        low = np.where(used, routes, np.inf).min(axis=1)
+        high = np.where(used, routes, -np.inf).max(axis=1)
+        reached = used.any(axis=1)
+        if np.any(reached & (low != high)):
+            j = int(np.argmax(reached & (low != high)))
+            raise NirError(f"node {node!r}: the synapse from element {i} to {j} would need several delays "
+                           f"({low[j]:.0f} and {high[j]:.0f} steps)", field=node)
+        out[:, i] = np.where(reached, low, 0.0)
     return out
 
 
@@ -265,7 +318,10 @@ def from_nir(
         raise NirError(f"dt must be a positive number of seconds, not {dt}", field="dt")
     nodes, edges = _flatten(graph)
     stored = graph.metadata.get("s2gate") if isinstance(graph.metadata, dict) else None
-    stored = json.loads(stored) if isinstance(stored, str) else {}
+    try:
+        stored = json.loads(stored) if isinstance(stored, str) else {}
+    except ValueError as error:
+        raise NirError(f"the graph's s2gate metadata is not JSON: {error}", field="metadata") from None
     run = stored.get("run", {})
     steps = steps if steps is not None else run.get("steps", 1000)
     batch_steps = batch_steps if batch_steps is not None else run.get("batch_steps", 100)
@@ -281,6 +337,8 @@ def from_nir(
         elif isinstance(node, nir.Input):
             inputs[node_name] = _size(node_name, node)
         elif isinstance(node, (nir.LIF, nir.CubaLIF, nir.IF, nir.LI, nir.CubaLI)):
+            if isinstance(node, (nir.LI, nir.CubaLI)) and any(s == node_name and not isinstance(nodes[t], nir.Output) for s, t in edges):
+                raise NirError(f"node {node_name!r} is a {type(node).__name__}: it never spikes, so it cannot drive other nodes", field=node_name)
             neurons[node_name] = _neurons(node_name, node, dt)
     paths = _paths(nodes, edges, lambda n: n in neurons or n in inputs, dt)
     synapses = sum(int(np.count_nonzero(p.weight)) for _, _, p in paths)
@@ -319,8 +377,8 @@ def from_nir(
                     projections.append({"pre": pre, "post": post_name, "receptor": receptor,
                                         "connector": _connector(chosen, delays)})
         quantisation[post_name] = Quantisation(post_name, scale, worst, exact)
-        bias = cell.v_leak_drive + sum((cell.gain * path.bias for _, path in incoming), np.zeros(cell.size))
-        threshold = np.where(cell.spiking, cell.threshold * scale, NEVER) if cell.spiking else np.full(cell.size, NEVER)
+        bias = cell.v_leak_drive + sum((cell.bias_gain * path.bias for _, path in incoming), np.zeros(cell.size))
+        threshold = cell.threshold * scale if cell.spiking else cell.threshold
         params = {
             "theta": _param(threshold),
             "beta": _param(cell.beta),
@@ -381,7 +439,7 @@ def _connector(weights: np.ndarray, delays: np.ndarray) -> dict:
     present = weights != 0
     values = weights[present]
     delay_values = delays[present]
-    if values.size and np.all(values == values[0]) and np.all(delay_values == delay_values[0]):
+    if values.size and np.all(values == values[0]) and np.all(delay_values == delay_values[0]) and -128 <= values[0] <= 127:
         w, d = int(values[0]), int(delay_values[0])
         if pre == post and np.array_equal(present, np.eye(pre, dtype=bool)):
             return {"one_to_one": {"weight": w, "delay": d}}
@@ -436,8 +494,14 @@ def to_nir(job: JobLike, dt: float = 1e-3) -> Any:
     initial voltages, the run, the stimulus — travels in the graph's metadata, so that
     :func:`from_nir` gives back the same job."""
     nir = _nir()
+    from . import validate
+
+    validate(job)  # a job with a bad field is refused naming it, as everywhere
     spec = job_dict(job)
     populations = {p["name"]: p for p in spec["network"]["populations"]}
+    for name, p in populations.items():
+        if p["size"] > MAX_NODE_SIZE:
+            raise NirError(f"population {name!r} has {p['size']} neurons, over the {MAX_NODE_SIZE} an export takes (its matrices are dense)", field=name)
     nodes: Dict[str, Any] = {}
     extra: Dict[str, Dict[str, Any]] = {}
     for name, p in populations.items():
@@ -525,7 +589,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                 print(text)
         else:
             nir.write(args.out, to_nir(args.job, args.dt))
-    except S2Error as error:
+    except (S2Error, OSError, ValueError, KeyError) as error:
+        # A refusal, a missing or unreadable file, a graph nir itself cannot read.
         print(f"s2 nir: {error}", file=sys.stderr)
         return 2
     return 0
