@@ -86,8 +86,12 @@ def test_a_poisson_driven_chain_runs_as_its_job_on_the_twin_and_on_the_board(ser
     assert sum(len(s) for s in here) > 20, "the chain carries activity"
     block = layers[0].get_data()
     v = block.segments[0].analogsignals[0]
-    assert str(v.units) == "1.0 mV" and v.shape == (401, 6) and float(v.sampling_period) == 0.5
-    assert abs(float(v[0, 0]) + 65.0) < 1e-9, "starts at its initial value"
+    assert str(v.units) == "1.0 mV" and v.shape == (400, 6) and float(v.sampling_period) == 0.5
+    # The first sample is the first step's membrane: -65 mV and the first step of i_offset.
+    assert -65.0 < float(v[0, 0]) < -64.9
+    # A spike's reset shows in the sample of the spike's own time.
+    first_time, first_neuron = here[0][0]
+    assert abs(float(v[int(round(first_time / 0.5)), first_neuron]) + 65.0) < 1e-6, "reset to v_reset at the spike's step"
     # The mapping of docs/PYNN.md, written out: layer0's inputs are 1.2 nA (excitatory) and
     # 0.8 nA (inhibitory); the larger folded weight sets the scale c.
     dt, tau_m, cm = 0.5, 15.0, 1.0
@@ -135,6 +139,21 @@ def test_a_synfire_chain_of_groups_keeps_its_volley_here_and_on_the_board(servic
     firsts = [min(t for t, _ in v) for v in volleys]
     assert firsts == sorted(firsts) and firsts[-1] - firsts[0] < 10.0
     assert synfire(target="board", services=services) == volleys
+    # The same chain written directly as a job, by docs/PYNN.md's mapping.
+    dt, tau_m = 0.1, 10.0
+    beta = math.exp(-dt / tau_m)
+    gain = (1 - beta) * tau_m / 1.0
+    c = 127 / (gain * 0.6)
+    net = spec.Network()
+    cells = [net.add(spec.Population.lif(f"group{k}", 20, theta=c * 5.0, beta=beta, alpha_exc=math.exp(-dt / 0.5),
+                                         alpha_inh=math.exp(-dt / 5.0), refractory=20, v_reset=0.0, v_init=0.0, bias=0.0))
+             for k in range(4)]
+    start = net.add(spec.Population.spike_source("start", 20))
+    net.connect(start, cells[0], spec.all_to_all(127, delay=4, allow_self=True))
+    for pre, post in zip(cells, cells[1:]):
+        net.connect(pre, post, spec.all_to_all(127, delay=4, allow_self=True))
+    direct = s2gate.run(spec.JobSpec(net, steps=200, stimulus=[spec.times("start", {i: [10] for i in range(20)})]))
+    assert volleys == [job_spikes(direct, f"group{k}", dt) for k in range(4)]
 
 
 def test_runs_continue_reset_starts_again_and_the_api_has_pynns_shape(tmp_path):
@@ -144,15 +163,25 @@ def test_runs_continue_reset_starts_again_and_the_api_has_pynns_shape(tmp_path):
     assert sim.get_current_time() == 100.0
     longer = spikes_of(cells)
     assert [s for s in longer if s[0] < 60.0] == first
+    # A change after a run would rewrite what the run recorded: refused until reset().
+    projection = sim.simulator.state.projections[-1]
+    with pytest.raises(sim.Unsupported, match="reset"):
+        projection.set(weight=10.0)
+    with pytest.raises(sim.Unsupported, match="reset"):
+        cells.set(v_thresh=-50.0)
     sim.reset()
     assert sim.get_current_time() == 0.0
+    # Views (of views too), assemblies, projections' get and set, as PyNN has them.
+    view = cells[2:5]
+    assert view[1:3].get("tau_m") == 10.0
+    view[1:3].set(tau_m=12.0)
+    assert list(cells.get("tau_m")) == [10.0] * 3 + [12.0] * 2 + [10.0] * 3
+    cells.set(tau_m=10.0)
     sim.run(60.0)
     assert spikes_of(cells) == first
-    # Views, assemblies, projections' get and set, as PyNN has them.
-    view = cells[2:5]
+    sim.reset()
     assert isinstance(view, sim.PopulationView) and view.size == 3
     assert isinstance(cells + view, sim.Assembly)
-    projection = sim.simulator.state.projections[-1]
     weights = projection.get("weight", format="array")
     assert np.nanmax(weights) == 20.0
     projection.set(weight=10.0)
@@ -203,15 +232,26 @@ def test_what_s2gate_cannot_do_is_refused_naming_it():
         sim.STDPMechanism()
     with pytest.raises(sim.Unsupported, match="current sources"):
         sim.DCSource(amplitude=1.0)
-    a = sim.Population(2, sim.IF_curr_exp())
-    b = sim.Population(2, sim.IF_curr_exp())
-    sim.Projection(a, b, sim.OneToOneConnector(), sim.StaticSynapse(weight=1.0, delay=2.0))
-    with pytest.raises(sim.Unsupported, match="1..8 steps"):
-        sim.run(10.0)
-    sim.setup(timestep=0.1)
-    a = sim.Population(2, sim.IF_curr_exp())
-    sim.Projection(a, a, sim.OneToOneConnector(), sim.StaticSynapse(weight=1.0, delay=0.25))
+    a = sim.Population(2, sim.IF_curr_exp(), label="a")
+    b = sim.Population(2, sim.IF_curr_exp(), label="b")
+    # Delays are refused where they are given, naming the projection.
+    with pytest.raises(sim.Unsupported, match="a→b: delays must be 1..8 steps"):
+        sim.Projection(a, b, sim.OneToOneConnector(), sim.StaticSynapse(weight=1.0, delay=2.0))
     with pytest.raises(sim.Unsupported, match="whole steps"):
-        sim.run(10.0)
+        sim.Projection(a, a, sim.OneToOneConnector(), sim.StaticSynapse(weight=1.0, delay=0.25))
+    fine = sim.Projection(a, b, sim.OneToOneConnector(), sim.StaticSynapse(weight=1.0, delay=0.3))
+    with pytest.raises(sim.Unsupported, match="1..8 steps"):
+        fine.set(delay=5.0)
+    with pytest.raises(sim.Unsupported, match="SpikeSourceGamma"):
+        sim.SpikeSourceGamma()
+    with pytest.raises(sim.Unsupported, match="at most 10000 Hz"):
+        sim.Population(1, sim.SpikeSourcePoisson(rate=20000.0))
+        sim.run(1.0)
+    # A refused run leaves the clock where it was.
+    assert sim.get_current_time() == 0.0
+    sim.setup(timestep=0.1)
+    with pytest.raises(sim.Unsupported, match="pre-post pairs"):
+        big = sim.Population(2000, sim.IF_curr_exp())
+        sim.Projection(big, big, sim.AllToAllConnector(), sim.StaticSynapse(weight=0.1, delay=0.1))
     with pytest.raises(sim.Unsupported, match="MPI"):
         sim.setup(timestep=0.1, num_processes=2)

@@ -21,6 +21,12 @@ def _values(population, name: str) -> np.ndarray:
     return np.broadcast_to(np.asarray(value, dtype=float), (population.size,)).astype(float)
 
 
+def _steps(values: np.ndarray) -> Any:
+    """Whole steps, one or one per neuron."""
+    whole = [int(v) for v in np.rint(values)]
+    return whole[0] if all(v == whole[0] for v in whole) else whole
+
+
 def _param(values: np.ndarray) -> Any:
     as_f32 = np.asarray(values, dtype=np.float32).astype(float)
     return float(as_f32[0]) if np.all(as_f32 == as_f32[0]) else as_f32.tolist()
@@ -68,7 +74,7 @@ def build_job(state, steps: int):
     # The value each synapse adds to its post membrane, in mV (IF cells) or the model's units.
     added: Dict[int, List[np.ndarray]] = {}
     synapse_sets = []
-    for projection in state.projections:
+    for index, projection in enumerate(state.projections):
         receptor = RECEPTORS.get(projection.receptor_type)
         if receptor is None:
             raise Unsupported(f"receptor type {projection.receptor_type!r}")
@@ -82,7 +88,7 @@ def build_job(state, steps: int):
                 if np.any(value != np.rint(value)) or np.any(np.abs(value) > 127):
                     raise Unsupported(f"{projection.label}: weights onto s2gate's own cells are the model's int8 weights (whole numbers, -128..127)")
             added.setdefault(id(post_pop), []).append(value)
-            synapse_sets.append((projection, pre_pop, post_pop, receptor, pre, post, value, delay_steps(delay) - 1))
+            synapse_sets.append((index, projection, pre_pop, post_pop, receptor, pre, post, value, delay_steps(delay, projection.label) - 1))
 
     for k, p in enumerate(state.populations):
         name = population_name(p)
@@ -104,9 +110,13 @@ def build_job(state, steps: int):
             start, duration = _values(p, "start"), _values(p, "duration")
             if np.any(start != start[0]) or np.any(duration != duration[0]):
                 raise Unsupported(f"{name}: a SpikeSourcePoisson's start and duration must be the same for every neuron")
+            probability = _values(p, "rate") * dt / 1000.0
+            if np.any(probability > 1) or np.any(probability < 0):
+                raise Unsupported(f"{name}: rate × timestep must be a probability per step (0..1): at most {1000.0 / dt:g} Hz")
             stop = start[0] + duration[0]
-            generator = {"p": _param(_values(p, "rate") * dt / 1000.0), "seed": int(state.seed) + k, "start": int(round(start[0] / dt)),
-                         "stop": int(round(stop / dt)) if np.isfinite(stop) else None}
+            # PyNN's default duration (1e10 ms) runs past any run: no stop.
+            stop_step = int(round(stop / dt)) if np.isfinite(stop) and stop / dt < steps else None
+            generator = {"p": _param(probability), "seed": int(state.seed) + k, "start": int(round(start[0] / dt)), "stop": stop_step}
             stimulus.append({"population": name, "generators": [{"poisson": generator}]})
         elif isinstance(cell, (IF_curr_exp, IF_curr_delta)):
             m = membranes[id(p)]
@@ -119,7 +129,7 @@ def build_job(state, steps: int):
                 "theta": _param(scale * (_values(p, "v_thresh") - v_rest)),
                 "beta": _param(m["beta"]),
                 "bias": _param(scale * m["gain"] * _values(p, "i_offset")),
-                "refractory": int(round(float(np.max(_values(p, "tau_refrac"))) / dt)),
+                "refractory": _steps(_values(p, "tau_refrac") / dt),
                 "v_reset": _param(scale * (_values(p, "v_reset") - v_rest)),
                 "v_init": _param(scale * (v_init - v_rest)),
                 "alpha_exc": _param(m.get("alpha_exc", np.zeros(p.size))),
@@ -128,24 +138,26 @@ def build_job(state, steps: int):
             populations.append({"name": name, "size": p.size, "model": "lif", "params": params, "record": record})
         elif isinstance(cell, _Native):
             params = {key: _param(_values(p, key)) for key in cell.default_parameters}
-            params["refractory"] = int(params["refractory"])
+            params["refractory"] = _steps(_values(p, "refractory"))
             params["v_init"] = _param(np.broadcast_to(np.asarray(p._initial_v, dtype=float), (p.size,)))
             populations.append({"name": name, "size": p.size, "model": cell.model, "params": params, "record": record})
         else:
             raise Unsupported(f"{name}: cell type {type(cell).__name__}")
 
     projections, quantisation = [], {}
-    for projection, pre_pop, post_pop, receptor, pre, post, value, delays in synapse_sets:
+    for index, projection, pre_pop, post_pop, receptor, pre, post, value, delays in synapse_sets:
         scale = scales.get(id(post_pop), (1.0, None))[0]
         quantised = np.rint(value * scale)
         if np.any(np.abs(quantised) > 127):
             raise Unsupported(f"{projection.label}: a weight past int8 after scaling")
         worst = float(np.max(np.abs(quantised - value * scale)) / 127.0) if value.size else 0.0
-        previous = quantisation.get(projection.label, {"worst_error": 0.0})
+        # Keyed by index too: PyNN's default labels ("A→B") repeat for exc and inh projections.
+        key = f"{index}: {projection.label}"
+        previous = quantisation.get(key, {"worst_error": 0.0})
         # Integer weight per unit of PyNN weight (nA; mV onto IF_curr_delta): the membrane's
         # scale times the cell's input gain.
         per_unit = scale * float(np.mean(membranes[id(post_pop)]["gain"])) if isinstance(post_pop.celltype, IF_curr_exp) else scale
-        quantisation[projection.label] = {"weight_scale": per_unit, "membrane_scale": scale,
+        quantisation[key] = {"weight_scale": per_unit, "membrane_scale": scale,
                                           "worst_error": max(worst, previous["worst_error"])}
         if receptor == "inh":
             quantised = np.abs(quantised)

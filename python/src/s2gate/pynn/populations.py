@@ -9,6 +9,8 @@ from pyNN.standardmodels import StandardCellType
 
 from . import simulator
 from .recording import Recorder
+from .simulator import Unsupported, unchanged_since_run
+from .standardmodels import SUPPORTED
 
 
 class Assembly(common.Assembly):
@@ -19,23 +21,32 @@ class PopulationView(common.PopulationView):
     _assembly_class = Assembly
     _simulator = simulator
 
+    def _mask_in_population(self):
+        """This view's neurons as indices of the population at the root (a view of a view too)."""
+        return self.index_in_grandparent(np.arange(self.size))
+
     def _get_parameters(self, *names):
         native = self.celltype.get_native_names(*names) if isinstance(self.celltype, StandardCellType) else names
-        space = ParameterSpace({n: simplify(np.asarray(self.parent._parameters[n])[self.mask]) for n in native}, shape=(self.size,))
+        root, mask = self.grandparent, self._mask_in_population()
+        space = ParameterSpace({n: simplify(np.asarray(root._parameters[n])[mask]) for n in native}, shape=(self.size,))
         return self.celltype.reverse_translate(space) if isinstance(self.celltype, StandardCellType) else space
 
     def _set_parameters(self, parameter_space):
+        unchanged_since_run(f"{self.label}: a change of parameters")
+        root, mask = self.grandparent, self._mask_in_population()
         for name, value in parameter_space.items():
             try:
-                self.parent._parameters[name][self.mask] = value.evaluate(simplify=True)
+                root._parameters[name][mask] = value.evaluate(simplify=True)
             except ValueError as error:
                 raise errors.InvalidParameterValueError(f"{name} should not be of type {type(value)}") from error
 
     def _set_initial_value_array(self, variable, initial_values):
+        unchanged_since_run(f"{self.label}: a change of initial values")
         if variable == "v":
-            values = np.array(np.broadcast_to(self.parent._initial_v, (self.parent.size,)), dtype=float)
-            values[self.mask] = initial_values.evaluate(simplify=False) if hasattr(initial_values, "evaluate") else initial_values
-            self.parent._initial_v = values
+            root = self.grandparent
+            values = np.array(np.broadcast_to(root._initial_v, (root.size,)), dtype=float)
+            values[self._mask_in_population()] = initial_values.evaluate(simplify=False) if hasattr(initial_values, "evaluate") else initial_values
+            root._initial_v = values
 
     def _get_view(self, selector, label=None):
         return PopulationView(self, selector, label)
@@ -48,6 +59,9 @@ class Population(common.Population):
     _assembly_class = Assembly
 
     def _create_cells(self):
+        unchanged_since_run("a new population")
+        if not isinstance(self.celltype, SUPPORTED):
+            raise Unsupported(f"cell type {type(self.celltype).__name__}: s2gate runs {', '.join(t.__name__ for t in SUPPORTED)}")
         ids = np.arange(simulator.state.id_counter, simulator.state.id_counter + self.size)
         self.all_cells = np.array([simulator.ID(i) for i in ids], dtype=simulator.ID)
         self._mask_local = np.ones(self.size, dtype=bool)
@@ -62,6 +76,7 @@ class Population(common.Population):
         simulator.state.populations.append(self)
 
     def _set_initial_value_array(self, variable, initial_values):
+        unchanged_since_run(f"{self.label}: a change of initial values")
         if variable == "v":
             self._initial_v = initial_values.evaluate(simplify=False) if hasattr(initial_values, "evaluate") else initial_values
 
@@ -74,6 +89,7 @@ class Population(common.Population):
         return self.celltype.reverse_translate(space) if isinstance(self.celltype, StandardCellType) else space
 
     def _set_parameters(self, parameter_space):
+        unchanged_since_run(f"{self.label}: a change of parameters")
         parameter_space.evaluate(simplify=False, mask=self._mask_local)
         for name, value in parameter_space.items():
             self._parameters[name] = value

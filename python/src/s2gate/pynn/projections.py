@@ -6,12 +6,17 @@ from itertools import repeat
 
 import numpy as np
 from pyNN import common
+from pyNN.connectors import OneToOneConnector
 from pyNN.core import ezip
 from pyNN.space import Space
 
 from . import simulator
-from .simulator import Unsupported
+from .simulator import Unsupported, delay_steps, unchanged_since_run
 from .standardmodels import StaticSynapse
+
+#: The most synapses one projection may expand to (each is a Python object until the run):
+#: checked as PyNN's connector makes them.
+MAX_SYNAPSES = 2_000_000
 
 
 class Connection(common.Connection):
@@ -34,6 +39,11 @@ class Projection(common.Projection):
 
     def __init__(self, presynaptic_population, postsynaptic_population, connector, synapse_type=None, source=None,
                  receptor_type=None, space=Space(), label=None):
+        unchanged_since_run("a new projection")
+        size = presynaptic_population.size * postsynaptic_population.size
+        if size > MAX_SYNAPSES and not isinstance(connector, OneToOneConnector):
+            raise Unsupported(f"a projection of {presynaptic_population.size} × {postsynaptic_population.size} neurons: "
+                              f"at most {MAX_SYNAPSES} pre-post pairs per projection")
         common.Projection.__init__(self, presynaptic_population, postsynaptic_population, connector, synapse_type, source,
                                    receptor_type, space, label)
         if type(self.synapse_type).__name__ != "StaticSynapse":
@@ -51,12 +61,17 @@ class Projection(common.Projection):
         for name, value in connection_parameters.items():
             if isinstance(value, float):
                 connection_parameters[name] = repeat(value)
+        before = len(self.connections)
         for pre, values in ezip(presynaptic_indices, *connection_parameters.values()):
             self.connections.append(Connection(pre, postsynaptic_index, **dict(zip(connection_parameters, values))))
+        delay_steps(np.array([c.delay for c in self.connections[before:]]), self.label)
 
     def _set_attributes(self, parameter_space):
+        unchanged_since_run(f"{self.label}: a change of synapses")
         parameter_space.evaluate(simplify=False)
         for name, value in parameter_space.items():
             matrix = np.broadcast_to(np.asarray(value, dtype=float), (self.pre.size, self.post.size))
+            if name == "delay":
+                delay_steps(matrix[~np.isnan(matrix)], self.label)
             for c in self.connections:
                 setattr(c, name, float(matrix[c.presynaptic_index, c.postsynaptic_index]))

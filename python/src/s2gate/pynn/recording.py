@@ -36,12 +36,13 @@ class Recorder(recording.Recorder):
         columns = []
         for i in ids:
             index = self.population.id_to_index(int(i))
+            # Step k's membrane (after its inputs, and its reset if it fired) is the sample at
+            # k·dt, the time its spikes are given.
             values = result.voltages[name][index].astype(float) if result is not None else np.array([])
-            initial = np.broadcast_to(np.asarray(self.population._initial_v, dtype=float), (self.population.size,))[index]
             if v_rest is not None:
                 # The membrane in the model's units is c·(V − v_rest): back to mV.
                 values = values / scale + np.broadcast_to(v_rest, (self.population.size,))[index]
-            columns.append(np.concatenate([[initial], values]))
+            columns.append(values)
         if not columns:
             return np.zeros((0, 0)), None
         return np.vstack(columns).T, None

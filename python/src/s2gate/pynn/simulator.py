@@ -61,6 +61,7 @@ class State(common.control.BaseState):
         self.t_start = 0.0
         self.segment_counter += 1
         self.result = None
+        self.job = None
         self.scales: Dict[int, float] = {}
         self.quantisation: Dict[str, dict] = {}
 
@@ -71,19 +72,19 @@ class State(common.control.BaseState):
     def run_until(self, tstop: float) -> None:
         # The model is deterministic and its stimulus known in advance: a longer run is the same
         # job run again from step 0 for the whole time, which repeats the earlier steps exactly.
-        self.t = tstop
-        self.running = True
-        steps = self.steps(tstop)
         from .network import build_job
 
-        job, self.scales, self.quantisation = build_job(self, steps)
+        job, scales, quantisation = build_job(self, self.steps(tstop))
         if self.target is None:
             import s2gate
 
-            self.result = s2gate.run(job, engine=self.engine)
+            result = s2gate.run(job, engine=self.engine)
         else:
-            self.result = self.lab.submit(job, target=self.target).wait().result()
-        self.job = job
+            result = self.lab.submit(job, target=self.target).wait().result()
+        # Only a run that happened moves the clock.
+        self.job, self.scales, self.quantisation, self.result = job, scales, quantisation, result
+        self.t = tstop
+        self.running = True
 
     def run(self, simtime: float) -> None:
         self.run_until(self.t + simtime)
@@ -94,21 +95,33 @@ state = State()
 
 def population_name(population) -> str:
     """The job's name of a population: its label when that is unique and key-safe, else
-    ``population<k>``."""
+    ``population<k>`` (made unique against every label)."""
     index = state.populations.index(population)
     label = population.label or ""
-    safe = label and all(c.isalnum() or c in "._-" for c in label)
     taken = [p.label for p in state.populations]
-    return label if safe and taken.count(label) == 1 else f"population{index}"
+    if label and all(c.isalnum() or c in "._-" for c in label) and taken.count(label) == 1:
+        return label
+    name = f"population{index}"
+    while name in taken:
+        name += "_"
+    return name
 
 
-def delay_steps(delay_ms: np.ndarray) -> np.ndarray:
-    """Delays in steps (1..8), refused outside or off the step grid."""
+def unchanged_since_run(what: str) -> None:
+    """Each run reruns the network from t = 0: a change after a run would rewrite the past
+    the earlier run recorded, so it needs ``reset()`` first."""
+    if state.running:
+        raise Unsupported(f"{what} after a run: on s2gate each run repeats the network from t = 0, so call reset() first")
+
+
+def delay_steps(delay_ms: np.ndarray, label: str = "") -> np.ndarray:
+    """Delays in steps (1..8), refused outside or off the step grid, naming the projection."""
+    where = f"{label}: " if label else ""
     steps = np.asarray(delay_ms, dtype=float) / state.dt
     whole = np.rint(steps)
     if np.any(np.abs(steps - whole) > 1e-6):
-        raise Unsupported(f"delays must be whole steps of {state.dt} ms (got {sorted(set(np.asarray(delay_ms).ravel().tolist()))[:5]})")
+        raise Unsupported(f"{where}delays must be whole steps of {state.dt} ms (got {sorted(set(np.asarray(delay_ms).ravel().tolist()))[:5]})")
     if np.any(whole < MIN_DELAY_STEPS) or np.any(whole > MAX_DELAY_STEPS):
-        raise Unsupported(f"delays must be {MIN_DELAY_STEPS}..{MAX_DELAY_STEPS} steps ({state.dt}..{MAX_DELAY_STEPS * state.dt} ms); "
+        raise Unsupported(f"{where}delays must be {MIN_DELAY_STEPS}..{MAX_DELAY_STEPS} steps ({state.dt}..{MAX_DELAY_STEPS * state.dt} ms); "
                           f"got {whole.min():.0f}..{whole.max():.0f}")
     return whole.astype(int)

@@ -92,3 +92,13 @@ DCSource = _refused("DCSource", "current sources (use i_offset)")
 StepCurrentSource = _refused("StepCurrentSource", "current sources")
 ACSource = _refused("ACSource", "current sources")
 NoisyCurrentSource = _refused("NoisyCurrentSource", "current sources")
+GIF_cond_exp = _refused("GIF_cond_exp", "conductance-based cells")
+IF_cond_exp_gsfa_grr = _refused("IF_cond_exp_gsfa_grr", "conductance-based cells")
+IF_facets_hardware1 = _refused("IF_facets_hardware1", "conductance-based cells")
+SpikeSourceGamma = _refused("SpikeSourceGamma", "gamma-process spike sources")
+SpikeSourceInhGamma = _refused("SpikeSourceInhGamma", "gamma-process spike sources")
+SpikeSourcePoissonRefractory = _refused("SpikeSourcePoissonRefractory", "refractory Poisson sources")
+MultiCompartmentNeuron = _refused("MultiCompartmentNeuron", "multi-compartment cells")
+
+#: The cell types this backend runs.
+SUPPORTED = (IF_curr_exp, IF_curr_delta, SpikeSourceArray, SpikeSourcePoisson, LifGain, LifGated)
