@@ -14,10 +14,15 @@ from .standardmodels import SUPPORTED
 
 
 class Assembly(common.Assembly):
+    """Several populations (or views) taken together, as PyNN has it."""
+
     _simulator = simulator
 
 
 class PopulationView(common.PopulationView):
+    """A selection of a population's neurons; reads and writes go to the population at the
+    root (a view of a view too)."""
+
     _assembly_class = Assembly
     _simulator = simulator
 

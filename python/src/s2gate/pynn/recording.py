@@ -9,6 +9,8 @@ from . import simulator
 
 
 class Recorder(recording.Recorder):
+    """What a population recorded, read from the last run's result for PyNN's neo output."""
+
     _simulator = simulator
 
     def _record(self, variable, new_ids, sampling_interval=None):

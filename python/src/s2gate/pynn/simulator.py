@@ -70,6 +70,7 @@ class State(common.control.BaseState):
         return int(round(time_ms / self.dt))
 
     def run_until(self, tstop: float) -> None:
+        """Run the network from t = 0 to ``tstop`` ms (see the module's docstring)."""
         # The model is deterministic and its stimulus known in advance: a longer run is the same
         # job run again from step 0 for the whole time, which repeats the earlier steps exactly.
         from .network import build_job
@@ -87,6 +88,7 @@ class State(common.control.BaseState):
         self.running = True
 
     def run(self, simtime: float) -> None:
+        """Run ``simtime`` ms more."""
         self.run_until(self.t + simtime)
 
 
