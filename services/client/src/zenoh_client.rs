@@ -289,7 +289,7 @@ impl ZenohClient {
             self.session.declare_subscriber(key).with(ring).wait().map_err(transport)
         };
         let (spikes, polar) = (subscribe(Publication::Spikes)?, subscribe(Publication::Polar)?);
-        let lease_key = format!("{}/jobs/{}/lease/{}", self.prefix, status.id, status.lease.as_deref().unwrap_or(""));
+        let lease_key = s2_proto::zenoh_api::lease_key(&self.prefix, &status.id, status.lease.as_deref().unwrap_or(""));
         let lease = self.session.liveliness().declare_token(lease_key).wait().map_err(transport)?;
         Ok(LiveJob { client: self, id: status.id, next_seq: 0, _lease: lease, spikes, polar })
     }

@@ -30,7 +30,7 @@ use crate::http::{MAX_BODY, MAX_INPUT_BODY};
 use crate::service::Service;
 use s2_proto::live::LiveMessage;
 use s2_proto::service::{AdminAction, ApiError, ErrorCode, Submission};
-use s2_proto::zenoh_api::{publication_key, Answer, PayloadEncoding, Publication};
+use s2_proto::zenoh_api::{parse_lease_key, publication_key, Answer, PayloadEncoding, Publication};
 use std::sync::Arc;
 use zenoh::bytes::Encoding;
 use zenoh::Wait;
@@ -199,12 +199,10 @@ pub async fn serve(service: Arc<Service>, session: zenoh::Session, prefix: Strin
     let lease_prefix = prefix.clone();
     let _leases = session
         .liveliness()
-        .declare_subscriber(format!("{prefix}/jobs/*/lease/*"))
+        .declare_subscriber(s2_proto::zenoh_api::lease_key(&prefix, "*", "*"))
         .history(true)
         .callback(move |sample| {
-            let key = sample.key_expr().as_str();
-            let parts: Vec<&str> = key.strip_prefix(&lease_prefix).unwrap_or(key).split('/').collect();
-            if let ["", "jobs", id, "lease", lease_key] = parts.as_slice() {
+            if let Some((id, lease_key)) = parse_lease_key(&lease_prefix, sample.key_expr().as_str()) {
                 lease_service.lease_token(id, lease_key, sample.kind() == zenoh::sample::SampleKind::Put);
             }
         })
