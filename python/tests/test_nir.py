@@ -102,7 +102,7 @@ def test_a_two_layer_lif_network_runs_as_its_discretised_model(services):
     assert_identical(on_board, result)
 
 
-def test_a_recurrent_cuba_layer_with_real_weights_quantises_within_its_reported_error():
+def test_a_recurrent_cuba_layer_with_real_weights_quantises_within_its_reported_error(services):
     rng = np.random.default_rng(2)
     n = 6
     w_in = rng.uniform(0.5, 2.0, size=(n, 2))
@@ -127,9 +127,11 @@ def test_a_recurrent_cuba_layer_with_real_weights_quantises_within_its_reported_
     assert abs(len(got) - len(expected)) <= 0.05 * len(expected), (len(got), len(expected))
     matched = sum(any(abs(t - u) <= 1 and n == m for u, m in expected) for t, n in got)
     assert matched >= 0.95 * len(got), (matched, len(got))
+    # The board runs the imported job bit for bit as the twin does.
+    assert_identical(services["gateway"].lab().submit(imported.job, target="board").wait(timeout=60).result(), result)
 
 
-def test_a_delay_line_delays_each_hop_by_its_steps_plus_one():
+def test_a_delay_line_delays_each_hop_by_its_steps_plus_one(services):
     tau = 0.01
     beta = np.exp(-DT / tau)
     cell = lambda: nir.LIF(tau=np.array([tau]), r=np.array([1 / (1 - beta)]), v_leak=np.zeros(1), v_threshold=np.array([0.5]))  # noqa: E731
@@ -142,6 +144,7 @@ def test_a_delay_line_delays_each_hop_by_its_steps_plus_one():
     result = s2gate.run(imported.job)
     assert spikes_of(result, "a") == [(14, 0), (54, 0)]
     assert spikes_of(result, "b") == [(20, 0), (60, 0)]
+    assert_identical(services["gateway"].lab().submit(imported.job, target="board").wait(timeout=60).result(), result)
     inner = nir.NIRGraph(nodes={"i": input_node(1), "w": nir.Linear(weight=np.ones((1, 1))), "d": nir.Delay(delay=np.array([3 * DT])),
                                 "a": cell(), "o": nir.Output(output_type={"output": np.array([1])})},
                          edges=[("i", "w"), ("w", "d"), ("d", "a"), ("a", "o")])
