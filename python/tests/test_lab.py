@@ -228,3 +228,21 @@ def test_leaving_a_live_job_early_cancels_it(services):
         with lab.live(bad, target="sim"):
             pass
     assert raised.value.field == "job.network.projections[0].receptor"
+
+
+def test_a_request_that_outlasts_the_services_time_limit_is_its_timeout_class(services):
+    """The service answers a request it has waited 30 s for (here: a body that never comes
+    whole) with `timeout`, which the client raises as its own class."""
+    host, port = services["sim"].url.rsplit("/", 1)[-1].split(":")
+    with socket.create_connection((host, int(port)), timeout=60) as raw:
+        raw.sendall(b"POST /v1/jobs HTTP/1.1\r\nHost: x\r\nAuthorization: Bearer ada-token\r\n"
+                    b"Content-Type: application/json\r\nContent-Length: 1000\r\n\r\n{\"target\"")
+        answer = b""
+        while b"\r\n\r\n" not in answer or not answer.rstrip().endswith(b"}"):
+            chunk = raw.recv(4096)
+            if not chunk:
+                break
+            answer += chunk
+    head, _, body = answer.partition(b"\r\n\r\n")
+    assert head.startswith(b"HTTP/1.1 408"), head
+    assert isinstance(errors.from_api(json.loads(body)), errors.Timeout)
