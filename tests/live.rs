@@ -357,9 +357,21 @@ fn a_json_speaking_client_submits_steers_and_hears_a_live_job_over_zenoh() {
         assert!(applied.elapsed() < Duration::from_secs(10), "the JSON input was not applied: {status:?}");
         std::thread::sleep(Duration::from_millis(50));
     }
+    // A postcard client follows the JSON-publishing job live: it decodes each publication by
+    // its encoding.
+    let follower_endpoint = endpoint.clone();
+    let (follow_id, follow_token) = (id.to_string(), sim.token.clone());
+    let follower = std::thread::spawn(move || {
+        let client = ZenohClient::connect(&[follower_endpoint], "s2/sim", &follow_token).unwrap();
+        let mut seqs = Vec::new();
+        client.follow(&follow_id, 0, &mut |batch| seqs.push(batch.seq)).map(|()| seqs)
+    });
+    std::thread::sleep(Duration::from_millis(300));
     drop(token);
     let ended = wait_for(&postcard, id, |s| s.state.is_terminal());
     assert_eq!(ended.reason, Some(Reason::LeaseExpired), "{ended:?}");
+    let followed = follower.join().unwrap().expect("followed to the end");
+    assert_eq!(followed, (0..ended.batches).collect::<Vec<_>>(), "every batch, in order");
     let event = events.recv_timeout(Duration::from_secs(5)).unwrap().expect("its events are published");
     assert_eq!(*event.encoding(), Encoding::APPLICATION_JSON);
     // The stored batches in JSON, from a sequence number given as JSON; the postcard client
