@@ -87,8 +87,8 @@ impl NativeResult {
     /// Every spike as little-endian `u32` triples (step, population, neuron), in the result's
     /// order: by batch, then step, population and neuron.
     fn spikes(&self, py: Python<'_>) -> PyResult<Py<PyBytes>> {
-        let all: Vec<&s2_proto::SpikeEvent> = self.0.spikes().collect();
-        spike_bytes(py, all.into_iter())
+        let count = self.0.batches.iter().map(|b| b.spikes.len()).sum();
+        spike_bytes(py, count, self.0.spikes())
     }
 
     /// Voltage trace `index` (in `meta_json`'s order) as little-endian `f32`s, bit for bit.
@@ -128,12 +128,12 @@ impl NativeResult {
     }
 }
 
-/// Little-endian `u32` triples (step, population, neuron) of `spikes`.
+/// Little-endian `u32` triples (step, population, neuron) of the `count` spikes of `spikes`.
 fn spike_bytes<'a>(
     py: Python<'_>,
-    spikes: impl ExactSizeIterator<Item = &'a s2_proto::SpikeEvent>,
+    count: usize,
+    spikes: impl Iterator<Item = &'a s2_proto::SpikeEvent>,
 ) -> PyResult<Py<PyBytes>> {
-    let count = spikes.len();
     let bytes = PyBytes::new_with(py, count * 12, |buffer| {
         for (chunk, spike) in buffer.chunks_exact_mut(12).zip(spikes) {
             chunk[0..4].copy_from_slice(&spike.step.to_le_bytes());
@@ -152,7 +152,7 @@ fn spike_bytes<'a>(
 fn batch_from_json(py: Python<'_>, text: &[u8]) -> PyResult<(u64, u32, u32, Py<PyBytes>)> {
     let batch: s2_proto::SpikeBatch = codec::from_json_bytes(text)
         .map_err(|e| pyo3::exceptions::PyValueError::new_err(format!("not a spike batch: {e}")))?;
-    Ok((batch.seq, batch.step_start, batch.step_end, spike_bytes(py, batch.spikes.iter())?))
+    Ok((batch.seq, batch.step_start, batch.step_end, spike_bytes(py, batch.spikes.len(), batch.spikes.iter())?))
 }
 
 /// Tells Python of a run's progress at most every 100 ms, and ends the run at Ctrl-C (or any
