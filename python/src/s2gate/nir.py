@@ -19,7 +19,7 @@ from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
 import numpy as np
 
 from .errors import S2Error
-from .spec import FORMAT, JobLike, job_dict
+from .spec import FORMAT, JobLike, binary32_param, job_dict
 
 #: The most synapses an imported graph may expand to (a dense 3162 × 3162 layer): checked before
 #: any matrix is expanded into synapses.
@@ -203,8 +203,9 @@ def _paths(nodes: Dict[str, Any], edges: List[Tuple[str, str]], is_population, d
             if visits[0] > MAX_ROUTES:
                 raise NirError(f"the graph has over {MAX_ROUTES} routes between its populations", field=target)
             if is_population(target):
-                if path.weight.shape[0] != _size(target, node):
-                    raise NirError(f"node {target!r}: {_size(target, node)} neurons fed a signal of {path.weight.shape[0]}", field=target)
+                size = _size(node)
+                if path.weight.shape[0] != size:
+                    raise NirError(f"node {target!r}: {size} neurons fed a signal of {path.weight.shape[0]}", field=target)
                 found.append((origin, target, path))
                 continue
             try:
@@ -242,7 +243,7 @@ def _paths(nodes: Dict[str, Any], edges: List[Tuple[str, str]], is_population, d
         _check_node(name, node, is_population(name))
     for name in nodes:
         if is_population(name):
-            size = _size(name, nodes[name])
+            size = _size(nodes[name])
             walk(name, name, _Path(np.eye(size), np.zeros((size, size)), np.zeros(size)), 0)
     return found
 
@@ -253,7 +254,7 @@ def _check_node(name: str, node: Any, population: bool) -> None:
     arrays = {
         nir.Linear: ("weight",), nir.Affine: ("weight", "bias"), nir.Scale: ("scale",), nir.Delay: ("delay",),
     }
-    widths = [_size(name, node)] if population or isinstance(node, (nir.Input, nir.Output)) else []
+    widths = [_size(node)] if population or isinstance(node, (nir.Input, nir.Output)) else []
     for kind, fields in arrays.items():
         if isinstance(node, kind):
             for field_name in fields:
@@ -287,13 +288,11 @@ def _mix_delays(w: np.ndarray, path: "_Path", node: str) -> np.ndarray:
     return out
 
 
-def _size(name: str, node: Any) -> int:
-    nir = _nir()
-    if isinstance(node, nir.Input):
-        return int(np.prod(next(iter(node.input_type.values()))))
-    if isinstance(node, nir.Output):
-        return int(np.prod(next(iter(node.output_type.values()))))
-    return _neurons(name, node, 1.0).size
+def _size(node: Any) -> int:
+    """Elements of a node's signal: an Input's input, any other node's output (NIR's nodes
+    set their types as they are made)."""
+    types = node.input_type if isinstance(node, _nir().Input) else node.output_type
+    return int(np.prod(next(iter(types.values()))))
 
 
 def from_nir(
@@ -333,9 +332,9 @@ def from_nir(
         feeds = any(s == node_name for s, _ in edges)
         if isinstance(node, (nir.Input, nir.Output)) and (fed if isinstance(node, nir.Input) else feeds):
             # A nested graph's Input (fed from outside) or Output (feeding on): a pass-through.
-            nodes[node_name] = nir.Scale(np.ones(_size(node_name, node)))
+            nodes[node_name] = nir.Scale(np.ones(_size(node)))
         elif isinstance(node, nir.Input):
-            inputs[node_name] = _size(node_name, node)
+            inputs[node_name] = _size(node)
         elif isinstance(node, (nir.LIF, nir.CubaLIF, nir.IF, nir.LI, nir.CubaLI)):
             if isinstance(node, (nir.LI, nir.CubaLI)) and any(s == node_name and not isinstance(nodes[t], nir.Output) for s, t in edges):
                 raise NirError(f"node {node_name!r} is a {type(node).__name__}: it never spikes, so it cannot drive other nodes", field=node_name)
@@ -380,12 +379,12 @@ def from_nir(
         bias = cell.v_leak_drive + sum((cell.bias_gain * path.bias for _, path in incoming), np.zeros(cell.size))
         threshold = cell.threshold * scale if cell.spiking else cell.threshold
         params = {
-            "theta": _param(threshold),
-            "beta": _param(cell.beta),
-            "alpha_exc": _param(cell.alpha),
-            "alpha_inh": _param(cell.alpha),
-            "bias": _param(bias * scale),
-            "v_reset": _param(cell.v_reset * scale),
+            "theta": binary32_param(threshold),
+            "beta": binary32_param(cell.beta),
+            "alpha_exc": binary32_param(cell.alpha),
+            "alpha_inh": binary32_param(cell.alpha),
+            "bias": binary32_param(bias * scale),
+            "v_reset": binary32_param(cell.v_reset * scale),
         }
         record: Dict[str, Any] = {"spikes": cell.spiking}
         if record_voltages or not cell.spiking:
@@ -422,15 +421,6 @@ def _restore(populations: List[dict], extra: Mapping[str, Any]) -> List[dict]:
             else:
                 population.setdefault("params", {})[key] = value
     return populations
-
-
-def _param(values: np.ndarray) -> Any:
-    """One value, or one per neuron (as binary32: what the job format keeps)."""
-    values = np.asarray(values, dtype=np.float64)
-    as_f32 = values.astype(np.float32).astype(np.float64)
-    if np.all(as_f32 == as_f32[0]):
-        return float(as_f32[0])
-    return [float(v) for v in as_f32]
 
 
 def _connector(weights: np.ndarray, delays: np.ndarray) -> dict:

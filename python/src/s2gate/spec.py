@@ -35,6 +35,13 @@ def _per_neuron(value: PerNeuron) -> Any:
     return value.item() if isinstance(value, np.generic) else value
 
 
+def binary32_param(values: np.ndarray) -> Any:
+    """A parameter computed in float64 as the job format keeps it: rounded to binary32, one
+    value when every neuron's is the same, else one per neuron."""
+    as_f32 = np.asarray(values, dtype=np.float32).astype(np.float64)
+    return float(as_f32[0]) if np.all(as_f32 == as_f32[0]) else as_f32.tolist()
+
+
 @dataclass
 class Population:
     """A population of ``size`` neurons of one ``model``: ``lif``, ``lif_gain``, ``lif_gated``

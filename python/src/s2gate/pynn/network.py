@@ -7,7 +7,7 @@ from typing import Any, Dict, List, Tuple
 import numpy as np
 from pyNN.connectors import AllToAllConnector, OneToOneConnector
 
-from ..spec import FORMAT
+from ..spec import FORMAT, binary32_param
 from .simulator import Unsupported, delay_steps, population_name
 from .standardmodels import IF_curr_delta, IF_curr_exp, SpikeSourceArray, SpikeSourcePoisson, _Native
 
@@ -25,11 +25,6 @@ def _steps(values: np.ndarray) -> Any:
     """Whole steps, one or one per neuron."""
     whole = [int(v) for v in np.rint(values)]
     return whole[0] if all(v == whole[0] for v in whole) else whole
-
-
-def _param(values: np.ndarray) -> Any:
-    as_f32 = np.asarray(values, dtype=np.float32).astype(float)
-    return float(as_f32[0]) if np.all(as_f32 == as_f32[0]) else as_f32.tolist()
 
 
 def _membrane(population, dt: float) -> Dict[str, np.ndarray]:
@@ -116,7 +111,7 @@ def build_job(state, steps: int):
             stop = start[0] + duration[0]
             # PyNN's default duration (1e10 ms) runs past any run: no stop.
             stop_step = int(round(stop / dt)) if np.isfinite(stop) and stop / dt < steps else None
-            generator = {"p": _param(probability), "seed": int(state.seed) + k, "start": int(round(start[0] / dt)), "stop": stop_step}
+            generator = {"p": binary32_param(probability), "seed": int(state.seed) + k, "start": int(round(start[0] / dt)), "stop": stop_step}
             stimulus.append({"population": name, "generators": [{"poisson": generator}]})
         elif isinstance(cell, (IF_curr_exp, IF_curr_delta)):
             m = membranes[id(p)]
@@ -126,20 +121,20 @@ def build_job(state, steps: int):
             scales[id(p)] = (scale, v_rest)
             v_init = np.broadcast_to(np.asarray(p._initial_v, dtype=float), (p.size,))
             params = {
-                "theta": _param(scale * (_values(p, "v_thresh") - v_rest)),
-                "beta": _param(m["beta"]),
-                "bias": _param(scale * m["gain"] * _values(p, "i_offset")),
+                "theta": binary32_param(scale * (_values(p, "v_thresh") - v_rest)),
+                "beta": binary32_param(m["beta"]),
+                "bias": binary32_param(scale * m["gain"] * _values(p, "i_offset")),
                 "refractory": _steps(_values(p, "tau_refrac") / dt),
-                "v_reset": _param(scale * (_values(p, "v_reset") - v_rest)),
-                "v_init": _param(scale * (v_init - v_rest)),
-                "alpha_exc": _param(m.get("alpha_exc", np.zeros(p.size))),
-                "alpha_inh": _param(m.get("alpha_inh", np.zeros(p.size))),
+                "v_reset": binary32_param(scale * (_values(p, "v_reset") - v_rest)),
+                "v_init": binary32_param(scale * (v_init - v_rest)),
+                "alpha_exc": binary32_param(m.get("alpha_exc", np.zeros(p.size))),
+                "alpha_inh": binary32_param(m.get("alpha_inh", np.zeros(p.size))),
             }
             populations.append({"name": name, "size": p.size, "model": "lif", "params": params, "record": record})
         elif isinstance(cell, _Native):
-            params = {key: _param(_values(p, key)) for key in cell.default_parameters}
+            params = {key: binary32_param(_values(p, key)) for key in cell.default_parameters}
             params["refractory"] = _steps(_values(p, "refractory"))
-            params["v_init"] = _param(np.broadcast_to(np.asarray(p._initial_v, dtype=float), (p.size,)))
+            params["v_init"] = binary32_param(np.broadcast_to(np.asarray(p._initial_v, dtype=float), (p.size,)))
             populations.append({"name": name, "size": p.size, "model": cell.model, "params": params, "record": record})
         else:
             raise Unsupported(f"{name}: cell type {type(cell).__name__}")
