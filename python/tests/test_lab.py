@@ -35,6 +35,10 @@ def test_a_job_on_the_board_and_on_the_twin_gives_the_local_result_bit_for_bit(s
         streamed = list(job.spikes())
         assert [b.seq for b in streamed] == list(range(len(local.batches)))
         assert np.array_equal(np.concatenate([b.spikes for b in streamed]), local.all_spikes)
+        # A batch written back as the services write it reads back the same.
+        again = s2gate.Batch.from_json(json.dumps(streamed[1].to_dict()).encode())
+        assert (again.seq, again.step_start, again.step_end) == (streamed[1].seq, streamed[1].step_start, streamed[1].step_end)
+        assert np.array_equal(again.spikes, streamed[1].spikes)
         resumed = list(job.spikes(from_seq=3))
         assert [b.seq for b in resumed] == list(range(3, len(local.batches)))
         over_zenoh = list(job.spikes(via="zenoh"))

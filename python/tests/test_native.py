@@ -84,8 +84,8 @@ def assert_identical(a: s2gate.Result, b: s2gate.Result) -> None:
     assert np.array_equal(a.all_spikes, b.all_spikes)
     assert a.voltages.keys() == b.voltages.keys()
     for population, traces in a.voltages.items():
-        for neuron, values in traces.items():
-            assert np.array_equal(values.view("<u4"), b.voltages[population][neuron].view("<u4")), (population, neuron)
+        for neuron in traces:
+            assert np.array_equal(a.voltage_bits(population, neuron), b.voltage_bits(population, neuron)), (population, neuron)
     assert a.summary["spike_counts"] == b.summary["spike_counts"]
 
 
