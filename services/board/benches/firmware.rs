@@ -7,6 +7,7 @@
 //! `cargo bench -p s2-board --bench firmware` (needs gcc-arm-none-eabi, libnewlib-arm-none-eabi,
 //! qemu-system-arm, make)
 
+use s2_board::cache::ImageCache;
 use s2_board::firmware::{Event, PeTrace};
 use s2_board::host::run_job;
 use s2_board::image::{self, Body};
@@ -43,7 +44,7 @@ fn replayed(firmware: &Firmware, nodes: u32) -> (Vec<PeTrace>, M4Run) {
     let board = spawn("127.0.0.1:0".parse().unwrap(), Faults::default()).unwrap();
     board.record_traces();
     let mut transceiver = Transceiver::open(board.addr()).unwrap();
-    run_job(&mut transceiver, &job, &MapOptions::default(), None, &mut |_| {}).unwrap();
+    run_job(&mut transceiver, &mut ImageCache::default(), &job, &MapOptions::default(), None, &mut |_| {}).unwrap();
     let traces = board.take_traces();
     let replay = firmware.run(&traces, Duration::from_secs(600)).unwrap();
     assert_eq!(replay.first_difference(&traces), None, "N = {nodes}: the Arm build differs");
@@ -79,7 +80,15 @@ fn main() {
             (0..5)
                 .map(|_| {
                     let mut transceiver = Transceiver::open(board.addr()).unwrap();
-                    let (_, run) = run_job(&mut transceiver, &job, &MapOptions::default(), None, &mut |_| {}).unwrap();
+                    let (_, run) = run_job(
+                        &mut transceiver,
+                        &mut ImageCache::default(),
+                        &job,
+                        &MapOptions::default(),
+                        None,
+                        &mut |_| {},
+                    )
+                    .unwrap();
                     run.times.run.as_secs_f64() * 1e6 / STEPS as f64
                 })
                 .collect(),
@@ -108,7 +117,7 @@ fn main() {
                 .filter(|(e, _)| **e == Event::Tick)
                 .map(|(_, &c)| c)
                 .collect();
-            if let Body::Neurons { model, .. } = image.body {
+            if let Body::Neurons { model, .. } = *image.body {
                 let name = match model {
                     Model::Lif => "lif",
                     Model::LifGain => "lif_gain",

@@ -181,23 +181,30 @@ impl Chip {
 
     /// Write `data` at byte `offset` of PE `pe`'s SRAM; refused for a non-user PE or past the SRAM's end.
     pub fn write_sram(&mut self, pe: u16, offset: u32, data: &[u8]) -> Result<(), ChipError> {
-        let index = self.pe(pe)?;
-        let end = offset as usize + data.len();
-        if end > SRAM_BYTES_PER_PE {
-            return Err(ChipError::SramOverflow { pe, offset, len: data.len() });
-        }
-        bytemuck::cast_slice_mut::<u32, u8>(&mut self.sram[index])[offset as usize..end].copy_from_slice(data);
+        let index = self.check_sram(pe, offset, data.len())?;
+        bytemuck::cast_slice_mut::<u32, u8>(&mut self.sram[index])[offset as usize..][..data.len()]
+            .copy_from_slice(data);
         Ok(())
     }
 
     /// Read `len` bytes at byte `offset` of PE `pe`'s SRAM; refused for a non-user PE or past the SRAM's end.
     pub fn read_sram(&self, pe: u16, offset: u32, len: usize) -> Result<Vec<u8>, ChipError> {
+        self.sram(pe, offset, len).map(<[u8]>::to_vec)
+    }
+
+    /// The `len` bytes at byte `offset` of PE `pe`'s SRAM, in place.
+    pub fn sram(&self, pe: u16, offset: u32, len: usize) -> Result<&[u8], ChipError> {
+        let index = self.check_sram(pe, offset, len)?;
+        Ok(&bytemuck::cast_slice::<u32, u8>(&self.sram[index])[offset as usize..][..len])
+    }
+
+    /// The index of PE `pe`'s SRAM if `len` bytes at `offset` lie inside it.
+    pub fn check_sram(&self, pe: u16, offset: u32, len: usize) -> Result<usize, ChipError> {
         let index = self.pe(pe)?;
-        let end = offset as usize + len;
-        if end > SRAM_BYTES_PER_PE {
-            return Err(ChipError::SramOverflow { pe, offset, len });
+        match (offset as usize).checked_add(len) {
+            Some(end) if end <= SRAM_BYTES_PER_PE => Ok(index),
+            _ => Err(ChipError::SramOverflow { pe, offset, len }),
         }
-        Ok(bytemuck::cast_slice::<u32, u8>(&self.sram[index])[offset as usize..end].to_vec())
     }
 
     /// Write `data` at byte `address` of the board's DRAM; 64 KiB pages are allocated on first write.

@@ -197,7 +197,7 @@ pub fn export(job: &ValidJob, options: &MapOptions, dir: &Path) -> Result<BoardE
             file,
             bytes: bytes.len() as u64,
             crc32: crc32(&bytes),
-            kind: match image.body {
+            kind: match *image.body {
                 Body::Neurons { .. } => PeKind::Neurons,
                 Body::Sources { .. } => PeKind::Sources,
             },
@@ -311,6 +311,7 @@ pub fn run_export(board: &mut Transceiver, dir: &Path) -> Result<(), ExportError
     // The transceiver's SRAM offsets count from the data offset: the program sits below it.
     let writes: Vec<(u16, u32, &[u8])> =
         exported.description.pes.iter().zip(&files).map(|(pe, bytes)| (pe.pe, 0, bytes.as_slice())).collect();
+    board.prepare().map_err(HostError::from)?;
     board.write_srams(&writes).map_err(HostError::from)?;
     board.set_active(&exported.description.pes.iter().map(|p| p.pe).collect::<Vec<_>>()).map_err(HostError::from)?;
     host::execute(board, &exported.mapping, None, &|| false)?;

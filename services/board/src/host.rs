@@ -2,8 +2,9 @@
 //! region) → run (start, poll) → read (DRAM recordings → result batches, in step order).
 //! It talks to the board only through the [`Transceiver`].
 
-use crate::image::{self, Recording};
-use crate::mapper::{map, MapError, MapOptions, Mapping};
+use crate::cache::{ImageCache, Plan};
+use crate::image::Recording;
+use crate::mapper::{MapError, MapOptions, Mapping};
 use crate::protocol::{crc32, parse_live_spikes, Datagram, Opcode, PeSpikes, RunState};
 use crate::transceiver::{BoardError, Transceiver, TransferStats};
 use s2_proto::{
@@ -72,47 +73,81 @@ pub struct BoardRun {
     pub times: PhaseTimes,
     /// PEs the job occupied (one image each).
     pub pes: usize,
-    /// Image bytes written to SRAM (state excluded).
-    pub bytes_loaded: u64,
+    /// Image bytes written, and in place (state excluded).
+    pub loaded: Loaded,
     /// Paced ticks that started only after their slot had passed.
     pub deadline_misses: u32,
     /// Transceiver counters at the end of the run (cumulative since it was opened).
     pub transfer: TransferStats,
 }
 
-/// Write every image and check each region by reading it back.
-pub fn load(board: &mut Transceiver, mapping: &Mapping) -> Result<u64, HostError> {
-    board.reset()?;
-    let mut bytes = 0;
-    // Every image in one window, then the board's CRC of every region in one: no round trip
-    // per PE, and four bytes back per region instead of the region.
-    let encoded: Vec<Vec<u8>> = mapping.images.iter().map(image::encode).collect();
-    let writes: Vec<(u16, u32, &[u8])> =
-        mapping.images.iter().zip(&encoded).map(|(image, bytes)| (image.pe, 0, bytes.as_slice())).collect();
+/// What a load wrote.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Loaded {
+    /// Image bytes written to SRAM.
+    pub bytes_written: u64,
+    /// Image bytes of the mapping (state excluded): written, or already held by the board.
+    pub image_bytes: u64,
+}
+
+/// Write every image region the board does not already hold (per `cache`) and check each one
+/// written against the board's CRC-32 of it; then choose the mapping's PEs to run.
+pub fn load(board: &mut Transceiver, mapping: &Mapping, cache: &mut ImageCache) -> Result<Loaded, HostError> {
+    let loaded = load_regions(board, mapping, cache);
+    if loaded.is_err() {
+        cache.forget_board();
+    }
+    loaded
+}
+
+fn load_regions(board: &mut Transceiver, mapping: &Mapping, cache: &mut ImageCache) -> Result<Loaded, HostError> {
+    // Ends the last run and keeps memory; the epoch says whether the cache's claims still hold.
+    cache.board_epoch(board.prepare()?);
+    let plans: Vec<Plan> = mapping.images.iter().map(|image| cache.plan(image)).collect();
+    // Every written region in one window, then the board's CRC of each in one: no round trip
+    // per PE or region, and four bytes back per region instead of the region.
+    let mut writes: Vec<(u16, u32, &[u8])> = Vec::new();
+    let mut ranges: Vec<(u16, Vec<(u32, u32)>)> = Vec::new();
+    let mut loaded = Loaded::default();
+    for (image, plan) in mapping.images.iter().zip(&plans) {
+        let (bytes, to_write) = match plan {
+            Plan::Held { bytes } => {
+                loaded.image_bytes += *bytes as u64;
+                continue;
+            }
+            Plan::Write { bytes, to_write, .. } => (bytes, to_write),
+        };
+        loaded.image_bytes += bytes.len() as u64;
+        if to_write.regions.is_empty() {
+            continue;
+        }
+        cache.writing(image.pe);
+        if to_write.whole {
+            writes.push((image.pe, 0, bytes));
+        } else {
+            writes.extend(to_write.regions.iter().map(|&(_, at, len)| (image.pe, at as u32, &bytes[at..at + len])));
+        }
+        ranges.push((image.pe, to_write.regions.iter().map(|&(_, at, len)| (at as u32, len as u32)).collect()));
+    }
     board.write_srams(&writes)?;
-    let regions: Vec<Vec<(image::Region, usize, usize)>> = mapping
-        .images
-        .iter()
-        .map(|image| image::layout(image).regions.into_iter().filter(|r| r.0 != image::Region::State).collect())
-        .collect();
-    let ranges: Vec<(u16, Vec<(u32, u32)>)> = mapping
-        .images
-        .iter()
-        .zip(&regions)
-        .map(|(image, list)| (image.pe, list.iter().map(|&(_, offset, len)| (offset as u32, len as u32)).collect()))
-        .collect();
-    let crcs = board.sram_crcs(&ranges)?;
-    for (((image, encoded), list), board_crcs) in mapping.images.iter().zip(&encoded).zip(&regions).zip(&crcs) {
-        for (&(region, offset, len), &read) in list.iter().zip(board_crcs) {
-            let wrote = crc32(&encoded[offset..offset + len]);
+    loaded.bytes_written = writes.iter().map(|w| w.2.len() as u64).sum();
+    let mut crcs = board.sram_crcs(&ranges)?.into_iter();
+    for (image, plan) in mapping.images.iter().zip(plans) {
+        let Plan::Write { layout, bytes, to_write } = plan else { continue };
+        if to_write.regions.is_empty() {
+            continue;
+        }
+        let board_crcs = crcs.next().expect("one CRC list per PE written");
+        for (&(region, at, len), read) in to_write.regions.iter().zip(board_crcs) {
+            let wrote = crc32(&bytes[at..at + len]);
             if wrote != read {
                 return Err(HostError::Verify { pe: image.pe, region: region.name(), wrote, read });
             }
         }
-        bytes += encoded.len() as u64;
+        cache.verified(image, layout, bytes);
     }
     board.set_active(&mapping.pes())?;
-    Ok(bytes)
+    Ok(loaded)
 }
 
 /// Start the loaded job and wait until the board reports it done; returns the deadline misses.
@@ -301,31 +336,33 @@ pub fn read_from(
     })
 }
 
-/// Map, load, run and read `job` on the board behind `board`.
+/// Map, load, run and read `job` on the board behind `board`, reusing what `cache` holds of
+/// earlier jobs (and forgetting what the board holds if the run faults).
 pub fn run_job(
     board: &mut Transceiver,
+    cache: &mut ImageCache,
     job: &ValidJob,
     options: &MapOptions,
     tick_period: Option<Duration>,
     on_batch: &mut dyn FnMut(&SpikeBatch),
 ) -> Result<(RunResult, BoardRun), HostError> {
     let started = Instant::now();
-    let mapping = map(job, options)?;
+    let mapping = cache.map(job, options)?;
     let mapped = Instant::now();
-    let bytes_loaded = load(board, &mapping)?;
-    let loaded = Instant::now();
-    let deadline_misses = execute(board, &mapping, tick_period, &|| false)?;
-    let ran = Instant::now();
-    let mut result = read(board, job, &mapping, on_batch)?;
+    let loaded = load(board, &mapping, cache)?;
+    let loaded_at = Instant::now();
+    let ran = execute(board, &mapping, tick_period, &|| false)
+        .and_then(|misses| Ok((misses, Instant::now(), read(board, job, &mapping, on_batch)?)));
+    let (deadline_misses, ran_at, mut result) = ran.inspect_err(|_| cache.forget_board())?;
     let read_done = Instant::now();
-    let run = ran - loaded;
+    let run = ran_at - loaded_at;
     result.summary.engine_wall_s = run.as_secs_f64();
     if mapping.steps > 0 {
         result.summary.us_per_step = run.as_secs_f64() * 1e6 / mapping.steps as f64;
         result.summary.steps_per_s = mapping.steps as f64 / run.as_secs_f64().max(1e-9);
     }
-    let times = PhaseTimes { map: mapped - started, load: loaded - mapped, run, read: read_done - ran };
-    Ok((result, BoardRun { times, pes: mapping.images.len(), bytes_loaded, deadline_misses, transfer: board.stats }))
+    let times = PhaseTimes { map: mapped - started, load: loaded_at - mapped, run, read: read_done - ran_at };
+    Ok((result, BoardRun { times, pes: mapping.images.len(), loaded, deadline_misses, transfer: board.stats }))
 }
 
 /// The host's end of a live run's output: each tick's spikes as the board sends them (like

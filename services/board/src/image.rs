@@ -240,10 +240,25 @@ pub struct PeImage {
     pub routing_key: u32,
     /// PEs that receive this PE's spikes, as a 152-bit map.
     pub destinations: [u32; 5],
-    /// The neuron or source part of the image.
-    pub body: Body,
+    /// The neuron or source part of the image; shared, because jobs of one network share it
+    /// (the image cache compares and keeps it without copying).
+    pub body: std::sync::Arc<Body>,
     /// What the PE records to DRAM (recording region).
     pub recording: Recording,
+}
+
+impl PeImage {
+    /// Whether `other` is this image but for its run length and recording addresses (a body
+    /// shared by both is not compared again).
+    pub fn same_but_run(&self, other: &PeImage) -> bool {
+        self.pe == other.pe
+            && self.neurons == other.neurons
+            && self.routing_key == other.routing_key
+            && self.destinations == other.destinations
+            && self.recording.spikes == other.recording.spikes
+            && self.recording.voltages == other.recording.voltages
+            && (std::sync::Arc::ptr_eq(&self.body, &other.body) || self.body == other.body)
+    }
 }
 
 /// Why bytes read from SRAM are not a valid PE image.
@@ -432,14 +447,12 @@ fn get_neuron(r: &mut Reader) -> Result<NeuronRecord, ImageError> {
 
 /// The bytes of each region except header and state.
 fn regions(image: &PeImage) -> [Vec<u8>; 7] {
-    let mut timer = Writer(Vec::new());
-    timer.u32(image.steps);
     let mut routing = Writer(Vec::new());
     routing.u32(image.routing_key);
     image.destinations.iter().for_each(|&d| routing.u32(d));
     let (mut params, mut table, mut rows, mut stimulus) =
         (Writer(Vec::new()), Writer(Vec::new()), Writer(Vec::new()), Writer(Vec::new()));
-    match &image.body {
+    match &*image.body {
         Body::Neurons { params: p, table: entries, .. } => {
             params.values(p, put_neuron);
             table.u32(entries.len() as u32);
@@ -523,27 +536,59 @@ fn regions(image: &PeImage) -> [Vec<u8>; 7] {
             }
         }
     }
+    [timer_region(image), routing.0, params.0, table.0, rows.0, stimulus.0, recording_region(&image.recording)]
+}
+
+fn timer_region(image: &PeImage) -> Vec<u8> {
+    image.steps.to_le_bytes().to_vec()
+}
+
+fn recording_region(r: &Recording) -> Vec<u8> {
     let mut recording = Writer(Vec::new());
-    let r = &image.recording;
     recording.u8(r.spikes as u8);
     recording.u64(r.spike_address);
     recording.u64(r.voltage_address);
     recording.u64(r.count_address);
     recording.u16(r.voltages.len() as u16);
     r.voltages.iter().for_each(|&v| recording.u8(v));
-    [timer.0, routing.0, params.0, table.0, rows.0, stimulus.0, recording.0]
+    recording.0
+}
+
+/// The encoding of `image` made from `held`, the encoding (laid out as `layout`) of an image
+/// that differs from it at most in its run length and recording addresses: those two regions
+/// rewritten in place, the rest (tables, parameters) not encoded again. `None` when the images
+/// differ in more, or a region would change its length.
+pub fn reencode_run(held_image: &PeImage, held: &[u8], layout: &Layout, image: &PeImage) -> Option<Vec<u8>> {
+    if !held_image.same_but_run(image) {
+        return None;
+    }
+    let mut bytes = held.to_vec();
+    for (region, fresh) in
+        [(Region::Timer, timer_region(image)), (Region::Recording, recording_region(&image.recording))]
+    {
+        let &(_, at, len) = layout.regions.iter().find(|r| r.0 == region)?;
+        if len != fresh.len() {
+            return None;
+        }
+        bytes[at..at + len].copy_from_slice(&fresh);
+    }
+    Some(bytes)
 }
 
 /// The layout of `image`: where each region lies in SRAM and how long it is.
 pub fn layout(image: &PeImage) -> Layout {
+    laid_out(image, &regions(image))
+}
+
+fn laid_out(image: &PeImage, bytes: &[Vec<u8>; 7]) -> Layout {
     let mut regions_out = vec![(Region::Header, 0, HEADER_BYTES)];
     let mut at = HEADER_BYTES;
-    for (region, bytes) in Region::ALL[1..8].iter().zip(regions(image)) {
+    for (region, bytes) in Region::ALL[1..8].iter().zip(bytes) {
         regions_out.push((*region, at, bytes.len()));
         at += bytes.len().next_multiple_of(4);
     }
     let state = STATE_BYTES_PER_PE
-        + match &image.body {
+        + match &*image.body {
             Body::Neurons { .. } => image.neurons as usize * STATE_BYTES_PER_NEURON,
             Body::Sources { programs } => programs.len() * STATE_BYTES_PER_PROGRAM,
         };
@@ -553,12 +598,18 @@ pub fn layout(image: &PeImage) -> Layout {
 
 /// The bytes the loader writes at SRAM offset 0.
 pub fn encode(image: &PeImage) -> Vec<u8> {
-    let layout = layout(image);
+    encode_laid_out(image).1
+}
+
+/// The image's layout and the bytes the loader writes at SRAM offset 0, each region built once.
+pub fn encode_laid_out(image: &PeImage) -> (Layout, Vec<u8>) {
+    let bytes = regions(image);
+    let layout = laid_out(image, &bytes);
     let mut out = Writer(Vec::with_capacity(layout.written()));
     out.u32(IMAGE_MAGIC);
     out.u16(IMAGE_VERSION);
     out.u16(image.pe);
-    let (kind, model) = match &image.body {
+    let (kind, model) = match &*image.body {
         Body::Neurons { model, .. } => (0, model_code(*model)),
         Body::Sources { .. } => (1, model_code(Model::SpikeSource)),
     };
@@ -569,11 +620,11 @@ pub fn encode(image: &PeImage) -> Vec<u8> {
         out.u32(offset as u32);
         out.u32(len as u32);
     }
-    for ((_, offset, _), bytes) in layout.regions[1..8].iter().zip(regions(image)) {
+    for ((_, offset, _), bytes) in layout.regions[1..8].iter().zip(bytes) {
         out.0.resize(*offset, 0);
         out.0.extend_from_slice(&bytes);
     }
-    out.0
+    (layout, out.0)
 }
 
 /// Interpret an image read from SRAM (the emulator's view of a PE's memory).
@@ -691,7 +742,7 @@ pub fn decode(sram: &[u8]) -> Result<PeImage, ImageError> {
         steps,
         routing_key,
         destinations,
-        body,
+        body: std::sync::Arc::new(body),
         recording: Recording { spikes, voltages, spike_address, voltage_address, count_address },
     })
 }
@@ -716,7 +767,7 @@ mod tests {
             steps: 150,
             routing_key: 17 << 8,
             destinations: [1, 0, 0, 0, 1 << 23],
-            body: Body::Neurons {
+            body: std::sync::Arc::new(Body::Neurons {
                 model: Model::LifGated,
                 params: Values::Each(vec![record; 3]),
                 table: vec![
@@ -753,7 +804,7 @@ mod tests {
                         row: Row::OneToOne { offset: -2 },
                     },
                 ],
-            },
+            }),
             recording: Recording {
                 spikes: true,
                 voltages: vec![0, 2],
@@ -771,7 +822,7 @@ mod tests {
             steps: 5000,
             routing_key: 3 << 8,
             destinations: [0b1010, 0, 0, 0, 0],
-            body: Body::Sources {
+            body: std::sync::Arc::new(Body::Sources {
                 programs: vec![
                     Program::Stored(vec![1 << 8, (7 << 8) | 3]),
                     Program::Periodic(vec![
@@ -786,7 +837,7 @@ mod tests {
                         thresholds: Values::Each(vec![0, 1 << 31, 1 << 32, 7]),
                     },
                 ],
-            },
+            }),
             recording: Recording::default(),
         }
     }

@@ -1,6 +1,7 @@
 //! `s2-board`: the board path. The chip model and the PE memory image layout are shared by the
 //! host side (mapper, loader, readout, transceiver) and the board side (the emulator).
 
+pub mod cache;
 pub mod chip;
 pub mod emulator;
 pub mod export;

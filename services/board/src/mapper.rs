@@ -357,11 +357,26 @@ fn compile(
         Body::Neurons { model: pop.model, params: compact(records, neuron_bits), table }
     };
 
+    Ok(PeImage {
+        pe: slice.pe,
+        neurons: n as u16,
+        steps,
+        routing_key: spike_key(slice.pe, 0),
+        destinations,
+        body: body.into(),
+        recording: recording(job, slice, dram),
+    })
+}
+
+/// What `slice` records and where in DRAM: the next free addresses from `dram` on.
+fn recording(job: &Job, slice: &Slice, dram: &mut u64) -> Recording {
+    let pop = &job.network.populations[slice.population];
+    let (n, steps) = (slice.len() as usize, job.run.steps as u64);
     let voltages: Vec<u8> = match &pop.record.voltages {
         VoltageRecord::None => Vec::new(),
         VoltageRecord::All => (0..n as u8).collect(),
         VoltageRecord::Neurons(list) => {
-            list.iter().filter(|&&i| range.contains(&(i as usize))).map(|&i| (i - slice.start) as u8).collect()
+            list.iter().filter(|&&i| (slice.start..slice.end).contains(&i)).map(|&i| (i - slice.start) as u8).collect()
         }
     };
     let mut recording =
@@ -370,21 +385,44 @@ fn compile(
     *dram += 8;
     if recording.spikes {
         recording.spike_address = *dram;
-        *dram += Recording::spike_bytes_per_tick(n) * steps as u64;
+        *dram += Recording::spike_bytes_per_tick(n) * steps;
     }
     if !recording.voltages.is_empty() {
         recording.voltage_address = *dram;
-        *dram += 4 * recording.voltages.len() as u64 * steps as u64;
+        *dram += 4 * recording.voltages.len() as u64 * steps;
     }
-    Ok(PeImage {
-        pe: slice.pe,
-        neurons: n as u16,
-        steps,
-        routing_key: spike_key(slice.pe, 0),
-        destinations,
-        body,
-        recording,
-    })
+    recording
+}
+
+/// `mapping`, made for a job with the same network and options, re-derived for `job`: the same
+/// placement, tables and parameters, with `job`'s run length, source programs and DRAM
+/// addresses. `None` when a PE would no longer fit its SRAM (a longer stored stimulus, say):
+/// map afresh then.
+pub fn remap(mapping: &Mapping, job: &ValidJob, options: &MapOptions) -> Result<Option<Mapping>, MapError> {
+    let mut dram = 0u64;
+    let mut images = Vec::with_capacity(mapping.images.len());
+    let mut sram_bytes = Vec::with_capacity(mapping.images.len());
+    for ((slice, cached), &bytes) in mapping.slices.iter().zip(&mapping.images).zip(&mapping.sram_bytes) {
+        let recording = recording(job, slice, &mut dram);
+        match &*cached.body {
+            Body::Sources { .. } => {
+                let body = Body::Sources { programs: programs(job, slice, options)? }.into();
+                let image = PeImage { steps: job.run.steps, body, recording, ..*cached };
+                let layout = image::layout(&image);
+                if layout.over_budget().is_some() {
+                    return Ok(None);
+                }
+                sram_bytes.push(layout.total());
+                images.push(image);
+            }
+            // A neuron PE's regions keep their lengths: only the run length and addresses change.
+            Body::Neurons { .. } => {
+                sram_bytes.push(bytes);
+                images.push(PeImage { steps: job.run.steps, body: cached.body.clone(), recording, ..*cached });
+            }
+        }
+    }
+    Ok(Some(Mapping { slices: mapping.slices.clone(), images, steps: job.run.steps, sram_bytes }))
 }
 
 /// The source programs of one source slice.

@@ -4,14 +4,53 @@
 /// "S2" on the wire.
 pub const MAGIC: u16 = 0x3253;
 /// Protocol version carried in header byte 2; datagrams of other versions are rejected.
-pub const VERSION: u8 = 1;
+pub const VERSION: u8 = 2;
 /// Bytes of a datagram header: magic, version, opcode, sequence number, payload length, flags, CRC-32.
 pub const HEADER_BYTES: usize = 16;
-/// Largest payload in one datagram: below a 1500-byte Ethernet MTU with IP/UDP headers.
-pub const MAX_PAYLOAD: usize = 1400;
+/// Largest payload in one datagram: a 1500-byte Ethernet MTU less the IPv4 (20), UDP (8) and
+/// our (16) headers, so that a datagram is one frame on the board's link.
+pub const MAX_PAYLOAD: usize = 1456;
 /// Largest data chunk of one read or write request (the rest of the payload is addressing).
-pub const MAX_CHUNK: usize = 1024;
+pub const MAX_CHUNK: usize = 1440;
 const FLAG_RESPONSE: u16 = 1;
+
+/// Receives datagrams from a UDP socket, polling while they keep coming and sleeping in `recv`
+/// (under the socket's read timeout) once they stop: the wake-up of a sleeping thread costs
+/// more than a datagram, and on loopback it halves the transfer rate.
+pub(crate) struct Receiver {
+    last_datagram: std::time::Instant,
+    polling: bool,
+}
+
+impl Receiver {
+    /// Poll this long after each datagram; keep it below the host's status period, so that
+    /// the board's receiver never keeps a running chip from a core.
+    const POLL_FOR: std::time::Duration = std::time::Duration::from_micros(100);
+
+    pub(crate) fn new() -> Receiver {
+        Receiver { last_datagram: std::time::Instant::now(), polling: false }
+    }
+
+    /// One datagram, or `WouldBlock`/`TimedOut` when none came (after a yield or the timeout).
+    pub(crate) fn recv_from(
+        &mut self,
+        socket: &std::net::UdpSocket,
+        buffer: &mut [u8],
+    ) -> std::io::Result<(usize, std::net::SocketAddr)> {
+        let busy = self.last_datagram.elapsed() < Self::POLL_FOR;
+        if busy != self.polling {
+            socket.set_nonblocking(busy)?;
+            self.polling = busy;
+        }
+        let received = socket.recv_from(buffer);
+        match &received {
+            Ok(_) => self.last_datagram = std::time::Instant::now(),
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock && self.polling => std::thread::yield_now(),
+            Err(_) => {}
+        }
+        received
+    }
+}
 
 /// The operation a datagram requests (header byte 3); a response repeats its request's.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -19,7 +58,8 @@ const FLAG_RESPONSE: u16 = 1;
 pub enum Opcode {
     /// Ask for the chip's PE counts and memory sizes (answered with a `ChipInfo`).
     ChipInfo = 1,
-    /// Write data into one PE's SRAM: `u16 PE, u32 offset, data`.
+    /// Write into SRAM: one or more pieces `u16 PE, u32 offset, u16 length, data`, so that many
+    /// small regions (a cache hit rewrites a few bytes per PE) share a datagram.
     WriteSram = 2,
     /// Read from one PE's SRAM: `u16 PE, u32 offset, u16 length`.
     ReadSram = 3,
@@ -29,13 +69,14 @@ pub enum Opcode {
     ReadDram = 5,
     /// Choose the PEs that run: a 152-bit map as `5 × u32`.
     SetActive = 6,
-    /// Start the loaded application: `u32 tick period µs` (0 = free-running).
+    /// Start the loaded application: `u32 tick period µs` (0 = free-running), `u64 memory
+    /// epoch` (refused unless it is the board's: memory lost since loading never runs).
     Start = 7,
     /// Ask for the run state, ticks done and deadline misses (answered with a `Status`).
     Status = 8,
     /// Stop a run before its next tick.
     Stop = 9,
-    /// Clear the chip's memory and run state.
+    /// Clear the chip's memory and run state; the memory epoch changes.
     Reset = 10,
     /// Live runs: send each tick's spikes of recording PEs to the sender's address, this port.
     LiveOutput = 11,
@@ -47,20 +88,28 @@ pub enum Opcode {
     LiveSpikes = 14,
     /// Live runs: the chip may run ticks up to this one, and waits there for more.
     Grant = 15,
-    /// The CRC-32 of SRAM ranges of one PE: `u16 PE`, then `(u32 offset, u32 length)` per range
-    /// (at most `MAX_CRC_RANGES`), answered with a `u32` CRC per range.
+    /// The CRC-32 of SRAM ranges: `(u16 PE, u32 offset, u32 length)` per range (at most
+    /// `MAX_CRC_RANGES`), answered with a `u32` CRC per range.
     SramCrc = 16,
+    /// End any run and clear the run state (status, injections, silences, grant, live output)
+    /// but keep memory; answered with the `u64` memory epoch, which changes whenever memory is
+    /// lost (power-up, reboot, reset), so the host knows whether what it loaded is still there.
+    Prepare = 17,
 }
 
 /// Most ranges one `SramCrc` request may ask for.
-pub const MAX_CRC_RANGES: usize = (MAX_PAYLOAD - 2) / 8;
+pub const MAX_CRC_RANGES: usize = MAX_PAYLOAD / CRC_RANGE_BYTES;
+/// Bytes of one `SramCrc` range: PE, offset, length.
+pub const CRC_RANGE_BYTES: usize = 10;
+/// Bytes before each piece's data in a `WriteSram` request: PE, offset, length.
+pub const WRITE_PIECE_HEADER: usize = 8;
 
 impl Opcode {
     fn from(code: u8) -> Option<Opcode> {
         use Opcode::*;
         [
             ChipInfo, WriteSram, ReadSram, WriteDram, ReadDram, SetActive, Start, Status, Stop, Reset, LiveOutput,
-            Inject, Silence, LiveSpikes, Grant, SramCrc,
+            Inject, Silence, LiveSpikes, Grant, SramCrc, Prepare,
         ]
         .into_iter()
         .find(|o| *o as u8 == code)
@@ -179,30 +228,37 @@ impl Datagram {
 /// Little-endian field reader for payloads.
 pub struct Fields<'a>(pub &'a [u8]);
 
-impl Fields<'_> {
-    fn take<const N: usize>(&mut self) -> Option<[u8; N]> {
-        let (head, rest) = (self.0.get(..N)?, self.0.get(N..)?);
+impl<'a> Fields<'a> {
+    fn array<const N: usize>(&mut self) -> Option<[u8; N]> {
+        self.take(N).map(|b| b.try_into().unwrap())
+    }
+    /// The next `n` bytes, or None when fewer are left.
+    pub fn bytes(&mut self, n: usize) -> Option<&'a [u8]> {
+        self.take(n)
+    }
+    fn take(&mut self, n: usize) -> Option<&'a [u8]> {
+        let (head, rest) = (self.0.get(..n)?, self.0.get(n..)?);
         self.0 = rest;
-        head.try_into().ok()
+        Some(head)
     }
     /// The next byte, or None when none is left.
     pub fn u8(&mut self) -> Option<u8> {
-        self.take::<1>().map(|b| b[0])
+        self.array::<1>().map(|b| b[0])
     }
     /// The next little-endian u16, or None when fewer than 2 bytes are left.
     pub fn u16(&mut self) -> Option<u16> {
-        self.take().map(u16::from_le_bytes)
+        self.array().map(u16::from_le_bytes)
     }
     /// The next little-endian u32, or None when fewer than 4 bytes are left.
     pub fn u32(&mut self) -> Option<u32> {
-        self.take().map(u32::from_le_bytes)
+        self.array().map(u32::from_le_bytes)
     }
     /// The next little-endian u64, or None when fewer than 8 bytes are left.
     pub fn u64(&mut self) -> Option<u64> {
-        self.take().map(u64::from_le_bytes)
+        self.array().map(u64::from_le_bytes)
     }
     /// All bytes not yet read, leaving the reader empty.
-    pub fn rest(&mut self) -> &[u8] {
+    pub fn rest(&mut self) -> &'a [u8] {
         std::mem::take(&mut self.0)
     }
 }
@@ -363,10 +419,10 @@ mod tests {
 
     #[test]
     fn every_opcode_decodes_to_itself() {
-        for code in 1..=16u8 {
+        for code in 1..=17u8 {
             assert_eq!(Opcode::from(code).map(|o| o as u8), Some(code), "opcode {code}");
         }
-        assert_eq!(Opcode::from(17), None);
+        assert_eq!(Opcode::from(18), None);
     }
 
     #[test]

@@ -5,7 +5,9 @@
 use crate::chip::{DRAM_BYTES, PES_TOTAL, PES_USER, SRAM_BYTES_PER_PE};
 use crate::emulator::{Chip, Live, Progress};
 use crate::firmware::PeTrace;
-use crate::protocol::{crc32, Code, Datagram, Fields, Opcode, RunState, Status, MAX_CRC_RANGES};
+use crate::protocol::{
+    crc32, Code, Datagram, Fields, Opcode, Receiver, RunState, Status, CRC_RANGE_BYTES, MAX_CRC_RANGES,
+};
 use s2_proto::model::mix64;
 use std::collections::{HashMap, VecDeque};
 use std::net::{SocketAddr, UdpSocket};
@@ -116,8 +118,13 @@ struct Board {
 
 impl Board {
     fn new() -> Board {
+        Board::with(Arc::new(Mutex::new(Chip::default())))
+    }
+
+    /// A board in its idle run state around `chip`'s memory.
+    fn with(chip: Arc<Mutex<Chip>>) -> Board {
         Board {
-            chip: Arc::new(Mutex::new(Chip::default())),
+            chip,
             progress: Arc::new(Progress::default()),
             live: Arc::new(Mutex::new(Live::default())),
             status: Arc::new(Mutex::new(Status {
@@ -153,9 +160,22 @@ struct Server {
     /// Datagrams held back by delay or reorder faults: (due, inbound?, bytes, peer).
     held: Vec<(Instant, bool, Vec<u8>, SocketAddr)>,
     rng: u64,
+    /// Changes whenever memory is lost (start-up, reboot, reset); `Prepare` reports it and
+    /// `Start` must name it.
+    epoch: u64,
 }
 
 const ANSWER_CACHE: usize = 8192;
+
+/// A memory epoch other than `previous`, unpredictable across start-ups of the board.
+fn new_epoch(previous: u64) -> u64 {
+    let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap_or_default();
+    let mut epoch = mix64(previous ^ now.as_nanos() as u64 ^ std::process::id() as u64);
+    while epoch == previous {
+        epoch = mix64(epoch);
+    }
+    epoch
+}
 
 impl Server {
     fn new(socket: UdpSocket, control: Arc<Control>) -> Server {
@@ -168,7 +188,14 @@ impl Server {
             answered_order: VecDeque::new(),
             held: Vec::new(),
             rng: seed,
+            epoch: new_epoch(0),
         }
+    }
+
+    fn memory_lost(&mut self) {
+        self.board.halt();
+        self.board = Board::new();
+        self.epoch = new_epoch(self.epoch);
     }
 
     fn chance(&mut self, p: f64) -> bool {
@@ -178,23 +205,20 @@ impl Server {
 
     fn serve(mut self) {
         let mut buffer = vec![0u8; 65536];
+        let mut receiver = Receiver::new();
         while !self.control.shutdown.load(Ordering::SeqCst) {
             if self.control.reboot.swap(false, Ordering::SeqCst) {
-                self.board.halt();
-                self.board = Board::new();
+                self.memory_lost();
                 self.answered.clear();
                 self.answered_order.clear();
                 self.held.clear();
             }
             self.release_held();
-            match self.socket.recv_from(&mut buffer) {
-                Ok((n, peer)) => {
-                    if !self.control.mute.load(Ordering::SeqCst) {
-                        self.inbound(buffer[..n].to_vec(), peer);
-                    }
+            // No datagram (timeout, a poll that found none, a transient error): look again.
+            if let Ok((n, peer)) = receiver.recv_from(&self.socket, &mut buffer) {
+                if !self.control.mute.load(Ordering::SeqCst) {
+                    self.inbound(buffer[..n].to_vec(), peer);
                 }
-                Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => {}
-                Err(_) => {}
             }
         }
         self.board.halt();
@@ -298,25 +322,36 @@ impl Server {
                 (Code::Ok, out)
             }
             Opcode::WriteSram => {
-                let (Some(pe), Some(offset)) = (f.u16(), f.u32()) else { return malformed() };
-                match self.board.chip.lock().unwrap().write_sram(pe, offset, f.rest()) {
-                    Ok(()) => (Code::Ok, Vec::new()),
-                    Err(e) => refused(&e),
+                // Every piece is checked before any is written: a refused request changes nothing.
+                let mut pieces = Vec::new();
+                while !f.0.is_empty() {
+                    let (Some(pe), Some(offset), Some(len)) = (f.u16(), f.u32(), f.u16()) else { return malformed() };
+                    let Some(data) = f.bytes(len as usize) else { return malformed() };
+                    pieces.push((pe, offset, data));
                 }
+                let mut chip = self.board.chip.lock().unwrap();
+                if let Some(e) =
+                    pieces.iter().find_map(|&(pe, offset, data)| chip.check_sram(pe, offset, data.len()).err())
+                {
+                    return refused(&e);
+                }
+                for (pe, offset, data) in pieces {
+                    chip.write_sram(pe, offset, data).expect("checked above");
+                }
+                (Code::Ok, Vec::new())
             }
             Opcode::SramCrc => {
-                let Some(pe) = f.u16() else { return malformed() };
                 let ranges = f.rest();
-                if !ranges.len().is_multiple_of(8) || ranges.len() / 8 > MAX_CRC_RANGES {
+                if !ranges.len().is_multiple_of(CRC_RANGE_BYTES) || ranges.len() / CRC_RANGE_BYTES > MAX_CRC_RANGES {
                     return malformed();
                 }
                 let chip = self.board.chip.lock().unwrap();
-                let mut out = Vec::with_capacity(ranges.len() / 2);
-                for range in ranges.chunks_exact(8) {
-                    let offset = u32::from_le_bytes(range[..4].try_into().unwrap());
-                    let len = u32::from_le_bytes(range[4..].try_into().unwrap());
-                    match chip.read_sram(pe, offset, len as usize) {
-                        Ok(data) => out.extend_from_slice(&crc32(&data).to_le_bytes()),
+                let mut out = Vec::with_capacity(4 * ranges.len() / CRC_RANGE_BYTES);
+                for range in ranges.chunks_exact(CRC_RANGE_BYTES) {
+                    let mut r = Fields(range);
+                    let (pe, offset, len) = (r.u16().unwrap(), r.u32().unwrap(), r.u32().unwrap());
+                    match chip.sram(pe, offset, len as usize) {
+                        Ok(data) => out.extend_from_slice(&crc32(data).to_le_bytes()),
                         Err(e) => return refused(&e),
                     }
                 }
@@ -360,9 +395,15 @@ impl Server {
                 (Code::Ok, Vec::new())
             }
             Opcode::Start => {
-                let Some(period_us) = f.u32() else { return malformed() };
+                let (Some(period_us), Some(epoch)) = (f.u32(), f.u64()) else { return malformed() };
                 if self.board.running() {
                     return (Code::Busy, b"already running".to_vec());
+                }
+                if epoch != self.epoch {
+                    return refused(&format!(
+                        "memory was lost since loading (epoch {:#018x}, loaded at {epoch:#018x})",
+                        self.epoch
+                    ));
                 }
                 self.board.halt();
                 self.board.progress = Arc::new(Progress::default());
@@ -412,9 +453,15 @@ impl Server {
                 (Code::Ok, Vec::new())
             }
             Opcode::Reset => {
-                self.board.halt();
-                self.board = Board::new();
+                self.memory_lost();
                 (Code::Ok, Vec::new())
+            }
+            Opcode::Prepare => {
+                self.board.halt();
+                let chip = self.board.chip.clone();
+                chip.lock().unwrap().active.fill(false);
+                self.board = Board::with(chip);
+                (Code::Ok, self.epoch.to_le_bytes().to_vec())
             }
             Opcode::LiveOutput => {
                 let Some(port) = f.u16() else { return malformed() };

@@ -3,7 +3,8 @@
 
 use crate::chip::PES_TOTAL;
 use crate::protocol::{
-    inject_payloads, ChipInfo, Code, Datagram, Fields, Opcode, Status, MAX_CHUNK, MAX_CRC_RANGES, NEXT_TICK,
+    inject_payloads, ChipInfo, Code, Datagram, Fields, Opcode, Receiver, Status, CRC_RANGE_BYTES, MAX_CHUNK,
+    MAX_CRC_RANGES, MAX_PAYLOAD, NEXT_TICK, WRITE_PIECE_HEADER,
 };
 use std::collections::HashMap;
 use std::net::{SocketAddr, UdpSocket};
@@ -76,6 +77,19 @@ impl TransferStats {
     }
 }
 
+/// A random first sequence number. The board answers a repeated (address, sequence number)
+/// from its cache of recent responses; a transceiver that got the port of an earlier one and
+/// counted from the same start would be answered the earlier one's responses.
+fn first_sequence_number() -> u32 {
+    static OPENED: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap_or_default();
+    let opened = OPENED.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    (s2_proto::model::mix64(now.as_nanos() as u64 ^ (std::process::id() as u64) << 32 ^ opened) >> 32) as u32
+}
+
+/// How long the host waits for a datagram before it checks its requests' deadlines again.
+const RECV_TICK: Duration = Duration::from_millis(1);
+
 /// Tuning of the retry loop.
 #[derive(Debug, Clone, Copy)]
 pub struct Retry {
@@ -104,6 +118,9 @@ pub struct Transceiver {
     pub retry: Retry,
     /// Counters of every transfer since `open`.
     pub stats: TransferStats,
+    receiver: Receiver,
+    /// The board's memory epoch at the last `prepare`.
+    epoch: Option<u64>,
 }
 
 struct InFlight {
@@ -127,7 +144,16 @@ impl Transceiver {
         };
         let socket = UdpSocket::bind(SocketAddr::new(local, 0))?;
         socket.connect(addr)?;
-        Ok(Transceiver { socket, addr, next_seq: 1, retry: Retry::default(), stats: TransferStats::default() })
+        socket.set_read_timeout(Some(RECV_TICK))?;
+        Ok(Transceiver {
+            socket,
+            addr,
+            next_seq: first_sequence_number(),
+            retry: Retry::default(),
+            stats: TransferStats::default(),
+            receiver: Receiver::new(),
+            epoch: None,
+        })
     }
 
     /// Send every request, several in flight, retrying lost ones; answers in request order.
@@ -157,11 +183,10 @@ impl Transceiver {
                     InFlight { index, opcode, bytes, deadline: Instant::now() + timeout, timeout, attempts: 1 },
                 );
             }
-            let next_deadline = in_flight.values().map(|f| f.deadline).min().unwrap();
-            let wait = next_deadline.saturating_duration_since(Instant::now()).max(Duration::from_micros(200));
-            self.socket.set_read_timeout(Some(wait))?;
-            match self.socket.recv(&mut buffer) {
-                Ok(n) => {
+            // The socket's read timeout is fixed (`RECV_TICK`): setting it per datagram costs
+            // a system call each, and a retransmission a tick late does no harm.
+            match self.receiver.recv_from(&self.socket, &mut buffer) {
+                Ok((n, _)) => {
                     let Ok(answer) = Datagram::decode(&buffer[..n]) else { continue };
                     let Some(flight) = in_flight.get(&answer.seq) else { continue };
                     if !answer.response || answer.opcode != flight.opcode {
@@ -237,20 +262,25 @@ impl Transceiver {
         self.write_srams(&[(pe, offset, data)])
     }
 
-    /// Write each `(pe, offset, data)` to SRAM: the chunks of every write share one window, so
-    /// many small images cost no round trip each.
+    /// Write each `(pe, offset, data)` to SRAM: large writes in chunks, small ones several to a
+    /// datagram, all in one window, so that neither many PEs nor many small regions cost a
+    /// round trip each.
     pub fn write_srams(&mut self, writes: &[(u16, u32, &[u8])]) -> Result<(), BoardError> {
-        let requests = writes
-            .iter()
-            .flat_map(|&(pe, offset, data)| {
-                data.chunks(MAX_CHUNK).enumerate().map(move |(k, chunk)| {
-                    let mut p = pe.to_le_bytes().to_vec();
-                    p.extend_from_slice(&(offset + (k * MAX_CHUNK) as u32).to_le_bytes());
-                    p.extend_from_slice(chunk);
-                    (Opcode::WriteSram, p)
-                })
-            })
-            .collect();
+        let mut requests: Vec<(Opcode, Vec<u8>)> = Vec::new();
+        let pieces = writes.iter().flat_map(|&(pe, offset, data)| {
+            data.chunks(MAX_CHUNK).enumerate().map(move |(k, chunk)| (pe, offset + (k * MAX_CHUNK) as u32, chunk))
+        });
+        for (pe, offset, chunk) in pieces {
+            match requests.last_mut() {
+                Some((_, p)) if p.len() + WRITE_PIECE_HEADER + chunk.len() <= MAX_PAYLOAD => {}
+                _ => requests.push((Opcode::WriteSram, Vec::with_capacity(MAX_PAYLOAD))),
+            }
+            let p = &mut requests.last_mut().unwrap().1;
+            p.extend_from_slice(&pe.to_le_bytes());
+            p.extend_from_slice(&offset.to_le_bytes());
+            p.extend_from_slice(&(chunk.len() as u16).to_le_bytes());
+            p.extend_from_slice(chunk);
+        }
         self.transact(requests).map(drop)
     }
 
@@ -268,36 +298,31 @@ impl Transceiver {
         Ok(self.transact(requests)?.concat())
     }
 
-    /// The board's CRC-32 of each range `(offset, len)` of each PE's SRAM, every PE's request in
-    /// one window: a read-back check that moves four bytes per range instead of the range.
+    /// The board's CRC-32 of each range `(offset, len)` of each PE's SRAM, many ranges to a
+    /// datagram and all in one window: a read-back check that moves four bytes per range
+    /// instead of the range.
     pub fn sram_crcs(&mut self, ranges: &[(u16, Vec<(u32, u32)>)]) -> Result<Vec<Vec<u32>>, BoardError> {
-        let requests: Vec<(Opcode, Vec<u8>)> = ranges
-            .iter()
-            .flat_map(|(pe, list)| {
-                list.chunks(MAX_CRC_RANGES).map(move |chunk| {
-                    let mut p = pe.to_le_bytes().to_vec();
-                    chunk.iter().for_each(|(offset, len)| {
-                        p.extend_from_slice(&offset.to_le_bytes());
-                        p.extend_from_slice(&len.to_le_bytes());
-                    });
-                    (Opcode::SramCrc, p)
-                })
+        let flat: Vec<(u16, u32, u32)> =
+            ranges.iter().flat_map(|(pe, list)| list.iter().map(|&(offset, len)| (*pe, offset, len))).collect();
+        let requests: Vec<(Opcode, Vec<u8>)> = flat
+            .chunks(MAX_CRC_RANGES)
+            .map(|chunk| {
+                let mut p = Vec::with_capacity(chunk.len() * CRC_RANGE_BYTES);
+                for (pe, offset, len) in chunk {
+                    p.extend_from_slice(&pe.to_le_bytes());
+                    p.extend_from_slice(&offset.to_le_bytes());
+                    p.extend_from_slice(&len.to_le_bytes());
+                }
+                (Opcode::SramCrc, p)
             })
             .collect();
-        let mut answers = self.transact(requests)?.into_iter();
-        let mut out = Vec::with_capacity(ranges.len());
-        for (_, list) in ranges {
-            let mut crcs = Vec::with_capacity(list.len());
-            for chunk in list.chunks(MAX_CRC_RANGES) {
-                let body = answers.next().ok_or(BoardError::Malformed { opcode: Opcode::SramCrc })?;
-                if body.len() != 4 * chunk.len() {
-                    return Err(BoardError::Malformed { opcode: Opcode::SramCrc });
-                }
-                crcs.extend(body.chunks_exact(4).map(|c| u32::from_le_bytes(c.try_into().unwrap())));
-            }
-            out.push(crcs);
+        let answers = self.transact(requests)?;
+        if answers.iter().zip(flat.chunks(MAX_CRC_RANGES)).any(|(body, chunk)| body.len() != 4 * chunk.len()) {
+            return Err(BoardError::Malformed { opcode: Opcode::SramCrc });
         }
-        Ok(out)
+        let mut crcs =
+            answers.iter().flat_map(|body| body.chunks_exact(4)).map(|c| u32::from_le_bytes(c.try_into().unwrap()));
+        Ok(ranges.iter().map(|(_, list)| crcs.by_ref().take(list.len()).collect()).collect())
     }
 
     /// Read `len` bytes of DRAM at byte `address`, in chunks, several in flight.
@@ -343,9 +368,22 @@ impl Transceiver {
     }
 
     /// Start the loaded application; `tick_period` None runs free.
+    /// The start names the memory epoch of the last [`Transceiver::prepare`]: the board refuses
+    /// to start if it has lost its memory since, so a run never starts on a half-lost image.
     pub fn start(&mut self, tick_period: Option<Duration>) -> Result<(), BoardError> {
         let us = tick_period.map_or(0, |p| p.as_micros().clamp(1, u32::MAX as u128) as u32);
-        self.one(Opcode::Start, us.to_le_bytes().to_vec()).map(drop)
+        let mut payload = us.to_le_bytes().to_vec();
+        payload.extend_from_slice(&self.epoch.unwrap_or(0).to_le_bytes());
+        self.one(Opcode::Start, payload).map(drop)
+    }
+
+    /// End any run and clear the run state, keeping memory; returns the memory epoch, which
+    /// changes whenever the board loses its memory (and is what the next start names).
+    pub fn prepare(&mut self) -> Result<u64, BoardError> {
+        let body = self.one(Opcode::Prepare, Vec::new())?;
+        let epoch = u64::from_le_bytes(body.try_into().map_err(|_| BoardError::Malformed { opcode: Opcode::Prepare })?);
+        self.epoch = Some(epoch);
+        Ok(epoch)
     }
 
     /// The chip's run state, ticks done and deadline misses.

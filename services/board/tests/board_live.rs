@@ -2,6 +2,7 @@
 //! tick on while the emulated chip runs paced, each tick's spikes streamed to the host — the same
 //! run as the CPU twin's batch run of the folded job, spike for spike and voltage bit for bit.
 
+use s2_board::cache::ImageCache;
 use s2_board::host::{load, read, LiveEvent, LiveReceiver};
 use s2_board::mapper::{map, MapOptions, Mapping};
 use s2_board::protocol::RunState;
@@ -45,7 +46,7 @@ fn live_injections_and_silenced_sources_on_the_board_match_the_cpu_twins_fold() 
     let mapping = map(&valid(&job), &MapOptions::default()).unwrap();
     let emulator = spawn("127.0.0.1:0".parse().unwrap(), Faults::default()).unwrap();
     let mut board = Transceiver::open(emulator.addr()).unwrap();
-    load(&mut board, &mapping).unwrap();
+    load(&mut board, &mapping, &mut ImageCache::default()).unwrap();
     let mut live = LiveReceiver::register(&mut board).unwrap();
     let kick = slices(&job, &mapping, names::KICK);
     let ascending = slices(&job, &mapping, names::ASCENDING_DRIVE);
@@ -167,7 +168,7 @@ fn a_stalled_host_reads_every_tick_of_the_live_output_late() {
     let mapping = map(&valid(&job), &MapOptions::default()).unwrap();
     let emulator = spawn("127.0.0.1:0".parse().unwrap(), Faults::default()).unwrap();
     let mut board = Transceiver::open(emulator.addr()).unwrap();
-    load(&mut board, &mapping).unwrap();
+    load(&mut board, &mapping, &mut ImageCache::default()).unwrap();
     let mut live = LiveReceiver::register(&mut board).unwrap();
     board.start(Some(Duration::from_micros(100))).unwrap();
     std::thread::sleep(Duration::from_millis(300));

@@ -2,6 +2,7 @@
 //! back, compared with the fast CPU engine spike for spike and voltage bit for bit.
 
 use proptest::prelude::*;
+use s2_board::cache::ImageCache;
 use s2_board::host::{run_job, HostError};
 use s2_board::mapper::{map, MapError, MapOptions, StimulusMode};
 use s2_board::server::{spawn, EmulatorHandle, Faults};
@@ -29,7 +30,8 @@ fn observable(result: &RunResult) -> impl PartialEq + std::fmt::Debug {
 fn on_board(board: &EmulatorHandle, job: &Job, stimulus: StimulusMode) -> Result<RunResult, HostError> {
     let mut transceiver = Transceiver::open(board.addr()).unwrap();
     let options = MapOptions { stimulus, ..MapOptions::default() };
-    run_job(&mut transceiver, &valid(job), &options, None, &mut |_| {}).map(|(result, _)| result)
+    run_job(&mut transceiver, &mut ImageCache::default(), &valid(job), &options, None, &mut |_| {})
+        .map(|(result, _)| result)
 }
 
 fn on_cpu(job: &Job) -> RunResult {
@@ -79,7 +81,9 @@ fn lossy_reordering_duplicating_network_still_gives_identical_results() {
     let board = emulator(faults);
     let job = seqgen(64, 400);
     let mut transceiver = Transceiver::open(board.addr()).unwrap();
-    let (result, run) = run_job(&mut transceiver, &valid(&job), &MapOptions::default(), None, &mut |_| {}).unwrap();
+    let (result, run) =
+        run_job(&mut transceiver, &mut ImageCache::default(), &valid(&job), &MapOptions::default(), None, &mut |_| {})
+            .unwrap();
     assert_eq!(observable(&result), observable(&on_cpu(&job)));
     assert!(run.transfer.retransmissions > 10, "faults were injected: {:?}", run.transfer);
 }

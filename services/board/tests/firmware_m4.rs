@@ -7,6 +7,7 @@
 //! Needs the Debian packages `s2_board::m4::PACKAGES` (the README's test command installs them);
 //! without them these tests fail, naming the packages.
 
+use s2_board::cache::ImageCache;
 use s2_board::chip::{FIRMWARE_CODE_BYTES, FIRMWARE_STACK_BYTES};
 use s2_board::firmware::PeTrace;
 use s2_board::host::{load, read, run_job};
@@ -45,7 +46,8 @@ fn traces_of(job: &Job, stimulus: StimulusMode) -> Vec<PeTrace> {
     let emulator = traced_emulator();
     let mut board = Transceiver::open(emulator.addr()).unwrap();
     let options = MapOptions { stimulus, ..MapOptions::default() };
-    let (result, _) = run_job(&mut board, &valid(job), &options, None, &mut |_| {}).unwrap();
+    let (result, _) =
+        run_job(&mut board, &mut ImageCache::default(), &valid(job), &options, None, &mut |_| {}).unwrap();
     assert_eq!(result.batches, run(&mut FastEngine::new(&valid(job)), job).batches);
     emulator.take_traces()
 }
@@ -116,7 +118,7 @@ fn a_live_run_with_injections_and_silences_runs_bit_exact_on_the_cortex_m4f() {
     let mapping = map(&valid(&job), &MapOptions::default()).unwrap();
     let emulator = traced_emulator();
     let mut board = Transceiver::open(emulator.addr()).unwrap();
-    load(&mut board, &mapping).unwrap();
+    load(&mut board, &mapping, &mut ImageCache::default()).unwrap();
     let p = job.population_index(names::KICK).unwrap();
     let kick = mapping.slices.iter().zip(&mapping.images).find(|(s, _)| s.population == p).unwrap().1.routing_key;
     let drive = job.population_index(names::ASCENDING_DRIVE).unwrap();

@@ -4,6 +4,7 @@ use crate::plot;
 use crate::run::{read_job, OutputArgs};
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
+use s2_board::cache::ImageCache;
 use s2_board::firmware::PeTrace;
 use s2_board::host::run_job;
 use s2_board::m4::{Firmware, PeClock, Timing};
@@ -188,12 +189,13 @@ fn board_run(args: &BoardRunArgs) -> Result<()> {
         ..MapOptions::default()
     };
     let period = args.tick_us.map(Duration::from_micros);
-    let (result, run) = run_job(&mut transceiver, &crate::run::valid(job)?, &options, period, &mut |_| {})?;
+    let (result, run) =
+        run_job(&mut transceiver, &mut ImageCache::default(), &crate::run::valid(job)?, &options, period, &mut |_| {})?;
     let t = run.times;
     eprintln!(
         "board: {} PEs, {} bytes loaded; map {:.1} ms, load {:.1} ms, run {:.1} ms, read {:.1} ms; {:.1} MB/s over the transceiver, {} retransmissions, {} deadline misses",
         run.pes,
-        run.bytes_loaded,
+        run.loaded.bytes_written,
         t.map.as_secs_f64() * 1e3,
         t.load.as_secs_f64() * 1e3,
         t.run.as_secs_f64() * 1e3,

@@ -25,6 +25,9 @@ pub struct Config {
     pub stored_stimulus: Option<bool>,
     /// Gateway: tick period in microseconds; absent means free-running.
     pub tick_us: Option<u64>,
+    /// Gateway: MiB the board's image cache may hold (recent networks' mappings and what the
+    /// board's SRAM holds; default 64, 0 turns it off).
+    pub board_cache_mib: Option<u64>,
     /// Simulation service: jobs run at once.
     pub workers: Option<usize>,
     /// Gateway: how far back board time counts for fair share, in seconds (default 3600).
@@ -131,6 +134,7 @@ impl Config {
             board: flags.board.or(self.board),
             stored_stimulus: flags.stored_stimulus.or(self.stored_stimulus),
             tick_us: flags.tick_us.or(self.tick_us),
+            board_cache_mib: flags.board_cache_mib.or(self.board_cache_mib),
             workers: flags.workers.or(self.workers),
             fair_share_window_s: flags.fair_share_window_s.or(self.fair_share_window_s),
             quotas: flags.quotas.over(&self.quotas),

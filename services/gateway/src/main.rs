@@ -2,6 +2,7 @@
 
 use anyhow::Context;
 use clap::Parser;
+use s2_board::cache::ImageCache;
 use s2_board::mapper::{MapOptions, StimulusMode};
 use s2_board::server::{spawn, Faults};
 use s2_core::config::Config;
@@ -69,7 +70,10 @@ async fn run() -> anyhow::Result<()> {
         stimulus: if config.stored_stimulus == Some(true) { StimulusMode::Stored } else { StimulusMode::Procedural },
         ..MapOptions::default()
     };
-    let board: Arc<dyn Runner> = Arc::new(BoardRunner::new(addr, options, config.tick_us.map(Duration::from_micros)));
+    let cache_bytes =
+        config.board_cache_mib.map_or(ImageCache::DEFAULT_BYTES, |mib| (mib as usize).saturating_mul(1 << 20));
+    let board: Arc<dyn Runner> =
+        Arc::new(BoardRunner::with_cache(addr, options, config.tick_us.map(Duration::from_micros), cache_bytes));
     let sim: Arc<dyn Runner> = Arc::new(SimRunner);
     let window = std::time::Duration::from_secs(config.fair_share_window_s.unwrap_or(3600));
     let settings = Settings {

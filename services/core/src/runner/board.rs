@@ -5,15 +5,17 @@
 use super::{ended_early, live_control, LiveOutcome, RunFailure, Runner};
 use crate::live::{LiveLink, LiveSession, Stop};
 use crate::progress::Progress;
+use s2_board::cache::{CacheStats, ImageCache};
 use s2_board::host::{execute, load, read, HostError};
 use s2_board::live::{run_live, LiveCount, LiveEnd, LiveSteering, TimedInput};
-use s2_board::mapper::{map, MapOptions, Mapping};
+use s2_board::mapper::{MapOptions, Mapping};
 use s2_board::transceiver::Transceiver;
 use s2_proto::live::Live;
 use s2_proto::service::{BoardActivity, BoardStatus, JobState, Target};
 use s2_proto::{RunResult, SpikeBatch, ValidJob};
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
 use std::time::Duration;
 
 /// The board behind a transceiver address.
@@ -26,31 +28,67 @@ pub struct BoardRunner {
     pub tick_period: Option<Duration>,
     /// PEs the running job occupies (0 when idle).
     pub pes_in_use: AtomicUsize,
+    /// Recent networks' mappings and what the board holds (one job at a time uses it).
+    cache: Mutex<ImageCache>,
 }
 
 impl BoardRunner {
     /// A runner for the board at `addr`.
+    /// A runner for the board at `addr`, with an image cache of `ImageCache::DEFAULT_BYTES`.
     pub fn new(addr: SocketAddr, options: MapOptions, tick_period: Option<Duration>) -> BoardRunner {
-        BoardRunner { addr, options, tick_period, pes_in_use: AtomicUsize::new(0) }
+        BoardRunner::with_cache(addr, options, tick_period, ImageCache::DEFAULT_BYTES)
     }
 
-    /// Map and load `job`; the guard marks the board idle again when dropped.
+    /// A runner for the board at `addr` whose image cache holds at most `cache_bytes`.
+    pub fn with_cache(
+        addr: SocketAddr,
+        options: MapOptions,
+        tick_period: Option<Duration>,
+        cache_bytes: usize,
+    ) -> BoardRunner {
+        BoardRunner {
+            addr,
+            options,
+            tick_period,
+            pes_in_use: AtomicUsize::new(0),
+            cache: Mutex::new(ImageCache::new(cache_bytes)),
+        }
+    }
+
+    /// The image cache's counters.
+    pub fn cache_stats(&self) -> CacheStats {
+        self.cache.lock().unwrap().stats
+    }
+
+    /// Map and load `job` (what the cache holds spares work); the guard marks the board idle
+    /// again when dropped.
     fn prepare(
         &self,
         job: &ValidJob,
+        cache: &mut ImageCache,
         progress: &mut dyn Progress,
     ) -> Result<(Transceiver, Mapping, Occupied<'_>), RunFailure> {
         progress.phase(JobState::Mapping);
-        let mapping = map(job, &self.options).map_err(|e| RunFailure::DoesNotFit(e.to_string()))?;
+        let mapping = cache.map(job, &self.options).map_err(|e| RunFailure::DoesNotFit(e.to_string()))?;
         self.pes_in_use.store(mapping.images.len(), Ordering::SeqCst);
         let occupied = Occupied(&self.pes_in_use);
         let mut board = Transceiver::open(self.addr).map_err(fault)?;
         progress.phase(JobState::Loading);
-        load(&mut board, &mapping).map_err(fault)?;
+        load(&mut board, &mapping, cache).map_err(fault)?;
         if progress.cancelled() {
             return Err(RunFailure::Cancelled);
         }
         Ok((board, mapping, occupied))
+    }
+
+    /// Run `body` with the cache; a board fault forgets what the board holds.
+    fn with_board<T>(&self, body: impl FnOnce(&mut ImageCache) -> Result<T, RunFailure>) -> Result<T, RunFailure> {
+        let mut cache = self.cache.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        let outcome = body(&mut cache);
+        if matches!(outcome, Err(RunFailure::BoardFault(_))) {
+            cache.forget_board();
+        }
+        outcome
     }
 }
 
@@ -82,15 +120,17 @@ impl Runner for BoardRunner {
     }
 
     fn run(&self, job: &ValidJob, progress: &mut dyn Progress) -> Result<RunResult, RunFailure> {
-        let (mut board, mapping, _occupied) = self.prepare(job, progress)?;
-        progress.phase(JobState::Running);
-        match execute(&mut board, &mapping, self.tick_period, &|| progress.cancelled()) {
-            Ok(_) => {}
-            Err(HostError::Cancelled) => return Err(RunFailure::Cancelled),
-            Err(e) => return Err(fault(e)),
-        }
-        progress.phase(JobState::Reading);
-        read(&mut board, job, &mapping, &mut |batch| progress.batch(batch)).map_err(fault)
+        self.with_board(|cache| {
+            let (mut board, mapping, _occupied) = self.prepare(job, cache, progress)?;
+            progress.phase(JobState::Running);
+            match execute(&mut board, &mapping, self.tick_period, &|| progress.cancelled()) {
+                Ok(_) => {}
+                Err(HostError::Cancelled) => return Err(RunFailure::Cancelled),
+                Err(e) => return Err(fault(e)),
+            }
+            progress.phase(JobState::Reading);
+            read(&mut board, job, &mapping, &mut |batch| progress.batch(batch)).map_err(fault)
+        })
     }
 
     fn runs_live(&self) -> bool {
@@ -112,32 +152,34 @@ impl Runner for BoardRunner {
             )
         })?;
         let control = live_control(live, job)?;
-        let (mut board, mapping, _occupied) = self.prepare(job, progress)?;
-        progress.phase(JobState::Running);
-        let mut session = LiveSession::new(job, link, progress, control, cap);
-        let ended = run_live(&mut board, job, &mapping, tick, &mut session, &mut |waker| link.set_waker(waker))
-            .map_err(fault)?;
-        let stopped = match ended {
-            LiveEnd::Finished => None,
-            LiveEnd::Stopped => session.stop,
-        };
-        if stopped == Some(Stop::Cancelled) {
-            return Err(RunFailure::Cancelled);
-        }
-        progress.phase(JobState::Reading);
-        // DRAM holds every tick that ran: the result, and the batches any lost datagram left short.
-        let status = board.status().map_err(fault)?;
-        // Ticks the chip ran late, held at its grant or behind its clock, count as late ticks.
-        link.count(|c| c.late_ticks = status.deadline_misses as u64);
-        let ran = Mapping { steps: status.ticks, ..mapping.clone() };
-        let lost = link.counters().outputs_dropped > 0;
-        let result = read(&mut board, job, &ran, &mut |batch| {
-            if lost {
-                progress.batch(batch)
+        self.with_board(|cache| {
+            let (mut board, mapping, _occupied) = self.prepare(job, cache, progress)?;
+            progress.phase(JobState::Running);
+            let mut session = LiveSession::new(job, link, progress, control, cap);
+            let ended = run_live(&mut board, job, &mapping, tick, &mut session, &mut |waker| link.set_waker(waker))
+                .map_err(fault)?;
+            let stopped = match ended {
+                LiveEnd::Finished => None,
+                LiveEnd::Stopped => session.stop,
+            };
+            if stopped == Some(Stop::Cancelled) {
+                return Err(RunFailure::Cancelled);
             }
+            progress.phase(JobState::Reading);
+            // DRAM holds every tick that ran: the result, and the batches any lost datagram left short.
+            let status = board.status().map_err(fault)?;
+            // Ticks the chip ran late, held at its grant or behind its clock, count as late ticks.
+            link.count(|c| c.late_ticks = status.deadline_misses as u64);
+            let ran = Mapping { steps: status.ticks, ..mapping.clone() };
+            let lost = link.counters().outputs_dropped > 0;
+            let result = read(&mut board, job, &ran, &mut |batch| {
+                if lost {
+                    progress.batch(batch)
+                }
+            })
+            .map_err(fault)?;
+            Ok((result, ended_early(stopped)))
         })
-        .map_err(fault)?;
-        Ok((result, ended_early(stopped)))
     }
 }
 
