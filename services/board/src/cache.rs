@@ -206,5 +206,6 @@ fn network_key(job: &ValidJob, options: &MapOptions) -> Vec<u8> {
         StimulusMode::Stored => 1,
     });
     key.extend_from_slice(&options.max_neurons_per_pe.to_le_bytes());
+    key.push(options.spread as u8);
     key
 }

@@ -64,14 +64,6 @@ pub enum ChipError {
         /// What the program's boot check found.
         error: BootError,
     },
-    /// Two active PEs' timer regions ask for different numbers of ticks.
-    #[error("active PEs disagree on the step count ({a} and {b})")]
-    StepsDisagree {
-        /// Step count of the PEs decoded before the mismatch.
-        a: u32,
-        /// The different step count of the next PE.
-        b: u32,
-    },
 }
 
 /// Memory of the chip and board.
@@ -240,10 +232,9 @@ impl Chip {
             images.push(image);
             slots.push(pe);
         }
-        let steps = images.iter().map(|p| p.steps).try_fold(None, |seen: Option<u32>, s| match seen {
-            Some(a) if a != s => Err(ChipError::StepsDisagree { a, b: s }),
-            _ => Ok(Some(s)),
-        })?;
+        // The chip runs as long as its longest job; a PE whose own run (its timer region) has
+        // ended idles: several jobs of different lengths share a chip run.
+        let steps = images.iter().map(|p| p.steps).max();
         let routes: Vec<Vec<usize>> = images
             .iter()
             .zip(&slots)
@@ -314,6 +305,10 @@ impl Chip {
                 live.output
             };
             for (k, (pe, out)) in pes.iter_mut().zip(&mut outs).enumerate() {
+                if step >= images[k].steps {
+                    out.clear();
+                    continue;
+                }
                 pe.tick(out);
                 note(&mut trace, k, Event::Tick);
                 for write in &out.dram {

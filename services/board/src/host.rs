@@ -365,6 +365,24 @@ pub fn run_job(
     Ok((result, BoardRun { times, pes: mapping.images.len(), loaded, deadline_misses, transfer: board.stats }))
 }
 
+/// Run several batch jobs in one chip run, each on PEs and DRAM of its own
+/// ([`crate::mapper::pack`]); each job's result is bit for bit that of its run alone. `None`
+/// when they do not fit the chip together.
+pub fn run_packed(
+    board: &mut Transceiver,
+    cache: &mut ImageCache,
+    jobs: &[&ValidJob],
+    options: &MapOptions,
+) -> Result<Option<Vec<RunResult>>, HostError> {
+    let mappings = jobs.iter().map(|job| cache.map(job, options)).collect::<Result<Vec<_>, _>>()?;
+    let Some(packed) = crate::mapper::pack(&mappings) else { return Ok(None) };
+    let chip = crate::mapper::chip_run(&packed);
+    load(board, &chip, cache)?;
+    let results = execute(board, &chip, None, &|| false)
+        .and_then(|_| jobs.iter().zip(&packed).map(|(job, mapping)| read(board, job, mapping, &mut |_| {})).collect());
+    results.inspect_err(|_| cache.forget_board()).map(Some)
+}
+
 /// The host's end of a live run's output: each tick's spikes as the board sends them (like
 /// SpiNNaker's live packet gatherer). UDP: a lost datagram loses (part of) a tick, which shows
 /// as a tick never completed; DRAM still records everything.

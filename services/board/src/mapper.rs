@@ -25,11 +25,15 @@ pub struct MapOptions {
     pub stimulus: StimulusMode,
     /// Most neurons placed on one PE (clamped to 1..=256; default 250).
     pub max_neurons_per_pe: u32,
+    /// Give the chip's spare PEs to populations with all-to-all inputs, which shortens their
+    /// per-PE work (default); off, every population takes as few PEs as fit, so that other
+    /// jobs can share the chip run.
+    pub spread: bool,
 }
 
 impl Default for MapOptions {
     fn default() -> Self {
-        MapOptions { stimulus: StimulusMode::Procedural, max_neurons_per_pe: MAX_NEURONS_PER_PE }
+        MapOptions { stimulus: StimulusMode::Procedural, max_neurons_per_pe: MAX_NEURONS_PER_PE, spread: true }
     }
 }
 
@@ -116,6 +120,97 @@ impl Mapping {
     pub fn pes(&self) -> Vec<u16> {
         self.images.iter().map(|i| i.pe).collect()
     }
+
+    /// DRAM bytes the recordings take, from address 0 (before any [`Mapping::relocated`]).
+    pub fn dram_bytes(&self) -> u64 {
+        self.images
+            .iter()
+            .map(|image| {
+                let r = &image.recording;
+                let steps = image.steps as u64;
+                let spikes =
+                    r.spikes.then(|| r.spike_address + Recording::spike_bytes_per_tick(image.neurons as usize) * steps);
+                let voltages =
+                    (!r.voltages.is_empty()).then(|| r.voltage_address + 4 * r.voltages.len() as u64 * steps);
+                (r.count_address + 8).max(spikes.unwrap_or(0)).max(voltages.unwrap_or(0))
+            })
+            .max()
+            .unwrap_or(0)
+    }
+
+    /// This mapping moved to the PEs from `first_pe` on and the DRAM from `dram_base` on: every
+    /// PE number, routing key, population-table key, route and recording address shifted
+    /// alike, so the job computes exactly what it did where it was.
+    pub fn relocated(&self, first_pe: u16, dram_base: u64) -> Mapping {
+        let shift_key = |key: u32| key + spike_key(first_pe, 0);
+        let images = self
+            .images
+            .iter()
+            .map(|image| {
+                let mut destinations = [0u32; PES_TOTAL.div_ceil(32)];
+                for pe in (0..PES_TOTAL).filter(|&pe| image.destinations[pe / 32] >> (pe % 32) & 1 == 1) {
+                    let moved = pe + first_pe as usize;
+                    destinations[moved / 32] |= 1 << (moved % 32);
+                }
+                let body = match &*image.body {
+                    Body::Neurons { model, params, table } => Body::Neurons {
+                        model: *model,
+                        params: params.clone(),
+                        table: table.iter().map(|e| TableEntry { key: shift_key(e.key), ..e.clone() }).collect(),
+                    }
+                    .into(),
+                    Body::Sources { .. } => image.body.clone(),
+                };
+                let r = &image.recording;
+                let recording = Recording {
+                    count_address: r.count_address + dram_base,
+                    spike_address: if r.spikes { r.spike_address + dram_base } else { 0 },
+                    voltage_address: if r.voltages.is_empty() { 0 } else { r.voltage_address + dram_base },
+                    ..r.clone()
+                };
+                PeImage {
+                    pe: image.pe + first_pe,
+                    routing_key: shift_key(image.routing_key),
+                    destinations,
+                    body,
+                    recording,
+                    ..*image
+                }
+            })
+            .collect();
+        let slices = self.slices.iter().map(|s| Slice { pe: s.pe + first_pe, ..*s }).collect();
+        Mapping { slices, images, steps: self.steps, sram_bytes: self.sram_bytes.clone() }
+    }
+}
+
+/// Several jobs' mappings on one chip: each moved to PEs and DRAM of its own, in order (no
+/// routing key reaches across jobs: each job's keys and routes name only its own PEs). `None`
+/// when they need more PEs or DRAM than the chip has.
+pub fn pack(mappings: &[Mapping]) -> Option<Vec<Mapping>> {
+    let (mut first_pe, mut dram_base) = (0usize, 0u64);
+    let mut packed = Vec::with_capacity(mappings.len());
+    for mapping in mappings {
+        if first_pe + mapping.images.len() > PES_USER {
+            return None;
+        }
+        packed.push(mapping.relocated(first_pe as u16, dram_base));
+        first_pe += mapping.images.len();
+        // Each job's recordings start on a 64 KiB boundary.
+        dram_base += mapping.dram_bytes().next_multiple_of(1 << 16);
+    }
+    (dram_base <= crate::chip::DRAM_BYTES).then_some(packed)
+}
+
+/// What the chip runs for packed jobs: every image, as long as the longest job (a PE whose
+/// own job has ended idles). Its slices are the jobs' own, which index each job's populations:
+/// read each job back with its own part of the pack.
+pub fn chip_run(packed: &[Mapping]) -> Mapping {
+    Mapping {
+        slices: packed.iter().flat_map(|m| m.slices.iter().copied()).collect(),
+        images: packed.iter().flat_map(|m| m.images.iter().cloned()).collect(),
+        steps: packed.iter().map(|m| m.steps).max().unwrap_or(0),
+        sram_bytes: packed.iter().flat_map(|m| m.sram_bytes.iter().copied()).collect(),
+    }
 }
 
 /// Compile `job` for the chip, splitting populations further until every PE fits its SRAM.
@@ -135,7 +230,7 @@ pub fn map(job: &ValidJob, options: &MapOptions) -> Result<Mapping, MapError> {
     let mut spread = pieces.clone();
     let spare = PES_USER.saturating_sub(pieces.iter().map(|&n| n as usize).sum());
     for k in 0..spare {
-        if all_to_all_targets.is_empty() {
+        if all_to_all_targets.is_empty() || !options.spread {
             break;
         }
         let p = all_to_all_targets[k % all_to_all_targets.len()];

@@ -3,7 +3,7 @@
 
 use proptest::prelude::*;
 use s2_board::cache::ImageCache;
-use s2_board::host::{run_job, HostError};
+use s2_board::host::{run_job, run_packed, HostError};
 use s2_board::mapper::{map, MapError, MapOptions, StimulusMode};
 use s2_board::server::{spawn, EmulatorHandle, Faults};
 use s2_board::transceiver::{BoardError, Transceiver};
@@ -49,6 +49,43 @@ proptest! {
             prop_assert_eq!(observable(&result), observable(&on_cpu(&job)));
         }
     }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 32, ..ProptestConfig::default() })]
+
+    /// Random jobs of different lengths packed into one chip run: each one's spikes, voltages
+    /// and counts are bit for bit its CPU run's, so no spike or DRAM write reached across jobs.
+    #[test]
+    fn packed_random_jobs_each_run_as_alone(
+        mix in proptest::collection::vec(jobs(Shape { max_populations: 4, max_size: 40, max_projections: 6, max_steps: 60 }), 2..5),
+    ) {
+        let board = emulator(Faults::default());
+        let mut transceiver = Transceiver::open(board.addr()).unwrap();
+        let valid: Vec<ValidJob> = mix.iter().map(valid).collect();
+        let refs: Vec<&ValidJob> = valid.iter().collect();
+        let mut cache = ImageCache::default();
+        for stimulus in [StimulusMode::Procedural, StimulusMode::Stored] {
+            let options = MapOptions { stimulus, spread: false, ..MapOptions::default() };
+            let results = run_packed(&mut transceiver, &mut cache, &refs, &options).unwrap().expect("small jobs fit together");
+            for (job, result) in mix.iter().zip(&results) {
+                prop_assert_eq!(observable(result), observable(&on_cpu(job)));
+            }
+        }
+    }
+}
+
+#[test]
+fn jobs_that_do_not_fit_together_are_not_packed() {
+    let board = emulator(Faults::default());
+    let mut transceiver = Transceiver::open(board.addr()).unwrap();
+    let big = valid(&seqgen(512, 100));
+    let (small, alone) = (valid(&seqgen(16, 100)), on_cpu(&seqgen(16, 100)));
+    let mut cache = ImageCache::default();
+    let none = run_packed(&mut transceiver, &mut cache, &[&big, &big], &MapOptions::default()).unwrap();
+    assert!(none.is_none(), "two 124-PE jobs exceed the chip's 148 PEs");
+    let both = run_packed(&mut transceiver, &mut cache, &[&big, &small], &MapOptions::default()).unwrap().unwrap();
+    assert_eq!(observable(&both[1]), observable(&alone));
 }
 
 fn seqgen(nodes: u32, steps: u32) -> Job {

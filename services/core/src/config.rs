@@ -28,6 +28,8 @@ pub struct Config {
     /// Gateway: MiB the board's image cache may hold (recent networks' mappings and what the
     /// board's SRAM holds; default 64, 0 turns it off).
     pub board_cache_mib: Option<u64>,
+    /// Gateway: run queued batch jobs that fit the chip together in one chip run (default true).
+    pub board_packing: Option<bool>,
     /// Simulation service: jobs run at once.
     pub workers: Option<usize>,
     /// Gateway: how far back board time counts for fair share, in seconds (default 3600).
@@ -135,6 +137,7 @@ impl Config {
             stored_stimulus: flags.stored_stimulus.or(self.stored_stimulus),
             tick_us: flags.tick_us.or(self.tick_us),
             board_cache_mib: flags.board_cache_mib.or(self.board_cache_mib),
+            board_packing: flags.board_packing.or(self.board_packing),
             workers: flags.workers.or(self.workers),
             fair_share_window_s: flags.fair_share_window_s.or(self.fair_share_window_s),
             quotas: flags.quotas.over(&self.quotas),

@@ -21,4 +21,8 @@ pub trait Progress {
     }
     /// The run passed its [`Progress::spike_budget`] and stopped.
     fn over_budget(&mut self) {}
+
+    /// The share of the board this job's run holds (its PEs over those of every job in the
+    /// chip run); board time is billed by it. Runners that share nothing never call it.
+    fn board_share(&mut self, _share: f64) {}
 }

@@ -13,7 +13,7 @@ use crate::service::Service;
 use crate::store::{Claimed, EncodedBatch, Interrupted, StoreError};
 use s2_proto::live::PolarState;
 use s2_proto::service::{JobState, Target};
-use s2_proto::{codec, Limits, RunResult, SpikeBatch};
+use s2_proto::{codec, Limits, RunResult, SpikeBatch, ValidJob};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 use std::sync::Arc;
@@ -24,6 +24,11 @@ const COMPACT_EVERY: Duration = Duration::from_secs(60);
 
 /// How often a running live job publishes its status with the counters.
 const LIVE_STATUS_EVERY: Duration = Duration::from_secs(1);
+
+/// Most jobs in one packed run.
+const MAX_PACKED: usize = 32;
+/// Queued jobs a worker looks at for companions of the job it claimed.
+const PACK_LOOKAHEAD: usize = 64;
 
 impl Service {
     /// Requeue what a crash interrupted (or fail it, see [`MAX_CRASHES`]), then start one
@@ -81,7 +86,14 @@ impl Service {
                 self.scheduler.next(&self.store, &takes, first_phase(runner.as_ref()))
             };
             match next {
-                Ok(Some(claimed)) => self.execute(runner.as_ref(), claimed),
+                Ok(Some(claimed)) => {
+                    let companions = self.companions(runner.as_ref(), &takes, &claimed);
+                    if companions.is_empty() {
+                        self.execute(runner.as_ref(), claimed)
+                    } else {
+                        self.execute_packed(runner.as_ref(), claimed, companions)
+                    }
+                }
                 Ok(None) => {
                     let (lock, condvar) = &self.work;
                     let guard = lock.lock().unwrap();
@@ -95,52 +107,99 @@ impl Service {
         }
     }
 
-    fn execute(&self, runner: &dyn Runner, claimed: Claimed) {
-        let Claimed { id, job, attempts, live, owner, limits, publication_encoding, .. } = claimed;
-        let flag = Arc::new(AtomicBool::new(false));
-        self.cancels.lock().unwrap().insert(id.clone(), flag.clone());
-        let _ = self.store.set_runs_on(&id, runner.target());
-        let span = tracing::info_span!("job", id = %id, target = runner.target().name(), attempt = attempts);
-        let _entered = span.enter();
-        tracing::info!("started");
-        let (live, lease_key) = live.unzip();
-        let link = live.as_ref().zip(lease_key.as_deref()).map(|(live, lease_key)| {
-            let link = self.live_link(&id, &owner, live, lease_key);
-            // The lease is counted from the start.
-            link.token(self.lease_held(&id));
-            link
-        });
-        let owner_bytes = self.store.bytes_of(&owner).unwrap_or_else(|error| {
+    /// The progress report of `claimed`'s run, cancelled by `flag`.
+    fn report<'a>(
+        &'a self,
+        runner: &dyn Runner,
+        claimed: &'a Claimed,
+        flag: &'a AtomicBool,
+        link: Option<&'a LiveLink>,
+    ) -> Report<'a> {
+        let owner_bytes = self.store.bytes_of(&claimed.owner).unwrap_or_else(|error| {
             tracing::error!(%error, "reading the owner's store use");
             0
         });
-        let mut report = Report {
+        Report {
             service: self,
-            id: &id,
-            owner: &owner,
-            publication_encoding,
-            cancel: &flag,
+            id: &claimed.id,
+            owner: &claimed.owner,
+            publication_encoding: claimed.publication_encoding,
+            cancel: flag,
             phase: first_phase(runner),
             since: Instant::now(),
-            link: link.as_deref(),
+            link,
             writer: None,
-            reckoning: Reckoning::new(limits, job.voltage_samples() * 4, owner_bytes),
+            reckoning: Reckoning::new(claimed.limits, claimed.job.voltage_samples() * 4, owner_bytes),
             exceeded: None,
+        }
+    }
+
+    /// A job's run begins: its cancellation flag, where it runs, its log line.
+    fn begin(&self, runner: &dyn Runner, claimed: &Claimed) -> Arc<AtomicBool> {
+        let flag = Arc::new(AtomicBool::new(false));
+        self.cancels.lock().unwrap().insert(claimed.id.clone(), flag.clone());
+        let _ = self.store.set_runs_on(&claimed.id, runner.target());
+        tracing::info!(id = %claimed.id, target = runner.target().name(), attempt = claimed.attempts, "started");
+        flag
+    }
+
+    /// A job's run ended with `outcome`: a limit it passed overrides it; it is recorded.
+    fn settle(
+        &self,
+        claimed: &Claimed,
+        report: &mut Report<'_>,
+        outcome: Result<RunResult, RunFailure>,
+        ended: Option<EarlyEnd>,
+    ) {
+        report.end();
+        let outcome = match report.exceeded.take() {
+            Some(exceeded) => Err(RunFailure::LimitExceeded(exceeded)),
+            None => outcome,
         };
-        // Validated at submission; checked again as it comes back from the disk.
-        let job = s2_proto::validate_owned(job, &Limits::default())
+        self.cancels.lock().unwrap().remove(&claimed.id);
+        if let Err(error) = self.record(&claimed.id, claimed.attempts, outcome, ended) {
+            tracing::error!(id = %claimed.id, %error, "recording the outcome");
+        }
+        self.job_changed(&claimed.id);
+    }
+
+    /// The board's health after a run whose jobs ended with `outcomes`.
+    fn board_outcome<'a>(&self, runner: &dyn Runner, mut outcomes: impl Iterator<Item = &'a RunFailure>) {
+        if runner.target() == Target::Board {
+            let fault = outcomes.find_map(|failure| match failure {
+                RunFailure::BoardFault(message) => Some(message.as_str()),
+                _ => None,
+            });
+            if fault.is_some() {
+                self.metrics.board_fault();
+            }
+            self.routing.board_outcome(fault);
+        }
+    }
+
+    fn execute(&self, runner: &dyn Runner, claimed: Claimed) {
+        let span =
+            tracing::info_span!("job", id = %claimed.id, target = runner.target().name(), attempt = claimed.attempts);
+        let _entered = span.enter();
+        let flag = self.begin(runner, &claimed);
+        let link = claimed.live.as_ref().map(|(live, lease_key)| {
+            let link = self.live_link(&claimed.id, &claimed.owner, live, lease_key);
+            link.token(self.lease_held(&claimed.id));
+            link
+        });
+        let mut report = self.report(runner, &claimed, &flag, link.as_deref());
+        let job = s2_proto::validate_owned(claimed.job.clone(), &Limits::default())
             .map_err(|errors| RunFailure::InvalidJob(format!("the stored job is invalid:\n{errors}")));
-        let (outcome, ended) = match (&live, &link, job) {
+        let live = claimed.live.as_ref().map(|(live, _)| live);
+        let (outcome, ended) = match (live, &link, job) {
             (_, _, Err(failure)) => (Err(failure), None),
             (Some(live), Some(link), Ok(_)) if !link.await_owner() => {
                 let message = format!("its owner was not there within the lease ({} ms) to start it", live.lease_ms);
                 (Err(RunFailure::LeaseExpired(message)), None)
             }
-            // A live job's batches reach the disk from another thread, in groups, so that disk
-            // syncs never hold up a tick; all are stored before it ends.
             (Some(live), Some(link), Ok(job)) => std::thread::scope(|scope| {
                 let (writer, batches) = mpsc::channel();
-                scope.spawn(|| self.write_batches(&id, batches));
+                scope.spawn(|| self.write_batches(&claimed.id, batches));
                 report.writer = Some(writer);
                 let outcome = runner.run_live(&job, live, link, self.max_live, &mut report);
                 report.writer = None;
@@ -151,30 +210,77 @@ impl Service {
             }),
             (_, _, Ok(job)) => (runner.run(&job, &mut report), None),
         };
-        report.end();
-        // A job stopped at a limit fails, whatever its runner made of the stop.
-        let outcome = match report.exceeded.take() {
-            Some(exceeded) => Err(RunFailure::LimitExceeded(exceeded)),
-            None => outcome,
-        };
-        self.cancels.lock().unwrap().remove(&id);
-        if runner.target() == Target::Board {
-            let fault = match &outcome {
-                Err(RunFailure::BoardFault(message)) => Some(message.as_str()),
-                _ => None,
-            };
-            if fault.is_some() {
-                self.metrics.board_fault();
-            }
-            self.routing.board_outcome(fault);
-        }
-        if let Err(error) = self.record(&id, attempts, outcome, ended) {
-            tracing::error!(%error, "recording the outcome");
-        }
-        self.job_changed(&id);
+        self.board_outcome(runner, outcome.as_ref().err().into_iter());
+        self.settle(&claimed, &mut report, outcome, ended);
     }
 
-    /// Store how job `id`'s attempt `attempts` ended.
+    /// Queued batch jobs that fit one run of `runner` together with `head`, in the
+    /// scheduler's order, claimed: each no longer than `head`, so that `head` (the job at the
+    /// head of the queue) ends no later than it would alone. Empty for runners that do not pack.
+    fn companions(&self, runner: &dyn Runner, serves: &[Target], head: &Claimed) -> Vec<(Claimed, ValidJob)> {
+        let Some(head_job) = (head.live.is_none())
+            .then(|| s2_proto::validate_owned(head.job.clone(), &Limits::default()).ok())
+            .flatten()
+        else {
+            return Vec::new();
+        };
+        if !runner.packs(&[&head_job]) {
+            return Vec::new();
+        }
+        let order = match self.scheduler.order(&self.store, serves) {
+            Ok(order) => order,
+            Err(error) => {
+                tracing::error!(%error, "ordering the queue to pack jobs");
+                return Vec::new();
+            }
+        };
+        let mut chosen: Vec<(Claimed, ValidJob)> = Vec::new();
+        for queued in order.iter().filter(|q| !q.live && q.id != head.id).take(PACK_LOOKAHEAD) {
+            if chosen.len() + 1 >= MAX_PACKED {
+                break;
+            }
+            let Ok(Some(spec)) = self.store.queued_spec(&queued.id) else { continue };
+            let Ok(job) = s2_proto::validate_owned(spec, &Limits::default()) else { continue };
+            if job.run.steps > head_job.run.steps {
+                continue;
+            }
+            let mut trial: Vec<&ValidJob> = std::iter::once(&head_job).chain(chosen.iter().map(|(_, j)| j)).collect();
+            trial.push(&job);
+            if !runner.packs(&trial) {
+                continue;
+            }
+            match self.store.claim_id(&queued.id, first_phase(runner)) {
+                Ok(Some(claimed)) => chosen.push((claimed, job)),
+                Ok(None) => {}
+                Err(error) => tracing::error!(%error, id = %queued.id, "claiming a job to pack"),
+            }
+        }
+        chosen
+    }
+
+    /// Run `head` and its `companions` in one run of `runner`, each reporting, stored and
+    /// recorded on its own.
+    fn execute_packed(&self, runner: &dyn Runner, head: Claimed, companions: Vec<(Claimed, ValidJob)>) {
+        let Ok(head_job) = s2_proto::validate_owned(head.job.clone(), &Limits::default()) else {
+            // Validated when it was chosen as a head; a stored job does not change.
+            return self.execute(runner, head);
+        };
+        let (claimed, jobs): (Vec<Claimed>, Vec<ValidJob>) =
+            std::iter::once((head, head_job)).chain(companions).unzip();
+        tracing::info!(jobs = claimed.len(), ids = ?claimed.iter().map(|c| c.id.as_str()).collect::<Vec<_>>(), "packed into one run");
+        let flags: Vec<Arc<AtomicBool>> = claimed.iter().map(|c| self.begin(runner, c)).collect();
+        let mut reports: Vec<Report<'_>> =
+            claimed.iter().zip(&flags).map(|(c, flag)| self.report(runner, c, flag, None)).collect();
+        let refs: Vec<&ValidJob> = jobs.iter().collect();
+        let mut progress: Vec<&mut dyn Progress> = reports.iter_mut().map(|r| r as &mut dyn Progress).collect();
+        let outcomes = runner.run_packed(&refs, &mut progress);
+        drop(progress);
+        self.board_outcome(runner, outcomes.iter().filter_map(|o| o.as_ref().err()));
+        for ((claimed, report), outcome) in claimed.iter().zip(&mut reports).zip(outcomes) {
+            self.settle(claimed, report, outcome, None);
+        }
+    }
+
     fn record(
         &self,
         id: &str,
@@ -324,6 +430,12 @@ impl Progress for Report<'_> {
 
     fn polar(&mut self, state: &PolarState) {
         self.publish(JobEvent::Polar(*state));
+    }
+
+    fn board_share(&mut self, share: f64) {
+        if let Err(error) = self.service.store.set_share(self.id, share) {
+            tracing::error!(%error, "recording the job's share of the board");
+        }
     }
 
     fn cancelled(&self) -> bool {

@@ -57,6 +57,31 @@ fn main() {
         n *= 2;
     }
 
+    // Steady state: whole runs of 20,000 steps, wall time per step, spikes taken as a caller would.
+    let steps = 20_000;
+    for n in [4, 512] {
+        let job = validate(&design(&params(n, steps)).unwrap().job, &limits).unwrap();
+        let per_run: Vec<f64> = (0..if quick { 3 } else { 9 })
+            .map(|_| {
+                let mut engine = FastEngine::new(&job);
+                let started = Instant::now();
+                for _ in 0..steps {
+                    engine.step();
+                    std::hint::black_box(engine.fired());
+                }
+                started.elapsed().as_secs_f64() * 1e6 / steps as f64
+            })
+            .collect();
+        let mut sorted = per_run.clone();
+        sorted.sort_by(f64::total_cmp);
+        println!(
+            "steady state N = {n}: {:.3} µs/step over {steps} steps (median of {} runs; fastest {:.3})",
+            sorted[sorted.len() / 2],
+            sorted.len(),
+            sorted[0]
+        );
+    }
+
     // Large N: one engine, its resident memory measured while it is alive.
     let big = 65_536;
     let job = validate(&design(&params(big, WARMUP + TIMED)).unwrap().job, &limits).unwrap();

@@ -72,8 +72,9 @@ async fn run() -> anyhow::Result<()> {
     };
     let cache_bytes =
         config.board_cache_mib.map_or(ImageCache::DEFAULT_BYTES, |mib| (mib as usize).saturating_mul(1 << 20));
-    let board: Arc<dyn Runner> =
-        Arc::new(BoardRunner::with_cache(addr, options, config.tick_us.map(Duration::from_micros), cache_bytes));
+    let mut board = BoardRunner::with_cache(addr, options, config.tick_us.map(Duration::from_micros), cache_bytes);
+    board.packing = config.board_packing.unwrap_or(true);
+    let board: Arc<dyn Runner> = Arc::new(board);
     let sim: Arc<dyn Runner> = Arc::new(SimRunner);
     let window = std::time::Duration::from_secs(config.fair_share_window_s.unwrap_or(3600));
     let settings = Settings {

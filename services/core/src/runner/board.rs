@@ -8,13 +8,13 @@ use crate::progress::Progress;
 use s2_board::cache::{CacheStats, ImageCache};
 use s2_board::host::{execute, load, read, HostError};
 use s2_board::live::{run_live, LiveCount, LiveEnd, LiveSteering, TimedInput};
-use s2_board::mapper::{MapOptions, Mapping};
+use s2_board::mapper::{chip_run, pack, MapOptions, Mapping};
 use s2_board::transceiver::Transceiver;
 use s2_proto::live::Live;
 use s2_proto::service::{BoardActivity, BoardStatus, JobState, Target};
 use s2_proto::{RunResult, SpikeBatch, ValidJob};
 use std::net::SocketAddr;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::Mutex;
 use std::time::Duration;
 
@@ -30,6 +30,10 @@ pub struct BoardRunner {
     pub pes_in_use: AtomicUsize,
     /// Recent networks' mappings and what the board holds (one job at a time uses it).
     cache: Mutex<ImageCache>,
+    /// Whether queued batch jobs that fit the chip together share a chip run.
+    pub packing: bool,
+    /// Chip runs started (a packed run counts once).
+    chip_runs: AtomicU64,
 }
 
 impl BoardRunner {
@@ -52,7 +56,14 @@ impl BoardRunner {
             tick_period,
             pes_in_use: AtomicUsize::new(0),
             cache: Mutex::new(ImageCache::new(cache_bytes)),
+            packing: true,
+            chip_runs: AtomicU64::new(0),
         }
+    }
+
+    /// Chip runs started since the runner was made (several packed jobs make one).
+    pub fn chip_runs(&self) -> u64 {
+        self.chip_runs.load(Ordering::SeqCst)
     }
 
     /// The image cache's counters.
@@ -74,11 +85,17 @@ impl BoardRunner {
         let occupied = Occupied(&self.pes_in_use);
         let mut board = Transceiver::open(self.addr).map_err(fault)?;
         progress.phase(JobState::Loading);
+        self.chip_runs.fetch_add(1, Ordering::SeqCst);
         load(&mut board, &mapping, cache).map_err(fault)?;
         if progress.cancelled() {
             return Err(RunFailure::Cancelled);
         }
         Ok((board, mapping, occupied))
+    }
+
+    /// How packed jobs are mapped: as few PEs each as fit, so that more share the chip.
+    fn packed_options(&self) -> MapOptions {
+        MapOptions { spread: false, ..self.options }
     }
 
     /// Run `body` with the cache; a board fault forgets what the board holds.
@@ -135,6 +152,65 @@ impl Runner for BoardRunner {
 
     fn runs_live(&self) -> bool {
         true
+    }
+
+    fn packs(&self, jobs: &[&ValidJob]) -> bool {
+        if !self.packing {
+            return false;
+        }
+        let options = self.packed_options();
+        let mut cache = self.cache.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        let mappings: Result<Vec<Mapping>, _> = jobs.iter().map(|job| cache.map(job, &options)).collect();
+        mappings.is_ok_and(|mappings| pack(&mappings).is_some())
+    }
+
+    fn run_packed(&self, jobs: &[&ValidJob], progress: &mut [&mut dyn Progress]) -> Vec<Result<RunResult, RunFailure>> {
+        let all = |failure: RunFailure| jobs.iter().map(|_| Err(failure.clone())).collect();
+        let outcome = self.with_board(|cache| {
+            progress.iter_mut().for_each(|p| p.phase(JobState::Mapping));
+            let options = self.packed_options();
+            let mappings = jobs
+                .iter()
+                .map(|job| cache.map(job, &options))
+                .collect::<Result<Vec<_>, _>>()
+                .map_err(|e| RunFailure::DoesNotFit(e.to_string()))?;
+            let packed = pack(&mappings)
+                .ok_or_else(|| RunFailure::DoesNotFit("the jobs no longer fit the chip together".into()))?;
+            let chip = chip_run(&packed);
+            let pes = chip.images.len();
+            for (p, mapping) in progress.iter_mut().zip(&packed) {
+                p.board_share(mapping.images.len() as f64 / pes as f64);
+            }
+            self.pes_in_use.store(pes, Ordering::SeqCst);
+            let _occupied = Occupied(&self.pes_in_use);
+            let mut board = Transceiver::open(self.addr).map_err(fault)?;
+            progress.iter_mut().for_each(|p| p.phase(JobState::Loading));
+            self.chip_runs.fetch_add(1, Ordering::SeqCst);
+            load(&mut board, &chip, cache).map_err(fault)?;
+            progress.iter_mut().for_each(|p| p.phase(JobState::Running));
+            // The chip stops early only when every job in it is cancelled; a cancelled job's
+            // result is dropped, the others run on.
+            match execute(&mut board, &chip, self.tick_period, &|| progress.iter().all(|p| p.cancelled())) {
+                Ok(_) => {}
+                Err(HostError::Cancelled) => return Err(RunFailure::Cancelled),
+                Err(e) => return Err(fault(e)),
+            }
+            let mut results = Vec::with_capacity(jobs.len());
+            for ((job, p), mapping) in jobs.iter().zip(progress.iter_mut()).zip(&packed) {
+                if p.cancelled() {
+                    results.push(Err(RunFailure::Cancelled));
+                    continue;
+                }
+                p.phase(JobState::Reading);
+                results.push(read(&mut board, job, mapping, &mut |batch| p.batch(batch)).map_err(fault));
+            }
+            // A read that failed faults the board: the run is retried by each job's attempts.
+            if let Some(Err(failure)) = results.iter().find(|r| matches!(r, Err(RunFailure::BoardFault(_)))) {
+                return Err(failure.clone());
+            }
+            Ok(results)
+        });
+        outcome.unwrap_or_else(all)
     }
 
     fn run_live(

@@ -102,6 +102,19 @@ pub trait Runner: Send + Sync {
         Err(RunFailure::Unsupported(format!("the {} runner takes no live jobs", self.target().name())))
     }
 
+    /// Whether the batch jobs `jobs` fit one run of this runner together (packing several
+    /// users' small jobs into one chip run; for one job, whether the runner packs at all);
+    /// false for runners that run one job at a time.
+    fn packs(&self, _jobs: &[&ValidJob]) -> bool {
+        false
+    }
+
+    /// Run batch jobs that [`Runner::packs`] together, each reporting to its own progress
+    /// (cancelled, limited, streamed and stored on its own); a result per job, in order.
+    fn run_packed(&self, jobs: &[&ValidJob], progress: &mut [&mut dyn Progress]) -> Vec<Result<RunResult, RunFailure>> {
+        jobs.iter().zip(progress).map(|(job, progress)| self.run(job, *progress)).collect()
+    }
+
     /// The board the runner drives, for `/v1/board`; `None` for the CPU twin.
     fn status(&self) -> Option<s2_proto::service::BoardStatus> {
         None

@@ -199,8 +199,8 @@ impl Store {
             ],
         )?;
         let at = now_ms() as i64;
-        tx.execute("INSERT INTO transitions VALUES (?1, 'submitted', ?2)", params![id, at])?;
-        tx.execute("INSERT INTO transitions VALUES (?1, 'queued', ?2)", params![id, at])?;
+        tx.execute("INSERT INTO transitions (job, state, at_ms) VALUES (?1, 'submitted', ?2)", params![id, at])?;
+        tx.execute("INSERT INTO transitions (job, state, at_ms) VALUES (?1, 'queued', ?2)", params![id, at])?;
         tx.commit()?;
         Ok(())
     }
@@ -221,7 +221,10 @@ impl Store {
                              ended_ms = COALESCE(?5, ended_ms) WHERE id = ?1",
             params![id, state.name(), reason.map(Reason::as_str), message, ended],
         )?;
-        tx.execute("INSERT INTO transitions VALUES (?1, ?2, ?3)", params![id, state.name(), now_ms() as i64])?;
+        tx.execute(
+            "INSERT INTO transitions (job, state, at_ms) VALUES (?1, ?2, ?3)",
+            params![id, state.name(), now_ms() as i64],
+        )?;
         tx.commit()?;
         Ok(())
     }
@@ -283,7 +286,10 @@ impl Store {
             "UPDATE jobs SET state = ?2, attempts = attempts + 1 WHERE id = ?1",
             params![id, first_state.name()],
         )?;
-        tx.execute("INSERT INTO transitions VALUES (?1, ?2, ?3)", params![id, first_state.name(), now_ms() as i64])?;
+        tx.execute(
+            "INSERT INTO transitions (job, state, at_ms) VALUES (?1, ?2, ?3)",
+            params![id, first_state.name(), now_ms() as i64],
+        )?;
         tx.commit()?;
         let job = codec::from_postcard(&spec).map_err(|e| StoreError::Corrupt(format!("job {id}: {e}")))?;
         let live = live.map(|bytes| live_settings(id, &bytes, lease)).transpose()?;
@@ -306,6 +312,29 @@ impl Store {
             limits,
             publication_encoding,
         }))
+    }
+
+    /// The share of the board job `id`'s current attempt holds (its PEs over those of every
+    /// job in its chip run; 1 alone): board time is billed by it, so jobs packed into one run
+    /// share its time in proportion to their PE-seconds.
+    pub fn set_share(&self, id: &str, share: f64) -> Result<(), StoreError> {
+        self.db().execute(
+            "UPDATE transitions SET share = ?2 WHERE rowid =
+                 (SELECT MAX(rowid) FROM transitions WHERE job = ?1 AND state = 'mapping')",
+            params![id, share.clamp(0.0, 1.0)],
+        )?;
+        Ok(())
+    }
+
+    /// The spec of job `id` while it is queued (a worker looking for jobs to pack with the one
+    /// it claimed reads it without claiming it).
+    pub fn queued_spec(&self, id: &str) -> Result<Option<Job>, StoreError> {
+        let spec: Option<Vec<u8>> = self
+            .db()
+            .query_row("SELECT spec FROM jobs WHERE id = ?1 AND state = 'queued'", params![id], |r| r.get(0))
+            .optional()?;
+        spec.map(|spec| codec::from_postcard(&spec).map_err(|e| StoreError::Corrupt(format!("job {id}: {e}"))))
+            .transpose()
     }
 
     /// Record where a job runs (an `any` job learns its runner).
@@ -334,7 +363,7 @@ impl Store {
                 "UPDATE jobs SET state = 'failed', reason = 'interrupted', message = 'the service stopped during the live run', ended_ms = ?2 WHERE id = ?1",
                 params![id, at],
             )?;
-            tx.execute("INSERT INTO transitions VALUES (?1, 'failed', ?2)", params![id, at])?;
+            tx.execute("INSERT INTO transitions (job, state, at_ms) VALUES (?1, 'failed', ?2)", params![id, at])?;
         }
         tx.execute(&format!("UPDATE jobs SET crashes = crashes + 1 WHERE {INTERRUPTED}"), [])?;
         let crashed: Vec<(String, u32)> = {
@@ -351,12 +380,12 @@ impl Store {
                     "UPDATE jobs SET state = 'failed', reason = 'crashed_service', message = ?2, ended_ms = ?3 WHERE id = ?1",
                     params![id, message, at],
                 )?;
-                tx.execute("INSERT INTO transitions VALUES (?1, 'failed', ?2)", params![id, at])?;
+                tx.execute("INSERT INTO transitions (job, state, at_ms) VALUES (?1, 'failed', ?2)", params![id, at])?;
                 outcome.failed.push(id);
             } else {
                 tx.execute("DELETE FROM batches WHERE job = ?1", params![id])?;
                 tx.execute("UPDATE jobs SET state = 'queued' WHERE id = ?1", params![id])?;
-                tx.execute("INSERT INTO transitions VALUES (?1, 'queued', ?2)", params![id, at])?;
+                tx.execute("INSERT INTO transitions (job, state, at_ms) VALUES (?1, 'queued', ?2)", params![id, at])?;
                 outcome.requeued.push(id);
             }
         }
@@ -383,7 +412,10 @@ impl Store {
              WHERE id = ?1",
             params![id, hash, now_ms() as i64, reason, message],
         )?;
-        tx.execute("INSERT INTO transitions VALUES (?1, 'completed', ?2)", params![id, now_ms() as i64])?;
+        tx.execute(
+            "INSERT INTO transitions (job, state, at_ms) VALUES (?1, 'completed', ?2)",
+            params![id, now_ms() as i64],
+        )?;
         tx.commit()?;
         Ok(hash)
     }

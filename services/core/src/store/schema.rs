@@ -47,6 +47,8 @@ pub(super) fn migrations() -> Migrations<'static> {
         .comment("output limits, crashes a job ran through, lease keys, pins and end times for retention"),
         M::up("ALTER TABLE jobs ADD COLUMN encoding TEXT NOT NULL DEFAULT 'postcard';")
             .comment("the encoding of each job's zenoh publications"),
+        M::up("ALTER TABLE transitions ADD COLUMN share REAL NOT NULL DEFAULT 1.0;")
+            .comment("the share of the board an attempt held (several jobs packed into one chip run)"),
     ])
 }
 

@@ -6,47 +6,56 @@ use s2_proto::service::Target;
 
 impl Store {
     /// Board milliseconds per owner since `since_ms`: from each board attempt's start (its
-    /// `mapping` transition) to the next transition that ended it, or now for a running one.
+    /// `mapping` transition) to the next transition that ended it, or now for a running one,
+    /// times the share of the board the attempt held (jobs packed into one chip run split its
+    /// time by their PEs).
     pub fn usage_since(&self, since_ms: u64) -> Result<std::collections::HashMap<String, u64>, StoreError> {
         let db = self.db();
         // Only jobs whose attempts can reach into the window: one that changed state since, or
         // one not yet ended; not the store's whole history.
         let mut q = db.prepare(
-            "SELECT t.job, j.owner, t.state, t.at_ms FROM transitions t JOIN jobs j ON j.id = t.job
+            "SELECT t.job, j.owner, t.state, t.at_ms, t.share FROM transitions t JOIN jobs j ON j.id = t.job
              WHERE j.runs_on = 'board'
                AND (j.state NOT IN ('completed', 'failed', 'cancelled')
                     OR j.id IN (SELECT job FROM transitions WHERE at_ms >= ?1))
              ORDER BY t.job, t.rowid",
         )?;
         let rows = q.query_map([since_ms as i64], |r| {
-            Ok((r.get::<_, String>(0)?, r.get::<_, String>(1)?, r.get::<_, String>(2)?, r.get::<_, u64>(3)?))
+            Ok((
+                r.get::<_, String>(0)?,
+                r.get::<_, String>(1)?,
+                r.get::<_, String>(2)?,
+                r.get::<_, u64>(3)?,
+                r.get::<_, f64>(4)?,
+            ))
         })?;
         let mut usage = std::collections::HashMap::new();
         let now = now_ms();
-        let mut add = |owner: String, start: u64, end: u64| {
+        let mut add = |owner: String, start: u64, end: u64, share: f64| {
             if end >= since_ms {
-                *usage.entry(owner).or_insert(0) += end - start.max(since_ms).min(end);
+                *usage.entry(owner).or_insert(0) +=
+                    ((end - start.max(since_ms).min(end)) as f64 * share).round() as u64;
             }
         };
-        // The attempt begun by a job's last `mapping` and not yet ended: (job, owner, start).
-        let mut open: Option<(String, String, u64)> = None;
+        // The attempt begun by a job's last `mapping` and not yet ended: (job, owner, start, share).
+        let mut open: Option<(String, String, u64, f64)> = None;
         for row in rows {
-            let (job, owner, state, at) = row?;
+            let (job, owner, state, at, share) = row?;
             // A job whose rows end with an attempt open is on the board still.
-            if let Some((_, o, start)) = open.take_if(|(j, ..)| *j != job) {
-                add(o, start, now);
+            if let Some((_, o, start, s)) = open.take_if(|(j, ..)| *j != job) {
+                add(o, start, now, s);
             }
             if matches!(state.as_str(), "mapping" | "queued" | "completed" | "failed" | "cancelled") {
-                if let Some((_, o, start)) = open.take() {
-                    add(o, start, at);
+                if let Some((_, o, start, s)) = open.take() {
+                    add(o, start, at, s);
                 }
             }
             if state == "mapping" {
-                open = Some((job, owner, at));
+                open = Some((job, owner, at, share));
             }
         }
-        if let Some((_, o, start)) = open {
-            add(o, start, now);
+        if let Some((_, o, start, s)) = open {
+            add(o, start, now, s);
         }
         Ok(usage)
     }

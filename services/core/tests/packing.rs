@@ -1,0 +1,147 @@
+//! Several users' small jobs packed into one chip run by the board's worker: each completes
+//! with its own result, bit for bit its CPU run, is billed its share of the board and can be
+//! cancelled on its own; the job at the head of the queue is never held back for a longer one.
+
+use s2_core::auth::Identity;
+use s2_core::runner::{BoardRunner, Runner, SimRunner};
+use s2_core::service::Service;
+use s2_core::store::Store;
+use s2_engine::seqgen::{design, SeqGenParams};
+use s2_engine::{run, FastEngine};
+use s2_proto::service::{JobState, Submission, Target};
+use s2_proto::{Job, Limits, RunResult};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+fn seqgen(nodes: u32, steps: u32) -> Job {
+    design(&SeqGenParams::sized(nodes, steps)).unwrap().job
+}
+
+fn on_cpu(job: &Job) -> RunResult {
+    run(&mut FastEngine::new(&s2_proto::validate(job, &Limits::default()).unwrap()), job)
+}
+
+fn observable(result: &RunResult) -> impl PartialEq + std::fmt::Debug {
+    let voltages: Vec<_> = result.voltages.iter().map(|t| (t.population.clone(), t.neuron, t.bits())).collect();
+    (result.batches.clone(), voltages, result.summary.spike_counts.clone())
+}
+
+struct Lab {
+    service: Arc<Service>,
+    board: Arc<BoardRunner>,
+    _emulator: s2_board::server::EmulatorHandle,
+}
+
+/// A service with an emulated board, not started: what is submitted stays queued until `start`.
+fn lab(packing: bool) -> Lab {
+    let emulator = s2_board::server::spawn("127.0.0.1:0".parse().unwrap(), Default::default()).unwrap();
+    let mut board = BoardRunner::new(emulator.addr(), s2_board::mapper::MapOptions::default(), None);
+    board.packing = packing;
+    let board = Arc::new(board);
+    let runners: Vec<(Arc<dyn Runner>, Vec<Target>)> =
+        vec![(board.clone(), vec![Target::Board]), (Arc::new(SimRunner), vec![Target::Sim])];
+    let store = Store::open(std::path::Path::new(":memory:")).unwrap();
+    Lab { service: Service::new("packing", store, runners), board, _emulator: emulator }
+}
+
+fn wait_until_ended(service: &Service, who: &Identity, id: &str) -> JobState {
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        let state = service.status(who, id).unwrap().state;
+        if state.is_terminal() {
+            return state;
+        }
+        assert!(Instant::now() < deadline, "job {id} still {state:?} after 60 s");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+#[test]
+fn queued_small_jobs_of_several_users_share_chip_runs_and_each_gets_its_own_result() {
+    let lab = lab(true);
+    let users: Vec<Identity> = ["ada", "bob", "cy", "dee"].into_iter().map(Identity::user).collect();
+    // Different sizes and lengths; the first (the head) is the longest, so all may join it.
+    let jobs: Vec<Job> = (0..8).map(|k| seqgen(4 + 4 * (k % 3), 400 - 20 * k)).collect();
+    let ids: Vec<(usize, String)> = jobs
+        .iter()
+        .enumerate()
+        .map(|(k, job)| {
+            let who = &users[k % users.len()];
+            (k, lab.service.submit(who, &Submission::new(Target::Board, job.clone())).unwrap().id)
+        })
+        .collect();
+    lab.service.start().unwrap();
+    for (k, id) in &ids {
+        let who = &users[k % users.len()];
+        assert_eq!(wait_until_ended(&lab.service, who, id), JobState::Completed, "job {k}");
+        let result = lab.service.result(who, id).unwrap();
+        assert_eq!(observable(&result), observable(&on_cpu(&jobs[*k])), "job {k}");
+    }
+    assert!(
+        lab.board.chip_runs() < jobs.len() as u64 / 2,
+        "{} chip runs for {} jobs",
+        lab.board.chip_runs(),
+        jobs.len()
+    );
+    // Billing by share: the owners together are billed about the runs' time, not once per job.
+    let usage: u64 = lab.service.store.usage_since(0).unwrap().values().sum();
+    let wall: u64 = ids
+        .iter()
+        .map(|(k, id)| {
+            let status = lab.service.status(&users[k % users.len()], id).unwrap();
+            let at = |state: JobState| status.history.iter().rev().find(|t| t.state == state).map(|t| t.at_ms);
+            at(JobState::Completed).unwrap() - at(JobState::Mapping).unwrap()
+        })
+        .sum();
+    assert!(usage * 2 < wall, "billed {usage} ms for {wall} ms of jobs' wall time in shared runs");
+    lab.service.stop();
+}
+
+#[test]
+fn a_job_longer_than_the_head_waits_for_its_own_run() {
+    let lab = lab(true);
+    let ada = Identity::user("ada");
+    let head = lab.service.submit(&ada, &Submission::new(Target::Board, seqgen(8, 200))).unwrap().id;
+    let longer = lab.service.submit(&ada, &Submission::new(Target::Board, seqgen(8, 5000))).unwrap().id;
+    lab.service.start().unwrap();
+    assert_eq!(wait_until_ended(&lab.service, &ada, &head), JobState::Completed);
+    assert_eq!(wait_until_ended(&lab.service, &ada, &longer), JobState::Completed);
+    assert_eq!(lab.board.chip_runs(), 2, "the longer job would have held the head back");
+    lab.service.stop();
+}
+
+#[test]
+fn a_packed_job_cancelled_while_running_ends_cancelled_and_the_others_complete() {
+    let lab = lab(true);
+    let (ada, bob) = (Identity::user("ada"), Identity::user("bob"));
+    // Long enough to be cancelled while the chip runs.
+    let long = seqgen(64, 200_000);
+    let kept = lab.service.submit(&ada, &Submission::new(Target::Board, long.clone())).unwrap().id;
+    let cancelled = lab.service.submit(&bob, &Submission::new(Target::Board, long.clone())).unwrap().id;
+    lab.service.start().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while lab.service.status(&bob, &cancelled).unwrap().state != JobState::Running {
+        assert!(Instant::now() < deadline, "never ran");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    lab.service.cancel(&bob, &cancelled).unwrap();
+    assert_eq!(wait_until_ended(&lab.service, &bob, &cancelled), JobState::Cancelled);
+    assert_eq!(wait_until_ended(&lab.service, &ada, &kept), JobState::Completed);
+    assert_eq!(lab.board.chip_runs(), 1, "both ran in one chip run");
+    assert_eq!(observable(&lab.service.result(&ada, &kept).unwrap()), observable(&on_cpu(&long)));
+    lab.service.stop();
+}
+
+#[test]
+fn without_packing_every_job_has_a_chip_run_of_its_own() {
+    let lab = lab(false);
+    let ada = Identity::user("ada");
+    let ids: Vec<String> =
+        (0..3).map(|_| lab.service.submit(&ada, &Submission::new(Target::Board, seqgen(4, 100))).unwrap().id).collect();
+    lab.service.start().unwrap();
+    for id in &ids {
+        assert_eq!(wait_until_ended(&lab.service, &ada, id), JobState::Completed);
+    }
+    assert_eq!(lab.board.chip_runs(), 3);
+    lab.service.stop();
+}
