@@ -149,34 +149,37 @@ impl ImageCache {
     /// region is never written. Counts the regions written and kept.
     pub(crate) fn plan(&mut self, image: &PeImage) -> Plan {
         let regions = Region::ALL.len() as u64 - 1;
-        let held = self.resident.get(&image.pe);
-        let identical = |h: &Resident| {
-            h.image.same_but_run(image) && h.image.steps == image.steps && h.image.recording == image.recording
+        // Until verified again, nothing is claimed for a PE about to be written.
+        let Some(mut held) = self.resident.remove(&image.pe) else {
+            let (layout, bytes) = image::encode_laid_out(image);
+            let to_write = ToWrite { whole: true, regions: loaded(&layout).collect() };
+            self.stats.regions_written += to_write.regions.len() as u64;
+            return Plan::Write { layout, bytes, to_write };
         };
-        if let Some(held) = held.filter(|h| identical(h)) {
+        if held.image.same_but_run(image) && held.image.steps == image.steps && held.image.recording == image.recording
+        {
             self.stats.regions_kept += regions;
-            return Plan::Held { bytes: held.bytes.len() };
+            let bytes = held.bytes.len();
+            self.resident.insert(image.pe, held);
+            return Plan::Held { bytes };
         }
-        let reencoded = held.and_then(|h| {
-            image::reencode_run(&h.image, &h.bytes, &h.layout, image).map(|bytes| (h.layout.clone(), bytes))
-        });
-        let (layout, bytes) = reencoded.unwrap_or_else(|| image::encode_laid_out(image));
-        let loaded = layout.regions.iter().copied().filter(|r| r.0 != Region::State);
-        let to_write = match held.filter(|held| held.layout == layout) {
-            Some(held) => ToWrite {
-                whole: false,
-                regions: loaded.filter(|&(_, at, len)| held.bytes[at..at + len] != bytes[at..at + len]).collect(),
-            },
-            None => ToWrite { whole: true, regions: loaded.collect() },
+        let (layout, bytes, to_write) = match image::patch_run(&held.image, &mut held.bytes, &held.layout, image) {
+            Some(changed) => (held.layout, held.bytes, ToWrite { whole: false, regions: changed }),
+            None => {
+                let (layout, bytes) = image::encode_laid_out(image);
+                let to_write = if layout == held.layout {
+                    let differs =
+                        |&(_, at, len): &(Region, usize, usize)| held.bytes[at..at + len] != bytes[at..at + len];
+                    ToWrite { whole: false, regions: loaded(&layout).filter(differs).collect() }
+                } else {
+                    ToWrite { whole: true, regions: loaded(&layout).collect() }
+                };
+                (layout, bytes, to_write)
+            }
         };
         self.stats.regions_written += to_write.regions.len() as u64;
         self.stats.regions_kept += regions - to_write.regions.len() as u64;
         Plan::Write { layout, bytes, to_write }
-    }
-
-    /// `image`'s PE is about to be written: claim nothing for it until it is verified.
-    pub(crate) fn writing(&mut self, pe: u16) {
-        self.resident.remove(&pe);
     }
 
     /// `image`'s PE now holds `bytes` (laid out as `layout`), verified by the board's CRC of
@@ -196,6 +199,11 @@ impl ImageCache {
             }
         }
     }
+}
+
+/// The regions the loader writes: all but the state.
+fn loaded(layout: &Layout) -> impl Iterator<Item = (Region, usize, usize)> + '_ {
+    layout.regions.iter().copied().filter(|r| r.0 != Region::State)
 }
 
 /// The bytes that decide a mapping's placement: the network and the mapping options.

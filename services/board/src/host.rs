@@ -5,7 +5,7 @@
 use crate::cache::{ImageCache, Plan};
 use crate::image::Recording;
 use crate::mapper::{MapError, MapOptions, Mapping};
-use crate::protocol::{crc32, parse_live_spikes, Datagram, Opcode, PeSpikes, RunState};
+use crate::protocol::{parse_live_spikes, Datagram, Opcode, PeSpikes, RunState};
 use crate::transceiver::{BoardError, Transceiver, TransferStats};
 use s2_proto::{
     Batcher, Job, PopulationCount, RunResult, RunSummary, SpikeBatch, SpikeEvent, ValidJob, VoltageTrace,
@@ -23,20 +23,6 @@ pub enum HostError {
     /// A transfer with the board failed.
     #[error("board: {0}")]
     Board(#[from] BoardError),
-    /// A region read back after loading has a different CRC-32 from the one written.
-    #[error(
-        "PE {pe}: the {region} region read back differs from what was written (CRC {wrote:#010x} vs {read:#010x})"
-    )]
-    Verify {
-        /// The PE whose image was read back.
-        pe: u16,
-        /// Name of the region that differs.
-        region: &'static str,
-        /// CRC-32 of the bytes written.
-        wrote: u32,
-        /// CRC-32 of the bytes read back.
-        read: u32,
-    },
     /// The board reported that the run failed; holds its error text.
     #[error("the board failed the run: {0}")]
     RunFailed(String),
@@ -104,10 +90,9 @@ fn load_regions(board: &mut Transceiver, mapping: &Mapping, cache: &mut ImageCac
     // Ends the last run and keeps memory; the epoch says whether the cache's claims still hold.
     cache.board_epoch(board.prepare()?);
     let plans: Vec<Plan> = mapping.images.iter().map(|image| cache.plan(image)).collect();
-    // Every written region in one window, then the board's CRC of each in one: no round trip
-    // per PE or region, and four bytes back per region instead of the region.
+    // Every region written in one window, each piece acknowledged with the CRC-32 of what the
+    // board then holds: no round trip per PE or region, and no read-back round of its own.
     let mut writes: Vec<(u16, u32, &[u8])> = Vec::new();
-    let mut ranges: Vec<(u16, Vec<(u32, u32)>)> = Vec::new();
     let mut loaded = Loaded::default();
     for (image, plan) in mapping.images.iter().zip(&plans) {
         let (bytes, to_write) = match plan {
@@ -118,33 +103,18 @@ fn load_regions(board: &mut Transceiver, mapping: &Mapping, cache: &mut ImageCac
             Plan::Write { bytes, to_write, .. } => (bytes, to_write),
         };
         loaded.image_bytes += bytes.len() as u64;
-        if to_write.regions.is_empty() {
-            continue;
-        }
-        cache.writing(image.pe);
         if to_write.whole {
             writes.push((image.pe, 0, bytes));
         } else {
             writes.extend(to_write.regions.iter().map(|&(_, at, len)| (image.pe, at as u32, &bytes[at..at + len])));
         }
-        ranges.push((image.pe, to_write.regions.iter().map(|&(_, at, len)| (at as u32, len as u32)).collect()));
     }
     board.write_srams(&writes)?;
     loaded.bytes_written = writes.iter().map(|w| w.2.len() as u64).sum();
-    let mut crcs = board.sram_crcs(&ranges)?.into_iter();
     for (image, plan) in mapping.images.iter().zip(plans) {
-        let Plan::Write { layout, bytes, to_write } = plan else { continue };
-        if to_write.regions.is_empty() {
-            continue;
+        if let Plan::Write { layout, bytes, .. } = plan {
+            cache.verified(image, layout, bytes);
         }
-        let board_crcs = crcs.next().expect("one CRC list per PE written");
-        for (&(region, at, len), read) in to_write.regions.iter().zip(board_crcs) {
-            let wrote = crc32(&bytes[at..at + len]);
-            if wrote != read {
-                return Err(HostError::Verify { pe: image.pe, region: region.name(), wrote, read });
-            }
-        }
-        cache.verified(image, layout, bytes);
     }
     board.set_active(&mapping.pes())?;
     Ok(loaded)

@@ -554,25 +554,37 @@ fn recording_region(r: &Recording) -> Vec<u8> {
     recording.0
 }
 
-/// The encoding of `image` made from `held`, the encoding (laid out as `layout`) of an image
-/// that differs from it at most in its run length and recording addresses: those two regions
-/// rewritten in place, the rest (tables, parameters) not encoded again. `None` when the images
-/// differ in more, or a region would change its length.
-pub fn reencode_run(held_image: &PeImage, held: &[u8], layout: &Layout, image: &PeImage) -> Option<Vec<u8>> {
+/// Turn `bytes`, the encoding (laid out as `layout`) of `held_image`, into the encoding of
+/// `image`, which differs from it at most in its run length and recording addresses: those two
+/// regions are rewritten in place, the rest (tables, parameters) is not encoded again. Returns
+/// the regions whose bytes changed; `None`, with `bytes` untouched, when the images differ in
+/// more or a region would change its length.
+pub fn patch_run(
+    held_image: &PeImage,
+    bytes: &mut [u8],
+    layout: &Layout,
+    image: &PeImage,
+) -> Option<Vec<(Region, usize, usize)>> {
     if !held_image.same_but_run(image) {
         return None;
     }
-    let mut bytes = held.to_vec();
-    for (region, fresh) in
-        [(Region::Timer, timer_region(image)), (Region::Recording, recording_region(&image.recording))]
-    {
-        let &(_, at, len) = layout.regions.iter().find(|r| r.0 == region)?;
-        if len != fresh.len() {
+    let fresh = [(Region::Timer, timer_region(image)), (Region::Recording, recording_region(&image.recording))];
+    let mut places = Vec::with_capacity(fresh.len());
+    for (region, new) in &fresh {
+        let &(_, at, len) = layout.regions.iter().find(|r| r.0 == *region)?;
+        if len != new.len() {
             return None;
         }
-        bytes[at..at + len].copy_from_slice(&fresh);
+        places.push((*region, at, len));
     }
-    Some(bytes)
+    let mut changed = Vec::new();
+    for ((region, at, len), (_, new)) in places.into_iter().zip(&fresh) {
+        if bytes[at..at + len] != new[..] {
+            bytes[at..at + len].copy_from_slice(new);
+            changed.push((region, at, len));
+        }
+    }
+    Some(changed)
 }
 
 /// The layout of `image`: where each region lies in SRAM and how long it is.

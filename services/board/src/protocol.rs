@@ -25,7 +25,7 @@ pub(crate) struct Receiver {
 impl Receiver {
     /// Poll this long after each datagram; keep it below the host's status period, so that
     /// the board's receiver never keeps a running chip from a core.
-    const POLL_FOR: std::time::Duration = std::time::Duration::from_micros(100);
+    const POLL_FOR: std::time::Duration = std::time::Duration::from_micros(250);
 
     pub(crate) fn new() -> Receiver {
         Receiver { last_datagram: std::time::Instant::now(), polling: false }
@@ -59,7 +59,8 @@ pub enum Opcode {
     /// Ask for the chip's PE counts and memory sizes (answered with a `ChipInfo`).
     ChipInfo = 1,
     /// Write into SRAM: one or more pieces `u16 PE, u32 offset, u16 length, data`, so that many
-    /// small regions (a cache hit rewrites a few bytes per PE) share a datagram.
+    /// small regions (a cache hit rewrites a few bytes per PE) share a datagram; acknowledged
+    /// with the CRC-32 of each piece as the SRAM now holds it (the loader's read-back check).
     WriteSram = 2,
     /// Read from one PE's SRAM: `u16 PE, u32 offset, u16 length`.
     ReadSram = 3,
@@ -88,19 +89,12 @@ pub enum Opcode {
     LiveSpikes = 14,
     /// Live runs: the chip may run ticks up to this one, and waits there for more.
     Grant = 15,
-    /// The CRC-32 of SRAM ranges: `(u16 PE, u32 offset, u32 length)` per range (at most
-    /// `MAX_CRC_RANGES`), answered with a `u32` CRC per range.
-    SramCrc = 16,
     /// End any run and clear the run state (status, injections, silences, grant, live output)
     /// but keep memory; answered with the `u64` memory epoch, which changes whenever memory is
     /// lost (power-up, reboot, reset), so the host knows whether what it loaded is still there.
     Prepare = 17,
 }
 
-/// Most ranges one `SramCrc` request may ask for.
-pub const MAX_CRC_RANGES: usize = MAX_PAYLOAD / CRC_RANGE_BYTES;
-/// Bytes of one `SramCrc` range: PE, offset, length.
-pub const CRC_RANGE_BYTES: usize = 10;
 /// Bytes before each piece's data in a `WriteSram` request: PE, offset, length.
 pub const WRITE_PIECE_HEADER: usize = 8;
 
@@ -109,7 +103,7 @@ impl Opcode {
         use Opcode::*;
         [
             ChipInfo, WriteSram, ReadSram, WriteDram, ReadDram, SetActive, Start, Status, Stop, Reset, LiveOutput,
-            Inject, Silence, LiveSpikes, Grant, SramCrc, Prepare,
+            Inject, Silence, LiveSpikes, Grant, Prepare,
         ]
         .into_iter()
         .find(|o| *o as u8 == code)
@@ -419,9 +413,11 @@ mod tests {
 
     #[test]
     fn every_opcode_decodes_to_itself() {
-        for code in 1..=17u8 {
+        for code in (1..=15u8).chain([17]) {
             assert_eq!(Opcode::from(code).map(|o| o as u8), Some(code), "opcode {code}");
         }
+        // 16 (a CRC of SRAM ranges) is retired: a write's acknowledgement carries its CRCs.
+        assert_eq!(Opcode::from(16), None);
         assert_eq!(Opcode::from(18), None);
     }
 

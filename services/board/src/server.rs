@@ -5,9 +5,7 @@
 use crate::chip::{DRAM_BYTES, PES_TOTAL, PES_USER, SRAM_BYTES_PER_PE};
 use crate::emulator::{Chip, Live, Progress};
 use crate::firmware::PeTrace;
-use crate::protocol::{
-    crc32, Code, Datagram, Fields, Opcode, Receiver, RunState, Status, CRC_RANGE_BYTES, MAX_CRC_RANGES,
-};
+use crate::protocol::{crc32, Code, Datagram, Fields, Opcode, Receiver, RunState, Status};
 use s2_proto::model::mix64;
 use std::collections::{HashMap, VecDeque};
 use std::net::{SocketAddr, UdpSocket};
@@ -302,12 +300,7 @@ impl Server {
         let refused = |e: &dyn std::fmt::Display| (Code::Refused, e.to_string().into_bytes());
         let memory_op = matches!(
             request.opcode,
-            Opcode::WriteSram
-                | Opcode::ReadSram
-                | Opcode::SramCrc
-                | Opcode::WriteDram
-                | Opcode::ReadDram
-                | Opcode::SetActive
+            Opcode::WriteSram | Opcode::ReadSram | Opcode::WriteDram | Opcode::ReadDram | Opcode::SetActive
         );
         if memory_op && self.board.running() {
             return (Code::Busy, b"the chip is running".to_vec());
@@ -335,27 +328,13 @@ impl Server {
                 {
                     return refused(&e);
                 }
+                let mut crcs = Vec::with_capacity(4 * pieces.len());
                 for (pe, offset, data) in pieces {
                     chip.write_sram(pe, offset, data).expect("checked above");
+                    let held = chip.sram(pe, offset, data.len()).expect("checked above");
+                    crcs.extend_from_slice(&crc32(held).to_le_bytes());
                 }
-                (Code::Ok, Vec::new())
-            }
-            Opcode::SramCrc => {
-                let ranges = f.rest();
-                if !ranges.len().is_multiple_of(CRC_RANGE_BYTES) || ranges.len() / CRC_RANGE_BYTES > MAX_CRC_RANGES {
-                    return malformed();
-                }
-                let chip = self.board.chip.lock().unwrap();
-                let mut out = Vec::with_capacity(4 * ranges.len() / CRC_RANGE_BYTES);
-                for range in ranges.chunks_exact(CRC_RANGE_BYTES) {
-                    let mut r = Fields(range);
-                    let (pe, offset, len) = (r.u16().unwrap(), r.u32().unwrap(), r.u32().unwrap());
-                    match chip.sram(pe, offset, len as usize) {
-                        Ok(data) => out.extend_from_slice(&crc32(data).to_le_bytes()),
-                        Err(e) => return refused(&e),
-                    }
-                }
-                (Code::Ok, out)
+                (Code::Ok, crcs)
             }
             Opcode::ReadSram => {
                 let (Some(pe), Some(offset), Some(len)) = (f.u16(), f.u32(), f.u16()) else { return malformed() };

@@ -3,8 +3,8 @@
 
 use crate::chip::PES_TOTAL;
 use crate::protocol::{
-    inject_payloads, ChipInfo, Code, Datagram, Fields, Opcode, Receiver, Status, CRC_RANGE_BYTES, MAX_CHUNK,
-    MAX_CRC_RANGES, MAX_PAYLOAD, NEXT_TICK, WRITE_PIECE_HEADER,
+    crc32, inject_payloads, ChipInfo, Code, Datagram, Fields, Opcode, Receiver, Status, MAX_CHUNK, MAX_PAYLOAD,
+    NEXT_TICK, WRITE_PIECE_HEADER,
 };
 use std::collections::HashMap;
 use std::net::{SocketAddr, UdpSocket};
@@ -40,6 +40,20 @@ pub enum BoardError {
     /// A socket error; holds its message.
     #[error("network: {0}")]
     Io(String),
+    /// SRAM written does not hold what was sent: the CRC-32 the board acknowledged differs.
+    #[error("PE {pe}: SRAM {offset}..+{len} holds other bytes than were written (CRC {wrote:#010x} vs {read:#010x})")]
+    Mismatch {
+        /// The PE written.
+        pe: u16,
+        /// Byte offset of the piece in its SRAM.
+        offset: u32,
+        /// Bytes of the piece.
+        len: usize,
+        /// CRC-32 of the bytes sent.
+        wrote: u32,
+        /// CRC-32 of the bytes the board holds there.
+        read: u32,
+    },
     /// The board's answer could not be parsed.
     #[error("malformed answer to {opcode:?}")]
     Malformed {
@@ -264,24 +278,41 @@ impl Transceiver {
 
     /// Write each `(pe, offset, data)` to SRAM: large writes in chunks, small ones several to a
     /// datagram, all in one window, so that neither many PEs nor many small regions cost a
-    /// round trip each.
+    /// round trip each. Each piece is checked against the CRC-32 of what the board then holds,
+    /// which its acknowledgement carries: a read-back check without a second round trip.
     pub fn write_srams(&mut self, writes: &[(u16, u32, &[u8])]) -> Result<(), BoardError> {
         let mut requests: Vec<(Opcode, Vec<u8>)> = Vec::new();
+        let mut sent: Vec<Vec<(u16, u32, &[u8])>> = Vec::new();
         let pieces = writes.iter().flat_map(|&(pe, offset, data)| {
             data.chunks(MAX_CHUNK).enumerate().map(move |(k, chunk)| (pe, offset + (k * MAX_CHUNK) as u32, chunk))
         });
         for (pe, offset, chunk) in pieces {
             match requests.last_mut() {
                 Some((_, p)) if p.len() + WRITE_PIECE_HEADER + chunk.len() <= MAX_PAYLOAD => {}
-                _ => requests.push((Opcode::WriteSram, Vec::with_capacity(MAX_PAYLOAD))),
+                _ => {
+                    requests.push((Opcode::WriteSram, Vec::with_capacity(MAX_PAYLOAD)));
+                    sent.push(Vec::new());
+                }
             }
             let p = &mut requests.last_mut().unwrap().1;
             p.extend_from_slice(&pe.to_le_bytes());
             p.extend_from_slice(&offset.to_le_bytes());
             p.extend_from_slice(&(chunk.len() as u16).to_le_bytes());
             p.extend_from_slice(chunk);
+            sent.last_mut().unwrap().push((pe, offset, chunk));
         }
-        self.transact(requests).map(drop)
+        for (answer, pieces) in self.transact(requests)?.iter().zip(&sent) {
+            if answer.len() != 4 * pieces.len() {
+                return Err(BoardError::Malformed { opcode: Opcode::WriteSram });
+            }
+            for (held, &(pe, offset, chunk)) in answer.chunks_exact(4).zip(pieces) {
+                let (wrote, read) = (crc32(chunk), u32::from_le_bytes(held.try_into().unwrap()));
+                if wrote != read {
+                    return Err(BoardError::Mismatch { pe, offset, len: chunk.len(), wrote, read });
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Read `len` bytes at `offset` of PE `pe`'s SRAM, in chunks, several in flight.
@@ -296,33 +327,6 @@ impl Transceiver {
             })
             .collect();
         Ok(self.transact(requests)?.concat())
-    }
-
-    /// The board's CRC-32 of each range `(offset, len)` of each PE's SRAM, many ranges to a
-    /// datagram and all in one window: a read-back check that moves four bytes per range
-    /// instead of the range.
-    pub fn sram_crcs(&mut self, ranges: &[(u16, Vec<(u32, u32)>)]) -> Result<Vec<Vec<u32>>, BoardError> {
-        let flat: Vec<(u16, u32, u32)> =
-            ranges.iter().flat_map(|(pe, list)| list.iter().map(|&(offset, len)| (*pe, offset, len))).collect();
-        let requests: Vec<(Opcode, Vec<u8>)> = flat
-            .chunks(MAX_CRC_RANGES)
-            .map(|chunk| {
-                let mut p = Vec::with_capacity(chunk.len() * CRC_RANGE_BYTES);
-                for (pe, offset, len) in chunk {
-                    p.extend_from_slice(&pe.to_le_bytes());
-                    p.extend_from_slice(&offset.to_le_bytes());
-                    p.extend_from_slice(&len.to_le_bytes());
-                }
-                (Opcode::SramCrc, p)
-            })
-            .collect();
-        let answers = self.transact(requests)?;
-        if answers.iter().zip(flat.chunks(MAX_CRC_RANGES)).any(|(body, chunk)| body.len() != 4 * chunk.len()) {
-            return Err(BoardError::Malformed { opcode: Opcode::SramCrc });
-        }
-        let mut crcs =
-            answers.iter().flat_map(|body| body.chunks_exact(4)).map(|c| u32::from_le_bytes(c.try_into().unwrap()));
-        Ok(ranges.iter().map(|(_, list)| crcs.by_ref().take(list.len()).collect()).collect())
     }
 
     /// Read `len` bytes of DRAM at byte `address`, in chunks, several in flight.

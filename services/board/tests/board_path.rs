@@ -206,18 +206,24 @@ fn an_overflowing_pe_names_the_pe_the_region_and_the_bytes() {
 }
 
 #[test]
-fn the_board_checks_what_was_loaded_by_crc_per_range() {
+fn sram_writes_share_datagrams_and_a_refused_piece_writes_nothing() {
     let board = emulator(Faults::default());
     let mut transceiver = Transceiver::open(board.addr()).unwrap();
     let data: Vec<u8> = (0..3000u32).map(|i| (i * 7 % 251) as u8).collect();
-    transceiver.write_sram(3, 100, &data).unwrap();
-    let ranges = vec![(3, vec![(100, data.len() as u32), (0, 100), (100, 1)]), (4, vec![(0, 64)])];
-    let crcs = transceiver.sram_crcs(&ranges).unwrap();
-    let crc = s2_board::protocol::crc32;
-    assert_eq!(crcs, vec![vec![crc(&data), crc(&[0; 100]), crc(&data[..1])], vec![crc(&[0; 64])]]);
-    // More ranges than one request holds are split; a range past the SRAM is refused.
-    let many = vec![(3, (0..400).map(|k| (k, 1)).collect::<Vec<_>>())];
-    assert_eq!(transceiver.sram_crcs(&many).unwrap()[0].len(), 400);
-    let past = vec![(3, vec![(s2_board::chip::SRAM_BYTES_PER_PE as u32 - 4, 8)])];
-    assert!(matches!(transceiver.sram_crcs(&past), Err(BoardError::Refused { .. })));
+    // One large write in chunks and 400 small ones, each acknowledged with its CRC.
+    let small: Vec<[u8; 3]> = (0..400u32).map(|k| [k as u8, (k >> 8) as u8, 0xA5]).collect();
+    let mut writes: Vec<(u16, u32, &[u8])> = vec![(3, 100, &data)];
+    writes.extend(small.iter().enumerate().map(|(k, bytes)| (4, 8 * k as u32, bytes.as_slice())));
+    let before = transceiver.stats.requests;
+    transceiver.write_srams(&writes).unwrap();
+    assert!(transceiver.stats.requests - before < 8, "400 small pieces share datagrams");
+    assert_eq!(transceiver.read_sram(3, 100, data.len()).unwrap(), data);
+    for (k, bytes) in small.iter().enumerate().step_by(37) {
+        assert_eq!(transceiver.read_sram(4, 8 * k as u32, 3).unwrap(), bytes.to_vec());
+    }
+    // A piece past the SRAM's end refuses its whole datagram: the piece before it is not written.
+    let end = s2_board::chip::SRAM_BYTES_PER_PE as u32;
+    let error = transceiver.write_srams(&[(5, 0, &[1, 2, 3]), (5, end - 2, &[9; 4])]).unwrap_err();
+    assert!(matches!(error, BoardError::Refused { .. }), "{error}");
+    assert_eq!(transceiver.read_sram(5, 0, 3).unwrap(), vec![0; 3]);
 }
