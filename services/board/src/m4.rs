@@ -168,16 +168,29 @@ impl Firmware {
     }
 
     /// Replay `traces` on the emulated Cortex-M4F (one QEMU run for all), stopped after `timeout`.
+    /// Each run has a folder of its own for the harness's files, so runs may overlap.
     pub fn run(&self, traces: &[PeTrace], timeout: Duration) -> Result<M4Run, M4Error> {
-        std::fs::write(self.dir.join("trace.bin"), encode_traces(traces)).map_err(io("writing trace.bin"))?;
-        let _ = std::fs::remove_file(self.dir.join("m4.bin"));
+        static RUNS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+        let number = RUNS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let dir = self.dir.join(format!("run-{}-{number}", std::process::id()));
+        std::fs::create_dir_all(&dir).map_err(io(format!("creating {}", dir.display())))?;
+        let run = self.run_in(&dir, traces, timeout);
+        if run.is_ok() {
+            let _ = std::fs::remove_dir_all(&dir);
+        }
+        run
+    }
+
+    fn run_in(&self, dir: &Path, traces: &[PeTrace], timeout: Duration) -> Result<M4Run, M4Error> {
+        std::fs::write(dir.join("trace.bin"), encode_traces(traces)).map_err(io("writing trace.bin"))?;
         // QEMU's messages go to a file: a pipe nobody reads while it runs could fill and stall it.
-        let messages = std::fs::File::create(self.dir.join("qemu.log")).map_err(io("creating qemu.log"))?;
+        let messages = std::fs::File::create(dir.join("qemu.log")).map_err(io("creating qemu.log"))?;
         let mut child = Command::new("qemu-system-arm")
             .args(["-M", "mps2-an386", "-nographic", "-monitor", "none", "-serial", "null"])
             .args(["-semihosting-config", "enable=on,target=native", "-icount", "shift=0"])
-            .args(["-kernel", "build/s2pe-m4.elf"])
-            .current_dir(&self.dir)
+            .arg("-kernel")
+            .arg(self.dir.join("build/s2pe-m4.elf"))
+            .current_dir(dir)
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(messages)
@@ -199,13 +212,13 @@ impl Firmware {
             std::thread::sleep(Duration::from_millis(5));
         };
         if !status.success() {
-            let output = std::fs::read_to_string(self.dir.join("qemu.log")).unwrap_or_default();
+            let output = std::fs::read_to_string(dir.join("qemu.log")).unwrap_or_default();
             return Err(M4Error::Failed {
                 command: "qemu-system-arm (the harness stopped with an error)".into(),
                 output,
             });
         }
-        let bytes = std::fs::read(self.dir.join("m4.bin")).map_err(io("reading m4.bin"))?;
+        let bytes = std::fs::read(dir.join("m4.bin")).map_err(io("reading m4.bin"))?;
         decode_run(&bytes, traces)
     }
 }
