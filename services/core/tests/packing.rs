@@ -29,7 +29,7 @@ fn observable(result: &RunResult) -> impl PartialEq + std::fmt::Debug {
 struct Lab {
     service: Arc<Service>,
     board: Arc<BoardRunner>,
-    _emulator: s2_board::server::EmulatorHandle,
+    emulator: s2_board::server::EmulatorHandle,
 }
 
 /// A service with an emulated board, not started: what is submitted stays queued until `start`.
@@ -41,7 +41,7 @@ fn lab(packing: bool) -> Lab {
     let runners: Vec<(Arc<dyn Runner>, Vec<Target>)> =
         vec![(board.clone(), vec![Target::Board]), (Arc::new(SimRunner), vec![Target::Sim])];
     let store = Store::open(std::path::Path::new(":memory:")).unwrap();
-    Lab { service: Service::new("packing", store, runners), board, _emulator: emulator }
+    Lab { service: Service::new("packing", store, runners), board, emulator }
 }
 
 fn wait_until_ended(service: &Service, who: &Identity, id: &str) -> JobState {
@@ -129,6 +129,36 @@ fn a_packed_job_cancelled_while_running_ends_cancelled_and_the_others_complete()
     assert_eq!(wait_until_ended(&lab.service, &ada, &kept), JobState::Completed);
     assert_eq!(lab.board.chip_runs(), 1, "both ran in one chip run");
     assert_eq!(observable(&lab.service.result(&ada, &kept).unwrap()), observable(&on_cpu(&long)));
+    lab.service.stop();
+}
+
+#[test]
+fn a_board_fault_in_a_packed_run_retries_each_job_by_its_own_attempts() {
+    let lab = lab(true);
+    let (ada, bob) = (Identity::user("ada"), Identity::user("bob"));
+    let job = seqgen(16, 100_000);
+    let first = lab.service.submit(&ada, &Submission::new(Target::Board, job.clone())).unwrap().id;
+    let second = lab.service.submit(&bob, &Submission::new(Target::Board, job.clone())).unwrap().id;
+    lab.service.start().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while lab.service.status(&ada, &first).unwrap().state != JobState::Running {
+        assert!(Instant::now() < deadline, "never ran");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    // The board stops answering mid-run: the host times out, both jobs go back to the queue.
+    lab.emulator.mute(true);
+    while lab.service.status(&ada, &first).unwrap().attempts < 2 {
+        assert!(Instant::now() < deadline, "the fault was never noticed");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    lab.emulator.mute(false);
+    for (who, id) in [(&ada, &first), (&bob, &second)] {
+        assert_eq!(wait_until_ended(&lab.service, who, id), JobState::Completed);
+        let status = lab.service.status(who, id).unwrap();
+        assert_eq!(status.attempts, 2, "one failed attempt each, then a good one");
+        assert_eq!(observable(&lab.service.result(who, id).unwrap()), observable(&on_cpu(&job)));
+    }
+    assert_eq!(lab.board.chip_runs(), 2, "both attempts were packed runs");
     lab.service.stop();
 }
 

@@ -123,6 +123,24 @@ fn main() {
         .collect();
     let network = design(&base).unwrap().job.network;
     let run = design(&base).unwrap().job.run;
+    // The baseline: the same 45 jobs one after another on the single fast engine, one core.
+    let started = Instant::now();
+    for stimulus in &stimuli {
+        let job = s2_proto::Job {
+            network: network.clone(),
+            stimulus: stimulus.clone(),
+            run: run.clone(),
+            ..design(&base).unwrap().job
+        };
+        let job = validate(&job, &limits).unwrap();
+        let mut engine = FastEngine::new(&job);
+        for _ in 0..steps {
+            engine.step();
+            std::hint::black_box(engine.fired());
+        }
+    }
+    let single = stimuli.len() as f64 * (4 * 32) as f64 * steps as f64 / started.elapsed().as_secs_f64() / 1e6;
+    println!("single engine, the same {} jobs one after another: {single:.1} M neuron-updates/s", stimuli.len());
     for threads in [1, 2] {
         let batch = BatchEngine::new(&network, &stimuli, &run, &limits).unwrap();
         let copies = batch.copies();
@@ -132,9 +150,10 @@ fn main() {
         let updates = copies as f64 * (4 * 32) as f64 * steps as f64;
         let spikes: u64 = results.iter().map(|r| r.summary.total_spikes).sum();
         println!(
-            "batch M={copies} N=32 steps={steps} threads={threads}: {:.3} s, {:.1} M neuron-updates/s, {spikes} spikes",
+            "batch M={copies} N=32 steps={steps} threads={threads}: {:.3} s, {:.1} M neuron-updates/s ({:.2}x the single engine per core), {spikes} spikes",
             wall,
-            updates / wall / 1e6
+            updates / wall / 1e6,
+            updates / wall / 1e6 / threads as f64 / single
         );
     }
 }

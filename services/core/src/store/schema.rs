@@ -92,10 +92,10 @@ pub(super) mod tests {
         migrations().validate().unwrap();
         let path = scratch("new");
         Store::open(&path).unwrap();
-        assert_eq!(version(&path), 5);
+        assert_eq!(version(&path), 6);
         // Opening again changes nothing.
         Store::open(&path).unwrap();
-        assert_eq!(version(&path), 5);
+        assert_eq!(version(&path), 6);
     }
 
     #[test]
@@ -114,11 +114,21 @@ pub(super) mod tests {
             .unwrap();
         }
         let store = Store::open(&path).unwrap();
-        assert_eq!(version(&path), 5);
+        assert_eq!(version(&path), 6);
         assert_eq!(store.state("old").unwrap(), Some(JobState::Completed));
         // A job of before publication encodings publishes postcard, as it did.
         let old = store.status("old").unwrap().unwrap();
         assert_eq!(old.publication_encoding, s2_proto::zenoh_api::PayloadEncoding::Postcard);
+        // Attempts of before packing held the whole board.
+        let share: f64 = Connection::open(&path)
+            .unwrap()
+            .query_row("SELECT dflt_value FROM pragma_table_info('transitions') WHERE name = 'share'", [], |r| {
+                r.get::<_, String>(0)
+            })
+            .unwrap()
+            .parse()
+            .unwrap();
+        assert_eq!(share, 1.0);
         let job = s2_proto::codec::job_from_json(include_str!("../../../../examples/self_exciting.json")).unwrap();
         store.submit("new", "ann", Target::Sim, 7, &job).unwrap();
         assert_eq!(store.queued(&[Target::Sim]).unwrap()[0].priority, 7);
