@@ -86,14 +86,12 @@ impl Service {
                 self.scheduler.next(&self.store, &takes, first_phase(runner.as_ref()))
             };
             match next {
-                Ok(Some(claimed)) => {
-                    let companions = self.companions(runner.as_ref(), &takes, &claimed);
-                    if companions.is_empty() {
-                        self.execute(runner.as_ref(), claimed)
-                    } else {
-                        self.execute_packed(runner.as_ref(), claimed, companions)
+                Ok(Some(claimed)) => match self.companions(runner.as_ref(), &takes, &claimed) {
+                    Some((head, companions)) if !companions.is_empty() => {
+                        self.execute_packed(runner.as_ref(), (claimed, head), companions)
                     }
-                }
+                    _ => self.execute(runner.as_ref(), claimed),
+                },
                 Ok(None) => {
                     let (lock, condvar) = &self.work;
                     let guard = lock.lock().unwrap();
@@ -216,22 +214,26 @@ impl Service {
 
     /// Queued batch jobs that fit one run of `runner` together with `head`, in the
     /// scheduler's order, claimed: each no longer than `head`, so that `head` (the job at the
-    /// head of the queue) ends no later than it would alone. Empty for runners that do not pack.
-    fn companions(&self, runner: &dyn Runner, serves: &[Target], head: &Claimed) -> Vec<(Claimed, ValidJob)> {
-        let Some(head_job) = (head.live.is_none())
-            .then(|| s2_proto::validate_owned(head.job.clone(), &Limits::default()).ok())
-            .flatten()
-        else {
-            return Vec::new();
-        };
+    /// head of the queue) ends no later than it would alone. With them, `head` validated;
+    /// `None` for a live head, an invalid one, or a runner that does not pack it.
+    fn companions(
+        &self,
+        runner: &dyn Runner,
+        serves: &[Target],
+        head: &Claimed,
+    ) -> Option<(ValidJob, Vec<(Claimed, ValidJob)>)> {
+        if head.live.is_some() {
+            return None;
+        }
+        let head_job = s2_proto::validate_owned(head.job.clone(), &Limits::default()).ok()?;
         if !runner.packs(&[&head_job]) {
-            return Vec::new();
+            return None;
         }
         let order = match self.scheduler.order(&self.store, serves) {
             Ok(order) => order,
             Err(error) => {
                 tracing::error!(%error, "ordering the queue to pack jobs");
-                return Vec::new();
+                return None;
             }
         };
         let mut chosen: Vec<(Claimed, ValidJob)> = Vec::new();
@@ -255,18 +257,13 @@ impl Service {
                 Err(error) => tracing::error!(%error, id = %queued.id, "claiming a job to pack"),
             }
         }
-        chosen
+        Some((head_job, chosen))
     }
 
     /// Run `head` and its `companions` in one run of `runner`, each reporting, stored and
     /// recorded on its own.
-    fn execute_packed(&self, runner: &dyn Runner, head: Claimed, companions: Vec<(Claimed, ValidJob)>) {
-        let Ok(head_job) = s2_proto::validate_owned(head.job.clone(), &Limits::default()) else {
-            // Validated when it was chosen as a head; a stored job does not change.
-            return self.execute(runner, head);
-        };
-        let (claimed, jobs): (Vec<Claimed>, Vec<ValidJob>) =
-            std::iter::once((head, head_job)).chain(companions).unzip();
+    fn execute_packed(&self, runner: &dyn Runner, head: (Claimed, ValidJob), companions: Vec<(Claimed, ValidJob)>) {
+        let (claimed, jobs): (Vec<Claimed>, Vec<ValidJob>) = std::iter::once(head).chain(companions).unzip();
         tracing::info!(jobs = claimed.len(), ids = ?claimed.iter().map(|c| c.id.as_str()).collect::<Vec<_>>(), "packed into one run");
         let flags: Vec<Arc<AtomicBool>> = claimed.iter().map(|c| self.begin(runner, c)).collect();
         let mut reports: Vec<Report<'_>> =

@@ -110,20 +110,28 @@ fn a_job_longer_than_the_head_waits_for_its_own_run() {
     lab.service.stop();
 }
 
+/// Ada's and Bob's copies of `job` submitted, the workers started, and both running (packed);
+/// their ids.
+fn two_running(lab: &Lab, job: &Job) -> (String, String) {
+    let (ada, bob) = (Identity::user("ada"), Identity::user("bob"));
+    let first = lab.service.submit(&ada, &Submission::new(Target::Board, job.clone())).unwrap().id;
+    let second = lab.service.submit(&bob, &Submission::new(Target::Board, job.clone())).unwrap().id;
+    lab.service.start().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while lab.service.status(&bob, &second).unwrap().state != JobState::Running {
+        assert!(Instant::now() < deadline, "never ran");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    (first, second)
+}
+
 #[test]
 fn a_packed_job_cancelled_while_running_ends_cancelled_and_the_others_complete() {
     let lab = lab(true);
     let (ada, bob) = (Identity::user("ada"), Identity::user("bob"));
     // Long enough to be cancelled while the chip runs.
     let long = seqgen(64, 200_000);
-    let kept = lab.service.submit(&ada, &Submission::new(Target::Board, long.clone())).unwrap().id;
-    let cancelled = lab.service.submit(&bob, &Submission::new(Target::Board, long.clone())).unwrap().id;
-    lab.service.start().unwrap();
-    let deadline = Instant::now() + Duration::from_secs(30);
-    while lab.service.status(&bob, &cancelled).unwrap().state != JobState::Running {
-        assert!(Instant::now() < deadline, "never ran");
-        std::thread::sleep(Duration::from_millis(2));
-    }
+    let (kept, cancelled) = two_running(&lab, &long);
     lab.service.cancel(&bob, &cancelled).unwrap();
     assert_eq!(wait_until_ended(&lab.service, &bob, &cancelled), JobState::Cancelled);
     assert_eq!(wait_until_ended(&lab.service, &ada, &kept), JobState::Completed);
@@ -137,14 +145,8 @@ fn a_board_fault_in_a_packed_run_retries_each_job_by_its_own_attempts() {
     let lab = lab(true);
     let (ada, bob) = (Identity::user("ada"), Identity::user("bob"));
     let job = seqgen(16, 100_000);
-    let first = lab.service.submit(&ada, &Submission::new(Target::Board, job.clone())).unwrap().id;
-    let second = lab.service.submit(&bob, &Submission::new(Target::Board, job.clone())).unwrap().id;
-    lab.service.start().unwrap();
+    let (first, second) = two_running(&lab, &job);
     let deadline = Instant::now() + Duration::from_secs(30);
-    while lab.service.status(&ada, &first).unwrap().state != JobState::Running {
-        assert!(Instant::now() < deadline, "never ran");
-        std::thread::sleep(Duration::from_millis(2));
-    }
     // The board stops answering mid-run: the host times out, both jobs go back to the queue.
     lab.emulator.mute(true);
     while lab.service.status(&ada, &first).unwrap().attempts < 2 {
