@@ -4,14 +4,16 @@
 //! reuses its placement, tables and parameters ([`crate::mapper::remap`]), and the loader
 //! writes only the regions whose bytes differ from what the board already holds.
 //!
-//! Invariant: a resident image is claimed only for the board memory epoch it was verified
-//! under; the board changes its epoch whenever it loses memory (power-up, reboot, reset), and
-//! refuses to start a run whose load began under another epoch. A write that fails, a run that
-//! faults or a changed epoch forgets what the board holds. Memory is bounded: the cached
+//! Invariant: a resident image is claimed only for the board memory version it was verified
+//! under (the memory epoch, which changes whenever the board loses memory, and the count of
+//! SRAM writes, which another host's load moves); the board refuses to start a run whose memory
+//! version changed since its load. A write that fails, a run that faults or a changed version
+//! forgets what the board holds. Memory is bounded: the cached
 //! mappings and the resident images together stay within the configured bytes.
 
 use crate::image::{self, Layout, PeImage, Region};
 use crate::mapper::{map, remap, MapError, MapOptions, Mapping, StimulusMode};
+use crate::protocol::MemoryVersion;
 use s2_proto::ValidJob;
 use std::collections::{BTreeMap, VecDeque};
 
@@ -26,7 +28,7 @@ pub struct CacheStats {
     pub regions_written: u64,
     /// Regions the board already held, not written again.
     pub regions_kept: u64,
-    /// Times what the board holds was forgotten (epoch changed, fault, failed load).
+    /// Times what the board holds was forgotten (memory lost or written by another host, fault, failed load).
     pub invalidations: u64,
 }
 
@@ -67,8 +69,8 @@ pub struct ImageCache {
     limit_bytes: usize,
     /// Most recently used last.
     mappings: VecDeque<CachedMapping>,
-    /// The board memory epoch `resident` was verified under.
-    epoch: Option<u64>,
+    /// The board memory version `resident` was verified under.
+    memory: Option<MemoryVersion>,
     /// Per PE, the image last written there and verified by the board's CRC.
     resident: BTreeMap<u16, Resident>,
     /// Counters since the cache was made.
@@ -91,7 +93,7 @@ impl ImageCache {
         ImageCache {
             limit_bytes,
             mappings: VecDeque::new(),
-            epoch: None,
+            memory: None,
             resident: BTreeMap::new(),
             stats: CacheStats::default(),
         }
@@ -125,13 +127,17 @@ impl ImageCache {
         Ok(mapping)
     }
 
-    /// The board reported memory epoch `epoch`: if it is not the one the resident images were
-    /// verified under, the board has lost them.
-    pub fn board_epoch(&mut self, epoch: u64) {
-        if self.epoch != Some(epoch) {
+    /// The board reported memory version `memory` before a load: if it is not the one the
+    /// resident images were verified under, the board lost them or someone else wrote its SRAM.
+    pub fn board_memory(&mut self, memory: MemoryVersion) {
+        if self.memory != Some(memory) {
             self.forget_board();
-            self.epoch = Some(epoch);
         }
+    }
+
+    /// A load ended with the board at memory version `memory`: the resident images hold under it.
+    pub fn loaded(&mut self, memory: MemoryVersion) {
+        self.memory = Some(memory);
     }
 
     /// Forget what the board holds: after a fault, a failed load or a reboot.
@@ -140,7 +146,7 @@ impl ImageCache {
             self.stats.invalidations += 1;
         }
         self.resident.clear();
-        self.epoch = None;
+        self.memory = None;
     }
 
     /// What the loader writes of `image` given what its PE holds: nothing when it holds this

@@ -87,8 +87,8 @@ pub fn load(board: &mut Transceiver, mapping: &Mapping, cache: &mut ImageCache) 
 }
 
 fn load_regions(board: &mut Transceiver, mapping: &Mapping, cache: &mut ImageCache) -> Result<Loaded, HostError> {
-    // Ends the last run and keeps memory; the epoch says whether the cache's claims still hold.
-    cache.board_epoch(board.prepare()?);
+    // Ends the last run and keeps memory; its version says whether the cache's claims hold.
+    cache.board_memory(board.prepare()?);
     let plans: Vec<Plan> = mapping.images.iter().map(|image| cache.plan(image)).collect();
     // Every region written in one window, each piece acknowledged with the CRC-32 of what the
     // board then holds: no round trip per PE or region, and no read-back round of its own.
@@ -116,7 +116,7 @@ fn load_regions(board: &mut Transceiver, mapping: &Mapping, cache: &mut ImageCac
             cache.verified(image, layout, bytes);
         }
     }
-    board.set_active(&mapping.pes())?;
+    cache.loaded(board.set_active(&mapping.pes())?);
     Ok(loaded)
 }
 
@@ -278,8 +278,10 @@ pub fn read_from(
         }
     }
     // Spikes of populations that are not recorded: each PE keeps its count where nothing
-    // stores the spikes themselves.
-    for (slice, image) in mapping.slices.iter().zip(&mapping.images).filter(|(_, image)| !image.recording.spikes) {
+    // stores the spikes themselves, written by every tick it runs (so none when no tick ran:
+    // the DRAM then still holds what an earlier run left there).
+    let counted = mapping.slices.iter().zip(&mapping.images).filter(|(_, image)| !image.recording.spikes && steps > 0);
+    for (slice, image) in counted {
         let bytes = dram(image.recording.count_address, 8)?;
         counts[slice.population] += u64::from_le_bytes(bytes[..8].try_into().expect("8 bytes read"));
     }

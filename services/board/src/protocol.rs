@@ -68,10 +68,11 @@ pub enum Opcode {
     WriteDram = 4,
     /// Read from DRAM: `u64 address, u16 length`.
     ReadDram = 5,
-    /// Choose the PEs that run: a 152-bit map as `5 × u32`.
+    /// Choose the PEs that run: a 152-bit map as `5 × u32`; answered with the memory version.
     SetActive = 6,
-    /// Start the loaded application: `u32 tick period µs` (0 = free-running), `u64 memory
-    /// epoch` (refused unless it is the board's: memory lost since loading never runs).
+    /// Start the loaded application: `u32 tick period µs` (0 = free-running), then the memory
+    /// version the loader left (`u64` epoch, `u64` SRAM writes): refused unless it is still the
+    /// board's, so memory lost or overwritten since loading never runs.
     Start = 7,
     /// Ask for the run state, ticks done and deadline misses (answered with a `Status`).
     Status = 8,
@@ -90,8 +91,8 @@ pub enum Opcode {
     /// Live runs: the chip may run ticks up to this one, and waits there for more.
     Grant = 15,
     /// End any run and clear the run state (status, injections, silences, grant, live output)
-    /// but keep memory; answered with the `u64` memory epoch, which changes whenever memory is
-    /// lost (power-up, reboot, reset), so the host knows whether what it loaded is still there.
+    /// but keep memory; answered with the memory version (`u64` epoch, `u64` SRAM writes), so
+    /// the host knows whether what it loaded is still there.
     Prepare = 17,
 }
 
@@ -107,6 +108,32 @@ impl Opcode {
         ]
         .into_iter()
         .find(|o| *o as u8 == code)
+    }
+}
+
+/// What the board's memory holds, as far as the host can tell: the memory epoch (a new value
+/// whenever memory is lost: power-up, reboot, reset) and the SRAM write requests executed since.
+/// Equal versions mean nobody has changed the SRAM in between.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MemoryVersion {
+    /// Changes whenever the board loses its memory.
+    pub epoch: u64,
+    /// SRAM write requests the board executed in this epoch.
+    pub sram_writes: u64,
+}
+
+impl MemoryVersion {
+    /// The 16 bytes on the wire: epoch, then writes.
+    pub fn encode(&self) -> [u8; 16] {
+        let mut out = [0; 16];
+        out[..8].copy_from_slice(&self.epoch.to_le_bytes());
+        out[8..].copy_from_slice(&self.sram_writes.to_le_bytes());
+        out
+    }
+
+    /// Read one from `f`.
+    pub fn decode(f: &mut Fields<'_>) -> Option<MemoryVersion> {
+        Some(MemoryVersion { epoch: f.u64()?, sram_writes: f.u64()? })
     }
 }
 

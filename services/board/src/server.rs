@@ -5,7 +5,7 @@
 use crate::chip::{DRAM_BYTES, PES_TOTAL, PES_USER, SRAM_BYTES_PER_PE};
 use crate::emulator::{Chip, Live, Progress};
 use crate::firmware::PeTrace;
-use crate::protocol::{crc32, Code, Datagram, Fields, Opcode, Receiver, RunState, Status};
+use crate::protocol::{crc32, Code, Datagram, Fields, MemoryVersion, Opcode, Receiver, RunState, Status};
 use s2_proto::model::mix64;
 use std::collections::{HashMap, VecDeque};
 use std::net::{SocketAddr, UdpSocket};
@@ -158,9 +158,9 @@ struct Server {
     /// Datagrams held back by delay or reorder faults: (due, inbound?, bytes, peer).
     held: Vec<(Instant, bool, Vec<u8>, SocketAddr)>,
     rng: u64,
-    /// Changes whenever memory is lost (start-up, reboot, reset); `Prepare` reports it and
-    /// `Start` must name it.
-    epoch: u64,
+    /// The memory epoch (changes whenever memory is lost: start-up, reboot, reset) and the SRAM
+    /// writes since; `Prepare` and `SetActive` report it and `Start` must name it.
+    memory: MemoryVersion,
 }
 
 const ANSWER_CACHE: usize = 8192;
@@ -186,14 +186,14 @@ impl Server {
             answered_order: VecDeque::new(),
             held: Vec::new(),
             rng: seed,
-            epoch: new_epoch(0),
+            memory: MemoryVersion { epoch: new_epoch(0), sram_writes: 0 },
         }
     }
 
     fn memory_lost(&mut self) {
         self.board.halt();
         self.board = Board::new();
-        self.epoch = new_epoch(self.epoch);
+        self.memory = MemoryVersion { epoch: new_epoch(self.memory.epoch), sram_writes: 0 };
     }
 
     fn chance(&mut self, p: f64) -> bool {
@@ -329,6 +329,7 @@ impl Server {
                     return refused(&e);
                 }
                 let mut crcs = Vec::with_capacity(4 * pieces.len());
+                self.memory.sram_writes += 1;
                 for (pe, offset, data) in pieces {
                     chip.write_sram(pe, offset, data).expect("checked above");
                     let held = chip.sram(pe, offset, data.len()).expect("checked above");
@@ -371,17 +372,25 @@ impl Server {
                     chip.active.fill(false);
                     return refused(&format!("PE {pe} is reserved for the chip's own services"));
                 }
-                (Code::Ok, Vec::new())
+                (Code::Ok, self.memory.encode().to_vec())
             }
             Opcode::Start => {
-                let (Some(period_us), Some(epoch)) = (f.u32(), f.u64()) else { return malformed() };
+                let (Some(period_us), Some(loaded)) = (f.u32(), MemoryVersion::decode(&mut f)) else {
+                    return malformed();
+                };
                 if self.board.running() {
                     return (Code::Busy, b"already running".to_vec());
                 }
-                if epoch != self.epoch {
+                if loaded.epoch != self.memory.epoch {
                     return refused(&format!(
-                        "memory was lost since loading (epoch {:#018x}, loaded at {epoch:#018x})",
-                        self.epoch
+                        "memory was lost since loading (epoch {:#018x}, loaded at {:#018x})",
+                        self.memory.epoch, loaded.epoch
+                    ));
+                }
+                if loaded.sram_writes != self.memory.sram_writes {
+                    return refused(&format!(
+                        "SRAM was written since loading ({} write requests, {} at loading)",
+                        self.memory.sram_writes, loaded.sram_writes
                     ));
                 }
                 self.board.halt();
@@ -440,7 +449,7 @@ impl Server {
                 let chip = self.board.chip.clone();
                 chip.lock().unwrap().active.fill(false);
                 self.board = Board::with(chip);
-                (Code::Ok, self.epoch.to_le_bytes().to_vec())
+                (Code::Ok, self.memory.encode().to_vec())
             }
             Opcode::LiveOutput => {
                 let Some(port) = f.u16() else { return malformed() };

@@ -3,8 +3,8 @@
 
 use crate::chip::PES_TOTAL;
 use crate::protocol::{
-    crc32, inject_payloads, ChipInfo, Code, Datagram, Fields, Opcode, Receiver, Status, MAX_CHUNK, MAX_PAYLOAD,
-    NEXT_TICK, WRITE_PIECE_HEADER,
+    crc32, inject_payloads, ChipInfo, Code, Datagram, Fields, MemoryVersion, Opcode, Receiver, Status, MAX_CHUNK,
+    MAX_PAYLOAD, NEXT_TICK, WRITE_PIECE_HEADER,
 };
 use std::collections::HashMap;
 use std::net::{SocketAddr, UdpSocket};
@@ -133,8 +133,8 @@ pub struct Transceiver {
     /// Counters of every transfer since `open`.
     pub stats: TransferStats,
     receiver: Receiver,
-    /// The board's memory epoch at the last `prepare`.
-    epoch: Option<u64>,
+    /// The board's memory version after the last `prepare` or `set_active`: what `start` names.
+    memory: Option<MemoryVersion>,
 }
 
 struct InFlight {
@@ -166,7 +166,7 @@ impl Transceiver {
             retry: Retry::default(),
             stats: TransferStats::default(),
             receiver: Receiver::new(),
-            epoch: None,
+            memory: None,
         })
     }
 
@@ -364,30 +364,37 @@ impl Transceiver {
         self.transact(requests).map(drop)
     }
 
-    /// Make exactly `pes` the PEs that run at the next start.
-    pub fn set_active(&mut self, pes: &[u16]) -> Result<(), BoardError> {
+    /// Make exactly `pes` the PEs that run at the next start; returns the memory version the
+    /// loaded images are now at (what the next start names).
+    pub fn set_active(&mut self, pes: &[u16]) -> Result<MemoryVersion, BoardError> {
         let mut words = [0u32; PES_TOTAL.div_ceil(32)];
         pes.iter().for_each(|&pe| words[pe as usize / 32] |= 1 << (pe % 32));
-        self.one(Opcode::SetActive, words.iter().flat_map(|w| w.to_le_bytes()).collect()).map(drop)
+        let body = self.one(Opcode::SetActive, words.iter().flat_map(|w| w.to_le_bytes()).collect())?;
+        self.memory_version(Opcode::SetActive, &body)
     }
 
     /// Start the loaded application; `tick_period` None runs free.
-    /// The start names the memory epoch of the last [`Transceiver::prepare`]: the board refuses
-    /// to start if it has lost its memory since, so a run never starts on a half-lost image.
+    /// The start names the memory version of the last [`Transceiver::set_active`] (or
+    /// [`Transceiver::prepare`]): the board refuses to start if its memory was lost or its SRAM
+    /// written since, so a run never starts on a half-gone or foreign image.
     pub fn start(&mut self, tick_period: Option<Duration>) -> Result<(), BoardError> {
         let us = tick_period.map_or(0, |p| p.as_micros().clamp(1, u32::MAX as u128) as u32);
         let mut payload = us.to_le_bytes().to_vec();
-        payload.extend_from_slice(&self.epoch.unwrap_or(0).to_le_bytes());
+        payload.extend_from_slice(&self.memory.map_or([0; 16], |m| m.encode()));
         self.one(Opcode::Start, payload).map(drop)
     }
 
-    /// End any run and clear the run state, keeping memory; returns the memory epoch, which
-    /// changes whenever the board loses its memory (and is what the next start names).
-    pub fn prepare(&mut self) -> Result<u64, BoardError> {
+    /// End any run and clear the run state, keeping memory; returns the memory version, which
+    /// changes whenever the board loses its memory or anyone writes its SRAM.
+    pub fn prepare(&mut self) -> Result<MemoryVersion, BoardError> {
         let body = self.one(Opcode::Prepare, Vec::new())?;
-        let epoch = u64::from_le_bytes(body.try_into().map_err(|_| BoardError::Malformed { opcode: Opcode::Prepare })?);
-        self.epoch = Some(epoch);
-        Ok(epoch)
+        self.memory_version(Opcode::Prepare, &body)
+    }
+
+    fn memory_version(&mut self, opcode: Opcode, body: &[u8]) -> Result<MemoryVersion, BoardError> {
+        let memory = MemoryVersion::decode(&mut Fields(body)).ok_or(BoardError::Malformed { opcode })?;
+        self.memory = Some(memory);
+        Ok(memory)
     }
 
     /// The chip's run state, ticks done and deadline misses.

@@ -171,3 +171,30 @@ fn the_cache_stays_within_its_limit() {
     }
     assert_eq!((none.stats.mapping_hits, none.bytes()), (0, 0));
 }
+
+#[test]
+fn another_hosts_writes_make_the_cache_forget_and_a_start_refuse() {
+    let board = emulator();
+    let mut cache = ImageCache::default();
+    let options = MapOptions::default();
+    let job = seqgen(32, 200, 0);
+    on_board(&board, &mut cache, &job, &options);
+    // Another host (say `s2 board run` on the lab's board) writes into a PE's image.
+    let mut other = Transceiver::open(board.addr()).unwrap();
+    other.write_sram(0, 64, &[0xEE; 16]).unwrap();
+    let (result, run) = on_board(&board, &mut cache, &job, &options);
+    assert_eq!(observable(&result), observable(&on_cpu(&job)));
+    assert_eq!(run.loaded.bytes_written, run.loaded.image_bytes, "nothing the other host may have touched is trusted");
+    assert_eq!(cache.stats.invalidations, 1, "{:?}", cache.stats);
+    // A write between a load and its start: the board refuses to start the changed image.
+    let valid_job = valid(&job);
+    let mapping = cache.map(&valid_job, &options).unwrap();
+    let mut transceiver = Transceiver::open(board.addr()).unwrap();
+    load(&mut transceiver, &mapping, &mut cache).unwrap();
+    other.write_sram(0, 64, &[0xEE; 16]).unwrap();
+    let error = execute(&mut transceiver, &mapping, None, &|| false).unwrap_err();
+    assert!(
+        matches!(&error, HostError::Board(BoardError::Refused { message, .. }) if message.contains("SRAM was written")),
+        "{error}"
+    );
+}

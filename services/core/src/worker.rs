@@ -25,6 +25,9 @@ const COMPACT_EVERY: Duration = Duration::from_secs(60);
 /// How often a running live job publishes its status with the counters.
 const LIVE_STATUS_EVERY: Duration = Duration::from_secs(1);
 
+/// A job claimed for a packed run: as stored, validated, and its cancellation flag.
+type Packed = (Claimed, ValidJob, Arc<AtomicBool>);
+
 /// Most jobs in one packed run.
 const MAX_PACKED: usize = 32;
 /// Queued jobs a worker looks at for companions of the job it claimed.
@@ -86,12 +89,16 @@ impl Service {
                 self.scheduler.next(&self.store, &takes, first_phase(runner.as_ref()))
             };
             match next {
-                Ok(Some(claimed)) => match self.companions(runner.as_ref(), &takes, &claimed) {
-                    Some((head, companions)) if !companions.is_empty() => {
-                        self.execute_packed(runner.as_ref(), (claimed, head), companions)
+                Ok(Some(claimed)) => {
+                    // Cancellable from its claim on, also while companions are sought.
+                    let flag = self.begin(runner.as_ref(), &claimed);
+                    match self.companions(runner.as_ref(), &takes, &claimed) {
+                        Some((head, companions)) if !companions.is_empty() => {
+                            self.execute_packed(runner.as_ref(), (claimed, head, flag), companions)
+                        }
+                        _ => self.execute(runner.as_ref(), claimed, flag),
                     }
-                    _ => self.execute(runner.as_ref(), claimed),
-                },
+                }
                 Ok(None) => {
                     let (lock, condvar) = &self.work;
                     let guard = lock.lock().unwrap();
@@ -175,11 +182,10 @@ impl Service {
         }
     }
 
-    fn execute(&self, runner: &dyn Runner, claimed: Claimed) {
+    fn execute(&self, runner: &dyn Runner, claimed: Claimed, flag: Arc<AtomicBool>) {
         let span =
             tracing::info_span!("job", id = %claimed.id, target = runner.target().name(), attempt = claimed.attempts);
         let _entered = span.enter();
-        let flag = self.begin(runner, &claimed);
         let link = claimed.live.as_ref().map(|(live, lease_key)| {
             let link = self.live_link(&claimed.id, &claimed.owner, live, lease_key);
             link.token(self.lease_held(&claimed.id));
@@ -216,12 +222,7 @@ impl Service {
     /// scheduler's order, claimed: each no longer than `head`, so that `head` (the job at the
     /// head of the queue) ends no later than it would alone. With them, `head` validated;
     /// `None` for a live head, an invalid one, or a runner that does not pack it.
-    fn companions(
-        &self,
-        runner: &dyn Runner,
-        serves: &[Target],
-        head: &Claimed,
-    ) -> Option<(ValidJob, Vec<(Claimed, ValidJob)>)> {
+    fn companions(&self, runner: &dyn Runner, serves: &[Target], head: &Claimed) -> Option<(ValidJob, Vec<Packed>)> {
         if head.live.is_some() {
             return None;
         }
@@ -236,7 +237,7 @@ impl Service {
                 return None;
             }
         };
-        let mut chosen: Vec<(Claimed, ValidJob)> = Vec::new();
+        let mut chosen: Vec<Packed> = Vec::new();
         for queued in order.iter().filter(|q| !q.live && q.id != head.id).take(PACK_LOOKAHEAD) {
             if chosen.len() + 1 >= MAX_PACKED {
                 break;
@@ -246,13 +247,17 @@ impl Service {
             if job.run.steps > head_job.run.steps {
                 continue;
             }
-            let mut trial: Vec<&ValidJob> = std::iter::once(&head_job).chain(chosen.iter().map(|(_, j)| j)).collect();
+            let mut trial: Vec<&ValidJob> =
+                std::iter::once(&head_job).chain(chosen.iter().map(|(_, j, _)| j)).collect();
             trial.push(&job);
             if !runner.packs(&trial) {
                 continue;
             }
             match self.store.claim_id(&queued.id, first_phase(runner)) {
-                Ok(Some(claimed)) => chosen.push((claimed, job)),
+                Ok(Some(claimed)) => {
+                    let flag = self.begin(runner, &claimed);
+                    chosen.push((claimed, job, flag));
+                }
                 Ok(None) => {}
                 Err(error) => tracing::error!(%error, id = %queued.id, "claiming a job to pack"),
             }
@@ -262,10 +267,14 @@ impl Service {
 
     /// Run `head` and its `companions` in one run of `runner`, each reporting, stored and
     /// recorded on its own.
-    fn execute_packed(&self, runner: &dyn Runner, head: (Claimed, ValidJob), companions: Vec<(Claimed, ValidJob)>) {
-        let (claimed, jobs): (Vec<Claimed>, Vec<ValidJob>) = std::iter::once(head).chain(companions).unzip();
+    fn execute_packed(&self, runner: &dyn Runner, head: Packed, companions: Vec<Packed>) {
+        let (mut claimed, mut jobs, mut flags) = (Vec::new(), Vec::new(), Vec::new());
+        for (c, job, flag) in std::iter::once(head).chain(companions) {
+            claimed.push(c);
+            jobs.push(job);
+            flags.push(flag);
+        }
         tracing::info!(jobs = claimed.len(), ids = ?claimed.iter().map(|c| c.id.as_str()).collect::<Vec<_>>(), "packed into one run");
-        let flags: Vec<Arc<AtomicBool>> = claimed.iter().map(|c| self.begin(runner, c)).collect();
         let mut reports: Vec<Report<'_>> =
             claimed.iter().zip(&flags).map(|(c, flag)| self.report(runner, c, flag, None)).collect();
         let refs: Vec<&ValidJob> = jobs.iter().collect();

@@ -165,7 +165,6 @@ impl Runner for BoardRunner {
     }
 
     fn run_packed(&self, jobs: &[&ValidJob], progress: &mut [&mut dyn Progress]) -> Vec<Result<RunResult, RunFailure>> {
-        let all = |failure: RunFailure| jobs.iter().map(|_| Err(failure.clone())).collect();
         let outcome = self.with_board(|cache| {
             progress.iter_mut().for_each(|p| p.phase(JobState::Mapping));
             let options = self.packed_options();
@@ -174,8 +173,8 @@ impl Runner for BoardRunner {
                 .map(|job| cache.map(job, &options))
                 .collect::<Result<Vec<_>, _>>()
                 .map_err(|e| RunFailure::DoesNotFit(e.to_string()))?;
-            let packed = pack(&mappings)
-                .ok_or_else(|| RunFailure::DoesNotFit("the jobs no longer fit the chip together".into()))?;
+            // `packs` said they fit; should a mapping have changed since, each runs alone.
+            let Some(packed) = pack(&mappings) else { return Ok(None) };
             let chip = chip_run(&packed);
             let pes = chip.images.len();
             for (p, mapping) in progress.iter_mut().zip(&packed) {
@@ -204,13 +203,22 @@ impl Runner for BoardRunner {
                 p.phase(JobState::Reading);
                 results.push(read(&mut board, job, mapping, &mut |batch| p.batch(batch)).map_err(fault));
             }
-            // A read that failed faults the board: the run is retried by each job's attempts.
-            if let Some(Err(failure)) = results.iter().find(|r| matches!(r, Err(RunFailure::BoardFault(_)))) {
-                return Err(failure.clone());
+            // A read that failed is that job's fault (retried by its attempts); the others keep
+            // their results. The board's memory is forgotten all the same.
+            if results.iter().any(|r| matches!(r, Err(RunFailure::BoardFault(_)))) {
+                cache.forget_board();
             }
-            Ok(results)
+            Ok(Some(results))
         });
-        outcome.unwrap_or_else(all)
+        match outcome {
+            Ok(Some(results)) => results,
+            Ok(None) => jobs.iter().zip(progress).map(|(job, p)| self.run(job, *p)).collect(),
+            // A failure of the whole run is each job's, but a job cancelled meanwhile is cancelled.
+            Err(failure) => progress
+                .iter()
+                .map(|p| Err(if p.cancelled() { RunFailure::Cancelled } else { failure.clone() }))
+                .collect(),
+        }
     }
 
     fn run_live(
