@@ -165,6 +165,26 @@ fn a_board_fault_in_a_packed_run_retries_each_job_by_its_own_attempts() {
 }
 
 #[test]
+fn a_packed_job_cancelled_before_a_fault_stays_cancelled() {
+    let lab = lab(true);
+    let (ada, bob) = (Identity::user("ada"), Identity::user("bob"));
+    let job = seqgen(16, 100_000);
+    let (kept, cancelled) = two_running(&lab, &job);
+    lab.service.cancel(&bob, &cancelled).unwrap();
+    lab.emulator.mute(true);
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while lab.service.status(&ada, &kept).unwrap().attempts < 2 {
+        assert!(Instant::now() < deadline, "the fault was never noticed");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    lab.emulator.mute(false);
+    assert_eq!(wait_until_ended(&lab.service, &bob, &cancelled), JobState::Cancelled);
+    assert_eq!(lab.service.status(&bob, &cancelled).unwrap().attempts, 1, "not run again");
+    assert_eq!(wait_until_ended(&lab.service, &ada, &kept), JobState::Completed);
+    lab.service.stop();
+}
+
+#[test]
 fn without_packing_every_job_has_a_chip_run_of_its_own() {
     let lab = lab(false);
     let ada = Identity::user("ada");
