@@ -92,11 +92,18 @@ impl Service {
                 Ok(Some(claimed)) => {
                     // Cancellable from its claim on, also while companions are sought.
                     let flag = self.begin(runner.as_ref(), &claimed);
-                    match self.companions(runner.as_ref(), &takes, &claimed) {
-                        Some((head, companions)) if !companions.is_empty() => {
+                    // Validated at submission; checked again as it comes back from the disk.
+                    let job = s2_proto::validate_owned(claimed.job.clone(), &Limits::default())
+                        .map_err(|errors| RunFailure::InvalidJob(format!("the stored job is invalid:\n{errors}")));
+                    let companions = match &job {
+                        Ok(head) if claimed.live.is_none() => self.companions(runner.as_ref(), &takes, &claimed, head),
+                        _ => Vec::new(),
+                    };
+                    match job {
+                        Ok(head) if !companions.is_empty() => {
                             self.execute_packed(runner.as_ref(), (claimed, head, flag), companions)
                         }
-                        _ => self.execute(runner.as_ref(), claimed, flag),
+                        job => self.execute(runner.as_ref(), claimed, job, flag),
                     }
                 }
                 Ok(None) => {
@@ -157,6 +164,7 @@ impl Service {
         ended: Option<EarlyEnd>,
     ) {
         report.end();
+        // A job stopped at a limit fails, whatever its runner made of the stop.
         let outcome = match report.exceeded.take() {
             Some(exceeded) => Err(RunFailure::LimitExceeded(exceeded)),
             None => outcome,
@@ -182,18 +190,17 @@ impl Service {
         }
     }
 
-    fn execute(&self, runner: &dyn Runner, claimed: Claimed, flag: Arc<AtomicBool>) {
+    fn execute(&self, runner: &dyn Runner, claimed: Claimed, job: Result<ValidJob, RunFailure>, flag: Arc<AtomicBool>) {
         let span =
             tracing::info_span!("job", id = %claimed.id, target = runner.target().name(), attempt = claimed.attempts);
         let _entered = span.enter();
         let link = claimed.live.as_ref().map(|(live, lease_key)| {
             let link = self.live_link(&claimed.id, &claimed.owner, live, lease_key);
+            // The lease is counted from the start.
             link.token(self.lease_held(&claimed.id));
             link
         });
         let mut report = self.report(runner, &claimed, &flag, link.as_deref());
-        let job = s2_proto::validate_owned(claimed.job.clone(), &Limits::default())
-            .map_err(|errors| RunFailure::InvalidJob(format!("the stored job is invalid:\n{errors}")));
         let live = claimed.live.as_ref().map(|(live, _)| live);
         let (outcome, ended) = match (live, &link, job) {
             (_, _, Err(failure)) => (Err(failure), None),
@@ -201,6 +208,8 @@ impl Service {
                 let message = format!("its owner was not there within the lease ({} ms) to start it", live.lease_ms);
                 (Err(RunFailure::LeaseExpired(message)), None)
             }
+            // A live job's batches reach the disk from another thread, in groups, so that disk
+            // syncs never hold up a tick; all are stored before it ends.
             (Some(live), Some(link), Ok(job)) => std::thread::scope(|scope| {
                 let (writer, batches) = mpsc::channel();
                 scope.spawn(|| self.write_batches(&claimed.id, batches));
@@ -218,23 +227,19 @@ impl Service {
         self.settle(&claimed, &mut report, outcome, ended);
     }
 
-    /// Queued batch jobs that fit one run of `runner` together with `head`, in the
-    /// scheduler's order, claimed: each no longer than `head`, so that `head` (the job at the
-    /// head of the queue) ends no later than it would alone. With them, `head` validated;
-    /// `None` for a live head, an invalid one, or a runner that does not pack it.
-    fn companions(&self, runner: &dyn Runner, serves: &[Target], head: &Claimed) -> Option<(ValidJob, Vec<Packed>)> {
-        if head.live.is_some() {
-            return None;
-        }
-        let head_job = s2_proto::validate_owned(head.job.clone(), &Limits::default()).ok()?;
-        if !runner.packs(&[&head_job]) {
-            return None;
+    /// Queued batch jobs that fit one run of `runner` together with the batch job `head`
+    /// (`head_job` validated), in the scheduler's order, claimed: each no longer than `head`, so
+    /// that `head` (the job at the head of the queue) ends no later than it would alone. None
+    /// for a runner that does not pack it.
+    fn companions(&self, runner: &dyn Runner, serves: &[Target], head: &Claimed, head_job: &ValidJob) -> Vec<Packed> {
+        if !runner.packs(&[head_job]) {
+            return Vec::new();
         }
         let order = match self.scheduler.order(&self.store, serves) {
             Ok(order) => order,
             Err(error) => {
                 tracing::error!(%error, "ordering the queue to pack jobs");
-                return None;
+                return Vec::new();
             }
         };
         let mut chosen: Vec<Packed> = Vec::new();
@@ -247,8 +252,7 @@ impl Service {
             if job.run.steps > head_job.run.steps {
                 continue;
             }
-            let mut trial: Vec<&ValidJob> =
-                std::iter::once(&head_job).chain(chosen.iter().map(|(_, j, _)| j)).collect();
+            let mut trial: Vec<&ValidJob> = std::iter::once(head_job).chain(chosen.iter().map(|(_, j, _)| j)).collect();
             trial.push(&job);
             if !runner.packs(&trial) {
                 continue;
@@ -262,7 +266,7 @@ impl Service {
                 Err(error) => tracing::error!(%error, id = %queued.id, "claiming a job to pack"),
             }
         }
-        Some((head_job, chosen))
+        chosen
     }
 
     /// Run `head` and its `companions` in one run of `runner`, each reporting, stored and
@@ -287,6 +291,7 @@ impl Service {
         }
     }
 
+    /// Store how job `id`'s attempt `attempts` ended.
     fn record(
         &self,
         id: &str,
