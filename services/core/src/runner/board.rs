@@ -5,7 +5,7 @@
 use super::{ended_early, live_control, LiveOutcome, RunFailure, Runner};
 use crate::live::{LiveLink, LiveSession, Stop};
 use crate::progress::Progress;
-use s2_board::cache::{CacheStats, ImageCache};
+use s2_board::cache::ImageCache;
 use s2_board::host::{execute, load, read, HostError};
 use s2_board::live::{run_live, LiveCount, LiveEnd, LiveSteering, TimedInput};
 use s2_board::mapper::{chip_run, pack, MapOptions, Mapping};
@@ -37,7 +37,6 @@ pub struct BoardRunner {
 }
 
 impl BoardRunner {
-    /// A runner for the board at `addr`.
     /// A runner for the board at `addr`, with an image cache of `ImageCache::DEFAULT_BYTES`.
     pub fn new(addr: SocketAddr, options: MapOptions, tick_period: Option<Duration>) -> BoardRunner {
         BoardRunner::with_cache(addr, options, tick_period, ImageCache::DEFAULT_BYTES)
@@ -66,11 +65,6 @@ impl BoardRunner {
         self.chip_runs.load(Ordering::SeqCst)
     }
 
-    /// The image cache's counters.
-    pub fn cache_stats(&self) -> CacheStats {
-        self.cache.lock().unwrap().stats
-    }
-
     /// Map and load `job` (what the cache holds spares work); the guard marks the board idle
     /// again when dropped.
     fn prepare(
@@ -81,16 +75,42 @@ impl BoardRunner {
     ) -> Result<(Transceiver, Mapping, Occupied<'_>), RunFailure> {
         progress.phase(JobState::Mapping);
         let mapping = cache.map(job, &self.options).map_err(|e| RunFailure::DoesNotFit(e.to_string()))?;
-        self.pes_in_use.store(mapping.images.len(), Ordering::SeqCst);
-        let occupied = Occupied(&self.pes_in_use);
-        let mut board = Transceiver::open(self.addr).map_err(fault)?;
-        progress.phase(JobState::Loading);
-        self.chip_runs.fetch_add(1, Ordering::SeqCst);
-        load(&mut board, &mapping, cache).map_err(fault)?;
+        let (board, occupied) = self.load_chip(&mapping, cache, &mut [progress])?;
         if progress.cancelled() {
             return Err(RunFailure::Cancelled);
         }
         Ok((board, mapping, occupied))
+    }
+
+    /// Open the board and load `chip`, one job's mapping or a pack's, telling each job's
+    /// progress; the guard marks the board idle again when dropped.
+    fn load_chip(
+        &self,
+        chip: &Mapping,
+        cache: &mut ImageCache,
+        progress: &mut [&mut dyn Progress],
+    ) -> Result<(Transceiver, Occupied<'_>), RunFailure> {
+        self.pes_in_use.store(chip.images.len(), Ordering::SeqCst);
+        let occupied = Occupied(&self.pes_in_use);
+        let mut board = Transceiver::open(self.addr).map_err(fault)?;
+        progress.iter_mut().for_each(|p| p.phase(JobState::Loading));
+        self.chip_runs.fetch_add(1, Ordering::SeqCst);
+        load(&mut board, chip, cache).map_err(fault)?;
+        Ok((board, occupied))
+    }
+
+    /// Run the loaded `chip` to its end, or until `cancelled` says so.
+    fn execute_chip(
+        &self,
+        board: &mut Transceiver,
+        chip: &Mapping,
+        cancelled: &dyn Fn() -> bool,
+    ) -> Result<(), RunFailure> {
+        match execute(board, chip, self.tick_period, cancelled) {
+            Ok(_) => Ok(()),
+            Err(HostError::Cancelled) => Err(RunFailure::Cancelled),
+            Err(e) => Err(fault(e)),
+        }
     }
 
     /// How packed jobs are mapped: as few PEs each as fit, so that more share the chip.
@@ -140,11 +160,7 @@ impl Runner for BoardRunner {
         self.with_board(|cache| {
             let (mut board, mapping, _occupied) = self.prepare(job, cache, progress)?;
             progress.phase(JobState::Running);
-            match execute(&mut board, &mapping, self.tick_period, &|| progress.cancelled()) {
-                Ok(_) => {}
-                Err(HostError::Cancelled) => return Err(RunFailure::Cancelled),
-                Err(e) => return Err(fault(e)),
-            }
+            self.execute_chip(&mut board, &mapping, &|| progress.cancelled())?;
             progress.phase(JobState::Reading);
             read(&mut board, job, &mapping, &mut |batch| progress.batch(batch)).map_err(fault)
         })
@@ -180,20 +196,11 @@ impl Runner for BoardRunner {
             for (p, mapping) in progress.iter_mut().zip(&packed) {
                 p.board_share(mapping.images.len() as f64 / pes as f64);
             }
-            self.pes_in_use.store(pes, Ordering::SeqCst);
-            let _occupied = Occupied(&self.pes_in_use);
-            let mut board = Transceiver::open(self.addr).map_err(fault)?;
-            progress.iter_mut().for_each(|p| p.phase(JobState::Loading));
-            self.chip_runs.fetch_add(1, Ordering::SeqCst);
-            load(&mut board, &chip, cache).map_err(fault)?;
+            let (mut board, _occupied) = self.load_chip(&chip, cache, progress)?;
             progress.iter_mut().for_each(|p| p.phase(JobState::Running));
             // The chip stops early only when every job in it is cancelled; a cancelled job's
             // result is dropped, the others run on.
-            match execute(&mut board, &chip, self.tick_period, &|| progress.iter().all(|p| p.cancelled())) {
-                Ok(_) => {}
-                Err(HostError::Cancelled) => return Err(RunFailure::Cancelled),
-                Err(e) => return Err(fault(e)),
-            }
+            self.execute_chip(&mut board, &chip, &|| progress.iter().all(|p| p.cancelled()))?;
             let mut results = Vec::with_capacity(jobs.len());
             for ((job, p), mapping) in jobs.iter().zip(progress.iter_mut()).zip(&packed) {
                 if p.cancelled() {
