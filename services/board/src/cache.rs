@@ -135,9 +135,11 @@ impl ImageCache {
         }
     }
 
-    /// A load ended with the board at memory version `memory`: the resident images hold under it.
+    /// A load ended with the board at memory version `memory`: the resident images hold under
+    /// it (as far as the limit keeps them).
     pub fn loaded(&mut self, memory: MemoryVersion) {
         self.memory = Some(memory);
+        self.trim();
     }
 
     /// Forget what the board holds: after a fault, a failed load or a reboot.
@@ -189,10 +191,9 @@ impl ImageCache {
     }
 
     /// `image`'s PE now holds `bytes` (laid out as `layout`), verified by the board's CRC of
-    /// every region written.
+    /// every region written; the limit is applied when the load ends ([`ImageCache::loaded`]).
     pub(crate) fn verified(&mut self, image: &PeImage, layout: Layout, bytes: Vec<u8>) {
         self.resident.insert(image.pe, Resident { image: image.clone(), layout, bytes });
-        self.trim();
     }
 
     /// Drop the least recently used mappings, then if need be the resident images, until the
