@@ -137,6 +137,13 @@ impl MemoryVersion {
     }
 }
 
+/// 64 random bits from the operating system (memory epochs, first sequence numbers).
+pub(crate) fn random_u64() -> u64 {
+    let mut bytes = [0; 8];
+    getrandom::getrandom(&mut bytes).expect("the operating system's random generator");
+    u64::from_le_bytes(bytes)
+}
+
 /// Result codes of a response's first payload byte.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u8)]

@@ -5,7 +5,7 @@
 use crate::chip::{DRAM_BYTES, PES_TOTAL, PES_USER, SRAM_BYTES_PER_PE};
 use crate::emulator::{Chip, Live, Progress};
 use crate::firmware::PeTrace;
-use crate::protocol::{crc32, Code, Datagram, Fields, MemoryVersion, Opcode, Receiver, RunState, Status};
+use crate::protocol::{crc32, random_u64, Code, Datagram, Fields, MemoryVersion, Opcode, Receiver, RunState, Status};
 use s2_proto::model::mix64;
 use std::collections::{HashMap, VecDeque};
 use std::net::{SocketAddr, UdpSocket};
@@ -165,14 +165,9 @@ struct Server {
 
 const ANSWER_CACHE: usize = 8192;
 
-/// A memory epoch other than `previous`, unpredictable across start-ups of the board.
+/// A random memory epoch other than `previous`.
 fn new_epoch(previous: u64) -> u64 {
-    let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap_or_default();
-    let mut epoch = mix64(previous ^ now.as_nanos() as u64 ^ std::process::id() as u64);
-    while epoch == previous {
-        epoch = mix64(epoch);
-    }
-    epoch
+    std::iter::repeat_with(random_u64).find(|&epoch| epoch != previous).expect("an endless supply")
 }
 
 impl Server {

@@ -3,8 +3,8 @@
 
 use crate::chip::PES_TOTAL;
 use crate::protocol::{
-    crc32, inject_payloads, ChipInfo, Code, Datagram, Fields, MemoryVersion, Opcode, Receiver, Status, MAX_CHUNK,
-    MAX_PAYLOAD, NEXT_TICK, WRITE_PIECE_HEADER,
+    crc32, inject_payloads, random_u64, ChipInfo, Code, Datagram, Fields, MemoryVersion, Opcode, Receiver, Status,
+    MAX_CHUNK, MAX_PAYLOAD, NEXT_TICK, WRITE_PIECE_HEADER,
 };
 use std::collections::HashMap;
 use std::net::{SocketAddr, UdpSocket};
@@ -95,10 +95,7 @@ impl TransferStats {
 /// from its cache of recent responses; a transceiver that got the port of an earlier one and
 /// counted from the same start would be answered the earlier one's responses.
 fn first_sequence_number() -> u32 {
-    static OPENED: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
-    let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap_or_default();
-    let opened = OPENED.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-    (s2_proto::model::mix64(now.as_nanos() as u64 ^ (std::process::id() as u64) << 32 ^ opened) >> 32) as u32
+    (random_u64() >> 32) as u32
 }
 
 /// How long the host waits for a datagram before it checks its requests' deadlines again.
