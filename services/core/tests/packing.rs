@@ -140,20 +140,25 @@ fn a_packed_job_cancelled_while_running_ends_cancelled_and_the_others_complete()
     lab.service.stop();
 }
 
+/// The board stops answering until `who`'s job `id` has been claimed again after the fault.
+fn fault_until_retried(lab: &Lab, who: &Identity, id: &str) {
+    lab.emulator.mute(true);
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while lab.service.status(who, id).unwrap().attempts < 2 {
+        assert!(Instant::now() < deadline, "the fault was never noticed");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    lab.emulator.mute(false);
+}
+
 #[test]
 fn a_board_fault_in_a_packed_run_retries_each_job_by_its_own_attempts() {
     let lab = lab(true);
     let (ada, bob) = (Identity::user("ada"), Identity::user("bob"));
     let job = seqgen(16, 100_000);
     let (first, second) = two_running(&lab, &job);
-    let deadline = Instant::now() + Duration::from_secs(30);
     // The board stops answering mid-run: the host times out, both jobs go back to the queue.
-    lab.emulator.mute(true);
-    while lab.service.status(&ada, &first).unwrap().attempts < 2 {
-        assert!(Instant::now() < deadline, "the fault was never noticed");
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    lab.emulator.mute(false);
+    fault_until_retried(&lab, &ada, &first);
     for (who, id) in [(&ada, &first), (&bob, &second)] {
         assert_eq!(wait_until_ended(&lab.service, who, id), JobState::Completed);
         let status = lab.service.status(who, id).unwrap();
@@ -171,13 +176,7 @@ fn a_packed_job_cancelled_before_a_fault_stays_cancelled() {
     let job = seqgen(16, 100_000);
     let (kept, cancelled) = two_running(&lab, &job);
     lab.service.cancel(&bob, &cancelled).unwrap();
-    lab.emulator.mute(true);
-    let deadline = Instant::now() + Duration::from_secs(30);
-    while lab.service.status(&ada, &kept).unwrap().attempts < 2 {
-        assert!(Instant::now() < deadline, "the fault was never noticed");
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    lab.emulator.mute(false);
+    fault_until_retried(&lab, &ada, &kept);
     assert_eq!(wait_until_ended(&lab.service, &bob, &cancelled), JobState::Cancelled);
     assert_eq!(lab.service.status(&bob, &cancelled).unwrap().attempts, 1, "not run again");
     assert_eq!(wait_until_ended(&lab.service, &ada, &kept), JobState::Completed);
