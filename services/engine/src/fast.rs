@@ -260,9 +260,9 @@ struct NeuronState {
     traces: [Vec<f32>; 3],
     /// A ring for each channel of the model; `None` for channels the model lacks.
     rings: [Option<Ring>; 3],
-    spiked: Vec<u8>,
-    /// Per neuron: not at rest after the last full update (V, exc, inh, counter or spike non-zero).
-    stirred: Vec<u8>,
+    /// Per neuron: 1 if it spiked at the last step (a word per neuron: the loop stores its
+    /// comparison results without packing them).
+    spiked: Vec<u32>,
     /// Per block of `LANES` neurons: every neuron was at rest after its last update (V, the
     /// excitatory and inhibitory traces and the refractory counter all exactly 0, no spike).
     at_rest: Vec<bool>,
@@ -315,7 +315,6 @@ impl FastEngine {
                             .then(|| Ring::new(padded(params.size), params.max_delay[r.index()]))
                     }),
                     spiked: vec![0; padded(params.size)],
-                    stirred: vec![0; padded(params.size)],
                     at_rest: vec![false; blocks(params.size)],
                     input_until: vec![0; blocks(params.size)],
                     broadcast_until: 0,
@@ -344,17 +343,16 @@ impl FastEngine {
     }
 }
 
-/// Per-neuron arrays hold a whole number of these blocks plus one neuron. The compiler's vector
-/// loop takes up to 64 neurons per iteration and always leaves a scalar remainder of 1 to 64
-/// neurons; with this length the remainder is the single padding neuron at the end, which
-/// makes the loop two to three times faster for mid-sized populations (measured).
+/// Per-neuron arrays of all but small populations hold a whole number of these blocks, and the
+/// neuron loop runs one block at a time: with a trip count the compiler knows, it vectorises the
+/// whole block with no scalar remainder, and the block's rest flag is a reduction in registers.
 const LANES: usize = 64;
 
 /// Populations up to this size are cheaper as a short scalar loop than as one 64-neuron pass,
 /// so they get no padding.
 const SMALL: usize = 16;
 
-/// Blocks of `LANES` neurons (the last one possibly partial) of a population of `size`.
+/// Blocks of `LANES` neurons of a population of `size` (one, possibly partial, when it is small).
 fn blocks(size: usize) -> usize {
     padded(size).div_ceil(LANES)
 }
@@ -363,7 +361,7 @@ fn padded(size: usize) -> usize {
     if size <= SMALL {
         size
     } else {
-        size.div_ceil(LANES) * LANES + 1
+        size.div_ceil(LANES) * LANES
     }
 }
 
@@ -417,9 +415,17 @@ impl Channel<'_> {
     }
 }
 
+/// What one pass of the neuron loop saw.
+struct Pass {
+    /// Some neuron spiked.
+    fired: bool,
+    /// Some neuron is not at rest after its update (V, exc, inh, counter or spike non-zero).
+    stirred: bool,
+}
+
 /// MODEL.md's steps 1–6 for the neurons `range`, in one pass. `EXC`, `INH`, `GAIN` say which
 /// channels the model has; the loop is compiled once per model and per uniform/per-neuron
-/// parameters. Returns whether any neuron spiked.
+/// parameters.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn integrate_range<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: bool>(
@@ -428,10 +434,9 @@ fn integrate_range<const EXC: bool, const INH: bool, const GAIN: bool, const UNI
     channels: &mut [Channel; 3],
     v: &mut [f32],
     left: &mut [u32],
-    spiked: &mut [u8],
-    stirred: &mut [u8],
+    spiked: &mut [u32],
     range: std::ops::Range<usize>,
-) -> bool {
+) -> Pass {
     let [exc, inh, gain] = channels;
     let (mut exc, mut inh, mut gain) = (
         exc.part::<EXC, UNIFORM>(range.clone()),
@@ -442,9 +447,8 @@ fn integrate_range<const EXC: bool, const INH: bool, const GAIN: bool, const UNI
     let part = if UNIFORM { 0..1 } else { range.clone() };
     let (theta, beta, bias) = (&params.theta[part.clone()], &params.beta[part.clone()], &params.bias[part.clone()]);
     let (v_reset, refractory) = (&params.v_reset[part.clone()], &params.refractory[part]);
-    let (v, left, spiked) = (&mut v[range.clone()], &mut left[range.clone()], &mut spiked[range.clone()]);
-    let stirred = &mut stirred[range];
-    let mut any = 0u8;
+    let (v, left, spiked) = (&mut v[range.clone()], &mut left[range.clone()], &mut spiked[range]);
+    let (mut fired_any, mut stirred) = (0u32, 0u32);
     for i in 0..n {
         let e = if EXC { exc.deliver::<UNIFORM>(i) } else { 0.0 };
         let h = if INH { inh.deliver::<UNIFORM>(i) } else { 0.0 };
@@ -452,18 +456,42 @@ fn integrate_range<const EXC: bool, const INH: bool, const GAIN: bool, const UNI
         let j = if UNIFORM { 0 } else { i };
         let membrane =
             Membrane { theta: theta[j], beta: beta[j], bias: bias[j], v_reset: v_reset[j], refractory: refractory[j] };
-        let fired = model::membrane_step(&membrane, &mut v[i], &mut left[i], model::combine(model, e, h, g)) as u8;
-        spiked[i] = fired;
-        stirred[i] = ((v[i].to_bits() | e.to_bits() | h.to_bits() | left[i] | fired as u32) != 0) as u8;
-        any |= fired;
+        // Through locals: on `&mut v[i]` the compiler turns "V held while refractory" into a
+        // conditional store, a masked store once vectorised, which is slow on x86 (measured: it
+        // took 40 % of the loop).
+        let (mut vi, mut li) = (v[i], left[i]);
+        let fired = model::membrane_step(&membrane, &mut vi, &mut li, model::combine(model, e, h, g)) as u32;
+        (v[i], left[i], spiked[i]) = (vi, li, fired);
+        fired_any |= fired;
+        stirred |= vi.to_bits() | e.to_bits() | h.to_bits() | li | fired;
     }
-    any != 0
+    Pass { fired: fired_any != 0, stirred: stirred != 0 }
 }
 
-/// One step of a neuron population. Blocks whose neurons are all at rest, with no excitatory or
-/// inhibitory input due, keep V, the traces and the counter exactly as they are (MODEL.md gives
-/// 0 again: 0·alpha + 0, drive 0·gain − 0, (beta·0 + 0) + 0 with bias 0), so only their gain
-/// traces, which modulatory input keeps moving, are updated. Everything else gets the full step.
+/// Step 2 of MODEL.md for the gain channel alone, for the neurons `range`.
+#[inline(always)]
+fn gain_only<const UNIFORM: bool>(gain: &mut Channel, range: std::ops::Range<usize>) {
+    let gain = gain.part::<true, UNIFORM>(range);
+    let (pending, trace, broadcast) = (gain.pending, gain.trace, gain.broadcast);
+    if UNIFORM {
+        let alpha = gain.alpha[0];
+        for (input, s) in pending.iter_mut().zip(trace.iter_mut()) {
+            *s = model::decay_and_add(alpha, *s, *input + broadcast);
+            *input = 0;
+        }
+    } else {
+        for ((input, s), &alpha) in pending.iter_mut().zip(trace.iter_mut()).zip(gain.alpha) {
+            *s = model::decay_and_add(alpha, *s, *input + broadcast);
+            *input = 0;
+        }
+    }
+}
+
+/// One step of a neuron population, block by block. Blocks whose neurons are all at rest, with
+/// no excitatory or inhibitory input due, keep V, the traces and the counter exactly as they are
+/// (MODEL.md gives 0 again: 0·alpha + 0, drive 0·gain − 0, (beta·0 + 0) + 0 with bias 0), so only
+/// their gain traces, which modulatory input keeps moving, are updated. Everything else gets the
+/// full step. Returns whether any neuron spiked.
 #[inline(always)]
 fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: bool>(
     model: Model,
@@ -471,80 +499,41 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
     state: &mut NeuronState,
     step: u32,
 ) -> bool {
-    let NeuronState { v, refractory_left, traces, rings, spiked, stirred, at_rest, input_until, broadcast_until } =
-        state;
+    let NeuronState { v, refractory_left, traces, rings, spiked, at_rest, input_until, broadcast_until } = state;
     let n = v.len();
     let [t_exc, t_inh, t_gain] = traces;
     let [r_exc, r_inh, r_gain] = rings;
     let [a_exc, a_inh, a_gain] = &params.alpha;
     let mut channels =
         [channel(t_exc, r_exc, a_exc, step), channel(t_inh, r_inh, a_inh, step), channel(t_gain, r_gain, a_gain, step)];
-    let count = at_rest.len();
-    if count <= 2 {
-        // One block (and the padding neuron): the bookkeeping would cost more than it saves.
-        return integrate_range::<EXC, INH, GAIN, UNIFORM>(
-            model,
-            params,
-            &mut channels,
-            v,
-            refractory_left,
-            spiked,
-            stirred,
-            0..n,
-        );
+    if n <= SMALL {
+        // Unpadded and one block: the bookkeeping would cost more than it saves.
+        let pass =
+            integrate_range::<EXC, INH, GAIN, UNIFORM>(model, params, &mut channels, v, refractory_left, spiked, 0..n);
+        return pass.fired;
     }
     let quiet_input = step > *broadcast_until;
-    let resting = |at_rest: &[bool], b: usize| at_rest[b] && params.can_rest[b] && step > input_until[b] && quiet_input;
     let mut any = false;
-    let mut b = 0;
-    // Neurons at the start of a resting run that the previous busy run already updated.
-    let mut taken = 0;
-    while b < count {
-        let rest = resting(at_rest, b);
-        let mut e = b + 1;
-        while e < count && resting(at_rest, e) == rest {
-            e += 1;
-        }
-        let (lo, hi) = (b * LANES + taken, (e * LANES).min(n));
-        if rest {
+    for (b, rest) in at_rest.iter_mut().enumerate() {
+        let block = b * LANES..(b + 1) * LANES;
+        if *rest && params.can_rest[b] && step > input_until[b] && quiet_input {
             if GAIN {
-                let gain = channels[2].part::<true, UNIFORM>(lo..hi);
-                let (pending, trace, broadcast) = (gain.pending, gain.trace, gain.broadcast);
-                if UNIFORM {
-                    let alpha = gain.alpha[0];
-                    for (input, s) in pending.iter_mut().zip(trace.iter_mut()) {
-                        *s = model::decay_and_add(alpha, *s, *input + broadcast);
-                        *input = 0;
-                    }
-                } else {
-                    for ((input, s), &alpha) in pending.iter_mut().zip(trace.iter_mut()).zip(gain.alpha) {
-                        *s = model::decay_and_add(alpha, *s, *input + broadcast);
-                        *input = 0;
-                    }
-                }
+                gain_only::<UNIFORM>(&mut channels[2], block);
             }
-            taken = 0;
         } else {
-            // One neuron more than a whole number of blocks: the compiler's vector loop then
-            // leaves only that neuron to its scalar remainder. The extra neuron is at rest and
-            // gets the full step, which is always exact.
-            let end = (hi + 1).min(n);
-            any |= integrate_range::<EXC, INH, GAIN, UNIFORM>(
+            let pass = integrate_range::<EXC, INH, GAIN, UNIFORM>(
                 model,
                 params,
                 &mut channels,
                 v,
                 refractory_left,
                 spiked,
-                stirred,
-                lo..end,
+                block,
             );
-            taken = end - hi;
-            for (block, rest) in at_rest.iter_mut().enumerate().take(e).skip(b) {
-                *rest = none_set(&stirred[block * LANES..((block + 1) * LANES).min(n)]);
-            }
+            any |= pass.fired;
+            // A block at rest did not spike at its last update, so its flags stay 0 while it rests.
+            *rest = !pass.stirred;
         }
-        b = e;
     }
     any
 }
@@ -590,26 +579,15 @@ fn update(params: &NeuronParams, state: &mut NeuronState, step: u32, simd: Simd,
     }
 }
 
-/// Whether every flag is zero, 16 at a time.
-fn none_set(flags: &[u8]) -> bool {
-    let mut chunks = flags.chunks_exact(16);
-    chunks.by_ref().all(|c| u128::from_ne_bytes(c.try_into().expect("16 bytes")) == 0)
-        && chunks.remainder().iter().all(|&f| f == 0)
-}
-
-/// Append `base + i` for every `spiked[i] != 0`, in order. Spikes are rare, so 16 flags are tested
-/// at a time as one integer.
-fn collect_spikes(spiked: &[u8], base: u32, fired: &mut Vec<u32>) {
-    let mut chunks = spiked.chunks_exact(16);
-    let mut at = 0u32;
-    for chunk in &mut chunks {
-        if u128::from_ne_bytes(chunk.try_into().expect("16 bytes")) != 0 {
-            fired.extend(chunk.iter().enumerate().filter(|(_, &s)| s != 0).map(|(i, _)| base + at + i as u32));
+/// Append `base + i` for every `spiked[i] != 0`, in order. Spikes are rare, so 8 flags are tested
+/// at a time.
+fn collect_spikes(spiked: &[u32], base: u32, fired: &mut Vec<u32>) {
+    for (c, chunk) in spiked.chunks(8).enumerate() {
+        if chunk.iter().fold(0, |acc, &s| acc | s) != 0 {
+            let at = base + 8 * c as u32;
+            fired.extend(chunk.iter().enumerate().filter(|(_, &s)| s != 0).map(|(i, _)| at + i as u32));
         }
-        at += 16;
     }
-    let rest = chunks.remainder();
-    fired.extend(rest.iter().enumerate().filter(|(_, &s)| s != 0).map(|(i, _)| base + at + i as u32));
 }
 
 /// The ring of one channel of a population, its padded size, and (for the excitatory and
