@@ -123,21 +123,23 @@ fn main() {
         .collect();
     let network = design(&base).unwrap().job.network;
     let run = design(&base).unwrap().job.run;
-    // The baseline: the same 45 jobs one after another on the single fast engine, one core.
+    // The baseline: the same 45 jobs one after another on the single fast engine, one core, each
+    // compiled and recorded as the batch does (validation, as the batch's, is not timed).
+    let jobs: Vec<_> = stimuli
+        .iter()
+        .map(|stimulus| {
+            let job = s2_proto::Job {
+                network: network.clone(),
+                stimulus: stimulus.clone(),
+                run: run.clone(),
+                ..design(&base).unwrap().job
+            };
+            validate(&job, &limits).unwrap()
+        })
+        .collect();
     let started = Instant::now();
-    for stimulus in &stimuli {
-        let job = s2_proto::Job {
-            network: network.clone(),
-            stimulus: stimulus.clone(),
-            run: run.clone(),
-            ..design(&base).unwrap().job
-        };
-        let job = validate(&job, &limits).unwrap();
-        let mut engine = FastEngine::new(&job);
-        for _ in 0..steps {
-            engine.step();
-            std::hint::black_box(engine.fired());
-        }
+    for job in &jobs {
+        std::hint::black_box(s2_engine::run(&mut FastEngine::new(job), job));
     }
     let single = stimuli.len() as f64 * (4 * 32) as f64 * steps as f64 / started.elapsed().as_secs_f64() / 1e6;
     println!("single engine, the same {} jobs one after another: {single:.1} M neuron-updates/s", stimuli.len());
