@@ -3,7 +3,7 @@
 //! metrics, and services joined only through a zenoh router.
 
 use s2_client::{ClientError, JobService, ZenohClient};
-use s2_e2e::{binary, run, scratch, start_service, wait_for, Endpoint};
+use s2_e2e::{binary, run, scratch, sha256_hex, start_service, wait_for, Endpoint};
 use s2_proto::service::{AdminState, ApiError, JobState, JobStatus, Submission, Target};
 use s2_proto::{codec, Job};
 use std::path::Path;
@@ -45,19 +45,6 @@ fn submit(api: &Endpoint, submission: &Submission) -> JobStatus {
     codec::from_json(&text).unwrap()
 }
 
-/// SHA-256 hex, computed by `sha256sum` so that the test does not share the service's code.
-fn hash(token: &str) -> String {
-    use std::io::Write;
-    let mut child = Command::new("sha256sum")
-        .stdin(std::process::Stdio::piped())
-        .stdout(std::process::Stdio::piped())
-        .spawn()
-        .expect("sha256sum");
-    child.stdin.take().unwrap().write_all(token.as_bytes()).unwrap();
-    let out = child.wait_with_output().unwrap();
-    String::from_utf8(out.stdout).unwrap().split_whitespace().next().unwrap().to_string()
-}
-
 /// A tokens file: ada and bob are users of group `lab` (at most 400 steps per job), bob may
 /// queue one job, root is an admin.
 fn write_tokens(path: &Path, extra: &str) {
@@ -66,7 +53,7 @@ fn write_tokens(path: &Path, extra: &str) {
         let token = format!("{user}-token");
         text.push_str(&format!(
             "[[token]]\nuser = \"{user}\"\ngroup = {group}\nrole = \"{role}\"\nsha256 = \"{}\"\n\n",
-            hash(&token)
+            sha256_hex(&token)
         ));
     }
     text.push_str(extra);

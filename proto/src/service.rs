@@ -473,6 +473,76 @@ pub struct ServiceDescription {
     pub admin: AdminState,
 }
 
+/// What `GET /v1/lab` (and each event of `GET /v1/lab/events`) says: the service and its board,
+/// the board's last hour, the queue as the caller may see it, and the board's recent faults.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct LabView {
+    /// When the view was taken, in milliseconds since the Unix epoch.
+    pub at_ms: u64,
+    /// The service: its runners and board, queue counts and admin state.
+    pub service: ServiceDescription,
+    /// The board's busy share (0 to 1) in each minute of the last hour, oldest first; empty for
+    /// a service without a board.
+    pub utilisation: Vec<f64>,
+    /// The first queued jobs of each runner's queue, in the order they will start.
+    pub queue: Vec<QueueEntry>,
+    /// The board's last faults since the service started, newest first.
+    pub faults: Vec<BoardFault>,
+}
+
+/// Most queued jobs of one runner that a [`LabView`] lists.
+pub const LAB_QUEUE_ENTRIES: usize = 100;
+
+/// Most board faults that a [`LabView`] lists.
+pub const LAB_FAULTS: usize = 20;
+
+/// One queued job as the lab shows it: another user's job is only a place in the queue.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct QueueEntry {
+    /// The runner whose queue it waits in: `board` or `sim`.
+    pub runner: Target,
+    /// Its place in that queue (1 = next).
+    pub position: u32,
+    /// Whether the caller owns it.
+    pub mine: bool,
+    /// The job's id: the caller's own jobs (every job for an admin).
+    pub id: Option<String>,
+    /// The job's owner: likewise.
+    pub owner: Option<String>,
+    /// Its priority.
+    pub priority: i32,
+    /// Whether it is a live job (live jobs go first).
+    pub live: bool,
+    /// Estimated wait in milliseconds before it starts, from recent run times.
+    pub eta_ms: Option<u64>,
+}
+
+/// One owner's use of a service, as an admin sees it (`GET /v1/admin/usage`).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct OwnerUsage {
+    /// The owner.
+    pub owner: String,
+    /// Board milliseconds over the last hour (weighted by the share of a packed chip run).
+    pub board_ms_hour: u64,
+    /// Board milliseconds over the last 24 hours.
+    pub board_ms_day: u64,
+    /// Jobs of the owner waiting in the queue now.
+    pub queued: u32,
+}
+
+/// A board run that ended in a fault.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct BoardFault {
+    /// When, in milliseconds since the Unix epoch.
+    pub at_ms: u64,
+    /// The board's error.
+    pub message: String,
+}
+
 /// The chip's resources that bound a mapped network.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]

@@ -1,5 +1,7 @@
 //! Helpers for end-to-end tests: find the workspace's binaries and run them with a time limit.
 
+pub mod webdriver;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
@@ -149,6 +151,16 @@ pub fn start_service(binary_name: &str, data: &Path, extra: &[&str]) -> (Running
     assert!(url.starts_with("http://"), "unexpected first line {line:?}");
     let token = std::fs::read_to_string(data.join("local-token")).unwrap_or_default().trim().to_string();
     (running, Endpoint { url, token })
+}
+
+/// SHA-256 hex (as a tokens file names a token), computed by `sha256sum` so that the tests do
+/// not share the service's code.
+pub fn sha256_hex(token: &str) -> String {
+    use std::io::Write;
+    let mut child = Command::new("sha256sum").stdin(Stdio::piped()).stdout(Stdio::piped()).spawn().expect("sha256sum");
+    child.stdin.take().unwrap().write_all(token.as_bytes()).unwrap();
+    let out = child.wait_with_output().unwrap();
+    String::from_utf8(out.stdout).unwrap().split_whitespace().next().unwrap().to_string()
 }
 
 /// A loopback TCP port that was free a moment ago (for services that cannot bind port 0).

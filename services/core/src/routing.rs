@@ -4,17 +4,19 @@
 
 use crate::error::ServiceError;
 use crate::runner::Runner;
-use s2_proto::service::{RunnerDescription, Submission, Target};
+use s2_proto::service::{BoardFault, RunnerDescription, Submission, Target, LAB_FAULTS};
 use std::sync::{Arc, Mutex};
 
 /// A runner and the submission targets it takes.
 pub type RunnerTargets = (Arc<dyn Runner>, Vec<Target>);
 
-/// The board's health as faults in a row and the reason of a quarantine.
+/// The board's health as faults in a row and the reason of a quarantine, and its last faults.
 #[derive(Debug, Default)]
 struct Health {
     consecutive_faults: u32,
     quarantine_reason: Option<String>,
+    /// Newest first, at most `LAB_FAULTS`.
+    recent: std::collections::VecDeque<BoardFault>,
 }
 
 /// The runners of a service and where each submission goes.
@@ -34,6 +36,8 @@ pub struct BoardHealth {
     pub quarantine_after: u32,
     /// Why the board is quarantined, if it is.
     pub quarantine_reason: Option<String>,
+    /// The last faults, newest first.
+    pub recent_faults: Vec<BoardFault>,
 }
 
 impl Routing {
@@ -123,9 +127,11 @@ impl Routing {
         self.health.lock().unwrap().quarantine_reason = Some(format!("quarantined by {by}"));
     }
 
-    /// Put the board back in service, its fault count cleared.
+    /// Put the board back in service, its fault count cleared (its recent faults stay listed).
     pub fn release(&self) {
-        *self.health.lock().unwrap() = Health::default();
+        let mut health = self.health.lock().unwrap();
+        health.consecutive_faults = 0;
+        health.quarantine_reason = None;
     }
 
     /// The board's health now.
@@ -135,6 +141,7 @@ impl Routing {
             consecutive_faults: health.consecutive_faults,
             quarantine_after: self.quarantine_after,
             quarantine_reason: health.quarantine_reason.clone(),
+            recent_faults: health.recent.iter().cloned().collect(),
         }
     }
 
@@ -147,6 +154,8 @@ impl Routing {
             return;
         };
         health.consecutive_faults += 1;
+        health.recent.push_front(BoardFault { at_ms: crate::store::now_ms(), message: message.to_string() });
+        health.recent.truncate(LAB_FAULTS);
         if health.consecutive_faults >= self.quarantine_after && health.quarantine_reason.is_none() {
             tracing::error!(faults = health.consecutive_faults, %message, "board quarantined");
             health.quarantine_reason =

@@ -13,7 +13,8 @@ use crate::scheduler::{Fifo, Scheduler};
 use crate::store::{now_ms, Store, StoreError};
 use s2_proto::live::{Live, LiveMessage};
 use s2_proto::service::{
-    AdminAction, AdminState, ChipLimits, JobState, JobStatus, Reason, ServiceDescription, Submission, Target,
+    AdminAction, AdminState, ChipLimits, JobState, JobStatus, LabView, OwnerUsage, QueueEntry, Reason,
+    ServiceDescription, Submission, Target, LAB_QUEUE_ENTRIES,
 };
 use s2_proto::{validate, Job, Limits, SpikeBatch};
 use std::collections::{HashMap, HashSet};
@@ -154,7 +155,7 @@ impl Service {
             for job in jobs.iter_mut().filter(|j| j.state == JobState::Queued && takes.contains(&j.target)) {
                 if let Some(k) = order.iter().position(|q| q.id == job.id) {
                     job.queue_position = Some(k as u32 + 1);
-                    job.eta_ms = mean.map(|m| m * k as u64 + running_for.map_or(0, |r| m.saturating_sub(r)));
+                    job.eta_ms = eta(mean, running_for, k);
                 }
             }
         }
@@ -295,6 +296,70 @@ impl Service {
             runners: self.routing.describe(),
             admin: self.admin_state(),
         })
+    }
+
+    /// The lab as `who` may see it (`/v1/lab`): the service, the board's last hour by the
+    /// minute, each runner's first queued jobs (another user's only as a place in the queue),
+    /// and the board's recent faults.
+    pub fn lab(&self, who: &Identity) -> Result<LabView, StoreError> {
+        let utilisation =
+            if self.routing.serves(Target::Board) { self.store.board_busy(60_000, 60)? } else { Vec::new() };
+        let mut queue = Vec::new();
+        for index in 0..self.routing.len() {
+            let runner = self.routing.runner(index).target();
+            let order = self.scheduler.order(&self.store, &self.routing.takes(index))?;
+            let (mean, running_for) = self.store.run_times(runner)?;
+            for (k, job) in order.into_iter().take(LAB_QUEUE_ENTRIES).enumerate() {
+                let visible = who.may_see(&job.owner);
+                queue.push(QueueEntry {
+                    runner,
+                    position: k as u32 + 1,
+                    mine: job.owner == who.user,
+                    id: visible.then_some(job.id),
+                    owner: visible.then_some(job.owner),
+                    priority: job.priority,
+                    live: job.live,
+                    eta_ms: eta(mean, running_for, k),
+                });
+            }
+        }
+        let faults = if self.routing.serves(Target::Board) { self.routing.health().recent_faults } else { Vec::new() };
+        Ok(LabView { at_ms: now_ms(), service: self.describe()?, utilisation, queue, faults })
+    }
+
+    /// Job `id`'s spec, for its owner or an admin.
+    pub fn spec(&self, who: &Identity, id: &str) -> Result<Job, ServiceError> {
+        self.status(who, id)?;
+        self.store.spec(id)?.ok_or_else(|| ServiceError::NotFound(id.into()))
+    }
+
+    /// Each owner's board time over the last hour and day and queued jobs (admins only).
+    pub fn usage(&self, who: &Identity) -> Result<Vec<OwnerUsage>, ServiceError> {
+        if !who.is_admin() {
+            return Err(ServiceError::Forbidden("the usage per owner".into()));
+        }
+        let now = now_ms();
+        let hour = self.store.usage_since(now.saturating_sub(3_600_000))?;
+        let day = self.store.usage_since(now.saturating_sub(86_400_000))?;
+        let mut usage: std::collections::BTreeMap<String, OwnerUsage> = Default::default();
+        fn entry<'a>(usage: &'a mut std::collections::BTreeMap<String, OwnerUsage>, owner: &str) -> &'a mut OwnerUsage {
+            usage.entry(owner.to_string()).or_insert_with(|| OwnerUsage {
+                owner: owner.to_string(),
+                board_ms_hour: 0,
+                board_ms_day: 0,
+                queued: 0,
+            })
+        }
+        for (owner, ms) in &day {
+            entry(&mut usage, owner).board_ms_day = *ms;
+        }
+        for (owner, ms) in &hour {
+            entry(&mut usage, owner).board_ms_hour = *ms;
+        }
+        for job in self.store.queued(&[Target::Board, Target::Sim, Target::Any])? {
+            entry(&mut usage, &job.owner).queued += 1;
+        }
+        Ok(usage.into_values().collect())
     }
 
     /// Whether some runner takes `target`.
@@ -448,6 +513,12 @@ impl Service {
         };
         Ok(self.metrics.render(&ServiceView { counts: &counts, queued: &queued, board }))
     }
+}
+
+/// The wait before the job `ahead` places from the front of a queue starts: the rest of the
+/// running job and `ahead` mean run times (`None` without recent run times).
+fn eta(mean_ms: Option<u64>, running_for_ms: Option<u64>, ahead: usize) -> Option<u64> {
+    mean_ms.map(|m| m * ahead as u64 + running_for_ms.map_or(0, |r| m.saturating_sub(r)))
 }
 
 /// Refuse live settings the job cannot honour, naming the field.

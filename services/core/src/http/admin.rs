@@ -8,7 +8,7 @@ use axum::extract::{Path, State};
 use axum::http::{header, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::Extension;
-use s2_proto::service::{AdminAction, AdminState, ApiError, ServiceDescription};
+use s2_proto::service::{AdminAction, AdminState, ApiError, OwnerUsage, ServiceDescription};
 use std::sync::Arc;
 
 /// Liveness probe.
@@ -79,4 +79,14 @@ pub(super) async fn admin(
         Some(action) => answer(StatusCode::OK, blocking(&service, move |s| s.admin(&who, action)).await),
         None => ServiceError::NoSuchAction(action).into_response(),
     }
+}
+
+/// Each owner's board time over the last hour and day, and their queued jobs (admins only).
+#[utoipa::path(get, path = "/v1/admin/usage", tag = "admin",
+    responses(
+        (status = 200, description = "Usage per owner", body = [OwnerUsage]),
+        (status = 403, description = "forbidden: the caller is not an admin", body = ApiError),
+    ))]
+pub(super) async fn usage(State(service): State<Arc<Service>>, Extension(who): Caller) -> Response {
+    answer(StatusCode::OK, blocking(&service, move |s| s.usage(&who)).await)
 }

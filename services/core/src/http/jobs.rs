@@ -10,7 +10,7 @@ use axum::response::{IntoResponse, Response};
 use axum::Extension;
 use s2_proto::live::LiveMessage;
 use s2_proto::service::{ApiError, ErrorCode, JobState, JobStatus, Submission};
-use s2_proto::{codec, RunResult};
+use s2_proto::{codec, Job, RunResult, StreamRecord};
 use serde::Deserialize;
 use std::sync::Arc;
 
@@ -118,17 +118,48 @@ pub(super) async fn cancel(
 }
 
 /// A completed job's result: its spikes, voltage traces and counts.
+///
+/// JSON by default; `Accept: application/x-ndjson` gives the same result as newline-delimited
+/// `StreamRecord`s (header, batches, voltage traces, summary), as `s2 run --format ndjson` writes.
 #[utoipa::path(get, path = "/v1/jobs/{id}/result", tag = "jobs", params(("id" = String, Path, description = "The job's id")),
     responses(
-        (status = 200, description = "The result", body = RunResult),
+        (status = 200, description = "The result", content(
+            (RunResult = "application/json"),
+            (StreamRecord = "application/x-ndjson"),
+        )),
         (status = 409, description = "not_completed: the job has no result (yet)", body = ApiError),
     ))]
 pub(super) async fn result(
     State(service): State<Arc<Service>>,
     Extension(who): Caller,
     Path(id): Path<String>,
+    headers: HeaderMap,
 ) -> Response {
-    answer(StatusCode::OK, blocking(&service, move |s| s.result(&who, &id)).await)
+    let ndjson =
+        headers.get(header::ACCEPT).and_then(|v| v.to_str().ok()).is_some_and(|v| v.contains("application/x-ndjson"));
+    let outcome = blocking(&service, move |s| s.result(&who, &id)).await;
+    match outcome {
+        Ok(result) if ndjson => {
+            let mut lines = String::new();
+            for record in result.records() {
+                lines.push_str(&codec::to_json(&record));
+                lines.push('\n');
+            }
+            ([(header::CONTENT_TYPE, "application/x-ndjson")], lines).into_response()
+        }
+        outcome => answer(StatusCode::OK, outcome),
+    }
+}
+
+/// A job's spec as it was submitted (validated): its network, stimulus and run settings.
+#[utoipa::path(get, path = "/v1/jobs/{id}/spec", tag = "jobs", params(("id" = String, Path, description = "The job's id")),
+    responses((status = 200, description = "The job", body = Job)))]
+pub(super) async fn spec(
+    State(service): State<Arc<Service>>,
+    Extension(who): Caller,
+    Path(id): Path<String>,
+) -> Response {
+    answer(StatusCode::OK, blocking(&service, move |s| s.spec(&who, &id)).await)
 }
 
 /// Steer a live job.

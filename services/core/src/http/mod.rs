@@ -6,8 +6,11 @@
 
 mod admin;
 mod jobs;
+mod lab;
+mod seqgen;
 pub mod server;
 mod spikes;
+mod web;
 
 use crate::auth::{Identity, Role};
 use crate::error::ServiceError;
@@ -75,7 +78,7 @@ impl utoipa::Modify for Common {
                     let unknown = "not_found: no such job (also for another user's job)";
                     answers.insert("404".into(), refusal(unknown).into());
                 }
-                if !path.ends_with("/spikes") {
+                if !is_stream(path) {
                     let timeout = format!("timeout: no answer within {} s", REQUEST_TIMEOUT.as_secs());
                     answers.insert("408".into(), refusal(&timeout).into());
                 }
@@ -92,14 +95,20 @@ fn api() -> OpenApiRouter<Arc<Service>> {
         .routes(routes!(admin::metrics))
         .routes(routes!(openapi_json))
         .routes(routes!(admin::board))
+        .routes(routes!(lab::lab))
+        .routes(routes!(lab::lab_events))
+        .routes(routes!(seqgen::design))
+        .routes(routes!(seqgen::trajectory))
         .routes(routes!(jobs::submit, jobs::list))
         .routes(routes!(jobs::status, jobs::cancel))
         .routes(routes!(spikes::spikes))
         .routes(routes!(jobs::result))
+        .routes(routes!(jobs::spec))
         .routes(routes!(jobs::input))
         .routes(routes!(jobs::pin, jobs::unpin))
         .routes(routes!(admin::admin_state))
         .routes(routes!(admin::admin))
+        .routes(routes!(admin::usage))
 }
 
 /// The OpenAPI document of the HTTP API.
@@ -120,9 +129,18 @@ async fn openapi_json() -> Json<&'static OpenApi> {
     Json(openapi())
 }
 
-/// The HTTP API of `service`, with authentication, the request time limit and body limits.
+/// Routes that stream for as long as their job or their client: no time limit.
+fn is_stream(path: &str) -> bool {
+    path.ends_with("/spikes") || path == "/v1/lab/events"
+}
+
+/// The HTTP API of `service` and its web interface, with authentication, the request time limit
+/// and body limits.
 pub fn router(service: Arc<Service>) -> Router {
-    let (routes, _) = api().split_for_parts();
+    let (mut routes, _) = api().split_for_parts();
+    for path in web::paths() {
+        routes = routes.route(path, axum::routing::get(move || async move { web::asset(path) }));
+    }
     routes
         .fallback(|| async { error(ErrorCode::NotFound, "no such route: see /v1/openapi.json", None) })
         .method_not_allowed_fallback(|| async {
@@ -135,9 +153,9 @@ pub fn router(service: Arc<Service>) -> Router {
         .with_state(service)
 }
 
-/// Bound every request but the spike streams, which last as long as their job.
+/// Bound every request but the streams, which last as long as their job or client.
 async fn time_limit(request: axum::extract::Request, next: axum::middleware::Next) -> Response {
-    if request.uri().path().ends_with("/spikes") {
+    if is_stream(request.uri().path()) {
         return next.run(request).await;
     }
     match tokio::time::timeout(REQUEST_TIMEOUT, next.run(request)).await {
@@ -261,7 +279,7 @@ mod tests {
             for (method, operation) in item.as_object().unwrap() {
                 let answers = &operation["responses"];
                 assert!(answers["500"].is_object(), "{method} {path}");
-                assert_eq!(answers["408"].is_object(), !path.ends_with("/spikes"), "{method} {path}");
+                assert_eq!(answers["408"].is_object(), !is_stream(path), "{method} {path}");
                 let authenticated = (path.starts_with("/v1/") || path == "/metrics") && !path.ends_with("openapi.json");
                 assert_eq!(answers["401"].is_object(), authenticated, "{method} {path}");
                 assert_eq!(answers["403"].is_object(), authenticated, "{method} {path}");

@@ -329,9 +329,22 @@ impl Store {
     /// The spec of job `id` while it is queued (a worker looking for jobs to pack with the one
     /// it claimed reads it without claiming it).
     pub fn queued_spec(&self, id: &str) -> Result<Option<Job>, StoreError> {
+        self.spec_of(id, true)
+    }
+
+    /// The spec of job `id`, whatever its state.
+    pub fn spec(&self, id: &str) -> Result<Option<Job>, StoreError> {
+        self.spec_of(id, false)
+    }
+
+    fn spec_of(&self, id: &str, queued_only: bool) -> Result<Option<Job>, StoreError> {
         let spec: Option<Vec<u8>> = self
             .db()
-            .query_row("SELECT spec FROM jobs WHERE id = ?1 AND state = 'queued'", params![id], |r| r.get(0))
+            .query_row(
+                "SELECT spec FROM jobs WHERE id = ?1 AND (?2 = 0 OR state = 'queued')",
+                params![id, queued_only],
+                |r| r.get(0),
+            )
             .optional()?;
         spec.map(|spec| codec::from_postcard(&spec).map_err(|e| StoreError::Corrupt(format!("job {id}: {e}"))))
             .transpose()

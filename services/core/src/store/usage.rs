@@ -10,6 +10,33 @@ impl Store {
     /// times the share of the board the attempt held (jobs packed into one chip run split its
     /// time by their PEs).
     pub fn usage_since(&self, since_ms: u64) -> Result<std::collections::HashMap<String, u64>, StoreError> {
+        let mut usage = std::collections::HashMap::new();
+        for attempt in self.board_attempts(since_ms)? {
+            *usage.entry(attempt.owner).or_insert(0) +=
+                ((attempt.end_ms - attempt.start_ms.max(since_ms)) as f64 * attempt.share).round() as u64;
+        }
+        Ok(usage)
+    }
+
+    /// The board's busy share in each of `buckets` windows of `bucket_ms` that end now, oldest
+    /// first: the board time of every attempt (weighted by its share) over the window's length.
+    pub fn board_busy(&self, bucket_ms: u64, buckets: usize) -> Result<Vec<f64>, StoreError> {
+        let now = now_ms();
+        let since = now.saturating_sub(bucket_ms * buckets as u64);
+        let mut busy = vec![0.0; buckets];
+        for attempt in self.board_attempts(since)? {
+            for (k, share) in busy.iter_mut().enumerate() {
+                let (from, to) = (since + k as u64 * bucket_ms, since + (k as u64 + 1) * bucket_ms);
+                let overlap = attempt.end_ms.min(to).saturating_sub(attempt.start_ms.max(from));
+                *share += overlap as f64 * attempt.share / bucket_ms as f64;
+            }
+        }
+        Ok(busy.into_iter().map(|b| b.min(1.0)).collect())
+    }
+
+    /// Every board attempt that reaches past `since_ms`: from its `mapping` transition to the
+    /// transition that ended it (`queued` again, or a terminal state), or now.
+    fn board_attempts(&self, since_ms: u64) -> Result<Vec<BoardAttempt>, StoreError> {
         let db = self.db();
         // Only jobs whose attempts can reach into the window: one that changed state since, or
         // one not yet ended; not the store's whole history.
@@ -29,12 +56,11 @@ impl Store {
                 r.get::<_, f64>(4)?,
             ))
         })?;
-        let mut usage = std::collections::HashMap::new();
+        let mut attempts = Vec::new();
         let now = now_ms();
-        let mut add = |owner: String, start: u64, end: u64, share: f64| {
-            if end >= since_ms {
-                *usage.entry(owner).or_insert(0) +=
-                    ((end - start.max(since_ms).min(end)) as f64 * share).round() as u64;
+        let mut add = |owner: String, start_ms: u64, end_ms: u64, share: f64| {
+            if end_ms >= since_ms {
+                attempts.push(BoardAttempt { owner, start_ms: start_ms.min(end_ms), end_ms, share });
             }
         };
         // The attempt begun by a job's last `mapping` and not yet ended: (job, owner, start, share).
@@ -57,7 +83,7 @@ impl Store {
         if let Some((_, o, start, s)) = open {
             add(o, start, now, s);
         }
-        Ok(usage)
+        Ok(attempts)
     }
 
     /// Mean milliseconds from start (`mapping` or `running`) to completion of the last 20
@@ -84,4 +110,13 @@ impl Store {
             .flatten();
         Ok((mean.map(|m| m.max(0.0) as u64), started.map(|s| now_ms().saturating_sub(s))))
     }
+}
+
+/// One attempt of a job on the board.
+struct BoardAttempt {
+    owner: String,
+    start_ms: u64,
+    end_ms: u64,
+    /// The share of the board's PEs the attempt held.
+    share: f64,
 }

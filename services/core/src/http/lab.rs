@@ -1,0 +1,71 @@
+//! The lab at a glance: the service, its board's last hour, the queue and recent faults, once
+//! or as server-sent events while it changes.
+
+use super::{answer, blocking, internal, Caller};
+use crate::service::Service;
+use axum::body::Body;
+use axum::extract::State;
+use axum::http::{header, StatusCode};
+use axum::response::Response;
+use axum::Extension;
+use s2_proto::service::LabView;
+use std::sync::Arc;
+use std::time::Duration;
+
+/// How often a follower's view is taken again; it is sent only when it changed.
+const REFRESH: Duration = Duration::from_secs(1);
+
+/// A comment line goes out after this long without a view, so that proxies keep the stream.
+const KEEP_ALIVE: Duration = Duration::from_secs(15);
+
+/// The lab as the caller may see it: the service and its board, the board's utilisation by the
+/// minute over the last hour, each runner's first queued jobs with their places and ETAs
+/// (another user's job is only a place), and the board's recent faults.
+#[utoipa::path(get, path = "/v1/lab", tag = "service",
+    responses((status = 200, description = "The lab", body = LabView)))]
+pub(super) async fn lab(State(service): State<Arc<Service>>, Extension(who): Caller) -> Response {
+    answer(StatusCode::OK, blocking(&service, move |s| s.lab(&who).map_err(Into::into)).await)
+}
+
+/// The lab, followed: server-sent events `event: lab` whose data is a `LabView`, the first at
+/// once, then each time the view changes (looked at every second), until the client goes.
+#[utoipa::path(get, path = "/v1/lab/events", tag = "service",
+    responses((status = 200, description = "Server-sent events, `event: lab`", body = String, content_type = "text/event-stream")))]
+pub(super) async fn lab_events(State(service): State<Arc<Service>>, Extension(who): Caller) -> Response {
+    let (tx, rx) = tokio::sync::mpsc::channel::<Result<String, std::io::Error>>(1);
+    tokio::spawn(async move {
+        let mut sent = String::new();
+        let mut quiet = Duration::ZERO;
+        loop {
+            let who = who.clone();
+            let Ok(view) = blocking(&service, move |s| s.lab(&who).map_err(Into::into)).await else { return };
+            // The view's own time changes every second: compare without it.
+            let text = s2_proto::codec::to_json(&LabView { at_ms: 0, ..view.clone() });
+            let event = if text != sent {
+                sent = text;
+                quiet = Duration::ZERO;
+                Some(format!("event: lab\ndata: {}\n\n", s2_proto::codec::to_json(&view)))
+            } else if quiet >= KEEP_ALIVE {
+                quiet = Duration::ZERO;
+                Some(": still here\n\n".to_string())
+            } else {
+                None
+            };
+            if let Some(event) = event {
+                if tx.send(Ok(event)).await.is_err() {
+                    return;
+                }
+            }
+            tokio::select! {
+                () = tokio::time::sleep(REFRESH) => quiet += REFRESH,
+                () = tx.closed() => return,
+            }
+        }
+    });
+    let stream = futures_util::stream::unfold(rx, |mut rx| async move { rx.recv().await.map(|item| (item, rx)) });
+    Response::builder()
+        .header(header::CONTENT_TYPE, "text/event-stream")
+        .header(header::CACHE_CONTROL, "no-cache")
+        .body(Body::from_stream(stream))
+        .unwrap_or_else(internal)
+}

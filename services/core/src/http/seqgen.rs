@@ -1,0 +1,184 @@
+//! The sequence generator over HTTP: design one (and fit its readout to a shape) as a job to
+//! submit, and decode a completed one's spikes into its polar trajectory.
+
+use super::{blocking, error, read_body, refusal, Caller};
+use crate::service::Service;
+use axum::body::Body;
+use axum::extract::{Path, State};
+use axum::http::StatusCode;
+use axum::response::{IntoResponse, Response};
+use axum::{Extension, Json};
+use s2_engine::seqgen::{self, SeqGenError, SeqGenRequest, Shape};
+use s2_proto::live::SeqGenSpec;
+use s2_proto::service::{ApiError, ErrorCode};
+use s2_proto::Job;
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+
+/// Largest design request body.
+const MAX_DESIGN_BODY: usize = 1 << 20;
+
+/// Most WTA nodes of a design made here (the live control's bound too).
+const MAX_DESIGN_NODES: u32 = 1024;
+
+/// Neuron-updates a design may cost the service (its tuning-curve and fit batches): a few
+/// seconds of one core.
+const DESIGN_BUDGET: u64 = 600_000_000;
+
+/// A sequence generator to design.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct DesignRequest {
+    /// The design and its control, as `s2 seqgen` and the Python package take them.
+    seqgen: SeqGenRequest,
+    /// A target shape for the readout (`circle`, `rose:PETALS`, `harmonic:K,A`): per-node
+    /// readout ISIs are fitted to it by one batch of 45 copies.
+    #[serde(default)]
+    shape: Option<String>,
+}
+
+/// A designed sequence generator.
+#[derive(Serialize, utoipa::ToSchema)]
+struct Designed {
+    /// The job to submit.
+    job: Job,
+    /// The design's free parameters: what `live.seqgen` names to steer the job live.
+    seqgen: SeqGenSpec,
+    /// With a shape: the target radius per node (largest 1).
+    targets: Option<Vec<f64>>,
+    /// With a shape: the radius the fitted readout ISI gives each node.
+    achieved: Option<Vec<f64>>,
+    /// With a shape: the fit's mean squared error.
+    mse: Option<f64>,
+}
+
+/// Design a sequence generator: the paper's tuning rules from `seqgen` (nodes, `t_isi`, steps,
+/// drive ISIs or wanted dwells, …), and with `shape` its readout fitted to that target. The
+/// answer is a job to submit. A bad parameter is refused naming it (`seqgen.nodes`, `shape`);
+/// a design whose tuning runs would cost the service more than its budget is refused.
+#[utoipa::path(post, path = "/v1/seqgen", tag = "jobs",
+    request_body(content = Object, description = "`{\"seqgen\": {\"nodes\": 16, \"t_isi\": 10, \"steps\": 2000, …}, \"shape\": \"rose:5\"}`"),
+    responses(
+        (status = 200, description = "The designed job", body = Designed),
+        (status = 400, description = "invalid_job: a parameter is out of range (`field` names it)", body = ApiError),
+        (status = 413, description = "too_large: the body is over 1 MiB", body = ApiError),
+    ))]
+pub(super) async fn design(State(service): State<Arc<Service>>, Extension(_): Caller, body: Body) -> Response {
+    let bytes = match read_body(body, MAX_DESIGN_BODY).await {
+        Ok(bytes) => bytes,
+        Err(refusal) => return refusal,
+    };
+    let request: DesignRequest = match serde_json::from_slice(&bytes) {
+        Ok(request) => request,
+        Err(e) => return error(ErrorCode::BadRequest, format!("not a design request: {e}"), None),
+    };
+    if let Err(refused) = check_cost(&request) {
+        return refusal(refused);
+    }
+    // The tuning runs use the service's CPU: one design at a time.
+    static ONE_AT_A_TIME: tokio::sync::Semaphore = tokio::sync::Semaphore::const_new(1);
+    let Ok(_turn) = ONE_AT_A_TIME.acquire().await else { return error(ErrorCode::Internal, "closed", None) };
+    match blocking(&service, move |_| Ok(run_design(&request))).await {
+        Ok(Ok(designed)) => (StatusCode::OK, Json(designed)).into_response(),
+        Ok(Err(refused)) => refusal(refused),
+        Err(refusal) => refusal,
+    }
+}
+
+/// Refuse a design whose runs would cost more than [`DESIGN_BUDGET`], before any is made.
+fn check_cost(request: &DesignRequest) -> Result<(), ApiError> {
+    let r = &request.seqgen;
+    let invalid = |field: &str, message: String| ApiError {
+        code: ErrorCode::InvalidJob,
+        message: format!("seqgen.{field}: {message}"),
+        field: Some(format!("seqgen.{field}")),
+    };
+    if r.nodes > MAX_DESIGN_NODES {
+        return Err(invalid("nodes", format!("{} nodes; a design made here has at most {MAX_DESIGN_NODES}", r.nodes)));
+    }
+    // Copies of the network the design runs: the fit's batch, a wanted dwell's tuning curves
+    // (two batches) and, per node, up to twelve correcting runs.
+    let copies = 1
+        + if request.shape.is_some() { 45 } else { 0 }
+        + match &r.dwell {
+            None => 0,
+            Some(s2_proto::PerNeuron::Scalar(_)) => 90,
+            Some(_) => 90 + 12,
+        };
+    let cost = copies * 8 * r.nodes as u64 * r.steps as u64;
+    if cost > DESIGN_BUDGET {
+        return Err(invalid(
+            "steps",
+            format!(
+                "designing {} nodes over {} steps runs {copies} copies of the network ({cost} neuron-updates), more than the {DESIGN_BUDGET} a design may cost here: fewer steps or nodes, or design it with `s2 seqgen`",
+                r.nodes, r.steps
+            ),
+        ));
+    }
+    Ok(())
+}
+
+fn run_design(request: &DesignRequest) -> Result<Designed, ApiError> {
+    let params = request.seqgen.params().map_err(design_error)?;
+    let Some(text) = &request.shape else {
+        let design = seqgen::design(&params).map_err(design_error)?;
+        return Ok(Designed { job: design.job, seqgen: params.design, targets: None, achieved: None, mse: None });
+    };
+    let shape_error = |message: String| ApiError {
+        code: ErrorCode::InvalidJob,
+        message: format!("shape: {message}"),
+        field: Some("shape".into()),
+    };
+    let shape = Shape::parse(text).map_err(shape_error)?;
+    let targets = shape.targets(params.design.nodes).map_err(shape_error)?;
+    let fit = seqgen::fit(&params, &targets).map_err(design_error)?;
+    let design = seqgen::design(&fit.apply(&params)).map_err(design_error)?;
+    Ok(Designed {
+        job: design.job,
+        seqgen: params.design,
+        targets: Some(fit.targets),
+        achieved: Some(fit.achieved),
+        mse: Some(fit.mse),
+    })
+}
+
+/// A design refused, naming its parameter where it has one.
+fn design_error(e: SeqGenError) -> ApiError {
+    let field = match &e {
+        SeqGenError::Parameter { field, .. } => Some(format!("seqgen.{field}")),
+        _ => None,
+    };
+    ApiError { code: ErrorCode::InvalidJob, message: e.to_string(), field }
+}
+
+/// A completed sequence generator's polar trajectory, decoded from its spikes: its dwells (the
+/// active WTA node and its readout spikes), one point per dwell (angle 2πi/N, radius the
+/// readout rate over the largest), the direction of rotation and the dwell per node.
+#[utoipa::path(get, path = "/v1/jobs/{id}/trajectory", tag = "jobs", params(("id" = String, Path, description = "The job's id")),
+    responses(
+        (status = 200, description = "The trajectory", body = Object),
+        (status = 400, description = "bad_request: the job is not a sequence generator", body = ApiError),
+        (status = 409, description = "not_completed: the job has no result (yet)", body = ApiError),
+    ))]
+pub(super) async fn trajectory(
+    State(service): State<Arc<Service>>,
+    Extension(who): Caller,
+    Path(id): Path<String>,
+) -> Response {
+    let outcome = blocking(&service, move |s| {
+        let result = s.result(&who, &id)?;
+        Ok((id, result))
+    })
+    .await;
+    let (id, result) = match outcome {
+        Ok(found) => found,
+        Err(refusal) => return refusal,
+    };
+    let decoded = seqgen::wta_nodes(&result)
+        .ok_or(seqgen::DecodeError::MissingPopulation(seqgen::names::WTA))
+        .and_then(|nodes| seqgen::decode(&result, nodes, None));
+    match decoded {
+        Ok(trajectory) => (StatusCode::OK, Json(trajectory)).into_response(),
+        Err(e) => error(ErrorCode::BadRequest, format!("job {id} is not a sequence generator: {e}"), None),
+    }
+}
