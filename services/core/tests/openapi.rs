@@ -23,10 +23,12 @@ struct Call<'a> {
     token: Option<&'a str>,
     body: Option<(&'a str, Vec<u8>)>,
     accept: Option<&'a str>,
+    /// Read only the answer's first server-sent event (the stream goes on).
+    first_event: bool,
 }
 
 fn call<'a>(method: &'a str, route: &'a str, path: impl Into<String>, token: Option<&'a str>) -> Call<'a> {
-    Call { method, route, path: path.into(), token, body: None, accept: None }
+    Call { method, route, path: path.into(), token, body: None, accept: None, first_event: false }
 }
 
 impl<'a> Call<'a> {
@@ -40,6 +42,10 @@ impl<'a> Call<'a> {
     }
     fn accept(mut self, accept: &'a str) -> Self {
         self.accept = Some(accept);
+        self
+    }
+    fn first_event(mut self) -> Self {
+        self.first_event = true;
         self
     }
 }
@@ -72,7 +78,17 @@ impl Harness {
         };
         let status = response.status();
         let content_type = response.content_type().to_string();
-        let body = response.into_string().unwrap();
+        let body = if call.first_event && status == 200 {
+            use std::io::BufRead;
+            let mut reader = std::io::BufReader::new(response.into_reader());
+            let mut event = String::new();
+            while !event.ends_with("\n\n") {
+                assert!(reader.read_line(&mut event).unwrap() > 0, "the stream ended: {event}");
+            }
+            event
+        } else {
+            response.into_string().unwrap()
+        };
         let what = format!("{} {} → {status}", call.method, call.path);
         let documented =
             &self.document["paths"][call.route][call.method.to_lowercase()]["responses"][status.to_string()];
@@ -200,6 +216,12 @@ fn every_answer_is_documented_and_matches_its_schema_and_every_documented_answer
         ("DELETE", "/v1/jobs/{id}/pin", "/v1/jobs/x/pin"),
         ("GET", "/v1/admin", "/v1/admin"),
         ("POST", "/v1/admin/{action}", "/v1/admin/pause"),
+        ("GET", "/v1/admin/usage", "/v1/admin/usage"),
+        ("GET", "/v1/lab", "/v1/lab"),
+        ("GET", "/v1/lab/events", "/v1/lab/events"),
+        ("POST", "/v1/seqgen", "/v1/seqgen"),
+        ("GET", "/v1/jobs/{id}/spec", "/v1/jobs/x/spec"),
+        ("GET", "/v1/jobs/{id}/trajectory", "/v1/jobs/x/trajectory"),
     ];
     for (method, route, path) in anonymous {
         assert_eq!(h.send(call(method, route, path, None)).0, 401);
@@ -220,6 +242,43 @@ fn every_answer_is_documented_and_matches_its_schema_and_every_documented_answer
     let sse = call("GET", "/v1/jobs/{id}/spikes", format!("/v1/jobs/{id}/spikes?from_seq=1"), ana);
     assert!(h.send(sse.accept("text/event-stream")).1.starts_with("event: batch"));
     h.send(call("GET", "/v1/jobs/{id}/result", format!("/v1/jobs/{id}/result"), ana));
+    let ndjson = call("GET", "/v1/jobs/{id}/result", format!("/v1/jobs/{id}/result"), ana);
+    let (_, records) = h.send(ndjson.accept("application/x-ndjson"));
+    assert!(records.starts_with("{\"type\":\"header\""), "{records}");
+    let (_, spec) = h.send(call("GET", "/v1/jobs/{id}/spec", format!("/v1/jobs/{id}/spec"), ana));
+    assert_eq!(serde_json::from_str::<Value>(&spec).unwrap()["name"], job["name"]);
+    // wta5 has a WTA but no readout: not a sequence generator to decode.
+    assert_eq!(h.send(call("GET", "/v1/jobs/{id}/trajectory", format!("/v1/jobs/{id}/trajectory"), ana)).0, 400);
+
+    // A designed sequence generator: its job runs, and its trajectory decodes.
+    let design = json!({"seqgen": {"nodes": 5, "steps": 600}, "shape": "circle"});
+    let (status, body) = h.send(call("POST", "/v1/seqgen", "/v1/seqgen", ana).json(&design));
+    assert_eq!(status, 200, "{body}");
+    let designed: Value = serde_json::from_str(&body).unwrap();
+    assert_eq!(designed["targets"].as_array().map(Vec::len), Some(5));
+    let (_, body) =
+        h.send(call("POST", "/v1/jobs", "/v1/jobs", ana).json(&json!({"target": "sim", "job": designed["job"]})));
+    let seqgen = serde_json::from_str::<Value>(&body).unwrap()["id"].as_str().unwrap().to_string();
+    wait_until_completed(&mut h, &seqgen);
+    let (_, body) = h.send(call("GET", "/v1/jobs/{id}/trajectory", format!("/v1/jobs/{seqgen}/trajectory"), ana));
+    assert_eq!(serde_json::from_str::<Value>(&body).unwrap()["nodes"], json!(5));
+    let too_big = json!({"seqgen": {"nodes": 5000}});
+    let (status, body) = h.send(call("POST", "/v1/seqgen", "/v1/seqgen", ana).json(&too_big));
+    assert_eq!((status, serde_json::from_str::<Value>(&body).unwrap()["field"].clone()), (400, json!("seqgen.nodes")));
+    let costly = json!({"seqgen": {"nodes": 1024, "steps": 1000000}, "shape": "circle"});
+    let (status, body) = h.send(call("POST", "/v1/seqgen", "/v1/seqgen", ana).json(&costly));
+    assert_eq!((status, serde_json::from_str::<Value>(&body).unwrap()["field"].clone()), (400, json!("seqgen.steps")));
+    let huge = vec![b' '; (1 << 20) + 1];
+    assert_eq!(h.send(call("POST", "/v1/seqgen", "/v1/seqgen", ana).bytes("application/json", huge)).0, 413);
+
+    // The lab, once and as events; the usage per owner for admins.
+    let (_, lab) = h.send(call("GET", "/v1/lab", "/v1/lab", ana));
+    assert_eq!(serde_json::from_str::<Value>(&lab).unwrap()["service"]["service"], json!("s2-sim"));
+    let (_, event) = h.send(call("GET", "/v1/lab/events", "/v1/lab/events", ana).first_event());
+    assert!(event.starts_with("event: lab\ndata: {"), "{event}");
+    let (_, usage) = h.send(call("GET", "/v1/admin/usage", "/v1/admin/usage", root));
+    assert!(serde_json::from_str::<Value>(&usage).unwrap().is_array(), "{usage}");
+    assert_eq!(h.send(call("GET", "/v1/admin/usage", "/v1/admin/usage", ana)).0, 403);
     let (_, pinned) = h.send(call("PUT", "/v1/jobs/{id}/pin", format!("/v1/jobs/{id}/pin"), ana));
     assert_eq!(serde_json::from_str::<Value>(&pinned).unwrap()["pinned"], json!(true));
     h.send(call("DELETE", "/v1/jobs/{id}/pin", format!("/v1/jobs/{id}/pin"), ana));
@@ -245,6 +304,8 @@ fn every_answer_is_documented_and_matches_its_schema_and_every_documented_answer
         ("GET", "/v1/jobs/{id}/result"),
         ("PUT", "/v1/jobs/{id}/pin"),
         ("DELETE", "/v1/jobs/{id}/pin"),
+        ("GET", "/v1/jobs/{id}/spec"),
+        ("GET", "/v1/jobs/{id}/trajectory"),
     ] {
         assert_eq!(h.send(call(method, route, route.replace("{id}", "nope"), ana)).0, 404);
     }
@@ -286,6 +347,8 @@ fn every_answer_is_documented_and_matches_its_schema_and_every_documented_answer
     let (_, body) = h.send(call("POST", "/v1/jobs", "/v1/jobs", ana).json(&live));
     let queued = serde_json::from_str::<Value>(&body).unwrap()["id"].as_str().unwrap().to_string();
     assert_eq!(h.send(call("GET", "/v1/jobs/{id}/result", format!("/v1/jobs/{queued}/result"), ana)).0, 409);
+    let trajectory = call("GET", "/v1/jobs/{id}/trajectory", format!("/v1/jobs/{queued}/trajectory"), ana);
+    assert_eq!(h.send(trajectory).0, 409);
     let input = format!("/v1/jobs/{queued}/input");
     assert_eq!(h.send(call("POST", "/v1/jobs/{id}/input", input.clone(), ana).json(&keep_alive)).0, 202);
     let not_a_message = call("POST", "/v1/jobs/{id}/input", input.clone(), ana).json(&json!({"seq": "x"}));
