@@ -4,7 +4,7 @@
 //! second user who cannot see the first one's jobs, an invalid job whose error shows at its
 //! field, an admin pausing the queue, and the raster's frame timing while a million spikes
 //! stream in. Screenshots of each page go to the scratch directory (`screenshots/`); with
-//! `S2_SCREENSHOTS=DIR` they are also copied there (the README's come from this test).
+//! `S2_SCREENSHOTS=DIR` the README's two are also copied there.
 
 use s2_e2e::webdriver::{Browser, Element};
 use s2_e2e::{scratch, sha256_hex, start_service, Endpoint};
@@ -15,6 +15,9 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 const WAIT: Duration = Duration::from_secs(60);
+
+/// The screenshots the README shows (`docs/ui/`).
+const README_SHOTS: [&str; 2] = ["lab", "job"];
 
 fn tokens(path: &Path) {
     let mut text = String::new();
@@ -55,7 +58,7 @@ impl Session<'_> {
     fn shot(&self, name: &str) {
         let path = self.shots.join(format!("{name}.png"));
         self.browser.screenshot(&path);
-        if let Some(dir) = &self.copy_to {
+        if let Some(dir) = self.copy_to.as_ref().filter(|_| README_SHOTS.contains(&name)) {
             std::fs::copy(&path, dir.join(format!("{name}.png"))).expect("copy the screenshot");
         }
     }
@@ -160,7 +163,8 @@ fn the_web_interface_in_a_real_browser() {
         start_service("s2-gateway", &dir.join("gw"), &["--tokens", dir.join("tokens.toml").to_str().unwrap()]);
     let (ada, root) = (gateway.as_token("ada-token"), gateway.as_token("root-token"));
     let browser = Browser::start(&downloads, 1280, 1000);
-    let copy_to = std::env::var_os("S2_SCREENSHOTS").map(PathBuf::from);
+    // Relative to the workspace, as the README gives it.
+    let copy_to = std::env::var_os("S2_SCREENSHOTS").map(|dir| s2_e2e::root().join(dir));
     let session = Session { browser: &browser, service: &gateway, shots, copy_to };
 
     // The page is served with a strict policy and nothing secret in it.
@@ -228,7 +232,11 @@ fn the_web_interface_in_a_real_browser() {
     browser.find("#trajectory");
     browser.until("the trajectory drawn", "return document.querySelector('#trajectory').width > 0;", WAIT);
     assert!(drawn_pixels(&browser, "#trajectory") > 500, "the trajectory is drawn");
+    // Tall enough for the raster and the trajectory.
+    browser.resize(1280, 1700);
+    browser.until("the trajectory redrawn", "return document.querySelector('#trajectory').width > 0;", WAIT);
     session.shot("job");
+    browser.resize(1280, 1000);
 
     // Download the result both ways: the files are the API's result.
     browser.click(&browser.find("#download-json"));
@@ -257,6 +265,29 @@ fn the_web_interface_in_a_real_browser() {
     session.go("#/jobs");
     session.wait_text("#jobs-list", &id);
     session.shot("jobs");
+
+    // A live sequence generator, designed and steered from the page: its counters count the input.
+    session.go("#/submit");
+    session.value(&browser.find("#seqgen-nodes"), "8");
+    session.value(&browser.find("#seqgen-steps"), "60000");
+    session.choose("#seqgen-shape", "");
+    browser.click(&browser.find("#design"));
+    session.wait_text("#design-outcome", "Designed");
+    browser.click(&browser.find("#live"));
+    session.choose("#target", "sim");
+    browser.click(&browser.find("#submit"));
+    session.wait_text("#job-state", "running");
+    session.choose("#live-direction", "descending");
+    browser.click(&browser.find("#live-send"));
+    session.wait_text("#live-counters", "inputs applied");
+    browser.until(
+        "the steering input applied",
+        "const c = document.querySelector('#live-counters').textContent; return /inputs applied\\s*[1-9]/.test(c);",
+        WAIT,
+    );
+    session.shot("live");
+    browser.click(&browser.find("#cancel"));
+    session.wait_text("#job-state", "cancelled");
 
     // Bob sees neither ada's jobs nor their ids in the queue.
     session.sign_out();
