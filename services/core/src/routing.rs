@@ -163,3 +163,25 @@ impl Routing {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_last_faults_are_kept_newest_first_and_a_release_keeps_them() {
+        let routing = Routing::new(Vec::new(), 3);
+        for k in 0..LAB_FAULTS + 5 {
+            routing.board_outcome(Some(&format!("fault {k}")));
+        }
+        let health = routing.health();
+        assert!(health.quarantine_reason.is_some());
+        assert_eq!(health.recent_faults.len(), LAB_FAULTS);
+        assert_eq!(health.recent_faults[0].message, format!("fault {}", LAB_FAULTS + 4));
+        routing.board_outcome(None);
+        routing.release();
+        let health = routing.health();
+        assert_eq!((health.consecutive_faults, health.quarantine_reason), (0, None));
+        assert_eq!(health.recent_faults.len(), LAB_FAULTS, "the lab still shows them");
+    }
+}

@@ -138,6 +138,25 @@ mod tests {
     }
 
     #[test]
+    fn the_board_busy_share_per_window_is_its_attempts_time_in_that_window() {
+        let store = store();
+        store.submit("a", "ada", Target::Board, 0, &job()).unwrap();
+        store.set_runs_on("a", Target::Board).unwrap();
+        store.transition("a", JobState::Mapping, None, None).unwrap();
+        std::thread::sleep(Duration::from_millis(60));
+        store.transition("a", JobState::Completed, None, None).unwrap();
+        let busy = store.board_busy(10_000, 6).unwrap();
+        assert_eq!(busy.len(), 6);
+        // 60 ms of a 10 s window, all in the newest one.
+        assert!(busy[..5].iter().all(|&b| b == 0.0), "{busy:?}");
+        assert!((0.006..0.02).contains(&busy[5]), "{busy:?}");
+        // A window shorter than the attempt is full, never more.
+        let short = store.board_busy(20, 1_000).unwrap();
+        assert!(short.iter().all(|&b| (0.0..=1.0).contains(&b)), "{short:?}");
+        assert!(short.iter().filter(|&&b| b > 0.99).count() >= 1, "{short:?}");
+    }
+
+    #[test]
     fn usage_outside_the_window_is_forgotten() {
         let (store, scheduler) = (store(), FairShare { window: Duration::from_millis(40) });
         store.submit("a0", "ada", Target::Board, 0, &job()).unwrap();

@@ -583,6 +583,29 @@ mod tests {
     }
 
     #[test]
+    fn the_lab_lists_a_bounded_queue_and_hides_other_users_jobs() {
+        let service = sim_service(Quotas::default());
+        service.admin(&Identity::admin("root"), AdminAction::Pause).unwrap();
+        let (ada, bob) = (Identity::user("ada"), Identity::user("bob"));
+        let mine = service.submit(&ada, &submission(Target::Sim, job())).unwrap();
+        for _ in 0..LAB_QUEUE_ENTRIES + 10 {
+            service.submit(&bob, &submission(Target::Sim, job())).unwrap();
+        }
+        let view = service.lab(&ada).unwrap();
+        assert_eq!(view.queue.len(), LAB_QUEUE_ENTRIES, "at most {LAB_QUEUE_ENTRIES} per runner");
+        assert_eq!(view.service.queued, LAB_QUEUE_ENTRIES + 11, "the count is whole");
+        let first = &view.queue[0];
+        assert_eq!((first.position, first.mine, first.id.as_deref()), (1, true, Some(mine.id.as_str())));
+        assert!(
+            view.queue[1..].iter().all(|q| !q.mine && q.id.is_none() && q.owner.is_none()),
+            "bob's jobs are places"
+        );
+        assert!(view.utilisation.is_empty() && view.faults.is_empty(), "no board");
+        let admin = service.lab(&Identity::admin("root")).unwrap();
+        assert!(admin.queue.iter().all(|q| q.id.is_some() && q.owner.is_some()), "an admin sees every job");
+    }
+
+    #[test]
     fn a_live_sequence_generator_too_large_to_tune_at_its_start_is_refused() {
         let job = s2_proto::codec::job_from_json(include_str!("../../../examples/wta5.json")).unwrap();
         let mut spec = s2_engine::seqgen::SeqGenParams::default().design;
@@ -691,7 +714,9 @@ mod tests {
 
         // By age: everything ended is past a retention of nothing, but the pinned job.
         let (service, ids) = ended(Quotas::default(), Some(Duration::ZERO));
-        assert_eq!(service.compact().unwrap(), 2);
+        // The service's retention loop may have got there first (on a loaded machine its first
+        // pass can come after the jobs ended): either way the unpinned jobs are gone.
+        assert!(service.compact().unwrap() <= 2);
         assert!(!gone(&service, &ids[0]) && gone(&service, &ids[1]) && gone(&service, &ids[2]));
         assert!(service.result(&ada, &ids[0]).is_ok(), "the pinned job keeps its result");
         service.stop();
