@@ -247,6 +247,20 @@ fn the_web_interface_in_a_real_browser() {
     let expected: Vec<String> = result.records().map(|r| codec::to_json(&r)).collect();
     assert_eq!(lines.lines().collect::<Vec<_>>(), expected, "the downloaded NDJSON is the result's records");
 
+    // Recorded voltages are drawn once the job has completed.
+    let traced = submit(&ada, json!({"target": "sim", "job": serde_json::from_str::<Value>(include_str!("../examples/self_exciting.json")).unwrap()}));
+    session.go(&format!("#/job/{}", traced.id));
+    browser.find("#voltages");
+    browser.until("the voltages drawn", "return document.querySelector('#voltages').width > 0;", WAIT);
+    assert!(drawn_pixels(&browser, "#voltages") > 50, "the voltage trace is drawn");
+
+    // A job file uploaded on the submit page fills the job.
+    session.go("#/submit");
+    let upload = browser.find("#job-file");
+    let relay = s2_e2e::root().join("examples/relay.json");
+    browser.send_keys(&upload, relay.to_str().unwrap());
+    browser.until("the uploaded job", "return document.querySelector('#job').value.includes('\"relay\"');", WAIT);
+
     // Queued jobs behind a long one: the lab lists them, and ada cancels one.
     let long = submit(&ada, long_job(9_000_000));
     let queued = submit(&ada, long_job(9_000_001));

@@ -125,6 +125,11 @@ impl Browser {
     /// Replace `element`'s text with `text`.
     pub fn type_into(&self, element: &Element, text: &str) {
         self.command(&format!("/element/{}/clear", element.0), &json!({}));
+        self.send_keys(element, text);
+    }
+
+    /// Type `text` into `element` (for a file input: the path of the file to choose).
+    pub fn send_keys(&self, element: &Element, text: &str) {
         self.command(&format!("/element/{}/value", element.0), &json!({ "text": text }));
     }
 
