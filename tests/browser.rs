@@ -248,7 +248,10 @@ fn the_web_interface_in_a_real_browser() {
     assert_eq!(lines.lines().collect::<Vec<_>>(), expected, "the downloaded NDJSON is the result's records");
 
     // Recorded voltages are drawn once the job has completed.
-    let traced = submit(&ada, json!({"target": "sim", "job": serde_json::from_str::<Value>(include_str!("../examples/self_exciting.json")).unwrap()}));
+    let traced = submit(
+        &ada,
+        json!({"target": "sim", "job": serde_json::from_str::<Value>(include_str!("../examples/self_exciting.json")).unwrap()}),
+    );
     session.go(&format!("#/job/{}", traced.id));
     browser.find("#voltages");
     browser.until("the voltages drawn", "return document.querySelector('#voltages').width > 0;", WAIT);

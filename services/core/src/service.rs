@@ -83,7 +83,13 @@ pub struct Service {
     lives: Mutex<HashMap<String, Arc<LiveLink>>>,
     /// Jobs whose owner's lease token is present — also before the job starts running.
     lease_tokens: Mutex<HashSet<String>>,
+    /// The lab as an admin sees it, and when it was taken: every caller's view within
+    /// [`LAB_VIEW_AGE`] is made from it, so followers of the lab cost the store nothing more.
+    lab_view: Mutex<Option<(std::time::Instant, LabView)>>,
 }
+
+/// How old the lab's view may be when a caller asks for it.
+const LAB_VIEW_AGE: Duration = Duration::from_secs(1);
 
 impl Service {
     /// A service with default [`Settings`]; `runners` pairs each runner with the submission
@@ -116,6 +122,7 @@ impl Service {
             draining: AtomicBool::new(false),
             lives: Mutex::new(HashMap::new()),
             lease_tokens: Mutex::new(HashSet::new()),
+            lab_view: Mutex::new(None),
         })
     }
 
@@ -300,8 +307,29 @@ impl Service {
 
     /// The lab as `who` may see it (`/v1/lab`): the service, the board's last hour by the
     /// minute, each runner's first queued jobs (another user's only as a place in the queue),
-    /// and the board's recent faults.
+    /// and the board's recent faults. At most [`LAB_VIEW_AGE`] old.
     pub fn lab(&self, who: &Identity) -> Result<LabView, StoreError> {
+        let mut cached = self.lab_view.lock().unwrap();
+        let fresh = cached.as_ref().is_some_and(|(at, _)| at.elapsed() < LAB_VIEW_AGE);
+        if !fresh {
+            *cached = Some((std::time::Instant::now(), self.whole_lab()?));
+        }
+        let mut view = cached.as_ref().expect("just made").1.clone();
+        drop(cached);
+        for entry in &mut view.queue {
+            let owner = entry.owner.take().unwrap_or_default();
+            entry.mine = owner == who.user;
+            if who.may_see(&owner) {
+                entry.owner = Some(owner);
+            } else {
+                entry.id = None;
+            }
+        }
+        Ok(view)
+    }
+
+    /// The lab with every queued job's id and owner.
+    fn whole_lab(&self) -> Result<LabView, StoreError> {
         let utilisation =
             if self.routing.serves(Target::Board) { self.store.board_busy(60_000, 60)? } else { Vec::new() };
         let mut queue = Vec::new();
@@ -310,13 +338,12 @@ impl Service {
             let order = self.scheduler.order(&self.store, &self.routing.takes(index))?;
             let (mean, running_for) = self.store.run_times(runner)?;
             for (k, job) in order.into_iter().take(LAB_QUEUE_ENTRIES).enumerate() {
-                let visible = who.may_see(&job.owner);
                 queue.push(QueueEntry {
                     runner,
                     position: k as u32 + 1,
-                    mine: job.owner == who.user,
-                    id: visible.then_some(job.id),
-                    owner: visible.then_some(job.owner),
+                    mine: false,
+                    id: Some(job.id),
+                    owner: Some(job.owner),
                     priority: job.priority,
                     live: job.live,
                     eta_ms: eta(mean, running_for, k),
