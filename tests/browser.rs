@@ -378,4 +378,6 @@ fn the_web_interface_in_a_real_browser() {
         frames["over_17ms"]
     );
     assert!(drawn_pixels(&browser, "#raster") > 10_000, "a million spikes make a dense raster");
+    // Nothing the page did went against its Content Security Policy.
+    assert_eq!(browser.script("return window.s2gate.violations;", &[]), json!([]), "CSP violations");
 }

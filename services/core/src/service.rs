@@ -550,7 +550,7 @@ fn eta(mean_ms: Option<u64>, running_for_ms: Option<u64>, ahead: usize) -> Optio
 
 /// Refuse live settings the job cannot honour, naming the field.
 /// Largest sequence generator a live job may steer by its design (`live.seqgen`).
-const MAX_LIVE_SEQGEN_NODES: u32 = 1024;
+pub(crate) const MAX_LIVE_SEQGEN_NODES: u32 = 1024;
 
 fn check_live(job: &Job, live: &Live) -> Result<(), ServiceError> {
     if live.tick_us == Some(0) {

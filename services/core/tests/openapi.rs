@@ -268,6 +268,15 @@ fn every_answer_is_documented_and_matches_its_schema_and_every_documented_answer
     let costly = json!({"seqgen": {"nodes": 1024, "steps": 1000000}, "shape": "circle"});
     let (status, body) = h.send(call("POST", "/v1/seqgen", "/v1/seqgen", ana).json(&costly));
     assert_eq!((status, serde_json::from_str::<Value>(&body).unwrap()["field"].clone()), (400, json!("seqgen.steps")));
+    // Refused before any tuning run: a per-node list of the wrong length, a T_ISI the rules
+    // would simulate for minutes.
+    for (design, field) in [
+        (json!({"seqgen": {"nodes": 5, "dwell": [30.0, 30.0]}}), "seqgen.dwell"),
+        (json!({"seqgen": {"nodes": 2, "steps": 1, "t_isi": 4_000_000_000u32}}), "seqgen.t_isi"),
+    ] {
+        let (status, body) = h.send(call("POST", "/v1/seqgen", "/v1/seqgen", ana).json(&design));
+        assert_eq!((status, serde_json::from_str::<Value>(&body).unwrap()["field"].clone()), (400, json!(field)));
+    }
     let huge = vec![b' '; (1 << 20) + 1];
     assert_eq!(h.send(call("POST", "/v1/seqgen", "/v1/seqgen", ana).bytes("application/json", huge)).0, 413);
 

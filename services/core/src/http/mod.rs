@@ -32,7 +32,7 @@ pub const MAX_BODY: usize = 16 << 20;
 /// Largest accepted live input message.
 pub const MAX_INPUT_BODY: usize = 1 << 20;
 
-/// Requests other than spike streams get this long.
+/// Requests other than the streams (spikes, lab events) get this long.
 pub const REQUEST_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(30);
 
 #[derive(utoipa::OpenApi)]
@@ -49,7 +49,7 @@ struct ApiDoc;
 
 /// What operations share: the bearer scheme; 401 wherever a token is needed (operations that do
 /// not say `security(())`), and 403 on `/v1` for a metrics token; 404 wherever a job is named; 408 when a request outlasts
-/// [`REQUEST_TIMEOUT`] (all but the spike streams); and 500 when the service fails.
+/// [`REQUEST_TIMEOUT`] (all but the streams); and 500 when the service fails.
 struct Common;
 
 impl utoipa::Modify for Common {

@@ -18,11 +18,11 @@ use std::sync::Arc;
 /// Largest design request body.
 const MAX_DESIGN_BODY: usize = 1 << 20;
 
-/// Most WTA nodes of a design made here (the live control's bound too).
-const MAX_DESIGN_NODES: u32 = 1024;
+/// Most WTA nodes of a design made here: those a live job may steer by its design.
+const MAX_DESIGN_NODES: u32 = crate::service::MAX_LIVE_SEQGEN_NODES;
 
-/// Neuron-updates a design may cost the service (its tuning-curve and fit batches): a few
-/// seconds of one core.
+/// Neuron-updates a design may cost the service (its tuning-curve and fit batches, which use
+/// every core): a few seconds of the machine.
 const DESIGN_BUDGET: u64 = 600_000_000;
 
 /// A sequence generator to design.
@@ -75,10 +75,16 @@ pub(super) async fn design(State(service): State<Arc<Service>>, Extension(_): Ca
     if let Err(refused) = check_cost(&request) {
         return refusal(refused);
     }
-    // The tuning runs use the service's CPU: one design at a time.
+    // The tuning runs use the service's CPU: one design at a time. The turn goes with the work,
+    // which runs on if the client goes.
     static ONE_AT_A_TIME: tokio::sync::Semaphore = tokio::sync::Semaphore::const_new(1);
-    let Ok(_turn) = ONE_AT_A_TIME.acquire().await else { return error(ErrorCode::Internal, "closed", None) };
-    match blocking(&service, move |_| Ok(run_design(&request))).await {
+    let Ok(turn) = ONE_AT_A_TIME.acquire().await else { return error(ErrorCode::Internal, "closed", None) };
+    let designed = blocking(&service, move |_| {
+        let designed = run_design(&request);
+        drop(turn);
+        Ok(designed)
+    });
+    match designed.await {
         Ok(Ok(designed)) => (StatusCode::OK, Json(designed)).into_response(),
         Ok(Err(refused)) => refusal(refused),
         Err(refusal) => refusal,
@@ -95,6 +101,17 @@ fn check_cost(request: &DesignRequest) -> Result<(), ApiError> {
     };
     if r.nodes > MAX_DESIGN_NODES {
         return Err(invalid("nodes", format!("{} nodes; a design made here has at most {MAX_DESIGN_NODES}", r.nodes)));
+    }
+    // Per-node lists are checked before any run (a wanted dwell's is used only after two batches).
+    let lengths = [
+        ("dwell", r.dwell.as_ref().and_then(|d| d.array_len())),
+        ("speed_isi", r.speed_isi.as_ref().and_then(|s| s.array_len())),
+        ("radius_isi", r.radius_isi.array_len()),
+    ];
+    for (field, len) in lengths {
+        if let Some(len) = len.filter(|&len| len != r.nodes as usize) {
+            return Err(invalid(field, format!("{len} entries for {} nodes", r.nodes)));
+        }
     }
     // Copies of the network the design runs: the fit's batch, a wanted dwell's tuning curves
     // (two batches) and, per node, up to twelve correcting runs.

@@ -65,8 +65,19 @@ mod tests {
             assert!(!page.contains(forbidden), "index.html contains {forbidden:?}");
         }
         assert!(page.contains("<script src=\"/ui/app.js\""), "the script is a file of its own");
+        assert!(!page.contains("<script>"), "no inline script");
         let script = ASSETS[1].2;
-        for forbidden in ["http://", "https://", "eval(", "new Function", "innerHTML", "localStorage.setItem(\"token"] {
+        for forbidden in [
+            "http://",
+            "https://",
+            "eval(",
+            "new Function",
+            "innerHTML",
+            "outerHTML",
+            "insertAdjacentHTML",
+            "document.write",
+            "localStorage",
+        ] {
             assert!(!script.contains(forbidden), "app.js contains {forbidden:?}");
         }
     }

@@ -70,7 +70,7 @@ pub use tune::{
     dwell_shape, fit, speed_for_dwell, speed_isi_for_dwells, speeds_for_dwells, tuning_curves, warmup_steps,
     CurvePoint, DwellShape, Fit, Shape, ISI_GRID,
 };
-pub use tuning::{design, Design, SeqGenError, SeqGenParams, SeqGenRequest, Tuning};
+pub use tuning::{design, Design, SeqGenError, SeqGenParams, SeqGenRequest, Tuning, MAX_CONTROL_EVENTS, MAX_T_ISI};
 
 use s2_proto::{Generator, NeuronTimes, PerNeuron, Periodic, Segment, SourceStimulus};
 

@@ -460,3 +460,20 @@ fn the_polar_decoder_follows_the_active_node() {
     assert!(states.iter().all(|s| (0.0..=1.0).contains(&s.r)));
     assert!(states.iter().any(|s| s.r > 0.2), "the readout gives a radius");
 }
+
+#[test]
+fn designs_whose_tuning_would_run_unbounded_are_refused_by_their_parameter() {
+    let field = |p: &SeqGenParams| match design(p) {
+        Err(SeqGenError::Parameter { field, .. }) => field,
+        other => panic!("not refused by a parameter: {:?}", other.map(|d| d.job.name)),
+    };
+    let mut long_isi = params(5, 10, 100);
+    long_isi.design.t_isi = MAX_T_ISI + 1;
+    assert_eq!(field(&long_isi), "t_isi");
+    let mut kicks = params(5, 10, 100);
+    kicks.control.kicks = vec![(0, 0); MAX_CONTROL_EVENTS + 1];
+    assert_eq!(field(&kicks), "kicks");
+    let mut switches = params(5, 10, 100);
+    switches.control.direction_changes = vec![(50, Direction::Descending), (10, Direction::Ascending)];
+    assert_eq!(field(&switches), "switches");
+}

@@ -77,7 +77,8 @@ fn batch(
     copies: usize,
     vary: impl Fn(usize, &mut super::Control),
 ) -> Result<Vec<CopyRun>, SeqGenError> {
-    let base = design(params)?;
+    // The batch reads spikes only: no copy records voltages.
+    let base = design(&SeqGenParams { record_voltages: false, ..params.clone() })?;
     let controls: Vec<_> = (0..copies)
         .map(|k| {
             let mut control = params.control.clone();

@@ -224,6 +224,12 @@ fn int8(rule: &'static str, value: f64) -> Result<i64, SeqGenError> {
     }
 }
 
+/// Largest T_ISI a design takes.
+pub const MAX_T_ISI: u32 = 1000;
+
+/// Most kicks, and most direction changes, a design takes.
+pub const MAX_CONTROL_EVENTS: usize = 1024;
+
 impl SeqGenParams {
     fn check(&self) -> Result<(), SeqGenError> {
         if self.design.nodes < 2 {
@@ -242,8 +248,19 @@ impl SeqGenParams {
         if self.steps > limits.max_steps {
             return Err(parameter("steps", format!("at most {} steps, got {}", limits.max_steps, self.steps)));
         }
-        if self.design.t_isi < 2 {
-            return Err(parameter("t_isi", format!("must be at least 2, got {}", self.design.t_isi)));
+        // The tuning rules simulate a few T_ISI per rule: bounded before they run.
+        if !(2..=MAX_T_ISI).contains(&self.design.t_isi) {
+            return Err(parameter("t_isi", format!("must be in 2..={MAX_T_ISI}, got {}", self.design.t_isi)));
+        }
+        // Control events are scanned per dwell of a run: bounded, and in step order.
+        let control = &self.control;
+        for (field, count) in [("kicks", control.kicks.len()), ("switches", control.direction_changes.len())] {
+            if count > MAX_CONTROL_EVENTS {
+                return Err(parameter(field, format!("at most {MAX_CONTROL_EVENTS} entries, got {count}")));
+            }
+        }
+        if control.direction_changes.windows(2).any(|w| w[0].0 > w[1].0) {
+            return Err(parameter("switches", "must be in step order".to_string()));
         }
         if !(self.design.theta > 0.0 && self.design.theta.is_finite()) {
             return Err(parameter("theta", format!("must be > 0, got {}", self.design.theta)));

@@ -17,7 +17,8 @@ const app = {
 };
 
 // What the browser tests read: the raster's progress and the page's own frame timing.
-window.s2gate = { raster: null, frames: null };
+window.s2gate = { raster: null, frames: null, violations: [] };
+document.addEventListener("securitypolicyviolation", (e) => window.s2gate.violations.push(`${e.violatedDirective} ${e.blockedURI}`));
 
 // ---- DOM ----------------------------------------------------------------------------------
 
@@ -49,7 +50,8 @@ function $(id) {
 function notice(message, bad) {
   const line = h("p", { class: bad ? "bad" : "", text: message });
   $("notice").append(line);
-  setTimeout(() => line.remove(), 6000);
+  // Errors stay longer than confirmations.
+  setTimeout(() => line.remove(), bad ? 15000 : 6000);
 }
 
 function badge(state) {
@@ -135,9 +137,11 @@ async function* events(response) {
   }
 }
 
-function every(ms, work) {
+// Run `work` every `ms` until `signal` (its page's) is aborted.
+function every(ms, work, signal) {
   const timer = setInterval(work, ms);
-  app.page.signal.addEventListener("abort", () => clearInterval(timer));
+  signal.addEventListener("abort", () => clearInterval(timer));
+  return () => clearInterval(timer);
 }
 
 function quietly(error) {
@@ -147,7 +151,8 @@ function quietly(error) {
 // ---- sign-in and routing --------------------------------------------------------------------
 
 function signOut(message) {
-  sessionStorage.removeItem(TOKEN_KEY);
+  // The token and the fitted targets of this tab's jobs: nothing is left for the next user.
+  sessionStorage.clear();
   app.token = null;
   app.admin = false;
   if (message) notice(message, true);
@@ -168,7 +173,7 @@ async function learnRole() {
 function pageSignIn(main) {
   $("nav").hidden = true;
   const input = h("input", {
-    id: "token", name: "token", type: "password", autocomplete: "current-password", required: true,
+    id: "token", name: "token", type: "password", autocomplete: "off", required: true,
     "aria-describedby": "token-error",
   });
   const problem = h("p", { id: "token-error", class: "field-error", role: "alert" });
@@ -222,7 +227,13 @@ function route() {
     else link.removeAttribute("aria-current");
   }
   const page = PAGES[name] || pageLab;
-  page(main, arg && decodeURIComponent(arg)).catch(quietly);
+  let decoded = arg;
+  try {
+    decoded = arg && decodeURIComponent(arg);
+  } catch {
+    // A malformed address: the page says there is no such job.
+  }
+  page(main, decoded, app.page.signal).catch(quietly);
   main.focus();
 }
 
@@ -252,7 +263,7 @@ function drawBars(canvas, values) {
   });
 }
 
-async function pageLab(main) {
+async function pageLab(main, _, signal) {
   main.append(h("h1", { text: "The lab" }));
   const live = h("p", { class: "muted", id: "lab-live", text: "Connecting…" });
   const board = h("div", { class: "card", id: "lab-board" });
@@ -289,18 +300,18 @@ async function pageLab(main) {
         h("tbody", {}, view.queue.map((q) => h("tr", { class: q.mine ? "mine" : "" },
           h("td", { text: q.runner }), h("td", { text: q.position }),
           h("td", {}, q.id ? h("a", { href: `#/job/${encodeURIComponent(q.id)}`, text: q.id }) : h("span", { class: "muted", text: "another user's job" }),
-            q.owner && !q.mine ? h("span", { class: "muted", text: ` (${q.owner})` }) : null),
+            q.mine ? h("span", { class: "muted", text: " (yours)" }) : q.owner ? h("span", { class: "muted", text: ` (${q.owner})` }) : null),
           h("td", { text: q.priority }), h("td", { text: q.live ? "live" : "batch" }),
           h("td", { text: q.eta_ms === null ? "–" : duration(q.eta_ms) })))))));
     fill(faults, h("h2", { text: "Recent board faults" }), view.faults.length === 0
       ? h("p", { class: "muted", text: "None since the service started." })
       : h("ul", {}, view.faults.map((f) => h("li", {}, h("time", { text: when(f.at_ms) }), " — ", f.message))));
   };
-  show(await api("/v1/lab"));
+  show(await api("/v1/lab", { signal }));
   // Then live, for as long as the page is open.
-  for (;;) {
+  while (!signal.aborted) {
     try {
-      const response = await api("/v1/lab/events", { raw: true, accept: "text/event-stream" });
+      const response = await api("/v1/lab/events", { raw: true, accept: "text/event-stream", signal });
       live.textContent = "Live: updates as the lab changes.";
       for await (const message of events(response)) {
         if (message.event === "lab") show(JSON.parse(message.data));
@@ -308,15 +319,15 @@ async function pageLab(main) {
     } catch (error) {
       if (error.name === "AbortError") return;
     }
+    if (signal.aborted) return;
     live.textContent = "Reconnecting…";
     await new Promise((resolve) => setTimeout(resolve, 2000));
-    if (app.page.signal.aborted) return;
   }
 }
 
 // ---- my jobs ------------------------------------------------------------------------------
 
-async function pageJobs(main) {
+async function pageJobs(main, _, signal) {
   main.append(h("h1", { text: app.admin ? "Jobs (all users)" : "My jobs" }));
   const stateSelect = h("select", { id: "filter-state", name: "state" },
     h("option", { value: "", text: "any state" }), STATES.map((s) => h("option", { value: s, text: s })));
@@ -329,9 +340,8 @@ async function pageJobs(main) {
       h("div", { class: "field" }, h("label", { for: "filter-state", text: "State" }), stateSelect),
       h("div", { class: "field" }, h("label", { for: "filter-target", text: "Target" }), targetSelect),
       h("div", { class: "field" }, h("label", { for: "filter-id", text: "Search by id" }), search))), h("div", { class: "card" }, table));
-  const refresh = async () => {
-    const query = stateSelect.value ? `?state=${encodeURIComponent(stateSelect.value)}` : "";
-    const jobs = await api(`/v1/jobs${query}`);
+  let jobs = [];
+  const show = () => {
     const wanted = jobs.filter((j) => (!targetSelect.value || j.target === targetSelect.value)
       && (!search.value || j.id.includes(search.value.trim()))).reverse();
     fill(table, wanted.length === 0 ? h("p", { class: "muted", text: "No jobs match." }) : h("table", {},
@@ -342,10 +352,17 @@ async function pageJobs(main) {
         h("td", {}, badge(j.state)), h("td", { text: j.steps }),
         h("td", { text: when(j.history[0] && j.history[0].at_ms) }))))));
   };
-  for (const control of [stateSelect, targetSelect]) control.addEventListener("change", () => refresh().catch(quietly));
-  search.addEventListener("input", () => refresh().catch(quietly));
+  // The service filters by state; target and id are filtered here, as the user types.
+  const refresh = async () => {
+    const query = stateSelect.value ? `?state=${encodeURIComponent(stateSelect.value)}` : "";
+    jobs = await api(`/v1/jobs${query}`, { signal });
+    show();
+  };
+  stateSelect.addEventListener("change", () => refresh().catch(quietly));
+  targetSelect.addEventListener("change", show);
+  search.addEventListener("input", show);
   await refresh();
-  every(3000, () => refresh().catch(quietly));
+  every(3000, () => refresh().catch(quietly), signal);
 }
 
 // ---- one job ------------------------------------------------------------------------------
@@ -461,11 +478,11 @@ function colourLegend(node) {
   return node;
 }
 
-async function streamRaster(id, raster) {
+async function streamRaster(id, raster, signal) {
   raster.received = 0;
   raster.streaming = true;
   try {
-    const response = await api(`/v1/jobs/${encodeURIComponent(id)}/spikes`, { raw: true, accept: "application/x-ndjson" });
+    const response = await api(`/v1/jobs/${encodeURIComponent(id)}/spikes`, { raw: true, accept: "application/x-ndjson", signal });
     // Reading and parsing yield to the page every few milliseconds, so that a fast stream
     // never holds a frame back.
     let slice = performance.now();
@@ -539,9 +556,16 @@ function drawTraces(canvas, traces) {
   canvas.width = canvas.clientWidth * ratio;
   canvas.height = canvas.clientHeight * ratio;
   const g = canvas.getContext("2d");
-  const values = traces.map((t) => t.values.map(exactFloat));
-  const finite = values.flat().filter(Number.isFinite);
-  const [lo, hi] = finite.length ? [Math.min(...finite), Math.max(...finite)] : [0, 1];
+  // At most about two values per pixel of each trace.
+  const stride = Math.max(1, Math.floor(traces[0] ? traces[0].values.length / (2 * canvas.width) : 1));
+  const values = traces.map((t) => t.values.filter((_, i) => i % stride === 0).map(exactFloat));
+  let [lo, hi] = [Infinity, -Infinity];
+  for (const trace of values) {
+    for (const v of trace) {
+      if (Number.isFinite(v)) [lo, hi] = [Math.min(lo, v), Math.max(hi, v)];
+    }
+  }
+  if (lo > hi) [lo, hi] = [0, 1];
   const span = hi - lo || 1;
   values.forEach((trace, k) => {
     g.strokeStyle = COLOURS[k % COLOURS.length];
@@ -570,12 +594,16 @@ async function download(id, kind) {
   setTimeout(() => URL.revokeObjectURL(url), 60000);
 }
 
-function livePanel(id, spec, status) {
+function livePanel(id, status, signal) {
   let seq = 0;
   const send = (input) => api(`/v1/jobs/${encodeURIComponent(id)}/input`, { method: "POST", body: { seq: seq++, input } });
   const direction = h("select", { id: "live-direction" }, ["ascending", "descending", "hold"].map((d) => h("option", { value: d, text: d })));
-  const speed = h("input", { id: "live-speed", type: "range", min: 5, max: 49, value: 20 });
-  const radius = h("input", { id: "live-radius", type: "range", min: 0, max: 100, value: 100 });
+  const speed = h("input", { id: "live-speed", type: "range", min: 5, max: 49, value: 20, "aria-describedby": "live-speed-value" });
+  const radius = h("input", { id: "live-radius", type: "range", min: 0, max: 100, value: 100, "aria-describedby": "live-radius-value" });
+  const speedValue = h("output", { id: "live-speed-value", for: "live-speed", text: speed.value });
+  const radiusValue = h("output", { id: "live-radius-value", for: "live-radius", text: `${radius.value} %` });
+  speed.addEventListener("input", () => { speedValue.textContent = speed.value; });
+  radius.addEventListener("input", () => { radiusValue.textContent = `${radius.value} %`; });
   const counters = h("dl", { class: "facts", id: "live-counters" });
   const panel = h("section", { class: "card", "aria-labelledby": "live-title" },
     h("h2", { id: "live-title", text: "Steer the live job" }),
@@ -586,23 +614,24 @@ function livePanel(id, spec, status) {
     } },
     h("div", { class: "row" },
       h("div", { class: "field" }, h("label", { for: "live-direction", text: "Direction" }), direction),
-      h("div", { class: "field" }, h("label", { for: "live-speed", text: "Speed: drive ISI (5 fast … 49 slow)" }), speed),
-      h("div", { class: "field" }, h("label", { for: "live-radius", text: "Radius (% of the largest)" }), radius)),
+      h("div", { class: "field" }, h("label", { for: "live-speed", text: "Speed: drive ISI (5 fast … 49 slow)" }), speed, speedValue),
+      h("div", { class: "field" }, h("label", { for: "live-radius", text: "Radius (% of the largest)" }), radius, radiusValue)),
     h("div", { class: "actions" }, h("button", { type: "submit", id: "live-send", text: "Send" }))),
     h("h2", { text: "Counters" }), counters);
   const showCounters = (live) => fill(counters, Object.entries(live || {}).flatMap(([k, v]) =>
     [h("dt", { text: k.replace(/_/g, " ") }), h("dd", { text: v })]));
   showCounters(status.live);
-  // The page keeps the job's lease while it is open.
-  every(1000, () => send("keep_alive").catch(() => {}));
-  return { panel, showCounters };
+  // The owner's page keeps the job's lease while it is open and the job has not ended (an
+  // admin looking on does not).
+  const stopKeeping = status.lease ? every(1000, () => send("keep_alive").catch(() => {}), signal) : () => {};
+  return { panel, showCounters, stopKeeping };
 }
 
-async function pageJob(main, id) {
+async function pageJob(main, id, signal) {
   const jobPath = `/v1/jobs/${encodeURIComponent(id)}`;
   let status;
   try {
-    status = await api(jobPath);
+    status = await api(jobPath, { signal });
   } catch (error) {
     if (error.code !== "not_found") throw error;
     main.append(h("h1", { text: "No such job" }),
@@ -610,7 +639,7 @@ async function pageJob(main, id) {
       h("p", {}, h("a", { href: "#/jobs", text: "Your jobs" })));
     return;
   }
-  const spec = await api(`${jobPath}/spec`);
+  const spec = await api(`${jobPath}/spec`, { signal });
   const title = h("h1", {}, `${status.name || "job"} `, h("span", { id: "job-state" }, badge(status.state)));
   const facts = h("dl", { class: "facts", id: "job-facts" });
   const times = h("div", { class: "table-wrap" });
@@ -624,7 +653,7 @@ async function pageJob(main, id) {
   h("section", { class: "card" }, h("h2", { text: "Spikes" }), rasterCanvas, colourLegend(legend(spec)), rasterNote), extra);
   let live = null;
   if (status.lease || status.live) {
-    live = livePanel(id, spec, status);
+    live = livePanel(id, status, signal);
     extra.before(live.panel);
   }
   const show = () => {
@@ -652,33 +681,34 @@ async function pageJob(main, id) {
         h("button", { type: "button", class: "secondary", id: "download-json", text: "Download result (JSON)", onclick: () => download(id, "json").catch(quietly) }),
         h("button", { type: "button", class: "secondary", id: "download-ndjson", text: "Download result (NDJSON)", onclick: () => download(id, "ndjson").catch(quietly) }),
       ] : null]);
-    if (live) live.showCounters(status.live);
+    if (live) {
+      live.showCounters(status.live);
+      if (TERMINAL.has(status.state)) live.stopKeeping();
+    }
   };
   show();
   const raster = new Raster(rasterCanvas, spec);
-  app.page.signal.addEventListener("abort", () => raster.stop());
-  const streamed = streamRaster(id, raster).catch(quietly);
-  every(1000, async () => {
-    if (TERMINAL.has(status.state) && !live) return;
+  signal.addEventListener("abort", () => raster.stop());
+  const streamed = streamRaster(id, raster, signal).catch(quietly);
+  // Until the job ends, its status each second; then what only a completed job has.
+  while (!TERMINAL.has(status.state)) {
+    await new Promise((resolve) => setTimeout(resolve, 1000));
+    if (signal.aborted) return;
     try {
-      status = await api(jobPath);
+      status = await api(jobPath, { signal });
       show();
     } catch (error) {
       quietly(error);
     }
-  });
-  // Wait for the end, then what only a completed job has.
-  while (!TERMINAL.has(status.state)) {
-    await new Promise((resolve) => setTimeout(resolve, 500));
-    if (app.page.signal.aborted) return;
   }
   await streamed;
+  if (signal.aborted) return;
   rasterNote.textContent = `${raster.received} spikes over ${raster.steps} steps.`;
   if (status.state !== "completed") return;
   const populations = spec.network.populations.map((p) => p.name);
   if (populations.includes("wta") && populations.includes("readout")) {
-    const trajectory = await api(`${jobPath}/trajectory`);
-    const targets = JSON.parse(localStorage.getItem(TARGETS_KEY + id) || "null");
+    const trajectory = await api(`${jobPath}/trajectory`, { signal });
+    const targets = JSON.parse(sessionStorage.getItem(TARGETS_KEY + id) || "null");
     const canvas = h("canvas", { class: "polar", id: "trajectory", role: "img",
       "aria-label": `Polar trajectory: ${trajectory.points.length} dwells, rotation ${trajectory.rotation}` });
     extra.append(h("section", { class: "card" }, h("h2", { text: "Trajectory" }), canvas,
@@ -686,7 +716,7 @@ async function pageJob(main, id) {
     requestAnimationFrame(() => drawPolar(canvas, trajectory, targets));
   }
   if (spec.network.populations.some((p) => p.record && p.record.voltages && p.record.voltages !== "none")) {
-    const result = await api(`${jobPath}/result`);
+    const result = await api(`${jobPath}/result`, { signal });
     const traces = result.voltages.slice(0, 8);
     const canvas = h("canvas", { class: "traces", id: "voltages", role: "img", "aria-label": `Membrane voltages of ${traces.length} neurons` });
     extra.append(h("section", { class: "card" }, h("h2", { text: "Voltages" }), canvas,
@@ -737,10 +767,10 @@ function selectField(textarea, path) {
   if (at >= 0) textarea.setSelectionRange(at, at + name.length + 2);
 }
 
-async function pageSubmit(main) {
+async function pageSubmit(main, _, signal) {
   main.append(h("h1", { text: "Submit a job" }));
-  const description = await api("/v1/board");
-  const examples = await (await fetch("/ui/examples.json", { signal: app.page.signal })).json();
+  const description = await api("/v1/board", { signal });
+  const examples = await (await fetch("/ui/examples.json", { signal })).json();
   let designed = null;
 
   // A labelled control with its error right below it.
@@ -851,7 +881,7 @@ async function pageSubmit(main) {
     }
     try {
       const status = await api("/v1/jobs", { method: "POST", body: submission });
-      if (designed && designed.targets) localStorage.setItem(TARGETS_KEY + status.id, JSON.stringify(designed.targets));
+      if (designed && designed.targets) sessionStorage.setItem(TARGETS_KEY + status.id, JSON.stringify(designed.targets));
       location.hash = `#/job/${encodeURIComponent(status.id)}`;
     } catch (error) {
       const input = showRefusal(error, { job: "job", target: "target", priority: "priority", "live.tick_us": "live-tick", live: "live-tick" }, "job");
@@ -862,7 +892,7 @@ async function pageSubmit(main) {
 
 // ---- admin --------------------------------------------------------------------------------
 
-async function pageAdmin(main) {
+async function pageAdmin(main, _, signal) {
   main.append(h("h1", { text: "Admin" }));
   const stateCard = h("section", { class: "card", id: "admin-state" });
   const usageCard = h("section", { class: "card", id: "admin-usage" });
@@ -884,8 +914,8 @@ async function pageAdmin(main) {
         } }))));
   };
   const refresh = async () => {
-    showState(await api("/v1/admin"));
-    const usage = await api("/v1/admin/usage");
+    showState(await api("/v1/admin", { signal }));
+    const usage = await api("/v1/admin/usage", { signal });
     fill(usageCard, h("h2", { text: "Use per owner" }), usage.length === 0 ? h("p", { class: "muted", text: "No use yet." })
       : h("div", { class: "table-wrap" }, h("table", { id: "usage-table" },
         h("thead", {}, h("tr", {}, ["Owner", "Board, last hour", "Board, last day", "Queued"].map((t) => h("th", { scope: "col", text: t })))),
@@ -893,7 +923,7 @@ async function pageAdmin(main) {
           h("td", { text: duration(u.board_ms_day) }), h("td", { text: u.queued })))))));
   };
   await refresh();
-  every(3000, () => refresh().catch(quietly));
+  every(3000, () => refresh().catch(quietly), signal);
 }
 
 // ---- start --------------------------------------------------------------------------------
