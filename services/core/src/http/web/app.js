@@ -876,7 +876,9 @@ async function pageSubmit(main, _, signal) {
     }
     const submission = { target: target.value, priority: Number(priority.value), job };
     if (liveBox.checked) {
-      submission.live = { tick_us: Number(tick.value), lease_ms: 10000 };
+      // The job page sends a keep-alive each second, but a browser may slow a hidden tab's
+      // timers to one a minute: the lease outlasts that.
+      submission.live = { tick_us: Number(tick.value), lease_ms: 120000 };
       if (designed && JSON.stringify(designed.job) === JSON.stringify(job)) submission.live.seqgen = designed.seqgen;
     }
     try {
