@@ -307,7 +307,7 @@ impl Service {
 
     /// The lab as `who` may see it (`/v1/lab`): the service, the board's last hour by the
     /// minute, each runner's first queued jobs (another user's only as a place in the queue),
-    /// and the board's recent faults. At most [`LAB_VIEW_AGE`] old.
+    /// and the board's recent faults. At most a second old.
     pub fn lab(&self, who: &Identity) -> Result<LabView, StoreError> {
         let mut cached = self.lab_view.lock().unwrap();
         let fresh = cached.as_ref().is_some_and(|(at, _)| at.elapsed() < LAB_VIEW_AGE);
