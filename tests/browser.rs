@@ -46,12 +46,12 @@ impl Session<'_> {
         self.go("#/signin");
         let token = self.browser.find("#token");
         self.browser.type_into(&token, &format!("{user}-token"));
-        self.browser.click(&self.browser.find("#signin"));
+        self.browser.click_on("#signin");
         self.browser.find("#board-state");
     }
 
     fn sign_out(&self) {
-        self.browser.click(&self.browser.find("#sign-out"));
+        self.browser.click_on("#sign-out");
         self.browser.find("#token");
     }
 
@@ -63,8 +63,11 @@ impl Session<'_> {
         }
     }
 
+    /// The text of `css` now (looked up afresh: live pages replace their elements).
     fn text(&self, css: &str) -> String {
-        self.browser.text(&self.browser.find(css))
+        self.browser.find(css);
+        let text = self.browser.script("return document.querySelector(arguments[0]).textContent;", &[json!(css)]);
+        text.as_str().unwrap_or_default().to_string()
     }
 
     fn wait_text(&self, css: &str, wanted: &str) {
@@ -178,7 +181,7 @@ fn the_web_interface_in_a_real_browser() {
     let token = browser.find("#token");
     session.shot("signin");
     session.value(&token, "nobody-token");
-    browser.click(&browser.find("#signin"));
+    browser.click_on("#signin");
     session.wait_text("#token-error", "not known");
     session.sign_in("ada");
     assert!(session.text("#board-state").contains("idle"), "an idle board: {}", session.text("#board-state"));
@@ -194,10 +197,10 @@ fn the_web_interface_in_a_real_browser() {
     session.value(&nodes, "16");
     session.value(&browser.find("#seqgen-steps"), "1500");
     session.choose("#seqgen-shape", "rose");
-    browser.click(&browser.find("#design"));
+    browser.click_on("#design");
     session.wait_text("#design-outcome", "MSE");
     session.choose("#target", "board");
-    browser.click(&browser.find("#submit"));
+    browser.click_on("#submit");
     browser.find("#raster");
     let id = browser.until(
         "the job page's address",
@@ -239,10 +242,10 @@ fn the_web_interface_in_a_real_browser() {
     browser.resize(1280, 1000);
 
     // Download the result both ways: the files are the API's result.
-    browser.click(&browser.find("#download-json"));
+    browser.click_on("#download-json");
     let file: RunResult = codec::from_json(&downloaded(&downloads, &format!("{id}.json"))).unwrap();
     assert_eq!(file, result, "the downloaded JSON is the API's result");
-    browser.click(&browser.find("#download-ndjson"));
+    browser.click_on("#download-ndjson");
     let lines = downloaded(&downloads, &format!("{id}.ndjson"));
     let expected: Vec<String> = result.records().map(|r| codec::to_json(&r)).collect();
     assert_eq!(lines.lines().collect::<Vec<_>>(), expected, "the downloaded NDJSON is the result's records");
@@ -275,7 +278,7 @@ fn the_web_interface_in_a_real_browser() {
     session.shot("lab");
     session.go(&format!("#/job/{}", queued.id));
     session.wait_text("#job-state", "queued");
-    browser.click(&browser.find("#cancel"));
+    browser.click_on("#cancel");
     session.wait_text("#job-state", "cancelled");
     let status: JobStatus = codec::from_json(&api(&ada, &format!("/v1/jobs/{}", queued.id))).unwrap();
     assert_eq!(status.state, s2_proto::service::JobState::Cancelled);
@@ -288,14 +291,14 @@ fn the_web_interface_in_a_real_browser() {
     session.value(&browser.find("#seqgen-nodes"), "8");
     session.value(&browser.find("#seqgen-steps"), "60000");
     session.choose("#seqgen-shape", "");
-    browser.click(&browser.find("#design"));
+    browser.click_on("#design");
     session.wait_text("#design-outcome", "Designed");
-    browser.click(&browser.find("#live"));
+    browser.click_on("#live");
     session.choose("#target", "sim");
-    browser.click(&browser.find("#submit"));
+    browser.click_on("#submit");
     session.wait_text("#job-state", "running");
     session.choose("#live-direction", "descending");
-    browser.click(&browser.find("#live-send"));
+    browser.click_on("#live-send");
     session.wait_text("#live-counters", "inputs applied");
     browser.until(
         "the steering input applied",
@@ -303,7 +306,7 @@ fn the_web_interface_in_a_real_browser() {
         WAIT,
     );
     session.shot("live");
-    browser.click(&browser.find("#cancel"));
+    browser.click_on("#cancel");
     session.wait_text("#job-state", "cancelled");
 
     // Bob sees neither ada's jobs nor their ids in the queue.
@@ -323,12 +326,12 @@ fn the_web_interface_in_a_real_browser() {
     let broken =
         browser.script("return document.querySelector('#job').value.replace('\"size\": 1', '\"size\": 0');", &[]);
     session.value(&text, broken.as_str().unwrap());
-    browser.click(&browser.find("#submit"));
+    browser.click_on("#submit");
     session.wait_text("#job-error", "network.populations[0].size");
     assert_eq!(browser.script("return document.querySelector('#job').getAttribute('aria-invalid');", &[]), "true");
     // And a design parameter out of range, at its input.
     session.value(&browser.find("#seqgen-nodes"), "2000");
-    browser.click(&browser.find("#design"));
+    browser.click_on("#design");
     session.wait_text("#seqgen-nodes-error", "seqgen.nodes");
     session.shot("submit");
     session.sign_out();
@@ -336,7 +339,7 @@ fn the_web_interface_in_a_real_browser() {
     // The admin pauses the queue; the lab shows it; then resumes it.
     session.sign_in("root");
     session.go("#/admin");
-    browser.click(&browser.find("#admin-pause"));
+    browser.click_on("#admin-pause");
     session.wait_text("#admin-paused", "yes");
     session.wait_text("#usage-table", "ada");
     session.shot("admin");
@@ -344,7 +347,7 @@ fn the_web_interface_in_a_real_browser() {
     session.wait_text("#board-state", "paused");
     session.wait_text("#queue-table", &waiting.id);
     session.go("#/admin");
-    browser.click(&browser.find("#admin-resume"));
+    browser.click_on("#admin-resume");
     session.wait_text("#admin-paused", "no");
     for job in [&long, &waiting] {
         root.request("DELETE", &format!("/v1/jobs/{}", job.id)).call().expect("cancel the long jobs");
@@ -356,6 +359,16 @@ fn the_web_interface_in_a_real_browser() {
     session.wait_text("#board-state", "idle");
     session.shot("lab-phone");
     browser.resize(1280, 1000);
+
+    // The simulation service serves the same interface; its lab has no board.
+    let (_sim, sim) =
+        start_service("s2-sim", &dir.join("sim"), &["--tokens", dir.join("tokens.toml").to_str().unwrap()]);
+    let sim_session = Session { browser: &browser, service: &sim, shots: session.shots.clone(), copy_to: None };
+    sim_session.sign_in("ada");
+    sim_session.wait_text("#pes-in-use", "no board (CPU twin)");
+    sim_session.wait_text("#lab-usage", "has no board");
+    sim_session.shot("lab-sim");
+    session.sign_in("root");
 
     // A million spikes streaming in: the raster draws them all; the page's own frame timing.
     let million = submit(&root, million_spikes());

@@ -1,5 +1,5 @@
 //! A headless Chromium driven over W3C WebDriver by `chromedriver`: the few commands the browser
-//! tests use (navigate, find, click, type, run a script, screenshot), as JSON over HTTP.
+//! tests use (navigate, find, click, type, run a script, resize, screenshot), as JSON over HTTP.
 
 use crate::{free_port, Running};
 use serde_json::{json, Value};
@@ -117,9 +117,21 @@ impl Browser {
         self.wait_for(css, Duration::from_secs(10))
     }
 
-    /// Click `element`.
-    pub fn click(&self, element: &Element) {
-        self.command(&format!("/element/{}/click", element.0), &json!({}));
+    /// Click the element matching `css`, found again if the page replaced it meanwhile.
+    pub fn click_on(&self, css: &str) {
+        let started = Instant::now();
+        loop {
+            let element = self.find(css);
+            let clicked = ureq::post(&format!("{}/element/{}/click", self.url, element.0)).send_json(json!({}));
+            match clicked {
+                Ok(_) => return,
+                Err(ureq::Error::Status(404, response)) if started.elapsed() < Duration::from_secs(10) => {
+                    let answer = response.into_string().unwrap_or_default();
+                    assert!(answer.contains("stale element reference"), "WebDriver click {css}: {answer}");
+                }
+                Err(e) => panic!("WebDriver click {css}: {e}"),
+            }
+        }
     }
 
     /// Replace `element`'s text with `text`.
@@ -131,11 +143,6 @@ impl Browser {
     /// Type `text` into `element` (for a file input: the path of the file to choose).
     pub fn send_keys(&self, element: &Element, text: &str) {
         self.command(&format!("/element/{}/value", element.0), &json!({ "text": text }));
-    }
-
-    /// `element`'s visible text.
-    pub fn text(&self, element: &Element) -> String {
-        self.get(&format!("/element/{}/text", element.0)).as_str().unwrap_or_default().to_string()
     }
 
     /// Run `script` (a function body; `arguments` holds `args`) in the page and return its value.

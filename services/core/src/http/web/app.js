@@ -667,6 +667,13 @@ async function pageJob(main, id, signal) {
     if (status.message) rows.push(["Message", status.message]);
     fill(facts, rows.flatMap(([k, v]) => [h("dt", { text: k }), h("dd", { text: v })]));
     fill(times, timeline(status));
+    if (live) {
+      live.showCounters(status.live);
+      if (TERMINAL.has(status.state)) live.stopKeeping();
+    }
+    // The buttons change only with the state (redrawn each second, they would lose the focus).
+    if (actions.dataset.state === status.state) return;
+    actions.dataset.state = status.state;
     fill(actions, [
       TERMINAL.has(status.state) ? null : h("button", { type: "button", class: "danger", id: "cancel", text: "Cancel job", onclick: async () => {
         try {
@@ -681,10 +688,6 @@ async function pageJob(main, id, signal) {
         h("button", { type: "button", class: "secondary", id: "download-json", text: "Download result (JSON)", onclick: () => download(id, "json").catch(quietly) }),
         h("button", { type: "button", class: "secondary", id: "download-ndjson", text: "Download result (NDJSON)", onclick: () => download(id, "ndjson").catch(quietly) }),
       ] : null]);
-    if (live) {
-      live.showCounters(status.live);
-      if (TERMINAL.has(status.state)) live.stopKeeping();
-    }
   };
   show();
   const raster = new Raster(rasterCanvas, spec);
