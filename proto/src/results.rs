@@ -186,6 +186,16 @@ impl RunResult {
             .chain(std::iter::once(StreamRecord::Summary(self.summary.clone())))
     }
 
+    /// The result as newline-delimited JSON: one line per record of [`RunResult::records`], the
+    /// format of `s2 run --format ndjson` and of results asked for as `application/x-ndjson`.
+    pub fn write_ndjson(&self, mut out: impl std::io::Write) -> std::io::Result<()> {
+        for record in self.records() {
+            serde_json::to_writer(&mut out, &record)?;
+            out.write_all(b"\n")?;
+        }
+        Ok(())
+    }
+
     /// The result a stream of records holds (the inverse of [`RunResult::records`]): a header
     /// first, a summary last, batches and voltages between.
     pub fn from_records(records: impl IntoIterator<Item = StreamRecord>) -> Result<RunResult, RecordsError> {

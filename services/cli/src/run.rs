@@ -188,12 +188,7 @@ fn write_result(result: &RunResult, path: &Path, format: Format) -> Result<()> {
     let mut out = std::io::BufWriter::new(file);
     match format {
         Format::Json => serde_json::to_writer(&mut out, result)?,
-        Format::Ndjson => {
-            for record in result.records() {
-                serde_json::to_writer(&mut out, &record)?;
-                out.write_all(b"\n")?;
-            }
-        }
+        Format::Ndjson => result.write_ndjson(&mut out)?,
     }
     out.flush().with_context(|| format!("writing {}", path.display()))
 }

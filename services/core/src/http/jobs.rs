@@ -1,6 +1,6 @@
 //! Jobs: submission, listing, status, cancellation, results and live input.
 
-use super::{answer, bad_query, blocking, error, read_body, undecodable, Caller, MAX_BODY, MAX_INPUT_BODY};
+use super::{accepts, answer, bad_query, blocking, error, read_body, undecodable, Caller, MAX_BODY, MAX_INPUT_BODY};
 use crate::service::Service;
 use axum::body::Body;
 use axum::extract::rejection::QueryRejection;
@@ -135,16 +135,12 @@ pub(super) async fn result(
     Path(id): Path<String>,
     headers: HeaderMap,
 ) -> Response {
-    let ndjson =
-        headers.get(header::ACCEPT).and_then(|v| v.to_str().ok()).is_some_and(|v| v.contains("application/x-ndjson"));
+    let ndjson = accepts(&headers, "application/x-ndjson");
     let outcome = blocking(&service, move |s| s.result(&who, &id)).await;
     match outcome {
         Ok(result) if ndjson => {
-            let mut lines = String::new();
-            for record in result.records() {
-                lines.push_str(&codec::to_json(&record));
-                lines.push('\n');
-            }
+            let mut lines = Vec::new();
+            result.write_ndjson(&mut lines).expect("writing to memory succeeds");
             ([(header::CONTENT_TYPE, "application/x-ndjson")], lines).into_response()
         }
         outcome => answer(StatusCode::OK, outcome),

@@ -1,11 +1,10 @@
 //! The lab at a glance: the service, its board's last hour, the queue and recent faults, once
 //! or as server-sent events while it changes.
 
-use super::{answer, blocking, internal, Caller};
+use super::{answer, blocking, streamed, Caller};
 use crate::service::Service;
-use axum::body::Body;
 use axum::extract::State;
-use axum::http::{header, StatusCode};
+use axum::http::StatusCode;
 use axum::response::Response;
 use axum::Extension;
 use s2_proto::service::LabView;
@@ -34,17 +33,18 @@ pub(super) async fn lab(State(service): State<Arc<Service>>, Extension(who): Cal
 pub(super) async fn lab_events(State(service): State<Arc<Service>>, Extension(who): Caller) -> Response {
     let (tx, rx) = tokio::sync::mpsc::channel::<Result<String, std::io::Error>>(1);
     tokio::spawn(async move {
-        let mut sent = String::new();
+        let mut sent: Option<LabView> = None;
         let mut quiet = Duration::ZERO;
         loop {
             let who = who.clone();
             let Ok(view) = blocking(&service, move |s| s.lab(&who).map_err(Into::into)).await else { return };
             // The view's own time changes every second: compare without it.
-            let text = s2_proto::codec::to_json(&LabView { at_ms: 0, ..view.clone() });
-            let event = if text != sent {
-                sent = text;
+            let unchanged = sent.as_ref().is_some_and(|last| *last == LabView { at_ms: last.at_ms, ..view.clone() });
+            let event = if !unchanged {
                 quiet = Duration::ZERO;
-                Some(format!("event: lab\ndata: {}\n\n", s2_proto::codec::to_json(&view)))
+                let event = format!("event: lab\ndata: {}\n\n", s2_proto::codec::to_json(&view));
+                sent = Some(view);
+                Some(event)
             } else if quiet >= KEEP_ALIVE {
                 quiet = Duration::ZERO;
                 Some(": still here\n\n".to_string())
@@ -62,10 +62,5 @@ pub(super) async fn lab_events(State(service): State<Arc<Service>>, Extension(wh
             }
         }
     });
-    let stream = futures_util::stream::unfold(rx, |mut rx| async move { rx.recv().await.map(|item| (item, rx)) });
-    Response::builder()
-        .header(header::CONTENT_TYPE, "text/event-stream")
-        .header(header::CACHE_CONTROL, "no-cache")
-        .body(Body::from_stream(stream))
-        .unwrap_or_else(internal)
+    streamed(rx, "text/event-stream")
 }

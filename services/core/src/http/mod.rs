@@ -248,6 +248,22 @@ async fn read_body(body: axum::body::Body, limit: usize) -> Result<axum::body::B
         .map_err(|_| error(ErrorCode::TooLarge, format!("the request body is larger than {limit} bytes"), None))
 }
 
+/// Whether the request's `Accept` header names `media`.
+fn accepts(headers: &axum::http::HeaderMap, media: &str) -> bool {
+    headers.get(header::ACCEPT).and_then(|v| v.to_str().ok()).is_some_and(|v| v.contains(media))
+}
+
+/// A streamed answer of `content_type`: what a follower task sends into `rx`, until it stops.
+/// Not cached on the way (a stream is never the same twice).
+fn streamed(rx: tokio::sync::mpsc::Receiver<Result<String, std::io::Error>>, content_type: &'static str) -> Response {
+    let stream = futures_util::stream::unfold(rx, |mut rx| async move { rx.recv().await.map(|item| (item, rx)) });
+    Response::builder()
+        .header(header::CONTENT_TYPE, content_type)
+        .header(header::CACHE_CONTROL, "no-cache")
+        .body(axum::body::Body::from_stream(stream))
+        .unwrap_or_else(internal)
+}
+
 /// A request's answer as JSON with `status`, or its refusal.
 fn answer<T: serde::Serialize>(status: StatusCode, outcome: Result<T, Response>) -> Response {
     match outcome {

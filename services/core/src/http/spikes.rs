@@ -1,12 +1,11 @@
 //! Spike streams: a job's stored batches, then its live ones, over NDJSON or SSE.
 
-use super::{bad_query, blocking, internal, Caller};
+use super::{accepts, bad_query, blocking, streamed, Caller};
 use crate::events::JobEvent;
 use crate::service::Service;
-use axum::body::Body;
 use axum::extract::rejection::QueryRejection;
 use axum::extract::{Path, Query, State};
-use axum::http::{header, HeaderMap};
+use axum::http::HeaderMap;
 use axum::response::Response;
 use axum::Extension;
 use s2_proto::{codec, StreamRecord};
@@ -59,16 +58,10 @@ pub(super) async fn spikes(
     if let Err(refusal) = blocking(&service, move |s| s.status(&check_who, &check_id)).await {
         return refusal;
     }
-    let sse =
-        headers.get(header::ACCEPT).and_then(|v| v.to_str().ok()).is_some_and(|v| v.contains("text/event-stream"));
+    let sse = accepts(&headers, "text/event-stream");
     let (tx, rx) = tokio::sync::mpsc::channel::<Result<String, std::io::Error>>(BACKLOG);
     tokio::spawn(follow(service, id, q.from_seq.unwrap_or(0), sse, tx));
-    let stream = futures_util::stream::unfold(rx, |mut rx| async move { rx.recv().await.map(|item| (item, rx)) });
-    let content_type = if sse { "text/event-stream" } else { "application/x-ndjson" };
-    Response::builder()
-        .header(header::CONTENT_TYPE, content_type)
-        .body(Body::from_stream(stream))
-        .unwrap_or_else(internal)
+    streamed(rx, if sse { "text/event-stream" } else { "application/x-ndjson" })
 }
 
 /// Send job `id`'s batches from `next` to `tx` until the job ends or the client goes: those in
