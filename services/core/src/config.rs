@@ -17,8 +17,11 @@ pub const DEFAULT_RETENTION: std::time::Duration = std::time::Duration::from_sec
 pub struct Config {
     /// HTTP address.
     pub listen: Option<SocketAddr>,
-    /// Directory of the job store.
+    /// Directory of the job store (and the local token).
     pub data: Option<PathBuf>,
+    /// The lab's PostgreSQL job store (`postgresql://user@host:port/database`, or
+    /// `host=/run/postgresql dbname=s2`); absent: an SQLite file in `data`.
+    pub store: Option<String>,
     /// Gateway: the board's transceiver address; absent means an emulated board in-process.
     pub board: Option<SocketAddr>,
     /// Gateway: store all source spikes on the chip.
@@ -133,6 +136,7 @@ impl Config {
         Config {
             listen: flags.listen.or(self.listen),
             data: flags.data.or(self.data),
+            store: flags.store.or(self.store),
             board: flags.board.or(self.board),
             stored_stimulus: flags.stored_stimulus.or(self.stored_stimulus),
             tick_us: flags.tick_us.or(self.tick_us),

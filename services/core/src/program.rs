@@ -5,6 +5,7 @@ use crate::auth::{is_loopback, is_loopback_endpoint, Auth};
 use crate::config::Config;
 use crate::http::server::HttpLimits;
 use crate::service::Service;
+use crate::store::Store;
 use std::io::Write;
 use std::net::SocketAddr;
 use std::sync::Arc;
@@ -80,6 +81,10 @@ pub struct ServiceFlags {
     /// Directory of the job store [default: data].
     #[arg(long)]
     pub data: Option<std::path::PathBuf>,
+    /// The lab's PostgreSQL job store, e.g. postgresql://s2@db.lab:5432/s2 [default: an SQLite
+    /// file in --data].
+    #[arg(long, env = "S2_STORE")]
+    pub store: Option<String>,
     /// Tokens file (see deploy/tokens.example.toml). Without one the service makes a local admin
     /// token, prints it, and serves on loopback only.
     #[arg(long)]
@@ -92,7 +97,13 @@ pub struct ServiceFlags {
 impl ServiceFlags {
     /// The flags as configuration overrides.
     pub fn overrides(&self) -> Config {
-        Config { listen: self.listen, data: self.data.clone(), tokens: self.tokens.clone(), ..self.zenoh.overrides() }
+        Config {
+            listen: self.listen,
+            data: self.data.clone(),
+            store: self.store.clone(),
+            tokens: self.tokens.clone(),
+            ..self.zenoh.overrides()
+        }
     }
 }
 
@@ -163,6 +174,17 @@ pub async fn start_zenoh(
         }
     });
     Ok(())
+}
+
+/// The job store the configuration names: its PostgreSQL store, or the SQLite file `file` in
+/// `data`.
+pub fn open_store(config: &Config, data: &std::path::Path, file: &str) -> anyhow::Result<Store> {
+    use anyhow::Context;
+    match &config.store {
+        // The address is not logged: it may hold a password.
+        Some(url) => Store::connect(url).context("connecting to the PostgreSQL job store"),
+        None => Store::open(&data.join(file)).context("opening the job store"),
+    }
 }
 
 /// The credentials `config` asks for: its tokens file, or else a local admin token in `data`

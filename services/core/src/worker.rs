@@ -42,6 +42,16 @@ impl Service {
         for (id, owner, (live, lease_key)) in self.store.queued_live()? {
             self.live_link(&id, &owner, &live, &lease_key);
         }
+        // Services sharing a PostgreSQL store hear each other's queued jobs.
+        let (waker, keeper) = (Arc::downgrade(self), Arc::downgrade(self));
+        self.store.watch_queued(
+            move || {
+                if let Some(service) = waker.upgrade() {
+                    service.wake_workers();
+                }
+            },
+            move || keeper.upgrade().is_some_and(|service| !service.shutdown.load(Ordering::SeqCst)),
+        )?;
         let compactor = self.clone();
         std::thread::Builder::new()
             .name(format!("{}-retention", self.name))

@@ -8,7 +8,6 @@ use s2_board::server::{spawn, Faults};
 use s2_core::config::Config;
 use s2_core::runner::{BoardRunner, Runner, SimRunner};
 use s2_core::service::{Service, Settings};
-use s2_core::store::Store;
 use s2_proto::service::Target;
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -65,7 +64,7 @@ async fn run() -> anyhow::Result<()> {
     let defaults = s2_core::Defaults { http: "127.0.0.1:8080", zenoh: "tcp/127.0.0.1:7447", prefix: "s2/gateway" };
     let data = config.data.clone().unwrap_or_else(|| PathBuf::from("data"));
     let auth = s2_core::program::authentication(&config, &data, &defaults)?;
-    let store = Store::open(&data.join("gateway.sqlite")).context("opening the job store")?;
+    let store = s2_core::program::open_store(&config, &data, "gateway.sqlite")?;
     let options = MapOptions {
         stimulus: if config.stored_stimulus == Some(true) { StimulusMode::Stored } else { StimulusMode::Procedural },
         ..MapOptions::default()

@@ -1,11 +1,9 @@
 //! `s2-sim`: the simulation service — bit-exact CPU runs of the job format over HTTP.
 
-use anyhow::Context;
 use clap::Parser;
 use s2_core::config::Config;
 use s2_core::runner::{Runner, SimRunner};
 use s2_core::service::{Service, Settings};
-use s2_core::store::Store;
 use s2_proto::service::Target;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -37,7 +35,7 @@ async fn run() -> anyhow::Result<()> {
     let defaults = s2_core::Defaults { http: "127.0.0.1:8081", zenoh: "tcp/127.0.0.1:7448", prefix: "s2/sim" };
     let data = config.data.clone().unwrap_or_else(|| PathBuf::from("data"));
     let auth = s2_core::program::authentication(&config, &data, &defaults)?;
-    let store = Store::open(&data.join("sim.sqlite")).context("opening the job store")?;
+    let store = s2_core::program::open_store(&config, &data, "sim.sqlite")?;
     let workers = config.workers.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
     let runners: Vec<(Arc<dyn Runner>, Vec<Target>)> =
         (0..workers).map(|_| (Arc::new(SimRunner) as Arc<dyn Runner>, vec![Target::Sim, Target::Any])).collect();

@@ -1,7 +1,7 @@
 //! A job's spike batches: stored as they are made, read back in pages.
 
+use super::sql::args;
 use super::{Store, StoreError};
-use rusqlite::params;
 use s2_proto::{codec, SpikeBatch};
 
 /// A spike batch as the store keeps it: its sequence number and its postcard bytes (encoded
@@ -15,13 +15,16 @@ impl Store {
         id: &str,
         batches: impl IntoIterator<Item = &'a EncodedBatch>,
     ) -> Result<(), StoreError> {
-        let mut db = self.db();
-        let tx = db.transaction()?;
-        for (seq, bytes) in batches {
-            tx.execute("INSERT OR REPLACE INTO batches VALUES (?1, ?2, ?3)", params![id, *seq as i64, bytes])?;
-        }
-        tx.commit()?;
-        Ok(())
+        self.transaction(|tx| {
+            for (seq, bytes) in batches {
+                tx.execute(
+                    "INSERT INTO batches (job, seq, data) VALUES (?1, ?2, ?3)
+                     ON CONFLICT (job, seq) DO UPDATE SET data = excluded.data",
+                    args![id, *seq, bytes],
+                )?;
+            }
+            Ok(())
+        })
     }
 
     /// A job's stored batches from sequence number `from_seq` on, in order.
@@ -33,18 +36,28 @@ impl Store {
     /// and none after the one that brings the page to `bytes` stored bytes (a follower's
     /// cursor holds a page, never the run).
     pub fn batches_page(&self, id: &str, from_seq: u64, count: u32, bytes: u64) -> Result<Vec<SpikeBatch>, StoreError> {
+        /// Rows read per statement: a page that reaches its byte bound early reads few more.
+        const ROWS: u32 = 64;
+        let (mut page, mut taken, mut next) = (Vec::new(), 0u64, from_seq);
         // Past i64::MAX there is no batch (sequence numbers count batches from 0).
-        let Ok(from_seq) = i64::try_from(from_seq) else { return Ok(Vec::new()) };
-        let db = self.db();
-        let mut q = db.prepare("SELECT data FROM batches WHERE job = ?1 AND seq >= ?2 ORDER BY seq LIMIT ?3")?;
-        let mut rows = q.query(params![id, from_seq, count])?;
-        let (mut page, mut taken) = (Vec::new(), 0u64);
-        // Rows are read one by one: stopping early reads no more of them.
-        while taken < bytes {
-            let Some(row) = rows.next()? else { break };
-            let data = row.get_ref(0)?.as_blob().map_err(rusqlite::Error::from)?;
-            taken += data.len() as u64;
-            page.push(codec::from_postcard(data).map_err(|e| StoreError::Corrupt(format!("batch of {id}: {e}")))?);
+        while taken < bytes && (page.len() as u32) < count && i64::try_from(next).is_ok() {
+            let want = ROWS.min(count - page.len() as u32);
+            let rows = self.session(|s| {
+                s.query("SELECT seq, data FROM batches WHERE job = ?1 AND seq >= ?2 ORDER BY seq LIMIT ?3", args![id, next, want])
+            })?;
+            let last = rows.len() < want as usize;
+            for mut row in rows {
+                if taken >= bytes {
+                    break;
+                }
+                let data = row.take_blob(1)?;
+                taken += data.len() as u64;
+                next = row.get::<u64>(0)? + 1;
+                page.push(codec::from_postcard(&data).map_err(|e| StoreError::Corrupt(format!("batch of {id}: {e}")))?);
+            }
+            if last {
+                break;
+            }
         }
         Ok(page)
     }

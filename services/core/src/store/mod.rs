@@ -1,8 +1,10 @@
-//! The durable job store: SQLite in WAL mode with full synchronisation, so a job is on disk
-//! before its submission is answered, and every stored spike batch survives a crash.
+//! The durable job store, so a job is on disk before its submission is answered and every stored
+//! spike batch survives a crash: SQLite in WAL mode with full synchronisation (embedded, the
+//! default for a one-host lab), or PostgreSQL (one store a lab's services share). Both run the
+//! same statements (`sql.rs`) and pass the same tests (`tests/store_backends.rs`).
 
 use crate::limits::JobLimits;
-use rusqlite::{params, Connection, OptionalExtension};
+use sql::{args, Connection, Session};
 use s2_proto::service::{JobState, JobStatus, Reason, Target, Transition};
 use s2_proto::zenoh_api::PayloadEncoding;
 use s2_proto::{codec, Job, RunResult};
@@ -14,6 +16,7 @@ mod batches;
 pub use batches::EncodedBatch;
 mod retention;
 mod schema;
+mod sql;
 mod usage;
 
 /// Why the store could not answer.
@@ -22,9 +25,20 @@ pub enum StoreError {
     /// SQLite refused a statement.
     #[error("job store: {0}")]
     Sql(#[from] rusqlite::Error),
+    /// PostgreSQL refused a statement or the connection.
+    #[error("job store (PostgreSQL): {}", postgres_error(.0))]
+    Postgres(#[from] postgres::Error),
     /// The store's schema could not be brought to this release's version (or is newer).
     #[error("job store schema: {0}")]
     Schema(#[from] rusqlite_migration::Error),
+    /// The store's schema is of a newer release than this one.
+    #[error("job store schema: the store is at version {found}, this release knows versions up to {known}")]
+    NewerSchema {
+        /// The store's version.
+        found: i64,
+        /// The newest this release knows.
+        known: usize,
+    },
     /// The store's folder could not be made.
     #[error("job store: cannot create {path}: {error}")]
     Create {
@@ -36,6 +50,17 @@ pub enum StoreError {
     /// A stored record does not decode (the text says which).
     #[error("job store holds an undecodable record: {0}")]
     Corrupt(String),
+}
+
+/// PostgreSQL's error with the server's own message, which `Display` alone leaves out.
+fn postgres_error(error: &postgres::Error) -> String {
+    match error.as_db_error() {
+        Some(db) => format!("{error}: {}", db.message()),
+        None => match std::error::Error::source(error) {
+            Some(cause) => format!("{error}: {cause}"),
+            None => error.to_string(),
+        },
+    }
 }
 
 /// A live job's settings as stored, and its lease key (a job stored before lease keys has its
@@ -73,6 +98,8 @@ pub fn now_ms() -> u64 {
 /// The job store; one connection, shared by the service's threads.
 pub struct Store {
     db: Mutex<Connection>,
+    /// A PostgreSQL store's connection settings, to connect again when the server went away.
+    postgres: Option<postgres::Config>,
 }
 
 /// A queued job as a scheduler sees it.
@@ -149,16 +176,106 @@ impl Store {
         if path != Path::new(":memory:") {
             private(path)?;
         }
-        let mut db = Connection::open(path)?;
+        let mut db = rusqlite::Connection::open(path)?;
         db.execute_batch("PRAGMA journal_mode = WAL; PRAGMA synchronous = FULL;")?;
+        db.set_prepared_statement_cache_capacity(64);
+        // Other connections to the file (another service of a one-host lab) take turns writing.
+        db.busy_timeout(std::time::Duration::from_secs(10))?;
         schema::adopt_unversioned(&db)?;
         schema::migrations().to_latest(&mut db)?;
-        Ok(Store { db: Mutex::new(db) })
+        Ok(Store { db: Mutex::new(Connection::Sqlite(db)), postgres: None })
     }
 
-    fn db(&self) -> std::sync::MutexGuard<'_, Connection> {
-        self.db.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+    /// Connect to the PostgreSQL store at `url` (`postgresql://user@host:port/database`, or
+    /// `host=/run/postgresql dbname=s2` for a unix socket), bringing its schema to this
+    /// release's version (services starting together take turns).
+    pub fn connect(url: &str) -> Result<Store, StoreError> {
+        let config: postgres::Config = url.parse()?;
+        let db = Self::connect_with(&config)?;
+        Ok(Store { db: Mutex::new(db), postgres: Some(config) })
     }
+
+    fn connect_with(config: &postgres::Config) -> Result<Connection, StoreError> {
+        let mut client = config.connect(postgres::NoTls)?;
+        schema::migrate_postgres(&mut client)?;
+        Ok(Connection::Postgres { client, prepared: Default::default(), lost: false })
+    }
+
+    /// The connection; a PostgreSQL connection that was lost is made again (the statement that
+    /// met the loss failed, and its caller saw that).
+    fn db(&self) -> Result<std::sync::MutexGuard<'_, Connection>, StoreError> {
+        let mut db = self.db.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        if let (Connection::Postgres { client, lost, .. }, Some(config)) = (&*db, &self.postgres) {
+            if *lost || client.is_closed() {
+                tracing::warn!("the job store's PostgreSQL connection was lost: connecting again");
+                *db = Self::connect_with(config)?;
+            }
+        }
+        Ok(db)
+    }
+
+    /// Run `work`, each statement on its own.
+    fn session<T>(&self, work: impl FnOnce(&mut Session<'_, '_>) -> Result<T, StoreError>) -> Result<T, StoreError> {
+        let mut db = self.db()?;
+        let outcome = db.session(work);
+        db.note_loss(&outcome);
+        outcome
+    }
+
+    /// Run `work` in one transaction.
+    fn transaction<T>(
+        &self,
+        work: impl FnOnce(&mut Session<'_, '_>) -> Result<T, StoreError>,
+    ) -> Result<T, StoreError> {
+        let mut db = self.db()?;
+        let outcome = db.transaction(work);
+        db.note_loss(&outcome);
+        outcome
+    }
+
+    /// For a PostgreSQL store, call `wake` whenever a service sharing the store queues a job,
+    /// from a thread of its own (with its own connection) that ends once `keep` turns false
+    /// (asked each second). Nothing for SQLite: its one service wakes its own workers.
+    pub fn watch_queued(
+        &self,
+        wake: impl Fn() + Send + 'static,
+        keep: impl Fn() -> bool + Send + 'static,
+    ) -> Result<(), StoreError> {
+        use postgres::fallible_iterator::FallibleIterator;
+        let Some(config) = self.postgres.clone() else { return Ok(()) };
+        let listen = move || -> Result<postgres::Client, StoreError> {
+            let mut client = config.connect(postgres::NoTls)?;
+            client.batch_execute(&format!("LISTEN {QUEUED_CHANNEL}"))?;
+            Ok(client)
+        };
+        let mut client = listen()?;
+        std::thread::Builder::new()
+            .name("store-listen".into())
+            .spawn(move || {
+                while keep() {
+                    let heard = client.notifications().timeout_iter(std::time::Duration::from_secs(1)).next();
+                    match heard {
+                        Ok(Some(_)) => wake(),
+                        Ok(None) => {}
+                        Err(error) => {
+                            tracing::warn!(%error, "the job store's notifications stopped: listening again");
+                            std::thread::sleep(std::time::Duration::from_secs(1));
+                            match listen() {
+                                Ok(again) => {
+                                    client = again;
+                                    // Jobs may have been queued meanwhile.
+                                    wake();
+                                }
+                                Err(error) => tracing::warn!(%error, "listening to the job store"),
+                            }
+                        }
+                    }
+                }
+            })
+            .expect("spawn the store's listening thread");
+        Ok(())
+    }
+
 
     /// Record a new job as queued, under the default output limits; returns only once it is
     /// durable.
@@ -179,30 +296,31 @@ impl Store {
     /// and lease key, limits, the encoding of its publications.
     pub fn submit_new(&self, new: &NewJob<'_>) -> Result<(), StoreError> {
         let NewJob { id, owner, target, priority, job, live, limits, publication_encoding } = *new;
-        let mut db = self.db();
-        let tx = db.transaction()?;
-        tx.execute(
-            "INSERT INTO jobs (id, owner, name, target, state, steps, spec, priority, live, limits, lease, encoding)
-             VALUES (?1, ?2, ?3, ?4, 'queued', ?5, ?6, ?7, ?8, ?9, ?10, ?11)",
-            params![
-                id,
-                owner,
-                job.name,
-                target.name(),
-                job.run.steps,
-                codec::to_postcard(job),
-                priority,
-                live.map(|(live, _)| codec::to_postcard(live)),
-                codec::to_postcard(limits),
-                live.map(|(_, lease)| lease),
-                publication_encoding.name()
-            ],
-        )?;
-        let at = now_ms() as i64;
-        tx.execute("INSERT INTO transitions (job, state, at_ms) VALUES (?1, 'submitted', ?2)", params![id, at])?;
-        tx.execute("INSERT INTO transitions (job, state, at_ms) VALUES (?1, 'queued', ?2)", params![id, at])?;
-        tx.commit()?;
-        Ok(())
+        let (spec, limits) = (codec::to_postcard(job), codec::to_postcard(limits));
+        let live_bytes = live.map(|(live, _)| codec::to_postcard(live));
+        self.transaction(|tx| {
+            tx.execute(
+                "INSERT INTO jobs (id, owner, name, target, state, steps, spec, priority, live, limits, lease, encoding)
+                 VALUES (?1, ?2, ?3, ?4, 'queued', ?5, ?6, ?7, ?8, ?9, ?10, ?11)",
+                args![
+                    id,
+                    owner,
+                    &job.name,
+                    target.name(),
+                    job.run.steps,
+                    &spec,
+                    priority,
+                    live_bytes.as_ref(),
+                    &limits,
+                    live.map(|(_, lease)| lease),
+                    publication_encoding.name()
+                ],
+            )?;
+            let at = now_ms();
+            tx.execute("INSERT INTO transitions (job, state, at_ms) VALUES (?1, 'submitted', ?2)", args![id, at])?;
+            tx.execute("INSERT INTO transitions (job, state, at_ms) VALUES (?1, 'queued', ?2)", args![id, at])?;
+            notify_queued(tx)
+        })
     }
 
     /// Move a job to `state` (with a reason for failures and cancellations).
@@ -213,104 +331,95 @@ impl Store {
         reason: Option<Reason>,
         message: Option<&str>,
     ) -> Result<(), StoreError> {
-        let mut db = self.db();
-        let tx = db.transaction()?;
-        let ended = state.is_terminal().then(|| now_ms() as i64);
-        tx.execute(
-            "UPDATE jobs SET state = ?2, reason = COALESCE(?3, reason), message = COALESCE(?4, message),
-                             ended_ms = COALESCE(?5, ended_ms) WHERE id = ?1",
-            params![id, state.name(), reason.map(Reason::as_str), message, ended],
-        )?;
-        tx.execute(
-            "INSERT INTO transitions (job, state, at_ms) VALUES (?1, ?2, ?3)",
-            params![id, state.name(), now_ms() as i64],
-        )?;
-        tx.commit()?;
-        Ok(())
+        let ended = state.is_terminal().then(now_ms);
+        self.transaction(|tx| {
+            tx.execute(
+                "UPDATE jobs SET state = ?2, reason = COALESCE(?3, reason), message = COALESCE(?4, message),
+                                 ended_ms = COALESCE(?5, ended_ms) WHERE id = ?1",
+                args![id, state.name(), reason.map(Reason::as_str), message, ended],
+            )?;
+            tx.execute("INSERT INTO transitions (job, state, at_ms) VALUES (?1, ?2, ?3)", args![id, state.name(), now_ms()])?;
+            if state == JobState::Queued {
+                notify_queued(tx)?;
+            }
+            Ok(())
+        })
     }
 
     /// Queued jobs whose target a worker serving `serves` may take: live jobs first, then by age.
     pub fn queued(&self, serves: &[Target]) -> Result<Vec<Queued>, StoreError> {
-        let db = self.db();
         // Target names are fixed identifiers, not user text.
         let targets: Vec<String> = serves.iter().map(|t| format!("'{}'", t.name())).collect();
-        let mut q = db.prepare(&format!(
+        let sql = format!(
             "SELECT seq, id, owner, priority, live IS NOT NULL FROM jobs WHERE state = 'queued' AND target IN ({})
              ORDER BY live IS NULL, seq",
             targets.join(", ")
-        ))?;
-        let rows = q.query_map([], |r| {
-            Ok(Queued { seq: r.get(0)?, id: r.get(1)?, owner: r.get(2)?, priority: r.get(3)?, live: r.get(4)? })
-        })?;
-        Ok(rows.collect::<Result<_, _>>()?)
+        );
+        let rows = self.session(|s| s.query(&sql, &[]))?;
+        rows.iter()
+            .map(|r| Ok(Queued { seq: r.get(0)?, id: r.get(1)?, owner: r.get(2)?, priority: r.get(3)?, live: r.get(4)? }))
+            .collect()
     }
 
     /// The queued live jobs: (id, owner, live settings and lease key).
     #[allow(clippy::type_complexity)]
     pub fn queued_live(&self) -> Result<Vec<(String, String, (s2_proto::live::Live, String))>, StoreError> {
-        let db = self.db();
-        let mut q =
-            db.prepare("SELECT id, owner, live, lease FROM jobs WHERE state = 'queued' AND live IS NOT NULL")?;
-        let rows = q.query_map([], |r| {
-            Ok((
-                r.get::<_, String>(0)?,
-                r.get::<_, String>(1)?,
-                r.get::<_, Vec<u8>>(2)?,
-                r.get::<_, Option<String>>(3)?,
-            ))
+        let rows = self.session(|s| {
+            s.query("SELECT id, owner, live, lease FROM jobs WHERE state = 'queued' AND live IS NOT NULL", &[])
         })?;
-        rows.map(|row| {
-            let (id, owner, live, lease) = row?;
-            let live = live_settings(&id, &live, lease)?;
-            Ok((id, owner, live))
-        })
-        .collect()
+        rows.iter()
+            .map(|r| {
+                let id: String = r.get(0)?;
+                let live = live_settings(&id, &r.get::<Vec<u8>>(2)?, r.get(3)?)?;
+                Ok((id, r.get(1)?, live))
+            })
+            .collect()
     }
 
-    /// Take queued job `id`, marking it as started; `None` if it is no longer queued.
+    /// Take queued job `id`, marking it as started; `None` if it is no longer queued, or if
+    /// another service of a shared store is taking it at this moment.
     pub fn claim_id(&self, id: &str, first_state: JobState) -> Result<Option<Claimed>, StoreError> {
-        let mut db = self.db();
-        let tx = db.transaction()?;
-        // The job's spec, target, attempts so far, live settings, owner, limits and lease key.
-        type ClaimRow = (Vec<u8>, String, u32, Option<Vec<u8>>, String, Option<Vec<u8>>, Option<String>, String);
-        let row: Option<ClaimRow> = tx
-            .query_row(
-                "SELECT spec, target, attempts, live, owner, limits, lease, encoding FROM jobs
-                 WHERE id = ?1 AND state = 'queued'",
-                params![id],
-                |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?, r.get(4)?, r.get(5)?, r.get(6)?, r.get(7)?)),
-            )
-            .optional()?;
-        let Some((spec, target, attempts, live, owner, limits, lease, encoding)) = row else { return Ok(None) };
-        tx.execute(
-            "UPDATE jobs SET state = ?2, attempts = attempts + 1 WHERE id = ?1",
-            params![id, first_state.name()],
-        )?;
-        tx.execute(
-            "INSERT INTO transitions (job, state, at_ms) VALUES (?1, ?2, ?3)",
-            params![id, first_state.name(), now_ms() as i64],
-        )?;
-        tx.commit()?;
+        let row = self.transaction(|tx| {
+            // The standard job-queue claim where several services share the store: a row another
+            // claim holds is skipped, not waited for. SQLite's one writer needs no lock.
+            let lock = if tx.postgres() { " FOR UPDATE SKIP LOCKED" } else { "" };
+            let row = tx.query_opt(
+                &format!(
+                    "SELECT spec, target, attempts, live, owner, limits, lease, encoding FROM jobs
+                     WHERE id = ?1 AND state = 'queued'{lock}"
+                ),
+                args![id],
+            )?;
+            if row.is_some() {
+                tx.execute("UPDATE jobs SET state = ?2, attempts = attempts + 1 WHERE id = ?1", args![id, first_state.name()])?;
+                tx.execute(
+                    "INSERT INTO transitions (job, state, at_ms) VALUES (?1, ?2, ?3)",
+                    args![id, first_state.name(), now_ms()],
+                )?;
+            }
+            Ok(row)
+        })?;
+        let Some(mut row) = row else { return Ok(None) };
+        let spec = row.take_blob(0)?;
         let job = codec::from_postcard(&spec).map_err(|e| StoreError::Corrupt(format!("job {id}: {e}")))?;
-        let live = live.map(|bytes| live_settings(id, &bytes, lease)).transpose()?;
+        let attempts: u32 = row.get(2)?;
+        let live = row.get::<Option<Vec<u8>>>(3)?.map(|bytes| live_settings(id, &bytes, row.get(6)?)).transpose()?;
         // Jobs submitted before limits existed run under the defaults.
-        let limits = match limits {
+        let limits = match row.get::<Option<Vec<u8>>>(5)? {
             Some(bytes) => {
                 codec::from_postcard(&bytes).map_err(|e| StoreError::Corrupt(format!("job {id}'s limits: {e}")))?
             }
             None => JobLimits::DEFAULT,
         };
-        let target = parse_target(&target)?;
-        let publication_encoding = parse_encoding(&encoding)?;
         Ok(Some(Claimed {
             id: id.to_string(),
             job,
-            target,
+            target: parse_target(&row.get::<String>(1)?)?,
             attempts: attempts + 1,
             live,
-            owner,
+            owner: row.get(4)?,
             limits,
-            publication_encoding,
+            publication_encoding: parse_encoding(&row.get::<String>(7)?)?,
         }))
     }
 
@@ -318,11 +427,13 @@ impl Store {
     /// job in its chip run; 1 alone): board time is billed by it, so jobs packed into one run
     /// share its time in proportion to their PE-seconds.
     pub fn set_share(&self, id: &str, share: f64) -> Result<(), StoreError> {
-        self.db().execute(
-            "UPDATE transitions SET share = ?2 WHERE rowid =
-                 (SELECT MAX(rowid) FROM transitions WHERE job = ?1 AND state = 'mapping')",
-            params![id, share.clamp(0.0, 1.0)],
-        )?;
+        self.session(|s| {
+            s.execute(
+                "UPDATE transitions SET share = ?2 WHERE rowid =
+                     (SELECT MAX(rowid) FROM transitions WHERE job = ?1 AND state = 'mapping')",
+                args![id, share.clamp(0.0, 1.0)],
+            )
+        })?;
         Ok(())
     }
 
@@ -338,21 +449,19 @@ impl Store {
     }
 
     fn spec_of(&self, id: &str, queued_only: bool) -> Result<Option<Job>, StoreError> {
-        let spec: Option<Vec<u8>> = self
-            .db()
-            .query_row(
-                "SELECT spec FROM jobs WHERE id = ?1 AND (?2 = 0 OR state = 'queued')",
-                params![id, queued_only],
-                |r| r.get(0),
-            )
-            .optional()?;
-        spec.map(|spec| codec::from_postcard(&spec).map_err(|e| StoreError::Corrupt(format!("job {id}: {e}"))))
-            .transpose()
+        let row = self.session(|s| {
+            s.query_opt("SELECT spec FROM jobs WHERE id = ?1 AND (?2 = 0 OR state = 'queued')", args![id, queued_only])
+        })?;
+        row.map(|mut row| {
+            let spec = row.take_blob(0)?;
+            codec::from_postcard(&spec).map_err(|e| StoreError::Corrupt(format!("job {id}: {e}")))
+        })
+        .transpose()
     }
 
     /// Record where a job runs (an `any` job learns its runner).
     pub fn set_runs_on(&self, id: &str, target: Target) -> Result<(), StoreError> {
-        self.db().execute("UPDATE jobs SET runs_on = ?2 WHERE id = ?1", params![id, target.name()])?;
+        self.session(|s| s.execute("UPDATE jobs SET runs_on = ?2 WHERE id = ?1", args![id, target.name()]))?;
         Ok(())
     }
 
@@ -362,48 +471,47 @@ impl Store {
     /// `max_crashes` crashes is taken as their cause: it fails with `crashed_service`, so that
     /// it cannot take the service down again at every start.
     pub fn requeue_interrupted(&self, max_crashes: u32) -> Result<Interrupted, StoreError> {
-        let mut db = self.db();
-        let tx = db.transaction()?;
         const INTERRUPTED: &str = "state IN ('submitted', 'mapping', 'loading', 'running', 'reading')";
-        let live: Vec<String> = {
-            let mut q = tx.prepare(&format!("SELECT id FROM jobs WHERE {INTERRUPTED} AND live IS NOT NULL"))?;
-            let rows = q.query_map([], |r| r.get(0))?;
-            rows.collect::<Result<_, _>>()?
-        };
-        let at = now_ms() as i64;
-        for id in &live {
-            tx.execute(
-                "UPDATE jobs SET state = 'failed', reason = 'interrupted', message = 'the service stopped during the live run', ended_ms = ?2 WHERE id = ?1",
-                params![id, at],
-            )?;
-            tx.execute("INSERT INTO transitions (job, state, at_ms) VALUES (?1, 'failed', ?2)", params![id, at])?;
-        }
-        tx.execute(&format!("UPDATE jobs SET crashes = crashes + 1 WHERE {INTERRUPTED}"), [])?;
-        let crashed: Vec<(String, u32)> = {
-            let mut q = tx.prepare(&format!("SELECT id, crashes FROM jobs WHERE {INTERRUPTED} ORDER BY seq"))?;
-            let rows = q.query_map([], |r| Ok((r.get(0)?, r.get(1)?)))?;
-            rows.collect::<Result<_, _>>()?
-        };
-        let mut outcome = Interrupted { failed: live, ..Interrupted::default() };
-        for (id, crashes) in crashed {
-            if crashes >= max_crashes {
-                let message =
-                    format!("the service stopped {crashes} times while the job ran; it is taken as the cause");
+        self.transaction(|tx| {
+            let live: Vec<String> = tx
+                .query(&format!("SELECT id FROM jobs WHERE {INTERRUPTED} AND live IS NOT NULL"), &[])?
+                .iter()
+                .map(|r| r.get(0))
+                .collect::<Result<_, _>>()?;
+            let at = now_ms();
+            for id in &live {
                 tx.execute(
-                    "UPDATE jobs SET state = 'failed', reason = 'crashed_service', message = ?2, ended_ms = ?3 WHERE id = ?1",
-                    params![id, message, at],
+                    "UPDATE jobs SET state = 'failed', reason = 'interrupted', message = 'the service stopped during the live run', ended_ms = ?2 WHERE id = ?1",
+                    args![id, at],
                 )?;
-                tx.execute("INSERT INTO transitions (job, state, at_ms) VALUES (?1, 'failed', ?2)", params![id, at])?;
-                outcome.failed.push(id);
-            } else {
-                tx.execute("DELETE FROM batches WHERE job = ?1", params![id])?;
-                tx.execute("UPDATE jobs SET state = 'queued' WHERE id = ?1", params![id])?;
-                tx.execute("INSERT INTO transitions (job, state, at_ms) VALUES (?1, 'queued', ?2)", params![id, at])?;
-                outcome.requeued.push(id);
+                tx.execute("INSERT INTO transitions (job, state, at_ms) VALUES (?1, 'failed', ?2)", args![id, at])?;
             }
-        }
-        tx.commit()?;
-        Ok(outcome)
+            tx.execute(&format!("UPDATE jobs SET crashes = crashes + 1 WHERE {INTERRUPTED}"), &[])?;
+            let crashed = tx.query(&format!("SELECT id, crashes FROM jobs WHERE {INTERRUPTED} ORDER BY seq"), &[])?;
+            let mut outcome = Interrupted { failed: live, ..Interrupted::default() };
+            for row in crashed {
+                let (id, crashes): (String, u32) = (row.get(0)?, row.get(1)?);
+                if crashes >= max_crashes {
+                    let message =
+                        format!("the service stopped {crashes} times while the job ran; it is taken as the cause");
+                    tx.execute(
+                        "UPDATE jobs SET state = 'failed', reason = 'crashed_service', message = ?2, ended_ms = ?3 WHERE id = ?1",
+                        args![&id, &message, at],
+                    )?;
+                    tx.execute("INSERT INTO transitions (job, state, at_ms) VALUES (?1, 'failed', ?2)", args![&id, at])?;
+                    outcome.failed.push(id);
+                } else {
+                    tx.execute("DELETE FROM batches WHERE job = ?1", args![&id])?;
+                    tx.execute("UPDATE jobs SET state = 'queued' WHERE id = ?1", args![&id])?;
+                    tx.execute("INSERT INTO transitions (job, state, at_ms) VALUES (?1, 'queued', ?2)", args![&id, at])?;
+                    outcome.requeued.push(id);
+                }
+            }
+            if !outcome.requeued.is_empty() {
+                notify_queued(tx)?;
+            }
+            Ok(outcome)
+        })
     }
 
     /// Mark the job completed with `result`, and `why` when it ended before its last step (a
@@ -416,37 +524,30 @@ impl Store {
         let bytes = codec::to_postcard(&result);
         let hash = format!("{:016x}", content_hash(&bytes));
         let (reason, message) = why.map(|(reason, message)| (reason.as_str(), message)).unzip();
-        let mut db = self.db();
-        let tx = db.transaction()?;
-        tx.execute("INSERT OR IGNORE INTO results VALUES (?1, ?2)", params![hash, bytes])?;
-        tx.execute(
-            "UPDATE jobs SET state = 'completed', result_hash = ?2, ended_ms = ?3, \
-             reason = COALESCE(?4, reason), message = COALESCE(?5, message) \
-             WHERE id = ?1",
-            params![id, hash, now_ms() as i64, reason, message],
-        )?;
-        tx.execute(
-            "INSERT INTO transitions (job, state, at_ms) VALUES (?1, 'completed', ?2)",
-            params![id, now_ms() as i64],
-        )?;
-        tx.commit()?;
+        self.transaction(|tx| {
+            tx.execute("INSERT INTO results (hash, data) VALUES (?1, ?2) ON CONFLICT DO NOTHING", args![&hash, &bytes])?;
+            tx.execute(
+                "UPDATE jobs SET state = 'completed', result_hash = ?2, ended_ms = ?3, \
+                 reason = COALESCE(?4, reason), message = COALESCE(?5, message) \
+                 WHERE id = ?1",
+                args![id, &hash, now_ms(), reason, message],
+            )?;
+            tx.execute("INSERT INTO transitions (job, state, at_ms) VALUES (?1, 'completed', ?2)", args![id, now_ms()])
+        })?;
         Ok(hash)
     }
 
     /// A completed job's result.
     pub fn result(&self, id: &str) -> Result<Option<RunResult>, StoreError> {
-        let db = self.db();
-        let bytes: Option<Vec<u8>> = db
-            .query_row(
+        let row = self.session(|s| {
+            s.query_opt(
                 "SELECT r.data FROM jobs j JOIN results r ON r.hash = j.result_hash WHERE j.id = ?1",
-                params![id],
-                |r| r.get(0),
+                args![id],
             )
-            .optional()?;
-        drop(db);
-        let Some(bytes) = bytes else { return Ok(None) };
-        let mut result: RunResult =
-            codec::from_postcard(&bytes).map_err(|e| StoreError::Corrupt(format!("result of {id}: {e}")))?;
+        })?;
+        let Some(mut row) = row else { return Ok(None) };
+        let mut result: RunResult = codec::from_postcard(&row.take_blob(0)?)
+            .map_err(|e| StoreError::Corrupt(format!("result of {id}: {e}")))?;
         // Results stored before spikes were kept once hold their batches themselves.
         if result.batches.is_empty() {
             result.batches = self.batches_from(id, 0)?;
@@ -456,22 +557,19 @@ impl Store {
 
     /// A job's state, or `None` for an unknown id.
     pub fn state(&self, id: &str) -> Result<Option<JobState>, StoreError> {
-        let state: Option<String> =
-            self.db().query_row("SELECT state FROM jobs WHERE id = ?1", params![id], |r| r.get(0)).optional()?;
-        state.map(|s| JobState::parse(&s).ok_or_else(|| StoreError::Corrupt(format!("state {s:?}")))).transpose()
+        let row = self.session(|s| s.query_opt("SELECT state FROM jobs WHERE id = ?1", args![id]))?;
+        row.map(|r| parse_state(&r.get::<String>(0)?)).transpose()
     }
 
     /// How many jobs are in each state (owner-filtered when given), in one query.
     pub fn counts(&self, owner: Option<&str>) -> Result<std::collections::HashMap<JobState, usize>, StoreError> {
-        let db = self.db();
-        let mut q = db.prepare("SELECT state, COUNT(*) FROM jobs WHERE (?1 IS NULL OR owner = ?1) GROUP BY state")?;
-        let rows = q.query_map(params![owner], |r| Ok((r.get::<_, String>(0)?, r.get::<_, usize>(1)?)))?;
-        let mut counts = std::collections::HashMap::new();
-        for row in rows {
-            let (state, n) = row?;
-            counts.insert(JobState::parse(&state).ok_or_else(|| StoreError::Corrupt(format!("state {state:?}")))?, n);
-        }
-        Ok(counts)
+        let rows = self.session(|s| {
+            s.query(
+                "SELECT state, COUNT(*) FROM jobs WHERE (CAST(?1 AS TEXT) IS NULL OR owner = ?1) GROUP BY state",
+                args![owner],
+            )
+        })?;
+        rows.iter().map(|r| Ok((parse_state(&r.get::<String>(0)?)?, r.get(1)?))).collect()
     }
 
     /// A job's status, or `None` for an unknown id.
@@ -486,90 +584,72 @@ impl Store {
         owner: Option<&str>,
         state: Option<JobState>,
     ) -> Result<Vec<JobStatus>, StoreError> {
-        let db = self.db();
         // One job by its id through the id's index; `?1 IS NULL OR id = ?1` would scan them all.
         let filter = match id {
-            Some(_) => "id = ?1 AND (?2 IS NULL OR owner = ?2) AND (?3 IS NULL OR state = ?3)",
-            None => "?1 IS NULL AND (?2 IS NULL OR owner = ?2) AND (?3 IS NULL OR state = ?3)",
+            Some(_) => "id = ?1",
+            None => "CAST(?1 AS TEXT) IS NULL",
         };
-        let mut q = db.prepare_cached(&format!(
+        let sql = format!(
             "SELECT id, owner, name, target, runs_on, state, reason, message, attempts, steps,
                     (SELECT COUNT(*) FROM batches b WHERE b.job = jobs.id), priority, lease, pinned, encoding
-             FROM jobs WHERE {filter} ORDER BY seq"
-        ))?;
-        let rows = q.query_map(params![id, owner, state.map(|s| s.name())], |r| {
-            Ok((
-                r.get::<_, String>(0)?,
-                r.get::<_, String>(1)?,
-                r.get::<_, String>(2)?,
-                r.get::<_, String>(3)?,
-                r.get::<_, Option<String>>(4)?,
-                r.get::<_, String>(5)?,
-                r.get::<_, Option<String>>(6)?,
-                r.get::<_, Option<String>>(7)?,
-                r.get::<_, u32>(8)?,
-                r.get::<_, u32>(9)?,
-                r.get::<_, u64>(10)?,
-                r.get::<_, i32>(11)?,
-                r.get::<_, Option<String>>(12)?,
-                r.get::<_, bool>(13)?,
-                r.get::<_, String>(14)?,
-            ))
-        })?;
-        let mut out = Vec::new();
-        for row in rows {
-            let (
-                id,
-                owner,
-                name,
-                target,
-                runs_on,
-                state,
-                reason,
-                message,
-                attempts,
-                steps,
-                batches,
-                priority,
-                lease,
-                pinned,
-                encoding,
-            ) = row?;
-            let mut t = db.prepare_cached("SELECT state, at_ms FROM transitions WHERE job = ?1 ORDER BY rowid")?;
-            let history = t
-                .query_map(params![id], |r| Ok((r.get::<_, String>(0)?, r.get::<_, u64>(1)?)))?
+             FROM jobs WHERE {filter} AND (CAST(?2 AS TEXT) IS NULL OR owner = ?2)
+                   AND (CAST(?3 AS TEXT) IS NULL OR state = ?3)
+             ORDER BY seq"
+        );
+        self.session(|s| {
+            let rows = s.query(&sql, args![id, owner, state.map(|s| s.name())])?;
+            rows.iter()
                 .map(|r| {
-                    let (s, at_ms) = r?;
-                    let state = JobState::parse(&s).ok_or_else(|| StoreError::Corrupt(format!("state {s:?}")))?;
-                    Ok(Transition { state, at_ms })
+                    let id: String = r.get(0)?;
+                    let history = s
+                        .query("SELECT state, at_ms FROM transitions WHERE job = ?1 ORDER BY rowid", args![&id])?
+                        .iter()
+                        .map(|t| Ok(Transition { state: parse_state(&t.get::<String>(0)?)?, at_ms: t.get(1)? }))
+                        .collect::<Result<Vec<_>, StoreError>>()?;
+                    Ok(JobStatus {
+                        live: None,
+                        id,
+                        owner: r.get(1)?,
+                        name: r.get(2)?,
+                        target: parse_target(&r.get::<String>(3)?)?,
+                        runs_on: r.get::<Option<String>>(4)?.as_deref().map(parse_target).transpose()?,
+                        state: parse_state(&r.get::<String>(5)?)?,
+                        priority: r.get(11)?,
+                        reason: r
+                            .get::<Option<String>>(6)?
+                            .map(|r| Reason::parse(&r).ok_or_else(|| StoreError::Corrupt(format!("reason {r:?}"))))
+                            .transpose()?,
+                        message: r.get(7)?,
+                        attempts: r.get(8)?,
+                        steps: r.get(9)?,
+                        batches: r.get(10)?,
+                        queue_position: None,
+                        eta_ms: None,
+                        lease: r.get(12)?,
+                        pinned: r.get(13)?,
+                        publication_encoding: parse_encoding(&r.get::<String>(14)?)?,
+                        history,
+                    })
                 })
-                .collect::<Result<Vec<_>, StoreError>>()?;
-            out.push(JobStatus {
-                live: None,
-                id,
-                owner,
-                name,
-                target: parse_target(&target)?,
-                runs_on: runs_on.as_deref().map(parse_target).transpose()?,
-                state: JobState::parse(&state).ok_or_else(|| StoreError::Corrupt(format!("state {state:?}")))?,
-                priority,
-                reason: reason
-                    .map(|r| Reason::parse(&r).ok_or_else(|| StoreError::Corrupt(format!("reason {r:?}"))))
-                    .transpose()?,
-                message,
-                attempts,
-                steps,
-                batches,
-                queue_position: None,
-                eta_ms: None,
-                lease,
-                pinned,
-                publication_encoding: parse_encoding(&encoding)?,
-                history,
-            });
-        }
-        Ok(out)
+                .collect()
+        })
     }
+}
+
+/// Wake the services that share a PostgreSQL store: a job is queued (sent when the transaction
+/// commits, see [`Store::wait_for_work`]). SQLite's services are woken in-process.
+fn notify_queued(tx: &mut Session<'_, '_>) -> Result<(), StoreError> {
+    if tx.postgres() {
+        tx.execute(&format!("NOTIFY {QUEUED_CHANNEL}"), &[])?;
+    }
+    Ok(())
+}
+
+/// The PostgreSQL notification channel of queued jobs.
+const QUEUED_CHANNEL: &str = "s2_queued";
+
+fn parse_state(text: &str) -> Result<JobState, StoreError> {
+    JobState::parse(text).ok_or_else(|| StoreError::Corrupt(format!("state {text:?}")))
 }
 
 fn parse_encoding(text: &str) -> Result<PayloadEncoding, StoreError> {

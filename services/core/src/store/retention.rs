@@ -1,13 +1,13 @@
 //! What the retention keeps: pins, the ended jobs past it, their deletion, an owner's store use.
 
+use super::sql::args;
 use super::{Store, StoreError};
-use rusqlite::{params, OptionalExtension};
 
 impl Store {
     /// Pin (or unpin) job `id`'s result: a pinned job is never deleted for its age or its owner's
     /// store use.
     pub fn pin(&self, id: &str, pinned: bool) -> Result<(), StoreError> {
-        self.db().execute("UPDATE jobs SET pinned = ?2 WHERE id = ?1", params![id, pinned])?;
+        self.session(|s| s.execute("UPDATE jobs SET pinned = ?2 WHERE id = ?1", args![id, pinned]))?;
         Ok(())
     }
 
@@ -19,32 +19,31 @@ impl Store {
         max_bytes: impl Fn(&str) -> u64,
         count: usize,
     ) -> Result<Vec<String>, StoreError> {
-        let db = self.db();
-        let mut doomed: Vec<String> = {
-            let mut q = db.prepare(
+        let (expired, sizes) = self.session(|s| {
+            let expired = s.query(
                 "SELECT id FROM jobs WHERE ended_ms IS NOT NULL AND ended_ms < ?1 AND pinned = 0 ORDER BY ended_ms, seq LIMIT ?2",
+                args![ended_before_ms, count],
             )?;
-            let rows = q.query_map(params![ended_before_ms as i64, count as i64], |r| r.get(0))?;
-            rows.collect::<Result<_, _>>()?
-        };
-        // Each owner's ended jobs, newest first, with the bytes they keep.
-        let mut q = db.prepare(
-            "SELECT j.owner, j.id, j.pinned,
-                    COALESCE((SELECT SUM(LENGTH(b.data)) FROM batches b WHERE b.job = j.id), 0)
-                  + COALESCE((SELECT LENGTH(r.data) FROM results r WHERE r.hash = j.result_hash), 0)
-             FROM jobs j WHERE j.ended_ms IS NOT NULL ORDER BY j.owner, j.ended_ms DESC, j.seq DESC",
-        )?;
-        let rows = q.query_map([], |r| {
-            Ok((r.get::<_, String>(0)?, r.get::<_, String>(1)?, r.get::<_, bool>(2)?, r.get::<_, i64>(3)?))
+            // Each owner's ended jobs, newest first, with the bytes they keep.
+            let sizes = s.query(
+                "SELECT j.owner, j.id, j.pinned,
+                        COALESCE((SELECT SUM(LENGTH(b.data)) FROM batches b WHERE b.job = j.id), 0)
+                      + COALESCE((SELECT LENGTH(r.data) FROM results r WHERE r.hash = j.result_hash), 0)
+                 FROM jobs j WHERE j.ended_ms IS NOT NULL ORDER BY j.owner, j.ended_ms DESC, j.seq DESC",
+                &[],
+            )?;
+            Ok((expired, sizes))
         })?;
+        let mut doomed: Vec<String> = expired.iter().map(|r| r.get(0)).collect::<Result<_, _>>()?;
         let (mut owner, mut kept, mut limit) = (String::new(), 0u64, u64::MAX);
-        for row in rows {
-            let (job_owner, id, pinned, bytes) = row?;
+        for row in sizes {
+            let (job_owner, id, pinned, bytes): (String, String, bool, u64) =
+                (row.get(0)?, row.get(1)?, row.get(2)?, row.get(3)?);
             if job_owner != owner {
                 limit = max_bytes(&job_owner);
                 (owner, kept) = (job_owner, 0);
             }
-            kept += bytes as u64;
+            kept += bytes;
             if kept > limit && !pinned && doomed.len() < count && !doomed.contains(&id) {
                 doomed.push(id);
             }
@@ -56,39 +55,40 @@ impl Store {
     /// few batches per transaction so that running jobs' writes never wait long.
     pub fn delete(&self, id: &str) -> Result<(), StoreError> {
         loop {
-            let deleted = self.db().execute(
-                "DELETE FROM batches WHERE rowid IN (SELECT rowid FROM batches WHERE job = ?1 LIMIT 256)",
-                params![id],
-            )?;
+            let deleted = self.session(|s| {
+                s.execute(
+                    "DELETE FROM batches WHERE job = ?1 AND seq IN (SELECT seq FROM batches WHERE job = ?1 ORDER BY seq LIMIT 256)",
+                    args![id],
+                )
+            })?;
             if deleted == 0 {
                 break;
             }
         }
-        let mut db = self.db();
-        let tx = db.transaction()?;
-        let hash: Option<Option<String>> =
-            tx.query_row("SELECT result_hash FROM jobs WHERE id = ?1", params![id], |r| r.get(0)).optional()?;
-        tx.execute("DELETE FROM transitions WHERE job = ?1", params![id])?;
-        tx.execute("DELETE FROM jobs WHERE id = ?1", params![id])?;
-        if let Some(Some(hash)) = hash {
-            tx.execute(
-                "DELETE FROM results WHERE hash = ?1 AND NOT EXISTS (SELECT 1 FROM jobs WHERE result_hash = ?1)",
-                params![hash],
-            )?;
-        }
-        tx.commit()?;
-        Ok(())
+        self.transaction(|tx| {
+            let hash = tx.query_opt("SELECT result_hash FROM jobs WHERE id = ?1", args![id])?;
+            tx.execute("DELETE FROM transitions WHERE job = ?1", args![id])?;
+            tx.execute("DELETE FROM jobs WHERE id = ?1", args![id])?;
+            if let Some(hash) = hash.map(|row| row.get::<Option<String>>(0)).transpose()?.flatten() {
+                tx.execute(
+                    "DELETE FROM results WHERE hash = ?1 AND NOT EXISTS (SELECT 1 FROM jobs WHERE result_hash = ?1)",
+                    args![&hash],
+                )?;
+            }
+            Ok(())
+        })
     }
 
     /// Bytes of spike batches and results the jobs of `owner` keep in the store.
     pub fn bytes_of(&self, owner: &str) -> Result<u64, StoreError> {
-        let bytes: i64 = self.db().query_row(
-            "SELECT COALESCE((SELECT SUM(LENGTH(b.data)) FROM batches b JOIN jobs j ON j.id = b.job WHERE j.owner = ?1), 0)
-                  + COALESCE((SELECT SUM(LENGTH(r.data)) FROM results r
-                              WHERE r.hash IN (SELECT result_hash FROM jobs WHERE owner = ?1)), 0)",
-            params![owner],
-            |r| r.get(0),
-        )?;
-        Ok(bytes as u64)
+        let row = self.session(|s| {
+            s.query_one(
+                "SELECT COALESCE((SELECT SUM(LENGTH(b.data)) FROM batches b JOIN jobs j ON j.id = b.job WHERE j.owner = ?1), 0)
+                      + COALESCE((SELECT SUM(LENGTH(r.data)) FROM results r
+                                  WHERE r.hash IN (SELECT result_hash FROM jobs WHERE owner = ?1)), 0)",
+                args![owner],
+            )
+        })?;
+        row.get(0)
     }
 }

@@ -1,4 +1,5 @@
-//! The store's schema: one migration per change, counted by `PRAGMA user_version`.
+//! The store's schema: one migration per change, counted by `PRAGMA user_version` in SQLite and
+//! by the `s2_schema` table in PostgreSQL.
 
 use super::StoreError;
 use rusqlite::Connection;
@@ -52,6 +53,72 @@ pub(super) fn migrations() -> Migrations<'static> {
     ])
 }
 
+/// PostgreSQL's schema, one migration per change; the `s2_schema` table counts those applied.
+/// Append only. PostgreSQL stores begin with this release's tables, in the same columns as
+/// SQLite's (integers are `BIGINT`, blobs `BYTEA`) and, since the statements are shared, with
+/// SQLite's implicit `rowid` as a column of `transitions`.
+const POSTGRES: &[&str] = &["CREATE TABLE jobs (
+         seq BIGSERIAL PRIMARY KEY,
+         id TEXT UNIQUE NOT NULL,
+         owner TEXT NOT NULL,
+         name TEXT NOT NULL,
+         target TEXT NOT NULL,
+         runs_on TEXT,
+         state TEXT NOT NULL,
+         reason TEXT,
+         message TEXT,
+         attempts BIGINT NOT NULL DEFAULT 0,
+         steps BIGINT NOT NULL,
+         spec BYTEA NOT NULL,
+         result_hash TEXT,
+         priority BIGINT NOT NULL DEFAULT 0,
+         live BYTEA,
+         limits BYTEA,
+         crashes BIGINT NOT NULL DEFAULT 0,
+         lease TEXT,
+         pinned BIGINT NOT NULL DEFAULT 0,
+         ended_ms BIGINT,
+         encoding TEXT NOT NULL DEFAULT 'postcard'
+     );
+     CREATE INDEX jobs_by_state ON jobs (state);
+     CREATE INDEX jobs_by_end ON jobs (ended_ms) WHERE ended_ms IS NOT NULL;
+     CREATE TABLE transitions (
+         rowid BIGSERIAL PRIMARY KEY,
+         job TEXT NOT NULL,
+         state TEXT NOT NULL,
+         at_ms BIGINT NOT NULL,
+         share DOUBLE PRECISION NOT NULL DEFAULT 1.0
+     );
+     CREATE INDEX transitions_by_job ON transitions (job);
+     CREATE INDEX transitions_by_time ON transitions (at_ms);
+     CREATE TABLE batches (job TEXT NOT NULL, seq BIGINT NOT NULL, data BYTEA NOT NULL, PRIMARY KEY (job, seq));
+     CREATE TABLE results (hash TEXT PRIMARY KEY, data BYTEA NOT NULL);"];
+
+/// Bring a PostgreSQL store to this release's schema, in one transaction under a lock that
+/// services starting together take in turn; a store of a newer release is refused untouched.
+pub(super) fn migrate_postgres(client: &mut postgres::Client) -> Result<(), StoreError> {
+    /// The advisory lock of the store's migrations ("s2gate" in ASCII).
+    const MIGRATING: i64 = 0x7332_6761_7465;
+    let mut tx = client.transaction()?;
+    tx.execute("SELECT pg_advisory_xact_lock($1)", &[&MIGRATING])?;
+    tx.batch_execute("CREATE TABLE IF NOT EXISTS s2_schema (version BIGINT NOT NULL)")?;
+    let found: i64 = tx.query_opt("SELECT version FROM s2_schema", &[])?.map_or(0, |row| row.get(0));
+    if found > POSTGRES.len() as i64 {
+        return Err(StoreError::NewerSchema { found, known: POSTGRES.len() });
+    }
+    for migration in &POSTGRES[found as usize..] {
+        tx.batch_execute(migration)?;
+    }
+    let latest = POSTGRES.len() as i64;
+    if found == 0 {
+        tx.execute("INSERT INTO s2_schema (version) VALUES ($1)", &[&latest])?;
+    } else if found != latest {
+        tx.execute("UPDATE s2_schema SET version = $1", &[&latest])?;
+    }
+    tx.commit()?;
+    Ok(())
+}
+
 /// Stores made before the schema was versioned have `user_version` 0 and some of the first
 /// three migrations' changes: give them the version their columns show, once.
 pub(super) fn adopt_unversioned(db: &Connection) -> Result<(), StoreError> {
@@ -72,7 +139,8 @@ pub(super) fn adopt_unversioned(db: &Connection) -> Result<(), StoreError> {
 #[cfg(test)]
 pub(super) mod tests {
     use super::super::*;
-    use super::*;
+    use super::migrations;
+    use rusqlite::Connection;
 
     /// A fresh store file of this test process.
     pub(in crate::store) fn scratch(name: &str) -> std::path::PathBuf {

@@ -1,7 +1,7 @@
 //! Board time per owner (for quotas and fair share) and recent run times (for ETAs).
 
+use super::sql::args;
 use super::{now_ms, Store, StoreError};
-use rusqlite::{params, OptionalExtension};
 use s2_proto::service::Target;
 
 impl Store {
@@ -37,24 +37,17 @@ impl Store {
     /// Every board attempt that reaches past `since_ms`: from its `mapping` transition to the
     /// transition that ended it (`queued` again, or a terminal state), or now.
     fn board_attempts(&self, since_ms: u64) -> Result<Vec<BoardAttempt>, StoreError> {
-        let db = self.db();
         // Only jobs whose attempts can reach into the window: one that changed state since, or
         // one not yet ended; not the store's whole history.
-        let mut q = db.prepare(
-            "SELECT t.job, j.owner, t.state, t.at_ms, t.share FROM transitions t JOIN jobs j ON j.id = t.job
-             WHERE j.runs_on = 'board'
-               AND (j.state NOT IN ('completed', 'failed', 'cancelled')
-                    OR j.id IN (SELECT job FROM transitions WHERE at_ms >= ?1))
-             ORDER BY t.job, t.rowid",
-        )?;
-        let rows = q.query_map([since_ms as i64], |r| {
-            Ok((
-                r.get::<_, String>(0)?,
-                r.get::<_, String>(1)?,
-                r.get::<_, String>(2)?,
-                r.get::<_, u64>(3)?,
-                r.get::<_, f64>(4)?,
-            ))
+        let rows = self.session(|s| {
+            s.query(
+                "SELECT t.job, j.owner, t.state, t.at_ms, t.share FROM transitions t JOIN jobs j ON j.id = t.job
+                 WHERE j.runs_on = 'board'
+                   AND (j.state NOT IN ('completed', 'failed', 'cancelled')
+                        OR j.id IN (SELECT job FROM transitions WHERE at_ms >= ?1))
+                 ORDER BY t.job, t.rowid",
+                args![since_ms],
+            )
         })?;
         let mut attempts = Vec::new();
         let now = now_ms();
@@ -66,7 +59,8 @@ impl Store {
         // The attempt begun by a job's last `mapping` and not yet ended: (job, owner, start, share).
         let mut open: Option<(String, String, u64, f64)> = None;
         for row in rows {
-            let (job, owner, state, at, share) = row?;
+            let (job, owner, state, at, share): (String, String, String, u64, f64) =
+                (row.get(0)?, row.get(1)?, row.get(2)?, row.get(3)?, row.get(4)?);
             // A job whose rows end with an attempt open is on the board still.
             if let Some((_, o, start, s)) = open.take_if(|(j, ..)| *j != job) {
                 add(o, start, now, s);
@@ -89,25 +83,22 @@ impl Store {
     /// Mean milliseconds from start (`mapping` or `running`) to completion of the last 20
     /// completed jobs that ran on `target`, and how long the job now running there has run.
     pub fn run_times(&self, target: Target) -> Result<(Option<u64>, Option<u64>), StoreError> {
-        let db = self.db();
-        let mean: Option<f64> = db.query_row(
-            "SELECT AVG(d) FROM (
-                 SELECT (SELECT MAX(at_ms) FROM transitions t WHERE t.job = j.id AND t.state = 'completed')
-                      - (SELECT MAX(at_ms) FROM transitions t WHERE t.job = j.id AND t.state IN ('mapping', 'running')) AS d
-                 FROM jobs j WHERE j.state = 'completed' AND j.runs_on = ?1 ORDER BY j.seq DESC LIMIT 20)",
-            params![target.name()],
-            |r| r.get(0),
-        )?;
-        let started: Option<u64> = db
-            .query_row(
+        let (mean, started) = self.session(|s| {
+            let mean = s.query_one(
+                "SELECT AVG(CAST(d AS DOUBLE PRECISION)) FROM (
+                     SELECT (SELECT MAX(at_ms) FROM transitions t WHERE t.job = j.id AND t.state = 'completed')
+                          - (SELECT MAX(at_ms) FROM transitions t WHERE t.job = j.id AND t.state IN ('mapping', 'running')) AS d
+                     FROM jobs j WHERE j.state = 'completed' AND j.runs_on = ?1 ORDER BY j.seq DESC LIMIT 20) AS recent",
+                args![target.name()],
+            )?;
+            let started = s.query_one(
                 "SELECT MAX(t.at_ms) FROM jobs j JOIN transitions t ON t.job = j.id
                  WHERE j.runs_on = ?1 AND j.state IN ('mapping', 'loading', 'running', 'reading')
                    AND t.state IN ('mapping', 'running')",
-                params![target.name()],
-                |r| r.get(0),
-            )
-            .optional()?
-            .flatten();
+                args![target.name()],
+            )?;
+            Ok((mean.get::<Option<f64>>(0)?, started.get::<Option<u64>>(0)?))
+        })?;
         Ok((mean.map(|m| m.max(0.0) as u64), started.map(|s| now_ms().saturating_sub(s))))
     }
 }

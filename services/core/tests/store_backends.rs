@@ -1,0 +1,313 @@
+//! The job store's laws, checked on both backends: SQLite (a file per case) and PostgreSQL (a
+//! real server on loopback, a database per case). Each case gets `open`, which opens another
+//! connection to its one store, as another thread or service of the lab would.
+
+use s2_core::limits::JobLimits;
+use s2_core::store::{NewJob, Store};
+use s2_e2e::postgres::TestPostgres;
+use s2_proto::live::Live;
+use s2_proto::service::{JobState, Reason, Target};
+use s2_proto::zenoh_api::PayloadEncoding;
+use s2_proto::{codec, Job, SpikeBatch, SpikeEvent};
+use std::collections::BTreeSet;
+use std::time::Duration;
+
+type Open<'a> = &'a (dyn Fn() -> Store + Sync);
+
+fn job() -> Job {
+    codec::job_from_json(include_str!("../../../examples/self_exciting.json")).unwrap()
+}
+
+fn submit(store: &Store, id: &str, owner: &str, live: Option<&Live>) {
+    store
+        .submit_new(&NewJob {
+            id,
+            owner,
+            target: Target::Sim,
+            priority: 0,
+            job: &job(),
+            live: live.map(|l| (l, "lease-key")),
+            limits: &JobLimits::DEFAULT,
+            publication_encoding: PayloadEncoding::Json,
+        })
+        .unwrap();
+}
+
+fn batch(seq: u64, spikes: u32) -> (u64, Vec<u8>) {
+    let spikes = (0..spikes).map(|i| SpikeEvent { step: seq as u32 * 10 + i % 10, population: 0, neuron: i }).collect();
+    (seq, codec::to_postcard(&SpikeBatch { seq, step_start: seq as u32 * 10, step_end: seq as u32 * 10 + 10, spikes }))
+}
+
+fn history(store: &Store, id: &str) -> Vec<JobState> {
+    store.status(id).unwrap().unwrap().history.iter().map(|t| t.state).collect()
+}
+
+fn queue_order_claims_and_retries(open: Open) {
+    let store = open();
+    submit(&store, "a", "ann", None);
+    submit(&store, "b", "bob", Some(&Live::default()));
+    submit(&store, "c", "ann", None);
+    let order: Vec<_> = store.queued(&[Target::Sim]).unwrap().into_iter().map(|q| (q.id, q.live)).collect();
+    assert_eq!(order, [("b".into(), true), ("a".into(), false), ("c".into(), false)]);
+    assert!(store.queued(&[Target::Board]).unwrap().is_empty());
+    let live = store.queued_live().unwrap();
+    assert_eq!((live.len(), live[0].0.as_str(), live[0].2 .1.as_str()), (1, "b", "lease-key"));
+
+    let claimed = store.claim_id("a", JobState::Running).unwrap().expect("a is queued");
+    assert_eq!((claimed.attempts, claimed.owner.as_str(), claimed.job), (1, "ann", job()));
+    assert_eq!(claimed.publication_encoding, PayloadEncoding::Json);
+    assert!(store.claim_id("a", JobState::Running).unwrap().is_none(), "claimed once");
+    store.transition("a", JobState::Queued, Some(Reason::BoardFault), Some("no answer")).unwrap();
+    assert_eq!(store.claim_id("a", JobState::Running).unwrap().unwrap().attempts, 2);
+    let status = store.status("a").unwrap().unwrap();
+    assert_eq!((status.reason, status.message.as_deref()), (Some(Reason::BoardFault), Some("no answer")));
+    assert_eq!(
+        history(&store, "a"),
+        [JobState::Submitted, JobState::Queued, JobState::Running, JobState::Queued, JobState::Running]
+    );
+    assert_eq!(store.queued_spec("c").unwrap(), Some(job()));
+    assert_eq!(store.queued_spec("a").unwrap(), None, "not queued");
+    assert_eq!(store.spec("a").unwrap(), Some(job()));
+    assert_eq!(store.state("nobody").unwrap(), None);
+}
+
+fn concurrent_claims_take_each_job_once(open: Open) {
+    let store = open();
+    let ids: Vec<String> = (0..40).map(|i| format!("job{i:02}")).collect();
+    for id in &ids {
+        submit(&store, id, "ann", None);
+    }
+    let taken: Vec<Vec<String>> = std::thread::scope(|scope| {
+        let claimers: Vec<_> = (0..4)
+            .map(|_| {
+                scope.spawn(|| {
+                    let store = open();
+                    let mut mine = Vec::new();
+                    while let Some(next) = store.queued(&[Target::Sim]).unwrap().first().map(|q| q.id.clone()) {
+                        // Everyone goes for the head: the claims race for the same rows.
+                        if let Some(claimed) = store.claim_id(&next, JobState::Running).unwrap() {
+                            mine.push(claimed.id);
+                        }
+                    }
+                    mine
+                })
+            })
+            .collect();
+        claimers.into_iter().map(|c| c.join().unwrap()).collect()
+    });
+    let all: Vec<&String> = taken.iter().flatten().collect();
+    let distinct: BTreeSet<&String> = all.iter().copied().collect();
+    assert_eq!(all.len(), ids.len(), "every job claimed exactly once: {taken:?}");
+    assert_eq!(distinct, ids.iter().collect());
+    for id in &ids {
+        assert_eq!(store.status(id).unwrap().unwrap().attempts, 1);
+    }
+}
+
+fn batches_pages_results_and_deletion(open: Open) {
+    let store = open();
+    submit(&store, "a", "ann", None);
+    submit(&store, "b", "ann", None);
+    let batches: Vec<_> = (0..100).map(|seq| batch(seq, 3)).collect();
+    store.put_batches("a", &batches).unwrap();
+    // A batch written again (a retried writer) replaces the first.
+    store.put_batches("a", &[batch(3, 5)]).unwrap();
+    let page = store.batches_page("a", 0, u32::MAX, u64::MAX).unwrap();
+    assert_eq!(page.len(), 100);
+    assert_eq!(page[3].spikes.len(), 5);
+    assert!(page.iter().enumerate().all(|(i, b)| b.seq == i as u64));
+    assert_eq!(store.batches_page("a", 90, 5, u64::MAX).unwrap().iter().map(|b| b.seq).collect::<Vec<_>>(), [
+        90, 91, 92, 93, 94
+    ]);
+    // The page stops at the batch that reaches its byte bound.
+    let size = batches[10].1.len() as u64;
+    assert_eq!(store.batches_page("a", 10, 100, size * 2 + 1).unwrap().len(), 3);
+    assert!(store.batches_page("a", u64::MAX, 10, u64::MAX).unwrap().is_empty());
+    assert_eq!(store.status("a").unwrap().unwrap().batches, 100);
+
+    let valid = s2_proto::validate_owned(job(), &s2_proto::Limits::default()).unwrap();
+    let result = s2_engine::run(&mut s2_engine::FastEngine::new(&valid), &job());
+    store.put_batches("b", &[batch(0, 2)]).unwrap();
+    let hash_a = store.complete("a", result.clone(), Some((Reason::LeaseExpired, "silent"))).unwrap();
+    let hash_b = store.complete("b", result.clone(), None).unwrap();
+    assert_eq!(hash_a, hash_b, "results are kept by content");
+    let back = store.result("a").unwrap().unwrap();
+    assert_eq!(back.batches.len(), 100, "the spikes are the job's stored batches");
+    assert_eq!((back.summary, back.voltages), (result.summary.clone(), result.voltages.clone()));
+    let status = store.status("a").unwrap().unwrap();
+    assert_eq!((status.state, status.reason), (JobState::Completed, Some(Reason::LeaseExpired)));
+    let before = store.bytes_of("ann").unwrap();
+    assert!(before > batches.iter().map(|b| b.1.len() as u64).sum::<u64>());
+
+    store.delete("a").unwrap();
+    assert_eq!(store.status("a").unwrap(), None);
+    assert!(store.batches_from("a", 0).unwrap().is_empty());
+    // The result b shares stays.
+    assert_eq!(store.result("b").unwrap().unwrap().summary, result.summary);
+    assert!(store.bytes_of("ann").unwrap() < before);
+    store.delete("b").unwrap();
+    assert_eq!(store.bytes_of("ann").unwrap(), 0);
+}
+
+fn a_restart_requeues_what_a_crash_interrupted(open: Open) {
+    let store = open();
+    submit(&store, "batch", "ann", None);
+    submit(&store, "live", "ann", Some(&Live::default()));
+    submit(&store, "waiting", "ann", None);
+    for id in ["batch", "live"] {
+        store.claim_id(id, JobState::Running).unwrap().unwrap();
+        store.put_batches(id, &[batch(0, 1)]).unwrap();
+    }
+    let outcome = store.requeue_interrupted(3).unwrap();
+    assert_eq!((outcome.requeued, outcome.failed), (vec!["batch".to_string()], vec!["live".to_string()]));
+    assert!(store.batches_from("batch", 0).unwrap().is_empty(), "a rerun writes its batches from 0");
+    assert_eq!(store.batches_from("live", 0).unwrap().len(), 1, "a live run's batches are kept");
+    assert_eq!(store.status("live").unwrap().unwrap().reason, Some(Reason::Interrupted));
+    assert_eq!(store.state("waiting").unwrap(), Some(JobState::Queued));
+    // Three crashes while it ran: taken as their cause.
+    for _ in 0..2 {
+        store.claim_id("batch", JobState::Running).unwrap().unwrap();
+        store.requeue_interrupted(3).unwrap();
+    }
+    assert_eq!(store.state("batch").unwrap(), Some(JobState::Failed));
+    assert_eq!(store.status("batch").unwrap().unwrap().reason, Some(Reason::CrashedService));
+}
+
+fn counts_lists_and_filters(open: Open) {
+    let store = open();
+    submit(&store, "a", "ann", None);
+    submit(&store, "b", "bob", None);
+    submit(&store, "c", "ann", None);
+    store.transition("c", JobState::Cancelled, Some(Reason::Cancelled), None).unwrap();
+    let counts = store.counts(None).unwrap();
+    assert_eq!((counts[&JobState::Queued], counts[&JobState::Cancelled]), (2, 1));
+    assert_eq!(store.counts(Some("bob")).unwrap()[&JobState::Queued], 1);
+    assert!(!store.counts(Some("bob")).unwrap().contains_key(&JobState::Cancelled));
+    let ids = |list: Vec<s2_proto::service::JobStatus>| list.into_iter().map(|s| s.id).collect::<Vec<_>>();
+    assert_eq!(ids(store.list(None, None, None).unwrap()), ["a", "b", "c"]);
+    assert_eq!(ids(store.list(None, Some("ann"), None).unwrap()), ["a", "c"]);
+    assert_eq!(ids(store.list(None, Some("ann"), Some(JobState::Queued)).unwrap()), ["a"]);
+    assert_eq!(ids(store.list(Some("b"), Some("ann"), None).unwrap()), Vec::<String>::new());
+    assert_eq!(ids(store.list(Some("b"), None, None).unwrap()), ["b"]);
+}
+
+fn retention_by_age_bytes_and_pins(open: Open) {
+    let store = open();
+    for id in ["old", "pinned", "big", "running"] {
+        submit(&store, id, "ann", None);
+    }
+    store.put_batches("big", &(0..20).map(|seq| batch(seq, 50)).collect::<Vec<_>>()).unwrap();
+    // Ended oldest first: big, old, pinned.
+    for id in ["big", "old", "pinned"] {
+        store.transition(id, JobState::Failed, Some(Reason::BoardFault), None).unwrap();
+        std::thread::sleep(Duration::from_millis(3));
+    }
+    store.pin("pinned", true).unwrap();
+    assert!(store.status("pinned").unwrap().unwrap().pinned);
+    let now = s2_core::store::now_ms() + 1;
+    let by_age: BTreeSet<String> = store.expired(now, |_| u64::MAX, 10).unwrap().into_iter().collect();
+    assert_eq!(by_age, ["big", "old"].map(String::from).into_iter().collect());
+    assert_eq!(store.expired(now, |_| u64::MAX, 1).unwrap().len(), 1, "at most count");
+    // Past the owner's bytes, the oldest ended jobs go until the newer ones fit (never a pinned one).
+    let by_bytes = store.expired(0, |_| 100, 10).unwrap();
+    assert_eq!(by_bytes, ["big"]);
+    assert!(store.expired(0, |_| 0, 10).unwrap().iter().all(|id| id != "pinned" && id != "running"));
+}
+
+fn board_time_shares_and_run_times(open: Open) {
+    let store = open();
+    submit(&store, "a", "ann", None);
+    submit(&store, "b", "bob", None);
+    for id in ["a", "b"] {
+        store.claim_id(id, JobState::Mapping).unwrap().unwrap();
+        store.set_runs_on(id, Target::Board).unwrap();
+    }
+    store.set_share("a", 0.25).unwrap();
+    store.set_share("b", 0.75).unwrap();
+    std::thread::sleep(Duration::from_millis(200));
+    let valid = s2_proto::validate_owned(job(), &s2_proto::Limits::default()).unwrap();
+    let result = s2_engine::run(&mut s2_engine::FastEngine::new(&valid), &job());
+    store.complete("a", result, None).unwrap();
+    let usage = store.usage_since(0).unwrap();
+    // b's attempt is still open: it counts to now.
+    assert!((45..=120).contains(&usage["ann"]), "{usage:?}");
+    assert!(usage["bob"] >= 150, "{usage:?}");
+    let busy = store.board_busy(60_000, 2).unwrap();
+    assert!(busy[1] > 0.0 && busy[1] < 0.1 && busy[0] == 0.0, "{busy:?}");
+    let (mean, running_for) = store.run_times(Target::Board).unwrap();
+    assert!(mean.unwrap() >= 200, "{mean:?}");
+    assert!(running_for.unwrap() >= 200, "{running_for:?}");
+    assert_eq!(store.run_times(Target::Sim).unwrap(), (None, None));
+}
+
+const CASES: &[(&str, fn(Open))] = &[
+    ("queue_order_claims_and_retries", queue_order_claims_and_retries),
+    ("concurrent_claims_take_each_job_once", concurrent_claims_take_each_job_once),
+    ("batches_pages_results_and_deletion", batches_pages_results_and_deletion),
+    ("a_restart_requeues_what_a_crash_interrupted", a_restart_requeues_what_a_crash_interrupted),
+    ("counts_lists_and_filters", counts_lists_and_filters),
+    ("retention_by_age_bytes_and_pins", retention_by_age_bytes_and_pins),
+    ("board_time_shares_and_run_times", board_time_shares_and_run_times),
+];
+
+#[test]
+fn sqlite_keeps_the_stores_laws() {
+    let dir = std::env::temp_dir().join(format!("s2-store-backends-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    for (name, case) in CASES {
+        let path = dir.join(format!("{name}.sqlite"));
+        case(&|| Store::open(&path).unwrap());
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn postgres_keeps_the_stores_laws() {
+    let server = TestPostgres::start();
+    for (_, case) in CASES {
+        let url = server.new_database();
+        case(&|| Store::connect(&url).unwrap());
+    }
+}
+
+#[test]
+fn postgres_services_hear_each_others_queued_jobs_and_survive_a_dropped_connection() {
+    let server = TestPostgres::start();
+    let url = server.new_database();
+    let (here, there) = (Store::connect(&url).unwrap(), Store::connect(&url).unwrap());
+    let (heard, hear) = std::sync::mpsc::channel();
+    let keep = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(true));
+    let keeping = keep.clone();
+    there.watch_queued(move || heard.send(()).unwrap(), move || keeping.load(std::sync::atomic::Ordering::SeqCst)).unwrap();
+    submit(&here, "a", "ann", None);
+    hear.recv_timeout(Duration::from_secs(5)).expect("the other service hears the queued job");
+    // A job back in the queue (a retry) is news too.
+    here.claim_id("a", JobState::Running).unwrap().unwrap();
+    here.transition("a", JobState::Queued, Some(Reason::BoardFault), None).unwrap();
+    hear.recv_timeout(Duration::from_secs(5)).expect("the retry is heard");
+    keep.store(false, std::sync::atomic::Ordering::SeqCst);
+
+    // The server ends every other connection (as a restart of it would): the statement that met
+    // the closed connection fails, the next one connects again.
+    let mut admin = postgres::Client::connect(&url, postgres::NoTls).unwrap();
+    admin.execute("SELECT pg_terminate_backend(pid) FROM pg_stat_activity WHERE pid <> pg_backend_pid()", &[]).unwrap();
+    let first = here.state("a");
+    let again = here.state("a").unwrap();
+    assert!(first.is_err() || first.as_ref().unwrap() == &again, "{first:?}");
+    assert_eq!(again, Some(JobState::Queued));
+}
+
+#[test]
+fn a_postgres_store_of_a_newer_release_is_refused_untouched() {
+    let server = TestPostgres::start();
+    let url = server.new_database();
+    drop(Store::connect(&url).unwrap());
+    // Connecting again migrates nothing.
+    drop(Store::connect(&url).unwrap());
+    let mut admin = postgres::Client::connect(&url, postgres::NoTls).unwrap();
+    admin.execute("UPDATE s2_schema SET version = 99", &[]).unwrap();
+    let refusal = Store::connect(&url).err().expect("a newer schema is refused");
+    assert!(refusal.to_string().contains("version 99"), "{refusal}");
+    let version: i64 = admin.query_one("SELECT version FROM s2_schema", &[]).unwrap().get(0);
+    assert_eq!(version, 99);
+}
