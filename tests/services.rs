@@ -160,17 +160,26 @@ fn cancel_queued_and_running_jobs() {
 
 #[test]
 fn a_gateway_killed_mid_run_finishes_the_job_after_restart_with_identical_results() {
-    let dir = scratch("services_crash");
+    gateway_killed_mid_run(&scratch("services_crash"), &[]);
+}
+
+#[test]
+fn a_gateway_on_a_postgres_store_killed_mid_run_finishes_the_job_after_restart() {
+    let postgres = s2_e2e::postgres::TestPostgres::start();
+    gateway_killed_mid_run(&scratch("services_crash_postgres"), &["--store", &postgres.new_database()]);
+}
+
+fn gateway_killed_mid_run(dir: &std::path::Path, store: &[&str]) {
     let data = dir.join("gw");
     let job = seqgen(256, 20_000);
-    let (gateway_process, gateway) = start_service("s2-gateway", &data, &[]);
+    let (gateway_process, gateway) = start_service("s2-gateway", &data, store);
     let submitted = post(&gateway, &Submission::new(Target::Board, job.clone())).unwrap();
     wait_for(&gateway, &submitted.id, |s| matches!(s.state, JobState::Running | JobState::Reading));
     // SIGKILL: no chance to clean up.
     let mut gateway_process = gateway_process;
     gateway_process.0.kill().unwrap();
     gateway_process.0.wait().unwrap();
-    let (_restarted, gateway) = start_service("s2-gateway", &data, &[]);
+    let (_restarted, gateway) = start_service("s2-gateway", &data, store);
     let status = wait_for(&gateway, &submitted.id, |s| s.state.is_terminal());
     assert_eq!(status.state, JobState::Completed, "{status:?}");
     assert_eq!(status.attempts, 2, "the interrupted attempt and the rerun");
