@@ -153,6 +153,9 @@ pub struct JobStatus {
     pub target: Target,
     /// Where the job runs or ran, `board` or `sim`; absent until a worker takes it.
     pub runs_on: Option<Target>,
+    /// The lab's service that took it last (see [`LabMember`]); absent until one does.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ran_by: Option<String>,
     /// The job's current state.
     pub state: JobState,
     /// Priority given at submission; higher runs first.
@@ -489,6 +492,83 @@ pub struct LabView {
     pub queue: Vec<QueueEntry>,
     /// The board's last faults since the service started, newest first.
     pub faults: Vec<BoardFault>,
+    /// Every service of the lab (those sharing this one's job store, itself included) heard
+    /// from in the last hour, by name.
+    #[serde(default)]
+    pub members: Vec<LabMember>,
+}
+
+/// One service of the lab, as the job store the lab's services share knows it (each tells it
+/// its state every second).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct LabMember {
+    /// Its name in the lab (unique among the services alive), e.g. `board-1`.
+    pub name: String,
+    /// The program, `s2-gateway` or `s2-sim`.
+    pub service: String,
+    /// Its board, as it describes it; absent for a simulation service.
+    #[serde(default)]
+    pub board: Option<String>,
+    /// The submission targets its workers take.
+    pub serves: Vec<Target>,
+    /// What it does now; `silent` once it has not been heard from for [`MEMBER_SILENT_MS`].
+    pub state: MemberState,
+    /// Its jobs being mapped, loaded, run or read back.
+    pub running: u32,
+    /// How long ago it was last heard from, in milliseconds.
+    pub seen_ms_ago: u64,
+}
+
+/// A service silent this long is taken as gone: the jobs it was running are retried by the
+/// lab's other services, and its name is free.
+pub const MEMBER_SILENT_MS: u64 = 5000;
+
+/// What a lab member does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(rename_all = "snake_case")]
+pub enum MemberState {
+    /// Waiting for jobs.
+    Idle,
+    /// Running jobs.
+    Running,
+    /// Its workers take no new jobs.
+    Paused,
+    /// It refuses new submissions.
+    Draining,
+    /// Its board takes no jobs.
+    Quarantined,
+    /// Not heard from for [`MEMBER_SILENT_MS`]: stopped, killed, or cut off.
+    Silent,
+}
+
+impl MemberState {
+    /// The state as stored and written on the wire.
+    pub fn name(self) -> &'static str {
+        match self {
+            MemberState::Idle => "idle",
+            MemberState::Running => "running",
+            MemberState::Paused => "paused",
+            MemberState::Draining => "draining",
+            MemberState::Quarantined => "quarantined",
+            MemberState::Silent => "silent",
+        }
+    }
+
+    /// The state of its stored name.
+    pub fn parse(text: &str) -> Option<MemberState> {
+        [
+            MemberState::Idle,
+            MemberState::Running,
+            MemberState::Paused,
+            MemberState::Draining,
+            MemberState::Quarantined,
+            MemberState::Silent,
+        ]
+        .into_iter()
+        .find(|s| s.name() == text)
+    }
 }
 
 /// Most queued jobs of one runner that a [`LabView`] lists.

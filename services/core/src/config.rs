@@ -19,6 +19,9 @@ pub struct Config {
     pub listen: Option<SocketAddr>,
     /// Directory of the job store (and the local token).
     pub data: Option<PathBuf>,
+    /// The service's name in the lab, unique among the services sharing its job store (default:
+    /// the program's name, `s2-gateway` or `s2-sim`).
+    pub name: Option<String>,
     /// The lab's PostgreSQL job store (`postgresql://user@host:port/database`, or
     /// `host=/run/postgresql dbname=s2`); absent: an SQLite file in `data`.
     pub store: Option<String>,
@@ -137,6 +140,7 @@ impl Config {
             listen: flags.listen.or(self.listen),
             data: flags.data.or(self.data),
             store: flags.store.or(self.store),
+            name: flags.name.or(self.name),
             board: flags.board.or(self.board),
             stored_stimulus: flags.stored_stimulus.or(self.stored_stimulus),
             tick_us: flags.tick_us.or(self.tick_us),

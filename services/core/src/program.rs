@@ -85,6 +85,10 @@ pub struct ServiceFlags {
     /// file in --data].
     #[arg(long, env = "S2_STORE")]
     pub store: Option<String>,
+    /// The service's name in the lab, unique among the services sharing its job store
+    /// [default: the program's name].
+    #[arg(long)]
+    pub name: Option<String>,
     /// Tokens file (see deploy/tokens.example.toml). Without one the service makes a local admin
     /// token, prints it, and serves on loopback only.
     #[arg(long)]
@@ -101,6 +105,7 @@ impl ServiceFlags {
             listen: self.listen,
             data: self.data.clone(),
             store: self.store.clone(),
+            name: self.name.clone(),
             tokens: self.tokens.clone(),
             ..self.zenoh.overrides()
         }

@@ -37,6 +37,9 @@ pub struct Settings {
     /// How long ended jobs are kept (unless pinned); `None` keeps them until their owner's
     /// store use passes its quota.
     pub retention: Option<Duration>,
+    /// The service's name in the lab (unique among the services sharing its store); `None`:
+    /// the service's own name.
+    pub lab_name: Option<String>,
 }
 
 impl Default for Settings {
@@ -49,6 +52,7 @@ impl Default for Settings {
             quarantine_after: 3,
             max_live: None,
             retention: Some(crate::config::DEFAULT_RETENTION),
+            lab_name: None,
         }
     }
 }
@@ -71,6 +75,8 @@ pub struct Service {
     limits: Limits,
     pub(crate) max_live: Option<Duration>,
     pub(crate) retention: Option<Duration>,
+    /// The service's name in the lab.
+    pub(crate) lab_name: String,
     /// Cancellation flags of the running jobs.
     pub(crate) cancels: Mutex<HashMap<String, Arc<AtomicBool>>>,
     /// Wakes idle workers on a new job or an admin action.
@@ -114,9 +120,10 @@ impl Service {
             limits: Limits::default(),
             max_live: settings.max_live,
             retention: settings.retention,
+            lab_name: settings.lab_name.unwrap_or_else(|| name.to_string()),
             cancels: Mutex::new(HashMap::new()),
             work: (Mutex::new(0), Condvar::new()),
-            next_id: AtomicU64::new(0),
+            next_id: AtomicU64::new(random_u16() as u64),
             shutdown: AtomicBool::new(false),
             paused: AtomicBool::new(false),
             draining: AtomicBool::new(false),
@@ -351,7 +358,8 @@ impl Service {
             }
         }
         let faults = if self.routing.serves(Target::Board) { self.routing.health().recent_faults } else { Vec::new() };
-        Ok(LabView { at_ms: now_ms(), service: self.describe()?, utilisation, queue, faults })
+        let members = self.store.members()?;
+        Ok(LabView { at_ms: now_ms(), service: self.describe()?, utilisation, queue, faults, members })
     }
 
     /// Job `id`'s spec, for its owner or an admin.
@@ -394,6 +402,34 @@ impl Service {
         self.routing.serves(target)
     }
 
+    /// Whether a service of the lab heard from lately takes `target` (this one, or another
+    /// sharing its store).
+    fn lab_serves(&self, target: Target) -> Result<bool, StoreError> {
+        Ok(self
+            .store
+            .members()?
+            .iter()
+            .any(|m| m.state != s2_proto::service::MemberState::Silent && m.serves.contains(&target)))
+    }
+
+    /// This service's state as the lab sees it, and its running jobs.
+    pub(crate) fn member_state(&self) -> (s2_proto::service::MemberState, u32) {
+        use s2_proto::service::MemberState;
+        let running = self.cancels.lock().unwrap().len() as u32;
+        let state = if self.routing.quarantined() {
+            MemberState::Quarantined
+        } else if self.paused.load(Ordering::SeqCst) {
+            MemberState::Paused
+        } else if self.draining.load(Ordering::SeqCst) {
+            MemberState::Draining
+        } else if running > 0 {
+            MemberState::Running
+        } else {
+            MemberState::Idle
+        };
+        (state, running)
+    }
+
     pub(crate) fn wake_workers(&self) {
         let (lock, condvar) = &self.work;
         *lock.lock().unwrap() += 1;
@@ -427,7 +463,8 @@ impl Service {
         let owner = if who.is_admin() && !submission.owner.is_empty() { &submission.owner } else { &who.user };
         s2_proto::zenoh_api::check_user_name(owner)
             .map_err(|error| ServiceError::BadOwner { owner: owner.clone(), error })?;
-        if !self.routing.serves(target) {
+        // A batch job may wait for another service of the lab; a live job runs here.
+        if !self.routing.serves(target) && (submission.live.is_some() || !self.lab_serves(target)?) {
             return Err(ServiceError::WrongTarget(target.name()));
         }
         if self.draining.load(Ordering::SeqCst) {
@@ -445,21 +482,27 @@ impl Service {
             return Err(ServiceError::Priority { priority: *priority, max });
         }
         quotas.check(&self.store, owner, target, job)?;
-        let id = format!("{:x}-{:04x}", now_ms(), self.next_id.fetch_add(1, Ordering::SeqCst) & 0xFFFF);
         let limits = quotas.job_limits();
         // Only the owner learns the lease key (in the answer and in its job's status).
         let lease = crate::auth::new_token();
         let live = submission.live.as_ref().map(|live| (live, lease.as_str()));
-        self.store.submit_new(&crate::store::NewJob {
-            id: &id,
-            owner,
-            target,
-            priority: *priority,
-            job,
-            live,
-            limits: &limits,
-            publication_encoding: submission.publication_encoding.unwrap_or_default(),
-        })?;
+        // Services of a lab count from random places; two that met on an id take the next one.
+        let id = loop {
+            let id = format!("{:x}-{:04x}", now_ms(), self.next_id.fetch_add(1, Ordering::SeqCst) & 0xFFFF);
+            match self.store.submit_new(&crate::store::NewJob {
+                id: &id,
+                owner,
+                target,
+                priority: *priority,
+                job,
+                live,
+                limits: &limits,
+                publication_encoding: submission.publication_encoding.unwrap_or_default(),
+            }) {
+                Err(StoreError::DuplicateId(_)) => continue,
+                outcome => break outcome.map(|()| id)?,
+            }
+        };
         if let Some(live) = &submission.live {
             self.live_link(&id, owner, live, &lease);
         }
@@ -544,6 +587,13 @@ impl Service {
 
 /// The wait before the job `ahead` places from the front of a queue starts: the rest of the
 /// running job and `ahead` mean run times (`None` without recent run times).
+/// A random 16-bit number: where a service's job counter starts.
+fn random_u16() -> u16 {
+    let mut bytes = [0u8; 2];
+    getrandom::getrandom(&mut bytes).expect("the operating system's random generator");
+    u16::from_le_bytes(bytes)
+}
+
 fn eta(mean_ms: Option<u64>, running_for_ms: Option<u64>, ahead: usize) -> Option<u64> {
     mean_ms.map(|m| m * ahead as u64 + running_for_ms.map_or(0, |r| m.saturating_sub(r)))
 }

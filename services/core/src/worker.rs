@@ -10,7 +10,7 @@ use crate::live::LiveLink;
 use crate::progress::Progress;
 use crate::runner::{EarlyEnd, RunFailure, Runner, MAX_ATTEMPTS, MAX_CRASHES};
 use crate::service::Service;
-use crate::store::{Claimed, EncodedBatch, Interrupted, StoreError};
+use crate::store::{Claimed, EncodedBatch, Interrupted, NewMember, StoreError};
 use s2_proto::live::PolarState;
 use s2_proto::service::{JobState, Target};
 use s2_proto::{codec, Limits, RunResult, SpikeBatch, ValidJob};
@@ -21,6 +21,9 @@ use std::time::{Duration, Instant};
 
 /// How often the retention is applied.
 const COMPACT_EVERY: Duration = Duration::from_secs(60);
+
+/// How often a service tells the lab its state (a tenth of the silence that ends a member).
+const HEARTBEAT_EVERY: Duration = Duration::from_millis(s2_proto::service::MEMBER_SILENT_MS / 10);
 
 /// How often a running live job publishes its status with the counters.
 const LIVE_STATUS_EVERY: Duration = Duration::from_secs(1);
@@ -37,6 +40,12 @@ impl Service {
     /// Requeue what a crash interrupted (or fail it, see [`MAX_CRASHES`]), then start one
     /// worker thread per runner; returns what became of the interrupted jobs.
     pub fn start(self: &Arc<Self>) -> Result<Interrupted, StoreError> {
+        let serves: Vec<Target> =
+            [Target::Board, Target::Sim, Target::Any].into_iter().filter(|&t| self.routing.serves(t)).collect();
+        let board = (0..self.routing.len())
+            .find_map(|index| self.routing.runner(index).status())
+            .map(|status| format!("SpiNNaker2 board at {}", status.board));
+        self.store.join(&NewMember { name: &self.lab_name, service: &self.name, board: board.as_deref(), serves: &serves })?;
         let interrupted = self.store.requeue_interrupted(MAX_CRASHES)?;
         // Live jobs queued before a restart take inputs again while they wait.
         for (id, owner, (live, lease_key)) in self.store.queued_live()? {
@@ -52,6 +61,11 @@ impl Service {
             },
             move || keeper.upgrade().is_some_and(|service| !service.shutdown.load(Ordering::SeqCst)),
         )?;
+        let member = self.clone();
+        std::thread::Builder::new()
+            .name(format!("{}-lab", self.name))
+            .spawn(move || member.lab_loop())
+            .expect("spawn the lab thread");
         let compactor = self.clone();
         std::thread::Builder::new()
             .name(format!("{}-retention", self.name))
@@ -80,6 +94,29 @@ impl Service {
             while Instant::now() < next && !self.shutdown.load(Ordering::SeqCst) {
                 std::thread::sleep(Duration::from_millis(250));
             }
+        }
+    }
+
+    /// Every [`HEARTBEAT_EVERY`] until the service stops: tell the lab what this service does,
+    /// and take the jobs of services gone silent back to the queue.
+    fn lab_loop(&self) {
+        while !self.shutdown.load(Ordering::SeqCst) {
+            let (state, running) = self.member_state();
+            if let Err(error) = self.store.heartbeat(state, running) {
+                tracing::error!(%error, "telling the lab this service's state");
+            }
+            match self.store.requeue_orphans(MAX_CRASHES) {
+                Ok(orphans) if orphans.requeued.is_empty() && orphans.failed.is_empty() => {}
+                Ok(orphans) => {
+                    tracing::warn!(requeued = ?orphans.requeued, failed = ?orphans.failed, "jobs of a service gone silent");
+                    for id in orphans.requeued.iter().chain(&orphans.failed) {
+                        self.job_changed(id);
+                    }
+                    self.wake_workers();
+                }
+                Err(error) => tracing::error!(%error, "looking for jobs of services gone silent"),
+            }
+            std::thread::sleep(HEARTBEAT_EVERY);
         }
     }
 

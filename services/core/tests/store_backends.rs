@@ -3,16 +3,18 @@
 //! connection to its one store, as another thread or service of the lab would.
 
 use s2_core::limits::JobLimits;
-use s2_core::store::{NewJob, Store};
+use s2_core::store::{NewJob, NewMember, Store, StoreError};
 use s2_e2e::postgres::TestPostgres;
 use s2_proto::live::Live;
-use s2_proto::service::{JobState, Reason, Target};
+use s2_proto::service::{JobState, MemberState, Reason, Target};
 use s2_proto::zenoh_api::PayloadEncoding;
 use s2_proto::{codec, Job, SpikeBatch, SpikeEvent};
 use std::collections::BTreeSet;
 use std::time::Duration;
 
 type Open<'a> = &'a (dyn Fn() -> Store + Sync);
+/// Runs a statement on the case's store behind the store's back (as time or another host would).
+type Raw<'a> = &'a (dyn Fn(&str) + Sync);
 
 fn job() -> Job {
     codec::job_from_json(include_str!("../../../examples/self_exciting.json")).unwrap()
@@ -42,7 +44,7 @@ fn history(store: &Store, id: &str) -> Vec<JobState> {
     store.status(id).unwrap().unwrap().history.iter().map(|t| t.state).collect()
 }
 
-fn queue_order_claims_and_retries(open: Open) {
+fn queue_order_claims_and_retries(open: Open, _raw: Raw) {
     let store = open();
     submit(&store, "a", "ann", None);
     submit(&store, "b", "bob", Some(&Live::default()));
@@ -71,7 +73,7 @@ fn queue_order_claims_and_retries(open: Open) {
     assert_eq!(store.state("nobody").unwrap(), None);
 }
 
-fn concurrent_claims_take_each_job_once(open: Open) {
+fn concurrent_claims_take_each_job_once(open: Open, _raw: Raw) {
     let store = open();
     let ids: Vec<String> = (0..40).map(|i| format!("job{i:02}")).collect();
     for id in &ids {
@@ -104,7 +106,7 @@ fn concurrent_claims_take_each_job_once(open: Open) {
     }
 }
 
-fn batches_pages_results_and_deletion(open: Open) {
+fn batches_pages_results_and_deletion(open: Open, _raw: Raw) {
     let store = open();
     submit(&store, "a", "ann", None);
     submit(&store, "b", "ann", None);
@@ -149,7 +151,7 @@ fn batches_pages_results_and_deletion(open: Open) {
     assert_eq!(store.bytes_of("ann").unwrap(), 0);
 }
 
-fn a_restart_requeues_what_a_crash_interrupted(open: Open) {
+fn a_restart_requeues_what_a_crash_interrupted(open: Open, _raw: Raw) {
     let store = open();
     submit(&store, "batch", "ann", None);
     submit(&store, "live", "ann", Some(&Live::default()));
@@ -173,7 +175,7 @@ fn a_restart_requeues_what_a_crash_interrupted(open: Open) {
     assert_eq!(store.status("batch").unwrap().unwrap().reason, Some(Reason::CrashedService));
 }
 
-fn counts_lists_and_filters(open: Open) {
+fn counts_lists_and_filters(open: Open, _raw: Raw) {
     let store = open();
     submit(&store, "a", "ann", None);
     submit(&store, "b", "bob", None);
@@ -191,7 +193,7 @@ fn counts_lists_and_filters(open: Open) {
     assert_eq!(ids(store.list(Some("b"), None, None).unwrap()), ["b"]);
 }
 
-fn retention_by_age_bytes_and_pins(open: Open) {
+fn retention_by_age_bytes_and_pins(open: Open, _raw: Raw) {
     let store = open();
     for id in ["old", "pinned", "big", "running"] {
         submit(&store, id, "ann", None);
@@ -214,7 +216,7 @@ fn retention_by_age_bytes_and_pins(open: Open) {
     assert!(store.expired(0, |_| 0, 10).unwrap().iter().all(|id| id != "pinned" && id != "running"));
 }
 
-fn board_time_shares_and_run_times(open: Open) {
+fn board_time_shares_and_run_times(open: Open, _raw: Raw) {
     let store = open();
     submit(&store, "a", "ann", None);
     submit(&store, "b", "bob", None);
@@ -240,7 +242,7 @@ fn board_time_shares_and_run_times(open: Open) {
     assert_eq!(store.run_times(Target::Sim).unwrap(), (None, None));
 }
 
-const CASES: &[(&str, fn(Open))] = &[
+const CASES: &[(&str, fn(Open, Raw))] = &[
     ("queue_order_claims_and_retries", queue_order_claims_and_retries),
     ("concurrent_claims_take_each_job_once", concurrent_claims_take_each_job_once),
     ("batches_pages_results_and_deletion", batches_pages_results_and_deletion),
@@ -248,26 +250,126 @@ const CASES: &[(&str, fn(Open))] = &[
     ("counts_lists_and_filters", counts_lists_and_filters),
     ("retention_by_age_bytes_and_pins", retention_by_age_bytes_and_pins),
     ("board_time_shares_and_run_times", board_time_shares_and_run_times),
+    ("members_join_beat_and_take_over_the_jobs_of_the_silent", members_join_beat_and_take_over_the_jobs_of_the_silent),
+    ("a_name_held_by_a_live_service_is_refused", a_name_held_by_a_live_service_is_refused),
+    ("live_jobs_stay_with_the_service_that_accepted_them", live_jobs_stay_with_the_service_that_accepted_them),
 ];
+
+fn member<'a>(name: &'a str, serves: &'a [Target]) -> NewMember<'a> {
+    NewMember { name, service: "s2-gateway", board: Some("SpiNNaker2 board at 127.0.0.1:1"), serves }
+}
+
+/// Make `name` last heard from ten seconds ago.
+fn silence(raw: Raw, name: &str) {
+    raw(&format!("UPDATE members SET seen_ms = {} WHERE name = '{name}'", s2_core::store::now_ms() - 10_000));
+}
+
+fn members_join_beat_and_take_over_the_jobs_of_the_silent(open: Open, raw: Raw) {
+    let (a, b) = (open(), open());
+    a.join(&member("board-a", &[Target::Board, Target::Any])).unwrap();
+    b.join(&member("board-b", &[Target::Board])).unwrap();
+    a.heartbeat(MemberState::Running, 1).unwrap();
+    let members = b.members().unwrap();
+    assert_eq!(members.iter().map(|m| (m.name.as_str(), m.state)).collect::<Vec<_>>(), [
+        ("board-a", MemberState::Running),
+        ("board-b", MemberState::Idle)
+    ]);
+    assert_eq!(members[0].serves, [Target::Board, Target::Any]);
+    assert_eq!(members[0].board.as_deref(), Some("SpiNNaker2 board at 127.0.0.1:1"));
+    submit(&a, "x", "ann", None);
+    submit(&a, "y", "ann", None);
+    a.claim_id("x", JobState::Running).unwrap().unwrap();
+    b.claim_id("y", JobState::Running).unwrap().unwrap();
+    a.put_batches("x", &[batch(0, 1)]).unwrap();
+    assert_eq!(a.status("x").unwrap().unwrap().ran_by.as_deref(), Some("board-a"));
+    // board-a is heard from: its job is its own.
+    assert_eq!(b.requeue_orphans(3).unwrap(), Default::default());
+    // board-a falls silent: board-b takes its running job back to the queue, not its own.
+    silence(raw, "board-a");
+    assert_eq!(b.members().unwrap()[0].state, MemberState::Silent);
+    let orphans = b.requeue_orphans(3).unwrap();
+    assert_eq!((orphans.requeued, orphans.failed), (vec!["x".to_string()], vec![]));
+    assert!(b.batches_from("x", 0).unwrap().is_empty());
+    assert_eq!(b.state("y").unwrap(), Some(JobState::Running));
+    let retried = b.claim_id("x", JobState::Running).unwrap().unwrap();
+    assert_eq!(retried.attempts, 2);
+    assert_eq!(b.status("x").unwrap().unwrap().ran_by.as_deref(), Some("board-b"));
+    // A silent service's heartbeat still counts if nobody took its name; one whose name was
+    // taken is told so.
+    a.heartbeat(MemberState::Idle, 0).unwrap();
+    let c = open();
+    silence(raw, "board-a");
+    c.join(&member("board-a", &[Target::Board])).unwrap();
+    assert!(matches!(a.heartbeat(MemberState::Idle, 0), Err(StoreError::NameTaken { .. })));
+    // A restart under the same name takes back only its predecessor's jobs.
+    b.claim_id("x", JobState::Running).ok();
+    let restarted = open();
+    restarted.join(&member("board-b", &[Target::Board])).unwrap();
+    let interrupted = restarted.requeue_interrupted(3).unwrap();
+    assert_eq!(interrupted.requeued, ["x", "y"]);
+}
+
+fn a_name_held_by_a_live_service_is_refused(open: Open, raw: Raw) {
+    let holder = open();
+    holder.join(&member("board", &[Target::Board])).unwrap();
+    // The holder is a process of this host that exists, other than this one.
+    raw("UPDATE members SET pid = 1 WHERE name = 'board'");
+    let beating = std::sync::atomic::AtomicBool::new(true);
+    std::thread::scope(|scope| {
+        scope.spawn(|| {
+            while beating.load(std::sync::atomic::Ordering::SeqCst) {
+                holder.heartbeat(MemberState::Idle, 0).unwrap();
+                std::thread::sleep(Duration::from_millis(200));
+            }
+        });
+        let refusal = open().join(&member("board", &[Target::Board])).err();
+        beating.store(false, std::sync::atomic::Ordering::SeqCst);
+        let refusal = refusal.expect("a live service's name is refused");
+        assert!(refusal.to_string().contains("\"board\""), "{refusal}");
+    });
+}
+
+fn live_jobs_stay_with_the_service_that_accepted_them(open: Open, _raw: Raw) {
+    let (here, there) = (open(), open());
+    here.join(&member("here", &[Target::Sim])).unwrap();
+    there.join(&member("there", &[Target::Sim])).unwrap();
+    submit(&here, "live", "ann", Some(&Live::default()));
+    submit(&here, "batch", "ann", None);
+    let ids = |store: &Store| store.queued(&[Target::Sim]).unwrap().into_iter().map(|q| q.id).collect::<Vec<_>>();
+    assert_eq!(ids(&here), ["live", "batch"]);
+    assert_eq!(ids(&there), ["batch"]);
+    assert!(there.queued_live().unwrap().is_empty());
+    assert_eq!(here.queued_live().unwrap().len(), 1);
+}
 
 #[test]
 fn sqlite_keeps_the_stores_laws() {
     let dir = std::env::temp_dir().join(format!("s2-store-backends-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    for (name, case) in CASES {
-        let path = dir.join(format!("{name}.sqlite"));
-        case(&|| Store::open(&path).unwrap());
-    }
+    std::thread::scope(|scope| {
+        for (name, case) in CASES {
+            let path = dir.join(format!("{name}.sqlite"));
+            scope.spawn(move || {
+                let raw = |sql: &str| rusqlite::Connection::open(&path).unwrap().execute_batch(sql).unwrap();
+                case(&|| Store::open(&path).unwrap(), &raw)
+            });
+        }
+    });
     let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn postgres_keeps_the_stores_laws() {
     let server = TestPostgres::start();
-    for (_, case) in CASES {
-        let url = server.new_database();
-        case(&|| Store::connect(&url).unwrap());
-    }
+    std::thread::scope(|scope| {
+        for (_, case) in CASES {
+            let url = server.new_database();
+            scope.spawn(move || {
+                let raw = |sql: &str| postgres::Client::connect(&url, postgres::NoTls).unwrap().batch_execute(sql).unwrap();
+                case(&|| Store::connect(&url).unwrap(), &raw)
+            });
+        }
+    });
 }
 
 #[test]

@@ -83,6 +83,7 @@ async fn run() -> anyhow::Result<()> {
         quarantine_after: config.quarantine_after.unwrap_or(3),
         max_live: config.max_live(),
         retention: config.retention(),
+        lab_name: config.name.clone(),
     };
     let runners = vec![(board, vec![Target::Board, Target::Any]), (sim, vec![Target::Sim])];
     let service = Service::with("s2-gateway", store, runners, settings);

@@ -44,6 +44,7 @@ async fn run() -> anyhow::Result<()> {
         auth,
         max_live: config.max_live(),
         retention: config.retention(),
+        lab_name: config.name.clone(),
         ..Settings::default()
     };
     let service = Service::with("s2-sim", store, runners, settings);

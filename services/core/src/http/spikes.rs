@@ -27,6 +27,9 @@ const PAGE: (u32, u64) = (64, 256 << 10);
 /// Lines waiting for a slow client (each a whole batch).
 const BACKLOG: usize = 2;
 
+/// How often a follower looks in the store for batches no event brought.
+const STORE_POLL: std::time::Duration = std::time::Duration::from_secs(1);
+
 /// How long a follower that missed a batch waits for the store to catch up before it looks
 /// again (a live job's batches reach the store from a writer thread, just after they are sent).
 const CATCH_UP: std::time::Duration = std::time::Duration::from_millis(10);
@@ -114,6 +117,9 @@ async fn follow(
                 event = subscription.receiver.recv() => event,
                 // A client that goes while the job waits or runs quietly frees its stream now.
                 () = tx.closed() => return,
+                // A job another service of the lab runs publishes nothing here: its batches
+                // are in the store.
+                () = tokio::time::sleep(STORE_POLL) => break,
             };
             match event {
                 Ok(JobEvent::Batch(batch)) if batch.seq < next => {}

@@ -14,6 +14,8 @@ use std::time::{SystemTime, UNIX_EPOCH};
 
 mod batches;
 pub use batches::EncodedBatch;
+mod lab;
+pub use lab::NewMember;
 mod retention;
 mod schema;
 mod sql;
@@ -31,6 +33,17 @@ pub enum StoreError {
     /// The store's schema could not be brought to this release's version (or is newer).
     #[error("job store schema: {0}")]
     Schema(#[from] rusqlite_migration::Error),
+    /// Another service of the lab holds the name this one joins (or held) it under.
+    #[error("another service of the lab is named {name:?} (heard from {seen_ms_ago} ms ago): give each service its own name")]
+    NameTaken {
+        /// The name.
+        name: String,
+        /// How long ago the holder was heard from.
+        seen_ms_ago: u64,
+    },
+    /// A job of this id is stored already.
+    #[error("job store: a job {0:?} exists already")]
+    DuplicateId(String),
     /// The store's schema is of a newer release than this one.
     #[error("job store schema: the store is at version {found}, this release knows versions up to {known}")]
     NewerSchema {
@@ -100,6 +113,8 @@ pub struct Store {
     db: Mutex<Connection>,
     /// A PostgreSQL store's connection settings, to connect again when the server went away.
     postgres: Option<postgres::Config>,
+    /// The service of the lab this store works for, once it joined.
+    membership: Mutex<Option<lab::Membership>>,
 }
 
 /// A queued job as a scheduler sees it.
@@ -183,7 +198,7 @@ impl Store {
         db.busy_timeout(std::time::Duration::from_secs(10))?;
         schema::adopt_unversioned(&db)?;
         schema::migrations().to_latest(&mut db)?;
-        Ok(Store { db: Mutex::new(Connection::Sqlite(db)), postgres: None })
+        Ok(Store { db: Mutex::new(Connection::Sqlite(db)), postgres: None, membership: Mutex::new(None) })
     }
 
     /// Connect to the PostgreSQL store at `url` (`postgresql://user@host:port/database`, or
@@ -192,7 +207,7 @@ impl Store {
     pub fn connect(url: &str) -> Result<Store, StoreError> {
         let config: postgres::Config = url.parse()?;
         let db = Self::connect_with(&config)?;
-        Ok(Store { db: Mutex::new(db), postgres: Some(config) })
+        Ok(Store { db: Mutex::new(db), postgres: Some(config), membership: Mutex::new(None) })
     }
 
     fn connect_with(config: &postgres::Config) -> Result<Connection, StoreError> {
@@ -298,10 +313,14 @@ impl Store {
         let NewJob { id, owner, target, priority, job, live, limits, publication_encoding } = *new;
         let (spec, limits) = (codec::to_postcard(job), codec::to_postcard(limits));
         let live_bytes = live.map(|(live, _)| codec::to_postcard(live));
+        let me = self.member_name();
+        if self.state(id)?.is_some() {
+            return Err(StoreError::DuplicateId(id.to_string()));
+        }
         self.transaction(|tx| {
             tx.execute(
-                "INSERT INTO jobs (id, owner, name, target, state, steps, spec, priority, live, limits, lease, encoding)
-                 VALUES (?1, ?2, ?3, ?4, 'queued', ?5, ?6, ?7, ?8, ?9, ?10, ?11)",
+                "INSERT INTO jobs (id, owner, name, target, state, steps, spec, priority, live, limits, lease, encoding, accepted_by)
+                 VALUES (?1, ?2, ?3, ?4, 'queued', ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12)",
                 args![
                     id,
                     owner,
@@ -313,7 +332,8 @@ impl Store {
                     live_bytes.as_ref(),
                     &limits,
                     live.map(|(_, lease)| lease),
-                    publication_encoding.name()
+                    publication_encoding.name(),
+                    me.as_ref()
                 ],
             )?;
             let at = now_ms();
@@ -350,22 +370,30 @@ impl Store {
     pub fn queued(&self, serves: &[Target]) -> Result<Vec<Queued>, StoreError> {
         // Target names are fixed identifiers, not user text.
         let targets: Vec<String> = serves.iter().map(|t| format!("'{}'", t.name())).collect();
+        // A live job runs where it was submitted: its owner's inputs and lease reach that service.
         let sql = format!(
             "SELECT seq, id, owner, priority, live IS NOT NULL FROM jobs WHERE state = 'queued' AND target IN ({})
+               AND (live IS NULL OR accepted_by IS NULL OR accepted_by = ?1)
              ORDER BY live IS NULL, seq",
             targets.join(", ")
         );
-        let rows = self.session(|s| s.query(&sql, &[]))?;
+        let me = self.member_name();
+        let rows = self.session(|s| s.query(&sql, args![me.as_ref()]))?;
         rows.iter()
             .map(|r| Ok(Queued { seq: r.get(0)?, id: r.get(1)?, owner: r.get(2)?, priority: r.get(3)?, live: r.get(4)? }))
             .collect()
     }
 
-    /// The queued live jobs: (id, owner, live settings and lease key).
+    /// The queued live jobs this service accepted: (id, owner, live settings and lease key).
     #[allow(clippy::type_complexity)]
     pub fn queued_live(&self) -> Result<Vec<(String, String, (s2_proto::live::Live, String))>, StoreError> {
+        let me = self.member_name();
         let rows = self.session(|s| {
-            s.query("SELECT id, owner, live, lease FROM jobs WHERE state = 'queued' AND live IS NOT NULL", &[])
+            s.query(
+                "SELECT id, owner, live, lease FROM jobs WHERE state = 'queued' AND live IS NOT NULL
+                   AND (accepted_by IS NULL OR accepted_by = ?1)",
+                args![me.as_ref()],
+            )
         })?;
         rows.iter()
             .map(|r| {
@@ -379,6 +407,7 @@ impl Store {
     /// Take queued job `id`, marking it as started; `None` if it is no longer queued, or if
     /// another service of a shared store is taking it at this moment.
     pub fn claim_id(&self, id: &str, first_state: JobState) -> Result<Option<Claimed>, StoreError> {
+        let me = self.member_name();
         let row = self.transaction(|tx| {
             // The standard job-queue claim where several services share the store: a row another
             // claim holds is skipped, not waited for. SQLite's one writer needs no lock.
@@ -391,7 +420,10 @@ impl Store {
                 args![id],
             )?;
             if row.is_some() {
-                tx.execute("UPDATE jobs SET state = ?2, attempts = attempts + 1 WHERE id = ?1", args![id, first_state.name()])?;
+                tx.execute(
+                    "UPDATE jobs SET state = ?2, attempts = attempts + 1, claimed_by = ?3 WHERE id = ?1",
+                    args![id, first_state.name(), me.as_ref()],
+                )?;
                 tx.execute(
                     "INSERT INTO transitions (job, state, at_ms) VALUES (?1, ?2, ?3)",
                     args![id, first_state.name(), now_ms()],
@@ -463,55 +495,6 @@ impl Store {
     pub fn set_runs_on(&self, id: &str, target: Target) -> Result<(), StoreError> {
         self.session(|s| s.execute("UPDATE jobs SET runs_on = ?2 WHERE id = ?1", args![id, target.name()]))?;
         Ok(())
-    }
-
-    /// Jobs interrupted by a crash go back to the queue; their partial batches are dropped so the
-    /// rerun writes the same sequence from 0. A live job cannot be rerun (its robot steered it in
-    /// real time): it fails with `interrupted`, its batches kept. A job that was running through
-    /// `max_crashes` crashes is taken as their cause: it fails with `crashed_service`, so that
-    /// it cannot take the service down again at every start.
-    pub fn requeue_interrupted(&self, max_crashes: u32) -> Result<Interrupted, StoreError> {
-        const INTERRUPTED: &str = "state IN ('submitted', 'mapping', 'loading', 'running', 'reading')";
-        self.transaction(|tx| {
-            let live: Vec<String> = tx
-                .query(&format!("SELECT id FROM jobs WHERE {INTERRUPTED} AND live IS NOT NULL"), &[])?
-                .iter()
-                .map(|r| r.get(0))
-                .collect::<Result<_, _>>()?;
-            let at = now_ms();
-            for id in &live {
-                tx.execute(
-                    "UPDATE jobs SET state = 'failed', reason = 'interrupted', message = 'the service stopped during the live run', ended_ms = ?2 WHERE id = ?1",
-                    args![id, at],
-                )?;
-                tx.execute("INSERT INTO transitions (job, state, at_ms) VALUES (?1, 'failed', ?2)", args![id, at])?;
-            }
-            tx.execute(&format!("UPDATE jobs SET crashes = crashes + 1 WHERE {INTERRUPTED}"), &[])?;
-            let crashed = tx.query(&format!("SELECT id, crashes FROM jobs WHERE {INTERRUPTED} ORDER BY seq"), &[])?;
-            let mut outcome = Interrupted { failed: live, ..Interrupted::default() };
-            for row in crashed {
-                let (id, crashes): (String, u32) = (row.get(0)?, row.get(1)?);
-                if crashes >= max_crashes {
-                    let message =
-                        format!("the service stopped {crashes} times while the job ran; it is taken as the cause");
-                    tx.execute(
-                        "UPDATE jobs SET state = 'failed', reason = 'crashed_service', message = ?2, ended_ms = ?3 WHERE id = ?1",
-                        args![&id, &message, at],
-                    )?;
-                    tx.execute("INSERT INTO transitions (job, state, at_ms) VALUES (?1, 'failed', ?2)", args![&id, at])?;
-                    outcome.failed.push(id);
-                } else {
-                    tx.execute("DELETE FROM batches WHERE job = ?1", args![&id])?;
-                    tx.execute("UPDATE jobs SET state = 'queued' WHERE id = ?1", args![&id])?;
-                    tx.execute("INSERT INTO transitions (job, state, at_ms) VALUES (?1, 'queued', ?2)", args![&id, at])?;
-                    outcome.requeued.push(id);
-                }
-            }
-            if !outcome.requeued.is_empty() {
-                notify_queued(tx)?;
-            }
-            Ok(outcome)
-        })
     }
 
     /// Mark the job completed with `result`, and `why` when it ended before its last step (a
@@ -591,7 +574,7 @@ impl Store {
         };
         let sql = format!(
             "SELECT id, owner, name, target, runs_on, state, reason, message, attempts, steps,
-                    (SELECT COUNT(*) FROM batches b WHERE b.job = jobs.id), priority, lease, pinned, encoding
+                    (SELECT COUNT(*) FROM batches b WHERE b.job = jobs.id), priority, lease, pinned, encoding, claimed_by
              FROM jobs WHERE {filter} AND (CAST(?2 AS TEXT) IS NULL OR owner = ?2)
                    AND (CAST(?3 AS TEXT) IS NULL OR state = ?3)
              ORDER BY seq"
@@ -613,6 +596,7 @@ impl Store {
                         name: r.get(2)?,
                         target: parse_target(&r.get::<String>(3)?)?,
                         runs_on: r.get::<Option<String>>(4)?.as_deref().map(parse_target).transpose()?,
+                        ran_by: r.get(15)?,
                         state: parse_state(&r.get::<String>(5)?)?,
                         priority: r.get(11)?,
                         reason: r

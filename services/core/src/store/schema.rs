@@ -50,8 +50,25 @@ pub(super) fn migrations() -> Migrations<'static> {
             .comment("the encoding of each job's zenoh publications"),
         M::up("ALTER TABLE transitions ADD COLUMN share REAL NOT NULL DEFAULT 1.0;")
             .comment("the share of the board an attempt held (several jobs packed into one chip run)"),
+        M::up(LAB).comment("the lab's services, and which of them accepted and took each job"),
     ])
 }
+
+/// The lab's services and who accepted and took each job (the same in both dialects).
+const LAB: &str = "CREATE TABLE members (
+         name TEXT PRIMARY KEY,
+         service TEXT NOT NULL,
+         board TEXT,
+         serves TEXT NOT NULL,
+         state TEXT NOT NULL,
+         running BIGINT NOT NULL DEFAULT 0,
+         instance TEXT NOT NULL,
+         host TEXT NOT NULL,
+         pid BIGINT NOT NULL,
+         seen_ms BIGINT NOT NULL
+     );
+     ALTER TABLE jobs ADD COLUMN accepted_by TEXT;
+     ALTER TABLE jobs ADD COLUMN claimed_by TEXT;";
 
 /// PostgreSQL's schema, one migration per change; the `s2_schema` table counts those applied.
 /// Append only. PostgreSQL stores begin with this release's tables, in the same columns as
@@ -92,7 +109,7 @@ const POSTGRES: &[&str] = &["CREATE TABLE jobs (
      CREATE INDEX transitions_by_job ON transitions (job);
      CREATE INDEX transitions_by_time ON transitions (at_ms);
      CREATE TABLE batches (job TEXT NOT NULL, seq BIGINT NOT NULL, data BYTEA NOT NULL, PRIMARY KEY (job, seq));
-     CREATE TABLE results (hash TEXT PRIMARY KEY, data BYTEA NOT NULL);"];
+     CREATE TABLE results (hash TEXT PRIMARY KEY, data BYTEA NOT NULL);", LAB];
 
 /// Bring a PostgreSQL store to this release's schema, in one transaction under a lock that
 /// services starting together take in turn; a store of a newer release is refused untouched.
@@ -160,10 +177,10 @@ pub(super) mod tests {
         migrations().validate().unwrap();
         let path = scratch("new");
         Store::open(&path).unwrap();
-        assert_eq!(version(&path), 6);
+        assert_eq!(version(&path), 7);
         // Opening again changes nothing.
         Store::open(&path).unwrap();
-        assert_eq!(version(&path), 6);
+        assert_eq!(version(&path), 7);
     }
 
     #[test]
@@ -182,7 +199,7 @@ pub(super) mod tests {
             .unwrap();
         }
         let store = Store::open(&path).unwrap();
-        assert_eq!(version(&path), 6);
+        assert_eq!(version(&path), 7);
         assert_eq!(store.state("old").unwrap(), Some(JobState::Completed));
         // A job of before publication encodings publishes postcard, as it did.
         let old = store.status("old").unwrap().unwrap();
