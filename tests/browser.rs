@@ -185,6 +185,9 @@ fn the_web_interface_in_a_real_browser() {
     session.wait_text("#token-error", "not known");
     session.sign_in("ada");
     assert!(session.text("#board-state").contains("idle"), "an idle board: {}", session.text("#board-state"));
+    // The lab's services: this gateway alone, heard from just now.
+    let members = session.text("#members-table");
+    assert!(members.contains("s2-gateway") && members.contains("idle"), "the lab's services: {members}");
     let stored =
         browser.script("return [sessionStorage.getItem('s2gate.token'), localStorage.length, location.href];", &[]);
     assert_eq!(stored[0], "ada-token", "the token is kept in session storage");

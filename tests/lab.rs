@@ -105,6 +105,18 @@ fn a_lab_of_two_boards_and_two_sim_services_shares_its_jobs_and_survives_kill_9(
     assert!(view.members.iter().all(|m| m.state == MemberState::Idle && m.seen_ms_ago < 2000), "{view:?}");
     assert!(view.members[0].board.as_deref().unwrap().starts_with("SpiNNaker2 board at 127.0.0.1:"));
 
+    // So does `s2 lab`.
+    let out = s2_e2e::run(
+        std::process::Command::new(s2_e2e::binary("s2"))
+            .args(["lab", "--url", &lab.api("board-a").url])
+            .env("S2_TOKEN", &lab.api("board-a").token),
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for name in ["board-a", "board-b", "sim-c", "sim-d"] {
+        assert!(text.lines().any(|l| l.starts_with(name) && l.contains("idle")), "{name} in {text}");
+    }
+
     // Board jobs handed to a simulation service, which has no board, run on the lab's boards.
     let jobs: Vec<Job> = (0..24).map(|k| design(&SeqGenParams::sized(16, 300 + 10 * k)).unwrap().job).collect();
     let submitted: Vec<JobStatus> =

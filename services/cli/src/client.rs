@@ -192,6 +192,7 @@ pub(crate) fn describe(s: &JobStatus) -> String {
         })
         .unwrap_or_default();
     let runs_on = s.runs_on.filter(|&on| on != s.target).map(|on| format!(" (on {})", on.name())).unwrap_or_default();
+    let ran_by = s.ran_by.as_ref().map(|by| format!(" [{by}]")).unwrap_or_default();
     let queue = match (s.queue_position, s.eta_ms) {
         (Some(position), Some(eta)) => {
             format!(", queue position {position}, starts in about {:.1} s", eta as f64 / 1e3)
@@ -200,7 +201,7 @@ pub(crate) fn describe(s: &JobStatus) -> String {
         _ => String::new(),
     };
     format!(
-        "{}  {:<9} {:<5}{runs_on} {} steps, {} batches, attempt {}{queue}  {} (owner {}){reason}{live}",
+        "{}  {:<9} {:<5}{runs_on}{ran_by} {} steps, {} batches, attempt {}{queue}  {} (owner {}){reason}{live}",
         s.id,
         s.state.name(),
         s.target.name(),
@@ -268,6 +269,34 @@ pub(crate) fn status(args: &IdArgs) -> Result<()> {
 
 pub(crate) fn cancel(args: &IdArgs) -> Result<()> {
     say!("{}", describe(&args.service.client(None)?.cancel(&args.id)?));
+    Ok(())
+}
+
+/// Every service of the lab, then the queue as the caller may see it.
+pub(crate) fn lab(args: &QueueArgs) -> Result<()> {
+    let view = args.service.http_client(None)?.lab()?;
+    say!("{:<16} {:<11} {:<12} {:>7} {:>9}  {:<18} board", "service", "program", "state", "running", "seen", "takes");
+    for m in &view.members {
+        let takes: Vec<&str> = m.serves.iter().map(|t| t.name()).collect();
+        say!(
+            "{:<16} {:<11} {:<12} {:>7} {:>7.1} s  {:<18} {}",
+            m.name,
+            m.service,
+            m.state.name(),
+            m.running,
+            m.seen_ms_ago as f64 / 1e3,
+            takes.join(","),
+            m.board.as_deref().unwrap_or("-")
+        );
+    }
+    for entry in &view.queue {
+        let who = match (&entry.id, &entry.owner) {
+            (Some(id), Some(owner)) => format!("{id} of {owner}"),
+            _ => "another user's job".into(),
+        };
+        let eta = entry.eta_ms.map(|eta| format!(", starts in about {:.1} s", eta as f64 / 1e3)).unwrap_or_default();
+        say!("queued for {} #{}: {who}{eta}", entry.runner.name(), entry.position);
+    }
     Ok(())
 }
 

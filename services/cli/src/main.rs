@@ -57,6 +57,9 @@ enum Command {
     Cancel(client::IdArgs),
     /// The jobs a service knows.
     Queue(client::QueueArgs),
+    /// The lab: every service sharing the job store (its state, board, what it takes), then
+    /// the queue.
+    Lab(client::QueueArgs),
     /// Run a live job over zenoh: inputs from JSON lines as they come, spikes and polar states
     /// out as JSON lines.
     Live(live::LiveArgs),
@@ -84,6 +87,7 @@ fn main() -> ExitCode {
         Command::Status(args) => client::status(&args).map(|()| ExitCode::SUCCESS),
         Command::Cancel(args) => client::cancel(&args).map(|()| ExitCode::SUCCESS),
         Command::Queue(args) => client::queue(&args).map(|()| ExitCode::SUCCESS),
+        Command::Lab(args) => client::lab(&args).map(|()| ExitCode::SUCCESS),
         Command::Live(args) => live::live(&args).map(|()| ExitCode::SUCCESS),
         Command::Spikes(args) => client::spikes(&args).map(|()| ExitCode::SUCCESS),
         Command::Result(args) => client::result(&args).map(|()| ExitCode::SUCCESS),

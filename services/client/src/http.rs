@@ -60,6 +60,12 @@ impl HttpClient {
     fn call<T: serde::de::DeserializeOwned>(&self, method: &str, path: &str) -> Result<T, ClientError> {
         decode(&body(self.request(method, path).call().map_err(failure)?)?)
     }
+
+    /// The lab as this caller may see it: every service of the lab, the queue, the board's
+    /// last hour (`GET /v1/lab`).
+    pub fn lab(&self) -> Result<s2_proto::service::LabView, ClientError> {
+        self.call("GET", "/v1/lab")
+    }
 }
 
 impl JobService for HttpClient {

@@ -270,7 +270,8 @@ async function pageLab(main, _, signal) {
   const usage = h("div", { class: "card", id: "lab-usage" });
   const queue = h("div", { class: "card", id: "lab-queue" });
   const faults = h("div", { class: "card", id: "lab-faults" });
-  main.append(live, h("div", { class: "grid" }, board, usage), queue, faults);
+  const members = h("div", { class: "card", id: "lab-members" });
+  main.append(live, h("div", { class: "grid" }, board, usage), members, queue, faults);
   const show = (view) => {
     const state = boardState(view);
     const runner = view.service.runners.find((r) => r.status);
@@ -293,6 +294,14 @@ async function pageLab(main, _, signal) {
         ? [h("p", { class: "big", text: `${(100 * mean).toFixed(1)} %` }), spark, h("p", { class: "muted", text: "one bar per minute, oldest left" })]
         : h("p", { class: "muted", text: "This service has no board." }));
     if (view.utilisation.length) requestAnimationFrame(() => drawBars(spark, view.utilisation));
+    fill(members, h("h2", { text: "Services of the lab" }), (view.members || []).length === 0
+      ? h("p", { class: "muted", text: "This service shares its job store with no other." })
+      : h("div", { class: "table-wrap" }, h("table", { id: "members-table" },
+        h("thead", {}, h("tr", {}, ["Service", "Program", "State", "Running", "Takes", "Board", "Heard from"].map((t) => h("th", { scope: "col", text: t })))),
+        h("tbody", {}, view.members.map((m) => h("tr", {},
+          h("td", { text: m.name }), h("td", { text: m.service }), h("td", {}, badge(m.state)),
+          h("td", { text: m.running }), h("td", { text: m.serves.join(", ") }), h("td", { text: m.board || "–" }),
+          h("td", { text: `${duration(m.seen_ms_ago)} ago` })))))));
     fill(queue, h("h2", { text: "Queue" }), view.queue.length === 0
       ? h("p", { class: "muted", text: "Nothing is waiting." })
       : h("div", { class: "table-wrap" }, h("table", { id: "queue-table" },
