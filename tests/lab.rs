@@ -132,6 +132,23 @@ fn a_lab_of_two_boards_and_two_sim_services_shares_its_jobs_and_survives_kill_9(
     }
     assert_eq!(boards, ["board-a", "board-b"].map(String::from).into_iter().collect(), "both boards took jobs");
 
+    // A job may name its board; a board the lab lacks is refused, naming the target.
+    let named = submit(lab.api("sim-d"), &Submission::new("board:board-b".parse().unwrap(), jobs[0].clone()));
+    let done = wait_for(lab.api("sim-d"), &named.id, Duration::from_secs(60), |s| s.state.is_terminal());
+    assert_eq!((done.state, done.ran_by.as_deref()), (JobState::Completed, Some("board-b")), "{done:?}");
+    assert_eq!(done.target.to_string(), "board:board-b");
+    let refused = lab.api("sim-d").request("POST", "/v1/jobs").send_string(&codec::to_json(&Submission::new(
+        "board:board-z".parse().unwrap(),
+        jobs[0].clone(),
+    )));
+    match refused {
+        Err(ureq::Error::Status(400, r)) => {
+            let error: s2_proto::service::ApiError = codec::from_json(&r.into_string().unwrap()).unwrap();
+            assert_eq!((error.code.as_str(), error.field.as_deref()), ("wrong_target", Some("target")), "{error:?}");
+        }
+        other => panic!("a board the lab lacks: {other:?}"),
+    }
+
     // A gateway killed mid-run: the other board retries its job; its name is free again after.
     let long = design(&SeqGenParams::sized(256, 20_000)).unwrap().job;
     let status = submit(lab.api("sim-c"), &Submission::new(Target::Board, long.clone()));

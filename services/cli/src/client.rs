@@ -20,23 +20,6 @@ pub(crate) enum Via {
     Zenoh,
 }
 
-#[derive(Clone, Copy, ValueEnum)]
-pub enum TargetArg {
-    Board,
-    Sim,
-    Any,
-}
-
-impl From<TargetArg> for Target {
-    fn from(t: TargetArg) -> Target {
-        match t {
-            TargetArg::Board => Target::Board,
-            TargetArg::Sim => Target::Sim,
-            TargetArg::Any => Target::Any,
-        }
-    }
-}
-
 /// Which service to talk to, and how.
 #[derive(Args, Clone)]
 pub(crate) struct ServiceArgs {
@@ -117,8 +100,10 @@ impl ServiceArgs {
 pub(crate) struct SubmitArgs {
     /// Job file (JSON), or `-` for standard input.
     job: PathBuf,
-    #[arg(long, value_enum, default_value_t = TargetArg::Any)]
-    target: TargetArg,
+    /// Where it runs: `board` (any board of the lab), `sim`, `any`, or `board:NAME` (the board
+    /// of the lab's gateway NAME).
+    #[arg(long, default_value = "any")]
+    target: Target,
     #[arg(long, default_value = "")]
     owner: String,
     /// Higher runs first on a shared board.
@@ -221,7 +206,7 @@ fn utc(at_ms: u64) -> String {
 
 pub(crate) fn submit(args: &SubmitArgs) -> Result<()> {
     let job = read_job(&args.job)?;
-    let target: Target = args.target.into();
+    let target = args.target;
     let client = args.service.client(Some(target))?;
     let submission = Submission { owner: args.owner.clone(), priority: args.priority, ..Submission::new(target, job) };
     let status = client.submit(&submission)?;
@@ -277,7 +262,7 @@ pub(crate) fn lab(args: &QueueArgs) -> Result<()> {
     let view = args.service.http_client(None)?.lab()?;
     say!("{:<16} {:<11} {:<12} {:>7} {:>9}  {:<18} board", "service", "program", "state", "running", "seen", "takes");
     for m in &view.members {
-        let takes: Vec<&str> = m.serves.iter().map(|t| t.name()).collect();
+        let takes: Vec<String> = m.serves.iter().map(Target::to_string).collect();
         say!(
             "{:<16} {:<11} {:<12} {:>7} {:>7.1} s  {:<18} {}",
             m.name,

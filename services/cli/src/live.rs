@@ -2,7 +2,7 @@
 //! standard input) and sent as they come; spike batches and polar states go to standard output
 //! as JSON lines, the job's counters to standard error each second.
 
-use crate::client::{describe, ServiceArgs, TargetArg};
+use crate::client::{describe, ServiceArgs};
 use crate::run::read_job;
 use anyhow::{bail, Context, Result};
 use clap::Args;
@@ -19,8 +19,9 @@ use std::time::{Duration, Instant};
 pub(crate) struct LiveArgs {
     /// Job file (JSON).
     job: PathBuf,
-    #[arg(long, value_enum, default_value_t = TargetArg::Sim)]
-    target: TargetArg,
+    /// Where it runs: `sim` or `any` (live jobs run on the CPU twin).
+    #[arg(long, default_value = "sim")]
+    target: Target,
     /// Tick period in microseconds (1000: SpiNNaker2's); 0 runs free (the CPU twin only).
     #[arg(long, default_value_t = 1000)]
     tick_us: u32,
@@ -111,7 +112,7 @@ pub(crate) fn live(args: &LiveArgs) -> Result<()> {
         }
         None => None,
     };
-    let target: Target = args.target.into();
+    let target = args.target;
     args.service.zenoh_stream("s2 live", args.out.is_some())?;
     let client = args.service.zenoh_client(Some(target))?;
     let live = Live { tick_us: (args.tick_us > 0).then_some(args.tick_us), lease_ms: args.lease_ms, seqgen };

@@ -29,7 +29,7 @@ pub enum ServiceError {
     },
     /// The service runs no jobs of this target.
     #[error("this service does not run {0} jobs")]
-    WrongTarget(&'static str),
+    WrongTarget(String),
     /// New submissions are refused until an admin resumes the service.
     #[error("the service is draining: it takes no new jobs until an admin resumes it")]
     Draining,
@@ -74,7 +74,7 @@ pub enum ServiceError {
     InvalidLive(String),
     /// No runner here runs live jobs of this target.
     #[error("live jobs do not run on target {0} here: submit them with target sim or any")]
-    LiveUnsupported(&'static str),
+    LiveUnsupported(String),
     /// The job store failed.
     #[error(transparent)]
     Store(#[from] StoreError),

@@ -96,9 +96,9 @@ impl Routing {
                 .iter()
                 .copied()
                 .find(|&t| t != Target::Any)
-                .ok_or(ServiceError::LiveUnsupported(Target::Any.name())),
+                .ok_or(ServiceError::LiveUnsupported(Target::Any.name().into_owned())),
             target if self.serves(target) && !live_targets.contains(&target) => {
-                Err(ServiceError::LiveUnsupported(target.name()))
+                Err(ServiceError::LiveUnsupported(target.name().into_owned()))
             }
             target => Ok(target),
         }

@@ -405,11 +405,11 @@ impl Service {
     /// Whether a service of the lab heard from lately takes `target` (this one, or another
     /// sharing its store).
     fn lab_serves(&self, target: Target) -> Result<bool, StoreError> {
-        Ok(self
-            .store
-            .members()?
-            .iter()
-            .any(|m| m.state != s2_proto::service::MemberState::Silent && m.serves.contains(&target)))
+        let takes = |m: &s2_proto::service::LabMember| match target {
+            Target::OnBoard(name) => m.name == name.as_str() && m.serves.contains(&Target::Board),
+            target => m.serves.contains(&target),
+        };
+        Ok(self.store.members()?.iter().any(|m| m.state != s2_proto::service::MemberState::Silent && takes(m)))
     }
 
     /// This service's state as the lab sees it, and its running jobs.
@@ -465,7 +465,7 @@ impl Service {
             .map_err(|error| ServiceError::BadOwner { owner: owner.clone(), error })?;
         // A batch job may wait for another service of the lab; a live job runs here.
         if !self.routing.serves(target) && (submission.live.is_some() || !self.lab_serves(target)?) {
-            return Err(ServiceError::WrongTarget(target.name()));
+            return Err(ServiceError::WrongTarget(target.name().into_owned()));
         }
         if self.draining.load(Ordering::SeqCst) {
             return Err(ServiceError::Draining);

@@ -128,8 +128,15 @@ impl Service {
 
     fn work_loop(&self, index: usize) {
         let runner = self.routing.runner(index).clone();
+        // A board's worker also takes the jobs that name its board.
+        let own_board = (runner.target() == Target::Board)
+            .then(|| s2_proto::service::MemberName::new(&self.lab_name).ok().map(Target::OnBoard))
+            .flatten();
         while !self.shutdown.load(Ordering::SeqCst) {
-            let takes = self.routing.takes(index);
+            let mut takes = self.routing.takes(index);
+            if let (Some(own), false) = (own_board, takes.is_empty()) {
+                takes.push(own);
+            }
             let next = if self.paused.load(Ordering::SeqCst) || takes.is_empty() {
                 Ok(None)
             } else {
@@ -198,7 +205,7 @@ impl Service {
         let flag = Arc::new(AtomicBool::new(false));
         self.cancels.lock().unwrap().insert(claimed.id.clone(), flag.clone());
         let _ = self.store.set_runs_on(&claimed.id, runner.target());
-        tracing::info!(id = %claimed.id, target = runner.target().name(), attempt = claimed.attempts, "started");
+        tracing::info!(id = %claimed.id, target = %runner.target(), attempt = claimed.attempts, "started");
         flag
     }
 
@@ -239,7 +246,7 @@ impl Service {
 
     fn execute(&self, runner: &dyn Runner, claimed: Claimed, job: Result<ValidJob, RunFailure>, flag: Arc<AtomicBool>) {
         let span =
-            tracing::info_span!("job", id = %claimed.id, target = runner.target().name(), attempt = claimed.attempts);
+            tracing::info_span!("job", id = %claimed.id, target = %runner.target(), attempt = claimed.attempts);
         let _entered = span.enter();
         let link = claimed.live.as_ref().map(|(live, lease_key)| {
             let link = self.live_link(&claimed.id, &claimed.owner, live, lease_key);

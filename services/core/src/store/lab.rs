@@ -43,11 +43,12 @@ impl Store {
     /// silent) unless that service was a process of this host that no longer exists; one still
     /// heard from after that is refused with [`StoreError::NameTaken`].
     pub fn join(&self, member: &NewMember<'_>) -> Result<(), StoreError> {
+        s2_proto::service::MemberName::new(member.name).map_err(StoreError::BadName)?;
         let mut bytes = [0u8; 16];
         getrandom::getrandom(&mut bytes).expect("the operating system's random generator");
         let instance: String = bytes.iter().map(|b| format!("{b:02x}")).collect();
         let (host, pid) = (this_host(), std::process::id());
-        let serves: Vec<&str> = member.serves.iter().map(|t| t.name()).collect();
+        let serves: Vec<String> = member.serves.iter().map(|t| t.name().into_owned()).collect();
         let deadline = std::time::Instant::now() + std::time::Duration::from_millis(MEMBER_SILENT_MS + 1000);
         loop {
             let taken = self.transaction(|tx| {

@@ -41,6 +41,9 @@ pub enum StoreError {
         /// How long ago the holder was heard from.
         seen_ms_ago: u64,
     },
+    /// A service's name in the lab breaks the rule of names.
+    #[error("{0}")]
+    BadName(String),
     /// A job of this id is stored already.
     #[error("job store: a job {0:?} exists already")]
     DuplicateId(String),
@@ -325,7 +328,7 @@ impl Store {
                     id,
                     owner,
                     &job.name,
-                    target.name(),
+                    &*target.name(),
                     job.run.steps,
                     &spec,
                     priority,
@@ -493,7 +496,7 @@ impl Store {
 
     /// Record where a job runs (an `any` job learns its runner).
     pub fn set_runs_on(&self, id: &str, target: Target) -> Result<(), StoreError> {
-        self.session(|s| s.execute("UPDATE jobs SET runs_on = ?2 WHERE id = ?1", args![id, target.name()]))?;
+        self.session(|s| s.execute("UPDATE jobs SET runs_on = ?2 WHERE id = ?1", args![id, &*target.name()]))?;
         Ok(())
     }
 
@@ -641,12 +644,7 @@ fn parse_encoding(text: &str) -> Result<PayloadEncoding, StoreError> {
 }
 
 fn parse_target(text: &str) -> Result<Target, StoreError> {
-    match text {
-        "board" => Ok(Target::Board),
-        "sim" => Ok(Target::Sim),
-        "any" => Ok(Target::Any),
-        _ => Err(StoreError::Corrupt(format!("target {text:?}"))),
-    }
+    Target::parse(text).ok_or_else(|| StoreError::Corrupt(format!("target {text:?}")))
 }
 
 /// FNV-1a over the postcard bytes: results are addressed by content.

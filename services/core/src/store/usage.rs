@@ -89,13 +89,13 @@ impl Store {
                      SELECT (SELECT MAX(at_ms) FROM transitions t WHERE t.job = j.id AND t.state = 'completed')
                           - (SELECT MAX(at_ms) FROM transitions t WHERE t.job = j.id AND t.state IN ('mapping', 'running')) AS d
                      FROM jobs j WHERE j.state = 'completed' AND j.runs_on = ?1 ORDER BY j.seq DESC LIMIT 20) AS recent",
-                args![target.name()],
+                args![&*target.name()],
             )?;
             let started = s.query_one(
                 "SELECT MAX(t.at_ms) FROM jobs j JOIN transitions t ON t.job = j.id
                  WHERE j.runs_on = ?1 AND j.state IN ('mapping', 'loading', 'running', 'reading')
                    AND t.state IN ('mapping', 'running')",
-                args![target.name()],
+                args![&*target.name()],
             )?;
             Ok((mean.get::<Option<f64>>(0)?, started.get::<Option<u64>>(0)?))
         })?;
