@@ -39,7 +39,10 @@ fn wait_for(api: &Endpoint, id: &str, limit: Duration, done: impl Fn(&JobStatus)
 }
 
 fn twin(job: &Job) -> RunResult {
-    s2_engine::run(&mut s2_engine::FastEngine::new(&s2_proto::validate(job, &s2_proto::Limits::default()).unwrap()), job)
+    s2_engine::run(
+        &mut s2_engine::FastEngine::new(&s2_proto::validate(job, &s2_proto::Limits::default()).unwrap()),
+        job,
+    )
 }
 
 fn same_spikes(result: &RunResult, reference: &RunResult) -> bool {
@@ -101,7 +104,10 @@ fn a_lab_of_two_boards_and_two_sim_services_shares_its_jobs_and_survives_kill_9(
     // Every member sees the whole lab.
     let view: LabView = get(lab.api("sim-d"), "/v1/lab");
     let members: Vec<_> = view.members.iter().map(|m| (m.name.as_str(), m.service.as_str())).collect();
-    assert_eq!(members, [("board-a", "s2-gateway"), ("board-b", "s2-gateway"), ("sim-c", "s2-sim"), ("sim-d", "s2-sim")]);
+    assert_eq!(
+        members,
+        [("board-a", "s2-gateway"), ("board-b", "s2-gateway"), ("sim-c", "s2-sim"), ("sim-d", "s2-sim")]
+    );
     assert!(view.members.iter().all(|m| m.state == MemberState::Idle && m.seen_ms_ago < 2000), "{view:?}");
     assert!(view.members[0].board.as_deref().unwrap().starts_with("SpiNNaker2 board at 127.0.0.1:"));
 
@@ -137,10 +143,10 @@ fn a_lab_of_two_boards_and_two_sim_services_shares_its_jobs_and_survives_kill_9(
     let done = wait_for(lab.api("sim-d"), &named.id, Duration::from_secs(60), |s| s.state.is_terminal());
     assert_eq!((done.state, done.ran_by.as_deref()), (JobState::Completed, Some("board-b")), "{done:?}");
     assert_eq!(done.target.to_string(), "board:board-b");
-    let refused = lab.api("sim-d").request("POST", "/v1/jobs").send_string(&codec::to_json(&Submission::new(
-        "board:board-z".parse().unwrap(),
-        jobs[0].clone(),
-    )));
+    let refused = lab
+        .api("sim-d")
+        .request("POST", "/v1/jobs")
+        .send_string(&codec::to_json(&Submission::new("board:board-z".parse().unwrap(), jobs[0].clone())));
     match refused {
         Err(ureq::Error::Status(400, r)) => {
             let error: s2_proto::service::ApiError = codec::from_json(&r.into_string().unwrap()).unwrap();
@@ -157,7 +163,11 @@ fn a_lab_of_two_boards_and_two_sim_services_shares_its_jobs_and_survives_kill_9(
     let survivor = if victim == "board-a" { "board-b" } else { "board-a" };
     lab.kill(&victim);
     let done = wait_for(lab.api("sim-c"), &status.id, Duration::from_secs(60), |s| s.state.is_terminal());
-    assert_eq!((done.state, done.attempts, done.ran_by.as_deref()), (JobState::Completed, 2, Some(survivor)), "{done:?}");
+    assert_eq!(
+        (done.state, done.attempts, done.ran_by.as_deref()),
+        (JobState::Completed, 2, Some(survivor)),
+        "{done:?}"
+    );
     let result: RunResult = get(lab.api(survivor), &format!("/v1/jobs/{}/result", status.id));
     assert!(same_spikes(&result, &twin(&long)));
     let view: LabView = get(lab.api("sim-c"), "/v1/lab");
@@ -179,7 +189,11 @@ fn a_lab_of_two_boards_and_two_sim_services_shares_its_jobs_and_survives_kill_9(
     let survivor = if victim == "sim-c" { "sim-d" } else { "sim-c" };
     lab.kill(&victim);
     let done = wait_for(lab.api("board-a"), &status.id, Duration::from_secs(90), |s| s.state.is_terminal());
-    assert_eq!((done.state, done.attempts, done.ran_by.as_deref()), (JobState::Completed, 2, Some(survivor)), "{done:?}");
+    assert_eq!(
+        (done.state, done.attempts, done.ran_by.as_deref()),
+        (JobState::Completed, 2, Some(survivor)),
+        "{done:?}"
+    );
     assert!(victim.starts_with("sim"), "{victim}");
     let result: RunResult = get(lab.api("board-b"), &format!("/v1/jobs/{}/result", status.id));
     assert_eq!(result.batches, twin(&quiet).batches);

@@ -79,7 +79,9 @@ impl utoipa::PartialSchema for Target {
         utoipa::openapi::ObjectBuilder::new()
             .schema_type(utoipa::openapi::schema::Type::String)
             .pattern(Some(TARGET_PATTERN))
-            .description(Some("`board` (any board of the lab), `sim`, `any`, or `board:NAME` (the board of the lab's gateway NAME)"))
+            .description(Some(
+                "`board` (any board of the lab), `sim`, `any`, or `board:NAME` (the board of the lab's gateway NAME)",
+            ))
             .into()
     }
 }
@@ -104,8 +106,8 @@ pub struct MemberName {
 impl MemberName {
     /// `text` as a name, or why it is none.
     pub fn new(text: &str) -> Result<MemberName, String> {
-        let fits = (1..=32).contains(&text.len())
-            && text.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_');
+        let fits =
+            (1..=32).contains(&text.len()) && text.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_');
         if !fits {
             return Err(format!("{text:?} is not a lab service's name: {MEMBER_NAME_RULE}"));
         }

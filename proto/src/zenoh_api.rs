@@ -75,8 +75,9 @@ impl PayloadEncoding {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Answer {
-    /// Status of one job: the answer to a submit, status or cancel query.
-    Job(JobStatus),
+    /// Status of one job: the answer to a submit, status or cancel query (boxed: a status is
+    /// far larger than the other answers).
+    Job(Box<JobStatus>),
     /// Status of every job the caller may see (an admin: all jobs).
     Jobs(Vec<JobStatus>),
     /// The service's admin state after an admin action.

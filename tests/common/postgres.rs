@@ -61,8 +61,11 @@ impl TestPostgres {
     /// Make a cluster and start its server; panics with PostgreSQL's own words if it cannot.
     pub fn start() -> TestPostgres {
         static SERVERS: AtomicU32 = AtomicU32::new(0);
-        let dir = std::env::temp_dir()
-            .join(format!("s2-postgres-{}-{}", std::process::id(), SERVERS.fetch_add(1, Ordering::SeqCst)));
+        let dir = std::env::temp_dir().join(format!(
+            "s2-postgres-{}-{}",
+            std::process::id(),
+            SERVERS.fetch_add(1, Ordering::SeqCst)
+        ));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).expect("make the server's directory");
         let user = server_user();

@@ -20,7 +20,7 @@ pub struct ZenohClient {
 /// The job an answer holds.
 fn job_of(answer: Answer) -> Result<JobStatus, ClientError> {
     match answer {
-        Answer::Job(status) => Ok(status),
+        Answer::Job(status) => Ok(*status),
         other => Err(ClientError::Decode(format!("expected a job, got {other:?}"))),
     }
 }

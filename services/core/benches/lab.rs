@@ -23,8 +23,9 @@ const USERS: usize = 10;
 /// Wall seconds from the services' start to the last job's end, and the jobs each board ran.
 fn drain(postgres: &TestPostgres, boards: usize, tick: Option<Duration>) -> (f64, Vec<usize>) {
     let url = postgres.new_database();
-    let emulators: Vec<_> =
-        (0..boards).map(|_| s2_board::server::spawn("127.0.0.1:0".parse().unwrap(), Default::default()).unwrap()).collect();
+    let emulators: Vec<_> = (0..boards)
+        .map(|_| s2_board::server::spawn("127.0.0.1:0".parse().unwrap(), Default::default()).unwrap())
+        .collect();
     let services: Vec<Arc<Service>> = emulators
         .iter()
         .enumerate()

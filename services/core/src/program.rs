@@ -188,7 +188,9 @@ pub fn open_store(config: &Config, data: &std::path::Path, file: &str) -> anyhow
     match &config.store {
         // The address is not logged: it may hold a password.
         // Its client blocks on a runtime of its own, so not on this one's threads.
-        Some(url) => tokio::task::block_in_place(|| Store::connect(url)).context("connecting to the PostgreSQL job store"),
+        Some(url) => {
+            tokio::task::block_in_place(|| Store::connect(url)).context("connecting to the PostgreSQL job store")
+        }
         None => Store::open(&data.join(file)).context("opening the job store"),
     }
 }

@@ -45,7 +45,12 @@ impl Service {
         let board = (0..self.routing.len())
             .find_map(|index| self.routing.runner(index).status())
             .map(|status| format!("SpiNNaker2 board at {}", status.board));
-        self.store.join(&NewMember { name: &self.lab_name, service: &self.name, board: board.as_deref(), serves: &serves })?;
+        self.store.join(&NewMember {
+            name: &self.lab_name,
+            service: &self.name,
+            board: board.as_deref(),
+            serves: &serves,
+        })?;
         let interrupted = self.store.requeue_interrupted(MAX_CRASHES)?;
         // Live jobs queued before a restart take inputs again while they wait.
         for (id, owner, (live, lease_key)) in self.store.queued_live()? {
@@ -245,8 +250,7 @@ impl Service {
     }
 
     fn execute(&self, runner: &dyn Runner, claimed: Claimed, job: Result<ValidJob, RunFailure>, flag: Arc<AtomicBool>) {
-        let span =
-            tracing::info_span!("job", id = %claimed.id, target = %runner.target(), attempt = claimed.attempts);
+        let span = tracing::info_span!("job", id = %claimed.id, target = %runner.target(), attempt = claimed.attempts);
         let _entered = span.enter();
         let link = claimed.live.as_ref().map(|(live, lease_key)| {
             let link = self.live_link(&claimed.id, &claimed.owner, live, lease_key);

@@ -107,7 +107,7 @@ fn handle(
             Ok(mut submission) => {
                 // A job submitted in JSON publishes in JSON unless it says otherwise.
                 submission.publication_encoding.get_or_insert(encoding);
-                answer(service.submit(who, &submission), Answer::Job)
+                answer(service.submit(who, &submission).map(Box::new), Answer::Job)
             }
         }),
         ["jobs"] => one(answer(service.list(who, None, None), Answer::Jobs)),
@@ -122,8 +122,8 @@ fn handle(
             };
             service.batches(who, id, from, |batch| reply(encoding.encode(batch))).map_err(|e| e.api())
         }
-        ["jobs", id, "status"] => one(answer(service.status(who, id), Answer::Job)),
-        ["jobs", id, "cancel"] => one(answer(service.cancel(who, id), Answer::Job)),
+        ["jobs", id, "status"] => one(answer(service.status(who, id).map(Box::new), Answer::Job)),
+        ["jobs", id, "cancel"] => one(answer(service.cancel(who, id).map(Box::new), Answer::Job)),
         ["admin", action] => one(match AdminAction::parse(action) {
             Some(action) => answer(service.admin(who, action), Answer::Admin),
             None => Answer::Error(ServiceError::NoSuchAction(action.to_string()).api()),

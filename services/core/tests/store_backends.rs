@@ -118,9 +118,10 @@ fn batches_pages_results_and_deletion(open: Open, _raw: Raw) {
     assert_eq!(page.len(), 100);
     assert_eq!(page[3].spikes.len(), 5);
     assert!(page.iter().enumerate().all(|(i, b)| b.seq == i as u64));
-    assert_eq!(store.batches_page("a", 90, 5, u64::MAX).unwrap().iter().map(|b| b.seq).collect::<Vec<_>>(), [
-        90, 91, 92, 93, 94
-    ]);
+    assert_eq!(
+        store.batches_page("a", 90, 5, u64::MAX).unwrap().iter().map(|b| b.seq).collect::<Vec<_>>(),
+        [90, 91, 92, 93, 94]
+    );
     // The page stops at the batch that reaches its byte bound.
     let size = batches[10].1.len() as u64;
     assert_eq!(store.batches_page("a", 10, 100, size * 2 + 1).unwrap().len(), 3);
@@ -242,7 +243,10 @@ fn board_time_shares_and_run_times(open: Open, _raw: Raw) {
     assert_eq!(store.run_times(Target::Sim).unwrap(), (None, None));
 }
 
-const CASES: &[(&str, fn(Open, Raw))] = &[
+/// A law of the store, checked on a fresh store.
+type Case = fn(Open, Raw);
+
+const CASES: &[(&str, Case)] = &[
     ("queue_order_claims_and_retries", queue_order_claims_and_retries),
     ("concurrent_claims_take_each_job_once", concurrent_claims_take_each_job_once),
     ("batches_pages_results_and_deletion", batches_pages_results_and_deletion),
@@ -270,10 +274,10 @@ fn members_join_beat_and_take_over_the_jobs_of_the_silent(open: Open, raw: Raw) 
     b.join(&member("board-b", &[Target::Board])).unwrap();
     a.heartbeat(MemberState::Running, 1).unwrap();
     let members = b.members().unwrap();
-    assert_eq!(members.iter().map(|m| (m.name.as_str(), m.state)).collect::<Vec<_>>(), [
-        ("board-a", MemberState::Running),
-        ("board-b", MemberState::Idle)
-    ]);
+    assert_eq!(
+        members.iter().map(|m| (m.name.as_str(), m.state)).collect::<Vec<_>>(),
+        [("board-a", MemberState::Running), ("board-b", MemberState::Idle)]
+    );
     assert_eq!(members[0].serves, [Target::Board, Target::Any]);
     assert_eq!(members[0].board.as_deref(), Some("SpiNNaker2 board at 127.0.0.1:1"));
     submit(&a, "x", "ann", None);
@@ -365,7 +369,8 @@ fn postgres_keeps_the_stores_laws() {
         for (_, case) in CASES {
             let url = server.new_database();
             scope.spawn(move || {
-                let raw = |sql: &str| postgres::Client::connect(&url, postgres::NoTls).unwrap().batch_execute(sql).unwrap();
+                let raw =
+                    |sql: &str| postgres::Client::connect(&url, postgres::NoTls).unwrap().batch_execute(sql).unwrap();
                 case(&|| Store::connect(&url).unwrap(), &raw)
             });
         }
@@ -380,7 +385,9 @@ fn postgres_services_hear_each_others_queued_jobs_and_survive_a_dropped_connecti
     let (heard, hear) = std::sync::mpsc::channel();
     let keep = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(true));
     let keeping = keep.clone();
-    there.watch_queued(move || heard.send(()).unwrap(), move || keeping.load(std::sync::atomic::Ordering::SeqCst)).unwrap();
+    there
+        .watch_queued(move || heard.send(()).unwrap(), move || keeping.load(std::sync::atomic::Ordering::SeqCst))
+        .unwrap();
     submit(&here, "a", "ann", None);
     hear.recv_timeout(Duration::from_secs(5)).expect("the other service hears the queued job");
     // A job back in the queue (a retry) is news too.

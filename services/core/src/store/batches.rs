@@ -43,7 +43,10 @@ impl Store {
         while taken < bytes && (page.len() as u32) < count && i64::try_from(next).is_ok() {
             let want = ROWS.min(count - page.len() as u32);
             let rows = self.session(|s| {
-                s.query("SELECT seq, data FROM batches WHERE job = ?1 AND seq >= ?2 ORDER BY seq LIMIT ?3", args![id, next, want])
+                s.query(
+                    "SELECT seq, data FROM batches WHERE job = ?1 AND seq >= ?2 ORDER BY seq LIMIT ?3",
+                    args![id, next, want],
+                )
             })?;
             let last = rows.len() < want as usize;
             for mut row in rows {

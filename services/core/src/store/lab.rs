@@ -52,13 +52,16 @@ impl Store {
         let deadline = std::time::Instant::now() + std::time::Duration::from_millis(MEMBER_SILENT_MS + 1000);
         loop {
             let taken = self.transaction(|tx| {
-                let holder = tx.query_opt("SELECT host, pid, seen_ms FROM members WHERE name = ?1", args![member.name])?;
+                let holder =
+                    tx.query_opt("SELECT host, pid, seen_ms FROM members WHERE name = ?1", args![member.name])?;
                 if let Some(holder) = holder {
                     let (their_host, their_pid, seen): (String, u32, u64) =
                         (holder.get(0)?, holder.get(1)?, holder.get(2)?);
                     let gone = their_host == host && !std::path::Path::new(&format!("/proc/{their_pid}")).exists();
                     let silent = now_ms().saturating_sub(seen) >= MEMBER_SILENT_MS;
-                    if !gone && !silent && !(their_host == host && their_pid == pid) {
+                    // This very process joining again (a service made anew in it) takes its name back.
+                    let itself = their_host == host && their_pid == pid;
+                    if !(gone || silent || itself) {
                         return Ok(Some(now_ms().saturating_sub(seen)));
                     }
                 }
@@ -66,7 +69,16 @@ impl Store {
                 tx.execute(
                     "INSERT INTO members (name, service, board, serves, state, running, instance, host, pid, seen_ms)
                      VALUES (?1, ?2, ?3, ?4, 'idle', 0, ?5, ?6, ?7, ?8)",
-                    args![member.name, member.service, member.board, &serves.join(","), &instance, &host, pid, now_ms()],
+                    args![
+                        member.name,
+                        member.service,
+                        member.board,
+                        &serves.join(","),
+                        &instance,
+                        &host,
+                        pid,
+                        now_ms()
+                    ],
                 )?;
                 Ok(None)
             })?;
@@ -116,7 +128,8 @@ impl Store {
             .map(|r| {
                 let seen_ms_ago = now.saturating_sub(r.get(6)?);
                 let state = r.get::<String>(4)?;
-                let state = MemberState::parse(&state).ok_or_else(|| StoreError::Corrupt(format!("member state {state:?}")))?;
+                let state =
+                    MemberState::parse(&state).ok_or_else(|| StoreError::Corrupt(format!("member state {state:?}")))?;
                 let serves = r.get::<String>(3)?;
                 Ok(LabMember {
                     name: r.get(0)?,
@@ -163,7 +176,9 @@ impl Store {
         self.transaction(|tx| {
             let lock = if tx.postgres() { " FOR UPDATE SKIP LOCKED" } else { "" };
             let jobs = tx.query(
-                &format!("SELECT id, live IS NOT NULL, crashes FROM jobs WHERE {INTERRUPTED} AND {whose} ORDER BY seq{lock}"),
+                &format!(
+                    "SELECT id, live IS NOT NULL, crashes FROM jobs WHERE {INTERRUPTED} AND {whose} ORDER BY seq{lock}"
+                ),
                 args![me],
             )?;
             let at = now_ms();
@@ -187,13 +202,19 @@ impl Store {
                             "UPDATE jobs SET state = 'failed', reason = ?2, message = ?3, ended_ms = ?4 WHERE id = ?1",
                             args![&id, reason, &message, at],
                         )?;
-                        tx.execute("INSERT INTO transitions (job, state, at_ms) VALUES (?1, 'failed', ?2)", args![&id, at])?;
+                        tx.execute(
+                            "INSERT INTO transitions (job, state, at_ms) VALUES (?1, 'failed', ?2)",
+                            args![&id, at],
+                        )?;
                         outcome.failed.push(id);
                     }
                     None => {
                         tx.execute("DELETE FROM batches WHERE job = ?1", args![&id])?;
                         tx.execute("UPDATE jobs SET state = 'queued', claimed_by = NULL WHERE id = ?1", args![&id])?;
-                        tx.execute("INSERT INTO transitions (job, state, at_ms) VALUES (?1, 'queued', ?2)", args![&id, at])?;
+                        tx.execute(
+                            "INSERT INTO transitions (job, state, at_ms) VALUES (?1, 'queued', ?2)",
+                            args![&id, at],
+                        )?;
                         outcome.requeued.push(id);
                     }
                 }

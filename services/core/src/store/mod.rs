@@ -4,10 +4,10 @@
 //! same statements (`sql.rs`) and pass the same tests (`tests/store_backends.rs`).
 
 use crate::limits::JobLimits;
-use sql::{args, Connection, Session};
 use s2_proto::service::{JobState, JobStatus, Reason, Target, Transition};
 use s2_proto::zenoh_api::PayloadEncoding;
 use s2_proto::{codec, Job, RunResult};
+use sql::{args, Connection, Session};
 use std::path::Path;
 use std::sync::Mutex;
 use std::time::{SystemTime, UNIX_EPOCH};
@@ -294,7 +294,6 @@ impl Store {
         Ok(())
     }
 
-
     /// Record a new job as queued, under the default output limits; returns only once it is
     /// durable.
     pub fn submit(&self, id: &str, owner: &str, target: Target, priority: i32, job: &Job) -> Result<(), StoreError> {
@@ -361,7 +360,10 @@ impl Store {
                                  ended_ms = COALESCE(?5, ended_ms) WHERE id = ?1",
                 args![id, state.name(), reason.map(Reason::as_str), message, ended],
             )?;
-            tx.execute("INSERT INTO transitions (job, state, at_ms) VALUES (?1, ?2, ?3)", args![id, state.name(), now_ms()])?;
+            tx.execute(
+                "INSERT INTO transitions (job, state, at_ms) VALUES (?1, ?2, ?3)",
+                args![id, state.name(), now_ms()],
+            )?;
             if state == JobState::Queued {
                 notify_queued(tx)?;
             }
@@ -383,7 +385,9 @@ impl Store {
         let me = self.member_name();
         let rows = self.session(|s| s.query(&sql, args![me.as_ref()]))?;
         rows.iter()
-            .map(|r| Ok(Queued { seq: r.get(0)?, id: r.get(1)?, owner: r.get(2)?, priority: r.get(3)?, live: r.get(4)? }))
+            .map(|r| {
+                Ok(Queued { seq: r.get(0)?, id: r.get(1)?, owner: r.get(2)?, priority: r.get(3)?, live: r.get(4)? })
+            })
             .collect()
     }
 
@@ -511,7 +515,10 @@ impl Store {
         let hash = format!("{:016x}", content_hash(&bytes));
         let (reason, message) = why.map(|(reason, message)| (reason.as_str(), message)).unzip();
         self.transaction(|tx| {
-            tx.execute("INSERT INTO results (hash, data) VALUES (?1, ?2) ON CONFLICT DO NOTHING", args![&hash, &bytes])?;
+            tx.execute(
+                "INSERT INTO results (hash, data) VALUES (?1, ?2) ON CONFLICT DO NOTHING",
+                args![&hash, &bytes],
+            )?;
             tx.execute(
                 "UPDATE jobs SET state = 'completed', result_hash = ?2, ended_ms = ?3, \
                  reason = COALESCE(?4, reason), message = COALESCE(?5, message) \
@@ -526,10 +533,7 @@ impl Store {
     /// A completed job's result.
     pub fn result(&self, id: &str) -> Result<Option<RunResult>, StoreError> {
         let row = self.session(|s| {
-            s.query_opt(
-                "SELECT r.data FROM jobs j JOIN results r ON r.hash = j.result_hash WHERE j.id = ?1",
-                args![id],
-            )
+            s.query_opt("SELECT r.data FROM jobs j JOIN results r ON r.hash = j.result_hash WHERE j.id = ?1", args![id])
         })?;
         let Some(mut row) = row else { return Ok(None) };
         let mut result: RunResult = codec::from_postcard(&row.take_blob(0)?)

@@ -74,7 +74,8 @@ const LAB: &str = "CREATE TABLE members (
 /// Append only. PostgreSQL stores begin with this release's tables, in the same columns as
 /// SQLite's (integers are `BIGINT`, blobs `BYTEA`) and, since the statements are shared, with
 /// SQLite's implicit `rowid` as a column of `transitions`.
-const POSTGRES: &[&str] = &["CREATE TABLE jobs (
+const POSTGRES: &[&str] = &[
+    "CREATE TABLE jobs (
          seq BIGSERIAL PRIMARY KEY,
          id TEXT UNIQUE NOT NULL,
          owner TEXT NOT NULL,
@@ -109,7 +110,9 @@ const POSTGRES: &[&str] = &["CREATE TABLE jobs (
      CREATE INDEX transitions_by_job ON transitions (job);
      CREATE INDEX transitions_by_time ON transitions (at_ms);
      CREATE TABLE batches (job TEXT NOT NULL, seq BIGINT NOT NULL, data BYTEA NOT NULL, PRIMARY KEY (job, seq));
-     CREATE TABLE results (hash TEXT PRIMARY KEY, data BYTEA NOT NULL);", LAB];
+     CREATE TABLE results (hash TEXT PRIMARY KEY, data BYTEA NOT NULL);",
+    LAB,
+];
 
 /// Bring a PostgreSQL store to this release's schema, in one transaction under a lock that
 /// services starting together take in turn; a store of a newer release is refused untouched.

@@ -227,6 +227,7 @@ impl<T: FromValue> FromValue for Option<T> {
 }
 
 /// A store's database connection.
+#[allow(clippy::large_enum_variant, reason = "one per store, made once and never moved")]
 pub(super) enum Connection {
     Sqlite(rusqlite::Connection),
     Postgres {
@@ -244,10 +245,7 @@ const PREPARED: usize = 256;
 /// Statements run on a connection, inside a transaction or not.
 pub(super) enum Session<'c, 't> {
     Sqlite(&'c rusqlite::Connection),
-    Postgres {
-        client: PgClient<'c, 't>,
-        prepared: &'c mut HashMap<String, postgres::Statement>,
-    },
+    Postgres { client: PgClient<'c, 't>, prepared: &'c mut HashMap<String, postgres::Statement> },
 }
 
 pub(super) enum PgClient<'c, 't> {
@@ -335,9 +333,7 @@ impl Session<'_, '_> {
     /// Run a statement; the number of rows it changed.
     pub(super) fn execute(&mut self, sql: &str, args: &[Arg<'_>]) -> Result<u64, StoreError> {
         match self {
-            Session::Sqlite(db) => {
-                Ok(db.prepare_cached(sql)?.execute(rusqlite::params_from_iter(args.iter()))? as u64)
-            }
+            Session::Sqlite(db) => Ok(db.prepare_cached(sql)?.execute(rusqlite::params_from_iter(args.iter()))? as u64),
             Session::Postgres { .. } => {
                 let statement = self.statement(sql)?;
                 let args = pg_args(args);
@@ -413,9 +409,16 @@ fn pg_row(row: &postgres::Row) -> Result<Row, StoreError> {
             Type::BOOL => row.try_get::<_, Option<bool>>(i)?.map(|v| Value::Int(v.into())),
             Type::FLOAT8 => row.try_get::<_, Option<f64>>(i)?.map(Value::Real),
             Type::FLOAT4 => row.try_get::<_, Option<f32>>(i)?.map(|v| Value::Real(v.into())),
-            Type::TEXT | Type::VARCHAR | Type::NAME | Type::BPCHAR => row.try_get::<_, Option<String>>(i)?.map(Value::Text),
+            Type::TEXT | Type::VARCHAR | Type::NAME | Type::BPCHAR => {
+                row.try_get::<_, Option<String>>(i)?.map(Value::Text)
+            }
             Type::BYTEA => row.try_get::<_, Option<Vec<u8>>>(i)?.map(Value::Blob),
-            _ => return Err(StoreError::Corrupt(format!("column {} has type {ty}, which the store does not read", column.name()))),
+            _ => {
+                return Err(StoreError::Corrupt(format!(
+                    "column {} has type {ty}, which the store does not read",
+                    column.name()
+                )))
+            }
         }
         .unwrap_or(Value::Null))
     });
