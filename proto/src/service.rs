@@ -254,7 +254,7 @@ pub struct JobStatus {
     /// Where the job runs or ran, `board` or `sim`; absent until a worker takes it.
     pub runs_on: Option<Target>,
     /// The lab's service that took it last (see [`LabMember`]); absent until one does.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(default)]
     pub ran_by: Option<String>,
     /// The job's current state.
     pub state: JobState,

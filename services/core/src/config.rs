@@ -202,4 +202,19 @@ mod tests {
         assert_eq!(via_router.zenoh_endpoints("tcp/127.0.0.1:7448").0, Vec::<String>::new());
         assert_eq!(Config::default().zenoh_endpoints("tcp/127.0.0.1:7448").0, ["tcp/127.0.0.1:7448"]);
     }
+
+    #[test]
+    fn the_lab_examples_parse_with_their_names_and_shared_store() {
+        for (file, text) in [
+            ("board-1", include_str!("../../../deploy/lab/board-1.toml")),
+            ("board-2", include_str!("../../../deploy/lab/board-2.toml")),
+            ("sim-1", include_str!("../../../deploy/lab/sim-1.toml")),
+        ] {
+            let config: Config = toml::from_str(text).unwrap_or_else(|e| panic!("{file}: {e}"));
+            assert_eq!(config.name.as_deref(), Some(file));
+            assert_eq!(config.store.as_deref(), Some("host=/run/postgresql user=s2gate dbname=s2gate"));
+            assert!(config.store.unwrap().parse::<postgres::Config>().is_ok(), "{file}: the store's address parses");
+            assert_eq!(config.zenoh_prefix, Some(format!("s2/{file}")));
+        }
+    }
 }

@@ -420,3 +420,18 @@ fn a_postgres_store_of_a_newer_release_is_refused_untouched() {
     let version: i64 = admin.query_one("SELECT version FROM s2_schema", &[]).unwrap().get(0);
     assert_eq!(version, 99);
 }
+
+#[test]
+fn a_postgres_store_answers_on_a_thread_of_a_runtime() {
+    // As a zenoh callback or an async handler would call it.
+    let server = TestPostgres::start();
+    let store = std::sync::Arc::new(Store::connect(&server.new_database()).unwrap());
+    submit(&store, "a", "ann", None);
+    let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).build().unwrap();
+    let asking = store.clone();
+    let state = runtime.block_on(async move { tokio::spawn(async move { asking.state("a") }).await.unwrap() });
+    assert_eq!(state.unwrap(), Some(JobState::Queued));
+    // The store itself goes off the runtime's threads (closing its connection blocks).
+    drop(runtime);
+    drop(store);
+}

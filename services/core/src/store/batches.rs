@@ -36,31 +36,38 @@ impl Store {
     /// and none after the one that brings the page to `bytes` stored bytes (a follower's
     /// cursor holds a page, never the run).
     pub fn batches_page(&self, id: &str, from_seq: u64, count: u32, bytes: u64) -> Result<Vec<SpikeBatch>, StoreError> {
-        /// Rows read per statement: a page that reaches its byte bound early reads few more.
-        const ROWS: u32 = 64;
-        let (mut page, mut taken, mut next) = (Vec::new(), 0u64, from_seq);
         // Past i64::MAX there is no batch (sequence numbers count batches from 0).
-        while taken < bytes && (page.len() as u32) < count && i64::try_from(next).is_ok() {
-            let want = ROWS.min(count - page.len() as u32);
-            let rows = self.session(|s| {
-                s.query(
-                    "SELECT seq, data FROM batches WHERE job = ?1 AND seq >= ?2 ORDER BY seq LIMIT ?3",
-                    args![id, next, want],
-                )
-            })?;
-            let last = rows.len() < want as usize;
-            for mut row in rows {
-                if taken >= bytes {
-                    break;
-                }
-                let data = row.take_blob(1)?;
-                taken += data.len() as u64;
-                next = row.get::<u64>(0)? + 1;
-                page.push(codec::from_postcard(&data).map_err(|e| StoreError::Corrupt(format!("batch of {id}: {e}")))?);
-            }
-            if last {
+        let Ok(from_seq) = i64::try_from(from_seq) else { return Ok(Vec::new()) };
+        // The sizes first, so that only the batches of the page are read: one batch may be
+        // megabytes.
+        let sizes = self.session(|s| {
+            s.query(
+                "SELECT LENGTH(data) FROM batches WHERE job = ?1 AND seq >= ?2 ORDER BY seq LIMIT ?3",
+                args![id, from_seq, count],
+            )
+        })?;
+        let (mut rows, mut taken) = (0u32, 0u64);
+        for size in &sizes {
+            if taken >= bytes {
                 break;
             }
+            taken += size.get::<u64>(0)?;
+            rows += 1;
+        }
+        if rows == 0 {
+            return Ok(Vec::new());
+        }
+        let rows = self.session(|s| {
+            s.query(
+                "SELECT data FROM batches WHERE job = ?1 AND seq >= ?2 ORDER BY seq LIMIT ?3",
+                args![id, from_seq, rows],
+            )
+        })?;
+        let mut page = Vec::with_capacity(rows.len());
+        // Each batch's bytes are let go once it is decoded.
+        for mut row in rows {
+            let data = row.take_blob(0)?;
+            page.push(codec::from_postcard(&data).map_err(|e| StoreError::Corrupt(format!("batch of {id}: {e}")))?);
         }
         Ok(page)
     }

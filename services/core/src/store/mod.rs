@@ -206,7 +206,9 @@ impl Store {
 
     /// Connect to the PostgreSQL store at `url` (`postgresql://user@host:port/database`, or
     /// `host=/run/postgresql dbname=s2` for a unix socket), bringing its schema to this
-    /// release's version (services starting together take turns).
+    /// release's version (services starting together take turns). Its statements may be run
+    /// from anywhere, a runtime's threads included; the store itself is dropped off them
+    /// (closing the connection blocks).
     pub fn connect(url: &str) -> Result<Store, StoreError> {
         let config: postgres::Config = url.parse()?;
         let db = Self::connect_with(&config)?;
@@ -234,10 +236,12 @@ impl Store {
 
     /// Run `work`, each statement on its own.
     fn session<T>(&self, work: impl FnOnce(&mut Session<'_, '_>) -> Result<T, StoreError>) -> Result<T, StoreError> {
-        let mut db = self.db()?;
-        let outcome = db.session(work);
-        db.note_loss(&outcome);
-        outcome
+        self.off_runtime(|| {
+            let mut db = self.db()?;
+            let outcome = db.session(work);
+            db.note_loss(&outcome);
+            outcome
+        })
     }
 
     /// Run `work` in one transaction.
@@ -245,10 +249,24 @@ impl Store {
         &self,
         work: impl FnOnce(&mut Session<'_, '_>) -> Result<T, StoreError>,
     ) -> Result<T, StoreError> {
-        let mut db = self.db()?;
-        let outcome = db.transaction(work);
-        db.note_loss(&outcome);
-        outcome
+        self.off_runtime(|| {
+            let mut db = self.db()?;
+            let outcome = db.transaction(work);
+            db.note_loss(&outcome);
+            outcome
+        })
+    }
+
+    /// PostgreSQL's client blocks on a runtime of its own, which tokio refuses on a thread of a
+    /// runtime (a zenoh callback's, say): there, `work` first leaves the runtime's context.
+    fn off_runtime<T>(&self, work: impl FnOnce() -> T) -> T {
+        use tokio::runtime::{Handle, RuntimeFlavor};
+        match Handle::try_current() {
+            Ok(handle) if self.postgres.is_some() && handle.runtime_flavor() == RuntimeFlavor::MultiThread => {
+                tokio::task::block_in_place(work)
+            }
+            _ => work(),
+        }
     }
 
     /// For a PostgreSQL store, call `wake` whenever a service sharing the store queues a job,
