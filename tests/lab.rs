@@ -98,6 +98,19 @@ impl Lab {
     }
 }
 
+/// Submit `job` for `target` through service `via`, SIGKILL the service that runs it once it
+/// runs, and wait for the job to complete elsewhere, as its second attempt: the killed service's
+/// name and the job's last status.
+fn kill_its_runner(lab: &mut Lab, via: &'static str, target: Target, job: &Job) -> (String, JobStatus) {
+    let status = submit(lab.api(via), &Submission::new(target, job.clone()));
+    let running = wait_for(lab.api(via), &status.id, Duration::from_secs(60), |s| s.state == JobState::Running);
+    let victim = running.ran_by.clone().unwrap();
+    lab.kill(&victim);
+    let done = wait_for(lab.api(via), &status.id, Duration::from_secs(90), |s| s.state.is_terminal());
+    assert_eq!((done.state, done.attempts), (JobState::Completed, 2), "{done:?}");
+    (victim, done)
+}
+
 #[test]
 fn a_lab_of_two_boards_and_two_sim_services_shares_its_jobs_and_survives_kill_9() {
     let mut lab = Lab::start(scratch("lab"));
@@ -155,20 +168,20 @@ fn a_lab_of_two_boards_and_two_sim_services_shares_its_jobs_and_survives_kill_9(
         other => panic!("a board the lab lacks: {other:?}"),
     }
 
+    // A job running on one board cancelled through another service.
+    let long = design(&SeqGenParams::sized(256, 400_000)).unwrap().job;
+    let status = submit(lab.api("sim-c"), &Submission::new(Target::Board, long));
+    wait_for(lab.api("sim-c"), &status.id, Duration::from_secs(60), |s| s.state == JobState::Running);
+    lab.api("sim-d").request("DELETE", &format!("/v1/jobs/{}", status.id)).call().unwrap();
+    let done = wait_for(lab.api("sim-d"), &status.id, Duration::from_secs(30), |s| s.state.is_terminal());
+    assert_eq!(done.state, JobState::Cancelled, "{done:?}");
+
     // A gateway killed mid-run: the other board retries its job; its name is free again after.
     let long = design(&SeqGenParams::sized(256, 20_000)).unwrap().job;
-    let status = submit(lab.api("sim-c"), &Submission::new(Target::Board, long.clone()));
-    let running = wait_for(lab.api("sim-c"), &status.id, Duration::from_secs(60), |s| s.state == JobState::Running);
-    let victim = running.ran_by.clone().unwrap();
-    let survivor = if victim == "board-a" { "board-b" } else { "board-a" };
-    lab.kill(&victim);
-    let done = wait_for(lab.api("sim-c"), &status.id, Duration::from_secs(60), |s| s.state.is_terminal());
-    assert_eq!(
-        (done.state, done.attempts, done.ran_by.as_deref()),
-        (JobState::Completed, 2, Some(survivor)),
-        "{done:?}"
-    );
-    let result: RunResult = get(lab.api(survivor), &format!("/v1/jobs/{}/result", status.id));
+    let (victim, done) = kill_its_runner(&mut lab, "sim-c", Target::Board, &long);
+    let survivor = done.ran_by.clone().unwrap();
+    assert!(survivor.starts_with("board") && survivor != victim, "{victim} → {survivor}");
+    let result: RunResult = get(lab.api(&survivor), &format!("/v1/jobs/{}/result", done.id));
     assert!(same_spikes(&result, &twin(&long)));
     let view: LabView = get(lab.api("sim-c"), "/v1/lab");
     assert_eq!(view.members.iter().find(|m| m.name == victim).unwrap().state, MemberState::Silent);
@@ -183,18 +196,9 @@ fn a_lab_of_two_boards_and_two_sim_services_shares_its_jobs_and_survives_kill_9(
         lab.api(gateway).request("POST", "/v1/admin/pause").call().unwrap();
     }
     let quiet = quiet(1_000_000);
-    let status = submit(lab.api("board-a"), &Submission::new(Target::Sim, quiet.clone()));
-    let running = wait_for(lab.api("board-a"), &status.id, Duration::from_secs(60), |s| s.state == JobState::Running);
-    let victim = running.ran_by.clone().unwrap();
-    let survivor = if victim == "sim-c" { "sim-d" } else { "sim-c" };
-    lab.kill(&victim);
-    let done = wait_for(lab.api("board-a"), &status.id, Duration::from_secs(90), |s| s.state.is_terminal());
-    assert_eq!(
-        (done.state, done.attempts, done.ran_by.as_deref()),
-        (JobState::Completed, 2, Some(survivor)),
-        "{done:?}"
-    );
-    assert!(victim.starts_with("sim"), "{victim}");
-    let result: RunResult = get(lab.api("board-b"), &format!("/v1/jobs/{}/result", status.id));
+    let (victim, done) = kill_its_runner(&mut lab, "board-a", Target::Sim, &quiet);
+    let survivor = done.ran_by.clone().unwrap();
+    assert!(victim.starts_with("sim") && survivor.starts_with("sim") && survivor != victim, "{victim} → {survivor}");
+    let result: RunResult = get(lab.api("board-b"), &format!("/v1/jobs/{}/result", done.id));
     assert_eq!(result.batches, twin(&quiet).batches);
 }

@@ -521,6 +521,9 @@ impl Service {
             self.store.transition(id, JobState::Cancelled, Some(Reason::Cancelled), Some("cancelled before it ran"))?;
         } else if let Some(flag) = self.cancels.lock().unwrap().get(id) {
             flag.store(true, Ordering::SeqCst);
+        } else {
+            // Another service of the lab runs it: it hears within its next heartbeat.
+            self.store.ask_cancel(id)?;
         }
         self.job_changed(id);
         self.status(who, id)

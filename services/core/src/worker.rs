@@ -103,12 +103,22 @@ impl Service {
     }
 
     /// Every [`HEARTBEAT_EVERY`] until the service stops: tell the lab what this service does,
-    /// and take the jobs of services gone silent back to the queue.
+    /// cancel the jobs whose cancellation was asked through another service, and take the jobs
+    /// of services gone silent back to the queue.
     fn lab_loop(&self) {
         while !self.shutdown.load(Ordering::SeqCst) {
             let (state, running) = self.member_state();
             if let Err(error) = self.store.heartbeat(state, running) {
                 tracing::error!(%error, "telling the lab this service's state");
+            }
+            match self.store.cancels_asked() {
+                Ok(asked) => {
+                    let cancels = self.cancels.lock().unwrap();
+                    for flag in asked.iter().filter_map(|id| cancels.get(id)) {
+                        flag.store(true, Ordering::SeqCst);
+                    }
+                }
+                Err(error) => tracing::error!(%error, "looking for cancellations asked through the lab"),
             }
             match self.store.requeue_orphans(MAX_CRASHES) {
                 Ok(orphans) if orphans.requeued.is_empty() && orphans.failed.is_empty() => {}

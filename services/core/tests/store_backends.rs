@@ -305,6 +305,10 @@ fn members_join_beat_and_take_over_the_jobs_of_the_silent(open: Open, raw: Raw) 
     silence(raw, "board-a");
     c.join(&member("board-a", &[Target::Board])).unwrap();
     assert!(matches!(a.heartbeat(MemberState::Idle, 0), Err(StoreError::NameTaken { .. })));
+    // A cancellation asked through another service reaches the one running the job.
+    assert!(a.ask_cancel("y").unwrap());
+    assert_eq!(b.cancels_asked().unwrap(), ["y"]);
+    assert!(!a.ask_cancel("nobody").unwrap());
     // A restart under the same name takes back only its predecessor's jobs.
     b.claim_id("x", JobState::Running).ok();
     let restarted = open();

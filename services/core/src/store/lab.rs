@@ -144,6 +144,27 @@ impl Store {
             .collect()
     }
 
+    /// Ask the service running job `id` to cancel it (it looks every half second); false if
+    /// the job is not running.
+    pub fn ask_cancel(&self, id: &str) -> Result<bool, StoreError> {
+        let asked = self.session(|s| {
+            s.execute(&format!("UPDATE jobs SET cancel_asked = 1 WHERE id = ?1 AND {INTERRUPTED}"), args![id])
+        })?;
+        Ok(asked > 0)
+    }
+
+    /// The jobs this service runs whose cancellation was asked through another service.
+    pub fn cancels_asked(&self) -> Result<Vec<String>, StoreError> {
+        let Some(me) = self.member_name() else { return Ok(Vec::new()) };
+        let rows = self.session(|s| {
+            s.query(
+                &format!("SELECT id FROM jobs WHERE claimed_by = ?1 AND cancel_asked = 1 AND {INTERRUPTED}"),
+                args![&me],
+            )
+        })?;
+        rows.iter().map(|r| r.get(0)).collect()
+    }
+
     /// The jobs this service was running when it last stopped go back to the queue (see
     /// [`Store::requeue_interrupted`]); those of no service (taken before services joined a lab)
     /// too.

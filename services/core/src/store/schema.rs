@@ -54,7 +54,8 @@ pub(super) fn migrations() -> Migrations<'static> {
     ])
 }
 
-/// The lab's services and who accepted and took each job (the same in both dialects).
+/// The lab's services, who accepted and took each job, and a cancellation asked of the service
+/// running it (the same in both dialects).
 const LAB: &str = "CREATE TABLE members (
          name TEXT PRIMARY KEY,
          service TEXT NOT NULL,
@@ -68,7 +69,8 @@ const LAB: &str = "CREATE TABLE members (
          seen_ms BIGINT NOT NULL
      );
      ALTER TABLE jobs ADD COLUMN accepted_by TEXT;
-     ALTER TABLE jobs ADD COLUMN claimed_by TEXT;";
+     ALTER TABLE jobs ADD COLUMN claimed_by TEXT;
+     ALTER TABLE jobs ADD COLUMN cancel_asked BIGINT NOT NULL DEFAULT 0;";
 
 /// PostgreSQL's schema, one migration per change; the `s2_schema` table counts those applied.
 /// Append only. PostgreSQL stores begin with this release's tables, in the same columns as
