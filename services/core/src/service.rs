@@ -84,6 +84,8 @@ pub struct Service {
     next_id: AtomicU64,
     pub(crate) shutdown: AtomicBool,
     pub(crate) paused: AtomicBool,
+    /// Read by a worker from its pause check to its last claim, written by a pause.
+    pub(crate) claim_gate: std::sync::RwLock<()>,
     draining: AtomicBool,
     /// Live jobs since the service started (their counters outlive the run).
     lives: Mutex<HashMap<String, Arc<LiveLink>>>,
@@ -126,6 +128,7 @@ impl Service {
             next_id: AtomicU64::new(random_u16() as u64),
             shutdown: AtomicBool::new(false),
             paused: AtomicBool::new(false),
+            claim_gate: std::sync::RwLock::new(()),
             draining: AtomicBool::new(false),
             lives: Mutex::new(HashMap::new()),
             lease_tokens: Mutex::new(HashSet::new()),
@@ -536,7 +539,11 @@ impl Service {
         }
         match action {
             AdminAction::State => {}
-            AdminAction::Pause => self.paused.store(true, Ordering::SeqCst),
+            AdminAction::Pause => {
+                // No worker is between its pause check and its claim once this is set.
+                let _closed = self.claim_gate.write().unwrap_or_else(|poisoned| poisoned.into_inner());
+                self.paused.store(true, Ordering::SeqCst);
+            }
             AdminAction::Resume => {
                 self.paused.store(false, Ordering::SeqCst);
                 self.draining.store(false, Ordering::SeqCst);

@@ -152,6 +152,9 @@ impl Service {
             if let (Some(own), false) = (own_board, takes.is_empty()) {
                 takes.push(own);
             }
+            // Held from the pause check to the last claim: a pause, once it returns, holds
+            // every claim.
+            let claiming = self.claim_gate.read().unwrap_or_else(|poisoned| poisoned.into_inner());
             let next = if self.paused.load(Ordering::SeqCst) || takes.is_empty() {
                 Ok(None)
             } else {
@@ -168,6 +171,7 @@ impl Service {
                         Ok(head) if claimed.live.is_none() => self.companions(runner.as_ref(), &takes, &claimed, head),
                         _ => Vec::new(),
                     };
+                    drop(claiming);
                     match job {
                         Ok(head) if !companions.is_empty() => {
                             self.execute_packed(runner.as_ref(), (claimed, head, flag), companions)
@@ -176,11 +180,13 @@ impl Service {
                     }
                 }
                 Ok(None) => {
+                    drop(claiming);
                     let (lock, condvar) = &self.work;
                     let guard = lock.lock().unwrap();
                     let _ = condvar.wait_timeout(guard, Duration::from_millis(200));
                 }
                 Err(error) => {
+                    drop(claiming);
                     tracing::error!(%error, "claiming a job");
                     std::thread::sleep(Duration::from_millis(500));
                 }
