@@ -263,6 +263,9 @@ pub async fn run_service(service: Arc<Service>, config: &Config, defaults: Defau
     if !interrupted.failed.is_empty() {
         tracing::warn!(jobs = ?interrupted.failed, "failed jobs interrupted by the last shutdown (live, or running through repeated crashes)");
     }
+    if !interrupted.cancelled.is_empty() {
+        tracing::info!(jobs = ?interrupted.cancelled, "cancelled jobs whose cancellation was asked before the last shutdown");
+    }
     start_zenoh(service.clone(), config, defaults.zenoh, defaults.prefix).await?;
     let listen = config.listen.unwrap_or_else(|| defaults.http.parse().expect("default address"));
     serve(service, listen, http_limits(config)).await

@@ -121,10 +121,10 @@ impl Service {
                 Err(error) => tracing::error!(%error, "looking for cancellations asked through the lab"),
             }
             match self.store.requeue_orphans(MAX_CRASHES) {
-                Ok(orphans) if orphans.requeued.is_empty() && orphans.failed.is_empty() => {}
+                Ok(orphans) if orphans == Interrupted::default() => {}
                 Ok(orphans) => {
-                    tracing::warn!(requeued = ?orphans.requeued, failed = ?orphans.failed, "jobs of a service gone silent");
-                    for id in orphans.requeued.iter().chain(&orphans.failed) {
+                    tracing::warn!(requeued = ?orphans.requeued, failed = ?orphans.failed, cancelled = ?orphans.cancelled, "jobs of a service gone silent");
+                    for id in orphans.requeued.iter().chain(&orphans.failed).chain(&orphans.cancelled) {
                         self.job_changed(id);
                     }
                     self.wake_workers();

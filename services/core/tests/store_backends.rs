@@ -314,7 +314,9 @@ fn members_join_beat_and_take_over_the_jobs_of_the_silent(open: Open, raw: Raw) 
     let restarted = open();
     restarted.join(&member("board-b", &[Target::Board])).unwrap();
     let interrupted = restarted.requeue_interrupted(3).unwrap();
-    assert_eq!(interrupted.requeued, ["x", "y"]);
+    // y's cancellation was asked: it ends cancelled rather than running again.
+    assert_eq!((interrupted.requeued, interrupted.cancelled), (vec!["x".to_string()], vec!["y".to_string()]));
+    assert_eq!(restarted.status("y").unwrap().unwrap().reason, Some(Reason::Cancelled));
 }
 
 fn a_name_held_by_a_live_service_is_refused(open: Open, raw: Raw) {

@@ -191,43 +191,49 @@ impl Store {
     /// rerun writes the same sequence from 0. A live job cannot be rerun (its robot steered it in
     /// real time): it fails with `interrupted`, its batches kept. A job that was running through
     /// `max_crashes` crashes is taken as their cause: it fails with `crashed_service`, so that
-    /// it cannot take the service down again at every start. `whose` (with `?1` for `me`)
+    /// it cannot take the service down again at every start. A job whose cancellation was asked
+    /// is cancelled. `whose` (with `?1` for `me`)
     /// picks the jobs; where services share a store, a job another is requeueing is skipped.
     fn requeue_where(&self, whose: &str, me: Option<&str>, max_crashes: u32) -> Result<Interrupted, StoreError> {
         self.transaction(|tx| {
             let lock = if tx.postgres() { " FOR UPDATE SKIP LOCKED" } else { "" };
             let jobs = tx.query(
                 &format!(
-                    "SELECT id, live IS NOT NULL, crashes FROM jobs WHERE {INTERRUPTED} AND {whose} ORDER BY seq{lock}"
+                    "SELECT id, live IS NOT NULL, crashes, cancel_asked FROM jobs WHERE {INTERRUPTED} AND {whose} ORDER BY seq{lock}"
                 ),
                 args![me],
             )?;
             let at = now_ms();
             let mut outcome = Interrupted::default();
             for row in jobs {
-                let (id, live, crashes): (String, bool, u32) = (row.get(0)?, row.get(1)?, row.get::<u32>(2)? + 1);
+                let (id, live, crashes, cancel_asked): (String, bool, u32, bool) =
+                    (row.get(0)?, row.get(1)?, row.get::<u32>(2)? + 1, row.get(3)?);
                 tx.execute("UPDATE jobs SET crashes = ?2 WHERE id = ?1", args![&id, crashes])?;
-                let failure = if live {
-                    Some(("interrupted", "the service stopped during the live run".to_string()))
+                // The state it ends in, with its reason and message; none: back to the queue.
+                let end = if cancel_asked {
+                    Some(("cancelled", "cancelled", "cancelled; the service running it stopped".to_string()))
+                } else if live {
+                    Some(("failed", "interrupted", "the service stopped during the live run".to_string()))
                 } else if crashes >= max_crashes {
                     Some((
+                        "failed",
                         "crashed_service",
                         format!("the service stopped {crashes} times while the job ran; it is taken as the cause"),
                     ))
                 } else {
                     None
                 };
-                match failure {
-                    Some((reason, message)) => {
+                match end {
+                    Some((state, reason, message)) => {
                         tx.execute(
-                            "UPDATE jobs SET state = 'failed', reason = ?2, message = ?3, ended_ms = ?4 WHERE id = ?1",
-                            args![&id, reason, &message, at],
+                            "UPDATE jobs SET state = ?2, reason = ?3, message = ?4, ended_ms = ?5 WHERE id = ?1",
+                            args![&id, state, reason, &message, at],
                         )?;
                         tx.execute(
-                            "INSERT INTO transitions (job, state, at_ms) VALUES (?1, 'failed', ?2)",
-                            args![&id, at],
+                            "INSERT INTO transitions (job, state, at_ms) VALUES (?1, ?2, ?3)",
+                            args![&id, state, at],
                         )?;
-                        outcome.failed.push(id);
+                        if cancel_asked { &mut outcome.cancelled } else { &mut outcome.failed }.push(id);
                     }
                     None => {
                         tx.execute("DELETE FROM batches WHERE job = ?1", args![&id])?;

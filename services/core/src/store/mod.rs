@@ -183,6 +183,8 @@ pub struct Interrupted {
     pub requeued: Vec<String>,
     /// Jobs failed: live jobs (which cannot be rerun) and jobs running through too many crashes.
     pub failed: Vec<String>,
+    /// Jobs cancelled: their cancellation was asked while they ran.
+    pub cancelled: Vec<String>,
 }
 
 impl Store {
