@@ -152,7 +152,12 @@ fn a_lab_of_two_boards_and_two_sim_services_shares_its_jobs_and_survives_kill_9(
     assert_eq!(boards, ["board-a", "board-b"].map(String::from).into_iter().collect(), "both boards took jobs");
 
     // A job may name its board; a board the lab lacks is refused, naming the target.
+    // While board-b is paused, the job waits in its queue, with its place there.
+    lab.api("board-b").request("POST", "/v1/admin/pause").call().unwrap();
     let named = submit(lab.api("sim-d"), &Submission::new("board:board-b".parse().unwrap(), jobs[0].clone()));
+    let waiting: JobStatus = get(lab.api("board-b"), &format!("/v1/jobs/{}", named.id));
+    assert_eq!((waiting.state, waiting.queue_position), (JobState::Queued, Some(1)), "{waiting:?}");
+    lab.api("board-b").request("POST", "/v1/admin/resume").call().unwrap();
     let done = wait_for(lab.api("sim-d"), &named.id, Duration::from_secs(60), |s| s.state.is_terminal());
     assert_eq!((done.state, done.ran_by.as_deref()), (JobState::Completed, Some("board-b")), "{done:?}");
     assert_eq!(done.target.to_string(), "board:board-b");

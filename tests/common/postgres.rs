@@ -57,6 +57,14 @@ fn server_user() -> Option<(u32, u32)> {
     Some(entry("postgres").or_else(|| entry("nobody")).expect("a postgres or nobody user to run PostgreSQL as"))
 }
 
+/// `command` run as the server's user, when there is one to switch to.
+fn as_server(command: &mut Command, user: Option<(u32, u32)>) -> &mut Command {
+    if let Some((uid, gid)) = user {
+        command.uid(uid).gid(gid);
+    }
+    command
+}
+
 impl TestPostgres {
     /// Make a cluster and start its server; panics with PostgreSQL's own words if it cannot.
     pub fn start() -> TestPostgres {
@@ -72,16 +80,10 @@ impl TestPostgres {
         if let Some((uid, gid)) = user {
             std::os::unix::fs::chown(&dir, Some(uid), Some(gid)).expect("give the directory to the server's user");
         }
-        let as_server = |command: &mut Command| {
-            if let Some((uid, gid)) = user {
-                command.uid(uid).gid(gid);
-            }
-        };
         let data = dir.join("data");
         let mut initdb = Command::new(program("initdb"));
         initdb.arg("-D").arg(&data).args(["-U", "s2", "-A", "trust", "-E", "UTF8", "--no-locale", "--no-sync"]);
-        as_server(&mut initdb);
-        let made = crate::run(&mut initdb);
+        let made = crate::run(as_server(&mut initdb, user));
         assert!(made.status.success(), "initdb failed: {}", String::from_utf8_lossy(&made.stderr));
         for _ in 0..5 {
             let port = crate::free_port();
@@ -102,7 +104,7 @@ impl TestPostgres {
                 .stdin(Stdio::null())
                 .stdout(log_file.try_clone().unwrap())
                 .stderr(log_file);
-            as_server(&mut postgres);
+            as_server(&mut postgres, user);
             // SAFETY: prctl is async-signal-safe; the server dies with the test's thread.
             unsafe {
                 postgres.pre_exec(|| {
@@ -138,10 +140,7 @@ impl TestPostgres {
         let name = format!("store{}", self.databases.fetch_add(1, Ordering::SeqCst));
         let mut createdb = Command::new(program("createdb"));
         createdb.args(["-h", "127.0.0.1", "-p", &self.port.to_string(), "-U", "s2", &name]);
-        if let Some((uid, gid)) = self.user {
-            createdb.uid(uid).gid(gid);
-        }
-        let made = crate::run(&mut createdb);
+        let made = crate::run(as_server(&mut createdb, self.user));
         assert!(made.status.success(), "createdb failed: {}", String::from_utf8_lossy(&made.stderr));
         self.url(&name)
     }

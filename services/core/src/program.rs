@@ -182,15 +182,12 @@ pub async fn start_zenoh(
 }
 
 /// The job store the configuration names: its PostgreSQL store, or the SQLite file `file` in
-/// `data`. Called on a multi-threaded runtime.
+/// `data`.
 pub fn open_store(config: &Config, data: &std::path::Path, file: &str) -> anyhow::Result<Store> {
     use anyhow::Context;
     match &config.store {
         // The address is not logged: it may hold a password.
-        // Its client blocks on a runtime of its own, so not on this one's threads.
-        Some(url) => {
-            tokio::task::block_in_place(|| Store::connect(url)).context("connecting to the PostgreSQL job store")
-        }
+        Some(url) => Store::connect(url).context("connecting to the PostgreSQL job store"),
         None => Store::open(&data.join(file)).context("opening the job store"),
     }
 }
@@ -255,8 +252,7 @@ pub async fn run_service(service: Arc<Service>, config: &Config, defaults: Defau
             }
         }
     });
-    // The store's PostgreSQL client blocks on a runtime of its own: not on this one's threads.
-    let interrupted = tokio::task::block_in_place(|| service.start())?;
+    let interrupted = service.start()?;
     if !interrupted.requeued.is_empty() {
         tracing::info!(jobs = ?interrupted.requeued, "requeued jobs interrupted by the last shutdown");
     }

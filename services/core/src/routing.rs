@@ -62,6 +62,12 @@ impl Routing {
         &self.runners[index].0
     }
 
+    /// The kinds of target the runners take, as the service describes itself: `board`, `sim`,
+    /// `any` (a board's own `board:NAME` is the lab's to list).
+    pub fn targets(&self) -> Vec<Target> {
+        [Target::Board, Target::Sim, Target::Any].into_iter().filter(|&t| self.serves(t)).collect()
+    }
+
     /// Whether some runner takes `target`.
     pub fn serves(&self, target: Target) -> bool {
         self.runners.iter().any(|(_, targets)| targets.contains(&target))

@@ -107,7 +107,17 @@ impl Service {
     }
 
     /// A service with `settings`.
-    pub fn with(name: &str, store: Store, runners: Vec<RunnerTargets>, settings: Settings) -> Arc<Service> {
+    pub fn with(name: &str, store: Store, mut runners: Vec<RunnerTargets>, settings: Settings) -> Arc<Service> {
+        let lab_name = settings.lab_name.unwrap_or_else(|| name.to_string());
+        // A board's runner also takes the jobs that name its board (a name the lab refuses
+        // stops the service at its start, in `Store::join`).
+        if let Ok(own) = s2_proto::service::MemberName::new(&lab_name) {
+            for (runner, targets) in &mut runners {
+                if runner.target() == Target::Board {
+                    targets.push(Target::OnBoard(own));
+                }
+            }
+        }
         let routing = Routing::new(runners, settings.quarantine_after);
         Arc::new(Service {
             metrics: Metrics::new(name, routing.serves(Target::Board)),
@@ -122,7 +132,7 @@ impl Service {
             limits: Limits::default(),
             max_live: settings.max_live,
             retention: settings.retention,
-            lab_name: settings.lab_name.unwrap_or_else(|| name.to_string()),
+            lab_name,
             cancels: Mutex::new(HashMap::new()),
             work: (Mutex::new(0), Condvar::new()),
             next_id: AtomicU64::new(random_u16() as u64),
@@ -302,7 +312,7 @@ impl Service {
         let running = [JobState::Mapping, JobState::Loading, JobState::Running, JobState::Reading];
         Ok(ServiceDescription {
             service: self.name.clone(),
-            targets: [Target::Board, Target::Sim, Target::Any].into_iter().filter(|&t| self.serves(t)).collect(),
+            targets: self.routing.targets(),
             chip: ChipLimits {
                 pes: s2_board::chip::PES_TOTAL as u32,
                 user_pes: s2_board::chip::PES_USER as u32,

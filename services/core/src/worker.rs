@@ -40,8 +40,7 @@ impl Service {
     /// Requeue what a crash interrupted (or fail it, see [`MAX_CRASHES`]), then start one
     /// worker thread per runner; returns what became of the interrupted jobs.
     pub fn start(self: &Arc<Self>) -> Result<Interrupted, StoreError> {
-        let serves: Vec<Target> =
-            [Target::Board, Target::Sim, Target::Any].into_iter().filter(|&t| self.routing.serves(t)).collect();
+        let serves = self.routing.targets();
         let board = (0..self.routing.len())
             .find_map(|index| self.routing.runner(index).status())
             .map(|status| format!("SpiNNaker2 board at {}", status.board));
@@ -143,15 +142,8 @@ impl Service {
 
     fn work_loop(&self, index: usize) {
         let runner = self.routing.runner(index).clone();
-        // A board's worker also takes the jobs that name its board.
-        let own_board = (runner.target() == Target::Board)
-            .then(|| s2_proto::service::MemberName::new(&self.lab_name).ok().map(Target::OnBoard))
-            .flatten();
         while !self.shutdown.load(Ordering::SeqCst) {
-            let mut takes = self.routing.takes(index);
-            if let (Some(own), false) = (own_board, takes.is_empty()) {
-                takes.push(own);
-            }
+            let takes = self.routing.takes(index);
             // Held from the pause check to the last claim: a pause, once it returns, holds
             // every claim.
             let claiming = self.claim_gate.read().unwrap_or_else(|poisoned| poisoned.into_inner());

@@ -71,6 +71,10 @@ fn queue_order_claims_and_retries(open: Open, _raw: Raw) {
     assert_eq!(store.queued_spec("a").unwrap(), None, "not queued");
     assert_eq!(store.spec("a").unwrap(), Some(job()));
     assert_eq!(store.state("nobody").unwrap(), None);
+    // An id is stored once: a second job of it is refused as such, and the first is untouched.
+    let again = store.submit("c", "bob", Target::Board, 3, &job()).unwrap_err();
+    assert!(matches!(again, StoreError::DuplicateId(ref id) if id == "c"), "{again}");
+    assert_eq!(store.status("c").unwrap().unwrap().owner, "ann");
 }
 
 fn concurrent_claims_take_each_job_once(open: Open, _raw: Raw) {

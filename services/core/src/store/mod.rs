@@ -68,6 +68,19 @@ pub enum StoreError {
     Corrupt(String),
 }
 
+impl StoreError {
+    /// The statement would have stored a second row of a unique key.
+    fn is_unique_violation(&self) -> bool {
+        match self {
+            StoreError::Sql(rusqlite::Error::SqliteFailure(error, _)) => {
+                error.extended_code == rusqlite::ffi::SQLITE_CONSTRAINT_UNIQUE
+            }
+            StoreError::Postgres(error) => error.code() == Some(&postgres::error::SqlState::UNIQUE_VIOLATION),
+            _ => false,
+        }
+    }
+}
+
 /// PostgreSQL's error with the server's own message, which `Display` alone leaves out.
 fn postgres_error(error: &postgres::Error) -> String {
     match error.as_db_error() {
@@ -104,6 +117,17 @@ fn private(path: &Path) -> Result<(), StoreError> {
     std::fs::OpenOptions::new().create(true).append(true).mode(0o600).open(path).map_err(failed(path))?;
     std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o600)).map_err(failed(path))?;
     Ok(())
+}
+
+/// PostgreSQL's client blocks on a runtime of its own, which tokio refuses on a thread of a
+/// runtime (a zenoh callback's, an async `main`'s): there, `work` first leaves the runtime's
+/// context.
+fn outside_runtime<T>(work: impl FnOnce() -> T) -> T {
+    use tokio::runtime::{Handle, RuntimeFlavor};
+    match Handle::try_current() {
+        Ok(handle) if handle.runtime_flavor() == RuntimeFlavor::MultiThread => tokio::task::block_in_place(work),
+        _ => work(),
+    }
 }
 
 /// Milliseconds since the Unix epoch, as the store records times.
@@ -213,7 +237,7 @@ impl Store {
     /// (closing the connection blocks).
     pub fn connect(url: &str) -> Result<Store, StoreError> {
         let config: postgres::Config = url.parse()?;
-        let db = Self::connect_with(&config)?;
+        let db = outside_runtime(|| Self::connect_with(&config))?;
         Ok(Store { db: Mutex::new(db), postgres: Some(config), membership: Mutex::new(None) })
     }
 
@@ -238,7 +262,7 @@ impl Store {
 
     /// Run `work`, each statement on its own.
     fn session<T>(&self, work: impl FnOnce(&mut Session<'_, '_>) -> Result<T, StoreError>) -> Result<T, StoreError> {
-        self.off_runtime(|| {
+        self.blocking(|| {
             let mut db = self.db()?;
             let outcome = db.session(work);
             db.note_loss(&outcome);
@@ -251,7 +275,7 @@ impl Store {
         &self,
         work: impl FnOnce(&mut Session<'_, '_>) -> Result<T, StoreError>,
     ) -> Result<T, StoreError> {
-        self.off_runtime(|| {
+        self.blocking(|| {
             let mut db = self.db()?;
             let outcome = db.transaction(work);
             db.note_loss(&outcome);
@@ -259,15 +283,12 @@ impl Store {
         })
     }
 
-    /// PostgreSQL's client blocks on a runtime of its own, which tokio refuses on a thread of a
-    /// runtime (a zenoh callback's, say): there, `work` first leaves the runtime's context.
-    fn off_runtime<T>(&self, work: impl FnOnce() -> T) -> T {
-        use tokio::runtime::{Handle, RuntimeFlavor};
-        match Handle::try_current() {
-            Ok(handle) if self.postgres.is_some() && handle.runtime_flavor() == RuntimeFlavor::MultiThread => {
-                tokio::task::block_in_place(work)
-            }
-            _ => work(),
+    /// Run `work` on the connection, leaving a runtime's context first for PostgreSQL.
+    fn blocking<T>(&self, work: impl FnOnce() -> T) -> T {
+        if self.postgres.is_some() {
+            outside_runtime(work)
+        } else {
+            work()
         }
     }
 
@@ -286,7 +307,7 @@ impl Store {
             client.batch_execute(&format!("LISTEN {QUEUED_CHANNEL}"))?;
             Ok(client)
         };
-        let mut client = listen()?;
+        let mut client = outside_runtime(&listen)?;
         std::thread::Builder::new()
             .name("store-listen".into())
             .spawn(move || {
@@ -336,10 +357,7 @@ impl Store {
         let (spec, limits) = (codec::to_postcard(job), codec::to_postcard(limits));
         let live_bytes = live.map(|(live, _)| codec::to_postcard(live));
         let me = self.member_name();
-        if self.state(id)?.is_some() {
-            return Err(StoreError::DuplicateId(id.to_string()));
-        }
-        self.transaction(|tx| {
+        let stored = self.transaction(|tx| {
             tx.execute(
                 "INSERT INTO jobs (id, owner, name, target, state, steps, spec, priority, live, limits, lease, encoding, accepted_by)
                  VALUES (?1, ?2, ?3, ?4, 'queued', ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12)",
@@ -362,7 +380,12 @@ impl Store {
             tx.execute("INSERT INTO transitions (job, state, at_ms) VALUES (?1, 'submitted', ?2)", args![id, at])?;
             tx.execute("INSERT INTO transitions (job, state, at_ms) VALUES (?1, 'queued', ?2)", args![id, at])?;
             notify_queued(tx)
-        })
+        });
+        // The id is the jobs' one unique key: a job of that id is stored already.
+        match stored {
+            Err(error) if error.is_unique_violation() => Err(StoreError::DuplicateId(id.to_string())),
+            stored => stored,
+        }
     }
 
     /// Move a job to `state` (with a reason for failures and cancellations).

@@ -143,7 +143,7 @@ pub(super) struct Row(Vec<Value>);
 impl Row {
     /// Column `index` as a `T`.
     pub(super) fn get<T: FromValue>(&self, index: usize) -> Result<T, StoreError> {
-        let value = self.0.get(index).unwrap_or(&Value::Null);
+        let value = self.0.get(index).ok_or_else(|| StoreError::Corrupt(format!("no column {index}")))?;
         T::from_value(value).ok_or_else(|| {
             StoreError::Corrupt(format!("column {index} holds {value:?}, not a {}", std::any::type_name::<T>()))
         })
@@ -289,16 +289,16 @@ impl Connection {
             }
         }
     }
-}
 
-impl Connection {
     /// Remember a PostgreSQL connection lost under `outcome`: the server went away, closed the
     /// connection (a restart, an administrator), or the network failed.
     pub(super) fn note_loss<T>(&mut self, outcome: &Result<T, StoreError>) {
         if let (Connection::Postgres { lost, .. }, Err(StoreError::Postgres(error))) = (self, outcome) {
             let class = error.code().map(|code| &code.code()[..2]);
-            // No server error (I/O), a connection exception (08) or an operator's intervention (57).
-            *lost |= error.is_closed() || error.as_db_error().is_none() || matches!(class, Some("08" | "57"));
+            let io = std::error::Error::source(error).is_some_and(|cause| cause.is::<std::io::Error>());
+            // A closed connection, an I/O error, a connection exception (08) or an operator's
+            // intervention (57); not a statement's own fault.
+            *lost |= error.is_closed() || io || matches!(class, Some("08" | "57"));
         }
     }
 }
