@@ -26,72 +26,180 @@ pub fn current_slot(step: u32) -> usize {
 /// The one NaN bit pattern of model state: the quiet NaN with sign 0 and payload 0.
 pub const CANONICAL_NAN_BITS: u32 = 0x7FC0_0000;
 
+/// The operations MODEL.md's arithmetic is made of, on one value (`f32`, with `bool` for truth
+/// and `u32` counters) or on several neurons at once (an engine's vector of lanes, every
+/// operation applied lane by lane). The formulas below are written once, over this trait, so an
+/// engine that runs them on vectors does the very same IEEE operations in the same order.
+pub trait Lanes: Copy {
+    /// Per-lane truth.
+    type Mask: Copy;
+    /// Per-lane refractory counters.
+    type Count: Copy + PartialEq + std::fmt::Debug;
+    /// Per-lane exact integer input of one channel.
+    type Input: Copy;
+    /// Every lane `x`.
+    fn splat(x: f32) -> Self;
+    /// Every counter `n`.
+    fn splat_count(n: u32) -> Self::Count;
+    /// One binary32 addition per lane.
+    fn add(self, other: Self) -> Self;
+    /// One binary32 subtraction per lane.
+    fn sub(self, other: Self) -> Self;
+    /// One binary32 multiplication per lane.
+    fn mul(self, other: Self) -> Self;
+    /// `|x|` per lane (the sign bit cleared).
+    fn abs(self) -> Self;
+    /// `x < other` per lane (false where either is NaN).
+    fn lt(self, other: Self) -> Self::Mask;
+    /// `x >= other` per lane (false where either is NaN).
+    fn ge(self, other: Self) -> Self::Mask;
+    /// Whether each lane is a NaN.
+    fn is_nan(self) -> Self::Mask;
+    /// `float(I)`, rounded to nearest-even.
+    fn from_input(input: Self::Input) -> Self;
+    /// `then` where `mask`, else `otherwise`.
+    fn select(mask: Self::Mask, then: Self, otherwise: Self) -> Self;
+    /// `then` where `mask`, else `otherwise`, for counters.
+    fn select_count(mask: Self::Mask, then: Self::Count, otherwise: Self::Count) -> Self::Count;
+    /// `!mask & other`.
+    fn and_not(mask: Self::Mask, other: Self::Mask) -> Self::Mask;
+    /// `count > 0` per lane.
+    fn is_positive(count: Self::Count) -> Self::Mask;
+    /// `count - 1` per lane, wrapping (taken only where the count is positive).
+    fn count_down(count: Self::Count) -> Self::Count;
+}
+
+impl Lanes for f32 {
+    type Mask = bool;
+    type Count = u32;
+    type Input = i32;
+    #[inline(always)]
+    fn splat(x: f32) -> f32 {
+        x
+    }
+    #[inline(always)]
+    fn splat_count(n: u32) -> u32 {
+        n
+    }
+    #[inline(always)]
+    fn add(self, other: f32) -> f32 {
+        self + other
+    }
+    #[inline(always)]
+    fn sub(self, other: f32) -> f32 {
+        self - other
+    }
+    #[inline(always)]
+    fn mul(self, other: f32) -> f32 {
+        self * other
+    }
+    #[inline(always)]
+    fn abs(self) -> f32 {
+        f32::abs(self)
+    }
+    #[inline(always)]
+    fn lt(self, other: f32) -> bool {
+        self < other
+    }
+    #[inline(always)]
+    fn ge(self, other: f32) -> bool {
+        self >= other
+    }
+    #[inline(always)]
+    fn is_nan(self) -> bool {
+        f32::is_nan(self)
+    }
+    #[inline(always)]
+    fn from_input(input: i32) -> f32 {
+        input as f32
+    }
+    #[inline(always)]
+    fn select(mask: bool, then: f32, otherwise: f32) -> f32 {
+        if mask {
+            then
+        } else {
+            otherwise
+        }
+    }
+    #[inline(always)]
+    fn select_count(mask: bool, then: u32, otherwise: u32) -> u32 {
+        if mask {
+            then
+        } else {
+            otherwise
+        }
+    }
+    #[inline(always)]
+    fn and_not(mask: bool, other: bool) -> bool {
+        !mask & other
+    }
+    #[inline(always)]
+    fn is_positive(count: u32) -> bool {
+        count > 0
+    }
+    #[inline(always)]
+    fn count_down(count: u32) -> u32 {
+        count.wrapping_sub(1)
+    }
+}
+
 /// MODEL.md's flush: a subnormal (or zero) result becomes +0.0, a NaN becomes the canonical NaN.
 /// Decaying traces and membranes would otherwise spend hundreds of steps in the subnormal range,
 /// where x86 arithmetic is ~100× slower, for values far below any threshold. NaNs compare false,
 /// so they never fire; x86 and Arm generate NaNs of opposite signs, so one pattern keeps
 /// recorded voltages identical on both.
 #[inline(always)]
-pub fn flush_subnormal(x: f32) -> f32 {
-    if x.abs() < f32::MIN_POSITIVE {
-        0.0
-    } else if x.is_nan() {
-        f32::from_bits(CANONICAL_NAN_BITS)
-    } else {
-        x
-    }
+pub fn flush_subnormal<L: Lanes>(x: L) -> L {
+    let tiny = x.abs().lt(L::splat(f32::MIN_POSITIVE));
+    let x = L::select(tiny, L::splat(0.0), x);
+    L::select(x.is_nan(), L::splat(f32::from_bits(CANONICAL_NAN_BITS)), x)
 }
 
 /// Step 2 of MODEL.md: decay a synaptic trace, then add this step's exact integer input.
 #[inline(always)]
-pub fn decay_and_add(alpha: f32, trace: f32, input: i32) -> f32 {
-    flush_subnormal(alpha * trace + input as f32)
+pub fn decay_and_add<L: Lanes>(alpha: L, trace: L, input: L::Input) -> L {
+    flush_subnormal(alpha.mul(trace).add(L::from_input(input)))
 }
 
 /// Step 3 of MODEL.md: the synaptic drive S from the three traces (unused channels are ignored).
 #[inline(always)]
-pub fn combine(model: Model, exc: f32, inh: f32, gain: f32) -> f32 {
+pub fn combine<L: Lanes>(model: Model, exc: L, inh: L, gain: L) -> L {
     flush_subnormal(match model {
-        Model::Lif => exc - inh,
-        Model::LifGain => exc * gain,
-        Model::LifGated => exc * gain - inh,
-        Model::SpikeSource => 0.0,
+        Model::Lif => exc.sub(inh),
+        Model::LifGain => exc.mul(gain),
+        Model::LifGated => exc.mul(gain).sub(inh),
+        Model::SpikeSource => L::splat(0.0),
     })
 }
 
-/// Constant parameters of one neuron's membrane.
+/// Constant parameters of one neuron's membrane (or of several lanes of them).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Membrane {
+pub struct Membrane<L: Lanes = f32> {
     /// Firing threshold: the neuron spikes when the updated membrane is `>= theta`.
-    pub theta: f32,
+    pub theta: L,
     /// Membrane decay factor per step, in [0, 1).
-    pub beta: f32,
+    pub beta: L,
     /// Constant added to the membrane on every non-refractory step.
-    pub bias: f32,
+    pub bias: L,
     /// Membrane value after a spike.
-    pub v_reset: f32,
+    pub v_reset: L,
     /// Steps the membrane is held after a spike.
-    pub refractory: u32,
+    pub refractory: L::Count,
 }
 
 /// Steps 4–6 of MODEL.md: refractory hold, membrane update `(beta·V + S) + B`, threshold test
 /// `V >= theta`, reset and refractory counter. Returns whether the neuron spiked.
 ///
-/// Written without early returns so that engines can call it inside loops the compiler vectorises.
+/// Written without branches so that the same operations run on vectors of lanes.
 #[inline(always)]
-pub fn membrane_step(m: &Membrane, v: &mut f32, refractory_left: &mut u32, drive: f32) -> bool {
-    let held = *refractory_left > 0;
-    let updated = flush_subnormal((m.beta * *v + drive) + m.bias);
-    let candidate = if held { *v } else { updated };
-    let spiked = !held & (candidate >= m.theta);
-    *v = if spiked { m.v_reset } else { candidate };
-    *refractory_left = if spiked {
-        m.refractory
-    } else if held {
-        *refractory_left - 1
-    } else {
-        0
-    };
+pub fn membrane_step<L: Lanes>(m: &Membrane<L>, v: &mut L, refractory_left: &mut L::Count, drive: L) -> L::Mask {
+    let held = L::is_positive(*refractory_left);
+    let updated = flush_subnormal(m.beta.mul(*v).add(drive).add(m.bias));
+    let candidate = L::select(held, *v, updated);
+    let spiked = L::and_not(held, candidate.ge(m.theta));
+    *v = L::select(spiked, m.v_reset, candidate);
+    let counted = L::select_count(held, L::count_down(*refractory_left), L::splat_count(0));
+    *refractory_left = L::select_count(spiked, m.refractory, counted);
     spiked
 }
 

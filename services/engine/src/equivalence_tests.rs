@@ -33,6 +33,8 @@ proptest! {
         let mut portable = FastEngine::new(&valid(&job));
         portable.use_baseline_simd();
         prop_assert_eq!(observable(&run(&mut portable, &job)), observable(&reference));
+        let mut tracked = FastEngine::tracking_every_population(&valid(&job));
+        prop_assert_eq!(observable(&run(&mut tracked, &job)), observable(&reference));
     }
 
     /// Populations of hundreds of neurons: blocks at rest, partial blocks and padding.

@@ -2,9 +2,10 @@
 //! structured (all-to-all is one population-wide term minus self), no allocation per step once
 //! warm, and per-population loops the compiler vectorises. The arithmetic is `s2_proto::model`'s.
 
+use crate::lanes::{C8, F8, I8, M8, WIDTH};
 use crate::sources::SourcePopulation;
 use crate::{Engine, Layout};
-use s2_proto::model::{self, Membrane, DELAY_SLOTS};
+use s2_proto::model::{self, Lanes, Membrane, DELAY_SLOTS};
 use s2_proto::{Connector, Model, Network, Receptor, SourceStimulus, ValidJob};
 use std::sync::Arc;
 
@@ -50,62 +51,91 @@ enum PopulationTopology {
     Sources { size: u32 },
 }
 
-/// Per-neuron parameter arrays; when every neuron of the population shares every value
-/// (`uniform`), each array holds one entry, which the loop keeps in a register.
+/// Per-block parameters; when every neuron of the population shares every value (`uniform`),
+/// each holds one entry, which the loop keeps in registers.
 struct NeuronParams {
     model: Model,
     size: usize,
     uniform: bool,
-    theta: Vec<f32>,
-    beta: Vec<f32>,
-    bias: Vec<f32>,
-    v_reset: Vec<f32>,
-    v_init: Vec<f32>,
-    refractory: Vec<u32>,
-    alpha: [Vec<f32>; 3],
+    membrane: Vec<Membrane<F8>>,
+    /// Trace decays of the exc, inh and gain channels.
+    alpha: Vec<[F8; 3]>,
+    v_init: Vec<F8>,
     /// Largest delay of the projections onto each channel.
     max_delay: [u32; 3],
     /// Per block: every neuron has bias 0, so a neuron at rest with no input stays at rest.
     can_rest: Vec<bool>,
+    /// One neuron's parameters and initial membrane, where every neuron of the population starts
+    /// alike and shares every parameter: the population then has a common state (see [`Common`]).
+    common: Option<(Membrane, [f32; 3], f32)>,
 }
 
 impl NeuronParams {
     fn new(model: Model, size: usize, p: &s2_proto::Params) -> Self {
-        let mut params = NeuronParams {
+        let full = blocks(size) * WIDTH;
+        // Padding neurons of a non-uniform population never reach their threshold; those of a
+        // uniform one are copies of the others (their spikes are never collected or sent).
+        let floats = |values: &s2_proto::PerNeuron<f32>, pad: f32| {
+            let mut v = values.expand(size);
+            v.resize(full, pad);
+            v
+        };
+        let theta = floats(&p.theta, f32::INFINITY);
+        let (beta, bias, v_reset) = (floats(&p.beta, 0.0), floats(&p.bias, 0.0), floats(&p.v_reset, 0.0));
+        let alpha = Receptor::ALL.map(|r| floats(p.alpha(r), 0.0));
+        let mut refractory = p.refractory.expand(size);
+        refractory.resize(full, 0);
+        let same = |values: &[f32]| values[..size].windows(2).all(|w| w[0].to_bits() == w[1].to_bits());
+        let uniform = [&theta, &beta, &bias, &v_reset].into_iter().chain(&alpha).all(|v| same(v))
+            && refractory[..size].windows(2).all(|w| w[0] == w[1]);
+        let mut v_init = floats(&p.v_init, 0.0);
+        let alike = same(&v_init);
+        if uniform && alike {
+            let first = v_init[0];
+            v_init[size..].fill(first);
+        }
+        let used = if uniform { 1 } else { blocks(size) };
+        let lanes = |values: &[f32], b: usize| {
+            if uniform {
+                F8::splat(values[0])
+            } else {
+                F8(std::array::from_fn(|i| values[b * WIDTH + i]))
+            }
+        };
+        let membrane = (0..used)
+            .map(|b| Membrane {
+                theta: lanes(&theta, b),
+                beta: lanes(&beta, b),
+                bias: lanes(&bias, b),
+                v_reset: lanes(&v_reset, b),
+                refractory: if uniform {
+                    C8([refractory[0]; WIDTH])
+                } else {
+                    C8(std::array::from_fn(|i| refractory[b * WIDTH + i]))
+                },
+            })
+            .collect();
+        let common = (uniform && alike).then(|| {
+            let one = Membrane {
+                theta: theta[0],
+                beta: beta[0],
+                bias: bias[0],
+                v_reset: v_reset[0],
+                refractory: refractory[0],
+            };
+            (one, alpha.each_ref().map(|a| a[0]), v_init[0])
+        });
+        NeuronParams {
             model,
             size,
-            uniform: false,
-            theta: p.theta.expand(size),
-            beta: p.beta.expand(size),
-            bias: p.bias.expand(size),
-            v_reset: p.v_reset.expand(size),
-            v_init: p.v_init.expand(size),
-            refractory: p.refractory.expand(size),
-            alpha: Receptor::ALL.map(|r| p.alpha(r).expand(size)),
+            uniform,
+            membrane,
+            alpha: (0..used).map(|b| alpha.each_ref().map(|a| lanes(a, b))).collect(),
+            v_init: (0..blocks(size)).map(|b| F8(std::array::from_fn(|i| v_init[b * WIDTH + i]))).collect(),
             max_delay: [0; 3],
-            can_rest: Vec::new(),
-        };
-        // Padding neurons of a non-uniform population never reach their threshold.
-        let full = padded(size);
-        params.theta.resize(full, f32::INFINITY);
-        for v in [&mut params.beta, &mut params.bias, &mut params.v_reset, &mut params.v_init] {
-            v.resize(full, 0.0);
+            can_rest: bias.chunks(WIDTH).map(|block| block.iter().all(|&b| b == 0.0)).collect(),
+            common,
         }
-        params.alpha.iter_mut().for_each(|v| v.resize(full, 0.0));
-        params.refractory.resize(full, 0);
-        params.can_rest = params.bias.chunks(LANES).map(|block| block.iter().all(|&b| b == 0.0)).collect();
-        let same = |values: &[f32]| values[..size].windows(2).all(|w| w[0].to_bits() == w[1].to_bits());
-        let floats = [&params.theta, &params.beta, &params.bias, &params.v_reset];
-        params.uniform = floats.iter().chain(&params.alpha.each_ref()).all(|v| same(v))
-            && params.refractory[..size].windows(2).all(|w| w[0] == w[1]);
-        if params.uniform {
-            for v in [&mut params.theta, &mut params.beta, &mut params.bias, &mut params.v_reset] {
-                v.truncate(1);
-            }
-            params.alpha.iter_mut().for_each(|v| v.truncate(1));
-            params.refractory.truncate(1);
-        }
-        params
     }
 }
 
@@ -230,17 +260,17 @@ impl Topology {
 /// the next power of two ≥ d + 1 of them (step t's slot is emptied before step t's spikes land,
 /// so a 0-delay channel needs one). Fewer slots keep the ring in L1 cache.
 struct Ring {
-    /// Slot-major: slot `s` of neuron `i` is `pending[s * size + i]`.
-    pending: Vec<i32>,
+    /// Slot-major: block `b` of slot `s` is `pending[s * blocks + b]`.
+    pending: Vec<I8>,
     broadcast: [i32; DELAY_SLOTS],
     /// Number of slots minus one.
     mask: usize,
 }
 
 impl Ring {
-    fn new(size: usize, max_delay: u32) -> Ring {
+    fn new(blocks: usize, max_delay: u32) -> Ring {
         let slots = (max_delay as usize + 1).next_power_of_two();
-        Ring { pending: vec![0; size * slots], broadcast: [0; DELAY_SLOTS], mask: slots - 1 }
+        Ring { pending: vec![I8([0; WIDTH]); blocks * slots], broadcast: [0; DELAY_SLOTS], mask: slots - 1 }
     }
 
     /// Slot consumed at `step` (MODEL.md's `t mod 8`, folded onto this ring).
@@ -252,24 +282,157 @@ impl Ring {
     fn arrival(&self, step: u32, delay: u32) -> usize {
         model::arrival_slot(step, delay) & self.mask
     }
+
+    /// Add `weight` to neuron `neuron`'s input in `slot`.
+    fn add(&mut self, slot: usize, blocks: usize, neuron: usize, weight: i32) {
+        self.pending[slot * blocks + neuron / WIDTH].0[neuron % WIDTH] += weight;
+    }
+}
+
+/// What the neuron loop knows of a block of `WIDTH` neurons after its last update, which decides
+/// how much of MODEL.md's step it computes next. Each class is exact: what it skips would give
+/// the values it keeps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Class {
+    /// V, the excitatory and inhibitory traces and the counters are all exactly 0, no neuron
+    /// spiked, and every bias is 0: with no input of their own and no population-wide
+    /// excitatory or inhibitory input, only the gain traces move (0·alpha + 0 is +0, the drive is
+    /// +0, (beta·0 + 0) + 0 is +0, and 0 never reaches theta > 0).
+    Rest = 0,
+    /// The excitatory and inhibitory traces and the counters are exactly 0: with no such input,
+    /// the traces stay +0 and are not computed; the membrane and the gain trace are.
+    Quiet = 1,
+    /// Anything else: MODEL.md's whole step.
+    Active = 2,
+    /// Every neuron's state equals the population's common state, which stands for them: the
+    /// block is not updated until input of its own reaches one of its neurons.
+    Common = 3,
+}
+
+/// The state of one neuron that has received only population-wide input since step 0, where a
+/// population's neurons share every parameter and start alike. Neurons that have received
+/// nothing else since the last time they equalled it, bit for bit, are still equal to it (the
+/// same operations on the same values), so one scalar update per step stands for all of them:
+/// in a winner-take-all population, the neurons that only feel the global inhibition.
+#[derive(Debug, Clone, Copy)]
+struct Common {
+    v: f32,
+    traces: [f32; 3],
+    left: u32,
+    spiked: bool,
+}
+
+impl Common {
+    /// The state of a block at rest (V, traces but gain, counter 0, no spike).
+    fn at_rest(&self) -> bool {
+        (self.v.to_bits() | self.traces[0].to_bits() | self.traces[1].to_bits() | self.left) == 0 && !self.spiked
+    }
+}
+
+/// The state of `WIDTH` neurons, side by side in memory: the loop touches one place per block.
+#[derive(Debug, Clone, Copy)]
+struct Block {
+    v: F8,
+    left: C8,
+    /// Exc, inh and gain; the channels the model lacks stay +0 and are never read.
+    traces: [F8; 3],
+    /// Which neurons spiked at the block's last update.
+    spiked: M8,
 }
 
 struct NeuronState {
-    v: Vec<f32>,
-    refractory_left: Vec<u32>,
-    traces: [Vec<f32>; 3],
+    blocks: Vec<Block>,
+    class: Vec<Class>,
+    /// The blocks of each class but `Common`, in no order; `place[b]` is b's index in its list.
+    listed: [Vec<u32>; 3],
+    place: Vec<u32>,
     /// A ring for each channel of the model; `None` for channels the model lacks.
     rings: [Option<Ring>; 3],
-    /// Per neuron: 1 if it spiked at the last step (a word per neuron: the loop stores its
-    /// comparison results without packing them).
-    spiked: Vec<u32>,
-    /// Per block of `LANES` neurons: every neuron was at rest after its last update (V, the
-    /// excitatory and inhibitory traces and the refractory counter all exactly 0, no spike).
-    at_rest: Vec<bool>,
-    /// Per block: the last step at which excitatory or inhibitory input is due.
-    input_until: Vec<u32>,
-    /// The last step at which population-wide (all-to-all) excitatory or inhibitory input is due.
-    broadcast_until: u32,
+    /// For each step modulo 8, the blocks with input of their own (on any channel) due then;
+    /// bit s of `due_bits[b]` is set while b is in `due[s]`.
+    due: [Vec<u32>; DELAY_SLOTS],
+    due_bits: Vec<u8>,
+    /// Per block: the last step at which it was updated for input of its own.
+    visited: Vec<u32>,
+    /// Class changes found during a step, applied after it.
+    moves: Vec<(u32, Class)>,
+    /// Blocks in which some neuron spiked at the last step (without those the common state
+    /// stands for).
+    fired: Vec<u32>,
+    common: Option<Common>,
+    /// Whether the blocks are classed at all: in a population of a few blocks, finding what a
+    /// block may skip costs more than skipping saves, so every block does the whole step.
+    tracked: bool,
+}
+
+/// Populations of at most this many blocks are not classed (see `NeuronState::tracked`).
+const UNTRACKED_BLOCKS: usize = 16;
+
+impl NeuronState {
+    fn new(params: &NeuronParams, untracked_blocks: usize) -> NeuronState {
+        let n = blocks(params.size);
+        let tracked = n > untracked_blocks;
+        let common = params.common.filter(|_| tracked).map(|(_, _, v_init)| Common {
+            v: v_init,
+            traces: [0.0; 3],
+            left: 0,
+            spiked: false,
+        });
+        let used = params.model.receptors();
+        let start = if common.is_some() { Class::Common } else { Class::Active };
+        let mut listed: [Vec<u32>; 3] = Default::default();
+        if start == Class::Active {
+            listed[Class::Active as usize] = (0..n as u32).collect();
+        }
+        NeuronState {
+            blocks: params
+                .v_init
+                .iter()
+                .map(|&v| Block { v, left: C8([0; WIDTH]), traces: [F8::splat(0.0); 3], spiked: M8::NONE })
+                .collect(),
+            class: vec![start; n],
+            listed,
+            place: (0..n as u32).collect(),
+            rings: Receptor::ALL.map(|r| used.contains(&r).then(|| Ring::new(n, params.max_delay[r.index()]))),
+            due: Default::default(),
+            due_bits: vec![0; n],
+            visited: vec![u32::MAX; n],
+            moves: Vec::new(),
+            fired: Vec::new(),
+            common,
+            tracked,
+        }
+    }
+
+    /// Neuron `i`'s membrane.
+    fn voltage(&self, i: usize) -> f32 {
+        match (self.class[i / WIDTH], &self.common) {
+            (Class::Common, Some(common)) => common.v,
+            _ => self.blocks[i / WIDTH].v.0[i % WIDTH],
+        }
+    }
+
+    /// Block `b` changes class to `class`.
+    fn reclassify(&mut self, b: u32, class: Class) {
+        let old = self.class[b as usize];
+        if old == class {
+            return;
+        }
+        if old != Class::Common {
+            let list = &mut self.listed[old as usize];
+            let at = self.place[b as usize] as usize;
+            list.swap_remove(at);
+            if let Some(&moved) = list.get(at) {
+                self.place[moved as usize] = at as u32;
+            }
+        }
+        if class != Class::Common {
+            let list = &mut self.listed[class as usize];
+            self.place[b as usize] = list.len() as u32;
+            list.push(b);
+        }
+        self.class[b as usize] = class;
+    }
 }
 
 enum PopulationState {
@@ -298,27 +461,19 @@ impl FastEngine {
 
     /// A fresh simulation of an already compiled (and validated) network with its own stimulus.
     pub(crate) fn with_topology(topology: Arc<Topology>, stimulus: &[SourceStimulus]) -> Self {
+        Self::tracking(topology, stimulus, UNTRACKED_BLOCKS)
+    }
+
+    /// A fresh simulation whose populations of more than `untracked_blocks` blocks are tracked.
+    fn tracking(topology: Arc<Topology>, stimulus: &[SourceStimulus], untracked_blocks: usize) -> Self {
         let populations = topology
             .populations
             .iter()
             .enumerate()
             .map(|(p, pop)| match pop {
-                PopulationTopology::Neurons(params) => PopulationState::Neurons(Box::new(NeuronState {
-                    v: params.v_init.clone(),
-                    refractory_left: vec![0; padded(params.size)],
-                    traces: std::array::from_fn(|_| vec![0.0; padded(params.size)]),
-                    rings: Receptor::ALL.map(|r| {
-                        params
-                            .model
-                            .receptors()
-                            .contains(&r)
-                            .then(|| Ring::new(padded(params.size), params.max_delay[r.index()]))
-                    }),
-                    spiked: vec![0; padded(params.size)],
-                    at_rest: vec![false; blocks(params.size)],
-                    input_until: vec![0; blocks(params.size)],
-                    broadcast_until: 0,
-                })),
+                PopulationTopology::Neurons(params) => {
+                    PopulationState::Neurons(Box::new(NeuronState::new(params, untracked_blocks)))
+                }
                 PopulationTopology::Sources { size } => {
                     let name = &topology.layout.names[p];
                     let generators: Vec<_> = stimulus
@@ -343,155 +498,136 @@ impl FastEngine {
     }
 }
 
-/// Per-neuron arrays of all but small populations hold a whole number of these blocks, and the
-/// neuron loop runs one block at a time: with a trip count the compiler knows, it vectorises the
-/// whole block with no scalar remainder, and the block's rest flag is a reduction in registers.
-const LANES: usize = 64;
-
-/// Populations up to this size are cheaper as a short scalar loop than as one 64-neuron pass,
-/// so they get no padding.
-const SMALL: usize = 16;
-
-/// Blocks of `LANES` neurons of a population of `size` (one, possibly partial, when it is small).
+/// Blocks of `WIDTH` neurons of a population of `size` (the last one padded).
 fn blocks(size: usize) -> usize {
-    padded(size).div_ceil(LANES)
+    size.div_ceil(WIDTH).max(1)
 }
 
-fn padded(size: usize) -> usize {
-    if size <= SMALL {
-        size
-    } else {
-        size.div_ceil(LANES) * LANES
-    }
-}
-
-/// The slices of one channel for the current step.
-struct Channel<'a> {
-    pending: &'a mut [i32],
-    broadcast: i32,
-    trace: &'a mut [f32],
-    alpha: &'a [f32],
-}
-
-fn channel<'a>(trace: &'a mut [f32], ring: &'a mut Option<Ring>, alpha: &'a [f32], step: u32) -> Channel<'a> {
-    match ring {
-        Some(ring) => {
-            let n = trace.len();
-            let slot = ring.current(step);
-            Channel {
-                pending: &mut ring.pending[slot * n..][..n],
-                broadcast: std::mem::take(&mut ring.broadcast[slot]),
-                trace,
-                alpha,
-            }
-        }
-        None => Channel { pending: &mut [], broadcast: 0, trace: &mut [], alpha: &[] },
-    }
-}
-
-impl Channel<'_> {
-    /// The neurons `range` of this channel (parameters: all of them, or the one uniform value).
-    #[inline(always)]
-    fn part<const USED: bool, const UNIFORM: bool>(&mut self, range: std::ops::Range<usize>) -> Channel<'_> {
-        if !USED {
-            return Channel { pending: &mut [], broadcast: 0, trace: &mut [], alpha: &[] };
-        }
-        Channel {
-            pending: &mut self.pending[range.clone()],
-            broadcast: self.broadcast,
-            trace: &mut self.trace[range.clone()],
-            alpha: if UNIFORM { &self.alpha[..1] } else { &self.alpha[range] },
-        }
-    }
-
-    /// Steps 1–2 of MODEL.md for neuron `i`: take the slot's exact input, decay, add.
-    #[inline(always)]
-    fn deliver<const UNIFORM: bool>(&mut self, i: usize) -> f32 {
-        let input = self.pending[i] + self.broadcast;
-        self.pending[i] = 0;
-        let alpha = if UNIFORM { self.alpha[0] } else { self.alpha[i] };
-        self.trace[i] = model::decay_and_add(alpha, self.trace[i], input);
-        self.trace[i]
-    }
-}
-
-/// What one pass of the neuron loop saw.
-struct Pass {
-    /// Some neuron spiked.
-    fired: bool,
-    /// Some neuron is not at rest after its update (V, exc, inh, counter or spike non-zero).
-    stirred: bool,
-}
-
-/// MODEL.md's steps 1–6 for the neurons `range`, in one pass. `EXC`, `INH`, `GAIN` say which
-/// channels the model has; the loop is compiled once per model and per uniform/per-neuron
-/// parameters.
-#[allow(clippy::too_many_arguments)]
-#[inline(always)]
-fn integrate_range<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: bool>(
+/// MODEL.md's steps 1–6 for the common state, whose only input is the population-wide part.
+fn step_common(
     model: Model,
-    params: &NeuronParams,
-    channels: &mut [Channel; 3],
-    v: &mut [f32],
-    left: &mut [u32],
-    spiked: &mut [u32],
-    range: std::ops::Range<usize>,
-) -> Pass {
-    let [exc, inh, gain] = channels;
-    let (mut exc, mut inh, mut gain) = (
-        exc.part::<EXC, UNIFORM>(range.clone()),
-        inh.part::<INH, UNIFORM>(range.clone()),
-        gain.part::<GAIN, UNIFORM>(range.clone()),
-    );
-    let n = range.len();
-    let part = if UNIFORM { 0..1 } else { range.clone() };
-    let (theta, beta, bias) = (&params.theta[part.clone()], &params.beta[part.clone()], &params.bias[part.clone()]);
-    let (v_reset, refractory) = (&params.v_reset[part.clone()], &params.refractory[part]);
-    let (v, left, spiked) = (&mut v[range.clone()], &mut left[range.clone()], &mut spiked[range]);
-    let (mut fired_any, mut stirred) = (0u32, 0u32);
-    for i in 0..n {
-        let e = if EXC { exc.deliver::<UNIFORM>(i) } else { 0.0 };
-        let h = if INH { inh.deliver::<UNIFORM>(i) } else { 0.0 };
-        let g = if GAIN { gain.deliver::<UNIFORM>(i) } else { 0.0 };
-        let j = if UNIFORM { 0 } else { i };
-        let membrane =
-            Membrane { theta: theta[j], beta: beta[j], bias: bias[j], v_reset: v_reset[j], refractory: refractory[j] };
-        // Through locals: on `&mut v[i]` the compiler turns "V held while refractory" into a
-        // conditional store, a masked store once vectorised, which is slow on x86 (measured: it
-        // took 40 % of the loop).
-        let (mut vi, mut li) = (v[i], left[i]);
-        let fired = model::membrane_step(&membrane, &mut vi, &mut li, model::combine(model, e, h, g)) as u32;
-        (v[i], left[i], spiked[i]) = (vi, li, fired);
-        fired_any |= fired;
-        stirred |= vi.to_bits() | e.to_bits() | h.to_bits() | li | fired;
+    (membrane, alpha, _): &(Membrane, [f32; 3], f32),
+    common: &mut Common,
+    broadcast: [i32; 3],
+) {
+    for receptor in model.receptors() {
+        let c = receptor.index();
+        common.traces[c] = model::decay_and_add(alpha[c], common.traces[c], broadcast[c]);
     }
-    Pass { fired: fired_any != 0, stirred: stirred != 0 }
+    let [exc, inh, gain] = common.traces;
+    common.spiked =
+        model::membrane_step(membrane, &mut common.v, &mut common.left, model::combine(model, exc, inh, gain));
 }
 
-/// Step 2 of MODEL.md for the gain channel alone, for the neurons `range`.
+/// The block the common state stands for, written out.
+fn materialize(common: &Common) -> Block {
+    Block {
+        v: F8::splat(common.v),
+        left: C8([common.left; WIDTH]),
+        traces: common.traces.map(F8::splat),
+        spiked: if common.spiked { M8::ALL } else { M8::NONE },
+    }
+}
+
+/// Each channel's ring slot of `step` (empty for the channels the model lacks) and its
+/// population-wide input, which is taken.
 #[inline(always)]
-fn gain_only<const UNIFORM: bool>(gain: &mut Channel, range: std::ops::Range<usize>) {
-    let gain = gain.part::<true, UNIFORM>(range);
-    let (pending, trace, broadcast) = (gain.pending, gain.trace, gain.broadcast);
-    if UNIFORM {
-        let alpha = gain.alpha[0];
-        for (input, s) in pending.iter_mut().zip(trace.iter_mut()) {
-            *s = model::decay_and_add(alpha, *s, *input + broadcast);
-            *input = 0;
+fn due_now(rings: &mut [Option<Ring>; 3], blocks: usize, step: u32) -> ([&mut [I8]; 3], [i32; 3]) {
+    let mut broadcast = [0; 3];
+    let mut rows: [&mut [I8]; 3] = Default::default();
+    for ((ring, row), broadcast) in rings.iter_mut().zip(&mut rows).zip(&mut broadcast) {
+        if let Some(ring) = ring {
+            let slot = ring.current(step);
+            *broadcast = std::mem::take(&mut ring.broadcast[slot]);
+            *row = &mut ring.pending[slot * blocks..(slot + 1) * blocks];
         }
-    } else {
-        for ((input, s), &alpha) in pending.iter_mut().zip(trace.iter_mut()).zip(gain.alpha) {
-            *s = model::decay_and_add(alpha, *s, *input + broadcast);
-            *input = 0;
-        }
+    }
+    (rows, broadcast)
+}
+
+/// Step 1 of MODEL.md for one block of one channel: its exact input this step, taken from the
+/// ring, plus the population-wide part.
+#[inline(always)]
+fn take(row: &mut [I8], b: usize, broadcast: i32) -> I8 {
+    let own = std::mem::replace(&mut row[b], I8([0; WIDTH]));
+    I8(std::array::from_fn(|i| own.0[i] + broadcast))
+}
+
+/// Every channel's input for block `b` (zero for the channels the model lacks).
+#[inline(always)]
+fn take_all<const EXC: bool, const INH: bool, const GAIN: bool>(
+    rows: &mut [&mut [I8]; 3],
+    b: usize,
+    broadcast: &[i32; 3],
+) -> [I8; 3] {
+    let none = I8([0; WIDTH]);
+    let [exc, inh, gain] = rows;
+    [
+        if EXC { take(exc, b, broadcast[0]) } else { none },
+        if INH { take(inh, b, broadcast[1]) } else { none },
+        if GAIN { take(gain, b, broadcast[2]) } else { none },
+    ]
+}
+
+/// MODEL.md's steps 2–6 for one block, given each channel's input. `EXC`, `INH`, `GAIN` say
+/// which channels the model has; with `TRACES` false (a quiet block) the excitatory and
+/// inhibitory traces are +0, stay so, and are not computed. Returns which neurons spiked.
+#[inline(always)]
+fn update_block<const EXC: bool, const INH: bool, const GAIN: bool, const TRACES: bool>(
+    model: Model,
+    membrane: &Membrane<F8>,
+    alpha: &[F8; 3],
+    block: &mut Block,
+    input: [I8; 3],
+) -> M8 {
+    let [e, h, g] = &mut block.traces;
+    if EXC && TRACES {
+        *e = model::decay_and_add(alpha[0], *e, input[0]);
+    }
+    if INH && TRACES {
+        *h = model::decay_and_add(alpha[1], *h, input[1]);
+    }
+    if GAIN {
+        *g = model::decay_and_add(alpha[2], *g, input[2]);
+    }
+    let drive = model::combine(model, *e, *h, *g);
+    block.spiked = model::membrane_step(membrane, &mut block.v, &mut block.left, drive);
+    block.spiked
+}
+
+/// Whether a block equals the common state `c` bit for bit, spike flags included.
+#[inline(always)]
+fn equals_common<const EXC: bool, const INH: bool, const GAIN: bool>(block: &Block, c: &Common) -> bool {
+    (!GAIN || block.traces[2].all_bits(c.traces[2]))
+        && block.v.all_bits(c.v)
+        && (!EXC || block.traces[0].all_bits(c.traces[0]))
+        && (!INH || block.traces[1].all_bits(c.traces[1]))
+        && block.left.all(c.left)
+        && block.spiked == if c.spiked { M8::ALL } else { M8::NONE }
+}
+
+/// The class of a block after its update.
+#[inline(always)]
+fn classify<const EXC: bool, const INH: bool, const GAIN: bool>(
+    block: &Block,
+    can_rest: bool,
+    common: Option<&Common>,
+) -> Class {
+    if common.is_some_and(|c| equals_common::<EXC, INH, GAIN>(block, c)) {
+        return Class::Common;
+    }
+    let exc = if EXC { block.traces[0].bits_or() } else { 0 };
+    let inh = if INH { block.traces[1].bits_or() } else { 0 };
+    match exc | inh | block.left.or() {
+        0 if can_rest && block.v.bits_or() == 0 && !block.spiked.any() => Class::Rest,
+        0 => Class::Quiet,
+        _ => Class::Active,
     }
 }
 
-/// One step of a neuron population, block by block. Blocks whose neurons are all at rest, with
-/// no excitatory or inhibitory input due, keep V, the traces and the counter exactly as they are
-/// (MODEL.md gives 0 again: 0·alpha + 0, drive 0·gain − 0, (beta·0 + 0) + 0 with bias 0), so only
-/// their gain traces, which modulatory input keeps moving, are updated. Everything else gets the
-/// full step. Returns whether any neuron spiked.
+/// One step of a neuron population: first the blocks with input of their own, then each class's
+/// list, each block doing only what its class needs (see [`Class`]). Returns whether any neuron
+/// spiked.
 #[inline(always)]
 fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: bool>(
     model: Model,
@@ -499,43 +635,135 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
     state: &mut NeuronState,
     step: u32,
 ) -> bool {
-    let NeuronState { v, refractory_left, traces, rings, spiked, at_rest, input_until, broadcast_until } = state;
-    let n = v.len();
-    let [t_exc, t_inh, t_gain] = traces;
-    let [r_exc, r_inh, r_gain] = rings;
-    let [a_exc, a_inh, a_gain] = &params.alpha;
-    let mut channels =
-        [channel(t_exc, r_exc, a_exc, step), channel(t_inh, r_inh, a_inh, step), channel(t_gain, r_gain, a_gain, step)];
-    if n <= SMALL {
-        // Unpadded and one block: the bookkeeping would cost more than it saves.
-        let pass =
-            integrate_range::<EXC, INH, GAIN, UNIFORM>(model, params, &mut channels, v, refractory_left, spiked, 0..n);
-        return pass.fired;
+    if !state.tracked {
+        return integrate_every_block::<EXC, INH, GAIN, UNIFORM>(model, params, state, step);
     }
-    let quiet_input = step > *broadcast_until;
-    let mut any = false;
-    for (b, rest) in at_rest.iter_mut().enumerate() {
-        let block = b * LANES..(b + 1) * LANES;
-        if *rest && params.can_rest[b] && step > input_until[b] && quiet_input {
-            if GAIN {
-                gain_only::<UNIFORM>(&mut channels[2], block);
+    let n = state.blocks.len();
+    let NeuronState { blocks, class, listed, rings, due, due_bits, visited, moves, fired, common, .. } = state;
+    let (mut rows, broadcast) = due_now(rings, n, step);
+    let previous = *common;
+    if let (Some(c), Some(one)) = (common.as_mut(), &params.common) {
+        step_common(model, one, c, broadcast);
+    }
+    let common = *common;
+    let at = |b: usize| if UNIFORM { 0 } else { b };
+    fired.clear();
+    moves.clear();
+
+    // Blocks with input of their own this step: the whole step (written out first if the
+    // common state stood for them).
+    let slot = model::current_slot(step);
+    for &b in &due[slot] {
+        let b = b as usize;
+        due_bits[b] &= !(1 << slot);
+        visited[b] = step;
+        if class[b] == Class::Common {
+            blocks[b] = materialize(previous.as_ref().expect("common blocks have a common state"));
+        }
+        let j = at(b);
+        let spiked = update_block::<EXC, INH, GAIN, true>(
+            model,
+            &params.membrane[j],
+            &params.alpha[j],
+            &mut blocks[b],
+            take_all::<EXC, INH, GAIN>(&mut rows, b, &broadcast),
+        );
+        if spiked.any() {
+            fired.push(b as u32);
+        }
+        let now = classify::<EXC, INH, GAIN>(&blocks[b], params.can_rest[b], common.as_ref());
+        moves.push((b as u32, now));
+    }
+    due[slot].clear();
+
+    // Population-wide excitatory or inhibitory input moves every trace but the common state's.
+    let stirred = (EXC && broadcast[0] != 0) || (INH && broadcast[1] != 0);
+    let rest_is_common = common.is_some_and(|c| c.at_rest());
+    for (list, path) in listed.iter().zip([Class::Rest, Class::Quiet, Class::Active]) {
+        for &b in list {
+            let b = b as usize;
+            if visited[b] == step {
+                continue;
             }
-        } else {
-            let pass = integrate_range::<EXC, INH, GAIN, UNIFORM>(
-                model,
-                params,
-                &mut channels,
-                v,
-                refractory_left,
-                spiked,
-                block,
-            );
-            any |= pass.fired;
-            // A block at rest did not spike at its last update, so its flags stay 0 while it rests.
-            *rest = !pass.stirred;
+            let j = at(b);
+            let (membrane, alpha) = (&params.membrane[j], &params.alpha[j]);
+            let block = &mut blocks[b];
+            let spiked = match path {
+                Class::Rest if !stirred => {
+                    if GAIN {
+                        block.traces[2] =
+                            model::decay_and_add(alpha[2], block.traces[2], take(rows[2], b, broadcast[2]));
+                    }
+                    if rest_is_common && (!GAIN || common.is_some_and(|c| block.traces[2].all_bits(c.traces[2]))) {
+                        moves.push((b as u32, Class::Common));
+                    }
+                    continue;
+                }
+                Class::Rest | Class::Quiet if !stirred => {
+                    let gain = if GAIN { take(rows[2], b, broadcast[2]) } else { I8([0; WIDTH]) };
+                    update_block::<EXC, INH, GAIN, false>(
+                        model,
+                        membrane,
+                        alpha,
+                        block,
+                        [I8([0; WIDTH]), I8([0; WIDTH]), gain],
+                    )
+                }
+                _ => update_block::<EXC, INH, GAIN, true>(
+                    model,
+                    membrane,
+                    alpha,
+                    block,
+                    take_all::<EXC, INH, GAIN>(&mut rows, b, &broadcast),
+                ),
+            };
+            if spiked.any() {
+                fired.push(b as u32);
+            }
+            let now = classify::<EXC, INH, GAIN>(block, params.can_rest[b], common.as_ref());
+            if now != path {
+                moves.push((b as u32, now));
+            }
+        }
+    }
+    let mut any = !fired.is_empty();
+    for k in 0..state.moves.len() {
+        let (b, to) = state.moves[k];
+        state.reclassify(b, to);
+    }
+    // The spike flags of blocks the common state stands for follow its spikes.
+    if let (Some(now), Some(was)) = (common, previous) {
+        if now.spiked || was.spiked {
+            let flags = if now.spiked { M8::ALL } else { M8::NONE };
+            for (block, _) in state.blocks.iter_mut().zip(&state.class).filter(|(_, &c)| c == Class::Common) {
+                block.spiked = flags;
+            }
+            any |= now.spiked;
         }
     }
     any
+}
+
+/// One step of an untracked population: every block, the whole step.
+#[inline(always)]
+fn integrate_every_block<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: bool>(
+    model: Model,
+    params: &NeuronParams,
+    state: &mut NeuronState,
+    step: u32,
+) -> bool {
+    let n = state.blocks.len();
+    let NeuronState { blocks, rings, fired, .. } = state;
+    let (mut rows, broadcast) = due_now(rings, n, step);
+    fired.clear();
+    for (b, block) in blocks.iter_mut().enumerate() {
+        let j = if UNIFORM { 0 } else { b };
+        let input = take_all::<EXC, INH, GAIN>(&mut rows, b, &broadcast);
+        if update_block::<EXC, INH, GAIN, true>(model, &params.membrane[j], &params.alpha[j], block, input).any() {
+            fired.push(b as u32);
+        }
+    }
+    !fired.is_empty()
 }
 
 /// Dispatch on the model so that each gets its own loop.
@@ -574,46 +802,60 @@ fn update(params: &NeuronParams, state: &mut NeuronState, step: u32, simd: Simd,
         Simd::Avx512 => unsafe { integrate_avx512(params, state, step) },
     };
     if any {
-        // Padding neurons of a uniform population may spike; they are not part of the network.
-        collect_spikes(&state.spiked[..params.size], base, fired);
+        collect_spikes(state, params.size, base, fired);
     }
 }
 
-/// Append `base + i` for every `spiked[i] != 0`, in order. Spikes are rare, so 8 flags are tested
-/// at a time.
-fn collect_spikes(spiked: &[u32], base: u32, fired: &mut Vec<u32>) {
-    for (c, chunk) in spiked.chunks(8).enumerate() {
-        if chunk.iter().fold(0, |acc, &s| acc | s) != 0 {
-            let at = base + 8 * c as u32;
-            fired.extend(chunk.iter().enumerate().filter(|(_, &s)| s != 0).map(|(i, _)| at + i as u32));
+/// Append `base + i` for every neuron `i < size` that spiked, in order (padding neurons of a
+/// uniform population may spike; they are not part of the network).
+fn collect_spikes(state: &mut NeuronState, size: usize, base: u32, out: &mut Vec<u32>) {
+    let mut emit = |b: usize, flags: M8| {
+        let first = b * WIDTH;
+        let lanes = (0..WIDTH).filter(|&i| flags.lane(i) && first + i < size);
+        out.extend(lanes.map(|i| base + (first + i) as u32));
+    };
+    if state.common.is_some_and(|c| c.spiked) {
+        for (b, block) in state.blocks.iter().enumerate() {
+            emit(b, block.spiked);
+        }
+    } else {
+        state.fired.sort_unstable();
+        for &b in &state.fired {
+            emit(b as usize, state.blocks[b as usize].spiked);
         }
     }
 }
 
-/// The ring of one channel of a population, its padded size, and (for the excitatory and
-/// inhibitory channels, which wake resting blocks) the population's input marks.
-fn ring_of(populations: &mut [PopulationState], post: usize, channel: usize) -> (&mut Ring, usize, Option<Marks<'_>>) {
+/// The ring of one channel of a population, its number of blocks, and where fan-out records
+/// which blocks have input of their own due at which step.
+fn ring_of(populations: &mut [PopulationState], post: usize, channel: usize) -> (&mut Ring, usize, Marks<'_>) {
     match &mut populations[post] {
         PopulationState::Neurons(state) => {
-            let size = state.v.len();
-            let NeuronState { rings, input_until, broadcast_until, .. } = &mut **state;
-            let marks = (channel != Receptor::Gain.index()).then_some(Marks { input_until, broadcast_until });
-            (rings[channel].as_mut().expect("targeted channels have a ring"), size, marks)
+            let blocks = state.blocks.len();
+            let NeuronState { rings, due, due_bits, tracked, .. } = &mut **state;
+            let marks = Marks { due, due_bits, tracked: *tracked };
+            (rings[channel].as_mut().expect("targeted channels have a ring"), blocks, marks)
         }
         PopulationState::Sources(_) => unreachable!("validation forbids projections onto sources"),
     }
 }
 
-/// Where fan-out records that excitatory or inhibitory input is due.
+/// Where fan-out records that a block has input of its own due.
 struct Marks<'a> {
-    input_until: &'a mut [u32],
-    broadcast_until: &'a mut u32,
+    due: &'a mut [Vec<u32>; DELAY_SLOTS],
+    due_bits: &'a mut [u8],
+    /// Untracked populations update every block anyway.
+    tracked: bool,
 }
 
 impl Marks<'_> {
-    fn neuron(&mut self, neuron: usize, due: u32) {
-        let block = &mut self.input_until[neuron / LANES];
-        *block = (*block).max(due);
+    /// Neuron `neuron` has input of its own due at the step of ring slot `arrival` (modulo 8).
+    fn mark(&mut self, neuron: usize, arrival: usize) {
+        let block = neuron / WIDTH;
+        if self.tracked && self.due_bits[block] & (1 << arrival) == 0 {
+            self.due_bits[block] |= 1 << arrival;
+            self.due[arrival].push(block as u32);
+        }
     }
 }
 
@@ -623,57 +865,54 @@ impl FastEngine {
     pub(crate) fn use_baseline_simd(&mut self) {
         self.simd = Simd::Baseline;
     }
+
+    /// A fresh simulation of `job` that tracks every population, however small, to check the
+    /// tracked loop on the random jobs' small populations.
+    pub(crate) fn tracking_every_population(job: &ValidJob) -> Self {
+        Self::tracking(Arc::new(Topology::compile(&job.network)), &job.stimulus, 0)
+    }
 }
 
 /// Send the spikes of one pre population (local indices) through one projection.
 fn fan_out(fanout: &Fanout, spikes: impl Iterator<Item = u32> + Clone, step: u32, populations: &mut [PopulationState]) {
-    let due = |delay: u32| step + 1 + delay;
+    let due = |delay: u32| model::arrival_slot(step, delay);
     match *fanout {
         Fanout::OneToOne { post, channel, weight, delay } => {
-            let (ring, n, mut marks) = ring_of(populations, post, channel);
+            let (ring, blocks, mut marks) = ring_of(populations, post, channel);
             let slot = ring.arrival(step, delay);
-            let row = &mut ring.pending[slot * n..][..n];
             spikes.for_each(|i| {
-                row[i as usize] += weight;
-                if let Some(m) = &mut marks {
-                    m.neuron(i as usize, due(delay));
-                }
+                ring.add(slot, blocks, i as usize, weight);
+                marks.mark(i as usize, due(delay));
             });
         }
         Fanout::RingShift { post, channel, shift, size, weight, delay } => {
-            let (ring, n, mut marks) = ring_of(populations, post, channel);
+            let (ring, blocks, mut marks) = ring_of(populations, post, channel);
             let slot = ring.arrival(step, delay);
-            let row = &mut ring.pending[slot * n..][..n];
             spikes.for_each(|i| {
                 let j = i + shift;
                 let target = (if j >= size { j - size } else { j }) as usize;
-                row[target] += weight;
-                if let Some(m) = &mut marks {
-                    m.neuron(target, due(delay));
-                }
+                ring.add(slot, blocks, target, weight);
+                marks.mark(target, due(delay));
             });
         }
         Fanout::AllToAll { post, channel, weight, delay, exclude_self, post_size } => {
-            let (ring, n, marks) = ring_of(populations, post, channel);
+            let (ring, blocks, mut marks) = ring_of(populations, post, channel);
             let slot = ring.arrival(step, delay);
             ring.broadcast[slot] += weight * spikes.clone().count() as i32;
-            if let Some(m) = marks {
-                *m.broadcast_until = (*m.broadcast_until).max(due(delay));
-            }
             if exclude_self {
-                let row = &mut ring.pending[slot * n..][..n];
-                spikes.filter(|&i| i < post_size).for_each(|i| row[i as usize] -= weight);
+                spikes.filter(|&i| i < post_size).for_each(|i| {
+                    ring.add(slot, blocks, i as usize, -weight);
+                    marks.mark(i as usize, due(delay));
+                });
             }
         }
         Fanout::List { post, channel, ref rows, ref synapses } => {
-            let (ring, n, mut marks) = ring_of(populations, post, channel);
+            let (ring, blocks, mut marks) = ring_of(populations, post, channel);
             for i in spikes {
                 for s in &synapses[rows[i as usize] as usize..rows[i as usize + 1] as usize] {
                     let slot = ring.arrival(step, s.delay as u32);
-                    ring.pending[slot * n + s.post as usize] += s.weight as i32;
-                    if let Some(m) = &mut marks {
-                        m.neuron(s.post as usize, due(s.delay as u32));
-                    }
+                    ring.add(slot, blocks, s.post as usize, s.weight as i32);
+                    marks.mark(s.post as usize, due(s.delay as u32));
                 }
             }
         }
@@ -770,7 +1009,7 @@ impl Engine for FastEngine {
 
     fn voltage(&self, population: usize, neuron: u32) -> f32 {
         match &self.populations[population] {
-            PopulationState::Neurons(state) => state.v[neuron as usize],
+            PopulationState::Neurons(state) => state.voltage(neuron as usize),
             PopulationState::Sources(_) => f32::NAN,
         }
     }

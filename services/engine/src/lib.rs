@@ -13,6 +13,7 @@ mod codec_properties;
 #[cfg(test)]
 mod equivalence_tests;
 mod fast;
+mod lanes;
 mod record;
 mod reference;
 pub mod seqgen;
