@@ -299,14 +299,18 @@ enum Class {
     /// excitatory or inhibitory input, only the gain traces move (0·alpha + 0 is +0, the drive is
     /// +0, (beta·0 + 0) + 0 is +0, and 0 never reaches theta > 0).
     Rest = 0,
+    /// As `Quiet`, with every bias 0 and every V below theta (or NaN): the drive is +0 and V only
+    /// decays, `flush(beta·V)`, so no neuron can spike (see [`decay_membrane`]).
+    Decaying = 1,
     /// The excitatory and inhibitory traces and the counters are exactly 0: with no such input,
-    /// the traces stay +0 and are not computed; the membrane and the gain trace are.
-    Quiet = 1,
+    /// the traces stay +0 and are not computed, and the drive is +0 (the gain trace is always
+    /// finite, so +0·S_gain is ±0); the membrane and the gain trace are computed.
+    Quiet = 2,
     /// Anything else: MODEL.md's whole step.
-    Active = 2,
+    Active = 3,
     /// Every neuron's state equals the population's common state, which stands for them: the
     /// block is not updated until input of its own reaches one of its neurons.
-    Common = 3,
+    Common = 4,
 }
 
 /// The state of one neuron that has received only population-wide input since step 0, where a
@@ -344,7 +348,7 @@ struct NeuronState {
     blocks: Vec<Block>,
     class: Vec<Class>,
     /// The blocks of each class but `Common`, in no order; `place[b]` is b's index in its list.
-    listed: [Vec<u32>; 3],
+    listed: [Vec<u32>; 4],
     place: Vec<u32>,
     /// A ring for each channel of the model; `None` for channels the model lacks.
     rings: [Option<Ring>; 3],
@@ -380,7 +384,7 @@ impl NeuronState {
         });
         let used = params.model.receptors();
         let start = if common.is_some() { Class::Common } else { Class::Active };
-        let mut listed: [Vec<u32>; 3] = Default::default();
+        let mut listed: [Vec<u32>; 4] = Default::default();
         if start == Class::Active {
             listed[Class::Active as usize] = (0..n as u32).collect();
         }
@@ -590,9 +594,19 @@ fn update_block<const EXC: bool, const INH: bool, const GAIN: bool, const TRACES
     if GAIN {
         *g = model::decay_and_add(alpha[2], *g, input[2]);
     }
-    let drive = model::combine(model, *e, *h, *g);
+    let drive = if TRACES { model::combine(model, *e, *h, *g) } else { F8::splat(0.0) };
     block.spiked = model::membrane_step(membrane, &mut block.v, &mut block.left, drive);
     block.spiked
+}
+
+/// MODEL.md's membrane update of a neuron with bias ±0, drive +0 and no refractory hold:
+/// `flush((beta·V + 0) + B)` is `flush(beta·V)` (adding a zero changes no nonzero value, and
+/// flush makes every zero +0). With `beta` in [0, 1) and theta > 0, a V below theta stays below
+/// it (a positive V only shrinks, a negative one stays ≤ 0, −∞ and NaN never reach theta), so
+/// no neuron of such a block spikes.
+#[inline(always)]
+fn decay_membrane(membrane: &Membrane<F8>, v: F8) -> F8 {
+    model::flush_subnormal(membrane.beta.mul(v))
 }
 
 /// Whether a block equals the common state `c` bit for bit, spike flags included.
@@ -610,6 +624,7 @@ fn equals_common<const EXC: bool, const INH: bool, const GAIN: bool>(block: &Blo
 #[inline(always)]
 fn classify<const EXC: bool, const INH: bool, const GAIN: bool>(
     block: &Block,
+    membrane: &Membrane<F8>,
     can_rest: bool,
     common: Option<&Common>,
 ) -> Class {
@@ -620,6 +635,7 @@ fn classify<const EXC: bool, const INH: bool, const GAIN: bool>(
     let inh = if INH { block.traces[1].bits_or() } else { 0 };
     match exc | inh | block.left.or() {
         0 if can_rest && block.v.bits_or() == 0 && !block.spiked.any() => Class::Rest,
+        0 if can_rest && !block.v.ge(membrane.theta).any() => Class::Decaying,
         0 => Class::Quiet,
         _ => Class::Active,
     }
@@ -671,7 +687,7 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
         if spiked.any() {
             fired.push(b as u32);
         }
-        let now = classify::<EXC, INH, GAIN>(&blocks[b], params.can_rest[b], common.as_ref());
+        let now = classify::<EXC, INH, GAIN>(&blocks[b], &params.membrane[j], params.can_rest[b], common.as_ref());
         moves.push((b as u32, now));
     }
     due[slot].clear();
@@ -679,7 +695,7 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
     // Population-wide excitatory or inhibitory input moves every trace but the common state's.
     let stirred = (EXC && broadcast[0] != 0) || (INH && broadcast[1] != 0);
     let rest_is_common = common.is_some_and(|c| c.at_rest());
-    for (list, path) in listed.iter().zip([Class::Rest, Class::Quiet, Class::Active]) {
+    for (list, path) in listed.iter().zip([Class::Rest, Class::Decaying, Class::Quiet, Class::Active]) {
         for &b in list {
             let b = b as usize;
             if visited[b] == step {
@@ -699,7 +715,19 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
                     }
                     continue;
                 }
-                Class::Rest | Class::Quiet if !stirred => {
+                Class::Decaying if !stirred => {
+                    if GAIN {
+                        block.traces[2] =
+                            model::decay_and_add(alpha[2], block.traces[2], take(rows[2], b, broadcast[2]));
+                    }
+                    block.v = decay_membrane(membrane, block.v);
+                    block.spiked = M8::NONE;
+                    if block.v.bits_or() == 0 {
+                        moves.push((b as u32, Class::Rest));
+                    }
+                    continue;
+                }
+                Class::Quiet if !stirred => {
                     let gain = if GAIN { take(rows[2], b, broadcast[2]) } else { I8([0; WIDTH]) };
                     update_block::<EXC, INH, GAIN, false>(
                         model,
@@ -720,7 +748,7 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
             if spiked.any() {
                 fired.push(b as u32);
             }
-            let now = classify::<EXC, INH, GAIN>(block, params.can_rest[b], common.as_ref());
+            let now = classify::<EXC, INH, GAIN>(block, membrane, params.can_rest[b], common.as_ref());
             if now != path {
                 moves.push((b as u32, now));
             }
