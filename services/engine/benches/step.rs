@@ -7,6 +7,8 @@
 use s2_engine::seqgen::{design, SeqGenParams};
 use s2_engine::{BatchEngine, Engine, FastEngine, ReferenceEngine};
 use s2_proto::{validate, Limits};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 const WARMUP: u32 = 50;
@@ -36,10 +38,31 @@ fn per_step(trials: usize, mut make: impl FnMut() -> Box<dyn Engine>) -> (f64, f
     (samples[samples.len() / 2], mean)
 }
 
-fn resident_bytes() -> Option<u64> {
-    let statm = std::fs::read_to_string("/proc/self/statm").ok()?;
-    Some(statm.split_whitespace().nth(1)?.parse::<u64>().ok()? * 4096)
+/// The global allocator, counting the bytes the program holds: the engine's memory is what it
+/// allocated and still holds (resident-set deltas miss memory the allocator reuses).
+struct Counting;
+
+static HELD: AtomicUsize = AtomicUsize::new(0);
+
+// SAFETY: every call is forwarded to the system allocator unchanged; only a counter is added.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        HELD.fetch_add(layout.size(), Ordering::Relaxed);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        HELD.fetch_sub(layout.size(), Ordering::Relaxed);
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        HELD.fetch_add(new_size, Ordering::Relaxed);
+        HELD.fetch_sub(layout.size(), Ordering::Relaxed);
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
 }
+
+#[global_allocator]
+static ALLOCATOR: Counting = Counting;
 
 fn main() {
     let quick = std::env::args().any(|a| a == "--quick");
@@ -85,12 +108,12 @@ fn main() {
     // Large N: one engine, its resident memory measured while it is alive.
     let big = 65_536;
     let job = validate(&design(&params(big, WARMUP + TIMED)).unwrap().job, &limits).unwrap();
-    let before = resident_bytes();
+    let before = HELD.load(Ordering::Relaxed);
     let mut engine = FastEngine::new(&job);
     for _ in 0..WARMUP {
         engine.step();
     }
-    let grown = resident_bytes().zip(before).map(|(after, before)| after.saturating_sub(before));
+    let held = HELD.load(Ordering::Relaxed).saturating_sub(before);
     let mut samples: Vec<f64> = (0..TIMED)
         .map(|_| {
             let started = Instant::now();
@@ -106,8 +129,8 @@ fn main() {
         samples[samples.len() / 2],
         "-",
         "-",
-        grown.map_or("?".into(), |g| format!("{:.1}", g as f64 / (1 << 20) as f64)),
-        grown.map_or("?".into(), |g| format!("{:.0}", g as f64 / (8 * big) as f64)),
+        format!("{:.1}", held as f64 / (1 << 20) as f64),
+        format!("{:.0}", held as f64 / (8 * big) as f64),
     );
     drop(engine);
 
