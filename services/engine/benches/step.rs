@@ -124,13 +124,13 @@ fn main() {
     let mean = samples.iter().sum::<f64>() / samples.len() as f64;
     samples.sort_by(f64::total_cmp);
     println!(
-        "{big:>7} {:>9} {:>12.3} {mean:>12.3} {:>12} {:>9}   engine memory {} MiB ({} bytes per neuron)",
+        "{big:>7} {:>9} {:>12.3} {mean:>12.3} {:>12} {:>9}   engine memory {:.1} MiB ({:.0} bytes per neuron)",
         8 * big,
         samples[samples.len() / 2],
         "-",
         "-",
-        format!("{:.1}", held as f64 / (1 << 20) as f64),
-        format!("{:.0}", held as f64 / (8 * big) as f64),
+        held as f64 / (1 << 20) as f64,
+        held as f64 / (8 * big) as f64,
     );
     drop(engine);
 
