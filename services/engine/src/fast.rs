@@ -901,10 +901,26 @@ impl FastEngine {
     }
 }
 
-/// Send the spikes of one pre population (local indices) through one projection.
-fn fan_out(fanout: &Fanout, spikes: impl Iterator<Item = u32> + Clone, step: u32, populations: &mut [PopulationState]) {
+/// Send the spikes of one pre population (local indices) through one projection. Where `every`
+/// neuron of the pre population fired, a one-to-one or ring-shift projection gives every post
+/// neuron `weight` (and an all-to-all one `weight` times the count, less its own where excluded):
+/// a population-wide term, added once (exact, integer sums).
+fn fan_out(
+    fanout: &Fanout,
+    spikes: impl Iterator<Item = u32> + Clone,
+    every: bool,
+    step: u32,
+    populations: &mut [PopulationState],
+) {
     let due = |delay: u32| model::arrival_slot(step, delay);
     match *fanout {
+        Fanout::OneToOne { post, channel, weight, delay } | Fanout::RingShift { post, channel, weight, delay, .. }
+            if every =>
+        {
+            let (ring, _, _) = ring_of(populations, post, channel);
+            let slot = ring.arrival(step, delay);
+            ring.broadcast[slot] += weight;
+        }
         Fanout::OneToOne { post, channel, weight, delay } => {
             let (ring, blocks, mut marks) = ring_of(populations, post, channel);
             let slot = ring.arrival(step, delay);
@@ -926,7 +942,12 @@ fn fan_out(fanout: &Fanout, spikes: impl Iterator<Item = u32> + Clone, step: u32
         Fanout::AllToAll { post, channel, weight, delay, exclude_self, post_size } => {
             let (ring, blocks, mut marks) = ring_of(populations, post, channel);
             let slot = ring.arrival(step, delay);
-            ring.broadcast[slot] += weight * spikes.clone().count() as i32;
+            let count = spikes.clone().count() as i32;
+            if every && exclude_self && count as u32 == post_size {
+                ring.broadcast[slot] += weight * (count - 1);
+                return;
+            }
+            ring.broadcast[slot] += weight * count;
             if exclude_self {
                 spikes.filter(|&i| i < post_size).for_each(|i| {
                     ring.add(slot, blocks, i as usize, -weight);
@@ -1024,8 +1045,9 @@ impl Engine for FastEngine {
             }
             let base = topology.layout.offsets[p];
             let spikes = self.fired[from..to].iter().map(|&g| g - base);
+            let every = (to - from) as u32 == topology.layout.size(p);
             for fanout in fanouts {
-                fan_out(fanout, spikes.clone(), step, &mut self.populations);
+                fan_out(fanout, spikes.clone(), every, step, &mut self.populations);
             }
         }
         self.step += 1;
