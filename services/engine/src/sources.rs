@@ -133,7 +133,10 @@ impl SourcePopulation {
                 out.truncate(kept);
             }
         }
-        out[start..].sort_unstable();
+        // Generators firing together (the common case) give their spikes in order already.
+        if !out[start..].is_sorted() {
+            out[start..].sort_unstable();
+        }
     }
 }
 
