@@ -692,7 +692,10 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
     }
     due[slot].clear();
 
-    // Population-wide excitatory or inhibitory input moves every trace but the common state's.
+    // Fan-out marks every block with input of its own, on any channel, so the blocks left have
+    // only the population-wide input. Population-wide excitatory or inhibitory input moves every
+    // trace but the common state's.
+    let shared = broadcast.map(|x| I8([x; WIDTH]));
     let stirred = (EXC && broadcast[0] != 0) || (INH && broadcast[1] != 0);
     let rest_is_common = common.is_some_and(|c| c.at_rest());
     for (list, path) in listed.iter().zip([Class::Rest, Class::Decaying, Class::Quiet, Class::Active]) {
@@ -707,8 +710,7 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
             let spiked = match path {
                 Class::Rest if !stirred => {
                     if GAIN {
-                        block.traces[2] =
-                            model::decay_and_add(alpha[2], block.traces[2], take(rows[2], b, broadcast[2]));
+                        block.traces[2] = model::decay_and_add(alpha[2], block.traces[2], shared[2]);
                     }
                     if rest_is_common && (!GAIN || common.is_some_and(|c| block.traces[2].all_bits(c.traces[2]))) {
                         moves.push((b as u32, Class::Common));
@@ -717,8 +719,7 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
                 }
                 Class::Decaying if !stirred => {
                     if GAIN {
-                        block.traces[2] =
-                            model::decay_and_add(alpha[2], block.traces[2], take(rows[2], b, broadcast[2]));
+                        block.traces[2] = model::decay_and_add(alpha[2], block.traces[2], shared[2]);
                     }
                     block.v = decay_membrane(membrane, block.v);
                     block.spiked = M8::NONE;
@@ -728,22 +729,9 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
                     continue;
                 }
                 Class::Quiet if !stirred => {
-                    let gain = if GAIN { take(rows[2], b, broadcast[2]) } else { I8([0; WIDTH]) };
-                    update_block::<EXC, INH, GAIN, false>(
-                        model,
-                        membrane,
-                        alpha,
-                        block,
-                        [I8([0; WIDTH]), I8([0; WIDTH]), gain],
-                    )
+                    update_block::<EXC, INH, GAIN, false>(model, membrane, alpha, block, shared)
                 }
-                _ => update_block::<EXC, INH, GAIN, true>(
-                    model,
-                    membrane,
-                    alpha,
-                    block,
-                    take_all::<EXC, INH, GAIN>(&mut rows, b, &broadcast),
-                ),
+                _ => update_block::<EXC, INH, GAIN, true>(model, membrane, alpha, block, shared),
             };
             if spiked.any() {
                 fired.push(b as u32);
