@@ -369,6 +369,9 @@ struct NeuronState {
     tracked: bool,
 }
 
+/// Steps between two classings of an active block (which costs about a third of its update).
+const RECLASS_ACTIVE_EVERY: usize = 8;
+
 /// Populations of at most this many blocks are not classed (see `NeuronState::tracked`).
 const UNTRACKED_BLOCKS: usize = 16;
 
@@ -735,6 +738,11 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
             };
             if spiked.any() {
                 fired.push(b as u32);
+            }
+            // An active block is right whatever its state, so it is classed again only every
+            // few steps; any other block on this path was stirred and must be.
+            if path == Class::Active && (step as usize + b) % RECLASS_ACTIVE_EVERY != 0 {
+                continue;
             }
             let now = classify::<EXC, INH, GAIN>(block, membrane, params.can_rest[b], common.as_ref());
             if now != path {
