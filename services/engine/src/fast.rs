@@ -358,6 +358,11 @@ struct NeuronState {
     due_bits: Vec<u8>,
     /// Per block: the last step at which it was updated for input of its own.
     visited: Vec<u32>,
+    /// Per block, bit c: the block's trace of channel c equals the common state's in every lane
+    /// (set when the block is classed). Such a trace stays equal while the block gets only
+    /// population-wide input (the same operations on the same values), so the lists copy the
+    /// common trace instead of computing it.
+    follows: Vec<u8>,
     /// Class changes found during a step, applied after it.
     moves: Vec<(u32, Class)>,
     /// Blocks in which some neuron spiked at the last step (without those the common state
@@ -404,6 +409,7 @@ impl NeuronState {
             due: Default::default(),
             due_bits: vec![0; n],
             visited: vec![u32::MAX; n],
+            follows: vec![0; n],
             moves: Vec::new(),
             fired: Vec::new(),
             common,
@@ -586,16 +592,17 @@ fn update_block<const EXC: bool, const INH: bool, const GAIN: bool, const TRACES
     alpha: &[F8; 3],
     block: &mut Block,
     input: [I8; 3],
+    (follows, common): (u8, &[F8; 3]),
 ) -> M8 {
     let [e, h, g] = &mut block.traces;
     if EXC && TRACES {
-        *e = model::decay_and_add(alpha[0], *e, input[0]);
+        *e = trace(alpha[0], *e, input[0], follows & 1 != 0, common[0]);
     }
     if INH && TRACES {
-        *h = model::decay_and_add(alpha[1], *h, input[1]);
+        *h = trace(alpha[1], *h, input[1], follows & 2 != 0, common[1]);
     }
     if GAIN {
-        *g = model::decay_and_add(alpha[2], *g, input[2]);
+        *g = trace(alpha[2], *g, input[2], follows & 4 != 0, common[2]);
     }
     let drive = if TRACES { model::combine(model, *e, *h, *g) } else { F8::splat(0.0) };
     block.spiked = model::membrane_step(membrane, &mut block.v, &mut block.left, drive);
@@ -610,6 +617,25 @@ fn update_block<const EXC: bool, const INH: bool, const GAIN: bool, const TRACES
 #[inline(always)]
 fn decay_membrane(membrane: &Membrane<F8>, v: F8) -> F8 {
     model::flush_subnormal(membrane.beta.mul(v))
+}
+
+/// Step 2 of MODEL.md for one channel of a block: the common state's trace where the block
+/// follows it, else computed.
+#[inline(always)]
+fn trace(alpha: F8, trace: F8, input: I8, follows: bool, common: F8) -> F8 {
+    if follows {
+        common
+    } else {
+        model::decay_and_add(alpha, trace, input)
+    }
+}
+
+/// Which of a block's traces equal the common state's in every lane (bit c for channel c).
+#[inline(always)]
+fn following<const EXC: bool, const INH: bool, const GAIN: bool>(block: &Block, common: Option<&Common>) -> u8 {
+    let Some(c) = common else { return 0 };
+    let equal = |on: bool, channel: usize| on && block.traces[channel].all_bits(c.traces[channel]);
+    equal(EXC, 0) as u8 | (equal(INH, 1) as u8) << 1 | (equal(GAIN, 2) as u8) << 2
 }
 
 /// Whether a block equals the common state `c` bit for bit, spike flags included.
@@ -658,13 +684,14 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
         return integrate_every_block::<EXC, INH, GAIN, UNIFORM>(model, params, state, step);
     }
     let n = state.blocks.len();
-    let NeuronState { blocks, class, listed, rings, due, due_bits, visited, moves, fired, common, .. } = state;
+    let NeuronState { blocks, class, listed, rings, due, due_bits, visited, follows, moves, fired, common, .. } = state;
     let (mut rows, broadcast) = due_now(rings, n, step);
     let previous = *common;
     if let (Some(c), Some(one)) = (common.as_mut(), &params.common) {
         step_common(model, one, c, broadcast);
     }
     let common = *common;
+    let common_traces = common.map_or([F8::splat(0.0); 3], |c| c.traces.map(F8::splat));
     let at = |b: usize| if UNIFORM { 0 } else { b };
     fired.clear();
     moves.clear();
@@ -686,11 +713,13 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
             &params.alpha[j],
             &mut blocks[b],
             take_all::<EXC, INH, GAIN>(&mut rows, b, &broadcast),
+            (0, &common_traces),
         );
         if spiked.any() {
             fired.push(b as u32);
         }
         let now = classify::<EXC, INH, GAIN>(&blocks[b], &params.membrane[j], params.can_rest[b], common.as_ref());
+        follows[b] = following::<EXC, INH, GAIN>(&blocks[b], common.as_ref());
         moves.push((b as u32, now));
     }
     due[slot].clear();
@@ -713,7 +742,8 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
             let spiked = match path {
                 Class::Rest if !stirred => {
                     if GAIN {
-                        block.traces[2] = model::decay_and_add(alpha[2], block.traces[2], shared[2]);
+                        block.traces[2] =
+                            trace(alpha[2], block.traces[2], shared[2], follows[b] & 4 != 0, common_traces[2]);
                     }
                     if rest_is_common && (!GAIN || common.is_some_and(|c| block.traces[2].all_bits(c.traces[2]))) {
                         moves.push((b as u32, Class::Common));
@@ -722,7 +752,8 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
                 }
                 Class::Decaying if !stirred => {
                     if GAIN {
-                        block.traces[2] = model::decay_and_add(alpha[2], block.traces[2], shared[2]);
+                        block.traces[2] =
+                            trace(alpha[2], block.traces[2], shared[2], follows[b] & 4 != 0, common_traces[2]);
                     }
                     block.v = decay_membrane(membrane, block.v);
                     block.spiked = M8::NONE;
@@ -731,10 +762,22 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
                     }
                     continue;
                 }
-                Class::Quiet if !stirred => {
-                    update_block::<EXC, INH, GAIN, false>(model, membrane, alpha, block, shared)
-                }
-                _ => update_block::<EXC, INH, GAIN, true>(model, membrane, alpha, block, shared),
+                Class::Quiet if !stirred => update_block::<EXC, INH, GAIN, false>(
+                    model,
+                    membrane,
+                    alpha,
+                    block,
+                    shared,
+                    (follows[b], &common_traces),
+                ),
+                _ => update_block::<EXC, INH, GAIN, true>(
+                    model,
+                    membrane,
+                    alpha,
+                    block,
+                    shared,
+                    (follows[b], &common_traces),
+                ),
             };
             if spiked.any() {
                 fired.push(b as u32);
@@ -745,6 +788,7 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
                 continue;
             }
             let now = classify::<EXC, INH, GAIN>(block, membrane, params.can_rest[b], common.as_ref());
+            follows[b] = following::<EXC, INH, GAIN>(block, common.as_ref());
             if now != path {
                 moves.push((b as u32, now));
             }
@@ -783,7 +827,10 @@ fn integrate_every_block<const EXC: bool, const INH: bool, const GAIN: bool, con
     for (b, block) in blocks.iter_mut().enumerate() {
         let j = if UNIFORM { 0 } else { b };
         let input = take_all::<EXC, INH, GAIN>(&mut rows, b, &broadcast);
-        if update_block::<EXC, INH, GAIN, true>(model, &params.membrane[j], &params.alpha[j], block, input).any() {
+        let no_common = (0, &[F8::splat(0.0); 3]);
+        if update_block::<EXC, INH, GAIN, true>(model, &params.membrane[j], &params.alpha[j], block, input, no_common)
+            .any()
+        {
             fired.push(b as u32);
         }
     }
