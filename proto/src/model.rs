@@ -150,9 +150,10 @@ impl Lanes for f32 {
 /// recorded voltages identical on both.
 #[inline(always)]
 pub fn flush_subnormal<L: Lanes>(x: L) -> L {
+    // Both tests read x itself (a NaN is never tiny), so neither waits for the other.
     let tiny = x.abs().lt(L::splat(f32::MIN_POSITIVE));
-    let x = L::select(tiny, L::splat(0.0), x);
-    L::select(x.is_nan(), L::splat(f32::from_bits(CANONICAL_NAN_BITS)), x)
+    let nan = x.is_nan();
+    L::select(nan, L::splat(f32::from_bits(CANONICAL_NAN_BITS)), L::select(tiny, L::splat(0.0), x))
 }
 
 /// Step 2 of MODEL.md: decay a synaptic trace, then add this step's exact integer input.
