@@ -1,6 +1,10 @@
-//! The fast engine: structure-of-arrays state, event-driven fan-out, structured connectors kept
-//! structured (all-to-all is one population-wide term minus self), no allocation per step once
-//! warm, and per-population loops the compiler vectorises. The arithmetic is `s2_proto::model`'s.
+//! The fast engine: neurons in blocks of eight lanes (`lanes.rs`), event-driven fan-out,
+//! structured connectors kept structured (all-to-all, and one-to-one or ring-shift from a
+//! population whose every neuron fired, are one population-wide term), no allocation per step
+//! once warm. In populations of more than [`UNTRACKED_BLOCKS`] blocks each block is classed by
+//! what its next step may skip ([`Class`]), and the neurons that have had only population-wide
+//! input share one common state ([`Common`]). The arithmetic is `s2_proto::model`'s, over
+//! [`Lanes`].
 
 use crate::lanes::{C8, F8, I8, M8, WIDTH};
 use crate::sources::SourcePopulation;
@@ -378,7 +382,7 @@ struct NeuronState {
 const RECLASS_ACTIVE_EVERY: usize = 8;
 
 /// Populations of at most this many blocks are not classed (see `NeuronState::tracked`).
-const UNTRACKED_BLOCKS: usize = 16;
+const UNTRACKED_BLOCKS: usize = 8;
 
 impl NeuronState {
     fn new(params: &NeuronParams, untracked_blocks: usize) -> NeuronState {
