@@ -743,6 +743,7 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
             let j = at(b);
             let (membrane, alpha) = (&params.membrane[j], &params.alpha[j]);
             let block = &mut blocks[b];
+            let followed = (follows[b], &common_traces);
             let spiked = match path {
                 Class::Rest if !stirred => {
                     if GAIN {
@@ -766,29 +767,17 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
                     }
                     continue;
                 }
-                Class::Quiet if !stirred => update_block::<EXC, INH, GAIN, false>(
-                    model,
-                    membrane,
-                    alpha,
-                    block,
-                    shared,
-                    (follows[b], &common_traces),
-                ),
-                _ => update_block::<EXC, INH, GAIN, true>(
-                    model,
-                    membrane,
-                    alpha,
-                    block,
-                    shared,
-                    (follows[b], &common_traces),
-                ),
+                Class::Quiet if !stirred => {
+                    update_block::<EXC, INH, GAIN, false>(model, membrane, alpha, block, shared, followed)
+                }
+                _ => update_block::<EXC, INH, GAIN, true>(model, membrane, alpha, block, shared, followed),
             };
             if spiked.any() {
                 fired.push(b as u32);
             }
             // An active block is right whatever its state, so it is classed again only every
             // few steps; any other block on this path was stirred and must be.
-            if path == Class::Active && (step as usize + b) % RECLASS_ACTIVE_EVERY != 0 {
+            if path == Class::Active && !(step as usize + b).is_multiple_of(RECLASS_ACTIVE_EVERY) {
                 continue;
             }
             let now = classify::<EXC, INH, GAIN>(block, membrane, params.can_rest[b], common.as_ref());
