@@ -48,6 +48,7 @@ impl M8 {
         self.0.iter().fold(0, |acc, &m| acc | m) != 0
     }
 
+    /// Whether lane `i` is true.
     #[inline(always)]
     pub(crate) fn lane(self, i: usize) -> bool {
         self.0[i] != 0
