@@ -6,7 +6,7 @@
 //! input share one common state ([`Common`]). The arithmetic is `s2_proto::model`'s, over
 //! [`Lanes`].
 
-use crate::lanes::{C8, F8, I8, M8, WIDTH};
+use crate::lanes::{C8, F8, I8, WIDTH};
 use crate::sources::SourcePopulation;
 use crate::{Engine, Layout};
 use s2_proto::model::{self, Lanes, Membrane, DELAY_SLOTS};
@@ -344,8 +344,8 @@ struct Block {
     left: C8,
     /// Exc, inh and gain; the channels the model lacks stay +0 and are never read.
     traces: [F8; 3],
-    /// Which neurons spiked at the block's last update.
-    spiked: M8,
+    /// Which neurons spiked at the block's last update (bit i for neuron i of the block).
+    spiked: u8,
 }
 
 struct NeuronState {
@@ -404,7 +404,7 @@ impl NeuronState {
             blocks: params
                 .v_init
                 .iter()
-                .map(|&v| Block { v, left: C8([0; WIDTH]), traces: [F8::splat(0.0); 3], spiked: M8::NONE })
+                .map(|&v| Block { v, left: C8([0; WIDTH]), traces: [F8::splat(0.0); 3], spiked: 0 })
                 .collect(),
             class: vec![start; n],
             listed,
@@ -536,13 +536,22 @@ fn step_common(
         model::membrane_step(membrane, &mut common.v, &mut common.left, model::combine(model, exc, inh, gain));
 }
 
+/// A block's spike flags where every neuron or none spiked.
+fn all_or_none(spiked: bool) -> u8 {
+    if spiked {
+        u8::MAX
+    } else {
+        0
+    }
+}
+
 /// The block the common state stands for, written out.
 fn materialize(common: &Common) -> Block {
     Block {
         v: F8::splat(common.v),
         left: C8([common.left; WIDTH]),
         traces: common.traces.map(F8::splat),
-        spiked: if common.spiked { M8::ALL } else { M8::NONE },
+        spiked: all_or_none(common.spiked),
     }
 }
 
@@ -597,7 +606,7 @@ fn update_block<const EXC: bool, const INH: bool, const GAIN: bool, const TRACES
     block: &mut Block,
     input: [I8; 3],
     (follows, common): (u8, &[F8; 3]),
-) -> M8 {
+) -> u8 {
     let [e, h, g] = &mut block.traces;
     if EXC && TRACES {
         *e = trace(alpha[0], *e, input[0], follows & 1 != 0, common[0]);
@@ -609,7 +618,7 @@ fn update_block<const EXC: bool, const INH: bool, const GAIN: bool, const TRACES
         *g = trace(alpha[2], *g, input[2], follows & 4 != 0, common[2]);
     }
     let drive = if TRACES { model::combine(model, *e, *h, *g) } else { F8::splat(0.0) };
-    block.spiked = model::membrane_step(membrane, &mut block.v, &mut block.left, drive);
+    block.spiked = model::membrane_step(membrane, &mut block.v, &mut block.left, drive).bits();
     block.spiked
 }
 
@@ -650,7 +659,7 @@ fn equals_common<const EXC: bool, const INH: bool, const GAIN: bool>(block: &Blo
         && (!EXC || block.traces[0].all_bits(c.traces[0]))
         && (!INH || block.traces[1].all_bits(c.traces[1]))
         && block.left.all(c.left)
-        && block.spiked == if c.spiked { M8::ALL } else { M8::NONE }
+        && block.spiked == all_or_none(c.spiked)
 }
 
 /// The class of a block after its update.
@@ -667,7 +676,7 @@ fn classify<const EXC: bool, const INH: bool, const GAIN: bool>(
     let exc = if EXC { block.traces[0].bits_or() } else { 0 };
     let inh = if INH { block.traces[1].bits_or() } else { 0 };
     match exc | inh | block.left.or() {
-        0 if can_rest && block.v.bits_or() == 0 && !block.spiked.any() => Class::Rest,
+        0 if can_rest && block.v.bits_or() == 0 && block.spiked == 0 => Class::Rest,
         0 if can_rest && !block.v.ge(membrane.theta).any() => Class::Decaying,
         0 => Class::Quiet,
         _ => Class::Active,
@@ -719,7 +728,7 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
             take_all::<EXC, INH, GAIN>(&mut rows, b, &broadcast),
             (0, &common_traces),
         );
-        if spiked.any() {
+        if spiked != 0 {
             fired.push(b as u32);
         }
         let now = classify::<EXC, INH, GAIN>(&blocks[b], &params.membrane[j], params.can_rest[b], common.as_ref());
@@ -761,7 +770,7 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
                             trace(alpha[2], block.traces[2], shared[2], follows[b] & 4 != 0, common_traces[2]);
                     }
                     block.v = decay_membrane(membrane, block.v);
-                    block.spiked = M8::NONE;
+                    block.spiked = 0;
                     if block.v.bits_or() == 0 {
                         moves.push((b as u32, Class::Rest));
                     }
@@ -772,7 +781,7 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
                 }
                 _ => update_block::<EXC, INH, GAIN, true>(model, membrane, alpha, block, shared, followed),
             };
-            if spiked.any() {
+            if spiked != 0 {
                 fired.push(b as u32);
             }
             // An active block is right whatever its state, so it is classed again only every
@@ -795,7 +804,7 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
     // The spike flags of blocks the common state stands for follow its spikes.
     if let (Some(now), Some(was)) = (common, previous) {
         if now.spiked || was.spiked {
-            let flags = if now.spiked { M8::ALL } else { M8::NONE };
+            let flags = all_or_none(now.spiked);
             for (block, _) in state.blocks.iter_mut().zip(&state.class).filter(|(_, &c)| c == Class::Common) {
                 block.spiked = flags;
             }
@@ -822,7 +831,7 @@ fn integrate_every_block<const EXC: bool, const INH: bool, const GAIN: bool, con
         let input = take_all::<EXC, INH, GAIN>(&mut rows, b, &broadcast);
         let no_common = (0, &[F8::splat(0.0); 3]);
         if update_block::<EXC, INH, GAIN, true>(model, &params.membrane[j], &params.alpha[j], block, input, no_common)
-            .any()
+            != 0
         {
             fired.push(b as u32);
         }
@@ -873,10 +882,13 @@ fn update(params: &NeuronParams, state: &mut NeuronState, step: u32, simd: Simd,
 /// Append `base + i` for every neuron `i < size` that spiked, in order (padding neurons of a
 /// uniform population may spike; they are not part of the network).
 fn collect_spikes(state: &mut NeuronState, size: usize, base: u32, out: &mut Vec<u32>) {
-    let mut emit = |b: usize, flags: M8| {
+    let mut emit = |b: usize, flags: u8| {
         let first = b * WIDTH;
-        let lanes = (0..WIDTH).filter(|&i| flags.lane(i) && first + i < size);
-        out.extend(lanes.map(|i| base + (first + i) as u32));
+        let mut left = if first + WIDTH <= size { flags } else { flags & ((1u8 << (size - first)) - 1) };
+        while left != 0 {
+            out.push(base + (first + left.trailing_zeros() as usize) as u32);
+            left &= left - 1;
+        }
     };
     if state.common.is_some_and(|c| c.spiked) {
         for (b, block) in state.blocks.iter().enumerate() {

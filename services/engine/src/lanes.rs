@@ -1,7 +1,8 @@
 //! Eight neurons at once: the fast engine's vector of lanes, on which `s2_proto::model`'s
 //! arithmetic runs unchanged ([`Lanes`]). Each operation is a loop over the eight lanes of a
 //! fixed-size array, which the compiler turns into one vector instruction (AVX2: one register;
-//! SSE2: two) inside the engine's per-CPU builds; nothing here is target-specific.
+//! SSE2: two) inside the engine's per-CPU builds. The one exception is gathering a mask's lanes
+//! into bits, which x86-64 does with an instruction the compiler does not find by itself.
 
 use s2_proto::model::Lanes;
 use std::array::from_fn;
@@ -39,19 +40,30 @@ fn truth(b: bool) -> u32 {
 }
 
 impl M8 {
-    pub(crate) const NONE: M8 = M8([0; WIDTH]);
-    pub(crate) const ALL: M8 = M8([u32::MAX; WIDTH]);
-
     /// Whether any lane is true.
     #[inline(always)]
     pub(crate) fn any(self) -> bool {
         self.0.iter().fold(0, |acc, &m| acc | m) != 0
     }
 
-    /// Whether lane `i` is true.
+    /// Bit `i` set where lane `i` is true: the lanes' sign bits, which x86-64's `movmskps`
+    /// gathers in one instruction (the compiler does not find it for a loop over the lanes).
+    #[cfg(target_arch = "x86_64")]
     #[inline(always)]
-    pub(crate) fn lane(self, i: usize) -> bool {
-        self.0[i] != 0
+    pub(crate) fn bits(self) -> u8 {
+        use std::arch::x86_64::{__m128, _mm_movemask_ps};
+        // SAFETY: `__m128` and `[u32; 4]` have the same size and every bit pattern is valid
+        // for both; SSE is part of x86-64's baseline, so `movmskps` exists on every x86-64 CPU.
+        let half = |lanes: [u32; 4]| unsafe { _mm_movemask_ps(std::mem::transmute::<[u32; 4], __m128>(lanes)) };
+        let [a, b, c, d, e, f, g, h] = self.0;
+        (half([a, b, c, d]) | half([e, f, g, h]) << 4) as u8
+    }
+
+    /// Bit `i` set where lane `i` is true.
+    #[cfg(not(target_arch = "x86_64"))]
+    #[inline(always)]
+    pub(crate) fn bits(self) -> u8 {
+        self.0.iter().enumerate().fold(0, |acc, (i, &m)| acc | ((m >> 31) as u8) << i)
     }
 }
 
@@ -202,7 +214,7 @@ mod tests {
                     Membrane { theta: m.theta.0[i], beta: 0.99, bias: m.bias.0[i], v_reset: -0.5, refractory: 3 };
                 let (mut v1, mut left1) = (v.0[i], left.0[i]);
                 let fired = model::membrane_step(&scalar, &mut v1, &mut left1, d);
-                assert_eq!((v1.to_bits(), left1, fired), (v8.0[i].to_bits(), left8.0[i], spiked.lane(i)));
+                assert_eq!((v1.to_bits(), left1, fired), (v8.0[i].to_bits(), left8.0[i], spiked.bits() & 1 << i != 0));
             }
         }
     }
