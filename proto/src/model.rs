@@ -212,6 +212,22 @@ pub fn periodic_fires(step: u32, start: u32, stop: u32, isi: u32, phase: u32) ->
     isi != 0 && step < stop && step as u64 >= first && (step as u64 - first).is_multiple_of(isi as u64)
 }
 
+/// The first step from `step` on at which [`periodic_fires`] holds, or `u32::MAX` if none does.
+#[inline]
+pub fn periodic_next(step: u32, start: u32, stop: u32, isi: u32, phase: u32) -> u32 {
+    let first = start as u64 + phase as u64;
+    if isi == 0 {
+        return u32::MAX;
+    }
+    let (step, isi) = (step as u64, isi as u64);
+    let next = if step <= first { first } else { first + (step - first).div_ceil(isi) * isi };
+    if next < stop as u64 {
+        next as u32
+    } else {
+        u32::MAX
+    }
+}
+
 /// The 64-bit finaliser of SplitMix64 (Steele, Lea, Flood 2014), all arithmetic wrapping.
 #[inline(always)]
 pub fn mix64(mut z: u64) -> u64 {
@@ -296,6 +312,22 @@ mod tests {
         assert_eq!(arrival_slot(0, 0), 1);
         assert_eq!(arrival_slot(0, 7), 0);
         assert_eq!(arrival_slot(9, 7), current_slot(9));
+    }
+
+    #[test]
+    fn the_next_periodic_step_is_the_first_that_fires() {
+        for (start, stop, isi, phase) in
+            [(2, 15, 4, 1), (0, 20, 0, 0), (5, 6, 1, 0), (0, u32::MAX, 7, 3), (3, 40, 9, 30)]
+        {
+            for step in 0..60 {
+                let first = (step..60).find(|&t| periodic_fires(t, start, stop, isi, phase)).unwrap_or(u32::MAX);
+                assert_eq!(
+                    periodic_next(step, start, stop, isi, phase),
+                    first,
+                    "{start} {stop} {isi} {phase} at {step}"
+                );
+            }
+        }
     }
 
     #[test]

@@ -35,6 +35,8 @@ proptest! {
         prop_assert_eq!(observable(&run(&mut portable, &job)), observable(&reference));
         let mut tracked = FastEngine::tracking_every_population(&valid(&job));
         prop_assert_eq!(observable(&run(&mut tracked, &job)), observable(&reference));
+        let mut by_population = FastEngine::by_population(&valid(&job));
+        prop_assert_eq!(observable(&run(&mut by_population, &job)), observable(&reference));
     }
 
     /// Populations of hundreds of neurons: blocks at rest, partial blocks and padding.
@@ -90,12 +92,14 @@ proptest! {
 #[test]
 fn fast_engine_equals_reference_on_the_sequence_generator() {
     use crate::seqgen::{design, SeqGenParams};
-    for nodes in [130, 300] {
+    for nodes in [4, 16, 130, 300] {
         let mut job = design(&SeqGenParams::sized(nodes, 1500)).unwrap().job;
         for pop in &mut job.network.populations[..4] {
             pop.record.voltages = s2_proto::VoltageRecord::All;
         }
         let reference = run(&mut ReferenceEngine::new(&valid(&job)), &job);
+        // The small ones run the whole-network loop, the large ones the population loop.
+        assert_eq!(FastEngine::new(&valid(&job)).runs_whole_network(), nodes <= 16, "N={nodes}");
         assert_eq!(observable(&run_fast(&job)), observable(&reference), "N={nodes}");
     }
 }

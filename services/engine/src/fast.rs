@@ -8,6 +8,7 @@
 
 use crate::lanes::{C8, F8, I8, WIDTH};
 use crate::sources::SourcePopulation;
+use crate::whole::{Span, WholeState, Wiring};
 use crate::{Engine, Layout};
 use s2_proto::model::{self, Lanes, Membrane, DELAY_SLOTS};
 use s2_proto::{Connector, Model, Network, Receptor, SourceStimulus, ValidJob};
@@ -19,12 +20,14 @@ pub(crate) struct Topology {
     populations: Vec<PopulationTopology>,
     /// Outgoing projections of each population.
     outgoing: Vec<Vec<Fanout>>,
+    /// The network compiled for the whole-network loop, where it is small enough.
+    whole: Option<Wiring>,
 }
 
 /// Which build of the neuron loop runs. The wider builds do the same IEEE operations in the same
 /// order in wider registers (no FMA is enabled), so every build gives identical bits.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Simd {
+pub(crate) enum Simd {
     Baseline,
     #[cfg(target_arch = "x86_64")]
     Avx2,
@@ -48,6 +51,31 @@ impl Simd {
         }
         Simd::Baseline
     }
+
+    /// Run `work` in this build: inlined into a function compiled for the CPU's vector width.
+    #[inline(always)]
+    pub(crate) fn run<R>(self, work: impl FnOnce() -> R) -> R {
+        match self {
+            Simd::Baseline => work(),
+            // SAFETY: `Simd::detect` chose these only where the CPU reported the features.
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx2 => unsafe { with_avx2(work) },
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx512 => unsafe { with_avx512(work) },
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn with_avx2<R>(work: impl FnOnce() -> R) -> R {
+    work()
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+fn with_avx512<R>(work: impl FnOnce() -> R) -> R {
+    work()
 }
 
 enum PopulationTopology {
@@ -74,70 +102,114 @@ struct NeuronParams {
     common: Option<(Membrane, [f32; 3], f32)>,
 }
 
+/// Per-neuron parameters of neurons side by side, padded to whole blocks. Padding neurons have
+/// theta +∞ and every other value 0: with no input (none is sent to them) they never leave rest.
+pub(crate) struct Padded {
+    pub(crate) theta: Vec<f32>,
+    pub(crate) beta: Vec<f32>,
+    pub(crate) bias: Vec<f32>,
+    pub(crate) v_reset: Vec<f32>,
+    pub(crate) v_init: Vec<f32>,
+    pub(crate) refractory: Vec<u32>,
+    /// Trace decays of the exc, inh and gain channels (0 for the channels a model lacks).
+    pub(crate) alpha: [Vec<f32>; 3],
+}
+
+impl Padded {
+    /// `blocks` blocks of padding neurons.
+    pub(crate) fn new(blocks: usize) -> Padded {
+        let lanes = blocks * WIDTH;
+        let zeros = || vec![0.0; lanes];
+        Padded {
+            theta: vec![f32::INFINITY; lanes],
+            beta: zeros(),
+            bias: zeros(),
+            v_reset: zeros(),
+            v_init: zeros(),
+            refractory: vec![0; lanes],
+            alpha: [zeros(), zeros(), zeros()],
+        }
+    }
+
+    /// Neurons `at..at + size` take the parameters `p` of a population of `model`.
+    pub(crate) fn set(&mut self, at: usize, size: usize, model: Model, p: &s2_proto::Params) {
+        let span = at..at + size;
+        for (values, given) in [
+            (&mut self.theta, &p.theta),
+            (&mut self.beta, &p.beta),
+            (&mut self.bias, &p.bias),
+            (&mut self.v_reset, &p.v_reset),
+            (&mut self.v_init, &p.v_init),
+        ] {
+            values[span.clone()].copy_from_slice(&given.expand(size));
+        }
+        self.refractory[span.clone()].copy_from_slice(&p.refractory.expand(size));
+        for receptor in model.receptors() {
+            self.alpha[receptor.index()][span.clone()].copy_from_slice(&p.alpha(*receptor).expand(size));
+        }
+    }
+
+    /// Block `b`'s membrane parameters: its neurons', or neuron 0's in every lane if `uniform`.
+    pub(crate) fn membrane(&self, b: usize, uniform: bool) -> Membrane<F8> {
+        let f8 = |values: &[f32]| F8(lanes(values, b, uniform));
+        Membrane {
+            theta: f8(&self.theta),
+            beta: f8(&self.beta),
+            bias: f8(&self.bias),
+            v_reset: f8(&self.v_reset),
+            refractory: C8(lanes(&self.refractory, b, uniform)),
+        }
+    }
+
+    /// Block `b`'s trace decays, as [`Self::membrane`] reads them.
+    pub(crate) fn alpha(&self, b: usize, uniform: bool) -> [F8; 3] {
+        self.alpha.each_ref().map(|a| F8(lanes(a, b, uniform)))
+    }
+}
+
+/// Block `b`'s lanes of per-neuron `values`, or value 0 in every lane if `uniform`.
+pub(crate) fn lanes<T: Copy>(values: &[T], b: usize, uniform: bool) -> [T; WIDTH] {
+    std::array::from_fn(|i| values[if uniform { 0 } else { b * WIDTH + i }])
+}
+
 impl NeuronParams {
     fn new(model: Model, size: usize, p: &s2_proto::Params) -> Self {
-        let full = blocks(size) * WIDTH;
         // Padding neurons of a non-uniform population never reach their threshold; those of a
         // uniform one are copies of the others (their spikes are never collected or sent).
-        let floats = |values: &s2_proto::PerNeuron<f32>, pad: f32| {
-            let mut v = values.expand(size);
-            v.resize(full, pad);
-            v
-        };
-        let theta = floats(&p.theta, f32::INFINITY);
-        let (beta, bias, v_reset) = (floats(&p.beta, 0.0), floats(&p.bias, 0.0), floats(&p.v_reset, 0.0));
-        let alpha = Receptor::ALL.map(|r| floats(p.alpha(r), 0.0));
-        let mut refractory = p.refractory.expand(size);
-        refractory.resize(full, 0);
+        let mut values = Padded::new(blocks(size));
+        values.set(0, size, model, p);
         let same = |values: &[f32]| values[..size].windows(2).all(|w| w[0].to_bits() == w[1].to_bits());
-        let uniform = [&theta, &beta, &bias, &v_reset].into_iter().chain(&alpha).all(|v| same(v))
-            && refractory[..size].windows(2).all(|w| w[0] == w[1]);
-        let mut v_init = floats(&p.v_init, 0.0);
-        let alike = same(&v_init);
+        let uniform = [&values.theta, &values.beta, &values.bias, &values.v_reset]
+            .into_iter()
+            .chain(&values.alpha)
+            .all(|v| same(v))
+            && values.refractory[..size].windows(2).all(|w| w[0] == w[1]);
+        let alike = same(&values.v_init);
         if uniform && alike {
-            let first = v_init[0];
-            v_init[size..].fill(first);
+            let first = values.v_init[0];
+            values.v_init[size..].fill(first);
         }
         let used = if uniform { 1 } else { blocks(size) };
-        let lanes = |values: &[f32], b: usize| {
-            if uniform {
-                F8::splat(values[0])
-            } else {
-                F8(std::array::from_fn(|i| values[b * WIDTH + i]))
-            }
-        };
-        let membrane = (0..used)
-            .map(|b| Membrane {
-                theta: lanes(&theta, b),
-                beta: lanes(&beta, b),
-                bias: lanes(&bias, b),
-                v_reset: lanes(&v_reset, b),
-                refractory: if uniform {
-                    C8([refractory[0]; WIDTH])
-                } else {
-                    C8(std::array::from_fn(|i| refractory[b * WIDTH + i]))
-                },
-            })
-            .collect();
+        let membrane = (0..used).map(|b| values.membrane(b, uniform)).collect();
         let common = (uniform && alike).then(|| {
             let one = Membrane {
-                theta: theta[0],
-                beta: beta[0],
-                bias: bias[0],
-                v_reset: v_reset[0],
-                refractory: refractory[0],
+                theta: values.theta[0],
+                beta: values.beta[0],
+                bias: values.bias[0],
+                v_reset: values.v_reset[0],
+                refractory: values.refractory[0],
             };
-            (one, alpha.each_ref().map(|a| a[0]), v_init[0])
+            (one, values.alpha.each_ref().map(|a| a[0]), values.v_init[0])
         });
         NeuronParams {
             model,
             size,
             uniform,
             membrane,
-            alpha: (0..used).map(|b| alpha.each_ref().map(|a| lanes(a, b))).collect(),
-            v_init: (0..blocks(size)).map(|b| F8(std::array::from_fn(|i| v_init[b * WIDTH + i]))).collect(),
+            alpha: (0..used).map(|b| values.alpha(b, uniform)).collect(),
+            v_init: (0..blocks(size)).map(|b| F8(lanes(&values.v_init, b, false))).collect(),
             max_delay: [0; 3],
-            can_rest: bias.chunks(WIDTH).map(|block| block.iter().all(|&b| b == 0.0)).collect(),
+            can_rest: values.bias.chunks(WIDTH).map(|block| block.iter().all(|&b| b == 0.0)).collect(),
             common,
         }
     }
@@ -253,7 +325,8 @@ impl Topology {
             };
             outgoing[pre].push(fanout);
         }
-        Topology { layout, populations, outgoing }
+        let whole = Wiring::compile(network, &layout);
+        Topology { layout, populations, outgoing, whole }
     }
 }
 
@@ -339,13 +412,13 @@ impl Common {
 
 /// The state of `WIDTH` neurons, side by side in memory: the loop touches one place per block.
 #[derive(Debug, Clone, Copy)]
-struct Block {
-    v: F8,
-    left: C8,
+pub(crate) struct Block {
+    pub(crate) v: F8,
+    pub(crate) left: C8,
     /// Exc, inh and gain; the channels the model lacks stay +0 and are never read.
-    traces: [F8; 3],
+    pub(crate) traces: [F8; 3],
     /// Which neurons spiked at the block's last update (bit i for neuron i of the block).
-    spiked: u8,
+    pub(crate) spiked: u8,
 }
 
 struct NeuronState {
@@ -455,6 +528,8 @@ impl NeuronState {
 enum PopulationState {
     Neurons(Box<NeuronState>),
     Sources(SourcePopulation),
+    /// A neuron population of a network the whole-network loop runs: its state is the loop's.
+    Whole,
 }
 
 /// The fast engine: event-driven and structure-of-arrays, with structured connectors kept
@@ -463,6 +538,8 @@ pub struct FastEngine {
     topology: Arc<Topology>,
     simd: Simd,
     populations: Vec<PopulationState>,
+    /// The state of the whole-network loop, where it runs the network's neurons.
+    whole: Option<WholeState>,
     step: u32,
     fired: Vec<u32>,
     /// `fired[fired_from[p]..fired_from[p + 1]]` are population p's spikes of the last step.
@@ -478,16 +555,19 @@ impl FastEngine {
 
     /// A fresh simulation of an already compiled (and validated) network with its own stimulus.
     pub(crate) fn with_topology(topology: Arc<Topology>, stimulus: &[SourceStimulus]) -> Self {
-        Self::tracking(topology, stimulus, UNTRACKED_BLOCKS)
+        Self::build(topology, stimulus, true, UNTRACKED_BLOCKS)
     }
 
-    /// A fresh simulation whose populations of more than `untracked_blocks` blocks are tracked.
-    fn tracking(topology: Arc<Topology>, stimulus: &[SourceStimulus], untracked_blocks: usize) -> Self {
+    /// A fresh simulation: by the whole-network loop if `whole` allows and the network is small
+    /// enough, else by population, tracking those of more than `untracked_blocks` blocks.
+    fn build(topology: Arc<Topology>, stimulus: &[SourceStimulus], whole: bool, untracked_blocks: usize) -> Self {
+        let whole = topology.whole.as_ref().filter(|_| whole).map(WholeState::new);
         let populations = topology
             .populations
             .iter()
             .enumerate()
             .map(|(p, pop)| match pop {
+                PopulationTopology::Neurons(_) if whole.is_some() => PopulationState::Whole,
                 PopulationTopology::Neurons(params) => {
                     PopulationState::Neurons(Box::new(NeuronState::new(params, untracked_blocks)))
                 }
@@ -507,6 +587,7 @@ impl FastEngine {
             topology,
             simd: Simd::detect(),
             populations,
+            whole,
             step: 0,
             fired: Vec::new(),
             fired_from: vec![0; count + 1],
@@ -599,7 +680,7 @@ fn take_all<const EXC: bool, const INH: bool, const GAIN: bool>(
 /// which channels the model has; with `TRACES` false (a quiet block) the excitatory and
 /// inhibitory traces are +0, stay so, and are not computed. Returns which neurons spiked.
 #[inline(always)]
-fn update_block<const EXC: bool, const INH: bool, const GAIN: bool, const TRACES: bool>(
+pub(crate) fn update_block<const EXC: bool, const INH: bool, const GAIN: bool, const TRACES: bool>(
     model: Model,
     membrane: &Membrane<F8>,
     alpha: &[F8; 3],
@@ -607,17 +688,19 @@ fn update_block<const EXC: bool, const INH: bool, const GAIN: bool, const TRACES
     input: [I8; 3],
     (follows, common): (u8, &[F8; 3]),
 ) -> u8 {
-    let [e, h, g] = &mut block.traces;
+    // Computed in locals, then stored: through the references the compiler reloads each trace.
+    let [mut e, mut h, mut g] = block.traces;
     if EXC && TRACES {
-        *e = trace(alpha[0], *e, input[0], follows & 1 != 0, common[0]);
+        e = trace(alpha[0], e, input[0], follows & 1 != 0, common[0]);
     }
     if INH && TRACES {
-        *h = trace(alpha[1], *h, input[1], follows & 2 != 0, common[1]);
+        h = trace(alpha[1], h, input[1], follows & 2 != 0, common[1]);
     }
     if GAIN {
-        *g = trace(alpha[2], *g, input[2], follows & 4 != 0, common[2]);
+        g = trace(alpha[2], g, input[2], follows & 4 != 0, common[2]);
     }
-    let drive = if TRACES { model::combine(model, *e, *h, *g) } else { F8::splat(0.0) };
+    block.traces = [e, h, g];
+    let drive = if TRACES { model::combine(model, e, h, g) } else { F8::splat(0.0) };
     block.spiked = model::membrane_step(membrane, &mut block.v, &mut block.left, drive).bits();
     block.spiked
 }
@@ -853,29 +936,22 @@ fn integrate_model(params: &NeuronParams, state: &mut NeuronState, step: u32) ->
     }
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn integrate_avx2(params: &NeuronParams, state: &mut NeuronState, step: u32) -> bool {
-    integrate_model(params, state, step)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
-fn integrate_avx512(params: &NeuronParams, state: &mut NeuronState, step: u32) -> bool {
-    integrate_model(params, state, step)
-}
-
 fn update(params: &NeuronParams, state: &mut NeuronState, step: u32, simd: Simd, base: u32, fired: &mut Vec<u32>) {
-    let any = match simd {
-        Simd::Baseline => integrate_model(params, state, step),
-        // SAFETY: `Simd::detect` chose these only where the CPU reported the features.
-        #[cfg(target_arch = "x86_64")]
-        Simd::Avx2 => unsafe { integrate_avx2(params, state, step) },
-        #[cfg(target_arch = "x86_64")]
-        Simd::Avx512 => unsafe { integrate_avx512(params, state, step) },
-    };
-    if any {
+    if simd.run(
+        #[inline(always)]
+        || integrate_model(params, state, step),
+    ) {
         collect_spikes(state, params.size, base, fired);
+    }
+}
+
+/// Append the global ids (from `base`) of the sources of a population that fire at `step`.
+#[inline(always)]
+fn fire_sources(sources: &mut SourcePopulation, step: u32, base: u32, scratch: &mut Vec<u32>, fired: &mut Vec<u32>) {
+    if sources.may_fire(step) {
+        scratch.clear();
+        sources.fire(step, scratch);
+        fired.extend(scratch.iter().map(|&i| base + i));
     }
 }
 
@@ -913,6 +989,7 @@ fn ring_of(populations: &mut [PopulationState], post: usize, channel: usize) -> 
             (rings[channel].as_mut().expect("targeted channels have a ring"), blocks, marks)
         }
         PopulationState::Sources(_) => unreachable!("validation forbids projections onto sources"),
+        PopulationState::Whole => unreachable!("the whole-network loop sends its own spikes"),
     }
 }
 
@@ -945,7 +1022,17 @@ impl FastEngine {
     /// A fresh simulation of `job` that tracks every population, however small, to check the
     /// tracked loop on the random jobs' small populations.
     pub(crate) fn tracking_every_population(job: &ValidJob) -> Self {
-        Self::tracking(Arc::new(Topology::compile(&job.network)), &job.stimulus, 0)
+        Self::build(Arc::new(Topology::compile(&job.network)), &job.stimulus, false, 0)
+    }
+
+    /// A fresh simulation of `job` by the population loop, however small the network.
+    pub(crate) fn by_population(job: &ValidJob) -> Self {
+        Self::build(Arc::new(Topology::compile(&job.network)), &job.stimulus, false, UNTRACKED_BLOCKS)
+    }
+
+    /// Whether the whole-network loop runs this simulation.
+    pub(crate) fn runs_whole_network(&self) -> bool {
+        self.whole.is_some()
     }
 }
 
@@ -1041,6 +1128,64 @@ impl FastEngine {
         self.step
     }
 
+    /// One step of the population loop: each population, then each projection.
+    fn step_by_population(&mut self) {
+        let step = self.step;
+        let topology = &*self.topology;
+        self.fired.clear();
+        for (p, (pop, state)) in topology.populations.iter().zip(&mut self.populations).enumerate() {
+            self.fired_from[p] = self.fired.len();
+            let base = topology.layout.offsets[p];
+            match (pop, state) {
+                (PopulationTopology::Neurons(params), PopulationState::Neurons(state)) => {
+                    update(params, state, step, self.simd, base, &mut self.fired)
+                }
+                (PopulationTopology::Sources { .. }, PopulationState::Sources(sources)) => {
+                    fire_sources(sources, step, base, &mut self.scratch, &mut self.fired)
+                }
+                _ => unreachable!("state is built from the topology"),
+            }
+        }
+        self.fired_from[topology.populations.len()] = self.fired.len();
+        for (p, fanouts) in topology.outgoing.iter().enumerate() {
+            let (from, to) = (self.fired_from[p], self.fired_from[p + 1]);
+            if from == to {
+                continue;
+            }
+            let base = topology.layout.offsets[p];
+            let spikes = self.fired[from..to].iter().map(|&g| g - base);
+            let every = (to - from) as u32 == topology.layout.size(p);
+            for fanout in fanouts {
+                fan_out(fanout, spikes.clone(), every, step, &mut self.populations);
+            }
+        }
+    }
+
+    /// One step of the whole-network loop: every neuron, the spikes in order, then every spike.
+    fn step_whole(&mut self) {
+        let FastEngine { topology, simd, populations, whole, step, fired, scratch, .. } = self;
+        let wiring = topology.whole.as_ref().expect("the whole-network loop runs only with its wiring");
+        let state = whole.as_mut().expect("the whole-network loop runs this network");
+        fired.clear();
+        let any = state.update(wiring, *step, *simd);
+        for span in wiring.spans() {
+            match *span {
+                Span::Neurons { first, size, base } => {
+                    if any {
+                        state.spikes(first, size, base, fired);
+                    }
+                }
+                Span::Sources { population, base } => {
+                    let PopulationState::Sources(sources) = &mut populations[population] else {
+                        unreachable!("spans name sources by their population")
+                    };
+                    fire_sources(sources, *step, base, scratch, fired);
+                }
+            }
+        }
+        state.fan_out(wiring, fired, *step, *simd);
+    }
+
     /// Apply a live input (MODEL.md, "Live inputs") for a step that has not run yet. The input
     /// must be valid for the network (`s2_proto::live::check`).
     fn apply_input(&mut self, applied: &s2_proto::live::Applied) -> Result<(), LiveError> {
@@ -1067,36 +1212,10 @@ impl Engine for FastEngine {
     }
 
     fn step(&mut self) {
-        let step = self.step;
-        let topology = &*self.topology;
-        self.fired.clear();
-        for (p, (pop, state)) in topology.populations.iter().zip(&mut self.populations).enumerate() {
-            self.fired_from[p] = self.fired.len();
-            let base = topology.layout.offsets[p];
-            match (pop, state) {
-                (PopulationTopology::Neurons(params), PopulationState::Neurons(state)) => {
-                    update(params, state, step, self.simd, base, &mut self.fired)
-                }
-                (PopulationTopology::Sources { .. }, PopulationState::Sources(sources)) => {
-                    self.scratch.clear();
-                    sources.fire(step, &mut self.scratch);
-                    self.fired.extend(self.scratch.iter().map(|&i| base + i));
-                }
-                _ => unreachable!("state is built from the topology"),
-            }
-        }
-        self.fired_from[topology.populations.len()] = self.fired.len();
-        for (p, fanouts) in topology.outgoing.iter().enumerate() {
-            let (from, to) = (self.fired_from[p], self.fired_from[p + 1]);
-            if from == to {
-                continue;
-            }
-            let base = topology.layout.offsets[p];
-            let spikes = self.fired[from..to].iter().map(|&g| g - base);
-            let every = (to - from) as u32 == topology.layout.size(p);
-            for fanout in fanouts {
-                fan_out(fanout, spikes.clone(), every, step, &mut self.populations);
-            }
+        if self.whole.is_some() {
+            self.step_whole();
+        } else {
+            self.step_by_population();
         }
         self.step += 1;
     }
@@ -1109,6 +1228,11 @@ impl Engine for FastEngine {
         match &self.populations[population] {
             PopulationState::Neurons(state) => state.voltage(neuron as usize),
             PopulationState::Sources(_) => f32::NAN,
+            PopulationState::Whole => {
+                let state = self.whole.as_ref().expect("the whole-network loop runs this network");
+                let wiring = self.topology.whole.as_ref().expect("the whole-network loop runs only with its wiring");
+                state.voltage(wiring.first(population).expect("neuron populations are in the array") + neuron as usize)
+            }
         }
     }
 

@@ -20,6 +20,7 @@ pub mod seqgen;
 mod sources;
 #[cfg(any(test, feature = "testgen"))]
 pub mod testgen;
+mod whole;
 
 pub use batch::BatchEngine;
 pub use fast::{FastEngine, LiveError};

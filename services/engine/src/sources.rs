@@ -15,6 +15,8 @@ pub(crate) struct SourcePopulation {
     injected: Vec<(u32, u32)>,
     /// Step each neuron last fired, to merge generators into at most one spike per step.
     last_fired: Vec<u32>,
+    /// No generator nor injection fires before this step: the steps before it cost one test.
+    quiet_until: u32,
 }
 
 enum Compiled {
@@ -45,6 +47,7 @@ impl SourcePopulation {
             generators: Vec::new(),
             injected: Vec::new(),
             last_fired: vec![u32::MAX; size as usize],
+            quiet_until: 0,
         };
         population.add(generators);
         population
@@ -86,6 +89,7 @@ impl SourcePopulation {
     /// Live input: `neurons` fire at `step` (which has not run yet).
     pub(crate) fn inject(&mut self, step: u32, neurons: &[u32]) {
         self.injected.extend(neurons.iter().map(|&n| (step, n)));
+        self.quiet_until = self.quiet_until.min(step);
     }
 
     /// Live input: from `step` (which has not run yet) the generators are `generators`.
@@ -94,11 +98,37 @@ impl SourcePopulation {
             *until = (*until).min(step);
         }
         self.add(generators);
+        self.quiet_until = self.quiet_until.min(step);
     }
 
     /// Append the neurons (local indices) that fire at `step` to `out`, ascending and distinct.
     /// Must be called for every step in order, starting at 0.
+    #[inline]
     pub(crate) fn fire(&mut self, step: u32, out: &mut Vec<u32>) {
+        if self.may_fire(step) {
+            self.fire_due(step, out);
+            self.quiet_until = self.next_possible(step + 1);
+        }
+    }
+
+    /// Whether anything may fire at `step`: if not, [`Self::fire`] would append nothing.
+    #[inline(always)]
+    pub(crate) fn may_fire(&self, step: u32) -> bool {
+        step >= self.quiet_until
+    }
+
+    /// The earliest step from `step` on at which a generator or an injection may fire (a lower
+    /// bound: the generators that may fire at any step say `step`).
+    fn next_possible(&self, step: u32) -> u32 {
+        let injected = self.injected.iter().map(|&(s, _)| s);
+        let generators = self.generators.iter().map(|(g, until)| match g.next_possible(step) {
+            next if next >= *until => u32::MAX,
+            next => next,
+        });
+        injected.chain(generators).min().unwrap_or(u32::MAX).max(step)
+    }
+
+    fn fire_due(&mut self, step: u32, out: &mut Vec<u32>) {
         let start = out.len();
         let mut k = 0;
         while k < self.injected.len() {
@@ -156,6 +186,21 @@ fn schedule(size: u32, segments: Vec<Segment>) -> Compiled {
 }
 
 impl Compiled {
+    /// A lower bound of the next step from `step` on at which this generator fires.
+    fn next_possible(&self, step: u32) -> u32 {
+        match self {
+            Compiled::Together { segments, .. } => segments
+                .iter()
+                .map(|&(from, to, isi, phase)| model::periodic_next(step, from, to, isi, phase))
+                .min()
+                .unwrap_or(u32::MAX),
+            Compiled::Times { events, cursor } => events.get(*cursor).map_or(u32::MAX, |&(s, _)| s),
+            Compiled::Schedule(_) => step,
+            Compiled::Poisson { start, stop, .. } if step < *stop => step.max(*start),
+            Compiled::Poisson { .. } => u32::MAX,
+        }
+    }
+
     fn fire(&mut self, step: u32, out: &mut Vec<u32>) {
         match self {
             Compiled::Together { size, segments } => {

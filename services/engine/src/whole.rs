@@ -1,0 +1,295 @@
+//! The whole-network loop, for networks of a few blocks: the neurons of every neuron population
+//! side by side in one array of blocks, and every synapse gathered, per pre neuron, delay and
+//! target block, into one table of eight-lane weights. A step is then one loop over the blocks
+//! and one over the spikes, with nothing done per population or per projection: in the
+//! population loop of `fast.rs` that fixed work is most of a small network's step.
+//!
+//! Lanes of one block may belong to different populations and models. Every lane runs the
+//! formula of the network's widest model (`lif_gated` where models are mixed), with constants
+//! that make it the lane's own model bit for bit: a `lif` lane's gain trace is 1 for ever
+//! (alpha 1, no input: `1·1 + 0` is 1), and `e·1` is `e` for every `e`; a `lif_gain` lane's
+//! inhibitory trace is +0 for ever, and `x − (+0)` is `x` but for `x = −0`, which the flush
+//! makes +0 either way.
+
+use crate::fast::{lanes, update_block, Block, Padded, Simd};
+use crate::lanes::{C8, F8, I8, WIDTH};
+use crate::Layout;
+use s2_proto::model::{self, Lanes, Membrane};
+use s2_proto::{Connector, Model, Network, Receptor};
+
+/// Networks whose neuron populations fill at most this many blocks run the whole-network loop;
+/// above it the population loop's classes (which skip blocks at rest) pay for its fixed work.
+/// A step's spike flags are then one `u128`.
+pub(crate) const MAX_BLOCKS: usize = 16;
+const _: () = assert!(MAX_BLOCKS * WIDTH <= u128::BITS as usize);
+
+/// Most synapses (and neurons, sources included) a whole-network wiring holds, counted before
+/// any is expanded: the table stays a few hundred KiB at most.
+const MAX_SYNAPSES: u64 = 1 << 14;
+
+/// A network compiled for the whole-network loop: immutable, shared by every copy in a batch.
+pub(crate) struct Wiring {
+    /// The formula every lane runs (see the module's comment).
+    formula: Model,
+    membrane: Vec<Membrane<F8>>,
+    /// Trace decays of the exc, inh and gain channels.
+    alpha: Vec<[F8; 3]>,
+    initial: Vec<Block>,
+    /// Index in the array of neuron 0 of each population; `None` for spike sources.
+    first: Vec<Option<usize>>,
+    spans: Vec<Span>,
+    /// The targets of global id g are `targets[from[g]..from[g + 1]]`, each with its weights.
+    from: Vec<u32>,
+    targets: Vec<Target>,
+    weights: Vec<I8>,
+    /// Ring slots minus one.
+    mask: usize,
+}
+
+/// The network's populations in order, neighbouring neuron populations as one: the order in
+/// which a step lists its spikes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Span {
+    /// Neurons `first..first + size` of the array, global ids from `base`.
+    Neurons { first: usize, size: usize, base: u32 },
+    /// The spike-source population `population`, global ids from `base`.
+    Sources { population: usize, base: u32 },
+}
+
+/// Where one pre neuron's synapses of one delay land: `at` is `channel · blocks + block`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+struct Target {
+    delay: u32,
+    at: u32,
+}
+
+impl Wiring {
+    /// The whole-network form of `network`, if it is small enough (see [`MAX_BLOCKS`]).
+    pub(crate) fn compile(network: &Network, layout: &Layout) -> Option<Wiring> {
+        let neurons = network.populations.iter().filter(|p| p.model != Model::SpikeSource);
+        let sizes: u64 = neurons.clone().map(|p| p.size as u64).sum();
+        let blocks = sizes.div_ceil(WIDTH as u64) as usize;
+        if blocks == 0 || blocks > MAX_BLOCKS || layout.total() as u64 > MAX_SYNAPSES {
+            return None;
+        }
+        let index = |name: &str| layout.names.iter().position(|n| n == name).expect("validated names");
+        let synapses: u64 = network
+            .projections
+            .iter()
+            .map(|proj| {
+                let size = |name: &str| layout.size(index(name)) as u64;
+                match &proj.connector {
+                    Connector::OneToOne(_) | Connector::RingShift(_) => size(&proj.pre),
+                    Connector::AllToAll(_) => size(&proj.pre) * size(&proj.post),
+                    Connector::List(list) => list.len() as u64,
+                }
+            })
+            .sum();
+        if synapses > MAX_SYNAPSES {
+            return None;
+        }
+        let mut models = neurons.map(|p| p.model);
+        let one = models.next()?;
+        let formula = if models.all(|m| m == one) { one } else { Model::LifGated };
+
+        // Per-lane parameters (see `Padded` for the padding lanes).
+        let mut values = Padded::new(blocks);
+        let mut gain = vec![0.0f32; blocks * WIDTH];
+        let mut first = Vec::with_capacity(network.populations.len());
+        let mut spans = Vec::new();
+        let mut next = 0;
+        for (population, pop) in network.populations.iter().enumerate() {
+            let base = layout.offsets[population];
+            if pop.model == Model::SpikeSource {
+                first.push(None);
+                spans.push(Span::Sources { population, base });
+                continue;
+            }
+            let n = pop.size as usize;
+            match spans.last_mut() {
+                Some(Span::Neurons { size, base: from, .. }) if *from + *size as u32 == base => *size += n,
+                _ => spans.push(Span::Neurons { first: next, size: n, base }),
+            }
+            values.set(next, n, pop.model, &pop.params);
+            if formula.receptors().contains(&Receptor::Gain) && !pop.model.receptors().contains(&Receptor::Gain) {
+                values.alpha[Receptor::Gain.index()][next..next + n].fill(1.0);
+                gain[next..next + n].fill(1.0);
+            }
+            first.push(Some(next));
+            next += n;
+        }
+        let initial = (0..blocks)
+            .map(|b| Block {
+                v: F8(lanes(&values.v_init, b, false)),
+                left: C8([0; WIDTH]),
+                traces: [F8::splat(0.0), F8::splat(0.0), F8(lanes(&gain, b, false))],
+                spiked: 0,
+            })
+            .collect();
+
+        // Every synapse as (pre global id, target, lane, weight), then summed per target.
+        let mut expanded: Vec<(u32, Target, usize, i32)> = Vec::with_capacity(synapses as usize);
+        let mut max_delay = 0;
+        for proj in &network.projections {
+            let (pre, post) = (index(&proj.pre), index(&proj.post));
+            let (base, post_first) = (layout.offsets[pre], first[post].expect("projections target neurons"));
+            let (n_pre, n_post) = (layout.size(pre), layout.size(post));
+            let channel = proj.receptor.index();
+            let mut add = |i: u32, j: u32, weight: i64, delay: u32| {
+                let flat = post_first + j as usize;
+                let at = (channel * blocks + flat / WIDTH) as u32;
+                max_delay = max_delay.max(delay);
+                expanded.push((base + i, Target { delay, at }, flat % WIDTH, weight as i32));
+            };
+            match &proj.connector {
+                Connector::OneToOne(w) => (0..n_pre).for_each(|i| add(i, i, w.weight, w.delay)),
+                Connector::RingShift(r) => {
+                    let shift = r.offset.rem_euclid(n_post as i64) as u32;
+                    (0..n_pre).for_each(|i| add(i, (i + shift) % n_post, r.weight, r.delay))
+                }
+                Connector::AllToAll(a) => {
+                    for i in 0..n_pre {
+                        (0..n_post).filter(|&j| a.allow_self || j != i).for_each(|j| add(i, j, a.weight, a.delay));
+                    }
+                }
+                Connector::List(list) => list.iter().for_each(|s| add(s.pre, s.post, s.weight, s.delay)),
+            }
+        }
+        expanded.sort_unstable_by_key(|&(pre, target, _, _)| (pre, target));
+        let mut from = vec![0u32; layout.total() as usize + 1];
+        let (mut targets, mut weights) = (Vec::new(), Vec::new());
+        for (k, &(pre, target, lane, weight)) in expanded.iter().enumerate() {
+            if k == 0 || (expanded[k - 1].0, expanded[k - 1].1) != (pre, target) {
+                targets.push(target);
+                weights.push(I8([0; WIDTH]));
+                from[pre as usize + 1] += 1;
+            }
+            // Exact: a partial sum of one neuron's fan-in, which validation bounds within i32.
+            weights.last_mut().expect("pushed above").0[lane] += weight;
+        }
+        for g in 0..layout.total() as usize {
+            from[g + 1] += from[g];
+        }
+        Some(Wiring {
+            formula,
+            membrane: (0..blocks).map(|b| values.membrane(b, false)).collect(),
+            alpha: (0..blocks).map(|b| values.alpha(b, false)).collect(),
+            initial,
+            first,
+            spans,
+            from,
+            targets,
+            weights,
+            mask: (max_delay as usize + 1).next_power_of_two() - 1,
+        })
+    }
+
+    /// Index in the array of neuron 0 of population `population`, `None` for a spike source.
+    pub(crate) fn first(&self, population: usize) -> Option<usize> {
+        self.first[population]
+    }
+
+    /// The populations in the order of a step's spikes.
+    pub(crate) fn spans(&self) -> &[Span] {
+        &self.spans
+    }
+}
+
+/// The state of a network run by the whole-network loop.
+pub(crate) struct WholeState {
+    blocks: Vec<Block>,
+    /// Bit i: neuron i of the array spiked at the last step.
+    spiked: u128,
+    /// Pending input, slot-major: `pending[slot · 3 · blocks + channel · blocks + block]`.
+    pending: Vec<I8>,
+}
+
+impl WholeState {
+    pub(crate) fn new(wiring: &Wiring) -> WholeState {
+        let slots = wiring.mask + 1;
+        WholeState {
+            blocks: wiring.initial.clone(),
+            spiked: 0,
+            pending: vec![I8([0; WIDTH]); slots * 3 * wiring.initial.len()],
+        }
+    }
+
+    /// The membrane of the neuron at `flat` in the array.
+    pub(crate) fn voltage(&self, flat: usize) -> f32 {
+        self.blocks[flat / WIDTH].v.0[flat % WIDTH]
+    }
+
+    /// MODEL.md's steps 1–6 for every neuron. Returns whether any spiked.
+    pub(crate) fn update(&mut self, wiring: &Wiring, step: u32, simd: Simd) -> bool {
+        self.spiked = simd.run(
+            #[inline(always)]
+            || match wiring.formula {
+                Model::Lif => self.update_with::<true, true, false>(Model::Lif, wiring, step),
+                Model::LifGain => self.update_with::<true, false, true>(Model::LifGain, wiring, step),
+                Model::LifGated => self.update_with::<true, true, true>(Model::LifGated, wiring, step),
+                Model::SpikeSource => unreachable!("the formula is a neuron model's"),
+            },
+        );
+        self.spiked != 0
+    }
+
+    #[inline(always)]
+    fn update_with<const EXC: bool, const INH: bool, const GAIN: bool>(
+        &mut self,
+        formula: Model,
+        wiring: &Wiring,
+        step: u32,
+    ) -> u128 {
+        let n = self.blocks.len();
+        let slot = model::current_slot(step) & wiring.mask;
+        let row = &mut self.pending[slot * 3 * n..(slot + 1) * 3 * n];
+        let (exc, rest) = row.split_at_mut(n);
+        let (inh, gain) = rest.split_at_mut(n);
+        let none = (0, &[F8::splat(0.0); 3]);
+        let mut spiked = 0;
+        let parameters = wiring.membrane.iter().zip(&wiring.alpha);
+        let inputs = exc.iter_mut().zip(inh.iter_mut()).zip(gain.iter_mut());
+        let blocks = self.blocks.iter_mut().zip(parameters).zip(inputs).enumerate();
+        for (b, ((block, (membrane, alpha)), ((exc, inh), gain))) in blocks {
+            let take = |on: bool, pending: &mut I8| {
+                if on {
+                    std::mem::replace(pending, I8([0; WIDTH]))
+                } else {
+                    I8([0; WIDTH])
+                }
+            };
+            let input = [take(EXC, exc), take(INH, inh), take(GAIN, gain)];
+            let flags = update_block::<EXC, INH, GAIN, true>(formula, membrane, alpha, block, input, none);
+            spiked |= (flags as u128) << (b * WIDTH);
+        }
+        spiked
+    }
+
+    /// Append `base + i` for each neuron `first + i` of the array (`i < size`) that spiked at
+    /// the last step, ascending.
+    pub(crate) fn spikes(&self, first: usize, size: usize, base: u32, out: &mut Vec<u32>) {
+        let mut left = (self.spiked >> first) & (u128::MAX >> (u128::BITS as usize - size));
+        while left != 0 {
+            out.push(base + left.trailing_zeros());
+            left &= left - 1;
+        }
+    }
+
+    /// MODEL.md's step 7 for the step's spikes (global ids).
+    pub(crate) fn fan_out(&mut self, wiring: &Wiring, fired: &[u32], step: u32, simd: Simd) {
+        let stride = 3 * self.blocks.len();
+        simd.run(
+            #[inline(always)]
+            || {
+                for &g in fired {
+                    let range = wiring.from[g as usize] as usize..wiring.from[g as usize + 1] as usize;
+                    for (target, weights) in wiring.targets[range.clone()].iter().zip(&wiring.weights[range]) {
+                        let slot = model::arrival_slot(step, target.delay) & wiring.mask;
+                        let pending = &mut self.pending[slot * stride + target.at as usize];
+                        *pending = I8(std::array::from_fn(|i| pending.0[i] + weights.0[i]));
+                    }
+                }
+            },
+        )
+    }
+}
