@@ -544,7 +544,6 @@ pub struct FastEngine {
     fired: Vec<u32>,
     /// `fired[fired_from[p]..fired_from[p + 1]]` are population p's spikes of the last step.
     fired_from: Vec<usize>,
-    scratch: Vec<u32>,
 }
 
 impl FastEngine {
@@ -591,7 +590,6 @@ impl FastEngine {
             step: 0,
             fired: Vec::new(),
             fired_from: vec![0; count + 1],
-            scratch: Vec::new(),
         }
     }
 }
@@ -945,16 +943,6 @@ fn update(params: &NeuronParams, state: &mut NeuronState, step: u32, simd: Simd,
     }
 }
 
-/// Append the global ids (from `base`) of the sources of a population that fire at `step`.
-#[inline(always)]
-fn fire_sources(sources: &mut SourcePopulation, step: u32, base: u32, scratch: &mut Vec<u32>, fired: &mut Vec<u32>) {
-    if sources.may_fire(step) {
-        scratch.clear();
-        sources.fire(step, scratch);
-        fired.extend(scratch.iter().map(|&i| base + i));
-    }
-}
-
 /// Append `base + i` for every neuron `i < size` that spiked, in order (padding neurons of a
 /// uniform population may spike; they are not part of the network).
 fn collect_spikes(state: &mut NeuronState, size: usize, base: u32, out: &mut Vec<u32>) {
@@ -1141,7 +1129,7 @@ impl FastEngine {
                     update(params, state, step, self.simd, base, &mut self.fired)
                 }
                 (PopulationTopology::Sources { .. }, PopulationState::Sources(sources)) => {
-                    fire_sources(sources, step, base, &mut self.scratch, &mut self.fired)
+                    sources.fire(step, base, &mut self.fired)
                 }
                 _ => unreachable!("state is built from the topology"),
             }
@@ -1163,7 +1151,7 @@ impl FastEngine {
 
     /// One step of the whole-network loop: every neuron, the spikes in order, then every spike.
     fn step_whole(&mut self) {
-        let FastEngine { topology, simd, populations, whole, step, fired, scratch, .. } = self;
+        let FastEngine { topology, simd, populations, whole, step, fired, .. } = self;
         let wiring = topology.whole.as_ref().expect("the whole-network loop runs only with its wiring");
         let state = whole.as_mut().expect("the whole-network loop runs this network");
         fired.clear();
@@ -1179,11 +1167,11 @@ impl FastEngine {
                     let PopulationState::Sources(sources) = &mut populations[population] else {
                         unreachable!("spans name sources by their population")
                     };
-                    fire_sources(sources, *step, base, scratch, fired);
+                    sources.fire(*step, base, fired);
                 }
             }
         }
-        state.fan_out(wiring, fired, *step, *simd);
+        state.fan_out(wiring, fired, *step);
     }
 
     /// Apply a live input (MODEL.md, "Live inputs") for a step that has not run yet. The input

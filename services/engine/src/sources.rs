@@ -101,12 +101,12 @@ impl SourcePopulation {
         self.quiet_until = self.quiet_until.min(step);
     }
 
-    /// Append the neurons (local indices) that fire at `step` to `out`, ascending and distinct.
-    /// Must be called for every step in order, starting at 0.
+    /// Append `base + i` for each neuron `i` that fires at `step` to `out`, ascending and
+    /// distinct. Must be called for every step in order, starting at 0.
     #[inline]
-    pub(crate) fn fire(&mut self, step: u32, out: &mut Vec<u32>) {
+    pub(crate) fn fire(&mut self, step: u32, base: u32, out: &mut Vec<u32>) {
         if self.may_fire(step) {
-            self.fire_due(step, out);
+            self.fire_due(step, base, out);
             self.quiet_until = self.next_possible(step + 1);
         }
     }
@@ -128,7 +128,7 @@ impl SourcePopulation {
         injected.chain(generators).min().unwrap_or(u32::MAX).max(step)
     }
 
-    fn fire_due(&mut self, step: u32, out: &mut Vec<u32>) {
+    fn fire_due(&mut self, step: u32, base: u32, out: &mut Vec<u32>) {
         let start = out.len();
         let mut k = 0;
         while k < self.injected.len() {
@@ -136,7 +136,7 @@ impl SourcePopulation {
                 let (_, n) = self.injected.swap_remove(k);
                 if self.last_fired[n as usize] != step {
                     self.last_fired[n as usize] = step;
-                    out.push(n);
+                    out.push(base + n);
                 }
             } else {
                 k += 1;
@@ -148,12 +148,12 @@ impl SourcePopulation {
                 continue;
             }
             let before = out.len();
-            generator.fire(step, out);
+            generator.fire(step, base, out);
             if merge {
                 // Keep only the first spike of each neuron in this step.
                 let mut kept = before;
                 for k in before..out.len() {
-                    let n = out[k] as usize;
+                    let n = (out[k] - base) as usize;
                     if self.last_fired[n] != step {
                         self.last_fired[n] = step;
                         out[kept] = out[k];
@@ -163,8 +163,9 @@ impl SourcePopulation {
                 out.truncate(kept);
             }
         }
-        // Generators firing together (the common case) give their spikes in order already.
-        if !out[start..].is_sorted() {
+        // One generator gives its spikes in order, but for a wheel (in its buckets' order).
+        let in_order = !merge && self.generators.iter().all(|(g, _)| !matches!(g, Compiled::Schedule(_)));
+        if !in_order && !out[start..].is_sorted() {
             out[start..].sort_unstable();
         }
     }
@@ -201,11 +202,12 @@ impl Compiled {
         }
     }
 
-    fn fire(&mut self, step: u32, out: &mut Vec<u32>) {
+    /// Append `base + i` for each neuron `i` that fires at `step`, ascending (a wheel: in any order).
+    fn fire(&mut self, step: u32, base: u32, out: &mut Vec<u32>) {
         match self {
             Compiled::Together { size, segments } => {
                 if segments.iter().any(|&(from, to, isi, phase)| model::periodic_fires(step, from, to, isi, phase)) {
-                    out.extend(0..*size);
+                    out.extend(base..base + *size);
                 }
             }
             Compiled::Times { events, cursor } => {
@@ -214,17 +216,17 @@ impl Compiled {
                         break;
                     }
                     if s == step {
-                        out.push(neuron);
+                        out.push(base + neuron);
                     }
                     *cursor += 1;
                 }
             }
-            Compiled::Schedule(wheel) => wheel.fire(step, out),
+            Compiled::Schedule(wheel) => wheel.fire(step, base, out),
             Compiled::Poisson { seed, thresholds, start, stop } => {
                 if step >= *start && step < *stop {
                     for (neuron, &threshold) in thresholds.iter().enumerate() {
                         if poisson_fires(*seed, neuron as u32, step, threshold) {
-                            out.push(neuron as u32);
+                            out.push(base + neuron as u32);
                         }
                     }
                 }
@@ -291,7 +293,7 @@ impl ScheduleWheel {
         self.active = Some(index);
     }
 
-    fn fire(&mut self, step: u32, out: &mut Vec<u32>) {
+    fn fire(&mut self, step: u32, base: u32, out: &mut Vec<u32>) {
         if self.active.is_some_and(|a| step >= self.segments[a].to) {
             self.clear();
         }
@@ -309,7 +311,7 @@ impl ScheduleWheel {
         for &neuron in &self.spare {
             let n = neuron as usize;
             if self.next_fire[n] == step as u64 {
-                out.push(neuron);
+                out.push(base + neuron);
                 let next = step as u64 + segment.isi.get(n) as u64;
                 if next < segment.to as u64 {
                     self.next_fire[n] = next;
@@ -344,7 +346,7 @@ impl SourceGenerator {
     /// the first update's step on.
     pub fn fire(&mut self, step: u32) -> Vec<u32> {
         let mut out = Vec::new();
-        self.0.fire(step, &mut out);
+        self.0.fire(step, 0, &mut out);
         out
     }
 }
@@ -359,7 +361,7 @@ mod tests {
         let mut out = Vec::new();
         for step in 0..steps {
             out.clear();
-            pop.fire(step, &mut out);
+            pop.fire(step, 0, &mut out);
             all.extend(out.iter().map(|&n| (step, n)));
         }
         all

@@ -14,7 +14,7 @@
 use crate::fast::{lanes, update_block, Block, Padded, Simd};
 use crate::lanes::{C8, F8, I8, WIDTH};
 use crate::Layout;
-use s2_proto::model::{self, Lanes, Membrane};
+use s2_proto::model::{self, Lanes, Membrane, DELAY_SLOTS};
 use s2_proto::{Connector, Model, Network, Receptor};
 
 /// Networks whose neuron populations fill at most this many blocks run the whole-network loop;
@@ -246,7 +246,7 @@ impl WholeState {
         let (exc, rest) = row.split_at_mut(n);
         let (inh, gain) = rest.split_at_mut(n);
         let none = (0, &[F8::splat(0.0); 3]);
-        let mut spiked = 0;
+        let mut spiked = [0u8; MAX_BLOCKS];
         let parameters = wiring.membrane.iter().zip(&wiring.alpha);
         let inputs = exc.iter_mut().zip(inh.iter_mut()).zip(gain.iter_mut());
         let blocks = self.blocks.iter_mut().zip(parameters).zip(inputs).enumerate();
@@ -259,10 +259,9 @@ impl WholeState {
                 }
             };
             let input = [take(EXC, exc), take(INH, inh), take(GAIN, gain)];
-            let flags = update_block::<EXC, INH, GAIN, true>(formula, membrane, alpha, block, input, none);
-            spiked |= (flags as u128) << (b * WIDTH);
+            spiked[b] = update_block::<EXC, INH, GAIN, true>(formula, membrane, alpha, block, input, none);
         }
-        spiked
+        u128::from_le_bytes(spiked)
     }
 
     /// Append `base + i` for each neuron `first + i` of the array (`i < size`) that spiked at
@@ -275,21 +274,22 @@ impl WholeState {
         }
     }
 
-    /// MODEL.md's step 7 for the step's spikes (global ids).
-    pub(crate) fn fan_out(&mut self, wiring: &Wiring, fired: &[u32], step: u32, simd: Simd) {
+    /// MODEL.md's step 7 for the step's spikes (global ids). Plain code: the vector builds'
+    /// entry costs more than their wider adds save on a few targets.
+    pub(crate) fn fan_out(&mut self, wiring: &Wiring, fired: &[u32], step: u32) {
+        if fired.is_empty() {
+            return;
+        }
         let stride = 3 * self.blocks.len();
-        simd.run(
-            #[inline(always)]
-            || {
-                for &g in fired {
-                    let range = wiring.from[g as usize] as usize..wiring.from[g as usize + 1] as usize;
-                    for (target, weights) in wiring.targets[range.clone()].iter().zip(&wiring.weights[range]) {
-                        let slot = model::arrival_slot(step, target.delay) & wiring.mask;
-                        let pending = &mut self.pending[slot * stride + target.at as usize];
-                        *pending = I8(std::array::from_fn(|i| pending.0[i] + weights.0[i]));
-                    }
-                }
-            },
-        )
+        // Where each delay's slot begins in `pending` for this step's spikes.
+        let rows: [usize; DELAY_SLOTS] =
+            std::array::from_fn(|delay| (model::arrival_slot(step, delay as u32) & wiring.mask) * stride);
+        for &g in fired {
+            let range = wiring.from[g as usize] as usize..wiring.from[g as usize + 1] as usize;
+            for (target, weights) in wiring.targets[range.clone()].iter().zip(&wiring.weights[range]) {
+                let pending = &mut self.pending[rows[target.delay as usize % DELAY_SLOTS] + target.at as usize];
+                *pending = I8(std::array::from_fn(|i| pending.0[i] + weights.0[i]));
+            }
+        }
     }
 }
