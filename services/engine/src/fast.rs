@@ -786,7 +786,11 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
     }
     let common = *common;
     let common_traces = common.map_or([F8::splat(0.0); 3], |c| c.traces.map(F8::splat));
-    let at = |b: usize| if UNIFORM { 0 } else { b };
+    // Uniform parameters are found once; the per-block arrays cut to n entries share one bounds
+    // test per block.
+    let uniform = (&params.membrane[0], &params.alpha[0]);
+    let parameters = |b: usize| if UNIFORM { uniform } else { (&params.membrane[b], &params.alpha[b]) };
+    let (blocks, visited, follows) = (&mut blocks[..n], &mut visited[..n], &mut follows[..n]);
     fired.clear();
     moves.clear();
 
@@ -800,11 +804,11 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
         if class[b] == Class::Common {
             blocks[b] = materialize(previous.as_ref().expect("common blocks have a common state"));
         }
-        let j = at(b);
+        let (membrane, alpha) = parameters(b);
         let spiked = update_block::<EXC, INH, GAIN, true>(
             model,
-            &params.membrane[j],
-            &params.alpha[j],
+            membrane,
+            alpha,
             &mut blocks[b],
             take_all::<EXC, INH, GAIN>(&mut rows, b, &broadcast),
             (0, &common_traces),
@@ -812,7 +816,7 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
         if spiked != 0 {
             fired.push(b as u32);
         }
-        let now = classify::<EXC, INH, GAIN>(&blocks[b], &params.membrane[j], params.can_rest[b], common.as_ref());
+        let now = classify::<EXC, INH, GAIN>(&blocks[b], membrane, params.can_rest[b], common.as_ref());
         follows[b] = following::<EXC, INH, GAIN>(&blocks[b], common.as_ref());
         moves.push((b as u32, now));
     }
@@ -824,56 +828,63 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
     let shared = broadcast.map(|x| I8([x; WIDTH]));
     let stirred = (EXC && broadcast[0] != 0) || (INH && broadcast[1] != 0);
     let rest_is_common = common.is_some_and(|c| c.at_rest());
+    // Each list in a loop of its own, so that no block asks what its list is.
     for (list, path) in listed.iter().zip([Class::Rest, Class::Decaying, Class::Quiet, Class::Active]) {
-        for &b in list {
-            let b = b as usize;
-            if visited[b] == step {
-                continue;
-            }
-            let j = at(b);
-            let (membrane, alpha) = (&params.membrane[j], &params.alpha[j]);
-            let block = &mut blocks[b];
-            let followed = (follows[b], &common_traces);
-            let spiked = match path {
-                Class::Rest if !stirred => {
+        let unvisited = list.iter().map(|&b| b as usize).filter(|&b| visited[b] != step);
+        let gain_trace = |block: &Block, follows: u8, alpha: &[F8; 3]| {
+            trace(alpha[2], block.traces[2], shared[2], follows & 4 != 0, common_traces[2])
+        };
+        match path {
+            Class::Rest if !stirred => {
+                for b in unvisited {
+                    let block = &mut blocks[b];
                     if GAIN {
-                        block.traces[2] =
-                            trace(alpha[2], block.traces[2], shared[2], follows[b] & 4 != 0, common_traces[2]);
+                        block.traces[2] = gain_trace(block, follows[b], parameters(b).1);
                     }
                     if rest_is_common && (!GAIN || common.is_some_and(|c| block.traces[2].all_bits(c.traces[2]))) {
                         moves.push((b as u32, Class::Common));
                     }
-                    continue;
                 }
-                Class::Decaying if !stirred => {
+            }
+            Class::Decaying if !stirred => {
+                for b in unvisited {
+                    let (membrane, alpha) = parameters(b);
+                    let block = &mut blocks[b];
                     if GAIN {
-                        block.traces[2] =
-                            trace(alpha[2], block.traces[2], shared[2], follows[b] & 4 != 0, common_traces[2]);
+                        block.traces[2] = gain_trace(block, follows[b], alpha);
                     }
                     block.v = decay_membrane(membrane, block.v);
                     block.spiked = 0;
                     if block.v.bits_or() == 0 {
                         moves.push((b as u32, Class::Rest));
                     }
-                    continue;
                 }
-                Class::Quiet if !stirred => {
-                    update_block::<EXC, INH, GAIN, false>(model, membrane, alpha, block, shared, followed)
+            }
+            _ => {
+                let quiet = path == Class::Quiet && !stirred;
+                for b in unvisited {
+                    let (membrane, alpha) = parameters(b);
+                    let block = &mut blocks[b];
+                    let followed = (follows[b], &common_traces);
+                    let spiked = if quiet {
+                        update_block::<EXC, INH, GAIN, false>(model, membrane, alpha, block, shared, followed)
+                    } else {
+                        update_block::<EXC, INH, GAIN, true>(model, membrane, alpha, block, shared, followed)
+                    };
+                    if spiked != 0 {
+                        fired.push(b as u32);
+                    }
+                    // An active block is right whatever its state, so it is classed again only
+                    // every few steps; any other block on this path was stirred and must be.
+                    if path == Class::Active && !(step as usize + b).is_multiple_of(RECLASS_ACTIVE_EVERY) {
+                        continue;
+                    }
+                    let now = classify::<EXC, INH, GAIN>(block, membrane, params.can_rest[b], common.as_ref());
+                    follows[b] = following::<EXC, INH, GAIN>(block, common.as_ref());
+                    if now != path {
+                        moves.push((b as u32, now));
+                    }
                 }
-                _ => update_block::<EXC, INH, GAIN, true>(model, membrane, alpha, block, shared, followed),
-            };
-            if spiked != 0 {
-                fired.push(b as u32);
-            }
-            // An active block is right whatever its state, so it is classed again only every
-            // few steps; any other block on this path was stirred and must be.
-            if path == Class::Active && !(step as usize + b).is_multiple_of(RECLASS_ACTIVE_EVERY) {
-                continue;
-            }
-            let now = classify::<EXC, INH, GAIN>(block, membrane, params.can_rest[b], common.as_ref());
-            follows[b] = following::<EXC, INH, GAIN>(block, common.as_ref());
-            if now != path {
-                moves.push((b as u32, now));
             }
         }
     }
