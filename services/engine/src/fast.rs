@@ -634,20 +634,22 @@ fn materialize(common: &Common) -> Block {
     }
 }
 
-/// Each channel's ring slot of `step` (empty for the channels the model lacks) and its
-/// population-wide input, which is taken.
+/// Each channel's population-wide input of `step` (0 for the channels the model lacks), taken.
 #[inline(always)]
-fn due_now(rings: &mut [Option<Ring>; 3], blocks: usize, step: u32) -> ([&mut [I8]; 3], [i32; 3]) {
-    let mut broadcast = [0; 3];
-    let mut rows: [&mut [I8]; 3] = Default::default();
-    for ((ring, row), broadcast) in rings.iter_mut().zip(&mut rows).zip(&mut broadcast) {
-        if let Some(ring) = ring {
+fn broadcast_now(rings: &mut [Option<Ring>; 3], step: u32) -> [i32; 3] {
+    rings.each_mut().map(|ring| ring.as_mut().map_or(0, |ring| std::mem::take(&mut ring.broadcast[ring.current(step)])))
+}
+
+/// Each channel's ring slot of `step` (empty for the channels the model lacks).
+#[inline(always)]
+fn rows_now(rings: &mut [Option<Ring>; 3], blocks: usize, step: u32) -> [&mut [I8]; 3] {
+    rings.each_mut().map(|ring| match ring {
+        Some(ring) => {
             let slot = ring.current(step);
-            *broadcast = std::mem::take(&mut ring.broadcast[slot]);
-            *row = &mut ring.pending[slot * blocks..(slot + 1) * blocks];
+            &mut ring.pending[slot * blocks..(slot + 1) * blocks]
         }
-    }
-    (rows, broadcast)
+        None => &mut [],
+    })
 }
 
 /// Step 1 of MODEL.md for one block of one channel: its exact input this step, taken from the
@@ -779,7 +781,7 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
     }
     let n = state.blocks.len();
     let NeuronState { blocks, class, listed, rings, due, due_bits, visited, follows, moves, fired, common, .. } = state;
-    let (mut rows, broadcast) = due_now(rings, n, step);
+    let broadcast = broadcast_now(rings, step);
     let previous = *common;
     if let (Some(c), Some(one)) = (common.as_mut(), &params.common) {
         step_common(model, one, c, broadcast);
@@ -797,6 +799,8 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
     // Blocks with input of their own this step: the whole step (written out first if the
     // common state stood for them).
     let slot = model::current_slot(step);
+    // Only these read their rows of the ring (the lists' blocks have no input of their own).
+    let mut rows = if due[slot].is_empty() { Default::default() } else { rows_now(rings, n, step) };
     for &b in &due[slot] {
         let b = b as usize;
         due_bits[b] &= !(1 << slot);
@@ -831,15 +835,14 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
     // Each list in a loop of its own, so that no block asks what its list is.
     for (list, path) in listed.iter().zip([Class::Rest, Class::Decaying, Class::Quiet, Class::Active]) {
         let unvisited = list.iter().map(|&b| b as usize).filter(|&b| visited[b] != step);
-        let gain_trace = |block: &Block, follows: u8, alpha: &[F8; 3]| {
-            trace(alpha[2], block.traces[2], shared[2], follows & 4 != 0, common_traces[2])
-        };
         match path {
             Class::Rest if !stirred => {
                 for b in unvisited {
                     let block = &mut blocks[b];
                     if GAIN {
-                        block.traces[2] = gain_trace(block, follows[b], parameters(b).1);
+                        let alpha = parameters(b).1;
+                        block.traces[2] =
+                            trace(alpha[2], block.traces[2], shared[2], follows[b] & 4 != 0, common_traces[2]);
                     }
                     if rest_is_common && (!GAIN || common.is_some_and(|c| block.traces[2].all_bits(c.traces[2]))) {
                         moves.push((b as u32, Class::Common));
@@ -851,7 +854,8 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
                     let (membrane, alpha) = parameters(b);
                     let block = &mut blocks[b];
                     if GAIN {
-                        block.traces[2] = gain_trace(block, follows[b], alpha);
+                        block.traces[2] =
+                            trace(alpha[2], block.traces[2], shared[2], follows[b] & 4 != 0, common_traces[2]);
                     }
                     block.v = decay_membrane(membrane, block.v);
                     block.spiked = 0;
@@ -916,7 +920,8 @@ fn integrate_every_block<const EXC: bool, const INH: bool, const GAIN: bool, con
 ) -> bool {
     let n = state.blocks.len();
     let NeuronState { blocks, rings, fired, .. } = state;
-    let (mut rows, broadcast) = due_now(rings, n, step);
+    let broadcast = broadcast_now(rings, step);
+    let mut rows = rows_now(rings, n, step);
     fired.clear();
     for (b, block) in blocks.iter_mut().enumerate() {
         let j = if UNIFORM { 0 } else { b };
