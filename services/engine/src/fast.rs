@@ -834,6 +834,9 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
     let rest_is_common = common.is_some_and(|c| c.at_rest());
     // Each list in a loop of its own, so that no block asks what its list is.
     for (list, path) in listed.iter().zip([Class::Rest, Class::Decaying, Class::Quiet, Class::Active]) {
+        if list.is_empty() {
+            continue;
+        }
         let unvisited = list.iter().map(|&b| b as usize).filter(|&b| visited[b] != step);
         match path {
             Class::Rest if !stirred => {
