@@ -953,15 +953,6 @@ fn integrate_model(params: &NeuronParams, state: &mut NeuronState, step: u32) ->
     }
 }
 
-fn update(params: &NeuronParams, state: &mut NeuronState, step: u32, simd: Simd, base: u32, fired: &mut Vec<u32>) {
-    if simd.run(
-        #[inline(always)]
-        || integrate_model(params, state, step),
-    ) {
-        collect_spikes(state, params.size, base, fired);
-    }
-}
-
 /// Append `base + i` for every neuron `i < size` that spiked, in order (padding neurons of a
 /// uniform population may spike; they are not part of the network).
 fn collect_spikes(state: &mut NeuronState, size: usize, base: u32, out: &mut Vec<u32>) {
@@ -1139,20 +1130,30 @@ impl FastEngine {
     fn step_by_population(&mut self) {
         let step = self.step;
         let topology = &*self.topology;
-        self.fired.clear();
-        for (p, (pop, state)) in topology.populations.iter().zip(&mut self.populations).enumerate() {
-            self.fired_from[p] = self.fired.len();
-            let base = topology.layout.offsets[p];
-            match (pop, state) {
-                (PopulationTopology::Neurons(params), PopulationState::Neurons(state)) => {
-                    update(params, state, step, self.simd, base, &mut self.fired)
+        let (fired, fired_from, populations) = (&mut self.fired, &mut self.fired_from, &mut self.populations);
+        fired.clear();
+        // All populations in one entry to the vector build: entering it costs more than a
+        // small population's update.
+        self.simd.run(
+            #[inline(always)]
+            || {
+                for (p, (pop, state)) in topology.populations.iter().zip(populations.iter_mut()).enumerate() {
+                    fired_from[p] = fired.len();
+                    let base = topology.layout.offsets[p];
+                    match (pop, state) {
+                        (PopulationTopology::Neurons(params), PopulationState::Neurons(state)) => {
+                            if integrate_model(params, state, step) {
+                                collect_spikes(state, params.size, base, fired);
+                            }
+                        }
+                        (PopulationTopology::Sources { .. }, PopulationState::Sources(sources)) => {
+                            sources.fire(step, base, fired)
+                        }
+                        _ => unreachable!("state is built from the topology"),
+                    }
                 }
-                (PopulationTopology::Sources { .. }, PopulationState::Sources(sources)) => {
-                    sources.fire(step, base, &mut self.fired)
-                }
-                _ => unreachable!("state is built from the topology"),
-            }
-        }
+            },
+        );
         self.fired_from[topology.populations.len()] = self.fired.len();
         for (p, fanouts) in topology.outgoing.iter().enumerate() {
             let (from, to) = (self.fired_from[p], self.fired_from[p + 1]);
