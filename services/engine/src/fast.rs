@@ -375,19 +375,44 @@ enum Class {
     /// spiked, and every bias is 0: with no input of their own and no population-wide
     /// excitatory or inhibitory input, only the gain traces move (0·alpha + 0 is +0, the drive is
     /// +0, (beta·0 + 0) + 0 is +0, and 0 never reaches theta > 0).
-    Rest = 0,
-    /// As `Quiet`, with every bias 0 and every V below theta (or NaN): the drive is +0 and V only
-    /// decays, `flush(beta·V)`, so no neuron can spike (see [`decay_membrane`]).
-    Decaying = 1,
+    Rest,
+    /// As `Quiet`, with every bias 0, every V below theta (or NaN) and no spike: the drive is +0
+    /// and V only decays, `flush(beta·V)`, so no neuron can spike (see [`decay_membrane`]). Such
+    /// a block is brought up to date only every [`DECAY_EVERY`] steps, all the decays at once
+    /// (its gain trace with them, from the population-wide inputs kept meanwhile), and before
+    /// anything else reads or changes it: the stored state is that after step
+    /// `NeuronState::decayed_to`.
+    Decaying,
     /// The excitatory and inhibitory traces and the counters are exactly 0: with no such input,
     /// the traces stay +0 and are not computed, and the drive is +0 (the gain trace is always
     /// finite, so +0·S_gain is ±0); the membrane and the gain trace are computed.
-    Quiet = 2,
+    Quiet,
     /// Anything else: MODEL.md's whole step.
-    Active = 3,
+    Active,
     /// Every neuron's state equals the population's common state, which stands for them: the
     /// block is not updated until input of its own reaches one of its neurons.
-    Common = 4,
+    Common,
+}
+
+/// Steps between two visits of a decaying block, which then does every decay since its last
+/// (visiting a block costs more than a decay).
+const DECAY_EVERY: usize = 8;
+
+/// The class lists: `Rest`, `Quiet`, `Active`, then one of `Decaying` per step modulo
+/// [`DECAY_EVERY`], the step at which its blocks are brought up to date.
+const LISTS: usize = 3 + DECAY_EVERY;
+
+impl Class {
+    /// The list that holds block `b` of this class.
+    fn list(self, b: usize) -> usize {
+        match self {
+            Class::Rest => 0,
+            Class::Quiet => 1,
+            Class::Active => 2,
+            Class::Decaying => 3 + b % DECAY_EVERY,
+            Class::Common => unreachable!("common blocks are in no list"),
+        }
+    }
 }
 
 /// The state of one neuron that has received only population-wide input since step 0, where a
@@ -424,8 +449,9 @@ pub(crate) struct Block {
 struct NeuronState {
     blocks: Vec<Block>,
     class: Vec<Class>,
-    /// The blocks of each class but `Common`, in no order; `place[b]` is b's index in its list.
-    listed: [Vec<u32>; 4],
+    /// The blocks of each class but `Common` ([`Class::list`]), in no order; `place[b]` is b's
+    /// index in its list.
+    listed: [Vec<u32>; LISTS],
     place: Vec<u32>,
     /// A ring for each channel of the model; `None` for channels the model lacks.
     rings: [Option<Ring>; 3],
@@ -435,6 +461,11 @@ struct NeuronState {
     due_bits: Vec<u8>,
     /// Per block: the last step at which it was updated for input of its own.
     visited: Vec<u32>,
+    /// Per decaying block: the step after which its stored state is.
+    decayed_to: Vec<u32>,
+    /// The population-wide gain input of the last [`DECAY_EVERY`] steps (step s at s modulo
+    /// it): what a decaying block's gain trace took meanwhile.
+    gain_input: [i32; DECAY_EVERY],
     /// Per block, bit c: the block's trace of channel c equals the common state's in every lane
     /// (set when the block is classed). Such a trace stays equal while the block gets only
     /// population-wide input (the same operations on the same values), so the lists copy the
@@ -469,9 +500,9 @@ impl NeuronState {
         });
         let used = params.model.receptors();
         let start = if common.is_some() { Class::Common } else { Class::Active };
-        let mut listed: [Vec<u32>; 4] = Default::default();
+        let mut listed: [Vec<u32>; LISTS] = Default::default();
         if start == Class::Active {
-            listed[Class::Active as usize] = (0..n as u32).collect();
+            listed[Class::Active.list(0)] = (0..n as u32).collect();
         }
         NeuronState {
             blocks: params
@@ -486,6 +517,8 @@ impl NeuronState {
             due: Default::default(),
             due_bits: vec![0; n],
             visited: vec![u32::MAX; n],
+            decayed_to: vec![0; n],
+            gain_input: [0; DECAY_EVERY],
             follows: vec![0; n],
             moves: Vec::new(),
             fired: Vec::new(),
@@ -494,11 +527,17 @@ impl NeuronState {
         }
     }
 
-    /// Neuron `i`'s membrane.
-    fn voltage(&self, i: usize) -> f32 {
-        match (self.class[i / WIDTH], &self.common) {
+    /// Neuron `i`'s membrane after step `last`.
+    fn voltage(&self, params: &NeuronParams, i: usize, last: u32) -> f32 {
+        let (b, lane) = (i / WIDTH, i % WIDTH);
+        let v = self.blocks[b].v.0[lane];
+        match (self.class[b], &self.common) {
             (Class::Common, Some(common)) => common.v,
-            _ => self.blocks[i / WIDTH].v.0[i % WIDTH],
+            (Class::Decaying, _) => {
+                let beta = params.membrane[if params.uniform { 0 } else { b }].beta.0[lane];
+                (self.decayed_to[b]..last).fold(v, |v, _| decay_membrane(beta, v))
+            }
+            _ => v,
         }
     }
 
@@ -509,7 +548,7 @@ impl NeuronState {
             return;
         }
         if old != Class::Common {
-            let list = &mut self.listed[old as usize];
+            let list = &mut self.listed[old.list(b as usize)];
             let at = self.place[b as usize] as usize;
             list.swap_remove(at);
             if let Some(&moved) = list.get(at) {
@@ -517,7 +556,7 @@ impl NeuronState {
             }
         }
         if class != Class::Common {
-            let list = &mut self.listed[class as usize];
+            let list = &mut self.listed[class.list(b as usize)];
             self.place[b as usize] = list.len() as u32;
             list.push(b);
         }
@@ -711,8 +750,34 @@ pub(crate) fn update_block<const EXC: bool, const INH: bool, const GAIN: bool, c
 /// it (a positive V only shrinks, a negative one stays ≤ 0, −∞ and NaN never reach theta), so
 /// no neuron of such a block spikes.
 #[inline(always)]
-fn decay_membrane(membrane: &Membrane<F8>, v: F8) -> F8 {
-    model::flush_subnormal(membrane.beta.mul(v))
+fn decay_membrane<L: Lanes>(beta: L, v: L) -> L {
+    model::flush_subnormal(beta.mul(v))
+}
+
+/// A decaying block's state after step `to`, from that after step `from` (≤ `to`): each step's
+/// decay, and the gain trace's population-wide input (see [`Class::Decaying`]). A gain trace
+/// that follows the common state is `gain_then`, the common state's after `to`.
+#[inline(always)]
+fn catch_up<const GAIN: bool>(
+    block: &mut Block,
+    (membrane, alpha): (&Membrane<F8>, &[F8; 3]),
+    (follows, gain_then): (u8, F8),
+    gain_input: &[i32; DECAY_EVERY],
+    (from, to): (u32, u32),
+) {
+    let mut v = block.v;
+    for _ in from..to {
+        v = decay_membrane(membrane.beta, v);
+    }
+    block.v = v;
+    if GAIN && follows & 4 != 0 {
+        block.traces[2] = gain_then;
+    } else if GAIN {
+        for s in from + 1..=to {
+            let input = I8([gain_input[s as usize % DECAY_EVERY]; WIDTH]);
+            block.traces[2] = model::decay_and_add(alpha[2], block.traces[2], input);
+        }
+    }
 }
 
 /// Step 2 of MODEL.md for one channel of a block: the common state's trace where the block
@@ -760,7 +825,7 @@ fn classify<const EXC: bool, const INH: bool, const GAIN: bool>(
     let inh = if INH { block.traces[1].bits_or() } else { 0 };
     match exc | inh | block.left.or() {
         0 if can_rest && block.v.bits_or() == 0 && block.spiked == 0 => Class::Rest,
-        0 if can_rest && !block.v.ge(membrane.theta).any() => Class::Decaying,
+        0 if can_rest && block.spiked == 0 && !block.v.ge(membrane.theta).any() => Class::Decaying,
         0 => Class::Quiet,
         _ => Class::Active,
     }
@@ -780,8 +845,24 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
         return integrate_every_block::<EXC, INH, GAIN, UNIFORM>(model, params, state, step);
     }
     let n = state.blocks.len();
-    let NeuronState { blocks, class, listed, rings, due, due_bits, visited, follows, moves, fired, common, .. } = state;
+    let NeuronState {
+        blocks,
+        class,
+        listed,
+        rings,
+        due,
+        due_bits,
+        visited,
+        decayed_to,
+        gain_input,
+        follows,
+        moves,
+        fired,
+        common,
+        ..
+    } = state;
     let broadcast = broadcast_now(rings, step);
+    gain_input[step as usize % DECAY_EVERY] = broadcast[2];
     let previous = *common;
     if let (Some(c), Some(one)) = (common.as_mut(), &params.common) {
         step_common(model, one, c, broadcast);
@@ -792,7 +873,14 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
     // test per block.
     let uniform = (&params.membrane[0], &params.alpha[0]);
     let parameters = |b: usize| if UNIFORM { uniform } else { (&params.membrane[b], &params.alpha[b]) };
-    let (blocks, visited, follows) = (&mut blocks[..n], &mut visited[..n], &mut follows[..n]);
+    let (blocks, visited, follows, decayed_to) =
+        (&mut blocks[..n], &mut visited[..n], &mut follows[..n], &mut decayed_to[..n]);
+    // A decaying block about to take this step whole is first brought up to the last one.
+    let gain_before = F8::splat(previous.map_or(0.0, |c| c.traces[2]));
+    let gain_input = &*gain_input;
+    let bring_up = |block: &mut Block, parameters, follows: u8, from: u32| {
+        catch_up::<GAIN>(block, parameters, (follows, gain_before), gain_input, (from, step - 1));
+    };
     fired.clear();
     moves.clear();
 
@@ -809,6 +897,9 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
             blocks[b] = materialize(previous.as_ref().expect("common blocks have a common state"));
         }
         let (membrane, alpha) = parameters(b);
+        if class[b] == Class::Decaying {
+            bring_up(&mut blocks[b], (membrane, alpha), follows[b], decayed_to[b]);
+        }
         let spiked = update_block::<EXC, INH, GAIN, true>(
             model,
             membrane,
@@ -832,18 +923,26 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
     let shared = broadcast.map(|x| I8([x; WIDTH]));
     let stirred = (EXC && broadcast[0] != 0) || (INH && broadcast[1] != 0);
     let rest_is_common = common.is_some_and(|c| c.at_rest());
-    // Each list in a loop of its own, so that no block asks what its list is.
-    for (list, path) in listed.iter().zip([Class::Rest, Class::Decaying, Class::Quiet, Class::Active]) {
+    // Each list in a loop of its own, so that no block asks what its list is. Of the decaying
+    // lists only this step's is visited, but for population-wide stirring.
+    let phase = Class::Decaying.list(step as usize);
+    let decaying = if stirred { Class::Decaying.list(0)..LISTS } else { phase..phase + 1 };
+    for index in (0..Class::Decaying.list(0)).chain(decaying) {
+        let list = &listed[index];
+        let path = [Class::Rest, Class::Quiet, Class::Active].get(index).copied().unwrap_or(Class::Decaying);
         if list.is_empty() {
             continue;
         }
-        let unvisited = list.iter().map(|&b| b as usize).filter(|&b| visited[b] != step);
         match path {
             Class::Rest if !stirred => {
-                for b in unvisited {
+                for &b in list {
+                    let b = b as usize;
+                    if visited[b] == step {
+                        continue;
+                    }
+                    let alpha = parameters(b).1;
                     let block = &mut blocks[b];
                     if GAIN {
-                        let alpha = parameters(b).1;
                         block.traces[2] =
                             trace(alpha[2], block.traces[2], shared[2], follows[b] & 4 != 0, common_traces[2]);
                     }
@@ -853,15 +952,15 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
                 }
             }
             Class::Decaying if !stirred => {
-                for b in unvisited {
-                    let (membrane, alpha) = parameters(b);
-                    let block = &mut blocks[b];
-                    if GAIN {
-                        block.traces[2] =
-                            trace(alpha[2], block.traces[2], shared[2], follows[b] & 4 != 0, common_traces[2]);
+                for &b in list {
+                    let b = b as usize;
+                    if visited[b] == step {
+                        continue;
                     }
-                    block.v = decay_membrane(membrane, block.v);
-                    block.spiked = 0;
+                    let block = &mut blocks[b];
+                    let gain = (follows[b], common_traces[2]);
+                    catch_up::<GAIN>(block, parameters(b), gain, gain_input, (decayed_to[b], step));
+                    decayed_to[b] = step;
                     if block.v.bits_or() == 0 {
                         moves.push((b as u32, Class::Rest));
                     }
@@ -869,9 +968,16 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
             }
             _ => {
                 let quiet = path == Class::Quiet && !stirred;
-                for b in unvisited {
+                for &b in list {
+                    let b = b as usize;
+                    if visited[b] == step {
+                        continue;
+                    }
                     let (membrane, alpha) = parameters(b);
                     let block = &mut blocks[b];
+                    if path == Class::Decaying {
+                        bring_up(block, (membrane, alpha), follows[b], decayed_to[b]);
+                    }
                     let followed = (follows[b], &common_traces);
                     let spiked = if quiet {
                         update_block::<EXC, INH, GAIN, false>(model, membrane, alpha, block, shared, followed)
@@ -888,7 +994,8 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
                     }
                     let now = classify::<EXC, INH, GAIN>(block, membrane, params.can_rest[b], common.as_ref());
                     follows[b] = following::<EXC, INH, GAIN>(block, common.as_ref());
-                    if now != path {
+                    // A decaying block stays in its list, but its state is now this step's.
+                    if now != path || now == Class::Decaying {
                         moves.push((b as u32, now));
                     }
                 }
@@ -899,6 +1006,9 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
     for k in 0..state.moves.len() {
         let (b, to) = state.moves[k];
         state.reclassify(b, to);
+        if to == Class::Decaying {
+            state.decayed_to[b as usize] = step;
+        }
     }
     // The spike flags of blocks the common state stands for follow its spikes.
     if let (Some(now), Some(was)) = (common, previous) {
@@ -1233,13 +1343,18 @@ impl Engine for FastEngine {
     }
 
     fn voltage(&self, population: usize, neuron: u32) -> f32 {
-        match &self.populations[population] {
-            PopulationState::Neurons(state) => state.voltage(neuron as usize),
-            PopulationState::Sources(_) => f32::NAN,
-            PopulationState::Whole => {
+        match (&self.topology.populations[population], &self.populations[population]) {
+            (PopulationTopology::Neurons(params), PopulationState::Neurons(state)) => {
+                state.voltage(params, neuron as usize, self.step.wrapping_sub(1))
+            }
+            (_, PopulationState::Sources(_)) => f32::NAN,
+            (_, PopulationState::Whole) => {
                 let state = self.whole.as_ref().expect("the whole-network loop runs this network");
                 let wiring = self.topology.whole.as_ref().expect("the whole-network loop runs only with its wiring");
                 state.voltage(wiring.first(population).expect("neuron populations are in the array") + neuron as usize)
+            }
+            (PopulationTopology::Sources { .. }, PopulationState::Neurons(_)) => {
+                unreachable!("state is built from the topology")
             }
         }
     }
