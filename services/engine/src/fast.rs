@@ -413,6 +413,16 @@ impl Class {
             Class::Common => unreachable!("common blocks are in no list"),
         }
     }
+
+    /// The class whose blocks list `index` holds.
+    fn of_list(index: usize) -> Class {
+        match index {
+            0 => Class::Rest,
+            1 => Class::Quiet,
+            2 => Class::Active,
+            _ => Class::Decaying,
+        }
+    }
 }
 
 /// The state of one neuron that has received only population-wide input since step 0, where a
@@ -888,34 +898,36 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
     // common state stood for them).
     let slot = model::current_slot(step);
     // Only these read their rows of the ring (the lists' blocks have no input of their own).
-    let mut rows = if due[slot].is_empty() { Default::default() } else { rows_now(rings, n, step) };
-    for &b in &due[slot] {
-        let b = b as usize;
-        due_bits[b] &= !(1 << slot);
-        visited[b] = step;
-        if class[b] == Class::Common {
-            blocks[b] = materialize(previous.as_ref().expect("common blocks have a common state"));
+    if !due[slot].is_empty() {
+        let mut rows = rows_now(rings, n, step);
+        for &b in &due[slot] {
+            let b = b as usize;
+            due_bits[b] &= !(1 << slot);
+            visited[b] = step;
+            if class[b] == Class::Common {
+                blocks[b] = materialize(previous.as_ref().expect("common blocks have a common state"));
+            }
+            let (membrane, alpha) = parameters(b);
+            if class[b] == Class::Decaying {
+                bring_up(&mut blocks[b], (membrane, alpha), follows[b], decayed_to[b]);
+            }
+            let spiked = update_block::<EXC, INH, GAIN, true>(
+                model,
+                membrane,
+                alpha,
+                &mut blocks[b],
+                take_all::<EXC, INH, GAIN>(&mut rows, b, &broadcast),
+                (0, &common_traces),
+            );
+            if spiked != 0 {
+                fired.push(b as u32);
+            }
+            let now = classify::<EXC, INH, GAIN>(&blocks[b], membrane, params.can_rest[b], common.as_ref());
+            follows[b] = following::<EXC, INH, GAIN>(&blocks[b], common.as_ref());
+            moves.push((b as u32, now));
         }
-        let (membrane, alpha) = parameters(b);
-        if class[b] == Class::Decaying {
-            bring_up(&mut blocks[b], (membrane, alpha), follows[b], decayed_to[b]);
-        }
-        let spiked = update_block::<EXC, INH, GAIN, true>(
-            model,
-            membrane,
-            alpha,
-            &mut blocks[b],
-            take_all::<EXC, INH, GAIN>(&mut rows, b, &broadcast),
-            (0, &common_traces),
-        );
-        if spiked != 0 {
-            fired.push(b as u32);
-        }
-        let now = classify::<EXC, INH, GAIN>(&blocks[b], membrane, params.can_rest[b], common.as_ref());
-        follows[b] = following::<EXC, INH, GAIN>(&blocks[b], common.as_ref());
-        moves.push((b as u32, now));
+        due[slot].clear();
     }
-    due[slot].clear();
 
     // Fan-out marks every block with input of its own, on any channel, so the blocks left have
     // only the population-wide input. Population-wide excitatory or inhibitory input moves every
@@ -925,14 +937,14 @@ fn integrate<const EXC: bool, const INH: bool, const GAIN: bool, const UNIFORM: 
     let rest_is_common = common.is_some_and(|c| c.at_rest());
     // Each list in a loop of its own, so that no block asks what its list is. Of the decaying
     // lists only this step's is visited, but for population-wide stirring.
-    let phase = Class::Decaying.list(step as usize);
-    let decaying = if stirred { Class::Decaying.list(0)..LISTS } else { phase..phase + 1 };
-    for index in (0..Class::Decaying.list(0)).chain(decaying) {
+    const EVERY_LIST: [usize; LISTS] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10];
+    let unstirred = [0, 1, 2, Class::Decaying.list(step as usize)];
+    for &index in if stirred { &EVERY_LIST[..] } else { &unstirred[..] } {
         let list = &listed[index];
-        let path = [Class::Rest, Class::Quiet, Class::Active].get(index).copied().unwrap_or(Class::Decaying);
         if list.is_empty() {
             continue;
         }
+        let path = Class::of_list(index);
         match path {
             Class::Rest if !stirred => {
                 for &b in list {
