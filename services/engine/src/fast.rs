@@ -3,8 +3,9 @@
 //! population whose every neuron fired, are one population-wide term), no allocation per step
 //! once warm. In populations of more than [`UNTRACKED_BLOCKS`] blocks each block is classed by
 //! what its next step may skip ([`Class`]), and the neurons that have had only population-wide
-//! input share one common state ([`Common`]). The arithmetic is `s2_proto::model`'s, over
-//! [`Lanes`].
+//! input share one common state ([`Common`]). A network of at most 16 blocks of neurons runs
+//! the whole-network loop of `whole.rs` instead, with no work per population or projection.
+//! The arithmetic is `s2_proto::model`'s, over [`Lanes`].
 
 use crate::lanes::{C8, F8, I8, WIDTH};
 use crate::sources::SourcePopulation;

@@ -1,7 +1,8 @@
 //! `s2-engine`: CPU engines for s2gate jobs.
 //!
 //! - [`ReferenceEngine`]: the plainest reading of `proto/MODEL.md`; the oracle in tests.
-//! - [`FastEngine`]: event-driven, structure-of-arrays, structured connectors kept structured.
+//! - [`FastEngine`]: event-driven, structure-of-arrays, structured connectors kept structured;
+//!   small networks in one whole-network loop.
 //! - [`BatchEngine`]: many copies of one network with different stimuli, sharing connectivity.
 //!
 //! All engines step through the same [`Engine`] trait and are recorded by the same driver,

@@ -17,9 +17,9 @@ use crate::Layout;
 use s2_proto::model::{self, Lanes, Membrane, DELAY_SLOTS};
 use s2_proto::{Connector, Model, Network, Receptor};
 
-/// Networks whose neuron populations fill at most this many blocks run the whole-network loop;
-/// above it the population loop's classes (which skip blocks at rest) pay for its fixed work.
-/// A step's spike flags are then one `u128`.
+/// Networks whose neuron populations fill at most this many blocks run the whole-network loop,
+/// whose spike flags for a step are then one `u128` (at 16 blocks, the sequence generator's
+/// N = 16, it is still faster than the population loop).
 pub(crate) const MAX_BLOCKS: usize = 16;
 const _: () = assert!(MAX_BLOCKS * WIDTH <= u128::BITS as usize);
 
@@ -291,5 +291,37 @@ impl WholeState {
                 *pending = I8(std::array::from_fn(|i| pending.0[i] + weights.0[i]));
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A network of a source population of `sources` and a `lif` one of `neurons`, the first
+    /// projecting all-to-all onto the second if `connected`.
+    fn wiring(sources: u32, neurons: u32, connected: bool) -> Option<Wiring> {
+        let projection = r#"{"pre":"s","post":"a","receptor":"exc","connector":{"all_to_all":{"weight":1,"delay":0}}}"#;
+        let text = format!(
+            r#"{{"format":1,"network":{{"populations":[
+                {{"name":"s","size":{sources},"model":"spike_source"}},
+                {{"name":"a","size":{neurons},"model":"lif"}}],
+              "projections":[{}]}},"run":{{"steps":1}}}}"#,
+            if connected { projection } else { "" }
+        );
+        let job = s2_proto::codec::job_from_json(&text).unwrap();
+        Wiring::compile(&job.network, &Layout::of(&job.network))
+    }
+
+    /// The loop's cost is bounded before anything is expanded: by its blocks of neurons, its
+    /// synapses and its neurons with the sources; past a bound the network runs by population.
+    #[test]
+    fn only_networks_within_the_bounds_run_the_whole_network_loop() {
+        assert!(wiring(1, (MAX_BLOCKS * WIDTH) as u32, true).is_some());
+        assert!(wiring(1, (MAX_BLOCKS * WIDTH) as u32 + 1, true).is_none());
+        assert!(wiring(128, 128, true).is_some(), "16,384 synapses");
+        assert!(wiring(129, 128, true).is_none(), "16,512 synapses");
+        assert!(wiring(16_000, 8, false).is_some());
+        assert!(wiring(17_000, 8, false).is_none(), "more neurons than the bound");
     }
 }
