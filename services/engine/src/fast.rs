@@ -104,7 +104,7 @@ struct NeuronParams {
 }
 
 /// Per-neuron parameters of neurons side by side, padded to whole blocks. Padding neurons have
-/// theta +∞ and every other value 0: with no input (none is sent to them) they never leave rest.
+/// theta +∞ and every other value 0 (whatever they do, their spikes are never collected).
 pub(crate) struct Padded {
     pub(crate) theta: Vec<f32>,
     pub(crate) beta: Vec<f32>,
