@@ -270,6 +270,28 @@ pub enum Connector {
     List(Vec<Synapse>),
 }
 
+impl Connector {
+    /// Calls `synapse(pre, post, weight, delay)` for every synapse of this connector from a
+    /// population of `n_pre` neurons to one of `n_post` (MODEL.md §5, "Connectors"), in the
+    /// connector's order: the one expansion of a connector, for the engines that expand it.
+    pub fn for_each_synapse(&self, n_pre: u32, n_post: u32, mut synapse: impl FnMut(u32, u32, i64, u32)) {
+        match self {
+            Connector::OneToOne(w) => (0..n_pre).for_each(|i| synapse(i, i, w.weight, w.delay)),
+            Connector::RingShift(r) => {
+                // Reduced first: `i + offset` overflows for offsets near the ends of i64.
+                let shift = r.offset.rem_euclid(n_post as i64) as u64;
+                (0..n_pre).for_each(|i| synapse(i, ((i as u64 + shift) % n_post as u64) as u32, r.weight, r.delay))
+            }
+            Connector::AllToAll(a) => {
+                for i in 0..n_pre {
+                    (0..n_post).filter(|&j| a.allow_self || i != j).for_each(|j| synapse(i, j, a.weight, a.delay));
+                }
+            }
+            Connector::List(list) => list.iter().for_each(|s| synapse(s.pre, s.post, s.weight, s.delay)),
+        }
+    }
+}
+
 /// Weight and delay shared by all synapses of a structured connector.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]

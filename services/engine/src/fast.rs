@@ -347,7 +347,7 @@ struct Ring {
 
 impl Ring {
     fn new(blocks: usize, max_delay: u32) -> Ring {
-        let slots = (max_delay as usize + 1).next_power_of_two();
+        let slots = ring_slots(max_delay);
         Ring { pending: vec![I8([0; WIDTH]); blocks * slots], broadcast: [0; DELAY_SLOTS], mask: slots - 1 }
     }
 
@@ -365,6 +365,11 @@ impl Ring {
     fn add(&mut self, slot: usize, blocks: usize, neuron: usize, weight: i32) {
         self.pending[slot * blocks + neuron / WIDTH].0[neuron % WIDTH] += weight;
     }
+}
+
+/// Ring slots for input of delays up to `max_delay` (see [`Ring`]).
+pub(crate) fn ring_slots(max_delay: u32) -> usize {
+    (max_delay as usize + 1).next_power_of_two()
 }
 
 /// What the neuron loop knows of a block of `WIDTH` neurons after its last update, which decides
@@ -546,7 +551,7 @@ impl NeuronState {
             (Class::Common, Some(common)) => common.v,
             (Class::Decaying, _) => {
                 let beta = params.membrane[if params.uniform { 0 } else { b }].beta.0[lane];
-                (self.decayed_to[b]..last).fold(v, |v, _| decay_membrane(beta, v))
+                decayed(beta, v, last - self.decayed_to[b])
             }
             _ => v,
         }
@@ -712,7 +717,7 @@ fn take(row: &mut [I8], b: usize, broadcast: i32) -> I8 {
 
 /// Every channel's input for block `b` (zero for the channels the model lacks).
 #[inline(always)]
-fn take_all<const EXC: bool, const INH: bool, const GAIN: bool>(
+pub(crate) fn take_all<const EXC: bool, const INH: bool, const GAIN: bool>(
     rows: &mut [&mut [I8]; 3],
     b: usize,
     broadcast: &[i32; 3],
@@ -765,6 +770,12 @@ fn decay_membrane<L: Lanes>(beta: L, v: L) -> L {
     model::flush_subnormal(beta.mul(v))
 }
 
+/// `v` after `steps` decays.
+#[inline(always)]
+fn decayed<L: Lanes>(beta: L, v: L, steps: u32) -> L {
+    (0..steps).fold(v, |v, _| decay_membrane(beta, v))
+}
+
 /// A decaying block's state after step `to`, from that after step `from` (≤ `to`): each step's
 /// decay, and the gain trace's population-wide input (see [`Class::Decaying`]). A gain trace
 /// that follows the common state is `gain_then`, the common state's after `to`.
@@ -776,11 +787,7 @@ fn catch_up<const GAIN: bool>(
     gain_input: &[i32; DECAY_EVERY],
     (from, to): (u32, u32),
 ) {
-    let mut v = block.v;
-    for _ in from..to {
-        v = decay_membrane(membrane.beta, v);
-    }
-    block.v = v;
+    block.v = decayed(membrane.beta, block.v, to - from);
     if GAIN && follows & 4 != 0 {
         block.traces[2] = gain_then;
     } else if GAIN {

@@ -6,7 +6,7 @@
 
 use crate::{Engine, Layout};
 use s2_proto::model::{self, Membrane, DELAY_SLOTS};
-use s2_proto::{Connector, Generator, Model, Receptor, SourceStimulus, ValidJob};
+use s2_proto::{Generator, Model, Receptor, SourceStimulus, ValidJob};
 
 struct Neuron {
     model: Model,
@@ -70,37 +70,10 @@ impl ReferenceEngine {
             let pre = job.population_index(&proj.pre).unwrap();
             let post = job.population_index(&proj.post).unwrap();
             let (pre_base, post_base) = (layout.offsets[pre] as usize, layout.offsets[post] as usize);
-            let (n_pre, n_post) = (layout.size(pre) as i64, layout.size(post) as i64);
-            let mut connect = |i: i64, j: i64, weight: i64, delay: u32| {
-                outgoing[pre_base + i as usize].push(Synapse {
-                    post: post_base + j as usize,
-                    channel: proj.receptor.index(),
-                    weight,
-                    delay,
-                });
-            };
-            match &proj.connector {
-                Connector::OneToOne(w) => (0..n_pre).for_each(|i| connect(i, i, w.weight, w.delay)),
-                Connector::RingShift(r) => {
-                    // Reduced first: `i + offset` overflows for offsets near the ends of i64.
-                    let shift = r.offset.rem_euclid(n_post);
-                    (0..n_pre).for_each(|i| connect(i, (i + shift) % n_post, r.weight, r.delay))
-                }
-                Connector::AllToAll(a) => {
-                    for i in 0..n_pre {
-                        for j in 0..n_post {
-                            if a.allow_self || i != j {
-                                connect(i, j, a.weight, a.delay);
-                            }
-                        }
-                    }
-                }
-                Connector::List(list) => {
-                    for s in list {
-                        connect(s.pre as i64, s.post as i64, s.weight, s.delay);
-                    }
-                }
-            }
+            let channel = proj.receptor.index();
+            proj.connector.for_each_synapse(layout.size(pre), layout.size(post), |i, j, weight, delay| {
+                outgoing[pre_base + i as usize].push(Synapse { post: post_base + j as usize, channel, weight, delay });
+            });
         }
         let mut stimulus: Vec<Vec<Generator>> = vec![Vec::new(); network.populations.len()];
         for SourceStimulus { population, generators } in &job.stimulus {

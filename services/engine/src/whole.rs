@@ -11,7 +11,7 @@
 //! inhibitory trace is +0 for ever, and `x − (+0)` is `x` but for `x = −0`, which the flush
 //! makes +0 either way.
 
-use crate::fast::{lanes, update_block, Block, Padded, Simd};
+use crate::fast::{lanes, ring_slots, take_all, update_block, Block, Padded, Simd};
 use crate::lanes::{C8, F8, I8, WIDTH};
 use crate::Layout;
 use s2_proto::model::{self, Lanes, Membrane, DELAY_SLOTS};
@@ -135,25 +135,12 @@ impl Wiring {
             let (base, post_first) = (layout.offsets[pre], first[post].expect("projections target neurons"));
             let (n_pre, n_post) = (layout.size(pre), layout.size(post));
             let channel = proj.receptor.index();
-            let mut add = |i: u32, j: u32, weight: i64, delay: u32| {
+            proj.connector.for_each_synapse(n_pre, n_post, |i, j, weight, delay| {
                 let flat = post_first + j as usize;
                 let at = (channel * blocks + flat / WIDTH) as u32;
                 max_delay = max_delay.max(delay);
                 expanded.push((base + i, Target { delay, at }, flat % WIDTH, weight as i32));
-            };
-            match &proj.connector {
-                Connector::OneToOne(w) => (0..n_pre).for_each(|i| add(i, i, w.weight, w.delay)),
-                Connector::RingShift(r) => {
-                    let shift = r.offset.rem_euclid(n_post as i64) as u32;
-                    (0..n_pre).for_each(|i| add(i, (i + shift) % n_post, r.weight, r.delay))
-                }
-                Connector::AllToAll(a) => {
-                    for i in 0..n_pre {
-                        (0..n_post).filter(|&j| a.allow_self || j != i).for_each(|j| add(i, j, a.weight, a.delay));
-                    }
-                }
-                Connector::List(list) => list.iter().for_each(|s| add(s.pre, s.post, s.weight, s.delay)),
-            }
+            });
         }
         expanded.sort_unstable_by_key(|&(pre, target, _, _)| (pre, target));
         let mut from = vec![0u32; layout.total() as usize + 1];
@@ -180,7 +167,7 @@ impl Wiring {
             from,
             targets,
             weights,
-            mask: (max_delay as usize + 1).next_power_of_two() - 1,
+            mask: ring_slots(max_delay) - 1,
         })
     }
 
@@ -247,18 +234,13 @@ impl WholeState {
         let (inh, gain) = rest.split_at_mut(n);
         let none = (0, &[F8::splat(0.0); 3]);
         let mut spiked = [0u8; MAX_BLOCKS];
+        let mut rows = [exc, inh, gain];
         let parameters = wiring.membrane.iter().zip(&wiring.alpha);
-        let inputs = exc.iter_mut().zip(inh.iter_mut()).zip(gain.iter_mut());
-        let blocks = self.blocks.iter_mut().zip(parameters).zip(inputs).enumerate();
-        for (b, ((block, (membrane, alpha)), ((exc, inh), gain))) in blocks {
-            let take = |on: bool, pending: &mut I8| {
-                if on {
-                    std::mem::replace(pending, I8([0; WIDTH]))
-                } else {
-                    I8([0; WIDTH])
-                }
-            };
-            let input = [take(EXC, exc), take(INH, inh), take(GAIN, gain)];
+        // `n` blocks, at most MAX_BLOCKS: said to the compiler, which then drops the index tests
+        // of the rows and the flags.
+        let blocks = self.blocks.iter_mut().zip(parameters).enumerate().take(n.min(MAX_BLOCKS));
+        for (b, (block, (membrane, alpha))) in blocks {
+            let input = take_all::<EXC, INH, GAIN>(&mut rows, b, &[0; 3]);
             spiked[b] = update_block::<EXC, INH, GAIN, true>(formula, membrane, alpha, block, input, none);
         }
         u128::from_le_bytes(spiked)
