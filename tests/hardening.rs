@@ -118,15 +118,19 @@ fn the_systemd_units_keep_what_the_services_write_private_and_sandbox_them() {
 }
 
 #[test]
-fn half_open_connections_are_closed_at_the_header_timeout_and_past_the_cap_at_once() {
+fn half_open_connections_are_closed_at_the_header_timeout_or_past_the_cap_for_newcomers() {
     use std::io::Read;
     let dir = scratch("hardening_half_open");
     let config = dir.join("sim.toml");
-    std::fs::write(&config, "http_header_timeout_ms = 500\nhttp_max_connections = 100\n").unwrap();
+    std::fs::write(
+        &config,
+        "http_header_timeout_ms = 500\nhttp_max_connections = 100\nhttp_max_anonymous_per_peer = 100\n",
+    )
+    .unwrap();
     let (_sim, sim) = start_service("s2-sim", &dir.join("sim"), &["--config", config.to_str().unwrap()]);
     let address = sim.url.trim_start_matches("http://").to_string();
     // 150 connections that never send a byte: 100 are held until the header timeout, the rest
-    // closed at once (which ones depends on the order the kernel hands them over).
+    // closed at once, each for a newer one (the one that has waited longest goes).
     let closing: Vec<_> = (0..150)
         .map(|_| {
             let address = address.clone();
@@ -355,6 +359,19 @@ fn refusals_are_small_json_and_name_the_field_and_from_seq_past_the_end_gives_no
     assert_eq!((status, error.code.as_str()), (404, "not_found"));
     let (status, error, _) = refusal(answer(sim.request("PATCH", "/v1/jobs"), None));
     assert_eq!((status, error.code.as_str()), (405, "method_not_allowed"));
+    // A job id that is not UTF-8 is refused in JSON, naming it, on every route that takes one.
+    for path in ["/v1/jobs/%FF", "/v1/jobs/%C3%28/spikes", "/v1/jobs/%FF/result", "/v1/jobs/%FF/trajectory"] {
+        let (status, error, _) = refusal(answer(sim.request("GET", path), None));
+        assert_eq!((status, error.code.as_str(), error.field.as_deref()), (400, "bad_request", Some("id")), "{path}");
+    }
+    // A job's name is bounded, and a refusal does not echo a long one.
+    let mut named: serde_json::Value =
+        serde_json::from_str(&format!(r#"{{"target":"sim","job":{}}}"#, include_str!("../examples/wta5.json")))
+            .unwrap();
+    named["job"]["name"] = json!("n".repeat(1 << 20));
+    let (status, error, size) = refusal(answer(sim.request("POST", "/v1/jobs"), Some(named.to_string().as_bytes())));
+    assert_eq!((status, error.field.as_deref()), (400, Some("job.name")), "{error:?}");
+    assert!(size < 1024, "a {size} byte answer");
 
     // An owner's name is a chunk of zenoh keys: an admin cannot submit for `ada/*`.
     let small = format!(r#"{{"target":"sim","job":{}}}"#, include_str!("../examples/wta5.json"));
@@ -502,7 +519,8 @@ fn zenoh_over_tls_with_mutual_certificates_serves_a_client_with_one_and_refuses_
     assert!(refused.is_err(), "a client without a certificate reached the service");
 }
 
-/// Counts, by owner, the job publications a session hears under `s2/**`.
+/// Counts, by owner, the job publications a session hears under `s2/*/owners/**` (every job's,
+/// as far as the router lets it hear).
 struct Listener {
     _subscriber: zenoh::pubsub::Subscriber<()>,
     heard: std::sync::Arc<std::sync::Mutex<std::collections::BTreeMap<String, usize>>>,
@@ -514,7 +532,7 @@ impl Listener {
         let heard = std::sync::Arc::new(std::sync::Mutex::new(std::collections::BTreeMap::new()));
         let counts = heard.clone();
         let subscriber = session
-            .declare_subscriber("s2/**")
+            .declare_subscriber("s2/*/owners/**")
             .callback(move |sample| {
                 let key = sample.key_expr().as_str();
                 let owner = key.split('/').skip_while(|chunk| *chunk != "owners").nth(1).unwrap_or("?");
@@ -530,59 +548,97 @@ impl Listener {
     }
 }
 
+/// The lab's zenoh router of a test, in the test's folder: with access control, TLS with mutual
+/// certificates and the rules and policies of `deploy/zenoh-router-acl.json5` as written (users
+/// ada and arm-robot; only the certificates' common names are the test's); without, plain TCP.
+struct LabRouter {
+    _router: zenoh::Session,
+    dir: std::path::PathBuf,
+    endpoint: String,
+    acl: bool,
+}
+
+impl LabRouter {
+    fn start(dir: &std::path::Path, acl: bool) -> LabRouter {
+        use zenoh::Wait;
+        let port = s2_e2e::free_port();
+        let mut router_config = json!({"access_control": {"enabled": false}});
+        let endpoint = if acl {
+            certificates(dir, &["router", "service", "ada", "arm-robot"]);
+            router_config =
+                json5_value(&std::fs::read_to_string(s2_e2e::root().join("deploy/zenoh-router-acl.json5")).unwrap());
+            let at = |file: &str| dir.join(file).display().to_string();
+            router_config["transport"] = json!({"link": {"tls": {
+                "root_ca_certificate": at("ca.pem"),
+                "listen_private_key": at("router.key"),
+                "listen_certificate": at("router.pem"),
+                "enable_mtls": true,
+            }}});
+            router_config["access_control"]["subjects"] = json!([
+                {"id": "services", "cert_common_names": ["service"]},
+                {"id": "clients", "cert_common_names": ["ada", "arm-robot"]},
+                {"id": "ada", "cert_common_names": ["ada"]},
+                {"id": "arm-robot", "cert_common_names": ["arm-robot"]},
+            ]);
+            format!("tls/127.0.0.1:{port}")
+        } else {
+            format!("tcp/127.0.0.1:{port}")
+        };
+        router_config["mode"] = json!("router");
+        router_config["scouting"] = json!({"multicast": {"enabled": false}});
+        router_config["listen"] = json!({"endpoints": [endpoint]});
+        let mut config = zenoh::Config::default();
+        for (key, value) in router_config.as_object().unwrap() {
+            config.insert_json5(key, &value.to_string()).unwrap();
+        }
+        LabRouter { _router: zenoh::open(config).wait().unwrap(), dir: dir.to_path_buf(), endpoint, acl }
+    }
+
+    /// The configuration file of a client session of `name` (with its certificate, behind the
+    /// access control).
+    fn session_file(&self, name: &str) -> std::path::PathBuf {
+        let path = self.dir.join(format!("{name}.json5"));
+        let mut config = json!({
+            "mode": "client",
+            "connect": {"endpoints": [self.endpoint]},
+            "scouting": {"multicast": {"enabled": false}},
+        });
+        if self.acl {
+            let at = |file: String| self.dir.join(file).display().to_string();
+            config["transport"] = json!({"link": {"tls": {
+                "root_ca_certificate": at("ca.pem".into()),
+                "enable_mtls": true,
+                "connect_private_key": at(format!("{name}.key")),
+                "connect_certificate": at(format!("{name}.pem")),
+            }}});
+        }
+        std::fs::write(&path, config.to_string()).unwrap();
+        path
+    }
+
+    /// `s2-sim` behind the router, with the users ada and arm-robot: it and their tokens.
+    fn service(&self) -> (Running, String, String) {
+        let (ada_token, _, ada_entry) = token_file(&self.dir, &["--user", "ada"]);
+        let (robot_token, tokens, robot_entry) = token_file(&self.dir, &["--user", "arm-robot"]);
+        std::fs::write(&tokens, format!("{ada_entry}{robot_entry}")).unwrap();
+        let service_file = self.session_file("service");
+        let (sim, _) = start_service(
+            "s2-sim",
+            &self.dir.join("sim"),
+            &["--tokens", tokens.to_str().unwrap(), "--zenoh-config", service_file.to_str().unwrap()],
+        );
+        (sim, ada_token, robot_token)
+    }
+}
+
 #[test]
 fn through_a_router_with_access_control_users_cannot_serve_the_service_and_hear_only_their_own_jobs() {
     use s2_client::JobService;
     use zenoh::Wait;
     let dir = scratch("hardening_zenoh_acl");
-    certificates(&dir, &["router", "service", "ada", "arm-robot"]);
-    let at = |file: &str| dir.join(file).display().to_string();
-    let endpoint = format!("tls/127.0.0.1:{}", s2_e2e::free_port());
-    // The lab's router: TLS with mutual certificates, and the access control of deploy/ with
-    // its rules and policies as written (users ada and arm-robot); only the certificates'
-    // common names are the test's.
-    let mut router_config: serde_json::Value =
-        json5_value(&std::fs::read_to_string(s2_e2e::root().join("deploy/zenoh-router-acl.json5")).unwrap());
-    router_config["mode"] = json!("router");
-    router_config["scouting"] = json!({"multicast": {"enabled": false}});
-    router_config["listen"] = json!({"endpoints": [endpoint]});
-    router_config["transport"] = json!({"link": {"tls": {
-        "root_ca_certificate": at("ca.pem"),
-        "listen_private_key": at("router.key"),
-        "listen_certificate": at("router.pem"),
-        "enable_mtls": true,
-    }}});
-    router_config["access_control"]["subjects"] = json!([
-        {"id": "services", "cert_common_names": ["service"]},
-        {"id": "clients", "cert_common_names": ["ada", "arm-robot"]},
-        {"id": "ada", "cert_common_names": ["ada"]},
-        {"id": "arm-robot", "cert_common_names": ["arm-robot"]},
-    ]);
-    let mut config = zenoh::Config::default();
-    for (key, value) in router_config.as_object().unwrap() {
-        config.insert_json5(key, &value.to_string()).unwrap();
-    }
-    let _router = zenoh::open(config).wait().unwrap();
-    let session_file = |name: &str| {
-        let path = dir.join(format!("{name}.json5"));
-        let config = json!({"mode": "client", "connect": {"endpoints": [endpoint]}, "transport": {"link": {"tls": {
-            "root_ca_certificate": at("ca.pem"),
-            "enable_mtls": true,
-            "connect_private_key": at(&format!("{name}.key")),
-            "connect_certificate": at(&format!("{name}.pem")),
-        }}}});
-        std::fs::write(&path, config.to_string()).unwrap();
-        path
-    };
-    let (ada_token, _, ada_entry) = token_file(&dir, &["--user", "ada"]);
-    let (robot_token, tokens, robot_entry) = token_file(&dir, &["--user", "arm-robot"]);
-    std::fs::write(&tokens, format!("{ada_entry}{robot_entry}")).unwrap();
-    let service_file = session_file("service");
-    let (_sim, _) = start_service(
-        "s2-sim",
-        &dir.join("sim"),
-        &["--tokens", tokens.to_str().unwrap(), "--zenoh-config", service_file.to_str().unwrap()],
-    );
+    let router = LabRouter::start(&dir, true);
+    let (_sim, ada_token, robot_token) = router.service();
+    let session_file = |name: &str| router.session_file(name);
 
     // Another user's session tries to serve the service's keys, to fake its presence and to
     // hear every job.
@@ -702,4 +758,205 @@ fn a_512_mb_zenoh_query_is_dropped_as_it_arrives_and_the_service_stays_small_and
     let job: Job = codec::job_from_json(include_str!("../examples/wta5.json")).unwrap();
     let submitted = client.submit(&Submission::new(Target::Sim, job)).unwrap();
     assert_eq!(wait_for(&client, &submitted.id, |s| s.state.is_terminal()).state, JobState::Completed);
+}
+
+/// The resident memory of a running process now, in bytes (`VmRSS`), and its peak (`VmHWM`)
+/// taken again from now on.
+fn rss_now_and_reset_peak(process: &Running) -> u64 {
+    let pid = process.0.id();
+    std::fs::write(format!("/proc/{pid}/clear_refs"), "5").expect("reset the peak resident memory");
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
+    let line = status.lines().find(|l| l.starts_with("VmRSS:")).expect("VmRSS in /proc/PID/status");
+    line.split_whitespace().nth(1).unwrap().parse::<u64>().unwrap() * 1024
+}
+
+/// `count` fetches of `path` at once: each answer's length and checksum (FNV-1a).
+fn fetch_at_once(service: &Endpoint, path: &str, count: usize) -> Vec<(usize, u64)> {
+    use std::io::Read;
+    let fetches: Vec<_> = (0..count)
+        .map(|_| {
+            let request = service.request("GET", path);
+            std::thread::spawn(move || {
+                let mut reader = request.call().unwrap().into_reader();
+                let (mut length, mut hash, mut buffer) = (0, 0xcbf2_9ce4_8422_2325u64, vec![0u8; 1 << 16]);
+                loop {
+                    let n = reader.read(&mut buffer).unwrap();
+                    if n == 0 {
+                        return (length, hash);
+                    }
+                    length += n;
+                    for &byte in &buffer[..n] {
+                        hash = (hash ^ byte as u64).wrapping_mul(0x100_0000_01b3);
+                    }
+                }
+            })
+        })
+        .collect();
+    fetches.into_iter().map(|f| f.join().unwrap()).collect()
+}
+
+#[test]
+fn large_results_fetched_at_once_are_answered_from_the_store_in_bounded_memory() {
+    let dir = scratch("hardening_large_results");
+    let (process, sim) = start_service("s2-sim", &dir.join("sim"), &[]);
+    // 4 M recorded spikes (about 160 MB of JSON), each answer a page of batches at a time; and
+    // 4096 voltage traces of 2400 steps (a 39 MB record, some 100 MB of JSON), which answers
+    // hold whole while they last: no more at once than the answers' budget (256 MiB) holds.
+    let spikes = always_firing(4096, 1000, 100, true);
+    let mut voltages = always_firing(4096, 2400, 1000, false);
+    voltages.network.populations[0].record.voltages = s2_proto::job::VoltageRecord::All;
+    // Bounds: a fifth of one whole answer for the eight spike answers together (each of them
+    // whole in memory would be 1.7 GB); the answers' budget for the voltages.
+    for (job, what, count, bound) in [(spikes, "spikes", 8, 160u64 << 20), (voltages, "voltages", 4, 256 << 20)] {
+        let id = submit(&sim, &job).id;
+        let done = wait_for(&sim.client(), &id, |s| s.state.is_terminal());
+        assert_eq!(done.state, JobState::Completed, "{done:?}");
+        let path = format!("/v1/jobs/{id}/result");
+        let before = rss_now_and_reset_peak(&process);
+        let started = std::time::Instant::now();
+        let answers = fetch_at_once(&sim, &path, count);
+        let took = started.elapsed();
+        let growth = peak_rss(&process).saturating_sub(before);
+        println!(
+            "{what}: {count} × {} MB answers at once in {took:.1?}; the service from {} MB grew by {} MB",
+            answers[0].0 >> 20,
+            before >> 20,
+            growth >> 20
+        );
+        assert!(answers.iter().all(|a| *a == answers[0]), "every answer is the same: {answers:?}");
+        assert!(growth < bound, "{what}: grew by {} MB", growth >> 20);
+        // The answer is the result: as JSON whole, and as NDJSON records.
+        let whole: s2_proto::RunResult = codec::from_json(&service_text(&sim, &path, "application/json")).unwrap();
+        assert_eq!(whole.summary.total_spikes, 4096 * u64::from(job.run.steps));
+        let records = service_text(&sim, &path, "application/x-ndjson");
+        let from_records = s2_proto::RunResult::from_records(
+            records.lines().map(|l| codec::from_json::<s2_proto::StreamRecord>(l).unwrap()),
+        )
+        .unwrap();
+        assert!(from_records == whole, "NDJSON and JSON give the same result");
+    }
+}
+
+fn service_text(service: &Endpoint, path: &str, accept: &str) -> String {
+    use std::io::Read;
+    let mut text = String::new();
+    service.request("GET", path).set("accept", accept).call().unwrap().into_reader().read_to_string(&mut text).unwrap();
+    text
+}
+
+#[test]
+fn a_retried_submission_with_an_idempotency_key_gets_its_first_job_over_http_and_zenoh() {
+    use s2_client::JobService;
+    let dir = scratch("hardening_idempotency");
+    let endpoint = format!("tcp/127.0.0.1:{}", s2_e2e::free_port());
+    let (_sim, sim) = start_service("s2-sim", &dir.join("sim"), &["--zenoh-listen", &endpoint]);
+    let small = format!(r#"{{"target":"sim","job":{}}}"#, include_str!("../examples/wta5.json"));
+    let submit_with = |key: &str, body: &str| {
+        answer(sim.request("POST", "/v1/jobs").set("idempotency-key", key), Some(body.as_bytes()))
+    };
+    let (status, text) = submit_with("retry-1", &small);
+    assert_eq!(status, 201, "{text}");
+    let first: JobStatus = codec::from_json(&text).unwrap();
+    // The answer was lost (say): the same submission again is the same job.
+    let (status, text) = submit_with("retry-1", &small);
+    assert_eq!((status, codec::from_json::<JobStatus>(&text).unwrap().id), (201, first.id.clone()));
+    assert_eq!(sim.client().list().unwrap().len(), 1, "one job");
+    // The key with another job, a key that is none, or a header and a field that differ: refused.
+    let mut other: serde_json::Value = serde_json::from_str(&small).unwrap();
+    other["job"]["run"]["steps"] = json!(7);
+    let refusal = |(status, text): (u16, String)| {
+        let error: s2_proto::service::ApiError = serde_json::from_str(&text).unwrap();
+        (status, error.code.as_str().to_string(), error.field)
+    };
+    let field = Some("idempotency_key".to_string());
+    assert_eq!(
+        refusal(submit_with("retry-1", &other.to_string())),
+        (409, "idempotency_conflict".into(), field.clone())
+    );
+    assert_eq!(refusal(submit_with("a key", &small)), (400, "bad_request".into(), field.clone()));
+    other["idempotency_key"] = json!("retry-2");
+    assert_eq!(refusal(submit_with("retry-3", &other.to_string())), (400, "bad_request".into(), field));
+    // Over zenoh the key is the submission's field, the same key space as HTTP's.
+    let zenoh = s2_client::ZenohClient::connect(std::slice::from_ref(&endpoint), "s2/sim", &sim.token).unwrap();
+    let job: Job = codec::job_from_json(include_str!("../examples/wta5.json")).unwrap();
+    let keyed = Submission { idempotency_key: Some("retry-1".into()), ..Submission::new(Target::Sim, job.clone()) };
+    assert_eq!(zenoh.submit(&keyed).unwrap().id, first.id);
+    let fresh = Submission { idempotency_key: Some("zenoh-1".into()), ..Submission::new(Target::Sim, job) };
+    let made = zenoh.submit(&fresh).unwrap();
+    assert_eq!(zenoh.submit(&fresh).unwrap().id, made.id);
+    assert_eq!(sim.client().list().unwrap().len(), 2);
+}
+
+#[test]
+fn a_stranger_cannot_hold_another_users_live_job_through_a_router_with_or_without_access_control() {
+    use s2_client::JobService;
+    use zenoh::Wait;
+    for acl in [true, false] {
+        let dir = scratch(if acl { "hardening_lease_acl" } else { "hardening_lease_open" });
+        let router = LabRouter::start(&dir, acl);
+        let (_sim, ada_token, robot_token) = router.service();
+        let owner =
+            s2_client::ZenohClient::connect_with(Some(&router.session_file("ada")), &[], "s2/sim", &ada_token).unwrap();
+        let mut job: Job = codec::job_from_json(include_str!("../examples/wta5.json")).unwrap();
+        job.run.steps = 100_000;
+        let live = s2_proto::live::Live { tick_us: Some(1000), lease_ms: 500, seqgen: None };
+        let mut live_job =
+            owner.start_live(&Submission { live: Some(live), ..Submission::new(Target::Sim, job) }).unwrap();
+        let id = live_job.id.clone();
+        wait_for(&owner, &id, |s| s.state == JobState::Running);
+
+        // Another user learns every key the router shows it, holds a token on each and on every
+        // lease-like key of the job, and sends keep-alives with its own token.
+        let stranger = zenoh::open(zenoh::Config::from_file(router.session_file("arm-robot")).unwrap()).wait().unwrap();
+        let mut seen: Vec<String> = Vec::new();
+        if let Ok(replies) = stranger.liveliness().get("s2/**").timeout(std::time::Duration::from_secs(1)).wait() {
+            while let Ok(reply) = replies.recv() {
+                seen.extend(reply.result().ok().map(|sample| sample.key_expr().to_string()));
+            }
+        }
+        let lease_like =
+            [format!("s2/sim/jobs/{id}/lease"), format!("s2/sim/jobs/{id}/lease/0123"), format!("s2/sim/jobs/{id}")];
+        let _tokens: Vec<_> = seen
+            .iter()
+            .chain(&lease_like)
+            .filter_map(|key| stranger.liveliness().declare_token(key.as_str()).wait().ok())
+            .collect();
+        let keeping = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(true));
+        let keeper = {
+            let (keeping, stranger, key) =
+                (keeping.clone(), stranger.clone(), s2_proto::zenoh_api::input_key("s2/sim", &id));
+            std::thread::spawn(move || {
+                for seq in 0.. {
+                    if !keeping.load(std::sync::atomic::Ordering::SeqCst) {
+                        break;
+                    }
+                    let message = codec::to_postcard(&s2_proto::live::LiveMessage {
+                        seq,
+                        step: None,
+                        input: s2_proto::live::LiveInput::KeepAlive,
+                    });
+                    let _ = stranger.put(&key, message).attachment(robot_token.as_str()).wait();
+                    std::thread::sleep(std::time::Duration::from_millis(100));
+                }
+            })
+        };
+        std::thread::sleep(std::time::Duration::from_millis(1200));
+        assert_eq!(owner.status(&id).unwrap().state, JobState::Running, "the owner holds its job past two leases");
+
+        // The owner lets go: the job ends within its lease, whatever the stranger does.
+        let released = std::time::Instant::now();
+        live_job.release();
+        let ended = wait_for(&owner, &id, |s| s.state.is_terminal());
+        let took = released.elapsed();
+        keeping.store(false, std::sync::atomic::Ordering::SeqCst);
+        keeper.join().unwrap();
+        println!(
+            "{}: the stranger saw the liveliness keys {seen:?}; the job ended {:?} {took:?} after its owner let go",
+            if acl { "with access control" } else { "without" },
+            ended.reason
+        );
+        assert_eq!(ended.reason, Some(Reason::LeaseExpired), "{ended:?}");
+        assert!(took < std::time::Duration::from_secs(3), "the lease ran out {took:?} after the owner let go");
+        assert!(seen.iter().all(|key| !key.contains(&id)), "no key of the API names the job: {seen:?}");
+    }
 }

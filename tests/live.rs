@@ -61,7 +61,7 @@ fn a_lost_lease_ends_the_live_job_and_the_queued_job_starts() {
 
     // Inputs: one for a step long past (dropped), then a gap of three sequence numbers.
     job.send(Some(0), LiveInput::Inject { population: "kick".into(), neurons: vec![0] }).unwrap();
-    job.next_seq += 3;
+    job.skip_seq(3);
     job.send(None, LiveInput::KeepAlive).unwrap();
     job.send(None, LiveInput::Inject { population: "kick".into(), neurons: vec![0] }).unwrap();
     let counters = wait_for(&client, &job.id, |s| s.live.as_ref().is_some_and(|c| c.inputs_applied >= 1)).live.unwrap();
@@ -204,7 +204,7 @@ fn s2_live_sends_input_lines_kept_while_the_job_is_queued_and_streams_its_spikes
     assert_eq!(seqs, (0..20).collect::<Vec<u64>>());
 }
 
-/// A live job whose owner never shows up (no lease token, no message) does not run: it ends
+/// A live job whose owner never shows up (no message) does not run: it ends
 /// cancelled with reason `lease_expired` once the lease has passed, and the queue goes on.
 #[test]
 fn a_live_job_whose_owner_never_comes_ends_without_running() {
@@ -236,13 +236,13 @@ fn wait_for_job(client: &dyn JobService) -> s2_proto::service::JobStatus {
     }
 }
 
-/// A lease is held only with the key its owner was given: a stranger's liveliness token on the
-/// job's lease key — with no key, or a guessed one — does not start or hold the job; the owner's
-/// does.
+/// A live job's lease is held by its owner's messages alone: a stranger's liveliness tokens on
+/// any lease-like key and its keep-alives (with a token of its own, or none) neither start nor
+/// hold the job; the owner's keep-alives do, and once they stop the job ends.
 #[test]
-fn only_the_owners_lease_key_holds_a_live_job() {
+fn only_the_owners_messages_hold_a_live_job() {
     use zenoh::Wait;
-    let dir = scratch("live_lease_key");
+    let dir = scratch("live_lease_owner");
     let endpoint = format!("tcp/127.0.0.1:{}", s2_e2e::free_port());
     let (_sim, sim) = start_service("s2-sim", &dir.join("sim"), &["--zenoh-listen", &endpoint, "--workers", "1"]);
     let http = s2_client::HttpClient::new(&sim.url).with_token(&sim.token);
@@ -250,27 +250,41 @@ fn only_the_owners_lease_key_holds_a_live_job() {
         zenoh::open(s2_client::session_config(None, &[], std::slice::from_ref(&endpoint)).unwrap()).wait().unwrap();
     let live = Live { tick_us: Some(1000), lease_ms: 500, seqgen: None };
     let submission = Submission { live: Some(live), ..Submission::new(Target::Sim, wta5(100_000)) };
+    let keep_alive = |seq: u64| format!(r#"{{"seq": {seq}, "input": "keep_alive"}}"#);
 
     let held_by_strangers = http.submit(&submission).unwrap();
-    let lease = format!("s2/sim/jobs/{}/lease", held_by_strangers.id);
-    let _no_key = stranger.liveliness().declare_token(&lease).wait().unwrap();
-    let _guessed = stranger.liveliness().declare_token(format!("{lease}/0123456789abcdef")).wait().unwrap();
-    let ended = wait_for(&http, &held_by_strangers.id, |s| s.state.is_terminal());
+    let id = &held_by_strangers.id;
+    let _tokens: Vec<_> =
+        [format!("s2/sim/jobs/{id}/lease"), format!("s2/sim/jobs/{id}/lease/0123"), format!("s2/sim/jobs/{id}")]
+            .into_iter()
+            .map(|key| stranger.liveliness().declare_token(key).wait().unwrap())
+            .collect();
+    let input = s2_proto::zenoh_api::input_key("s2/sim", id);
+    for seq in 0..10 {
+        stranger.put(&input, keep_alive(seq)).attachment("a-guessed-token").wait().unwrap();
+        stranger.put(&input, keep_alive(seq)).wait().unwrap();
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let ended = wait_for(&http, id, |s| s.state.is_terminal());
     assert_eq!((ended.state, ended.reason), (JobState::Cancelled, Some(Reason::LeaseExpired)), "{ended:?}");
     assert_eq!(ended.batches, 0, "it never ran");
 
-    // The key is the owner's: in the answer to the submission and in the job's status.
     let owned = http.submit(&submission).unwrap();
-    let key = owned.lease.clone().expect("a live job's owner gets its lease key");
-    assert_eq!(http.status(&owned.id).unwrap().lease.as_deref(), Some(key.as_str()));
-    let token = stranger.liveliness().declare_token(format!("s2/sim/jobs/{}/lease/{key}", owned.id)).wait().unwrap();
-    let running = wait_for(&http, &owned.id, |s| s.state == JobState::Running || s.state.is_terminal());
-    assert_eq!(running.state, JobState::Running, "{running:?}");
-    std::thread::sleep(Duration::from_millis(800));
-    assert_eq!(http.status(&owned.id).unwrap().state, JobState::Running, "the lease holds past lease_ms");
-    drop(token);
+    let input = format!("/v1/jobs/{}/input", owned.id);
+    let holding = Instant::now();
+    for seq in 0.. {
+        assert_eq!(sim.request("POST", &input).send_string(&keep_alive(seq)).unwrap().status(), 202);
+        if holding.elapsed() > Duration::from_millis(2000) {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let running = http.status(&owned.id).unwrap();
+    assert_eq!(running.state, JobState::Running, "the owner's keep-alives hold it past four leases: {running:?}");
+    let stopped = Instant::now();
     let ended = wait_for(&http, &owned.id, |s| s.state.is_terminal());
     assert_eq!(ended.reason, Some(Reason::LeaseExpired), "{ended:?}");
+    assert!(stopped.elapsed() < Duration::from_secs(3), "the lease ran out in {:?}", stopped.elapsed());
 }
 
 /// A client that speaks JSON alone (a Python or ROS 2 robot) over zenoh: its JSON queries are
@@ -327,15 +341,34 @@ fn a_json_speaking_client_submits_steers_and_hears_a_live_job_over_zenoh() {
     );
     let status = &submitted[0]["job"];
     assert_eq!(status["publication_encoding"], "json", "{submitted:?}");
-    let (id, owner, lease) =
-        (status["id"].as_str().unwrap(), status["owner"].as_str().unwrap(), status["lease"].as_str().unwrap());
+    let (id, owner) = (status["id"].as_str().unwrap(), status["owner"].as_str().unwrap());
     // Ring channels: a full FIFO channel would hold up the session's every subscriber.
     let ring = || zenoh::handlers::RingChannel::new(64);
     let spikes =
         session.declare_subscriber(format!("s2/sim/owners/{owner}/jobs/{id}/spikes")).with(ring()).wait().unwrap();
     let events =
         session.declare_subscriber(format!("s2/sim/owners/{owner}/jobs/{id}/events")).with(ring()).wait().unwrap();
-    let token = session.liveliness().declare_token(format!("s2/sim/jobs/{id}/lease/{lease}")).wait().unwrap();
+    // The owner's keep-alives, in JSON, hold the lease until they stop.
+    let keeping = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(true));
+    let keeper = {
+        let (session, keeping, key, token) =
+            (session.clone(), keeping.clone(), format!("s2/sim/jobs/{id}/input"), sim.token.clone());
+        std::thread::spawn(move || {
+            for seq in 1.. {
+                if !keeping.load(std::sync::atomic::Ordering::SeqCst) {
+                    break;
+                }
+                let message = format!(r#"{{"seq": {seq}, "input": "keep_alive"}}"#);
+                session
+                    .put(&key, message)
+                    .encoding(Encoding::APPLICATION_JSON)
+                    .attachment(token.as_str())
+                    .wait()
+                    .unwrap();
+                std::thread::sleep(Duration::from_millis(100));
+            }
+        })
+    };
     let kick = r#"{"seq": 0, "input": {"inject": {"population": "kick", "neurons": [0]}}}"#;
     session
         .put(format!("s2/sim/jobs/{id}/input"), kick)
@@ -367,7 +400,8 @@ fn a_json_speaking_client_submits_steers_and_hears_a_live_job_over_zenoh() {
         client.follow(&follow_id, 0, &mut |batch| seqs.push(batch.seq)).map(|()| seqs)
     });
     std::thread::sleep(Duration::from_millis(300));
-    drop(token);
+    keeping.store(false, std::sync::atomic::Ordering::SeqCst);
+    keeper.join().unwrap();
     let ended = wait_for(&postcard, id, |s| s.state.is_terminal());
     assert_eq!(ended.reason, Some(Reason::LeaseExpired), "{ended:?}");
     let followed = follower.join().unwrap().expect("followed to the end");

@@ -16,8 +16,8 @@ pub struct Live {
     /// Tick period in microseconds (1000 is SpiNNaker2's default); absent: free-running.
     #[serde(default)]
     pub tick_us: Option<u32>,
-    /// The job stops with `lease_expired` when its owner shows no sign of life (the lease's
-    /// liveliness token gone, or no keep-alive) for this long.
+    /// The job stops with `lease_expired` when its owner sends nothing (an input, or a
+    /// `keep_alive`) for this long; the clients keep it with a keep-alive every quarter of it.
     #[serde(default = "default_lease_ms")]
     pub lease_ms: u32,
     /// The design of a sequence-generator job, for high-level [`SeqGenControl`] messages.
@@ -32,6 +32,14 @@ fn default_lease_ms() -> u32 {
 impl Default for Live {
     fn default() -> Self {
         Live { tick_us: None, lease_ms: default_lease_ms(), seqgen: None }
+    }
+}
+
+impl Live {
+    /// How often an owner with nothing else to send sends a `keep_alive`: four times a lease,
+    /// so that one lost or late message never costs the job.
+    pub fn keep_alive_every(&self) -> std::time::Duration {
+        std::time::Duration::from_micros(u64::from(self.lease_ms.max(1)) * 250)
     }
 }
 

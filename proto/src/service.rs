@@ -151,12 +151,40 @@ pub struct Submission {
     /// `json` for a submission that came as a JSON zenoh query, `postcard` otherwise.
     #[serde(default)]
     pub publication_encoding: Option<crate::zenoh_api::PayloadEncoding>,
+    /// Makes a retried submission safe (over HTTP also the `Idempotency-Key` header): a
+    /// submission of the owner's with a key it used before is answered with that job, not run
+    /// again — and refused (`idempotency_conflict`) if its job differs. At most
+    /// [`MAX_IDEMPOTENCY_KEY`] bytes of visible ASCII, e.g. a UUID.
+    #[serde(default)]
+    pub idempotency_key: Option<String>,
 }
+
+/// Longest idempotency key, in bytes.
+pub const MAX_IDEMPOTENCY_KEY: usize = 128;
 
 impl Submission {
     /// `job` for `target`: of the caller, at priority 0, a batch job, publishing by default.
     pub fn new(target: Target, job: Job) -> Submission {
-        Submission { target, owner: String::new(), priority: 0, job, live: None, publication_encoding: None }
+        Submission {
+            target,
+            owner: String::new(),
+            priority: 0,
+            job,
+            live: None,
+            publication_encoding: None,
+            idempotency_key: None,
+        }
+    }
+
+    /// Why `key` cannot be an idempotency key, if it cannot.
+    pub fn check_idempotency_key(key: &str) -> Result<(), String> {
+        if key.is_empty() || key.len() > MAX_IDEMPOTENCY_KEY {
+            return Err(format!("{} bytes; a key has 1 to {MAX_IDEMPOTENCY_KEY}", key.len()));
+        }
+        match key.chars().find(|c| !c.is_ascii_graphic()) {
+            Some(c) => Err(format!("{c:?} is not visible ASCII")),
+            None => Ok(()),
+        }
     }
 }
 
@@ -280,10 +308,6 @@ pub struct JobStatus {
     /// A live job's counters while it runs and after.
     #[serde(default)]
     pub live: Option<crate::live::LiveCounters>,
-    /// A live job's lease key, for its owner alone: the owner holds the lease with a zenoh
-    /// liveliness token on `PREFIX/jobs/ID/lease/KEY`.
-    #[serde(default)]
-    pub lease: Option<String>,
     /// Whether the owner pinned the job: it is kept past the service's retention.
     #[serde(default)]
     pub pinned: bool,
@@ -389,6 +413,8 @@ pub enum ErrorCode {
     AlreadyEnded,
     /// The job has not completed, so it has no result.
     NotCompleted,
+    /// The submission's idempotency key was used before with another job.
+    IdempotencyConflict,
     /// The job is not a live job that is queued or running.
     NotLive,
     /// A quota of the owner would be exceeded; `field` names the quota.
@@ -416,6 +442,7 @@ impl ErrorCode {
             ErrorCode::MethodNotAllowed => "method_not_allowed",
             ErrorCode::AlreadyEnded => "already_ended",
             ErrorCode::NotCompleted => "not_completed",
+            ErrorCode::IdempotencyConflict => "idempotency_conflict",
             ErrorCode::NotLive => "not_live",
             ErrorCode::QuotaExceeded => "quota_exceeded",
             ErrorCode::TooLarge => "too_large",
@@ -434,7 +461,9 @@ impl ErrorCode {
             ErrorCode::NotFound => 404,
             ErrorCode::MethodNotAllowed => 405,
             ErrorCode::Timeout => 408,
-            ErrorCode::AlreadyEnded | ErrorCode::NotCompleted | ErrorCode::NotLive => 409,
+            ErrorCode::AlreadyEnded | ErrorCode::NotCompleted | ErrorCode::NotLive | ErrorCode::IdempotencyConflict => {
+                409
+            }
             ErrorCode::TooLarge => 413,
             ErrorCode::QuotaExceeded => 429,
             ErrorCode::Internal => 500,

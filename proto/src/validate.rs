@@ -22,6 +22,9 @@ pub struct Limits {
     pub max_voltage_samples: u64,
 }
 
+/// Longest job or population name, in bytes: names are echoed in every status, event and result.
+pub const MAX_NAME_BYTES: usize = 256;
+
 impl Default for Limits {
     fn default() -> Self {
         Limits {
@@ -85,6 +88,12 @@ pub enum Problem {
     /// A population's `name` is empty.
     #[error("population name must not be empty")]
     EmptyName,
+    /// A job's or population's name is longer than [`MAX_NAME_BYTES`].
+    #[error("the name is {bytes} bytes long; at most {MAX_NAME_BYTES}")]
+    NameTooLong {
+        /// The name's length in bytes.
+        bytes: usize,
+    },
     /// A population's `size` is 0.
     #[error("population size must be at least 1")]
     EmptyPopulation,
@@ -295,7 +304,13 @@ impl<'a> Checker<'a> {
         match self.by_name.get(name) {
             Some(&i) => Some(&self.network.populations[i]),
             None => {
-                self.fail(path, Problem::UnknownPopulation { name: name.to_string() });
+                // A refusal stays small, whatever was sent.
+                let mut end = name.len().min(MAX_NAME_BYTES);
+                while !name.is_char_boundary(end) {
+                    end -= 1;
+                }
+                let shown = if end < name.len() { format!("{}…", &name[..end]) } else { name.to_string() };
+                self.fail(path, Problem::UnknownPopulation { name: shown });
                 None
             }
         }
@@ -376,6 +391,8 @@ impl<'a> Checker<'a> {
             let path = format!("network.populations[{i}]");
             if pop.name.is_empty() {
                 self.fail(format!("{path}.name"), Problem::EmptyName);
+            } else if pop.name.len() > MAX_NAME_BYTES {
+                self.fail(format!("{path}.name"), Problem::NameTooLong { bytes: pop.name.len() });
             } else if self.by_name.contains_key(pop.name.as_str()) {
                 // Reported once: references keep resolving to the first of that name, as the
                 // engines resolve them, so they add no errors of their own.
@@ -626,18 +643,19 @@ fn check(job: &Job, limits: &Limits) -> Result<(), SpecErrors> {
         path: "format".into(),
         problem: Problem::UnsupportedFormat { got: job.format, expected: FORMAT_VERSION },
     });
-    match (format, validate_parts(&job.network, &job.stimulus, &job.run, limits)) {
-        (None, result) => result,
-        (Some(e), Ok(())) => Err(SpecErrors::one(e)),
-        (Some(e), Err(rest)) => {
-            let mut errors = SpecErrors::one(e);
-            errors.more = rest.more;
-            for error in rest.errors {
-                errors.push(error);
-            }
-            Err(errors)
+    let name = (job.name.len() > MAX_NAME_BYTES)
+        .then(|| SpecError { path: "name".into(), problem: Problem::NameTooLong { bytes: job.name.len() } });
+    let mut leading = format.into_iter().chain(name);
+    let Some(first) = leading.next() else { return validate_parts(&job.network, &job.stimulus, &job.run, limits) };
+    let mut errors = SpecErrors::one(first);
+    leading.for_each(|e| errors.push(e));
+    if let Err(rest) = validate_parts(&job.network, &job.stimulus, &job.run, limits) {
+        errors.more += rest.more;
+        for error in rest.errors {
+            errors.push(error);
         }
     }
+    Err(errors)
 }
 
 /// Check the parts of a job; used where one network is run with many stimuli (batch runs).
@@ -729,6 +747,26 @@ mod tests {
                 "network.projections[0].connector.all_to_all.delay: delay 8 is larger than 7 (the chip has 8 delay slots)"
             ]
         );
+    }
+
+    #[test]
+    fn names_are_bounded_and_a_refusal_never_echoes_a_long_one_whole() {
+        let long = "n".repeat(MAX_NAME_BYTES + 1);
+        assert_eq!(errors(base()), Vec::<String>::new());
+        let fits = "é".repeat(MAX_NAME_BYTES / 2);
+        assert_eq!(with(|j| j["name"] = fits.clone().into()), Vec::<String>::new());
+        let e = with(|j| {
+            j["name"] = long.clone().into();
+            j["network"]["populations"][2]["name"] = long.clone().into();
+        });
+        assert_eq!(e[0], "name: the name is 257 bytes long; at most 256");
+        assert_eq!(e[1], "network.populations[2].name: the name is 257 bytes long; at most 256");
+        // The references to it are unknown, shown cut at the bound.
+        assert!(
+            e[2..].iter().all(|e| e.len() < MAX_NAME_BYTES + 100 && e.contains("no population is called")),
+            "{e:?}"
+        );
+        assert_eq!(e.len(), 4, "{e:?}");
     }
 
     #[test]

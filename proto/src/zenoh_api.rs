@@ -116,18 +116,11 @@ pub fn publication_key(prefix: &str, owner: &str, id: &str, what: Publication) -
     format!("{prefix}/owners/{owner}/jobs/{id}/{}", what.leaf())
 }
 
-/// The key of the liveliness token that holds job `id`'s lease: `PREFIX/jobs/ID/lease/KEY`,
-/// KEY being the `lease` its owner was given.
-pub fn lease_key(prefix: &str, id: &str, key: &str) -> String {
-    format!("{prefix}/jobs/{id}/lease/{key}")
-}
-
-/// The job id and lease key of a liveliness token's key under `prefix`, if it is a lease token
-/// ([`lease_key`]).
-pub fn parse_lease_key<'a>(prefix: &str, key: &'a str) -> Option<(&'a str, &'a str)> {
-    let rest = key.strip_prefix(prefix)?.strip_prefix("/jobs/")?;
-    let (id, lease) = rest.split_once("/lease/")?;
-    (!id.is_empty() && !id.contains('/') && !lease.is_empty() && !lease.contains('/')).then_some((id, lease))
+/// The key a live job's inputs are put on: `PREFIX/jobs/ID/input`, each with its sender's token
+/// attached. No key of the API carries a secret: key expressions are what a router's access
+/// control shows to those who may ask for liveliness or declare subscribers.
+pub fn input_key(prefix: &str, id: &str) -> String {
+    format!("{prefix}/jobs/{id}/input")
 }
 
 /// Longest user name, in bytes.
@@ -183,21 +176,6 @@ mod tests {
         let error = PayloadEncoding::Json.decode::<u64>(b"\"seven\"").unwrap_err();
         assert!(error.to_string().contains("expected u64"), "{error}");
         assert!(PayloadEncoding::Json.decode::<String>(b"\"\xff\"").is_err(), "not UTF-8: refused, not patched");
-    }
-
-    #[test]
-    fn lease_keys_round_trip_and_nothing_else_is_one() {
-        let key = lease_key("s2/sim", "j1", "abc");
-        assert_eq!(key, "s2/sim/jobs/j1/lease/abc");
-        assert_eq!(parse_lease_key("s2/sim", &key), Some(("j1", "abc")));
-        for other in [
-            "s2/sim/jobs/j1/status",
-            "s2/gateway/jobs/j1/lease/abc",
-            "s2/sim/jobs//lease/abc",
-            "s2/sim/jobs/j1/lease/a/b",
-        ] {
-            assert_eq!(parse_lease_key("s2/sim", other), None, "{other}");
-        }
     }
 
     #[test]

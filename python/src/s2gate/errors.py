@@ -88,6 +88,12 @@ class NotLive(S2Error):
     code = "not_live"
 
 
+class IdempotencyConflict(S2Error):
+    """The submission's idempotency key was used before with another job."""
+
+    code = "idempotency_conflict"
+
+
 class QuotaExceeded(S2Error):
     """A quota of the owner would be passed; ``field`` names the quota."""
 
@@ -144,7 +150,7 @@ class JobFailed(S2Error):
 _BY_CODE = {
     cls.code: cls
     for cls in (InvalidJob, WrongTarget, BadRequest, Unauthorized, Forbidden, NotFound, MethodNotAllowed, AlreadyEnded,
-                NotCompleted, NotLive, QuotaExceeded, TooLarge, Draining, Timeout, Internal)
+                NotCompleted, NotLive, IdempotencyConflict, QuotaExceeded, TooLarge, Draining, Timeout, Internal)
 }
 
 

@@ -104,13 +104,24 @@ class Lab:
         with response:
             return json.loads(response.read())
 
-    def submit(self, job, target: str = "any", priority: int = 0, owner: Optional[str] = None) -> "Job":
+    def submit(
+        self,
+        job,
+        target: str = "any",
+        priority: int = 0,
+        owner: Optional[str] = None,
+        idempotency_key: Optional[str] = None,
+    ) -> "Job":
         """Submit ``job`` to run on ``target``: ``"board"``, ``"sim"`` or ``"any"``; higher
-        ``priority`` runs first (within the owner's quota). Admins may submit for an ``owner``."""
+        ``priority`` runs first (within the owner's quota). Admins may submit for an ``owner``.
+        With an ``idempotency_key`` (say ``str(uuid.uuid4())``), a submission retried after its
+        answer was lost gets the job the first one made instead of a second job."""
         spec = job_dict(job)
         submission = {"target": target, "priority": int(priority), "job": spec}
         if owner:
             submission["owner"] = owner
+        if idempotency_key is not None:
+            submission["idempotency_key"] = idempotency_key
         return Job(self, self._request("POST", "/v1/jobs", submission), spec["run"].get("batch_steps", 100))
 
     def job(self, id: str) -> "Job":

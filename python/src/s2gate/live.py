@@ -9,7 +9,8 @@ and hear spike batches and polar states as they come.
         for event in live.events():
             ...  # Batch, PolarState or a status dict
 
-The context holds the job's lease (a zenoh liveliness token) while it runs; leaving it early
+The context holds the job's lease while it runs (a thread sends a ``keep_alive`` four times a
+lease, with the lab's token attached: the owner's messages are what hold it); leaving it early
 cancels the job. Everything travels as JSON (``services/core/ZENOH_API.md``).
 """
 
@@ -176,6 +177,8 @@ class LiveJob:
         if seqgen is not None:
             live["seqgen"] = seqgen
         self._submission = {"target": target, "job": job_dict(job), "live": live}
+        #: Seconds between keep-alives: a quarter of the lease (the service's default is 3 s).
+        self._keep_alive_every = (lease_ms if lease_ms is not None else 3000) / 4000
         self.id: Optional[str] = None
         self.owner: Optional[str] = None
         self.next_seq = 0
@@ -186,7 +189,8 @@ class LiveJob:
         self.last_status: Optional[dict] = None
         self._events: "queue.Queue[Any]" = queue.Queue(BACKLOG)
         self._link: Optional[ZenohLink] = None
-        self._lease = None
+        self._keeper: Optional[threading.Thread] = None
+        self._stop_keeping = threading.Event()
         self._subscriber = None
         self._lock = threading.Lock()
         self._ended = False
@@ -204,12 +208,23 @@ class LiveJob:
             self._subscriber = session.declare_subscriber(
                 f"{self.prefix}/owners/{self.owner}/jobs/{self.id}/*", self._on_sample
             )
-            self._lease = session.liveliness().declare_token(f"{self.prefix}/jobs/{self.id}/lease/{status['lease']}")
+            # The first keep-alive once the subscriber is there: the service starts the job when it
+            # hears its owner.
+            self.keep_alive()
+            self._keeper = threading.Thread(target=self._keep, name=f"s2gate-lease-{self.id}", daemon=True)
+            self._keeper.start()
         except BaseException:
             self._link.close()
             self._link = None
             raise
         return self
+
+    def _keep(self) -> None:
+        while not self._stop_keeping.wait(self._keep_alive_every):
+            try:
+                self.keep_alive()
+            except Exception:  # the session closed: the lease ends with it
+                return
 
     def _on_sample(self, sample) -> None:
         leaf = str(sample.key_expr).rsplit("/", 1)[-1]
@@ -246,9 +261,10 @@ class LiveJob:
                         time.sleep(0.02)
                 except errors.S2Error:
                     pass  # it ended meanwhile
-            if self._lease is not None:
-                self._lease.undeclare()
         finally:
+            self._stop_keeping.set()
+            if self._keeper is not None:
+                self._keeper.join()
             self._link.close()
             self._link = None
 
@@ -264,18 +280,20 @@ class LiveJob:
         """Send one live input (a ``LiveInput`` as JSON: ``{"inject": {...}}``, ``"keep_alive"``, …)
         for ``step`` (``None``: as soon as it arrives); returns its sequence number."""
         zenoh = _zenoh()
+        # Numbered and put under one lock (the keep-alive thread sends too): messages leave in
+        # their order, so the service counts no gap that is not one.
         with self._lock:
             seq = self.next_seq
+            message: dict = {"seq": seq, "input": input}
+            if step is not None:
+                message["step"] = int(step)
+            self._link.session.put(
+                f"{self.prefix}/jobs/{self.id}/input",
+                json.dumps(message).encode(),
+                encoding=zenoh.Encoding.APPLICATION_JSON,
+                attachment=self.lab.token.encode(),
+            )
             self.next_seq += 1
-        message: dict = {"seq": seq, "input": input}
-        if step is not None:
-            message["step"] = int(step)
-        self._link.session.put(
-            f"{self.prefix}/jobs/{self.id}/input",
-            json.dumps(message).encode(),
-            encoding=zenoh.Encoding.APPLICATION_JSON,
-            attachment=self.lab.token.encode(),
-        )
         return seq
 
     def inject(self, population: str, neurons: Sequence[int], step: Optional[int] = None) -> int:
@@ -322,7 +340,7 @@ class LiveJob:
         return self.send({"seq_gen": control}, step)
 
     def keep_alive(self) -> int:
-        """Only say the owner is here (the lease token already does)."""
+        """Only say the owner is here (the context's thread does it four times a lease)."""
         return self.send("keep_alive")
 
     # Hearing -----------------------------------------------------------------------------

@@ -5,6 +5,7 @@ use s2_proto::live::{LiveInput, LiveMessage, PolarState};
 use s2_proto::service::{AdminState, JobStatus, Submission};
 use s2_proto::zenoh_api::{publication_key, Answer, Publication};
 use s2_proto::{codec, SpikeBatch};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 use zenoh::Wait;
 
@@ -266,18 +267,72 @@ impl JobService for ZenohClient {
     }
 }
 
-/// A live job seen from its owner: the lease it holds, the inputs it sends (numbered), and the
-/// spike batches and polar states it receives. Dropping it releases the lease, which ends the
-/// job with `lease_expired`.
+/// A live job seen from its owner: the lease it holds (a thread sends a `keep_alive` four times
+/// a lease), the inputs it sends (numbered), and the spike batches and polar states it
+/// receives. Dropping it stops the keep-alives, which ends the job with `lease_expired`.
 pub struct LiveJob<'a> {
     client: &'a ZenohClient,
     /// The job's id.
     pub id: String,
-    /// The sequence number of the next input sent.
-    pub next_seq: u64,
-    _lease: zenoh::liveliness::LivelinessToken,
+    sender: Arc<InputSender>,
+    keeper: Option<KeepAlive>,
     spikes: Ring,
     polar: Ring,
+}
+
+/// What puts a live job's inputs: numbered from 0, with the owner's token attached (which is
+/// what proves the owner, and so holds the lease).
+struct InputSender {
+    session: zenoh::Session,
+    key: String,
+    token: Vec<u8>,
+    /// The next sequence number, held while a message is put: messages leave in their order, so
+    /// the service counts no gap that is not one.
+    next_seq: std::sync::Mutex<u64>,
+}
+
+impl InputSender {
+    fn send(&self, step: Option<u32>, input: LiveInput) -> Result<u64, ClientError> {
+        let mut next_seq = self.next_seq.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        let message = LiveMessage { seq: *next_seq, step, input };
+        self.session
+            .put(&self.key, codec::to_postcard(&message))
+            .attachment(self.token.clone())
+            .express(true)
+            .congestion_control(zenoh::qos::CongestionControl::Block)
+            .wait()
+            .map_err(transport)?;
+        *next_seq += 1;
+        Ok(message.seq)
+    }
+}
+
+/// The thread that keeps a live job's lease, until it is dropped.
+struct KeepAlive {
+    stop: std::sync::mpsc::Sender<()>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl KeepAlive {
+    fn start(sender: Arc<InputSender>, every: Duration) -> KeepAlive {
+        let (stop, stopped) = std::sync::mpsc::channel::<()>();
+        let thread = std::thread::spawn(move || {
+            while let Err(std::sync::mpsc::RecvTimeoutError::Timeout) = stopped.recv_timeout(every) {
+                // A put fails only on a closed session, which ends the lease anyway.
+                let _ = sender.send(None, LiveInput::KeepAlive);
+            }
+        });
+        KeepAlive { stop, thread: Some(thread) }
+    }
+}
+
+impl Drop for KeepAlive {
+    fn drop(&mut self) {
+        let _ = self.stop.send(());
+        if let Some(thread) = self.thread.take() {
+            let _ = thread.join();
+        }
+    }
 }
 
 /// Publications a [`LiveJob`] keeps for its owner to read. A ring: an owner that reads slowly
@@ -289,17 +344,24 @@ impl ZenohClient {
     /// Submit a live job (`submission.live` set) and hold its lease.
     pub fn start_live(&self, submission: &Submission) -> Result<LiveJob<'_>, ClientError> {
         let status = self.submit(submission)?;
-        // Subscribers before the lease token: the service starts the job once it sees the token,
-        // and the declarations reach it in order, so the first batch finds them there.
+        // Subscribers before the first keep-alive: the service starts the job once it hears the
+        // owner, and the declarations reach it in order, so the first batch finds them there.
         let subscribe = |what| {
             let ring = zenoh::handlers::RingChannel::new(LIVE_BACKLOG);
             let key = publication_key(&self.prefix, &status.owner, &status.id, what);
             self.session.declare_subscriber(key).with(ring).wait().map_err(transport)
         };
         let (spikes, polar) = (subscribe(Publication::Spikes)?, subscribe(Publication::Polar)?);
-        let lease_key = s2_proto::zenoh_api::lease_key(&self.prefix, &status.id, status.lease.as_deref().unwrap_or(""));
-        let lease = self.session.liveliness().declare_token(lease_key).wait().map_err(transport)?;
-        Ok(LiveJob { client: self, id: status.id, next_seq: 0, _lease: lease, spikes, polar })
+        let sender = Arc::new(InputSender {
+            session: self.session.clone(),
+            key: s2_proto::zenoh_api::input_key(&self.prefix, &status.id),
+            token: self.token.clone(),
+            next_seq: std::sync::Mutex::new(0),
+        });
+        sender.send(None, LiveInput::KeepAlive)?;
+        let every = submission.live.clone().unwrap_or_default().keep_alive_every();
+        let keeper = Some(KeepAlive::start(sender.clone(), every));
+        Ok(LiveJob { client: self, id: status.id, sender, keeper, spikes, polar })
     }
 }
 
@@ -323,17 +385,19 @@ fn next<T: serde::de::DeserializeOwned>(ring: &Ring, timeout: Duration) -> Resul
 impl LiveJob<'_> {
     /// Send an input for `step` (`None`: the next step the job runs); returns its sequence number.
     pub fn send(&mut self, step: Option<u32>, input: LiveInput) -> Result<u64, ClientError> {
-        let message = LiveMessage { seq: self.next_seq, step, input };
-        self.client
-            .session
-            .put(format!("{}/jobs/{}/input", self.client.prefix, self.id), codec::to_postcard(&message))
-            .attachment(self.client.token.clone())
-            .express(true)
-            .congestion_control(zenoh::qos::CongestionControl::Block)
-            .wait()
-            .map_err(transport)?;
-        self.next_seq += 1;
-        Ok(message.seq)
+        self.sender.send(step, input)
+    }
+
+    /// Leave the next `count` sequence numbers unused, as a robot that lost inputs on its own
+    /// side would: the service counts them in the job's `input_gaps`.
+    pub fn skip_seq(&mut self, count: u64) {
+        *self.sender.next_seq.lock().unwrap_or_else(|poisoned| poisoned.into_inner()) += count;
+    }
+
+    /// Stop holding the lease (as dropping the job does): with no more inputs the job ends
+    /// `lease_expired` within its lease.
+    pub fn release(&mut self) {
+        self.keeper = None;
     }
 
     /// The next spike batch published, waiting at most `timeout`.

@@ -64,8 +64,23 @@ pub struct Config {
     pub zenoh_config: Option<PathBuf>,
     /// Longest wait for an HTTP request's head, in milliseconds (default 10000).
     pub http_header_timeout_ms: Option<u64>,
-    /// HTTP connections served at once (default 1024).
+    /// HTTP connections open at once, in all (default 1024).
     pub http_max_connections: Option<usize>,
+    /// Of those, the connections users may not take: kept for admins and health checks
+    /// (default 64).
+    pub http_reserved_connections: Option<usize>,
+    /// HTTP connections open at once on which no request was authenticated yet (slowly sent
+    /// heads, health checks, the web interface's files; default 256). When full, the one that
+    /// has waited longest for a request head is closed for a new one.
+    pub http_max_anonymous: Option<usize>,
+    /// The same from one peer address (default 64).
+    pub http_max_anonymous_per_peer: Option<usize>,
+    /// HTTP connections one user holds at once (default 64; admins: no cap).
+    pub http_max_connections_per_user: Option<usize>,
+    /// Streams (spikes, lab events) one user holds open at once (default 16; admins: no cap).
+    pub http_max_streams_per_user: Option<usize>,
+    /// A stream whose client takes nothing for this many milliseconds ends (default 60000).
+    pub http_stream_stall_ms: Option<u64>,
     /// Days an ended job (its result and spikes) is kept unless pinned (default 7; 0: until its
     /// owner's `max_store_bytes_per_user` needs the room).
     pub retention_days: Option<u64>,
@@ -162,6 +177,12 @@ impl Config {
             zenoh_config: flags.zenoh_config.or(self.zenoh_config),
             http_header_timeout_ms: flags.http_header_timeout_ms.or(self.http_header_timeout_ms),
             http_max_connections: flags.http_max_connections.or(self.http_max_connections),
+            http_reserved_connections: flags.http_reserved_connections.or(self.http_reserved_connections),
+            http_max_anonymous: flags.http_max_anonymous.or(self.http_max_anonymous),
+            http_max_anonymous_per_peer: flags.http_max_anonymous_per_peer.or(self.http_max_anonymous_per_peer),
+            http_max_connections_per_user: flags.http_max_connections_per_user.or(self.http_max_connections_per_user),
+            http_max_streams_per_user: flags.http_max_streams_per_user.or(self.http_max_streams_per_user),
+            http_stream_stall_ms: flags.http_stream_stall_ms.or(self.http_stream_stall_ms),
             retention_days: flags.retention_days.or(self.retention_days),
         }
     }

@@ -75,6 +75,17 @@ pub enum ServiceError {
     /// No runner here runs live jobs of this target.
     #[error("live jobs do not run on target {0} here: submit them with target sim or any")]
     LiveUnsupported(String),
+    /// The submission's idempotency key is not one (the message says why).
+    #[error("idempotency_key: {0}")]
+    BadIdempotencyKey(String),
+    /// The submission's idempotency key was used with another job.
+    #[error("idempotency key {key:?} was used with another job ({id}): a new job needs a new key")]
+    IdempotencyConflict {
+        /// The key.
+        key: String,
+        /// The job submitted with it.
+        id: String,
+    },
     /// The job store failed.
     #[error(transparent)]
     Store(#[from] StoreError),
@@ -88,7 +99,8 @@ impl ServiceError {
             ServiceError::Quota { .. } => ErrorCode::QuotaExceeded,
             ServiceError::WrongTarget(_) | ServiceError::LiveUnsupported(_) => ErrorCode::WrongTarget,
             ServiceError::Draining => ErrorCode::Draining,
-            ServiceError::BadOwner { .. } => ErrorCode::BadRequest,
+            ServiceError::BadOwner { .. } | ServiceError::BadIdempotencyKey(_) => ErrorCode::BadRequest,
+            ServiceError::IdempotencyConflict { .. } => ErrorCode::IdempotencyConflict,
             ServiceError::NotFound(_) | ServiceError::NoSuchAction(_) => ErrorCode::NotFound,
             ServiceError::Ended { .. } => ErrorCode::AlreadyEnded,
             ServiceError::NotCompleted { .. } => ErrorCode::NotCompleted,
@@ -107,6 +119,9 @@ impl ServiceError {
             ServiceError::InvalidLive(_) => Some("live".into()),
             ServiceError::Priority { .. } => Some("priority".into()),
             ServiceError::BadOwner { .. } => Some("owner".into()),
+            ServiceError::BadIdempotencyKey(_) | ServiceError::IdempotencyConflict { .. } => {
+                Some("idempotency_key".into())
+            }
             _ => None,
         };
         let message = match self {

@@ -23,9 +23,9 @@ const MAX_PENDING: usize = 4096;
 pub struct LiveLink {
     /// User who owns the live job.
     pub owner: String,
+    /// How long the owner may be silent: every message of the owner's (its token authenticates
+    /// it) renews the lease; nothing else does.
     lease: Duration,
-    /// The key the owner's lease token carries: only the owner was told it.
-    lease_key: String,
     state: Mutex<LinkState>,
     /// Told of each input (the board's host loop, which waits on the chip's output otherwise).
     waker: Mutex<Option<LiveWaker>>,
@@ -37,8 +37,6 @@ struct LinkState {
     counters: LiveCounters,
     /// The next sequence number expected from the owner.
     next_seq: u64,
-    /// Whether the owner's lease liveliness token is present.
-    token: bool,
     /// Whether the owner has sent anything yet.
     heard: bool,
     last_sign: Instant,
@@ -57,16 +55,14 @@ pub enum Stop {
 
 impl LiveLink {
     /// A link for `owner`'s live job with `live`'s lease (at least 1 ms) and no inputs yet.
-    pub fn new(owner: &str, live: &Live, lease_key: &str) -> LiveLink {
+    pub fn new(owner: &str, live: &Live) -> LiveLink {
         LiveLink {
             owner: owner.into(),
             lease: Duration::from_millis(live.lease_ms.max(1) as u64),
-            lease_key: lease_key.into(),
             state: Mutex::new(LinkState {
                 pending: VecDeque::new(),
                 counters: LiveCounters::default(),
                 next_seq: 0,
-                token: false,
                 heard: false,
                 last_sign: Instant::now(),
             }),
@@ -74,18 +70,14 @@ impl LiveLink {
         }
     }
 
-    /// Whether `key` is the job's lease key (compared in constant time: a wrong key says
-    /// nothing of the right one).
-    pub fn lease_key_is(&self, key: &str) -> bool {
-        let (a, b) = (self.lease_key.as_bytes(), key.as_bytes());
-        a.len() == b.len() && a.iter().zip(b).fold(0u8, |diff, (x, y)| diff | (x ^ y)) == 0
-    }
-
-    /// A message from the owner: queued for the next step, and a sign of life.
-    pub fn push(&self, message: LiveMessage) {
+    /// A message for the job, queued for the next step; from its owner (`from_owner`), also a
+    /// sign of life that renews the lease (an admin may steer a job, but not hold it).
+    pub fn push(&self, message: LiveMessage, from_owner: bool) {
         let mut state = self.state.lock().unwrap();
-        state.last_sign = Instant::now();
-        state.heard = true;
+        if from_owner {
+            state.last_sign = Instant::now();
+            state.heard = true;
+        }
         if message.seq > state.next_seq {
             state.counters.input_gaps += message.seq - state.next_seq;
         }
@@ -109,21 +101,15 @@ impl LiveLink {
         *self.waker.lock().unwrap() = waker;
     }
 
-    /// The owner's lease token appeared or went away.
-    pub fn token(&self, present: bool) {
-        let mut state = self.state.lock().unwrap();
-        state.token = present;
-        state.last_sign = Instant::now();
-    }
-
-    /// Wait, at most the lease, for the owner to be there — its lease token, or a message — so
-    /// that a live run starts with its robot listening rather than publish to nobody; false if
-    /// it never came.
+    /// Wait, at most the lease, for the owner to be there — a message of its own, sent once it
+    /// listens — so that a live run starts with its robot listening rather than publish to
+    /// nobody; false if it never came. The lease is counted from the start.
     pub fn await_owner(&self) -> bool {
         let deadline = Instant::now() + self.lease;
         loop {
-            let state = self.state.lock().unwrap();
-            if state.token || state.heard {
+            let mut state = self.state.lock().unwrap();
+            if state.heard {
+                state.last_sign = Instant::now();
                 return true;
             }
             drop(state);
@@ -134,12 +120,11 @@ impl LiveLink {
         }
     }
 
-    /// `None` while the owner holds the lease (its token is present, or it showed a sign of
-    /// life within the lease); otherwise how long it has been silent.
+    /// `None` while the owner holds the lease (it showed a sign of life within the lease);
+    /// otherwise how long it has been silent.
     fn silent_for(&self) -> Option<Duration> {
-        let state = self.state.lock().unwrap();
-        let silent = state.last_sign.elapsed();
-        (!state.token && silent > self.lease).then_some(silent)
+        let silent = self.state.lock().unwrap().last_sign.elapsed();
+        (silent > self.lease).then_some(silent)
     }
 
     /// A copy of the job's live counters now.

@@ -269,9 +269,16 @@ pub async fn run_service(service: Arc<Service>, config: &Config, defaults: Defau
 
 /// The HTTP server's limits: the configuration's, defaults elsewhere.
 pub fn http_limits(config: &Config) -> HttpLimits {
+    use std::time::Duration;
     let default = HttpLimits::default();
     HttpLimits {
-        header_timeout: config.http_header_timeout_ms.map_or(default.header_timeout, std::time::Duration::from_millis),
+        header_timeout: config.http_header_timeout_ms.map_or(default.header_timeout, Duration::from_millis),
         max_connections: config.http_max_connections.unwrap_or(default.max_connections),
+        reserved_connections: config.http_reserved_connections.unwrap_or(default.reserved_connections),
+        max_anonymous: config.http_max_anonymous.unwrap_or(default.max_anonymous),
+        max_anonymous_per_peer: config.http_max_anonymous_per_peer.unwrap_or(default.max_anonymous_per_peer),
+        max_connections_per_user: config.http_max_connections_per_user.unwrap_or(default.max_connections_per_user),
+        max_streams_per_user: config.http_max_streams_per_user.unwrap_or(default.max_streams_per_user),
+        stream_stall: config.http_stream_stall_ms.map_or(default.stream_stall, Duration::from_millis),
     }
 }

@@ -17,7 +17,7 @@ use s2_proto::service::{
     ServiceDescription, Submission, Target, LAB_QUEUE_ENTRIES,
 };
 use s2_proto::{validate, Job, Limits, SpikeBatch};
-use std::collections::{HashMap, HashSet};
+use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::Duration;
@@ -89,8 +89,6 @@ pub struct Service {
     draining: AtomicBool,
     /// Live jobs since the service started (their counters outlive the run).
     lives: Mutex<HashMap<String, Arc<LiveLink>>>,
-    /// Jobs whose owner's lease token is present — also before the job starts running.
-    lease_tokens: Mutex<HashSet<String>>,
     /// The lab as an admin sees it, and when it was taken: every caller's view within
     /// [`LAB_VIEW_AGE`] is made from it, so followers of the lab cost the store nothing more.
     lab_view: Mutex<Option<(std::time::Instant, LabView)>>,
@@ -141,7 +139,6 @@ impl Service {
             claim_gate: std::sync::RwLock::new(()),
             draining: AtomicBool::new(false),
             lives: Mutex::new(HashMap::new()),
-            lease_tokens: Mutex::new(HashSet::new()),
             lab_view: Mutex::new(None),
         })
     }
@@ -192,14 +189,9 @@ impl Service {
     /// Live job `id`'s link: made at submission (or when the service starts, for a job queued
     /// before a restart), so that inputs sent while the job waits in the queue are kept for its
     /// start.
-    pub(crate) fn live_link(&self, id: &str, owner: &str, live: &Live, lease_key: &str) -> Arc<LiveLink> {
+    pub(crate) fn live_link(&self, id: &str, owner: &str, live: &Live) -> Arc<LiveLink> {
         let mut lives = self.lives.lock().unwrap();
-        lives.entry(id.to_string()).or_insert_with(|| Arc::new(LiveLink::new(owner, live, lease_key))).clone()
-    }
-
-    /// Whether the owner's lease token of job `id` is present now.
-    pub(crate) fn lease_held(&self, id: &str) -> bool {
-        self.lease_tokens.lock().unwrap().contains(id)
+        lives.entry(id.to_string()).or_insert_with(|| Arc::new(LiveLink::new(owner, live))).clone()
     }
 
     /// A message from `who` to their live job, queued or running.
@@ -208,7 +200,7 @@ impl Service {
         let running = || self.store.state(id).ok().flatten().is_some_and(|s| !s.is_terminal());
         match link {
             Some(link) if who.may_see(&link.owner) && running() => {
-                link.push(message);
+                link.push(message, who.user == link.owner);
                 Ok(())
             }
             Some(link) if !who.may_see(&link.owner) => Err(ServiceError::NotFound(id.into())),
@@ -217,23 +209,6 @@ impl Service {
                 Err(ServiceError::NotLive(id.into()))
             }
         }
-    }
-
-    /// A lease token of live job `id` with `key` appeared or went away; one whose key is not
-    /// the job's (a stranger's) is ignored.
-    pub fn lease_token(&self, id: &str, key: &str, present: bool) {
-        let Some(link) = self.lives.lock().unwrap().get(id).cloned() else { return };
-        if !link.lease_key_is(key) {
-            tracing::warn!(job = %id, "a lease token with the wrong key: ignored");
-            return;
-        }
-        let mut tokens = self.lease_tokens.lock().unwrap();
-        if present {
-            tokens.insert(id.to_string());
-        } else {
-            tokens.remove(id);
-        }
-        link.token(present);
     }
 
     /// Jobs (as [`Store::list`]) with places and counters filled in: a user's own, or for an admin
@@ -305,6 +280,15 @@ impl Service {
         self.store.result(id)?.ok_or_else(|| ServiceError::NotCompleted { id: id.into(), state: status.state })
     }
 
+    /// The stored bytes of the record of a completed job's result `who` may see (its voltages
+    /// and summary; the batches are apart): what reading it will cost.
+    pub fn result_record_bytes(&self, who: &Identity, id: &str) -> Result<u64, ServiceError> {
+        let status = self.status(who, id)?;
+        self.store
+            .result_record_bytes(id)?
+            .ok_or_else(|| ServiceError::NotCompleted { id: id.into(), state: status.state })
+    }
+
     /// What the service runs, its chip's limits, its queue and admin state (`/v1/board`).
     pub fn describe(&self) -> Result<ServiceDescription, StoreError> {
         let counts = self.store.counts(None)?;
@@ -353,9 +337,17 @@ impl Service {
         let utilisation =
             if self.routing.serves(Target::Board) { self.store.board_busy(60_000, 60)? } else { Vec::new() };
         let mut queue = Vec::new();
+        // Workers that take the same targets (a simulation service's) share one queue: it is
+        // listed once.
+        let mut listed: Vec<(Target, Vec<Target>)> = Vec::new();
         for index in 0..self.routing.len() {
             let runner = self.routing.runner(index).target();
-            let order = self.scheduler.order(&self.store, &self.routing.takes(index))?;
+            let takes = self.routing.takes(index);
+            if listed.iter().any(|(target, seen)| *target == runner && *seen == takes) {
+                continue;
+            }
+            let order = self.scheduler.order(&self.store, &takes)?;
+            listed.push((runner, takes));
             let (mean, running_for) = self.store.run_times(runner)?;
             for (k, job) in order.into_iter().take(LAB_QUEUE_ENTRIES).enumerate() {
                 queue.push(QueueEntry {
@@ -457,8 +449,6 @@ impl Service {
         }
         match self.status_of(id) {
             Ok(Some(status)) => {
-                // Events travel further than their job's owner: never with the lease key.
-                let status = JobStatus { lease: None, ..status };
                 let owner = status.owner.clone();
                 let encoding = status.publication_encoding;
                 self.events.publish(JobRef { owner: &owner, id, encoding }, JobEvent::Status(Arc::new(status)));
@@ -468,14 +458,33 @@ impl Service {
         }
     }
 
+    /// The job `owner` submitted before with idempotency `key`, if it is `job`; a conflict if
+    /// it is another; `None` if the key is new.
+    fn resubmitted(&self, owner: &str, key: &str, job: &Job) -> Result<Option<JobStatus>, ServiceError> {
+        match self.store.idempotent(owner, key)? {
+            Some((id, first)) if first == *job => Ok(self.status_of(&id)?),
+            Some((id, _)) => Err(ServiceError::IdempotencyConflict { key: key.into(), id }),
+            None => Ok(None),
+        }
+    }
+
     /// Validate and store a job of `who` (an admin may submit for another owner); it is durable
-    /// when this returns.
+    /// when this returns. A submission with an idempotency key the owner used before is answered
+    /// with that job.
     pub fn submit(&self, who: &Identity, submission: &Submission) -> Result<JobStatus, ServiceError> {
         let Submission { priority, job, .. } = submission;
         let target = self.routing.target_of(submission)?;
         let owner = if who.is_admin() && !submission.owner.is_empty() { &submission.owner } else { &who.user };
         s2_proto::zenoh_api::check_user_name(owner)
             .map_err(|error| ServiceError::BadOwner { owner: owner.clone(), error })?;
+        let key = submission.idempotency_key.as_deref();
+        if let Some(key) = key {
+            Submission::check_idempotency_key(key).map_err(ServiceError::BadIdempotencyKey)?;
+            // A retry is answered before anything that the first submission changed (quotas).
+            if let Some(status) = self.resubmitted(owner, key, job)? {
+                return Ok(status);
+            }
+        }
         // A batch job may wait for another service of the lab; a live job runs here.
         if !self.routing.serves(target) && (submission.live.is_some() || !self.lab_serves(target)?) {
             return Err(ServiceError::WrongTarget(target.name().into_owned()));
@@ -496,9 +505,6 @@ impl Service {
         }
         quotas.check(&self.store, owner, target, job)?;
         let limits = quotas.job_limits();
-        // Only the owner learns the lease key (in the answer and in its job's status).
-        let lease = crate::auth::new_token();
-        let live = submission.live.as_ref().map(|live| (live, lease.as_str()));
         // Services of a lab count from random places; two that met on an id take the next one.
         let id = loop {
             let id = format!("{:x}-{:04x}", now_ms(), self.next_id.fetch_add(1, Ordering::SeqCst) & 0xFFFF);
@@ -508,16 +514,21 @@ impl Service {
                 target,
                 priority: *priority,
                 job,
-                live,
+                live: submission.live.as_ref(),
+                idempotency_key: key,
                 limits: &limits,
                 publication_encoding: submission.publication_encoding.unwrap_or_default(),
             }) {
                 Err(StoreError::DuplicateId(_)) => continue,
+                // The same submission at the same moment: the other one's job is this one's.
+                Err(StoreError::DuplicateKey(key)) => {
+                    return self.resubmitted(owner, &key, job)?.ok_or(ServiceError::NotFound(key));
+                }
                 outcome => break outcome.map(|()| id)?,
             }
         };
         if let Some(live) = &submission.live {
-            self.live_link(&id, owner, live, &lease);
+            self.live_link(&id, owner, live);
         }
         self.wake_workers();
         self.job_changed(&id);
@@ -678,6 +689,20 @@ mod tests {
         let store = Store::open(std::path::Path::new(":memory:")).unwrap();
         let runner: Arc<dyn Runner> = Arc::new(SimRunner);
         Service::with("test", store, vec![(runner, vec![Target::Sim])], Settings { quotas, ..Settings::default() })
+    }
+
+    #[test]
+    fn the_lab_lists_each_queued_job_once_however_many_workers_take_it() {
+        let store = Store::open(std::path::Path::new(":memory:")).unwrap();
+        let workers: Vec<(Arc<dyn Runner>, Vec<Target>)> =
+            (0..3).map(|_| (Arc::new(SimRunner) as Arc<dyn Runner>, vec![Target::Sim])).collect();
+        let service = Service::with("test", store, workers, Settings::default());
+        let ada = Identity::user("ada");
+        let ids: Vec<String> =
+            (0..2).map(|_| service.submit(&ada, &submission(Target::Sim, job())).unwrap().id).collect();
+        let listed: Vec<_> =
+            service.lab(&ada).unwrap().queue.into_iter().map(|q| (q.position, q.id.unwrap())).collect();
+        assert_eq!(listed, [(1, ids[0].clone()), (2, ids[1].clone())]);
     }
 
     #[test]

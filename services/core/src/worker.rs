@@ -52,8 +52,8 @@ impl Service {
         })?;
         let interrupted = self.store.requeue_interrupted(MAX_CRASHES)?;
         // Live jobs queued before a restart take inputs again while they wait.
-        for (id, owner, (live, lease_key)) in self.store.queued_live()? {
-            self.live_link(&id, &owner, &live, &lease_key);
+        for (id, owner, live) in self.store.queued_live()? {
+            self.live_link(&id, &owner, &live);
         }
         // Services sharing a PostgreSQL store hear each other's queued jobs.
         let (waker, keeper) = (Arc::downgrade(self), Arc::downgrade(self));
@@ -159,8 +159,12 @@ impl Service {
                     // Validated at submission; checked again as it comes back from the disk.
                     let job = s2_proto::validate_owned(claimed.job.clone(), &Limits::default())
                         .map_err(|errors| RunFailure::InvalidJob(format!("the stored job is invalid:\n{errors}")));
+                    // A job that ran through a crash runs alone: a crash it causes again is then
+                    // its own, not its companions'.
                     let companions = match &job {
-                        Ok(head) if claimed.live.is_none() => self.companions(runner.as_ref(), &takes, &claimed, head),
+                        Ok(head) if claimed.live.is_none() && claimed.crashes == 0 => {
+                            self.companions(runner.as_ref(), &takes, &claimed, head)
+                        }
                         _ => Vec::new(),
                     };
                     drop(claiming);
@@ -260,14 +264,9 @@ impl Service {
     fn execute(&self, runner: &dyn Runner, claimed: Claimed, job: Result<ValidJob, RunFailure>, flag: Arc<AtomicBool>) {
         let span = tracing::info_span!("job", id = %claimed.id, target = %runner.target(), attempt = claimed.attempts);
         let _entered = span.enter();
-        let link = claimed.live.as_ref().map(|(live, lease_key)| {
-            let link = self.live_link(&claimed.id, &claimed.owner, live, lease_key);
-            // The lease is counted from the start.
-            link.token(self.lease_held(&claimed.id));
-            link
-        });
+        let link = claimed.live.as_ref().map(|live| self.live_link(&claimed.id, &claimed.owner, live));
         let mut report = self.report(runner, &claimed, &flag, link.as_deref());
-        let live = claimed.live.as_ref().map(|(live, _)| live);
+        let live = claimed.live.as_ref();
         let (outcome, ended) = match (live, &link, job) {
             (_, _, Err(failure)) => (Err(failure), None),
             (Some(live), Some(link), Ok(_)) if !link.await_owner() => {
@@ -309,7 +308,7 @@ impl Service {
             }
         };
         let mut chosen: Vec<Packed> = Vec::new();
-        for queued in order.iter().filter(|q| !q.live && q.id != head.id).take(PACK_LOOKAHEAD) {
+        for queued in order.iter().filter(|q| !q.live && q.crashes == 0 && q.id != head.id).take(PACK_LOOKAHEAD) {
             if chosen.len() + 1 >= MAX_PACKED {
                 break;
             }

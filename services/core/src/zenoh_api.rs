@@ -13,8 +13,7 @@
 //! | `PREFIX/owners/OWNER/jobs/ID/events` | publication | `JobStatus` at every state change |
 //! | `PREFIX/owners/OWNER/jobs/ID/spikes` | publication | `SpikeBatch`, sequence numbers from 0 |
 //! | `PREFIX/owners/OWNER/jobs/ID/polar` | publication | `PolarState` of a live sequence generator, per batch |
-//! | `PREFIX/jobs/ID/input` | subscription | `LiveMessage` to a live job (token attached) |
-//! | `PREFIX/jobs/ID/lease/KEY` | liveliness (owner's) | holds a live job's lease while present; KEY is the job status's `lease` |
+//! | `PREFIX/jobs/ID/input` | subscription | `LiveMessage` to a live job (token attached); the owner's renew its lease |
 //! | `PREFIX/admin/ACTION` | queryable | → `Answer::Admin(AdminState)`; ACTION: state, pause, resume, drain, quarantine, release |
 //! | `PREFIX/alive` | liveliness token | – |
 //!
@@ -30,7 +29,7 @@ use crate::http::{MAX_BODY, MAX_INPUT_BODY};
 use crate::service::Service;
 use s2_proto::live::LiveMessage;
 use s2_proto::service::{AdminAction, ApiError, ErrorCode, Submission};
-use s2_proto::zenoh_api::{parse_lease_key, publication_key, Answer, PayloadEncoding, Publication};
+use s2_proto::zenoh_api::{publication_key, Answer, PayloadEncoding, Publication};
 use std::sync::Arc;
 use zenoh::bytes::Encoding;
 use zenoh::Wait;
@@ -166,7 +165,7 @@ pub async fn serve(service: Arc<Service>, session: zenoh::Session, prefix: Strin
     let input_service = service.clone();
     let input_prefix = prefix.clone();
     let _inputs = session
-        .declare_subscriber(format!("{prefix}/jobs/*/input"))
+        .declare_subscriber(s2_proto::zenoh_api::input_key(&prefix, "*"))
         .callback(move |sample| {
             let key = sample.key_expr().as_str();
             let id = key.strip_prefix(&input_prefix).unwrap_or(key).split('/').nth(2).unwrap_or("").to_string();
@@ -189,21 +188,6 @@ pub async fn serve(service: Arc<Service>, session: zenoh::Session, prefix: Strin
                     }
                 }
                 Err(error) => tracing::warn!(job = %id, %error, "undecodable live input"),
-            }
-        })
-        .await
-        .map_err(zerr)?;
-    // Leases: the owner's liveliness token `PREFIX/jobs/ID/lease/KEY`, with the key only the
-    // owner was given.
-    let lease_service = service.clone();
-    let lease_prefix = prefix.clone();
-    let _leases = session
-        .liveliness()
-        .declare_subscriber(s2_proto::zenoh_api::lease_key(&prefix, "*", "*"))
-        .history(true)
-        .callback(move |sample| {
-            if let Some((id, lease_key)) = parse_lease_key(&lease_prefix, sample.key_expr().as_str()) {
-                lease_service.lease_token(id, lease_key, sample.kind() == zenoh::sample::SampleKind::Put);
             }
         })
         .await

@@ -279,6 +279,22 @@ fn every_answer_is_documented_and_matches_its_schema_and_every_documented_answer
     }
     let huge = vec![b' '; (1 << 20) + 1];
     assert_eq!(h.send(call("POST", "/v1/seqgen", "/v1/seqgen", ana).bytes("application/json", huge)).0, 413);
+    // One design of a user's at a time: a second, while the first runs, is refused.
+    let slow = json!({"seqgen": {"nodes": 16, "steps": 101_000}, "shape": "circle"}).to_string();
+    let mut refused = None;
+    for _ in 0..20 {
+        let (url, slow) = (format!("{}/v1/seqgen", h.url), slow.clone());
+        let first =
+            std::thread::spawn(move || ureq::post(&url).set("authorization", "Bearer ana").send_string(&slow).is_ok());
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        let (status, body) = h.send(call("POST", "/v1/seqgen", "/v1/seqgen", ana).json(&design));
+        let _ = first.join();
+        if status == 429 {
+            refused = Some(serde_json::from_str::<Value>(&body).unwrap()["field"].clone());
+            break;
+        }
+    }
+    assert_eq!(refused, Some(json!("max_designs_per_user")));
 
     // The lab, once and as events; the usage per owner for admins.
     let (_, lab) = h.send(call("GET", "/v1/lab", "/v1/lab", ana));
@@ -338,6 +354,19 @@ fn every_answer_is_documented_and_matches_its_schema_and_every_documented_answer
     assert_eq!(h.send(call("POST", "/v1/jobs", "/v1/jobs", ana).json(&long)).0, 429);
     let huge = vec![b' '; s2_core::http::MAX_BODY + 1];
     assert_eq!(h.send(call("POST", "/v1/jobs", "/v1/jobs", ana).bytes("application/json", huge)).0, 413);
+    // An idempotency key: the same submission again is its job; another job with it, a conflict.
+    let mut keyed = submission("sim");
+    keyed["idempotency_key"] = json!("key-1");
+    let (_, first) = h.send(call("POST", "/v1/jobs", "/v1/jobs", ana).json(&keyed));
+    let (_, again) = h.send(call("POST", "/v1/jobs", "/v1/jobs", ana).json(&keyed));
+    let id_of = |body: &str| serde_json::from_str::<Value>(body).unwrap()["id"].clone();
+    assert_eq!(id_of(&first), id_of(&again));
+    keyed["job"]["run"]["steps"] = json!(7);
+    let (status, body) = h.send(call("POST", "/v1/jobs", "/v1/jobs", ana).json(&keyed));
+    assert_eq!(
+        (status, serde_json::from_str::<Value>(&body).unwrap()["field"].clone()),
+        (409, json!("idempotency_key"))
+    );
 
     // The operator's controls; a user may not use them.
     h.send(call("GET", "/v1/board", "/v1/board", ana));

@@ -34,13 +34,17 @@ struct Lab {
 
 /// A service with an emulated board, not started: what is submitted stays queued until `start`.
 fn lab(packing: bool) -> Lab {
+    lab_on(Store::open(std::path::Path::new(":memory:")).unwrap(), packing)
+}
+
+/// [`lab`] with its jobs in `store`.
+fn lab_on(store: Store, packing: bool) -> Lab {
     let emulator = s2_board::server::spawn("127.0.0.1:0".parse().unwrap(), Default::default()).unwrap();
     let mut board = BoardRunner::new(emulator.addr(), s2_board::mapper::MapOptions::default(), None);
     board.packing = packing;
     let board = Arc::new(board);
     let runners: Vec<(Arc<dyn Runner>, Vec<Target>)> =
         vec![(board.clone(), vec![Target::Board]), (Arc::new(SimRunner), vec![Target::Sim])];
-    let store = Store::open(std::path::Path::new(":memory:")).unwrap();
     Lab { service: Service::new("packing", store, runners), board, emulator }
 }
 
@@ -195,4 +199,39 @@ fn without_packing_every_job_has_a_chip_run_of_its_own() {
     }
     assert_eq!(lab.board.chip_runs(), 3);
     lab.service.stop();
+}
+
+#[test]
+fn the_jobs_of_a_packed_run_a_crash_interrupted_run_alone_and_a_second_crash_fails_only_the_job_it_hit() {
+    let path = std::env::temp_dir().join(format!("s2-packing-crash-{}.sqlite", std::process::id()));
+    let _ = std::fs::remove_file(&path);
+    let store = Store::open(&path).unwrap();
+    let job = seqgen(4, 300);
+    let ids: Vec<String> = (0..4).map(|k| format!("packed-{k}")).collect();
+    for id in &ids {
+        store.submit(id, "ada", Target::Board, 0, &job).unwrap();
+    }
+    // The service stops (kill -9) while the four run packed in one chip run: each ran through a
+    // crash, and none can be blamed for it yet.
+    for id in &ids {
+        store.claim_id(id, JobState::Mapping).unwrap().unwrap();
+    }
+    let first = store.requeue_interrupted(s2_core::runner::MAX_CRASHES).unwrap();
+    assert_eq!(first.requeued, ids, "{first:?}");
+    // Run again, the first of them runs alone — and the service stops again.
+    store.claim_id(&ids[0], JobState::Mapping).unwrap().unwrap();
+    let second = store.requeue_interrupted(s2_core::runner::MAX_CRASHES).unwrap();
+    assert_eq!(second.failed, [ids[0].clone()], "the job running alone at the second crash is its cause");
+    // The others are not: each runs in a chip run of its own and completes.
+    let lab = lab_on(store, true);
+    lab.service.start().unwrap();
+    let ada = Identity::user("ada");
+    for id in &ids[1..] {
+        assert_eq!(wait_until_ended(&lab.service, &ada, id), JobState::Completed, "{id}");
+        assert_eq!(observable(&lab.service.result(&ada, id).unwrap()), observable(&on_cpu(&job)));
+    }
+    assert_eq!(lab.service.status(&ada, &ids[0]).unwrap().reason, Some(s2_proto::service::Reason::CrashedService));
+    assert_eq!(lab.board.chip_runs(), 3, "each job that ran through a crash runs alone");
+    lab.service.stop();
+    let _ = std::fs::remove_file(&path);
 }

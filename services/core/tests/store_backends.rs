@@ -20,19 +20,22 @@ fn job() -> Job {
     codec::job_from_json(include_str!("../../../examples/self_exciting.json")).unwrap()
 }
 
+fn new_job<'a>(id: &'a str, owner: &'a str, job: &'a Job, live: Option<&'a Live>, key: Option<&'a str>) -> NewJob<'a> {
+    NewJob {
+        id,
+        owner,
+        target: Target::Sim,
+        priority: 0,
+        job,
+        live,
+        idempotency_key: key,
+        limits: &JobLimits::DEFAULT,
+        publication_encoding: PayloadEncoding::Json,
+    }
+}
+
 fn submit(store: &Store, id: &str, owner: &str, live: Option<&Live>) {
-    store
-        .submit_new(&NewJob {
-            id,
-            owner,
-            target: Target::Sim,
-            priority: 0,
-            job: &job(),
-            live: live.map(|l| (l, "lease-key")),
-            limits: &JobLimits::DEFAULT,
-            publication_encoding: PayloadEncoding::Json,
-        })
-        .unwrap();
+    store.submit_new(&new_job(id, owner, &job(), live, None)).unwrap();
 }
 
 fn batch(seq: u64, spikes: u32) -> (u64, Vec<u8>) {
@@ -53,7 +56,7 @@ fn queue_order_claims_and_retries(open: Open, _raw: Raw) {
     assert_eq!(order, [("b".into(), true), ("a".into(), false), ("c".into(), false)]);
     assert!(store.queued(&[Target::Board]).unwrap().is_empty());
     let live = store.queued_live().unwrap();
-    assert_eq!((live.len(), live[0].0.as_str(), live[0].2 .1.as_str()), (1, "b", "lease-key"));
+    assert_eq!((live.len(), live[0].0.as_str(), &live[0].2), (1, "b", &Live::default()));
 
     let claimed = store.claim_id("a", JobState::Running).unwrap().expect("a is queued");
     assert_eq!((claimed.attempts, claimed.owner.as_str(), claimed.job), (1, "ann", job()));
@@ -171,13 +174,33 @@ fn a_restart_requeues_what_a_crash_interrupted(open: Open, _raw: Raw) {
     assert_eq!(store.batches_from("live", 0).unwrap().len(), 1, "a live run's batches are kept");
     assert_eq!(store.status("live").unwrap().unwrap().reason, Some(Reason::Interrupted));
     assert_eq!(store.state("waiting").unwrap(), Some(JobState::Queued));
+    // A job that ran through a crash says so to the worker, which runs it alone from then on.
+    assert_eq!(
+        store.queued(&[Target::Sim]).unwrap().iter().map(|q| (q.id.as_str(), q.crashes)).collect::<Vec<_>>(),
+        [("batch", 1), ("waiting", 0)]
+    );
     // Three crashes while it ran: taken as their cause.
-    for _ in 0..2 {
-        store.claim_id("batch", JobState::Running).unwrap().unwrap();
+    for crashes in 1..3 {
+        assert_eq!(store.claim_id("batch", JobState::Running).unwrap().unwrap().crashes, crashes);
         store.requeue_interrupted(3).unwrap();
     }
     assert_eq!(store.state("batch").unwrap(), Some(JobState::Failed));
     assert_eq!(store.status("batch").unwrap().unwrap().reason, Some(Reason::CrashedService));
+}
+
+fn idempotency_keys_are_the_owners(open: Open, _raw: Raw) {
+    let store = open();
+    let job = job();
+    store.submit_new(&new_job("a", "ann", &job, None, Some("k1"))).unwrap();
+    assert_eq!(store.idempotent("ann", "k1").unwrap(), Some(("a".to_string(), job.clone())));
+    assert_eq!(store.idempotent("bob", "k1").unwrap(), None, "another owner's key is not ann's");
+    // The same key again (two submissions at once): refused as the key, not as an id.
+    let again = store.submit_new(&new_job("b", "ann", &job, None, Some("k1"))).unwrap_err();
+    assert!(matches!(again, StoreError::DuplicateKey(ref key) if key == "k1"), "{again}");
+    store.submit_new(&new_job("c", "bob", &job, None, Some("k1"))).unwrap();
+    store.submit_new(&new_job("d", "ann", &job, None, None)).unwrap();
+    store.submit_new(&new_job("e", "ann", &job, None, None)).unwrap();
+    assert_eq!(store.list(None, Some("ann"), None).unwrap().len(), 3);
 }
 
 fn counts_lists_and_filters(open: Open, _raw: Raw) {
@@ -255,6 +278,7 @@ const CASES: &[(&str, Case)] = &[
     ("concurrent_claims_take_each_job_once", concurrent_claims_take_each_job_once),
     ("batches_pages_results_and_deletion", batches_pages_results_and_deletion),
     ("a_restart_requeues_what_a_crash_interrupted", a_restart_requeues_what_a_crash_interrupted),
+    ("idempotency_keys_are_the_owners", idempotency_keys_are_the_owners),
     ("counts_lists_and_filters", counts_lists_and_filters),
     ("retention_by_age_bytes_and_pins", retention_by_age_bytes_and_pins),
     ("board_time_shares_and_run_times", board_time_shares_and_run_times),

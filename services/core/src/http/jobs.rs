@@ -1,10 +1,14 @@
 //! Jobs: submission, listing, status, cancellation, results and live input.
 
-use super::{accepts, answer, bad_query, blocking, error, read_body, undecodable, Caller, MAX_BODY, MAX_INPUT_BODY};
+use super::admission::HttpLimits;
+use super::{
+    accepts, answer, bad_query, blocking, error, internal, read_body, results, undecodable, Caller, JobId, On,
+    MAX_BODY, MAX_INPUT_BODY,
+};
 use crate::service::Service;
 use axum::body::Body;
 use axum::extract::rejection::QueryRejection;
-use axum::extract::{Path, Query, State};
+use axum::extract::{Query, State};
 use axum::http::{header, HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::Extension;
@@ -17,15 +21,19 @@ use std::sync::Arc;
 /// Submit a job.
 ///
 /// A `Submission` as JSON, or as postcard with `Content-Type: application/x-postcard`. The owner
-/// is the token's user (admins may name another). The answer comes once the job is on disk.
+/// is the token's user (admins may name another). The answer comes once the job is on disk. With
+/// an `Idempotency-Key` header (or the submission's `idempotency_key`), a retry of a submission
+/// whose answer was lost is answered with the job it made, not run again.
 #[utoipa::path(post, path = "/v1/jobs", tag = "jobs",
+    params(("Idempotency-Key" = Option<String>, Header, description = "Up to 128 bytes of visible ASCII: the same key again is answered with the job it made (409 `idempotency_conflict` if with another job)")),
     request_body(content(
         (Submission = "application/json"),
         (Submission = "application/x-postcard"),
     )),
     responses(
-        (status = 201, description = "The job, queued and durable", body = JobStatus),
+        (status = 201, description = "The job, queued and durable (or, for a key used before, the job it made)", body = JobStatus),
         (status = 400, description = "invalid_job (`field` names the first bad field), wrong_target or bad_request", body = ApiError),
+        (status = 409, description = "idempotency_conflict: the key was used with another job", body = ApiError),
         (status = 403, description = "forbidden: a priority beyond what users may give (`field`: priority)", body = ApiError),
         (status = 413, description = "too_large: the body is over 16 MiB", body = ApiError),
         (status = 429, description = "quota_exceeded (`field` names the quota)", body = ApiError),
@@ -50,10 +58,23 @@ pub(super) async fn submit(
     } else {
         codec::from_json::<Submission>(&String::from_utf8_lossy(&body))
     };
-    let submission = match decoded {
+    let mut submission = match decoded {
         Ok(submission) => submission,
         Err(e) => return undecodable(&e),
     };
+    if let Some(key) = headers.get("idempotency-key") {
+        let field = Some("idempotency_key".to_string());
+        let Ok(key) = key.to_str() else {
+            return error(ErrorCode::BadRequest, "the Idempotency-Key header is not visible ASCII", field);
+        };
+        match &submission.idempotency_key {
+            Some(given) if given != key => {
+                let message = "the Idempotency-Key header and the submission's idempotency_key differ";
+                return error(ErrorCode::BadRequest, message, field);
+            }
+            _ => submission.idempotency_key = Some(key.to_string()),
+        }
+    }
     answer(StatusCode::CREATED, blocking(&service, move |s| s.submit(&who, &submission)).await)
 }
 
@@ -95,11 +116,7 @@ pub(super) async fn list(
     responses(
         (status = 200, description = "The job", body = JobStatus),
     ))]
-pub(super) async fn status(
-    State(service): State<Arc<Service>>,
-    Extension(who): Caller,
-    Path(id): Path<String>,
-) -> Response {
+pub(super) async fn status(State(service): State<Arc<Service>>, Extension(who): Caller, JobId(id): JobId) -> Response {
     answer(StatusCode::OK, blocking(&service, move |s| s.status(&who, &id)).await)
 }
 
@@ -109,11 +126,7 @@ pub(super) async fn status(
         (status = 200, description = "The job, cancelled", body = JobStatus),
         (status = 409, description = "already_ended: the job has ended", body = ApiError),
     ))]
-pub(super) async fn cancel(
-    State(service): State<Arc<Service>>,
-    Extension(who): Caller,
-    Path(id): Path<String>,
-) -> Response {
+pub(super) async fn cancel(State(service): State<Arc<Service>>, Extension(who): Caller, JobId(id): JobId) -> Response {
     answer(StatusCode::OK, blocking(&service, move |s| s.cancel(&who, &id)).await)
 }
 
@@ -132,29 +145,53 @@ pub(super) async fn cancel(
 pub(super) async fn result(
     State(service): State<Arc<Service>>,
     Extension(who): Caller,
-    Path(id): Path<String>,
+    JobId(id): JobId,
     headers: HeaderMap,
+    on: On,
 ) -> Response {
     let ndjson = accepts(&headers, "application/x-ndjson");
-    let outcome = blocking(&service, move |s| s.result(&who, &id)).await;
-    match outcome {
-        Ok(result) if ndjson => {
-            let mut lines = Vec::new();
-            result.write_ndjson(&mut lines).expect("writing to memory succeeds");
-            ([(header::CONTENT_TYPE, "application/x-ndjson")], lines).into_response()
+    let (looked_up, reader) = (id.clone(), service.clone());
+    let record_bytes = match blocking(&service, move |s| s.result_record_bytes(&who, &looked_up)).await {
+        Ok(bytes) => bytes,
+        Err(refusal) => return refusal,
+    };
+    // Its share of the memory of all answers under way, waited for (within the request's time).
+    let Ok(permit) = results::ANSWERS.acquire_many(results::cost_kib(record_bytes)).await else {
+        return error(ErrorCode::Internal, "the answers' budget closed", None);
+    };
+    let read = tokio::task::spawn_blocking(move || reader.store.result_record(&id).map(|r| (r, id))).await;
+    let (record, id) = match read {
+        Ok(Ok((Some(record), id))) => (record, id),
+        Ok(Ok((None, id))) => return error(ErrorCode::NotFound, format!("job {id} has gone"), None),
+        Ok(Err(e)) => return crate::error::ServiceError::from(e).into_response(),
+        Err(e) => return internal(e),
+    };
+    let (tx, rx) = tokio::sync::mpsc::channel(results::BACKLOG);
+    let connection = on.map(|on| on.0);
+    let stall = connection.as_ref().map_or(HttpLimits::default().stream_stall, |c| c.admission().limits().stream_stall);
+    tokio::task::spawn_blocking(move || {
+        let _held = permit;
+        let mut out = results::Chunks::new(tx, stall);
+        let pages = |from| {
+            service.store.batches_page(&id, from, results::PAGE.0, results::PAGE.1).map_err(std::io::Error::other)
+        };
+        let written = results::write(record, pages, ndjson, &mut out).and_then(|()| std::io::Write::flush(&mut out));
+        if let Err(error) = written {
+            tracing::info!(%id, %error, "a result's answer ended early");
+            if error.kind() == std::io::ErrorKind::TimedOut {
+                connection.inspect(|c| c.close());
+            }
         }
-        outcome => answer(StatusCode::OK, outcome),
-    }
+    });
+    let stream = futures_util::stream::unfold(rx, |mut rx| async move { rx.recv().await.map(|item| (item, rx)) });
+    let content_type = if ndjson { "application/x-ndjson" } else { "application/json" };
+    ([(header::CONTENT_TYPE, content_type)], Body::from_stream(stream)).into_response()
 }
 
 /// A job's spec as it was submitted (validated): its network, stimulus and run settings.
 #[utoipa::path(get, path = "/v1/jobs/{id}/spec", tag = "jobs", params(("id" = String, Path, description = "The job's id")),
     responses((status = 200, description = "The job", body = Job)))]
-pub(super) async fn spec(
-    State(service): State<Arc<Service>>,
-    Extension(who): Caller,
-    Path(id): Path<String>,
-) -> Response {
+pub(super) async fn spec(State(service): State<Arc<Service>>, Extension(who): Caller, JobId(id): JobId) -> Response {
     answer(StatusCode::OK, blocking(&service, move |s| s.spec(&who, &id)).await)
 }
 
@@ -173,7 +210,7 @@ pub(super) async fn spec(
 pub(super) async fn input(
     State(service): State<Arc<Service>>,
     Extension(who): Caller,
-    Path(id): Path<String>,
+    JobId(id): JobId,
     body: Body,
 ) -> Response {
     let body = match read_body(body, MAX_INPUT_BODY).await {
@@ -194,21 +231,13 @@ pub(super) async fn input(
 /// compaction) until unpinned.
 #[utoipa::path(put, path = "/v1/jobs/{id}/pin", tag = "jobs", params(("id" = String, Path, description = "The job's id")),
     responses((status = 200, description = "The job, pinned", body = JobStatus)))]
-pub(super) async fn pin(
-    State(service): State<Arc<Service>>,
-    Extension(who): Caller,
-    Path(id): Path<String>,
-) -> Response {
+pub(super) async fn pin(State(service): State<Arc<Service>>, Extension(who): Caller, JobId(id): JobId) -> Response {
     answer(StatusCode::OK, blocking(&service, move |s| s.pin(&who, &id, true)).await)
 }
 
 /// Unpin a job: the retention applies to it again.
 #[utoipa::path(delete, path = "/v1/jobs/{id}/pin", tag = "jobs", params(("id" = String, Path, description = "The job's id")),
     responses((status = 200, description = "The job, unpinned", body = JobStatus)))]
-pub(super) async fn unpin(
-    State(service): State<Arc<Service>>,
-    Extension(who): Caller,
-    Path(id): Path<String>,
-) -> Response {
+pub(super) async fn unpin(State(service): State<Arc<Service>>, Extension(who): Caller, JobId(id): JobId) -> Response {
     answer(StatusCode::OK, blocking(&service, move |s| s.pin(&who, &id, false)).await)
 }

@@ -1,7 +1,7 @@
 //! The lab at a glance: the service, its board's last hour, the queue and recent faults, once
 //! or as server-sent events while it changes.
 
-use super::{answer, blocking, streamed, Caller};
+use super::{answer, blocking, streamed, Caller, On};
 use crate::service::Service;
 use axum::extract::State;
 use axum::http::StatusCode;
@@ -30,8 +30,8 @@ pub(super) async fn lab(State(service): State<Arc<Service>>, Extension(who): Cal
 /// once, then each time the view changes (looked at every second), until the client goes.
 #[utoipa::path(get, path = "/v1/lab/events", tag = "service",
     responses((status = 200, description = "Server-sent events, `event: lab`", body = String, content_type = "text/event-stream")))]
-pub(super) async fn lab_events(State(service): State<Arc<Service>>, Extension(who): Caller) -> Response {
-    let (tx, rx) = tokio::sync::mpsc::channel::<Result<String, std::io::Error>>(1);
+pub(super) async fn lab_events(State(service): State<Arc<Service>>, Extension(who): Caller, on: On) -> Response {
+    let (lines, response) = streamed("text/event-stream", 1, on);
     tokio::spawn(async move {
         let mut sent: Option<LabView> = None;
         let mut quiet = Duration::ZERO;
@@ -52,15 +52,15 @@ pub(super) async fn lab_events(State(service): State<Arc<Service>>, Extension(wh
                 None
             };
             if let Some(event) = event {
-                if tx.send(Ok(event)).await.is_err() {
+                if !lines.send(event).await {
                     return;
                 }
             }
             tokio::select! {
                 () = tokio::time::sleep(REFRESH) => quiet += REFRESH,
-                () = tx.closed() => return,
+                () = lines.closed() => return,
             }
         }
     });
-    streamed(rx, "text/event-stream")
+    response
 }

@@ -5,8 +5,10 @@
 //! `Authorization: Bearer TOKEN`.
 
 mod admin;
+pub mod admission;
 mod jobs;
 mod lab;
+mod results;
 mod seqgen;
 pub mod server;
 mod spikes;
@@ -19,6 +21,7 @@ use axum::extract::{DefaultBodyLimit, State};
 use axum::http::{header, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::{Json, Router};
+use futures_util::StreamExt;
 use s2_proto::service::{ApiError, ErrorCode};
 use std::sync::{Arc, OnceLock};
 use utoipa::openapi::security::{Http, HttpAuthScheme, SecurityScheme};
@@ -165,7 +168,10 @@ async fn time_limit(request: axum::extract::Request, next: axum::middleware::Nex
 }
 
 /// Put the caller's [`Identity`] into the request, or answer 401; a metrics token is good for
-/// `/metrics` alone (403 elsewhere). The probe and the OpenAPI document are open.
+/// `/metrics` alone (403 elsewhere). The probe and the OpenAPI document are open. The caller's
+/// first request on a connection charges the connection to it, and a stream is counted among
+/// the caller's streams while it lasts: past a limit, 429 (`quota_exceeded`, `field` naming the
+/// limit), and a connection the caller may not hold is closed after the answer.
 async fn authenticate(
     State(service): State<Arc<Service>>,
     mut request: axum::extract::Request,
@@ -184,16 +190,45 @@ async fn authenticate(
     let Some(token) = token else {
         return error(ErrorCode::Unauthorized, "missing `Authorization: Bearer TOKEN`", None);
     };
-    match service.auth.identify(token) {
+    let who = match service.auth.identify(token) {
         Some(who) if who.role == Role::Metrics && !metrics => {
-            error(ErrorCode::Forbidden, "a metrics token reads /metrics only", None)
+            return error(ErrorCode::Forbidden, "a metrics token reads /metrics only", None)
         }
-        Some(who) => {
-            request.extensions_mut().insert(who);
-            next.run(request).await
+        Some(who) => who,
+        None => return error(ErrorCode::Unauthorized, "unknown token", None),
+    };
+    let stream = is_stream(path);
+    let mut permit = None;
+    if let Some(connection) = request.extensions().get::<Arc<admission::Connection>>() {
+        if let Err(reached) = connection.charge(&who.user, who.is_admin()) {
+            let mut refused = too_many(reached);
+            refused.headers_mut().insert(header::CONNECTION, header::HeaderValue::from_static("close"));
+            return refused;
         }
-        None => error(ErrorCode::Unauthorized, "unknown token", None),
+        if stream {
+            match connection.admission().stream((!who.is_admin()).then_some(who.user.as_str())) {
+                Ok(held) => permit = Some(held),
+                Err(reached) => return too_many(reached),
+            }
+        }
     }
+    request.extensions_mut().insert(who);
+    let response = next.run(request).await;
+    match permit {
+        // The stream is counted for as long as its body is sent.
+        Some(permit) => response.map(|body| {
+            axum::body::Body::from_stream(body.into_data_stream().map(move |chunk| {
+                let _held = &permit;
+                chunk
+            }))
+        }),
+        None => response,
+    }
+}
+
+/// A refusal for a caller past an admission limit.
+fn too_many(reached: admission::Reached) -> Response {
+    error(ErrorCode::QuotaExceeded, reached.message(), Some(reached.key().into()))
 }
 
 impl IntoResponse for ServiceError {
@@ -253,15 +288,50 @@ fn accepts(headers: &axum::http::HeaderMap, media: &str) -> bool {
     headers.get(header::ACCEPT).and_then(|v| v.to_str().ok()).is_some_and(|v| v.contains(media))
 }
 
-/// A streamed answer of `content_type`: what a follower task sends into `rx`, until it stops.
-/// Not cached on the way (a stream is never the same twice).
-fn streamed(rx: tokio::sync::mpsc::Receiver<Result<String, std::io::Error>>, content_type: &'static str) -> Response {
+/// The connection a request came on (every request the server admits carries it): what a
+/// stalled answer closes.
+pub(super) type On = Option<axum::Extension<Arc<admission::Connection>>>;
+
+/// Where a follower task sends a streamed answer's pieces.
+pub(super) struct Lines {
+    tx: tokio::sync::mpsc::Sender<Result<String, std::io::Error>>,
+    on: Option<Arc<admission::Connection>>,
+}
+
+impl Lines {
+    /// Send `text`; false once the client has gone, or took nothing for the stall timeout: its
+    /// connection is then closed, which frees its place among the caller's connections and
+    /// streams.
+    async fn send(&self, text: String) -> bool {
+        let Some(connection) = &self.on else { return self.tx.send(Ok(text)).await.is_ok() };
+        match tokio::time::timeout(connection.admission().limits().stream_stall, self.tx.send(Ok(text))).await {
+            Ok(sent) => sent.is_ok(),
+            Err(_) => {
+                tracing::info!("a stream's client took nothing for the stall timeout: its connection is closed");
+                connection.close();
+                false
+            }
+        }
+    }
+
+    /// Completes when the client has gone.
+    async fn closed(&self) {
+        self.tx.closed().await
+    }
+}
+
+/// A streamed answer of `content_type`: what a follower task sends into the [`Lines`] (holding
+/// up to `backlog` pieces for a slow client), until it stops. Not cached on the way (a stream is
+/// never the same twice).
+fn streamed(content_type: &'static str, backlog: usize, on: On) -> (Lines, Response) {
+    let (tx, rx) = tokio::sync::mpsc::channel(backlog);
     let stream = futures_util::stream::unfold(rx, |mut rx| async move { rx.recv().await.map(|item| (item, rx)) });
-    Response::builder()
+    let response = Response::builder()
         .header(header::CONTENT_TYPE, content_type)
         .header(header::CACHE_CONTROL, "no-cache")
         .body(axum::body::Body::from_stream(stream))
-        .unwrap_or_else(internal)
+        .unwrap_or_else(internal);
+    (Lines { tx, on: on.map(|on| on.0) }, response)
 }
 
 /// A request's answer as JSON with `status`, or its refusal.
@@ -274,6 +344,21 @@ fn answer<T: serde::Serialize>(status: StatusCode, outcome: Result<T, Response>)
 
 /// The caller, as [`authenticate`] found it.
 type Caller = axum::Extension<Identity>;
+
+/// The job id of a route's path: one that does not decode (not UTF-8) is refused with a JSON
+/// `bad_request` naming `id`, as every other refusal is (axum's own is plain text).
+pub(super) struct JobId(pub String);
+
+impl<S: Send + Sync> axum::extract::FromRequestParts<S> for JobId {
+    type Rejection = Response;
+
+    async fn from_request_parts(parts: &mut axum::http::request::Parts, state: &S) -> Result<Self, Response> {
+        match axum::extract::Path::<String>::from_request_parts(parts, state).await {
+            Ok(axum::extract::Path(id)) => Ok(JobId(id)),
+            Err(rejection) => Err(error(ErrorCode::BadRequest, rejection.body_text(), Some("id".into()))),
+        }
+    }
+}
 
 #[cfg(test)]
 mod tests {

@@ -1,10 +1,10 @@
 //! The sequence generator over HTTP: design one (and fit its readout to a shape) as a job to
 //! submit, and decode a completed one's spikes into its polar trajectory.
 
-use super::{blocking, error, read_body, refusal, Caller};
+use super::{blocking, error, read_body, refusal, Caller, JobId};
 use crate::service::Service;
 use axum::body::Body;
-use axum::extract::{Path, State};
+use axum::extract::State;
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use axum::{Extension, Json};
@@ -62,8 +62,9 @@ struct Designed {
         (status = 200, description = "The designed job", body = Designed),
         (status = 400, description = "invalid_job: a parameter is out of range (`field` names it)", body = ApiError),
         (status = 413, description = "too_large: the body is over 1 MiB", body = ApiError),
+        (status = 429, description = "quota_exceeded: the caller has a design running or waiting already (`field`: max_designs_per_user)", body = ApiError),
     ))]
-pub(super) async fn design(State(service): State<Arc<Service>>, Extension(_): Caller, body: Body) -> Response {
+pub(super) async fn design(State(service): State<Arc<Service>>, Extension(who): Caller, body: Body) -> Response {
     let bytes = match read_body(body, MAX_DESIGN_BODY).await {
         Ok(bytes) => bytes,
         Err(refusal) => return refusal,
@@ -75,19 +76,61 @@ pub(super) async fn design(State(service): State<Arc<Service>>, Extension(_): Ca
     if let Err(refused) = check_cost(&request) {
         return refusal(refused);
     }
-    // The tuning runs use the service's CPU: one design at a time. The turn goes with the work,
-    // which runs on if the client goes.
+    // Each user has one design in the line at a time, so that the line is fair: a design waits
+    // for at most one of each other user's.
+    let Some(in_line) = InLine::take(&who.user) else {
+        let message = "you have a design running or waiting here already: one at a time per user";
+        return error(ErrorCode::QuotaExceeded, message, Some("max_designs_per_user".into()));
+    };
+    // The tuning runs use the service's CPU: one design at a time, first come first served. The
+    // turn goes with the work, which runs on if the client goes.
     static ONE_AT_A_TIME: tokio::sync::Semaphore = tokio::sync::Semaphore::const_new(1);
     let Ok(turn) = ONE_AT_A_TIME.acquire().await else { return error(ErrorCode::Internal, "closed", None) };
     let designed = blocking(&service, move |_| {
         let designed = run_design(&request);
-        drop(turn);
+        drop(request);
+        return_freed_memory();
+        drop((turn, in_line));
         Ok(designed)
     });
     match designed.await {
         Ok(Ok(designed)) => (StatusCode::OK, Json(designed)).into_response(),
         Ok(Err(refused)) => refusal(refused),
         Err(refusal) => refusal,
+    }
+}
+
+/// A user's place in the line of designs: at most one each, given back when it goes.
+struct InLine(String);
+
+/// The users with a design in the line.
+static IN_LINE: std::sync::Mutex<Vec<String>> = std::sync::Mutex::new(Vec::new());
+
+impl InLine {
+    fn take(user: &str) -> Option<InLine> {
+        let mut users = IN_LINE.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        if users.iter().any(|u| u == user) {
+            return None;
+        }
+        users.push(user.to_string());
+        Some(InLine(user.to_string()))
+    }
+}
+
+impl Drop for InLine {
+    fn drop(&mut self) {
+        IN_LINE.lock().unwrap_or_else(|poisoned| poisoned.into_inner()).retain(|u| *u != self.0);
+    }
+}
+
+/// Give the memory a design's runs freed back to the system: glibc keeps freed heap in its
+/// arenas (the batch runs' threads have one each), and an idle service would hold hundreds of
+/// MB it no longer uses.
+fn return_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: malloc_trim only returns free pages of the allocator's own arenas to the system.
+    unsafe {
+        libc::malloc_trim(0);
     }
 }
 
@@ -180,7 +223,7 @@ fn design_error(e: SeqGenError) -> ApiError {
 pub(super) async fn trajectory(
     State(service): State<Arc<Service>>,
     Extension(who): Caller,
-    Path(id): Path<String>,
+    JobId(id): JobId,
 ) -> Response {
     let outcome = blocking(&service, move |s| {
         let result = s.result(&who, &id)?;

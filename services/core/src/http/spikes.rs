@@ -1,10 +1,10 @@
 //! Spike streams: a job's stored batches, then its live ones, over NDJSON or SSE.
 
-use super::{accepts, bad_query, blocking, streamed, Caller};
+use super::{accepts, bad_query, blocking, streamed, Caller, JobId, Lines, On};
 use crate::events::JobEvent;
 use crate::service::Service;
 use axum::extract::rejection::QueryRejection;
-use axum::extract::{Path, Query, State};
+use axum::extract::{Query, State};
 use axum::http::HeaderMap;
 use axum::response::Response;
 use axum::Extension;
@@ -49,9 +49,10 @@ const CATCH_UP: std::time::Duration = std::time::Duration::from_millis(10);
 pub(super) async fn spikes(
     State(service): State<Arc<Service>>,
     Extension(who): Caller,
-    Path(id): Path<String>,
+    JobId(id): JobId,
     q: Result<Query<SpikesQuery>, QueryRejection>,
     headers: HeaderMap,
+    on: On,
 ) -> Response {
     let Query(q) = match q {
         Ok(q) => q,
@@ -62,21 +63,15 @@ pub(super) async fn spikes(
         return refusal;
     }
     let sse = accepts(&headers, "text/event-stream");
-    let (tx, rx) = tokio::sync::mpsc::channel::<Result<String, std::io::Error>>(BACKLOG);
-    tokio::spawn(follow(service, id, q.from_seq.unwrap_or(0), sse, tx));
-    streamed(rx, if sse { "text/event-stream" } else { "application/x-ndjson" })
+    let (lines, response) = streamed(if sse { "text/event-stream" } else { "application/x-ndjson" }, BACKLOG, on);
+    tokio::spawn(follow(service, id, q.from_seq.unwrap_or(0), sse, lines));
+    response
 }
 
-/// Send job `id`'s batches from `next` to `tx` until the job ends or the client goes: those in
+/// Send job `id`'s batches from `next` to `lines` until the job ends or the client goes: those in
 /// the store first, then each from the job's events — reading the store again for any it
 /// missed (it came late, or fell behind).
-async fn follow(
-    service: Arc<Service>,
-    id: String,
-    mut next: u64,
-    sse: bool,
-    tx: tokio::sync::mpsc::Sender<Result<String, std::io::Error>>,
-) {
+async fn follow(service: Arc<Service>, id: String, mut next: u64, sse: bool, lines: Lines) {
     let send = |batch: &s2_proto::SpikeBatch| {
         let line = codec::to_json(&StreamRecord::Batch(batch.clone()));
         if sse {
@@ -103,7 +98,7 @@ async fn follow(
                     continue;
                 }
                 next = batch.seq + 1;
-                if tx.send(Ok(send(&batch))).await.is_err() {
+                if !lines.send(send(&batch)).await {
                     return;
                 }
             }
@@ -116,7 +111,7 @@ async fn follow(
             let event = tokio::select! {
                 event = subscription.receiver.recv() => event,
                 // A client that goes while the job waits or runs quietly frees its stream now.
-                () = tx.closed() => return,
+                () = lines.closed() => return,
                 // A job another service of the lab runs publishes nothing here: its batches
                 // are in the store.
                 () = tokio::time::sleep(STORE_POLL) => break,
@@ -125,7 +120,7 @@ async fn follow(
                 Ok(JobEvent::Batch(batch)) if batch.seq < next => {}
                 Ok(JobEvent::Batch(batch)) if batch.seq == next => {
                     next += 1;
-                    if tx.send(Ok(send(&batch))).await.is_err() {
+                    if !lines.send(send(&batch)).await {
                         return;
                     }
                 }

@@ -19,6 +19,8 @@ use std::time::Duration;
 pub const MAX_ATTEMPTS: u32 = 3;
 
 /// A job that was running through this many crashes of the service is taken as their cause.
+/// After its first it runs alone, never packed with other jobs, so that the crashes it is
+/// charged with are of runs it alone could have caused.
 pub const MAX_CRASHES: u32 = 2;
 
 /// Why a run did not complete.

@@ -47,6 +47,9 @@ pub enum StoreError {
     /// A job of this id is stored already.
     #[error("job store: a job {0:?} exists already")]
     DuplicateId(String),
+    /// The owner submitted a job with this idempotency key already (at the same moment).
+    #[error("job store: a job of idempotency key {0:?} exists already")]
+    DuplicateKey(String),
     /// The store's schema is of a newer release than this one.
     #[error("job store schema: the store is at version {found}, this release knows versions up to {known}")]
     NewerSchema {
@@ -92,12 +95,9 @@ fn postgres_error(error: &postgres::Error) -> String {
     }
 }
 
-/// A live job's settings as stored, and its lease key (a job stored before lease keys has its
-/// id for one).
-fn live_settings(id: &str, bytes: &[u8], lease: Option<String>) -> Result<(s2_proto::live::Live, String), StoreError> {
-    let live =
-        codec::from_postcard(bytes).map_err(|e| StoreError::Corrupt(format!("job {id}'s live settings: {e}")))?;
-    Ok((live, lease.unwrap_or_else(|| id.to_string())))
+/// A live job's settings as stored.
+fn live_settings(id: &str, bytes: &[u8]) -> Result<s2_proto::live::Live, StoreError> {
+    codec::from_postcard(bytes).map_err(|e| StoreError::Corrupt(format!("job {id}'s live settings: {e}")))
 }
 
 /// Make `path`'s folder (0700, when it is made) and the file itself (0600) the service's alone.
@@ -157,6 +157,9 @@ pub struct Queued {
     pub priority: i32,
     /// Live jobs go before batch jobs.
     pub live: bool,
+    /// Crashes of the service it ran through: a job that did runs alone, never packed with
+    /// others, so that a crash it causes is charged to it alone.
+    pub crashes: u32,
 }
 
 /// A job as the worker needs it.
@@ -169,8 +172,10 @@ pub struct Claimed {
     pub target: Target,
     /// Runs started so far, this one included.
     pub attempts: u32,
-    /// How a live job runs and the key of its lease; `None` for a batch job.
-    pub live: Option<(s2_proto::live::Live, String)>,
+    /// How a live job runs; `None` for a batch job.
+    pub live: Option<s2_proto::live::Live>,
+    /// Crashes of the service it ran through (see [`Queued::crashes`]).
+    pub crashes: u32,
     /// Who submitted it.
     pub owner: String,
     /// The output limits it was submitted under.
@@ -192,8 +197,11 @@ pub struct NewJob<'a> {
     pub priority: i32,
     /// The validated job.
     pub job: &'a Job,
-    /// A live job's settings and the key of its lease.
-    pub live: Option<(&'a s2_proto::live::Live, &'a str)>,
+    /// A live job's settings.
+    pub live: Option<&'a s2_proto::live::Live>,
+    /// The key the submitter gave to make a retried submission safe: a second submission of the
+    /// owner's with the same key is the first one's job.
+    pub idempotency_key: Option<&'a str>,
     /// The output limits it runs under.
     pub limits: &'a JobLimits,
     /// How its zenoh publications are encoded.
@@ -345,21 +353,22 @@ impl Store {
             priority,
             job,
             live: None,
+            idempotency_key: None,
             limits: &JobLimits::DEFAULT,
             publication_encoding: PayloadEncoding::Postcard,
         })
     }
 
-    /// [`Store::submit`] with everything a service's submission says: a live job's settings
-    /// and lease key, limits, the encoding of its publications.
+    /// [`Store::submit`] with everything a service's submission says: a live job's settings,
+    /// limits, the encoding of its publications, an idempotency key.
     pub fn submit_new(&self, new: &NewJob<'_>) -> Result<(), StoreError> {
-        let NewJob { id, owner, target, priority, job, live, limits, publication_encoding } = *new;
+        let NewJob { id, owner, target, priority, job, live, idempotency_key, limits, publication_encoding } = *new;
         let (spec, limits) = (codec::to_postcard(job), codec::to_postcard(limits));
-        let live_bytes = live.map(|(live, _)| codec::to_postcard(live));
+        let live_bytes = live.map(codec::to_postcard);
         let me = self.member_name();
         let stored = self.transaction(|tx| {
             tx.execute(
-                "INSERT INTO jobs (id, owner, name, target, state, steps, spec, priority, live, limits, lease, encoding, accepted_by)
+                "INSERT INTO jobs (id, owner, name, target, state, steps, spec, priority, live, limits, idempotency_key, encoding, accepted_by)
                  VALUES (?1, ?2, ?3, ?4, 'queued', ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12)",
                 args![
                     id,
@@ -371,7 +380,7 @@ impl Store {
                     priority,
                     live_bytes.as_ref(),
                     &limits,
-                    live.map(|(_, lease)| lease),
+                    idempotency_key,
                     publication_encoding.name(),
                     me.as_ref()
                 ],
@@ -381,11 +390,26 @@ impl Store {
             tx.execute("INSERT INTO transitions (job, state, at_ms) VALUES (?1, 'queued', ?2)", args![id, at])?;
             notify_queued(tx)
         });
-        // The id is the jobs' one unique key: a job of that id is stored already.
+        // The id and the owner's idempotency key are the jobs' unique keys.
         match stored {
-            Err(error) if error.is_unique_violation() => Err(StoreError::DuplicateId(id.to_string())),
+            Err(error) if error.is_unique_violation() => match idempotency_key {
+                Some(key) if self.idempotent(owner, key)?.is_some() => Err(StoreError::DuplicateKey(key.to_string())),
+                _ => Err(StoreError::DuplicateId(id.to_string())),
+            },
             stored => stored,
         }
+    }
+
+    /// The job `owner` submitted with idempotency key `key`, with its spec; `None` if none.
+    pub fn idempotent(&self, owner: &str, key: &str) -> Result<Option<(String, Job)>, StoreError> {
+        let row = self.session(|s| {
+            s.query_opt("SELECT id, spec FROM jobs WHERE owner = ?1 AND idempotency_key = ?2", args![owner, key])
+        })?;
+        let Some(mut row) = row else { return Ok(None) };
+        let id: String = row.get(0)?;
+        let job =
+            codec::from_postcard(&row.take_blob(1)?).map_err(|e| StoreError::Corrupt(format!("job {id}: {e}")))?;
+        Ok(Some((id, job)))
     }
 
     /// Move a job to `state` (with a reason for failures and cancellations).
@@ -420,7 +444,7 @@ impl Store {
         let targets: Vec<String> = serves.iter().map(|t| format!("'{}'", t.name())).collect();
         // A live job runs where it was submitted: its owner's inputs and lease reach that service.
         let sql = format!(
-            "SELECT seq, id, owner, priority, live IS NOT NULL FROM jobs WHERE state = 'queued' AND target IN ({})
+            "SELECT seq, id, owner, priority, live IS NOT NULL, crashes FROM jobs WHERE state = 'queued' AND target IN ({})
                AND (live IS NULL OR accepted_by IS NULL OR accepted_by = ?1)
              ORDER BY live IS NULL, seq",
             targets.join(", ")
@@ -429,18 +453,24 @@ impl Store {
         let rows = self.session(|s| s.query(&sql, args![me.as_ref()]))?;
         rows.iter()
             .map(|r| {
-                Ok(Queued { seq: r.get(0)?, id: r.get(1)?, owner: r.get(2)?, priority: r.get(3)?, live: r.get(4)? })
+                Ok(Queued {
+                    seq: r.get(0)?,
+                    id: r.get(1)?,
+                    owner: r.get(2)?,
+                    priority: r.get(3)?,
+                    live: r.get(4)?,
+                    crashes: r.get(5)?,
+                })
             })
             .collect()
     }
 
-    /// The queued live jobs this service accepted: (id, owner, live settings and lease key).
-    #[allow(clippy::type_complexity)]
-    pub fn queued_live(&self) -> Result<Vec<(String, String, (s2_proto::live::Live, String))>, StoreError> {
+    /// The queued live jobs this service accepted: (id, owner, live settings).
+    pub fn queued_live(&self) -> Result<Vec<(String, String, s2_proto::live::Live)>, StoreError> {
         let me = self.member_name();
         let rows = self.session(|s| {
             s.query(
-                "SELECT id, owner, live, lease FROM jobs WHERE state = 'queued' AND live IS NOT NULL
+                "SELECT id, owner, live FROM jobs WHERE state = 'queued' AND live IS NOT NULL
                    AND (accepted_by IS NULL OR accepted_by = ?1)",
                 args![me.as_ref()],
             )
@@ -448,7 +478,7 @@ impl Store {
         rows.iter()
             .map(|r| {
                 let id: String = r.get(0)?;
-                let live = live_settings(&id, &r.get::<Vec<u8>>(2)?, r.get(3)?)?;
+                let live = live_settings(&id, &r.get::<Vec<u8>>(2)?)?;
                 Ok((id, r.get(1)?, live))
             })
             .collect()
@@ -464,7 +494,7 @@ impl Store {
             let lock = if tx.postgres() { " FOR UPDATE SKIP LOCKED" } else { "" };
             let row = tx.query_opt(
                 &format!(
-                    "SELECT spec, target, attempts, live, owner, limits, lease, encoding FROM jobs
+                    "SELECT spec, target, attempts, live, owner, limits, crashes, encoding FROM jobs
                      WHERE id = ?1 AND state = 'queued'{lock}"
                 ),
                 args![id],
@@ -485,7 +515,7 @@ impl Store {
         let spec = row.take_blob(0)?;
         let job = codec::from_postcard(&spec).map_err(|e| StoreError::Corrupt(format!("job {id}: {e}")))?;
         let attempts: u32 = row.get(2)?;
-        let live = row.get::<Option<Vec<u8>>>(3)?.map(|bytes| live_settings(id, &bytes, row.get(6)?)).transpose()?;
+        let live = row.get::<Option<Vec<u8>>>(3)?.map(|bytes| live_settings(id, &bytes)).transpose()?;
         // Jobs submitted before limits existed run under the defaults.
         let limits = match row.get::<Option<Vec<u8>>>(5)? {
             Some(bytes) => {
@@ -499,6 +529,7 @@ impl Store {
             target: parse_target(&row.get::<String>(1)?)?,
             attempts: attempts + 1,
             live,
+            crashes: row.get(6)?,
             owner: row.get(4)?,
             limits,
             publication_encoding: parse_encoding(&row.get::<String>(7)?)?,
@@ -575,17 +606,36 @@ impl Store {
 
     /// A completed job's result.
     pub fn result(&self, id: &str) -> Result<Option<RunResult>, StoreError> {
-        let row = self.session(|s| {
-            s.query_opt("SELECT r.data FROM jobs j JOIN results r ON r.hash = j.result_hash WHERE j.id = ?1", args![id])
-        })?;
-        let Some(mut row) = row else { return Ok(None) };
-        let mut result: RunResult = codec::from_postcard(&row.take_blob(0)?)
-            .map_err(|e| StoreError::Corrupt(format!("result of {id}: {e}")))?;
-        // Results stored before spikes were kept once hold their batches themselves.
+        let Some(mut result) = self.result_record(id)? else { return Ok(None) };
         if result.batches.is_empty() {
             result.batches = self.batches_from(id, 0)?;
         }
         Ok(Some(result))
+    }
+
+    /// A completed job's result without its batches, which are read apart (a page at a time:
+    /// [`Store::batches_page`]) — but for a result stored before spikes were kept once, which
+    /// holds its batches itself.
+    pub fn result_record(&self, id: &str) -> Result<Option<RunResult>, StoreError> {
+        let row = self.session(|s| {
+            s.query_opt("SELECT r.data FROM jobs j JOIN results r ON r.hash = j.result_hash WHERE j.id = ?1", args![id])
+        })?;
+        let Some(mut row) = row else { return Ok(None) };
+        let result = codec::from_postcard(&row.take_blob(0)?)
+            .map_err(|e| StoreError::Corrupt(format!("result of {id}: {e}")))?;
+        Ok(Some(result))
+    }
+
+    /// The stored bytes of a completed job's result record ([`Store::result_record`]), read
+    /// without reading the record.
+    pub fn result_record_bytes(&self, id: &str) -> Result<Option<u64>, StoreError> {
+        let row = self.session(|s| {
+            s.query_opt(
+                "SELECT LENGTH(r.data) FROM jobs j JOIN results r ON r.hash = j.result_hash WHERE j.id = ?1",
+                args![id],
+            )
+        })?;
+        row.map(|r| r.get(0)).transpose()
     }
 
     /// A job's state, or `None` for an unknown id.
@@ -624,7 +674,7 @@ impl Store {
         };
         let sql = format!(
             "SELECT id, owner, name, target, runs_on, state, reason, message, attempts, steps,
-                    (SELECT COUNT(*) FROM batches b WHERE b.job = jobs.id), priority, lease, pinned, encoding, claimed_by
+                    (SELECT COUNT(*) FROM batches b WHERE b.job = jobs.id), priority, pinned, encoding, claimed_by
              FROM jobs WHERE {filter} AND (CAST(?2 AS TEXT) IS NULL OR owner = ?2)
                    AND (CAST(?3 AS TEXT) IS NULL OR state = ?3)
              ORDER BY seq"
@@ -646,7 +696,7 @@ impl Store {
                         name: r.get(2)?,
                         target: parse_target(&r.get::<String>(3)?)?,
                         runs_on: r.get::<Option<String>>(4)?.as_deref().map(parse_target).transpose()?,
-                        ran_by: r.get(15)?,
+                        ran_by: r.get(14)?,
                         state: parse_state(&r.get::<String>(5)?)?,
                         priority: r.get(11)?,
                         reason: r
@@ -659,9 +709,8 @@ impl Store {
                         batches: r.get(10)?,
                         queue_position: None,
                         eta_ms: None,
-                        lease: r.get(12)?,
-                        pinned: r.get(13)?,
-                        publication_encoding: parse_encoding(&r.get::<String>(14)?)?,
+                        pinned: r.get(12)?,
+                        publication_encoding: parse_encoding(&r.get::<String>(13)?)?,
                         history,
                     })
                 })

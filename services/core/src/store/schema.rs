@@ -51,6 +51,7 @@ pub(super) fn migrations() -> Migrations<'static> {
         M::up("ALTER TABLE transitions ADD COLUMN share REAL NOT NULL DEFAULT 1.0;")
             .comment("the share of the board an attempt held (several jobs packed into one chip run)"),
         M::up(LAB).comment("the lab's services, and which of them accepted and took each job"),
+        M::up(IDEMPOTENCY).comment("idempotency keys of submissions; leases no longer have keys"),
     ])
 }
 
@@ -71,6 +72,12 @@ const LAB: &str = "CREATE TABLE members (
      ALTER TABLE jobs ADD COLUMN accepted_by TEXT;
      ALTER TABLE jobs ADD COLUMN claimed_by TEXT;
      ALTER TABLE jobs ADD COLUMN cancel_asked BIGINT NOT NULL DEFAULT 0;";
+
+/// A submission's idempotency key, unique per owner; the lease key goes (a lease is held by the
+/// owner's authenticated messages). The same in both dialects.
+const IDEMPOTENCY: &str = "ALTER TABLE jobs DROP COLUMN lease;
+     ALTER TABLE jobs ADD COLUMN idempotency_key TEXT;
+     CREATE UNIQUE INDEX jobs_by_idempotency_key ON jobs (owner, idempotency_key) WHERE idempotency_key IS NOT NULL;";
 
 /// PostgreSQL's schema, one migration per change; the `s2_schema` table counts those applied.
 /// Append only. PostgreSQL stores begin with this release's tables, in the same columns as
@@ -114,6 +121,7 @@ const POSTGRES: &[&str] = &[
      CREATE TABLE batches (job TEXT NOT NULL, seq BIGINT NOT NULL, data BYTEA NOT NULL, PRIMARY KEY (job, seq));
      CREATE TABLE results (hash TEXT PRIMARY KEY, data BYTEA NOT NULL);",
     LAB,
+    IDEMPOTENCY,
 ];
 
 /// Bring a PostgreSQL store to this release's schema, in one transaction under a lock that
@@ -182,10 +190,10 @@ pub(super) mod tests {
         migrations().validate().unwrap();
         let path = scratch("new");
         Store::open(&path).unwrap();
-        assert_eq!(version(&path), 7);
+        assert_eq!(version(&path), 8);
         // Opening again changes nothing.
         Store::open(&path).unwrap();
-        assert_eq!(version(&path), 7);
+        assert_eq!(version(&path), 8);
     }
 
     #[test]
@@ -204,7 +212,7 @@ pub(super) mod tests {
             .unwrap();
         }
         let store = Store::open(&path).unwrap();
-        assert_eq!(version(&path), 7);
+        assert_eq!(version(&path), 8);
         assert_eq!(store.state("old").unwrap(), Some(JobState::Completed));
         // A job of before publication encodings publishes postcard, as it did.
         let old = store.status("old").unwrap().unwrap();

@@ -2,7 +2,10 @@
 //! into generator updates of its drive populations through the design's tuning curves, and the
 //! running decode of its spikes into the polar state (active node, phi, r).
 
-use super::{check_speed, drive_trains, names, speed_for_dwell, tuning_curves, CurvePoint, SeqGenError, SeqGenParams};
+use super::{
+    check_radius, check_speed, drive_trains, names, speed_for_dwell, tuning_curves, CurvePoint, SeqGenError,
+    SeqGenParams,
+};
 use s2_proto::live::{EngineInput, PolarState, Radius, SeqGenControl, SeqGenDirection, SeqGenSpec, Speed};
 use s2_proto::{Generator, Job, PerNeuron, Periodic, SpikeBatch};
 
@@ -116,7 +119,12 @@ impl LiveControl {
         }
         if let Some(radius) = &control.radius {
             self.radius_isi = match radius {
-                Radius::Isi(isi) => isi.clone(),
+                Radius::Isi(isi) => {
+                    for value in isi.values() {
+                        check_radius("radius", value)?;
+                    }
+                    isi.clone()
+                }
                 Radius::Relative(PerNeuron::Scalar(r)) => PerNeuron::Scalar(self.isi_for_radius(*r)),
                 Radius::Relative(PerNeuron::Each(rs)) => PerNeuron::Each(
                     (0..self.nodes as usize).map(|k| self.isi_for_radius(rs.get(k).copied().unwrap_or(1.0))).collect(),

@@ -221,15 +221,28 @@ pub(crate) fn quarter_step(isi: f64) -> f64 {
     (isi * 4.0).round() / 4.0
 }
 
+/// Slowest drive a design takes, in steps between spikes: one spike in that many steps gives
+/// its population no gain a run could show.
+pub const MAX_DRIVE_ISI: u32 = 100_000;
+
 /// Refuses a rotation-drive ISI faster than the fastest of the tuning grid, which the weights
-/// are made for (`field` names where it came from).
+/// are made for, or slower than [`MAX_DRIVE_ISI`] (`field` names where it came from).
 pub(crate) fn check_speed(field: &'static str, isi: f64) -> Result<(), SeqGenError> {
     let fastest = ISI_GRID.start as f64;
-    if isi.is_finite() && isi >= fastest {
+    let message = if !(isi.is_finite() && isi >= fastest) {
+        format!("ISI {isi} is faster than the fastest drive the weights are made for (ISI {fastest})")
+    } else if isi > MAX_DRIVE_ISI as f64 {
+        format!("ISI {isi} is slower than the slowest drive a design takes (ISI {MAX_DRIVE_ISI})")
+    } else {
+        return Ok(());
+    };
+    Err(SeqGenError::Parameter { field, message })
+}
+
+/// Refuses a readout-drive ISI outside 1..=[`MAX_DRIVE_ISI`] (`field` names where it came from).
+pub(crate) fn check_radius(field: &'static str, isi: u32) -> Result<(), SeqGenError> {
+    if (1..=MAX_DRIVE_ISI).contains(&isi) {
         return Ok(());
     }
-    Err(SeqGenError::Parameter {
-        field,
-        message: format!("ISI {isi} is faster than the fastest drive the weights are made for (ISI {fastest})"),
-    })
+    Err(SeqGenError::Parameter { field, message: format!("ISI {isi} is outside 1..={MAX_DRIVE_ISI}") })
 }

@@ -477,3 +477,25 @@ fn designs_whose_tuning_would_run_unbounded_are_refused_by_their_parameter() {
     switches.control.direction_changes = vec![(50, Direction::Descending), (10, Direction::Ascending)];
     assert_eq!(field(&switches), "switches");
 }
+
+#[test]
+fn drive_isis_outside_what_a_design_takes_are_refused_by_their_parameter() {
+    let field = |p: &SeqGenParams| match design(p) {
+        Err(SeqGenError::Parameter { field, .. }) => field,
+        other => panic!("not refused by a parameter: {:?}", other.map(|d| d.job.name)),
+    };
+    for radius in [0, MAX_DRIVE_ISI + 1] {
+        let mut p = params(5, 10, 100);
+        p.control.radius_isi = PerNeuron::Scalar(radius);
+        assert_eq!(field(&p), "radius_isi", "{radius}");
+    }
+    for speed in [1e300, f64::INFINITY, f64::NAN, 4.0, MAX_DRIVE_ISI as f64 + 1.0] {
+        let mut p = params(5, 10, 100);
+        p.control.speed_isi = PerNeuron::Scalar(speed);
+        assert_eq!(field(&p), "speed_isi", "{speed}");
+    }
+    let mut slowest = params(5, 10, 100);
+    (slowest.control.speed_isi, slowest.control.radius_isi) =
+        (PerNeuron::Scalar(MAX_DRIVE_ISI as f64), PerNeuron::Scalar(MAX_DRIVE_ISI));
+    assert!(design(&slowest).is_ok());
+}

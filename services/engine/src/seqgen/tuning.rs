@@ -301,6 +301,9 @@ impl SeqGenParams {
         for isi in self.control.speed_isi.values() {
             super::check_speed("speed_isi", isi)?;
         }
+        for isi in self.control.radius_isi.values() {
+            super::check_radius("radius_isi", isi)?;
+        }
         Ok(())
     }
 

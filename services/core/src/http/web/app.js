@@ -630,9 +630,9 @@ function livePanel(id, status, signal) {
   const showCounters = (live) => fill(counters, Object.entries(live || {}).flatMap(([k, v]) =>
     [h("dt", { text: k.replace(/_/g, " ") }), h("dd", { text: v })]));
   showCounters(status.live);
-  // The owner's page keeps the job's lease while it is open and the job has not ended (an
-  // admin looking on does not).
-  const stopKeeping = status.lease ? every(1000, () => send("keep_alive").catch(() => {}), signal) : () => {};
+  // The page keeps the job's lease while it is open and the job has not ended: the service
+  // counts only the owner's keep-alives (an admin looking on holds nothing).
+  const stopKeeping = every(1000, () => send("keep_alive").catch(() => {}), signal);
   return { panel, showCounters, stopKeeping };
 }
 
@@ -661,7 +661,7 @@ async function pageJob(main, id, signal) {
     h("section", { class: "card" }, h("h2", { text: "Timeline" }), times, actions)),
   h("section", { class: "card" }, h("h2", { text: "Spikes" }), rasterCanvas, colourLegend(legend(spec)), rasterNote), extra);
   let live = null;
-  if (status.lease || status.live) {
+  if (status.live) {
     live = livePanel(id, status, signal);
     extra.before(live.panel);
   }
