@@ -183,10 +183,12 @@ def test_bad_jobs_and_parameters_raise_naming_the_field():
 
 
 def test_progress_is_reported_and_results_round_trip(tmp_path):
-    design = seqgen.design(nodes=512, steps=200000)
+    # Long enough (0.4 s here) to outlast the 100 ms between reports on a machine several times
+    # faster.
+    design = seqgen.design(nodes=512, steps=1_000_000)
     seen = []
     result = s2gate.run(design.job, progress=lambda done, total: seen.append((done, total)))
-    assert seen[-1] == (200000, 200000)
+    assert seen[-1] == (1_000_000, 1_000_000)
     assert any(done < total for done, total in seen), "reported on the way, not only at the end"
     again = s2gate.Result.from_json(result.to_json())
     assert_identical(again, result)

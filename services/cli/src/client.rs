@@ -109,6 +109,10 @@ pub(crate) struct SubmitArgs {
     /// Higher runs first on a shared board.
     #[arg(long, default_value_t = 0)]
     priority: i32,
+    /// Makes a retry safe: a submission with a key you used before gets the job it made (e.g.
+    /// a UUID; at most 128 bytes of visible ASCII).
+    #[arg(long)]
+    idempotency_key: Option<String>,
     /// Stream the spikes as they come, then fetch the result.
     #[arg(long)]
     follow: bool,
@@ -208,7 +212,12 @@ pub(crate) fn submit(args: &SubmitArgs) -> Result<()> {
     let job = read_job(&args.job)?;
     let target = args.target;
     let client = args.service.client(Some(target))?;
-    let submission = Submission { owner: args.owner.clone(), priority: args.priority, ..Submission::new(target, job) };
+    let submission = Submission {
+        owner: args.owner.clone(),
+        priority: args.priority,
+        idempotency_key: args.idempotency_key.clone(),
+        ..Submission::new(target, job)
+    };
     let status = client.submit(&submission)?;
     say!("{}", status.id);
     if !args.follow {
