@@ -113,6 +113,17 @@ pub enum LiveInput {
         /// The population's new generators; an empty list only stops the earlier ones.
         generators: Vec<Generator>,
     },
+    /// From the step on, each neuron of a spike-source population fires with probability `p`
+    /// per step, drawn from `seed` (its generators become one Poisson generator starting at the
+    /// step: a rate without knowing the step the job is at).
+    Poisson {
+        /// Name of the spike-source population.
+        population: String,
+        /// Probability of a spike per step, in [0, 1].
+        p: f64,
+        /// Seed of the draw.
+        seed: u64,
+    },
     /// Sequence generator: direction, speed and radius; the service turns it into generator
     /// updates through the design's tuning curves.
     SeqGen(SeqGenControl),
@@ -121,14 +132,23 @@ pub enum LiveInput {
 }
 
 impl LiveInput {
-    /// The engine input this is as it stands: `None` for sequence-generator control, which
-    /// needs the design's tuning curves first, and for keep-alives.
-    pub fn into_engine_input(self) -> Option<EngineInput> {
+    /// The engine input this is when it applies at `step`: `None` for sequence-generator
+    /// control, which needs the design's tuning curves first, and for keep-alives.
+    pub fn into_engine_input(self, step: u32) -> Option<EngineInput> {
         match self {
             LiveInput::Inject { population, neurons } => Some(EngineInput::Inject { population, neurons }),
             LiveInput::SetGenerators { population, generators } => {
                 Some(EngineInput::SetGenerators { population, generators })
             }
+            LiveInput::Poisson { population, p, seed } => Some(EngineInput::SetGenerators {
+                population,
+                generators: vec![Generator::Poisson(crate::Poisson {
+                    p: crate::PerNeuron::Scalar(p),
+                    seed,
+                    start: step,
+                    stop: None,
+                })],
+            }),
             LiveInput::SeqGen(_) | LiveInput::KeepAlive => None,
         }
     }
@@ -376,6 +396,18 @@ pub fn is_source(network: &Network, name: &str) -> bool {
 mod tests {
     use super::*;
     use crate::{Periodic, Poisson, Segment};
+
+    #[test]
+    fn a_poisson_input_starts_its_generator_at_the_step_it_applies_and_passes_the_check() {
+        let job: Job = crate::codec::job_from_json(include_str!("../../examples/relay.json")).unwrap();
+        let input = LiveInput::Poisson { population: "input".into(), p: 0.25, seed: 9 };
+        let engine = input.into_engine_input(17).unwrap();
+        let expected = Generator::Poisson(Poisson { p: 0.25.into(), seed: 9, start: 17, stop: None });
+        assert_eq!(engine, EngineInput::SetGenerators { population: "input".into(), generators: vec![expected] });
+        check(&job.network, &Applied { step: 17, input: engine }, &Limits::default()).unwrap();
+        let wrong = LiveInput::Poisson { population: "input".into(), p: 1.5, seed: 9 }.into_engine_input(3).unwrap();
+        assert!(check(&job.network, &Applied { step: 3, input: wrong }, &Limits::default()).is_err());
+    }
 
     #[test]
     fn cutting_keeps_only_earlier_spikes_and_drops_what_would_start_later() {

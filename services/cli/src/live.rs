@@ -57,7 +57,7 @@ struct InputLine {
 /// service's tuning curves, so that a mistake is named here with its field.
 fn parse_line(job: &Job, line: &str) -> Result<(Option<u32>, LiveInput)> {
     let InputLine { step, input } = serde_json::from_str(line)?;
-    if let Some(input) = input.clone().into_engine_input() {
+    if let Some(input) = input.clone().into_engine_input(step.unwrap_or(0)) {
         let applied = Applied { step: step.unwrap_or(0), input };
         check(&job.network, &applied, &Limits::default()).map_err(|errors| anyhow::anyhow!("{errors}"))?;
     }

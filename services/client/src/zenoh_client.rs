@@ -96,6 +96,11 @@ impl ZenohClient {
         ZenohClient::connect_with(None, endpoints, prefix, token)
     }
 
+    /// The client's zenoh session (a bridge declares its own entities in it beside the API's).
+    pub fn session(&self) -> &zenoh::Session {
+        &self.session
+    }
+
     /// [`ZenohClient::connect`] with a zenoh configuration `file` (for TLS, see
     /// [`session_config`]).
     pub fn connect_with(

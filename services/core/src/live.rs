@@ -281,7 +281,7 @@ fn engine_inputs(control: Option<&mut LiveControl>, step: u32, input: LiveInput)
             .translate(step, &seqgen)
             .map_err(|error| tracing::debug!(%error, "sequence-generator control refused"))
             .ok(),
-        raw => Some(raw.into_engine_input().into_iter().collect()),
+        raw => Some(raw.into_engine_input(step).into_iter().collect()),
     }
 }
 
