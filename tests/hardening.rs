@@ -2,6 +2,7 @@
 //! memory bounded, a job that takes the service down is not run for ever, and refusals stay
 //! small and precise. The release binaries, over loopback.
 
+use s2_e2e::lab_router::{certificates, token_file, LabRouter};
 use s2_e2e::{scratch, start_service, wait_for, Endpoint, Running};
 use s2_engine::testgen::always_firing;
 use s2_proto::service::{JobState, JobStatus, Reason, Submission, Target};
@@ -423,46 +424,6 @@ fn a_metrics_token_made_by_s2_token_reads_the_metrics_and_nothing_else() {
     assert_eq!(answer(sim.as_token("guess").request("GET", "/metrics"), None).0, 401);
 }
 
-/// A new token made by `s2 token ARGS`, and its tokens file written to `DIR/tokens.toml`.
-fn token_file(dir: &std::path::Path, args: &[&str]) -> (String, std::path::PathBuf, String) {
-    let made = s2_e2e::run(std::process::Command::new(s2_e2e::binary("s2")).arg("token").args(args));
-    assert!(made.status.success(), "{}", String::from_utf8_lossy(&made.stderr));
-    let token = String::from_utf8(made.stderr).unwrap().trim().rsplit(' ').next().unwrap().to_string();
-    let entry = String::from_utf8(made.stdout).unwrap();
-    let tokens = dir.join("tokens.toml");
-    std::fs::write(&tokens, &entry).unwrap();
-    (token, tokens, entry)
-}
-
-/// Run `openssl` with `args` in `dir`; the test needs it to make its certificates.
-fn openssl(dir: &std::path::Path, args: &[&str]) {
-    let out = std::process::Command::new("openssl")
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .expect("openssl is needed to make this test's certificates (Debian: apt-get install openssl)");
-    assert!(out.status.success(), "openssl {args:?}: {}", String::from_utf8_lossy(&out.stderr));
-}
-
-/// A test CA (`ca.pem`, `ca.key`) and, signed by it, a certificate for each of `names`.
-fn certificates(dir: &std::path::Path, names: &[&str]) {
-    let ca = ["req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "ca.key", "-out", "ca.pem", "-days", "2"];
-    openssl(dir, &[&ca[..], &["-subj", "/CN=s2-test-ca"]].concat());
-    for name in names {
-        certificate(dir, name);
-    }
-}
-
-/// A certificate for `name` (and the IP 127.0.0.1) signed by the test's CA: `NAME.pem`, `NAME.key`.
-fn certificate(dir: &std::path::Path, name: &str) {
-    let subject = format!("/CN={name}");
-    let (key, csr, pem) = (format!("{name}.key"), format!("{name}.csr"), format!("{name}.pem"));
-    openssl(dir, &["req", "-newkey", "rsa:2048", "-nodes", "-keyout", &key, "-out", &csr, "-subj", &subject]);
-    std::fs::write(dir.join("san.ext"), "subjectAltName=IP:127.0.0.1\n").unwrap();
-    let sign = ["x509", "-req", "-in", &csr, "-CA", "ca.pem", "-CAkey", "ca.key", "-CAcreateserial", "-days", "2"];
-    openssl(dir, &[&sign[..], &["-out", &pem, "-extfile", "san.ext"]].concat());
-}
-
 #[test]
 fn zenoh_over_tls_with_mutual_certificates_serves_a_client_with_one_and_refuses_a_client_without() {
     use s2_client::JobService;
@@ -548,89 +509,6 @@ impl Listener {
     }
 }
 
-/// The lab's zenoh router of a test, in the test's folder: with access control, TLS with mutual
-/// certificates and the rules and policies of `deploy/zenoh-router-acl.json5` as written (users
-/// ada and arm-robot; only the certificates' common names are the test's); without, plain TCP.
-struct LabRouter {
-    _router: zenoh::Session,
-    dir: std::path::PathBuf,
-    endpoint: String,
-    acl: bool,
-}
-
-impl LabRouter {
-    fn start(dir: &std::path::Path, acl: bool) -> LabRouter {
-        use zenoh::Wait;
-        let port = s2_e2e::free_port();
-        let mut router_config = json!({"access_control": {"enabled": false}});
-        let endpoint = if acl {
-            certificates(dir, &["router", "service", "ada", "arm-robot"]);
-            router_config =
-                json5_value(&std::fs::read_to_string(s2_e2e::root().join("deploy/zenoh-router-acl.json5")).unwrap());
-            let at = |file: &str| dir.join(file).display().to_string();
-            router_config["transport"] = json!({"link": {"tls": {
-                "root_ca_certificate": at("ca.pem"),
-                "listen_private_key": at("router.key"),
-                "listen_certificate": at("router.pem"),
-                "enable_mtls": true,
-            }}});
-            router_config["access_control"]["subjects"] = json!([
-                {"id": "services", "cert_common_names": ["service"]},
-                {"id": "clients", "cert_common_names": ["ada", "arm-robot"]},
-                {"id": "ada", "cert_common_names": ["ada"]},
-                {"id": "arm-robot", "cert_common_names": ["arm-robot"]},
-            ]);
-            format!("tls/127.0.0.1:{port}")
-        } else {
-            format!("tcp/127.0.0.1:{port}")
-        };
-        router_config["mode"] = json!("router");
-        router_config["scouting"] = json!({"multicast": {"enabled": false}});
-        router_config["listen"] = json!({"endpoints": [endpoint]});
-        let mut config = zenoh::Config::default();
-        for (key, value) in router_config.as_object().unwrap() {
-            config.insert_json5(key, &value.to_string()).unwrap();
-        }
-        LabRouter { _router: zenoh::open(config).wait().unwrap(), dir: dir.to_path_buf(), endpoint, acl }
-    }
-
-    /// The configuration file of a client session of `name` (with its certificate, behind the
-    /// access control).
-    fn session_file(&self, name: &str) -> std::path::PathBuf {
-        let path = self.dir.join(format!("{name}.json5"));
-        let mut config = json!({
-            "mode": "client",
-            "connect": {"endpoints": [self.endpoint]},
-            "scouting": {"multicast": {"enabled": false}},
-        });
-        if self.acl {
-            let at = |file: String| self.dir.join(file).display().to_string();
-            config["transport"] = json!({"link": {"tls": {
-                "root_ca_certificate": at("ca.pem".into()),
-                "enable_mtls": true,
-                "connect_private_key": at(format!("{name}.key")),
-                "connect_certificate": at(format!("{name}.pem")),
-            }}});
-        }
-        std::fs::write(&path, config.to_string()).unwrap();
-        path
-    }
-
-    /// `s2-sim` behind the router, with the users ada and arm-robot: it and their tokens.
-    fn service(&self) -> (Running, String, String) {
-        let (ada_token, _, ada_entry) = token_file(&self.dir, &["--user", "ada"]);
-        let (robot_token, tokens, robot_entry) = token_file(&self.dir, &["--user", "arm-robot"]);
-        std::fs::write(&tokens, format!("{ada_entry}{robot_entry}")).unwrap();
-        let service_file = self.session_file("service");
-        let (sim, _) = start_service(
-            "s2-sim",
-            &self.dir.join("sim"),
-            &["--tokens", tokens.to_str().unwrap(), "--zenoh-config", service_file.to_str().unwrap()],
-        );
-        (sim, ada_token, robot_token)
-    }
-}
-
 #[test]
 fn through_a_router_with_access_control_users_cannot_serve_the_service_and_hear_only_their_own_jobs() {
     use s2_client::JobService;
@@ -681,12 +559,6 @@ fn through_a_router_with_access_control_users_cannot_serve_the_service_and_hear_
     let (ada_heard, robot_heard) = (ada_hears.heard(), robot_hears.heard());
     assert!(ada_heard.keys().eq(["ada"]) && ada_heard["ada"] >= 3, "ada heard {ada_heard:?}");
     assert!(robot_heard.keys().eq(["arm-robot"]) && robot_heard["arm-robot"] >= 1, "arm-robot heard {robot_heard:?}");
-}
-
-/// A json5 document as JSON (the deploy files have comments and unquoted keys).
-fn json5_value(text: &str) -> serde_json::Value {
-    let config = zenoh::Config::from_json5(text).unwrap();
-    serde_json::from_str(&format!("{{\"access_control\": {}}}", config.get_json("access_control").unwrap())).unwrap()
 }
 
 #[test]

@@ -1,5 +1,6 @@
 //! Helpers for end-to-end tests: find the workspace's binaries and run them with a time limit.
 
+pub mod lab_router;
 pub mod postgres;
 pub mod webdriver;
 

@@ -60,6 +60,7 @@ fn timetable() -> Vec<(f64, &'static str, SeqGenControl)> {
 }
 
 fn main() -> std::process::ExitCode {
+    s2_client::serialize_tls_links();
     match run(Args::parse()) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(error) => {
