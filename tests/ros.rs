@@ -116,3 +116,34 @@ fn through_the_lab_router_only_the_robots_ros_2_nodes_hear_and_steer_its_bridge(
     let ada_heard = ada_heard.lock().unwrap();
     assert_eq!((ada_heard.states, ada_heard.statuses.len()), (0, 0), "another user heard the robot's topics");
 }
+
+#[test]
+fn the_example_robot_as_a_ros_2_node_steers_the_bridges_job_and_its_arm_follows() {
+    let dir = scratch("ros_arm");
+    let router = LabRouter::start(&dir, false);
+    let (_sim, sim) = s2_e2e::start_service("s2-sim", &dir.join("sim"), &["--zenoh-connect", &router.endpoint]);
+    let _bridge = Running(
+        std::process::Command::new(binary("s2-ros"))
+            .args(["--zenoh", &router.endpoint, "--token", &sim.token, "--nodes", "16", "--steps", "100000"])
+            .stdout(std::process::Stdio::null())
+            .spawn()
+            .expect("start s2-ros"),
+    );
+    let out = s2_e2e::run(std::process::Command::new(binary("s2-arm")).args([
+        "--ros",
+        "--zenoh",
+        &router.endpoint,
+        "--bridge",
+        "/s2gate",
+        "--ticks",
+        "3000",
+    ]));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.contains("reverse (at 30 % of the run)") && stdout.contains("smaller radius"), "{stdout}");
+    let done = stdout.lines().find(|l| l.starts_with("done:")).unwrap();
+    let handovers = done.split(", ").find_map(|part| part.strip_prefix("handovers ")).unwrap();
+    let (up, down) = handovers.split_once(" / ").unwrap();
+    let count = |text: &str| text.split(' ').next().unwrap().parse::<u32>().unwrap();
+    assert!(count(up) >= 5 && count(down) >= 5, "the robot's reverse reached the job: {done}");
+}

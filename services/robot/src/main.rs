@@ -1,18 +1,21 @@
 //! `s2-arm`: a robot in a program. It starts a live sequence-generator job on a service over
 //! zenoh, holds its lease, follows the decoded trajectory (x, y) = r·(cos phi, sin phi) with a
 //! simulated 2-joint planar arm, changes direction, speed and radius on a timetable, and prints
-//! what it did (and, with `--csv`, every control step).
+//! what it did (and, with `--csv`, every control step). With `--ros` it is a ROS 2 node
+//! instead: it follows the topics of an `s2-ros` bridge (which holds the job) and steers it
+//! through them.
 
 mod arm;
 
+mod follow;
+
 use anyhow::{bail, Context, Result};
-use arm::Arm;
 use clap::Parser;
+use follow::Follower;
 use s2_client::{JobService, ZenohClient};
 use s2_engine::seqgen::{design, SeqGenParams};
 use s2_proto::live::{Live, LiveInput, Radius, SeqGenControl, SeqGenDirection, Speed};
 use s2_proto::service::{JobState, Submission, Target};
-use std::io::Write;
 use std::time::{Duration, Instant};
 
 #[derive(Parser)]
@@ -31,7 +34,7 @@ struct Args {
     target: String,
     /// Bearer token.
     #[arg(long, env = "S2_TOKEN", hide_env_values = true)]
-    token: String,
+    token: Option<String>,
     /// WTA nodes of the sequence generator.
     #[arg(long, default_value_t = 16)]
     nodes: u32,
@@ -44,6 +47,16 @@ struct Args {
     /// Write every control step as CSV here.
     #[arg(long)]
     csv: Option<std::path::PathBuf>,
+    /// Be a ROS 2 node that follows and steers the `s2-ros` bridge named by --bridge (which
+    /// runs the job) rather than start the job itself.
+    #[arg(long)]
+    ros: bool,
+    /// With --ros: the bridge's node, fully qualified.
+    #[arg(long, default_value = "/s2gate")]
+    bridge: String,
+    /// With --ros: the ROS 2 domain.
+    #[arg(long, env = "ROS_DOMAIN_ID", default_value_t = 0)]
+    domain: u32,
 }
 
 /// The timetable: at which share of the run which command goes out.
@@ -61,7 +74,8 @@ fn timetable() -> Vec<(f64, &'static str, SeqGenControl)> {
 
 fn main() -> std::process::ExitCode {
     s2_client::serialize_tls_links();
-    match run(Args::parse()) {
+    let args = Args::parse();
+    match if args.ros { ros::run(&args) } else { run(&args) } {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(error) => {
             eprintln!("error: {error:#}");
@@ -70,7 +84,7 @@ fn main() -> std::process::ExitCode {
     }
 }
 
-fn run(args: Args) -> Result<()> {
+fn run(args: &Args) -> Result<()> {
     let mut params = SeqGenParams::sized(args.nodes, args.ticks);
     params.control.speed_isi = 20.0.into();
     let mut job = design(&params)?.job;
@@ -90,25 +104,14 @@ fn run(args: Args) -> Result<()> {
         args.zenoh_config.as_deref(),
         std::slice::from_ref(&args.zenoh),
         &args.prefix,
-        &args.token,
+        args.token.as_deref().context("a token: --token or S2_TOKEN")?,
     )
     .with_context(|| format!("connecting to {} via {}", args.prefix, args.zenoh))?;
     let submission = Submission { live: Some(live), ..Submission::new(target, job) };
     let mut job = client.start_live(&submission)?;
     println!("live job {} started: N = {}, {} ticks", job.id, args.nodes, args.ticks);
 
-    let mut csv = match &args.csv {
-        Some(path) => {
-            let mut file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-            writeln!(file, "step,node,phi,r,target_x,target_y,q1,q2,x,y")?;
-            Some(file)
-        }
-        None => None,
-    };
-    let mut arm = Arm::default();
-    let mut commands = timetable().into_iter().peekable();
-    let (mut states, mut error_sum, mut last_node, mut moves) = (0u64, 0.0, None, Vec::new());
-    let mut last_print = Instant::now();
+    let mut follower = Follower::new(args.nodes, args.ticks, args.csv.as_deref(), timetable())?;
     let started = Instant::now();
     loop {
         let Some(state) = job.next_polar(Duration::from_millis(200))? else {
@@ -116,42 +119,13 @@ fn run(args: Args) -> Result<()> {
             if status.state.is_terminal() {
                 break;
             }
-            if started.elapsed() > Duration::from_secs(30) && states == 0 {
+            if started.elapsed() > Duration::from_secs(30) && follower.states == 0 {
                 bail!("no trajectory from job {} after 30 s (state {})", job.id, status.state.name());
             }
             continue;
         };
-        states += 1;
-        while let Some((share, what, control)) =
-            commands.next_if(|(share, ..)| state.step as f64 >= share * args.ticks as f64)
-        {
+        for control in follower.observe(state.step, state.node, state.phi, state.r)? {
             job.send(None, LiveInput::SeqGen(control))?;
-            println!("step {:>6}: {what} (at {:.0} % of the run)", state.step, share * 100.0);
-        }
-        if last_node != Some(state.node) {
-            if let Some(previous) = last_node {
-                let n = args.nodes as i64;
-                let step = (state.node as i64 - previous as i64).rem_euclid(n);
-                moves.push(if step == n - 1 { -1 } else { step });
-            }
-            last_node = Some(state.node);
-        }
-        let goal = arm::target(state.phi, state.r);
-        let hand = arm.follow(goal);
-        error_sum += ((hand.0 - goal.0).powi(2) + (hand.1 - goal.1).powi(2)).sqrt();
-        if let Some(file) = csv.as_mut() {
-            writeln!(
-                file,
-                "{},{},{:.5},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}",
-                state.step, state.node, state.phi, state.r, goal.0, goal.1, arm.q.0, arm.q.1, hand.0, hand.1
-            )?;
-        }
-        if last_print.elapsed() > Duration::from_millis(500) {
-            last_print = Instant::now();
-            println!(
-                "step {:>6}: node {:>3}  phi {:5.2}  r {:4.2}  joints ({:6.2}, {:6.2})  hand ({:5.2}, {:5.2})",
-                state.step, state.node, state.phi, state.r, arm.q.0, arm.q.1, hand.0, hand.1
-            );
         }
         if state.step >= args.ticks {
             break;
@@ -167,14 +141,7 @@ fn run(args: Args) -> Result<()> {
         std::thread::sleep(Duration::from_millis(20));
     };
     let counters = status.live.clone().unwrap_or_default();
-    let forward = moves.iter().filter(|&&m| m == 1).count();
-    let backward = moves.iter().filter(|&&m| m == -1).count();
-    println!(
-        "done: {} ({}), {states} polar states, handovers {forward} ascending / {backward} descending, mean tracking error {:.3}",
-        status.state.name(),
-        status.reason.map_or("steps done", |r| r.as_str()),
-        error_sum / states.max(1) as f64
-    );
+    follower.report(status.state.name(), status.reason.map_or("steps done", |r| r.as_str()));
     println!(
         "counters: {} inputs applied, {} dropped, {} gaps, {} late ticks, {} outputs dropped",
         counters.inputs_applied,
@@ -187,4 +154,83 @@ fn run(args: Args) -> Result<()> {
         bail!("job {} ended {}: {}", status.id, status.state.name(), status.message.unwrap_or_default());
     }
     Ok(())
+}
+
+/// The robot as a ROS 2 node: the bridge's polar states in, its controls out.
+mod ros {
+    use super::{timetable, Args, Follower};
+    use anyhow::{bail, Context, Result};
+    use s2_proto::live::{Radius, SeqGenControl, SeqGenDirection, Speed};
+    use s2_ros::graph::Qos;
+    use s2_ros::msgs::{Float32, PointStamped, PolarState, StringMessage};
+    use s2_ros::node::Node;
+    use std::time::{Duration, Instant};
+    use zenoh::Wait;
+
+    pub(super) fn run(args: &Args) -> Result<()> {
+        let config = s2_client::session_config(args.zenoh_config.as_deref(), &[], std::slice::from_ref(&args.zenoh))?;
+        let session = zenoh::open(config).wait().map_err(|e| anyhow::anyhow!("{e}"))?;
+        let mut node = Node::new(&session, args.domain, "/", "s2_arm")?;
+        let topic = |leaf: &str| format!("{}/{leaf}", args.bridge.trim_end_matches('/'));
+        let (states, heard) = std::sync::mpsc::channel();
+        let _states = node.subscription::<PolarState>(&topic("polar_state"), Qos::TOPIC, move |state| {
+            let _ = states.send(state);
+        })?;
+        let direction = node.publisher::<StringMessage>(&topic("direction"), Qos::TOPIC)?;
+        let speed = node.publisher::<Float32>(&topic("speed"), Qos::TOPIC)?;
+        let radius = node.publisher::<Float32>(&topic("radius"), Qos::TOPIC)?;
+        let hand = node.publisher::<PointStamped>("~/hand", Qos::TOPIC)?;
+        println!("ROS 2 node /s2_arm following {} in domain {}", args.bridge, args.domain);
+        let mut follower = Follower::new(args.nodes, args.ticks, args.csv.as_deref(), timetable())?;
+        let (started, mut first) = (Instant::now(), None);
+        loop {
+            let Ok(state) = heard.recv_timeout(Duration::from_secs(2)) else {
+                if follower.states > 0 {
+                    break;
+                }
+                if started.elapsed() > Duration::from_secs(30) {
+                    bail!("no polar state on {} after 30 s: is the bridge running?", topic("polar_state"));
+                }
+                continue;
+            };
+            // The run's steps counted from the first state heard: the timetable is the robot's.
+            let step = state.step - *first.get_or_insert(state.step);
+            for control in follower.observe(step, state.node, state.phi, state.r)? {
+                publish(&control, &direction, &speed, &radius).context("steering the bridge")?;
+            }
+            let (x, y) = follower.hand();
+            hand.publish(&PointStamped { header: state.header.clone(), point: s2_ros::msgs::Point { x, y, z: 0.0 } })?;
+            if step >= args.ticks {
+                break;
+            }
+        }
+        follower.report("followed", "its ticks done");
+        Ok(())
+    }
+
+    /// A timetable control as the bridge's topics take it.
+    fn publish(
+        control: &SeqGenControl,
+        direction: &s2_ros::node::Publisher<StringMessage>,
+        speed: &s2_ros::node::Publisher<Float32>,
+        radius: &s2_ros::node::Publisher<Float32>,
+    ) -> Result<()> {
+        if let Some(d) = control.direction {
+            let name = match d {
+                SeqGenDirection::Ascending => "ascending",
+                SeqGenDirection::Descending => "descending",
+                SeqGenDirection::Hold => "hold",
+            };
+            direction.publish(&StringMessage { data: name.into() })?;
+        }
+        if let Some(Speed::DwellSteps(dwell)) = control.speed {
+            speed.publish(&Float32 { data: dwell as f32 })?;
+        }
+        if let Some(Radius::Relative(r)) = &control.radius {
+            if let Some(r) = r.values().next() {
+                radius.publish(&Float32 { data: r as f32 })?;
+            }
+        }
+        Ok(())
+    }
 }
