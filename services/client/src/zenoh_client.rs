@@ -302,6 +302,17 @@ pub struct LiveJob<'a> {
     polar: Ring,
 }
 
+/// Sends a live job's inputs from any thread (see [`LiveJob::sender`]).
+#[derive(Clone)]
+pub struct LiveSender(Arc<InputSender>);
+
+impl LiveSender {
+    /// Send an input for `step` (`None`: the next step the job runs); returns its sequence number.
+    pub fn send(&self, step: Option<u32>, input: LiveInput) -> Result<u64, ClientError> {
+        self.0.send(step, input)
+    }
+}
+
 /// What puts a live job's inputs: numbered from 0, with the owner's token attached (which is
 /// what proves the owner, and so holds the lease).
 struct InputSender {
@@ -408,6 +419,12 @@ impl LiveJob<'_> {
     /// Send an input for `step` (`None`: the next step the job runs); returns its sequence number.
     pub fn send(&mut self, step: Option<u32>, input: LiveInput) -> Result<u64, ClientError> {
         self.sender.send(step, input)
+    }
+
+    /// A sender of the job's inputs for other threads (a ROS 2 bridge's callbacks), numbered in
+    /// the same sequence as [`LiveJob::send`]'s.
+    pub fn sender(&self) -> LiveSender {
+        LiveSender(self.sender.clone())
     }
 
     /// Leave the next `count` sequence numbers unused, as a robot that lost inputs on its own

@@ -9,12 +9,12 @@ use crate::msgs::{
     Time, UInt32MultiArray,
 };
 use crate::node::{Node, NodeError, Subscription};
-use s2_client::{ClientError, JobService, ZenohClient};
+use s2_client::{ClientError, JobService, LiveSender, ZenohClient};
 use s2_proto::live::{LiveInput, Radius, SeqGenControl, SeqGenDirection, Speed};
 use s2_proto::service::{JobStatus, Submission};
 use s2_proto::{codec, Model};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// The bridge's topics: (name, ROS 2 type, direction, what it carries). Inputs marked "seqgen"
@@ -127,19 +127,23 @@ pub fn run(
     let spike_counts = node.publisher::<UInt32MultiArray>("~/spike_counts", Qos::TOPIC)?;
     let spikes = node.publisher::<SpikeBatch>("~/spikes", Qos::TOPIC)?;
     let status_topic = node.publisher::<StringMessage>("~/status", Qos::LATCHED)?;
-    let (inputs, steering) = mpsc::channel::<Result<LiveInput, String>>();
+    let tick_s = live.tick_us.map(|us| f64::from(us) * 1e-6);
+    if settings.input_population.is_some() && tick_s.is_none() {
+        return Err(BridgeError::Unpaced);
+    }
+
+    let job = client.start_live(submission)?;
+    let id = job.id.clone();
+    // Inputs go to the job from zenoh's callbacks as they arrive: a robot's command waits for
+    // nothing of the bridge's.
+    let steer = Steer { to: job.sender(), sent: Arc::default(), refused: Arc::default() };
     let mut subscriptions: Vec<Subscription> = Vec::new();
     if live.seqgen.is_some() {
-        subscriptions.extend(seqgen_inputs(&mut node, &inputs)?);
+        subscriptions.extend(seqgen_inputs(&mut node, &steer)?);
     }
-    if let Some(population) = &settings.input_population {
-        let tick_s = live.tick_us.map(|us| f64::from(us) * 1e-6).ok_or(BridgeError::Unpaced)?;
-        subscriptions.extend(population_inputs(&mut node, &inputs, population, tick_s, settings.seed)?);
+    if let (Some(population), Some(tick_s)) = (&settings.input_population, tick_s) {
+        subscriptions.extend(population_inputs(&mut node, &steer, population, tick_s, settings.seed)?);
     }
-    drop(inputs);
-
-    let mut job = client.start_live(submission)?;
-    let id = job.id.clone();
     let header = || Header { stamp: Time::now(), frame_id: settings.frame_id.clone() };
     let mut counts = Counts::default();
     let mut last_status = String::new();
@@ -186,18 +190,6 @@ pub fn run(
             })?;
             counts.polar_states += 1;
         }
-        while let Ok(input) = steering.try_recv() {
-            match input {
-                Ok(input) => {
-                    job.send(None, input)?;
-                    counts.inputs += 1;
-                }
-                Err(refusal) => {
-                    eprintln!("s2-ros: {refusal}");
-                    counts.refused += 1;
-                }
-            }
-        }
         if status_read.elapsed() >= STATUS_EVERY {
             status_read = Instant::now();
             let status = job.status()?;
@@ -208,9 +200,33 @@ pub fn run(
             }
             if status.state.is_terminal() {
                 drop(subscriptions);
+                counts.inputs = steer.sent.load(Ordering::SeqCst);
+                counts.refused = steer.refused.load(Ordering::SeqCst);
                 return Ok((status, counts));
             }
         }
+    }
+}
+
+/// Where the subscriptions' inputs go: straight to the job, counted.
+#[derive(Clone)]
+struct Steer {
+    to: LiveSender,
+    sent: Arc<AtomicU64>,
+    refused: Arc<AtomicU64>,
+}
+
+impl Steer {
+    /// Send `input` to the job, or report why a message was not one.
+    fn deliver(&self, input: Result<LiveInput, String>) {
+        let outcome = input.and_then(|input| self.to.send(None, input).map_err(|e| e.to_string()));
+        match outcome {
+            Ok(_) => self.sent.fetch_add(1, Ordering::SeqCst),
+            Err(refusal) => {
+                eprintln!("s2-ros: {refusal}");
+                self.refused.fetch_add(1, Ordering::SeqCst)
+            }
+        };
     }
 }
 
@@ -228,12 +244,9 @@ fn counts_message(names: &[String], batch: &s2_proto::SpikeBatch, per_population
 }
 
 /// The sequence generator's controls: `~/direction`, `~/speed`, `~/radius`.
-fn seqgen_inputs(
-    node: &mut Node,
-    inputs: &mpsc::Sender<Result<LiveInput, String>>,
-) -> Result<Vec<Subscription>, NodeError> {
+fn seqgen_inputs(node: &mut Node, steer: &Steer) -> Result<Vec<Subscription>, NodeError> {
     let control = |control: SeqGenControl| Ok(LiveInput::SeqGen(control));
-    let to = inputs.clone();
+    let to = steer.clone();
     let direction = node.subscription::<StringMessage>("~/direction", Qos::TOPIC, move |message| {
         let direction = match message.data.trim() {
             "ascending" => Ok(SeqGenDirection::Ascending),
@@ -241,9 +254,9 @@ fn seqgen_inputs(
             "hold" => Ok(SeqGenDirection::Hold),
             other => Err(format!("~/direction {other:?}: ascending, descending or hold")),
         };
-        let _ = to.send(direction.and_then(|d| control(SeqGenControl { direction: Some(d), ..Default::default() })));
+        to.deliver(direction.and_then(|d| control(SeqGenControl { direction: Some(d), ..Default::default() })));
     })?;
-    let to = inputs.clone();
+    let to = steer.clone();
     let speed = node.subscription::<Float32>("~/speed", Qos::TOPIC, move |message| {
         let dwell = f64::from(message.data);
         let input = if dwell.is_finite() && dwell > 0.0 {
@@ -251,9 +264,9 @@ fn seqgen_inputs(
         } else {
             Err(format!("~/speed {dwell}: a dwell per node, in steps, above 0"))
         };
-        let _ = to.send(input);
+        to.deliver(input);
     })?;
-    let to = inputs.clone();
+    let to = steer.clone();
     let radius = node.subscription::<Float32>("~/radius", Qos::TOPIC, move |message| {
         let r = f64::from(message.data);
         let input = if (0.0..=1.0).contains(&r) {
@@ -261,7 +274,7 @@ fn seqgen_inputs(
         } else {
             Err(format!("~/radius {r}: relative, in [0, 1]"))
         };
-        let _ = to.send(input);
+        to.deliver(input);
     })?;
     Ok(vec![direction, speed, radius])
 }
@@ -270,16 +283,16 @@ fn seqgen_inputs(
 /// tick of `tick_s`).
 fn population_inputs(
     node: &mut Node,
-    inputs: &mpsc::Sender<Result<LiveInput, String>>,
+    steer: &Steer,
     population: &str,
     tick_s: f64,
     seed: u64,
 ) -> Result<Vec<Subscription>, NodeError> {
-    let (to, name) = (inputs.clone(), population.to_string());
+    let (to, name) = (steer.clone(), population.to_string());
     let inject = node.subscription::<UInt32MultiArray>("~/inject", Qos::TOPIC, move |message| {
-        let _ = to.send(Ok(LiveInput::Inject { population: name.clone(), neurons: message.data }));
+        to.deliver(Ok(LiveInput::Inject { population: name.clone(), neurons: message.data }));
     })?;
-    let (to, name) = (inputs.clone(), population.to_string());
+    let (to, name) = (steer.clone(), population.to_string());
     let rate = node.subscription::<Float32>("~/rate", Qos::TOPIC, move |message| {
         let p = f64::from(message.data) * tick_s;
         let input = if (0.0..=1.0).contains(&p) {
@@ -287,7 +300,7 @@ fn population_inputs(
         } else {
             Err(format!("~/rate {} Hz: a rate from 0 to one spike per tick ({} Hz)", message.data, 1.0 / tick_s))
         };
-        let _ = to.send(input);
+        to.deliver(input);
     })?;
     Ok(vec![inject, rate])
 }
