@@ -153,7 +153,8 @@ pub struct Submission {
     pub publication_encoding: Option<crate::zenoh_api::PayloadEncoding>,
     /// Makes a retried submission safe (over HTTP also the `Idempotency-Key` header): a
     /// submission of the owner's with a key it used before is answered with that job, not run
-    /// again — and refused (`idempotency_conflict`) if its job differs. At most
+    /// again — and refused (`idempotency_conflict`) if it differs (its target, priority, job or
+    /// live settings; not the encoding of its publications). At most
     /// [`MAX_IDEMPOTENCY_KEY`] bytes of visible ASCII, e.g. a UUID.
     #[serde(default)]
     pub idempotency_key: Option<String>,

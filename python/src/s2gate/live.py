@@ -20,6 +20,7 @@ import json
 import queue
 import threading
 import time
+import warnings
 from dataclasses import dataclass
 from typing import Any, Iterator, List, Optional, Sequence, Union
 
@@ -200,6 +201,7 @@ class LiveJob:
     def start(self) -> "LiveJob":
         """Open the session, submit the job, subscribe, and take the lease: the job starts."""
         self._link = ZenohLink(self.lab, self.prefix, self.timeout)
+        self._stop_keeping.clear()
         try:
             status = self._link.one("submit", self._submission)["job"]
             self.id, self.owner, self.last_status = status["id"], status["owner"], status
@@ -223,8 +225,10 @@ class LiveJob:
         while not self._stop_keeping.wait(self._keep_alive_every):
             try:
                 self.keep_alive()
-            except Exception:  # the session closed: the lease ends with it
-                return
+            except Exception as error:  # a passing failure: the next keep-alive may pass
+                if self._link is None:
+                    return
+                warnings.warn(f"live job {self.id}: a keep-alive failed: {error}")
 
     def _on_sample(self, sample) -> None:
         leaf = str(sample.key_expr).rsplit("/", 1)[-1]

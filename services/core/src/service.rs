@@ -458,11 +458,11 @@ impl Service {
         }
     }
 
-    /// The job `owner` submitted before with idempotency `key`, if it is `job`; a conflict if
-    /// it is another; `None` if the key is new.
-    fn resubmitted(&self, owner: &str, key: &str, job: &Job) -> Result<Option<JobStatus>, ServiceError> {
+    /// The job `owner` submitted before with idempotency `key`, if its submission hashed to
+    /// `hash`; a conflict if it was another; `None` if the key is new.
+    fn resubmitted(&self, owner: &str, key: &str, hash: &str) -> Result<Option<JobStatus>, ServiceError> {
         match self.store.idempotent(owner, key)? {
-            Some((id, first)) if first == *job => Ok(self.status_of(&id)?),
+            Some((id, first)) if first == hash => Ok(self.status_of(&id)?),
             Some((id, _)) => Err(ServiceError::IdempotencyConflict { key: key.into(), id }),
             None => Ok(None),
         }
@@ -477,13 +477,26 @@ impl Service {
         let owner = if who.is_admin() && !submission.owner.is_empty() { &submission.owner } else { &who.user };
         s2_proto::zenoh_api::check_user_name(owner)
             .map_err(|error| ServiceError::BadOwner { owner: owner.clone(), error })?;
+        // What makes a retry the same submission: what runs, where and how, for this owner (the
+        // encoding of its publications follows the API it came through).
+        let hash = submission_hash(&Submission {
+            owner: owner.clone(),
+            idempotency_key: None,
+            publication_encoding: None,
+            ..submission.clone()
+        });
         let key = submission.idempotency_key.as_deref();
         if let Some(key) = key {
             Submission::check_idempotency_key(key).map_err(ServiceError::BadIdempotencyKey)?;
             // A retry is answered before anything that the first submission changed (quotas).
-            if let Some(status) = self.resubmitted(owner, key, job)? {
+            if let Some(status) = self.resubmitted(owner, key, &hash)? {
                 return Ok(status);
             }
+        }
+        if submission.live.is_some() && owner != &who.user {
+            return Err(ServiceError::InvalidLive(format!(
+                "owner {owner:?}: a live job's lease is held by its owner's messages alone; submit it with {owner}'s token"
+            )));
         }
         // A batch job may wait for another service of the lab; a live job runs here.
         if !self.routing.serves(target) && (submission.live.is_some() || !self.lab_serves(target)?) {
@@ -515,14 +528,14 @@ impl Service {
                 priority: *priority,
                 job,
                 live: submission.live.as_ref(),
-                idempotency_key: key,
+                idempotency_key: key.map(|key| (key, hash.as_str())),
                 limits: &limits,
                 publication_encoding: submission.publication_encoding.unwrap_or_default(),
             }) {
                 Err(StoreError::DuplicateId(_)) => continue,
                 // The same submission at the same moment: the other one's job is this one's.
                 Err(StoreError::DuplicateKey(key)) => {
-                    return self.resubmitted(owner, &key, job)?.ok_or(ServiceError::NotFound(key));
+                    return self.resubmitted(owner, &key, &hash)?.ok_or(ServiceError::NotFound(key));
                 }
                 outcome => break outcome.map(|()| id)?,
             }
@@ -633,6 +646,12 @@ fn eta(mean_ms: Option<u64>, running_for_ms: Option<u64>, ahead: usize) -> Optio
 /// Refuse live settings the job cannot honour, naming the field.
 /// Largest sequence generator a live job may steer by its design (`live.seqgen`).
 pub(crate) const MAX_LIVE_SEQGEN_NODES: u32 = 1024;
+
+/// A submission's SHA-256, in hex: what an idempotency key is checked against.
+fn submission_hash(submission: &Submission) -> String {
+    use sha2::Digest;
+    sha2::Sha256::digest(s2_proto::codec::to_postcard(submission)).iter().map(|b| format!("{b:02x}")).collect()
+}
 
 fn check_live(job: &Job, live: &Live) -> Result<(), ServiceError> {
     if live.tick_us == Some(0) {

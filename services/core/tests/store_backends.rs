@@ -20,7 +20,13 @@ fn job() -> Job {
     codec::job_from_json(include_str!("../../../examples/self_exciting.json")).unwrap()
 }
 
-fn new_job<'a>(id: &'a str, owner: &'a str, job: &'a Job, live: Option<&'a Live>, key: Option<&'a str>) -> NewJob<'a> {
+fn new_job<'a>(
+    id: &'a str,
+    owner: &'a str,
+    job: &'a Job,
+    live: Option<&'a Live>,
+    key: Option<(&'a str, &'a str)>,
+) -> NewJob<'a> {
     NewJob {
         id,
         owner,
@@ -191,13 +197,13 @@ fn a_restart_requeues_what_a_crash_interrupted(open: Open, _raw: Raw) {
 fn idempotency_keys_are_the_owners(open: Open, _raw: Raw) {
     let store = open();
     let job = job();
-    store.submit_new(&new_job("a", "ann", &job, None, Some("k1"))).unwrap();
-    assert_eq!(store.idempotent("ann", "k1").unwrap(), Some(("a".to_string(), job.clone())));
+    store.submit_new(&new_job("a", "ann", &job, None, Some(("k1", "h1")))).unwrap();
+    assert_eq!(store.idempotent("ann", "k1").unwrap(), Some(("a".to_string(), "h1".to_string())));
     assert_eq!(store.idempotent("bob", "k1").unwrap(), None, "another owner's key is not ann's");
     // The same key again (two submissions at once): refused as the key, not as an id.
-    let again = store.submit_new(&new_job("b", "ann", &job, None, Some("k1"))).unwrap_err();
+    let again = store.submit_new(&new_job("b", "ann", &job, None, Some(("k1", "h2")))).unwrap_err();
     assert!(matches!(again, StoreError::DuplicateKey(ref key) if key == "k1"), "{again}");
-    store.submit_new(&new_job("c", "bob", &job, None, Some("k1"))).unwrap();
+    store.submit_new(&new_job("c", "bob", &job, None, Some(("k1", "h1")))).unwrap();
     store.submit_new(&new_job("d", "ann", &job, None, None)).unwrap();
     store.submit_new(&new_job("e", "ann", &job, None, None)).unwrap();
     assert_eq!(store.list(None, Some("ann"), None).unwrap().len(), 3);

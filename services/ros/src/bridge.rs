@@ -105,6 +105,9 @@ pub struct Counts {
 /// How often the job's status is read for `~/status` and for its end.
 const STATUS_EVERY: Duration = Duration::from_millis(250);
 
+/// Status reads in a row that may fail (a query lost on the way) before the bridge gives up.
+const MAX_FAILED_READS: u32 = 20;
+
 /// Run `submission` (a live job) on `client`'s service as ROS 2 topics until it ends or `stop`
 /// is set (then it is cancelled); its last status and what passed.
 pub fn run(
@@ -148,7 +151,7 @@ pub fn run(
     let mut counts = Counts::default();
     let mut last_status = String::new();
     let mut status_read = Instant::now() - STATUS_EVERY;
-    let mut cancelled = false;
+    let (mut cancelled, mut failed_reads) = (false, 0);
     loop {
         if stop.load(Ordering::SeqCst) && !cancelled {
             // It may have ended meanwhile: the next status says how it ended, either way.
@@ -192,7 +195,19 @@ pub fn run(
         }
         if status_read.elapsed() >= STATUS_EVERY {
             status_read = Instant::now();
-            let status = job.status()?;
+            // A query lost on the way is asked again; the job is not given up for it.
+            let status = match job.status() {
+                Ok(status) => {
+                    failed_reads = 0;
+                    status
+                }
+                Err(error) if failed_reads < MAX_FAILED_READS => {
+                    failed_reads += 1;
+                    eprintln!("s2-ros: reading the job's status: {error}");
+                    continue;
+                }
+                Err(error) => return Err(error.into()),
+            };
             let text = codec::to_json(&status);
             if text != last_status {
                 status_topic.publish(&StringMessage { data: text.clone() })?;

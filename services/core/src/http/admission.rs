@@ -208,12 +208,14 @@ impl Admission {
                 ledger.anonymous_of.get(&peer).copied().unwrap_or(0) >= limits.max_anonymous_per_peer
             })
         };
+        // The peer's own budget first: a peer with nothing waiting makes no room at others'.
         loop {
             match full(&ledger) {
+                (_, true) if !ledger.close_oldest(Some(peer)) => return None,
+                (_, true) => {}
+                (true, false) if !ledger.close_oldest(None) => return None,
+                (true, false) => {}
                 (false, false) => break,
-                (_, true) if ledger.close_oldest(Some(peer)) => {}
-                (true, _) if ledger.close_oldest(None) => {}
-                _ => return None,
             }
         }
         let id = ledger.ticket();
@@ -414,6 +416,17 @@ mod tests {
         assert!(admission.accept(peer(5)).is_none());
         drop(ada);
         assert_eq!(admission.counts(), (7, 1, 5));
+    }
+
+    #[test]
+    fn a_peer_with_nothing_waiting_closes_nobody_elses_connection() {
+        let admission = Admission::new(HttpLimits { max_anonymous: 3, max_anonymous_per_peer: 2, ..limits() });
+        let other = admission.accept(peer(2)).unwrap();
+        let mine: Vec<_> = (0..2).map(|_| admission.accept(peer(1)).unwrap()).collect();
+        let _busy: Vec<_> = mine.iter().map(|c| c.busy()).collect();
+        assert!(admission.accept(peer(1)).is_none());
+        assert!(admission.ledger().connections.contains_key(&other.id), "the other peer's connection stays");
+        assert_eq!(admission.counts(), (3, 3, 0));
     }
 
     #[test]

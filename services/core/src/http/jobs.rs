@@ -178,8 +178,12 @@ pub(super) async fn result(
         let written = results::write(record, pages, ndjson, &mut out).and_then(|()| std::io::Write::flush(&mut out));
         if let Err(error) = written {
             tracing::info!(%id, %error, "a result's answer ended early");
-            if error.kind() == std::io::ErrorKind::TimedOut {
-                connection.inspect(|c| c.close());
+            match error.kind() {
+                std::io::ErrorKind::TimedOut => {
+                    connection.inspect(|c| c.close());
+                }
+                std::io::ErrorKind::BrokenPipe => {}
+                _ => out.fail(error),
             }
         }
     });

@@ -197,7 +197,8 @@ async fn authenticate(
         Some(who) => who,
         None => return error(ErrorCode::Unauthorized, "unknown token", None),
     };
-    let stream = is_stream(path);
+    // A result answer is sent from the store for as long as its client reads: counted as a stream.
+    let stream = is_stream(path) || path.ends_with("/result");
     let mut permit = None;
     if let Some(connection) = request.extensions().get::<Arc<admission::Connection>>() {
         if let Err(reached) = connection.charge(&who.user, who.is_admin()) {

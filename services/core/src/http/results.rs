@@ -27,10 +27,11 @@ const KIB: usize = 1 << 10;
 pub(super) static ANSWERS: tokio::sync::Semaphore = tokio::sync::Semaphore::const_new(BUDGET / KIB);
 
 /// The KiB of the budget an answer of a result whose record is `record_bytes` stored bytes
-/// holds: the record decoded, a page of batches decoded, the chunks on their way (at most the
-/// whole budget, so that a result larger than it is answered alone).
+/// holds: the record read and decoded, a page of batches decoded (a spike event of 12 bytes is
+/// stored in 3 to 6), the chunks on their way (at most the whole budget, so that a result
+/// larger than it is answered alone).
 pub(super) fn cost_kib(record_bytes: u64) -> u32 {
-    let bytes = 2 * record_bytes as usize + 2 * PAGE.1 as usize + (BACKLOG + 1) * CHUNK;
+    let bytes = 2 * record_bytes as usize + 4 * PAGE.1 as usize + (BACKLOG + 1) * CHUNK;
     bytes.div_ceil(KIB).min(BUDGET / KIB) as u32
 }
 
@@ -43,12 +44,18 @@ pub(super) fn write(
     ndjson: bool,
     out: &mut impl Write,
 ) -> io::Result<()> {
+    // A result stored before batches were kept apart holds its own (and the store may still
+    // keep copies beside it): those alone are the result's.
     let held = std::mem::take(&mut result.batches);
+    let from_store = held.is_empty();
     let mut held = Some(held).filter(|b| !b.is_empty());
     let mut next = 0;
     let mut batches = std::iter::from_fn(move || {
         if let Some(held) = held.take() {
             return Some(Ok(held));
+        }
+        if !from_store {
+            return None;
         }
         match pages(next) {
             Ok(page) if page.is_empty() => None,
@@ -145,6 +152,22 @@ impl Chunks {
     }
 }
 
+impl Chunks {
+    /// End the answer with `error`, within the stall timeout: the connection is then broken off,
+    /// so the client sees a cut answer, not a complete one.
+    pub(super) fn fail(&mut self, error: io::Error) {
+        let deadline = Instant::now() + self.stall;
+        let mut item = Err(error);
+        while let Err(tokio::sync::mpsc::error::TrySendError::Full(back)) = self.tx.try_send(item) {
+            if Instant::now() >= deadline {
+                return;
+            }
+            item = back;
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+}
+
 impl Write for Chunks {
     fn write(&mut self, data: &[u8]) -> io::Result<usize> {
         self.buffer.extend_from_slice(data);
@@ -220,9 +243,11 @@ mod tests {
             assert_eq!(written(&result, page, false), serde_json::to_vec(&result).unwrap(), "page {page}");
             assert_eq!(written(&result, page, true), ndjson, "page {page}");
         }
-        // A result that holds its batches itself (stored before batches were kept apart).
+        // A result that holds its batches itself (stored before batches were kept apart), with
+        // copies of them still in the store: sent once.
         let mut out = Vec::new();
-        write(result.clone(), |_| Ok(Vec::new()), false, &mut out).unwrap();
+        let copies = result.batches.clone();
+        write(result.clone(), |_| Ok(copies.clone()), false, &mut out).unwrap();
         assert_eq!(out, serde_json::to_vec(&result).unwrap());
         let empty = RunResult { batches: Vec::new(), voltages: Vec::new(), ..result };
         assert_eq!(written(&empty, 3, false), serde_json::to_vec(&empty).unwrap());
@@ -260,7 +285,7 @@ mod tests {
 
     #[test]
     fn an_answer_costs_its_record_twice_and_a_page_and_never_more_than_the_budget() {
-        assert_eq!(cost_kib(0) as usize, (2 * PAGE.1 as usize + (BACKLOG + 1) * CHUNK) / KIB);
+        assert_eq!(cost_kib(0) as usize, (4 * PAGE.1 as usize + (BACKLOG + 1) * CHUNK) / KIB);
         assert_eq!(cost_kib(10 << 20) as usize - cost_kib(0) as usize, 20 << 10);
         assert_eq!(cost_kib(u64::MAX / 4) as usize, BUDGET / KIB);
     }

@@ -199,9 +199,9 @@ pub struct NewJob<'a> {
     pub job: &'a Job,
     /// A live job's settings.
     pub live: Option<&'a s2_proto::live::Live>,
-    /// The key the submitter gave to make a retried submission safe: a second submission of the
-    /// owner's with the same key is the first one's job.
-    pub idempotency_key: Option<&'a str>,
+    /// The key the submitter gave to make a retried submission safe (a second submission of the
+    /// owner's with the same key is the first one's job), and the hash of the submission.
+    pub idempotency_key: Option<(&'a str, &'a str)>,
     /// The output limits it runs under.
     pub limits: &'a JobLimits,
     /// How its zenoh publications are encoded.
@@ -368,8 +368,8 @@ impl Store {
         let me = self.member_name();
         let stored = self.transaction(|tx| {
             tx.execute(
-                "INSERT INTO jobs (id, owner, name, target, state, steps, spec, priority, live, limits, idempotency_key, encoding, accepted_by)
-                 VALUES (?1, ?2, ?3, ?4, 'queued', ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12)",
+                "INSERT INTO jobs (id, owner, name, target, state, steps, spec, priority, live, limits, idempotency_key, submission_hash, encoding, accepted_by)
+                 VALUES (?1, ?2, ?3, ?4, 'queued', ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13)",
                 args![
                     id,
                     owner,
@@ -380,7 +380,8 @@ impl Store {
                     priority,
                     live_bytes.as_ref(),
                     &limits,
-                    idempotency_key,
+                    idempotency_key.map(|(key, _)| key),
+                    idempotency_key.map(|(_, hash)| hash),
                     publication_encoding.name(),
                     me.as_ref()
                 ],
@@ -393,23 +394,25 @@ impl Store {
         // The id and the owner's idempotency key are the jobs' unique keys.
         match stored {
             Err(error) if error.is_unique_violation() => match idempotency_key {
-                Some(key) if self.idempotent(owner, key)?.is_some() => Err(StoreError::DuplicateKey(key.to_string())),
+                Some((key, _)) if self.idempotent(owner, key)?.is_some() => {
+                    Err(StoreError::DuplicateKey(key.to_string()))
+                }
                 _ => Err(StoreError::DuplicateId(id.to_string())),
             },
             stored => stored,
         }
     }
 
-    /// The job `owner` submitted with idempotency key `key`, with its spec; `None` if none.
-    pub fn idempotent(&self, owner: &str, key: &str) -> Result<Option<(String, Job)>, StoreError> {
+    /// The job `owner` submitted with idempotency key `key`, with the hash of its submission;
+    /// `None` if none.
+    pub fn idempotent(&self, owner: &str, key: &str) -> Result<Option<(String, String)>, StoreError> {
         let row = self.session(|s| {
-            s.query_opt("SELECT id, spec FROM jobs WHERE owner = ?1 AND idempotency_key = ?2", args![owner, key])
+            s.query_opt(
+                "SELECT id, submission_hash FROM jobs WHERE owner = ?1 AND idempotency_key = ?2",
+                args![owner, key],
+            )
         })?;
-        let Some(mut row) = row else { return Ok(None) };
-        let id: String = row.get(0)?;
-        let job =
-            codec::from_postcard(&row.take_blob(1)?).map_err(|e| StoreError::Corrupt(format!("job {id}: {e}")))?;
-        Ok(Some((id, job)))
+        row.map(|r| Ok((r.get(0)?, r.get(1)?))).transpose()
     }
 
     /// Move a job to `state` (with a reason for failures and cancellations).

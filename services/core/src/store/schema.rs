@@ -73,10 +73,12 @@ const LAB: &str = "CREATE TABLE members (
      ALTER TABLE jobs ADD COLUMN claimed_by TEXT;
      ALTER TABLE jobs ADD COLUMN cancel_asked BIGINT NOT NULL DEFAULT 0;";
 
-/// A submission's idempotency key, unique per owner; the lease key goes (a lease is held by the
-/// owner's authenticated messages). The same in both dialects.
+/// A submission's idempotency key, unique per owner, and the hash of the submission it came
+/// with; the lease key goes (a lease is held by the owner's authenticated messages). The same in
+/// both dialects.
 const IDEMPOTENCY: &str = "ALTER TABLE jobs DROP COLUMN lease;
      ALTER TABLE jobs ADD COLUMN idempotency_key TEXT;
+     ALTER TABLE jobs ADD COLUMN submission_hash TEXT;
      CREATE UNIQUE INDEX jobs_by_idempotency_key ON jobs (owner, idempotency_key) WHERE idempotency_key IS NOT NULL;";
 
 /// PostgreSQL's schema, one migration per change; the `s2_schema` table counts those applied.
