@@ -710,10 +710,7 @@ fn large_results_fetched_at_once_are_answered_from_the_store_in_bounded_memory()
 }
 
 fn service_text(service: &Endpoint, path: &str, accept: &str) -> String {
-    use std::io::Read;
-    let mut text = String::new();
-    service.request("GET", path).set("accept", accept).call().unwrap().into_reader().read_to_string(&mut text).unwrap();
-    text
+    answer(service.request("GET", path).set("accept", accept), None).1
 }
 
 #[test]

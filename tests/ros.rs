@@ -68,6 +68,7 @@ fn through_the_lab_router_only_the_robots_ros_2_nodes_hear_and_steer_its_bridge(
             .args(["--prefix", "s2/sim", "--token", &robot_token, "--nodes", "16", "--steps", "60000"])
             .args(["--domain", &DOMAIN.to_string(), "--namespace", "/arm_robot"])
             .stdout(std::process::Stdio::null())
+            .stderr(std::fs::File::create(dir.join("bridge.err")).unwrap())
             .spawn()
             .expect("start s2-ros"),
     );

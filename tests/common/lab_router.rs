@@ -1,7 +1,7 @@
 //! The lab's zenoh router of a test and what it takes: a test CA and certificates made with
 //! `openssl`, tokens files made by `s2 token`, and the access control of `deploy/` as written.
 
-use crate::{binary, root, run, start_service, Running};
+use crate::{binary, root, run, start_and_read_first_line, start_service, Running};
 use serde_json::json;
 use std::path::{Path, PathBuf};
 
@@ -60,7 +60,6 @@ pub struct LabRouter {
 impl LabRouter {
     /// Start it in `dir`, with the access control or without.
     pub fn start(dir: &Path, acl: bool) -> LabRouter {
-        use std::io::BufRead;
         let port = crate::free_port();
         let mut router_config = json!({"access_control": {"enabled": false}});
         let endpoint = if acl {
@@ -86,17 +85,12 @@ impl LabRouter {
         };
         let file = dir.join("router.json5");
         std::fs::write(&file, router_config.to_string()).unwrap();
-        let mut child = std::process::Command::new(binary("s2"))
+        let mut command = std::process::Command::new(binary("s2"));
+        command
             .args(["router", "--config", file.to_str().unwrap(), "--listen", &endpoint])
             // zenoh's own runtime: serialized, one thread would carry every link of the lab.
-            .env_remove("ZENOH_RUNTIME")
-            .stdout(std::process::Stdio::piped())
-            .spawn()
-            .expect("start s2 router");
-        let stdout = child.stdout.take().unwrap();
-        let router = Running(child);
-        let mut line = String::new();
-        std::io::BufReader::new(stdout).read_line(&mut line).expect("the router's first line");
+            .env_remove("ZENOH_RUNTIME");
+        let (router, line) = start_and_read_first_line(&mut command, "s2 router");
         assert!(line.trim_end().ends_with(&endpoint), "s2 router said {line:?}");
         LabRouter { _router: router, dir: dir.to_path_buf(), endpoint, acl }
     }

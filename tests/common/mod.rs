@@ -76,20 +76,23 @@ impl Drop for Running {
     }
 }
 
-/// Start the emulated board on a free loopback port; returns it and its address.
-pub fn start_board_emulator(extra: &[&str]) -> (Running, String) {
+/// Start `command` with its standard output piped: the running process and the first line it
+/// prints (where it listens), once printed.
+pub fn start_and_read_first_line(command: &mut Command, what: &str) -> (Running, String) {
     use std::io::BufRead;
-    let mut child = Command::new(binary("s2-board-emu"))
-        .args(["--listen", "127.0.0.1:0"])
-        .args(extra)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .expect("start s2-board-emu");
+    let mut child = command.stdout(Stdio::piped()).spawn().unwrap_or_else(|e| panic!("start {what}: {e}"));
     let stdout = child.stdout.take().unwrap();
     let running = Running(child);
     let mut line = String::new();
-    std::io::BufReader::new(stdout).read_line(&mut line).expect("read the listen address");
+    std::io::BufReader::new(stdout).read_line(&mut line).unwrap_or_else(|e| panic!("{what}'s first line: {e}"));
+    (running, line)
+}
+
+/// Start the emulated board on a free loopback port; returns it and its address.
+pub fn start_board_emulator(extra: &[&str]) -> (Running, String) {
+    let mut command = Command::new(binary("s2-board-emu"));
+    command.args(["--listen", "127.0.0.1:0"]).args(extra).stderr(Stdio::inherit());
+    let (running, line) = start_and_read_first_line(&mut command, "s2-board-emu");
     let addr = line.trim().rsplit("udp/").next().expect("address line").to_string();
     (running, addr)
 }
@@ -131,24 +134,20 @@ impl Endpoint {
 /// in `data`; returns it and its endpoint once it listens. Without `--tokens` the token is the
 /// local admin token the service keeps in `data/local-token`.
 pub fn start_service(binary_name: &str, data: &Path, extra: &[&str]) -> (Running, Endpoint) {
-    use std::io::BufRead;
     // Tests that do not ask for zenoh get none, so that parallel services never share a port.
     let asks_for_zenoh = extra.iter().any(|a| a.starts_with("--zenoh-"));
     let zenoh: &[&str] = if asks_for_zenoh { &[] } else { &["--no-zenoh"] };
-    let mut child = Command::new(binary(binary_name))
+    let mut command = Command::new(binary(binary_name));
+    command
         .args(["--listen", "127.0.0.1:0", "--data"])
         .arg(data)
         .args(zenoh)
         .args(extra)
         .env("RUST_LOG", "warn")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .expect("start the service");
-    let stdout = child.stdout.take().unwrap();
-    let running = Running(child);
-    let mut line = String::new();
-    std::io::BufReader::new(stdout).read_line(&mut line).expect("read the listen line");
+        // A service runs on zenoh's own runtime (s2_client::SERIALIZED_TLS_RUNTIME is a client's).
+        .env_remove("ZENOH_RUNTIME")
+        .stderr(Stdio::inherit());
+    let (running, line) = start_and_read_first_line(&mut command, binary_name);
     let url = line.trim().rsplit("listening on ").next().expect("listen line").to_string();
     assert!(url.starts_with("http://"), "unexpected first line {line:?}");
     let token = std::fs::read_to_string(data.join("local-token")).unwrap_or_default().trim().to_string();

@@ -81,7 +81,7 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     // A client's one link is safe on one thread; a router's many links are not served by one
-    // (it keeps zenoh's runtime, and the race of zenoh-link-tls).
+    // (it keeps zenoh's runtime, and the race of zenoh-link-tls: see serialize_tls_links).
     if !matches!(cli.command, Command::Router(_)) {
         s2_client::serialize_tls_links();
     }

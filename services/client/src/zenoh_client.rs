@@ -59,9 +59,10 @@ fn without_source_locations(message: &str) -> String {
 /// The zenoh runtime setting under which a TLS link is never read and written at once:
 /// zenoh's receive tasks run on its one transmit thread. zenoh-link-tls drives one TLS stream
 /// from both (eclipse-zenoh/zenoh#2557); under load that corrupts memory and aborts the process
-/// (seen here: a ROS 2 bridge at 1 kHz over the lab's TLS router, about one run in two). For
-/// clients and services, which have a link or a few: a router's many links on one thread fall
-/// behind (seen here: leases lapsing), so `s2 router` keeps zenoh's runtime.
+/// (seen here: a ROS 2 bridge at 1 kHz over the lab's TLS router, about one run in two). For a
+/// client with one link and its own traffic (`s2`, `s2-arm`, `s2-ros`): a service or a router,
+/// which carry everyone's traffic, fall behind on one thread (seen here: a service's answers
+/// and publications stalling, one run in thirteen), so they keep zenoh's runtime.
 pub const SERIALIZED_TLS_RUNTIME: &str = "(rx: (handover: tx))";
 
 /// Run zenoh under [`SERIALIZED_TLS_RUNTIME`] unless the environment sets `ZENOH_RUNTIME`

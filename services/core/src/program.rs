@@ -59,7 +59,6 @@ pub fn init_logging() {
 /// The `main` of a service binary: logging, a multi-threaded runtime, `run`, and its outcome
 /// reported with the error's context chain (exit status 1) rather than a panic or a debug dump.
 pub fn main_with(run: impl std::future::Future<Output = anyhow::Result<()>>) -> std::process::ExitCode {
-    s2_client::serialize_tls_links();
     init_logging();
     let outcome = tokio::runtime::Runtime::new().map_err(anyhow::Error::from).and_then(|rt| rt.block_on(run));
     match outcome {

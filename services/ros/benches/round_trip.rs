@@ -65,7 +65,6 @@ fn trials(seconds: u64, mut trial: impl FnMut() -> Option<Duration>) -> Vec<f64>
 }
 
 fn main() {
-    s2_client::serialize_tls_links();
     let data = std::env::temp_dir().join(format!("s2-bench-ros-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&data);
     let runtime = tokio::runtime::Runtime::new().unwrap();

@@ -2,8 +2,8 @@
 
 use super::admission::HttpLimits;
 use super::{
-    accepts, answer, bad_query, blocking, error, internal, read_body, results, undecodable, Caller, JobId, On,
-    MAX_BODY, MAX_INPUT_BODY,
+    accepts, answer, bad_query, blocking, error, internal, read_body, received, results, undecodable, Caller, JobId,
+    On, MAX_BODY, MAX_INPUT_BODY,
 };
 use crate::service::Service;
 use axum::body::Body;
@@ -187,9 +187,8 @@ pub(super) async fn result(
             }
         }
     });
-    let stream = futures_util::stream::unfold(rx, |mut rx| async move { rx.recv().await.map(|item| (item, rx)) });
     let content_type = if ndjson { "application/x-ndjson" } else { "application/json" };
-    ([(header::CONTENT_TYPE, content_type)], Body::from_stream(stream)).into_response()
+    ([(header::CONTENT_TYPE, content_type)], received(rx)).into_response()
 }
 
 /// A job's spec as it was submitted (validated): its network, stimulus and run settings.

@@ -326,13 +326,22 @@ impl Lines {
 /// never the same twice).
 fn streamed(content_type: &'static str, backlog: usize, on: On) -> (Lines, Response) {
     let (tx, rx) = tokio::sync::mpsc::channel(backlog);
-    let stream = futures_util::stream::unfold(rx, |mut rx| async move { rx.recv().await.map(|item| (item, rx)) });
     let response = Response::builder()
         .header(header::CONTENT_TYPE, content_type)
         .header(header::CACHE_CONTROL, "no-cache")
-        .body(axum::body::Body::from_stream(stream))
+        .body(received(rx))
         .unwrap_or_else(internal);
     (Lines { tx, on: on.map(|on| on.0) }, response)
+}
+
+/// A response body of what a task sends into `rx`, until it stops (an error breaks the answer
+/// off).
+fn received<T: Into<bytes::Bytes> + Send + 'static>(
+    rx: tokio::sync::mpsc::Receiver<Result<T, std::io::Error>>,
+) -> axum::body::Body {
+    axum::body::Body::from_stream(futures_util::stream::unfold(rx, |mut rx| async move {
+        rx.recv().await.map(|item| (item, rx))
+    }))
 }
 
 /// A request's answer as JSON with `status`, or its refusal.

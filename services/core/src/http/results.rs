@@ -136,34 +136,29 @@ impl Chunks {
     }
 
     fn send(&mut self) -> io::Result<()> {
-        let mut chunk = Ok(bytes::Bytes::from(std::mem::replace(&mut self.buffer, Vec::with_capacity(CHUNK))));
+        let chunk = bytes::Bytes::from(std::mem::replace(&mut self.buffer, Vec::with_capacity(CHUNK)));
+        self.deliver(Ok(chunk))
+    }
+
+    /// End the answer with `error`, within the stall timeout: the connection is then broken off,
+    /// so the client sees a cut answer, not a complete one.
+    pub(super) fn fail(&mut self, error: io::Error) {
+        let _ = self.deliver(Err(error));
+    }
+
+    /// Hand `item` to the body, waiting at most the stall timeout for room.
+    fn deliver(&mut self, mut item: Result<bytes::Bytes, io::Error>) -> io::Result<()> {
         let deadline = Instant::now() + self.stall;
         loop {
-            match self.tx.try_send(chunk) {
+            match self.tx.try_send(item) {
                 Ok(()) => return Ok(()),
                 Err(tokio::sync::mpsc::error::TrySendError::Closed(_)) => return Err(io::ErrorKind::BrokenPipe.into()),
                 Err(tokio::sync::mpsc::error::TrySendError::Full(back)) if Instant::now() < deadline => {
-                    chunk = back;
+                    item = back;
                     std::thread::sleep(Duration::from_millis(2));
                 }
                 Err(tokio::sync::mpsc::error::TrySendError::Full(_)) => return Err(io::ErrorKind::TimedOut.into()),
             }
-        }
-    }
-}
-
-impl Chunks {
-    /// End the answer with `error`, within the stall timeout: the connection is then broken off,
-    /// so the client sees a cut answer, not a complete one.
-    pub(super) fn fail(&mut self, error: io::Error) {
-        let deadline = Instant::now() + self.stall;
-        let mut item = Err(error);
-        while let Err(tokio::sync::mpsc::error::TrySendError::Full(back)) = self.tx.try_send(item) {
-            if Instant::now() >= deadline {
-                return;
-            }
-            item = back;
-            std::thread::sleep(Duration::from_millis(2));
         }
     }
 }
