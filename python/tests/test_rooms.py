@@ -1,4 +1,4 @@
-"""The package's modules import each other in one direction (as tests/rooms.rs checks the Rust
+"""The package's modules import each other in one direction (as tests/e2e/rooms.rs checks the Rust
 crates'): no module reaches back to itself, counting every import that runs, deferred ones inside
 functions too. An import only for annotations (under ``if TYPE_CHECKING:``) runs never and is no
 arrow."""

@@ -3,7 +3,7 @@
 
 Usage: model.py JOB.json > OUT.json
 Prints {"spikes": [[step, population, neuron], ...], "voltages": [[population, neuron, [bits...]], ...]}
-with voltages as binary32 bit patterns. The end-to-end test `tests/model_conformance.rs` runs it
+with voltages as binary32 bit patterns. The end-to-end test `tests/e2e/model_conformance.rs` runs it
 on random jobs and compares with `s2 run`, spike for spike and bit for bit.
 """
 import json

@@ -1,7 +1,7 @@
 //! The durable job store, so a job is on disk before its submission is answered and every stored
 //! spike batch survives a crash: SQLite in WAL mode with full synchronisation (embedded, the
 //! default for a one-host lab), or PostgreSQL (one store a lab's services share). Both run the
-//! same statements (`sql.rs`) and pass the same tests (`tests/store_backends.rs`).
+//! same statements (`sql.rs`) and pass the same tests (`tests/integration/store_backends.rs`).
 
 use crate::limits::JobLimits;
 use s2_proto::codec::PayloadEncoding;

@@ -11,7 +11,7 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 fn job(steps: u32) -> Job {
-    let mut job: Job = codec::job_from_json(include_str!("../examples/wta5.json")).unwrap();
+    let mut job: Job = codec::job_from_json(include_str!("../../examples/wta5.json")).unwrap();
     job.run.steps = steps;
     job
 }

@@ -17,7 +17,7 @@ type Open<'a> = &'a (dyn Fn() -> Store + Sync);
 type Raw<'a> = &'a (dyn Fn(&str) + Sync);
 
 fn job() -> Job {
-    codec::job_from_json(include_str!("../../../examples/self_exciting.json")).unwrap()
+    codec::job_from_json(include_str!("../../../../examples/self_exciting.json")).unwrap()
 }
 
 fn new_job<'a>(

@@ -10,7 +10,7 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 fn wta5(steps: u32) -> Job {
-    let mut job: Job = codec::job_from_json(include_str!("../examples/wta5.json")).unwrap();
+    let mut job: Job = codec::job_from_json(include_str!("../../examples/wta5.json")).unwrap();
     job.run.steps = steps;
     job.run.batch_steps = 1;
     job

@@ -231,7 +231,7 @@ fn a_random_corpus_of_malformed_submissions_and_inputs_gets_small_refusals_and_l
     let session =
         zenoh::open(s2_client::session_config(None, &[], std::slice::from_ref(&endpoint)).unwrap()).wait().unwrap();
     let valid: serde_json::Value =
-        serde_json::from_str(&format!(r#"{{"target": "sim", "job": {}}}"#, include_str!("../examples/wta5.json")))
+        serde_json::from_str(&format!(r#"{{"target": "sim", "job": {}}}"#, include_str!("../../examples/wta5.json")))
             .unwrap();
     // A live job that waits (its owner never comes within a long lease) takes the inputs.
     let mut live = valid.clone();
@@ -367,7 +367,7 @@ fn refusals_are_small_json_and_name_the_field_and_from_seq_past_the_end_gives_no
     }
     // A job's name is bounded, and a refusal does not echo a long one.
     let mut named: serde_json::Value =
-        serde_json::from_str(&format!(r#"{{"target":"sim","job":{}}}"#, include_str!("../examples/wta5.json")))
+        serde_json::from_str(&format!(r#"{{"target":"sim","job":{}}}"#, include_str!("../../examples/wta5.json")))
             .unwrap();
     named["job"]["name"] = json!("n".repeat(1 << 20));
     let (status, error, size) = refusal(answer(sim.request("POST", "/v1/jobs"), Some(named.to_string().as_bytes())));
@@ -375,7 +375,7 @@ fn refusals_are_small_json_and_name_the_field_and_from_seq_past_the_end_gives_no
     assert!(size < 1024, "a {size} byte answer");
 
     // An owner's name is a chunk of zenoh keys: an admin cannot submit for `ada/*`.
-    let small = format!(r#"{{"target":"sim","job":{}}}"#, include_str!("../examples/wta5.json"));
+    let small = format!(r#"{{"target":"sim","job":{}}}"#, include_str!("../../examples/wta5.json"));
     let mut foreign: serde_json::Value = serde_json::from_str(&small).unwrap();
     foreign["owner"] = json!("ada/*");
     let (status, error, _) = refusal(answer(sim.request("POST", "/v1/jobs"), Some(foreign.to_string().as_bytes())));
@@ -476,7 +476,7 @@ fn zenoh_over_tls_with_mutual_certificates_serves_a_client_with_one_and_refuses_
 
     let with = client_config("user.json5", true);
     let client = s2_client::ZenohClient::connect_with(Some(&with), &[], "s2/sim", &token).expect("mTLS connects");
-    let job: Job = codec::job_from_json(include_str!("../examples/wta5.json")).unwrap();
+    let job: Job = codec::job_from_json(include_str!("../../examples/wta5.json")).unwrap();
     let submitted = client.submit(&Submission::new(Target::Sim, job)).unwrap();
     assert_eq!(wait_for(&client, &submitted.id, |s| s.state.is_terminal()).state, JobState::Completed);
     assert!(!client.batches(&submitted.id, 0).unwrap().is_empty());
@@ -545,7 +545,7 @@ fn through_a_router_with_access_control_users_cannot_serve_the_service_and_hear_
     std::thread::sleep(std::time::Duration::from_millis(300));
 
     // Each user's client reaches the service alone: every answer decodes as the service's.
-    let job: Job = codec::job_from_json(include_str!("../examples/wta5.json")).unwrap();
+    let job: Job = codec::job_from_json(include_str!("../../examples/wta5.json")).unwrap();
     let run_jobs = |file: &std::path::Path, token: &str, count: usize| {
         let client = s2_client::ZenohClient::connect_with(Some(file), &[], "s2/sim", token).unwrap();
         for _ in 0..count {
@@ -633,7 +633,7 @@ fn a_512_mb_zenoh_query_is_dropped_as_it_arrives_and_the_service_stays_small_and
     assert_eq!(answers, 0, "the service took a 512 MB message");
     assert!(peak_rss(&process) < RSS_BOUND, "peak RSS {} MB", peak_rss(&process) >> 20);
     // It serves as before.
-    let job: Job = codec::job_from_json(include_str!("../examples/wta5.json")).unwrap();
+    let job: Job = codec::job_from_json(include_str!("../../examples/wta5.json")).unwrap();
     let submitted = client.submit(&Submission::new(Target::Sim, job)).unwrap();
     assert_eq!(wait_for(&client, &submitted.id, |s| s.state.is_terminal()).state, JobState::Completed);
 }
@@ -725,7 +725,7 @@ fn a_retried_submission_with_an_idempotency_key_gets_its_first_job_over_http_and
     let dir = scratch("hardening_idempotency");
     let endpoint = format!("tcp/127.0.0.1:{}", s2_e2e::free_port());
     let (_sim, sim) = start_service("s2-sim", &dir.join("sim"), &["--zenoh-listen", &endpoint]);
-    let small = format!(r#"{{"target":"sim","job":{}}}"#, include_str!("../examples/wta5.json"));
+    let small = format!(r#"{{"target":"sim","job":{}}}"#, include_str!("../../examples/wta5.json"));
     let submit_with = |key: &str, body: &str| {
         answer(sim.request("POST", "/v1/jobs").set("idempotency-key", key), Some(body.as_bytes()))
     };
@@ -753,7 +753,7 @@ fn a_retried_submission_with_an_idempotency_key_gets_its_first_job_over_http_and
     assert_eq!(refusal(submit_with("retry-3", &other.to_string())), (400, "bad_request".into(), field));
     // Over zenoh the key is the submission's field, the same key space as HTTP's.
     let zenoh = s2_client::ZenohClient::connect(std::slice::from_ref(&endpoint), "s2/sim", &sim.token).unwrap();
-    let job: Job = codec::job_from_json(include_str!("../examples/wta5.json")).unwrap();
+    let job: Job = codec::job_from_json(include_str!("../../examples/wta5.json")).unwrap();
     let keyed = Submission { idempotency_key: Some("retry-1".into()), ..Submission::new(Target::Sim, job.clone()) };
     assert_eq!(zenoh.submit(&keyed).unwrap().id, first.id);
     let fresh = Submission { idempotency_key: Some("zenoh-1".into()), ..Submission::new(Target::Sim, job) };
@@ -772,7 +772,7 @@ fn a_stranger_cannot_hold_another_users_live_job_through_a_router_with_or_withou
         let (_sim, ada_token, robot_token) = router.service();
         let owner =
             s2_client::ZenohClient::connect_with(Some(&router.session_file("ada")), &[], "s2/sim", &ada_token).unwrap();
-        let mut job: Job = codec::job_from_json(include_str!("../examples/wta5.json")).unwrap();
+        let mut job: Job = codec::job_from_json(include_str!("../../examples/wta5.json")).unwrap();
         job.run.steps = 100_000;
         let live = s2_proto::live::Live { tick_us: Some(1000), lease_ms: 500, seqgen: None };
         let mut live_job =

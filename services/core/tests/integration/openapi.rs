@@ -200,7 +200,7 @@ fn every_answer_is_documented_and_matches_its_schema_and_every_documented_answer
     let document = serde_json::to_value(s2_core::http::openapi()).unwrap();
     let mut h = Harness { url, document, met: BTreeSet::new() };
     let (ana, root) = (Some("ana"), Some("root"));
-    let job: Value = serde_json::from_str(include_str!("../../../examples/wta5.json")).unwrap();
+    let job: Value = serde_json::from_str(include_str!("../../../../examples/wta5.json")).unwrap();
     let submission = |target: &str| json!({"target": target, "job": job});
 
     // The open routes; metrics for admins (with owners) and metrics tokens (without).

@@ -256,7 +256,7 @@ fn the_web_interface_in_a_real_browser() {
     // Recorded voltages are drawn once the job has completed.
     let traced = submit(
         &ada,
-        json!({"target": "sim", "job": serde_json::from_str::<Value>(include_str!("../examples/self_exciting.json")).unwrap()}),
+        json!({"target": "sim", "job": serde_json::from_str::<Value>(include_str!("../../examples/self_exciting.json")).unwrap()}),
     );
     session.go(&format!("#/job/{}", traced.id));
     browser.find("#voltages");
