@@ -8,6 +8,7 @@ pub mod codec;
 pub mod exact_f32;
 pub mod job;
 pub mod live;
+pub mod mapping;
 pub mod model;
 pub mod per_neuron;
 pub mod results;

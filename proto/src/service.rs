@@ -426,6 +426,9 @@ pub enum ErrorCode {
     Draining,
     /// The request took too long.
     Timeout,
+    /// The job does not fit the board (`POST /v1/map`); `field` names the population that
+    /// does not, where one does not.
+    DoesNotFit,
     /// The service failed to do what it should have.
     Internal,
 }
@@ -449,6 +452,7 @@ impl ErrorCode {
             ErrorCode::TooLarge => "too_large",
             ErrorCode::Draining => "draining",
             ErrorCode::Timeout => "timeout",
+            ErrorCode::DoesNotFit => "does_not_fit",
             ErrorCode::Internal => "internal",
         }
     }
@@ -466,6 +470,7 @@ impl ErrorCode {
                 409
             }
             ErrorCode::TooLarge => 413,
+            ErrorCode::DoesNotFit => 422,
             ErrorCode::QuotaExceeded => 429,
             ErrorCode::Internal => 500,
             ErrorCode::Draining => 503,
@@ -640,6 +645,9 @@ pub struct LabMember {
     /// Its board, as it describes it; absent for a simulation service.
     #[serde(default)]
     pub board: Option<String>,
+    /// Its board's chips (1, 4 or 48); absent for a simulation service.
+    #[serde(default)]
+    pub chips: Option<u32>,
     /// The submission targets its workers take.
     pub serves: Vec<Target>,
     /// What it does now; `silent` once it has not been heard from for [`MEMBER_SILENT_MS`].

@@ -250,3 +250,12 @@ def test_a_request_that_outlasts_the_services_time_limit_is_its_timeout_class(se
     head, _, body = answer.partition(b"\r\n\r\n")
     assert head.startswith(b"HTTP/1.1 408"), head
     assert isinstance(errors.from_api(json.loads(body)), errors.Timeout)
+
+
+def test_every_error_code_of_the_services_has_its_exception(services):
+    """The API document's error codes are exactly the codes of s2gate.errors' classes."""
+    import urllib.request
+
+    with urllib.request.urlopen(services["sim"].url + "/v1/openapi.json", timeout=10) as answer:
+        document = json.loads(answer.read())
+    assert sorted(document["components"]["schemas"]["ErrorCode"]["enum"]) == sorted(errors._BY_CODE)

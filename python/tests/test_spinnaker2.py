@@ -39,20 +39,59 @@ def test_an_unchanged_script_gives_the_same_results_on_the_twin_and_on_a_board(s
     assert any(p["spikes"] for p in twin.values())
 
 
-def test_a_network_of_more_populations_than_a_chip_has_pes_runs_on_a_board_of_48_chips(tmp_path_factory, tmp_path):
-    """160 populations, a PE each as py-spinnaker2 places them: a gateway of a 48-node board
-    runs what one chip cannot hold, with the twin's results."""
+@pytest.fixture(scope="module")
+def board48(tmp_path_factory):
+    """A gateway of a 48-node board, alone in its lab."""
     from conftest import start_service
 
     gateway = start_service("s2-gateway", tmp_path_factory.mktemp("board48"), extra=["--board-chips", "48"])
-    try:
-        board = run_script("many_cores.py", "chip48", tmp_path / "board.json", {"gateway": gateway})
-    finally:
-        gateway.stop()
+    yield gateway
+    gateway.stop()
+
+
+def test_a_network_of_more_populations_than_a_chip_has_pes_runs_on_a_board_of_48_chips(board48, tmp_path):
+    """160 populations, a PE each as py-spinnaker2 places them: a gateway of a 48-node board
+    runs what one chip cannot hold, with the twin's results."""
+    board = run_script("many_cores.py", "chip48", tmp_path / "board.json", {"gateway": board48})
     twin = run_script("many_cores.py", "twin", tmp_path / "twin.json")
     assert board == twin
     # One step per link, and one more per delay: the kick reaches the last link 2 · 159 steps on.
     assert twin["link159"]["spikes"] == {"0": [2 + 2 * 159]}
+
+
+def chain(links):
+    net = snn.Network("chain")
+    kick = snn.Population(4, "spike_list", {0: [1]}, "kick")
+    pops = [snn.Population(4, "lif", {"threshold": 1.0}, f"link{k}", record=["spikes"]) for k in range(links)]
+    net.add(kick, *pops, snn.Projection(kick, pops[0], [[0, 0, 2, 0]]))
+    for pre, post in zip(pops, pops[1:]):
+        net.add(snn.Projection(pre, post, [[0, 0, 2, 1]]))
+    return net
+
+
+def test_mapping_only_maps_onto_the_hardware_asked_and_a_network_too_large_raises_memory_error(board48, services):
+    """``mapping_only=True`` answers from the mapper, for the class's board: the 161 PEs of 160
+    populations fit 48 chips, not one chip, whose refusal is a ``MemoryError`` naming the first
+    population beyond its PEs. A 48-node board is found in the lab by its chips."""
+    lab = board48.lab()
+    board, net = hardware.SpiNNcloud48NodeBoard(lab=lab), chain(160)
+    board.run(net, 50, mapping_only=True)
+    assert (board.mapping["board"], board.mapping["pes"], board.mapping["chips"]) == ("48", 161, 2)
+    assert [p["pes"] for p in board.mapping["populations"]] == [1] * 161
+    assert not any(p.get_spikes() for p in net.populations), "mapped, not run"
+    with pytest.raises(MemoryError, match="population link147 does not fit") as refused:
+        hardware.SpiNNaker2Chip(lab=lab).run(chain(160), 50, mapping_only=True)
+    assert refused.value.field == "job.network.populations[148]"
+    chip = hardware.SpiNNaker2Chip(lab=lab)
+    chip.run(chain(8), 50, mapping_only=True)
+    assert (chip.mapping["board"], chip.mapping["pes"]) == ("1", 9)
+    # A run on the one-chip gateway of a network beyond its PEs: the job fails as the chip's
+    # stack does, with a MemoryError.
+    with pytest.raises(MemoryError, match="population link147 does not fit"):
+        hardware.SpiNNaker2Chip(lab=services["gateway"].lab()).run(chain(160), 50)
+    with pytest.raises(s2gate.errors.WrongTarget, match="no 48-node board") as refused:
+        hardware.SpiNNcloud48NodeBoard(lab=services["gateway"].lab()).run(chain(2), 50)
+    assert "(1 chips" in str(refused.value)
 
 
 def test_the_chips_documented_results_on_its_corner_cases(tmp_path):
@@ -128,8 +167,8 @@ def test_what_s2gate_does_not_run_is_refused_naming_it():
         brian2_sim.Brian2Backend().run(net, 10)
     with pytest.raises(ValueError, match="quantize_weights=False"):
         brian2_sim.Brian2Backend().run(snn.Network(), 10, quantize_weights=False)
-    with pytest.raises(ValueError, match="mapping_only=True"):
-        hardware.SpiNNaker2Chip(lab=object()).run(snn.Network(), 10, mapping_only=True)
+    with pytest.raises(ValueError, match="record_power=True"):
+        hardware.SpiNNaker2Chip(lab=object()).run(snn.Network(), 10, record_power=True)
     with pytest.raises(TypeError):
         brian2_sim.Brian2Backend().run(snn.Network(), timesteps=10)
     with pytest.raises(ValueError, match="Conv2DProjection"):

@@ -36,6 +36,31 @@ fn board_emulator_process_matches_the_cpu_twin_even_over_a_lossy_link() {
 }
 
 #[test]
+fn board_map_reports_where_a_job_sits_or_which_population_does_not_fit() {
+    let output = run(s2().args(["board", "map", "examples/wta5.json"]));
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    assert_eq!(
+        (&report["board"], &report["pes"], &report["populations"][0]["pes"]),
+        (&"1".into(), &6.into(), &5.into())
+    );
+    // A population of 150 on a PE each: beyond one chip's 148 PEs, within a 2×2 board's.
+    let mut job: serde_json::Value = serde_json::from_str(include_str!("../../examples/wta5.json")).unwrap();
+    let big = serde_json::json!({"name": "big", "size": 150, "model": "lif", "params": {"theta": 1.0}});
+    job["network"]["populations"].as_array_mut().unwrap().push(big);
+    job["placement"] = serde_json::json!([{"population": "big", "max_neurons_per_pe": 1}]);
+    let path = scratch("board_map").join("wide.json");
+    std::fs::write(&path, job.to_string()).unwrap();
+    let output = run(s2().args(["board", "map"]).arg(&path));
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success() && stderr.contains("population big does not fit"), "{stderr}");
+    let output = run(s2().args(["board", "map", "--chips", "2x2"]).arg(&path));
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    assert_eq!((&report["chips"], &report["populations"][2]["pes"]), (&2.into(), &150.into()));
+}
+
+#[test]
 fn max_size_prints_the_curve_as_json() {
     let plot = s2_e2e::scratch("board_max_size").join("max-size.svg");
     let output = run(s2().args(["board", "max-size", "--steps", "150,5000", "--json", "--plot"]).arg(&plot));

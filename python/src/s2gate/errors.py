@@ -118,6 +118,14 @@ class Timeout(S2Error):
     code = "timeout"
 
 
+class DoesNotFit(S2Error, MemoryError):
+    """The job does not fit the board it was mapped onto; ``field`` names the population that
+    does not (``job.network.populations[2]``), where one does not. A ``MemoryError`` too, as
+    the SpiNNaker2 chip's own stack raises."""
+
+    code = "does_not_fit"
+
+
 class Internal(S2Error):
     """The service failed; its log says more."""
 
@@ -150,7 +158,8 @@ class JobFailed(S2Error):
 _BY_CODE = {
     cls.code: cls
     for cls in (InvalidJob, WrongTarget, BadRequest, Unauthorized, Forbidden, NotFound, MethodNotAllowed, AlreadyEnded,
-                NotCompleted, NotLive, IdempotencyConflict, QuotaExceeded, TooLarge, Draining, Timeout, Internal)
+                NotCompleted, NotLive, IdempotencyConflict, QuotaExceeded, TooLarge, Draining, Timeout, DoesNotFit,
+                Internal)
 }
 
 

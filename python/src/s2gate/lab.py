@@ -137,6 +137,21 @@ class Lab:
         """The service: its targets, chip, queue, runners and admin state."""
         return self._request("GET", "/v1/board")
 
+    def members(self) -> List[dict]:
+        """The lab's services heard from in the last hour (``name``, ``service``, ``board``,
+        ``chips`` of its board, ``serves``, ``state``, ``running``)."""
+        return self._request("GET", "/v1/lab")["members"]
+
+    def map(self, job, board: Optional[str] = None) -> dict:
+        """Map ``job`` onto a board of kind ``board`` (``"1"``, ``"2x2"`` or ``"48"``; by
+        default the service's own) without running it: its PEs, chips and memory per population.
+        Raises :class:`~s2gate.errors.DoesNotFit` (a ``MemoryError``) naming the population
+        that does not fit."""
+        request = {"job": job_dict(job)}
+        if board is not None:
+            request["board"] = board
+        return self._request("POST", "/v1/map", request)
+
     def live(self, job, target: str = "sim", **settings):
         """A live job over zenoh, held while the ``with`` block runs (see :class:`s2gate.live.LiveJob`)."""
         from .live import LiveJob

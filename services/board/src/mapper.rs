@@ -6,6 +6,7 @@ use crate::board::BoardKind;
 use crate::chip::{spike_key, KEY_PE_MASK, MAX_NEURONS_PER_PE, PES_USER, SRAM_BYTES_PER_PE};
 use crate::image::{self, Body, NeuronRecord, PeImage, Program, Recording, Row, TableEntry, Values};
 use crate::routing::{Net, RouterTables, RoutingError};
+use s2_proto::mapping::{MappingReport, PopulationMapping};
 use s2_proto::model::{periodic_fires, poisson_fires, poisson_fires_after, poisson_threshold};
 use s2_proto::{Connector, Generator, Job, Model, ValidJob, VoltageRecord};
 
@@ -73,8 +74,10 @@ pub enum MapError {
         budget: usize,
     },
     /// The job needs more PEs than the board has for users.
-    #[error("the job needs {needed} PEs; a board of {} has {available} for users", board.describe())]
+    #[error("population {population} does not fit: the job needs {needed} PEs; a board of {} has {available} for users", board.describe())]
     TooManyPes {
+        /// The first population, in the network's order, whose PEs are beyond the board's.
+        population: String,
         /// PEs the job needs.
         needed: usize,
         /// The board mapped onto.
@@ -137,7 +140,50 @@ pub struct Mapping {
     pub board: BoardKind,
 }
 
+impl MapError {
+    /// The population the error names, if it names one.
+    pub fn population(&self) -> Option<&str> {
+        match self {
+            MapError::OverBudget { population, .. }
+            | MapError::TooManyPes { population, .. }
+            | MapError::TooManySteps { population, .. } => Some(population),
+            MapError::Routing(_) => None,
+        }
+    }
+}
+
 impl Mapping {
+    /// Where `job`'s populations sit and what memory they take (`job` is the one mapped).
+    pub fn report(&self, job: &Job) -> MappingReport {
+        let populations = job
+            .network
+            .populations
+            .iter()
+            .enumerate()
+            .map(|(p, pop)| {
+                let (mut pes, mut neurons_per_pe, mut largest_pe_bytes) = (0, 0, 0);
+                for (slice, &bytes) in self.slices.iter().zip(&self.sram_bytes).filter(|(s, _)| s.population == p) {
+                    pes += 1;
+                    neurons_per_pe = neurons_per_pe.max(slice.len());
+                    largest_pe_bytes = largest_pe_bytes.max(bytes as u32);
+                }
+                PopulationMapping { name: pop.name.clone(), pes, neurons_per_pe, largest_pe_bytes }
+            })
+            .collect();
+        let chips: std::collections::BTreeSet<usize> =
+            self.slices.iter().map(|s| crate::board::Layout::place(s.pe).0).collect();
+        MappingReport {
+            board: self.board.name().to_string(),
+            chips: chips.len() as u32,
+            pes: self.slices.len() as u32,
+            user_pes: self.board.user_pes() as u32,
+            sram_bytes_per_pe: SRAM_BYTES_PER_PE as u32,
+            largest_pe_bytes: self.sram_bytes.iter().copied().max().unwrap_or(0) as u32,
+            dram_bytes: self.dram_bytes(),
+            populations,
+        }
+    }
+
     /// The PEs the mapping uses, in image order.
     pub fn pes(&self) -> Vec<u16> {
         self.images.iter().map(|i| i.pe).collect()
@@ -299,7 +345,8 @@ pub fn map(job: &ValidJob, options: &MapOptions) -> Result<Mapping, MapError> {
                     return Err(error);
                 }
                 if needed > options.board.user_pes() {
-                    return Err(too_many(needed, options.board));
+                    let name = &pops[population].name;
+                    return Err(too_many(name, needed, options.board));
                 }
                 pieces[population] += 1;
             }
@@ -334,8 +381,9 @@ fn slices_of(job: &Job, pieces: &[u32]) -> Vec<Slice> {
 
 fn build(job: &Job, pieces: &[u32], options: &MapOptions) -> Result<Mapping, BuildError> {
     let slices = slices_of(job, pieces);
-    if slices.len() > options.board.user_pes() {
-        return Err(BuildError::Map(too_many(slices.len(), options.board)));
+    if let Some(beyond) = slices.get(options.board.user_pes()) {
+        let name = &job.network.populations[beyond.population].name;
+        return Err(BuildError::Map(too_many(name, slices.len(), options.board)));
     }
     let steps = job.run.steps;
     let mut dram = 0u64;
@@ -375,8 +423,8 @@ fn routed(mapping: Mapping) -> Result<Mapping, MapError> {
     Ok(mapping)
 }
 
-fn too_many(needed: usize, board: BoardKind) -> MapError {
-    MapError::TooManyPes { needed, board, available: board.user_pes() }
+fn too_many(population: &str, needed: usize, board: BoardKind) -> MapError {
+    MapError::TooManyPes { population: population.to_string(), needed, board, available: board.user_pes() }
 }
 
 /// The PEs that receive `slice`'s spikes: every PE of every population it projects to (each

@@ -23,6 +23,9 @@ pub(crate) enum BoardCommand {
     /// Largest sequence generator (WTA nodes) that maps on a board (one chip by default), per
     /// step count.
     MaxSize(MaxSizeArgs),
+    /// Map a job onto a board without running it: its PEs, chips and memory per population, as
+    /// JSON (`POST /v1/map`'s answer); a job that does not fit fails naming the population.
+    Map(MapArgs),
     /// What the board reports about itself.
     Info(InfoArgs),
     /// Write a job for a physical board: the PE program, one memory file per PE, the routing
@@ -44,6 +47,15 @@ pub(crate) struct ExportArgs {
     /// Store every source spike in SRAM instead of generating it on the chip.
     #[arg(long)]
     stored: bool,
+    /// The board to map for: 1 (one chip), 2x2 or 48 chips.
+    #[arg(long, default_value = "1")]
+    chips: BoardKind,
+}
+
+#[derive(Args)]
+pub(crate) struct MapArgs {
+    /// Job file (JSON), or `-` for standard input.
+    job: PathBuf,
     /// The board to map for: 1 (one chip), 2x2 or 48 chips.
     #[arg(long, default_value = "1")]
     chips: BoardKind,
@@ -138,6 +150,15 @@ pub(crate) fn run(command: BoardCommand) -> Result<()> {
         BoardCommand::Run(args) => board_run(&args),
         BoardCommand::MaxSize(args) => max_size(&args),
         BoardCommand::Info(args) => info(&args),
+        BoardCommand::Map(args) => {
+            let job = crate::run::valid(read_job(&args.job)?)?;
+            let mapping = s2_board::mapper::map(&job, &MapOptions { board: args.chips, ..MapOptions::default() })
+                .with_context(|| {
+                    format!("{} does not map onto a board of {}", args.job.display(), args.chips.describe())
+                })?;
+            println!("{}", serde_json::to_string_pretty(&mapping.report(&job))?);
+            Ok(())
+        }
         BoardCommand::Export(args) => {
             let job = crate::run::valid(read_job(&args.job)?)?;
             let options = MapOptions {

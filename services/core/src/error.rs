@@ -86,6 +86,17 @@ pub enum ServiceError {
         /// The job submitted with it.
         id: String,
     },
+    /// A map request's board is not a board kind, or is missing where the service has none.
+    #[error("board: {0}")]
+    BadBoard(String),
+    /// The job does not fit the board it was mapped onto.
+    #[error("{error}")]
+    DoesNotFit {
+        /// Why, from the mapper.
+        error: s2_board::mapper::MapError,
+        /// The path of the population it names (`job.network.populations[2]`), if it names one.
+        field: Option<String>,
+    },
     /// The job store failed.
     #[error(transparent)]
     Store(#[from] StoreError),
@@ -99,7 +110,10 @@ impl ServiceError {
             ServiceError::Quota { .. } => ErrorCode::QuotaExceeded,
             ServiceError::WrongTarget(_) | ServiceError::LiveUnsupported(_) => ErrorCode::WrongTarget,
             ServiceError::Draining => ErrorCode::Draining,
-            ServiceError::BadOwner { .. } | ServiceError::BadIdempotencyKey(_) => ErrorCode::BadRequest,
+            ServiceError::BadOwner { .. } | ServiceError::BadIdempotencyKey(_) | ServiceError::BadBoard(_) => {
+                ErrorCode::BadRequest
+            }
+            ServiceError::DoesNotFit { .. } => ErrorCode::DoesNotFit,
             ServiceError::IdempotencyConflict { .. } => ErrorCode::IdempotencyConflict,
             ServiceError::NotFound(_) | ServiceError::NoSuchAction(_) => ErrorCode::NotFound,
             ServiceError::Ended { .. } => ErrorCode::AlreadyEnded,
@@ -119,6 +133,8 @@ impl ServiceError {
             ServiceError::InvalidLive(_) => Some("live".into()),
             ServiceError::Priority { .. } => Some("priority".into()),
             ServiceError::BadOwner { .. } => Some("owner".into()),
+            ServiceError::BadBoard(_) => Some("board".into()),
+            ServiceError::DoesNotFit { field, .. } => field.clone(),
             ServiceError::BadIdempotencyKey(_) | ServiceError::IdempotencyConflict { .. } => {
                 Some("idempotency_key".into())
             }

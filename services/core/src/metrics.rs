@@ -178,6 +178,7 @@ mod tests {
             name: "board-2".into(),
             service: "s2-gateway".into(),
             board: Some("127.0.0.1:17893".into()),
+            chips: Some(1),
             serves: vec![],
             state: s2_proto::service::MemberState::Running,
             running: 2,

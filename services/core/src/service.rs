@@ -11,7 +11,10 @@ use crate::quota::Quotas;
 use crate::routing::{Routing, RunnerTargets};
 use crate::scheduler::{Fifo, Scheduler};
 use crate::store::{now_ms, Store, StoreError};
+use s2_board::board::BoardKind;
+use s2_board::mapper::MapOptions;
 use s2_proto::live::{Live, LiveMessage};
+use s2_proto::mapping::{MapRequest, MappingReport};
 use s2_proto::service::{
     AdminAction, AdminState, ChipLimits, JobState, JobStatus, LabView, OwnerUsage, QueueEntry, Reason,
     ServiceDescription, Submission, Target, LAB_QUEUE_ENTRIES,
@@ -546,6 +549,29 @@ impl Service {
         self.wake_workers();
         self.job_changed(&id);
         self.status_of(&id)?.ok_or(ServiceError::NotFound(id))
+    }
+
+    /// Map `request`'s job onto its board (by default this service's) without running it: where
+    /// its populations would sit and what memory they would take, or which does not fit. The
+    /// job passes the limits of a submission first, which bound the mapper's work.
+    pub fn map(&self, request: &MapRequest) -> Result<MappingReport, ServiceError> {
+        let own = (0..self.routing.len()).find_map(|index| self.routing.runner(index).map_options());
+        let options = match (&request.board, own) {
+            (Some(name), own) => {
+                let board = BoardKind::parse(name).map_err(|e| ServiceError::BadBoard(e.to_string()))?;
+                MapOptions { board, ..own.filter(|o| o.board == board).unwrap_or_default() }
+            }
+            (None, Some(own)) => own,
+            (None, None) => {
+                return Err(ServiceError::BadBoard("this service has no board: name one (1, 2x2 or 48)".into()))
+            }
+        };
+        let job = validate(&request.job, &self.limits).map_err(ServiceError::Invalid)?;
+        let mapping = s2_board::mapper::map(&job, &options).map_err(|error| {
+            let index = error.population().and_then(|name| job.population_index(name));
+            ServiceError::DoesNotFit { field: index.map(|i| format!("job.network.populations[{i}]")), error }
+        })?;
+        Ok(mapping.report(&job))
     }
 
     /// Cancel a queued or running job of `who`.

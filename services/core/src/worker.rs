@@ -41,13 +41,13 @@ impl Service {
     /// worker thread per runner; returns what became of the interrupted jobs.
     pub fn start(self: &Arc<Self>) -> Result<Interrupted, StoreError> {
         let serves = self.routing.targets();
-        let board = (0..self.routing.len())
-            .find_map(|index| self.routing.runner(index).status())
-            .map(|status| format!("SpiNNaker2 board at {}", status.board));
+        let status = (0..self.routing.len()).find_map(|index| self.routing.runner(index).status());
+        let board = status.as_ref().map(|status| format!("SpiNNaker2 board at {}", status.board));
         self.store.join(&NewMember {
             name: &self.lab_name,
             service: &self.name,
             board: board.as_deref(),
+            chips: status.map(|status| status.chips),
             serves: &serves,
         })?;
         let interrupted = self.store.requeue_interrupted(MAX_CRASHES)?;

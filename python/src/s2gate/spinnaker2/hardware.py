@@ -4,52 +4,98 @@ rest of the package), and fill the populations with the results (docs/SPINNAKER2
 
 from __future__ import annotations
 
-from typing import Optional
+from typing import List, Optional
 
+from .. import errors
 from ..lab import Lab
 from .models import Unsupported
 from .snn import Network, run_job
 
+#: Lab members in these states take no new jobs.
+_UNAVAILABLE = ("silent", "draining", "quarantined")
+
 
 class _Board:
-    """A lab board: ``machine_name`` picks the lab's gateway of that name; without it the lab
-    chooses a free board. ``eth_ip``, ``stm_ip`` and ``experiment_backend_type`` address a board
-    directly, which a shared lab does not: they are accepted and unused. ``lab`` (s2gate's) is
-    the lab to submit to; by default ``Lab()`` from the environment."""
+    """A lab board of ``CHIPS`` chips: ``machine_name`` picks the lab's gateway of that name;
+    without it the lab chooses. ``eth_ip``, ``stm_ip`` and ``experiment_backend_type`` address
+    a board directly, which a shared lab does not: they are accepted and unused. ``lab``
+    (s2gate's) is the lab to submit to; by default ``Lab()`` from the environment.
+
+    After ``run(..., mapping_only=True)``, ``mapping`` holds where the network sat (s2gate's
+    mapping report: PEs, chips and memory per population)."""
+
+    #: The board kind the class stands for, as s2gate names it (``"1"``, ``"48"``).
+    BOARD = "1"
 
     def __init__(self, eth_ip: Optional[str] = None, machine_name: Optional[str] = None,
                  experiment_backend_type=None, stm_ip: Optional[str] = None, lab: Optional[Lab] = None):
         self.machine_name = machine_name
+        self.mapping: Optional[dict] = None
         self._lab = lab
+
+    def _target(self, lab: Lab) -> str:
+        """Where jobs go: the gateway named, else any board of the lab."""
+        return f"board:{self.machine_name}" if self.machine_name else "board"
 
     def run(self, net: Network, time_steps: int, sys_tick_in_s: float = 1e-3, debug: bool = False,
             mapping_only: bool = False, iterative_mapping: bool = False, record_power: bool = False,
             live_power: bool = False, memory_report: bool = False, make_clean: bool = False,
             reset_board: bool = True, timeout: Optional[float] = None) -> None:
         """Run ``net`` for ``time_steps`` steps on a board of the lab and fill its populations.
-        ``sys_tick_in_s`` does not change the dynamics (the results are the same bits at any
-        tick); ``debug``, ``make_clean`` and ``reset_board`` concern the chip's own tools and
-        have no effect. What s2gate's boards do not give is refused by name."""
-        for option, asked in (("mapping_only", mapping_only), ("iterative_mapping", iterative_mapping),
-                              ("record_power", record_power), ("live_power", live_power),
-                              ("memory_report", memory_report)):
+        ``mapping_only=True`` maps the network onto this kind of board without running it
+        (``mapping`` then says where it sits). A network that does not fit raises
+        :class:`~s2gate.errors.DoesNotFit`, a ``MemoryError`` naming the population, as the
+        chip's stack raises ``MemoryError``. ``sys_tick_in_s`` does not change the dynamics (the
+        results are the same bits at any tick); ``debug``, ``make_clean`` and ``reset_board``
+        concern the chip's own tools and have no effect. What s2gate's boards do not give is
+        refused by name."""
+        for option, asked in (("iterative_mapping", iterative_mapping), ("record_power", record_power),
+                              ("live_power", live_power), ("memory_report", memory_report)):
             if asked:
                 raise Unsupported(f"{option}=True: not offered by s2gate's boards", field=option)
         if not sys_tick_in_s > 0:
             raise ValueError(f"sys_tick_in_s must be positive, not {sys_tick_in_s}")
         lab = self._lab or Lab()
-        target = f"board:{self.machine_name}" if self.machine_name else "board"
-        run_job(net, time_steps, lambda job: lab.submit(job, target=target).wait(timeout=timeout).result())
+        if mapping_only:
+            self.mapping = lab.map(net.job(time_steps), board=self.BOARD)
+            return
+        target = self._target(lab)
+
+        def execute(job):
+            try:
+                return lab.submit(job, target=target).wait(timeout=timeout).result()
+            except errors.JobFailed as failed:
+                if failed.status.get("reason") == "does_not_fit":
+                    raise errors.DoesNotFit(failed.status.get("message") or failed.message) from None
+                raise
+
+        run_job(net, time_steps, execute)
 
 
 class SpiNNaker2Chip(_Board):
-    """A board of the lab (one chip of 148 PEs for users, or larger)."""
+    """A SpiNNaker2 chip of the lab: ``mapping_only`` maps onto one chip of 148 PEs for users; a
+    run goes to any board of the lab (every board holds a chip, and the results are the same
+    bits on each)."""
 
 
 class SpiNNcloud48NodeBoard(_Board):
-    """A board of the lab; ``board_id`` (a board within a frame) is accepted and unused: the lab
-    chooses."""
+    """A 48-node board of the lab: its runs go to a gateway whose board has 48 chips (the least
+    busy, unless ``machine_name`` names one); ``mapping_only`` maps onto 48 chips. ``board_id``
+    (a board within a frame) is accepted and unused: the lab chooses."""
+
+    BOARD = "48"
 
     def __init__(self, eth_ip: Optional[str] = None, machine_name: Optional[str] = None, board_id: Optional[int] = None,
                  experiment_backend_type=None, stm_ip: Optional[str] = None, lab: Optional[Lab] = None):
         super().__init__(eth_ip, machine_name, experiment_backend_type, stm_ip, lab)
+
+    def _target(self, lab: Lab) -> str:
+        if self.machine_name:
+            return f"board:{self.machine_name}"
+        members: List[dict] = lab.members()
+        boards = [m for m in members if m.get("chips") == 48 and m["state"] not in _UNAVAILABLE]
+        if not boards:
+            present = ", ".join(f"{m['name']} ({m['chips']} chips, {m['state']})" for m in members if m.get("chips"))
+            raise errors.WrongTarget(f"the lab has no 48-node board taking jobs; its boards: {present or 'none'}",
+                                     field="target")
+        return "board:" + min(boards, key=lambda m: (m["running"], m["name"]))["name"]

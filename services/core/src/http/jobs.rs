@@ -1,6 +1,7 @@
 //! Jobs: submission, listing, status, cancellation, results and live input.
 
 use super::admission::HttpLimits;
+use super::line::Line;
 use super::{
     accepts, answer, bad_query, blocking, error, internal, read_body, received, results, undecodable, Caller, JobId,
     On, MAX_BODY, MAX_INPUT_BODY,
@@ -13,8 +14,10 @@ use axum::http::{header, HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::Extension;
 use s2_proto::live::LiveMessage;
+use s2_proto::mapping::{MapRequest, MappingReport};
 use s2_proto::service::{ApiError, ErrorCode, JobState, JobStatus, Submission};
 use s2_proto::{codec, Job, RunResult, StreamRecord};
+use serde::de::DeserializeOwned;
 use serde::Deserialize;
 use std::sync::Arc;
 
@@ -45,22 +48,9 @@ pub(super) async fn submit(
     headers: HeaderMap,
     body: Body,
 ) -> Response {
-    let body = match read_body(body, MAX_BODY).await {
-        Ok(bytes) => bytes,
-        Err(refusal) => return refusal,
-    };
-    let postcard = headers
-        .get(header::CONTENT_TYPE)
-        .and_then(|v| v.to_str().ok())
-        .is_some_and(|v| v.starts_with("application/x-postcard") || v.starts_with("application/postcard"));
-    let decoded = if postcard {
-        codec::from_postcard::<Submission>(&body)
-    } else {
-        codec::from_json::<Submission>(&String::from_utf8_lossy(&body))
-    };
-    let mut submission = match decoded {
+    let mut submission: Submission = match decoded(&headers, body).await {
         Ok(submission) => submission,
-        Err(e) => return undecodable(&e),
+        Err(refusal) => return refusal,
     };
     if let Some(key) = headers.get("idempotency-key") {
         let field = Some("idempotency_key".to_string());
@@ -76,6 +66,62 @@ pub(super) async fn submit(
         }
     }
     answer(StatusCode::CREATED, blocking(&service, move |s| s.submit(&who, &submission)).await)
+}
+
+/// A request body of at most [`MAX_BODY`] bytes: JSON, or postcard with `Content-Type:
+/// application/x-postcard`.
+async fn decoded<T: DeserializeOwned>(headers: &HeaderMap, body: Body) -> Result<T, Response> {
+    let body = read_body(body, MAX_BODY).await?;
+    let postcard = headers
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| v.starts_with("application/x-postcard") || v.starts_with("application/postcard"));
+    let decoded =
+        if postcard { codec::from_postcard(&body) } else { codec::from_json(&String::from_utf8_lossy(&body)) };
+    decoded.map_err(|e| undecodable(&e))
+}
+
+/// Map a job onto a board without running it.
+///
+/// A `MapRequest` as JSON, or as postcard with `Content-Type: application/x-postcard`: the job
+/// (validated as at submission) and the board's kind (by default this service's board). The
+/// answer says where the job's populations would sit and what memory they would take; a job
+/// that does not fit is refused naming the population that does not. Nothing is stored or run.
+#[utoipa::path(post, path = "/v1/map", tag = "jobs",
+    request_body(content(
+        (MapRequest = "application/json"),
+        (MapRequest = "application/x-postcard"),
+    )),
+    responses(
+        (status = 200, description = "Where the job would sit", body = MappingReport),
+        (status = 400, description = "invalid_job (`field` names the first bad field) or bad_request (`field`: board, for an unknown board or none on a service without one)", body = ApiError),
+        (status = 413, description = "too_large: the body is over 16 MiB", body = ApiError),
+        (status = 422, description = "does_not_fit: the job does not fit the board; `field` names the population that does not, where one does not", body = ApiError),
+        (status = 429, description = "quota_exceeded: the caller has a mapping running or waiting already (`field`: max_maps_per_user)", body = ApiError),
+    ))]
+pub(super) async fn map(
+    State(service): State<Arc<Service>>,
+    Extension(who): Caller,
+    headers: HeaderMap,
+    body: Body,
+) -> Response {
+    let request: MapRequest = match decoded(&headers, body).await {
+        Ok(request) => request,
+        Err(refusal) => return refusal,
+    };
+    // A mapping uses the service's CPU (up to the limits of a job): one at a time, one of each
+    // user in the line.
+    static MAPPINGS: Line = Line::new();
+    let Some(turn) = MAPPINGS.join(&who.user).await else {
+        let message = "you have a mapping running or waiting here already: one at a time per user";
+        return error(ErrorCode::QuotaExceeded, message, Some("max_maps_per_user".into()));
+    };
+    let mapped = blocking(&service, move |s| {
+        let mapped = s.map(&request);
+        drop(turn);
+        mapped
+    });
+    answer(StatusCode::OK, mapped.await)
 }
 
 /// The filters of a job listing.

@@ -8,6 +8,7 @@ mod admin;
 pub mod admission;
 mod jobs;
 mod lab;
+mod line;
 mod results;
 mod seqgen;
 pub mod server;
@@ -103,6 +104,7 @@ fn api() -> OpenApiRouter<Arc<Service>> {
         .routes(routes!(seqgen::design))
         .routes(routes!(seqgen::trajectory))
         .routes(routes!(jobs::submit, jobs::list))
+        .routes(routes!(jobs::map))
         .routes(routes!(jobs::status, jobs::cancel))
         .routes(routes!(spikes::spikes))
         .routes(routes!(jobs::result))

@@ -1,6 +1,7 @@
 //! The sequence generator over HTTP: design one (and fit its readout to a shape) as a job to
 //! submit, and decode a completed one's spikes into its polar trajectory.
 
+use super::line::Line;
 use super::{blocking, error, read_body, refusal, Caller, JobId};
 use crate::service::Service;
 use axum::body::Body;
@@ -98,50 +99,23 @@ pub(super) async fn design(State(service): State<Arc<Service>>, Extension(who): 
     if let Err(refused) = check_cost(&request) {
         return refusal(refused);
     }
-    // Each user has one design in the line at a time, so that the line is fair: a design waits
-    // for at most one of each other user's.
-    let Some(in_line) = InLine::take(&who.user) else {
+    // The tuning runs use the service's CPU: one design at a time, one of each user in the line.
+    static DESIGNS: Line = Line::new();
+    let Some(turn) = DESIGNS.join(&who.user).await else {
         let message = "you have a design running or waiting here already: one at a time per user";
         return error(ErrorCode::QuotaExceeded, message, Some("max_designs_per_user".into()));
     };
-    // The tuning runs use the service's CPU: one design at a time, first come first served. The
-    // turn goes with the work, which runs on if the client goes.
-    static ONE_AT_A_TIME: tokio::sync::Semaphore = tokio::sync::Semaphore::const_new(1);
-    let Ok(turn) = ONE_AT_A_TIME.acquire().await else { return error(ErrorCode::Internal, "closed", None) };
     let designed = blocking(&service, move |_| {
         let designed = run_design(&request);
         drop(request);
         return_freed_memory();
-        drop((turn, in_line));
+        drop(turn);
         Ok(designed)
     });
     match designed.await {
         Ok(Ok(designed)) => (StatusCode::OK, Json(designed)).into_response(),
         Ok(Err(refused)) => refusal(refused),
         Err(refusal) => refusal,
-    }
-}
-
-/// A user's place in the line of designs: at most one each, given back when it goes.
-struct InLine(String);
-
-/// The users with a design in the line.
-static IN_LINE: std::sync::Mutex<Vec<String>> = std::sync::Mutex::new(Vec::new());
-
-impl InLine {
-    fn take(user: &str) -> Option<InLine> {
-        let mut users = IN_LINE.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
-        if users.iter().any(|u| u == user) {
-            return None;
-        }
-        users.push(user.to_string());
-        Some(InLine(user.to_string()))
-    }
-}
-
-impl Drop for InLine {
-    fn drop(&mut self) {
-        IN_LINE.lock().unwrap_or_else(|poisoned| poisoned.into_inner()).retain(|u| *u != self.0);
     }
 }
 

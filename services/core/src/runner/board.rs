@@ -147,6 +147,10 @@ impl Runner for BoardRunner {
         Target::Board
     }
 
+    fn map_options(&self) -> Option<MapOptions> {
+        Some(self.options)
+    }
+
     fn status(&self) -> Option<BoardStatus> {
         let pes = self.pes_in_use.load(Ordering::SeqCst);
         Some(BoardStatus {

@@ -121,6 +121,11 @@ pub trait Runner: Send + Sync {
     fn status(&self) -> Option<s2_proto::service::BoardStatus> {
         None
     }
+
+    /// How the runner maps jobs onto its board; `None` for the CPU twin.
+    fn map_options(&self) -> Option<s2_board::mapper::MapOptions> {
+        None
+    }
 }
 
 /// The sequence generator's live control, when the live settings state its design.

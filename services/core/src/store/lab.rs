@@ -15,6 +15,8 @@ pub struct NewMember<'a> {
     pub service: &'a str,
     /// Its board as it describes it (none for a simulation service).
     pub board: Option<&'a str>,
+    /// Its board's chips (none for a simulation service).
+    pub chips: Option<u32>,
     /// The targets its workers take.
     pub serves: &'a [Target],
 }
@@ -67,8 +69,8 @@ impl Store {
                 }
                 tx.execute("DELETE FROM members WHERE name = ?1", args![member.name])?;
                 tx.execute(
-                    "INSERT INTO members (name, service, board, serves, state, running, instance, host, pid, seen_ms)
-                     VALUES (?1, ?2, ?3, ?4, 'idle', 0, ?5, ?6, ?7, ?8)",
+                    "INSERT INTO members (name, service, board, serves, state, running, instance, host, pid, seen_ms, chips)
+                     VALUES (?1, ?2, ?3, ?4, 'idle', 0, ?5, ?6, ?7, ?8, ?9)",
                     args![
                         member.name,
                         member.service,
@@ -77,7 +79,8 @@ impl Store {
                         &instance,
                         &host,
                         pid,
-                        now_ms()
+                        now_ms(),
+                        member.chips
                     ],
                 )?;
                 Ok(None)
@@ -120,7 +123,7 @@ impl Store {
         let now = now_ms();
         let rows = self.session(|s| {
             s.query(
-                "SELECT name, service, board, serves, state, running, seen_ms FROM members WHERE seen_ms >= ?1 ORDER BY name",
+                "SELECT name, service, board, serves, state, running, seen_ms, chips FROM members WHERE seen_ms >= ?1 ORDER BY name",
                 args![now.saturating_sub(3_600_000)],
             )
         })?;
@@ -135,6 +138,7 @@ impl Store {
                     name: r.get(0)?,
                     service: r.get(1)?,
                     board: r.get(2)?,
+                    chips: r.get(7)?,
                     serves: serves.split(',').filter(|t| !t.is_empty()).map(parse_target).collect::<Result<_, _>>()?,
                     state: if seen_ms_ago >= MEMBER_SILENT_MS { MemberState::Silent } else { state },
                     running: r.get(5)?,

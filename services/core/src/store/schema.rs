@@ -52,6 +52,7 @@ pub(super) fn migrations() -> Migrations<'static> {
             .comment("the share of the board an attempt held (several jobs packed into one chip run)"),
         M::up(LAB).comment("the lab's services, and which of them accepted and took each job"),
         M::up(IDEMPOTENCY).comment("idempotency keys of submissions; leases no longer have keys"),
+        M::up(MEMBER_CHIPS).comment("the chips of each lab member's board"),
     ])
 }
 
@@ -80,6 +81,10 @@ const IDEMPOTENCY: &str = "ALTER TABLE jobs DROP COLUMN lease;
      ALTER TABLE jobs ADD COLUMN idempotency_key TEXT;
      ALTER TABLE jobs ADD COLUMN submission_hash TEXT;
      CREATE UNIQUE INDEX jobs_by_idempotency_key ON jobs (owner, idempotency_key) WHERE idempotency_key IS NOT NULL;";
+
+/// The chips of each lab member's board, so that a client can ask for a board of a size (the same
+/// in both dialects).
+const MEMBER_CHIPS: &str = "ALTER TABLE members ADD COLUMN chips BIGINT;";
 
 /// PostgreSQL's schema, one migration per change; the `s2_schema` table counts those applied.
 /// Append only. PostgreSQL stores begin with this release's tables, in the same columns as
@@ -124,6 +129,7 @@ const POSTGRES: &[&str] = &[
      CREATE TABLE results (hash TEXT PRIMARY KEY, data BYTEA NOT NULL);",
     LAB,
     IDEMPOTENCY,
+    MEMBER_CHIPS,
 ];
 
 /// Bring a PostgreSQL store to this release's schema, in one transaction under a lock that

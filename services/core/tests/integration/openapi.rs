@@ -221,6 +221,7 @@ fn every_answer_is_documented_and_matches_its_schema_and_every_documented_answer
         ("GET", "/v1/board", "/v1/board"),
         ("GET", "/v1/jobs", "/v1/jobs"),
         ("POST", "/v1/jobs", "/v1/jobs"),
+        ("POST", "/v1/map", "/v1/map"),
         ("GET", "/v1/jobs/{id}", "/v1/jobs/x"),
         ("DELETE", "/v1/jobs/{id}", "/v1/jobs/x"),
         ("GET", "/v1/jobs/{id}/spikes", "/v1/jobs/x/spikes"),
@@ -383,6 +384,65 @@ fn every_answer_is_documented_and_matches_its_schema_and_every_documented_answer
         (status, serde_json::from_str::<Value>(&body).unwrap()["field"].clone()),
         (409, json!("idempotency_key"))
     );
+
+    // A job mapped without running it: onto a board named (this service has none), refused
+    // without one, for an unknown one, for a bad job, a body too large, and a job that does not
+    // fit, naming the population that does not.
+    let map =
+        |board: Value, job: &Value| call("POST", "/v1/map", "/v1/map", ana).json(&json!({"board": board, "job": job}));
+    let (status, body) = h.send(map(json!("1"), &job));
+    let report: Value = serde_json::from_str(&body).unwrap();
+    assert_eq!(
+        (status, &report["board"], &report["pes"], &report["populations"][0]["name"]),
+        (200, &json!("1"), &json!(6), &json!("wta")),
+        "{body}"
+    );
+    let (status, body) = h.send(map(Value::Null, &job));
+    assert_eq!(
+        (status, serde_json::from_str::<Value>(&body).unwrap()["field"].clone()),
+        (400, json!("board")),
+        "{body}"
+    );
+    assert_eq!(h.send(map(json!("3x3"), &job)).0, 400);
+    assert_eq!(h.send(map(json!("1"), &bad["job"])).0, 400);
+    let huge = vec![b' '; s2_core::http::MAX_BODY + 1];
+    assert_eq!(h.send(call("POST", "/v1/map", "/v1/map", ana).bytes("application/json", huge)).0, 413);
+    let mut wide = job.clone();
+    let big = json!({"name": "big", "size": 150, "model": "lif", "params": {"theta": 1.0}, "record": {"spikes": true}});
+    wide["network"]["populations"].as_array_mut().unwrap().push(big);
+    wide["placement"] = json!([{"population": "big", "max_neurons_per_pe": 1}]);
+    let (status, body) = h.send(map(json!("1"), &wide));
+    let refusal: Value = serde_json::from_str(&body).unwrap();
+    assert_eq!(
+        (status, &refusal["code"], &refusal["field"]),
+        (422, &json!("does_not_fit"), &json!("job.network.populations[2]")),
+        "{body}"
+    );
+    assert!(refusal["message"].as_str().unwrap().contains("population big does not fit"), "{body}");
+    let (status, body) = h.send(map(json!("2x2"), &wide));
+    let report: Value = serde_json::from_str(&body).unwrap();
+    assert_eq!((status, &report["chips"], &report["populations"][2]["pes"]), (200, &json!(2), &json!(150)), "{body}");
+    // One mapping of a user's at a time: a second, while a large one maps, is refused.
+    let mut large = job.clone();
+    let big = json!({"name": "big", "size": 1_000_000, "model": "lif", "params": {"theta": 1.0}});
+    large["network"]["populations"].as_array_mut().unwrap().push(big);
+    let chain = json!({"pre": "big", "post": "big", "receptor": "exc", "connector": {"one_to_one": {"weight": 1}}});
+    large["network"]["projections"].as_array_mut().unwrap().push(chain);
+    let slow = json!({"board": "48", "job": large}).to_string();
+    let mut refused = None;
+    for _ in 0..20 {
+        let (url, slow) = (format!("{}/v1/map", h.url), slow.clone());
+        let first =
+            std::thread::spawn(move || ureq::post(&url).set("authorization", "Bearer ana").send_string(&slow).is_ok());
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        let (status, body) = h.send(map(json!("1"), &job));
+        let _ = first.join();
+        if status == 429 {
+            refused = Some(serde_json::from_str::<Value>(&body).unwrap()["field"].clone());
+            break;
+        }
+    }
+    assert_eq!(refused, Some(json!("max_maps_per_user")));
 
     // The operator's controls; a user may not use them.
     h.send(call("GET", "/v1/board", "/v1/board", ana));

@@ -294,7 +294,7 @@ const CASES: &[(&str, Case)] = &[
 ];
 
 fn member<'a>(name: &'a str, serves: &'a [Target]) -> NewMember<'a> {
-    NewMember { name, service: "s2-gateway", board: Some("SpiNNaker2 board at 127.0.0.1:1"), serves }
+    NewMember { name, service: "s2-gateway", board: Some("SpiNNaker2 board at 127.0.0.1:1"), chips: Some(4), serves }
 }
 
 /// Make `name` last heard from ten seconds ago.
@@ -313,7 +313,7 @@ fn members_join_beat_and_take_over_the_jobs_of_the_silent(open: Open, raw: Raw) 
         [("board-a", MemberState::Running), ("board-b", MemberState::Idle)]
     );
     assert_eq!(members[0].serves, [Target::Board, Target::Any]);
-    assert_eq!(members[0].board.as_deref(), Some("SpiNNaker2 board at 127.0.0.1:1"));
+    assert_eq!((members[0].board.as_deref(), members[0].chips), (Some("SpiNNaker2 board at 127.0.0.1:1"), Some(4)));
     submit(&a, "x", "ann", None);
     submit(&a, "y", "ann", None);
     a.claim_id("x", JobState::Running).unwrap().unwrap();
