@@ -17,12 +17,16 @@ from pathlib import Path
 
 PHASES = ("map", "load", "run", "read")
 SIZES = (16, 64, 256, 1024, 4096)
-LINE = re.compile(r"board: (\d+) PEs, (\d+) bytes loaded; map ([\d.]+) ms, load ([\d.]+) ms, run ([\d.]+) ms, read ([\d.]+) ms")
+LINE = re.compile(
+    r"board: (\d+) PEs, (\d+) bytes loaded; map ([\d.]+) ms, load ([\d.]+) ms, run ([\d.]+) ms, read ([\d.]+) ms"
+)
 
 
 def phases(s2, board, job):
     """One board run of `job`: PEs and the four phase times in ms."""
-    out = subprocess.run([s2, "board", "run", job, "--board", board, "--summary-json"], capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        [s2, "board", "run", job, "--board", board, "--summary-json"], capture_output=True, text=True, check=True
+    )
     found = LINE.search(out.stderr)
     if not found:
         raise SystemExit(f"{s2}: no phase line in:\n{out.stderr}")
@@ -43,33 +47,50 @@ def svg(rows, labels, path):
     import math
 
     def x(n):
-        return left + (math.log(n) - math.log(SIZES[0])) / (math.log(SIZES[-1]) - math.log(SIZES[0])) * (width - left - right)
+        return left + (math.log(n) - math.log(SIZES[0])) / (math.log(SIZES[-1]) - math.log(SIZES[0])) * (
+            width - left - right
+        )
 
     def y(ms):
         return top + (math.log(hi) - math.log(max(ms, lo))) / (math.log(hi) - math.log(lo)) * (height - top - bottom)
 
     colours = {"map": "#1b9e77", "load": "#d95f02", "run": "#7570b3", "read": "#e7298a"}
-    parts = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" font-family="sans-serif" font-size="11">',
-             f'<rect width="{width}" height="{height}" fill="white"/>']
+    parts = [
+        f'<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" '
+        'font-family="sans-serif" font-size="11">',
+        f'<rect width="{width}" height="{height}" fill="white"/>',
+    ]
     decade = 10 ** math.floor(math.log10(lo))
     while decade <= hi:
         if decade >= lo:
-            parts.append(f'<line x1="{left}" x2="{width - right}" y1="{y(decade):.1f}" y2="{y(decade):.1f}" stroke="#ddd"/>')
+            parts.append(
+                f'<line x1="{left}" x2="{width - right}" y1="{y(decade):.1f}" y2="{y(decade):.1f}" stroke="#ddd"/>'
+            )
             parts.append(f'<text x="{left - 6}" y="{y(decade) + 4:.1f}" text-anchor="end">{decade:g} ms</text>')
         decade *= 10
     for n in SIZES:
         parts.append(f'<text x="{x(n):.1f}" y="{height - bottom + 16}" text-anchor="middle">{n}</text>')
-    parts.append(f'<text x="{(left + width - right) / 2}" y="{height - 6}" text-anchor="middle">sequence-generator nodes N (150 steps)</text>')
+    parts.append(
+        f'<text x="{(left + width - right) / 2}" y="{height - 6}" text-anchor="middle">'
+        "sequence-generator nodes N (150 steps)</text>"
+    )
     for style, label in zip(("", 'stroke-dasharray="5,4"'), labels):
         for k, phase in enumerate(PHASES):
             points = " ".join(f"{x(n):.1f},{y(rows[label][n][1][k]):.1f}" for n in SIZES)
-            parts.append(f'<polyline points="{points}" fill="none" stroke="{colours[phase]}" stroke-width="2" {style}/>')
+            parts.append(
+                f'<polyline points="{points}" fill="none" stroke="{colours[phase]}" stroke-width="2" {style}/>'
+            )
     for k, phase in enumerate(PHASES):
-        parts.append(f'<line x1="{width - right + 10}" x2="{width - right + 30}" y1="{top + 16 * k + 8}" y2="{top + 16 * k + 8}" stroke="{colours[phase]}" stroke-width="2"/>')
+        parts.append(
+            f'<line x1="{width - right + 10}" x2="{width - right + 30}" y1="{top + 16 * k + 8}" '
+            f'y2="{top + 16 * k + 8}" stroke="{colours[phase]}" stroke-width="2"/>'
+        )
         parts.append(f'<text x="{width - right + 34}" y="{top + 16 * k + 12}">{phase}</text>')
     for k, (style, label) in enumerate(zip(("", 'stroke-dasharray="5,4"'), labels)):
         at = top + 16 * (len(PHASES) + 1 + k) + 8
-        parts.append(f'<line x1="{width - right + 10}" x2="{width - right + 30}" y1="{at}" y2="{at}" stroke="black" {style}/>')
+        parts.append(
+            f'<line x1="{width - right + 10}" x2="{width - right + 30}" y1="{at}" y2="{at}" stroke="black" {style}/>'
+        )
         parts.append(f'<text x="{width - right + 34}" y="{at + 4}">{label}</text>')
     parts.append("</svg>")
     Path(path).write_text("\n".join(parts) + "\n")
@@ -87,12 +108,19 @@ def main():
     boards = {}
     try:
         for label, folder in folders.items():
-            emulator = subprocess.Popen([folder / "s2-board-emu", "--listen", "127.0.0.1:0"], stdout=subprocess.PIPE, text=True)
+            emulator = subprocess.Popen(
+                [folder / "s2-board-emu", "--listen", "127.0.0.1:0"], stdout=subprocess.PIPE, text=True
+            )
             boards[label] = (emulator, emulator.stdout.readline().split()[-1].removeprefix("udp/"))
         with tempfile.TemporaryDirectory() as tmp:
             for n in SIZES:
                 job = Path(tmp) / f"seqgen-{n}.json"
-                design = subprocess.run([folders["after"] / "s2", "seqgen", "design", "--nodes", str(n), "--steps", "150"], capture_output=True, text=True, check=True)
+                design = subprocess.run(
+                    [folders["after"] / "s2", "seqgen", "design", "--nodes", str(n), "--steps", "150"],
+                    capture_output=True,
+                    text=True,
+                    check=True,
+                )
                 job.write_text(design.stdout)
                 for label, folder in folders.items():
                     rows[label][n] = median_phases(folder / "s2", boards[label][1], str(job), args.trials)

@@ -57,8 +57,14 @@ def main() -> None:
     design = seqgen.design(nodes=512, steps=args.steps)
     job_file = work / "seqgen512.json"
     job_file.write_text(json.dumps(design.job))
-    cli = lambda: json.loads(subprocess.run([str(s2), "run", str(job_file), "--summary-json"], capture_output=True, text=True, check=True).stdout)  # noqa: E731
-    py = lambda: s2gate.run(design.job)  # noqa: E731
+
+    def cli():
+        command = [str(s2), "run", str(job_file), "--summary-json"]
+        return json.loads(subprocess.run(command, capture_output=True, text=True, check=True).stdout)
+
+    def py():
+        return s2gate.run(design.job)
+
     # Alternate, so that both see the same machine.
     cli_times, py_times = [], []
     for _ in range(args.repeats):
@@ -66,13 +72,24 @@ def main() -> None:
         py_times.append(timed(py, 1)[0])
     cli_s, py_s = statistics.median(cli_times), statistics.median(py_times)
     summary, result = cli(), py()
-    print(f"   s2 run:      {cli_s * 1e3:8.1f} ms  (engine {summary['engine_wall_s'] * 1e3:.1f} ms, {summary['us_per_step']:.2f} µs/step)")
-    print(f"   s2gate.run:  {py_s * 1e3:8.1f} ms  (engine {result.summary['engine_wall_s'] * 1e3:.1f} ms, {len(result.all_spikes)} spikes as arrays)")
+    print(
+        f"   s2 run:      {cli_s * 1e3:8.1f} ms  (engine {summary['engine_wall_s'] * 1e3:.1f} ms, "
+        f"{summary['us_per_step']:.2f} µs/step)"
+    )
+    print(
+        f"   s2gate.run:  {py_s * 1e3:8.1f} ms  (engine {result.summary['engine_wall_s'] * 1e3:.1f} ms, "
+        f"{len(result.all_spikes)} spikes as arrays)"
+    )
     print(f"   ratio s2gate.run / s2 run: {py_s / cli_s:.3f}  (binding overhead {100 * (py_s / cli_s - 1):+.1f} %)")
 
     print("2. fit of rose:5 at N=32")
     fit_py = statistics.median(seqgen.fit("rose:5", nodes=32, steps=3400).fit_ms for _ in range(args.repeats))
-    out = subprocess.run([str(s2), "seqgen", "fit", "--shape", "rose:5", "--nodes", "32", "--steps", "3400"], capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        [str(s2), "seqgen", "fit", "--shape", "rose:5", "--nodes", "32", "--steps", "3400"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     cli_ms = float(out.stderr.split(" ms)")[0].rsplit(", ", 1)[1])
     fit = seqgen.fit("rose:5", nodes=32, steps=3400)
     print(f"   s2gate: {fit_py:.0f} ms, s2 seqgen fit: {cli_ms:.0f} ms, MSE {fit.mse:.5f}")
@@ -90,13 +107,34 @@ def main() -> None:
         env = {**os.environ, "S2_TOKEN": token}
         # The Rust client's lines go nowhere: its figure is the stream, not a terminal.
         quiet = dict(env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True)
-        rust_http = timed(lambda: subprocess.run([str(s2), "spikes", job.id, "--url", service.url], **quiet), args.repeats)[0]
-        rust_zenoh = timed(lambda: subprocess.run([str(s2), "spikes", job.id, "--via", "zenoh", "--zenoh", service.endpoint, "--zenoh-prefix", service.prefix], **quiet), args.repeats)[0]
+        rust_http = timed(
+            lambda: subprocess.run([str(s2), "spikes", job.id, "--url", service.url], **quiet), args.repeats
+        )[0]
+        rust_zenoh = timed(
+            lambda: subprocess.run(
+                [
+                    str(s2),
+                    "spikes",
+                    job.id,
+                    "--via",
+                    "zenoh",
+                    "--zenoh",
+                    service.endpoint,
+                    "--zenoh-prefix",
+                    service.prefix,
+                ],
+                **quiet,
+            ),
+            args.repeats,
+        )[0]
         py_http = timed(lambda: sum(len(b.spikes) for b in job.spikes()), args.repeats)[0]
         py_zenoh = timed(lambda: sum(len(b.spikes) for b in job.spikes(via="zenoh")), args.repeats)[0]
         for name, rust, python in [("HTTP ", rust_http, py_http), ("zenoh", rust_zenoh, py_zenoh)]:
-            print(f"   {name}: Rust client {spikes / rust / 1e6:6.2f} M spikes/s, Python {spikes / python / 1e6:6.2f} M spikes/s "
-                  f"(Python / Rust {rust / python:.2f}; {spikes} spikes in {job.status()['batches']} batches)")
+            print(
+                f"   {name}: Rust client {spikes / rust / 1e6:6.2f} M spikes/s, "
+                f"Python {spikes / python / 1e6:6.2f} M spikes/s "
+                f"(Python / Rust {rust / python:.2f}; {spikes} spikes in {job.status()['batches']} batches)"
+            )
     finally:
         service.stop()
 

@@ -13,9 +13,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-
 import s2gate  # noqa: E402
-from s2gate import Network, Population, JobSpec  # noqa: E402
+from s2gate import JobSpec, Network, Population  # noqa: E402
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("--out", default=".", help="folder for ring.png")
@@ -30,16 +29,23 @@ ring.record_voltages = [0, 1]
 net.connect(source, ring, s2gate.synapses(pre=[0], post=[0], weight=[4]))
 net.connect(ring, ring, s2gate.ring_shift(offset=1, weight=3, delay=1))
 net.connect(ring, ring, s2gate.all_to_all(weight=1), receptor="inh")
-job = JobSpec(net, steps=500, batch_steps=50, name="8-node relay ring",
-              stimulus=[s2gate.poisson("source", p=0.05, seed=7, stop=60)])
+job = JobSpec(
+    net,
+    steps=500,
+    batch_steps=50,
+    name="8-node relay ring",
+    stimulus=[s2gate.poisson("source", p=0.05, seed=7, stop=60)],
+)
 
 s2gate.validate(job)
 result = s2gate.run(job)
 reference = s2gate.run(job, engine="reference")
 same = np.array_equal(result.all_spikes, reference.all_spikes)
 ring_spikes = result.spikes["ring"]
-print(f"{len(ring_spikes.times)} ring spikes; neurons in firing order: {ring_spikes.ids[:12].tolist()}; "
-      f"reference engine {'identical' if same else 'DIFFERENT'}")
+print(
+    f"{len(ring_spikes.times)} ring spikes; neurons in firing order: {ring_spikes.ids[:12].tolist()}; "
+    f"reference engine {'identical' if same else 'DIFFERENT'}"
+)
 
 fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
 result.plot_raster(ax=top)

@@ -14,7 +14,6 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-
 import s2gate  # noqa: E402
 from s2gate import seqgen  # noqa: E402
 from s2gate.live import PolarState  # noqa: E402
@@ -47,8 +46,10 @@ with lab.live(design.job, target="sim", seqgen=design.spec, tick_us=200) as live
             reversals.append(event.step)
             travelled = 0
     status = live.status()
-print(f"heard {len(heard)} polar states; reversed at steps {reversals}; "
-      f"{status['live']['inputs_applied']} inputs applied, {status['live']['late_ticks']} late ticks")
+print(
+    f"heard {len(heard)} polar states; reversed at steps {reversals}; "
+    f"{status['live']['inputs_applied']} inputs applied, {status['live']['late_ticks']} late ticks"
+)
 
 steps = np.array([p.step for p in heard])
 fig, ax = plt.subplots(figsize=(9, 3.5))

@@ -13,7 +13,6 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-
 import s2gate  # noqa: E402
 from s2gate import seqgen  # noqa: E402
 
@@ -32,8 +31,10 @@ lab = s2gate.Lab()  # $S2_URL and $S2_TOKEN
 job = lab.submit(fit.design.job, target=args.target)
 there = job.wait(timeout=120).result()
 same = np.array_equal(here.all_spikes, there.all_spikes)
-print(f"{len(here.all_spikes)} spikes here, {len(there.all_spikes)} on {job.status()['runs_on']}: "
-      f"{'identical' if same else 'DIFFERENT'}")
+print(
+    f"{len(here.all_spikes)} spikes here, {len(there.all_spikes)} on {job.status()['runs_on']}: "
+    f"{'identical' if same else 'DIFFERENT'}"
+)
 
 fig, (left, right) = plt.subplots(1, 2, figsize=(11, 5), subplot_kw={"projection": "polar"})
 fit.plot(ax=left, title=f"fit rose:5 — MSE {fit.mse:.4f}")

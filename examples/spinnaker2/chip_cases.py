@@ -44,10 +44,24 @@ F1 = pop("F1_cexp_layer1", "lif_curr_exp", cexp)
 F2 = pop("F2_cexp_layer2", "lif_curr_exp", cexp)
 proj(s, F1, [[0, 0, 10, 0]])
 proj(F1, F2, [[0, 0, 10, 0]])
-pop("G_cexp_refract", "lif_curr_exp",
-    {"threshold": 1.0, "alpha_decay": 0.9, "i_offset": 0.6, "t_refract": 3, "reset": "reset_to_v_reset"})
-pop("H_alif", "alif", {"threshold": 2.0, "alpha_decay": 0.9, "i_offset": 1.5, "threshold_adp_inc": 0.4,
-                       "threshold_adp_decay": 0.97, "t_refract": 0, "reset": "reset_to_v_reset"})
+pop(
+    "G_cexp_refract",
+    "lif_curr_exp",
+    {"threshold": 1.0, "alpha_decay": 0.9, "i_offset": 0.6, "t_refract": 3, "reset": "reset_to_v_reset"},
+)
+pop(
+    "H_alif",
+    "alif",
+    {
+        "threshold": 2.0,
+        "alpha_decay": 0.9,
+        "i_offset": 1.5,
+        "threshold_adp_inc": 0.4,
+        "threshold_adp_decay": 0.97,
+        "t_refract": 0,
+        "reset": "reset_to_v_reset",
+    },
+)
 proj(A, pop("I_lif_layer2", "lif", {"threshold": 1.0, "alpha_decay": 0.5}), [[0, 0, 2, 0]])
 # A delay line: one input at step 5 through delays 0..7.
 s = stim("sJ", [[5]])

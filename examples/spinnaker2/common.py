@@ -23,8 +23,10 @@ def report(populations):
     for p in populations:
         spikes = p.get_spikes() if "spikes" in p.record else {}
         voltages = p.get_voltages() if "v" in p.record else {}
-        out[p.name] = {"spikes": {str(k): v for k, v in sorted(spikes.items())},
-                       "v": {str(k): [float(x) for x in v] for k, v in sorted(voltages.items())}}
+        out[p.name] = {
+            "spikes": {str(k): v for k, v in sorted(spikes.items())},
+            "v": {str(k): [float(x) for x in v] for k, v in sorted(voltages.items())},
+        }
         print(p.name, {k: v for k, v in sorted(spikes.items())})
     if len(sys.argv) > 2:
         with open(sys.argv[2], "w") as f:

@@ -10,8 +10,10 @@ from spinnaker2 import hardware, snn
 T, links = 400, 160
 net = snn.Network("chain")
 kick = snn.Population(4, "spike_list", {0: [1]}, "kick")
-chain = [snn.Population(4, "lif", {"threshold": 1.0, "alpha_decay": 0.5}, f"link{k}", record=["spikes"])
-         for k in range(links)]
+chain = [
+    snn.Population(4, "lif", {"threshold": 1.0, "alpha_decay": 0.5}, f"link{k}", record=["spikes"])
+    for k in range(links)
+]
 net.add(kick, *chain, snn.Projection(kick, chain[0], [[0, 0, 2, 0]]))
 for pre, post in zip(chain, chain[1:]):
     net.add(snn.Projection(pre, post, [[0, 0, 2, 1]]))

@@ -5,10 +5,13 @@ from common import backend, report
 from spinnaker2 import helpers, snn
 
 stim = snn.Population(size=2, neuron_model="spike_list", params={0: [1, 4, 9, 11], 1: [20, 30]}, name="stim")
-neuron = snn.Population(size=1, neuron_model="lif",
-                        params={"threshold": 10.0, "alpha_decay": 0.9, "i_offset": 0.0, "v_reset": 0.0,
-                                "reset": "reset_to_v_reset"},
-                        name="pop1", record=["spikes", "v"])
+neuron = snn.Population(
+    size=1,
+    neuron_model="lif",
+    params={"threshold": 10.0, "alpha_decay": 0.9, "i_offset": 0.0, "v_reset": 0.0, "reset": "reset_to_v_reset"},
+    name="pop1",
+    record=["spikes", "v"],
+)
 conns = [[0, 0, 4, 1], [1, 0, -3, 2]]
 net = snn.Network("my network")
 net.add(stim, neuron, snn.Projection(pre=stim, post=neuron, connections=conns))

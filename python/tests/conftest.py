@@ -28,7 +28,9 @@ USERS = [("ada", "user"), ("bob", "user"), ("root", "admin")]
 def binary(name: str) -> pathlib.Path:
     path = BIN_DIR / name
     if not path.is_file():
-        pytest.fail(f"{path} is missing: build the workspace first (cargo build --workspace --profile test-release --bins)")
+        pytest.fail(
+            f"{path} is missing: build the workspace first (cargo build --workspace --profile test-release --bins)"
+        )
     return path
 
 

@@ -9,11 +9,9 @@ import threading
 
 import numpy as np
 import pytest
-
 import s2gate
-from s2gate import errors, seqgen
-
 from conftest import ROOT, free_port
+from s2gate import errors, seqgen
 from test_native import assert_identical
 
 
@@ -37,7 +35,11 @@ def test_a_job_on_the_board_and_on_the_twin_gives_the_local_result_bit_for_bit(s
         assert np.array_equal(np.concatenate([b.spikes for b in streamed]), local.all_spikes)
         # A batch written back as the services write it reads back the same.
         again = s2gate.Batch.from_json(json.dumps(streamed[1].to_dict()).encode())
-        assert (again.seq, again.step_start, again.step_end) == (streamed[1].seq, streamed[1].step_start, streamed[1].step_end)
+        assert (again.seq, again.step_start, again.step_end) == (
+            streamed[1].seq,
+            streamed[1].step_start,
+            streamed[1].step_end,
+        )
         assert np.array_equal(again.spikes, streamed[1].spikes)
         resumed = list(job.spikes(from_seq=3))
         assert [b.seq for b in resumed] == list(range(3, len(local.batches)))
@@ -239,8 +241,10 @@ def test_a_request_that_outlasts_the_services_time_limit_is_its_timeout_class(se
     whole) with `timeout`, which the client raises as its own class."""
     host, port = services["sim"].url.rsplit("/", 1)[-1].split(":")
     with socket.create_connection((host, int(port)), timeout=60) as raw:
-        raw.sendall(b"POST /v1/jobs HTTP/1.1\r\nHost: x\r\nAuthorization: Bearer ada-token\r\n"
-                    b"Content-Type: application/json\r\nContent-Length: 1000\r\n\r\n{\"target\"")
+        raw.sendall(
+            b"POST /v1/jobs HTTP/1.1\r\nHost: x\r\nAuthorization: Bearer ada-token\r\n"
+            b'Content-Type: application/json\r\nContent-Length: 1000\r\n\r\n{"target"'
+        )
         answer = b""
         while b"\r\n\r\n" not in answer or not answer.rstrip().endswith(b"}"):
             chunk = raw.recv(4096)

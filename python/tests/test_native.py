@@ -8,12 +8,9 @@ import time
 
 import numpy as np
 import pytest
-
 import s2gate
-from s2gate import seqgen
-
 from conftest import ROOT
-
+from s2gate import seqgen
 
 #: Each model's synapse channels (proto/src/job.rs, `Model::receptors`).
 RECEPTORS = {"lif": ["exc", "inh"], "lif_gain": ["exc", "gain"], "lif_gated": ["exc", "inh", "gain"]}
@@ -38,8 +35,15 @@ def random_job(seed: int) -> dict:
         if model != "lif":
             params["alpha_gain"] = rng.choice([0.9, 0.99])
         voltages = rng.choice(["none", "all", {"neurons": [0]}])
-        populations.append({"name": f"p{k}", "size": size, "model": model, "params": params,
-                            "record": {"spikes": True, "voltages": voltages}})
+        populations.append(
+            {
+                "name": f"p{k}",
+                "size": size,
+                "model": model,
+                "params": params,
+                "record": {"spikes": True, "voltages": voltages},
+            }
+        )
     projections = []
     for _ in range(rng.randint(1, 8)):
         pre = rng.choice(populations)
@@ -55,9 +59,17 @@ def random_job(seed: int) -> dict:
         elif kind == "ring_shift":
             connector = {"ring_shift": {"offset": rng.randint(-3, 3), "weight": weight, "delay": delay}}
         else:
-            connector = {"list": [{"pre": rng.randrange(pre["size"]), "post": rng.randrange(post["size"]),
-                                   "weight": rng.randint(-128, 127), "delay": rng.randint(0, 7)}
-                                  for _ in range(rng.randint(1, 10))]}
+            connector = {
+                "list": [
+                    {
+                        "pre": rng.randrange(pre["size"]),
+                        "post": rng.randrange(post["size"]),
+                        "weight": rng.randint(-128, 127),
+                        "delay": rng.randint(0, 7),
+                    }
+                    for _ in range(rng.randint(1, 10))
+                ]
+            }
         projections.append({"pre": pre["name"], "post": post["name"], "receptor": receptor, "connector": connector})
     steps = rng.randint(50, 400)
     size = populations[0]["size"]
@@ -68,8 +80,13 @@ def random_job(seed: int) -> dict:
         {"schedule": [{"from": 10, "to": steps // 3, "isi": rng.randint(2, 9), "phase": 0}]},
     ]
     stimulus = [{"population": "src", "generators": rng.sample(generators, rng.randint(1, 4))}]
-    return {"format": 1, "name": f"random-{seed}", "network": {"populations": populations, "projections": projections},
-            "stimulus": stimulus, "run": {"steps": steps, "batch_steps": rng.choice([1, 7, 50, 100])}}
+    return {
+        "format": 1,
+        "name": f"random-{seed}",
+        "network": {"populations": populations, "projections": projections},
+        "stimulus": stimulus,
+        "run": {"steps": steps, "batch_steps": rng.choice([1, 7, 50, 100])},
+    }
 
 
 def cli_result(s2, tmp_path, job, *extra) -> s2gate.Result:
@@ -85,7 +102,10 @@ def assert_identical(a: s2gate.Result, b: s2gate.Result) -> None:
     assert a.voltages.keys() == b.voltages.keys()
     for population, traces in a.voltages.items():
         for neuron in traces:
-            assert np.array_equal(a.voltage_bits(population, neuron), b.voltage_bits(population, neuron)), (population, neuron)
+            assert np.array_equal(a.voltage_bits(population, neuron), b.voltage_bits(population, neuron)), (
+                population,
+                neuron,
+            )
     assert a.summary["spike_counts"] == b.summary["spike_counts"]
 
 
@@ -100,11 +120,27 @@ def test_a_run_in_python_is_the_command_lines_bit_for_bit(s2, tmp_path, seed):
 
 
 def test_the_sequence_generator_mirrors_s2_seqgen(s2, tmp_path):
-    args = dict(nodes=16, steps=3000, speed_isi=12, radius_isi=[8 + k % 5 for k in range(16)], switches=[(1500, "descending")])
+    args = dict(
+        nodes=16, steps=3000, speed_isi=12, radius_isi=[8 + k % 5 for k in range(16)], switches=[(1500, "descending")]
+    )
     design = seqgen.design(**args)
     radius = ",".join(str(r) for r in args["radius_isi"])
-    cli = s2("seqgen", "design", "--nodes", "16", "--steps", "3000", "--speed-isi", "12", "--radius-isi", radius,
-             "--switch", "1500:descending", "--spec", str(tmp_path / "spec.json"))
+    cli = s2(
+        "seqgen",
+        "design",
+        "--nodes",
+        "16",
+        "--steps",
+        "3000",
+        "--speed-isi",
+        "12",
+        "--radius-isi",
+        radius,
+        "--switch",
+        "1500:descending",
+        "--spec",
+        str(tmp_path / "spec.json"),
+    )
     assert design.job == json.loads(cli.stdout)
     assert design.spec == json.loads((tmp_path / "spec.json").read_text())
     assert design.tuning["t_ref"] == 9
@@ -219,7 +255,11 @@ def test_the_plots_draw(tmp_path):
 
     design = seqgen.design(nodes=16, steps=4000, record_voltages=True)
     result = s2gate.run(design.job)
-    for name, draw in [("raster", result.plot_raster), ("polar", result.plot_polar), ("voltages", result.plot_voltages)]:
+    for name, draw in [
+        ("raster", result.plot_raster),
+        ("polar", result.plot_polar),
+        ("voltages", result.plot_voltages),
+    ]:
         ax = draw()
         ax.figure.savefig(tmp_path / f"{name}.png")
         plt.close(ax.figure)
@@ -238,16 +278,29 @@ def test_the_builders_make_every_new_model_and_generator_as_its_example_job():
     examples = ROOT / "examples" / "models"
     net = s2gate.Network()
     kick = net.add(s2gate.Population.spike_source("kick", 1, record_spikes=True))
-    cortex = net.add(s2gate.Population.izhikevich("cortex", 2, a=0.02, b=0.2, c=[-65.0, -50.0], d=[8.0, 2.0], bias=10.0,
-                                                  v_init=-65.0))
+    cortex = net.add(
+        s2gate.Population.izhikevich(
+            "cortex", 2, a=0.02, b=0.2, c=[-65.0, -50.0], d=[8.0, 2.0], bias=10.0, v_init=-65.0
+        )
+    )
     cortex.record_voltages = "all"
     net.connect(kick, cortex, s2gate.all_to_all(weight=20, allow_self=True))
     built = s2gate.JobSpec(net, steps=200, stimulus=[s2gate.times("kick", {0: [100]})])
     assert_identical(s2gate.run(built), s2gate.run(examples / "izhikevich.json"))
 
     net = s2gate.Network()
-    stochastic = net.add(s2gate.Population.lif_prob("stochastic", 4, theta=1.0, beta=0.5, bias=0.6,
-                                                     firing_prob=[1.0, 0.5, 0.25, 0.1], seed=2026, reset="subtract"))
+    stochastic = net.add(
+        s2gate.Population.lif_prob(
+            "stochastic",
+            4,
+            theta=1.0,
+            beta=0.5,
+            bias=0.6,
+            firing_prob=[1.0, 0.5, 0.25, 0.1],
+            seed=2026,
+            reset="subtract",
+        )
+    )
     stochastic.record_voltages = "all"
     assert_identical(s2gate.run(s2gate.JobSpec(net, steps=100)), s2gate.run(examples / "lif_prob.json"))
 
@@ -265,13 +318,17 @@ def test_the_builders_make_every_new_model_and_generator_as_its_example_job():
     result = s2gate.run(s2gate.JobSpec(net, steps=300))
     assert_identical(result, s2gate.run(examples / "qubo_neuron.json"))
     ids, steps = result.spikes["nodes"].ids, result.spikes["nodes"].times
-    cuts = [sum((i in chosen) != (j in chosen) for i, j in edges)
-            for chosen in (set(ids[steps == t].tolist()) for t in range(300))]
+    cuts = [
+        sum((i in chosen) != (j in chosen) for i, j in edges)
+        for chosen in (set(ids[steps == t].tolist()) for t in range(300))
+    ]
     assert max(cuts) == 11, "the largest cut of the graph"
 
     net = s2gate.Network()
     src = net.add(s2gate.Population.spike_source("src", 3, record_spikes=True))
-    adapting = net.add(s2gate.Population.alif("adapting", 3, theta=1.0, beta=0.5, alpha_adapt=0.875, adapt_increment=0.5))
+    adapting = net.add(
+        s2gate.Population.alif("adapting", 3, theta=1.0, beta=0.5, alpha_adapt=0.875, adapt_increment=0.5)
+    )
     net.connect(src, adapting, s2gate.one_to_one(weight=300_000), weights="int21")
     dead = s2gate.poisson_refractory("src", p=0.5, seed=3, refractory=[0, 2, 5])
     job = s2gate.JobSpec(net, steps=300, stimulus=[dead])

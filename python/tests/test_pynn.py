@@ -8,18 +8,20 @@ import math
 
 import numpy as np
 import pytest
-
 import s2gate
 import s2gate.pynn as sim
-from s2gate import spec
-
 from conftest import ROOT
+from s2gate import spec
 
 
 def spikes_of(population):
     """(time in ms, neuron) of every spike PyNN gives for ``population``."""
     block = population.get_data("spikes")
-    return sorted((float(t), int(train.annotations["source_index"])) for train in block.segments[-1].spiketrains for t in train.magnitude)
+    return sorted(
+        (float(t), int(train.annotations["source_index"]))
+        for train in block.segments[-1].spiketrains
+        for t in train.magnitude
+    )
 
 
 def job_spikes(result, name, dt):
@@ -34,7 +36,12 @@ def ring(n=8, weight=20.0, target=None, services=None):
     kick = sim.Population(1, sim.SpikeSourceArray(spike_times=[5.0]), label="kick")
     cells = sim.Population(n, sim.IF_curr_delta(tau_m=10.0, v_thresh=-55.0, tau_refrac=2.0), label="ring")
     sim.Projection(kick, cells[0:1], sim.AllToAllConnector(), sim.StaticSynapse(weight=weight, delay=1.0))
-    sim.Projection(cells, cells, sim.FromListConnector([(i, (i + 1) % n) for i in range(n)]), sim.StaticSynapse(weight=weight, delay=2.0))
+    sim.Projection(
+        cells,
+        cells,
+        sim.FromListConnector([(i, (i + 1) % n) for i in range(n)]),
+        sim.StaticSynapse(weight=weight, delay=2.0),
+    )
     cells.record("spikes")
     sim.run(60.0)
     return cells
@@ -67,13 +74,23 @@ def feed_forward(target=None, services=None, steps=200.0):
     kwargs = {} if target is None else {"target": target, "url": services["gateway"].url, "token": "ada-token"}
     sim.setup(timestep=0.5, seed=3, **kwargs)
     source = sim.Population(10, sim.SpikeSourcePoisson(rate=80.0, start=0.0, duration=150.0), label="poisson")
-    layers = [sim.Population(6, sim.IF_curr_exp(tau_m=15.0, tau_syn_E=3.0, tau_syn_I=6.0, v_thresh=-58.0, i_offset=0.1), label=f"layer{k}")
-              for k in range(3)]
+    layers = [
+        sim.Population(
+            6,
+            sim.IF_curr_exp(tau_m=15.0, tau_syn_E=3.0, tau_syn_I=6.0, v_thresh=-58.0, i_offset=0.1),
+            label=f"layer{k}",
+        )
+        for k in range(3)
+    ]
     rng = sim.NumpyRNG(seed=11)
-    sim.Projection(source, layers[0], sim.FixedProbabilityConnector(0.5, rng=rng), sim.StaticSynapse(weight=1.2, delay=1.0))
+    sim.Projection(
+        source, layers[0], sim.FixedProbabilityConnector(0.5, rng=rng), sim.StaticSynapse(weight=1.2, delay=1.0)
+    )
     for pre, post in zip(layers, layers[1:]):
         sim.Projection(pre, post, sim.FixedNumberPreConnector(3, rng=rng), sim.StaticSynapse(weight=1.5, delay=1.5))
-        sim.Projection(post, pre, sim.OneToOneConnector(), sim.StaticSynapse(weight=-0.8, delay=0.5), receptor_type="inhibitory")
+        sim.Projection(
+            post, pre, sim.OneToOneConnector(), sim.StaticSynapse(weight=-0.8, delay=0.5), receptor_type="inhibitory"
+        )
     for layer in layers:
         layer.record(["spikes", "v"])
     source.record("spikes")
@@ -93,7 +110,9 @@ def test_a_poisson_driven_chain_runs_as_its_job_on_the_twin_and_on_the_board(ser
     assert -65.0 < float(v[0, 0]) < -64.9
     # A spike's reset shows in the sample of the spike's own time.
     first_time, first_neuron = here[0][0]
-    assert abs(float(v[int(round(first_time / 0.5)), first_neuron]) + 65.0) < 1e-6, "reset to v_reset at the spike's step"
+    assert abs(float(v[int(round(first_time / 0.5)), first_neuron]) + 65.0) < 1e-6, (
+        "reset to v_reset at the spike's step"
+    )
     # The mapping of docs/PYNN.md, written out: layer0's inputs are 1.2 nA (excitatory) and
     # 0.8 nA (inhibitory); the larger folded weight sets the scale c.
     dt, tau_m, cm = 0.5, 15.0, 1.0
@@ -102,13 +121,15 @@ def test_a_poisson_driven_chain_runs_as_its_job_on_the_twin_and_on_the_board(ser
     c = 127 / (gain * 1.2)
     params = job["network"]["populations"][1]["params"]
     assert params["beta"] == float(np.float32(beta))
-    assert params["alpha_exc"] == float(np.float32(math.exp(-dt / 3.0))) and params["alpha_inh"] == float(np.float32(math.exp(-dt / 6.0)))
+    assert params["alpha_exc"] == float(np.float32(math.exp(-dt / 3.0))) and params["alpha_inh"] == float(
+        np.float32(math.exp(-dt / 6.0))
+    )
     assert params["theta"] == float(np.float32(c * (-58.0 + 65.0)))
     assert params["bias"] == float(np.float32(c * gain * 0.1))
     assert params["refractory"] == 0  # tau_refrac 0.1 ms is under one step
     # Spike times in ms on the 0.5 ms grid; the job's own run gives the same spikes.
     direct = s2gate.run(job)
-    for k, layer in enumerate(layers):
+    for k in range(len(layers)):
         assert here[k] == job_spikes(direct, f"layer{k}", 0.5)
     quantisation = sim.quantisation()
     assert all(q["worst_error"] <= 0.5 / 127 + 1e-12 for q in quantisation.values()), quantisation
@@ -122,7 +143,12 @@ def test_a_poisson_driven_chain_runs_as_its_job_on_the_twin_and_on_the_board(ser
 def synfire(target=None, services=None):
     kwargs = {} if target is None else {"target": target, "url": services["gateway"].url, "token": "ada-token"}
     sim.setup(timestep=0.1, **kwargs)
-    groups = [sim.Population(20, sim.IF_curr_exp(tau_m=10.0, tau_syn_E=0.5, v_thresh=-60.0, tau_refrac=2.0), label=f"group{k}") for k in range(4)]
+    groups = [
+        sim.Population(
+            20, sim.IF_curr_exp(tau_m=10.0, tau_syn_E=0.5, v_thresh=-60.0, tau_refrac=2.0), label=f"group{k}"
+        )
+        for k in range(4)
+    ]
     start = sim.Population(20, sim.SpikeSourceArray(spike_times=[1.0]), label="start")
     sim.Projection(start, groups[0], sim.AllToAllConnector(), sim.StaticSynapse(weight=0.6, delay=0.5))
     for pre, post in zip(groups, groups[1:]):
@@ -147,9 +173,23 @@ def test_a_synfire_chain_of_groups_keeps_its_volley_here_and_on_the_board(servic
     gain = (1 - beta) * tau_m / 1.0
     c = 127 / (gain * 0.6)
     net = spec.Network()
-    cells = [net.add(spec.Population.lif(f"group{k}", 20, theta=c * 5.0, beta=beta, alpha_exc=math.exp(-dt / 0.5),
-                                         alpha_inh=math.exp(-dt / 5.0), refractory=20, v_reset=0.0, v_init=0.0, bias=0.0))
-             for k in range(4)]
+    cells = [
+        net.add(
+            spec.Population.lif(
+                f"group{k}",
+                20,
+                theta=c * 5.0,
+                beta=beta,
+                alpha_exc=math.exp(-dt / 0.5),
+                alpha_inh=math.exp(-dt / 5.0),
+                refractory=20,
+                v_reset=0.0,
+                v_init=0.0,
+                bias=0.0,
+            )
+        )
+        for k in range(4)
+    ]
     start = net.add(spec.Population.spike_source("start", 20))
     net.connect(start, cells[0], spec.all_to_all(127, delay=4, allow_self=True))
     for pre, post in zip(cells, cells[1:]):
@@ -194,10 +234,33 @@ def test_runs_continue_reset_starts_again_and_the_api_has_pynns_shape(tmp_path):
     assert (tmp_path / "ring.pkl").stat().st_size > 0
     import pyNN.mock as mock
 
-    for name in ["setup", "run", "run_until", "reset", "end", "get_current_time", "get_time_step", "Population", "PopulationView",
-                 "Assembly", "Projection", "StaticSynapse", "AllToAllConnector", "OneToOneConnector", "FromListConnector",
-                 "FixedProbabilityConnector", "FixedNumberPreConnector", "SpikeSourceArray", "SpikeSourcePoisson", "IF_curr_exp",
-                 "create", "connect", "record", "initialize", "NumpyRNG"]:
+    for name in [
+        "setup",
+        "run",
+        "run_until",
+        "reset",
+        "end",
+        "get_current_time",
+        "get_time_step",
+        "Population",
+        "PopulationView",
+        "Assembly",
+        "Projection",
+        "StaticSynapse",
+        "AllToAllConnector",
+        "OneToOneConnector",
+        "FromListConnector",
+        "FixedProbabilityConnector",
+        "FixedNumberPreConnector",
+        "SpikeSourceArray",
+        "SpikeSourcePoisson",
+        "IF_curr_exp",
+        "create",
+        "connect",
+        "record",
+        "initialize",
+        "NumpyRNG",
+    ]:
         assert hasattr(sim, name) and hasattr(mock, name), name
     sim.end()
 
@@ -208,7 +271,9 @@ def test_the_papers_gain_neurons_are_written_in_pynn():
     gate = sim.Population(1, sim.SpikeSourceArray(spike_times=list(np.arange(0.0, 100.0, 10.0))), label="gate")
     cell = sim.Population(1, sim.LifGain(theta=3.0, beta=0.5, alpha_exc=0.5, alpha_gain=0.9), label="gained")
     # (PyNN's OneToOneConnector fails on one-neuron populations; AllToAll is the same here.)
-    sim.Projection(drive, cell, sim.AllToAllConnector(), sim.StaticSynapse(weight=2, delay=1.0), receptor_type="excitatory")
+    sim.Projection(
+        drive, cell, sim.AllToAllConnector(), sim.StaticSynapse(weight=2, delay=1.0), receptor_type="excitatory"
+    )
     sim.Projection(gate, cell, sim.AllToAllConnector(), sim.StaticSynapse(weight=1, delay=1.0), receptor_type="gain")
     cell.record("spikes")
     sim.run(100.0)
@@ -221,7 +286,13 @@ def test_the_papers_gain_neurons_are_written_in_pynn():
     c = net.add(spec.Population.lif_gain("gained", 1, theta=3.0, beta=0.5, alpha_exc=0.5, alpha_gain=0.9))
     net.connect(d, c, spec.one_to_one(2))
     net.connect(g, c, spec.one_to_one(1), receptor="gain")
-    direct = s2gate.run(spec.JobSpec(net, steps=100, stimulus=[spec.times("drive", {0: range(0, 100, 2)}), spec.times("gate", {0: range(0, 100, 10)})]))
+    direct = s2gate.run(
+        spec.JobSpec(
+            net,
+            steps=100,
+            stimulus=[spec.times("drive", {0: range(0, 100, 2)}), spec.times("gate", {0: range(0, 100, 10)})],
+        )
+    )
     assert got == job_spikes(direct, "gained", 1.0) and got
     assert job["network"]["populations"][2]["model"] == "lif_gain"
 
@@ -263,7 +334,9 @@ def test_izhikevich_cells_are_our_izhikevich_at_a_timestep_of_1_ms():
     """PyNN's Izhikevich cells (i_offset in nA, weights in mV) run as examples/models/izhikevich.json."""
     sim.setup(timestep=1.0)
     kick = sim.Population(1, sim.SpikeSourceArray(spike_times=[100.0]), label="kick")
-    cortex = sim.Population(2, sim.Izhikevich(a=0.02, b=0.2, c=[-65.0, -50.0], d=[8.0, 2.0], i_offset=0.01), label="cortex")
+    cortex = sim.Population(
+        2, sim.Izhikevich(a=0.02, b=0.2, c=[-65.0, -50.0], d=[8.0, 2.0], i_offset=0.01), label="cortex"
+    )
     cortex.initialize(v=-65.0, u=0.2 * -65.0)
     sim.Projection(kick, cortex, sim.AllToAllConnector(), sim.StaticSynapse(weight=20.0, delay=1.0))
     cortex.record(["spikes", "v"])
@@ -276,7 +349,7 @@ def test_izhikevich_cells_are_our_izhikevich_at_a_timestep_of_1_ms():
     example = s2gate.run(str(ROOT / "examples" / "models" / "izhikevich.json"))
     assert got == job_spikes(example, "cortex", 1.0) and len(got) > 8
     expected = np.stack([example.voltages["cortex"][n] for n in range(2)], axis=1)
-    assert np.array_equal(voltages[:len(expected)].astype(np.float32).view(np.uint32), expected.view(np.uint32))
+    assert np.array_equal(voltages[: len(expected)].astype(np.float32).view(np.uint32), expected.view(np.uint32))
 
 
 def test_izhikevich_cells_refuse_what_our_izhikevich_is_not():

@@ -7,7 +7,6 @@ router on loopback with multicast scouting off."""
 from __future__ import annotations
 
 import json
-import pathlib
 import struct
 import subprocess
 import time
@@ -16,9 +15,8 @@ import numpy as np
 import pytest
 import zenoh
 import zenoh.ext
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-
 from conftest import ROOT, binary, free_port, start_service
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 DOMAIN = 7
 NODE = "s2gate"
@@ -56,9 +54,26 @@ def bridge(tmp_path):
     router = zenoh.open(config("router", listen=[endpoint]))
     sim = start_service("s2-sim", tmp_path / "sim", ["--zenoh-connect", endpoint])
     ros = subprocess.Popen(
-        [str(binary("s2-ros")), "--zenoh", endpoint, "--prefix", "s2/sim", "--token", "ada-token",
-         "--nodes", "16", "--steps", "60000", "--domain", str(DOMAIN), "--node", NODE],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        [
+            str(binary("s2-ros")),
+            "--zenoh",
+            endpoint,
+            "--prefix",
+            "s2/sim",
+            "--token",
+            "ada-token",
+            "--nodes",
+            "16",
+            "--steps",
+            "60000",
+            "--domain",
+            str(DOMAIN),
+            "--node",
+            NODE,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
     )
     session = zenoh.open(config("client", connect=[endpoint]))
     try:
@@ -151,19 +166,23 @@ def test_a_ros_2_node_hears_the_polar_state_steers_the_speed_and_sees_the_status
     # A ROS 2 publisher of the speed, as rmw_zenoh declares one: its token, then samples in CDR
     # with the attachment (sequence number from 1, source time, GID).
     speed_type = "std_msgs/msg/Float32"
-    speed_token = (f"@ros2_lv/{DOMAIN}/{session.zid()}/0/1/MP/%/%/test_node/%s2gate%speed/"
-                   f"{dds(speed_type)}/{store.hash_rihs01(speed_type)}/::,10:,:,:,,")
+    speed_token = (
+        f"@ros2_lv/{DOMAIN}/{session.zid()}/0/1/MP/%/%/test_node/%s2gate%speed/"
+        f"{dds(speed_type)}/{store.hash_rihs01(speed_type)}/::,10:,:,:,,"
+    )
     _token = session.liveliness().declare_token(speed_token)
     publisher = session.declare_publisher(data_key(store, "/s2gate/speed", speed_type))
     time.sleep(0.5)
     Float32 = store.types[speed_type]
     wanted = 55.0
     gid = bytes(range(16))
-    publisher.put(bytes(store.serialize_cdr(Float32(data=wanted), speed_type)),
-                  attachment=struct.pack("<qq", 1, time.time_ns()) + bytes([16]) + gid)
+    publisher.put(
+        bytes(store.serialize_cdr(Float32(data=wanted), speed_type)),
+        attachment=struct.pack("<qq", 1, time.time_ns()) + bytes([16]) + gid,
+    )
     steered = len(states.messages)
     time.sleep(6.0)
-    after = states.messages[steered + 1000:]
+    after = states.messages[steered + 1000 :]
     dwell_after = mean_dwell(after)
     print(f"dwell {dwell_before:.1f} steps before, {dwell_after:.1f} after asking for {wanted}")
     assert abs(dwell_before - 33) < 5, dwell_before

@@ -11,11 +11,9 @@ import sys
 import time
 
 import pytest
-
 import s2gate
-from s2gate.spinnaker2 import brian2_sim, hardware, snn
-
 from conftest import ROOT
+from s2gate.spinnaker2 import brian2_sim, hardware, snn
 
 EXAMPLES = ROOT / "examples" / "spinnaker2"
 SCRIPTS = ["single_lif.py", "chip_cases.py", "models.py", "clustered.py"]
@@ -25,8 +23,13 @@ def run_script(script, backend, out, services=None):
     env = dict(os.environ)
     if services is not None:
         env.update(S2_URL=services["gateway"].url, S2_TOKEN="ada-token")
-    done = subprocess.run([sys.executable, "-m", "s2gate.spinnaker2", str(EXAMPLES / script), backend, str(out)],
-                          capture_output=True, text=True, env=env, timeout=300)
+    done = subprocess.run(
+        [sys.executable, "-m", "s2gate.spinnaker2", str(EXAMPLES / script), backend, str(out)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
     assert done.returncode == 0, done.stderr
     return json.loads(out.read_text())
 
@@ -179,6 +182,7 @@ def test_what_s2gate_does_not_run_is_refused_naming_it():
 
 def test_a_small_script_costs_little_more_than_its_job(capsys):
     """The time of the single-lif network through the API against its job through s2gate.run."""
+
     def network():
         net = snn.Network()
         stim = snn.Population(2, "spike_list", {0: [1, 4, 9, 11], 1: [20, 30]}, "stim")
@@ -197,22 +201,32 @@ def test_a_small_script_costs_little_more_than_its_job(capsys):
     for _ in range(rounds):
         result = s2gate.run(job)
     direct = (time.perf_counter() - started) / rounds
-    assert cell.get_spikes() == {int(n): [int(t) for t, m in zip(result.spikes["cell"].times, result.spikes["cell"].ids) if m == n]
-                                 for n in set(result.spikes["cell"].ids.tolist())}
+    assert cell.get_spikes() == {
+        int(n): [int(t) for t, m in zip(result.spikes["cell"].times, result.spikes["cell"].ids) if m == n]
+        for n in set(result.spikes["cell"].ids.tolist())
+    }
     with capsys.disabled():
-        print(f"\nsingle lif, 1000 steps: {1e3 * api:.2f} ms through s2gate.spinnaker2, {1e3 * direct:.2f} ms through s2gate.run")
+        print(
+            f"\nsingle lif, 1000 steps: {1e3 * api:.2f} ms through s2gate.spinnaker2, "
+            f"{1e3 * direct:.2f} ms through s2gate.run"
+        )
 
 
 def lif_graph(tau=0.02, r=1.0, v_leak=0.0, threshold=1.0):
     import nir
     import numpy as np
 
-    return nir.NIRGraph(nodes={
-        "input": nir.Input(input_type={"input": np.array([2])}),
-        "fc": nir.Affine(weight=np.array([[3.0, -1.5]]), bias=np.array([0.25])),
-        "lif": nir.LIF(tau=np.array([tau]), r=np.array([r]), v_leak=np.array([v_leak]), v_threshold=np.array([threshold])),
-        "output": nir.Output(output_type={"output": np.array([1])}),
-    }, edges=[("input", "fc"), ("fc", "lif"), ("lif", "output")])
+    return nir.NIRGraph(
+        nodes={
+            "input": nir.Input(input_type={"input": np.array([2])}),
+            "fc": nir.Affine(weight=np.array([[3.0, -1.5]]), bias=np.array([0.25])),
+            "lif": nir.LIF(
+                tau=np.array([tau]), r=np.array([r]), v_leak=np.array([v_leak]), v_threshold=np.array([threshold])
+            ),
+            "output": nir.Output(output_type={"output": np.array([1])}),
+        },
+        edges=[("input", "fc"), ("fc", "lif"), ("lif", "output")],
+    )
 
 
 def test_s2_nir_converts_as_py_spinnaker2_does():
@@ -221,8 +235,13 @@ def test_s2_nir_converts_as_py_spinnaker2_does():
     from s2gate.spinnaker2 import s2_nir
 
     # Forward Euler, dt 1 ms, tau 20 ms: alpha 0.95, r_factor 0.05, weights scaled to 127.
-    config = s2_nir.ConversionConfig(dt=1e-3, integrator=s2_nir.IntegratorMethod.FORWARD, scale_weights=True,
-                                     reset=s2_nir.ResetMethod.ZERO, conn_delay=0)
+    config = s2_nir.ConversionConfig(
+        dt=1e-3,
+        integrator=s2_nir.IntegratorMethod.FORWARD,
+        scale_weights=True,
+        reset=s2_nir.ResetMethod.ZERO,
+        conn_delay=0,
+    )
     net, inputs, outputs = s2_nir.from_nir(lif_graph(), config)
     (cell,) = outputs
     assert [p.name for p in inputs] == ["input"] and cell.neuron_model == "lif_no_delay" and cell.record == ["spikes"]
@@ -235,24 +254,34 @@ def test_s2_nir_converts_as_py_spinnaker2_does():
     job = net.job(20)
     # 3·127/3 = 127 and -1.5·127/3 = -63.5, toward zero: -63.
     rows = {p["receptor"]: p["connector"]["list"] for p in job["network"]["projections"]}
-    assert rows == {"exc": [{"pre": 0, "post": 0, "weight": 127, "delay": 0}],
-                    "inh": [{"pre": 1, "post": 0, "weight": 63, "delay": 0}]}
+    assert rows == {
+        "exc": [{"pre": 0, "post": 0, "weight": 127, "delay": 0}],
+        "inh": [{"pre": 1, "post": 0, "weight": 63, "delay": 0}],
+    }
     # Exponential Euler: alpha e^(-dt/tau).
     net, _, (cell,) = s2_nir.from_nir(lif_graph(), s2_nir.ConversionConfig(dt=1e-3))
-    assert math.isclose(cell.params["alpha_decay"][0], math.exp(-1 / 20)) and cell.params["reset"] == "reset_by_subtraction"
+    assert (
+        math.isclose(cell.params["alpha_decay"][0], math.exp(-1 / 20))
+        and cell.params["reset"] == "reset_by_subtraction"
+    )
 
 
 def test_the_braille_rnn_through_s2_nir_runs_the_same_on_the_twin_and_a_board(services):
     """The NIR paper's Braille reader as its SpiNNaker2 script converts it (paper/03_rnn/s2_apply.py)."""
     import nir
     import numpy as np
-
     from s2gate.spinnaker2 import s2_nir
 
     graph = nir.read(str(ROOT / "python" / "tests" / "data" / "braille_noDelay_noBias_subtract.nir"))
     s2_nir.add_output_to_node("lif1.lif", graph, "output_lif1")
-    config = s2_nir.ConversionConfig(output_record=["spikes"], dt=0.0001, conn_delay=0, scale_weights=True,
-                                     reset=s2_nir.ResetMethod.SUBTRACT, integrator=s2_nir.IntegratorMethod.FORWARD)
+    config = s2_nir.ConversionConfig(
+        output_record=["spikes"],
+        dt=0.0001,
+        conn_delay=0,
+        scale_weights=True,
+        reset=s2_nir.ResetMethod.SUBTRACT,
+        integrator=s2_nir.IntegratorMethod.FORWARD,
+    )
     rng = np.random.default_rng(5)
     taxels = {k: sorted(rng.choice(256, size=12, replace=False).tolist()) for k in range(12)}
     results = []
@@ -269,7 +298,6 @@ def test_the_braille_rnn_through_s2_nir_runs_the_same_on_the_twin_and_a_board(se
 def test_s2_nir_refuses_what_it_does_not_convert():
     import nir
     import numpy as np
-
     from s2gate.spinnaker2 import s2_nir
 
     graph = lif_graph()

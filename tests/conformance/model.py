@@ -6,13 +6,14 @@ Prints {"spikes": [[step, population, neuron], ...], "voltages": [[population, n
 with voltages as binary32 bit patterns. The end-to-end test `tests/e2e/model_conformance.rs` runs it
 on random jobs and compares with `s2 run`, spike for spike and bit for bit.
 """
+
 import json
 import math
 import struct
 import sys
 
 M64 = (1 << 64) - 1
-MIN_NORMAL = 2.0 ** -126
+MIN_NORMAL = 2.0**-126
 
 
 def f32(x):
@@ -84,13 +85,14 @@ def periodic_fires(t, start, stop, isi, phase):
 def fires(gen, i, t, ready):
     """Whether generator `gen` fires neuron i at step t; `ready[i]` is the step from which a
     poisson_refractory generator's dead time lets neuron i fire."""
-    (kind, g), = gen.items()
+    ((kind, g),) = gen.items()
     if kind == "times":
         return any(e["neuron"] == i and t in e["steps"] for e in g)
     if kind == "periodic":
         stop = g.get("stop")
-        return periodic_fires(t, g.get("start", 0), math.inf if stop is None else stop,
-                              per(g["isi"], i), per(g.get("phase", 0), i))
+        return periodic_fires(
+            t, g.get("start", 0), math.inf if stop is None else stop, per(g["isi"], i), per(g.get("phase", 0), i)
+        )
     if kind == "schedule":
         return any(periodic_fires(t, s["from"], s["to"], per(s["isi"], i), per(s.get("phase", 0), i)) for s in g)
     if kind == "poisson":
@@ -110,10 +112,26 @@ def fires(gen, i, t, ready):
 
 
 CHANNELS = ["exc", "inh", "gain"]
-DEFAULTS = {"theta": 1.0, "beta": 0.0, "bias": 0.0, "refractory": 0, "alpha_exc": 0.0,
-            "alpha_inh": 0.0, "alpha_gain": 0.0, "v_reset": 0.0, "v_init": 0.0, "reset": "v_reset",
-            "alpha_adapt": 0.0, "adapt_increment": 0.0, "a": 0.02, "b": 0.2, "c": -65.0, "d": 2.0,
-            "firing_prob": 1.0, "seed": 0}
+DEFAULTS = {
+    "theta": 1.0,
+    "beta": 0.0,
+    "bias": 0.0,
+    "refractory": 0,
+    "alpha_exc": 0.0,
+    "alpha_inh": 0.0,
+    "alpha_gain": 0.0,
+    "v_reset": 0.0,
+    "v_init": 0.0,
+    "reset": "v_reset",
+    "alpha_adapt": 0.0,
+    "adapt_increment": 0.0,
+    "a": 0.02,
+    "b": 0.2,
+    "c": -65.0,
+    "d": 2.0,
+    "firing_prob": 1.0,
+    "seed": 0,
+}
 WHOLE = {"refractory", "reset", "seed"}
 
 
@@ -134,22 +152,35 @@ def main():
         params.update(p.get("params", {}))
         q = {name: (per(v, i) if name in WHOLE else f32(per(v, i))) for name, v in params.items()}
         u = flush(mul(q["b"], q["v_init"])) if p["model"] == "izhikevich" else 0.0
-        state.append({"q": q, "v": q["v_init"], "s": [0.0, 0.0, 0.0], "a": 0.0, "u": u, "r": 0,
-                      "ring": [[0] * 8 for _ in CHANNELS]})
+        state.append(
+            {
+                "q": q,
+                "v": q["v_init"],
+                "s": [0.0, 0.0, 0.0],
+                "a": 0.0,
+                "u": u,
+                "r": 0,
+                "ring": [[0] * 8 for _ in CHANNELS],
+            }
+        )
     synapses = [[] for _ in neurons]
     for proj in job["network"].get("projections", []):
         pre, post = index[proj["pre"]], index[proj["post"]]
         c = CHANNELS.index(proj["receptor"])
         n_pre, n_post = pops[pre]["size"], pops[post]["size"]
-        (kind, con), = proj["connector"].items()
+        ((kind, con),) = proj["connector"].items()
         pairs = []
         if kind == "one_to_one":
             pairs = [(i, i, con["weight"], con.get("delay", 0)) for i in range(n_pre)]
         elif kind == "ring_shift":
             pairs = [(i, (i + con["offset"]) % n_post, con["weight"], con.get("delay", 0)) for i in range(n_pre)]
         elif kind == "all_to_all":
-            pairs = [(i, j, con["weight"], con.get("delay", 0)) for i in range(n_pre) for j in range(n_post)
-                     if con.get("allow_self", False) or i != j]
+            pairs = [
+                (i, j, con["weight"], con.get("delay", 0))
+                for i in range(n_pre)
+                for j in range(n_post)
+                if con.get("allow_self", False) or i != j
+            ]
         elif kind == "list":
             pairs = [(s["pre"], s["post"], s["weight"], s.get("delay", 0)) for s in con]
         for i, j, w, d in pairs:
@@ -180,10 +211,13 @@ def main():
                     st["ring"][c][t % 8] = 0
                     st["s"][c] = flush(add(mul(q["alpha_" + name], st["s"][c]), f32(float(inp))))
                 e, h, gn = st["s"]
-                drive = {"lif": lambda: sub(e, h), "lif_gain": lambda: mul(e, gn),
-                         "lif_gated": lambda: sub(mul(e, gn), h), "alif": lambda: sub(e, h),
-                         "izhikevich": lambda: sub(e, h), "lif_prob": lambda: sub(e, h),
-                         "qubo_neuron": lambda: sub(e, h)}[model]()
+                gated = {"lif_gain": False, "lif_gated": True}
+                if model in gated:
+                    drive = sub(mul(e, gn), h) if gated[model] else mul(e, gn)
+                elif model in ("lif", "alif", "izhikevich", "lif_prob", "qubo_neuron"):
+                    drive = sub(e, h)
+                else:
+                    raise ValueError(f"unknown model {model}")
                 drive = flush(drive)
                 if model == "izhikevich":
                     current, u, v = add(drive, q["bias"]), st["u"], st["v"]
@@ -221,12 +255,12 @@ def main():
                     st["r"] -= 1
                 else:
                     v = flush(add(add(mul(q["beta"], st["v"]), drive), q["bias"]))
-                    drawn = (model != "lif_prob"
-                             or draw(q["seed"], i, t) < math.floor(q["firing_prob"] * 4294967296.0))
+                    drawn = model != "lif_prob" or draw(q["seed"], i, t) < math.floor(q["firing_prob"] * 4294967296.0)
                     if v >= threshold and drawn:
                         spiked = True
-                        st["v"] = {"v_reset": q["v_reset"], "subtract": flush(sub(v, threshold)),
-                                   "zero": 0.0}[q["reset"]]
+                        st["v"] = {"v_reset": q["v_reset"], "subtract": flush(sub(v, threshold)), "zero": 0.0}[
+                            q["reset"]
+                        ]
                         st["r"] = q["refractory"]
                         if model == "alif":
                             st["a"] = flush(add(st["a"], q["adapt_increment"]))

@@ -47,6 +47,41 @@ fn the_example_robot_steers_the_sequence_generator_and_its_arm_follows() {
 }
 
 #[test]
+fn the_client_examples_submit_and_follow_a_job_and_hold_a_live_one() {
+    let dir = scratch("client_examples");
+    let endpoint = format!("tcp/127.0.0.1:{}", s2_e2e::free_port());
+    let (_sim, sim) = start_service("s2-sim", &dir.join("sim"), &["--zenoh-listen", &endpoint]);
+    let example = |name: &str| {
+        let mut command = Command::new(binary(&format!("examples/{name}")));
+        command.current_dir(s2_e2e::root()).env("S2_TOKEN", &sim.token);
+        command
+    };
+    let output = run(example("submit").args([sim.url.as_str(), "examples/wta5.json", "sim"]));
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(output.status.success(), "{stdout}{}", String::from_utf8_lossy(&output.stderr));
+    let expected = run_summary(&wta5_example());
+    assert!(stdout.contains("completed on ") && stdout.contains(&format!(": {expected}")), "{stdout}");
+    let output = run(example("live").args([endpoint.as_str(), "s2/sim", "examples/wta5.json", "kick"]));
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(output.status.success(), "{stdout}{}", String::from_utf8_lossy(&output.stderr));
+    assert!(stdout.contains("steps live:") && stdout.contains("inputs injected"), "{stdout}");
+}
+
+fn wta5_example() -> Job {
+    codec::job_from_json(include_str!("../../examples/wta5.json")).unwrap()
+}
+
+/// "N steps, M spikes (R of them recorded and streamed)" of `job` run on the CPU, as the submit
+/// example prints it.
+fn run_summary(job: &Job) -> String {
+    let valid = s2_proto::validate(job, &s2_proto::Limits::default()).unwrap();
+    let result = s2_engine::run(&mut s2_engine::FastEngine::new(&valid), job);
+    let recorded: usize = result.batches.iter().map(|b| b.spikes.len()).sum();
+    let summary = &result.summary;
+    format!("{} steps, {} spikes ({recorded} of them recorded and streamed)", summary.steps, summary.total_spikes)
+}
+
+#[test]
 fn a_lost_lease_ends_the_live_job_and_the_queued_job_starts() {
     let dir = scratch("live_lease");
     let endpoint = format!("tcp/127.0.0.1:{}", s2_e2e::free_port());

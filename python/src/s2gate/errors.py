@@ -157,9 +157,25 @@ class JobFailed(S2Error):
 #: The classes of the services' error codes (the others are this client's own).
 _BY_CODE = {
     cls.code: cls
-    for cls in (InvalidJob, WrongTarget, BadRequest, Unauthorized, Forbidden, NotFound, MethodNotAllowed, AlreadyEnded,
-                NotCompleted, NotLive, IdempotencyConflict, QuotaExceeded, TooLarge, Draining, Timeout, DoesNotFit,
-                Internal)
+    for cls in (
+        InvalidJob,
+        WrongTarget,
+        BadRequest,
+        Unauthorized,
+        Forbidden,
+        NotFound,
+        MethodNotAllowed,
+        AlreadyEnded,
+        NotCompleted,
+        NotLive,
+        IdempotencyConflict,
+        QuotaExceeded,
+        TooLarge,
+        Draining,
+        Timeout,
+        DoesNotFit,
+        Internal,
+    )
 }
 
 

@@ -82,7 +82,9 @@ class Lab:
             raise ValueError(f"no default zenoh endpoint for {prefix}: Lab(..., zenoh=['tcp/HOST:PORT'])")
         return [DEFAULT_ZENOH[prefix]]
 
-    def _request(self, method: str, path: str, body: Optional[dict] = None, stream: bool = False, timeout: Any = _DEFAULT):
+    def _request(
+        self, method: str, path: str, body: Optional[dict] = None, stream: bool = False, timeout: Any = _DEFAULT
+    ):
         data = None if body is None else json.dumps(body).encode()
         request = urllib.request.Request(self.url + path, data=data, method=method)
         request.add_header("Authorization", f"Bearer {self.token}")
@@ -193,7 +195,9 @@ class Job:
                 if bar:
                     # Steps done: a live job counts them; a batch job's stored batches tell them.
                     done = (status.get("live") or {}).get("step", 0) or status["batches"] * (self._batch_steps or 0)
-                    bar.show(status["steps"] if status["state"] == "completed" else done, status["steps"], status["state"])
+                    bar.show(
+                        status["steps"] if status["state"] == "completed" else done, status["steps"], status["state"]
+                    )
                 if status["state"] in ("completed", "failed", "cancelled"):
                     break
                 if deadline is not None and time.monotonic() > deadline:
@@ -204,7 +208,9 @@ class Job:
                 bar.close()
         if status["state"] != "completed":
             why = status.get("reason") or status["state"]
-            raise errors.JobFailed(f"job {self.id} {status['state']} ({why}): {status.get('message') or ''}".rstrip(": "), status)
+            raise errors.JobFailed(
+                f"job {self.id} {status['state']} ({why}): {status.get('message') or ''}".rstrip(": "), status
+            )
         return self
 
     def spikes(self, from_seq: int = 0, timeout: Optional[float] = None, via: str = "http") -> Iterator[Batch]:
@@ -225,12 +231,16 @@ class Job:
             nonlocal failures
             failures += 1
             if failures > RECONNECTS:
-                raise errors.ConnectionLost(f"the spike stream of job {self.id} broke {failures} times: {error}") from error
+                raise errors.ConnectionLost(
+                    f"the spike stream of job {self.id} broke {failures} times: {error}"
+                ) from error
             time.sleep(min(0.05 * 2**failures, 2.0))
 
         while True:
             try:
-                response = self.lab._request("GET", self._path(f"/spikes?from_seq={next_seq}"), stream=True, timeout=timeout)
+                response = self.lab._request(
+                    "GET", self._path(f"/spikes?from_seq={next_seq}"), stream=True, timeout=timeout
+                )
                 with response:
                     for line in response:
                         if not line.strip():

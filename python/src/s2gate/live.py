@@ -228,7 +228,7 @@ class LiveJob:
             except Exception as error:  # a passing failure: the next keep-alive may pass
                 if self._link is None:
                     return
-                warnings.warn(f"live job {self.id}: a keep-alive failed: {error}")
+                warnings.warn(f"live job {self.id}: a keep-alive failed: {error}", stacklevel=2)
 
     def _on_sample(self, sample) -> None:
         leaf = str(sample.key_expr).rsplit("/", 1)[-1]
@@ -304,7 +304,9 @@ class LiveJob:
         """These neurons of a spike-source population fire at ``step``."""
         return self.send({"inject": {"population": population, "neurons": [int(n) for n in neurons]}}, step)
 
-    def set_generators(self, population: str, generators: Sequence[Union[Stimulus, dict]], step: Optional[int] = None) -> int:
+    def set_generators(
+        self, population: str, generators: Sequence[Union[Stimulus, dict]], step: Optional[int] = None
+    ) -> int:
         """From ``step`` on, a spike-source population's generators are these (builders of
         :mod:`s2gate.spec` or their dicts); an empty list stops it."""
         body: List[dict] = []
@@ -397,7 +399,9 @@ class LiveJob:
                 yield batch
             if self.next_batch < before:
                 if time.monotonic() > deadline:
-                    raise errors.ConnectionLost(f"live job {self.id}: batches {self.next_batch} to {before - 1} never reached the store")
+                    raise errors.ConnectionLost(
+                        f"live job {self.id}: batches {self.next_batch} to {before - 1} never reached the store"
+                    )
                 time.sleep(0.02)
 
     def batches(self, timeout: Optional[float] = None) -> Iterator[Batch]:

@@ -117,8 +117,10 @@ def _neurons(name: str, node: Any, dt: float, integrator: str = "exponential") -
         safe = np.where(tau > 0, tau, 1.0)
         if integrator == "forward":
             if np.any((tau > 0) & (tau < dt)):
-                raise NirError(f"node {name!r}: {field_name} below dt: forward Euler's decay 1 − dt/τ would be negative",
-                               field=name)
+                raise NirError(
+                    f"node {name!r}: {field_name} below dt: forward Euler's decay 1 − dt/τ would be negative",
+                    field=name,
+                )
             return np.where(tau > 0, 1 - dt / safe, 0.0)
         return np.where(tau > 0, np.exp(-dt / safe), 0.0)
 
@@ -219,7 +221,9 @@ def _paths(nodes: Dict[str, Any], edges: List[Tuple[str, str]], is_population, d
             if is_population(target):
                 size = _size(node)
                 if path.weight.shape[0] != size:
-                    raise NirError(f"node {target!r}: {size} neurons fed a signal of {path.weight.shape[0]}", field=target)
+                    raise NirError(
+                        f"node {target!r}: {size} neurons fed a signal of {path.weight.shape[0]}", field=target
+                    )
                 found.append((origin, target, path))
                 continue
             try:
@@ -266,7 +270,10 @@ def _check_node(name: str, node: Any, population: bool) -> None:
     """Every width at most MAX_NODE_SIZE, every array finite: before any matrix is made."""
     nir = _nir()
     arrays = {
-        nir.Linear: ("weight",), nir.Affine: ("weight", "bias"), nir.Scale: ("scale",), nir.Delay: ("delay",),
+        nir.Linear: ("weight",),
+        nir.Affine: ("weight", "bias"),
+        nir.Scale: ("scale",),
+        nir.Delay: ("delay",),
     }
     widths = [_size(node)] if population or isinstance(node, (nir.Input, nir.Output)) else []
     for kind, fields in arrays.items():
@@ -296,8 +303,11 @@ def _mix_delays(w: np.ndarray, path: "_Path", node: str) -> np.ndarray:
         reached = used.any(axis=1)
         if np.any(reached & (low != high)):
             j = int(np.argmax(reached & (low != high)))
-            raise NirError(f"node {node!r}: the synapse from element {i} to {j} would need several delays "
-                           f"({low[j]:.0f} and {high[j]:.0f} steps)", field=node)
+            raise NirError(
+                f"node {node!r}: the synapse from element {i} to {j} would need several delays "
+                f"({low[j]:.0f} and {high[j]:.0f} steps)",
+                field=node,
+            )
         out[:, i] = np.where(reached, low, 0.0)
     return out
 
@@ -347,7 +357,7 @@ def from_nir(
         if value not in choices:
             raise NirError(f"{option} {value!r} is none of {', '.join(choices)}", field=option)
     resets = dict(reset) if isinstance(reset, Mapping) else None
-    for mode in ([reset] if resets is None else resets.values()):
+    for mode in [reset] if resets is None else resets.values():
         if mode not in RESETS:
             raise NirError(f"reset {mode!r} is none of {', '.join(RESETS)}", field="reset")
     nodes, edges = _flatten(graph)
@@ -371,17 +381,26 @@ def from_nir(
         elif isinstance(node, nir.Input):
             inputs[node_name] = _size(node)
         elif isinstance(node, (nir.LIF, nir.CubaLIF, nir.IF, nir.LI, nir.CubaLI)):
-            if isinstance(node, (nir.LI, nir.CubaLI)) and any(s == node_name and not isinstance(nodes[t], nir.Output) for s, t in edges):
-                raise NirError(f"node {node_name!r} is a {type(node).__name__}: it never spikes, so it cannot drive other nodes", field=node_name)
+            if isinstance(node, (nir.LI, nir.CubaLI)) and any(
+                s == node_name and not isinstance(nodes[t], nir.Output) for s, t in edges
+            ):
+                raise NirError(
+                    f"node {node_name!r} is a {type(node).__name__}: it never spikes, so it cannot drive other nodes",
+                    field=node_name,
+                )
             neurons[node_name] = _neurons(node_name, node, dt, integrator)
     for node_name in resets or {}:
         if node_name not in neurons:
-            raise NirError(f"reset for {node_name!r}, which is not a neuron node of the graph (neuron nodes: {sorted(neurons)})",
-                           field="reset")
+            raise NirError(
+                f"reset for {node_name!r}, which is not a neuron node of the graph (neuron nodes: {sorted(neurons)})",
+                field="reset",
+            )
     paths = _paths(nodes, edges, lambda n: n in neurons or n in inputs, dt)
     synapses = sum(int(np.count_nonzero(p.weight)) for _, _, p in paths)
     if synapses > MAX_SYNAPSES:
-        raise NirError(f"the graph expands to {synapses} synapses, over the {MAX_SYNAPSES} an import may make", field="graph")
+        raise NirError(
+            f"the graph expands to {synapses} synapses, over the {MAX_SYNAPSES} an import may make", field="graph"
+        )
 
     populations: List[dict] = []
     for input_name, size in inputs.items():
@@ -404,16 +423,23 @@ def from_nir(
                 worst = max(worst, float(np.max(np.abs(quantised - f * scale))) / (largest * scale))
             delays = path.delay
             if np.any(delays > MAX_DELAY):
-                raise NirError(f"a delay of {int(delays.max())} steps from {pre!r} to {post_name!r}: at most {MAX_DELAY}", field=post_name)
+                raise NirError(
+                    f"a delay of {int(delays.max())} steps from {pre!r} to {post_name!r}: at most {MAX_DELAY}",
+                    field=post_name,
+                )
             if path.receptor in ("exc", "inh"):
                 # One channel, as the job had it (inhibitory weights are written negated).
                 channels = [(path.receptor, quantised if path.receptor == "exc" else -quantised)]
             else:
-                channels = [("exc", np.where(quantised > 0, quantised, 0)), ("inh", np.where(quantised < 0, -quantised, 0))]
+                channels = [
+                    ("exc", np.where(quantised > 0, quantised, 0)),
+                    ("inh", np.where(quantised < 0, -quantised, 0)),
+                ]
             for receptor, chosen in channels:
                 if np.any(chosen):
-                    projections.append({"pre": pre, "post": post_name, "receptor": receptor,
-                                        "connector": _connector(chosen, delays)})
+                    projections.append(
+                        {"pre": pre, "post": post_name, "receptor": receptor, "connector": _connector(chosen, delays)}
+                    )
         quantisation[post_name] = Quantisation(post_name, scale, worst, exact)
         bias = cell.v_leak_drive + sum((cell.bias_gain * path.bias for _, path in incoming), np.zeros(cell.size))
         threshold = cell.threshold * scale if cell.spiking else cell.threshold
@@ -442,15 +468,28 @@ def from_nir(
         projections = [p for p in projections if p["pre"] in kept]
     for p in stimulus or {}:
         if p not in inputs:
-            raise NirError(f"stimulus for {p!r}, which is not an Input node of the graph (inputs: {sorted(inputs)})", field=p)
+            raise NirError(
+                f"stimulus for {p!r}, which is not an Input node of the graph (inputs: {sorted(inputs)})", field=p
+            )
     if stimulus is None:
         stim = stored.get("stimulus", [])
     else:
-        stim = [{"population": p, "generators": [{"times": [{"neuron": int(n), "steps": [int(t) for t in when]}
-                                                             for n, when in spikes.items()]}]}
-                for p, spikes in stimulus.items()]
-    job = {"format": FORMAT, "name": name, "network": {"populations": populations, "projections": projections},
-           "stimulus": stim, "run": {"steps": int(steps), "batch_steps": int(batch_steps)}}
+        stim = [
+            {
+                "population": p,
+                "generators": [
+                    {"times": [{"neuron": int(n), "steps": [int(t) for t in when]} for n, when in spikes.items()]}
+                ],
+            }
+            for p, spikes in stimulus.items()
+        ]
+    job = {
+        "format": FORMAT,
+        "name": name,
+        "network": {"populations": populations, "projections": projections},
+        "stimulus": stim,
+        "run": {"steps": int(steps), "batch_steps": int(batch_steps)},
+    }
     return Imported(job, quantisation)
 
 
@@ -471,7 +510,12 @@ def _connector(weights: np.ndarray, delays: np.ndarray) -> dict:
     present = weights != 0
     values = weights[present]
     delay_values = delays[present]
-    if values.size and np.all(values == values[0]) and np.all(delay_values == delay_values[0]) and -128 <= values[0] <= 127:
+    if (
+        values.size
+        and np.all(values == values[0])
+        and np.all(delay_values == delay_values[0])
+        and -128 <= values[0] <= 127
+    ):
         w, d = int(values[0]), int(delay_values[0])
         if pre == post and np.array_equal(present, np.eye(pre, dtype=bool)):
             return {"one_to_one": {"weight": w, "delay": d}}
@@ -504,7 +548,9 @@ def _matrix(projection: dict, pre: int, post: int) -> Tuple[np.ndarray, np.ndarr
         weight += body["weight"]
         delay += body.get("delay", 0)
         if not body.get("allow_self", False):
-            np.fill_diagonal(weight, 0) if pre == post else [weight.__setitem__((k, k), 0) for k in range(min(pre, post))]
+            np.fill_diagonal(weight, 0) if pre == post else [
+                weight.__setitem__((k, k), 0) for k in range(min(pre, post))
+            ]
     elif kind == "ring_shift":
         for i in range(pre):
             j = (i + body["offset"]) % post
@@ -533,7 +579,11 @@ def to_nir(job: JobLike, dt: float = 1e-3) -> Any:
     populations = {p["name"]: p for p in spec["network"]["populations"]}
     for name, p in populations.items():
         if p["size"] > MAX_NODE_SIZE:
-            raise NirError(f"population {name!r} has {p['size']} neurons, over the {MAX_NODE_SIZE} an export takes (its matrices are dense)", field=name)
+            raise NirError(
+                f"population {name!r} has {p['size']} neurons, over the {MAX_NODE_SIZE} an export takes "
+                "(its matrices are dense)",
+                field=name,
+            )
     nodes: Dict[str, Any] = {}
     extra: Dict[str, Dict[str, Any]] = {}
     for name, p in populations.items():
@@ -548,10 +598,23 @@ def to_nir(job: JobLike, dt: float = 1e-3) -> Any:
         reset = p.get("params", {}).get("reset", "v_reset")
         if reset != "v_reset":
             raise NirError(f"population {name!r} resets by {reset!r}: NIR's neuron nodes reset to v_reset", field=name)
-        params = {key: np.broadcast_to(np.asarray(p.get("params", {}).get(key, default), dtype=np.float64), (size,))
-                  for key, default in [("theta", 1.0), ("beta", 0.0), ("bias", 0.0), ("alpha_exc", 0.0), ("alpha_inh", 0.0), ("v_reset", 0.0)]}
+        params = {
+            key: np.broadcast_to(np.asarray(p.get("params", {}).get(key, default), dtype=np.float64), (size,))
+            for key, default in [
+                ("theta", 1.0),
+                ("beta", 0.0),
+                ("bias", 0.0),
+                ("alpha_exc", 0.0),
+                ("alpha_inh", 0.0),
+                ("v_reset", 0.0),
+            ]
+        }
         if not np.array_equal(params["alpha_exc"], params["alpha_inh"]):
-            raise NirError(f"population {name!r}: its excitatory and inhibitory traces decay differently; NIR's CubaLIF has one synaptic time constant", field=name)
+            raise NirError(
+                f"population {name!r}: its excitatory and inhibitory traces decay differently; "
+                "NIR's CubaLIF has one synaptic time constant",
+                field=name,
+            )
         beta, alpha = params["beta"], params["alpha_exc"]
         with np.errstate(divide="ignore"):
             tau_mem = np.where(beta > 0, -dt / np.log(np.where(beta > 0, beta, 0.5)), 0.0)
@@ -564,17 +627,32 @@ def to_nir(job: JobLike, dt: float = 1e-3) -> Any:
             # voltage, so a bias cannot go with it.
             if np.any(params["bias"] != 0):
                 raise NirError(f"population {name!r}: a bias without leak (beta 1) has no NIR node", field=name)
-            nodes[name] = nir.IF(r=np.full(size, 1.0 / dt), v_threshold=params["theta"].copy(),
-                                 v_reset=params["v_reset"].copy())
+            nodes[name] = nir.IF(
+                r=np.full(size, 1.0 / dt), v_threshold=params["theta"].copy(), v_reset=params["v_reset"].copy()
+            )
         elif np.any(beta == 1):
-            raise NirError(f"population {name!r}: NIR's IF has neither synaptic traces nor neurons with leak beside it", field=name)
+            raise NirError(
+                f"population {name!r}: NIR's IF has neither synaptic traces nor neurons with leak beside it", field=name
+            )
         elif np.all(alpha == 0):
             # gain = (1 − beta)·r = 1: a weight of 1 adds 1 to the membrane.
-            nodes[name] = nir.LIF(tau=tau_mem, r=1.0 / (1 - beta), v_leak=params["bias"] / (1 - beta),
-                                  v_threshold=params["theta"].copy(), v_reset=params["v_reset"].copy())
+            nodes[name] = nir.LIF(
+                tau=tau_mem,
+                r=1.0 / (1 - beta),
+                v_leak=params["bias"] / (1 - beta),
+                v_threshold=params["theta"].copy(),
+                v_reset=params["v_reset"].copy(),
+            )
         else:
-            nodes[name] = nir.CubaLIF(tau_syn=tau_syn, tau_mem=tau_mem, r=1.0 / (1 - beta), v_leak=params["bias"] / (1 - beta),
-                                      v_threshold=params["theta"].copy(), v_reset=params["v_reset"].copy(), w_in=1.0 / (1 - alpha))
+            nodes[name] = nir.CubaLIF(
+                tau_syn=tau_syn,
+                tau_mem=tau_mem,
+                r=1.0 / (1 - beta),
+                v_leak=params["bias"] / (1 - beta),
+                v_threshold=params["theta"].copy(),
+                v_reset=params["v_reset"].copy(),
+                w_in=1.0 / (1 - alpha),
+            )
     edges: List[Tuple[str, str]] = []
     for k, projection in enumerate(spec["network"]["projections"]):
         pre, post = projection["pre"], projection["post"]
@@ -582,12 +660,18 @@ def to_nir(job: JobLike, dt: float = 1e-3) -> Any:
         if projection["receptor"] == "inh":
             weight = -weight
         elif projection["receptor"] == "gain":
-            raise NirError(f"projection {k} targets the gain channel: NIR has no multiplicative synapse", field=f"network.projections[{k}]")
+            raise NirError(
+                f"projection {k} targets the gain channel: NIR has no multiplicative synapse",
+                field=f"network.projections[{k}]",
+            )
         linear = f"projection{k}"
         nodes[linear] = nir.Linear(weight=weight, metadata={"s2gate_receptor": projection["receptor"]})
         present = delay[weight != 0]
         if present.size and np.any(present != present[0]):
-            raise NirError(f"projection {k}: its synapses have different delays; NIR's Delay is one per signal element", field=f"network.projections[{k}]")
+            raise NirError(
+                f"projection {k}: its synapses have different delays; NIR's Delay is one per signal element",
+                field=f"network.projections[{k}]",
+            )
         steps = float(present[0]) if present.size else 0.0
         if steps:
             nodes[f"{linear}.delay"] = nir.Delay(delay=np.full(weight.shape[0], steps * dt))
@@ -598,8 +682,17 @@ def to_nir(job: JobLike, dt: float = 1e-3) -> Any:
         if p["model"] != "spike_source" and p.get("record", {}).get("spikes", True):
             nodes[f"{name}.output"] = nir.Output(output_type={"output": np.array([p["size"]])})
             edges.append((name, f"{name}.output"))
-    metadata = {"s2gate": json.dumps({"name": spec.get("name", ""), "run": spec["run"], "stimulus": spec.get("stimulus", []),
-                                      "populations": extra, "order": list(populations)})}
+    metadata = {
+        "s2gate": json.dumps(
+            {
+                "name": spec.get("name", ""),
+                "run": spec["run"],
+                "stimulus": spec.get("stimulus", []),
+                "populations": extra,
+                "order": list(populations),
+            }
+        )
+    }
     # No type inference: it would put an Input before every population that nothing drives.
     return nir.NIRGraph(nodes=nodes, edges=edges, metadata=metadata, type_check=False)
 
@@ -613,12 +706,24 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     imports.add_argument("file")
     imports.add_argument("--dt", type=float, required=True, help="seconds per step")
     imports.add_argument("--steps", type=int, help="steps to run (default: the graph's own from s2gate, else 1000)")
-    imports.add_argument("--reset", choices=RESETS, default="v_reset",
-                         help="what a spike does to the membrane, which NIR cannot say (default: v_reset, NIR's own)")
-    imports.add_argument("--integrator", choices=INTEGRATORS, default="exponential",
-                         help="time constants as exponential-Euler decays (default) or forward Euler's 1 - dt/tau")
-    imports.add_argument("--weights", choices=ROUNDINGS, default="round",
-                         help="scaled weights rounded to nearest (default) or truncated toward zero, as the chip does")
+    imports.add_argument(
+        "--reset",
+        choices=RESETS,
+        default="v_reset",
+        help="what a spike does to the membrane, which NIR cannot say (default: v_reset, NIR's own)",
+    )
+    imports.add_argument(
+        "--integrator",
+        choices=INTEGRATORS,
+        default="exponential",
+        help="time constants as exponential-Euler decays (default) or forward Euler's 1 - dt/tau",
+    )
+    imports.add_argument(
+        "--weights",
+        choices=ROUNDINGS,
+        default="round",
+        help="scaled weights rounded to nearest (default) or truncated toward zero, as the chip does",
+    )
     imports.add_argument("--out", help="write the job here instead of standard output")
     exports = commands.add_parser("export", help="a job (JSON) as a NIR file")
     exports.add_argument("job")
@@ -629,11 +734,20 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     try:
         if args.command == "import":
             # Without nir's type inference, which would put an Input before every undriven node.
-            imported = from_nir(nir.read(args.file, type_check=False), args.dt, steps=args.steps, reset=args.reset,
-                                integrator=args.integrator, weights=args.weights)
+            imported = from_nir(
+                nir.read(args.file, type_check=False),
+                args.dt,
+                steps=args.steps,
+                reset=args.reset,
+                integrator=args.integrator,
+                weights=args.weights,
+            )
             for q in imported.quantisation.values():
-                print(f"{q.population}: weight scale {q.scale:.6g}, worst weight error {100 * q.worst_error:.3f} %"
-                      f"{' (exact)' if q.exact else ''}", file=sys.stderr)
+                print(
+                    f"{q.population}: weight scale {q.scale:.6g}, worst weight error {100 * q.worst_error:.3f} %"
+                    f"{' (exact)' if q.exact else ''}",
+                    file=sys.stderr,
+                )
             text = json.dumps(imported.job, indent=2)
             if args.out:
                 with open(args.out, "w", encoding="utf-8") as file:

@@ -46,7 +46,14 @@ def raster(result: "Result", ax=None, markersize: float = 2.0):
         mine = drawn[drawn[:, 1] == index]
         if len(mine) == 0:
             continue
-        ax.plot(mine[:, 0], offsets[index] + mine[:, 2], "|", color=PALETTE[index % len(PALETTE)], markersize=markersize, label=name)
+        ax.plot(
+            mine[:, 0],
+            offsets[index] + mine[:, 2],
+            "|",
+            color=PALETTE[index % len(PALETTE)],
+            markersize=markersize,
+            label=name,
+        )
     title = f"{result.job_name} — {len(result.all_spikes)} spikes in {result.steps} steps"
     if len(result.all_spikes) > MAX_DRAWN_SPIKES:
         title += f" (first {MAX_DRAWN_SPIKES} drawn)"
@@ -66,7 +73,13 @@ def voltages(result: "Result", ax=None):
     traces = [(p, n, v) for p, by_neuron in result.voltages.items() for n, v in by_neuron.items()]
     for population, neuron, values in traces[:MAX_DRAWN_TRACES]:
         index = result.populations.index(population)
-        ax.plot(np.arange(len(values)), values, color=PALETTE[index % len(PALETTE)], linewidth=1, label=f"{population}[{neuron}]")
+        ax.plot(
+            np.arange(len(values)),
+            values,
+            color=PALETTE[index % len(PALETTE)],
+            linewidth=1,
+            label=f"{population}[{neuron}]",
+        )
     title = f"{result.job_name} — membrane voltages"
     if len(traces) > MAX_DRAWN_TRACES:
         title += f" ({MAX_DRAWN_TRACES} of {len(traces)} traces drawn)"
@@ -78,7 +91,14 @@ def voltages(result: "Result", ax=None):
     return ax
 
 
-def polar(phi: Sequence[float], r: Sequence[float], title: str = "", target: Optional[Sequence[Sequence[float]]] = None, steps=None, ax=None):
+def polar(
+    phi: Sequence[float],
+    r: Sequence[float],
+    title: str = "",
+    target: Optional[Sequence[Sequence[float]]] = None,
+    steps=None,
+    ax=None,
+):
     """A polar trajectory, coloured by time (``steps``), with a dashed ``target`` (phi, r) if given."""
     ax = _axes(ax, polar=True)
     phi, r = np.asarray(phi, dtype=float), np.asarray(r, dtype=float)

@@ -47,11 +47,13 @@ def binary32_param(values: np.ndarray) -> Any:
 @dataclass
 class Population:
     """A population of ``size`` neurons of one ``model``: ``lif``, ``lif_gain``, ``lif_gated``,
-    ``alif``, ``izhikevich``, ``lif_prob``, ``qubo_neuron`` or ``spike_source``. ``params`` holds the neuron parameters of ``proto/MODEL.md``
+    ``alif``, ``izhikevich``, ``lif_prob``, ``qubo_neuron`` or ``spike_source``. ``params`` holds
+    the neuron parameters of ``proto/MODEL.md``
     that the model reads (``theta``, ``beta``, ``bias``, ``refractory``, ``alpha_exc``,
     ``alpha_inh``, ``alpha_gain``, ``v_reset``, ``v_init``; ``alif``'s ``alpha_adapt`` and
     ``adapt_increment``; ``izhikevich``'s ``a``, ``b``, ``c``, ``d``; ``lif_prob``'s
-    ``firing_prob`` and ``seed``; ``qubo_neuron``'s ``seed``), each a scalar or one value per neuron, and ``reset``: ``"v_reset"``
+    ``firing_prob`` and ``seed``; ``qubo_neuron``'s ``seed``), each a scalar or one value per
+    neuron, and ``reset``: ``"v_reset"``
     (the default), ``"subtract"`` or ``"zero"``. ``record_voltages`` is ``None``, ``"all"`` or a
     list of neuron indices."""
 
@@ -149,13 +151,18 @@ def ring_shift(offset: int, weight: int, delay: int = 0) -> Connector:
     return Connector("ring_shift", {"offset": int(offset), "weight": int(weight), "delay": int(delay)})
 
 
-def synapses(pre: Iterable[int], post: Iterable[int], weight: Iterable[int], delay: Optional[Iterable[int]] = None) -> Connector:
+def synapses(
+    pre: Iterable[int], post: Iterable[int], weight: Iterable[int], delay: Optional[Iterable[int]] = None
+) -> Connector:
     """An explicit list of synapses, given as parallel sequences (or numpy arrays)."""
     pre, post, weight = (np.asarray(a, dtype=np.int64).ravel() for a in (pre, post, weight))
     delays = np.zeros_like(pre) if delay is None else np.asarray(delay, dtype=np.int64).ravel()
     if not (len(pre) == len(post) == len(weight) == len(delays)):
         raise ValueError("synapses: pre, post, weight and delay need the same length")
-    body = [{"pre": int(a), "post": int(b), "weight": int(w), "delay": int(d)} for a, b, w, d in zip(pre, post, weight, delays)]
+    body = [
+        {"pre": int(a), "post": int(b), "weight": int(w), "delay": int(d)}
+        for a, b, w, d in zip(pre, post, weight, delays)
+    ]
     return Connector("list", body)
 
 
@@ -232,7 +239,9 @@ def times(population: str, steps: Mapping[int, Iterable[int]]) -> Stimulus:
     return Stimulus(population, [{"times": body}])
 
 
-def periodic(population: str, isi: PerNeuron, phase: PerNeuron = 0, start: int = 0, stop: Optional[int] = None) -> Stimulus:
+def periodic(
+    population: str, isi: PerNeuron, phase: PerNeuron = 0, start: int = 0, stop: Optional[int] = None
+) -> Stimulus:
     """Every neuron fires each ``isi`` steps (per neuron or for all) from ``start`` (+ ``phase``) to ``stop``."""
     body = {"isi": _per_neuron(isi), "phase": _per_neuron(phase), "start": int(start), "stop": stop}
     return Stimulus(population, [{"periodic": body}])
@@ -243,7 +252,9 @@ def schedule(population: str, segments: Iterable[Sequence[Any]]) -> Stimulus:
     body = []
     for segment in segments:
         start, end, isi, *rest = segment
-        body.append({"from": int(start), "to": int(end), "isi": _per_neuron(isi), "phase": _per_neuron(rest[0] if rest else 0)})
+        body.append(
+            {"from": int(start), "to": int(end), "isi": _per_neuron(isi), "phase": _per_neuron(rest[0] if rest else 0)}
+        )
     return Stimulus(population, [{"schedule": body}])
 
 
@@ -254,12 +265,18 @@ def poisson(population: str, p: PerNeuron, seed: int, start: int = 0, stop: Opti
     return Stimulus(population, [{"poisson": body}])
 
 
-def poisson_refractory(population: str, p: PerNeuron, seed: int, refractory: PerNeuron, start: int = 0,
-                       stop: Optional[int] = None) -> Stimulus:
+def poisson_refractory(
+    population: str, p: PerNeuron, seed: int, refractory: PerNeuron, start: int = 0, stop: Optional[int] = None
+) -> Stimulus:
     """As :func:`poisson`, but each neuron is silent for ``refractory`` steps after each spike
     the generator makes: ``p / (1 + p·refractory)`` spikes per step."""
-    body = {"p": _per_neuron(p), "seed": int(seed), "refractory": _per_neuron(refractory), "start": int(start),
-            "stop": stop}
+    body = {
+        "p": _per_neuron(p),
+        "seed": int(seed),
+        "refractory": _per_neuron(refractory),
+        "start": int(start),
+        "stop": stop,
+    }
     return Stimulus(population, [{"poisson_refractory": body}])
 
 

@@ -28,7 +28,7 @@ pub enum BoardKind {
 
 /// A board name that is not one of [`BoardKind::ALL`].
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("unknown board {given:?}: the boards are 1 (one chip), 2x2 (four chips) and 48 (a 48-chip board)")]
+#[error("unknown board {given:?}: the boards are {}", BoardKind::listed())]
 pub struct UnknownBoard {
     /// The name given.
     pub given: String,
@@ -50,6 +50,13 @@ impl BoardKind {
     /// The kind named `name` (see [`BoardKind::name`]).
     pub fn parse(name: &str) -> Result<BoardKind, UnknownBoard> {
         BoardKind::ALL.into_iter().find(|k| k.name() == name).ok_or_else(|| UnknownBoard { given: name.into() })
+    }
+
+    /// Every kind by name and in words: "1 (one chip), 2x2 (2×2 chips) or 48 (48 chips)".
+    pub fn listed() -> String {
+        let named: Vec<String> = BoardKind::ALL.iter().map(|k| format!("{} ({})", k.name(), k.describe())).collect();
+        let (last, rest) = named.split_last().expect("there are kinds");
+        format!("{} or {last}", rest.join(", "))
     }
 
     /// The kind in words: "one chip", "2×2 chips", "48 chips".
@@ -95,6 +102,18 @@ impl BoardKind {
     /// The board's layout: its chips and their links.
     pub fn layout(self) -> Layout {
         Layout::new(self)
+    }
+}
+
+/// A board kind on a command line: its name, each listed in the help with its words.
+#[cfg(feature = "clap")]
+impl clap::ValueEnum for BoardKind {
+    fn value_variants<'a>() -> &'a [Self] {
+        &BoardKind::ALL
+    }
+
+    fn to_possible_value(&self) -> Option<clap::builder::PossibleValue> {
+        Some(clap::builder::PossibleValue::new(self.name()).help(self.describe()))
     }
 }
 

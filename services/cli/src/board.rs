@@ -47,8 +47,8 @@ pub(crate) struct ExportArgs {
     /// Store every source spike in SRAM instead of generating it on the chip.
     #[arg(long)]
     stored: bool,
-    /// The board to map for: 1 (one chip), 2x2 or 48 chips.
-    #[arg(long, default_value = "1")]
+    /// The board to map for.
+    #[arg(long, value_enum, default_value = "1")]
     chips: BoardKind,
 }
 
@@ -56,8 +56,8 @@ pub(crate) struct ExportArgs {
 pub(crate) struct MapArgs {
     /// Job file (JSON), or `-` for standard input.
     job: PathBuf,
-    /// The board to map for: 1 (one chip), 2x2 or 48 chips.
-    #[arg(long, default_value = "1")]
+    /// The board to map for.
+    #[arg(long, value_enum, default_value = "1")]
     chips: BoardKind,
 }
 
@@ -68,8 +68,8 @@ pub(crate) struct RunExportArgs {
     /// The board's transceiver address; without it an emulated board is started in-process.
     #[arg(long)]
     board: Option<SocketAddr>,
-    /// The emulated board's chips, when it is started here: 1, 2x2 or 48 (default: the export's).
-    #[arg(long, conflicts_with = "board")]
+    /// The emulated board's chips, when it is started here (default: the export's).
+    #[arg(long, value_enum, conflicts_with = "board")]
     chips: Option<BoardKind>,
 }
 
@@ -89,8 +89,8 @@ pub(crate) struct BoardRunArgs {
     /// The job is mapped for the board's chips, which it reports.
     #[arg(long)]
     board: Option<SocketAddr>,
-    /// The emulated board's chips, when it is started here: 1, 2x2 or 48.
-    #[arg(long, default_value = "1", conflicts_with = "board")]
+    /// The emulated board's chips, when it is started here.
+    #[arg(long, value_enum, default_value = "1", conflicts_with = "board")]
     chips: BoardKind,
     /// Store every source spike in SRAM instead of generating it on the chip.
     #[arg(long)]
@@ -124,8 +124,8 @@ pub(crate) struct MaxSizeArgs {
     /// Draw the largest size against the steps beside the paper's points (SVG).
     #[arg(long)]
     plot: Option<PathBuf>,
-    /// The board: 1 (one chip), 2x2 or 48 chips.
-    #[arg(long, default_value = "1")]
+    /// The board.
+    #[arg(long, value_enum, default_value = "1")]
     chips: BoardKind,
 }
 
@@ -140,8 +140,8 @@ pub(crate) struct InfoArgs {
     /// The board's transceiver address; without it an emulated board is started in-process.
     #[arg(long)]
     board: Option<SocketAddr>,
-    /// The emulated board's chips, when it is started here: 1, 2x2 or 48.
-    #[arg(long, default_value = "1", conflicts_with = "board")]
+    /// The emulated board's chips, when it is started here.
+    #[arg(long, value_enum, default_value = "1", conflicts_with = "board")]
     chips: BoardKind,
 }
 

@@ -1,6 +1,18 @@
 //! `s2-client`: talk to the s2gate services from scripts and robots, over HTTP ([`HttpClient`])
 //! or, with the feature `zenoh`, zenoh (`ZenohClient`, live jobs). Both are blocking and give the
 //! same answers.
+//!
+//! ```no_run
+//! use s2_client::{HttpClient, JobService};
+//! use s2_proto::service::{Submission, Target};
+//!
+//! let client = HttpClient::new("http://127.0.0.1:8080").with_token("TOKEN");
+//! let job = s2_proto::codec::job_from_json(&std::fs::read_to_string("examples/wta5.json")?)?;
+//! let status = client.submit(&Submission::new(Target::Sim, job))?;
+//! client.follow(&status.id, 0, &mut |batch| println!("{} spikes", batch.spikes.len()))?;
+//! println!("{} spikes in all", client.result(&status.id)?.summary.total_spikes);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
 
 mod http;
 pub mod token;

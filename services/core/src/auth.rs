@@ -89,22 +89,9 @@ struct TokensFile {
 /// Why the tokens could not be loaded, or the local token could not be kept.
 #[derive(Debug, thiserror::Error)]
 pub enum AuthError {
-    /// The tokens file could not be read.
-    #[error("reading {path}: {error}")]
-    Read {
-        /// The tokens file, as given.
-        path: String,
-        /// The I/O error.
-        error: std::io::Error,
-    },
-    /// The tokens file is not valid TOML or has keys it does not know.
-    #[error("{path}: {error}")]
-    Parse {
-        /// The tokens file, as given.
-        path: String,
-        /// The TOML error, with its line and column.
-        error: toml::de::Error,
-    },
+    /// The tokens file could not be read, or is not valid TOML, or has keys it does not know.
+    #[error(transparent)]
+    File(#[from] crate::config::TomlFileError),
     /// A token's `sha256` is not 64 hex digits.
     #[error("{path}: token {index} (user {user:?}): sha256 must be 64 hex digits")]
     BadHash {
@@ -175,7 +162,6 @@ pub struct Auth {
 
 fn read_table(path: &Path) -> Result<Table, AuthError> {
     let shown = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|error| AuthError::Read { path: shown.clone(), error })?;
     if let Ok(meta) = std::fs::metadata(path) {
         use std::os::unix::fs::PermissionsExt;
         let mode = meta.permissions().mode() & 0o777;
@@ -183,7 +169,7 @@ fn read_table(path: &Path) -> Result<Table, AuthError> {
             tracing::warn!(tokens = %shown, mode = format!("{mode:o}"), "the tokens file is open to other users; 0600 keeps its hashes and quotas private");
         }
     }
-    let file: TokensFile = toml::from_str(&text).map_err(|error| AuthError::Parse { path: shown.clone(), error })?;
+    let file: TokensFile = crate::config::read_toml(path)?;
     let mut identities = BTreeMap::new();
     for (index, entry) in file.token.into_iter().enumerate() {
         let digest = entry.sha256.to_ascii_lowercase();

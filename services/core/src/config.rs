@@ -27,8 +27,10 @@ pub struct Config {
     pub store: Option<String>,
     /// Gateway: the board's transceiver address; absent means an emulated board in-process.
     pub board: Option<SocketAddr>,
-    /// Gateway: the board's chips, `"1"` (default), `"2x2"` or `"48"`: the emulated board
-    /// started in-process is of this kind, and a board at `board` must be.
+    /// Gateway: the board's kind by name (default `"1"`; see [`BoardKind::listed`]): the
+    /// emulated board started in-process is of this kind, and a board at `board` must be.
+    ///
+    /// [`BoardKind::listed`]: s2_board::board::BoardKind::listed
     pub board_chips: Option<s2_board::board::BoardKind>,
     /// Gateway: store all source spikes on the chip.
     pub stored_stimulus: Option<bool>,
@@ -86,25 +88,32 @@ pub struct Config {
     pub retention_days: Option<u64>,
 }
 
-/// Why a configuration file could not be loaded.
+/// Why a TOML file of the service (its configuration, its tokens) could not be loaded.
 #[derive(Debug, thiserror::Error)]
-pub enum ConfigError {
+pub enum TomlFileError {
     /// The file could not be read.
     #[error("reading {path}: {error}")]
     Read {
-        /// The configuration file, as given.
+        /// The file, as given.
         path: String,
         /// The I/O error.
         error: std::io::Error,
     },
-    /// The file is not valid TOML or has keys the configuration does not know.
+    /// The file is not valid TOML or has keys its reader does not know.
     #[error("{path}: {error}")]
     Parse {
-        /// The configuration file, as given.
+        /// The file, as given.
         path: String,
         /// The TOML error, with its line and column.
         error: toml::de::Error,
     },
+}
+
+/// The TOML file at `path`, read as a `T`.
+pub fn read_toml<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, TomlFileError> {
+    let shown = || path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|error| TomlFileError::Read { path: shown(), error })?;
+    toml::from_str(&text).map_err(|error| TomlFileError::Parse { path: shown(), error })
 }
 
 impl Config {
@@ -137,14 +146,12 @@ impl Config {
     }
 
     /// Read the configuration file at `path`, with no flags applied.
-    pub fn load(path: &Path) -> Result<Config, ConfigError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|error| ConfigError::Read { path: path.display().to_string(), error })?;
-        toml::from_str(&text).map_err(|error| ConfigError::Parse { path: path.display().to_string(), error })
+    pub fn load(path: &Path) -> Result<Config, TomlFileError> {
+        read_toml(path)
     }
 
     /// The file at `path` (if any) with the fields that `flags` sets replaced.
-    pub fn resolve(path: Option<&Path>, flags: Config) -> Result<Config, ConfigError> {
+    pub fn resolve(path: Option<&Path>, flags: Config) -> Result<Config, TomlFileError> {
         let file = match path {
             Some(path) => Config::load(path)?,
             None => Config::default(),

@@ -1,5 +1,5 @@
 //! One block of eight neurons, as both neuron loops of the fast engine hold and update it (the
-//! population loop of `fast.rs`, the whole-network loop of `whole.rs`): its state, its neurons'
+//! population loop of `fast/`, the whole-network loop of `whole.rs`): its state, its neurons'
 //! parameters side by side, its input taken from a channel's ring row, and MODEL.md's steps 1–6
 //! for it.
 

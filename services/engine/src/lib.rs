@@ -6,7 +6,32 @@
 //! - [`BatchEngine`]: many copies of one network with different stimuli, sharing connectivity.
 //!
 //! All engines step through the same [`Engine`] trait and are recorded by the same driver,
-//! [`run`], so their results are comparable spike for spike and bit for bit.
+//! [`run`], so their results are comparable spike for spike and bit for bit:
+//!
+//! ```
+//! use s2_engine::{run, FastEngine, ReferenceEngine};
+//! let job = s2_proto::codec::job_from_json(r#"{
+//!   "format": 1,
+//!   "network": {
+//!     "populations": [
+//!       {"name": "in", "size": 1, "model": "spike_source"},
+//!       {"name": "out", "size": 1, "model": "lif", "params": {"theta": 1.0, "beta": 0.5}}
+//!     ],
+//!     "projections": [
+//!       {"pre": "in", "post": "out", "receptor": "exc", "connector": {"one_to_one": {"weight": 2}}}
+//!     ]
+//!   },
+//!   "stimulus": [{"population": "in", "generators": [{"times": [{"neuron": 0, "steps": [3]}]}]}],
+//!   "run": {"steps": 10}
+//! }"#).unwrap();
+//! let valid = s2_proto::validate(&job, &s2_proto::Limits::default()).unwrap();
+//! let fast = run(&mut FastEngine::new(&valid), &job);
+//! let reference = run(&mut ReferenceEngine::new(&valid), &job);
+//! assert_eq!(fast.batches, reference.batches);
+//! // The source fires at step 3; its weight 2 reaches the threshold of 1 at step 4.
+//! let spikes: Vec<_> = fast.batches.iter().flat_map(|b| &b.spikes).map(|s| (s.population, s.step)).collect();
+//! assert_eq!(spikes, [(0, 3), (1, 4)]);
+//! ```
 
 mod batch;
 mod block;

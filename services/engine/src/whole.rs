@@ -2,7 +2,7 @@
 //! side by side in one array of blocks, and every synapse gathered, per pre neuron, delay and
 //! target block, into one table of eight-lane weights. A step is then one loop over the blocks
 //! and one over the spikes, with nothing done per population or per projection: in the
-//! population loop of `fast.rs` that fixed work is most of a small network's step.
+//! population loop of `fast/` that fixed work is most of a small network's step.
 //!
 //! Lanes of one block may belong to different populations and models. Every lane runs the
 //! formula of the network's widest model (`lif_gated` where models are mixed), with constants

@@ -24,9 +24,9 @@ struct Args {
     /// The board's transceiver address. Without it an emulated board runs in-process.
     #[arg(long)]
     board: Option<SocketAddr>,
-    /// The board's chips: 1 (default), 2x2 or 48; the emulated board is of this kind, and a
-    /// board at --board must be.
-    #[arg(long)]
+    /// The board's chips (default: 1); the emulated board is of this kind, and a board at
+    /// --board must be.
+    #[arg(long, value_enum)]
     board_chips: Option<BoardKind>,
     /// Store all source spikes on the chip instead of generating them there.
     #[arg(long)]

@@ -15,8 +15,7 @@ sources — is refused at the call that asks for it (:class:`Unsupported`).
 
 from __future__ import annotations
 
-from pyNN import common
-from pyNN import errors, random, space  # noqa: F401
+from pyNN import common, errors, random, space  # noqa: F401
 from pyNN.connectors import (  # noqa: F401
     AllToAllConnector,
     ArrayConnector,
@@ -44,7 +43,9 @@ from .standardmodels import *  # noqa: F401,F403
 from .standardmodels import SUPPORTED, StaticSynapse
 
 
-def setup(timestep=0.1, min_delay="auto", max_delay=None, target=None, url=None, token=None, engine="fast", seed=0, **extra):
+def setup(
+    timestep=0.1, min_delay="auto", max_delay=None, target=None, url=None, token=None, engine="fast", seed=0, **extra
+):
     """Start a new network stepped every ``timestep`` ms. ``target`` ``None`` runs it on the
     CPU twin in this process (``engine`` ``fast`` or ``reference``); ``"sim"``, ``"board"`` or
     ``"any"`` submits each run to the lab's service at ``url`` (default ``$S2_URL``) with
@@ -78,7 +79,9 @@ run, run_until = common.build_run(simulator)
 run_for = run
 reset = common.build_reset(simulator)
 initialize = common.initialize
-get_current_time, get_time_step, get_min_delay, get_max_delay, num_processes, rank = common.build_state_queries(simulator)
+get_current_time, get_time_step, get_min_delay, get_max_delay, num_processes, rank = common.build_state_queries(
+    simulator
+)
 
 create = common.build_create(Population)
 connect = common.build_connect(Projection, FixedProbabilityConnector, StaticSynapse)

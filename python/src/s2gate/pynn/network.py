@@ -59,8 +59,10 @@ def _synapses(projection):
         entry[3].append(post.parent.id_to_index(int(post)))
         entry[4].append(connection.weight)
         entry[5].append(connection.delay)
-    return [(pre, post, np.array(i, dtype=int), np.array(j, dtype=int), np.array(w, dtype=float), np.array(d, dtype=float))
-            for pre, post, i, j, w, d in groups.values()]
+    return [
+        (pre, post, np.array(i, dtype=int), np.array(j, dtype=int), np.array(w, dtype=float), np.array(d, dtype=float))
+        for pre, post, i, j, w, d in groups.values()
+    ]
 
 
 def build_job(state, steps: int):
@@ -70,7 +72,9 @@ def build_job(state, steps: int):
     populations: List[dict] = []
     stimulus: List[dict] = []
     scales: Dict[int, Tuple[float, float]] = {}
-    membranes = {id(p): _membrane(p, dt) for p in state.populations if isinstance(p.celltype, (IF_curr_exp, IF_curr_delta))}
+    membranes = {
+        id(p): _membrane(p, dt) for p in state.populations if isinstance(p.celltype, (IF_curr_exp, IF_curr_delta))
+    }
     # The value each synapse adds to its post membrane, in mV (IF cells) or the model's units.
     added: Dict[int, List[np.ndarray]] = {}
     synapse_sets = []
@@ -87,10 +91,25 @@ def build_job(state, steps: int):
                 value = magnitude
                 if np.any(value != np.rint(value)) or np.any(np.abs(value) > 127):
                     units = "whole mV" if isinstance(post_pop.celltype, Izhikevich) else "the model's int8 weights"
-                    raise Unsupported(f"{projection.label}: weights onto s2gate's {type(post_pop.celltype).__name__} cells are {units} "
-                                      "(whole numbers, -128..127)")
+                    raise Unsupported(
+                        f"{projection.label}: weights onto s2gate's {type(post_pop.celltype).__name__} cells "
+                        f"are {units} "
+                        "(whole numbers, -128..127)"
+                    )
             added.setdefault(id(post_pop), []).append(value)
-            synapse_sets.append((index, projection, pre_pop, post_pop, receptor, pre, post, value, delay_steps(delay, projection.label) - 1))
+            synapse_sets.append(
+                (
+                    index,
+                    projection,
+                    pre_pop,
+                    post_pop,
+                    receptor,
+                    pre,
+                    post,
+                    value,
+                    delay_steps(delay, projection.label) - 1,
+                )
+            )
 
     for k, p in enumerate(state.populations):
         name = population_name(p)
@@ -104,21 +123,40 @@ def build_job(state, steps: int):
             trains = p._parameters["spike_times"]
             trains = trains.evaluate(simplify=False) if hasattr(trains, "evaluate") else trains
             trains = np.broadcast_to(np.asarray(trains, dtype=object), (p.size,))
-            times = [{"neuron": i, "steps": sorted({int(round(t / dt)) for t in np.asarray(train.value if hasattr(train, "value") else train, dtype=float)})}
-                     for i, train in enumerate(trains)]
+            times = [
+                {
+                    "neuron": i,
+                    "steps": sorted(
+                        {
+                            int(round(t / dt))
+                            for t in np.asarray(train.value if hasattr(train, "value") else train, dtype=float)
+                        }
+                    ),
+                }
+                for i, train in enumerate(trains)
+            ]
             stimulus.append({"population": name, "generators": [{"times": [t for t in times if t["steps"]]}]})
         elif isinstance(cell, SpikeSourcePoisson):
             populations.append({"name": name, "size": p.size, "model": "spike_source", "record": record})
             start, duration = _values(p, "start"), _values(p, "duration")
             if np.any(start != start[0]) or np.any(duration != duration[0]):
-                raise Unsupported(f"{name}: a SpikeSourcePoisson's start and duration must be the same for every neuron")
+                raise Unsupported(
+                    f"{name}: a SpikeSourcePoisson's start and duration must be the same for every neuron"
+                )
             probability = _values(p, "rate") * dt / 1000.0
             if np.any(probability > 1) or np.any(probability < 0):
-                raise Unsupported(f"{name}: rate × timestep must be a probability per step (0..1): at most {1000.0 / dt:g} Hz")
+                raise Unsupported(
+                    f"{name}: rate × timestep must be a probability per step (0..1): at most {1000.0 / dt:g} Hz"
+                )
             stop = start[0] + duration[0]
             # PyNN's default duration (1e10 ms) runs past any run: no stop.
             stop_step = int(round(stop / dt)) if np.isfinite(stop) and stop / dt < steps else None
-            generator = {"p": binary32_param(probability), "seed": int(state.seed) + k, "start": int(round(start[0] / dt)), "stop": stop_step}
+            generator = {
+                "p": binary32_param(probability),
+                "seed": int(state.seed) + k,
+                "start": int(round(start[0] / dt)),
+                "stop": stop_step,
+            }
             stimulus.append({"population": name, "generators": [{"poisson": generator}]})
         elif isinstance(cell, (IF_curr_exp, IF_curr_delta)):
             m = membranes[id(p)]
@@ -129,7 +167,9 @@ def build_job(state, steps: int):
             v_init = _initial(p, "v")
             for current in ("isyn_exc", "isyn_inh"):
                 if current in p._initial and np.any(_initial(p, current) != 0):
-                    raise Unsupported(f"{name}: an initial {current} other than 0 (s2gate's synaptic traces start at 0)")
+                    raise Unsupported(
+                        f"{name}: an initial {current} other than 0 (s2gate's synaptic traces start at 0)"
+                    )
             params = {
                 "theta": binary32_param(scale * (_values(p, "v_thresh") - v_rest)),
                 "beta": binary32_param(m["beta"]),
@@ -147,12 +187,16 @@ def build_job(state, steps: int):
         elif isinstance(cell, Izhikevich):
             b, v_init = _values(p, "b"), _initial(p, "v")
             if not np.allclose(_initial(p, "u"), b * v_init, rtol=1e-12, atol=0):
-                raise Unsupported(f"{name}: an initial u other than b·v (s2gate's izhikevich starts u at b·v, "
-                                  "MODEL.md section 3): set it with initialize(u=b*v) or leave v and b at their defaults")
+                raise Unsupported(
+                    f"{name}: an initial u other than b·v (s2gate's izhikevich starts u at b·v, "
+                    "MODEL.md section 3): set it with initialize(u=b*v) or leave v and b at their defaults"
+                )
             params = {key: binary32_param(_values(p, key)) for key in ("a", "b", "c", "d")}
             params["bias"] = binary32_param(1000.0 * _values(p, "i_offset"))
             params["v_init"] = binary32_param(v_init)
-            populations.append({"name": name, "size": p.size, "model": "izhikevich", "params": params, "record": record})
+            populations.append(
+                {"name": name, "size": p.size, "model": "izhikevich", "params": params, "record": record}
+            )
         elif isinstance(cell, _Native):
             params = {key: binary32_param(_values(p, key)) for key in cell.default_parameters}
             params["refractory"] = _steps(_values(p, "refractory"))
@@ -173,15 +217,33 @@ def build_job(state, steps: int):
         previous = quantisation.get(key, {"worst_error": 0.0})
         # Integer weight per unit of PyNN weight (nA; mV onto IF_curr_delta): the membrane's
         # scale times the cell's input gain.
-        per_unit = scale * float(np.mean(membranes[id(post_pop)]["gain"])) if isinstance(post_pop.celltype, IF_curr_exp) else scale
-        quantisation[key] = {"weight_scale": per_unit, "membrane_scale": scale,
-                                          "worst_error": max(worst, previous["worst_error"])}
+        per_unit = (
+            scale * float(np.mean(membranes[id(post_pop)]["gain"]))
+            if isinstance(post_pop.celltype, IF_curr_exp)
+            else scale
+        )
+        quantisation[key] = {
+            "weight_scale": per_unit,
+            "membrane_scale": scale,
+            "worst_error": max(worst, previous["worst_error"]),
+        }
         if receptor == "inh":
             quantised = np.abs(quantised)
-        projections.append({"pre": population_name(pre_pop), "post": population_name(post_pop), "receptor": receptor,
-                            "connector": _connector(projection, pre, post, quantised, delays)})
-    job = {"format": FORMAT, "name": "pynn", "network": {"populations": populations, "projections": projections},
-           "stimulus": stimulus, "run": {"steps": int(steps), "batch_steps": 100}}
+        projections.append(
+            {
+                "pre": population_name(pre_pop),
+                "post": population_name(post_pop),
+                "receptor": receptor,
+                "connector": _connector(projection, pre, post, quantised, delays),
+            }
+        )
+    job = {
+        "format": FORMAT,
+        "name": "pynn",
+        "network": {"populations": populations, "projections": projections},
+        "stimulus": stimulus,
+        "run": {"steps": int(steps), "batch_steps": 100},
+    }
     return job, scales, quantisation
 
 
@@ -191,12 +253,31 @@ def _connector(projection, pre, post, weights, delays) -> dict:
     uniform = whole and weights.size and np.all(weights == weights[0]) and np.all(delays == delays[0])
     if uniform and isinstance(projection._connector, OneToOneConnector):
         return {"one_to_one": {"weight": int(weights[0]), "delay": int(delays[0])}}
-    if uniform and isinstance(projection._connector, AllToAllConnector) and weights.size == projection.pre.size * projection.post.size - (
-            0 if projection.pre is not projection.post or projection._connector.allow_self_connections else projection.pre.size):
+    if (
+        uniform
+        and isinstance(projection._connector, AllToAllConnector)
+        and weights.size
+        == projection.pre.size * projection.post.size
+        - (
+            0
+            if projection.pre is not projection.post or projection._connector.allow_self_connections
+            else projection.pre.size
+        )
+    ):
         same = projection.pre is projection.post
-        return {"all_to_all": {"weight": int(weights[0]), "delay": int(delays[0]),
-                               "allow_self": bool(not same or projection._connector.allow_self_connections)}}
-    return {"list": [{"pre": int(i), "post": int(j), "weight": int(w), "delay": int(d)} for i, j, w, d in zip(pre, post, weights, delays)]}
+        return {
+            "all_to_all": {
+                "weight": int(weights[0]),
+                "delay": int(delays[0]),
+                "allow_self": bool(not same or projection._connector.allow_self_connections),
+            }
+        }
+    return {
+        "list": [
+            {"pre": int(i), "post": int(j), "weight": int(w), "delay": int(d)}
+            for i, j, w, d in zip(pre, post, weights, delays)
+        ]
+    }
 
 
 def _variable(population, name: str):

@@ -49,7 +49,9 @@ class PopulationView(common.PopulationView):
         unchanged_since_run(f"{self.label}: a change of initial values")
         root = self.grandparent
         values = np.array(np.broadcast_to(root._initial[variable], (root.size,)), dtype=float)
-        values[self._mask_in_population()] = initial_values.evaluate(simplify=False) if hasattr(initial_values, "evaluate") else initial_values
+        values[self._mask_in_population()] = (
+            initial_values.evaluate(simplify=False) if hasattr(initial_values, "evaluate") else initial_values
+        )
         root._initial[variable] = values
 
     def _get_view(self, selector, label=None):
@@ -65,11 +67,17 @@ class Population(common.Population):
     def _create_cells(self):
         unchanged_since_run("a new population")
         if not isinstance(self.celltype, SUPPORTED):
-            raise Unsupported(f"cell type {type(self.celltype).__name__}: s2gate runs {', '.join(t.__name__ for t in SUPPORTED)}")
+            raise Unsupported(
+                f"cell type {type(self.celltype).__name__}: s2gate runs {', '.join(t.__name__ for t in SUPPORTED)}"
+            )
         ids = np.arange(simulator.state.id_counter, simulator.state.id_counter + self.size)
         self.all_cells = np.array([simulator.ID(i) for i in ids], dtype=simulator.ID)
         self._mask_local = np.ones(self.size, dtype=bool)
-        space = self.celltype.native_parameters if isinstance(self.celltype, StandardCellType) else self.celltype.parameter_space
+        space = (
+            self.celltype.native_parameters
+            if isinstance(self.celltype, StandardCellType)
+            else self.celltype.parameter_space
+        )
         space.shape = (self.size,)
         space.evaluate(simplify=False)
         self._parameters = space.as_dict()
@@ -82,7 +90,9 @@ class Population(common.Population):
 
     def _set_initial_value_array(self, variable, initial_values):
         unchanged_since_run(f"{self.label}: a change of initial values")
-        self._initial[variable] = initial_values.evaluate(simplify=False) if hasattr(initial_values, "evaluate") else initial_values
+        self._initial[variable] = (
+            initial_values.evaluate(simplify=False) if hasattr(initial_values, "evaluate") else initial_values
+        )
 
     def _get_view(self, selector, label=None):
         return PopulationView(self, selector, label)

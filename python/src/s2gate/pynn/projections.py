@@ -37,15 +37,35 @@ class Projection(common.Projection):
     _simulator = simulator
     _static_synapse_class = StaticSynapse
 
-    def __init__(self, presynaptic_population, postsynaptic_population, connector, synapse_type=None, source=None,
-                 receptor_type=None, space=Space(), label=None):
+    def __init__(
+        self,
+        presynaptic_population,
+        postsynaptic_population,
+        connector,
+        synapse_type=None,
+        source=None,
+        receptor_type=None,
+        space=Space(),  # noqa: B008 -- the signature of PyNN's own Projection
+        label=None,
+    ):
         unchanged_since_run("a new projection")
         size = presynaptic_population.size * postsynaptic_population.size
         if size > MAX_SYNAPSES and not isinstance(connector, OneToOneConnector):
-            raise Unsupported(f"a projection of {presynaptic_population.size} × {postsynaptic_population.size} neurons: "
-                              f"at most {MAX_SYNAPSES} pre-post pairs per projection")
-        common.Projection.__init__(self, presynaptic_population, postsynaptic_population, connector, synapse_type, source,
-                                   receptor_type, space, label)
+            raise Unsupported(
+                f"a projection of {presynaptic_population.size} × {postsynaptic_population.size} neurons: "
+                f"at most {MAX_SYNAPSES} pre-post pairs per projection"
+            )
+        common.Projection.__init__(
+            self,
+            presynaptic_population,
+            postsynaptic_population,
+            connector,
+            synapse_type,
+            source,
+            receptor_type,
+            space,
+            label,
+        )
         if type(self.synapse_type).__name__ != "StaticSynapse":
             raise Unsupported(f"{type(self.synapse_type).__name__}: only static synapses are supported by s2gate")
         self.connections = []
@@ -55,7 +75,9 @@ class Projection(common.Projection):
     def __len__(self):
         return len(self.connections)
 
-    def _convergent_connect(self, presynaptic_indices, postsynaptic_index, location_selector=None, **connection_parameters):
+    def _convergent_connect(
+        self, presynaptic_indices, postsynaptic_index, location_selector=None, **connection_parameters
+    ):
         if location_selector is not None:
             raise Unsupported("multi-compartment cells (a location selector) are not supported by s2gate")
         for name, value in connection_parameters.items():

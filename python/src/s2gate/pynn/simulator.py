@@ -116,7 +116,9 @@ def unchanged_since_run(what: str) -> None:
     """Each run reruns the network from t = 0: a change after a run would rewrite the past
     the earlier run recorded, so it needs ``reset()`` first."""
     if state.running:
-        raise Unsupported(f"{what} after a run: on s2gate each run repeats the network from t = 0, so call reset() first")
+        raise Unsupported(
+            f"{what} after a run: on s2gate each run repeats the network from t = 0, so call reset() first"
+        )
 
 
 def delay_steps(delay_ms: np.ndarray, label: str = "") -> np.ndarray:
@@ -125,8 +127,14 @@ def delay_steps(delay_ms: np.ndarray, label: str = "") -> np.ndarray:
     steps = np.asarray(delay_ms, dtype=float) / state.dt
     whole = np.rint(steps)
     if np.any(np.abs(steps - whole) > 1e-6):
-        raise Unsupported(f"{where}delays must be whole steps of {state.dt} ms (got {sorted(set(np.asarray(delay_ms).ravel().tolist()))[:5]})")
+        raise Unsupported(
+            f"{where}delays must be whole steps of {state.dt} ms "
+            f"(got {sorted(set(np.asarray(delay_ms).ravel().tolist()))[:5]})"
+        )
     if np.any(whole < MIN_DELAY_STEPS) or np.any(whole > MAX_DELAY_STEPS):
-        raise Unsupported(f"{where}delays must be {MIN_DELAY_STEPS}..{MAX_DELAY_STEPS} steps ({state.dt}..{MAX_DELAY_STEPS * state.dt} ms); "
-                          f"got {whole.min():.0f}..{whole.max():.0f}")
+        raise Unsupported(
+            f"{where}delays must be {MIN_DELAY_STEPS}..{MAX_DELAY_STEPS} steps "
+            f"({state.dt}..{MAX_DELAY_STEPS * state.dt} ms); "
+            f"got {whole.min():.0f}..{whole.max():.0f}"
+        )
     return whole.astype(int)

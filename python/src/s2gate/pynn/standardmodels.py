@@ -12,7 +12,9 @@ def _identity(*names):
 
 
 class IF_curr_exp(cells.IF_curr_exp):
-    __doc__ = cells.IF_curr_exp.__doc__ + "\n    On s2gate: our `lif`, exponential-Euler at the timestep (docs/PYNN.md).\n"
+    __doc__ = (
+        cells.IF_curr_exp.__doc__ + "\n    On s2gate: our `lif`, exponential-Euler at the timestep (docs/PYNN.md).\n"
+    )
     translations = _identity(*cells.IF_curr_exp.default_parameters)
 
 
@@ -37,25 +39,32 @@ class Izhikevich(cells.Izhikevich):
         "\n    On s2gate: our `izhikevich`, integrated as SpiNNaker2 does (1 ms steps, v in two half steps of"
         "\n    0.5 ms): timestep 1 ms only; a weight of w mV (whole, -128..127) is an input current of w mV/ms"
         "\n    over the step; i_offset (nA) a constant current of 1000·i_offset, as NEST's pA; u starts at b·v;"
-        "\n    u is not recorded (docs/PYNN.md).\n")
+        "\n    u is not recorded (docs/PYNN.md).\n"
+    )
     translations = _identity(*cells.Izhikevich.default_parameters)
     recordable = ["spikes", "v"]
 
     def __init__(self, **parameters):
         if state.dt != 1.0:
-            raise Unsupported(f"Izhikevich cells: s2gate integrates them as the chip does, in steps of 1 ms; this simulation's timestep is {state.dt} ms")
+            raise Unsupported(
+                "Izhikevich cells: s2gate integrates them as the chip does, in steps of 1 ms; "
+                f"this simulation's timestep is {state.dt} ms"
+            )
         super().__init__(**parameters)
 
 
 class SpikeSourceArray(cells.SpikeSourceArray):
-    __doc__ = cells.SpikeSourceArray.__doc__ + "\n    On s2gate: a `spike_source` firing at the steps nearest the times.\n"
+    __doc__ = (
+        cells.SpikeSourceArray.__doc__ + "\n    On s2gate: a `spike_source` firing at the steps nearest the times.\n"
+    )
     translations = _identity("spike_times")
 
 
 class SpikeSourcePoisson(cells.SpikeSourcePoisson):
     __doc__ = cells.SpikeSourcePoisson.__doc__ + (
         "\n    On s2gate: our counter-based Poisson source, p = rate·dt per step, seeded from setup(seed=…):"
-        "\n    statistically equivalent to PyNN's, not the same spikes as another simulator's.\n")
+        "\n    statistically equivalent to PyNN's, not the same spikes as another simulator's.\n"
+    )
     translations = _identity("rate", "start", "duration")
 
 
@@ -73,7 +82,15 @@ class LifGain(_Native):
     """s2gate's `lif_gain`: the excitatory input multiplied by a gain trace (the paper's
     multiplicative synapses); receptors `excitatory` and `gain`."""
 
-    default_parameters = {"theta": 1.0, "beta": 0.0, "bias": 0.0, "refractory": 0, "alpha_exc": 0.0, "alpha_gain": 0.0, "v_reset": 0.0}
+    default_parameters = {
+        "theta": 1.0,
+        "beta": 0.0,
+        "bias": 0.0,
+        "refractory": 0,
+        "alpha_exc": 0.0,
+        "alpha_gain": 0.0,
+        "v_reset": 0.0,
+    }
     receptor_types = ("excitatory", "gain")
     translations = _identity(*default_parameters)
     model = "lif_gain"
@@ -83,15 +100,26 @@ class LifGated(_Native):
     """s2gate's `lif_gated`: gain-gated excitation minus inhibition; receptors `excitatory`,
     `inhibitory` and `gain`."""
 
-    default_parameters = {"theta": 1.0, "beta": 0.0, "bias": 0.0, "refractory": 0, "alpha_exc": 0.0, "alpha_inh": 0.0,
-                          "alpha_gain": 0.0, "v_reset": 0.0}
+    default_parameters = {
+        "theta": 1.0,
+        "beta": 0.0,
+        "bias": 0.0,
+        "refractory": 0,
+        "alpha_exc": 0.0,
+        "alpha_inh": 0.0,
+        "alpha_gain": 0.0,
+        "v_reset": 0.0,
+    }
     receptor_types = ("excitatory", "inhibitory", "gain")
     translations = _identity(*default_parameters)
     model = "lif_gated"
 
 
 class StaticSynapse(synapses.StaticSynapse):
-    __doc__ = synapses.StaticSynapse.__doc__ + "\n    On s2gate: int8 weights, one scale per post population (docs/PYNN.md).\n"
+    __doc__ = (
+        synapses.StaticSynapse.__doc__
+        + "\n    On s2gate: int8 weights, one scale per post population (docs/PYNN.md).\n"
+    )
     translations = _identity("weight", "delay")
 
     def _get_minimum_delay(self):
@@ -100,7 +128,9 @@ class StaticSynapse(synapses.StaticSynapse):
 
 def _refused(pynn_name: str, why: str):
     def __init__(self, *args, **kwargs):
-        raise Unsupported(f"{pynn_name}: {why} are not supported by s2gate (its neurons are current-based LIF, its synapses static)")
+        raise Unsupported(
+            f"{pynn_name}: {why} are not supported by s2gate (its neurons are current-based LIF, its synapses static)"
+        )
 
     return type(pynn_name, (), {"__init__": __init__, "__doc__": f"Refused: {why} are not supported by s2gate."})
 
@@ -126,4 +156,13 @@ SpikeSourcePoissonRefractory = _refused("SpikeSourcePoissonRefractory", "refract
 MultiCompartmentNeuron = _refused("MultiCompartmentNeuron", "multi-compartment cells")
 
 #: The cell types this backend runs.
-SUPPORTED = (IF_curr_exp, IF_curr_delta, IF_curr_delta_subtract, Izhikevich, SpikeSourceArray, SpikeSourcePoisson, LifGain, LifGated)
+SUPPORTED = (
+    IF_curr_exp,
+    IF_curr_delta,
+    IF_curr_delta_subtract,
+    Izhikevich,
+    SpikeSourceArray,
+    SpikeSourcePoisson,
+    LifGain,
+    LifGated,
+)

@@ -18,5 +18,7 @@ class Brian2Backend:
         py-spinnaker2's backend; ``quantize_weights=False`` is refused: the chip, and so the
         twin, adds integer weights."""
         if not quantize_weights:
-            raise Unsupported("quantize_weights=False: s2gate runs the chip's integer weights", field="quantize_weights")
+            raise Unsupported(
+                "quantize_weights=False: s2gate runs the chip's integer weights", field="quantize_weights"
+            )
         run_job(net, time_steps, run_on_twin)

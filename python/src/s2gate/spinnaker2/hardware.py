@@ -27,8 +27,14 @@ class _Board:
     #: The board kind the class stands for, as s2gate names it (``"1"``, ``"48"``).
     BOARD = "1"
 
-    def __init__(self, eth_ip: Optional[str] = None, machine_name: Optional[str] = None,
-                 experiment_backend_type=None, stm_ip: Optional[str] = None, lab: Optional[Lab] = None):
+    def __init__(
+        self,
+        eth_ip: Optional[str] = None,
+        machine_name: Optional[str] = None,
+        experiment_backend_type=None,
+        stm_ip: Optional[str] = None,
+        lab: Optional[Lab] = None,
+    ):
         self.machine_name = machine_name
         self.mapping: Optional[dict] = None
         self._lab = lab
@@ -37,10 +43,21 @@ class _Board:
         """Where jobs go: the gateway named, else any board of the lab."""
         return f"board:{self.machine_name}" if self.machine_name else "board"
 
-    def run(self, net: Network, time_steps: int, sys_tick_in_s: float = 1e-3, debug: bool = False,
-            mapping_only: bool = False, iterative_mapping: bool = False, record_power: bool = False,
-            live_power: bool = False, memory_report: bool = False, make_clean: bool = False,
-            reset_board: bool = True, timeout: Optional[float] = None) -> None:
+    def run(
+        self,
+        net: Network,
+        time_steps: int,
+        sys_tick_in_s: float = 1e-3,
+        debug: bool = False,
+        mapping_only: bool = False,
+        iterative_mapping: bool = False,
+        record_power: bool = False,
+        live_power: bool = False,
+        memory_report: bool = False,
+        make_clean: bool = False,
+        reset_board: bool = True,
+        timeout: Optional[float] = None,
+    ) -> None:
         """Run ``net`` for ``time_steps`` steps on a board of the lab and fill its populations.
         ``mapping_only=True`` maps the network onto this kind of board without running it
         (``mapping`` then says where it sits). A network that does not fit raises
@@ -49,8 +66,12 @@ class _Board:
         results are the same bits at any tick); ``debug``, ``make_clean`` and ``reset_board``
         concern the chip's own tools and have no effect. What s2gate's boards do not give is
         refused by name."""
-        for option, asked in (("iterative_mapping", iterative_mapping), ("record_power", record_power),
-                              ("live_power", live_power), ("memory_report", memory_report)):
+        for option, asked in (
+            ("iterative_mapping", iterative_mapping),
+            ("record_power", record_power),
+            ("live_power", live_power),
+            ("memory_report", memory_report),
+        ):
             if asked:
                 raise Unsupported(f"{option}=True: not offered by s2gate's boards", field=option)
         if not sys_tick_in_s > 0:
@@ -85,8 +106,15 @@ class SpiNNcloud48NodeBoard(_Board):
 
     BOARD = "48"
 
-    def __init__(self, eth_ip: Optional[str] = None, machine_name: Optional[str] = None, board_id: Optional[int] = None,
-                 experiment_backend_type=None, stm_ip: Optional[str] = None, lab: Optional[Lab] = None):
+    def __init__(
+        self,
+        eth_ip: Optional[str] = None,
+        machine_name: Optional[str] = None,
+        board_id: Optional[int] = None,
+        experiment_backend_type=None,
+        stm_ip: Optional[str] = None,
+        lab: Optional[Lab] = None,
+    ):
         super().__init__(eth_ip, machine_name, experiment_backend_type, stm_ip, lab)
 
     def _target(self, lab: Lab) -> str:
@@ -96,6 +124,7 @@ class SpiNNcloud48NodeBoard(_Board):
         boards = [m for m in members if m.get("chips") == 48 and m["state"] not in _UNAVAILABLE]
         if not boards:
             present = ", ".join(f"{m['name']} ({m['chips']} chips, {m['state']})" for m in members if m.get("chips"))
-            raise errors.WrongTarget(f"the lab has no 48-node board taking jobs; its boards: {present or 'none'}",
-                                     field="target")
+            raise errors.WrongTarget(
+                f"the lab has no 48-node board taking jobs; its boards: {present or 'none'}", field="target"
+            )
         return "board:" + min(boards, key=lambda m: (m["running"], m["name"]))["name"]

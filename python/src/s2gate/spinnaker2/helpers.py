@@ -17,8 +17,9 @@ def spike_times_dict_to_arrays(spike_times: Dict[int, Iterable[int]]) -> Tuple[n
     return np.asarray(indices, dtype=int), np.asarray(times, dtype=int)
 
 
-def spike_times_to_matrix(spike_times: Dict[int, Iterable[int]], n_timesteps: int,
-                          n_neurons: Optional[int] = None) -> np.ndarray:
+def spike_times_to_matrix(
+    spike_times: Dict[int, Iterable[int]], n_timesteps: int, n_neurons: Optional[int] = None
+) -> np.ndarray:
     """0/1 matrix of neurons × steps (``matrix[:, t]`` is step t's spikes); neurons up to the
     largest index given, or ``n_neurons``."""
     size = n_neurons if n_neurons is not None else max((int(n) + 1 for n in spike_times), default=0)

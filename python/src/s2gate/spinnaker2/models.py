@@ -71,8 +71,14 @@ class NeuronModel:
 
 
 #: lif's documented keys and defaults (py-spinnaker2 v0.8.5), shared by the lif family.
-LIF_KEYS = {"threshold": ("theta", 1.0), "alpha_decay": ("beta", 0.8), "i_offset": ("bias", 0.0),
-            "v_init": ("v_init", 0.0), "v_reset": ("v_reset", 0.0), "reset": ("reset", "reset_by_subtraction")}
+LIF_KEYS = {
+    "threshold": ("theta", 1.0),
+    "alpha_decay": ("beta", 0.8),
+    "i_offset": ("bias", 0.0),
+    "v_init": ("v_init", 0.0),
+    "v_reset": ("v_reset", 0.0),
+    "reset": ("reset", "reset_by_subtraction"),
+}
 REFRACT = {"t_refract": ("refractory", REQUIRED)}
 
 NEURON_MODELS: Dict[str, NeuronModel] = {
@@ -84,24 +90,43 @@ NEURON_MODELS: Dict[str, NeuronModel] = {
     ),
     "alif": NeuronModel(
         "alif",
-        {**LIF_KEYS, "threshold_adp_inc": ("adapt_increment", REQUIRED),
-         "threshold_adp_decay": ("alpha_adapt", REQUIRED), **REFRACT},
+        {
+            **LIF_KEYS,
+            "threshold_adp_inc": ("adapt_increment", REQUIRED),
+            "threshold_adp_decay": ("alpha_adapt", REQUIRED),
+            **REFRACT,
+        },
         ("", "_no_delay", "_no_delay_1024", "_32bit"),
     ),
-    "lif_prob": NeuronModel("lif_prob", {**LIF_KEYS, "firing_prob": ("firing_prob", REQUIRED), "seed": ("seed", 42)},
-                            ("", "_no_delay", "_no_delay_1024", "_32bit")),
+    "lif_prob": NeuronModel(
+        "lif_prob",
+        {**LIF_KEYS, "firing_prob": ("firing_prob", REQUIRED), "seed": ("seed", 42)},
+        ("", "_no_delay", "_no_delay_1024", "_32bit"),
+    ),
     "izhikevich": NeuronModel(
         "izhikevich",
-        {"recovery_decay": ("a", REQUIRED), "recovery_sensitivity": ("b", REQUIRED), "v_reset": ("c", REQUIRED),
-         "reset_recovery_increment": ("d", REQUIRED), "i_offset": ("bias", 0.0), "v_init": ("v_init", REQUIRED)},
+        {
+            "recovery_decay": ("a", REQUIRED),
+            "recovery_sensitivity": ("b", REQUIRED),
+            "v_reset": ("c", REQUIRED),
+            "reset_recovery_increment": ("d", REQUIRED),
+            "i_offset": ("bias", 0.0),
+            "v_init": ("v_init", REQUIRED),
+        },
         ("", "_32bit"),
     ),
     # The chip draws qubo_neuron's noise from the PE's hardware generator; s2gate's is
     # counter-based, from ``seed`` (s2gate's key), so a run repeats exactly.
     "qubo_neuron": NeuronModel(
         "qubo_neuron",
-        {"threshold": ("theta", REQUIRED), "alpha_decay": ("beta", REQUIRED), "v_reset": ("v_reset", 0.0),
-         "reset": ("reset", "reset_to_v_reset"), "v_init": ("v_init", 0.0), "seed": ("seed", 0)},
+        {
+            "threshold": ("theta", REQUIRED),
+            "alpha_decay": ("beta", REQUIRED),
+            "v_reset": ("v_reset", 0.0),
+            "reset": ("reset", "reset_to_v_reset"),
+            "v_init": ("v_init", 0.0),
+            "seed": ("seed", 0),
+        },
         ("", "_32bit"),
     ),
 }
@@ -127,8 +152,9 @@ def _per_neuron(key: str, value: Any, size: int, where: str) -> Any:
     return value
 
 
-def population_params(name: str, neuron_model_name: str, size: int, params: Mapping[str, Any],
-                      receives: Tuple[bool, bool]) -> Dict[str, Any]:
+def population_params(
+    name: str, neuron_model_name: str, size: int, params: Mapping[str, Any], receives: Tuple[bool, bool]
+) -> Dict[str, Any]:
     """The job's ``params`` for population ``name`` of ``neuron_model_name``: every key known,
     every unknown or undocumented default refused naming it. ``receives`` says whether the
     population gets excitatory and inhibitory input (a decay without input is never read)."""
@@ -137,8 +163,10 @@ def population_params(name: str, neuron_model_name: str, size: int, params: Mapp
     given = {ALIASES.get(k, k): v for k, v in dict(params).items()}
     unknown = sorted(set(given) - set(model.defaults))
     if unknown:
-        raise Unsupported(f"{where}: unknown parameter {unknown[0]!r}; {neuron_model_name} takes "
-                          f"{', '.join(model.defaults)}", field=unknown[0])
+        raise Unsupported(
+            f"{where}: unknown parameter {unknown[0]!r}; {neuron_model_name} takes {', '.join(model.defaults)}",
+            field=unknown[0],
+        )
     values = dict(model.defaults)
     values.update(given)
     for channel, decay in zip(receives, ("exc_decay", "inh_decay")):
@@ -146,8 +174,9 @@ def population_params(name: str, neuron_model_name: str, size: int, params: Mapp
             values[decay] = 0.0  # never read: no projection reaches the channel
     missing = [k for k, v in values.items() if v is REQUIRED]
     if missing:
-        raise Unsupported(f"{where}: give {missing[0]!r}: s2gate does not know py-spinnaker2's default for it",
-                          field=missing[0])
+        raise Unsupported(
+            f"{where}: give {missing[0]!r}: s2gate does not know py-spinnaker2's default for it", field=missing[0]
+        )
     for key in GLOBAL & set(values):
         if isinstance(values[key], (list, tuple, np.ndarray)):
             raise Unsupported(f"{where}: {key} is one value for the population", field=key)
@@ -184,13 +213,17 @@ def source_stimulus(name: str, neuron_model_name: str, size: int, params: Mappin
     given = dict(params)
     unknown = sorted(set(given) - {"p", "Tref", "seed"})
     if unknown:
-        raise Unsupported(f"{where}: unknown parameter {unknown[0]!r}; poisson_process takes p, Tref, seed",
-                          field=unknown[0])
+        raise Unsupported(
+            f"{where}: unknown parameter {unknown[0]!r}; poisson_process takes p, Tref, seed", field=unknown[0]
+        )
     if "p" not in given:
         raise Unsupported(f"{where}: give 'p', the spike probability per step", field="p")
     p = _per_neuron("p", given["p"], size, where)
     refractory = _whole(given.get("Tref", 0), "Tref", where)
     seed = int(given.get("seed", 0))
-    generator = ({"poisson": {"p": p, "seed": seed}} if refractory == 0
-                 else {"poisson_refractory": {"p": p, "seed": seed, "refractory": refractory}})
+    generator = (
+        {"poisson": {"p": p, "seed": seed}}
+        if refractory == 0
+        else {"poisson_refractory": {"p": p, "seed": seed, "refractory": refractory}}
+    )
     return {"population": name, "generators": [generator]}

@@ -95,21 +95,39 @@ def _neuron(node, bias: np.ndarray, config: ConversionConfig, w_scale: float) ->
         w_in_factor, syn_decay = _factors(node.tau_syn, config.dt, config.integrator)
         r_factor, w_in_factor = r_factor * flat(node.r), w_in_factor * flat(node.w_in)
         scale = (1 / r_factor) * (1 / w_in_factor) * w_scale
-        leak = 1 - alpha if IntegratorMethod(config.integrator) == IntegratorMethod.EXPONENTIAL else config.dt / flat(node.tau_mem)
-        params = {"threshold": flat(node.v_threshold) * scale, "alpha_decay": alpha, "exc_decay": syn_decay,
-                  "inh_decay": syn_decay,
-                  "i_offset": leak * flat(node.v_leak) * scale + bias * flat(node.w_in) * (1 / w_in_factor) * w_scale,
-                  "reset": reset, "t_refract": 0, "v_reset": 0.0}
+        leak = (
+            1 - alpha
+            if IntegratorMethod(config.integrator) == IntegratorMethod.EXPONENTIAL
+            else config.dt / flat(node.tau_mem)
+        )
+        params = {
+            "threshold": flat(node.v_threshold) * scale,
+            "alpha_decay": alpha,
+            "exc_decay": syn_decay,
+            "inh_decay": syn_decay,
+            "i_offset": leak * flat(node.v_leak) * scale + bias * flat(node.w_in) * (1 / w_in_factor) * w_scale,
+            "reset": reset,
+            "t_refract": 0,
+            "v_reset": 0.0,
+        }
         return "lif_curr_exp_no_delay", params, scale
     if isinstance(node, nir.LIF):
         leak, alpha = _factors(node.tau, config.dt, config.integrator)
         scale = w_scale / (leak * flat(node.r))
-        params = {"threshold": flat(node.v_threshold) * scale, "alpha_decay": alpha,
-                  "i_offset": leak * flat(node.v_leak) * scale + bias * w_scale, "reset": reset}
+        params = {
+            "threshold": flat(node.v_threshold) * scale,
+            "alpha_decay": alpha,
+            "i_offset": leak * flat(node.v_leak) * scale + bias * w_scale,
+            "reset": reset,
+        }
         return "lif_no_delay", params, scale
     scale = w_scale / flat(node.r)
-    params = {"threshold": flat(node.v_threshold) * scale, "alpha_decay": 1.0, "i_offset": bias * w_scale,
-              "reset": reset}
+    params = {
+        "threshold": flat(node.v_threshold) * scale,
+        "alpha_decay": 1.0,
+        "i_offset": bias * w_scale,
+        "reset": reset,
+    }
     return "lif_no_delay", params, scale
 
 
@@ -133,18 +151,27 @@ def from_nir(nir_model, config: Optional[ConversionConfig] = None):
             inputs.append(populations[name])
         elif isinstance(node, neurons):
             incoming = _incoming(name, nir_model)
-            bias = sum((np.asarray(n.bias, dtype=float).ravel() for _, n in incoming if isinstance(n, nir.Affine)),
-                       np.zeros(int(np.prod(node.input_type["input"]))))
+            bias = sum(
+                (np.asarray(n.bias, dtype=float).ravel() for _, n in incoming if isinstance(n, nir.Affine)),
+                np.zeros(int(np.prod(node.input_type["input"]))),
+            )
             w_scale = 1.0
             if config.scale_weights:
-                magnitudes = np.concatenate([np.abs(np.asarray(n.weight)).ravel() for _, n in incoming if isinstance(n, weights)]
-                                            or [np.zeros(1)])
+                magnitudes = np.concatenate(
+                    [np.abs(np.asarray(n.weight)).ravel() for _, n in incoming if isinstance(n, weights)]
+                    or [np.zeros(1)]
+                )
                 largest = np.percentile(magnitudes, config.weight_scale_percentile)
                 w_scale = 127.0 / largest if largest > 0 else 1.0
             model, params, v_scale = _neuron(node, bias, config, w_scale)
             output = any(isinstance(n, nir.Output) for _, n in _outgoing(name, nir_model))
-            pop = Population(int(np.prod(node.input_type["input"])), model, params, name,
-                             record=list(config.output_record) if output else [])
+            pop = Population(
+                int(np.prod(node.input_type["input"])),
+                model,
+                params,
+                name,
+                record=list(config.output_record) if output else [],
+            )
             pop.nir_v_scale, pop.nir_w_scale = v_scale, w_scale
             populations[name] = pop
             if output:
@@ -154,20 +181,24 @@ def from_nir(nir_model, config: Optional[ConversionConfig] = None):
                 if isinstance(target, weights):
                     raise HardwareConstraintError(f"two weight layers in a row ({name!r}, {other!r}) are not supported")
         elif not isinstance(node, nir.Output):
-            raise Unsupported(f"node {name!r} is a {type(node).__name__}, which s2_nir on s2gate does not convert",
-                              field=name)
+            raise Unsupported(
+                f"node {name!r} is a {type(node).__name__}, which s2_nir on s2gate does not convert", field=name
+            )
     projections = []
     for source, target in nir_model.edges:
         if source not in populations:
             continue
         node = nir_model.nodes[target]
         if isinstance(node, neurons):
-            raise Unsupported(f"an edge from {source!r} straight to the neuron node {target!r}, with no weights",
-                              field=target)
+            raise Unsupported(
+                f"an edge from {source!r} straight to the neuron node {target!r}, with no weights", field=target
+            )
         if isinstance(node, weights):
             for final, _ in _outgoing(target, nir_model):
                 post = populations[final]
-                conns = connection_list_from_dense_weights(np.asarray(node.weight).T * post.nir_w_scale, config.conn_delay)
+                conns = connection_list_from_dense_weights(
+                    np.asarray(node.weight).T * post.nir_w_scale, config.conn_delay
+                )
                 projections.append(Projection(populations[source], post, conns, name=f"{source}->{final}"))
     net = Network()
     net.add(*populations.values(), *projections)

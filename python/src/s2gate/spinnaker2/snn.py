@@ -25,8 +25,16 @@ class Population:
     ``spike_list``, ``poisson_process``) with ``params``; ``record`` a list of ``"spikes"`` and
     ``"v"``. After a run, :meth:`get_spikes` and :meth:`get_voltages` give the results."""
 
-    def __init__(self, size: int, neuron_model: str, params: Optional[Mapping] = None, name: Optional[str] = None,
-                 record: Sequence[str] = (), record_on_dram: bool = False, profile: bool = False):
+    def __init__(
+        self,
+        size: int,
+        neuron_model: str,
+        params: Optional[Mapping] = None,
+        name: Optional[str] = None,
+        record: Sequence[str] = (),
+        record_on_dram: bool = False,
+        profile: bool = False,
+    ):
         if neuron_model not in SOURCES:
             models.neuron_model(neuron_model)  # refused here, naming it, if unknown
         if profile:
@@ -129,8 +137,10 @@ class Network:
         for p in self.populations:
             unknown = [r for r in p.record if r not in RECORDABLES]
             if unknown:
-                raise Unsupported(f"population {p.name!r}: recording {unknown[0]!r} (s2gate records "
-                                  f"{' and '.join(RECORDABLES)})", field="record")
+                raise Unsupported(
+                    f"population {p.name!r}: recording {unknown[0]!r} (s2gate records {' and '.join(RECORDABLES)})",
+                    field="record",
+                )
             record: Dict[str, Any] = {"spikes": "spikes" in p.record}
             if p.neuron_model in SOURCES:
                 if "v" in p.record:
@@ -144,22 +154,37 @@ class Network:
                 record["voltages"] = "all"
             model, _ = models.neuron_model(p.neuron_model)
             params = population_params(p.name, p.neuron_model, p.size, p.params, tuple(inputs[id(p)]))
-            populations.append({"name": p.name, "size": p.size, "model": model.model, "params": params,
-                                "record": record})
+            populations.append(
+                {"name": p.name, "size": p.size, "model": model.model, "params": params, "record": record}
+            )
         projections = []
         for proj, (exc, inh, weights) in synapses:
             if proj.post.neuron_model in SOURCES:
                 raise Unsupported(f"projection {proj.name!r}: a {proj.post.neuron_model} takes no input", field="post")
             for receptor, rows in (("exc", exc), ("inh", inh)):
                 if rows:
-                    projections.append({"pre": proj.pre.name, "post": proj.post.name, "receptor": receptor,
-                                        "weights": weights, "connector": {"list": rows}})
-        placement = [{"population": p.name, "max_neurons_per_pe": p.max_atoms_per_core}
-                     for p in self.populations if p.max_atoms_per_core is not None]
-        return {"format": FORMAT, "name": self.name or "spinnaker2",
-                "network": {"populations": populations, "projections": projections},
-                "stimulus": stimulus, "run": {"steps": int(time_steps), "batch_steps": min(int(time_steps), 1000)},
-                "placement": placement}
+                    projections.append(
+                        {
+                            "pre": proj.pre.name,
+                            "post": proj.post.name,
+                            "receptor": receptor,
+                            "weights": weights,
+                            "connector": {"list": rows},
+                        }
+                    )
+        placement = [
+            {"population": p.name, "max_neurons_per_pe": p.max_atoms_per_core}
+            for p in self.populations
+            if p.max_atoms_per_core is not None
+        ]
+        return {
+            "format": FORMAT,
+            "name": self.name or "spinnaker2",
+            "network": {"populations": populations, "projections": projections},
+            "stimulus": stimulus,
+            "run": {"steps": int(time_steps), "batch_steps": min(int(time_steps), 1000)},
+            "placement": placement,
+        }
 
     def fill(self, result) -> None:
         """Put a run's result into the populations, as py-spinnaker2's backends do."""
@@ -190,7 +215,9 @@ def _synapses(proj: Projection):
     rows = {"exc": [], "inh": []}
     for i, j, w, d in zip(pre.astype(int), post.astype(int), weight, delay):
         if w:
-            rows["exc" if w > 0 else "inh"].append({"pre": int(i), "post": int(j), "weight": int(abs(w)), "delay": int(d)})
+            rows["exc" if w > 0 else "inh"].append(
+                {"pre": int(i), "post": int(j), "weight": int(abs(w)), "delay": int(d)}
+            )
     return rows["exc"], rows["inh"], synapse.weights
 
 
@@ -212,5 +239,6 @@ def _in_script_terms(error: InvalidJob, net: Network) -> InvalidJob:
         return error
     p = net.populations[int(found.group(1))]
     key = models.neuron_model(p.neuron_model)[0].script_key(found.group(2))
-    return InvalidJob(f"population {p.name!r} ({p.neuron_model}): {key}: {error.message}", field=key,
-                      problems=error.problems)
+    return InvalidJob(
+        f"population {p.name!r} ({p.neuron_model}): {key}: {error.message}", field=key, problems=error.problems
+    )

@@ -7,11 +7,19 @@ use std::net::SocketAddr;
 use std::process::ExitCode;
 use std::time::Duration;
 
-const USAGE: &str = "usage: s2-board-emu [--listen ADDR] [--chips 1|2x2|48] [--drop P] [--duplicate P] [--reorder P] [--corrupt P] [--delay P] [--delay-ms MS] [--seed N]
+fn usage() -> String {
+    let names: Vec<&str> = BoardKind::ALL.iter().map(|k| k.name()).collect();
+    format!(
+        "usage: s2-board-emu [--listen ADDR] [--chips {}] [--drop P] [--duplicate P] [--reorder P] [--corrupt P] [--delay P] [--delay-ms MS] [--seed N]
 
 Serves the s2gate transceiver protocol on UDP at ADDR (default 127.0.0.1:17893; port 0 picks a
-free port), as a board of one chip (default), 2×2 chips or 48 chips. The fault options make it drop, duplicate, reorder, corrupt or delay datagrams with
-probability P, for testing. It prints the address it listens on, then runs until killed.";
+free port), as a board of {} (default: 1). The fault options make it drop, duplicate, reorder,
+corrupt or delay datagrams with probability P, for testing. It prints the address it listens
+on, then runs until killed.",
+        names.join("|"),
+        BoardKind::listed()
+    )
+}
 
 fn parse(args: &[String]) -> Result<(SocketAddr, Faults, BoardKind), String> {
     let mut listen: SocketAddr = "127.0.0.1:17893".parse().unwrap();
@@ -20,9 +28,9 @@ fn parse(args: &[String]) -> Result<(SocketAddr, Faults, BoardKind), String> {
     let mut it = args.iter();
     while let Some(flag) = it.next() {
         if flag == "--help" || flag == "-h" {
-            return Err(USAGE.into());
+            return Err(usage());
         }
-        let value = it.next().ok_or_else(|| format!("{flag} needs a value\n\n{USAGE}"))?;
+        let value = it.next().ok_or_else(|| format!("{flag} needs a value\n\n{}", usage()))?;
         let probability = || -> Result<f64, String> {
             value
                 .parse::<f64>()
@@ -46,7 +54,7 @@ fn parse(args: &[String]) -> Result<(SocketAddr, Faults, BoardKind), String> {
                     Duration::from_millis(value.parse().map_err(|_| format!("--delay-ms: {value:?} is not a number"))?)
             }
             "--seed" => faults.seed = value.parse().map_err(|_| format!("--seed: {value:?} is not a number"))?,
-            _ => return Err(format!("unknown option {flag}\n\n{USAGE}")),
+            _ => return Err(format!("unknown option {flag}\n\n{}", usage())),
         }
     }
     Ok((listen, faults, chips))

@@ -475,3 +475,73 @@ fn a_postgres_store_answers_on_a_thread_of_a_runtime() {
     drop(runtime);
     drop(store);
 }
+
+/// A column as both dialects can tell it: table, name, kind (`int`, `text`, `bytes`, `float`)
+/// and whether it may be null.
+type Column = (String, String, &'static str, bool);
+
+fn kind(declared: &str) -> &'static str {
+    match declared.to_ascii_lowercase().as_str() {
+        "integer" | "bigint" => "int",
+        "text" => "text",
+        "blob" | "bytea" => "bytes",
+        "real" | "double precision" => "float",
+        other => panic!("a column type neither dialect's kinds name: {other}"),
+    }
+}
+
+#[test]
+fn both_dialects_migrate_to_the_same_tables_and_columns() {
+    let dir = std::env::temp_dir().join(format!("s2-store-schema-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("schema.sqlite");
+    drop(Store::open(&path).unwrap());
+    let sqlite = rusqlite::Connection::open(&path).unwrap();
+    let mut lite = BTreeSet::<Column>::new();
+    let mut tables =
+        sqlite.prepare("SELECT name FROM sqlite_master WHERE type = 'table' AND name NOT LIKE 'sqlite_%'").unwrap();
+    let names: Vec<String> = tables.query_map([], |r| r.get(0)).unwrap().map(Result::unwrap).collect();
+    for table in names {
+        let mut info = sqlite.prepare(&format!("PRAGMA table_info({table})")).unwrap();
+        let columns = info
+            .query_map([], |r| {
+                Ok((r.get::<_, String>(1)?, r.get::<_, String>(2)?, r.get::<_, bool>(3)?, r.get::<_, i64>(5)?))
+            })
+            .unwrap();
+        for column in columns {
+            let (name, declared, not_null, primary_key) = column.unwrap();
+            // SQLite's primary keys may be null unless declared otherwise; PostgreSQL's never are.
+            lite.insert((table.clone(), name, kind(&declared), !(not_null || primary_key > 0)));
+        }
+    }
+
+    let server = TestPostgres::start();
+    let url = server.new_database();
+    drop(Store::connect(&url).unwrap());
+    let mut client = postgres::Client::connect(&url, postgres::NoTls).unwrap();
+    let rows = client
+        .query(
+            "SELECT table_name, column_name, data_type, is_nullable FROM information_schema.columns
+             WHERE table_schema = 'public' AND table_name <> 's2_schema'",
+            &[],
+        )
+        .unwrap();
+    let mut postgres = BTreeSet::<Column>::new();
+    for row in rows {
+        let (table, name, declared, nullable): (String, String, String, String) =
+            (row.get(0), row.get(1), row.get(2), row.get(3));
+        // SQLite's implicit rowid is an explicit column of PostgreSQL's transitions (schema.rs).
+        if (table.as_str(), name.as_str()) != ("transitions", "rowid") {
+            postgres.insert((table, name, kind(&declared), nullable == "YES"));
+        }
+    }
+    assert!(lite.len() > 30, "{lite:?}");
+    let only_sqlite: Vec<_> = lite.difference(&postgres).collect();
+    let only_postgres: Vec<_> = postgres.difference(&lite).collect();
+    assert!(
+        only_sqlite.is_empty() && only_postgres.is_empty(),
+        "SQLite alone: {only_sqlite:?}\nPostgreSQL alone: {only_postgres:?}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -58,7 +58,7 @@ function badge(state) {
   return h("span", { class: `state state-${state}`, text: state });
 }
 
-function when(ms) {
+function localTime(ms) {
   return ms ? new Date(ms).toLocaleString() : "–";
 }
 
@@ -314,7 +314,7 @@ async function pageLab(main, _, signal) {
           h("td", { text: q.eta_ms === null ? "–" : duration(q.eta_ms) })))))));
     fill(faults, h("h2", { text: "Recent board faults" }), view.faults.length === 0
       ? h("p", { class: "muted", text: "None since the service started." })
-      : h("ul", {}, view.faults.map((f) => h("li", {}, h("time", { text: when(f.at_ms) }), " — ", f.message))));
+      : h("ul", {}, view.faults.map((f) => h("li", {}, h("time", { text: localTime(f.at_ms) }), " — ", f.message))));
   };
   show(await api("/v1/lab", { signal }));
   // Then live, for as long as the page is open.
@@ -359,7 +359,7 @@ async function pageJobs(main, _, signal) {
         h("td", {}, h("a", { href: `#/job/${encodeURIComponent(j.id)}`, text: j.id })),
         h("td", { text: j.name }), h("td", { text: j.target }), h("td", { text: j.runs_on || "–" }),
         h("td", {}, badge(j.state)), h("td", { text: j.steps }),
-        h("td", { text: when(j.history[0] && j.history[0].at_ms) }))))));
+        h("td", { text: localTime(j.history[0] && j.history[0].at_ms) }))))));
   };
   // The service filters by state; target and id are filtered here, as the user types.
   const refresh = async () => {
@@ -380,7 +380,7 @@ function timeline(status) {
   const rows = status.history.map((t, i) => {
     const next = status.history[i + 1];
     const took = next ? next.at_ms - t.at_ms : TERMINAL.has(t.state) ? null : Date.now() - t.at_ms;
-    return h("tr", {}, h("td", {}, badge(t.state)), h("td", { text: when(t.at_ms) }), h("td", { text: duration(took) }));
+    return h("tr", {}, h("td", {}, badge(t.state)), h("td", { text: localTime(t.at_ms) }), h("td", { text: duration(took) }));
   });
   return h("table", { id: "timeline" },
     h("thead", {}, h("tr", {}, ["State", "Entered", "Lasted"].map((t) => h("th", { scope: "col", text: t })))),

@@ -1,0 +1,183 @@
+//! What a caller asks of a job before it runs: submission (validated, quota-checked and
+//! durable before it is answered), mapping without running, and cancellation.
+
+use super::*;
+
+impl Service {
+    /// The job `owner` submitted before with idempotency `key`, if its submission hashed to
+    /// `hash`; a conflict if it was another; `None` if the key is new.
+    fn resubmitted(&self, owner: &str, key: &str, hash: &str) -> Result<Option<JobStatus>, ServiceError> {
+        match self.store.idempotent(owner, key)? {
+            Some((id, first)) if first == hash => Ok(self.status_of(&id)?),
+            Some((id, _)) => Err(ServiceError::IdempotencyConflict { key: key.into(), id }),
+            None => Ok(None),
+        }
+    }
+
+    /// Validate and store a job of `who` (an admin may submit for another owner); it is durable
+    /// when this returns. A submission with an idempotency key the owner used before is answered
+    /// with that job.
+    pub fn submit(&self, who: &Identity, submission: &Submission) -> Result<JobStatus, ServiceError> {
+        let Submission { priority, job, .. } = submission;
+        let target = self.routing.target_of(submission)?;
+        let owner = if who.is_admin() && !submission.owner.is_empty() { &submission.owner } else { &who.user };
+        s2_proto::zenoh_api::check_user_name(owner)
+            .map_err(|error| ServiceError::BadOwner { owner: owner.clone(), error })?;
+        // What makes a retry the same submission: what runs, where and how, for this owner (the
+        // encoding of its publications follows the API it came through).
+        let hash = submission_hash(&Submission {
+            owner: owner.clone(),
+            idempotency_key: None,
+            publication_encoding: None,
+            ..submission.clone()
+        });
+        let key = submission.idempotency_key.as_deref();
+        if let Some(key) = key {
+            Submission::check_idempotency_key(key).map_err(ServiceError::BadIdempotencyKey)?;
+            // A retry is answered before anything that the first submission changed (quotas).
+            if let Some(status) = self.resubmitted(owner, key, &hash)? {
+                return Ok(status);
+            }
+        }
+        if submission.live.is_some() && owner != &who.user {
+            return Err(ServiceError::InvalidLive(format!(
+                "owner {owner:?}: a live job's lease is held by its owner's messages alone; submit it with {owner}'s token"
+            )));
+        }
+        // A batch job may wait for another service of the lab; a live job runs here.
+        if !self.routing.serves(target) && (submission.live.is_some() || !self.lab_serves(target)?) {
+            return Err(ServiceError::WrongTarget(target.name().into_owned()));
+        }
+        if self.draining.load(Ordering::SeqCst) {
+            return Err(ServiceError::Draining);
+        }
+        validate(job, &self.limits).map_err(ServiceError::Invalid)?;
+        if let Some(live) = &submission.live {
+            check_live(job, live)?;
+        }
+        let owner_identity = Identity { user: owner.clone(), ..who.clone() };
+        let quotas = self.auth.quotas(&owner_identity, &self.quotas);
+        if let Some(max) =
+            quotas.max_user_priority.filter(|&max| !who.is_admin() && priority.unsigned_abs() > max.unsigned_abs())
+        {
+            return Err(ServiceError::Priority { priority: *priority, max });
+        }
+        quotas.check(&self.store, owner, target, job)?;
+        let limits = quotas.job_limits();
+        // Services of a lab count from random places; two that met on an id take the next one.
+        let id = loop {
+            let id = format!("{:x}-{:04x}", now_ms(), self.next_id.fetch_add(1, Ordering::SeqCst) & 0xFFFF);
+            match self.store.submit_new(&crate::store::NewJob {
+                id: &id,
+                owner,
+                target,
+                priority: *priority,
+                job,
+                live: submission.live.as_ref(),
+                idempotency_key: key.map(|key| (key, hash.as_str())),
+                limits: &limits,
+                publication_encoding: submission.publication_encoding.unwrap_or_default(),
+            }) {
+                Err(StoreError::DuplicateId(_)) => continue,
+                // The same submission at the same moment: the other one's job is this one's.
+                Err(StoreError::DuplicateKey(key)) => {
+                    return self.resubmitted(owner, &key, &hash)?.ok_or(ServiceError::NotFound(key));
+                }
+                outcome => break outcome.map(|()| id)?,
+            }
+        };
+        if let Some(live) = &submission.live {
+            self.live_link(&id, owner, live);
+        }
+        self.wake_workers();
+        self.job_changed(&id);
+        self.status_of(&id)?.ok_or(ServiceError::NotFound(id))
+    }
+
+    /// Map `request`'s job onto its board (by default this service's) without running it: where
+    /// its populations would sit and what memory they would take, or which does not fit. The
+    /// job passes the limits of a submission first, which bound the mapper's work.
+    pub fn map(&self, request: &MapRequest) -> Result<MappingReport, ServiceError> {
+        let own = (0..self.routing.len()).find_map(|index| self.routing.runner(index).map_options());
+        let options = match (&request.board, own) {
+            (Some(name), own) => {
+                let board = BoardKind::parse(name).map_err(|e| ServiceError::BadBoard(e.to_string()))?;
+                MapOptions { board, ..own.filter(|o| o.board == board).unwrap_or_default() }
+            }
+            (None, Some(own)) => own,
+            (None, None) => {
+                let message = format!("this service has no board: name one, {}", BoardKind::listed());
+                return Err(ServiceError::BadBoard(message));
+            }
+        };
+        let job = validate(&request.job, &self.limits).map_err(ServiceError::Invalid)?;
+        let mapping = s2_board::mapper::map(&job, &options).map_err(|error| {
+            let index = error.population().and_then(|name| job.population_index(name));
+            ServiceError::DoesNotFit { field: index.map(|i| format!("job.network.populations[{i}]")), error }
+        })?;
+        Ok(mapping.report(&job))
+    }
+
+    /// Cancel a queued or running job of `who`.
+    pub fn cancel(&self, who: &Identity, id: &str) -> Result<JobStatus, ServiceError> {
+        let state = self.status(who, id)?.state;
+        if state.is_terminal() {
+            return Err(ServiceError::Ended { id: id.into(), state });
+        }
+        if state == JobState::Queued {
+            self.store.transition(id, JobState::Cancelled, Some(Reason::Cancelled), Some("cancelled before it ran"))?;
+        } else if let Some(flag) = self.cancels.lock().unwrap().get(id) {
+            flag.store(true, Ordering::SeqCst);
+        } else {
+            // Another service of the lab runs it: it hears within its next heartbeat.
+            self.store.ask_cancel(id)?;
+        }
+        self.job_changed(id);
+        self.status(who, id)
+    }
+}
+
+/// Largest sequence generator a live job may steer by its design (`live.seqgen`).
+pub(crate) const MAX_LIVE_SEQGEN_NODES: u32 = 1024;
+
+/// A submission's SHA-256, in hex: what an idempotency key is checked against.
+pub(super) fn submission_hash(submission: &Submission) -> String {
+    use sha2::Digest;
+    sha2::Sha256::digest(s2_proto::codec::to_postcard(submission)).iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// Refuse live settings the job cannot honour, naming the field.
+pub(super) fn check_live(job: &Job, live: &Live) -> Result<(), ServiceError> {
+    if live.tick_us == Some(0) {
+        return Err(ServiceError::InvalidLive("live.tick_us: must be at least 1 µs (leave it out to run free)".into()));
+    }
+    if let Some(spec) = &live.seqgen {
+        use s2_engine::seqgen::names;
+        // The live control measures the design's tuning curves as the job starts: a batch of
+        // one copy per ISI of the grid, whose cost grows with the nodes.
+        if spec.nodes > MAX_LIVE_SEQGEN_NODES {
+            return Err(ServiceError::InvalidLive(format!(
+                "live.seqgen.nodes: {} nodes; live control measures its tuning curves at the start, for at most {MAX_LIVE_SEQGEN_NODES} nodes",
+                spec.nodes
+            )));
+        }
+        for name in [names::WTA, names::READOUT, names::ASCENDING_DRIVE, names::DESCENDING_DRIVE, names::READOUT_DRIVE]
+        {
+            match job.network.populations.iter().find(|p| p.name == name) {
+                Some(p) if p.size == spec.nodes => {}
+                Some(p) => {
+                    return Err(ServiceError::InvalidLive(format!(
+                        "live.seqgen.nodes: {} nodes, but population {name:?} has {} neurons",
+                        spec.nodes, p.size
+                    )))
+                }
+                None => {
+                    return Err(ServiceError::InvalidLive(format!(
+                        "live.seqgen: the job has no population {name:?}: is it a designed sequence generator?"
+                    )))
+                }
+            }
+        }
+    }
+    Ok(())
+}
