@@ -93,26 +93,36 @@ pub struct LiveMessage {
     pub input: LiveInput,
 }
 
+/// These neurons of a spike-source population fire at the step.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct Inject {
+    /// Name of the spike-source population.
+    pub population: String,
+    /// Indices of the neurons that fire, within the population.
+    pub neurons: Vec<u32>,
+}
+
+/// From the step on, a spike-source population's generators are these (the earlier ones stop
+/// before the step). Step fields stay absolute and may not be earlier than the step.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct SetGenerators {
+    /// Name of the spike-source population.
+    pub population: String,
+    /// The population's new generators; an empty list only stops the earlier ones.
+    pub generators: Vec<Generator>,
+}
+
 /// What a live input does.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum LiveInput {
     /// These neurons of a spike-source population fire at the step.
-    Inject {
-        /// Name of the spike-source population.
-        population: String,
-        /// Indices of the neurons that fire, within the population.
-        neurons: Vec<u32>,
-    },
-    /// From the step on, a spike-source population's generators are these (the earlier ones
-    /// stop before the step). Step fields stay absolute and may not be earlier than the step.
-    SetGenerators {
-        /// Name of the spike-source population.
-        population: String,
-        /// The population's new generators; an empty list only stops the earlier ones.
-        generators: Vec<Generator>,
-    },
+    Inject(Inject),
+    /// From the step on, a spike-source population's generators are these.
+    SetGenerators(SetGenerators),
     /// From the step on, each neuron of a spike-source population fires with probability `p`
     /// per step, drawn from `seed` (its generators become one Poisson generator starting at the
     /// step: a rate without knowing the step the job is at).
@@ -136,11 +146,9 @@ impl LiveInput {
     /// control, which needs the design's tuning curves first, and for keep-alives.
     pub fn into_engine_input(self, step: u32) -> Option<EngineInput> {
         match self {
-            LiveInput::Inject { population, neurons } => Some(EngineInput::Inject { population, neurons }),
-            LiveInput::SetGenerators { population, generators } => {
-                Some(EngineInput::SetGenerators { population, generators })
-            }
-            LiveInput::Poisson { population, p, seed } => Some(EngineInput::SetGenerators {
+            LiveInput::Inject(inject) => Some(EngineInput::Inject(inject)),
+            LiveInput::SetGenerators(set) => Some(EngineInput::SetGenerators(set)),
+            LiveInput::Poisson { population, p, seed } => Some(EngineInput::SetGenerators(SetGenerators {
                 population,
                 generators: vec![Generator::Poisson(crate::Poisson {
                     p: crate::PerNeuron::Scalar(p),
@@ -148,7 +156,7 @@ impl LiveInput {
                     start: step,
                     stop: None,
                 })],
-            }),
+            })),
             LiveInput::SeqGen(_) | LiveInput::KeepAlive => None,
         }
     }
@@ -219,27 +227,17 @@ pub struct Applied {
 #[serde(rename_all = "snake_case")]
 pub enum EngineInput {
     /// These neurons of a spike-source population fire at the step.
-    Inject {
-        /// Name of the spike-source population.
-        population: String,
-        /// Indices of the neurons that fire, within the population.
-        neurons: Vec<u32>,
-    },
-    /// From the step on, a spike-source population's generators are these; the earlier ones stop
-    /// before the step.
-    SetGenerators {
-        /// Name of the spike-source population.
-        population: String,
-        /// The population's new generators; an empty list only stops the earlier ones.
-        generators: Vec<Generator>,
-    },
+    Inject(Inject),
+    /// From the step on, a spike-source population's generators are these.
+    SetGenerators(SetGenerators),
 }
 
 impl EngineInput {
     /// Name of the spike-source population that the input drives.
     pub fn population(&self) -> &str {
         match self {
-            EngineInput::Inject { population, .. } | EngineInput::SetGenerators { population, .. } => population,
+            EngineInput::Inject(Inject { population, .. })
+            | EngineInput::SetGenerators(SetGenerators { population, .. }) => population,
         }
     }
 }
@@ -281,13 +279,13 @@ pub struct PolarState {
 /// Check an engine input against the network and its step.
 pub fn check(network: &Network, applied: &Applied, limits: &Limits) -> Result<(), SpecErrors> {
     let (population, generators) = match &applied.input {
-        EngineInput::Inject { population, neurons } => (
+        EngineInput::Inject(Inject { population, neurons }) => (
             population,
             vec![Generator::Times(
                 neurons.iter().map(|&neuron| NeuronTimes { neuron, steps: vec![applied.step] }).collect(),
             )],
         ),
-        EngineInput::SetGenerators { population, generators } => (population, generators.clone()),
+        EngineInput::SetGenerators(SetGenerators { population, generators }) => (population, generators.clone()),
     };
     validate_stimulus(
         network,
@@ -373,13 +371,13 @@ pub fn fold(job: &Job, applied: &[Applied]) -> Job {
     let mut injected: Vec<SourceStimulus> = Vec::new();
     for Applied { step, input } in applied {
         match input {
-            EngineInput::SetGenerators { population, generators } => {
+            EngineInput::SetGenerators(SetGenerators { population, generators }) => {
                 for stimulus in folded.stimulus.iter_mut().filter(|s| &s.population == population) {
                     stimulus.generators = stimulus.generators.iter().filter_map(|g| cut(g, *step)).collect();
                 }
                 folded.stimulus.push(SourceStimulus { population: population.clone(), generators: generators.clone() });
             }
-            EngineInput::Inject { population, neurons } => injected.push(SourceStimulus {
+            EngineInput::Inject(Inject { population, neurons }) => injected.push(SourceStimulus {
                 population: population.clone(),
                 generators: vec![Generator::Times(
                     neurons.iter().map(|&neuron| NeuronTimes { neuron, steps: vec![*step] }).collect(),
@@ -426,7 +424,10 @@ mod tests {
         let input = LiveInput::Poisson { population: "input".into(), p: 0.25, seed: 9 };
         let engine = input.into_engine_input(17).unwrap();
         let expected = Generator::Poisson(Poisson { p: 0.25.into(), seed: 9, start: 17, stop: None });
-        assert_eq!(engine, EngineInput::SetGenerators { population: "input".into(), generators: vec![expected] });
+        assert_eq!(
+            engine,
+            EngineInput::SetGenerators(SetGenerators { population: "input".into(), generators: vec![expected] })
+        );
         check(&job.network, &Applied { step: 17, input: engine }, &Limits::default()).unwrap();
         let wrong = LiveInput::Poisson { population: "input".into(), p: 1.5, seed: 9 }.into_engine_input(3).unwrap();
         assert!(check(&job.network, &Applied { step: 3, input: wrong }, &Limits::default()).is_err());

@@ -228,7 +228,7 @@ impl<'de, A: VariantAccess<'de>> VariantAccess<'de> for Access<A> {
 #[cfg(test)]
 mod tests {
     use crate::codec::from_json;
-    use crate::live::{LiveInput, LiveMessage};
+    use crate::live::{Inject, LiveInput, LiveMessage};
     use crate::per_neuron::PerNeuron;
     use proptest::prelude::*;
 
@@ -239,7 +239,7 @@ mod tests {
         )
         .unwrap();
         assert_eq!((message.seq, message.step), (3, Some(7)));
-        assert_eq!(message.input, LiveInput::Inject { population: "k".into(), neurons: vec![1, 2, 3] });
+        assert_eq!(message.input, LiveInput::Inject(Inject { population: "k".into(), neurons: vec![1, 2, 3] }));
         assert_eq!(from_json::<PerNeuron<u32>>("[4.0, 5]").unwrap(), PerNeuron::Each(vec![4, 5]));
         assert_eq!(from_json::<PerNeuron<u32>>("6.0").unwrap(), PerNeuron::Scalar(6));
         assert_eq!(from_json::<i32>("-2.0").unwrap(), -2);

@@ -3,7 +3,7 @@
 
 use s2_client::{JobService, ZenohClient};
 use s2_e2e::{binary, run, scratch, start_service, wait_for};
-use s2_proto::live::{Live, LiveInput};
+use s2_proto::live::{Inject, Live, LiveInput};
 use s2_proto::service::{JobState, Reason, Submission, Target};
 use s2_proto::{codec, Job};
 use std::process::Command;
@@ -96,10 +96,10 @@ fn a_lost_lease_ends_the_live_job_and_the_queued_job_starts() {
     let queued = client.submit(&batch).unwrap();
 
     // Inputs: one for a step long past (dropped), then a gap of three sequence numbers.
-    job.send(Some(0), LiveInput::Inject { population: "kick".into(), neurons: vec![0] }).unwrap();
+    job.send(Some(0), LiveInput::Inject(Inject { population: "kick".into(), neurons: vec![0] })).unwrap();
     job.skip_seq(3);
     job.send(None, LiveInput::KeepAlive).unwrap();
-    job.send(None, LiveInput::Inject { population: "kick".into(), neurons: vec![0] }).unwrap();
+    job.send(None, LiveInput::Inject(Inject { population: "kick".into(), neurons: vec![0] })).unwrap();
     let counters = wait_for(&client, &job.id, |s| s.live.as_ref().is_some_and(|c| c.inputs_applied >= 1)).live.unwrap();
     assert_eq!((counters.inputs_dropped, counters.input_gaps), (1, 3), "{counters:?}");
     assert!(job.next_batch(Duration::from_secs(2)).unwrap().is_some(), "live batches arrive");
@@ -150,7 +150,7 @@ fn board_and_sim_live_runs_given_the_same_timed_inputs_produce_identical_spikes(
         // The same timed inputs, well ahead of their steps.
         let reverse = SeqGenControl { direction: Some(SeqGenDirection::Descending), ..SeqGenControl::default() };
         run.send(Some(1200), LiveInput::SeqGen(reverse)).unwrap();
-        run.send(Some(1900), LiveInput::Inject { population: names::KICK.into(), neurons: vec![7] }).unwrap();
+        run.send(Some(1900), LiveInput::Inject(Inject { population: names::KICK.into(), neurons: vec![7] })).unwrap();
         let ended = wait_for(&client, &run.id, |s| s.state.is_terminal());
         assert_eq!(ended.state, JobState::Completed, "{prefix}: {ended:?}");
         let counters = ended.live.clone().unwrap();

@@ -10,7 +10,7 @@ use crate::mapper::Mapping;
 use crate::protocol::{PeSpikes, RunState};
 use crate::transceiver::{BoardError, Transceiver};
 use s2_engine::SourceGenerator;
-use s2_proto::live::{check, Applied, EngineInput};
+use s2_proto::live::{check, Applied, EngineInput, Inject, SetGenerators};
 use s2_proto::{Batcher, Job, Limits, SpikeBatch, SpikeEvent};
 use std::collections::HashMap;
 use std::time::{Duration, Instant};
@@ -237,10 +237,10 @@ impl<'a> ChipLive<'a> {
         }
         let Some(p) = job.population_index(applied.input.population()) else { return Ok(false) };
         match &applied.input {
-            EngineInput::Inject { neurons, .. } => {
+            EngineInput::Inject(Inject { neurons, .. }) => {
                 inject(board, &self.pes[p], (!input.asap).then_some(at), granted + 1, neurons)
             }
-            EngineInput::SetGenerators { generators, .. } => {
+            EngineInput::SetGenerators(SetGenerators { generators, .. }) => {
                 // Spikes already sent for steps at or after `at` cannot be taken back.
                 let sent_up_to = self.sources.get(&p).map_or(0, |source| source.next);
                 let keys: Vec<u32> = self.pes[p].iter().map(|&(key, ..)| key).collect();

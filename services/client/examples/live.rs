@@ -4,7 +4,7 @@
 //! with the token in `$S2_TOKEN` (e.g. `tcp/127.0.0.1:7447 s2/sim examples/wta5.json kick`).
 
 use s2_client::ZenohClient;
-use s2_proto::live::{Live, LiveInput};
+use s2_proto::live::{Inject, Live, LiveInput};
 use s2_proto::service::{Submission, Target};
 use std::time::Duration;
 
@@ -26,7 +26,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     while last_step + 1 < steps {
         // Neuron 0 of the source fires every 20 steps from now on (at the next step the job takes).
         if injected <= last_step / 20 {
-            live.send(None, LiveInput::Inject { population: source.clone(), neurons: vec![0] })?;
+            live.send(None, LiveInput::Inject(Inject { population: source.clone(), neurons: vec![0] }))?;
             injected += 1;
         }
         match live.next_batch(Duration::from_secs(10))? {

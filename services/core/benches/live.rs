@@ -15,7 +15,7 @@ use s2_client::ZenohClient;
 use s2_core::program::start_in_process;
 use s2_core::runner::{BoardRunner, Runner, SimRunner};
 use s2_engine::seqgen::{design, SeqGenParams};
-use s2_proto::live::{Live, LiveInput};
+use s2_proto::live::{Inject, Live, LiveInput};
 use s2_proto::service::{Submission, Target};
 use s2_proto::{codec, Job};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -138,7 +138,7 @@ fn paced_round_trips(client: &ZenohClient, target: Target, seconds: u64) {
         // Let the previous trial's batches go by, then send and time.
         while job.next_batch(Duration::from_millis(0)).unwrap().is_some() {}
         let sent = Instant::now();
-        job.send(None, LiveInput::Inject { population: "input".into(), neurons: vec![0] }).unwrap();
+        job.send(None, LiveInput::Inject(Inject { population: "input".into(), neurons: vec![0] })).unwrap();
         loop {
             match job.next_batch(Duration::from_millis(500)).unwrap() {
                 Some(batch) if !batch.spikes.is_empty() => {

@@ -150,7 +150,10 @@ fn a_late_input_is_refused_with_the_steps() {
     engine.step();
     let late = s2_proto::live::Applied {
         step: 1,
-        input: s2_proto::live::EngineInput::Inject { population: "nowhere".into(), neurons: vec![0] },
+        input: s2_proto::live::EngineInput::Inject(s2_proto::live::Inject {
+            population: "nowhere".into(),
+            neurons: vec![0],
+        }),
     };
     assert_eq!(engine.apply(&late).unwrap_err().to_string(), "input for step 1 arrived when step 2 was next: too late");
     let unknown = s2_proto::live::Applied { step: 5, ..late };

@@ -4,7 +4,7 @@
 //! from the seed proptest prints. Every model, connector, generator and recording choice occurs.
 
 use proptest::prelude::*;
-use s2_proto::live::{Applied, EngineInput};
+use s2_proto::live::{Applied, EngineInput, Inject, SetGenerators};
 use s2_proto::model::{mix64, Param, MAX_DELAY};
 use s2_proto::*;
 
@@ -297,7 +297,7 @@ pub fn random_live_inputs(seed: u64, network: &Network, steps: u32) -> Vec<(u32,
             let pop = sources[rng.below(sources.len() as u64) as usize];
             let input = if rng.chance(50) {
                 let neurons = (0..1 + rng.below(4)).map(|_| rng.below(pop.size as u64) as u32).collect();
-                EngineInput::Inject { population: pop.name.clone(), neurons }
+                EngineInput::Inject(Inject { population: pop.name.clone(), neurons })
             } else {
                 let stimulus = stimulus_with(rng, network, steps);
                 let generators = stimulus
@@ -306,7 +306,7 @@ pub fn random_live_inputs(seed: u64, network: &Network, steps: u32) -> Vec<(u32,
                     .flat_map(|s| s.generators)
                     .map(|g| delayed(g, step))
                     .collect();
-                EngineInput::SetGenerators { population: pop.name.clone(), generators }
+                EngineInput::SetGenerators(SetGenerators { population: pop.name.clone(), generators })
             };
             (arrival, Applied { step, input })
         })

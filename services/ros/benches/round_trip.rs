@@ -10,7 +10,7 @@
 use s2_client::ZenohClient;
 use s2_core::program::start_in_process;
 use s2_core::runner::{Runner, SimRunner};
-use s2_proto::live::{Live, LiveInput};
+use s2_proto::live::{Inject, Live, LiveInput};
 use s2_proto::service::{Submission, Target};
 use s2_proto::{codec, Job};
 use s2_ros::bridge::Settings;
@@ -80,7 +80,7 @@ fn main() {
     let native = trials(seconds, || {
         while job.next_batch(Duration::ZERO).unwrap().is_some() {}
         let sent = Instant::now();
-        job.send(None, LiveInput::Inject { population: "input".into(), neurons: vec![0] }).unwrap();
+        job.send(None, LiveInput::Inject(Inject { population: "input".into(), neurons: vec![0] })).unwrap();
         loop {
             match job.next_batch(Duration::from_millis(500)).unwrap() {
                 Some(batch) if !batch.spikes.is_empty() => return Some(sent.elapsed()),

@@ -10,7 +10,7 @@ use crate::msgs::{
 };
 use crate::node::{Node, NodeError, Subscription};
 use s2_client::{ClientError, JobService, LiveSender, ZenohClient};
-use s2_proto::live::{LiveInput, Radius, SeqGenControl, SeqGenDirection, Speed};
+use s2_proto::live::{Inject, LiveInput, Radius, SeqGenControl, SeqGenDirection, Speed};
 use s2_proto::service::{JobStatus, Submission};
 use s2_proto::{codec, Model};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -308,7 +308,7 @@ fn population_inputs(
 ) -> Result<Vec<Subscription>, NodeError> {
     let (to, name) = (steer.clone(), population.to_string());
     let inject = node.subscription::<UInt32MultiArray>("~/inject", Qos::TOPIC, move |message| {
-        to.deliver(Ok(LiveInput::Inject { population: name.clone(), neurons: message.data }));
+        to.deliver(Ok(LiveInput::Inject(Inject { population: name.clone(), neurons: message.data })));
     })?;
     let (to, name) = (steer.clone(), population.to_string());
     let rate = node.subscription::<Float32>("~/rate", Qos::TOPIC, move |message| {

@@ -10,7 +10,7 @@ use s2_board::server::{spawn, Faults};
 use s2_board::transceiver::{BoardError, Transceiver};
 use s2_engine::seqgen::{design, names, SeqGenParams};
 use s2_engine::{run, FastEngine};
-use s2_proto::live::{fold, Applied, EngineInput};
+use s2_proto::live::{fold, Applied, EngineInput, Inject, SetGenerators};
 use s2_proto::{Job, Limits, RunResult, SpikeEvent, ValidJob};
 use std::time::{Duration, Instant};
 
@@ -61,8 +61,10 @@ fn live_injections_and_silenced_sources_on_the_board_match_the_cpu_twins_fold() 
     // Before the start: a kick of node 5 at tick 300.
     let (key, neuron) = node(5);
     assert_eq!(board.inject(Some(300), &[(key, vec![neuron])]).unwrap(), 300);
-    applied
-        .push(Applied { step: 300, input: EngineInput::Inject { population: names::KICK.into(), neurons: vec![5] } });
+    applied.push(Applied {
+        step: 300,
+        input: EngineInput::Inject(Inject { population: names::KICK.into(), neurons: vec![5] }),
+    });
     // The chip runs ticks up to the grant, then waits for the host.
     const GRANT: u32 = 620;
     board.grant(GRANT).unwrap();
@@ -96,7 +98,7 @@ fn live_injections_and_silenced_sources_on_the_board_match_the_cpu_twins_fold() 
                 assert_eq!(at, GRANT + 1, "an injection without a tick lands on the first tick not started");
                 applied.push(Applied {
                     step: at,
-                    input: EngineInput::Inject { population: names::KICK.into(), neurons: vec![11] },
+                    input: EngineInput::Inject(Inject { population: names::KICK.into(), neurons: vec![11] }),
                 });
                 // On a tick where the drive (ISI 20 from 0) fires, so that one tick off would show.
                 let silence_at = (tick + 80).div_ceil(20) * 20;
@@ -104,7 +106,10 @@ fn live_injections_and_silenced_sources_on_the_board_match_the_cpu_twins_fold() 
                 board.silence(silence_at, &keys).unwrap();
                 applied.push(Applied {
                     step: silence_at,
-                    input: EngineInput::SetGenerators { population: names::ASCENDING_DRIVE.into(), generators: vec![] },
+                    input: EngineInput::SetGenerators(SetGenerators {
+                        population: names::ASCENDING_DRIVE.into(),
+                        generators: vec![],
+                    }),
                 });
                 // A tick that has run is refused.
                 match board.inject(Some(tick), &[(key, vec![neuron])]) {

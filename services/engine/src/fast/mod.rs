@@ -323,7 +323,7 @@ impl FastEngine {
     /// Apply a live input (MODEL.md, "Live inputs") for a step that has not run yet. The input
     /// must be valid for the network (`s2_proto::live::check`).
     fn apply_input(&mut self, applied: &s2_proto::live::Applied) -> Result<(), LiveError> {
-        use s2_proto::live::EngineInput;
+        use s2_proto::live::{EngineInput, Inject, SetGenerators};
         if applied.step < self.step {
             return Err(LiveError::Late { step: applied.step, next: self.step });
         }
@@ -333,8 +333,10 @@ impl FastEngine {
             return Err(LiveError::NotASource(name.to_string()));
         };
         match &applied.input {
-            EngineInput::Inject { neurons, .. } => sources.inject(applied.step, neurons),
-            EngineInput::SetGenerators { generators, .. } => sources.set_generators(applied.step, generators),
+            EngineInput::Inject(Inject { neurons, .. }) => sources.inject(applied.step, neurons),
+            EngineInput::SetGenerators(SetGenerators { generators, .. }) => {
+                sources.set_generators(applied.step, generators)
+            }
         }
         Ok(())
     }

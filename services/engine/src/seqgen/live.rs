@@ -6,7 +6,9 @@ use super::{
     check_radius, check_speed, drive_trains, names, speed_for_dwell, tuning_curves, CurvePoint, SeqGenError,
     SeqGenParams,
 };
-use s2_proto::live::{EngineInput, PolarState, Radius, SeqGenControl, SeqGenDirection, SeqGenSpec, Speed};
+use s2_proto::live::{
+    EngineInput, PolarState, Radius, SeqGenControl, SeqGenDirection, SeqGenSpec, SetGenerators, Speed,
+};
 use s2_proto::{Generator, Job, PerNeuron, Periodic, SpikeBatch};
 
 /// Steps the tuning curves are measured over when a live job starts.
@@ -108,14 +110,14 @@ impl LiveControl {
                     Vec::new()
                 }
             };
-            inputs.push(EngineInput::SetGenerators {
+            inputs.push(EngineInput::SetGenerators(SetGenerators {
                 population: names::ASCENDING_DRIVE.into(),
                 generators: drive(SeqGenDirection::Ascending),
-            });
-            inputs.push(EngineInput::SetGenerators {
+            }));
+            inputs.push(EngineInput::SetGenerators(SetGenerators {
                 population: names::DESCENDING_DRIVE.into(),
                 generators: drive(SeqGenDirection::Descending),
-            });
+            }));
         }
         if let Some(radius) = &control.radius {
             self.radius_isi = match radius {
@@ -130,10 +132,10 @@ impl LiveControl {
                     (0..self.nodes as usize).map(|k| self.isi_for_radius(rs.get(k).copied().unwrap_or(1.0))).collect(),
                 ),
             };
-            inputs.push(EngineInput::SetGenerators {
+            inputs.push(EngineInput::SetGenerators(SetGenerators {
                 population: names::READOUT_DRIVE.into(),
                 generators: vec![periodic(self.radius_isi.clone(), PerNeuron::Scalar(0))],
-            });
+            }));
         }
         Ok(inputs)
     }
