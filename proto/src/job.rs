@@ -399,7 +399,7 @@ impl Connector {
             Connector::RingShift(r) => {
                 // Reduced first: `i + offset` overflows for offsets near the ends of i64.
                 let shift = r.offset.rem_euclid(n_post as i64) as u64;
-                (0..n_pre).for_each(|i| synapse(i, ((i as u64 + shift) % n_post as u64) as u32, r.weight, r.delay))
+                (0..n_pre).for_each(|i| synapse(i, ((i as u64 + shift) % n_post as u64) as u32, r.weight, r.delay));
             }
             Connector::AllToAll(a) => {
                 for i in 0..n_pre {

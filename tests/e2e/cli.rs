@@ -68,7 +68,7 @@ fn reference_and_fast_engines_agree_through_the_cli() {
         results.push(result);
     }
     assert_eq!(results[0].batches, results[1].batches);
-    let bits = |r: &RunResult| r.voltages.iter().map(|t| t.bits()).collect::<Vec<_>>();
+    let bits = |r: &RunResult| r.voltages.iter().map(s2_proto::VoltageTrace::bits).collect::<Vec<_>>();
     assert_eq!(bits(&results[0]), bits(&results[1]));
 }
 

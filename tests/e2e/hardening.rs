@@ -257,7 +257,7 @@ fn a_random_corpus_of_malformed_submissions_and_inputs_gets_small_refusals_and_l
     };
     for case in 0..400 {
         let mut broken = valid.clone();
-        for _ in 0..1 + random.below(3) {
+        for _ in 0..=random.below(3) {
             break_one(&mut broken, &mut random);
         }
         let mut text = broken.to_string().into_bytes();
@@ -279,7 +279,7 @@ fn a_random_corpus_of_malformed_submissions_and_inputs_gets_small_refusals_and_l
         match case % 3 {
             0 => payload.truncate(random.below(payload.len())),
             1 => {
-                for _ in 0..1 + random.below(8) {
+                for _ in 0..=random.below(8) {
                     let at = random.below(payload.len());
                     payload[at] = random.next() as u8;
                 }

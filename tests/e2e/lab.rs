@@ -47,7 +47,11 @@ fn twin(job: &Job) -> RunResult {
 
 fn same_spikes(result: &RunResult, reference: &RunResult) -> bool {
     result.batches == reference.batches
-        && result.voltages.iter().map(|t| t.bits()).eq(reference.voltages.iter().map(|t| t.bits()))
+        && result
+            .voltages
+            .iter()
+            .map(s2_proto::VoltageTrace::bits)
+            .eq(reference.voltages.iter().map(s2_proto::VoltageTrace::bits))
 }
 
 /// 512 neurons driven below threshold for `steps` steps: never at rest, never spiking, so the

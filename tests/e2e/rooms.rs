@@ -129,7 +129,7 @@ fn named_paths(text: &str) -> Vec<(String, Option<String>)> {
     for line in text.lines() {
         let tokens: Vec<&str> = line.split('`').skip(1).step_by(2).collect();
         if line.starts_with("## ") || line.starts_with("### ") {
-            section = tokens.first().filter(|t| root().join(t).is_dir()).map(|t| t.to_string());
+            section = tokens.first().filter(|t| root().join(t).is_dir()).map(std::string::ToString::to_string);
         }
         for token in tokens {
             let token = token.trim_end_matches([',', '.', ':']);

@@ -52,7 +52,7 @@ fn with_voltages(mut job: Job) -> Job {
 }
 
 fn observable(result: &RunResult) -> impl PartialEq + std::fmt::Debug {
-    let voltages: Vec<_> = result.voltages.iter().map(|t| t.bits()).collect();
+    let voltages: Vec<_> = result.voltages.iter().map(s2_proto::VoltageTrace::bits).collect();
     (result.batches.clone(), voltages)
 }
 

@@ -28,18 +28,17 @@ impl<'a> Checker<'a> {
     }
 
     pub(super) fn population(&mut self, path: String, name: &str) -> Option<&'a Population> {
-        match self.by_name.get(name) {
-            Some(&i) => Some(&self.network.populations[i]),
-            None => {
-                // A refusal stays small, whatever was sent.
-                let mut end = name.len().min(MAX_NAME_BYTES);
-                while !name.is_char_boundary(end) {
-                    end -= 1;
-                }
-                let shown = if end < name.len() { format!("{}…", &name[..end]) } else { name.to_string() };
-                self.fail(path, Problem::UnknownPopulation { name: shown });
-                None
+        if let Some(&i) = self.by_name.get(name) {
+            Some(&self.network.populations[i])
+        } else {
+            // A refusal stays small, whatever was sent.
+            let mut end = name.len().min(MAX_NAME_BYTES);
+            while !name.is_char_boundary(end) {
+                end -= 1;
             }
+            let shown = if end < name.len() { format!("{}…", &name[..end]) } else { name.to_string() };
+            self.fail(path, Problem::UnknownPopulation { name: shown });
+            None
         }
     }
 
@@ -192,7 +191,9 @@ impl<'a> Checker<'a> {
             }
             match param {
                 Param::Theta => {
-                    self.each_f32(&at, &p.theta, size, |v| (v <= 0.0).then_some(Problem::ThetaNotPositive { value: v }))
+                    self.each_f32(&at, &p.theta, size, |v| {
+                        (v <= 0.0).then_some(Problem::ThetaNotPositive { value: v })
+                    });
                 }
                 Param::Beta => self.each_f32(&at, &p.beta, size, decay),
                 Param::AlphaExc => self.each_f32(&at, &p.alpha_exc, size, decay),
@@ -210,11 +211,10 @@ impl<'a> Checker<'a> {
                 Param::FiringProb => self.each_f32(&at, &p.firing_prob, size, |v| {
                     (!(0.0..=1.0).contains(&v)).then_some(Problem::ProbabilityOutOfRange { value: v as f64 })
                 }),
-                Param::Seed => {}
                 Param::Refractory => {
                     self.array_len(&at, &p.refractory, size);
                 }
-                Param::Reset => {}
+                Param::Seed | Param::Reset => {}
             }
         }
     }

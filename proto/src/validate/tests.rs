@@ -29,7 +29,7 @@ fn errors(value: serde_json::Value) -> Vec<String> {
     let job = job_from_json(&value.to_string()).expect("parses");
     match validate(&job, &Limits::default()) {
         Ok(_) => Vec::new(),
-        Err(e) => e.errors.iter().map(|e| e.to_string()).collect(),
+        Err(e) => e.errors.iter().map(std::string::ToString::to_string).collect(),
     }
 }
 
@@ -132,7 +132,7 @@ fn a_placement_names_a_population_once_with_1_to_256_neurons_per_pe() {
             {"population": "wta", "max_neurons_per_pe": 0},
             {"population": "ghost", "max_neurons_per_pe": 2},
             {"population": "wta", "max_neurons_per_pe": 257}
-        ])
+        ]);
     });
     assert_eq!(
         e,
@@ -263,7 +263,8 @@ fn a_job_with_thousands_of_problems_keeps_the_first_hundred_and_counts_the_rest(
 fn size_limits() {
     let job = job_from_json(&base().to_string()).unwrap();
     let tight = Limits { max_neurons: 10, max_steps: 50, max_synapses: 0, ..Limits::default() };
-    let e: Vec<String> = validate(&job, &tight).unwrap_err().errors.iter().map(|e| e.to_string()).collect();
+    let e: Vec<String> =
+        validate(&job, &tight).unwrap_err().errors.iter().map(std::string::ToString::to_string).collect();
     assert_eq!(
         e,
         [

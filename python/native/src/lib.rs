@@ -300,11 +300,8 @@ fn seqgen_fit(py: Python<'_>, request_json: &str, shape: Option<String>, radii: 
 #[pyo3(signature = (result, nodes=None))]
 fn seqgen_decode(result: &NativeResult, nodes: Option<u32>) -> PyResult<String> {
     let result = &result.0;
-    let nodes = match nodes.or_else(|| seqgen::wta_nodes(result)) {
-        Some(n) => n,
-        None => {
-            return Err(parameter_error("nodes", "the result has no wta population; is it a sequence-generator run?"))
-        }
+    let Some(nodes) = nodes.or_else(|| seqgen::wta_nodes(result)) else {
+        return Err(parameter_error("nodes", "the result has no wta population; is it a sequence-generator run?"));
     };
     let trajectory = seqgen::decode(result, nodes, None).map_err(|e| parameter_error("result", e))?;
     Ok(codec::to_json(&trajectory))

@@ -201,19 +201,19 @@ impl ImageCache {
             self.resident.insert(image.pe, held);
             return Plan::Held { bytes };
         }
-        let (layout, bytes, to_write) = match image::patch_run(&held.image, &mut held.bytes, &held.layout, image) {
-            Some(changed) => (held.layout, held.bytes, ToWrite { whole: false, regions: changed }),
-            None => {
-                let (layout, bytes) = image::encode_laid_out(image);
-                let to_write = if layout == held.layout {
-                    let differs =
-                        |&(_, at, len): &(Region, usize, usize)| held.bytes[at..at + len] != bytes[at..at + len];
-                    ToWrite { whole: false, regions: loaded(&layout).filter(differs).collect() }
-                } else {
-                    ToWrite { whole: true, regions: loaded(&layout).collect() }
-                };
-                (layout, bytes, to_write)
-            }
+        let (layout, bytes, to_write) = if let Some(changed) =
+            image::patch_run(&held.image, &mut held.bytes, &held.layout, image)
+        {
+            (held.layout, held.bytes, ToWrite { whole: false, regions: changed })
+        } else {
+            let (layout, bytes) = image::encode_laid_out(image);
+            let to_write = if layout == held.layout {
+                let differs = |&(_, at, len): &(Region, usize, usize)| held.bytes[at..at + len] != bytes[at..at + len];
+                ToWrite { whole: false, regions: loaded(&layout).filter(differs).collect() }
+            } else {
+                ToWrite { whole: true, regions: loaded(&layout).collect() }
+            };
+            (layout, bytes, to_write)
         };
         self.stats.regions_written += to_write.regions.len() as u64;
         self.stats.regions_kept += regions - to_write.regions.len() as u64;

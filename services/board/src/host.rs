@@ -134,13 +134,12 @@ fn load_regions(board: &mut Transceiver, mapping: &Mapping, cache: &mut ImageCac
     // Ends the last run and keeps memory; its version says whether the cache's claims hold.
     let memory = board.prepare()?;
     cache.board_memory(memory);
-    let kind = match cache.board_kind(memory.epoch) {
-        Some(kind) => kind,
-        None => {
-            let kind = board.chip_info()?.board;
-            cache.set_board_kind(memory.epoch, kind);
-            kind
-        }
+    let kind = if let Some(kind) = cache.board_kind(memory.epoch) {
+        kind
+    } else {
+        let kind = board.chip_info()?.board;
+        cache.set_board_kind(memory.epoch, kind);
+        kind
     };
     if kind != mapping.board {
         return Err(HostError::WrongBoard { mapped: mapping.board, board: kind });

@@ -292,27 +292,25 @@ impl Server {
             return;
         }
         let key = (peer, request.seq);
-        let response = match self.answered.get(&key) {
-            Some(cached) => cached.clone(),
-            None => {
-                let due =
-                    self.control.reboot_after.fetch_update(Ordering::SeqCst, Ordering::SeqCst, |n| n.checked_sub(1));
-                if due == Ok(1) {
-                    self.memory_lost();
-                }
-                let (code, payload) = self.execute(&request, peer);
-                let mut body = vec![code as u8];
-                body.extend_from_slice(&payload);
-                let response =
-                    Datagram { opcode: request.opcode, seq: request.seq, response: true, payload: body }.encode();
-                self.answered.insert(key, response.clone());
-                self.answered_order.push_back(key);
-                if self.answered_order.len() > ANSWER_CACHE {
-                    let old = self.answered_order.pop_front().unwrap();
-                    self.answered.remove(&old);
-                }
-                response
+        let response = if let Some(cached) = self.answered.get(&key) {
+            cached.clone()
+        } else {
+            let due = self.control.reboot_after.fetch_update(Ordering::SeqCst, Ordering::SeqCst, |n| n.checked_sub(1));
+            if due == Ok(1) {
+                self.memory_lost();
             }
+            let (code, payload) = self.execute(&request, peer);
+            let mut body = vec![code as u8];
+            body.extend_from_slice(&payload);
+            let response =
+                Datagram { opcode: request.opcode, seq: request.seq, response: true, payload: body }.encode();
+            self.answered.insert(key, response.clone());
+            self.answered_order.push_back(key);
+            if self.answered_order.len() > ANSWER_CACHE {
+                let old = self.answered_order.pop_front().unwrap();
+                self.answered.remove(&old);
+            }
+            response
         };
         for copy in self.faulty(response, peer, false) {
             let _ = self.socket.send_to(&copy, peer);

@@ -205,13 +205,12 @@ pub(crate) fn run(command: BoardCommand) -> Result<()> {
 
 /// Connect to `addr`, or start an emulated board of `chips` on loopback and connect to it.
 fn connect(addr: Option<SocketAddr>, chips: BoardKind) -> Result<(Transceiver, Option<EmulatorHandle>)> {
-    let (addr, emulator) = match addr {
-        Some(addr) => (addr, None),
-        None => {
-            let emulator = spawn_board("127.0.0.1:0".parse().unwrap(), Faults::default(), chips)
-                .context("starting the emulated board")?;
-            (emulator.addr(), Some(emulator))
-        }
+    let (addr, emulator) = if let Some(addr) = addr {
+        (addr, None)
+    } else {
+        let emulator = spawn_board("127.0.0.1:0".parse().unwrap(), Faults::default(), chips)
+            .context("starting the emulated board")?;
+        (emulator.addr(), Some(emulator))
     };
     Ok((Transceiver::open(addr).with_context(|| format!("opening a transceiver to {addr}"))?, emulator))
 }
@@ -326,9 +325,10 @@ fn max_size(args: &MaxSizeArgs) -> Result<()> {
             let nodes = s2_board::capacity::largest_seqgen(steps, &options, &trying)?;
             if !args.json {
                 let line = format!("{steps:>6} steps  {name:<10}  max {nodes} WTA nodes");
-                match &progress {
-                    Some(bar) => bar.suspend(|| say!("{line}")),
-                    None => say!("{line}"),
+                if let Some(bar) = &progress {
+                    bar.suspend(|| say!("{line}"));
+                } else {
+                    say!("{line}");
                 }
             }
             sizes.push((steps, name, nodes));

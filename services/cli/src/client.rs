@@ -310,11 +310,10 @@ pub(crate) fn spikes(args: &SpikesArgs) -> Result<()> {
 
 pub(crate) fn result(args: &ResultArgs) -> Result<()> {
     let result = args.service.client(None)?.result(&args.id)?;
-    match &args.out {
-        Some(path) => {
-            std::fs::write(path, codec::to_json(&result)).with_context(|| format!("writing {}", path.display()))?
-        }
-        None => say!("{}", codec::to_json(&result)),
+    if let Some(path) = &args.out {
+        std::fs::write(path, codec::to_json(&result)).with_context(|| format!("writing {}", path.display()))?;
+    } else {
+        say!("{}", codec::to_json(&result));
     }
     if let Some(path) = &args.plot {
         plot::write(path, &plot::raster(&result))?;

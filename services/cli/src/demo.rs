@@ -137,7 +137,7 @@ pub(crate) fn run(args: &DemoArgs) -> Result<()> {
         raster.display()
     );
 
-    let voltage_bits = |r: &RunResult| r.voltages.iter().map(|t| t.bits()).collect::<Vec<_>>();
+    let voltage_bits = |r: &RunResult| r.voltages.iter().map(s2_proto::VoltageTrace::bits).collect::<Vec<_>>();
     let spikes = on_board.spikes().count();
     let samples: usize = on_board.voltages.iter().map(|t| t.values.len()).sum();
     drop((gateway_service, sim_service));

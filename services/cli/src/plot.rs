@@ -179,7 +179,7 @@ pub(crate) fn voltages(result: &RunResult) -> String {
             let (x, y) = (x_of(t as f64 + 0.5), y_of(f64::from(*v)));
             let _ = write!(path, "{}{x:.1},{y:.1} ", if path.is_empty() { "M" } else { "L" });
         }
-        let _ = write!(svg, r##"<path d="{path}" fill="none" stroke="{}" stroke-width="1"/>"##, colour(population));
+        let _ = write!(svg, r#"<path d="{path}" fill="none" stroke="{}" stroke-width="1"/>"#, colour(population));
     }
     let axis_y = top + drawn.max(1) as f64 * (panel + gap) - gap;
     x_axis(&mut svg, (0.0, steps), axis_y, &x_of, "step", left + plot_width / 2.0);
@@ -271,7 +271,7 @@ pub(crate) fn polar(
             for (w, t) in points.windows(2).zip(&times[1..]) {
                 let _ = write!(
                     svg,
-                    r##"<line x1="{:.1}" y1="{:.1}" x2="{:.1}" y2="{:.1}" stroke="{}" stroke-width="2"/>"##,
+                    r#"<line x1="{:.1}" y1="{:.1}" x2="{:.1}" y2="{:.1}" stroke="{}" stroke-width="2"/>"#,
                     w[0].0,
                     w[0].1,
                     w[1].0,
@@ -285,7 +285,7 @@ pub(crate) fn polar(
                 let x = x0 + bar * k as f64 / 60.0;
                 let _ = write!(
                     svg,
-                    r##"<rect x="{x:.1}" y="{y0}" width="{:.1}" height="10" fill="{}"/>"##,
+                    r#"<rect x="{x:.1}" y="{y0}" width="{:.1}" height="10" fill="{}"/>"#,
                     bar / 60.0 + 0.5,
                     time_colour(k as f64 / 59.0)
                 );
@@ -382,12 +382,11 @@ pub(crate) fn max_size(rows: &[(u32, &str, u32)], paper: &[(u32, u32)]) -> Strin
         let points: Vec<(f64, f64)> =
             rows.iter().filter(|r| r.1 == *mode && r.2 > 0).map(|r| (x_of(r.0 as f64), y_of(r.2 as f64))).collect();
         let c = PALETTE[k];
-        let _ = write!(svg, r##"<path d="{}" fill="none" stroke="{c}" stroke-width="2"/>"##, path_of(&points, false));
+        let _ = write!(svg, r#"<path d="{}" fill="none" stroke="{c}" stroke-width="2"/>"#, path_of(&points, false));
         for (x, y) in &points {
-            let _ = write!(svg, r##"<circle cx="{x:.1}" cy="{y:.1}" r="3.5" fill="{c}"/>"##);
+            let _ = write!(svg, r#"<circle cx="{x:.1}" cy="{y:.1}" r="3.5" fill="{c}"/>"#);
         }
-        let _ =
-            write!(svg, r##"<rect x="{legend_x:.1}" y="{:.1}" width="14" height="4" fill="{c}"/>"##, legend_y - 2.0);
+        let _ = write!(svg, r#"<rect x="{legend_x:.1}" y="{:.1}" width="14" height="4" fill="{c}"/>"#, legend_y - 2.0);
         text(&mut svg, legend_x + 20.0, legend_y, "start", 10, &format!("s2gate, {mode} stimulus"));
         legend_y += 16.0;
     }

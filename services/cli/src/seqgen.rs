@@ -203,12 +203,11 @@ pub(crate) fn run(command: SeqGenCommand) -> Result<()> {
 }
 
 fn write_or_print(out: Option<&Path>, text: &str) -> Result<()> {
-    match out {
-        Some(path) => std::fs::write(path, text).with_context(|| format!("writing {}", path.display())),
-        None => {
-            say!("{text}");
-            Ok(())
-        }
+    if let Some(path) = out {
+        std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
+    } else {
+        say!("{text}");
+        Ok(())
     }
 }
 

@@ -309,7 +309,7 @@ struct InputSender {
 
 impl InputSender {
     fn send(&self, step: Option<u32>, input: LiveInput) -> Result<u64, ClientError> {
-        let mut next_seq = self.next_seq.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        let mut next_seq = self.next_seq.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
         let message = LiveMessage { seq: *next_seq, step, input };
         self.session
             .put(&self.key, codec::to_postcard(&message))
@@ -413,7 +413,7 @@ impl LiveJob<'_> {
     /// Leave the next `count` sequence numbers unused, as a robot that lost inputs on its own
     /// side would: the service counts them in the job's `input_gaps`.
     pub fn skip_seq(&mut self, count: u64) {
-        *self.sender.next_seq.lock().unwrap_or_else(|poisoned| poisoned.into_inner()) += count;
+        *self.sender.next_seq.lock().unwrap_or_else(std::sync::PoisonError::into_inner) += count;
     }
 
     /// Stop holding the lease (as dropping the job does): with no more inputs the job ends

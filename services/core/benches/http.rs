@@ -35,7 +35,7 @@ fn percentile(mut values: Vec<f64>, p: f64) -> f64 {
 }
 
 fn main() {
-    let workers = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let workers = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
     let bench = common::start("http", workers, Default::default());
     let (api, service) = (&bench.api, bench.service.clone());
     let token = service.auth.local_token().unwrap().to_string();

@@ -73,7 +73,7 @@ fn pin_realtime(cpu: usize) -> bool {
 impl StallMonitor {
     fn start() -> StallMonitor {
         let stop = Arc::new(AtomicBool::new(false));
-        let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let cpus = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
         let threads = (0..cpus).map(|cpu| Self::watch(cpu, stop.clone())).collect();
         StallMonitor { stop, threads }
     }

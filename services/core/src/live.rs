@@ -181,7 +181,8 @@ impl<'a> LiveSession<'a> {
             let step = message.step.unwrap_or(default_step);
             match engine_inputs(self.control.as_mut(), step, message.input) {
                 Some(engine) => {
-                    inputs.extend(engine.into_iter().map(|input| TimedInput { applied: Applied { step, input }, asap }))
+                    inputs
+                        .extend(engine.into_iter().map(|input| TimedInput { applied: Applied { step, input }, asap }));
                 }
                 None => self.link.count(|c| c.inputs_dropped += 1),
             }

@@ -127,7 +127,7 @@ impl Metrics {
 
     /// The exposition text of the counters with `view`.
     pub fn render(&self, view: &ServiceView) -> String {
-        let _one_scrape = self.scrape.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        let _one_scrape = self.scrape.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
         for state in JobState::ALL {
             let n = view.counts.get(&state).copied().unwrap_or(0);
             self.jobs.get_or_create(&StateLabel { state: state.name() }).set(n as i64);

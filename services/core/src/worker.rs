@@ -146,7 +146,7 @@ impl Service {
             let takes = self.routing.takes(index);
             // Held from the pause check to the last claim: a pause, once it returns, holds
             // every claim.
-            let claiming = self.claim_gate.read().unwrap_or_else(|poisoned| poisoned.into_inner());
+            let claiming = self.claim_gate.read().unwrap_or_else(std::sync::PoisonError::into_inner);
             let next = if self.paused.load(Ordering::SeqCst) || takes.is_empty() {
                 Ok(None)
             } else {
@@ -170,7 +170,7 @@ impl Service {
                     drop(claiming);
                     match job {
                         Ok(head) if !companions.is_empty() => {
-                            self.execute_packed(runner.as_ref(), (claimed, head, flag), companions)
+                            self.execute_packed(runner.as_ref(), (claimed, head, flag), companions);
                         }
                         job => self.execute(runner.as_ref(), claimed, job, flag),
                     }

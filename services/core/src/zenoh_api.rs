@@ -40,7 +40,7 @@ fn error(code: ErrorCode, message: impl Into<String>) -> Answer {
 }
 
 fn answer<T>(outcome: Result<T, ServiceError>, wrap: impl FnOnce(T) -> Answer) -> Answer {
-    outcome.map(wrap).unwrap_or_else(|e| Answer::Error(e.api()))
+    outcome.map_or_else(|e| Answer::Error(e.api()), wrap)
 }
 
 /// Longest bearer token taken from an attachment, in bytes (tokens are 32 hex digits).
@@ -202,7 +202,7 @@ pub async fn serve(service: Arc<Service>, session: zenoh::Session, prefix: Strin
         let path: Vec<String> =
             key.strip_prefix(&prefix).unwrap_or(&key).trim_start_matches('/').split('/').map(String::from).collect();
         // The token first, then the payload's size: nothing is copied for a stranger or a flood.
-        let size = query.payload().map_or(0, |p| p.len());
+        let size = query.payload().map_or(0, zenoh::bytes::ZBytes::len);
         let who = identify(&service, query.attachment()).and_then(|who| match size {
             size if size > MAX_BODY => {
                 Err(ApiError::new(ErrorCode::TooLarge, format!("the payload is over {MAX_BODY} bytes")))

@@ -19,7 +19,7 @@ proptest! {
     #[test]
     fn results_round_trip(job in jobs(Shape::default())) {
         let result = run(&mut FastEngine::new(&s2_proto::validate(&job, &Limits::default()).unwrap()), &job);
-        let bits = |r: &RunResult| r.voltages.iter().map(|t| t.bits()).collect::<Vec<_>>();
+        let bits = |r: &RunResult| r.voltages.iter().map(s2_proto::VoltageTrace::bits).collect::<Vec<_>>();
         let from_json: RunResult = codec::from_json(&codec::to_json(&result)).unwrap();
         prop_assert_eq!(&from_json.batches, &result.batches);
         prop_assert_eq!(bits(&from_json), bits(&result));
@@ -41,7 +41,7 @@ mod model_corners {
         let valid = s2_proto::validate(&job, &Limits::default()).unwrap();
         let fast = run(&mut FastEngine::new(&valid), &job);
         let reference = run(&mut ReferenceEngine::new(&valid), &job);
-        let bits = |r: &RunResult| r.voltages.iter().map(|t| t.bits()).collect::<Vec<_>>();
+        let bits = |r: &RunResult| r.voltages.iter().map(s2_proto::VoltageTrace::bits).collect::<Vec<_>>();
         assert_eq!((&fast.batches, bits(&fast)), (&reference.batches, bits(&reference)));
         (job, fast)
     }

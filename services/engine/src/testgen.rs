@@ -296,7 +296,7 @@ pub fn random_live_inputs(seed: u64, network: &Network, steps: u32) -> Vec<(u32,
             let arrival = step.saturating_sub(rng.below(4) as u32);
             let pop = sources[rng.below(sources.len() as u64) as usize];
             let input = if rng.chance(50) {
-                let neurons = (0..1 + rng.below(4)).map(|_| rng.below(pop.size as u64) as u32).collect();
+                let neurons = (0..=rng.below(4)).map(|_| rng.below(pop.size as u64) as u32).collect();
                 EngineInput::Inject(Inject { population: pop.name.clone(), neurons })
             } else {
                 let stimulus = stimulus_with(rng, network, steps);
@@ -353,7 +353,7 @@ fn stimulus_with(rng: &mut Rng, network: &Network, steps: u32) -> Vec<SourceStim
     let mut stimulus = Vec::new();
     for pop in network.populations.iter().filter(|p| p.model == Model::SpikeSource) {
         let size = pop.size;
-        let generators = (0..1 + rng.below(3))
+        let generators = (0..=rng.below(3))
             .map(|_| match rng.below(5) {
                 0 => Generator::Times(
                     (0..rng.below(size as u64 + 2))
@@ -375,7 +375,7 @@ fn stimulus_with(rng: &mut Rng, network: &Network, steps: u32) -> Vec<SourceStim
                 2 => {
                     let mut from = rng.below(5) as u32;
                     Generator::Schedule(
-                        (0..1 + rng.below(3))
+                        (0..=rng.below(3))
                             .map(|_| {
                                 let to = from + 1 + rng.below(steps as u64 / 2 + 2) as u32;
                                 let segment = Segment {

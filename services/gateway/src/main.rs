@@ -59,14 +59,13 @@ async fn run() -> anyhow::Result<()> {
         },
     )?;
     let chips = config.board_chips.unwrap_or_default();
-    let (addr, _emulator) = match config.board {
-        Some(addr) => (addr, None),
-        None => {
-            let emulator = spawn_board("127.0.0.1:0".parse().unwrap(), Faults::default(), chips)
-                .context("starting the emulated board")?;
-            tracing::info!(addr = %emulator.addr(), %chips, "emulated board started in-process");
-            (emulator.addr(), Some(emulator))
-        }
+    let (addr, _emulator) = if let Some(addr) = config.board {
+        (addr, None)
+    } else {
+        let emulator = spawn_board("127.0.0.1:0".parse().unwrap(), Faults::default(), chips)
+            .context("starting the emulated board")?;
+        tracing::info!(addr = %emulator.addr(), %chips, "emulated board started in-process");
+        (emulator.addr(), Some(emulator))
     };
     let defaults = s2_core::Defaults { http: "127.0.0.1:8080", zenoh: "tcp/127.0.0.1:7447", prefix: "s2/gateway" };
     let data = config.data.clone().unwrap_or_else(|| PathBuf::from("data"));

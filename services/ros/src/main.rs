@@ -74,18 +74,15 @@ fn main() -> std::process::ExitCode {
 }
 
 fn run(args: Args) -> Result<()> {
-    let (job, seqgen) = match &args.job {
-        Some(path) => {
-            let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-            (s2_proto::codec::job_from_json(&text).with_context(|| format!("{}", path.display()))?, None)
-        }
-        None => {
-            let params = SeqGenParams::sized(args.nodes, args.steps);
-            let mut job = design(&params)?.job;
-            // A batch, and a polar state, every tick: ROS 2 hears the trajectory step by step.
-            job.run.batch_steps = 1;
-            (job, Some(params.design))
-        }
+    let (job, seqgen) = if let Some(path) = &args.job {
+        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        (s2_proto::codec::job_from_json(&text).with_context(|| format!("{}", path.display()))?, None)
+    } else {
+        let params = SeqGenParams::sized(args.nodes, args.steps);
+        let mut job = design(&params)?.job;
+        // A batch, and a polar state, every tick: ROS 2 hears the trajectory step by step.
+        job.run.batch_steps = 1;
+        (job, Some(params.design))
     };
     let live = Live { tick_us: (args.tick_us > 0).then_some(args.tick_us), lease_ms: args.lease_ms, seqgen };
     let submission = Submission { live: Some(live), ..Submission::new(args.target, job) };

@@ -36,7 +36,8 @@ async fn run() -> anyhow::Result<()> {
     let data = config.data.clone().unwrap_or_else(|| PathBuf::from("data"));
     let auth = s2_core::program::authentication(&config, &data, &defaults)?;
     let store = s2_core::program::open_store(&config, &data, "sim.sqlite")?;
-    let workers = config.workers.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
+    let workers =
+        config.workers.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, std::num::NonZero::get)).max(1);
     let runners: Vec<(Arc<dyn Runner>, Vec<Target>)> =
         (0..workers).map(|_| (Arc::new(SimRunner) as Arc<dyn Runner>, vec![Target::Sim, Target::Any])).collect();
     let settings = Settings {

@@ -41,7 +41,7 @@ fn parse(args: &[String]) -> Result<(SocketAddr, Faults, BoardKind), String> {
         match flag.as_str() {
             "--listen" => {
                 listen =
-                    value.parse().map_err(|_| format!("--listen: {value:?} is not an address like 127.0.0.1:17893"))?
+                    value.parse().map_err(|_| format!("--listen: {value:?} is not an address like 127.0.0.1:17893"))?;
             }
             "--chips" => chips = BoardKind::parse(value).map_err(|e| format!("--chips: {e}"))?,
             "--drop" => faults.drop = probability()?,
@@ -51,7 +51,7 @@ fn parse(args: &[String]) -> Result<(SocketAddr, Faults, BoardKind), String> {
             "--delay" => faults.delay = probability()?,
             "--delay-ms" => {
                 faults.delay_for =
-                    Duration::from_millis(value.parse().map_err(|_| format!("--delay-ms: {value:?} is not a number"))?)
+                    Duration::from_millis(value.parse().map_err(|_| format!("--delay-ms: {value:?} is not a number"))?);
             }
             "--seed" => faults.seed = value.parse().map_err(|_| format!("--seed: {value:?} is not a number"))?,
             _ => return Err(format!("unknown option {flag}\n\n{}", usage())),

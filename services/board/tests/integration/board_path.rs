@@ -177,7 +177,12 @@ fn a_jobs_placement_caps_its_populations_neurons_per_pe_and_keeps_the_bits() {
     let wta = job.network.populations[0].clone();
     let slices_of = |job: &Job, population: usize| {
         let mapping = map(&valid(job), &MapOptions { spread: false, ..MapOptions::default() }).unwrap();
-        mapping.slices.iter().filter(|s| s.population == population).map(|s| s.len()).collect::<Vec<_>>()
+        mapping
+            .slices
+            .iter()
+            .filter(|s| s.population == population)
+            .map(s2_board::mapper::Slice::len)
+            .collect::<Vec<_>>()
     };
     assert_eq!(slices_of(&job, 0), [wta.size], "{} neurons fit one PE", wta.size);
     job.placement = vec![s2_proto::Placement { population: wta.name.clone(), max_neurons_per_pe: 10 }];

@@ -165,7 +165,7 @@ fn an_export_runs_on_the_emulated_board_and_imports_to_the_cpu_twins_result() {
     let result = s2_board::export::import_results(&dir).unwrap();
     let cpu = run(&mut FastEngine::new(&valid(&job)), &job);
     assert_eq!(result.batches, cpu.batches);
-    let bits = |r: &s2_proto::RunResult| r.voltages.iter().map(|t| t.bits()).collect::<Vec<_>>();
+    let bits = |r: &s2_proto::RunResult| r.voltages.iter().map(s2_proto::VoltageTrace::bits).collect::<Vec<_>>();
     assert_eq!(bits(&result), bits(&cpu));
     assert_eq!(result.summary.spike_counts, cpu.summary.spike_counts);
 

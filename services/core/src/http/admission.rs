@@ -194,7 +194,7 @@ impl Admission {
     }
 
     fn ledger(&self) -> std::sync::MutexGuard<'_, Ledger> {
-        self.ledger.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+        self.ledger.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 
     /// A new connection from `peer`, anonymous and waiting for its first head: admitted, making
@@ -212,9 +212,8 @@ impl Admission {
         loop {
             match full(&ledger) {
                 (_, true) if !ledger.close_oldest(Some(peer)) => return None,
-                (_, true) => {}
                 (true, false) if !ledger.close_oldest(None) => return None,
-                (true, false) => {}
+                (_, true) | (true, false) => {}
                 (false, false) => break,
             }
         }
@@ -259,7 +258,7 @@ impl Connection {
     /// Completes once the connection is to be closed: by the ledger, to make room, or by a
     /// stream whose client took nothing for too long ([`Connection::close`]).
     pub async fn closed(&self) {
-        self.close.notified().await
+        self.close.notified().await;
     }
 
     /// Ask the server to close the connection now.
@@ -423,7 +422,7 @@ mod tests {
         let admission = Admission::new(HttpLimits { max_anonymous: 3, max_anonymous_per_peer: 2, ..limits() });
         let other = admission.accept(peer(2)).unwrap();
         let mine: Vec<_> = (0..2).map(|_| admission.accept(peer(1)).unwrap()).collect();
-        let _busy: Vec<_> = mine.iter().map(|c| c.busy()).collect();
+        let _busy: Vec<_> = mine.iter().map(super::Connection::busy).collect();
         assert!(admission.accept(peer(1)).is_none());
         assert!(admission.ledger().connections.contains_key(&other.id), "the other peer's connection stays");
         assert_eq!(admission.counts(), (3, 3, 0));

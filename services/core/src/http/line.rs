@@ -36,7 +36,7 @@ impl Line {
     /// a request in the line already.
     pub(super) async fn join(&'static self, user: &str) -> Option<Turn> {
         let place = {
-            let mut users = self.users.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+            let mut users = self.users.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
             if users.iter().any(|u| u == user) {
                 return None;
             }
@@ -50,7 +50,7 @@ impl Line {
 
 impl Drop for Place {
     fn drop(&mut self) {
-        let mut users = self.line.users.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        let mut users = self.line.users.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
         users.retain(|u| *u != self.user);
     }
 }

@@ -69,7 +69,7 @@ impl utoipa::Modify for Common {
                 )
                 .build()
         };
-        for (path, item) in openapi.paths.paths.iter_mut() {
+        for (path, item) in &mut openapi.paths.paths {
             for operation in [&mut item.get, &mut item.put, &mut item.post, &mut item.delete].into_iter().flatten() {
                 let answers = &mut operation.responses.responses;
                 if operation.security.is_none() {
@@ -138,7 +138,9 @@ fn exact_variants(value: &mut serde_json::Value) {
             if let Some(Value::Array(variants)) = map.get_mut("oneOf") {
                 for variant in variants.iter_mut().filter_map(Value::as_object_mut) {
                     let count = |key: &str| {
-                        variant.get(key).map(|v| v.as_object().map_or(v.as_array().map_or(0, Vec::len), |o| o.len()))
+                        variant
+                            .get(key)
+                            .map(|v| v.as_object().map_or(v.as_array().map_or(0, Vec::len), serde_json::Map::len))
                     };
                     if count("properties") == Some(1) && count("required") == Some(1) {
                         variant.entry("additionalProperties").or_insert(Value::Bool(false));
@@ -350,19 +352,20 @@ impl Lines {
     /// streams.
     async fn send(&self, text: String) -> bool {
         let Some(connection) = &self.on else { return self.tx.send(Ok(text)).await.is_ok() };
-        match tokio::time::timeout(connection.admission().limits().stream_stall, self.tx.send(Ok(text))).await {
-            Ok(sent) => sent.is_ok(),
-            Err(_) => {
-                tracing::info!("a stream's client took nothing for the stall timeout: its connection is closed");
-                connection.close();
-                false
-            }
+        if let Ok(sent) =
+            tokio::time::timeout(connection.admission().limits().stream_stall, self.tx.send(Ok(text))).await
+        {
+            sent.is_ok()
+        } else {
+            tracing::info!("a stream's client took nothing for the stall timeout: its connection is closed");
+            connection.close();
+            false
         }
     }
 
     /// Completes when the client has gone.
     async fn closed(&self) {
-        self.tx.closed().await
+        self.tx.closed().await;
     }
 }
 

@@ -143,8 +143,8 @@ fn check_cost(request: &DesignRequest) -> Result<(), ApiError> {
     }
     // Per-node lists are checked before any run (a wanted dwell's is used only after two batches).
     let lengths = [
-        ("dwell", r.dwell.as_ref().and_then(|d| d.array_len())),
-        ("speed_isi", r.speed_isi.as_ref().and_then(|s| s.array_len())),
+        ("dwell", r.dwell.as_ref().and_then(s2_proto::PerNeuron::array_len)),
+        ("speed_isi", r.speed_isi.as_ref().and_then(s2_proto::PerNeuron::array_len)),
         ("radius_isi", r.radius_isi.array_len()),
     ];
     for (field, len) in lengths {

@@ -92,7 +92,7 @@ async fn follow(service: Arc<Service>, id: String, mut next: u64, sse: bool, lin
     let mut subscription = service.events.subscribe(&id);
     loop {
         // Read the state first: batches stored before a terminal state are then all seen.
-        let Some(state) = read(&service, &id, |store, id| store.state(id)).await.flatten() else { return };
+        let Some(state) = read(&service, &id, super::super::store::Store::state).await.flatten() else { return };
         // The store from `next` on, a page at a time: a follower holds a page, never the run.
         loop {
             let from = next;
@@ -138,8 +138,8 @@ async fn follow(service: Arc<Service>, id: String, mut next: u64, sse: bool, lin
                 }
                 Ok(JobEvent::Status(status)) if status.state.is_terminal() => break,
                 Ok(_) => {}
-                Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => break,
-                Err(tokio::sync::broadcast::error::RecvError::Closed) => break,
+                // Lagged or closed: the store again, which has what was missed and says if the job ended.
+                Err(_) => break,
             }
         }
     }

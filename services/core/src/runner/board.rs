@@ -120,7 +120,7 @@ impl BoardRunner {
 
     /// Run `body` with the cache; a board fault forgets what the board holds.
     fn with_board<T>(&self, body: impl FnOnce(&mut ImageCache) -> Result<T, RunFailure>) -> Result<T, RunFailure> {
-        let mut cache = self.cache.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        let mut cache = self.cache.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
         let outcome = body(&mut cache);
         if matches!(outcome, Err(RunFailure::BoardFault(_))) {
             cache.forget_board();
@@ -181,7 +181,7 @@ impl Runner for BoardRunner {
             return false;
         }
         let options = self.packed_options();
-        let mut cache = self.cache.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        let mut cache = self.cache.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
         let mappings: Result<Vec<Mapping>, _> = jobs.iter().map(|job| cache.map(job, &options)).collect();
         mappings.is_ok_and(|mappings| pack(&mappings).is_some())
     }
@@ -271,7 +271,7 @@ impl Runner for BoardRunner {
             let lost = link.counters().outputs_dropped > 0;
             let result = read(&mut board, job, &ran, &mut |batch| {
                 if lost {
-                    progress.batch(batch)
+                    progress.batch(batch);
                 }
             })
             .map_err(fault)?;

@@ -352,7 +352,7 @@ impl Service {
             AdminAction::State => {}
             AdminAction::Pause => {
                 // No worker is between its pause check and its claim once this is set.
-                let _closed = self.claim_gate.write().unwrap_or_else(|poisoned| poisoned.into_inner());
+                let _closed = self.claim_gate.write().unwrap_or_else(std::sync::PoisonError::into_inner);
                 self.paused.store(true, Ordering::SeqCst);
             }
             AdminAction::Resume => {

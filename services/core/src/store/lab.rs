@@ -227,27 +227,24 @@ impl Store {
                 } else {
                     None
                 };
-                match end {
-                    Some((state, reason, message)) => {
-                        tx.execute(
-                            "UPDATE jobs SET state = ?2, reason = ?3, message = ?4, ended_ms = ?5 WHERE id = ?1",
-                            args![&id, state, reason, &message, at],
-                        )?;
-                        tx.execute(
-                            "INSERT INTO transitions (job, state, at_ms) VALUES (?1, ?2, ?3)",
-                            args![&id, state, at],
-                        )?;
-                        if cancel_asked { &mut outcome.cancelled } else { &mut outcome.failed }.push(id);
-                    }
-                    None => {
-                        tx.execute("DELETE FROM batches WHERE job = ?1", args![&id])?;
-                        tx.execute("UPDATE jobs SET state = 'queued', claimed_by = NULL WHERE id = ?1", args![&id])?;
-                        tx.execute(
-                            "INSERT INTO transitions (job, state, at_ms) VALUES (?1, 'queued', ?2)",
-                            args![&id, at],
-                        )?;
-                        outcome.requeued.push(id);
-                    }
+                if let Some((state, reason, message)) = end {
+                    tx.execute(
+                        "UPDATE jobs SET state = ?2, reason = ?3, message = ?4, ended_ms = ?5 WHERE id = ?1",
+                        args![&id, state, reason, &message, at],
+                    )?;
+                    tx.execute(
+                        "INSERT INTO transitions (job, state, at_ms) VALUES (?1, ?2, ?3)",
+                        args![&id, state, at],
+                    )?;
+                    if cancel_asked { &mut outcome.cancelled } else { &mut outcome.failed }.push(id);
+                } else {
+                    tx.execute("DELETE FROM batches WHERE job = ?1", args![&id])?;
+                    tx.execute("UPDATE jobs SET state = 'queued', claimed_by = NULL WHERE id = ?1", args![&id])?;
+                    tx.execute(
+                        "INSERT INTO transitions (job, state, at_ms) VALUES (?1, 'queued', ?2)",
+                        args![&id, at],
+                    )?;
+                    outcome.requeued.push(id);
                 }
             }
             if !outcome.requeued.is_empty() {

@@ -258,7 +258,7 @@ impl Store {
     /// The connection; a PostgreSQL connection that was lost is made again (the statement that
     /// met the loss failed, and its caller saw that).
     fn db(&self) -> Result<std::sync::MutexGuard<'_, Connection>, StoreError> {
-        let mut db = self.db.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        let mut db = self.db.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
         if let (Connection::Postgres { client, lost, .. }, Some(config)) = (&*db, &self.postgres) {
             if *lost || client.is_closed() {
                 tracing::warn!("the job store's PostgreSQL connection was lost: connecting again");
@@ -683,7 +683,7 @@ impl Store {
              ORDER BY seq"
         );
         self.session(|s| {
-            let rows = s.query(&sql, args![id, owner, state.map(|s| s.name())])?;
+            let rows = s.query(&sql, args![id, owner, state.map(s2_proto::service::JobState::name)])?;
             rows.iter()
                 .map(|r| {
                     let id: String = r.get(0)?;

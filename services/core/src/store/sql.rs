@@ -295,7 +295,8 @@ impl Connection {
     pub(super) fn note_loss<T>(&mut self, outcome: &Result<T, StoreError>) {
         if let (Connection::Postgres { lost, .. }, Err(StoreError::Postgres(error))) = (self, outcome) {
             let class = error.code().map(|code| &code.code()[..2]);
-            let io = std::error::Error::source(error).is_some_and(|cause| cause.is::<std::io::Error>());
+            let io =
+                std::error::Error::source(error).is_some_and(<dyn std::error::Error + 'static>::is::<std::io::Error>);
             // A closed connection, an I/O error, a connection exception (08) or an operator's
             // intervention (57); not a statement's own fault.
             *lost |= error.is_closed() || io || matches!(class, Some("08" | "57"));

@@ -99,13 +99,11 @@ impl Harness {
             Some(content) => {
                 // Media types compare without their parameters.
                 let media = |key: &str| key.split(';').next().unwrap_or_default().trim().to_string();
-                let schema = content
-                    .as_object()
-                    .unwrap()
-                    .iter()
-                    .find(|(key, _)| media(key) == content_type)
-                    .map(|(_, entry)| entry["schema"].clone())
-                    .unwrap_or_else(|| panic!("{what}: {content_type} is not documented in {content}"));
+                let schema =
+                    content.as_object().unwrap().iter().find(|(key, _)| media(key) == content_type).map_or_else(
+                        || panic!("{what}: {content_type} is not documented in {content}"),
+                        |(_, entry)| entry["schema"].clone(),
+                    );
                 let values: Vec<Value> = match content_type.as_str() {
                     "application/json" => vec![serde_json::from_str(&body).unwrap()],
                     "application/x-ndjson" => body.lines().map(|line| serde_json::from_str(line).unwrap()).collect(),

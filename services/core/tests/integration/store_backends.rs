@@ -395,7 +395,7 @@ fn sqlite_keeps_the_stores_laws() {
             let path = dir.join(format!("{name}.sqlite"));
             scope.spawn(move || {
                 let raw = |sql: &str| rusqlite::Connection::open(&path).unwrap().execute_batch(sql).unwrap();
-                case(&|| Store::open(&path).unwrap(), &raw)
+                case(&|| Store::open(&path).unwrap(), &raw);
             });
         }
     });
@@ -411,7 +411,7 @@ fn postgres_keeps_the_stores_laws() {
             scope.spawn(move || {
                 let raw =
                     |sql: &str| postgres::Client::connect(&url, postgres::NoTls).unwrap().batch_execute(sql).unwrap();
-                case(&|| Store::connect(&url).unwrap(), &raw)
+                case(&|| Store::connect(&url).unwrap(), &raw);
             });
         }
     });

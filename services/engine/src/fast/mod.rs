@@ -273,7 +273,7 @@ impl FastEngine {
                             }
                         }
                         (PopulationTopology::Sources { .. }, PopulationState::Sources(sources)) => {
-                            sources.fire(step, base, fired)
+                            sources.fire(step, base, fired);
                         }
                         _ => unreachable!("state is built from the topology"),
                     }
@@ -335,7 +335,7 @@ impl FastEngine {
         match &applied.input {
             EngineInput::Inject(Inject { neurons, .. }) => sources.inject(applied.step, neurons),
             EngineInput::SetGenerators(SetGenerators { generators, .. }) => {
-                sources.set_generators(applied.step, generators)
+                sources.set_generators(applied.step, generators);
             }
         }
         Ok(())

@@ -88,7 +88,7 @@ fn batch(
         .collect();
     let stimuli: Vec<_> = controls.iter().map(|control| control.stimulus(params.steps)).collect();
     let engine = BatchEngine::new(&base.job.network, &stimuli, &base.job.run, &Limits::default())?;
-    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let threads = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
     let warmup = warmup_steps(params);
     engine
         .run(threads)
