@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The web interface's script under ESLint's recommended rules, for a browser
+# The web interface's modules under ESLint's recommended rules, for a browser
 # (services/core/src/http/web/eslint.config.mjs). Node.js and npm: installed (Debian packages, as
 # root) when missing, or the run fails naming them. ESLint: from the npm registry, once, into
 # target/eslint, where the script and its configuration are linted.
@@ -19,10 +19,11 @@ if ! [ -x "$lint/node_modules/.bin/eslint" ]; then
     echo '{"private": true}' > "$lint/package.json"
     npm install --prefix "$lint" --no-audit --no-fund --silent eslint@10 @eslint/js@10 globals@16
 fi
-# ESLint resolves the configuration's imports beside it: both files are linted from there.
-cp "$web/app.js" "$web/eslint.config.mjs" "$lint/"
+# ESLint resolves the configuration's imports beside it: the modules are linted from there.
+rm -rf "$lint/web" && mkdir -p "$lint/web"
+cp "$web"/*.js "$lint/web/" && cp "$web/eslint.config.mjs" "$lint/"
 cd "$lint"
-if ! node_modules/.bin/eslint --max-warnings 0 app.js; then
-    echo "js-lint.sh: $web/app.js has the problems above (line numbers are the source's)" >&2
+if ! node_modules/.bin/eslint --max-warnings 0 web; then
+    echo "js-lint.sh: the modules of $web have the problems above (line numbers are the sources')" >&2
     exit 1
 fi

@@ -7,6 +7,7 @@
 from __future__ import annotations
 
 import hashlib
+import itertools
 import os
 import pathlib
 import socket
@@ -34,10 +35,31 @@ def binary(name: str) -> pathlib.Path:
     return path
 
 
+_PORTS = itertools.count()
+
+
 def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    """A loopback TCP port free a moment ago, for services that cannot bind port 0: taken below
+    the kernel's ephemeral range, where no connection's own port lands, and never twice in one
+    run (as tests/common/mod.rs's ``free_port``, in another part of that range)."""
+    try:
+        with open("/proc/sys/net/ipv4/ip_local_port_range") as ports:
+            ephemeral = int(ports.read().split()[0])
+    except (OSError, ValueError, IndexError):
+        ephemeral = 32768
+    span = 4000
+    # Below the Rust tests' 8000 ports.
+    first = max(1024, ephemeral - 8000 - span)
+    for k in _PORTS:
+        if k >= span:
+            raise RuntimeError("every port of the tests' range was handed out")
+        port = first + (os.getpid() + k) % span
+        with socket.socket() as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+            return port
 
 
 def tokens_file(path: pathlib.Path) -> None:

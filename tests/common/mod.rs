@@ -162,9 +162,31 @@ pub fn sha256_hex(token: &str) -> String {
     String::from_utf8(out.stdout).unwrap().split_whitespace().next().unwrap().to_string()
 }
 
-/// A loopback TCP port that was free a moment ago (for services that cannot bind port 0).
+/// A loopback TCP port that was free a moment ago (for services that cannot bind port 0). It is
+/// taken below the kernel's ephemeral range, where no connection's own port lands, and never
+/// twice in one process: the tests of the binary run side by side, and a port handed out by
+/// binding port 0 could be a connection's a moment later.
 pub fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+    use std::sync::atomic::{AtomicU32, Ordering};
+    /// Ports below the ephemeral range handed out to one process at most.
+    const SPAN: u32 = 8_000;
+    static NEXT: AtomicU32 = AtomicU32::new(0);
+    // Linux's default range starts at 32768; the machine's own range, where it says.
+    let ephemeral: u32 = std::fs::read_to_string("/proc/sys/net/ipv4/ip_local_port_range")
+        .ok()
+        .and_then(|text| text.split_whitespace().next()?.parse().ok())
+        .unwrap_or(32_768);
+    let first = ephemeral.saturating_sub(SPAN).max(1024);
+    // Processes side by side (several test binaries) start at different places.
+    let start = std::process::id() % SPAN;
+    loop {
+        let k = NEXT.fetch_add(1, Ordering::Relaxed);
+        assert!(k < SPAN, "every port below the ephemeral range was handed out");
+        let port = (first + (start + k) % SPAN) as u16;
+        if std::net::TcpListener::bind(("127.0.0.1", port)).is_ok() {
+            return port;
+        }
+    }
 }
 
 /// Poll a job's status until `done` holds (at most a minute).

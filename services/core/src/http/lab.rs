@@ -1,7 +1,7 @@
 //! The lab at a glance: the service, its board's last hour, the queue and recent faults, once
 //! or as server-sent events while it changes.
 
-use super::{answer, blocking, streamed, Caller, On, ServerSentEvent};
+use super::{answer, blocking, events, Caller, On, ServerSentEvent};
 use crate::service::Service;
 use axum::extract::State;
 use axum::http::StatusCode;
@@ -13,9 +13,6 @@ use std::time::Duration;
 
 /// How often a follower's view is taken again; it is sent only when it changed.
 const REFRESH: Duration = Duration::from_secs(1);
-
-/// A comment line goes out after this long without a view, so that proxies keep the stream.
-const KEEP_ALIVE: Duration = Duration::from_secs(15);
 
 /// The lab as the caller may see it: the service and its board, the board's utilisation by the
 /// minute over the last hour, each runner's first queued jobs with their places and ETAs
@@ -31,33 +28,22 @@ pub(super) async fn lab(State(service): State<Arc<Service>>, Extension(who): Cal
 #[utoipa::path(get, path = "/v1/lab/events", tag = "service",
     responses((status = 200, description = "Server-sent events, `event: lab`", body = ServerSentEvent, content_type = "text/event-stream")))]
 pub(super) async fn lab_events(State(service): State<Arc<Service>>, Extension(who): Caller, on: On) -> Response {
-    let (lines, response) = streamed("text/event-stream", 1, on);
+    let (lines, response) = events("lab", 1, on);
     tokio::spawn(async move {
         let mut sent: Option<LabView> = None;
-        let mut quiet = Duration::ZERO;
         loop {
             let who = who.clone();
             let Ok(view) = blocking(&service, move |s| s.lab(&who).map_err(Into::into)).await else { return };
             // The view's own time changes every second: compare without it.
             let unchanged = sent.as_ref().is_some_and(|last| *last == LabView { at_ms: last.at_ms, ..view.clone() });
-            let event = if !unchanged {
-                quiet = Duration::ZERO;
-                let event = format!("event: lab\ndata: {}\n\n", s2_proto::codec::to_json(&view));
-                sent = Some(view);
-                Some(event)
-            } else if quiet >= KEEP_ALIVE {
-                quiet = Duration::ZERO;
-                Some(": still here\n\n".to_string())
-            } else {
-                None
-            };
-            if let Some(event) = event {
-                if !lines.send(event).await {
+            if !unchanged {
+                if !lines.send(s2_proto::codec::to_json(&view)).await {
                     return;
                 }
+                sent = Some(view);
             }
             tokio::select! {
-                () = tokio::time::sleep(REFRESH) => quiet += REFRESH,
+                () = tokio::time::sleep(REFRESH) => {}
                 () = lines.closed() => return,
             }
         }

@@ -389,6 +389,19 @@ impl utoipa::PartialSchema for ServerSentEvent {
 
 impl utoipa::ToSchema for ServerSentEvent {}
 
+/// A stream of server-sent events named `event` (axum's framing, with a comment every 15 s
+/// while nothing else is sent, so that proxies keep a quiet stream open): each piece a follower
+/// task sends into the [`Lines`] is one event's data (holding up to `backlog` for a slow
+/// client), until it stops.
+fn events(event: &'static str, backlog: usize, on: On) -> (Lines, Response) {
+    use axum::response::sse::{Event, KeepAlive, Sse};
+    let (tx, rx) = tokio::sync::mpsc::channel::<Result<String, std::io::Error>>(backlog);
+    let stream = futures_util::stream::unfold(rx, |mut rx| async move { rx.recv().await.map(|item| (item, rx)) })
+        .map(move |item| item.map(|data| Event::default().event(event).data(data)));
+    let response = Sse::new(stream).keep_alive(KeepAlive::default()).into_response();
+    (Lines { tx, on: on.map(|on| on.0) }, response)
+}
+
 /// A streamed answer of `content_type`: what a follower task sends into the [`Lines`] (holding
 /// up to `backlog` pieces for a slow client), until it stops. Not cached on the way (a stream is
 /// never the same twice).

@@ -1,6 +1,6 @@
 //! Spike streams: a job's stored batches, then its live ones, over NDJSON or SSE.
 
-use super::{accepts, bad_query, blocking, error, streamed, Caller, JobId, Lines, On, ServerSentEvent};
+use super::{accepts, bad_query, blocking, error, events, streamed, Caller, JobId, Lines, On, ServerSentEvent};
 use crate::events::JobEvent;
 use crate::service::Service;
 use axum::extract::rejection::QueryRejection;
@@ -71,7 +71,8 @@ pub(super) async fn spikes(
         return refusal;
     }
     let sse = accepts(&headers, "text/event-stream");
-    let (lines, response) = streamed(if sse { "text/event-stream" } else { "application/x-ndjson" }, BACKLOG, on);
+    let (lines, response) =
+        if sse { events("batch", BACKLOG, on) } else { streamed("application/x-ndjson", BACKLOG, on) };
     tokio::spawn(follow(service, id, from_seq, sse, lines));
     response
 }
@@ -82,10 +83,11 @@ pub(super) async fn spikes(
 async fn follow(service: Arc<Service>, id: String, mut next: u64, sse: bool, lines: Lines) {
     let send = |batch: &s2_proto::SpikeBatch| {
         let line = codec::to_json(&StreamRecord::Batch(batch.clone()));
+        // An event's data is the line; NDJSON ends each line itself.
         if sse {
-            format!("event: batch\ndata: {line}\n\n")
+            line
         } else {
-            format!("{line}\n")
+            line + "\n"
         }
     };
     // Subscribed before the first read of the store: no batch falls between the two.

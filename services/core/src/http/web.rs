@@ -10,10 +10,20 @@ use axum::response::{IntoResponse, Response};
 pub(super) const CONTENT_SECURITY_POLICY: &str = "default-src 'none'; script-src 'self'; style-src 'self'; \
      img-src 'self' data: blob:; connect-src 'self'; form-action 'none'; frame-ancestors 'none'; base-uri 'none'";
 
+/// The content type of the script's modules.
+const JAVASCRIPT: &str = "text/javascript; charset=utf-8";
+
 /// The interface's files: path, content type, contents.
-const ASSETS: [(&str, &str, &str); 5] = [
+const ASSETS: [(&str, &str, &str); 11] = [
     ("/", "text/html; charset=utf-8", include_str!("web/index.html")),
-    ("/ui/app.js", "text/javascript; charset=utf-8", include_str!("web/app.js")),
+    // The script's modules: app.js routes, core.js is what the pages share, a module per page.
+    ("/ui/app.js", JAVASCRIPT, include_str!("web/app.js")),
+    ("/ui/core.js", JAVASCRIPT, include_str!("web/core.js")),
+    ("/ui/lab.js", JAVASCRIPT, include_str!("web/lab.js")),
+    ("/ui/jobs.js", JAVASCRIPT, include_str!("web/jobs.js")),
+    ("/ui/job.js", JAVASCRIPT, include_str!("web/job.js")),
+    ("/ui/submit.js", JAVASCRIPT, include_str!("web/submit.js")),
+    ("/ui/admin.js", JAVASCRIPT, include_str!("web/admin.js")),
     ("/ui/app.css", "text/css; charset=utf-8", include_str!("web/app.css")),
     ("/ui/icon.svg", "image/svg+xml", include_str!("web/icon.svg")),
     // The submit page's examples: the repository's example jobs.
@@ -64,21 +74,24 @@ mod tests {
         for forbidden in ["http://", "https://", "<style", "style=", "onclick", "onload", "javascript:"] {
             assert!(!page.contains(forbidden), "index.html contains {forbidden:?}");
         }
-        assert!(page.contains("<script src=\"/ui/app.js\""), "the script is a file of its own");
+        assert!(page.contains("<script type=\"module\" src=\"/ui/app.js\""), "the script is a file of its own");
         assert!(!page.contains("<script>"), "no inline script");
-        let script = ASSETS[1].2;
-        for forbidden in [
-            "http://",
-            "https://",
-            "eval(",
-            "new Function",
-            "innerHTML",
-            "outerHTML",
-            "insertAdjacentHTML",
-            "document.write",
-            "localStorage",
-        ] {
-            assert!(!script.contains(forbidden), "app.js contains {forbidden:?}");
+        let modules: Vec<_> = ASSETS.iter().filter(|(_, kind, _)| *kind == JAVASCRIPT).collect();
+        assert_eq!(modules.len(), 7, "app.js, core.js and a module per page");
+        for (path, _, script) in modules {
+            for forbidden in [
+                "http://",
+                "https://",
+                "eval(",
+                "new Function",
+                "innerHTML",
+                "outerHTML",
+                "insertAdjacentHTML",
+                "document.write",
+                "localStorage",
+            ] {
+                assert!(!script.contains(forbidden), "{path} contains {forbidden:?}");
+            }
         }
     }
 }
