@@ -396,8 +396,7 @@ impl utoipa::ToSchema for ServerSentEvent {}
 fn events(event: &'static str, backlog: usize, on: On) -> (Lines, Response) {
     use axum::response::sse::{Event, KeepAlive, Sse};
     let (tx, rx) = tokio::sync::mpsc::channel::<Result<String, std::io::Error>>(backlog);
-    let stream = futures_util::stream::unfold(rx, |mut rx| async move { rx.recv().await.map(|item| (item, rx)) })
-        .map(move |item| item.map(|data| Event::default().event(event).data(data)));
+    let stream = receiving(rx).map(move |item| item.map(|data| Event::default().event(event).data(data)));
     let response = Sse::new(stream).keep_alive(KeepAlive::default()).into_response();
     (Lines { tx, on: on.map(|on| on.0) }, response)
 }
@@ -420,9 +419,12 @@ fn streamed(content_type: &'static str, backlog: usize, on: On) -> (Lines, Respo
 fn received<T: Into<bytes::Bytes> + Send + 'static>(
     rx: tokio::sync::mpsc::Receiver<Result<T, std::io::Error>>,
 ) -> axum::body::Body {
-    axum::body::Body::from_stream(futures_util::stream::unfold(rx, |mut rx| async move {
-        rx.recv().await.map(|item| (item, rx))
-    }))
+    axum::body::Body::from_stream(receiving(rx))
+}
+
+/// What a task sends into `rx`, as a stream that ends when the task stops.
+fn receiving<T>(rx: tokio::sync::mpsc::Receiver<T>) -> impl futures_util::Stream<Item = T> {
+    futures_util::stream::unfold(rx, |mut rx| async move { rx.recv().await.map(|item| (item, rx)) })
 }
 
 /// A request's answer as JSON with `status`, or its refusal.
