@@ -81,7 +81,8 @@ pub struct Config {
     pub http_max_connections_per_user: Option<usize>,
     /// Streams (spikes, lab events) one user holds open at once (default 16; admins: no cap).
     pub http_max_streams_per_user: Option<usize>,
-    /// A stream whose client takes nothing for this many milliseconds ends (default 60000).
+    /// A connection whose client takes nothing of what it is sent for this many milliseconds is
+    /// broken off, with its answer or stream (default 60000).
     pub http_stream_stall_ms: Option<u64>,
     /// Days an ended job (its result and spikes) is kept unless pinned (default 7; 0: until its
     /// owner's `max_store_bytes_per_user` needs the room).

@@ -33,7 +33,8 @@ pub struct HttpLimits {
     pub max_connections_per_user: usize,
     /// Streams (spikes, lab events) one user holds open at once.
     pub max_streams_per_user: usize,
-    /// A stream whose client takes nothing for this long is ended.
+    /// A connection whose client takes nothing of what it is sent for this long is broken off,
+    /// with the answer or stream it carries.
     pub stream_stall: Duration,
 }
 

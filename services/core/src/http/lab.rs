@@ -1,7 +1,7 @@
 //! The lab at a glance: the service, its board's last hour, the queue and recent faults, once
 //! or as server-sent events while it changes.
 
-use super::{answer, blocking, events, Caller, On, ServerSentEvent};
+use super::{answer, blocking, events, Caller, ServerSentEvent};
 use crate::service::Service;
 use axum::extract::State;
 use axum::http::StatusCode;
@@ -27,8 +27,8 @@ pub(super) async fn lab(State(service): State<Arc<Service>>, Extension(who): Cal
 /// once, then each time the view changes (looked at every second), until the client goes.
 #[utoipa::path(get, path = "/v1/lab/events", tag = "service",
     responses((status = 200, description = "Server-sent events, `event: lab`", body = ServerSentEvent, content_type = "text/event-stream")))]
-pub(super) async fn lab_events(State(service): State<Arc<Service>>, Extension(who): Caller, on: On) -> Response {
-    let (lines, response) = events("lab", 1, on);
+pub(super) async fn lab_events(State(service): State<Arc<Service>>, Extension(who): Caller) -> Response {
+    let (lines, response) = events("lab", 1);
     tokio::spawn(async move {
         let mut sent: Option<LabView> = None;
         loop {

@@ -14,6 +14,7 @@ mod seqgen;
 pub mod server;
 mod spikes;
 mod web;
+mod write_deadline;
 
 use crate::auth::{Identity, Role};
 use crate::error::ServiceError;
@@ -340,27 +341,16 @@ fn accepts(headers: &axum::http::HeaderMap, media: &str) -> bool {
 /// stalled answer closes.
 pub(super) type On = Option<axum::Extension<Arc<admission::Connection>>>;
 
-/// Where a follower task sends a streamed answer's pieces.
+/// Where a follower task sends a streamed answer's pieces. A client that takes nothing is broken
+/// off by the server's write deadline, which drops the answer's body: the sending then fails.
 pub(super) struct Lines {
     tx: tokio::sync::mpsc::Sender<Result<String, std::io::Error>>,
-    on: Option<Arc<admission::Connection>>,
 }
 
 impl Lines {
-    /// Send `text`; false once the client has gone, or took nothing for the stall timeout: its
-    /// connection is then closed, which frees its place among the caller's connections and
-    /// streams.
+    /// Send `text`; false once the client has gone.
     async fn send(&self, text: String) -> bool {
-        let Some(connection) = &self.on else { return self.tx.send(Ok(text)).await.is_ok() };
-        if let Ok(sent) =
-            tokio::time::timeout(connection.admission().limits().stream_stall, self.tx.send(Ok(text))).await
-        {
-            sent.is_ok()
-        } else {
-            tracing::info!("a stream's client took nothing for the stall timeout: its connection is closed");
-            connection.close();
-            false
-        }
+        self.tx.send(Ok(text)).await.is_ok()
     }
 
     /// Completes when the client has gone.
@@ -393,25 +383,25 @@ impl utoipa::ToSchema for ServerSentEvent {}
 /// while nothing else is sent, so that proxies keep a quiet stream open): each piece a follower
 /// task sends into the [`Lines`] is one event's data (holding up to `backlog` for a slow
 /// client), until it stops.
-fn events(event: &'static str, backlog: usize, on: On) -> (Lines, Response) {
+fn events(event: &'static str, backlog: usize) -> (Lines, Response) {
     use axum::response::sse::{Event, KeepAlive, Sse};
     let (tx, rx) = tokio::sync::mpsc::channel::<Result<String, std::io::Error>>(backlog);
     let stream = receiving(rx).map(move |item| item.map(|data| Event::default().event(event).data(data)));
     let response = Sse::new(stream).keep_alive(KeepAlive::default()).into_response();
-    (Lines { tx, on: on.map(|on| on.0) }, response)
+    (Lines { tx }, response)
 }
 
 /// A streamed answer of `content_type`: what a follower task sends into the [`Lines`] (holding
 /// up to `backlog` pieces for a slow client), until it stops. Not cached on the way (a stream is
 /// never the same twice).
-fn streamed(content_type: &'static str, backlog: usize, on: On) -> (Lines, Response) {
+fn streamed(content_type: &'static str, backlog: usize) -> (Lines, Response) {
     let (tx, rx) = tokio::sync::mpsc::channel(backlog);
     let response = Response::builder()
         .header(header::CONTENT_TYPE, content_type)
         .header(header::CACHE_CONTROL, "no-cache")
         .body(received(rx))
         .unwrap_or_else(internal);
-    (Lines { tx, on: on.map(|on| on.0) }, response)
+    (Lines { tx }, response)
 }
 
 /// A response body of what a task sends into `rx`, until it stops (an error breaks the answer

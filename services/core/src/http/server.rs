@@ -2,10 +2,12 @@
 //! header timeout (an idle keep-alive connection too, waiting for its next request), and each
 //! is admitted by the [`Admission`] ledger — which closes the anonymous connection that has
 //! waited longest for a head when a new one needs its room, and refuses one only when every
-//! connection is busy or charged to a caller.
+//! connection is busy or charged to a caller. A connection whose writes wait for the stall
+//! timeout is broken off ([`WriteDeadline`]).
 
 pub use super::admission::HttpLimits;
 use super::admission::{Admission, Connection};
+use super::write_deadline::WriteDeadline;
 use axum::Router;
 use hyper_util::rt::{TokioExecutor, TokioIo, TokioTimer};
 use hyper_util::server::conn::auto;
@@ -49,7 +51,8 @@ pub async fn serve(
             continue;
         };
         let service = Admitted { app: app.clone(), connection: connection.clone() };
-        let served = builder.serve_connection_with_upgrades(TokioIo::new(stream), service);
+        let served = builder
+            .serve_connection_with_upgrades(TokioIo::new(WriteDeadline::new(stream, limits.stream_stall)), service);
         let served = graceful.watch(served.into_owned());
         tokio::spawn(async move {
             tokio::select! {

@@ -1,6 +1,6 @@
 //! Spike streams: a job's stored batches, then its live ones, over NDJSON or SSE.
 
-use super::{accepts, bad_query, blocking, error, events, streamed, Caller, JobId, Lines, On, ServerSentEvent};
+use super::{accepts, bad_query, blocking, error, events, streamed, Caller, JobId, Lines, ServerSentEvent};
 use crate::events::JobEvent;
 use crate::service::Service;
 use axum::extract::rejection::QueryRejection;
@@ -56,7 +56,6 @@ pub(super) async fn spikes(
     JobId(id): JobId,
     q: Result<Query<SpikesQuery>, QueryRejection>,
     headers: HeaderMap,
-    on: On,
 ) -> Response {
     let Query(q) = match q {
         Ok(q) => q,
@@ -71,8 +70,7 @@ pub(super) async fn spikes(
         return refusal;
     }
     let sse = accepts(&headers, "text/event-stream");
-    let (lines, response) =
-        if sse { events("batch", BACKLOG, on) } else { streamed("application/x-ndjson", BACKLOG, on) };
+    let (lines, response) = if sse { events("batch", BACKLOG) } else { streamed("application/x-ndjson", BACKLOG) };
     tokio::spawn(follow(service, id, from_seq, sse, lines));
     response
 }

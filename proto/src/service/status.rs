@@ -1,0 +1,202 @@
+//! A job's life as the services report it: its state, its transitions, and why it ended.
+
+use super::Target;
+use serde::{Deserialize, Serialize};
+
+/// Lifecycle of a job. Terminal states: completed, failed, cancelled.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(rename_all = "snake_case")]
+pub enum JobState {
+    /// Accepted by the service; recorded once, at submission.
+    Submitted,
+    /// Waiting for a worker.
+    Queued,
+    /// Being placed onto the board's processing elements (board runs only).
+    Mapping,
+    /// Being loaded onto the board (board runs only).
+    Loading,
+    /// Being stepped by an engine or the board.
+    Running,
+    /// Results being read back from the board (board runs only).
+    Reading,
+    /// Ended with a result; a live job that stopped early says why in `reason`.
+    Completed,
+    /// Ended without a result; `reason` and `message` say why.
+    Failed,
+    /// Cancelled by its owner or an admin before it completed.
+    Cancelled,
+}
+
+impl JobState {
+    /// Every state, in lifecycle order.
+    pub const ALL: [JobState; 9] = [
+        JobState::Submitted,
+        JobState::Queued,
+        JobState::Mapping,
+        JobState::Loading,
+        JobState::Running,
+        JobState::Reading,
+        JobState::Completed,
+        JobState::Failed,
+        JobState::Cancelled,
+    ];
+
+    /// The state as written on the wire and in queries, e.g. `queued`.
+    pub fn name(self) -> &'static str {
+        match self {
+            JobState::Submitted => "submitted",
+            JobState::Queued => "queued",
+            JobState::Mapping => "mapping",
+            JobState::Loading => "loading",
+            JobState::Running => "running",
+            JobState::Reading => "reading",
+            JobState::Completed => "completed",
+            JobState::Failed => "failed",
+            JobState::Cancelled => "cancelled",
+        }
+    }
+
+    /// The state named `text` (as `name` writes it), if any.
+    pub fn parse(text: &str) -> Option<JobState> {
+        JobState::ALL.into_iter().find(|s| s.name() == text)
+    }
+
+    /// Whether the state is final: completed, failed or cancelled.
+    pub fn is_terminal(self) -> bool {
+        matches!(self, JobState::Completed | JobState::Failed | JobState::Cancelled)
+    }
+}
+
+/// When a job entered a state.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct Transition {
+    /// The state the job entered.
+    pub state: JobState,
+    /// Milliseconds since the Unix epoch.
+    pub at_ms: u64,
+}
+
+/// What a service says about one job.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct JobStatus {
+    /// Job id the service assigned at submission (the time in hex milliseconds, a dash, a 4-hex-digit counter).
+    pub id: String,
+    /// User who owns the job.
+    pub owner: String,
+    /// The job's `name`.
+    pub name: String,
+    /// Requested target, and where it runs or ran.
+    pub target: Target,
+    /// Where the job runs or ran, `board` or `sim`; absent until a worker takes it.
+    pub runs_on: Option<Target>,
+    /// The lab's service that took it last (see [`LabMember`]); absent until one does.
+    #[serde(default)]
+    pub ran_by: Option<String>,
+    /// The job's current state.
+    pub state: JobState,
+    /// Priority given at submission; higher runs first.
+    pub priority: i32,
+    /// Why a job failed or was cancelled, or why a live job ended before its last step.
+    pub reason: Option<Reason>,
+    /// Human-readable detail of the reason, e.g. the board's error.
+    pub message: Option<String>,
+    /// Times a worker has started the job (board faults are retried).
+    pub attempts: u32,
+    /// Steps the job runs: its `run.steps`.
+    pub steps: u32,
+    /// Spike batches stored so far.
+    pub batches: u64,
+    /// For a queued job: its place in the queue (1 = next) and the estimated wait before it starts,
+    /// from the measured run times of recent jobs on the same runner.
+    #[serde(default)]
+    pub queue_position: Option<u32>,
+    /// Estimated wait in milliseconds before a queued job starts.
+    #[serde(default)]
+    pub eta_ms: Option<u64>,
+    /// A live job's counters while it runs and after.
+    #[serde(default)]
+    pub live: Option<crate::live::LiveCounters>,
+    /// Whether the owner pinned the job: it is kept past the service's retention.
+    #[serde(default)]
+    pub pinned: bool,
+    /// How the job's zenoh publications are encoded (the submission's choice).
+    #[serde(default)]
+    pub publication_encoding: crate::codec::PayloadEncoding,
+    /// Every state the job entered, oldest first, with its time.
+    pub history: Vec<Transition>,
+}
+
+/// Why a job failed, was cancelled, or (a live job) ended before its last step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(rename_all = "snake_case")]
+pub enum Reason {
+    /// The job cannot run as specified (e.g. a live job on the board without a tick period).
+    InvalidJob,
+    /// The job does not fit on the chip.
+    DoesNotFit,
+    /// The board did not do what it was asked (retried up to the attempt limit).
+    BoardFault,
+    /// Cancelled by its owner or an admin.
+    Cancelled,
+    /// A live job's owner was gone for longer than its lease.
+    LeaseExpired,
+    /// A live job reached the service's longest wall time.
+    TimeCap,
+    /// The runner does not run this kind of job.
+    Unsupported,
+    /// The service stopped during a live run, which cannot be rerun.
+    Interrupted,
+    /// The job passed one of its output limits; the message names it (e.g.
+    /// `max_spikes_per_job`). Its batches up to the limit are kept.
+    LimitExceeded,
+    /// The service stopped (crashed or was killed) each time the job ran, up to the limit: the
+    /// job is taken as the cause and not run again.
+    CrashedService,
+}
+
+impl Reason {
+    /// Every reason, for parsing.
+    pub const ALL: [Reason; 10] = [
+        Reason::InvalidJob,
+        Reason::DoesNotFit,
+        Reason::BoardFault,
+        Reason::Cancelled,
+        Reason::LeaseExpired,
+        Reason::TimeCap,
+        Reason::Unsupported,
+        Reason::Interrupted,
+        Reason::LimitExceeded,
+        Reason::CrashedService,
+    ];
+
+    /// The reason as it is written on the wire and in the store.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Reason::InvalidJob => "invalid_job",
+            Reason::DoesNotFit => "does_not_fit",
+            Reason::BoardFault => "board_fault",
+            Reason::Cancelled => "cancelled",
+            Reason::LeaseExpired => "lease_expired",
+            Reason::TimeCap => "time_cap",
+            Reason::Unsupported => "unsupported",
+            Reason::Interrupted => "interrupted",
+            Reason::LimitExceeded => "limit_exceeded",
+            Reason::CrashedService => "crashed_service",
+        }
+    }
+
+    /// The reason written as [`Reason::as_str`] writes it.
+    pub fn parse(text: &str) -> Option<Reason> {
+        Reason::ALL.into_iter().find(|r| r.as_str() == text)
+    }
+}
+
+impl std::fmt::Display for Reason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
