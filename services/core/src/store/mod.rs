@@ -136,7 +136,9 @@ pub fn now_ms() -> u64 {
     SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_millis() as u64)
 }
 
-/// The job store; one connection, shared by the service's threads.
+/// The job store; one connection, shared by the service's threads. Not a pool: the HTTP API at
+/// its fastest (16 clients reading statuses while jobs run) asks 7 % of the status reads one
+/// SQLite connection serves alone (`cargo bench -p s2-core --bench store`).
 pub struct Store {
     db: Mutex<Connection>,
     /// A PostgreSQL store's connection settings, to connect again when the server went away.
