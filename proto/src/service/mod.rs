@@ -6,12 +6,17 @@ use serde::{Deserialize, Serialize};
 
 mod error;
 mod lab;
+mod session;
 mod status;
 
 pub use error::{ApiError, ErrorCode};
 pub use lab::{
     AdminAction, AdminState, BoardActivity, BoardFault, BoardStatus, ChipLimits, LabMember, LabView, MemberState,
     OwnerUsage, QueueEntry, RunnerDescription, ServiceDescription, LAB_FAULTS, LAB_QUEUE_ENTRIES, MEMBER_SILENT_MS,
+};
+pub use session::{
+    SessionEnd, SessionRequest, SessionState, SessionStatus, DEFAULT_MAX_SESSION_MS, DEFAULT_SESSION_IDLE_MS,
+    MIN_SESSION_MS,
 };
 pub use status::{JobState, JobStatus, Reason, Transition};
 
@@ -169,6 +174,9 @@ pub struct Submission {
     /// [`MAX_IDEMPOTENCY_KEY`] bytes of visible ASCII, e.g. a UUID.
     #[serde(default)]
     pub idempotency_key: Option<String>,
+    /// Run in this open session of the owner's: at once, on the runner it holds, not queued.
+    #[serde(default)]
+    pub session: Option<String>,
 }
 
 /// Longest idempotency key, in bytes.
@@ -185,6 +193,7 @@ impl Submission {
             live: None,
             publication_encoding: None,
             idempotency_key: None,
+            session: None,
         }
     }
 

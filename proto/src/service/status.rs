@@ -156,11 +156,13 @@ pub enum Reason {
     /// The service stopped (crashed or was killed) each time the job ran, up to the limit: the
     /// job is taken as the cause and not run again.
     CrashedService,
+    /// A run of a session that closed before it ran.
+    SessionClosed,
 }
 
 impl Reason {
     /// Every reason, for parsing.
-    pub const ALL: [Reason; 10] = [
+    pub const ALL: [Reason; 11] = [
         Reason::InvalidJob,
         Reason::DoesNotFit,
         Reason::BoardFault,
@@ -171,6 +173,7 @@ impl Reason {
         Reason::Interrupted,
         Reason::LimitExceeded,
         Reason::CrashedService,
+        Reason::SessionClosed,
     ];
 
     /// The reason as it is written on the wire and in the store.
@@ -186,6 +189,7 @@ impl Reason {
             Reason::Interrupted => "interrupted",
             Reason::LimitExceeded => "limit_exceeded",
             Reason::CrashedService => "crashed_service",
+            Reason::SessionClosed => "session_closed",
         }
     }
 

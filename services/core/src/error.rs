@@ -97,6 +97,20 @@ pub enum ServiceError {
         /// The path of the population it names (`job.network.populations[2]`), if it names one.
         field: Option<String>,
     },
+    /// No such session; also the answer for another user's session.
+    #[error("no session {0}")]
+    NoSession(String),
+    /// A run submitted in a session that has closed or is closing.
+    #[error("session {0} has closed or is closing: open a new one")]
+    SessionClosed(String),
+    /// A session's request asks what the service does not allow (the field is named).
+    #[error("{field}: {message}")]
+    BadSession {
+        /// The field of the request.
+        field: &'static str,
+        /// What is wrong with it.
+        message: String,
+    },
     /// The job store failed.
     #[error(transparent)]
     Store(#[from] StoreError),
@@ -110,13 +124,16 @@ impl ServiceError {
             ServiceError::Quota { .. } => ErrorCode::QuotaExceeded,
             ServiceError::WrongTarget(_) | ServiceError::LiveUnsupported(_) => ErrorCode::WrongTarget,
             ServiceError::Draining => ErrorCode::Draining,
-            ServiceError::BadOwner { .. } | ServiceError::BadIdempotencyKey(_) | ServiceError::BadBoard(_) => {
-                ErrorCode::BadRequest
-            }
+            ServiceError::BadOwner { .. }
+            | ServiceError::BadIdempotencyKey(_)
+            | ServiceError::BadBoard(_)
+            | ServiceError::BadSession { .. } => ErrorCode::BadRequest,
             ServiceError::DoesNotFit { .. } => ErrorCode::DoesNotFit,
             ServiceError::IdempotencyConflict { .. } => ErrorCode::IdempotencyConflict,
-            ServiceError::NotFound(_) | ServiceError::NoSuchAction(_) => ErrorCode::NotFound,
-            ServiceError::Ended { .. } => ErrorCode::AlreadyEnded,
+            ServiceError::NotFound(_) | ServiceError::NoSuchAction(_) | ServiceError::NoSession(_) => {
+                ErrorCode::NotFound
+            }
+            ServiceError::Ended { .. } | ServiceError::SessionClosed(_) => ErrorCode::AlreadyEnded,
             ServiceError::NotCompleted { .. } => ErrorCode::NotCompleted,
             ServiceError::Forbidden(_) | ServiceError::Priority { .. } => ErrorCode::Forbidden,
             ServiceError::NotLive(_) => ErrorCode::NotLive,
@@ -135,6 +152,8 @@ impl ServiceError {
             ServiceError::BadOwner { .. } => Some("owner".into()),
             ServiceError::BadBoard(_) => Some("board".into()),
             ServiceError::DoesNotFit { field, .. } => field.clone(),
+            ServiceError::NoSession(_) | ServiceError::SessionClosed(_) => Some("session".into()),
+            ServiceError::BadSession { field, .. } => Some((*field).into()),
             ServiceError::BadIdempotencyKey(_) | ServiceError::IdempotencyConflict { .. } => {
                 Some("idempotency_key".into())
             }

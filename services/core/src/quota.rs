@@ -33,6 +33,10 @@ pub struct Quotas {
     pub max_store_bytes_per_user: Option<u64>,
     /// Highest priority a user may give a job (admins give any); lowest is its negative.
     pub max_user_priority: Option<i32>,
+    /// Sessions one owner may have queued or open at once.
+    pub max_sessions_per_user: Option<u32>,
+    /// Longest time limit of a session, in milliseconds.
+    pub max_session_ms: Option<u64>,
 }
 
 impl Quotas {
@@ -47,6 +51,8 @@ impl Quotas {
         max_result_bytes: Some(JobLimits::DEFAULT.result_bytes),
         max_store_bytes_per_user: Some(JobLimits::DEFAULT.store_bytes_per_user),
         max_user_priority: Some(10),
+        max_sessions_per_user: Some(2),
+        max_session_ms: Some(s2_proto::service::DEFAULT_MAX_SESSION_MS),
     };
 
     /// `self`'s limits where it sets them, `base`'s elsewhere.
@@ -61,6 +67,8 @@ impl Quotas {
             max_result_bytes: self.max_result_bytes.or(base.max_result_bytes),
             max_store_bytes_per_user: self.max_store_bytes_per_user.or(base.max_store_bytes_per_user),
             max_user_priority: self.max_user_priority.or(base.max_user_priority),
+            max_sessions_per_user: self.max_sessions_per_user.or(base.max_sessions_per_user),
+            max_session_ms: self.max_session_ms.or(base.max_session_ms),
         }
     }
 
@@ -120,6 +128,26 @@ impl Quotas {
                 });
             }
         }
+        self.check_board_time(store, owner, target)
+    }
+
+    /// Refuse a new session of `owner` for `target` past `max_sessions_per_user` or the board
+    /// time of the day.
+    pub fn check_session(&self, store: &Store, owner: &str, target: Target) -> Result<(), ServiceError> {
+        if let Some(max) = self.max_sessions_per_user {
+            let held = store.sessions_held(owner)?;
+            if held >= max {
+                return Err(ServiceError::Quota {
+                    quota: "max_sessions_per_user",
+                    message: format!("{owner:?} has {held} sessions queued or open (at most {max}); close one first"),
+                });
+            }
+        }
+        self.check_board_time(store, owner, target)
+    }
+
+    /// Refuse work of `owner` for `target` once its board time of the last 24 hours is used.
+    fn check_board_time(&self, store: &Store, owner: &str, target: Target) -> Result<(), ServiceError> {
         if let Some(seconds) = self.board_seconds_per_day.filter(|_| target != Target::Sim) {
             const DAY_MS: u64 = 24 * 3600 * 1000;
             let used = store.usage_since(now_ms().saturating_sub(DAY_MS))?;

@@ -1,23 +1,50 @@
-//! Which queued job a worker runs next, behind one [`Scheduler`] trait: [`Fifo`] (the
-//! simulation service) and [`FairShare`] (the shared lab's board: live jobs first, then
-//! priority, then the owner who used the least board time over a sliding window, then age).
+//! Which queued job or session a worker takes next, behind one [`Scheduler`] trait: [`Fifo`]
+//! (the simulation service) and [`FairShare`] (the shared lab's board: live jobs first, then
+//! priority, then the owner who used the least board time over a sliding window, then age). A
+//! session waits in the same line as the jobs, after those queued before it.
 
-use crate::store::{now_ms, Claimed, Queued, Store, StoreError};
+use crate::store::{now_ms, Claimed, HeldSession, Queued, Store, StoreError};
 use s2_proto::service::{JobState, Target};
 use std::time::Duration;
 
+/// What a worker takes from the queue.
+pub enum Claim {
+    /// A job to run (boxed: a claimed job carries its whole spec).
+    Job(Box<Claimed>),
+    /// A session to hold, running its runs until it closes.
+    Session(HeldSession),
+}
+
 /// Which queued job a worker runs next.
 pub trait Scheduler: Send + Sync {
-    /// The queued jobs a worker serving `serves` may take, in the order it would take them.
+    /// The queued jobs and sessions a worker serving `serves` may take, in the order it would
+    /// take them.
     fn order(&self, store: &Store, serves: &[Target]) -> Result<Vec<Queued>, StoreError>;
 
-    /// Claim the first job of [`Scheduler::order`].
-    fn next(&self, store: &Store, serves: &[Target], first: JobState) -> Result<Option<Claimed>, StoreError> {
+    /// Claim the first of [`Scheduler::order`] for the worker of `runs_on`; a job starts in
+    /// state `first`.
+    fn next(
+        &self,
+        store: &Store,
+        serves: &[Target],
+        first: JobState,
+        runs_on: Target,
+    ) -> Result<Option<Claim>, StoreError> {
         match self.order(store, serves)?.first() {
-            Some(job) => store.claim_id(&job.id, first),
+            Some(queued) if queued.session => Ok(store.grant_session(&queued.id, runs_on)?.map(Claim::Session)),
+            Some(job) => Ok(store.claim_id(&job.id, first)?.map(|claimed| Claim::Job(Box::new(claimed)))),
             None => Ok(None),
         }
     }
+}
+
+/// The queued jobs and sessions `serves` may take, live jobs first, then by age (a job before
+/// a session queued after it).
+fn queue(store: &Store, serves: &[Target]) -> Result<Vec<Queued>, StoreError> {
+    let mut queued = store.queued(serves)?;
+    queued.extend(store.queued_sessions(serves)?);
+    queued.sort_by(|a, b| b.live.cmp(&a.live).then(a.seq.cmp(&b.seq)).then(a.session.cmp(&b.session)));
+    Ok(queued)
 }
 
 /// First in, first out (live jobs first: a robot is waiting).
@@ -25,7 +52,7 @@ pub struct Fifo;
 
 impl Scheduler for Fifo {
     fn order(&self, store: &Store, serves: &[Target]) -> Result<Vec<Queued>, StoreError> {
-        store.queued(serves)
+        queue(store, serves)
     }
 }
 
@@ -44,14 +71,11 @@ impl Default for FairShare {
 impl Scheduler for FairShare {
     fn order(&self, store: &Store, serves: &[Target]) -> Result<Vec<Queued>, StoreError> {
         let usage = store.usage_since(now_ms().saturating_sub(self.window.as_millis() as u64))?;
-        let mut queued = store.queued(serves)?;
+        let mut queued = queue(store, serves)?;
         let used = |owner: &str| usage.get(owner).copied().unwrap_or(0);
+        // Stable: equal keys keep the queue's order.
         queued.sort_by(|a, b| {
-            b.live
-                .cmp(&a.live)
-                .then(b.priority.cmp(&a.priority))
-                .then(used(&a.owner).cmp(&used(&b.owner)))
-                .then(a.seq.cmp(&b.seq))
+            b.live.cmp(&a.live).then(b.priority.cmp(&a.priority)).then(used(&a.owner).cmp(&used(&b.owner)))
         });
         Ok(queued)
     }
@@ -72,7 +96,11 @@ mod tests {
 
     /// Run the next job for `ms` milliseconds of board time; returns its owner.
     fn run_next(store: &Store, scheduler: &FairShare, ms: u64) -> Option<String> {
-        let claimed = scheduler.next(store, &[Target::Board, Target::Any], JobState::Mapping).unwrap()?;
+        let Claim::Job(claimed) =
+            scheduler.next(store, &[Target::Board, Target::Any], JobState::Mapping, Target::Board).unwrap()?
+        else {
+            panic!("a session was granted")
+        };
         store.set_runs_on(&claimed.id, Target::Board).unwrap();
         std::thread::sleep(Duration::from_millis(ms));
         store.transition(&claimed.id, JobState::Completed, None, None).unwrap();
@@ -164,8 +192,11 @@ mod tests {
         store.submit("a1", "ada", Target::Board, 0, &job()).unwrap();
         store.submit("b0", "bob", Target::Board, 0, &job()).unwrap();
         assert_eq!(
-            scheduler.next(&store, &[Target::Board], JobState::Mapping).unwrap().map(|c| c.id).as_deref(),
-            Some("b0")
+            scheduler.next(&store, &[Target::Board], JobState::Mapping, Target::Board).unwrap().map(|c| match c {
+                Claim::Job(job) => job.id,
+                Claim::Session(session) => session.id,
+            }),
+            Some("b0".to_string())
         );
         store.transition("b0", JobState::Queued, None, None).unwrap();
         std::thread::sleep(Duration::from_millis(60));

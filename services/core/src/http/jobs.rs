@@ -36,7 +36,8 @@ use std::sync::Arc;
     responses(
         (status = 201, description = "The job, queued and durable (or, for a key used before, the job it made)", body = JobStatus),
         (status = 400, description = "invalid_job (`field` names the first bad field), wrong_target or bad_request", body = ApiError),
-        (status = 409, description = "idempotency_conflict: the key was used with another job", body = ApiError),
+        (status = 404, description = "not_found: no session of the caller's by the `session` named (`field`: session)", body = ApiError),
+        (status = 409, description = "idempotency_conflict: the key was used with another job; already_ended: the `session` named has closed or is closing (`field`: session)", body = ApiError),
         (status = 403, description = "forbidden: a priority beyond what users may give (`field`: priority)", body = ApiError),
         (status = 413, description = "too_large: the body is over 16 MiB", body = ApiError),
         (status = 429, description = "quota_exceeded (`field` names the quota)", body = ApiError),
@@ -70,7 +71,7 @@ pub(super) async fn submit(
 
 /// A request body of at most [`MAX_BODY`] bytes: JSON, or postcard with `Content-Type:
 /// application/x-postcard`.
-async fn decoded<T: DeserializeOwned>(headers: &HeaderMap, body: Body) -> Result<T, Response> {
+pub(super) async fn decoded<T: DeserializeOwned>(headers: &HeaderMap, body: Body) -> Result<T, Response> {
     let body = read_body(body, MAX_BODY).await?;
     let postcard = headers
         .get(header::CONTENT_TYPE)

@@ -12,6 +12,7 @@ mod line;
 mod results;
 mod seqgen;
 pub mod server;
+mod sessions;
 mod spikes;
 mod web;
 mod write_deadline;
@@ -46,6 +47,7 @@ pub const REQUEST_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(
     security(("bearer" = [])),
     tags(
         (name = "jobs", description = "Submission, status, results and spikes of jobs"),
+        (name = "sessions", description = "Runners held for many short runs"),
         (name = "admin", description = "The operator's controls"),
         (name = "service", description = "Probes, metrics and this document"),
     )
@@ -83,6 +85,10 @@ impl utoipa::Modify for Common {
                     let unknown = "not_found: no such job (also for another user's job)";
                     answers.entry("404".into()).or_insert_with(|| refusal(unknown).into());
                 }
+                if path.starts_with("/v1/sessions/{id}") {
+                    let unknown = "not_found: no such session (also for another user's session)";
+                    answers.entry("404".into()).or_insert_with(|| refusal(unknown).into());
+                }
                 if !is_stream(path) {
                     let timeout = format!("timeout: no answer within {} s", REQUEST_TIMEOUT.as_secs());
                     answers.insert("408".into(), refusal(&timeout).into());
@@ -112,6 +118,8 @@ fn api() -> OpenApiRouter<Arc<Service>> {
         .routes(routes!(jobs::spec))
         .routes(routes!(jobs::input))
         .routes(routes!(jobs::pin, jobs::unpin))
+        .routes(routes!(sessions::open, sessions::list))
+        .routes(routes!(sessions::status, sessions::close))
         .routes(routes!(admin::admin_state))
         .routes(routes!(admin::admin))
         .routes(routes!(admin::usage))

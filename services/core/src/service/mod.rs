@@ -101,6 +101,9 @@ pub struct Service {
 const LAB_VIEW_AGE: Duration = Duration::from_secs(1);
 
 mod lab;
+#[cfg(test)]
+mod session_tests;
+mod sessions;
 mod submit;
 #[cfg(test)]
 mod tests;

@@ -19,8 +19,12 @@ impl Service {
     /// with that job.
     pub fn submit(&self, who: &Identity, submission: &Submission) -> Result<JobStatus, ServiceError> {
         let Submission { priority, job, .. } = submission;
-        let target = self.routing.target_of(submission)?;
         let owner = if who.is_admin() && !submission.owner.is_empty() { &submission.owner } else { &who.user };
+        // A session's run goes where the session is held.
+        let target = match &submission.session {
+            Some(id) => self.session_target(owner, id, submission)?,
+            None => self.routing.target_of(submission)?,
+        };
         s2_proto::zenoh_api::check_user_name(owner)
             .map_err(|error| ServiceError::BadOwner { owner: owner.clone(), error })?;
         // What makes a retry the same submission: what runs, where and how, for this owner (the
@@ -77,8 +81,10 @@ impl Service {
                 idempotency_key: key.map(|key| (key, hash.as_str())),
                 limits: &limits,
                 publication_encoding: submission.publication_encoding.unwrap_or_default(),
+                session: submission.session.as_deref(),
             }) {
                 Err(StoreError::DuplicateId(_)) => continue,
+                Err(StoreError::SessionClosed(session)) => return Err(ServiceError::SessionClosed(session)),
                 // The same submission at the same moment: the other one's job is this one's.
                 Err(StoreError::DuplicateKey(key)) => {
                     return self.resubmitted(owner, &key, &hash)?.ok_or(ServiceError::NotFound(key));
@@ -92,6 +98,23 @@ impl Service {
         self.wake_workers();
         self.job_changed(&id);
         self.status_of(&id)?.ok_or(ServiceError::NotFound(id))
+    }
+
+    /// Where a run of `owner`'s session `id` goes: the runner the session holds (or will).
+    fn session_target(&self, owner: &str, id: &str, submission: &Submission) -> Result<Target, ServiceError> {
+        let session = match self.store.session_of(id)? {
+            Some(session) if session.owner == owner => session,
+            _ => return Err(ServiceError::NoSession(id.to_string())),
+        };
+        if submission.live.is_some() {
+            return Err(ServiceError::InvalidLive(
+                "a live job holds its runner itself: submit it without a session".to_string(),
+            ));
+        }
+        if session.state == s2_proto::service::SessionState::Closed {
+            return Err(ServiceError::SessionClosed(id.to_string()));
+        }
+        Ok(session.runs_on.unwrap_or(session.target))
     }
 
     /// Map `request`'s job onto its board (by default this service's) without running it: where

@@ -17,20 +17,33 @@ impl Store {
             idempotency_key: None,
             limits: &JobLimits::DEFAULT,
             publication_encoding: PayloadEncoding::Postcard,
+            session: None,
         })
     }
 
     /// [`Store::submit`] with everything a service's submission says: a live job's settings,
     /// limits, the encoding of its publications, an idempotency key.
     pub fn submit_new(&self, new: &NewJob<'_>) -> Result<(), StoreError> {
-        let NewJob { id, owner, target, priority, job, live, idempotency_key, limits, publication_encoding } = *new;
+        let NewJob { id, owner, target, priority, job, live, idempotency_key, limits, publication_encoding, session } =
+            *new;
         let (spec, limits) = (codec::to_postcard(job), codec::to_postcard(limits));
         let live_bytes = live.map(codec::to_postcard);
         let me = self.member_name();
         let stored = self.transaction(|tx| {
+            // A session's run goes in only while the session is queued or open, and not closing.
+            if let Some(session) = session {
+                let lock = if tx.postgres() { " FOR UPDATE" } else { "" };
+                let open = tx.query_opt(
+                    &format!("SELECT 1 FROM sessions WHERE id = ?1 AND state <> 'closed' AND close_asked IS NULL{lock}"),
+                    args![session],
+                )?;
+                if open.is_none() {
+                    return Err(StoreError::SessionClosed(session.to_string()));
+                }
+            }
             tx.execute(
-                "INSERT INTO jobs (id, owner, name, target, state, steps, spec, priority, live, limits, idempotency_key, submission_hash, encoding, accepted_by)
-                 VALUES (?1, ?2, ?3, ?4, 'queued', ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13)",
+                "INSERT INTO jobs (id, owner, name, target, state, steps, spec, priority, live, limits, idempotency_key, submission_hash, encoding, accepted_by, session)
+                 VALUES (?1, ?2, ?3, ?4, 'queued', ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14)",
                 args![
                     id,
                     owner,
@@ -44,7 +57,8 @@ impl Store {
                     idempotency_key.map(|(key, _)| key),
                     idempotency_key.map(|(_, hash)| hash),
                     publication_encoding.name(),
-                    me.as_ref()
+                    me.as_ref(),
+                    session
                 ],
             )?;
             let at = now_ms();
@@ -109,7 +123,7 @@ impl Store {
         // A live job runs where it was submitted: its owner's inputs and lease reach that service.
         let sql = format!(
             "SELECT seq, id, owner, priority, live IS NOT NULL, crashes FROM jobs WHERE state = 'queued' AND target IN ({})
-               AND (live IS NULL OR accepted_by IS NULL OR accepted_by = ?1)
+               AND (live IS NULL OR accepted_by IS NULL OR accepted_by = ?1) AND session IS NULL
              ORDER BY live IS NULL, seq",
             targets.join(", ")
         );
@@ -124,6 +138,7 @@ impl Store {
                     priority: r.get(3)?,
                     live: r.get(4)?,
                     crashes: r.get(5)?,
+                    session: false,
                 })
             })
             .collect()

@@ -19,6 +19,8 @@ mod lab;
 pub use lab::NewMember;
 mod retention;
 mod schema;
+mod sessions;
+pub use sessions::{HeldSession, NewSession};
 mod sql;
 mod usage;
 
@@ -45,6 +47,9 @@ pub enum StoreError {
     /// A service's name in the lab breaks the rule of names.
     #[error("{0}")]
     BadName(String),
+    /// A run was submitted in a session that has closed or is closing.
+    #[error("session {0:?} has closed or is closing")]
+    SessionClosed(String),
     /// A job of this id is stored already.
     #[error("job store: a job {0:?} exists already")]
     DuplicateId(String),
@@ -163,6 +168,8 @@ pub struct Queued {
     /// Crashes of the service it ran through: a job that did runs alone, never packed with
     /// others, so that a crash it causes is charged to it alone.
     pub crashes: u32,
+    /// A session asked for, not a job: granted, it holds the worker for its runs.
+    pub session: bool,
 }
 
 /// A job as the worker needs it.
@@ -209,6 +216,8 @@ pub struct NewJob<'a> {
     pub limits: &'a JobLimits,
     /// How its zenoh publications are encoded.
     pub publication_encoding: PayloadEncoding,
+    /// The open session it runs in: at once, on the runner the session holds.
+    pub session: Option<&'a str>,
 }
 
 /// What a restart did with the jobs a crash of the service interrupted.

@@ -53,6 +53,7 @@ pub(super) fn migrations() -> Migrations<'static> {
         M::up(LAB).comment("the lab's services, and which of them accepted and took each job"),
         M::up(IDEMPOTENCY).comment("idempotency keys of submissions; leases no longer have keys"),
         M::up(MEMBER_CHIPS).comment("the chips of each lab member's board"),
+        M::up(SESSIONS).comment("board sessions, and the runs of each"),
     ])
 }
 
@@ -85,6 +86,32 @@ const IDEMPOTENCY: &str = "ALTER TABLE jobs DROP COLUMN lease;
 /// The chips of each lab member's board, so that a client can ask for a board of a size (the same
 /// in both dialects).
 const MEMBER_CHIPS: &str = "ALTER TABLE members ADD COLUMN chips BIGINT;";
+
+/// Board sessions (see `store/sessions.rs`), and the session each run belongs to (the same in
+/// both dialects).
+const SESSIONS: &str = "CREATE TABLE sessions (
+         id TEXT PRIMARY KEY,
+         owner TEXT NOT NULL,
+         target TEXT NOT NULL,
+         runs_on TEXT,
+         state TEXT NOT NULL,
+         ended TEXT,
+         after_seq BIGINT NOT NULL,
+         priority BIGINT NOT NULL,
+         limit_ms BIGINT NOT NULL,
+         idle_ms BIGINT NOT NULL,
+         created_ms BIGINT NOT NULL,
+         opened_ms BIGINT,
+         active_ms BIGINT,
+         closed_ms BIGINT,
+         run_ms BIGINT NOT NULL,
+         claimed_by TEXT,
+         close_asked TEXT
+     );
+     CREATE INDEX sessions_by_state ON sessions (state);
+     CREATE INDEX sessions_by_owner ON sessions (owner);
+     ALTER TABLE jobs ADD COLUMN session TEXT;
+     CREATE INDEX jobs_by_session ON jobs (session) WHERE session IS NOT NULL;";
 
 /// PostgreSQL's schema, one migration per change; the `s2_schema` table counts those applied.
 /// Append only. PostgreSQL stores begin with this release's tables, in the same columns as
@@ -130,6 +157,7 @@ const POSTGRES: &[&str] = &[
     LAB,
     IDEMPOTENCY,
     MEMBER_CHIPS,
+    SESSIONS,
 ];
 
 /// Bring a PostgreSQL store to this release's schema, in one transaction under a lock that
@@ -198,10 +226,10 @@ pub(super) mod tests {
         migrations().validate().unwrap();
         let path = scratch("new");
         Store::open(&path).unwrap();
-        assert_eq!(version(&path), 9);
+        assert_eq!(version(&path), 10);
         // Opening again changes nothing.
         Store::open(&path).unwrap();
-        assert_eq!(version(&path), 9);
+        assert_eq!(version(&path), 10);
     }
 
     #[test]
@@ -220,7 +248,7 @@ pub(super) mod tests {
             .unwrap();
         }
         let store = Store::open(&path).unwrap();
-        assert_eq!(version(&path), 9);
+        assert_eq!(version(&path), 10);
         assert_eq!(store.state("old").unwrap(), Some(JobState::Completed));
         // A job of before publication encodings publishes postcard, as it did.
         let old = store.status("old").unwrap().unwrap();

@@ -35,14 +35,15 @@ impl Store {
     }
 
     /// Every board attempt that reaches past `since_ms`: from its `mapping` transition to the
-    /// transition that ended it (`queued` again, or a terminal state), or now.
+    /// transition that ended it (`queued` again, or a terminal state), or now; and every
+    /// session held on the board, from its grant to its close, or now (not its runs apart).
     fn board_attempts(&self, since_ms: u64) -> Result<Vec<BoardAttempt>, StoreError> {
         // Only jobs whose attempts can reach into the window: one that changed state since, or
         // one not yet ended; not the store's whole history.
         let rows = self.session(|s| {
             s.query(
                 "SELECT t.job, j.owner, t.state, t.at_ms, t.share FROM transitions t JOIN jobs j ON j.id = t.job
-                 WHERE j.runs_on = 'board'
+                 WHERE j.runs_on = 'board' AND j.session IS NULL
                    AND (j.state NOT IN ('completed', 'failed', 'cancelled')
                         OR j.id IN (SELECT job FROM transitions WHERE at_ms >= ?1))
                  ORDER BY t.job, t.rowid",
@@ -76,6 +77,18 @@ impl Store {
         }
         if let Some((_, o, start, s)) = open {
             add(o, start, now, s);
+        }
+        // A session holds the board from its grant to its close, its runs within that time.
+        let sessions = self.session(|s| {
+            s.query(
+                "SELECT owner, opened_ms, closed_ms FROM sessions
+                 WHERE runs_on = 'board' AND opened_ms IS NOT NULL AND (closed_ms IS NULL OR closed_ms >= ?1)",
+                args![since_ms],
+            )
+        })?;
+        for row in sessions {
+            let (owner, opened, closed): (String, u64, Option<u64>) = (row.get(0)?, row.get(1)?, row.get(2)?);
+            add(owner, opened, closed.unwrap_or(now), 1.0);
         }
         Ok(attempts)
     }

@@ -37,6 +37,7 @@ fn new_job<'a>(
         idempotency_key: key,
         limits: &JobLimits::DEFAULT,
         publication_encoding: PayloadEncoding::Json,
+        session: None,
     }
 }
 

@@ -1,14 +1,17 @@
 //! The workers: one thread per runner claims the next job its runner takes (in the scheduler's
 //! order), runs it, and records the outcome — completed, cancelled, requeued for another attempt,
-//! or failed. Every batch goes to the job's events and to the store as it is made: a batch job's
-//! from the worker itself, a live job's from a writer thread, so that disk syncs never hold up
-//! a tick.
+//! or failed; or it holds a session (`session.rs`). Every batch goes to the job's events and to
+//! the store as it is made: a batch job's from the worker itself, a live job's from a writer
+//! thread, so that disk syncs never hold up a tick.
+
+mod session;
 
 use crate::events::{JobEvent, JobRef};
 use crate::limits::{Exceeded, Reckoning};
 use crate::live::LiveLink;
 use crate::progress::Progress;
 use crate::runner::{EarlyEnd, RunFailure, Runner, MAX_ATTEMPTS, MAX_CRASHES};
+use crate::scheduler::Claim;
 use crate::service::Service;
 use crate::store::{Claimed, EncodedBatch, Interrupted, NewMember, StoreError};
 use s2_proto::live::PolarState;
@@ -50,6 +53,12 @@ impl Service {
             chips: status.map(|status| status.chips),
             serves: &serves,
         })?;
+        // A session's runner state went with the service: it closes, before its runs would be
+        // requeued with the other interrupted jobs.
+        let closed = self.store.close_interrupted_sessions(false)?;
+        if !closed.is_empty() {
+            tracing::warn!(sessions = ?closed, "sessions open when the service stopped are closed");
+        }
         let interrupted = self.store.requeue_interrupted(MAX_CRASHES)?;
         // Live jobs queued before a restart take inputs again while they wait.
         for (id, owner, live) in self.store.queued_live()? {
@@ -119,6 +128,11 @@ impl Service {
                 }
                 Err(error) => tracing::error!(%error, "looking for cancellations asked through the lab"),
             }
+            match self.store.close_interrupted_sessions(true) {
+                Ok(closed) if closed.is_empty() => {}
+                Ok(closed) => tracing::warn!(sessions = ?closed, "sessions of a service gone silent are closed"),
+                Err(error) => tracing::error!(%error, "looking for sessions of services gone silent"),
+            }
             match self.store.requeue_orphans(MAX_CRASHES) {
                 Ok(orphans) if orphans == Interrupted::default() => {}
                 Ok(orphans) => {
@@ -150,10 +164,15 @@ impl Service {
             let next = if self.paused.load(Ordering::SeqCst) || takes.is_empty() {
                 Ok(None)
             } else {
-                self.scheduler.next(&self.store, &takes, first_phase(runner.as_ref()))
+                self.scheduler.next(&self.store, &takes, first_phase(runner.as_ref()), runner.target())
             };
             match next {
-                Ok(Some(claimed)) => {
+                Ok(Some(Claim::Session(held))) => {
+                    drop(claiming);
+                    self.hold(index, &held);
+                }
+                Ok(Some(Claim::Job(claimed))) => {
+                    let claimed = *claimed;
                     // Cancellable from its claim on, also while companions are sought.
                     let flag = self.begin(runner.as_ref(), &claimed);
                     // Validated at submission; checked again as it comes back from the disk.
@@ -308,7 +327,9 @@ impl Service {
             }
         };
         let mut chosen: Vec<Packed> = Vec::new();
-        for queued in order.iter().filter(|q| !q.live && q.crashes == 0 && q.id != head.id).take(PACK_LOOKAHEAD) {
+        for queued in
+            order.iter().filter(|q| !q.live && !q.session && q.crashes == 0 && q.id != head.id).take(PACK_LOOKAHEAD)
+        {
             if chosen.len() + 1 >= MAX_PACKED {
                 break;
             }
