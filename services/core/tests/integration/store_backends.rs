@@ -3,11 +3,11 @@
 //! connection to its one store, as another thread or service of the lab would.
 
 use s2_core::limits::JobLimits;
-use s2_core::store::{NewJob, NewMember, Store, StoreError};
+use s2_core::store::{NewJob, NewMember, NewSession, Store, StoreError};
 use s2_e2e::postgres::TestPostgres;
 use s2_proto::codec::PayloadEncoding;
 use s2_proto::live::Live;
-use s2_proto::service::{JobState, MemberState, Reason, Target};
+use s2_proto::service::{JobState, MemberState, Reason, SessionEnd, SessionState, Target};
 use s2_proto::{codec, Job, SpikeBatch, SpikeEvent};
 use std::collections::BTreeSet;
 use std::time::Duration;
@@ -292,7 +292,75 @@ const CASES: &[(&str, Case)] = &[
     ("members_join_beat_and_take_over_the_jobs_of_the_silent", members_join_beat_and_take_over_the_jobs_of_the_silent),
     ("a_name_held_by_a_live_service_is_refused", a_name_held_by_a_live_service_is_refused),
     ("live_jobs_stay_with_the_service_that_accepted_them", live_jobs_stay_with_the_service_that_accepted_them),
+    ("sessions_queue_hold_their_runs_bill_their_time_and_close", sessions_queue_hold_their_runs_bill_their_time_and_close),
 ];
+
+fn session<'a>(id: &'a str, owner: &'a str) -> NewSession<'a> {
+    NewSession { id, owner, target: Target::Board, priority: 0, limit_ms: 60_000, idle_ms: 10_000 }
+}
+
+fn in_session<'a>(id: &'a str, job: &'a Job, session: &'a str) -> NewJob<'a> {
+    NewJob { target: Target::Board, session: Some(session), ..new_job(id, "ann", job, None, None) }
+}
+
+fn sessions_queue_hold_their_runs_bill_their_time_and_close(open: Open, raw: Raw) {
+    let store = open();
+    let job = job();
+    store.submit("before", "bob", Target::Board, 0, &job).unwrap();
+    store.open_session(&session("s1", "ann")).unwrap();
+    store.submit("after", "bob", Target::Board, 0, &job).unwrap();
+    // Its runs may come while it waits; no worker takes them as jobs of the queue.
+    store.submit_new(&in_session("r1", &job, "s1")).unwrap();
+    let queue: Vec<_> = store.queued(&[Target::Board]).unwrap().into_iter().map(|q| q.id).collect();
+    assert_eq!(queue, ["before", "after"]);
+    let sessions = store.queued_sessions(&[Target::Board]).unwrap();
+    let before_seq = store.queued(&[Target::Board]).unwrap()[0].seq;
+    assert_eq!((sessions.len(), sessions[0].session, sessions[0].seq), (1, true, before_seq), "after the job before it");
+    assert!(store.queued_sessions(&[Target::Sim]).unwrap().is_empty());
+    // Granted once, from any connection.
+    let held = store.grant_session("s1", Target::Board).unwrap().expect("queued");
+    assert!(open().grant_session("s1", Target::Board).unwrap().is_none(), "granted once");
+    assert_eq!((held.owner.as_str(), held.limit_ms, held.idle_ms), ("ann", 60_000, 10_000));
+    assert_eq!(store.session_due(&held).unwrap(), None);
+    let run = store.next_session_run("s1", JobState::Mapping).unwrap().expect("r1 is queued");
+    assert_eq!(run.id, "r1");
+    store.set_runs_on("r1", Target::Board).unwrap();
+    store.submit_new(&in_session("r2", &job, "s1")).unwrap();
+    std::thread::sleep(Duration::from_millis(30));
+    // The held time is billed, not the runs inside it.
+    let used = store.usage_since(0).unwrap();
+    assert!(used["ann"] >= 30, "{used:?}");
+    let status = store.session_of("s1").unwrap().unwrap();
+    assert_eq!((status.state, status.runs, status.runs_on), (SessionState::Open, 2, Some(Target::Board)));
+    assert_eq!(store.sessions(Some("ann"), false, 10).unwrap().len(), 1);
+    assert_eq!(store.sessions_held("ann").unwrap(), 1);
+    // Asked to close from another service: its holder is told; no run goes in any more.
+    assert_eq!(open().ask_to_close_session("s1", SessionEnd::Ended).unwrap(), Some(SessionState::Open));
+    assert_eq!(store.session_due(&held).unwrap(), Some(SessionEnd::Ended));
+    let late = store.submit_new(&in_session("r3", &job, "s1")).unwrap_err();
+    assert!(matches!(late, StoreError::SessionClosed(ref id) if id == "s1"), "{late}");
+    // The service stops with a run under way: the session closes, its run fails, the next is cancelled.
+    let closed = store.close_interrupted_sessions(false).unwrap();
+    assert_eq!(closed, ["s1"]);
+    let ended = |id: &str| {
+        let status = store.status(id).unwrap().unwrap();
+        (status.state, status.reason)
+    };
+    assert_eq!(ended("r1"), (JobState::Failed, Some(Reason::Interrupted)));
+    assert_eq!(ended("r2"), (JobState::Cancelled, Some(Reason::SessionClosed)));
+    let status = store.session_of("s1").unwrap().unwrap();
+    assert_eq!((status.state, status.ended), (SessionState::Closed, Some(SessionEnd::Interrupted)));
+    assert!(store.requeue_interrupted(3).unwrap().requeued.is_empty(), "a closed session's runs stay ended");
+    // A queued session closes at once; past its idle time an open one is due.
+    store.open_session(&session("s2", "ann")).unwrap();
+    assert_eq!(store.ask_to_close_session("s2", SessionEnd::Closed).unwrap(), Some(SessionState::Closed));
+    store.open_session(&NewSession { idle_ms: 100, ..session("s3", "ann") }).unwrap();
+    let held = store.grant_session("s3", Target::Board).unwrap().unwrap();
+    raw(&format!("UPDATE sessions SET active_ms = {} WHERE id = 's3'", s2_core::store::now_ms() - 1000));
+    assert_eq!(store.session_due(&held).unwrap(), Some(SessionEnd::Idle));
+    assert_eq!(store.sessions(Some("ann"), true, 10).unwrap().len(), 3);
+    assert_eq!(store.ask_to_close_session("nobody", SessionEnd::Closed).unwrap(), None);
+}
 
 fn member<'a>(name: &'a str, serves: &'a [Target]) -> NewMember<'a> {
     NewMember { name, service: "s2-gateway", board: Some("SpiNNaker2 board at 127.0.0.1:1"), chips: Some(4), serves }
