@@ -112,6 +112,33 @@ pub struct LabView {
     /// from in the last hour, by name.
     #[serde(default)]
     pub members: Vec<LabMember>,
+    /// The sessions queued or open on this service's runners, oldest first.
+    #[serde(default)]
+    pub sessions: Vec<LabSession>,
+}
+
+/// A session as the lab's page shows it: every user sees that it holds a runner and for how
+/// long; its id and owner only its owner and admins.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct LabSession {
+    /// Its id: the caller's own sessions (every one for an admin).
+    pub id: Option<String>,
+    /// Its owner: likewise.
+    pub owner: Option<String>,
+    /// Whether the caller holds it.
+    pub mine: bool,
+    /// Queued or open.
+    pub state: super::SessionState,
+    /// The runner it holds (or asks for).
+    pub runner: Target,
+    /// When it was granted its runner (milliseconds since the Unix epoch; with the view's
+    /// `at_ms`, how long it has held it).
+    pub opened_ms: Option<u64>,
+    /// When its time limit closes it, once granted.
+    pub ends_by_ms: Option<u64>,
+    /// Runs submitted in it.
+    pub runs: u64,
 }
 
 /// One service of the lab, as the job store the lab's services share knows it (each tells it
@@ -214,6 +241,9 @@ pub struct QueueEntry {
     pub priority: i32,
     /// Whether it is a live job (live jobs go first).
     pub live: bool,
+    /// Whether it is a session asked for, not a job: it holds the runner for its runs.
+    #[serde(default)]
+    pub session: bool,
     /// Estimated wait in milliseconds before it starts, from recent run times.
     pub eta_ms: Option<u64>,
 }
@@ -230,6 +260,13 @@ pub struct OwnerUsage {
     pub board_ms_day: u64,
     /// Jobs of the owner waiting in the queue now.
     pub queued: u32,
+    /// Of `board_ms_day`, the milliseconds the owner's sessions held the board, whether they ran
+    /// or idled.
+    #[serde(default)]
+    pub session_held_ms_day: u64,
+    /// Of those, the milliseconds the sessions' runs took.
+    #[serde(default)]
+    pub session_run_ms_day: u64,
 }
 
 /// A board run that ended in a fault.

@@ -11,8 +11,9 @@ mod status;
 
 pub use error::{ApiError, ErrorCode};
 pub use lab::{
-    AdminAction, AdminState, BoardActivity, BoardFault, BoardStatus, ChipLimits, LabMember, LabView, MemberState,
-    OwnerUsage, QueueEntry, RunnerDescription, ServiceDescription, LAB_FAULTS, LAB_QUEUE_ENTRIES, MEMBER_SILENT_MS,
+    AdminAction, AdminState, BoardActivity, BoardFault, BoardStatus, ChipLimits, LabMember, LabSession, LabView,
+    MemberState, OwnerUsage, QueueEntry, RunnerDescription, ServiceDescription, LAB_FAULTS, LAB_QUEUE_ENTRIES,
+    MEMBER_SILENT_MS,
 };
 pub use session::{
     SessionEnd, SessionRequest, SessionState, SessionStatus, DEFAULT_MAX_SESSION_MS, DEFAULT_SESSION_IDLE_MS,

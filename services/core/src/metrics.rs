@@ -1,4 +1,4 @@
-//! `/metrics` in the OpenMetrics text format (which Prometheus reads): jobs by state, queued jobs
+//! `/metrics` in the OpenMetrics text format (which Prometheus reads): jobs and sessions by state, queued jobs
 //! per owner, board utilisation and faults, and histograms of the time jobs spend in each phase.
 //! Encoding is `prometheus-client`'s; this room only says what is counted.
 
@@ -8,7 +8,7 @@ use prometheus_client::metrics::family::Family;
 use prometheus_client::metrics::gauge::Gauge;
 use prometheus_client::metrics::histogram::Histogram;
 use prometheus_client::registry::Registry;
-use s2_proto::service::JobState;
+use s2_proto::service::{JobState, SessionState};
 use std::collections::{BTreeMap, HashMap};
 use std::sync::atomic::AtomicU64;
 use std::sync::Mutex;
@@ -61,6 +61,7 @@ struct BoardSeries {
 pub struct Metrics {
     registry: Registry,
     jobs: Family<StateLabel, Gauge>,
+    sessions: Family<StateLabel, Gauge>,
     queued: Family<OwnerLabel, Gauge>,
     phases: Family<PhaseLabel, Histogram, fn() -> Histogram>,
     board: Option<BoardSeries>,
@@ -80,6 +81,8 @@ pub struct ServiceView<'a> {
     pub board: Option<(f64, bool)>,
     /// Every service of the lab heard from in the last hour (this one included).
     pub members: &'a [s2_proto::service::LabMember],
+    /// Sessions by state.
+    pub sessions: &'a HashMap<SessionState, usize>,
 }
 
 impl Metrics {
@@ -89,6 +92,8 @@ impl Metrics {
         let mut registry = Registry::with_labels([("service".into(), name.to_owned().into())].into_iter());
         let jobs = Family::<StateLabel, Gauge>::default();
         registry.register("s2_jobs", "Jobs by state", jobs.clone());
+        let sessions = Family::<StateLabel, Gauge>::default();
+        registry.register("s2_sessions", "Sessions by state", sessions.clone());
         let queued = Family::<OwnerLabel, Gauge>::default();
         registry.register("s2_queued_jobs", "Queued jobs per owner", queued.clone());
         let phases = Family::<PhaseLabel, Histogram, fn() -> Histogram>::new_with_constructor(phase_histogram);
@@ -110,7 +115,7 @@ impl Metrics {
             "Each service of the lab, by its state: the jobs it is running",
             members.clone(),
         );
-        Metrics { registry, jobs, queued, phases, board, members, scrape: Mutex::new(()) }
+        Metrics { registry, jobs, sessions, queued, phases, board, members, scrape: Mutex::new(()) }
     }
 
     /// A board run ended in a fault.
@@ -131,6 +136,10 @@ impl Metrics {
         for state in JobState::ALL {
             let n = view.counts.get(&state).copied().unwrap_or(0);
             self.jobs.get_or_create(&StateLabel { state: state.name() }).set(n as i64);
+        }
+        for state in [SessionState::Queued, SessionState::Open, SessionState::Closed] {
+            let n = view.sessions.get(&state).copied().unwrap_or(0);
+            self.sessions.get_or_create(&StateLabel { state: state.name() }).set(n as i64);
         }
         // Owners with nothing queued any more leave the series.
         self.queued.clear();
@@ -184,15 +193,19 @@ mod tests {
             running: 2,
             seen_ms_ago: 100,
         }];
+        let sessions = HashMap::from([(SessionState::Open, 1)]);
         let text = metrics.render(&ServiceView {
             counts: &counts,
             queued: &queued,
             board: Some((0.25, true)),
             members: &members,
+            sessions: &sessions,
         });
         for line in [
             "s2_jobs{service=\"s2-gateway\",state=\"queued\"} 3",
             "s2_jobs{service=\"s2-gateway\",state=\"completed\"} 0",
+            "s2_sessions{service=\"s2-gateway\",state=\"open\"} 1",
+            "s2_sessions{service=\"s2-gateway\",state=\"queued\"} 0",
             "s2_queued_jobs{service=\"s2-gateway\",owner=\"a\\\"b\\\\c\\nd\"} 3",
             "s2_board_faults_total{service=\"s2-gateway\"} 1",
             "s2_board_quarantined{service=\"s2-gateway\"} 1",
@@ -208,8 +221,13 @@ mod tests {
         }
         assert!(text.ends_with("# EOF\n"));
         // An owner whose queue emptied leaves the series.
-        let text =
-            metrics.render(&ServiceView { counts: &counts, queued: &BTreeMap::new(), board: None, members: &[] });
+        let text = metrics.render(&ServiceView {
+            counts: &counts,
+            queued: &BTreeMap::new(),
+            board: None,
+            members: &[],
+            sessions: &sessions,
+        });
         assert!(!text.contains("owner="), "{text}");
         assert!(!text.contains("member="), "a member gone from the lab leaves the series: {text}");
     }
@@ -221,6 +239,7 @@ mod tests {
             queued: &BTreeMap::new(),
             board: None,
             members: &[],
+            sessions: &HashMap::new(),
         });
         assert!(!text.contains("s2_board"), "{text}");
     }

@@ -44,6 +44,15 @@ impl Service {
                 entry.id = None;
             }
         }
+        for session in &mut view.sessions {
+            let owner = session.owner.take().unwrap_or_default();
+            session.mine = owner == who.user;
+            if who.may_see(&owner) {
+                session.owner = Some(owner);
+            } else {
+                session.id = None;
+            }
+        }
         Ok(view)
     }
 
@@ -73,13 +82,31 @@ impl Service {
                     owner: Some(job.owner),
                     priority: job.priority,
                     live: job.live,
+                    session: job.session,
                     eta_ms: eta(mean, running_for, k),
                 });
             }
         }
         let faults = if self.routing.serves(Target::Board) { self.routing.health().recent_faults } else { Vec::new() };
         let members = self.store.members()?;
-        Ok(LabView { at_ms: now_ms(), service: self.describe()?, utilisation, queue, faults, members })
+        let mut sessions: Vec<LabSession> = self
+            .store
+            .sessions(None, false, LAB_QUEUE_ENTRIES as u32)?
+            .into_iter()
+            .filter(|s| self.routing.serves(s.runs_on.unwrap_or(s.target)))
+            .map(|s| LabSession {
+                id: Some(s.id),
+                owner: Some(s.owner),
+                mine: false,
+                state: s.state,
+                runner: s.runs_on.unwrap_or(s.target),
+                opened_ms: s.opened_ms,
+                ends_by_ms: s.opened_ms.map(|opened| opened.saturating_add(s.limit_ms)),
+                runs: s.runs,
+            })
+            .collect();
+        sessions.reverse();
+        Ok(LabView { at_ms: now_ms(), service: self.describe()?, utilisation, queue, faults, members, sessions })
     }
 
     /// Each owner's board time over the last hour and day and queued jobs (admins only).
@@ -97,6 +124,8 @@ impl Service {
                 board_ms_hour: 0,
                 board_ms_day: 0,
                 queued: 0,
+                session_held_ms_day: 0,
+                session_run_ms_day: 0,
             })
         }
         for (owner, ms) in &day {
@@ -107,6 +136,10 @@ impl Service {
         }
         for job in self.store.queued(&[Target::Board, Target::Sim, Target::Any])? {
             entry(&mut usage, &job.owner).queued += 1;
+        }
+        for (owner, (held, ran)) in self.store.session_usage_since(now.saturating_sub(86_400_000))? {
+            let entry = entry(&mut usage, &owner);
+            (entry.session_held_ms_day, entry.session_run_ms_day) = (held, ran);
         }
         Ok(usage.into_values().collect())
     }
@@ -147,6 +180,13 @@ impl Service {
             None
         };
         let members = self.store.members()?;
-        Ok(self.metrics.render(&ServiceView { counts: &counts, queued: &queued, board, members: &members }))
+        let sessions = self.store.session_counts()?;
+        Ok(self.metrics.render(&ServiceView {
+            counts: &counts,
+            queued: &queued,
+            board,
+            members: &members,
+            sessions: &sessions,
+        }))
     }
 }

@@ -16,7 +16,7 @@ use s2_board::mapper::MapOptions;
 use s2_proto::live::{Live, LiveMessage};
 use s2_proto::mapping::{MapRequest, MappingReport};
 use s2_proto::service::{
-    AdminAction, AdminState, ChipLimits, JobState, JobStatus, LabView, OwnerUsage, QueueEntry, Reason,
+    AdminAction, AdminState, ChipLimits, JobState, JobStatus, LabSession, LabView, OwnerUsage, QueueEntry, Reason,
     ServiceDescription, Submission, Target, LAB_QUEUE_ENTRIES,
 };
 use s2_proto::{validate, Job, Limits, SpikeBatch};

@@ -160,3 +160,23 @@ fn opening_is_bounded_by_the_sessions_per_user_and_the_longest_time_limit() {
     assert_eq!((error.code, error.field.as_deref()), (ErrorCode::QuotaExceeded, Some("max_sessions_per_user")));
     service.stop();
 }
+
+#[test]
+fn the_lab_shows_every_session_its_owner_and_id_only_to_them_and_admins() {
+    let service = started(Quotas::DEFAULT_OUTPUT);
+    let (ada, bob, root) = (Identity::user("ada"), Identity::user("bob"), Identity::admin("root"));
+    let session = opened(&service, &ada, &sim_session(10_000, Some(60_000)));
+    // The view is at most a second old.
+    std::thread::sleep(Duration::from_millis(1100));
+    let seen = |who: &Identity| service.lab(who).unwrap().sessions;
+    let (mine, theirs, all) = (seen(&ada), seen(&bob), seen(&root));
+    assert_eq!((mine.len(), theirs.len(), all.len()), (1, 1, 1));
+    assert!(mine[0].mine && mine[0].id.as_deref() == Some(session.id.as_str()));
+    assert!(!theirs[0].mine && theirs[0].id.is_none() && theirs[0].owner.is_none(), "{theirs:?}");
+    assert_eq!(all[0].owner.as_deref(), Some("ada"));
+    assert_eq!((all[0].state, all[0].runner), (SessionState::Open, Target::Sim));
+    assert_eq!(all[0].ends_by_ms, all[0].opened_ms.map(|opened| opened + 60_000));
+    let text = service.metrics_text(false).unwrap();
+    assert!(text.contains("s2_sessions{service=\"test\",state=\"open\"} 1"), "{text}");
+    service.stop();
+}

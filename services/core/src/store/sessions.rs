@@ -162,6 +162,44 @@ impl Store {
         rows.iter().map(|row| session_status(row, now)).collect()
     }
 
+    /// How many sessions are in each state.
+    pub fn session_counts(&self) -> Result<std::collections::HashMap<SessionState, usize>, StoreError> {
+        let rows = self.session(|s| s.query("SELECT state, COUNT(*) FROM sessions GROUP BY state", &[]))?;
+        rows.iter()
+            .map(|r| {
+                let state: String = r.get(0)?;
+                let state = SessionState::parse(&state)
+                    .ok_or_else(|| StoreError::Corrupt(format!("session state {state:?}")))?;
+                Ok((state, r.get(1)?))
+            })
+            .collect()
+    }
+
+    /// Per owner, the milliseconds since `since_ms` their board sessions held the board, and the
+    /// milliseconds of those sessions' runs (all of a session's runs that reaches past it).
+    pub fn session_usage_since(
+        &self,
+        since_ms: u64,
+    ) -> Result<std::collections::HashMap<String, (u64, u64)>, StoreError> {
+        let rows = self.session(|s| {
+            s.query(
+                "SELECT owner, opened_ms, closed_ms, run_ms FROM sessions
+                 WHERE runs_on = 'board' AND opened_ms IS NOT NULL AND (closed_ms IS NULL OR closed_ms >= ?1)",
+                args![since_ms],
+            )
+        })?;
+        let now = now_ms();
+        let mut usage = std::collections::HashMap::new();
+        for row in rows {
+            let (owner, opened, closed, ran): (String, u64, Option<u64>, u64) =
+                (row.get(0)?, row.get(1)?, row.get(2)?, row.get(3)?);
+            let entry: &mut (u64, u64) = usage.entry(owner).or_default();
+            entry.0 += closed.unwrap_or(now).saturating_sub(opened.max(since_ms));
+            entry.1 += ran;
+        }
+        Ok(usage)
+    }
+
     /// Sessions of `owner` queued or open.
     pub fn sessions_held(&self, owner: &str) -> Result<u32, StoreError> {
         let row = self.session(|s| {

@@ -292,7 +292,10 @@ const CASES: &[(&str, Case)] = &[
     ("members_join_beat_and_take_over_the_jobs_of_the_silent", members_join_beat_and_take_over_the_jobs_of_the_silent),
     ("a_name_held_by_a_live_service_is_refused", a_name_held_by_a_live_service_is_refused),
     ("live_jobs_stay_with_the_service_that_accepted_them", live_jobs_stay_with_the_service_that_accepted_them),
-    ("sessions_queue_hold_their_runs_bill_their_time_and_close", sessions_queue_hold_their_runs_bill_their_time_and_close),
+    (
+        "sessions_queue_hold_their_runs_bill_their_time_and_close",
+        sessions_queue_hold_their_runs_bill_their_time_and_close,
+    ),
 ];
 
 fn session<'a>(id: &'a str, owner: &'a str) -> NewSession<'a> {
@@ -315,7 +318,11 @@ fn sessions_queue_hold_their_runs_bill_their_time_and_close(open: Open, raw: Raw
     assert_eq!(queue, ["before", "after"]);
     let sessions = store.queued_sessions(&[Target::Board]).unwrap();
     let before_seq = store.queued(&[Target::Board]).unwrap()[0].seq;
-    assert_eq!((sessions.len(), sessions[0].session, sessions[0].seq), (1, true, before_seq), "after the job before it");
+    assert_eq!(
+        (sessions.len(), sessions[0].session, sessions[0].seq),
+        (1, true, before_seq),
+        "after the job before it"
+    );
     assert!(store.queued_sessions(&[Target::Sim]).unwrap().is_empty());
     // Granted once, from any connection.
     let held = store.grant_session("s1", Target::Board).unwrap().expect("queued");
