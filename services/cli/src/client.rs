@@ -113,6 +113,9 @@ pub(crate) struct SubmitArgs {
     /// a UUID; at most 128 bytes of visible ASCII).
     #[arg(long)]
     idempotency_key: Option<String>,
+    /// Run in this session of yours (`s2 session open`): at once on the runner it holds.
+    #[arg(long)]
+    session: Option<String>,
     /// Stream the spikes as they come, then fetch the result.
     #[arg(long)]
     follow: bool,
@@ -216,6 +219,7 @@ pub(crate) fn submit(args: &SubmitArgs) -> Result<()> {
         owner: args.owner.clone(),
         priority: args.priority,
         idempotency_key: args.idempotency_key.clone(),
+        session: args.session.clone(),
         ..Submission::new(target, job)
     };
     let status = client.submit(&submission)?;
@@ -223,6 +227,11 @@ pub(crate) fn submit(args: &SubmitArgs) -> Result<()> {
     if !args.follow {
         return Ok(());
     }
+    follow(client.as_ref(), &status, args.out.as_deref())
+}
+
+/// Follow job `status` to its end, its progress on standard error; write its result to `out`.
+pub(crate) fn follow(client: &dyn JobService, status: &JobStatus, out: Option<&std::path::Path>) -> Result<()> {
     let steps = status.steps;
     let mut spikes = 0usize;
     let (mut phase, mut asked) = (status.state, std::time::Instant::now());
@@ -240,7 +249,7 @@ pub(crate) fn submit(args: &SubmitArgs) -> Result<()> {
     eprintln!();
     let end = client.status(&status.id)?;
     eprintln!("{}", describe(&end));
-    if let Some(path) = &args.out {
+    if let Some(path) = out {
         let result = client.result(&status.id)?;
         std::fs::write(path, codec::to_json(&result)).with_context(|| format!("writing {}", path.display()))?;
     }

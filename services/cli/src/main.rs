@@ -24,6 +24,7 @@ mod plot;
 mod router;
 mod run;
 mod seqgen;
+mod session;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -52,6 +53,9 @@ enum Command {
     Demo(demo::DemoArgs),
     /// Submit a job to a service (the gateway or the simulation service).
     Submit(client::SubmitArgs),
+    /// Sessions: a runner held for many short runs that start at once.
+    #[command(subcommand)]
+    Session(session::SessionCommand),
     /// A job's state and history.
     Status(client::IdArgs),
     /// Cancel a queued or running job.
@@ -88,6 +92,7 @@ fn main() -> ExitCode {
         Command::Board(command) => board::run(command).map(|()| ExitCode::SUCCESS),
         Command::Demo(args) => demo::run(&args).map(|()| ExitCode::SUCCESS),
         Command::Submit(args) => client::submit(&args).map(|()| ExitCode::SUCCESS),
+        Command::Session(command) => session::run(command).map(|()| ExitCode::SUCCESS),
         Command::Status(args) => client::status(&args).map(|()| ExitCode::SUCCESS),
         Command::Cancel(args) => client::cancel(&args).map(|()| ExitCode::SUCCESS),
         Command::Queue(args) => client::queue(&args).map(|()| ExitCode::SUCCESS),

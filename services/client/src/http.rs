@@ -1,7 +1,7 @@
 //! The HTTP API client.
 
 use crate::{ClientError, JobService};
-use s2_proto::service::{AdminState, ApiError, JobStatus, Submission};
+use s2_proto::service::{AdminState, ApiError, JobStatus, SessionRequest, SessionStatus, Submission};
 use s2_proto::{codec, RunResult, SpikeBatch, StreamRecord};
 use std::io::{BufRead, BufReader, Read};
 
@@ -65,6 +65,33 @@ impl HttpClient {
     /// last hour (`GET /v1/lab`).
     pub fn lab(&self) -> Result<s2_proto::service::LabView, ClientError> {
         self.call("GET", "/v1/lab")
+    }
+
+    /// Ask for a session (`POST /v1/sessions`): queued until its runner is free. Runs go in
+    /// with its id in [`Submission::session`].
+    pub fn open_session(&self, request: &SessionRequest) -> Result<SessionStatus, ClientError> {
+        let response = self
+            .request("POST", "/v1/sessions")
+            .set("content-type", "application/json")
+            .send_string(&codec::to_json(request))
+            .map_err(failure)?;
+        decode(&body(response)?)
+    }
+
+    /// Session `id` (`GET /v1/sessions/{id}`).
+    pub fn session(&self, id: &str) -> Result<SessionStatus, ClientError> {
+        self.call("GET", &format!("/v1/sessions/{id}"))
+    }
+
+    /// The caller's sessions, closed ones too if `closed` (`GET /v1/sessions`).
+    pub fn sessions(&self, closed: bool) -> Result<Vec<SessionStatus>, ClientError> {
+        self.call("GET", &format!("/v1/sessions?closed={closed}"))
+    }
+
+    /// Close session `id` (`DELETE /v1/sessions/{id}`): at once if queued, after the run under
+    /// way if open.
+    pub fn close_session(&self, id: &str) -> Result<SessionStatus, ClientError> {
+        self.call("DELETE", &format!("/v1/sessions/{id}"))
     }
 }
 
