@@ -12,5 +12,6 @@ mod model_conformance;
 mod rooms;
 mod ros;
 mod services;
+mod sessions;
 mod shared_lab;
 mod tls_link;

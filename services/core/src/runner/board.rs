@@ -34,6 +34,8 @@ pub struct BoardRunner {
     pub packing: bool,
     /// Chip runs started (a packed run counts once).
     chip_runs: AtomicU64,
+    /// Image bytes written to the board.
+    bytes_written: AtomicU64,
 }
 
 impl BoardRunner {
@@ -57,12 +59,18 @@ impl BoardRunner {
             cache: Mutex::new(ImageCache::new(cache_bytes)),
             packing: true,
             chip_runs: AtomicU64::new(0),
+            bytes_written: AtomicU64::new(0),
         }
     }
 
     /// Chip runs started since the runner was made (several packed jobs make one).
     pub fn chip_runs(&self) -> u64 {
         self.chip_runs.load(Ordering::SeqCst)
+    }
+
+    /// Image bytes written to the board since the runner was made (what its cache did not hold).
+    pub fn bytes_written(&self) -> u64 {
+        self.bytes_written.load(Ordering::SeqCst)
     }
 
     /// Map and load `job` (what the cache holds spares work); the guard marks the board idle
@@ -95,7 +103,9 @@ impl BoardRunner {
         let mut board = Transceiver::open(self.addr).map_err(fault)?;
         progress.iter_mut().for_each(|p| p.phase(JobState::Loading));
         self.chip_runs.fetch_add(1, Ordering::SeqCst);
-        load(&mut board, chip, cache).map_err(fault)?;
+        let loaded = load(&mut board, chip, cache).map_err(fault)?;
+        self.bytes_written.fetch_add(loaded.bytes_written, Ordering::SeqCst);
+        tracing::info!(written = loaded.bytes_written, image = loaded.image_bytes, pes = chip.images.len(), "loaded");
         Ok((board, occupied))
     }
 
