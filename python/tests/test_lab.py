@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import socket
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -263,3 +264,33 @@ def test_every_error_code_of_the_services_has_its_exception(services):
     with urllib.request.urlopen(services["sim"].url + "/v1/openapi.json", timeout=10) as answer:
         document = json.loads(answer.read())
     assert sorted(document["components"]["schemas"]["ErrorCode"]["enum"]) == sorted(errors._BY_CODE)
+
+
+def kicked_at(kick: int) -> dict:
+    """The 5-node WTA of the examples kicked at step ``kick``: a new stimulus for each run."""
+    job = json.loads((ROOT / "examples" / "wta5.json").read_text())
+    job["stimulus"][0]["generators"][0]["times"][1]["steps"] = [kick]
+    return job
+
+
+def test_a_session_holds_the_board_its_runs_start_at_once_and_equal_the_twin(services):
+    ada, bob = services["gateway"].lab("ada"), services["gateway"].lab("bob")
+    with ada.session(target="board", idle_s=30) as session:
+        assert session.state == "open"
+        runs = {kick: session.run(kicked_at(kick), timeout=60) for kick in (40, 100, 160)}
+        # Bob's job waits behind the held board; he cannot run in Ada's session.
+        waiting = bob.submit(kicked_at(40), target="board")
+        time.sleep(0.3)
+        assert waiting.status()["state"] == "queued"
+        with pytest.raises(s2gate.errors.NotFound):
+            bob.submit(kicked_at(40), session=session.id)
+        held = session.status()
+        assert held["runs"] == 3 and held["held_ms"] >= held["run_ms"] > 0
+    assert session.state in ("open", "closed")
+    assert waiting.wait(timeout=60).state == "completed"
+    with pytest.raises(s2gate.errors.AlreadyEnded):
+        session.run(kicked_at(40))
+    twin = services["sim"].lab("ada")
+    for kick, result in runs.items():
+        assert_identical(result, twin.submit(kicked_at(kick), target="sim").wait(timeout=60).result())
+    assert any(s["id"] == session.id and s["ended"] == "closed" for s in ada.sessions(closed=True))

@@ -331,3 +331,32 @@ def test_max_atoms_per_core_places_a_population_on_more_pes_with_the_same_result
     net, _ = network(0)
     with pytest.raises(s2gate.InvalidJob, match="placement\\[0\\].max_neurons_per_pe: 0 neurons per PE"):
         brian2_sim.Brian2Backend().run(net, 30)
+
+
+def test_hw_run_in_a_loop_holds_the_board_in_one_session_with_the_twins_results(services):
+    lab = services["gateway"].lab("bob")
+    hw = hardware.SpiNNaker2Chip(lab=lab)
+    spikes = []
+    for sample in range(3):
+        net = snn.Network()
+        stim = snn.Population(4, "spike_list", {i: [i + sample, 10 + i] for i in range(4)}, "stim")
+        cells = snn.Population(4, "lif", {"threshold": 1.0, "alpha_decay": 0.5}, "cells", record=["spikes"])
+        net.add(stim, cells, snn.Projection(stim, cells, [[i, i, 2, 0] for i in range(4)]))
+        hw.run(net, 30)
+        twin = snn.Network()
+        twin_cells = snn.Population(4, "lif", {"threshold": 1.0, "alpha_decay": 0.5}, "cells", record=["spikes"])
+        twin_stim = snn.Population(4, "spike_list", {i: [i + sample, 10 + i] for i in range(4)}, "stim")
+        twin.add(twin_stim, twin_cells, snn.Projection(twin_stim, twin_cells, [[i, i, 2, 0] for i in range(4)]))
+        brian2_sim.Brian2Backend().run(twin, 30)
+        assert cells.get_spikes() == twin_cells.get_spikes()
+        spikes.append(cells.get_spikes())
+    assert spikes[0] != spikes[1], "each sample is a new stimulus"
+    held = [s for s in lab.sessions() if s["state"] == "open"]
+    assert len(held) == 1 and held[0]["runs"] == 3, held
+    hw.close()
+    closed = [s for s in lab.sessions(closed=True) if s["id"] == held[0]["id"]]
+    assert closed[0]["state"] in ("open", "closed")
+    deadline = time.monotonic() + 10
+    while lab.sessions():
+        assert time.monotonic() < deadline, "the session did not close"
+        time.sleep(0.05)

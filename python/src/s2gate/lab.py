@@ -113,17 +113,21 @@ class Lab:
         priority: int = 0,
         owner: Optional[str] = None,
         idempotency_key: Optional[str] = None,
+        session: Optional[str] = None,
     ) -> "Job":
         """Submit ``job`` to run on ``target``: ``"board"``, ``"sim"`` or ``"any"``; higher
         ``priority`` runs first (within the owner's quota). Admins may submit for an ``owner``.
         With an ``idempotency_key`` (say ``str(uuid.uuid4())``), a submission retried after its
-        answer was lost gets the job the first one made instead of a second job."""
+        answer was lost gets the job the first one made instead of a second job. With a
+        ``session`` (an id of :meth:`session`), it runs at once on the runner the session holds."""
         spec = job_dict(job)
         submission = {"target": target, "priority": int(priority), "job": spec}
         if owner:
             submission["owner"] = owner
         if idempotency_key is not None:
             submission["idempotency_key"] = idempotency_key
+        if session is not None:
+            submission["session"] = session
         return Job(self, self._request("POST", "/v1/jobs", submission), spec["run"].get("batch_steps", 100))
 
     def job(self, id: str) -> "Job":
@@ -153,6 +157,30 @@ class Lab:
         if board is not None:
             request["board"] = board
         return self._request("POST", "/v1/map", request)
+
+    def session(
+        self,
+        target: str = "board",
+        limit_s: Optional[float] = None,
+        idle_s: Optional[float] = None,
+        priority: int = 0,
+        wait: Optional[float] = 600.0,
+    ) -> "Session":
+        """A session on ``target``: a runner held for many short runs, which start at once and
+        keep the network loaded between them; its whole held time counts as board time. Used as
+        ``with lab.session() as s: s.run(job)``, it waits (at most ``wait`` seconds) until it
+        holds its runner and is closed when the block ends. ``limit_s`` bounds the hold (default:
+        the service's longest), ``idle_s`` closes it after that long without a run (default 300)."""
+        request: dict = {"target": target, "priority": int(priority)}
+        if limit_s is not None:
+            request["limit_ms"] = round(limit_s * 1000)
+        if idle_s is not None:
+            request["idle_ms"] = round(idle_s * 1000)
+        return Session(self, self._request("POST", "/v1/sessions", request), wait)
+
+    def sessions(self, closed: bool = False) -> List[dict]:
+        """The caller's sessions (an admin's: everyone's), newest first; closed ones too if ``closed``."""
+        return self._request("GET", f"/v1/sessions?closed={'true' if closed else 'false'}")
 
     def live(self, job, target: str = "sim", **settings):
         """A live job over zenoh, held while the ``with`` block runs (see :class:`s2gate.live.LiveJob`)."""
@@ -283,3 +311,68 @@ class Job:
 
     def __repr__(self) -> str:
         return f"<Job {self.id} {self.state}>"
+
+
+class Session:
+    """A session of the lab's: its ``id`` and last known ``status`` (a dict, the services'
+    SessionStatus: ``state`` queued, open or closed, ``held_ms``, ``run_ms``, ``runs``)."""
+
+    def __init__(self, lab: Lab, status: dict, wait: Optional[float] = None):
+        self.lab = lab
+        self.id = status["id"]
+        self.last_status = status
+        self.wait_s = wait
+
+    def _path(self) -> str:
+        return f"/v1/sessions/{urllib.parse.quote(self.id)}"
+
+    @property
+    def state(self) -> str:
+        return self.last_status["state"]
+
+    def status(self) -> dict:
+        """The session as the service sees it now."""
+        self.last_status = self.lab._request("GET", self._path())
+        return self.last_status
+
+    def wait_open(self, timeout: Optional[float] = None, poll: float = 0.1) -> "Session":
+        """Wait until the session holds its runner; :class:`~s2gate.errors.Timeout` after
+        ``timeout`` seconds, :class:`~s2gate.errors.AlreadyEnded` if it closed first."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while self.status()["state"] == "queued":
+            if deadline is not None and time.monotonic() > deadline:
+                raise errors.Timeout(f"session {self.id} is still queued after {timeout} s")
+            time.sleep(poll)
+        if self.state == "closed":
+            raise errors.AlreadyEnded(f"session {self.id} closed ({self.last_status.get('ended')}) before it opened")
+        return self
+
+    def submit(self, job) -> Job:
+        """Submit ``job`` in the session: it starts once the run before it has ended."""
+        return self.lab.submit(job, session=self.id)
+
+    def run(self, job, timeout: Optional[float] = None) -> Result:
+        """Run ``job`` in the session and return its result; raises if it does not complete."""
+        done = self.submit(job).wait(timeout=timeout)
+        if done.state != "completed":
+            status = done.last_status
+            raise errors.S2Error(f"job {done.id} ended {done.state}: {status.get('reason')}: {status.get('message')}")
+        return done.result()
+
+    def close(self) -> dict:
+        """Close the session (at once if queued, after the run under way if open); its status."""
+        self.last_status = self.lab._request("DELETE", self._path())
+        return self.last_status
+
+    def __enter__(self) -> "Session":
+        try:
+            return self.wait_open(self.wait_s)
+        except BaseException:
+            self.close()
+            raise
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"<Session {self.id} {self.state}>"

@@ -4,15 +4,27 @@ rest of the package), and fill the populations with the results (docs/SPINNAKER2
 
 from __future__ import annotations
 
+import warnings
+import weakref
 from typing import List, Optional
 
 from .. import errors
-from ..lab import Lab
+from ..lab import Lab, Session
 from .models import Unsupported
 from .snn import Network, run_job
 
 #: Lab members in these states take no new jobs.
 _UNAVAILABLE = ("silent", "draining", "quarantined")
+
+#: A board's session closes after this long without a run (``hw.run`` in a loop keeps it).
+SESSION_IDLE_S = 60.0
+
+
+def _close_quietly(session: Session) -> None:
+    try:
+        session.close()
+    except errors.S2Error:
+        pass  # Closed already (idle), or the service is gone: nothing is held either way.
 
 
 class _Board:
@@ -22,7 +34,13 @@ class _Board:
     (s2gate's) is the lab to submit to; by default ``Lab()`` from the environment.
 
     After ``run(..., mapping_only=True)``, ``mapping`` holds where the network sat (s2gate's
-    mapping report: PEs, chips and memory per population)."""
+    mapping report: PEs, chips and memory per population).
+
+    ``run`` holds the board in a session of the lab's (opened at the first run, kept while runs
+    follow within ``SESSION_IDLE_S``, closed by ``close()`` or when the object goes): runs in a
+    loop then start at once, without queueing behind other users' jobs, and the network stays on
+    the board between them. Where the lab grants no session (``max_sessions_per_user``), runs go
+    through the queue, with a warning."""
 
     #: The board kind the class stands for, as s2gate names it (``"1"``, ``"48"``).
     BOARD = "1"
@@ -38,6 +56,27 @@ class _Board:
         self.machine_name = machine_name
         self.mapping: Optional[dict] = None
         self._lab = lab
+        self._session: Optional[Session] = None
+
+    def _held(self, lab: Lab, target: str) -> Optional[Session]:
+        """The board's session, opened (or opened again, once it closed) for ``target``; none
+        where the lab grants none."""
+        if self._session is not None and self._session.status()["state"] != "closed":
+            return self._session
+        try:
+            session = lab.session(target=target, idle_s=SESSION_IDLE_S)
+        except errors.QuotaExceeded as refused:
+            warnings.warn(f"no session for this board ({refused}): each run waits in the queue", stacklevel=3)
+            return None
+        self._session = session
+        weakref.finalize(self, _close_quietly, session)
+        return session
+
+    def close(self) -> None:
+        """Close the board's session, if one is held."""
+        if self._session is not None:
+            _close_quietly(self._session)
+            self._session = None
 
     def _target(self, lab: Lab) -> str:
         """Where jobs go: the gateway named, else any board of the lab."""
@@ -82,9 +121,12 @@ class _Board:
             return
         target = self._target(lab)
 
+        session = self._held(lab, target)
+
         def execute(job):
             try:
-                return lab.submit(job, target=target).wait(timeout=timeout).result()
+                held = session.id if session is not None else None
+                return lab.submit(job, target=target, session=held).wait(timeout=timeout).result()
             except errors.JobFailed as failed:
                 if failed.status.get("reason") == "does_not_fit":
                     raise errors.DoesNotFit(failed.status.get("message") or failed.message) from None
