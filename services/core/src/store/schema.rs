@@ -102,9 +102,7 @@ const SESSIONS: &str = "CREATE TABLE sessions (
          idle_ms BIGINT NOT NULL,
          created_ms BIGINT NOT NULL,
          opened_ms BIGINT,
-         active_ms BIGINT,
          closed_ms BIGINT,
-         run_ms BIGINT NOT NULL,
          claimed_by TEXT,
          close_asked TEXT
      );

@@ -40,9 +40,14 @@ pub struct HeldSession {
     pub idle_ms: u64,
 }
 
-/// The columns of a [`SessionStatus`], in [`session_status`]'s order.
+/// The columns of a [`SessionStatus`], in [`session_status`]'s order. A run's time is from its
+/// start (its first `mapping` or `running`) to its end, read from its transitions: nothing is
+/// written for a session at each run.
 const STATUS: &str = "id, owner, target, runs_on, state, ended, limit_ms, idle_ms, created_ms, opened_ms, closed_ms,
-     run_ms, (SELECT COUNT(*) FROM jobs WHERE jobs.session = sessions.id)";
+     (SELECT CAST(COALESCE(SUM(j.ended_ms - (SELECT MIN(t.at_ms) FROM transitions t
+                                            WHERE t.job = j.id AND t.state IN ('mapping', 'running'))), 0) AS BIGINT)
+        FROM jobs j WHERE j.session = sessions.id AND j.ended_ms IS NOT NULL),
+     (SELECT COUNT(*) FROM jobs WHERE jobs.session = sessions.id)";
 
 fn session_status(row: &Row, now: u64) -> Result<SessionStatus, StoreError> {
     let state: String = row.get(4)?;
@@ -76,8 +81,8 @@ impl Store {
         let NewSession { id, owner, target, priority, limit_ms, idle_ms } = *new;
         self.transaction(|tx| {
             tx.execute(
-                "INSERT INTO sessions (id, owner, target, state, after_seq, priority, limit_ms, idle_ms, created_ms, run_ms)
-                 VALUES (?1, ?2, ?3, 'queued', (SELECT COALESCE(MAX(seq), 0) FROM jobs), ?4, ?5, ?6, ?7, 0)",
+                "INSERT INTO sessions (id, owner, target, state, after_seq, priority, limit_ms, idle_ms, created_ms)
+                 VALUES (?1, ?2, ?3, 'queued', (SELECT COALESCE(MAX(seq), 0) FROM jobs), ?4, ?5, ?6, ?7)",
                 args![id, owner, &*target.name(), priority, limit_ms, idle_ms, now_ms()],
             )?;
             notify_queued(tx)
@@ -121,7 +126,7 @@ impl Store {
             )?;
             if row.is_some() {
                 tx.execute(
-                    "UPDATE sessions SET state = 'open', runs_on = ?2, opened_ms = ?3, active_ms = ?3, claimed_by = ?4
+                    "UPDATE sessions SET state = 'open', runs_on = ?2, opened_ms = ?3, claimed_by = ?4
                      WHERE id = ?1",
                     args![id, &*runs_on.name(), now, me.as_ref()],
                 )?;
@@ -183,19 +188,21 @@ impl Store {
     ) -> Result<std::collections::HashMap<String, (u64, u64)>, StoreError> {
         let rows = self.session(|s| {
             s.query(
-                "SELECT owner, opened_ms, closed_ms, run_ms FROM sessions
-                 WHERE runs_on = 'board' AND opened_ms IS NOT NULL AND (closed_ms IS NULL OR closed_ms >= ?1)",
+                &format!(
+                    "SELECT {STATUS} FROM sessions
+                     WHERE runs_on = 'board' AND opened_ms IS NOT NULL AND (closed_ms IS NULL OR closed_ms >= ?1)"
+                ),
                 args![since_ms],
             )
         })?;
         let now = now_ms();
         let mut usage = std::collections::HashMap::new();
         for row in rows {
-            let (owner, opened, closed, ran): (String, u64, Option<u64>, u64) =
-                (row.get(0)?, row.get(1)?, row.get(2)?, row.get(3)?);
-            let entry: &mut (u64, u64) = usage.entry(owner).or_default();
-            entry.0 += closed.unwrap_or(now).saturating_sub(opened.max(since_ms));
-            entry.1 += ran;
+            let session = session_status(&row, now)?;
+            let opened = session.opened_ms.unwrap_or(now);
+            let entry: &mut (u64, u64) = usage.entry(session.owner).or_default();
+            entry.0 += session.closed_ms.unwrap_or(now).saturating_sub(opened.max(since_ms));
+            entry.1 += session.run_ms;
         }
         Ok(usage)
     }
@@ -231,16 +238,24 @@ impl Store {
     }
 
     /// What session `id`'s holder must do now: the reason it closes, if any (asked for, or its
-    /// time limit or idle timeout reached).
+    /// time limit reached; or its idle timeout, counted from its grant or its last run's end,
+    /// when no run waits).
     pub fn session_due(&self, held: &HeldSession) -> Result<Option<SessionEnd>, StoreError> {
-        let row = self
-            .session(|s| s.query_one("SELECT close_asked, active_ms FROM sessions WHERE id = ?1", args![&held.id]))?;
-        let (asked, active): (Option<String>, u64) = (row.get(0)?, row.get(1)?);
+        let row = self.session(|s| {
+            s.query_one(
+                "SELECT close_asked, (SELECT MAX(ended_ms) FROM jobs WHERE session = ?1),
+                        (SELECT COUNT(*) FROM jobs WHERE session = ?1 AND state = 'queued')
+                 FROM sessions WHERE id = ?1",
+                args![&held.id],
+            )
+        })?;
+        let (asked, last_run, waiting): (Option<String>, Option<u64>, u64) = (row.get(0)?, row.get(1)?, row.get(2)?);
+        let active = last_run.unwrap_or(0).max(held.opened_ms);
         let now = now_ms();
         Ok(match asked.as_deref().and_then(SessionEnd::parse) {
             Some(end) => Some(end),
             None if now >= held.opened_ms.saturating_add(held.limit_ms) => Some(SessionEnd::Limit),
-            None if now >= active.saturating_add(held.idle_ms) => Some(SessionEnd::Idle),
+            None if waiting == 0 && now >= active.saturating_add(held.idle_ms) => Some(SessionEnd::Idle),
             None => None,
         })
     }
@@ -254,17 +269,6 @@ impl Store {
             Some(row) => self.claim_id(&row.get::<String>(0)?, first_state),
             None => Ok(None),
         }
-    }
-
-    /// A run of session `id` ended after `run_ms`: the idle timeout counts from now.
-    pub fn session_ran(&self, id: &str, run_ms: u64) -> Result<(), StoreError> {
-        self.session(|s| {
-            s.execute(
-                "UPDATE sessions SET active_ms = ?2, run_ms = run_ms + ?3 WHERE id = ?1",
-                args![id, now_ms(), run_ms],
-            )
-        })?;
-        Ok(())
     }
 
     /// Close session `id` for `end`; its runs not yet started are cancelled (its finished runs

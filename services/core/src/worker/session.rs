@@ -9,7 +9,7 @@ use crate::store::HeldSession;
 use s2_proto::service::SessionEnd;
 use s2_proto::Limits;
 use std::sync::atomic::Ordering;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// Longest wait for a session's next run before its deadlines are looked at again.
 const LOOK_EVERY: Duration = Duration::from_millis(100);
@@ -36,15 +36,11 @@ impl Service {
             }
             match self.store.next_session_run(&held.id, first_phase(runner.as_ref())) {
                 Ok(Some(claimed)) => {
-                    let started = Instant::now();
                     let flag = self.begin(runner.as_ref(), &claimed);
                     let job = s2_proto::validate_owned(claimed.job.clone(), &Limits::default()).map_err(|errors| {
                         crate::runner::RunFailure::InvalidJob(format!("the stored job is invalid:\n{errors}"))
                     });
                     self.execute(runner.as_ref(), claimed, job, flag);
-                    if let Err(error) = self.store.session_ran(&held.id, started.elapsed().as_millis() as u64) {
-                        tracing::error!(%error, "recording the session's run");
-                    }
                 }
                 Ok(None) => {
                     let (lock, condvar) = &self.work;

@@ -3,7 +3,7 @@
 //! connection to its one store, as another thread or service of the lab would.
 
 use s2_core::limits::JobLimits;
-use s2_core::store::{NewJob, NewMember, NewSession, Store, StoreError};
+use s2_core::store::{HeldSession, NewJob, NewMember, NewSession, Store, StoreError};
 use s2_e2e::postgres::TestPostgres;
 use s2_proto::codec::PayloadEncoding;
 use s2_proto::live::Live;
@@ -306,7 +306,7 @@ fn in_session<'a>(id: &'a str, job: &'a Job, session: &'a str) -> NewJob<'a> {
     NewJob { target: Target::Board, session: Some(session), ..new_job(id, "ann", job, None, None) }
 }
 
-fn sessions_queue_hold_their_runs_bill_their_time_and_close(open: Open, raw: Raw) {
+fn sessions_queue_hold_their_runs_bill_their_time_and_close(open: Open, _raw: Raw) {
     let store = open();
     let job = job();
     store.submit("before", "bob", Target::Board, 0, &job).unwrap();
@@ -334,6 +334,9 @@ fn sessions_queue_hold_their_runs_bill_their_time_and_close(open: Open, raw: Raw
     store.set_runs_on("r1", Target::Board).unwrap();
     store.submit_new(&in_session("r2", &job, "s1")).unwrap();
     std::thread::sleep(Duration::from_millis(30));
+    // A run waiting keeps it from its idle timeout.
+    let waiting = HeldSession { idle_ms: 1, ..held.clone() };
+    assert_eq!(store.session_due(&waiting).unwrap(), None);
     // The held time is billed, not the runs inside it.
     let used = store.usage_since(0).unwrap();
     assert!(used["ann"] >= 30, "{used:?}");
@@ -363,7 +366,7 @@ fn sessions_queue_hold_their_runs_bill_their_time_and_close(open: Open, raw: Raw
     assert_eq!(store.ask_to_close_session("s2", SessionEnd::Closed).unwrap(), Some(SessionState::Closed));
     store.open_session(&NewSession { idle_ms: 100, ..session("s3", "ann") }).unwrap();
     let held = store.grant_session("s3", Target::Board).unwrap().unwrap();
-    raw(&format!("UPDATE sessions SET active_ms = {} WHERE id = 's3'", s2_core::store::now_ms() - 1000));
+    std::thread::sleep(Duration::from_millis(150));
     assert_eq!(store.session_due(&held).unwrap(), Some(SessionEnd::Idle));
     assert_eq!(store.sessions(Some("ann"), true, 10).unwrap().len(), 3);
     assert_eq!(store.ask_to_close_session("nobody", SessionEnd::Closed).unwrap(), None);
