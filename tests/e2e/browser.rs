@@ -8,7 +8,7 @@
 
 use s2_e2e::webdriver::{Browser, Element};
 use s2_e2e::{scratch, sha256_hex, start_service, Endpoint};
-use s2_proto::service::JobStatus;
+use s2_proto::service::{JobStatus, SessionEnd, SessionState, SessionStatus};
 use s2_proto::{codec, RunResult};
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
@@ -355,6 +355,28 @@ fn the_web_interface_in_a_real_browser() {
     for job in [&long, &waiting] {
         root.request("DELETE", &format!("/v1/jobs/{}", job.id)).call().expect("cancel the long jobs");
     }
+
+    // A session of ada's holds the board: the lab lists it, and the admin ends it from the page.
+    let body = r#"{"target": "board", "idle_ms": 60000}"#;
+    let opened: SessionStatus =
+        codec::from_json(&ada.request("POST", "/v1/sessions").send_string(body).unwrap().into_string().unwrap())
+            .unwrap();
+    session.go("#/lab");
+    session.wait_text("#sessions-table", &opened.id);
+    session.wait_text("#sessions-table", "open");
+    session.shot("lab-session");
+    browser.click_on(".end-session");
+    let ended = Instant::now();
+    loop {
+        let status: SessionStatus = codec::from_json(&api(&ada, &format!("/v1/sessions/{}", opened.id))).unwrap();
+        if status.state == SessionState::Closed {
+            assert_eq!(status.ended, Some(SessionEnd::Ended), "{status:?}");
+            break;
+        }
+        assert!(ended.elapsed() < WAIT, "the session the admin ended did not close");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    session.wait_text("#lab-sessions", "No runner is held");
 
     // A phone's screen.
     browser.resize(390, 844);

@@ -1,6 +1,7 @@
-// The lab page: the board's state, its last hour, the queue and the lab's services, followed live.
+// The lab page: the board's state, its last hour, the sessions holding runners, the queue and
+// the lab's services, followed live.
 
-import { api, badge, duration, events, fill, h, localTime } from "./core.js";
+import { api, badge, duration, events, fill, h, localTime, notice } from "./core.js";
 
 // ---- the lab ------------------------------------------------------------------------------
 
@@ -36,7 +37,19 @@ export async function pageLab(main, _, signal) {
   const queue = h("div", { class: "card", id: "lab-queue" });
   const faults = h("div", { class: "card", id: "lab-faults" });
   const members = h("div", { class: "card", id: "lab-members" });
-  main.append(live, h("div", { class: "grid" }, board, usage), members, queue, faults);
+  const sessions = h("div", { class: "card", id: "lab-sessions" });
+  main.append(live, h("div", { class: "grid" }, board, usage), sessions, members, queue, faults);
+  // Its owner closes a session, an admin ends anyone's: the id is shown to exactly those.
+  const end = async (id, button) => {
+    button.disabled = true;
+    try {
+      await api(`/v1/sessions/${encodeURIComponent(id)}`, { method: "DELETE" });
+      notice(`Session ${id} is closing.`);
+    } catch (error) {
+      button.disabled = false;
+      notice(`Session ${id}: ${error.message}`, true);
+    }
+  };
   const show = (view) => {
     const state = boardState(view);
     const runner = view.service.runners.find((r) => r.status);
@@ -67,6 +80,22 @@ export async function pageLab(main, _, signal) {
           h("td", { text: m.name }), h("td", { text: m.service }), h("td", {}, badge(m.state)),
           h("td", { text: m.running }), h("td", { text: m.serves.join(", ") }), h("td", { text: m.board || "–" }),
           h("td", { text: `${duration(m.seen_ms_ago)} ago` })))))));
+    const held = view.sessions || [];
+    fill(sessions, h("h2", { text: "Sessions" }), held.length === 0
+      ? h("p", { class: "muted", text: "No runner is held." })
+      : h("div", { class: "table-wrap" }, h("table", { id: "sessions-table" },
+        h("thead", {}, h("tr", {}, ["Runner", "State", "Session", "Held for", "Time left", "Runs", ""].map((t) => h("th", { scope: "col", text: t })))),
+        h("tbody", {}, held.map((s) => h("tr", { class: s.mine ? "mine" : "" },
+          h("td", { text: s.runner }), h("td", {}, badge(s.state)),
+          h("td", {}, s.id ? h("span", { text: s.id }) : h("span", { class: "muted", text: "another user's session" }),
+            s.mine ? h("span", { class: "muted", text: " (yours)" }) : s.owner ? h("span", { class: "muted", text: ` (${s.owner})` }) : null),
+          h("td", { text: s.opened_ms === null ? "waiting" : duration(view.at_ms - s.opened_ms) }),
+          h("td", { text: s.ends_by_ms === null ? "–" : duration(Math.max(0, s.ends_by_ms - view.at_ms)) }),
+          h("td", { text: s.runs }),
+          h("td", {}, s.id ? h("button", {
+            class: "end-session", type: "button", text: s.mine ? "Close" : "End",
+            onclick: (event) => end(s.id, event.currentTarget),
+          }) : null)))))));
     fill(queue, h("h2", { text: "Queue" }), view.queue.length === 0
       ? h("p", { class: "muted", text: "Nothing is waiting." })
       : h("div", { class: "table-wrap" }, h("table", { id: "queue-table" },
@@ -75,7 +104,7 @@ export async function pageLab(main, _, signal) {
           h("td", { text: q.runner }), h("td", { text: q.position }),
           h("td", {}, q.id ? h("a", { href: `#/job/${encodeURIComponent(q.id)}`, text: q.id }) : h("span", { class: "muted", text: "another user's job" }),
             q.mine ? h("span", { class: "muted", text: " (yours)" }) : q.owner ? h("span", { class: "muted", text: ` (${q.owner})` }) : null),
-          h("td", { text: q.priority }), h("td", { text: q.live ? "live" : "batch" }),
+          h("td", { text: q.priority }), h("td", { text: q.session ? "session" : q.live ? "live" : "batch" }),
           h("td", { text: q.eta_ms === null ? "–" : duration(q.eta_ms) })))))));
     fill(faults, h("h2", { text: "Recent board faults" }), view.faults.length === 0
       ? h("p", { class: "muted", text: "None since the service started." })
