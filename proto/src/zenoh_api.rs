@@ -18,6 +18,10 @@ pub enum Answer {
     Admin(AdminState),
     /// The query was refused.
     Error(ApiError),
+    /// One session: the answer to a session's open, status or close query.
+    Session(Box<crate::service::SessionStatus>),
+    /// The sessions the caller may see.
+    Sessions(Vec<crate::service::SessionStatus>),
 }
 
 /// What a service publishes of a job.

@@ -115,3 +115,44 @@ fn runs_in_a_board_session_equal_the_twin_and_a_killed_gateway_closes_it_keeping
     }
     assert_eq!(session(&gateway, &again).ended, Some(SessionEnd::Closed));
 }
+
+#[test]
+fn over_zenoh_a_user_opens_runs_in_and_closes_a_session_that_another_user_cannot_reach() {
+    let dir = scratch("sessions_zenoh");
+    let (ada_token, tokens, ada_entry) = s2_e2e::lab_router::token_file(&dir, &["--user", "ada"]);
+    let (bob_token, _, bob_entry) = s2_e2e::lab_router::token_file(&dir, &["--user", "bob"]);
+    std::fs::write(&tokens, format!("{ada_entry}\n{bob_entry}")).unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{}", s2_e2e::free_port());
+    let (_sim, _) =
+        start_service("s2-sim", &dir.join("sim"), &["--tokens", tokens.to_str().unwrap(), "--zenoh-listen", &endpoint]);
+    let connect =
+        |token: &str| s2_client::ZenohClient::connect(std::slice::from_ref(&endpoint), "s2/sim", token).unwrap();
+    let (ada, bob) = (connect(&ada_token), connect(&bob_token));
+    let request =
+        s2_proto::service::SessionRequest { target: Target::Sim, idle_ms: Some(30_000), ..Default::default() };
+    let id = ada.open_session(&request).unwrap().id;
+    let started = Instant::now();
+    while ada.session_status(&id).unwrap().state != SessionState::Open {
+        assert!(started.elapsed() < Duration::from_secs(10), "the session did not open");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let code = |error: s2_client::ClientError| match error {
+        s2_client::ClientError::Api(api) => (api.code.as_str().to_string(), api.field),
+        other => panic!("{other}"),
+    };
+    let session = Some("session".to_string());
+    // Bob can neither see, run in nor close Ada's session.
+    let stranger = Submission { session: Some(id.clone()), ..Submission::new(Target::Sim, kicked_at(40)) };
+    assert_eq!(code(bob.submit(&stranger).unwrap_err()), ("not_found".into(), session.clone()));
+    assert_eq!(code(bob.session_status(&id).unwrap_err()).0, "not_found");
+    assert_eq!(code(bob.close_session(&id).unwrap_err()).0, "not_found");
+    let run = ada.submit(&stranger).unwrap().id;
+    assert_eq!(wait_for(&ada, &run, |s| s.state.is_terminal()).state, JobState::Completed);
+    assert_eq!(ada.close_session(&id).unwrap().id, id);
+    let started = Instant::now();
+    while ada.session_status(&id).unwrap().state != SessionState::Closed {
+        assert!(started.elapsed() < Duration::from_secs(10), "the session did not close");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert_eq!(code(ada.submit(&stranger).unwrap_err()), ("already_ended".into(), session));
+}

@@ -2,7 +2,7 @@
 
 use crate::{ClientError, JobService};
 use s2_proto::live::{LiveInput, LiveMessage, PolarState};
-use s2_proto::service::{AdminState, JobStatus, Submission};
+use s2_proto::service::{AdminState, JobStatus, SessionRequest, SessionStatus, Submission};
 use s2_proto::zenoh_api::{publication_key, Answer, Publication};
 use s2_proto::{codec, SpikeBatch};
 use std::sync::Arc;
@@ -23,6 +23,13 @@ fn job_of(answer: Answer) -> Result<JobStatus, ClientError> {
     match answer {
         Answer::Job(status) => Ok(*status),
         other => Err(ClientError::Decode(format!("expected a job, got {other:?}"))),
+    }
+}
+
+fn session_of(answer: Answer) -> Result<SessionStatus, ClientError> {
+    match answer {
+        Answer::Session(status) => Ok(*status),
+        other => Err(ClientError::Decode(format!("expected a session, got {other:?}"))),
     }
 }
 
@@ -184,6 +191,21 @@ impl ZenohClient {
 
     fn job(&self, key: String, payload: Vec<u8>) -> Result<JobStatus, ClientError> {
         job_of(self.answer(key, payload)?)
+    }
+
+    /// Ask for a session (`PREFIX/sessions/open`); its runs are submissions naming it.
+    pub fn open_session(&self, request: &SessionRequest) -> Result<SessionStatus, ClientError> {
+        session_of(self.answer(format!("{}/sessions/open", self.prefix), codec::to_postcard(request))?)
+    }
+
+    /// Session `id`.
+    pub fn session_status(&self, id: &str) -> Result<SessionStatus, ClientError> {
+        session_of(self.read(format!("{}/sessions/{id}/status", self.prefix))?)
+    }
+
+    /// Close session `id`.
+    pub fn close_session(&self, id: &str) -> Result<SessionStatus, ClientError> {
+        session_of(self.answer(format!("{}/sessions/{id}/close", self.prefix), Vec::new())?)
     }
 
     /// Stored batches from `from_seq`, by query.

@@ -14,6 +14,10 @@
 //! | `PREFIX/owners/OWNER/jobs/ID/spikes` | publication | `SpikeBatch`, sequence numbers from 0 |
 //! | `PREFIX/owners/OWNER/jobs/ID/polar` | publication | `PolarState` of a live sequence generator, per batch |
 //! | `PREFIX/jobs/ID/input` | subscription | `LiveMessage` to a live job (token attached); the owner's renew its lease |
+//! | `PREFIX/sessions/open` | queryable | `SessionRequest` → `Answer::Session(SessionStatus)`; runs are `submit`s naming it |
+//! | `PREFIX/sessions` | queryable | `bool` closed ones too (none: no) → `Answer::Sessions(Vec<SessionStatus>)` |
+//! | `PREFIX/sessions/ID/status` | queryable | → `Answer::Session` |
+//! | `PREFIX/sessions/ID/close` | queryable | → `Answer::Session` |
 //! | `PREFIX/admin/ACTION` | queryable | → `Answer::Admin(AdminState)`; ACTION: state, pause, resume, drain, quarantine, release |
 //! | `PREFIX/alive` | liveliness token | – |
 //!
@@ -29,7 +33,7 @@ use crate::http::{MAX_BODY, MAX_INPUT_BODY};
 use crate::service::Service;
 use s2_proto::codec::PayloadEncoding;
 use s2_proto::live::LiveMessage;
-use s2_proto::service::{AdminAction, ApiError, ErrorCode, Submission};
+use s2_proto::service::{AdminAction, ApiError, ErrorCode, SessionRequest, Submission};
 use s2_proto::zenoh_api::{publication_key, Answer, Publication};
 use std::sync::Arc;
 use zenoh::bytes::Encoding;
@@ -124,6 +128,22 @@ fn handle(
         }
         ["jobs", id, "status"] => one(answer(service.status(who, id).map(Box::new), Answer::Job)),
         ["jobs", id, "cancel"] => one(answer(service.cancel(who, id).map(Box::new), Answer::Job)),
+        ["sessions", "open"] => one(match encoding.decode::<SessionRequest>(payload) {
+            Err(e) => Answer::Error(ApiError::undecodable(&e)),
+            Ok(request) => answer(service.open_session(who, &request).map(Box::new), Answer::Session),
+        }),
+        ["sessions"] => {
+            let closed = match payload {
+                [] | b"null" => false,
+                bytes => encoding.decode::<bool>(bytes).map_err(|e| ApiError {
+                    field: Some("closed".into()),
+                    ..ApiError::new(ErrorCode::BadRequest, format!("closed: {e}"))
+                })?,
+            };
+            one(answer(service.list_sessions(who, closed), Answer::Sessions))
+        }
+        ["sessions", id, "status"] => one(answer(service.session_status(who, id).map(Box::new), Answer::Session)),
+        ["sessions", id, "close"] => one(answer(service.close_session(who, id).map(Box::new), Answer::Session)),
         ["admin", action] => one(match AdminAction::parse(action) {
             Some(action) => answer(service.admin(who, action), Answer::Admin),
             None => Answer::Error(ServiceError::NoSuchAction(action.to_string()).api()),
