@@ -55,6 +55,9 @@ pub struct Config {
     pub quarantine_after: Option<u32>,
     /// Longest wall time of a live job, in seconds (absent: no limit but its step count).
     pub max_live_s: Option<u64>,
+    /// Whether a session's run under way at the session's time limit is cancelled (default
+    /// false: it completes, then the session closes).
+    pub session_limit_cancels_run: Option<bool>,
     /// zenoh endpoints to listen on, e.g. `["tcp/127.0.0.1:7447"]`; `[]` turns zenoh off.
     pub zenoh_listen: Option<Vec<String>>,
     /// zenoh endpoints to connect to (a router, other peers).
@@ -179,6 +182,7 @@ impl Config {
             tokens: flags.tokens.or(self.tokens),
             quarantine_after: flags.quarantine_after.or(self.quarantine_after),
             max_live_s: flags.max_live_s.or(self.max_live_s),
+            session_limit_cancels_run: flags.session_limit_cancels_run.or(self.session_limit_cancels_run),
             zenoh_listen: flags.zenoh_listen.or(self.zenoh_listen),
             zenoh_connect: flags.zenoh_connect.or(self.zenoh_connect),
             zenoh_prefix: flags.zenoh_prefix.or(self.zenoh_prefix),

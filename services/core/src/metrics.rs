@@ -62,6 +62,8 @@ pub struct Metrics {
     registry: Registry,
     jobs: Family<StateLabel, Gauge>,
     sessions: Family<StateLabel, Gauge>,
+    session_held: Family<OwnerLabel, Gauge<f64, AtomicU64>>,
+    session_run: Family<OwnerLabel, Gauge<f64, AtomicU64>>,
     queued: Family<OwnerLabel, Gauge>,
     phases: Family<PhaseLabel, Histogram, fn() -> Histogram>,
     board: Option<BoardSeries>,
@@ -83,6 +85,9 @@ pub struct ServiceView<'a> {
     pub members: &'a [s2_proto::service::LabMember],
     /// Sessions by state.
     pub sessions: &'a HashMap<SessionState, usize>,
+    /// Per owner, the seconds their sessions held the board over the last 24 hours, and of
+    /// those the seconds their runs took (admins' scrapes only).
+    pub session_seconds: &'a BTreeMap<String, (f64, f64)>,
 }
 
 impl Metrics {
@@ -94,6 +99,18 @@ impl Metrics {
         registry.register("s2_jobs", "Jobs by state", jobs.clone());
         let sessions = Family::<StateLabel, Gauge>::default();
         registry.register("s2_sessions", "Sessions by state", sessions.clone());
+        let session_held = Family::<OwnerLabel, Gauge<f64, AtomicU64>>::default();
+        registry.register(
+            "s2_session_held_seconds",
+            "Seconds each owner's sessions held the board over the last 24 hours",
+            session_held.clone(),
+        );
+        let session_run = Family::<OwnerLabel, Gauge<f64, AtomicU64>>::default();
+        registry.register(
+            "s2_session_run_seconds",
+            "Of those, the seconds the sessions' runs took",
+            session_run.clone(),
+        );
         let queued = Family::<OwnerLabel, Gauge>::default();
         registry.register("s2_queued_jobs", "Queued jobs per owner", queued.clone());
         let phases = Family::<PhaseLabel, Histogram, fn() -> Histogram>::new_with_constructor(phase_histogram);
@@ -115,7 +132,18 @@ impl Metrics {
             "Each service of the lab, by its state: the jobs it is running",
             members.clone(),
         );
-        Metrics { registry, jobs, sessions, queued, phases, board, members, scrape: Mutex::new(()) }
+        Metrics {
+            registry,
+            jobs,
+            sessions,
+            session_held,
+            session_run,
+            queued,
+            phases,
+            board,
+            members,
+            scrape: Mutex::new(()),
+        }
     }
 
     /// A board run ended in a fault.
@@ -140,6 +168,12 @@ impl Metrics {
         for state in [SessionState::Queued, SessionState::Open, SessionState::Closed] {
             let n = view.sessions.get(&state).copied().unwrap_or(0);
             self.sessions.get_or_create(&StateLabel { state: state.name() }).set(n as i64);
+        }
+        self.session_held.clear();
+        self.session_run.clear();
+        for (owner, (held, ran)) in view.session_seconds {
+            self.session_held.get_or_create(&OwnerLabel { owner: escape(owner) }).set(*held);
+            self.session_run.get_or_create(&OwnerLabel { owner: escape(owner) }).set(*ran);
         }
         // Owners with nothing queued any more leave the series.
         self.queued.clear();
@@ -200,12 +234,15 @@ mod tests {
             board: Some((0.25, true)),
             members: &members,
             sessions: &sessions,
+            session_seconds: &BTreeMap::from([("ada".to_string(), (12.5, 3.0))]),
         });
         for line in [
             "s2_jobs{service=\"s2-gateway\",state=\"queued\"} 3",
             "s2_jobs{service=\"s2-gateway\",state=\"completed\"} 0",
             "s2_sessions{service=\"s2-gateway\",state=\"open\"} 1",
             "s2_sessions{service=\"s2-gateway\",state=\"queued\"} 0",
+            "s2_session_held_seconds{service=\"s2-gateway\",owner=\"ada\"} 12.5",
+            "s2_session_run_seconds{service=\"s2-gateway\",owner=\"ada\"} 3.0",
             "s2_queued_jobs{service=\"s2-gateway\",owner=\"a\\\"b\\\\c\\nd\"} 3",
             "s2_board_faults_total{service=\"s2-gateway\"} 1",
             "s2_board_quarantined{service=\"s2-gateway\"} 1",
@@ -227,6 +264,7 @@ mod tests {
             board: None,
             members: &[],
             sessions: &sessions,
+            session_seconds: &BTreeMap::new(),
         });
         assert!(!text.contains("owner="), "{text}");
         assert!(!text.contains("member="), "a member gone from the lab leaves the series: {text}");
@@ -240,6 +278,7 @@ mod tests {
             board: None,
             members: &[],
             sessions: &HashMap::new(),
+            session_seconds: &BTreeMap::new(),
         });
         assert!(!text.contains("s2_board"), "{text}");
     }

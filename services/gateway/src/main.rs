@@ -89,6 +89,7 @@ async fn run() -> anyhow::Result<()> {
         auth,
         quarantine_after: config.quarantine_after.unwrap_or(3),
         max_live: config.max_live(),
+        session_limit_cancels_run: config.session_limit_cancels_run.unwrap_or(false),
         retention: config.retention(),
         lab_name: config.name.clone(),
     };

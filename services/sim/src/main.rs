@@ -44,6 +44,7 @@ async fn run() -> anyhow::Result<()> {
         quotas: config.quotas.clone(),
         auth,
         max_live: config.max_live(),
+        session_limit_cancels_run: config.session_limit_cancels_run.unwrap_or(false),
         retention: config.retention(),
         lab_name: config.name.clone(),
         ..Settings::default()

@@ -181,12 +181,19 @@ impl Service {
         };
         let members = self.store.members()?;
         let sessions = self.store.session_counts()?;
+        let session_seconds: std::collections::BTreeMap<String, (f64, f64)> = if owners {
+            let day = self.store.session_usage_since(now_ms().saturating_sub(86_400_000))?;
+            day.into_iter().map(|(owner, (held, ran))| (owner, (held as f64 / 1e3, ran as f64 / 1e3))).collect()
+        } else {
+            Default::default()
+        };
         Ok(self.metrics.render(&ServiceView {
             counts: &counts,
             queued: &queued,
             board,
             members: &members,
             sessions: &sessions,
+            session_seconds: &session_seconds,
         }))
     }
 }

@@ -37,6 +37,8 @@ pub struct Settings {
     pub quarantine_after: u32,
     /// Longest wall time of a live job.
     pub max_live: Option<Duration>,
+    /// A session's run under way at the session's time limit is cancelled (else it completes).
+    pub session_limit_cancels_run: bool,
     /// How long ended jobs are kept (unless pinned); `None` keeps them until their owner's
     /// store use passes its quota.
     pub retention: Option<Duration>,
@@ -54,6 +56,7 @@ impl Default for Settings {
             auth: Auth::single(s2_client::token::new_token(), Identity::admin("local")),
             quarantine_after: 3,
             max_live: None,
+            session_limit_cancels_run: false,
             retention: Some(crate::config::DEFAULT_RETENTION),
             lab_name: None,
         }
@@ -77,6 +80,7 @@ pub struct Service {
     quotas: Quotas,
     limits: Limits,
     pub(crate) max_live: Option<Duration>,
+    pub(crate) session_limit_cancels_run: bool,
     pub(crate) retention: Option<Duration>,
     /// The service's name in the lab.
     pub(crate) lab_name: String,
@@ -142,6 +146,7 @@ impl Service {
             quotas: settings.quotas.over(&Quotas::DEFAULT_OUTPUT),
             limits: Limits::default(),
             max_live: settings.max_live,
+            session_limit_cancels_run: settings.session_limit_cancels_run,
             retention: settings.retention,
             lab_name,
             cancels: Mutex::new(HashMap::new()),

@@ -13,10 +13,13 @@ fn wta() -> Job {
 }
 
 fn started(quotas: Quotas) -> Arc<Service> {
+    started_with(Settings { quotas, ..Settings::default() })
+}
+
+fn started_with(settings: Settings) -> Arc<Service> {
     let store = Store::open(std::path::Path::new(":memory:")).unwrap();
     let runner: Arc<dyn Runner> = Arc::new(SimRunner);
-    let service =
-        Service::with("test", store, vec![(runner, vec![Target::Sim])], Settings { quotas, ..Settings::default() });
+    let service = Service::with("test", store, vec![(runner, vec![Target::Sim])], settings);
     service.start().unwrap();
     service
 }
@@ -178,5 +181,21 @@ fn the_lab_shows_every_session_its_owner_and_id_only_to_them_and_admins() {
     assert_eq!(all[0].ends_by_ms, all[0].opened_ms.map(|opened| opened + 60_000));
     let text = service.metrics_text(false).unwrap();
     assert!(text.contains("s2_sessions{service=\"test\",state=\"open\"} 1"), "{text}");
+    service.stop();
+}
+
+#[test]
+fn where_configured_the_run_under_way_at_the_time_limit_is_cancelled() {
+    let service = started_with(Settings { session_limit_cancels_run: true, ..Settings::default() });
+    let ada = Identity::user("ada");
+    let limited = opened(&service, &ada, &sim_session(300, Some(300)));
+    let endless = s2_engine::testgen::always_firing(256, 10_000_000, 10_000, false);
+    let run = service.submit(&ada, &in_session(&limited.id, endless)).unwrap().id;
+    let status = ended(&service, &ada, &run);
+    assert_eq!(status.state, JobState::Cancelled, "{status:?}");
+    until("the session closes", || service.session_status(&ada, &limited.id).unwrap().state == SessionState::Closed);
+    let closed = service.session_status(&ada, &limited.id).unwrap();
+    assert_eq!(closed.ended, Some(SessionEnd::Limit));
+    assert!(closed.held_ms < 5_000, "{closed:?}");
     service.stop();
 }

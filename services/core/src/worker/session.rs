@@ -1,14 +1,17 @@
 //! A worker holding a session: the session's runs, one after another as they come, each run
 //! alone as a job of its own (never packed with another's, so the session's network stays on the
 //! runner's PEs between them), until the session is closed, reaches its time limit or idle
-//! timeout, its board is quarantined or the service stops.
+//! timeout, its board is quarantined or the service stops. A run under way at the time limit
+//! completes, or is cancelled where `session_limit_cancels_run` says so.
 
 use super::first_phase;
 use crate::service::Service;
+use crate::store::now_ms;
 use crate::store::HeldSession;
 use s2_proto::service::SessionEnd;
 use s2_proto::Limits;
 use std::sync::atomic::Ordering;
+use std::sync::mpsc::{self, RecvTimeoutError};
 use std::time::Duration;
 
 /// Longest wait for a session's next run before its deadlines are looked at again.
@@ -40,7 +43,22 @@ impl Service {
                     let job = s2_proto::validate_owned(claimed.job.clone(), &Limits::default()).map_err(|errors| {
                         crate::runner::RunFailure::InvalidJob(format!("the stored job is invalid:\n{errors}"))
                     });
+                    // Where so configured, the run is cancelled at the session's time limit.
+                    let (ended, watch) = mpsc::channel::<()>();
+                    let cancel = flag.clone();
+                    let left = held.opened_ms.saturating_add(held.limit_ms).saturating_sub(now_ms());
+                    let watchdog = self.session_limit_cancels_run.then(|| {
+                        std::thread::spawn(move || {
+                            if watch.recv_timeout(Duration::from_millis(left)) == Err(RecvTimeoutError::Timeout) {
+                                cancel.store(true, Ordering::SeqCst);
+                            }
+                        })
+                    });
                     self.execute(runner.as_ref(), claimed, job, flag);
+                    drop(ended);
+                    if let Some(watchdog) = watchdog {
+                        let _ = watchdog.join();
+                    }
                 }
                 Ok(None) => {
                     let (lock, condvar) = &self.work;
