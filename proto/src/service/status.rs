@@ -92,7 +92,7 @@ pub struct JobStatus {
     pub target: Target,
     /// Where the job runs or ran, `board` or `sim`; absent until a worker takes it.
     pub runs_on: Option<Target>,
-    /// The lab's service that took it last (see [`LabMember`]); absent until one does.
+    /// The lab's service that took it last (see [`LabMember`](super::LabMember)); absent until one does.
     #[serde(default)]
     pub ran_by: Option<String>,
     /// The job's current state.

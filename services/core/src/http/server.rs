@@ -3,7 +3,7 @@
 //! is admitted by the [`Admission`] ledger — which closes the anonymous connection that has
 //! waited longest for a head when a new one needs its room, and refuses one only when every
 //! connection is busy or charged to a caller. A connection whose writes wait for the stall
-//! timeout is broken off ([`WriteDeadline`]).
+//! timeout is broken off (`write_deadline.rs`).
 
 pub use super::admission::HttpLimits;
 use super::admission::{Admission, Connection};

@@ -84,11 +84,13 @@ export async function pageLab(main, _, signal) {
     fill(sessions, h("h2", { text: "Sessions" }), held.length === 0
       ? h("p", { class: "muted", text: "No runner is held." })
       : h("div", { class: "table-wrap" }, h("table", { id: "sessions-table" },
-        h("thead", {}, h("tr", {}, ["Runner", "State", "Session", "Held for", "Time left", "Runs", ""].map((t) => h("th", { scope: "col", text: t })))),
+        h("thead", {}, h("tr", {}, ["Runner", "State", "Session", "Holds", "Held for", "Time left", "Runs", ""].map((t) => h("th", { scope: "col", text: t })))),
         h("tbody", {}, held.map((s) => h("tr", { class: s.mine ? "mine" : "" },
           h("td", { text: s.runner }), h("td", {}, badge(s.state)),
           h("td", {}, s.id ? h("span", { text: s.id }) : h("span", { class: "muted", text: "another user's session" }),
             s.mine ? h("span", { class: "muted", text: " (yours)" }) : s.owner ? h("span", { class: "muted", text: ` (${s.owner})` }) : null),
+          // A session holds its whole runner: on the board, every user PE of it.
+          h("td", { text: s.runner === "board" && runner ? `all ${runner.status.user_pes} PEs` : "the whole runner" }),
           h("td", { text: s.opened_ms === null ? "waiting" : duration(view.at_ms - s.opened_ms) }),
           h("td", { text: s.ends_by_ms === null ? "–" : duration(Math.max(0, s.ends_by_ms - view.at_ms)) }),
           h("td", { text: s.runs }),
