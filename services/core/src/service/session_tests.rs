@@ -102,11 +102,13 @@ fn a_session_closes_at_its_idle_timeout_or_its_time_limit_and_its_queued_runs_ar
     assert_eq!(closed.ended, Some(SessionEnd::Idle));
     assert!((200..5_000).contains(&closed.held_ms), "{closed:?}");
     // A limit reached while runs wait: the run under way completes, those after it are cancelled.
-    let limited = opened(&service, &ada, &sim_session(300, Some(300)));
+    // Thirty runs of 51 million neuron updates each: more than a 100 ms limit holds, whatever
+    // the build's speed.
+    let limited = opened(&service, &ada, &sim_session(100, Some(100)));
     let mut long = s2_engine::testgen::always_firing(256, 200_000, 10_000, false);
     long.name = "long".into();
     let runs: Vec<String> =
-        (0..3).map(|_| service.submit(&ada, &in_session(&limited.id, long.clone())).unwrap().id).collect();
+        (0..30).map(|_| service.submit(&ada, &in_session(&limited.id, long.clone())).unwrap().id).collect();
     until("the limited session closes", || {
         service.session_status(&ada, &limited.id).unwrap().state == SessionState::Closed
     });
@@ -119,7 +121,9 @@ fn a_session_closes_at_its_idle_timeout_or_its_time_limit_and_its_queued_runs_ar
         })
         .collect();
     assert_eq!(states[0], (JobState::Completed, None), "{states:?}");
-    assert_eq!(states[2], (JobState::Cancelled, Some(Reason::SessionClosed)), "{states:?}");
+    assert_eq!(states[29], (JobState::Cancelled, Some(Reason::SessionClosed)), "{states:?}");
+    let ended_as = |state| states.iter().filter(|(s, _)| *s == state).count();
+    assert_eq!(ended_as(JobState::Completed) + ended_as(JobState::Cancelled), 30, "{states:?}");
     service.stop();
 }
 
