@@ -235,6 +235,10 @@ fn every_answer_is_documented_and_matches_its_schema_and_every_documented_answer
         ("POST", "/v1/seqgen", "/v1/seqgen"),
         ("GET", "/v1/jobs/{id}/spec", "/v1/jobs/x/spec"),
         ("GET", "/v1/jobs/{id}/trajectory", "/v1/jobs/x/trajectory"),
+        ("GET", "/v1/sessions", "/v1/sessions"),
+        ("POST", "/v1/sessions", "/v1/sessions"),
+        ("GET", "/v1/sessions/{id}", "/v1/sessions/x"),
+        ("DELETE", "/v1/sessions/{id}", "/v1/sessions/x"),
     ];
     for (method, route, path) in anonymous {
         assert_eq!(h.send(call(method, route, path, None)).0, 401);
@@ -383,6 +387,40 @@ fn every_answer_is_documented_and_matches_its_schema_and_every_documented_answer
         (409, json!("idempotency_key"))
     );
 
+    // A session: opened, run in, listed, read and closed; the refusals of each.
+    let open = |body: Value| call("POST", "/v1/sessions", "/v1/sessions", ana).json(&body);
+    let field_of = |body: &str| serde_json::from_str::<Value>(body).unwrap()["field"].clone();
+    let (status, body) = h.send(open(json!({"target": "sim", "idle_ms": 60000})));
+    assert_eq!(status, 201, "{body}");
+    let session = serde_json::from_str::<Value>(&body).unwrap()["id"].as_str().unwrap().to_string();
+    let mut run = submission("sim");
+    run["session"] = json!(session);
+    let (status, body) = h.send(call("POST", "/v1/jobs", "/v1/jobs", ana).json(&run));
+    assert_eq!(status, 201, "{body}");
+    wait_until_completed(&mut h, serde_json::from_str::<Value>(&body).unwrap()["id"].as_str().unwrap());
+    run["session"] = json!("nobody");
+    let (status, body) = h.send(call("POST", "/v1/jobs", "/v1/jobs", ana).json(&run));
+    assert_eq!((status, field_of(&body)), (404, json!("session")), "{body}");
+    h.send(call("GET", "/v1/sessions", "/v1/sessions?closed=true", ana));
+    assert_eq!(h.send(call("GET", "/v1/sessions", "/v1/sessions?closed=maybe", ana)).0, 400);
+    let (_, body) = h.send(call("GET", "/v1/sessions/{id}", format!("/v1/sessions/{session}"), ana));
+    assert_eq!(serde_json::from_str::<Value>(&body).unwrap()["runs"], json!(1), "{body}");
+    assert_eq!(h.send(call("GET", "/v1/sessions/{id}", "/v1/sessions/nobody", ana)).0, 404);
+    assert_eq!(h.send(call("DELETE", "/v1/sessions/{id}", "/v1/sessions/nobody", ana)).0, 404);
+    let (status, body) = h.send(open(json!({"target": "sim", "limit_ms": 10})));
+    assert_eq!((status, field_of(&body)), (400, json!("limit_ms")), "{body}");
+    let (status, body) = h.send(open(json!({"target": "sim", "priority": 1000})));
+    assert_eq!((status, field_of(&body)), (403, json!("priority")), "{body}");
+    let huge = vec![b' '; s2_core::http::MAX_BODY + 1];
+    assert_eq!(h.send(call("POST", "/v1/sessions", "/v1/sessions", ana).bytes("application/json", huge)).0, 413);
+    let (_, body) = h.send(open(json!({"target": "sim"})));
+    let second = serde_json::from_str::<Value>(&body).unwrap()["id"].as_str().unwrap().to_string();
+    let (status, body) = h.send(open(json!({"target": "sim"})));
+    assert_eq!((status, field_of(&body)), (429, json!("max_sessions_per_user")), "{body}");
+    for id in [&session, &second] {
+        assert_eq!(h.send(call("DELETE", "/v1/sessions/{id}", format!("/v1/sessions/{id}"), ana)).0, 200);
+    }
+
     // A job mapped without running it: onto a board named (this service has none), refused
     // without one, for an unknown one, for a bad job, a body too large, and a job that does not
     // fit, naming the population that does not.
@@ -450,6 +488,8 @@ fn every_answer_is_documented_and_matches_its_schema_and_every_documented_answer
     assert_eq!(h.send(call("POST", "/v1/admin/{action}", "/v1/admin/bogus", root)).0, 404);
     h.send(call("POST", "/v1/admin/{action}", "/v1/admin/drain", root));
     assert_eq!(h.send(call("POST", "/v1/jobs", "/v1/jobs", ana).json(&submission("sim"))).0, 503);
+    let opening = call("POST", "/v1/sessions", "/v1/sessions", ana).json(&json!({"target": "sim"}));
+    assert_eq!(h.send(opening).0, 503);
     h.send(call("POST", "/v1/admin/{action}", "/v1/admin/resume", root));
 
     // While the queue is paused: a queued job has no result, takes live input, and is cancelled.
