@@ -36,22 +36,10 @@ impl Service {
         let mut view = cached.as_ref().expect("just made").1.clone();
         drop(cached);
         for entry in &mut view.queue {
-            let owner = entry.owner.take().unwrap_or_default();
-            entry.mine = owner == who.user;
-            if who.may_see(&owner) {
-                entry.owner = Some(owner);
-            } else {
-                entry.id = None;
-            }
+            entry.mine = shown_to(who, &mut entry.owner, &mut entry.id);
         }
         for session in &mut view.sessions {
-            let owner = session.owner.take().unwrap_or_default();
-            session.mine = owner == who.user;
-            if who.may_see(&owner) {
-                session.owner = Some(owner);
-            } else {
-                session.id = None;
-            }
+            session.mine = shown_to(who, &mut session.owner, &mut session.id);
         }
         Ok(view)
     }
@@ -196,4 +184,17 @@ impl Service {
             session_seconds: &session_seconds,
         }))
     }
+}
+
+/// An entry of the lab view (a queued job, a session) as `who` sees it: its `owner` and `id`
+/// stay only where `who` may see them (another user's is only a place). Whether it is `who`'s.
+fn shown_to(who: &Identity, owner: &mut Option<String>, id: &mut Option<String>) -> bool {
+    let owned = owner.take().unwrap_or_default();
+    let mine = owned == who.user;
+    if who.may_see(&owned) {
+        *owner = Some(owned);
+    } else {
+        *id = None;
+    }
+    mine
 }

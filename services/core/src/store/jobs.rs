@@ -118,14 +118,12 @@ impl Store {
 
     /// Queued jobs whose target a worker serving `serves` may take: live jobs first, then by age.
     pub fn queued(&self, serves: &[Target]) -> Result<Vec<Queued>, StoreError> {
-        // Target names are fixed identifiers, not user text.
-        let targets: Vec<String> = serves.iter().map(|t| format!("'{}'", t.name())).collect();
         // A live job runs where it was submitted: its owner's inputs and lease reach that service.
         let sql = format!(
             "SELECT seq, id, owner, priority, live IS NOT NULL, crashes FROM jobs WHERE state = 'queued' AND target IN ({})
                AND (live IS NULL OR accepted_by IS NULL OR accepted_by = ?1) AND session IS NULL
              ORDER BY live IS NULL, seq",
-            targets.join(", ")
+            target_list(serves)
         );
         let me = self.member_name();
         let rows = self.session(|s| s.query(&sql, args![me.as_ref()]))?;

@@ -30,6 +30,20 @@ pub(super) struct Membership {
 }
 
 /// Jobs a service was running when it stopped.
+/// Rows (jobs, sessions) claimed by this service's last instance (`?1`) or by no service: at a
+/// start, the instance of this start has claimed nothing yet, so every claim in its name is its
+/// predecessor's.
+pub(super) const OWN_CLAIMS: &str = "(claimed_by IS NULL OR claimed_by = ?1)";
+
+/// Rows claimed by a service other than this one (`?1`) that has gone silent or left the lab.
+pub(super) fn orphaned_claims() -> String {
+    let silent_since = now_ms().saturating_sub(MEMBER_SILENT_MS);
+    format!(
+        "claimed_by IS NOT NULL AND claimed_by <> ?1 AND claimed_by NOT IN
+             (SELECT name FROM members WHERE seen_ms >= {silent_since})"
+    )
+}
+
 pub(super) const INTERRUPTED: &str = "state IN ('submitted', 'mapping', 'loading', 'running', 'reading')";
 
 /// How often a joining service looks again whether a service of its name has gone quiet.
@@ -174,20 +188,14 @@ impl Store {
     /// too.
     pub fn requeue_interrupted(&self, max_crashes: u32) -> Result<Interrupted, StoreError> {
         let me = self.member_name();
-        // The instance of this start has claimed nothing yet: every claim in its name is its
-        // predecessor's.
-        self.requeue_where("(claimed_by IS NULL OR claimed_by = ?1)", me.as_deref(), max_crashes)
+        self.requeue_where(OWN_CLAIMS, me.as_deref(), max_crashes)
     }
 
     /// The jobs of services gone silent (or gone from the lab) go back to the queue, as if each
     /// had restarted; none of this service's own.
     pub fn requeue_orphans(&self, max_crashes: u32) -> Result<Interrupted, StoreError> {
         let Some(me) = self.member_name() else { return Ok(Interrupted::default()) };
-        let silent_since = now_ms().saturating_sub(MEMBER_SILENT_MS);
-        let orphaned = format!(
-            "claimed_by IS NOT NULL AND claimed_by <> ?1 AND claimed_by NOT IN
-                 (SELECT name FROM members WHERE seen_ms >= {silent_since})"
-        );
+        let orphaned = orphaned_claims();
         self.requeue_where(&orphaned, Some(&me), max_crashes)
     }
 

@@ -376,6 +376,12 @@ fn parse_encoding(text: &str) -> Result<PayloadEncoding, StoreError> {
     PayloadEncoding::parse(text).ok_or_else(|| StoreError::Corrupt(format!("publication encoding {text:?}")))
 }
 
+/// `serves` as an SQL list of string literals: target names are fixed identifiers, not user
+/// text, so they may be written into a statement.
+fn target_list(serves: &[Target]) -> String {
+    serves.iter().map(|t| format!("'{}'", t.name())).collect::<Vec<_>>().join(", ")
+}
+
 fn parse_target(text: &str) -> Result<Target, StoreError> {
     Target::parse(text).ok_or_else(|| StoreError::Corrupt(format!("target {text:?}")))
 }

@@ -3,9 +3,9 @@
 //! closed, their runs that had not started cancelled. A session's runs are jobs of its id; no
 //! other worker takes them.
 
-use super::lab::INTERRUPTED;
+use super::lab::{orphaned_claims, INTERRUPTED, OWN_CLAIMS};
 use super::sql::{args, Row};
-use super::{notify_queued, now_ms, parse_target, Claimed, Queued, Store, StoreError};
+use super::{notify_queued, now_ms, parse_target, target_list, Claimed, Queued, Store, StoreError};
 use s2_proto::service::{JobState, SessionEnd, SessionState, SessionStatus, Target};
 
 /// A session as its opening stores it.
@@ -91,11 +91,9 @@ impl Store {
 
     /// The queued sessions a worker serving `serves` may take, as queue entries.
     pub fn queued_sessions(&self, serves: &[Target]) -> Result<Vec<Queued>, StoreError> {
-        // Target names are fixed identifiers, not user text.
-        let targets: Vec<String> = serves.iter().map(|t| format!("'{}'", t.name())).collect();
         let sql = format!(
             "SELECT after_seq, id, owner, priority FROM sessions WHERE state = 'queued' AND target IN ({}) ORDER BY after_seq",
-            targets.join(", ")
+            target_list(serves)
         );
         let rows = self.session(|s| s.query(&sql, &[]))?;
         rows.iter()
@@ -281,15 +279,7 @@ impl Store {
     /// silent: their runner's state went with the service. Their ids.
     pub fn close_interrupted_sessions(&self, orphans_only: bool) -> Result<Vec<String>, StoreError> {
         let me = self.member_name();
-        let silent_since = now_ms().saturating_sub(s2_proto::service::MEMBER_SILENT_MS);
-        let whose = if orphans_only {
-            format!(
-                "claimed_by IS NOT NULL AND claimed_by <> ?1 AND claimed_by NOT IN
-                     (SELECT name FROM members WHERE seen_ms >= {silent_since})"
-            )
-        } else {
-            "(claimed_by IS NULL OR claimed_by = ?1)".to_string()
-        };
+        let whose = if orphans_only { orphaned_claims() } else { OWN_CLAIMS.to_string() };
         if orphans_only && me.is_none() {
             return Ok(Vec::new());
         }

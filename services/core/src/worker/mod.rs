@@ -175,9 +175,7 @@ impl Service {
                     let claimed = *claimed;
                     // Cancellable from its claim on, also while companions are sought.
                     let flag = self.begin(runner.as_ref(), &claimed);
-                    // Validated at submission; checked again as it comes back from the disk.
-                    let job = s2_proto::validate_owned(claimed.job.clone(), &Limits::default())
-                        .map_err(|errors| RunFailure::InvalidJob(format!("the stored job is invalid:\n{errors}")));
+                    let job = stored_job(&claimed);
                     // A job that ran through a crash runs alone: a crash it causes again is then
                     // its own, not its companions'.
                     let companions = match &job {
@@ -434,6 +432,12 @@ impl Service {
 }
 
 /// The phase a job is in once claimed.
+/// A claimed job, validated at submission, checked again as it comes back from the disk.
+fn stored_job(claimed: &Claimed) -> Result<ValidJob, RunFailure> {
+    s2_proto::validate_owned(claimed.job.clone(), &Limits::default())
+        .map_err(|errors| RunFailure::InvalidJob(format!("the stored job is invalid:\n{errors}")))
+}
+
 fn first_phase(runner: &dyn Runner) -> JobState {
     if runner.target() == Target::Board {
         JobState::Mapping

@@ -4,12 +4,11 @@
 //! timeout, its board is quarantined or the service stops. A run under way at the time limit
 //! completes, or is cancelled where `session_limit_cancels_run` says so.
 
-use super::first_phase;
+use super::{first_phase, stored_job};
 use crate::service::Service;
 use crate::store::now_ms;
 use crate::store::HeldSession;
 use s2_proto::service::SessionEnd;
-use s2_proto::Limits;
 use std::sync::atomic::Ordering;
 use std::sync::mpsc::{self, RecvTimeoutError};
 use std::time::Duration;
@@ -40,9 +39,7 @@ impl Service {
             match self.store.next_session_run(&held.id, first_phase(runner.as_ref())) {
                 Ok(Some(claimed)) => {
                     let flag = self.begin(runner.as_ref(), &claimed);
-                    let job = s2_proto::validate_owned(claimed.job.clone(), &Limits::default()).map_err(|errors| {
-                        crate::runner::RunFailure::InvalidJob(format!("the stored job is invalid:\n{errors}"))
-                    });
+                    let job = stored_job(&claimed);
                     // Where so configured, the run is cancelled at the session's time limit.
                     let (ended, watch) = mpsc::channel::<()>();
                     let cancel = flag.clone();
