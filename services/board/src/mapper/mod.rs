@@ -311,28 +311,7 @@ pub fn map(job: &ValidJob, options: &MapOptions) -> Result<Mapping, MapError> {
             .map_or(cap, |place| cap.min(place.max_neurons_per_pe))
     };
     let mut pieces: Vec<u32> = pops.iter().map(|p| p.size.div_ceil(cap_of(p))).collect();
-    // The paper spreads the WTA over as many PEs as possible; we give spare PEs to populations
-    // with all-to-all inputs, which shortens their per-PE work, as long as the others fit.
-    let all_to_all_targets: Vec<usize> = (0..pops.len())
-        .filter(|&p| {
-            job.network.projections.iter().any(|proj| {
-                matches!(proj.connector, Connector::AllToAll(_)) && job.population_index(&proj.post) == Some(p)
-            })
-        })
-        .collect();
-    let mut spread = pieces.clone();
-    let dense: usize = pieces.iter().map(|&n| n as usize).sum();
-    let chips_needed = dense.div_ceil(PES_USER).max(1) * PES_USER;
-    let spare = chips_needed.min(options.board.user_pes()).saturating_sub(dense);
-    for k in 0..spare {
-        if all_to_all_targets.is_empty() || !options.spread {
-            break;
-        }
-        let p = all_to_all_targets[k % all_to_all_targets.len()];
-        if spread[p] < pops[p].size {
-            spread[p] += 1;
-        }
-    }
+    let spread = if options.spread { spread(job, &pieces, options) } else { pieces.clone() };
     // First try the spread placement; if a PE overflows, fall back to the dense one and split
     // whatever overflows.
     if let Some(mapping) = build(job, &spread, options).ok().and_then(|m| routed(m).ok()) {
@@ -392,10 +371,8 @@ fn build(job: &Job, pieces: &[u32], options: &MapOptions) -> Result<Mapping, Bui
     let mut dram = 0u64;
     let mut images = Vec::new();
     let mut sram_bytes = Vec::new();
-    let mut targets = Vec::new();
     for slice in &slices {
         let image = compile(job, &slices, slice, options, &mut dram).map_err(BuildError::Map)?;
-        targets.push(targets_of(job, &slices, slice));
         let layout = image::layout(&image);
         if let Some(over) = layout.over_budget() {
             let (region, region_bytes) = layout.largest();
@@ -417,6 +394,7 @@ fn build(job: &Job, pieces: &[u32], options: &MapOptions) -> Result<Mapping, Bui
         sram_bytes.push(layout.total());
         images.push(image);
     }
+    let targets = targets_of(&images);
     Ok(Mapping { slices, images, steps, sram_bytes, targets, board: options.board })
 }
 
@@ -430,23 +408,57 @@ fn too_many(population: &str, needed: usize, board: BoardKind) -> MapError {
     MapError::TooManyPes { population: population.to_string(), needed, board, available: board.user_pes() }
 }
 
-/// The PEs that receive `slice`'s spikes: every PE of every population it projects to (each
-/// PE's population table then takes only the spikes that reach its neurons).
-fn targets_of(job: &Job, slices: &[Slice], slice: &Slice) -> Vec<u16> {
-    let pop = &job.network.populations[slice.population];
-    let mut targets: Vec<u16> = job
-        .network
-        .projections
+/// The PEs that receive each image's spikes, in image order: those whose population table has
+/// an entry for its key. A spike goes only where it reaches a neuron, so a `one_to_one` source
+/// slice feeds the few PEs its neurons' partners sit on, not every PE of the post population.
+fn targets_of(images: &[PeImage]) -> Vec<Vec<u16>> {
+    let mut receivers: std::collections::HashMap<u32, Vec<u16>> = std::collections::HashMap::new();
+    for image in images {
+        if let Body::Neurons { table, .. } = &*image.body {
+            for entry in table {
+                receivers.entry(entry.key).or_default().push(image.pe);
+            }
+        }
+    }
+    images
         .iter()
-        .filter(|p| p.pre == pop.name)
-        .flat_map(|proj| {
-            let post = job.population_index(&proj.post).unwrap();
-            slices.iter().filter(move |s| s.population == post).map(|s| s.pe)
+        .map(|image| {
+            let mut targets = receivers.remove(&image.routing_key).unwrap_or_default();
+            targets.dedup();
+            targets
         })
-        .collect();
-    targets.sort_unstable();
-    targets.dedup();
-    targets
+        .collect()
+}
+
+/// Relative cost of one neuron's tick on a PE, by model (the firmware bench's instructions per
+/// neuron update; a source's program is cheaper than a neuron's update).
+fn cost_per_neuron(model: Model) -> u32 {
+    match model {
+        Model::SpikeSource => 1,
+        _ => 2,
+    }
+}
+
+/// PEs per population when the spare PEs of the chips the job needs anyway are given out: each
+/// spare PE goes to the population whose PEs carry the most work (neurons times their cost), so
+/// the slowest PE, which sets the chip's tick, has as little as it can. The paper spreads its WTA
+/// over as many PEs as possible for the same reason; spreading every population also spreads the
+/// spikes received, since each PE receives only the spikes that reach its own neurons.
+fn spread(job: &Job, pieces: &[u32], options: &MapOptions) -> Vec<u32> {
+    let pops = &job.network.populations;
+    let dense: usize = pieces.iter().map(|&n| n as usize).sum();
+    let chips_needed = dense.div_ceil(PES_USER).max(1) * PES_USER;
+    let spare = chips_needed.min(options.board.user_pes()).saturating_sub(dense);
+    let mut spread = pieces.to_vec();
+    let load = |p: usize, pes: u32| pops[p].size.div_ceil(pes) * cost_per_neuron(pops[p].model);
+    for _ in 0..spare {
+        let busiest = (0..pops.len()).filter(|&p| spread[p] < pops[p].size).max_by_key(|&p| (load(p, spread[p]), p));
+        match busiest {
+            Some(p) => spread[p] += 1,
+            None => break,
+        }
+    }
+    spread
 }
 
 /// `mapping`, made for a job with the same network and options, re-derived for `job`: the same
@@ -485,4 +497,60 @@ pub fn remap(mapping: &Mapping, job: &ValidJob, options: &MapOptions) -> Result<
         targets: mapping.targets.clone(),
         board: mapping.board,
     }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use s2_engine::seqgen::{design, SeqGenParams};
+
+    fn seqgen(nodes: u32) -> ValidJob {
+        s2_proto::validate(&design(&SeqGenParams::sized(nodes, 50)).unwrap().job, &s2_proto::Limits::default()).unwrap()
+    }
+
+    #[test]
+    fn a_spike_goes_only_to_the_pes_whose_table_takes_it() {
+        let mapping = map(&seqgen(512), &MapOptions::default()).unwrap();
+        let tables: Vec<&[TableEntry]> = mapping
+            .images
+            .iter()
+            .map(|image| match &*image.body {
+                Body::Neurons { table, .. } => table.as_slice(),
+                Body::Sources { .. } => &[],
+            })
+            .collect();
+        for (image, targets) in mapping.images.iter().zip(&mapping.targets) {
+            let takers: Vec<u16> = mapping
+                .images
+                .iter()
+                .zip(&tables)
+                .filter(|(_, table)| table.iter().any(|e| e.key == image.routing_key))
+                .map(|(receiver, _)| receiver.pe)
+                .collect();
+            assert_eq!(targets, &takers, "PE {}", image.pe);
+        }
+        // A modulation source PE feeds the few PEs of its neurons' partners, not every PE of
+        // the population it drives.
+        let sources = mapping.slices.iter().zip(&mapping.targets).filter(|(s, _)| s.population >= 4);
+        assert!(sources.clone().all(|(_, targets)| targets.len() <= 3), "{:?}", sources.collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn spare_pes_go_to_the_busiest_populations() {
+        let job = seqgen(512);
+        let mapping = map(&job, &MapOptions::default()).unwrap();
+        assert_eq!(mapping.images.len(), PES_USER, "the chip's spare PEs are all used");
+        // The busiest PE carries within two neurons of an even share of the work.
+        let loads: Vec<u32> = mapping
+            .slices
+            .iter()
+            .map(|s| s.len() * cost_per_neuron(job.network.populations[s.population].model))
+            .collect();
+        let even = loads.iter().sum::<u32>().div_ceil(PES_USER as u32);
+        let most = *loads.iter().max().unwrap();
+        assert!(most <= even + 2 * cost_per_neuron(Model::Lif), "{most} against an even {even}");
+        // Without spreading, as few PEs as fit.
+        let dense = map(&job, &MapOptions { spread: false, ..MapOptions::default() }).unwrap();
+        assert_eq!(dense.images.len(), 24);
+    }
 }

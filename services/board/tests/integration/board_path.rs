@@ -79,12 +79,14 @@ proptest! {
 fn jobs_that_do_not_fit_together_are_not_packed() {
     let board = emulator(Faults::default());
     let mut transceiver = Transceiver::open(board.addr()).unwrap();
-    let big = valid(&seqgen(512, 100));
+    // Packed jobs take as few PEs as fit, as the board runner maps them.
+    let options = MapOptions { spread: false, ..MapOptions::default() };
+    let big = valid(&seqgen(2500, 100));
     let (small, alone) = (valid(&seqgen(16, 100)), on_cpu(&seqgen(16, 100)));
     let mut cache = ImageCache::default();
-    let none = run_packed(&mut transceiver, &mut cache, &[&big, &big], &MapOptions::default()).unwrap();
-    assert!(none.is_none(), "two 124-PE jobs exceed the chip's 148 PEs");
-    let both = run_packed(&mut transceiver, &mut cache, &[&big, &small], &MapOptions::default()).unwrap().unwrap();
+    let none = run_packed(&mut transceiver, &mut cache, &[&big, &big], &options).unwrap();
+    assert!(none.is_none(), "two 80-PE jobs exceed the chip's 148 PEs");
+    let both = run_packed(&mut transceiver, &mut cache, &[&big, &small], &options).unwrap().unwrap();
     assert_eq!(observable(&both[1]), observable(&alone));
 }
 

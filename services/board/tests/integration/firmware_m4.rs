@@ -108,7 +108,7 @@ fn the_sequence_generator_runs_bit_exact_on_the_cortex_m4f() {
     }
     let traces = traces_of(&job, StimulusMode::Procedural);
     let timing = assert_bit_exact_on_m4(&traces);
-    assert!(timing.mean_slowest() > 1000.0, "{timing:?}");
+    assert!(timing.mean_slowest() > 200.0, "{timing:?}");
     assert!(timing.per_packet().is_some());
 }
 

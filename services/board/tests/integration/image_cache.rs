@@ -89,7 +89,8 @@ fn a_second_job_of_the_same_network_writes_only_what_differs() {
         let (result, again) = on_board(&board, &mut cache, &second, &options);
         assert_eq!(observable(&result), observable(&on_cpu(&second)));
         assert!(
-            again.loaded.bytes_written * 10 < again.loaded.image_bytes,
+            // What changes is per PE (run length, recording addresses, programs), over 140 PEs.
+            again.loaded.bytes_written * 8 < again.loaded.image_bytes,
             "a cache hit rewrites a small part: {:?}",
             again.loaded
         );
@@ -98,7 +99,7 @@ fn a_second_job_of_the_same_network_writes_only_what_differs() {
     // The same job again finds nothing to write but the recordings' bookkeeping.
     let (result, third) = on_board(&board, &mut cache, &first, &options);
     assert_eq!(observable(&result), observable(&on_cpu(&first)));
-    assert!(third.loaded.bytes_written * 10 < third.loaded.image_bytes, "{:?}", third.loaded);
+    assert!(third.loaded.bytes_written * 8 < third.loaded.image_bytes, "{:?}", third.loaded);
 }
 
 #[test]
