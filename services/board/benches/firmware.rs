@@ -117,10 +117,12 @@ fn main() {
                 .filter(|(e, _)| **e == Event::Tick)
                 .map(|(_, &c)| c)
                 .collect();
-            if let Body::Neurons { model, .. } = *image.body {
-                let mean_tick = ticks.iter().sum::<u64>() as f64 / ticks.len() as f64;
-                per_model.entry(model.name()).or_default().push((image.neurons as f64, mean_tick));
-            }
+            let model = match *image.body {
+                Body::Neurons { model, .. } => model,
+                Body::Sources { .. } => s2_proto::Model::SpikeSource,
+            };
+            let mean_tick = ticks.iter().sum::<u64>() as f64 / ticks.len() as f64;
+            per_model.entry(model.name()).or_default().push((image.neurons as f64, mean_tick));
         }
         packets += timing.packets;
         packet_instructions += timing.packet_instructions;

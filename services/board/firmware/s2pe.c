@@ -92,7 +92,16 @@ static struct neuron_state *neuron_states(uint8_t *sram) {
 static uint32_t *program_cursors(uint8_t *sram) { return (uint32_t *)(void *)neuron_states(sram); }
 
 /* MODEL.md §1: results below 2^-126 in magnitude (zeros, subnormals) become +0.0; a NaN becomes
- * the quiet NaN 0x7fc00000, because x86 and Arm generate NaNs of different signs. */
+ * the quiet NaN 0x7fc00000, because x86 and Arm generate NaNs of different signs. On the
+ * Cortex-M4F the FPU runs in default-NaN mode (set_fpu_mode), where every NaN an operation makes
+ * is already 0x7fc00000, and every value flushed is an operation's result: a compare of the
+ * magnitude in the FPU is the whole rule. */
+#if defined(__ARM_FP)
+#define FPSCR_DEFAULT_NAN (1u << 25) /* DN; round to nearest even and flush-to-zero off (FZ 0) */
+static void set_fpu_mode(void) { __asm__ volatile("vmsr fpscr, %0" : : "r"(FPSCR_DEFAULT_NAN)); }
+static inline __attribute__((always_inline)) float flush(float x) { return __builtin_fabsf(x) < 0x1p-126f ? 0.0f : x; }
+#else
+static void set_fpu_mode(void) {}
 static float flush(float x) {
     uint32_t bits;
     memcpy(&bits, &x, 4);
@@ -106,6 +115,7 @@ static float flush(float x) {
     }
     return x;
 }
+#endif
 
 /* Integer input sums wrap as two's complement (validation keeps real jobs far from it). */
 static int32_t wrapping_add(int32_t a, int32_t b) { return (int32_t)((uint32_t)a + (uint32_t)b); }
@@ -330,6 +340,7 @@ int32_t s2pe_boot(uint8_t *sram, uint32_t sram_bytes) {
     if (rd16(sram + 4) != S2PE_IMAGE_VERSION) {
         return S2PE_BAD_VERSION;
     }
+    set_fpu_mode();
     uint32_t kind = kind_of(sram), model = model_of(sram), n = neurons_of(sram);
     if (!((kind == KIND_NEURONS && model_known(model)) || (kind == KIND_SOURCES && model == MODEL_SPIKE_SOURCE))) {
         return S2PE_BAD_KIND;
@@ -435,10 +446,16 @@ static inline __attribute__((always_inline)) struct params params_at(const uint8
     return p;
 }
 
+/* The tick's all-to-all input of each channel, the same for every neuron: read once, before the
+ * loop (the compiler cannot hoist loads from SRAM that the loop also writes). */
+struct broadcast {
+    int32_t channel[CHANNELS];
+};
+
 /* MODEL.md §4, steps 1-2, for one channel: deliver the slot, decay, then add. */
-static inline __attribute__((always_inline)) void deliver(struct neuron_state *neuron, const struct pe_state *st,
+static inline __attribute__((always_inline)) void deliver(struct neuron_state *neuron, const struct broadcast *all,
                                                           float alpha, uint32_t c, uint32_t slot) {
-    int32_t input = wrapping_add(neuron->ring[c][slot], st->broadcast[c][slot]);
+    int32_t input = wrapping_add(neuron->ring[c][slot], all->channel[c]);
     neuron->ring[c][slot] = 0;
     neuron->trace[c] = flush(alpha * neuron->trace[c] + (float)input);
 }
@@ -447,13 +464,13 @@ static inline __attribute__((always_inline)) void deliver(struct neuron_state *n
  * channel the model lacks (lif, alif: gain; lif_gain: inh) has no projections and is not
  * computed. */
 static inline __attribute__((always_inline)) float drive_of(const struct params *p, struct neuron_state *neuron,
-                                                            const struct pe_state *st, uint32_t model, uint32_t slot) {
-    deliver(neuron, st, p->alpha[0], 0, slot);
+                                                            const struct broadcast *all, uint32_t model, uint32_t slot) {
+    deliver(neuron, all, p->alpha[0], 0, slot);
     if (model != MODEL_LIF_GAIN) {
-        deliver(neuron, st, p->alpha[1], 1, slot);
+        deliver(neuron, all, p->alpha[1], 1, slot);
     }
     if (model == MODEL_LIF_GAIN || model == MODEL_LIF_GATED) {
-        deliver(neuron, st, p->alpha[2], 2, slot);
+        deliver(neuron, all, p->alpha[2], 2, slot);
     }
     float exc = neuron->trace[0], inh = neuron->trace[1], gain = neuron->trace[2];
     return flush(model == MODEL_LIF_GAIN ? exc * gain : model == MODEL_LIF_GATED ? exc * gain - inh : exc - inh);
@@ -481,15 +498,15 @@ static inline __attribute__((always_inline)) int membrane_step(const struct para
 
 /* lif, lif_gain, lif_gated (MODEL.md §4). */
 static inline __attribute__((always_inline)) int update_lif(const struct params *p, struct neuron_state *neuron,
-                                                            const struct pe_state *st, uint32_t model, uint32_t slot) {
-    return membrane_step(p, neuron, drive_of(p, neuron, st, model, slot), p->theta, 0, 0, 0);
+                                                            const struct broadcast *all, uint32_t model, uint32_t slot) {
+    return membrane_step(p, neuron, drive_of(p, neuron, all, model, slot), p->theta, 0, 0, 0);
 }
 
 /* alif (MODEL.md §2): the adaptation decays, the threshold in force is theta + a, and a spike
  * raises a by the increment. */
 static inline __attribute__((always_inline)) int update_alif(const struct params *p, struct neuron_state *neuron,
-                                                             const struct pe_state *st, uint32_t slot) {
-    float drive = drive_of(p, neuron, st, MODEL_ALIF, slot);
+                                                             const struct broadcast *all, uint32_t slot) {
+    float drive = drive_of(p, neuron, all, MODEL_ALIF, slot);
     float decayed = flush(p->alpha_adapt * neuron->second);
     int spiked = membrane_step(p, neuron, drive, p->theta + decayed, 0, 0, 0);
     neuron->second = spiked ? flush(decayed + p->adapt_increment) : decayed;
@@ -498,18 +515,20 @@ static inline __attribute__((always_inline)) int update_alif(const struct params
 
 /* lif_prob (MODEL.md §2): lif whose spikes at its threshold are drawn, local neuron `i`. */
 static inline __attribute__((always_inline)) int update_lif_prob(const struct params *p, struct neuron_state *neuron,
-                                                                 const struct pe_state *st, uint32_t slot, uint32_t i) {
-    float drive = drive_of(p, neuron, st, MODEL_LIF_PROB, slot);
-    return membrane_step(p, neuron, drive, p->theta, 1, p->first + i, st->tick);
+                                                                 const struct broadcast *all, uint32_t slot, uint32_t i,
+                                                                 uint32_t tick) {
+    float drive = drive_of(p, neuron, all, MODEL_LIF_PROB, slot);
+    return membrane_step(p, neuron, drive, p->theta, 1, p->first + i, tick);
 }
 
 /* qubo_neuron (MODEL.md §2): V' = ((beta V - 0.1 S) - 0.15 V (V V - 1)) + noise, the noise
  * 0.1 theta + theta z from the neuron's normal draw; a spike at V' >= theta resets by `reset`. */
 static inline __attribute__((always_inline)) int update_qubo(const struct params *p, struct neuron_state *neuron,
-                                                             const struct pe_state *st, uint32_t slot, uint32_t i) {
-    float drive = drive_of(p, neuron, st, MODEL_QUBO_NEURON, slot);
+                                                             const struct broadcast *all, uint32_t slot, uint32_t i,
+                                                             uint32_t tick) {
+    float drive = drive_of(p, neuron, all, MODEL_QUBO_NEURON, slot);
     float v = neuron->v;
-    float noise = 0.1f * p->theta + p->theta * normal_draw(p->seed, p->first + i, st->tick);
+    float noise = 0.1f * p->theta + p->theta * normal_draw(p->seed, p->first + i, tick);
     float updated = flush(((p->beta * v - 0.1f * drive) - (0.15f * v) * (v * v - 1.0f)) + noise);
     if (updated >= p->theta) {
         neuron->v = p->subtract ? flush(updated - p->theta) : p->v_reset;
@@ -522,8 +541,8 @@ static inline __attribute__((always_inline)) int update_qubo(const struct params
 /* izhikevich (MODEL.md §2): I = S + bias; two half steps of 0.5 ms with the step's first u;
  * then u; a spike at v >= 30 sets v = c and raises u by d. */
 static inline __attribute__((always_inline)) int update_izhikevich(const struct params *p, struct neuron_state *neuron,
-                                                                   const struct pe_state *st, uint32_t slot) {
-    float input = drive_of(p, neuron, st, MODEL_IZHIKEVICH, slot) + p->bias;
+                                                                   const struct broadcast *all, uint32_t slot) {
+    float input = drive_of(p, neuron, all, MODEL_IZHIKEVICH, slot) + p->bias;
     float v = neuron->v, u = neuron->second;
     for (int half = 0; half < 2; half++) {
         float quadratic = ((0.04f * v) * v + 5.0f * v) + 140.0f;
@@ -553,17 +572,19 @@ static inline __attribute__((always_inline)) void update_model(uint8_t *sram, st
     if (hoist) {
         shared = params_at(params, model);
     }
+    const struct broadcast all = { { st->broadcast[0][slot], st->broadcast[1][slot], st->broadcast[2][slot] } };
+    uint32_t tick = st->tick;
     for (uint32_t i = 0; i < n; i++) {
         struct params own;
         if (!hoist) {
             own = params_at(params + stride * i, model);
         }
         const struct params *p = hoist ? &shared : &own;
-        int spiked = model == MODEL_ALIF         ? update_alif(p, &ns[i], st, slot)
-                     : model == MODEL_IZHIKEVICH ? update_izhikevich(p, &ns[i], st, slot)
-                     : model == MODEL_LIF_PROB   ? update_lif_prob(p, &ns[i], st, slot, i)
-                     : model == MODEL_QUBO_NEURON ? update_qubo(p, &ns[i], st, slot, i)
-                                                 : update_lif(p, &ns[i], st, model, slot);
+        int spiked = model == MODEL_ALIF         ? update_alif(p, &ns[i], &all, slot)
+                     : model == MODEL_IZHIKEVICH ? update_izhikevich(p, &ns[i], &all, slot)
+                     : model == MODEL_LIF_PROB   ? update_lif_prob(p, &ns[i], &all, slot, i, tick)
+                     : model == MODEL_QUBO_NEURON ? update_qubo(p, &ns[i], &all, slot, i, tick)
+                                                 : update_lif(p, &ns[i], &all, model, slot);
         if (spiked) {
             fire(st, i);
         }
@@ -730,10 +751,13 @@ static void record(uint8_t *sram, struct pe_state *st, uint32_t tick) {
 }
 
 void s2pe_tick(uint8_t *sram) {
+    set_fpu_mode();
     struct pe_state *st = pe_state(sram);
     uint32_t tick = st->tick;
     if (kind_of(sram) == KIND_NEURONS) {
-        memset(st->fired_bits, 0, sizeof st->fired_bits);
+        for (uint32_t w = 0, words = (neurons_of(sram) + 31) / 32; w < words; w++) {
+            st->fired_bits[w] = 0;
+        }
         update_neurons(sram, st, tick % SLOTS);
     } else {
         /* Injections fire even when the programs are silenced. */
@@ -750,9 +774,41 @@ void s2pe_tick(uint8_t *sram) {
 
 /* ---- received spikes ---- */
 
-static void add_input(struct neuron_state *ns, uint32_t n, int64_t target, uint32_t channel, uint32_t slot, int32_t weight) {
-    if (target >= 0 && target < (int64_t)n) {
+/* Add `weight` to local neuron `target`'s ring slot; a target outside the PE is not for it (a
+ * source index less a negative offset wraps to far above any neuron count). */
+static inline __attribute__((always_inline)) void add_input(struct neuron_state *ns, uint32_t n, uint32_t target,
+                                                            uint32_t channel, uint32_t slot, int32_t weight) {
+    if (target < n) {
         ns[target].ring[channel][slot] = wrapping_add(ns[target].ring[channel][slot], weight);
+    }
+}
+
+/* The rows that take more than one add: out of line, so that the common ones (one_to_one and
+ * all_to_all) keep their values in registers. */
+static __attribute__((noinline)) void apply_row(const uint8_t *sram, struct neuron_state *ns, uint32_t n,
+                                                const struct table_entry *e, uint32_t j, uint32_t next) {
+    const uint8_t *rows = region(sram, REGION_ROWS);
+    uint32_t slot = (next + e->delay) % SLOTS;
+    if (e->row == ROW_RING_SHIFT) {
+        uint64_t shifted = (uint64_t)(uint32_t)e->a + j + e->d;
+        /* The source and the shift lie below the population size: one subtraction suffices. */
+        shifted = shifted < 2 * (uint64_t)e->c ? (shifted >= e->c ? shifted - e->c : shifted) : shifted % e->c;
+        if (shifted >= e->b && shifted - e->b < n) {
+            add_input(ns, n, (uint32_t)(shifted - e->b), e->channel, slot, e->weight);
+        }
+    } else if (j < e->b) {
+        const uint8_t *row = rows + rd32(rows + (uint32_t)e->a + 4 * j);
+        uint32_t synapses = rd16(row);
+        if (e->row == ROW_LIST) {
+            for (const uint8_t *synapse = row + 2, *end = synapse + 3 * synapses; synapse < end; synapse += 3) {
+                add_input(ns, n, synapse[0], e->channel, (next + synapse[2]) % SLOTS, (int8_t)synapse[1]);
+            }
+        } else { /* ROW_WIDE_LIST: target bits 0-7, delay 8-10, weight 11-31 (LAYOUT.md) */
+            for (const uint8_t *synapse = row + 2, *end = synapse + 4 * synapses; synapse < end; synapse += 4) {
+                uint32_t word = rd32(synapse);
+                add_input(ns, n, word & 0xFF, e->channel, (next + (word >> 8 & 7)) % SLOTS, (int32_t)word >> 11);
+            }
+        }
     }
 }
 
@@ -760,61 +816,34 @@ void s2pe_packet(uint8_t *sram, uint32_t key) {
     if (kind_of(sram) != KIND_NEURONS) {
         return;
     }
-    struct pe_state *st = pe_state(sram);
-    struct neuron_state *ns = neuron_states(sram);
     const uint8_t *t = region(sram, REGION_TABLE);
-    const uint8_t *rows = region(sram, REGION_ROWS);
-    const struct table_entry *entries = (const struct table_entry *)(const void *)(t + 4);
-    uint32_t n = neurons_of(sram), j = key & 0xFF;
-    /* Sent at tick st->tick - 1: a delay d lands in slot (st->tick + d) mod 8 (MODEL.md §4.7). */
-    uint32_t next = st->tick;
-    uint32_t source = key & KEY_PE_MASK, count = rd32(t), first = 0;
-    for (uint32_t end = count; first < end;) {
-        uint32_t middle = first + (end - first) / 2;
-        if (entries[middle].key < source) {
-            first = middle + 1;
+    const struct table_entry *e = (const struct table_entry *)(const void *)(t + 4), *end = e + rd32(t);
+    uint32_t source = key & KEY_PE_MASK, j = key & 0xFF;
+    /* The first entry of the source PE's key: the table is sorted by key. */
+    for (uint32_t span = (uint32_t)(end - e); span > 0;) {
+        uint32_t half = span / 2;
+        if (e[half].key < source) {
+            e += half + 1;
+            span -= half + 1;
         } else {
-            end = middle;
+            span = half;
         }
     }
-    for (uint32_t k = first; k < count && entries[k].key == source; k++) {
-        const struct table_entry *e = &entries[k];
-        uint32_t slot = (next + e->delay) % SLOTS;
-        switch (e->row) {
-        case ROW_ONE_TO_ONE:
-            add_input(ns, n, (int64_t)j + e->a, e->channel, slot, e->weight);
-            break;
-        case ROW_RING_SHIFT: {
-            uint64_t shifted = (uint64_t)(uint32_t)e->a + j + e->d;
-            /* The source and the shift lie below the population size: one subtraction suffices. */
-            shifted = shifted < 2 * (uint64_t)e->c ? (shifted >= e->c ? shifted - e->c : shifted) : shifted % e->c;
-            add_input(ns, n, (int64_t)shifted - e->b, e->channel, slot, e->weight);
-            break;
-        }
-        case ROW_ALL_TO_ALL:
+    struct pe_state *st = pe_state(sram);
+    struct neuron_state *ns = neuron_states(sram);
+    /* Sent at tick st->tick - 1: a delay d lands in slot (st->tick + d) mod 8 (MODEL.md §4.7). */
+    uint32_t next = st->tick, n = neurons_of(sram);
+    for (; e < end && e->key == source; e++) {
+        if (e->row == ROW_ONE_TO_ONE) {
+            add_input(ns, n, j + (uint32_t)e->a, e->channel, (next + e->delay) % SLOTS, e->weight);
+        } else if (e->row == ROW_ALL_TO_ALL) {
+            uint32_t slot = (next + e->delay) % SLOTS;
             st->broadcast[e->channel][slot] = wrapping_add(st->broadcast[e->channel][slot], e->weight);
             if (e->b == 0) {
-                add_input(ns, n, (int64_t)j + e->a, e->channel, slot, -e->weight);
+                add_input(ns, n, j + (uint32_t)e->a, e->channel, slot, -e->weight);
             }
-            break;
-        case ROW_LIST:
-            if (j < e->b) {
-                const uint8_t *row = rows + rd32(rows + (uint32_t)e->a + 4 * j);
-                for (uint32_t s = 0, synapses = rd16(row); s < synapses; s++) {
-                    const uint8_t *synapse = row + 2 + 3 * s;
-                    add_input(ns, n, synapse[0], e->channel, (next + synapse[2]) % SLOTS, (int8_t)synapse[1]);
-                }
-            }
-            break;
-        default: /* ROW_WIDE_LIST: target bits 0-7, delay 8-10, weight 11-31 (LAYOUT.md) */
-            if (j < e->b) {
-                const uint8_t *row = rows + rd32(rows + (uint32_t)e->a + 4 * j);
-                for (uint32_t s = 0, synapses = rd16(row); s < synapses; s++) {
-                    uint32_t word = rd32(row + 2 + 4 * s);
-                    add_input(ns, n, word & 0xFF, e->channel, (next + (word >> 8 & 7)) % SLOTS, (int32_t)word >> 11);
-                }
-            }
-            break;
+        } else {
+            apply_row(sram, ns, n, e, j, next);
         }
     }
 }

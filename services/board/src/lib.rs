@@ -2,6 +2,7 @@
 //! host side (mapper, loader, readout, transceiver) and the board side (the emulator).
 
 pub mod board;
+pub mod budget;
 pub mod cache;
 pub mod capacity;
 pub mod chip;

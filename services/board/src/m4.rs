@@ -27,6 +27,16 @@ const SOURCES: [(&str, &str); 7] = [
     ("m4/m4.ld", include_str!("../firmware/m4/m4.ld")),
 ];
 
+/// Instructions the chip's hardware layer spends to send a multicast packet: a check that the
+/// communication controller's queue has room and a store of the key to its transmit register,
+/// as SpiNNaker's runtime does (`spin1_send_mc_packet`). The harness's own layer, which writes
+/// every call out through semihosting, is not counted; this is counted in its place.
+pub const HAL_SEND_INSTRUCTIONS: u64 = 4;
+/// Instructions the chip's hardware layer spends to start a DMA transfer (a DRAM write or a
+/// live-stream copy): the source, destination, length and control words stored to the DMA
+/// controller's registers, with the addresses formed.
+pub const HAL_DMA_INSTRUCTIONS: u64 = 10;
+
 /// Why the Arm build or its emulation failed.
 #[derive(Debug, thiserror::Error)]
 pub enum M4Error {
@@ -249,7 +259,8 @@ pub struct M4Pe {
     pub boot: Result<(), BootError>,
     /// The hardware-layer calls of each tick, as [`PeTrace::ticks`] holds the native ones.
     pub ticks: Vec<TickOutput>,
-    /// Instructions of each event, in the trace's order.
+    /// Instructions of each event, in the trace's order: the program's own, counted, and its
+    /// hardware-layer calls at the chip's cost (`HAL_SEND_INSTRUCTIONS`, `HAL_DMA_INSTRUCTIONS`).
     pub instructions: Vec<u64>,
 }
 
@@ -308,10 +319,15 @@ fn decode_run(bytes: &[u8], traces: &[PeTrace]) -> Result<M4Run, M4Error> {
         let (mut ticks, mut costs) = (Vec::new(), Vec::new());
         for event in trace.events.iter().filter(|_| boot.is_ok()) {
             let mut out = TickOutput::default();
+            let mut layer = 0u64;
             loop {
                 match w.next()? {
-                    tag if tag == b'S' as u32 => out.spikes.push(w.next()?),
+                    tag if tag == b'S' as u32 => {
+                        out.spikes.push(w.next()?);
+                        layer += HAL_SEND_INSTRUCTIONS;
+                    }
                     tag if tag == b'D' as u32 => {
+                        layer += HAL_DMA_INSTRUCTIONS;
                         let address = w.next()? as u64 | (w.next()? as u64) << 32;
                         let len = w.next()? as usize;
                         let data = w.take(len / 4)?;
@@ -320,6 +336,7 @@ fn decode_run(bytes: &[u8], traces: &[PeTrace]) -> Result<M4Run, M4Error> {
                     }
                     tag if tag == b'L' as u32 => {
                         let _key = w.next()?;
+                        layer += HAL_DMA_INSTRUCTIONS;
                         let count = w.next()? as usize;
                         out.live = Some(w.take(count)?);
                     }
@@ -327,7 +344,8 @@ fn decode_run(bytes: &[u8], traces: &[PeTrace]) -> Result<M4Run, M4Error> {
                     _ => return Err(M4Error::Malformed("unknown record")),
                 }
             }
-            costs.push(w.next()? as u64 * instructions_per_count);
+            let own = (w.next()? as i32).max(0) as u64 * instructions_per_count;
+            costs.push(own + layer);
             if *event == Event::Tick {
                 ticks.push(out);
             }

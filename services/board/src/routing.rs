@@ -10,16 +10,26 @@
 use crate::board::{Layout, Route, RouterEntry, Tree};
 use crate::chip::KEY_PE_MASK;
 
-/// One sending PE's packets: its key (`chip::spike_key(pe, 0)`; the neuron bits are ignored)
-/// and the dense PEs that receive them.
+/// Spikes of one sending PE and the dense PEs that receive them: all of its spikes, or those of
+/// a block of its neurons (the key's neuron bits above the mask's).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Net {
     /// The sending PE (dense board index).
     pub source: u16,
-    /// The key of its spikes with the neuron bits clear.
+    /// The key of its spikes (`chip::spike_key(pe, first neuron of the block)`).
     pub key: u32,
-    /// The PEs that receive its spikes (dense board indices).
+    /// The key bits that select the net's spikes: `KEY_PE_MASK` for all of the PE's, more for
+    /// a block of its neurons.
+    pub mask: u32,
+    /// The PEs that receive them (dense board indices).
     pub targets: Vec<u16>,
+}
+
+impl Net {
+    /// All of `source`'s spikes, sent with `key`, to `targets`.
+    pub fn whole(source: u16, key: u32, targets: Vec<u16>) -> Net {
+        Net { source, key, mask: KEY_PE_MASK, targets }
+    }
 }
 
 /// Why a chip run cannot be routed.
@@ -85,13 +95,16 @@ pub fn build(layout: &Layout, nets: &[Net], capacity: usize) -> Result<RouterTab
     let (pes, chips) = (layout.kind.user_pes(), layout.chips.len());
     // What reaches each chip: (key, Some(route)) for an entry, (key, None) for a packet that the
     // default route carries straight through, which no entry may catch.
-    let mut reached: Vec<Vec<(u32, Option<Route>)>> = vec![Vec::new(); chips];
+    let mut reached: Vec<Vec<Reached>> = vec![Vec::new(); chips];
     let mut trees: Vec<Option<Tree>> = vec![None; chips];
     let mut senders: std::collections::HashMap<u32, u16> = std::collections::HashMap::with_capacity(nets.len());
     for net in nets {
-        let key = net.key & KEY_PE_MASK;
-        if let Some(first) = senders.insert(key, net.source) {
-            return Err(RoutingError::DuplicateKey { key, first, second: net.source });
+        let (key, mask) = (net.key & net.mask, net.mask | KEY_PE_MASK);
+        match senders.insert(key & KEY_PE_MASK, net.source) {
+            Some(first) if first != net.source => {
+                return Err(RoutingError::DuplicateKey { key: key & KEY_PE_MASK, first, second: net.source })
+            }
+            _ => {}
         }
         if let Some(&pe) = std::iter::once(&net.source).chain(&net.targets).find(|&&pe| pe as usize >= pes) {
             return Err(RoutingError::NoSuchPe { pe, pes });
@@ -99,7 +112,7 @@ pub fn build(layout: &Layout, nets: &[Net], capacity: usize) -> Result<RouterTab
         let (root, _) = Layout::place(net.source);
         if net.targets.is_empty() {
             // Its packets still reach its own router, and no merged entry may send them on.
-            reached[root].push((key, None));
+            reached[root].push(Reached { key, mask, route: None });
             continue;
         }
         let tree = trees[root].get_or_insert_with(|| layout.tree(root));
@@ -122,23 +135,40 @@ pub fn build(layout: &Layout, nets: &[Net], capacity: usize) -> Result<RouterTab
         for (chip, route) in routes.into_iter().enumerate() {
             let Some(route) = route else { continue };
             let passing = tree[chip].is_some_and(|(_, arrived)| route.pes == [0; 5] && route.links == arrived.bit());
-            reached[chip].push((key, (!passing).then_some(route)));
+            reached[chip].push(Reached { key, mask, route: (!passing).then_some(route) });
         }
     }
     let mut tables = RouterTables { chips: Vec::with_capacity(chips), ..RouterTables::default() };
-    for (chip, mut keys) in reached.into_iter().enumerate() {
-        let uncompressed: Vec<RouterEntry> = keys
-            .iter()
-            .filter_map(|&(key, route)| Some(RouterEntry { key, mask: KEY_PE_MASK, route: route? }))
-            .collect();
+    for (chip, reached) in reached.into_iter().enumerate() {
+        let uncompressed: Vec<RouterEntry> =
+            reached.iter().filter_map(|r| Some(RouterEntry { key: r.key, mask: r.mask, route: r.route? })).collect();
         tables.uncompressed_entries += uncompressed.len();
         if uncompressed.len() <= capacity {
             tables.chips.push(uncompressed);
             continue;
         }
-        keys.sort_unstable_by_key(|&(key, _)| key);
+        // Compressed over sending PEs: a PE whose blocks take one route here is one key; one
+        // whose blocks take different routes keeps its blocks' entries, first, and is a key no
+        // merged entry may cover.
+        let mut by_pe: std::collections::BTreeMap<u32, Vec<&Reached>> = std::collections::BTreeMap::new();
+        for r in &reached {
+            by_pe.entry(r.key & KEY_PE_MASK).or_default().push(r);
+        }
         let mut compressed = Vec::new();
-        if let Node::Uniform(Some(route)) = aggregate(&keys, 0, 0, &mut compressed) {
+        let keys: Vec<(u32, Way)> = by_pe
+            .into_iter()
+            .map(|(pe_key, blocks)| {
+                if blocks.iter().all(|b| b.route == blocks[0].route) {
+                    (pe_key, Way::Route(blocks[0].route))
+                } else {
+                    compressed.extend(
+                        blocks.iter().filter_map(|b| Some(RouterEntry { key: b.key, mask: b.mask, route: b.route? })),
+                    );
+                    (pe_key, Way::Blocks(pe_key))
+                }
+            })
+            .collect();
+        if let Node::Uniform(Way::Route(Some(route))) = aggregate(&keys, 0, 0, &mut compressed) {
             compressed.push(RouterEntry { key: 0, mask: 0, route });
         }
         if compressed.len() > capacity {
@@ -158,13 +188,32 @@ pub fn build(layout: &Layout, nets: &[Net], capacity: usize) -> Result<RouterTab
     Ok(tables)
 }
 
+/// A net's packets arriving at a chip: their key and mask, and the route of its entry (None:
+/// they pass by the default route, and no entry may catch them).
+#[derive(Clone)]
+struct Reached {
+    key: u32,
+    mask: u32,
+    route: Option<Route>,
+}
+
+/// What the packets of one sending PE do at a chip, for compression.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Way {
+    /// All take this route (None: the default route).
+    Route(Option<Route>),
+    /// Its blocks take different routes, by entries of their own (the PE's key, so that no two
+    /// PEs' are equal).
+    Blocks(u32),
+}
+
 /// What a subtree of the key space holds.
 enum Node {
     /// No key that reaches the chip.
     Empty,
-    /// Keys that all take this route (None: all pass by the default route).
-    Uniform(Option<Route>),
-    /// Keys of different routes; their entries are already written.
+    /// Keys that all go one way.
+    Uniform(Way),
+    /// Keys of different ways; their entries are already written.
     Mixed,
 }
 
@@ -172,9 +221,9 @@ enum Node {
 /// a subtree whose reached keys all take one route becomes one entry, and unreached keys are
 /// anyone's. Writes the entries of mixed subtrees' uniform children into `out` and says what
 /// the subtree holds. Masks never look below the neuron bits.
-fn aggregate(keys: &[(u32, Option<Route>)], prefix: u32, depth: u32, out: &mut Vec<RouterEntry>) -> Node {
+fn aggregate(keys: &[(u32, Way)], prefix: u32, depth: u32, out: &mut Vec<RouterEntry>) -> Node {
     let Some(&(_, first)) = keys.first() else { return Node::Empty };
-    if keys.iter().all(|&(_, route)| route == first) {
+    if keys.iter().all(|&(_, way)| way == first) {
         return Node::Uniform(first);
     }
     // Keys are distinct above the neuron bits, so a mixed subtree is never deeper than 24.
@@ -183,7 +232,7 @@ fn aggregate(keys: &[(u32, Option<Route>)], prefix: u32, depth: u32, out: &mut V
     let children = [(&keys[..split], prefix), (&keys[split..], prefix | bit)];
     let mask = !(u32::MAX >> (depth + 1));
     for (part, child_prefix) in children {
-        if let Node::Uniform(Some(route)) = aggregate(part, child_prefix, depth + 1, out) {
+        if let Node::Uniform(Way::Route(Some(route))) = aggregate(part, child_prefix, depth + 1, out) {
             out.push(RouterEntry { key: child_prefix, mask, route });
         }
     }
@@ -200,8 +249,10 @@ mod tests {
     /// Every net's packets reach exactly its targets, once each, and nothing is dropped.
     fn check_delivery(layout: &Layout, tables: &RouterTables, nets: &[Net]) {
         for net in nets {
-            for neuron in [0u8, 77, 255] {
-                let walked = walk(layout, &tables.chips, net.source, net.key | neuron as u32);
+            // The first, a middle and the last neuron of the net's block.
+            let block = !net.mask & 0xFF;
+            for neuron in [0, block / 2 + 1, block].map(|k| (net.key & net.mask) | k.min(block)) {
+                let walked = walk(layout, &tables.chips, net.source, neuron);
                 assert!(walked.dropped.is_empty(), "net {net:?} dropped at {:?}", walked.dropped);
                 let mut got = walked.delivered.clone();
                 got.sort_unstable();
@@ -213,11 +264,21 @@ mod tests {
         }
     }
 
+    /// Sending PEs, each with one net or its neurons split into 2 or 4 blocks of their own.
     fn nets_strategy(kind: BoardKind) -> impl Strategy<Value = Vec<Net>> {
         let pes = kind.user_pes() as u16;
-        proptest::collection::btree_map(0..pes, proptest::collection::vec(0..pes, 0..12), 1..80).prop_map(|map| {
+        let targets = proptest::collection::vec(proptest::collection::vec(0..pes, 0..12), 4);
+        proptest::collection::btree_map(0..pes, (0u32..3, targets), 1..80).prop_map(|map| {
             map.into_iter()
-                .map(|(source, targets)| Net { source, key: spike_key(source, 0), targets })
+                .flat_map(|(source, (split, targets))| {
+                    let size = 256 >> split;
+                    (0..1u32 << split).zip(targets).map(move |(block, targets)| Net {
+                        source,
+                        key: spike_key(source, (block * size) as u8),
+                        mask: KEY_PE_MASK | (0xFF & !(size - 1)),
+                        targets,
+                    })
+                })
                 .collect::<Vec<_>>()
         })
     }
@@ -225,10 +286,7 @@ mod tests {
     #[test]
     fn a_one_chip_run_needs_one_entry_per_sending_pe() {
         let layout = BoardKind::OneChip.layout();
-        let nets = vec![
-            Net { source: 0, key: spike_key(0, 0), targets: vec![1, 2] },
-            Net { source: 1, key: spike_key(1, 0), targets: vec![] },
-        ];
+        let nets = vec![Net::whole(0, spike_key(0, 0), vec![1, 2]), Net::whole(1, spike_key(1, 0), vec![])];
         let tables = build(&layout, &nets, 1024).unwrap();
         assert_eq!(tables.chips.len(), 1);
         assert_eq!(tables.chips[0].len(), 1);
@@ -242,7 +300,7 @@ mod tests {
         let layout = BoardKind::FortyEightChips.layout();
         let chip = |xy| layout.chips.iter().position(|&c| c == xy).unwrap() as u16;
         let (from, to) = (chip((0, 3)) * PES_USER as u16, chip((7, 3)) * PES_USER as u16 + 5);
-        let nets = vec![Net { source: from, key: spike_key(from, 0), targets: vec![to] }];
+        let nets = vec![Net::whole(from, spike_key(from, 0), vec![to])];
         let tables = build(&layout, &nets, 1024).unwrap();
         assert_eq!(tables.entries(), 2, "{:?}", tables.chips);
         let walked = walk(&layout, &tables.chips, from, spike_key(from, 3));
@@ -254,10 +312,7 @@ mod tests {
     #[test]
     fn two_senders_of_one_key_are_refused() {
         let layout = BoardKind::FourChips.layout();
-        let nets = [
-            Net { source: 3, key: spike_key(3, 0), targets: vec![200] },
-            Net { source: 4, key: spike_key(3, 9), targets: vec![300] },
-        ];
+        let nets = [Net::whole(3, spike_key(3, 0), vec![200]), Net::whole(4, spike_key(3, 9), vec![300])];
         let error = build(&layout, &nets, 1).unwrap_err();
         assert_eq!(error, RoutingError::DuplicateKey { key: spike_key(3, 0), first: 3, second: 4 });
     }
@@ -267,14 +322,12 @@ mod tests {
         // 148 PEs of chip 0 each send to their own neighbour PE on chip 1: every route
         // differs, and a router of 16 entries cannot hold chip 1's table.
         let layout = BoardKind::FourChips.layout();
-        let nets: Vec<Net> =
-            (0..148u16).map(|pe| Net { source: pe, key: spike_key(pe, 0), targets: vec![148 + pe] }).collect();
+        let nets: Vec<Net> = (0..148u16).map(|pe| Net::whole(pe, spike_key(pe, 0), vec![148 + pe])).collect();
         let error = build(&layout, &nets, 16).unwrap_err();
         assert!(matches!(error, RoutingError::TableFull { chip: 1, x: 1, y: 0, capacity: 16, .. }), "{error}");
         assert!(error.to_string().contains("chip (1, 0)"), "{error}");
         // The same PEs all sending to one PE of chip 3 compress to one entry per chip.
-        let nets: Vec<Net> =
-            (0..148u16).map(|pe| Net { source: pe, key: spike_key(pe, 0), targets: vec![3 * 148] }).collect();
+        let nets: Vec<Net> = (0..148u16).map(|pe| Net::whole(pe, spike_key(pe, 0), vec![3 * 148])).collect();
         let tables = build(&layout, &nets, 16).unwrap();
         assert_eq!(tables.chips.iter().map(Vec::len).collect::<Vec<_>>(), [1, 0, 0, 1]);
         assert_eq!(tables.uncompressed_entries, 2 * 148);

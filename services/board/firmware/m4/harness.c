@@ -68,34 +68,6 @@ static void put(uint32_t word) {
     out_buffer[out_words++] = word;
 }
 
-/* ---- the hardware layer: every call is written out ---- */
-
-enum { TAG_SPIKE = 'S', TAG_DRAM = 'D', TAG_LIVE = 'L', TAG_END = 'E' };
-
-void hal_send_spike(uint32_t key) {
-    put(TAG_SPIKE);
-    put(key);
-}
-
-void hal_dram_write(uint64_t address, const void *data, uint32_t bytes) {
-    put(TAG_DRAM);
-    put((uint32_t)address);
-    put((uint32_t)(address >> 32));
-    put(bytes);
-    for (uint32_t k = 0; k < bytes / 4; k++) {
-        put(((const uint32_t *)data)[k]);
-    }
-}
-
-void hal_live_spikes(uint32_t key, const uint32_t *bits, uint32_t words) {
-    put(TAG_LIVE);
-    put(key);
-    put(words);
-    for (uint32_t k = 0; k < words; k++) {
-        put(bits[k]);
-    }
-}
-
 /* ---- instruction counting ---- */
 
 #define SYST_CSR (*(volatile uint32_t *)0xE000E010u)
@@ -104,6 +76,47 @@ void hal_live_spikes(uint32_t key, const uint32_t *bits, uint32_t words) {
 #define CPACR (*(volatile uint32_t *)0xE000ED88u)
 
 static uint32_t elapsed(uint32_t before, uint32_t after) { return (before - after) & 0x00FFFFFFu; }
+
+/* Counts spent in this harness's hardware layer during the current event: writing a call out
+ * over semihosting is not what the chip's layer costs, so it is taken out of the event's count
+ * (services/board/src/m4.rs adds the chip's own cost of each call). */
+static uint32_t hal_counts;
+#define HAL_BEGIN uint32_t hal_start = SYST_CVR
+#define HAL_END hal_counts += elapsed(hal_start, SYST_CVR)
+
+/* ---- the hardware layer: every call is written out ---- */
+
+enum { TAG_SPIKE = 'S', TAG_DRAM = 'D', TAG_LIVE = 'L', TAG_END = 'E' };
+
+void hal_send_spike(uint32_t key) {
+    HAL_BEGIN;
+    put(TAG_SPIKE);
+    put(key);
+    HAL_END;
+}
+
+void hal_dram_write(uint64_t address, const void *data, uint32_t bytes) {
+    HAL_BEGIN;
+    put(TAG_DRAM);
+    put((uint32_t)address);
+    put((uint32_t)(address >> 32));
+    put(bytes);
+    for (uint32_t k = 0; k < bytes / 4; k++) {
+        put(((const uint32_t *)data)[k]);
+    }
+    HAL_END;
+}
+
+void hal_live_spikes(uint32_t key, const uint32_t *bits, uint32_t words) {
+    HAL_BEGIN;
+    put(TAG_LIVE);
+    put(key);
+    put(words);
+    for (uint32_t k = 0; k < words; k++) {
+        put(bits[k]);
+    }
+    HAL_END;
+}
 
 /* 1 + 2 * LOOPS instructions: a mov, then a subs and a taken-or-not bne per round. */
 #define CALIBRATION_LOOPS 1000000u
@@ -140,6 +153,7 @@ static void replay_pe(void) {
         read_exact(events, 8 * take);
         for (uint32_t k = 0; k < take && status == S2PE_OK; k++) {
             uint32_t tag = events[2 * k], argument = events[2 * k + 1];
+            hal_counts = 0;
             uint32_t before = SYST_CVR;
             switch (tag) {
             case EVENT_TICK: s2pe_tick((uint8_t *)sram); break;
@@ -150,7 +164,9 @@ static void replay_pe(void) {
             }
             uint32_t after = SYST_CVR;
             put(TAG_END);
-            put(elapsed(before, after));
+            /* The program's own counts; it may come out below 0 by a count or two, as both are
+             * known to a count. */
+            put(elapsed(before, after) - hal_counts);
         }
         done += take;
     }

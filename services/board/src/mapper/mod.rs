@@ -136,9 +136,10 @@ pub struct Mapping {
     pub steps: u32,
     /// Bytes of SRAM each image needs (state included), in image order.
     pub sram_bytes: Vec<usize>,
-    /// The PEs that receive each image's spikes, in image order: the nets the router tables
-    /// carry (`routing::build`).
-    pub targets: Vec<Vec<u16>>,
+    /// What carries the images' spikes to the PEs that take them (`routing::build`), in image
+    /// order: one net per image, or one per block of its neurons where blocks reach different
+    /// PEs.
+    pub nets: Vec<Net>,
     /// The board the mapping is for.
     pub board: BoardKind,
 }
@@ -192,18 +193,9 @@ impl Mapping {
         self.images.iter().map(|i| i.pe).collect()
     }
 
-    /// Every image's packets and their receivers, for the router tables.
-    pub fn nets(&self) -> Vec<Net> {
-        self.images
-            .iter()
-            .zip(&self.targets)
-            .map(|(image, targets)| Net { source: image.pe, key: image.routing_key, targets: targets.clone() })
-            .collect()
-    }
-
     /// The router tables of every chip of the board that carry this mapping's spikes.
     pub fn router_tables(&self) -> Result<RouterTables, RoutingError> {
-        crate::routing::build(&self.board.layout(), &self.nets(), crate::board::ROUTER_ENTRIES)
+        crate::routing::build(&self.board.layout(), &self.nets, crate::board::ROUTER_ENTRIES)
     }
 
     /// DRAM bytes the recordings take, from address 0 (before any [`Mapping::relocated`]).
@@ -258,8 +250,17 @@ impl Mapping {
             })
             .collect();
         let slices = self.slices.iter().map(|s| Slice { pe: s.pe + first_pe, ..*s }).collect();
-        let targets = self.targets.iter().map(|t| t.iter().map(|pe| pe + first_pe).collect()).collect();
-        Mapping { slices, images, steps: self.steps, sram_bytes: self.sram_bytes.clone(), targets, board: self.board }
+        let nets = self
+            .nets
+            .iter()
+            .map(|net| Net {
+                source: net.source + first_pe,
+                key: shift_key(net.key),
+                mask: net.mask,
+                targets: net.targets.iter().map(|pe| pe + first_pe).collect(),
+            })
+            .collect();
+        Mapping { slices, images, steps: self.steps, sram_bytes: self.sram_bytes.clone(), nets, board: self.board }
     }
 }
 
@@ -294,7 +295,7 @@ pub fn chip_run(packed: &[Mapping]) -> Mapping {
         images: packed.iter().flat_map(|m| m.images.iter().cloned()).collect(),
         steps: packed.iter().map(|m| m.steps).max().unwrap_or(0),
         sram_bytes: packed.iter().flat_map(|m| m.sram_bytes.iter().copied()).collect(),
-        targets: packed.iter().flat_map(|m| m.targets.iter().cloned()).collect(),
+        nets: packed.iter().flat_map(|m| m.nets.iter().cloned()).collect(),
         board: packed.first().map_or(BoardKind::OneChip, |m| m.board),
     }
 }
@@ -394,8 +395,8 @@ fn build(job: &Job, pieces: &[u32], options: &MapOptions) -> Result<Mapping, Bui
         sram_bytes.push(layout.total());
         images.push(image);
     }
-    let targets = targets_of(&images);
-    Ok(Mapping { slices, images, steps, sram_bytes, targets, board: options.board })
+    let nets = nets_of(&images);
+    Ok(Mapping { slices, images, steps, sram_bytes, nets, board: options.board })
 }
 
 /// `mapping`, once its spikes are known to fit the chips' routers.
@@ -408,39 +409,117 @@ fn too_many(population: &str, needed: usize, board: BoardKind) -> MapError {
     MapError::TooManyPes { population: population.to_string(), needed, board, available: board.user_pes() }
 }
 
-/// The PEs that receive each image's spikes, in image order: those whose population table has
-/// an entry for its key. A spike goes only where it reaches a neuron, so a `one_to_one` source
-/// slice feeds the few PEs its neurons' partners sit on, not every PE of the post population.
-fn targets_of(images: &[PeImage]) -> Vec<Vec<u16>> {
-    let mut receivers: std::collections::HashMap<u32, Vec<u16>> = std::collections::HashMap::new();
+/// A sending PE's spikes are routed by blocks of this many of its neurons: a PE receives the
+/// spikes of the blocks that reach its neurons, not every spike of a sender whose slice only
+/// overlaps its own (a source slice of 42 feeding `one_to_one` receivers of 21 would otherwise
+/// send each of them twice the spikes it takes, or four times where the slices do not align).
+const BLOCK: usize = 8;
+
+/// Which of a sender's `neurons` reach a PE of `receivers` neurons by `row`.
+fn reach(row: &Row, neurons: usize, receivers: u32) -> impl Iterator<Item = usize> + '_ {
+    (0..neurons).filter(move |&j| match row {
+        Row::OneToOne { offset } => (0..receivers as i64).contains(&(j as i64 + *offset as i64)),
+        Row::RingShift { src_start, post_start, pop_size, shift } => {
+            let global = (*src_start as u64 + j as u64 + *shift as u64) % *pop_size as u64;
+            (*post_start as u64..*post_start as u64 + receivers as u64).contains(&global)
+        }
+        Row::AllToAll { .. } => true,
+        Row::List { rows, .. } => !rows[j].is_empty(),
+    })
+}
+
+/// The nets that carry each image's spikes to the PEs whose population table takes them, in
+/// image order: per sender, its blocks of neurons by the PEs they reach, merged into aligned
+/// blocks as large as reach the same PEs (one net for the whole PE where all do).
+fn nets_of(images: &[PeImage]) -> Vec<Net> {
+    let senders: std::collections::HashMap<u32, usize> =
+        images.iter().map(|image| (image.routing_key, image.neurons as usize)).collect();
+    // Per sending key, per block of its neurons, the PEs it reaches.
+    let mut blocks: std::collections::HashMap<u32, Vec<Vec<u16>>> = std::collections::HashMap::new();
     for image in images {
-        if let Body::Neurons { table, .. } = &*image.body {
-            for entry in table {
-                receivers.entry(entry.key).or_default().push(image.pe);
+        let Body::Neurons { table, .. } = &*image.body else { continue };
+        for entry in table {
+            let Some(&neurons) = senders.get(&entry.key) else { continue };
+            let reached = blocks.entry(entry.key).or_insert_with(|| vec![Vec::new(); neurons.div_ceil(BLOCK)]);
+            for j in reach(&entry.row, neurons, image.neurons as u32) {
+                if reached[j / BLOCK].last() != Some(&image.pe) {
+                    reached[j / BLOCK].push(image.pe);
+                }
             }
         }
     }
-    images
-        .iter()
-        .map(|image| {
-            let mut targets = receivers.remove(&image.routing_key).unwrap_or_default();
+    let mut nets = Vec::with_capacity(images.len());
+    for image in images {
+        let mut reached = blocks.remove(&image.routing_key).unwrap_or_default();
+        reached.iter_mut().for_each(|targets| {
+            targets.sort_unstable();
             targets.dedup();
-            targets
-        })
-        .collect()
+        });
+        // Every block slot of the key's 256 neurons; those past the PE's neurons never spike.
+        let mut slots: Vec<Option<Vec<u16>>> = reached.into_iter().map(Some).collect();
+        slots.resize(256 / BLOCK, None);
+        match merge(image.pe, image.routing_key, &slots, 0, &mut nets) {
+            Merged::Same(targets) => nets.push(Net::whole(image.pe, image.routing_key, targets)),
+            Merged::Beyond => nets.push(Net::whole(image.pe, image.routing_key, Vec::new())),
+            Merged::Split => {}
+        }
+    }
+    nets
 }
 
-/// Relative cost of one neuron's tick on a PE, by model (the firmware bench's instructions per
-/// neuron update; a source's program is cheaper than a neuron's update).
-fn cost_per_neuron(model: Model) -> u32 {
-    match model {
-        Model::SpikeSource => 1,
-        _ => 2,
+/// What an aligned run of a sender's block slots reaches.
+enum Merged {
+    /// Only slots past its neurons: anyone's.
+    Beyond,
+    /// These PEs, from every block.
+    Same(Vec<u16>),
+    /// Different PEs; its nets are written.
+    Split,
+}
+
+/// Merge `slots` (an aligned power-of-two run from slot `first`) into nets of aligned blocks
+/// that each reach one set of PEs, writing the nets of runs that are split.
+fn merge(pe: u16, key: u32, slots: &[Option<Vec<u16>>], first: usize, nets: &mut Vec<Net>) -> Merged {
+    if let [slot] = slots {
+        return slot.clone().map_or(Merged::Beyond, Merged::Same);
+    }
+    let half = slots.len() / 2;
+    let low = merge(pe, key, &slots[..half], first, nets);
+    let high = merge(pe, key, &slots[half..], first + half, nets);
+    match (low, high) {
+        (Merged::Beyond, other) | (other, Merged::Beyond) => other,
+        (Merged::Same(a), Merged::Same(b)) if a == b => Merged::Same(a),
+        (low, high) => {
+            for (part, at) in [(low, first), (high, first + half)] {
+                if let Merged::Same(targets) = part {
+                    let mask = KEY_PE_MASK | (0xFF & !((half * BLOCK) as u32 - 1));
+                    nets.push(Net { source: pe, key: key | (at * BLOCK) as u32, mask, targets });
+                }
+            }
+            Merged::Split
+        }
+    }
+}
+
+/// Instructions per tick of one of population `p`'s neurons on its PE (`budget`): a neuron's
+/// update, or a source's programs.
+fn work_per_neuron(job: &Job, p: usize) -> u32 {
+    let pop = &job.network.populations[p];
+    match pop.model {
+        Model::SpikeSource => job
+            .stimulus
+            .iter()
+            .filter(|s| s.population == pop.name)
+            .flat_map(|s| &s.generators)
+            .map(crate::budget::source)
+            .sum::<u32>()
+            .max(1),
+        model => crate::budget::neuron_update(model),
     }
 }
 
 /// PEs per population when the spare PEs of the chips the job needs anyway are given out: each
-/// spare PE goes to the population whose PEs carry the most work (neurons times their cost), so
+/// spare PE goes to the population whose PEs carry the most work (neurons times `budget`), so
 /// the slowest PE, which sets the chip's tick, has as little as it can. The paper spreads its WTA
 /// over as many PEs as possible for the same reason; spreading every population also spreads the
 /// spikes received, since each PE receives only the spikes that reach its own neurons.
@@ -450,7 +529,8 @@ fn spread(job: &Job, pieces: &[u32], options: &MapOptions) -> Vec<u32> {
     let chips_needed = dense.div_ceil(PES_USER).max(1) * PES_USER;
     let spare = chips_needed.min(options.board.user_pes()).saturating_sub(dense);
     let mut spread = pieces.to_vec();
-    let load = |p: usize, pes: u32| pops[p].size.div_ceil(pes) * cost_per_neuron(pops[p].model);
+    let work: Vec<u32> = (0..pops.len()).map(|p| work_per_neuron(job, p)).collect();
+    let load = |p: usize, pes: u32| pops[p].size.div_ceil(pes) * work[p];
     for _ in 0..spare {
         let busiest = (0..pops.len()).filter(|&p| spread[p] < pops[p].size).max_by_key(|&p| (load(p, spread[p]), p));
         match busiest {
@@ -494,7 +574,7 @@ pub fn remap(mapping: &Mapping, job: &ValidJob, options: &MapOptions) -> Result<
         images,
         steps: job.run.steps,
         sram_bytes,
-        targets: mapping.targets.clone(),
+        nets: mapping.nets.clone(),
         board: mapping.board,
     }))
 }
@@ -508,47 +588,71 @@ mod tests {
         s2_proto::validate(&design(&SeqGenParams::sized(nodes, 50)).unwrap().job, &s2_proto::Limits::default()).unwrap()
     }
 
+    /// The PEs a spike of `image`'s neuron `j` reaches by `mapping`'s nets (one net matches).
+    fn delivered(mapping: &Mapping, image: &PeImage, j: u32) -> Vec<u16> {
+        let key = image.routing_key | j;
+        let matching: Vec<&Net> =
+            mapping.nets.iter().filter(|n| n.source == image.pe && key & n.mask == n.key).collect();
+        assert_eq!(matching.len(), 1, "neuron {j} of PE {}: {matching:?}", image.pe);
+        matching[0].targets.clone()
+    }
+
     #[test]
-    fn a_spike_goes_only_to_the_pes_whose_table_takes_it() {
+    fn a_spike_goes_only_to_the_pes_its_block_reaches() {
         let mapping = map(&seqgen(512), &MapOptions::default()).unwrap();
-        let tables: Vec<&[TableEntry]> = mapping
-            .images
-            .iter()
-            .map(|image| match &*image.body {
-                Body::Neurons { table, .. } => table.as_slice(),
-                Body::Sources { .. } => &[],
-            })
-            .collect();
-        for (image, targets) in mapping.images.iter().zip(&mapping.targets) {
-            let takers: Vec<u16> = mapping
-                .images
-                .iter()
-                .zip(&tables)
-                .filter(|(_, table)| table.iter().any(|e| e.key == image.routing_key))
-                .map(|(receiver, _)| receiver.pe)
+        let (mut sent, mut whole) = (0, 0);
+        for image in &mapping.images {
+            // Per local neuron, the PEs whose table takes its spike to one of their neurons.
+            let reached: Vec<Vec<u16>> = (0..image.neurons as usize)
+                .map(|j| {
+                    let takes = |receiver: &&PeImage| match &*receiver.body {
+                        Body::Neurons { table, .. } => table.iter().any(|e| {
+                            e.key == image.routing_key
+                                && reach(&e.row, image.neurons as usize, receiver.neurons as u32).any(|r| r == j)
+                        }),
+                        Body::Sources { .. } => false,
+                    };
+                    mapping.images.iter().filter(takes).map(|r| r.pe).collect()
+                })
                 .collect();
-            assert_eq!(targets, &takers, "PE {}", image.pe);
+            let receivers: std::collections::BTreeSet<u16> = reached.iter().flatten().copied().collect();
+            for j in 0..image.neurons as usize {
+                let got = delivered(&mapping, image, j as u32);
+                let block: std::collections::BTreeSet<u16> = reached
+                    [j / BLOCK * BLOCK..((j / BLOCK + 1) * BLOCK).min(reached.len())]
+                    .iter()
+                    .flatten()
+                    .copied()
+                    .collect();
+                assert!(reached[j].iter().all(|pe| got.contains(pe)), "PE {} neuron {j}: {got:?}", image.pe);
+                assert!(
+                    got.iter().all(|pe| block.contains(pe)),
+                    "PE {} neuron {j}: {got:?} beyond {block:?}",
+                    image.pe
+                );
+                if matches!(&*image.body, Body::Sources { .. }) {
+                    sent += got.len();
+                    whole += receivers.len();
+                }
+            }
         }
-        // A modulation source PE feeds the few PEs of its neurons' partners, not every PE of
-        // the population it drives.
-        let sources = mapping.slices.iter().zip(&mapping.targets).filter(|(s, _)| s.population >= 4);
-        assert!(sources.clone().all(|(_, targets)| targets.len() <= 3), "{:?}", sources.collect::<Vec<_>>());
+        // The sources' spikes, against sending each to every PE that takes any of its sender's:
+        // less than half (2,680 of 6,144).
+        assert!(sent * 2 < whole, "{sent} deliveries against {whole}");
+        assert!(mapping.router_tables().unwrap().entries() <= crate::board::ROUTER_ENTRIES);
     }
 
     #[test]
     fn spare_pes_go_to_the_busiest_populations() {
         let job = seqgen(512);
         let mapping = map(&job, &MapOptions::default()).unwrap();
-        assert_eq!(mapping.images.len(), PES_USER, "the chip's spare PEs are all used");
+        // The chip's spare PEs are used, but for the odd one that slices of equal size leave.
+        assert!(mapping.images.len() >= PES_USER - 2, "{} PEs", mapping.images.len());
         // The busiest PE carries within two neurons of an even share of the work.
-        let loads: Vec<u32> = mapping
-            .slices
-            .iter()
-            .map(|s| s.len() * cost_per_neuron(job.network.populations[s.population].model))
-            .collect();
+        let loads: Vec<u32> = mapping.slices.iter().map(|s| s.len() * work_per_neuron(&job, s.population)).collect();
         let even = loads.iter().sum::<u32>().div_ceil(PES_USER as u32);
         let most = *loads.iter().max().unwrap();
-        assert!(most <= even + 2 * cost_per_neuron(Model::Lif), "{most} against an even {even}");
+        assert!(most <= even + 2 * crate::budget::neuron_update(Model::Lif), "{most} against an even {even}");
         // Without spreading, as few PEs as fit.
         let dense = map(&job, &MapOptions { spread: false, ..MapOptions::default() }).unwrap();
         assert_eq!(dense.images.len(), 24);

@@ -43,11 +43,14 @@ fn traced_emulator() -> EmulatorHandle {
 
 /// Run `job` on a traced emulator; its PE traces, checked against the CPU twin on the way.
 fn traces_of(job: &Job, stimulus: StimulusMode) -> Vec<PeTrace> {
+    traces_mapped(job, &MapOptions { stimulus, ..MapOptions::default() })
+}
+
+/// `traces_of`, mapped by `options`.
+fn traces_mapped(job: &Job, options: &MapOptions) -> Vec<PeTrace> {
     let emulator = traced_emulator();
     let mut board = Transceiver::open(emulator.addr()).unwrap();
-    let options = MapOptions { stimulus, ..MapOptions::default() };
-    let (result, _) =
-        run_job(&mut board, &mut ImageCache::default(), &valid(job), &options, None, &mut |_| {}).unwrap();
+    let (result, _) = run_job(&mut board, &mut ImageCache::default(), &valid(job), options, None, &mut |_| {}).unwrap();
     assert_eq!(result.batches, run(&mut FastEngine::new(&valid(job)), job).batches);
     emulator.take_traces()
 }
@@ -185,7 +188,8 @@ fn an_export_runs_on_the_emulated_board_and_imports_to_the_cpu_twins_result() {
 }
 
 /// Every membrane model on the Cortex-M4F, bit-exact, with each model's cost: the instructions
-/// of a neuron update (a PE's tick over its neurons), printed for PERFORMANCE.md.
+/// of a neuron update (a PE's tick over its neurons), printed for PERFORMANCE.md and held to the
+/// mapper's `budget`.
 #[test]
 fn every_model_runs_bit_exact_on_the_cortex_m4f_and_has_its_cost() {
     use s2_proto::{Model, Population, Record, Reset, VoltageRecord};
@@ -215,12 +219,15 @@ fn every_model_runs_bit_exact_on_the_cortex_m4f_and_has_its_cost() {
         run: s2_proto::RunSettings { steps: 100, batch_steps: 50 },
         placement: Vec::new(),
     };
-    let traces = traces_of(&job, StimulusMode::Procedural);
+    // Each population on a PE of its own, so that the PE's fixed cost is spread over 250.
+    let traces = traces_mapped(&job, &MapOptions { spread: false, ..MapOptions::default() });
     let timing = assert_bit_exact_on_m4(&traces);
     let costs: Vec<_> = timing.per_neuron_update().collect();
     assert_eq!(costs.iter().map(|(m, _)| *m).collect::<Vec<_>>(), models, "every model's PEs were timed");
     for (model, per_update) in costs {
         println!("{}: {per_update:.1} instructions per neuron update on the Cortex-M4F", model.name());
-        assert!((5.0..400.0).contains(&per_update), "{}: {per_update}", model.name());
+        // The mapper's cost table (`budget`) is this program's, within a fifth.
+        let budgeted = s2_board::budget::neuron_update(model) as f64;
+        assert!((per_update / budgeted - 1.0).abs() < 0.2, "{}: {per_update} against {budgeted}", model.name());
     }
 }
