@@ -31,6 +31,13 @@ def test_a_job_on_the_board_and_on_the_twin_gives_the_local_result_bit_for_bit(s
         assert job.state in ("queued", "running", "mapping", "loading", "completed")
         result = job.wait(progress=True, timeout=60).result()
         assert_identical(result, local)
+        # The board predicts its chip's time per tick; the twin has none.
+        if target == "board":
+            chip = job.chip_time
+            assert 0 < chip["mean_us"] <= chip["worst_us"] < chip["tick_us"] == 1000, chip
+            assert chip["overruns"] == 0, chip
+        else:
+            assert job.chip_time is None
         streamed = list(job.spikes())
         assert [b.seq for b in streamed] == list(range(len(local.batches)))
         assert np.array_equal(np.concatenate([b.spikes for b in streamed]), local.all_spikes)

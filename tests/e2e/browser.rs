@@ -212,6 +212,8 @@ fn the_web_interface_in_a_real_browser() {
     );
     let id = id.as_str().unwrap().to_string();
     session.wait_text("#job-state", "completed");
+    // The board's predicted time per tick on the chip, among the job's facts.
+    session.wait_text("#job-facts", "µs mean");
     let history: Vec<String> = browser
         .script(
             "return [...document.querySelectorAll('#timeline tbody tr td:first-child')].map(td => td.textContent);",

@@ -127,6 +127,9 @@ pub struct JobStatus {
     pub publication_encoding: crate::codec::PayloadEncoding,
     /// Every state the job entered, oldest first, with its time.
     pub history: Vec<Transition>,
+    /// A board job's time per tick on the chip, predicted once it has run.
+    #[serde(default)]
+    pub chip: Option<ChipTime>,
 }
 
 /// Why a job failed, was cancelled, or (a live job) ended before its last step.
@@ -203,4 +206,27 @@ impl std::fmt::Display for Reason {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(self.as_str())
     }
+}
+
+/// The chip's time per tick in a board run, predicted from the PE program's measured cost of
+/// each operation (`s2_board::budget`) applied to what every PE did in every tick: the slowest
+/// PE of a tick sets how long the tick takes, and a tick longer than the chip's timer tick would
+/// overrun it. Jobs packed into one chip run share its ticks, and so this.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct ChipTime {
+    /// The PE clock the prediction assumes, in MHz.
+    pub clock_mhz: f64,
+    /// The cycles per instruction it assumes.
+    pub cycles_per_instruction: f64,
+    /// The tick it is held against, in µs: the run's pace, or the chip runtime's default 1 ms.
+    pub tick_us: f64,
+    /// The slowest PE's time per tick, mean over the run, in µs.
+    pub mean_us: f64,
+    /// The slowest tick's, in µs.
+    pub worst_us: f64,
+    /// Which tick that was.
+    pub worst_tick: u32,
+    /// Ticks that would overrun `tick_us`.
+    pub overruns: u32,
 }

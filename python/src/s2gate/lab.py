@@ -211,6 +211,14 @@ class Job:
         self.last_status = self.lab._request("GET", self._path())
         return self.last_status
 
+    @property
+    def chip_time(self) -> Optional[dict]:
+        """A board job's time per tick on the chip, predicted from the PE program's cost of what
+        each PE did, once it has run (of the last status read): ``mean_us`` and ``worst_us`` (at
+        ``worst_tick``) of the slowest PE, the ``overruns`` of a ``tick_us`` tick, at
+        ``clock_mhz`` and ``cycles_per_instruction``. None for a job on the CPU twin."""
+        return self.last_status.get("chip")
+
     def wait(self, progress: bool = False, timeout: Optional[float] = None, poll: float = 0.1) -> "Job":
         """Wait until the job ends; raises :class:`~s2gate.errors.JobFailed` if it failed or was
         cancelled, :class:`~s2gate.errors.Timeout` after ``timeout`` seconds. ``progress=True``

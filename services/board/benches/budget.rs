@@ -18,8 +18,8 @@ use s2_board::transceiver::Transceiver;
 use s2_engine::testgen::busy_params;
 use s2_proto::{
     AllToAll, Connector, Generator, Job, Limits, Model, Network, Params, PerNeuron, Periodic, Poisson, Population,
-    Projection, Receptor, Record, RingShift, RunSettings, SourceStimulus, Synapse, VoltageRecord, WeightFormat,
-    Weighted,
+    Projection, Receptor, Record, RingShift, RunSettings, Segment, SourceStimulus, Synapse, VoltageRecord,
+    WeightFormat, Weighted,
 };
 use std::time::Duration;
 
@@ -157,6 +157,27 @@ fn main() {
         (ticks[0] - ticks[1]) / large as f64,
         "200 periodic sources against 200 without a program",
     );
+    // A schedule's segments: 1 and 16 over the run.
+    let schedule = |name: &str, segments: u32| SourceStimulus {
+        population: name.into(),
+        generators: vec![Generator::Schedule(
+            (0..segments)
+                .map(|k| Segment {
+                    from: k * STEPS / segments,
+                    to: (k + 1) * STEPS / segments,
+                    isi: PerNeuron::Scalar(1000),
+                    phase: PerNeuron::Scalar(0),
+                })
+                .collect(),
+        )],
+    };
+    let populations = vec![
+        population("a", large, Model::SpikeSource, Params::default(), false),
+        population("b", large, Model::SpikeSource, Params::default(), false),
+    ];
+    let stimulus = vec![schedule("a", 1), schedule("b", 16)];
+    let ticks = costs(&firmware, &job(populations, Vec::new(), stimulus)).ticks;
+    row("a segment of a periodic program, per tick", (ticks[1] - ticks[0]) / 15.0, "16 segments against 1");
     let (least, most) = fixed.iter().fold((f64::MAX, f64::MIN), |(l, m), &f| (l.min(f), m.max(f)));
     row("a PE's fixed cost per tick (least)", least, &format!("intercept of the same fits (up to {most:.0})"));
 

@@ -7,11 +7,12 @@
 //! `cargo bench -p s2-board --bench firmware` (needs gcc-arm-none-eabi, libnewlib-arm-none-eabi,
 //! qemu-system-arm, make)
 
+use s2_board::budget::PeClock;
 use s2_board::cache::ImageCache;
 use s2_board::firmware::{Event, PeTrace};
 use s2_board::host::run_job;
 use s2_board::image::{self, Body};
-use s2_board::m4::{Firmware, M4Run, PeClock, Timing};
+use s2_board::m4::{Firmware, M4Run, Timing};
 use s2_board::mapper::MapOptions;
 use s2_board::server::{spawn, Faults};
 use s2_board::transceiver::Transceiver;
@@ -38,17 +39,19 @@ fn fit(points: &[(f64, f64)]) -> (f64, f64) {
     (my - b * mx, b)
 }
 
-/// Run the N-node sequence generator on a traced emulated board and replay it on the Cortex-M4F.
-fn replayed(firmware: &Firmware, nodes: u32) -> (Vec<PeTrace>, M4Run) {
+/// Run the N-node sequence generator on a traced emulated board and replay it on the Cortex-M4F;
+/// also the board's own prediction of its mean time per tick (`budget`), in µs.
+fn replayed(firmware: &Firmware, nodes: u32) -> (Vec<PeTrace>, M4Run, f64) {
     let job = validate(&design(&SeqGenParams::sized(nodes, STEPS)).unwrap().job, &Limits::default()).unwrap();
     let board = spawn("127.0.0.1:0".parse().unwrap(), Faults::default()).unwrap();
     board.record_traces();
     let mut transceiver = Transceiver::open(board.addr()).unwrap();
-    run_job(&mut transceiver, &mut ImageCache::default(), &job, &MapOptions::default(), None, &mut |_| {}).unwrap();
+    let (_, ran) =
+        run_job(&mut transceiver, &mut ImageCache::default(), &job, &MapOptions::default(), None, &mut |_| {}).unwrap();
     let traces = board.take_traces();
     let replay = firmware.run(&traces, Duration::from_secs(600)).unwrap();
     assert_eq!(replay.first_difference(&traces), None, "N = {nodes}: the Arm build differs");
-    (traces, replay)
+    (traces, replay, ran.chip.expect("a board run predicts its chip time").mean_us)
 }
 
 fn main() {
@@ -65,8 +68,8 @@ fn main() {
         slow.cycles_per_instruction, slow.mhz, fast.mhz
     );
     println!(
-        "{:>5} {:>5} {:>13} {:>12} {:>13} {:>13} {:>13} {:>13}",
-        "N", "PEs", "instr/tick", "most", "µs @150 MHz", "most µs", "µs @300 MHz", "emulator µs"
+        "{:>5} {:>5} {:>13} {:>12} {:>13} {:>13} {:>13} {:>13} {:>13}",
+        "N", "PEs", "instr/tick", "most", "µs @150 MHz", "most µs", "µs @300 MHz", "predicted µs", "emulator µs"
     );
     let mut per_model: BTreeMap<&str, Vec<(f64, f64)>> = BTreeMap::new();
     let (mut packets, mut packet_instructions) = (0u64, 0u64);
@@ -93,11 +96,11 @@ fn main() {
                 })
                 .collect(),
         );
-        let (traces, replay) = replayed(&firmware, nodes);
+        let (traces, replay, predicted_us) = replayed(&firmware, nodes);
         let timing = Timing::of(&traces, &replay);
         let (mean, most) = (timing.mean_slowest(), timing.max_slowest() as f64);
         println!(
-            "{nodes:>5} {:>5} {mean:>13.0} {most:>12.0} {:>13.1} {:>13.1} {:>13.1} {emulator_us:>13.1}",
+            "{nodes:>5} {:>5} {mean:>13.0} {most:>12.0} {:>13.1} {:>13.1} {:>13.1} {predicted_us:>13.1} {emulator_us:>13.1}",
             traces.len(),
             slow.seconds(mean) * 1e6,
             slow.seconds(most) * 1e6,
@@ -139,7 +142,7 @@ fn main() {
     if let Some(mut bad) = too_slow {
         while bad - within_1ms > 1 {
             let mid = within_1ms + (bad - within_1ms) / 2;
-            let (traces, replay) = replayed(&firmware, mid);
+            let (traces, replay, _) = replayed(&firmware, mid);
             match slow.seconds(Timing::of(&traces, &replay).max_slowest() as f64) <= 1e-3 {
                 true => within_1ms = mid,
                 false => bad = mid,

@@ -146,10 +146,12 @@ static float normal_draw(uint64_t seed, uint32_t neuron, uint32_t tick) {
     return (float)sum * 0x1p-16f;
 }
 
-static int periodic_fires(uint32_t tick, uint32_t start, uint32_t stop, uint32_t isi, uint32_t phase) {
-    uint64_t first = (uint64_t)start + phase;
-    /* tick - first < 2^32 here, so the remainder is a 32-bit division (UDIV on the M4). */
-    return isi != 0 && tick < stop && (uint64_t)tick >= first && (uint32_t)(tick - (uint32_t)first) % isi == 0;
+/* A tick no run reaches: runs are at most 2^32 - 1 ticks long, the last one 2^32 - 2. */
+#define NEVER 0xFFFFFFFFu
+/* `steps` after `tick`, or NEVER past the last tick. */
+static uint32_t later(uint32_t tick, uint32_t steps) {
+    uint64_t at = (uint64_t)tick + steps;
+    return at >= NEVER ? NEVER : (uint32_t)at;
 }
 
 /* A "values" field (LAYOUT.md): u8 uniform, u32 count, count items of `item` bytes. */
@@ -253,9 +255,9 @@ static int32_t check_table(const uint8_t *sram, uint32_t n) {
     return S2PE_OK;
 }
 
-/* Walks the programs; on success `*programs` is their count and `*dead_times` that of the
- * refractory Poisson programs (each keeps a word of state per neuron). */
-static int32_t check_stimulus(const uint8_t *sram, uint32_t n, uint32_t *programs, uint32_t *dead_times) {
+/* Walks the programs; on success `*programs` is their count and `*per_neuron` that of the
+ * periodic and refractory Poisson programs (each keeps a word of state per neuron). */
+static int32_t check_stimulus(const uint8_t *sram, uint32_t n, uint32_t *programs, uint32_t *per_neuron) {
     const uint8_t *s = region(sram, REGION_STIMULUS);
     uint32_t len = region_length(sram, REGION_STIMULUS);
     if (len < 4) {
@@ -279,6 +281,7 @@ static int32_t check_stimulus(const uint8_t *sram, uint32_t n, uint32_t *program
             }
             uint32_t segments = rd32(s + at);
             at += 4;
+            ++*per_neuron;
             for (uint32_t k = 0; k < segments; k++) {
                 if (len - at < 8) {
                     return S2PE_BAD_PROGRAM;
@@ -300,7 +303,7 @@ static int32_t check_stimulus(const uint8_t *sram, uint32_t n, uint32_t *program
             int32_t status = check_values(s, len, &at, 8, n);
             if (status == S2PE_OK && kind == PROGRAM_POISSON_REFRACTORY) {
                 status = check_values(s, len, &at, 4, n);
-                ++*dead_times;
+                ++*per_neuron;
             }
             if (status != S2PE_OK) {
                 return status;
@@ -365,14 +368,14 @@ int32_t s2pe_boot(uint8_t *sram, uint32_t sram_bytes) {
         return S2PE_REGION_TRUNCATED;
     }
     int32_t status;
-    uint32_t programs = 0, dead_times = 0;
+    uint32_t programs = 0, per_neuron = 0;
     if (kind == KIND_NEURONS) {
         status = check_params(sram, n);
         if (status == S2PE_OK) {
             status = check_table(sram, n);
         }
     } else {
-        status = check_stimulus(sram, n, &programs, &dead_times);
+        status = check_stimulus(sram, n, &programs, &per_neuron);
     }
     if (status == S2PE_OK) {
         status = check_recording(sram, n);
@@ -382,7 +385,7 @@ int32_t s2pe_boot(uint8_t *sram, uint32_t sram_bytes) {
     }
     uint64_t state_bytes = S2PE_STATE_BYTES_PER_PE +
         (kind == KIND_NEURONS ? (uint64_t)n * S2PE_STATE_BYTES_PER_NEURON
-                              : ((uint64_t)programs + (uint64_t)dead_times * n) * S2PE_STATE_BYTES_PER_PROGRAM);
+                              : ((uint64_t)programs + (uint64_t)per_neuron * n) * S2PE_STATE_BYTES_PER_PROGRAM);
     if (region_length(sram, REGION_STATE) < state_bytes) {
         return S2PE_STATE_TOO_SMALL;
     }
@@ -639,7 +642,7 @@ static void run_programs(uint8_t *sram, struct pe_state *st, uint32_t tick) {
     const uint8_t *s = region(sram, REGION_STIMULUS);
     uint32_t programs = rd32(s), n = neurons_of(sram);
     uint32_t *cursors = program_cursors(sram);
-    /* After the cursors, each refractory Poisson program's per-neuron tick of readiness. */
+    /* After the cursors, the per-neuron words of the periodic and refractory Poisson programs. */
     uint32_t *ready = cursors + programs;
     const uint8_t *at = s + 4;
     for (uint32_t p = 0; p < programs; p++) {
@@ -660,6 +663,10 @@ static void run_programs(uint8_t *sram, struct pe_state *st, uint32_t tick) {
         } else if (kind == PROGRAM_PERIODIC) {
             uint32_t segments = rd32(at);
             at += 4;
+            /* Per neuron, the next tick it fires in the segment in force (MODEL.md §6's periodic
+             * rule, counted forward from the segment's first tick: no division per tick). */
+            uint32_t *next = ready;
+            ready += n;
             for (uint32_t k = 0; k < segments; k++) {
                 uint32_t from = rd32(at), to = rd32(at + 4);
                 struct values isi = values_at(at + 8, 4);
@@ -669,9 +676,15 @@ static void run_programs(uint8_t *sram, struct pe_state *st, uint32_t tick) {
                 if (tick < from || tick >= to) {
                     continue;
                 }
+                if (tick == from) {
+                    for (uint32_t i = 0; i < n; i++) {
+                        next[i] = value32(isi, i) == 0 ? NEVER : later(from, value32(phase, i));
+                    }
+                }
                 for (uint32_t i = 0; i < n; i++) {
-                    if (periodic_fires(tick, from, to, value32(isi, i), value32(phase, i))) {
+                    if (next[i] == tick) {
                         fire(st, i);
+                        next[i] = later(tick, value32(isi, i));
                     }
                 }
             }
@@ -783,31 +796,23 @@ static inline __attribute__((always_inline)) void add_input(struct neuron_state 
     }
 }
 
-/* The rows that take more than one add: out of line, so that the common ones (one_to_one and
- * all_to_all) keep their values in registers. */
-static __attribute__((noinline)) void apply_row(const uint8_t *sram, struct neuron_state *ns, uint32_t n,
-                                                const struct table_entry *e, uint32_t j, uint32_t next) {
+/* A list row, out of line, so that the one-add rows keep their values in registers. */
+static __attribute__((noinline)) void apply_list(const uint8_t *sram, struct neuron_state *ns, uint32_t n,
+                                                 const struct table_entry *e, uint32_t j, uint32_t next) {
+    if (j >= e->b) {
+        return;
+    }
     const uint8_t *rows = region(sram, REGION_ROWS);
-    uint32_t slot = (next + e->delay) % SLOTS;
-    if (e->row == ROW_RING_SHIFT) {
-        uint64_t shifted = (uint64_t)(uint32_t)e->a + j + e->d;
-        /* The source and the shift lie below the population size: one subtraction suffices. */
-        shifted = shifted < 2 * (uint64_t)e->c ? (shifted >= e->c ? shifted - e->c : shifted) : shifted % e->c;
-        if (shifted >= e->b && shifted - e->b < n) {
-            add_input(ns, n, (uint32_t)(shifted - e->b), e->channel, slot, e->weight);
+    const uint8_t *row = rows + rd32(rows + (uint32_t)e->a + 4 * j);
+    uint32_t synapses = rd16(row);
+    if (e->row == ROW_LIST) {
+        for (const uint8_t *synapse = row + 2, *end = synapse + 3 * synapses; synapse < end; synapse += 3) {
+            add_input(ns, n, synapse[0], e->channel, (next + synapse[2]) % SLOTS, (int8_t)synapse[1]);
         }
-    } else if (j < e->b) {
-        const uint8_t *row = rows + rd32(rows + (uint32_t)e->a + 4 * j);
-        uint32_t synapses = rd16(row);
-        if (e->row == ROW_LIST) {
-            for (const uint8_t *synapse = row + 2, *end = synapse + 3 * synapses; synapse < end; synapse += 3) {
-                add_input(ns, n, synapse[0], e->channel, (next + synapse[2]) % SLOTS, (int8_t)synapse[1]);
-            }
-        } else { /* ROW_WIDE_LIST: target bits 0-7, delay 8-10, weight 11-31 (LAYOUT.md) */
-            for (const uint8_t *synapse = row + 2, *end = synapse + 4 * synapses; synapse < end; synapse += 4) {
-                uint32_t word = rd32(synapse);
-                add_input(ns, n, word & 0xFF, e->channel, (next + (word >> 8 & 7)) % SLOTS, (int32_t)word >> 11);
-            }
+    } else { /* ROW_WIDE_LIST: target bits 0-7, delay 8-10, weight 11-31 (LAYOUT.md) */
+        for (const uint8_t *synapse = row + 2, *end = synapse + 4 * synapses; synapse < end; synapse += 4) {
+            uint32_t word = rd32(synapse);
+            add_input(ns, n, word & 0xFF, e->channel, (next + (word >> 8 & 7)) % SLOTS, (int32_t)word >> 11);
         }
     }
 }
@@ -842,8 +847,15 @@ void s2pe_packet(uint8_t *sram, uint32_t key) {
             if (e->b == 0) {
                 add_input(ns, n, j + (uint32_t)e->a, e->channel, slot, -e->weight);
             }
+        } else if (e->row == ROW_RING_SHIFT) {
+            uint64_t shifted = (uint64_t)(uint32_t)e->a + j + e->d;
+            /* The source and the shift lie below the population size: one subtraction suffices. */
+            shifted = shifted < 2 * (uint64_t)e->c ? (shifted >= e->c ? shifted - e->c : shifted) : shifted % e->c;
+            if (shifted >= e->b && shifted - e->b < n) {
+                add_input(ns, n, (uint32_t)(shifted - e->b), e->channel, (next + e->delay) % SLOTS, e->weight);
+            }
         } else {
-            apply_row(sram, ns, n, e, j, next);
+            apply_list(sram, ns, n, e, j, next);
         }
     }
 }

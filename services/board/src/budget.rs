@@ -1,12 +1,36 @@
 //! What the PE program costs on the chip's Cortex-M4F, in instructions per operation: the
 //! figures `cargo bench -p s2-board --bench budget` measures on QEMU, rounded, and held to it by
 //! `tests/integration/firmware_m4.rs`. The mapper gives a chip's spare PEs by them, since the
-//! slowest PE sets the chip's tick.
+//! slowest PE sets the chip's tick; the emulator predicts every board run's time per tick by
+//! them, from what each PE did in each tick (`ChipTime`).
 
+use crate::image::{Body, PeImage, Program, Row};
 use s2_proto::{Generator, Model};
+use std::time::Duration;
 
 /// A PE's tick before its neurons: entry, sending its spikes' bookkeeping, recording them.
-pub const TICK: u32 = 210;
+pub const TICK: u64 = 210;
+/// A recorded voltage, per neuron and tick.
+pub const VOLTAGE: u64 = 9;
+/// A PE's recording of voltages, per tick, besides each voltage's: gathering them and their DMA.
+pub const VOLTAGES: u64 = 60;
+/// A segment of a periodic program, per tick: finding whether it is in force.
+pub const SEGMENT: u64 = 73;
+/// A source's share of a tick for a periodic program (one that fires about one tick in ten).
+pub const SOURCE_PERIODIC: u32 = 12;
+/// A source's share of a tick for a Poisson program: two 64-bit mixes on a 32-bit core.
+pub const SOURCE_POISSON: u32 = 94;
+/// A received spike, by the population-table entry that takes it: the look-up and its one add.
+pub const PACKET_ONE_TO_ONE: u64 = 76;
+/// A received spike of an all-to-all entry: the look-up, the channel's counter and the self
+/// exclusion (the tick adds the counter to every neuron, a part of the neuron update).
+pub const PACKET_ALL_TO_ALL: u64 = 90;
+/// A received spike of a ring-shift entry.
+pub const PACKET_RING_SHIFT: u64 = 104;
+/// A received spike of a list entry, before its row's synapses.
+pub const PACKET_LIST: u64 = 94;
+/// A synapse of a list row.
+pub const LIST_SYNAPSE: u64 = 18;
 
 /// One neuron's update in a tick, by model (a busy neuron: its spikes' resets and sends included).
 pub fn neuron_update(model: Model) -> u32 {
@@ -26,7 +50,135 @@ pub fn neuron_update(model: Model) -> u32 {
 pub fn source(generator: &Generator) -> u32 {
     match generator {
         Generator::Times(_) => 0,
-        Generator::Periodic(_) | Generator::Schedule(_) => 24,
-        Generator::Poisson(_) | Generator::PoissonRefractory(_) => 94,
+        Generator::Periodic(_) | Generator::Schedule(_) => SOURCE_PERIODIC,
+        Generator::Poisson(_) | Generator::PoissonRefractory(_) => SOURCE_POISSON,
+    }
+}
+
+/// A PE's predicted tick before the spikes it receives: its fixed cost, its neurons' updates or
+/// its sources' programs, and its recorded voltages.
+pub fn tick(image: &PeImage) -> u64 {
+    let n = image.neurons as u64;
+    let work = match &*image.body {
+        Body::Neurons { model, .. } => n * neuron_update(*model) as u64,
+        Body::Sources { programs } => programs
+            .iter()
+            .map(|program| match program {
+                Program::Stored(_) => 0,
+                Program::Periodic(segments) => SEGMENT * segments.len() as u64 + n * SOURCE_PERIODIC as u64,
+                Program::Poisson { .. } => n * SOURCE_POISSON as u64,
+            })
+            .sum(),
+    };
+    let voltages = image.recording.voltages.len() as u64;
+    TICK + work + VOLTAGE * voltages + if voltages > 0 { VOLTAGES } else { 0 }
+}
+
+/// A spike with `key` received at `image`'s PE, predicted: each of its population-table entries
+/// (a list's by its mean row).
+pub fn packet(image: &PeImage, key: u32) -> u64 {
+    let Body::Neurons { table, .. } = &*image.body else { return 0 };
+    table
+        .iter()
+        .filter(|entry| key & entry.mask == entry.key)
+        .map(|entry| match &entry.row {
+            Row::OneToOne { .. } => PACKET_ONE_TO_ONE,
+            Row::AllToAll { .. } => PACKET_ALL_TO_ALL,
+            Row::RingShift { .. } => PACKET_RING_SHIFT,
+            Row::List { rows, .. } => {
+                let synapses: usize = rows.iter().map(Vec::len).sum();
+                PACKET_LIST + LIST_SYNAPSE * synapses as u64 / rows.len().max(1) as u64
+            }
+        })
+        .sum()
+}
+
+/// The slowest PE of `images` by its own work per tick (`tick`, before the spikes it receives):
+/// its index in `images` and the instructions. Known before a run, from the mapping alone.
+pub fn slowest_own_work(images: &[PeImage]) -> Option<(usize, u64)> {
+    images.iter().map(tick).enumerate().max_by_key(|&(_, work)| work)
+}
+
+/// Share of a tick that a PE's own work may take before `s2 validate --target board` and a
+/// board submission warn: the spikes it receives come on top, and take more where they come in
+/// bursts.
+pub const WARN_SHARE: f64 = 0.5;
+
+/// The Cortex-M4F's speed as a timing prediction assumes it: both are parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PeClock {
+    /// PE clock in MHz. Default 150, a conservative assumption: a SpiNNaker2 PE's clock is set
+    /// by dynamic voltage and frequency scaling (Höppner et al. 2021, "The SpiNNaker 2 Processing
+    /// Element Architecture for Hybrid Digital Neuromorphic Computing", arXiv:2103.08392); the
+    /// firmware bench also prints 300 MHz.
+    pub mhz: f64,
+    /// Cycles per instruction. Default 1.4, an estimate for this program's mix of loads, FPU
+    /// operations and branches from the Cortex-M4 Technical Reference Manual's timings: 1 cycle
+    /// for integer and single-precision FPU data processing, 2 for a load or store (1 for each
+    /// further pipelined one), 2–4 for a taken branch, from zero-wait-state SRAM.
+    pub cycles_per_instruction: f64,
+}
+
+impl Default for PeClock {
+    fn default() -> Self {
+        PeClock { mhz: 150.0, cycles_per_instruction: 1.4 }
+    }
+}
+
+impl PeClock {
+    /// Seconds that `instructions` take.
+    pub fn seconds(&self, instructions: f64) -> f64 {
+        instructions * self.cycles_per_instruction / (self.mhz * 1e6)
+    }
+    /// Most instructions a tick of `seconds` holds.
+    pub fn instructions_in(&self, seconds: f64) -> f64 {
+        seconds * self.mhz * 1e6 / self.cycles_per_instruction
+    }
+}
+
+/// The tick a run's predicted time is held against when it runs free: the chip runtime's
+/// default timer tick (py-spinnaker2's `sys_tick_in_s`, 1 ms).
+pub const DEFAULT_TICK: Duration = Duration::from_millis(1);
+
+/// What the slowest PE of each tick was predicted to spend, over a run, in instructions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct TickLoad {
+    /// Ticks counted.
+    pub ticks: u32,
+    /// The slowest PE's predicted instructions, summed over the ticks.
+    pub total: u64,
+    /// The slowest tick's.
+    pub worst: u64,
+    /// Which tick that was.
+    pub worst_tick: u32,
+    /// Ticks whose slowest PE would overrun the tick at the default `PeClock`.
+    pub overruns: u32,
+}
+
+impl TickLoad {
+    /// Count tick `tick`, whose slowest PE was predicted to take `instructions`, against a tick
+    /// that holds `budget` instructions.
+    pub fn count(&mut self, tick: u32, instructions: u64, budget: u64) {
+        self.ticks += 1;
+        self.total += instructions;
+        if instructions > self.worst {
+            (self.worst, self.worst_tick) = (instructions, tick);
+        }
+        self.overruns += (instructions > budget) as u32;
+    }
+
+    /// In time, at the default `PeClock`, against `tick`.
+    pub fn time(&self, tick: Duration) -> s2_proto::service::ChipTime {
+        let clock = PeClock::default();
+        let us = |instructions: f64| clock.seconds(instructions) * 1e6;
+        s2_proto::service::ChipTime {
+            clock_mhz: clock.mhz,
+            cycles_per_instruction: clock.cycles_per_instruction,
+            tick_us: tick.as_secs_f64() * 1e6,
+            mean_us: us(self.total as f64 / self.ticks.max(1) as f64),
+            worst_us: us(self.worst as f64),
+            worst_tick: self.worst_tick,
+            overruns: self.overruns,
+        }
     }
 }

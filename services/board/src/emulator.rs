@@ -6,6 +6,7 @@
 //! messages. Nothing here sees a job spec, and nothing here computes a neuron: the program does.
 
 use crate::board::{walk, BoardKind, Layout, Link, RouterEntry, HOP_NS, LINK_NS_PER_PACKET, ROUTER_ENTRIES};
+use crate::budget::{PeClock, TickLoad, DEFAULT_TICK};
 use crate::chip::{DRAM_BYTES, SRAM_BYTES_PER_PE};
 use crate::firmware::{BootError, BootedPe, Event, PeTrace, TickOutput};
 use crate::image::{self, ImageError, PeImage};
@@ -183,6 +184,8 @@ pub struct Progress {
     /// Paced ticks whose modelled link time exceeded the tick period: on hardware their last
     /// packets would arrive after the next tick began.
     pub late_ticks: AtomicU32,
+    /// The slowest PE's predicted instructions in each tick (`budget`), against the tick.
+    pub tick_load: Mutex<TickLoad>,
 }
 
 /// What the host asks of a live run (kept by the board across runs until a reset).
@@ -345,6 +348,11 @@ impl Chips {
         let mut output: Option<std::net::UdpSocket> = None;
         let started = Instant::now();
         let mut outs: Vec<TickOutput> = vec![TickOutput::default(); pes.len()];
+        // Each PE's predicted instructions per tick (`budget`): its own work, then the spikes
+        // it receives; the slowest sets the chip's tick.
+        let own_work: Vec<u64> = images.iter().map(crate::budget::tick).collect();
+        let mut work: Vec<u64> = vec![0; pes.len()];
+        let tick_holds = PeClock::default().instructions_in(tick_period.unwrap_or(DEFAULT_TICK).as_secs_f64()) as u64;
         for step in 0..steps.unwrap_or(0) {
             if progress.stop.load(Ordering::Relaxed) {
                 break;
@@ -387,8 +395,10 @@ impl Chips {
             for (k, (pe, out)) in pes.iter_mut().zip(&mut outs).enumerate() {
                 if step >= images[k].steps {
                     out.clear();
+                    work[k] = 0;
                     continue;
                 }
+                work[k] = own_work[k];
                 pe.tick(out);
                 note(&mut trace, k, Event::Tick);
                 for write in &out.dram {
@@ -434,11 +444,12 @@ impl Chips {
                     let delivery = match deliveries.entry(at) {
                         std::collections::hash_map::Entry::Occupied(known) => known.into_mut(),
                         std::collections::hash_map::Entry::Vacant(new) => {
-                            new.insert(Delivery::walked(layout, routers, &index_of, pe, key)?)
+                            new.insert(Delivery::walked(layout, routers, &index_of, &images, pe, key)?)
                         }
                     };
-                    for &target in &delivery.targets {
+                    for (&target, &cost) in delivery.targets.iter().zip(&delivery.costs) {
                         pes[target].packet(key);
+                        work[target] += cost;
                         note(&mut trace, target, Event::Packet(key));
                     }
                     for &link in &delivery.links {
@@ -455,6 +466,8 @@ impl Chips {
             if tick_period.is_some_and(|period| network_ns as u128 > period.as_nanos()) {
                 progress.late_ticks.fetch_add(1, Ordering::Relaxed);
             }
+            let slowest = work.iter().copied().max().unwrap_or(0);
+            progress.tick_load.lock().unwrap().count(step, slowest, tick_holds);
             if let Some(trace) = trace.as_mut() {
                 trace.iter_mut().zip(&outs).for_each(|(t, out)| t.ticks.push(out.clone()));
             }
@@ -473,9 +486,11 @@ impl Chips {
 }
 
 /// Where the routers take one sender's packets of one key: the active PEs they reach (indices
-/// into the run's PEs), the links they cross (`chip * 6 + link`) and their deepest hop.
+/// into the run's PEs), what the packet costs each of them (`budget::packet`), the links they
+/// cross (`chip * 6 + link`) and their deepest hop.
 struct Delivery {
     targets: Vec<usize>,
+    costs: Vec<u64>,
     links: Vec<usize>,
     hops: u32,
 }
@@ -485,6 +500,7 @@ impl Delivery {
         layout: &Layout,
         routers: &[Vec<RouterEntry>],
         index_of: &[usize],
+        images: &[PeImage],
         pe: u16,
         key: u32,
     ) -> Result<Delivery, ChipError> {
@@ -499,9 +515,10 @@ impl Delivery {
                 usize::MAX => Err(ChipError::BadRoute { pe, key, target }),
                 index => Ok(index),
             })
-            .collect::<Result<_, _>>()?;
+            .collect::<Result<Vec<usize>, _>>()?;
+        let costs = targets.iter().map(|&target| crate::budget::packet(&images[target], key)).collect();
         let links = walked.links.iter().map(|&(chip, link)| chip * Link::ALL.len() + link as usize).collect();
-        Ok(Delivery { targets, links, hops: walked.hops })
+        Ok(Delivery { targets, costs, links, hops: walked.hops })
     }
 }
 

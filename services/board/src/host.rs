@@ -7,6 +7,7 @@ use crate::image::Recording;
 use crate::mapper::{MapError, MapOptions, Mapping};
 use crate::protocol::{parse_live_spikes, Datagram, NetworkStats, Opcode, PeSpikes, RunState, Status};
 use crate::transceiver::{BoardError, Transceiver, TransferStats};
+use s2_proto::service::ChipTime;
 use s2_proto::{
     Batcher, Job, PopulationCount, RunResult, RunSummary, SpikeBatch, SpikeEvent, ValidJob, VoltageTrace,
     FORMAT_VERSION,
@@ -102,6 +103,8 @@ pub struct BoardRun {
     pub deadline_misses: u32,
     /// What the chip-to-chip links carried, against their modelled timing.
     pub network: NetworkStats,
+    /// The chip's time per tick, predicted.
+    pub chip: Option<ChipTime>,
     /// Transceiver counters at the end of the run (cumulative since it was opened).
     pub transfer: TransferStats,
 }
@@ -380,6 +383,12 @@ pub fn read_from(
     })
 }
 
+/// A run's predicted time per tick on the chip, from its `status`, against the tick it was paced
+/// at (or the chip runtime's default).
+pub fn chip_time(status: &Status, tick_period: Option<Duration>) -> ChipTime {
+    status.load.time(tick_period.unwrap_or(crate::budget::DEFAULT_TICK))
+}
+
 /// Map, load, run and read `job` on the board behind `board`, reusing what `cache` holds of
 /// earlier jobs (and forgetting what the board holds if the run faults).
 pub fn run_job(
@@ -412,6 +421,7 @@ pub fn run_job(
         loaded,
         deadline_misses: status.deadline_misses,
         network: status.network,
+        chip: Some(chip_time(&status, tick_period)),
         transfer: board.stats,
     };
     Ok((result, report))

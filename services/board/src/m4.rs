@@ -358,38 +358,6 @@ fn decode_run(bytes: &[u8], traces: &[PeTrace]) -> Result<M4Run, M4Error> {
     Ok(M4Run { instructions_per_count, pes })
 }
 
-/// The Cortex-M4F's speed as a timing prediction assumes it: both are parameters.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PeClock {
-    /// PE clock in MHz. Default 150, a conservative assumption: a SpiNNaker2 PE's clock is set
-    /// by dynamic voltage and frequency scaling (Höppner et al. 2021, "The SpiNNaker 2 Processing
-    /// Element Architecture for Hybrid Digital Neuromorphic Computing", arXiv:2103.08392); the
-    /// firmware bench also prints 300 MHz.
-    pub mhz: f64,
-    /// Cycles per instruction. Default 1.4, an estimate for this program's mix of loads, FPU
-    /// operations and branches from the Cortex-M4 Technical Reference Manual's timings: 1 cycle
-    /// for integer and single-precision FPU data processing, 2 for a load or store (1 for each
-    /// further pipelined one), 2–4 for a taken branch, from zero-wait-state SRAM.
-    pub cycles_per_instruction: f64,
-}
-
-impl Default for PeClock {
-    fn default() -> Self {
-        PeClock { mhz: 150.0, cycles_per_instruction: 1.4 }
-    }
-}
-
-impl PeClock {
-    /// Seconds that `instructions` take.
-    pub fn seconds(&self, instructions: f64) -> f64 {
-        instructions * self.cycles_per_instruction / (self.mhz * 1e6)
-    }
-    /// Most instructions a tick of `seconds` holds.
-    pub fn instructions_in(&self, seconds: f64) -> f64 {
-        seconds * self.mhz * 1e6 / self.cycles_per_instruction
-    }
-}
-
 /// The instructions of every PE's tick periods and what sets the chip's tick.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Timing {

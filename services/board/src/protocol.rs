@@ -1,10 +1,12 @@
 //! The transceiver protocol: request/response datagrams over UDP, in the spirit of SpiNNaker's
 //! SCP. Documented byte for byte in `services/board/PROTOCOL.md`.
 
+use crate::budget::TickLoad;
+
 /// "S2" on the wire.
 pub const MAGIC: u16 = 0x3253;
 /// Protocol version carried in header byte 2; datagrams of other versions are rejected.
-pub const VERSION: u8 = 3;
+pub const VERSION: u8 = 4;
 /// Bytes of a datagram header: magic, version, opcode, sequence number, payload length, flags, CRC-32.
 pub const HEADER_BYTES: usize = 16;
 /// Largest payload in one datagram: a 1500-byte Ethernet MTU less the IPv4 (20), UDP (8) and
@@ -440,6 +442,8 @@ pub struct Status {
     pub deadline_misses: u32,
     /// The chip-to-chip links' traffic of the current or last run.
     pub network: NetworkStats,
+    /// The slowest PE's predicted work per tick of the current or last run (`budget`).
+    pub load: TickLoad,
     /// Why the run failed, when it did.
     pub error: String,
 }
@@ -461,11 +465,20 @@ pub struct NetworkStats {
 impl Status {
     /// A run state with nothing counted yet.
     pub fn new(state: RunState) -> Status {
-        Status { state, ticks: 0, deadline_misses: 0, network: NetworkStats::default(), error: String::new() }
+        Status {
+            state,
+            ticks: 0,
+            deadline_misses: 0,
+            network: NetworkStats::default(),
+            load: TickLoad::default(),
+            error: String::new(),
+        }
     }
 
     /// The payload of a `Status` answer: `u8 state, u32 ticks, u32 deadline misses, u64 link
-    /// packets, u32 busiest link, u64 worst tick ns, u32 late ticks`, then the error text.
+    /// packets, u32 busiest link, u64 worst tick ns, u32 late ticks, u32 ticks counted, u64
+    /// predicted instructions, u64 the worst tick's, u32 its tick, u32 overruns`, then the error
+    /// text.
     pub fn encode(&self) -> Vec<u8> {
         let mut out = vec![self.state as u8];
         out.extend_from_slice(&self.ticks.to_le_bytes());
@@ -474,6 +487,11 @@ impl Status {
         out.extend_from_slice(&self.network.busiest_link.to_le_bytes());
         out.extend_from_slice(&self.network.worst_tick_ns.to_le_bytes());
         out.extend_from_slice(&self.network.late_ticks.to_le_bytes());
+        out.extend_from_slice(&self.load.ticks.to_le_bytes());
+        out.extend_from_slice(&self.load.total.to_le_bytes());
+        out.extend_from_slice(&self.load.worst.to_le_bytes());
+        out.extend_from_slice(&self.load.worst_tick.to_le_bytes());
+        out.extend_from_slice(&self.load.overruns.to_le_bytes());
         out.extend_from_slice(self.error.as_bytes());
         out
     }
@@ -497,6 +515,13 @@ impl Status {
                 busiest_link: f.u32()?,
                 worst_tick_ns: f.u64()?,
                 late_ticks: f.u32()?,
+            },
+            load: TickLoad {
+                ticks: f.u32()?,
+                total: f.u64()?,
+                worst: f.u64()?,
+                worst_tick: f.u32()?,
+                overruns: f.u32()?,
             },
             error: String::from_utf8_lossy(f.rest()).into_owned(),
         })
@@ -522,8 +547,15 @@ mod tests {
         assert_eq!(Datagram::decode(&bytes), Err(WireError::Crc));
         assert_eq!(Datagram::decode(&bytes[..10]), Err(WireError::Short(10)));
         let network = NetworkStats { link_packets: 1 << 40, busiest_link: 7, worst_tick_ns: 900, late_ticks: 1 };
-        let status =
-            Status { state: RunState::Failed, ticks: 9, deadline_misses: 2, network, error: "PE 3: bad image".into() };
+        let load = TickLoad { ticks: 9, total: 1 << 36, worst: 5000, worst_tick: 4, overruns: 1 };
+        let status = Status {
+            state: RunState::Failed,
+            ticks: 9,
+            deadline_misses: 2,
+            network,
+            load,
+            error: "PE 3: bad image".into(),
+        };
         assert_eq!(Status::decode(&status.encode()), Some(status));
         let info = ChipInfo {
             pes_total: 152,

@@ -466,6 +466,7 @@ impl Server {
                     s.ticks = progress.ticks.load(Ordering::SeqCst);
                     s.deadline_misses = progress.deadline_misses.load(Ordering::SeqCst);
                     s.network = network_of(&progress);
+                    s.load = *progress.tick_load.lock().unwrap();
                     match outcome {
                         Ok(()) => s.state = RunState::Done,
                         Err(e) => {
@@ -482,6 +483,7 @@ impl Server {
                     status.ticks = self.board.progress.ticks.load(Ordering::SeqCst);
                     status.deadline_misses = self.board.progress.deadline_misses.load(Ordering::SeqCst);
                     status.network = network_of(&self.board.progress);
+                    status.load = *self.board.progress.tick_load.lock().unwrap();
                 }
                 (Code::Ok, status.encode())
             }

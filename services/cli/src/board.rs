@@ -5,10 +5,11 @@ use crate::run::{read_job, OutputArgs};
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use s2_board::board::BoardKind;
+use s2_board::budget::PeClock;
 use s2_board::cache::ImageCache;
 use s2_board::firmware::PeTrace;
 use s2_board::host::run_job;
-use s2_board::m4::{Firmware, PeClock, Timing};
+use s2_board::m4::{Firmware, Timing};
 use s2_board::mapper::{MapOptions, StimulusMode};
 use s2_board::server::{spawn_board, EmulatorHandle, Faults};
 use s2_board::transceiver::Transceiver;
@@ -263,6 +264,19 @@ fn board_run(args: &BoardRunArgs) -> Result<()> {
             n.busiest_link,
             n.worst_tick_ns as f64 / 1e3,
             n.late_ticks
+        );
+    }
+    if let Some(chip) = &run.chip {
+        eprintln!(
+            "board: the chip's time per tick, predicted: {:.1} µs mean, {:.1} µs at worst (tick {}), against a {} µs tick: {} of {} ticks would overrun it ({} MHz, {} cycles per instruction)",
+            chip.mean_us,
+            chip.worst_us,
+            chip.worst_tick,
+            chip.tick_us,
+            chip.overruns,
+            result.summary.steps,
+            chip.clock_mhz,
+            chip.cycles_per_instruction
         );
     }
     if let (true, Some(emulator)) = (args.timing, &emulator) {

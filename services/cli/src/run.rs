@@ -5,7 +5,8 @@ use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use s2_engine::{EngineKind, Observer};
-use s2_proto::{codec, Job, Limits, RunResult};
+use s2_proto::service::Target;
+use s2_proto::{codec, Job, Limits, RunResult, ValidJob};
 use std::io::{IsTerminal, Read, Write};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -69,6 +70,16 @@ impl OutputArgs {
 pub(crate) struct ValidateArgs {
     /// Job file (JSON), or `-` for standard input.
     job: PathBuf,
+    /// Also map it for the board and predict its PEs' time per tick: `board`; `sim` checks the
+    /// job alone.
+    #[arg(long, default_value = "sim")]
+    target: Target,
+    /// The board to map for, with `--target board`.
+    #[arg(long, value_enum, default_value = "1")]
+    chips: s2_board::board::BoardKind,
+    /// The tick the prediction is held against, in µs (1000: the chip runtime's default).
+    #[arg(long, default_value_t = 1000)]
+    tick_us: u32,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -210,7 +221,7 @@ fn describe(result: &RunResult) -> String {
 pub(crate) fn validate(args: ValidateArgs) -> Result<ExitCode> {
     let job = read_job(&args.job)?;
     match s2_proto::validate(&job, &Limits::default()) {
-        Ok(_) => {
+        Ok(valid) => {
             let neurons: u64 = job.network.populations.iter().map(|p| p.size as u64).sum();
             say!(
                 "{}: valid ({} populations, {} neurons, {} projections, {} steps)",
@@ -220,6 +231,9 @@ pub(crate) fn validate(args: ValidateArgs) -> Result<ExitCode> {
                 job.network.projections.len(),
                 job.run.steps
             );
+            if args.target == Target::Board {
+                return predict_board(&args, &valid);
+            }
             Ok(ExitCode::SUCCESS)
         }
         Err(errors) => {
@@ -228,4 +242,40 @@ pub(crate) fn validate(args: ValidateArgs) -> Result<ExitCode> {
             Ok(ExitCode::from(2))
         }
     }
+}
+
+/// Map `job` for the board and say what its slowest PE's own work takes of a tick; a job that
+/// does not map fails (exit 2), one whose work takes more than `budget::WARN_SHARE` is warned of.
+fn predict_board(args: &ValidateArgs, job: &ValidJob) -> Result<ExitCode> {
+    use s2_board::budget::{slowest_own_work, PeClock, WARN_SHARE};
+    let options = s2_board::mapper::MapOptions { board: args.chips, ..Default::default() };
+    let mapping = match s2_board::mapper::map(job, &options) {
+        Ok(mapping) => mapping,
+        Err(error) => {
+            say!("board: does not map onto a board of {}: {error}", args.chips.describe());
+            return Ok(ExitCode::from(2));
+        }
+    };
+    let Some((k, work)) = slowest_own_work(&mapping.images) else { return Ok(ExitCode::SUCCESS) };
+    let (clock, slice) = (PeClock::default(), mapping.slices[k]);
+    let (us, tick_us) = (clock.seconds(work as f64) * 1e6, f64::from(args.tick_us));
+    say!(
+        "board: {} PEs on {}; the slowest PE's own work (PE {}, {}[{}..{}]) is {work} instructions per tick, {us:.1} µs at {} MHz and {} cycles per instruction: {:.0} % of a {tick_us} µs tick, before the spikes it receives",
+        mapping.images.len(),
+        args.chips.describe(),
+        mapping.images[k].pe,
+        job.network.populations[slice.population].name,
+        slice.start,
+        slice.end,
+        clock.mhz,
+        clock.cycles_per_instruction,
+        100.0 * us / tick_us
+    );
+    if us > WARN_SHARE * tick_us {
+        say!(
+            "warning: the board may not keep a {tick_us} µs tick: one PE's own work takes more than {:.0} % of it, and the spikes it receives come on top",
+            100.0 * WARN_SHARE
+        );
+    }
+    Ok(ExitCode::SUCCESS)
 }

@@ -8,7 +8,7 @@ use prometheus_client::metrics::family::Family;
 use prometheus_client::metrics::gauge::Gauge;
 use prometheus_client::metrics::histogram::Histogram;
 use prometheus_client::registry::Registry;
-use s2_proto::service::{JobState, SessionState};
+use s2_proto::service::{ChipTime, JobState, SessionState};
 use std::collections::{BTreeMap, HashMap};
 use std::sync::atomic::AtomicU64;
 use std::sync::Mutex;
@@ -48,12 +48,29 @@ fn phase_histogram() -> Histogram {
     Histogram::new(BUCKETS_S)
 }
 
+/// Upper bounds of the predicted chip-time buckets, in µs per tick (the paper's SpiNNaker2
+/// measured 5–12 µs; 1000 µs is the chip runtime's default tick).
+const TICK_BUCKETS_US: [f64; 9] = [5.0, 12.0, 25.0, 50.0, 100.0, 250.0, 500.0, 1000.0, 2000.0];
+
 /// The board's series; a service without a board has none.
-#[derive(Default)]
 struct BoardSeries {
     faults: Counter,
     utilisation: Gauge<f64, AtomicU64>,
     quarantined: Gauge,
+    tick_us: Histogram,
+    overruns: Counter,
+}
+
+impl Default for BoardSeries {
+    fn default() -> Self {
+        BoardSeries {
+            faults: Counter::default(),
+            utilisation: Gauge::default(),
+            quarantined: Gauge::default(),
+            tick_us: Histogram::new(TICK_BUCKETS_US),
+            overruns: Counter::default(),
+        }
+    }
 }
 
 /// What the service counts as it runs (since it started), and the gauges read from the store
@@ -124,6 +141,16 @@ impl Metrics {
             );
             registry.register("s2_board_faults", "Board runs that ended in a fault", board.faults.clone());
             registry.register("s2_board_quarantined", "Whether the board is quarantined", board.quarantined.clone());
+            registry.register(
+                "s2_board_predicted_tick_us",
+                "Board runs by their slowest PE's predicted time per tick on the chip, mean over the run",
+                board.tick_us.clone(),
+            );
+            registry.register(
+                "s2_board_predicted_overruns",
+                "Ticks of board runs whose slowest PE was predicted to overrun the tick",
+                board.overruns.clone(),
+            );
             board
         });
         let members = Family::<MemberLabel, Gauge>::default();
@@ -143,6 +170,14 @@ impl Metrics {
             board,
             members,
             scrape: Mutex::new(()),
+        }
+    }
+
+    /// A board run's predicted chip time.
+    pub fn observe_chip_time(&self, time: &ChipTime) {
+        if let Some(board) = &self.board {
+            board.tick_us.observe(time.mean_us);
+            board.overruns.inc_by(time.overruns as u64);
         }
     }
 

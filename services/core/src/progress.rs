@@ -2,7 +2,7 @@
 //! polar states, and whether the job was cancelled.
 
 use s2_proto::live::PolarState;
-use s2_proto::service::JobState;
+use s2_proto::service::{ChipTime, JobState};
 use s2_proto::SpikeBatch;
 
 /// What a runner reports while it works.
@@ -25,4 +25,8 @@ pub trait Progress {
     /// The share of the board this job's run holds (its PEs over those of every job in the
     /// chip run); board time is billed by it. Runners that share nothing never call it.
     fn board_share(&mut self, _share: f64) {}
+
+    /// The board predicted the chip's time per tick of this job's run. Runners without a chip
+    /// never call it.
+    fn chip_time(&mut self, _time: &ChipTime) {}
 }

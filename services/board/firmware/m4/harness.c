@@ -196,7 +196,7 @@ extern uint32_t __data_load[], __data_start[], __data_end[], __bss_start[], __bs
 void reset(void) {
     CPACR |= 0xFu << 20; /* CP10 and CP11: the FPU, full access */
     __asm__ volatile("dsb\n\tisb");
-    /* FPSCR 0: round to nearest even, flush-to-zero off, default-NaN off (MODEL.md §1). */
+    /* FPSCR 0 until the program sets its own mode (s2pe_boot, s2pe_tick). */
     __asm__ volatile("vmsr fpscr, %0" : : "r"(0u));
     for (uint32_t *from = __data_load, *to = __data_start; to < __data_end;) {
         *to++ = *from++;

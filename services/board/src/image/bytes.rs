@@ -320,9 +320,11 @@ pub(super) fn laid_out(image: &PeImage, bytes: &[Vec<u8>; 7]) -> Layout {
         + match &*image.body {
             Body::Neurons { .. } => image.neurons as usize * STATE_BYTES_PER_NEURON,
             Body::Sources { programs } => {
-                let dead_times =
-                    programs.iter().filter(|p| matches!(p, Program::Poisson { refractory: Some(_), .. })).count();
-                (programs.len() + dead_times * image.neurons as usize) * STATE_BYTES_PER_PROGRAM
+                let per_neuron = programs
+                    .iter()
+                    .filter(|p| matches!(p, Program::Periodic(_) | Program::Poisson { refractory: Some(_), .. }))
+                    .count();
+                (programs.len() + per_neuron * image.neurons as usize) * STATE_BYTES_PER_PROGRAM
             }
         };
     regions_out.push((Region::State, at, state));

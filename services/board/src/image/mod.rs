@@ -8,7 +8,7 @@ use s2_proto::Model;
 /// Magic number at header byte 0 that marks a PE image: "S2PE" read as a little-endian u32.
 pub const IMAGE_MAGIC: u32 = 0x4550_3253; // "S2PE" little-endian
 /// Image format version at header byte 4; `decode` rejects any other.
-pub const IMAGE_VERSION: u16 = 5;
+pub const IMAGE_VERSION: u16 = 6;
 
 /// The regions of an image, in SRAM order.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -75,7 +75,8 @@ pub const STATE_BYTES_PER_PE: usize = 4 + 4 + 8 + 32 + 32 + 96;
 /// bytes).
 pub const STATE_BYTES_PER_NEURON: usize = 4 + 12 + 4 + 4 + 96;
 /// The PE program's state per program of a source PE: the cursor of a stored program; and per
-/// neuron of a refractory Poisson program, the tick from which it may fire again.
+/// neuron of a periodic program, the next tick it fires, and of a refractory Poisson program,
+/// the tick from which it may fire again.
 pub const STATE_BYTES_PER_PROGRAM: usize = 4;
 
 /// Parameters of one neuron, in image order.

@@ -522,7 +522,8 @@ fn work_per_neuron(job: &Job, p: usize) -> u32 {
 /// spare PE goes to the population whose PEs carry the most work (neurons times `budget`), so
 /// the slowest PE, which sets the chip's tick, has as little as it can. The paper spreads its WTA
 /// over as many PEs as possible for the same reason; spreading every population also spreads the
-/// spikes received, since each PE receives only the spikes that reach its own neurons.
+/// spikes received, since each PE receives only the spikes that reach its own neurons. Spare PEs
+/// that would not shorten the busiest PE's work are left to other jobs.
 fn spread(job: &Job, pieces: &[u32], options: &MapOptions) -> Vec<u32> {
     let pops = &job.network.populations;
     let dense: usize = pieces.iter().map(|&n| n as usize).sum();
@@ -532,10 +533,10 @@ fn spread(job: &Job, pieces: &[u32], options: &MapOptions) -> Vec<u32> {
     let work: Vec<u32> = (0..pops.len()).map(|p| work_per_neuron(job, p)).collect();
     let load = |p: usize, pes: u32| pops[p].size.div_ceil(pes) * work[p];
     for _ in 0..spare {
-        let busiest = (0..pops.len()).filter(|&p| spread[p] < pops[p].size).max_by_key(|&p| (load(p, spread[p]), p));
-        match busiest {
-            Some(p) => spread[p] += 1,
-            None => break,
+        // Once the busiest population has a PE per neuron, more PEs would not shorten the tick.
+        match (0..pops.len()).max_by_key(|&p| (load(p, spread[p]), p)) {
+            Some(p) if spread[p] < pops[p].size => spread[p] += 1,
+            _ => break,
         }
     }
     spread

@@ -48,11 +48,17 @@ fn traces_of(job: &Job, stimulus: StimulusMode) -> Vec<PeTrace> {
 
 /// `traces_of`, mapped by `options`.
 fn traces_mapped(job: &Job, options: &MapOptions) -> Vec<PeTrace> {
+    traced_run(job, options).1
+}
+
+/// `job`'s board run and its PE traces, checked against the CPU twin on the way.
+fn traced_run(job: &Job, options: &MapOptions) -> (s2_board::host::BoardRun, Vec<PeTrace>) {
     let emulator = traced_emulator();
     let mut board = Transceiver::open(emulator.addr()).unwrap();
-    let (result, _) = run_job(&mut board, &mut ImageCache::default(), &valid(job), options, None, &mut |_| {}).unwrap();
+    let (result, ran) =
+        run_job(&mut board, &mut ImageCache::default(), &valid(job), options, None, &mut |_| {}).unwrap();
     assert_eq!(result.batches, run(&mut FastEngine::new(&valid(job)), job).batches);
-    emulator.take_traces()
+    (ran, emulator.take_traces())
 }
 
 /// Replay on the Cortex-M4F and compare every call with the native run's.
@@ -109,10 +115,17 @@ fn the_sequence_generator_runs_bit_exact_on_the_cortex_m4f() {
     for p in job.network.populations.iter_mut().filter(|p| p.model != s2_proto::Model::SpikeSource) {
         p.record.voltages = s2_proto::VoltageRecord::All;
     }
-    let traces = traces_of(&job, StimulusMode::Procedural);
+    let (ran, traces) = traced_run(&job, &MapOptions::default());
     let timing = assert_bit_exact_on_m4(&traces);
     assert!(timing.mean_slowest() > 200.0, "{timing:?}");
     assert!(timing.per_packet().is_some());
+    // Every board result's predicted time per tick (`budget`, from what each PE did) is what
+    // the Cortex-M4F counts, within a fifth on average.
+    let clock = s2_board::budget::PeClock::default();
+    let counted_us = clock.seconds(timing.mean_slowest()) * 1e6;
+    let chip = ran.chip.expect("a board run predicts its chip time");
+    assert!((chip.mean_us / counted_us - 1.0).abs() < 0.2, "predicted {chip:?}, counted {counted_us:.2} µs");
+    assert_eq!((chip.tick_us, chip.overruns), (1000.0, 0));
 }
 
 #[test]

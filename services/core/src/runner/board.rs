@@ -6,12 +6,12 @@ use super::{ended_early, live_control, LiveOutcome, RunFailure, Runner};
 use crate::live::{LiveLink, LiveSession, Stop};
 use crate::progress::Progress;
 use s2_board::cache::ImageCache;
-use s2_board::host::{execute, load, read, HostError};
+use s2_board::host::{chip_time, execute, load, read, HostError};
 use s2_board::live::{run_live, LiveCount, LiveEnd, LiveSteering, TimedInput};
 use s2_board::mapper::{chip_run, pack, MapOptions, Mapping};
 use s2_board::transceiver::Transceiver;
 use s2_proto::live::Live;
-use s2_proto::service::{BoardActivity, BoardStatus, JobState, Target};
+use s2_proto::service::{BoardActivity, BoardStatus, ChipTime, JobState, Target};
 use s2_proto::{RunResult, SpikeBatch, ValidJob};
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
@@ -109,15 +109,15 @@ impl BoardRunner {
         Ok((board, occupied))
     }
 
-    /// Run the loaded `chip` to its end, or until `cancelled` says so.
+    /// Run the loaded `chip` to its end, or until `cancelled` says so; its predicted time per tick.
     fn execute_chip(
         &self,
         board: &mut Transceiver,
         chip: &Mapping,
         cancelled: &dyn Fn() -> bool,
-    ) -> Result<(), RunFailure> {
+    ) -> Result<ChipTime, RunFailure> {
         match execute(board, chip, self.tick_period, cancelled) {
-            Ok(_) => Ok(()),
+            Ok(status) => Ok(chip_time(&status, self.tick_period)),
             Err(HostError::Cancelled) => Err(RunFailure::Cancelled),
             Err(e) => Err(fault(e)),
         }
@@ -176,7 +176,8 @@ impl Runner for BoardRunner {
         self.with_board(|cache| {
             let (mut board, mapping, _occupied) = self.prepare(job, cache, progress)?;
             progress.phase(JobState::Running);
-            self.execute_chip(&mut board, &mapping, &|| progress.cancelled())?;
+            let chip = self.execute_chip(&mut board, &mapping, &|| progress.cancelled())?;
+            progress.chip_time(&chip);
             progress.phase(JobState::Reading);
             read(&mut board, job, &mapping, &mut |batch| progress.batch(batch)).map_err(fault)
         })
@@ -216,7 +217,9 @@ impl Runner for BoardRunner {
             progress.iter_mut().for_each(|p| p.phase(JobState::Running));
             // The chip stops early only when every job in it is cancelled; a cancelled job's
             // result is dropped, the others run on.
-            self.execute_chip(&mut board, &chip, &|| progress.iter().all(|p| p.cancelled()))?;
+            // The jobs share the chip's ticks, and so its predicted time.
+            let time = self.execute_chip(&mut board, &chip, &|| progress.iter().all(|p| p.cancelled()))?;
+            progress.iter_mut().for_each(|p| p.chip_time(&time));
             let mut results = Vec::with_capacity(jobs.len());
             for ((job, p), mapping) in jobs.iter().zip(progress.iter_mut()).zip(&packed) {
                 if p.cancelled() {
@@ -279,6 +282,7 @@ impl Runner for BoardRunner {
             link.count(|c| c.late_ticks = status.deadline_misses as u64);
             let ran = Mapping { steps: status.ticks, ..mapping.clone() };
             let lost = link.counters().outputs_dropped > 0;
+            progress.chip_time(&chip_time(&status, Some(tick)));
             let result = read(&mut board, job, &ran, &mut |batch| {
                 if lost {
                     progress.batch(batch);

@@ -332,6 +332,13 @@ impl Store {
         rows.iter().map(|r| Ok((parse_state(&r.get::<String>(0)?)?, r.get(1)?))).collect()
     }
 
+    /// Keep a board job's predicted time per tick on the chip.
+    pub fn set_chip_time(&self, id: &str, time: &ChipTime) -> Result<(), StoreError> {
+        let text = serde_json::to_string(time).expect("a chip time serialises");
+        self.session(|s| s.execute("UPDATE jobs SET chip_time = ?1 WHERE id = ?2", args![&text, id]))?;
+        Ok(())
+    }
+
     /// A job's status, or `None` for an unknown id.
     pub fn status(&self, id: &str) -> Result<Option<JobStatus>, StoreError> {
         Ok(self.list(Some(id), None, None)?.pop())
@@ -351,7 +358,8 @@ impl Store {
         };
         let sql = format!(
             "SELECT id, owner, name, target, runs_on, state, reason, message, attempts, steps,
-                    (SELECT COUNT(*) FROM batches b WHERE b.job = jobs.id), priority, pinned, encoding, claimed_by
+                    (SELECT COUNT(*) FROM batches b WHERE b.job = jobs.id), priority, pinned, encoding, claimed_by,
+                    chip_time
              FROM jobs WHERE {filter} AND (CAST(?2 AS TEXT) IS NULL OR owner = ?2)
                    AND (CAST(?3 AS TEXT) IS NULL OR state = ?3)
              ORDER BY seq"
@@ -389,6 +397,13 @@ impl Store {
                         pinned: r.get(12)?,
                         publication_encoding: parse_encoding(&r.get::<String>(13)?)?,
                         history,
+                        chip: r
+                            .get::<Option<String>>(15)?
+                            .map(|text| {
+                                serde_json::from_str(&text)
+                                    .map_err(|e| StoreError::Corrupt(format!("chip time of a job: {e}")))
+                            })
+                            .transpose()?,
                     })
                 })
                 .collect()

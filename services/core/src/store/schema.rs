@@ -54,6 +54,7 @@ pub(super) fn migrations() -> Migrations<'static> {
         M::up(IDEMPOTENCY).comment("idempotency keys of submissions; leases no longer have keys"),
         M::up(MEMBER_CHIPS).comment("the chips of each lab member's board"),
         M::up(SESSIONS).comment("board sessions, and the runs of each"),
+        M::up(CHIP_TIME).comment("a board job's predicted time per tick on the chip"),
     ])
 }
 
@@ -111,6 +112,10 @@ const SESSIONS: &str = "CREATE TABLE sessions (
      ALTER TABLE jobs ADD COLUMN session TEXT;
      CREATE INDEX jobs_by_session ON jobs (session) WHERE session IS NOT NULL;";
 
+/// A board job's predicted time per tick on the chip, `ChipTime` as JSON (the same in both
+/// dialects).
+const CHIP_TIME: &str = "ALTER TABLE jobs ADD COLUMN chip_time TEXT;";
+
 /// PostgreSQL's schema, one migration per change; the `s2_schema` table counts those applied.
 /// Append only. PostgreSQL stores begin with this release's tables, in the same columns as
 /// SQLite's (integers are `BIGINT`, blobs `BYTEA`) and, since the statements are shared, with
@@ -156,6 +161,7 @@ const POSTGRES: &[&str] = &[
     IDEMPOTENCY,
     MEMBER_CHIPS,
     SESSIONS,
+    CHIP_TIME,
 ];
 
 /// Bring a PostgreSQL store to this release's schema, in one transaction under a lock that
@@ -224,10 +230,10 @@ pub(super) mod tests {
         migrations().validate().unwrap();
         let path = scratch("new");
         Store::open(&path).unwrap();
-        assert_eq!(version(&path), 10);
+        assert_eq!(version(&path), 11);
         // Opening again changes nothing.
         Store::open(&path).unwrap();
-        assert_eq!(version(&path), 10);
+        assert_eq!(version(&path), 11);
     }
 
     #[test]
@@ -246,7 +252,7 @@ pub(super) mod tests {
             .unwrap();
         }
         let store = Store::open(&path).unwrap();
-        assert_eq!(version(&path), 10);
+        assert_eq!(version(&path), 11);
         assert_eq!(store.state("old").unwrap(), Some(JobState::Completed));
         // A job of before publication encodings publishes postcard, as it did.
         let old = store.status("old").unwrap().unwrap();

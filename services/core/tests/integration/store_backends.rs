@@ -7,7 +7,7 @@ use s2_core::store::{HeldSession, NewJob, NewMember, NewSession, Store, StoreErr
 use s2_e2e::postgres::TestPostgres;
 use s2_proto::codec::PayloadEncoding;
 use s2_proto::live::Live;
-use s2_proto::service::{JobState, MemberState, Reason, SessionEnd, SessionState, Target};
+use s2_proto::service::{ChipTime, JobState, MemberState, Reason, SessionEnd, SessionState, Target};
 use s2_proto::{codec, Job, SpikeBatch, SpikeEvent};
 use std::collections::BTreeSet;
 use std::time::Duration;
@@ -226,6 +226,20 @@ fn counts_lists_and_filters(open: Open, _raw: Raw) {
     assert_eq!(ids(store.list(None, Some("ann"), Some(JobState::Queued)).unwrap()), ["a"]);
     assert_eq!(ids(store.list(Some("b"), Some("ann"), None).unwrap()), Vec::<String>::new());
     assert_eq!(ids(store.list(Some("b"), None, None).unwrap()), ["b"]);
+    // A board run's predicted chip time is kept with its job, and read back from another
+    // connection; a job without one has none.
+    let time = ChipTime {
+        clock_mhz: 150.0,
+        cycles_per_instruction: 1.4,
+        tick_us: 1000.0,
+        mean_us: 12.5,
+        worst_us: 40.25,
+        worst_tick: 3,
+        overruns: 0,
+    };
+    store.set_chip_time("a", &time).unwrap();
+    assert_eq!(open().status("a").unwrap().unwrap().chip, Some(time));
+    assert_eq!(store.status("b").unwrap().unwrap().chip, None);
 }
 
 fn retention_by_age_bytes_and_pins(open: Open, _raw: Raw) {

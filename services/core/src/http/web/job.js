@@ -301,6 +301,11 @@ export async function pageJob(main, id, signal) {
       ["Priority", status.priority], ["Steps", status.steps], ["Attempts", status.attempts], ["Batches", status.batches],
     ];
     if (status.queue_position) rows.push(["Place in queue", status.queue_position], ["Starts in", duration(status.eta_ms)]);
+    if (status.chip) {
+      const c = status.chip;
+      rows.push(["Chip time per tick (predicted)",
+        `${c.mean_us.toFixed(1)} µs mean, ${c.worst_us.toFixed(1)} µs at worst (step ${c.worst_tick}); ${c.overruns} of ${status.steps} ticks over ${c.tick_us} µs`]);
+    }
     if (status.reason) rows.push(["Reason", status.reason]);
     if (status.message) rows.push(["Message", status.message]);
     fill(facts, rows.flatMap(([k, v]) => [h("dt", { text: k }), h("dd", { text: v })]));
