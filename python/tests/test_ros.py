@@ -195,8 +195,11 @@ def test_a_ros_2_node_hears_the_polar_state_steers_the_speed_and_sees_the_status
     last = states.messages[-1]
     assert 0 <= last.node < 16 and 0.0 <= last.r <= 1.0 and last.header.frame_id == "s2gate"
     assert abs(last.header.stamp.sec - time.time()) < 30
+    # Every point's radius is a state's: the points taken first, the states after their topic,
+    # which may arrive a little later, has caught up.
     radii = {round(np.hypot(p.point.x, p.point.y), 9) for p in points.messages[-50:]}
-    assert radii <= {round(s.r, 9) for s in states.messages[-60:]} | {0.0}
+    time.sleep(0.2)
+    assert radii <= {round(s.r, 9) for s in states.messages[-500:]} | {0.0}
     layout = counts.messages[-1].layout.dim[0]
     assert layout.label.startswith("step_start,step_end,wta,") and layout.size == len(counts.messages[-1].data)
     assert counts.messages[-1].data[1] == counts.messages[-1].data[0] + 1, "a batch per tick"

@@ -79,15 +79,17 @@ def test_mapping_only_maps_onto_the_hardware_asked_and_a_network_too_large_raise
     lab = board48.lab()
     board, net = hardware.SpiNNcloud48NodeBoard(lab=lab), chain(160)
     board.run(net, 50, mapping_only=True)
-    assert (board.mapping["board"], board.mapping["pes"], board.mapping["chips"]) == ("48", 161, 2)
-    assert [p["pes"] for p in board.mapping["populations"]] == [1] * 161
+    # The two chips' spare PEs spread the populations, to shorten the slowest PE's tick.
+    assert (board.mapping["board"], board.mapping["pes"], board.mapping["chips"]) == ("48", 296, 2)
+    assert sorted({p["pes"] for p in board.mapping["populations"]}) == [1, 2]
     assert not any(p.get_spikes() for p in net.populations), "mapped, not run"
     with pytest.raises(MemoryError, match="population link147 does not fit") as refused:
         hardware.SpiNNaker2Chip(lab=lab).run(chain(160), 50, mapping_only=True)
     assert refused.value.field == "job.network.populations[148]"
     chip = hardware.SpiNNaker2Chip(lab=lab)
     chip.run(chain(8), 50, mapping_only=True)
-    assert (chip.mapping["board"], chip.mapping["pes"]) == ("1", 9)
+    # Nine populations of four, spread over the chip's spare PEs while that shortens the tick.
+    assert (chip.mapping["board"], chip.mapping["pes"]) == ("1", 33)
     # A run on the one-chip gateway of a network beyond its PEs: the job fails as the chip's
     # stack does, with a MemoryError.
     with pytest.raises(MemoryError, match="population link147 does not fit"):
