@@ -7,6 +7,7 @@ import json
 import socket
 import threading
 import time
+import warnings
 
 import numpy as np
 import pytest
@@ -301,3 +302,23 @@ def test_a_session_holds_the_board_its_runs_start_at_once_and_equal_the_twin(ser
     for kick, result in runs.items():
         assert_identical(result, twin.submit(kicked_at(kick), target="sim").wait(timeout=60).result())
     assert any(s["id"] == session.id and s["ended"] == "closed" for s in ada.sessions(closed=True))
+
+
+def test_a_submissions_warnings_are_python_warnings(services, monkeypatch):
+    """The service's warnings in its answer (the gateway's are tested in Rust, paced at 4 µs:
+    packing.rs) reach the caller as :class:`errors.SubmitWarning`; a plain answer raises none."""
+    lab = services["sim"].lab()
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        lab.submit(wta5(), target="sim")
+    assert not [w for w in seen if issubclass(w.category, errors.SubmitWarning)]
+    answer = lab._request
+
+    def warned(method, path, body=None, **kwargs):
+        status = answer(method, path, body, **kwargs)
+        status["warnings"] = [{"code": "tick_overrun", "message": "PE 3 (wta[0..5]) is predicted to take 9 µs"}]
+        return status
+
+    monkeypatch.setattr(lab, "_request", warned)
+    with pytest.warns(errors.SubmitWarning, match=r"job .*: PE 3 \(wta\[0\.\.5\]\) is predicted"):
+        lab.submit(wta5(), target="sim")

@@ -130,6 +130,9 @@ pub struct JobStatus {
     /// A board job's time per tick on the chip, predicted once it has run.
     #[serde(default)]
     pub chip: Option<ChipTime>,
+    /// What the service warns of in its answer to the submission (not kept with the job).
+    #[serde(default)]
+    pub warnings: Vec<Warning>,
 }
 
 /// Why a job failed, was cancelled, or (a live job) ended before its last step.
@@ -229,4 +232,24 @@ pub struct ChipTime {
     pub worst_tick: u32,
     /// Ticks that would overrun `tick_us`.
     pub overruns: u32,
+}
+
+/// A warning in the answer to a submission: the job is accepted, but may not do what is wanted.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct Warning {
+    /// What it warns of.
+    pub code: WarningCode,
+    /// The detail, with the figures.
+    pub message: String,
+}
+
+/// What a submission's warning is about.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(rename_all = "snake_case")]
+pub enum WarningCode {
+    /// One PE's own work per tick, predicted from the job's mapping, takes more than half of the
+    /// tick the board runs at: with the spikes it receives on top, ticks may overrun.
+    TickOverrun,
 }

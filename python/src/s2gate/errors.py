@@ -179,6 +179,11 @@ _BY_CODE = {
 }
 
 
+class SubmitWarning(UserWarning):
+    """A service accepted a job but warns of it (its answer's ``warnings``): ``tick_overrun``, one
+    PE's own work per tick predicted to take more than half the board's tick."""
+
+
 def from_api(error: dict) -> S2Error:
     """The exception for an ``ApiError`` answer of a service (``{"code", "message", "field"}``)."""
     cls = _BY_CODE.get(error.get("code", ""), S2Error)

@@ -14,6 +14,7 @@ import time
 import urllib.error
 import urllib.parse
 import urllib.request
+import warnings
 from typing import Any, Iterator, List, Optional, Sequence
 
 from . import errors
@@ -128,7 +129,10 @@ class Lab:
             submission["idempotency_key"] = idempotency_key
         if session is not None:
             submission["session"] = session
-        return Job(self, self._request("POST", "/v1/jobs", submission), spec["run"].get("batch_steps", 100))
+        status = self._request("POST", "/v1/jobs", submission)
+        for warning in status.get("warnings", []):
+            warnings.warn(f"job {status['id']}: {warning['message']}", errors.SubmitWarning, stacklevel=2)
+        return Job(self, status, spec["run"].get("batch_steps", 100))
 
     def job(self, id: str) -> "Job":
         """A job submitted earlier, by its id."""

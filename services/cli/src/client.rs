@@ -223,6 +223,9 @@ pub(crate) fn submit(args: &SubmitArgs) -> Result<()> {
         ..Submission::new(target, job)
     };
     let status = client.submit(&submission)?;
+    for warning in &status.warnings {
+        eprintln!("warning: {}", warning.message);
+    }
     say!("{}", status.id);
     if !args.follow {
         return Ok(());
@@ -262,6 +265,16 @@ pub(crate) fn follow(client: &dyn JobService, status: &JobStatus, out: Option<&s
 pub(crate) fn status(args: &IdArgs) -> Result<()> {
     let s = args.service.client(None)?.status(&args.id)?;
     say!("{}", describe(&s));
+    if let Some(chip) = &s.chip {
+        say!(
+            "  chip time per tick, predicted: {:.1} µs mean, {:.1} µs at worst (step {}); {} ticks over {} µs",
+            chip.mean_us,
+            chip.worst_us,
+            chip.worst_tick,
+            chip.overruns,
+            chip.tick_us
+        );
+    }
     let submitted = s.history.first().map_or(0, |t| t.at_ms);
     for t in &s.history {
         let after = t.at_ms.saturating_sub(submitted) as f64 / 1e3;

@@ -161,6 +161,10 @@ impl Runner for BoardRunner {
         Some(self.options)
     }
 
+    fn pace(&self) -> Option<Duration> {
+        self.tick_period
+    }
+
     fn status(&self) -> Option<BoardStatus> {
         let pes = self.pes_in_use.load(Ordering::SeqCst);
         Some(BoardStatus {

@@ -126,6 +126,11 @@ pub trait Runner: Send + Sync {
     fn map_options(&self) -> Option<s2_board::mapper::MapOptions> {
         None
     }
+
+    /// The tick the runner paces its board at; `None` when it runs free (or has no board).
+    fn pace(&self) -> Option<Duration> {
+        None
+    }
 }
 
 /// The sequence generator's live control, when the live settings state its design.

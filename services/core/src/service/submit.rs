@@ -2,6 +2,8 @@
 //! durable before it is answered), mapping without running, and cancellation.
 
 use super::*;
+use s2_proto::service::{Warning, WarningCode};
+use s2_proto::ValidJob;
 
 impl Service {
     /// The job `owner` submitted before with idempotency `key`, if its submission hashed to
@@ -55,7 +57,7 @@ impl Service {
         if self.draining.load(Ordering::SeqCst) {
             return Err(ServiceError::Draining);
         }
-        validate(job, &self.limits).map_err(ServiceError::Invalid)?;
+        let valid = validate(job, &self.limits).map_err(ServiceError::Invalid)?;
         if let Some(live) = &submission.live {
             check_live(job, live)?;
         }
@@ -97,7 +99,42 @@ impl Service {
         }
         self.wake_workers();
         self.job_changed(&id);
-        self.status_of(&id)?.ok_or(ServiceError::NotFound(id))
+        let warnings = self.tick_warnings(&target, &valid, submission.live.as_ref());
+        let status = self.status_of(&id)?.ok_or(ServiceError::NotFound(id))?;
+        Ok(JobStatus { warnings, ..status })
+    }
+
+    /// Warnings for a job bound for this service's board: where its mapping's slowest PE's own
+    /// work (`budget::tick`, before the spikes it receives) takes more than `budget::WARN_SHARE`
+    /// of the tick the board runs at (the live tick, the board's pace, or the chip's default).
+    fn tick_warnings(&self, target: &Target, job: &ValidJob, live: Option<&Live>) -> Vec<Warning> {
+        use s2_board::budget::{slowest_own_work, PeClock, DEFAULT_TICK, WARN_SHARE};
+        if !matches!(target, Target::Board | Target::OnBoard(_)) {
+            return Vec::new();
+        }
+        let board = (0..self.routing.len()).map(|index| self.routing.runner(index)).find(|r| r.map_options().is_some());
+        let Some(board) = board else { return Vec::new() };
+        let options = board.map_options().expect("found by its options");
+        // A job that does not map is told so when it runs, as without this warning.
+        let Ok(mapping) = s2_board::mapper::map(job, &options) else { return Vec::new() };
+        let Some((k, work)) = slowest_own_work(&mapping.images) else { return Vec::new() };
+        let tick = live
+            .and_then(|l| l.tick_us)
+            .map(|us| std::time::Duration::from_micros(u64::from(us)))
+            .or(board.pace())
+            .unwrap_or(DEFAULT_TICK);
+        let (us, tick_us) = (PeClock::default().seconds(work as f64) * 1e6, tick.as_secs_f64() * 1e6);
+        if us <= WARN_SHARE * tick_us {
+            return Vec::new();
+        }
+        let slice = mapping.slices[k];
+        vec![Warning {
+            code: WarningCode::TickOverrun,
+            message: format!(
+                "PE {} ({}[{}..{}]) is predicted to take {us:.1} µs of each {tick_us:.0} µs tick before the spikes it receives: ticks may overrun",
+                mapping.images[k].pe, job.network.populations[slice.population].name, slice.start, slice.end
+            ),
+        }]
     }
 
     /// Where a run of `owner`'s session `id` goes: the runner the session holds (or will).

@@ -397,6 +397,7 @@ impl Store {
                         pinned: r.get(12)?,
                         publication_encoding: parse_encoding(&r.get::<String>(13)?)?,
                         history,
+                        warnings: Vec::new(),
                         chip: r
                             .get::<Option<String>>(15)?
                             .map(|text| {

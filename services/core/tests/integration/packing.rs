@@ -39,8 +39,13 @@ fn lab(packing: bool) -> Lab {
 
 /// [`lab`] with its jobs in `store`.
 fn lab_on(store: Store, packing: bool) -> Lab {
+    lab_paced(store, packing, None)
+}
+
+/// [`lab_on`] with its board paced at `tick`.
+fn lab_paced(store: Store, packing: bool, tick: Option<Duration>) -> Lab {
     let emulator = s2_board::server::spawn("127.0.0.1:0".parse().unwrap(), Default::default()).unwrap();
-    let mut board = BoardRunner::new(emulator.addr(), s2_board::mapper::MapOptions::default(), None);
+    let mut board = BoardRunner::new(emulator.addr(), s2_board::mapper::MapOptions::default(), tick);
     board.packing = packing;
     let board = Arc::new(board);
     let runners: Vec<(Arc<dyn Runner>, Vec<Target>)> =
@@ -80,7 +85,13 @@ fn queued_small_jobs_of_several_users_share_chip_runs_and_each_gets_its_own_resu
         assert_eq!(wait_until_ended(&lab.service, who, id), JobState::Completed, "job {k}");
         let result = lab.service.result(who, id).unwrap();
         assert_eq!(observable(&result), observable(&on_cpu(&jobs[*k])), "job {k}");
+        // Each job keeps its chip run's predicted time per tick, well within the default 1 ms.
+        let chip = lab.service.status(who, id).unwrap().chip.expect("a board job's chip time");
+        assert!(0.0 < chip.mean_us && chip.mean_us <= chip.worst_us && chip.overruns == 0, "{chip:?}");
+        assert_eq!(chip.tick_us, 1000.0);
     }
+    let metrics = lab.service.metrics_text(false).unwrap();
+    assert!(metrics.contains("s2_board_predicted_tick_us_count"), "{metrics}");
     assert!(
         lab.board.chip_runs() < jobs.len() as u64 / 2,
         "{} chip runs for {} jobs",
@@ -234,4 +245,20 @@ fn the_jobs_of_a_packed_run_a_crash_interrupted_run_alone_and_a_second_crash_fai
     assert_eq!(lab.board.chip_runs(), 3, "each job that ran through a crash runs alone");
     lab.service.stop();
     let _ = std::fs::remove_file(&path);
+}
+
+#[test]
+fn a_board_job_whose_pe_takes_over_half_the_tick_is_accepted_with_a_warning() {
+    // Paced at 4 µs: a PE of the sequence generator takes about 3 µs of its own.
+    let lab = lab_paced(Store::open(std::path::Path::new(":memory:")).unwrap(), false, Some(Duration::from_micros(4)));
+    let ada = Identity::user("ada");
+    let status = lab.service.submit(&ada, &Submission::new(Target::Board, seqgen(16, 50))).unwrap();
+    assert_eq!(status.warnings.len(), 1, "{:?}", status.warnings);
+    let warning = &status.warnings[0];
+    assert_eq!(warning.code, s2_proto::service::WarningCode::TickOverrun);
+    assert!(warning.message.contains("of each 4 µs tick"), "{}", warning.message);
+    // The same job for the CPU twin, and at the default pace, is accepted without one.
+    assert!(lab.service.submit(&ada, &Submission::new(Target::Sim, seqgen(16, 50))).unwrap().warnings.is_empty());
+    let free = lab_on(Store::open(std::path::Path::new(":memory:")).unwrap(), false);
+    assert!(free.service.submit(&ada, &Submission::new(Target::Board, seqgen(16, 50))).unwrap().warnings.is_empty());
 }
