@@ -214,6 +214,15 @@ fn the_web_interface_in_a_real_browser() {
     session.wait_text("#job-state", "completed");
     // The board's predicted time per tick on the chip, among the job's facts.
     session.wait_text("#job-facts", "µs mean");
+    // The raster's axes: steps from 0 to the run's 1500, and each population's neurons.
+    let axis = |css: &str| -> Vec<String> {
+        let texts = browser
+            .script("return [...document.querySelectorAll(arguments[0])].map(e => e.textContent);", &[json!(css)]);
+        texts.as_array().unwrap().iter().map(|v| v.as_str().unwrap().to_string()).collect()
+    };
+    assert_eq!(axis("#raster-x span"), ["0", "375", "750", "1125", "1500"]);
+    let neurons = axis("#raster-y span");
+    assert!(neurons.contains(&"wta 0–15".to_string()) && neurons.len() == 8, "{neurons:?}");
     let history: Vec<String> = browser
         .script(
             "return [...document.querySelectorAll('#timeline tbody tr td:first-child')].map(td => td.textContent);",

@@ -105,6 +105,32 @@ class Raster {
   }
 }
 
+// The raster's axes around its canvas: steps along the bottom, each population's first and
+// last neuron down the side, placed by the same scales the canvas draws with (positions set
+// through the element's style object: the page's policy refuses style attributes).
+function placed(node, side, fraction) {
+  node.style[side] = `${100 * fraction}%`;
+  return node;
+}
+
+function rasterFrame(canvas, spec) {
+  const steps = Math.max(1, spec.run.steps);
+  const total = Math.max(1, spec.network.populations.reduce((n, p) => n + p.size, 0));
+  const ticks = [...new Set([0, 0.25, 0.5, 0.75, 1].map((f) => Math.round(f * steps)))];
+  const x = h("div", { class: "raster-x", id: "raster-x" },
+    ticks.map((step) => placed(h("span", { text: String(step) }), "left", step / steps)));
+  let first = 0;
+  const y = h("div", { class: "raster-y", id: "raster-y" }, spec.network.populations.map((p) => {
+    const label = placed(h("span", { title: `${p.name}: neurons 0–${p.size - 1}`, text: `${p.name} 0–${p.size - 1}` }),
+      "top", first / total);
+    first += p.size;
+    return label;
+  }));
+  // A grid of two columns: the neuron axis beside the canvas, the step axis and its title below.
+  return h("div", { class: "raster-frame" }, y, canvas, h("div"), x, h("div"),
+    h("div", { class: "raster-title", text: "step" }));
+}
+
 function legend(spec) {
   return h("div", { class: "legend" }, spec.network.populations.map((p, i) =>
     h("span", { "data-colour": COLOURS[i % COLOURS.length], text: `${p.name} (${p.size})` })));
@@ -283,12 +309,13 @@ export async function pageJob(main, id, signal) {
   const times = h("div", { class: "table-wrap" });
   const actions = h("div", { class: "actions" });
   const rasterCanvas = h("canvas", { id: "raster", role: "img", "aria-label": "Spike raster: time left to right, neurons top to bottom" });
+  const rasterFigure = rasterFrame(rasterCanvas, spec);
   const rasterNote = h("p", { class: "muted", id: "raster-note" });
   const extra = h("div", { id: "job-extra" });
   main.append(title, h("div", { class: "grid" },
     h("section", { class: "card" }, h("h2", { text: "Job" }), facts),
     h("section", { class: "card" }, h("h2", { text: "Timeline" }), times, actions)),
-  h("section", { class: "card" }, h("h2", { text: "Spikes" }), rasterCanvas, colourLegend(legend(spec)), rasterNote), extra);
+  h("section", { class: "card" }, h("h2", { text: "Spikes" }), rasterFigure, colourLegend(legend(spec)), rasterNote), extra);
   let live = null;
   if (status.live) {
     live = livePanel(id, status, signal);
