@@ -234,6 +234,24 @@ pub struct ChipTime {
     pub overruns: u32,
 }
 
+impl std::fmt::Display for ChipTime {
+    /// `12.9 µs mean, 48.8 µs at worst (step 0); 0 ticks over 1000 µs (150 MHz, 1.4 cycles per
+    /// instruction)`.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{:.1} µs mean, {:.1} µs at worst (step {}); {} ticks over {} µs ({} MHz, {} cycles per instruction)",
+            self.mean_us,
+            self.worst_us,
+            self.worst_tick,
+            self.overruns,
+            self.tick_us,
+            self.clock_mhz,
+            self.cycles_per_instruction
+        )
+    }
+}
+
 /// A warning in the answer to a submission: the job is accepted, but may not do what is wanted.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]

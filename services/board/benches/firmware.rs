@@ -51,7 +51,7 @@ fn replayed(firmware: &Firmware, nodes: u32) -> (Vec<PeTrace>, M4Run, f64) {
     let traces = board.take_traces();
     let replay = firmware.run(&traces, Duration::from_secs(600)).unwrap();
     assert_eq!(replay.first_difference(&traces), None, "N = {nodes}: the Arm build differs");
-    (traces, replay, ran.chip.expect("a board run predicts its chip time").mean_us)
+    (traces, replay, ran.chip.mean_us)
 }
 
 fn main() {

@@ -35,7 +35,8 @@ enum { PROGRAM_STORED = 0, PROGRAM_PERIODIC = 1, PROGRAM_POISSON = 2, PROGRAM_PO
 #define RESET_SUBTRACTS 1u
 #define TABLE_ENTRY_BYTES 32u
 #define RECORDING_FIXED_BYTES 27u
-#define NO_SILENCE 0xFFFFFFFFu
+/* A tick no run reaches: runs are at most 2^32 - 1 ticks long, the last one 2^32 - 2. */
+#define NEVER 0xFFFFFFFFu
 #define KEY_PE_MASK 0xFFFFFF00u
 
 /* One population-table entry (LAYOUT.md), 32 bytes, word-aligned. */
@@ -146,8 +147,6 @@ static float normal_draw(uint64_t seed, uint32_t neuron, uint32_t tick) {
     return (float)sum * 0x1p-16f;
 }
 
-/* A tick no run reaches: runs are at most 2^32 - 1 ticks long, the last one 2^32 - 2. */
-#define NEVER 0xFFFFFFFFu
 /* `steps` after `tick`, or NEVER past the last tick. */
 static uint32_t later(uint32_t tick, uint32_t steps) {
     uint64_t at = (uint64_t)tick + steps;
@@ -393,7 +392,7 @@ int32_t s2pe_boot(uint8_t *sram, uint32_t sram_bytes) {
     /* MODEL.md §3: V = v_init, traces +0.0, counters and rings 0. */
     memset(sram + region_offset(sram, REGION_STATE), 0, (size_t)state_bytes);
     struct pe_state *st = pe_state(sram);
-    st->silenced_from = NO_SILENCE;
+    st->silenced_from = NEVER;
     if (kind == KIND_NEURONS) {
         const uint8_t *params = region(sram, REGION_PARAMS);
         uint32_t stride = params[0] == 1 ? 0 : record_bytes(sram);
@@ -712,8 +711,7 @@ static void run_programs(uint8_t *sram, struct pe_state *st, uint32_t tick) {
                 if ((uint64_t)poisson_draw(seed, first + i, tick) < value64(thresholds, i)) {
                     fire(st, i);
                     if (dead) {
-                        uint64_t next = (uint64_t)tick + 1 + value32(refractory, i);
-                        own[i] = next > 0xFFFFFFFFu ? 0xFFFFFFFFu : (uint32_t)next;
+                        own[i] = later(tick + 1, value32(refractory, i));
                     }
                 }
             }

@@ -93,16 +93,35 @@ pub fn packet(image: &PeImage, key: u32) -> u64 {
         .sum()
 }
 
-/// The slowest PE of `images` by its own work per tick (`tick`, before the spikes it receives):
-/// its index in `images` and the instructions. Known before a run, from the mapping alone.
-pub fn slowest_own_work(images: &[PeImage]) -> Option<(usize, u64)> {
-    images.iter().map(tick).enumerate().max_by_key(|&(_, work)| work)
-}
-
 /// Share of a tick that a PE's own work may take before `s2 validate --target board` and a
 /// board submission warn: the spikes it receives come on top, and take more where they come in
 /// bursts.
 pub const WARN_SHARE: f64 = 0.5;
+
+/// The slowest PE of a mapping by its own work per tick (`tick`, before the spikes it receives):
+/// known before a run, from the mapping alone.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OwnWork {
+    /// The PE's index among the mapping's images.
+    pub image: usize,
+    /// Its instructions per tick.
+    pub instructions: u64,
+    /// Their time at the default `PeClock`, in µs.
+    pub us: f64,
+}
+
+impl OwnWork {
+    /// The slowest of `images` (None without images).
+    pub fn slowest(images: &[PeImage]) -> Option<OwnWork> {
+        let (image, instructions) = images.iter().map(tick).enumerate().max_by_key(|&(_, work)| work)?;
+        Some(OwnWork { image, instructions, us: PeClock::default().seconds(instructions as f64) * 1e6 })
+    }
+
+    /// Whether it takes more than `WARN_SHARE` of a tick of `tick_us`.
+    pub fn warns(&self, tick_us: f64) -> bool {
+        self.us > WARN_SHARE * tick_us
+    }
+}
 
 /// The Cortex-M4F's speed as a timing prediction assumes it: both are parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]

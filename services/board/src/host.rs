@@ -90,8 +90,9 @@ pub struct PhaseTimes {
     pub read: Duration,
 }
 
-/// What a board run reports besides its result: phase times, PEs, bytes loaded and transfer counters.
-#[derive(Debug, Clone, Default, PartialEq)]
+/// What a board run reports besides its result: phase times, PEs, bytes loaded, transfer
+/// counters and the chip's predicted time.
+#[derive(Debug, Clone, PartialEq)]
 pub struct BoardRun {
     /// Wall time of each phase.
     pub times: PhaseTimes,
@@ -104,7 +105,7 @@ pub struct BoardRun {
     /// What the chip-to-chip links carried, against their modelled timing.
     pub network: NetworkStats,
     /// The chip's time per tick, predicted.
-    pub chip: Option<ChipTime>,
+    pub chip: ChipTime,
     /// Transceiver counters at the end of the run (cumulative since it was opened).
     pub transfer: TransferStats,
 }
@@ -421,7 +422,7 @@ pub fn run_job(
         loaded,
         deadline_misses: status.deadline_misses,
         network: status.network,
-        chip: Some(chip_time(&status, tick_period)),
+        chip: chip_time(&status, tick_period),
         transfer: board.stats,
     };
     Ok((result, report))

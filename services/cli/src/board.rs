@@ -266,19 +266,7 @@ fn board_run(args: &BoardRunArgs) -> Result<()> {
             n.late_ticks
         );
     }
-    if let Some(chip) = &run.chip {
-        eprintln!(
-            "board: the chip's time per tick, predicted: {:.1} µs mean, {:.1} µs at worst (tick {}), against a {} µs tick: {} of {} ticks would overrun it ({} MHz, {} cycles per instruction)",
-            chip.mean_us,
-            chip.worst_us,
-            chip.worst_tick,
-            chip.tick_us,
-            chip.overruns,
-            result.summary.steps,
-            chip.clock_mhz,
-            chip.cycles_per_instruction
-        );
-    }
+    eprintln!("board: the chip's time per tick, predicted: {}", run.chip);
     if let (true, Some(emulator)) = (args.timing, &emulator) {
         let clock = PeClock { mhz: args.clock_mhz, cycles_per_instruction: args.cpi };
         report_timing(&emulator.take_traces(), clock)?;

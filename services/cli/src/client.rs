@@ -266,14 +266,7 @@ pub(crate) fn status(args: &IdArgs) -> Result<()> {
     let s = args.service.client(None)?.status(&args.id)?;
     say!("{}", describe(&s));
     if let Some(chip) = &s.chip {
-        say!(
-            "  chip time per tick, predicted: {:.1} µs mean, {:.1} µs at worst (step {}); {} ticks over {} µs",
-            chip.mean_us,
-            chip.worst_us,
-            chip.worst_tick,
-            chip.overruns,
-            chip.tick_us
-        );
+        say!("  chip time per tick, predicted: {chip}");
     }
     let submitted = s.history.first().map_or(0, |t| t.at_ms);
     for t in &s.history {

@@ -247,7 +247,7 @@ pub(crate) fn validate(args: ValidateArgs) -> Result<ExitCode> {
 /// Map `job` for the board and say what its slowest PE's own work takes of a tick; a job that
 /// does not map fails (exit 2), one whose work takes more than `budget::WARN_SHARE` is warned of.
 fn predict_board(args: &ValidateArgs, job: &ValidJob) -> Result<ExitCode> {
-    use s2_board::budget::{slowest_own_work, PeClock, WARN_SHARE};
+    use s2_board::budget::{OwnWork, PeClock, WARN_SHARE};
     let options = s2_board::mapper::MapOptions { board: args.chips, ..Default::default() };
     let mapping = match s2_board::mapper::map(job, &options) {
         Ok(mapping) => mapping,
@@ -256,22 +256,20 @@ fn predict_board(args: &ValidateArgs, job: &ValidJob) -> Result<ExitCode> {
             return Ok(ExitCode::from(2));
         }
     };
-    let Some((k, work)) = slowest_own_work(&mapping.images) else { return Ok(ExitCode::SUCCESS) };
-    let (clock, slice) = (PeClock::default(), mapping.slices[k]);
-    let (us, tick_us) = (clock.seconds(work as f64) * 1e6, f64::from(args.tick_us));
+    let Some(slowest) = OwnWork::slowest(&mapping.images) else { return Ok(ExitCode::SUCCESS) };
+    let (clock, tick_us) = (PeClock::default(), f64::from(args.tick_us));
     say!(
-        "board: {} PEs on {}; the slowest PE's own work (PE {}, {}[{}..{}]) is {work} instructions per tick, {us:.1} µs at {} MHz and {} cycles per instruction: {:.0} % of a {tick_us} µs tick, before the spikes it receives",
+        "board: {} PEs on {}; the slowest PE's own work, {}, is {} instructions per tick, {:.1} µs at {} MHz and {} cycles per instruction: {:.0} % of a {tick_us} µs tick, before the spikes it receives",
         mapping.images.len(),
         args.chips.describe(),
-        mapping.images[k].pe,
-        job.network.populations[slice.population].name,
-        slice.start,
-        slice.end,
+        mapping.describe_pe(job, slowest.image),
+        slowest.instructions,
+        slowest.us,
         clock.mhz,
         clock.cycles_per_instruction,
-        100.0 * us / tick_us
+        100.0 * slowest.us / tick_us
     );
-    if us > WARN_SHARE * tick_us {
+    if slowest.warns(tick_us) {
         say!(
             "warning: the board may not keep a {tick_us} µs tick: one PE's own work takes more than {:.0} % of it, and the spikes it receives come on top",
             100.0 * WARN_SHARE

@@ -62,6 +62,11 @@ impl Routing {
         &self.runners[index].0
     }
 
+    /// The runner that drives a board, with how it maps jobs onto it; `None` without a board.
+    pub fn board(&self) -> Option<(&Arc<dyn Runner>, s2_board::mapper::MapOptions)> {
+        self.runners.iter().find_map(|(runner, _)| runner.map_options().map(|options| (runner, options)))
+    }
+
     /// The kinds of target the runners take, as the service describes itself: `board`, `sim`,
     /// `any` (a board's own `board:NAME` is the lab's to list).
     pub fn targets(&self) -> Vec<Target> {

@@ -188,6 +188,13 @@ impl Mapping {
         }
     }
 
+    /// Image `k`'s PE and what it holds, as `PE 12 (readout[40..57])`; `job` is the one mapped.
+    pub fn describe_pe(&self, job: &Job, k: usize) -> String {
+        let slice = self.slices[k];
+        let population = &job.network.populations[slice.population].name;
+        format!("PE {} ({population}[{}..{}])", self.images[k].pe, slice.start, slice.end)
+    }
+
     /// The PEs the mapping uses, in image order.
     pub fn pes(&self) -> Vec<u16> {
         self.images.iter().map(|i| i.pe).collect()

@@ -123,7 +123,7 @@ fn the_sequence_generator_runs_bit_exact_on_the_cortex_m4f() {
     // the Cortex-M4F counts, within a fifth on average.
     let clock = s2_board::budget::PeClock::default();
     let counted_us = clock.seconds(timing.mean_slowest()) * 1e6;
-    let chip = ran.chip.expect("a board run predicts its chip time");
+    let chip = ran.chip;
     assert!((chip.mean_us / counted_us - 1.0).abs() < 0.2, "predicted {chip:?}, counted {counted_us:.2} µs");
     assert_eq!((chip.tick_us, chip.overruns), (1000.0, 0));
 }

@@ -108,31 +108,29 @@ impl Service {
     /// work (`budget::tick`, before the spikes it receives) takes more than `budget::WARN_SHARE`
     /// of the tick the board runs at (the live tick, the board's pace, or the chip's default).
     fn tick_warnings(&self, target: &Target, job: &ValidJob, live: Option<&Live>) -> Vec<Warning> {
-        use s2_board::budget::{slowest_own_work, PeClock, DEFAULT_TICK, WARN_SHARE};
+        use s2_board::budget::{OwnWork, DEFAULT_TICK};
         if !matches!(target, Target::Board | Target::OnBoard(_)) {
             return Vec::new();
         }
-        let board = (0..self.routing.len()).map(|index| self.routing.runner(index)).find(|r| r.map_options().is_some());
-        let Some(board) = board else { return Vec::new() };
-        let options = board.map_options().expect("found by its options");
+        let Some((board, options)) = self.routing.board() else { return Vec::new() };
         // A job that does not map is told so when it runs, as without this warning.
         let Ok(mapping) = s2_board::mapper::map(job, &options) else { return Vec::new() };
-        let Some((k, work)) = slowest_own_work(&mapping.images) else { return Vec::new() };
+        let Some(slowest) = OwnWork::slowest(&mapping.images) else { return Vec::new() };
         let tick = live
             .and_then(|l| l.tick_us)
             .map(|us| std::time::Duration::from_micros(u64::from(us)))
             .or(board.pace())
             .unwrap_or(DEFAULT_TICK);
-        let (us, tick_us) = (PeClock::default().seconds(work as f64) * 1e6, tick.as_secs_f64() * 1e6);
-        if us <= WARN_SHARE * tick_us {
+        let tick_us = tick.as_secs_f64() * 1e6;
+        if !slowest.warns(tick_us) {
             return Vec::new();
         }
-        let slice = mapping.slices[k];
         vec![Warning {
             code: WarningCode::TickOverrun,
             message: format!(
-                "PE {} ({}[{}..{}]) is predicted to take {us:.1} µs of each {tick_us:.0} µs tick before the spikes it receives: ticks may overrun",
-                mapping.images[k].pe, job.network.populations[slice.population].name, slice.start, slice.end
+                "{} is predicted to take {:.1} µs of each {tick_us:.0} µs tick before the spikes it receives: ticks may overrun",
+                mapping.describe_pe(job, slowest.image),
+                slowest.us
             ),
         }]
     }
@@ -158,7 +156,7 @@ impl Service {
     /// its populations would sit and what memory they would take, or which does not fit. The
     /// job passes the limits of a submission first, which bound the mapper's work.
     pub fn map(&self, request: &MapRequest) -> Result<MappingReport, ServiceError> {
-        let own = (0..self.routing.len()).find_map(|index| self.routing.runner(index).map_options());
+        let own = self.routing.board().map(|(_, options)| options);
         let options = match (&request.board, own) {
             (Some(name), own) => {
                 let board = BoardKind::parse(name).map_err(|e| ServiceError::BadBoard(e.to_string()))?;
