@@ -136,22 +136,22 @@ fn main() {
         };
         row(&what, per, "slope of a PE's tick over 50 and 200 neurons");
     }
-    // Periodic sources, every tenth step at phases of their own, and silenced (ISI 0).
-    let periodic = |name: &str, isi: u32| SourceStimulus {
+    // Periodic sources every tenth step, at phases of their own and at one phase for all (every
+    // source firing in the same ticks), and silenced (ISI 0).
+    let periodic = |name: &str, isi: u32, phase: PerNeuron<u32>| SourceStimulus {
         population: name.into(),
-        generators: vec![Generator::Periodic(Periodic {
-            isi: PerNeuron::Scalar(isi),
-            phase: PerNeuron::Each((0..large).map(|i| i % 10).collect()),
-            start: 0,
-            stop: None,
-        })],
+        generators: vec![Generator::Periodic(Periodic { isi: PerNeuron::Scalar(isi), phase, start: 0, stop: None })],
     };
-    let populations = vec![
-        population("a", large, Model::SpikeSource, Params::default(), false),
-        population("b", large, Model::SpikeSource, Params::default(), false),
-        population("c", large, Model::SpikeSource, Params::default(), false),
+    let own_phases = || PerNeuron::Each((0..large).map(|i| i % 10).collect());
+    let populations = ["a", "b", "c", "d", "e"]
+        .map(|name| population(name, large, Model::SpikeSource, Params::default(), false))
+        .to_vec();
+    let stimulus = vec![
+        periodic("a", 10, own_phases()),
+        periodic("c", 0, own_phases()),
+        periodic("d", 10, PerNeuron::Scalar(0)),
+        periodic("e", 0, PerNeuron::Scalar(0)),
     ];
-    let stimulus = vec![periodic("a", 10), periodic("c", 0)];
     let ticks = costs(&firmware, &job(populations, Vec::new(), stimulus)).ticks;
     row(
         "a source of a periodic program, per tick",
@@ -163,6 +163,12 @@ fn main() {
         (ticks[0] - ticks[2]) * 10.0 / large as f64,
         "200 sources firing every tenth step against 200 silenced",
     );
+    row(
+        "a source of a one-phase periodic program",
+        (ticks[4] - ticks[1]) / large as f64,
+        "the same, every source at phase 0: 200 silenced against none",
+    );
+    row("  and per spike it sends", (ticks[3] - ticks[4]) * 10.0 / large as f64, "200 firing against 200 silenced");
     // A schedule's segments: 1 and 16 over the run.
     let schedule = |name: &str, segments: u32| SourceStimulus {
         population: name.into(),
@@ -211,7 +217,40 @@ fn main() {
     row(
         "a received spike, one_to_one",
         per_packet(&firmware, Connector::OneToOne(weighted), WeightFormat::Int8),
-        "one synaptic event",
+        "one synaptic event, from the last packet's PE",
+    );
+    // Eight sources of one neuron, each on its own PE, firing every step onto one neuron: each
+    // spike comes from another PE than the last, so each searches the population table.
+    let senders: Vec<String> = (0..8).map(|k| format!("in{k}")).collect();
+    let mut populations: Vec<Population> =
+        senders.iter().map(|name| population(name, 1, Model::SpikeSource, Params::default(), false)).collect();
+    populations.push(population("out", 1, Model::Lif, quiet(), false));
+    let projections = senders
+        .iter()
+        .map(|name| Projection {
+            pre: name.clone(),
+            post: "out".into(),
+            receptor: Receptor::Exc,
+            connector: Connector::OneToOne(weighted),
+            weights: WeightFormat::Int8,
+        })
+        .collect();
+    let every_step = senders
+        .iter()
+        .map(|name| SourceStimulus {
+            population: name.clone(),
+            generators: vec![Generator::Periodic(Periodic {
+                isi: PerNeuron::Scalar(1),
+                phase: PerNeuron::Scalar(0),
+                start: 0,
+                stop: None,
+            })],
+        })
+        .collect();
+    row(
+        "a received spike, one_to_one, another PE's",
+        costs(&firmware, &job(populations, projections, every_step)).packets[8].unwrap(),
+        "8 senders in turn: the table's search of 8 entries, then the same",
     );
     let shift = RingShift { offset: 3, weight: 1, delay: 2 };
     row(

@@ -5,7 +5,8 @@
 //! cycles per instruction. Beside it, the emulator's own time per tick (native, untraced).
 //!
 //! `cargo bench -p s2-board --bench firmware` (needs gcc-arm-none-eabi, libnewlib-arm-none-eabi,
-//! qemu-system-arm, make)
+//! qemu-system-arm, make); `-- 512 1024` runs only those sizes and shows what the slowest PE of a
+//! tick spends.
 
 use s2_board::budget::PeClock;
 use s2_board::cache::ImageCache;
@@ -54,6 +55,59 @@ fn replayed(firmware: &Firmware, nodes: u32) -> (Vec<PeTrace>, M4Run, f64) {
     (traces, replay, ran.chip.mean_us)
 }
 
+/// What the slowest PE of each tick spent, on average over the ticks: its own tick (neurons or
+/// sources), and the packets it received in that tick's period.
+fn slowest_pes(traces: &[PeTrace], replay: &M4Run) {
+    // Per PE, per tick period: (own instructions, packets, their instructions).
+    let periods: Vec<Vec<(u64, u64, u64)>> = traces
+        .iter()
+        .zip(&replay.pes)
+        .map(|(trace, pe)| {
+            let mut periods: Vec<(u64, u64, u64)> = Vec::new();
+            let mut ahead = 0;
+            for (event, &cost) in trace.events.iter().zip(&pe.instructions) {
+                match event {
+                    Event::Tick => periods.push((std::mem::take(&mut ahead) + cost, 0, 0)),
+                    Event::Packet(_) => {
+                        if let Some(last) = periods.last_mut() {
+                            (last.1, last.2) = (last.1 + 1, last.2 + cost);
+                        }
+                    }
+                    _ => ahead += cost,
+                }
+            }
+            periods
+        })
+        .collect();
+    let ticks = periods.iter().map(Vec::len).max().unwrap_or(0);
+    let mut kinds: BTreeMap<String, (u64, u64, u64, u64)> = BTreeMap::new();
+    for t in 1..ticks {
+        let Some((k, &(own, packets, cost))) = periods
+            .iter()
+            .enumerate()
+            .filter_map(|(k, p)| p.get(t).map(|period| (k, period)))
+            .max_by_key(|(_, &(own, _, cost))| own + cost)
+        else {
+            continue;
+        };
+        let image = image::decode(bytemuck::cast_slice(&traces[k].sram)).unwrap();
+        let model = match *image.body {
+            Body::Neurons { model, .. } => model.name(),
+            Body::Sources { .. } => "spike_source",
+        };
+        let entry = kinds.entry(format!("{} {model}", image.neurons)).or_default();
+        *entry = (entry.0 + 1, entry.1 + own, entry.2 + packets, entry.3 + cost);
+    }
+    for (kind, (count, own, packets, cost)) in kinds {
+        println!(
+            "   slowest in {count} of ticks 1..{ticks}: a PE of {kind} neurons, {:.0} instructions of its own, {:.1} packets of {:.0}",
+            own as f64 / count as f64,
+            packets as f64 / count as f64,
+            cost as f64 / packets.max(1) as f64
+        );
+    }
+}
+
 fn main() {
     let dir = std::env::temp_dir().join(format!("s2gate-firmware-bench-{}", std::process::id()));
     let firmware = Firmware::build(&dir).unwrap_or_else(|e| panic!("{e}"));
@@ -75,7 +129,10 @@ fn main() {
     let (mut packets, mut packet_instructions) = (0u64, 0u64);
     let mut within_1ms = 0;
     let mut too_slow = None;
-    for nodes in [4u32, 8, 16, 32, 64, 128, 256, 512, 1024, 2048, 4096] {
+    let chosen: Vec<u32> = std::env::args().skip(1).filter_map(|a| a.parse().ok()).collect();
+    let sizes =
+        if chosen.is_empty() { vec![4u32, 8, 16, 32, 64, 128, 256, 512, 1024, 2048, 4096] } else { chosen.clone() };
+    for nodes in sizes {
         let job = validate(&design(&SeqGenParams::sized(nodes, STEPS)).unwrap().job, &Limits::default()).unwrap();
         let board = spawn("127.0.0.1:0".parse().unwrap(), Faults::default()).unwrap();
         // The emulator's own speed, untraced (median of 5 runs).
@@ -129,6 +186,9 @@ fn main() {
         }
         packets += timing.packets;
         packet_instructions += timing.packet_instructions;
+        if !chosen.is_empty() {
+            slowest_pes(&traces, &replay);
+        }
     }
     for (model, points) in &per_model {
         let (fixed, per_neuron) = fit(points);

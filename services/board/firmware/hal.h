@@ -28,8 +28,8 @@ void hal_dram_write(uint64_t address, const void *data, uint32_t bytes);
 
 /*
  * Hand the tick's spike bitfield of this recording PE to the host's live stream, if the host
- * registered one (bit i of word i/32 = local neuron i spiked). DRAM keeps the truth; this copy
- * may be lost.
+ * registered one (bit i of word i/32 = local neuron i spiked); called in the ticks where the PE
+ * spiked. DRAM keeps the truth; this copy may be lost.
  */
 void hal_live_spikes(uint32_t key, const uint32_t *bits, uint32_t words);
 

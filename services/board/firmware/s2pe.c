@@ -56,6 +56,9 @@ struct pe_state {
     uint32_t fired_bits[MAX_NEURONS / 32];    /* this tick's spikes */
     uint32_t injected_bits[MAX_NEURONS / 32]; /* host injections for the coming tick */
     int32_t broadcast[CHANNELS][SLOTS];       /* all-to-all input, one counter for every neuron */
+    /* The last packet's source PE key and the index of its first table entry: a PE's spikes
+     * arrive one after another, so most packets skip the table's search. */
+    uint32_t last_source, last_entry;
 };
 
 /* One neuron's state after the PE's. */
@@ -393,6 +396,7 @@ int32_t s2pe_boot(uint8_t *sram, uint32_t sram_bytes) {
     memset(sram + region_offset(sram, REGION_STATE), 0, (size_t)state_bytes);
     struct pe_state *st = pe_state(sram);
     st->silenced_from = NEVER;
+    st->last_source = NEVER; /* no source key: those have their low byte clear */
     if (kind == KIND_NEURONS) {
         const uint8_t *params = region(sram, REGION_PARAMS);
         uint32_t stride = params[0] == 1 ? 0 : record_bytes(sram);
@@ -412,6 +416,15 @@ int32_t s2pe_boot(uint8_t *sram, uint32_t sram_bytes) {
 /* ---- the tick ---- */
 
 static void fire(struct pe_state *st, uint32_t neuron) { st->fired_bits[neuron / 32] |= 1u << (neuron % 32); }
+/* Neurons 0 .. n - 1 all fire. */
+static void fire_all(struct pe_state *st, uint32_t n) {
+    for (uint32_t w = 0; w < n / 32; w++) {
+        st->fired_bits[w] = ~0u;
+    }
+    if (n % 32 != 0) {
+        st->fired_bits[n / 32] |= (1u << (n % 32)) - 1;
+    }
+}
 
 /* One neuron's parameters (LAYOUT.md's record: the membrane's 40 bytes, then the model's). */
 struct params {
@@ -448,16 +461,10 @@ static inline __attribute__((always_inline)) struct params params_at(const uint8
     return p;
 }
 
-/* The tick's all-to-all input of each channel, the same for every neuron: read once, before the
- * loop (the compiler cannot hoist loads from SRAM that the loop also writes). */
-struct broadcast {
-    int32_t channel[CHANNELS];
-};
-
 /* MODEL.md §4, steps 1-2, for one channel: deliver the slot, decay, then add. */
-static inline __attribute__((always_inline)) void deliver(struct neuron_state *neuron, const struct broadcast *all,
-                                                          float alpha, uint32_t c, uint32_t slot) {
-    int32_t input = wrapping_add(neuron->ring[c][slot], all->channel[c]);
+static inline __attribute__((always_inline)) void deliver(struct neuron_state *neuron, float alpha, uint32_t c,
+                                                          uint32_t slot) {
+    int32_t input = neuron->ring[c][slot];
     neuron->ring[c][slot] = 0;
     neuron->trace[c] = flush(alpha * neuron->trace[c] + (float)input);
 }
@@ -466,13 +473,13 @@ static inline __attribute__((always_inline)) void deliver(struct neuron_state *n
  * channel the model lacks (lif, alif: gain; lif_gain: inh) has no projections and is not
  * computed. */
 static inline __attribute__((always_inline)) float drive_of(const struct params *p, struct neuron_state *neuron,
-                                                            const struct broadcast *all, uint32_t model, uint32_t slot) {
-    deliver(neuron, all, p->alpha[0], 0, slot);
+                                                            uint32_t model, uint32_t slot) {
+    deliver(neuron, p->alpha[0], 0, slot);
     if (model != MODEL_LIF_GAIN) {
-        deliver(neuron, all, p->alpha[1], 1, slot);
+        deliver(neuron, p->alpha[1], 1, slot);
     }
     if (model == MODEL_LIF_GAIN || model == MODEL_LIF_GATED) {
-        deliver(neuron, all, p->alpha[2], 2, slot);
+        deliver(neuron, p->alpha[2], 2, slot);
     }
     float exc = neuron->trace[0], inh = neuron->trace[1], gain = neuron->trace[2];
     return flush(model == MODEL_LIF_GAIN ? exc * gain : model == MODEL_LIF_GATED ? exc * gain - inh : exc - inh);
@@ -500,15 +507,15 @@ static inline __attribute__((always_inline)) int membrane_step(const struct para
 
 /* lif, lif_gain, lif_gated (MODEL.md §4). */
 static inline __attribute__((always_inline)) int update_lif(const struct params *p, struct neuron_state *neuron,
-                                                            const struct broadcast *all, uint32_t model, uint32_t slot) {
-    return membrane_step(p, neuron, drive_of(p, neuron, all, model, slot), p->theta, 0, 0, 0);
+                                                            uint32_t model, uint32_t slot) {
+    return membrane_step(p, neuron, drive_of(p, neuron, model, slot), p->theta, 0, 0, 0);
 }
 
 /* alif (MODEL.md §2): the adaptation decays, the threshold in force is theta + a, and a spike
  * raises a by the increment. */
 static inline __attribute__((always_inline)) int update_alif(const struct params *p, struct neuron_state *neuron,
-                                                             const struct broadcast *all, uint32_t slot) {
-    float drive = drive_of(p, neuron, all, MODEL_ALIF, slot);
+                                                             uint32_t slot) {
+    float drive = drive_of(p, neuron, MODEL_ALIF, slot);
     float decayed = flush(p->alpha_adapt * neuron->second);
     int spiked = membrane_step(p, neuron, drive, p->theta + decayed, 0, 0, 0);
     neuron->second = spiked ? flush(decayed + p->adapt_increment) : decayed;
@@ -517,18 +524,18 @@ static inline __attribute__((always_inline)) int update_alif(const struct params
 
 /* lif_prob (MODEL.md §2): lif whose spikes at its threshold are drawn, local neuron `i`. */
 static inline __attribute__((always_inline)) int update_lif_prob(const struct params *p, struct neuron_state *neuron,
-                                                                 const struct broadcast *all, uint32_t slot, uint32_t i,
+                                                                 uint32_t slot, uint32_t i,
                                                                  uint32_t tick) {
-    float drive = drive_of(p, neuron, all, MODEL_LIF_PROB, slot);
+    float drive = drive_of(p, neuron, MODEL_LIF_PROB, slot);
     return membrane_step(p, neuron, drive, p->theta, 1, p->first + i, tick);
 }
 
 /* qubo_neuron (MODEL.md §2): V' = ((beta V - 0.1 S) - 0.15 V (V V - 1)) + noise, the noise
  * 0.1 theta + theta z from the neuron's normal draw; a spike at V' >= theta resets by `reset`. */
 static inline __attribute__((always_inline)) int update_qubo(const struct params *p, struct neuron_state *neuron,
-                                                             const struct broadcast *all, uint32_t slot, uint32_t i,
+                                                             uint32_t slot, uint32_t i,
                                                              uint32_t tick) {
-    float drive = drive_of(p, neuron, all, MODEL_QUBO_NEURON, slot);
+    float drive = drive_of(p, neuron, MODEL_QUBO_NEURON, slot);
     float v = neuron->v;
     float noise = 0.1f * p->theta + p->theta * normal_draw(p->seed, p->first + i, tick);
     float updated = flush(((p->beta * v - 0.1f * drive) - (0.15f * v) * (v * v - 1.0f)) + noise);
@@ -543,8 +550,8 @@ static inline __attribute__((always_inline)) int update_qubo(const struct params
 /* izhikevich (MODEL.md §2): I = S + bias; two half steps of 0.5 ms with the step's first u;
  * then u; a spike at v >= 30 sets v = c and raises u by d. */
 static inline __attribute__((always_inline)) int update_izhikevich(const struct params *p, struct neuron_state *neuron,
-                                                                   const struct broadcast *all, uint32_t slot) {
-    float input = drive_of(p, neuron, all, MODEL_IZHIKEVICH, slot) + p->bias;
+                                                                   uint32_t slot) {
+    float input = drive_of(p, neuron, MODEL_IZHIKEVICH, slot) + p->bias;
     float v = neuron->v, u = neuron->second;
     for (int half = 0; half < 2; half++) {
         float quadratic = ((0.04f * v) * v + 5.0f * v) + 140.0f;
@@ -574,7 +581,6 @@ static inline __attribute__((always_inline)) void update_model(uint8_t *sram, st
     if (hoist) {
         shared = params_at(params, model);
     }
-    const struct broadcast all = { { st->broadcast[0][slot], st->broadcast[1][slot], st->broadcast[2][slot] } };
     uint32_t tick = st->tick;
     for (uint32_t i = 0; i < n; i++) {
         struct params own;
@@ -582,11 +588,11 @@ static inline __attribute__((always_inline)) void update_model(uint8_t *sram, st
             own = params_at(params + stride * i, model);
         }
         const struct params *p = hoist ? &shared : &own;
-        int spiked = model == MODEL_ALIF         ? update_alif(p, &ns[i], &all, slot)
-                     : model == MODEL_IZHIKEVICH ? update_izhikevich(p, &ns[i], &all, slot)
-                     : model == MODEL_LIF_PROB   ? update_lif_prob(p, &ns[i], &all, slot, i, tick)
-                     : model == MODEL_QUBO_NEURON ? update_qubo(p, &ns[i], &all, slot, i, tick)
-                                                 : update_lif(p, &ns[i], &all, model, slot);
+        int spiked = model == MODEL_ALIF         ? update_alif(p, &ns[i], slot)
+                     : model == MODEL_IZHIKEVICH ? update_izhikevich(p, &ns[i], slot)
+                     : model == MODEL_LIF_PROB   ? update_lif_prob(p, &ns[i], slot, i, tick)
+                     : model == MODEL_QUBO_NEURON ? update_qubo(p, &ns[i], slot, i, tick)
+                                                 : update_lif(p, &ns[i], model, slot);
         if (spiked) {
             fire(st, i);
         }
@@ -630,11 +636,22 @@ static const struct model_entry {
 static int model_known(uint32_t model) { return model < MODELS && model_table[model].run != 0; }
 static uint32_t record_bytes(const uint8_t *sram) { return model_table[model_of(sram)].record_bytes; }
 
+/* The tick's all-to-all input, one counter per channel for every neuron, is added to each
+ * neuron's slot before the update, and only in a tick that has some: the update then takes its
+ * input from the ring alone, and most ticks of most PEs have none. */
 static void update_neurons(uint8_t *sram, struct pe_state *st, uint32_t slot) {
-    model_table[model_of(sram)].run(sram, st, slot, region(sram, REGION_PARAMS)[0] == 1);
+    struct neuron_state *ns = neuron_states(sram);
+    uint32_t n = neurons_of(sram);
     for (uint32_t c = 0; c < CHANNELS; c++) {
-        st->broadcast[c][slot] = 0;
+        int32_t all = st->broadcast[c][slot];
+        if (all != 0) {
+            for (uint32_t i = 0; i < n; i++) {
+                ns[i].ring[c][slot] = wrapping_add(ns[i].ring[c][slot], all);
+            }
+            st->broadcast[c][slot] = 0;
+        }
     }
+    model_table[model_of(sram)].run(sram, st, slot, region(sram, REGION_PARAMS)[0] == 1);
 }
 
 static void run_programs(uint8_t *sram, struct pe_state *st, uint32_t tick) {
@@ -673,6 +690,18 @@ static void run_programs(uint8_t *sram, struct pe_state *st, uint32_t tick) {
                 struct values phase = values_at(phase_at, 4);
                 at = phase_at + values_bytes(phase_at, 4);
                 if (tick < from || tick >= to) {
+                    continue;
+                }
+                if (isi.stride == 0 && phase.stride == 0) {
+                    /* One interval and phase for all: every source fires on the same ticks, so
+                     * neuron 0's word is the segment's next tick, and a firing tick sets every bit. */
+                    if (tick == from) {
+                        next[0] = value32(isi, 0) == 0 ? NEVER : later(from, value32(phase, 0));
+                    }
+                    if (next[0] == tick) {
+                        fire_all(st, n);
+                        next[0] = later(tick, value32(isi, 0));
+                    }
                     continue;
                 }
                 if (tick == from) {
@@ -719,8 +748,8 @@ static void run_programs(uint8_t *sram, struct pe_state *st, uint32_t tick) {
     }
 }
 
-/* Send the tick's spikes in neuron order and count them. */
-static void send_spikes(uint8_t *sram, struct pe_state *st) {
+/* Send the tick's spikes in neuron order and count them; returns how many. */
+static uint32_t send_spikes(uint8_t *sram, struct pe_state *st) {
     uint32_t key = routing_key(sram), words = (neurons_of(sram) + 31) / 32, sent = 0;
     for (uint32_t w = 0; w < words; w++) {
         for (uint32_t bits = st->fired_bits[w]; bits != 0; bits &= bits - 1) {
@@ -731,15 +760,20 @@ static void send_spikes(uint8_t *sram, struct pe_state *st) {
     uint32_t low = st->fired_low + sent;
     st->fired_high += low < st->fired_low;
     st->fired_low = low;
+    return sent;
 }
 
-/* LAYOUT.md, recording: the spike bitfield (or, unrecorded, the count so far) and the voltages. */
-static void record(uint8_t *sram, struct pe_state *st, uint32_t tick) {
+/* LAYOUT.md, recording: the spike bitfield (or, unrecorded, the count so far) and the voltages;
+ * the live stream has the bitfield of a tick with `sent` spikes only (it carries spikes, and a
+ * quiet PE has none). */
+static void record(uint8_t *sram, struct pe_state *st, uint32_t tick, uint32_t sent) {
     const uint8_t *r = region(sram, REGION_RECORDING);
     uint32_t words = (neurons_of(sram) + 31) / 32;
     if (r[0] != 0) {
         hal_dram_write(rd64(r + 1) + (uint64_t)tick * 4 * words, st->fired_bits, 4 * words);
-        hal_live_spikes(routing_key(sram), st->fired_bits, words);
+        if (sent != 0) {
+            hal_live_spikes(routing_key(sram), st->fired_bits, words);
+        }
     } else {
         uint32_t count[2] = { st->fired_low, st->fired_high };
         hal_dram_write(rd64(r + 17), count, sizeof count);
@@ -785,8 +819,7 @@ void s2pe_tick(uint8_t *sram) {
             run_programs(sram, st, tick);
         }
     }
-    send_spikes(sram, st);
-    record(sram, st, tick);
+    record(sram, st, tick, send_spikes(sram, st));
     st->tick = tick + 1;
 }
 
@@ -838,19 +871,25 @@ void s2pe_packet(uint8_t *sram, uint32_t key) {
         return;
     }
     const uint8_t *t = region(sram, REGION_TABLE);
-    const struct table_entry *e = (const struct table_entry *)(const void *)(t + 4), *end = e + rd32(t);
+    const struct table_entry *entries = (const struct table_entry *)(const void *)(t + 4), *end = entries + rd32(t);
     uint32_t source = key & KEY_PE_MASK, j = key & 0xFF;
-    /* The first entry of the source PE's key: the table is sorted by key. */
-    for (uint32_t span = (uint32_t)(end - e); span > 0;) {
-        uint32_t half = span / 2;
-        if (e[half].key < source) {
-            e += half + 1;
-            span -= half + 1;
-        } else {
-            span = half;
-        }
-    }
     struct pe_state *st = pe_state(sram);
+    const struct table_entry *e = entries + st->last_entry;
+    if (source != st->last_source) {
+        /* The first entry of the source PE's key: the table is sorted by key. */
+        e = entries;
+        for (uint32_t span = (uint32_t)(end - e); span > 0;) {
+            uint32_t half = span / 2;
+            if (e[half].key < source) {
+                e += half + 1;
+                span -= half + 1;
+            } else {
+                span = half;
+            }
+        }
+        st->last_source = source;
+        st->last_entry = (uint32_t)(e - entries);
+    }
     struct neuron_state *ns = neuron_states(sram);
     /* Sent at tick st->tick - 1: a delay d lands in slot (st->tick + d) mod 8 (MODEL.md §4.7). */
     uint32_t next = st->tick, n = neurons_of(sram);

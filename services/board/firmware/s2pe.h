@@ -18,9 +18,9 @@
 #include <stdint.h>
 
 #define S2PE_IMAGE_MAGIC 0x45503253u /* "S2PE", little-endian */
-#define S2PE_IMAGE_VERSION 6u
+#define S2PE_IMAGE_VERSION 7u
 /* Bytes of the state region the program keeps for the PE, and per neuron on a neuron PE. */
-#define S2PE_STATE_BYTES_PER_PE 176u
+#define S2PE_STATE_BYTES_PER_PE 184u
 #define S2PE_STATE_BYTES_PER_NEURON 120u
 #define S2PE_STATE_BYTES_PER_PROGRAM 4u
 

@@ -4,45 +4,54 @@
 //! slowest PE sets the chip's tick; the emulator predicts every board run's time per tick by
 //! them, from what each PE did in each tick (`ChipTime`).
 
-use crate::image::{Body, PeImage, Program, Row};
+use crate::chip::KEY_PE_MASK;
+use crate::image::{Body, PeImage, Program, Row, Values};
 use s2_proto::{Generator, Model};
 use std::time::Duration;
 
 /// A PE's tick before its neurons: entry, sending its spikes' bookkeeping, recording them.
-pub const TICK: u64 = 180;
+pub const TICK: u64 = 178;
 /// A recorded voltage, per neuron and tick.
 pub const VOLTAGE: u64 = 9;
 /// A PE's recording of voltages, per tick, besides each voltage's: gathering them and their DMA.
 pub const VOLTAGES: u64 = 60;
 /// A segment of a periodic program, per tick: finding whether it is in force.
-pub const SEGMENT: u64 = 73;
+pub const SEGMENT: u64 = 44;
 /// A source's share of a tick for a periodic program, before its spikes: whether it fires.
 pub const SOURCE_PERIODIC: u64 = 7;
 /// A spike a source sends (a periodic or stored program's): its bit, its next tick, its send.
-pub const SOURCE_SPIKE: u64 = 43;
+pub const SOURCE_SPIKE: u64 = 45;
+/// A spike a source of a one-phase periodic segment sends (one interval and one phase for all
+/// its sources, which fire in the same ticks: the segment's one next tick, every bit at once):
+/// its send. Such a segment costs its sources nothing in the other ticks.
+pub const SOURCE_ONE_PHASE_SPIKE: u64 = 27;
 /// A source's share of a tick for a Poisson program: two 64-bit mixes on a 32-bit core.
 pub const SOURCE_POISSON: u32 = 92;
-/// A received spike, by the population-table entry that takes it: the look-up and its one add.
-pub const PACKET_ONE_TO_ONE: u64 = 77;
-/// A received spike of an all-to-all entry: the look-up, the channel's counter and the self
-/// exclusion (the tick adds the counter to every neuron, a part of the neuron update).
-pub const PACKET_ALL_TO_ALL: u64 = 90;
+/// A received spike, by the population-table entry that takes it, from the same PE as the PE's
+/// last packet (the program keeps that PE's first entry): its entries and its one add.
+pub const PACKET_ONE_TO_ONE: u64 = 70;
+/// A received spike of an all-to-all entry: the channel's counter and the self exclusion (the
+/// tick adds the counter to every neuron's slot when it has some).
+pub const PACKET_ALL_TO_ALL: u64 = 84;
 /// A received spike of a ring-shift entry.
-pub const PACKET_RING_SHIFT: u64 = 104;
+pub const PACKET_RING_SHIFT: u64 = 95;
 /// A received spike of a list entry, before its row's synapses.
-pub const PACKET_LIST: u64 = 95;
+pub const PACKET_LIST: u64 = 88;
+/// What a received spike from another PE than the last packet's adds: the population table's
+/// binary search (of 8 entries; a table's search grows by the logarithm of its entries).
+pub const PACKET_SEARCH: u64 = 49;
 /// A synapse of a list row.
 pub const LIST_SYNAPSE: u64 = 14;
 
 /// One neuron's update in a tick, by model (a busy neuron: its spikes' resets and sends included).
 pub fn neuron_update(model: Model) -> u32 {
     match model {
-        Model::Lif | Model::LifGain => 56,
-        Model::LifGated => 78,
-        Model::Alif => 83,
-        Model::Izhikevich => 103,
-        Model::LifProb => 100,
-        Model::QuboNeuron => 222,
+        Model::Lif | Model::LifGain => 53,
+        Model::LifGated => 71,
+        Model::Alif => 80,
+        Model::Izhikevich => 98,
+        Model::LifProb => 94,
+        Model::QuboNeuron => 217,
         Model::SpikeSource => 0,
     }
 }
@@ -97,11 +106,18 @@ impl OwnTick {
                     .iter()
                     .map(|program| match program {
                         Program::Stored(_) => 0,
-                        Program::Periodic(segments) => SEGMENT * segments.len() as u64 + n * SOURCE_PERIODIC,
+                        Program::Periodic(segments) => {
+                            SEGMENT * segments.len() as u64
+                                + if segments.iter().all(one_phase) { 0 } else { n * SOURCE_PERIODIC }
+                        }
                         Program::Poisson { .. } => n * SOURCE_POISSON as u64,
                     })
                     .sum(),
-                SOURCE_SPIKE,
+                if programs.iter().all(|p| matches!(p, Program::Periodic(s) if s.iter().all(one_phase))) {
+                    SOURCE_ONE_PHASE_SPIKE
+                } else {
+                    SOURCE_SPIKE
+                },
             ),
         };
         let voltages = image.recording.voltages.len() as u64;
@@ -112,6 +128,12 @@ impl OwnTick {
     pub fn with(&self, spikes: usize) -> u64 {
         self.base + self.per_spike * spikes as u64
     }
+}
+
+/// Whether a periodic segment has one interval and one phase for all its sources (the PE
+/// program's fast path: they fire in the same ticks).
+fn one_phase(segment: &(u32, u32, Values<u32>, Values<u32>)) -> bool {
+    matches!(segment, (_, _, Values::Uniform(_), Values::Uniform(_)))
 }
 
 /// A PE's predicted tick before the spikes it receives, known before a run: `OwnTick`, with a
@@ -132,8 +154,9 @@ pub fn tick(image: &PeImage) -> u64 {
     own.base + (own.per_spike as f64 * spikes).round() as u64
 }
 
-/// A spike with `key` received at `image`'s PE, predicted: each of its population-table entries
-/// (a list's by its mean row).
+/// A spike with `key` received at `image`'s PE from the same PE as its last packet, predicted:
+/// each of its population-table entries (a list's by its mean row). From another PE, it also
+/// costs `PACKET_SEARCH`.
 pub fn packet(image: &PeImage, key: u32) -> u64 {
     let Body::Neurons { table, .. } = &*image.body else { return 0 };
     table
@@ -149,6 +172,28 @@ pub fn packet(image: &PeImage, key: u32) -> u64 {
             }
         })
         .sum()
+}
+
+/// The source PE of each PE's last packet, as the PE program keeps it: a packet from another PE
+/// than the last also costs the population table's search (`PACKET_SEARCH`).
+#[derive(Debug, Clone)]
+pub struct LastSources(Vec<u32>);
+
+impl LastSources {
+    /// Before any packet, at `pes` PEs.
+    pub fn new(pes: usize) -> LastSources {
+        LastSources(vec![u32::MAX; pes])
+    }
+
+    /// What a packet with `key` that PE `target`'s table takes costs it beyond its entries'.
+    pub fn search(&mut self, target: usize, key: u32) -> u64 {
+        let source = key & KEY_PE_MASK;
+        if std::mem::replace(&mut self.0[target], source) == source {
+            0
+        } else {
+            PACKET_SEARCH
+        }
+    }
 }
 
 /// Share of a tick that a PE's own work may take before `s2 validate --target board` and a
@@ -261,5 +306,50 @@ impl TickLoad {
             worst_tick: self.worst_tick,
             overruns: self.overruns,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::image::Recording;
+
+    fn sources(programs: Vec<Program>) -> PeImage {
+        PeImage {
+            pe: 0,
+            neurons: 100,
+            steps: 10,
+            routing_key: 0,
+            body: std::sync::Arc::new(Body::Sources { programs }),
+            recording: Recording::default(),
+        }
+    }
+
+    #[test]
+    fn a_one_phase_segment_costs_its_sources_only_their_sends() {
+        let one_phase = sources(vec![Program::Periodic(vec![(0, 10, Values::Uniform(5), Values::Uniform(0))])]);
+        assert_eq!(OwnTick::of(&one_phase), OwnTick { base: TICK + SEGMENT, per_spike: SOURCE_ONE_PHASE_SPIKE });
+        let phases = Values::Each((0..100).map(|i| i % 5).collect());
+        let own_phases = sources(vec![Program::Periodic(vec![(0, 10, Values::Uniform(5), phases)])]);
+        assert_eq!(
+            OwnTick::of(&own_phases),
+            OwnTick { base: TICK + SEGMENT + 100 * SOURCE_PERIODIC, per_spike: SOURCE_SPIKE }
+        );
+        // Any other program on the PE makes its spikes cost what a non-one-phase spike does.
+        let mixed = sources(vec![
+            Program::Periodic(vec![(0, 10, Values::Uniform(5), Values::Uniform(0))]),
+            Program::Stored(vec![3 << 8]),
+        ]);
+        assert_eq!(OwnTick::of(&mixed).per_spike, SOURCE_SPIKE);
+    }
+
+    #[test]
+    fn a_packet_searches_the_table_only_when_its_source_pe_changes() {
+        let mut last = LastSources::new(2);
+        assert_eq!(last.search(0, 7 << 8 | 3), PACKET_SEARCH, "the first packet searches");
+        assert_eq!(last.search(0, 7 << 8 | 200), 0, "the same sender's next neuron does not");
+        assert_eq!(last.search(1, 7 << 8 | 3), PACKET_SEARCH, "each PE keeps its own");
+        assert_eq!(last.search(0, 8 << 8), PACKET_SEARCH, "another sender does");
+        assert_eq!(last.search(0, 7 << 8), PACKET_SEARCH, "and the first again after it");
     }
 }

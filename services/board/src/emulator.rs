@@ -352,6 +352,7 @@ impl Chips {
         // it receives; the slowest sets the chip's tick.
         let own_work: Vec<crate::budget::OwnTick> = images.iter().map(crate::budget::OwnTick::of).collect();
         let mut work: Vec<u64> = vec![0; pes.len()];
+        let mut last_sources = crate::budget::LastSources::new(pes.len());
         let tick_holds = PeClock::default().instructions_in(tick_period.unwrap_or(DEFAULT_TICK).as_secs_f64()) as u64;
         for step in 0..steps.unwrap_or(0) {
             if progress.stop.load(Ordering::Relaxed) {
@@ -449,7 +450,7 @@ impl Chips {
                     };
                     for (&target, &cost) in delivery.targets.iter().zip(&delivery.costs) {
                         pes[target].packet(key);
-                        work[target] += cost;
+                        work[target] += cost + if cost > 0 { last_sources.search(target, key) } else { 0 };
                         note(&mut trace, target, Event::Packet(key));
                     }
                     for &link in &delivery.links {

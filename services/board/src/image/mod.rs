@@ -8,7 +8,7 @@ use s2_proto::Model;
 /// Magic number at header byte 0 that marks a PE image: "S2PE" read as a little-endian u32.
 pub const IMAGE_MAGIC: u32 = 0x4550_3253; // "S2PE" little-endian
 /// Image format version at header byte 4; `decode` rejects any other.
-pub const IMAGE_VERSION: u16 = 6;
+pub const IMAGE_VERSION: u16 = 7;
 
 /// The regions of an image, in SRAM order.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -67,9 +67,10 @@ impl Region {
 /// Bytes of the header: magic, version, PE, kind, model, neurons, and (offset, length) per region.
 pub const HEADER_BYTES: usize = 4 + 2 + 2 + 1 + 1 + 2 + 8 * 9;
 /// The PE program's state of the whole PE: next tick, silence tick, spike count (8 bytes), this
-/// tick's spike bits and the injected ones (32 bytes each), the all-to-all rings (3 × 8 i32).
-/// `firmware/s2pe.h`'s `S2PE_STATE_BYTES_PER_PE`.
-pub const STATE_BYTES_PER_PE: usize = 4 + 4 + 8 + 32 + 32 + 96;
+/// tick's spike bits and the injected ones (32 bytes each), the all-to-all rings (3 × 8 i32),
+/// the last packet's source key and its first table entry. `firmware/s2pe.h`'s
+/// `S2PE_STATE_BYTES_PER_PE`.
+pub const STATE_BYTES_PER_PE: usize = 4 + 4 + 8 + 32 + 32 + 96 + 8;
 /// The PE program's state per neuron of a neuron PE: V, three traces, refractory counter, the
 /// model's second variable (`alif`'s adaptation; 4 bytes each), three 8-slot integer rings (96
 /// bytes).
