@@ -119,8 +119,8 @@ def test_a_poisson_driven_chain_runs_as_its_job_on_the_twin_and_on_the_board(ser
     # 0.8 nA (inhibitory); the larger folded weight sets the scale c.
     dt, tau_m, cm = 0.5, 15.0, 1.0
     beta = math.exp(-dt / tau_m)
-    gain = (1 - beta) * tau_m / cm  # mV per nA held over a step
-    c = 127 / (gain * 1.2)
+    gain = (1 - beta) * tau_m / cm  # mV per nA of a constant current over a step
+    c = 127 / (synaptic_gain(dt, tau_m, 3.0) * 1.2)
     params = job["network"]["populations"][1]["params"]
     assert params["beta"] == float(np.float32(beta))
     assert params["alpha_exc"] == float(np.float32(math.exp(-dt / 3.0))) and params["alpha_inh"] == float(
@@ -139,6 +139,37 @@ def test_a_poisson_driven_chain_runs_as_its_job_on_the_twin_and_on_the_board(ser
     # Through the lab's gateway, on the board: the same spikes.
     _, layers_board = feed_forward(target="board", services=services)
     assert [spikes_of(layer) for layer in layers_board] == here
+    sim.end()
+
+
+def synaptic_gain(dt, tau_m, tau_syn, cm=1.0):
+    """docs/PYNN.md's mV per nA of synaptic current, written out: NEST's P21 of iaf_psc_exp."""
+    return tau_syn * tau_m / (cm * (tau_m - tau_syn)) * (math.exp(-dt / tau_m) - math.exp(-dt / tau_syn))
+
+
+@pytest.mark.parametrize("dt", [1.0, 0.1])
+def test_a_psp_is_the_exact_solution_at_every_sample(dt):
+    # One spike of 0.5 nA into an IF_curr_exp cell that cannot fire: every sample of its membrane
+    # is the continuous equations' solution at that time (NEST's iaf_psc_exp on the grid), to
+    # binary32, at a coarse step and a fine one. Holding the current over each step instead, as
+    # this backend once did, overshot the peak by about dt/(2·tau_syn): 10 % at dt = 1 ms.
+    tau_m, tau_syn, cm, weight, arrival = 20.0, 5.0, 0.5, 0.5, 2.0 + dt
+    sim.setup(timestep=dt)
+    source = sim.Population(1, sim.SpikeSourceArray(spike_times=[2.0]))
+    cell = sim.Population(1, sim.IF_curr_exp(tau_m=tau_m, tau_syn_E=tau_syn, cm=cm, v_rest=-65.0, v_thresh=0.0))
+    sim.Projection(source, cell, sim.AllToAllConnector(), sim.StaticSynapse(weight=weight, delay=dt))
+    cell.record("v")
+    sim.run(60.0)
+    v = cell.get_data().segments[0].analogsignals[0]
+    times = np.asarray(v.times)
+    after = np.clip(times - arrival, 0.0, None)
+    exact = -65.0 + weight * tau_syn * tau_m / (cm * (tau_m - tau_syn)) * (
+        np.exp(-after / tau_m) - np.exp(-after / tau_syn)
+    )
+    got = np.asarray(v)[:, 0]
+    peak = float(np.max(exact) + 65.0)
+    assert peak > 1.0
+    assert float(np.max(np.abs(got - exact))) < 1e-5 * peak, float(np.max(np.abs(got - exact)))
     sim.end()
 
 
@@ -172,8 +203,7 @@ def test_a_synfire_chain_of_groups_keeps_its_volley_here_and_on_the_board(servic
     # The same chain written directly as a job, by docs/PYNN.md's mapping.
     dt, tau_m = 0.1, 10.0
     beta = math.exp(-dt / tau_m)
-    gain = (1 - beta) * tau_m / 1.0
-    c = 127 / (gain * 0.6)
+    c = 127 / (synaptic_gain(dt, tau_m, 0.5) * 0.6)
     net = spec.Network()
     cells = [
         net.add(

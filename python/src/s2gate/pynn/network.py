@@ -105,15 +105,29 @@ def _steps(values: np.ndarray) -> Any:
     return whole[0] if all(v == whole[0] for v in whole) else whole
 
 
+def _synaptic_gain(tau_m: np.ndarray, tau_syn: np.ndarray, cm: np.ndarray, dt: float) -> np.ndarray:
+    """mV at a step's end per nA of synaptic current at its start, the current decaying with
+    τ_syn within the step as the membrane integrates it: the exact solution, NEST's propagator
+    P21 of ``iaf_psc_exp``, e^(−dt/τ_m)/c_m · (1 − e^(−dt·x))/x with x = 1/τ_syn − 1/τ_m
+    (dt/c_m · e^(−dt/τ_m) where τ_syn = τ_m)."""
+    x = 1.0 / tau_syn - 1.0 / tau_m
+    equal = np.abs(x) * dt < 1e-12
+    ratio = np.where(equal, dt, -np.expm1(-dt * x) / np.where(equal, 1.0, x))
+    return np.exp(-dt / tau_m) / cm * ratio
+
+
 def _membrane(population, dt: float) -> Dict[str, np.ndarray]:
-    """An IF cell's decays and input gain: β = e^(−dt/τ_m), α = e^(−dt/τ_syn), and the
-    membrane's mV per nA of current held over a step, (1 − β)·τ_m/c_m."""
+    """An IF cell's decays and input gains: β = e^(−dt/τ_m), α = e^(−dt/τ_syn); the membrane's
+    mV per nA of a constant current over a step, (1 − β)·τ_m/c_m (``gain``, for ``i_offset``),
+    and per nA of each receptor's synaptic current (``synaptic_exc``, ``synaptic_inh``)."""
     tau_m, cm = _values(population, "tau_m"), _values(population, "cm")
     beta = np.exp(-dt / tau_m)
     out = {"beta": beta, "gain": (1 - beta) * tau_m / cm}
     if isinstance(population.celltype, IF_curr_exp):
-        out["alpha_exc"] = np.exp(-dt / _values(population, "tau_syn_E"))
-        out["alpha_inh"] = np.exp(-dt / _values(population, "tau_syn_I"))
+        for receptor, tau in (("exc", "tau_syn_E"), ("inh", "tau_syn_I")):
+            tau_syn = _values(population, tau)
+            out[f"alpha_{receptor}"] = np.exp(-dt / tau_syn)
+            out[f"synaptic_{receptor}"] = _synaptic_gain(tau_m, tau_syn, cm, dt)
     return out
 
 
@@ -159,7 +173,7 @@ def build_job(state, steps: int):
             magnitude = np.abs(weight) if receptor == "inh" else weight
             if id(post_pop) in membranes:
                 m = membranes[id(post_pop)]
-                value = magnitude * (m["gain"][post] if isinstance(post_pop.celltype, IF_curr_exp) else 1.0)
+                value = magnitude * (m[f"synaptic_{receptor}"][post] if f"synaptic_{receptor}" in m else 1.0)
             else:
                 value = magnitude
                 if np.any(value != np.rint(value)) or np.any(np.abs(value) > 127):
@@ -260,12 +274,9 @@ def build_job(state, steps: int):
         key = f"{index}: {projection.label}"
         previous = quantisation.get(key, {"worst_error": 0.0})
         # Integer weight per unit of PyNN weight (nA; mV onto IF_curr_delta): the membrane's
-        # scale times the cell's input gain.
-        per_unit = (
-            scale * float(np.mean(membranes[id(post_pop)]["gain"]))
-            if isinstance(post_pop.celltype, IF_curr_exp)
-            else scale
-        )
+        # scale times the cell's synaptic gain of the receptor.
+        gains = membranes.get(id(post_pop), {})
+        per_unit = scale * float(np.mean(gains[f"synaptic_{receptor}"])) if f"synaptic_{receptor}" in gains else scale
         quantisation[key] = {
             "weight_scale": per_unit,
             "membrane_scale": scale,
