@@ -21,7 +21,8 @@ def _identity(*names):
 
 class IF_curr_exp(cells.IF_curr_exp):
     __doc__ = (
-        cells.IF_curr_exp.__doc__ + "\n    On s2gate: our `lif`, exponential-Euler at the timestep (docs/PYNN.md).\n"
+        cells.IF_curr_exp.__doc__
+        + "\n    On s2gate: our `lif`, integrated exactly on the timestep grid as NEST does (docs/PYNN.md).\n"
     )
     translations = _identity(*cells.IF_curr_exp.default_parameters)
 
