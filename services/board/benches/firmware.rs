@@ -12,7 +12,7 @@ use s2_board::budget::PeClock;
 use s2_board::cache::ImageCache;
 use s2_board::firmware::{Event, PeTrace};
 use s2_board::host::run_job;
-use s2_board::image::{self, Body};
+use s2_board::image;
 use s2_board::m4::{Firmware, M4Run, Timing};
 use s2_board::mapper::MapOptions;
 use s2_board::server::{spawn, Faults};
@@ -80,7 +80,15 @@ fn slowest_pes(traces: &[PeTrace], replay: &M4Run) {
         })
         .collect();
     let ticks = periods.iter().map(Vec::len).max().unwrap_or(0);
-    let mut kinds: BTreeMap<String, (u64, u64, u64, u64)> = BTreeMap::new();
+    // Each PE by its neurons and their model, the kind the summary groups by.
+    let kind_of: Vec<String> = traces
+        .iter()
+        .map(|trace| {
+            let image = image::decode(bytemuck::cast_slice(&trace.sram)).unwrap();
+            format!("{} {}", image.neurons, image.body.model().name())
+        })
+        .collect();
+    let mut kinds: BTreeMap<&str, (u64, u64, u64, u64)> = BTreeMap::new();
     for t in 1..ticks {
         let Some((k, &(own, packets, cost))) = periods
             .iter()
@@ -90,12 +98,7 @@ fn slowest_pes(traces: &[PeTrace], replay: &M4Run) {
         else {
             continue;
         };
-        let image = image::decode(bytemuck::cast_slice(&traces[k].sram)).unwrap();
-        let model = match *image.body {
-            Body::Neurons { model, .. } => model.name(),
-            Body::Sources { .. } => "spike_source",
-        };
-        let entry = kinds.entry(format!("{} {model}", image.neurons)).or_default();
+        let entry = kinds.entry(&kind_of[k]).or_default();
         *entry = (entry.0 + 1, entry.1 + own, entry.2 + packets, entry.3 + cost);
     }
     for (kind, (count, own, packets, cost)) in kinds {
@@ -177,12 +180,8 @@ fn main() {
                 .filter(|(e, _)| **e == Event::Tick)
                 .map(|(_, &c)| c)
                 .collect();
-            let model = match *image.body {
-                Body::Neurons { model, .. } => model,
-                Body::Sources { .. } => s2_proto::Model::SpikeSource,
-            };
             let mean_tick = ticks.iter().sum::<u64>() as f64 / ticks.len() as f64;
-            per_model.entry(model.name()).or_default().push((image.neurons as f64, mean_tick));
+            per_model.entry(image.body.model().name()).or_default().push((image.neurons as f64, mean_tick));
         }
         packets += timing.packets;
         packet_instructions += timing.packet_instructions;

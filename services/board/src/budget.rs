@@ -107,17 +107,12 @@ impl OwnTick {
                     .map(|program| match program {
                         Program::Stored(_) => 0,
                         Program::Periodic(segments) => {
-                            SEGMENT * segments.len() as u64
-                                + if segments.iter().all(one_phase) { 0 } else { n * SOURCE_PERIODIC }
+                            SEGMENT * segments.len() as u64 + if one_phase(program) { 0 } else { n * SOURCE_PERIODIC }
                         }
                         Program::Poisson { .. } => n * SOURCE_POISSON as u64,
                     })
                     .sum(),
-                if programs.iter().all(|p| matches!(p, Program::Periodic(s) if s.iter().all(one_phase))) {
-                    SOURCE_ONE_PHASE_SPIKE
-                } else {
-                    SOURCE_SPIKE
-                },
+                if programs.iter().all(one_phase) { SOURCE_ONE_PHASE_SPIKE } else { SOURCE_SPIKE },
             ),
         };
         let voltages = image.recording.voltages.len() as u64;
@@ -130,10 +125,11 @@ impl OwnTick {
     }
 }
 
-/// Whether a periodic segment has one interval and one phase for all its sources (the PE
-/// program's fast path: they fire in the same ticks).
-fn one_phase(segment: &(u32, u32, Values<u32>, Values<u32>)) -> bool {
-    matches!(segment, (_, _, Values::Uniform(_), Values::Uniform(_)))
+/// Whether `program` is periodic with one interval and one phase for all its sources in every
+/// segment (the PE program's fast path: they fire in the same ticks).
+fn one_phase(program: &Program) -> bool {
+    let Program::Periodic(segments) = program else { return false };
+    segments.iter().all(|segment| matches!(segment, (_, _, Values::Uniform(_), Values::Uniform(_))))
 }
 
 /// A PE's predicted tick before the spikes it receives, known before a run: `OwnTick`, with a

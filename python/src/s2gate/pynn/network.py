@@ -173,7 +173,8 @@ def build_job(state, steps: int):
             magnitude = np.abs(weight) if receptor == "inh" else weight
             if id(post_pop) in membranes:
                 m = membranes[id(post_pop)]
-                value = magnitude * (m[f"synaptic_{receptor}"][post] if f"synaptic_{receptor}" in m else 1.0)
+                gains = m.get(f"synaptic_{receptor}")
+                value = magnitude * (gains[post] if gains is not None else 1.0)
             else:
                 value = magnitude
                 if np.any(value != np.rint(value)) or np.any(np.abs(value) > 127):
@@ -275,8 +276,8 @@ def build_job(state, steps: int):
         previous = quantisation.get(key, {"worst_error": 0.0})
         # Integer weight per unit of PyNN weight (nA; mV onto IF_curr_delta): the membrane's
         # scale times the cell's synaptic gain of the receptor.
-        gains = membranes.get(id(post_pop), {})
-        per_unit = scale * float(np.mean(gains[f"synaptic_{receptor}"])) if f"synaptic_{receptor}" in gains else scale
+        gains = membranes.get(id(post_pop), {}).get(f"synaptic_{receptor}")
+        per_unit = scale * float(np.mean(gains)) if gains is not None else scale
         quantisation[key] = {
             "weight_scale": per_unit,
             "membrane_scale": scale,

@@ -165,6 +165,10 @@ _ADAPTIVE = (
 _STDP = "spike-timing-dependent plasticity is not supported by s2gate: its synapses are static"
 _COMPOSED = "composed cells (PointNeuron and its parts) are not supported by s2gate: use IF_curr_exp or IF_curr_delta"
 _COMPARTMENTS = "multi-compartment cells and ion channels are not supported by s2gate: its cells are point neurons"
+_GAMMA = "gamma-process spike sources are not supported by s2gate: its random sources are Poisson"
+_SHORT_TERM = "short-term plasticity (Tsodyks-Markram) is not supported by s2gate: its synapses are static"
+_STOCHASTIC = "stochastic synapses are not supported by s2gate: its synapses are deterministic"
+_CURRENT = "current sources are not supported by s2gate"
 
 IF_cond_exp = _refused(cells.IF_cond_exp, _CONDUCTANCES)
 IF_cond_alpha = _refused(cells.IF_cond_alpha, _CONDUCTANCES)
@@ -181,12 +185,8 @@ IF_curr_alpha = _refused(
     "alpha-shaped synaptic currents are not supported by s2gate: "
     "its synaptic currents decay exponentially (IF_curr_exp)",
 )
-SpikeSourceGamma = _refused(
-    cells.SpikeSourceGamma, "gamma-process spike sources are not supported by s2gate: its random sources are Poisson"
-)
-SpikeSourceInhGamma = _refused(
-    cells.SpikeSourceInhGamma, "gamma-process spike sources are not supported by s2gate: its random sources are Poisson"
-)
+SpikeSourceGamma = _refused(cells.SpikeSourceGamma, _GAMMA)
+SpikeSourceInhGamma = _refused(cells.SpikeSourceInhGamma, _GAMMA)
 PointNeuron = _refused(cells.PointNeuron, _COMPOSED)
 LIF = _refused(cells.LIF, _COMPOSED)
 AdExp = _refused(cells.AdExp, _COMPOSED)
@@ -199,14 +199,8 @@ MultiCompartmentNeuron = _refused(cells.MultiCompartmentNeuron, _COMPARTMENTS)
 NaChannel = _refused(ion_channels.NaChannel, _COMPARTMENTS)
 KdrChannel = _refused(ion_channels.KdrChannel, _COMPARTMENTS)
 PassiveLeak = _refused(ion_channels.PassiveLeak, _COMPARTMENTS)
-TsodyksMarkramSynapse = _refused(
-    synapses.TsodyksMarkramSynapse,
-    "short-term plasticity (Tsodyks-Markram) is not supported by s2gate: its synapses are static",
-)
-StochasticTsodyksMarkramSynapse = _refused(
-    synapses.StochasticTsodyksMarkramSynapse,
-    "short-term plasticity (Tsodyks-Markram) is not supported by s2gate: its synapses are static",
-)
+TsodyksMarkramSynapse = _refused(synapses.TsodyksMarkramSynapse, _SHORT_TERM)
+StochasticTsodyksMarkramSynapse = _refused(synapses.StochasticTsodyksMarkramSynapse, _SHORT_TERM)
 STDPMechanism = _refused(synapses.STDPMechanism, _STDP + " (STDPMechanism)")
 SpikePairRule = _refused(synapses.SpikePairRule, _STDP)
 Vogels2011Rule = _refused(synapses.Vogels2011Rule, _STDP)
@@ -214,22 +208,15 @@ AdditiveWeightDependence = _refused(synapses.AdditiveWeightDependence, _STDP)
 MultiplicativeWeightDependence = _refused(synapses.MultiplicativeWeightDependence, _STDP)
 AdditivePotentiationMultiplicativeDepression = _refused(synapses.AdditivePotentiationMultiplicativeDepression, _STDP)
 GutigWeightDependence = _refused(synapses.GutigWeightDependence, _STDP)
-SimpleStochasticSynapse = _refused(
-    synapses.SimpleStochasticSynapse, "stochastic synapses are not supported by s2gate: its synapses are deterministic"
-)
-MultiQuantalSynapse = _refused(
-    synapses.MultiQuantalSynapse, "stochastic synapses are not supported by s2gate: its synapses are deterministic"
-)
+SimpleStochasticSynapse = _refused(synapses.SimpleStochasticSynapse, _STOCHASTIC)
+MultiQuantalSynapse = _refused(synapses.MultiQuantalSynapse, _STOCHASTIC)
 ElectricalSynapse = _refused(
     synapses.ElectricalSynapse, "gap junctions are not supported by s2gate: its neurons meet through spikes alone"
 )
-DCSource = _refused(
-    electrodes.DCSource,
-    "current sources are not supported by s2gate; a constant current is a cell's i_offset",
-)
-StepCurrentSource = _refused(electrodes.StepCurrentSource, "current sources are not supported by s2gate")
-ACSource = _refused(electrodes.ACSource, "current sources are not supported by s2gate")
-NoisyCurrentSource = _refused(electrodes.NoisyCurrentSource, "current sources are not supported by s2gate")
+DCSource = _refused(electrodes.DCSource, _CURRENT + "; a constant current is a cell's i_offset")
+StepCurrentSource = _refused(electrodes.StepCurrentSource, _CURRENT)
+ACSource = _refused(electrodes.ACSource, _CURRENT)
+NoisyCurrentSource = _refused(electrodes.NoisyCurrentSource, _CURRENT)
 
 #: The cell types this backend runs.
 SUPPORTED = (

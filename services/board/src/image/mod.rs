@@ -314,6 +314,16 @@ pub enum Body {
     },
 }
 
+impl Body {
+    /// The model of the PE's neurons: a source PE's are `spike_source`.
+    pub fn model(&self) -> Model {
+        match self {
+            Body::Neurons { model, .. } => *model,
+            Body::Sources { .. } => Model::SpikeSource,
+        }
+    }
+}
+
 /// Everything one PE needs to run.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PeImage {
