@@ -126,11 +126,14 @@ pub enum Model {
     /// py-spinnaker2's neuron for QUBO problems: `V ← β·V − 0.1·S − 0.15·V·(V² − 1) + noise`, the
     /// Gaussian noise (mean `0.1·theta`, spread `theta`) drawn from its population's `seed`.
     QuboNeuron,
+    /// `lif` whose synapses are conductances: each trace, times its `g_unit`, pulls `V` toward
+    /// its reversal potential, `S = G_exc·(e_exc − V) + G_inh·(e_inh − V)` (PyNN's `IF_cond_exp`).
+    LifCond,
 }
 
 impl Model {
     /// Every model, in the order of their codes.
-    pub const ALL: [Model; 8] = [
+    pub const ALL: [Model; 9] = [
         Model::Lif,
         Model::LifGain,
         Model::LifGated,
@@ -139,6 +142,7 @@ impl Model {
         Model::Izhikevich,
         Model::LifProb,
         Model::QuboNeuron,
+        Model::LifCond,
     ];
 }
 
@@ -217,6 +221,15 @@ pub struct Params {
     pub firing_prob: PerNeuron<f32>,
     /// `lif_prob`, `qubo_neuron`: seed of the population's draws.
     pub seed: u64,
+    /// `lif_cond`: reversal potential of the excitatory channel (default 4).
+    pub e_exc: PerNeuron<f32>,
+    /// `lif_cond`: reversal potential of the inhibitory channel (default −1).
+    pub e_inh: PerNeuron<f32>,
+    /// `lif_cond`: conductance of one unit of the excitatory trace, as the fraction of the way
+    /// to `e_exc` it takes the membrane in a step (default 0.01).
+    pub g_unit_exc: PerNeuron<f32>,
+    /// `lif_cond`: conductance of one unit of the inhibitory trace (default 0.01).
+    pub g_unit_inh: PerNeuron<f32>,
 }
 
 /// What a spike does to the membrane (MODEL.md §4, step 6).
@@ -254,6 +267,10 @@ impl Default for Params {
             d: 2.0.into(),
             firing_prob: 1.0.into(),
             seed: 0,
+            e_exc: 4.0.into(),
+            e_inh: (-1.0).into(),
+            g_unit_exc: 0.01.into(),
+            g_unit_inh: 0.01.into(),
         }
     }
 }

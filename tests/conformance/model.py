@@ -131,6 +131,10 @@ DEFAULTS = {
     "d": 2.0,
     "firing_prob": 1.0,
     "seed": 0,
+    "e_exc": 4.0,
+    "e_inh": -1.0,
+    "g_unit_exc": 0.01,
+    "g_unit_inh": 0.01,
 }
 WHOLE = {"refractory", "reset", "seed"}
 
@@ -216,6 +220,10 @@ def main():
                     drive = sub(mul(e, gn), h) if gated[model] else mul(e, gn)
                 elif model in ("lif", "alif", "izhikevich", "lif_prob", "qubo_neuron"):
                     drive = sub(e, h)
+                elif model == "lif_cond":
+                    v = st["v"]
+                    excitation = mul(mul(q["g_unit_exc"], e), sub(q["e_exc"], v))
+                    drive = add(excitation, mul(mul(q["g_unit_inh"], h), sub(q["e_inh"], v)))
                 else:
                     raise ValueError(f"unknown model {model}")
                 drive = flush(drive)

@@ -2,9 +2,11 @@
 //! the job's `format` (always 1 then). Layout 1 is the one before reset modes and `alif`: nine
 //! neuron parameters. Layout 2 is the layout, then the job's fields with `reset`, `alpha_adapt`,
 //! `adapt_increment`, `a`, `b`, `c`, `d`, `firing_prob` and `seed` among the parameters and a
-//! projection's `weights` format. Layout 3 adds the job's `placement` after its run settings. A
-//! job of layout 1 or 2 decodes to the job it always meant (the new parameters at their defaults,
-//! no placement), so the jobs a store holds and older clients' submissions survive an upgrade.
+//! projection's `weights` format. Layout 3 adds the job's `placement` after its run settings.
+//! Layout 4 adds `lif_cond`'s `e_exc`, `e_inh`, `g_unit_exc` and `g_unit_inh` to the parameters.
+//! A job of an older layout decodes to the job it always meant (the new parameters at their
+//! defaults, no placement), so the jobs a store holds and older clients' submissions survive an
+//! upgrade.
 
 use super::*;
 use serde::de::{self, SeqAccess, Visitor};
@@ -12,7 +14,7 @@ use serde::ser::SerializeStruct;
 use serde::{Deserializer, Serializer};
 
 /// The layout this build writes.
-const LAYOUT: u32 = 3;
+const LAYOUT: u32 = 4;
 
 impl Serialize for Job {
     fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
@@ -55,8 +57,8 @@ impl<'de> Deserialize<'de> for Job {
             let Text { format, name, network, stimulus, run, placement } = Text::deserialize(deserializer)?;
             return Ok(Job { format, name, network, stimulus, run, placement });
         }
-        // Layout 3's fields, of which older layouts have fewer: postcard's tuples take what they
-        // are asked for, and the visitor asks only for its layout's.
+        // The fields of layouts 3 and 4, of which older layouts have fewer: postcard's tuples
+        // take what they are asked for, and the visitor asks only for its layout's.
         deserializer.deserialize_tuple(7, Binary)
     }
 }
@@ -67,7 +69,7 @@ impl<'de> Visitor<'de> for Binary {
     type Value = Job;
 
     fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
-        f.write_str("a job in postcard layout 1, 2 or 3")
+        f.write_str("a job in postcard layout 1, 2, 3 or 4")
     }
 
     fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Job, A::Error> {
@@ -76,60 +78,79 @@ impl<'de> Visitor<'de> for Binary {
         let (format, network) = match layout {
             1 => {
                 let name = seq.next_element()?.ok_or_else(|| missing(1))?;
-                let network = seq.next_element::<layout1::Network>()?.ok_or_else(|| missing(2))?;
+                let network = seq.next_element::<frozen::Layout1>()?.ok_or_else(|| missing(2))?;
                 (1, (name, Network::from(network)))
             }
-            2 | LAYOUT => {
+            2 | 3 => {
+                let format = seq.next_element()?.ok_or_else(|| missing(1))?;
+                let name = seq.next_element()?.ok_or_else(|| missing(2))?;
+                let network = seq.next_element::<frozen::Layout3>()?.ok_or_else(|| missing(3))?;
+                (format, (name, Network::from(network)))
+            }
+            LAYOUT => {
                 let format = seq.next_element()?.ok_or_else(|| missing(1))?;
                 let name = seq.next_element()?.ok_or_else(|| missing(2))?;
                 (format, (name, seq.next_element()?.ok_or_else(|| missing(3))?))
             }
-            other => {
-                return Err(de::Error::custom(format!("job layout {other} is not one this build reads (1, 2, 3)")))
-            }
+            other => return Err(de::Error::custom(format!("job layout {other} is not one this build reads (1 to 4)"))),
         };
         let (name, network) = network;
         let stimulus = seq.next_element()?.ok_or_else(|| missing(4))?;
         let run = seq.next_element()?.ok_or_else(|| missing(5))?;
-        let placement = if layout == LAYOUT { seq.next_element()?.ok_or_else(|| missing(6))? } else { Vec::new() };
+        let placement = if layout >= 3 { seq.next_element()?.ok_or_else(|| missing(6))? } else { Vec::new() };
         Ok(Job { format, name, network, stimulus, run, placement })
     }
 }
 
-/// Layout 1's network: neuron parameters without reset modes and adaptation.
-mod layout1 {
+/// The networks of older layouts: their populations' parameters, and layout 1's projections
+/// without a weight format.
+mod frozen {
     use super::super::{Connector, Model, Params as Current, PerNeuron, Receptor, Record, WeightFormat};
     use serde::Deserialize;
 
+    /// Layout 1's network.
+    pub(super) type Layout1 = Network<Params1, Projection1>;
+    /// The network of layouts 2 and 3.
+    pub(super) type Layout3 = Network<Params3, super::Projection>;
+
     #[derive(Deserialize)]
     #[cfg_attr(test, derive(serde::Serialize))]
-    pub(super) struct Network {
-        pub(super) populations: Vec<Population>,
-        pub(super) projections: Vec<Projection>,
+    pub(super) struct Network<P, J> {
+        pub(super) populations: Vec<Population<P>>,
+        pub(super) projections: Vec<J>,
     }
 
     #[derive(Deserialize)]
     #[cfg_attr(test, derive(serde::Serialize))]
-    pub(super) struct Projection {
+    pub(super) struct Population<P> {
+        pub(super) name: String,
+        pub(super) size: u32,
+        pub(super) model: Model,
+        pub(super) params: P,
+        pub(super) record: Record,
+    }
+
+    /// Layout 1's projection: int8 weights only.
+    #[derive(Deserialize)]
+    #[cfg_attr(test, derive(serde::Serialize))]
+    pub(super) struct Projection1 {
         pub(super) pre: String,
         pub(super) post: String,
         pub(super) receptor: Receptor,
         pub(super) connector: Connector,
     }
 
-    #[derive(Deserialize)]
-    #[cfg_attr(test, derive(serde::Serialize))]
-    pub(super) struct Population {
-        pub(super) name: String,
-        pub(super) size: u32,
-        pub(super) model: Model,
-        pub(super) params: Params,
-        pub(super) record: Record,
+    impl From<Projection1> for super::Projection {
+        fn from(p: Projection1) -> super::Projection {
+            let Projection1 { pre, post, receptor, connector } = p;
+            super::Projection { pre, post, receptor, connector, weights: WeightFormat::Int8 }
+        }
     }
 
+    /// Layout 1's parameters: without reset modes and adaptation.
     #[derive(Deserialize)]
     #[cfg_attr(test, derive(serde::Serialize))]
-    pub(super) struct Params {
+    pub(super) struct Params1 {
         pub(super) theta: PerNeuron<f32>,
         pub(super) beta: PerNeuron<f32>,
         pub(super) bias: PerNeuron<f32>,
@@ -141,41 +162,108 @@ mod layout1 {
         pub(super) v_init: PerNeuron<f32>,
     }
 
-    impl From<Network> for super::Network {
-        fn from(n: Network) -> super::Network {
+    impl From<Params1> for Current {
+        fn from(p: Params1) -> Current {
+            let Params1 { theta, beta, bias, refractory, alpha_exc, alpha_inh, alpha_gain, v_reset, v_init } = p;
+            Current {
+                theta,
+                beta,
+                bias,
+                refractory,
+                alpha_exc,
+                alpha_inh,
+                alpha_gain,
+                v_reset,
+                v_init,
+                ..Current::default()
+            }
+        }
+    }
+
+    /// The parameters of layouts 2 and 3: without `lif_cond`'s.
+    #[derive(Deserialize)]
+    #[cfg_attr(test, derive(serde::Serialize))]
+    pub(super) struct Params3 {
+        pub(super) theta: PerNeuron<f32>,
+        pub(super) beta: PerNeuron<f32>,
+        pub(super) bias: PerNeuron<f32>,
+        pub(super) refractory: PerNeuron<u32>,
+        pub(super) alpha_exc: PerNeuron<f32>,
+        pub(super) alpha_inh: PerNeuron<f32>,
+        pub(super) alpha_gain: PerNeuron<f32>,
+        pub(super) v_reset: PerNeuron<f32>,
+        pub(super) v_init: PerNeuron<f32>,
+        pub(super) reset: super::Reset,
+        pub(super) alpha_adapt: PerNeuron<f32>,
+        pub(super) adapt_increment: PerNeuron<f32>,
+        pub(super) a: PerNeuron<f32>,
+        pub(super) b: PerNeuron<f32>,
+        pub(super) c: PerNeuron<f32>,
+        pub(super) d: PerNeuron<f32>,
+        pub(super) firing_prob: PerNeuron<f32>,
+        pub(super) seed: u64,
+    }
+
+    impl From<Params3> for Current {
+        fn from(p: Params3) -> Current {
+            let Params3 {
+                theta,
+                beta,
+                bias,
+                refractory,
+                alpha_exc,
+                alpha_inh,
+                alpha_gain,
+                v_reset,
+                v_init,
+                reset,
+                alpha_adapt,
+                adapt_increment,
+                a,
+                b,
+                c,
+                d,
+                firing_prob,
+                seed,
+            } = p;
+            Current {
+                theta,
+                beta,
+                bias,
+                refractory,
+                alpha_exc,
+                alpha_inh,
+                alpha_gain,
+                v_reset,
+                v_init,
+                reset,
+                alpha_adapt,
+                adapt_increment,
+                a,
+                b,
+                c,
+                d,
+                firing_prob,
+                seed,
+                ..Current::default()
+            }
+        }
+    }
+
+    impl<P: Into<Current>, J: Into<super::Projection>> From<Network<P, J>> for super::Network {
+        fn from(n: Network<P, J>) -> super::Network {
             let populations = n
                 .populations
                 .into_iter()
-                .map(|p| {
-                    let Params { theta, beta, bias, refractory, alpha_exc, alpha_inh, alpha_gain, v_reset, v_init } =
-                        p.params;
-                    let params = Current {
-                        theta,
-                        beta,
-                        bias,
-                        refractory,
-                        alpha_exc,
-                        alpha_inh,
-                        alpha_gain,
-                        v_reset,
-                        v_init,
-                        ..Current::default()
-                    };
-                    super::Population { name: p.name, size: p.size, model: p.model, params, record: p.record }
+                .map(|p| super::Population {
+                    name: p.name,
+                    size: p.size,
+                    model: p.model,
+                    params: p.params.into(),
+                    record: p.record,
                 })
                 .collect();
-            let projections = n
-                .projections
-                .into_iter()
-                .map(|p| super::Projection {
-                    pre: p.pre,
-                    post: p.post,
-                    receptor: p.receptor,
-                    connector: p.connector,
-                    weights: WeightFormat::Int8,
-                })
-                .collect();
-            super::Network { populations, projections }
+            super::Network { populations, projections: n.projections.into_iter().map(Into::into).collect() }
         }
     }
 }
@@ -194,6 +282,7 @@ mod tests {
         let mut job = job();
         job.network.populations[1].params.reset = Reset::Subtract;
         job.network.populations[1].params.adapt_increment = 0.5.into();
+        job.network.populations[1].params.e_exc = 2.5.into();
         assert_eq!(codec::from_postcard::<Job>(&codec::to_postcard(&job)).unwrap(), job);
         assert_eq!(codec::job_from_json(&codec::to_json(&job)).unwrap(), job);
         assert!(codec::to_json(&job).starts_with(r#"{"format":1,"#));
@@ -202,44 +291,77 @@ mod tests {
         assert_eq!(codec::from_postcard::<Job>(&codec::to_postcard(&future)).unwrap().format, 7);
     }
 
-    /// The bytes of a job as the releases before layout 2 wrote them.
-    fn layout_1_bytes(job: &Job) -> Vec<u8> {
-        #[derive(serde::Serialize)]
-        struct Old<'a>(u32, &'a str, layout1::Network, &'a [SourceStimulus], &'a RunSettings);
+    /// `job`'s network in an older layout, each population's parameters and each projection
+    /// written as it wrote them.
+    fn frozen<P, J>(
+        job: &Job,
+        params: impl Fn(&Params) -> P,
+        projection: impl Fn(&Projection) -> J,
+    ) -> frozen::Network<P, J> {
         let populations = job
             .network
             .populations
             .iter()
-            .map(|p| layout1::Population {
+            .map(|p| frozen::Population {
                 name: p.name.clone(),
                 size: p.size,
                 model: p.model,
-                params: layout1::Params {
-                    theta: p.params.theta.clone(),
-                    beta: p.params.beta.clone(),
-                    bias: p.params.bias.clone(),
-                    refractory: p.params.refractory.clone(),
-                    alpha_exc: p.params.alpha_exc.clone(),
-                    alpha_inh: p.params.alpha_inh.clone(),
-                    alpha_gain: p.params.alpha_gain.clone(),
-                    v_reset: p.params.v_reset.clone(),
-                    v_init: p.params.v_init.clone(),
-                },
+                params: params(&p.params),
                 record: p.record.clone(),
             })
             .collect();
-        let projections = job
-            .network
-            .projections
-            .iter()
-            .map(|p| layout1::Projection {
+        frozen::Network { populations, projections: job.network.projections.iter().map(projection).collect() }
+    }
+
+    /// The parameters of layouts 2 and 3.
+    fn params_3(p: &Params) -> frozen::Params3 {
+        let p = p.clone();
+        frozen::Params3 {
+            theta: p.theta,
+            beta: p.beta,
+            bias: p.bias,
+            refractory: p.refractory,
+            alpha_exc: p.alpha_exc,
+            alpha_inh: p.alpha_inh,
+            alpha_gain: p.alpha_gain,
+            v_reset: p.v_reset,
+            v_init: p.v_init,
+            reset: p.reset,
+            alpha_adapt: p.alpha_adapt,
+            adapt_increment: p.adapt_increment,
+            a: p.a,
+            b: p.b,
+            c: p.c,
+            d: p.d,
+            firing_prob: p.firing_prob,
+            seed: p.seed,
+        }
+    }
+
+    /// The bytes of a job as the releases before layout 2 wrote them.
+    fn layout_1_bytes(job: &Job) -> Vec<u8> {
+        #[derive(serde::Serialize)]
+        struct Old<'a>(u32, &'a str, frozen::Layout1, &'a [SourceStimulus], &'a RunSettings);
+        let network = frozen(
+            job,
+            |p| frozen::Params1 {
+                theta: p.theta.clone(),
+                beta: p.beta.clone(),
+                bias: p.bias.clone(),
+                refractory: p.refractory.clone(),
+                alpha_exc: p.alpha_exc.clone(),
+                alpha_inh: p.alpha_inh.clone(),
+                alpha_gain: p.alpha_gain.clone(),
+                v_reset: p.v_reset.clone(),
+                v_init: p.v_init.clone(),
+            },
+            |p| frozen::Projection1 {
                 pre: p.pre.clone(),
                 post: p.post.clone(),
                 receptor: p.receptor,
                 connector: p.connector.clone(),
-            })
-            .collect();
-        let network = layout1::Network { populations, projections };
+            },
+        );
         codec::to_postcard(&Old(1, &job.name, network, &job.stimulus, &job.run))
     }
 
@@ -255,8 +377,22 @@ mod tests {
     fn a_job_stored_in_layout_2_decodes_to_the_same_job_without_placement() {
         let job = job();
         #[derive(serde::Serialize)]
-        struct Old<'a>(u32, u32, &'a str, &'a Network, &'a [SourceStimulus], &'a RunSettings);
-        let old = codec::to_postcard(&Old(2, job.format, &job.name, &job.network, &job.stimulus, &job.run));
+        struct Old<'a>(u32, u32, &'a str, frozen::Layout3, &'a [SourceStimulus], &'a RunSettings);
+        let network = frozen(&job, params_3, Projection::clone);
+        let old = codec::to_postcard(&Old(2, job.format, &job.name, network, &job.stimulus, &job.run));
+        assert_eq!(codec::from_postcard::<Job>(&old).unwrap(), job);
+    }
+
+    #[test]
+    fn a_job_stored_in_layout_3_decodes_to_the_same_job_with_its_placement() {
+        let mut job = job();
+        job.placement = vec![Placement { population: job.network.populations[1].name.clone(), max_neurons_per_pe: 2 }];
+        job.network.populations[1].params.seed = 7;
+        #[derive(serde::Serialize)]
+        struct Old<'a>(u32, u32, &'a str, frozen::Layout3, &'a [SourceStimulus], &'a RunSettings, &'a [Placement]);
+        let network = frozen(&job, params_3, Projection::clone);
+        let old = codec::to_postcard(&Old(3, job.format, &job.name, network, &job.stimulus, &job.run, &job.placement));
+        assert_ne!(old, codec::to_postcard(&job), "layout 4 adds parameters");
         assert_eq!(codec::from_postcard::<Job>(&old).unwrap(), job);
     }
 
@@ -276,7 +412,7 @@ mod tests {
     fn an_unknown_layout_is_refused() {
         let mut bytes = codec::to_postcard(&job());
         assert_eq!(bytes[0], LAYOUT as u8);
-        bytes[0] = 4;
+        bytes[0] = LAYOUT as u8 + 1;
         assert!(codec::from_postcard::<Job>(&bytes).is_err());
     }
 }

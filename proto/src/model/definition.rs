@@ -42,11 +42,19 @@ pub enum Param {
     FiringProb,
     /// `seed`.
     Seed,
+    /// `e_exc`.
+    EExc,
+    /// `e_inh`.
+    EInh,
+    /// `g_unit_exc`.
+    GUnitExc,
+    /// `g_unit_inh`.
+    GUnitInh,
 }
 
 impl Param {
     /// Every parameter, in the order of [`Params`]' fields.
-    pub const ALL: [Param; 18] = [
+    pub const ALL: [Param; 22] = [
         Param::Theta,
         Param::Beta,
         Param::Bias,
@@ -65,6 +73,10 @@ impl Param {
         Param::D,
         Param::FiringProb,
         Param::Seed,
+        Param::EExc,
+        Param::EInh,
+        Param::GUnitExc,
+        Param::GUnitInh,
     ];
 
     /// The parameter's name as written in JSON.
@@ -88,6 +100,10 @@ impl Param {
             Param::D => "d",
             Param::FiringProb => "firing_prob",
             Param::Seed => "seed",
+            Param::EExc => "e_exc",
+            Param::EInh => "e_inh",
+            Param::GUnitExc => "g_unit_exc",
+            Param::GUnitInh => "g_unit_inh",
         }
     }
 
@@ -123,6 +139,10 @@ impl Param {
             Param::D => params.d == default.d,
             Param::FiringProb => params.firing_prob == default.firing_prob,
             Param::Seed => params.seed == default.seed,
+            Param::EExc => params.e_exc == default.e_exc,
+            Param::EInh => params.e_inh == default.e_inh,
+            Param::GUnitExc => params.g_unit_exc == default.g_unit_exc,
+            Param::GUnitInh => params.g_unit_inh == default.g_unit_inh,
         }
     }
 }
@@ -140,6 +160,7 @@ impl Model {
             Model::Izhikevich => &definitions::IZHIKEVICH,
             Model::LifProb => &definitions::LIF_PROB,
             Model::QuboNeuron => &definitions::QUBO_NEURON,
+            Model::LifCond => &definitions::LIF_COND,
         }
     }
 
@@ -258,6 +279,21 @@ pub mod definitions {
             Param::AlphaInh,
             Param::Seed,
         ],
+        lif_membrane: false,
+    };
+    /// MODEL.md §2, `lif_cond`: `lif`'s steps 4–6 with a drive that depends on the membrane.
+    pub const LIF_COND: ModelDefinition = ModelDefinition {
+        name: "lif_cond",
+        code: 8,
+        receptors: &[Exc, Inh],
+        params: membrane_params!(
+            Param::AlphaExc,
+            Param::AlphaInh,
+            Param::EExc,
+            Param::EInh,
+            Param::GUnitExc,
+            Param::GUnitInh
+        ),
         lif_membrane: false,
     };
 }

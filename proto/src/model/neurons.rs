@@ -1,5 +1,6 @@
 //! Each neuron model's steps 4–6 (MODEL.md): the membrane of the lif family, `alif`'s
-//! threshold adaptation, `izhikevich`, `lif_prob`'s draw and `qubo_neuron`'s noise.
+//! threshold adaptation, `izhikevich`, `lif_prob`'s draw, `qubo_neuron`'s noise and
+//! `lif_cond`'s conductances.
 
 use super::*;
 
@@ -210,4 +211,40 @@ pub fn qubo_step<L: Lanes>(m: &Membrane<L>, subtract: L::Mask, v: &mut L, drive:
     let reset = L::select(subtract, flush_subnormal(updated.sub(m.theta)), m.v_reset);
     *v = L::select(spiked, reset, updated);
     spiked
+}
+
+/// The synapses of `lif_cond` neurons (MODEL.md §2, `lif_cond`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Conductance<L: Lanes = f32> {
+    /// Reversal potential of the excitatory channel.
+    pub e_exc: L,
+    /// Reversal potential of the inhibitory channel.
+    pub e_inh: L,
+    /// Conductance of one unit of the excitatory trace.
+    pub g_unit_exc: L,
+    /// Conductance of one unit of the inhibitory trace.
+    pub g_unit_inh: L,
+}
+
+impl Conductance {
+    /// Neuron `i`'s conductance parameters of `params`.
+    pub fn of(params: &Params, i: usize) -> Conductance {
+        Conductance {
+            e_exc: params.e_exc.get(i),
+            e_inh: params.e_inh.get(i),
+            g_unit_exc: params.g_unit_exc.get(i),
+            g_unit_inh: params.g_unit_inh.get(i),
+        }
+    }
+}
+
+/// `lif_cond`'s step 3 (MODEL.md §2): each trace times its unit is a conductance pulling the
+/// membrane `v` (before the step's update) toward its reversal potential,
+/// `S = flush(((g_unit_exc ⊗ S_exc) ⊗ (e_exc ⊖ V)) ⊕ ((g_unit_inh ⊗ S_inh) ⊗ (e_inh ⊖ V)))`.
+/// Steps 4–6 are then [`membrane_step`]'s.
+#[inline(always)]
+pub fn conductance_drive<L: Lanes>(k: &Conductance<L>, v: L, exc: L, inh: L) -> L {
+    let excitation = k.g_unit_exc.mul(exc).mul(k.e_exc.sub(v));
+    let inhibition = k.g_unit_inh.mul(inh).mul(k.e_inh.sub(v));
+    flush_subnormal(excitation.add(inhibition))
 }

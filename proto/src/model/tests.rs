@@ -200,3 +200,26 @@ fn prng_test_vectors() {
     assert_eq!(normal_draw(7, 3, 5), 88_650.0 / 65536.0);
     assert_eq!(normal_draw(42, 1, 1000), 35_392.0 / 65536.0);
 }
+
+#[test]
+fn a_conductance_pulls_the_membrane_toward_its_reversal_potential_and_no_further() {
+    let k = Conductance { e_exc: 4.0, e_inh: -1.0, g_unit_exc: 0.125, g_unit_inh: 0.25 };
+    // At rest, 2 units of excitation close a quarter of the way to e_exc; inhibition pulls down.
+    assert_eq!(conductance_drive(&k, 0.0, 2.0, 0.0), 1.0);
+    assert_eq!(conductance_drive(&k, 0.0, 0.0, 2.0), -0.5);
+    // At a reversal potential its own channel adds nothing, and past it the drive turns back.
+    assert_eq!(conductance_drive(&k, 4.0, 8.0, 0.0), 0.0);
+    assert_eq!(conductance_drive(&k, 5.0, 8.0, 0.0), -1.0);
+    assert_eq!(conductance_drive(&k, -1.0, 0.0, 8.0), 0.0);
+    // The same excitation moves a depolarised membrane less: the driving force is smaller.
+    assert!(conductance_drive(&k, 2.0, 2.0, 0.0) < conductance_drive(&k, 0.0, 2.0, 0.0));
+    // With the membrane step, V approaches e_exc under a held conductance and never passes it.
+    let m = Membrane { theta: 10.0, beta: 1.0, bias: 0.0, v_reset: 0.0, refractory: 0 };
+    let (mut v, mut r) = (0.0f32, 0);
+    for _ in 0..200 {
+        let drive = conductance_drive(&k, v, 4.0, 0.0);
+        assert!(!membrane_step(&m, false, &mut v, &mut r, drive));
+        assert!(v <= 4.0);
+    }
+    assert!(v > 3.99, "{v}");
+}

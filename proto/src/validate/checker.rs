@@ -208,6 +208,10 @@ impl<'a> Checker<'a> {
                 Param::B => self.each_f32(&at, &p.b, size, any),
                 Param::C => self.each_f32(&at, &p.c, size, any),
                 Param::D => self.each_f32(&at, &p.d, size, any),
+                Param::EExc => self.each_f32(&at, &p.e_exc, size, any),
+                Param::EInh => self.each_f32(&at, &p.e_inh, size, any),
+                Param::GUnitExc => self.each_f32(&at, &p.g_unit_exc, size, any),
+                Param::GUnitInh => self.each_f32(&at, &p.g_unit_inh, size, any),
                 Param::FiringProb => self.each_f32(&at, &p.firing_prob, size, |v| {
                     (!(0.0..=1.0).contains(&v)).then_some(Problem::ProbabilityOutOfRange { value: v as f64 })
                 }),

@@ -100,6 +100,14 @@ class Population:
         return cls(name, size, "qubo_neuron", params)
 
     @classmethod
+    def lif_cond(cls, name: str, size: int, **params: Param) -> "Population":
+        """LIF neurons whose synapses are conductances (PyNN's ``IF_cond_exp``): each trace times
+        ``g_unit_exc`` / ``g_unit_inh`` pulls ``v`` toward ``e_exc`` / ``e_inh``,
+        ``S = G_exc·(e_exc − v) + G_inh·(e_inh − v)``; then ``lif``'s membrane. Reads ``lif``'s
+        parameters and ``e_exc``, ``e_inh``, ``g_unit_exc``, ``g_unit_inh``."""
+        return cls(name, size, "lif_cond", params)
+
+    @classmethod
     def izhikevich(cls, name: str, size: int, **params: Param) -> "Population":
         """Izhikevich's neurons (``a``, ``b``, ``c``, ``d``, input current ``bias``, ``v_init`` in
         millivolts), integrated as the chip does: 1 ms steps, ``v`` in two half steps."""

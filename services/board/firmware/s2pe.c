@@ -18,7 +18,7 @@ enum { REGION_TIMER = 1, REGION_ROUTING, REGION_PARAMS, REGION_TABLE, REGION_ROW
        REGION_RECORDING, REGION_STATE, REGIONS = 9 };
 enum { KIND_NEURONS = 0, KIND_SOURCES = 1 };
 enum { MODEL_LIF = 0, MODEL_LIF_GAIN = 1, MODEL_LIF_GATED = 2, MODEL_SPIKE_SOURCE = 3, MODEL_ALIF = 4, MODEL_IZHIKEVICH = 5,
-       MODEL_LIF_PROB = 6, MODEL_QUBO_NEURON = 7, MODELS = 8 };
+       MODEL_LIF_PROB = 6, MODEL_QUBO_NEURON = 7, MODEL_LIF_COND = 8, MODELS = 9 };
 enum { ROW_ONE_TO_ONE = 0, ROW_RING_SHIFT = 1, ROW_ALL_TO_ALL = 2, ROW_LIST = 3, ROW_WIDE_LIST = 4 };
 enum { PROGRAM_STORED = 0, PROGRAM_PERIODIC = 1, PROGRAM_POISSON = 2, PROGRAM_POISSON_REFRACTORY = 3 };
 
@@ -32,6 +32,7 @@ enum { PROGRAM_STORED = 0, PROGRAM_PERIODIC = 1, PROGRAM_POISSON = 2, PROGRAM_PO
 #define IZHIKEVICH_RECORD_BYTES (MEMBRANE_RECORD_BYTES + 16u)
 #define LIF_PROB_RECORD_BYTES (MEMBRANE_RECORD_BYTES + 20u)
 #define QUBO_NEURON_RECORD_BYTES (MEMBRANE_RECORD_BYTES + 12u)
+#define LIF_COND_RECORD_BYTES (MEMBRANE_RECORD_BYTES + 16u)
 #define RESET_SUBTRACTS 1u
 #define TABLE_ENTRY_BYTES 32u
 #define RECORDING_FIXED_BYTES 27u
@@ -436,11 +437,12 @@ struct params {
     float a, b, c, d;                   /* izhikevich */
     uint64_t seed, fire_threshold;      /* lif_prob, qubo_neuron: its population's seed; lif_prob: its draw's threshold */
     uint32_t first;                     /* lif_prob, qubo_neuron: the population index of the PE's neuron 0 */
+    float e_exc, e_inh, g_unit_exc, g_unit_inh; /* lif_cond */
 };
 static inline __attribute__((always_inline)) struct params params_at(const uint8_t *record, uint32_t model) {
     struct params p = { rdf(record), rdf(record + 4), rdf(record + 8), rdf(record + 12), rd32(record + 20),
                         { rdf(record + 24), rdf(record + 28), rdf(record + 32) }, rd32(record + 36) & RESET_SUBTRACTS,
-                        0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0, 0, 0 };
+                        0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0, 0, 0, 0.0f, 0.0f, 0.0f, 0.0f };
     if (model == MODEL_ALIF) {
         p.alpha_adapt = rdf(record + 40);
         p.adapt_increment = rdf(record + 44);
@@ -451,6 +453,12 @@ static inline __attribute__((always_inline)) struct params params_at(const uint8
     }
     if (model == MODEL_LIF_PROB) {
         p.fire_threshold = rd64(record + 52);
+    }
+    if (model == MODEL_LIF_COND) {
+        p.e_exc = rdf(record + 40);
+        p.e_inh = rdf(record + 44);
+        p.g_unit_exc = rdf(record + 48);
+        p.g_unit_inh = rdf(record + 52);
     }
     if (model == MODEL_IZHIKEVICH) {
         p.a = rdf(record + 40);
@@ -509,6 +517,17 @@ static inline __attribute__((always_inline)) int membrane_step(const struct para
 static inline __attribute__((always_inline)) int update_lif(const struct params *p, struct neuron_state *neuron,
                                                             uint32_t model, uint32_t slot) {
     return membrane_step(p, neuron, drive_of(p, neuron, model, slot), p->theta, 0, 0, 0);
+}
+
+/* lif_cond (MODEL.md §2): each trace times its unit a conductance pulling V toward its reversal
+ * potential, the drive from V before the update; then lif's steps. */
+static inline __attribute__((always_inline)) int update_lif_cond(const struct params *p, struct neuron_state *neuron,
+                                                                 uint32_t slot) {
+    drive_of(p, neuron, MODEL_LIF_COND, slot);
+    float v = neuron->v;
+    float drive = flush((p->g_unit_exc * neuron->trace[0]) * (p->e_exc - v) +
+                        (p->g_unit_inh * neuron->trace[1]) * (p->e_inh - v));
+    return membrane_step(p, neuron, drive, p->theta, 0, 0, 0);
 }
 
 /* alif (MODEL.md §2): the adaptation decays, the threshold in force is theta + a, and a spike
@@ -592,6 +611,7 @@ static inline __attribute__((always_inline)) void update_model(uint8_t *sram, st
                      : model == MODEL_IZHIKEVICH ? update_izhikevich(p, &ns[i], slot)
                      : model == MODEL_LIF_PROB   ? update_lif_prob(p, &ns[i], slot, i, tick)
                      : model == MODEL_QUBO_NEURON ? update_qubo(p, &ns[i], slot, i, tick)
+                     : model == MODEL_LIF_COND   ? update_lif_cond(p, &ns[i], slot)
                                                  : update_lif(p, &ns[i], model, slot);
         if (spiked) {
             fire(st, i);
@@ -616,6 +636,7 @@ MODEL_LOOP_ONCE(run_alif, MODEL_ALIF, ALIF_RECORD_BYTES)
 MODEL_LOOP_ONCE(run_izhikevich, MODEL_IZHIKEVICH, IZHIKEVICH_RECORD_BYTES)
 MODEL_LOOP_ONCE(run_lif_prob, MODEL_LIF_PROB, LIF_PROB_RECORD_BYTES)
 MODEL_LOOP_ONCE(run_qubo_neuron, MODEL_QUBO_NEURON, QUBO_NEURON_RECORD_BYTES)
+MODEL_LOOP_ONCE(run_lif_cond, MODEL_LIF_COND, LIF_COND_RECORD_BYTES)
 
 /* The model table: by the header's model code (proto's ModelDefinition::code), the bytes of a
  * parameter record and the tick's loop; a model with no loop has no neurons. */
@@ -631,6 +652,7 @@ static const struct model_entry {
     [MODEL_IZHIKEVICH] = { IZHIKEVICH_RECORD_BYTES, run_izhikevich },
     [MODEL_LIF_PROB] = { LIF_PROB_RECORD_BYTES, run_lif_prob },
     [MODEL_QUBO_NEURON] = { QUBO_NEURON_RECORD_BYTES, run_qubo_neuron },
+    [MODEL_LIF_COND] = { LIF_COND_RECORD_BYTES, run_lif_cond },
 };
 
 static int model_known(uint32_t model) { return model < MODELS && model_table[model].run != 0; }

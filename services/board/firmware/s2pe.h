@@ -18,7 +18,7 @@
 #include <stdint.h>
 
 #define S2PE_IMAGE_MAGIC 0x45503253u /* "S2PE", little-endian */
-#define S2PE_IMAGE_VERSION 7u
+#define S2PE_IMAGE_VERSION 8u
 /* Bytes of the state region the program keeps for the PE, and per neuron on a neuron PE. */
 #define S2PE_STATE_BYTES_PER_PE 184u
 #define S2PE_STATE_BYTES_PER_NEURON 120u

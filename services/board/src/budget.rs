@@ -52,6 +52,7 @@ pub fn neuron_update(model: Model) -> u32 {
         Model::Izhikevich => 98,
         Model::LifProb => 94,
         Model::QuboNeuron => 217,
+        Model::LifCond => 86,
         Model::SpikeSource => 0,
     }
 }

@@ -4,7 +4,7 @@
 //! for it.
 
 use crate::lanes::{C8, F8, I8, M8, WIDTH};
-use s2_proto::model::{self, Adaptation, Izhikevich, Lanes, Membrane};
+use s2_proto::model::{self, Adaptation, Conductance, Izhikevich, Lanes, Membrane};
 use s2_proto::Model;
 
 /// The state of `WIDTH` neurons, side by side in memory: the loop touches one place per block.
@@ -37,6 +37,8 @@ pub(crate) struct Padded {
     pub(crate) adapt_increment: Vec<f32>,
     /// `izhikevich`'s a, b, c, d (0 for the other models).
     pub(crate) izhikevich: [Vec<f32>; 4],
+    /// `lif_cond`'s e_exc, e_inh, g_unit_exc, g_unit_inh (0 for the other models).
+    pub(crate) conductance: [Vec<f32>; 4],
 }
 
 impl Padded {
@@ -56,6 +58,7 @@ impl Padded {
             alpha_adapt: zeros(),
             adapt_increment: zeros(),
             izhikevich: [zeros(), zeros(), zeros(), zeros()],
+            conductance: [zeros(), zeros(), zeros(), zeros()],
         }
     }
 
@@ -63,6 +66,7 @@ impl Padded {
     pub(crate) fn set(&mut self, at: usize, size: usize, model: Model, p: &s2_proto::Params) {
         let span = at..at + size;
         let [a, b, c, d] = &mut self.izhikevich;
+        let [e_exc, e_inh, g_unit_exc, g_unit_inh] = &mut self.conductance;
         for (values, given) in [
             (&mut self.theta, &p.theta),
             (&mut self.beta, &p.beta),
@@ -74,6 +78,10 @@ impl Padded {
             (b, &p.b),
             (c, &p.c),
             (d, &p.d),
+            (e_exc, &p.e_exc),
+            (e_inh, &p.e_inh),
+            (g_unit_exc, &p.g_unit_exc),
+            (g_unit_inh, &p.g_unit_inh),
         ] {
             values[span.clone()].copy_from_slice(&given.expand(size));
         }
@@ -113,6 +121,12 @@ impl Padded {
     pub(crate) fn izhikevich(&self, b: usize, uniform: bool) -> Izhikevich<F8> {
         let [a, b_, c, d] = self.izhikevich.each_ref().map(|values| F8(lanes(values, b, uniform)));
         Izhikevich { a, b: b_, c, d, bias: F8(lanes(&self.bias, b, uniform)) }
+    }
+
+    /// Block `b`'s `lif_cond` synapses, as [`Self::membrane`] reads them.
+    pub(crate) fn conductance(&self, b: usize, uniform: bool) -> Conductance<F8> {
+        let [e_exc, e_inh, g_unit_exc, g_unit_inh] = self.conductance.each_ref().map(|v| F8(lanes(v, b, uniform)));
+        Conductance { e_exc, e_inh, g_unit_exc, g_unit_inh }
     }
 
     /// Block `b`'s threshold adaptation, as [`Self::membrane`] reads it.

@@ -5,7 +5,7 @@
 //! so clarity beats speed everywhere here.
 
 use crate::{Engine, Layout};
-use s2_proto::model::{self, Adaptation, Izhikevich, Membrane, DELAY_SLOTS};
+use s2_proto::model::{self, Adaptation, Conductance, Izhikevich, Membrane, DELAY_SLOTS};
 use s2_proto::{Generator, Model, Receptor, SourceStimulus, ValidJob};
 
 struct Neuron {
@@ -15,6 +15,7 @@ struct Neuron {
     subtract: bool,
     adaptation: Adaptation,
     izhikevich: Izhikevich,
+    conductance: Conductance,
     /// `lif_prob`, `qubo_neuron`: its population's seed, its index there and (`lif_prob`) its
     /// draw's threshold.
     chance: (u64, u32, u64),
@@ -64,6 +65,7 @@ impl ReferenceEngine {
                     subtract: model::subtracts(p),
                     adaptation: Adaptation::of(p, i),
                     izhikevich: Izhikevich::of(p, i),
+                    conductance: Conductance::of(p, i),
                     chance: (p.seed, i as u32, model::firing_threshold(p.firing_prob.get(i))),
                     alpha: Receptor::ALL.map(|r| p.alpha(r).get(i)),
                     v: p.v_init.get(i),
@@ -161,6 +163,10 @@ impl Engine for ReferenceEngine {
                         Model::QuboNeuron => {
                             let (seed, index, _) = neuron.chance;
                             model::qubo_step(m, subtract, v, drive, model::normal_draw(seed, index, step))
+                        }
+                        Model::LifCond => {
+                            let drive = model::conductance_drive(&neuron.conductance, *v, exc, inh);
+                            model::membrane_step(m, subtract, v, left, drive)
                         }
                         Model::Lif | Model::LifGain | Model::LifGated => {
                             model::membrane_step(m, subtract, v, left, drive)

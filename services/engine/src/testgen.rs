@@ -262,6 +262,12 @@ fn random_params(rng: &mut Rng, model: Model, size: u32) -> Params {
                 params.firing_prob = if rng.chance(20) { PerNeuron::Scalar(1.0) } else { f32s(rng, 0.0, 1.0) }
             }
             Param::Seed => params.seed = rng.next(),
+            // Reversal potentials about and below a threshold of about 1, as PyNN's cells have
+            // them; conductances of a few hundredths a unit, so that a busy step nears 1.
+            Param::EExc => params.e_exc = f32s(rng, 1.0, 6.0),
+            Param::EInh => params.e_inh = f32s(rng, -2.0, 0.0),
+            Param::GUnitExc => params.g_unit_exc = f32s(rng, 0.0, 0.03),
+            Param::GUnitInh => params.g_unit_inh = f32s(rng, 0.0, 0.03),
         }
     }
     if model == Model::Izhikevich {

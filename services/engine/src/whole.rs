@@ -226,7 +226,15 @@ impl WholeState {
                 (Model::LifGain, true) => self.update_with::<true, false, true, true>(Model::LifGain, wiring, step),
                 (Model::LifGated, false) => self.update_with::<true, true, true, false>(Model::LifGated, wiring, step),
                 (Model::LifGated, true) => self.update_with::<true, true, true, true>(Model::LifGated, wiring, step),
-                (Model::SpikeSource | Model::Alif | Model::Izhikevich | Model::LifProb | Model::QuboNeuron, _) => {
+                (
+                    Model::SpikeSource
+                    | Model::Alif
+                    | Model::Izhikevich
+                    | Model::LifProb
+                    | Model::QuboNeuron
+                    | Model::LifCond,
+                    _,
+                ) => {
                     unreachable!("the formula is a membrane model's without adaptation")
                 }
             },

@@ -122,6 +122,7 @@ pub(super) fn put_neuron(w: &mut Writer, model: Model, r: NeuronRecord) {
             w.u64(r.chance.0);
             w.u32(r.chance.1);
         }
+        Model::LifCond => r.conductance.iter().for_each(|&k| w.f32(k)),
         Model::Lif | Model::LifGain | Model::LifGated | Model::SpikeSource => {}
     }
 }
@@ -139,12 +140,14 @@ pub(super) fn get_neuron(r: &mut Reader, model: Model) -> Result<NeuronRecord, I
         adaptation: [0.0; 2],
         izhikevich: [0.0; 4],
         chance: (0, 0, 0),
+        conductance: [0.0; 4],
     };
     match model {
         Model::Alif => record.adaptation = [r.f32()?, r.f32()?],
         Model::Izhikevich => record.izhikevich = [r.f32()?, r.f32()?, r.f32()?, r.f32()?],
         Model::LifProb => record.chance = (r.u64()?, r.u32()?, r.u64()?),
         Model::QuboNeuron => record.chance = (r.u64()?, r.u32()?, 0),
+        Model::LifCond => record.conductance = [r.f32()?, r.f32()?, r.f32()?, r.f32()?],
         Model::Lif | Model::LifGain | Model::LifGated | Model::SpikeSource => {}
     }
     Ok(record)

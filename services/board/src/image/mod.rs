@@ -8,7 +8,7 @@ use s2_proto::Model;
 /// Magic number at header byte 0 that marks a PE image: "S2PE" read as a little-endian u32.
 pub const IMAGE_MAGIC: u32 = 0x4550_3253; // "S2PE" little-endian
 /// Image format version at header byte 4; `decode` rejects any other.
-pub const IMAGE_VERSION: u16 = 7;
+pub const IMAGE_VERSION: u16 = 8;
 
 /// The regions of an image, in SRAM order.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -107,6 +107,8 @@ pub struct NeuronRecord {
     /// neuron 0, and the neuron's draw threshold (the seed and index written only for these two,
     /// the threshold only for `lif_prob`).
     pub chance: (u64, u32, u64),
+    /// `lif_cond`: e_exc, e_inh, g_unit_exc, g_unit_inh (written only for `lif_cond`).
+    pub conductance: [f32; 4],
 }
 
 impl NeuronRecord {
@@ -124,13 +126,15 @@ impl NeuronRecord {
             adaptation: [p.alpha_adapt.get(i), p.adapt_increment.get(i)],
             izhikevich: [p.a.get(i), p.b.get(i), p.c.get(i), p.d.get(i)],
             chance: (p.seed, first, s2_proto::model::firing_threshold(p.firing_prob.get(i))),
+            conductance: [p.e_exc.get(i), p.e_inh.get(i), p.g_unit_exc.get(i), p.g_unit_inh.get(i)],
         }
     }
 
     /// The record's values as bits, for comparing records exactly.
-    pub fn bits(&self) -> [u32; 21] {
+    pub fn bits(&self) -> [u32; 25] {
         let [a, b, c] = self.alpha.map(f32::to_bits);
         let [ia, ib, ic, id] = self.izhikevich.map(f32::to_bits);
+        let [ee, ei, ge, gi] = self.conductance.map(f32::to_bits);
         [
             self.theta.to_bits(),
             self.beta.to_bits(),
@@ -153,6 +157,10 @@ impl NeuronRecord {
             self.chance.1,
             self.chance.2 as u32,
             (self.chance.2 >> 32) as u32,
+            ee,
+            ei,
+            ge,
+            gi,
         ]
     }
 }
@@ -167,6 +175,7 @@ pub fn record_bytes(model: Model) -> usize {
         Model::Izhikevich => 56,
         Model::LifProb => 60,
         Model::QuboNeuron => 52,
+        Model::LifCond => 56,
         Model::SpikeSource => 0,
     }
 }

@@ -15,6 +15,7 @@ fn neuron_image() -> PeImage {
         adaptation: [0.0; 2],
         izhikevich: [0.0; 4],
         chance: (0, 0, 0),
+        conductance: [0.0; 4],
     };
     PeImage {
         pe: 17,

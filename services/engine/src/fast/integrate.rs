@@ -388,7 +388,8 @@ pub(super) trait BlockUpdate: Fn(usize, usize, &mut Block, &mut F8, F8) -> M8 {}
 impl<F: Fn(usize, usize, &mut Block, &mut F8, F8) -> M8> BlockUpdate for F {}
 
 /// One step of a population of a model the classes do not stand for (`alif`, `izhikevich`,
-/// `lif_prob`, `qubo_neuron`): every block, the whole step, `update` doing steps 4–6 of its model.
+/// `lif_prob`, `qubo_neuron`, `lif_cond`): every block, the whole step, `update` doing steps 4–6
+/// of its model.
 #[inline(always)]
 pub(super) fn integrate_second<const UNIFORM: bool>(
     params: &NeuronParams,
@@ -457,6 +458,18 @@ pub(super) fn qubo(params: &NeuronParams, step: u32) -> impl BlockUpdate + '_ {
     }
 }
 
+/// `lif_cond`'s steps 3–6 for a block: its drive from the membrane and the traces (the
+/// traces' step 2 is done; the drive of [`model::combine`] is +0 for it), then `lif`'s.
+#[inline(always)]
+pub(super) fn conducting(params: &NeuronParams) -> impl BlockUpdate + '_ {
+    let subtract = F8::splat_mask(params.subtracts);
+    move |j, _, block, _, _| {
+        let [exc, inh, _] = block.traces;
+        let drive = model::conductance_drive(&params.conductance[j], block.v, exc, inh);
+        model::membrane_step(&params.membrane[j], subtract, &mut block.v, &mut block.left, drive)
+    }
+}
+
 /// Dispatch on the model so that each gets its own loop, and on the reset: a population that
 /// does not subtract never computes `V − θ`.
 #[inline(always)]
@@ -470,6 +483,8 @@ pub(super) fn integrate_model(params: &NeuronParams, state: &mut NeuronState, st
         (Model::LifProb, true, _) => integrate_second::<true>(params, state, step, probabilistic(params, step)),
         (Model::QuboNeuron, false, _) => integrate_second::<false>(params, state, step, qubo(params, step)),
         (Model::QuboNeuron, true, _) => integrate_second::<true>(params, state, step, qubo(params, step)),
+        (Model::LifCond, false, _) => integrate_second::<false>(params, state, step, conducting(params)),
+        (Model::LifCond, true, _) => integrate_second::<true>(params, state, step, conducting(params)),
         (Model::SpikeSource, _, _) => unreachable!("sources have no membrane"),
         (_, _, true) => integrate_membrane::<true>(params, state, step),
         (_, _, false) => integrate_membrane::<false>(params, state, step),
@@ -490,7 +505,10 @@ pub(super) fn integrate_membrane<const SUBTRACTS: bool>(
         (LifGain, true) => integrate::<true, false, true, true, SUBTRACTS>(LifGain, params, state, step),
         (LifGated, false) => integrate::<true, true, true, false, SUBTRACTS>(LifGated, params, state, step),
         (LifGated, true) => integrate::<true, true, true, true, SUBTRACTS>(LifGated, params, state, step),
-        (Model::Alif | Model::Izhikevich | Model::LifProb | Model::QuboNeuron | Model::SpikeSource, _) => {
+        (
+            Model::Alif | Model::Izhikevich | Model::LifProb | Model::QuboNeuron | Model::LifCond | Model::SpikeSource,
+            _,
+        ) => {
             unreachable!("integrate_model sends these elsewhere")
         }
     }

@@ -33,6 +33,8 @@ pub(super) struct NeuronParams {
     pub(super) adaptation: Vec<Adaptation<F8>>,
     /// `izhikevich`'s constants (empty for the other models).
     pub(super) izhikevich: Vec<Izhikevich<F8>>,
+    /// `lif_cond`'s synapses (empty for the other models).
+    pub(super) conductance: Vec<Conductance<F8>>,
     /// Per block, the model's second variable before step 0 (empty for the models that the
     /// classes stand for; zeros for `lif_prob`, which has none but runs the same loop).
     pub(super) second_init: Vec<F8>,
@@ -61,6 +63,7 @@ impl NeuronParams {
                 .into_iter()
                 .chain(&values.alpha)
                 .chain(&values.izhikevich)
+                .chain(&values.conductance)
                 .all(|v| same(v))
                 && values.refractory[..size].windows(2).all(|w| w[0] == w[1]);
         let alike = same(&values.v_init);
@@ -84,6 +87,11 @@ impl NeuronParams {
             adaptation: if adaptive { (0..used).map(|b| values.adaptation(b, uniform)).collect() } else { Vec::new() },
             izhikevich: if model == Model::Izhikevich {
                 (0..used).map(|b| values.izhikevich(b, uniform)).collect()
+            } else {
+                Vec::new()
+            },
+            conductance: if model == Model::LifCond {
+                (0..used).map(|b| values.conductance(b, uniform)).collect()
             } else {
                 Vec::new()
             },
