@@ -273,7 +273,7 @@ def test_the_plots_draw(tmp_path):
 
 
 def test_the_builders_make_every_new_model_and_generator_as_its_example_job():
-    """Population.alif / izhikevich / lif_prob / qubo_neuron, poisson_refractory and int21 weights write the
+    """Population.alif / izhikevich / lif_prob / lif_cond / qubo_neuron, poisson_refractory and int21 weights write the
     jobs of examples/models, which run to the same bits."""
     examples = ROOT / "examples" / "models"
     net = s2gate.Network()
@@ -303,6 +303,28 @@ def test_the_builders_make_every_new_model_and_generator_as_its_example_job():
     )
     stochastic.record_voltages = "all"
     assert_identical(s2gate.run(s2gate.JobSpec(net, steps=100)), s2gate.run(examples / "lif_prob.json"))
+
+    net = s2gate.Network()
+    drive = net.add(s2gate.Population.spike_source("drive", 2))
+    cells = net.add(
+        s2gate.Population.lif_cond(
+            "cells",
+            2,
+            theta=1.0,
+            beta=0.875,
+            alpha_exc=0.5,
+            alpha_inh=0.5,
+            e_exc=4.0,
+            e_inh=-0.5,
+            g_unit_exc=1 / 64,
+            g_unit_inh=1 / 64,
+        )
+    )
+    cells.record_voltages = "all"
+    net.connect(drive, cells, s2gate.one_to_one(weight=4), receptor="exc")
+    net.connect(drive, cells, s2gate.synapses([1], [1], [4]), receptor="inh")
+    built = s2gate.JobSpec(net, steps=40, stimulus=[s2gate.periodic("drive", isi=1)])
+    assert_identical(s2gate.run(built), s2gate.run(examples / "lif_cond.json"))
 
     # py-spinnaker2's Max-Cut graph: Q is +1 between neighbours, -degree on the diagonal.
     edges = [(i, (i + 1) % 8) for i in range(8)] + [(0, 2), (1, 5), (3, 6), (4, 7), (2, 5)]

@@ -173,6 +173,109 @@ def test_a_psp_is_the_exact_solution_at_every_sample(dt):
     sim.end()
 
 
+def conductance_psp(times, arrival, weight, tau_m, tau_syn, cm, e_rev, v_init, v_rest=-65.0):
+    """IF_cond_exp's membrane, ``c_m dv/dt = c_m (v_rest − v)/τ_m + g(t)·(E − v)`` with
+    ``g = w·e^(−(t − arrival)/τ_syn)`` from the arrival, by the classical Runge-Kutta method in
+    steps of 1 µs, sampled at ``times``."""
+    h = 0.001
+
+    def slope(t, v):
+        g = weight * math.exp(-(t - arrival) / tau_syn) if t >= arrival else 0.0
+        return (v_rest - v) / tau_m + g * (e_rev - v) / cm
+
+    samples, v, t = {}, v_init, 0.0
+    wanted = {int(round(x / h)) for x in times}
+    for k in range(int(round(max(times) / h)) + 1):
+        if k in wanted:
+            samples[k] = v
+        t = k * h
+        k1 = slope(t, v)
+        k2 = slope(t + h / 2, v + h / 2 * k1)
+        k3 = slope(t + h / 2, v + h / 2 * k2)
+        k4 = slope(t + h, v + h * k3)
+        v += h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return np.array([samples[int(round(x / h))] for x in times])
+
+
+@pytest.mark.parametrize(
+    "receptor, weight, e_rev, v_init, bound",
+    [
+        ("excitatory", 0.05, 0.0, -65.0, 0.003),
+        # Below the inhibitory reversal potential, inhibition depolarises: a conductance, not a current.
+        ("inhibitory", 0.05, -70.0, -75.0, 0.012),
+    ],
+)
+def test_a_conductance_psp_follows_the_continuous_equations(receptor, weight, e_rev, v_init, bound):
+    # One spike into an IF_cond_exp cell that cannot fire, at dt = 0.1 ms: every sample is the
+    # continuous equations' solution within a small part of the PSP's size (the driving force is
+    # held over each step; the leak and the conductance's decay are exact).
+    dt, tau_m, tau_syn, cm, arrival = 0.1, 20.0, 5.0, 0.5, 2.1
+    sim.setup(timestep=dt)
+    source = sim.Population(1, sim.SpikeSourceArray(spike_times=[2.0]))
+    reversal = {"e_rev_E": e_rev} if receptor == "excitatory" else {"e_rev_I": e_rev}
+    parameters = dict(tau_m=tau_m, tau_syn_E=tau_syn, tau_syn_I=tau_syn, cm=cm, v_thresh=0.0, **reversal)
+    cell = sim.Population(1, sim.IF_cond_exp(**parameters), initial_values={"v": v_init})
+    sim.Projection(
+        source, cell, sim.AllToAllConnector(), sim.StaticSynapse(weight=weight, delay=dt), receptor_type=receptor
+    )
+    cell.record("v")
+    sim.run(60.0)
+    v = cell.get_data().segments[0].analogsignals[0]
+    times = np.asarray(v.times)
+    got = np.asarray(v)[:, 0]
+    expected = conductance_psp(times, arrival, weight, tau_m, tau_syn, cm, e_rev, v_init)
+    without = conductance_psp(times, arrival, 0.0, tau_m, tau_syn, cm, e_rev, v_init)
+    size = float(np.max(np.abs(expected - without)))
+    assert size > 0.5, size
+    assert float(np.max(expected - without)) > 0.5, "the PSP depolarises"
+    assert float(np.max(np.abs(got - expected))) < bound * size, float(np.max(np.abs(got - expected))) / size
+    sim.end()
+
+
+def test_a_conductance_cells_job_is_written_by_the_documented_formulas():
+    # docs/PYNN.md's IF_cond_exp row, written out: mV over rest, reversal potentials over rest,
+    # one int8 scale per receptor (127 for its largest weight), g_unit = P21 · µS per unit.
+    dt, tau_m, tau_e, tau_i, cm = 0.1, 15.0, 3.0, 8.0, 0.4
+    sim.setup(timestep=dt)
+    source = sim.Population(2, sim.SpikeSourceArray(spike_times=[[1.0, 4.0], [2.0]]), label="in")
+    cell = sim.Population(
+        2,
+        sim.IF_cond_exp(tau_m=tau_m, tau_syn_E=tau_e, tau_syn_I=tau_i, cm=cm, v_rest=-60.0, e_rev_I=-75.0),
+        label="cond",
+    )
+    connect = sim.FromListConnector([(0, 0, 0.02, 0.2), (1, 1, 0.01, 0.1)])
+    sim.Projection(source, cell, connect, receptor_type="excitatory")
+    inhibition = sim.StaticSynapse(weight=0.1, delay=0.1)
+    sim.Projection(source, cell, sim.OneToOneConnector(), inhibition, receptor_type="inhibitory")
+    cell.record("spikes")
+    sim.run(10.0)
+    job = sim.last_job()
+    report = sim.quantisation()
+    sim.end()
+    population = job["network"]["populations"][1]
+    params = population["params"]
+    assert population["model"] == "lif_cond"
+    f32 = lambda x: float(np.float32(x))  # noqa: E731
+    assert params["theta"] == f32(10.0) and params["v_reset"] == f32(-5.0)
+    assert params["e_exc"] == f32(60.0) and params["e_inh"] == f32(-15.0)
+    assert params["beta"] == f32(math.exp(-dt / tau_m)) and params["alpha_inh"] == f32(math.exp(-dt / tau_i))
+    assert params["g_unit_exc"] == pytest.approx(synaptic_gain(dt, tau_m, tau_e, cm) * 0.02 / 127, rel=1e-6)
+    assert params["g_unit_inh"] == pytest.approx(synaptic_gain(dt, tau_m, tau_i, cm) * 0.1 / 127, rel=1e-6)
+    weights = [[s["weight"] for s in p["connector"]["list"]] for p in job["network"]["projections"][:1]]
+    assert weights == [[127, 64]]
+    assert job["network"]["projections"][1]["connector"]["one_to_one"]["weight"] == 127
+    assert report["0: in→cond"]["weight_scale"] == pytest.approx(127 / 0.02)
+    assert report["1: in→cond"]["weight_scale"] == pytest.approx(127 / 0.1)
+
+
+def test_a_cell_records_no_conductance():
+    sim.setup(timestep=0.1)
+    cell = sim.Population(1, sim.IF_cond_exp())
+    with pytest.raises(sim.Unsupported, match="recording gsyn_exc: s2gate records spikes and membrane voltages"):
+        cell.record(["v", "gsyn_exc"])
+    sim.end()
+
+
 def synfire(target=None, services=None):
     kwargs = {} if target is None else {"target": target, "url": services["gateway"].url, "token": "ada-token"}
     sim.setup(timestep=0.1, **kwargs)
@@ -331,8 +434,8 @@ def test_the_papers_gain_neurons_are_written_in_pynn():
 
 def test_what_s2gate_cannot_do_is_refused_naming_it():
     sim.setup(timestep=0.1)
-    with pytest.raises(sim.Unsupported, match="conductance-based"):
-        sim.IF_cond_exp()
+    with pytest.raises(sim.Unsupported, match="alpha-shaped synaptic conductances"):
+        sim.IF_cond_alpha()
     with pytest.raises(sim.Unsupported, match="STDP"):
         sim.STDPMechanism()
     with pytest.raises(sim.Unsupported, match="current sources"):
@@ -372,10 +475,11 @@ def test_what_s2gate_cannot_do_is_refused_naming_it():
 def test_refusals_name_what_they_refuse_passed_as_a_class_or_an_instance():
     sim.setup(timestep=0.1)
     # A refused cell passed as a class, as PyNN allows, is the same named refusal.
-    with pytest.raises(sim.Unsupported, match="IF_cond_exp: conductance-based"):
-        sim.Population(3, sim.IF_cond_exp, {})
+    with pytest.raises(sim.Unsupported, match="IF_cond_alpha: alpha-shaped"):
+        sim.Population(3, sim.IF_cond_alpha, {})
     messages = set()
-    for refused in (sim.IF_cond_exp, sim.IF_curr_alpha, sim.DCSource, sim.TsodyksMarkramSynapse, sim.SpikeSourceGamma):
+    refusals = (sim.IF_cond_alpha, sim.IF_curr_alpha, sim.DCSource, sim.TsodyksMarkramSynapse, sim.SpikeSourceGamma)
+    for refused in refusals:
         with pytest.raises(sim.Unsupported) as caught:
             refused()
         assert str(caught.value).startswith(refused.__name__ + ": ")

@@ -10,6 +10,7 @@ from pyNN.connectors import AllToAllConnector, OneToOneConnector
 from ..spec import FORMAT, binary32_param
 from .simulator import Unsupported, delay_steps, population_name, spike_times
 from .standardmodels import (
+    IF_cond_exp,
     IF_curr_delta,
     IF_curr_exp,
     Izhikevich,
@@ -20,6 +21,8 @@ from .standardmodels import (
 )
 
 RECEPTORS = {"excitatory": "exc", "inhibitory": "inh", "gain": "gain"}
+# PyNN's integrate-and-fire cells: a membrane in mV over v_rest, of tau_m and cm.
+_IF_CELLS = (IF_curr_exp, IF_curr_delta, IF_cond_exp)
 
 
 def _values(population, name: str) -> np.ndarray:
@@ -119,11 +122,12 @@ def _synaptic_gain(tau_m: np.ndarray, tau_syn: np.ndarray, cm: np.ndarray, dt: f
 def _membrane(population, dt: float) -> Dict[str, np.ndarray]:
     """An IF cell's decays and input gains: β = e^(−dt/τ_m), α = e^(−dt/τ_syn); the membrane's
     mV per nA of a constant current over a step, (1 − β)·τ_m/c_m (``gain``, for ``i_offset``),
-    and per nA of each receptor's synaptic current (``synaptic_exc``, ``synaptic_inh``)."""
+    and per nA of each receptor's synaptic current (``synaptic_exc``, ``synaptic_inh``; for
+    IF_cond_exp the current of a conductance, g·(E − V), its driving force held over the step)."""
     tau_m, cm = _values(population, "tau_m"), _values(population, "cm")
     beta = np.exp(-dt / tau_m)
     out = {"beta": beta, "gain": (1 - beta) * tau_m / cm}
-    if isinstance(population.celltype, IF_curr_exp):
+    if isinstance(population.celltype, (IF_curr_exp, IF_cond_exp)):
         for receptor, tau in (("exc", "tau_syn_E"), ("inh", "tau_syn_I")):
             tau_syn = _values(population, tau)
             out[f"alpha_{receptor}"] = np.exp(-dt / tau_syn)
@@ -152,6 +156,14 @@ def _synapses(projection):
     ]
 
 
+def _per_unit(added, population, *receptors: str) -> float:
+    """Integer weight per unit of what the receptors' synapses onto ``population`` add: int8's
+    127 for the largest."""
+    values = [v for r in receptors for v in added.get((id(population), r), []) if v.size]
+    largest = max((float(np.max(np.abs(v))) for v in values), default=0.0)
+    return 127.0 / largest if largest > 0 else 1.0
+
+
 def build_job(state, steps: int):
     """The job of everything built so far, for ``steps`` steps; the membrane scale of each IF
     population (for its voltages) and the quantisation of each projection."""
@@ -159,11 +171,12 @@ def build_job(state, steps: int):
     populations: List[dict] = []
     stimulus: List[dict] = []
     scales: Dict[int, Tuple[float, float]] = {}
-    membranes = {
-        id(p): _membrane(p, dt) for p in state.populations if isinstance(p.celltype, (IF_curr_exp, IF_curr_delta))
-    }
-    # The value each synapse adds to its post membrane, in mV (IF cells) or the model's units.
-    added: Dict[int, List[np.ndarray]] = {}
+    membranes = {id(p): _membrane(p, dt) for p in state.populations if isinstance(p.celltype, _IF_CELLS)}
+    # Per (post population, receptor), what each synapse adds: to the membrane, in mV (current-
+    # based IF cells) or the model's units; to the conductance, in µS (IF_cond_exp).
+    added: Dict[Tuple[int, str], List[np.ndarray]] = {}
+    # Per (post population, receptor), the integer weight of one unit of ``added``.
+    weight_scales: Dict[Tuple[int, str], float] = {}
     synapse_sets = []
     for index, projection in enumerate(state.projections):
         receptor = RECEPTORS.get(projection.receptor_type)
@@ -171,9 +184,10 @@ def build_job(state, steps: int):
             raise Unsupported(f"receptor type {projection.receptor_type!r}")
         for pre_pop, post_pop, pre, post, weight, delay in _synapses(projection):
             magnitude = np.abs(weight) if receptor == "inh" else weight
-            if id(post_pop) in membranes:
-                m = membranes[id(post_pop)]
-                gains = m.get(f"synaptic_{receptor}")
+            if isinstance(post_pop.celltype, IF_cond_exp):
+                value = magnitude
+            elif id(post_pop) in membranes:
+                gains = membranes[id(post_pop)].get(f"synaptic_{receptor}")
                 value = magnitude * (gains[post] if gains is not None else 1.0)
             else:
                 value = magnitude
@@ -184,7 +198,7 @@ def build_job(state, steps: int):
                         f"are {units} "
                         "(whole numbers, -128..127)"
                     )
-            added.setdefault(id(post_pop), []).append(value)
+            added.setdefault((id(post_pop), receptor), []).append(value)
             synapse_sets.append(
                 (
                     index,
@@ -212,14 +226,21 @@ def build_job(state, steps: int):
             seed = int(state.seed) + k
             generators = [g for era in _eras(p, steps) for g in _source_generators(cell, era, name, seed, dt, steps)]
             stimulus.append({"population": name, "generators": generators})
-        elif isinstance(cell, (IF_curr_exp, IF_curr_delta)):
+        elif isinstance(cell, _IF_CELLS):
             m = membranes[id(p)]
-            largest = max((float(np.max(np.abs(v))) for v in added.get(id(p), []) if v.size), default=0.0)
-            scale = 127.0 / largest if largest > 0 else 1.0
+            conductive = isinstance(cell, IF_cond_exp)
+            if conductive:
+                # lif_cond's arithmetic is the same at any membrane scale: mV it is. Each
+                # receptor's conductances get an int8 scale of their own.
+                scale = 1.0
+                weight_scales.update({(id(p), r): _per_unit(added, p, r) for r in ("exc", "inh")})
+            else:
+                scale = _per_unit(added, p, *RECEPTORS.values())
+                weight_scales.update({(id(p), r): scale for r in RECEPTORS.values()})
             v_rest = _values(p, "v_rest")
             scales[id(p)] = (scale, v_rest)
             v_init = _initial(p, "v")
-            for current in ("isyn_exc", "isyn_inh"):
+            for current in ("gsyn_exc", "gsyn_inh") if conductive else ("isyn_exc", "isyn_inh"):
                 if current in p._initial and np.any(_initial(p, current) != 0):
                     raise Unsupported(
                         f"{name}: an initial {current} other than 0 (s2gate's synaptic traces start at 0)"
@@ -242,7 +263,15 @@ def build_job(state, steps: int):
                 params["reset"] = "subtract"
             else:
                 params["v_reset"] = binary32_param(scale * (_values(p, "v_reset") - v_rest))
-            populations.append({"name": name, "size": p.size, "model": "lif", "params": params, "record": record})
+            if conductive:
+                # A trace unit's conductance: the step's fraction of the driving force per µS
+                # (P21, mV per nA = per µS·mV), times the µS of one integer weight.
+                for receptor, reversal in (("exc", "e_rev_E"), ("inh", "e_rev_I")):
+                    params[f"e_{receptor}"] = binary32_param(scale * (_values(p, reversal) - v_rest))
+                    unit = 1.0 / weight_scales[(id(p), receptor)]
+                    params[f"g_unit_{receptor}"] = binary32_param(m[f"synaptic_{receptor}"] * unit)
+            model = "lif_cond" if conductive else "lif"
+            populations.append({"name": name, "size": p.size, "model": model, "params": params, "record": record})
         elif isinstance(cell, Izhikevich):
             b, v_init = _values(p, "b"), _initial(p, "v")
             if not np.allclose(_initial(p, "u"), b * v_init, rtol=1e-12, atol=0):
@@ -266,7 +295,7 @@ def build_job(state, steps: int):
 
     projections, quantisation = [], {}
     for index, projection, pre_pop, post_pop, receptor, pre, post, value, delays in synapse_sets:
-        scale = scales.get(id(post_pop), (1.0, None))[0]
+        scale = weight_scales.get((id(post_pop), receptor), 1.0)
         quantised = np.rint(value * scale)
         if np.any(np.abs(quantised) > 127):
             raise Unsupported(f"{projection.label}: a weight past int8 after scaling")
@@ -274,13 +303,13 @@ def build_job(state, steps: int):
         # Keyed by index too: PyNN's default labels ("A→B") repeat for exc and inh projections.
         key = f"{index}: {projection.label}"
         previous = quantisation.get(key, {"worst_error": 0.0})
-        # Integer weight per unit of PyNN weight (nA; mV onto IF_curr_delta): the membrane's
-        # scale times the cell's synaptic gain of the receptor.
+        # Integer weight per unit of PyNN weight (nA; mV onto IF_curr_delta; µS onto
+        # IF_cond_exp): the membrane's scale times the cell's synaptic gain of the receptor.
         gains = membranes.get(id(post_pop), {}).get(f"synaptic_{receptor}")
-        per_unit = scale * float(np.mean(gains)) if gains is not None else scale
+        current = gains is not None and not isinstance(post_pop.celltype, IF_cond_exp)
         quantisation[key] = {
-            "weight_scale": per_unit,
-            "membrane_scale": scale,
+            "weight_scale": scale * float(np.mean(gains)) if current else scale,
+            "membrane_scale": scales.get(id(post_pop), (1.0, None))[0],
             "worst_error": max(worst, previous["worst_error"]),
         }
         if receptor == "inh":

@@ -17,6 +17,10 @@ class Recorder(recording.Recorder):
     def _record(self, variable, new_ids, sampling_interval=None):
         # What is recorded is read when the next run builds its job; a signal's sampling
         # interval is a whole number of steps, taken from every step's values.
+        if variable.name in ("gsyn_exc", "gsyn_inh"):
+            raise Unsupported(
+                f"recording {variable.name}: s2gate records spikes and membrane voltages, not synaptic conductances"
+            )
         if sampling_interval is not None and variable.name != "spikes":
             self._sampling_steps(sampling_interval)
             self.sampling_interval = sampling_interval

@@ -27,6 +27,16 @@ class IF_curr_exp(cells.IF_curr_exp):
     translations = _identity(*cells.IF_curr_exp.default_parameters)
 
 
+class IF_cond_exp(cells.IF_cond_exp):
+    __doc__ = cells.IF_cond_exp.__doc__ + (
+        "\n    On s2gate: our `lif_cond`, the membrane and the conductances' decay exact on the timestep"
+        "\n    grid as for IF_curr_exp, each step's driving force taken at the step's start; int8 weights,"
+        "\n    one conductance unit per receptor of a population; gsyn_exc and gsyn_inh are not recorded"
+        "\n    (docs/PYNN.md).\n"
+    )
+    translations = _identity(*cells.IF_cond_exp.default_parameters)
+
+
 class IF_curr_delta(cells.IF_curr_delta):
     __doc__ = cells.IF_curr_delta.__doc__ + "\n    On s2gate: our `lif` without synaptic traces (docs/PYNN.md).\n"
     translations = _identity(*cells.IF_curr_delta.default_parameters)
@@ -155,12 +165,16 @@ def _refused(base: type, why: str, name: str = "") -> type:
     return type(name, (base,), {"__init__": __init__, "__doc__": f"Refused on s2gate: {why}.", "__module__": __name__})
 
 
-_CONDUCTANCES = (
-    "conductance-based synapses (reversal potentials) are not supported by s2gate: its synaptic inputs are currents"
+_CONDUCTANCE_ALPHA = (
+    "alpha-shaped synaptic conductances are not supported by s2gate: its conductances decay exponentially (IF_cond_exp)"
+)
+_CONDUCTANCE_ADAPTATION = (
+    "adaptation and relative-refractory conductances are not supported by s2gate: its conductance-based "
+    "cell is IF_cond_exp"
 )
 _ADAPTIVE = (
     "adaptive exponential integrate-and-fire cells are not supported by s2gate: its membranes have no "
-    "exponential spike term, and its synaptic inputs are currents, not conductance-based"
+    "exponential spike term and no adaptation current"
 )
 _STDP = "spike-timing-dependent plasticity is not supported by s2gate: its synapses are static"
 _COMPOSED = "composed cells (PointNeuron and its parts) are not supported by s2gate: use IF_curr_exp or IF_curr_delta"
@@ -170,11 +184,13 @@ _SHORT_TERM = "short-term plasticity (Tsodyks-Markram) is not supported by s2gat
 _STOCHASTIC = "stochastic synapses are not supported by s2gate: its synapses are deterministic"
 _CURRENT = "current sources are not supported by s2gate"
 
-IF_cond_exp = _refused(cells.IF_cond_exp, _CONDUCTANCES)
-IF_cond_alpha = _refused(cells.IF_cond_alpha, _CONDUCTANCES)
-IF_cond_exp_gsfa_grr = _refused(cells.IF_cond_exp_gsfa_grr, _CONDUCTANCES)
-GIF_cond_exp = _refused(cells.GIF_cond_exp, _CONDUCTANCES)
-IF_facets_hardware1 = _refused(cells.IF_facets_hardware1, _CONDUCTANCES)
+IF_cond_alpha = _refused(cells.IF_cond_alpha, _CONDUCTANCE_ALPHA)
+IF_cond_exp_gsfa_grr = _refused(cells.IF_cond_exp_gsfa_grr, _CONDUCTANCE_ADAPTATION)
+GIF_cond_exp = _refused(cells.GIF_cond_exp, _CONDUCTANCE_ADAPTATION)
+IF_facets_hardware1 = _refused(
+    cells.IF_facets_hardware1,
+    "the FACETS hardware's cell is not supported by s2gate: its conductance-based cell is IF_cond_exp",
+)
 HH_cond_exp = _refused(
     cells.HH_cond_exp, "Hodgkin-Huxley cells are not supported by s2gate: its cells are integrate-and-fire"
 )
@@ -221,6 +237,7 @@ NoisyCurrentSource = _refused(electrodes.NoisyCurrentSource, _CURRENT)
 #: The cell types this backend runs.
 SUPPORTED = (
     IF_curr_exp,
+    IF_cond_exp,
     IF_curr_delta,
     IF_curr_delta_subtract,
     Izhikevich,
