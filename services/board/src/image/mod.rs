@@ -172,10 +172,9 @@ pub fn record_bytes(model: Model) -> usize {
     match model {
         Model::Lif | Model::LifGain | Model::LifGated => 40,
         Model::Alif => 48,
-        Model::Izhikevich => 56,
+        Model::Izhikevich | Model::LifCond => 56,
         Model::LifProb => 60,
         Model::QuboNeuron => 52,
-        Model::LifCond => 56,
         Model::SpikeSource => 0,
     }
 }
