@@ -13,7 +13,7 @@ export PATH=$venv/bin:$PATH
 pip install --quiet --disable-pip-version-check "maturin>=1.9.4,<2"
 pip install --quiet --disable-pip-version-check --no-build-isolation "$root/python[test]"
 # ruff (in the test extra) lints and checks the format of every Python file of the repository.
-python_files=(python/src python/tests python/bench.py python/pynn_scenarios.py tests/conformance examples docs/board_phases.py)
+python_files=(python/src python/tests python/bench.py python/pynn_scenarios.py python/pynn_nest_benchmark.py tests/conformance examples docs/board_phases.py)
 ruff check --config python/pyproject.toml "${python_files[@]}"
 ruff format --check --config python/pyproject.toml "${python_files[@]}"
 export S2_BIN_DIR=${S2_BIN_DIR:-$root/target/test-release}

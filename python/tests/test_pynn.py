@@ -268,6 +268,32 @@ def test_a_conductance_cells_job_is_written_by_the_documented_formulas():
     assert report["1: in→cond"]["weight_scale"] == pytest.approx(127 / 0.1)
 
 
+def test_delays_past_eight_steps_arrive_exactly_through_relay_chains():
+    # A spike at 1 ms reaches each cell exactly its delay later, at 0.1 ms, up to 25.6 ms: delays
+    # past 8 steps leave from the pre population's relay chain (8 steps a link, then 1..8 more).
+    steps = [1, 8, 9, 16, 17, 40, 256]
+    sim.setup(timestep=0.1)
+    source = sim.Population(1, sim.SpikeSourceArray(spike_times=[1.0]), label="kick")
+    cells = sim.Population(len(steps), sim.IF_curr_delta(v_thresh=-60.0), label="cells")
+    connections = [(0, j, 10.0, d * 0.1) for j, d in enumerate(steps)]
+    sim.Projection(source, cells, sim.FromListConnector(connections))
+    cells.record("spikes")
+    sim.run(40.0)
+    trains = cells.get_data().segments[0].spiketrains
+    job = sim.last_job()
+    sim.end()
+    got = [round(float(t[0]) / 0.1) if len(t) else None for t in trains]
+    assert got == [10 + d for d in steps], got
+    names = [p["name"] for p in job["network"]["populations"]]
+    assert [n for n in names if "~relay" in n] == [f"kick~relay{8 * k}" for k in range(1, 32)]
+    with pytest.raises(sim.Unsupported, match=r"delays must be 1..256 steps"):
+        sim.setup(timestep=0.1)
+        kick = sim.Population(1, sim.SpikeSourceArray(spike_times=[1.0]))
+        late = sim.StaticSynapse(delay=25.7)
+        sim.Projection(kick, sim.Population(1, sim.IF_curr_delta()), sim.AllToAllConnector(), late)
+    sim.end()
+
+
 def test_a_cell_records_no_conductance():
     sim.setup(timestep=0.1)
     cell = sim.Population(1, sim.IF_cond_exp())
@@ -443,13 +469,13 @@ def test_what_s2gate_cannot_do_is_refused_naming_it():
     a = sim.Population(2, sim.IF_curr_exp(), label="a")
     b = sim.Population(2, sim.IF_curr_exp(), label="b")
     # Delays are refused where they are given, naming the projection.
-    with pytest.raises(sim.Unsupported, match="a→b: delays must be 1..8 steps"):
-        sim.Projection(a, b, sim.OneToOneConnector(), sim.StaticSynapse(weight=1.0, delay=2.0))
+    with pytest.raises(sim.Unsupported, match="a→b: delays must be 1..256 steps"):
+        sim.Projection(a, b, sim.OneToOneConnector(), sim.StaticSynapse(weight=1.0, delay=30.0))
     with pytest.raises(sim.Unsupported, match="whole steps"):
         sim.Projection(a, a, sim.OneToOneConnector(), sim.StaticSynapse(weight=1.0, delay=0.25))
     fine = sim.Projection(a, b, sim.OneToOneConnector(), sim.StaticSynapse(weight=1.0, delay=0.3))
-    with pytest.raises(sim.Unsupported, match="1..8 steps"):
-        fine.set(delay=5.0)
+    with pytest.raises(sim.Unsupported, match="1..256 steps"):
+        fine.set(delay=50.0)
     with pytest.raises(sim.Unsupported, match="SpikeSourceGamma"):
         sim.SpikeSourceGamma()
     with pytest.raises(sim.Unsupported, match="at most 10000 Hz"):

@@ -8,7 +8,7 @@ import numpy as np
 from pyNN.connectors import AllToAllConnector, OneToOneConnector
 
 from ..spec import FORMAT, binary32_param
-from .simulator import Unsupported, delay_steps, population_name, spike_times
+from .simulator import RELAY_STEPS, Unsupported, delay_steps, population_name, spike_times
 from .standardmodels import (
     IF_cond_exp,
     IF_curr_delta,
@@ -294,6 +294,8 @@ def build_job(state, steps: int):
             raise Unsupported(f"{name}: cell type {type(cell).__name__}")
 
     projections, quantisation = [], {}
+    # Per pre population, the links of its relay chain that its synapses need.
+    relays: Dict[int, Tuple[Any, int]] = {}
     for index, projection, pre_pop, post_pop, receptor, pre, post, value, delays in synapse_sets:
         scale = weight_scales.get((id(post_pop), receptor), 1.0)
         quantised = np.rint(value * scale)
@@ -314,13 +316,41 @@ def build_job(state, steps: int):
         }
         if receptor == "inh":
             quantised = np.abs(quantised)
-        projections.append(
+        # A synapse of d + 1 steps leaves from link d // 8 of its pre population's relay chain.
+        links = delays // RELAY_STEPS
+        relays[id(pre_pop)] = (pre_pop, max(relays.get(id(pre_pop), (None, 0))[1], int(links.max(initial=0))))
+        for link in np.unique(links):
+            part = links == link
+            delay = delays[part] % RELAY_STEPS
+            projections.append(
+                {
+                    "pre": _relay_name(pre_pop, int(link)),
+                    "post": population_name(post_pop),
+                    "receptor": receptor,
+                    "connector": _connector(projection, pre, post, quantised, delay)
+                    if part.all()
+                    else _listed(pre[part], post[part], quantised[part], delay),
+                }
+            )
+    for pre_pop, chain in relays.values():
+        populations.extend(
             {
-                "pre": population_name(pre_pop),
-                "post": population_name(post_pop),
-                "receptor": receptor,
-                "connector": _connector(projection, pre, post, quantised, delays),
+                "name": _relay_name(pre_pop, link),
+                "size": pre_pop.size,
+                "model": "lif",
+                "params": {"theta": 0.5},
+                "record": {"spikes": False},
             }
+            for link in range(1, chain + 1)
+        )
+        projections.extend(
+            {
+                "pre": _relay_name(pre_pop, link - 1),
+                "post": _relay_name(pre_pop, link),
+                "receptor": "exc",
+                "connector": {"one_to_one": {"weight": 1, "delay": RELAY_STEPS - 1}},
+            }
+            for link in range(1, chain + 1)
         )
     job = {
         "format": FORMAT,
@@ -330,6 +360,24 @@ def build_job(state, steps: int):
         "run": {"steps": int(steps), "batch_steps": 100},
     }
     return job, scales, quantisation
+
+
+def _relay_name(population, link: int) -> str:
+    """The population whose spikes are ``population``'s, ``link`` × 8 steps later (0: itself):
+    link k of its relay chain, `lif` neurons that fire in the step a spike reaches them. The
+    name cannot be a population's: those are labels of letters, digits and ``._-``."""
+    name = population_name(population)
+    return name if link == 0 else f"{name}~relay{link * RELAY_STEPS}"
+
+
+def _listed(pre, post, weights, delays) -> dict:
+    """A list connector of these synapses."""
+    return {
+        "list": [
+            {"pre": int(i), "post": int(j), "weight": int(w), "delay": int(d)}
+            for i, j, w, d in zip(pre, post, weights, delays)
+        ]
+    }
 
 
 def _connector(projection, pre, post, weights, delays) -> dict:
@@ -357,12 +405,7 @@ def _connector(projection, pre, post, weights, delays) -> dict:
                 "allow_self": bool(not same or projection._connector.allow_self_connections),
             }
         }
-    return {
-        "list": [
-            {"pre": int(i), "post": int(j), "weight": int(w), "delay": int(d)}
-            for i, j, w, d in zip(pre, post, weights, delays)
-        ]
-    }
+    return _listed(pre, post, weights, delays)
 
 
 def _variable(population, name: str):

@@ -27,8 +27,11 @@ class ID(int, common.IDMixin):
         common.IDMixin.__init__(self)
 
 
-#: Delays a synapse can have, in steps: our 0..7 plus the one step every spike takes.
-MIN_DELAY_STEPS, MAX_DELAY_STEPS = 1, 8
+#: Delays a synapse can have, in steps: our 0..7 plus the one step every spike takes, and past 8
+#: through relay chains of 8 steps a link (docs/PYNN.md), of at most 31 links.
+MIN_DELAY_STEPS, MAX_DELAY_STEPS = 1, 256
+#: Steps one link of a relay chain delays a spike: the longest delay of one synapse.
+RELAY_STEPS = 8
 
 
 class State(common.control.BaseState):
@@ -130,7 +133,7 @@ def unchanged_since_run(what: str) -> None:
 
 
 def delay_steps(delay_ms: np.ndarray, label: str = "") -> np.ndarray:
-    """Delays in steps (1..8), refused outside or off the step grid, naming the projection."""
+    """Delays in steps (1..256), refused outside or off the step grid, naming the projection."""
     where = f"{label}: " if label else ""
     steps = np.asarray(delay_ms, dtype=float) / state.dt
     whole = np.rint(steps)
