@@ -4,13 +4,14 @@ data times, and how far the firing rates agree.
     python python/pynn_nest_benchmark.py [--scale S] [--json FILE]
 
 The networks are one script, run by each backend in a process of its own: a Poisson-driven
-all-to-all layer of ``IF_curr_exp`` cells, a synfire chain of ``IF_cond_exp`` groups and a
+all-to-all layer of ``IF_curr_exp`` cells (random weights), a synfire chain of ``IF_cond_exp`` groups and a
 balanced network of 4,000 ``IF_cond_exp`` cells (3,200 excitatory, 800 inhibitory, 2 %
 connectivity, each cell driven by a Poisson source of its own). NEST 3.10 and PyNN 0.13 come
 from the package index into ``target/nest-venv`` on the first run; s2gate.pynn is the one of the
 Python running this script. Poisson sources differ in their draws between the two (each
 simulator its own generator), so their rates agree within the noise of the counts, which the
-table gives beside each difference.
+table gives beside each difference (as if the cells fired independently: it is larger where they
+share their input).
 """
 
 from __future__ import annotations
@@ -45,7 +46,9 @@ def networks(sim, scale: float):
     def poisson_layer():
         sources = sim.Population(int(1000 * scale), sim.SpikeSourcePoisson(rate=10.0), label="poisson")
         layer = sim.Population(int(200 * scale), sim.IF_curr_exp(tau_syn_E=2.0, tau_refrac=2.0), label="layer")
-        weight = 0.07 / scale
+        # Each synapse its own weight (the same on both: PyNN draws them from one seed), so that
+        # the cells' inputs differ and their spikes are not one train copied.
+        weight = sim.RandomDistribution("uniform", (0.0, 0.14 / scale), rng=sim.NumpyRNG(seed=7))
         sim.Projection(sources, layer, sim.AllToAllConnector(), sim.StaticSynapse(weight=weight, delay=dt))
         return {"layer": layer}
 
@@ -97,7 +100,7 @@ def run_backend(backend: str, scale: float) -> dict:
         import s2gate.pynn as sim
     out = {}
     for name, duration, build in networks(sim, scale):
-        sim.setup(timestep=0.1, min_delay=0.1, max_delay=1.0)
+        sim.setup(timestep=0.1, min_delay=0.1, max_delay=1.0, spike_precision="on_grid")
         began = time.perf_counter()
         groups = build()
         for population in groups.values():
