@@ -1,5 +1,6 @@
 """Three PyNN networks on s2gate.pynn and on NEST (``pyNN.nest``) in the same run: build, run and
-data times, and how far the firing rates agree.
+data times, how far the firing rates agree, and the share of cells whose spike trains are the
+same spike for spike.
 
     python python/pynn_nest_benchmark.py [--scale S] [--json FILE]
 
@@ -108,11 +109,13 @@ def run_backend(backend: str, scale: float) -> dict:
         built = time.perf_counter()
         sim.run(duration)
         ran = time.perf_counter()
-        counts, first = {}, {}
+        counts, first, trains_of = {}, {}, {}
         for label, population in groups.items():
             trains = population.get_data().segments[0].spiketrains
             counts[label] = [len(t) for t in trains]
             first[label] = min((float(t[0]) for t in trains if len(t)), default=None)
+            # In steps, to compare exactly: both simulators stamp spikes on the grid.
+            trains_of[label] = [[int(round(float(x) / 0.1)) for x in t.magnitude] for t in trains]
         got = time.perf_counter()
         sim.end()
         out[name] = {
@@ -122,6 +125,7 @@ def run_backend(backend: str, scale: float) -> dict:
             "data_s": got - ran,
             "counts": counts,
             "first_spike_ms": first,
+            "trains": trains_of,
         }
     return out
 
@@ -137,10 +141,12 @@ def compare(results: dict) -> list:
             cells = len(counts)
             # The counts' Poisson noise, as a fraction of the mean: sqrt(a + b) / ((a + b) / 2).
             noise = 2.0 / (a + b) ** 0.5 if a + b else float("nan")
+            same = sum(x == y for x, y in zip(ours["trains"][group], theirs["trains"][group]))
             rows.append(
                 {
                     "network": name,
                     "group": group,
+                    "same_trains": same / cells,
                     "s2gate_hz": a / cells / seconds,
                     "nest_hz": b / cells / seconds,
                     "difference": (a - b) / b if b else float("nan"),
@@ -173,14 +179,17 @@ def main() -> None:
             total = r["build_s"] + r["run_s"] + r["data_s"]
             print(f"{name:<14} {backend:<7} {r['build_s']:8.2f} {r['run_s']:7.2f} {r['data_s']:7.2f} {total:8.2f}")
     print()
-    print(f"{'network':<14} {'group':<8} {'s2gate Hz':>10} {'NEST Hz':>9} {'diff':>8} {'noise':>7}  first spike ms")
+    print(
+        f"{'network':<14} {'group':<8} {'s2gate Hz':>10} {'NEST Hz':>9} {'diff':>8} {'noise':>7} "
+        f"{'same trains':>11}  first spike ms"
+    )
     rows = compare(results)
     for row in rows:
         ours, theirs = row["first_spike_ms"]
-        first = f"{ours} / {theirs}"
+        first = " / ".join("-" if t is None else f"{t:.1f}" for t in (ours, theirs))
         print(
             f"{row['network']:<14} {row['group']:<8} {row['s2gate_hz']:10.3f} {row['nest_hz']:9.3f} "
-            f"{row['difference']:+8.2%} {row['noise']:7.2%}  {first}"
+            f"{row['difference']:+8.2%} {row['noise']:7.2%} {row['same_trains']:11.0%}  {first}"
         )
     if args.json:
         args.json.write_text(json.dumps({"results": results, "rates": rows}, indent=1))

@@ -25,8 +25,9 @@ def spikes_of(population):
 
 
 def job_spikes(result, name, dt):
+    """A job's spikes as PyNN stamps them: step k's at the step's end, (k + 1)·dt."""
     s = result.spikes[name]
-    return sorted((float(t) * dt, int(n)) for t, n in zip(s.times, s.ids))
+    return sorted(((float(t) + 1) * dt, int(n)) for t, n in zip(s.times, s.ids))
 
 
 def ring(n=8, weight=20.0, target=None, services=None):
@@ -60,14 +61,16 @@ def test_a_ring_of_delta_cells_is_the_job_written_directly_here_and_on_the_board
     net = spec.Network()
     kick = net.add(spec.Population.spike_source("kick", 1))
     ring_pop = net.add(spec.Population.lif("ring", 8, theta=c * 10.0, beta=beta, refractory=2, v_reset=0.0, v_init=0.0))
-    net.connect(kick, ring_pop, spec.synapses([0], [0], [127], [0]))
-    net.connect(ring_pop, ring_pop, spec.synapses(range(8), [(i + 1) % 8 for i in range(8)], [127] * 8, [1] * 8))
-    direct = s2gate.run(spec.JobSpec(net, steps=60, stimulus=[spec.times("kick", {0: [5]})]))
+    # NEST's grid: the kick at 5 ms is sent in step 4; a delay of D steps is our D.
+    net.connect(kick, ring_pop, spec.synapses([0], [0], [127], [1]))
+    net.connect(ring_pop, ring_pop, spec.synapses(range(8), [(i + 1) % 8 for i in range(8)], [127] * 8, [2] * 8))
+    direct = s2gate.run(spec.JobSpec(net, steps=60, stimulus=[spec.times("kick", {0: [4]})]))
     assert got == job_spikes(direct, "ring", 1.0)
-    # Round and round: a spike at t fires its target at t + delay, so neuron k fires at
-    # 5 + 1 + 2k, and again after 8 hops of 2 ms.
-    assert [t for t, n in got if n == 0][:2] == [6.0, 22.0]
-    assert [t for t, n in got if n == 3][:1] == [12.0]
+    # Round and round, as NEST has it: a spike stamped t arrives at t + delay and its target
+    # crosses in that step, stamped a step later, so neuron k fires at 5 + 1 + 1 + 3k, and again
+    # after 8 hops of 3 ms.
+    assert [t for t, n in got if n == 0][:2] == [7.0, 31.0]
+    assert [t for t, n in got if n == 3][:1] == [16.0]
 
 
 def feed_forward(target=None, services=None, steps=200.0):
@@ -112,7 +115,7 @@ def test_a_poisson_driven_chain_runs_as_its_job_on_the_twin_and_on_the_board(ser
     assert -65.0 < float(v[1, 0]) < -64.9
     # A spike's reset shows in the sample at the end of the spike's step.
     first_time, first_neuron = here[0][0]
-    assert abs(float(v[int(round(first_time / 0.5)) + 1, first_neuron]) + 65.0) < 1e-6, (
+    assert abs(float(v[int(round(first_time / 0.5)), first_neuron]) + 65.0) < 1e-6, (
         "reset to v_reset at the spike's step"
     )
     # The mapping of docs/PYNN.md, written out: layer0's inputs are 1.2 nA (excitatory) and
@@ -269,8 +272,9 @@ def test_a_conductance_cells_job_is_written_by_the_documented_formulas():
 
 
 def test_delays_past_eight_steps_arrive_exactly_through_relay_chains():
-    # A spike at 1 ms reaches each cell exactly its delay later, at 0.1 ms, up to 25.6 ms: delays
-    # past 8 steps leave from the pre population's relay chain (8 steps a link, then 1..8 more).
+    # A spike at 1 ms reaches each cell exactly its delay later, at 0.1 ms, up to 25.6 ms (and
+    # the cell fires in that step, stamped at its end, as NEST does): delays
+    # past 8 steps leave from the pre population's relay chain (8 steps a link, then 0..7 more).
     steps = [1, 8, 9, 16, 17, 40, 256]
     sim.setup(timestep=0.1)
     source = sim.Population(1, sim.SpikeSourceArray(spike_times=[1.0]), label="kick")
@@ -283,9 +287,11 @@ def test_delays_past_eight_steps_arrive_exactly_through_relay_chains():
     job = sim.last_job()
     sim.end()
     got = [round(float(t[0]) / 0.1) if len(t) else None for t in trains]
-    assert got == [10 + d for d in steps], got
+    # The kick is sent in step 9; a delay of d steps reaches the cell in step 10 + d, where it
+    # crosses its threshold, its spike stamped at that step's end.
+    assert got == [11 + d for d in steps], got
     names = [p["name"] for p in job["network"]["populations"]]
-    assert [n for n in names if "~relay" in n] == [f"kick~relay{8 * k}" for k in range(1, 32)]
+    assert [n for n in names if "~relay" in n] == [f"kick~relay{8 * k}" for k in range(1, 33)]
     with pytest.raises(sim.Unsupported, match=r"delays must be 1..256 steps"):
         sim.setup(timestep=0.1)
         kick = sim.Population(1, sim.SpikeSourceArray(spike_times=[1.0]))
@@ -352,10 +358,11 @@ def test_a_synfire_chain_of_groups_keeps_its_volley_here_and_on_the_board(servic
         for k in range(4)
     ]
     start = net.add(spec.Population.spike_source("start", 20))
-    net.connect(start, cells[0], spec.all_to_all(127, delay=4, allow_self=True))
+    # NEST's grid: the start at 1 ms is sent in step 9; a delay of 5 steps is our delay 5.
+    net.connect(start, cells[0], spec.all_to_all(127, delay=5, allow_self=True))
     for pre, post in zip(cells, cells[1:]):
-        net.connect(pre, post, spec.all_to_all(127, delay=4, allow_self=True))
-    direct = s2gate.run(spec.JobSpec(net, steps=200, stimulus=[spec.times("start", {i: [10] for i in range(20)})]))
+        net.connect(pre, post, spec.all_to_all(127, delay=5, allow_self=True))
+    direct = s2gate.run(spec.JobSpec(net, steps=200, stimulus=[spec.times("start", {i: [9] for i in range(20)})]))
     assert volleys == [job_spikes(direct, f"group{k}", dt) for k in range(4)]
 
 
@@ -428,8 +435,8 @@ def test_runs_continue_reset_starts_again_and_the_api_has_pynns_shape(tmp_path):
 
 def test_the_papers_gain_neurons_are_written_in_pynn():
     sim.setup(timestep=1.0)
-    drive = sim.Population(1, sim.SpikeSourceArray(spike_times=list(np.arange(0.0, 100.0, 2.0))), label="drive")
-    gate = sim.Population(1, sim.SpikeSourceArray(spike_times=list(np.arange(0.0, 100.0, 10.0))), label="gate")
+    drive = sim.Population(1, sim.SpikeSourceArray(spike_times=list(np.arange(2.0, 100.0, 2.0))), label="drive")
+    gate = sim.Population(1, sim.SpikeSourceArray(spike_times=list(np.arange(10.0, 100.0, 10.0))), label="gate")
     cell = sim.Population(1, sim.LifGain(theta=3.0, beta=0.5, alpha_exc=0.5, alpha_gain=0.9), label="gained")
     # (PyNN's OneToOneConnector fails on one-neuron populations; AllToAll is the same here.)
     sim.Projection(
@@ -445,13 +452,14 @@ def test_the_papers_gain_neurons_are_written_in_pynn():
     d = net.add(spec.Population.spike_source("drive", 1))
     g = net.add(spec.Population.spike_source("gate", 1))
     c = net.add(spec.Population.lif_gain("gained", 1, theta=3.0, beta=0.5, alpha_exc=0.5, alpha_gain=0.9))
-    net.connect(d, c, spec.one_to_one(2))
-    net.connect(g, c, spec.one_to_one(1), receptor="gain")
+    # NEST's grid: a spike at t ms is sent in step t − 1; a delay of 1 ms is our delay 1.
+    net.connect(d, c, spec.one_to_one(2, delay=1))
+    net.connect(g, c, spec.one_to_one(1, delay=1), receptor="gain")
     direct = s2gate.run(
         spec.JobSpec(
             net,
             steps=100,
-            stimulus=[spec.times("drive", {0: range(0, 100, 2)}), spec.times("gate", {0: range(0, 100, 10)})],
+            stimulus=[spec.times("drive", {0: range(1, 98, 2)}), spec.times("gate", {0: range(9, 90, 10)})],
         )
     )
     assert got == job_spikes(direct, "gained", 1.0) and got
@@ -601,7 +609,8 @@ def test_a_sources_set_between_runs_acts_from_then_on():
     # reset() goes back to t = 0 with the parameters last set.
     sim.reset()
     sim.run(50.0)
-    assert sim.last_job()["stimulus"][1]["generators"] == [{"times": [{"neuron": 0, "steps": [120, 130]}]}]
+    # A spike at t ms is sent in the step that ends at t.
+    assert sim.last_job()["stimulus"][1]["generators"] == [{"times": [{"neuron": 0, "steps": [119, 129]}]}]
 
 
 def test_get_data_takes_one_pass_over_the_spikes():

@@ -59,7 +59,13 @@ def _source_generators(cell, era: _Era, name: str, seed: int, dt: float, steps: 
         trains = np.broadcast_to(np.asarray(trains, dtype=object), (era.size,))
         times = []
         for i, train in enumerate(trains):
-            steps_of_train = sorted({int(round(t / dt)) for t in spike_times(train)})
+            # A spike at t is sent in the step that ends at t (stamped t, as NEST's grid has it).
+            steps_of_train = sorted({int(round(t / dt)) - 1 for t in spike_times(train)})
+            if steps_of_train and steps_of_train[0] < 0:
+                raise Unsupported(
+                    f"{name}: a spike at {min(spike_times(train)):g} ms, before the first step ends "
+                    f"(a spike is stamped at the end of the step it is sent in: {dt:g} ms at the earliest)"
+                )
             spikes = [s for s in steps_of_train if s >= era.first and (era.end is None or s < era.end)]
             if spikes:
                 times.append({"neuron": i, "steps": spikes})
@@ -209,7 +215,9 @@ def build_job(state, steps: int):
                     pre,
                     post,
                     value,
-                    delay_steps(delay, projection.label) - 1,
+                    # NEST's grid: a spike sent in step k is stamped k + 1 and arrives D steps
+                    # after its stamp, in step k + 1 + D, which our delay d = D gives.
+                    delay_steps(delay, projection.label),
                 )
             )
 
@@ -316,7 +324,7 @@ def build_job(state, steps: int):
         }
         if receptor == "inh":
             quantised = np.abs(quantised)
-        # A synapse of d + 1 steps leaves from link d // 8 of its pre population's relay chain.
+        # A synapse of delay d leaves from link d // 8 of its pre population's relay chain.
         links = delays // RELAY_STEPS
         relays[id(pre_pop)] = (pre_pop, max(relays.get(id(pre_pop), (None, 0))[1], int(links.max(initial=0))))
         for link in np.unique(links):

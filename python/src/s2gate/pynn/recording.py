@@ -58,7 +58,8 @@ class Recorder(recording.Recorder):
         recorded[indices.reshape(-1)] = True
         kept &= recorded[spikes.ids]
         global_ids = np.asarray(self.population.all_cells, dtype=np.int64)[spikes.ids[kept]]
-        return global_ids, spikes.times[kept].astype(float) * simulator.state.dt
+        # A spike of step k is stamped at the step's end, (k + 1)·dt, as NEST's grid has it.
+        return global_ids, (spikes.times[kept].astype(float) + 1.0) * simulator.state.dt
 
     def _get_all_signals(self, variable, ids, clear=False):
         result = simulator.state.result

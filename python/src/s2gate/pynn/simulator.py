@@ -27,8 +27,9 @@ class ID(int, common.IDMixin):
         common.IDMixin.__init__(self)
 
 
-#: Delays a synapse can have, in steps: our 0..7 plus the one step every spike takes, and past 8
-#: through relay chains of 8 steps a link (docs/PYNN.md), of at most 31 links.
+#: Delays a synapse can have, in steps: our delays 1..7 (NEST's grid: a spike of step k, stamped
+#: k + 1, arrives D steps after its stamp) and past 7 through relay chains of 8 steps a link
+#: (docs/PYNN.md), of at most 32 links.
 MIN_DELAY_STEPS, MAX_DELAY_STEPS = 1, 256
 #: Steps one link of a relay chain delays a spike: the longest delay of one synapse.
 RELAY_STEPS = 8
