@@ -8,7 +8,9 @@
    (NDJSON) and over zenoh (the JSON ``batches`` query), against the Rust client (``s2 spikes``
    to /dev/null, over HTTP and zenoh/postcard; its process start included);
 4. ``s2gate.pynn``'s ``get_data`` of 8,000 Poisson sources over 5 s (about 800,000 spikes) against
-   the run that made them.
+   the run that made them;
+5. ``s2gate.pynn``: 1000 runs of 10 ms of a network of 1,000 cells against one run of 10 s
+   (each run goes on from the last: it should cost its own steps only).
 
     python python/bench.py [--bin-dir target/release] [--repeats 5]
 
@@ -153,6 +155,23 @@ def main() -> None:
         f"   run {run_s * 1e3:.0f} ms, get_data {get_s * 1e3:.1f} ms for {spikes} spikes "
         f"(get_data / run {get_s / run_s:.2f})"
     )
+
+    print("5. s2gate.pynn: 1000 runs of 10 ms against one run of 10 s")
+
+    def network():
+        sim.setup(timestep=0.1, seed=3)
+        drive = sim.Population(200, sim.SpikeSourcePoisson(rate=20.0))
+        cells = sim.Population(1000, sim.IF_cond_exp(tau_refrac=2.0))
+        connector = sim.FixedProbabilityConnector(0.05, rng=sim.NumpyRNG(seed=4))
+        sim.Projection(drive, cells, connector, sim.StaticSynapse(weight=0.02, delay=0.2))
+        cells.record("spikes")
+        return cells
+
+    network()
+    once_s = timed(lambda: sim.run(10_000.0), 1)[0]
+    network()
+    chunked_s = timed(lambda: [sim.run(10.0) for _ in range(1000)], 1)[0]
+    print(f"   one run {once_s:.2f} s, 1000 runs {chunked_s:.2f} s (1000 runs / one {chunked_s / once_s:.2f})")
 
 
 if __name__ == "__main__":

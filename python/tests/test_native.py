@@ -362,3 +362,25 @@ def test_the_builders_make_every_new_model_and_generator_as_its_example_job():
     with pytest.raises(s2gate.InvalidJob, match="outside int8"):
         net.projections[0].weights = "int8"
         s2gate.run(job)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_a_simulation_run_in_parts_is_the_run_in_one(seed):
+    """_native.Simulation: runs of 7, 0 and 33 steps, each from where the last stopped, are one
+    run of 40 steps, bit for bit (each part's steps numbered from its own first)."""
+    job = random_job(seed)
+    whole = s2gate.Result(s2gate._native.run(json.dumps(job), steps=40))
+    simulation = s2gate._native.Simulation(json.dumps(job), "reference" if seed % 2 else "fast")
+    parts = [s2gate.Result(simulation.advance(n)) for n in (7, 0, 33)]
+    assert simulation.steps_done == 40 and [p.steps for p in parts] == [7, 0, 33]
+    offsets = [0, 7, 7]
+    spikes = np.concatenate([p.all_spikes + np.array([offset, 0, 0], dtype="<u4") for p, offset in zip(parts, offsets)])
+    assert np.array_equal(spikes, whole.all_spikes)
+    for population, traces in whole.voltages.items():
+        for neuron, values in traces.items():
+            joined = np.concatenate([p.voltages[population][neuron] for p in parts])
+            assert np.array_equal(joined.view("<u4"), values.view("<u4")), (population, neuron)
+    with pytest.raises(ValueError, match="2\\^32 - 1"):
+        simulation.advance(2**32 - 41)
+    with pytest.raises(s2gate.errors.InvalidJob):
+        s2gate._native.Simulation(json.dumps({**job, "format": 99}))

@@ -366,6 +366,44 @@ def test_a_synfire_chain_of_groups_keeps_its_volley_here_and_on_the_board(servic
     assert volleys == [job_spikes(direct, f"group{k}", dt) for k in range(4)]
 
 
+def chunked_runs(chunks, every):
+    sim.setup(timestep=0.1, seed=9)
+    drive = sim.Population(40, sim.SpikeSourcePoisson(rate=50.0), label="drive")
+    cells = sim.Population(30, sim.IF_cond_exp(tau_refrac=2.0), label="cells")
+    sim.Projection(
+        drive,
+        cells,
+        sim.FixedProbabilityConnector(0.3, rng=sim.NumpyRNG(seed=5)),
+        sim.StaticSynapse(weight=0.03, delay=0.2),
+    )
+    sim.Projection(
+        cells,
+        cells,
+        sim.FixedProbabilityConnector(0.2, rng=sim.NumpyRNG(seed=6)),
+        sim.StaticSynapse(weight=0.05, delay=1.5),
+        receptor_type="inhibitory",
+    )
+    cells.record(["spikes", "v"])
+    for _ in range(chunks):
+        sim.run(every)
+    block = cells.get_data()
+    spikes = spikes_of(cells)
+    v = block.segments[0].analogsignals[0].magnitude
+    session = sim.simulator.state.session
+    sim.end()
+    return spikes, v, session
+
+
+def test_a_run_goes_on_from_where_the_last_stopped():
+    # 50 runs of 4 ms are one run of 200 ms, spike for spike and sample for sample, and each
+    # ran only its own steps: the in-process session goes on, nothing is run twice.
+    (once, v_once, _), (chunked, v_chunked, session) = chunked_runs(1, 200.0), chunked_runs(50, 4.0)
+    assert len(once) > 100 and chunked == once
+    assert v_chunked.shape == v_once.shape == (2001, 30) and np.array_equal(v_chunked, v_once)
+    assert session.native.steps_done == 2000 and len(session.parts) == 50
+    assert [part.steps for part in session.parts] == [40] * 50
+
+
 def test_runs_continue_reset_starts_again_and_the_api_has_pynns_shape(tmp_path):
     cells = ring()
     first = spikes_of(cells)

@@ -195,15 +195,7 @@ fn run(
     engine: &str,
     progress: Option<Py<PyAny>>,
 ) -> PyResult<NativeResult> {
-    let kind = match engine {
-        "fast" => EngineKind::Fast,
-        "reference" => EngineKind::Reference,
-        other => {
-            return Err(pyo3::exceptions::PyValueError::new_err(format!(
-                "engine {other:?}: expected \"fast\" or \"reference\""
-            )))
-        }
-    };
+    let kind = engine_kind(engine)?;
     let mut job = codec::job_from_json(job_json).map_err(undecodable_job)?;
     if let Some(steps) = steps {
         job.run.steps = steps;
@@ -217,6 +209,67 @@ fn run(
     match observer.raised {
         Some(error) => Err(error),
         None => Ok(NativeResult(result)),
+    }
+}
+
+/// The engine a name means: `fast` or `reference`.
+fn engine_kind(name: &str) -> PyResult<EngineKind> {
+    match name {
+        "fast" => Ok(EngineKind::Fast),
+        "reference" => Ok(EngineKind::Reference),
+        other => Err(pyo3::exceptions::PyValueError::new_err(format!(
+            "engine {other:?}: expected \"fast\" or \"reference\""
+        ))),
+    }
+}
+
+/// A simulation that goes on: a job's engine, kept between calls of `advance`, each of which
+/// runs the next steps from the state the last one left and gives their result (its steps
+/// numbered from the call's first, 0). What `s2gate.pynn`'s `run()` twice needs.
+#[pyclass(frozen, module = "s2gate._native")]
+struct Simulation(std::sync::Mutex<Running>);
+
+struct Running {
+    job: s2_proto::ValidJob,
+    engine: Box<dyn s2_engine::Engine>,
+    done: u32,
+}
+
+#[pymethods]
+impl Simulation {
+    /// A simulation of a job (its JSON text, validated as `run` validates it; its own step count
+    /// is not read) on the `engine` `fast` or `reference`, at step 0.
+    #[new]
+    #[pyo3(signature = (job_json, engine="fast"))]
+    fn new(job_json: &str, engine: &str) -> PyResult<Simulation> {
+        let kind = engine_kind(engine)?;
+        let job = valid_job(job_json)?;
+        let engine = s2_engine::build(kind, &job);
+        Ok(Simulation(std::sync::Mutex::new(Running { job, engine, done: 0 })))
+    }
+
+    /// Run the next `steps` steps (the GIL released) and give their result.
+    fn advance(&self, py: Python<'_>, steps: u32) -> PyResult<NativeResult> {
+        let mut running = self.running()?;
+        let end = running.done.checked_add(steps).filter(|&end| end < u32::MAX).ok_or_else(|| {
+            pyo3::exceptions::PyValueError::new_err(format!("{steps} more steps would pass 2^32 - 1 in all"))
+        })?;
+        let Running { job, engine, .. } = &mut *running;
+        let result = py.detach(|| s2_engine::run_with(engine.as_mut(), job, steps, &mut ()));
+        running.done = end;
+        Ok(NativeResult(result))
+    }
+
+    /// Steps run so far.
+    #[getter]
+    fn steps_done(&self) -> PyResult<u32> {
+        Ok(self.running()?.done)
+    }
+}
+
+impl Simulation {
+    fn running(&self) -> PyResult<std::sync::MutexGuard<'_, Running>> {
+        self.0.lock().map_err(|_| pyo3::exceptions::PyRuntimeError::new_err("the simulation's last run panicked"))
     }
 }
 
@@ -318,6 +371,7 @@ fn native(module: &Bound<'_, PyModule>) -> PyResult<()> {
     module.add_function(wrap_pyfunction!(seqgen_fit, module)?)?;
     module.add_function(wrap_pyfunction!(seqgen_decode, module)?)?;
     module.add_class::<NativeResult>()?;
+    module.add_class::<Simulation>()?;
     module.add("FORMAT_VERSION", s2_proto::FORMAT_VERSION)?;
     module.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

@@ -89,8 +89,9 @@ def _source_generators(cell, era: _Era, name: str, seed: int, dt: float, steps: 
         raise Unsupported(f"{name}: rate × timestep must be a probability per step (0..1): at most {1000.0 / dt:g} Hz")
     first = max(int(round(start[0] / dt)), era.first)
     stop = start[0] + duration[0]
-    # PyNN's default duration (1e10 ms) runs past any run: no stop but the era's.
-    stop_step = int(round(stop / dt)) if np.isfinite(stop) and stop / dt < steps else None
+    # PyNN's default duration (1e10 ms) runs past any run: no stop but the era's. A stop past
+    # this run is kept, so that the job does not change as runs go on.
+    stop_step = int(round(stop / dt)) if np.isfinite(stop) and stop / dt < 2**32 - 1 else None
     if era.end is not None:
         stop_step = era.end if stop_step is None else min(stop_step, era.end)
     if stop_step is not None and stop_step <= first:

@@ -3,12 +3,16 @@ result of the last run (``docs/PYNN.md`` has every mapping and its formula)."""
 
 from __future__ import annotations
 
+import functools
+import json
 from typing import Any, Dict, List
 
 import numpy as np
 from pyNN import common
 
+from .. import _native
 from ..errors import S2Error
+from ..result import Result, Spikes
 
 name = "s2gate"
 
@@ -71,6 +75,7 @@ class State(common.control.BaseState):
         self.t_start = 0.0
         self.segment_counter += 1
         self.result = None
+        self.session = None
         self.job = None
         self.scales: Dict[int, float] = {}
         self.quantisation: Dict[str, dict] = {}
@@ -80,22 +85,43 @@ class State(common.control.BaseState):
         return int(round(time_ms / self.dt))
 
     def run_until(self, tstop: float) -> None:
-        """Run the network from t = 0 to ``tstop`` ms (see the module's docstring)."""
-        # The model is deterministic and its stimulus known in advance: a longer run is the same
-        # job run again from step 0 for the whole time, which repeats the earlier steps exactly.
+        """Run the network to ``tstop`` ms: in-process, on from where the last run stopped while
+        the network is the same job; on a service, as the same job from t = 0 (the model is
+        deterministic and its stimulus known in advance, so a longer run repeats the earlier
+        steps exactly)."""
         if self.build_job is None:
             raise Unsupported("run before setup()")
-        job, scales, quantisation = self.build_job(self, self.steps(tstop))
+        steps = self.steps(tstop)
         if self.target is None:
-            import s2gate
-
-            result = s2gate.run(job, engine=self.engine)
+            # Between runs only a source's set() and what is recorded may change (the rest is
+            # refused until reset()): with neither, the job is the session's, and not built again.
+            if self.session is None or self.session.fingerprint != self._fingerprint():
+                job, scales, quantisation = self.build_job(self, steps)
+                if self.session is None or not self.session.continues(job):
+                    self.session = _Session(job, self.engine)
+                self.session.fingerprint = self._fingerprint()
+            else:
+                job = dict(self.job, run=dict(self.job["run"], steps=steps))
+                scales, quantisation = self.scales, self.quantisation
+            result = self.session.run_to(steps)
         else:
+            job, scales, quantisation = self.build_job(self, steps)
             result = self.lab.submit(job, target=self.target).wait().result()
         # Only a run that happened moves the clock.
         self.job, self.scales, self.quantisation, self.result = job, scales, quantisation, result
         self.t = tstop
         self.running = True
+
+    def _fingerprint(self) -> tuple:
+        """What may change between runs: each population's eras and what it records."""
+        return tuple(
+            (
+                len(getattr(p, "_eras", ())),
+                tuple(sorted((v.name, len(ids)) for v, ids in p.recorder.recorded.items())),
+                getattr(p.recorder, "sampling_interval", None),
+            )
+            for p in self.populations
+        ) + (len(self.projections),)
 
     def run(self, simtime: float) -> None:
         """Run ``simtime`` ms more."""
@@ -103,6 +129,61 @@ class State(common.control.BaseState):
 
 
 state = State()
+
+
+def _without_run(job: dict) -> str:
+    """The job but for its step count, as text: what two runs of one simulation share."""
+    return json.dumps({key: value for key, value in job.items() if key != "run"}, sort_keys=True)
+
+
+class _Session:
+    """An in-process simulation that goes on: a native session of one job and the results of
+    its runs, each from where the one before stopped."""
+
+    def __init__(self, job: dict, engine: str):
+        self.key = _without_run(job)
+        self.native = _native.Simulation(json.dumps(job), engine)
+        self.parts: List[Result] = []
+        #: ``State._fingerprint()`` of the network the session's job was last built from.
+        self.fingerprint: tuple = ()
+
+    def continues(self, job: dict) -> bool:
+        """Whether ``job`` is this session's network and stimulus, for any number of steps."""
+        return _without_run(job) == self.key
+
+    def run_to(self, steps: int) -> "_Joined":
+        """Run on to ``steps`` steps in all; every run's result as one."""
+        more = steps - self.native.steps_done
+        if more > 0:
+            self.parts.append(Result(self.native.advance(more)))
+        return _Joined(list(self.parts))
+
+
+class _Joined:
+    """Consecutive runs' results as one result from step 0: each run's spikes moved on by the
+    steps before it, the voltage samples one after another (built when first read)."""
+
+    def __init__(self, parts: List[Result]):
+        self.parts = parts
+
+    @functools.cached_property
+    def spikes(self) -> Dict[str, Spikes]:
+        offsets = np.cumsum([0] + [part.steps for part in self.parts])
+        return {
+            name: Spikes(
+                np.concatenate([part.spikes[name].times + offset for part, offset in zip(self.parts, offsets)]),
+                np.concatenate([part.spikes[name].ids for part in self.parts]),
+            )
+            for name in self.parts[0].spikes
+        }
+
+    @functools.cached_property
+    def voltages(self) -> Dict[str, Dict[int, np.ndarray]]:
+        first = self.parts[0].voltages
+        return {
+            name: {n: np.concatenate([part.voltages[name][n] for part in self.parts]) for n in traces}
+            for name, traces in first.items()
+        }
 
 
 def population_name(population) -> str:
