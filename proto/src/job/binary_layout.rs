@@ -10,6 +10,15 @@
 
 use super::*;
 use serde::de::{self, SeqAccess, Visitor};
+
+/// `$to { field: from.field, … }` for the listed fields, the others `..$rest`: a struct of one
+/// layout made from another's with one list of the fields they share.
+macro_rules! moved {
+    ($from:expr => $to:ident { $($field:ident),* $(,)? } $(..$rest:expr)?) => {{
+        let from = $from;
+        $to { $($field: from.$field,)* $(..$rest)? }
+    }};
+}
 use serde::ser::SerializeStruct;
 use serde::{Deserializer, Serializer};
 
@@ -164,19 +173,8 @@ mod frozen {
 
     impl From<Params1> for Current {
         fn from(p: Params1) -> Current {
-            let Params1 { theta, beta, bias, refractory, alpha_exc, alpha_inh, alpha_gain, v_reset, v_init } = p;
-            Current {
-                theta,
-                beta,
-                bias,
-                refractory,
-                alpha_exc,
-                alpha_inh,
-                alpha_gain,
-                v_reset,
-                v_init,
-                ..Current::default()
-            }
+            moved!(p => Current { theta, beta, bias, refractory, alpha_exc, alpha_inh, alpha_gain, v_reset, v_init }
+                ..Current::default())
         }
     }
 
@@ -206,47 +204,10 @@ mod frozen {
 
     impl From<Params3> for Current {
         fn from(p: Params3) -> Current {
-            let Params3 {
-                theta,
-                beta,
-                bias,
-                refractory,
-                alpha_exc,
-                alpha_inh,
-                alpha_gain,
-                v_reset,
-                v_init,
-                reset,
-                alpha_adapt,
-                adapt_increment,
-                a,
-                b,
-                c,
-                d,
-                firing_prob,
-                seed,
-            } = p;
-            Current {
-                theta,
-                beta,
-                bias,
-                refractory,
-                alpha_exc,
-                alpha_inh,
-                alpha_gain,
-                v_reset,
-                v_init,
-                reset,
-                alpha_adapt,
-                adapt_increment,
-                a,
-                b,
-                c,
-                d,
-                firing_prob,
-                seed,
-                ..Current::default()
-            }
+            moved!(p => Current {
+                theta, beta, bias, refractory, alpha_exc, alpha_inh, alpha_gain, v_reset, v_init, reset, alpha_adapt,
+                adapt_increment, a, b, c, d, firing_prob, seed,
+            } ..Current::default())
         }
     }
 
@@ -315,27 +276,11 @@ mod tests {
 
     /// The parameters of layouts 2 and 3.
     fn params_3(p: &Params) -> frozen::Params3 {
-        let p = p.clone();
-        frozen::Params3 {
-            theta: p.theta,
-            beta: p.beta,
-            bias: p.bias,
-            refractory: p.refractory,
-            alpha_exc: p.alpha_exc,
-            alpha_inh: p.alpha_inh,
-            alpha_gain: p.alpha_gain,
-            v_reset: p.v_reset,
-            v_init: p.v_init,
-            reset: p.reset,
-            alpha_adapt: p.alpha_adapt,
-            adapt_increment: p.adapt_increment,
-            a: p.a,
-            b: p.b,
-            c: p.c,
-            d: p.d,
-            firing_prob: p.firing_prob,
-            seed: p.seed,
-        }
+        use frozen::Params3;
+        moved!(p.clone() => Params3 {
+            theta, beta, bias, refractory, alpha_exc, alpha_inh, alpha_gain, v_reset, v_init, reset, alpha_adapt,
+            adapt_increment, a, b, c, d, firing_prob, seed,
+        })
     }
 
     /// The bytes of a job as the releases before layout 2 wrote them.
@@ -344,16 +289,9 @@ mod tests {
         struct Old<'a>(u32, &'a str, frozen::Layout1, &'a [SourceStimulus], &'a RunSettings);
         let network = frozen(
             job,
-            |p| frozen::Params1 {
-                theta: p.theta.clone(),
-                beta: p.beta.clone(),
-                bias: p.bias.clone(),
-                refractory: p.refractory.clone(),
-                alpha_exc: p.alpha_exc.clone(),
-                alpha_inh: p.alpha_inh.clone(),
-                alpha_gain: p.alpha_gain.clone(),
-                v_reset: p.v_reset.clone(),
-                v_init: p.v_init.clone(),
+            |p| {
+                use frozen::Params1;
+                moved!(p.clone() => Params1 { theta, beta, bias, refractory, alpha_exc, alpha_inh, alpha_gain, v_reset, v_init })
             },
             |p| frozen::Projection1 {
                 pre: p.pre.clone(),
