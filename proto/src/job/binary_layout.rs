@@ -10,16 +10,16 @@
 
 use super::*;
 use serde::de::{self, SeqAccess, Visitor};
-
-/// `$to { field: from.field, … }` for the listed fields, the others `..$rest`: a struct of one
-/// layout made from another's with one list of the fields they share.
-macro_rules! moved {
-    ($from:expr => $to:ident { $($field:ident),* $(,)? } $(..$rest:expr)?) => {{
-        let from = $from;
-        $to { $($field: from.$field,)* $(..$rest)? }
-    }};
-}
 use serde::ser::SerializeStruct;
+
+/// `$to { name: value, …, field: $from.field, … }`: the values given in brackets first, then
+/// the fields listed, the others `..$rest`: a struct of one layout made from another's with one
+/// list of the fields they share.
+macro_rules! moved {
+    ($from:ident => $to:ident { $([$($name:ident: $value:expr),*])? $($field:ident),* $(,)? } $(..$rest:expr)?) => {
+        $to { $($($name: $value,)*)? $($field: $from.$field,)* $(..$rest)? }
+    };
+}
 use serde::{Deserializer, Serializer};
 
 /// The layout this build writes.
@@ -178,19 +178,12 @@ mod frozen {
         }
     }
 
-    /// The parameters of layouts 2 and 3: without `lif_cond`'s.
+    /// The parameters of layouts 2 and 3: layout 1's, then these, without `lif_cond`'s (postcard
+    /// writes a struct as its fields one after another, so layout 1's come first as they were).
     #[derive(Deserialize)]
     #[cfg_attr(test, derive(serde::Serialize))]
     pub(super) struct Params3 {
-        pub(super) theta: PerNeuron<f32>,
-        pub(super) beta: PerNeuron<f32>,
-        pub(super) bias: PerNeuron<f32>,
-        pub(super) refractory: PerNeuron<u32>,
-        pub(super) alpha_exc: PerNeuron<f32>,
-        pub(super) alpha_inh: PerNeuron<f32>,
-        pub(super) alpha_gain: PerNeuron<f32>,
-        pub(super) v_reset: PerNeuron<f32>,
-        pub(super) v_init: PerNeuron<f32>,
+        pub(super) head: Params1,
         pub(super) reset: super::Reset,
         pub(super) alpha_adapt: PerNeuron<f32>,
         pub(super) adapt_increment: PerNeuron<f32>,
@@ -204,10 +197,8 @@ mod frozen {
 
     impl From<Params3> for Current {
         fn from(p: Params3) -> Current {
-            moved!(p => Current {
-                theta, beta, bias, refractory, alpha_exc, alpha_inh, alpha_gain, v_reset, v_init, reset, alpha_adapt,
-                adapt_increment, a, b, c, d, firing_prob, seed,
-            } ..Current::default())
+            moved!(p => Current { reset, alpha_adapt, adapt_increment, a, b, c, d, firing_prob, seed }
+                ..Current::from(p.head))
         }
     }
 
@@ -274,32 +265,30 @@ mod tests {
         frozen::Network { populations, projections: job.network.projections.iter().map(projection).collect() }
     }
 
+    /// The parameters of layout 1.
+    fn params_1(p: &Params) -> frozen::Params1 {
+        use frozen::Params1;
+        let p = p.clone();
+        moved!(p => Params1 { theta, beta, bias, refractory, alpha_exc, alpha_inh, alpha_gain, v_reset, v_init })
+    }
+
     /// The parameters of layouts 2 and 3.
     fn params_3(p: &Params) -> frozen::Params3 {
         use frozen::Params3;
-        moved!(p.clone() => Params3 {
-            theta, beta, bias, refractory, alpha_exc, alpha_inh, alpha_gain, v_reset, v_init, reset, alpha_adapt,
-            adapt_increment, a, b, c, d, firing_prob, seed,
-        })
+        let p = p.clone();
+        moved!(p => Params3 { [head: params_1(&p)] reset, alpha_adapt, adapt_increment, a, b, c, d, firing_prob, seed })
     }
 
     /// The bytes of a job as the releases before layout 2 wrote them.
     fn layout_1_bytes(job: &Job) -> Vec<u8> {
         #[derive(serde::Serialize)]
         struct Old<'a>(u32, &'a str, frozen::Layout1, &'a [SourceStimulus], &'a RunSettings);
-        let network = frozen(
-            job,
-            |p| {
-                use frozen::Params1;
-                moved!(p.clone() => Params1 { theta, beta, bias, refractory, alpha_exc, alpha_inh, alpha_gain, v_reset, v_init })
-            },
-            |p| frozen::Projection1 {
-                pre: p.pre.clone(),
-                post: p.post.clone(),
-                receptor: p.receptor,
-                connector: p.connector.clone(),
-            },
-        );
+        let network = frozen(job, params_1, |p| frozen::Projection1 {
+            pre: p.pre.clone(),
+            post: p.post.clone(),
+            receptor: p.receptor,
+            connector: p.connector.clone(),
+        });
         codec::to_postcard(&Old(1, &job.name, network, &job.stimulus, &job.run))
     }
 
@@ -332,6 +321,31 @@ mod tests {
         let old = codec::to_postcard(&Old(3, job.format, &job.name, network, &job.stimulus, &job.run, &job.placement));
         assert_ne!(old, codec::to_postcard(&job), "layout 4 adds parameters");
         assert_eq!(codec::from_postcard::<Job>(&old).unwrap(), job);
+    }
+
+    /// `examples/wta5.json` with a placement, population 1 resetting by subtraction, seed 7 and
+    /// `firing_prob` 0.5, as the release before layout 4 wrote it (layout 3).
+    const LAYOUT_3_JOB: [&str; 6] = [
+        "030128352d6e6f64652077696e6e65722d74616b652d616c6c202870617065722c204669677572652034290203777461",
+        "0500000000803f00000000000000000000000900ebeb6e3f00ebeb6e3f00000000000000000000000000000000000000",
+        "00000000000000000ad7a33c00cdcc4c3e00000082c20000000040000000803f000101046b69636b0503000000803f00",
+        "000000000000000000000000000000000000000000000000000000000000000000000000010000000000000000000000",
+        "0ad7a33c00cdcc4c3e00000082c20000000040000000003f070000030377746103777461000004000003777461037774",
+        "6101010a000000046b69636b03777461000018000001046b69636b010002010100030164c8013201046b69636b02",
+    ];
+
+    #[test]
+    fn a_job_the_release_before_wrote_decodes_to_the_same_job() {
+        let hex: String = LAYOUT_3_JOB.concat();
+        let bytes: Vec<u8> =
+            (0..hex.len()).step_by(2).map(|i| u8::from_str_radix(&hex[i..i + 2], 16).unwrap()).collect();
+        assert_eq!(bytes[0], 3, "layout 3");
+        let mut job = job();
+        job.placement = vec![Placement { population: job.network.populations[1].name.clone(), max_neurons_per_pe: 2 }];
+        job.network.populations[1].params.reset = Reset::Subtract;
+        job.network.populations[1].params.seed = 7;
+        job.network.populations[1].params.firing_prob = 0.5.into();
+        assert_eq!(codec::from_postcard::<Job>(&bytes).unwrap(), job);
     }
 
     #[test]
