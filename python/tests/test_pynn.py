@@ -300,6 +300,23 @@ def test_delays_past_eight_steps_arrive_exactly_through_relay_chains():
     sim.end()
 
 
+def test_delays_off_the_grid_round_to_its_nearest_step_as_nests_do_and_are_reported():
+    sim.setup(timestep=0.1)
+    a = sim.Population(3, sim.SpikeSourceArray(spike_times=[1.0]), label="a")
+    b = sim.Population(3, sim.IF_curr_delta(v_thresh=-60.0), label="b")
+    # 0.25 ms is 2.5 steps: NEST's floor(d/dt + 0.5) makes it 3; 0.1499 is 1, 0.33 is 3.
+    connections = [(0, 0, 10.0, 0.25), (1, 1, 10.0, 0.1499), (2, 2, 10.0, 0.33)]
+    sim.Projection(a, b, sim.FromListConnector(connections))
+    b.record("spikes")
+    sim.run(3.0)
+    got = spikes_of(b)
+    job, report = sim.last_job(), sim.quantisation()
+    sim.end()
+    assert [s["delay"] for s in job["network"]["projections"][0]["connector"]["list"]] == [3, 1, 3]
+    assert [(round(t, 9), n) for t, n in got] == [(1.2, 1), (1.4, 0), (1.4, 2)]
+    assert report["0: a→b"]["worst_delay_error_ms"] == pytest.approx(0.05)
+
+
 def test_a_cell_records_no_conductance():
     sim.setup(timestep=0.1)
     cell = sim.Population(1, sim.IF_cond_exp())
@@ -517,8 +534,6 @@ def test_what_s2gate_cannot_do_is_refused_naming_it():
     # Delays are refused where they are given, naming the projection.
     with pytest.raises(sim.Unsupported, match="a→b: delays must be 1..256 steps"):
         sim.Projection(a, b, sim.OneToOneConnector(), sim.StaticSynapse(weight=1.0, delay=30.0))
-    with pytest.raises(sim.Unsupported, match="whole steps"):
-        sim.Projection(a, a, sim.OneToOneConnector(), sim.StaticSynapse(weight=1.0, delay=0.25))
     fine = sim.Projection(a, b, sim.OneToOneConnector(), sim.StaticSynapse(weight=1.0, delay=0.3))
     with pytest.raises(sim.Unsupported, match="1..256 steps"):
         fine.set(delay=50.0)

@@ -190,6 +190,7 @@ def build_job(state, steps: int):
         if receptor is None:
             raise Unsupported(f"receptor type {projection.receptor_type!r}")
         for pre_pop, post_pop, pre, post, weight, delay in _synapses(projection):
+            steps_of_delays = delay_steps(delay, projection.label)
             magnitude = np.abs(weight) if receptor == "inh" else weight
             if isinstance(post_pop.celltype, IF_cond_exp):
                 value = magnitude
@@ -218,7 +219,8 @@ def build_job(state, steps: int):
                     value,
                     # NEST's grid: a spike sent in step k is stamped k + 1 and arrives D steps
                     # after its stamp, in step k + 1 + D, which our delay d = D gives.
-                    delay_steps(delay, projection.label),
+                    steps_of_delays,
+                    float(np.max(np.abs(steps_of_delays * dt - delay), initial=0.0)),
                 )
             )
 
@@ -305,7 +307,7 @@ def build_job(state, steps: int):
     projections, quantisation = [], {}
     # Per pre population, the links of its relay chain that its synapses need.
     relays: Dict[int, Tuple[Any, int]] = {}
-    for index, projection, pre_pop, post_pop, receptor, pre, post, value, delays in synapse_sets:
+    for index, projection, pre_pop, post_pop, receptor, pre, post, value, delays, delay_error in synapse_sets:
         scale = weight_scales.get((id(post_pop), receptor), 1.0)
         quantised = np.rint(value * scale)
         if np.any(np.abs(quantised) > 127):
@@ -313,7 +315,7 @@ def build_job(state, steps: int):
         worst = float(np.max(np.abs(quantised - value * scale)) / 127.0) if value.size else 0.0
         # Keyed by index too: PyNN's default labels ("A→B") repeat for exc and inh projections.
         key = f"{index}: {projection.label}"
-        previous = quantisation.get(key, {"worst_error": 0.0})
+        previous = quantisation.get(key, {"worst_error": 0.0, "worst_delay_error_ms": 0.0})
         # Integer weight per unit of PyNN weight (nA; mV onto IF_curr_delta; µS onto
         # IF_cond_exp): the membrane's scale times the cell's synaptic gain of the receptor.
         gains = membranes.get(id(post_pop), {}).get(f"synaptic_{receptor}")
@@ -322,6 +324,8 @@ def build_job(state, steps: int):
             "weight_scale": scale * float(np.mean(gains)) if current else scale,
             "membrane_scale": scales.get(id(post_pop), (1.0, None))[0],
             "worst_error": max(worst, previous["worst_error"]),
+            # Delays off the grid are rounded to its nearest step, as NEST rounds them.
+            "worst_delay_error_ms": max(delay_error, previous["worst_delay_error_ms"]),
         }
         if receptor == "inh":
             quantised = np.abs(quantised)

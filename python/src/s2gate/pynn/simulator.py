@@ -215,15 +215,12 @@ def unchanged_since_run(what: str) -> None:
 
 
 def delay_steps(delay_ms: np.ndarray, label: str = "") -> np.ndarray:
-    """Delays in steps (1..256), refused outside or off the step grid, naming the projection."""
+    """Delays in steps (1..256), rounded to the nearest step as NEST rounds them (halves up:
+    ``floor(d/dt + 0.5)``), refused outside, naming the projection."""
     where = f"{label}: " if label else ""
     steps = np.asarray(delay_ms, dtype=float) / state.dt
-    whole = np.rint(steps)
-    if np.any(np.abs(steps - whole) > 1e-6):
-        raise Unsupported(
-            f"{where}delays must be whole steps of {state.dt} ms "
-            f"(got {sorted(set(np.asarray(delay_ms).ravel().tolist()))[:5]})"
-        )
+    # A step's millionth either way is the float arithmetic of d/dt, not a half step.
+    whole = np.floor(steps + 0.5 + 1e-6)
     if np.any(whole < MIN_DELAY_STEPS) or np.any(whole > MAX_DELAY_STEPS):
         raise Unsupported(
             f"{where}delays must be {MIN_DELAY_STEPS}..{MAX_DELAY_STEPS} steps "
