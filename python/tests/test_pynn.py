@@ -317,6 +317,32 @@ def test_delays_off_the_grid_round_to_its_nearest_step_as_nests_do_and_are_repor
     assert report["0: a→b"]["worst_delay_error_ms"] == pytest.approx(0.05)
 
 
+def conductance_chain(target=None, services=None):
+    """Three groups of IF_cond_exp cells, each link 13 steps long (a relay chain), twice kicked."""
+    kwargs = {} if target is None else {"target": target, "url": services["gateway"].url, "token": "ada-token"}
+    sim.setup(timestep=0.1, **kwargs)
+    start = sim.Population(20, sim.SpikeSourceArray(spike_times=[1.0, 30.0]), label="start")
+    cell = sim.IF_cond_exp(tau_m=10.0, tau_syn_E=1.0, tau_refrac=2.0, v_thresh=-55.0)
+    groups = [sim.Population(20, cell, label=f"cond{k}") for k in range(3)]
+    sim.Projection(start, groups[0], sim.AllToAllConnector(), sim.StaticSynapse(weight=0.02, delay=0.5))
+    for pre, post in zip(groups, groups[1:]):
+        sim.Projection(pre, post, sim.AllToAllConnector(), sim.StaticSynapse(weight=0.02, delay=1.3))
+    for group in groups:
+        group.record("spikes")
+    sim.run(60.0)
+    return [spikes_of(group) for group in groups]
+
+
+def test_conductance_cells_and_relay_chains_give_the_twins_spikes_on_the_board(services):
+    here = conductance_chain()
+    job = sim.last_job()
+    on_board = conductance_chain(target="board", services=services)
+    sim.end()
+    assert all(len(group) == 40 for group in here), [len(group) for group in here]
+    assert on_board == here
+    assert {p["model"] for p in job["network"]["populations"]} == {"spike_source", "lif_cond", "lif"}
+
+
 def test_a_cell_records_no_conductance():
     sim.setup(timestep=0.1)
     cell = sim.Population(1, sim.IF_cond_exp())
