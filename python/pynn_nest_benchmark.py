@@ -28,6 +28,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 NEST_VENV = ROOT / "target" / "nest-venv"
 NEST_PACKAGES = ["nest-simulator==3.10.0", "PyNN==0.13.0", "numpy"]
+#: Every network's timestep, ms.
+DT = 0.1
 
 
 def nest_python() -> Path:
@@ -42,7 +44,7 @@ def nest_python() -> Path:
 
 def networks(sim, scale: float):
     """Each network built on ``sim``: (name, duration in ms, {group: population})."""
-    dt = 0.1
+    dt = DT
 
     def poisson_layer():
         sources = sim.Population(int(1000 * scale), sim.SpikeSourcePoisson(rate=10.0), label="poisson")
@@ -101,7 +103,7 @@ def run_backend(backend: str, scale: float) -> dict:
         import s2gate.pynn as sim
     out = {}
     for name, duration, build in networks(sim, scale):
-        sim.setup(timestep=0.1, min_delay=0.1, max_delay=1.0, spike_precision="on_grid")
+        sim.setup(timestep=DT, min_delay=DT, max_delay=1.0, spike_precision="on_grid")
         began = time.perf_counter()
         groups = build()
         for population in groups.values():
@@ -115,7 +117,7 @@ def run_backend(backend: str, scale: float) -> dict:
             counts[label] = [len(t) for t in trains]
             first[label] = min((float(t[0]) for t in trains if len(t)), default=None)
             # In steps, to compare exactly: both simulators stamp spikes on the grid.
-            trains_of[label] = [[int(round(float(x) / 0.1)) for x in t.magnitude] for t in trains]
+            trains_of[label] = [[int(round(float(x) / DT)) for x in t.magnitude] for t in trains]
         got = time.perf_counter()
         sim.end()
         out[name] = {

@@ -24,6 +24,12 @@ def spikes_of(population):
     )
 
 
+def setup_on(target, services, **options):
+    """``sim.setup`` on the twin in-process, or on ``target`` through the test lab's gateway."""
+    lab = {} if target is None else {"target": target, "url": services["gateway"].url, "token": "ada-token"}
+    sim.setup(**options, **lab)
+
+
 def job_spikes(result, name, dt):
     """A job's spikes as PyNN stamps them: step k's at the step's end, (k + 1)·dt."""
     s = result.spikes[name]
@@ -32,8 +38,7 @@ def job_spikes(result, name, dt):
 
 def ring(n=8, weight=20.0, target=None, services=None):
     """A ring of IF_curr_delta cells, each exciting the next: one kick goes round."""
-    kwargs = {} if target is None else {"target": target, "url": services["gateway"].url, "token": "ada-token"}
-    sim.setup(timestep=1.0, **kwargs)
+    setup_on(target, services, timestep=1.0)
     kick = sim.Population(1, sim.SpikeSourceArray(spike_times=[5.0]), label="kick")
     cells = sim.Population(n, sim.IF_curr_delta(tau_m=10.0, v_thresh=-55.0, tau_refrac=2.0), label="ring")
     sim.Projection(kick, cells[0:1], sim.AllToAllConnector(), sim.StaticSynapse(weight=weight, delay=1.0))
@@ -74,8 +79,7 @@ def test_a_ring_of_delta_cells_is_the_job_written_directly_here_and_on_the_board
 
 
 def feed_forward(target=None, services=None, steps=200.0):
-    kwargs = {} if target is None else {"target": target, "url": services["gateway"].url, "token": "ada-token"}
-    sim.setup(timestep=0.5, seed=3, **kwargs)
+    setup_on(target, services, timestep=0.5, seed=3)
     source = sim.Population(10, sim.SpikeSourcePoisson(rate=80.0, start=0.0, duration=150.0), label="poisson")
     layers = [
         sim.Population(
@@ -319,8 +323,7 @@ def test_delays_off_the_grid_round_to_its_nearest_step_as_nests_do_and_are_repor
 
 def conductance_chain(target=None, services=None):
     """Three groups of IF_cond_exp cells, each link 13 steps long (a relay chain), twice kicked."""
-    kwargs = {} if target is None else {"target": target, "url": services["gateway"].url, "token": "ada-token"}
-    sim.setup(timestep=0.1, **kwargs)
+    setup_on(target, services, timestep=0.1)
     start = sim.Population(20, sim.SpikeSourceArray(spike_times=[1.0, 30.0]), label="start")
     cell = sim.IF_cond_exp(tau_m=10.0, tau_syn_E=1.0, tau_refrac=2.0, v_thresh=-55.0)
     groups = [sim.Population(20, cell, label=f"cond{k}") for k in range(3)]
@@ -352,8 +355,7 @@ def test_a_cell_records_no_conductance():
 
 
 def synfire(target=None, services=None):
-    kwargs = {} if target is None else {"target": target, "url": services["gateway"].url, "token": "ada-token"}
-    sim.setup(timestep=0.1, **kwargs)
+    setup_on(target, services, timestep=0.1)
     groups = [
         sim.Population(
             20, sim.IF_curr_exp(tau_m=10.0, tau_syn_E=0.5, v_thresh=-60.0, tau_refrac=2.0), label=f"group{k}"
@@ -432,19 +434,19 @@ def chunked_runs(chunks, every):
     block = cells.get_data()
     spikes = spikes_of(cells)
     v = block.segments[0].analogsignals[0].magnitude
-    session = sim.simulator.state.session
+    simulation = sim.simulator.state.simulation
     sim.end()
-    return spikes, v, session
+    return spikes, v, simulation
 
 
 def test_a_run_goes_on_from_where_the_last_stopped():
     # 50 runs of 4 ms are one run of 200 ms, spike for spike and sample for sample, and each
-    # ran only its own steps: the in-process session goes on, nothing is run twice.
-    (once, v_once, _), (chunked, v_chunked, session) = chunked_runs(1, 200.0), chunked_runs(50, 4.0)
+    # ran only its own steps: the in-process simulation goes on, nothing is run twice.
+    (once, v_once, _), (chunked, v_chunked, simulation) = chunked_runs(1, 200.0), chunked_runs(50, 4.0)
     assert len(once) > 100 and chunked == once
     assert v_chunked.shape == v_once.shape == (2001, 30) and np.array_equal(v_chunked, v_once)
-    assert session.native.steps_done == 2000 and len(session.parts) == 50
-    assert [part.steps for part in session.parts] == [40] * 50
+    assert simulation.native.steps_done == 2000 and len(simulation.parts) == 50
+    assert [part.steps for part in simulation.parts] == [40] * 50
 
 
 def test_runs_continue_reset_starts_again_and_the_api_has_pynns_shape(tmp_path):

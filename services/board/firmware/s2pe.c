@@ -477,11 +477,10 @@ static inline __attribute__((always_inline)) void deliver(struct neuron_state *n
     neuron->trace[c] = flush(alpha * neuron->trace[c] + (float)input);
 }
 
-/* MODEL.md §4, steps 1-3: the channels of `model` delivered and decayed, then its drive. A
- * channel the model lacks (lif, alif: gain; lif_gain: inh) has no projections and is not
- * computed. */
-static inline __attribute__((always_inline)) float drive_of(const struct params *p, struct neuron_state *neuron,
-                                                            uint32_t model, uint32_t slot) {
+/* MODEL.md §4, steps 1-2: the channels of `model` delivered and decayed. A channel the model
+ * lacks (lif, alif: gain; lif_gain: inh) has no projections and is not computed. */
+static inline __attribute__((always_inline)) void deliver_all(const struct params *p, struct neuron_state *neuron,
+                                                              uint32_t model, uint32_t slot) {
     deliver(neuron, p->alpha[0], 0, slot);
     if (model != MODEL_LIF_GAIN) {
         deliver(neuron, p->alpha[1], 1, slot);
@@ -489,6 +488,12 @@ static inline __attribute__((always_inline)) float drive_of(const struct params 
     if (model == MODEL_LIF_GAIN || model == MODEL_LIF_GATED) {
         deliver(neuron, p->alpha[2], 2, slot);
     }
+}
+
+/* MODEL.md §4, steps 1-3: the channels of `model` delivered and decayed, then its drive. */
+static inline __attribute__((always_inline)) float drive_of(const struct params *p, struct neuron_state *neuron,
+                                                            uint32_t model, uint32_t slot) {
+    deliver_all(p, neuron, model, slot);
     float exc = neuron->trace[0], inh = neuron->trace[1], gain = neuron->trace[2];
     return flush(model == MODEL_LIF_GAIN ? exc * gain : model == MODEL_LIF_GATED ? exc * gain - inh : exc - inh);
 }
@@ -523,7 +528,7 @@ static inline __attribute__((always_inline)) int update_lif(const struct params 
  * potential, the drive from V before the update; then lif's steps. */
 static inline __attribute__((always_inline)) int update_lif_cond(const struct params *p, struct neuron_state *neuron,
                                                                  uint32_t slot) {
-    drive_of(p, neuron, MODEL_LIF_COND, slot);
+    deliver_all(p, neuron, MODEL_LIF_COND, slot);
     float v = neuron->v;
     float drive = flush((p->g_unit_exc * neuron->trace[0]) * (p->e_exc - v) +
                         (p->g_unit_inh * neuron->trace[1]) * (p->e_inh - v));

@@ -75,7 +75,7 @@ class State(common.control.BaseState):
         self.t_start = 0.0
         self.segment_counter += 1
         self.result = None
-        self.session = None
+        self.simulation = None
         self.job = None
         self.scales: Dict[int, float] = {}
         self.quantisation: Dict[str, dict] = {}
@@ -94,16 +94,17 @@ class State(common.control.BaseState):
         steps = self.steps(tstop)
         if self.target is None:
             # Between runs only a source's set() and what is recorded may change (the rest is
-            # refused until reset()): with neither, the job is the session's, and not built again.
-            if self.session is None or self.session.fingerprint != self._fingerprint():
+            # refused until reset()): with neither, the job is the simulation's, not built again.
+            fingerprint = self._fingerprint()
+            if self.simulation is None or self.simulation.fingerprint != fingerprint:
                 job, scales, quantisation = self.build_job(self, steps)
-                if self.session is None or not self.session.continues(job):
-                    self.session = _Session(job, self.engine)
-                self.session.fingerprint = self._fingerprint()
+                if self.simulation is None or not self.simulation.continues(job):
+                    self.simulation = _Simulation(job, self.engine)
+                self.simulation.fingerprint = fingerprint
             else:
                 job = dict(self.job, run=dict(self.job["run"], steps=steps))
                 scales, quantisation = self.scales, self.quantisation
-            result = self.session.run_to(steps)
+            result = self.simulation.run_to(steps)
         else:
             job, scales, quantisation = self.build_job(self, steps)
             result = self.lab.submit(job, target=self.target).wait().result()
@@ -136,19 +137,19 @@ def _without_run(job: dict) -> str:
     return json.dumps({key: value for key, value in job.items() if key != "run"}, sort_keys=True)
 
 
-class _Session:
-    """An in-process simulation that goes on: a native session of one job and the results of
-    its runs, each from where the one before stopped."""
+class _Simulation:
+    """An in-process simulation that goes on: the native simulation of one job and the results
+    of its runs, each from where the one before stopped."""
 
     def __init__(self, job: dict, engine: str):
         self.key = _without_run(job)
         self.native = _native.Simulation(json.dumps(job), engine)
         self.parts: List[Result] = []
-        #: ``State._fingerprint()`` of the network the session's job was last built from.
+        #: ``State._fingerprint()`` of the network the simulation's job was last built from.
         self.fingerprint: tuple = ()
 
     def continues(self, job: dict) -> bool:
-        """Whether ``job`` is this session's network and stimulus, for any number of steps."""
+        """Whether ``job`` is this simulation's network and stimulus, for any number of steps."""
         return _without_run(job) == self.key
 
     def run_to(self, steps: int) -> "_Joined":
