@@ -35,6 +35,10 @@ pub struct Job {
     /// wherever a neuron runs); populations not listed are placed by the mapper alone.
     #[cfg_attr(feature = "openapi", schema(required = false))]
     pub placement: Vec<Placement>,
+    /// Currents injected into neurons (PyNN's current sources), added to their `bias` step by
+    /// step (MODEL.md §6b).
+    #[cfg_attr(feature = "openapi", schema(required = false))]
+    pub currents: Vec<CurrentInjection>,
 }
 
 /// At most `max_neurons_per_pe` neurons of `population` on one PE of a board (py-spinnaker2's
@@ -604,6 +608,98 @@ impl PoissonRefractory {
     pub fn draws(&self) -> Poisson {
         Poisson { p: self.p.clone(), seed: self.seed, start: self.start, stop: self.stop }
     }
+}
+
+/// A current injected into some neurons of one population (MODEL.md §6b): from step to step its
+/// value is added to each one's `bias`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct CurrentInjection {
+    /// The population, of a model that reads `bias`.
+    pub population: String,
+    /// The neurons it reaches, by index in the population, each once; absent: every neuron.
+    #[serde(default)]
+    pub neurons: Option<Vec<u32>>,
+    /// Its value at each step.
+    pub source: CurrentSource,
+}
+
+/// The value of an injected current at each step, in the membrane's units per step (as `bias`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(rename_all = "snake_case")]
+pub enum CurrentSource {
+    /// Piecewise constant: from each change's step on, its amplitude; 0 before the first. The
+    /// steps strictly increase (PyNN's `DCSource` is two changes, `StepCurrentSource` its list).
+    Steps(Vec<CurrentChange>),
+    /// `offset + amplitude·sin(2π·turns)` over `[start, stop)`, the turns counted in 2⁻³² of a
+    /// turn (PyNN's `ACSource`).
+    Sine(SineCurrent),
+    /// `mean + stdev·normal(seed, i, k)` over `[start, stop)`, a new draw every `interval`
+    /// steps (PyNN's `NoisyCurrentSource`).
+    Noise(NoiseCurrent),
+}
+
+/// From step `step` on, the current is `amplitude`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct CurrentChange {
+    /// The first step of the amplitude.
+    pub step: u32,
+    /// The current from then on.
+    pub amplitude: f32,
+}
+
+/// A sinusoidal current; at step `t` of `[start, stop)` its phase is
+/// `phase + frequency·(t − start)` turns in units of 2⁻³² (wrapping), exact integers.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct SineCurrent {
+    /// The sine's amplitude.
+    pub amplitude: f32,
+    /// Added to the sine while the source is on (default 0).
+    #[serde(default)]
+    pub offset: f32,
+    /// Turns per step, in units of 2⁻³² of a turn.
+    pub frequency: u32,
+    /// The phase at `start`, in units of 2⁻³² of a turn (default 0).
+    #[serde(default)]
+    pub phase: u32,
+    /// First step of the range (default 0).
+    #[serde(default)]
+    pub start: u32,
+    /// Exclusive end; absent means the end of the run.
+    #[serde(default)]
+    pub stop: Option<u32>,
+}
+
+/// A noisy current: a new value every `interval` steps from `start`, drawn per neuron.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct NoiseCurrent {
+    /// The current's mean.
+    pub mean: f32,
+    /// Its standard deviation.
+    pub stdev: f32,
+    /// Seed of the draws; with the neuron's index and the draw's number it fixes each value.
+    pub seed: u64,
+    /// Steps each drawn value holds, at least 1 (default 1).
+    #[serde(default = "one_step")]
+    pub interval: u32,
+    /// First step of the range (default 0).
+    #[serde(default)]
+    pub start: u32,
+    /// Exclusive end; absent means the end of the run.
+    #[serde(default)]
+    pub stop: Option<u32>,
+}
+
+fn one_step() -> u32 {
+    1
 }
 
 fn zero_phase() -> PerNeuron<u32> {

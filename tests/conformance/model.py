@@ -74,6 +74,40 @@ def normal(seed, i, t):
     return total / 65536.0
 
 
+SINE = [struct.unpack("<f", struct.pack("<I", c))[0] for c in (0x3FC90FDA, 0xBF255DDC, 0x3DA333D4, 0xBB991C17, 0x391E4C4E)]
+
+
+def sine(x):
+    """sin(2 pi x / 2^32) by section 6b's integers and polynomial."""
+    q, r = x >> 30, x & 0x3FFFFFFF
+    if q & 1:
+        r = 0x40000000 - r
+    y = mul(f32(float(r)), 2.0**-30)
+    z = mul(y, y)
+    c1, c3, c5, c7, c9 = SINE
+    s = mul(y, add(c1, mul(z, add(c3, mul(z, add(c5, mul(z, add(c7, mul(z, c9)))))))))
+    return -s if q >= 2 else s
+
+
+def current(source, i, t):
+    """An injected current's value at step t for neuron i (section 6b)."""
+    ((kind, c),) = source.items()
+    if kind == "steps":
+        value = 0.0
+        for change in c:
+            if change["step"] <= t:
+                value = f32(change["amplitude"])
+        return value
+    stop = c.get("stop")
+    if t < c.get("start", 0) or (stop is not None and t >= stop):
+        return 0.0
+    if kind == "sine":
+        turns = (c.get("phase", 0) + c["frequency"] * (t - c.get("start", 0))) % 2**32
+        return flush(add(f32(c.get("offset", 0.0)), mul(f32(c["amplitude"]), sine(turns))))
+    draw_number = (t - c.get("start", 0)) // c.get("interval", 1)
+    return flush(add(f32(c["mean"]), mul(f32(c["stdev"]), normal(c["seed"], i, draw_number))))
+
+
 def per(value, i):
     return value[i] if isinstance(value, list) else value
 
@@ -194,6 +228,16 @@ def main():
         size = pops[index[s["population"]]]["size"]
         stimulus.setdefault(index[s["population"]], []).extend((g, [0] * size) for g in s["generators"])
 
+    # Per neuron of a population with injected currents, the sources that reach it, in job order.
+    injected = {}
+    for c in job.get("currents", []):
+        k = index[c["population"]]
+        for i in range(pops[k]["size"]):
+            injected.setdefault(base[k] + i, [])
+        reached = c.get("neurons")
+        for i in range(pops[k]["size"]) if reached is None else reached:
+            injected[base[k] + i].append(c["source"])
+
     recorded = []
     for k, p in enumerate(pops):
         rec = p.get("record", {}).get("voltages", "none")
@@ -227,11 +271,17 @@ def main():
                 else:
                     raise ValueError(f"unknown model {model}")
                 drive = flush(drive)
+                bias = q["bias"]
+                if g in injected:
+                    total = 0.0
+                    for source in injected[g]:
+                        total = flush(add(total, current(source, i, t)))
+                    bias = flush(add(bias, total))
                 if model == "izhikevich":
-                    current, u, v = add(drive, q["bias"]), st["u"], st["v"]
+                    current_in, u, v = add(drive, bias), st["u"], st["v"]
                     for _ in range(2):
                         quadratic = add(add(mul(mul(f32(0.04), v), v), mul(5.0, v)), 140.0)
-                        v = flush(add(v, mul(0.5, add(sub(quadratic, u), current))))
+                        v = flush(add(v, mul(0.5, add(sub(quadratic, u), current_in))))
                     u = flush(add(u, mul(q["a"], sub(mul(q["b"], v), u))))
                     spiked = v >= 30.0
                     st["v"], st["u"] = (q["c"], flush(add(u, q["d"]))) if spiked else (v, u)
@@ -262,7 +312,7 @@ def main():
                 if st["r"] > 0:
                     st["r"] -= 1
                 else:
-                    v = flush(add(add(mul(q["beta"], st["v"]), drive), q["bias"]))
+                    v = flush(add(add(mul(q["beta"], st["v"]), drive), bias))
                     drawn = model != "lif_prob" or draw(q["seed"], i, t) < math.floor(q["firing_prob"] * 4294967296.0)
                     if v >= threshold and drawn:
                         spiked = True

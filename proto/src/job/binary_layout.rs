@@ -4,8 +4,9 @@
 //! `adapt_increment`, `a`, `b`, `c`, `d`, `firing_prob` and `seed` among the parameters and a
 //! projection's `weights` format. Layout 3 adds the job's `placement` after its run settings.
 //! Layout 4 adds `lif_cond`'s `e_exc`, `e_inh`, `g_unit_exc` and `g_unit_inh` to the parameters.
+//! Layout 5 adds the job's injected `currents` after its placement.
 //! A job of an older layout decodes to the job it always meant (the new parameters at their
-//! defaults, no placement), so the jobs a store holds and older clients' submissions survive an
+//! defaults, no placement, no currents), so the jobs a store holds and older clients' submissions survive an
 //! upgrade.
 
 use super::*;
@@ -23,13 +24,15 @@ macro_rules! moved {
 use serde::{Deserializer, Serializer};
 
 /// The layout this build writes.
-const LAYOUT: u32 = 4;
+const LAYOUT: u32 = 5;
 
 impl Serialize for Job {
     fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
         let binary = !serializer.is_human_readable();
         let placed = binary || !self.placement.is_empty();
-        let mut job = serializer.serialize_struct("Job", 5 + binary as usize + placed as usize)?;
+        let injected = binary || !self.currents.is_empty();
+        let fields = 5 + binary as usize + placed as usize + injected as usize;
+        let mut job = serializer.serialize_struct("Job", fields)?;
         if binary {
             job.serialize_field("layout", &LAYOUT)?;
         }
@@ -40,6 +43,9 @@ impl Serialize for Job {
         job.serialize_field("run", &self.run)?;
         if placed {
             job.serialize_field("placement", &self.placement)?;
+        }
+        if injected {
+            job.serialize_field("currents", &self.currents)?;
         }
         job.end()
     }
@@ -58,17 +64,19 @@ struct Text {
     run: RunSettings,
     #[serde(default)]
     placement: Vec<Placement>,
+    #[serde(default)]
+    currents: Vec<CurrentInjection>,
 }
 
 impl<'de> Deserialize<'de> for Job {
     fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
         if deserializer.is_human_readable() {
-            let Text { format, name, network, stimulus, run, placement } = Text::deserialize(deserializer)?;
-            return Ok(Job { format, name, network, stimulus, run, placement });
+            let Text { format, name, network, stimulus, run, placement, currents } = Text::deserialize(deserializer)?;
+            return Ok(Job { format, name, network, stimulus, run, placement, currents });
         }
-        // The fields of layouts 3 and 4, of which older layouts have fewer: postcard's tuples
-        // take what they are asked for, and the visitor asks only for its layout's.
-        deserializer.deserialize_tuple(7, Binary)
+        // The fields of layout 5, of which older layouts have fewer: postcard's tuples take what
+        // they are asked for, and the visitor asks only for its layout's.
+        deserializer.deserialize_tuple(8, Binary)
     }
 }
 
@@ -78,7 +86,7 @@ impl<'de> Visitor<'de> for Binary {
     type Value = Job;
 
     fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
-        f.write_str("a job in postcard layout 1, 2, 3 or 4")
+        f.write_str("a job in postcard layout 1 to 5")
     }
 
     fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Job, A::Error> {
@@ -96,18 +104,19 @@ impl<'de> Visitor<'de> for Binary {
                 let network = seq.next_element::<frozen::Layout3>()?.ok_or_else(|| missing(3))?;
                 (format, (name, Network::from(network)))
             }
-            LAYOUT => {
+            4 | LAYOUT => {
                 let format = seq.next_element()?.ok_or_else(|| missing(1))?;
                 let name = seq.next_element()?.ok_or_else(|| missing(2))?;
                 (format, (name, seq.next_element()?.ok_or_else(|| missing(3))?))
             }
-            other => return Err(de::Error::custom(format!("job layout {other} is not one this build reads (1 to 4)"))),
+            other => return Err(de::Error::custom(format!("job layout {other} is not one this build reads (1 to 5)"))),
         };
         let (name, network) = network;
         let stimulus = seq.next_element()?.ok_or_else(|| missing(4))?;
         let run = seq.next_element()?.ok_or_else(|| missing(5))?;
         let placement = if layout >= 3 { seq.next_element()?.ok_or_else(|| missing(6))? } else { Vec::new() };
-        Ok(Job { format, name, network, stimulus, run, placement })
+        let currents = if layout >= 5 { seq.next_element()?.ok_or_else(|| missing(7))? } else { Vec::new() };
+        Ok(Job { format, name, network, stimulus, run, placement, currents })
     }
 }
 
@@ -358,6 +367,41 @@ mod tests {
         assert_eq!(codec::job_from_json(&json).unwrap(), job);
         // Without one, JSON says nothing of placement.
         assert!(!codec::to_json(&Job { placement: Vec::new(), ..job }).contains("placement"));
+    }
+
+    #[test]
+    fn a_job_stored_in_layout_4_decodes_to_the_same_job_without_currents() {
+        let mut job = job();
+        job.network.populations[1].params.e_exc = 2.5.into();
+        #[derive(serde::Serialize)]
+        struct Old<'a>(u32, u32, &'a str, &'a Network, &'a [SourceStimulus], &'a RunSettings, &'a [Placement]);
+        let old =
+            codec::to_postcard(&Old(4, job.format, &job.name, &job.network, &job.stimulus, &job.run, &job.placement));
+        assert_eq!(codec::from_postcard::<Job>(&old).unwrap(), job);
+    }
+
+    #[test]
+    fn currents_go_through_postcard_and_json() {
+        let mut job = job();
+        let name = job.network.populations[1].name.clone();
+        let changes = vec![CurrentChange { step: 3, amplitude: 0.25 }, CurrentChange { step: 9, amplitude: 0.0 }];
+        let sine = SineCurrent { amplitude: 0.5, offset: 0.1, frequency: 1 << 26, phase: 7, start: 2, stop: Some(40) };
+        let noise = NoiseCurrent { mean: 0.5, stdev: 0.25, seed: 11, interval: 10, start: 0, stop: None };
+        job.currents = [CurrentSource::Steps(changes), CurrentSource::Sine(sine), CurrentSource::Noise(noise)]
+            .into_iter()
+            .enumerate()
+            .map(|(k, source)| CurrentInjection {
+                population: name.clone(),
+                neurons: (k != 1).then(|| vec![k as u32]),
+                source,
+            })
+            .collect();
+        assert_eq!(codec::from_postcard::<Job>(&codec::to_postcard(&job)).unwrap(), job);
+        let json = codec::to_json(&job);
+        assert!(json.contains(r#""currents":[{"population":"#), "{json}");
+        assert_eq!(codec::job_from_json(&json).unwrap(), job);
+        // Without any, JSON says nothing of currents.
+        assert!(!codec::to_json(&Job { currents: Vec::new(), ..job }).contains("currents"));
     }
 
     #[test]

@@ -192,12 +192,14 @@ pub fn combine<L: Lanes>(model: Model, exc: L, inh: L, gain: L) -> L {
     })
 }
 
+mod currents;
 mod definition;
 mod draws;
 mod neurons;
 #[cfg(test)]
 mod tests;
 
+pub use currents::*;
 pub use definition::*;
 pub use draws::*;
 pub use neurons::*;

@@ -223,3 +223,54 @@ fn a_conductance_pulls_the_membrane_toward_its_reversal_potential_and_no_further
     }
     assert!(v > 3.99, "{v}");
 }
+
+#[test]
+fn the_sine_of_turns_is_within_its_bound_everywhere_and_exact_at_its_vectors() {
+    // MODEL.md §6b's test vectors.
+    assert_eq!(sine_turns(0).to_bits(), 0);
+    assert_eq!(sine_turns(1 << 30).to_bits(), 0x3F7F_FFFF);
+    assert_eq!(sine_turns(1 << 31).to_bits(), 0x8000_0000);
+    assert_eq!(sine_turns(3 << 30).to_bits(), 0xBF7F_FFFF);
+    assert_eq!(sine_turns(0x1555_5555).to_bits(), 0x3F00_0000, "a twelfth of a turn: sin 30° = 0.5");
+    // Odd symmetry and the bound over a sweep of every quarter.
+    let mut worst = 0.0f64;
+    for k in 0..200_000u32 {
+        let turns = k.wrapping_mul(21_474_836).wrapping_add(k >> 3);
+        let exact = (turns as f64 / 4_294_967_296.0 * std::f64::consts::TAU).sin();
+        worst = worst.max((sine_turns(turns) as f64 - exact).abs());
+        assert_eq!(sine_turns(turns.wrapping_neg()).abs().to_bits(), sine_turns(turns).abs().to_bits());
+    }
+    assert!(worst < 2.2e-7, "{worst}");
+}
+
+#[test]
+fn a_current_has_its_value_only_within_its_range() {
+    use crate::{CurrentChange, CurrentSource, NoiseCurrent, SineCurrent};
+    let steps = CurrentSource::Steps(vec![
+        CurrentChange { step: 2, amplitude: 0.5 },
+        CurrentChange { step: 5, amplitude: -0.25 },
+        CurrentChange { step: 7, amplitude: 0.0 },
+    ]);
+    let values: Vec<f32> = (0..9).map(|t| current_value(&steps, 0, t)).collect();
+    assert_eq!(values, [0.0, 0.0, 0.5, 0.5, 0.5, -0.25, -0.25, 0.0, 0.0]);
+    // A quarter turn per step from phase 0: 0, 1, 0, −1 (the polynomial's ends), off at 6.
+    let sine = CurrentSource::Sine(SineCurrent {
+        amplitude: 2.0,
+        offset: 1.0,
+        frequency: 1 << 30,
+        phase: 0,
+        start: 2,
+        stop: Some(6),
+    });
+    let values: Vec<f32> = (0..7).map(|t| current_value(&sine, 3, t)).collect();
+    assert_eq!(values, [0.0, 0.0, 1.0, 3.0, 1.0, -0.9999999, 0.0]);
+    // A new draw every 3 steps from the start, each neuron its own.
+    let noise = CurrentSource::Noise(NoiseCurrent { mean: 0.5, stdev: 0.25, seed: 9, interval: 3, start: 4, stop: None });
+    assert_eq!(current_value(&noise, 1, 3), 0.0);
+    for t in 4..13 {
+        let expected = 0.5 + 0.25 * normal_draw(9, 1, (t - 4) / 3);
+        assert_eq!(current_value(&noise, 1, t).to_bits(), expected.to_bits(), "step {t}");
+    }
+    assert_ne!(current_value(&noise, 1, 4), current_value(&noise, 2, 4));
+    assert_eq!(biased(0.25, add_current(add_current(0.0, 0.5), -0.75)), 0.0);
+}

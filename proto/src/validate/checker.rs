@@ -367,4 +367,72 @@ impl<'a> Checker<'a> {
         }
         self.limit("stimulus", "listed stimulus spikes", listed_spikes, self.limits.max_stimulus_spikes);
     }
+
+    /// The job's injected currents (MODEL.md §6b); paths start at `currents`. Each names a
+    /// population of a model with a bias and its neurons once each; the per-step work (neurons
+    /// reached) counts against the stored synapses' limit, the listed changes against the
+    /// listed spikes'.
+    pub(super) fn currents(&mut self, currents: &[CurrentInjection]) {
+        let (mut reached, mut changes) = (0u64, 0u64);
+        for (i, injection) in currents.iter().enumerate() {
+            let path = format!("currents[{i}]");
+            let Some(pop) = self.population(format!("{path}.population"), &injection.population) else {
+                continue;
+            };
+            if !pop.model.definition().params.contains(&Param::Bias) {
+                let problem = Problem::NoCurrentInput { name: pop.name.clone(), model: pop.model.name() };
+                self.fail(format!("{path}.population"), problem);
+            }
+            match &injection.neurons {
+                Some(neurons) => {
+                    let mut seen = std::collections::HashSet::new();
+                    for (k, &n) in neurons.iter().enumerate() {
+                        let npath = format!("{path}.neurons[{k}]");
+                        if self.index(npath.clone(), n, pop) && !seen.insert(n) {
+                            self.fail(npath, Problem::DuplicateNeuron { index: n });
+                        }
+                    }
+                    reached += neurons.len() as u64;
+                }
+                None => reached += pop.size as u64,
+            }
+            let finite = |checker: &mut Self, field: &str, value: f32| {
+                if !value.is_finite() {
+                    checker.fail(format!("{path}.source.{field}"), Problem::NotFinite { value: value as f64 });
+                }
+            };
+            let range = |checker: &mut Self, field: &str, start: u32, stop: Option<u32>| {
+                if let Some(stop) = stop.filter(|&stop| stop < start) {
+                    checker.fail(format!("{path}.source.{field}.stop"), Problem::BadRange { from: start, to: stop });
+                }
+            };
+            match &injection.source {
+                CurrentSource::Steps(list) => {
+                    for (k, change) in list.iter().enumerate() {
+                        finite(self, &format!("steps[{k}].amplitude"), change.amplitude);
+                        if k > 0 && change.step <= list[k - 1].step {
+                            let problem = Problem::StepsNotIncreasing { step: change.step, previous: list[k - 1].step };
+                            self.fail(format!("{path}.source.steps[{k}].step"), problem);
+                        }
+                    }
+                    changes += list.len() as u64;
+                }
+                CurrentSource::Sine(sine) => {
+                    finite(self, "sine.amplitude", sine.amplitude);
+                    finite(self, "sine.offset", sine.offset);
+                    range(self, "sine", sine.start, sine.stop);
+                }
+                CurrentSource::Noise(noise) => {
+                    finite(self, "noise.mean", noise.mean);
+                    finite(self, "noise.stdev", noise.stdev);
+                    range(self, "noise", noise.start, noise.stop);
+                    if noise.interval == 0 {
+                        self.fail(format!("{path}.source.noise.interval"), Problem::Zero);
+                    }
+                }
+            }
+        }
+        self.limit("currents", "neurons reached by currents", reached, self.limits.max_synapses);
+        self.limit("currents", "listed current changes", changes, self.limits.max_stimulus_spikes);
+    }
 }

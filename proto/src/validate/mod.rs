@@ -97,6 +97,10 @@ fn check(job: &Job, limits: &Limits) -> Result<(), SpecErrors> {
         }
     }
     placement(job).for_each(|e| errors.push(e));
+    if let Err(rest) = currents(job, limits) {
+        errors.more += rest.more;
+        rest.errors.into_iter().for_each(|e| errors.push(e));
+    }
     if errors.errors.is_empty() {
         Ok(())
     } else {
@@ -141,6 +145,20 @@ pub fn validate_parts(
     limits: &Limits,
 ) -> Result<(), SpecErrors> {
     Checker { network, stimulus, run, limits, errors: SpecErrors::default(), by_name: HashMap::new() }.check()
+}
+
+/// The job's injected currents, against its network.
+fn currents(job: &Job, limits: &Limits) -> Result<(), SpecErrors> {
+    let (network, run) = (&job.network, &job.run);
+    // Reversed, so a name used twice resolves to its first population, as the checks of the network do.
+    let by_name = network.populations.iter().enumerate().rev().map(|(i, p)| (p.name.as_str(), i)).collect();
+    let mut checker = Checker { network, stimulus: &[], run, limits, errors: SpecErrors::default(), by_name };
+    checker.currents(&job.currents);
+    if checker.errors.is_empty() {
+        Ok(())
+    } else {
+        Err(checker.errors)
+    }
 }
 
 /// Check stimulus for an already validated network (live inputs); paths start at `stimulus`.

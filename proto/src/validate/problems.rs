@@ -196,6 +196,28 @@ pub enum Problem {
         /// The step of the update.
         step: u32,
     },
+    /// A current is injected into a population whose model has no input current (`bias`).
+    #[error("population {name:?} is a {model}, which takes no injected current (it has no bias)")]
+    NoCurrentInput {
+        /// Name of the population.
+        name: String,
+        /// Its model, e.g. `qubo_neuron`.
+        model: &'static str,
+    },
+    /// A neuron is listed twice in one list that names each once.
+    #[error("neuron {index} is listed twice")]
+    DuplicateNeuron {
+        /// The neuron's index.
+        index: u32,
+    },
+    /// A step of a list that must strictly increase does not.
+    #[error("step {step} does not come after the step before it, {previous}")]
+    StepsNotIncreasing {
+        /// The step given.
+        step: u32,
+        /// The step before it in the list.
+        previous: u32,
+    },
     /// A size of the job is over one of the service's `Limits`.
     #[error("{what} is {value}, over the limit of {limit}")]
     LimitExceeded {

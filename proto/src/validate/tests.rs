@@ -34,9 +34,7 @@ fn errors(value: serde_json::Value) -> Vec<String> {
 }
 
 fn with(edit: impl FnOnce(&mut serde_json::Value)) -> Vec<String> {
-    let mut value = base();
-    edit(&mut value);
-    errors(value)
+    errors(with_value(edit))
 }
 
 #[test]
@@ -301,4 +299,65 @@ fn parse_errors_name_the_place() {
 fn voltages_of_sources_cannot_be_recorded() {
     let e = with(|j| j["network"]["populations"][2]["record"] = serde_json::json!({"voltages": "all"}));
     assert_eq!(e, ["network.populations[2].record.voltages: a spike_source has no membrane voltage to record"]);
+}
+
+#[test]
+fn currents_are_checked_field_by_field() {
+    let ok = with(|v| {
+        v["currents"] = serde_json::json!([
+            {"population": "wta", "source": {"steps": [{"step": 0, "amplitude": 0.5}, {"step": 10, "amplitude": 0}]}},
+            {"population": "rot", "neurons": [1, 3], "source": {"sine": {"amplitude": 0.5, "frequency": 4000}}},
+            {"population": "wta", "neurons": [0], "source": {"noise": {"mean": 0.1, "stdev": 0.2, "seed": 3}}}
+        ])
+    });
+    assert!(ok.is_empty(), "{ok:?}");
+    let bad = with(|v| {
+        v["currents"] = serde_json::json!([
+            {"population": "src", "source": {"steps": []}},
+            {"population": "wta", "neurons": [1, 4, 1], "source": {"steps": [{"step": 5, "amplitude": 1}, {"step": 5, "amplitude": 2}]}},
+            {"population": "rot", "source": {"noise": {"mean": 0, "stdev": 1, "seed": 3, "interval": 0, "start": 9, "stop": 4}}},
+            {"population": "nope", "source": {"steps": []}}
+        ])
+    });
+    assert_eq!(
+        bad,
+        [
+            r#"currents[0].population: population "src" is a spike_source, which takes no injected current (it has no bias)"#,
+            r#"currents[1].neurons[1]: index 4 is out of range for population "wta" of size 4"#,
+            "currents[1].neurons[2]: neuron 1 is listed twice",
+            "currents[1].source.steps[1].step: step 5 does not come after the step before it, 5",
+            "currents[2].source.noise.stop: range is empty or reversed: from 9 to 4",
+            "currents[2].source.noise.interval: must be at least 1",
+            r#"currents[3].population: no population is called "nope""#,
+        ]
+    );
+}
+
+#[test]
+fn what_currents_cost_is_bounded() {
+    let job = job_from_json(
+        &with_value(|v| {
+            v["currents"] = serde_json::json!([
+                {"population": "wta", "source": {"steps": [{"step": 0, "amplitude": 0.5}, {"step": 1, "amplitude": 0}]}},
+                {"population": "rot", "source": {"sine": {"amplitude": 0.5, "frequency": 4000}}}
+            ])
+        })
+        .to_string(),
+    )
+    .unwrap();
+    let limits = Limits { max_synapses: 7, max_stimulus_spikes: 1, ..Limits::default() };
+    let errors: Vec<String> = validate(&job, &limits).unwrap_err().errors.iter().map(|e| e.to_string()).collect();
+    assert_eq!(
+        errors,
+        [
+            "currents: neurons reached by currents is 8, over the limit of 7",
+            "currents: listed current changes is 2, over the limit of 1",
+        ]
+    );
+}
+
+fn with_value(edit: impl FnOnce(&mut serde_json::Value)) -> serde_json::Value {
+    let mut value = base();
+    edit(&mut value);
+    value
 }

@@ -44,6 +44,7 @@ fn job(populations: Vec<Population>, projections: Vec<Projection>, stimulus: Vec
         stimulus,
         run: RunSettings { steps: STEPS, batch_steps: STEPS },
         placement: Vec::new(),
+        currents: Vec::new(),
     }
 }
 

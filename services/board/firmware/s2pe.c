@@ -21,6 +21,10 @@ enum { MODEL_LIF = 0, MODEL_LIF_GAIN = 1, MODEL_LIF_GATED = 2, MODEL_SPIKE_SOURC
        MODEL_LIF_PROB = 6, MODEL_QUBO_NEURON = 7, MODEL_LIF_COND = 8, MODELS = 9 };
 enum { ROW_ONE_TO_ONE = 0, ROW_RING_SHIFT = 1, ROW_ALL_TO_ALL = 2, ROW_LIST = 3, ROW_WIDE_LIST = 4 };
 enum { PROGRAM_STORED = 0, PROGRAM_PERIODIC = 1, PROGRAM_POISSON = 2, PROGRAM_POISSON_REFRACTORY = 3 };
+enum { CURRENT_STEPS = 0, CURRENT_SINE = 1, CURRENT_NOISE = 2 };
+/* Bytes of a sine's and a noise's values after their targets (LAYOUT.md, "Stimulus"). */
+#define SINE_BYTES 24u
+#define NOISE_BYTES 32u
 
 #define HEADER_BYTES 84u
 #define MAX_NEURONS 256u
@@ -95,6 +99,10 @@ static struct neuron_state *neuron_states(uint8_t *sram) {
     return (struct neuron_state *)(void *)(sram + region_offset(sram, REGION_STATE) + S2PE_STATE_BYTES_PER_PE);
 }
 static uint32_t *program_cursors(uint8_t *sram) { return (uint32_t *)(void *)neuron_states(sram); }
+/* A neuron PE with injected currents (a stimulus region): the tick's sum of each neuron's
+ * currents after the neurons' states, then a cursor per current. */
+static int has_currents(const uint8_t *sram) { return region_length(sram, REGION_STIMULUS) != 0; }
+static float *current_sums(uint8_t *sram) { return (float *)(void *)(neuron_states(sram) + neurons_of(sram)); }
 
 /* MODEL.md §1: results below 2^-126 in magnitude (zeros, subnormals) become +0.0; a NaN becomes
  * the quiet NaN 0x7fc00000, because x86 and Arm generate NaNs of different signs. On the
@@ -318,6 +326,52 @@ static int32_t check_stimulus(const uint8_t *sram, uint32_t n, uint32_t *program
     return S2PE_OK;
 }
 
+/* A neuron PE's currents: every target a neuron of the PE, every list inside the region, every
+ * noise interval at least 1. `*currents`: their count. */
+static int32_t check_currents(const uint8_t *sram, uint32_t n, uint32_t *currents) {
+    const uint8_t *s = region(sram, REGION_STIMULUS);
+    uint32_t len = region_length(sram, REGION_STIMULUS);
+    if (len == 0) {
+        return S2PE_OK;
+    }
+    if (len < 4) {
+        return S2PE_BAD_CURRENT;
+    }
+    *currents = rd32(s);
+    uint32_t at = 4;
+    for (uint32_t k = 0; k < *currents; k++) {
+        if (len - at < 3) {
+            return S2PE_BAD_CURRENT;
+        }
+        uint32_t kind = s[at], targets = rd16(s + at + 1);
+        at += 3;
+        if (targets > len - at) {
+            return S2PE_BAD_CURRENT;
+        }
+        for (uint32_t t = 0; t < targets; t++) {
+            if (s[at + t] >= n) {
+                return S2PE_BAD_CURRENT;
+            }
+        }
+        at += targets;
+        uint32_t values = kind == CURRENT_SINE ? SINE_BYTES : kind == CURRENT_NOISE ? NOISE_BYTES : 4;
+        if (kind > CURRENT_NOISE || len - at < values) {
+            return S2PE_BAD_CURRENT;
+        }
+        if (kind == CURRENT_STEPS) {
+            if (rd32(s + at) > (len - at - 4) / 8) {
+                return S2PE_BAD_CURRENT;
+            }
+            values += 8 * rd32(s + at);
+        }
+        if (kind == CURRENT_NOISE && rd32(s + at + 16) == 0) {
+            return S2PE_BAD_CURRENT;
+        }
+        at += values;
+    }
+    return S2PE_OK;
+}
+
 static int32_t check_recording(const uint8_t *sram, uint32_t n) {
     const uint8_t *r = region(sram, REGION_RECORDING);
     uint32_t len = region_length(sram, REGION_RECORDING);
@@ -371,11 +425,14 @@ int32_t s2pe_boot(uint8_t *sram, uint32_t sram_bytes) {
         return S2PE_REGION_TRUNCATED;
     }
     int32_t status;
-    uint32_t programs = 0, per_neuron = 0;
+    uint32_t programs = 0, per_neuron = 0, currents = 0;
     if (kind == KIND_NEURONS) {
         status = check_params(sram, n);
         if (status == S2PE_OK) {
             status = check_table(sram, n);
+        }
+        if (status == S2PE_OK) {
+            status = check_currents(sram, n, &currents);
         }
     } else {
         status = check_stimulus(sram, n, &programs, &per_neuron);
@@ -386,8 +443,9 @@ int32_t s2pe_boot(uint8_t *sram, uint32_t sram_bytes) {
     if (status != S2PE_OK) {
         return status;
     }
+    uint64_t driven = kind == KIND_NEURONS && has_currents(sram) ? (uint64_t)n + currents : 0;
     uint64_t state_bytes = S2PE_STATE_BYTES_PER_PE +
-        (kind == KIND_NEURONS ? (uint64_t)n * S2PE_STATE_BYTES_PER_NEURON
+        (kind == KIND_NEURONS ? (uint64_t)n * S2PE_STATE_BYTES_PER_NEURON + driven * S2PE_STATE_BYTES_PER_CURRENT
                               : ((uint64_t)programs + (uint64_t)per_neuron * n) * S2PE_STATE_BYTES_PER_PROGRAM);
     if (region_length(sram, REGION_STATE) < state_bytes) {
         return S2PE_STATE_TOO_SMALL;
@@ -594,10 +652,11 @@ static inline __attribute__((always_inline)) int update_izhikevich(const struct 
 
 /* Every neuron of the PE by `model`, neuron i's parameters at `stride` * i (0: one record for
  * all); `hoist`: the one record read once into a local (the compiler cannot hoist loads from
- * SRAM that the loop also writes). Always inlined with constants, so each model gets a loop of
- * its own. */
+ * SRAM that the loop also writes); `sums`: the tick's injected currents, added to each bias
+ * (MODEL.md §6b), or null. Always inlined with constants, so each model gets a loop of its own. */
 static inline __attribute__((always_inline)) void update_model(uint8_t *sram, struct pe_state *st, uint32_t slot,
-                                                               uint32_t model, uint32_t stride, int hoist) {
+                                                               uint32_t model, uint32_t stride, int hoist,
+                                                               const float *sums) {
     const uint8_t *params = region(sram, REGION_PARAMS) + 5;
     uint32_t n = neurons_of(sram);
     struct neuron_state *ns = neuron_states(sram);
@@ -610,6 +669,9 @@ static inline __attribute__((always_inline)) void update_model(uint8_t *sram, st
         struct params own;
         if (!hoist) {
             own = params_at(params + stride * i, model);
+        }
+        if (!hoist && sums) {
+            own.bias = flush(own.bias + sums[i]);
         }
         const struct params *p = hoist ? &shared : &own;
         int spiked = model == MODEL_ALIF         ? update_alif(p, &ns[i], slot)
@@ -624,15 +686,17 @@ static inline __attribute__((always_inline)) void update_model(uint8_t *sram, st
     }
 }
 
-/* The loop of each model: the lif family's twice, its common uniform case reading its record
- * once; the others' once, a uniform record read per neuron (code space: the program has 10 KiB). */
+/* The loop of each model: the lif family's twice, its common uniform case without currents
+ * reading its record once; the others' once, a uniform record read per neuron (code space: the
+ * program has 12 KiB). */
 #define MODEL_LOOP(name, model, bytes)                                                                           \
-    static void name(uint8_t *sram, struct pe_state *st, uint32_t slot, int uniform) {                           \
-        uniform ? update_model(sram, st, slot, model, 0, 1) : update_model(sram, st, slot, model, bytes, 0);     \
+    static void name(uint8_t *sram, struct pe_state *st, uint32_t slot, int uniform, const float *sums) {        \
+        uniform && !sums ? update_model(sram, st, slot, model, 0, 1, 0)                                          \
+                         : update_model(sram, st, slot, model, uniform ? 0 : bytes, 0, sums);                    \
     }
 #define MODEL_LOOP_ONCE(name, model, bytes)                                                                      \
-    static void name(uint8_t *sram, struct pe_state *st, uint32_t slot, int uniform) {                           \
-        update_model(sram, st, slot, model, uniform ? 0 : bytes, 0);                                             \
+    static void name(uint8_t *sram, struct pe_state *st, uint32_t slot, int uniform, const float *sums) {        \
+        update_model(sram, st, slot, model, uniform ? 0 : bytes, 0, sums);                                       \
     }
 MODEL_LOOP(run_lif, MODEL_LIF, MEMBRANE_RECORD_BYTES)
 MODEL_LOOP(run_lif_gain, MODEL_LIF_GAIN, MEMBRANE_RECORD_BYTES)
@@ -647,7 +711,7 @@ MODEL_LOOP_ONCE(run_lif_cond, MODEL_LIF_COND, LIF_COND_RECORD_BYTES)
  * parameter record and the tick's loop; a model with no loop has no neurons. */
 static const struct model_entry {
     uint32_t record_bytes;
-    void (*run)(uint8_t *sram, struct pe_state *st, uint32_t slot, int uniform);
+    void (*run)(uint8_t *sram, struct pe_state *st, uint32_t slot, int uniform, const float *sums);
 } model_table[MODELS] = {
     [MODEL_LIF] = { MEMBRANE_RECORD_BYTES, run_lif },
     [MODEL_LIF_GAIN] = { MEMBRANE_RECORD_BYTES, run_lif_gain },
@@ -662,6 +726,63 @@ static const struct model_entry {
 
 static int model_known(uint32_t model) { return model < MODELS && model_table[model].run != 0; }
 static uint32_t record_bytes(const uint8_t *sram) { return model_table[model_of(sram)].record_bytes; }
+
+/* sin(2 pi turns / 2^32) by MODEL.md §6b: the quarter by the top bits, the fraction of the
+ * quarter exactly in integers, one binary32 polynomial. */
+static float sine_turns(uint32_t turns) {
+    uint32_t quarter = turns >> 30, within = turns & 0x3FFFFFFFu;
+    uint32_t from_peak = quarter & 1 ? 0x40000000u - within : within;
+    float y = (float)from_peak * 0x1p-30f, z = y * y;
+    float s = y * (0x1.921fb4p+0f + z * (-0x1.4abbb8p-1f + z * (0x1.4667a8p-4f + z * (-0x1.32382ep-8f + z * 0x1.3c989cp-13f))));
+    return quarter >= 2 ? -s : s;
+}
+
+/* MODEL.md §6b: each neuron's sum of this tick's currents, the currents in image order. A
+ * current off at a tick adds +0, which leaves a flushed sum as it is, so it is skipped. */
+static void inject_currents(uint8_t *sram, uint32_t tick) {
+    const uint8_t *s = region(sram, REGION_STIMULUS);
+    uint32_t n = neurons_of(sram), count = rd32(s);
+    float *sums = current_sums(sram);
+    uint32_t *cursors = (uint32_t *)(void *)(sums + n);
+    for (uint32_t i = 0; i < n; i++) {
+        sums[i] = 0.0f;
+    }
+    const uint8_t *at = s + 4;
+    for (uint32_t k = 0; k < count; k++) {
+        uint32_t kind = at[0], targets = rd16(at + 1);
+        const uint8_t *to = at + 3, *v = to + targets;
+        float value;
+        if (kind == CURRENT_STEPS) {
+            uint32_t changes = rd32(v);
+            at = v + 4 + 8 * changes;
+            while (cursors[k] < changes && rd32(v + 4 + 8 * cursors[k]) <= tick) {
+                cursors[k]++;
+            }
+            if (cursors[k] == 0) {
+                continue;
+            }
+            value = rdf(v + 8 * cursors[k]);
+        } else {
+            uint32_t start = rd32(v + (kind == CURRENT_SINE ? 16 : 20)), stop = rd32(v + (kind == CURRENT_SINE ? 20 : 24));
+            at = v + (kind == CURRENT_SINE ? SINE_BYTES : NOISE_BYTES);
+            if (tick < start || tick >= stop) {
+                continue;
+            }
+            if (kind == CURRENT_NOISE) {
+                uint32_t draw = (tick - start) / rd32(v + 16), first = rd32(v + 28);
+                for (uint32_t t = 0; t < targets; t++) {
+                    float noise = flush(rdf(v) + rdf(v + 4) * normal_draw(rd64(v + 8), first + to[t], draw));
+                    sums[to[t]] = flush(sums[to[t]] + noise);
+                }
+                continue;
+            }
+            value = flush(rdf(v + 4) + rdf(v) * sine_turns(rd32(v + 12) + rd32(v + 8) * (tick - start)));
+        }
+        for (uint32_t t = 0; t < targets; t++) {
+            sums[to[t]] = flush(sums[to[t]] + value);
+        }
+    }
+}
 
 /* The tick's all-to-all input, one counter per channel for every neuron, is added to each
  * neuron's slot before the update, and only in a tick that has some: the update then takes its
@@ -678,7 +799,12 @@ static void update_neurons(uint8_t *sram, struct pe_state *st, uint32_t slot) {
             st->broadcast[c][slot] = 0;
         }
     }
-    model_table[model_of(sram)].run(sram, st, slot, region(sram, REGION_PARAMS)[0] == 1);
+    const float *sums = 0;
+    if (has_currents(sram)) {
+        inject_currents(sram, st->tick);
+        sums = current_sums(sram);
+    }
+    model_table[model_of(sram)].run(sram, st, slot, region(sram, REGION_PARAMS)[0] == 1, sums);
 }
 
 static void run_programs(uint8_t *sram, struct pe_state *st, uint32_t tick) {

@@ -18,11 +18,13 @@
 #include <stdint.h>
 
 #define S2PE_IMAGE_MAGIC 0x45503253u /* "S2PE", little-endian */
-#define S2PE_IMAGE_VERSION 8u
+#define S2PE_IMAGE_VERSION 9u
 /* Bytes of the state region the program keeps for the PE, and per neuron on a neuron PE. */
 #define S2PE_STATE_BYTES_PER_PE 184u
 #define S2PE_STATE_BYTES_PER_NEURON 120u
 #define S2PE_STATE_BYTES_PER_PROGRAM 4u
+/* Per neuron and per current of a neuron PE with injected currents: the tick's sum, a cursor. */
+#define S2PE_STATE_BYTES_PER_CURRENT 4u
 
 /* Why s2pe_boot refused an image (the emulator names each in its ChipError::Firmware). */
 enum s2pe_status {
@@ -39,7 +41,8 @@ enum s2pe_status {
     S2PE_BAD_PROGRAM = 10,
     S2PE_BAD_RECORDING = 11,
     S2PE_STATE_TOO_SMALL = 12,
-    S2PE_REGIONS_OVERLAP = 13
+    S2PE_REGIONS_OVERLAP = 13,
+    S2PE_BAD_CURRENT = 14
 };
 
 /*

@@ -14,12 +14,13 @@ pub const SRAM_BYTES_TOTAL: usize = 128 * 1024;
 
 /// What the PE program reserves of its SRAM: its code and constants (the cross-compiled
 /// `firmware/s2pe.c` with the C library functions it calls, at most `FIRMWARE_CODE_BYTES`), its
-/// stack (`FIRMWARE_STACK_BYTES`), and as much again for the runtime and hardware layer of a port.
+/// stack (`FIRMWARE_STACK_BYTES`), and the rest, 2 KiB, for the runtime and hardware layer of a
+/// port.
 /// The firmware tests check the ARM build against these numbers.
 pub const FIRMWARE_RESERVED_BYTES: usize = 16 * 1024;
 /// Most bytes of code and read-only data the cross-compiled PE program may take (one loop per
-/// neuron model: 8.2 KB with five).
-pub const FIRMWARE_CODE_BYTES: usize = 10 * 1024;
+/// neuron model: 8.2 KB with five, 10.0 KB with eight, then injected currents).
+pub const FIRMWARE_CODE_BYTES: usize = 12 * 1024;
 /// Most bytes of stack the PE program may use (its deepest call chain: about 640 bytes).
 pub const FIRMWARE_STACK_BYTES: usize = 2 * 1024;
 

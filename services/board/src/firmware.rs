@@ -62,6 +62,10 @@ pub enum BootError {
     /// The state region is shorter than the program's state.
     #[error("the state region is too small")]
     StateTooSmall,
+    /// A neuron PE's current is truncated, of an unknown kind, reaches a neuron not on the PE,
+    /// or draws its noise every 0 ticks.
+    #[error("bad injected current")]
+    BadCurrent,
     /// A status code the program does not define.
     #[error("unknown boot status {0}")]
     Unknown(i32),
@@ -85,6 +89,7 @@ impl BootError {
             11 => BootError::BadRecording,
             12 => BootError::StateTooSmall,
             13 => BootError::RegionsOverlap,
+            14 => BootError::BadCurrent,
             other => BootError::Unknown(other),
         })
     }

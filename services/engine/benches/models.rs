@@ -25,6 +25,7 @@ fn job(model: Model) -> ValidJob {
         stimulus: Vec::new(),
         run: RunSettings { steps: STEPS, batch_steps: 100 },
         placement: Vec::new(),
+        currents: Vec::new(),
     };
     validate(&job, &Limits::default()).expect("the bench's jobs are valid")
 }

@@ -25,7 +25,7 @@ impl BatchEngine {
         for stimulus in stimuli {
             validate_parts(network, stimulus, run, limits)?;
         }
-        let topology = Arc::new(Topology::compile(network));
+        let topology = Arc::new(Topology::compile(network, &[]));
         let copies = stimuli.iter().map(|s| FastEngine::with_topology(topology.clone(), s)).collect();
         let template = Job {
             format: FORMAT_VERSION,
@@ -34,6 +34,7 @@ impl BatchEngine {
             stimulus: Vec::new(),
             run: run.clone(),
             placement: Vec::new(),
+            currents: Vec::new(),
         };
         Ok(BatchEngine { template, copies })
     }

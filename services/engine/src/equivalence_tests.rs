@@ -55,7 +55,8 @@ proptest! {
         let results = batch.run(2);
         prop_assert_eq!(results.len(), stimuli.len());
         for (stimulus, batched) in stimuli.iter().zip(&results) {
-            let single = Job { stimulus: stimulus.clone(), ..job.clone() };
+            // A batch is a network and its stimuli: no injected currents.
+            let single = Job { stimulus: stimulus.clone(), currents: Vec::new(), ..job.clone() };
             prop_assert_eq!(observable(batched), observable(&run_fast(&single)));
         }
     }

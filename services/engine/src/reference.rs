@@ -6,7 +6,7 @@
 
 use crate::{Engine, Layout};
 use s2_proto::model::{self, Adaptation, Conductance, Izhikevich, Membrane, DELAY_SLOTS};
-use s2_proto::{Generator, Model, Receptor, SourceStimulus, ValidJob};
+use s2_proto::{CurrentSource, Generator, Model, Receptor, SourceStimulus, ValidJob};
 
 struct Neuron {
     model: Model,
@@ -27,6 +27,8 @@ struct Neuron {
     refractory_left: u32,
     /// Pending integer input per channel and delay slot.
     ring: [[i64; DELAY_SLOTS]; 3],
+    /// In a population with injected currents, the job's injections that reach this neuron.
+    currents: Option<Vec<usize>>,
 }
 
 struct Synapse {
@@ -46,6 +48,8 @@ pub struct ReferenceEngine {
     /// Stimulus of each population (empty for non-sources), each generator with the step from
     /// which each neuron may fire again (`poisson_refractory`'s dead time; 0 for the others).
     stimulus: Vec<Vec<(Generator, Vec<u32>)>>,
+    /// The job's injected currents.
+    currents: Vec<CurrentSource>,
     step: u32,
     fired: Vec<u32>,
 }
@@ -76,9 +80,22 @@ impl ReferenceEngine {
                     traces: [0.0; 3],
                     refractory_left: 0,
                     ring: [[0; DELAY_SLOTS]; 3],
+                    currents: None,
                 });
             }
         }
+        for (k, injection) in job.currents.iter().enumerate() {
+            let p = job.population_index(&injection.population).unwrap();
+            let (base, size) = (layout.offsets[p] as usize, layout.size(p));
+            for i in 0..size {
+                neurons[base + i as usize].currents.get_or_insert_with(Vec::new);
+            }
+            let reached = injection.neurons.clone().unwrap_or_else(|| (0..size).collect());
+            for i in reached {
+                neurons[base + i as usize].currents.as_mut().unwrap().push(k);
+            }
+        }
+        let currents = job.currents.iter().map(|c| c.source.clone()).collect();
         let mut outgoing: Vec<Vec<Synapse>> = (0..neurons.len()).map(|_| Vec::new()).collect();
         for proj in &network.projections {
             let pre = job.population_index(&proj.pre).unwrap();
@@ -95,7 +112,7 @@ impl ReferenceEngine {
             let ready = vec![0; layout.size(p) as usize];
             stimulus[p].extend(generators.iter().map(|g| (g.clone(), ready.clone())));
         }
-        ReferenceEngine { layout, neurons, outgoing, stimulus, step: 0, fired: Vec::new() }
+        ReferenceEngine { layout, neurons, outgoing, stimulus, currents, step: 0, fired: Vec::new() }
     }
 }
 
@@ -150,11 +167,20 @@ impl Engine for ReferenceEngine {
                     }
                     let [exc, inh, gain] = neuron.traces;
                     let drive = model::combine(neuron.model, exc, inh, gain);
-                    let (m, v, left) = (&neuron.membrane, &mut neuron.v, &mut neuron.refractory_left);
+                    // MODEL.md §6b: the bias in force is the bias plus the step's currents.
+                    let (mut membrane, mut izhikevich) = (neuron.membrane, neuron.izhikevich);
+                    if let Some(reaching) = &neuron.currents {
+                        let injected = reaching.iter().fold(0.0, |sum, &k| {
+                            model::add_current(sum, model::current_value(&self.currents[k], i as u32, step))
+                        });
+                        membrane.bias = model::biased(membrane.bias, injected);
+                        izhikevich.bias = model::biased(izhikevich.bias, injected);
+                    }
+                    let (m, v, left) = (&membrane, &mut neuron.v, &mut neuron.refractory_left);
                     let (k, subtract, second) = (&neuron.adaptation, neuron.subtract, &mut neuron.second);
                     match neuron.model {
                         Model::Alif => model::adaptive_step(m, k, subtract, v, second, left, drive),
-                        Model::Izhikevich => model::izhikevich_step(&neuron.izhikevich, v, second, drive),
+                        Model::Izhikevich => model::izhikevich_step(&izhikevich, v, second, drive),
                         Model::LifProb => {
                             let (seed, index, threshold) = neuron.chance;
                             let fires = |_| model::poisson_fires(seed, index, step, threshold);

@@ -204,14 +204,66 @@ pub fn random_job(seed: u64, shape: Shape) -> Job {
             })
         })
         .collect();
+    let batch_steps = 1 + rng.below(20) as u32;
+    let currents = random_currents(&mut rng, &network, steps);
     Job {
         format: FORMAT_VERSION,
         name: format!("random-{seed:016x}"),
         network,
         stimulus,
-        run: RunSettings { steps, batch_steps: 1 + rng.below(20) as u32 },
+        run: RunSettings { steps, batch_steps },
         placement,
+        currents,
     }
+}
+
+/// Injected currents into some populations of a model with a bias: each kind of source, into
+/// every neuron or a few, on and off within the run, the Izhikevich cells' in their own units.
+fn random_currents(rng: &mut Rng, network: &Network, steps: u32) -> Vec<CurrentInjection> {
+    let mut currents = Vec::new();
+    for pop in &network.populations {
+        if !pop.model.definition().params.contains(&Param::Bias) || !rng.chance(35) {
+            continue;
+        }
+        let scale = if pop.model == Model::Izhikevich { 20.0 } else { 1.0 };
+        for _ in 0..=rng.below(2) {
+            let neurons = rng.chance(50).then(|| (0..pop.size).filter(|_| rng.chance(50)).collect());
+            let start = rng.below(steps as u64) as u32;
+            let stop = rng.chance(60).then(|| start + rng.below(steps as u64 + 1) as u32);
+            let source = match rng.below(3) {
+                0 => {
+                    let mut step = 0;
+                    let changes = (0..=rng.below(4))
+                        .map(|_| {
+                            step += rng.below(steps as u64 / 2 + 2) as u32;
+                            let change = CurrentChange { step, amplitude: scale * rng.float(-0.3, 0.6) };
+                            step += 1;
+                            change
+                        })
+                        .collect();
+                    CurrentSource::Steps(changes)
+                }
+                1 => CurrentSource::Sine(SineCurrent {
+                    amplitude: scale * rng.float(0.0, 0.5),
+                    offset: scale * rng.float(-0.2, 0.3),
+                    frequency: rng.next() as u32 >> rng.below(8),
+                    phase: rng.next() as u32,
+                    start,
+                    stop,
+                }),
+                _ => CurrentSource::Noise(NoiseCurrent {
+                    mean: scale * rng.float(-0.1, 0.4),
+                    stdev: scale * rng.float(0.0, 0.3),
+                    seed: rng.next(),
+                    interval: 1 + rng.below(5) as u32,
+                    start,
+                    stop,
+                }),
+            };
+            currents.push(CurrentInjection { population: pop.name.clone(), neurons, source });
+        }
+    }
+    currents
 }
 
 /// Random parameters of a population of `model`: only those it reads, every reset mode, often
@@ -428,5 +480,10 @@ mod tests {
         }
         assert_eq!(models.len(), Model::ALL.len(), "{models:?}");
         assert_eq!(resets.len(), 3, "{resets:?}");
+        let kinds: std::collections::HashSet<_> = (0..200)
+            .flat_map(|seed| random_job(seed, Shape::default()).currents)
+            .map(|c| std::mem::discriminant(&c.source))
+            .collect();
+        assert_eq!(kinds.len(), 3, "every kind of current source");
     }
 }

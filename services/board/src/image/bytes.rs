@@ -160,8 +160,11 @@ pub(super) fn regions(image: &PeImage) -> [Vec<u8>; 7] {
     let (mut params, mut table, mut rows, mut stimulus) =
         (Writer(Vec::new()), Writer(Vec::new()), Writer(Vec::new()), Writer(Vec::new()));
     match &*image.body {
-        Body::Neurons { model, params: p, table: entries } => {
+        Body::Neurons { model, params: p, table: entries, currents } => {
             params.values(p, |w, r| put_neuron(w, *model, r));
+            if let Some(currents) = currents {
+                put_currents(&mut stimulus, currents);
+            }
             table.u32(entries.len() as u32);
             for e in entries {
                 table.u32(e.key);
@@ -259,6 +262,81 @@ pub(super) fn regions(image: &PeImage) -> [Vec<u8>; 7] {
     [timer_region(image), routing.0, params.0, table.0, rows.0, stimulus.0, recording_region(&image.recording)]
 }
 
+/// A neuron PE's currents (LAYOUT.md, "Stimulus"): their count, then each with its kind, its
+/// targets and its values.
+fn put_currents(w: &mut Writer, currents: &[Current]) {
+    w.u32(currents.len() as u32);
+    for current in currents {
+        let kind = match current.source {
+            CurrentSource::Steps(_) => 0,
+            CurrentSource::Sine { .. } => 1,
+            CurrentSource::Noise { .. } => 2,
+        };
+        w.u8(kind);
+        w.u16(current.targets.len() as u16);
+        current.targets.iter().for_each(|&t| w.u8(t));
+        match &current.source {
+            CurrentSource::Steps(changes) => {
+                w.u32(changes.len() as u32);
+                for &(tick, amplitude) in changes {
+                    w.u32(tick);
+                    w.f32(amplitude);
+                }
+            }
+            &CurrentSource::Sine { amplitude, offset, frequency, phase, start, stop } => {
+                w.f32(amplitude);
+                w.f32(offset);
+                [frequency, phase, start, stop].into_iter().for_each(|v| w.u32(v));
+            }
+            &CurrentSource::Noise { mean, stdev, seed, interval, start, stop, first } => {
+                w.f32(mean);
+                w.f32(stdev);
+                w.u64(seed);
+                [interval, start, stop, first].into_iter().for_each(|v| w.u32(v));
+            }
+        }
+    }
+}
+
+fn get_currents(r: &mut Reader) -> Result<Vec<Current>, ImageError> {
+    let count = r.u32()?;
+    let mut currents = Vec::new();
+    for _ in 0..count {
+        let kind = r.u8()?;
+        let targets = r.u16()?;
+        let targets = (0..targets).map(|_| r.u8()).collect::<Result<_, _>>()?;
+        let source = match kind {
+            0 => {
+                let changes = r.u32()?;
+                if changes as usize > r.bytes.len().saturating_sub(r.at) / 8 {
+                    return Err(ImageError::Truncated { region: r.region, offset: r.at });
+                }
+                CurrentSource::Steps((0..changes).map(|_| Ok((r.u32()?, r.f32()?))).collect::<Result<_, _>>()?)
+            }
+            1 => CurrentSource::Sine {
+                amplitude: r.f32()?,
+                offset: r.f32()?,
+                frequency: r.u32()?,
+                phase: r.u32()?,
+                start: r.u32()?,
+                stop: r.u32()?,
+            },
+            2 => CurrentSource::Noise {
+                mean: r.f32()?,
+                stdev: r.f32()?,
+                seed: r.u64()?,
+                interval: r.u32()?,
+                start: r.u32()?,
+                stop: r.u32()?,
+                first: r.u32()?,
+            },
+            code => return Err(ImageError::BadCode { what: "current", code }),
+        };
+        currents.push(Current { targets, source });
+    }
+    Ok(currents)
+}
+
 pub(super) fn timer_region(image: &PeImage) -> Vec<u8> {
     image.steps.to_le_bytes().to_vec()
 }
@@ -321,7 +399,10 @@ pub(super) fn laid_out(image: &PeImage, bytes: &[Vec<u8>; 7]) -> Layout {
     }
     let state = STATE_BYTES_PER_PE
         + match &*image.body {
-            Body::Neurons { .. } => image.neurons as usize * STATE_BYTES_PER_NEURON,
+            Body::Neurons { currents, .. } => {
+                let driven = currents.as_ref().map_or(0, |c| (image.neurons as usize + c.len()) * STATE_BYTES_PER_CURRENT);
+                image.neurons as usize * STATE_BYTES_PER_NEURON + driven
+            }
             Body::Sources { programs } => {
                 let per_neuron = programs
                     .iter()
@@ -436,7 +517,9 @@ pub fn decode(sram: &[u8]) -> Result<PeImage, ImageError> {
                 };
                 table.push(TableEntry { key, mask, channel, weight, delay, row });
             }
-            Body::Neurons { model, params, table }
+            let mut stimulus = region(6)?;
+            let currents = if stimulus.bytes.is_empty() { None } else { Some(get_currents(&mut stimulus)?) };
+            Body::Neurons { model, params, table, currents }
         }
         1 => {
             let mut s = region(6)?;

@@ -8,7 +8,7 @@ use s2_proto::Model;
 /// Magic number at header byte 0 that marks a PE image: "S2PE" read as a little-endian u32.
 pub const IMAGE_MAGIC: u32 = 0x4550_3253; // "S2PE" little-endian
 /// Image format version at header byte 4; `decode` rejects any other.
-pub const IMAGE_VERSION: u16 = 8;
+pub const IMAGE_VERSION: u16 = 9;
 
 /// The regions of an image, in SRAM order.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -26,7 +26,8 @@ pub enum Region {
     PopulationTable,
     /// Explicit per-source-neuron synapse lists, into which `list` population-table entries point.
     SynapseRows,
-    /// Source programs (stored, periodic, Poisson) of a spike-source PE.
+    /// Source programs (stored, periodic, Poisson) of a spike-source PE; the injected currents
+    /// of a neuron PE.
     Stimulus,
     /// Whether spikes are recorded, which neurons' voltages, and the DRAM addresses they go to.
     Recording,
@@ -75,6 +76,9 @@ pub const STATE_BYTES_PER_PE: usize = 4 + 4 + 8 + 32 + 32 + 96 + 8;
 /// model's second variable (`alif`'s adaptation; 4 bytes each), three 8-slot integer rings (96
 /// bytes).
 pub const STATE_BYTES_PER_NEURON: usize = 4 + 12 + 4 + 4 + 96;
+/// The PE program's state per neuron of a neuron PE with injected currents (the step's sum of
+/// its currents) and per current (a step list's cursor).
+pub const STATE_BYTES_PER_CURRENT: usize = 4;
 /// The PE program's state per program of a source PE: the cursor of a stored program; and per
 /// neuron of a periodic program, the next tick it fires, and of a refractory Poisson program,
 /// the tick from which it may fire again.
@@ -303,6 +307,54 @@ impl Recording {
     }
 }
 
+/// An injected current on a neuron PE (MODEL.md §6b) and the local neurons it reaches.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Current {
+    /// Local indices of the neurons it reaches.
+    pub targets: Vec<u8>,
+    /// Its value at each tick.
+    pub source: CurrentSource,
+}
+
+/// The value of an injected current at each tick; `stop` is exclusive, `u32::MAX` for none.
+#[derive(Debug, Clone, PartialEq)]
+pub enum CurrentSource {
+    /// Piecewise constant: from each (tick, amplitude) on, that amplitude; 0 before the first.
+    Steps(Vec<(u32, f32)>),
+    /// `offset + amplitude·sine(phase + frequency·(t − start))` over `[start, stop)`.
+    Sine {
+        /// The sine's amplitude.
+        amplitude: f32,
+        /// Added while on.
+        offset: f32,
+        /// Turns per tick, in 2⁻³² of a turn.
+        frequency: u32,
+        /// The phase at `start`, in 2⁻³² of a turn.
+        phase: u32,
+        /// First tick.
+        start: u32,
+        /// Exclusive end tick.
+        stop: u32,
+    },
+    /// `mean + stdev·normal(seed, first + i, (t − start) div interval)` over `[start, stop)`.
+    Noise {
+        /// The mean.
+        mean: f32,
+        /// The standard deviation.
+        stdev: f32,
+        /// Seed of the draws.
+        seed: u64,
+        /// Ticks a draw holds.
+        interval: u32,
+        /// First tick.
+        start: u32,
+        /// Exclusive end tick.
+        stop: u32,
+        /// Population index of the PE's local neuron 0, the `i` the draws are for.
+        first: u32,
+    },
+}
+
 /// What a PE runs: neurons with their parameters and population table, or spike-source programs.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Body {
@@ -314,6 +366,9 @@ pub enum Body {
         params: Values<NeuronRecord>,
         /// Population-table entries that route incoming spikes to these neurons.
         table: Vec<TableEntry>,
+        /// The currents injected into the PE's neurons (stimulus region), `None` where the
+        /// population has none: its bias is then not flushed (MODEL.md §6b).
+        currents: Option<Vec<Current>>,
     },
     /// A spike-source PE.
     Sources {
@@ -391,7 +446,7 @@ pub enum ImageError {
     /// A code byte (PE kind, model, row kind or program kind) has no meaning.
     #[error("unknown {what} code {code}")]
     BadCode {
-        /// Which kind of code: "PE kind", "model", "row" or "program".
+        /// Which kind of code: "PE kind", "model", "row", "program" or "current".
         what: &'static str,
         /// The unknown code byte.
         code: u8,

@@ -25,6 +25,32 @@ fn neuron_image() -> PeImage {
         body: std::sync::Arc::new(Body::Neurons {
             model: Model::LifGated,
             params: Values::Each(vec![record; 3]),
+            currents: Some(vec![
+                Current { targets: vec![0, 2], source: CurrentSource::Steps(vec![(3, 0.5), (9, -0.25)]) },
+                Current {
+                    targets: vec![1],
+                    source: CurrentSource::Sine {
+                        amplitude: 0.5,
+                        offset: 0.1,
+                        frequency: 1 << 26,
+                        phase: 9,
+                        start: 2,
+                        stop: u32::MAX,
+                    },
+                },
+                Current {
+                    targets: vec![],
+                    source: CurrentSource::Noise {
+                        mean: 0.5,
+                        stdev: 0.25,
+                        seed: 7,
+                        interval: 3,
+                        start: 0,
+                        stop: 40,
+                        first: 250,
+                    },
+                },
+            ]),
             table: vec![
                 TableEntry {
                     key: 4 << 8,
@@ -134,7 +160,12 @@ fn layout_counts_the_state_the_loader_does_not_write() {
     let layout = layout(&image);
     assert_eq!(
         layout.regions.last().unwrap(),
-        &(Region::State, layout.written().next_multiple_of(4), STATE_BYTES_PER_PE + 3 * STATE_BYTES_PER_NEURON)
+        // Three neurons, and the sums of their currents and a cursor for each of three currents.
+        &(
+            Region::State,
+            layout.written().next_multiple_of(4),
+            STATE_BYTES_PER_PE + 3 * STATE_BYTES_PER_NEURON + (3 + 3) * STATE_BYTES_PER_CURRENT
+        )
     );
     assert!(layout.over_budget().is_none());
 }

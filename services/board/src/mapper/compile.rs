@@ -98,7 +98,8 @@ pub(super) fn compile(
         }
         // The PE program finds a spike's entries by binary search on the source PE's key.
         table.sort_by_key(|entry: &TableEntry| entry.key);
-        Body::Neurons { model: pop.model, params: compact(records, NeuronRecord::bits), table }
+        let currents = currents(job, slice);
+        Body::Neurons { model: pop.model, params: compact(records, NeuronRecord::bits), table, currents }
     };
 
     Ok(PeImage {
@@ -109,6 +110,52 @@ pub(super) fn compile(
         body: body.into(),
         recording: recording(job, slice, dram),
     })
+}
+
+/// The currents injected into `slice`'s neurons, each with the local neurons it reaches (MODEL.md
+/// §6b); `None` where the population has none. Every PE of a population with currents has its
+/// list, empty where none reaches it: its bias in force is still the flushed sum.
+pub(super) fn currents(job: &Job, slice: &Slice) -> Option<Vec<Current>> {
+    let pop = &job.network.populations[slice.population];
+    let injections: Vec<&CurrentInjection> = job.currents.iter().filter(|c| c.population == pop.name).collect();
+    if injections.is_empty() {
+        return None;
+    }
+    let range = slice.start..slice.end;
+    let local = |i: u32| (i - slice.start) as u8;
+    let currents = injections
+        .into_iter()
+        .filter_map(|injection| {
+            let targets: Vec<u8> = match &injection.neurons {
+                Some(neurons) => neurons.iter().filter(|i| range.contains(i)).map(|&i| local(i)).collect(),
+                None => range.clone().map(local).collect(),
+            };
+            let source = match &injection.source {
+                s2_proto::CurrentSource::Steps(changes) => {
+                    CurrentSource::Steps(changes.iter().map(|c| (c.step, c.amplitude)).collect())
+                }
+                s2_proto::CurrentSource::Sine(s) => CurrentSource::Sine {
+                    amplitude: s.amplitude,
+                    offset: s.offset,
+                    frequency: s.frequency,
+                    phase: s.phase,
+                    start: s.start,
+                    stop: s.stop.unwrap_or(u32::MAX),
+                },
+                s2_proto::CurrentSource::Noise(n) => CurrentSource::Noise {
+                    mean: n.mean,
+                    stdev: n.stdev,
+                    seed: n.seed,
+                    interval: n.interval,
+                    start: n.start,
+                    stop: n.stop.unwrap_or(u32::MAX),
+                    first: slice.start,
+                },
+            };
+            (!targets.is_empty()).then_some(Current { targets, source })
+        })
+        .collect();
+    Some(currents)
 }
 
 /// What `slice` records and where in DRAM: the next free addresses from `dram` on.

@@ -4,11 +4,11 @@
 
 use crate::board::BoardKind;
 use crate::chip::{spike_key, KEY_PE_MASK, MAX_NEURONS_PER_PE, PES_USER, SRAM_BYTES_PER_PE};
-use crate::image::{self, Body, NeuronRecord, PeImage, Program, Recording, Row, TableEntry, Values};
+use crate::image::{self, Body, Current, CurrentSource, NeuronRecord, PeImage, Program, Recording, Row, TableEntry, Values};
 use crate::routing::{Net, RouterTables, RoutingError};
 use s2_proto::mapping::{MappingReport, PopulationMapping};
 use s2_proto::model::{periodic_fires, poisson_fires, poisson_fires_after, poisson_threshold};
-use s2_proto::{Connector, Generator, Job, Model, ValidJob, VoltageRecord};
+use s2_proto::{Connector, CurrentInjection, Generator, Job, Model, ValidJob, VoltageRecord};
 
 mod compile;
 use compile::*;
@@ -243,10 +243,11 @@ impl Mapping {
             .iter()
             .map(|image| {
                 let body = match &*image.body {
-                    Body::Neurons { model, params, table } => Body::Neurons {
+                    Body::Neurons { model, params, table, currents } => Body::Neurons {
                         model: *model,
                         params: params.clone(),
                         table: table.iter().map(|e| TableEntry { key: shift_key(e.key), ..e.clone() }).collect(),
+                        currents: currents.clone(),
                     }
                     .into(),
                     Body::Sources { .. } => image.body.clone(),

@@ -231,6 +231,7 @@ fn every_model_runs_bit_exact_on_the_cortex_m4f_and_has_its_cost() {
         stimulus: Vec::new(),
         run: s2_proto::RunSettings { steps: 100, batch_steps: 50 },
         placement: Vec::new(),
+        currents: Vec::new(),
     };
     // Each population on a PE of its own, so that the PE's fixed cost is spread over 250.
     let traces = traces_mapped(&job, &MapOptions { spread: false, ..MapOptions::default() });

@@ -121,6 +121,8 @@ pub(super) struct NeuronState {
     /// Per block, the model's second variable: `alif`'s threshold adaptation, `izhikevich`'s
     /// recovery (zeros for `lif_prob`; empty for the lif family).
     pub(super) second: Vec<F8>,
+    /// A population with injected currents: its parameters with the step's biases.
+    pub(super) driven: Option<Box<super::currents::Driven>>,
 }
 
 /// Steps between two classings of an active block (which costs about a third of its update).
@@ -166,6 +168,7 @@ impl NeuronState {
             common,
             tracked,
             second: params.second_init.clone(),
+            driven: None,
         }
     }
 

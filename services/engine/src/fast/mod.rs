@@ -16,10 +16,11 @@ use crate::sources::SourcePopulation;
 use crate::whole::{Span, WholeState, Wiring};
 use crate::{Engine, Layout};
 use s2_proto::model::{self, Adaptation, Conductance, Izhikevich, Lanes, Membrane, DELAY_SLOTS};
-use s2_proto::{Connector, Model, Network, Receptor, SourceStimulus, ValidJob};
+use s2_proto::{Connector, CurrentInjection, Model, Network, Receptor, SourceStimulus, ValidJob};
 use std::sync::Arc;
 
 mod classes;
+mod currents;
 mod integrate;
 mod topology;
 
@@ -52,7 +53,7 @@ pub struct FastEngine {
 impl FastEngine {
     /// A fresh simulation of `job`.
     pub fn new(job: &ValidJob) -> Self {
-        Self::with_topology(Arc::new(Topology::compile(&job.network)), &job.stimulus)
+        Self::with_topology(Arc::new(Topology::compile(&job.network, &job.currents)), &job.stimulus)
     }
 
     /// A fresh simulation of an already compiled (and validated) network with its own stimulus.
@@ -71,7 +72,11 @@ impl FastEngine {
             .map(|(p, pop)| match pop {
                 PopulationTopology::Neurons(_) if whole.is_some() => PopulationState::Whole,
                 PopulationTopology::Neurons(params) => {
-                    PopulationState::Neurons(Box::new(NeuronState::new(params, untracked_blocks)))
+                    let mut state = NeuronState::new(params, untracked_blocks);
+                    if !topology.currents[p].is_empty() {
+                        state.driven = Some(Box::new(currents::Driven::new(params)));
+                    }
+                    PopulationState::Neurons(Box::new(state))
                 }
                 PopulationTopology::Sources { size } => {
                     let name = &topology.layout.names[p];
@@ -146,12 +151,12 @@ impl FastEngine {
     /// A fresh simulation of `job` that tracks every population, however small, to check the
     /// tracked loop on the random jobs' small populations.
     pub(crate) fn tracking_every_population(job: &ValidJob) -> Self {
-        Self::build(Arc::new(Topology::compile(&job.network)), &job.stimulus, false, 0)
+        Self::build(Arc::new(Topology::compile(&job.network, &job.currents)), &job.stimulus, false, 0)
     }
 
     /// A fresh simulation of `job` by the population loop, however small the network.
     pub(crate) fn by_population(job: &ValidJob) -> Self {
-        Self::build(Arc::new(Topology::compile(&job.network)), &job.stimulus, false, UNTRACKED_BLOCKS)
+        Self::build(Arc::new(Topology::compile(&job.network, &job.currents)), &job.stimulus, false, UNTRACKED_BLOCKS)
     }
 
     /// Whether the whole-network loop runs this simulation.
@@ -268,7 +273,16 @@ impl FastEngine {
                     let base = topology.layout.offsets[p];
                     match (pop, state) {
                         (PopulationTopology::Neurons(params), PopulationState::Neurons(state)) => {
-                            if integrate_model(params, state, step) {
+                            // A population with currents runs on its copy of the parameters,
+                            // with this step's biases (one call: the loop is inlined there).
+                            let mut driven = state.driven.take();
+                            if let Some(driven) = driven.as_mut() {
+                                driven.at(step, &topology.currents[p]);
+                            }
+                            let own = driven.as_ref().map_or(&**params, |d| &d.params);
+                            let spiked = integrate_model(own, state, step);
+                            state.driven = driven;
+                            if spiked {
                                 collect_spikes(state, params.size, base, fired);
                             }
                         }

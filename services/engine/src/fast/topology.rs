@@ -9,8 +9,11 @@ pub(crate) struct Topology {
     pub(super) populations: Vec<PopulationTopology>,
     /// Outgoing projections of each population.
     pub(super) outgoing: Vec<Vec<Fanout>>,
-    /// The network compiled for the whole-network loop, where it is small enough.
+    /// The network compiled for the whole-network loop, where it is small enough and has no
+    /// injected currents.
     pub(super) whole: Option<Wiring>,
+    /// Each population's injected currents (empty for those without).
+    pub(super) currents: Vec<currents::PopulationCurrents>,
 }
 
 pub(super) enum PopulationTopology {
@@ -20,6 +23,7 @@ pub(super) enum PopulationTopology {
 
 /// Per-block parameters; when every neuron of the population shares every value (`uniform`),
 /// each holds one entry, which the loop keeps in registers.
+#[derive(Clone)]
 pub(super) struct NeuronParams {
     pub(super) model: Model,
     pub(super) size: usize,
@@ -52,7 +56,9 @@ pub(super) struct NeuronParams {
 }
 
 impl NeuronParams {
-    pub(super) fn new(model: Model, size: usize, p: &s2_proto::Params) -> Self {
+    /// The parameters of a population; one with injected currents (`driven`) is compiled as one
+    /// whose neurons all differ and never rest, its biases changing from step to step.
+    pub(super) fn new(model: Model, size: usize, p: &s2_proto::Params, driven: bool) -> Self {
         // Padding neurons of a non-uniform population never reach their threshold; those of a
         // uniform one are copies of the others (their spikes are never collected or sent).
         let mut values = Padded::new(blocks(size));
@@ -65,7 +71,8 @@ impl NeuronParams {
                 .chain(&values.izhikevich)
                 .chain(&values.conductance)
                 .all(|v| same(v))
-                && values.refractory[..size].windows(2).all(|w| w[0] == w[1]);
+                && values.refractory[..size].windows(2).all(|w| w[0] == w[1])
+                && !driven;
         let alike = same(&values.v_init);
         if uniform && alike {
             let first = values.v_init[0];
@@ -113,7 +120,7 @@ impl NeuronParams {
             },
             v_init: (0..blocks(size)).map(|b| F8(lanes(&values.v_init, b, false))).collect(),
             max_delay: [0; 3],
-            can_rest: values.bias.chunks(WIDTH).map(|block| block.iter().all(|&b| b == 0.0)).collect(),
+            can_rest: values.bias.chunks(WIDTH).map(|block| !driven && block.iter().all(|&b| b == 0.0)).collect(),
             common,
         }
     }
@@ -179,18 +186,20 @@ impl ListSynapse {
 }
 
 impl Topology {
-    pub(crate) fn compile(network: &Network) -> Topology {
+    pub(crate) fn compile(network: &Network, injected: &[CurrentInjection]) -> Topology {
         let layout = Layout::of(network);
+        let currents = currents::by_population(&layout, injected);
         let index = |name: &str| layout.names.iter().position(|n| n == name).unwrap();
         let mut populations: Vec<PopulationTopology> = network
             .populations
             .iter()
-            .map(|pop| {
+            .zip(&currents)
+            .map(|(pop, injected)| {
                 let size = pop.size as usize;
                 let p = &pop.params;
                 match pop.model {
                     Model::SpikeSource => PopulationTopology::Sources { size: pop.size },
-                    model => PopulationTopology::Neurons(Box::new(NeuronParams::new(model, size, p))),
+                    model => PopulationTopology::Neurons(Box::new(NeuronParams::new(model, size, p, !injected.is_empty()))),
                 }
             })
             .collect();
@@ -246,8 +255,8 @@ impl Topology {
             };
             outgoing[pre].push(fanout);
         }
-        let whole = Wiring::compile(network, &layout);
-        Topology { layout, populations, outgoing, whole }
+        let whole = Wiring::compile(network, &layout).filter(|_| injected.is_empty());
+        Topology { layout, populations, outgoing, whole, currents }
     }
 }
 

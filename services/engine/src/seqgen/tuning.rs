@@ -560,6 +560,7 @@ pub fn design(params: &SeqGenParams) -> Result<Design, SeqGenError> {
         stimulus: params.control.stimulus(params.steps),
         run: RunSettings { steps: params.steps, batch_steps: 100 },
         placement: Vec::new(),
+        currents: Vec::new(),
     };
     validate(&job, &Limits::default())?;
     Ok(Design { job, tuning })
