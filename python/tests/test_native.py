@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import s2gate
 from conftest import ROOT
-from s2gate import seqgen
+from s2gate import seqgen, spec
 
 #: Each model's synapse channels (proto/src/job.rs, `Model::receptors`).
 RECEPTORS = {"lif": ["exc", "inh"], "lif_gain": ["exc", "gain"], "lif_gated": ["exc", "inh", "gain"]}
@@ -384,3 +384,19 @@ def test_a_simulation_run_in_parts_is_the_run_in_one(seed):
         simulation.advance(2**32 - 41)
     with pytest.raises(s2gate.errors.InvalidJob):
         s2gate._native.Simulation(json.dumps({**job, "format": 99}))
+
+
+def test_a_job_spec_injects_currents_into_the_neurons_it_names():
+    """spec's current builders: a step current adds to the bias of the neurons named, from its
+    first step, as MODEL.md §6b says; a sine peaks at exactly its amplitude."""
+    network = spec.Network()
+    network.add(spec.Population("n", 3, "lif", {"theta": 100.0, "beta": 1.0}, record_voltages="all"))
+    currents = [
+        spec.current_steps("n", [(2, 0.5), (4, 0.0)], neurons=[1]),
+        spec.sine_current("n", amplitude=2.0, period_steps=4, start=1, neurons=[2]),
+    ]
+    result = s2gate.run(spec.JobSpec(network, steps=6, currents=currents))
+    v = {n: list(result.voltages["n"][n]) for n in range(3)}
+    assert v[0] == [0.0] * 6
+    assert v[1] == [0.0, 0.0, 0.5, 1.0, 1.0, 1.0]
+    assert v[2] == [0.0, 0.0, 2.0, 2.0, 0.0, 0.0]

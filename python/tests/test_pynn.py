@@ -555,8 +555,8 @@ def test_what_s2gate_cannot_do_is_refused_naming_it():
         sim.IF_cond_alpha()
     with pytest.raises(sim.Unsupported, match="STDP"):
         sim.STDPMechanism()
-    with pytest.raises(sim.Unsupported, match="current sources"):
-        sim.DCSource(amplitude=1.0)
+    with pytest.raises(sim.Unsupported, match="counter-based draws"):
+        sim.NoisyCurrentSource(mean=1.0, rng=sim.NumpyRNG(seed=3))
     a = sim.Population(2, sim.IF_curr_exp(), label="a")
     b = sim.Population(2, sim.IF_curr_exp(), label="b")
     # Delays are refused where they are given, naming the projection.
@@ -593,7 +593,7 @@ def test_refusals_name_what_they_refuse_passed_as_a_class_or_an_instance():
     with pytest.raises(sim.Unsupported, match="IF_cond_alpha: alpha-shaped"):
         sim.Population(3, sim.IF_cond_alpha, {})
     messages = set()
-    refusals = (sim.IF_cond_alpha, sim.IF_curr_alpha, sim.DCSource, sim.TsodyksMarkramSynapse, sim.SpikeSourceGamma)
+    refusals = (sim.IF_cond_alpha, sim.IF_curr_alpha, sim.HH_cond_exp, sim.TsodyksMarkramSynapse, sim.SpikeSourceGamma)
     for refused in refusals:
         with pytest.raises(sim.Unsupported) as caught:
             refused()
@@ -720,6 +720,122 @@ def test_a_refractory_poisson_source_keeps_its_rate_and_its_dead_time():
         isi = np.diff(train.magnitude)
         assert isi.min() >= dead - 1e-9
         assert abs(len(train) / 20.0 - rate) < 0.05 * rate, len(train)
+
+
+def test_a_dc_source_is_the_cells_i_offset_and_switches_on_the_grid():
+    """A DCSource from 0 gives the voltages of the same current as i_offset, bit for bit; a
+    pulse from 10 to 20 ms is the exact solution, switched at the grid's steps as on NEST."""
+    sim.setup(timestep=0.1)
+    cell = sim.IF_curr_exp(tau_m=20.0, cm=1.0, v_rest=-60.0, v_reset=-60.0, v_thresh=-40.0)
+    cells = sim.Population(3, cell, label="cells")
+    cells.initialize(v=-60.0)
+    cells[0].i_offset = 1.0
+    sim.DCSource(amplitude=1.0, start=0.0).inject_into(cells[1:2])
+    cells[2].inject(sim.DCSource(amplitude=1.0, start=10.0, stop=20.0))
+    cells.record("v")
+    sim.run(30.0)
+    v = cells.get_data().segments[0].filter(name="v")[0].magnitude
+    sim.end()
+    assert np.array_equal(v[:, 0], v[:, 1])
+    t = np.arange(v.shape[0]) * 0.1
+    on, after = (t > 10.0 + 1e-9) & (t <= 20.0 + 1e-9), t > 20.0 + 1e-9
+    assert np.all(v[~on & ~after, 2] == -60.0)
+    assert np.allclose(v[on, 2], -60.0 + 20.0 * (1 - np.exp(-(t[on] - 10.0) / 20.0)), atol=1e-4)
+    peak = 20.0 * (1 - np.exp(-0.5))
+    assert np.allclose(v[after, 2], -60.0 + peak * np.exp(-(t[after] - 20.0) / 20.0), atol=1e-4)
+
+
+def current_cells(target=None, services=None):
+    """Four cells, each with one kind of current source, the last with two; the cells' voltages
+    and spikes and each source's recorded current."""
+    setup_on(target, services, timestep=0.1)
+    cells = sim.Population(4, sim.IF_curr_exp(v_thresh=-55.0, tau_refrac=5.0), label="cells")
+    sources = [
+        sim.DCSource(amplitude=0.9, start=5.0, stop=30.0),
+        sim.StepCurrentSource(times=[2.0, 12.0, 33.0], amplitudes=[0.4, 1.2, 0.0]),
+        sim.ACSource(start=3.0, stop=40.0, amplitude=0.8, offset=0.7, frequency=100.0, phase=30.0),
+        sim.NoisyCurrentSource(mean=0.8, stdev=0.4, start=1.0, stop=45.0, dt=0.5),
+    ]
+    for k, source in enumerate(sources):
+        cells[k].inject(source)
+        source.record()
+    sources[0].inject_into(cells[3:4])
+    cells.record(["v", "spikes"])
+    sim.run(50.0)
+    segment = cells.get_data().segments[0]
+    v = segment.filter(name="v")[0].magnitude
+    spikes = [list(np.asarray(train.magnitude)) for train in segment.spiketrains]
+    currents = [np.asarray(source.get_data().magnitude)[:, 0] for source in sources]
+    job = sim.last_job()
+    sim.end()
+    return v, spikes, currents, job
+
+
+def test_current_sources_inject_what_they_record_here_and_on_the_board(services):
+    v, spikes, currents, job = current_cells()
+    assert sorted(next(iter(c["source"])) for c in job["currents"]) == ["noise", "sine", "steps", "steps"]
+    dc, step, ac, noise = currents
+    assert all(len(c) == len(v) == 501 for c in currents)
+    # Each source's value at sample k is the current of step k: on from its start, off at its stop.
+    assert np.all(dc[:50] == 0) and np.allclose(dc[50:300], 0.9) and np.all(dc[300:] == 0)
+    assert np.all(step[:20] == 0) and np.allclose(step[20:120], 0.4) and np.allclose(step[120:330], 1.2)
+    t = np.arange(501) * 0.1
+    on = (t >= 3.0 - 1e-9) & (t < 40.0 - 1e-9)
+    sine = np.where(on, 0.7 + 0.8 * np.sin(2 * np.pi * (t - 3.0) / 10.0 + np.pi / 6), 0)
+    assert np.allclose(ac, sine, atol=1e-6)
+    drawn = noise[10:450]
+    assert np.all(noise[:10] == 0) and np.all(noise[450:] == 0)
+    assert np.all(drawn.reshape(-1, 5) == drawn.reshape(-1, 5)[:, :1]), "a new value every 0.5 ms"
+    assert abs(drawn.mean() - 0.8) < 0.15 and 0.25 < drawn.std() < 0.55
+    # The currents move the cells: every cell fires, and the twin's voltages are the board's.
+    assert all(spikes), spikes
+    board_v, board_spikes, board_currents, _ = current_cells(target="board", services=services)
+    assert np.array_equal(board_v, v) and board_spikes == spikes
+    assert all(np.array_equal(a, b) for a, b in zip(board_currents, currents))
+
+
+def test_a_current_sources_change_between_runs_holds_from_then_on():
+    """PyNN's electrode tests change an amplitude between runs: the change acts from that time;
+    reset() then runs the last parameters from t = 0."""
+    sim.setup(timestep=0.1)
+    cells = sim.Population(2, sim.IF_curr_exp(v_thresh=-40.0), label="cells")
+    dc = sim.DCSource(amplitude=0.0)
+    dc.inject_into(cells[0:1])
+    ac = sim.ACSource(amplitude=0.5, frequency=50.0, start=0.0)
+    ac.inject_into(cells[1:2])
+    cells.record("v")
+    sim.run(10.0)
+    dc.amplitude += 0.5
+    ac.amplitude = 1.0
+    sim.run(10.0)
+    v = cells.get_data().segments[0].filter(name="v")[0].magnitude
+    steps = sim.last_job()["currents"]
+    assert np.all(v[:101, 0] == -65.0) and np.all(np.diff(v[101:, 0]) > 0)
+    sines = [c["source"]["sine"] for c in steps if "sine" in c["source"]]
+    assert [(s["start"], s.get("stop")) for s in sines] == [(0, 100), (100, None)]
+    # The second era keeps the phase the first reached: 50 Hz is half a turn in 10 ms.
+    assert sines[1]["phase"] == (sines[0]["phase"] + 100 * sines[0]["frequency"]) % 2**32
+    sim.reset()
+    sim.run(5.0)
+    v = cells.get_data().segments[-1].filter(name="v")[0].magnitude
+    assert np.all(np.diff(v[:, 0]) > 0)
+    sim.end()
+
+
+def test_step_current_source_times_are_checked_and_put_on_the_grid_as_pynns_backends_do():
+    sim.setup(timestep=0.1)
+    with pytest.raises(ValueError, match="negative"):
+        sim.StepCurrentSource(times=[0.4, -0.6, 0.8], amplitudes=[0.5, -0.5, 0.5])
+    with pytest.raises(ValueError, match="increasing"):
+        sim.StepCurrentSource(times=[0.4, 0.2, 0.8], amplitudes=[0.5, -0.5, 0.5])
+    step = sim.StepCurrentSource(times=[0.41, 0.42, 0.86], amplitudes=[0.5, -0.5, 0.5])
+    assert np.allclose(step.times, [0.4, 0.9]) and list(step.amplitudes) == [-0.5, 0.5]
+    with pytest.raises(ValueError, match="multiple of the timestep"):
+        sim.NoisyCurrentSource(mean=1.0, dt=0.25)
+    spikes = sim.Population(1, sim.SpikeSourceArray(spike_times=[1.0]))
+    with pytest.raises(TypeError, match="spike source"):
+        spikes.inject(sim.DCSource(amplitude=1.0))
+    sim.end()
 
 
 @pytest.mark.parametrize("what", ["scenarios", "examples"])

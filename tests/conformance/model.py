@@ -74,7 +74,8 @@ def normal(seed, i, t):
     return total / 65536.0
 
 
-SINE = [struct.unpack("<f", struct.pack("<I", c))[0] for c in (0x3FC90FDA, 0xBF255DDC, 0x3DA333D4, 0xBB991C17, 0x391E4C4E)]
+SINE_BITS = (0x3FC90FDA, 0xBF255DDB, 0x3DA333D4, 0xBB991C17, 0x391E4C4E)
+SINE = [struct.unpack("<f", struct.pack("<I", c))[0] for c in SINE_BITS]
 
 
 def sine(x):

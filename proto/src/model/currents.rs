@@ -5,10 +5,11 @@ use super::{flush_subnormal, normal_draw};
 use crate::{CurrentChange, CurrentSource};
 
 /// The coefficients of `sin(π/2 · y) ≈ y·(C1 + z·(C3 + z·(C5 + z·(C7 + z·C9))))`, `z = y²`, on
-/// `[0, 1]`: a least-maximum-error fit, rounded to binary32 (within 2.1·10⁻⁷ of the sine there).
+/// `[0, 1]`: a least-maximum-error fit rounded to binary32, `C3` then one unit in the last place
+/// nearer 0 so that the peak is exactly 1 (within 1.7·10⁻⁷ of the sine there).
 const SINE: [f32; 5] = [
     f32::from_bits(0x3FC9_0FDA),
-    f32::from_bits(0xBF25_5DDC),
+    f32::from_bits(0xBF25_5DDB),
     f32::from_bits(0x3DA3_33D4),
     f32::from_bits(0xBB99_1C17),
     f32::from_bits(0x391E_4C4E),

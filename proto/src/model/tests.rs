@@ -228,9 +228,9 @@ fn a_conductance_pulls_the_membrane_toward_its_reversal_potential_and_no_further
 fn the_sine_of_turns_is_within_its_bound_everywhere_and_exact_at_its_vectors() {
     // MODEL.md §6b's test vectors.
     assert_eq!(sine_turns(0).to_bits(), 0);
-    assert_eq!(sine_turns(1 << 30).to_bits(), 0x3F7F_FFFF);
+    assert_eq!(sine_turns(1 << 30), 1.0);
     assert_eq!(sine_turns(1 << 31).to_bits(), 0x8000_0000);
-    assert_eq!(sine_turns(3 << 30).to_bits(), 0xBF7F_FFFF);
+    assert_eq!(sine_turns(3 << 30), -1.0);
     assert_eq!(sine_turns(0x1555_5555).to_bits(), 0x3F00_0000, "a twelfth of a turn: sin 30° = 0.5");
     // Odd symmetry and the bound over a sweep of every quarter.
     let mut worst = 0.0f64;
@@ -240,7 +240,7 @@ fn the_sine_of_turns_is_within_its_bound_everywhere_and_exact_at_its_vectors() {
         worst = worst.max((sine_turns(turns) as f64 - exact).abs());
         assert_eq!(sine_turns(turns.wrapping_neg()).abs().to_bits(), sine_turns(turns).abs().to_bits());
     }
-    assert!(worst < 2.2e-7, "{worst}");
+    assert!(worst < 1.7e-7, "{worst}");
 }
 
 #[test]
@@ -253,7 +253,7 @@ fn a_current_has_its_value_only_within_its_range() {
     ]);
     let values: Vec<f32> = (0..9).map(|t| current_value(&steps, 0, t)).collect();
     assert_eq!(values, [0.0, 0.0, 0.5, 0.5, 0.5, -0.25, -0.25, 0.0, 0.0]);
-    // A quarter turn per step from phase 0: 0, 1, 0, −1 (the polynomial's ends), off at 6.
+    // A quarter turn per step from phase 0: 0, 1, 0, −1, off at 6.
     let sine = CurrentSource::Sine(SineCurrent {
         amplitude: 2.0,
         offset: 1.0,
@@ -263,9 +263,10 @@ fn a_current_has_its_value_only_within_its_range() {
         stop: Some(6),
     });
     let values: Vec<f32> = (0..7).map(|t| current_value(&sine, 3, t)).collect();
-    assert_eq!(values, [0.0, 0.0, 1.0, 3.0, 1.0, -0.9999999, 0.0]);
+    assert_eq!(values, [0.0, 0.0, 1.0, 3.0, 1.0, -1.0, 0.0]);
     // A new draw every 3 steps from the start, each neuron its own.
-    let noise = CurrentSource::Noise(NoiseCurrent { mean: 0.5, stdev: 0.25, seed: 9, interval: 3, start: 4, stop: None });
+    let noise =
+        CurrentSource::Noise(NoiseCurrent { mean: 0.5, stdev: 0.25, seed: 9, interval: 3, start: 4, stop: None });
     assert_eq!(current_value(&noise, 1, 3), 0.0);
     for t in 4..13 {
         let expected = 0.5 + 0.25 * normal_draw(9, 1, (t - 4) / 3);

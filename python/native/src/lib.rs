@@ -57,6 +57,21 @@ fn validate(job_json: &str) -> PyResult<()> {
     valid_job(job_json).map(drop)
 }
 
+/// The values of an injected current (a job's `currents[k].source`, JSON) for neuron `neuron` at
+/// steps `0..steps`, by MODEL.md §6b: what the engines add to its bias.
+#[pyfunction]
+fn current_values(source_json: &str, neuron: u32, steps: u32) -> PyResult<Vec<f32>> {
+    let source: s2_proto::CurrentSource =
+        codec::from_json(source_json).map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()))?;
+    if matches!(&source, s2_proto::CurrentSource::Noise(n) if n.interval == 0) {
+        return Err(pyo3::exceptions::PyValueError::new_err("noise.interval: must be at least 1"));
+    }
+    if steps > Limits::default().max_steps.saturating_add(1) {
+        return Err(pyo3::exceptions::PyValueError::new_err(format!("{steps} steps: over the limit")));
+    }
+    Ok((0..steps).map(|t| s2_proto::model::current_value(&source, neuron, t)).collect())
+}
+
 /// A run's result, kept in Rust; Python reads it as arrays and JSON.
 #[pyclass(frozen, module = "s2gate._native")]
 struct NativeResult(RunResult);
@@ -366,6 +381,7 @@ fn native(module: &Bound<'_, PyModule>) -> PyResult<()> {
     module.add_function(wrap_pyfunction!(validate, module)?)?;
     module.add_function(wrap_pyfunction!(run, module)?)?;
     module.add_function(wrap_pyfunction!(batch_from_json, module)?)?;
+    module.add_function(wrap_pyfunction!(current_values, module)?)?;
     module.add_function(wrap_pyfunction!(seqgen_design, module)?)?;
     module.add_function(wrap_pyfunction!(seqgen_tune, module)?)?;
     module.add_function(wrap_pyfunction!(seqgen_fit, module)?)?;

@@ -289,10 +289,80 @@ def poisson_refractory(
 
 
 @dataclass
+class Current:
+    """A current injected into ``neurons`` of ``population`` (all if None), added to their bias
+    step by step (proto/MODEL.md §6b): made by :func:`current_steps`, :func:`sine_current` or
+    :func:`noise_current`."""
+
+    population: str
+    neurons: Optional[List[int]]
+    source: dict
+
+    def to_dict(self) -> dict:
+        """The injection's JSON object."""
+        return {"population": self.population, "neurons": self.neurons, "source": self.source}
+
+
+def _neurons(neurons: Optional[Iterable[int]]) -> Optional[List[int]]:
+    return None if neurons is None else [int(n) for n in neurons]
+
+
+def current_steps(
+    population: str, changes: Iterable[Sequence[Any]], neurons: Optional[Iterable[int]] = None
+) -> Current:
+    """A piecewise-constant current: from each ``(step, amplitude)`` on, that amplitude (0 before
+    the first; the steps increasing)."""
+    body = [{"step": int(step), "amplitude": float(amplitude)} for step, amplitude in changes]
+    return Current(population, _neurons(neurons), {"steps": body})
+
+
+def sine_current(
+    population: str,
+    amplitude: float,
+    period_steps: float,
+    offset: float = 0.0,
+    phase_turns: float = 0.0,
+    start: int = 0,
+    stop: Optional[int] = None,
+    neurons: Optional[Iterable[int]] = None,
+) -> Current:
+    """``offset + amplitude·sin(2π(phase_turns + (t − start)/period_steps))`` from ``start`` to
+    ``stop``, its frequency and phase held in 2^-32 of a turn."""
+    turn = 2.0**32
+    body = {
+        "amplitude": float(amplitude),
+        "offset": float(offset),
+        "frequency": int(round(turn / float(period_steps))) % 2**32,
+        "phase": int(round(float(phase_turns) * turn)) % 2**32,
+        "start": int(start),
+        "stop": stop,
+    }
+    return Current(population, _neurons(neurons), {"sine": body})
+
+
+def noise_current(
+    population: str,
+    mean: float,
+    stdev: float,
+    seed: int,
+    interval: int = 1,
+    start: int = 0,
+    stop: Optional[int] = None,
+    neurons: Optional[Iterable[int]] = None,
+) -> Current:
+    """``mean + stdev·z`` from ``start`` to ``stop``, z a new counter-based normal draw of each
+    neuron every ``interval`` steps (bit-exact on every engine)."""
+    body = {"mean": float(mean), "stdev": float(stdev), "seed": int(seed), "interval": int(interval)}
+    body.update({"start": int(start), "stop": stop})
+    return Current(population, _neurons(neurons), {"noise": body})
+
+
+@dataclass
 class JobSpec:
     """A whole job: a network, its stimulus, and how long to run (``steps``; spikes come in
     batches of ``batch_steps``); ``placement`` caps the neurons per PE of populations on a board,
-    ``{population: max_neurons_per_pe}`` (placement only: the same bits wherever neurons run)."""
+    ``{population: max_neurons_per_pe}`` (placement only: the same bits wherever neurons run);
+    ``currents`` are injected currents (:func:`current_steps` and the others)."""
 
     network: Network
     steps: int
@@ -300,6 +370,7 @@ class JobSpec:
     batch_steps: int = 100
     name: str = ""
     placement: Dict[str, int] = field(default_factory=dict)
+    currents: List[Current] = field(default_factory=list)
 
     def to_dict(self) -> dict:
         """The job's JSON object."""
@@ -313,6 +384,7 @@ class JobSpec:
             "stimulus": [{"population": p, "generators": g} for p, g in merged.items()],
             "run": {"steps": int(self.steps), "batch_steps": int(self.batch_steps)},
             "placement": [{"population": p, "max_neurons_per_pe": int(n)} for p, n in self.placement.items()],
+            "currents": [c.to_dict() for c in self.currents],
         }
 
     def to_json(self) -> str:

@@ -733,7 +733,7 @@ static float sine_turns(uint32_t turns) {
     uint32_t quarter = turns >> 30, within = turns & 0x3FFFFFFFu;
     uint32_t from_peak = quarter & 1 ? 0x40000000u - within : within;
     float y = (float)from_peak * 0x1p-30f, z = y * y;
-    float s = y * (0x1.921fb4p+0f + z * (-0x1.4abbb8p-1f + z * (0x1.4667a8p-4f + z * (-0x1.32382ep-8f + z * 0x1.3c989cp-13f))));
+    float s = y * (0x1.921fb4p+0f + z * (-0x1.4abbb6p-1f + z * (0x1.4667a8p-4f + z * (-0x1.32382ep-8f + z * 0x1.3c989cp-13f))));
     return quarter >= 2 ? -s : s;
 }
 

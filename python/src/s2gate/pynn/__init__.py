@@ -41,6 +41,7 @@ from pyNN.recording import get_io
 from pyNN.space import Space  # noqa: F401
 
 from . import network, simulator
+from .electrodes import ACSource, DCSource, NoisyCurrentSource, StepCurrentSource  # noqa: F401
 from .populations import Assembly, Population, PopulationView  # noqa: F401
 from .projections import Projection
 from .simulator import Unsupported  # noqa: F401

@@ -372,7 +372,33 @@ def build_job(state, steps: int):
         "stimulus": stimulus,
         "run": {"steps": int(steps), "batch_steps": 100},
     }
+    currents = _currents(state, membranes, scales)
+    if currents:
+        job["currents"] = currents
     return job, scales, quantisation
+
+
+def _currents(state, membranes, scales) -> List[dict]:
+    """The job's currents of every current source: per population it reaches and per bias per nA
+    among the cells reached there (an IF cell's c·(1 − β)·τ_m/c_m, an Izhikevich cell's 1000, our
+    own cells' 1), one injection of each of the source's parts."""
+    currents = []
+    for index, source in enumerate(state.current_sources):
+        for population, indices in source._targets().values():
+            k = state.populations.index(population)
+            if id(population) in membranes:
+                per_nA = scales[id(population)][0] * membranes[id(population)]["gain"]
+            elif isinstance(population.celltype, Izhikevich):
+                per_nA = np.full(population.size, 1000.0)
+            else:
+                per_nA = np.ones(population.size)
+            chosen = np.asarray(indices, dtype=int)
+            for factor in np.unique(per_nA[chosen]):
+                reached = chosen[per_nA[chosen] == factor]
+                neurons = None if reached.size == population.size else sorted(int(i) for i in reached)
+                for part in source.sources(float(factor), source._seed(index, k)):
+                    currents.append({"population": population_name(population), "neurons": neurons, "source": part})
+    return currents
 
 
 def _relay_name(population, link: int) -> str:

@@ -59,6 +59,7 @@ class State(common.control.BaseState):
     def clear(self):
         self.populations: List[Any] = []
         self.projections: List[Any] = []
+        self.current_sources: List[Any] = []
         self.recorders = set()
         self.id_counter = 0
         self.segment_counter = -1
@@ -71,6 +72,8 @@ class State(common.control.BaseState):
         # Back at t = 0 the parameters last set hold from the start.
         for population in getattr(self, "populations", []):
             population._eras = []
+        for source in getattr(self, "current_sources", []):
+            source._reset()
         self.t = 0.0
         self.t_start = 0.0
         self.segment_counter += 1
@@ -114,15 +117,21 @@ class State(common.control.BaseState):
         self.running = True
 
     def _fingerprint(self) -> tuple:
-        """What may change between runs: each population's eras and what it records."""
-        return tuple(
-            (
-                len(getattr(p, "_eras", ())),
-                tuple(sorted((v.name, len(ids)) for v, ids in p.recorder.recorded.items())),
-                getattr(p.recorder, "sampling_interval", None),
+        """What may change between runs: each population's eras and what it records, and each
+        current source's eras."""
+        currents = tuple((len(s._eras), repr(s._eras[-1])) for s in self.current_sources)
+        return (
+            (currents,)
+            + tuple(
+                (
+                    len(getattr(p, "_eras", ())),
+                    tuple(sorted((v.name, len(ids)) for v, ids in p.recorder.recorded.items())),
+                    getattr(p.recorder, "sampling_interval", None),
+                )
+                for p in self.populations
             )
-            for p in self.populations
-        ) + (len(self.projections),)
+            + (len(self.projections),)
+        )
 
     def run(self, simtime: float) -> None:
         """Run ``simtime`` ms more."""

@@ -6,7 +6,6 @@ from pyNN.standardmodels import (
     StandardCellType,
     build_translations,
     cells,
-    electrodes,
     ion_channels,
     receptors,
     synapses,
@@ -182,7 +181,6 @@ _COMPARTMENTS = "multi-compartment cells and ion channels are not supported by s
 _GAMMA = "gamma-process spike sources are not supported by s2gate: its random sources are Poisson"
 _SHORT_TERM = "short-term plasticity (Tsodyks-Markram) is not supported by s2gate: its synapses are static"
 _STOCHASTIC = "stochastic synapses are not supported by s2gate: its synapses are deterministic"
-_CURRENT = "current sources are not supported by s2gate"
 
 IF_cond_alpha = _refused(cells.IF_cond_alpha, _CONDUCTANCE_ALPHA)
 IF_cond_exp_gsfa_grr = _refused(cells.IF_cond_exp_gsfa_grr, _CONDUCTANCE_ADAPTATION)
@@ -229,10 +227,6 @@ MultiQuantalSynapse = _refused(synapses.MultiQuantalSynapse, _STOCHASTIC)
 ElectricalSynapse = _refused(
     synapses.ElectricalSynapse, "gap junctions are not supported by s2gate: its neurons meet through spikes alone"
 )
-DCSource = _refused(electrodes.DCSource, _CURRENT + "; a constant current is a cell's i_offset")
-StepCurrentSource = _refused(electrodes.StepCurrentSource, _CURRENT)
-ACSource = _refused(electrodes.ACSource, _CURRENT)
-NoisyCurrentSource = _refused(electrodes.NoisyCurrentSource, _CURRENT)
 
 #: The cell types this backend runs.
 SUPPORTED = (

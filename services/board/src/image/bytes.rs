@@ -400,7 +400,8 @@ pub(super) fn laid_out(image: &PeImage, bytes: &[Vec<u8>; 7]) -> Layout {
     let state = STATE_BYTES_PER_PE
         + match &*image.body {
             Body::Neurons { currents, .. } => {
-                let driven = currents.as_ref().map_or(0, |c| (image.neurons as usize + c.len()) * STATE_BYTES_PER_CURRENT);
+                let driven =
+                    currents.as_ref().map_or(0, |c| (image.neurons as usize + c.len()) * STATE_BYTES_PER_CURRENT);
                 image.neurons as usize * STATE_BYTES_PER_NEURON + driven
             }
             Body::Sources { programs } => {

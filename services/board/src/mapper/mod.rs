@@ -4,7 +4,9 @@
 
 use crate::board::BoardKind;
 use crate::chip::{spike_key, KEY_PE_MASK, MAX_NEURONS_PER_PE, PES_USER, SRAM_BYTES_PER_PE};
-use crate::image::{self, Body, Current, CurrentSource, NeuronRecord, PeImage, Program, Recording, Row, TableEntry, Values};
+use crate::image::{
+    self, Body, Current, CurrentSource, NeuronRecord, PeImage, Program, Recording, Row, TableEntry, Values,
+};
 use crate::routing::{Net, RouterTables, RoutingError};
 use s2_proto::mapping::{MappingReport, PopulationMapping};
 use s2_proto::model::{periodic_fires, poisson_fires, poisson_fires_after, poisson_threshold};

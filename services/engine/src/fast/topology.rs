@@ -199,7 +199,9 @@ impl Topology {
                 let p = &pop.params;
                 match pop.model {
                     Model::SpikeSource => PopulationTopology::Sources { size: pop.size },
-                    model => PopulationTopology::Neurons(Box::new(NeuronParams::new(model, size, p, !injected.is_empty()))),
+                    model => {
+                        PopulationTopology::Neurons(Box::new(NeuronParams::new(model, size, p, !injected.is_empty())))
+                    }
                 }
             })
             .collect();
