@@ -43,6 +43,14 @@ pub const PACKET_SEARCH: u64 = 49;
 /// A synapse of a list row.
 pub const LIST_SYNAPSE: u64 = 14;
 
+/// What having injected currents adds to each neuron of a PE in a tick: the sums cleared, the
+/// bias added, its record read per neuron.
+pub const CURRENT_NEURON: u64 = 25;
+/// What a step or sine current adds for each neuron it reaches.
+pub const CURRENT_TARGET: u64 = 17;
+/// What a noise current adds for each neuron it reaches: its normal draw.
+pub const CURRENT_NOISE_TARGET: u64 = 184;
+
 /// One neuron's update in a tick, by model (a busy neuron: its spikes' resets and sends included).
 pub fn neuron_update(model: Model) -> u32 {
     match model {
@@ -101,7 +109,19 @@ impl OwnTick {
     pub fn of(image: &PeImage) -> OwnTick {
         let n = image.neurons as u64;
         let (work, per_spike) = match &*image.body {
-            Body::Neurons { model, .. } => (n * neuron_update(*model) as u64, 0),
+            Body::Neurons { model, currents, .. } => {
+                let injected = currents.as_ref().map_or(0, |currents| {
+                    let reached = |c: &crate::image::Current| {
+                        let each = match c.source {
+                            crate::image::CurrentSource::Noise { .. } => CURRENT_NOISE_TARGET,
+                            _ => CURRENT_TARGET,
+                        };
+                        each * c.targets.len() as u64
+                    };
+                    n * CURRENT_NEURON + currents.iter().map(reached).sum::<u64>()
+                });
+                (n * neuron_update(*model) as u64 + injected, 0)
+            }
             Body::Sources { programs } => (
                 programs
                     .iter()

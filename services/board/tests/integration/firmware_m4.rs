@@ -245,3 +245,74 @@ fn every_model_runs_bit_exact_on_the_cortex_m4f_and_has_its_cost() {
         assert!((per_update / budgeted - 1.0).abs() < 0.2, "{}: {per_update} against {budgeted}", model.name());
     }
 }
+
+/// Injected currents on the Cortex-M4F, bit-exact, with their cost: a PE of 250 `lif` neurons
+/// without currents, with a step current into one neuron (what having currents costs), into
+/// every neuron, a sine and a noise into every neuron; the instructions per neuron and tick above
+/// the first, printed for PERFORMANCE.md and held to the mapper's `budget`.
+#[test]
+fn injected_currents_run_bit_exact_on_the_cortex_m4f_and_have_their_cost() {
+    use s2_proto::{
+        CurrentChange, CurrentInjection, CurrentSource, Model, NoiseCurrent, Population, Record, SineCurrent,
+        VoltageRecord,
+    };
+    let steps = CurrentSource::Steps(vec![CurrentChange { step: 5, amplitude: 0.25 }]);
+    let sine = CurrentSource::Sine(SineCurrent {
+        amplitude: 0.3,
+        offset: 0.1,
+        frequency: 1 << 27,
+        phase: 0,
+        start: 0,
+        stop: None,
+    });
+    let noise =
+        CurrentSource::Noise(NoiseCurrent { mean: 0.1, stdev: 0.3, seed: 5, interval: 1, start: 0, stop: None });
+    let cases: [(&str, Option<(CurrentSource, Option<Vec<u32>>)>); 5] = [
+        ("none", None),
+        ("steps into one neuron", Some((steps.clone(), Some(vec![0])))),
+        ("steps", Some((steps, None))),
+        ("sine", Some((sine, None))),
+        ("noise", Some((noise, None))),
+    ];
+    let mut costs = Vec::new();
+    for (name, current) in cases {
+        let population = Population {
+            name: "cells".into(),
+            size: 250,
+            model: Model::Lif,
+            params: s2_engine::testgen::busy_params(Model::Lif),
+            record: Record { spikes: true, voltages: VoltageRecord::All },
+        };
+        let currents = current
+            .into_iter()
+            .map(|(source, neurons)| CurrentInjection { population: "cells".into(), neurons, source })
+            .collect();
+        let job = Job {
+            format: s2_proto::FORMAT_VERSION,
+            name: name.into(),
+            network: s2_proto::Network { populations: vec![population], projections: Vec::new() },
+            stimulus: Vec::new(),
+            run: s2_proto::RunSettings { steps: 100, batch_steps: 50 },
+            placement: Vec::new(),
+            currents,
+        };
+        let traces = traces_mapped(&job, &MapOptions { spread: false, ..MapOptions::default() });
+        let (_, per_update) = assert_bit_exact_on_m4(&traces).per_neuron_update().next().unwrap();
+        costs.push((name, per_update));
+    }
+    let plain = costs[0].1;
+    let budget = [
+        s2_board::budget::CURRENT_NEURON,
+        s2_board::budget::CURRENT_NEURON + s2_board::budget::CURRENT_TARGET,
+        s2_board::budget::CURRENT_NEURON + s2_board::budget::CURRENT_TARGET,
+        s2_board::budget::CURRENT_NEURON + s2_board::budget::CURRENT_NOISE_TARGET,
+    ];
+    let added: Vec<(&str, f64, u64)> =
+        costs[1..].iter().zip(budget).map(|(&(name, cost), budgeted)| (name, cost - plain, budgeted)).collect();
+    for (name, added, _) in &added {
+        println!("currents, {name}: {added:.1} instructions per neuron and tick on the Cortex-M4F");
+    }
+    for (name, added, budgeted) in added {
+        assert!((added / budgeted as f64 - 1.0).abs() < 0.25, "{name}: {added} against {budgeted}");
+    }
+}
