@@ -267,15 +267,18 @@ fn injected_currents_run_bit_exact_on_the_cortex_m4f_and_have_their_cost() {
     });
     let noise =
         CurrentSource::Noise(NoiseCurrent { mean: 0.1, stdev: 0.3, seed: 5, interval: 1, start: 0, stop: None });
-    let cases: [(&str, Option<(CurrentSource, Option<Vec<u32>>)>); 5] = [
-        ("none", None),
-        ("steps into one neuron", Some((steps.clone(), Some(vec![0])))),
-        ("steps", Some((steps, None))),
-        ("sine", Some((sine, None))),
-        ("noise", Some((noise, None))),
+    let into = |source: &CurrentSource, neurons: Option<Vec<u32>>| {
+        vec![CurrentInjection { population: "cells".into(), neurons, source: source.clone() }]
+    };
+    let cases = [
+        ("none", Vec::new()),
+        ("steps into one neuron", into(&steps, Some(vec![0]))),
+        ("steps", into(&steps, None)),
+        ("sine", into(&sine, None)),
+        ("noise", into(&noise, None)),
     ];
     let mut costs = Vec::new();
-    for (name, current) in cases {
+    for (name, currents) in cases {
         let population = Population {
             name: "cells".into(),
             size: 250,
@@ -283,10 +286,6 @@ fn injected_currents_run_bit_exact_on_the_cortex_m4f_and_have_their_cost() {
             params: s2_engine::testgen::busy_params(Model::Lif),
             record: Record { spikes: true, voltages: VoltageRecord::All },
         };
-        let currents = current
-            .into_iter()
-            .map(|(source, neurons)| CurrentInjection { population: "cells".into(), neurons, source })
-            .collect();
         let job = Job {
             format: s2_proto::FORMAT_VERSION,
             name: name.into(),
