@@ -13,8 +13,9 @@ from conftest import ROOT
 sys.path.insert(0, str(ROOT / "python"))
 from pynn_nest_benchmark import nest_python  # noqa: E402
 
-# Conductance and current cells, delays under and past 7 steps (a relay chain), inhibition:
-# every spike time in steps of 0.1 ms, per population and cell.
+# Conductance and current cells, delays under and past 7 steps (a relay chain), inhibition,
+# current sources (DC, steps, AC, two into one cell, into current and conductance cells): every
+# spike time in steps of 0.1 ms, per population and cell.
 SCRIPT = r"""
 import json, sys
 if sys.argv[1] == "nest":
@@ -36,7 +37,14 @@ sim.Projection(cond[2], cond[3], sim.AllToAllConnector(), far)
 sim.Projection(cond[0], cond[3], sim.OneToOneConnector(), sim.StaticSynapse(weight=0.02, delay=2.2),
                receptor_type="inhibitory")
 sim.Projection(cond[3], curr, sim.AllToAllConnector(), sim.StaticSynapse(weight=0.4, delay=0.8))
-groups = cond + [curr]
+driven = sim.Population(4, sim.IF_curr_exp(tau_m=15.0, tau_refrac=2.0, v_thresh=-58.0), label="driven")
+sim.DCSource(amplitude=1.2, start=5.0, stop=35.0).inject_into(driven[0:1])
+sim.StepCurrentSource(times=[3.0, 20.0, 41.0], amplitudes=[0.9, 1.8, 0.0]).inject_into(driven[1:2])
+sim.ACSource(start=2.0, stop=50.0, amplitude=0.8, offset=1.0, frequency=50.0, phase=20.0).inject_into(driven[2:3])
+sim.DCSource(amplitude=0.8, start=10.0, stop=45.0).inject_into(driven[2:4])
+pushed = sim.Population(3, sim.IF_cond_exp(tau_m=10.0, tau_refrac=2.0, v_thresh=-55.0), label="pushed")
+sim.StepCurrentSource(times=[4.0, 30.0], amplitudes=[1.5, 0.5]).inject_into(pushed)
+groups = cond + [curr, driven, pushed]
 for g in groups:
     g.record("spikes")
 sim.run(60.0)

@@ -308,7 +308,7 @@ fn currents_are_checked_field_by_field() {
             {"population": "wta", "source": {"steps": [{"step": 0, "amplitude": 0.5}, {"step": 10, "amplitude": 0}]}},
             {"population": "rot", "neurons": [1, 3], "source": {"sine": {"amplitude": 0.5, "frequency": 4000}}},
             {"population": "wta", "neurons": [0], "source": {"noise": {"mean": 0.1, "stdev": 0.2, "seed": 3}}}
-        ])
+        ]);
     });
     assert!(ok.is_empty(), "{ok:?}");
     let bad = with(|v| {
@@ -317,7 +317,7 @@ fn currents_are_checked_field_by_field() {
             {"population": "wta", "neurons": [1, 4, 1], "source": {"steps": [{"step": 5, "amplitude": 1}, {"step": 5, "amplitude": 2}]}},
             {"population": "rot", "source": {"noise": {"mean": 0, "stdev": 1, "seed": 3, "interval": 0, "start": 9, "stop": 4}}},
             {"population": "nope", "source": {"steps": []}}
-        ])
+        ]);
     });
     assert_eq!(
         bad,
@@ -340,13 +340,14 @@ fn what_currents_cost_is_bounded() {
             v["currents"] = serde_json::json!([
                 {"population": "wta", "source": {"steps": [{"step": 0, "amplitude": 0.5}, {"step": 1, "amplitude": 0}]}},
                 {"population": "rot", "source": {"sine": {"amplitude": 0.5, "frequency": 4000}}}
-            ])
+            ]);
         })
         .to_string(),
     )
     .unwrap();
     let limits = Limits { max_synapses: 7, max_stimulus_spikes: 1, ..Limits::default() };
-    let errors: Vec<String> = validate(&job, &limits).unwrap_err().errors.iter().map(|e| e.to_string()).collect();
+    let errors: Vec<String> =
+        validate(&job, &limits).unwrap_err().errors.iter().map(std::string::ToString::to_string).collect();
     assert_eq!(
         errors,
         [
