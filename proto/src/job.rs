@@ -133,11 +133,14 @@ pub enum Model {
     /// `lif` whose synapses are conductances: each trace, times its `g_unit`, pulls `V` toward
     /// its reversal potential, `S = G_exc·(e_exc − V) + G_inh·(e_inh − V)` (PyNN's `IF_cond_exp`).
     LifCond,
+    /// `lif` with alpha-shaped synaptic currents: each channel's input enters a rise trace, from
+    /// which its current rises and then decays (PyNN's `IF_curr_alpha`).
+    LifAlpha,
 }
 
 impl Model {
     /// Every model, in the order of their codes.
-    pub const ALL: [Model; 9] = [
+    pub const ALL: [Model; 10] = [
         Model::Lif,
         Model::LifGain,
         Model::LifGated,
@@ -147,6 +150,7 @@ impl Model {
         Model::LifProb,
         Model::QuboNeuron,
         Model::LifCond,
+        Model::LifAlpha,
     ];
 }
 
@@ -234,6 +238,10 @@ pub struct Params {
     pub g_unit_exc: PerNeuron<f32>,
     /// `lif_cond`: conductance of one unit of the inhibitory trace (default 0.01).
     pub g_unit_inh: PerNeuron<f32>,
+    /// `lif_alpha`: the weight of the excitatory rise in the drive (default 0).
+    pub rise_exc: PerNeuron<f32>,
+    /// `lif_alpha`: the weight of the inhibitory rise in the drive (default 0).
+    pub rise_inh: PerNeuron<f32>,
 }
 
 /// What a spike does to the membrane (MODEL.md §4, step 6).
@@ -275,6 +283,8 @@ impl Default for Params {
             e_inh: (-1.0).into(),
             g_unit_exc: 0.01.into(),
             g_unit_inh: 0.01.into(),
+            rise_exc: 0.0.into(),
+            rise_inh: 0.0.into(),
         }
     }
 }

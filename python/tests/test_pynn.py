@@ -180,6 +180,31 @@ def test_a_psp_is_the_exact_solution_at_every_sample(dt):
     sim.end()
 
 
+@pytest.mark.parametrize("dt", [1.0, 0.1])
+def test_an_alpha_psp_is_the_exact_solution_at_every_sample(dt):
+    # One spike of 0.5 nA peak into an IF_curr_alpha cell that cannot fire: every sample is the
+    # continuous solution of its alpha current, w·(t/τ_syn)·e^(1 − t/τ_syn), at that time.
+    tau_m, tau_syn, cm, weight, arrival = 20.0, 5.0, 0.5, 0.5, 2.0 + dt
+    sim.setup(timestep=dt)
+    source = sim.Population(1, sim.SpikeSourceArray(spike_times=[2.0]))
+    cell = sim.Population(1, sim.IF_curr_alpha(tau_m=tau_m, tau_syn_E=tau_syn, cm=cm, v_rest=-65.0, v_thresh=0.0))
+    sim.Projection(source, cell, sim.AllToAllConnector(), sim.StaticSynapse(weight=weight, delay=dt))
+    cell.record("v")
+    sim.run(60.0)
+    v = cell.get_data().segments[0].analogsignals[0]
+    assert sim.last_job()["network"]["populations"][1]["model"] == "lif_alpha"
+    after = np.clip(np.asarray(v.times) - arrival, 0.0, None)
+    c = 1.0 / tau_m - 1.0 / tau_syn
+    exact = -65.0 + weight * np.e / (tau_syn * cm) * np.exp(-after / tau_m) * (
+        after * np.exp(c * after) / c - np.expm1(c * after) / c**2
+    )
+    got = np.asarray(v)[:, 0]
+    peak = float(np.max(exact) + 65.0)
+    assert peak > 1.0
+    assert float(np.max(np.abs(got - exact))) < 1e-5 * peak, float(np.max(np.abs(got - exact)))
+    sim.end()
+
+
 def conductance_psp(times, arrival, weight, tau_m, tau_syn, cm, e_rev, v_init, v_rest=-65.0):
     """IF_cond_exp's membrane, ``c_m dv/dt = c_m (v_rest − v)/τ_m + g(t)·(E − v)`` with
     ``g = w·e^(−(t − arrival)/τ_syn)`` from the arrival, by the classical Runge-Kutta method in
@@ -593,7 +618,7 @@ def test_refusals_name_what_they_refuse_passed_as_a_class_or_an_instance():
     with pytest.raises(sim.Unsupported, match="IF_cond_alpha: alpha-shaped"):
         sim.Population(3, sim.IF_cond_alpha, {})
     messages = set()
-    refusals = (sim.IF_cond_alpha, sim.IF_curr_alpha, sim.HH_cond_exp, sim.TsodyksMarkramSynapse, sim.SpikeSourceGamma)
+    refusals = (sim.IF_cond_alpha, sim.EIF_cond_exp_isfa_ista, sim.HH_cond_exp, sim.TsodyksMarkramSynapse, sim.SpikeSourceGamma)
     for refused in refusals:
         with pytest.raises(sim.Unsupported) as caught:
             refused()

@@ -14,8 +14,8 @@ sys.path.insert(0, str(ROOT / "python"))
 from pynn_nest_benchmark import nest_python  # noqa: E402
 
 # Conductance and current cells, delays under and past 7 steps (a relay chain), inhibition,
-# current sources (DC, steps, AC, two into one cell, into current and conductance cells): every
-# spike time in steps of 0.1 ms, per population and cell.
+# current sources (DC, steps, AC, two into one cell, into current and conductance cells),
+# alpha-shaped currents: every spike time in steps of 0.1 ms, per population and cell.
 SCRIPT = r"""
 import json, sys
 if sys.argv[1] == "nest":
@@ -44,7 +44,12 @@ sim.ACSource(start=2.0, stop=50.0, amplitude=0.8, offset=1.0, frequency=50.0, ph
 sim.DCSource(amplitude=0.8, start=10.0, stop=45.0).inject_into(driven[2:4])
 pushed = sim.Population(3, sim.IF_cond_exp(tau_m=10.0, tau_refrac=2.0, v_thresh=-55.0), label="pushed")
 sim.StepCurrentSource(times=[4.0, 30.0], amplitudes=[1.5, 0.5]).inject_into(pushed)
-groups = cond + [curr, driven, pushed]
+alpha = sim.Population(6, sim.IF_curr_alpha(tau_m=12.0, tau_syn_E=1.5, tau_syn_I=3.0, v_thresh=-60.0), label="alpha")
+sim.Projection(cond[1], alpha, sim.AllToAllConnector(), sim.StaticSynapse(weight=0.3, delay=0.6))
+sim.Projection(cond[2], alpha, sim.FromListConnector([(3 * j % 20, j) for j in range(6)]),
+               sim.StaticSynapse(weight=-0.5, delay=1.1), receptor_type="inhibitory")
+sim.DCSource(amplitude=0.4, start=12.0, stop=48.0).inject_into(alpha[0:3])
+groups = cond + [curr, driven, pushed, alpha]
 for g in groups:
     g.record("spikes")
 sim.run(60.0)

@@ -170,6 +170,8 @@ DEFAULTS = {
     "e_inh": -1.0,
     "g_unit_exc": 0.01,
     "g_unit_inh": 0.01,
+    "rise_exc": 0.0,
+    "rise_inh": 0.0,
 }
 WHOLE = {"refractory", "reset", "seed"}
 
@@ -196,6 +198,7 @@ def main():
                 "q": q,
                 "v": q["v_init"],
                 "s": [0.0, 0.0, 0.0],
+                "rise": [0.0, 0.0],
                 "a": 0.0,
                 "u": u,
                 "r": 0,
@@ -258,7 +261,13 @@ def main():
                 for c, name in enumerate(CHANNELS):
                     inp = st["ring"][c][t % 8]
                     st["ring"][c][t % 8] = 0
-                    st["s"][c] = flush(add(mul(q["alpha_" + name], st["s"][c]), f32(float(inp))))
+                    decay = q["alpha_" + name]
+                    if model == "lif_alpha" and c < 2:
+                        # The current rises from the rise of the step before, then the rise takes the input.
+                        st["s"][c] = flush(add(mul(decay, st["s"][c]), mul(decay, st["rise"][c])))
+                        st["rise"][c] = flush(add(mul(decay, st["rise"][c]), f32(float(inp))))
+                    else:
+                        st["s"][c] = flush(add(mul(decay, st["s"][c]), f32(float(inp))))
                 e, h, gn = st["s"]
                 gated = {"lif_gain": False, "lif_gated": True}
                 if model in gated:
@@ -269,6 +278,9 @@ def main():
                     v = st["v"]
                     excitation = mul(mul(q["g_unit_exc"], e), sub(q["e_exc"], v))
                     drive = add(excitation, mul(mul(q["g_unit_inh"], h), sub(q["e_inh"], v)))
+                elif model == "lif_alpha":
+                    rise_e, rise_h = st["rise"]
+                    drive = sub(add(e, mul(q["rise_exc"], rise_e)), add(h, mul(q["rise_inh"], rise_h)))
                 else:
                     raise ValueError(f"unknown model {model}")
                 drive = flush(drive)

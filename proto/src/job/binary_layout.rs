@@ -4,7 +4,8 @@
 //! `adapt_increment`, `a`, `b`, `c`, `d`, `firing_prob` and `seed` among the parameters and a
 //! projection's `weights` format. Layout 3 adds the job's `placement` after its run settings.
 //! Layout 4 adds `lif_cond`'s `e_exc`, `e_inh`, `g_unit_exc` and `g_unit_inh` to the parameters.
-//! Layout 5 adds the job's injected `currents` after its placement.
+//! Layout 5 adds `lif_alpha`'s `rise_exc` and `rise_inh` to the parameters and the job's
+//! injected `currents` after its placement.
 //! A job of an older layout decodes to the job it always meant (the new parameters at their
 //! defaults, no placement, no currents), so the jobs a store holds and older clients' submissions survive an
 //! upgrade.
@@ -104,7 +105,13 @@ impl<'de> Visitor<'de> for Binary {
                 let network = seq.next_element::<frozen::Layout3>()?.ok_or_else(|| missing(3))?;
                 (format, (name, Network::from(network)))
             }
-            4 | LAYOUT => {
+            4 => {
+                let format = seq.next_element()?.ok_or_else(|| missing(1))?;
+                let name = seq.next_element()?.ok_or_else(|| missing(2))?;
+                let network = seq.next_element::<frozen::Layout4>()?.ok_or_else(|| missing(3))?;
+                (format, (name, Network::from(network)))
+            }
+            LAYOUT => {
                 let format = seq.next_element()?.ok_or_else(|| missing(1))?;
                 let name = seq.next_element()?.ok_or_else(|| missing(2))?;
                 (format, (name, seq.next_element()?.ok_or_else(|| missing(3))?))
@@ -130,6 +137,8 @@ mod frozen {
     pub(super) type Layout1 = Network<Params1, Projection1>;
     /// The network of layouts 2 and 3.
     pub(super) type Layout3 = Network<Params3, super::Projection>;
+    /// The network of layout 4.
+    pub(super) type Layout4 = Network<Params4, super::Projection>;
 
     #[derive(Deserialize)]
     #[cfg_attr(test, derive(serde::Serialize))]
@@ -211,6 +220,23 @@ mod frozen {
         }
     }
 
+    /// The parameters of layout 4: layout 3's, then `lif_cond`'s.
+    #[derive(Deserialize)]
+    #[cfg_attr(test, derive(serde::Serialize))]
+    pub(super) struct Params4 {
+        pub(super) head: Params3,
+        pub(super) e_exc: PerNeuron<f32>,
+        pub(super) e_inh: PerNeuron<f32>,
+        pub(super) g_unit_exc: PerNeuron<f32>,
+        pub(super) g_unit_inh: PerNeuron<f32>,
+    }
+
+    impl From<Params4> for Current {
+        fn from(p: Params4) -> Current {
+            moved!(p => Current { e_exc, e_inh, g_unit_exc, g_unit_inh } ..Current::from(p.head))
+        }
+    }
+
     impl<P: Into<Current>, J: Into<super::Projection>> From<Network<P, J>> for super::Network {
         fn from(n: Network<P, J>) -> super::Network {
             let populations = n
@@ -244,6 +270,7 @@ mod tests {
         job.network.populations[1].params.reset = Reset::Subtract;
         job.network.populations[1].params.adapt_increment = 0.5.into();
         job.network.populations[1].params.e_exc = 2.5.into();
+        job.network.populations[1].params.rise_inh = 0.75.into();
         assert_eq!(codec::from_postcard::<Job>(&codec::to_postcard(&job)).unwrap(), job);
         assert_eq!(codec::job_from_json(&codec::to_json(&job)).unwrap(), job);
         assert!(codec::to_json(&job).starts_with(r#"{"format":1,"#));
@@ -369,14 +396,22 @@ mod tests {
         assert!(!codec::to_json(&Job { placement: Vec::new(), ..job }).contains("placement"));
     }
 
+    /// The parameters of layout 4.
+    fn params_4(p: &Params) -> frozen::Params4 {
+        use frozen::Params4;
+        let p = p.clone();
+        moved!(p => Params4 { [head: params_3(&p)] e_exc, e_inh, g_unit_exc, g_unit_inh })
+    }
+
     #[test]
     fn a_job_stored_in_layout_4_decodes_to_the_same_job_without_currents() {
         let mut job = job();
         job.network.populations[1].params.e_exc = 2.5.into();
         #[derive(serde::Serialize)]
-        struct Old<'a>(u32, u32, &'a str, &'a Network, &'a [SourceStimulus], &'a RunSettings, &'a [Placement]);
-        let old =
-            codec::to_postcard(&Old(4, job.format, &job.name, &job.network, &job.stimulus, &job.run, &job.placement));
+        struct Old<'a>(u32, u32, &'a str, frozen::Layout4, &'a [SourceStimulus], &'a RunSettings, &'a [Placement]);
+        let network = frozen(&job, params_4, Projection::clone);
+        let old = codec::to_postcard(&Old(4, job.format, &job.name, network, &job.stimulus, &job.run, &job.placement));
+        assert_ne!(old, codec::to_postcard(&job), "layout 5 adds parameters and currents");
         assert_eq!(codec::from_postcard::<Job>(&old).unwrap(), job);
     }
 

@@ -50,11 +50,15 @@ pub enum Param {
     GUnitExc,
     /// `g_unit_inh`.
     GUnitInh,
+    /// `rise_exc`.
+    RiseExc,
+    /// `rise_inh`.
+    RiseInh,
 }
 
 impl Param {
     /// Every parameter, in the order of [`Params`]' fields.
-    pub const ALL: [Param; 22] = [
+    pub const ALL: [Param; 24] = [
         Param::Theta,
         Param::Beta,
         Param::Bias,
@@ -77,6 +81,8 @@ impl Param {
         Param::EInh,
         Param::GUnitExc,
         Param::GUnitInh,
+        Param::RiseExc,
+        Param::RiseInh,
     ];
 
     /// The parameter's name as written in JSON.
@@ -104,6 +110,8 @@ impl Param {
             Param::EInh => "e_inh",
             Param::GUnitExc => "g_unit_exc",
             Param::GUnitInh => "g_unit_inh",
+            Param::RiseExc => "rise_exc",
+            Param::RiseInh => "rise_inh",
         }
     }
 
@@ -143,6 +151,8 @@ impl Param {
             Param::EInh => params.e_inh == default.e_inh,
             Param::GUnitExc => params.g_unit_exc == default.g_unit_exc,
             Param::GUnitInh => params.g_unit_inh == default.g_unit_inh,
+            Param::RiseExc => params.rise_exc == default.rise_exc,
+            Param::RiseInh => params.rise_inh == default.rise_inh,
         }
     }
 }
@@ -161,6 +171,7 @@ impl Model {
             Model::LifProb => &definitions::LIF_PROB,
             Model::QuboNeuron => &definitions::QUBO_NEURON,
             Model::LifCond => &definitions::LIF_COND,
+            Model::LifAlpha => &definitions::LIF_ALPHA,
         }
     }
 
@@ -294,6 +305,14 @@ pub mod definitions {
             Param::GUnitExc,
             Param::GUnitInh
         ),
+        lif_membrane: false,
+    };
+    /// MODEL.md §2, `lif_alpha`: `lif`'s steps 4–6, each channel a rise and a current.
+    pub const LIF_ALPHA: ModelDefinition = ModelDefinition {
+        name: "lif_alpha",
+        code: 9,
+        receptors: &[Exc, Inh],
+        params: membrane_params!(Param::AlphaExc, Param::AlphaInh, Param::RiseExc, Param::RiseInh),
         lif_membrane: false,
     };
 }

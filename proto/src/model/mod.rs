@@ -181,14 +181,15 @@ pub fn decay_and_add<L: Lanes>(alpha: L, trace: L, input: L::Input) -> L {
 }
 
 /// Step 3 of MODEL.md: the synaptic drive S from the three traces (unused channels are ignored).
-/// `lif_cond`'s drive depends on the membrane too: [`conductance_drive`] computes it, this is +0.
+/// `lif_cond`'s drive depends on the membrane too: [`conductance_drive`] computes it, and
+/// `lif_alpha`'s on its rises: [`alpha_drive`]; for both this is +0.
 #[inline(always)]
 pub fn combine<L: Lanes>(model: Model, exc: L, inh: L, gain: L) -> L {
     flush_subnormal(match model {
         Model::Lif | Model::Alif | Model::Izhikevich | Model::LifProb | Model::QuboNeuron => exc.sub(inh),
         Model::LifGain => exc.mul(gain),
         Model::LifGated => exc.mul(gain).sub(inh),
-        Model::SpikeSource | Model::LifCond => L::splat(0.0),
+        Model::SpikeSource | Model::LifCond | Model::LifAlpha => L::splat(0.0),
     })
 }
 

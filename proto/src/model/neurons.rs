@@ -248,3 +248,35 @@ pub fn conductance_drive<L: Lanes>(k: &Conductance<L>, v: L, exc: L, inh: L) -> 
     let inhibition = k.g_unit_inh.mul(inh).mul(k.e_inh.sub(v));
     flush_subnormal(excitation.add(inhibition))
 }
+
+/// The rises' weights of `lif_alpha` neurons (MODEL.md §2, `lif_alpha`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AlphaShape<L: Lanes = f32> {
+    /// Weight of the excitatory rise in the drive.
+    pub rise_exc: L,
+    /// Weight of the inhibitory rise in the drive.
+    pub rise_inh: L,
+}
+
+impl AlphaShape {
+    /// Neuron `i`'s rise weights of `params`.
+    pub fn of(params: &Params, i: usize) -> AlphaShape {
+        AlphaShape { rise_exc: params.rise_exc.get(i), rise_inh: params.rise_inh.get(i) }
+    }
+}
+
+/// `lif_alpha`'s step 2 for one channel (MODEL.md §2): the current rises from the rise before
+/// the rise takes the step's input, `S = flush((α ⊗ S) ⊕ (α ⊗ R))`, then
+/// `R = flush((α ⊗ R) ⊕ float(I))`.
+#[inline(always)]
+pub fn alpha_channel<L: Lanes>(alpha: L, current: &mut L, rise: &mut L, input: L::Input) {
+    *current = flush_subnormal(alpha.mul(*current).add(alpha.mul(*rise)));
+    *rise = decay_and_add(alpha, *rise, input);
+}
+
+/// `lif_alpha`'s step 3: `S = flush((S_exc ⊕ rise_exc ⊗ R_exc) ⊖ (S_inh ⊕ rise_inh ⊗ R_inh))`.
+/// Steps 4–6 are then [`membrane_step`]'s.
+#[inline(always)]
+pub fn alpha_drive<L: Lanes>(k: &AlphaShape<L>, [exc, inh]: [L; 2], [rise_exc, rise_inh]: [L; 2]) -> L {
+    flush_subnormal(exc.add(k.rise_exc.mul(rise_exc)).sub(inh.add(k.rise_inh.mul(rise_inh))))
+}

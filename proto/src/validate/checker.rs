@@ -212,6 +212,8 @@ impl<'a> Checker<'a> {
                 Param::EInh => self.each_f32(&at, &p.e_inh, size, any),
                 Param::GUnitExc => self.each_f32(&at, &p.g_unit_exc, size, any),
                 Param::GUnitInh => self.each_f32(&at, &p.g_unit_inh, size, any),
+                Param::RiseExc => self.each_f32(&at, &p.rise_exc, size, any),
+                Param::RiseInh => self.each_f32(&at, &p.rise_inh, size, any),
                 Param::FiringProb => self.each_f32(&at, &p.firing_prob, size, |v| {
                     (!(0.0..=1.0).contains(&v)).then_some(Problem::ProbabilityOutOfRange { value: v as f64 })
                 }),

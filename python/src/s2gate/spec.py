@@ -47,7 +47,8 @@ def binary32_param(values: np.ndarray) -> Any:
 @dataclass
 class Population:
     """A population of ``size`` neurons of one ``model``: ``lif``, ``lif_gain``, ``lif_gated``,
-    ``alif``, ``izhikevich``, ``lif_prob``, ``qubo_neuron`` or ``spike_source``. ``params`` holds
+    ``alif``, ``izhikevich``, ``lif_prob``, ``qubo_neuron``, ``lif_cond``, ``lif_alpha`` or
+    ``spike_source``. ``params`` holds
     the neuron parameters of ``proto/MODEL.md``
     that the model reads (``theta``, ``beta``, ``bias``, ``refractory``, ``alpha_exc``,
     ``alpha_inh``, ``alpha_gain``, ``v_reset``, ``v_init``; ``alif``'s ``alpha_adapt`` and
@@ -106,6 +107,14 @@ class Population:
         ``S = G_exc·(e_exc − v) + G_inh·(e_inh − v)``; then ``lif``'s membrane. Reads ``lif``'s
         parameters and ``e_exc``, ``e_inh``, ``g_unit_exc``, ``g_unit_inh``."""
         return cls(name, size, "lif_cond", params)
+
+    @classmethod
+    def lif_alpha(cls, name: str, size: int, **params: Param) -> "Population":
+        """LIF neurons with alpha-shaped synaptic currents (PyNN's ``IF_curr_alpha``): each
+        channel's input enters its rise, from which its current rises, then both decay;
+        ``S = (S_exc + rise_exc·R_exc) − (S_inh + rise_inh·R_inh)``; then ``lif``'s membrane.
+        Reads ``lif``'s parameters and ``rise_exc``, ``rise_inh``."""
+        return cls(name, size, "lif_alpha", params)
 
     @classmethod
     def izhikevich(cls, name: str, size: int, **params: Param) -> "Population":

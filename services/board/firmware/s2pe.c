@@ -18,7 +18,7 @@ enum { REGION_TIMER = 1, REGION_ROUTING, REGION_PARAMS, REGION_TABLE, REGION_ROW
        REGION_RECORDING, REGION_STATE, REGIONS = 9 };
 enum { KIND_NEURONS = 0, KIND_SOURCES = 1 };
 enum { MODEL_LIF = 0, MODEL_LIF_GAIN = 1, MODEL_LIF_GATED = 2, MODEL_SPIKE_SOURCE = 3, MODEL_ALIF = 4, MODEL_IZHIKEVICH = 5,
-       MODEL_LIF_PROB = 6, MODEL_QUBO_NEURON = 7, MODEL_LIF_COND = 8, MODELS = 9 };
+       MODEL_LIF_PROB = 6, MODEL_QUBO_NEURON = 7, MODEL_LIF_COND = 8, MODEL_LIF_ALPHA = 9, MODELS = 10 };
 enum { ROW_ONE_TO_ONE = 0, ROW_RING_SHIFT = 1, ROW_ALL_TO_ALL = 2, ROW_LIST = 3, ROW_WIDE_LIST = 4 };
 enum { PROGRAM_STORED = 0, PROGRAM_PERIODIC = 1, PROGRAM_POISSON = 2, PROGRAM_POISSON_REFRACTORY = 3 };
 enum { CURRENT_STEPS = 0, CURRENT_SINE = 1, CURRENT_NOISE = 2 };
@@ -37,6 +37,7 @@ enum { CURRENT_STEPS = 0, CURRENT_SINE = 1, CURRENT_NOISE = 2 };
 #define LIF_PROB_RECORD_BYTES (MEMBRANE_RECORD_BYTES + 20u)
 #define QUBO_NEURON_RECORD_BYTES (MEMBRANE_RECORD_BYTES + 12u)
 #define LIF_COND_RECORD_BYTES (MEMBRANE_RECORD_BYTES + 16u)
+#define LIF_ALPHA_RECORD_BYTES (MEMBRANE_RECORD_BYTES + 8u)
 #define RESET_SUBTRACTS 1u
 #define TABLE_ENTRY_BYTES 32u
 #define RECORDING_FIXED_BYTES 27u
@@ -71,7 +72,8 @@ struct neuron_state {
     float v;
     float trace[CHANNELS];
     uint32_t refractory_left;
-    float second;               /* the model's second variable: alif's adaptation a, izhikevich's u */
+    float second;               /* the model's second variable: alif's adaptation a, izhikevich's u,
+                                 * lif_alpha's inhibitory rise (its excitatory rise: trace[2]) */
     int32_t ring[CHANNELS][SLOTS];
 };
 
@@ -99,10 +101,11 @@ static struct neuron_state *neuron_states(uint8_t *sram) {
     return (struct neuron_state *)(void *)(sram + region_offset(sram, REGION_STATE) + S2PE_STATE_BYTES_PER_PE);
 }
 static uint32_t *program_cursors(uint8_t *sram) { return (uint32_t *)(void *)neuron_states(sram); }
-/* A neuron PE with injected currents (a stimulus region): the tick's sum of each neuron's
- * currents after the neurons' states, then a cursor per current. */
+/* A neuron PE with injected currents (a stimulus region) keeps, after its neurons' states, a
+ * parameter record per neuron whose bias is the one in force at the tick (MODEL.md §6b), which
+ * the model's loop reads instead of the image's; then a cursor per current. */
 static int has_currents(const uint8_t *sram) { return region_length(sram, REGION_STIMULUS) != 0; }
-static float *current_sums(uint8_t *sram) { return (float *)(void *)(neuron_states(sram) + neurons_of(sram)); }
+static uint8_t *driven_records(uint8_t *sram) { return (uint8_t *)(void *)(neuron_states(sram) + neurons_of(sram)); }
 
 /* MODEL.md §1: results below 2^-126 in magnitude (zeros, subnormals) become +0.0; a NaN becomes
  * the quiet NaN 0x7fc00000, because x86 and Arm generate NaNs of different signs. On the
@@ -130,6 +133,10 @@ static float flush(float x) {
 }
 #endif
 
+/* The boot's checks run once per run: compiled for size (GCC's cold), which leaves the tick's
+ * code space. */
+#define BOOT __attribute__((cold))
+
 /* Integer input sums wrap as two's complement (validation keeps real jobs far from it). */
 static int32_t wrapping_add(int32_t a, int32_t b) { return (int32_t)((uint32_t)a + (uint32_t)b); }
 
@@ -147,8 +154,9 @@ static uint32_t poisson_draw(uint64_t seed, uint32_t neuron, uint32_t tick) {
     return (uint32_t)(mix64(per_neuron + GOLDEN_GAMMA * ((uint64_t)tick + 1)) >> 32);
 }
 /* MODEL.md §6: the counter-based standard normal draw, twelve 16-bit uniforms from three words,
- * less their mean, times 2^-16 (both exact). */
-static float normal_draw(uint64_t seed, uint32_t neuron, uint32_t tick) {
+ * less their mean, times 2^-16 (both exact). Inlined into each caller: a call in qubo_neuron's
+ * loop costs it 11 instructions an update. */
+static inline __attribute__((always_inline)) float normal_draw(uint64_t seed, uint32_t neuron, uint32_t tick) {
     uint64_t per_neuron = neuron_stream(seed, neuron);
     int32_t sum = -393210;
     for (uint32_t k = 0; k < 3; k++) {
@@ -181,7 +189,7 @@ static uint64_t value64(struct values v, uint32_t i) { return rd64(v.items + v.s
 /* ---- boot: bounds checks, so that no tick or packet reads or writes outside the image ---- */
 
 /* Check a values field at `at` of a region `len` long: uniform holds one item, else one per neuron. */
-static int32_t check_values(const uint8_t *base, uint32_t len, uint32_t *at, uint32_t item, uint32_t n) {
+static BOOT int32_t check_values(const uint8_t *base, uint32_t len, uint32_t *at, uint32_t item, uint32_t n) {
     if (*at > len || len - *at < 5) {
         return S2PE_BAD_PROGRAM;
     }
@@ -199,7 +207,7 @@ static int32_t check_values(const uint8_t *base, uint32_t len, uint32_t *at, uin
 static uint32_t record_bytes(const uint8_t *sram);
 static int model_known(uint32_t model);
 
-static int32_t check_params(const uint8_t *sram, uint32_t n) {
+static BOOT int32_t check_params(const uint8_t *sram, uint32_t n) {
     const uint8_t *p = region(sram, REGION_PARAMS);
     uint32_t len = region_length(sram, REGION_PARAMS);
     if (len < 5) {
@@ -212,7 +220,7 @@ static int32_t check_params(const uint8_t *sram, uint32_t n) {
     return S2PE_OK;
 }
 
-static int32_t check_list(const uint8_t *sram, const struct table_entry *e, uint32_t n) {
+static BOOT int32_t check_list(const uint8_t *sram, const struct table_entry *e, uint32_t n) {
     const uint8_t *rows = region(sram, REGION_ROWS);
     uint32_t len = region_length(sram, REGION_ROWS);
     uint32_t index = (uint32_t)e->a;
@@ -239,7 +247,7 @@ static int32_t check_list(const uint8_t *sram, const struct table_entry *e, uint
     return S2PE_OK;
 }
 
-static int32_t check_table(const uint8_t *sram, uint32_t n) {
+static BOOT int32_t check_table(const uint8_t *sram, uint32_t n) {
     const uint8_t *t = region(sram, REGION_TABLE);
     uint32_t len = region_length(sram, REGION_TABLE);
     if (len < 4 || rd32(t) > (len - 4) / TABLE_ENTRY_BYTES) {
@@ -268,7 +276,7 @@ static int32_t check_table(const uint8_t *sram, uint32_t n) {
 
 /* Walks the programs; on success `*programs` is their count and `*per_neuron` that of the
  * periodic and refractory Poisson programs (each keeps a word of state per neuron). */
-static int32_t check_stimulus(const uint8_t *sram, uint32_t n, uint32_t *programs, uint32_t *per_neuron) {
+static BOOT int32_t check_stimulus(const uint8_t *sram, uint32_t n, uint32_t *programs, uint32_t *per_neuron) {
     const uint8_t *s = region(sram, REGION_STIMULUS);
     uint32_t len = region_length(sram, REGION_STIMULUS);
     if (len < 4) {
@@ -328,7 +336,7 @@ static int32_t check_stimulus(const uint8_t *sram, uint32_t n, uint32_t *program
 
 /* A neuron PE's currents: every target a neuron of the PE, every list inside the region, every
  * noise interval at least 1. `*currents`: their count. */
-static int32_t check_currents(const uint8_t *sram, uint32_t n, uint32_t *currents) {
+static BOOT int32_t check_currents(const uint8_t *sram, uint32_t n, uint32_t *currents) {
     const uint8_t *s = region(sram, REGION_STIMULUS);
     uint32_t len = region_length(sram, REGION_STIMULUS);
     if (len == 0) {
@@ -372,7 +380,7 @@ static int32_t check_currents(const uint8_t *sram, uint32_t n, uint32_t *current
     return S2PE_OK;
 }
 
-static int32_t check_recording(const uint8_t *sram, uint32_t n) {
+static BOOT int32_t check_recording(const uint8_t *sram, uint32_t n) {
     const uint8_t *r = region(sram, REGION_RECORDING);
     uint32_t len = region_length(sram, REGION_RECORDING);
     if (len < RECORDING_FIXED_BYTES) {
@@ -390,7 +398,7 @@ static int32_t check_recording(const uint8_t *sram, uint32_t n) {
     return S2PE_OK;
 }
 
-int32_t s2pe_boot(uint8_t *sram, uint32_t sram_bytes) {
+BOOT int32_t s2pe_boot(uint8_t *sram, uint32_t sram_bytes) {
     if (sram_bytes < HEADER_BYTES) {
         return S2PE_REGION_OUTSIDE_SRAM;
     }
@@ -443,9 +451,10 @@ int32_t s2pe_boot(uint8_t *sram, uint32_t sram_bytes) {
     if (status != S2PE_OK) {
         return status;
     }
-    uint64_t driven = kind == KIND_NEURONS && has_currents(sram) ? (uint64_t)n + currents : 0;
+    int driven = kind == KIND_NEURONS && has_currents(sram);
+    uint64_t copies = driven ? (uint64_t)n * record_bytes(sram) + (uint64_t)currents * S2PE_STATE_BYTES_PER_CURRENT : 0;
     uint64_t state_bytes = S2PE_STATE_BYTES_PER_PE +
-        (kind == KIND_NEURONS ? (uint64_t)n * S2PE_STATE_BYTES_PER_NEURON + driven * S2PE_STATE_BYTES_PER_CURRENT
+        (kind == KIND_NEURONS ? (uint64_t)n * S2PE_STATE_BYTES_PER_NEURON + copies
                               : ((uint64_t)programs + (uint64_t)per_neuron * n) * S2PE_STATE_BYTES_PER_PROGRAM);
     if (region_length(sram, REGION_STATE) < state_bytes) {
         return S2PE_STATE_TOO_SMALL;
@@ -466,6 +475,9 @@ int32_t s2pe_boot(uint8_t *sram, uint32_t sram_bytes) {
             /* izhikevich's u starts at b * v_init (MODEL.md §3); every other second variable at +0. */
             if (model == MODEL_IZHIKEVICH) {
                 ns[i].second = flush(rdf(record + 44) * ns[i].v);
+            }
+            if (driven) {
+                memcpy(driven_records(sram) + record_bytes(sram) * i, record, record_bytes(sram));
             }
         }
     }
@@ -496,11 +508,16 @@ struct params {
     uint64_t seed, fire_threshold;      /* lif_prob, qubo_neuron: its population's seed; lif_prob: its draw's threshold */
     uint32_t first;                     /* lif_prob, qubo_neuron: the population index of the PE's neuron 0 */
     float e_exc, e_inh, g_unit_exc, g_unit_inh; /* lif_cond */
+    float rise_exc, rise_inh;                   /* lif_alpha */
 };
 static inline __attribute__((always_inline)) struct params params_at(const uint8_t *record, uint32_t model) {
-    struct params p = { rdf(record), rdf(record + 4), rdf(record + 8), rdf(record + 12), rd32(record + 20),
-                        { rdf(record + 24), rdf(record + 28), rdf(record + 32) }, rd32(record + 36) & RESET_SUBTRACTS,
-                        0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0, 0, 0, 0.0f, 0.0f, 0.0f, 0.0f };
+    /* Only the membrane's fields and the model's own are set: the model reads no other (and
+     * zeroing them would be stores in every neuron's update). */
+    struct params p;
+    p.theta = rdf(record), p.beta = rdf(record + 4), p.bias = rdf(record + 8), p.v_reset = rdf(record + 12);
+    p.refractory = rd32(record + 20);
+    p.alpha[0] = rdf(record + 24), p.alpha[1] = rdf(record + 28), p.alpha[2] = rdf(record + 32);
+    p.subtract = rd32(record + 36) & RESET_SUBTRACTS;
     if (model == MODEL_ALIF) {
         p.alpha_adapt = rdf(record + 40);
         p.adapt_increment = rdf(record + 44);
@@ -517,6 +534,10 @@ static inline __attribute__((always_inline)) struct params params_at(const uint8
         p.e_inh = rdf(record + 44);
         p.g_unit_exc = rdf(record + 48);
         p.g_unit_inh = rdf(record + 52);
+    }
+    if (model == MODEL_LIF_ALPHA) {
+        p.rise_exc = rdf(record + 40);
+        p.rise_inh = rdf(record + 44);
     }
     if (model == MODEL_IZHIKEVICH) {
         p.a = rdf(record + 40);
@@ -593,6 +614,25 @@ static inline __attribute__((always_inline)) int update_lif_cond(const struct pa
     return membrane_step(p, neuron, drive, p->theta, 0, 0, 0);
 }
 
+/* lif_alpha (MODEL.md §2): each channel's current rises from its rise, then the rise takes the
+ * tick's input; the drive is each current plus its weighted rise; then lif's steps. The rises
+ * live in the state's unused slots: exc in the gain trace, inh in the second variable. */
+static inline __attribute__((always_inline)) void alpha_channel(float alpha, float *current, float *rise,
+                                                                int32_t *ring) {
+    int32_t input = *ring;
+    *ring = 0;
+    *current = flush(alpha * *current + alpha * *rise);
+    *rise = flush(alpha * *rise + (float)input);
+}
+static inline __attribute__((always_inline)) int update_lif_alpha(const struct params *p, struct neuron_state *neuron,
+                                                                  uint32_t slot) {
+    alpha_channel(p->alpha[0], &neuron->trace[0], &neuron->trace[2], &neuron->ring[0][slot]);
+    alpha_channel(p->alpha[1], &neuron->trace[1], &neuron->second, &neuron->ring[1][slot]);
+    float drive = flush((neuron->trace[0] + p->rise_exc * neuron->trace[2]) -
+                        (neuron->trace[1] + p->rise_inh * neuron->second));
+    return membrane_step(p, neuron, drive, p->theta, 0, 0, 0);
+}
+
 /* alif (MODEL.md §2): the adaptation decays, the threshold in force is theta + a, and a spike
  * raises a by the increment. */
 static inline __attribute__((always_inline)) int update_alif(const struct params *p, struct neuron_state *neuron,
@@ -650,14 +690,13 @@ static inline __attribute__((always_inline)) int update_izhikevich(const struct 
     return 0;
 }
 
-/* Every neuron of the PE by `model`, neuron i's parameters at `stride` * i (0: one record for
- * all); `hoist`: the one record read once into a local (the compiler cannot hoist loads from
- * SRAM that the loop also writes); `sums`: the tick's injected currents, added to each bias
- * (MODEL.md §6b), or null. Always inlined with constants, so each model gets a loop of its own. */
+/* Every neuron of the PE by `model`, neuron i's parameters at `params` + `stride` * i (0: one
+ * record for all); `hoist`: the one record read once into a local (the compiler cannot hoist
+ * loads from SRAM that the loop also writes). Always inlined with constants, so each model
+ * gets a loop of its own. */
 static inline __attribute__((always_inline)) void update_model(uint8_t *sram, struct pe_state *st, uint32_t slot,
-                                                               uint32_t model, uint32_t stride, int hoist,
-                                                               const float *sums) {
-    const uint8_t *params = region(sram, REGION_PARAMS) + 5;
+                                                               const uint8_t *params, uint32_t model,
+                                                               uint32_t stride, int hoist) {
     uint32_t n = neurons_of(sram);
     struct neuron_state *ns = neuron_states(sram);
     struct params shared = { 0 };
@@ -670,15 +709,13 @@ static inline __attribute__((always_inline)) void update_model(uint8_t *sram, st
         if (!hoist) {
             own = params_at(params + stride * i, model);
         }
-        if (!hoist && sums) {
-            own.bias = flush(own.bias + sums[i]);
-        }
         const struct params *p = hoist ? &shared : &own;
         int spiked = model == MODEL_ALIF         ? update_alif(p, &ns[i], slot)
                      : model == MODEL_IZHIKEVICH ? update_izhikevich(p, &ns[i], slot)
                      : model == MODEL_LIF_PROB   ? update_lif_prob(p, &ns[i], slot, i, tick)
                      : model == MODEL_QUBO_NEURON ? update_qubo(p, &ns[i], slot, i, tick)
                      : model == MODEL_LIF_COND   ? update_lif_cond(p, &ns[i], slot)
+                     : model == MODEL_LIF_ALPHA  ? update_lif_alpha(p, &ns[i], slot)
                                                  : update_lif(p, &ns[i], model, slot);
         if (spiked) {
             fire(st, i);
@@ -686,17 +723,17 @@ static inline __attribute__((always_inline)) void update_model(uint8_t *sram, st
     }
 }
 
-/* The loop of each model: the lif family's twice, its common uniform case without currents
- * reading its record once; the others' once, a uniform record read per neuron (code space: the
- * program has 12 KiB). */
+/* The loop of each model over the records at `params`: the lif family's twice, its common
+ * uniform case reading its record once; the others' once, a uniform record read per neuron
+ * (code space: the program has 12 KiB). */
 #define MODEL_LOOP(name, model, bytes)                                                                           \
-    static void name(uint8_t *sram, struct pe_state *st, uint32_t slot, int uniform, const float *sums) {        \
-        uniform && !sums ? update_model(sram, st, slot, model, 0, 1, 0)                                          \
-                         : update_model(sram, st, slot, model, uniform ? 0 : bytes, 0, sums);                    \
+    static void name(uint8_t *sram, struct pe_state *st, uint32_t slot, const uint8_t *params, int uniform) {    \
+        uniform ? update_model(sram, st, slot, params, model, 0, 1)                                              \
+                : update_model(sram, st, slot, params, model, bytes, 0);                                         \
     }
 #define MODEL_LOOP_ONCE(name, model, bytes)                                                                      \
-    static void name(uint8_t *sram, struct pe_state *st, uint32_t slot, int uniform, const float *sums) {        \
-        update_model(sram, st, slot, model, uniform ? 0 : bytes, 0, sums);                                       \
+    static void name(uint8_t *sram, struct pe_state *st, uint32_t slot, const uint8_t *params, int uniform) {    \
+        update_model(sram, st, slot, params, model, uniform ? 0 : bytes, 0);                                     \
     }
 MODEL_LOOP(run_lif, MODEL_LIF, MEMBRANE_RECORD_BYTES)
 MODEL_LOOP(run_lif_gain, MODEL_LIF_GAIN, MEMBRANE_RECORD_BYTES)
@@ -706,12 +743,13 @@ MODEL_LOOP_ONCE(run_izhikevich, MODEL_IZHIKEVICH, IZHIKEVICH_RECORD_BYTES)
 MODEL_LOOP_ONCE(run_lif_prob, MODEL_LIF_PROB, LIF_PROB_RECORD_BYTES)
 MODEL_LOOP_ONCE(run_qubo_neuron, MODEL_QUBO_NEURON, QUBO_NEURON_RECORD_BYTES)
 MODEL_LOOP_ONCE(run_lif_cond, MODEL_LIF_COND, LIF_COND_RECORD_BYTES)
+MODEL_LOOP_ONCE(run_lif_alpha, MODEL_LIF_ALPHA, LIF_ALPHA_RECORD_BYTES)
 
 /* The model table: by the header's model code (proto's ModelDefinition::code), the bytes of a
  * parameter record and the tick's loop; a model with no loop has no neurons. */
 static const struct model_entry {
     uint32_t record_bytes;
-    void (*run)(uint8_t *sram, struct pe_state *st, uint32_t slot, int uniform, const float *sums);
+    void (*run)(uint8_t *sram, struct pe_state *st, uint32_t slot, const uint8_t *params, int uniform);
 } model_table[MODELS] = {
     [MODEL_LIF] = { MEMBRANE_RECORD_BYTES, run_lif },
     [MODEL_LIF_GAIN] = { MEMBRANE_RECORD_BYTES, run_lif_gain },
@@ -722,6 +760,7 @@ static const struct model_entry {
     [MODEL_LIF_PROB] = { LIF_PROB_RECORD_BYTES, run_lif_prob },
     [MODEL_QUBO_NEURON] = { QUBO_NEURON_RECORD_BYTES, run_qubo_neuron },
     [MODEL_LIF_COND] = { LIF_COND_RECORD_BYTES, run_lif_cond },
+    [MODEL_LIF_ALPHA] = { LIF_ALPHA_RECORD_BYTES, run_lif_alpha },
 };
 
 static int model_known(uint32_t model) { return model < MODELS && model_table[model].run != 0; }
@@ -737,15 +776,19 @@ static float sine_turns(uint32_t turns) {
     return quarter >= 2 ? -s : s;
 }
 
-/* MODEL.md §6b: each neuron's sum of this tick's currents, the currents in image order. A
- * current off at a tick adds +0, which leaves a flushed sum as it is, so it is skipped. */
+/* MODEL.md §6b: each neuron's bias in force at `tick` in its driven record, the sum of its
+ * currents (the currents in image order) added to the image's bias. A current off at a tick
+ * adds +0, which leaves a flushed sum as it is, so it is skipped. */
 static void inject_currents(uint8_t *sram, uint32_t tick) {
-    const uint8_t *s = region(sram, REGION_STIMULUS);
-    uint32_t n = neurons_of(sram), count = rd32(s);
-    float *sums = current_sums(sram);
-    uint32_t *cursors = (uint32_t *)(void *)(sums + n);
+    const uint8_t *s = region(sram, REGION_STIMULUS), *params = region(sram, REGION_PARAMS);
+    uint32_t n = neurons_of(sram), count = rd32(s), bytes = record_bytes(sram);
+    uint32_t stride = params[0] == 1 ? 0 : bytes;
+    uint8_t *records = driven_records(sram);
+    uint32_t *cursors = (uint32_t *)(void *)(records + n * bytes);
+    /* The sums, in the records' bias fields until the last loop. */
+#define SUM(i) (*(float *)(void *)(records + bytes * (i) + 8))
     for (uint32_t i = 0; i < n; i++) {
-        sums[i] = 0.0f;
+        SUM(i) = 0.0f;
     }
     const uint8_t *at = s + 4;
     for (uint32_t k = 0; k < count; k++) {
@@ -772,16 +815,20 @@ static void inject_currents(uint8_t *sram, uint32_t tick) {
                 uint32_t draw = (tick - start) / rd32(v + 16), first = rd32(v + 28);
                 for (uint32_t t = 0; t < targets; t++) {
                     float noise = flush(rdf(v) + rdf(v + 4) * normal_draw(rd64(v + 8), first + to[t], draw));
-                    sums[to[t]] = flush(sums[to[t]] + noise);
+                    SUM(to[t]) = flush(SUM(to[t]) + noise);
                 }
                 continue;
             }
             value = flush(rdf(v + 4) + rdf(v) * sine_turns(rd32(v + 12) + rd32(v + 8) * (tick - start)));
         }
         for (uint32_t t = 0; t < targets; t++) {
-            sums[to[t]] = flush(sums[to[t]] + value);
+            SUM(to[t]) = flush(SUM(to[t]) + value);
         }
     }
+    for (uint32_t i = 0; i < n; i++) {
+        SUM(i) = flush(rdf(params + 5 + stride * i + 8) + SUM(i));
+    }
+#undef SUM
 }
 
 /* The tick's all-to-all input, one counter per channel for every neuron, is added to each
@@ -799,12 +846,13 @@ static void update_neurons(uint8_t *sram, struct pe_state *st, uint32_t slot) {
             st->broadcast[c][slot] = 0;
         }
     }
-    const float *sums = 0;
+    const uint8_t *params = region(sram, REGION_PARAMS);
     if (has_currents(sram)) {
         inject_currents(sram, st->tick);
-        sums = current_sums(sram);
+        model_table[model_of(sram)].run(sram, st, slot, driven_records(sram), 0);
+    } else {
+        model_table[model_of(sram)].run(sram, st, slot, params + 5, params[0] == 1);
     }
-    model_table[model_of(sram)].run(sram, st, slot, region(sram, REGION_PARAMS)[0] == 1, sums);
 }
 
 static void run_programs(uint8_t *sram, struct pe_state *st, uint32_t tick) {

@@ -23,7 +23,8 @@
 #define S2PE_STATE_BYTES_PER_PE 184u
 #define S2PE_STATE_BYTES_PER_NEURON 120u
 #define S2PE_STATE_BYTES_PER_PROGRAM 4u
-/* Per neuron and per current of a neuron PE with injected currents: the tick's sum, a cursor. */
+/* Per current of a neuron PE with injected currents: a step list's cursor (after a copy of its
+ * parameter records, one per neuron, whose biases are those in force). */
 #define S2PE_STATE_BYTES_PER_CURRENT 4u
 
 /* Why s2pe_boot refused an image (the emulator names each in its ChipError::Firmware). */

@@ -45,7 +45,7 @@ pub const LIST_SYNAPSE: u64 = 14;
 
 /// What having injected currents adds to each neuron of a PE in a tick: the sums cleared, the
 /// bias added, its record read per neuron.
-pub const CURRENT_NEURON: u64 = 25;
+pub const CURRENT_NEURON: u64 = 34;
 /// What a step or sine current adds for each neuron it reaches.
 pub const CURRENT_TARGET: u64 = 17;
 /// What a noise current adds for each neuron it reaches: its normal draw.
@@ -57,7 +57,7 @@ pub fn neuron_update(model: Model) -> u32 {
         Model::Lif | Model::LifGain => 53,
         Model::LifGated => 71,
         Model::Alif => 80,
-        Model::Izhikevich => 98,
+        Model::Izhikevich | Model::LifAlpha => 98,
         Model::LifProb => 94,
         Model::QuboNeuron => 217,
         Model::LifCond => 86,

@@ -318,7 +318,8 @@ mod tests {
                 {
                     let sram: &mut [u8] = bytemuck::cast_slice_mut(&mut memory[..WORDS]);
                     sram[..bytes.len()].copy_from_slice(&bytes);
-                    prop_assert!(BootedPe::boot(bytemuck::cast_slice_mut(sram)).is_ok(), "an intact image boots");
+                    let intact = BootedPe::boot(bytemuck::cast_slice_mut(sram)).err();
+                    prop_assert!(intact.is_none(), "an intact image boots: {intact:?}");
                     sram[..bytes.len()].copy_from_slice(&bytes);
                     // Anywhere, and in the region table in particular (offsets, lengths).
                     for &(at, flip) in flips.iter().chain(&header_flips) {

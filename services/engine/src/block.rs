@@ -4,7 +4,7 @@
 //! for it.
 
 use crate::lanes::{C8, F8, I8, M8, WIDTH};
-use s2_proto::model::{self, Adaptation, Conductance, Izhikevich, Lanes, Membrane};
+use s2_proto::model::{self, Adaptation, AlphaShape, Conductance, Izhikevich, Lanes, Membrane};
 use s2_proto::Model;
 
 /// The state of `WIDTH` neurons, side by side in memory: the loop touches one place per block.
@@ -39,6 +39,8 @@ pub(crate) struct Padded {
     pub(crate) izhikevich: [Vec<f32>; 4],
     /// `lif_cond`'s e_exc, e_inh, g_unit_exc, g_unit_inh (0 for the other models).
     pub(crate) conductance: [Vec<f32>; 4],
+    /// `lif_alpha`'s rise_exc, rise_inh (0 for the other models).
+    pub(crate) rise: [Vec<f32>; 2],
 }
 
 impl Padded {
@@ -59,6 +61,7 @@ impl Padded {
             adapt_increment: zeros(),
             izhikevich: [zeros(), zeros(), zeros(), zeros()],
             conductance: [zeros(), zeros(), zeros(), zeros()],
+            rise: [zeros(), zeros()],
         }
     }
 
@@ -67,6 +70,7 @@ impl Padded {
         let span = at..at + size;
         let [a, b, c, d] = &mut self.izhikevich;
         let [e_exc, e_inh, g_unit_exc, g_unit_inh] = &mut self.conductance;
+        let [rise_exc, rise_inh] = &mut self.rise;
         for (values, given) in [
             (&mut self.theta, &p.theta),
             (&mut self.beta, &p.beta),
@@ -82,6 +86,8 @@ impl Padded {
             (e_inh, &p.e_inh),
             (g_unit_exc, &p.g_unit_exc),
             (g_unit_inh, &p.g_unit_inh),
+            (rise_exc, &p.rise_exc),
+            (rise_inh, &p.rise_inh),
         ] {
             values[span.clone()].copy_from_slice(&given.expand(size));
         }
@@ -127,6 +133,12 @@ impl Padded {
     pub(crate) fn conductance(&self, b: usize, uniform: bool) -> Conductance<F8> {
         let [e_exc, e_inh, g_unit_exc, g_unit_inh] = self.conductance.each_ref().map(|v| F8(lanes(v, b, uniform)));
         Conductance { e_exc, e_inh, g_unit_exc, g_unit_inh }
+    }
+
+    /// Block `b`'s `lif_alpha` rise weights, as [`Self::membrane`] reads them.
+    pub(crate) fn alpha_shape(&self, b: usize, uniform: bool) -> AlphaShape<F8> {
+        let [rise_exc, rise_inh] = self.rise.each_ref().map(|v| F8(lanes(v, b, uniform)));
+        AlphaShape { rise_exc, rise_inh }
     }
 
     /// Block `b`'s threshold adaptation, as [`Self::membrane`] reads it.

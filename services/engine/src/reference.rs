@@ -5,7 +5,7 @@
 //! so clarity beats speed everywhere here.
 
 use crate::{Engine, Layout};
-use s2_proto::model::{self, Adaptation, Conductance, Izhikevich, Membrane, DELAY_SLOTS};
+use s2_proto::model::{self, Adaptation, AlphaShape, Conductance, Izhikevich, Membrane, DELAY_SLOTS};
 use s2_proto::{CurrentSource, Generator, Model, Receptor, SourceStimulus, ValidJob};
 
 struct Neuron {
@@ -16,6 +16,9 @@ struct Neuron {
     adaptation: Adaptation,
     izhikevich: Izhikevich,
     conductance: Conductance,
+    alpha_shape: AlphaShape,
+    /// `lif_alpha`: the excitatory and inhibitory rises.
+    rise: [f32; 2],
     /// `lif_prob`, `qubo_neuron`: its population's seed, its index there and (`lif_prob`) its
     /// draw's threshold.
     chance: (u64, u32, u64),
@@ -70,6 +73,8 @@ impl ReferenceEngine {
                     adaptation: Adaptation::of(p, i),
                     izhikevich: Izhikevich::of(p, i),
                     conductance: Conductance::of(p, i),
+                    alpha_shape: AlphaShape::of(p, i),
+                    rise: [0.0; 2],
                     chance: (p.seed, i as u32, model::firing_threshold(p.firing_prob.get(i))),
                     alpha: Receptor::ALL.map(|r| p.alpha(r).get(i)),
                     v: p.v_init.get(i),
@@ -161,9 +166,14 @@ impl Engine for ReferenceEngine {
                         .fold(false, |fired, (g, ready)| generator_fires(g, i, step, &mut ready[i]) | fired)
                 } else {
                     for channel in 0..3 {
-                        let input = std::mem::take(&mut neuron.ring[channel][slot]);
-                        neuron.traces[channel] =
-                            model::decay_and_add(neuron.alpha[channel], neuron.traces[channel], input as i32);
+                        let input = std::mem::take(&mut neuron.ring[channel][slot]) as i32;
+                        let (alpha, trace) = (neuron.alpha[channel], &mut neuron.traces[channel]);
+                        match neuron.rise.get_mut(channel) {
+                            Some(rise) if neuron.model == Model::LifAlpha => {
+                                model::alpha_channel(alpha, trace, rise, input);
+                            }
+                            _ => *trace = model::decay_and_add(alpha, *trace, input),
+                        }
                     }
                     let [exc, inh, gain] = neuron.traces;
                     let drive = model::combine(neuron.model, exc, inh, gain);
@@ -192,6 +202,10 @@ impl Engine for ReferenceEngine {
                         }
                         Model::LifCond => {
                             let drive = model::conductance_drive(&neuron.conductance, *v, exc, inh);
+                            model::membrane_step(m, subtract, v, left, drive)
+                        }
+                        Model::LifAlpha => {
+                            let drive = model::alpha_drive(&neuron.alpha_shape, [exc, inh], neuron.rise);
                             model::membrane_step(m, subtract, v, left, drive)
                         }
                         Model::Lif | Model::LifGain | Model::LifGated => {

@@ -320,6 +320,9 @@ fn random_params(rng: &mut Rng, model: Model, size: u32) -> Params {
             Param::EInh => params.e_inh = f32s(rng, -2.0, 0.0),
             Param::GUnitExc => params.g_unit_exc = f32s(rng, 0.0, 0.03),
             Param::GUnitInh => params.g_unit_inh = f32s(rng, 0.0, 0.03),
+            // PyNN's alpha cells have a rise of about half their current's weight.
+            Param::RiseExc => params.rise_exc = f32s(rng, 0.0, 1.5),
+            Param::RiseInh => params.rise_inh = f32s(rng, 0.0, 1.5),
         }
     }
     if model == Model::Izhikevich {

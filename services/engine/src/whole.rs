@@ -232,7 +232,8 @@ impl WholeState {
                     | Model::Izhikevich
                     | Model::LifProb
                     | Model::QuboNeuron
-                    | Model::LifCond,
+                    | Model::LifCond
+                    | Model::LifAlpha,
                     _,
                 ) => {
                     unreachable!("the formula is a membrane model's without adaptation")

@@ -11,6 +11,7 @@ from ..spec import FORMAT, binary32_param
 from .simulator import RELAY_STEPS, Unsupported, delay_steps, population_name, spike_times
 from .standardmodels import (
     IF_cond_exp,
+    IF_curr_alpha,
     IF_curr_delta,
     IF_curr_exp,
     Izhikevich,
@@ -22,7 +23,7 @@ from .standardmodels import (
 
 RECEPTORS = {"excitatory": "exc", "inhibitory": "inh", "gain": "gain"}
 # PyNN's integrate-and-fire cells: a membrane in mV over v_rest, of tau_m and cm.
-_IF_CELLS = (IF_curr_exp, IF_curr_delta, IF_cond_exp)
+_IF_CELLS = (IF_curr_exp, IF_curr_alpha, IF_curr_delta, IF_cond_exp)
 
 
 def _values(population, name: str) -> np.ndarray:
@@ -126,6 +127,24 @@ def _synaptic_gain(tau_m: np.ndarray, tau_syn: np.ndarray, cm: np.ndarray, dt: f
     return np.exp(-dt / tau_m) / cm * ratio
 
 
+def _alpha_gains(tau_m: np.ndarray, tau_syn: np.ndarray, cm: np.ndarray, dt: float):
+    """An alpha current's gains, per nA of its peak: the mV at a step's end of its current at the
+    step's start, P32·dt·e/τ_syn (P32 as P21 above, the current normalised by its rise's e/τ_syn
+    and held in units of dt), and its rise's weight against it, P31/(P32·dt), NEST's propagator
+    P31 of ``iaf_psc_alpha``: e^(−dt/τ_m)/c_m·(dt·e^(c·dt)/c − (e^(c·dt) − 1)/c²), c = 1/τ_m −
+    1/τ_syn (dt²/(2·c_m)·e^(−dt/τ_m) where τ_syn = τ_m)."""
+    p32 = _synaptic_gain(tau_m, tau_syn, cm, dt)
+    c = 1.0 / tau_m - 1.0 / tau_syn
+    equal = np.abs(c) * dt < 1e-6
+    safe = np.where(equal, 1.0, c)
+    p31 = np.where(
+        equal,
+        dt * dt / (2.0 * cm) * np.exp(-dt / tau_m),
+        np.exp(-dt / tau_m) / cm * (dt * np.exp(safe * dt) / safe - np.expm1(safe * dt) / safe**2),
+    )
+    return p32 * dt * np.e / tau_syn, p31 / (p32 * dt)
+
+
 def _membrane(population, dt: float) -> Dict[str, np.ndarray]:
     """An IF cell's decays and input gains: β = e^(−dt/τ_m), α = e^(−dt/τ_syn); the membrane's
     mV per nA of a constant current over a step, (1 − β)·τ_m/c_m (``gain``, for ``i_offset``),
@@ -134,11 +153,14 @@ def _membrane(population, dt: float) -> Dict[str, np.ndarray]:
     tau_m, cm = _values(population, "tau_m"), _values(population, "cm")
     beta = np.exp(-dt / tau_m)
     out = {"beta": beta, "gain": (1 - beta) * tau_m / cm}
-    if isinstance(population.celltype, (IF_curr_exp, IF_cond_exp)):
+    if isinstance(population.celltype, (IF_curr_exp, IF_curr_alpha, IF_cond_exp)):
         for receptor, tau in (("exc", "tau_syn_E"), ("inh", "tau_syn_I")):
             tau_syn = _values(population, tau)
             out[f"alpha_{receptor}"] = np.exp(-dt / tau_syn)
-            out[f"synaptic_{receptor}"] = _synaptic_gain(tau_m, tau_syn, cm, dt)
+            if isinstance(population.celltype, IF_curr_alpha):
+                out[f"synaptic_{receptor}"], out[f"rise_{receptor}"] = _alpha_gains(tau_m, tau_syn, cm, dt)
+            else:
+                out[f"synaptic_{receptor}"] = _synaptic_gain(tau_m, tau_syn, cm, dt)
     return out
 
 
@@ -282,6 +304,9 @@ def build_job(state, steps: int):
                     unit = 1.0 / weight_scales[(id(p), receptor)]
                     params[f"g_unit_{receptor}"] = binary32_param(m[f"synaptic_{receptor}"] * unit)
             model = "lif_cond" if conductive else "lif"
+            if isinstance(cell, IF_curr_alpha):
+                model = "lif_alpha"
+                params.update({f"rise_{r}": binary32_param(m[f"rise_{r}"]) for r in ("exc", "inh")})
             populations.append({"name": name, "size": p.size, "model": model, "params": params, "record": record})
         elif isinstance(cell, Izhikevich):
             b, v_init = _values(p, "b"), _initial(p, "v")

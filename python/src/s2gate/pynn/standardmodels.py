@@ -26,6 +26,14 @@ class IF_curr_exp(cells.IF_curr_exp):
     translations = _identity(*cells.IF_curr_exp.default_parameters)
 
 
+class IF_curr_alpha(cells.IF_curr_alpha):
+    __doc__ = cells.IF_curr_alpha.__doc__ + (
+        "\n    On s2gate: our `lif_alpha`, its alpha-shaped currents and membrane exact on the timestep grid"
+        "\n    as NEST's iaf_psc_alpha integrates them (docs/PYNN.md).\n"
+    )
+    translations = _identity(*cells.IF_curr_alpha.default_parameters)
+
+
 class IF_cond_exp(cells.IF_cond_exp):
     __doc__ = cells.IF_cond_exp.__doc__ + (
         "\n    On s2gate: our `lif_cond`, the membrane and the conductances' decay exact on the timestep"
@@ -194,11 +202,6 @@ HH_cond_exp = _refused(
 )
 EIF_cond_exp_isfa_ista = _refused(cells.EIF_cond_exp_isfa_ista, _ADAPTIVE)
 EIF_cond_alpha_isfa_ista = _refused(cells.EIF_cond_alpha_isfa_ista, _ADAPTIVE)
-IF_curr_alpha = _refused(
-    cells.IF_curr_alpha,
-    "alpha-shaped synaptic currents are not supported by s2gate: "
-    "its synaptic currents decay exponentially (IF_curr_exp)",
-)
 SpikeSourceGamma = _refused(cells.SpikeSourceGamma, _GAMMA)
 SpikeSourceInhGamma = _refused(cells.SpikeSourceInhGamma, _GAMMA)
 PointNeuron = _refused(cells.PointNeuron, _COMPOSED)
@@ -231,6 +234,7 @@ ElectricalSynapse = _refused(
 #: The cell types this backend runs.
 SUPPORTED = (
     IF_curr_exp,
+    IF_curr_alpha,
     IF_cond_exp,
     IF_curr_delta,
     IF_curr_delta_subtract,

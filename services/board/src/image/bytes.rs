@@ -123,6 +123,7 @@ pub(super) fn put_neuron(w: &mut Writer, model: Model, r: NeuronRecord) {
             w.u32(r.chance.1);
         }
         Model::LifCond => r.conductance.iter().for_each(|&k| w.f32(k)),
+        Model::LifAlpha => r.rise.iter().for_each(|&k| w.f32(k)),
         Model::Lif | Model::LifGain | Model::LifGated | Model::SpikeSource => {}
     }
 }
@@ -141,6 +142,7 @@ pub(super) fn get_neuron(r: &mut Reader, model: Model) -> Result<NeuronRecord, I
         izhikevich: [0.0; 4],
         chance: (0, 0, 0),
         conductance: [0.0; 4],
+        rise: [0.0; 2],
     };
     match model {
         Model::Alif => record.adaptation = [r.f32()?, r.f32()?],
@@ -148,6 +150,7 @@ pub(super) fn get_neuron(r: &mut Reader, model: Model) -> Result<NeuronRecord, I
         Model::LifProb => record.chance = (r.u64()?, r.u32()?, r.u64()?),
         Model::QuboNeuron => record.chance = (r.u64()?, r.u32()?, 0),
         Model::LifCond => record.conductance = [r.f32()?, r.f32()?, r.f32()?, r.f32()?],
+        Model::LifAlpha => record.rise = [r.f32()?, r.f32()?],
         Model::Lif | Model::LifGain | Model::LifGated | Model::SpikeSource => {}
     }
     Ok(record)
@@ -399,9 +402,9 @@ pub(super) fn laid_out(image: &PeImage, bytes: &[Vec<u8>; 7]) -> Layout {
     }
     let state = STATE_BYTES_PER_PE
         + match &*image.body {
-            Body::Neurons { currents, .. } => {
-                let driven =
-                    currents.as_ref().map_or(0, |c| (image.neurons as usize + c.len()) * STATE_BYTES_PER_CURRENT);
+            Body::Neurons { model, currents, .. } => {
+                let records = image.neurons as usize * record_bytes(*model);
+                let driven = currents.as_ref().map_or(0, |c| records + c.len() * STATE_BYTES_PER_CURRENT);
                 image.neurons as usize * STATE_BYTES_PER_NEURON + driven
             }
             Body::Sources { programs } => {

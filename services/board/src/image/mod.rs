@@ -76,8 +76,9 @@ pub const STATE_BYTES_PER_PE: usize = 4 + 4 + 8 + 32 + 32 + 96 + 8;
 /// model's second variable (`alif`'s adaptation; 4 bytes each), three 8-slot integer rings (96
 /// bytes).
 pub const STATE_BYTES_PER_NEURON: usize = 4 + 12 + 4 + 4 + 96;
-/// The PE program's state per neuron of a neuron PE with injected currents (the step's sum of
-/// its currents) and per current (a step list's cursor).
+/// The PE program's state per current of a neuron PE with injected currents (a step list's
+/// cursor), after a copy of its parameter records, one per neuron ([`record_bytes`]), whose
+/// biases are those in force at the tick.
 pub const STATE_BYTES_PER_CURRENT: usize = 4;
 /// The PE program's state per program of a source PE: the cursor of a stored program; and per
 /// neuron of a periodic program, the next tick it fires, and of a refractory Poisson program,
@@ -113,6 +114,8 @@ pub struct NeuronRecord {
     pub chance: (u64, u32, u64),
     /// `lif_cond`: e_exc, e_inh, g_unit_exc, g_unit_inh (written only for `lif_cond`).
     pub conductance: [f32; 4],
+    /// `lif_alpha`: rise_exc, rise_inh (written only for `lif_alpha`).
+    pub rise: [f32; 2],
 }
 
 impl NeuronRecord {
@@ -131,11 +134,12 @@ impl NeuronRecord {
             izhikevich: [p.a.get(i), p.b.get(i), p.c.get(i), p.d.get(i)],
             chance: (p.seed, first, s2_proto::model::firing_threshold(p.firing_prob.get(i))),
             conductance: [p.e_exc.get(i), p.e_inh.get(i), p.g_unit_exc.get(i), p.g_unit_inh.get(i)],
+            rise: [p.rise_exc.get(i), p.rise_inh.get(i)],
         }
     }
 
     /// The record's values as bits, for comparing records exactly.
-    pub fn bits(&self) -> [u32; 25] {
+    pub fn bits(&self) -> [u32; 27] {
         let [a, b, c] = self.alpha.map(f32::to_bits);
         let [ia, ib, ic, id] = self.izhikevich.map(f32::to_bits);
         let [ee, ei, ge, gi] = self.conductance.map(f32::to_bits);
@@ -165,6 +169,8 @@ impl NeuronRecord {
             ei,
             ge,
             gi,
+            self.rise[0].to_bits(),
+            self.rise[1].to_bits(),
         ]
     }
 }
@@ -175,7 +181,7 @@ impl NeuronRecord {
 pub fn record_bytes(model: Model) -> usize {
     match model {
         Model::Lif | Model::LifGain | Model::LifGated => 40,
-        Model::Alif => 48,
+        Model::Alif | Model::LifAlpha => 48,
         Model::Izhikevich | Model::LifCond => 56,
         Model::LifProb => 60,
         Model::QuboNeuron => 52,

@@ -16,6 +16,7 @@ fn neuron_image() -> PeImage {
         izhikevich: [0.0; 4],
         chance: (0, 0, 0),
         conductance: [0.0; 4],
+        rise: [0.0; 2],
     };
     PeImage {
         pe: 17,
@@ -160,11 +161,14 @@ fn layout_counts_the_state_the_loader_does_not_write() {
     let layout = layout(&image);
     assert_eq!(
         layout.regions.last().unwrap(),
-        // Three neurons, and the sums of their currents and a cursor for each of three currents.
+        // Three neurons, their records with the biases in force, and a cursor for each of three currents.
         &(
             Region::State,
             layout.written().next_multiple_of(4),
-            STATE_BYTES_PER_PE + 3 * STATE_BYTES_PER_NEURON + (3 + 3) * STATE_BYTES_PER_CURRENT
+            STATE_BYTES_PER_PE
+                + 3 * STATE_BYTES_PER_NEURON
+                + 3 * record_bytes(Model::LifGated)
+                + 3 * STATE_BYTES_PER_CURRENT
         )
     );
     assert!(layout.over_budget().is_none());

@@ -121,6 +121,8 @@ pub(super) struct NeuronState {
     /// Per block, the model's second variable: `alif`'s threshold adaptation, `izhikevich`'s
     /// recovery (zeros for `lif_prob`; empty for the lif family).
     pub(super) second: Vec<F8>,
+    /// Per block, `lif_alpha`'s excitatory and inhibitory rises (empty for the other models).
+    pub(super) rise: Vec<[F8; 2]>,
     /// A population with injected currents: its parameters with the step's biases.
     pub(super) driven: Option<Box<super::currents::Driven>>,
 }
@@ -168,6 +170,7 @@ impl NeuronState {
             common,
             tracked,
             second: params.second_init.clone(),
+            rise: if params.model == Model::LifAlpha { vec![[F8::splat(0.0); 2]; n] } else { Vec::new() },
             driven: None,
         }
     }

@@ -470,6 +470,33 @@ pub(super) fn conducting(params: &NeuronParams) -> impl BlockUpdate + '_ {
     }
 }
 
+/// One step of a `lif_alpha` population: every block, each channel's current and rise (step 2),
+/// its drive from both, then `lif`'s steps 4–6.
+#[inline(always)]
+pub(super) fn integrate_alpha<const UNIFORM: bool>(params: &NeuronParams, state: &mut NeuronState, step: u32) -> bool {
+    let n = state.blocks.len();
+    let NeuronState { blocks, rings, fired, rise, .. } = state;
+    let broadcast = broadcast_now(rings, step);
+    let mut rows = rows_now(rings, n, step);
+    let subtract = F8::splat_mask(params.subtracts);
+    fired.clear();
+    for (b, (block, rise)) in blocks.iter_mut().zip(rise.iter_mut()).enumerate() {
+        let j = if UNIFORM { 0 } else { b };
+        let [exc_input, inh_input, _] = take_all::<true, true, false>(&mut rows, b, &broadcast);
+        let (alpha, [mut exc, mut inh, gain]) = (&params.alpha[j], block.traces);
+        let [rise_exc, rise_inh] = rise;
+        model::alpha_channel(alpha[0], &mut exc, rise_exc, exc_input);
+        model::alpha_channel(alpha[1], &mut inh, rise_inh, inh_input);
+        block.traces = [exc, inh, gain];
+        let drive = model::alpha_drive(&params.alpha_shape[j], [exc, inh], *rise);
+        block.spiked = model::membrane_step(&params.membrane[j], subtract, &mut block.v, &mut block.left, drive).bits();
+        if block.spiked != 0 {
+            fired.push(b as u32);
+        }
+    }
+    !fired.is_empty()
+}
+
 /// Dispatch on the model so that each gets its own loop, and on the reset: a population that
 /// does not subtract never computes `V − θ`.
 #[inline(always)]
@@ -485,6 +512,8 @@ pub(super) fn integrate_model(params: &NeuronParams, state: &mut NeuronState, st
         (Model::QuboNeuron, true, _) => integrate_second::<true>(params, state, step, qubo(params, step)),
         (Model::LifCond, false, _) => integrate_second::<false>(params, state, step, conducting(params)),
         (Model::LifCond, true, _) => integrate_second::<true>(params, state, step, conducting(params)),
+        (Model::LifAlpha, false, _) => integrate_alpha::<false>(params, state, step),
+        (Model::LifAlpha, true, _) => integrate_alpha::<true>(params, state, step),
         (Model::SpikeSource, _, _) => unreachable!("sources have no membrane"),
         (_, _, true) => integrate_membrane::<true>(params, state, step),
         (_, _, false) => integrate_membrane::<false>(params, state, step),
@@ -506,7 +535,13 @@ pub(super) fn integrate_membrane<const SUBTRACTS: bool>(
         (LifGated, false) => integrate::<true, true, true, false, SUBTRACTS>(LifGated, params, state, step),
         (LifGated, true) => integrate::<true, true, true, true, SUBTRACTS>(LifGated, params, state, step),
         (
-            Model::Alif | Model::Izhikevich | Model::LifProb | Model::QuboNeuron | Model::LifCond | Model::SpikeSource,
+            Model::Alif
+            | Model::Izhikevich
+            | Model::LifProb
+            | Model::QuboNeuron
+            | Model::LifCond
+            | Model::LifAlpha
+            | Model::SpikeSource,
             _,
         ) => {
             unreachable!("integrate_model sends these elsewhere")

@@ -15,7 +15,7 @@ use crate::lanes::{Simd, C8, F8, I8, M8, WIDTH};
 use crate::sources::SourcePopulation;
 use crate::whole::{Span, WholeState, Wiring};
 use crate::{Engine, Layout};
-use s2_proto::model::{self, Adaptation, Conductance, Izhikevich, Lanes, Membrane, DELAY_SLOTS};
+use s2_proto::model::{self, Adaptation, AlphaShape, Conductance, Izhikevich, Lanes, Membrane, DELAY_SLOTS};
 use s2_proto::{Connector, CurrentInjection, Model, Network, Receptor, SourceStimulus, ValidJob};
 use std::sync::Arc;
 

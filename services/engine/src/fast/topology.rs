@@ -39,6 +39,8 @@ pub(super) struct NeuronParams {
     pub(super) izhikevich: Vec<Izhikevich<F8>>,
     /// `lif_cond`'s synapses (empty for the other models).
     pub(super) conductance: Vec<Conductance<F8>>,
+    /// `lif_alpha`'s rise weights (empty for the other models).
+    pub(super) alpha_shape: Vec<AlphaShape<F8>>,
     /// Per block, the model's second variable before step 0 (empty for the models that the
     /// classes stand for; zeros for `lif_prob`, which has none but runs the same loop).
     pub(super) second_init: Vec<F8>,
@@ -70,6 +72,7 @@ impl NeuronParams {
                 .chain(&values.alpha)
                 .chain(&values.izhikevich)
                 .chain(&values.conductance)
+                .chain(&values.rise)
                 .all(|v| same(v))
                 && values.refractory[..size].windows(2).all(|w| w[0] == w[1])
                 && !driven;
@@ -99,6 +102,11 @@ impl NeuronParams {
             },
             conductance: if model == Model::LifCond {
                 (0..used).map(|b| values.conductance(b, uniform)).collect()
+            } else {
+                Vec::new()
+            },
+            alpha_shape: if model == Model::LifAlpha {
+                (0..used).map(|b| values.alpha_shape(b, uniform)).collect()
             } else {
                 Vec::new()
             },
