@@ -154,55 +154,54 @@ def synaptic_gain(dt, tau_m, tau_syn, cm=1.0):
     return tau_syn * tau_m / (cm * (tau_m - tau_syn)) * (math.exp(-dt / tau_m) - math.exp(-dt / tau_syn))
 
 
+def psp(cell, dt, tau_m=20.0, tau_syn=5.0, cm=0.5, weight=0.5):
+    """One spike of ``weight`` nA into a ``cell`` that cannot fire: the job's model, the
+    samples' times after the spike's arrival, and the membrane there."""
+    sim.setup(timestep=dt)
+    source = sim.Population(1, sim.SpikeSourceArray(spike_times=[2.0]))
+    target = sim.Population(1, cell(tau_m=tau_m, tau_syn_E=tau_syn, cm=cm, v_rest=-65.0, v_thresh=0.0))
+    sim.Projection(source, target, sim.AllToAllConnector(), sim.StaticSynapse(weight=weight, delay=dt))
+    target.record("v")
+    sim.run(60.0)
+    v = target.get_data().segments[0].analogsignals[0]
+    model = sim.last_job()["network"]["populations"][1]["model"]
+    sim.end()
+    return model, np.clip(np.asarray(v.times) - (2.0 + dt), 0.0, None), np.asarray(v)[:, 0]
+
+
+def assert_exact(got, exact):
+    peak = float(np.max(exact) + 65.0)
+    assert peak > 1.0
+    assert float(np.max(np.abs(got - exact))) < 1e-5 * peak, float(np.max(np.abs(got - exact)))
+
+
 @pytest.mark.parametrize("dt", [1.0, 0.1])
 def test_a_psp_is_the_exact_solution_at_every_sample(dt):
     # One spike of 0.5 nA into an IF_curr_exp cell that cannot fire: every sample of its membrane
     # is the continuous equations' solution at that time (NEST's iaf_psc_exp on the grid), to
     # binary32, at a coarse step and a fine one. Holding the current over each step instead, as
     # this backend once did, overshot the peak by about dt/(2·tau_syn): 10 % at dt = 1 ms.
-    tau_m, tau_syn, cm, weight, arrival = 20.0, 5.0, 0.5, 0.5, 2.0 + dt
-    sim.setup(timestep=dt)
-    source = sim.Population(1, sim.SpikeSourceArray(spike_times=[2.0]))
-    cell = sim.Population(1, sim.IF_curr_exp(tau_m=tau_m, tau_syn_E=tau_syn, cm=cm, v_rest=-65.0, v_thresh=0.0))
-    sim.Projection(source, cell, sim.AllToAllConnector(), sim.StaticSynapse(weight=weight, delay=dt))
-    cell.record("v")
-    sim.run(60.0)
-    v = cell.get_data().segments[0].analogsignals[0]
-    times = np.asarray(v.times)
-    after = np.clip(times - arrival, 0.0, None)
+    tau_m, tau_syn, cm, weight = 20.0, 5.0, 0.5, 0.5
+    model, after, got = psp(sim.IF_curr_exp, dt)
     exact = -65.0 + weight * tau_syn * tau_m / (cm * (tau_m - tau_syn)) * (
         np.exp(-after / tau_m) - np.exp(-after / tau_syn)
     )
-    got = np.asarray(v)[:, 0]
-    peak = float(np.max(exact) + 65.0)
-    assert peak > 1.0
-    assert float(np.max(np.abs(got - exact))) < 1e-5 * peak, float(np.max(np.abs(got - exact)))
-    sim.end()
+    assert model == "lif"
+    assert_exact(got, exact)
 
 
 @pytest.mark.parametrize("dt", [1.0, 0.1])
 def test_an_alpha_psp_is_the_exact_solution_at_every_sample(dt):
-    # One spike of 0.5 nA peak into an IF_curr_alpha cell that cannot fire: every sample is the
-    # continuous solution of its alpha current, w·(t/τ_syn)·e^(1 − t/τ_syn), at that time.
-    tau_m, tau_syn, cm, weight, arrival = 20.0, 5.0, 0.5, 0.5, 2.0 + dt
-    sim.setup(timestep=dt)
-    source = sim.Population(1, sim.SpikeSourceArray(spike_times=[2.0]))
-    cell = sim.Population(1, sim.IF_curr_alpha(tau_m=tau_m, tau_syn_E=tau_syn, cm=cm, v_rest=-65.0, v_thresh=0.0))
-    sim.Projection(source, cell, sim.AllToAllConnector(), sim.StaticSynapse(weight=weight, delay=dt))
-    cell.record("v")
-    sim.run(60.0)
-    v = cell.get_data().segments[0].analogsignals[0]
-    assert sim.last_job()["network"]["populations"][1]["model"] == "lif_alpha"
-    after = np.clip(np.asarray(v.times) - arrival, 0.0, None)
+    # The same spike into an IF_curr_alpha cell: every sample is the continuous solution of its
+    # alpha current, w·(t/τ_syn)·e^(1 − t/τ_syn), at that time.
+    tau_m, tau_syn, cm, weight = 20.0, 5.0, 0.5, 0.5
+    model, after, got = psp(sim.IF_curr_alpha, dt)
     c = 1.0 / tau_m - 1.0 / tau_syn
     exact = -65.0 + weight * np.e / (tau_syn * cm) * np.exp(-after / tau_m) * (
         after * np.exp(c * after) / c - np.expm1(c * after) / c**2
     )
-    got = np.asarray(v)[:, 0]
-    peak = float(np.max(exact) + 65.0)
-    assert peak > 1.0
-    assert float(np.max(np.abs(got - exact))) < 1e-5 * peak, float(np.max(np.abs(got - exact)))
-    sim.end()
+    assert model == "lif_alpha"
+    assert_exact(got, exact)
 
 
 def conductance_psp(times, arrival, weight, tau_m, tau_syn, cm, e_rev, v_init, v_rest=-65.0):
@@ -618,7 +617,13 @@ def test_refusals_name_what_they_refuse_passed_as_a_class_or_an_instance():
     with pytest.raises(sim.Unsupported, match="IF_cond_alpha: alpha-shaped"):
         sim.Population(3, sim.IF_cond_alpha, {})
     messages = set()
-    refusals = (sim.IF_cond_alpha, sim.EIF_cond_exp_isfa_ista, sim.HH_cond_exp, sim.TsodyksMarkramSynapse, sim.SpikeSourceGamma)
+    refusals = (
+        sim.IF_cond_alpha,
+        sim.EIF_cond_exp_isfa_ista,
+        sim.HH_cond_exp,
+        sim.TsodyksMarkramSynapse,
+        sim.SpikeSourceGamma,
+    )
     for refused in refusals:
         with pytest.raises(sim.Unsupported) as caught:
             refused()
