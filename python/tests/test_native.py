@@ -400,3 +400,15 @@ def test_a_job_spec_injects_currents_into_the_neurons_it_names():
     assert v[0] == [0.0] * 6
     assert v[1] == [0.0, 0.0, 0.5, 1.0, 1.0, 1.0]
     assert v[2] == [0.0, 0.0, 2.0, 2.0, 0.0, 0.0]
+
+
+def test_a_current_sources_values_are_bounded_and_checked_before_the_work():
+    """The recorded current of PyNN's sources comes from the native arithmetic: a noise drawn
+    every 0 steps and more steps than a run may have are refused before any value is made."""
+    noise = json.dumps({"noise": {"mean": 0.5, "stdev": 0.25, "seed": 3, "interval": 0}})
+    with pytest.raises(ValueError, match="interval"):
+        s2gate._native.current_values(noise, 0, 10)
+    steps = json.dumps({"steps": [{"step": 2, "amplitude": 0.5}]})
+    with pytest.raises(ValueError, match="over the limit"):
+        s2gate._native.current_values(steps, 0, 2**31)
+    assert s2gate._native.current_values(steps, 0, 4) == [0.0, 0.0, 0.5, 0.5]
