@@ -216,11 +216,13 @@ def spike_times(train) -> np.ndarray:
 
 
 def unchanged_since_run(what: str) -> None:
-    """Each run reruns the network from t = 0: a change after a run would rewrite the past
-    the earlier run recorded, so it needs ``reset()`` first."""
+    """Between runs only the spike and current sources' parameters change, from the time of the
+    change (an era of the source); any other change would hold from t = 0 and rewrite what the
+    earlier run recorded, so it needs ``reset()`` first."""
     if state.running:
         raise Unsupported(
-            f"{what} after a run: on s2gate each run repeats the network from t = 0, so call reset() first"
+            f"{what} after a run: on s2gate only the spike and current sources' parameters change "
+            "between runs, so call reset() first"
         )
 
 
