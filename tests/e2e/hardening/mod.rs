@@ -148,13 +148,15 @@ fn half_open_connections_are_closed_at_the_header_timeout_or_past_the_cap_for_ne
     let config = dir.join("sim.toml");
     std::fs::write(
         &config,
-        "http_header_timeout_ms = 500\nhttp_max_connections = 100\nhttp_max_anonymous_per_peer = 100\n",
+        "http_header_timeout_ms = 2000\nhttp_max_connections = 100\nhttp_max_anonymous_per_peer = 100\n",
     )
     .unwrap();
     let (_sim, sim) = start_service("s2-sim", &dir.join("sim"), &["--config", config.to_str().unwrap()]);
     let address = sim.url.trim_start_matches("http://").to_string();
     // 150 connections that never send a byte: 100 are held until the header timeout, the rest
-    // closed at once, each for a newer one (the one that has waited longest goes).
+    // closed at once, each for a newer one (the one that has waited longest goes). The timeout
+    // is long against the time 150 threads take to connect on a busy machine, so that one
+    // closed for a newcomer is never as old as one the timeout closed.
     let closing: Vec<_> = (0..150)
         .map(|_| {
             let address = address.clone();
@@ -174,8 +176,8 @@ fn half_open_connections_are_closed_at_the_header_timeout_or_past_the_cap_for_ne
         .collect();
     let after: Vec<std::time::Duration> =
         closing.into_iter().map(|t| t.join().unwrap().expect("a silent connection stayed open")).collect();
-    let at_once = after.iter().filter(|t| t.as_millis() < 400).count();
-    let at_timeout = after.iter().filter(|t| t.as_millis() >= 450).count();
+    let at_once = after.iter().filter(|t| t.as_millis() < 1500).count();
+    let at_timeout = after.iter().filter(|t| t.as_millis() >= 1900).count();
     assert!(at_once >= 40 && at_timeout >= 90 && at_once + at_timeout == 150, "closed at {after:?}");
     // With the silent ones gone the service answers.
     let answer = ureq::get(&format!("{}/healthz", sim.url)).call().unwrap().into_string().unwrap();
