@@ -635,6 +635,13 @@ pub struct CurrentInjection {
     pub source: CurrentSource,
 }
 
+impl CurrentInjection {
+    /// The neurons it reaches of its population of `size`: those listed, else every one.
+    pub fn reached(&self, size: u32) -> Vec<u32> {
+        self.neurons.clone().unwrap_or_else(|| (0..size).collect())
+    }
+}
+
 /// The value of an injected current at each step, in the membrane's units per step (as `bias`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]

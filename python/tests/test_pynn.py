@@ -345,26 +345,35 @@ def test_delays_off_the_grid_round_to_its_nearest_step_as_nests_do_and_are_repor
     assert report["0: a→b"]["worst_delay_error_ms"] == pytest.approx(0.05)
 
 
+def chain(cell, label, groups, kicks, weight, delays, runtime, target=None, services=None):
+    """``groups`` groups of 20 ``cell``s labelled ``label`` and their number, the first kicked by
+    20 sources at ``kicks`` (ms), each group exciting the next all to all with ``weight``, the
+    first of ``delays`` from the sources, the second between groups: each group's spikes, and the
+    job."""
+    setup_on(target, services, timestep=0.1)
+    start = sim.Population(20, sim.SpikeSourceArray(spike_times=kicks), label="start")
+    cells = [sim.Population(20, cell, label=f"{label}{k}") for k in range(groups)]
+    first, between = delays
+    sim.Projection(start, cells[0], sim.AllToAllConnector(), sim.StaticSynapse(weight=weight, delay=first))
+    for pre, post in zip(cells, cells[1:]):
+        sim.Projection(pre, post, sim.AllToAllConnector(), sim.StaticSynapse(weight=weight, delay=between))
+    for group in cells:
+        group.record("spikes")
+    sim.run(runtime)
+    spikes, job = [spikes_of(group) for group in cells], sim.last_job()
+    sim.end()
+    return spikes, job
+
+
 def conductance_chain(target=None, services=None):
     """Three groups of IF_cond_exp cells, each link 13 steps long (a relay chain), twice kicked."""
-    setup_on(target, services, timestep=0.1)
-    start = sim.Population(20, sim.SpikeSourceArray(spike_times=[1.0, 30.0]), label="start")
     cell = sim.IF_cond_exp(tau_m=10.0, tau_syn_E=1.0, tau_refrac=2.0, v_thresh=-55.0)
-    groups = [sim.Population(20, cell, label=f"cond{k}") for k in range(3)]
-    sim.Projection(start, groups[0], sim.AllToAllConnector(), sim.StaticSynapse(weight=0.02, delay=0.5))
-    for pre, post in zip(groups, groups[1:]):
-        sim.Projection(pre, post, sim.AllToAllConnector(), sim.StaticSynapse(weight=0.02, delay=1.3))
-    for group in groups:
-        group.record("spikes")
-    sim.run(60.0)
-    return [spikes_of(group) for group in groups]
+    return chain(cell, "cond", 3, [1.0, 30.0], 0.02, (0.5, 1.3), 60.0, target, services)
 
 
 def test_conductance_cells_and_relay_chains_give_the_twins_spikes_on_the_board(services):
-    here = conductance_chain()
-    job = sim.last_job()
-    on_board = conductance_chain(target="board", services=services)
-    sim.end()
+    here, job = conductance_chain()
+    on_board, _ = conductance_chain(target="board", services=services)
     assert all(len(group) == 40 for group in here), [len(group) for group in here]
     assert on_board == here
     assert {p["model"] for p in job["network"]["populations"]} == {"spike_source", "lif_cond", "lif"}
@@ -379,23 +388,9 @@ def test_a_cell_records_no_conductance():
 
 
 def synfire(target=None, services=None):
-    setup_on(target, services, timestep=0.1)
-    groups = [
-        sim.Population(
-            20, sim.IF_curr_exp(tau_m=10.0, tau_syn_E=0.5, v_thresh=-60.0, tau_refrac=2.0), label=f"group{k}"
-        )
-        for k in range(4)
-    ]
-    start = sim.Population(20, sim.SpikeSourceArray(spike_times=[1.0]), label="start")
-    sim.Projection(start, groups[0], sim.AllToAllConnector(), sim.StaticSynapse(weight=0.6, delay=0.5))
-    for pre, post in zip(groups, groups[1:]):
-        sim.Projection(pre, post, sim.AllToAllConnector(), sim.StaticSynapse(weight=0.6, delay=0.5))
-    for g in groups:
-        g.record("spikes")
-    sim.run(20.0)
-    volleys = [spikes_of(g) for g in groups]
-    sim.end()
-    return volleys
+    """Four groups of IF_curr_exp cells, one kick."""
+    cell = sim.IF_curr_exp(tau_m=10.0, tau_syn_E=0.5, v_thresh=-60.0, tau_refrac=2.0)
+    return chain(cell, "group", 4, [1.0], 0.6, (0.5, 0.5), 20.0, target, services)[0]
 
 
 def test_a_synfire_chain_of_groups_keeps_its_volley_here_and_on_the_board(services):

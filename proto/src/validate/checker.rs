@@ -156,6 +156,14 @@ impl<'a> Checker<'a> {
         );
     }
 
+    /// A step range `[start, stop)` of the field at `path` (its `stop` at `{path}.stop`), empty
+    /// or running forward.
+    pub(super) fn step_range(&mut self, path: &str, start: u32, stop: Option<u32>) {
+        if let Some(stop) = stop.filter(|&stop| stop < start) {
+            self.fail(format!("{path}.stop"), Problem::BadRange { from: start, to: stop });
+        }
+    }
+
     /// A Poisson generator's probabilities and range, `path` naming it.
     pub(super) fn poisson(&mut self, path: &str, p: &Poisson, size: u32) {
         let ppath = format!("{path}.p");
@@ -168,11 +176,7 @@ impl<'a> Checker<'a> {
                 }
             }
         }
-        if let Some(stop) = p.stop {
-            if stop < p.start {
-                self.fail(format!("{path}.stop"), Problem::BadRange { from: p.start, to: stop });
-            }
-        }
+        self.step_range(path, p.start, p.stop);
     }
 
     pub(super) fn params(&mut self, path: &str, pop: &Population) {
@@ -331,14 +335,7 @@ impl<'a> Checker<'a> {
                     Generator::Periodic(p) => {
                         self.array_len(&format!("{gpath}.periodic.isi"), &p.isi, pop.size);
                         self.array_len(&format!("{gpath}.periodic.phase"), &p.phase, pop.size);
-                        if let Some(stop) = p.stop {
-                            if stop < p.start {
-                                self.fail(
-                                    format!("{gpath}.periodic.stop"),
-                                    Problem::BadRange { from: p.start, to: stop },
-                                );
-                            }
-                        }
+                        self.step_range(&format!("{gpath}.periodic"), p.start, p.stop);
                     }
                     Generator::Schedule(segments) => {
                         let mut previous_end = 0;
@@ -403,11 +400,6 @@ impl<'a> Checker<'a> {
                     checker.fail(format!("{path}.source.{field}"), Problem::NotFinite { value: value as f64 });
                 }
             };
-            let range = |checker: &mut Self, field: &str, start: u32, stop: Option<u32>| {
-                if let Some(stop) = stop.filter(|&stop| stop < start) {
-                    checker.fail(format!("{path}.source.{field}.stop"), Problem::BadRange { from: start, to: stop });
-                }
-            };
             match &injection.source {
                 CurrentSource::Steps(list) => {
                     for (k, change) in list.iter().enumerate() {
@@ -422,12 +414,12 @@ impl<'a> Checker<'a> {
                 CurrentSource::Sine(sine) => {
                     finite(self, "sine.amplitude", sine.amplitude);
                     finite(self, "sine.offset", sine.offset);
-                    range(self, "sine", sine.start, sine.stop);
+                    self.step_range(&format!("{path}.source.sine"), sine.start, sine.stop);
                 }
                 CurrentSource::Noise(noise) => {
                     finite(self, "noise.mean", noise.mean);
                     finite(self, "noise.stdev", noise.stdev);
-                    range(self, "noise", noise.start, noise.stop);
+                    self.step_range(&format!("{path}.source.noise"), noise.start, noise.stop);
                     if noise.interval == 0 {
                         self.fail(format!("{path}.source.noise.interval"), Problem::Zero);
                     }

@@ -147,13 +147,19 @@ pub fn validate_parts(
     Checker { network, stimulus, run, limits, errors: SpecErrors::default(), by_name: HashMap::new() }.check()
 }
 
-/// The job's injected currents, against its network.
-fn currents(job: &Job, limits: &Limits) -> Result<(), SpecErrors> {
-    let (network, run) = (&job.network, &job.run);
-    // Reversed, so a name used twice resolves to its first population, as the checks of the network do.
+/// One part of a job checked against a network checked before: `check` runs on a checker whose
+/// names resolve to the network's populations (a name used twice to its first, as the network's
+/// own checks have it).
+fn against_network<'a>(
+    network: &'a Network,
+    stimulus: &'a [SourceStimulus],
+    run: &'a RunSettings,
+    limits: &'a Limits,
+    check: impl FnOnce(&mut Checker<'a>),
+) -> Result<(), SpecErrors> {
     let by_name = network.populations.iter().enumerate().rev().map(|(i, p)| (p.name.as_str(), i)).collect();
-    let mut checker = Checker { network, stimulus: &[], run, limits, errors: SpecErrors::default(), by_name };
-    checker.currents(&job.currents);
+    let mut checker = Checker { network, stimulus, run, limits, errors: SpecErrors::default(), by_name };
+    check(&mut checker);
     if checker.errors.is_empty() {
         Ok(())
     } else {
@@ -161,16 +167,13 @@ fn currents(job: &Job, limits: &Limits) -> Result<(), SpecErrors> {
     }
 }
 
+/// The job's injected currents, against its network.
+fn currents(job: &Job, limits: &Limits) -> Result<(), SpecErrors> {
+    against_network(&job.network, &[], &job.run, limits, |checker| checker.currents(&job.currents))
+}
+
 /// Check stimulus for an already validated network (live inputs); paths start at `stimulus`.
 pub fn validate_stimulus(network: &Network, stimulus: &[SourceStimulus], limits: &Limits) -> Result<(), SpecErrors> {
     let run = RunSettings { steps: 0, batch_steps: 1 };
-    let mut checker =
-        Checker { network, stimulus, run: &run, limits, errors: SpecErrors::default(), by_name: HashMap::new() };
-    checker.by_name = network.populations.iter().enumerate().map(|(i, p)| (p.name.as_str(), i)).collect();
-    checker.stimulus();
-    if checker.errors.is_empty() {
-        Ok(())
-    } else {
-        Err(checker.errors)
-    }
+    against_network(network, stimulus, &run, limits, Checker::stimulus)
 }

@@ -548,12 +548,16 @@ static inline __attribute__((always_inline)) struct params params_at(const uint8
     return p;
 }
 
-/* MODEL.md §4, steps 1-2, for one channel: deliver the slot, decay, then add. */
+/* MODEL.md §4, steps 1-2, for one trace: take its ring slot's input, decay, then add. */
+static inline __attribute__((always_inline)) void deliver_into(float *trace, float alpha, int32_t *ring_slot) {
+    int32_t input = *ring_slot;
+    *ring_slot = 0;
+    *trace = flush(alpha * *trace + (float)input);
+}
+/* The same for channel c's trace and slot. */
 static inline __attribute__((always_inline)) void deliver(struct neuron_state *neuron, float alpha, uint32_t c,
                                                           uint32_t slot) {
-    int32_t input = neuron->ring[c][slot];
-    neuron->ring[c][slot] = 0;
-    neuron->trace[c] = flush(alpha * neuron->trace[c] + (float)input);
+    deliver_into(&neuron->trace[c], alpha, &neuron->ring[c][slot]);
 }
 
 /* MODEL.md §4, steps 1-2: the channels of `model` delivered and decayed. A channel the model
@@ -618,11 +622,9 @@ static inline __attribute__((always_inline)) int update_lif_cond(const struct pa
  * tick's input; the drive is each current plus its weighted rise; then lif's steps. The rises
  * live in the state's unused slots: exc in the gain trace, inh in the second variable. */
 static inline __attribute__((always_inline)) void alpha_channel(float alpha, float *current, float *rise,
-                                                                int32_t *ring) {
-    int32_t input = *ring;
-    *ring = 0;
+                                                                int32_t *ring_slot) {
     *current = flush(alpha * *current + alpha * *rise);
-    *rise = flush(alpha * *rise + (float)input);
+    deliver_into(rise, alpha, ring_slot);
 }
 static inline __attribute__((always_inline)) int update_lif_alpha(const struct params *p, struct neuron_state *neuron,
                                                                   uint32_t slot) {

@@ -43,8 +43,8 @@ pub const PACKET_SEARCH: u64 = 49;
 /// A synapse of a list row.
 pub const LIST_SYNAPSE: u64 = 14;
 
-/// What having injected currents adds to each neuron of a PE in a tick: the sums cleared, the
-/// bias added, its record read per neuron.
+/// What having injected currents adds to each neuron of a PE in a tick: its sum cleared in its
+/// record of the state region, the image's bias added, the record read there by the loop.
 pub const CURRENT_NEURON: u64 = 34;
 /// What a step or sine current adds for each neuron it reaches.
 pub const CURRENT_TARGET: u64 = 17;

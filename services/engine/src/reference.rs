@@ -95,8 +95,7 @@ impl ReferenceEngine {
             for i in 0..size {
                 neurons[base + i as usize].currents.get_or_insert_with(Vec::new);
             }
-            let reached = injection.neurons.clone().unwrap_or_else(|| (0..size).collect());
-            for i in reached {
+            for i in injection.reached(size) {
                 neurons[base + i as usize].currents.as_mut().unwrap().push(k);
             }
         }

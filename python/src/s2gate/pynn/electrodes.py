@@ -33,6 +33,11 @@ def _step_of(time_ms: float) -> int:
     return min(int(round(float(time_ms) / state.dt)), _NEVER)
 
 
+def _scaled(value, factor: float) -> float:
+    """A parameter in nA times the cells' bias per nA, as the job's binary32 holds it."""
+    return float(np.float32(float(value) * factor))
+
+
 def _turns(fraction: float) -> int:
     """A fraction of a turn as the job's 32-bit turns (2^-32 of a turn, wrapping)."""
     return int(round(fraction * 2.0**32)) % 2**32
@@ -115,9 +120,14 @@ class _CurrentSource:
                     changes.append((start, before[-1] if before else 0.0))
                 changes.extend((s, a) for s, a in in_force if start < s < end)
             else:
-                source = self._procedural(values, factor, seed, start, end)
-                if source is not None:
-                    out.append(source)
+                # The source's own range, cut to its era.
+                first, last = max(_step_of(values["start"]), start), min(_step_of(values["stop"]), end)
+                if first < last:
+                    kind, body = self._procedural(values, factor, seed, first)
+                    body["start"] = first
+                    if last < _NEVER:
+                        body["stop"] = last
+                    out.append({kind: body})
         if self._piecewise and changes:
             kept: List[Tuple[int, float]] = []
             for s, a in changes:
@@ -125,7 +135,7 @@ class _CurrentSource:
                     kept[-1] = (s, a)
                 elif not kept or kept[-1][1] != a:
                     kept.append((s, a))
-            out.append({"steps": [{"step": s, "amplitude": float(np.float32(a * factor))} for s, a in kept]})
+            out.append({"steps": [{"step": s, "amplitude": _scaled(a, factor)} for s, a in kept]})
         return out
 
     # -- recording ------------------------------------------------------------------------------
@@ -193,23 +203,12 @@ class ACSource(_CurrentSource, electrodes.ACSource):
     translations = _identity(*electrodes.ACSource.default_parameters)
     _piecewise = False
 
-    def _procedural(self, values, factor, seed, era_start, era_end):
-        start, stop = max(_step_of(values["start"]), era_start), min(_step_of(values["stop"]), era_end)
-        if stop <= start:
-            return None
+    def _procedural(self, values, factor, seed, start):
         frequency = _turns(float(values["frequency"]) * state.dt / 1000.0)
         # The phase at the source's own start, carried to where its era starts.
         phase = (_turns(float(values["phase"]) / 360.0) + frequency * (start - _step_of(values["start"]))) % 2**32
-        sine = {
-            "amplitude": float(np.float32(float(values["amplitude"]) * factor)),
-            "offset": float(np.float32(float(values["offset"]) * factor)),
-            "frequency": frequency,
-            "phase": phase,
-            "start": start,
-        }
-        if stop < _NEVER:
-            sine["stop"] = stop
-        return {"sine": sine}
+        amplitude, offset = _scaled(values["amplitude"], factor), _scaled(values["offset"], factor)
+        return "sine", {"amplitude": amplitude, "offset": offset, "frequency": frequency, "phase": phase}
 
 
 class NoisyCurrentSource(_CurrentSource, electrodes.NoisyCurrentSource):
@@ -235,17 +234,7 @@ class NoisyCurrentSource(_CurrentSource, electrodes.NoisyCurrentSource):
                 f"NoisyCurrentSource: dt {values['dt']} ms is not a multiple of the timestep {state.dt} ms"
             )
 
-    def _procedural(self, values, factor, seed, era_start, era_end):
-        start, stop = max(_step_of(values["start"]), era_start), min(_step_of(values["stop"]), era_end)
-        if stop <= start:
-            return None
-        noise = {
-            "mean": float(np.float32(float(values["mean"]) * factor)),
-            "stdev": float(np.float32(float(values["stdev"]) * factor)),
-            "seed": seed,
-            "interval": int(round(float(values["dt"]) / state.dt)),
-            "start": start,
-        }
-        if stop < _NEVER:
-            noise["stop"] = stop
-        return {"noise": noise}
+    def _procedural(self, values, factor, seed, start):
+        interval = int(round(float(values["dt"]) / state.dt))
+        mean, stdev = _scaled(values["mean"], factor), _scaled(values["stdev"], factor)
+        return "noise", {"mean": mean, "stdev": stdev, "seed": seed, "interval": interval}

@@ -14,8 +14,7 @@ pub(super) fn by_population(layout: &Layout, currents: &[CurrentInjection]) -> V
     let mut out: Vec<PopulationCurrents> = layout.names.iter().map(|_| Vec::new()).collect();
     for injection in currents {
         let p = layout.names.iter().position(|n| *n == injection.population).expect("validated population");
-        let reached = injection.neurons.clone().unwrap_or_else(|| (0..layout.size(p)).collect());
-        out[p].push((injection.source.clone(), reached));
+        out[p].push((injection.source.clone(), injection.reached(layout.size(p))));
     }
     out
 }
